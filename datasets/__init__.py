@@ -1,0 +1,1 @@
+"""Dataset tools: readers and writers (VOC, YOLO, COCO), validation, statistics, split, augmentation, synthetic sites."""

@@ -1,0 +1,1 @@
+"""ONNX export, parity checks, the torch-free onnxruntime detector, quantization."""

@@ -1,0 +1,1 @@
+"""Localization from landmark boxes: ranging, calibration, trilateration solvers, uncertainty (no torch)."""

@@ -1,0 +1,1 @@
+"""The small landmark detector: model, losses, training loop, evaluation, checkpoints."""

@@ -1,0 +1,1 @@
+"""Site and camera presets shipped with the package."""
