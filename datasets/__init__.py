@@ -1,1 +1,1 @@
-"""Dataset tools: readers and writers (VOC, YOLO, COCO), validation, statistics, split, augmentation, synthetic sites."""
+"""Dataset tools: VOC/YOLO/COCO readers and writers, validation, stats, split, augmentation, synthesis."""

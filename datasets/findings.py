@@ -71,7 +71,8 @@ class Finding:
         return d
 
     def __str__(self) -> str:
-        where = ":".join(p for p in (self.file, None if self.object_index is None else f"object {self.object_index}") if p)
+        obj = None if self.object_index is None else f"object {self.object_index}"
+        where = ":".join(p for p in (self.file, obj) if p)
         field = f" {self.field}={self.value!r}" if self.field else ""
         return f"[{self.severity.value}] {self.code} {where}{field}: {self.message or CODES[self.code][1]}"
 
@@ -127,6 +128,8 @@ def report_or_raise(
 ) -> None:
     """Record the problem when reading leniently, raise :class:`InputError` when reading strictly."""
     if findings is None:
-        where = field if object_index is None else f"object[{object_index}].{field}" if field else f"object[{object_index}]"
+        where = field
+        if object_index is not None:
+            where = f"object[{object_index}].{field}" if field else f"object[{object_index}]"
         raise InputError(message, file=file, field=where, value=value, show_value=value is not None)
     findings.add(code, file=file, object_index=object_index, field=field, value=value, message=message)

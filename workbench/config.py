@@ -27,7 +27,9 @@ def suggest(name: str, valid: typing.Iterable[str]) -> str:
     return f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
 
 
-def check_keys(keys: typing.Iterable[str], valid: typing.Iterable[str], *, what: str, file: str | None = None) -> None:
+def check_keys(
+    keys: typing.Iterable[str], valid: typing.Iterable[str], *, what: str, file: str | None = None
+) -> None:
     valid = list(valid)
     for key in keys:
         if key not in valid:
@@ -40,7 +42,7 @@ def check_keys(keys: typing.Iterable[str], valid: typing.Iterable[str], *, what:
 
 
 def _coerce(value: Any, annotation: Any, name: str, file: str | None) -> Any:
-    """Convert YAML/CLI values to the field's type where that is unambiguous (lists -> tuples, str -> Path)."""
+    """Convert YAML/CLI values to the field's type where that is unambiguous (list -> tuple, str -> Path)."""
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):
