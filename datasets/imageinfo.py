@@ -1,0 +1,104 @@
+"""Image facts from the file header only: size, channels, colour mode, format, EXIF orientation.
+
+Nothing here decodes pixels (``PIL.Image.open`` reads the header lazily and ``.load()`` is never
+called), so reading 10,000 headers takes a second or two, not minutes. Whether the pixel data is
+complete (a truncated JPEG) is a question for validation, which decodes on purpose.
+
+EXIF orientations 5-8 rotate the image by 90 degrees: a phone photo stored 4000x3000 with
+orientation 6 is *shown* (and annotated, by LabelImg and most tools) as 3000x4000. ``width`` and
+``height`` are the displayed size; ``raw_width`` and ``raw_height`` the stored one.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+from PIL import Image, UnidentifiedImageError
+
+from workbench.errors import InputError
+
+_EXIF_ORIENTATION = 0x0112
+_SWAPPING_ORIENTATIONS = frozenset({5, 6, 7, 8})
+
+
+@dataclass(frozen=True)
+class ImageInfo:
+    """What the header of one image says. ``width``/``height`` are after EXIF orientation."""
+
+    width: int
+    height: int
+    channels: int
+    mode: str
+    format: str | None
+    exif_orientation: int = 1
+    raw_width: int = 0
+    raw_height: int = 0
+
+    def __post_init__(self) -> None:
+        # raw size defaults to the displayed one (orientation 1), so ImageInfo(w, h, c, m, f) is valid
+        if not self.raw_width:
+            object.__setattr__(self, "raw_width", self.height if self.swaps_axes else self.width)
+        if not self.raw_height:
+            object.__setattr__(self, "raw_height", self.width if self.swaps_axes else self.height)
+
+    @property
+    def swaps_axes(self) -> bool:
+        """True when EXIF orientation rotates by 90 degrees (the stored width is the shown height)."""
+        return self.exif_orientation in _SWAPPING_ORIENTATIONS
+
+    @property
+    def is_rgb(self) -> bool:
+        return self.mode == "RGB"
+
+
+def _orientation(im: Image.Image) -> int:
+    # Image.Image.getexif, not the subclass's: PngImageFile.getexif decodes the whole image to find
+    # an EXIF chunk placed after the pixel data. The base method reads what the header gave.
+    try:
+        value = Image.Image.getexif(im).get(_EXIF_ORIENTATION, 1)
+    except Exception:  # a broken EXIF block is no reason to refuse the image; orientation unknown = 1
+        return 1
+    try:
+        value = int(value)
+    except (TypeError, ValueError):
+        return 1
+    return value if 1 <= value <= 8 else 1
+
+
+def read_image_info(path: str | os.PathLike[str]) -> ImageInfo:
+    """Read an image's header (never its pixels) and return its :class:`ImageInfo`.
+
+    Raises :class:`InputError` naming the file when it is missing or is not an image Pillow knows.
+    """
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                raw_w, raw_h = im.size
+                mode = im.mode
+                fmt = im.format
+                orientation = _orientation(im)
+                channels = len(im.getbands())
+    except FileNotFoundError:
+        raise InputError("image file does not exist", file=path, show_value=False) from None
+    except IsADirectoryError:
+        raise InputError("expected an image file, found a folder", file=path, show_value=False) from None
+    except UnidentifiedImageError:
+        raise InputError("not an image file Pillow can read", file=path, show_value=False) from None
+    except (Image.DecompressionBombError, OSError, SyntaxError, ValueError) as exc:
+        raise InputError(f"cannot read the image header ({exc})", file=path, show_value=False) from None
+    swap = orientation in _SWAPPING_ORIENTATIONS
+    return ImageInfo(
+        width=raw_h if swap else raw_w,
+        height=raw_w if swap else raw_h,
+        channels=channels,
+        mode=mode,
+        format=fmt,
+        exif_orientation=orientation,
+        raw_width=raw_w,
+        raw_height=raw_h,
+    )
