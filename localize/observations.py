@@ -1,0 +1,106 @@
+"""What one detection tells the solvers: which landmark, where it is, and what was measured.
+
+Symbols
+-------
+``l_i = (X_i, Y_i)``  map position of landmark ``i`` (metres, its centre on the floor plane)
+``D_i``               range from the camera to the landmark centre (metres)
+``h_i``               box height in pixels; ``H_i`` the landmark's real height (metres)
+``f_i``               focal length in pixels used to range landmark ``i`` (fy, or a calibrated one)
+``b_i``               bearing (radians) relative to the camera heading, positive to the left
+``u_i``               box centre x (continuous pixels); ``fx`` the horizontal focal length
+``sigma_*``           one-sigma noise of each measurement (``sigma_h`` in pixels)
+
+The pinhole model links them: ``D_i = f_i H_i / h_i``, ``u_i = cx - fx tan(b_i)``. An observation may
+carry a range, a box height (with ``real_height`` and ``focal_px``), a bearing, or several of them;
+each solver says which it needs. Everything is in metres and radians; converting from a site's file
+units is the caller's business.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _check_positive(name: str, value: float | None, landmark: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} of {landmark!r} must be a positive finite number. Got {value!r} instead.")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One landmark detection (see the module docstring for the symbols)."""
+
+    landmark: str
+    position: tuple[float, float]  # map metres
+    range: float | None = None  # metres, to the landmark centre
+    sigma_range: float | None = None
+    h_px: float | None = None  # box height
+    real_height: float | None = None  # metres
+    focal_px: float | None = None
+    sigma_h: float = 1.0  # px
+    bearing: float | None = None  # radians, positive left, relative to the heading
+    sigma_bearing: float | None = None  # radians
+    u_px: float | None = None  # box centre x, continuous pixels
+    fx: float | None = None
+    score: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.landmark, str) or not self.landmark:
+            raise ValueError(f"landmark must be a non-empty string. Got {self.landmark!r} instead.")
+        pos = tuple(float(v) for v in np.asarray(self.position, dtype=float).reshape(-1))
+        if len(pos) != 2 or not all(math.isfinite(v) for v in pos):
+            raise ValueError(
+                f"position of {self.landmark!r} must be two finite numbers. Got {self.position!r} instead."
+            )
+        object.__setattr__(self, "position", pos)
+        for name in ("range", "sigma_range", "h_px", "real_height", "focal_px", "sigma_h",
+                     "sigma_bearing", "fx"):
+            _check_positive(name, getattr(self, name), self.landmark)
+        for name in ("bearing", "u_px", "score"):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"{name} of {self.landmark!r} must be finite. Got {v!r} instead.")
+
+    @property
+    def has_height(self) -> bool:
+        """Whether the pixel height model applies: ``h_px``, ``real_height`` and ``focal_px`` are known."""
+        return self.h_px is not None and self.real_height is not None and self.focal_px is not None
+
+    @property
+    def effective_range(self) -> float | None:
+        """``range`` if given, else ``f H / h`` from the box height, else None."""
+        if self.range is not None:
+            return self.range
+        if self.has_height:
+            return self.focal_px * self.real_height / self.h_px  # type: ignore[operator]
+        return None
+
+
+_FIELDS = ("range", "sigma_range", "h_px", "real_height", "focal_px", "sigma_h", "bearing",
+           "sigma_bearing", "u_px", "fx", "score")
+
+
+def observations_to_arrays(observations: Sequence[Observation]) -> dict[str, np.ndarray]:
+    """Column arrays for the vectorised solvers; a missing value is NaN.
+
+    Keys: ``names`` (N,) object, ``landmarks`` (N, 2), one (N,) float array per numeric field of
+    :class:`Observation`, ``fH`` (N,) = ``focal_px * real_height`` and ``D`` (N,), the effective
+    range (``range`` if given, else ``f H / h``).
+    """
+    obs = list(observations)
+    n = len(obs)
+    out: dict[str, np.ndarray] = {
+        "names": np.array([o.landmark for o in obs], dtype=object),
+        "landmarks": np.array([o.position for o in obs], dtype=float).reshape(n, 2),
+    }
+    for name in _FIELDS:
+        out[name] = np.array([np.nan if getattr(o, name) is None else getattr(o, name) for o in obs],
+                             dtype=float).reshape(n)
+    out["fH"] = out["focal_px"] * out["real_height"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["D"] = np.where(np.isnan(out["range"]), out["fH"] / out["h_px"], out["range"])
+    return out
