@@ -1,9 +1,102 @@
-"""Parser registration for this dataset command (handlers import heavy modules lazily)."""
+"""``lwb validate SRC``: report every problem in a dataset; ``--fix OUT`` writes a cleaned copy.
+
+Handlers import the heavy modules (Pillow, pandas) lazily so that ``lwb --help`` stays fast.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+FORMATS = ("voc", "yolo", "coco")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Placeholder until the command lands: registers nothing."""
+    p = sub.add_parser(
+        "validate",
+        help="check a dataset and report every problem (optionally write a fixed copy)",
+        description="Read every annotation and image header of SRC (any supported layout) and report "
+        "every finding with its code, file, object index, field, value and severity. The exit code is 1 "
+        "when a fatal finding exists (see --fail-on), else 0.",
+    )
+    p.add_argument("src", metavar="SRC", help="dataset folder: VOC devkit, annotations/+images/, YOLO, COCO")
+    p.add_argument("--format", choices=FORMATS, help="annotation format (default: detected)")
+    p.add_argument("--layout", help="folder layout (default: detected)")
+    p.add_argument("--classes", help="class list: comma-separated names or a file with one name per line")
+    p.add_argument("--unique-classes", nargs="*", metavar="NAME",
+                   help="each of these classes (all when none is named) is a site landmark that appears at "
+                        "most once per image (names: comma- or space-separated; put SRC before the flag)")
+    p.add_argument("--decode", action="store_true",
+                   help="decode every image in full (slow; finds truncated files the header check misses)")
+    p.add_argument("--iou", type=float, default=0.95, help="IoU at which two same-class boxes are duplicates")
+    p.add_argument("--min-size", type=float, default=2.0, help="boxes under this many px are tiny")
+    p.add_argument("--workers", type=int, default=0, help="decoding threads (0: one per CPU)")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the full report as JSON")
+    p.add_argument("--csv", type=Path, metavar="PATH", help="write the findings as CSV")
+    p.add_argument("--max-rows", type=int, default=40, help="findings listed on the terminal")
+    p.add_argument("--fail-on", choices=("fatal", "warning", "never"), default="fatal",
+                   help="which findings make the exit code 1 (default: fatal)")
+    p.add_argument("-q", "--quiet", action="store_true", help="print the summary line only")
+    g = p.add_argument_group("fixing")
+    g.add_argument("--fix", type=Path, metavar="OUT",
+                   help="write a cleaned copy to OUT (boxes clipped, degenerate ones dropped) "
+                        "and OUT/fix_report.json")
+    g.add_argument("--to", choices=FORMATS, help="format of the fixed copy (default: the source's)")
+    g.add_argument("--image-mode", choices=("copy", "hardlink", "symlink"), default="copy",
+                   help="how the fixed copy gets its images")
+    g.add_argument("--keep-duplicates", action="store_true", help="do not drop duplicate boxes when fixing")
+    p.set_defaults(func=_run)
+
+
+def parse_classes(value: str | None) -> list[str] | None:
+    """``--classes``: a file with one name per line, or comma-separated names."""
+    if value is None:
+        return None
+    path = Path(value)
+    if path.is_file():
+        lines = path.read_text(encoding="utf-8").splitlines()
+        return [line.strip() for line in lines if line.strip()]
+    return [name.strip() for name in value.split(",") if name.strip()]
+
+
+def _unique(value: list[str] | None) -> bool | list[str]:
+    if value is None:
+        return False
+    return True if not value else [n for v in value for n in v.split(",") if n]
+
+
+def _exit_code(report, fail_on: str) -> int:
+    from .findings import Severity
+
+    if fail_on == "never":
+        return 0
+    if fail_on == "warning":  # of the source, fixed or not
+        return int(any(f.severity is not Severity.INFO for f in report.findings))
+    # with --fix, what counts is what is left in the copy
+    return report.exit_code if report.fix is None else report.fix.exit_code
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .validate import format_report, validate, write_csv, write_json
+
+    report = validate(
+        args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
+        unique_classes=_unique(args.unique_classes), decode_images=args.decode, duplicate_iou=args.iou,
+        min_box_size=args.min_size, workers=args.workers, progress=not args.quiet,
+    )
+    if args.fix is not None:
+        from .fix import format_fix, write_fixed
+
+        report = write_fixed(report, args.fix, to=args.to, image_mode=args.image_mode,
+                             drop_duplicates=not args.keep_duplicates)
+    text = format_report(report, max_rows=args.max_rows)
+    print(text.splitlines()[0] if args.quiet else text)
+    if report.fix is not None:
+        print(format_fix(report.fix, max_rows=0 if args.quiet else 20))
+    if args.json:
+        write_json(report, args.json)
+        print(f"report written to {args.json}")
+    if args.csv:
+        write_csv(report, args.csv)
+        print(f"findings written to {args.csv}")
+    return _exit_code(report, args.fail_on)

@@ -1,0 +1,582 @@
+"""Dataset validation: read everything, report every problem (``lwb validate``).
+
+:func:`validate` loads a dataset leniently (the readers record file-level problems such as an
+unparsable file or a label without an image in a :class:`~workbench.datasets.findings.Findings`
+instead of raising) and then checks every image and every box. Nothing stops at the first
+problem; each finding carries a stable code, the file, the object index, the field, the value and a
+severity (codes and severities live in :mod:`workbench.datasets.findings`).
+
+Degenerate boxes are judged in the coordinates the user wrote. A LabelImg box with ``xmin == xmax``
+is a click without a drag: in the workbench's continuous convention it is one pixel wide
+(``x1 = xmin - 1``), but in the file it has zero width, and that is what the user must go and fix.
+So for VOC sources the width checked for ``box_zero_area``/``box_inverted`` is ``xmax - xmin``;
+``box_tiny`` and ``box_outside_image`` use the continuous box (pixels are pixels).
+
+Image checks read only headers (:func:`~workbench.datasets.imageinfo.read_image_info`) unless
+``decode_images=True``, which decodes every image in full (slow, but the only way to find a
+truncated JPEG) on a few threads.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.annotations import Dataset, ImageAnnotation
+from workbench.boxes import Box, box_iou, xyxy_to_voc
+from workbench.config import require, suggest, to_dict
+from workbench.errors import ConfigError, InputError
+from workbench.io_utils import safe_join
+
+from .findings import CODES, Finding, Findings, Severity
+from .imageinfo import ImageInfo, read_image_info
+
+_EPS = 1e-6  # coordinates are floats; a box ending at width + 1e-9 is not outside the image
+_SEVERITY_ORDER = {Severity.FATAL: 0, Severity.WARNING: 1, Severity.INFO: 2}
+_MODE_NAMES = {
+    "1": "bilevel (1-bit)",
+    "L": "grayscale",
+    "LA": "grayscale with alpha",
+    "P": "palette",
+    "PA": "palette with alpha",
+    "RGBA": "RGB with alpha",
+    "CMYK": "CMYK",
+    "YCbCr": "YCbCr",
+    "I": "32-bit integer grayscale",
+    "I;16": "16-bit grayscale",
+    "I;16B": "16-bit grayscale",
+    "I;16L": "16-bit grayscale",
+    "F": "32-bit float grayscale",
+}
+
+
+@dataclass(frozen=True)
+class ValidateSettings:
+    """How strict :func:`validate` is.
+
+    ``unique_classes``: True when every class is a unique site landmark (at most one per image), or
+    the names of the unique ones. ``duplicate_iou``: two boxes of one class with at least this IoU
+    are duplicates. ``min_box_size``: boxes narrower or lower than this (px) are tiny.
+    ``workers``: threads for full decoding (0 = one per CPU, at most 8).
+    """
+
+    unique_classes: bool | tuple[str, ...] = False
+    decode_images: bool = False
+    duplicate_iou: float = 0.95
+    min_box_size: float = 2.0
+    workers: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.unique_classes, bool):
+            object.__setattr__(self, "unique_classes", tuple(self.unique_classes))
+        require(0.0 < self.duplicate_iou <= 1.0, "duplicate_iou", "be in (0, 1]", self.duplicate_iou)
+        require(self.min_box_size >= 0.0, "min_box_size", "be >= 0", self.min_box_size)
+        require(self.workers >= 0, "workers", "be >= 0", self.workers)
+
+    def unique_set(self, classes: Sequence[str]) -> frozenset[str]:
+        if self.unique_classes is True:
+            return frozenset(classes)
+        if self.unique_classes is False:
+            return frozenset()
+        for name in self.unique_classes:
+            if name not in classes:
+                raise ConfigError(
+                    f"unique_classes names a class that is not in the class list.{suggest(name, classes)}",
+                    field="unique_classes",
+                    value=name,
+                )
+        return frozenset(self.unique_classes)
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    """Everything :func:`validate` found. ``exit_code`` is 1 when any finding is fatal, else 0.
+
+    ``unreadable_images`` holds the ``path`` of each image that is missing, cannot be decoded or
+    lies outside the dataset folder (a fix cannot copy those). ``fix`` is filled by
+    :func:`workbench.datasets.fix.write_fixed`.
+    """
+
+    source: str
+    dataset: Dataset | None
+    findings: tuple[Finding, ...]
+    settings: ValidateSettings
+    unreadable_images: frozenset[str] = frozenset()
+    fix: Any = None  # FixReport, kept untyped here so that fix.py can import this module
+
+    @property
+    def num_images(self) -> int:
+        return 0 if self.dataset is None else len(self.dataset)
+
+    @property
+    def num_objects(self) -> int:
+        return 0 if self.dataset is None else self.dataset.num_objects
+
+    @property
+    def fatal(self) -> list[Finding]:
+        return [f for f in self.findings if f.severity is Severity.FATAL]
+
+    @property
+    def ok(self) -> bool:
+        return not self.fatal
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.ok else 1
+
+    def counts(self) -> dict[str, int]:
+        """Findings per code, fatal codes first, then by count."""
+        by_code = Counter(f.code for f in self.findings)
+        return dict(sorted(by_code.items(), key=lambda kv: (_SEVERITY_ORDER[CODES[kv[0]][0]], -kv[1], kv[0])))
+
+    def codes(self) -> set[str]:
+        return {f.code for f in self.findings}
+
+    def of_code(self, code: str) -> list[Finding]:
+        return [f for f in self.findings if f.code == code]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "format": None if self.dataset is None else self.dataset.format,
+            "summary": {
+                "images": self.num_images,
+                "objects": self.num_objects,
+                "findings": len(self.findings),
+                "fatal": len(self.fatal),
+                "by_code": {
+                    code: {"count": n, "severity": CODES[code][0].value, "description": CODES[code][1]}
+                    for code, n in self.counts().items()
+                },
+            },
+            "settings": to_dict(self.settings),
+            "findings": [_json_safe(f.to_dict()) for f in self.findings],
+            "fix": None if self.fix is None else self.fix.to_dict(),
+        }
+
+
+def _json_safe(record: dict[str, Any]) -> dict[str, Any]:
+    # NaN/inf are findings' values, and strict JSON cannot hold them: write them as text
+    return {k: (repr(v) if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
+
+
+# --- the entry point ---------------------------------------------------------------------------
+
+
+def validate(
+    src: str | os.PathLike[str] | Dataset,
+    *,
+    format: str | None = None,
+    layout: str | None = None,
+    classes: Sequence[str] | None = None,
+    unique_classes: bool | Iterable[str] = False,
+    decode_images: bool = False,
+    duplicate_iou: float = 0.95,
+    min_box_size: float = 2.0,
+    workers: int = 0,
+    progress: bool = False,
+) -> ValidationReport:
+    """Read ``src`` (a dataset folder in any supported layout, or a :class:`Dataset`) and check it all.
+
+    ``format``, ``layout`` and ``classes`` go to :func:`workbench.datasets.io.load_dataset`.
+    Folder-level checks (unparsable files, images without labels, labels without images) come
+    from the reader, so they are only made when ``src`` is a path.
+    """
+    settings = ValidateSettings(
+        unique_classes=unique_classes if isinstance(unique_classes, bool) else tuple(unique_classes),
+        decode_images=decode_images,
+        duplicate_iou=duplicate_iou,
+        min_box_size=min_box_size,
+        workers=workers,
+    )
+    findings = Findings()
+    if isinstance(src, Dataset):
+        ds, source = src, str(src.root)
+    else:
+        from .io import load_dataset
+
+        ds = load_dataset(src, format=format, layout=layout, classes=classes, findings=findings)
+        source = str(src)
+    unique = settings.unique_set(ds.classes)
+    out = _Collector(findings)
+    unreadable = _check_images(ds, settings, out, progress=progress)
+    for im in ds.images:
+        for kwargs in check_objects(ds, im, settings, unique):
+            out.add(**kwargs)
+    return ValidationReport(source, ds, tuple(findings), settings, frozenset(unreadable))
+
+
+class _Collector:
+    """Adds findings, skipping one the reader already recorded (same code, file, object and field)."""
+
+    def __init__(self, findings: Findings) -> None:
+        self.findings = findings
+        self.seen = {(f.code, f.file, f.object_index, f.field) for f in findings}
+        self.files_missing = {f.file for f in findings if f.code in ("label_orphan", "image_missing")}
+
+    def add(self, code: str, **kwargs: Any) -> None:
+        key = (code, kwargs.get("file"), kwargs.get("object_index"), kwargs.get("field"))
+        if key in self.seen:
+            return
+        self.seen.add(key)
+        self.findings.add(code, **kwargs)
+
+
+# --- image checks ------------------------------------------------------------------------------
+
+
+def _check_images(ds: Dataset, settings: ValidateSettings, out: _Collector, *, progress: bool) -> set[str]:
+    """Run :func:`check_image` on every image (threads when decoding); return the unreadable paths."""
+    images = ds.images
+    if progress:
+        from tqdm import tqdm
+
+        images = tqdm(images, desc="validate", unit="img", leave=False)
+    if settings.decode_images:
+        workers = settings.workers or min(8, os.cpu_count() or 1)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(lambda im: check_image(ds, im, decode=True), images))
+    else:
+        results = [check_image(ds, im) for im in images]
+    unreadable: set[str] = set()
+    for im, found in zip(ds.images, results):
+        for kwargs in found:
+            if kwargs["code"] in ("image_missing", "image_undecodable") or kwargs["field"] == "path":
+                unreadable.add(im.path)
+                if kwargs["code"] == "image_missing" and (im.source in out.files_missing):
+                    continue  # the reader already said this label has no image
+            out.add(**kwargs)
+    return unreadable
+
+
+def _finding(code: str, file: str | None, *, object_index: int | None = None, field: str | None = None,
+             value: Any = None, message: str = "") -> dict[str, Any]:
+    return {"code": code, "file": file, "object_index": object_index, "field": field, "value": value,
+            "message": message}
+
+
+def check_image(ds: Dataset, im: ImageAnnotation, *, decode: bool = False) -> list[dict[str, Any]]:
+    """Findings about one image file: missing, undecodable, size disagreeing, not RGB."""
+    ann_file = im.source or im.path
+    try:
+        path = safe_join(ds.root, im.path, source=ann_file)
+    except InputError:
+        return [_finding("field_invalid", ann_file, field="path", value=im.path,
+                         message="image path leads outside the dataset folder; it is not read, and a fix "
+                                 "leaves the image out")]
+    path = ds.image_path(im)  # unresolved, as the user wrote it (symlinked images stay readable)
+    image_file = str(path)
+    if not path.is_file():
+        return [_finding("image_missing", ann_file, field="path", value=im.path,
+                         message=f"the annotated image {im.path} does not exist under {ds.root}")]
+    try:
+        info = read_image_info(path)
+    except Exception as exc:  # InputError from the header reader, or anything Pillow throws
+        reason = getattr(exc, "reason", None) or str(exc)
+        return [_finding("image_undecodable", image_file, field="header", value=im.path, message=reason)]
+    found = []
+    if decode:
+        problem = decode_problem(path, info)
+        if problem:
+            found.append(_finding("image_undecodable", image_file, field="pixels", value=im.path,
+                                  message=problem))
+    mismatch = _size_mismatch(im, info)
+    if mismatch:
+        found.append(_finding("size_mismatch", ann_file, field="size", value=f"{im.width}x{im.height}",
+                              message=mismatch))
+    mode = _colour_mode(path, info)
+    if mode != "RGB":
+        name = _MODE_NAMES.get(mode, mode)
+        found.append(_finding("color_mode", image_file, field="mode", value=mode,
+                              message=f"image is {name} ({mode}), not 8-bit RGB"))
+    return found
+
+
+def _size_mismatch(im: ImageAnnotation, info: ImageInfo) -> str:
+    if (im.width, im.height) == (info.width, info.height):
+        return ""
+    text = f"annotation says {im.width}x{im.height}, the image is {info.width}x{info.height}"
+    if info.exif_orientation != 1:
+        raw = f"{info.raw_width}x{info.raw_height}"
+        text += f" as shown (EXIF orientation {info.exif_orientation}; stored {raw})"
+        if (im.width, im.height) == (info.raw_width, info.raw_height) and info.swaps_axes:
+            text += "; the annotation matches the stored, unrotated size"
+    return text
+
+
+def _colour_mode(path: Path, info: ImageInfo) -> str:
+    """Pillow's mode, except that a 16-bit-per-channel PNG (which Pillow opens as RGB) says so."""
+    if info.format == "PNG" and info.mode in ("RGB", "RGBA"):
+        with open(path, "rb") as fh:
+            head = fh.read(26)
+        # PNG signature (8) + IHDR length/type (8) + width/height (8), then the bit depth byte
+        if len(head) == 26 and head[:8] == b"\x89PNG\r\n\x1a\n" and head[24] == 16:
+            return f"{info.mode};16"
+    return info.mode
+
+
+def decode_problem(path: str | os.PathLike[str], info: ImageInfo | None = None) -> str:
+    """Decode the whole image; return why it failed ('' when it decodes cleanly)."""
+    from PIL import Image
+
+    # If some library set ImageFile.LOAD_TRUNCATED_IMAGES, load() no longer fails on a cut JPEG;
+    # the end-marker check below still catches it.
+    try:
+        with Image.open(path) as img:
+            fmt = img.format
+            img.load()
+    except Exception as exc:
+        return f"cannot decode the pixels ({exc})"
+    if (fmt or (info.format if info else None)) == "JPEG" and not _jpeg_has_end_marker(path):
+        return "JPEG has no end-of-image marker: the file is truncated"
+    return ""
+
+
+def _jpeg_has_end_marker(path: str | os.PathLike[str]) -> bool:
+    # Cameras pad some files after the EOI marker (FFD9), so look in the last 4 KB, not the last 2 bytes
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        fh.seek(max(0, size - 4096))
+        return b"\xff\xd9" in fh.read()
+
+
+# --- box checks --------------------------------------------------------------------------------
+
+
+def source_box(fmt: str, box: Box) -> tuple[float, float, float, float]:
+    """The box as the source format writes it (VOC: 1-based xmin, ymin, xmax, ymax)."""
+    if fmt == "voc":
+        return tuple(float(v) for v in xyxy_to_voc(box.to_array()))  # type: ignore[return-value]
+    return (box.x1, box.y1, box.x2, box.y2)
+
+
+def _names(fmt: str) -> tuple[str, str, str, str]:
+    return ("xmin", "ymin", "xmax", "ymax") if fmt == "voc" else ("x1", "y1", "x2", "y2")
+
+
+def box_problem(fmt: str, box: Box) -> tuple[str, str, Any, str] | None:
+    """(code, field, value, message) for a box that is non-finite, inverted or of zero area, else None.
+
+    Judged in the source's own coordinates (see the module docstring), so that LabelImg's
+    ``xmin == xmax`` is zero width, as the user sees it in the file.
+    """
+    names = _names(fmt)
+    values = source_box(fmt, box)
+    for name, v in zip(names, values):
+        if not math.isfinite(v):
+            return ("value_not_finite", name, v, f"{name} is {v}")
+    x1, y1, x2, y2 = values
+    for lo, hi, i in ((x1, x2, 0), (y1, y2, 1)):
+        if hi < lo - _EPS:
+            return ("box_inverted", names[i + 2], _fmt_box(values),
+                    f"{names[i + 2]} {hi:g} < {names[i]} {lo:g}")
+    if x2 - x1 <= _EPS or y2 - y1 <= _EPS:
+        what = [f"{names[i + 2]} == {names[i]} ({hi:g})" for lo, hi, i in ((x1, x2, 0), (y1, y2, 1))
+                if hi - lo <= _EPS]
+        return ("box_zero_area", "box", _fmt_box(values), " and ".join(what) + ": the box has no area")
+    return None
+
+
+def _fmt_box(values: Sequence[float]) -> str:
+    return "[" + ", ".join(f"{v:g}" for v in values) + "]"
+
+
+def outside_by(box: Box, width: float, height: float) -> dict[str, float]:
+    """How far (px) each side of ``box`` lies outside a ``width`` x ``height`` image; empty if inside."""
+    over = {"left": -box.x1, "top": -box.y1, "right": box.x2 - width, "bottom": box.y2 - height}
+    return {side: px for side, px in over.items() if px > _EPS}
+
+
+def duplicate_pairs(objects: Sequence[Any], iou: float, indices: Sequence[int] | None = None
+                    ) -> list[tuple[int, int, float]]:
+    """``(first, later, iou)`` for each pair of same-class boxes with IoU >= ``iou`` (or identical).
+
+    ``objects`` are :class:`ObjectAnnotation`; ``indices`` (default ``range``) names them.
+    Each later box is reported once, against the first box it duplicates.
+    """
+    indices = list(range(len(objects))) if indices is None else list(indices)
+    by_class: dict[str, list[int]] = {}
+    for pos, obj in enumerate(objects):
+        by_class.setdefault(obj.class_name, []).append(pos)
+    pairs = []
+    for members in by_class.values():
+        if len(members) < 2:
+            continue
+        arr = np.array([objects[p].box.to_array() for p in members])
+        m = box_iou(arr, arr)
+        identical = (arr[:, None, :] == arr[None, :, :]).all(-1)
+        hit = (m >= iou - 1e-12) | identical
+        for j in range(1, len(members)):
+            firsts = np.flatnonzero(hit[:j, j])
+            if firsts.size:
+                i = int(firsts[0])
+                pairs.append((indices[members[i]], indices[members[j]], float(m[i, j])))
+    return sorted(pairs, key=lambda p: p[1])
+
+
+def check_objects(
+    ds: Dataset, im: ImageAnnotation, settings: ValidateSettings, unique: frozenset[str] = frozenset()
+) -> list[dict[str, Any]]:
+    """Findings about the boxes of one image (class, coordinates, duplicates, unique landmarks)."""
+    fmt = im.attributes.get("format", ds.format)
+    file = im.source or im.path
+    found: list[dict[str, Any]] = []
+    healthy: list[int] = []
+    known = set(ds.classes)
+    for idx, obj in enumerate(im.objects):
+        if obj.class_name not in known:
+            found.append(_finding("class_unknown", file, object_index=idx, field="name", value=obj.class_name,
+                                  message=f"class {obj.class_name!r} is not in the class list"
+                                          f"{suggest(obj.class_name, ds.classes)}"))
+        problem = box_problem(fmt, obj.box)
+        if problem:
+            code, fld, value, message = problem
+            found.append(_finding(code, file, object_index=idx, field=fld, value=value, message=message))
+            continue
+        found.extend(_geometry_findings(obj.box, im, idx, file, settings.min_box_size))
+        healthy.append(idx)
+    objs = [im.objects[i] for i in healthy]
+    for first, later, iou in duplicate_pairs(objs, settings.duplicate_iou, healthy):
+        found.append(_finding("box_duplicate", file, object_index=later, field="box", value=round(iou, 4),
+                              message=f"duplicates object {first} ({im.objects[later].class_name}, "
+                                      f"IoU {iou:.3f})"))
+    found.extend(_unique_findings(im, unique, file))
+    return found
+
+
+def _geometry_findings(box: Box, im: ImageAnnotation, idx: int, file: str, min_size: float
+                       ) -> list[dict[str, Any]]:
+    found = []
+    if im.width > 0 and im.height > 0:
+        over = outside_by(box, im.width, im.height)
+        if over:
+            sides = ", ".join(f"{side} {px:g} px" for side, px in over.items())
+            found.append(_finding("box_outside_image", file, object_index=idx, field="box",
+                                  value=round(max(over.values()), 6),
+                                  message=f"box {_fmt_box((box.x1, box.y1, box.x2, box.y2))} is outside "
+                                          f"the {im.width}x{im.height} image by {sides}"))
+    small = min(box.width, box.height)
+    if small < min_size - _EPS:
+        side = "width" if box.width <= box.height else "height"
+        found.append(_finding("box_tiny", file, object_index=idx, field=side, value=round(small, 6),
+                              message=f"box is {box.width:g} x {box.height:g} px (under {min_size:g} px)"))
+    return found
+
+
+def _unique_findings(im: ImageAnnotation, unique: frozenset[str], file: str) -> list[dict[str, Any]]:
+    if not unique:
+        return []
+    seen: dict[str, list[int]] = {}
+    for idx, obj in enumerate(im.objects):
+        if obj.class_name in unique:
+            seen.setdefault(obj.class_name, []).append(idx)
+    found = []
+    for name, idxs in seen.items():
+        for idx in idxs[1:]:
+            found.append(_finding("unique_class_repeated", file, object_index=idx, field="name", value=name,
+                                  message=f"unique landmark {name!r} appears {len(idxs)} times in this image "
+                                          f"(objects {', '.join(map(str, idxs))})"))
+    return found
+
+
+# --- output ------------------------------------------------------------------------------------
+
+
+def findings_frame(findings: Iterable[Finding]):  # -> pandas.DataFrame (imported lazily)
+    import pandas as pd
+
+    columns = ["severity", "code", "file", "object_index", "field", "value", "message"]
+    rows = [_json_safe(f.to_dict()) for f in findings]
+    df = pd.DataFrame(rows, columns=columns)
+    df["object_index"] = df["object_index"].astype("Int64")
+    return df
+
+
+def write_json(report: ValidationReport, path: str | os.PathLike[str]) -> None:
+    from workbench.io_utils import atomic_write_json
+
+    atomic_write_json(path, report.to_dict())
+
+
+def write_csv(report: ValidationReport, path: str | os.PathLike[str]) -> None:
+    from workbench.io_utils import atomic_open
+
+    with atomic_open(path, "w") as fh:
+        findings_frame(report.findings).to_csv(fh, index=False)
+
+
+@dataclass
+class _Table:
+    headers: Sequence[str]
+    rows: list[Sequence[str]] = field(default_factory=list)
+
+    def render(self, max_width: int = 60) -> str:
+        cells = [[_clip(str(c), max_width) for c in row] for row in [self.headers, *self.rows]]
+        widths = [max(len(r[i]) for r in cells) for i in range(len(self.headers))]
+        lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in cells]
+        lines.insert(1, "  ".join("-" * w for w in widths))
+        return "\n".join(lines)
+
+
+def _clip(text: str, width: int) -> str:
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def format_report(report: ValidationReport, *, max_rows: int = 40, per_code: int = 8) -> str:
+    """The terminal view: a summary line, counts per code, then the findings (fatal first).
+
+    At most ``per_code`` findings of one code and ``max_rows`` in all are listed, so that one noisy
+    code cannot hide the others; the rest are counted (all of them are in ``--json``/``--csv``).
+    """
+    fmt = "" if report.dataset is None else f" ({report.dataset.format})"
+    lines = [f"{report.source}{fmt}: {report.num_images} images, {report.num_objects} objects, "
+             f"{len(report.findings)} findings ({len(report.fatal)} fatal)"]
+    if not report.findings:
+        return lines[0] + "\nno problems found"
+    counts = _Table(["code", "severity", "count", "description"])
+    for code, n in report.counts().items():
+        counts.rows.append([code, CODES[code][0].value, str(n), CODES[code][1]])
+    lines += ["", counts.render(max_width=80), ""]
+    shown, listed = _pick_rows(report, max_rows, per_code)
+    table = _Table(["severity", "code", "file", "obj", "field", "value", "message"])
+    for f in shown:
+        table.rows.append([f.severity.value, f.code, _short_path(f.file), "" if f.object_index is None
+                           else str(f.object_index), f.field or "", "" if f.value is None else str(f.value),
+                           f.message or CODES[f.code][1]])
+    lines.append(table.render())
+    rest = len(report.findings) - listed
+    if rest:
+        lines.append(f"... and {rest} more findings (write them all with --json PATH or --csv PATH)")
+    return "\n".join(lines)
+
+
+def _pick_rows(report: ValidationReport, max_rows: int, per_code: int) -> tuple[list[Finding], int]:
+    ordered = sorted(report.findings, key=lambda f: _SEVERITY_ORDER[f.severity])
+    taken: Counter[str] = Counter()
+    shown = []
+    for f in ordered:
+        if len(shown) >= max_rows:
+            break
+        if taken[f.code] < per_code:
+            taken[f.code] += 1
+            shown.append(f)
+    return shown, len(shown)
+
+
+def _short_path(path: str | None) -> str:
+    if not path:
+        return ""
+    try:
+        rel = os.path.relpath(path)
+    except ValueError:  # another drive on Windows
+        return path
+    return rel if len(rel) < len(path) else path
