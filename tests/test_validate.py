@@ -73,8 +73,8 @@ BOX_CASES = [  # (format, box, code, field, value)
 
 @pytest.mark.parametrize(("fmt", "box", "code", "field", "value"), BOX_CASES)
 def test_each_box_problem_is_reported_with_field_and_value(tmp_path, fmt, box, code, field, value):
-    ds = dataset(tmp_path, [("sign", (1, 1, 30, 30)), ("sign", box)], size=(640, 48) if fmt == "voc" else (64, 48),
-                 fmt=fmt)
+    size = (640, 48) if fmt == "voc" else (64, 48)
+    ds = dataset(tmp_path, [("sign", (1, 1, 30, 30)), ("sign", box)], size=size, fmt=fmt)
     report = validate(ds)
     found = report.of_code(code)
     assert len(found) == 1, report.findings
@@ -404,7 +404,8 @@ def test_full_raccoon(realdata):
 
 
 def test_cli_validate_exit_codes_and_outputs(bccd_subset, tmp_path, capsys):
-    rc = main(["validate", str(bccd_subset), "--json", str(tmp_path / "r.json"), "--csv", str(tmp_path / "r.csv")])
+    rc = main(["validate", str(bccd_subset), "--json", str(tmp_path / "r.json"),
+               "--csv", str(tmp_path / "r.csv")])
     out = capsys.readouterr().out
     assert rc == 1
     assert "box_zero_area" in out and "2 fatal" in out
