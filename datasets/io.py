@@ -1,0 +1,179 @@
+"""Load, save and merge datasets in any supported format and layout.
+
+>>> ds = load_dataset("tests/data/raccoon")                  # layout and format detected
+>>> out = save_dataset(ds, "/tmp/raccoon_yolo", format="yolo")  # Ultralytics tree + data.yaml
+
+``load_dataset`` reads strictly by default (the first problem raises :class:`InputError` naming the
+file, the field and the value); given a :class:`~workbench.datasets.findings.Findings` collector it
+reads leniently, records every problem and returns what it could read. What happens to a problem
+when reading leniently:
+
+* an object whose box or class id cannot be read (``field_invalid``, ``value_not_finite``,
+  ``class_id_out_of_range``) is recorded and left out; the other objects of its image are kept;
+* an annotation file that cannot be parsed (``file_unparsable``) is recorded and left out;
+* an object whose class is not in an explicit class list is kept (``lwb validate`` reports it as
+  ``class_unknown``);
+* informational conversions (``size_from_header``, ``polygon_converted``) and unlabelled images or
+  orphan label files are recorded, never raised, in both modes.
+
+Every count (fatal or not) is also in ``Dataset.info["notes"]``, which ``lwb convert`` prints.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from workbench.annotations import Dataset, ImageAnnotation
+from workbench.errors import InputError
+
+from .findings import Findings
+from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, Layout, detect_layout, output_names
+
+IMAGE_MODES = ("copy", "hardlink", "symlink")
+
+
+def load_dataset(
+    src: str | os.PathLike[str],
+    *,
+    format: str | None = None,
+    layout: str | None = None,
+    classes: Sequence[str] | None = None,
+    findings: Findings | None = None,
+) -> Dataset:
+    """Read the dataset at ``src``: a folder in any supported layout, a YOLO ``data.yaml`` or a COCO JSON.
+
+    ``format`` (voc, yolo, coco) and ``layout`` (voc-devkit, split-dirs, side-by-side, ultralytics,
+    coco) are detected when not given. ``classes`` fixes the class order (VOC has no class list of
+    its own; YOLO and COCO files name theirs, and an explicit list replaces it). ``findings``:
+    see the module docstring.
+    """
+    found = detect_layout(src, format=format, layout=layout)
+    class_list = None if classes is None else list(classes)
+    if class_list is not None and len(set(class_list)) != len(class_list):
+        raise InputError("classes must be unique", field="classes", value=class_list)
+    return read_layout(found, classes=class_list, findings=findings)
+
+
+def read_layout(found: Layout, *, classes: list[str] | None, findings: Findings | None) -> Dataset:
+    """Read a dataset whose layout is already known (see :func:`~workbench.datasets.layout.detect_layout`)."""
+    if found.format == "voc":
+        from .voc import read_voc
+
+        return read_voc(found, classes=classes, findings=findings)
+    if found.format == "yolo":
+        from .yolo import read_yolo
+
+        return read_yolo(found, classes=classes, findings=findings)
+    from .coco import read_coco
+
+    return read_coco(found, classes=classes, findings=findings)
+
+
+def _check_output(ds: Dataset, out: Path) -> None:
+    """Refuse an output folder that is, or holds, the source: writing there would modify the input."""
+    out_r, root_r = out.resolve(), ds.root.resolve()
+    if out_r == root_r or out_r in root_r.parents:
+        raise InputError(
+            "output folder must not be the dataset's folder or contain it (inputs are never modified)",
+            file=out,
+            field="out",
+            value=str(ds.root),
+        )
+    if out.exists() and not out.is_dir():
+        raise InputError("output must be a folder", file=out, show_value=False)
+
+
+def save_dataset(
+    ds: Dataset,
+    out: str | os.PathLike[str],
+    *,
+    format: str,
+    image_mode: str = "copy",
+    layout: str | None = None,
+) -> Path:
+    """Write ``ds`` under the folder ``out`` as ``format`` and return ``out``.
+
+    Images are copied, hard-linked or symlinked (``image_mode``) from ``ds.root``; the source is never
+    written to. Every file is written atomically, and every output path goes through
+    :func:`~workbench.io_utils.safe_join`: an annotation naming ``../../x.jpg`` raises
+    :class:`InputError` instead of writing outside ``out``.
+
+    ``layout``: for voc ``voc-devkit`` (default), ``split-dirs`` or ``side-by-side``; for yolo
+    ``ultralytics``; for coco ``coco``. What each format keeps is described in its module
+    (:mod:`.voc`, :mod:`.yolo`, :mod:`.coco`); YOLO files cannot hold the difficult, truncated and
+    occluded flags.
+    """
+    if format not in FORMATS:
+        raise InputError(f"format must be one of {', '.join(FORMATS)}", field="format", value=format)
+    if image_mode not in IMAGE_MODES:
+        raise InputError(f"image_mode must be one of {', '.join(IMAGE_MODES)}", field="image_mode",
+                         value=image_mode)  # fmt: skip
+    layout = layout or DEFAULT_LAYOUT[format]
+    if format not in LAYOUTS.get(layout, ()):
+        valid = [name for name, fmts in LAYOUTS.items() if format in fmts]
+        raise InputError(
+            f"layout for {format} must be one of {', '.join(valid)}", field="layout", value=layout
+        )
+    out = Path(out)
+    _check_output(ds, out)
+    names = output_names(ds.images)
+    out.mkdir(parents=True, exist_ok=True)
+    if format == "voc":
+        from .voc import write_voc
+
+        return write_voc(ds, out, names, image_mode=image_mode, layout=layout)
+    if format == "yolo":
+        from .yolo import write_yolo
+
+        return write_yolo(ds, out, names, image_mode=image_mode, layout=layout)
+    from .coco import write_coco
+
+    return write_coco(ds, out, names, image_mode=image_mode, layout=layout)
+
+
+def merge_datasets(*datasets: Dataset) -> tuple[Dataset, list[str]]:
+    """Combine datasets into one, mapping classes by name; also return what was remapped.
+
+    The merged class order is the first dataset's, then each new name in order of first appearance.
+    Every class whose id changes and every class a dataset adds is named in the messages: nothing
+    is reordered silently. Image paths are rebased onto the datasets' common folder; the same image
+    in two datasets raises :class:`InputError`.
+    """
+    if not datasets:
+        raise InputError("merge_datasets needs at least one dataset", field="datasets", value=0)
+    classes: list[str] = []
+    messages: list[str] = []
+    for k, ds in enumerate(datasets, 1):
+        new = [c for c in ds.classes if c not in classes]
+        if k > 1 and new:
+            messages.append(f"dataset {k} ({ds.root}) adds classes {new}")
+        classes += new
+        moved = [
+            f"{c!r} {i} -> {classes.index(c)}" for i, c in enumerate(ds.classes) if classes.index(c) != i
+        ]
+        if moved:
+            messages.append(f"dataset {k} ({ds.root}): class ids remapped by name: {', '.join(moved)}")
+    root = Path(os.path.commonpath([str(ds.root.resolve()) for ds in datasets]))
+    images: list[ImageAnnotation] = []
+    seen: dict[str, int] = {}
+    for k, ds in enumerate(datasets, 1):
+        for im in ds.images:
+            rel = Path(os.path.relpath(ds.root.resolve() / im.path, root)).as_posix()
+            if rel in seen:
+                raise InputError(
+                    f"the same image is in datasets {seen[rel]} and {k}",
+                    file=im.source,
+                    field="path",
+                    value=rel,
+                )
+            seen[rel] = k
+            images.append(replace(im, path=rel))
+    formats = {ds.format for ds in datasets}
+    info = {"merged_from": [str(ds.root) for ds in datasets], "remapped": list(messages)}
+    merged = Dataset(
+        root, images, classes, format=formats.pop() if len(formats) == 1 else "internal", info=info
+    )
+    return merged, messages
