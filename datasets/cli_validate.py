@@ -42,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write a cleaned copy to OUT (boxes clipped, degenerate ones dropped) "
                         "and OUT/fix_report.json")
     g.add_argument("--to", choices=FORMATS, help="format of the fixed copy (default: the source's)")
+    g.add_argument("--to-layout", metavar="LAYOUT",
+                   help="folder layout of the fixed copy (default: the source's when the format is kept)")
     g.add_argument("--image-mode", choices=("copy", "hardlink", "symlink"), default="copy",
                    help="how the fixed copy gets its images")
     g.add_argument("--keep-duplicates", action="store_true", help="do not drop duplicate boxes when fixing")
@@ -87,7 +89,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.fix is not None:
         from .fix import format_fix, write_fixed
 
-        report = write_fixed(report, args.fix, to=args.to, image_mode=args.image_mode,
+        report = write_fixed(report, args.fix, to=args.to, layout=args.to_layout, image_mode=args.image_mode,
                              drop_duplicates=not args.keep_duplicates)
     text = format_report(report, max_rows=args.max_rows)
     print(text.splitlines()[0] if args.quiet else text)

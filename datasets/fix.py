@@ -180,9 +180,9 @@ def _image_reason(report: ValidationReport, im: ImageAnnotation) -> str:
 def check_output_folder(src_root: Path, out: Path) -> None:
     """Refuse an output folder that is the source or inside it (the source is never modified)."""
     src_r, out_r = Path(src_root).resolve(), Path(out).resolve()
-    if out_r == src_r or src_r in out_r.parents:
-        raise InputError("the output folder must not be the source folder or lie inside it (the source "
-                         "is never modified)", field="out", value=str(out))
+    if out_r == src_r or src_r in out_r.parents or out_r in src_r.parents:
+        raise InputError("the output folder must not be the source folder, lie inside it or contain it "
+                         "(the source is never modified)", field="out", value=str(out))
     if out_r.is_file():
         raise InputError("the output folder is an existing file", field="out", value=str(out))
 
@@ -199,10 +199,13 @@ def write_fixed(
     out: str | os.PathLike[str],
     *,
     to: str | None = None,
+    layout: str | None = None,
     image_mode: str = "copy",
     drop_duplicates: bool = True,
 ) -> ValidationReport:
     """Write the cleaned copy to ``out`` (format ``to``, default the source's) and ``fix_report.json``.
+
+    ``layout`` defaults to the source's when the format stays the same, else to the format's default.
 
     Returns the report with ``fix`` filled in. Raises :class:`InputError` before writing anything
     when ``out`` is the source or inside it, or when an image path would escape ``out``.
@@ -217,7 +220,9 @@ def write_fixed(
     check_paths(ds, out)
     fixed, changes = fix_dataset(report, drop_duplicates=drop_duplicates)
     fmt = to or ds.format
-    save_dataset(fixed, out, format=fmt, image_mode=image_mode)
+    if layout is None and fmt == ds.format:
+        layout = ds.info.get("layout")
+    save_dataset(fixed, out, format=fmt, image_mode=image_mode, layout=layout)
     unfixed = tuple(f for f in report.findings if f.severity is Severity.FATAL and f.code not in _FIXED_CODES)
     fix = FixReport(out, fmt, tuple(changes), unfixed, len(fixed), fixed.num_objects)
     atomic_write_json(out / FIX_REPORT_NAME, {"source": report.source, **fix.to_dict()})
@@ -236,7 +241,7 @@ def format_fix(fix: FixReport, *, max_rows: int = 20) -> str:
         before = f" {_fmt(c.before)}" if c.before else ""
         where = f"{c.file or c.image}{obj}"
         lines.append(f"  {c.action} ({c.reason}) {where}:{before}{after} {c.detail}".rstrip())
-    if len(fix.changes) > max_rows:
+    if max_rows and len(fix.changes) > max_rows:
         lines.append(f"  ... and {len(fix.changes) - max_rows} more changes (all in {FIX_REPORT_NAME})")
     if fix.unfixed:
         lines.append(f"{len(fix.unfixed)} fatal findings no fix can resolve remain in the copy")

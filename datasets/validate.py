@@ -239,7 +239,8 @@ def _check_images(ds: Dataset, settings: ValidateSettings, out: _Collector, *, p
     if progress:
         from tqdm import tqdm
 
-        images = tqdm(images, desc="validate", unit="img", leave=False)
+        # disable=None: a bar on a terminal only, never in logs
+        images = tqdm(images, desc="validate", unit="img", leave=False, disable=None)
     if settings.decode_images:
         workers = settings.workers or min(8, os.cpu_count() or 1)
         with ThreadPoolExecutor(max_workers=workers) as pool:
@@ -520,7 +521,9 @@ class _Table:
     rows: list[Sequence[str]] = field(default_factory=list)
 
     def render(self, max_width: int = 60) -> str:
-        cells = [[_clip(str(c), max_width) for c in row] for row in [self.headers, *self.rows]]
+        # the last column (the message) is never clipped: it is what the user reads
+        cells = [[_clip(str(c), max_width) for c in row[:-1]] + [str(row[-1])]
+                 for row in [self.headers, *self.rows]]
         widths = [max(len(r[i]) for r in cells) for i in range(len(self.headers))]
         lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in cells]
         lines.insert(1, "  ".join("-" * w for w in widths))
