@@ -217,8 +217,8 @@ def write_fixed(
         raise InputError("the report holds no dataset to fix", file=report.source, show_value=False)
     out = Path(out)
     check_output_folder(ds.root, out)
-    check_paths(ds, out)
     fixed, changes = fix_dataset(report, drop_duplicates=drop_duplicates)
+    check_paths(fixed, out)
     fmt = to or ds.format
     if layout is None and fmt == ds.format:
         layout = ds.info.get("layout")

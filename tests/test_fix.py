@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -151,15 +152,27 @@ def test_filename_escaping_the_folder_never_makes_a_write_outside_out(tmp_path, 
             "<height>80</height><depth>3</depth></size><object><name>sign</name><bndbox><xmin>1</xmin>"
             "<ymin>1</ymin><xmax>30</xmax><ymax>30</ymax></bndbox></object></annotation>")
     outside_before = tree_hash(tmp_path)
-    try:
-        report = write_fixed(validate(src), out)
-    except InputError as exc:  # refusing is fine too; writing outside OUT is not
-        assert "escape" in str(exc) or "outside" in str(exc)
-    else:
-        assert report.fix.images_written == 1
+    report = validate(src)
+    (f,) = report.of_code("field_invalid")
+    assert (Path(f.file).name, f.field) == ("evil.xml", "path")
+    report = write_fixed(report, out)
+    assert report.fix.images_written == 1
+    assert [(c.action, c.reason, Path(c.file).name) for c in report.fix.changes] == [
+        ("image_excluded", "field_invalid", "evil.xml")]
     after = tree_hash(tmp_path)
     new = {p for p in after if p not in outside_before or after[p] != outside_before[p]}
-    assert all(p.startswith("a/b/out/") for p in new), new
+    assert new and all(p.startswith("a/b/out/") for p in new), new
+
+
+def test_a_path_escaping_out_is_refused_before_anything_is_written(tmp_path):
+    write_jpeg(tmp_path / "src" / "images" / "a.jpg")
+    ds = Dataset(tmp_path / "src", [image([("sign", (1, 1, 20, 20))])], ["sign"], format="voc")
+    report = validate(ds)
+    evil = ds.with_images([image([], path="images/../../../x.jpg")])  # what a careless reader could make
+    with pytest.raises(InputError, match="path would escape the output folder"):
+        forged = dataclasses.replace(report, dataset=evil, unreadable_images=frozenset())
+        write_fixed(forged, tmp_path / "out")
+    assert not (tmp_path / "out").exists() and not (tmp_path.parent / "x.jpg").exists()
 
 
 def test_cli_fix(bccd_subset, tmp_path, capsys, io):
