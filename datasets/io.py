@@ -109,8 +109,9 @@ def save_dataset(
     if format not in FORMATS:
         raise InputError(f"format must be one of {', '.join(FORMATS)}", field="format", value=format)
     if image_mode not in IMAGE_MODES:
-        raise InputError(f"image_mode must be one of {', '.join(IMAGE_MODES)}", field="image_mode",
-                         value=image_mode)  # fmt: skip
+        raise InputError(
+            f"image_mode must be one of {', '.join(IMAGE_MODES)}", field="image_mode", value=image_mode
+        )
     layout = layout or DEFAULT_LAYOUT[format]
     if format not in LAYOUTS.get(layout, ()):
         valid = [name for name, fmts in LAYOUTS.items() if format in fmts]

@@ -159,7 +159,7 @@ def _has_suffix(folder: Path, suffix: str, *, recursive: bool = False) -> bool:
     return any(p.is_file() and p.name not in CLASS_FILES for p in it)
 
 
-def _looks_like_coco(path: Path) -> bool:
+def looks_like_coco(path: Path) -> bool:
     try:
         with path.open("rb") as fh:
             head = fh.read(1 << 16)
@@ -183,9 +183,9 @@ def _candidates(src: Path) -> list[Layout]:
             found.append(Layout("split-dirs", "voc", src, ann, img))
         if _has_suffix(ann, ".txt", recursive=True):
             found.append(Layout("split-dirs", "yolo", src, ann, img))
-    if ann is not None and any(_looks_like_coco(p) for p in ann.glob("*.json")):
+    if ann is not None and any(looks_like_coco(p) for p in ann.glob("*.json")):
         found.append(Layout("coco", "coco", src, ann, None))
-    if any(_looks_like_coco(p) for p in src.glob("*.json")):
+    if any(looks_like_coco(p) for p in src.glob("*.json")):
         found.append(Layout("coco", "coco", src, src, None))
     if list_images(src, recursive=False):
         if _has_suffix(src, ".xml"):

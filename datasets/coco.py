@@ -1,0 +1,375 @@
+"""COCO instances JSON: reading and writing, with exact round trips.
+
+* Classes are the categories in id order, unused ones included; the ids (any integers, 0 included)
+  and supercategories are kept in ``Dataset.info["coco_categories"]`` and written back when the
+  class list is unchanged. New files number categories from 1 (COCO's own convention; frameworks
+  such as torchvision reserve 0 for the background).
+* ``iscrowd`` is COCO's ignore flag: it becomes ``ObjectAnnotation.difficult`` (the same meaning in
+  VOC) and is also kept as ``attributes["iscrowd"]``; writing sets ``iscrowd = difficult``.
+* Each box's original ``bbox`` list is kept (``attributes["coco_bbox"]``) and written back while
+  the box is unchanged, so COCO -> internal -> COCO gives the same floats (``x + w - x`` is not
+  always ``w`` in floating point). ``area`` and ``segmentation`` are kept the same way; a changed
+  box gets ``area = w * h`` and no segmentation.
+* ``truncated``, ``occluded`` and attributes such as VOC's ``pose`` travel in an annotation's
+  ``attributes`` dict, as CVAT writes it (pycocotools ignores unknown keys).
+* Image ids: kept when every image has a unique one, else numbered from 0; annotation ids likewise,
+  numbered from 1 (pycocotools' COCOeval reads id 0 as "no match").
+
+Files: a single JSON, or a folder ``annotations/instances_<split>.json``; images are looked for in
+``images/<split>/``, ``<split>/``, ``images/`` and beside the JSON, in that order.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.boxes import Box, coco_to_xyxy, xyxy_to_coco
+from workbench.errors import InputError
+from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
+
+from .findings import Findings
+from .imageinfo import read_image_info
+from .layout import Layout, Reporter, looks_like_coco, load_json, posix_relative
+
+_IMAGE_KEYS = ("id", "file_name", "width", "height")
+_ANN_KEYS = ("id", "image_id", "category_id", "bbox", "area", "iscrowd", "segmentation", "attributes")
+_FLAG_KEYS = ("occluded", "truncated")
+_SPLIT_RE = re.compile(r"(?:^|[_\-.])(train|val|valid|validation|test)(?:\d*)(?:$|[_\-.])")
+_OWN_ATTRIBUTES = frozenset({"coco_id", "coco_bbox", "coco", "iscrowd", "area", "segmentation"})
+
+
+def split_from_name(path: Path) -> str | None:
+    """``instances_train2017.json`` -> train; Roboflow's ``valid/_annotations.coco.json`` -> val."""
+    for text in (path.stem, path.parent.name):
+        match = _SPLIT_RE.search(f"_{text.lower()}_")
+        if match:
+            return {"valid": "val", "validation": "val"}.get(match.group(1), match.group(1))
+    return None
+
+
+def _coco_files(layout: Layout) -> list[Path]:
+    assert layout.annotations is not None
+    if layout.annotations.is_file():
+        return [layout.annotations]
+    return sorted(p for p in layout.annotations.glob("*.json") if looks_like_coco(p))
+
+
+def _image_dir(json_path: Path, root: Path, images: list[dict[str, Any]]) -> Path:
+    stem = json_path.stem.removeprefix("instances_")
+    split = split_from_name(json_path)
+    candidates = [root / "images" / stem, root / stem, root / "images", json_path.parent, root]
+    if split is not None:
+        candidates[2:2] = [root / "images" / split, root / split]
+    first = next(
+        (str(im["file_name"]) for im in images if isinstance(im, dict) and im.get("file_name")), None
+    )
+    if first is not None:
+        for cand in candidates:
+            if (cand / first).is_file():
+                return cand
+    return next((c for c in candidates if c.is_dir() and c != root), json_path.parent)
+
+
+def _categories(data: dict[str, Any], path: Path, known: dict[int, dict[str, Any]]) -> None:
+    cats = data.get("categories", [])
+    if not isinstance(cats, list):
+        raise InputError(
+            "categories must be a list", file=path, field="categories", value=type(cats).__name__
+        )
+    for i, cat in enumerate(cats):
+        if not (
+            isinstance(cat, dict) and isinstance(cat.get("id"), int) and isinstance(cat.get("name"), str)
+        ):
+            raise InputError(
+                "category needs an integer id and a name", file=path, field=f"categories[{i}]", value=cat
+            )
+        cid = cat["id"]
+        entry = {"id": cid, "name": cat["name"], "supercategory": cat.get("supercategory", "")}
+        if cid in known and known[cid]["name"] != cat["name"]:
+            raise InputError(
+                f"category id {cid} is {known[cid]['name']!r} in another file",
+                file=path,
+                field=f"categories[{i}].name",
+                value=cat["name"],
+            )
+        known[cid] = entry
+
+
+def _read_image_entry(
+    entry: Any, i: int, path: Path, image_dir: Path, root: Path, split: str | None, rep: Reporter
+) -> ImageAnnotation | None:
+    if not (isinstance(entry, dict) and isinstance(entry.get("id"), int) and entry.get("file_name")):
+        rep.problem(
+            "field_invalid",
+            "image needs an integer id and a file_name",
+            file=path,
+            field=f"images[{i}]",
+            value=entry,
+        )
+        return None
+    image = image_dir / str(entry["file_name"]).replace("\\", "/")
+    width, height = entry.get("width"), entry.get("height")
+    if not (isinstance(width, int) and isinstance(height, int) and width > 0 and height > 0):
+        try:
+            info = read_image_info(image)
+        except InputError as exc:
+            code = "image_missing" if not image.exists() else "image_undecodable"
+            rep.problem(
+                code,
+                f"no usable width/height and the image header cannot be read ({exc.reason})",
+                file=path,
+                field=f"images[{i}]",
+                value=entry["file_name"],
+            )
+            return None
+        rep.problem(
+            "size_from_header",
+            "image entry has no usable width/height; read from the header",
+            file=path,
+            field=f"images[{i}]",
+            value=f"{width}x{height}",
+        )
+        width, height = info.width, info.height
+    extra = {k: v for k, v in entry.items() if k not in _IMAGE_KEYS}
+    attributes: dict[str, Any] = {"coco_id": entry["id"], **({"coco": extra} if extra else {})}
+    return ImageAnnotation(
+        posix_relative(image, root),
+        width,
+        height,
+        channels=None,
+        split=split,
+        source=str(path),
+        attributes=attributes,
+    )
+
+
+def _read_annotation(ann: Any, i: int, path: Path, names: dict[int, str], rep: Reporter) -> Any:
+    """One annotation -> (image id, ObjectAnnotation) or None after reporting."""
+    field = f"annotations[{i}]"
+    if not isinstance(ann, dict) or "image_id" not in ann:
+        rep.problem("field_invalid", "annotation needs an image_id", file=path, field=field, value=ann)
+        return None
+    bbox = ann.get("bbox")
+    if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(v, int | float) for v in bbox)):
+        rep.problem(
+            "field_invalid",
+            "bbox must be 4 numbers [x, y, w, h]",
+            file=path,
+            field=f"{field}.bbox",
+            value=bbox,
+        )
+        return None
+    if not all(math.isfinite(v) for v in bbox):
+        rep.problem("value_not_finite", "bbox is not finite", file=path, field=f"{field}.bbox", value=bbox)
+        return None
+    cid = ann.get("category_id")
+    if cid not in names:
+        rep.problem(
+            "class_id_out_of_range",
+            "category_id is not a category of this file",
+            file=path,
+            field=f"{field}.category_id",
+            value=cid,
+        )
+        return None
+    cvat = ann.get("attributes") if isinstance(ann.get("attributes"), dict) else {}
+    iscrowd = ann.get("iscrowd", 0)
+    attributes: dict[str, Any] = {k: v for k, v in cvat.items() if k not in _FLAG_KEYS}
+    attributes.update({"coco_bbox": list(bbox), "iscrowd": iscrowd})
+    for key in ("id", "area", "segmentation"):
+        if key in ann:
+            attributes["coco_id" if key == "id" else key] = ann[key]
+    extra = {k: v for k, v in ann.items() if k not in _ANN_KEYS}
+    if extra:
+        attributes["coco"] = extra
+    obj = ObjectAnnotation(
+        names[cid],
+        Box.from_array(coco_to_xyxy(bbox)),
+        difficult=bool(iscrowd),
+        truncated=bool(cvat.get("truncated", False)),
+        occluded=bool(cvat.get("occluded", False)),
+        attributes=attributes,
+    )
+    return ann["image_id"], obj
+
+
+def _read_file(
+    path: Path, root: Path, cats: dict[int, dict[str, Any]], rep: Reporter, meta: dict[str, Any]
+) -> list[ImageAnnotation]:
+    data = load_json(path, rep)
+    if data is None:
+        return []
+    if not isinstance(data, dict) or not isinstance(data.get("images"), list):
+        rep.problem("file_unparsable", "not a COCO instances file (no 'images' list)", file=path)
+        return []
+    _categories(data, path, cats)
+    for key in ("info", "licenses"):  # written back unchanged
+        if key in data and f"coco_{key}" not in meta:
+            meta[f"coco_{key}"] = data[key]
+    names = {cid: c["name"] for cid, c in cats.items()}
+    split = split_from_name(path)
+    image_dir = _image_dir(path, root, data["images"])
+    images: dict[Any, ImageAnnotation] = {}
+    objects: dict[Any, list[ObjectAnnotation]] = {}
+    for i, entry in enumerate(data["images"]):
+        im = _read_image_entry(entry, i, path, image_dir, root, split, rep)
+        if im is not None:
+            images[entry["id"]] = im
+            objects[entry["id"]] = []
+    for i, ann in enumerate(data.get("annotations") or []):
+        parsed = _read_annotation(ann, i, path, names, rep)
+        if parsed is None:
+            continue
+        image_id, obj = parsed
+        if image_id not in objects:
+            rep.problem(
+                "field_invalid",
+                "image_id is not an image of this file",
+                file=path,
+                field=f"annotations[{i}].image_id",
+                value=image_id,
+            )
+            continue
+        objects[image_id].append(obj)
+    return [im.with_objects(objects[k]) for k, im in images.items()]
+
+
+def read_coco(
+    layout: Layout, *, classes: list[str] | None = None, findings: Findings | None = None
+) -> Dataset:
+    """Read one COCO instances file, or every one in a folder (split from each file's name)."""
+    rep = Reporter(findings)
+    cats: dict[int, dict[str, Any]] = {}
+    files = _coco_files(layout)
+    meta: dict[str, Any] = {}
+    images = [im for path in files for im in _read_file(path, layout.root, cats, rep, meta)]
+    ordered = [cats[k] for k in sorted(cats)]
+    class_list = classes if classes is not None else [c["name"] for c in ordered]
+    if len(set(class_list)) != len(class_list):
+        raise InputError(
+            "category names must be unique",
+            file=files[0] if files else layout.root,
+            field="categories",
+            value=class_list,
+        )
+    if classes is not None and rep.findings is None:
+        for im in images:
+            for index, obj in enumerate(im.objects):
+                if obj.class_name not in classes:
+                    rep.problem(
+                        "class_unknown",
+                        "class name is not in the class list",
+                        file=im.source,
+                        field="name",
+                        value=obj.class_name,
+                        object_index=index,
+                    )
+    info: dict[str, Any] = {
+        "layout": "coco",
+        "source": str(layout.annotations),
+        "notes": dict(rep.notes),
+        "coco_categories": ordered,
+        **meta,
+    }
+    return Dataset(layout.root, images, class_list, format="coco", info=info)
+
+
+# ---------------------------------------------------------------------------------------------- writing
+def _category_list(ds: Dataset) -> list[dict[str, Any]]:
+    stored = ds.info.get("coco_categories")
+    if isinstance(stored, list | tuple) and [c["name"] for c in stored] == list(ds.classes):
+        return [dict(c) for c in stored]
+    return [{"id": i + 1, "name": name, "supercategory": ""} for i, name in enumerate(ds.classes)]
+
+
+def _unique_ids(values: list[Any], start: int) -> list[int]:
+    ok = all(isinstance(v, int) and not isinstance(v, bool) and v >= start for v in values)
+    return list(values) if ok and len(set(values)) == len(values) else list(range(start, start + len(values)))
+
+
+def coco_annotation(obj: ObjectAnnotation, ann_id: int, image_id: int, category_id: int) -> dict[str, Any]:
+    """One annotation dict; the stored bbox/area/segmentation are reused while the box is unchanged."""
+    attrs = obj.attributes
+    stored = attrs.get("coco_bbox")
+    same = stored is not None and Box.from_array(coco_to_xyxy(list(stored))) == obj.box
+    bbox = list(stored) if same else [float(v) for v in xyxy_to_coco(obj.box.to_array())]
+    ann: dict[str, Any] = {
+        "id": ann_id,
+        "image_id": image_id,
+        "category_id": category_id,
+        "bbox": bbox,
+        "area": attrs["area"] if same and "area" in attrs else float(obj.box.area),
+        "iscrowd": int(obj.difficult),
+        "segmentation": attrs["segmentation"] if same and "segmentation" in attrs else [],
+    }
+    cvat = {k: v for k, v in attrs.items() if k not in _OWN_ATTRIBUTES and _is_scalar(v)}
+    cvat.update({flag: True for flag in _FLAG_KEYS if getattr(obj, flag)})
+    if cvat:
+        ann["attributes"] = cvat
+    extra = attrs.get("coco")
+    if isinstance(extra, dict):
+        ann.update({k: v for k, v in extra.items() if k not in ann})
+    return ann
+
+
+def _is_scalar(value: Any) -> bool:
+    return isinstance(value, str | int | float | bool) or value is None
+
+
+def coco_document(
+    ds: Dataset, images: list[ImageAnnotation], names: list[str], image_ids: list[int], ann_ids: Iterator[int]
+) -> dict[str, Any]:
+    """The instances JSON of ``images`` (one split) with ``file_name`` = each image's output name."""
+    cats = _category_list(ds)
+    cat_id = {c["name"]: c["id"] for c in cats}
+    out_images, out_anns = [], []
+    for im, name, image_id in zip(images, names, image_ids):
+        extra = im.attributes.get("coco")
+        entry = {"id": image_id, "file_name": name, "width": im.width, "height": im.height}
+        out_images.append({**entry, **(extra if isinstance(extra, dict) else {})})
+        for obj in im.objects:
+            if obj.class_name not in cat_id:
+                raise InputError(
+                    "class name is not in the class list", file=im.source, field="name", value=obj.class_name
+                )
+            out_anns.append(coco_annotation(obj, next(ann_ids), image_id, cat_id[obj.class_name]))
+    info = ds.info.get("coco_info") or {"description": "written by Landmark Workbench"}
+    return {
+        "info": dict(info),
+        "licenses": list(ds.info.get("coco_licenses") or []),
+        "images": out_images,
+        "annotations": out_anns,
+        "categories": cats,
+    }
+
+
+def write_coco(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
+    """Write ``annotations/instances[_<split>].json`` and ``images/[<split>/]`` under ``out``."""
+    image_ids = _unique_ids([im.attributes.get("coco_id") for im in ds.images], 0)
+    all_objs = [o for im in ds.images for o in im.objects]
+    ann_ids = iter(_unique_ids([o.attributes.get("coco_id") for o in all_objs], 1))
+    groups: dict[str | None, list[int]] = {}
+    for k, im in enumerate(ds.images):
+        groups.setdefault(im.split, []).append(k)
+    if not groups:
+        groups[None] = []
+    for split, idx in groups.items():
+        sub = split or ""
+        for k in idx:
+            im = ds.images[k]
+            target = safe_join(out / "images" / sub, names[k], source=im.source or im.path)
+            src = ds.image_path(im)
+            if not src.is_file():
+                raise InputError("image file does not exist", file=src, field="path", value=im.path)
+            link_or_copy(src, target, image_mode)
+        doc = coco_document(
+            ds, [ds.images[k] for k in idx], [names[k] for k in idx], [image_ids[k] for k in idx], ann_ids
+        )
+        json_name = f"instances_{split}.json" if split else "instances.json"
+        atomic_write_json(out / "annotations" / json_name, doc)
+    return out

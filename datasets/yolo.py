@@ -1,0 +1,402 @@
+"""YOLO labels as Ultralytics (and darknet) use them: reading and writing.
+
+A label file holds one row per object, ``class cx cy w h``, normalised by the image size (read from
+the image header, after EXIF orientation, as Ultralytics does). Reading also accepts:
+
+* polygon rows ``class x1 y1 x2 y2 ...`` (segmentation exports): they become their bounding box,
+  each one counted as ``polygon_converted``;
+* pose rows when ``data.yaml`` has ``kpt_shape`` (the first four values are the box);
+* an empty label file (an image without objects) and a missing one (Ultralytics treats that image
+  as background too; it is reported as ``image_unlabeled``).
+
+Classes come from ``data.yaml`` ``names`` (a list, or a dict ``{0: name, ...}``), else from darknet
+``obj.names`` / ``classes.txt``. Splits come from ``train``/``val``/``test`` (folders, list files or
+lists of either); when they all name the same images (a ``train: images``, ``val: images`` file
+written for an unsplit set) the dataset is unsplit.
+
+YOLO files cannot hold the difficult, truncated and occluded flags nor any attribute: writing YOLO
+drops them (VOC -> YOLO -> VOC gives back the boxes and classes, with flags reset to 0).
+Coordinates are written with 6 decimals, as Ultralytics writes them.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import numpy as np
+import yaml
+
+from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.boxes import Box, xyxy_to_yolo, yolo_to_xyxy
+from workbench.errors import InputError
+from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
+
+from .findings import Findings
+from .imageinfo import read_image_info
+from .layout import Layout, Reporter, find_class_file, list_images, posix_relative, read_class_file
+
+SPLIT_KEYS = ("train", "val", "test")
+
+
+# ---------------------------------------------------------------------------------------------- config
+def read_data_yaml(path: Path) -> dict[str, Any]:
+    try:
+        cfg = yaml.safe_load(path.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise InputError(f"cannot read the dataset YAML ({exc})", file=path, show_value=False) from None
+    if not isinstance(cfg, dict):
+        raise InputError("dataset YAML must be a mapping", file=path, value=type(cfg).__name__)
+    return cfg
+
+
+def names_from_yaml(names: Any, path: Path, nc: Any = None) -> list[str]:
+    """``names`` as a list or as a dict ``{0: a, 1: b}`` (keys must be 0..n-1) -> ordered names."""
+    if isinstance(names, dict):
+        try:
+            keyed = {int(k): str(v) for k, v in names.items()}
+        except (TypeError, ValueError):
+            raise InputError("names keys must be class ids", file=path, field="names", value=names) from None
+        if sorted(keyed) != list(range(len(keyed))):
+            raise InputError("names ids must be 0..n-1", file=path, field="names", value=sorted(keyed))
+        result = [keyed[i] for i in range(len(keyed))]
+    elif isinstance(names, list | tuple):
+        result = [str(n) for n in names]
+    else:
+        raise InputError("names must be a list or a mapping", file=path, field="names", value=names)
+    if nc is not None and nc != len(result):
+        raise InputError(f"nc says {nc} classes but names has {len(result)}", file=path, field="nc", value=nc)
+    if len(set(result)) != len(result):
+        raise InputError("class names must be unique", file=path, field="names", value=result)
+    return result
+
+
+def _dataset_root(cfg: dict[str, Any], yaml_path: Path) -> Path:
+    """``path`` from the YAML, relative to the YAML's folder; an absolute path from another machine
+    (``/content/datasets/x``) that does not exist here falls back to the YAML's folder."""
+    value = cfg.get("path")
+    if not value:
+        return yaml_path.parent
+    root = Path(str(value)).expanduser()
+    if not root.is_absolute():
+        root = yaml_path.parent / root
+    return root if root.is_dir() else yaml_path.parent
+
+
+def _split_images(entry: Any, root: Path, yaml_path: Path, split: str, rep: Reporter) -> list[Path]:
+    """Images named by one ``train``/``val``/``test`` entry: folder(s), list file(s), or a list of them."""
+    entries = entry if isinstance(entry, list | tuple) else [entry]
+    images: list[Path] = []
+    for item in entries:
+        target = Path(str(item)).expanduser()
+        target = target if target.is_absolute() else root / target
+        if target.is_dir():
+            images += list_images(target)
+        elif target.is_file() and target.suffix.lower() == ".txt":
+            for line in target.read_text(encoding="utf-8-sig").splitlines():
+                line = line.strip()
+                if line:
+                    p = Path(line)
+                    images.append(
+                        p if p.is_absolute() else (target.parent if line.startswith("./") else root) / p
+                    )
+        else:
+            rep.problem(
+                "field_invalid",
+                "split is neither an image folder nor a list file",
+                file=yaml_path,
+                field=split,
+                value=str(item),
+            )
+    return images
+
+
+def label_path_ultralytics(image: Path) -> Path:
+    """Ultralytics' rule: the last ``images`` folder of the path becomes ``labels``, the suffix ``.txt``."""
+    parts = list(image.parts)
+    for i in range(len(parts) - 2, -1, -1):
+        if parts[i] == "images":
+            parts[i] = "labels"
+            break
+    return Path(*parts).with_suffix(".txt")
+
+
+# ---------------------------------------------------------------------------------------------- reading
+def _parse_row(line: str, file: Path, index: int, n_classes: int, kpt: bool, rep: Reporter) -> Any:
+    """One row -> (class id, ``cx cy w h`` array) or None after reporting."""
+    tokens = line.split()
+    try:
+        cls_f = float(tokens[0])
+        values = np.array([float(t) for t in tokens[1:]], dtype=np.float64)
+    except ValueError:
+        rep.problem(
+            "field_invalid",
+            "row must hold numbers",
+            file=file,
+            field=f"line {index + 1}",
+            value=line,
+            object_index=index,
+        )
+        return None
+    if not math.isfinite(cls_f) or cls_f != int(cls_f):
+        rep.problem(
+            "field_invalid",
+            "class id must be an integer",
+            file=file,
+            field="class",
+            value=tokens[0],
+            object_index=index,
+        )
+        return None
+    if not np.isfinite(values).all():
+        rep.problem(
+            "value_not_finite",
+            "coordinate is not finite",
+            file=file,
+            field=f"line {index + 1}",
+            value=line,
+            object_index=index,
+        )
+        return None
+    cls = int(cls_f)
+    if not 0 <= cls < n_classes:
+        rep.problem(
+            "class_id_out_of_range",
+            f"class id must be in 0..{n_classes - 1}",
+            file=file,
+            field="class",
+            value=cls,
+            object_index=index,
+        )
+        return None
+    if kpt and len(values) >= 4:
+        return cls, values[:4]
+    if len(values) == 4:
+        return cls, values
+    if len(values) >= 6 and len(values) % 2 == 0:
+        xs, ys = values[0::2], values[1::2]
+        rep.problem(
+            "polygon_converted",
+            f"polygon of {len(xs)} points converted to its bounding box",
+            file=file,
+            field=f"line {index + 1}",
+            object_index=index,
+        )
+        x1, x2, y1, y2 = xs.min(), xs.max(), ys.min(), ys.max()
+        return cls, np.array([(x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1])
+    rep.problem(
+        "field_invalid",
+        "row must be 'class cx cy w h' or a polygon 'class x1 y1 x2 y2 x3 y3 ...'",
+        file=file,
+        field=f"line {index + 1}",
+        value=line,
+        object_index=index,
+    )
+    return None
+
+
+def read_label_file(
+    path: Path, width: int, height: int, classes: list[str], rep: Reporter, *, kpt: bool = False
+) -> list[ObjectAnnotation]:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        rep.problem("file_unparsable", f"cannot read the label file ({exc})", file=path)
+        return []
+    rows = [line for line in text.splitlines() if line.strip()]
+    objects = []
+    for index, line in enumerate(rows):
+        parsed = _parse_row(line, path, index, len(classes), kpt, rep)
+        if parsed is not None:
+            cls, cxcywh = parsed
+            objects.append(
+                ObjectAnnotation(classes[cls], Box.from_array(yolo_to_xyxy(cxcywh, width, height)))
+            )
+    return objects
+
+
+def _read_image(
+    image: Path, label: Path, root: Path, split: str | None, classes: list[str], rep: Reporter, kpt: bool
+) -> ImageAnnotation | None:
+    try:
+        info = read_image_info(image)
+    except InputError as exc:
+        code = "image_missing" if not image.exists() else "image_undecodable"
+        rep.problem(
+            code, exc.reason, file=label if label.is_file() else image, field="image", value=str(image)
+        )
+        return None
+    if label.is_file():
+        objects = read_label_file(label, info.width, info.height, classes, rep, kpt=kpt)
+        source = str(label)
+    else:
+        rep.problem(
+            "image_unlabeled", "image has no label file (read as an image without objects)", file=image
+        )
+        objects, source = [], None
+    return ImageAnnotation(
+        path=posix_relative(image, root),
+        width=info.width,
+        height=info.height,
+        objects=objects,
+        channels=info.channels,
+        split=split,
+        source=source,
+    )
+
+
+def _image_sources(
+    layout: Layout, rep: Reporter
+) -> tuple[Path, dict[str, Any], list[tuple[str | None, Path]]]:
+    """(root, yaml config, [(split, image)]) for any YOLO layout."""
+    cfg: dict[str, Any] = {}
+    if layout.name == "ultralytics" and layout.annotations is not None:
+        cfg = read_data_yaml(layout.annotations)
+        root = _dataset_root(cfg, layout.annotations)
+        per_split = {
+            s: _split_images(cfg[s], root, layout.annotations, s, rep) for s in SPLIT_KEYS if cfg.get(s)
+        }
+        lists = [sorted(v) for v in per_split.values()]
+        if len(lists) > 1 and all(v == lists[0] for v in lists):  # train: images, val: images = unsplit
+            return root, cfg, [(None, p) for p in lists[0]]
+        return root, cfg, [(s, p) for s, paths in per_split.items() for p in paths]
+    root = layout.root
+    assert layout.images is not None
+    if layout.name == "ultralytics":
+        subdirs = sorted(d for d in layout.images.iterdir() if d.is_dir())
+        if subdirs and not list_images(layout.images, recursive=False):
+            return root, cfg, [(d.name, p) for d in subdirs for p in list_images(d)]
+    return root, cfg, [(None, p) for p in list_images(layout.images, recursive=layout.name != "side-by-side")]
+
+
+def _label_for(layout: Layout, image: Path) -> Path:
+    if layout.name == "ultralytics":
+        return label_path_ultralytics(image)
+    if layout.name == "side-by-side":
+        return image.with_suffix(".txt")
+    assert layout.images is not None and layout.annotations is not None
+    return (layout.annotations / image.relative_to(layout.images)).with_suffix(".txt")
+
+
+def _classes(layout: Layout, cfg: dict[str, Any], root: Path, given: list[str] | None) -> list[str]:
+    if given is not None:
+        return given
+    if "names" in cfg:
+        assert layout.annotations is not None
+        return names_from_yaml(cfg["names"], layout.annotations, cfg.get("nc"))
+    labels_dir = root / "labels" if layout.name == "ultralytics" else layout.annotations
+    class_file = find_class_file(root, labels_dir, layout.images)
+    if class_file is None:
+        raise InputError(
+            "no class names found: looked for data.yaml 'names', obj.names and classes.txt"
+            " (or pass the class list explicitly)",
+            file=root,
+            show_value=False,
+        )
+    return read_class_file(class_file)
+
+
+def read_yolo(
+    layout: Layout, *, classes: list[str] | None = None, findings: Findings | None = None
+) -> Dataset:
+    """Read a YOLO dataset in the ``ultralytics``, ``split-dirs`` or ``side-by-side`` layout."""
+    rep = Reporter(findings)
+    root, cfg, sources = _image_sources(layout, rep)
+    class_list = _classes(layout, cfg, root, classes)
+    kpt = "kpt_shape" in cfg
+    images: list[ImageAnnotation] = []
+    used_labels: set[Path] = set()
+    seen: set[Path] = set()
+    for split, image in sources:
+        key = image.resolve()
+        if key in seen:
+            rep.notes["split_overlap"] += 1
+            continue
+        seen.add(key)
+        label = _label_for(layout, image)
+        used_labels.add(label.resolve())
+        im = _read_image(image, label, root, split, class_list, rep, kpt)
+        if im is not None:
+            images.append(im)
+    _report_orphans(layout, root, used_labels, rep)
+    info = {"layout": layout.name, "source": str(layout.annotations or root), "notes": dict(rep.notes)}
+    return Dataset(root, images, class_list, format="yolo", info=info)
+
+
+def _report_orphans(layout: Layout, root: Path, used: set[Path], rep: Reporter) -> None:
+    if layout.name == "side-by-side":
+        folder, files = root, sorted(root.glob("*.txt"))
+    else:
+        folder = root / "labels" if layout.name == "ultralytics" else layout.annotations
+        files = sorted(folder.rglob("*.txt")) if folder is not None and folder.is_dir() else []
+    skip = {"classes.txt", "obj.names", "labels.txt"}
+    for path in files:
+        if path.name not in skip and path.resolve() not in used:
+            rep.problem("label_orphan", "label file has no image (left out)", file=path)
+
+
+# ---------------------------------------------------------------------------------------------- writing
+def yolo_rows(im: ImageAnnotation, classes: tuple[str, ...]) -> str:
+    """The label file text of one image: ``class cx cy w h`` with 6 decimals (empty for no objects)."""
+    if not im.objects:
+        return ""
+    if im.width <= 0 or im.height <= 0:
+        raise InputError(
+            "YOLO needs the image size to normalise boxes",
+            file=im.source,
+            field="size",
+            value=f"{im.width}x{im.height}",
+        )
+    boxes = xyxy_to_yolo(np.stack([o.box.to_array() for o in im.objects]), im.width, im.height)
+    lines = []
+    for obj, (cx, cy, w, h) in zip(im.objects, boxes):
+        if obj.class_name not in classes:
+            raise InputError(
+                "class name is not in the class list", file=im.source, field="name", value=obj.class_name
+            )
+        lines.append(f"{classes.index(obj.class_name)} {cx:.6f} {cy:.6f} {w:.6f} {h:.6f}")
+    return "\n".join(lines) + "\n"
+
+
+def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
+    cfg: dict[str, Any] = {"path": str(out.resolve())}
+    if splits:
+        cfg.update({s: f"images/{s}" for s in SPLIT_KEYS if s in splits})
+        header = ""
+    else:
+        cfg.update({"train": "images", "val": "images"})
+        header = "# Not split yet: train and val name the same images (run `lwb split` to make a val set).\n"
+    cfg["names"] = dict(enumerate(classes))
+    return header + yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True)
+
+
+def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
+    """Write ``ds`` as an Ultralytics tree: ``images/<split>/``, ``labels/<split>/``, ``data.yaml``."""
+    splits = list(ds.splits)
+    unknown = [s for s in splits if s not in SPLIT_KEYS]
+    if unknown:
+        raise InputError(f"YOLO splits must be among {', '.join(SPLIT_KEYS)}", field="split", value=unknown)
+    unassigned = [im.path for im in ds.images if im.split is None]
+    if splits and unassigned:
+        raise InputError(
+            f"{len(unassigned)} images have no split while others do (first: {unassigned[0]!r});"
+            " assign every image a split or none",
+            field="split",
+            show_value=False,
+        )
+    for im, name in zip(ds.images, names):
+        sub = im.split or ""
+        source = im.source or im.path
+        image_out = safe_join(out / "images" / sub, name, source=source)
+        label_out = safe_join(
+            out / "labels" / sub, str(PurePosixPath(name).with_suffix(".txt")), source=source
+        )
+        src = ds.image_path(im)
+        if not src.is_file():
+            raise InputError("image file does not exist", file=src, field="path", value=im.path)
+        text = yolo_rows(im, ds.classes)
+        link_or_copy(src, image_out, image_mode)
+        atomic_write_text(label_out, text)
+    atomic_write_text(out / "data.yaml", _data_yaml(out, ds.classes, splits))
+    return out
