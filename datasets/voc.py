@@ -20,6 +20,7 @@ element (as text, or a dict for nested ones). Written back: ``verified``, ``segm
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path, PurePosixPath
 from typing import Any
 from xml.etree.ElementTree import Element, ParseError
@@ -311,17 +312,11 @@ def read_voc(
             ids.append(PurePosixPath(posix_relative(path, ann_dir)).with_suffix("").as_posix())
     splits = read_splits(layout.root, set(ids), rep)
     if splits:
-        images = [_with_split(im, splits.get(i)) for im, i in zip(images, ids)]
+        images = [replace(im, split=splits.get(i)) for im, i in zip(images, ids)]
     _note_unannotated(layout, images, rep)
     class_list = _resolve_classes(images, classes, layout, rep)
     info = {"layout": layout.name, "source": str(layout.root), "notes": dict(rep.notes)}
     return Dataset(layout.root, images, class_list, format="voc", info=info)
-
-
-def _with_split(im: ImageAnnotation, split: str | None) -> ImageAnnotation:
-    from dataclasses import replace
-
-    return replace(im, split=split)
 
 
 def _note_unannotated(layout: Layout, images: list[ImageAnnotation], rep: Reporter) -> None:
@@ -438,6 +433,8 @@ def write_voc(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layo
         src = ds.image_path(im)
         if not src.is_file():
             raise InputError("image file does not exist", file=src, field="path", value=im.path)
+        if im.channels is None:  # COCO and others do not record it; <depth> should be true
+            im = replace(im, channels=read_image_info(src).channels)
         link_or_copy(src, image_out, image_mode)
         text = voc_xml(
             im, folder=image_out.parent.name, filename=PurePosixPath(name).name, path=str(image_out)
