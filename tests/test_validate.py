@@ -418,3 +418,124 @@ def test_cli_validate_missing_folder_is_a_clear_error(tmp_path, capsys):
     pytest.importorskip("workbench.datasets.io")
     assert main(["validate", str(tmp_path / "nope")]) == 2
     assert "lwb validate: error:" in capsys.readouterr().err
+
+
+# --- one crafted bad file per code, through the readers ----------------------------------------
+
+
+def _yolo(root: Path, rows: str, *, image=True, names="[sign, fridge]", stem="a") -> None:
+    if image:
+        make_image(root / "images" / f"{stem}.jpg")
+    (root / "labels").mkdir(parents=True, exist_ok=True)
+    (root / "labels" / f"{stem}.txt").write_text(rows)
+    (root / "data.yaml").write_text(f"path: .\ntrain: images\nnames: {names}\n")
+
+
+def _truncate(root: Path) -> None:
+    write_voc(root, "a", [("sign", (1, 1, 30, 30))], size=(256, 192))
+    path = root / "images" / "a.jpg"
+    path.write_bytes(path.read_bytes()[:800])
+
+
+def _garbage(root: Path) -> None:
+    write_voc(root, "a", [("sign", (1, 1, 30, 30))])
+    (root / "images" / "a.jpg").write_bytes(b"\x00" * 100)
+
+
+def _grey(root: Path) -> None:
+    write_voc(root, "a", [("sign", (1, 1, 30, 30))], image=False)
+    make_image(root / "images" / "a.jpg", mode="L")
+
+
+def _no_size(root: Path) -> None:
+    objects = OBJ.format(c="sign", b=(1, 1, 9, 9))
+    write_voc(root, "a", text=VOC.format(name="a.jpg", w="", h="", objects=objects))
+    make_image(root / "images" / "a.jpg")
+
+
+def _exif(root: Path) -> None:
+    write_voc(root, "a", [("sign", (1, 1, 30, 30))], image=False)
+    exif = Image.Exif()
+    exif[0x0112] = 8
+    make_image(root / "images" / "a.jpg", (64, 48), exif=exif.tobytes())
+
+
+def _voc(*objects):
+    return lambda root: write_voc(root, "a", list(objects))
+
+
+FILE_CASES = {  # code -> (writer, validate kwargs, expected object index)
+    "file_unparsable": (lambda r: write_voc(r, "a", text="<annotation><size>"), {}, None),
+    "image_missing": (lambda r: (write_voc(r, "a", [("sign", (1, 1, 9, 9))], image=False),
+                                 write_voc(r, "b", [("sign", (1, 1, 9, 9))])), {}, None),
+    "image_undecodable": (_garbage, {}, None),
+    "size_mismatch": (lambda r: (write_voc(r, "a", [("sign", (1, 1, 9, 9))], size=(64, 48)),
+                                 make_image(r / "images" / "a.jpg", (50, 48))), {}, None),
+    "size_from_header": (_no_size, {}, None),
+    "box_outside_image": (lambda r: write_voc(r, "a", [("sign", (1, 1, 70, 20))]), {}, 0),
+    "box_inverted": (_voc(("sign", (1, 1, 30, 30)), ("sign", (30, 1, 10, 20))), {}, 1),
+    "box_zero_area": (lambda r: write_voc(r, "a", [("sign", (20, 20, 20, 30))]), {}, 0),
+    "box_tiny": (lambda r: write_voc(r, "a", [("sign", (20, 20, 20.5, 30))]), {}, 0),
+    "value_not_finite": (lambda r: write_voc(r, "a", [("sign", ("nan", 1, 9, 9))]), {}, 0),
+    "class_id_out_of_range": (lambda r: _yolo(r, "0 0.5 0.5 0.2 0.2\n2 0.5 0.5 0.2 0.2\n"), {}, 1),
+    "class_unknown": (lambda r: write_voc(r, "a", [("sign", (1, 1, 9, 9)), ("sofa", (1, 1, 9, 9))]),
+                      {"classes": ["sign", "fridge"]}, 1),
+    "box_duplicate": (_voc(("sign", (1, 1, 30, 30)), ("sign", (1, 1, 30, 30))), {}, 1),
+    "unique_class_repeated": (_voc(("sign", (1, 1, 9, 9)), ("sign", (20, 1, 29, 9))),
+                              {"unique_classes": True}, 1),
+    "image_unlabeled": (lambda r: (write_voc(r, "a", [("sign", (1, 1, 9, 9))]),
+                                   make_image(r / "images" / "b.jpg")), {}, None),
+    "label_orphan": (lambda r: (_yolo(r, "0 0.5 0.5 0.2 0.2\n"),
+                                _yolo(r, "0 0.5 0.5 0.2 0.2\n", image=False, stem="b")), {}, None),
+    "color_mode": (_grey, {}, None),
+    "polygon_converted": (lambda r: _yolo(r, "0 0.1 0.1 0.4 0.1 0.4 0.4\n"), {}, 0),
+    "field_invalid": (lambda r: write_voc(r, "a", [("sign", ("one", 1, 9, 9))]), {}, 0),
+}
+
+
+def test_every_code_has_a_crafted_file():
+    assert set(FILE_CASES) == set(CODES)
+
+
+@pytest.mark.parametrize("code", sorted(FILE_CASES))
+def test_crafted_file_gives_its_code(tmp_path, io, code):
+    write, kwargs, index = FILE_CASES[code]
+    write(tmp_path)
+    report = validate(tmp_path, **kwargs)
+    found = report.of_code(code)
+    assert found, report.findings
+    assert found[0].object_index == index
+    assert found[0].file is not None
+    assert report.exit_code == (1 if report.fatal else 0)
+
+
+def test_truncated_jpeg_file_needs_decode(tmp_path, io):
+    _truncate(tmp_path)
+    assert not validate(tmp_path).of_code("image_undecodable")
+    (f,) = validate(tmp_path, decode_images=True).of_code("image_undecodable")
+    assert f.file.endswith("a.jpg") and "truncated" in f.message
+
+
+def test_exif_rotated_file_disagrees_with_its_annotation(tmp_path, io):
+    _exif(tmp_path)
+    (f,) = validate(tmp_path).of_code("size_mismatch")
+    assert "EXIF orientation 8" in f.message
+
+
+@pytest.mark.parametrize(
+    ("code", "message"),
+    [
+        ("file_unparsable", r"a\.xml.*not well-formed XML"),
+        ("value_not_finite", r"a\.xml.*bndbox/xmin is not finite"),
+        ("class_id_out_of_range", r"a\.txt.*class id must be in 0\.\.1"),
+        ("class_unknown", r"a\.xml.*class name is not in the class list"),
+        ("field_invalid", r"a\.xml.*bndbox/xmin must be a number"),
+    ],
+)
+def test_strict_reading_raises_on_the_same_files(tmp_path, io, code, message):
+    from workbench.errors import InputError
+
+    write, kwargs, _ = FILE_CASES[code]
+    write(tmp_path)
+    with pytest.raises(InputError, match=message):
+        io.load_dataset(tmp_path, classes=kwargs.get("classes"))
