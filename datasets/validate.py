@@ -521,17 +521,19 @@ class _Table:
     rows: list[Sequence[str]] = field(default_factory=list)
 
     def render(self, max_width: int = 60) -> str:
-        # the last column (the message) is never clipped: it is what the user reads
-        cells = [[_clip(str(c), max_width) for c in row[:-1]] + [str(row[-1])]
-                 for row in [self.headers, *self.rows]]
+        # the last column (the message) is never clipped: it is what the user reads; paths keep their end
+        cells = [[_clip(str(c), max_width, tail=h == "file") for c, h in zip(row[:-1], self.headers)]
+                 + [str(row[-1])] for row in [self.headers, *self.rows]]
         widths = [max(len(r[i]) for r in cells) for i in range(len(self.headers))]
         lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in cells]
         lines.insert(1, "  ".join("-" * w for w in widths))
         return "\n".join(lines)
 
 
-def _clip(text: str, width: int) -> str:
-    return text if len(text) <= width else text[: width - 3] + "..."
+def _clip(text: str, width: int, *, tail: bool = False) -> str:
+    if len(text) <= width:
+        return text
+    return "..." + text[-(width - 3):] if tail else text[: width - 3] + "..."
 
 
 def format_report(report: ValidationReport, *, max_rows: int = 40, per_code: int = 8) -> str:
