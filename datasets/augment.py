@@ -396,7 +396,8 @@ class Augmenter:
         kept = np.asarray(res["object_index"], dtype=np.int64).reshape(-1)
         new = np.asarray(res["bboxes"], dtype=np.float64).reshape(-1, 4)
         order = np.argsort(kept, kind="stable")  # survivors in input order
-        kept, new = kept[order], np.clip(new[order], 0.0, [width, height, width, height])
+        # albumentations holds boxes as float32 fractions of the image size: round that noise away (1e-4 px)
+        kept, new = kept[order], np.clip(np.round(new[order], 4), 0.0, [width, height, width, height])
         valid = (new[:, 2] > new[:, 0]) & (new[:, 3] > new[:, 1])
         return out, new[valid], kept[valid], record
 
