@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from workbench.annotations import Dataset, ImageAnnotation
-from workbench.boxes import Box, box_iou, xyxy_to_voc
+from workbench.boxes import Box, box_iou, xyxy_to_coco, xyxy_to_voc
 from workbench.config import require, suggest, to_dict
 from workbench.errors import ConfigError, InputError
 from workbench.io_utils import safe_join
@@ -354,14 +354,17 @@ def _jpeg_has_end_marker(path: str | os.PathLike[str]) -> bool:
 
 
 def source_box(fmt: str, box: Box) -> tuple[float, float, float, float]:
-    """The box as the source format writes it (VOC: 1-based xmin, ymin, xmax, ymax)."""
+    """The box as the source format writes it (VOC: 1-based xmin, ymin, xmax, ymax; COCO: x, y, w, h)."""
     if fmt == "voc":
         return tuple(float(v) for v in xyxy_to_voc(box.to_array()))  # type: ignore[return-value]
+    if fmt == "coco":
+        return tuple(float(v) for v in xyxy_to_coco(box.to_array()))  # type: ignore[return-value]
     return (box.x1, box.y1, box.x2, box.y2)
 
 
 def _names(fmt: str) -> tuple[str, str, str, str]:
-    return ("xmin", "ymin", "xmax", "ymax") if fmt == "voc" else ("x1", "y1", "x2", "y2")
+    return {"voc": ("xmin", "ymin", "xmax", "ymax"), "coco": ("x", "y", "width", "height")}.get(
+        fmt, ("x1", "y1", "x2", "y2"))
 
 
 def box_problem(fmt: str, box: Box) -> tuple[str, str, Any, str] | None:
@@ -375,6 +378,8 @@ def box_problem(fmt: str, box: Box) -> tuple[str, str, Any, str] | None:
     for name, v in zip(names, values):
         if not math.isfinite(v):
             return ("value_not_finite", name, v, f"{name} is {v}")
+    if fmt == "coco":  # x, y, w, h: the extent is written, not the far corner
+        return _coco_problem(values, names)
     x1, y1, x2, y2 = values
     for lo, hi, i in ((x1, x2, 0), (y1, y2, 1)):
         if hi < lo - _EPS:
@@ -384,6 +389,17 @@ def box_problem(fmt: str, box: Box) -> tuple[str, str, Any, str] | None:
         what = [f"{names[i + 2]} == {names[i]} ({hi:g})" for lo, hi, i in ((x1, x2, 0), (y1, y2, 1))
                 if hi - lo <= _EPS]
         return ("box_zero_area", "box", _fmt_box(values), " and ".join(what) + ": the box has no area")
+    return None
+
+
+def _coco_problem(values: Sequence[float], names: Sequence[str]) -> tuple[str, str, Any, str] | None:
+    for name, v in zip(names[2:], values[2:]):
+        if v < -_EPS:
+            return ("box_inverted", name, _fmt_box(values), f"{name} {v:g} < 0")
+    zero = [name for name, v in zip(names[2:], values[2:]) if v <= _EPS]
+    if zero:
+        return ("box_zero_area", "bbox", _fmt_box(values), " and ".join(f"{n} == 0" for n in zero)
+                + ": the box has no area")
     return None
 
 
@@ -451,7 +467,15 @@ def check_objects(
                               message=f"duplicates object {first} ({im.objects[later].class_name}, "
                                       f"IoU {iou:.3f})"))
     found.extend(_unique_findings(im, unique, file))
+    for f in found:
+        f["message"] += _which(im.objects[f["object_index"]])
     return found
+
+
+def _which(obj: Any) -> str:
+    """Where to find the object in a file that holds many images (COCO: its annotation id)."""
+    ann_id = obj.attributes.get("coco_id")
+    return "" if ann_id is None else f" (COCO annotation id {ann_id})"
 
 
 def _geometry_findings(box: Box, im: ImageAnnotation, idx: int, file: str, min_size: float

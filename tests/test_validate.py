@@ -539,3 +539,20 @@ def test_strict_reading_raises_on_the_same_files(tmp_path, io, code, message):
     write(tmp_path)
     with pytest.raises(InputError, match=message):
         io.load_dataset(tmp_path, classes=kwargs.get("classes"))
+
+
+def test_coco_boxes_are_judged_as_written_and_name_their_annotation_id(tmp_path, io):
+    make_image(tmp_path / "images" / "a.jpg", (100, 80))
+    anns = [[10, 10, 0, 20], [10, 10, -5, 20], [90, 10, 20, 20]]
+    (tmp_path / "instances.json").write_text(json.dumps({
+        "images": [{"id": 0, "file_name": "a.jpg", "width": 100, "height": 80}],
+        "categories": [{"id": 0, "name": "sign"}],
+        "annotations": [{"id": 7 + i, "image_id": 0, "category_id": 0, "bbox": b, "area": 0, "iscrowd": 0}
+                        for i, b in enumerate(anns)],
+    }))
+    report = validate(tmp_path)
+    got = [(f.code, f.object_index, f.field) for f in report.findings]
+    assert got == [("box_zero_area", 0, "bbox"), ("box_inverted", 1, "width"),
+                   ("box_outside_image", 2, "box")]
+    assert report.findings[0].message.endswith("(COCO annotation id 7)")
+    assert "width == 0" in report.findings[0].message
