@@ -1,9 +1,145 @@
-"""Parser registration for this dataset command (handlers import heavy modules lazily)."""
+"""``lwb stats SRC`` (tables, histograms, near-duplicates) and ``lwb split SRC OUT`` (train/val/test lists).
+
+Handlers import the heavy modules (pandas, OpenCV, matplotlib) lazily so that ``lwb --help`` stays fast.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from .layout import FORMATS, LAYOUTS
+
+DEFAULT_MAX_DISTANCE = 10  # dedup.DEFAULT_MAX_DISTANCE (a test keeps them equal); dedup imports numpy
+_MAX_CLUSTERS_SHOWN = 20
+
+
+def _source_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("src", metavar="SRC", help="dataset folder: VOC devkit, annotations/+images/, YOLO, COCO")
+    p.add_argument("--format", choices=FORMATS, help="annotation format (default: detected)")
+    p.add_argument("--layout", choices=list(LAYOUTS), help="folder layout (default: detected)")
+    p.add_argument("--classes", help="class list: comma-separated names or a file with one name per line")
+
+
+def _dedup_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-dedup", action="store_true", help="do not hash images for near-duplicates")
+    p.add_argument("--max-distance", type=int, default=DEFAULT_MAX_DISTANCE, metavar="BITS",
+                   help=f"pHash bits (of 64) near-duplicates may differ by (default {DEFAULT_MAX_DISTANCE})")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Placeholder until the command lands: registers nothing."""
+    p = sub.add_parser(
+        "stats",
+        help="per class and per split counts, box sizes, empty images, near-duplicates",
+        description="Describe SRC: per class instances and images, box width/height/area (pixels and "
+        "relative to the image), aspect ratio and empty images, for the whole set and per split; "
+        "near-duplicate images by perceptual hash. With --out, also CSV/JSON tables and PNG histograms.",
+    )
+    _source_arguments(p)
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="write per_class.csv, per_split.csv, boxes.csv, images.csv, stats.json, "
+                        "near_duplicates.csv and hist_{width,height,area,aspect}.png here")
+    p.add_argument("--bins", type=int, default=30, help="histogram bins (default 30)")
+    _dedup_arguments(p)
+    p.set_defaults(func=_run_stats)
+
+    p = sub.add_parser(
+        "split",
+        help="split into train/val(/test) lists: data.yaml and VOC ImageSets, images not copied",
+        description="Assign every image of SRC to train, val and (with --test) test, keeping near-duplicate "
+        "images and images of one group (--group) together and every class with 2 images in val (3: in "
+        "test). Writes OUT/data.yaml with train.txt/val.txt/test.txt (absolute image paths), "
+        "OUT/ImageSets/Main/*.txt, OUT/split_summary.csv and OUT/assignments.csv. SRC is not modified.",
+    )
+    _source_arguments(p)
+    p.add_argument("out", metavar="OUT", type=Path, help="output folder (outside SRC)")
+    p.add_argument("--val", type=float, default=0.1, help="fraction of images for val (default 0.1)")
+    p.add_argument("--test", type=float, default=0.0, help="fraction of images for test (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same split")
+    p.add_argument("--group", metavar="KEY",
+                   help="keep images sharing KEY in one split: 'folder' (parent folder of the image) or the "
+                        "name of an image attribute (e.g. a capture session)")
+    _dedup_arguments(p)
+    p.set_defaults(func=_run_split)
+
+
+def _load(args: argparse.Namespace, *, lenient: bool):
+    from .cli_validate import parse_classes
+    from .findings import Findings
+    from .io import load_dataset
+
+    findings = Findings() if lenient else None
+    ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
+                      findings=findings)
+    if findings:
+        codes = ", ".join(f"{code} x{n}" for code, n in sorted(findings.by_code().items()))
+        print(f"note: {len(findings)} problems while reading ({codes}); `lwb validate {args.src}` lists them")
+    return ds
+
+
+def _print_clusters(clusters: list[list[str]], max_distance: int) -> None:
+    n_images = sum(len(c) for c in clusters)
+    print(f"\nnear-duplicates (pHash within {max_distance} bits): {len(clusters)} clusters, "
+          f"{n_images} images")
+    for k, cluster in enumerate(clusters[:_MAX_CLUSTERS_SHOWN]):
+        print(f"  [{k}] " + "  ".join(cluster))
+    if len(clusters) > _MAX_CLUSTERS_SHOWN:
+        print(f"  ... {len(clusters) - _MAX_CLUSTERS_SHOWN} more (see near_duplicates.csv with --out)")
+
+
+def _run_stats(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import pandas as pd
+
+    from .dedup import cluster_hashes, hash_dataset
+    from .stats import compute_stats, format_table, write_stats
+
+    ds = _load(args, lenient=True)
+    stats = compute_stats(ds)
+    if not args.no_dedup:
+        hashes, unhashed = hash_dataset(ds, skip_unreadable=True, progress=not args.quiet)
+        clusters = cluster_hashes(hashes, max_distance=args.max_distance)
+        stats = dataclasses.replace(stats, near_duplicates=clusters, unhashed=unhashed)
+    with pd.option_context("display.width", 200, "display.max_rows", 500, "display.max_columns", 20):
+        print(f"{ds.root}: {len(ds)} images, {ds.num_objects} objects, {len(ds.classes)} classes "
+              f"({ds.format})\n")
+        print(format_table(stats))
+    if stats.near_duplicates is not None:
+        _print_clusters(stats.near_duplicates, args.max_distance)
+        if stats.unhashed:
+            print(f"  {len(stats.unhashed)} images could not be read and were not hashed: "
+                  + ", ".join(stats.unhashed[:5]) + (" ..." if len(stats.unhashed) > 5 else ""))
+    if args.out is not None:
+        written = write_stats(stats, args.out, bins=args.bins)
+        print(f"\n{len(written)} files written to {args.out}")
+    return 0
+
+
+def _run_split(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from .split import split_dataset, split_summary, write_split
+
+    ds = _load(args, lenient=False)
+    out = split_dataset(ds, val=args.val, test=args.test, seed=args.seed, group_key=args.group,
+                        dedup=not args.no_dedup, max_distance=args.max_distance, progress=not args.quiet)
+    write_split(out, args.out)
+    info = out.info["split"]
+    with pd.option_context("display.width", 200, "display.max_rows", 500, "display.max_columns", 20):
+        print(split_summary(out).to_string(index=False))
+    print(f"\n{len(out)} images in {info['groups']} groups; seed {args.seed}; "
+          f"{len(info['near_duplicate_clusters'])} near-duplicate clusters kept together"
+          + ("" if args.group is None else f"; grouped by {args.group!r}"))
+    for item in info["limited_by_grouping"]:
+        print(f"warning: class {item['class']!r} has {item['images']} images but they lie in "
+              f"{item['groups']} group(s): it cannot be in {', '.join(item['missing_from'])}")
+    for item in info["unmet"]:
+        print(f"warning: no assignment of groups puts class {item['class']!r} in {item['split']} "
+              "while keeping the other classes' coverage")
+    if ds.format != "yolo":
+        print(f"note: {ds.format} source: Ultralytics finds labels by replacing /images/ with /labels/ in "
+              "each listed path; run `lwb convert --to yolo` first to train on data.yaml with Ultralytics")
+    print(f"split written to {args.out} (data.yaml, train/val/test lists, ImageSets/Main, split_summary.csv)")
+    return 0

@@ -369,7 +369,8 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
     names = [s for s in ordered_splits(ds) if s != UNASSIGNED]
     if any(im.split is None for im in ds.images):
         raise InputError("every image needs a split before writing one", field="split", value=None)
-    lists = list(dict.fromkeys(["train", "val", *names]))
+    asked = ds.info.get("split", {}).get("splits", [])  # a test split asked for is listed even if empty
+    lists = list(dict.fromkeys(["train", "val", *names, *asked]))
     written: dict[str, Path] = {}
     ids = _voc_ids(ds)
     for s in lists:

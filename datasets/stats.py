@@ -22,6 +22,7 @@ import pandas as pd
 from workbench.annotations import Dataset
 from workbench.io_utils import atomic_open, atomic_write_json
 
+SPLITS = ("train", "val", "test")  # listed first, in this order; other split names follow as met
 ALL = "all"
 UNASSIGNED = "unassigned"
 HIST_QUANTITIES = ("width", "height", "area", "aspect")
@@ -135,13 +136,14 @@ def _per_split(images: pd.DataFrame, boxes: pd.DataFrame, split: str) -> dict[st
 def compute_stats(ds: Dataset, *, near_duplicates: list[list[str]] | None = None) -> DatasetStats:
     """Statistics of ``ds`` from its annotations alone (no image is read).
 
-    Rows of ``per_class`` and ``per_split`` come for ``"all"`` first and then for each split in the
-    dataset's order of splits; classes follow the dataset's class order, including classes with no
+    Rows of ``per_class`` and ``per_split`` come for ``"all"`` first, then train, val, test and any
+    other split in order of appearance; classes follow the dataset's class order, including classes with no
     instance (count 0, sizes NaN).
     """
     boxes, images = _tables(ds)
     classes = _class_order(ds, boxes)
-    names = [ALL, *dict.fromkeys(images["split"].dropna())]
+    present = list(dict.fromkeys(images["split"].dropna()))
+    names = [ALL, *(s for s in SPLITS if s in present), *(s for s in present if s not in SPLITS)]
     per_class, per_split = [], []
     for name in names:
         b = boxes if name == ALL else boxes[boxes["split"] == name]
