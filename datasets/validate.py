@@ -42,19 +42,11 @@ from .imageinfo import ImageInfo, read_image_info
 _EPS = 1e-6  # coordinates are floats; a box ending at width + 1e-9 is not outside the image
 _SEVERITY_ORDER = {Severity.FATAL: 0, Severity.WARNING: 1, Severity.INFO: 2}
 _MODE_NAMES = {
-    "1": "bilevel (1-bit)",
-    "L": "grayscale",
-    "LA": "grayscale with alpha",
-    "P": "palette",
-    "PA": "palette with alpha",
-    "RGBA": "RGB with alpha",
-    "CMYK": "CMYK",
-    "YCbCr": "YCbCr",
-    "I": "32-bit integer grayscale",
-    "I;16": "16-bit grayscale",
-    "I;16B": "16-bit grayscale",
-    "I;16L": "16-bit grayscale",
-    "F": "32-bit float grayscale",
+    "1": "bilevel (1-bit)", "L": "grayscale", "LA": "grayscale with alpha", "P": "palette",
+    "PA": "palette with alpha", "RGBA": "RGB with alpha", "CMYK": "CMYK", "YCbCr": "YCbCr",
+    "I": "32-bit integer grayscale", "I;16": "16-bit grayscale", "I;16B": "16-bit grayscale",
+    "I;16L": "16-bit grayscale", "F": "32-bit float grayscale", "RGB;16": "16-bit RGB",
+    "RGBA;16": "16-bit RGB with alpha",
 }
 
 

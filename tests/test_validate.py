@@ -556,3 +556,14 @@ def test_coco_boxes_are_judged_as_written_and_name_their_annotation_id(tmp_path,
                    ("box_outside_image", 2, "box")]
     assert report.findings[0].message.endswith("(COCO annotation id 7)")
     assert "width == 0" in report.findings[0].message
+
+
+def test_cli_fail_on_and_unique_classes(raccoon_subset, bccd_subset, capsys):
+    assert main(["validate", str(raccoon_subset)]) == 0  # grayscale is a warning
+    assert main(["validate", str(raccoon_subset), "--fail-on", "warning"]) == 1
+    assert main(["validate", str(raccoon_subset), "--unique-classes"]) == 0  # one raccoon per image
+    capsys.readouterr()
+    assert main(["validate", str(bccd_subset), "--unique-classes", "RBC", "--fail-on", "never"]) == 0
+    assert "unique_class_repeated" in capsys.readouterr().out
+    assert main(["validate", str(raccoon_subset), "--unique-classes", "racoon"]) == 2
+    assert "Did you mean 'raccoon'" in capsys.readouterr().err
