@@ -64,7 +64,7 @@ def draw_boxes(
     for box, label, color in zip(np.asarray(boxes, dtype=np.float64).reshape(-1, 4), labels, colors):
         x1, y1, x2, y2 = (int(v) for v in np.round(box))
         x2, y2 = max(x1, x2 - 1), max(y1, y2 - 1)
-        cv2.rectangle(out, (x1, y1), (x2, y2), tuple(int(c) for c in color), thickness, cv2.LINE_AA)
+        cv2.rectangle(out, (x1, y1), (x2, y2), tuple(int(c) for c in color), thickness, cv2.LINE_8)
         if not label:
             continue
         (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, _FONT_SCALE, 1)
@@ -190,6 +190,8 @@ def render_preview(
     require(isinstance(n, int) and n >= 1, "n", "be a positive integer", n)
     require(isinstance(cols, int) and cols >= 1, "cols", "be a positive integer", cols)
     require(isinstance(tile, int) and tile >= 32, "tile", "be an integer >= 32", tile)
+    if out is not None:
+        _check_suffix(Path(out))
     if len(dataset) == 0:
         raise InputError("dataset has no images to preview", file=dataset.root, show_value=False)
     augmenter = augment
@@ -220,8 +222,12 @@ def write_picture(out: str | Path, image: np.ndarray) -> Path:
 
     from .augment import encode_image_rgb
 
-    out = Path(out)
+    out = _check_suffix(Path(out))
+    atomic_write_bytes(out, encode_image_rgb(image, out.suffix.lower()))
+    return out
+
+
+def _check_suffix(out: Path) -> Path:
     if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise ConfigError("preview file must end in .png, .jpg or .jpeg", field="out", value=str(out))
-    atomic_write_bytes(out, encode_image_rgb(image, out.suffix.lower()))
     return out
