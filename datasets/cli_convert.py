@@ -1,9 +1,86 @@
-"""Parser registration for this dataset command (handlers import heavy modules lazily)."""
+"""``lwb convert SRC --to voc|yolo|coco OUT``: convert a dataset, copying or linking its images.
+
+The handler imports the readers lazily so that ``lwb --help`` stays fast.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+FORMATS = ("voc", "yolo", "coco")
+LAYOUTS = ("voc-devkit", "split-dirs", "side-by-side", "ultralytics", "coco")
+
+# what each note in Dataset.info["notes"] means, for the summary
+_NOTE_TEXT = {
+    "polygon_converted": "polygon rows converted to their bounding box",
+    "size_from_header": "image sizes read from the image header (no size in the annotation)",
+    "image_unlabeled": "images without an annotation file",
+    "label_orphan": "label files without an image (left out)",
+    "split_overlap": "images listed in more than one split (first split kept)",
+    "split_id_without_annotation": "split-list ids without an annotation file (ignored)",
+}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Placeholder until the command lands: registers nothing."""
+    p = sub.add_parser(
+        "convert",
+        help="convert a dataset between VOC, YOLO and COCO",
+        description="Read SRC (any supported layout: VOC devkit, annotations/ + images/, files beside their "
+        "images, an Ultralytics tree or data.yaml, a COCO JSON) and write it to OUT in another format. "
+        "Images are copied or linked; SRC is never modified.",
+    )
+    p.add_argument("src", metavar="SRC", help="dataset folder, YOLO data.yaml or COCO JSON file")
+    p.add_argument("--to", required=True, choices=FORMATS, help="output format")
+    p.add_argument("out", metavar="OUT", type=Path, help="output folder (must not be SRC or contain it)")
+    p.add_argument("--format", choices=FORMATS, help="format of SRC (default: detected)")
+    p.add_argument("--layout", choices=LAYOUTS, help="folder layout of SRC (default: detected)")
+    p.add_argument(
+        "--out-layout",
+        choices=LAYOUTS,
+        help="folder layout of OUT (default: voc-devkit, ultralytics or coco)",
+    )
+    p.add_argument("--classes", help="class order: comma-separated names or a file with one name per line")
+    p.add_argument(
+        "--link",
+        choices=("copy", "hardlink", "symlink"),
+        default="copy",
+        help="how OUT gets its images (default: copy)",
+    )
+    p.set_defaults(func=_run)
+
+
+def parse_classes(value: str | None) -> list[str] | None:
+    """``--classes``: a file with one name per line, or comma-separated names."""
+    if value is None:
+        return None
+    path = Path(value)
+    if path.is_file():
+        return [line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    return [name.strip() for name in value.split(",") if name.strip()]
+
+
+def summary(ds, out: Path, target: str) -> list[str]:
+    """The lines ``lwb convert`` prints: what was read, what was written, what was converted."""
+    splits = ", ".join(f"{s} {len(ds.subset(s))}" for s in ds.splits) or "none"
+    lines = [
+        f"read {ds.info.get('layout', ds.format)} ({ds.format}) from {ds.info.get('source', ds.root)}",
+        f"wrote {target} to {out}: {len(ds)} images, {ds.num_objects} objects, {len(ds.classes)} classes "
+        f"({', '.join(ds.classes) or '-'}); splits: {splits}",
+    ]
+    notes = ds.info.get("notes") or {}
+    lines += [f"  {n} {_NOTE_TEXT.get(code, code)}" for code, n in sorted(notes.items()) if n]
+    if target == "yolo":
+        flagged = sum(o.difficult or o.truncated or o.occluded for im in ds for o in im.objects)
+        if flagged:
+            lines.append(f"  {flagged} objects lose their difficult/truncated/occluded flags (YOLO has none)")
+    return lines
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .io import load_dataset, save_dataset
+
+    ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes))
+    out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout)
+    print("\n".join(summary(ds, out, args.to)))
+    return 0

@@ -34,7 +34,7 @@ from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
 
 from .findings import Findings
 from .imageinfo import read_image_info
-from .layout import Layout, Reporter, looks_like_coco, load_json, posix_relative
+from .layout import Layout, Reporter, load_json, looks_like_coco, posix_relative
 
 _IMAGE_KEYS = ("id", "file_name", "width", "height")
 _ANN_KEYS = ("id", "image_id", "category_id", "bbox", "area", "iscrowd", "segmentation", "attributes")
@@ -358,6 +358,7 @@ def write_coco(ds: Dataset, out: Path, names: list[str], *, image_mode: str, lay
         groups.setdefault(im.split, []).append(k)
     if not groups:
         groups[None] = []
+    (out / "images").mkdir(parents=True, exist_ok=True)
     for split, idx in groups.items():
         sub = split or ""
         for k in idx:

@@ -203,7 +203,7 @@ def _image_size(xml: Path, root: Element, image: Path, rep: Reporter) -> tuple[i
         field="size",
         value=got,
     )
-    return info.width, info.height, depth if depth and depth > 0 else info.channels
+    return info.width, info.height, info.channels  # the header was read: it, not <depth>, is the truth
 
 
 def _header(image: Path, rep: Reporter, xml: Path, *, quiet: bool) -> ImageInfo | int | None:
@@ -313,19 +313,28 @@ def read_voc(
     splits = read_splits(layout.root, set(ids), rep)
     if splits:
         images = [replace(im, split=splits.get(i)) for im, i in zip(images, ids)]
-    _note_unannotated(layout, images, rep)
+    _note_unannotated(layout, images, files, rep)
     class_list = _resolve_classes(images, classes, layout, rep)
     info = {"layout": layout.name, "source": str(layout.root), "notes": dict(rep.notes)}
     return Dataset(layout.root, images, class_list, format="voc", info=info)
 
 
-def _note_unannotated(layout: Layout, images: list[ImageAnnotation], rep: Reporter) -> None:
-    """Images with no annotation file are not part of a VOC dataset; say how many there are."""
+def _note_unannotated(
+    layout: Layout, images: list[ImageAnnotation], files: list[Path], rep: Reporter
+) -> None:
+    """Images with no annotation file are not part of a VOC dataset; say how many there are.
+
+    An image is annotated when a read annotation names it or an annotation file has its name (one
+    that could not be read is reported as such, not as a missing annotation).
+    """
     from .layout import list_images
 
-    assert layout.images is not None
+    assert layout.images is not None and layout.annotations is not None
     known = {(layout.root / im.path).resolve() for im in images}
+    stems = {p.relative_to(layout.annotations).with_suffix("") for p in files}
     for path in list_images(layout.images, recursive=layout.name != "side-by-side"):
+        if path.relative_to(layout.images).with_suffix("") in stems:
+            continue
         if path.resolve() not in known:
             rep.problem("image_unlabeled", "image has no annotation file (left out)", file=path)
 
@@ -424,6 +433,8 @@ def write_voc(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layo
         )
     ann_sub, img_sub = _VOC_OUT[layout]
     ann_root, img_root = out / ann_sub, out / img_sub
+    for folder in (ann_root, img_root):  # an empty dataset still reads back
+        folder.mkdir(parents=True, exist_ok=True)
     split_ids: dict[str, list[str]] = {}
     for im, name in zip(ds.images, names):
         image_out = safe_join(img_root, name, source=im.source or im.path)

@@ -371,9 +371,17 @@ def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
     return header + yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True)
 
 
-def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
-    """Write ``ds`` as an Ultralytics tree: ``images/<split>/``, ``labels/<split>/``, ``data.yaml``."""
+_YOLO_OUT = {  # layout -> (image folder, label folder) inside OUT; split folders go below them
+    "ultralytics": ("images", "labels"),
+    "split-dirs": ("images", "annotations"),
+    "side-by-side": ("", ""),
+}
+
+
+def _check_splits(ds: Dataset, layout: str) -> list[str]:
     splits = list(ds.splits)
+    if splits and layout != "ultralytics":
+        raise InputError("only the ultralytics layout can hold splits", field="layout", value=layout)
     unknown = [s for s in splits if s not in SPLIT_KEYS]
     if unknown:
         raise InputError(f"YOLO splits must be among {', '.join(SPLIT_KEYS)}", field="split", value=unknown)
@@ -385,12 +393,30 @@ def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, lay
             field="split",
             show_value=False,
         )
+    return splits
+
+
+def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
+    """Write ``ds`` as YOLO labels.
+
+    ``ultralytics``: ``images/<split>/``, ``labels/<split>/`` and ``data.yaml``; ``split-dirs``:
+    ``images/`` + ``annotations/`` + ``classes.txt``; ``side-by-side``: ``x.txt`` beside ``x.jpg`` +
+    ``classes.txt`` (these two cannot hold splits).
+    """
+    if layout not in _YOLO_OUT:
+        raise InputError(
+            f"YOLO output layout must be one of {', '.join(_YOLO_OUT)}", field="layout", value=layout
+        )
+    splits = _check_splits(ds, layout)
+    img_sub, lbl_sub = _YOLO_OUT[layout]
+    for folder in (out / img_sub, out / lbl_sub):  # an empty dataset still reads back
+        folder.mkdir(parents=True, exist_ok=True)
     for im, name in zip(ds.images, names):
         sub = im.split or ""
         source = im.source or im.path
-        image_out = safe_join(out / "images" / sub, name, source=source)
+        image_out = safe_join(out / img_sub / sub, name, source=source)
         label_out = safe_join(
-            out / "labels" / sub, str(PurePosixPath(name).with_suffix(".txt")), source=source
+            out / lbl_sub / sub, str(PurePosixPath(name).with_suffix(".txt")), source=source
         )
         src = ds.image_path(im)
         if not src.is_file():
@@ -398,5 +424,8 @@ def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, lay
         text = yolo_rows(im, ds.classes)
         link_or_copy(src, image_out, image_mode)
         atomic_write_text(label_out, text)
-    atomic_write_text(out / "data.yaml", _data_yaml(out, ds.classes, splits))
+    if layout == "ultralytics":
+        atomic_write_text(out / "data.yaml", _data_yaml(out, ds.classes, splits))
+    else:
+        atomic_write_text(out / "classes.txt", "".join(f"{c}\n" for c in ds.classes))
     return out
