@@ -78,12 +78,16 @@ def _load(args: argparse.Namespace, *, lenient: bool):
     return ds
 
 
-def _print_clusters(clusters: list[list[str]], max_distance: int) -> None:
+def _print_clusters(stats, max_distance: int) -> None:
+    clusters = stats.near_duplicates
     n_images = sum(len(c) for c in clusters)
     print(f"\nnear-duplicates (pHash within {max_distance} bits): {len(clusters)} clusters, "
           f"{n_images} images")
+    split_of = dict(zip(stats.images["image"], stats.images["split"]))
     for k, cluster in enumerate(clusters[:_MAX_CLUSTERS_SHOWN]):
-        print(f"  [{k}] " + "  ".join(cluster))
+        splits = sorted({str(split_of.get(p)) for p in cluster})
+        leak = f"   <- across splits {'/'.join(splits)}: leakage" if len(splits) > 1 else ""
+        print(f"  [{k}] " + "  ".join(cluster) + leak)
     if len(clusters) > _MAX_CLUSTERS_SHOWN:
         print(f"  ... {len(clusters) - _MAX_CLUSTERS_SHOWN} more (see near_duplicates.csv with --out)")
 
@@ -107,7 +111,7 @@ def _run_stats(args: argparse.Namespace) -> int:
               f"({ds.format})\n")
         print(format_table(stats))
     if stats.near_duplicates is not None:
-        _print_clusters(stats.near_duplicates, args.max_distance)
+        _print_clusters(stats, args.max_distance)
         if stats.unhashed:
             print(f"  {len(stats.unhashed)} images could not be read and were not hashed: "
                   + ", ".join(stats.unhashed[:5]) + (" ..." if len(stats.unhashed) > 5 else ""))

@@ -364,7 +364,8 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
 
     out = Path(out).absolute()
     root = ds.root.absolute()
-    if out == root or root in out.parents:
+    out_r, root_r = out.resolve(), root.resolve()
+    if out_r == root_r or root_r in out_r.parents:
         raise InputError("the output folder must lie outside the source dataset", field="OUT", value=str(out))
     names = [s for s in ordered_splits(ds) if s != UNASSIGNED]
     if any(im.split is None for im in ds.images):

@@ -58,6 +58,11 @@ class DatasetStats:
         """The per-class rows of one split, indexed by class name."""
         return self.per_class[self.per_class["split"] == split].drop(columns="split").set_index("class")
 
+    def straddling(self) -> list[list[str]]:
+        """Near-duplicate clusters whose images lie in more than one split (train/val leakage)."""
+        split_of = dict(zip(self.images["image"], self.images["split"]))
+        return [c for c in self.near_duplicates or () if len({split_of.get(p) for p in c}) > 1]
+
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary (NaN becomes null)."""
         return {
@@ -65,6 +70,7 @@ class DatasetStats:
             "per_split": _records(self.per_split),
             "per_class": _records(self.per_class),
             "near_duplicates": self.near_duplicates,
+            "near_duplicates_across_splits": self.straddling() if self.near_duplicates is not None else None,
             "unhashed_images": list(self.unhashed),
         }
 
@@ -204,8 +210,10 @@ def write_stats(stats: DatasetStats, out: str | Path, *, bins: int = 30) -> list
         _write_csv(df, out / f"{name}.csv")
         written.append(out / f"{name}.csv")
     if stats.near_duplicates is not None:
-        rows = [{"cluster": k, "image": p} for k, c in enumerate(stats.near_duplicates) for p in c]
-        _write_csv(pd.DataFrame(rows, columns=["cluster", "image"]), out / "near_duplicates.csv")
+        split_of = dict(zip(stats.images["image"], stats.images["split"]))
+        rows = [{"cluster": k, "image": p, "split": split_of.get(p)}
+                for k, c in enumerate(stats.near_duplicates) for p in c]
+        _write_csv(pd.DataFrame(rows, columns=["cluster", "image", "split"]), out / "near_duplicates.csv")
         written.append(out / "near_duplicates.csv")
     atomic_write_json(out / "stats.json", stats.to_dict())
     written.append(out / "stats.json")
@@ -241,6 +249,7 @@ def plot_histograms(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
     classes = list(classes) or ["(no classes)"]
     ncols = min(4, len(classes))
@@ -248,6 +257,7 @@ def plot_histograms(
     values = boxes[quantity].to_numpy(dtype=float)
     edges = _bins(values, quantity, bins)
     fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 2.4 * nrows), squeeze=False, sharex=True)
+    subs = (1.0, 2.0, 5.0) if edges[-1] / max(edges[0], 1e-12) <= 100 else (1.0,)  # readable log ticks
     unit = {"width": " (px)", "height": " (px)", "area": " (px², log)", "aspect": " (w/h, log)"}[quantity]
     for ax, name in zip(axes.flat, classes):
         v = boxes.loc[boxes["class"] == name, quantity].to_numpy(dtype=float)
@@ -258,6 +268,9 @@ def plot_histograms(
         ax.set_title(f"{name} (n={int(shown.sum())}{note})", fontsize=9)
         if quantity in ("area", "aspect"):
             ax.set_xscale("log")
+            ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs))
+            ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
     for ax in axes.flat[len(classes):]:
         ax.set_visible(False)
     for ax in axes[-1]:

@@ -251,3 +251,20 @@ def test_write_split_refuses_output_inside_source_and_unsplit_images(tmp_path: P
     unsplit = Dataset(tmp_path / "src", [_image("a.jpg", ["a"])], ["a"])
     with pytest.raises(InputError, match=r"split: every image needs a split before writing one"):
         write_split(unsplit, tmp_path / "out")
+
+
+@pytest.mark.realdata
+def test_raccoon_duplicates_stay_together_and_bccd_classes_reach_every_split(realdata: Path) -> None:
+    from workbench.datasets.io import load_dataset
+
+    raccoon = load_dataset(realdata / "raccoon")
+    out = split_dataset(raccoon, val=0.2, seed=0)
+    clusters = out.info["split"]["near_duplicate_clusters"]
+    assert len(clusters) == 6  # byte-identical copies in the published set
+    split_of = {im.path: im.split for im in out.images}
+    assert all(len({split_of[p] for p in c}) == 1 for c in clusters)
+    assert sum(s == "val" for s in split_of.values()) == 40
+    bccd = split_dataset(load_dataset(realdata / "bccd" / "BCCD"), val=0.1, test=0.1, seed=0)
+    summary = split_summary(bccd).set_index("class")
+    counts = summary.loc[["WBC", "RBC", "Platelets"], ["images_train", "images_val", "images_test"]]
+    assert (counts > 0).all().all()

@@ -109,8 +109,15 @@ def test_write_stats_files(tiny: Dataset, tmp_path: Path) -> None:
     assert report["near_duplicates"] == [["a.jpg", "b.jpg"]]
     bird = next(r for r in report["per_class"] if r["split"] == "all" and r["class"] == "bird")
     assert bird["instances"] == 0 and bird["width_mean"] is None  # NaN becomes null
-    assert pd.read_csv(tmp_path / "near_duplicates.csv").to_dict("list") == {"cluster": [0, 0],
-                                                                             "image": ["a.jpg", "b.jpg"]}
+    assert pd.read_csv(tmp_path / "near_duplicates.csv").to_dict("list") == {
+        "cluster": [0, 0], "image": ["a.jpg", "b.jpg"], "split": ["train", "val"]}
+    assert report["near_duplicates_across_splits"] == [["a.jpg", "b.jpg"]]
+
+
+def test_straddling_clusters(tiny: Dataset) -> None:
+    stats = compute_stats(tiny, near_duplicates=[["a.jpg", "d.jpg"], ["b.jpg", "c.jpg"], ["a.jpg", "c.jpg"]])
+    assert stats.straddling() == [["a.jpg", "c.jpg"]]
+    assert compute_stats(tiny).straddling() == []
 
 
 def _voc_objects(folder: Path) -> dict[str, list[tuple[str, int, int]]]:
