@@ -31,6 +31,7 @@ from workbench.io_utils import atomic_write_json, safe_join
 
 from .findings import Finding, Severity
 from .validate import ValidationReport, box_problem, duplicate_pairs, outside_by
+from .validate_report import json_safe
 
 FIX_REPORT_NAME = "fix_report.json"
 # fatal codes the fix resolves (the others stay as they are and are listed as unfixed)
@@ -84,8 +85,6 @@ class FixReport:
         return 1 if self.unfixed else 0
 
     def to_dict(self) -> dict[str, Any]:
-        from .validate import _json_safe
-
         return {
             "out": str(self.out),
             "format": self.format,
@@ -93,7 +92,7 @@ class FixReport:
             "objects_written": self.objects_written,
             "counts": self.counts(),
             "changes": [c.to_dict() for c in self.changes],
-            "unfixed": [_json_safe(f.to_dict()) for f in self.unfixed],
+            "unfixed": [json_safe(f.to_dict()) for f in self.unfixed],
         }
 
 
