@@ -1,0 +1,654 @@
+"""Trilateration solvers: the two reference works' methods and the estimators the measurements support.
+
+Symbols
+-------
+``p = (x, y)``   camera position (metres); ``theta`` its heading (radians, counter-clockwise from +x)
+``l_i = (X_i, Y_i)``  landmark ``i``'s map position; ``D_i`` its measured range; ``d_i = ||p - l_i||``
+``h_i``          box height (px); ``k_i = f_i H_i`` (px m) so that ``h_i = k_i / d_i``; where the
+                 observation also carries a (centre-corrected) range, ``k_i = D_i h_i``
+``sigma_h``      box-height noise (px); ``sigma_D`` range noise (m)
+``b_i``          bearing, ``atan2(Y_i - y, X_i - x) - theta``, positive to the left
+``fx``, ``sigma_u``  horizontal focal length and box-centre noise (px); ``u_i = cx - fx tan(b_i)``
+``A x = b``      the linearised circle equations (differences of ``||p - l_i||^2 = D_i^2``)
+
+Solvers (``SOLVERS`` maps the CLI names):
+
+==============  ===============  ===============================================================
+name            class            what it does
+==============  ===============  ===============================================================
+linear_ls       LinearLS         reference work 1: least squares on cyclic (or nearest) differences
+three_circles   ThreeCircles     reference work 2: exact solution of the three tallest boxes' circles
+region          Region           reference work 1: error-bounded region, its densest cluster
+pixel_mle       PixelMLE         maximum likelihood on box heights (px), robust loss
+range_bearing   RangeBearing     heights and bearings: position and heading
+ransac          Ransac           exhaustive minimal subsets gated in pixels, refit on the inliers
+==============  ===============  ===============================================================
+
+See :mod:`workbench.localize.solvers_base` for the fitted attributes, the status vocabulary and the
+floor policy. Robust losses are applied as residual transforms ``r~ = sign(r) f sqrt(rho((r/f)^2))``
+so that MINPACK's Levenberg-Marquardt (``least_squares(method="lm")``, ~4x faster than ``"trf"`` on
+these tiny problems) minimises exactly ``sum f^2 rho((r_i/f)^2)``, the cost ``least_squares(loss=...)``
+defines.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..config import suggest
+from ..errors import ConfigError
+from ..site import Site
+from .observations import Observation
+from .region import Region
+from .solvers_base import (
+    LocalizationError,
+    Solver,
+    SolverFailure,
+    choose_mirror,
+    geometry_or_fail,
+    require_landmarks,
+    unused_flag,
+    wrap_angle,
+)
+from .uncertainty import DEFAULT_MAX_CONDITION
+
+__all__ = [
+    "SOLVERS",
+    "LinearLS",
+    "LocalizationError",
+    "PixelMLE",
+    "RangeBearing",
+    "Ransac",
+    "Region",
+    "Solver",
+    "ThreeCircles",
+    "circle_candidates",
+    "linear_ls_batch",
+    "localize",
+    "make_solver",
+]
+
+_LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+_RANK_TOL = 1e-9  # relative singular value below which the linear system counts as rank deficient
+
+
+# --- the linear circle equations -----------------------------------------------------------
+
+
+def _linear_system(L: np.ndarray, D: np.ndarray, reference: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A (M, 2)``, ``b (M,)`` and ``G = db/dD (M, N)`` of the differenced circle equations."""
+    n = len(L)
+    sq = (L**2).sum(1)
+    if reference == "cyclic":
+        i, j = np.arange(n), np.roll(np.arange(n), -1)
+    else:  # nearest: every other landmark against the one with the smallest range
+        k = int(np.argmin(D))
+        j = np.array([m for m in range(n) if m != k], dtype=int)
+        i = np.full(len(j), k)
+    A = 2 * (L[j] - L[i])
+    b = D[i] ** 2 - D[j] ** 2 + sq[j] - sq[i]
+    G = np.zeros((len(i), n))
+    rows = np.arange(len(i))
+    G[rows, i] += 2 * D[i]
+    G[rows, j] -= 2 * D[j]
+    return A, b, G
+
+
+def _solve_linear(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, bool]:
+    x, _, _, sv = np.linalg.lstsq(A, b, rcond=None)
+    full = len(sv) == 2 and sv[1] > _RANK_TOL * sv[0]
+    return x, bool(full)
+
+
+def linear_ls_batch(landmarks: np.ndarray, ranges: np.ndarray, reference: str = "cyclic") -> np.ndarray:
+    """:class:`LinearLS` for a batch: landmarks ``(B, N, 2)``, ranges ``(B, N)`` -> positions ``(B, 2)``.
+
+    Solved by batched QR (least squares without forming ``(A^T A)^-1``); a rank-deficient pose
+    (collinear landmarks) gives NaN.
+    """
+    L = np.asarray(landmarks, dtype=float)
+    D = np.asarray(ranges, dtype=float)
+    if L.ndim != 3 or L.shape[2] != 2 or D.shape != L.shape[:2]:
+        raise ValueError(f"landmarks must be (B, N, 2) and ranges (B, N). Got {L.shape} and {D.shape}.")
+    if L.shape[1] < 3:
+        raise ValueError(f"3 landmarks needed, {L.shape[1]} given.")
+    sq = (L**2).sum(2)
+    if reference == "cyclic":
+        Lj, Dj, sqj = np.roll(L, -1, 1), np.roll(D, -1, 1), np.roll(sq, -1, 1)
+        A = 2 * (Lj - L)
+        b = D**2 - Dj**2 + sqj - sq
+    elif reference == "nearest":
+        k = np.argmin(D, axis=1)
+        bi = np.arange(len(D))
+        A = 2 * (L - L[bi, k][:, None])
+        b = D[bi, k][:, None] ** 2 - D**2 + sq - sq[bi, k][:, None]  # the reference's own row is 0 = 0
+    else:
+        raise ValueError(f"reference must be 'cyclic' or 'nearest'. Got {reference!r} instead.")
+    Q, R = np.linalg.qr(A)
+    y = np.einsum("bnk,bn->bk", Q, b)
+    r00, r01, r11 = R[:, 0, 0], R[:, 0, 1], R[:, 1, 1]
+    ok = np.abs(r11) > _RANK_TOL * np.maximum(np.abs(r00), np.abs(r01))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y1 = np.where(ok, y[:, 1] / r11, np.nan)
+        y0 = (y[:, 0] - r01 * y1) / r00
+    return np.column_stack([y0, y1])
+
+
+def circle_candidates(L: np.ndarray, D: np.ndarray) -> tuple[list[np.ndarray], bool]:
+    """Starting positions from ranges: the nearest-reference linear solution, or a mirror pair.
+
+    With two landmarks, or collinear ones, the circles meet in two points mirrored across the
+    landmarks' line; both are returned, with ``False`` (ambiguous). ``True`` means one solution.
+    """
+    A, b, _ = _linear_system(L, D, "nearest")
+    x, full = _solve_linear(A, b)
+    if full:
+        return [x], True
+    centre = L.mean(0)
+    _, _, vt = np.linalg.svd(L - centre)
+    e, nrm = vt[0], np.array([-vt[0][1], vt[0][0]])
+    t = (L - centre) @ e
+    k = int(np.argmin(D))
+    o = np.arange(len(L)) != k
+    # (s - t_i)^2 + w^2 = D_i^2, differenced against the nearest: linear in s
+    a1 = 2 * (t[o] - t[k])
+    b1 = D[k] ** 2 - D[o] ** 2 + t[o] ** 2 - t[k] ** 2
+    s = float(a1 @ b1 / (a1 @ a1))
+    w = math.sqrt(max(float(np.mean(D**2 - (s - t) ** 2)), 0.0))
+    base = centre + s * e
+    return [base + w * nrm, base - w * nrm], False
+
+
+def _range_sigmas(a: dict[str, np.ndarray], D: np.ndarray) -> np.ndarray:
+    """Per-row range sigma: given, else from the pixel noise ``D^2 sigma_h / (f H)``, else NaN."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(np.isfinite(a["range"]) & np.isfinite(a["h_px"]), a["range"] * a["h_px"], a["fH"])
+        from_px = D**2 * a["sigma_h"] / k
+    return np.where(np.isfinite(a["sigma_range"]), a["sigma_range"], from_px)
+
+
+def _propagate(Ainv: np.ndarray, G: np.ndarray, sigma: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    """First-order covariance ``A^+ G diag(sigma^2) G^T A^+T``; unknown sigmas from the residual spread."""
+    if not np.isfinite(sigma).all():
+        dof = max(len(residual) - 2, 1)
+        fallback = math.sqrt(float(residual @ residual) / dof)
+        sigma = np.where(np.isfinite(sigma), sigma, fallback)
+    M = Ainv @ G
+    return (M * sigma**2) @ M.T
+
+
+def _range_residuals(p: np.ndarray, L: np.ndarray, D: np.ndarray) -> np.ndarray:
+    return D - np.linalg.norm(p - L, axis=1)
+
+
+class LinearLS(Solver):
+    """Reference work 1: ``x = argmin ||A x - b||`` on differenced circle equations.
+
+    ``reference="cyclic"``: row ``i`` pairs ``l_i`` with ``l_{i+1}`` (the last with the first),
+    ``A_i = 2 (X_{i+1} - X_i, Y_{i+1} - Y_i)``,
+    ``b_i = D_i^2 - D_{i+1}^2 + X_{i+1}^2 - X_i^2 + Y_{i+1}^2 - Y_i^2``;
+    with noisy ranges its answer depends on the order of the landmarks. ``"nearest"``: every landmark
+    against the one with the smallest range (order-invariant). Uses ``range``, else ``f H / h``.
+
+    Attributes: ``position_``, ``covariance_`` (first-order propagation of the range noise through
+    ``A^+``), ``residuals_`` (``D_i - d_i``, metres), ``used_``, ``status_``, ``message_``, ``flags_``.
+    """
+
+    def __init__(self, reference: str = "cyclic") -> None:
+        self.reference = reference
+
+    def _validate_params(self) -> None:
+        if self.reference not in ("cyclic", "nearest"):
+            raise ValueError(f"reference must be 'cyclic' or 'nearest'. Got {self.reference!r} instead.")
+
+    def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
+        usable = np.isfinite(a["D"])
+        require_landmarks(usable, a, 3, "a range or a box height")
+        self.used_ = usable
+        self.flags_ += unused_flag(usable, "a range or a box height")
+        L, D = a["landmarks"][usable], a["D"][usable]
+        A, b, G = _linear_system(L, D, self.reference)
+        x, full = _solve_linear(A, b)
+        if not full:
+            raise SolverFailure("degenerate", "the landmarks are collinear: the linear system has rank 1")
+        self.position_ = x
+        self.residuals_ = _range_residuals(x, L, D)
+        sub = {k: v[usable] for k, v in a.items()}
+        self.covariance_ = _propagate(np.linalg.pinv(A), G, _range_sigmas(sub, D), self.residuals_)
+
+
+class ThreeCircles(Solver):
+    """Reference work 2: the three detections with the largest box height, their circles solved exactly.
+
+    Differencing the three circle equations against the first gives a 2x2 linear system whose
+    solution is the radical centre: exact when the ranges are consistent, the same whichever circle
+    is the reference. Without box heights the three smallest ranges are used. Collinear centres are
+    ``degenerate``. Attributes as :class:`LinearLS`; ``used_`` marks the three.
+    """
+
+    def __init__(self, min_sin_angle: float = 1e-6) -> None:
+        self.min_sin_angle = min_sin_angle
+
+    def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
+        usable = np.isfinite(a["D"])
+        require_landmarks(usable, a, 3, "a range or a box height")
+        idx = np.flatnonzero(usable)
+        h = a["h_px"][idx]
+        key = -h if np.isfinite(h).all() else a["D"][idx]
+        chosen = idx[np.argsort(key, kind="stable")[:3]]
+        self.used_ = np.zeros(len(obs), bool)
+        self.used_[chosen] = True
+        L, D = a["landmarks"][chosen], a["D"][chosen]
+        A, b, G = _linear_system(L, D, "nearest")
+        sin = abs(np.linalg.det(A)) / max(np.linalg.norm(A[0]) * np.linalg.norm(A[1]), 1e-300)
+        if sin < self.min_sin_angle:
+            raise SolverFailure("degenerate", "the three landmarks are collinear (or coincide)")
+        x = np.linalg.solve(A, b)
+        self.position_ = x
+        self.residuals_ = _range_residuals(x, L, D)
+        sub = {k: v[chosen] for k, v in a.items()}
+        self.covariance_ = _propagate(np.linalg.inv(A), G, _range_sigmas(sub, D), self.residuals_)
+
+
+# --- the pixel measurement model ------------------------------------------------------------
+
+
+def robust(r: np.ndarray, loss: str, f: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(r~, dr~/dr)`` with ``r~^2 = f^2 rho((r/f)^2)``, ``rho`` scipy's loss (see the module docstring)."""
+    if loss == "linear":
+        return r, np.ones_like(r)
+    z = (r / f) ** 2
+    if loss == "soft_l1":
+        s = np.sqrt(1 + z)
+        c = np.sqrt(2 / (s + 1))  # rho = 2 (s - 1) = 2 z / (s + 1), without cancellation
+        return r * c, 1 / (s * c)
+    if loss == "huber":
+        big = z > 1
+        q = np.sqrt(np.where(big, 2 * np.sqrt(z) - 1, 1.0))
+        return np.where(big, np.sign(r) * f * q, r), np.where(big, 1 / q, 1.0)
+    # cauchy: rho = log(1 + z)
+    ratio = np.where(z > 1e-12, np.sqrt(np.log1p(z) / np.maximum(z, 1e-300)), 1.0)
+    return r * ratio, 1 / ((1 + z) * ratio)
+
+
+class _Model:
+    """Rows of a fit: box heights (pixel residuals) or ranges, and bearings (see the module docstring)."""
+
+    def __init__(self, a: dict[str, np.ndarray], sigma_u: float, sigma_bearing: float) -> None:
+        h, rng, fH = a["h_px"], a["range"], a["fH"]
+        self.is_h = np.isfinite(h) & (np.isfinite(fH) | np.isfinite(rng))
+        has_r = ~self.is_h & np.isfinite(rng)
+        self.has_range = self.is_h | has_r
+        sr = a["sigma_range"]
+        self.unit_weight = bool((has_r & ~np.isfinite(sr)).any())
+        with np.errstate(invalid="ignore"):
+            self.k = np.where(np.isfinite(rng) & self.is_h, rng * h, fH)
+        self.m = np.where(self.is_h, h, rng)
+        self.s = np.where(self.is_h, a["sigma_h"], np.where(np.isfinite(sr), sr, 1.0))
+        b = a["bearing"]
+        self.has_b = np.isfinite(b)
+        self.b = b
+        self.fx = a["fx"]
+        self.b_px = self.has_b & np.isfinite(self.fx)
+        self.sb = np.where(np.isfinite(self.fx), sigma_u, np.where(np.isfinite(a["sigma_bearing"]),
+                                                                   a["sigma_bearing"], sigma_bearing))
+        self.L = a["landmarks"]
+        self.D = a["D"]
+
+    def range_rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised residuals ``(M,)`` of the range/height rows and their Jacobian ``(M, 2)``."""
+        sel = self.has_range
+        delta = p - self.L[sel]
+        d2 = (delta**2).sum(1)
+        d = np.sqrt(d2)
+        is_h, k, s = self.is_h[sel], self.k[sel], self.s[sel]
+        g = np.where(is_h, k / d, d)
+        r = (self.m[sel] - g) / s
+        dr = np.where(is_h, k / (d2 * d), -1 / d) / s
+        return r, dr[:, None] * delta
+
+    def bearing_rows(self, p: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised bearing residuals ``(K,)`` (pixels where fx is known) and their Jacobian ``(K, 3)``."""
+        sel = self.has_b
+        delta = p - self.L[sel]
+        d2 = (delta**2).sum(1)
+        bhat = wrap_angle(np.arctan2(-delta[:, 1], -delta[:, 0]) - theta)
+        grad = np.column_stack([-delta[:, 1] / d2, delta[:, 0] / d2, -np.ones(len(d2))])
+        px, sb, b = self.b_px[sel], self.sb[sel], self.b[sel]
+        fx = np.where(px, self.fx[sel], 1.0)
+        # u_meas - u_pred = fx (tan bhat - tan b); in radians: b - bhat
+        r = np.where(px, fx * (np.tan(bhat) - np.tan(b)), wrap_angle(b - bhat)) / sb
+        dr = np.where(px, fx / np.cos(bhat) ** 2, -1.0) / sb
+        return r, dr[:, None] * grad
+
+    def gate(self, p: np.ndarray, theta: float | None) -> np.ndarray:
+        """Per observation, the largest absolute residual in pixels (sigma units for range-only rows)."""
+        e = np.zeros(len(self.L))
+        r, _ = self.range_rows(p)
+        scale = np.where(self.is_h, self.s, 1.0)[self.has_range]  # back to px for box heights
+        e[self.has_range] = np.abs(r) * scale
+        if theta is not None and self.has_b.any():
+            rb, _ = self.bearing_rows(p, theta)
+            rb_px = np.abs(rb) * np.where(self.b_px, self.sb, 1.0)[self.has_b]
+            e[self.has_b] = np.maximum(e[self.has_b], rb_px)
+        return e
+
+
+def _check_loss(loss: str, f_scale: float) -> None:
+    if loss not in _LOSSES:
+        raise ValueError(f"loss must be one of {_LOSSES}.{suggest(loss, _LOSSES)} Got {loss!r} instead.")
+    if not f_scale > 0:
+        raise ValueError(f"f_scale must be positive. Got {f_scale!r} instead.")
+
+
+class PixelMLE(Solver):
+    """Maximum likelihood in pixel space: ``min_p sum_i rho(r_i^2)``, ``r_i = (h_i - k_i / d_i) / sigma_h``.
+
+    Every detection counts, weighted by the model itself (``dh/dd = -k / d^2``: near landmarks count
+    more). Observations with a range but no box height join with ``(D_i - d_i) / sigma_D``. Started
+    from the nearest-reference linear solution; with two landmarks or collinear ones from both
+    mirror points, resolved by the site (see :mod:`workbench.localize.solvers_base`).
+    ``f_scale`` is in sigmas (the residuals are normalised). ``covariance_ = (J^T J)^-1`` of the
+    normalised, loss-weighted residuals (the CRLB at the estimate); scaled by ``chi^2 / dof`` only where
+    a range comes without its sigma. ``residuals_``: measured minus predicted (px for box heights,
+    metres for ranges). ``candidates_``: the starting points.
+    """
+
+    min_landmarks = 2
+
+    def __init__(self, loss: str = "soft_l1", f_scale: float = 3.0,
+                 max_condition: float = DEFAULT_MAX_CONDITION) -> None:
+        self.loss = loss
+        self.f_scale = f_scale
+        self.max_condition = max_condition
+
+    def _validate_params(self) -> None:
+        _check_loss(self.loss, self.f_scale)
+
+    def _solve(self, model: _Model, x0: np.ndarray) -> Any:
+        loss, f = self.loss, self.f_scale
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            return robust(model.range_rows(x)[0], loss, f)[0]
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            r, J = model.range_rows(x)
+            return robust(r, loss, f)[1][:, None] * J
+
+        return least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
+
+    def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
+        model = _Model(a, 1.0, 1.0)
+        require_landmarks(model.has_range, a, self.min_landmarks, "a box height or a range")
+        self.used_ = model.has_range
+        self.flags_ += unused_flag(model.has_range, "a box height or a range")
+        sel = model.has_range
+        starts, unique = circle_candidates(a["landmarks"][sel], a["D"][sel])
+        if unique and _narrow(a["landmarks"][sel]):
+            starts.append(_mirror(starts[0], a["landmarks"][sel]))
+        self.candidates_ = np.array(starts)
+        fits = [self._solve(model, x0) for x0 in starts]
+        costs = [2 * f.cost for f in fits]
+        best, why = choose_mirror([f.x for f in fits], costs, a, site)
+        if best < 0:
+            raise SolverFailure("degenerate", why)
+        fit = fits[best]
+        JtJ = fit.jac.T @ fit.jac
+        geometry_or_fail(JtJ, self.max_condition)
+        self.position_ = fit.x
+        self.covariance_ = np.linalg.inv(JtJ)
+        r, _ = model.range_rows(fit.x)
+        self.residuals_ = r * model.s[sel]
+        if model.unit_weight:
+            dof = max(int(sel.sum()) - 2, 1)
+            self.covariance_ *= 2 * fit.cost / dof
+            self.flags_.append("sigma_range unknown: covariance scaled by the residual variance")
+        self.cost_ = float(2 * fit.cost)
+
+
+def _narrow(L: np.ndarray, ratio: float = 0.15) -> bool:
+    """Whether the landmarks lie nearly on one line, so that a mirror minimum is worth trying."""
+    if len(L) < 3:
+        return True
+    sv = np.linalg.svd(L - L.mean(0), compute_uv=False)
+    return bool(sv[1] < ratio * sv[0])
+
+
+def _mirror(p: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """``p`` reflected across the landmarks' principal line."""
+    c = L.mean(0)
+    e = np.linalg.svd(L - c)[2][0]
+    v = p - c
+    return c + 2 * (v @ e) * e - v
+
+
+def rigid_alignment(q: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, float]:
+    """Kabsch/Umeyama in 2D without scale: ``p, theta`` minimising ``sum ||p + R(theta) q_i - l_i||^2``."""
+    qc, lc = q - q.mean(0), L - L.mean(0)
+    theta = math.atan2(float((qc[:, 0] * lc[:, 1] - qc[:, 1] * lc[:, 0]).sum()),
+                       float((qc * lc).sum()))
+    c, s = math.cos(theta), math.sin(theta)
+    R = np.array([[c, -s], [s, c]])
+    return L.mean(0) - R @ q.mean(0), theta
+
+
+class RangeBearing(Solver):
+    """Position and heading from box heights (or ranges) and bearings.
+
+    Closed-form start: the camera-frame points ``q_i = D_i (cos b_i, sin b_i)`` aligned rigidly to the
+    map points (:func:`rigid_alignment`). Refined by least squares over ``(x, y, theta)`` on the
+    height residuals of :class:`PixelMLE` and the bearing residuals, in pixels
+    ``(fx (tan b^_i - tan b_i)) / sigma_u`` where the observation has ``fx`` (the box centre
+    ``u = cx - fx tan b``), else in radians ``(b_i - b^_i) / sigma_b`` (the observation's
+    ``sigma_bearing``, else this solver's). ``heading_`` in ``(-pi, pi]``; ``covariance_`` is ``(3, 3)``
+    over ``(x, y, theta)``. ``residuals_``: the height/range residuals (px or m), then the bearing ones
+    (px or radians).
+    """
+
+    min_landmarks = 2
+    estimates_heading = True
+
+    def __init__(self, loss: str = "soft_l1", f_scale: float = 3.0, sigma_u: float = 1.0,
+                 sigma_bearing: float = 0.005, max_condition: float = DEFAULT_MAX_CONDITION) -> None:
+        self.loss = loss
+        self.f_scale = f_scale
+        self.sigma_u = sigma_u
+        self.sigma_bearing = sigma_bearing
+        self.max_condition = max_condition
+
+    def _validate_params(self) -> None:
+        _check_loss(self.loss, self.f_scale)
+        for name in ("sigma_u", "sigma_bearing"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive. Got {getattr(self, name)!r} instead.")
+
+    def _stack(self, model: _Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r1, J1 = model.range_rows(x[:2])
+        r2, J2 = model.bearing_rows(x[:2], x[2])
+        J = np.zeros((len(r1) + len(r2), 3))
+        J[: len(r1), :2] = J1
+        J[len(r1):] = J2
+        return np.concatenate([r1, r2]), J
+
+    def _solve(self, model: _Model, x0: np.ndarray) -> Any:
+        loss, f = self.loss, self.f_scale
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            return robust(self._stack(model, x)[0], loss, f)[0]
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            r, J = self._stack(model, x)
+            return robust(r, loss, f)[1][:, None] * J
+
+        return least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
+
+    def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
+        model = _Model(a, self.sigma_u, self.sigma_bearing)
+        both = model.has_range & model.has_b
+        require_landmarks(both, a, 2, "both a range (or box height) and a bearing")
+        used = model.has_range | model.has_b
+        self.used_ = used
+        self.flags_ += unused_flag(used, "a range, a box height or a bearing")
+        D, b = a["D"][both], a["bearing"][both]
+        q = np.column_stack([D * np.cos(b), D * np.sin(b)])
+        p0, theta0 = rigid_alignment(q, a["landmarks"][both])
+        self.candidates_ = np.array([[*p0, theta0]])
+        fit = self._solve(model, np.array([*p0, theta0]))
+        JtJ = fit.jac.T @ fit.jac
+        geometry_or_fail(JtJ, self.max_condition)
+        self.position_ = fit.x[:2]
+        self.heading_ = float(wrap_angle(fit.x[2]))
+        self.covariance_ = np.linalg.inv(JtJ)
+        r, _ = self._stack(model, fit.x)
+        scale = np.concatenate([model.s[model.has_range], model.sb[model.has_b]])
+        self.residuals_ = r * scale  # measured minus predicted: px (or m), then px (or radians)
+        if model.unit_weight:
+            self.covariance_ *= 2 * fit.cost / max(len(r) - 3, 1)
+            self.flags_.append("sigma_range unknown: covariance scaled by the residual variance")
+        self.cost_ = float(2 * fit.cost)
+
+
+# --- RANSAC ---------------------------------------------------------------------------------
+
+
+class Ransac(Solver):
+    """Exhaustive minimal subsets, inliers gated in pixels, the inner solver refit on the inliers.
+
+    Hypotheses: every pair of landmarks with bearings (rigid alignment: position and heading) when
+    the inner solver is a :class:`RangeBearing`, else every triple (the radical centre of three
+    circles; both mirror points for a collinear triple). An observation is an inlier when its
+    height residual and its bearing residual are within ``threshold_px`` (sigma units for a range
+    with no box). The hypothesis with the lowest MSAC score (sum of ``min(e^2, t^2)``) wins; the inner
+    solver is refit on its inliers, and the gating repeats with the refit estimate until the set no
+    longer changes. ``solver=None`` picks ``RangeBearing()`` when every observation has a bearing,
+    else ``PixelMLE()``. ``min_inliers=None`` means the minimal subset's size.
+
+    Attributes: those of the inner solver (``position_``, ``heading_``, ``covariance_``...),
+    ``inliers_`` (bool, per observation), ``residuals_`` (each observation's gate residual, px),
+    ``solver_`` (the fitted inner solver), ``n_hypotheses_``.
+    """
+
+    def __init__(self, solver: Solver | None = None, threshold_px: float = 3.0,
+                 min_inliers: int | None = None, max_rounds: int = 5) -> None:
+        self.solver = solver
+        self.threshold_px = threshold_px
+        self.min_inliers = min_inliers
+        self.max_rounds = max_rounds
+
+    def _validate_params(self) -> None:
+        if not self.threshold_px > 0:
+            raise ValueError(f"threshold_px must be positive. Got {self.threshold_px!r} instead.")
+        if self.solver is not None and not isinstance(self.solver, PixelMLE | RangeBearing):
+            raise ValueError(f"solver must be a PixelMLE or a RangeBearing. Got {self.solver!r} instead.")
+
+    def _inner(self, a: dict[str, np.ndarray]) -> Solver:
+        if self.solver is not None:
+            return type(self.solver)(**self.solver.get_params())
+        return RangeBearing() if np.isfinite(a["bearing"]).all() else PixelMLE()
+
+    def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
+        inner = self._inner(a)
+        with_b = isinstance(inner, RangeBearing)
+        self.estimates_heading = with_b
+        model = _Model(a, getattr(inner, "sigma_u", 1.0), getattr(inner, "sigma_bearing", 0.005))
+        usable = model.has_range & (model.has_b if with_b else True)
+        m = 2 if with_b else 3
+        require_landmarks(usable, a, m, "a range (or box height)" + (" and a bearing" if with_b else ""))
+        hyps = _hypotheses(a, np.flatnonzero(usable), m, with_b, site)
+        self.n_hypotheses_ = len(hyps)
+        if not hyps:
+            raise SolverFailure("degenerate", f"no usable minimal subset among {int(usable.sum())} landmarks")
+        t = self.threshold_px
+        errs = np.array([model.gate(p, th) for p, th in hyps])
+        score = np.minimum(errs, t) ** 2
+        best = int(np.argmin(score.sum(1)))
+        inl = errs[best] <= t
+        need = m if self.min_inliers is None else self.min_inliers
+        for _ in range(self.max_rounds):
+            if inl.sum() < need:
+                raise SolverFailure("no_solution", f"the best hypothesis has {int(inl.sum())} inliers, "
+                                                   f"{need} needed (threshold {t:g} px)")
+            inner.fit([o for o, keep in zip(obs, inl) if keep], site)
+            if inner.status_ != "ok":
+                raise SolverFailure(inner.status_, inner.message_)
+            e = model.gate(inner.position_, inner.heading_)
+            new = e <= t
+            if (new == inl).all():
+                break
+            inl = new
+        self._adopt(inner, inl, e, m)
+
+    def _adopt(self, inner: Solver, inl: np.ndarray, e: np.ndarray, m: int) -> None:
+        self.solver_ = inner
+        self.position_, self.heading_ = inner.position_, inner.heading_
+        self.covariance_ = inner.covariance_
+        self.residuals_ = e
+        self.inliers_ = inl
+        self.flags_ = [f for f in inner.flags_ if not f.startswith("outside") and not f.startswith("inside")]
+        out = np.flatnonzero(~inl)
+        if len(out):
+            self.flags_.append(f"rejected:{len(out)} outlier(s) (indices {out.tolist()})")
+        if inl.sum() <= m:
+            self.flags_.append("no_redundancy: the inliers fit exactly, outliers cannot be detected")
+
+
+def _hypotheses(a: dict[str, np.ndarray], idx: np.ndarray, m: int, with_b: bool,
+                site: Site | None) -> list[tuple[np.ndarray, float | None]]:
+    """Every minimal subset's pose(s): ``(position, heading or None)``."""
+    L, D, b = a["landmarks"], a["D"], a["bearing"]
+    out: list[tuple[np.ndarray, float | None]] = []
+    for sub in itertools.combinations(idx, m):
+        s = list(sub)
+        if np.allclose(L[s[0]], L[s[1:]]):
+            continue
+        if with_b:
+            q = np.column_stack([D[s] * np.cos(b[s]), D[s] * np.sin(b[s])])
+            p, th = rigid_alignment(q, L[s])
+            out.append((p, th))
+            continue
+        cands, _ = circle_candidates(L[s], D[s])
+        for c in cands:
+            if np.isfinite(c).all() and (site is None or len(cands) == 1 or site.is_free(c[None])[0]):
+                out.append((c, None))
+    return out
+
+
+# --- registry and the single-call API --------------------------------------------------------
+
+SOLVERS: dict[str, type[Solver]] = {
+    "linear_ls": LinearLS,
+    "three_circles": ThreeCircles,
+    "region": Region,
+    "pixel_mle": PixelMLE,
+    "range_bearing": RangeBearing,
+    "ransac": Ransac,
+}
+
+
+def make_solver(name: str, **params: Any) -> Solver:
+    """A solver by its CLI name; unknown names and parameters are refused with the nearest valid ones."""
+    if name not in SOLVERS:
+        raise ConfigError(f"unknown solver {name!r}.{suggest(name, SOLVERS)} Valid: {', '.join(SOLVERS)}",
+                          field="solver", show_value=False)
+    cls = SOLVERS[name]
+    valid = cls._param_names()
+    for k in params:
+        if k not in valid:
+            raise ConfigError(f"solver {name!r} has no parameter {k!r}.{suggest(k, valid)} "
+                              f"Valid: {', '.join(valid) or '(none)'}", field=k, show_value=False)
+    if name == "ransac" and isinstance(params.get("solver"), str):
+        params["solver"] = make_solver(params["solver"])
+    return cls(**params)
+
+
+def localize(observations: Sequence[Observation], solver: str | Solver = "pixel_mle",
+             site: Site | None = None, **params: Any) -> Solver:
+    """Fit one pose and return the fitted solver; raises :class:`LocalizationError` on any failure."""
+    est = make_solver(solver, **params) if isinstance(solver, str) else solver.set_params(**params)
+    return est.fit(observations, site, raise_on_failure=True)

@@ -1,0 +1,216 @@
+"""What every solver shares: the estimator shape, the status vocabulary, floor checks, mirror resolution.
+
+Symbols
+-------
+``p = (x, y)``   camera position (metres); ``theta`` heading (radians, counter-clockwise from +x)
+``l_i``          landmark ``i``'s map position; ``D_i`` its measured range; ``d_i = ||p - l_i||``
+``h_i``          box height (px); ``f_i H_i`` focal length (px) times real height (m)
+``b_i``          bearing relative to the heading, positive to the left
+
+A solver follows scikit-learn: ``__init__`` stores parameters only, ``fit(observations, site)``
+validates and sets the fitted attributes (trailing underscore). Failure is a status, not an
+exception, so that batch use keeps going; ``fit(..., raise_on_failure=True)`` (and
+:func:`workbench.localize.solvers.localize`) raises :class:`LocalizationError` with the same message.
+
+Floor policy: an estimate off the floor polygon or inside a floor-standing landmark is *flagged*, not
+moved (``flags_`` gets ``"outside_floor"`` or ``"inside_landmark:<name>"``; ``status_`` stays ``ok``),
+because moving it would hide a bad measurement. Where the measurements admit two mirror solutions
+(two landmarks, or collinear ones), the site decides: the candidate on the free floor wins, then,
+with bearings, the one whose bearings fit; if both remain, the status is ``degenerate``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..errors import WorkbenchError
+from ..site import Site
+from .observations import Observation, observations_to_arrays
+from .uncertainty import DEFAULT_MAX_CONDITION, check_geometry
+
+STATUSES = ("ok", "too_few_landmarks", "degenerate", "no_solution")
+
+
+class LocalizationError(WorkbenchError, ValueError):
+    """A single-call localization failed; ``status`` is one of :data:`STATUSES` (never ``ok``)."""
+
+    def __init__(self, message: str, status: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class SolverFailure(Exception):
+    """Raised inside ``_fit`` to end it with a status; :meth:`Solver.fit` turns it into attributes."""
+
+    def __init__(self, status: str, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angles to ``(-pi, pi]``."""
+    return -((-np.asarray(a) + np.pi) % (2 * np.pi) - np.pi) if isinstance(a, np.ndarray) else (
+        -((-a + math.pi) % (2 * math.pi) - math.pi)
+    )
+
+
+class Solver:
+    """Base class. Subclasses set ``min_landmarks``, ``estimates_heading`` and implement ``_fit``."""
+
+    min_landmarks = 3
+    estimates_heading = False
+
+    # --- scikit-learn style parameters ---------------------------------------------------
+
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        return [n for n, p in sig.parameters.items() if n != "self" and p.kind == p.POSITIONAL_OR_KEYWORD]
+
+    def get_params(self, deep: bool = False) -> dict[str, Any]:
+        return {n: getattr(self, n) for n in self._param_names()}
+
+    def set_params(self, **params: Any) -> Solver:
+        from ..config import suggest
+
+        valid = self._param_names()
+        for k, v in params.items():
+            if k not in valid:
+                raise ValueError(f"{type(self).__name__} has no parameter {k!r}.{suggest(k, valid)}")
+            setattr(self, k, v)
+        return self
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    # --- fitting -------------------------------------------------------------------------
+
+    def fit(
+        self, observations: Sequence[Observation], site: Site | None = None, *, raise_on_failure: bool = False
+    ) -> Solver:
+        """Estimate the pose from ``observations``; see the class docstring for the attributes set."""
+        obs = list(observations)
+        for i, o in enumerate(obs):
+            if not isinstance(o, Observation):
+                raise TypeError(f"observations[{i}] must be an Observation. Got {type(o).__name__} instead.")
+        self._validate_params()
+        self.position_ = np.full(2, np.nan)
+        self.heading_: float | None = None
+        n_state = 3 if self.estimates_heading else 2
+        self.covariance_ = np.full((n_state, n_state), np.nan)
+        self.residuals_ = np.full(0, np.nan)
+        self.flags_: list[str] = []
+        self.n_observations_ = len(obs)
+        self.status_, self.message_ = "ok", ""
+        try:
+            self._fit(obs, observations_to_arrays(obs), site)
+        except SolverFailure as failure:
+            self.status_, self.message_ = failure.status, f"{type(self).__name__}: {failure}"
+            self.position_ = np.full(2, np.nan)
+            if self.estimates_heading:
+                self.heading_ = None
+        else:
+            if site is not None:
+                self.flags_.extend(floor_flags(self.position_, site))
+            if not self.message_:
+                self.message_ = f"{type(self).__name__}: ok"
+        if raise_on_failure and self.status_ != "ok":
+            raise LocalizationError(self.message_, self.status_)
+        return self
+
+    def _validate_params(self) -> None:
+        """Check parameters at fit time, as scikit-learn does; subclasses extend."""
+
+    def _fit(self, obs: list[Observation], arrays: dict[str, np.ndarray], site: Site | None) -> None:
+        raise NotImplementedError
+
+    @property
+    def ok_(self) -> bool:
+        return getattr(self, "status_", None) == "ok"
+
+    @property
+    def pose_(self) -> tuple[float, float, float | None]:
+        """``(x, y, heading)``; heading None where not estimated."""
+        return float(self.position_[0]), float(self.position_[1]), self.heading_
+
+
+# --- shared checks -------------------------------------------------------------------------
+
+
+def require_landmarks(usable: np.ndarray, arrays: dict[str, np.ndarray], needed: int, what: str) -> None:
+    """Refuse with ``too_few_landmarks`` when fewer than ``needed`` distinct landmarks are usable."""
+    positions = arrays["landmarks"][usable]
+    n_distinct = len(np.unique(np.round(positions, 9), axis=0)) if len(positions) else 0
+    if n_distinct < needed:
+        unused = int((~usable).sum())
+        extra = f" ({unused} observation{'s' * (unused != 1)} without {what})" if unused else ""
+        raise SolverFailure("too_few_landmarks", f"{needed} landmarks needed, {n_distinct} given{extra}")
+
+
+def unused_flag(usable: np.ndarray, what: str) -> list[str]:
+    """A flag naming the observations a solver could not use, so nothing is dropped silently."""
+    idx = np.flatnonzero(~usable)
+    return [f"unused:{len(idx)} observation(s) without {what} (indices {idx.tolist()})"] if len(idx) else []
+
+
+def geometry_or_fail(J: np.ndarray, max_condition: float = DEFAULT_MAX_CONDITION) -> None:
+    why = check_geometry(J, max_condition)
+    if why is not None:
+        raise SolverFailure("degenerate", why)
+
+
+def floor_flags(position: np.ndarray, site: Site) -> list[str]:
+    """``outside_floor`` / ``inside_landmark:<name>`` for an estimate (see the module docstring)."""
+    p = np.asarray(position, dtype=float).reshape(1, 2)
+    if not np.isfinite(p).all():
+        return []
+    if not site.on_floor(p)[0]:
+        return ["outside_floor"]
+    return [f"inside_landmark:{lm.class_name}" for lm in site.landmarks if lm.z < 1.0 and lm.contains(p)[0]]
+
+
+def best_heading(position: np.ndarray, landmarks: np.ndarray, bearings: np.ndarray) -> tuple[float, float]:
+    """The heading that best fits ``bearings`` from ``position``, and the RMS bearing misfit (radians)."""
+    az = np.arctan2(landmarks[:, 1] - position[1], landmarks[:, 0] - position[0])
+    diff = az - bearings
+    theta = math.atan2(np.sin(diff).mean(), np.cos(diff).mean())
+    return theta, float(np.sqrt(np.mean(wrap_angle(diff - theta) ** 2)))
+
+
+def choose_mirror(
+    candidates: Sequence[np.ndarray],
+    costs: Sequence[float],
+    arrays: dict[str, np.ndarray],
+    site: Site | None,
+    *,
+    cost_gap: float = 4.0,
+) -> tuple[int, str | None]:
+    """Pick among mirror-image solutions: clearly lower cost, then free floor, then bearings.
+
+    ``costs`` are sums of squared normalised residuals; a gap above ``cost_gap`` (chi-square units)
+    decides alone. Returns the index and None, or ``(-1, why)`` when the ambiguity stays.
+    """
+    order = np.argsort(costs)
+    if len(candidates) == 1 or costs[order[1]] - costs[order[0]] > cost_gap:
+        return int(order[0]), None
+    alive = list(range(len(candidates)))
+    if site is not None:
+        free = [i for i in alive if site.is_free(np.asarray(candidates[i]).reshape(1, 2))[0]]
+        if len(free) == 1:
+            return free[0], None
+        alive = free or alive
+    bearings, lm = arrays["bearing"], arrays["landmarks"]
+    has_b = np.isfinite(bearings)
+    if has_b.sum() >= 2:
+        misfit = [best_heading(candidates[i], lm[has_b], bearings[has_b])[1] for i in alive]
+        if np.ptp(misfit) > 0.05:  # radians: the mirror reverses the bearings' order
+            return alive[int(np.argmin(misfit))], None
+    where = "on the free floor" if site is not None else "(no site given to decide)"
+    pts = ", ".join(f"({c[0]:.3f}, {c[1]:.3f})" for c in (candidates[i] for i in alive))
+    return -1, f"mirror ambiguity: {len(alive)} solutions fit the ranges equally well {where}: {pts}"
