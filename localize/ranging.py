@@ -1,0 +1,531 @@
+"""Monocular ranging: a landmark's box in pixels -> its range and bearing from the camera.
+
+Symbols
+-------
+``h``      box height in pixels (``w`` its width, with ``dimension="width"``)
+``H``      the landmark's real height in metres (``W`` the visible width)
+``f``      focal length in pixels: the camera's ``fy`` (``fx`` for widths), or the landmark's calibrated one
+``g``      off-axis factor: 1 on the optical axis; ``1 / cos(b)`` at bearing ``b`` for a level camera
+``D_f``    horizontal range to the landmark's nearest visible face, ``D_f = g f H / h`` (pinhole model)
+``q``      centre offset: how far the landmark's centre lies behind that face along the ray
+``D``      range to the centre, ``D = D_f + q``: what the solvers use
+``sigma_D``  one-sigma range error from pixel noise ``sigma_h``: ``sigma_D = D_f^2 sigma_h / (g f H)``
+
+Why the off-axis factor: a vertical edge at horizontal range ``rho`` spans ``tan(e_top) - tan(e_bottom)
+= H / rho`` in ray elevation, whatever the pitch; :func:`off_axis_factor` measures that span through the
+box's top and bottom centre pixels (undistorted, pitch-aware), so ``D_f = H / (tan e_top - tan e_bottom)``
+exactly. Ignoring it, a level camera over-ranges a landmark at the edge of a 63 degree field of view by
+14 % (``1 / cos 31.5``).
+
+Centre offsets (``offset=``): ``"reference"`` adds the reference works' ``q`` (mean centre-to-vertex,
+-vertical-edge and -horizontal-edge distance, :meth:`Landmark.reference_offset`); ``"geometric"`` adds the
+depth of the footprint's nearest vertical edge in front of the centre along the viewing direction ``u``
+(unit, landmark -> camera), ``q = max_k (c_k - l) . u`` over the footprint corners ``c_k``: the box height
+is set by that nearest edge (face-on it is ``depth / 2``; at 45 degrees to a square, half its diagonal).
+``u`` comes from a position hint if one is given, else from a provisional pose fitted to the reference-
+offset ranges and the bearings (2D rigid alignment, two landmarks or more), else from the front normal of
+a wall-mounted landmark; with none of these it falls back to the reference offset and says so.
+
+Caveats: widths depend on the viewing angle (the visible width of a ``w x d`` footprint seen at angle
+``a`` from its front normal is ``w |cos a| + d |sin a|``; the default ``W`` is ``w``, exact face-on
+only), which is why heights are the default. A camera above a landmark's top sees the top face, and the
+box then spans more than ``H``: the per-landmark calibration (:mod:`workbench.localize.calibrate`)
+absorbs such biases. Boxes cut by the image border measure part of the landmark (the range comes out too
+long) and are gated out, as are ranges outside plausible limits; every gated box says why.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from workbench.boxes import Box
+from workbench.camera import Camera, Pose
+from workbench.config import require, require_choice, suggest
+from workbench.errors import InputError
+from workbench.site import Landmark, Site
+
+from .observations import Observation
+
+OFFSETS = ("projective", "geometric", "reference", "none")
+DIMENSIONS = ("height", "width")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One box of one landmark class in one image (what detectors and annotation readers give)."""
+
+    class_name: str
+    box: Box
+    score: float = 1.0
+    class_id: int | None = None
+
+
+@dataclass(frozen=True)
+class RangingSettings:
+    """How boxes become ranges. Lengths in metres, pixels in pixels.
+
+    ``border_margin``: a box edge within this many pixels of the image border counts as truncated.
+    ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
+    grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
+    of each class and gates the others (a site's landmarks are unique), ``"keep"`` passes all to the
+    solvers (for robust solvers that pick among them). ``unknown_classes``: ``"error"`` refuses a class
+    that is not in the site, ``"gate"`` gates it with its reason.
+    """
+
+    dimension: str = "height"
+    offset: str = "geometric"
+    off_axis: bool = True
+    use_calibration: bool = True
+    sigma_h: float = 1.0
+    sigma_u: float = 1.0
+    border_margin: float = 1.0
+    min_box_px: float = 4.0
+    min_score: float = 0.0
+    min_range: float = 0.2
+    max_range: float | None = None
+    diameter_slack: float = 0.05
+    duplicates: str = "best"
+    unknown_classes: str = "error"
+
+    def __post_init__(self) -> None:
+        require_choice(self.dimension, "dimension", DIMENSIONS)
+        require_choice(self.offset, "offset", OFFSETS)
+        require_choice(self.duplicates, "duplicates", ("best", "keep"))
+        require_choice(self.unknown_classes, "unknown_classes", ("error", "gate"))
+        for name in ("sigma_h", "sigma_u"):
+            v = getattr(self, name)
+            require(math.isfinite(v) and v > 0, name, "be a positive number", v)
+        for name in ("border_margin", "min_box_px", "min_score", "min_range", "diameter_slack"):
+            v = getattr(self, name)
+            require(math.isfinite(v) and v >= 0, name, "be a number >= 0", v)
+        if self.max_range is not None:
+            require(self.max_range > self.min_range, "max_range", f"exceed min_range ({self.min_range})",
+                    self.max_range)
+
+
+@dataclass(frozen=True)
+class RangedBox:
+    """What ranging made of one detection; ``gate`` is None when it passed, else the reason it did not.
+
+    ``focal_px`` is the focal length used (calibrated or intrinsic), ``off_axis`` the factor ``g``,
+    ``range_face`` ``D_f``, ``offset`` ``q`` and ``range`` ``D = D_f + q`` (metres; NaN where not
+    computed). ``bearing`` is radians, positive left; ``u_px`` the box centre as the solvers' bearing
+    model sees it, ``u = cx - fx tan(bearing)`` (undistorted and levelled).
+    """
+
+    index: int
+    class_name: str
+    score: float
+    box: Box
+    size_px: float
+    real_size: float = math.nan
+    focal_px: float = math.nan
+    off_axis: float = math.nan
+    range_face: float = math.nan
+    offset: float = math.nan
+    offset_method: str = ""
+    range: float = math.nan
+    sigma_range: float = math.nan
+    bearing: float = math.nan
+    sigma_bearing: float = math.nan
+    u_px: float = math.nan
+    gate: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.gate is None
+
+
+# --- closed forms ------------------------------------------------------------------------------
+
+
+def range_from_size(size_px: Any, real_size: Any, focal_px: Any) -> Any:
+    """Pinhole range ``D = H f / h`` (scalars or arrays); sizes must be positive."""
+    h = np.asarray(size_px, dtype=float)
+    if not np.all(np.isfinite(h) & (h > 0)):
+        raise ValueError(f"size_px must be positive and finite. Got {size_px!r} instead.")
+    d = np.asarray(real_size, dtype=float) * np.asarray(focal_px, dtype=float) / h
+    return float(d) if d.ndim == 0 else d
+
+
+def range_sigma(range_face: Any, focal_px: Any, real_size: Any, sigma_px: float = 1.0) -> Any:
+    """One-sigma range error from pixel noise: ``sigma_D = D^2 sigma_h / (f H)`` (first order)."""
+    d = np.asarray(range_face, dtype=float) ** 2 * sigma_px / (np.asarray(focal_px) * np.asarray(real_size))
+    return float(d) if d.ndim == 0 else d
+
+
+def face_offset(landmark: Landmark, toward_camera: Sequence[float]) -> float:
+    """Depth of the footprint's nearest vertical edge in front of the centre, seen from ``toward_camera``.
+
+    ``toward_camera`` is a map-frame direction from the landmark to the camera (any length); the result
+    is ``max_k (c_k - l) . u`` over the four footprint corners: ``depth / 2`` face-on, half the diagonal
+    of a square seen along it.
+    """
+    u = np.asarray(toward_camera, dtype=float).reshape(2)
+    norm = float(np.hypot(*u))
+    if not norm > 0:
+        raise ValueError(f"toward_camera must be a non-zero vector. Got {toward_camera!r} instead.")
+    return float(np.max((landmark.footprint() - landmark.position) @ (u / norm)))
+
+
+def front_normal(landmark: Landmark) -> np.ndarray:
+    """The outward normal of the landmark's front face (its local ``-y`` axis) in the map frame."""
+    return np.array([math.sin(landmark.yaw), -math.cos(landmark.yaw)])
+
+
+def floor_diameter(site: Site) -> float:
+    """The longest straight line between two floor vertices: no range on the floor can be longer."""
+    f = site.floor
+    return float(np.max(np.linalg.norm(f[:, None, :] - f[None, :, :], axis=-1)))
+
+
+def _elevation_tan(camera: Camera, uv: np.ndarray) -> np.ndarray:
+    """``tan`` of each pixel ray's elevation above the horizontal, pitch and distortion included."""
+    R, _ = camera.world_to_camera(Pose(0.0, 0.0, 0.0))
+    body = camera.pixel_rays(uv) @ R  # x forward, y left, z up
+    return body[:, 2] / np.hypot(body[:, 0], body[:, 1])
+
+
+def off_axis_factor(camera: Camera, box: Box, dimension: str = "height") -> float:
+    """The factor ``g`` that makes ``D_f = g f H / h`` exact for this box (see the module docstring).
+
+    Heights: ``g = h / (fy (tan e_top - tan e_bottom))`` through the box's top and bottom centre pixels.
+    Widths: ``g = w / (2 fx tan(db / 2))`` with ``db`` the bearing span of the left and right centre pixels.
+    """
+    cu, cv = box.center
+    if dimension == "height":
+        # A tilted camera sees vertical edges converge on the vanishing point straight above or below
+        # the principal point: read the top and bottom where that line through the box centre meets them.
+        u_top = u_bottom = cu
+        if abs(math.sin(camera.pitch)) > 1e-12:
+            u0, v_vp = camera.cx + 0.5, camera.cy + 0.5 - camera.fy / math.tan(camera.pitch)
+            if abs(cv - v_vp) > 1e-9:
+                u_top = u0 + (cu - u0) * (box.y1 - v_vp) / (cv - v_vp)
+                u_bottom = u0 + (cu - u0) * (box.y2 - v_vp) / (cv - v_vp)
+        t = _elevation_tan(camera, np.array([[u_top, box.y1], [u_bottom, box.y2]]))
+        span = float(t[0] - t[1])
+        return box.height / (camera.fy * span) if span > 0 else math.nan
+    b = camera.bearing(np.array([[box.x1, cv], [box.x2, cv]]))
+    span = float(b[0] - b[1])
+    return box.width / (2 * camera.fx * math.tan(span / 2)) if span > 0 else math.nan
+
+
+def project_box(landmark: Landmark, camera: Camera, pose: Pose, *, clip: bool = True) -> Box | None:
+    """The amodal box of a landmark seen from ``pose`` (its eight corners projected), clipped to the image.
+
+    None when a corner lies behind the camera or the box misses the image. For tests and simulations
+    (real boxes come from a detector); occlusion is not modelled.
+    """
+    pts = camera.to_camera_frame(landmark.corners(), pose)
+    if np.any(pts[:, 2] <= 1e-6):
+        return None
+    uv = camera.project(pts)
+    box = Box(float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()))
+    inside = box.clip(camera.width, camera.height)
+    if inside.width <= 0 or inside.height <= 0:
+        return None
+    return inside if clip else box
+
+
+# --- from detections to ranges -----------------------------------------------------------------
+
+
+def _truncation(box: Box, width: int, height: int, margin: float) -> str | None:
+    sides = [
+        ("left", box.x1 <= margin, f"x1={box.x1:g}"),
+        ("top", box.y1 <= margin, f"y1={box.y1:g}"),
+        ("right", box.x2 >= width - margin, f"x2={box.x2:g} of width {width}"),
+        ("bottom", box.y2 >= height - margin, f"y2={box.y2:g} of height {height}"),
+    ]
+    hit = [f"{name} ({where})" for name, touches, where in sides if touches]
+    if not hit:
+        return None
+    return (f"truncated: touches the {', '.join(hit)} image border within {margin:g} px; "
+            "the range would come out too long")
+
+
+def _size_model(camera: Camera, lm: Landmark, settings: RangingSettings) -> tuple[float, float, float]:
+    """``(f, fH, h_offset)``: focal used, focal times real size (the pixel-model numerator), pixel bias."""
+    if settings.dimension == "width":
+        return camera.fx, camera.fx * lm.width, 0.0
+    cal = camera.calibration if settings.use_calibration else None
+    if cal is not None and cal.method in ("huber", "ransac"):
+        fit = cal.fits.get(lm.class_name, {})
+        if "slope" in fit:
+            slope = float(fit["slope"])
+            return slope / lm.height, slope, float(fit.get("intercept", 0.0))
+    f = camera.focal_for(lm.class_name, "y") if settings.use_calibration else camera.fy
+    return f, f * lm.height, 0.0
+
+
+def _range_one(
+    i: int, det: Any, camera: Camera, lm: Landmark, settings: RangingSettings, image_size: tuple[int, int]
+) -> RangedBox:
+    box: Box = det.box
+    size = box.height if settings.dimension == "height" else box.width
+    base = RangedBox(i, lm.class_name, float(getattr(det, "score", 1.0)), box, float(size))
+    if not box.is_finite() or box.width <= 0 or box.height <= 0:
+        return replace(base, gate="degenerate box: zero or negative width or height")
+    if base.score < settings.min_score:
+        return replace(base, gate=f"score {base.score:.3g} is below min_score {settings.min_score:g}")
+    cut = _truncation(box, *image_size, settings.border_margin)
+    if cut:
+        return replace(base, gate=cut)
+    if size < settings.min_box_px:
+        return replace(base, gate=f"too small: {settings.dimension} {size:.3g} px < min_box_px "
+                                  f"{settings.min_box_px:g}")
+    f, fH, bias = _size_model(camera, lm, settings)
+    g = off_axis_factor(camera, box, settings.dimension) if settings.off_axis else 1.0
+    if not (math.isfinite(g) and g > 0):
+        return replace(base, gate="degenerate box: its rays span no angle")
+    if size - bias <= 0:
+        return replace(base, gate=f"{settings.dimension} {size:.3g} px is at or below the calibration's "
+                                  f"offset ({bias:.3g} px)")
+    d_face = g * fH / (size - bias)
+    cu, cv = box.center
+    bearing = float(camera.bearing(np.array([[cu, cv]]))[0])
+    return replace(
+        base,
+        real_size=lm.height if settings.dimension == "height" else lm.width,
+        focal_px=f,
+        off_axis=g,
+        range_face=d_face,
+        sigma_range=d_face**2 * settings.sigma_h / (g * fH),
+        bearing=bearing,
+        sigma_bearing=settings.sigma_u * math.cos(bearing) ** 2 / camera.fx,
+        u_px=camera.cx - camera.fx * math.tan(bearing),
+    )
+
+
+def provisional_pose(ranges: np.ndarray, bearings: np.ndarray, positions: np.ndarray) -> Pose:
+    """Least-squares 2D rigid alignment of camera-frame points ``D (cos b, sin b)`` to map points (2+)."""
+    q = np.column_stack([ranges * np.cos(bearings), ranges * np.sin(bearings)])
+    qc, pc = q - q.mean(0), positions - positions.mean(0)
+    M = qc.T @ pc
+    theta = math.atan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
+    c, s = math.cos(theta), math.sin(theta)
+    t = positions.mean(0) - np.array([[c, -s], [s, c]]) @ q.mean(0)
+    return Pose(float(t[0]), float(t[1]), theta)
+
+
+def projective_range(
+    landmark: Landmark,
+    camera: Camera,
+    size_px: float,
+    bearing: float,
+    toward_camera: Sequence[float],
+    *,
+    dimension: str = "height",
+    max_range: float = 100.0,
+) -> tuple[float, float]:
+    """Centre range ``rho`` at which the projected 3D landmark's box has the measured size, and ``d size /
+    d rho`` there (pixels per metre), seen along ``toward_camera`` at ``bearing``; ``(nan, nan)`` if none.
+
+    The camera is placed at ``l + rho u`` and turned so the landmark's centre lies at ``bearing``; its
+    eight corners are projected with the full camera model (pitch, distortion), so top faces seen from
+    above and signs above the camera's height are ranged right, not only faces that span it.
+    """
+    from scipy.optimize import brentq
+
+    u = np.asarray(toward_camera, dtype=float).reshape(2)
+    u = u / np.hypot(*u)
+    theta = math.atan2(-u[1], -u[0]) - bearing
+    axis = 1 if dimension == "height" else 0
+    corners = landmark.corners()
+
+    def size_at(rho: float) -> float:
+        xy = landmark.position + rho * u
+        pts = camera.to_camera_frame(corners, Pose(float(xy[0]), float(xy[1]), theta))
+        if np.any(pts[:, 2] <= 1e-6):
+            return math.inf
+        uv = camera.project(pts)
+        return float(np.ptp(uv[:, axis]))
+
+    lo = face_offset(landmark, u) + 0.05
+    if not size_at(lo) - size_px > 0 or not size_at(max_range) - size_px < 0:
+        return math.nan, math.nan
+    rho = float(brentq(lambda r: size_at(r) - size_px, lo, max_range, xtol=1e-6))
+    step = 1e-4 * rho
+    return rho, (size_at(rho + step) - size_at(max(rho - step, lo))) / (rho + step - max(rho - step, lo))
+
+
+def _viewpoint(
+    ok: list[RangedBox], site: Site, ranges: np.ndarray, pose_hint: Pose | Sequence[float] | None
+) -> tuple[np.ndarray | None, str]:
+    """Where the camera roughly is: the hint, or a provisional pose from 2+ ranges and bearings."""
+    if pose_hint is not None:
+        xy = pose_hint.position if isinstance(pose_hint, Pose) else np.asarray(pose_hint, float)[:2]
+        return xy, "pose hint"
+    if len({r.class_name for r in ok}) >= 2:
+        pose = provisional_pose(ranges, np.array([r.bearing for r in ok]),
+                                site.positions([r.class_name for r in ok]))
+        return pose.position, "provisional pose"
+    return None, ""
+
+
+def _centre_range(
+    r: RangedBox, lm: Landmark, camera: Camera, method: str, view: np.ndarray | None, source: str,
+    settings: RangingSettings, limit: float,
+) -> RangedBox:
+    """Add the centre offset to one ungated box (see the module docstring for the methods)."""
+    if view is not None and np.hypot(*(view - lm.position)) > 0:
+        u, where = view - lm.position, source
+    elif lm.mount == "wall":
+        u, where = front_normal(lm), "front face"
+    else:
+        u, where = None, ""
+    if method == "projective" and u is not None:
+        rho, slope = projective_range(lm, camera, r.size_px, r.bearing, u, dimension=settings.dimension,
+                                      max_range=limit)
+        if math.isfinite(rho) and slope < 0:
+            return replace(r, offset=rho - r.range_face, offset_method=f"projective ({where})", range=rho,
+                           sigma_range=settings.sigma_h / -slope)
+        method = "geometric"
+    if method == "none":
+        q, how = 0.0, "none"
+    elif method == "geometric" and u is not None:
+        q, how = face_offset(lm, u), f"geometric ({where})"
+    else:
+        q = lm.reference_offset()
+        how = "reference" if method == "reference" else "reference (no viewing direction known)"
+    return replace(r, offset=q, offset_method=how, range=r.range_face + q)
+
+
+def _add_offsets(
+    ranged: list[RangedBox], site: Site, camera: Camera, settings: RangingSettings,
+    pose_hint: Pose | Sequence[float] | None,
+) -> list[RangedBox]:
+    ok = [r for r in ranged if r.ok]
+    limit = 2 * floor_diameter(site)
+    ranges = np.array([r.range_face + site.landmark(r.class_name).reference_offset() for r in ok])
+    out = ok
+    # The projective model refines its own viewpoint: a better pose gives better viewing directions.
+    passes = 2 if settings.offset == "projective" and pose_hint is None else 1
+    for _ in range(passes if settings.offset in ("geometric", "projective") else 1):
+        view, source = _viewpoint(ok, site, ranges, pose_hint) if settings.offset != "none" else (None, "")
+        out = [_centre_range(r, site.landmark(r.class_name), camera, settings.offset, view, source, settings,
+                             limit) for r in ok]
+        ranges = np.array([r.range for r in out])
+    done = {r.index: r for r in out}
+    return [done.get(r.index, r) for r in ranged]
+
+
+def _gate_ranges(ranged: list[RangedBox], site: Site, settings: RangingSettings) -> list[RangedBox]:
+    limit = floor_diameter(site) * (1 + settings.diameter_slack)
+    out = []
+    for r in ranged:
+        if r.ok and r.range < settings.min_range:
+            r = replace(r, gate=f"range {r.range:.3g} m is below min_range {settings.min_range:g} m")
+        elif r.ok and settings.max_range is not None and r.range > settings.max_range:
+            r = replace(r, gate=f"range {r.range:.3g} m is beyond max_range {settings.max_range:g} m")
+        elif r.ok and r.range > limit:
+            r = replace(r, gate=f"range {r.range:.3g} m is longer than the floor's diameter "
+                                f"({limit:.3g} m with slack): implausible")
+        out.append(r)
+    if settings.duplicates == "best":
+        best: dict[str, RangedBox] = {}
+        for r in out:
+            if r.ok and (r.class_name not in best or r.score > best[r.class_name].score):
+                best[r.class_name] = r
+        out = [
+            r if not r.ok or best[r.class_name] is r
+            else replace(r, gate=f"duplicate: detection {best[r.class_name].index} of the same class "
+                                 f"scores higher ({best[r.class_name].score:.3g} >= {r.score:.3g})")
+            for r in out
+        ]
+    return out
+
+
+def range_boxes(
+    detections: Iterable[Any],
+    camera: Camera,
+    site: Site,
+    settings: RangingSettings | None = None,
+    *,
+    image_size: tuple[int, int] | None = None,
+    pose_hint: Pose | Sequence[float] | None = None,
+    source: str | None = None,
+) -> list[RangedBox]:
+    """Range every detection (objects with ``class_name``, ``box`` and ``score``), gated ones included.
+
+    ``image_size`` (width, height) defaults to the camera's; ``source`` names the input in errors.
+    """
+    settings = settings or RangingSettings()
+    size = image_size or camera.image_size
+    if tuple(size) != camera.image_size:
+        raise InputError(
+            f"image size {size[0]}x{size[1]} does not match camera {camera.name!r} "
+            f"({camera.width}x{camera.height}); its intrinsics would be wrong",
+            file=source, field="width/height", show_value=False,
+        )
+    ranged = []
+    for i, det in enumerate(detections):
+        if det.class_name not in site.classes:
+            if settings.unknown_classes == "error":
+                raise InputError(
+                    f"class {det.class_name!r} is not a landmark of site {site.name!r}."
+                    f"{suggest(det.class_name, site.classes)} Site classes: {', '.join(site.classes)}",
+                    file=source, field=f"detections[{i}].class_name", show_value=False,
+                )
+            ranged.append(RangedBox(i, det.class_name, float(getattr(det, "score", 1.0)), det.box,
+                                    math.nan, gate=f"class {det.class_name!r} is not in site {site.name!r}"))
+            continue
+        ranged.append(_range_one(i, det, camera, site.landmark(det.class_name), settings, tuple(size)))
+    return _gate_ranges(_add_offsets(ranged, site, camera, settings, pose_hint), site, settings)
+
+
+def to_observation(r: RangedBox, site: Site, camera: Camera) -> Observation:
+    """The solvers' view of a ranged box: the range to the centre, and a pixel model consistent with it.
+
+    ``focal_px`` is the *effective* focal length ``D h / H``, so that ``f H / h`` is the range to the
+    centre (it folds in the calibration, the off-axis factor and the centre offset), and ``sigma_h`` is
+    scaled so that the pixel model's implied range error ``sigma_h D / h`` equals ``sigma_range``.
+    ``u_px``/``fx`` follow the solvers' bearing model ``u = cx - fx tan(bearing)``.
+    """
+    lm = site.landmark(r.class_name)
+    if not r.ok:
+        raise ValueError(f"detection {r.index} ({r.class_name!r}) was gated out: {r.gate}")
+    return Observation(
+        landmark=r.class_name,
+        position=(lm.x, lm.y),
+        range=r.range,
+        sigma_range=r.sigma_range,
+        h_px=r.size_px,
+        real_height=r.real_size,
+        focal_px=r.range * r.size_px / r.real_size,
+        sigma_h=r.sigma_range * r.size_px / r.range,
+        bearing=r.bearing,
+        sigma_bearing=r.sigma_bearing,
+        u_px=r.u_px,
+        fx=camera.fx,
+        score=r.score,
+    )
+
+
+def observations_from_boxes(
+    detections: Iterable[Any],
+    camera: Camera,
+    site: Site,
+    *,
+    offset: str | None = None,
+    settings: RangingSettings | None = None,
+    image_size: tuple[int, int] | None = None,
+    pose_hint: Pose | Sequence[float] | None = None,
+    source: str | None = None,
+) -> tuple[list[Observation], list[RangedBox]]:
+    """Detections of one image -> (observations for the solvers, the gated boxes with their reasons).
+
+    ``offset`` overrides ``settings.offset`` ("geometric", "reference" or "none").
+    """
+    settings = settings or RangingSettings()
+    if offset is not None:
+        settings = replace(settings, offset=offset)
+    ranged = range_boxes(detections, camera, site, settings, image_size=image_size, pose_hint=pose_hint,
+                         source=source)
+    obs = [to_observation(r, site, camera) for r in ranged if r.ok]
+    return obs, [r for r in ranged if not r.ok]
