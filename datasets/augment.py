@@ -37,6 +37,7 @@ import json
 import math
 import random
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -327,6 +328,7 @@ class Augmenter:
         self._compose = A.Compose(transforms, bbox_params=bbox_params if self.geometric else None, p=p,
                                   save_applied_params=True)
         self._compose_no_flip = copy.deepcopy(self._compose)
+        self._lock = threading.Lock()  # a call re-seeds the pipeline's generators: one call at a time
         self.mirror_transforms = tuple(
             type(t).__name__ for t in _nodes(self._compose_no_flip) if type(t).__name__ in MIRROR_TRANSFORMS
         )
@@ -335,6 +337,15 @@ class Augmenter:
                 node.p = 0.0  # never drawn: other transforms' streams are unaffected (seeded per node)
 
     # -- core ------------------------------------------------------------------------------------
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_lock"]  # locks do not pickle; each worker process gets its own
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return (f"Augmenter({self._source['name']!r}, transforms={len(self._compose.transforms)}, "
@@ -380,12 +391,13 @@ class Augmenter:
             raise ConfigError("seed must be a non-negative integer", field="seed", value=seed)
         clipped = self._validate(image, boxes)
         compose = self._compose_no_flip if no_flip else self._compose
-        self._seed(compose, int(seed))
         index = np.arange(len(clipped))
-        if self.geometric:
-            res = compose(image=image, bboxes=clipped, object_index=index)
-        else:
-            res = compose(image=image)
+        with self._lock:
+            self._seed(compose, int(seed))
+            if self.geometric:
+                res = compose(image=image, bboxes=clipped, object_index=index)
+            else:
+                res = compose(image=image)
         out = res["image"]
         out = np.array(out, dtype=np.uint8) if out is image or not out.flags.c_contiguous else out
         record = [{"name": n, "params": _jsonable(p)} for n, p in res.get("applied_transforms", [])]
@@ -408,6 +420,10 @@ class Augmenter:
 
         The same ``seed`` gives byte-identical output. Surviving boxes keep their input order, lie inside
         the output image and have positive width and height; the others are removed with their ids.
+        Boxes partly outside the input image are clipped first; a box with no area inside it raises.
+        Crops (``medium``, ``heavy``) may return a smaller image than they were given. Visibility is
+        albumentations': each transform removes the boxes that keep less than ``min_visibility`` of
+        the area they had before it.
         """
         ids = np.asarray(class_ids, dtype=np.int64).reshape(-1)
         n = 0 if np.asarray(boxes).size == 0 else len(np.asarray(boxes))

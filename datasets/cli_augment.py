@@ -40,7 +40,8 @@ def _register_augment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pipeline", type=Path, metavar="FILE",
                    help="your own albumentations pipeline: .yaml/.json (A.save) or .py defining build()")
     p.add_argument("--no-flip", nargs="+", default=[], metavar="CLASS",
-                   help="classes whose meaning depends on side: images holding one are never mirrored")
+                   help="classes whose meaning depends on side: images holding one are never mirrored "
+                        "(names: comma- or space-separated; put DATASET and OUT before the flag)")
     p.add_argument("--min-visibility", type=float, default=0.3,
                    help="drop a box that keeps less than this fraction of its area (default: 0.3)")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
@@ -65,7 +66,8 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="which images, and the augmentation seed")
     p.add_argument("--augment", metavar="PRESET|FILE",
                    help=f"show the images augmented: a preset ({', '.join(PRESETS)}) or a pipeline file")
-    p.add_argument("--no-flip", nargs="+", default=[], metavar="CLASS", help="as for lwb augment")
+    p.add_argument("--no-flip", nargs="+", default=[], metavar="CLASS",
+                   help="as for lwb augment (put DATASET and OUT before the flag)")
     p.set_defaults(func=_run_preview)
 
 
@@ -83,6 +85,10 @@ def _load(args: argparse.Namespace, *, lenient: bool):
     return ds
 
 
+def _names(values: list[str]) -> list[str]:
+    return [name for value in values for name in value.split(",") if name]
+
+
 def _run_augment(args: argparse.Namespace) -> int:
     from workbench.errors import ConfigError
 
@@ -93,7 +99,7 @@ def _run_augment(args: argparse.Namespace) -> int:
                           value=str(args.pipeline))
     ds = _load(args, lenient=False)
     augmenter = Augmenter(str(args.pipeline) if args.pipeline else (args.preset or "light"),
-                          classes=ds.classes, no_flip_classes=args.no_flip,
+                          classes=ds.classes, no_flip_classes=_names(args.no_flip),
                           min_visibility=args.min_visibility)
     manifest = augment_dataset(ds, args.out, copies=args.copies, augmenter=augmenter, seed=args.seed,
                                format=args.to, keep_original=args.keep_original, progress=not args.quiet)
@@ -117,7 +123,7 @@ def _run_preview(args: argparse.Namespace) -> int:
     ds = _load(args, lenient=True)
     augment = None
     if args.augment:
-        augment = Augmenter(args.augment, classes=ds.classes, no_flip_classes=args.no_flip)
+        augment = Augmenter(args.augment, classes=ds.classes, no_flip_classes=_names(args.no_flip))
     grid = render_preview(ds, args.out, n=args.n, cols=args.cols, seed=args.seed, augment=augment,
                           tile=args.tile)
     print(f"wrote {args.out} ({grid.shape[1]}x{grid.shape[0]}, {min(args.n, len(ds))} of {len(ds)} images)")

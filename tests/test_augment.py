@@ -491,3 +491,13 @@ def test_augment_cli_errors(raccoon_subset, tmp_path, capsys):
     assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "o", "--no-flip", "racoon", "-q") == 2
     assert "Did you mean 'raccoon'?" in capsys.readouterr().err
     assert not (raccoon_subset / "out").exists()
+
+
+def test_one_augmenter_shared_by_threads_stays_deterministic():
+    from concurrent.futures import ThreadPoolExecutor
+
+    aug = Augmenter("heavy")
+    expected = [aug.apply(_image(), BOXES, IDS, seed=s)[0].tobytes() for s in range(12)]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(lambda s: aug.apply(_image(), BOXES, IDS, seed=s)[0].tobytes(), range(12)))
+    assert got == expected
