@@ -316,42 +316,53 @@ def provisional_pose(ranges: np.ndarray, bearings: np.ndarray, positions: np.nda
 def projective_range(
     landmark: Landmark,
     camera: Camera,
-    size_px: float,
+    box: Box,
     bearing: float,
     toward_camera: Sequence[float],
     *,
     dimension: str = "height",
     max_range: float = 100.0,
-) -> tuple[float, float]:
-    """Centre range ``rho`` at which the projected 3D landmark's box has the measured size, and ``d size /
-    d rho`` there (pixels per metre), seen along ``toward_camera`` at ``bearing``; ``(nan, nan)`` if none.
+) -> tuple[float, float, float]:
+    """Fit the projected 3D landmark to the measured box: ``(rho, bearing, d size / d rho)``.
 
-    The camera is placed at ``l + rho u`` and turned so the landmark's centre lies at ``bearing``; its
-    eight corners are projected with the full camera model (pitch, distortion), so top faces seen from
-    above and signs above the camera's height are ranged right, not only faces that span it.
+    ``rho`` is the centre range at which the landmark's projected box has the measured height (or
+    width), ``bearing`` the bearing of its centre at which the projected box centre has the measured
+    one (``bearing`` in is the box centre's), and the slope is in pixels per metre; all NaN if no range
+    fits. The camera stands at ``l + rho u`` (``u`` along ``toward_camera``), its eight corners are
+    projected with the full camera model (pitch, distortion), so top faces seen from above and signs
+    above the camera's height are ranged right, not only faces that span it.
     """
     from scipy.optimize import brentq
 
     u = np.asarray(toward_camera, dtype=float).reshape(2)
     u = u / np.hypot(*u)
-    theta = math.atan2(-u[1], -u[0]) - bearing
     axis = 1 if dimension == "height" else 0
+    measured = box.height if dimension == "height" else box.width
     corners = landmark.corners()
+    box_bearing, centre_bearing = bearing, bearing
+
+    def project(rho: float) -> np.ndarray | None:
+        xy = landmark.position + rho * u
+        theta = math.atan2(-u[1], -u[0]) - centre_bearing
+        pts = camera.to_camera_frame(corners, Pose(float(xy[0]), float(xy[1]), theta))
+        return None if np.any(pts[:, 2] <= 1e-6) else camera.project(pts)
 
     def size_at(rho: float) -> float:
-        xy = landmark.position + rho * u
-        pts = camera.to_camera_frame(corners, Pose(float(xy[0]), float(xy[1]), theta))
-        if np.any(pts[:, 2] <= 1e-6):
-            return math.inf
-        uv = camera.project(pts)
-        return float(np.ptp(uv[:, axis]))
+        uv = project(rho)
+        return math.inf if uv is None else float(np.ptp(uv[:, axis]))
 
     lo = face_offset(landmark, u) + 0.05
-    if not size_at(lo) - size_px > 0 or not size_at(max_range) - size_px < 0:
-        return math.nan, math.nan
-    rho = float(brentq(lambda r: size_at(r) - size_px, lo, max_range, xtol=1e-6))
+    rho = math.nan
+    for _ in range(3):  # the centre's bearing and the range, in turn; two rounds settle to < 1e-6
+        if not size_at(lo) > measured or not size_at(max_range) < measured:
+            return math.nan, math.nan, math.nan
+        rho = float(brentq(lambda r: size_at(r) - measured, lo, max_range, xtol=1e-7))
+        uv = project(rho)
+        centre = np.array([[(uv[:, 0].min() + uv[:, 0].max()) / 2, (uv[:, 1].min() + uv[:, 1].max()) / 2]])
+        centre_bearing += box_bearing - float(camera.bearing(centre)[0])
     step = 1e-4 * rho
-    return rho, (size_at(rho + step) - size_at(max(rho - step, lo))) / (rho + step - max(rho - step, lo))
+    a, b = max(rho - step, lo), rho + step
+    return rho, centre_bearing, (size_at(b) - size_at(a)) / (b - a)
 
 
 def _viewpoint(
@@ -380,11 +391,13 @@ def _centre_range(
     else:
         u, where = None, ""
     if method == "projective" and u is not None:
-        rho, slope = projective_range(lm, camera, r.size_px, r.bearing, u, dimension=settings.dimension,
-                                      max_range=limit)
+        rho, b, slope = projective_range(lm, camera, r.box, r.bearing, u, dimension=settings.dimension,
+                                         max_range=limit)
         if math.isfinite(rho) and slope < 0:
             return replace(r, offset=rho - r.range_face, offset_method=f"projective ({where})", range=rho,
-                           sigma_range=settings.sigma_h / -slope)
+                           sigma_range=settings.sigma_h / -slope, bearing=b,
+                           sigma_bearing=settings.sigma_u * math.cos(b) ** 2 / camera.fx,
+                           u_px=camera.cx - camera.fx * math.tan(b))
         method = "geometric"
     if method == "none":
         q, how = 0.0, "none"
