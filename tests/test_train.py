@@ -1,0 +1,256 @@
+"""Training: settings, schedule, one tiny run end to end, non-finite loss, resume equals an uninterrupted run.
+
+Also the home of ``make_rect_dataset``: small synthetic images (coloured rectangles of fixed classes
+on noise) that the other training tests import.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.boxes import Box
+from workbench.config import from_mapping
+from workbench.errors import ConfigError, InputError
+
+RECT_CLASSES = ("red", "green", "blue")
+RECT_COLOURS = {"red": (220, 40, 40), "green": (40, 200, 60), "blue": (40, 60, 220)}
+
+
+def make_rect_dataset(
+    root: Path, n: int = 8, *, width: int = 96, height: int = 72, seed: int = 0, unique: bool = True,
+    split: str | None = None,
+) -> Dataset:
+    """``n`` PNG images under ``root``: 1-3 rectangles (each class at most once if ``unique``) on noise."""
+    rng = np.random.default_rng(seed)
+    root.mkdir(parents=True, exist_ok=True)
+    images = []
+    for i in range(n):
+        img = rng.integers(90, 150, size=(height, width, 3), dtype=np.uint8)
+        k = int(rng.integers(1, 4))
+        names = rng.choice(RECT_CLASSES, size=k, replace=not unique)
+        objects = []
+        for name in names:
+            w, h = int(rng.integers(width // 6, width // 2)), int(rng.integers(height // 6, height // 2))
+            x, y = int(rng.integers(0, width - w)), int(rng.integers(0, height - h))
+            img[y : y + h, x : x + w] = RECT_COLOURS[str(name)]
+            objects.append(ObjectAnnotation(str(name), Box(x, y, x + w, y + h)))
+        path = f"img_{seed}_{i:03d}.png"
+        cv2.imwrite(str(root / path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        images.append(ImageAnnotation(path, width, height, tuple(objects), split=split))
+    return Dataset(root, tuple(images), RECT_CLASSES)
+
+
+def tiny_settings(out: Path, **kw):
+    from workbench.training.settings import TrainSettings
+
+    base = dict(out=str(out), model="n", imgsz=64, epochs=2, batch=4, augment="none", threads=1, workers=0,
+                warmup_min_iters=2, plots=False, device="cpu", seed=3)
+    return TrainSettings(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def rects(tmp_path_factory) -> tuple[Dataset, Dataset]:
+    root = tmp_path_factory.mktemp("rects")
+    return make_rect_dataset(root, 8, seed=1), make_rect_dataset(root, 4, seed=2)
+
+
+# --- settings --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(
+    ("mapping", "message"),
+    [
+        ({"imgsz": 300}, r"imgsz must be a multiple of 32. Got 300 instead."),
+        ({"epochs": 0}, r"epochs must be at least 1. Got 0 instead."),
+        ({"optimizer": "adam"}, r"optimizer must be one of 'adamw', 'sgd'. Did you mean 'adamw'"),
+        ({"decode": "uniqe"}, r"decode must be one of 'nms', 'unique'. Did you mean 'unique'"),
+        ({"model": "xl"}, r"model must be one of 'n', 's', 'm'"),
+        ({"device": "tpu"}, r"device must be 'auto', 'cpu', 'cuda' or 'cuda:N'. Got 'tpu' instead."),
+        ({"lr": -1.0}, r"lr must be positive. Got -1.0 instead."),
+        ({"imgszz": 320}, r"unknown TrainSettings key 'imgszz'. Did you mean 'imgsz'\?"),
+        ({"batch": "16"}, r"batch must be of type int"),
+    ],
+)
+def test_settings_refuse_bad_values(mapping, message):
+    from workbench.training.settings import TrainSettings
+
+    with pytest.raises(ConfigError, match=message):
+        from_mapping(TrainSettings, mapping)
+
+
+def test_settings_load_from_yaml(tmp_path):
+    from workbench.config import load_settings
+    from workbench.training.settings import TrainSettings
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("imgsz: 160\nepochs: 3\nno_flip_classes: [red]\n", encoding="utf-8")
+    s = load_settings(TrainSettings, cfg, epochs=5)
+    assert (s.imgsz, s.epochs, s.no_flip_classes) == (160, 5, ("red",))
+    cfg.write_text("imgsz: 100\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"cfg.yaml: imgsz: imgsz must be a multiple of 32. Got 100 instead."):
+        load_settings(TrainSettings, cfg)
+
+
+# --- schedule --------------------------------------------------------------------------------
+
+def test_warmup_then_cosine():
+    from workbench.training.train import WarmupCosine
+
+    f = WarmupCosine(warmup_iters=10, total_iters=110, final=0.05)
+    assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
+    assert f(10) == pytest.approx(1.0)
+    assert f(60) == pytest.approx(0.05 + 0.95 * 0.5)
+    assert f(110) == pytest.approx(0.05) and f(500) == pytest.approx(0.05)
+    values = [f(i) for i in range(10, 111)]
+    assert all(a >= b for a, b in zip(values, values[1:]))
+
+
+def test_ema_follows_the_weights():
+    from workbench.training.train import ModelEMA
+
+    model = torch.nn.Linear(2, 1)
+    ema = ModelEMA(model, decay=0.9, tau=1.0)
+    with torch.no_grad():
+        model.weight.fill_(1.0)
+    for _ in range(200):
+        ema.update(model)
+    assert torch.allclose(ema.module.weight, torch.ones(1, 2), atol=1e-6)
+    assert not ema.module.weight.requires_grad
+
+
+# --- runs ------------------------------------------------------------------------------------
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, map_location="cpu", weights_only=True)["model"]
+
+
+def test_tiny_run_writes_everything(rects, tmp_path):
+    from workbench.training.checkpoint import load_checkpoint
+    from workbench.training.train import train
+
+    train_ds, val_ds = rects
+    result = train(tiny_settings(tmp_path / "run", plots=True), dataset=train_ds, val_dataset=val_ds)
+    out = Path(result["out"])
+    for name in ("last.pt", "best.pt", "results.csv", "results.png", "settings.yaml"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader(open(out / "results.csv", encoding="utf-8")))
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+    for col in ("train/box", "train/cls", "train/dfl", "lr", "val/map50", "val/map50_95", "seconds"):
+        assert col in rows[0]
+        assert math.isfinite(float(rows[0][col]))
+    state = torch.load(out / "last.pt", map_location="cpu", weights_only=True)
+    assert state["epoch"] == 1 and state["classes"] == list(RECT_CLASSES)
+    for key in ("optimizer", "scheduler", "ema", "rng", "settings", "model_config"):
+        assert key in state
+    model, meta = load_checkpoint(out / "best.pt")
+    assert meta["classes"] == RECT_CLASSES and meta["imgsz"] == 64 and not model.training
+
+
+def test_refuses_to_overwrite_a_run(rects, tmp_path):
+    from workbench.training.train import train
+
+    train_ds, val_ds = rects
+    train(tiny_settings(tmp_path / "run", epochs=1), dataset=train_ds, val_dataset=val_ds)
+    with pytest.raises(ConfigError, match=r"already holds a run \(last.pt\); continue it with --resume"):
+        train(tiny_settings(tmp_path / "run", epochs=1), dataset=train_ds, val_dataset=val_ds)
+
+
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(rects, tmp_path):
+    from workbench.training import train as train_mod
+
+    train_ds, val_ds = rects
+    kw = dict(epochs=2, augment="light", lr=0.01)
+    straight = train_mod.train(tiny_settings(tmp_path / "a", **kw), dataset=train_ds, val_dataset=val_ds)
+
+    def stop_after_first(epoch, row):
+        if epoch == 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_mod.train(tiny_settings(tmp_path / "b", **kw), dataset=train_ds, val_dataset=val_ds,
+                        epoch_callback=stop_after_first)
+    assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["epoch"] == 0
+    after_one = _weights(tmp_path / "b" / "last.pt")
+    resumed = train_mod.train(tiny_settings(tmp_path / "ignored"), dataset=train_ds, val_dataset=val_ds,
+                              resume=tmp_path / "b")
+    assert resumed["out"] == str(tmp_path / "b") and not (tmp_path / "ignored").exists()
+    a, b = _weights(Path(straight["last"])), _weights(Path(resumed["last"]))
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert not all(torch.equal(a[k], after_one[k]) for k in a)  # the second epoch did train
+    ea = torch.load(straight["last"], weights_only=True)["ema"]
+    eb = torch.load(resumed["last"], weights_only=True)["ema"]
+    assert all(torch.equal(ea[k], eb[k]) for k in ea)
+    rows = list(csv.DictReader(open(tmp_path / "b" / "results.csv", encoding="utf-8")))
+    assert [r["epoch"] for r in rows] == ["1", "2"]
+
+
+def test_resume_of_a_finished_run_is_refused(rects, tmp_path):
+    from workbench.training.train import TrainingError, train
+
+    train_ds, val_ds = rects
+    train(tiny_settings(tmp_path / "r", epochs=1), dataset=train_ds, val_dataset=val_ds)
+    with pytest.raises(TrainingError, match=r"already finished \(1 epochs\); nothing to resume"):
+        train(tiny_settings(tmp_path / "r"), dataset=train_ds, val_dataset=val_ds, resume=tmp_path / "r")
+
+
+def test_non_finite_loss_stops_the_run(rects, tmp_path, monkeypatch):
+    from workbench.training import train as train_mod
+
+    train_ds, val_ds = rects
+    real = train_mod.DetectionLoss.__call__
+
+    def nan_loss(self, raw, targets, size):
+        loss, parts = real(self, raw, targets, size)
+        return loss * float("nan"), parts
+
+    monkeypatch.setattr(train_mod.DetectionLoss, "__call__", nan_loss)
+    with pytest.raises(train_mod.TrainingError, match=r"loss is not finite \(nan\) at epoch 1, iteration 1"):
+        train_mod.train(tiny_settings(tmp_path / "nan"), dataset=train_ds, val_dataset=val_ds)
+
+
+def test_split_without_val_is_a_seeded_holdout(rects):
+    from workbench.training.data import split_train_val
+
+    ds = rects[0]
+    a_train, a_val = split_train_val(ds, train="train", val="val", fraction=0.25, seed=0)
+    b_train, b_val = split_train_val(ds, train="train", val="val", fraction=0.25, seed=0)
+    assert len(a_val) == 2 and len(a_train) == 6
+    assert [im.path for im in a_val] == [im.path for im in b_val]
+    assert not {im.path for im in a_val} & {im.path for im in a_train}
+    one = ds.with_images(ds.images[:1])
+    with pytest.raises(InputError, match=r"needs at least 2 images"):
+        split_train_val(one, train="train", val="val", fraction=0.2, seed=0)
+
+
+def test_loader_sample_is_letterboxed_and_deterministic(rects):
+    from workbench.datasets.augment import Augmenter
+    from workbench.training.data import DetectionDataset, collate
+
+    ds = rects[0]
+    aug = Augmenter("light", classes=ds.classes)
+    data = DetectionDataset(ds, 64, augmenter=aug, seed=5)
+    img, boxes, labels = data[0]
+    assert img.shape == (3, 64, 64) and img.dtype == torch.uint8
+    again = data[0]
+    assert torch.equal(img, again[0]) and torch.equal(boxes, again[1])
+    data.set_epoch(1)
+    assert not torch.equal(img, data[0][0])  # another epoch draws another augmentation
+    images, targets = collate([data[0], data[1]])
+    assert images.shape == (2, 3, 64, 64) and targets["boxes"].shape[0] == 2
+    assert targets["mask"].sum() == len(data[0][2]) + len(data[1][2])
+    # without augmentation the boxes are exactly the letterboxed annotation
+    plain = DetectionDataset(ds, 64)
+    _, b, _ = plain[0]
+    im = ds.images[0]
+    s = 64 / 96
+    expected = np.array([o.box.to_array() for o in im.objects]) * s + [0, 8, 0, 8]
+    assert np.allclose(b.numpy(), expected, atol=1e-4)

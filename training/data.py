@@ -1,0 +1,128 @@
+"""Training data: a torch ``Dataset`` over a workbench :class:`~workbench.annotations.Dataset`.
+
+Per sample: read the image (RGB), resize it to fit the square (the letterbox scale), augment it
+with the shared :class:`workbench.datasets.augment.Augmenter`, seeded by ``(run seed, epoch, sample
+index)`` so a resumed run draws exactly what an uninterrupted one would, then pad it to the square.
+Targets come padded to the largest box count of the batch, with a mask.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset as TorchDataset
+
+from workbench.annotations import Dataset, ImageAnnotation
+from workbench.errors import InputError
+
+from .letterbox import pad_to_square, read_rgb, resize_to_fit
+
+
+def sample_seed(seed: int, epoch: int, index: int) -> int:
+    """The augmentation seed of sample ``index`` in ``epoch`` of a run seeded with ``seed``."""
+    from workbench.datasets.augment import derive_seed
+
+    return derive_seed(seed, epoch, index)
+
+
+def image_targets(dataset: Dataset, image: ImageAnnotation) -> tuple[np.ndarray, np.ndarray, int]:
+    """Boxes ``(N, 4)`` clipped to the image and class ids ``(N,)``; also how many boxes had no area left."""
+    boxes = np.array([o.box.to_array() for o in image.objects], dtype=np.float64).reshape(-1, 4)
+    labels = np.array([dataset.class_id(o.class_name) for o in image.objects], dtype=np.int64)
+    boxes = np.clip(boxes, 0.0, [image.width, image.height, image.width, image.height])
+    keep = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+    return boxes[keep], labels[keep], int((~keep).sum())
+
+
+class DetectionDataset(TorchDataset):
+    """Letterboxed, augmented samples: ``(image uint8 (3, S, S), boxes float32 (n, 4), labels int64 (n,))``."""
+
+    def __init__(self, dataset: Dataset, size: int, *, augmenter: Any = None, seed: int = 0) -> None:
+        self.dataset, self.size, self.augmenter, self.seed = dataset, size, augmenter, seed
+        self.epoch = 0
+        dropped = sum(image_targets(dataset, im)[2] for im in dataset.images)
+        if dropped:
+            warnings.warn(
+                f"{dropped} box(es) with no area inside their image are left out of training "
+                "(`lwb validate` lists them)",
+                stacklevel=2,
+            )
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.dataset.images)
+
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        im = self.dataset.images[index]
+        image = read_rgb(str(self.dataset.image_path(im)), source=im.source or im.path)
+        if (image.shape[1], image.shape[0]) != (im.width, im.height):
+            raise InputError(
+                f"image is {image.shape[1]}x{image.shape[0]} but its annotation says {im.width}x{im.height}",
+                file=im.source or im.path, field="size", value=[im.width, im.height],
+            )
+        boxes, labels, _ = image_targets(self.dataset, im)
+        image, info = resize_to_fit(image, self.size)
+        boxes = boxes * [info.scale_x, info.scale_y, info.scale_x, info.scale_y]
+        if self.augmenter is not None:
+            seed = sample_seed(self.seed, self.epoch, index)
+            image, boxes, labels = self.augmenter.apply(image, boxes, labels, seed=seed)
+            if max(image.shape[:2]) > self.size:  # a pipeline that changed the size: fit it again
+                image, info2 = resize_to_fit(image, self.size)
+                boxes = boxes * [info2.scale_x, info2.scale_y, info2.scale_x, info2.scale_y]
+        image, pad_x, pad_y = pad_to_square(image, self.size)
+        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) + [pad_x, pad_y, pad_x, pad_y]
+        return (
+            torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))),
+            torch.from_numpy(boxes.astype(np.float32)),
+            torch.from_numpy(np.asarray(labels, dtype=np.int64).reshape(-1)),
+        )
+
+
+def collate(batch: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, dict]:
+    """Stack images ``(B, 3, S, S)`` uint8; pad targets to ``(B, M, 4)``, ``(B, M)`` with a mask ``(B, M)``."""
+    images = torch.stack([b[0] for b in batch])
+    m = max((len(b[2]) for b in batch), default=0)
+    boxes = torch.zeros(len(batch), m, 4)
+    labels = torch.zeros(len(batch), m, dtype=torch.long)
+    mask = torch.zeros(len(batch), m, dtype=torch.bool)
+    for i, (_, bx, lb) in enumerate(batch):
+        boxes[i, : len(lb)], labels[i, : len(lb)], mask[i, : len(lb)] = bx, lb, True
+    return images, {"boxes": boxes, "labels": labels, "mask": mask}
+
+
+def make_augmenter(name: str, classes: tuple[str, ...], no_flip_classes: tuple[str, ...]) -> Any:
+    """The shared augmentation pipeline (``None`` for ``"none"``)."""
+    if name == "none":
+        return None
+    from workbench.datasets.augment import Augmenter
+
+    return Augmenter(name, classes=classes, no_flip_classes=no_flip_classes)
+
+
+def split_train_val(dataset: Dataset, *, train: str, val: str, fraction: float, seed: int) -> tuple[Dataset, Dataset]:
+    """The dataset's own ``train``/``val`` splits when it has them, else a seeded random hold-out."""
+    splits = dataset.splits
+    if train in splits and val in splits:
+        return dataset.subset(train), dataset.subset(val)
+    if train in splits and val not in splits:
+        raise InputError(
+            f"dataset has a {train!r} split but no {val!r} split (splits: {list(splits)}); "
+            "name the validation split with val_split or pass --val DATA",
+            field="val_split", value=val, show_value=False,
+        )
+    n = len(dataset.images)
+    if n < 2:
+        raise InputError("dataset needs at least 2 images to hold some out for validation", value=n)
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = min(n - 1, max(1, round(n * fraction)))
+    val_idx = set(order[:n_val].tolist())
+    images = dataset.images
+    return (
+        dataset.with_images(im for i, im in enumerate(images) if i not in val_idx),
+        dataset.with_images(im for i, im in enumerate(images) if i in val_idx),
+    )

@@ -1,0 +1,158 @@
+"""Decoding of the detector's raw output and the selection of detections: numpy only (no torch).
+
+Raw output layout (what ``Detector.forward`` returns in eval mode, and the raw ONNX output)
+----------------------------------------------------------------------------------------
+``raw`` has shape ``(B, N, 4 * reg_max + C)``. The ``N`` rows are the anchor points of the three
+feature maps, stride 8 first, then 16, then 32; inside a map row-major (``y`` outer, ``x`` inner),
+so for input side ``S``: ``N = sum((S // s) ** 2 for s in (8, 16, 32))``. Row ``i`` holds
+
+* ``raw[..., 0 : 4 * reg_max]``: logits of four distributions over ``reg_max`` bins (bin ``k`` is a
+  distance of ``k`` strides), for the distances from the anchor point to the left, top, right and
+  bottom edges, in that order (bins of one edge contiguous);
+* ``raw[..., 4 * reg_max :]``: ``C`` class logits (sigmoid, not softmax: classes are independent).
+
+The anchor point of cell ``(x, y)`` on a map of stride ``s`` is ``((x + 0.5) * s, (y + 0.5) * s)``
+in letterbox pixels. Decoding: ``d = sum_k softmax(logits)_k * k`` per edge, then
+``box = (ax - d_l * s, ay - d_t * s, ax + d_r * s, ay + d_b * s)`` and ``score = sigmoid(logit)``.
+:func:`decode_raw` does exactly this; ``workbench.training.model.decode_raw_torch`` is its torch twin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+STRIDES = (8, 16, 32)
+
+
+@dataclass(frozen=True)
+class Detections:
+    """The detections of one image: ``boxes`` ``(N, 4)`` xyxy, ``scores`` ``(N,)``, ``class_ids`` ``(N,)``.
+
+    Boxes are in the pixels of whatever image they refer to (letterbox or original); sorted by score.
+    """
+
+    boxes: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4)))
+    scores: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0,)))
+    class_ids: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0,), dtype=np.int64))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "boxes", np.asarray(self.boxes, dtype=np.float64).reshape(-1, 4))
+        object.__setattr__(self, "scores", np.asarray(self.scores, dtype=np.float64).reshape(-1))
+        object.__setattr__(self, "class_ids", np.asarray(self.class_ids, dtype=np.int64).reshape(-1))
+        if not len(self.boxes) == len(self.scores) == len(self.class_ids):
+            raise ValueError(
+                "boxes, scores and class_ids must have the same length. Got "
+                f"{len(self.boxes)}, {len(self.scores)} and {len(self.class_ids)} instead."
+            )
+
+    def __len__(self) -> int:
+        return len(self.scores)
+
+    def above(self, conf: float) -> Detections:
+        keep = self.scores >= conf
+        return Detections(self.boxes[keep], self.scores[keep], self.class_ids[keep])
+
+
+def make_anchors(size: int, strides: tuple[int, ...] = STRIDES) -> tuple[NDArray, NDArray]:
+    """Anchor points ``(N, 2)`` in letterbox pixels and their strides ``(N,)``, in raw-output order."""
+    if size % max(strides):
+        raise ValueError(f"size must be a multiple of {max(strides)}. Got {size} instead.")
+    points, stride_col = [], []
+    for s in strides:
+        n = size // s
+        ys, xs = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        points.append(np.stack([xs.ravel() + 0.5, ys.ravel() + 0.5], axis=1) * s)
+        stride_col.append(np.full(n * n, s, dtype=np.float64))
+    return np.concatenate(points).astype(np.float64), np.concatenate(stride_col)
+
+
+def _softmax(x: NDArray, axis: int = -1) -> NDArray:
+    e = np.exp(x - x.max(axis=axis, keepdims=True))
+    return e / e.sum(axis=axis, keepdims=True)
+
+
+def decode_raw(raw: NDArray, size: int, reg_max: int, strides: tuple[int, ...] = STRIDES) -> tuple[NDArray, NDArray]:
+    """Raw output ``(B, N, 4 * reg_max + C)`` -> boxes ``(B, N, 4)`` letterbox xyxy and scores ``(B, N, C)``."""
+    raw = np.asarray(raw, dtype=np.float64)
+    b, n, _ = raw.shape
+    points, stride_col = make_anchors(size, strides)
+    if n != len(points):
+        raise ValueError(f"raw output must have {len(points)} rows for size {size}. Got {n} instead.")
+    dist = _softmax(raw[..., : 4 * reg_max].reshape(b, n, 4, reg_max)) @ np.arange(reg_max, dtype=np.float64)
+    dist = dist * stride_col[None, :, None]  # (B, N, 4) ltrb in pixels
+    boxes = np.concatenate([points[None] - dist[..., :2], points[None] + dist[..., 2:]], axis=-1)
+    scores = 1.0 / (1.0 + np.exp(-raw[..., 4 * reg_max :]))
+    return boxes, scores
+
+
+def nms(boxes: NDArray, scores: NDArray, iou_threshold: float, max_keep: int | None = None) -> NDArray[np.int64]:
+    """Greedy non-maximum suppression; indices of the kept boxes, highest score first.
+
+    A box is suppressed by a higher-scoring kept box when their IoU exceeds ``iou_threshold``;
+    ``max_keep`` stops after that many boxes (the rest could only be kept after them).
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    area = np.clip(boxes[:, 2] - boxes[:, 0], 0, None) * np.clip(boxes[:, 3] - boxes[:, 1], 0, None)
+    keep = []
+    while order.size and (max_keep is None or len(keep) < max_keep):
+        i, rest = order[0], order[1:]
+        keep.append(i)
+        lt = np.maximum(boxes[i, :2], boxes[rest, :2])
+        rb = np.minimum(boxes[i, 2:], boxes[rest, 2:])
+        inter = np.clip(rb - lt, 0, None).prod(axis=1)
+        union = area[i] + area[rest] - inter
+        iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+        order = rest[iou <= iou_threshold]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def batched_nms(
+    boxes: NDArray, scores: NDArray, class_ids: NDArray, iou_threshold: float, max_keep: int | None = None
+) -> NDArray[np.int64]:
+    """NMS within each class only: boxes of different classes never suppress one another.
+
+    Each class is shifted by its own offset, larger than every coordinate, so one NMS does all.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if not len(boxes):
+        return np.zeros(0, dtype=np.int64)
+    offset = np.asarray(class_ids, dtype=np.float64)[:, None] * (np.abs(boxes).max() * 2 + 1)
+    return nms(boxes + offset, scores, iou_threshold, max_keep)
+
+
+def select_detections(
+    boxes: NDArray,
+    scores: NDArray,
+    *,
+    conf: float = 0.25,
+    iou: float = 0.6,
+    mode: str = "nms",
+    max_det: int = 100,
+    pre_nms: int = 3000,
+) -> Detections:
+    """Candidates of one image (``(N, 4)`` boxes, ``(N, C)`` scores) -> final :class:`Detections`.
+
+    ``mode="nms"``: every (anchor, class) pair scoring at least ``conf`` is a candidate, then
+    per-class NMS (the usual choice for ordinary datasets). ``mode="unique"``: at most one detection
+    per class, the best-scoring anchor of that class (site landmarks are unique).
+    """
+    boxes, scores = np.asarray(boxes, dtype=np.float64), np.asarray(scores, dtype=np.float64)
+    if mode == "unique":
+        best = scores.argmax(axis=0)  # (C,) best anchor per class
+        best_scores = scores[best, np.arange(scores.shape[1])]
+        cls = np.nonzero(best_scores >= conf)[0]
+        order = cls[np.argsort(-best_scores[cls], kind="stable")][:max_det]
+        return Detections(boxes[best[order]], best_scores[order], order)
+    if mode != "nms":
+        raise ValueError(f"mode must be one of 'nms', 'unique'. Got {mode!r} instead.")
+    anchor, cls = np.nonzero(scores >= conf)
+    cand = scores[anchor, cls]
+    if len(cand) > pre_nms:
+        top = np.argpartition(-cand, pre_nms)[:pre_nms]
+        anchor, cls, cand = anchor[top], cls[top], cand[top]
+    keep = batched_nms(boxes[anchor], cand, cls, iou, max_det)
+    return Detections(boxes[anchor[keep]], cand[keep], cls[keep])

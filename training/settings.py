@@ -1,0 +1,103 @@
+"""The settings of a training run: one frozen dataclass, filled from the CLI, a YAML file or a dict.
+
+>>> from workbench.config import from_mapping
+>>> from_mapping(TrainSettings, {"imgsz": 300})
+Traceback (most recent call last):
+...
+workbench.errors.ConfigError: imgsz: imgsz must be a multiple of 32. Got 300 instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from workbench.config import require, require_choice
+
+from .model import MODEL_SIZES
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Everything a training run depends on (stored in every checkpoint).
+
+    data / val_data: dataset paths (anything ``load_dataset`` reads); without ``val_data`` the data's
+    ``val_split`` is used, or, when it has no splits, a seeded ``val_fraction`` hold-out.
+    """
+
+    data: str = ""
+    val_data: str | None = None
+    out: str = "runs/train"
+    exist_ok: bool = False
+    # model and input
+    model: str = "s"
+    imgsz: int = 320
+    reg_max: int = 16
+    # schedule
+    epochs: int = 60
+    batch: int = 16
+    optimizer: str = "adamw"
+    lr: float = 0.002
+    lr_final: float = 0.05  # the cosine ends at lr * lr_final
+    momentum: float = 0.9  # SGD momentum, AdamW beta1
+    weight_decay: float = 0.05
+    warmup_epochs: float = 2.0
+    warmup_min_iters: int = 50
+    ema_decay: float = 0.9995
+    ema_tau: float = 500.0  # EMA decay ramps up as 1 - exp(-updates / tau)
+    grad_clip: float = 10.0
+    # loss and assignment
+    box_gain: float = 7.5
+    cls_gain: float = 0.5
+    dfl_gain: float = 1.5
+    topk: int = 10
+    # data
+    augment: str = "light"
+    no_flip_classes: tuple[str, ...] = ()
+    train_split: str = "train"
+    val_split: str = "val"
+    val_fraction: float = 0.2
+    workers: int = 0
+    # evaluation during training and decoding
+    val_interval: int = 1
+    conf: float = 0.25  # precision, recall and box metrics are reported at this score
+    iou: float = 0.6  # NMS IoU threshold
+    decode: str = "nms"  # or "unique": at most one detection per class per image
+    max_det: int = 100
+    # runtime
+    device: str = "auto"
+    amp: bool = True  # automatic mixed precision on CUDA (ignored on the CPU)
+    threads: int = 0  # torch CPU threads per process; 0 = all cores shared among local processes
+    seed: int = 0
+    time_limit: float = 0.0  # minutes; > 0 fits the number of epochs to this budget after epoch 1
+    plots: bool = True
+
+    def __post_init__(self) -> None:
+        require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
+        require_choice(self.model, "model", MODEL_SIZES)
+        require(self.epochs >= 1, "epochs", "be at least 1", self.epochs)
+        require(self.batch >= 1, "batch", "be at least 1", self.batch)
+        require_choice(self.optimizer, "optimizer", ("adamw", "sgd"))
+        require(self.lr > 0, "lr", "be positive", self.lr)
+        require(0 < self.lr_final <= 1, "lr_final", "be in (0, 1]", self.lr_final)
+        require(0 <= self.momentum < 1, "momentum", "be in [0, 1)", self.momentum)
+        require(self.weight_decay >= 0, "weight_decay", "be non-negative", self.weight_decay)
+        require(self.warmup_epochs >= 0, "warmup_epochs", "be non-negative", self.warmup_epochs)
+        require(0 <= self.ema_decay < 1, "ema_decay", "be in [0, 1)", self.ema_decay)
+        require(self.ema_tau > 0, "ema_tau", "be positive", self.ema_tau)
+        require(self.grad_clip >= 0, "grad_clip", "be non-negative (0 = off)", self.grad_clip)
+        require(self.reg_max >= 2, "reg_max", "be at least 2", self.reg_max)
+        require(self.topk >= 1, "topk", "be at least 1", self.topk)
+        require(0 < self.val_fraction < 1, "val_fraction", "be in (0, 1)", self.val_fraction)
+        require(self.workers >= 0, "workers", "be non-negative", self.workers)
+        require(self.val_interval >= 1, "val_interval", "be at least 1", self.val_interval)
+        require(0 <= self.conf <= 1, "conf", "be in [0, 1]", self.conf)
+        require(0 < self.iou <= 1, "iou", "be in (0, 1]", self.iou)
+        require_choice(self.decode, "decode", ("nms", "unique"))
+        require(self.max_det >= 1, "max_det", "be at least 1", self.max_det)
+        require(
+            self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:"),
+            "device", "be 'auto', 'cpu', 'cuda' or 'cuda:N'", self.device,
+        )
+        require(self.threads >= 0, "threads", "be non-negative (0 = automatic)", self.threads)
+        require(self.seed >= 0, "seed", "be non-negative", self.seed)
+        require(self.time_limit >= 0, "time_limit", "be non-negative (0 = none)", self.time_limit)

@@ -1,0 +1,467 @@
+"""The training loop, after torchvision's detection references: ``train_one_epoch`` and ``evaluate``
+composed by one :func:`train`.
+
+* AdamW (or SGD), no weight decay on norms and biases; per-iteration linear warm-up, then cosine.
+* An exponential moving average (EMA) of the weights; validation, ``best.pt`` and export use it.
+* Gradient clipping; a non-finite loss stops the run with a message that says where.
+* Seeded everything: model init, the sampler (seed + epoch) and each sample's augmentation
+  (seed, epoch, index). With ``workers=0`` on the CPU an interrupted and resumed run ends with the
+  same weights as an uninterrupted one.
+* CUDA: automatic mixed precision. Several processes (``torchrun``): DistributedDataParallel
+  (gloo on the CPU, NCCL on GPUs), a distributed sampler, ``batch`` split across processes, and
+  rank 0 alone evaluating and writing files.
+* Outputs under ``out``: ``last.pt``, ``best.pt`` (by mAP50-95), ``results.csv`` (one row per
+  epoch), ``results.png``, ``settings.yaml``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import random
+import time
+from collections.abc import Callable
+from copy import deepcopy
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from workbench.annotations import Dataset
+from workbench.config import from_mapping, to_dict
+from workbench.errors import ConfigError, InputError, WorkbenchError
+
+from .checkpoint import read_checkpoint, save_checkpoint
+from .data import DetectionDataset, collate, make_augmenter, split_train_val
+from .evaluate import evaluate
+from .loss import DetectionLoss, TaskAlignedAssigner
+from .model import Detector, DetectorConfig, build_model, config_for
+from .settings import TrainSettings
+
+# Settings a resumed run may change: they affect where and how fast it runs, not what it computes.
+RESUME_OVERRIDABLE = ("device", "workers", "threads", "plots", "amp")
+
+
+class TrainingError(WorkbenchError):
+    """A run that cannot go on (a non-finite loss, a resumed run that is already finished)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Runtime: device, processes, threads
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Runtime:
+    device: torch.device
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def amp_device(self) -> str:
+        return self.device.type
+
+
+def setup_runtime(settings: TrainSettings) -> Runtime:
+    """Threads, denormals, the device, and the process group when launched by ``torchrun``."""
+    # Measured on this project's CPU: without flushing denormals a small detector trains up to 50x slower.
+    torch.set_flush_denormal(True)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+    local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
+    torch.set_num_threads(settings.threads or max(1, (os.cpu_count() or 1) // max(local_world, 1)))
+    want = settings.device
+    if want == "auto":
+        want = "cuda" if torch.cuda.is_available() else "cpu"
+    if want.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError("device is 'cuda' but no CUDA device is available (use --device cpu or auto)",
+                              field="device", value=settings.device, show_value=False)
+        device = torch.device(f"cuda:{local_rank}" if want == "cuda" and world > 1 else want)
+        torch.cuda.set_device(device)
+    else:
+        device = torch.device("cpu")
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return Runtime(device, rank, world, local_rank)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+# --------------------------------------------------------------------------------------------
+# EMA, optimizer, schedule
+# --------------------------------------------------------------------------------------------
+
+
+class ModelEMA:
+    """Exponential moving average of the weights (and BN buffers), decay ramped up from 0."""
+
+    def __init__(self, model: nn.Module, decay: float, tau: float, updates: int = 0) -> None:
+        self.module = deepcopy(model).eval()
+        for p in self.module.parameters():
+            p.requires_grad_(False)
+        self.decay, self.tau, self.updates = decay, tau, updates
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.updates += 1
+        d = self.decay * (1 - math.exp(-self.updates / self.tau))
+        msd = model.state_dict()
+        for k, v in self.module.state_dict().items():
+            if v.dtype.is_floating_point:
+                v.mul_(d).add_(msd[k].detach(), alpha=1 - d)
+            else:
+                v.copy_(msd[k])
+
+
+class WarmupCosine:
+    """LR factor per iteration: linear warm-up to 1, then cosine down to ``final``.
+
+    A plain object (not a closure), so LambdaLR's state_dict saves its fields and a resumed run
+    (or one whose length ``time_limit`` shortened) continues on the same curve.
+    """
+
+    def __init__(self, warmup_iters: int, total_iters: int, final: float) -> None:
+        self.warmup_iters, self.total_iters, self.final = warmup_iters, total_iters, final
+
+    def __call__(self, it: int) -> float:
+        if it < self.warmup_iters:
+            return (it + 1) / self.warmup_iters
+        t = min(1.0, (it - self.warmup_iters) / max(1, self.total_iters - self.warmup_iters))
+        return self.final + (1 - self.final) * 0.5 * (1 + math.cos(math.pi * t))
+
+
+def build_optimizer(model: nn.Module, s: TrainSettings) -> torch.optim.Optimizer:
+    decay, no_decay = [], []
+    for m in model.modules():
+        for name, p in m.named_parameters(recurse=False):
+            (no_decay if isinstance(m, nn.BatchNorm2d) or name == "bias" else decay).append(p)
+    groups = [{"params": decay, "weight_decay": s.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+    if s.optimizer == "sgd":
+        return torch.optim.SGD(groups, lr=s.lr, momentum=s.momentum, nesterov=True)
+    return torch.optim.AdamW(groups, lr=s.lr, betas=(s.momentum, 0.999))
+
+
+def build_scheduler(optimizer: torch.optim.Optimizer, s: TrainSettings, iters_per_epoch: int, epochs: int):
+    total = iters_per_epoch * epochs
+    warmup = min(max(round(s.warmup_epochs * iters_per_epoch), s.warmup_min_iters), total // 2) if s.warmup_epochs else 0
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, WarmupCosine(warmup, total, s.lr_final))
+
+
+# --------------------------------------------------------------------------------------------
+# One epoch
+# --------------------------------------------------------------------------------------------
+
+
+def train_one_epoch(
+    model: nn.Module, criterion: DetectionLoss, optimizer: torch.optim.Optimizer, scheduler: Any,
+    scaler: torch.amp.GradScaler, ema: ModelEMA, loader: torch.utils.data.DataLoader, epoch: int,
+    rt: Runtime, s: TrainSettings,
+) -> dict[str, float]:
+    """One pass over ``loader``; returns the mean loss terms and the last learning rate."""
+    from tqdm import tqdm
+
+    model.train()
+    use_amp = s.amp and rt.device.type == "cuda"
+    sums = {"loss": 0.0, "box": 0.0, "cls": 0.0, "dfl": 0.0}
+    n = 0
+    bar = tqdm(loader, desc=f"epoch {epoch + 1}/{s.epochs}", unit="batch", disable=not rt.is_main, leave=True)
+    for i, (images, targets) in enumerate(bar):
+        images = images.to(rt.device, non_blocking=True).float().div_(255)
+        images = images.contiguous(memory_format=torch.channels_last)
+        targets = {k: v.to(rt.device, non_blocking=True) for k, v in targets.items()}
+        with torch.autocast(rt.amp_device, dtype=torch.float16, enabled=use_amp):
+            raw = model(images)
+        loss, parts = criterion(raw, targets, s.imgsz)
+        if not torch.isfinite(loss):
+            raise TrainingError(
+                f"loss is not finite ({float(loss.detach())}) at epoch {epoch + 1}, iteration {i + 1} "
+                f"(box={parts['box']:.4g}, cls={parts['cls']:.4g}, dfl={parts['dfl']:.4g}); "
+                f"lower the learning rate (lr={s.lr}) or check the data for broken boxes (`lwb validate`)"
+            )
+        optimizer.zero_grad(set_to_none=True)
+        scaler.scale(loss).backward()
+        if s.grad_clip:
+            scaler.unscale_(optimizer)
+            nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
+        scaler.step(optimizer)
+        scaler.update()
+        scheduler.step()
+        ema.update(unwrap(model))
+        n += 1
+        sums["loss"] += float(loss.detach())
+        for k, v in parts.items():
+            sums[k] += v
+        bar.set_postfix({k: f"{v / n:.3f}" for k, v in sums.items()} | {"lr": f"{scheduler.get_last_lr()[0]:.2e}"})
+    means = {f"train/{k}": v / max(n, 1) for k, v in sums.items()}
+    return means | {"lr": scheduler.get_last_lr()[0]}
+
+
+def unwrap(model: nn.Module) -> Detector:
+    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+
+
+# --------------------------------------------------------------------------------------------
+# The run
+# --------------------------------------------------------------------------------------------
+
+
+def _load_data(s: TrainSettings, dataset: Dataset | None, val_dataset: Dataset | None) -> tuple[Dataset, Dataset]:
+    if dataset is None:
+        if not s.data:
+            raise ConfigError("data must name a dataset (a folder, a data.yaml or a COCO JSON)", field="data",
+                              value=s.data, show_value=False)
+        from workbench.datasets.io import load_dataset
+
+        dataset = load_dataset(s.data)
+        if s.val_data:
+            val_dataset = load_dataset(s.val_data, classes=dataset.classes)
+    if val_dataset is None:
+        return split_train_val(dataset, train=s.train_split, val=s.val_split, fraction=s.val_fraction, seed=s.seed)
+    if tuple(val_dataset.classes) != tuple(dataset.classes):
+        raise InputError("validation classes differ from training classes", field="val_data",
+                         value=list(val_dataset.classes))
+    train_ds = dataset.subset(s.train_split) if s.train_split in dataset.splits else dataset
+    return train_ds, val_dataset
+
+
+def _prepare_out(s: TrainSettings, resuming: bool) -> Path:
+    out = Path(s.out)
+    if not resuming and (out / "last.pt").exists() and not s.exist_ok:
+        raise ConfigError(
+            f"{out} already holds a run (last.pt); continue it with --resume {out}, or choose another --out "
+            "(--exist-ok overwrites)", field="out", value=str(out), show_value=False,
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _resume_state(resume: str | Path, overrides: dict[str, Any]) -> tuple[dict[str, Any], TrainSettings]:
+    path = Path(resume)
+    path = path / "last.pt" if path.is_dir() else path
+    state = read_checkpoint(path)
+    for key in ("optimizer", "scheduler", "ema", "settings", "epoch"):
+        if key not in state:
+            raise InputError(f"checkpoint cannot be resumed: it lacks {key!r} (a stripped or best-only file?)",
+                             file=path, show_value=False)
+    saved = dict(state["settings"])
+    saved.update({k: v for k, v in overrides.items() if k in RESUME_OVERRIDABLE and v is not None})
+    saved["out"] = str(path.parent)
+    return state, from_mapping(TrainSettings, saved, file=path)
+
+
+def train(
+    settings: TrainSettings, *, dataset: Dataset | None = None, val_dataset: Dataset | None = None,
+    resume: str | Path | None = None, resume_overrides: dict[str, Any] | None = None,
+    epoch_callback: Callable[[int, dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Train a detector; returns ``{"out", "best", "last", "best_fitness", "epochs", "history"}``.
+
+    ``dataset``/``val_dataset`` replace ``settings.data``/``val_data`` (programmatic use, tests).
+    ``resume`` (a run folder or its ``last.pt``) continues that run with its own settings
+    (``resume_overrides`` may change only :data:`RESUME_OVERRIDABLE`).
+    """
+    state = None
+    if resume is not None:
+        state, settings = _resume_state(resume, resume_overrides or {})
+    s = settings
+    rt = setup_runtime(s)
+    try:
+        return _run(s, rt, state, dataset, val_dataset, epoch_callback)
+    finally:
+        if rt.distributed and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+
+
+def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
+    train_ds, val_ds = _load_data(s, dataset, val_dataset)
+    classes = tuple(train_ds.classes)
+    if state is not None and tuple(state["classes"]) != classes:
+        raise InputError("the data's classes differ from the checkpoint's", field="classes", value=list(classes))
+    out = _prepare_out(s, state is not None) if rt.is_main else Path(s.out)
+
+    seed_everything(s.seed)
+    cfg = DetectorConfig.from_dict(state["model_config"]) if state else config_for(s.model, len(classes), s.reg_max)
+    model = build_model(cfg).to(rt.device).to(memory_format=torch.channels_last)
+    augmenter = make_augmenter(s.augment, classes, s.no_flip_classes)
+    data = DetectionDataset(train_ds, s.imgsz, augmenter=augmenter, seed=s.seed)
+    sampler = torch.utils.data.DistributedSampler(data, num_replicas=rt.world_size, rank=rt.rank, shuffle=True,
+                                                  seed=s.seed, drop_last=False)
+    per_rank = max(1, s.batch // rt.world_size)
+    loader = torch.utils.data.DataLoader(data, batch_size=per_rank, sampler=sampler, num_workers=s.workers,
+                                         collate_fn=collate, pin_memory=rt.device.type == "cuda")
+    criterion = DetectionLoss(cfg.num_classes, cfg.reg_max, box_gain=s.box_gain, cls_gain=s.cls_gain,
+                              dfl_gain=s.dfl_gain, assigner=TaskAlignedAssigner(topk=s.topk))
+    optimizer = build_optimizer(model, s)
+    total_epochs = int(state.get("total_epochs", s.epochs)) if state else s.epochs
+    scheduler = build_scheduler(optimizer, s, len(loader), total_epochs)
+    scaler = torch.amp.GradScaler(rt.device.type, enabled=s.amp and rt.device.type == "cuda")
+    ema = ModelEMA(model, s.ema_decay, s.ema_tau)
+    start, best_fitness, history = 0, -1.0, []
+    if state is not None:
+        start, best_fitness = _restore(state, model, ema, optimizer, scheduler, scaler)
+        history = [r for r in _read_history(out / "results.csv") if int(r["epoch"]) <= start]
+        if start >= total_epochs:
+            raise TrainingError(f"the run in {out} already finished ({total_epochs} epochs); nothing to resume")
+    if rt.is_main:
+        _write_settings(out, s)
+        print(f"training {cfg.num_classes} classes on {len(train_ds)} images (val {len(val_ds)}), "
+              f"{unwrap(model).num_parameters() / 1e6:.2f} M parameters, {rt.device}, world size {rt.world_size}")
+    if rt.distributed:
+        ddp_ids = [rt.device.index] if rt.device.type == "cuda" else None
+        model = nn.parallel.DistributedDataParallel(model, device_ids=ddp_ids)
+
+    for epoch in range(start, total_epochs):
+        t0 = time.perf_counter()
+        sampler.set_epoch(epoch)
+        data.set_epoch(epoch)
+        row = {"epoch": epoch + 1, **train_one_epoch(model, criterion, optimizer, scheduler, scaler, ema, loader,
+                                                      epoch, rt, replace(s, epochs=total_epochs))}
+        last = epoch + 1 == total_epochs
+        if rt.is_main and ((epoch + 1) % s.val_interval == 0 or last):
+            metrics = evaluate(ema.module, val_ds, imgsz=s.imgsz, device=rt.device, batch=max(per_rank, 8),
+                               conf=s.conf, iou=s.iou, decode=s.decode, max_det=s.max_det)["summary"]
+            row.update({f"val/{k}": metrics[k] for k in VAL_COLUMNS})
+        row["seconds"] = time.perf_counter() - t0
+        if epoch == start == 0 and s.time_limit:
+            total_epochs = _fit_to_time(s, rt, row["seconds"], scheduler, len(loader))
+        if rt.is_main:
+            fitness = row.get("val/map50_95", float("nan"))
+            improved = not math.isnan(fitness) and fitness > best_fitness
+            best_fitness = fitness if improved else best_fitness
+            ckpt = _checkpoint(cfg, classes, s, epoch, total_epochs, model, ema, optimizer, scheduler, scaler,
+                               row, best_fitness)
+            save_checkpoint(out / "last.pt", ckpt)
+            if improved:
+                save_checkpoint(out / "best.pt", ckpt)
+            history.append(row)
+            _write_history(out, history, plots=s.plots)
+            _print_row(row)
+        if epoch_callback is not None:
+            epoch_callback(epoch, row)
+        if rt.distributed:
+            torch.distributed.barrier()
+    return {"out": str(out), "last": str(out / "last.pt"), "best": str(out / "best.pt"),
+            "best_fitness": best_fitness, "epochs": total_epochs, "history": history}
+
+
+VAL_COLUMNS = ("map50", "map50_95", "precision", "recall", "fp_per_image", "iou_median",
+               "height_err_pct_median", "height_err_pct_p90")
+
+
+def _fit_to_time(s: TrainSettings, rt: Runtime, seconds: float, scheduler: Any, iters_per_epoch: int) -> int:
+    """After the first epoch: as many epochs as fit ``time_limit`` (the cosine is stretched to match)."""
+    fit = max(1, min(s.epochs, int(s.time_limit * 60 // max(seconds, 1e-6))))
+    if rt.distributed:
+        t = torch.tensor([fit], device=rt.device)
+        torch.distributed.broadcast(t, 0)
+        fit = int(t.item())
+    fn = scheduler.lr_lambdas[0]
+    fn.total_iters = iters_per_epoch * fit
+    fn.warmup_iters = min(fn.warmup_iters, fn.total_iters // 2)
+    if rt.is_main and fit < s.epochs:
+        print(f"time_limit {s.time_limit} min: {fit} epochs fit (of {s.epochs}); the schedule is shortened")
+    return fit
+
+
+def _checkpoint(cfg, classes, s, epoch, total_epochs, model, ema, optimizer, scheduler, scaler, row, best):
+    return {
+        "model_config": cfg.to_dict(), "classes": list(classes), "imgsz": s.imgsz, "settings": to_dict(s),
+        "epoch": epoch, "total_epochs": total_epochs,
+        "model": unwrap(model).state_dict(), "ema": ema.module.state_dict(), "ema_updates": ema.updates,
+        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
+        "rng": {"torch": torch.get_rng_state(), "python": list(random.getstate()[1])},
+        "metrics": {k: float(v) for k, v in row.items()}, "best_fitness": float(best),
+    }
+
+
+def _restore(state, model, ema, optimizer, scheduler, scaler) -> tuple[int, float]:
+    model.load_state_dict(state["model"])
+    ema.module.load_state_dict(state["ema"])
+    ema.updates = int(state.get("ema_updates", 0))
+    optimizer.load_state_dict(state["optimizer"])
+    scheduler.load_state_dict(state["scheduler"])
+    if state.get("scaler"):
+        scaler.load_state_dict(state["scaler"])
+    if "rng" in state:
+        torch.set_rng_state(state["rng"]["torch"])
+        random.setstate((3, tuple(state["rng"]["python"]), None))
+    return int(state["epoch"]) + 1, float(state.get("best_fitness", -1.0))
+
+
+def _print_row(row: dict[str, Any]) -> None:
+    val = "  ".join(f"{k[4:]} {v:.3f}" for k, v in row.items() if k.startswith("val/") and k[4:] in
+                    ("map50", "map50_95", "height_err_pct_median", "fp_per_image"))
+    print(f"epoch {row['epoch']}: loss {row['train/loss']:.4f}  {val}  ({row['seconds']:.1f} s)")
+
+
+def _write_settings(out: Path, s: TrainSettings) -> None:
+    import yaml
+
+    from workbench.io_utils import atomic_write_text
+
+    atomic_write_text(out / "settings.yaml", yaml.safe_dump(to_dict(s), sort_keys=False))
+
+
+def _read_history(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    with open(path, encoding="utf-8", newline="") as fh:
+        return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
+def _write_history(out: Path, history: list[dict[str, Any]], *, plots: bool) -> None:
+    from workbench.io_utils import atomic_open
+
+    columns = list(dict.fromkeys(k for r in history for k in r))
+    with atomic_open(out / "results.csv", "w") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns, lineterminator="\n", restval="")
+        w.writeheader()
+        for r in history:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    if plots:
+        plot_history(history, out / "results.png")
+
+
+def plot_history(history: list[dict[str, Any]], path: Path) -> None:
+    """One small plot per column of results.csv against the epoch."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from workbench.io_utils import atomic_open
+
+    keys = [k for k in dict.fromkeys(k for r in history for k in r) if k not in ("epoch", "seconds")]
+    cols = 4
+    rows = max(1, math.ceil(len(keys) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), dpi=90, squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        pts = [(r["epoch"], r[key]) for r in history if key in r and not math.isnan(float(r[key]))]
+        if pts:
+            ax.plot(*zip(*pts), marker="o", ms=3)
+        ax.set_title(key, fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.axis("off")
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png")
+    plt.close(fig)
