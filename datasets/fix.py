@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,13 +31,10 @@ from workbench.errors import InputError
 from workbench.io_utils import atomic_write_json, safe_join
 
 from .findings import Finding, Severity
-from .validate import ValidationReport, box_problem, duplicate_pairs, outside_by
+from .validate import ValidationReport, box_problem, dropped_by_reader, duplicate_pairs, outside_by
 from .validate_report import json_safe
 
 FIX_REPORT_NAME = "fix_report.json"
-# fatal codes the fix resolves (the others stay as they are and are listed as unfixed)
-_FIXED_CODES = frozenset({"box_inverted", "box_zero_area", "value_not_finite", "image_missing",
-                          "image_undecodable"})
 
 
 @dataclass(frozen=True)
@@ -102,15 +100,19 @@ def _box_tuple(box: Any) -> tuple[float, float, float, float]:
 
 def fix_image(
     im: ImageAnnotation, fmt: str, *, min_box_size: float = 2.0, duplicate_iou: float = 0.95,
-    drop_duplicates: bool = True,
+    drop_duplicates: bool = True, indices: Sequence[int] | None = None,
 ) -> tuple[ImageAnnotation, list[FixChange]]:
-    """The image with its bad boxes clipped or dropped, and the list of changes made."""
+    """The image with its bad boxes clipped or dropped, and the list of changes made.
+
+    ``indices``: each object's index in its annotation file (default: its position), for the changes.
+    """
+    ix = list(range(len(im.objects))) if indices is None else list(indices)
     changes: list[FixChange] = []
     kept: list[ObjectAnnotation] = []
     kept_idx: list[int] = []
 
     def change(action: str, reason: str, idx: int, before: Any, after: Any = None, detail: str = "") -> None:
-        changes.append(FixChange(action, reason, im.path, im.source, idx, _box_tuple(before),
+        changes.append(FixChange(action, reason, im.path, im.source, ix[idx], _box_tuple(before),
                                  None if after is None else _box_tuple(after), detail))
 
     for idx, obj in enumerate(im.objects):
@@ -134,8 +136,8 @@ def fix_image(
             idx = kept_idx[pos]
             if idx in dupes:
                 first, iou = dupes[idx]
-                change("dropped", "box_duplicate", idx, kept[pos].box, detail=f"duplicates object {first} "
-                       f"(IoU {iou:.3f})")
+                detail = f"duplicates object {ix[first]} (IoU {iou:.3f})"
+                change("dropped", "box_duplicate", idx, kept[pos].box, detail=detail)
                 del kept[pos], kept_idx[pos]
     changes.sort(key=lambda c: (c.object_index, c.action != "clipped"))
     return im.with_objects(kept), changes
@@ -144,13 +146,17 @@ def fix_image(
 def fix_dataset(
     report: ValidationReport, *, drop_duplicates: bool = True
 ) -> tuple[Dataset, list[FixChange]]:
-    """The cleaned dataset (in memory) and every change, from a :class:`ValidationReport`."""
+    """The cleaned dataset (in memory) and every change, from a :class:`ValidationReport`.
+
+    Objects the reader already left out (a box or class it could not read) are listed as dropped too,
+    since they are not in the copy either.
+    """
     ds = report.dataset
     if ds is None:
         raise InputError("the report holds no dataset to fix", file=report.source, show_value=False)
     settings = report.settings
     images: list[ImageAnnotation] = []
-    changes: list[FixChange] = []
+    changes = _reader_drops(report)
     for im in ds.images:
         if im.path in report.unreadable_images:
             reason = _image_reason(report, im)
@@ -160,10 +166,35 @@ def fix_dataset(
         fixed, im_changes = fix_image(
             im, im.attributes.get("format", ds.format), min_box_size=settings.min_box_size,
             duplicate_iou=settings.duplicate_iou, drop_duplicates=drop_duplicates,
+            indices=report.object_indices.get(im.path),
         )
         images.append(fixed)
         changes.extend(im_changes)
     return ds.with_images(images), changes
+
+
+def _reader_drops(report: ValidationReport) -> list[FixChange]:
+    by_source = {im.source: im.path for im in report.dataset.images} if report.dataset else {}
+    changes = []
+    for f in report.findings[: report.reader_findings]:
+        if dropped_by_reader(f):
+            where = f" [{f.field}]" if f.field else ""
+            changes.append(FixChange("dropped", f.code, by_source.get(f.file, ""), f.file, f.object_index,
+                                     detail=f"left out by the reader: {f.message or f.code}{where}"))
+    return changes
+
+
+def unfixed_findings(report: ValidationReport, changes: Sequence[FixChange]) -> tuple[Finding, ...]:
+    """The fatal findings that no change resolved (they are still true of the copy)."""
+    done = {(c.reason, c.file, c.object_index) for c in changes}
+    gone: set[str] = set()  # files of images left out: what was wrong with them is moot
+    for c in changes:
+        if c.action == "image_excluded":
+            gone.update(p for p in (c.file, c.image) if p)
+            if report.dataset is not None:
+                gone.add(str(report.dataset.root / c.image))
+    return tuple(f for f in report.findings if f.severity is Severity.FATAL
+                 and (f.code, f.file, f.object_index) not in done and f.file not in gone)
 
 
 def _image_reason(report: ValidationReport, im: ImageAnnotation) -> str:
@@ -222,7 +253,7 @@ def write_fixed(
     if layout is None and fmt == ds.format:
         layout = ds.info.get("layout")
     save_dataset(fixed, out, format=fmt, image_mode=image_mode, layout=layout)
-    unfixed = tuple(f for f in report.findings if f.severity is Severity.FATAL and f.code not in _FIXED_CODES)
+    unfixed = unfixed_findings(report, changes)
     fix = FixReport(out, fmt, tuple(changes), unfixed, len(fixed), fixed.num_objects)
     atomic_write_json(out / FIX_REPORT_NAME, {"source": report.source, **fix.to_dict()})
     return dataclasses.replace(report, fix=fix)

@@ -22,9 +22,9 @@ from __future__ import annotations
 import math
 import os
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -98,8 +98,11 @@ class ValidateSettings:
 class ValidationReport:
     """Everything :func:`validate` found. ``exit_code`` is 1 when any finding is fatal, else 0.
 
-    ``unreadable_images`` holds the ``path`` of each image that is missing, cannot be decoded or
-    lies outside the dataset folder (a fix cannot copy those). ``fix`` is filled by
+    ``object_indices`` maps an image ``path`` to the index in its annotation file of each of its
+    objects, for the images from which the reader left out objects it could not read (elsewhere
+    object ``i`` is the file's object ``i``). ``unreadable_images`` holds the ``path`` of each image
+    that is missing, cannot be decoded or lies outside the dataset folder (a fix cannot copy those).
+    ``reader_findings``: how many of the first findings came from the reader. ``fix`` is filled by
     :func:`workbench.datasets.fix.write_fixed`.
     """
 
@@ -108,6 +111,8 @@ class ValidationReport:
     findings: tuple[Finding, ...]
     settings: ValidateSettings
     unreadable_images: frozenset[str] = frozenset()
+    reader_findings: int = 0  # the first ones came from the reader
+    object_indices: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     fix: Any = None  # FixReport, kept untyped here so that fix.py can import this module
 
     @property
@@ -199,12 +204,42 @@ def validate(
         ds = load_dataset(src, format=format, layout=layout, classes=classes, findings=findings)
         source = str(src)
     unique = settings.unique_set(ds.classes)
+    n_reader = len(findings)
+    indices = source_indices(ds, findings)
     out = _Collector(findings)
     unreadable = _check_images(ds, settings, out, progress=progress)
     for im in ds.images:
-        for kwargs in check_objects(ds, im, settings, unique):
+        for kwargs in check_objects(ds, im, settings, unique, indices.get(im.path)):
             out.add(**kwargs)
-    return ValidationReport(source, ds, tuple(findings), settings, frozenset(unreadable))
+    return ValidationReport(source, ds, tuple(findings), settings, frozenset(unreadable), n_reader, indices)
+
+
+_DROPPING = frozenset({"value_not_finite", "class_id_out_of_range", "field_invalid"})
+_KEPT_FIELDS = frozenset({"truncated", "difficult", "occluded"})  # a bad flag is reported, the object kept
+
+
+def dropped_by_reader(finding: Finding) -> bool:
+    """Whether a reader finding says the object was left out (its box or class could not be read)."""
+    if finding.code not in _DROPPING:
+        return False
+    if finding.object_index is not None:
+        return finding.field not in _KEPT_FIELDS
+    return (finding.field or "").startswith("annotations[")  # COCO: the annotation entry is left out
+
+
+def source_indices(ds: Dataset, findings: Iterable[Finding]) -> dict[str, tuple[int, ...]]:
+    """For each image whose reader left objects out: the file index of each object it kept."""
+    dropped: dict[str, set[int]] = {}
+    for f in findings:
+        if f.object_index is not None and f.file is not None and dropped_by_reader(f):
+            dropped.setdefault(f.file, set()).add(f.object_index)
+    out = {}
+    for im in ds.images:
+        gone = dropped.get(im.source or "")
+        if gone:
+            kept = [i for i in range(len(im.objects) + len(gone)) if i not in gone]
+            out[im.path] = tuple(kept[: len(im.objects)])
+    return out
 
 
 class _Collector:
@@ -434,9 +469,14 @@ def duplicate_pairs(objects: Sequence[Any], iou: float, indices: Sequence[int] |
 
 
 def check_objects(
-    ds: Dataset, im: ImageAnnotation, settings: ValidateSettings, unique: frozenset[str] = frozenset()
+    ds: Dataset, im: ImageAnnotation, settings: ValidateSettings, unique: frozenset[str] = frozenset(),
+    indices: Sequence[int] | None = None,
 ) -> list[dict[str, Any]]:
-    """Findings about the boxes of one image (class, coordinates, duplicates, unique landmarks)."""
+    """Findings about the boxes of one image (class, coordinates, duplicates, unique landmarks).
+
+    ``indices``: the file index of each object (default: its position), used in every finding.
+    """
+    ix = list(range(len(im.objects))) if indices is None else list(indices)
     fmt = im.attributes.get("format", ds.format)
     file = im.source or im.path
     found: list[dict[str, Any]] = []
@@ -457,11 +497,12 @@ def check_objects(
     objs = [im.objects[i] for i in healthy]
     for first, later, iou in duplicate_pairs(objs, settings.duplicate_iou, healthy):
         found.append(_finding("box_duplicate", file, object_index=later, field="box", value=round(iou, 4),
-                              message=f"duplicates object {first} ({im.objects[later].class_name}, "
+                              message=f"duplicates object {ix[first]} ({im.objects[later].class_name}, "
                                       f"IoU {iou:.3f})"))
-    found.extend(_unique_findings(im, unique, file))
-    for f in found:
+    found.extend(_unique_findings(im, unique, file, ix))
+    for f in found:  # positions -> the indices the user finds in the file
         f["message"] += _which(im.objects[f["object_index"]])
+        f["object_index"] = ix[f["object_index"]]
     return found
 
 
@@ -490,7 +531,8 @@ def _geometry_findings(box: Box, im: ImageAnnotation, idx: int, file: str, min_s
     return found
 
 
-def _unique_findings(im: ImageAnnotation, unique: frozenset[str], file: str) -> list[dict[str, Any]]:
+def _unique_findings(im: ImageAnnotation, unique: frozenset[str], file: str, ix: Sequence[int]
+                     ) -> list[dict[str, Any]]:
     if not unique:
         return []
     seen: dict[str, list[int]] = {}
@@ -502,5 +544,5 @@ def _unique_findings(im: ImageAnnotation, unique: frozenset[str], file: str) -> 
         for idx in idxs[1:]:
             found.append(_finding("unique_class_repeated", file, object_index=idx, field="name", value=name,
                                   message=f"unique landmark {name!r} appears {len(idxs)} times in this image "
-                                          f"(objects {', '.join(map(str, idxs))})"))
+                                          f"(objects {', '.join(str(ix[i]) for i in idxs)})"))
     return found

@@ -185,3 +185,41 @@ def test_cli_fix(bccd_subset, tmp_path, capsys, io):
     assert data["fix"]["counts"] == {"dropped:box_zero_area": 2}
     assert main(["validate", str(bccd_subset), "--fix", str(bccd_subset / "fixed")]) == 2
     assert "must not be the source folder" in capsys.readouterr().err
+
+
+def _voc_file(root: Path, boxes, names=None) -> None:
+    write_jpeg(root / "images" / "a.jpg")
+    (root / "annotations").mkdir(parents=True, exist_ok=True)
+    objs = "".join(
+        f"<object><name>{(names or {}).get(i, 'sign')}</name><bndbox><xmin>{b[0]}</xmin><ymin>{b[1]}</ymin>"
+        f"<xmax>{b[2]}</xmax><ymax>{b[3]}</ymax></bndbox></object>" for i, b in enumerate(boxes))
+    (root / "annotations" / "a.xml").write_text(
+        "<annotation><folder>images</folder><filename>a.jpg</filename><size><width>100</width>"
+        f"<height>80</height><depth>3</depth></size>{objs}</annotation>")
+
+
+def test_indices_are_the_files_even_when_the_reader_left_objects_out(tmp_path, io):
+    src = tmp_path / "src"
+    _voc_file(src, [(1, 1, 30, 30), ("nan", 1, 9, 9), (20, 20, 20, 30), (40, 40, 60, 60), (1, 1, 30, 30)])
+    report = validate(src)
+    got = [(f.code, f.object_index) for f in report.findings]
+    assert got == [("value_not_finite", 1), ("box_zero_area", 2), ("box_duplicate", 4)]
+    assert "duplicates object 0" in report.findings[2].message
+    fix = write_fixed(report, tmp_path / "out").fix
+    assert [(c.action, c.reason, c.object_index) for c in fix.changes] == [
+        ("dropped", "value_not_finite", 1), ("dropped", "box_zero_area", 2), ("dropped", "box_duplicate", 4)]
+    assert fix.changes[0].image == "images/a.jpg" and "left out by the reader" in fix.changes[0].detail
+    assert fix.unfixed == () and fix.exit_code == 0 and fix.objects_written == 2
+
+
+def test_what_no_fix_can_resolve_is_listed_and_fails_the_exit_code(tmp_path, io):
+    src = tmp_path / "src"
+    _voc_file(src, [(1, 1, 30, 30), (-4, 1, 30, 30)], names={0: "sofa"})
+    report = validate(src, classes=["sign"])
+    fix = write_fixed(report, tmp_path / "out").fix
+    assert [(f.code, f.object_index) for f in fix.unfixed] == [("class_unknown", 0)]
+    assert fix.exit_code == 1
+    assert [(c.action, c.reason, c.object_index, c.after) for c in fix.changes] == [
+        ("clipped", "box_outside_image", 1, (0, 0, 30, 30))]
+    data = json.loads((tmp_path / "out" / FIX_REPORT_NAME).read_text())
+    assert [f["code"] for f in data["unfixed"]] == ["class_unknown"]
