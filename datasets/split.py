@@ -5,18 +5,22 @@ near-duplicate clusters (:mod:`workbench.datasets.dedup`) and, optionally, image
 key (their folder, or an attribute such as a capture session). Groups are then assigned in three
 deterministic steps, all driven by one ``np.random.Generator(seed)``:
 
-1. **coverage seeds**, rarest class first: each class gets one group in each split it must appear
-   in (train, then val when ``val > 0``, then test when ``test > 0``; a class found in ``k`` groups
-   must appear in the first ``min(k, splits)`` of them), taking the smallest free group;
+1. **coverage seeds**: a depth-first search (most constrained class first, smallest groups first)
+   for groups that put each class in every split it must appear in: train, then val when
+   ``val > 0``, then test when ``test > 0``; a class found in ``k`` groups must appear in the first
+   ``min(k, splits)`` of them. The search is exact within a node budget; past it (or for very many
+   classes) a greedy pass, rarest class first, takes its place;
 2. **greedy fill**, largest group first (random order among equals): each group goes to the split
    where it most reduces the squared gap between the split's image and per-class counts and their
    targets (the idea of scikit-learn's ``StratifiedGroupKFold``, for multi-label images and
    arbitrary fractions, which sklearn's splitters do not offer);
-3. **repair**: a class still missing from a split it must appear in gets the smallest group holding
-   it moved there from a split that keeps every class it must hold.
+3. **repair** (after the greedy fallback only): a class still missing from a split it must appear
+   in gets the smallest group holding it moved there from a split that keeps every class it must hold.
 
 A class whose images all lie in fewer groups than the splits it should reach cannot be in all of
-them; such classes, and anything the repair could not fix, are listed in ``info["split"]``.
+them (``info["split"]["limited_by_grouping"]``), and some needs cannot all be met together (three
+images with classes {a, b}, {a, c}, {b, c} cannot give every class both train and val); those are
+listed in ``info["split"]["unmet"]``.
 """
 
 from __future__ import annotations
@@ -137,6 +141,9 @@ def _safe_to_move(a: _Assignment, g: int, required: np.ndarray) -> bool:
     return not (lost & required[d]).any()
 
 
+_MAX_NEEDS = 600  # (split, class) needs the exact search takes on; more use the greedy seeds
+
+
 class _OutOfBudget(Exception):
     pass
 
@@ -204,8 +211,8 @@ def _assign(
     order = np.lexsort((rank, sizes))  # smallest group first
     rarity = (presence > 0).sum(0)
     classes = sorted(range(presence.shape[1]), key=lambda c: (rarity[c], c))
-    try:  # 1. coverage seeds
-        seeds = _cover(presence > 0, order, required, budget)
+    try:  # 1. coverage seeds (the search recurses once per need: keep clear of Python's stack limit)
+        seeds = _cover(presence > 0, order, required, budget) if required.sum() <= _MAX_NEEDS else None
     except _OutOfBudget:
         seeds = None
     if seeds is not None:
@@ -308,7 +315,6 @@ def _split_info(ds, classes, presence, split_names, unmet, clusters, n_groups) -
     }
 
 
-
 def ordered_splits(ds: Dataset) -> list[str]:
     """train, val, test (those present), then any other split name in order of appearance."""
     present = [UNASSIGNED if im.split is None else im.split for im in ds.images]
@@ -356,47 +362,54 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
       and ``data.yaml`` naming them with ``path``, ``train``, ``val``, ``test``, ``names`` as
       Ultralytics reads them;
     - ``ImageSets/Main/{train,val,test,trainval}.txt``: VOC image ids;
-    - ``split_summary.csv`` (:func:`split_summary`) and ``assignments.csv`` (image, split).
+    - ``split_summary.csv`` (:func:`split_summary`), ``assignments.csv`` (image, split) and, for a
+      split made by :func:`split_dataset`, ``split.json`` (its settings, groups, duplicate clusters
+      and coverage warnings).
 
     ``out`` must lie outside the dataset root: the source is never modified.
     """
-    from workbench.io_utils import atomic_open, atomic_write_text
+    import pandas as pd
+
+    from workbench.io_utils import atomic_open, atomic_write_json
 
     out = Path(out).absolute()
-    root = ds.root.absolute()
-    out_r, root_r = out.resolve(), root.resolve()
+    out_r, root_r = out.resolve(), ds.root.resolve()
     if out_r == root_r or root_r in out_r.parents:
         raise InputError("the output folder must lie outside the source dataset", field="OUT", value=str(out))
-    names = [s for s in ordered_splits(ds) if s != UNASSIGNED]
     if any(im.split is None for im in ds.images):
         raise InputError("every image needs a split before writing one", field="split", value=None)
     asked = ds.info.get("split", {}).get("splits", [])  # a test split asked for is listed even if empty
-    lists = list(dict.fromkeys(["train", "val", *names, *asked]))
-    written: dict[str, Path] = {}
+    lists = list(dict.fromkeys(["train", "val", *ordered_splits(ds), *asked]))
+    written = _write_lists(ds, out, lists)
+    written["data.yaml"] = _write_data_yaml(ds, out, lists)
+    assignments = pd.DataFrame({"image": [im.path for im in ds.images], "split": [im.split for im in ds]})
+    for name, table in (("split_summary", split_summary(ds)), ("assignments", assignments)):
+        with atomic_open(out / f"{name}.csv") as fh:
+            table.to_csv(fh, index=False, lineterminator="\n")
+        written[name] = out / f"{name}.csv"
+    if "split" in ds.info:
+        atomic_write_json(out / "split.json", dict(ds.info["split"]))
+        written["split.json"] = out / "split.json"
+    return written
+
+
+def _write_lists(ds: Dataset, out: Path, lists: list[str]) -> dict[str, Path]:
+    """``<split>.txt`` of absolute image paths and ``ImageSets/Main/<split>.txt`` of VOC ids."""
+    from workbench.io_utils import atomic_write_text
+
+    root = ds.root.absolute()
     ids = _voc_ids(ds)
-    for s in lists:
-        members = [i for i, im in enumerate(ds.images) if im.split == s]
-        paths = [str((root / ds.images[i].path).absolute()) for i in members]
-        atomic_write_text(out / f"{s}.txt", "".join(f"{p}\n" for p in paths))
-        written[s] = out / f"{s}.txt"
+    written: dict[str, Path] = {}
+    for s in [*lists, "trainval"]:
+        wanted = ("train", "val") if s == "trainval" else (s,)
+        members = [i for i, im in enumerate(ds.images) if im.split in wanted]
+        if s != "trainval":
+            paths = "".join(f"{(root / ds.images[i].path).absolute()}\n" for i in members)
+            atomic_write_text(out / f"{s}.txt", paths)
+            written[s] = out / f"{s}.txt"
         voc = out / "ImageSets" / "Main" / f"{s}.txt"
         atomic_write_text(voc, "".join(f"{ids[i]}\n" for i in members))
         written[f"voc_{s}"] = voc
-    trainval = [ids[i] for i, im in enumerate(ds.images) if im.split in ("train", "val")]
-    atomic_write_text(out / "ImageSets" / "Main" / "trainval.txt", "".join(f"{x}\n" for x in trainval))
-    written["voc_trainval"] = out / "ImageSets" / "Main" / "trainval.txt"
-    written["data.yaml"] = _write_data_yaml(ds, out, lists)
-    with atomic_open(out / "split_summary.csv") as fh:
-        split_summary(ds).to_csv(fh, index=False, lineterminator="\n")
-    written["summary"] = out / "split_summary.csv"
-    import pandas as pd
-
-    assignments = pd.DataFrame(
-        {"image": [im.path for im in ds.images], "split": [im.split for im in ds.images]}
-    )
-    with atomic_open(out / "assignments.csv") as fh:
-        assignments.to_csv(fh, index=False, lineterminator="\n")
-    written["assignments"] = out / "assignments.csv"
     return written
 
 

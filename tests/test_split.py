@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -227,10 +228,11 @@ def test_write_split_lists_yaml_and_voc_sets(tmp_path: Path) -> None:
         assert ids == [im.stem for im in ds.images if im.split == s]
     trainval = (out / "ImageSets" / "Main" / "trainval.txt").read_text().splitlines()
     assert sorted(trainval) == sorted(im.stem for im in ds.images if im.split != "test")
-    with open(written["summary"], newline="") as fh:
+    with open(written["split_summary"], newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["class"] for r in rows] == ["(all)", "b", "a"]
     assert int(rows[0]["images_train"]) + int(rows[0]["images_val"]) + int(rows[0]["images_test"]) == 10
+    assert json.loads((out / "split.json").read_text())["splits"] == ["train", "val", "test"]
     assert not src.exists()  # nothing written into the source
 
 
@@ -268,3 +270,19 @@ def test_raccoon_duplicates_stay_together_and_bccd_classes_reach_every_split(rea
     summary = split_summary(bccd).set_index("class")
     counts = summary.loc[["WBC", "RBC", "Platelets"], ["images_train", "images_val", "images_test"]]
     assert (counts > 0).all().all()
+
+
+def test_greedy_fallback_reports_what_it_cannot_meet() -> None:
+    from workbench.datasets.split import _assign
+
+    # groups g0 = {c2, c3}, g1 = {c1, c3}, g2 = {c2}: c1 must be in train (g1), so c3 reaches val only
+    # through g0, and c2 reaches train only through g2; the greedy seeds get this wrong
+    presence = np.array([[0, 0, 1, 2], [0, 2, 0, 1], [0, 0, 2, 0]])
+    sizes, fractions = np.array([2, 2, 4]), np.array([0.9, 0.1])
+    exact, unmet = _assign(presence, sizes, fractions, np.random.default_rng(0))
+    assert unmet == [] and exact.tolist() == [1, 0, 0]
+    greedy, unmet = _assign(presence, sizes, fractions, np.random.default_rng(0), budget=0)
+    has = presence > 0
+    missing = {(c, s) for s in (0, 1) for c in range(4)
+               if has[:, c].sum() > s and not has[greedy == s, c].any()}
+    assert {(int(c), int(s)) for c, s in unmet} == missing and missing
