@@ -11,6 +11,9 @@ The image is located by ``<filename>`` relative to the image folder; ``<path>`` 
 the annotator's machine) is kept in ``attributes["voc_path"]`` for reference and never opened. A
 missing or zero ``<size>`` is read from the image header (finding ``size_from_header``).
 
+The class order (and classes no object uses) is written to ``classes.txt`` beside the dataset, and
+read back from there; without such a file the order is that of first appearance.
+
 Kept in attributes: the root's XML attributes (LabelImg's ``verified="yes"`` as
 ``attributes["verified"]``), ``segmented``, ``database``; per object ``pose`` and any other child
 element (as text, or a dict for nested ones). Written back: ``verified``, ``segmented``,
@@ -454,6 +457,9 @@ def write_voc(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layo
         if im.split is not None:
             split_ids.setdefault(im.split, []).append(PurePosixPath(name).with_suffix("").as_posix())
     _write_splits(out, split_ids)
+    # VOC files have no class list: classes.txt (LabelImg's own name for it) keeps the order and
+    # the classes no object uses, and the reader takes it back.
+    atomic_write_text(out / "classes.txt", "".join(f"{c}\n" for c in ds.classes))
     return out
 
 
