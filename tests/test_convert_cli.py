@@ -1,0 +1,90 @@
+"""``lwb convert``: the command end to end, its summary and its errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+from PIL import Image
+
+from workbench.cli import main
+
+
+def test_convert_voc_to_yolo_prints_a_summary(bccd_subset, tmp_path, capsys):
+    assert main(["convert", str(bccd_subset), "--to", "yolo", str(tmp_path / "y")]) == 0
+    out = capsys.readouterr().out
+    assert "read voc-devkit (voc)" in out
+    assert "wrote yolo to" in out and "10 images, 170 objects, 3 classes (WBC, RBC, Platelets)" in out
+    assert "splits: val 4, train 3, test 3" in out
+    assert "objects lose their difficult/truncated/occluded flags (YOLO has none)" in out
+    cfg = yaml.safe_load((tmp_path / "y" / "data.yaml").read_text())
+    assert cfg["names"] == {0: "WBC", 1: "RBC", 2: "Platelets"} and cfg["test"] == "images/test"
+
+
+def test_convert_chain_with_links_and_classes(raccoon_subset, tmp_path, capsys):
+    assert (
+        main(
+            [
+                "convert",
+                str(raccoon_subset),
+                "--to",
+                "coco",
+                str(tmp_path / "c"),
+                "--link",
+                "symlink",
+                "--classes",
+                "raccoon,unused",
+            ]
+        )
+        == 0
+    )
+    doc = json.loads((tmp_path / "c" / "annotations" / "instances.json").read_text())
+    assert [c["name"] for c in doc["categories"]] == ["raccoon", "unused"]
+    assert (tmp_path / "c" / "images" / "raccoon-1.jpg").is_symlink()
+    assert (
+        main(
+            [
+                "convert",
+                str(tmp_path / "c" / "annotations" / "instances.json"),
+                "--to",
+                "voc",
+                str(tmp_path / "v"),
+                "--out-layout",
+                "side-by-side",
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "v" / "raccoon-1.xml").is_file() and (tmp_path / "v" / "raccoon-1.jpg").is_file()
+    assert "10 images, 10 objects, 2 classes (raccoon, unused)" in capsys.readouterr().out
+
+
+def test_summary_counts_polygons(tmp_path, capsys):
+    (tmp_path / "images").mkdir()
+    (tmp_path / "labels").mkdir()
+    Image.new("RGB", (10, 10)).save(tmp_path / "images" / "a.jpg")
+    (tmp_path / "labels" / "a.txt").write_text("0 0.1 0.1 0.5 0.1 0.5 0.5\n")
+    (tmp_path / "classes.txt").write_text("shelf\n")
+    assert main(["convert", str(tmp_path), "--format", "yolo", "--to", "voc", str(tmp_path / "out")]) == 0
+    assert "1 polygon rows converted to their bounding box" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["{src}", "--to", "voc", "{src}"], "output folder must not be the dataset's folder"),
+        (["{tmp}/nope", "--to", "voc", "{tmp}/o"], "nope: dataset path does not exist"),
+        (["{src}", "--format", "coco", "--to", "voc", "{tmp}/o"], "no format 'coco' dataset found"),
+    ],
+)
+def test_convert_errors_exit_2(raccoon_subset, tmp_path, capsys, args, message):
+    argv = [a.format(src=raccoon_subset, tmp=tmp_path) for a in args]
+    assert main(["convert", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("lwb convert: error: ") and message in err
+
+
+def test_convert_requires_a_target(raccoon_subset, tmp_path):
+    with pytest.raises(SystemExit):
+        main(["convert", str(raccoon_subset), str(tmp_path / "o")])
