@@ -17,7 +17,10 @@ box's top and bottom centre pixels (undistorted, pitch-aware), so ``D_f = H / (t
 exactly. Ignoring it, a level camera over-ranges a landmark at the edge of a 63 degree field of view by
 14 % (``1 / cos 31.5``).
 
-Centre offsets (``offset=``): ``"reference"`` adds the reference works' ``q`` (mean centre-to-vertex,
+Centre offsets (``offset=``): ``"projective"`` (the default) fits the landmark's projected 3D box to
+the measured one (:func:`projective_range`): it needs the camera's intrinsics to be right and ignores
+the per-landmark focal calibration, which exists to absorb what the pinhole model leaves out. The
+pinhole offsets: ``"reference"`` adds the reference works' ``q`` (mean centre-to-vertex,
 -vertical-edge and -horizontal-edge distance, :meth:`Landmark.reference_offset`); ``"geometric"`` adds the
 depth of the footprint's nearest vertical edge in front of the centre along the viewing direction ``u``
 (unit, landmark -> camera), ``q = max_k (c_k - l) . u`` over the footprint corners ``c_k``: the box height
@@ -69,7 +72,8 @@ class Detection:
 class RangingSettings:
     """How boxes become ranges. Lengths in metres, pixels in pixels.
 
-    ``border_margin``: a box edge within this many pixels of the image border counts as truncated.
+    ``offset``: see the module docstring. ``use_calibration``: range with the camera's per-landmark
+    calibration (pinhole offsets only). ``border_margin``: a box edge within this many pixels of the image border counts as truncated.
     ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
     grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
     of each class and gates the others (a site's landmarks are unique), ``"keep"`` passes all to the
@@ -78,7 +82,7 @@ class RangingSettings:
     """
 
     dimension: str = "height"
-    offset: str = "geometric"
+    offset: str = "projective"
     off_axis: bool = True
     use_calibration: bool = True
     sigma_h: float = 1.0

@@ -133,14 +133,15 @@ def test_offsets_added_to_the_face_range():
     box = _centred_box(cam, 100.0)
     hint = Pose(5.0, 0.0, math.pi / 2)  # straight in front of the post's front face
     face = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="none"))[0].range
-    geo = range_boxes([Detection("post", box)], cam, site, pose_hint=hint)[0]
+    geo = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="geometric"), pose_hint=hint)[0]
     ref = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="reference"))[0]
     assert geo.offset_method == "geometric (pose hint)"
     assert geo.range == pytest.approx(face + 0.1)
     assert ref.range == pytest.approx(face + site.landmark("post").reference_offset())
     # without any viewing direction a floor landmark falls back to the reference offset, and says so
-    alone = range_boxes([Detection("post", box)], cam, site)[0]
-    assert alone.offset_method == "reference (no viewing direction known)"
+    for method in ("geometric", "projective"):
+        alone = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset=method))[0]
+        assert alone.offset_method == "reference (no viewing direction known)"
 
 
 def _views(site, cam, pose):

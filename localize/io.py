@@ -1,0 +1,308 @@
+"""Localization inputs and outputs: detections JSON, VOC (or any dataset) boxes, ranges CSV, poses CSV.
+
+Every file is read and written in the site's units (a room measured in inches gives inches out);
+inside, lengths are metres and angles radians. Outputs are written atomically.
+
+Detections JSON (as ``lwb predict`` writes it): a list (or ``{"images": [...]}``) of
+``{"path" | "image": str, "width": int, "height": int, "detections": [{"class_name": str,
+"class_id": int, "score": float, "box": [x1, y1, x2, y2]}]}`` with boxes in the workbench's
+continuous pixel xyxy (:mod:`workbench.boxes`).
+
+Ranges CSV (``lwb trilaterate``): columns ``image, landmark, range`` and optionally ``bearing``
+(degrees, positive left), ``sigma`` (range sigma, site units), ``sigma_bearing`` (degrees); rows
+with a non-empty ``gated`` column (as ``lwb localize --ranges-out`` writes for gated boxes) are
+skipped and counted.
+
+Poses CSV: one row per image and solver, see :data:`POSE_COLUMNS`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.boxes import Box
+from workbench.config import suggest
+from workbench.errors import InputError
+from workbench.io_utils import atomic_open
+from workbench.site import Site
+
+from .observations import Observation
+from .ranging import Detection, RangedBox
+
+POSE_COLUMNS = (
+    "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
+    "cov_xx", "cov_xy", "cov_yy", "crlb_bound", "flags",
+)
+RANGE_COLUMNS = (
+    "image", "landmark", "score", "h_px", "range", "sigma", "bearing", "range_face", "offset",
+    "offset_method", "gated",
+)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """The detections of one image, with the image's size and the file they came from."""
+
+    image: str
+    width: int | None
+    height: int | None
+    detections: tuple[Detection, ...]
+    source: str | None = None
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        return None if self.width is None or self.height is None else (self.width, self.height)
+
+
+@dataclass(frozen=True)
+class PoseRecord:
+    """One solver's answer for one image (metres, radians; ``heading`` None where not estimated)."""
+
+    image: str
+    solver: str
+    x: float
+    y: float
+    heading: float | None
+    status: str
+    message: str
+    n_detections: int
+    n_used: int
+    n_gated: int
+    covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
+    crlb_bound: float = math.nan
+    flags: tuple[str, ...] = ()
+
+    def to_row(self, site: Site) -> dict[str, Any]:
+        """The CSV row in the site's units (covariances in units squared)."""
+        s = site.scale
+        c = np.asarray(self.covariance, dtype=float)[:2, :2] / s**2
+        return {
+            "image": self.image,
+            "solver": self.solver,
+            "x": _num(self.x / s),
+            "y": _num(self.y / s),
+            "heading_deg": "" if self.heading is None else _num(math.degrees(self.heading)),
+            "status": self.status,
+            "message": self.message,
+            "n_detections": self.n_detections,
+            "n_used": self.n_used,
+            "n_gated": self.n_gated,
+            "cov_xx": _num(c[0, 0]),
+            "cov_xy": _num(c[0, 1]),
+            "cov_yy": _num(c[1, 1]),
+            "crlb_bound": _num(self.crlb_bound / s),
+            "flags": ";".join(self.flags),
+        }
+
+
+def _num(v: float | None) -> str:
+    """A CSV cell: empty for missing or non-finite, else 10 significant digits."""
+    if v is None or not math.isfinite(v):
+        return ""
+    return f"{v:.10g}"
+
+
+# --- detections JSON -------------------------------------------------------------------------
+
+
+def _field(entry: Mapping[str, Any], key: str, where: str, file: str, kind: type | tuple[type, ...]) -> Any:
+    if key not in entry:
+        raise InputError("is required", file=file, field=f"{where}.{key}", show_value=False)
+    v = entry[key]
+    if isinstance(v, bool) or not isinstance(v, kind):
+        raise InputError(f"must be of type {getattr(kind, '__name__', 'number')}", file=file,
+                         field=f"{where}.{key}", value=v)
+    return v
+
+
+def _detection(d: Any, where: str, file: str, site: Site | None) -> Detection:
+    if not isinstance(d, Mapping):
+        raise InputError("must be a mapping", file=file, field=where, value=d)
+    name = _field(d, "class_name", where, file, str)
+    if site is not None and name not in site.classes:
+        raise InputError(
+            f"class {name!r} is not a landmark of site {site.name!r}.{suggest(name, site.classes)} "
+            f"Site classes: {', '.join(site.classes)}",
+            file=file, field=f"{where}.class_name", show_value=False,
+        )
+    box = d.get("box")
+    if (not isinstance(box, list | tuple) or len(box) != 4
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in box)):
+        raise InputError("must be [x1, y1, x2, y2], four finite numbers", file=file, field=f"{where}.box",
+                         value=box)
+    score = d.get("score", 1.0)
+    if isinstance(score, bool) or not isinstance(score, int | float) or not math.isfinite(score):
+        raise InputError("must be a finite number", file=file, field=f"{where}.score", value=score)
+    cid = d.get("class_id")
+    return Detection(name, Box.from_array(box), float(score), cid if isinstance(cid, int) else None)
+
+
+def read_detections_json(path: str | Path, site: Site | None = None) -> list[Frame]:
+    """Frames from a detections JSON (see the module docstring); classes checked against ``site``."""
+    file = str(path)
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("file not found", file=file, show_value=False) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not valid JSON ({exc})", file=file, show_value=False) from None
+    if isinstance(data, Mapping) and "images" in data:
+        data = data["images"]
+    if not isinstance(data, list):
+        raise InputError("must hold a list of images (or {\"images\": [...]})", file=file,
+                         value=type(data).__name__)
+    frames = []
+    for i, entry in enumerate(data):
+        where = f"[{i}]"
+        if not isinstance(entry, Mapping):
+            raise InputError("must be a mapping", file=file, field=where, value=entry)
+        key = "path" if "path" in entry else "image"
+        image = _field(entry, key, where, file, str)
+        w = _field(entry, "width", where, file, int) if "width" in entry else None
+        h = _field(entry, "height", where, file, int) if "height" in entry else None
+        dets = entry.get("detections", [])
+        if not isinstance(dets, list):
+            raise InputError("must be a list", file=file, field=f"{where}.detections", value=dets)
+        frames.append(Frame(image, w, h, tuple(_detection(d, f"{where}.detections[{j}]", file, site)
+                                               for j, d in enumerate(dets)), file))
+    return frames
+
+
+def frames_from_dataset(src: str | Path, site: Site) -> list[Frame]:
+    """Ground-truth boxes of a dataset (VOC, YOLO or COCO) as frames: the oracle case."""
+    from workbench.datasets.io import load_dataset
+
+    ds = load_dataset(src)
+    frames = []
+    for im in ds.images:
+        for k, obj in enumerate(im.objects):
+            if obj.class_name not in site.classes:
+                raise InputError(
+                    f"class {obj.class_name!r} is not a landmark of site {site.name!r}."
+                    f"{suggest(obj.class_name, site.classes)} Site classes: {', '.join(site.classes)}",
+                    file=im.source or str(src), field=f"objects[{k}].name", show_value=False,
+                )
+        dets = tuple(Detection(o.class_name, o.box, 1.0) for o in im.objects)
+        frames.append(Frame(im.path, im.width, im.height, dets, im.source))
+    return frames
+
+
+# --- ranges CSV -------------------------------------------------------------------------------
+
+
+def _read_csv(path: str | Path, required: Sequence[str]) -> list[dict[str, str]]:
+    file = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.DictReader(fh)
+            columns = [c.strip() for c in (reader.fieldnames or [])]
+            rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k is not None} for row in reader]
+    except FileNotFoundError:
+        raise InputError("file not found", file=file, show_value=False) from None
+    for col in required:
+        if col not in columns:
+            raise InputError(
+                f"missing required column {col!r}.{suggest(col, columns)} Columns found: "
+                f"{', '.join(columns) or '(none)'}", file=file, field=col, show_value=False,
+            )
+    return rows
+
+
+def _float(row: Mapping[str, str], key: str, i: int, file: str, *, positive: bool = False) -> float | None:
+    text = row.get(key, "")
+    if text == "":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError("must be a number", file=file, field=f"row {i}: {key}", value=text) from None
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise InputError("must be a positive number" if positive else "must be finite", file=file,
+                         field=f"row {i}: {key}", value=text)
+    return v
+
+
+def read_ranges_csv(path: str | Path, site: Site) -> tuple[dict[str, list[Observation]], int]:
+    """``({image: observations}, n_skipped)`` from a ranges CSV (module docstring), in file order.
+
+    Ranges and sigmas are in the site's units, bearings in degrees; rows are numbered from 2 (the
+    header is row 1), as a spreadsheet shows them.
+    """
+    file = str(path)
+    rows = _read_csv(path, ("image", "landmark", "range"))
+    s = site.scale
+    out: dict[str, list[Observation]] = {}
+    skipped = 0
+    for i, row in enumerate(rows, start=2):
+        if row.get("gated"):
+            skipped += 1
+            continue
+        name = row["landmark"]
+        if name not in site.classes:
+            raise InputError(f"is not a landmark of site {site.name!r}.{suggest(name, site.classes)}",
+                             file=file, field=f"row {i}: landmark", value=name)
+        rng = _float(row, "range", i, file, positive=True)
+        if rng is None:
+            raise InputError("is required", file=file, field=f"row {i}: range", show_value=False)
+        sigma = _float(row, "sigma", i, file, positive=True)
+        bearing = _float(row, "bearing", i, file)
+        sb = _float(row, "sigma_bearing", i, file, positive=True)
+        lm = site.landmark(name)
+        out.setdefault(row["image"], []).append(Observation(
+            landmark=name, position=(lm.x, lm.y), range=rng * s,
+            sigma_range=None if sigma is None else sigma * s,
+            bearing=None if bearing is None else math.radians(bearing),
+            sigma_bearing=None if sb is None else math.radians(sb),
+            score=_float(row, "score", i, file) or 1.0,
+        ))
+    return out, skipped
+
+
+def ranged_rows(image: str, ranged: Iterable[RangedBox], site: Site) -> list[dict[str, Any]]:
+    """Rows of the ranges CSV for one image's ranged boxes (site units; gated ones say why)."""
+    s = site.scale
+    return [{
+        "image": image,
+        "landmark": r.class_name,
+        "score": _num(r.score),
+        "h_px": _num(r.size_px),
+        "range": _num(r.range / s),
+        "sigma": _num(r.sigma_range / s),
+        "bearing": _num(math.degrees(r.bearing)),
+        "range_face": _num(r.range_face / s),
+        "offset": _num(r.offset / s),
+        "offset_method": r.offset_method,
+        "gated": r.gate or "",
+    } for r in ranged]
+
+
+# --- writers ----------------------------------------------------------------------------------
+
+
+def write_csv(path: str | Path, rows: Iterable[Mapping[str, Any]], columns: Sequence[str]) -> Path:
+    """Write ``rows`` with exactly ``columns`` (atomically)."""
+    path = Path(path)
+    with atomic_open(path, "w") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(columns), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({c: row.get(c, "") for c in columns})
+    return path
+
+
+def write_poses_csv(path: str | Path, records: Iterable[PoseRecord], site: Site) -> Path:
+    """poses.csv in the site's units (see :data:`POSE_COLUMNS`)."""
+    return write_csv(path, (r.to_row(site) for r in records), POSE_COLUMNS)
+
+
+def read_poses_csv(path: str | Path, *, required: Sequence[str] = ("image", "x", "y")) -> list[dict[str, str]]:
+    """Rows of a poses CSV (estimates or truth) as strings, checking the required columns."""
+    return _read_csv(path, required)
