@@ -23,6 +23,7 @@ element (as text, or a dict for nested ones). Written back: ``verified``, ``segm
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -176,12 +177,20 @@ def _find_image(xml: Path, root: Element, image_dir: Path, rep: Reporter) -> Pat
     filename = _text(root, "filename")
     if filename is not None:
         filename = filename.replace("\\", "/")
-        return image_dir / filename
-    # No <filename>: the only clue is the annotation's own name.
+        if filename.startswith("/") or re.match(r"^[A-Za-z]:/", filename):
+            filename = PurePosixPath(filename).name  # a path of the annotator's machine: keep the name only
+        image = image_dir / filename
+        if image.suffix or image.is_file():
+            return image
+        stem = filename  # "<filename>x</filename>" without extension: as VOC2007's own tools accept
+    else:
+        stem = xml.stem  # no <filename>: the only clue is the annotation's own name
     for suffix in sorted(IMAGE_SUFFIXES):
-        for cand in (image_dir / f"{xml.stem}{suffix}", image_dir / f"{xml.stem}{suffix.upper()}"):
+        for cand in (image_dir / f"{stem}{suffix}", image_dir / f"{stem}{suffix.upper()}"):
             if cand.is_file():
                 return cand
+    if filename is not None:
+        return image_dir / filename
     rep.problem(
         "field_invalid", "no <filename> and no image named like the annotation", file=xml, field="filename"
     )

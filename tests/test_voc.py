@@ -251,3 +251,33 @@ def test_xml_escapes_names(raccoon_subset):
     text = voc_xml(im, folder="images", filename="x&y.jpg", path="/o/x&y.jpg")
     assert "<name>a&lt;b&amp;c</name>" in text and "<filename>x&amp;y.jpg</filename>" in text
     assert "<occluded>1</occluded>" in text
+
+
+@pytest.mark.parametrize(
+    ("filename", "expected"),
+    [
+        ("a.jpg", "images/a.jpg"),
+        ("a", "images/a.jpg"),
+        ("/Users/x/Desktop/a.jpg", "images/a.jpg"),
+        ("C:\\Users\\x\\a.jpg", "images/a.jpg"),
+        (None, "images/a.jpg"),
+    ],
+)
+def test_filename_forms(tmp_path, filename, expected):
+    xml = voc_file(tmp_path, "a", [("sign", (1, 1, 9, 9))])
+    if filename is None:
+        xml.write_text(xml.read_text().replace("<filename>a.jpg</filename>", ""))
+    else:
+        xml.write_text(
+            xml.read_text().replace("<filename>a.jpg</filename>", f"<filename>{filename}</filename>")
+        )
+    assert load_dataset(tmp_path).images[0].path == expected
+
+
+def test_no_filename_and_no_image(tmp_path):
+    xml = voc_file(tmp_path, "a", [("sign", (1, 1, 9, 9))], image=False)
+    xml.write_text(xml.read_text().replace("<filename>a.jpg</filename>", ""))
+    with pytest.raises(
+        InputError, match=r"a\.xml: filename: no <filename> and no image named like the annotation"
+    ):
+        load_dataset(tmp_path, layout="split-dirs")
