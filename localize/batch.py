@@ -88,7 +88,8 @@ def solve(
             n_detections=len(obs) + n_gated if n_detections is None else n_detections,
             n_used=int(used.sum()) if ok else 0, n_gated=n_gated,
             covariance=cov[:2, :2] if cov.shape[0] >= 2 else np.full((2, 2), np.nan),
-            crlb_bound=crlb_bound([o for o, u in zip(obs, used) if u], pos, solver.heading_) if ok else math.nan,
+            crlb_bound=crlb_bound([o for o, u in zip(obs, used) if u], pos, solver.heading_)
+            if ok else math.nan,
             flags=tuple(getattr(solver, "flags_", ())),
         ))
     return records

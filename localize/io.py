@@ -134,8 +134,9 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> Detection:
             file=file, field=f"{where}.class_name", show_value=False,
         )
     box = d.get("box")
-    if (not isinstance(box, list | tuple) or len(box) != 4
-            or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in box)):
+    numbers = isinstance(box, list | tuple) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in box)
+    if not numbers or len(box) != 4:
         raise InputError("must be [x1, y1, x2, y2], four finite numbers", file=file, field=f"{where}.box",
                          value=box)
     score = d.get("score", 1.0)
@@ -303,6 +304,8 @@ def write_poses_csv(path: str | Path, records: Iterable[PoseRecord], site: Site)
     return write_csv(path, (r.to_row(site) for r in records), POSE_COLUMNS)
 
 
-def read_poses_csv(path: str | Path, *, required: Sequence[str] = ("image", "x", "y")) -> list[dict[str, str]]:
+def read_poses_csv(
+    path: str | Path, *, required: Sequence[str] = ("image", "x", "y")
+) -> list[dict[str, str]]:
     """Rows of a poses CSV (estimates or truth) as strings, checking the required columns."""
     return _read_csv(path, required)

@@ -73,7 +73,8 @@ class RangingSettings:
     """How boxes become ranges. Lengths in metres, pixels in pixels.
 
     ``offset``: see the module docstring. ``use_calibration``: range with the camera's per-landmark
-    calibration (pinhole offsets only). ``border_margin``: a box edge within this many pixels of the image border counts as truncated.
+    calibration (pinhole offsets only). ``border_margin``: a box edge within this many pixels of the
+    image border counts as truncated.
     ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
     grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
     of each class and gates the others (a site's landmarks are unique), ``"keep"`` passes all to the

@@ -133,7 +133,8 @@ def test_offsets_added_to_the_face_range():
     box = _centred_box(cam, 100.0)
     hint = Pose(5.0, 0.0, math.pi / 2)  # straight in front of the post's front face
     face = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="none"))[0].range
-    geo = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="geometric"), pose_hint=hint)[0]
+    geo = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="geometric"),
+                      pose_hint=hint)[0]
     ref = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="reference"))[0]
     assert geo.offset_method == "geometric (pose hint)"
     assert geo.range == pytest.approx(face + 0.1)
