@@ -104,3 +104,46 @@ def observations_to_arrays(observations: Sequence[Observation]) -> dict[str, np.
     with np.errstate(divide="ignore", invalid="ignore"):
         out["D"] = np.where(np.isnan(out["range"]), out["fH"] / out["h_px"], out["range"])
     return out
+
+
+def simulate_observations(
+    landmarks: np.ndarray,
+    heights: np.ndarray,
+    pose: tuple[float, float, float],
+    *,
+    focal_px: float,
+    fx: float | None = None,
+    sigma_h: float = 1.0,
+    sigma_u: float = 1.0,
+    rng: np.random.Generator | None = None,
+    names: Sequence[str] | None = None,
+    bearings: bool = True,
+) -> list[Observation]:
+    """Observations of landmarks ``(N, 2)`` with real heights ``(N,)`` from ``pose = (x, y, theta)``.
+
+    The pinhole model gives ``h_i = focal_px H_i / d_i`` plus ``N(0, sigma_h^2)`` noise and, with
+    ``bearings``, the box centre ``u_i = cx - fx tan(b_i)`` plus ``N(0, sigma_u^2)``, turned back into a
+    bearing (``cx`` cancels). Noise-free without ``rng``. A landmark behind the camera
+    (``|b_i| >= pi/2``) cannot be imaged: ValueError. For tests and benchmarks.
+    """
+    L = np.asarray(landmarks, dtype=float).reshape(-1, 2)
+    H = np.broadcast_to(np.asarray(heights, dtype=float), (len(L),))
+    x, y, theta = pose
+    delta = L - (x, y)
+    d = np.hypot(delta[:, 0], delta[:, 1])
+    h = focal_px * H / d
+    fxv = focal_px if fx is None else fx
+    b = np.angle(np.exp(1j * (np.arctan2(delta[:, 1], delta[:, 0]) - theta)))
+    if bearings and np.any(np.abs(b) >= np.pi / 2):
+        raise ValueError(f"landmarks {np.flatnonzero(np.abs(b) >= np.pi / 2).tolist()} are behind the camera")
+    tan_b = np.tan(b)
+    if rng is not None:
+        h = h + rng.normal(0.0, sigma_h, len(L))
+        tan_b = tan_b + rng.normal(0.0, sigma_u, len(L)) / fxv
+    names = [f"landmark_{i}" for i in range(len(L))] if names is None else list(names)
+    out = []
+    for i in range(len(L)):
+        extra = {"bearing": float(np.arctan(tan_b[i])), "fx": fxv} if bearings else {}
+        out.append(Observation(names[i], (float(L[i, 0]), float(L[i, 1])), h_px=float(max(h[i], 1e-3)),
+                               real_height=float(H[i]), focal_px=focal_px, sigma_h=sigma_h, **extra))
+    return out

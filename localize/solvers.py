@@ -25,21 +25,25 @@ ransac          Ransac           exhaustive minimal subsets gated in pixels, ref
 ==============  ===============  ===============================================================
 
 See :mod:`workbench.localize.solvers_base` for the fitted attributes, the status vocabulary and the
-floor policy. Robust losses are applied as residual transforms ``r~ = sign(r) f sqrt(rho((r/f)^2))``
-so that MINPACK's Levenberg-Marquardt (``least_squares(method="lm")``, ~4x faster than ``"trf"`` on
-these tiny problems) minimises exactly ``sum f^2 rho((r_i/f)^2)``, the cost ``least_squares(loss=...)``
-defines.
+floor policy.
+
+Nonlinear solves: ``backend="least_squares"`` is ``scipy.optimize.least_squares(method="trf",
+loss=...)``. The default ``backend="minpack"`` minimises the same cost ``sum f^2 rho((r_i/f)^2)`` with
+the robust loss applied as a residual transform ``r~ = sign(r) f sqrt(rho((r/f)^2))`` and MINPACK's
+Levenberg-Marquardt (``scipy.optimize.leastsq``, the routine ``least_squares(method="lm")`` wraps):
+on these 2- and 3-unknown problems ``least_squares`` spends ~250 us per call in its Python wrapper,
+``leastsq`` ~50 us. The tests check that both backends find the same minimiser.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, leastsq
 
 from ..config import suggest
 from ..errors import ConfigError
@@ -75,6 +79,7 @@ __all__ = [
 ]
 
 _LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+_BACKENDS = ("minpack", "least_squares")
 _RANK_TOL = 1e-9  # relative singular value below which the linear system counts as rank deficient
 
 
@@ -300,31 +305,44 @@ class _Model:
                                                                    a["sigma_bearing"], sigma_bearing))
         self.L = a["landmarks"]
         self.D = a["D"]
+        self._freeze()
+
+    def _freeze(self) -> None:
+        """Row subsets, once: the residual functions run ~10 times per fit and must stay lean."""
+        sel = self.has_range
+        self._Lr, self._kr, self._mr, self._sr = self.L[sel], self.k[sel], self.m[sel], self.s[sel]
+        self._hr = self.is_h[sel]
+        self._kr = np.where(self._hr, self._kr, 0.0)
+        self._all_h = bool(self._hr.all())
+        sel = self.has_b
+        self._Lb, self._bb, self._sbb = self.L[sel], self.b[sel], self.sb[sel]
+        self._pxb = self.b_px[sel]
+        self._fxb = np.where(self._pxb, self.fx[sel], 1.0)
+        self._tanb = np.tan(self._bb)
 
     def range_rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normalised residuals ``(M,)`` of the range/height rows and their Jacobian ``(M, 2)``."""
-        sel = self.has_range
-        delta = p - self.L[sel]
-        d2 = (delta**2).sum(1)
+        delta = p - self._Lr
+        d2 = delta[:, 0] ** 2 + delta[:, 1] ** 2
         d = np.sqrt(d2)
-        is_h, k, s = self.is_h[sel], self.k[sel], self.s[sel]
-        g = np.where(is_h, k / d, d)
-        r = (self.m[sel] - g) / s
-        dr = np.where(is_h, k / (d2 * d), -1 / d) / s
+        if self._all_h:  # the usual case, without the selects
+            g = self._kr / d
+            return (self._mr - g) / self._sr, (g / (d2 * self._sr))[:, None] * delta
+        hr = self._hr
+        r = (self._mr - np.where(hr, self._kr / d, d)) / self._sr
+        dr = np.where(hr, self._kr / (d2 * d), -1 / d) / self._sr
         return r, dr[:, None] * delta
 
     def bearing_rows(self, p: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray]:
         """Normalised bearing residuals ``(K,)`` (pixels where fx is known) and their Jacobian ``(K, 3)``."""
-        sel = self.has_b
-        delta = p - self.L[sel]
-        d2 = (delta**2).sum(1)
+        delta = p - self._Lb
+        d2 = delta[:, 0] ** 2 + delta[:, 1] ** 2
         bhat = wrap_angle(np.arctan2(-delta[:, 1], -delta[:, 0]) - theta)
         grad = np.column_stack([-delta[:, 1] / d2, delta[:, 0] / d2, -np.ones(len(d2))])
-        px, sb, b = self.b_px[sel], self.sb[sel], self.b[sel]
-        fx = np.where(px, self.fx[sel], 1.0)
+        px, fx = self._pxb, self._fxb
         # u_meas - u_pred = fx (tan bhat - tan b); in radians: b - bhat
-        r = np.where(px, fx * (np.tan(bhat) - np.tan(b)), wrap_angle(b - bhat)) / sb
-        dr = np.where(px, fx / np.cos(bhat) ** 2, -1.0) / sb
+        r = np.where(px, fx * (np.tan(bhat) - self._tanb), wrap_angle(self._bb - bhat)) / self._sbb
+        dr = np.where(px, fx / np.cos(bhat) ** 2, -1.0) / self._sbb
         return r, dr[:, None] * grad
 
     def gate(self, p: np.ndarray, theta: float | None) -> np.ndarray:
@@ -340,11 +358,48 @@ class _Model:
         return e
 
 
-def _check_loss(loss: str, f_scale: float) -> None:
+def _check_loss(loss: str, f_scale: float, backend: str) -> None:
     if loss not in _LOSSES:
         raise ValueError(f"loss must be one of {_LOSSES}.{suggest(loss, _LOSSES)} Got {loss!r} instead.")
     if not f_scale > 0:
         raise ValueError(f"f_scale must be positive. Got {f_scale!r} instead.")
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {_BACKENDS}. Got {backend!r} instead.")
+
+
+RowsFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _robust_fit(rows: RowsFn, x0: np.ndarray, loss: str, f: float, backend: str
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Minimise ``sum f^2 rho((r_i/f)^2)`` over ``x``; ``rows(x) -> (r, dr/dx)``, normalised residuals.
+
+    Returns ``x``, the loss-weighted Jacobian ``dr~/dx`` at ``x`` (its ``J^T J`` is the information
+    the inliers carry) and the cost ``sum r~^2``.
+    """
+    if backend == "least_squares":
+        fit = least_squares(lambda x: rows(x)[0], x0, jac=lambda x: rows(x)[1], loss=loss, f_scale=f,
+                            method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        x = fit.x
+    else:
+        cache: dict[str, np.ndarray] = {}
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            r, J = rows(x)
+            rt, g = robust(r, loss, f)
+            cache["x"], cache["J"] = x.copy(), g[:, None] * J
+            return rt
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            if "x" in cache and np.array_equal(cache["x"], x):
+                return cache["J"]
+            r, J = rows(x)
+            return robust(r, loss, f)[1][:, None] * J
+
+        x, _ = leastsq(fun, x0, Dfun=jac, xtol=1e-10, ftol=1e-10)
+    r, J = rows(x)
+    rt, g = robust(r, loss, f)
+    return x, g[:, None] * J, float(rt @ rt)
 
 
 class PixelMLE(Solver):
@@ -363,25 +418,14 @@ class PixelMLE(Solver):
     min_landmarks = 2
 
     def __init__(self, loss: str = "soft_l1", f_scale: float = 3.0,
-                 max_condition: float = DEFAULT_MAX_CONDITION) -> None:
+                 max_condition: float = DEFAULT_MAX_CONDITION, backend: str = "minpack") -> None:
         self.loss = loss
         self.f_scale = f_scale
         self.max_condition = max_condition
+        self.backend = backend
 
     def _validate_params(self) -> None:
-        _check_loss(self.loss, self.f_scale)
-
-    def _solve(self, model: _Model, x0: np.ndarray) -> Any:
-        loss, f = self.loss, self.f_scale
-
-        def fun(x: np.ndarray) -> np.ndarray:
-            return robust(model.range_rows(x)[0], loss, f)[0]
-
-        def jac(x: np.ndarray) -> np.ndarray:
-            r, J = model.range_rows(x)
-            return robust(r, loss, f)[1][:, None] * J
-
-        return least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
+        _check_loss(self.loss, self.f_scale, self.backend)
 
     def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
         model = _Model(a, 1.0, 1.0)
@@ -393,31 +437,31 @@ class PixelMLE(Solver):
         if unique and _narrow(a["landmarks"][sel]):
             starts.append(_mirror(starts[0], a["landmarks"][sel]))
         self.candidates_ = np.array(starts)
-        fits = [self._solve(model, x0) for x0 in starts]
-        costs = [2 * f.cost for f in fits]
-        best, why = choose_mirror([f.x for f in fits], costs, a, site)
+        fits = [_robust_fit(model.range_rows, x0, self.loss, self.f_scale, self.backend) for x0 in starts]
+        best, why = choose_mirror([f[0] for f in fits], [f[2] for f in fits], a, site)
         if best < 0:
             raise SolverFailure("degenerate", why)
-        fit = fits[best]
-        JtJ = fit.jac.T @ fit.jac
+        x, Jt, cost = fits[best]
+        JtJ = Jt.T @ Jt
         geometry_or_fail(JtJ, self.max_condition)
-        self.position_ = fit.x
+        self.position_ = x
         self.covariance_ = np.linalg.inv(JtJ)
-        r, _ = model.range_rows(fit.x)
+        r, _ = model.range_rows(x)
         self.residuals_ = r * model.s[sel]
         if model.unit_weight:
-            dof = max(int(sel.sum()) - 2, 1)
-            self.covariance_ *= 2 * fit.cost / dof
+            self.covariance_ *= cost / max(int(sel.sum()) - 2, 1)
             self.flags_.append("sigma_range unknown: covariance scaled by the residual variance")
-        self.cost_ = float(2 * fit.cost)
+        self.cost_ = cost
 
 
 def _narrow(L: np.ndarray, ratio: float = 0.15) -> bool:
     """Whether the landmarks lie nearly on one line, so that a mirror minimum is worth trying."""
     if len(L) < 3:
         return True
-    sv = np.linalg.svd(L - L.mean(0), compute_uv=False)
-    return bool(sv[1] < ratio * sv[0])
+    c = L - L.mean(0)
+    a, b, d = float(c[:, 0] @ c[:, 0]), float(c[:, 0] @ c[:, 1]), float(c[:, 1] @ c[:, 1])
+    half_tr, root = 0.5 * (a + d), math.hypot(0.5 * (a - d), b)  # the scatter's eigenvalues = sv^2
+    return bool(max(half_tr - root, 0.0) < ratio**2 * (half_tr + root))
 
 
 def _mirror(p: np.ndarray, L: np.ndarray) -> np.ndarray:
@@ -455,15 +499,17 @@ class RangeBearing(Solver):
     estimates_heading = True
 
     def __init__(self, loss: str = "soft_l1", f_scale: float = 3.0, sigma_u: float = 1.0,
-                 sigma_bearing: float = 0.005, max_condition: float = DEFAULT_MAX_CONDITION) -> None:
+                 sigma_bearing: float = 0.005, max_condition: float = DEFAULT_MAX_CONDITION,
+                 backend: str = "minpack") -> None:
         self.loss = loss
         self.f_scale = f_scale
         self.sigma_u = sigma_u
         self.sigma_bearing = sigma_bearing
         self.max_condition = max_condition
+        self.backend = backend
 
     def _validate_params(self) -> None:
-        _check_loss(self.loss, self.f_scale)
+        _check_loss(self.loss, self.f_scale, self.backend)
         for name in ("sigma_u", "sigma_bearing"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive. Got {getattr(self, name)!r} instead.")
@@ -476,18 +522,6 @@ class RangeBearing(Solver):
         J[len(r1):] = J2
         return np.concatenate([r1, r2]), J
 
-    def _solve(self, model: _Model, x0: np.ndarray) -> Any:
-        loss, f = self.loss, self.f_scale
-
-        def fun(x: np.ndarray) -> np.ndarray:
-            return robust(self._stack(model, x)[0], loss, f)[0]
-
-        def jac(x: np.ndarray) -> np.ndarray:
-            r, J = self._stack(model, x)
-            return robust(r, loss, f)[1][:, None] * J
-
-        return least_squares(fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12)
-
     def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
         model = _Model(a, self.sigma_u, self.sigma_bearing)
         both = model.has_range & model.has_b
@@ -499,19 +533,20 @@ class RangeBearing(Solver):
         q = np.column_stack([D * np.cos(b), D * np.sin(b)])
         p0, theta0 = rigid_alignment(q, a["landmarks"][both])
         self.candidates_ = np.array([[*p0, theta0]])
-        fit = self._solve(model, np.array([*p0, theta0]))
-        JtJ = fit.jac.T @ fit.jac
+        x, Jt, cost = _robust_fit(lambda x: self._stack(model, x), np.array([*p0, theta0]), self.loss,
+                                  self.f_scale, self.backend)
+        JtJ = Jt.T @ Jt
         geometry_or_fail(JtJ, self.max_condition)
-        self.position_ = fit.x[:2]
-        self.heading_ = float(wrap_angle(fit.x[2]))
+        self.position_ = x[:2]
+        self.heading_ = float(wrap_angle(x[2]))
         self.covariance_ = np.linalg.inv(JtJ)
-        r, _ = self._stack(model, fit.x)
+        r, _ = self._stack(model, x)
         scale = np.concatenate([model.s[model.has_range], model.sb[model.has_b]])
         self.residuals_ = r * scale  # measured minus predicted: px (or m), then px (or radians)
         if model.unit_weight:
-            self.covariance_ *= 2 * fit.cost / max(len(r) - 3, 1)
+            self.covariance_ *= cost / max(len(r) - 3, 1)
             self.flags_.append("sigma_range unknown: covariance scaled by the residual variance")
-        self.cost_ = float(2 * fit.cost)
+        self.cost_ = cost
 
 
 # --- RANSAC ---------------------------------------------------------------------------------

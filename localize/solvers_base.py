@@ -146,7 +146,7 @@ class Solver:
 def require_landmarks(usable: np.ndarray, arrays: dict[str, np.ndarray], needed: int, what: str) -> None:
     """Refuse with ``too_few_landmarks`` when fewer than ``needed`` distinct landmarks are usable."""
     positions = arrays["landmarks"][usable]
-    n_distinct = len(np.unique(np.round(positions, 9), axis=0)) if len(positions) else 0
+    n_distinct = len({(round(float(x), 9), round(float(y), 9)) for x, y in positions})
     if n_distinct < needed:
         unused = int((~usable).sum())
         extra = f" ({unused} observation{'s' * (unused != 1)} without {what})" if unused else ""

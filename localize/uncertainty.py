@@ -116,8 +116,10 @@ def condition_number(J: np.ndarray) -> float:
     Jp = position_information(J)
     if not np.isfinite(Jp).all():
         return math.inf
-    ev = np.linalg.eigvalsh(0.5 * (Jp + Jp.T))
-    return math.inf if ev[0] <= ev[1] * 1e-300 or ev[0] <= 0 else float(ev[1] / ev[0])
+    a, b, c = float(Jp[0, 0]), 0.5 * float(Jp[0, 1] + Jp[1, 0]), float(Jp[1, 1])
+    half_tr, root = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)  # closed-form 2x2 eigenvalues
+    lo, hi = half_tr - root, half_tr + root
+    return math.inf if lo <= hi * 1e-300 or lo <= 0 else hi / lo
 
 
 def check_geometry(J: np.ndarray, max_condition: float = DEFAULT_MAX_CONDITION) -> str | None:
