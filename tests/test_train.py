@@ -7,6 +7,7 @@ on noise) that the other training tests import.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from pathlib import Path
 
@@ -25,7 +26,13 @@ RECT_COLOURS = {"red": (220, 40, 40), "green": (40, 200, 60), "blue": (40, 60, 2
 
 
 def make_rect_dataset(
-    root: Path, n: int = 8, *, width: int = 96, height: int = 72, seed: int = 0, unique: bool = True,
+    root: Path,
+    n: int = 8,
+    *,
+    width: int = 96,
+    height: int = 72,
+    seed: int = 0,
+    unique: bool = True,
     split: str | None = None,
 ) -> Dataset:
     """``n`` PNG images under ``root``: 1-3 rectangles (each class at most once if ``unique``) on noise."""
@@ -51,8 +58,20 @@ def make_rect_dataset(
 def tiny_settings(out: Path, **kw):
     from workbench.training.settings import TrainSettings
 
-    base = dict(out=str(out), model="n", imgsz=64, epochs=2, batch=4, augment="none", threads=1, workers=0,
-                warmup_min_iters=2, plots=False, device="cpu", seed=3)
+    base = dict(
+        out=str(out),
+        model="n",
+        imgsz=64,
+        epochs=2,
+        batch=4,
+        augment="none",
+        threads=1,
+        workers=0,
+        warmup_min_iters=2,
+        plots=False,
+        device="cpu",
+        seed=3,
+    )
     return TrainSettings(**{**base, **kw})
 
 
@@ -63,6 +82,7 @@ def rects(tmp_path_factory) -> tuple[Dataset, Dataset]:
 
 
 # --- settings --------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     ("mapping", "message"),
@@ -94,11 +114,14 @@ def test_settings_load_from_yaml(tmp_path):
     s = load_settings(TrainSettings, cfg, epochs=5)
     assert (s.imgsz, s.epochs, s.no_flip_classes) == (160, 5, ("red",))
     cfg.write_text("imgsz: 100\n", encoding="utf-8")
-    with pytest.raises(ConfigError, match=r"cfg.yaml: imgsz: imgsz must be a multiple of 32. Got 100 instead."):
+    with pytest.raises(
+        ConfigError, match=r"cfg.yaml: imgsz: imgsz must be a multiple of 32. Got 100 instead."
+    ):
         load_settings(TrainSettings, cfg)
 
 
 # --- schedule --------------------------------------------------------------------------------
+
 
 def test_warmup_then_cosine():
     from workbench.training.train import WarmupCosine
@@ -109,7 +132,7 @@ def test_warmup_then_cosine():
     assert f(60) == pytest.approx(0.05 + 0.95 * 0.5)
     assert f(110) == pytest.approx(0.05) and f(500) == pytest.approx(0.05)
     values = [f(i) for i in range(10, 111)]
-    assert all(a >= b for a, b in zip(values, values[1:]))
+    assert all(a >= b for a, b in itertools.pairwise(values))
 
 
 def test_ema_follows_the_weights():
@@ -127,6 +150,7 @@ def test_ema_follows_the_weights():
 
 # --- runs ------------------------------------------------------------------------------------
 
+
 def _weights(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path, map_location="cpu", weights_only=True)["model"]
 
@@ -140,7 +164,8 @@ def test_tiny_run_writes_everything(rects, tmp_path):
     out = Path(result["out"])
     for name in ("last.pt", "best.pt", "results.csv", "results.png", "settings.yaml"):
         assert (out / name).is_file(), name
-    rows = list(csv.DictReader(open(out / "results.csv", encoding="utf-8")))
+    with open(out / "results.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
     assert [r["epoch"] for r in rows] == ["1", "2"]
     for col in ("train/box", "train/cls", "train/dfl", "lr", "val/map50", "val/map50_95", "seconds"):
         assert col in rows[0]
@@ -174,12 +199,17 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(rects, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train_mod.train(tiny_settings(tmp_path / "b", **kw), dataset=train_ds, val_dataset=val_ds,
-                        epoch_callback=stop_after_first)
+        train_mod.train(
+            tiny_settings(tmp_path / "b", **kw),
+            dataset=train_ds,
+            val_dataset=val_ds,
+            epoch_callback=stop_after_first,
+        )
     assert torch.load(tmp_path / "b" / "last.pt", weights_only=True)["epoch"] == 0
     after_one = _weights(tmp_path / "b" / "last.pt")
-    resumed = train_mod.train(tiny_settings(tmp_path / "ignored"), dataset=train_ds, val_dataset=val_ds,
-                              resume=tmp_path / "b")
+    resumed = train_mod.train(
+        tiny_settings(tmp_path / "ignored"), dataset=train_ds, val_dataset=val_ds, resume=tmp_path / "b"
+    )
     assert resumed["out"] == str(tmp_path / "b") and not (tmp_path / "ignored").exists()
     a, b = _weights(Path(straight["last"])), _weights(Path(resumed["last"]))
     assert a.keys() == b.keys()
@@ -189,7 +219,8 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(rects, tmp_path):
     ea = torch.load(straight["last"], weights_only=True)["ema"]
     eb = torch.load(resumed["last"], weights_only=True)["ema"]
     assert all(torch.equal(ea[k], eb[k]) for k in ea)
-    rows = list(csv.DictReader(open(tmp_path / "b" / "results.csv", encoding="utf-8")))
+    with open(tmp_path / "b" / "results.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
     assert [r["epoch"] for r in rows] == ["1", "2"]
 
 
@@ -222,7 +253,7 @@ def test_split_without_val_is_a_seeded_holdout(rects):
 
     ds = rects[0]
     a_train, a_val = split_train_val(ds, train="train", val="val", fraction=0.25, seed=0)
-    b_train, b_val = split_train_val(ds, train="train", val="val", fraction=0.25, seed=0)
+    _, b_val = split_train_val(ds, train="train", val="val", fraction=0.25, seed=0)
     assert len(a_val) == 2 and len(a_train) == 6
     assert [im.path for im in a_val] == [im.path for im in b_val]
     assert not {im.path for im in a_val} & {im.path for im in a_train}
@@ -238,7 +269,7 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
     ds = rects[0]
     aug = Augmenter("light", classes=ds.classes)
     data = DetectionDataset(ds, 64, augmenter=aug, seed=5)
-    img, boxes, labels = data[0]
+    img, boxes, _ = data[0]
     assert img.shape == (3, 64, 64) and img.dtype == torch.uint8
     again = data[0]
     assert torch.equal(img, again[0]) and torch.equal(boxes, again[1])

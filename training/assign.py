@@ -44,11 +44,15 @@ class TaskAlignedAssigner:
         gt_boxes: torch.Tensor,  # (B, M, 4)
         gt_mask: torch.Tensor,  # (B, M) True where a ground truth box is real (not padding)
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Returns target boxes ``(B, N, 4)``, target scores ``(B, N, C)`` and the foreground mask ``(B, N)``."""
+        """Target boxes ``(B, N, 4)``, target scores ``(B, N, C)`` and the foreground mask ``(B, N)``."""
         b, n, c = pd_scores.shape
         m = gt_boxes.shape[1]
         if m == 0:
-            return pd_boxes.new_zeros(b, n, 4), pd_scores.new_zeros(b, n, c), pd_scores.new_zeros(b, n, dtype=torch.bool)
+            return (
+                pd_boxes.new_zeros(b, n, 4),
+                pd_scores.new_zeros(b, n, c),
+                pd_scores.new_zeros(b, n, dtype=torch.bool),
+            )
         candidates = self._candidates(anchors, gt_boxes) & gt_mask[..., None]  # (B, M, N)
         overlaps = box_iou_pairwise(gt_boxes[:, :, None], pd_boxes[:, None]).clamp(min=0)  # (B, M, N)
         overlaps = overlaps * candidates

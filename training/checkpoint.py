@@ -51,13 +51,15 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise InputError(
             f"not a readable checkpoint (corrupt, truncated, or not saved by torch; {first[:200]})",
-            file=path, show_value=False,
+            file=path,
+            show_value=False,
         ) from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         found = type(state).__name__ if not isinstance(state, dict) else f"keys {sorted(state)[:8]}"
         raise InputError(
             f"not a Landmark Workbench detector checkpoint (expected format {FORMAT!r}, found {found})",
-            file=path, show_value=False,
+            file=path,
+            show_value=False,
         )
     missing = [k for k in REQUIRED if k not in state]
     if missing:
@@ -65,7 +67,8 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if state["version"] > VERSION:
         raise InputError(
             f"checkpoint version {state['version']} is newer than this workbench reads ({VERSION}); upgrade",
-            file=path, show_value=False,
+            file=path,
+            show_value=False,
         )
     return state
 
@@ -86,12 +89,14 @@ def load_checkpoint(
         weights_state = state.get("ema") if weights == "ema" and state.get("ema") else state["model"]
         model.load_state_dict(weights_state)
     except (ValueError, TypeError, RuntimeError, KeyError) as exc:
-        raise InputError(f"checkpoint does not match its model config ({str(exc)[:300]})", file=path,
-                         show_value=False) from None
+        raise InputError(
+            f"checkpoint does not match its model config ({str(exc)[:300]})", file=path, show_value=False
+        ) from None
     if len(state["classes"]) != cfg.num_classes:
         raise InputError(
             f"checkpoint names {len(state['classes'])} classes but its model has {cfg.num_classes}",
-            file=path, show_value=False,
+            file=path,
+            show_value=False,
         )
     model.to(device).eval()
     meta = {

@@ -1,9 +1,223 @@
-"""Subcommands of this stage for the ``lwb`` command (registered by :mod:`workbench.cli`)."""
+"""``lwb train``, ``lwb val`` and ``lwb predict`` (registered by :mod:`workbench.cli`).
+
+Handlers import torch and the training modules inside the function, so ``lwb --help`` stays fast.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import Any
+
+# CLI flag -> TrainSettings field, for the flags that map one to one.
+_TRAIN_FLAGS = (
+    "imgsz",
+    "epochs",
+    "batch",
+    "device",
+    "out",
+    "model",
+    "workers",
+    "seed",
+    "lr",
+    "optimizer",
+    "augment",
+    "decode",
+    "threads",
+    "time_limit",
+    "val_data",
+    "exist_ok",
+    "plots",
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this stage's subcommands to ``sub``. Heavy imports belong inside the handlers."""
+    """Add ``train``, ``val`` and ``predict``."""
+    p = sub.add_parser(
+        "train",
+        help="train the landmark detector from scratch",
+        description="Train the small landmark detector on DATA (a YOLO data.yaml, a VOC folder, "
+        "a COCO JSON or a synthetic site output). Several processes: "
+        "torchrun --nproc_per_node K -m workbench train ...",
+    )
+    p.add_argument("data", nargs="?", help="dataset to train on (not needed with --resume)")
+    p.add_argument("--config", help="YAML file of training settings (flags override it)")
+    p.add_argument(
+        "--resume",
+        metavar="RUN",
+        help="continue the interrupted run in this folder (or its last.pt); "
+        "its own settings are used, only --device, --workers and --threads may change",
+    )
+    p.add_argument("--imgsz", type=int, help="square input side, a multiple of 32 (default 320)")
+    p.add_argument("--epochs", type=int, help="number of epochs (default 60)")
+    p.add_argument("--batch", type=int, help="images per step, over all processes (default 16)")
+    p.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")
+    p.add_argument("--out", help="run folder (default runs/train)")
+    p.add_argument("--model", help="model size: n, s (default) or m")
+    p.add_argument("--workers", type=int, help="data loader worker processes (default 0)")
+    p.add_argument("--threads", type=int, help="torch CPU threads per process (default: cores / processes)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--lr", type=float, help="peak learning rate (default 0.002)")
+    p.add_argument("--optimizer", help="adamw (default) or sgd")
+    p.add_argument(
+        "--augment", help="augmentation preset (none, light, medium, heavy, photometric) or pipeline file"
+    )
+    p.add_argument("--decode", help="nms (default) or unique: at most one detection per class per image")
+    p.add_argument("--val", dest="val_data", help="separate validation dataset")
+    p.add_argument(
+        "--time-limit", dest="time_limit", type=float, help="minutes: fit the epochs to this budget"
+    )
+    p.add_argument(
+        "--exist-ok", dest="exist_ok", action="store_true", default=None, help="overwrite a run in --out"
+    )
+    p.add_argument("--no-plots", dest="plots", action="store_false", default=None, help="skip the PNG curves")
+    p.set_defaults(func=_train)
+
+    v = sub.add_parser("val", help="evaluate a detector on a dataset (COCO mAP and box metrics)")
+    v.add_argument("model", help="checkpoint (.pt) or ONNX model")
+    v.add_argument("data", help="dataset to evaluate on")
+    v.add_argument("--split", help="split to evaluate (default: 'val' if the data has it, else every image)")
+    v.add_argument("--out", help="report folder (default: beside the model, <model dir>/val)")
+    _add_decode_flags(v)
+    v.add_argument("--batch", type=int, default=16)
+    v.add_argument("--no-plots", dest="plots", action="store_false")
+    v.set_defaults(func=_val)
+
+    q = sub.add_parser(
+        "predict", help="detect landmarks in images; write VOC XML, YOLO txt, JSON and drawings"
+    )
+    q.add_argument("model", help="checkpoint (.pt) or ONNX model")
+    q.add_argument("images", help="an image, a folder (searched recursively) or a glob pattern")
+    q.add_argument("--out", required=True, help="output folder")
+    _add_decode_flags(q)
+    q.add_argument("--batch", type=int, default=8)
+    q.add_argument("--no-draw", dest="draw", action="store_false", help="skip the images with boxes drawn")
+    q.set_defaults(func=_predict)
+
+
+def _add_decode_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
+    p.add_argument("--iou", type=float, default=0.6, help="NMS IoU threshold (default 0.6)")
+    p.add_argument(
+        "--decode",
+        choices=("nms", "unique"),
+        default="nms",
+        help="per-class NMS, or at most one detection per class per image (unique landmarks)",
+    )
+    p.add_argument("--imgsz", type=int, help="input side (default: the model's)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+
+
+def _train(args: argparse.Namespace) -> int:
+    from workbench.config import from_mapping, load_yaml_mapping
+
+    from .settings import TrainSettings
+    from .train import train
+
+    flags = {k: getattr(args, k) for k in _TRAIN_FLAGS if getattr(args, k, None) is not None}
+    if args.resume:
+        result = train(TrainSettings(), resume=args.resume, resume_overrides=flags)
+    else:
+        if not args.data:
+            from workbench.errors import ConfigError
+
+            raise ConfigError(
+                "DATA is required (or --resume RUN)", field="data", value=None, show_value=False
+            )
+        mapping: dict[str, Any] = load_yaml_mapping(args.config) if args.config else {}
+        mapping.update(flags)
+        mapping["data"] = args.data
+        result = train(from_mapping(TrainSettings, mapping, file=args.config))
+    print(f"best mAP50-95 {result['best_fitness']:.4f}; weights in {result['out']} (best.pt, last.pt)")
+    return 0
+
+
+def _device(name: str) -> str:
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return name
+
+
+def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
+    """A checkpoint's :class:`TorchDetector`, or for ``.onnx`` the runtime detector of workbench.export."""
+    kwargs = {"conf": args.conf, "iou": args.iou, "decode": args.decode}
+    if args.imgsz:
+        kwargs["imgsz"] = args.imgsz
+    if str(path).lower().endswith(".onnx"):
+        try:
+            from workbench.export import OnnxDetector
+        except ImportError:
+            from workbench.errors import InputError
+
+            raise InputError(
+                "ONNX models need workbench.export.OnnxDetector, which this install lacks",
+                file=path,
+                show_value=False,
+            ) from None
+        return OnnxDetector(path, **kwargs)
+    from .predict import TorchDetector
+
+    return TorchDetector.from_checkpoint(path, device=_device(args.device), **kwargs)
+
+
+def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) -> Any:
+    """Load ``data`` and put it in the model's class order (every class must be one the model knows)."""
+    from dataclasses import replace
+
+    from workbench.datasets.io import load_dataset
+    from workbench.errors import InputError
+
+    ds = load_dataset(data)
+    unknown = [
+        c for c in ds.classes if c not in classes and any(o.class_name == c for im in ds for o in im.objects)
+    ]
+    if unknown:
+        raise InputError(
+            f"the data has classes the model does not know: {unknown}; model classes: {list(classes)}",
+            file=data,
+            field="classes",
+            show_value=False,
+        )
+    ds = replace(ds, classes=tuple(classes))
+    if split:
+        if split not in ds.splits:
+            raise InputError(
+                f"the data has no split {split!r} (splits: {list(ds.splits)})",
+                file=data,
+                field="split",
+                show_value=False,
+            )
+        return ds.subset(split)
+    return ds.subset("val") if "val" in ds.splits else ds
+
+
+def _val(args: argparse.Namespace) -> int:
+    from .evaluate import evaluate_detections, format_table, write_report
+    from .predict import predict_dataset
+
+    detector = load_detector(args.model, args)
+    ds = dataset_for_model(args.data, tuple(detector.classes), args.split)
+    conf = detector.conf
+    detector.conf = 0.001  # mAP needs the whole score range; P/R and box metrics use --conf
+    detections = predict_dataset(detector, ds, batch=args.batch, progress=True)
+    metrics = evaluate_detections(ds, detections, conf=conf)
+    metrics["model"], metrics["data"] = str(args.model), str(args.data)
+    out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
+    paths = write_report(metrics, out, plots=args.plots)
+    print(format_table(metrics))
+    print(f"report: {', '.join(str(p) for p in paths.values())}")
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from .predict import write_predictions
+
+    detector = load_detector(args.model, args)
+    result = write_predictions(detector, args.images, args.out, batch=args.batch, draw=args.draw)
+    print(
+        f"{result['detections']} detections in {result['images']} images; written to {result['out']} "
+        "(predictions.json, voc/, yolo/, images/)"
+    )
+    return 0

@@ -38,7 +38,7 @@ def image_targets(dataset: Dataset, image: ImageAnnotation) -> tuple[np.ndarray,
 
 
 class DetectionDataset(TorchDataset):
-    """Letterboxed, augmented samples: ``(image uint8 (3, S, S), boxes float32 (n, 4), labels int64 (n,))``."""
+    """Letterboxed, augmented samples: ``(image uint8 (3, S, S), boxes float32 (n, 4), labels (n,))``."""
 
     def __init__(self, dataset: Dataset, size: int, *, augmenter: Any = None, seed: int = 0) -> None:
         self.dataset, self.size, self.augmenter, self.seed = dataset, size, augmenter, seed
@@ -63,7 +63,9 @@ class DetectionDataset(TorchDataset):
         if (image.shape[1], image.shape[0]) != (im.width, im.height):
             raise InputError(
                 f"image is {image.shape[1]}x{image.shape[0]} but its annotation says {im.width}x{im.height}",
-                file=im.source or im.path, field="size", value=[im.width, im.height],
+                file=im.source or im.path,
+                field="size",
+                value=[im.width, im.height],
             )
         boxes, labels, _ = image_targets(self.dataset, im)
         image, info = resize_to_fit(image, self.size)
@@ -75,7 +77,7 @@ class DetectionDataset(TorchDataset):
                 image, info2 = resize_to_fit(image, self.size)
                 boxes = boxes * [info2.scale_x, info2.scale_y, info2.scale_x, info2.scale_y]
         image, pad_x, pad_y = pad_to_square(image, self.size)
-        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) + [pad_x, pad_y, pad_x, pad_y]
+        boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) + np.array([pad_x, pad_y] * 2)
         return (
             torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))),
             torch.from_numpy(boxes.astype(np.float32)),
@@ -84,7 +86,7 @@ class DetectionDataset(TorchDataset):
 
 
 def collate(batch: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, dict]:
-    """Stack images ``(B, 3, S, S)`` uint8; pad targets to ``(B, M, 4)``, ``(B, M)`` with a mask ``(B, M)``."""
+    """Stack images ``(B, 3, S, S)`` uint8; pad targets to ``(B, M, 4)``, ``(B, M)``, mask ``(B, M)``."""
     images = torch.stack([b[0] for b in batch])
     m = max((len(b[2]) for b in batch), default=0)
     boxes = torch.zeros(len(batch), m, 4)
@@ -104,7 +106,9 @@ def make_augmenter(name: str, classes: tuple[str, ...], no_flip_classes: tuple[s
     return Augmenter(name, classes=classes, no_flip_classes=no_flip_classes)
 
 
-def split_train_val(dataset: Dataset, *, train: str, val: str, fraction: float, seed: int) -> tuple[Dataset, Dataset]:
+def split_train_val(
+    dataset: Dataset, *, train: str, val: str, fraction: float, seed: int
+) -> tuple[Dataset, Dataset]:
     """The dataset's own ``train``/``val`` splits when it has them, else a seeded random hold-out."""
     splits = dataset.splits
     if train in splits and val in splits:
@@ -113,7 +117,9 @@ def split_train_val(dataset: Dataset, *, train: str, val: str, fraction: float, 
         raise InputError(
             f"dataset has a {train!r} split but no {val!r} split (splits: {list(splits)}); "
             "name the validation split with val_split or pass --val DATA",
-            field="val_split", value=val, show_value=False,
+            field="val_split",
+            value=val,
+            show_value=False,
         )
     n = len(dataset.images)
     if n < 2:

@@ -31,7 +31,6 @@ from workbench.boxes import box_iou, xyxy_to_coco
 
 from .postprocess import Detections
 
-
 # --------------------------------------------------------------------------------------------
 # COCO mAP
 # --------------------------------------------------------------------------------------------
@@ -47,20 +46,30 @@ def _coco_eval(dataset: Dataset, detections: Sequence[Detections]) -> Any | None
         images.append({"id": i + 1, "width": im.width, "height": im.height, "file_name": im.path})
         for o in im.objects:
             box = xyxy_to_coco(o.box.to_array())
-            anns.append({
-                "id": len(anns) + 1, "image_id": i + 1, "category_id": dataset.class_id(o.class_name) + 1,
-                "bbox": box.tolist(), "area": float(max(box[2], 0) * max(box[3], 0)), "iscrowd": int(o.difficult),
-            })
+            anns.append(
+                {
+                    "id": len(anns) + 1,
+                    "image_id": i + 1,
+                    "category_id": dataset.class_id(o.class_name) + 1,
+                    "bbox": box.tolist(),
+                    "area": float(max(box[2], 0) * max(box[3], 0)),
+                    "iscrowd": int(o.difficult),
+                }
+            )
     dets = [
         {"image_id": i + 1, "category_id": int(c) + 1, "bbox": xyxy_to_coco(b).tolist(), "score": float(s)}
-        for i, d in enumerate(detections) for b, s, c in zip(d.boxes, d.scores, d.class_ids)
+        for i, d in enumerate(detections)
+        for b, s, c in zip(d.boxes, d.scores, d.class_ids)
     ]
     if not anns or not dets:
         return None
     with contextlib.redirect_stdout(io.StringIO()):
         gt = COCO()
-        gt.dataset = {"images": images, "annotations": anns,
-                      "categories": [{"id": k + 1, "name": c} for k, c in enumerate(dataset.classes)]}
+        gt.dataset = {
+            "images": images,
+            "annotations": anns,
+            "categories": [{"id": k + 1, "name": c} for k, c in enumerate(dataset.classes)],
+        }
         gt.createIndex()
         ev = COCOeval(gt, gt.loadRes(dets), "bbox")
         ev.evaluate()
@@ -80,11 +89,20 @@ def coco_metrics(dataset: Dataset, detections: Sequence[Detections]) -> dict[str
     k = len(dataset.classes)
     if ev is None:
         nan = float("nan") if not dataset.num_objects else 0.0
-        return {"map50_95": nan, "map50": nan, "map75": nan, "ap50": [nan] * k, "ap50_95": [nan] * k,
-                "pr_recall": np.linspace(0, 1, 101).tolist(), "pr_precision": [[0.0] * 101] * k}
+        return {
+            "map50_95": nan,
+            "map50": nan,
+            "map75": nan,
+            "ap50": [nan] * k,
+            "ap50_95": [nan] * k,
+            "pr_recall": np.linspace(0, 1, 101).tolist(),
+            "pr_precision": [[0.0] * 101] * k,
+        }
     p = ev.eval["precision"][:, :, :, 0, -1]  # (T=10 IoUs, R=101 recalls, K classes), area all, 100 dets
     return {
-        "map50_95": float(ev.stats[0]), "map50": float(ev.stats[1]), "map75": float(ev.stats[2]),
+        "map50_95": float(ev.stats[0]),
+        "map50": float(ev.stats[1]),
+        "map75": float(ev.stats[2]),
         "ap50": [_nan_mean(p[0, :, c]) for c in range(k)],
         "ap50_95": [_nan_mean(p[:, :, c]) for c in range(k)],
         "pr_recall": ev.params.recThrs.tolist(),
@@ -98,8 +116,13 @@ def coco_metrics(dataset: Dataset, detections: Sequence[Detections]) -> dict[str
 
 
 def match_detections(
-    gt_boxes: np.ndarray, gt_labels: np.ndarray, gt_ignore: np.ndarray, det: Detections, iou_thr: float,
-    *, class_aware: bool = True,
+    gt_boxes: np.ndarray,
+    gt_labels: np.ndarray,
+    gt_ignore: np.ndarray,
+    det: Detections,
+    iou_thr: float,
+    *,
+    class_aware: bool = True,
 ) -> tuple[list[tuple[int, int]], np.ndarray]:
     """Greedy one-to-one matching by score: ``[(det index, gt index)]`` and a mask of ignored detections.
 
@@ -150,14 +173,21 @@ def box_error_rows(dataset: Dataset, detections: Sequence[Detections], conf: flo
             matched[d] = True
             pb, gb = det.boxes[d], boxes[g]
             ph, gh, pw, gw = pb[3] - pb[1], gb[3] - gb[1], pb[2] - pb[0], gb[2] - gb[0]
-            rows.append({
-                "image": dataset.images[i].path, "class_name": dataset.classes[labels[g]],
-                "score": float(det.scores[d]), "iou": float(box_iou(pb, gb)[0, 0]),
-                "gt_box": gb.tolist(), "pred_box": pb.tolist(),
-                "height_err_px": float(ph - gh), "height_err_pct": float((ph - gh) / gh * 100),
-                "width_err_px": float(pw - gw), "width_err_pct": float((pw - gw) / gw * 100),
-                "center_err_px": float(np.hypot(*((pb[:2] + pb[2:]) / 2 - (gb[:2] + gb[2:]) / 2))),
-            })
+            rows.append(
+                {
+                    "image": dataset.images[i].path,
+                    "class_name": dataset.classes[labels[g]],
+                    "score": float(det.scores[d]),
+                    "iou": float(box_iou(pb, gb)[0, 0]),
+                    "gt_box": gb.tolist(),
+                    "pred_box": pb.tolist(),
+                    "height_err_px": float(ph - gh),
+                    "height_err_pct": float((ph - gh) / gh * 100),
+                    "width_err_px": float(pw - gw),
+                    "width_err_pct": float((pw - gw) / gw * 100),
+                    "center_err_px": float(np.hypot(*((pb[:2] + pb[2:]) / 2 - (gb[:2] + gb[2:]) / 2))),
+                }
+            )
         np.add.at(tp, det.class_ids[matched], 1)
         np.add.at(fp, det.class_ids[~matched & ~ignored], 1)
     return tp, fp, n_gt, rows
@@ -165,10 +195,22 @@ def box_error_rows(dataset: Dataset, detections: Sequence[Detections], conf: flo
 
 def box_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
     """Medians and p90 of the absolute errors of matched detections (NaN when nothing matched)."""
-    col = {key: np.array([r[key] for r in rows], dtype=np.float64) for key in (
-        "iou", "height_err_px", "height_err_pct", "width_err_px", "width_err_pct", "center_err_px")}
-    out = {"matched": len(rows), "iou_mean": float(col["iou"].mean()) if rows else float("nan"),
-           "iou_median": _pct(col["iou"], 50)}
+    col = {
+        key: np.array([r[key] for r in rows], dtype=np.float64)
+        for key in (
+            "iou",
+            "height_err_px",
+            "height_err_pct",
+            "width_err_px",
+            "width_err_pct",
+            "center_err_px",
+        )
+    }
+    out = {
+        "matched": len(rows),
+        "iou_mean": float(col["iou"].mean()) if rows else float("nan"),
+        "iou_median": _pct(col["iou"], 50),
+    }
     for key in ("height_err_px", "height_err_pct", "width_err_px", "width_err_pct", "center_err_px"):
         out[f"{key}_median"] = _pct(np.abs(col[key]), 50)
         out[f"{key}_p90"] = _pct(np.abs(col[key]), 90)
@@ -176,7 +218,9 @@ def box_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
-def confusion_matrix(dataset: Dataset, detections: Sequence[Detections], conf: float, match_iou: float) -> np.ndarray:
+def confusion_matrix(
+    dataset: Dataset, detections: Sequence[Detections], conf: float, match_iou: float
+) -> np.ndarray:
     """``(K + 1, K + 1)`` counts: rows true class (last: background), columns predicted (last: missed)."""
     k = len(dataset.classes)
     m = np.zeros((k + 1, k + 1), dtype=np.int64)
@@ -207,34 +251,54 @@ def evaluate_detections(
     """
     if len(detections) != len(dataset.images):
         raise ValueError(
-            f"detections must hold one entry per image ({len(dataset.images)}). Got {len(detections)} instead."
+            f"detections must hold one entry per image ({len(dataset.images)}). "
+            f"Got {len(detections)} instead."
         )
     coco = coco_metrics(dataset, detections)
     tp, fp, n_gt, rows = box_error_rows(dataset, detections, conf, match_iou)
     precision = tp.sum() / max(tp.sum() + fp.sum(), 1)
     recall = tp.sum() / max(n_gt.sum(), 1)
     summary = {
-        "images": len(dataset.images), "instances": int(n_gt.sum()),
-        "map50": coco["map50"], "map50_95": coco["map50_95"], "map75": coco["map75"],
-        "precision": float(precision), "recall": float(recall),
+        "images": len(dataset.images),
+        "instances": int(n_gt.sum()),
+        "map50": coco["map50"],
+        "map50_95": coco["map50_95"],
+        "map75": coco["map75"],
+        "precision": float(precision),
+        "recall": float(recall),
         "f1": float(2 * precision * recall / max(precision + recall, 1e-12)),
-        "tp": int(tp.sum()), "fp": int(fp.sum()), "fn": int(n_gt.sum() - tp.sum()),
+        "tp": int(tp.sum()),
+        "fp": int(fp.sum()),
+        "fn": int(n_gt.sum() - tp.sum()),
         "fp_per_image": float(fp.sum() / max(len(dataset.images), 1)),
         **box_summary(rows),
     }
     per_class = []
     for c, name in enumerate(dataset.classes):
         crow = [r for r in rows if r["class_name"] == name]
-        per_class.append({
-            "class_name": name, "instances": int(n_gt[c]), "ap50": coco["ap50"][c], "ap50_95": coco["ap50_95"][c],
-            "precision": float(tp[c] / max(tp[c] + fp[c], 1)), "recall": float(tp[c] / max(n_gt[c], 1)),
-            "fp": int(fp[c]), **{k: v for k, v in box_summary(crow).items() if k.startswith(("height", "iou"))},
-        })
+        per_class.append(
+            {
+                "class_name": name,
+                "instances": int(n_gt[c]),
+                "ap50": coco["ap50"][c],
+                "ap50_95": coco["ap50_95"][c],
+                "precision": float(tp[c] / max(tp[c] + fp[c], 1)),
+                "recall": float(tp[c] / max(n_gt[c], 1)),
+                "fp": int(fp[c]),
+                **{k: v for k, v in box_summary(crow).items() if k.startswith(("height", "iou"))},
+            }
+        )
     cm = confusion_matrix(dataset, detections, conf, match_iou)
     return {
-        "summary": summary, "per_class": per_class, "conf": conf, "match_iou": match_iou,
+        "summary": summary,
+        "per_class": per_class,
+        "conf": conf,
+        "match_iou": match_iou,
         "confusion": {"labels": [*dataset.classes, "background"], "matrix": cm.tolist()},
-        "pr_curve": {"recall": coco["pr_recall"], "precision": dict(zip(dataset.classes, coco["pr_precision"]))},
+        "pr_curve": {
+            "recall": coco["pr_recall"],
+            "precision": dict(zip(dataset.classes, coco["pr_precision"])),
+        },
         "box_rows": rows,
     }
 
@@ -245,14 +309,31 @@ def evaluate_detections(
 
 
 def evaluate(
-    model: Any, dataset: Dataset, *, imgsz: int, device: Any = "cpu", batch: int = 16, conf: float = 0.25,
-    iou: float = 0.6, decode: str = "nms", max_det: int = 100, progress: bool = False,
+    model: Any,
+    dataset: Dataset,
+    *,
+    imgsz: int,
+    device: Any = "cpu",
+    batch: int = 16,
+    conf: float = 0.25,
+    iou: float = 0.6,
+    decode: str = "nms",
+    max_det: int = 100,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Predict ``dataset`` with a torch ``model`` and score it (mAP on detections down to score 0.001)."""
     from .predict import TorchDetector
 
-    detector = TorchDetector(model, dataset.classes, imgsz=imgsz, device=device, conf=0.001, iou=iou,
-                             decode=decode, max_det=max_det)
+    detector = TorchDetector(
+        model,
+        dataset.classes,
+        imgsz=imgsz,
+        device=device,
+        conf=0.001,
+        iou=iou,
+        decode=decode,
+        max_det=max_det,
+    )
     detections = detector.predict_dataset(dataset, batch=batch, progress=progress)
     return evaluate_detections(dataset, detections, conf=conf)
 
@@ -271,7 +352,10 @@ def _fmt(v: Any, nd: int = 3) -> str:
 def format_table(metrics: dict[str, Any]) -> str:
     """The per-class table and the summary, for the terminal."""
     s = metrics["summary"]
-    head = f"{'class':<20} {'inst':>5} {'AP50':>6} {'AP50-95':>8} {'P':>6} {'R':>6} {'FP':>4} {'|dh|% med':>9} {'p90':>6}"
+    head = (
+        f"{'class':<20} {'inst':>5} {'AP50':>6} {'AP50-95':>8} {'P':>6} {'R':>6} {'FP':>4} "
+        f"{'|dh|% med':>9} {'p90':>6}"
+    )
     lines = [head, "-" * len(head)]
     for r in metrics["per_class"]:
         lines.append(
@@ -279,15 +363,18 @@ def format_table(metrics: dict[str, Any]) -> str:
             f"{_fmt(r['precision']):>6} {_fmt(r['recall']):>6} {r['fp']:>4} "
             f"{_fmt(r['height_err_pct_median'], 2):>9} {_fmt(r['height_err_pct_p90'], 2):>6}"
         )
-    lines += ["-" * len(head),
-              f"{'all':<20} {s['instances']:>5} {_fmt(s['map50']):>6} {_fmt(s['map50_95']):>8} "
-              f"{_fmt(s['precision']):>6} {_fmt(s['recall']):>6} {s['fp']:>4} "
-              f"{_fmt(s['height_err_pct_median'], 2):>9} {_fmt(s['height_err_pct_p90'], 2):>6}",
-              f"at conf {metrics['conf']}: {s['matched']} matched (IoU >= {metrics['match_iou']}), "
-              f"IoU median {_fmt(s['iou_median'])}, height error median {_fmt(s['height_err_px_median'], 2)} px "
-              f"(p90 {_fmt(s['height_err_px_p90'], 2)}), width error median {_fmt(s['width_err_pct_median'], 2)} %, "
-              f"centre error median {_fmt(s['center_err_px_median'], 2)} px, "
-              f"false positives per image {_fmt(s['fp_per_image'])}"]
+    lines += [
+        "-" * len(head),
+        f"{'all':<20} {s['instances']:>5} {_fmt(s['map50']):>6} {_fmt(s['map50_95']):>8} "
+        f"{_fmt(s['precision']):>6} {_fmt(s['recall']):>6} {s['fp']:>4} "
+        f"{_fmt(s['height_err_pct_median'], 2):>9} {_fmt(s['height_err_pct_p90'], 2):>6}",
+        f"at conf {metrics['conf']}: {s['matched']} matched (IoU >= {metrics['match_iou']}), "
+        f"IoU median {_fmt(s['iou_median'])}, height error median {_fmt(s['height_err_px_median'], 2)} px "
+        f"(p90 {_fmt(s['height_err_px_p90'], 2)}), "
+        f"width error median {_fmt(s['width_err_pct_median'], 2)} %, "
+        f"centre error median {_fmt(s['center_err_px_median'], 2)} px, "
+        f"false positives per image {_fmt(s['fp_per_image'])}",
+    ]
     return "\n".join(lines)
 
 
@@ -313,17 +400,29 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True) -> dict[str, Path]:
-    """``metrics.json``, ``per_class.csv``, ``box_errors.csv`` and (``plots``) ``pr_curve.png`` under ``out``."""
+    """Write ``metrics.json``, ``per_class.csv``, ``box_errors.csv`` and ``pr_curve.png`` under ``out``."""
     from workbench.io_utils import atomic_write_json
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"json": out / "metrics.json", "per_class": out / "per_class.csv", "box_errors": out / "box_errors.csv"}
+    paths = {
+        "json": out / "metrics.json",
+        "per_class": out / "per_class.csv",
+        "box_errors": out / "box_errors.csv",
+    }
     atomic_write_json(paths["json"], _json_safe({k: v for k, v in metrics.items()}))
     write_csv(paths["per_class"], metrics["per_class"])
-    write_csv(paths["box_errors"], [{**r, "gt_box": " ".join(f"{x:.3f}" for x in r["gt_box"]),
-                                     "pred_box": " ".join(f"{x:.3f}" for x in r["pred_box"])}
-                                    for r in metrics["box_rows"]])
+    write_csv(
+        paths["box_errors"],
+        [
+            {
+                **r,
+                "gt_box": " ".join(f"{x:.3f}" for x in r["gt_box"]),
+                "pred_box": " ".join(f"{x:.3f}" for x in r["pred_box"]),
+            }
+            for r in metrics["box_rows"]
+        ],
+    )
     if plots:
         paths["pr_curve"] = out / "pr_curve.png"
         plot_pr_curve(metrics, paths["pr_curve"])
@@ -347,8 +446,16 @@ def plot_pr_curve(metrics: dict[str, Any], path: Path) -> None:
             ax.plot(rec, prec, lw=1, alpha=0.7, label=f"{name} {_fmt(row['ap50'])}")
     valid = [c for c, r in zip(curves.values(), metrics["per_class"]) if r["instances"]]
     if valid:
-        ax.plot(rec, np.mean(valid, axis=0), color="k", lw=2.5, label=f"all mAP50 {_fmt(metrics['summary']['map50'])}")
-    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title="Precision-recall (IoU 0.5)")
+        ax.plot(
+            rec,
+            np.mean(valid, axis=0),
+            color="k",
+            lw=2.5,
+            label=f"all mAP50 {_fmt(metrics['summary']['map50'])}",
+        )
+    ax.set(
+        xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title="Precision-recall (IoU 0.5)"
+    )
     ax.legend(fontsize=7, loc="lower left", ncol=2 if len(valid) > 10 else 1)
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -67,8 +67,10 @@ def resize_to_fit(image: NDArray[np.uint8], size: int) -> tuple[NDArray[np.uint8
     return image, info
 
 
-def pad_to_square(image: NDArray[np.uint8], size: int, pad_value: int = PAD_VALUE) -> tuple[NDArray, int, int]:
-    """Centre ``image`` (at most ``size`` on each side) in a ``size x size`` canvas: (canvas, pad_x, pad_y)."""
+def pad_to_square(
+    image: NDArray[np.uint8], size: int, pad_value: int = PAD_VALUE
+) -> tuple[NDArray, int, int]:
+    """Centre ``image`` (at most ``size`` a side) in a ``size x size`` canvas: (canvas, pad_x, pad_y)."""
     h, w = image.shape[:2]
     if h > size or w > size:
         raise ValueError(f"image must fit in {size}x{size}. Got {w}x{h} instead.")

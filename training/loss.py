@@ -37,7 +37,7 @@ def ciou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     rho2 = ((a[:, :2] + a[:, 2:]) - (b[:, :2] + b[:, 2:])).pow(2).sum(-1) / 4  # squared centre distance
     v = (4 / math.pi**2) * (torch.atan(wb / hb) - torch.atan(wa / ha)).pow(2)
     with torch.no_grad():
-        alpha = v / (v - iou + (1 + EPS))
+        alpha = v / (v - iou + 1).clamp(min=1e-7)  # 1 + 1e-9 == 1 in float32: a perfect box would give 0/0
     return iou - (rho2 / c2 + v * alpha)
 
 
@@ -48,7 +48,10 @@ def dfl(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     left = target.long()
     w_left = left + 1 - target  # weight of the bin below; the bin above gets 1 - w_left
     logp = logits.log_softmax(-1)
-    loss = -(logp.gather(-1, left[..., None])[..., 0] * w_left + logp.gather(-1, (left + 1)[..., None])[..., 0] * (1 - w_left))
+    loss = -(
+        logp.gather(-1, left[..., None])[..., 0] * w_left
+        + logp.gather(-1, (left + 1)[..., None])[..., 0] * (1 - w_left)
+    )
     return loss.mean(-1)
 
 
@@ -72,7 +75,7 @@ class DetectionLoss:
     def __call__(
         self, raw: torch.Tensor, targets: dict[str, torch.Tensor], size: int
     ) -> tuple[torch.Tensor, dict[str, float]]:
-        """``raw`` ``(B, N, 4R + C)``; ``targets``: ``boxes`` ``(B, M, 4)`` letterbox px, ``labels`` ``(B, M)``,
+        """``raw`` ``(B, N, 4R + C)``; ``targets``: ``boxes`` ``(B, M, 4)`` letterbox px, ``labels``,
         ``mask`` ``(B, M)``. Returns the loss to back-propagate and its terms as floats."""
         raw = raw.float()  # the loss runs in float32 also under autocast
         b, n, _ = raw.shape
@@ -92,11 +95,17 @@ class DetectionLoss:
             weight = t_scores.sum(-1)[fg]  # (K,)
             loss_box = ((1.0 - ciou(pd_boxes[fg], t_boxes[fg])) * weight).sum() / norm
             anc, st = anchors.expand(b, n, 2)[fg], stride.expand(b, n, 1)[fg]
-            t_ltrb = torch.cat([anc - t_boxes[fg][:, :2], t_boxes[fg][:, 2:] - anc], -1) / st  # (K, 4) in strides
+            t_ltrb = (
+                torch.cat([anc - t_boxes[fg][:, :2], t_boxes[fg][:, 2:] - anc], -1) / st
+            )  # (K, 4) in strides
             loss_dfl = (dfl(box_logits[fg].view(-1, 4, self.reg_max), t_ltrb) * weight).sum() / norm
         else:
             loss_box = loss_dfl = raw.sum() * 0.0  # keeps the graph (and DDP) connected
         g_box, g_cls, g_dfl = self.gains
         total = g_box * loss_box + g_cls * loss_cls + g_dfl * loss_dfl
-        parts = {"box": float(loss_box.detach()), "cls": float(loss_cls.detach()), "dfl": float(loss_dfl.detach())}
+        parts = {
+            "box": float(loss_box.detach()),
+            "cls": float(loss_cls.detach()),
+            "dfl": float(loss_dfl.detach()),
+        }
         return total, parts

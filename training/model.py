@@ -51,7 +51,9 @@ class DetectorConfig:
         if self.num_classes < 1:
             raise ValueError(f"num_classes must be at least 1. Got {self.num_classes} instead.")
         if len(self.widths) != 5 or len(self.depths) != 4:
-            raise ValueError(f"widths must have 5 and depths 4 entries. Got {self.widths}, {self.depths} instead.")
+            raise ValueError(
+                f"widths must have 5 and depths 4 entries. Got {self.widths}, {self.depths} instead."
+            )
         if self.reg_max < 2:
             raise ValueError(f"reg_max must be at least 2. Got {self.reg_max} instead.")
 
@@ -94,9 +96,13 @@ MODEL_SIZES: dict[str, dict] = {
 class ConvBNAct(nn.Module):
     """Conv -> BatchNorm -> SiLU; ``stride=2`` halves the map."""
 
-    def __init__(self, c_in: int, c_out: int, k: int = 3, stride: int = 1, padding: int | None = None) -> None:
+    def __init__(
+        self, c_in: int, c_out: int, k: int = 3, stride: int = 1, padding: int | None = None
+    ) -> None:
         super().__init__()
-        self.conv = nn.Conv2d(c_in, c_out, k, stride, padding=k // 2 if padding is None else padding, bias=False)
+        self.conv = nn.Conv2d(
+            c_in, c_out, k, stride, padding=k // 2 if padding is None else padding, bias=False
+        )
         self.bn = nn.BatchNorm2d(c_out, eps=1e-3, momentum=0.03)
         self.act = nn.SiLU(inplace=True)
 
@@ -207,7 +213,9 @@ class Neck(nn.Module):
         self.bu5 = CSPBlock(c4 + c5, c5, n)
 
     def forward(self, p3: torch.Tensor, p4: torch.Tensor, p5: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        t4 = self.td4(torch.cat([F.interpolate(p5, scale_factor=2.0, mode="nearest"), p4], 1))  # (B, c4, S/16)
+        t4 = self.td4(
+            torch.cat([F.interpolate(p5, scale_factor=2.0, mode="nearest"), p4], 1)
+        )  # (B, c4, S/16)
         n3 = self.td3(torch.cat([F.interpolate(t4, scale_factor=2.0, mode="nearest"), p3], 1))  # (B, c3, S/8)
         n4 = self.bu4(torch.cat([self.down3(n3), t4], 1))  # (B, c4, S/16)
         n5 = self.bu5(torch.cat([self.down4(n4), p5], 1))  # (B, c5, S/32)

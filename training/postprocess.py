@@ -74,8 +74,10 @@ def _softmax(x: NDArray, axis: int = -1) -> NDArray:
     return e / e.sum(axis=axis, keepdims=True)
 
 
-def decode_raw(raw: NDArray, size: int, reg_max: int, strides: tuple[int, ...] = STRIDES) -> tuple[NDArray, NDArray]:
-    """Raw output ``(B, N, 4 * reg_max + C)`` -> boxes ``(B, N, 4)`` letterbox xyxy and scores ``(B, N, C)``."""
+def decode_raw(
+    raw: NDArray, size: int, reg_max: int, strides: tuple[int, ...] = STRIDES
+) -> tuple[NDArray, NDArray]:
+    """Raw output ``(B, N, 4 * reg_max + C)`` -> boxes ``(B, N, 4)`` letterbox xyxy, scores ``(B, N, C)``."""
     raw = np.asarray(raw, dtype=np.float64)
     b, n, _ = raw.shape
     points, stride_col = make_anchors(size, strides)
@@ -88,7 +90,9 @@ def decode_raw(raw: NDArray, size: int, reg_max: int, strides: tuple[int, ...] =
     return boxes, scores
 
 
-def nms(boxes: NDArray, scores: NDArray, iou_threshold: float, max_keep: int | None = None) -> NDArray[np.int64]:
+def nms(
+    boxes: NDArray, scores: NDArray, iou_threshold: float, max_keep: int | None = None
+) -> NDArray[np.int64]:
     """Greedy non-maximum suppression; indices of the kept boxes, highest score first.
 
     A box is suppressed by a higher-scoring kept box when their IoU exceeds ``iou_threshold``;

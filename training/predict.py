@@ -1,4 +1,4 @@
-"""Prediction: the torch detector on images, and ``lwb predict``'s outputs (VOC XML, YOLO txt, JSON, drawings).
+"""Prediction: the torch detector on images, and ``lwb predict``'s outputs (VOC XML, YOLO, JSON, drawings).
 
 :class:`TorchDetector` and the ONNX detector of :mod:`workbench.export` share one call shape:
 ``detector.classes`` and ``detector.predict(images_rgb) -> list[Detections]`` in original pixels,
@@ -30,8 +30,16 @@ class TorchDetector:
     """A torch :class:`~workbench.training.model.Detector` with its letterbox and decoding."""
 
     def __init__(
-        self, model: Any, classes: Sequence[str], *, imgsz: int, device: Any = "cpu", conf: float = 0.25,
-        iou: float = 0.6, decode: str = "nms", max_det: int = 100,
+        self,
+        model: Any,
+        classes: Sequence[str],
+        *,
+        imgsz: int,
+        device: Any = "cpu",
+        conf: float = 0.25,
+        iou: float = 0.6,
+        decode: str = "nms",
+        max_det: int = 100,
     ) -> None:
         self.model, self.classes, self.imgsz = model, tuple(classes), int(imgsz)
         self.device, self.conf, self.iou, self.decode, self.max_det = device, conf, iou, decode, max_det
@@ -64,15 +72,21 @@ class TorchDetector:
         boxes, scores = boxes.cpu().double().numpy(), scores.cpu().double().numpy()
         out = []
         for b, s, info in zip(boxes, scores, infos):
-            det = select_detections(b, s, conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det)
+            det = select_detections(
+                b, s, conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det
+            )
             out.append(Detections(boxes_from_letterbox(det.boxes, info), det.scores, det.class_ids))
         return out
 
-    def predict_dataset(self, dataset: Dataset, *, batch: int = 16, progress: bool = False) -> list[Detections]:
+    def predict_dataset(
+        self, dataset: Dataset, *, batch: int = 16, progress: bool = False
+    ) -> list[Detections]:
         return predict_dataset(self, dataset, batch=batch, progress=progress)
 
 
-def predict_dataset(detector: Any, dataset: Dataset, *, batch: int = 16, progress: bool = False) -> list[Detections]:
+def predict_dataset(
+    detector: Any, dataset: Dataset, *, batch: int = 16, progress: bool = False
+) -> list[Detections]:
     """Run any detector (``.predict(images)``) over every image of ``dataset``, in order."""
     from tqdm import tqdm
 
@@ -96,12 +110,18 @@ def list_images(source: str | Path) -> tuple[Path, list[Path]]:
         files = sorted(f for f in p.rglob("*") if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file())
         root = p
     else:
-        files = sorted(Path(f) for f in glob.glob(str(source), recursive=True) if Path(f).suffix.lower() in IMAGE_SUFFIXES)
+        files = sorted(
+            Path(f)
+            for f in glob.glob(str(source), recursive=True)
+            if Path(f).suffix.lower() in IMAGE_SUFFIXES
+        )
         parts = Path(str(source)).parts
         fixed = next((i for i, part in enumerate(parts) if any(ch in part for ch in "*?[")), len(parts))
         root = Path(*parts[:fixed]) if fixed else Path(".")
     if not files:
-        raise InputError("no images found (give an image, a folder or a glob pattern)", file=source, show_value=False)
+        raise InputError(
+            "no images found (give an image, a folder or a glob pattern)", file=source, show_value=False
+        )
     return root, files
 
 
@@ -146,13 +166,27 @@ def draw_detections(image: np.ndarray, det: Detections, classes: Sequence[str]) 
         x1, y1, x2, y2 = (round(float(v)) for v in box)
         cv2.rectangle(out, (x1, y1), (x2 - 1, y2 - 1), color, max(1, round(2 * scale)))
         label = f"{classes[c]} {score:.2f}"
-        cv2.putText(out, label, (x1, max(y1 - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * max(scale, 0.6), color,
-                    max(1, round(scale)), cv2.LINE_AA)
+        cv2.putText(
+            out,
+            label,
+            (x1, max(y1 - 4, 10)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45 * max(scale, 0.6),
+            color,
+            max(1, round(scale)),
+            cv2.LINE_AA,
+        )
     return out
 
 
 def write_predictions(
-    detector: Any, source: str | Path, out: str | Path, *, batch: int = 8, draw: bool = True, progress: bool = True,
+    detector: Any,
+    source: str | Path,
+    out: str | Path,
+    *,
+    batch: int = 8,
+    draw: bool = True,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Predict every image of ``source`` and write, under ``out``: ``predictions.json`` (one entry per image:
     path, width, height, detections [class_name, class_id, score, box xyxy]), ``voc/*.xml``,
@@ -177,7 +211,9 @@ def write_predictions(
             atomic_write_text(safe_join(out / "voc", stem + ".xml"), voc_xml(rel, w, h, det, classes))
             atomic_write_text(safe_join(out / "yolo", stem + ".txt"), yolo_txt(w, h, det))
             if draw:
-                ok, png = cv2.imencode(".jpg", draw_detections(image, det, classes), [cv2.IMWRITE_JPEG_QUALITY, 90])
+                _, png = cv2.imencode(
+                    ".jpg", draw_detections(image, det, classes), [cv2.IMWRITE_JPEG_QUALITY, 90]
+                )
                 atomic_write_bytes(safe_join(out / "images", stem + ".jpg"), png.tobytes())
             listing.append(_json_entry(rel, w, h, det, classes))
         bar.update(len(chunk))
@@ -189,10 +225,16 @@ def write_predictions(
 
 def _json_entry(path: str, w: int, h: int, det: Detections, classes: Sequence[str]) -> dict[str, Any]:
     return {
-        "path": path, "width": int(w), "height": int(h),
+        "path": path,
+        "width": int(w),
+        "height": int(h),
         "detections": [
-            {"class_name": classes[c], "class_id": int(c), "score": round(float(s), 6),
-             "box": [round(float(v), 3) for v in b]}
+            {
+                "class_name": classes[c],
+                "class_id": int(c),
+                "score": round(float(s), 6),
+                "box": [round(float(v), 3) for v in b],
+            }
             for b, s, c in zip(det.boxes, det.scores, det.class_ids)
         ],
     }
@@ -205,7 +247,10 @@ def read_predictions(path: str | Path) -> list[dict[str, Any]]:
 
 def detections_from_json(entries: Iterable[dict[str, Any]]) -> list[Detections]:
     return [
-        Detections([d["box"] for d in e["detections"]], [d["score"] for d in e["detections"]],
-                   [d["class_id"] for d in e["detections"]])
+        Detections(
+            [d["box"] for d in e["detections"]],
+            [d["score"] for d in e["detections"]],
+            [d["class_id"] for d in e["detections"]],
+        )
         for e in entries
     ]

@@ -96,7 +96,9 @@ class TrainSettings:
         require(self.max_det >= 1, "max_det", "be at least 1", self.max_det)
         require(
             self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:"),
-            "device", "be 'auto', 'cpu', 'cuda' or 'cuda:N'", self.device,
+            "device",
+            "be 'auto', 'cpu', 'cuda' or 'cuda:N'",
+            self.device,
         )
         require(self.threads >= 0, "threads", "be non-negative (0 = automatic)", self.threads)
         require(self.seed >= 0, "seed", "be non-negative", self.seed)

@@ -88,8 +88,12 @@ def setup_runtime(settings: TrainSettings) -> Runtime:
         want = "cuda" if torch.cuda.is_available() else "cpu"
     if want.startswith("cuda"):
         if not torch.cuda.is_available():
-            raise ConfigError("device is 'cuda' but no CUDA device is available (use --device cpu or auto)",
-                              field="device", value=settings.device, show_value=False)
+            raise ConfigError(
+                "device is 'cuda' but no CUDA device is available (use --device cpu or auto)",
+                field="device",
+                value=settings.device,
+                show_value=False,
+            )
         device = torch.device(f"cuda:{local_rank}" if want == "cuda" and world > 1 else want)
         torch.cuda.set_device(device)
     else:
@@ -161,7 +165,11 @@ def build_optimizer(model: nn.Module, s: TrainSettings) -> torch.optim.Optimizer
 
 def build_scheduler(optimizer: torch.optim.Optimizer, s: TrainSettings, iters_per_epoch: int, epochs: int):
     total = iters_per_epoch * epochs
-    warmup = min(max(round(s.warmup_epochs * iters_per_epoch), s.warmup_min_iters), total // 2) if s.warmup_epochs else 0
+    warmup = (
+        min(max(round(s.warmup_epochs * iters_per_epoch), s.warmup_min_iters), total // 2)
+        if s.warmup_epochs
+        else 0
+    )
     return torch.optim.lr_scheduler.LambdaLR(optimizer, WarmupCosine(warmup, total, s.lr_final))
 
 
@@ -171,9 +179,16 @@ def build_scheduler(optimizer: torch.optim.Optimizer, s: TrainSettings, iters_pe
 
 
 def train_one_epoch(
-    model: nn.Module, criterion: DetectionLoss, optimizer: torch.optim.Optimizer, scheduler: Any,
-    scaler: torch.amp.GradScaler, ema: ModelEMA, loader: torch.utils.data.DataLoader, epoch: int,
-    rt: Runtime, s: TrainSettings,
+    model: nn.Module,
+    criterion: DetectionLoss,
+    optimizer: torch.optim.Optimizer,
+    scheduler: Any,
+    scaler: torch.amp.GradScaler,
+    ema: ModelEMA,
+    loader: torch.utils.data.DataLoader,
+    epoch: int,
+    rt: Runtime,
+    s: TrainSettings,
 ) -> dict[str, float]:
     """One pass over ``loader``; returns the mean loss terms and the last learning rate."""
     from tqdm import tqdm
@@ -209,7 +224,9 @@ def train_one_epoch(
         sums["loss"] += float(loss.detach())
         for k, v in parts.items():
             sums[k] += v
-        bar.set_postfix({k: f"{v / n:.3f}" for k, v in sums.items()} | {"lr": f"{scheduler.get_last_lr()[0]:.2e}"})
+        bar.set_postfix(
+            {k: f"{v / n:.3f}" for k, v in sums.items()} | {"lr": f"{scheduler.get_last_lr()[0]:.2e}"}
+        )
     means = {f"train/{k}": v / max(n, 1) for k, v in sums.items()}
     return means | {"lr": scheduler.get_last_lr()[0]}
 
@@ -223,21 +240,32 @@ def unwrap(model: nn.Module) -> Detector:
 # --------------------------------------------------------------------------------------------
 
 
-def _load_data(s: TrainSettings, dataset: Dataset | None, val_dataset: Dataset | None) -> tuple[Dataset, Dataset]:
+def _load_data(
+    s: TrainSettings, dataset: Dataset | None, val_dataset: Dataset | None
+) -> tuple[Dataset, Dataset]:
     if dataset is None:
         if not s.data:
-            raise ConfigError("data must name a dataset (a folder, a data.yaml or a COCO JSON)", field="data",
-                              value=s.data, show_value=False)
+            raise ConfigError(
+                "data must name a dataset (a folder, a data.yaml or a COCO JSON)",
+                field="data",
+                value=s.data,
+                show_value=False,
+            )
         from workbench.datasets.io import load_dataset
 
         dataset = load_dataset(s.data)
         if s.val_data:
             val_dataset = load_dataset(s.val_data, classes=dataset.classes)
     if val_dataset is None:
-        return split_train_val(dataset, train=s.train_split, val=s.val_split, fraction=s.val_fraction, seed=s.seed)
+        return split_train_val(
+            dataset, train=s.train_split, val=s.val_split, fraction=s.val_fraction, seed=s.seed
+        )
     if tuple(val_dataset.classes) != tuple(dataset.classes):
-        raise InputError("validation classes differ from training classes", field="val_data",
-                         value=list(val_dataset.classes))
+        raise InputError(
+            "validation classes differ from training classes",
+            field="val_data",
+            value=list(val_dataset.classes),
+        )
     train_ds = dataset.subset(s.train_split) if s.train_split in dataset.splits else dataset
     return train_ds, val_dataset
 
@@ -247,7 +275,10 @@ def _prepare_out(s: TrainSettings, resuming: bool) -> Path:
     if not resuming and (out / "last.pt").exists() and not s.exist_ok:
         raise ConfigError(
             f"{out} already holds a run (last.pt); continue it with --resume {out}, or choose another --out "
-            "(--exist-ok overwrites)", field="out", value=str(out), show_value=False,
+            "(--exist-ok overwrites)",
+            field="out",
+            value=str(out),
+            show_value=False,
         )
     out.mkdir(parents=True, exist_ok=True)
     return out
@@ -259,8 +290,11 @@ def _resume_state(resume: str | Path, overrides: dict[str, Any]) -> tuple[dict[s
     state = read_checkpoint(path)
     for key in ("optimizer", "scheduler", "ema", "settings", "epoch"):
         if key not in state:
-            raise InputError(f"checkpoint cannot be resumed: it lacks {key!r} (a stripped or best-only file?)",
-                             file=path, show_value=False)
+            raise InputError(
+                f"checkpoint cannot be resumed: it lacks {key!r} (a stripped or best-only file?)",
+                file=path,
+                show_value=False,
+            )
     saved = dict(state["settings"])
     saved.update({k: v for k, v in overrides.items() if k in RESUME_OVERRIDABLE and v is not None})
     saved["out"] = str(path.parent)
@@ -268,8 +302,12 @@ def _resume_state(resume: str | Path, overrides: dict[str, Any]) -> tuple[dict[s
 
 
 def train(
-    settings: TrainSettings, *, dataset: Dataset | None = None, val_dataset: Dataset | None = None,
-    resume: str | Path | None = None, resume_overrides: dict[str, Any] | None = None,
+    settings: TrainSettings,
+    *,
+    dataset: Dataset | None = None,
+    val_dataset: Dataset | None = None,
+    resume: str | Path | None = None,
+    resume_overrides: dict[str, Any] | None = None,
     epoch_callback: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Train a detector; returns ``{"out", "best", "last", "best_fitness", "epochs", "history"}``.
@@ -294,21 +332,40 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
     train_ds, val_ds = _load_data(s, dataset, val_dataset)
     classes = tuple(train_ds.classes)
     if state is not None and tuple(state["classes"]) != classes:
-        raise InputError("the data's classes differ from the checkpoint's", field="classes", value=list(classes))
+        raise InputError(
+            "the data's classes differ from the checkpoint's", field="classes", value=list(classes)
+        )
     out = _prepare_out(s, state is not None) if rt.is_main else Path(s.out)
 
     seed_everything(s.seed)
-    cfg = DetectorConfig.from_dict(state["model_config"]) if state else config_for(s.model, len(classes), s.reg_max)
+    cfg = (
+        DetectorConfig.from_dict(state["model_config"])
+        if state
+        else config_for(s.model, len(classes), s.reg_max)
+    )
     model = build_model(cfg).to(rt.device).to(memory_format=torch.channels_last)
     augmenter = make_augmenter(s.augment, classes, s.no_flip_classes)
     data = DetectionDataset(train_ds, s.imgsz, augmenter=augmenter, seed=s.seed)
-    sampler = torch.utils.data.DistributedSampler(data, num_replicas=rt.world_size, rank=rt.rank, shuffle=True,
-                                                  seed=s.seed, drop_last=False)
+    sampler = torch.utils.data.DistributedSampler(
+        data, num_replicas=rt.world_size, rank=rt.rank, shuffle=True, seed=s.seed, drop_last=False
+    )
     per_rank = max(1, s.batch // rt.world_size)
-    loader = torch.utils.data.DataLoader(data, batch_size=per_rank, sampler=sampler, num_workers=s.workers,
-                                         collate_fn=collate, pin_memory=rt.device.type == "cuda")
-    criterion = DetectionLoss(cfg.num_classes, cfg.reg_max, box_gain=s.box_gain, cls_gain=s.cls_gain,
-                              dfl_gain=s.dfl_gain, assigner=TaskAlignedAssigner(topk=s.topk))
+    loader = torch.utils.data.DataLoader(
+        data,
+        batch_size=per_rank,
+        sampler=sampler,
+        num_workers=s.workers,
+        collate_fn=collate,
+        pin_memory=rt.device.type == "cuda",
+    )
+    criterion = DetectionLoss(
+        cfg.num_classes,
+        cfg.reg_max,
+        box_gain=s.box_gain,
+        cls_gain=s.cls_gain,
+        dfl_gain=s.dfl_gain,
+        assigner=TaskAlignedAssigner(topk=s.topk),
+    )
     optimizer = build_optimizer(model, s)
     total_epochs = int(state.get("total_epochs", s.epochs)) if state else s.epochs
     scheduler = build_scheduler(optimizer, s, len(loader), total_epochs)
@@ -319,11 +376,16 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         start, best_fitness = _restore(state, model, ema, optimizer, scheduler, scaler)
         history = [r for r in _read_history(out / "results.csv") if int(r["epoch"]) <= start]
         if start >= total_epochs:
-            raise TrainingError(f"the run in {out} already finished ({total_epochs} epochs); nothing to resume")
+            raise TrainingError(
+                f"the run in {out} already finished ({total_epochs} epochs); nothing to resume"
+            )
     if rt.is_main:
         _write_settings(out, s)
-        print(f"training {cfg.num_classes} classes on {len(train_ds)} images (val {len(val_ds)}), "
-              f"{unwrap(model).num_parameters() / 1e6:.2f} M parameters, {rt.device}, world size {rt.world_size}")
+        print(
+            f"training {cfg.num_classes} classes on {len(train_ds)} images (val {len(val_ds)}), "
+            f"{unwrap(model).num_parameters() / 1e6:.2f} M parameters, {rt.device}, "
+            f"world size {rt.world_size}"
+        )
     if rt.distributed:
         ddp_ids = [rt.device.index] if rt.device.type == "cuda" else None
         model = nn.parallel.DistributedDataParallel(model, device_ids=ddp_ids)
@@ -332,12 +394,34 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)
         data.set_epoch(epoch)
-        row = {"epoch": epoch + 1, **train_one_epoch(model, criterion, optimizer, scheduler, scaler, ema, loader,
-                                                      epoch, rt, replace(s, epochs=total_epochs))}
+        row = {
+            "epoch": epoch + 1,
+            **train_one_epoch(
+                model,
+                criterion,
+                optimizer,
+                scheduler,
+                scaler,
+                ema,
+                loader,
+                epoch,
+                rt,
+                replace(s, epochs=total_epochs),
+            ),
+        }
         last = epoch + 1 == total_epochs
         if rt.is_main and ((epoch + 1) % s.val_interval == 0 or last):
-            metrics = evaluate(ema.module, val_ds, imgsz=s.imgsz, device=rt.device, batch=max(per_rank, 8),
-                               conf=s.conf, iou=s.iou, decode=s.decode, max_det=s.max_det)["summary"]
+            metrics = evaluate(
+                ema.module,
+                val_ds,
+                imgsz=s.imgsz,
+                device=rt.device,
+                batch=max(per_rank, 8),
+                conf=s.conf,
+                iou=s.iou,
+                decode=s.decode,
+                max_det=s.max_det,
+            )["summary"]
             row.update({f"val/{k}": metrics[k] for k in VAL_COLUMNS})
         row["seconds"] = time.perf_counter() - t0
         if epoch == start == 0 and s.time_limit:
@@ -346,8 +430,20 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
             fitness = row.get("val/map50_95", float("nan"))
             improved = not math.isnan(fitness) and fitness > best_fitness
             best_fitness = fitness if improved else best_fitness
-            ckpt = _checkpoint(cfg, classes, s, epoch, total_epochs, model, ema, optimizer, scheduler, scaler,
-                               row, best_fitness)
+            ckpt = _checkpoint(
+                cfg,
+                classes,
+                s,
+                epoch,
+                total_epochs,
+                model,
+                ema,
+                optimizer,
+                scheduler,
+                scaler,
+                row,
+                best_fitness,
+            )
             save_checkpoint(out / "last.pt", ckpt)
             if improved:
                 save_checkpoint(out / "best.pt", ckpt)
@@ -358,12 +454,26 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
             epoch_callback(epoch, row)
         if rt.distributed:
             torch.distributed.barrier()
-    return {"out": str(out), "last": str(out / "last.pt"), "best": str(out / "best.pt"),
-            "best_fitness": best_fitness, "epochs": total_epochs, "history": history}
+    return {
+        "out": str(out),
+        "last": str(out / "last.pt"),
+        "best": str(out / "best.pt"),
+        "best_fitness": best_fitness,
+        "epochs": total_epochs,
+        "history": history,
+    }
 
 
-VAL_COLUMNS = ("map50", "map50_95", "precision", "recall", "fp_per_image", "iou_median",
-               "height_err_pct_median", "height_err_pct_p90")
+VAL_COLUMNS = (
+    "map50",
+    "map50_95",
+    "precision",
+    "recall",
+    "fp_per_image",
+    "iou_median",
+    "height_err_pct_median",
+    "height_err_pct_p90",
+)
 
 
 def _fit_to_time(s: TrainSettings, rt: Runtime, seconds: float, scheduler: Any, iters_per_epoch: int) -> int:
@@ -383,12 +493,21 @@ def _fit_to_time(s: TrainSettings, rt: Runtime, seconds: float, scheduler: Any, 
 
 def _checkpoint(cfg, classes, s, epoch, total_epochs, model, ema, optimizer, scheduler, scaler, row, best):
     return {
-        "model_config": cfg.to_dict(), "classes": list(classes), "imgsz": s.imgsz, "settings": to_dict(s),
-        "epoch": epoch, "total_epochs": total_epochs,
-        "model": unwrap(model).state_dict(), "ema": ema.module.state_dict(), "ema_updates": ema.updates,
-        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
+        "model_config": cfg.to_dict(),
+        "classes": list(classes),
+        "imgsz": s.imgsz,
+        "settings": to_dict(s),
+        "epoch": epoch,
+        "total_epochs": total_epochs,
+        "model": unwrap(model).state_dict(),
+        "ema": ema.module.state_dict(),
+        "ema_updates": ema.updates,
+        "optimizer": optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "scaler": scaler.state_dict(),
         "rng": {"torch": torch.get_rng_state(), "python": list(random.getstate()[1])},
-        "metrics": {k: float(v) for k, v in row.items()}, "best_fitness": float(best),
+        "metrics": {k: float(v) for k, v in row.items()},
+        "best_fitness": float(best),
     }
 
 
@@ -407,8 +526,11 @@ def _restore(state, model, ema, optimizer, scheduler, scaler) -> tuple[int, floa
 
 
 def _print_row(row: dict[str, Any]) -> None:
-    val = "  ".join(f"{k[4:]} {v:.3f}" for k, v in row.items() if k.startswith("val/") and k[4:] in
-                    ("map50", "map50_95", "height_err_pct_median", "fp_per_image"))
+    val = "  ".join(
+        f"{k[4:]} {v:.3f}"
+        for k, v in row.items()
+        if k.startswith("val/") and k[4:] in ("map50", "map50_95", "height_err_pct_median", "fp_per_image")
+    )
     print(f"epoch {row['epoch']}: loss {row['train/loss']:.4f}  {val}  ({row['seconds']:.1f} s)")
 
 
@@ -424,7 +546,10 @@ def _read_history(path: Path) -> list[dict[str, Any]]:
     if not path.is_file():
         return []
     with open(path, encoding="utf-8", newline="") as fh:
-        return [{k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()} for r in csv.DictReader(fh)]
+        return [
+            {k: float(v) if v not in ("", None) else float("nan") for k, v in r.items()}
+            for r in csv.DictReader(fh)
+        ]
 
 
 def _write_history(out: Path, history: list[dict[str, Any]], *, plots: bool) -> None:
@@ -459,7 +584,7 @@ def plot_history(history: list[dict[str, Any]], path: Path) -> None:
             ax.plot(*zip(*pts), marker="o", ms=3)
         ax.set_title(key, fontsize=9)
         ax.grid(alpha=0.3)
-    for ax in list(axes.flat)[len(keys):]:
+    for ax in list(axes.flat)[len(keys) :]:
         ax.axis("off")
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:
