@@ -1,9 +1,310 @@
-"""Subcommands of this stage for the ``lwb`` command (registered by :mod:`workbench.cli`)."""
+"""Subcommands of the localization stage: localize, trilaterate, calibrate, evaluate-poses.
+
+Registration is argparse only; handlers import numpy, scipy, scikit-learn and OpenCV inside, and
+nothing here ever imports torch (a robot runs this with onnxruntime, numpy and OpenCV only). Lengths
+on the command line are in the site's units, like every file the commands read and write.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def _param(text: str) -> tuple[str, Any]:
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE. Got {text!r} instead.")
+    return key.strip(), yaml.safe_load(value)
+
+
+def _add_site_solver(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--site", required=True, help="site file or preset name (ward, lab-room)")
+    p.add_argument("--solver", default="ransac",
+                   help="solver name, a comma list, or 'all' (default: ransac)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
+                   help="solver parameter, repeatable (given to every solver that has it), e.g. loss=huber")
+    p.add_argument("--out", required=True, type=Path, help="poses CSV to write (site units)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this stage's subcommands to ``sub``. Heavy imports belong inside the handlers."""
+    p = sub.add_parser("localize", help="camera poses from landmark boxes (model, detections or annotations)",
+                       description="Range every landmark box and trilaterate the camera on the site map.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", type=Path, help="ONNX detector; give IMAGES (files or folders)")
+    src.add_argument("--detections", type=Path, help="detections JSON as `lwb predict` writes it")
+    src.add_argument("--annotations", type=Path, help="a dataset's ground-truth boxes (the oracle case)")
+    p.add_argument("images", nargs="*", type=Path, help="images for --model")
+    p.add_argument("--camera", required=True, help="camera file or preset name (robot-cam, phone-cam)")
+    _add_site_solver(p)
+    p.add_argument("--ranges-out", type=Path, help="also write every box's range (and why gated) as CSV")
+    p.add_argument("--config", type=Path, help="YAML of ranging settings (RangingSettings fields)")
+    p.add_argument("--offset", choices=("auto", "projective", "geometric", "reference", "none"),
+                   default="auto", help="centre correction; auto: projective, or geometric when the camera "
+                                        "has a calibration section")
+    p.add_argument("--dimension", choices=("height", "width"), help="box side to range with (height)")
+    p.add_argument("--sigma-h", type=float, help="box height noise in px (1)")
+    p.add_argument("--sigma-u", type=float, help="box centre noise in px (1)")
+    p.add_argument("--border-margin", type=float, help="px from the border that count as truncated (1)")
+    p.add_argument("--min-score", type=float, help="ignore detections below this score (0)")
+    p.add_argument("--min-range", type=float, help="shortest plausible range, site units")
+    p.add_argument("--max-range", type=float, help="longest plausible range, site units")
+    p.add_argument("--duplicates", choices=("best", "keep"), help="several boxes of one class (best)")
+    p.add_argument("--skip-unknown-classes", action="store_true",
+                   help="gate boxes of classes the site lacks instead of stopping")
+    p.add_argument("--no-calibration", action="store_true", help="ignore the camera's calibration section")
+    p.add_argument("--no-off-axis", action="store_true", help="no off-axis correction (the reference works')")
+    p.set_defaults(func=_localize)
+
+    p = sub.add_parser("trilaterate", help="camera poses straight from measured ranges (CSV)",
+                       description="Run the solvers on ranges from any sensor: CSV columns image, landmark, "
+                                   "range, optional bearing (degrees), sigma, sigma_bearing, in site units.")
+    p.add_argument("--ranges", required=True, type=Path, help="ranges CSV")
+    _add_site_solver(p)
+    p.set_defaults(func=_trilaterate)
+
+    p = sub.add_parser("calibrate", help="per-landmark ranging calibration from captures at known distances",
+                       description="Fit FL = h D / H (the reference works) and h = a / D + b (robust) per "
+                                   "landmark, and write the camera file's calibration section.")
+    p.add_argument("captures", type=Path, help="dataset (VOC, YOLO, COCO) of calibration captures")
+    p.add_argument("--site", required=True)
+    p.add_argument("--camera", required=True)
+    p.add_argument("--out", required=True, type=Path, help="calibrated camera YAML to write")
+    p.add_argument("--method", choices=("reference", "huber", "ransac"), default="reference",
+                   help="what ranging will use: the mean focal length, or the robust fit with its offset")
+    p.add_argument("--distances", type=Path, help="CSV image, landmark, distance[, unit] (site units)")
+    p.add_argument("--distance-attribute", default="distance",
+                   help="object attribute holding the distance in metres (distance)")
+    p.add_argument("--distance-to", choices=("center", "face"), default="center",
+                   help="whether the known distances reach the landmark's centre or its front face")
+    p.add_argument("--offset", choices=("geometric", "reference", "none"), default="geometric",
+                   help="centre-to-face correction for --distance-to center")
+    p.add_argument("--residual-threshold", type=float, default=3.0, help="RANSAC inlier threshold, px")
+    p.add_argument("--plot", type=Path, help="PNG of the fits (default: beside --out)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_calibrate)
+
+    p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
+                       description="Mean, median, p90 and max position error, heading error, success rate, "
+                                   "a CDF plot, and the reference works' figures.")
+    p.add_argument("estimates", type=Path, help="poses CSV from lwb localize or trilaterate")
+    p.add_argument("truth", type=Path, help="CSV image, x, y[, heading_deg] in site units")
+    p.add_argument("--out", type=Path, help="folder for metrics JSON/CSV, errors CSV and the CDF plot")
+    p.add_argument("--ranges", type=Path, help="ranges CSV (lwb localize --ranges-out) for the distance MAPE")
+    p.add_argument("--site", help="site, to compute true ranges from the truth poses")
+    p.set_defaults(func=_evaluate)
+
+
+# --- handlers --------------------------------------------------------------------------------
+
+
+def _ranging_settings(args: argparse.Namespace, site: Any, camera: Any) -> Any:
+    from workbench.config import from_mapping, load_yaml_mapping
+
+    from .ranging import RangingSettings
+
+    data: dict[str, Any] = load_yaml_mapping(args.config) if args.config else {}
+    flags = {"dimension": args.dimension, "sigma_h": args.sigma_h, "sigma_u": args.sigma_u,
+             "border_margin": args.border_margin, "min_score": args.min_score,
+             "duplicates": args.duplicates}
+    data.update({k: v for k, v in flags.items() if v is not None})
+    for key in ("min_range", "max_range"):
+        if getattr(args, key) is not None:
+            data[key] = getattr(args, key) * site.scale
+    if args.offset != "auto":
+        data["offset"] = args.offset
+    elif "offset" not in data:
+        data["offset"] = "geometric" if camera.calibration is not None and not args.no_calibration \
+            else "projective"
+    if args.skip_unknown_classes:
+        data["unknown_classes"] = "gate"
+    if args.no_calibration:
+        data["use_calibration"] = False
+    if args.no_off_axis:
+        data["off_axis"] = False
+    return from_mapping(RangingSettings, data, file=args.config)
+
+
+def _images(paths: list[Path]) -> list[tuple[Path, str]]:
+    from workbench.errors import InputError
+
+    out = []
+    for p in paths:
+        if p.is_dir():
+            out.extend((f, f.relative_to(p).as_posix()) for f in sorted(p.rglob("*"))
+                       if f.suffix.lower() in IMAGE_SUFFIXES)
+        elif p.is_file():
+            out.append((p, p.name))
+        else:
+            raise InputError("file not found", file=p, show_value=False)
+    if not out:
+        raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) found", file=", ".join(map(str, paths)),
+                         show_value=False)
+    return out
+
+
+def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
+    from workbench.errors import InputError, WorkbenchError
+
+    from .io import Frame
+    from .ranging import Detection
+
+    if not images:
+        raise InputError("--model needs IMAGES (files or folders)", field="images", show_value=False)
+    try:
+        from workbench.export import OnnxDetector
+    except ImportError:
+        raise WorkbenchError("--model needs workbench.export.OnnxDetector (the ONNX runtime detector), "
+                             "which this installation does not have yet; use --detections or --annotations"
+                             ) from None
+    import cv2
+
+    detector = OnnxDetector(model)
+    frames = []
+    for path, name in _images(images):
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError("cannot be read as an image", file=path, show_value=False)
+        dets = tuple(Detection(d.class_name, d.box, float(d.score)) for d in detector.predict(
+            cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)))
+        frames.append(Frame(name, bgr.shape[1], bgr.shape[0], dets, str(path)))
+    return frames
+
+
+def _summary(records: list[Any], site: Any) -> str:
+    import numpy as np
+
+    from .io import format_table
+
+    rows = []
+    for solver in dict.fromkeys(r.solver for r in records):
+        mine = [r for r in records if r.solver == solver]
+        ok = [r for r in mine if r.status == "ok"]
+        crlb = [r.crlb_bound / site.scale for r in ok if np.isfinite(r.crlb_bound)]
+        statuses = {s: sum(r.status == s for r in mine) for s in dict.fromkeys(r.status for r in mine)}
+        rows.append({"solver": solver, "images": len(mine), "ok": len(ok),
+                     "median_crlb": float(np.median(crlb)) if crlb else float("nan"),
+                     "statuses": ", ".join(f"{k}: {v}" for k, v in statuses.items())})
+    return format_table(rows, ["solver", "images", "ok", "median_crlb", "statuses"])
+
+
+def _solve_and_write(args: argparse.Namespace, site: Any, records: list[Any]) -> int:
+    from .io import write_poses_csv
+
+    write_poses_csv(args.out, records, site)
+    if not args.quiet:
+        print(_summary(records, site))
+        print(f"wrote {args.out} ({len(records)} rows, lengths in {site.units})")
+    return 0
+
+
+def _localize(args: argparse.Namespace) -> int:
+    from workbench.camera import load_camera
+    from workbench.errors import InputError
+    from workbench.site import load_site
+
+    from .batch import localize_frames, make_solvers, solver_names
+    from .io import RANGE_COLUMNS, frames_from_dataset, read_detections_json, write_csv
+
+    site, camera = load_site(args.site), load_camera(args.camera)
+    solvers = make_solvers(solver_names(args.solver), dict(args.param))
+    settings = _ranging_settings(args, site, camera)
+    if args.images and args.model is None:
+        raise InputError("IMAGES go with --model only", field="images", show_value=False)
+    if args.detections is not None:
+        frames = read_detections_json(args.detections, None if args.skip_unknown_classes else site)
+    elif args.annotations is not None:
+        frames = frames_from_dataset(args.annotations, site)
+    else:
+        frames = _frames_from_model(args.model, args.images, site)
+    records, table = localize_frames(frames, camera, site, solvers, settings,
+                                     progress=not args.quiet and sys.stderr.isatty())
+    if args.ranges_out:
+        write_csv(args.ranges_out, table, RANGE_COLUMNS)
+        if not args.quiet:
+            gated = sum(bool(r["gated"]) for r in table)
+            print(f"wrote {args.ranges_out} ({len(table)} boxes, {gated} gated)")
+    return _solve_and_write(args, site, records)
+
+
+def _trilaterate(args: argparse.Namespace) -> int:
+    from workbench.site import load_site
+
+    from .batch import make_solvers, solve, solver_names
+    from .io import read_ranges_csv
+
+    site = load_site(args.site)
+    solvers = make_solvers(solver_names(args.solver), dict(args.param))
+    per_image, skipped = read_ranges_csv(args.ranges, site)
+    records = [r for image, obs in per_image.items() for r in solve(image, obs, solvers, site)]
+    if skipped and not args.quiet:
+        print(f"skipped {skipped} gated row(s) of {args.ranges}")
+    return _solve_and_write(args, site, records)
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from workbench.camera import load_camera, save_camera
+    from workbench.datasets.io import load_dataset
+    from workbench.site import load_site
+
+    from .calibrate import FIT_COLUMNS, calibrate, captures_from_dataset, plot_fits, read_distances_csv
+    from .io import format_table
+
+    site, camera = load_site(args.site), load_camera(args.camera)
+    ds = load_dataset(args.captures)
+    distances = read_distances_csv(args.distances, site) if args.distances else None
+    offset = args.offset if args.distance_to == "center" else "none"
+    captures = captures_from_dataset(ds, site, camera, distances=distances, attribute=args.distance_attribute,
+                                     distance_to=args.distance_to, offset=offset)
+    source = f"lwb calibrate {args.captures} (distances to the {args.distance_to}, offset {offset})"
+    calibrated, fits = calibrate(captures, camera, site, method=args.method,
+                                 residual_threshold=args.residual_threshold, seed=args.seed, source=source)
+    save_camera(calibrated, args.out)
+    plot = args.plot or args.out.with_suffix(".png")
+    plot_fits(fits, captures, plot)
+    print(format_table([f.as_row() for f in fits], FIT_COLUMNS))
+    print(f"camera fy = {camera.fy:g} px; wrote {args.out} (method {args.method}) and {plot}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from workbench.io_utils import atomic_write_json
+    from workbench.site import load_site
+
+    from .evaluate import METRIC_COLUMNS, evaluate_poses, plot_error_cdf
+    from .io import format_table, write_csv
+
+    site = load_site(args.site) if args.site else None
+    ev = evaluate_poses(args.estimates, args.truth, ranges=args.ranges, site=site)
+    shown = ["solver", "n_ok", "success_rate", "mean", "median", "p90", "max", "heading_median_deg",
+             "mean_euclidean_all"]
+    print(format_table(ev.metrics, shown))
+    if ev.range_mape_pct is not None:
+        print(f"distance MAPE: {ev.range_mape_pct:.3g} % over {ev.n_ranges} ranges")
+    if ev.unmatched:
+        print(f"{len(ev.unmatched)} estimated image(s) have no truth row and were not scored: "
+              f"{', '.join(ev.unmatched[:5])}{' ...' if len(ev.unmatched) > 5 else ''}")
+    if args.out:
+        import math
+
+        def clean(v: Any) -> Any:
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+
+        atomic_write_json(args.out / "pose_metrics.json", {
+            "metrics": [{k: clean(v) for k, v in m.items()} for m in ev.metrics],
+            "range_mape_pct": ev.range_mape_pct, "n_ranges": ev.n_ranges, "unmatched": ev.unmatched,
+            "units": ev.units or None})
+        write_csv(args.out / "pose_metrics.csv", ev.metrics, METRIC_COLUMNS)
+        write_csv(args.out / "pose_errors.csv", ev.errors, ("image", "solver", "status", "error",
+                                                            "heading_error_deg"))
+        plot_error_cdf(ev, args.out / "pose_error_cdf.png")
+        print(f"wrote {args.out}/pose_metrics.json, pose_metrics.csv, pose_errors.csv, pose_error_cdf.png")
+    return 0

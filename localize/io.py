@@ -309,3 +309,18 @@ def read_poses_csv(
 ) -> list[dict[str, str]]:
     """Rows of a poses CSV (estimates or truth) as strings, checking the required columns."""
     return _read_csv(path, required)
+
+
+def format_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], *, digits: int = 4) -> str:
+    """A plain-text table for the terminal (floats to ``digits`` significant digits, NaN as '-')."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return "-" if not math.isfinite(v) else f"{v:.{digits}g}"
+        return "-" if v is None or v == "" else str(v)
+
+    body = [[cell(r.get(c)) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(b[i]) for b in body)) if body else len(c) for i, c in enumerate(columns)]
+    line = "  ".join(c.ljust(w) for c, w in zip(columns, widths))
+    sep = "  ".join("-" * w for w in widths)
+    return "\n".join([line, sep, *("  ".join(v.rjust(w) for v, w in zip(b, widths)) for b in body)])

@@ -288,10 +288,10 @@ def _range_one(
     g = off_axis_factor(camera, box, settings.dimension) if settings.off_axis else 1.0
     if not (math.isfinite(g) and g > 0):
         return replace(base, gate="degenerate box: its rays span no angle")
-    if size - bias <= 0:
+    if size / g - bias <= 0:
         return replace(base, gate=f"{settings.dimension} {size:.3g} px is at or below the calibration's "
                                   f"offset ({bias:.3g} px)")
-    d_face = g * fH / (size - bias)
+    d_face = fH / (size / g - bias)  # the calibration fits h / g = fH / D_f + bias (calibrate.py)
     cu, cv = box.center
     bearing = float(camera.bearing(np.array([[cu, cv]]))[0])
     return replace(

@@ -1,0 +1,190 @@
+"""Pose evaluation: estimated poses against the truth, per solver, and the reference works' own figures.
+
+Both CSVs are in the site's units (errors come out in them too): the estimates as ``lwb localize``
+writes them (``image, solver, x, y, heading_deg, status, ...``), the truth with ``image, x, y`` and
+optionally ``heading_deg``. Per solver: success rate (status ``ok`` among the truth images), mean,
+median, p90, max and RMS position error over the successful estimates, the heading error (wrapped to
+[-180, 180) degrees, absolute) where both sides have one, and the reference works' mean Euclidean
+position error, which they computed over every estimate they had (here: every finite one, whatever
+its status). With a ranges table (``image, landmark, range`` and ``true_range``, or a site to compute
+the true ranges from the truth poses) also the distance mean absolute percentage error (MAPE) they
+report for ranging.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.errors import InputError
+from workbench.site import Site
+
+from .io import read_poses_csv
+
+METRIC_COLUMNS = (
+    "solver", "n_images", "n_estimates", "n_ok", "success_rate", "mean", "median", "p90", "max", "rmse",
+    "heading_n", "heading_mean_deg", "heading_median_deg", "heading_p90_deg", "heading_max_deg",
+    "mean_euclidean_all",
+)
+
+
+@dataclass(frozen=True)
+class PoseEvaluation:
+    """``metrics``: one dict per solver (:data:`METRIC_COLUMNS`); ``errors``: one dict per estimate."""
+
+    metrics: list[dict[str, Any]]
+    errors: list[dict[str, Any]]
+    range_mape_pct: float | None = None
+    n_ranges: int = 0
+    unmatched: list[str] = field(default_factory=list)
+    units: str = ""
+
+
+def _value(row: Mapping[str, str], key: str, i: int, file: str) -> float:
+    text = row.get(key, "")
+    if text == "":
+        return math.nan
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError("must be a number", file=file, field=f"row {i}: {key}", value=text) from None
+
+
+def wrap_degrees(a: float) -> float:
+    """An angle difference to [-180, 180) degrees."""
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def _stats(values: Sequence[float]) -> dict[str, float]:
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return {k: math.nan for k in ("mean", "median", "p90", "max", "rmse")}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p90": float(np.percentile(v, 90)),
+            "max": float(v.max()), "rmse": float(np.sqrt(np.mean(v**2)))}
+
+
+def pose_errors(
+    estimates: Sequence[Mapping[str, str]], truth: Mapping[str, Mapping[str, float]], est_file: str
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """Per-estimate errors against ``truth`` (``{image: {x, y, heading_deg}}``), and unmatched images."""
+    rows, unmatched = [], []
+    for i, row in enumerate(estimates, start=2):
+        image = row["image"]
+        if image not in truth:
+            unmatched.append(image)
+            continue
+        t = truth[image]
+        x, y = _value(row, "x", i, est_file), _value(row, "y", i, est_file)
+        h = _value(row, "heading_deg", i, est_file)
+        err = math.hypot(x - t["x"], y - t["y"])
+        herr = abs(wrap_degrees(h - t["heading_deg"]))
+        rows.append({"image": image, "solver": row.get("solver", "") or "-", "status": row.get("status", "ok")
+                     or "ok", "error": err, "heading_error_deg": herr})
+    return rows, unmatched
+
+
+def summarize(errors: Sequence[Mapping[str, Any]], n_images: int) -> list[dict[str, Any]]:
+    """One metrics dict per solver, in order of first appearance."""
+    out = []
+    for solver in dict.fromkeys(e["solver"] for e in errors):
+        mine = [e for e in errors if e["solver"] == solver]
+        ok = [e for e in mine if e["status"] == "ok" and math.isfinite(e["error"])]
+        heading = [e["heading_error_deg"] for e in ok if math.isfinite(e["heading_error_deg"])]
+        hs = _stats(heading)
+        finite = [e["error"] for e in mine if math.isfinite(e["error"])]
+        out.append({
+            "solver": solver, "n_images": n_images, "n_estimates": len(mine), "n_ok": len(ok),
+            "success_rate": len(ok) / n_images if n_images else math.nan,
+            **_stats([e["error"] for e in ok]),
+            "heading_n": len(heading), "heading_mean_deg": hs["mean"], "heading_median_deg": hs["median"],
+            "heading_p90_deg": hs["p90"], "heading_max_deg": hs["max"],
+            "mean_euclidean_all": float(np.mean(finite)) if finite else math.nan,
+        })
+    return out
+
+
+def range_mape(
+    ranges: Sequence[Mapping[str, str]], file: str, *, truth: Mapping[str, Mapping[str, float]] | None = None,
+    site: Site | None = None,
+) -> tuple[float | None, int]:
+    """Distance MAPE (%) over ungated rows: against ``true_range``, else the truth pose and the site."""
+    pct = []
+    for i, row in enumerate(ranges, start=2):
+        if row.get("gated"):
+            continue
+        r = _value(row, "range", i, file)
+        t = _value(row, "true_range", i, file) if "true_range" in row else math.nan
+        if not math.isfinite(t) and truth is not None and site is not None and row["image"] in truth:
+            lm = site.landmark(row["landmark"]) if row["landmark"] in site.classes else None
+            if lm is None:
+                raise InputError(f"is not a landmark of site {site.name!r}", file=file,
+                                 field=f"row {i}: landmark", value=row["landmark"])
+            p = truth[row["image"]]
+            t = math.hypot(p["x"] * site.scale - lm.x, p["y"] * site.scale - lm.y) / site.scale
+        if math.isfinite(r) and math.isfinite(t) and t > 0:
+            pct.append(abs(r - t) / t * 100)
+    return (float(np.mean(pct)) if pct else None), len(pct)
+
+
+def read_truth(path: str | Path) -> dict[str, dict[str, float]]:
+    file = str(path)
+    rows = read_poses_csv(path, required=("image", "x", "y"))
+    truth = {}
+    for i, row in enumerate(rows, start=2):
+        x, y = _value(row, "x", i, file), _value(row, "y", i, file)
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError("must be a number", file=file, field=f"row {i}: x/y", value=(row["x"], row["y"]))
+        truth[row["image"]] = {"x": x, "y": y, "heading_deg": _value(row, "heading_deg", i, file)}
+    return truth
+
+
+def evaluate_poses(
+    estimates: str | Path, truth: str | Path, *, ranges: str | Path | None = None, site: Site | None = None
+) -> PoseEvaluation:
+    """Evaluate an estimates CSV against a truth CSV (module docstring), optionally with a ranges CSV."""
+    t = read_truth(truth)
+    est = read_poses_csv(estimates, required=("image", "x", "y"))
+    errors, unmatched = pose_errors(est, t, str(estimates))
+    mape, n = (None, 0)
+    if ranges is not None:
+        rows = read_poses_csv(ranges, required=("image", "landmark", "range"))
+        if "true_range" not in (rows[0] if rows else {}) and site is None:
+            raise InputError("has no true_range column: give the site to compute true ranges from the truth",
+                             file=str(ranges), field="true_range", show_value=False)
+        mape, n = range_mape(rows, str(ranges), truth=t, site=site)
+    return PoseEvaluation(summarize(errors, len(t)), errors, mape, n, sorted(set(unmatched)),
+                          site.units if site else "")
+
+
+def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
+    """Empirical CDF of the position error of each solver's successful estimates (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from workbench.io_utils import atomic_open
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    for m in evaluation.metrics:
+        e = np.sort([r["error"] for r in evaluation.errors if r["solver"] == m["solver"]
+                     and r["status"] == "ok" and math.isfinite(r["error"])])
+        if e.size:
+            # success rate caps the curve: failures never reach any error level
+            ax.step(e, np.arange(1, e.size + 1) / m["n_images"], where="post", label=m["solver"])
+    ax.set_xlabel(f"position error ({evaluation.units or 'site units'})")
+    ax.set_ylabel("fraction of images")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png")
+    plt.close(fig)
+    return Path(path)
