@@ -155,7 +155,6 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     from workbench.errors import InputError, WorkbenchError
 
     from .io import Frame
-    from .ranging import Detection
 
     if not images:
         raise InputError("--model needs IMAGES (files or folders)", field="images", show_value=False)
@@ -168,15 +167,28 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     import cv2
 
     detector = OnnxDetector(model)
+    site.check_classes(detector.classes, what="model")
     frames = []
     for path, name in _images(images):
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise InputError("cannot be read as an image", file=path, show_value=False)
-        dets = tuple(Detection(d.class_name, d.box, float(d.score)) for d in detector.predict(
-            cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)))
-        frames.append(Frame(name, bgr.shape[1], bgr.shape[0], dets, str(path)))
+        frames.append(Frame(name, bgr.shape[1], bgr.shape[0],
+                            _as_detections(detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)),
+                                           detector.classes), str(path)))
     return frames
+
+
+def _as_detections(found: Any, classes: Any) -> tuple[Any, ...]:
+    """The detector's output (a Detections of arrays, or objects with class_name/box/score) as Detection."""
+    from workbench.boxes import Box
+
+    from .ranging import Detection
+
+    if hasattr(found, "boxes") and hasattr(found, "class_ids"):
+        return tuple(Detection(classes[int(c)], Box.from_array(b), float(s), int(c))
+                     for b, s, c in zip(found.boxes, found.scores, found.class_ids))
+    return tuple(Detection(d.class_name, d.box, float(d.score)) for d in found)
 
 
 def _summary(records: list[Any], site: Any) -> str:

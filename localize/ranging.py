@@ -54,6 +54,7 @@ from workbench.site import Landmark, Site
 
 from .observations import Observation
 
+MAX_VIEW_PASSES = 8  # provisional-pose refinements of the projective model (usually 2 to 4 suffice)
 OFFSETS = ("projective", "geometric", "reference", "none")
 DIMENSIONS = ("height", "width")
 
@@ -422,13 +423,18 @@ def _add_offsets(
     limit = 2 * floor_diameter(site)
     ranges = np.array([r.range_face + site.landmark(r.class_name).reference_offset() for r in ok])
     out = ok
-    # The projective model refines its own viewpoint: a better pose gives better viewing directions.
-    passes = 2 if settings.offset == "projective" and pose_hint is None else 1
-    for _ in range(passes if settings.offset in ("geometric", "projective") else 1):
+    # The projective model refines its own viewpoint: better ranges give a better provisional pose, which
+    # gives better viewing directions; iterate until the viewpoint moves less than a millimetre.
+    passes = MAX_VIEW_PASSES if settings.offset == "projective" and pose_hint is None else 1
+    previous: np.ndarray | None = None
+    for _ in range(passes):
         view, source = _viewpoint(ok, site, ranges, pose_hint) if settings.offset != "none" else (None, "")
         out = [_centre_range(r, site.landmark(r.class_name), camera, settings.offset, view, source, settings,
                              limit) for r in ok]
         ranges = np.array([r.range for r in out])
+        if view is None or (previous is not None and np.hypot(*(view - previous)) < 1e-3):
+            break
+        previous = view
     done = {r.index: r for r in out}
     return [done.get(r.index, r) for r in ranged]
 
