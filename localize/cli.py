@@ -46,7 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", required=True, help="camera file or preset name (robot-cam, phone-cam)")
     _add_site_solver(p)
     p.add_argument("--ranges-out", type=Path, help="also write every box's range (and why gated) as CSV")
-    p.add_argument("--config", type=Path, help="YAML of ranging settings (RangingSettings fields)")
+    p.add_argument("--config", type=Path,
+                   help="YAML of ranging settings (RangingSettings fields, lengths in metres)")
     p.add_argument("--offset", choices=("auto", "projective", "geometric", "reference", "none"),
                    default="auto", help="centre correction; auto: projective, or geometric when the camera "
                                         "has a calibration section")

@@ -254,3 +254,44 @@ print("ok")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "ok"
+
+
+def test_localize_from_a_model_uses_the_onnx_detector(tmp_path, monkeypatch):
+    """The --model path with a stand-in for OnnxDetector (its Detections: boxes, scores, class_ids)."""
+    import types
+
+    import cv2
+
+    import workbench.export
+
+    site = _tiny_site()
+    entries, poses = _scene(site, WIDE, 3, seed=0)
+    (tmp_path / "imgs").mkdir()
+    by_name = {}
+    for e in entries:
+        cv2.imwrite(str(tmp_path / "imgs" / e["path"]), np.full((480, 640, 3), len(by_name), np.uint8))
+        by_name[len(by_name)] = e
+
+    class FakeDetector:
+        def __init__(self, path):
+            self.classes = site.classes
+
+        def predict(self, image):
+            assert image.shape == (480, 640, 3)
+            dets = by_name[int(image[0, 0, 0])]["detections"]
+            return types.SimpleNamespace(boxes=np.array([d["box"] for d in dets]).reshape(-1, 4),
+                                         scores=np.array([d["score"] for d in dets]),
+                                         class_ids=np.array([d["class_id"] for d in dets]))
+
+    monkeypatch.setattr(workbench.export, "OnnxDetector", FakeDetector, raising=False)
+    save_site(site, tmp_path / "site.yaml")
+    save_camera(WIDE, tmp_path / "cam.yaml")
+    assert main(["localize", "--model", str(tmp_path / "m.onnx"), str(tmp_path / "imgs"),
+                 "--site", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml"),
+                 "--solver", "pixel_mle", "--out", str(tmp_path / "p.csv"), "--border-margin", "0.5",
+                 "--quiet"]) == 0
+    rows = _rows(tmp_path / "p.csv")
+    assert [r["image"] for r in rows] == sorted(poses)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert ok and all(math.hypot(float(r["x"]) - poses[r["image"]].x, float(r["y"]) - poses[r["image"]].y)
+                      < 0.01 for r in ok)
