@@ -347,14 +347,22 @@ class _Model:
 
     def gate(self, p: np.ndarray, theta: float | None) -> np.ndarray:
         """Per observation, the largest absolute residual in pixels (sigma units for range-only rows)."""
-        e = np.zeros(len(self.L))
-        r, _ = self.range_rows(p)
-        scale = np.where(self.is_h, self.s, 1.0)[self.has_range]  # back to px for box heights
-        e[self.has_range] = np.abs(r) * scale
-        if theta is not None and self.has_b.any():
-            rb, _ = self.bearing_rows(p, theta)
-            rb_px = np.abs(rb) * np.where(self.b_px, self.sb, 1.0)[self.has_b]
-            e[self.has_b] = np.maximum(e[self.has_b], rb_px)
+        return self.gate_batch(np.asarray(p)[None], None if theta is None else np.array([theta]))[0]
+
+    def gate_batch(self, P: np.ndarray, TH: np.ndarray | None) -> np.ndarray:
+        """:meth:`gate` for hypotheses ``P (H, 2)``, headings ``TH (H,)`` or None: ``(H, N)``."""
+        e = np.zeros((len(P), len(self.L)))
+        delta = P[:, None, :] - self._Lr
+        d = np.sqrt((delta**2).sum(2))
+        g = np.where(self._hr, self._kr / d, d)
+        scale = np.where(self._hr, 1.0, 1 / self._sr)  # px for box heights, sigmas for ranges
+        e[:, self.has_range] = np.abs(self._mr - g) * scale
+        if TH is not None and self.has_b.any():
+            delta = P[:, None, :] - self._Lb
+            bhat = wrap_angle(np.arctan2(-delta[..., 1], -delta[..., 0]) - TH[:, None])
+            eb = np.where(self._pxb, np.abs(self._fxb * (np.tan(bhat) - self._tanb)),
+                          np.abs(wrap_angle(self._bb - bhat)) / self._sbb)
+            e[:, self.has_b] = np.maximum(e[:, self.has_b], eb)
         return e
 
 
@@ -381,6 +389,8 @@ def _robust_fit(rows: RowsFn, x0: np.ndarray, loss: str, f: float, backend: str
         fit = least_squares(lambda x: rows(x)[0], x0, jac=lambda x: rows(x)[1], loss=loss, f_scale=f,
                             method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12)
         x = fit.x
+        if fit.status <= 0:
+            raise SolverFailure("no_solution", f"the least-squares solve did not converge: {fit.message}")
     else:
         cache: dict[str, np.ndarray] = {}
 
@@ -396,7 +406,9 @@ def _robust_fit(rows: RowsFn, x0: np.ndarray, loss: str, f: float, backend: str
             r, J = rows(x)
             return robust(r, loss, f)[1][:, None] * J
 
-        x, _ = leastsq(fun, x0, Dfun=jac, xtol=1e-10, ftol=1e-10)
+        x, _, _, msg, ier = leastsq(fun, x0, Dfun=jac, xtol=1e-10, ftol=1e-10, full_output=True)
+        if ier not in (1, 2, 3, 4):
+            raise SolverFailure("no_solution", f"the least-squares solve did not converge: {msg}")
     r, J = rows(x)
     rt, g = robust(r, loss, f)
     return x, g[:, None] * J, float(rt @ rt)
@@ -556,13 +568,15 @@ class Ransac(Solver):
     """Exhaustive minimal subsets, inliers gated in pixels, the inner solver refit on the inliers.
 
     Hypotheses: every pair of landmarks with bearings (rigid alignment: position and heading) when
-    the inner solver is a :class:`RangeBearing`, else every triple (the radical centre of three
-    circles; both mirror points for a collinear triple). An observation is an inlier when its
-    height residual and its bearing residual are within ``threshold_px`` (sigma units for a range
-    with no box). The hypothesis with the lowest MSAC score (sum of ``min(e^2, t^2)``) wins; the inner
-    solver is refit on its inliers, and the gating repeats with the refit estimate until the set no
-    longer changes. ``solver=None`` picks ``RangeBearing()`` when every observation has a bearing,
-    else ``PixelMLE()``. ``min_inliers=None`` means the minimal subset's size.
+    the inner solver is a :class:`RangeBearing`, else every triple (the radical centre of the three
+    circles, or both mirror points for a collinear triple, then a few Gauss-Newton steps on the
+    triple's pixel residuals). An observation is an inlier when its height residual and its bearing
+    residual are within ``threshold_px`` (sigma units for a range with no box). Hypotheses are
+    ranked by MSAC score (sum of ``min(e^2, t^2)``); the best ``n_local`` distinct ones are locally
+    optimised (the inner solver refit on the inliers, which are gated again with the refit estimate,
+    until the set no longer changes) and the best final score wins. ``solver=None`` picks
+    ``RangeBearing()`` when every observation has a bearing, else ``PixelMLE()``.
+    ``min_inliers=None`` means the minimal subset's size.
 
     Attributes: those of the inner solver (``position_``, ``heading_``, ``covariance_``...),
     ``inliers_`` (bool, per observation), ``residuals_`` (each observation's gate residual, px),
@@ -570,11 +584,12 @@ class Ransac(Solver):
     """
 
     def __init__(self, solver: Solver | None = None, threshold_px: float = 3.0,
-                 min_inliers: int | None = None, max_rounds: int = 5) -> None:
+                 min_inliers: int | None = None, max_rounds: int = 5, n_local: int = 3) -> None:
         self.solver = solver
         self.threshold_px = threshold_px
         self.min_inliers = min_inliers
         self.max_rounds = max_rounds
+        self.n_local = n_local
 
     def _validate_params(self) -> None:
         if not self.threshold_px > 0:
@@ -588,36 +603,59 @@ class Ransac(Solver):
         return RangeBearing() if np.isfinite(a["bearing"]).all() else PixelMLE()
 
     def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
-        inner = self._inner(a)
-        with_b = isinstance(inner, RangeBearing)
+        proto = self._inner(a)
+        with_b = isinstance(proto, RangeBearing)
         self.estimates_heading = with_b
-        model = _Model(a, getattr(inner, "sigma_u", 1.0), getattr(inner, "sigma_bearing", 0.005))
+        model = _Model(a, getattr(proto, "sigma_u", 1.0), getattr(proto, "sigma_bearing", 0.005))
         usable = model.has_range & (model.has_b if with_b else True)
         m = 2 if with_b else 3
         require_landmarks(usable, a, m, "a range (or box height)" + (" and a bearing" if with_b else ""))
-        hyps = _hypotheses(a, np.flatnonzero(usable), m, with_b, site)
-        self.n_hypotheses_ = len(hyps)
-        if not hyps:
-            raise SolverFailure("degenerate", f"no usable minimal subset among {int(usable.sum())} landmarks")
+        idx = np.flatnonzero(usable)
+        S, P, TH = _pair_hypotheses(model, idx) if with_b else _triple_hypotheses(model, idx, site)
+        self.n_hypotheses_ = len(S)
+        if not len(S):
+            raise SolverFailure("degenerate", f"no usable minimal subset among {len(idx)} landmarks")
         t = self.threshold_px
-        errs = np.array([model.gate(p, th) for p, th in hyps])
-        score = np.minimum(errs, t) ** 2
-        best = int(np.argmin(score.sum(1)))
-        inl = errs[best] <= t
+        errs = model.gate_batch(P, TH)
+        member = np.zeros_like(errs, dtype=bool)
+        np.put_along_axis(member, S, True, axis=1)
+        start = (errs <= t) | member
+        order = np.argsort(_msac(errs, t), kind="stable")
         need = m if self.min_inliers is None else self.min_inliers
+        best, failure, tried = None, None, []
+        for h in order:
+            if len(tried) == self.n_local:
+                break
+            if any((start[h] == seen).all() for seen in tried):
+                continue
+            tried.append(start[h])
+            result = self._local(proto, obs, model, start[h], site, need)
+            if isinstance(result, SolverFailure):
+                failure = failure or result
+            elif best is None or result[0] < best[0]:
+                best = result
+        if best is None:
+            raise failure or SolverFailure("no_solution", "no hypothesis survived")
+        self._adopt(*best[1:], m)
+
+    def _local(self, proto: Solver, obs: list[Observation], model: _Model, inl: np.ndarray,
+               site: Site | None, need: int) -> tuple | SolverFailure:
+        """Refit on the inliers and gate again until the set is stable: ``(score, inner, inl, e)``."""
+        t = self.threshold_px
         for _ in range(self.max_rounds):
             if inl.sum() < need:
-                raise SolverFailure("no_solution", f"the best hypothesis has {int(inl.sum())} inliers, "
-                                                   f"{need} needed (threshold {t:g} px)")
+                return SolverFailure("no_solution", f"the best hypothesis has {int(inl.sum())} inliers, "
+                                                    f"{need} needed (threshold {t:g} px)")
+            inner = type(proto)(**proto.get_params())
             inner.fit([o for o, keep in zip(obs, inl) if keep], site)
             if inner.status_ != "ok":
-                raise SolverFailure(inner.status_, inner.message_)
+                return SolverFailure(inner.status_, inner.message_)
             e = model.gate(inner.position_, inner.heading_)
             new = e <= t
             if (new == inl).all():
                 break
             inl = new
-        self._adopt(inner, inl, e, m)
+        return float(_msac(e[None], t)[0]), inner, inl, e
 
     def _adopt(self, inner: Solver, inl: np.ndarray, e: np.ndarray, m: int) -> None:
         self.solver_ = inner
@@ -633,25 +671,59 @@ class Ransac(Solver):
             self.flags_.append("no_redundancy: the inliers fit exactly, outliers cannot be detected")
 
 
-def _hypotheses(a: dict[str, np.ndarray], idx: np.ndarray, m: int, with_b: bool,
-                site: Site | None) -> list[tuple[np.ndarray, float | None]]:
-    """Every minimal subset's pose(s): ``(position, heading or None)``."""
-    L, D, b = a["landmarks"], a["D"], a["bearing"]
-    out: list[tuple[np.ndarray, float | None]] = []
-    for sub in itertools.combinations(idx, m):
-        s = list(sub)
-        if np.allclose(L[s[0]], L[s[1:]]):
-            continue
-        if with_b:
-            q = np.column_stack([D[s] * np.cos(b[s]), D[s] * np.sin(b[s])])
-            p, th = rigid_alignment(q, L[s])
-            out.append((p, th))
-            continue
-        cands, _ = circle_candidates(L[s], D[s])
+def _msac(errs: np.ndarray, t: float) -> np.ndarray:
+    return (np.minimum(np.nan_to_num(errs, nan=np.inf), t) ** 2).sum(1)
+
+
+def _pair_hypotheses(model: _Model, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rigid alignment of every pair with bearings: subsets ``(H, 2)``, ``p (H, 2)``, ``theta (H,)``."""
+    S = np.array(list(itertools.combinations(idx, 2)), dtype=int).reshape(-1, 2)
+    L = model.L[S]
+    D, b = model.D[S], model.b[S]
+    q = np.stack([D * np.cos(b), D * np.sin(b)], axis=2)
+    qc, lc = q - q.mean(1, keepdims=True), L - L.mean(1, keepdims=True)
+    th = np.arctan2((qc[..., 0] * lc[..., 1] - qc[..., 1] * lc[..., 0]).sum(1), (qc * lc).sum((1, 2)))
+    c, s = np.cos(th), np.sin(th)
+    qm = q.mean(1)
+    P = L.mean(1) - np.column_stack([c * qm[:, 0] - s * qm[:, 1], s * qm[:, 0] + c * qm[:, 1]])
+    keep = np.linalg.norm(L[:, 0] - L[:, 1], axis=1) > 1e-9
+    return S[keep], P[keep], th[keep]
+
+
+def _triple_hypotheses(model: _Model, idx: np.ndarray, site: Site | None
+                       ) -> tuple[np.ndarray, np.ndarray, None]:
+    """Every triple's position(s), refined on the triple's own residuals: ``(H, 3)``, ``(H, 2)``."""
+    S = np.array(list(itertools.combinations(idx, 3)), dtype=int).reshape(-1, 3)
+    P = linear_ls_batch(model.L[S], model.D[S], "nearest") if len(S) else np.zeros((0, 2))
+    bad = ~np.isfinite(P).all(1)
+    subsets, starts = list(S[~bad]), list(P[~bad])
+    for sub in S[bad]:  # collinear triples: both mirror points, unless the site rules one out
+        cands, _ = circle_candidates(model.L[sub], model.D[sub])
         for c in cands:
-            if np.isfinite(c).all() and (site is None or len(cands) == 1 or site.is_free(c[None])[0]):
-                out.append((c, None))
-    return out
+            if site is None or site.is_free(c[None])[0]:
+                subsets.append(sub)
+                starts.append(c)
+    if not subsets:
+        return np.zeros((0, 3), int), np.zeros((0, 2)), None
+    S, P = np.array(subsets), np.array(starts)
+    return S, _gauss_newton_rows(model, S, P), None
+
+
+def _gauss_newton_rows(model: _Model, S: np.ndarray, P: np.ndarray, iters: int = 4) -> np.ndarray:
+    """A few batched Gauss-Newton steps of each position on its own rows' height/range residuals."""
+    L, k, m, s, ih = model.L[S], model.k[S], model.m[S], model.s[S], model.is_h[S]
+    k = np.where(ih, k, 0.0)
+    for _ in range(iters):
+        delta = P[:, None, :] - L
+        d2 = (delta**2).sum(2)
+        d = np.sqrt(d2)
+        r = (m - np.where(ih, k / d, d)) / s
+        J = (np.where(ih, k / (d2 * d), -1 / d) / s)[..., None] * delta
+        A = np.einsum("hni,hnj->hij", J, J) + 1e-12 * np.eye(2)
+        g = np.einsum("hni,hn->hi", J, r)
+        with np.errstate(invalid="ignore"):
+            P = P - np.linalg.solve(A, g[..., None])[..., 0]
+    return P
 
 
 # --- registry and the single-call API --------------------------------------------------------

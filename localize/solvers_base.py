@@ -167,12 +167,30 @@ def geometry_or_fail(J: np.ndarray, max_condition: float = DEFAULT_MAX_CONDITION
 
 def floor_flags(position: np.ndarray, site: Site) -> list[str]:
     """``outside_floor`` / ``inside_landmark:<name>`` for an estimate (see the module docstring)."""
-    p = np.asarray(position, dtype=float).reshape(1, 2)
-    if not np.isfinite(p).all():
+    x, y = (float(v) for v in np.asarray(position, dtype=float).reshape(2))
+    if not (math.isfinite(x) and math.isfinite(y)):
         return []
-    if not site.on_floor(p)[0]:
+    p = np.array([[x, y]])
+    # a pure-Python even-odd test first: the site's vectorised one costs ~100 us for one point
+    if not _inside_polygon(x, y, site.floor) and not site.on_floor(p)[0]:
         return ["outside_floor"]
-    return [f"inside_landmark:{lm.class_name}" for lm in site.landmarks if lm.z < 1.0 and lm.contains(p)[0]]
+    flags = []
+    for lm in site.landmarks:
+        reach = 0.5 * math.hypot(lm.width, lm.depth)
+        if lm.z < 1.0 and math.hypot(x - lm.x, y - lm.y) <= reach and lm.contains(p)[0]:
+            flags.append(f"inside_landmark:{lm.class_name}")
+    return flags
+
+
+def _inside_polygon(x: float, y: float, polygon: np.ndarray) -> bool:
+    inside = False
+    pts = polygon.tolist()
+    x0, y0 = pts[-1]
+    for x1, y1 in pts:
+        if (y1 > y) != (y0 > y) and x < x1 + (y - y1) * (x0 - x1) / (y0 - y1):
+            inside = not inside
+        x0, y0 = x1, y1
+    return inside
 
 
 def best_heading(position: np.ndarray, landmarks: np.ndarray, bearings: np.ndarray) -> tuple[float, float]:
@@ -196,9 +214,21 @@ def choose_mirror(
     ``costs`` are sums of squared normalised residuals; a gap above ``cost_gap`` (chi-square units)
     decides alone. Returns the index and None, or ``(-1, why)`` when the ambiguity stays.
     """
-    order = np.argsort(costs)
-    if len(candidates) == 1 or costs[order[1]] - costs[order[0]] > cost_gap:
-        return int(order[0]), None
+    keep: list[int] = []  # starts that converged to one point are one solution
+    for i in np.argsort(costs):
+        if all(np.hypot(*(np.asarray(candidates[i]) - candidates[j])) > 1e-4 for j in keep):
+            keep.append(int(i))
+    if len(keep) == 1 or costs[keep[1]] - costs[keep[0]] > cost_gap:
+        return keep[0], None
+    candidates = [candidates[i] for i in keep]
+    idx, why = _break_tie(candidates, arrays, site)
+    return (keep[idx] if idx >= 0 else -1), why
+
+
+def _break_tie(
+    candidates: Sequence[np.ndarray], arrays: dict[str, np.ndarray], site: Site | None
+) -> tuple[int, str | None]:
+    """The free floor first, then the bearings; ``(-1, why)`` when both candidates remain."""
     alive = list(range(len(candidates)))
     if site is not None:
         free = [i for i in alive if site.is_free(np.asarray(candidates[i]).reshape(1, 2))[0]]
