@@ -1,4 +1,7 @@
-"""Subcommands of this stage for the ``lwb`` command (registered by :mod:`workbench.cli`)."""
+"""``lwb export``: a checkpoint -> one ONNX file with its metadata, parity checks, an optional int8 twin.
+
+Heavy imports (torch, onnx, onnxruntime) happen inside the handler.
+"""
 
 from __future__ import annotations
 
@@ -7,3 +10,112 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this stage's subcommands to ``sub``. Heavy imports belong inside the handlers."""
+    p = sub.add_parser(
+        "export",
+        help="export a checkpoint to ONNX (metadata, parity checks, optional int8)",
+        description="Export a trained checkpoint to ONNX with the public torch.onnx.export (TorchScript "
+        "exporter), "
+        "check it with onnx.checker, write its metadata (classes, input size, letterbox, output "
+        "layout, training summary) and compare onnxruntime and OpenCV DNN with torch. Writes "
+        "OUT (default: MODEL with .onnx), OUT's .json report and, with --int8, OUT.int8.onnx.",
+    )
+    p.add_argument("model", metavar="MODEL", help="a checkpoint (best.pt / last.pt)")
+    p.add_argument("--out", help="the ONNX file to write (default: MODEL with the suffix .onnx)")
+    p.add_argument("--imgsz", type=int, help="input side, a multiple of 32 (default: the checkpoint's)")
+    p.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
+    p.add_argument("--static-batch", action="store_true", help="fix the batch size to 1 (default: dynamic)")
+    p.add_argument(
+        "--postprocess",
+        action="store_true",
+        help="decode and select detections inside the graph (output 'detections', see the metadata)",
+    )
+    p.add_argument(
+        "--decode",
+        choices=("nms", "unique"),
+        help="selection: per-class NMS or one detection per class (default: the checkpoint's)",
+    )
+    p.add_argument(
+        "--conf",
+        type=float,
+        default=0.001,
+        help="score threshold baked into a --postprocess graph (default 0.001; runtimes filter above)",
+    )
+    p.add_argument("--iou", type=float, help="NMS IoU threshold (default: the checkpoint's)")
+    p.add_argument("--max-det", type=int, default=100, help="at most this many detections per image (100)")
+    p.add_argument(
+        "--int8",
+        action="store_true",
+        help="also write a static int8 (QDQ, per-channel) model calibrated on training images",
+    )
+    p.add_argument("--calib-images", type=int, default=64, help="calibration images for --int8 (64)")
+    p.add_argument("--data", help="training data for calibration and validation (default: the checkpoint's)")
+    p.add_argument("--no-parity", action="store_true", help="skip the onnxruntime/OpenCV vs torch checks")
+    p.add_argument("--parity-images", type=int, default=4, help="images for the parity checks (4)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the image choices (0)")
+    p.set_defaults(func=_export)
+
+
+def _export(args: argparse.Namespace) -> int:
+    from workbench.config import from_mapping
+
+    from .onnx_export import ExportSettings, run_export
+
+    settings = from_mapping(
+        ExportSettings,
+        {
+            "model": args.model,
+            "out": args.out,
+            "imgsz": args.imgsz,
+            "opset": args.opset,
+            "dynamic_batch": not args.static_batch,
+            "postprocess": args.postprocess,
+            "decode": args.decode,
+            "conf": args.conf,
+            "iou": args.iou,
+            "max_det": args.max_det,
+            "parity": not args.no_parity,
+            "parity_images": args.parity_images,
+            "int8": args.int8,
+            "calib_images": args.calib_images,
+            "data": args.data,
+            "seed": args.seed,
+        },
+    )
+    report = run_export(settings)
+    for line in format_report(report):
+        print(line)
+    parity = report.get("parity")
+    return 1 if parity is not None and not parity["passed"] else 0
+
+
+def format_report(report: dict) -> list[str]:
+    """The export report as terminal lines."""
+    d = report["decode"]
+    lines = [
+        f"wrote {report['model']} ({report['size_mb']:.2f} MB, {report['variant']}, imgsz {report['imgsz']}, "
+        f"opset {report['opset']}, decode {d['mode']})",
+        f"data: {report['data']}",
+    ]
+    if report.get("parity"):
+        lines += report["parity"]["lines"]
+    q = report.get("int8")
+    if q:
+        lines.append(
+            f"int8: wrote {q['model']} ({q['size_mb']:.2f} MB), calibrated on {q['calibration']}; "
+            f"latency 1 thread {q['latency_ms_fp32']:.2f} -> {q['latency_ms_int8']:.2f} ms "
+            f"(speed-up {q['speedup']:.2f}x)"
+        )
+        acc = q.get("accuracy")
+        if acc:
+            lines.append(
+                f"  {'':6} {'mAP50':>7} {'mAP50-95':>9} {'|dh|% med':>10}  on {acc['val_images']} val images"
+            )
+            for label in ("fp32", "int8", "delta"):
+                a = acc[label]
+                lines.append(
+                    f"  {label:6} {a['map50']:>7.3f} {a['map50_95']:>9.3f} "
+                    f"{a['height_err_pct_median']:>10.2f}"
+                )
+        else:
+            lines.append(f"  {q.get('accuracy_note')}")
+    return lines

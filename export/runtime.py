@@ -1,0 +1,307 @@
+"""The onnxruntime detector: onnxruntime, numpy and OpenCV only (a robot has no torch).
+
+:class:`OnnxDetector` reads the model's metadata (:mod:`workbench.export.metadata`), letterboxes
+with :mod:`workbench.training.letterbox`, runs onnxruntime (CUDA when the provider is present, else
+CPU) and decodes with :mod:`workbench.training.postprocess`, so it returns the same
+:class:`~workbench.training.postprocess.Detections`, in original-image pixels, as the torch
+``TorchDetector``; ``evaluate_detections`` and ``write_predictions`` take either.
+
+:func:`load_detector` picks the right one for a path: a torch checkpoint (a zip archive) or an ONNX file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.errors import InputError
+from workbench.training.letterbox import boxes_from_letterbox, letterbox, read_rgb
+from workbench.training.postprocess import Detections, decode_raw, select_detections
+
+from .metadata import METADATA_KEY, ModelMetadata, metadata_from_map
+
+DEFAULT_REG_MAX = 16
+
+
+def default_providers() -> list[str]:
+    """CUDA first when this onnxruntime build has it, then the CPU."""
+    import onnxruntime as ort
+
+    available = ort.get_available_providers()
+    return [p for p in ("CUDAExecutionProvider", "CPUExecutionProvider") if p in available]
+
+
+def as_rgb_uint8(image: Any, *, source: str = "image") -> np.ndarray:
+    """An ``H x W x 3`` RGB uint8 copy of an RGB(-like) array; converts or refuses with a message.
+
+    Grayscale (``H x W`` or ``H x W x 1``) is repeated to three channels, RGBA drops alpha, 16-bit
+    is scaled to 8-bit (``/ 257``); empty, float, other channel counts are refused.
+    """
+    if isinstance(image, str | Path):
+        return read_rgb(str(image))
+    a = np.asarray(image)
+    if a.size == 0 or a.ndim not in (2, 3):
+        raise InputError(
+            f"expected an image of shape H x W or H x W x C, not empty (shape {a.shape})",
+            file=source,
+            show_value=False,
+        )
+    if a.dtype == np.uint16:
+        a = (a.astype(np.float32) / 257.0).round().astype(np.uint8)
+    elif a.dtype != np.uint8:
+        raise InputError(
+            f"unsupported pixel type {a.dtype}: pass uint8 or uint16 pixels (scale floats to 0..255 "
+            "and cast to uint8)",
+            file=source,
+            show_value=False,
+        )
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.shape[2] == 1:
+        return np.ascontiguousarray(np.repeat(a, 3, axis=2))
+    if a.shape[2] == 4:
+        return np.ascontiguousarray(a[:, :, :3])
+    if a.shape[2] != 3:
+        raise InputError(f"expected 1, 3 or 4 channels, got {a.shape[2]}", file=source, show_value=False)
+    return np.ascontiguousarray(a)
+
+
+def _session(path: Path, providers: Sequence[str] | None, threads: int | None) -> Any:
+    import onnxruntime as ort
+
+    if not path.is_file():
+        raise InputError("ONNX model file not found", file=path, show_value=False)
+    opts = ort.SessionOptions()
+    if threads:
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3  # onnxruntime's own warnings (e.g. unused initializers) are not the user's
+    try:
+        return ort.InferenceSession(str(path), opts, providers=list(providers or default_providers()))
+    except Exception as exc:  # onnxruntime raises InvalidProtobuf, Fail, InvalidGraph, ...
+        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"not a loadable ONNX model ({first})", file=path, show_value=False) from None
+
+
+class OnnxDetector:
+    """A detector exported by ``lwb export`` (or any model with the same raw layout), on onnxruntime.
+
+    ``conf``, ``iou``, ``max_det`` select the detections; ``unique`` (None: the model's decode mode)
+    keeps at most one detection per class. ``imgsz``, ``classes`` and ``reg_max`` are needed only for
+    models without our metadata (they override nothing otherwise, except that a mismatch is refused).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        providers: Sequence[str] | None = None,
+        conf: float = 0.25,
+        iou: float = 0.6,
+        unique: bool | None = None,
+        max_det: int = 100,
+        imgsz: int | None = None,
+        classes: Sequence[str] | None = None,
+        reg_max: int | None = None,
+        threads: int | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.session = _session(self.path, providers, threads)
+        self.input_name = self.session.get_inputs()[0].name
+        self.metadata = self._metadata(imgsz, classes, reg_max)
+        self.classes, self.imgsz = self.metadata.classes, self.metadata.imgsz
+        self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
+        self.decode = ("unique" if unique else "nms") if unique is not None else self.metadata.decode["mode"]
+        if self.metadata.variant == "postprocess" and self.decode != self.metadata.decode["mode"]:
+            raise InputError(
+                f"this model selects detections in its graph with {self.metadata.decode['mode']!r}; "
+                f"export a raw model to decode with {self.decode!r}",
+                file=self.path,
+                show_value=False,
+            )
+        shape = self.session.get_inputs()[0].shape
+        self.max_batch = shape[0] if isinstance(shape[0], int) else None
+
+    def _metadata(
+        self, imgsz: int | None, classes: Sequence[str] | None, reg_max: int | None
+    ) -> ModelMetadata:
+        props = self.session.get_modelmeta().custom_metadata_map
+        meta = metadata_from_map(props, source=self.path)
+        if meta is not None:
+            given = {
+                "imgsz": imgsz,
+                "classes": None if classes is None else tuple(classes),
+                "reg_max": reg_max,
+            }
+            for key, value in given.items():
+                if value is not None and value != getattr(meta, key):
+                    raise InputError(
+                        f"the model's metadata says {key}={getattr(meta, key)!r}; it cannot be overridden",
+                        file=self.path,
+                        field=key,
+                        value=value,
+                    )
+            return meta
+        return self._foreign_metadata(imgsz, classes, reg_max)
+
+    def _foreign_metadata(self, imgsz: int | None, classes: Sequence[str] | None, reg_max: int | None):
+        inp, out = self.session.get_inputs()[0], self.session.get_outputs()[0]
+        side = inp.shape[-1] if len(inp.shape) == 4 and isinstance(inp.shape[-1], int) else None
+        imgsz = imgsz or side
+        if imgsz is None or classes is None:
+            raise InputError(
+                f"the model has no Landmark Workbench metadata ({METADATA_KEY!r}); pass "
+                + " and ".join(n for n, v in (("imgsz=...", imgsz), ("classes=[...]", classes)) if v is None)
+                + " (and reg_max=... if it is not 16) to use it as a raw-output detector",
+                file=self.path,
+                show_value=False,
+            )
+        reg_max = reg_max or DEFAULT_REG_MAX
+        cols = out.shape[-1] if len(out.shape) == 3 else None
+        if isinstance(cols, int) and cols != 4 * reg_max + len(classes):
+            raise InputError(
+                f"the model's output has {cols} columns, but 4 * reg_max + len(classes) = "
+                f"{4 * reg_max + len(classes)}: check classes and reg_max",
+                file=self.path,
+                show_value=False,
+            )
+        return ModelMetadata(
+            classes=tuple(classes),
+            imgsz=int(imgsz),
+            reg_max=int(reg_max),
+            variant="raw",
+            dynamic_batch=side is None or not isinstance(inp.shape[0], int),
+        )
+
+    @property
+    def providers(self) -> list[str]:
+        return self.session.get_providers()
+
+    def __repr__(self) -> str:
+        return (
+            f"OnnxDetector({str(self.path)!r}, variant={self.metadata.variant!r}, imgsz={self.imgsz}, "
+            f"classes={len(self.classes)}, decode={self.decode!r}, providers={self.providers})"
+        )
+
+    # ----------------------------------------------------------------------------------------
+
+    def preprocess(self, images: Sequence[Any]) -> tuple[np.ndarray, list]:
+        """RGB images -> the model input ``(B, 3, S, S)`` float32 in [0, 1] and the letterbox geometries."""
+        canvases, infos = [], []
+        for i, im in enumerate(images):
+            canvas, info = letterbox(as_rgb_uint8(im, source=f"image {i}"), self.imgsz)
+            canvases.append(canvas)
+            infos.append(info)
+        x = np.stack(canvases).transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255)
+        return np.ascontiguousarray(x), infos
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        """The model's output for an input batch (in chunks when the model has a fixed batch size)."""
+        if self.max_batch is None or len(x) == self.max_batch:
+            return self.session.run(None, {self.input_name: x})[0]
+        parts = [self.session.run(None, {self.input_name: x[i : i + 1]})[0] for i in range(len(x))]
+        if self.metadata.variant == "postprocess" and self.metadata.decode["mode"] == "nms":
+            for i, p in enumerate(parts):
+                p[:, 0] = i
+        return np.concatenate(parts)
+
+    def raw(self, images: Sequence[Any]) -> tuple[np.ndarray, list]:
+        """Raw output ``(B, N, 4R + C)`` of a raw model, and the geometries."""
+        if self.metadata.variant != "raw":
+            raise InputError(
+                "this model decodes in its graph; it has no raw output", file=self.path, show_value=False
+            )
+        x, infos = self.preprocess(images)
+        return self.run(x), infos
+
+    def predict(self, images: Any) -> Detections | list[Detections]:
+        """Detections in original-image pixels: one :class:`Detections` for one image (an array or a
+        path), a list for a list of them."""
+        single = isinstance(images, str | Path) or (isinstance(images, np.ndarray) and images.ndim in (2, 3))
+        batch = [images] if single else list(images)
+        if not batch:
+            return []
+        x, infos = self.preprocess(batch)
+        out = self.run(x)
+        dets = self._decode(out, infos)
+        return dets[0] if single else dets
+
+    def _decode(self, out: np.ndarray, infos: list) -> list[Detections]:
+        m = self.metadata
+        sel = dict(conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det)
+        if m.variant == "raw":
+            boxes, scores = decode_raw(out, self.imgsz, m.reg_max, m.strides)
+            lb = [select_detections(b, s, **sel) for b, s in zip(boxes, scores)]
+        elif m.decode["mode"] == "unique":  # (B, C, 6)
+            lb = [self._rows(o[:, :4], o[:, 4], o[:, 5]) for o in out.astype(np.float64)]
+        else:  # (K, 7), batch index first
+            out = out.astype(np.float64)
+            lb = [
+                self._rows(out[out[:, 0] == i, 1:5], out[out[:, 0] == i, 5], out[out[:, 0] == i, 6])
+                for i in range(len(infos))
+            ]
+        return [
+            Detections(boxes_from_letterbox(d.boxes, info), d.scores, d.class_ids)
+            for d, info in zip(lb, infos)
+        ]
+
+    def _rows(self, boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray) -> Detections:
+        keep = np.nonzero(scores >= self.conf)[0]
+        keep = keep[np.argsort(-scores[keep], kind="stable")][: self.max_det]
+        return Detections(boxes[keep], scores[keep], np.rint(classes[keep]).astype(np.int64))
+
+    def predict_dataset(self, dataset: Any, *, batch: int = 16, progress: bool = False) -> list[Detections]:
+        from workbench.training.predict import predict_dataset
+
+        return predict_dataset(self, dataset, batch=batch, progress=progress)
+
+
+def is_torch_checkpoint(path: str | Path) -> bool:
+    """True for a torch checkpoint (``torch.save`` writes a zip archive), False for anything else."""
+    with open(path, "rb") as fh:
+        return fh.read(4) == b"PK\x03\x04"
+
+
+def load_detector(
+    path: str | Path,
+    *,
+    conf: float = 0.25,
+    iou: float = 0.6,
+    decode: str | None = None,
+    max_det: int = 100,
+    device: str = "cpu",
+    imgsz: int | None = None,
+) -> Any:
+    """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file (by content).
+
+    ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata).
+    torch is imported only for a checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(
+            "model file not found (a checkpoint .pt or an exported .onnx)", file=path, show_value=False
+        )
+    if decode not in (None, "nms", "unique"):
+        raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
+    if is_torch_checkpoint(path):
+        from workbench.training.predict import TorchDetector
+
+        kwargs: dict[str, Any] = dict(conf=conf, iou=iou, max_det=max_det)
+        if imgsz:
+            kwargs["imgsz"] = imgsz
+        det = TorchDetector.from_checkpoint(path, device, **kwargs)
+        if decode is None:
+            from workbench.training.checkpoint import read_checkpoint
+
+            decode = dict(read_checkpoint(path).get("settings", {})).get("decode", "nms")
+        det.decode = decode
+        return det
+    providers = ["CUDAExecutionProvider", "CPUExecutionProvider"] if str(device).startswith("cuda") else None
+    unique = None if decode is None else decode == "unique"
+    return OnnxDetector(
+        path, providers=providers, conf=conf, iou=iou, unique=unique, max_det=max_det, imgsz=imgsz
+    )
