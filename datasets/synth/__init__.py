@@ -1,0 +1,39 @@
+"""The synthetic site: render a site's room and landmarks with exact ground truth for boxes, ranges and poses.
+
+>>> from workbench.datasets.synth import render_dataset
+>>> result = render_dataset("ward", "robot-cam", "/tmp/ward", n_images=200, seed=0)  # doctest: +SKIP
+
+Modules: :mod:`.profiles` (camera quality), :mod:`.textures` (procedural looks), :mod:`.scene`
+(faces built once per site and camera), :mod:`.geometry` (lens, clipping), :mod:`.render` (the
+rasteriser and the ground truth), :mod:`.effects` (photometric effects), :mod:`.poses` (where the
+camera stands, people), :mod:`.write` (whole datasets).
+"""
+
+from .poses import CalibrationCapture, calibration_captures, path_poses, random_pose, sample_people
+from .profiles import PROFILES, Profile, get_profile
+from .render import LandmarkTruth, View, render, render_view
+from .scene import Person, Scene, build_scene
+from .write import FORMATS, MODES, SynthResult, render_calibration, render_dataset
+
+__all__ = [
+    "FORMATS",
+    "MODES",
+    "PROFILES",
+    "CalibrationCapture",
+    "LandmarkTruth",
+    "Person",
+    "Profile",
+    "Scene",
+    "SynthResult",
+    "View",
+    "build_scene",
+    "calibration_captures",
+    "get_profile",
+    "path_poses",
+    "random_pose",
+    "render",
+    "render_calibration",
+    "render_dataset",
+    "render_view",
+    "sample_people",
+]

@@ -1,0 +1,263 @@
+"""Where the camera stands and who walks by: random poses, paths, calibration captures and people.
+
+Every function takes the generator it draws from; nothing touches a global RNG.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from workbench.camera import Camera, Pose
+
+from .geometry import wrap_angle
+from .scene import Person, Scene
+
+MIN_BOX_PX = 14.0  # random poses keep the target landmark at least this tall in the image
+
+
+def fov(camera: Camera) -> tuple[float, float]:
+    """Horizontal and vertical field of view in radians (pinhole, distortion ignored)."""
+    return 2 * math.atan(camera.width / 2 / camera.fx), 2 * math.atan(camera.height / 2 / camera.fy)
+
+
+def _front_normal(yaw: float) -> np.ndarray:
+    return np.array([math.sin(yaw), -math.cos(yaw)])  # the landmark's local -y axis on the floor
+
+
+def _random_free(scene: Scene, rng: np.random.Generator, margin: float, height: float, n: int = 256) -> np.ndarray:
+    x0, y0, x1, y1 = scene.site.bounds
+    for _ in range(20):
+        pts = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
+        ok = np.flatnonzero(scene.is_free(pts, margin, height=height))
+        if ok.size:
+            return pts[ok[0]]
+    raise RuntimeError(f"site {scene.site.name!r} has no free floor {margin} m away from walls and landmarks.")
+
+
+def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) -> Pose:
+    """A pose on the free floor, facing a landmark (or the centroid of two or three) with jitter.
+
+    The range is log-uniform between where the target fills most of the image height (and its
+    centre stays in the vertical field of view) and where it is :data:`MIN_BOX_PX` pixels tall;
+    the viewpoint favours the landmark's front (always, for wall-mounted ones).
+    """
+    site, cam = scene.site, scene.camera
+    hfov, vfov = fov(cam)
+    height = cam.mount_height
+    lms = site.landmarks
+    t = int(rng.integers(len(lms)))
+    group = [t]
+    if len(lms) > 1 and rng.random() < 0.3:
+        d = np.linalg.norm(site.positions() - lms[t].position, axis=1)
+        group = [int(i) for i in np.argsort(d)[: int(rng.integers(2, 4))]]
+    target = site.positions([lms[i].class_name for i in group]).mean(0)
+    lm = lms[t]
+    zc = float(np.mean([lms[i].z + lms[i].height / 2 for i in group]))
+    reach = max(lm.width, lm.depth) / 2 + margin
+    near = max(cam.fy * lm.height / (0.85 * cam.height), abs(zc - height) / math.tan(0.8 * vfov / 2), reach, 0.5)
+    x0, y0, x1, y1 = site.bounds
+    far = min(cam.fy * lm.height / MIN_BOX_PX, math.hypot(x1 - x0, y1 - y0))
+    far = max(far, near * 1.5)
+    front = math.atan2(*_front_normal(lm.yaw)[::-1])
+    for attempt in range(8):
+        n = 64
+        dist = np.exp(rng.uniform(math.log(near), math.log(far), n))
+        frontal = (rng.random(n) < 0.65) | (lm.mount == "wall") | (attempt < 2)
+        phi = np.where(frontal, front + np.clip(rng.normal(0, 0.6, n), -1.3, 1.3), rng.uniform(0, 2 * math.pi, n))
+        pts = target + dist[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
+        ok = np.flatnonzero(scene.is_free(pts, margin, height=height))
+        if ok.size:
+            p = pts[ok[0]]
+            break
+    else:
+        p = _random_free(scene, rng, margin, height)
+    look = math.atan2(target[1] - p[1], target[0] - p[0])
+    jitter = float(np.clip(rng.normal(0, hfov / 5), -0.45 * hfov, 0.45 * hfov))
+    return Pose(float(p[0]), float(p[1]), wrap_angle(look + jitter))
+
+
+def _segment_free(scene: Scene, a: np.ndarray, b: np.ndarray, margin: float, height: float) -> bool:
+    k = max(2, int(np.hypot(*(b - a)) / 0.05) + 1)
+    t = np.linspace(0, 1, k)[:, None]
+    return bool(scene.is_free(a + t * (b - a), margin, height=height).all())
+
+
+def _chaikin(points: np.ndarray, iterations: int = 3) -> np.ndarray:
+    for _ in range(iterations):
+        a, b = points[:-1], points[1:]
+        cut = np.empty((2 * len(a), 2))
+        cut[0::2], cut[1::2] = 0.75 * a + 0.25 * b, 0.25 * a + 0.75 * b
+        points = np.vstack([points[:1], cut, points[-1:]])
+    return points
+
+
+def path_poses(
+    scene: Scene, rng: np.random.Generator, n: int, *, step: float = 0.08, margin: float = 0.35,
+    pan: float = 0.35,
+) -> list[Pose]:
+    """``n`` poses ``step`` metres apart along a smooth route through free space.
+
+    Random waypoints joined by free straight segments, rounded with Chaikin's corner cutting
+    (kept only where it stays free), resampled by arc length. The heading follows the route's
+    tangent plus a slow pan of amplitude ``pan`` radians, as a robot that looks around.
+    """
+    height = scene.camera.mount_height
+    need = n * step + 1.0
+    pts = [_random_free(scene, rng, margin, height)]
+    length = 0.0
+    while length < need:
+        for _ in range(100):
+            ang, dist = rng.uniform(0, 2 * math.pi), rng.uniform(1.0, 4.0)
+            q = pts[-1] + dist * np.array([math.cos(ang), math.sin(ang)])
+            if scene.is_free(q, margin, height=height)[0] and _segment_free(scene, pts[-1], q, margin, height):
+                break
+        else:  # boxed in: turn back the way we came
+            q = pts[-2] if len(pts) > 1 else _random_free(scene, rng, margin, height)
+        length += float(np.hypot(*(q - pts[-1])))
+        pts.append(q)
+    route = np.array(pts)
+    smooth = _chaikin(route)
+    if scene.is_free(smooth, margin * 0.6, height=height).all():
+        route = smooth
+    seg = np.hypot(*np.diff(route, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    at = np.arange(n) * step
+    xy = np.column_stack([np.interp(at, s, route[:, 0]), np.interp(at, s, route[:, 1])])
+    ahead = np.column_stack([np.interp(at + 0.15, s, route[:, 0]), np.interp(at + 0.15, s, route[:, 1])])
+    tangent = np.arctan2(ahead[:, 1] - xy[:, 1], ahead[:, 0] - xy[:, 0])
+    phase = rng.uniform(0, 2 * math.pi)
+    heading = tangent + pan * np.sin(2 * math.pi * at / 6.0 + phase)
+    return [Pose(float(x), float(y), wrap_angle(float(h))) for (x, y), h in zip(xy, heading)]
+
+
+# --- people ---------------------------------------------------------------------------------
+
+
+def _new_person(scene: Scene, rng: np.random.Generator, x: float, y: float) -> Person:
+    return Person(float(x), float(y), float(rng.uniform(0.38, 0.55)), float(rng.uniform(1.5, 1.9)),
+                  int(rng.integers(len(scene.people))))
+
+
+def sample_people(scene: Scene, pose: Pose, rng: np.random.Generator, *, camera_height: float) -> tuple[Person, ...]:
+    """The profile's people for one view: some stand between the camera and a landmark in view."""
+    prof = scene.profile
+    if prof.people_max == 0 or prof.people_mean <= 0:
+        return ()
+    count = min(int(rng.poisson(prof.people_mean)), prof.people_max)
+    hfov, _ = fov(scene.camera)
+    cam = pose.position
+    in_view = []
+    for lm in scene.site.landmarks:
+        b = wrap_angle(math.atan2(lm.y - pose.y, lm.x - pose.x) - pose.theta)
+        if abs(b) < hfov / 2:
+            in_view.append(lm.position)
+    people: list[Person] = []
+    for _ in range(count):
+        for _attempt in range(20):
+            if in_view and rng.random() < prof.occluder_share:
+                target = in_view[int(rng.integers(len(in_view)))]
+                d = target - cam
+                side = np.array([-d[1], d[0]]) / max(np.hypot(*d), 1e-9)
+                p = cam + rng.uniform(0.25, 0.85) * d + side * rng.normal(0, 0.25)
+            else:
+                ang = pose.theta + rng.uniform(-0.6, 0.6) * hfov
+                p = cam + rng.uniform(1.0, 7.0) * np.array([math.cos(ang), math.sin(ang)])
+            if np.hypot(*(p - cam)) < 0.8 or not scene.is_free(p, 0.3)[0]:
+                continue
+            if any(math.hypot(q.x - p[0], q.y - p[1]) < 0.5 for q in people):
+                continue
+            people.append(_new_person(scene, rng, *p))
+            break
+    return tuple(people)
+
+
+class Crowd:
+    """People walking through the site over a sequence of frames (path mode)."""
+
+    def __init__(self, scene: Scene, rng: np.random.Generator, count: int) -> None:
+        self.scene, self.rng = scene, rng
+        self.people = []
+        for _ in range(count):
+            p = _random_free(scene, rng, 0.3, 0.0)
+            speed, ang = rng.uniform(0.4, 1.3), rng.uniform(0, 2 * math.pi)
+            self.people.append(replace(_new_person(scene, rng, *p), vx=speed * math.cos(ang), vy=speed * math.sin(ang)))
+
+    def step(self, dt: float, camera_xy: np.ndarray) -> tuple[Person, ...]:
+        """Advance ``dt`` seconds; people turn away from walls, landmarks and the camera."""
+        moved = []
+        for p in self.people:
+            vx, vy = p.vx, p.vy
+            if self.rng.random() < 0.05:  # an occasional change of mind
+                a = self.rng.normal(0, 0.6)
+                vx, vy = vx * math.cos(a) - vy * math.sin(a), vx * math.sin(a) + vy * math.cos(a)
+            q = np.array([p.x + vx * dt, p.y + vy * dt])
+            if not self.scene.is_free(q, 0.3)[0] or np.hypot(*(q - camera_xy)) < 0.6:
+                a = self.rng.uniform(math.pi / 2, 3 * math.pi / 2)
+                vx, vy = vx * math.cos(a) - vy * math.sin(a), vx * math.sin(a) + vy * math.cos(a)
+                q = np.array([p.x, p.y])
+            moved.append(replace(p, x=float(q[0]), y=float(q[1]), vx=float(vx), vy=float(vy)))
+        self.people = moved
+        return tuple(moved)
+
+
+# --- calibration ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CalibrationCapture:
+    """One capture: the camera faces ``face`` of landmark ``index`` squarely, ``distance`` m from its centre."""
+
+    index: int
+    class_name: str
+    face: str
+    distance: float  # horizontal, camera centre to the landmark's centre, metres
+    half: float  # horizontal, landmark centre to the plane of the face seen, metres
+    pose: Pose
+    camera: Camera
+
+    @property
+    def distance_face(self) -> float:
+        return self.distance - self.half
+
+
+def calibration_captures(
+    scene: Scene, distances_m: list[float], *, height: str = "center", margin: float = 0.1
+) -> tuple[list[CalibrationCapture], list[str]]:
+    """Captures facing each landmark squarely from each distance to its centre, and a note per skipped one.
+
+    The face is the front; else the back; else a side: the first in that order from which most
+    distances stand on free floor (front and back share the centre-to-face offset ``depth / 2``
+    that ranging corrects with). ``height='center'``: the camera stands at the landmark's centre
+    height with no pitch, so the face is seen head-on and ``h = fy * H / distance_face``;
+    ``height='mount'``: at the camera file's mount height and pitch, as a robot would capture.
+    """
+    if height not in ("center", "mount"):
+        raise ValueError(f"height must be 'center' or 'mount'. Got {height!r} instead.")
+    cam = scene.camera
+    captures, skipped = [], []
+    dist = np.asarray(distances_m, dtype=float)
+    for i, lm in enumerate(scene.site.landmarks):
+        nf = _front_normal(lm.yaw)
+        right = np.array([math.cos(lm.yaw), math.sin(lm.yaw)])
+        sides = {"front": (nf, lm.depth / 2), "back": (-nf, lm.depth / 2),
+                 "left": (-right, lm.width / 2), "right": (right, lm.width / 2)}
+        c = replace(cam, mount_height=lm.z + lm.height / 2, pitch=0.0) if height == "center" else cam
+        best, best_ok = "front", np.zeros(len(dist), bool)
+        for name, (n, half) in sides.items():
+            pts = lm.position + dist[:, None] * n
+            ok = scene.is_free(pts, margin, height=c.mount_height) & (dist - half > margin)
+            if ok.sum() > best_ok.sum():
+                best, best_ok = name, ok
+        n, half = sides[best]
+        heading = math.atan2(-n[1], -n[0])
+        for d, ok in zip(dist, best_ok):
+            if not ok:
+                skipped.append(f"{lm.class_name} at {d / 0.0254:g} in: camera position not on free floor")
+                continue
+            p = lm.position + d * n
+            pose = Pose(float(p[0]), float(p[1]), heading)
+            captures.append(CalibrationCapture(i, lm.class_name, best, float(d), float(half), pose, c))
+    return captures, skipped

@@ -1,0 +1,386 @@
+"""Procedural textures: landmark faces, floor, walls, ceiling, people and clutter.
+
+Every texture is a pure function of a *stable seed* (:func:`stable_seed`, a SHA-256 of its parts),
+never of an image's generator: a landmark looks the same in every image and in every dataset
+rendered from the same site, whatever the dataset's seed, just as a real site's shelf does.
+Textures are RGB (RGBA for people) ``uint8``; :func:`pyramid` builds the mip levels the renderer
+picks from by distance.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import cv2
+import numpy as np
+
+FACES = ("front", "back", "left", "right", "top", "bottom")
+LANDMARK_PX_PER_M = 400.0
+ROOM_PX_PER_M = 100.0
+MAX_TEXTURE_SIDE = 1024
+
+
+def stable_seed(*parts: object) -> int:
+    """A 64-bit seed from the string forms of ``parts`` (the same on every machine and Python run)."""
+    digest = hashlib.sha256("\x1f".join(str(p) for p in parts).encode("utf-8")).digest()
+    return int.from_bytes(digest[:8], "little")
+
+
+def texture_rng(*parts: object) -> np.random.Generator:
+    return np.random.default_rng(stable_seed(*parts))
+
+
+def pyramid(image: np.ndarray, min_side: int = 4) -> tuple[np.ndarray, ...]:
+    """Mip levels: the image, then successive ``cv2.pyrDown`` halvings while both sides stay >= ``min_side``."""
+    levels = [np.ascontiguousarray(image)]
+    while min(levels[-1].shape[:2]) >= 2 * min_side:
+        levels.append(cv2.pyrDown(levels[-1]))
+    return tuple(levels)
+
+
+def texture_size(width_m: float, height_m: float, px_per_m: float) -> tuple[int, int]:
+    """Texture ``(width, height)`` in texels for a face, clamped to [8, MAX_TEXTURE_SIDE]."""
+    def side(m: float) -> int:
+        return int(np.clip(round(m * px_per_m), 8, MAX_TEXTURE_SIDE))
+
+    return side(width_m), side(height_m)
+
+
+# --- colour helpers ------------------------------------------------------------------------
+
+
+def hsv_color(h: float, s: float, v: float) -> np.ndarray:
+    """RGB ``uint8 (3,)`` from hue in degrees and saturation/value in [0, 1]."""
+    px = np.array([[[(h % 360) / 2, s * 255, v * 255]]], dtype=np.float32).round().astype(np.uint8)
+    return cv2.cvtColor(px, cv2.COLOR_HSV2RGB)[0, 0]
+
+
+def _palette(rng: np.random.Generator) -> dict[str, np.ndarray]:
+    hue = rng.uniform(0, 360)
+    base = hsv_color(hue, rng.uniform(0.35, 0.9), rng.uniform(0.45, 0.95))
+    accent = hsv_color(hue + rng.choice([60, 120, 180, 240]), rng.uniform(0.5, 1.0), rng.uniform(0.5, 1.0))
+    third = hsv_color(rng.uniform(0, 360), rng.uniform(0.1, 0.8), rng.uniform(0.3, 0.95))
+    luma = 0.3 * base[0] + 0.59 * base[1] + 0.11 * base[2]
+    ink = np.array([20, 20, 24], np.uint8) if luma > 120 else np.array([240, 240, 235], np.uint8)
+    return {"base": base, "accent": accent, "third": third, "ink": ink}
+
+
+def smooth_noise(rng: np.random.Generator, h: int, w: int, cell: float) -> np.ndarray:
+    """Low-frequency noise in [0, 1], ``(h, w) float32``, with features about ``cell`` texels wide."""
+    gh, gw = max(2, int(h / cell) + 2), max(2, int(w / cell) + 2)
+    grid = rng.random((gh, gw), dtype=np.float32)
+    return cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC).clip(0, 1)
+
+
+def add_grain(img: np.ndarray, rng: np.random.Generator, amount: float = 6.0, mottle: float = 0.08) -> np.ndarray:
+    """Fine grain and mottling, so flat colours do not look computer-drawn."""
+    h, w = img.shape[:2]
+    m = 1.0 + mottle * (smooth_noise(rng, h, w, max(h, w) / 4) - 0.5) * 2
+    g = rng.normal(0, amount, (h, w)).astype(np.float32)
+    out = img[..., :3].astype(np.float32) * m[..., None] + g[..., None]
+    return out.clip(0, 255).astype(np.uint8)
+
+
+def _fill(h: int, w: int, color: np.ndarray) -> np.ndarray:
+    return np.broadcast_to(color.astype(np.uint8), (h, w, 3)).copy()
+
+
+# --- patterns for landmark faces --------------------------------------------------------
+
+
+def _pattern(kind: str, h: int, w: int, rng: np.random.Generator, pal: dict[str, np.ndarray]) -> np.ndarray:
+    img = _fill(h, w, pal["base"])
+    yy, xx = np.mgrid[0:h, 0:w]
+    period = max(4.0, rng.uniform(0.08, 0.3) * max(h, w))
+    duty = rng.uniform(0.3, 0.6)
+    if kind in ("hstripes", "vstripes", "dstripes"):
+        coord = {"hstripes": yy, "vstripes": xx, "dstripes": xx + yy}[kind]
+        img[(coord % period) < duty * period] = pal["accent"]
+    elif kind == "checker":
+        cell = max(3.0, period / 2)
+        img[((xx // cell + yy // cell) % 2).astype(bool)] = pal["accent"]
+    elif kind == "dots":
+        step = max(6, int(period))
+        r = max(1, int(step * rng.uniform(0.2, 0.4)))
+        for cy in range(step // 2, h, step):
+            for cx in range(step // 2, w, step):
+                cv2.circle(img, (cx, cy), r, pal["accent"].tolist(), -1, cv2.LINE_AA)
+    elif kind == "grid":
+        t = max(1, int(period * 0.12))
+        img[(xx % int(period)) < t] = pal["ink"]
+        img[(yy % int(period)) < t] = pal["ink"]
+    elif kind == "frames":
+        k = int(rng.integers(2, 5))
+        for i in range(k):
+            m = int((i + 1) * min(h, w) / (2 * k + 1))
+            col = pal["accent"] if i % 2 == 0 else pal["third"]
+            cv2.rectangle(img, (m, m), (w - 1 - m, h - 1 - m), col.tolist(), max(1, m // 3))
+    elif kind == "blocks":
+        for _ in range(int(rng.integers(3, 8))):
+            x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, h))
+            x1, y1 = x0 + int(rng.integers(w // 8 + 1, w // 2 + 2)), y0 + int(rng.integers(h // 8 + 1, h // 2 + 2))
+            col = pal[str(rng.choice(["accent", "third", "ink"]))]
+            cv2.rectangle(img, (x0, y0), (x1, y1), col.tolist(), -1)
+    elif kind == "blotches":
+        n = smooth_noise(rng, h, w, period)
+        img[n > 0.55] = pal["accent"]
+        img[n < 0.25] = pal["third"]
+    return img
+
+
+_PATTERNS = ("hstripes", "vstripes", "dstripes", "checker", "dots", "grid", "frames", "blocks", "blotches")
+
+
+def _label(class_name: str) -> str:
+    words = [w for w in class_name.replace("-", "_").split("_") if w]
+    head = words[0][:6].upper() if words else class_name[:6].upper()
+    return head if len(words) < 2 else head + words[1][0].upper()
+
+
+def _glyph(img: np.ndarray, text: str, rng: np.random.Generator, pal: dict[str, np.ndarray]) -> None:
+    """A label panel with the landmark's name and a symbol, drawn in place."""
+    h, w = img.shape[:2]
+    ph, pw = int(h * rng.uniform(0.3, 0.5)), int(w * rng.uniform(0.6, 0.9))
+    x0, y0 = (w - pw) // 2, int((h - ph) * rng.uniform(0.15, 0.85))
+    panel_col = pal["third"] if rng.random() < 0.5 else pal["accent"]
+    cv2.rectangle(img, (x0, y0), (x0 + pw, y0 + ph), panel_col.tolist(), -1)
+    luma = 0.3 * panel_col[0] + 0.59 * panel_col[1] + 0.11 * panel_col[2]
+    ink = (20, 20, 24) if luma > 120 else (245, 245, 240)
+    cv2.rectangle(img, (x0, y0), (x0 + pw, y0 + ph), ink, max(1, min(ph, pw) // 25))
+    font = [cv2.FONT_HERSHEY_SIMPLEX, cv2.FONT_HERSHEY_DUPLEX, cv2.FONT_HERSHEY_TRIPLEX][int(rng.integers(3))]
+    (tw, th), _ = cv2.getTextSize(text, font, 1.0, 2)
+    symbol = ph * 0.8 if pw > 2.2 * ph else 0.0
+    scale = max(0.2, min((pw - symbol) * 0.85 / tw, ph * 0.55 / th))
+    thick = max(1, int(round(scale * 2)))
+    (tw, th), _ = cv2.getTextSize(text, font, scale, thick)
+    tx = int(x0 + symbol + (pw - symbol - tw) / 2)
+    ty = int(y0 + (ph + th) / 2)
+    cv2.putText(img, text, (tx, ty), font, scale, ink, thick, cv2.LINE_AA)
+    if symbol:
+        cx, cy, r = int(x0 + symbol / 2 + 2), int(y0 + ph / 2), int(ph * 0.3)
+        kind = int(rng.integers(4))
+        if kind == 0:
+            cv2.circle(img, (cx, cy), r, ink, max(1, r // 4), cv2.LINE_AA)
+        elif kind == 1:
+            cv2.line(img, (cx - r, cy), (cx + r, cy), ink, max(1, r // 3), cv2.LINE_AA)
+            cv2.line(img, (cx, cy - r), (cx, cy + r), ink, max(1, r // 3), cv2.LINE_AA)
+        elif kind == 2:
+            tri = np.array([[cx, cy - r], [cx + r, cy + r], [cx - r, cy + r]], np.int32)
+            cv2.fillConvexPoly(img, tri, ink, cv2.LINE_AA)
+        else:
+            cv2.arrowedLine(img, (cx - r, cy), (cx + r, cy), ink, max(1, r // 3), cv2.LINE_AA, tipLength=0.5)
+
+
+def landmark_textures(
+    class_name: str, width: float, depth: float, height: float, site_seed: int = 0
+) -> dict[str, np.ndarray]:
+    """The six face textures of a landmark (keys :data:`FACES`), from its class name and the site seed.
+
+    The front carries a label panel (name and symbol) over a pattern; the other faces share the
+    palette with patterns of their own, so every face of every landmark is distinct.
+    """
+    rng = texture_rng("landmark", site_seed, class_name)
+    pal = _palette(rng)
+    sizes = {
+        "front": (width, height), "back": (width, height), "left": (depth, height),
+        "right": (depth, height), "top": (width, depth), "bottom": (width, depth),
+    }
+    kinds = rng.permutation(_PATTERNS)
+    out = {}
+    for i, face in enumerate(FACES):
+        w, h = texture_size(*sizes[face], LANDMARK_PX_PER_M)
+        frng = texture_rng("landmark-face", site_seed, class_name, face)
+        if face in ("top", "bottom"):
+            img = _fill(h, w, (pal["base"] * (0.85 if face == "top" else 0.6)).astype(np.uint8))
+        else:
+            img = _pattern(str(kinds[i % len(kinds)]), h, w, frng, pal)
+            if face == "front" or (face == "back" and rng.random() < 0.5):
+                _glyph(img, _label(class_name), frng, pal)
+            edge = max(1, int(min(h, w) * 0.03))
+            cv2.rectangle(img, (0, 0), (w - 1, h - 1), (pal["base"] * 0.55).astype(np.uint8).tolist(), edge)
+        out[face] = add_grain(img, frng, amount=4.0, mottle=0.06)
+    return out
+
+
+# --- the room ----------------------------------------------------------------------------
+
+
+def floor_texture(width_m: float, depth_m: float, seed: int, px_per_m: float = ROOM_PX_PER_M) -> np.ndarray:
+    """A floor of tiles, planks or speckled vinyl covering ``width_m x depth_m`` (texel row 0 = far y)."""
+    rng = texture_rng("floor", seed)
+    w, h = max(8, int(round(width_m * px_per_m))), max(8, int(round(depth_m * px_per_m)))
+    kind = str(rng.choice(["tiles", "planks", "vinyl"]))
+    base = hsv_color(rng.uniform(20, 60) if kind == "planks" else rng.uniform(0, 360),
+                     rng.uniform(0.05, 0.35), rng.uniform(0.45, 0.8)).astype(np.float32)
+    img = np.broadcast_to(base, (h, w, 3)).copy()
+    yy, xx = np.mgrid[0:h, 0:w]
+    if kind == "tiles":
+        t = max(6, int(rng.uniform(0.3, 0.6) * px_per_m))
+        jitter = rng.uniform(0.88, 1.12, (h // t + 1, w // t + 1)).astype(np.float32)
+        img *= jitter[yy // t, xx // t][..., None]
+        grout = ((xx % t) < 2) | ((yy % t) < 2)
+        img[grout] *= 0.6
+    elif kind == "planks":
+        pw = max(6, int(rng.uniform(0.12, 0.2) * px_per_m))
+        pl = max(pw * 3, int(rng.uniform(0.9, 1.8) * px_per_m))
+        row = xx // pw
+        offset = (row * 0.37 * pl).astype(np.int64) % pl
+        plank = (yy + offset) // pl
+        jitter = rng.uniform(0.8, 1.15, (int(row.max()) + 1, int(plank.max()) + 1)).astype(np.float32)
+        grain = 1 + 0.12 * (cv2.resize(rng.random((max(2, h // 40), w), dtype=np.float32), (w, h)) - 0.5)
+        img *= (jitter[row, plank] * grain)[..., None]
+        img[((xx % pw) < 1) | (((yy + offset) % pl) < 1)] *= 0.55
+    else:
+        speck = rng.random((h, w)) < 0.02
+        img[speck] *= rng.uniform(0.5, 1.4)
+    img *= (0.9 + 0.2 * smooth_noise(rng, h, w, px_per_m * 1.5))[..., None]
+    return add_grain(img.clip(0, 255), rng, amount=5.0, mottle=0.05)
+
+
+def wall_texture(length_m: float, height_m: float, seed: int, wall_index: int,
+                 px_per_m: float = ROOM_PX_PER_M) -> np.ndarray:
+    """Painted wall with skirting, an optional handrail, doors and framed pictures (not landmarks)."""
+    site_rng = texture_rng("walls", seed)
+    paint = hsv_color(site_rng.uniform(0, 360), site_rng.uniform(0.03, 0.25), site_rng.uniform(0.75, 0.95))
+    rail = site_rng.random() < 0.5
+    rng = texture_rng("wall", seed, wall_index)
+    w, h = max(8, int(round(length_m * px_per_m))), max(8, int(round(height_m * px_per_m)))
+    img = _fill(h, w, paint)
+
+    def y_of(z: float) -> int:  # texel row of a height above the floor
+        return int(round(h - z * px_per_m))
+
+    skirting = (paint * 0.55).astype(np.uint8).tolist()
+    cv2.rectangle(img, (0, y_of(0.1)), (w, h), skirting, -1)
+    if rail:
+        cv2.rectangle(img, (0, y_of(0.95)), (w, y_of(0.88)), (paint * 0.7).astype(np.uint8).tolist(), -1)
+    x = rng.uniform(0.2, 1.5)
+    while x < length_m - 1.0:
+        kind = rng.random()
+        if kind < 0.3 and x + 1.0 < length_m:  # a door
+            door = hsv_color(rng.uniform(15, 45), rng.uniform(0.2, 0.6), rng.uniform(0.3, 0.7))
+            x0, x1 = int(x * px_per_m), int((x + 0.9) * px_per_m)
+            cv2.rectangle(img, (x0 - 4, y_of(2.1)), (x1 + 4, h), (paint * 0.8).astype(np.uint8).tolist(), -1)
+            cv2.rectangle(img, (x0, y_of(2.05)), (x1, h), door.tolist(), -1)
+            cv2.circle(img, (x1 - 8, y_of(1.0)), 3, (200, 200, 190), -1, cv2.LINE_AA)
+            x += 1.2
+        elif kind < 0.6:  # a framed picture or a notice board
+            pw, ph = rng.uniform(0.3, 0.9), rng.uniform(0.25, 0.7)
+            z0 = rng.uniform(1.1, 1.6)
+            x0, x1 = int(x * px_per_m), int((x + pw) * px_per_m)
+            y0, y1 = y_of(z0 + ph), y_of(z0)
+            if x1 - x0 > 8 and y1 - y0 > 8:
+                inner = _pattern(str(rng.choice(_PATTERNS)), y1 - y0, x1 - x0, rng, _palette(rng))
+                img[y0:y1, x0:x1] = inner
+                cv2.rectangle(img, (x0, y0), (x1, y1), (40, 35, 30), 3)
+            x += pw + rng.uniform(0.3, 1.0)
+        elif kind < 0.75:  # a socket
+            x0 = int(x * px_per_m)
+            cv2.rectangle(img, (x0, y_of(0.4)), (x0 + 8, y_of(0.32)), (235, 235, 230), -1)
+            x += rng.uniform(0.5, 1.2)
+        else:
+            x += rng.uniform(0.5, 1.5)
+    return add_grain(img, rng, amount=3.0, mottle=0.08)
+
+
+def ceiling_texture(width_m: float, depth_m: float, seed: int, px_per_m: float = ROOM_PX_PER_M / 2) -> np.ndarray:
+    """Suspended-ceiling tiles with light panels."""
+    rng = texture_rng("ceiling", seed)
+    w, h = max(8, int(round(width_m * px_per_m))), max(8, int(round(depth_m * px_per_m)))
+    img = _fill(h, w, np.array([228, 228, 222], np.uint8))
+    t = max(4, int(0.6 * px_per_m))
+    img[:, (np.arange(w) % t) < 1] = (180, 180, 175)
+    img[(np.arange(h) % t) < 1, :] = (180, 180, 175)
+    for ty in range(t, h - t, 3 * t):
+        for tx in range(t, w - t, 3 * t):
+            if rng.random() < 0.8:
+                cv2.rectangle(img, (tx + 1, ty + 1), (tx + t - 1, ty + 2 * t - 1), (255, 255, 250), -1)
+    return add_grain(img, rng, amount=2.0, mottle=0.04)
+
+
+# --- people and clutter -------------------------------------------------------------------
+
+PERSON_TEXELS = (64, 192)  # width, height
+
+
+def person_texture(rng: np.random.Generator) -> np.ndarray:
+    """An RGBA cut-out of a standing person, shaded like a cylinder (alpha 0 around the silhouette)."""
+    w, h = PERSON_TEXELS
+    img = np.zeros((h, w, 4), np.uint8)
+    skin = hsv_color(rng.uniform(15, 35), rng.uniform(0.25, 0.6), rng.uniform(0.35, 0.95))
+    hair = hsv_color(rng.uniform(10, 40), rng.uniform(0.2, 0.7), rng.uniform(0.05, 0.6))
+    shirt = hsv_color(rng.uniform(0, 360), rng.uniform(0.0, 0.9), rng.uniform(0.25, 0.98))
+    trousers = hsv_color(rng.uniform(200, 260), rng.uniform(0.0, 0.6), rng.uniform(0.1, 0.6))
+    coat = rng.random() < 0.3  # white or green coats in a hospital
+    if coat:
+        shirt = np.array([235, 238, 240], np.uint8) if rng.random() < 0.6 else hsv_color(150, 0.35, 0.6)
+
+    def c(col: np.ndarray, k: float = 1.0) -> tuple[int, int, int, int]:
+        v = (col.astype(np.float32) * k).clip(0, 255).astype(int)
+        return (int(v[0]), int(v[1]), int(v[2]), 255)
+
+    cx = w // 2
+    cv2.fillConvexPoly(img, np.array([[cx - 16, 100], [cx - 1, 100], [cx - 2, 182], [cx - 14, 182]]), c(trousers))
+    cv2.fillConvexPoly(img, np.array([[cx + 1, 100], [cx + 16, 100], [cx + 14, 182], [cx + 2, 182]]), c(trousers))
+    cv2.rectangle(img, (cx - 16, 182), (cx - 1, 190), c(np.array([30, 28, 26])), -1)
+    cv2.rectangle(img, (cx + 1, 182), (cx + 16, 190), c(np.array([30, 28, 26])), -1)
+    bottom = 140 if coat else 104
+    cv2.fillConvexPoly(img, np.array([[cx - 20, 34], [cx + 20, 34], [cx + 18, bottom], [cx - 18, bottom]]), c(shirt))
+    for side in (-1, 1):
+        arm = np.array([[cx + side * 20, 36], [cx + side * 27, 40], [cx + side * 26, 96], [cx + side * 20, 96]])
+        cv2.fillConvexPoly(img, arm, c(shirt, 0.85))
+        cv2.circle(img, (cx + side * 23, 99), 4, c(skin), -1, cv2.LINE_AA)
+    cv2.rectangle(img, (cx - 4, 26), (cx + 4, 35), c(skin), -1)
+    cv2.ellipse(img, (cx, 17), (9, 12), 0, 0, 360, c(skin), -1, cv2.LINE_AA)
+    cv2.ellipse(img, (cx, 14), (10, 10), 0, 180, 360, c(hair), -1, cv2.LINE_AA)
+    # cylinder shading across the width
+    xs = (np.arange(w) - (w - 1) / 2) / (w / 2)
+    shade = (0.62 + 0.38 * np.sqrt(np.clip(1 - xs**2, 0, 1))).astype(np.float32)
+    rgb = (img[..., :3].astype(np.float32) * shade[None, :, None]).clip(0, 255).astype(np.uint8)
+    rgb = add_grain(rgb, rng, amount=4.0, mottle=0.1)
+    return np.dstack([rgb, img[..., 3]])
+
+
+def person_bank(seed: int, n: int = 32) -> tuple[np.ndarray, ...]:
+    """``n`` people textures for a site, drawn once (a person per image picks one)."""
+    return tuple(person_texture(texture_rng("person", seed, i)) for i in range(n))
+
+
+def clutter_textures(index: int, width: float, depth: float, height: float, seed: int) -> dict[str, np.ndarray]:
+    """Textures for a piece of static clutter (a cardboard box, a bin, a crate): plain and dull."""
+    rng = texture_rng("clutter", seed, index)
+    kind = str(rng.choice(["cardboard", "bin", "crate"]))
+    base = {
+        "cardboard": hsv_color(rng.uniform(25, 40), rng.uniform(0.35, 0.55), rng.uniform(0.55, 0.8)),
+        "bin": hsv_color(rng.uniform(0, 360), rng.uniform(0.1, 0.6), rng.uniform(0.3, 0.7)),
+        "crate": hsv_color(rng.uniform(0, 360), rng.uniform(0.2, 0.5), rng.uniform(0.25, 0.6)),
+    }[kind]
+    sizes = {
+        "front": (width, height), "back": (width, height), "left": (depth, height),
+        "right": (depth, height), "top": (width, depth), "bottom": (width, depth),
+    }
+    out = {}
+    for face in FACES:
+        w, h = texture_size(*sizes[face], ROOM_PX_PER_M * 2)
+        img = _fill(h, w, base)
+        if kind == "cardboard" and face in ("top", "front", "back"):
+            cv2.rectangle(img, (w // 2 - max(1, w // 12), 0), (w // 2 + max(1, w // 12), h), (base * 0.85).astype(np.uint8).tolist(), -1)
+        elif kind == "crate":
+            for y in range(0, h, max(4, h // 4)):
+                cv2.line(img, (0, y), (w, y), (base * 0.6).astype(np.uint8).tolist(), max(1, h // 30))
+        out[face] = add_grain(img, rng, amount=5.0, mottle=0.12)
+    return out
+
+
+def shade_factor(normal: np.ndarray, light: np.ndarray, ambient: float = 0.68) -> float:
+    """Lambertian brightness of a face with outward ``normal`` under a directional ``light``."""
+    n = np.asarray(normal, float) / max(np.linalg.norm(normal), 1e-12)
+    return float(ambient + (1 - ambient) * max(0.0, float(n @ light)))
+
+
+def apply_shade(img: np.ndarray, factor: float) -> np.ndarray:
+    if math.isclose(factor, 1.0):
+        return img
+    rgb = (img[..., :3].astype(np.float32) * factor).clip(0, 255).astype(np.uint8)
+    return rgb if img.shape[2] == 3 else np.dstack([rgb, img[..., 3]])

@@ -1,0 +1,345 @@
+"""Render whole datasets: random views, a path, or calibration captures, written with the dataset writers.
+
+Output folder::
+
+    OUT/
+      images/<site>-s<seed>-000000.jpg    the rendered images (the formats below link to them)
+      voc/ yolo/ coco/                    the dataset in each requested format (save_dataset)
+      groundtruth.jsonl                   one line per image: pose, effects, every landmark in view
+      poses.csv                           image, x, y, heading_deg (site units), split, camera_height, ...
+      calibration.csv                     calibration mode: image, landmark, distance, unit, ...
+      site.yaml  camera.yaml              copies of the inputs (save_site / save_camera)
+      manifest.json                       seed, mode, profile, counts, what was skipped
+
+Object attributes (metres and radians; COCO keeps the scalar ones, VOC and YOLO none; the
+groundtruth.jsonl keeps all): see :meth:`LandmarkTruth.attributes`, plus ``distance``,
+``distance_face`` and ``calibration_face`` in calibration captures.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.annotations import Dataset, ImageAnnotation
+from workbench.camera import Camera, load_camera, save_camera
+from workbench.config import require, require_choice
+from workbench.errors import InputError
+from workbench.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text
+from workbench.site import Site, load_site, save_site
+
+from .effects import encode_jpeg, jpeg_quality
+from .poses import Crowd, calibration_captures, path_poses, random_pose
+from .profiles import Profile, get_profile
+from .render import View, render
+from .scene import Scene, build_scene
+
+MODES = ("random", "path", "calibration")
+FORMATS = ("voc", "yolo", "coco")
+INCH = 0.0254
+_PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """What :func:`render_dataset` and :func:`render_calibration` wrote."""
+
+    out: Path
+    dataset_paths: dict[str, Path]  # format -> folder
+    poses_csv: Path
+    n_images: int
+    n_objects: int
+    groundtruth: Path | None = None
+    manifest: Path | None = None
+    calibration_csv: Path | None = None
+    dataset: Dataset | None = field(default=None, repr=False)  # the annotations, rooted at ``out``
+    skipped: tuple[str, ...] = ()
+
+
+class _Threads:
+    """OpenCV on one thread while rendering (its parallel loops are not bit-reproducible otherwise)."""
+
+    def __enter__(self) -> None:
+        import cv2
+
+        self.prev = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+
+    def __exit__(self, *exc: object) -> None:
+        import cv2
+
+        cv2.setNumThreads(self.prev)
+
+
+def _as_site(site: Site | str | Path) -> Site:
+    return site if isinstance(site, Site) else load_site(site)
+
+
+def _as_camera(camera: Camera | str | Path) -> Camera:
+    return camera if isinstance(camera, Camera) else load_camera(camera)
+
+
+def _prepare_out(out: str | Path, overwrite: bool) -> Path:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError("output must be a folder", file=out, show_value=False)
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise InputError("output folder is not empty (pass overwrite=True / --overwrite to write into it)",
+                         file=out, show_value=False)
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
+    formats = tuple(formats)
+    for f in formats:
+        require_choice(f, "formats", FORMATS)
+    return formats
+
+
+def _pose_row(name: str, view: View, site: Site, split: str, extra: dict[str, Any]) -> dict[str, Any]:
+    u = site.scale
+    p = view.pose
+    return {"image": name, "x": f"{p.x / u:.6f}", "y": f"{p.y / u:.6f}",
+            "heading_deg": f"{math.degrees(p.theta):.6f}", "split": split,
+            "camera_height": f"{view.camera_height / u:.6f}", **extra}
+
+
+def _truth_record(name: str, view: View, split: str, quality: int) -> dict[str, Any]:
+    p = view.pose
+    return {
+        "image": name, "split": split, "pose": {"x": p.x, "y": p.y, "theta": p.theta},
+        "camera_height": view.camera_height, "jpeg_quality": quality, "effects": view.effects,
+        "people": [[round(q.x, 4), round(q.y, 4), round(q.width, 3), round(q.height, 3)] for q in view.people],
+        "landmarks": [
+            {"class": t.class_name, "annotated": t.annotated,
+             "box": None if t.box is None else [t.box.x1, t.box.y1, t.box.x2, t.box.y2],
+             "visible_px": t.visible_px, "truncated": t.truncated, **t.attributes()}
+            for t in view.truths
+        ],
+    }
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], columns: Sequence[str]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({c: r.get(c, "") for c in columns})
+    atomic_write_text(path, buf.getvalue())
+
+
+class _Writer:
+    """Collects images, annotations and tables while rendering, then writes the outputs."""
+
+    def __init__(self, scene: Scene, out: Path) -> None:
+        self.scene, self.out = scene, out
+        self.images: list[ImageAnnotation] = []
+        self.poses: list[dict[str, Any]] = []
+        self.truth_lines: list[str] = []
+        self.n_objects = 0
+
+    def add(self, name: str, view: View, rng: np.random.Generator, split: str, objects: list,
+            pose_extra: dict[str, Any] | None = None) -> None:
+        q = jpeg_quality(rng, self.scene.profile)
+        atomic_write_bytes(self.out / "images" / name, encode_jpeg(view.image, q))
+        cam = self.scene.camera
+        attrs = {"jpeg_quality": q, "database": "Landmark Workbench synthetic"}
+        self.images.append(ImageAnnotation(f"images/{name}", cam.width, cam.height, tuple(objects), 3, split,
+                                           attributes=attrs))
+        self.poses.append(_pose_row(name, view, self.scene.site, split, pose_extra or {}))
+        self.truth_lines.append(json.dumps(_truth_record(name, view, split, q), allow_nan=False))
+        self.n_objects += len(objects)
+
+    def finish(self, formats: tuple[str, ...], image_mode: str, manifest: dict[str, Any],
+               pose_columns: Sequence[str]) -> tuple[Dataset, dict[str, Path]]:
+        site, cam = self.scene.site, self.scene.camera
+        ds = Dataset(self.out, tuple(self.images), site.classes, "synthetic",
+                     info={"generator": "lwb synth", **{k: v for k, v in manifest.items() if k != "skipped"}})
+        paths = {}
+        if formats:
+            from workbench.datasets.io import save_dataset
+
+            for f in formats:
+                paths[f] = save_dataset(ds, self.out / f, format=f, image_mode=image_mode)
+        _write_csv(self.out / "poses.csv", self.poses, pose_columns)
+        atomic_write_text(self.out / "groundtruth.jsonl", "\n".join(self.truth_lines) + "\n")
+        save_site(site, self.out / "site.yaml")
+        save_camera(cam, self.out / "camera.yaml")
+        splits: dict[str, int] = {}
+        for im in self.images:
+            splits[im.split or ""] = splits.get(im.split or "", 0) + 1
+        manifest = {**manifest, "n_images": len(self.images), "n_objects": self.n_objects, "splits": splits,
+                    "formats": {f: str(p.relative_to(self.out)) for f, p in paths.items()},
+                    "classes": list(site.classes), "image_size": [cam.width, cam.height]}
+        atomic_write_json(self.out / "manifest.json", manifest)
+        return ds, paths
+
+
+def _splits(n: int, val_fraction: float, mode: str, seed: int) -> list[str]:
+    n_val = int(round(n * val_fraction))
+    if n > 1 and val_fraction > 0:
+        n_val = min(max(n_val, 1), n - 1)
+    split = ["train"] * n
+    if mode == "path":  # contiguous: neighbouring frames of one walk must not straddle train and val
+        for i in range(n - n_val, n):
+            split[i] = "val"
+    else:
+        for i in np.random.default_rng([seed, _SPLIT_STREAM]).permutation(n)[:n_val]:
+            split[int(i)] = "val"
+    return split
+
+
+def render_dataset(
+    site: Site | str | Path,
+    camera: Camera | str | Path,
+    out: str | Path,
+    *,
+    n_images: int,
+    seed: int,
+    mode: str = "random",
+    profile: str | Profile = "robot",
+    val_fraction: float = 0.2,
+    formats: Iterable[str] = FORMATS,
+    progress: bool = True,
+    site_seed: int = 0,
+    clutter: int = 3,
+    min_visible: float = 0.3,
+    image_mode: str = "hardlink",
+    overwrite: bool = False,
+    fps: float = 10.0,
+    speed: float = 0.8,
+    scene: Scene | None = None,
+) -> SynthResult:
+    """Render ``n_images`` views of ``site`` through ``camera`` and write them as datasets.
+
+    ``mode='random'``: independent poses on the free floor facing landmarks; ``'path'``: one smooth
+    walk at ``speed`` m/s filmed at ``fps``, with people walking through; ``'calibration'``: see
+    :func:`render_calibration` (``n_images`` is then ignored). The same ``seed`` (and the same
+    inputs) gives byte-identical files. ``site_seed`` picks the site's look and is best left alone
+    between a training and a test set. ``image_mode``: how the format folders get the images.
+    """
+    require_choice(mode, "mode", MODES)
+    site, camera = _as_site(site), _as_camera(camera)
+    if mode == "calibration":
+        return render_calibration(site, camera, out, seed=seed, profile=profile, formats=formats,
+                                  progress=progress, site_seed=site_seed, clutter=clutter,
+                                  image_mode=image_mode, overwrite=overwrite, scene=scene)
+    require(isinstance(n_images, int) and n_images >= 1, "n_images", "be a positive integer", n_images)
+    require(0 <= val_fraction < 1, "val_fraction", "lie in [0, 1)", val_fraction)
+    require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
+    formats = _check_formats(formats)
+    out = _prepare_out(out, overwrite)
+    prof = get_profile(profile)
+    from tqdm import tqdm
+
+    with _Threads():
+        scene = scene or build_scene(site, camera, prof, site_seed=site_seed, clutter=clutter,
+                                     min_visible=min_visible)
+        if scene.profile != prof:
+            scene = scene.with_profile(prof)
+        split = _splits(n_images, val_fraction, mode, seed)
+        if mode == "path":
+            poses = path_poses(scene, np.random.default_rng([seed, _PATH_STREAM]), n_images, step=speed / fps)
+            crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
+        writer = _Writer(scene, out)
+        for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):
+            rng = np.random.default_rng([seed, i])
+            if mode == "path":
+                pose = poses[i]
+                view = render(scene, pose, rng, people=crowd.step(1 / fps, pose.position))
+            else:
+                view = render(scene, random_pose(scene, rng), rng)
+            name = f"{site.name}-s{seed}-{i:06d}.jpg"
+            writer.add(name, view, rng, split[i], [t.to_object() for t in view.annotated],
+                       {"frame": i} if mode == "path" else {})
+        manifest = {"seed": seed, "site_seed": site_seed, "mode": mode, "profile": prof.name,
+                    "site": site.name, "camera": camera.name, "val_fraction": val_fraction,
+                    "min_visible": scene.min_visible, "clutter": len(scene.clutter),
+                    **({"fps": fps, "speed_m_s": speed} if mode == "path" else {})}
+        cols = ("image", "x", "y", "heading_deg", "split", "camera_height", *(("frame",) if mode == "path" else ()))
+        ds, paths = writer.finish(formats, image_mode, manifest, cols)
+    return SynthResult(out, paths, out / "poses.csv", n_images, writer.n_objects, out / "groundtruth.jsonl",
+                       out / "manifest.json", None, ds)
+
+
+def render_calibration(
+    site: Site | str | Path,
+    camera: Camera | str | Path,
+    out: str | Path,
+    *,
+    distances_in: Iterable[float] = range(40, 101, 5),
+    seed: int = 0,
+    height: str = "center",
+    profile: str | Profile = "clean",
+    formats: Iterable[str] = FORMATS,
+    progress: bool = True,
+    site_seed: int = 0,
+    clutter: int = 3,
+    image_mode: str = "hardlink",
+    overwrite: bool = False,
+    scene: Scene | None = None,
+) -> SynthResult:
+    """Calibration captures: each landmark faced squarely from each distance (inches, as the thesis took them).
+
+    ``distance`` (object attribute, metres, and calibration.csv in inches) is the horizontal
+    distance from the camera to the landmark's *centre*, what ``lwb calibrate`` expects by default
+    (``--distance-to center``); ``distance_face`` is to the face seen. The face is the front, else
+    the back, else a side, whichever has most distances on free floor. ``height='center'`` puts the
+    camera at the landmark's centre height with no pitch (so ``h = fy * H / distance_face``);
+    ``'mount'`` at the camera file's height and pitch. Only the target is annotated (every object of
+    a calibration set must carry its distance); captures where it is cut by the border, hidden or
+    out of the floor are skipped and listed in the manifest. People are never rendered.
+    """
+    site, camera = _as_site(site), _as_camera(camera)
+    dist_in = [float(d) for d in distances_in]
+    require(len(dist_in) > 0 and all(d > 0 and math.isfinite(d) for d in dist_in), "distances_in",
+            "be a non-empty list of positive numbers", dist_in)
+    formats = _check_formats(formats)
+    out = _prepare_out(out, overwrite)
+    prof = get_profile(profile).without_people()
+    from tqdm import tqdm
+
+    with _Threads():
+        scene = scene or build_scene(site, camera, prof, site_seed=site_seed, clutter=clutter)
+        scene = scene.with_profile(prof)
+        captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
+        writer = _Writer(scene, out)
+        rows = []
+        for k, cap in enumerate(tqdm(captures, desc=f"calibrate {site.name}", unit="img", disable=not progress)):
+            rng = np.random.default_rng([seed, k])
+            view = render(scene, cap.pose, rng, people=(), camera=cap.camera)
+            truth = next((t for t in view.truths if t.index == cap.index), None)
+            d_in = cap.distance / INCH
+            label = f"{cap.class_name} at {d_in:g} in"
+            if truth is None or not truth.annotated or truth.truncated or truth.occluded:
+                why = ("not in view" if truth is None else "truncated by the image border" if truth.truncated
+                       else "hidden by another object" if truth.occluded else "too small or hidden")
+                skipped.append(f"{label}: {why}")
+                continue
+            obj = truth.to_object({"distance": round(cap.distance, 9),
+                                   "distance_face": round(cap.distance_face, 9), "calibration_face": cap.face})
+            name = f"{site.name}-calib-{cap.class_name}-{f'{d_in:g}'.replace('.', 'p')}in.jpg"
+            writer.add(name, view, rng, "train", [obj], {"landmark": cap.class_name})
+            rows.append({"image": name, "landmark": cap.class_name, "distance": f"{d_in:g}", "unit": "in",
+                         "distance_face_m": f"{cap.distance_face:.6f}", "face": cap.face,
+                         "box_height": f"{truth.box.height:g}",
+                         "pinhole_height": f"{cap.camera.fy * truth.real_height / cap.distance_face:.4f}"})
+        manifest = {"seed": seed, "site_seed": site_seed, "mode": "calibration", "profile": prof.name,
+                    "site": site.name, "camera": camera.name, "height": height, "distances_in": dist_in,
+                    "skipped": skipped}
+        ds, paths = writer.finish(formats, image_mode, manifest,
+                                  ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"))
+        _write_csv(out / "calibration.csv", rows, ("image", "landmark", "distance", "unit", "distance_face_m",
+                                                   "face", "box_height", "pinhole_height"))
+    return SynthResult(out, paths, out / "poses.csv", len(ds), writer.n_objects, out / "groundtruth.jsonl",
+                       out / "manifest.json", out / "calibration.csv", ds, tuple(skipped))
+
