@@ -347,10 +347,16 @@ def projective_range(
     corners = landmark.corners()
     box_bearing, centre_bearing = bearing, bearing
 
+    def frame() -> tuple[np.ndarray, np.ndarray]:
+        # p_cam = R (corner - C) with C = (l + rho u, mount height): a fixed part and rho times a shift
+        R, _ = camera.world_to_camera(Pose(0.0, 0.0, math.atan2(-u[1], -u[0]) - centre_bearing))
+        base = (corners - np.array([landmark.x, landmark.y, camera.mount_height])) @ R.T
+        return base, R @ np.array([u[0], u[1], 0.0])
+
+    base, shift = frame()
+
     def project(rho: float) -> np.ndarray | None:
-        xy = landmark.position + rho * u
-        theta = math.atan2(-u[1], -u[0]) - centre_bearing
-        pts = camera.to_camera_frame(corners, Pose(float(xy[0]), float(xy[1]), theta))
+        pts = base - rho * shift
         return None if np.any(pts[:, 2] <= 1e-6) else camera.project(pts)
 
     def size_at(rho: float) -> float:
@@ -362,10 +368,15 @@ def projective_range(
     for _ in range(3):  # the centre's bearing and the range, in turn; two rounds settle to < 1e-6
         if not size_at(lo) > measured or not size_at(max_range) < measured:
             return math.nan, math.nan, math.nan
-        rho = float(brentq(lambda r: size_at(r) - measured, lo, max_range, xtol=1e-7))
+        # 1 / size is nearly linear in the range, so Brent's method needs only a few projections
+        rho = float(brentq(lambda r: 1.0 / size_at(r) - 1.0 / measured, lo, max_range, xtol=1e-7))
         uv = project(rho)
         centre = np.array([[(uv[:, 0].min() + uv[:, 0].max()) / 2, (uv[:, 1].min() + uv[:, 1].max()) / 2]])
-        centre_bearing += box_bearing - float(camera.bearing(centre)[0])
+        step = box_bearing - float(camera.bearing(centre)[0])
+        centre_bearing += step
+        if abs(step) < 1e-7:
+            break
+        base, shift = frame()
     step = 1e-4 * rho
     a, b = max(rho - step, lo), rho + step
     return rho, centre_bearing, (size_at(b) - size_at(a)) / (b - a)

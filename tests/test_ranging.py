@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from workbench.boxes import Box
 from workbench.camera import Calibration, Camera, Pose, load_camera
@@ -257,3 +259,25 @@ def test_settings_errors(kw, match):
 
 def test_floor_diameter():
     assert floor_diameter(_site()) == pytest.approx(math.hypot(10, 6))
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(
+    x=st.floats(0.5, 9.5), y=st.floats(0.5, 9.5), turn=st.floats(-0.45, 0.45),
+    height=st.floats(0.3, 2.5), z=st.floats(0.0, 0.5), pitch=st.floats(-0.15, 0.15),
+)
+def test_property_projective_range_is_exact_for_any_upright_box(x, y, turn, height, z, pitch):
+    """Seeded property: a box anywhere in view, any size and pitch, is ranged to its centre within 0.1 %."""
+    site = site_from_mapping({"floor": {"width": 10, "depth": 10, "wall_height": 3.5}, "landmarks": [
+        {"class": "a", "x": 5, "y": 5, "z": z, "width": 0.6, "depth": 0.4, "height": height, "yaw": 25}]})
+    lm = site.landmark("a")
+    d = lm.position - np.array([x, y])
+    assume(np.hypot(*d) > 1.0)
+    cam = _camera(pitch=pitch)
+    pose = Pose(x, y, math.atan2(d[1], d[0]) + turn)
+    box = project_box(lm, cam, pose)
+    assume(box is not None and box.x1 > 2 and box.y1 > 2 and box.x2 < 638 and box.y2 < 478)
+    (r,) = range_boxes([Detection("a", box)], cam, site, RangingSettings(offset="projective"),
+                       pose_hint=pose)
+    assert r.range == pytest.approx(np.hypot(*d), rel=1e-3)
+    assert r.bearing == pytest.approx(math.atan2(d[1], d[0]) - pose.theta, abs=1e-4)
