@@ -285,3 +285,28 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
     s = 64 / 96
     expected = np.array([o.box.to_array() for o in im.objects]) * s + [0, 8, 0, 8]
     assert np.allclose(b.numpy(), expected, atol=1e-4)
+
+
+def test_time_limit_fits_the_epochs_to_the_budget(rects, tmp_path):
+    from workbench.training.train import train
+
+    train_ds, val_ds = rects
+    result = train(
+        tiny_settings(tmp_path / "t", epochs=5, time_limit=1e-6), dataset=train_ds, val_dataset=val_ds
+    )
+    assert result["epochs"] == 1 and len(result["history"]) == 1
+    state = torch.load(tmp_path / "t" / "last.pt", weights_only=True)
+    assert state["total_epochs"] == 1
+    assert state["scheduler"]["lr_lambdas"][0]["total_iters"] == 2  # 8 images, batch 4: the cosine ends here
+
+
+def test_train_command_refuses_unknown_config_keys(tmp_path, capsys):
+    from workbench.cli import main
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("epoch: 3\n", encoding="utf-8")
+    assert main(["train", str(tmp_path), "--config", str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown TrainSettings key 'epoch'. Did you mean 'epochs'" in err and "cfg.yaml" in err
+    assert main(["train"]) == 2
+    assert "DATA is required (or --resume RUN)" in capsys.readouterr().err

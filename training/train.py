@@ -390,60 +390,25 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         ddp_ids = [rt.device.index] if rt.device.type == "cuda" else None
         model = nn.parallel.DistributedDataParallel(model, device_ids=ddp_ids)
 
-    for epoch in range(start, total_epochs):
+    epoch = start
+    while epoch < total_epochs:  # not a range: time_limit may shorten the run after its first epoch
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)
         data.set_epoch(epoch)
-        row = {
-            "epoch": epoch + 1,
-            **train_one_epoch(
-                model,
-                criterion,
-                optimizer,
-                scheduler,
-                scaler,
-                ema,
-                loader,
-                epoch,
-                rt,
-                replace(s, epochs=total_epochs),
-            ),
-        }
-        last = epoch + 1 == total_epochs
-        if rt.is_main and ((epoch + 1) % s.val_interval == 0 or last):
-            metrics = evaluate(
-                ema.module,
-                val_ds,
-                imgsz=s.imgsz,
-                device=rt.device,
-                batch=max(per_rank, 8),
-                conf=s.conf,
-                iou=s.iou,
-                decode=s.decode,
-                max_det=s.max_det,
-            )["summary"]
-            row.update({f"val/{k}": metrics[k] for k in VAL_COLUMNS})
-        row["seconds"] = time.perf_counter() - t0
+        s_now = replace(s, epochs=total_epochs)
+        row = {"epoch": epoch + 1}
+        row |= train_one_epoch(model, criterion, optimizer, scheduler, scaler, ema, loader, epoch, rt, s_now)
         if epoch == start == 0 and s.time_limit:
-            total_epochs = _fit_to_time(s, rt, row["seconds"], scheduler, len(loader))
+            total_epochs = _fit_to_time(s, rt, time.perf_counter() - t0, scheduler, len(loader))
+        if rt.is_main and ((epoch + 1) % s.val_interval == 0 or epoch + 1 == total_epochs):
+            row |= _validate(ema.module, val_ds, s, rt, per_rank)
+        row["seconds"] = time.perf_counter() - t0
         if rt.is_main:
             fitness = row.get("val/map50_95", float("nan"))
             improved = not math.isnan(fitness) and fitness > best_fitness
             best_fitness = fitness if improved else best_fitness
-            ckpt = _checkpoint(
-                cfg,
-                classes,
-                s,
-                epoch,
-                total_epochs,
-                model,
-                ema,
-                optimizer,
-                scheduler,
-                scaler,
-                row,
-                best_fitness,
-            )
+            parts = (model, ema, optimizer, scheduler, scaler)
+            ckpt = _checkpoint(cfg, classes, s, epoch, total_epochs, *parts, row, best_fitness)
             save_checkpoint(out / "last.pt", ckpt)
             if improved:
                 save_checkpoint(out / "best.pt", ckpt)
@@ -454,6 +419,7 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
             epoch_callback(epoch, row)
         if rt.distributed:
             torch.distributed.barrier()
+        epoch += 1
     return {
         "out": str(out),
         "last": str(out / "last.pt"),
@@ -462,6 +428,23 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         "epochs": total_epochs,
         "history": history,
     }
+
+
+def _validate(
+    model: nn.Module, val_ds: Dataset, s: TrainSettings, rt: Runtime, batch: int
+) -> dict[str, float]:
+    m = evaluate(
+        model,
+        val_ds,
+        imgsz=s.imgsz,
+        device=rt.device,
+        batch=max(batch, 8),
+        conf=s.conf,
+        iou=s.iou,
+        decode=s.decode,
+        max_det=s.max_det,
+    )["summary"]
+    return {f"val/{k}": m[k] for k in VAL_COLUMNS}
 
 
 VAL_COLUMNS = (
@@ -477,8 +460,11 @@ VAL_COLUMNS = (
 
 
 def _fit_to_time(s: TrainSettings, rt: Runtime, seconds: float, scheduler: Any, iters_per_epoch: int) -> int:
-    """After the first epoch: as many epochs as fit ``time_limit`` (the cosine is stretched to match)."""
-    fit = max(1, min(s.epochs, int(s.time_limit * 60 // max(seconds, 1e-6))))
+    """After the first epoch's training: as many epochs as fit ``time_limit`` (the cosine ends there).
+
+    Validation time is not known yet: it is allowed for as 10 % of an epoch's training time.
+    """
+    fit = max(1, min(s.epochs, int(s.time_limit * 60 // max(seconds * 1.1, 1e-6))))
     if rt.distributed:
         t = torch.tensor([fit], device=rt.device)
         torch.distributed.broadcast(t, 0)
