@@ -44,6 +44,7 @@ def export_raw_proto(model: Any, imgsz: int, *, opset: int = 17, dynamic_batch: 
         # The TorchScript exporter is chosen on purpose (module docstring); silence its notice.
         warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.onnx")
         torch.onnx.export(
             model,
             (x,),
@@ -386,11 +387,18 @@ def run_export(settings: ExportSettings, *, progress: bool = True) -> dict[str, 
         finalize(final, md, out)
         report["size_mb"] = out.stat().st_size / 1e6
         if s.parity:
-            report["parity"] = _parity(model, out, raw_path, md, s, val_ds or train_ds)
+            report["parity"] = _parity(model, out, raw_path, md, s, _pool(val_ds, train_ds, s.parity_images))
         if s.int8:
             report["int8"] = _int8(raw_path, out, md, s, train_ds, val_ds, train_s)
     atomic_write_json(out.with_suffix(".json"), _json_safe(report))
     return report
+
+
+def _pool(val_ds: Any, train_ds: Any, n: int) -> Any:
+    """The validation images when there are enough of them, else the training images."""
+    if val_ds is not None and len(val_ds.images) >= n:
+        return val_ds
+    return train_ds if train_ds is not None and len(train_ds.images) else val_ds
 
 
 def _parity(model: Any, out: Path, raw_path: Path, md: ModelMetadata, s: ExportSettings, ds: Any) -> dict:

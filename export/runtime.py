@@ -90,8 +90,9 @@ class OnnxDetector:
     """A detector exported by ``lwb export`` (or any model with the same raw layout), on onnxruntime.
 
     ``conf``, ``iou``, ``max_det`` select the detections; ``unique`` (None: the model's decode mode)
-    keeps at most one detection per class. ``imgsz``, ``classes`` and ``reg_max`` are needed only for
-    models without our metadata (they override nothing otherwise, except that a mismatch is refused).
+    keeps at most one detection per class; ``decode`` (``"nms"`` or ``"unique"``) says the same in
+    ``TorchDetector``'s words (give one of the two). ``imgsz``, ``classes`` and ``reg_max`` are needed
+    only for models without our metadata (they override nothing otherwise; a mismatch is refused).
     """
 
     def __init__(
@@ -107,7 +108,18 @@ class OnnxDetector:
         classes: Sequence[str] | None = None,
         reg_max: int | None = None,
         threads: int | None = None,
+        decode: str | None = None,
     ) -> None:
+        if decode is not None:
+            if decode not in ("nms", "unique"):
+                raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
+            if unique is not None and unique != (decode == "unique"):
+                raise InputError(
+                    f"unique={unique} contradicts decode={decode!r}; give one of them",
+                    field="decode",
+                    show_value=False,
+                )
+            unique = decode == "unique"
         self.path = Path(path)
         self.session = _session(self.path, providers, threads)
         self.input_name = self.session.get_inputs()[0].name
@@ -278,7 +290,8 @@ def load_detector(
     """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file (by content).
 
     ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata).
-    torch is imported only for a checkpoint.
+    ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
+    CUDA provider). torch is imported only for a checkpoint.
     """
     path = Path(path)
     if not path.is_file():
@@ -288,19 +301,31 @@ def load_detector(
     if decode not in (None, "nms", "unique"):
         raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
     if is_torch_checkpoint(path):
+        import torch
+
+        from workbench.training.checkpoint import load_checkpoint
         from workbench.training.predict import TorchDetector
 
-        kwargs: dict[str, Any] = dict(conf=conf, iou=iou, max_det=max_det)
-        if imgsz:
-            kwargs["imgsz"] = imgsz
-        det = TorchDetector.from_checkpoint(path, device, **kwargs)
-        if decode is None:
-            from workbench.training.checkpoint import read_checkpoint
-
-            decode = dict(read_checkpoint(path).get("settings", {})).get("decode", "nms")
-        det.decode = decode
-        return det
-    providers = ["CUDAExecutionProvider", "CPUExecutionProvider"] if str(device).startswith("cuda") else None
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        model, meta = load_checkpoint(path, device)
+        decode = decode or dict(meta.get("settings", {})).get("decode", "nms")
+        return TorchDetector(
+            model,
+            meta["classes"],
+            imgsz=imgsz or meta["imgsz"],
+            device=device,
+            conf=conf,
+            iou=iou,
+            decode=decode,
+            max_det=max_det,
+        )
+    if device == "cpu":
+        providers: list[str] | None = ["CPUExecutionProvider"]
+    elif str(device).startswith("cuda"):
+        providers = ["CUDAExecutionProvider", "CPUExecutionProvider"]
+    else:
+        providers = None  # auto: CUDA when this onnxruntime has it
     unique = None if decode is None else decode == "unique"
     return OnnxDetector(
         path, providers=providers, conf=conf, iou=iou, unique=unique, max_det=max_det, imgsz=imgsz
