@@ -108,7 +108,7 @@ def print_table(rows: list[dict]) -> None:
     print(" ".join(f"{h:>{len(f.format(rows[0][k]))}}" for k, h, f in cols) if rows else "no runs")
     for r in rows:
         print(" ".join(f.format(r[k]) for k, _, f in cols))
-    ward = next((r for r in rows if r["name"] == "ward"), None)
+    ward = rows[0] if rows and rows[0]["name"] == "ward" else None
     if ward:
         ok = [
             ward["map50"] >= GOALS["map50"],
@@ -138,7 +138,8 @@ def main() -> None:
     else:
         data = render_ward(args.work / "ward_train", args.images, seed=1)
         val = render_ward(args.work / "ward_val", args.val_images, seed=2)
-    rows.append(run("ward", data, val, args.work / "run_ward", args.minutes, {}))
+    name = "ward" if not args.data else args.data.stem
+    rows.append(run(name, data, val, args.work / "run_ward", args.minutes, {}))
     raccoon = REALDATA / "raccoon"
     if not args.skip_real and raccoon.is_dir():
         rows.append(run("raccoon", raccoon, None, args.work / "run_raccoon", args.minutes, {}))
