@@ -1,9 +1,76 @@
-"""Subcommands of this stage for the ``lwb`` command (registered by :mod:`workbench.cli`)."""
+"""``lwb demo`` and ``lwb report``: the end-to-end jobs (one pipeline, see workbench.pipeline)."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add this stage's subcommands to ``sub``. Heavy imports belong inside the handlers."""
+    p = sub.add_parser(
+        "demo",
+        help="render the built-in ward, train, export, localize and report: all six steps, no download",
+        description="Runs every stage on the built-in synthetic ward site and writes an HTML report. "
+        "--quick makes a short first look (minutes); the default run trains for up to 10 minutes.",
+    )
+    p.add_argument("out", nargs="?", default="demo_out", type=Path, help="output folder (default: demo_out)")
+    p.add_argument("--quick", action="store_true", help="small data and a short training run")
+    p.add_argument("--site", default="ward", help="site preset or file (default: ward)")
+    p.add_argument("--camera", default="robot-cam", help="camera preset or file (default: robot-cam)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--train-minutes", type=float, default=None, help="training budget (default 10, quick 1.5)"
+    )
+    p.set_defaults(func=_demo)
+
+    p = sub.add_parser(
+        "report",
+        help="detector-to-pose error analysis of a model on your own annotated recordings",
+        description="Detects with MODEL on the annotated images, ranges every box, localizes every image "
+        "with every solver from detector boxes, truth boxes and true ranges, and writes report.html.",
+    )
+    p.add_argument("out", type=Path, help="output folder")
+    p.add_argument("--model", required=True, type=Path, help="ONNX model (or a .pt checkpoint)")
+    p.add_argument("--annotations", required=True, type=Path, help="truth boxes (VOC folder, YOLO, COCO)")
+    p.add_argument("--truth", required=True, type=Path, help="truth poses CSV: image, x, y[, heading_deg]")
+    p.add_argument("--site", required=True, help="site file or preset")
+    p.add_argument("--camera", required=True, help="camera file (with a calibration section, if any)")
+    p.add_argument("--images", type=Path, default=None, help="image folder, when not beside the annotations")
+    p.add_argument("--solvers", default="all", help="comma list of solvers, or all (default)")
+    p.add_argument("--primary", default="ransac", help="solver of the headline figures (default ransac)")
+    p.add_argument("--conf", type=float, default=0.25, help="score threshold for precision/recall/ranging")
+    p.set_defaults(func=_report)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .pipeline import ReportSettings, print_headline, run_report
+
+    settings = ReportSettings(
+        model=args.model,
+        annotations=args.annotations,
+        truth=args.truth,
+        site=args.site,
+        camera=args.camera,
+        out=args.out,
+        images=args.images,
+        solvers=args.solvers,
+        primary=args.primary,
+        conf=args.conf,
+    )
+    print_headline(run_report(settings))
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from .pipeline import DemoSettings, print_headline, run_demo
+
+    settings = DemoSettings(
+        out=args.out,
+        quick=args.quick,
+        site=args.site,
+        camera=args.camera,
+        seed=args.seed,
+        train_minutes=args.train_minutes,
+    )
+    print_headline(run_demo(settings))
+    return 0

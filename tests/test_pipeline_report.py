@@ -1,0 +1,99 @@
+"""The end-to-end report on a small rendered ward: structure, figures, tables and the error budget.
+
+The detector is replaced by jittered truth boxes plus one false positive, so that the test checks the
+pipeline's measuring, not a model's training (the demo and its benchmark do that).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from workbench.pipeline import ReportSettings, run_report
+
+
+@pytest.fixture(scope="module")
+def ward_eval(tmp_path_factory):
+    from workbench.datasets.synth import render_dataset
+
+    out = tmp_path_factory.mktemp("ward_eval")
+    return render_dataset(
+        "ward",
+        "robot-cam",
+        out / "eval",
+        n_images=14,
+        seed=7,
+        val_fraction=0.0,
+        formats=("voc",),
+        progress=False,
+    )
+
+
+def _fake_detections(ds, rng):
+    from workbench.training.postprocess import Detections
+
+    dets = []
+    for k, im in enumerate(ds.images):
+        boxes = np.array([o.box.to_array() for o in im.objects]).reshape(-1, 4)
+        boxes = boxes + rng.normal(0, 0.7, boxes.shape)
+        ids = np.array([ds.class_id(o.class_name) for o in im.objects], dtype=np.int64)
+        scores = np.full(len(ids), 0.9)
+        if k == 0:  # one false positive: a class that is not in this image
+            missing = next(c for c in range(len(ds.classes)) if c not in ids)
+            boxes = np.vstack([boxes, [[10, 10, 60, 90]]])
+            ids, scores = np.append(ids, missing), np.append(scores, 0.8)
+        dets.append(Detections(boxes, scores, ids))
+    return dets
+
+
+def test_report_structure(ward_eval, tmp_path):
+    from workbench.datasets.io import load_dataset
+    from workbench.site import load_site
+
+    classes = load_site("ward").classes
+    ds = load_dataset(ward_eval.dataset_paths["voc"], classes=list(classes))
+    dets = _fake_detections(ds, np.random.default_rng(0))
+    s = ReportSettings(
+        model=tmp_path / "unused.onnx",
+        annotations=ward_eval.dataset_paths["voc"],
+        truth=ward_eval.poses_csv,
+        site="ward",
+        camera="robot-cam",
+        out=tmp_path / "rep",
+        progress=False,
+        sample_maps=2,
+    )
+    result = run_report(s, detections=dets, model_classes=classes)
+
+    out = tmp_path / "rep"
+    html = result.html.read_text()
+    md = (out / "report.md").read_text()
+    for title in ("Detector", "Box accuracy", "Ranging", "Pose", "Error budget", "Site maps", "Failures"):
+        assert title in html and title in md
+    targets = re.findall(r"\]\(([^)]+)\)", md)
+    assert any(t.startswith("map-") for t in targets) and "error-heatmap.png" in targets
+    for target in targets:  # every image and table the report references exists
+        assert (out / target).is_file(), target
+    budget = pd.read_csv(out / "error-budget.csv")
+    assert set(budget["solver"]) == {
+        "linear_ls",
+        "three_circles",
+        "region",
+        "pixel_mle",
+        "range_bearing",
+        "ransac",
+    }
+    # with exact ranges the geometry-only error is tiny; jittered boxes cost more
+    rb = budget.set_index("solver").loc["range_bearing"]
+    assert rb["true_median"] < 0.01 and rb["detector_median"] > rb["true_median"]
+    pose = pd.read_csv(out / "pose-summary.csv")
+    assert {"true", "gt_boxes", "detector"} <= set(pose["source"]) and len(pose) == 18
+    per_class = pd.read_csv(out / "per-class-ap.csv")
+    assert len(per_class) == len(classes)
+    summary = pd.read_csv(out / "detector-summary.csv")
+    assert summary["fp"].iloc[0] >= 1  # the planted false positive is counted
+    assert result.headline["mAP50"] != "n/a"
+    assert not list(out.glob(".*.tmp"))

@@ -1,0 +1,345 @@
+"""Measure the chain box -> range -> pose on one set of images, against ground truth.
+
+Three sources of observations are compared on the same images, so that the error budget shows which
+stage costs the most:
+
+``true``      exact ranges and bearings from the true pose and the site map (geometry only: what
+              the solvers make of perfect measurements);
+``gt_boxes``  ranges from the ground-truth boxes (the ranging model's error);
+``detector``  ranges from the detector's boxes (the detector's error on top).
+
+Everything here runs without torch: numpy, pandas, OpenCV and the localize stage.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import PurePosixPath
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .annotations import Dataset
+from .boxes import Box
+from .camera import Camera, Pose
+from .errors import InputError
+from .site import Site
+
+SOURCES = ("true", "gt_boxes", "detector")
+
+
+def image_key(path: str) -> str:
+    """The name that pairs an image with its truth row: the file stem (folders and suffixes differ)."""
+    return PurePosixPath(str(path).replace("\\", "/")).stem
+
+
+def read_truth_poses(path: str, site: Site) -> dict[str, Pose]:
+    """Truth poses (CSV ``image, x, y[, heading_deg]`` in the site's units) -> metres/radians by image key."""
+    from .localize.evaluate import read_truth
+
+    out: dict[str, Pose] = {}
+    for image, row in read_truth(path).items():
+        key = image_key(image)
+        if key in out:
+            raise InputError("two rows name the same image", file=path, field="image", value=image)
+        heading = math.radians(row["heading_deg"]) if math.isfinite(row["heading_deg"]) else math.nan
+        out[key] = Pose(row["x"] * site.scale, row["y"] * site.scale, heading)
+    return out
+
+
+def remap_detections(
+    detections: Sequence[Any], from_classes: Sequence[str], to_classes: Sequence[str]
+) -> list:
+    """Detections whose class ids index ``from_classes`` -> ids indexing ``to_classes`` (by name)."""
+    from .training.postprocess import Detections
+
+    lookup = np.array(
+        [list(to_classes).index(c) if c in to_classes else -1 for c in from_classes], dtype=np.int64
+    )
+    out = []
+    for det in detections:
+        ids = lookup[det.class_ids] if len(det) else det.class_ids
+        keep = ids >= 0
+        out.append(Detections(det.boxes[keep], det.scores[keep], ids[keep]))
+    return out
+
+
+def frames(dataset: Dataset, detections: Sequence[Any] | None = None) -> list:
+    """One localize Frame per image: the detections (ids index ``dataset.classes``) or the truth boxes."""
+    from .localize.io import Frame
+    from .localize.ranging import Detection
+
+    out = []
+    for i, im in enumerate(dataset.images):
+        if detections is None:
+            dets = tuple(Detection(o.class_name, o.box, 1.0) for o in im.objects)
+        else:
+            d = detections[i]
+            dets = tuple(
+                Detection(dataset.classes[int(c)], Box.from_array(b), float(s), int(c))
+                for b, s, c in zip(d.boxes, d.scores, d.class_ids)
+            )
+        out.append(Frame(im.path, im.width, im.height, dets, im.source))
+    return out
+
+
+def true_observations(pose: Pose, site: Site, camera: Camera, names: Sequence[str]) -> list:
+    """Noise-free observations of ``names`` from ``pose``: exact ranges and bearings (geometry only)."""
+    from .localize.observations import simulate_observations
+
+    names = [n for n in dict.fromkeys(names) if n in site.classes]
+    if not names:
+        return []
+    lms = [site.landmark(n) for n in names]
+    b = np.array([math.atan2(lm.y - pose.y, lm.x - pose.x) - pose.theta for lm in lms])
+    front = np.abs(np.angle(np.exp(1j * b))) < math.pi / 2 - 1e-6
+    if not front.any():
+        return []
+    chosen = [lm for lm, ok in zip(lms, front) if ok]
+    return simulate_observations(
+        np.array([lm.position for lm in chosen]),
+        np.array([lm.height for lm in chosen]),
+        (pose.x, pose.y, pose.theta),
+        focal_px=camera.fy,
+        fx=camera.fx,
+        names=[lm.class_name for lm in chosen],
+    )
+
+
+@dataclass(frozen=True)
+class PoseRuns:
+    """Per-image pose records of every solver from each source, and the ranges tables."""
+
+    records: (
+        pd.DataFrame
+    )  # image, key, source, solver, x, y, heading, status, message, n_used, crlb_bound, ...
+    ranges: pd.DataFrame  # image, key, source, landmark, h_px, range, sigma, bearing, gated, true_range, ...
+
+
+def _record_rows(records: Sequence[Any], source: str) -> list[dict[str, Any]]:
+    rows = []
+    for r in records:
+        rows.append(
+            {
+                "image": r.image,
+                "key": image_key(r.image),
+                "source": source,
+                "solver": r.solver,
+                "x": r.x,
+                "y": r.y,
+                "heading": math.nan if r.heading is None else r.heading,
+                "status": r.status,
+                "message": r.message,
+                "n_detections": r.n_detections,
+                "n_used": r.n_used,
+                "n_gated": r.n_gated,
+                "crlb_bound": r.crlb_bound,
+                "cov_xx": float(r.covariance[0, 0]),
+                "cov_xy": float(r.covariance[0, 1]),
+                "cov_yy": float(r.covariance[1, 1]),
+                "flags": ";".join(r.flags),
+            }
+        )
+    return rows
+
+
+def run_solvers(
+    dataset: Dataset,
+    detections: Sequence[Any],
+    truth: dict[str, Pose],
+    site: Site,
+    camera: Camera,
+    solver_names: Sequence[str],
+    *,
+    ranging: Any = None,
+    progress: bool = False,
+) -> PoseRuns:
+    """Localize every image with every solver from the three sources (module docstring)."""
+    from .localize.batch import localize_frames, make_solvers, solve
+    from .localize.ranging import RangingSettings
+
+    settings = ranging or RangingSettings(unknown_classes="gate")
+    rows: list[dict[str, Any]] = []
+    ranges: list[dict[str, Any]] = []
+    for source, dets in (("gt_boxes", None), ("detector", detections)):
+        solvers = make_solvers(solver_names)
+        recs, table = localize_frames(
+            frames(dataset, dets), camera, site, solvers, settings, progress=progress
+        )
+        rows += _record_rows(recs, source)
+        ranges += [{**r, "source": source} for r in table]
+    solvers = make_solvers(solver_names)
+    for im in dataset.images:
+        pose = truth.get(image_key(im.path))
+        if pose is None:
+            continue
+        obs = true_observations(pose, site, camera, [o.class_name for o in im.objects])
+        rows += _record_rows(solve(im.path, obs, solvers, site), "true")
+    return PoseRuns(
+        add_pose_errors(pd.DataFrame(rows), truth), add_true_ranges(pd.DataFrame(ranges), truth, site)
+    )
+
+
+def add_pose_errors(records: pd.DataFrame, truth: dict[str, Pose]) -> pd.DataFrame:
+    """Position error (metres) and wrapped heading error (degrees) of every record with a truth pose."""
+    if records.empty:
+        return records.assign(error=[], heading_error_deg=[], true_x=[], true_y=[])
+    t = [truth.get(k) for k in records["key"]]
+    tx = np.array([p.x if p else np.nan for p in t])
+    ty = np.array([p.y if p else np.nan for p in t])
+    th = np.array([p.theta if p else np.nan for p in t])
+    ok = (records["status"] == "ok").to_numpy()
+    err = np.where(ok, np.hypot(records["x"].to_numpy() - tx, records["y"].to_numpy() - ty), np.nan)
+    dh = np.degrees(np.angle(np.exp(1j * (records["heading"].to_numpy(dtype=float) - th))))
+    return records.assign(true_x=tx, true_y=ty, error=err, heading_error_deg=np.where(ok, np.abs(dh), np.nan))
+
+
+def add_true_ranges(ranges: pd.DataFrame, truth: dict[str, Pose], site: Site) -> pd.DataFrame:
+    """The ranges table (site units, as localize writes it) with true horizontal ranges and % errors."""
+    if ranges.empty:
+        return ranges
+    keys = ranges["image"].map(image_key)
+    true = []
+    for key, name in zip(keys, ranges["landmark"]):
+        pose = truth.get(key)
+        lm = site.landmark(name) if name in site.classes else None
+        true.append(math.hypot(lm.x - pose.x, lm.y - pose.y) / site.scale if pose and lm else math.nan)
+    out = ranges.assign(key=keys, true_range=true)
+    for col in ("score", "h_px", "range", "sigma", "bearing", "range_face", "offset"):
+        if col in out:
+            out[col] = pd.to_numeric(out[col], errors="coerce")
+    out["range_err"] = out["range"] - out["true_range"]
+    out["range_err_pct"] = out["range_err"] / out["true_range"] * 100
+    return out
+
+
+def pose_summary(records: pd.DataFrame, visible: dict[str, int], *, min_landmarks: int = 2) -> pd.DataFrame:
+    """Per source and solver: success rate over images that see >= ``min_landmarks``, error statistics."""
+    rows = []
+    eligible = {k for k, n in visible.items() if n >= min_landmarks}
+    for (source, solver), g in records.groupby(["source", "solver"], sort=False):
+        g = g[g["key"].isin(eligible)]
+        ok = g[g["status"] == "ok"]
+        e, h = ok["error"].dropna().to_numpy(), ok["heading_error_deg"].dropna().to_numpy()
+        crlb = ok["crlb_bound"].to_numpy(dtype=float)
+        rows.append(
+            {
+                "source": source,
+                "solver": solver,
+                "images": len(g),
+                "localized": len(ok),
+                "success_rate": len(ok) / len(g) if len(g) else math.nan,
+                "mean": _stat(e, np.mean),
+                "median": _stat(e, np.median),
+                "p90": _stat(e, lambda v: np.percentile(v, 90)),
+                "max": _stat(e, np.max),
+                "heading_median_deg": _stat(h, np.median),
+                "heading_p90_deg": _stat(h, lambda v: np.percentile(v, 90)),
+                "crlb_median": _stat(crlb[np.isfinite(crlb)], np.median),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _stat(values: np.ndarray, fn: Any) -> float:
+    return float(fn(values)) if len(values) else math.nan
+
+
+def error_budget(summary: pd.DataFrame) -> pd.DataFrame:
+    """One row per solver: median (and p90) position error with true ranges, truth boxes, detector boxes."""
+    wide = []
+    for solver, g in summary.groupby("solver", sort=False):
+        row: dict[str, Any] = {"solver": solver}
+        for source in SOURCES:
+            s = g[g["source"] == source]
+            row[f"{source}_median"] = float(s["median"].iloc[0]) if len(s) else math.nan
+            row[f"{source}_p90"] = float(s["p90"].iloc[0]) if len(s) else math.nan
+        wide.append(row)
+    return pd.DataFrame(wide)
+
+
+def box_range_table(metrics: dict[str, Any], ranges: pd.DataFrame, dataset: Dataset) -> pd.DataFrame:
+    """Per matched detection: the box errors beside the range errors from that box and from the truth box."""
+    flags = {(im.path, o.class_name): o for im in dataset.images for o in im.objects}
+    det = ranges[ranges["source"] == "detector"].set_index(["image", "landmark"])
+    gt = ranges[ranges["source"] == "gt_boxes"].set_index(["image", "landmark"])
+    rows = []
+    for r in metrics.get("box_rows", []):
+        key = (r["image"], r["class_name"])
+        obj = flags.get(key)
+        row = {
+            k: r[k]
+            for k in (
+                "image",
+                "class_name",
+                "score",
+                "iou",
+                "height_err_px",
+                "height_err_pct",
+                "width_err_pct",
+                "center_err_px",
+            )
+        }
+        row["gt_height_px"] = r["gt_box"][3] - r["gt_box"][1]
+        row["truncated"] = bool(obj.truncated) if obj else False
+        row["visible_fraction"] = float(obj.attributes.get("visible_fraction", math.nan)) if obj else math.nan
+        for name, table in (("det", det), ("gt", gt)):
+            hit = table.loc[key] if key in table.index else None
+            if isinstance(hit, pd.DataFrame):
+                hit = hit.iloc[0]
+            ok = hit is not None and not hit["gated"]
+            row[f"range_{name}"] = float(hit["range"]) if ok else math.nan
+            row[f"range_err_{name}_pct"] = float(hit["range_err_pct"]) if ok else math.nan
+            row["true_range"] = (
+                float(hit["true_range"]) if hit is not None else row.get("true_range", math.nan)
+            )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def ranging_comparison(dataset: Dataset, truth: dict[str, Pose], site: Site, camera: Camera) -> pd.DataFrame:
+    """Per landmark: range MAPE (%) from truth boxes with the intrinsic focal length (projective and
+    reference pinhole models), and with the reference works' per-landmark calibration if the camera
+    file has one."""
+    from .localize.batch import localize_frames
+    from .localize.ranging import RangingSettings
+
+    base = RangingSettings(unknown_classes="gate")
+    variants = {
+        "projective (intrinsic f)": base,
+        "pinhole + reference q (intrinsic f)": replace(base, offset="reference", use_calibration=False),
+    }
+    if camera.calibration is not None and camera.calibration.focal_px:
+        variants["pinhole + reference q (calibrated FL)"] = replace(
+            base, offset="reference", use_calibration=True
+        )
+    out = []
+    for label, settings in variants.items():
+        _, table = localize_frames(frames(dataset), camera, site, {}, settings)
+        t = add_true_ranges(pd.DataFrame(table), truth, site)
+        if t.empty:
+            continue
+        t = t[~t["gated"].astype(bool) & np.isfinite(t["range_err_pct"])]
+        for name, g in t.groupby("landmark"):
+            out.append(
+                {
+                    "landmark": name,
+                    "model": label,
+                    "n": len(g),
+                    "mape_pct": float(g["range_err_pct"].abs().mean()),
+                    "bias_pct": float(g["range_err_pct"].mean()),
+                }
+            )
+        out.append(
+            {
+                "landmark": "(all)",
+                "model": label,
+                "n": len(t),
+                "mape_pct": float(t["range_err_pct"].abs().mean()) if len(t) else math.nan,
+                "bias_pct": float(t["range_err_pct"].mean()) if len(t) else math.nan,
+            }
+        )
+    return pd.DataFrame(out)
