@@ -172,8 +172,20 @@ class OnnxDetector:
                 show_value=False,
             )
         reg_max = reg_max or DEFAULT_REG_MAX
-        cols = out.shape[-1] if len(out.shape) == 3 else None
-        if isinstance(cols, int) and cols != 4 * reg_max + len(classes):
+        shape = list(out.shape)
+        if len(shape) != 3 or not isinstance(shape[-1], int):  # symbolic: one run on a blank image tells
+            shape = list(
+                self.session.run(None, {self.input_name: np.zeros((1, 3, imgsz, imgsz), np.float32)})[0].shape
+            )
+        cols = shape[-1]
+        if len(shape) != 3:
+            raise InputError(
+                f"the model's output has shape {shape}; a raw-output detector gives (batch, anchors, "
+                "4 * reg_max + classes)",
+                file=self.path,
+                show_value=False,
+            )
+        if cols != 4 * reg_max + len(classes):
             raise InputError(
                 f"the model's output has {cols} columns, but 4 * reg_max + len(classes) = "
                 f"{4 * reg_max + len(classes)}: check classes and reg_max",
