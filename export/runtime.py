@@ -289,6 +289,18 @@ def is_torch_checkpoint(path: str | Path) -> bool:
         return fh.read(4) == b"PK\x03\x04"
 
 
+def looks_like_onnx(path: str | Path) -> bool:
+    """True for a ``.onnx`` file, or for any file that parses as an ONNX model with a graph."""
+    if Path(path).suffix.lower() == ".onnx":
+        return True
+    import onnx
+
+    try:
+        return len(onnx.load(str(path), load_external_data=False).graph.node) > 0
+    except Exception:  # not a protobuf, or not an ONNX one
+        return False
+
+
 def load_detector(
     path: str | Path,
     *,
@@ -299,7 +311,10 @@ def load_detector(
     device: str = "cpu",
     imgsz: int | None = None,
 ) -> Any:
-    """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file (by content).
+    """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file.
+
+    A zip archive is a checkpoint; a ``.onnx`` file or any file that parses as ONNX is an ONNX model;
+    anything else goes to the checkpoint reader, whose error says why it is not one.
 
     ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata).
     ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
@@ -312,7 +327,7 @@ def load_detector(
         )
     if decode not in (None, "nms", "unique"):
         raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
-    if is_torch_checkpoint(path):
+    if is_torch_checkpoint(path) or not looks_like_onnx(path):  # not ONNX: let the checkpoint reader say why
         import torch
 
         from workbench.training.checkpoint import load_checkpoint

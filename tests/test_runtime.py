@@ -243,6 +243,10 @@ def test_load_detector_chooses_by_content(models, tmp_path):
     assert torch_det.decode == "nms" and torch_det.imgsz == IMGSZ
     with pytest.raises(InputError, match=r"model file not found"):
         load_detector(Path(tmp_path / "nope.onnx"))
+    junk = tmp_path / "junk.bin"  # neither a zip nor ONNX: the checkpoint reader explains
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match=r"junk.bin: not a readable checkpoint"):
+        load_detector(junk)
 
 
 def test_predict_dataset_matches_evaluate_inputs(models, tmp_path):

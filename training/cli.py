@@ -132,34 +132,17 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _device(name: str) -> str:
-    import torch
-
-    if name == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return name
-
-
 def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
-    """A checkpoint's :class:`TorchDetector`, or for ``.onnx`` the runtime detector of workbench.export."""
-    kwargs = {"conf": args.conf, "iou": args.iou, "decode": args.decode}
-    if args.imgsz:
-        kwargs["imgsz"] = args.imgsz
-    if str(path).lower().endswith(".onnx"):
-        try:
-            from workbench.export import OnnxDetector
-        except ImportError:
-            from workbench.errors import InputError
+    """A checkpoint's :class:`TorchDetector` or an ONNX model's ``OnnxDetector``, chosen by content.
 
-            raise InputError(
-                "ONNX models need workbench.export.OnnxDetector, which this install lacks",
-                file=path,
-                show_value=False,
-            ) from None
-        return OnnxDetector(path, **kwargs)
-    from .predict import TorchDetector
+    :func:`workbench.export.runtime.load_detector` chooses (torch is imported only for a checkpoint;
+    ``--device auto`` means CUDA when present, for onnxruntime too).
+    """
+    from workbench.export.runtime import load_detector as choose_detector
 
-    return TorchDetector.from_checkpoint(path, device=_device(args.device), **kwargs)
+    return choose_detector(
+        path, conf=args.conf, iou=args.iou, decode=args.decode, imgsz=args.imgsz or None, device=args.device
+    )
 
 
 def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) -> Any:
