@@ -317,20 +317,26 @@ class ExportSettings:
         require(self.calib_images >= 1, "calib_images", "be at least 1", self.calib_images)
 
 
-def _training_data(meta: dict[str, Any], override: str | None) -> tuple[Any, Any, str]:
+def training_data(meta: dict[str, Any], override: str | None) -> tuple[Any, Any, str]:
     """(train, val, note): the checkpoint's data when it can be read here, else (None, None, why)."""
+    from workbench.datasets.io import load_dataset
+    from workbench.errors import WorkbenchError
     from workbench.training.data import split_train_val
 
     s = meta.get("settings", {})
-    path = override or s.get("data")
-    if not path or not Path(path).exists():
-        return None, None, f"training data {path!r} not found here" if path else "no training data recorded"
-    from workbench.datasets.io import load_dataset
-
-    ds = load_dataset(path, classes=list(meta["classes"]))
-    val_path = None if override else s.get("val_data")
-    if val_path and Path(val_path).exists():
-        val = load_dataset(val_path, classes=list(meta["classes"]))
+    path, val_path = (
+        _locate(override or s.get("data"), meta),
+        _locate(None if override else s.get("val_data"), meta),
+    )
+    if path is None:
+        given = override or s.get("data")
+        return None, None, f"training data {given!r} not found here" if given else "no training data recorded"
+    try:
+        ds = load_dataset(path, classes=list(meta["classes"]))
+        val = load_dataset(val_path, classes=list(meta["classes"])) if val_path else None
+    except WorkbenchError as exc:
+        return None, None, f"training data {str(path)!r} cannot be read ({exc})"
+    if val is not None:
         train = ds.subset(s.get("train_split", "train")) if s.get("train_split", "train") in ds.splits else ds
         return train, val, f"{path} (val {val_path})"
     train, val = split_train_val(
@@ -343,7 +349,17 @@ def _training_data(meta: dict[str, Any], override: str | None) -> tuple[Any, Any
     return train, val, str(path)
 
 
-def run_export(settings: ExportSettings, *, progress: bool = True) -> dict[str, Any]:
+def _locate(path: str | None, meta: dict[str, Any]) -> Path | None:
+    """``path`` as given (relative to the working folder) or relative to the checkpoint's folder."""
+    if not path:
+        return None
+    for cand in (Path(path), Path(meta.get("path", ".")).parent / path):
+        if cand.exists():
+            return cand
+    return None
+
+
+def run_export(settings: ExportSettings) -> dict[str, Any]:
     """Export a checkpoint as ``lwb export`` does; returns the report (also written as ``<out>.json``)."""
     import tempfile
 
@@ -368,7 +384,7 @@ def run_export(settings: ExportSettings, *, progress: bool = True) -> dict[str, 
         training=training_summary(meta, s.model),
         decode={"mode": decode, "conf": s.conf, "iou": iou, "max_det": s.max_det},
     )
-    train_ds, val_ds, data_note = _training_data(meta, s.data)
+    train_ds, val_ds, data_note = training_data(meta, s.data)
     report: dict[str, Any] = {
         "checkpoint": str(s.model),
         "model": str(out),
