@@ -1,0 +1,41 @@
+"""Atomic writes and the output-folder guard."""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import pytest
+
+from workbench.errors import InputError
+from workbench.io_utils import atomic_open, atomic_write_text, safe_join
+
+
+def test_atomic_write_replaces_and_leaves_nothing_on_failure(tmp_path):
+    path = tmp_path / "a" / "out.txt"
+    atomic_write_text(path, "one")
+    with pytest.raises(RuntimeError), atomic_open(path) as fh:
+        fh.write("half")
+        raise RuntimeError("interrupted")
+    assert path.read_text() == "one"  # the old file survives an interrupted write
+    assert sorted(p.name for p in path.parent.iterdir()) == ["out.txt"]
+
+
+def test_atomic_files_get_the_usual_mode(tmp_path):
+    old = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "m.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "m.txt").stat().st_mode) == 0o644
+
+
+@pytest.mark.parametrize("bad", ["../x.jpg", "a/../../x.jpg", "/etc/passwd", "C:\\\\x.jpg", "..\\\\x.jpg"])
+def test_safe_join_refuses_escapes(tmp_path, bad):
+    with pytest.raises(InputError, match=r"ann\.xml: path: path would escape the output folder"):
+        safe_join(tmp_path, bad, source="ann.xml")
+
+
+@pytest.mark.parametrize("good", ["x.jpg", "a/b/x.jpg", "a/./x.jpg"])
+def test_safe_join_accepts_inside(tmp_path, good):
+    assert tmp_path.resolve() in safe_join(tmp_path, good).parents
