@@ -34,7 +34,7 @@ from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
 
 from .findings import Findings
 from .imageinfo import read_image_info
-from .layout import Layout, Reporter, load_json, looks_like_coco, posix_relative
+from .layout import Layout, Reporter, load_json, looks_like_coco, posix_relative, progress_bar
 
 _IMAGE_KEYS = ("id", "file_name", "width", "height")
 _ANN_KEYS = ("id", "image_id", "category_id", "bbox", "area", "iscrowd", "segmentation", "attributes")
@@ -199,7 +199,12 @@ def _read_annotation(ann: Any, i: int, path: Path, names: dict[int, str], rep: R
 
 
 def _read_file(
-    path: Path, root: Path, cats: dict[int, dict[str, Any]], rep: Reporter, meta: dict[str, Any]
+    path: Path,
+    root: Path,
+    cats: dict[int, dict[str, Any]],
+    rep: Reporter,
+    meta: dict[str, Any],
+    progress: bool = False,
 ) -> list[ImageAnnotation]:
     data = load_json(path, rep)
     if data is None:
@@ -216,7 +221,8 @@ def _read_file(
     image_dir = _image_dir(path, root, data["images"])
     images: dict[Any, ImageAnnotation] = {}
     objects: dict[Any, list[ObjectAnnotation]] = {}
-    for i, entry in enumerate(data["images"]):
+    entries = progress_bar(data["images"], desc=f"reading {path.name}", enabled=progress, unit="img")
+    for i, entry in enumerate(entries):
         im = _read_image_entry(entry, i, path, image_dir, root, split, rep)
         if im is not None:
             images[entry["id"]] = im
@@ -240,14 +246,18 @@ def _read_file(
 
 
 def read_coco(
-    layout: Layout, *, classes: list[str] | None = None, findings: Findings | None = None
+    layout: Layout,
+    *,
+    classes: list[str] | None = None,
+    findings: Findings | None = None,
+    progress: bool = False,
 ) -> Dataset:
     """Read one COCO instances file, or every one in a folder (split from each file's name)."""
     rep = Reporter(findings)
     cats: dict[int, dict[str, Any]] = {}
     files = _coco_files(layout)
     meta: dict[str, Any] = {}
-    images = [im for path in files for im in _read_file(path, layout.root, cats, rep, meta)]
+    images = [im for path in files for im in _read_file(path, layout.root, cats, rep, meta, progress)]
     ordered = [cats[k] for k in sorted(cats)]
     class_list = classes if classes is not None else [c["name"] for c in ordered]
     if len(set(class_list)) != len(class_list):
@@ -348,7 +358,9 @@ def coco_document(
     }
 
 
-def write_coco(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
+def write_coco(
+    ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str, progress: bool = False
+) -> Path:
     """Write ``annotations/instances[_<split>].json`` and ``images/[<split>/]`` under ``out``."""
     image_ids = _unique_ids([im.attributes.get("coco_id") for im in ds.images], 0)
     all_objs = [o for im in ds.images for o in im.objects]
@@ -361,7 +373,8 @@ def write_coco(ds: Dataset, out: Path, names: list[str], *, image_mode: str, lay
     (out / "images").mkdir(parents=True, exist_ok=True)
     for split, idx in groups.items():
         sub = split or ""
-        for k in idx:
+        desc = f"writing COCO {split}" if split else "writing COCO"
+        for k in progress_bar(idx, desc=desc, enabled=progress, unit="img"):
             im = ds.images[k]
             target = safe_join(out / "images" / sub, names[k], source=im.source or im.path)
             src = ds.image_path(im)

@@ -40,7 +40,15 @@ from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
 
 from .findings import Findings
 from .imageinfo import ImageInfo, read_image_info
-from .layout import IMAGE_SUFFIXES, Layout, Reporter, find_class_file, posix_relative, read_class_file
+from .layout import (
+    IMAGE_SUFFIXES,
+    Layout,
+    Reporter,
+    find_class_file,
+    posix_relative,
+    progress_bar,
+    read_class_file,
+)
 
 _STANDARD_OBJECT_TAGS = frozenset({"name", "pose", "truncated", "difficult", "occluded", "bndbox"})
 _FLAGS = ("truncated", "difficult", "occluded")
@@ -300,7 +308,11 @@ def read_splits(root: Path, ids: set[str], rep: Reporter) -> dict[str, str]:
 
 
 def read_voc(
-    layout: Layout, *, classes: list[str] | None = None, findings: Findings | None = None
+    layout: Layout,
+    *,
+    classes: list[str] | None = None,
+    findings: Findings | None = None,
+    progress: bool = False,
 ) -> Dataset:
     """Read a VOC dataset in any of the layouts ``voc-devkit``, ``split-dirs``, ``side-by-side``.
 
@@ -314,7 +326,7 @@ def read_voc(
     files = sorted(ann_dir.rglob("*.xml") if recursive else ann_dir.glob("*.xml"))
     images: list[ImageAnnotation] = []
     ids: list[str] = []
-    for path in files:
+    for path in progress_bar(files, desc="reading VOC", enabled=progress):
         sub = path.parent.relative_to(ann_dir)
         im = read_voc_file(
             path, image_dir=image_dir / sub if recursive else image_dir, root=layout.root, rep=rep
@@ -437,7 +449,9 @@ _VOC_OUT = {  # layout -> (annotation folder, image folder) inside OUT
 }
 
 
-def write_voc(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
+def write_voc(
+    ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str, progress: bool = False
+) -> Path:
     """Write ``ds`` as LabelImg XML under ``out`` (``names``: each image's name in the image folder)."""
     if layout not in _VOC_OUT:
         raise InputError(
@@ -448,7 +462,7 @@ def write_voc(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layo
     for folder in (ann_root, img_root):  # an empty dataset still reads back
         folder.mkdir(parents=True, exist_ok=True)
     split_ids: dict[str, list[str]] = {}
-    for im, name in zip(ds.images, names):
+    for im, name in progress_bar(list(zip(ds.images, names)), desc="writing VOC", enabled=progress):
         image_out = safe_join(img_root, name, source=im.source or im.path)
         xml_out = safe_join(
             ann_root, str(PurePosixPath(name).with_suffix(".xml")), source=im.source or im.path

@@ -35,7 +35,15 @@ from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
 
 from .findings import Findings
 from .imageinfo import read_image_info
-from .layout import Layout, Reporter, find_class_file, list_images, posix_relative, read_class_file
+from .layout import (
+    Layout,
+    Reporter,
+    find_class_file,
+    list_images,
+    posix_relative,
+    progress_bar,
+    read_class_file,
+)
 
 SPLIT_KEYS = ("train", "val", "test")
 
@@ -298,7 +306,11 @@ def _classes(layout: Layout, cfg: dict[str, Any], root: Path, given: list[str] |
 
 
 def read_yolo(
-    layout: Layout, *, classes: list[str] | None = None, findings: Findings | None = None
+    layout: Layout,
+    *,
+    classes: list[str] | None = None,
+    findings: Findings | None = None,
+    progress: bool = False,
 ) -> Dataset:
     """Read a YOLO dataset in the ``ultralytics``, ``split-dirs`` or ``side-by-side`` layout."""
     rep = Reporter(findings)
@@ -308,7 +320,7 @@ def read_yolo(
     images: list[ImageAnnotation] = []
     used_labels: set[Path] = set()
     seen: set[Path] = set()
-    for split, image in sources:
+    for split, image in progress_bar(sources, desc="reading YOLO", enabled=progress):
         key = image.resolve()
         if key in seen:
             rep.notes["split_overlap"] += 1
@@ -396,7 +408,9 @@ def _check_splits(ds: Dataset, layout: str) -> list[str]:
     return splits
 
 
-def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str) -> Path:
+def write_yolo(
+    ds: Dataset, out: Path, names: list[str], *, image_mode: str, layout: str, progress: bool = False
+) -> Path:
     """Write ``ds`` as YOLO labels.
 
     ``ultralytics``: ``images/<split>/``, ``labels/<split>/`` and ``data.yaml``; ``split-dirs``:
@@ -411,7 +425,7 @@ def write_yolo(ds: Dataset, out: Path, names: list[str], *, image_mode: str, lay
     img_sub, lbl_sub = _YOLO_OUT[layout]
     for folder in (out / img_sub, out / lbl_sub):  # an empty dataset still reads back
         folder.mkdir(parents=True, exist_ok=True)
-    for im, name in zip(ds.images, names):
+    for im, name in progress_bar(list(zip(ds.images, names)), desc="writing YOLO", enabled=progress):
         sub = im.split or ""
         source = im.source or im.path
         image_out = safe_join(out / img_sub / sub, name, source=source)
