@@ -591,6 +591,7 @@ def augment_dataset(
     format: str | None = None,
     keep_original: bool = False,
     progress: bool = True,
+    if_exists: str = "append",
 ) -> dict[str, Any]:
     """Write ``copies`` augmented variants of every image of ``dataset`` to ``out`` in ``format``.
 
@@ -598,6 +599,8 @@ def augment_dataset(
     reproducible and independent of order. The dataset is written by
     :func:`workbench.datasets.io.save_dataset`; ``out/augment_manifest.json`` records, for each output
     image, its source, seed and the transforms applied with their parameters. Returns the manifest.
+    ``if_exists`` (``fail``, ``replace``, ``append``): what to do with a non-empty ``out``, as in
+    :func:`~workbench.datasets.io.save_dataset`; checked before any image is augmented.
     """
     import shutil
     import tempfile
@@ -607,13 +610,14 @@ def augment_dataset(
     from workbench import __version__
     from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
 
-    from .io import save_dataset
+    from .io import check_out_folder, save_dataset
     from .layout import output_names
 
     if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
         raise ConfigError("copies must be a positive integer", field="copies", value=copies)
     fmt = format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
     out = _checked_out(dataset.root, Path(out))
+    check_out_folder(out, if_exists)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".lwb-augment-", dir=out.parent))
     images: list[ImageAnnotation] = []
@@ -642,7 +646,8 @@ def augment_dataset(
             raise InputError("two output images would share one name", field="path", value=dupes[:5])
         staged = Dataset(root=staging, images=images, classes=dataset.classes, format=fmt, info=dataset.info)
         # Hard links from the staging folder (beside out: same file system) avoid a second copy.
-        written = Path(save_dataset(staged, out, format=fmt, image_mode="hardlink"))
+        written = Path(save_dataset(staged, out, format=fmt, image_mode="hardlink", if_exists=if_exists,
+                                    progress=progress))
         final = dict(zip(names, output_names(images)))
         for entry in entries:
             entry["output_name"] = final[entry["image"]]

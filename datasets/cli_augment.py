@@ -47,6 +47,9 @@ def _register_augment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
     p.add_argument("--to", choices=FORMATS, help="output format (default: the source's)")
     p.add_argument("--keep-original", action="store_true", help="also write the unaugmented images")
+    p.add_argument("--overwrite", action="store_true",
+                   help="OUT may hold an earlier dataset: replace it (without this flag a non-empty OUT is "
+                        "refused)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_augment)
 
@@ -78,7 +81,8 @@ def _load(args: argparse.Namespace, *, lenient: bool):
 
     findings = Findings() if lenient else None
     classes = parse_classes(args.classes)
-    ds = load_dataset(args.dataset, format=args.format, classes=classes, findings=findings)
+    ds = load_dataset(args.dataset, format=args.format, classes=classes, findings=findings,
+                      progress=not getattr(args, "quiet", True))
     if findings is not None and len(findings):
         print(f"lwb {args.command}: note: {len(findings)} finding(s) while reading; "
               f"run lwb validate {args.dataset} for the list", file=sys.stderr)
@@ -97,12 +101,17 @@ def _run_augment(args: argparse.Namespace) -> int:
     if args.preset and args.pipeline:
         raise ConfigError("give --preset or --pipeline, not both", field="--pipeline",
                           value=str(args.pipeline))
+    from .io import check_out_folder
+
+    if_exists = "replace" if args.overwrite else "fail"
+    check_out_folder(args.out, if_exists)  # before the augmentation, not after it
     ds = _load(args, lenient=False)
     augmenter = Augmenter(str(args.pipeline) if args.pipeline else (args.preset or "light"),
                           classes=ds.classes, no_flip_classes=_names(args.no_flip),
                           min_visibility=args.min_visibility)
     manifest = augment_dataset(ds, args.out, copies=args.copies, augmenter=augmenter, seed=args.seed,
-                               format=args.to, keep_original=args.keep_original, progress=not args.quiet)
+                               format=args.to, keep_original=args.keep_original, progress=not args.quiet,
+                               if_exists=if_exists)
     n_in = sum(e["objects_in"] for e in manifest["images"])
     n_out = sum(e["objects_out"] for e in manifest["images"])
     print(f"wrote {len(manifest['images'])} augmented images ({n_out} of {n_in} boxes kept) as "

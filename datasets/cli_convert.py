@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("src", metavar="SRC", help="dataset folder, YOLO data.yaml or COCO JSON file")
     p.add_argument("--to", required=True, choices=FORMATS, help="output format")
-    p.add_argument("out", metavar="OUT", type=Path, help="output folder (must not be SRC or contain it)")
+    p.add_argument("out", metavar="OUT", type=Path, help="output folder, new or empty (outside SRC)")
     p.add_argument("--format", choices=FORMATS, help="format of SRC (default: detected)")
     p.add_argument("--layout", choices=LAYOUTS, help="folder layout of SRC (default: detected)")
     p.add_argument(
@@ -47,6 +47,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="copy",
         help="how OUT gets its images (default: copy)",
     )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="OUT may hold an earlier dataset: replace it (its Annotations/, JPEGImages/, images/, labels/, "
+        "annotations/, ImageSets/ and top-level image/xml/txt/json/yaml files); without it a non-empty OUT "
+        "is refused",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_run)
 
 
@@ -62,7 +70,9 @@ def parse_classes(value: str | None) -> list[str] | None:
 
 def summary(ds, out: Path, target: str) -> list[str]:
     """The lines ``lwb convert`` prints: what was read, what was written, what was converted."""
-    splits = ", ".join(f"{s} {len(ds.subset(s))}" for s in ds.splits) or "none"
+    rank = {"train": 0, "val": 1, "test": 2}
+    named = sorted(ds.splits, key=lambda s: rank.get(s, len(rank)))  # stable: others keep their order
+    splits = ", ".join(f"{s} {len(ds.subset(s))}" for s in named) or "none"
     lines = [
         f"read {ds.info.get('layout', ds.format)} ({ds.format}) from {ds.info.get('source', ds.root)}",
         f"wrote {target} to {out}: {len(ds)} images, {ds.num_objects} objects, {len(ds.classes)} classes "
@@ -80,7 +90,16 @@ def summary(ds, out: Path, target: str) -> list[str]:
 def _run(args: argparse.Namespace) -> int:
     from .io import load_dataset, save_dataset
 
-    ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes))
-    out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout)
+    if_exists = "replace" if args.overwrite else "fail"
+    progress = not args.quiet
+    ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
+                      progress=progress)
+    if ds.root.resolve() in args.out.resolve().parents:  # save_dataset allows it (lwb synth needs it)
+        from workbench.errors import InputError
+
+        raise InputError("output folder must lie outside the source dataset (inputs are never modified)",
+                         file=args.out, field="out", value=str(ds.root))
+    out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout,
+                       if_exists=if_exists, progress=progress)
     print("\n".join(summary(ds, out, args.to)))
     return 0

@@ -71,7 +71,7 @@ def _load(args: argparse.Namespace, *, lenient: bool):
 
     findings = Findings() if lenient else None
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
-                      findings=findings)
+                      findings=findings, progress=not args.quiet)
     if findings:
         codes = ", ".join(f"{code} x{n}" for code, n in sorted(findings.by_code().items()))
         print(f"note: {len(findings)} problems while reading ({codes}); `lwb validate {args.src}` lists them")

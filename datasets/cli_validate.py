@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--image-mode", choices=("copy", "hardlink", "symlink"), default="copy",
                    help="how the fixed copy gets its images")
     g.add_argument("--keep-duplicates", action="store_true", help="do not drop duplicate boxes when fixing")
+    g.add_argument("--overwrite", action="store_true",
+                   help="the --fix folder may hold an earlier fixed copy: replace it (without this flag a "
+                        "non-empty folder is refused)")
     p.set_defaults(func=_run)
 
 
@@ -81,6 +84,11 @@ def _exit_code(report, fail_on: str) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .validate import format_report, validate, write_csv, write_json
 
+    if_exists = "replace" if args.overwrite else "fail"
+    if args.fix is not None:  # refuse before the (long) validation, not after it
+        from .io import check_out_folder
+
+        check_out_folder(args.fix, if_exists)
     report = validate(
         args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
         unique_classes=_unique(args.unique_classes), decode_images=args.decode, duplicate_iou=args.iou,
@@ -90,7 +98,8 @@ def _run(args: argparse.Namespace) -> int:
         from .fix import format_fix, write_fixed
 
         report = write_fixed(report, args.fix, to=args.to, layout=args.to_layout, image_mode=args.image_mode,
-                             drop_duplicates=not args.keep_duplicates)
+                             drop_duplicates=not args.keep_duplicates, if_exists=if_exists,
+                             progress=not args.quiet)
     text = format_report(report, max_rows=args.max_rows)
     print(text.splitlines()[0] if args.quiet else text)
     if report.fix is not None:

@@ -232,27 +232,33 @@ def write_fixed(
     layout: str | None = None,
     image_mode: str = "copy",
     drop_duplicates: bool = True,
+    if_exists: str = "append",
+    progress: bool = False,
 ) -> ValidationReport:
     """Write the cleaned copy to ``out`` (format ``to``, default the source's) and ``fix_report.json``.
 
     ``layout`` defaults to the source's when the format stays the same, else to the format's default.
+    ``if_exists`` (``fail``, ``replace``, ``append``) and ``progress``: as in
+    :func:`~workbench.datasets.io.save_dataset`.
 
     Returns the report with ``fix`` filled in. Raises :class:`InputError` before writing anything
     when ``out`` is the source or inside it, or when an image path would escape ``out``.
     """
-    from .io import save_dataset
+    from .io import check_out_folder, save_dataset
 
     ds = report.dataset
     if ds is None:
         raise InputError("the report holds no dataset to fix", file=report.source, show_value=False)
     out = Path(out)
     check_output_folder(ds.root, out)
+    check_out_folder(out, if_exists)
     fixed, changes = fix_dataset(report, drop_duplicates=drop_duplicates)
     check_paths(fixed, out)
     fmt = to or ds.format
     if layout is None and fmt == ds.format:
         layout = ds.info.get("layout")
-    save_dataset(fixed, out, format=fmt, image_mode=image_mode, layout=layout)
+    save_dataset(fixed, out, format=fmt, image_mode=image_mode, layout=layout, if_exists=if_exists,
+                 progress=progress)
     unfixed = unfixed_findings(report, changes)
     fix = FixReport(out, fmt, tuple(changes), unfixed, len(fixed), fixed.num_objects)
     atomic_write_json(out / FIX_REPORT_NAME, {"source": report.source, **fix.to_dict()})

@@ -21,8 +21,11 @@ Every count (fatal or not) is also in ``Dataset.info["notes"]``, which ``lwb con
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -30,7 +33,7 @@ from workbench.annotations import Dataset, ImageAnnotation
 from workbench.errors import InputError
 
 from .findings import Findings
-from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, Layout, detect_layout, output_names
+from .layout import DEFAULT_LAYOUT, FORMATS, IMAGE_SUFFIXES, LAYOUTS, Layout, detect_layout, output_names
 
 IMAGE_MODES = ("copy", "hardlink", "symlink")
 
@@ -42,34 +45,38 @@ def load_dataset(
     layout: str | None = None,
     classes: Sequence[str] | None = None,
     findings: Findings | None = None,
+    progress: bool = False,
 ) -> Dataset:
     """Read the dataset at ``src``: a folder in any supported layout, a YOLO ``data.yaml`` or a COCO JSON.
 
     ``format`` (voc, yolo, coco) and ``layout`` (voc-devkit, split-dirs, side-by-side, ultralytics,
     coco) are detected when not given. ``classes`` fixes the class order (VOC has no class list of
     its own; YOLO and COCO files name theirs, and an explicit list replaces it). ``findings``:
-    see the module docstring.
+    see the module docstring. ``progress`` shows a tqdm bar while the files are read (the CLIs'
+    default; off here so that tests and library callers print nothing).
     """
     found = detect_layout(src, format=format, layout=layout)
     class_list = None if classes is None else list(classes)
     if class_list is not None and len(set(class_list)) != len(class_list):
         raise InputError("classes must be unique", field="classes", value=class_list)
-    return read_layout(found, classes=class_list, findings=findings)
+    return read_layout(found, classes=class_list, findings=findings, progress=progress)
 
 
-def read_layout(found: Layout, *, classes: list[str] | None, findings: Findings | None) -> Dataset:
+def read_layout(
+    found: Layout, *, classes: list[str] | None, findings: Findings | None, progress: bool = False
+) -> Dataset:
     """Read a dataset whose layout is already known (see :func:`~workbench.datasets.layout.detect_layout`)."""
     if found.format == "voc":
         from .voc import read_voc
 
-        return read_voc(found, classes=classes, findings=findings)
+        return read_voc(found, classes=classes, findings=findings, progress=progress)
     if found.format == "yolo":
         from .yolo import read_yolo
 
-        return read_yolo(found, classes=classes, findings=findings)
+        return read_yolo(found, classes=classes, findings=findings, progress=progress)
     from .coco import read_coco
 
-    return read_coco(found, classes=classes, findings=findings)
+    return read_coco(found, classes=classes, findings=findings, progress=progress)
 
 
 def _check_output(ds: Dataset, out: Path) -> None:
@@ -86,6 +93,81 @@ def _check_output(ds: Dataset, out: Path) -> None:
         raise InputError("output must be a folder", file=out, show_value=False)
 
 
+IF_EXISTS = ("fail", "replace", "append")
+# What a dataset writer puts at the top of its output folder: "replace" moves these aside (all
+# formats and layouts, so that a yolo tree replaced by a VOC devkit leaves no labels/ behind).
+_DATASET_ENTRIES = frozenset(
+    {"Annotations", "JPEGImages", "ImageSets", "annotations", "images", "labels", "data.yaml", "classes.txt"}
+)
+_DATASET_SUFFIXES = IMAGE_SUFFIXES | {".xml", ".txt", ".json", ".yaml", ".yml"}
+
+
+def check_out_folder(out: str | os.PathLike[str], if_exists: str) -> None:
+    """Refuse a non-empty ``out`` when ``if_exists`` is ``"fail"``; check the value of ``if_exists``.
+
+    Commands call this before long work, so that a refusal comes before the work, not after it.
+    """
+    if if_exists not in IF_EXISTS:
+        raise InputError(
+            f"if_exists must be one of {', '.join(IF_EXISTS)}", field="if_exists", value=if_exists
+        )
+    out = Path(out)
+    if if_exists == "fail" and out.is_dir() and any(out.iterdir()):
+        raise InputError(
+            "output folder is not empty: files of an earlier run would mix with this one "
+            "(pass --overwrite, or if_exists='replace', to replace the dataset in it)",
+            file=out,
+            show_value=False,
+        )
+
+
+def _previous_dataset(out: Path) -> list[Path]:
+    """The entries of ``out`` an earlier dataset write made (see ``_DATASET_ENTRIES``), or may have."""
+    if not out.is_dir():
+        return []
+    return sorted(
+        p
+        for p in out.iterdir()
+        if p.name in _DATASET_ENTRIES
+        or (not p.is_dir() and not p.name.startswith(".") and p.suffix.lower() in _DATASET_SUFFIXES)
+    )
+
+
+@contextlib.contextmanager
+def _replacing(out: Path, if_exists: str) -> Iterator[None]:
+    """With ``"replace"``, move an earlier dataset in ``out`` aside while the new one is written.
+
+    On success the old entries are deleted; on failure the new, partial entries are removed and
+    the old ones put back, so ``out`` is as it was. Files of other kinds (a README) stay.
+    """
+    old = _previous_dataset(out) if if_exists == "replace" else []
+    if not old:
+        yield
+        return
+    before = {p.name for p in out.iterdir()}
+    aside = Path(tempfile.mkdtemp(prefix=".lwb-replaced-", dir=out))
+    for p in old:
+        os.replace(p, aside / p.name)
+    try:
+        yield
+    except BaseException:
+        for p in out.iterdir():
+            if p != aside and (p.name not in before or p.name in {q.name for q in old}):
+                _remove(p)
+        for p in old:
+            os.replace(aside / p.name, p)
+        aside.rmdir()
+        raise
+    shutil.rmtree(aside)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
 def save_dataset(
     ds: Dataset,
     out: str | os.PathLike[str],
@@ -93,6 +175,8 @@ def save_dataset(
     format: str,
     image_mode: str = "copy",
     layout: str | None = None,
+    if_exists: str = "append",
+    progress: bool = False,
 ) -> Path:
     """Write ``ds`` under the folder ``out`` as ``format`` and return ``out``.
 
@@ -105,6 +189,18 @@ def save_dataset(
     ``ultralytics``; for coco ``coco``. What each format keeps is described in its module
     (:mod:`.voc`, :mod:`.yolo`, :mod:`.coco`); YOLO files cannot hold the difficult, truncated and
     occluded flags.
+
+    ``if_exists`` says what happens when ``out`` is not empty (as in pandas' ``to_sql``):
+
+    * ``"fail"`` raises :class:`InputError` before writing (what the CLIs do without ``--overwrite``);
+    * ``"replace"`` replaces an earlier dataset in ``out``: the folders ``Annotations``, ``JPEGImages``,
+      ``ImageSets``, ``annotations``, ``images``, ``labels``, the files ``data.yaml``, ``classes.txt``
+      and any image, ``.xml``, ``.txt``, ``.json`` or ``.yaml`` file at the top of ``out`` are moved
+      aside and deleted once the new dataset is written (put back if writing fails); other files stay;
+    * ``"append"`` (the default, for callers that prepare ``out`` themselves) writes into ``out`` and
+      leaves every other file there, stale ones of an earlier run included.
+
+    ``progress`` shows a tqdm bar while the images are written.
     """
     if format not in FORMATS:
         raise InputError(f"format must be one of {', '.join(FORMATS)}", field="format", value=format)
@@ -120,19 +216,17 @@ def save_dataset(
         )
     out = Path(out)
     _check_output(ds, out)
+    check_out_folder(out, if_exists)
     names = output_names(ds.images)
     out.mkdir(parents=True, exist_ok=True)
     if format == "voc":
-        from .voc import write_voc
-
-        return write_voc(ds, out, names, image_mode=image_mode, layout=layout)
-    if format == "yolo":
-        from .yolo import write_yolo
-
-        return write_yolo(ds, out, names, image_mode=image_mode, layout=layout)
-    from .coco import write_coco
-
-    return write_coco(ds, out, names, image_mode=image_mode, layout=layout)
+        from .voc import write_voc as write
+    elif format == "yolo":
+        from .yolo import write_yolo as write
+    else:
+        from .coco import write_coco as write
+    with _replacing(out, if_exists):
+        return write(ds, out, names, image_mode=image_mode, layout=layout, progress=progress)
 
 
 def merge_datasets(*datasets: Dataset) -> tuple[Dataset, list[str]]:

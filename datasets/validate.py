@@ -201,7 +201,9 @@ def validate(
     else:
         from .io import load_dataset
 
-        ds = load_dataset(src, format=format, layout=layout, classes=classes, findings=findings)
+        ds = load_dataset(
+            src, format=format, layout=layout, classes=classes, findings=findings, progress=progress
+        )
         source = str(src)
     unique = settings.unique_set(ds.classes)
     n_reader = len(findings)

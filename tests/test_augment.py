@@ -491,6 +491,12 @@ def test_augment_cli_errors(raccoon_subset, tmp_path, capsys):
     assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "o", "--no-flip", "racoon", "-q") == 2
     assert "Did you mean 'raccoon'?" in capsys.readouterr().err
     assert not (raccoon_subset / "out").exists()
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "old.jpg").write_bytes(b"")
+    assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "full", "-q") == 2
+    assert "full: output folder is not empty" in capsys.readouterr().err
+    assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "full", "-q", "--overwrite") == 0
+    assert not (tmp_path / "full" / "old.jpg").exists()
 
 
 def test_one_augmenter_shared_by_threads_stays_deterministic():

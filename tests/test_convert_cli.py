@@ -16,7 +16,7 @@ def test_convert_voc_to_yolo_prints_a_summary(bccd_subset, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "read voc-devkit (voc)" in out
     assert "wrote yolo to" in out and "10 images, 170 objects, 3 classes (WBC, RBC, Platelets)" in out
-    assert "splits: val 4, train 3, test 3" in out
+    assert "splits: train 3, val 4, test 3" in out  # train, val, test: not the lists' file order
     assert "objects lose their difficult/truncated/occluded flags (YOLO has none)" in out
     cfg = yaml.safe_load((tmp_path / "y" / "data.yaml").read_text())
     assert cfg["names"] == {0: "WBC", 1: "RBC", 2: "Platelets"} and cfg["test"] == "images/test"
@@ -61,19 +61,20 @@ def test_convert_chain_with_links_and_classes(raccoon_subset, tmp_path, capsys):
 
 
 def test_summary_counts_polygons(tmp_path, capsys):
-    (tmp_path / "images").mkdir()
-    (tmp_path / "labels").mkdir()
-    Image.new("RGB", (10, 10)).save(tmp_path / "images" / "a.jpg")
-    (tmp_path / "labels" / "a.txt").write_text("0 0.1 0.1 0.5 0.1 0.5 0.5\n")
-    (tmp_path / "classes.txt").write_text("shelf\n")
-    assert main(["convert", str(tmp_path), "--format", "yolo", "--to", "voc", str(tmp_path / "out")]) == 0
+    src = tmp_path / "src"
+    (src / "images").mkdir(parents=True)
+    (src / "labels").mkdir()
+    Image.new("RGB", (10, 10)).save(src / "images" / "a.jpg")
+    (src / "labels" / "a.txt").write_text("0 0.1 0.1 0.5 0.1 0.5 0.5\n")
+    (src / "classes.txt").write_text("shelf\n")
+    assert main(["convert", str(src), "--format", "yolo", "--to", "voc", str(tmp_path / "out")]) == 0
     assert "1 polygon rows converted to their bounding box" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["{src}", "--to", "voc", "{src}"], "output folder must not be the dataset's folder"),
+        (["{src}", "--to", "voc", "{src}", "-q"], "output folder must not be the dataset's folder"),
         (["{tmp}/nope", "--to", "voc", "{tmp}/o"], "nope: dataset path does not exist"),
         (["{src}", "--format", "coco", "--to", "voc", "{tmp}/o"], "no format 'coco' dataset found"),
     ],
@@ -83,6 +84,20 @@ def test_convert_errors_exit_2(raccoon_subset, tmp_path, capsys, args, message):
     assert main(["convert", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("lwb convert: error: ") and message in err
+
+
+def test_convert_refuses_a_non_empty_out_unless_overwrite(raccoon_subset, bccd_subset, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["convert", str(bccd_subset), "--to", "yolo", str(out), "-q"]) == 0
+    assert main(["convert", str(raccoon_subset), "--to", "yolo", str(out), "-q"]) == 2
+    assert "o: output folder is not empty: files of an earlier run would mix" in capsys.readouterr().err
+    assert main(["convert", str(raccoon_subset), "--to", "yolo", str(out), "-q", "--overwrite"]) == 0
+    assert sorted(p.name for p in (out / "images").iterdir()) == sorted(
+        p.name for p in (raccoon_subset / "images").iterdir()
+    )  # no train/ val/ test/ folders of the bccd tree are left
+    assert main(["convert", str(raccoon_subset), "--to", "voc", str(raccoon_subset / "v")]) == 2
+    assert "output folder must lie outside the source dataset" in capsys.readouterr().err
+    assert not (raccoon_subset / "v").exists()
 
 
 def test_convert_requires_a_target(raccoon_subset, tmp_path):

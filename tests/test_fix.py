@@ -185,6 +185,9 @@ def test_cli_fix(bccd_subset, tmp_path, capsys, io):
     assert data["fix"]["counts"] == {"dropped:box_zero_area": 2}
     assert main(["validate", str(bccd_subset), "--fix", str(bccd_subset / "fixed")]) == 2
     assert "must not be the source folder" in capsys.readouterr().err
+    assert main(["validate", str(bccd_subset), "--fix", out_dir, "-q"]) == 2  # an earlier copy is there
+    assert "out: output folder is not empty" in capsys.readouterr().err
+    assert main(["validate", str(bccd_subset), "--fix", out_dir, "-q", "--overwrite"]) == 0
 
 
 def _voc_file(root: Path, boxes, names=None) -> None:

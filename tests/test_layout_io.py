@@ -167,6 +167,58 @@ def test_missing_source_image(tmp_path):
         save_dataset(ds, tmp_path / "out", format="voc")
 
 
+# ---------------------------------------------------------------------------------------------- non-empty OUT
+def test_if_exists_fail_refuses_a_non_empty_out_before_writing(raccoon_subset, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.md").write_text("mine")
+    with pytest.raises(InputError, match=r"out: output folder is not empty: files of an earlier run"):
+        save_dataset(load_dataset(raccoon_subset), out, format="yolo", if_exists="fail")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.md"]
+    with pytest.raises(InputError, match=r"if_exists: if_exists must be one of fail, replace, append. Got"):
+        save_dataset(load_dataset(raccoon_subset), tmp_path / "new", format="yolo", if_exists="x")
+    save_dataset(load_dataset(raccoon_subset), tmp_path / "new", format="yolo", if_exists="fail")  # new: fine
+
+
+def test_if_exists_replace_leaves_no_stale_files_of_any_format(raccoon_subset, bccd_subset, tmp_path):
+    out = tmp_path / "out"
+    save_dataset(load_dataset(bccd_subset), out, format="yolo")  # 10 images in images/<split>, labels/
+    (out / "README.md").write_text("kept")
+    save_dataset(load_dataset(raccoon_subset), out, format="voc", if_exists="replace")
+    assert sorted(p.name for p in out.iterdir()) == ["Annotations", "JPEGImages", "README.md", "classes.txt"]
+    back = load_dataset(out)
+    assert len(back) == 10 and back.classes == ("raccoon",)
+    assert (out / "README.md").read_text() == "kept"
+
+
+def test_if_exists_append_keeps_stale_files(raccoon_subset, tmp_path):
+    out = tmp_path / "out"
+    save_dataset(load_dataset(raccoon_subset), out, format="yolo")
+    (out / "labels" / "stale.txt").write_text("0 0.5 0.5 0.1 0.1\n")
+    save_dataset(load_dataset(raccoon_subset), out, format="yolo")  # the default: what lwb synth relies on
+    assert (out / "labels" / "stale.txt").is_file()
+
+
+def test_if_exists_replace_puts_the_old_dataset_back_when_writing_fails(raccoon_subset, tmp_path):
+    out = tmp_path / "out"
+    save_dataset(load_dataset(raccoon_subset), out, format="yolo")
+    before = digest(out)
+    ds = Dataset(tmp_path, [ImageAnnotation("gone.jpg", 40, 30)], ["a"])
+    with pytest.raises(InputError, match=r"gone\.jpg: path: image file does not exist"):
+        save_dataset(ds, out, format="voc", if_exists="replace")
+    assert digest(out) == before and not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_progress_bars_only_when_asked(raccoon_subset, tmp_path, capsys):
+    ds = load_dataset(raccoon_subset)
+    save_dataset(ds, tmp_path / "quiet", format="coco")
+    assert capsys.readouterr().err == ""
+    ds = load_dataset(raccoon_subset, progress=True)
+    save_dataset(ds, tmp_path / "loud", format="voc", progress=True)
+    err = capsys.readouterr().err
+    assert "reading VOC" in err and "writing VOC" in err and "/10 [" in err  # one step per image
+
+
 @pytest.mark.parametrize("mode", ["hardlink", "symlink"])
 def test_linked_images(raccoon_subset, tmp_path, mode):
     out = save_dataset(load_dataset(raccoon_subset), tmp_path / "out", format="yolo", image_mode=mode)
