@@ -85,6 +85,16 @@ def _segment_free(scene: Scene, a: np.ndarray, b: np.ndarray, margin: float, hei
     return bool(scene.is_free(a + t * (b - a), margin, height=height).all())
 
 
+def _next_waypoint(scene: Scene, rng: np.random.Generator, pts: list[np.ndarray], margin: float,
+                   height: float) -> np.ndarray:
+    for _ in range(100):
+        ang, dist = rng.uniform(0, 2 * math.pi), rng.uniform(1.0, 4.0)
+        q = pts[-1] + dist * np.array([math.cos(ang), math.sin(ang)])
+        if scene.is_free(q, margin, height=height)[0] and _segment_free(scene, pts[-1], q, margin, height):
+            return q
+    return pts[-2] if len(pts) > 1 else _random_free(scene, rng, margin, height)  # boxed in: turn back
+
+
 def _chaikin(points: np.ndarray, iterations: int = 3) -> np.ndarray:
     for _ in range(iterations):
         a, b = points[:-1], points[1:]
@@ -105,23 +115,23 @@ def path_poses(
     tangent plus a slow pan of amplitude ``pan`` radians, as a robot that looks around.
     """
     height = scene.camera.mount_height
-    need = n * step + 1.0
+    need = (n - 1) * step + 0.5
     pts = [_random_free(scene, rng, margin, height)]
-    length = 0.0
-    while length < need:
-        for _ in range(100):
-            ang, dist = rng.uniform(0, 2 * math.pi), rng.uniform(1.0, 4.0)
-            q = pts[-1] + dist * np.array([math.cos(ang), math.sin(ang)])
-            if scene.is_free(q, margin, height=height)[0] and _segment_free(scene, pts[-1], q, margin, height):
+    raw, target = 0.0, need
+    while True:
+        while raw < target:
+            pts.append(_next_waypoint(scene, rng, pts, margin, height))
+            raw += float(np.hypot(*(pts[-1] - pts[-2])))
+        route = np.array(pts)
+        for iterations in (3, 1):  # round the corners as much as free space allows
+            smooth = _chaikin(route, iterations)
+            if scene.is_free(smooth, margin * 0.5, height=height).all():
+                route = smooth
                 break
-        else:  # boxed in: turn back the way we came
-            q = pts[-2] if len(pts) > 1 else _random_free(scene, rng, margin, height)
-        length += float(np.hypot(*(q - pts[-1])))
-        pts.append(q)
-    route = np.array(pts)
-    smooth = _chaikin(route)
-    if scene.is_free(smooth, margin * 0.6, height=height).all():
-        route = smooth
+        length = float(np.hypot(*np.diff(route, axis=0).T).sum())
+        if length >= need:
+            break
+        target = raw + 1.5 * (need - length) + 0.5  # corner cutting shortened the route: walk on
     seg = np.hypot(*np.diff(route, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     at = np.arange(n) * step

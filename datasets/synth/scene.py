@@ -217,7 +217,14 @@ def _wall_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
             continue
         d = (a - b) / length  # seen from inside, the wall runs from b (left) to a (right)
         normal = np.array([-(b - a)[1], (b - a)[0], 0.0]) / length
-        tex = tx.apply_shade(tx.wall_texture(length, h, seed, k, ppm), tx.shade_factor(normal, light))
+        keep_out = []
+        for lm in site.landmarks:  # where wall-mounted landmarks hang on this wall
+            fp = lm.footprint()
+            if segment_distance(fp, np.array([a, b])).min() < 0.1:
+                along = (fp - b) @ d
+                keep_out.append((float(along.min()), float(along.max())))
+        tex = tx.wall_texture(length, h, seed, k, ppm, tuple(keep_out))
+        tex = tx.apply_shade(tex, tx.shade_factor(normal, light))
         n_seg = math.ceil(length / WALL_CELL_M)
         for s in range(n_seg):
             s0, s1 = s * WALL_CELL_M, min(length, (s + 1) * WALL_CELL_M)

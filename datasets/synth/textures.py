@@ -239,8 +239,12 @@ def floor_texture(width_m: float, depth_m: float, seed: int, px_per_m: float = R
 
 
 def wall_texture(length_m: float, height_m: float, seed: int, wall_index: int,
-                 px_per_m: float = ROOM_PX_PER_M) -> np.ndarray:
-    """Painted wall with skirting, an optional handrail, doors and framed pictures (not landmarks)."""
+                 px_per_m: float = ROOM_PX_PER_M, keep_out: tuple[tuple[float, float], ...] = ()) -> np.ndarray:
+    """Painted wall with skirting, an optional handrail, doors and framed pictures (not landmarks).
+
+    ``keep_out``: intervals (metres from the texture's left edge) where wall-mounted landmarks hang;
+    no door or picture is painted behind them.
+    """
     site_rng = texture_rng("walls", seed)
     paint = hsv_color(site_rng.uniform(0, 360), site_rng.uniform(0.03, 0.25), site_rng.uniform(0.75, 0.95))
     rail = site_rng.random() < 0.5
@@ -258,6 +262,9 @@ def wall_texture(length_m: float, height_m: float, seed: int, wall_index: int,
     x = rng.uniform(0.2, 1.5)
     while x < length_m - 1.0:
         kind = rng.random()
+        if any(a - 1.0 < x < b + 0.2 for a, b in keep_out):
+            x += 0.3
+            continue
         if kind < 0.3 and x + 1.0 < length_m:  # a door
             door = hsv_color(rng.uniform(15, 45), rng.uniform(0.2, 0.6), rng.uniform(0.3, 0.7))
             x0, x1 = int(x * px_per_m), int((x + 0.9) * px_per_m)
