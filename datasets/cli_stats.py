@@ -139,6 +139,11 @@ def _run_split(args: argparse.Namespace) -> int:
     for item in info["limited_by_grouping"]:
         print(f"warning: class {item['class']!r} has {item['images']} images but they lie in "
               f"{item['groups']} group(s): it cannot be in {', '.join(item['missing_from'])}")
+    for name, asked in (("val", args.val), ("test", args.test)):
+        got = info["fractions"].get(name, 0.0)
+        if asked > 0 and abs(got - asked) > 0.05:  # few or very uneven groups: say so, do not hide it
+            print(f"warning: {name} holds {got:.1%} of the images, not {asked:.0%}: the {info['groups']} "
+                  "groups (near-duplicates, --group) allow no closer split")
     for item in info["unmet"]:
         print(f"warning: no assignment of groups puts class {item['class']!r} in {item['split']} "
               "while keeping the other classes' coverage")

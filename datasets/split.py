@@ -5,9 +5,10 @@ near-duplicate clusters (:mod:`workbench.datasets.dedup`) and, optionally, image
 key (their folder, or an attribute such as a capture session). Groups are then assigned in three
 deterministic steps, all driven by one ``np.random.Generator(seed)``:
 
-1. **coverage seeds**: a depth-first search (most constrained class first, smallest groups first)
-   for groups that put each class in every split it must appear in: train, then val when
-   ``val > 0``, then test when ``test > 0``; a class found in ``k`` groups must appear in the first
+1. **coverage seeds**: a depth-first search (most constrained class first; the largest group for
+   train and the smallest for val and test, so that with few groups the bulk stays in train) for
+   groups that put each class in every split it must appear in: train, then val when ``val > 0``,
+   then test when ``test > 0``; a class found in ``k`` groups must appear in the first
    ``min(k, splits)`` of them. The search is exact within a node budget; past it (or for very many
    classes) a greedy pass, rarest class first, takes its place;
 2. **greedy fill**, largest group first (random order among equals): each group goes to the split
@@ -153,7 +154,9 @@ def _cover(has: np.ndarray, order: np.ndarray, required: np.ndarray, budget: int
 
     Exact (it finds a cover whenever one exists) within ``budget`` search nodes; the class with the
     least slack (free groups holding it minus splits still needing it) is branched on first, and its
-    candidate groups are tried in ``order`` (smallest first). Raises _OutOfBudget past the budget.
+    candidate groups are tried in ``order`` (smallest first), reversed for train (split 0): train is
+    the big split, and a small group seeding it would leave a big one for val. Raises _OutOfBudget
+    past the budget.
     """
     need = required.copy()  # (S, C) split s still lacks class c
     free = has.sum(0)  # (C,) unplaced groups holding c
@@ -175,7 +178,7 @@ def _cover(has: np.ndarray, order: np.ndarray, required: np.ndarray, budget: int
         c = open_classes[np.argmin(free[open_classes] - lacking[open_classes])]
         s = int(np.nonzero(need[:, c])[0][0])
         candidates = [g for g in np.nonzero(has[:, c])[0] if g not in placed]
-        for g in sorted(candidates, key=lambda g: position[g]):
+        for g in sorted(candidates, key=lambda g: -position[g] if s == 0 else position[g]):
             placed[g], filled = s, need[s] & has[g]
             need[s] &= ~has[g]
             free[:] -= has[g]
@@ -190,13 +193,14 @@ def _cover(has: np.ndarray, order: np.ndarray, required: np.ndarray, budget: int
 
 
 def _seed_greedily(a: _Assignment, required: np.ndarray, classes: list[int], order: np.ndarray) -> None:
-    """The fallback when the search runs out of budget: rarest class first, smallest free group."""
+    """The fallback when the search runs out of budget: rarest class first, smallest free group
+    (largest for train, as in :func:`_cover`)."""
     position = np.argsort(order)
     for c in classes:
         for s in np.nonzero(required[:, c])[0]:
             free = [g for g in np.nonzero(a.presence[:, c])[0] if a.split[g] < 0]
             if a.counts[s, c] == 0 and free:
-                a.place(min(free, key=lambda g: position[g]), s)
+                a.place(min(free, key=lambda g: -position[g] if s == 0 else position[g]), s)
 
 
 def _assign(
@@ -286,6 +290,8 @@ def split_dataset(
     by_image = dict(zip(order, names))
     images = [replace(im, split=by_image[i]) for i, im in enumerate(ds.images)]
     info = _split_info(ds, classes, presence, split_names, unmet, clusters, len(groups))
+    achieved = Counter(names)
+    info["fractions"] = {name: round(achieved[name] / max(len(names), 1), 4) for name in split_names}
     info.update(seed=seed, val=val, test=test, dedup=dedup, max_distance=max_distance,
                 group_key=group_key if isinstance(group_key, str) or group_key is None else repr(group_key))
     return replace(ds, images=tuple(images), info={**ds.info, "split": info})
@@ -366,7 +372,8 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
       split made by :func:`split_dataset`, ``split.json`` (its settings, groups, duplicate clusters
       and coverage warnings).
 
-    ``out`` must lie outside the dataset root: the source is never modified.
+    ``out`` must lie outside the dataset root: the source is never modified. A ``test.txt`` list
+    left there by an earlier split with a test set is removed when this split has none.
     """
     import pandas as pd
 
@@ -410,6 +417,10 @@ def _write_lists(ds: Dataset, out: Path, lists: list[str]) -> dict[str, Path]:
         voc = out / "ImageSets" / "Main" / f"{s}.txt"
         atomic_write_text(voc, "".join(f"{ids[i]}\n" for i in members))
         written[f"voc_{s}"] = voc
+    for s in SPLITS:  # a test list of an earlier run with --test would still name its images
+        if s not in lists:
+            for stale in (out / f"{s}.txt", out / "ImageSets" / "Main" / f"{s}.txt"):
+                stale.unlink(missing_ok=True)
     return written
 
 

@@ -166,6 +166,14 @@ def test_group_limits_coverage_and_says_so() -> None:
     ]
 
 
+def test_two_groups_keep_the_bulk_in_train_and_the_fractions_say_so() -> None:
+    # one class in a big and a small group: coverage needs both splits; the big one belongs in train
+    images = [_image(f"big/{i}.jpg", ["x"]) for i in range(9)] + [_image("small/0.jpg", ["x"])]
+    out = split_dataset(Dataset("/data", images, ["x"]), val=0.3, group_key="folder", dedup=False)
+    assert [im.split for im in out.images] == ["train"] * 9 + ["val"]
+    assert out.info["split"]["fractions"] == {"train": 0.9, "val": 0.1}
+
+
 def test_callable_group_key_and_none_means_ungrouped() -> None:
     images = [_image(f"img{i}.jpg", ["a"]) for i in range(10)]
     out = split_dataset(
@@ -242,6 +250,12 @@ def test_write_split_without_test_and_with_colliding_stems(tmp_path: Path) -> No
     write_split(ds, tmp_path / "out")
     data = yaml.safe_load((tmp_path / "out" / "data.yaml").read_text())
     assert "test" not in data and not (tmp_path / "out" / "test.txt").exists()
+    with_test = split_dataset(Dataset(tmp_path / "src", images * 2, ["a"]), val=0.3, test=0.3, dedup=False)
+    write_split(with_test, tmp_path / "again")
+    assert (tmp_path / "again" / "test.txt").exists()
+    write_split(ds, tmp_path / "again")  # the earlier test lists must not outlive their split
+    assert not (tmp_path / "again" / "test.txt").exists()
+    assert not (tmp_path / "again" / "ImageSets" / "Main" / "test.txt").exists()
     ids = sorted((tmp_path / "out" / "ImageSets" / "Main" / "trainval.txt").read_text().splitlines())
     assert ids == ["x/img", "y/img"]
 
@@ -275,14 +289,14 @@ def test_raccoon_duplicates_stay_together_and_bccd_classes_reach_every_split(rea
 def test_greedy_fallback_reports_what_it_cannot_meet() -> None:
     from workbench.datasets.split import _assign
 
-    # groups g0 = {c2, c3}, g1 = {c1, c3}, g2 = {c2}: c1 must be in train (g1), so c3 reaches val only
-    # through g0, and c2 reaches train only through g2; the greedy seeds get this wrong
-    presence = np.array([[0, 0, 1, 2], [0, 2, 0, 1], [0, 0, 2, 0]])
-    sizes, fractions = np.array([2, 2, 4]), np.array([0.9, 0.1])
+    # groups g0 = {c1, c2}, g1 = {c0, c1}, g2 = {c0}: c2 puts g0 in train, so c1 reaches val only through
+    # g1; the greedy seeds give train the largest group holding c0 (g1) and leave c1 out of val
+    presence = np.array([[0, 1, 2], [2, 2, 0], [2, 0, 0]])
+    sizes, fractions = np.array([2, 3, 2]), np.array([0.9, 0.1])
     exact, unmet = _assign(presence, sizes, fractions, np.random.default_rng(0))
-    assert unmet == [] and exact.tolist() == [1, 0, 0]
+    assert unmet == [] and exact.tolist() == [0, 1, 0]
     greedy, unmet = _assign(presence, sizes, fractions, np.random.default_rng(0), budget=0)
     has = presence > 0
-    missing = {(c, s) for s in (0, 1) for c in range(4)
+    missing = {(c, s) for s in (0, 1) for c in range(presence.shape[1])
                if has[:, c].sum() > s and not has[greedy == s, c].any()}
     assert {(int(c), int(s)) for c, s in unmet} == missing and missing

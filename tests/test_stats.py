@@ -209,6 +209,8 @@ def test_lwb_split_writes_lists(raccoon_subset: Path, tmp_path: Path, capsys: py
                  "--group", "folder", "-q"]) == 0
     text = capsys.readouterr().out
     assert "raccoon" in text and "grouped by 'folder'" in text
+    assert "warning: val holds 0.0% of the images, not 20%: the 1 groups" in text  # not met silently
+    assert "warning: test holds 0.0% of the images, not 10%" in text
     data = yaml.safe_load((out / "data.yaml").read_text())
     assert data["names"] == {0: "raccoon"} and data["test"] == "test.txt"
     # one folder (images/) is one group: everything lands in train
