@@ -18,41 +18,77 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "synth",
         help="render a synthetic site (VOC, YOLO and COCO with exact boxes, ranges and poses)",
-        description="Render the room of SITE (a site file or preset: ward, lab-room) through CAMERA (a camera "
-        "file or preset: robot-cam, phone-cam): textured walls, floor and landmarks, people walking by, the "
-        "camera's distortion and the profile's lighting, noise, blur and JPEG. Writes images/, voc/, yolo/, "
-        "coco/, poses.csv, groundtruth.jsonl (every landmark's tight and amodal box, visible fraction, "
-        "ranges, bearing), copies of the site and camera files and manifest.json. The same seed gives "
-        "byte-identical files.",
+        description="Render the room of SITE (a site file or preset: ward, lab-room) through CAMERA "
+        "(a camera file or preset: robot-cam, phone-cam): textured walls, floor and landmarks, people "
+        "walking by, the camera's distortion and the profile's lighting, noise, blur and JPEG. Writes "
+        "images/, voc/, yolo/, coco/, poses.csv, groundtruth.jsonl (every landmark's tight and amodal "
+        "box, visible fraction, ranges, bearing), copies of the site and camera files and manifest.json. "
+        "The same seed gives byte-identical files.",
     )
     p.add_argument("site", metavar="SITE", help="site file or preset name")
     p.add_argument("camera", metavar="CAMERA", help="camera file or preset name")
     p.add_argument("out", metavar="OUT", type=Path, help="output folder (new or empty, unless --overwrite)")
     p.add_argument("--images", type=int, help="number of images (random and path modes)")
     p.add_argument("--seed", type=int, default=0, help="seed of poses, people and effects (default: 0)")
-    p.add_argument("--mode", choices=MODES, default="random",
-                   help="random poses facing landmarks, one smooth path (tracking), or calibration captures "
-                   "at known distances (default: random)")
-    p.add_argument("--profile", choices=PROFILE_NAMES, default=None,
-                   help="camera quality: clean, robot or cheap (default: robot; clean for calibration)")
-    p.add_argument("--val-fraction", type=float, default=0.2,
-                   help="share of images in the val split (path mode: the last frames) (default: 0.2)")
-    p.add_argument("--formats", default="voc,yolo,coco",
-                   help="comma-separated dataset formats to write, or 'none' (default: voc,yolo,coco)")
-    p.add_argument("--site-seed", type=int, default=0,
-                   help="the site's look: textures, clutter, light (keep it between train and test sets)")
-    p.add_argument("--clutter", type=int, default=3, help="static non-landmark boxes along the walls (default: 3)")
-    p.add_argument("--min-visible", type=float, default=0.3,
-                   help="landmarks with a smaller visible fraction are not annotated (default: 0.3)")
-    p.add_argument("--distances", default="40:100:5",
-                   help="calibration distances to the landmark centre in inches: START:STOP:STEP or a "
-                   "comma-separated list (default: 40:100:5, as the reference thesis)")
-    p.add_argument("--height", choices=("center", "mount"), default="center",
-                   help="calibration camera height: the landmark's centre (head-on) or the camera's mount")
+    p.add_argument(
+        "--mode",
+        choices=MODES,
+        default="random",
+        help="random poses facing landmarks, one smooth path (tracking), or calibration captures "
+        "at known distances (default: random)",
+    )
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=None,
+        help="camera quality: clean, robot or cheap (default: robot; clean for calibration)",
+    )
+    p.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.2,
+        help="share of images in the val split (path mode: the last frames) (default: 0.2)",
+    )
+    p.add_argument(
+        "--formats",
+        default="voc,yolo,coco",
+        help="comma-separated dataset formats to write, or 'none' (default: voc,yolo,coco)",
+    )
+    p.add_argument(
+        "--site-seed",
+        type=int,
+        default=0,
+        help="the site's look: textures, clutter, light (keep it between train and test sets)",
+    )
+    p.add_argument(
+        "--clutter", type=int, default=3, help="static non-landmark boxes along the walls (default: 3)"
+    )
+    p.add_argument(
+        "--min-visible",
+        type=float,
+        default=0.3,
+        help="landmarks with a smaller visible fraction are not annotated (default: 0.3)",
+    )
+    p.add_argument(
+        "--distances",
+        default="40:100:5",
+        help="calibration distances to the landmark centre in inches: START:STOP:STEP or a "
+        "comma-separated list (default: 40:100:5, as the reference thesis)",
+    )
+    p.add_argument(
+        "--height",
+        choices=("center", "mount"),
+        default="center",
+        help="calibration camera height: the landmark's centre (head-on) or the camera's mount",
+    )
     p.add_argument("--fps", type=float, default=10.0, help="path mode: frames per second (default: 10)")
     p.add_argument("--speed", type=float, default=0.8, help="path mode: walking speed in m/s (default: 0.8)")
-    p.add_argument("--link", choices=("copy", "hardlink", "symlink"), default="hardlink",
-                   help="how the format folders get the images from images/ (default: hardlink)")
+    p.add_argument(
+        "--link",
+        choices=("copy", "hardlink", "symlink"),
+        default="hardlink",
+        help="how the format folders get the images from images/ (default: hardlink)",
+    )
     p.add_argument("--overwrite", action="store_true", help="write into a folder that is not empty")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
@@ -67,13 +103,14 @@ def parse_distances(text: str) -> list[float]:
             start, stop, step = (float(v) for v in text.split(":"))
             if step <= 0 or stop < start:
                 raise ValueError
-            n = int(round((stop - start) / step))
+            n = round((stop - start) / step)
             values = [start + k * step for k in range(n + 1) if start + k * step <= stop + 1e-9]
         else:
             values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise InputError("must be START:STOP:STEP or a comma-separated list of inches", field="--distances",
-                         value=text) from None
+        raise InputError(
+            "must be START:STOP:STEP or a comma-separated list of inches", field="--distances", value=text
+        ) from None
     if not values or any(v <= 0 for v in values):
         raise InputError("must hold positive distances", field="--distances", value=text)
     return values
@@ -87,8 +124,11 @@ def parse_formats(text: str) -> tuple[str, ...]:
     names = tuple(f.strip() for f in text.split(",") if f.strip())
     bad = [f for f in names if f not in FORMATS]
     if bad:
-        raise InputError(f"unknown format(s) {bad}; choose from {', '.join(FORMATS)} or 'none'",
-                         field="--formats", value=text)
+        raise InputError(
+            f"unknown format(s) {bad}; choose from {', '.join(FORMATS)} or 'none'",
+            field="--formats",
+            value=text,
+        )
     return names
 
 
@@ -102,17 +142,42 @@ def _run(args: argparse.Namespace) -> int:
     site, camera = load_site(args.site), load_camera(args.camera)
     formats = parse_formats(args.formats)
     progress = not args.no_progress
-    common = {"formats": formats, "progress": progress, "site_seed": args.site_seed, "clutter": args.clutter,
-              "image_mode": args.link, "overwrite": args.overwrite}
+    common = {
+        "formats": formats,
+        "progress": progress,
+        "site_seed": args.site_seed,
+        "clutter": args.clutter,
+        "image_mode": args.link,
+        "overwrite": args.overwrite,
+    }
     if args.mode == "calibration":
-        result = render_calibration(site, camera, args.out, distances_in=parse_distances(args.distances),
-                                    seed=args.seed, height=args.height, profile=args.profile or "clean", **common)
+        result = render_calibration(
+            site,
+            camera,
+            args.out,
+            distances_in=parse_distances(args.distances),
+            seed=args.seed,
+            height=args.height,
+            profile=args.profile or "clean",
+            **common,
+        )
     else:
         if args.images is None:
             raise InputError("is required in random and path modes", field="--images", show_value=False)
-        result = render_dataset(site, camera, args.out, n_images=args.images, seed=args.seed, mode=args.mode,
-                                profile=args.profile or "robot", val_fraction=args.val_fraction,
-                                min_visible=args.min_visible, fps=args.fps, speed=args.speed, **common)
+        result = render_dataset(
+            site,
+            camera,
+            args.out,
+            n_images=args.images,
+            seed=args.seed,
+            mode=args.mode,
+            profile=args.profile or "robot",
+            val_fraction=args.val_fraction,
+            min_visible=args.min_visible,
+            fps=args.fps,
+            speed=args.speed,
+            **common,
+        )
     for line in summary(result):
         print(line)
     return 0
@@ -137,5 +202,7 @@ def summary(result) -> list[str]:
     if result.calibration_csv is not None:
         lines.append(f"  calibration distances: {result.calibration_csv}")
     if result.skipped:
-        lines.append(f"  {len(result.skipped)} captures skipped (see manifest.json), e.g. {result.skipped[0]}")
+        lines.append(
+            f"  {len(result.skipped)} captures skipped (see manifest.json), e.g. {result.skipped[0]}"
+        )
     return lines

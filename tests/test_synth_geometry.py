@@ -22,8 +22,12 @@ def small_site(landmarks=None, size=(6.0, 6.0)):
         {"class": "box", "x": 3.0, "y": 4.5, "z": 0.0, "width": 0.6, "depth": 0.4, "height": 1.0, "yaw": 0}
     ]
     return site_from_mapping(
-        {"name": "t", "units": "m", "floor": {"width": size[0], "depth": size[1], "wall_height": 2.5},
-         "landmarks": lms}
+        {
+            "name": "t",
+            "units": "m",
+            "floor": {"width": size[0], "depth": size[1], "wall_height": 2.5},
+            "landmarks": lms,
+        }
     )
 
 
@@ -75,10 +79,12 @@ def test_landmark_behind_the_camera_is_not_annotated():
 
 
 def test_landmark_hidden_by_a_nearer_landmark_is_not_annotated():
-    site = small_site([
-        {"class": "far", "x": 3.0, "y": 5.0, "z": 0.0, "width": 0.4, "depth": 0.3, "height": 0.6},
-        {"class": "near", "x": 3.0, "y": 3.5, "z": 0.0, "width": 1.0, "depth": 0.3, "height": 1.2},
-    ])
+    site = small_site(
+        [
+            {"class": "far", "x": 3.0, "y": 5.0, "z": 0.0, "width": 0.4, "depth": 0.3, "height": 0.6},
+            {"class": "near", "x": 3.0, "y": 3.5, "z": 0.0, "width": 1.0, "depth": 0.3, "height": 1.2},
+        ]
+    )
     scene = clean_scene(site, pinhole(height=0.3))
     v = view_of(scene, Pose(3.0, 1.5, math.pi / 2))
     names = [t.class_name for t in v.annotated]
@@ -133,8 +139,10 @@ def test_distorted_boxes_match_the_distorted_projection():
         (t,) = v.annotated
         assert not t.truncated
         # tight box from the remapped ID buffer vs amodal box from Camera.project of the outline
-        for a, b in zip((t.box.x1, t.box.y1, t.box.x2, t.box.y2), (t.amodal_box.x1, t.amodal_box.y1,
-                                                                    t.amodal_box.x2, t.amodal_box.y2)):
+        for a, b in zip(
+            (t.box.x1, t.box.y1, t.box.x2, t.box.y2),
+            (t.amodal_box.x1, t.amodal_box.y1, t.amodal_box.x2, t.amodal_box.y2),
+        ):
             assert a == pytest.approx(b, abs=1.0)
         corners = scene.site.landmarks[0].corners()
         uv = cam.project(cam.to_camera_frame(corners, v.pose))
@@ -175,7 +183,7 @@ def test_annotated_boxes_lie_inside_the_image_with_people_and_noise():
             assert 0 <= b.x1 < b.x2 <= 200 and 0 <= b.y1 < b.y2 <= 150
             assert scene.min_visible <= t.visible_fraction <= 1
             assert b.x1 == int(b.x1) and b.y2 == int(b.y2)
-            ids = v.ids[int(b.y1):int(b.y2), int(b.x1):int(b.x2)] == t.index + 1
+            ids = v.ids[int(b.y1) : int(b.y2), int(b.x1) : int(b.x2)] == t.index + 1
             assert ids.any(0).all() or ids.any(1).all()  # the box is tight on the ID buffer
     assert n > 0
 

@@ -28,12 +28,19 @@ def _grids(w: int, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _motion_kernel(length: float, angle: float) -> np.ndarray:
-    k = max(3, int(math.ceil(length)) | 1)
+    k = max(3, math.ceil(length) | 1)
     kernel = np.zeros((k, k), np.float32)
     c = (k - 1) / 2
     dx, dy = math.cos(angle) * (length - 1) / 2, math.sin(angle) * (length - 1) / 2
-    cv2.line(kernel, (round((c - dx) * 16), round((c - dy) * 16)), (round((c + dx) * 16), round((c + dy) * 16)),
-             1.0, 1, cv2.LINE_AA, shift=4)
+    cv2.line(
+        kernel,
+        (round((c - dx) * 16), round((c - dy) * 16)),
+        (round((c + dx) * 16), round((c + dy) * 16)),
+        1.0,
+        1,
+        cv2.LINE_AA,
+        shift=4,
+    )
     return kernel / kernel.sum()
 
 
@@ -42,14 +49,18 @@ def _uniform(rng: np.random.Generator, pair: tuple[float, float]) -> float:
     return float(lo) if lo == hi else float(rng.uniform(lo, hi))
 
 
-def apply_effects(image: np.ndarray, rng: np.random.Generator, profile: Profile) -> tuple[np.ndarray, dict[str, Any]]:
+def apply_effects(
+    image: np.ndarray, rng: np.random.Generator, profile: Profile
+) -> tuple[np.ndarray, dict[str, Any]]:
     """The profile's effects on an RGB ``uint8`` image; returns the new image and the sampled values."""
     h, w = image.shape[:2]
     params: dict[str, Any] = {}
     img = image
     if profile.downsample < 1:
         small = (max(8, round(w * profile.downsample)), max(8, round(h * profile.downsample)))
-        img = cv2.resize(cv2.resize(img, small, interpolation=cv2.INTER_AREA), (w, h), interpolation=cv2.INTER_LINEAR)
+        img = cv2.resize(
+            cv2.resize(img, small, interpolation=cv2.INTER_AREA), (w, h), interpolation=cv2.INTER_LINEAR
+        )
     sigma = _uniform(rng, profile.defocus_sigma)
     if sigma > 0.3:
         img = cv2.GaussianBlur(img, (0, 0), sigma)
@@ -102,8 +113,11 @@ def jpeg_quality(rng: np.random.Generator, profile: Profile) -> int:
 
 def encode_jpeg(image_rgb: np.ndarray, quality: int) -> bytes:
     """Baseline JPEG bytes (libjpeg is deterministic for one image, quality and build)."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_OPTIMIZE, 0])
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_OPTIMIZE, 0],
+    )
     if not ok:
         raise RuntimeError("OpenCV could not encode the image as JPEG")
     return buf.tobytes()

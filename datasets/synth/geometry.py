@@ -61,8 +61,8 @@ def make_lens(camera: Camera) -> Lens:
     cv = camera.fy * norm[..., 1] + camera.cy
     ox = math.ceil(max(0.0, -cu.min())) + 2
     oy = math.ceil(max(0.0, -cv.min())) + 2
-    cw = int(math.ceil(cu.max())) + ox + 3
-    ch = int(math.ceil(cv.max())) + oy + 3
+    cw = math.ceil(cu.max()) + ox + 3
+    ch = math.ceil(cv.max()) + oy + 3
     K = camera.K.copy()
     K[0, 2] += ox
     K[1, 2] += oy
@@ -150,7 +150,7 @@ def densify(poly: np.ndarray, step: float) -> np.ndarray:
     n = len(poly)
     for i in range(n):
         a, b = poly[i], poly[(i + 1) % n]
-        k = max(1, int(math.ceil(np.hypot(*(b - a)) / step)))
+        k = max(1, math.ceil(np.hypot(*(b - a)) / step))
         t = np.arange(k)[:, None] / k
         out.append(a + t * (b - a))
     return np.vstack(out)

@@ -27,14 +27,18 @@ def _front_normal(yaw: float) -> np.ndarray:
     return np.array([math.sin(yaw), -math.cos(yaw)])  # the landmark's local -y axis on the floor
 
 
-def _random_free(scene: Scene, rng: np.random.Generator, margin: float, height: float, n: int = 256) -> np.ndarray:
+def _random_free(
+    scene: Scene, rng: np.random.Generator, margin: float, height: float, n: int = 256
+) -> np.ndarray:
     x0, y0, x1, y1 = scene.site.bounds
     for _ in range(20):
         pts = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
         ok = np.flatnonzero(scene.is_free(pts, margin, height=height))
         if ok.size:
             return pts[ok[0]]
-    raise RuntimeError(f"site {scene.site.name!r} has no free floor {margin} m away from walls and landmarks.")
+    raise RuntimeError(
+        f"site {scene.site.name!r} has no free floor {margin} m away from walls and landmarks."
+    )
 
 
 def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) -> Pose:
@@ -57,7 +61,9 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
     lm = lms[t]
     zc = float(np.mean([lms[i].z + lms[i].height / 2 for i in group]))
     reach = max(lm.width, lm.depth) / 2 + margin
-    near = max(cam.fy * lm.height / (0.85 * cam.height), abs(zc - height) / math.tan(0.8 * vfov / 2), reach, 0.5)
+    near = max(
+        cam.fy * lm.height / (0.85 * cam.height), abs(zc - height) / math.tan(0.8 * vfov / 2), reach, 0.5
+    )
     x0, y0, x1, y1 = site.bounds
     far = min(cam.fy * lm.height / MIN_BOX_PX, math.hypot(x1 - x0, y1 - y0))
     far = max(far, near * 1.5)
@@ -66,7 +72,9 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
         n = 64
         dist = np.exp(rng.uniform(math.log(near), math.log(far), n))
         frontal = (rng.random(n) < 0.65) | (lm.mount == "wall") | (attempt < 2)
-        phi = np.where(frontal, front + np.clip(rng.normal(0, 0.6, n), -1.3, 1.3), rng.uniform(0, 2 * math.pi, n))
+        phi = np.where(
+            frontal, front + np.clip(rng.normal(0, 0.6, n), -1.3, 1.3), rng.uniform(0, 2 * math.pi, n)
+        )
         pts = target + dist[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
         ok = np.flatnonzero(scene.is_free(pts, margin, height=height))
         if ok.size:
@@ -85,8 +93,9 @@ def _segment_free(scene: Scene, a: np.ndarray, b: np.ndarray, margin: float, hei
     return bool(scene.is_free(a + t * (b - a), margin, height=height).all())
 
 
-def _next_waypoint(scene: Scene, rng: np.random.Generator, pts: list[np.ndarray], margin: float,
-                   height: float) -> np.ndarray:
+def _next_waypoint(
+    scene: Scene, rng: np.random.Generator, pts: list[np.ndarray], margin: float, height: float
+) -> np.ndarray:
     for _ in range(100):
         ang, dist = rng.uniform(0, 2 * math.pi), rng.uniform(1.0, 4.0)
         q = pts[-1] + dist * np.array([math.cos(ang), math.sin(ang)])
@@ -105,7 +114,12 @@ def _chaikin(points: np.ndarray, iterations: int = 3) -> np.ndarray:
 
 
 def path_poses(
-    scene: Scene, rng: np.random.Generator, n: int, *, step: float = 0.08, margin: float = 0.35,
+    scene: Scene,
+    rng: np.random.Generator,
+    n: int,
+    *,
+    step: float = 0.08,
+    margin: float = 0.35,
     pan: float = 0.35,
 ) -> list[Pose]:
     """``n`` poses ``step`` metres apart along a smooth route through free space.
@@ -147,11 +161,18 @@ def path_poses(
 
 
 def _new_person(scene: Scene, rng: np.random.Generator, x: float, y: float) -> Person:
-    return Person(float(x), float(y), float(rng.uniform(0.38, 0.55)), float(rng.uniform(1.5, 1.9)),
-                  int(rng.integers(len(scene.people))))
+    return Person(
+        float(x),
+        float(y),
+        float(rng.uniform(0.38, 0.55)),
+        float(rng.uniform(1.5, 1.9)),
+        int(rng.integers(len(scene.people))),
+    )
 
 
-def sample_people(scene: Scene, pose: Pose, rng: np.random.Generator, *, camera_height: float) -> tuple[Person, ...]:
+def sample_people(
+    scene: Scene, pose: Pose, rng: np.random.Generator, *, camera_height: float
+) -> tuple[Person, ...]:
     """The profile's people for one view: some stand between the camera and a landmark in view."""
     prof = scene.profile
     if prof.people_max == 0 or prof.people_mean <= 0:
@@ -193,7 +214,9 @@ class Crowd:
         for _ in range(count):
             p = _random_free(scene, rng, 0.3, 0.0)
             speed, ang = rng.uniform(0.4, 1.3), rng.uniform(0, 2 * math.pi)
-            self.people.append(replace(_new_person(scene, rng, *p), vx=speed * math.cos(ang), vy=speed * math.sin(ang)))
+            self.people.append(
+                replace(_new_person(scene, rng, *p), vx=speed * math.cos(ang), vy=speed * math.sin(ang))
+            )
 
     def step(self, dt: float, camera_xy: np.ndarray) -> tuple[Person, ...]:
         """Advance ``dt`` seconds; people turn away from walls, landmarks and the camera."""
@@ -218,7 +241,7 @@ class Crowd:
 
 @dataclass(frozen=True)
 class CalibrationCapture:
-    """One capture: the camera faces ``face`` of landmark ``index`` squarely, ``distance`` m from its centre."""
+    """A capture facing ``face`` of landmark ``index`` squarely from ``distance`` m to its centre."""
 
     index: int
     class_name: str
@@ -252,8 +275,12 @@ def calibration_captures(
     for i, lm in enumerate(scene.site.landmarks):
         nf = _front_normal(lm.yaw)
         right = np.array([math.cos(lm.yaw), math.sin(lm.yaw)])
-        sides = {"front": (nf, lm.depth / 2), "back": (-nf, lm.depth / 2),
-                 "left": (-right, lm.width / 2), "right": (right, lm.width / 2)}
+        sides = {
+            "front": (nf, lm.depth / 2),
+            "back": (-nf, lm.depth / 2),
+            "left": (-right, lm.width / 2),
+            "right": (right, lm.width / 2),
+        }
         c = replace(cam, mount_height=lm.z + lm.height / 2, pitch=0.0) if height == "center" else cam
         best, best_ok = "front", np.zeros(len(dist), bool)
         for name, (n, half) in sides.items():

@@ -51,8 +51,12 @@ class Profile:
         for name in ("gain", "noise_sigma", "motion_blur_px", "defocus_sigma", "jpeg_quality"):
             lo, hi = getattr(self, name)
             require(0 <= lo <= hi, name, "be a (low, high) pair with 0 <= low <= high", (lo, hi))
-        require(1 <= self.jpeg_quality[0] and self.jpeg_quality[1] <= 100, "jpeg_quality",
-                "lie in [1, 100]", self.jpeg_quality)
+        require(
+            self.jpeg_quality[0] >= 1 and self.jpeg_quality[1] <= 100,
+            "jpeg_quality",
+            "lie in [1, 100]",
+            self.jpeg_quality,
+        )
         require(0 < self.downsample <= 1, "downsample", "lie in (0, 1]", self.downsample)
         require(0 <= self.motion_blur_prob <= 1, "motion_blur_prob", "lie in [0, 1]", self.motion_blur_prob)
 

@@ -91,7 +91,10 @@ class LandmarkTruth:
         if self.box is None:
             raise ValueError(f"landmark {self.class_name!r} has no visible pixels to annotate.")
         return ObjectAnnotation(
-            self.class_name, self.box, truncated=self.truncated, occluded=self.occluded,
+            self.class_name,
+            self.box,
+            truncated=self.truncated,
+            occluded=self.occluded,
             attributes={**self.attributes(), **(extra or {})},
         )
 
@@ -231,24 +234,54 @@ def _truths(scene: Scene, ids: np.ndarray, pose: Pose, camera: Camera, R: np.nda
         box = None
         if count:
             rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
-            box = Box(float(x0 + cols[0]), float(y0 + rows[0]), float(x0 + cols[-1] + 1), float(y0 + rows[-1] + 1))
+            box = Box(
+                float(x0 + cols[0]), float(y0 + rows[0]), float(x0 + cols[-1] + 1), float(y0 + rows[-1] + 1)
+            )
         frac = min(1.0, count / area) if area > 0 else 0.0
         occl = float(np.clip(1 - count / in_area, 0.0, 1.0))
         trunc = amodal.x1 < -1e-6 or amodal.y1 < -1e-6 or amodal.x2 > W + 1e-6 or amodal.y2 > H + 1e-6
         rc, rc2, rf, rf2, bearing = _ranges(lm, pose, float(C[2]))
         ok = box is not None and frac >= scene.min_visible and min(box.width, box.height) >= scene.min_size
-        out.append(LandmarkTruth(lm.class_name, i, box, amodal, count, area, frac, occl, trunc,
-                                 rc, rc2, rf, rf2, bearing, lm.height, lm.width, ok))
+        out.append(
+            LandmarkTruth(
+                lm.class_name,
+                i,
+                box,
+                amodal,
+                count,
+                area,
+                frac,
+                occl,
+                trunc,
+                rc,
+                rc2,
+                rf,
+                rf2,
+                bearing,
+                lm.height,
+                lm.width,
+                ok,
+            )
+        )
     return tuple(out)
 
 
 def _check_camera(scene: Scene, camera: Camera) -> None:
     a, b = scene.camera, camera
     same = (a.width, a.height, a.fx, a.fy, a.cx, a.cy, a.distortion) == (
-        b.width, b.height, b.fx, b.fy, b.cx, b.cy, b.distortion)
+        b.width,
+        b.height,
+        b.fx,
+        b.fy,
+        b.cx,
+        b.cy,
+        b.distortion,
+    )
     if not same:
-        raise ValueError("camera must share the scene camera's intrinsics and distortion "
-                         "(only mount_height and pitch may differ); build a scene for the other camera.")
+        raise ValueError(
+            "camera must share the scene camera's intrinsics and distortion "
+            "(only mount_height and pitch may differ); build a scene for the other camera."
+        )
 
 
 def render(

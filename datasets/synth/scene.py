@@ -88,7 +88,8 @@ class Scene:
         centres = np.array([f.polygon.mean(0) for f in self.faces])
         radii = np.array([np.linalg.norm(f.polygon - c, axis=1).max() for f, c in zip(self.faces, centres)])
         return {
-            "centre": centres, "radius": radii,
+            "centre": centres,
+            "radius": radii,
             "normal": np.array([f.normal for f in self.faces]),
             "origin": np.array([f.origin for f in self.faces]),
             "cull": np.array([f.cull for f in self.faces]),
@@ -104,8 +105,10 @@ class Scene:
         K = self.lens.K
         w, h = self.lens.size
         for nrm in (
-            (K[0, 0], 0.0, K[0, 2]), (-K[0, 0], 0.0, w - K[0, 2]),
-            (0.0, K[1, 1], K[1, 2]), (0.0, -K[1, 1], h - K[1, 2]),
+            (K[0, 0], 0.0, K[0, 2]),
+            (-K[0, 0], 0.0, w - K[0, 2]),
+            (0.0, K[1, 1], K[1, 2]),
+            (0.0, -K[1, 1], h - K[1, 2]),
         ):
             n = np.array(nrm) / np.linalg.norm(nrm)
             ok &= pc @ n > -r
@@ -165,7 +168,7 @@ def _floor_faces(site: Site, seed: int, light: np.ndarray, blockers: list[Landma
     tex = tx.floor_texture(nx * cell, ny * cell, seed, ppm)
     tex = _contact_shadows(tex, blockers, x0, y1, ppm)
     tex = tx.apply_shade(tex, tx.shade_factor(np.array([0.0, 0.0, 1.0]), light))
-    ct = int(round(cell * ppm))
+    ct = round(cell * ppm)
     faces = []
     for j in range(ny):
         for i in range(nx):
@@ -174,10 +177,19 @@ def _floor_faces(site: Site, seed: int, light: np.ndarray, blockers: list[Landma
             if len(poly) < 3:
                 continue
             sub = tex[j * ct : (j + 1) * ct, i * ct : (i + 1) * ct]
-            faces.append(Face(
-                np.array([cx0, cy1, 0.0]), np.array([cell, 0.0, 0.0]), np.array([0.0, -cell, 0.0]),
-                np.column_stack([poly, np.zeros(len(poly))]), tx.pyramid(sub), 0, False, True, "floor",
-            ))
+            faces.append(
+                Face(
+                    np.array([cx0, cy1, 0.0]),
+                    np.array([cell, 0.0, 0.0]),
+                    np.array([0.0, -cell, 0.0]),
+                    np.column_stack([poly, np.zeros(len(poly))]),
+                    tx.pyramid(sub),
+                    0,
+                    False,
+                    True,
+                    "floor",
+                )
+            )
     return faces
 
 
@@ -188,7 +200,7 @@ def _ceiling_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
     nx, ny = math.ceil((x1 - x0) / cell), math.ceil((y1 - y0) / cell)
     tex = tx.ceiling_texture(nx * cell, ny * cell, seed, ppm)
     tex = tx.apply_shade(tex, 0.85)
-    ct = int(round(cell * ppm))
+    ct = round(cell * ppm)
     z = site.wall_height
     faces = []
     for j in range(ny):
@@ -198,10 +210,19 @@ def _ceiling_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
             if len(poly) < 3:
                 continue
             sub = tex[j * ct : (j + 1) * ct, i * ct : (i + 1) * ct]
-            faces.append(Face(
-                np.array([cx0, cy0, z]), np.array([cell, 0.0, 0.0]), np.array([0.0, cell, 0.0]),
-                np.column_stack([poly, np.full(len(poly), z)]), tx.pyramid(sub), 0, False, True, "ceiling",
-            ))
+            faces.append(
+                Face(
+                    np.array([cx0, cy0, z]),
+                    np.array([cell, 0.0, 0.0]),
+                    np.array([0.0, cell, 0.0]),
+                    np.column_stack([poly, np.full(len(poly), z)]),
+                    tx.pyramid(sub),
+                    0,
+                    False,
+                    True,
+                    "ceiling",
+                )
+            )
     return faces
 
 
@@ -228,7 +249,7 @@ def _wall_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
         n_seg = math.ceil(length / WALL_CELL_M)
         for s in range(n_seg):
             s0, s1 = s * WALL_CELL_M, min(length, (s + 1) * WALL_CELL_M)
-            c0, c1 = int(round(s0 * ppm)), max(int(round(s0 * ppm)) + 2, int(round(s1 * ppm)))
+            c0, c1 = round(s0 * ppm), max(round(s0 * ppm) + 2, round(s1 * ppm))
             p0 = np.array([*(b + d * s0), h])
             u = np.array([*(d * (s1 - s0)), 0.0])
             v = np.array([0.0, 0.0, -h])
@@ -237,7 +258,9 @@ def _wall_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
     return faces
 
 
-def _contact_shadows(tex: np.ndarray, blockers: list[Landmark], x0: float, y1: float, ppm: float) -> np.ndarray:
+def _contact_shadows(
+    tex: np.ndarray, blockers: list[Landmark], x0: float, y1: float, ppm: float
+) -> np.ndarray:
     """Soft dark patches on the floor texture under floor-standing objects."""
     import cv2
 
@@ -279,7 +302,9 @@ def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
             continue
         if any(o.contains(fp, 0.1).any() or box.contains(o.footprint(), 0.1).any() for o in placed):
             continue
-        if any(lm.contains(fp, 0.15).any() or box.contains(lm.footprint(), 0.15).any() for lm in site.landmarks):
+        if any(
+            lm.contains(fp, 0.15).any() or box.contains(lm.footprint(), 0.15).any() for lm in site.landmarks
+        ):
             continue
         placed.append(box)
     return tuple(placed)
@@ -323,8 +348,19 @@ def build_scene(
     faces += _wall_faces(site, seed, light)
     faces += _ceiling_faces(site, seed, light)
     people = tuple(tx.pyramid(t) for t in tx.person_bank(seed))
-    return Scene(site, camera, get_profile(profile), make_lens(camera), tuple(faces), items, people,
-                 site_seed, float(min_visible), float(min_size), landmark_faces)
+    return Scene(
+        site,
+        camera,
+        get_profile(profile),
+        make_lens(camera),
+        tuple(faces),
+        items,
+        people,
+        site_seed,
+        float(min_visible),
+        float(min_size),
+        landmark_faces,
+    )
 
 
 def person_face(person: Person, camera_xy: np.ndarray, scene: Scene, index: int) -> Face:

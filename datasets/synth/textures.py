@@ -32,7 +32,7 @@ def texture_rng(*parts: object) -> np.random.Generator:
 
 
 def pyramid(image: np.ndarray, min_side: int = 4) -> tuple[np.ndarray, ...]:
-    """Mip levels: the image, then successive ``cv2.pyrDown`` halvings while both sides stay >= ``min_side``."""
+    """Mip levels: the image, then ``cv2.pyrDown`` halvings while both sides stay >= ``min_side``."""
     levels = [np.ascontiguousarray(image)]
     while min(levels[-1].shape[:2]) >= 2 * min_side:
         levels.append(cv2.pyrDown(levels[-1]))
@@ -41,6 +41,7 @@ def pyramid(image: np.ndarray, min_side: int = 4) -> tuple[np.ndarray, ...]:
 
 def texture_size(width_m: float, height_m: float, px_per_m: float) -> tuple[int, int]:
     """Texture ``(width, height)`` in texels for a face, clamped to [8, MAX_TEXTURE_SIDE]."""
+
     def side(m: float) -> int:
         return int(np.clip(round(m * px_per_m), 8, MAX_TEXTURE_SIDE))
 
@@ -73,7 +74,9 @@ def smooth_noise(rng: np.random.Generator, h: int, w: int, cell: float) -> np.nd
     return cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC).clip(0, 1)
 
 
-def add_grain(img: np.ndarray, rng: np.random.Generator, amount: float = 6.0, mottle: float = 0.08) -> np.ndarray:
+def add_grain(
+    img: np.ndarray, rng: np.random.Generator, amount: float = 6.0, mottle: float = 0.08
+) -> np.ndarray:
     """Fine grain and mottling, so flat colours do not look computer-drawn."""
     h, w = img.shape[:2]
     m = 1.0 + mottle * (smooth_noise(rng, h, w, max(h, w) / 4) - 0.5) * 2
@@ -119,7 +122,10 @@ def _pattern(kind: str, h: int, w: int, rng: np.random.Generator, pal: dict[str,
     elif kind == "blocks":
         for _ in range(int(rng.integers(3, 8))):
             x0, y0 = int(rng.integers(0, w)), int(rng.integers(0, h))
-            x1, y1 = x0 + int(rng.integers(w // 8 + 1, w // 2 + 2)), y0 + int(rng.integers(h // 8 + 1, h // 2 + 2))
+            x1, y1 = (
+                x0 + int(rng.integers(w // 8 + 1, w // 2 + 2)),
+                y0 + int(rng.integers(h // 8 + 1, h // 2 + 2)),
+            )
             col = pal[str(rng.choice(["accent", "third", "ink"]))]
             cv2.rectangle(img, (x0, y0), (x1, y1), col.tolist(), -1)
     elif kind == "blotches":
@@ -152,7 +158,7 @@ def _glyph(img: np.ndarray, text: str, rng: np.random.Generator, pal: dict[str, 
     (tw, th), _ = cv2.getTextSize(text, font, 1.0, 2)
     symbol = ph * 0.8 if pw > 2.2 * ph else 0.0
     scale = max(0.2, min((pw - symbol) * 0.85 / tw, ph * 0.55 / th))
-    thick = max(1, int(round(scale * 2)))
+    thick = max(1, round(scale * 2))
     (tw, th), _ = cv2.getTextSize(text, font, scale, thick)
     tx = int(x0 + symbol + (pw - symbol - tw) / 2)
     ty = int(y0 + (ph + th) / 2)
@@ -183,8 +189,12 @@ def landmark_textures(
     rng = texture_rng("landmark", site_seed, class_name)
     pal = _palette(rng)
     sizes = {
-        "front": (width, height), "back": (width, height), "left": (depth, height),
-        "right": (depth, height), "top": (width, depth), "bottom": (width, depth),
+        "front": (width, height),
+        "back": (width, height),
+        "left": (depth, height),
+        "right": (depth, height),
+        "top": (width, depth),
+        "bottom": (width, depth),
     }
     kinds = rng.permutation(_PATTERNS)
     out = {}
@@ -209,10 +219,13 @@ def landmark_textures(
 def floor_texture(width_m: float, depth_m: float, seed: int, px_per_m: float = ROOM_PX_PER_M) -> np.ndarray:
     """A floor of tiles, planks or speckled vinyl covering ``width_m x depth_m`` (texel row 0 = far y)."""
     rng = texture_rng("floor", seed)
-    w, h = max(8, int(round(width_m * px_per_m))), max(8, int(round(depth_m * px_per_m)))
+    w, h = max(8, round(width_m * px_per_m)), max(8, round(depth_m * px_per_m))
     kind = str(rng.choice(["tiles", "planks", "vinyl"]))
-    base = hsv_color(rng.uniform(20, 60) if kind == "planks" else rng.uniform(0, 360),
-                     rng.uniform(0.05, 0.35), rng.uniform(0.45, 0.8)).astype(np.float32)
+    base = hsv_color(
+        rng.uniform(20, 60) if kind == "planks" else rng.uniform(0, 360),
+        rng.uniform(0.05, 0.35),
+        rng.uniform(0.45, 0.8),
+    ).astype(np.float32)
     img = np.broadcast_to(base, (h, w, 3)).copy()
     yy, xx = np.mgrid[0:h, 0:w]
     if kind == "tiles":
@@ -238,8 +251,14 @@ def floor_texture(width_m: float, depth_m: float, seed: int, px_per_m: float = R
     return add_grain(img.clip(0, 255), rng, amount=5.0, mottle=0.05)
 
 
-def wall_texture(length_m: float, height_m: float, seed: int, wall_index: int,
-                 px_per_m: float = ROOM_PX_PER_M, keep_out: tuple[tuple[float, float], ...] = ()) -> np.ndarray:
+def wall_texture(
+    length_m: float,
+    height_m: float,
+    seed: int,
+    wall_index: int,
+    px_per_m: float = ROOM_PX_PER_M,
+    keep_out: tuple[tuple[float, float], ...] = (),
+) -> np.ndarray:
     """Painted wall with skirting, an optional handrail, doors and framed pictures (not landmarks).
 
     ``keep_out``: intervals (metres from the texture's left edge) where wall-mounted landmarks hang;
@@ -249,11 +268,11 @@ def wall_texture(length_m: float, height_m: float, seed: int, wall_index: int,
     paint = hsv_color(site_rng.uniform(0, 360), site_rng.uniform(0.03, 0.25), site_rng.uniform(0.75, 0.95))
     rail = site_rng.random() < 0.5
     rng = texture_rng("wall", seed, wall_index)
-    w, h = max(8, int(round(length_m * px_per_m))), max(8, int(round(height_m * px_per_m)))
+    w, h = max(8, round(length_m * px_per_m)), max(8, round(height_m * px_per_m))
     img = _fill(h, w, paint)
 
     def y_of(z: float) -> int:  # texel row of a height above the floor
-        return int(round(h - z * px_per_m))
+        return round(h - z * px_per_m)
 
     skirting = (paint * 0.55).astype(np.uint8).tolist()
     cv2.rectangle(img, (0, y_of(0.1)), (w, h), skirting, -1)
@@ -291,10 +310,12 @@ def wall_texture(length_m: float, height_m: float, seed: int, wall_index: int,
     return add_grain(img, rng, amount=3.0, mottle=0.08)
 
 
-def ceiling_texture(width_m: float, depth_m: float, seed: int, px_per_m: float = ROOM_PX_PER_M / 2) -> np.ndarray:
+def ceiling_texture(
+    width_m: float, depth_m: float, seed: int, px_per_m: float = ROOM_PX_PER_M / 2
+) -> np.ndarray:
     """Suspended-ceiling tiles with light panels."""
     rng = texture_rng("ceiling", seed)
-    w, h = max(8, int(round(width_m * px_per_m))), max(8, int(round(depth_m * px_per_m)))
+    w, h = max(8, round(width_m * px_per_m)), max(8, round(depth_m * px_per_m))
     img = _fill(h, w, np.array([228, 228, 222], np.uint8))
     t = max(4, int(0.6 * px_per_m))
     img[:, (np.arange(w) % t) < 1] = (180, 180, 175)
@@ -328,14 +349,22 @@ def person_texture(rng: np.random.Generator) -> np.ndarray:
         return (int(v[0]), int(v[1]), int(v[2]), 255)
 
     cx = w // 2
-    cv2.fillConvexPoly(img, np.array([[cx - 16, 100], [cx - 1, 100], [cx - 2, 182], [cx - 14, 182]]), c(trousers))
-    cv2.fillConvexPoly(img, np.array([[cx + 1, 100], [cx + 16, 100], [cx + 14, 182], [cx + 2, 182]]), c(trousers))
+    cv2.fillConvexPoly(
+        img, np.array([[cx - 16, 100], [cx - 1, 100], [cx - 2, 182], [cx - 14, 182]]), c(trousers)
+    )
+    cv2.fillConvexPoly(
+        img, np.array([[cx + 1, 100], [cx + 16, 100], [cx + 14, 182], [cx + 2, 182]]), c(trousers)
+    )
     cv2.rectangle(img, (cx - 16, 182), (cx - 1, 190), c(np.array([30, 28, 26])), -1)
     cv2.rectangle(img, (cx + 1, 182), (cx + 16, 190), c(np.array([30, 28, 26])), -1)
     bottom = 140 if coat else 104
-    cv2.fillConvexPoly(img, np.array([[cx - 20, 34], [cx + 20, 34], [cx + 18, bottom], [cx - 18, bottom]]), c(shirt))
+    cv2.fillConvexPoly(
+        img, np.array([[cx - 20, 34], [cx + 20, 34], [cx + 18, bottom], [cx - 18, bottom]]), c(shirt)
+    )
     for side in (-1, 1):
-        arm = np.array([[cx + side * 20, 36], [cx + side * 27, 40], [cx + side * 26, 96], [cx + side * 20, 96]])
+        arm = np.array(
+            [[cx + side * 20, 36], [cx + side * 27, 40], [cx + side * 26, 96], [cx + side * 20, 96]]
+        )
         cv2.fillConvexPoly(img, arm, c(shirt, 0.85))
         cv2.circle(img, (cx + side * 23, 99), 4, c(skin), -1, cv2.LINE_AA)
     cv2.rectangle(img, (cx - 4, 26), (cx + 4, 35), c(skin), -1)
@@ -354,7 +383,9 @@ def person_bank(seed: int, n: int = 32) -> tuple[np.ndarray, ...]:
     return tuple(person_texture(texture_rng("person", seed, i)) for i in range(n))
 
 
-def clutter_textures(index: int, width: float, depth: float, height: float, seed: int) -> dict[str, np.ndarray]:
+def clutter_textures(
+    index: int, width: float, depth: float, height: float, seed: int
+) -> dict[str, np.ndarray]:
     """Textures for a piece of static clutter (a cardboard box, a bin, a crate): plain and dull."""
     rng = texture_rng("clutter", seed, index)
     kind = str(rng.choice(["cardboard", "bin", "crate"]))
@@ -364,15 +395,25 @@ def clutter_textures(index: int, width: float, depth: float, height: float, seed
         "crate": hsv_color(rng.uniform(0, 360), rng.uniform(0.2, 0.5), rng.uniform(0.25, 0.6)),
     }[kind]
     sizes = {
-        "front": (width, height), "back": (width, height), "left": (depth, height),
-        "right": (depth, height), "top": (width, depth), "bottom": (width, depth),
+        "front": (width, height),
+        "back": (width, height),
+        "left": (depth, height),
+        "right": (depth, height),
+        "top": (width, depth),
+        "bottom": (width, depth),
     }
     out = {}
     for face in FACES:
         w, h = texture_size(*sizes[face], ROOM_PX_PER_M * 2)
         img = _fill(h, w, base)
         if kind == "cardboard" and face in ("top", "front", "back"):
-            cv2.rectangle(img, (w // 2 - max(1, w // 12), 0), (w // 2 + max(1, w // 12), h), (base * 0.85).astype(np.uint8).tolist(), -1)
+            cv2.rectangle(
+                img,
+                (w // 2 - max(1, w // 12), 0),
+                (w // 2 + max(1, w // 12), h),
+                (base * 0.85).astype(np.uint8).tolist(),
+                -1,
+            )
         elif kind == "crate":
             for y in range(0, h, max(4, h // 4)):
                 cv2.line(img, (0, y), (w, y), (base * 0.6).astype(np.uint8).tolist(), max(1, h // 30))

@@ -92,8 +92,11 @@ def _prepare_out(out: str | Path, overwrite: bool) -> Path:
     if out.exists() and not out.is_dir():
         raise InputError("output must be a folder", file=out, show_value=False)
     if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise InputError("output folder is not empty (pass overwrite=True / --overwrite to write into it)",
-                         file=out, show_value=False)
+        raise InputError(
+            "output folder is not empty (pass overwrite=True / --overwrite to write into it)",
+            file=out,
+            show_value=False,
+        )
     (out / "images").mkdir(parents=True, exist_ok=True)
     return out
 
@@ -108,21 +111,38 @@ def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
 def _pose_row(name: str, view: View, site: Site, split: str, extra: dict[str, Any]) -> dict[str, Any]:
     u = site.scale
     p = view.pose
-    return {"image": name, "x": f"{p.x / u:.6f}", "y": f"{p.y / u:.6f}",
-            "heading_deg": f"{math.degrees(p.theta):.6f}", "split": split,
-            "camera_height": f"{view.camera_height / u:.6f}", **extra}
+    return {
+        "image": name,
+        "x": f"{p.x / u:.6f}",
+        "y": f"{p.y / u:.6f}",
+        "heading_deg": f"{math.degrees(p.theta):.6f}",
+        "split": split,
+        "camera_height": f"{view.camera_height / u:.6f}",
+        **extra,
+    }
 
 
 def _truth_record(name: str, view: View, split: str, quality: int) -> dict[str, Any]:
     p = view.pose
     return {
-        "image": name, "split": split, "pose": {"x": p.x, "y": p.y, "theta": p.theta},
-        "camera_height": view.camera_height, "jpeg_quality": quality, "effects": view.effects,
-        "people": [[round(q.x, 4), round(q.y, 4), round(q.width, 3), round(q.height, 3)] for q in view.people],
+        "image": name,
+        "split": split,
+        "pose": {"x": p.x, "y": p.y, "theta": p.theta},
+        "camera_height": view.camera_height,
+        "jpeg_quality": quality,
+        "effects": view.effects,
+        "people": [
+            [round(q.x, 4), round(q.y, 4), round(q.width, 3), round(q.height, 3)] for q in view.people
+        ],
         "landmarks": [
-            {"class": t.class_name, "annotated": t.annotated,
-             "box": None if t.box is None else [t.box.x1, t.box.y1, t.box.x2, t.box.y2],
-             "visible_px": t.visible_px, "truncated": t.truncated, **t.attributes()}
+            {
+                "class": t.class_name,
+                "annotated": t.annotated,
+                "box": None if t.box is None else [t.box.x1, t.box.y1, t.box.x2, t.box.y2],
+                "visible_px": t.visible_px,
+                "truncated": t.truncated,
+                **t.attributes(),
+            }
             for t in view.truths
         ],
     }
@@ -147,23 +167,39 @@ class _Writer:
         self.truth_lines: list[str] = []
         self.n_objects = 0
 
-    def add(self, name: str, view: View, rng: np.random.Generator, split: str, objects: list,
-            pose_extra: dict[str, Any] | None = None) -> None:
+    def add(
+        self,
+        name: str,
+        view: View,
+        rng: np.random.Generator,
+        split: str,
+        objects: list,
+        pose_extra: dict[str, Any] | None = None,
+    ) -> None:
         q = jpeg_quality(rng, self.scene.profile)
         atomic_write_bytes(self.out / "images" / name, encode_jpeg(view.image, q))
         cam = self.scene.camera
         attrs = {"jpeg_quality": q, "database": "Landmark Workbench synthetic"}
-        self.images.append(ImageAnnotation(f"images/{name}", cam.width, cam.height, tuple(objects), 3, split,
-                                           attributes=attrs))
+        self.images.append(
+            ImageAnnotation(
+                f"images/{name}", cam.width, cam.height, tuple(objects), 3, split, attributes=attrs
+            )
+        )
         self.poses.append(_pose_row(name, view, self.scene.site, split, pose_extra or {}))
         self.truth_lines.append(json.dumps(_truth_record(name, view, split, q), allow_nan=False))
         self.n_objects += len(objects)
 
-    def finish(self, formats: tuple[str, ...], image_mode: str, manifest: dict[str, Any],
-               pose_columns: Sequence[str]) -> tuple[Dataset, dict[str, Path]]:
+    def finish(
+        self, formats: tuple[str, ...], image_mode: str, manifest: dict[str, Any], pose_columns: Sequence[str]
+    ) -> tuple[Dataset, dict[str, Path]]:
         site, cam = self.scene.site, self.scene.camera
-        ds = Dataset(self.out, tuple(self.images), site.classes, "synthetic",
-                     info={"generator": "lwb synth", **{k: v for k, v in manifest.items() if k != "skipped"}})
+        ds = Dataset(
+            self.out,
+            tuple(self.images),
+            site.classes,
+            "synthetic",
+            info={"generator": "lwb synth", **{k: v for k, v in manifest.items() if k != "skipped"}},
+        )
         paths = {}
         if formats:
             from workbench.datasets.io import save_dataset
@@ -177,15 +213,21 @@ class _Writer:
         splits: dict[str, int] = {}
         for im in self.images:
             splits[im.split or ""] = splits.get(im.split or "", 0) + 1
-        manifest = {**manifest, "n_images": len(self.images), "n_objects": self.n_objects, "splits": splits,
-                    "formats": {f: str(p.relative_to(self.out)) for f, p in paths.items()},
-                    "classes": list(site.classes), "image_size": [cam.width, cam.height]}
+        manifest = {
+            **manifest,
+            "n_images": len(self.images),
+            "n_objects": self.n_objects,
+            "splits": splits,
+            "formats": {f: str(p.relative_to(self.out)) for f, p in paths.items()},
+            "classes": list(site.classes),
+            "image_size": [cam.width, cam.height],
+        }
         atomic_write_json(self.out / "manifest.json", manifest)
         return ds, paths
 
 
 def _splits(n: int, val_fraction: float, mode: str, seed: int) -> list[str]:
-    n_val = int(round(n * val_fraction))
+    n_val = round(n * val_fraction)
     if n > 1 and val_fraction > 0:
         n_val = min(max(n_val, 1), n - 1)
     split = ["train"] * n
@@ -230,9 +272,20 @@ def render_dataset(
     require_choice(mode, "mode", MODES)
     site, camera = _as_site(site), _as_camera(camera)
     if mode == "calibration":
-        return render_calibration(site, camera, out, seed=seed, profile=profile, formats=formats,
-                                  progress=progress, site_seed=site_seed, clutter=clutter,
-                                  image_mode=image_mode, overwrite=overwrite, scene=scene)
+        return render_calibration(
+            site,
+            camera,
+            out,
+            seed=seed,
+            profile=profile,
+            formats=formats,
+            progress=progress,
+            site_seed=site_seed,
+            clutter=clutter,
+            image_mode=image_mode,
+            overwrite=overwrite,
+            scene=scene,
+        )
     require(isinstance(n_images, int) and n_images >= 1, "n_images", "be a positive integer", n_images)
     require(0 <= val_fraction < 1, "val_fraction", "lie in [0, 1)", val_fraction)
     require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
@@ -242,8 +295,9 @@ def render_dataset(
     from tqdm import tqdm
 
     with _Threads():
-        scene = scene or build_scene(site, camera, prof, site_seed=site_seed, clutter=clutter,
-                                     min_visible=min_visible)
+        scene = scene or build_scene(
+            site, camera, prof, site_seed=site_seed, clutter=clutter, min_visible=min_visible
+        )
         if scene.profile != prof:
             scene = scene.with_profile(prof)
         split = _splits(n_images, val_fraction, mode, seed)
@@ -259,16 +313,47 @@ def render_dataset(
             else:
                 view = render(scene, random_pose(scene, rng), rng)
             name = f"{site.name}-s{seed}-{i:06d}.jpg"
-            writer.add(name, view, rng, split[i], [t.to_object() for t in view.annotated],
-                       {"frame": i} if mode == "path" else {})
-        manifest = {"seed": seed, "site_seed": site_seed, "mode": mode, "profile": prof.name,
-                    "site": site.name, "camera": camera.name, "val_fraction": val_fraction,
-                    "min_visible": scene.min_visible, "clutter": len(scene.clutter),
-                    **({"fps": fps, "speed_m_s": speed} if mode == "path" else {})}
-        cols = ("image", "x", "y", "heading_deg", "split", "camera_height", *(("frame",) if mode == "path" else ()))
+            writer.add(
+                name,
+                view,
+                rng,
+                split[i],
+                [t.to_object() for t in view.annotated],
+                {"frame": i} if mode == "path" else {},
+            )
+        manifest = {
+            "seed": seed,
+            "site_seed": site_seed,
+            "mode": mode,
+            "profile": prof.name,
+            "site": site.name,
+            "camera": camera.name,
+            "val_fraction": val_fraction,
+            "min_visible": scene.min_visible,
+            "clutter": len(scene.clutter),
+            **({"fps": fps, "speed_m_s": speed} if mode == "path" else {}),
+        }
+        cols = (
+            "image",
+            "x",
+            "y",
+            "heading_deg",
+            "split",
+            "camera_height",
+            *(("frame",) if mode == "path" else ()),
+        )
         ds, paths = writer.finish(formats, image_mode, manifest, cols)
-    return SynthResult(out, paths, out / "poses.csv", n_images, writer.n_objects, out / "groundtruth.jsonl",
-                       out / "manifest.json", None, ds)
+    return SynthResult(
+        out,
+        paths,
+        out / "poses.csv",
+        n_images,
+        writer.n_objects,
+        out / "groundtruth.jsonl",
+        out / "manifest.json",
+        None,
+        ds,
+    )
 
 
 def render_calibration(
@@ -288,7 +373,7 @@ def render_calibration(
     overwrite: bool = False,
     scene: Scene | None = None,
 ) -> SynthResult:
-    """Calibration captures: each landmark faced squarely from each distance (inches, as the thesis took them).
+    """Calibration captures: each landmark faced squarely from each distance (inches, as in the thesis).
 
     ``distance`` (object attribute, metres, and calibration.csv in inches) is the horizontal
     distance from the camera to the landmark's *centre*, what ``lwb calibrate`` expects by default
@@ -301,8 +386,12 @@ def render_calibration(
     """
     site, camera = _as_site(site), _as_camera(camera)
     dist_in = [float(d) for d in distances_in]
-    require(len(dist_in) > 0 and all(d > 0 and math.isfinite(d) for d in dist_in), "distances_in",
-            "be a non-empty list of positive numbers", dist_in)
+    require(
+        len(dist_in) > 0 and all(d > 0 and math.isfinite(d) for d in dist_in),
+        "distances_in",
+        "be a non-empty list of positive numbers",
+        dist_in,
+    )
     formats = _check_formats(formats)
     out = _prepare_out(out, overwrite)
     prof = get_profile(profile).without_people()
@@ -314,32 +403,87 @@ def render_calibration(
         captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
         writer = _Writer(scene, out)
         rows = []
-        for k, cap in enumerate(tqdm(captures, desc=f"calibrate {site.name}", unit="img", disable=not progress)):
+        for k, cap in enumerate(
+            tqdm(captures, desc=f"calibrate {site.name}", unit="img", disable=not progress)
+        ):
             rng = np.random.default_rng([seed, k])
             view = render(scene, cap.pose, rng, people=(), camera=cap.camera)
             truth = next((t for t in view.truths if t.index == cap.index), None)
             d_in = cap.distance / INCH
             label = f"{cap.class_name} at {d_in:g} in"
             if truth is None or not truth.annotated or truth.truncated or truth.occluded:
-                why = ("not in view" if truth is None else "truncated by the image border" if truth.truncated
-                       else "hidden by another object" if truth.occluded else "too small or hidden")
+                why = (
+                    "not in view"
+                    if truth is None
+                    else "truncated by the image border"
+                    if truth.truncated
+                    else "hidden by another object"
+                    if truth.occluded
+                    else "too small or hidden"
+                )
                 skipped.append(f"{label}: {why}")
                 continue
-            obj = truth.to_object({"distance": round(cap.distance, 9),
-                                   "distance_face": round(cap.distance_face, 9), "calibration_face": cap.face})
+            obj = truth.to_object(
+                {
+                    "distance": round(cap.distance, 9),
+                    "distance_face": round(cap.distance_face, 9),
+                    "calibration_face": cap.face,
+                }
+            )
             name = f"{site.name}-calib-{cap.class_name}-{f'{d_in:g}'.replace('.', 'p')}in.jpg"
             writer.add(name, view, rng, "train", [obj], {"landmark": cap.class_name})
-            rows.append({"image": name, "landmark": cap.class_name, "distance": f"{d_in:g}", "unit": "in",
-                         "distance_face_m": f"{cap.distance_face:.6f}", "face": cap.face,
-                         "box_height": f"{truth.box.height:g}",
-                         "pinhole_height": f"{cap.camera.fy * truth.real_height / cap.distance_face:.4f}"})
-        manifest = {"seed": seed, "site_seed": site_seed, "mode": "calibration", "profile": prof.name,
-                    "site": site.name, "camera": camera.name, "height": height, "distances_in": dist_in,
-                    "skipped": skipped}
-        ds, paths = writer.finish(formats, image_mode, manifest,
-                                  ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"))
-        _write_csv(out / "calibration.csv", rows, ("image", "landmark", "distance", "unit", "distance_face_m",
-                                                   "face", "box_height", "pinhole_height"))
-    return SynthResult(out, paths, out / "poses.csv", len(ds), writer.n_objects, out / "groundtruth.jsonl",
-                       out / "manifest.json", out / "calibration.csv", ds, tuple(skipped))
-
+            rows.append(
+                {
+                    "image": name,
+                    "landmark": cap.class_name,
+                    "distance": f"{d_in:g}",
+                    "unit": "in",
+                    "distance_face_m": f"{cap.distance_face:.6f}",
+                    "face": cap.face,
+                    "box_height": f"{truth.box.height:g}",
+                    "pinhole_height": f"{cap.camera.fy * truth.real_height / cap.distance_face:.4f}",
+                }
+            )
+        manifest = {
+            "seed": seed,
+            "site_seed": site_seed,
+            "mode": "calibration",
+            "profile": prof.name,
+            "site": site.name,
+            "camera": camera.name,
+            "height": height,
+            "distances_in": dist_in,
+            "skipped": skipped,
+        }
+        ds, paths = writer.finish(
+            formats,
+            image_mode,
+            manifest,
+            ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"),
+        )
+        _write_csv(
+            out / "calibration.csv",
+            rows,
+            (
+                "image",
+                "landmark",
+                "distance",
+                "unit",
+                "distance_face_m",
+                "face",
+                "box_height",
+                "pinhole_height",
+            ),
+        )
+    return SynthResult(
+        out,
+        paths,
+        out / "poses.csv",
+        len(ds),
+        writer.n_objects,
+        out / "groundtruth.jsonl",
+        out / "manifest.json",
+        out / "calibration.csv",
+        ds,
+        tuple(skipped),
+    )
