@@ -259,13 +259,13 @@ def _file_layout(src: Path, format: str | None, layout: str | None) -> Layout:
 
 
 def progress_bar(items: Any, *, desc: str, enabled: bool, unit: str = "file") -> Any:
-    """``items``, with a tqdm bar on stderr when ``enabled`` (the CLIs turn it on; the library's
-    default is off, so tests and callers that loop themselves print nothing)."""
+    """``items``, with a tqdm bar when ``enabled`` and stderr is a terminal (never in logs, as in
+    ``lwb validate``). The CLIs turn it on; the library's default is off."""
     if not enabled:
         return items
     from tqdm import tqdm
 
-    return tqdm(items, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
+    return tqdm(items, desc=desc, unit=unit, leave=False, dynamic_ncols=True, disable=None)
 
 
 def load_json(path: Path, reporter: Reporter) -> Any:

@@ -74,7 +74,7 @@ def test_summary_counts_polygons(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["{src}", "--to", "voc", "{src}", "-q"], "output folder must not be the dataset's folder"),
+        (["{src}", "--to", "voc", "{src}"], "output folder must not be the dataset's folder"),
         (["{tmp}/nope", "--to", "voc", "{tmp}/o"], "nope: dataset path does not exist"),
         (["{src}", "--format", "coco", "--to", "voc", "{tmp}/o"], "no format 'coco' dataset found"),
     ],

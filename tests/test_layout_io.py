@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -209,14 +211,25 @@ def test_if_exists_replace_puts_the_old_dataset_back_when_writing_fails(raccoon_
     assert digest(out) == before and not [p for p in out.iterdir() if p.name.startswith(".")]
 
 
-def test_progress_bars_only_when_asked(raccoon_subset, tmp_path, capsys):
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bars_only_when_asked_and_on_a_terminal(raccoon_subset, tmp_path, monkeypatch):
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
     ds = load_dataset(raccoon_subset)
     save_dataset(ds, tmp_path / "quiet", format="coco")
-    assert capsys.readouterr().err == ""
+    assert terminal.getvalue() == ""
     ds = load_dataset(raccoon_subset, progress=True)
     save_dataset(ds, tmp_path / "loud", format="voc", progress=True)
-    err = capsys.readouterr().err
+    err = terminal.getvalue()
     assert "reading VOC" in err and "writing VOC" in err and "/10 [" in err  # one step per image
+    logfile = io.StringIO()  # not a terminal: no bar, as in a CI log
+    monkeypatch.setattr(sys, "stderr", logfile)
+    save_dataset(ds, tmp_path / "logged", format="yolo", progress=True)
+    assert logfile.getvalue() == ""
 
 
 @pytest.mark.parametrize("mode", ["hardlink", "symlink"])
