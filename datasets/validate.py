@@ -12,9 +12,10 @@ is a click without a drag: in the workbench's continuous convention it is one pi
 So for VOC sources the width checked for ``box_zero_area``/``box_inverted`` is ``xmax - xmin``;
 ``box_tiny`` and ``box_outside_image`` use the continuous box (pixels are pixels).
 
-Image checks read only headers (:func:`~workbench.datasets.imageinfo.read_image_info`) unless
-``decode_images=True``, which decodes every image in full (slow, but the only way to find a
-truncated JPEG) on a few threads.
+Image checks read only headers (:func:`~workbench.datasets.imageinfo.read_image_info`) and the
+last 4 KB of each JPEG (a JPEG cut short has no end marker there, and only such a file is then
+decoded) unless ``decode_images=True``, which decodes every image in full on a few threads (slow,
+but it also finds corrupt data in complete files and truncated PNGs).
 """
 
 from __future__ import annotations
@@ -314,7 +315,9 @@ def check_image(ds: Dataset, im: ImageAnnotation, *, decode: bool = False) -> li
         reason = getattr(exc, "reason", None) or str(exc)
         return [_finding("image_undecodable", image_file, field="header", value=im.path, message=reason)]
     found = []
-    if decode:
+    # Without --decode, a JPEG with no end marker in its last 4 KB (a cut download or copy) is decoded
+    # to be sure: data appended after the image (motion photos) decodes fine and is no finding.
+    if decode or (info.format == "JPEG" and not _jpeg_has_end_marker(path)):
         problem = decode_problem(path, info)
         if problem:
             found.append(_finding("image_undecodable", image_file, field="pixels", value=im.path,
@@ -356,17 +359,19 @@ def _colour_mode(path: Path, info: ImageInfo) -> str:
 
 def decode_problem(path: str | os.PathLike[str], info: ImageInfo | None = None) -> str:
     """Decode the whole image; return why it failed ('' when it decodes cleanly)."""
-    from PIL import Image
+    from PIL import Image, ImageFile
 
     # If some library set ImageFile.LOAD_TRUNCATED_IMAGES, load() no longer fails on a cut JPEG;
-    # the end-marker check below still catches it.
+    # the end-marker check below still catches it. Otherwise a clean load() is the proof: a file
+    # with data after its end marker (a phone's motion photo) is not truncated.
     try:
         with Image.open(path) as img:
             fmt = img.format
             img.load()
     except Exception as exc:
         return f"cannot decode the pixels ({exc})"
-    if (fmt or (info.format if info else None)) == "JPEG" and not _jpeg_has_end_marker(path):
+    jpeg = (fmt or (info.format if info else None)) == "JPEG"
+    if jpeg and ImageFile.LOAD_TRUNCATED_IMAGES and not _jpeg_has_end_marker(path):
         return "JPEG has no end-of-image marker: the file is truncated"
     return ""
 

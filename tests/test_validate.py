@@ -204,11 +204,17 @@ def test_truncated_jpeg_is_found_when_decoding(tmp_path):
     path = tmp_path / "images" / "a.jpg"
     data = path.read_bytes()
     path.write_bytes(data[: len(data) * 2 // 3])
-    assert validate(ds).findings == ()  # the header is intact: a header check cannot see it
-    report = validate(ds, decode_images=True, workers=2)
-    assert codes(report) == ["image_undecodable"]
-    assert report.findings[0].field == "pixels"
-    assert "truncated" in report.findings[0].message
+    for report in (validate(ds), validate(ds, decode_images=True, workers=2)):  # the tail gives it away
+        assert codes(report) == ["image_undecodable"]
+        assert report.findings[0].field == "pixels"
+        assert "truncated" in report.findings[0].message
+
+
+def test_data_after_the_jpeg_end_marker_is_not_truncation(tmp_path):
+    ds = dataset(tmp_path, size=(64, 48))
+    path = tmp_path / "images" / "a.jpg"
+    path.write_bytes(path.read_bytes() + bytes(range(256)) * 40)  # a motion photo's appended video
+    assert validate(ds).findings == () and validate(ds, decode_images=True).findings == ()
 
 
 def test_jpeg_without_end_marker_is_truncated_even_if_pillow_is_lenient(tmp_path, monkeypatch):
@@ -509,11 +515,11 @@ def test_crafted_file_gives_its_code(tmp_path, io, code):
     assert report.exit_code == (1 if report.fatal else 0)
 
 
-def test_truncated_jpeg_file_needs_decode(tmp_path, io):
+def test_truncated_jpeg_file_is_found_with_and_without_decode(tmp_path, io):
     _truncate(tmp_path)
-    assert not validate(tmp_path).of_code("image_undecodable")
-    (f,) = validate(tmp_path, decode_images=True).of_code("image_undecodable")
-    assert f.file.endswith("a.jpg") and "truncated" in f.message
+    for report in (validate(tmp_path), validate(tmp_path, decode_images=True)):
+        (f,) = report.of_code("image_undecodable")
+        assert f.file.endswith("a.jpg") and "truncated" in f.message
 
 
 def test_exif_rotated_file_disagrees_with_its_annotation(tmp_path, io):
