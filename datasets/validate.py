@@ -48,6 +48,9 @@ __all__ = [
 ]
 
 _EPS = 1e-6  # coordinates are floats; a box ending at width + 1e-9 is not outside the image
+# YOLO's 6 decimals put a box that ends at the border up to ~1e-6 * size past it (0.0003 px at 640 px):
+# that is the format's rounding, not an annotator's slip, and must not drown the real findings.
+_OUTSIDE_TOLERANCE_PX = 0.01
 _MODE_NAMES = {
     "1": "bilevel (1-bit)", "L": "grayscale", "LA": "grayscale with alpha", "P": "palette",
     "PA": "palette with alpha", "RGBA": "RGB with alpha", "CMYK": "CMYK", "YCbCr": "YCbCr",
@@ -443,9 +446,10 @@ def _fmt_box(values: Sequence[float]) -> str:
 
 
 def outside_by(box: Box, width: float, height: float) -> dict[str, float]:
-    """How far (px) each side of ``box`` lies outside a ``width`` x ``height`` image; empty if inside."""
+    """How far (px) each side of ``box`` lies outside a ``width`` x ``height`` image; empty if inside
+    (or past it by no more than 0.01 px, the rounding of normalised coordinates)."""
     over = {"left": -box.x1, "top": -box.y1, "right": box.x2 - width, "bottom": box.y2 - height}
-    return {side: px for side, px in over.items() if px > _EPS}
+    return {side: px for side, px in over.items() if px > _OUTSIDE_TOLERANCE_PX}
 
 
 def duplicate_pairs(objects: Sequence[Any], iou: float, indices: Sequence[int] | None = None

@@ -94,6 +94,14 @@ def test_box_outside_message_says_by_how_much_per_side(tmp_path):
     assert "left 2 px" in f.message and "right 6 px" in f.message and "bottom 2 px" in f.message
 
 
+def test_yolo_rounding_past_the_border_is_no_finding(tmp_path):
+    # 6-decimal YOLO coordinates of a box touching the border read back 0.0003 px past it
+    boxes = [("sign", (-0.00032, 0, 64.0004, 47.995)), ("sign", (5, 5, 64.02, 9))]
+    report = validate(dataset(tmp_path, boxes))
+    (f,) = report.of_code("box_outside_image")
+    assert f.object_index == 1 and "right 0.02 px" in f.message
+
+
 def test_a_clean_dataset_has_no_findings_and_exit_code_zero(tmp_path):
     report = validate(dataset(tmp_path, [("sign", (0, 0, 64, 48)), ("fridge", (5, 5, 20, 20))]))
     assert report.findings == ()
