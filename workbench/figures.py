@@ -21,6 +21,14 @@ def _plt() -> Any:
     return plt
 
 
+def _legend(ax: Any, **kwargs: Any) -> None:
+    """A legend only when something is labelled (an empty panel says so instead of warning)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kwargs)
+    else:
+        ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="gray")
+
+
 def pr_curves(metrics: Mapping[str, Any]) -> Any:
     """Precision against recall per class (COCOeval at IoU 0.5)."""
     plt = _plt()
@@ -36,7 +44,7 @@ def pr_curves(metrics: Mapping[str, Any]) -> Any:
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    _legend(ax, fontsize=7, ncol=2)
     ax.set_title("PR curves (IoU 0.5)")
     return fig
 
@@ -76,7 +84,7 @@ def box_errors(table: pd.DataFrame) -> Any:
         axes[1].scatter(table["visible_fraction"], table["height_err_pct"].abs(), s=8, alpha=0.6)
     axes[0].set_xlabel("true range")
     axes[0].set_ylabel("|box height error| (%)")
-    axes[0].legend(fontsize=8)
+    _legend(axes[0], fontsize=8)
     axes[1].set_xlabel("visible fraction (occlusion)")
     axes[1].set_ylabel("|box height error| (%)")
     for ax in axes:
@@ -102,7 +110,7 @@ def range_vs_height(table: pd.DataFrame) -> Any:
     ax.set_xlabel("box height error (%)")
     ax.set_ylabel("range error (%)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     return fig
 
 
@@ -119,7 +127,7 @@ def range_vs_distance(ranges: pd.DataFrame) -> Any:
     ax.set_xlabel("true range")
     ax.set_ylabel("range error (%)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     return fig
 
 
@@ -142,7 +150,7 @@ def error_cdfs(records: pd.DataFrame, solvers: Sequence[str]) -> Any:
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("fraction of images")
-    axes[0][-1].legend(fontsize=7)
+    _legend(axes[0][-1], fontsize=7)
     return fig
 
 
@@ -218,7 +226,7 @@ def site_map(
     ax.set_ylim(y0 / s - 0.3 / s, y1 / s + 0.3 / s)
     ax.set_xlabel(f"x ({site.units})")
     ax.set_ylabel(f"y ({site.units})")
-    ax.legend(fontsize=6, loc="upper right")
+    _legend(ax, fontsize=6, loc="upper right")
     ax.set_title(title, fontsize=9)
     return fig
 
@@ -252,6 +260,6 @@ def calibration_fit(comparison: pd.DataFrame) -> Any:
         pivot.plot.bar(ax=ax)
     ax.set_ylabel("range MAPE (%) from truth boxes")
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=7)
+    _legend(ax, fontsize=7)
     fig.tight_layout()
     return fig

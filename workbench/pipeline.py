@@ -470,7 +470,7 @@ def run_demo(s: DemoSettings) -> ReportResult:
     st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch)")
     _, detections, classes = _detect_eval(onnx_path, evalset.dataset_paths["voc"], out)
     st.next("calibrate ranging from the calibration captures")
-    camera_file = _calibrate(calib.dataset_paths["voc"], site, camera, out)
+    camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
     st.next("localize every evaluation image with every solver; write the report")
     settings = ReportSettings(
         model=onnx_path,
@@ -536,9 +536,9 @@ def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> Path:
 def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
     from .export.onnx_export import ExportSettings, run_export
 
-    report = run_export(ExportSettings(model=str(checkpoint), out=str(out)), progress=False)
-    parity = report.get("parity", {})
-    print(f"      parity: {parity.get('summary', parity.get('ok', 'n/a'))}")
+    report = run_export(ExportSettings(model=str(checkpoint), out=str(out)))
+    for line in report.get("parity", {}).get("lines", ["parity: not run"]):
+        print(f"      {line}")
     return out, report
 
 
@@ -559,13 +559,13 @@ def _detect_eval(model: Path, voc: Path, out: Path) -> tuple[Any, list, tuple[st
     return ds, [by_name[Path(im.path).name] for im in ds.images], tuple(detector.classes)
 
 
-def _calibrate(captures: Path, site: Site, camera: Camera, out: Path) -> Path:
+def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, out: Path) -> Path:
     from .camera import save_camera
     from .datasets.io import load_dataset
-    from .localize.calibrate import calibrate, captures_from_dataset, plot_fits
+    from .localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
 
     ds = load_dataset(captures, classes=list(site.classes))
-    caps = captures_from_dataset(ds, site, camera)
+    caps = captures_from_dataset(ds, site, camera, distances=read_distances_csv(distances_csv, site))
     calibrated, fits = calibrate(caps, camera, site, method="reference", source=str(captures))
     path = out / "camera_calibrated.yaml"
     save_camera(calibrated, path)
