@@ -44,9 +44,10 @@ def _random_free(
 def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) -> Pose:
     """A pose on the free floor, facing a landmark (or the centroid of two or three) with jitter.
 
-    The range is log-uniform between where the target fills most of the image height (and its
-    centre stays in the vertical field of view) and where it is :data:`MIN_BOX_PX` pixels tall;
-    the viewpoint favours the landmark's front (always, for wall-mounted ones).
+    The range is log-uniform between where the target fills most of the image height and fits in
+    the vertical field of view (camera height and pitch included; in one view of five only its
+    centre must) and where it is :data:`MIN_BOX_PX` pixels tall; the viewpoint favours the
+    landmark's front (always, for wall-mounted ones).
     """
     site, cam = scene.site, scene.camera
     hfov, vfov = fov(cam)
@@ -59,14 +60,19 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
         group = [int(i) for i in np.argsort(d)[: int(rng.integers(2, 4))]]
     target = site.positions([lms[i].class_name for i in group]).mean(0)
     lm = lms[t]
-    zc = float(np.mean([lms[i].z + lms[i].height / 2 for i in group]))
-    reach = max(lm.width, lm.depth) / 2 + margin
+    whole = rng.random() < 0.8  # most views keep the whole landmark inside the vertical field of view
+    z0, z1 = (lm.z, lm.z + lm.height) if whole else (lm.z + lm.height / 2,) * 2
+    half = max(lm.width, lm.depth) / 2
     near = max(
-        cam.fy * lm.height / (0.85 * cam.height), abs(zc - height) / math.tan(0.8 * vfov / 2), reach, 0.5
+        cam.fy * lm.height / (0.85 * cam.height) + half,
+        _vertical_reach(z0, z1, height, cam.pitch, (0.95 if whole else 0.8) * vfov / 2) + half,
+        half + margin,
+        0.5,
     )
     x0, y0, x1, y1 = site.bounds
-    far = min(cam.fy * lm.height / MIN_BOX_PX, math.hypot(x1 - x0, y1 - y0))
-    far = max(far, near * 1.5)
+    diag = math.hypot(x1 - x0, y1 - y0)
+    near = min(near, 0.6 * diag)  # a small room cannot do better: take what it allows
+    far = max(min(cam.fy * lm.height / MIN_BOX_PX, diag), near * 1.5)
     front = math.atan2(*_front_normal(lm.yaw)[::-1])
     for attempt in range(8):
         n = 64
@@ -85,6 +91,15 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
     look = math.atan2(target[1] - p[1], target[0] - p[0])
     jitter = float(np.clip(rng.normal(0, hfov / 5), -0.45 * hfov, 0.45 * hfov))
     return Pose(float(p[0]), float(p[1]), wrap_angle(look + jitter))
+
+
+def _vertical_reach(z0: float, z1: float, height: float, pitch: float, half_fov: float) -> float:
+    """The horizontal distance from which heights ``z0..z1`` fit in the vertical field of view."""
+    need = 0.0
+    for dz, room in ((height - z0, half_fov - pitch), (z1 - height, half_fov + pitch)):
+        if dz > 0:
+            need = max(need, dz / math.tan(room) if room > 0.05 else math.inf)
+    return need
 
 
 def _segment_free(scene: Scene, a: np.ndarray, b: np.ndarray, margin: float, height: float) -> bool:
@@ -177,7 +192,10 @@ def sample_people(
     prof = scene.profile
     if prof.people_max == 0 or prof.people_mean <= 0:
         return ()
-    count = min(int(rng.poisson(prof.people_mean)), prof.people_max)
+    # the profile's numbers are for a ward-sized room (~50 m2); a small room holds fewer people
+    x0, y0, x1, y1 = scene.site.bounds
+    crowding = min(1.0, (x1 - x0) * (y1 - y0) / 50.0)
+    count = min(int(rng.poisson(prof.people_mean * crowding)), prof.people_max)
     hfov, _ = fov(scene.camera)
     cam = pose.position
     in_view = []
@@ -196,7 +214,7 @@ def sample_people(
             else:
                 ang = pose.theta + rng.uniform(-0.6, 0.6) * hfov
                 p = cam + rng.uniform(1.0, 7.0) * np.array([math.cos(ang), math.sin(ang)])
-            if np.hypot(*(p - cam)) < 0.8 or not scene.is_free(p, 0.3)[0]:
+            if np.hypot(*(p - cam)) < 1.2 or not scene.is_free(p, 0.3)[0]:
                 continue
             if any(math.hypot(q.x - p[0], q.y - p[1]) < 0.5 for q in people):
                 continue

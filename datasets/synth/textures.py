@@ -80,8 +80,9 @@ def add_grain(
     """Fine grain and mottling, so flat colours do not look computer-drawn."""
     h, w = img.shape[:2]
     m = 1.0 + mottle * (smooth_noise(rng, h, w, max(h, w) / 4) - 0.5) * 2
-    g = rng.normal(0, amount, (h, w)).astype(np.float32)
-    out = img[..., :3].astype(np.float32) * m[..., None] + g[..., None]
+    # uniform grain with the requested standard deviation (a uniform on [-a, a] has sd a / sqrt(3))
+    g = (rng.random((h, w), dtype=np.float32) - np.float32(0.5)) * np.float32(2 * math.sqrt(3) * amount)
+    out = img[..., :3].astype(np.float32) * m[..., None].astype(np.float32) + g[..., None]
     return out.clip(0, 255).astype(np.uint8)
 
 

@@ -1,0 +1,82 @@
+"""Synthetic renderer speed: images per second on one core, per camera and profile.
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/synth_speed.py [--images 60]``. Goal: at least 20 images/s
+at 640x480 (robot-cam) on one core, JPEG encoding included. ``dataset`` also writes the files
+(images, VOC, YOLO, COCO, poses, ground truth) into a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import cv2
+import numpy as np
+
+from workbench.camera import load_camera
+from workbench.datasets.synth import build_scene, random_pose, render, render_dataset
+from workbench.datasets.synth.effects import encode_jpeg, jpeg_quality
+from workbench.site import load_site
+
+
+def views_per_second(scene, n: int, encode: bool) -> float:
+    start = time.perf_counter()
+    for i in range(n):
+        rng = np.random.default_rng([0, i])
+        view = render(scene, random_pose(scene, rng), rng)
+        if encode:
+            encode_jpeg(view.image, jpeg_quality(rng, scene.profile))
+    return n / (time.perf_counter() - start)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--images", type=int, default=60)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    rows = []
+    for site_name, cam_name in (("ward", "robot-cam"), ("lab-room", "phone-cam")):
+        site, cam = load_site(site_name), load_camera(cam_name)
+        for profile in ("clean", "robot", "cheap"):
+            t0 = time.perf_counter()
+            scene = build_scene(site, cam, profile)
+            build = time.perf_counter() - t0
+            render_rate = views_per_second(scene, args.images, encode=False)
+            jpeg_rate = views_per_second(scene, args.images, encode=True)
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                render_dataset(
+                    site,
+                    cam,
+                    tmp,
+                    n_images=args.images,
+                    seed=0,
+                    profile=profile,
+                    progress=False,
+                    overwrite=True,
+                    scene=scene,
+                )
+                dataset_rate = args.images / (time.perf_counter() - t0)
+            rows.append(
+                (
+                    f"{site_name}/{cam_name}",
+                    f"{cam.width}x{cam.height}",
+                    profile,
+                    build,
+                    render_rate,
+                    jpeg_rate,
+                    dataset_rate,
+                )
+            )
+    head = ("site/camera", "size", "profile", "build s", "render img/s", "+jpeg img/s", "dataset img/s")
+    print("  ".join(f"{h:>14}" for h in head))
+    for r in rows:
+        print("  ".join([f"{r[0]:>14}", f"{r[1]:>14}", f"{r[2]:>14}", *(f"{v:>14.2f}" for v in r[3:])]))
+
+
+if __name__ == "__main__":
+    main()
