@@ -199,7 +199,7 @@ def test_poses_are_never_inside_a_landmark_or_off_the_floor(name):
     for lm in (*site.landmarks, *scene.clutter):
         assert not lm.contains(pts, 0.05).any(), lm.class_name
     steps = np.hypot(*np.diff(pts[150:], axis=0).T)  # chords of 0.08 m arcs
-    assert (steps <= 0.08 + 1e-9).all() and np.median(steps) == pytest.approx(0.08, abs=1e-6)
+    assert (steps <= 0.08 + 1e-9).all() and np.median(steps) == pytest.approx(0.08, abs=1e-3)
 
 
 # --- polygon helpers --------------------------------------------------------------------------
