@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="convert a dataset between VOC, YOLO and COCO",
         description="Read SRC (any supported layout: VOC devkit, annotations/ + images/, files beside their "
         "images, an Ultralytics tree or data.yaml, a COCO JSON) and write it to OUT in another format. "
-        "Images are copied or linked; SRC is never modified.",
+        "Images are copied or linked; SRC is never modified. --merge combines several datasets into one.",
     )
     p.add_argument("src", metavar="SRC", help="dataset folder, YOLO data.yaml or COCO JSON file")
     p.add_argument("--to", required=True, choices=FORMATS, help="output format")
@@ -41,6 +41,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="folder layout of OUT (default: voc-devkit, ultralytics or coco)",
     )
     p.add_argument("--classes", help="class order: comma-separated names or a file with one name per line")
+    p.add_argument(
+        "--merge",
+        action="append",
+        default=[],
+        metavar="SRC2",
+        help="another dataset to combine with SRC (repeatable; layout detected): classes are mapped by name, "
+        "SRC's order first, and every remapped or added class is printed",
+    )
     p.add_argument(
         "--link",
         choices=("copy", "hardlink", "symlink"),
@@ -68,17 +76,30 @@ def parse_classes(value: str | None) -> list[str] | None:
     return [name.strip() for name in value.split(",") if name.strip()]
 
 
-def summary(ds, out: Path, target: str) -> list[str]:
-    """The lines ``lwb convert`` prints: what was read, what was written, what was converted."""
+def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
+    """The lines ``lwb convert`` prints: what was read, what was written, what was converted.
+
+    ``sources``: the datasets ``ds`` was merged from (default: ``ds`` itself), ``remapped``: what
+    :func:`~workbench.datasets.io.merge_datasets` said about their classes.
+    """
+    sources = [ds] if sources is None else list(sources)
     rank = {"train": 0, "val": 1, "test": 2}
     named = sorted(ds.splits, key=lambda s: rank.get(s, len(rank)))  # stable: others keep their order
     splits = ", ".join(f"{s} {len(ds.subset(s))}" for s in named) or "none"
     lines = [
-        f"read {ds.info.get('layout', ds.format)} ({ds.format}) from {ds.info.get('source', ds.root)}",
-        f"wrote {target} to {out}: {len(ds)} images, {ds.num_objects} objects, {len(ds.classes)} classes "
-        f"({', '.join(ds.classes) or '-'}); splits: {splits}",
+        f"read {src.info.get('layout', src.format)} ({src.format}) from {src.info.get('source', src.root)}"
+        + (f": {len(src)} images, classes {', '.join(src.classes) or '-'}" if len(sources) > 1 else "")
+        for src in sources
     ]
-    notes = ds.info.get("notes") or {}
+    lines += [f"  merged: {message}" for message in remapped]
+    lines.append(
+        f"wrote {target} to {out}: {len(ds)} images, {ds.num_objects} objects, {len(ds.classes)} classes "
+        f"({', '.join(ds.classes) or '-'}); splits: {splits}"
+    )
+    notes: dict[str, int] = {}
+    for src in sources:
+        for code, n in (src.info.get("notes") or {}).items():
+            notes[code] = notes.get(code, 0) + n
     lines += [f"  {n} {_NOTE_TEXT.get(code, code)}" for code, n in sorted(notes.items()) if n]
     if target == "yolo":
         flagged = sum(o.difficult or o.truncated or o.occluded for im in ds for o in im.objects)
@@ -88,18 +109,22 @@ def summary(ds, out: Path, target: str) -> list[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .io import load_dataset, save_dataset
+    from .io import load_dataset, merge_datasets, save_dataset
 
     if_exists = "replace" if args.overwrite else "fail"
     progress = not args.quiet
-    ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
-                      progress=progress)
-    if ds.root.resolve() in args.out.resolve().parents:  # save_dataset allows it (lwb synth needs it)
-        from workbench.errors import InputError
+    classes = parse_classes(args.classes)
+    sources = [load_dataset(args.src, format=args.format, layout=args.layout, classes=classes,
+                            progress=progress)]
+    sources += [load_dataset(src, classes=classes, progress=progress) for src in args.merge]
+    for src in sources:
+        if src.root.resolve() in args.out.resolve().parents:  # save_dataset allows it (lwb synth needs it)
+            from workbench.errors import InputError
 
-        raise InputError("output folder must lie outside the source dataset (inputs are never modified)",
-                         file=args.out, field="out", value=str(ds.root))
+            raise InputError("output folder must lie outside the source dataset (inputs are never modified)",
+                             file=args.out, field="out", value=str(src.root))
+    ds, remapped = merge_datasets(*sources) if len(sources) > 1 else (sources[0], [])
     out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout,
                        if_exists=if_exists, progress=progress)
-    print("\n".join(summary(ds, out, args.to)))
+    print("\n".join(summary(ds, out, args.to, sources, remapped)))
     return 0

@@ -100,6 +100,21 @@ def test_convert_refuses_a_non_empty_out_unless_overwrite(raccoon_subset, bccd_s
     assert not (raccoon_subset / "v").exists()
 
 
+def test_convert_merge_maps_classes_by_name_and_says_so(raccoon_subset, bccd_subset, tmp_path, capsys):
+    coco = tmp_path / "c"
+    assert main(["convert", str(bccd_subset), "--to", "coco", str(coco), "-q",
+                 "--classes", "Platelets,RBC,WBC"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "merged"
+    assert main(["convert", str(bccd_subset), "--merge", str(coco), "--to", "coco", str(out), "-q"]) == 0
+    text = capsys.readouterr().out
+    assert "merged: dataset 2 (" in text and "class ids remapped by name: 'Platelets' 0 -> 2" in text
+    assert "wrote coco to" in text and "20 images, 340 objects, 3 classes (WBC, RBC, Platelets)" in text
+    assert main(["convert", str(raccoon_subset), "--merge", str(bccd_subset), "--to", "yolo",
+                 str(tmp_path / "y"), "-q"]) == 2  # raccoon has no splits, bccd has
+    assert "images have no split while others do" in capsys.readouterr().err
+
+
 def test_convert_requires_a_target(raccoon_subset, tmp_path):
     with pytest.raises(SystemExit):
         main(["convert", str(raccoon_subset), str(tmp_path / "o")])
