@@ -215,6 +215,8 @@ def write_stats(stats: DatasetStats, out: str | Path, *, bins: int = 30) -> list
                 for k, c in enumerate(stats.near_duplicates) for p in c]
         _write_csv(pd.DataFrame(rows, columns=["cluster", "image", "split"]), out / "near_duplicates.csv")
         written.append(out / "near_duplicates.csv")
+    else:  # --no-dedup: an earlier run's clusters would read as this run's
+        (out / "near_duplicates.csv").unlink(missing_ok=True)
     atomic_write_json(out / "stats.json", stats.to_dict())
     written.append(out / "stats.json")
     for quantity in HIST_QUANTITIES:

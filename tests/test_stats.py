@@ -112,6 +112,8 @@ def test_write_stats_files(tiny: Dataset, tmp_path: Path) -> None:
     assert pd.read_csv(tmp_path / "near_duplicates.csv").to_dict("list") == {
         "cluster": [0, 0], "image": ["a.jpg", "b.jpg"], "split": ["train", "val"]}
     assert report["near_duplicates_across_splits"] == [["a.jpg", "b.jpg"]]
+    write_stats(compute_stats(tiny), tmp_path)  # again without hashing: the old clusters must go
+    assert not (tmp_path / "near_duplicates.csv").exists()
 
 
 def test_straddling_clusters(tiny: Dataset) -> None:
