@@ -279,9 +279,9 @@ def calibration_captures(
 ) -> tuple[list[CalibrationCapture], list[str]]:
     """Captures facing each landmark squarely from each distance to its centre, and a note per skipped one.
 
-    The face is the front; else the back; else a side: the first in that order from which most
-    distances stand on free floor (front and back share the centre-to-face offset ``depth / 2``
-    that ranging corrects with). ``height='center'``: the camera stands at the landmark's centre
+    The face is the front or the back, whichever has more distances on free floor (both lie
+    ``depth / 2`` from the centre, the offset ranging corrects with); a side only when neither
+    allows three distances. ``height='center'``: the camera stands at the landmark's centre
     height with no pitch, so the face is seen head-on and ``h = fy * H / distance_face``;
     ``height='mount'``: at the camera file's mount height and pitch, as a robot would capture.
     """
@@ -300,12 +300,16 @@ def calibration_captures(
             "right": (right, lm.width / 2),
         }
         c = replace(cam, mount_height=lm.z + lm.height / 2, pitch=0.0) if height == "center" else cam
-        best, best_ok = "front", np.zeros(len(dist), bool)
+        feasible = {}
         for name, (n, half) in sides.items():
             pts = lm.position + dist[:, None] * n
-            ok = scene.is_free(pts, margin, height=c.mount_height) & (dist - half > margin)
-            if ok.sum() > best_ok.sum():
-                best, best_ok = name, ok
+            feasible[name] = scene.is_free(pts, margin, height=c.mount_height) & (dist - half > margin)
+        # front or back (both ``depth / 2`` from the centre, what ranging corrects with) unless
+        # neither allows a fit (three distances); then the side with most distances
+        best = max(("front", "back"), key=lambda k: int(feasible[k].sum()))
+        if feasible[best].sum() < min(3, len(dist)):
+            best = max(sides, key=lambda k: int(feasible[k].sum()))
+        best_ok = feasible[best]
         n, half = sides[best]
         heading = math.atan2(-n[1], -n[0])
         for d, ok in zip(dist, best_ok):
