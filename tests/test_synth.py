@@ -281,3 +281,17 @@ def test_cli_synth(site, camera, tmp_path, capsys):
     )
     assert "calibration distances" in capsys.readouterr().out
     assert json.loads((cal / "manifest.json").read_text())["distances_in"] == [60.0, 70.0, 80.0]
+
+
+def test_overwrite_leaves_no_stale_images(tmp_path):
+    from workbench.datasets.io import load_dataset
+    from workbench.datasets.synth import render_dataset
+
+    out = tmp_path / "ward"
+    render_dataset("ward", "robot-cam", out, n_images=4, seed=1, formats=("voc",), progress=False)
+    (out / "notes.txt").write_text("mine")
+    render_dataset("ward", "robot-cam", out, n_images=2, seed=2, formats=("voc",), progress=False,
+                   overwrite=True)
+    assert len(list((out / "images").iterdir())) == 2
+    assert len(load_dataset(out / "voc")) == 2
+    assert (out / "notes.txt").read_text() == "mine"  # files the renderer did not write are kept

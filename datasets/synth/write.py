@@ -22,6 +22,7 @@ import csv
 import io
 import json
 import math
+import shutil
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +44,9 @@ from .render import View, render
 from .scene import Scene, build_scene
 
 MODES = ("random", "path", "calibration")
+# what a render writes into OUT, and so what overwrite=True clears first (nothing else is touched)
+_OWNED = ("images", "voc", "yolo", "coco", "poses.csv", "groundtruth.jsonl", "site.yaml", "camera.yaml",
+          "manifest.json", "calibration.csv")
 FORMATS = ("voc", "yolo", "coco")
 INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
@@ -97,6 +101,14 @@ def _prepare_out(out: str | Path, overwrite: bool) -> Path:
             file=out,
             show_value=False,
         )
+    if overwrite:
+        # a rerun must not leave images of an earlier, larger render in the new dataset
+        for name in _OWNED:
+            target = out / name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
     (out / "images").mkdir(parents=True, exist_ok=True)
     return out
 
