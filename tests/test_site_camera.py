@@ -205,3 +205,13 @@ def test_reference_focal_length_averages_captures():
     assert reference_focal_length(h, d, 0.5) == pytest.approx(520)
     with pytest.raises(ValueError, match="real_height must be positive"):
         reference_focal_length(h, d, 0)
+
+
+@pytest.mark.parametrize("preset", ["ward", "lab-room"])
+def test_preset_landmarks_face_into_the_room(preset):
+    site = load_site(preset)
+    x0, y0, x1, y1 = site.bounds
+    for lm in site:
+        front = np.array([math.sin(lm.yaw), -math.cos(lm.yaw)])  # local -y turned by yaw
+        ahead = lm.position + front * (max(lm.width, lm.depth) / 2 + 0.3)
+        assert x0 < ahead[0] < x1 and y0 < ahead[1] < y1, lm.class_name

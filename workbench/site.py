@@ -10,7 +10,9 @@ results back, so that a user who measured the room in inches gets inches out.
 A landmark is an upright box: centre ``(x, y)`` on the floor, base height ``z`` (above the floor:
 wall-mounted signs have ``z > 0``), size ``width`` (along its local x axis), ``depth`` (local y) and
 ``height`` (up), turned by ``yaw`` degrees counter-clockwise about ``z``. Its *front* is the face
-whose outward normal is the local ``-y`` axis.
+whose outward normal is the local ``-y`` axis: with ``yaw: 0`` it faces ``-y``, with ``yaw: 90`` it
+faces ``+x``, with ``yaw: 180`` ``+y`` and with ``yaw: 270`` ``-x``. Against a wall, turn it to face
+the room (the renderer and the calibration captures look at the front).
 
 Site file (YAML)::
 
