@@ -50,3 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"lwb {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `lwb validate ... | head`: the reader left, which is not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
