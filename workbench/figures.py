@@ -180,7 +180,7 @@ def site_map(
     from matplotlib.patches import Ellipse
 
     s = site.scale
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, ax = plt.subplots(figsize=(7.5, 5))
     _draw_site(ax, site, s)
     if region is not None and getattr(region, "cells", None) is not None and len(region.cells):
         c = np.asarray(region.cells) / s
@@ -226,7 +226,7 @@ def site_map(
     ax.set_ylim(y0 / s - 0.3 / s, y1 / s + 0.3 / s)
     ax.set_xlabel(f"x ({site.units})")
     ax.set_ylabel(f"y ({site.units})")
-    _legend(ax, fontsize=6, loc="upper right")
+    _legend(ax, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title(title, fontsize=9)
     return fig
 
