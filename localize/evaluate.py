@@ -9,6 +9,11 @@ position error, which they computed over every estimate they had (here: every fi
 its status). With a ranges table (``image, landmark, range`` and ``true_range``, or a site to compute
 the true ranges from the truth poses) also the distance mean absolute percentage error (MAPE) they
 report for ranging.
+
+Images pair by name: exactly, else by file name, else by file stem (``lwb localize --annotations``
+names images by their path in the dataset, ``JPEGImages/a.jpg``, the renderer's poses.csv by file
+name, ``a.jpg``), as long as that name is unique among the truth rows. When no estimate pairs with
+any truth row, that is an error, not an empty table.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -68,17 +73,48 @@ def _stats(values: Sequence[float]) -> dict[str, float]:
             "max": float(v.max()), "rmse": float(np.sqrt(np.mean(v**2)))}
 
 
+def _name_forms(image: str) -> tuple[str, str]:
+    p = PurePosixPath(image.replace("\\", "/"))
+    return p.name, p.stem
+
+
+class ImageMatcher:
+    """Pairs an estimate's image name with a truth row: exact, else file name, else stem (if unique)."""
+
+    def __init__(self, truth_images: Sequence[str]) -> None:
+        self.exact = set(truth_images)
+        by_name: dict[str, list[str]] = {}
+        by_stem: dict[str, list[str]] = {}
+        for t in truth_images:
+            name, stem = _name_forms(t)
+            by_name.setdefault(name, []).append(t)
+            by_stem.setdefault(stem, []).append(t)
+        self.by_name = {k: v[0] for k, v in by_name.items() if len(v) == 1}
+        self.by_stem = {k: v[0] for k, v in by_stem.items() if len(v) == 1}
+
+    def __call__(self, image: str) -> str | None:
+        if image in self.exact:
+            return image
+        name, stem = _name_forms(image)
+        return self.by_name.get(name) or self.by_stem.get(stem)
+
+
 def pose_errors(
     estimates: Sequence[Mapping[str, str]], truth: Mapping[str, Mapping[str, float]], est_file: str
 ) -> tuple[list[dict[str, Any]], list[str]]:
-    """Per-estimate errors against ``truth`` (``{image: {x, y, heading_deg}}``), and unmatched images."""
+    """Per-estimate errors against ``truth`` (``{image: {x, y, heading_deg}}``), and unmatched images.
+
+    Images pair as :class:`ImageMatcher` says; the errors keep the estimate's image name.
+    """
     rows, unmatched = [], []
+    match = ImageMatcher(list(truth))
     for i, row in enumerate(estimates, start=2):
         image = row["image"]
-        if image not in truth:
+        key = match(image)
+        if key is None:
             unmatched.append(image)
             continue
-        t = truth[image]
+        t = truth[key]
         x, y = _value(row, "x", i, est_file), _value(row, "y", i, est_file)
         h = _value(row, "heading_deg", i, est_file)
         err = math.hypot(x - t["x"], y - t["y"])
@@ -114,17 +150,19 @@ def range_mape(
 ) -> tuple[float | None, int]:
     """Distance MAPE (%) over ungated rows: against ``true_range``, else the truth pose and the site."""
     pct = []
+    match = ImageMatcher(list(truth or {}))
     for i, row in enumerate(ranges, start=2):
         if row.get("gated"):
             continue
         r = _value(row, "range", i, file)
         t = _value(row, "true_range", i, file) if "true_range" in row else math.nan
-        if not math.isfinite(t) and truth is not None and site is not None and row["image"] in truth:
+        key = match(row["image"]) if truth else None
+        if not math.isfinite(t) and truth is not None and site is not None and key is not None:
             lm = site.landmark(row["landmark"]) if row["landmark"] in site.classes else None
             if lm is None:
                 raise InputError(f"is not a landmark of site {site.name!r}", file=file,
                                  field=f"row {i}: landmark", value=row["landmark"])
-            p = truth[row["image"]]
+            p = truth[key]
             t = math.hypot(p["x"] * site.scale - lm.x, p["y"] * site.scale - lm.y) / site.scale
         if math.isfinite(r) and math.isfinite(t) and t > 0:
             pct.append(abs(r - t) / t * 100)
@@ -150,6 +188,13 @@ def evaluate_poses(
     t = read_truth(truth)
     est = read_poses_csv(estimates, required=("image", "x", "y"))
     errors, unmatched = pose_errors(est, t, str(estimates))
+    if est and not errors:
+        shown = ", ".join(repr(r["image"]) for r in est[:2])
+        raise InputError(
+            f"none of its {len(est)} rows names an image of the truth {truth} (by path, file name or "
+            f"stem): estimates name e.g. {shown}, the truth {', '.join(repr(k) for k in list(t)[:2])}",
+            file=str(estimates), field="image", show_value=False,
+        )
     mape, n = (None, 0)
     if ranges is not None:
         rows = read_poses_csv(ranges, required=("image", "landmark", "range"))

@@ -99,3 +99,29 @@ def test_evaluate_errors(tmp_path, est, truth, match):
     (tmp_path / "truth.csv").write_text(truth)
     with pytest.raises(InputError, match=match):
         evaluate_poses(tmp_path / "est.csv", tmp_path / "truth.csv")
+
+
+def test_images_pair_by_path_file_name_or_stem(tmp_path):
+    """lwb localize --annotations names images JPEGImages/a.jpg; the renderer's poses.csv names them a.jpg."""
+    (tmp_path / "truth.csv").write_text(
+        "image,x,y\na.jpg,0,0\nb.png,10,0\nc,0,10\ndup/x.jpg,1,1\nx.jpg,2,2\n")
+    (tmp_path / "est.csv").write_text(
+        "image,solver,x,y,status\nJPEGImages/a.jpg,s,3,4,ok\nimgs\\b.png,s,10,1,ok\nsub/c.jpg,s,0,12,ok\n"
+        "x.jpg,s,2,2,ok\nother/x.jpg,s,0,0,ok\n")
+    (tmp_path / "r.csv").write_text("image,landmark,range\nJPEGImages/a.jpg,m,6\n")
+    site = site_from_mapping({"units": "m", "floor": {"width": 20, "depth": 20}, "landmarks": [
+        {"class": "m", "x": 3, "y": 4, "width": 1, "depth": 1, "height": 1}]})
+    ev = evaluate_poses(tmp_path / "est.csv", tmp_path / "truth.csv", ranges=tmp_path / "r.csv", site=site)
+    assert [(e["image"], e["error"]) for e in ev.errors] == [
+        ("JPEGImages/a.jpg", 5.0), ("imgs\\b.png", 1.0), ("sub/c.jpg", 2.0), ("x.jpg", 0.0)]
+    # x.jpg is an exact match; other/x.jpg's file name is ambiguous (dup/x.jpg and x.jpg) and stays unmatched
+    assert ev.unmatched == ["other/x.jpg"]
+    assert ev.range_mape_pct == pytest.approx(20.0) and ev.n_ranges == 1
+
+
+def test_no_estimate_pairs_with_the_truth_is_an_error(tmp_path):
+    (tmp_path / "truth.csv").write_text("image,x,y\na.jpg,0,0\n")
+    (tmp_path / "est.csv").write_text("image,solver,x,y,status\nq.jpg,s,3,4,ok\n")
+    with pytest.raises(InputError, match=r"est\.csv: image: none of its 1 rows names an image of the truth .*"
+                                         r"estimates name e\.g\. 'q\.jpg', the truth 'a\.jpg'"):
+        evaluate_poses(tmp_path / "est.csv", tmp_path / "truth.csv")
