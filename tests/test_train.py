@@ -148,6 +148,28 @@ def test_ema_follows_the_weights():
     assert not ema.module.weight.requires_grad
 
 
+def test_batchnorm_statistics_keep_nothing_of_their_start():
+    from workbench.training.train import BatchNormRamp
+
+    torch.manual_seed(0)
+    bn = torch.nn.BatchNorm2d(3, momentum=0.03)
+    model = torch.nn.Sequential(bn)
+    ramp = BatchNormRamp(model)
+    batches = [torch.randn(8, 3, 4, 4) * 0.05 + 2.0 for _ in range(5)]
+    for step, x in enumerate(batches):
+        ramp.step(step)
+        model(x)
+        seen = torch.stack([b.mean((0, 2, 3)) for b in batches[: step + 1]])
+        # a cumulative average of the batches so far: the initial mean 0 / variance 1 are gone
+        assert torch.allclose(bn.running_mean, seen.mean(0), atol=1e-5)
+        assert bn.running_var.max() < 0.01
+    ramp.step(1000)
+    assert bn.momentum == 0.03  # then the module's own momentum
+    frozen = torch.nn.Sequential(torch.nn.BatchNorm2d(2, momentum=None))
+    BatchNormRamp(frozen).step(0)
+    assert frozen[0].momentum is None  # PyTorch's cumulative average is left alone
+
+
 # --- runs ------------------------------------------------------------------------------------
 
 

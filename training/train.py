@@ -135,6 +135,29 @@ class ModelEMA:
                 v.copy_(msd[k])
 
 
+class BatchNormRamp:
+    """BatchNorm running statistics as a cumulative average at first, then the modules' own EMA.
+
+    The running statistics start at mean 0 and variance 1, far from the real ones (the stem's
+    output variance is about 0.003), and with the usual momentum of 0.03 that start still weighs
+    ``0.97^n``: after the 90 steps of a 1.5-minute run, the stem's running variance was 20 times its
+    batch variance, the evaluation-mode model gave every image the same scores (at most 0.0006)
+    and mAP50 stayed 0 while the very same weights, with recomputed statistics, scored 0.58. With
+    momentum ``max(base, 1 / (step + 1))`` the running statistics equal the average of the batches
+    seen so far until ``1 / base`` steps, then follow the usual EMA; nothing of the start remains.
+    """
+
+    def __init__(self, model: nn.Module) -> None:
+        norms = (nn.BatchNorm2d, nn.SyncBatchNorm)
+        # momentum None is PyTorch's cumulative average already: those modules are left alone
+        self.bases = [(m, m.momentum) for m in model.modules() if isinstance(m, norms) and m.momentum]
+
+    def step(self, step: int) -> None:
+        """Set the momentum for training step ``step`` (0-based, counted over the whole run)."""
+        for m, base in self.bases:
+            m.momentum = max(base, 1.0 / (step + 1))
+
+
 class WarmupCosine:
     """LR factor per iteration: linear warm-up to 1, then cosine down to ``final``.
 
@@ -185,6 +208,7 @@ def train_one_epoch(
     scheduler: Any,
     scaler: torch.amp.GradScaler,
     ema: ModelEMA,
+    bn_ramp: BatchNormRamp,
     loader: torch.utils.data.DataLoader,
     epoch: int,
     rt: Runtime,
@@ -202,6 +226,7 @@ def train_one_epoch(
         images = images.to(rt.device, non_blocking=True).float().div_(255)
         images = images.contiguous(memory_format=torch.channels_last)
         targets = {k: v.to(rt.device, non_blocking=True) for k, v in targets.items()}
+        bn_ramp.step(scheduler.last_epoch)  # the scheduler counts the run's steps (also after a resume)
         with torch.autocast(rt.amp_device, dtype=torch.float16, enabled=use_amp):
             raw = model(images)
         loss, parts = criterion(raw, targets, s.imgsz)
@@ -371,6 +396,7 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
     scheduler = build_scheduler(optimizer, s, len(loader), total_epochs)
     scaler = torch.amp.GradScaler(rt.device.type, enabled=s.amp and rt.device.type == "cuda")
     ema = ModelEMA(model, s.ema_decay, s.ema_tau)
+    bn_ramp = BatchNormRamp(model)
     start, best_fitness, history = 0, -1.0, []
     if state is not None:
         start, best_fitness = _restore(state, model, ema, optimizer, scheduler, scaler)
@@ -397,7 +423,9 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         data.set_epoch(epoch)
         s_now = replace(s, epochs=total_epochs)
         row = {"epoch": epoch + 1}
-        row |= train_one_epoch(model, criterion, optimizer, scheduler, scaler, ema, loader, epoch, rt, s_now)
+        row |= train_one_epoch(
+            model, criterion, optimizer, scheduler, scaler, ema, bn_ramp, loader, epoch, rt, s_now
+        )
         if epoch == start == 0 and s.time_limit:
             total_epochs = _fit_to_time(s, rt, time.perf_counter() - t0, scheduler, len(loader))
         if rt.is_main and ((epoch + 1) % s.val_interval == 0 or epoch + 1 == total_epochs):
