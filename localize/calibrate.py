@@ -217,8 +217,12 @@ def calibrate(
     return camera.with_calibration(Calibration(method, focal, table, source)), fits
 
 
-def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: str | Path) -> Path:
-    """One panel per landmark: ``h`` against ``1 / D``, the robust fit, the reference line, outliers."""
+def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: str | Path, *,
+              units: str = "m", scale: float = 1.0) -> Path:
+    """One panel per landmark: ``h`` against ``1 / D``, the robust fit, the reference line, outliers.
+
+    Distances are shown in ``units`` (``scale`` metres each, a site's ``units`` and ``scale``).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -232,18 +236,19 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), dpi=110, squeeze=False)
     for ax, fit in zip(axes.flat, fits):
         mine = [c for c in captures if c.landmark == fit.landmark]
-        x = np.array([1 / c.distance for c in mine])
+        x = np.array([scale / c.distance for c in mine])  # 1 / D in 1/units
         h = np.array([c.h_px for c in mine])
         inl = np.array(fit.inliers, bool)
         ax.plot(x[inl], h[inl], "o", ms=3, label="captures")
         if (~inl).any():
             ax.plot(x[~inl], h[~inl], "x", color="tab:red", label="outliers")
         grid = np.linspace(0, x.max() * 1.05, 20)
-        ax.plot(grid, fit.slope * grid + fit.intercept, "-", lw=1, label=f"fit b={fit.intercept:.2g}px")
-        ax.plot(grid, fit.focal_reference * fit.real_height * grid, "--", lw=1,
+        ax.plot(grid, fit.slope / scale * grid + fit.intercept, "-", lw=1,
+                label=f"fit b={fit.intercept:.2g}px")
+        ax.plot(grid, fit.focal_reference * fit.real_height / scale * grid, "--", lw=1,
                 label=f"FL={fit.focal_reference:.4g}px")
         ax.set_title(fit.landmark, fontsize=9)
-        ax.set_xlabel("1 / D (1/m)", fontsize=8)
+        ax.set_xlabel(f"1 / D (1/{units})", fontsize=8)
         ax.set_ylabel("h (px)", fontsize=8)
         ax.legend(fontsize=6)
     for ax in list(axes.flat)[len(fits):]:

@@ -81,7 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="calibrated camera YAML to write")
     p.add_argument("--method", choices=("reference", "huber", "ransac"), default="reference",
                    help="what ranging will use: the mean focal length, or the robust fit with its offset")
-    p.add_argument("--distances", type=Path, help="CSV image, landmark, distance[, unit] (site units)")
+    p.add_argument("--distances", type=Path,
+                   help="CSV image, landmark, distance[, unit] (site units); default: the calibration.csv "
+                        "that lwb synth --mode calibration writes beside the dataset, if there is one")
     p.add_argument("--distance-attribute", default="distance",
                    help="object attribute holding the distance in metres (distance)")
     p.add_argument("--distance-to", choices=("center", "face"), default="center",
@@ -273,7 +275,10 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     site, camera = load_site(args.site), load_camera(args.camera)
     ds = load_dataset(args.captures)
-    distances = read_distances_csv(args.distances, site) if args.distances else None
+    csv_file = args.distances or _rendered_distances(args.captures)
+    if csv_file is not None and args.distances is None:
+        print(f"distances from {csv_file} (the renderer's; --distances to use another file)")
+    distances = read_distances_csv(csv_file, site) if csv_file else None
     offset = args.offset if args.distance_to == "center" else "none"
     captures = captures_from_dataset(ds, site, camera, distances=distances, attribute=args.distance_attribute,
                                      distance_to=args.distance_to, offset=offset)
@@ -282,10 +287,22 @@ def _calibrate(args: argparse.Namespace) -> int:
                                  residual_threshold=args.residual_threshold, seed=args.seed, source=source)
     save_camera(calibrated, args.out)
     plot = args.plot or args.out.with_suffix(".png")
-    plot_fits(fits, captures, plot)
+    plot_fits(fits, captures, plot, units=site.units, scale=site.scale)
     print(format_table([f.as_row() for f in fits], FIT_COLUMNS))
     print(f"camera fy = {camera.fy:g} px; wrote {args.out} (method {args.method}) and {plot}")
     return 0
+
+
+def _rendered_distances(captures: Path) -> Path | None:
+    """The calibration.csv of a rendered calibration set: OUT/ holds it beside voc/, yolo/, coco/.
+
+    ``captures`` may be OUT, OUT/voc, OUT/yolo/data.yaml or OUT/coco/annotations/x.json.
+    """
+    start = captures if captures.is_dir() else captures.parent
+    for folder in (start, *list(start.parents)[:2]):
+        if (folder / "calibration.csv").is_file():
+            return folder / "calibration.csv"
+    return None
 
 
 def _evaluate(args: argparse.Namespace) -> int:

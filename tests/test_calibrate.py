@@ -154,3 +154,23 @@ def test_lwb_calibrate_writes_the_camera_plot_and_table(tmp_path, capsys):
     assert data["calibration"]["fits"]["sign"]["n_inliers"] == len(DISTANCES) - 1
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert load_camera(out).calibration.fits["sign"]["slope"] == pytest.approx(F_TRUE * 0.3, rel=0.01)
+
+
+def test_lwb_calibrate_finds_the_rendered_calibration_csv(tmp_path, capsys):
+    """lwb synth --mode calibration writes OUT/calibration.csv beside OUT/voc (VOC carries no distances)."""
+    from workbench.camera import save_camera
+    from workbench.site import save_site
+
+    ds = _dataset(tmp_path / "src")
+    root = tmp_path / "render"
+    _write_voc(root / "voc", ds.images, distance_tag=False)
+    rows = "".join(f"{im.path},sign,{o.attributes['distance'] / 0.0254:.6f},in\n"
+                   for im in ds.images for o in im.objects)
+    (root / "calibration.csv").write_text("image,landmark,distance,unit\n" + rows)
+    save_site(_site(), tmp_path / "site.yaml")
+    save_camera(_camera(), tmp_path / "cam.yaml")
+    out = tmp_path / "cal.yaml"
+    assert main(["calibrate", str(root / "voc"), "--site", str(tmp_path / "site.yaml"), "--camera",
+                 str(tmp_path / "cam.yaml"), "--out", str(out)]) == 0
+    assert f"distances from {root / 'calibration.csv'}" in capsys.readouterr().out
+    assert load_camera(out).calibration.focal_px["sign"] == pytest.approx(F_TRUE, rel=0.01)
