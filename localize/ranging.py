@@ -452,15 +452,19 @@ def _add_offsets(
 
 def _gate_ranges(ranged: list[RangedBox], site: Site, settings: RangingSettings) -> list[RangedBox]:
     limit = floor_diameter(site) * (1 + settings.diameter_slack)
+
+    def say(metres: float) -> str:  # the site's units, as the user gave --min-range / --max-range
+        return f"{metres / site.scale:.4g} {site.units}"
+
     out = []
     for r in ranged:
         if r.ok and r.range < settings.min_range:
-            r = replace(r, gate=f"range {r.range:.3g} m is below min_range {settings.min_range:g} m")
+            r = replace(r, gate=f"range {say(r.range)} is below min_range {say(settings.min_range)}")
         elif r.ok and settings.max_range is not None and r.range > settings.max_range:
-            r = replace(r, gate=f"range {r.range:.3g} m is beyond max_range {settings.max_range:g} m")
+            r = replace(r, gate=f"range {say(r.range)} is beyond max_range {say(settings.max_range)}")
         elif r.ok and r.range > limit:
-            r = replace(r, gate=f"range {r.range:.3g} m is longer than the floor's diameter "
-                                f"({limit:.3g} m with slack): implausible")
+            r = replace(r, gate=f"range {say(r.range)} is longer than the floor's diameter "
+                                f"({say(limit)} with slack): implausible")
         out.append(r)
     if settings.duplicates == "best":
         best: dict[str, RangedBox] = {}

@@ -208,6 +208,19 @@ def test_implausible_boxes_are_gated(h, settings, match):
     assert gated[0].gate is not None and __import__("re").search(match, gated[0].gate)
 
 
+def test_range_gates_speak_the_sites_units():
+    """An inch site: --max-range 100 (inches) must not come back as 'max_range 2.54 m'."""
+    cam = _camera()
+    site = site_from_mapping({"name": "t", "units": "in", "floor": {"width": 400, "depth": 240},
+                              "landmarks": [{"class": "post", "x": 200, "y": 120, "width": 16, "depth": 8,
+                                             "height": 80}]})
+    h = 500.0 * 80 * 0.0254 / (150 * 0.0254)  # 150 inches to the face
+    settings = RangingSettings(offset="none", max_range=100 * 0.0254)
+    _, gated = observations_from_boxes([Detection("post", _centred_box(cam, h))], cam, site,
+                                       settings=settings)
+    assert gated[0].gate == "range 150 in is beyond max_range 100 in"
+
+
 def test_low_scores_and_duplicates_are_gated():
     cam, site = _camera(), _site()
     dets = [Detection("post", _centred_box(cam, 100), 0.5), Detection("post", _centred_box(cam, 90), 0.9),
