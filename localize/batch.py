@@ -80,11 +80,14 @@ def solve(
         solver.fit(obs, site)
         used = _used_mask(solver, len(obs))
         ok = solver.status_ == "ok"
+        message = solver.message_
+        if solver.status_ == "too_few_landmarks" and n_gated:
+            message += f"; {n_gated} box(es) gated (their reasons are in the ranges CSV)"
         pos = np.asarray(solver.position_, dtype=float)
         cov = np.asarray(solver.covariance_, dtype=float)
         records.append(PoseRecord(
             image=image, solver=name, x=float(pos[0]), y=float(pos[1]),
-            heading=solver.heading_ if ok else None, status=solver.status_, message=solver.message_,
+            heading=solver.heading_ if ok else None, status=solver.status_, message=message,
             n_detections=len(obs) + n_gated if n_detections is None else n_detections,
             n_used=int(used.sum()) if ok else 0, n_gated=n_gated,
             covariance=cov[:2, :2] if cov.shape[0] >= 2 else np.full((2, 2), np.nan),

@@ -254,14 +254,15 @@ def _trilaterate(args: argparse.Namespace) -> int:
     from workbench.site import load_site
 
     from .batch import make_solvers, solve, solver_names
-    from .io import read_ranges_csv
+    from .io import read_ranges_gated
 
     site = load_site(args.site)
     solvers = make_solvers(solver_names(args.solver), dict(args.param))
-    per_image, skipped = read_ranges_csv(args.ranges, site)
-    records = [r for image, obs in per_image.items() for r in solve(image, obs, solvers, site)]
-    if skipped and not args.quiet:
-        print(f"skipped {skipped} gated row(s) of {args.ranges}")
+    per_image, gated = read_ranges_gated(args.ranges, site)
+    records = [r for image, obs in per_image.items()
+               for r in solve(image, obs, solvers, site, n_gated=gated.get(image, 0))]
+    if gated and not args.quiet:
+        print(f"skipped {sum(gated.values())} gated row(s) of {args.ranges}")
     return _solve_and_write(args, site, records)
 
 

@@ -235,16 +235,24 @@ def read_ranges_csv(path: str | Path, site: Site) -> tuple[dict[str, list[Observ
     """``({image: observations}, n_skipped)`` from a ranges CSV (module docstring), in file order.
 
     Ranges and sigmas are in the site's units, bearings in degrees; rows are numbered from 2 (the
-    header is row 1), as a spreadsheet shows them.
+    header is row 1), as a spreadsheet shows them. An image whose every row is gated is kept, with
+    no observations, so that it gets a pose row (``too_few_landmarks``) rather than vanishing.
     """
+    out, gated = read_ranges_gated(path, site)
+    return out, sum(gated.values())
+
+
+def read_ranges_gated(path: str | Path, site: Site) -> tuple[dict[str, list[Observation]], dict[str, int]]:
+    """:func:`read_ranges_csv` with the skipped (gated) rows counted per image."""
     file = str(path)
     rows = _read_csv(path, ("image", "landmark", "range"))
     s = site.scale
     out: dict[str, list[Observation]] = {}
-    skipped = 0
+    gated: dict[str, int] = {}
     for i, row in enumerate(rows, start=2):
+        out.setdefault(row["image"], [])
         if row.get("gated"):
-            skipped += 1
+            gated[row["image"]] = gated.get(row["image"], 0) + 1
             continue
         name = row["landmark"]
         if name not in site.classes:
@@ -257,14 +265,14 @@ def read_ranges_csv(path: str | Path, site: Site) -> tuple[dict[str, list[Observ
         bearing = _float(row, "bearing", i, file)
         sb = _float(row, "sigma_bearing", i, file, positive=True)
         lm = site.landmark(name)
-        out.setdefault(row["image"], []).append(Observation(
+        out[row["image"]].append(Observation(
             landmark=name, position=(lm.x, lm.y), range=rng * s,
             sigma_range=None if sigma is None else sigma * s,
             bearing=None if bearing is None else math.radians(bearing),
             sigma_bearing=None if sb is None else math.radians(sb),
             score=_float(row, "score", i, file) or 1.0,
         ))
-    return out, skipped
+    return out, gated
 
 
 def ranged_rows(image: str, ranged: Iterable[RangedBox], site: Site) -> list[dict[str, Any]]:

@@ -295,3 +295,23 @@ def test_localize_from_a_model_uses_the_onnx_detector(tmp_path, monkeypatch):
     ok = [r for r in rows if r["status"] == "ok"]
     assert ok and all(math.hypot(float(r["x"]) - poses[r["image"]].x, float(r["y"]) - poses[r["image"]].y)
                       < 0.01 for r in ok)
+
+
+def test_trilaterate_keeps_images_whose_every_range_is_gated(tmp_path):
+    """An image with only gated rows (lwb localize --ranges-out) gets a pose row saying so; none vanishes."""
+    site = _tiny_site()
+    save_site(site, tmp_path / "site.yaml")
+    (tmp_path / "r.csv").write_text(
+        "image,landmark,range,gated\n"
+        "a,fridge,3.0,\na,shelf,3.2,\na,cart,2.9,\n"
+        "b,fridge,,truncated: touches the left image border\nb,shelf,,duplicate: detection 0\n")
+    out = tmp_path / "p.csv"
+    assert main(["trilaterate", "--ranges", str(tmp_path / "r.csv"), "--site", str(tmp_path / "site.yaml"),
+                 "--solver", "linear_ls", "--out", str(out), "--quiet"]) == 0
+    rows = {r["image"]: r for r in _rows(out)}
+    assert rows["a"]["status"] == "ok" and rows["a"]["n_gated"] == "0"
+    assert rows["b"]["status"] == "too_few_landmarks" and rows["b"]["n_gated"] == "2"
+    assert rows["b"]["message"] == ("LinearLS: 3 landmarks needed, 0 given; 2 box(es) gated "
+                                    "(their reasons are in the ranges CSV)")
+    obs, skipped = read_ranges_csv(tmp_path / "r.csv", site)
+    assert obs["b"] == [] and skipped == 2
