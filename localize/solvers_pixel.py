@@ -245,8 +245,13 @@ class PixelMLE(Solver):
         r, _ = model.range_rows(x)
         self.residuals_ = r * model.s[sel]
         if model.unit_weight:
-            self.covariance_ *= cost / max(int(sel.sum()) - 2, 1)
-            self.flags_.append("sigma_range unknown: covariance scaled by the residual variance")
+            dof = int(sel.sum()) - 2
+            if dof > 0:
+                self.covariance_ *= cost / dof
+                self.flags_.append("sigma_range unknown: covariance scaled by the residual variance")
+            else:  # two ranges fit exactly: a residual variance of 0 / 0 would claim a perfect fix
+                self.covariance_ = np.full((2, 2), np.nan)
+                self.flags_.append("sigma_range unknown and no redundancy: covariance unknown")
         self.cost_ = cost
 
 

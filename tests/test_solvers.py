@@ -219,6 +219,20 @@ def test_two_landmarks_pick_the_intersection_on_the_free_floor():
     assert est.status_ == "degenerate" and "mirror ambiguity: 2 solutions" in est.message_
 
 
+def test_two_ranges_without_sigma_give_no_covariance_rather_than_a_perfect_one():
+    """Two ranges fit exactly: their residual variance is 0 / 0, not a covariance of 1e-31 m^2."""
+    site = rect_site()
+    obs = [Observation("a", (2.0, 5.0), range=math.hypot(1.0, 3.5)),
+           Observation("b", (6.0, 5.0), range=math.hypot(3.0, 3.5))]
+    est = PixelMLE().fit(obs, site)
+    assert est.status_ == "ok" and err(est, (3.0, 1.5)) < 1e-9
+    assert np.isnan(est.covariance_).all()
+    assert "sigma_range unknown and no redundancy: covariance unknown" in est.flags_
+    est = PixelMLE().fit([*obs, Observation("c", (0.5, 0.5), range=math.hypot(2.5, 1.0) + 0.01)], site)
+    assert np.isfinite(est.covariance_).all() and np.trace(est.covariance_) > 1e-8
+    assert "sigma_range unknown: covariance scaled by the residual variance" in est.flags_
+
+
 def test_camera_on_the_landmarks_line_is_degenerate():
     L = np.array([[1.0, 3.0], [6.0, 3.0], [7.0, 3.0]])
     obs = [Observation(f"l{i}", tuple(p), range=abs(p[0] - 3.0), sigma_range=0.1) for i, p in enumerate(L)]
