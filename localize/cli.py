@@ -49,8 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path,
                    help="YAML of ranging settings (RangingSettings fields, lengths in metres)")
     p.add_argument("--offset", choices=("auto", "projective", "geometric", "reference", "none"),
-                   default="auto", help="centre correction; auto: projective, or geometric when the camera "
-                                        "has a calibration section")
+                   default="auto",
+                   help="centre correction (auto: projective, as lwb demo/report range; it uses the "
+                        "camera's intrinsics, geometric and reference use its calibration section)")
     p.add_argument("--dimension", choices=("height", "width"), help="box side to range with (height)")
     p.add_argument("--sigma-h", type=float, help="box height noise in px (1)")
     p.add_argument("--sigma-u", type=float, help="box centre noise in px (1)")
@@ -109,7 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 # --- handlers --------------------------------------------------------------------------------
 
 
-def _ranging_settings(args: argparse.Namespace, site: Any, camera: Any) -> Any:
+def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
     from workbench.config import from_mapping, load_yaml_mapping
 
     from .ranging import RangingSettings
@@ -122,11 +123,13 @@ def _ranging_settings(args: argparse.Namespace, site: Any, camera: Any) -> Any:
     for key in ("min_range", "max_range"):
         if getattr(args, key) is not None:
             data[key] = getattr(args, key) * site.scale
+    # auto is projective even for a calibrated camera: on the rendered ward (24 images, oracle boxes)
+    # projective ranged with 2.7 % MAPE, geometric 6.8 % with or without the calibration, and
+    # lwb demo/report range projectively with the calibrated camera too
     if args.offset != "auto":
         data["offset"] = args.offset
     elif "offset" not in data:
-        data["offset"] = "geometric" if camera.calibration is not None and not args.no_calibration \
-            else "projective"
+        data["offset"] = "projective"
     if args.skip_unknown_classes:
         data["unknown_classes"] = "gate"
     if args.no_calibration:
@@ -231,7 +234,7 @@ def _localize(args: argparse.Namespace) -> int:
 
     site, camera = load_site(args.site), load_camera(args.camera)
     solvers = make_solvers(solver_names(args.solver), dict(args.param))
-    settings = _ranging_settings(args, site, camera)
+    settings = _ranging_settings(args, site)
     if args.images and args.model is None:
         raise InputError("IMAGES go with --model only", field="images", show_value=False)
     if args.detections is not None:

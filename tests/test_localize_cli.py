@@ -315,3 +315,21 @@ def test_trilaterate_keeps_images_whose_every_range_is_gated(tmp_path):
                                     "(their reasons are in the ranges CSV)")
     obs, skipped = read_ranges_csv(tmp_path / "r.csv", site)
     assert obs["b"] == [] and skipped == 2
+
+
+def test_auto_offset_is_projective_even_with_a_calibrated_camera(tmp_path):
+    """As lwb demo/report range; the calibration section serves --offset geometric and reference."""
+    from workbench.camera import Calibration
+
+    site = _tiny_site()
+    _files(tmp_path, site, WIDE, n=2)
+    cal = WIDE.with_calibration(Calibration("reference", {lm.class_name: 260.0 for lm in site}, {}, "test"))
+    save_camera(cal, tmp_path / "cal.yaml")
+    for offset, method in (("auto", "projective"), ("geometric", "geometric"), ("reference", "reference")):
+        ranges = tmp_path / f"r_{offset}.csv"
+        assert main(["localize", "--detections", str(tmp_path / "d.json"), "--site",
+                     str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cal.yaml"), "--offset", offset,
+                     "--out", str(tmp_path / "p.csv"), "--ranges-out", str(ranges), "--border-margin", "0.5",
+                     "--quiet"]) == 0
+        used = {r["offset_method"].split(" ")[0] for r in _rows(ranges) if not r["gated"]}
+        assert used == {method}, (offset, used)
