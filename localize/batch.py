@@ -64,6 +64,14 @@ def crlb_bound(observations: Sequence[Observation], position: np.ndarray, headin
     return position_error_bound(J)
 
 
+def _gdop(observations: Sequence[Observation], position: np.ndarray) -> float:
+    from .uncertainty import gdop
+
+    if len(observations) < 2 or not np.isfinite(position).all():
+        return math.nan
+    return gdop(position, np.array([o.position for o in observations]))
+
+
 def solve(
     image: str,
     observations: Sequence[Observation],
@@ -94,6 +102,7 @@ def solve(
             crlb_bound=crlb_bound([o for o, u in zip(obs, used) if u], pos, solver.heading_)
             if ok else math.nan,
             flags=tuple(getattr(solver, "flags_", ())),
+            gdop=_gdop([o for o, u in zip(obs, used) if u], pos) if ok else math.nan,
         ))
     return records
 

@@ -13,7 +13,7 @@ Ranges CSV (``lwb trilaterate``): columns ``image, landmark, range`` and optiona
 with a non-empty ``gated`` column (as ``lwb localize --ranges-out`` writes for gated boxes) are
 skipped and counted.
 
-Poses CSV: one row per image and solver, see :data:`POSE_COLUMNS`.
+Poses CSV: one row per image and solver, see :data:`POSE_COLUMNS` (with GDOP and the 95 % ellipse).
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ from .ranging import Detection, RangedBox
 
 POSE_COLUMNS = (
     "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
-    "cov_xx", "cov_xy", "cov_yy", "crlb_bound", "flags",
+    "cov_xx", "cov_xy", "cov_yy", "crlb_bound", "gdop", "ellipse95_major", "ellipse95_minor",
+    "ellipse95_angle_deg", "flags",
 )
 RANGE_COLUMNS = (
     "image", "landmark", "score", "h_px", "range", "sigma", "bearing", "range_face", "offset",
@@ -79,11 +80,21 @@ class PoseRecord:
     covariance: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
     crlb_bound: float = math.nan
     flags: tuple[str, ...] = ()
+    gdop: float = math.nan
 
     def to_row(self, site: Site) -> dict[str, Any]:
-        """The CSV row in the site's units (covariances in units squared)."""
+        """The CSV row in the site's units (covariances in units squared).
+
+        ``ellipse95_*``: the 95 % confidence ellipse of the covariance (semi-axes, the major axis's
+        direction in degrees counter-clockwise from +x), empty where the covariance is unknown.
+        """
+        from .uncertainty import confidence_ellipse
+
         s = site.scale
         c = np.asarray(self.covariance, dtype=float)[:2, :2] / s**2
+        _, semi, angle = confidence_ellipse(c, 0.95)
+        if not np.isfinite(semi).all():
+            angle = math.nan
         return {
             "image": self.image,
             "solver": self.solver,
@@ -99,6 +110,10 @@ class PoseRecord:
             "cov_xy": _num(c[0, 1]),
             "cov_yy": _num(c[1, 1]),
             "crlb_bound": _num(self.crlb_bound / s),
+            "gdop": _num(self.gdop),
+            "ellipse95_major": _num(float(semi[0])),
+            "ellipse95_minor": _num(float(semi[1])),
+            "ellipse95_angle_deg": _num(math.degrees(angle)),
             "flags": ";".join(self.flags),
         }
 

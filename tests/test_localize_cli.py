@@ -333,3 +333,30 @@ def test_auto_offset_is_projective_even_with_a_calibrated_camera(tmp_path):
                      "--quiet"]) == 0
         used = {r["offset_method"].split(" ")[0] for r in _rows(ranges) if not r["gated"]}
         assert used == {method}, (offset, used)
+
+
+def test_poses_csv_has_gdop_and_the_95_percent_ellipse_in_site_units(tmp_path):
+    from workbench.localize.uncertainty import gdop
+
+    marks = [{"class": c, "x": x, "y": y, "width": 10, "depth": 10, "height": 30}
+             for c, x, y in (("a", 20, 180), ("b", 220, 180), ("c", 120, 10))]
+    site = site_from_mapping({"name": "inch", "units": "in", "floor": {"width": 240, "depth": 200},
+                              "landmarks": marks})
+    save_site(site, tmp_path / "site.yaml")
+    p = np.array([100.0, 80.0])
+    rows = "".join(f"q,{lm.class_name},{math.hypot(*(p - lm.position / 0.0254)):.6f},,{s}\n"
+                   for lm, s in zip(site, (1.0, 2.0, 4.0)))
+    (tmp_path / "r.csv").write_text("image,landmark,range,bearing,sigma\n" + rows)
+    assert main(["trilaterate", "--ranges", str(tmp_path / "r.csv"), "--site", str(tmp_path / "site.yaml"),
+                 "--solver", "pixel_mle", "--out", str(tmp_path / "p.csv"), "--quiet"]) == 0
+    (row,) = _rows(tmp_path / "p.csv")
+    xy = float(row["cov_xy"])
+    cov = np.array([[float(row["cov_xx"]), xy], [xy, float(row["cov_yy"])]])
+    ev, vec = np.linalg.eigh(cov)  # inches squared
+    assert float(row["ellipse95_major"]) == pytest.approx(math.sqrt(5.991465 * ev[1]), rel=1e-6)
+    assert float(row["ellipse95_minor"]) == pytest.approx(math.sqrt(5.991465 * ev[0]), rel=1e-6)
+    axis = math.degrees(math.atan2(vec[1, 1], vec[0, 1]))
+    turn = (float(row["ellipse95_angle_deg"]) - axis) % 180  # an axis is a line: 0 and 180 agree
+    assert min(turn, 180 - turn) < 1e-6
+    assert 1 < float(row["ellipse95_major"]) < 20  # inches: sigmas of 1 to 4 in
+    assert float(row["gdop"]) == pytest.approx(gdop(p, site.positions(["a", "b", "c"]) / 0.0254), rel=1e-6)
