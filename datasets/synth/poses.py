@@ -87,10 +87,31 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
             p = pts[ok[0]]
             break
     else:
-        p = _random_free(scene, rng, margin, height)
+        p = _farthest_free(scene, rng, target, lm, margin, height)
     look = math.atan2(target[1] - p[1], target[0] - p[0])
     jitter = float(np.clip(rng.normal(0, hfov / 5), -0.45 * hfov, 0.45 * hfov))
     return Pose(float(p[0]), float(p[1]), wrap_angle(look + jitter))
+
+
+def _farthest_free(
+    scene: Scene, rng: np.random.Generator, target: np.ndarray, lm, margin: float, height: float, n: int = 512
+) -> np.ndarray:
+    """A free floor point among the fifth farthest from ``target`` (in front of a wall-mounted landmark).
+
+    For a room too small for the wanted range (a low table seen by a camera at chest height): the
+    farthest views frame the landmark best; a random free point mostly showed a wall or cut it off.
+    """
+    x0, y0, x1, y1 = scene.site.bounds
+    pts = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
+    ok = scene.is_free(pts, margin, height=height)
+    if lm.mount == "wall":
+        ok &= (pts - lm.position) @ _front_normal(lm.yaw) > 0
+    pts = pts[ok]
+    if not len(pts):
+        return _random_free(scene, rng, margin, height)
+    d = np.linalg.norm(pts - target, axis=1)
+    far = np.flatnonzero(d >= np.quantile(d, 0.8))
+    return pts[far[int(rng.integers(len(far)))]]
 
 
 def _vertical_reach(z0: float, z1: float, height: float, pitch: float, half_fov: float) -> float:
