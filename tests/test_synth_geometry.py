@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.camera import Camera, Pose
-from workbench.datasets.synth import build_scene, path_poses, random_pose, render
+from workbench.camera import Camera, Pose, load_camera
+from workbench.datasets.synth import build_scene, calibration_captures, path_poses, random_pose, render
 from workbench.datasets.synth.geometry import clip_rect, convex_hull, convex_mask, make_lens, polygon_area
 from workbench.datasets.synth.scene import Person
 from workbench.site import load_site, site_from_mapping
@@ -184,7 +184,8 @@ def test_annotated_boxes_lie_inside_the_image_with_people_and_noise():
             assert scene.min_visible <= t.visible_fraction <= 1
             assert b.x1 == int(b.x1) and b.y2 == int(b.y2)
             ids = v.ids[int(b.y1) : int(b.y2), int(b.x1) : int(b.x2)] == t.index + 1
-            assert ids.any(0).all() or ids.any(1).all()  # the box is tight on the ID buffer
+            # tight: the landmark's pixels touch all four sides of its box
+            assert ids[0].any() and ids[-1].any() and ids[:, 0].any() and ids[:, -1].any()
     assert n > 0
 
 
@@ -200,6 +201,34 @@ def test_poses_are_never_inside_a_landmark_or_off_the_floor(name):
         assert not lm.contains(pts, 0.05).any(), lm.class_name
     steps = np.hypot(*np.diff(pts[150:], axis=0).T)  # chords of 0.08 m arcs
     assert (steps <= 0.08 + 1e-9).all() and np.median(steps) == pytest.approx(0.08, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("name", "camera"), [("ward", "robot-cam"), ("lab-room", "robot-cam"), ("lab-room", "phone-cam")]
+)
+def test_random_views_annotate_every_landmark_of_the_presets(name, camera):
+    # a landmark the cameras can never frame (a low table in the middle of a small room, seen from
+    # chest height) would be a class without training boxes
+    cam = load_camera(camera)
+    k = 160 / cam.width  # the same field of view, mount and pitch at a fraction of the pixels
+    cam = replace(cam, width=160, height=round(cam.height * k), fx=cam.fx * k, fy=cam.fy * k,
+                  cx=(cam.cx + 0.5) * k - 0.5, cy=(cam.cy + 0.5) * k - 0.5)
+    scene = build_scene(load_site(name), cam, "clean", clutter=3, min_size=2.0)
+    rng = np.random.default_rng(4)
+    counts = dict.fromkeys(scene.site.classes, 0)
+    for _ in range(50):
+        for t in render(scene, random_pose(scene, rng), rng, people=[], effects=False).annotated:
+            counts[t.class_name] += 1
+    assert min(counts.values()) >= 3, counts
+
+
+@pytest.mark.parametrize("name", ["ward", "lab-room"])
+def test_every_preset_landmark_can_be_calibrated_from_free_floor(name):
+    scene = build_scene(load_site(name), load_camera("robot-cam"), "clean", clutter=3)
+    distances = [d * 0.0254 for d in range(40, 101, 5)]
+    captures, _ = calibration_captures(scene, distances)
+    per_class = {c: sum(cap.class_name == c for cap in captures) for c in scene.site.classes}
+    assert min(per_class.values()) >= 8, per_class
 
 
 # --- polygon helpers --------------------------------------------------------------------------
