@@ -16,7 +16,9 @@ over ``s^2`` plus its boundary, not to the floor's area.
 
 The answer is the centroid of the largest 8-connected cluster of cells (what DBSCAN with
 ``eps = s sqrt(2)`` and ``min_samples=1`` returns, computed with ``scipy.ndimage.label`` on the
-region's bitmap, which is ~50x faster for the same labels).
+region's bitmap, which is ~50x faster for the same labels), unless a second cluster is nearly as
+large: two mirror-image regions (two landmarks, or collinear ones) are told apart by the free floor
+and the bearings, as the other solvers do, or the answer is ``degenerate``.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from scipy import ndimage
 
 from ..site import Site
 from .observations import Observation
-from .solvers_base import Solver, SolverFailure, require_landmarks, unused_flag
+from .solvers_base import Solver, SolverFailure, break_tie, require_landmarks, unused_flag
 
 
 @dataclass(frozen=True)
@@ -68,9 +70,11 @@ class Region(Solver):
 
     Parameters: ``err`` (initial annulus half-width, m), ``step`` (its growth, m), ``max_err`` (give up
     beyond: ``no_solution``), ``resolution`` (cell size, m), ``coarse`` (the largest cell size to start
-    from, m), ``max_cells`` (refining stops at a coarser level rather than hold more cells; flagged).
+    from, m), ``max_cells`` (refining stops at a coarser level rather than hold more cells; flagged),
+    ``tie_ratio`` (a second cluster with at least this share of the largest's cells is a mirror rival:
+    the free floor, then the bearings choose, else the status is ``degenerate``).
 
-    Attributes: ``position_`` (centroid of the largest cluster), ``covariance_`` (that cluster's
+    Attributes: ``position_`` (centroid of the chosen cluster), ``covariance_`` (that cluster's
     spread plus the cell's own ``s^2 / 12``), ``residuals_`` (``D_i - d_i``, metres), ``region_``
     (:class:`RegionResult`), ``err_``, ``status_``, ``message_``, ``flags_``. With a site, only cells on
     the free floor count, so the estimate is always on it.
@@ -79,13 +83,15 @@ class Region(Solver):
     min_landmarks = 2
 
     def __init__(self, err: float = 0.05, step: float = 0.05, max_err: float = 3.0,
-                 resolution: float = 0.01, coarse: float = 0.32, max_cells: int = 1_000_000) -> None:
+                 resolution: float = 0.01, coarse: float = 0.32, max_cells: int = 1_000_000,
+                 tie_ratio: float = 0.5) -> None:
         self.err = err
         self.step = step
         self.max_err = max_err
         self.resolution = resolution
         self.coarse = coarse
         self.max_cells = max_cells
+        self.tie_ratio = tie_ratio
 
     def _validate_params(self) -> None:
         for name in ("step", "resolution", "coarse"):
@@ -114,7 +120,11 @@ class Region(Solver):
                                f"{self.resolution:g} m, so it stops at {size:g} m cells")
         labels = _clusters(cells, size)
         counts = np.bincount(labels)
-        chosen = int(np.argmax(counts))
+        try:
+            chosen = self._choose(cells, labels, counts, L, a, site)
+        except SolverFailure:
+            self.region_ = RegionResult(cells, labels, -1, size, err)  # both lobes stay inspectable
+            raise
         if len(counts) > 1:
             self.flags_.append(f"clusters:{len(counts)} (the largest, {counts[chosen]} of {len(cells)} "
                                "cells, gives the estimate)")
@@ -125,6 +135,23 @@ class Region(Solver):
         spread = np.cov(mine.T) if len(mine) > 1 else np.zeros((2, 2))
         self.covariance_ = spread + np.eye(2) * size**2 / 12
         self.residuals_ = D - np.linalg.norm(self.position_ - L, axis=1)
+
+    def _choose(self, cells: np.ndarray, labels: np.ndarray, counts: np.ndarray, L: np.ndarray,
+                a: dict[str, np.ndarray], site: Site | None) -> int:
+        """The largest cluster; but where the landmarks are (nearly) collinear, so that the region has a
+        mirror image, and another cluster holds at least ``tie_ratio`` of its cells, the mirror rules of
+        :mod:`~workbench.localize.solvers_base` (free floor, bearings) decide, or ``degenerate``.
+        """
+        order = np.argsort(-counts, kind="stable")
+        rivals = [int(k) for k in order if counts[k] >= self.tie_ratio * counts[order[0]]]
+        if len(rivals) == 1 or not _collinear(L):
+            return int(order[0])
+        centroids = [cells[labels == k].mean(0) for k in rivals]
+        idx, why = break_tie(centroids, a, site)
+        if idx < 0:
+            sizes = ", ".join(str(counts[k]) for k in rivals)
+            raise SolverFailure("degenerate", f"{why} (clusters of {sizes} cells)")
+        return rivals[idx]
 
     def _search(
         self, L: np.ndarray, D: np.ndarray, err: float, site: Site | None
@@ -157,6 +184,14 @@ class Region(Solver):
         if site is not None and len(cells):
             cells = cells[site.is_free(cells)]
         return cells, size
+
+
+def _collinear(L: np.ndarray, ratio: float = 0.15) -> bool:
+    """Whether the landmarks lie nearly on one line (two always do): the ranges then admit a mirror."""
+    if len(L) < 3:
+        return True
+    sv = np.linalg.svd(L - L.mean(0), compute_uv=False)
+    return bool(sv[1] < ratio * sv[0])
 
 
 def _admits(c: np.ndarray, L: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: float) -> np.ndarray:

@@ -221,11 +221,11 @@ def choose_mirror(
     if len(keep) == 1 or costs[keep[1]] - costs[keep[0]] > cost_gap:
         return keep[0], None
     candidates = [candidates[i] for i in keep]
-    idx, why = _break_tie(candidates, arrays, site)
+    idx, why = break_tie(candidates, arrays, site)
     return (keep[idx] if idx >= 0 else -1), why
 
 
-def _break_tie(
+def break_tie(
     candidates: Sequence[np.ndarray], arrays: dict[str, np.ndarray], site: Site | None
 ) -> tuple[int, str | None]:
     """The free floor first, then the bearings; ``(-1, why)`` when both candidates remain."""

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -93,8 +95,15 @@ def test_two_landmarks_give_two_lobes_and_the_site_removes_the_one_outside():
     two = np.array([[2.0, 5.0], [6.0, 5.0]])
     truth = np.array([3.0, 1.5])
     obs = ranges_obs(exact(two, truth), two)
-    est = Region(err=0.05).fit(obs)
-    assert est.region_.n_clusters == 2 and any(f.startswith("clusters:2") for f in est.flags_)
+    est = Region(err=0.05).fit(obs)  # two lobes of the same size, nothing to tell them apart
+    assert est.status_ == "degenerate" and est.region_.n_clusters == 2 and est.region_.chosen == -1
+    assert re.search(r"Region: mirror ambiguity: 2 solutions .*\(no site given to decide\).* \(clusters of "
+                     r"\d+, \d+ cells\)", est.message_)
+    # the bearings tell the mirror images apart (they reverse the landmarks' order)
+    b = [math.atan2(y - truth[1], x - truth[0]) - math.pi / 2 for x, y in two]
+    est = Region(err=0.05).fit([replace(o, bearing=bi) for o, bi in zip(obs, b)])
+    assert est.status_ == "ok" and np.hypot(*(est.position_ - truth)) < 0.02
+    assert any(f.startswith("clusters:2") for f in est.flags_)
     est = Region(err=0.05).fit(obs, rect_site())
     assert est.region_.n_clusters == 1
     assert np.hypot(*(est.position_ - truth)) < 0.02
