@@ -117,8 +117,14 @@ def make_solvers(names: Iterable[str], params: Mapping[str, Any] | None = None) 
         every = sorted({p for n in SOLVERS for p in SOLVERS[n]._param_names()})
         raise ConfigError(f"no solver has a parameter {unknown[0]!r}.{suggest(unknown[0], every)} "
                           f"Parameters: {', '.join(every)}", field=unknown[0], show_value=False)
-    return {n: make_solver(n, **{k: v for k, v in params.items() if k in SOLVERS[n]._param_names()})
-            for n in names}
+    solvers = {n: make_solver(n, **{k: v for k, v in params.items() if k in SOLVERS[n]._param_names()})
+               for n in names}
+    for solver in solvers.values():  # a bad value is a one-line error now, not a traceback at the first fit
+        try:
+            solver._validate_params()
+        except ValueError as exc:
+            raise ConfigError(f"{type(solver).__name__}: {exc}", field="param", show_value=False) from None
+    return solvers
 
 
 def localize_frames(

@@ -112,6 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
     from workbench.config import from_mapping, load_yaml_mapping
+    from workbench.errors import ConfigError
 
     from .ranging import RangingSettings
 
@@ -120,7 +121,14 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
              "border_margin": args.border_margin, "min_score": args.min_score,
              "duplicates": args.duplicates}
     data.update({k: v for k, v in flags.items() if v is not None})
-    for key in ("min_range", "max_range"):
+    lo, hi = args.min_range, args.max_range
+    if lo is not None and not lo >= 0:
+        raise ConfigError(f"--min-range must be >= 0 ({site.units}). Got {lo:g} instead.", field="min_range",
+                          show_value=False)
+    if hi is not None and not hi > (lo if lo is not None else 0.0):
+        raise ConfigError(f"--max-range must exceed --min-range ({lo or 0:g} {site.units}). Got {hi:g} "
+                          "instead.", field="max_range", show_value=False)
+    for key in ("min_range", "max_range"):  # checked here, in the site's units the user typed
         if getattr(args, key) is not None:
             data[key] = getattr(args, key) * site.scale
     # auto is projective even for a calibrated camera: on the rendered ward (24 images, oracle boxes)

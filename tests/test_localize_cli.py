@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -360,3 +361,23 @@ def test_poses_csv_has_gdop_and_the_95_percent_ellipse_in_site_units(tmp_path):
     assert min(turn, 180 - turn) < 1e-6
     assert 1 < float(row["ellipse95_major"]) < 20  # inches: sigmas of 1 to 4 in
     assert float(row["gdop"]) == pytest.approx(gdop(p, site.positions(["a", "b", "c"]) / 0.0254), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--param", "loss=hubr", "--solver", "pixel_mle"],
+         r"^lwb localize: error: param: PixelMLE: loss must be one of .*Did you mean 'huber'\? Got 'hubr'"),
+        (["--min-range", "50", "--max-range", "20"],
+         r"^lwb localize: error: max_range: --max-range must exceed --min-range \(50 in\)\. Got 20"),
+        (["--min-range", "-5"], r"^lwb localize: error: min_range: --min-range must be >= 0 \(in\)\. Got -5"),
+    ],
+)
+def test_bad_flags_are_one_line_errors_in_site_units(tmp_path, capsys, extra, match):
+    site = _tiny_site()
+    _files(tmp_path, site, WIDE, n=1)
+    code = main(["localize", "--detections", str(tmp_path / "d.json"), "--site", "lab-room",
+                 "--camera", str(tmp_path / "cam.yaml"), "--skip-unknown-classes", "--out",
+                 str(tmp_path / "p.csv"), *extra])
+    assert code == 2
+    assert re.search(match, capsys.readouterr().err)
