@@ -216,13 +216,24 @@ def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
     from workbench.io_utils import atomic_open
 
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    curves = {m["solver"]: np.sort([r["error"] for r in evaluation.errors if r["solver"] == m["solver"]
+                                    and r["status"] == "ok" and math.isfinite(r["error"])])
+              for m in evaluation.metrics}
+    every = np.concatenate([*curves.values(), np.zeros(0)])
+    positive = every[every > 0]
+    # one estimate far off (a wrong mirror, a false detection) would squash every other curve into the
+    # left edge of a linear axis
+    log = positive.size > 1 and positive.max() > 20 * np.median(positive)
     for m in evaluation.metrics:
-        e = np.sort([r["error"] for r in evaluation.errors if r["solver"] == m["solver"]
-                     and r["status"] == "ok" and math.isfinite(r["error"])])
+        e = curves[m["solver"]]
         if e.size:
+            if log:
+                e = np.maximum(e, positive.min())
             # success rate caps the curve: failures never reach any error level
             ax.step(e, np.arange(1, e.size + 1) / m["n_images"], where="post", label=m["solver"])
-    ax.set_xlabel(f"position error ({evaluation.units or 'site units'})")
+    if log:
+        ax.set_xscale("log")
+    ax.set_xlabel(f"position error ({evaluation.units or 'site units'}{', log scale' if log else ''})")
     ax.set_ylabel("fraction of images")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
