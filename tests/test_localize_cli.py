@@ -381,3 +381,37 @@ def test_bad_flags_are_one_line_errors_in_site_units(tmp_path, capsys, extra, ma
                  str(tmp_path / "p.csv"), *extra])
     assert code == 2
     assert re.search(match, capsys.readouterr().err)
+
+
+def test_localize_from_a_real_onnx_model_never_imports_torch(tmp_path):
+    """--model with a real exported ONNX file (an untrained detector: the path matters, not the boxes)."""
+    import cv2
+    import torch
+
+    from workbench.export.onnx_export import export_onnx
+    from workbench.training.model import build_model, config_for
+
+    site = _tiny_site()
+    _files(tmp_path, site, WIDE, n=1)
+    torch.manual_seed(0)
+    export_onnx(build_model(config_for("n", len(site.classes))).eval(), tmp_path / "m.onnx",
+                classes=site.classes, imgsz=64)
+    (tmp_path / "imgs").mkdir()
+    for i in range(2):
+        cv2.imwrite(str(tmp_path / "imgs" / f"f{i}.png"), np.full((480, 640, 3), 60 * i, np.uint8))
+    m, imgs, s, c, p = (str(tmp_path / n) for n in ("m.onnx", "imgs", "site.yaml", "cam.yaml", "p.csv"))
+    code = f"""
+import sys
+from workbench.cli import main
+rc = main(["localize", "--model", {m!r}, {imgs!r}, "--site", {s!r}, "--camera", {c!r}, "--solver", "all",
+           "--min-score", "0", "--out", {p!r}, "--quiet"])
+assert rc == 0, rc
+mods = [k for k in sys.modules if k == "torch" or k.startswith("torch.")]
+assert not mods, mods[:5]
+print("ok")
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "ok"
+    rows = _rows(tmp_path / "p.csv")
+    assert sorted({r["image"] for r in rows}) == ["f0.png", "f1.png"] and len(rows) == 2 * 6
