@@ -98,6 +98,42 @@ def test_units_convert_and_round_trip(tmp_path):
         ),
         ({"floor": {"polygon": [[0, 0], [1, 1]]}}, r"floor\.polygon: must be at least 3"),
         ({"landmarks": []}, r"landmarks: must be a non-empty list"),
+        (
+            {"landmarks": [{"class": "a", "x": 9, "y": 1, "width": 0.5, "depth": 0.5, "height": 1}]},
+            r"^site\.yaml: landmarks\[0\]: .*footprint corner \(8\.75, 0\.75\) is off the floor "
+            r"\(x 0\.\.8, y 0\.\.6\)\. Got 'a' instead",
+        ),
+        (
+            {
+                "landmarks": [
+                    {"class": "a", "x": 1, "y": 1, "width": 1, "depth": 1, "height": 1},
+                    {"class": "b", "x": 3, "y": 1, "width": 1, "depth": 1, "height": 1, "hieght": 2},
+                ]
+            },
+            r"^site\.yaml: landmarks\[1\]\.hieght: unknown landmark key 'hieght'\. Did you mean 'height'",
+        ),
+        (
+            {
+                "landmarks": [
+                    {"class": "a", "x": 1, "y": 1, "width": 1, "depth": 1, "height": 1,
+                     "center_offsets": {"vertex": -0.1, "vertical_edge": 0.2, "horizontal_edge": 0.1}},
+                ]
+            },
+            r"landmarks\[0\]\.center_offsets\.vertex: must be positive\. Got -0\.1",
+        ),
+        (  # an L-shaped floor: every corner of the long thin box is on the floor, its middle is not
+            {
+                "floor": {"polygon": [[0, 0], [4, 0], [4, 2], [2, 2], [2, 4], [0, 4]]},
+                "landmarks": [{"class": "a", "x": 2.2, "y": 2.2, "width": 3, "depth": 0.2, "height": 1,
+                               "yaw": -45}],
+            },
+            r"landmarks\[0\]: landmark lies outside the floor: a wall cuts through its footprint",
+        ),
+        (
+            {"units": "in",
+             "landmarks": [{"class": "a", "x": 1, "y": 1, "width": 1, "depth": 1, "height": -2}]},
+            r"^site\.yaml: landmarks\[0\]\.height: must be positive\. Got -2 instead",
+        ),
     ],
 )
 def test_site_errors_name_file_field_value(change, match):
@@ -176,6 +212,11 @@ def test_bearing_inverts_projection_with_distortion_and_pitch():
         ({"distortion": [1, 2]}, r"distortion: must be 4 or 5"),
         ({"pitch": 95}, r"pitch: must lie strictly between"),
         ({"focal": 3}, r"unknown camera key 'focal'"),
+        ({"cx": 5000}, r"^cam\.yaml: cx: the principal point must lie inside the image \(-0\.5 \.\. 639\.5"),
+        ({"cy": -3}, r"cy: the principal point must lie inside the image \(-0\.5 \.\. 479\.5\)\. Got -3"),
+        ({"calibration": {"fits": [1, 2]}}, r"calibration\.fits: must map landmark classes to"),
+        ({"calibration": {"focal_px": {"shelf": -3}}}, r"calibration\.focal_px\.shelf: must be a positive"),
+        ({"mount_height": -1}, r"mount_height: must be a number >= 0\. Got -1"),
     ],
 )
 def test_camera_errors(change, match):

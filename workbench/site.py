@@ -323,7 +323,15 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
     where = f"landmarks[{i}]"
     if not isinstance(data, Mapping):
         raise InputError("must be a mapping", file=file, field=where, value=data)
-    check_keys(data, _LANDMARK_KEYS, what="landmark", file=file)
+    for key in data:
+        if key not in _LANDMARK_KEYS:  # check_keys would name the key without the landmark it is in
+            raise InputError(
+                f"unknown landmark key {key!r}.{suggest(str(key), _LANDMARK_KEYS)} "
+                f"Valid keys: {', '.join(sorted(_LANDMARK_KEYS))}",
+                file=file,
+                field=f"{where}.{key}",
+                show_value=False,
+            )
     name = data.get("class")
     if not isinstance(name, str) or not name.strip():
         raise InputError("must be a non-empty string", file=file, field=f"{where}.class", value=name)
@@ -337,7 +345,10 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
             raise InputError("must be a mapping", file=file, field=f"{where}.center_offsets", value=raw)
         check_keys(raw, _OFFSET_KEYS, what="center_offsets", file=file)
         offsets = CenterOffsets(
-            *(_number(raw, k, f"{where}.center_offsets", file, scale=scale) for k in _OFFSET_KEYS)
+            *(
+                _number(raw, k, f"{where}.center_offsets", file, positive=True, scale=scale)
+                for k in _OFFSET_KEYS
+            )
         )
     num = {k: _number(data, k, where, file, scale=scale) for k in ("x", "y")}
     size = {
@@ -362,6 +373,50 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
     )
 
 
+def _edges_cross(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether an edge of closed polygon ``a`` properly crosses an edge of closed polygon ``b``."""
+    p, r = a[:, None, :], (np.roll(a, -1, axis=0) - a)[:, None, :]
+    q, t = b[None, :, :], (np.roll(b, -1, axis=0) - b)[None, :, :]
+
+    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    denom = cross(r, t)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ua, ub = cross(q - p, t) / denom, cross(q - p, r) / denom
+    eps = 1e-9  # touching (a sign flush against a wall) is not crossing
+    return bool(np.any((np.abs(denom) > 1e-15) & (ua > eps) & (ua < 1 - eps) & (ub > eps) & (ub < 1 - eps)))
+
+
+def _check_on_floor(lm: Landmark, i: int, floor: np.ndarray, scale: float, file: str | None) -> None:
+    """The whole footprint on the floor: every corner inside, and no wall (of a concave floor) cutting it."""
+    fp = lm.footprint()
+    outside = ~points_in_polygon(fp, floor)
+    if outside.any():
+        x, y = fp[np.argmax(outside)] / scale
+        xmin, ymin = floor.min(0) / scale
+        xmax, ymax = floor.max(0) / scale
+        raise InputError(
+            f"landmark lies outside the floor: its footprint corner ({x:.4g}, {y:.4g}) is off the floor "
+            f"(x {xmin:.4g}..{xmax:.4g}, y {ymin:.4g}..{ymax:.4g})",
+            file=file,
+            field=f"landmarks[{i}]",
+            value=lm.class_name,
+        )
+    poking = lm.contains(floor, margin=-_TOL)
+    if poking.any() or _edges_cross(fp, floor):
+        what = "a wall"
+        if poking.any():
+            x, y = floor[np.argmax(poking)] / scale
+            what = f"the floor's corner ({x:.4g}, {y:.4g})"
+        raise InputError(
+            f"landmark lies outside the floor: {what} cuts through its footprint",
+            file=file,
+            field=f"landmarks[{i}]",
+            value=lm.class_name,
+        )
+
+
 def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Site:
     check_keys(data, _SITE_KEYS, what="site", file=file)
     units = data.get("units", "m")
@@ -381,11 +436,7 @@ def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Si
                 value=lm.class_name,
             )
         seen[lm.class_name] = i
-        outside = ~points_in_polygon(lm.footprint(), floor)
-        if outside.any():
-            raise InputError(
-                "landmark lies outside the floor", file=file, field=f"landmarks[{i}]", value=lm.class_name
-            )
+        _check_on_floor(lm, i, floor, scale, file)
         if lm.z + lm.height > wall_height + _TOL:
             raise InputError(
                 f"landmark top ({(lm.z + lm.height) / scale:g}) is above the wall height",
