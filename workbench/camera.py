@@ -218,6 +218,10 @@ def _finite(data: Mapping[str, Any], key: str, file: str | None, default: float)
     return float(v)
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _parse_calibration(raw: Any, file: str | None) -> Calibration | None:
     if raw is None:
         return None
@@ -235,6 +239,15 @@ def _parse_calibration(raw: Any, file: str | None) -> Calibration | None:
                 "must be a positive number", file=file, field=f"calibration.focal_px.{k}", value=v
             )
     fits = raw.get("fits") or {}
+    if not isinstance(fits, Mapping) or not all(
+        isinstance(v, Mapping) and all(_is_number(x) for x in v.values()) for v in fits.values()
+    ):
+        raise InputError(
+            "must map landmark classes to {parameter: number} mappings",
+            file=file,
+            field="calibration.fits",
+            value=fits,
+        )
     return Calibration(
         str(raw.get("method", "reference")),
         {str(k): float(v) for k, v in focal.items()},
@@ -270,6 +283,14 @@ def camera_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> 
             "must lie strictly between -90 and 90 degrees", file=file, field="pitch", value=pitch
         )
     cx, cy = _finite(data, "cx", file, (size[0] - 1) / 2), _finite(data, "cy", file, (size[1] - 1) / 2)
+    for key, c, n in (("cx", cx, size[0]), ("cy", cy, size[1])):
+        if not -0.5 <= c <= n - 0.5:  # OpenCV pixel centres: the image spans -0.5 .. n - 0.5
+            raise InputError(
+                f"the principal point must lie inside the image (-0.5 .. {n - 0.5:g})",
+                file=file,
+                field=key,
+                value=c,
+            )
     mount = data.get("mount_height", 1.2 / scale)
     if isinstance(mount, bool) or not isinstance(mount, int | float) or not math.isfinite(mount) or mount < 0:
         raise InputError("must be a number >= 0", file=file, field="mount_height", value=mount)
