@@ -14,6 +14,7 @@ from workbench.camera import Camera, Pose, load_camera
 from workbench.datasets.synth import build_scene, calibration_captures, path_poses, random_pose, render
 from workbench.datasets.synth.geometry import clip_rect, convex_hull, convex_mask, make_lens, polygon_area
 from workbench.datasets.synth.scene import Person
+from workbench.errors import InputError
 from workbench.site import load_site, site_from_mapping
 
 
@@ -201,6 +202,13 @@ def test_poses_are_never_inside_a_landmark_or_off_the_floor(name):
         assert not lm.contains(pts, 0.05).any(), lm.class_name
     steps = np.hypot(*np.diff(pts[150:], axis=0).T)  # chords of 0.08 m arcs
     assert (steps <= 0.08 + 1e-9).all() and np.median(steps) == pytest.approx(0.08, abs=1e-3)
+
+
+def test_a_camera_above_the_ceiling_is_refused():
+    cam = replace(pinhole(height=3.0), source="cam.yaml")
+    with pytest.raises(InputError, match=r"^cam\.yaml: mount_height: the camera must be mounted between the "
+                       r"floor and the ceiling of site 't' \(wall height 2\.5 m\)\. Got 3\.0 instead"):
+        build_scene(small_site(), cam, "clean")
 
 
 @pytest.mark.parametrize(
