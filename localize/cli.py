@@ -62,8 +62,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duplicates", choices=("best", "keep"), help="several boxes of one class (best)")
     p.add_argument("--skip-unknown-classes", action="store_true",
                    help="gate boxes of classes the site lacks instead of stopping")
-    p.add_argument("--no-calibration", action="store_true", help="ignore the camera's calibration section")
-    p.add_argument("--no-off-axis", action="store_true", help="no off-axis correction (the reference works')")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="ignore the camera's calibration section (geometric and reference offsets use it)")
+    p.add_argument("--no-off-axis", action="store_true",
+                   help="no off-axis correction, as the reference works (pinhole offsets: geometric, "
+                        "reference, none; projective models the whole camera)")
     p.set_defaults(func=_localize)
 
     p = sub.add_parser("trilaterate", help="camera poses straight from measured ranges (CSV)",
