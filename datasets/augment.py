@@ -103,7 +103,9 @@ def preset_transforms(name: str, *, fill: int = 114) -> list[Any]:
         return []
     if name == "photometric":
         return _photometric("medium")
-    border = {"border_mode": cv2.BORDER_CONSTANT, "fill": fill}
+    # keep_ratio: one scale for x and y (as Ultralytics). Independent factors (albumentations' default)
+    # stretched landmarks by up to 1.5 / 0.5 = 3x, and a landmark's shape is known from the site.
+    border = {"border_mode": cv2.BORDER_CONSTANT, "fill": fill, "keep_ratio": True}
     if name == "light":
         return [
             A.HorizontalFlip(p=0.5),

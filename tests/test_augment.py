@@ -507,3 +507,14 @@ def test_one_augmenter_shared_by_threads_stays_deterministic():
     with ThreadPoolExecutor(4) as pool:
         got = list(pool.map(lambda s: aug.apply(_image(), BOXES, IDS, seed=s)[0].tobytes(), range(12)))
     assert got == expected
+
+
+@pytest.mark.parametrize("preset", ["light", "medium", "heavy"])
+def test_preset_scaling_keeps_the_aspect_ratio(preset):
+    aug = Augmenter(preset)
+    scales = []
+    for seed in range(12):
+        _, _, _, record = aug.run(_image(), BOXES, seed=seed)
+        scales += [t["params"]["scale"] for t in record if t["name"] == "Affine"]
+    assert scales and all(s["x"] == s["y"] for s in scales)
+    assert len({s["x"] for s in scales}) > 1  # it does scale
