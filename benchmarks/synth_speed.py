@@ -22,8 +22,12 @@ from workbench.datasets.synth import build_scene, random_pose, render, render_da
 from workbench.datasets.synth.effects import encode_jpeg, jpeg_quality
 from workbench.site import load_site
 
+GOAL = 20.0  # images per second at 640x480 (issue 3)
+
 
 def views_per_second(scene, n: int, encode: bool) -> float:
+    warm = np.random.default_rng([1, 0])
+    render(scene, random_pose(scene, warm), warm)  # first-call costs (allocation, caches) are not speed
     start = time.perf_counter()
     for i in range(n):
         rng = np.random.default_rng([0, i])
@@ -76,6 +80,11 @@ def main() -> None:
     print("  ".join(f"{h:>14}" for h in head))
     for r in rows:
         print("  ".join([f"{r[0]:>14}", f"{r[1]:>14}", f"{r[2]:>14}", *(f"{v:>14.2f}" for v in r[3:])]))
+    vga = [r for r in rows if r[1] == "640x480"]
+    worst = min(vga, key=lambda r: r[6])
+    verdict = "met" if worst[6] >= GOAL else "NOT met"
+    print(f"goal: >= {GOAL:g} images/s at 640x480 on one core, files written: {verdict} "
+          f"(slowest: {worst[2]} profile, {worst[6]:.1f} images/s)")
 
 
 if __name__ == "__main__":
