@@ -228,6 +228,10 @@ def test_render_dataset_refuses_bad_arguments(site, camera, tmp_path):
     (tmp_path / "full" / "x.txt").write_text("x")
     with pytest.raises(InputError, match="output folder is not empty"):
         render_dataset(site, camera, tmp_path / "full", n_images=1, seed=0)
+    (tmp_path / "full" / "poses.csv").write_text("an earlier render's")
+    with pytest.raises(ConfigError, match=r"min_visible must lie in \[0, 1\]\. Got 2 instead"):
+        render_dataset(site, camera, tmp_path / "full", n_images=1, seed=0, min_visible=2, overwrite=True)
+    assert (tmp_path / "full" / "poses.csv").exists()  # a refused run never clears OUT, even with overwrite
 
 
 def test_cli_synth(site, camera, tmp_path, capsys):

@@ -21,6 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from workbench.camera import Camera
+from workbench.config import require
 from workbench.errors import InputError
 from workbench.site import Landmark, Site
 from workbench.units import unit_scale
@@ -328,10 +329,10 @@ def build_scene(
     the seed of any dataset rendered from the scene, so train and test sets show the same site.
     ``min_visible`` and ``min_size`` (pixels) decide which landmarks are annotated.
     """
-    if not 0 <= min_visible <= 1:
-        raise ValueError(f"min_visible must lie in [0, 1]. Got {min_visible} instead.")
-    if clutter < 0:
-        raise ValueError(f"clutter must be >= 0. Got {clutter} instead.")
+    # ConfigError (a ValueError): `lwb synth --min-visible 2` gets a one-line error, not a traceback
+    require(0 <= min_visible <= 1, "min_visible", "lie in [0, 1]", min_visible)
+    require(clutter >= 0, "clutter", "be >= 0", clutter)
+    require(min_size >= 0, "min_size", "be >= 0", min_size)
     if not 0 < camera.mount_height < site.wall_height:
         # above the ceiling every view is the ceiling's back: a dataset of grey images
         raise InputError(

@@ -302,7 +302,6 @@ def render_dataset(
     require(0 <= val_fraction < 1, "val_fraction", "lie in [0, 1)", val_fraction)
     require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
     formats = _check_formats(formats)
-    out = _prepare_out(out, overwrite)
     prof = get_profile(profile)
     from tqdm import tqdm
 
@@ -312,6 +311,7 @@ def render_dataset(
         )
         if scene.profile != prof:
             scene = scene.with_profile(prof)
+        out = _prepare_out(out, overwrite)  # after every check: --overwrite must not clear OUT for an error
         split = _splits(n_images, val_fraction, mode, seed)
         if mode == "path":
             poses = path_poses(scene, np.random.default_rng([seed, _PATH_STREAM]), n_images, step=speed / fps)
@@ -405,13 +405,13 @@ def render_calibration(
         dist_in,
     )
     formats = _check_formats(formats)
-    out = _prepare_out(out, overwrite)
     prof = get_profile(profile).without_people()
     from tqdm import tqdm
 
     with _Threads():
         scene = scene or build_scene(site, camera, prof, site_seed=site_seed, clutter=clutter)
         scene = scene.with_profile(prof)
+        out = _prepare_out(out, overwrite)  # after every check: --overwrite must not clear OUT for an error
         captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
         writer = _Writer(scene, out)
         rows = []
