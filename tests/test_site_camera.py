@@ -256,3 +256,13 @@ def test_preset_landmarks_face_into_the_room(preset):
         front = np.array([math.sin(lm.yaw), -math.cos(lm.yaw)])  # local -y turned by yaw
         ahead = lm.position + front * (max(lm.width, lm.depth) / 2 + 0.3)
         assert x0 < ahead[0] < x1 and y0 < ahead[1] < y1, lm.class_name
+
+
+def test_a_folder_named_like_a_preset_does_not_hide_it(tmp_path, monkeypatch):
+    (tmp_path / "ward").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_site("ward").name == "ward"
+    with pytest.raises(InputError, match=r"nope\.yaml: file not found"):
+        load_site("nope.yaml")
+    with pytest.raises(InputError, match=r"no site preset or file of that name\. Did you mean 'ward'"):
+        load_site("wardd")

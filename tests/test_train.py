@@ -115,7 +115,7 @@ def test_settings_load_from_yaml(tmp_path):
     assert (s.imgsz, s.epochs, s.no_flip_classes) == (160, 5, ("red",))
     cfg.write_text("imgsz: 100\n", encoding="utf-8")
     with pytest.raises(
-        ConfigError, match=r"cfg.yaml: imgsz: imgsz must be a multiple of 32. Got 100 instead."
+        ConfigError, match=r"cfg.yaml: imgsz must be a multiple of 32. Got 100 instead."
     ):
         load_settings(TrainSettings, cfg)
 

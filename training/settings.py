@@ -4,7 +4,7 @@
 >>> from_mapping(TrainSettings, {"imgsz": 300})
 Traceback (most recent call last):
 ...
-workbench.errors.ConfigError: imgsz: imgsz must be a multiple of 32. Got 300 instead.
+workbench.errors.ConfigError: imgsz must be a multiple of 32. Got 300 instead.
 """
 
 from __future__ import annotations

@@ -75,7 +75,8 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any], *, file: str | Path |
         return cls(**kwargs)
     except ConfigError as exc:
         if file_s and exc.file is None:
-            raise ConfigError(exc.reason, file=file_s, field=exc.field, value=exc.value) from None
+            raise ConfigError(exc.reason, file=file_s, field=exc.field, value=exc.value,
+                              show_field=exc.show_field) from None
         raise
 
 
@@ -122,7 +123,7 @@ def to_dict(settings: Any) -> dict[str, Any]:
 def require(condition: bool, name: str, requirement: str, value: Any) -> None:
     """Raise ``ConfigError("<name> must <requirement>. Got <value> instead.")`` unless ``condition``."""
     if not condition:
-        raise ConfigError(f"{name} must {requirement}", field=name, value=value)
+        raise ConfigError(f"{name} must {requirement}", field=name, value=value, show_field=False)
 
 
 def require_choice(value: Any, name: str, choices: typing.Iterable[Any]) -> None:
@@ -133,4 +134,5 @@ def require_choice(value: Any, name: str, choices: typing.Iterable[Any]) -> None
             f"{name} must be one of {', '.join(repr(c) for c in choices)}.{hint}",
             field=name,
             value=value,
+            show_field=False,
         )

@@ -30,12 +30,15 @@ class InputError(WorkbenchError, ValueError):
         field: str | None = None,
         value: object = None,
         show_value: bool = True,
+        show_field: bool = True,
     ) -> None:
         self.file = None if file is None else str(file)
         self.field = field
         self.value = value
         self.reason = message
-        parts = [p for p in (self.file, field) if p]
+        self.show_field = show_field
+        # show_field=False: the message already names the field ("imgsz must be ...")
+        parts = [p for p in (self.file, field if show_field else None) if p]
         if show_value:
             sep = " " if message.endswith("?") else ". "
             text = f"{message.rstrip('.')}{sep}Got {value!r} instead."

@@ -478,12 +478,12 @@ def preset_path(name: str, kind: str) -> Path:
 
 
 def resolve_file(spec: str | Path, kind: str) -> Path:
-    """A path that exists, or the name of a packaged preset."""
+    """An existing file, or the name of a packaged preset (a folder of that name does not hide it)."""
     path = Path(spec)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        if not path.is_file():
-            raise InputError("file not found", file=path, show_value=False)
+    if path.is_file():
         return path
+    if path.suffix in (".yaml", ".yml") or len(path.parts) > 1:
+        raise InputError("file not found", file=path, show_value=False)
     return preset_path(str(spec), kind)
 
 
