@@ -82,7 +82,10 @@ def test_dataset_has_images_labels_and_ground_truth(rendered, site):
     for im in r.dataset:
         for o in im.objects:
             a = o.attributes
-            assert 0.3 <= a["visible_fraction"] <= 1 and a["range_face"] <= a["range_center"]
+            # below min_visible only a big landmark cut by the image border is labelled (truncated)
+            big_cut = o.truncated and min(o.box.width, o.box.height) >= 24 and a["occlusion"] <= 0.7
+            assert (a["visible_fraction"] >= 0.3 or big_cut) and a["visible_fraction"] <= 1
+            assert a["range_face"] <= a["range_center"]
             assert a["real_height"] == pytest.approx(site.landmark(o.class_name).height)
             assert o.truncated == (
                 a["amodal_box"][0] < 0

@@ -182,7 +182,8 @@ def test_annotated_boxes_lie_inside_the_image_with_people_and_noise():
             n += 1
             b = t.box
             assert 0 <= b.x1 < b.x2 <= 200 and 0 <= b.y1 < b.y2 <= 150
-            assert scene.min_visible <= t.visible_fraction <= 1
+            big_cut = t.truncated and min(b.width, b.height) >= 24 and 1 - t.occlusion >= scene.min_visible
+            assert (scene.min_visible <= t.visible_fraction or big_cut) and t.visible_fraction <= 1
             assert b.x1 == int(b.x1) and b.y2 == int(b.y2)
             ids = v.ids[int(b.y1) : int(b.y2), int(b.x1) : int(b.x2)] == t.index + 1
             # tight: the landmark's pixels touch all four sides of its box
@@ -268,3 +269,16 @@ def test_convex_mask_is_centre_sampled(points):
 )
 def test_clip_rect_area(poly, area):
     assert polygon_area(clip_rect(poly, 0, 0, 1, 1)) == pytest.approx(area, abs=1e-12)
+
+
+def test_a_big_landmark_cut_by_the_border_is_labelled_truncated():
+    from workbench.datasets.synth.render import TRUNCATED_MIN_PX
+    from workbench.site import load_site
+
+    scene = build_scene(load_site("ward"), load_camera("robot-cam"), "clean", clutter=0)
+    shelf = scene.site.landmark("shelf")  # 2 m tall against the west wall, facing +x
+    # close and looking past it: most of the shelf falls outside the image
+    view = render(scene, Pose(shelf.x + 1.2, shelf.y, math.pi + 0.45), np.random.default_rng(0), people=())
+    truth = next(t for t in view.truths if t.class_name == "shelf")
+    assert truth.truncated and truth.visible_fraction < scene.min_visible
+    assert truth.annotated and min(truth.box.width, truth.box.height) >= TRUNCATED_MIN_PX

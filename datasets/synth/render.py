@@ -35,6 +35,10 @@ from .scene import Face, Person, Scene, person_face
 _BACKGROUND = (128, 128, 128)
 
 
+#: A landmark cut by the image border is annotated (truncated) when its visible part is at least this
+#: many pixels on its short side and at least ``min_visible`` of its in-image part is unhidden.
+TRUNCATED_MIN_PX = 24.0
+
 @dataclass(frozen=True)
 class LandmarkTruth:
     """The ground truth of one landmark in one view. Lengths in metres, angles in radians, boxes in pixels.
@@ -241,7 +245,12 @@ def _truths(scene: Scene, ids: np.ndarray, pose: Pose, camera: Camera, R: np.nda
         occl = float(np.clip(1 - count / in_area, 0.0, 1.0))
         trunc = amodal.x1 < -1e-6 or amodal.y1 < -1e-6 or amodal.x2 > W + 1e-6 or amodal.y2 > H + 1e-6
         rc, rc2, rf, rf2, bearing = _ranges(lm, pose, float(C[2]))
-        ok = box is not None and frac >= scene.min_visible and min(box.width, box.height) >= scene.min_size
+        ok = box is not None and min(box.width, box.height) >= scene.min_size and (
+            frac >= scene.min_visible
+            # a big landmark cut by the border is still labelled (flagged truncated), as KITTI and VOC
+            # do: left unlabelled, every detection of it would count as a false positive
+            or (trunc and 1 - occl >= scene.min_visible and min(box.width, box.height) >= TRUNCATED_MIN_PX)
+        )
         out.append(
             LandmarkTruth(
                 lm.class_name,
