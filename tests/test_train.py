@@ -170,6 +170,25 @@ def test_batchnorm_statistics_keep_nothing_of_their_start():
     assert frozen[0].momentum is None  # PyTorch's cumulative average is left alone
 
 
+def test_precise_bn_recomputes_statistics_from_the_last_batches():
+    from workbench.training.train import PreciseBN
+
+    torch.manual_seed(0)
+    model = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 1), torch.nn.BatchNorm2d(4, momentum=0.03)).eval()
+    precise = PreciseBN(images=8)
+    batches = [torch.randint(0, 256, (4, 3, 5, 5), dtype=torch.uint8) for _ in range(4)]
+    for b in batches:
+        precise.add(b)
+    assert len(precise.batches) == 2  # the fewest last batches that hold 8 images
+    precise.apply(model, lambda x: x.float() / 255)
+    bn = model[1]
+    with torch.no_grad():
+        feats = model[0](torch.cat(batches[2:]).float() / 255)
+    assert torch.allclose(bn.running_mean, feats.mean((0, 2, 3)), atol=1e-5)
+    assert torch.allclose(bn.running_var, feats.var((0, 2, 3)), rtol=0.05)  # per-batch unbiased estimates
+    assert bn.momentum == 0.03 and not model.training and precise.batches == []
+
+
 # --- runs ------------------------------------------------------------------------------------
 
 
