@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -86,9 +86,17 @@ def detect(model: Path, dataset: Any, *, progress: bool) -> tuple[list, tuple[st
 
 
 def run_report(
-    s: ReportSettings, *, detections: Sequence[Any] | None = None, model_classes: Sequence[str] | None = None
+    s: ReportSettings,
+    *,
+    detections: Sequence[Any] | None = None,
+    model_classes: Sequence[str] | None = None,
+    on_report: Callable[[], None] | None = None,
 ) -> ReportResult:
-    """Detect, range, localize and measure every image; write the report. See the module docstring."""
+    """Detect, range, localize and measure every image; write the report. See the module docstring.
+
+    ``detections`` (one per annotated image, ids indexing ``model_classes``) skip the detection step;
+    ``on_report`` is called when the measuring is done and the writing starts (the demo's banner).
+    """
     from .datasets.io import load_dataset
     from .training.evaluate import evaluate_detections
 
@@ -122,6 +130,8 @@ def run_report(
     summary = analysis.pose_summary(runs.records, visible, min_landmarks=s.min_landmarks)
     boxes = analysis.box_range_table(metrics, runs.ranges, ds)
     ranging = analysis.ranging_comparison(ds, truth, site, camera)
+    if on_report is not None:
+        on_report()
     result = _write(s, site, camera, ds, detections, truth, metrics, runs, summary, boxes, ranging, visible)
     _write_tables(s.out, runs, metrics)
     return result
@@ -471,7 +481,9 @@ def run_demo(s: DemoSettings) -> ReportResult:
     _, detections, classes = _detect_eval(onnx_path, evalset.dataset_paths["voc"], out)
     st.next("calibrate ranging from the calibration captures")
     camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
-    st.next("localize every evaluation image with every solver; write the report")
+    st.next(
+        "localize every evaluation image with every solver, from detector boxes, truth boxes and true ranges"
+    )
     settings = ReportSettings(
         model=onnx_path,
         annotations=evalset.dataset_paths["voc"],
@@ -480,7 +492,12 @@ def run_demo(s: DemoSettings) -> ReportResult:
         camera=str(camera_file),
         out=out / "report",
     )
-    result = run_report(settings, detections=detections, model_classes=classes)
+    result = run_report(
+        settings,
+        detections=detections,
+        model_classes=classes,
+        on_report=lambda: st.next("write the report: HTML, Markdown, CSVs and PNGs"),
+    )
     timings = st.finish()
     _write_demo_summary(out, timings, result, export_report)
     return result
