@@ -328,6 +328,27 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
     assert np.allclose(b.numpy(), expected, atol=1e-4)
 
 
+def test_time_limit_is_refitted_from_the_mean_epoch_so_far():
+    import time
+
+    from workbench.training.settings import TrainSettings
+    from workbench.training.train import RunClock, Runtime, _fit_to_time, build_scheduler
+
+    model = torch.nn.Linear(2, 1)
+    opt = torch.optim.SGD(model.parameters(), lr=0.1)
+    s = TrainSettings(epochs=50, time_limit=1.0, warmup_epochs=0)
+    sched = build_scheduler(opt, s, iters_per_epoch=10, epochs=50)
+    clock = RunClock()
+    clock.start = time.perf_counter() - 30.0  # 3 epochs in 30 s; no validation yet: 10 % of 9 s assumed
+    for _ in range(3):
+        clock.trained(9.0)
+    rt = Runtime(torch.device("cpu"))
+    assert _fit_to_time(s, rt, clock, 3, 50, sched, 10) == 5  # 30.9 s spent, 10.3 s per epoch
+    assert sched.lr_lambdas[0].total_iters == 50
+    clock.start -= 60.0  # over budget: this epoch is the last
+    assert _fit_to_time(s, rt, clock, 3, 5, sched, 10) == 3
+
+
 def test_time_limit_fits_the_epochs_to_the_budget(rects, tmp_path):
     from workbench.training.train import train
 

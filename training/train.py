@@ -465,7 +465,8 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         model = nn.parallel.DistributedDataParallel(model, device_ids=ddp_ids)
 
     epoch = start
-    while epoch < total_epochs:  # not a range: time_limit may shorten the run after its first epoch
+    clock = RunClock()
+    while epoch < total_epochs:  # not a range: time_limit refits the run's length after every epoch
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)
         data.set_epoch(epoch)
@@ -476,10 +477,13 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         )
         if rt.is_main:  # before validating and saving, so a resumed run continues from the same EMA
             precise_bn.apply(ema.module, lambda x: to_model_input(x, rt.device))
-        if epoch == start == 0 and s.time_limit:
-            total_epochs = _fit_to_time(s, rt, time.perf_counter() - t0, scheduler, len(loader))
+        clock.trained(time.perf_counter() - t0)
+        if state is None and s.time_limit:  # a resumed run keeps the length it had
+            total_epochs = _fit_to_time(s, rt, clock, epoch + 1, total_epochs, scheduler, len(loader))
         if rt.is_main and ((epoch + 1) % s.val_interval == 0 or epoch + 1 == total_epochs):
+            t1 = time.perf_counter()
             row |= _validate(ema.module, val_ds, s, rt, per_rank)
+            clock.validated(time.perf_counter() - t1)
         row["seconds"] = time.perf_counter() - t0
         if rt.is_main:
             fitness = row.get("val/map50_95", float("nan"))
@@ -537,21 +541,44 @@ VAL_COLUMNS = (
 )
 
 
-def _fit_to_time(s: TrainSettings, rt: Runtime, seconds: float, scheduler: Any, iters_per_epoch: int) -> int:
-    """After the first epoch's training: as many epochs as fit ``time_limit`` (the cosine ends there).
+class RunClock:
+    """Seconds spent training and validating so far, for fitting a run to ``time_limit``."""
 
-    Validation time is not known yet: it is allowed for as 10 % of an epoch's training time.
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+        self.train_s, self.epochs, self.val_s, self.vals = 0.0, 0, 0.0, 0
+
+    def trained(self, seconds: float) -> None:
+        self.train_s, self.epochs = self.train_s + seconds, self.epochs + 1
+
+    def validated(self, seconds: float) -> None:
+        self.val_s, self.vals = self.val_s + seconds, self.vals + 1
+
+    def validation_estimate(self) -> float:
+        """A validation's seconds: the mean so far, or 10 % of a training epoch before the first."""
+        return self.val_s / self.vals if self.vals else 0.1 * self.train_s / max(self.epochs, 1)
+
+
+def _fit_to_time(
+    s: TrainSettings, rt: Runtime, clock: RunClock, done: int, current: int, scheduler: Any, iters: int
+) -> int:
+    """After each epoch's training: as many epochs as fit ``time_limit``; the cosine ends there.
+
+    Refitted every epoch from the mean epoch so far (training, validation, checkpoints), so a
+    first epoch slowed by start-up, or other processes on the same cores, do not decide alone.
     """
-    fit = max(1, min(s.epochs, int(s.time_limit * 60 // max(seconds * 1.1, 1e-6))))
+    spent = time.perf_counter() - clock.start + clock.validation_estimate()
+    per_epoch = spent / max(done, 1)
+    fit = max(done, min(s.epochs, done + int(max(0.0, s.time_limit * 60 - spent) // max(per_epoch, 1e-6))))
     if rt.distributed:
         t = torch.tensor([fit], device=rt.device)
         torch.distributed.broadcast(t, 0)
         fit = int(t.item())
     fn = scheduler.lr_lambdas[0]
-    fn.total_iters = iters_per_epoch * fit
+    fn.total_iters = iters * fit
     fn.warmup_iters = min(fn.warmup_iters, fn.total_iters // 2)
-    if rt.is_main and fit < s.epochs:
-        print(f"time_limit {s.time_limit} min: {fit} epochs fit (of {s.epochs}); the schedule is shortened")
+    if rt.is_main and fit != current:
+        print(f"time_limit {s.time_limit:g} min: {fit} epochs fit (of {s.epochs}); the schedule ends there")
     return fit
 
 
