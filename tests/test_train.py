@@ -123,6 +123,29 @@ def test_settings_load_from_yaml(tmp_path):
 # --- schedule --------------------------------------------------------------------------------
 
 
+def test_runtime_sets_threads_and_flushes_denormals_whatever_the_caller_did(monkeypatch):
+    import cv2
+
+    from workbench.training.settings import TrainSettings
+    from workbench.training.train import setup_runtime, usable_cpus
+
+    monkeypatch.delenv("WORLD_SIZE", raising=False)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    before, cv2_before = torch.get_num_threads(), cv2.getNumThreads()
+    try:
+        torch.set_num_threads(1)
+        cv2.setNumThreads(1)  # as the synthetic renderer does
+        supported = torch.set_flush_denormal(False)  # False on CPUs without flush-to-zero
+        setup_runtime(TrainSettings(device="cpu"))
+        assert torch.get_num_threads() == usable_cpus()
+        assert float(torch.tensor([1e-39]) * 1.0) == (0.0 if supported else 1e-39)
+        setup_runtime(TrainSettings(device="cpu", threads=1))
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+        cv2.setNumThreads(cv2_before)
+
+
 def test_warmup_then_cosine():
     from workbench.training.train import WarmupCosine
 

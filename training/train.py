@@ -75,6 +75,25 @@ class Runtime:
         return self.device.type
 
 
+def usable_cpus() -> int:
+    """Cores this process may run on: its affinity mask, capped by a cgroup v2 CPU quota (containers).
+
+    ``os.cpu_count()`` counts the host's cores; more torch threads than usable cores make every
+    convolution wait on descheduled threads.
+    """
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    try:
+        quota, period = Path("/sys/fs/cgroup/cpu.max").read_text(encoding="ascii").split()[:2]
+        if quota != "max":
+            n = min(n, max(1, int(quota) // int(period)))
+    except (OSError, ValueError):
+        pass
+    return max(1, n)
+
+
 def setup_runtime(settings: TrainSettings) -> Runtime:
     """Threads, denormals, the device, and the process group when launched by ``torchrun``."""
     # Measured on this project's CPU: without flushing denormals a small detector trains up to 50x slower.
@@ -82,7 +101,8 @@ def setup_runtime(settings: TrainSettings) -> Runtime:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
     local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
-    torch.set_num_threads(settings.threads or max(1, (os.cpu_count() or 1) // max(local_world, 1)))
+    # Set here, not at import: a caller (the demo pipeline, a notebook) may have changed it before.
+    torch.set_num_threads(settings.threads or max(1, usable_cpus() // max(local_world, 1)))
     want = settings.device
     if want == "auto":
         want = "cuda" if torch.cuda.is_available() else "cpu"
