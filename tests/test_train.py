@@ -138,7 +138,7 @@ def test_runtime_sets_threads_and_flushes_denormals_whatever_the_caller_did(monk
         supported = torch.set_flush_denormal(False)  # False on CPUs without flush-to-zero
         setup_runtime(TrainSettings(device="cpu"))
         assert torch.get_num_threads() == usable_cpus()
-        assert float(torch.tensor([1e-39]) * 1.0) == (0.0 if supported else 1e-39)
+        assert (float(torch.tensor([1e-39]) * 1.0) == 0.0) == supported  # denormals flushed to zero
         setup_runtime(TrainSettings(device="cpu", threads=1))
         assert torch.get_num_threads() == 1
     finally:
