@@ -175,6 +175,7 @@ def main() -> None:
     ap.add_argument("--val-images", type=int, default=200, help="ward validation images to render")
     ap.add_argument("--seed", type=int, default=0, help="seed of the ward render")
     ap.add_argument("--minutes", type=float, default=15.0, help="training time budget per run")
+    ap.add_argument("--real-minutes", type=float, help="budget of the raccoon run (default: --minutes)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a TrainSettings field")
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_train")
     ap.add_argument("--skip-real", action="store_true")
@@ -188,7 +189,8 @@ def main() -> None:
     rows = [run(name, data, val, args.work / "run_ward", args.minutes, extra)]
     raccoon = REALDATA / "raccoon"
     if not args.skip_real and raccoon.is_dir():
-        rows.append(run("raccoon", raccoon, None, args.work / "run_raccoon", args.minutes, extra))
+        minutes = args.minutes if args.real_minutes is None else args.real_minutes
+        rows.append(run("raccoon", raccoon, None, args.work / "run_raccoon", minutes, extra))
     print_table(rows, args.minutes)
 
 
