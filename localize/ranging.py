@@ -10,6 +10,9 @@ Symbols
 ``q``      centre offset: how far the landmark's centre lies behind that face along the ray
 ``D``      range to the centre, ``D = D_f + q``: what the solvers use
 ``sigma_D``  one-sigma range error from pixel noise ``sigma_h``: ``sigma_D = D_f^2 sigma_h / (g f H)``
+``sigma_h``  a box's height noise in pixels, ``hypot(sigma_h, sigma_h_rel h)`` (settings): a fixed
+           part plus one proportional to the box, as a detector's errors are (``sigma_u`` likewise for
+           the box centre, with the box width)
 
 Why the off-axis factor: a vertical edge at horizontal range ``rho`` spans ``tan(e_top) - tan(e_bottom)
 = H / rho`` in ray elevation, whatever the pitch; :func:`off_axis_factor` measures that span through the
@@ -74,7 +77,10 @@ class RangingSettings:
     """How boxes become ranges. Lengths in metres, pixels in pixels.
 
     ``offset``: see the module docstring. ``use_calibration``: range with the camera's per-landmark
-    calibration (pinhole offsets only). ``border_margin``: a box edge within this many pixels of the
+    calibration (pinhole offsets only). ``sigma_h``/``sigma_u``: the fixed part of the box-height and
+    box-centre noise (px); ``sigma_h_rel``/``sigma_u_rel``: the part proportional to the box's size
+    (a fraction of its height, of its width), combined as ``hypot``; fit them to a detector's errors
+    on held-out images (the demo does). ``border_margin``: a box edge within this many pixels of the
     image border counts as truncated.
     ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
     grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
@@ -89,6 +95,8 @@ class RangingSettings:
     use_calibration: bool = True
     sigma_h: float = 1.0
     sigma_u: float = 1.0
+    sigma_h_rel: float = 0.0
+    sigma_u_rel: float = 0.0
     border_margin: float = 1.0
     min_box_px: float = 4.0
     min_score: float = 0.0
@@ -106,7 +114,8 @@ class RangingSettings:
         for name in ("sigma_h", "sigma_u"):
             v = getattr(self, name)
             require(math.isfinite(v) and v > 0, name, "be a positive number", v)
-        for name in ("border_margin", "min_box_px", "min_score", "min_range", "diameter_slack"):
+        for name in ("sigma_h_rel", "sigma_u_rel", "border_margin", "min_box_px", "min_score", "min_range",
+                     "diameter_slack"):
             v = getattr(self, name)
             require(math.isfinite(v) and v >= 0, name, "be a number >= 0", v)
         if self.max_range is not None:
@@ -255,6 +264,13 @@ def _truncation(box: Box, width: int, height: int, margin: float) -> str | None:
             "the range would come out too long")
 
 
+def box_noise(box: Box, settings: RangingSettings) -> tuple[float, float]:
+    """One-sigma noise (px) of the ranged size and of the box centre: fixed plus proportional parts."""
+    size = box.height if settings.dimension == "height" else box.width
+    return (math.hypot(settings.sigma_h, settings.sigma_h_rel * size),
+            math.hypot(settings.sigma_u, settings.sigma_u_rel * box.width))
+
+
 def _size_model(camera: Camera, lm: Landmark, settings: RangingSettings) -> tuple[float, float, float]:
     """``(f, fH, h_offset)``: focal used, focal times real size (the pixel-model numerator), pixel bias."""
     if settings.dimension == "width":
@@ -295,15 +311,16 @@ def _range_one(
     d_face = fH / (size / g - bias)  # the calibration fits h / g = fH / D_f + bias (calibrate.py)
     cu, cv = box.center
     bearing = float(camera.bearing(np.array([[cu, cv]]))[0])
+    sigma_size, sigma_u = box_noise(box, settings)
     return replace(
         base,
         real_size=lm.height if settings.dimension == "height" else lm.width,
         focal_px=f,
         off_axis=g,
         range_face=d_face,
-        sigma_range=d_face**2 * settings.sigma_h / (g * fH),
+        sigma_range=d_face**2 * sigma_size / (g * fH),
         bearing=bearing,
-        sigma_bearing=settings.sigma_u * math.cos(bearing) ** 2 / camera.fx,
+        sigma_bearing=sigma_u * math.cos(bearing) ** 2 / camera.fx,
         u_px=camera.cx - camera.fx * math.tan(bearing),
     )
 
@@ -411,9 +428,10 @@ def _centre_range(
         rho, b, slope = projective_range(lm, camera, r.box, r.bearing, u, dimension=settings.dimension,
                                          max_range=limit)
         if math.isfinite(rho) and slope < 0:
+            sigma_size, sigma_u = box_noise(r.box, settings)
             return replace(r, offset=rho - r.range_face, offset_method=f"projective ({where})", range=rho,
-                           sigma_range=settings.sigma_h / -slope, bearing=b,
-                           sigma_bearing=settings.sigma_u * math.cos(b) ** 2 / camera.fx,
+                           sigma_range=sigma_size / -slope, bearing=b,
+                           sigma_bearing=sigma_u * math.cos(b) ** 2 / camera.fx,
                            u_px=camera.cx - camera.fx * math.tan(b))
         method = "geometric"
     if method == "none":

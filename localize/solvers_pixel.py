@@ -85,8 +85,12 @@ class _Model:
         self.b = b
         self.fx = a["fx"]
         self.b_px = self.has_b & np.isfinite(self.fx)
-        self.sb = np.where(np.isfinite(self.fx), sigma_u, np.where(np.isfinite(a["sigma_bearing"]),
-                                                                   a["sigma_bearing"], sigma_bearing))
+        has_sb = np.isfinite(a["sigma_bearing"])
+        with np.errstate(invalid="ignore"):
+            # an observation's own bearing noise, in centre pixels where it has fx (ranging sets it
+            # from the box); the solver's sigma_u or sigma_bearing where it has none
+            sb_px = np.where(has_sb, a["sigma_bearing"] * self.fx / np.cos(b) ** 2, sigma_u)
+        self.sb = np.where(np.isfinite(self.fx), sb_px, np.where(has_sb, a["sigma_bearing"], sigma_bearing))
         self.L = a["landmarks"]
         self.D = a["D"]
         self._freeze()
@@ -130,7 +134,7 @@ class _Model:
         return r, dr[:, None] * grad
 
     def gate(self, p: np.ndarray, theta: float | None) -> np.ndarray:
-        """Per observation, the largest absolute residual in pixels (sigma units for range-only rows)."""
+        """Per observation, the largest absolute normalised residual (height or range, bearing), in sigmas."""
         return self.gate_batch(np.asarray(p)[None], None if theta is None else np.array([theta]))[0]
 
     def gate_batch(self, P: np.ndarray, TH: np.ndarray | None) -> np.ndarray:
@@ -139,13 +143,12 @@ class _Model:
         delta = P[:, None, :] - self._Lr
         d = np.sqrt((delta**2).sum(2))
         g = np.where(self._hr, self._kr / d, d)
-        scale = np.where(self._hr, 1.0, 1 / self._sr)  # px for box heights, sigmas for ranges
-        e[:, self.has_range] = np.abs(self._mr - g) * scale
+        e[:, self.has_range] = np.abs(self._mr - g) / self._sr
         if TH is not None and self.has_b.any():
             delta = P[:, None, :] - self._Lb
             bhat = wrap_angle(np.arctan2(-delta[..., 1], -delta[..., 0]) - TH[:, None])
             eb = np.where(self._pxb, np.abs(self._fxb * (np.tan(bhat) - self._tanb)),
-                          np.abs(wrap_angle(self._bb - bhat)) / self._sbb)
+                          np.abs(wrap_angle(self._bb - bhat))) / self._sbb
             e[:, self.has_b] = np.maximum(e[:, self.has_b], eb)
         return e
 
@@ -290,7 +293,8 @@ class RangeBearing(Solver):
     map points (:func:`rigid_alignment`). Refined by least squares over ``(x, y, theta)`` on the
     height residuals of :class:`PixelMLE` and the bearing residuals, in pixels
     ``(fx (tan b^_i - tan b_i)) / sigma_u`` where the observation has ``fx`` (the box centre
-    ``u = cx - fx tan b``), else in radians ``(b_i - b^_i) / sigma_b`` (the observation's
+    ``u = cx - fx tan b``; ``sigma_u`` from the observation's ``sigma_bearing`` when it has one, else
+    this solver's), else in radians ``(b_i - b^_i) / sigma_b`` (the observation's
     ``sigma_bearing``, else this solver's). ``heading_`` in ``(-pi, pi]``; ``covariance_`` is ``(3, 3)``
     over ``(x, y, theta)``. ``residuals_``: the height/range residuals (px or m), then the bearing ones
     (px or radians).

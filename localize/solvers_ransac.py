@@ -1,11 +1,12 @@
-"""RANSAC over exhaustive minimal subsets, gated in pixels, with local optimisation.
+"""RANSAC over exhaustive minimal subsets, gated in noise sigmas, with local optimisation.
 
 Symbols
 -------
 ``m``          minimal subset size: 2 landmarks with bearings (position and heading), else 3
 ``e_ij``       hypothesis ``i``'s gate residual for observation ``j``: the largest of its height
-               residual (px) and bearing residual (px), in sigmas for a range without a box
-``t``          the gate, ``threshold_px``; MSAC score ``sum_j min(e_ij, t)^2``
+               residual and bearing residual, each divided by its noise sigma (the observation's
+               ``sigma_h``, its centre-pixel noise; ``sigma_range`` for a range without a box)
+``t``          the gate, ``threshold`` (sigmas); MSAC score ``sum_j min(e_ij, t)^2``
 """
 
 from __future__ import annotations
@@ -22,13 +23,14 @@ from .solvers_pixel import PixelMLE, RangeBearing, _Model
 
 
 class Ransac(Solver):
-    """Exhaustive minimal subsets, inliers gated in pixels, the inner solver refit on the inliers.
+    """Exhaustive minimal subsets, inliers gated in sigmas, the inner solver refit on the inliers.
 
     Hypotheses: every pair of landmarks with bearings (rigid alignment: position and heading) when
     the inner solver is a :class:`RangeBearing`, else every triple (the radical centre of the three
     circles, or both mirror points for a collinear triple, then a few Gauss-Newton steps on the
     triple's pixel residuals). An observation is an inlier when its height residual and its bearing
-    residual are within ``threshold_px`` (sigma units for a range with no box). Hypotheses are
+    residual are within ``threshold`` sigmas of their noise (so with ``sigma_h = 1`` px, pixels; with
+    a detector's noise model, a large box may miss by more pixels than a small one). Hypotheses are
     ranked by MSAC score (sum of ``min(e^2, t^2)``); the best ``n_local`` distinct ones are locally
     optimised (the inner solver refit on the inliers, which are gated again with the refit estimate,
     until the set no longer changes) and the best final score wins. ``solver=None`` picks
@@ -36,21 +38,21 @@ class Ransac(Solver):
     ``min_inliers=None`` means the minimal subset's size.
 
     Attributes: those of the inner solver (``position_``, ``heading_``, ``covariance_``...),
-    ``inliers_`` (bool, per observation), ``residuals_`` (each observation's gate residual, px),
+    ``inliers_`` (bool, per observation), ``residuals_`` (each observation's gate residual, sigmas),
     ``solver_`` (the fitted inner solver), ``n_hypotheses_``.
     """
 
-    def __init__(self, solver: Solver | None = None, threshold_px: float = 3.0,
+    def __init__(self, solver: Solver | None = None, threshold: float = 3.0,
                  min_inliers: int | None = None, max_rounds: int = 5, n_local: int = 3) -> None:
         self.solver = solver
-        self.threshold_px = threshold_px
+        self.threshold = threshold
         self.min_inliers = min_inliers
         self.max_rounds = max_rounds
         self.n_local = n_local
 
     def _validate_params(self) -> None:
-        if not self.threshold_px > 0:
-            raise ValueError(f"threshold_px must be positive. Got {self.threshold_px!r} instead.")
+        if not self.threshold > 0:
+            raise ValueError(f"threshold must be positive. Got {self.threshold!r} instead.")
         if self.solver is not None and not isinstance(self.solver, PixelMLE | RangeBearing):
             raise ValueError(f"solver must be a PixelMLE or a RangeBearing. Got {self.solver!r} instead.")
 
@@ -72,7 +74,7 @@ class Ransac(Solver):
         self.n_hypotheses_ = len(S)
         if not len(S):
             raise SolverFailure("degenerate", f"no usable minimal subset among {len(idx)} landmarks")
-        t = self.threshold_px
+        t = self.threshold
         errs = model.gate_batch(P, TH)
         member = np.zeros_like(errs, dtype=bool)
         np.put_along_axis(member, S, True, axis=1)
@@ -98,11 +100,11 @@ class Ransac(Solver):
     def _local(self, proto: Solver, obs: list[Observation], model: _Model, inl: np.ndarray,
                site: Site | None, need: int) -> tuple | SolverFailure:
         """Refit on the inliers and gate again until the set is stable: ``(score, inner, inl, e)``."""
-        t = self.threshold_px
+        t = self.threshold
         for _ in range(self.max_rounds):
             if inl.sum() < need:
                 return SolverFailure("no_solution", f"the best hypothesis has {int(inl.sum())} inliers, "
-                                                    f"{need} needed (threshold {t:g} px)")
+                                                    f"{need} needed (threshold {t:g} sigma)")
             inner = type(proto)(**proto.get_params())
             inner.fit([o for o, keep in zip(obs, inl) if keep], site)
             if inner.status_ != "ok":

@@ -65,6 +65,7 @@ def test_report_structure(ward_eval, tmp_path):
         out=tmp_path / "rep",
         progress=False,
         sample_maps=2,
+        sigma_h_rel=0.01,
     )
     result = run_report(s, detections=dets, model_classes=classes)
 
@@ -73,6 +74,7 @@ def test_report_structure(ward_eval, tmp_path):
     md = (out / "report.md").read_text()
     for title in ("Detector", "Box accuracy", "Ranging", "Pose", "Error budget", "Site maps", "Failures"):
         assert title in html and title in md
+    assert "height sigma = hypot(1 px, 1.00 % of h)" in md  # the detector's noise model is stated
     targets = re.findall(r"\]\(([^)]+)\)", md)
     assert any(t.startswith("map-") for t in targets) and "error-heatmap.png" in targets
     for target in targets:  # every image and table the report references exists
@@ -97,3 +99,35 @@ def test_report_structure(ward_eval, tmp_path):
     assert summary["fp"].iloc[0] >= 1  # the planted false positive is counted
     assert result.headline["mAP50"] != "n/a"
     assert not list(out.glob(".*.tmp"))
+
+
+def test_fit_box_noise_recovers_proportional_errors_and_falls_back_without_matches():
+    from workbench.analysis import fit_box_noise
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for h in rng.uniform(20, 300, 4000):
+        w = h / 2
+        dh, du = rng.normal(0, 0.03 * h), rng.normal(0, 0.01 * w)
+        gt = [100.0, 50.0, 100.0 + w, 50.0 + h]
+        pred = [gt[0] + du, gt[1], gt[2] + du, gt[3] + dh]
+        rows.append({"gt_box": gt, "pred_box": pred})
+    noise = fit_box_noise(rows)
+    assert noise["sigma_h_rel"] == pytest.approx(0.03, rel=0.06)
+    assert noise["sigma_u_rel"] == pytest.approx(0.01, rel=0.06)
+    assert fit_box_noise([]) == {"sigma_h": 1.0, "sigma_h_rel": 0.0, "sigma_u": 1.0, "sigma_u_rel": 0.0}
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("sigma_h", 0.0, r"sigma_h must be positive\. Got 0\.0 instead"),
+        ("sigma_u_rel", -0.5, r"sigma_u_rel must be at least 0\. Got -0\.5 instead"),
+    ],
+)
+def test_report_settings_refuse_bad_noise(tmp_path, field, value, message):
+    from workbench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        ReportSettings(model=tmp_path, annotations=tmp_path, truth=tmp_path, site="ward", camera="robot-cam",
+                       out=tmp_path, **{field: value})

@@ -72,6 +72,11 @@ def test_centred_box_ranges_by_pinhole_with_focal_choice():
     (r,) = range_boxes([Detection("post", box)], cam, site, s)
     assert r.ok and r.range == pytest.approx(2.0 * 600 / 120) and r.bearing == pytest.approx(0, abs=1e-12)
     assert r.sigma_range == pytest.approx(r.range**2 / (600 * 2.0))
+    # a detector's noise grows with the box: the proportional part adds to the fixed one as hypot
+    (r,) = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="none", sigma_h_rel=0.05,
+                                                                           sigma_u=2.0, sigma_u_rel=0.0))
+    assert r.sigma_range == pytest.approx(r.range**2 * np.hypot(1.0, 0.05 * 120) / (600 * 2.0))
+    assert r.sigma_bearing == pytest.approx(2.0 / cam.fx)
     calibrated = cam.with_calibration(Calibration(focal_px={"post": 660.0}))
     (r,) = range_boxes([Detection("post", box)], calibrated, site, s)
     assert r.focal_px == 660.0 and r.range == pytest.approx(2.0 * 660 / 120)
@@ -261,6 +266,7 @@ def test_unknown_class_and_image_size_errors():
     [
         ({"offset": "centre"}, r"offset must be one of 'projective', 'geometric', 'reference', 'none'"),
         ({"sigma_h": 0.0}, r"sigma_h must be a positive number\. Got 0\.0 instead"),
+        ({"sigma_h_rel": -0.1}, r"sigma_h_rel must be a number >= 0\. Got -0\.1 instead"),
         ({"max_range": 0.1}, r"max_range must exceed min_range \(0\.2\)"),
         ({"dimension": "hieght"}, r"Did you mean 'height'\?"),
     ],

@@ -276,10 +276,31 @@ def test_ransac_with_noise_equals_the_fit_on_the_inliers():
     assert err(est) < 2 * err(RangeBearing().fit(obs)) + 0.02
 
 
+def test_ransac_gates_in_sigmas_of_each_observation():
+    obs = scene()
+    off = list(obs)
+    off[1] = replace(off[1], h_px=off[1].h_px + 6.0)  # 6 px: an outlier at 1 px noise, 2 sigma at 3 px
+    assert not Ransac().fit(off).inliers_[1]
+    noisy = [replace(o, sigma_h=3.0) for o in off]
+    est = Ransac().fit(noisy)
+    assert est.status_ == "ok" and est.inliers_.all()
+    assert est.residuals_[1] == pytest.approx(2.0, abs=0.7)
+
+
+def test_observation_bearing_noise_weights_the_bearing_rows():
+    obs = scene()
+    ref = RangeBearing().fit(obs)
+    # sigma_bearing as ranging sets it (sigma_u cos^2 b / fx) for 1 px: the same fit as the solver's 1 px
+    own = [replace(o, sigma_bearing=math.cos(o.bearing) ** 2 / o.fx) for o in obs]
+    np.testing.assert_allclose(RangeBearing().fit(own).covariance_, ref.covariance_, rtol=1e-9)
+    loose = [replace(o, sigma_bearing=10 * math.cos(o.bearing) ** 2 / o.fx) for o in obs]
+    assert np.trace(RangeBearing().fit(loose).covariance_[:2, :2]) > np.trace(ref.covariance_[:2, :2])
+
+
 def test_ransac_refuses_too_few_inliers():
-    est = Ransac(min_inliers=5, threshold_px=0.01).fit(scene(np.random.default_rng(0)))
+    est = Ransac(min_inliers=5, threshold=0.01).fit(scene(np.random.default_rng(0)))
     assert est.status_ == "no_solution"
-    assert "5 needed (threshold 0.01 px)" in est.message_
+    assert "5 needed (threshold 0.01 sigma)" in est.message_
 
 
 # --- units: inches in, inches out -------------------------------------------------------------

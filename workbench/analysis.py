@@ -155,9 +155,14 @@ def run_solvers(
     solver_names: Sequence[str],
     *,
     ranging: Any = None,
+    detector_ranging: Any = None,
     progress: bool = False,
 ) -> PoseRuns:
-    """Localize every image with every solver from the three sources (module docstring)."""
+    """Localize every image with every solver from the three sources (module docstring).
+
+    ``ranging`` ranges the truth boxes, ``detector_ranging`` (default: the same) the detector's, whose
+    noise model (``sigma_h_rel``...) differs.
+    """
     from .localize.batch import localize_frames, make_solvers, solve
     from .localize.ranging import RangingSettings
 
@@ -166,9 +171,8 @@ def run_solvers(
     ranges: list[dict[str, Any]] = []
     for source, dets in (("gt_boxes", None), ("detector", detections)):
         solvers = make_solvers(solver_names)
-        recs, table = localize_frames(
-            frames(dataset, dets), camera, site, solvers, settings, progress=progress
-        )
+        use = settings if source == "gt_boxes" or detector_ranging is None else detector_ranging
+        recs, table = localize_frames(frames(dataset, dets), camera, site, solvers, use, progress=progress)
         rows += _record_rows(recs, source)
         ranges += [{**r, "source": source} for r in table]
     solvers = make_solvers(solver_names)
@@ -181,6 +185,30 @@ def run_solvers(
     return PoseRuns(
         add_pose_errors(pd.DataFrame(rows), truth), add_true_ranges(pd.DataFrame(ranges), truth, site)
     )
+
+
+def fit_box_noise(rows: Sequence[dict[str, Any]], floor_px: float = 1.0) -> dict[str, float]:
+    """A detector's box noise as fractions of the box size, from matched detections (``box_error_rows``).
+
+    Robust sigmas (1.4826 x the median absolute error) of the height error over the true height and of
+    the horizontal centre error over the true width; ``floor_px`` is the fixed part they add to (as
+    ``hypot``). With no matched boxes the noise is the fixed part alone.
+    """
+    gt = np.array([r["gt_box"] for r in rows], dtype=float).reshape(-1, 4)
+    pred = np.array([r["pred_box"] for r in rows], dtype=float).reshape(-1, 4)
+    h, w = gt[:, 3] - gt[:, 1], gt[:, 2] - gt[:, 0]
+    ok = (h > 0) & (w > 0)
+    if not ok.any():
+        return {"sigma_h": floor_px, "sigma_h_rel": 0.0, "sigma_u": floor_px, "sigma_u_rel": 0.0}
+    dh = (pred[:, 3] - pred[:, 1]) - h
+    du = (pred[:, 0] + pred[:, 2] - gt[:, 0] - gt[:, 2]) / 2
+    mad = 1.4826
+    return {
+        "sigma_h": floor_px,
+        "sigma_h_rel": float(mad * np.median(np.abs(dh[ok]) / h[ok])),
+        "sigma_u": floor_px,
+        "sigma_u_rel": float(mad * np.median(np.abs(du[ok]) / w[ok])),
+    }
 
 
 def add_pose_errors(records: pd.DataFrame, truth: dict[str, Pose]) -> pd.DataFrame:

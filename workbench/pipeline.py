@@ -41,10 +41,20 @@ class ReportSettings:
     conf: float = 0.25
     sample_maps: int = 4
     min_landmarks: int = 2
+    # the detector's box noise (px, plus fractions of the box height and width): weights and gates
+    # its boxes in the solvers; truth boxes keep 1 px. The demo fits it on the validation split.
+    sigma_h: float = 1.0
+    sigma_h_rel: float = 0.0
+    sigma_u: float = 1.0
+    sigma_u_rel: float = 0.0
     progress: bool = True
 
     def __post_init__(self) -> None:
         require(0 <= self.conf <= 1, "conf", "be in [0, 1]", self.conf)
+        for name in ("sigma_h", "sigma_u"):
+            require(getattr(self, name) > 0, name, "be positive", getattr(self, name))
+        for name in ("sigma_h_rel", "sigma_u_rel"):
+            require(getattr(self, name) >= 0, name, "be at least 0", getattr(self, name))
         require(self.sample_maps >= 0, "sample_maps", "be at least 0", self.sample_maps)
         require(self.min_landmarks >= 1, "min_landmarks", "be at least 1", self.min_landmarks)
 
@@ -121,7 +131,9 @@ def run_report(
             show_value=False,
         )
     metrics = evaluate_detections(ds, detections, conf=s.conf)
-    runs = analysis.run_solvers(ds, detections, truth, site, camera, names, progress=s.progress)
+    runs = analysis.run_solvers(
+        ds, detections, truth, site, camera, names, detector_ranging=detector_ranging(s), progress=s.progress
+    )
     # a landmark cut by the image border cannot be ranged (its box is too short), so it does not count
     visible = {
         analysis.image_key(im.path): len({o.class_name for o in im.objects if not o.truncated})
@@ -135,6 +147,19 @@ def run_report(
     result = _write(s, site, camera, ds, detections, truth, metrics, runs, summary, boxes, ranging, visible)
     _write_tables(s.out, runs, metrics)
     return result
+
+
+def detector_ranging(s: ReportSettings) -> Any:
+    """Ranging settings for the detector's boxes: the gating defaults plus its noise model."""
+    from .localize.ranging import RangingSettings
+
+    return RangingSettings(
+        unknown_classes="gate",
+        sigma_h=s.sigma_h,
+        sigma_h_rel=s.sigma_h_rel,
+        sigma_u=s.sigma_u,
+        sigma_u_rel=s.sigma_u_rel,
+    )
 
 
 def _solvers(spec: str) -> list[str]:
@@ -299,7 +324,9 @@ def _write(
         sec,
         f"Position errors in {u}; success rate over images that see at least {s.min_landmarks} whole (not "
         "truncated) landmarks in their truth boxes; crlb_median is the median Cramer-Rao bound "
-        "sqrt(tr J^-1) of the estimates.",
+        "sqrt(tr J^-1) of the estimates. The solvers weight and gate the detector's boxes with its noise "
+        f"model, height sigma = hypot({s.sigma_h:g} px, {s.sigma_h_rel * 100:.2f} % of h) and centre "
+        f"sigma = hypot({s.sigma_u:g} px, {s.sigma_u_rel * 100:.2f} % of w); truth boxes with 1 px.",
     )
     rep.table(sec, "pose_summary", _in_units(summary, ("mean", "median", "p90", "max", "crlb_median"), site))
     rep.figure(sec, "error_cdfs", figures.error_cdfs(runs.records, solvers), "Position-error CDFs per source")
@@ -477,8 +504,9 @@ def run_demo(s: DemoSettings) -> ReportResult:
     best = _train(data_yaml, out / "train", s, minutes)
     st.next("export to ONNX, with the parity check")
     onnx_path, export_report = _export(best, out / "model.onnx")
-    st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch)")
+    st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
     _, detections, classes = _detect_eval(onnx_path, evalset.dataset_paths["voc"], out)
+    noise = _box_noise(onnx_path, data_yaml)
     st.next("calibrate ranging from the calibration captures")
     camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
     st.next(
@@ -491,6 +519,7 @@ def run_demo(s: DemoSettings) -> ReportResult:
         site=s.site,
         camera=str(camera_file),
         out=out / "report",
+        **noise,
     )
     result = run_report(
         settings,
@@ -574,6 +603,24 @@ def _detect_eval(model: Path, voc: Path, out: Path) -> tuple[Any, list, tuple[st
     entries = read_predictions(out / "detections" / "predictions.json")
     by_name = {Path(e["path"]).name: d for e, d in zip(entries, detections_from_json(entries))}
     return ds, [by_name[Path(im.path).name] for im in ds.images], tuple(detector.classes)
+
+
+def _box_noise(model: Path, data_yaml: Path) -> dict[str, float]:
+    """The detector's box noise model, fitted on the validation split (never on the evaluation poses)."""
+    from .datasets.io import load_dataset
+    from .export.runtime import load_detector
+    from .training.evaluate import box_error_rows
+
+    detector = load_detector(model)
+    val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")
+    detections = [detector.predict(val.image_path(im)) for im in val.images]
+    rows = box_error_rows(val, detections, conf=0.25, match_iou=0.5)[3]
+    noise = analysis.fit_box_noise(rows)
+    print(
+        f"      box noise on {len(val)} validation images ({len(rows)} matched boxes): height "
+        f"{noise['sigma_h_rel'] * 100:.2f} % of h, centre {noise['sigma_u_rel'] * 100:.2f} % of w (plus 1 px)"
+    )
+    return noise
 
 
 def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, out: Path) -> Path:

@@ -39,6 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--solvers", default="all", help="comma list of solvers, or all (default)")
     p.add_argument("--primary", default="ransac", help="solver of the headline figures (default ransac)")
     p.add_argument("--conf", type=float, default=0.25, help="score threshold for precision/recall/ranging")
+    p.add_argument("--sigma-h", type=float, default=1.0, help="detector box-height noise, fixed part (1 px)")
+    p.add_argument("--sigma-h-rel", type=float, default=0.0,
+                   help="detector box-height noise as a fraction of the height (0; lwb demo fits it)")
+    p.add_argument("--sigma-u", type=float, default=1.0, help="detector box-centre noise, fixed part (1 px)")
+    p.add_argument("--sigma-u-rel", type=float, default=0.0,
+                   help="detector box-centre noise as a fraction of the width (0)")
     p.set_defaults(func=_report)
 
 
@@ -56,6 +62,10 @@ def _report(args: argparse.Namespace) -> int:
         solvers=args.solvers,
         primary=args.primary,
         conf=args.conf,
+        sigma_h=args.sigma_h,
+        sigma_h_rel=args.sigma_h_rel,
+        sigma_u=args.sigma_u,
+        sigma_u_rel=args.sigma_u_rel,
     )
     print_headline(run_report(settings))
     return 0
