@@ -36,3 +36,16 @@ def test_report_writes_html_md_csv_png(tmp_path):
     assert pd.read_csv(tmp_path / "rep" / "pose-table.csv").shape == (2, 2)
     assert pd.read_csv(tmp_path / "rep" / "pose-table-2.csv").shape == (1, 2)
     assert not list((tmp_path / "rep").glob(".*tmp"))  # nothing half-written left behind
+
+
+def test_a_long_table_shows_its_first_rows_and_keeps_all_in_its_csv(tmp_path):
+    rep = Report("Failures", tmp_path / "rep")
+    sec = rep.section("Failures")
+    rep.table(sec, "failures", pd.DataFrame({"image": [f"im{i}" for i in range(7)]}), max_rows=3)
+    rep.table(sec, "short", pd.DataFrame({"image": ["a"]}), max_rows=3)
+    page = rep.write().read_text()
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "im2" in page and "im3" not in page and "im3" not in md
+    assert "first 3 of 7 rows; all in" in page and "first 3 of 7 rows; all in [failures.csv]" in md
+    assert md.count("first 3 of") == 1
+    assert pd.read_csv(tmp_path / "rep" / "failures.csv").shape == (7, 1)

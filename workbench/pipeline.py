@@ -361,7 +361,8 @@ def _write(
     rep.table(
         sec,
         "failures",
-        fails[["image", "source", "solver", "status", "message", "n_detections", "n_gated"]].head(200),
+        fails[["image", "source", "solver", "status", "message", "n_detections", "n_gated"]],
+        max_rows=200,
     )
     html = rep.write()
     return ReportResult(Path(s.out), html, rep.headline)

@@ -40,6 +40,13 @@ class _Table:
     caption: str
     frame: pd.DataFrame
     float_format: str
+    max_rows: int | None = None
+
+    def shown(self) -> tuple[pd.DataFrame, str]:
+        """The rows the page shows, and a note when the CSV holds more."""
+        if self.max_rows is None or len(self.frame) <= self.max_rows:
+            return self.frame, ""
+        return self.frame.head(self.max_rows), f"first {self.max_rows} of {len(self.frame)} rows; all in "
 
 
 @dataclass
@@ -89,10 +96,11 @@ class Report:
         frame: pd.DataFrame,
         caption: str = "",
         float_format: str = "{:.3f}",
+        max_rows: int | None = None,
     ) -> str:
-        """Add a table; it is also written as ``<name>.csv``. Returns the file name used."""
+        """Add a table; it is also written, whole, as ``<name>.csv`` (the page shows ``max_rows``)."""
         name = self._unique(name)
-        section.items.append(_Table(name, caption, frame, float_format))
+        section.items.append(_Table(name, caption, frame, float_format, max_rows))
         return f"{name}.csv"
 
     def figure(self, section: Section, name: str, fig: Figure, caption: str = "") -> Path:
@@ -118,17 +126,19 @@ class Report:
         return frame.map(cell)
 
     def _html_table(self, t: _Table) -> str:
-        body = self._fmt(t.frame, t.float_format).to_html(index=False, escape=True, border=0)
+        frame, note = t.shown()
+        body = self._fmt(frame, t.float_format).to_html(index=False, escape=True, border=0)
         cap = f"<p><i>{html.escape(t.caption)}</i></p>" if t.caption else ""
-        return f'{cap}{body}<p><a href="{t.name}.csv">{t.name}.csv</a></p>'
+        return f'{cap}{body}<p>{html.escape(note)}<a href="{t.name}.csv">{t.name}.csv</a></p>'
 
     def _md_table(self, t: _Table) -> str:
-        frame = self._fmt(t.frame, t.float_format)
+        shown, note = t.shown()
+        frame = self._fmt(shown, t.float_format)
         head = "| " + " | ".join(map(str, frame.columns)) + " |"
         rule = "|" + "---|" * len(frame.columns)
         rows = ["| " + " | ".join(str(v).replace("|", "\\|") for v in r) + " |" for r in frame.to_numpy()]
         cap = f"*{t.caption}*\n\n" if t.caption else ""
-        return cap + "\n".join([head, rule, *rows]) + f"\n\n[{t.name}.csv]({t.name}.csv)"
+        return cap + "\n".join([head, rule, *rows]) + f"\n\n{note}[{t.name}.csv]({t.name}.csv)"
 
     def write(self) -> Path:
         """Write everything; returns the path of report.html."""
