@@ -37,7 +37,13 @@ Caveats: widths depend on the viewing angle (the visible width of a ``w x d`` fo
 only), which is why heights are the default. A camera above a landmark's top sees the top face, and the
 box then spans more than ``H``: the per-landmark calibration (:mod:`workbench.localize.calibrate`)
 absorbs such biases. Boxes cut by the image border measure part of the landmark (the range comes out too
-long) and are gated out, as are ranges outside plausible limits; every gated box says why.
+long). A box cut at the top or bottom has lost its height and is gated out; one cut only at the left or
+right keeps it, but its visible height may be short of the landmark's (a face seen at an angle is tallest
+at its nearest edge, which may be the part cut off) and its centre is not the landmark's: with
+``truncated="fit"`` (the default) the projective model is clipped to the image as the box was and
+fitted to it, which recovers the range and the bearing of the centre from the edge that is seen (widths:
+top and bottom cuts, likewise). The pinhole offsets cannot do that and gate such boxes, as does
+``truncated="gate"``. Ranges outside plausible limits are gated too; every gated box says why.
 """
 
 from __future__ import annotations
@@ -81,7 +87,8 @@ class RangingSettings:
     box-centre noise (px); ``sigma_h_rel``/``sigma_u_rel``: the part proportional to the box's size
     (a fraction of its height, of its width), combined as ``hypot``; fit them to a detector's errors
     on held-out images (the demo does). ``border_margin``: a box edge within this many pixels of the
-    image border counts as truncated.
+    image border counts as truncated; ``truncated``: ``"fit"`` ranges boxes cut at the sides with the
+    clipped projective model, ``"gate"`` gates every truncated box (see the module docstring).
     ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
     grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
     of each class and gates the others (a site's landmarks are unique), ``"keep"`` passes all to the
@@ -98,6 +105,7 @@ class RangingSettings:
     sigma_h_rel: float = 0.0
     sigma_u_rel: float = 0.0
     border_margin: float = 1.0
+    truncated: str = "fit"
     min_box_px: float = 4.0
     min_score: float = 0.0
     min_range: float = 0.2
@@ -111,6 +119,7 @@ class RangingSettings:
         require_choice(self.offset, "offset", OFFSETS)
         require_choice(self.duplicates, "duplicates", ("best", "keep"))
         require_choice(self.unknown_classes, "unknown_classes", ("error", "gate"))
+        require_choice(self.truncated, "truncated", ("fit", "gate"))
         for name in ("sigma_h", "sigma_u"):
             v = getattr(self, name)
             require(math.isfinite(v) and v > 0, name, "be a positive number", v)
@@ -149,6 +158,7 @@ class RangedBox:
     bearing: float = math.nan
     sigma_bearing: float = math.nan
     u_px: float = math.nan
+    cut: tuple[str, ...] = ()  # the image borders the box touches, when it was ranged nonetheless
     gate: str | None = None
 
     @property
@@ -231,37 +241,51 @@ def off_axis_factor(camera: Camera, box: Box, dimension: str = "height") -> floa
 
 
 def project_box(landmark: Landmark, camera: Camera, pose: Pose, *, clip: bool = True) -> Box | None:
-    """The amodal box of a landmark seen from ``pose`` (its eight corners projected), clipped to the image.
+    """The box of a landmark seen from ``pose``: its eight corners projected, the hull cut to the image.
 
-    None when a corner lies behind the camera or the box misses the image. For tests and simulations
-    (real boxes come from a detector); occlusion is not modelled.
+    ``clip=False`` gives the amodal box (the projection's bounding box, borders ignored); with ``clip``
+    the box of the part inside the image, as a renderer or an annotator draws it (a face cut by the
+    side border is shorter there than at its nearest edge). None when a corner lies behind the camera or
+    nothing of the landmark is in view. For tests and simulations (real boxes come from a detector);
+    occlusion is not modelled.
     """
     pts = camera.to_camera_frame(landmark.corners(), pose)
     if np.any(pts[:, 2] <= 1e-6):
         return None
     uv = camera.project(pts)
-    box = Box(float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()))
-    inside = box.clip(camera.width, camera.height)
-    if inside.width <= 0 or inside.height <= 0:
+    if not clip:
+        return Box(float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()))
+    # the u-extent of hull & image is that of hull & (rows slab), cut to the columns; likewise for v
+    across = _clipped_extent(uv, 0, 0.0, float(camera.height))
+    down = _clipped_extent(uv, 1, 0.0, float(camera.width))
+    if across is None or down is None:
         return None
-    return inside if clip else box
+    box = Box(float(across[0, 0]), float(down[0, 1]), float(across[1, 0]), float(down[1, 1]))
+    inside = box.clip(camera.width, camera.height)
+    return inside if inside.width > 0 and inside.height > 0 else None
 
 
 # --- from detections to ranges -----------------------------------------------------------------
 
 
-def _truncation(box: Box, width: int, height: int, margin: float) -> str | None:
+def _truncation(box: Box, width: int, height: int, margin: float) -> tuple[tuple[str, ...], str]:
+    """The borders a box touches and the gate message for them (empty when it touches none)."""
     sides = [
         ("left", box.x1 <= margin, f"x1={box.x1:g}"),
         ("top", box.y1 <= margin, f"y1={box.y1:g}"),
         ("right", box.x2 >= width - margin, f"x2={box.x2:g} of width {width}"),
         ("bottom", box.y2 >= height - margin, f"y2={box.y2:g} of height {height}"),
     ]
-    hit = [f"{name} ({where})" for name, touches, where in sides if touches]
+    hit = [(name, where) for name, touches, where in sides if touches]
     if not hit:
-        return None
-    return (f"truncated: touches the {', '.join(hit)} image border within {margin:g} px; "
-            "the range would come out too long")
+        return (), ""
+    return tuple(n for n, _ in hit), (
+        f"truncated: touches the {', '.join(f'{n} ({w})' for n, w in hit)} image border within "
+        f"{margin:g} px; the range would come out too long")
+
+
+# the borders that cut a box across the ranged dimension, so that the range survives (fit="fit")
+_SIDE_CUTS = {"height": {"left", "right"}, "width": {"top", "bottom"}}
 
 
 def box_noise(box: Box, settings: RangingSettings) -> tuple[float, float]:
@@ -295,9 +319,11 @@ def _range_one(
         return replace(base, gate="degenerate box: zero or negative width or height")
     if base.score < settings.min_score:
         return replace(base, gate=f"score {base.score:.3g} is below min_score {settings.min_score:g}")
-    cut = _truncation(box, *image_size, settings.border_margin)
-    if cut:
-        return replace(base, gate=cut)
+    cut, message = _truncation(box, *image_size, settings.border_margin)
+    if cut and (settings.truncated == "gate" or settings.offset != "projective"
+                or not set(cut) <= _SIDE_CUTS[settings.dimension]):
+        return replace(base, gate=message)
+    base = replace(base, cut=cut)
     if size < settings.min_box_px:
         return replace(base, gate=f"too small: {settings.dimension} {size:.3g} px < min_box_px "
                                   f"{settings.min_box_px:g}")
@@ -310,7 +336,7 @@ def _range_one(
                                   f"offset ({bias:.3g} px)")
     d_face = fH / (size / g - bias)  # the calibration fits h / g = fH / D_f + bias (calibrate.py)
     cu, cv = box.center
-    bearing = float(camera.bearing(np.array([[cu, cv]]))[0])
+    bearing = float(camera.bearing(np.array([[cu, cv]]))[0])  # of the visible part, for a cut box
     sigma_size, sigma_u = box_noise(box, settings)
     return replace(
         base,
@@ -345,6 +371,8 @@ def projective_range(
     *,
     dimension: str = "height",
     max_range: float = 100.0,
+    clip: tuple[float, float] | None = None,
+    cut: Sequence[str] = (),
 ) -> tuple[float, float, float]:
     """Fit the projected 3D landmark to the measured box: ``(rho, bearing, d size / d rho)``.
 
@@ -353,7 +381,11 @@ def projective_range(
     one (``bearing`` in is the box centre's), and the slope is in pixels per metre; all NaN if no range
     fits. The camera stands at ``l + rho u`` (``u`` along ``toward_camera``), its eight corners are
     projected with the full camera model (pitch, distortion), so top faces seen from above and signs
-    above the camera's height are ranged right, not only faces that span it.
+    above the camera's height are ranged right, not only faces that span it. ``clip`` (``(0, width)``
+    for heights, ``(0, height)`` for widths) clips the projection across the ranged dimension to the
+    image, as the border clipped a cut box: its height is then read where the image ends. ``cut`` names
+    the borders the box touches (``"left"``, ``"right"``): the bearing is then fitted to the edge in view,
+    which moves with the landmark one for one (the visible centre moves half as much).
     """
     from scipy.optimize import brentq
 
@@ -363,6 +395,10 @@ def projective_range(
     measured = box.height if dimension == "height" else box.width
     corners = landmark.corners()
     box_bearing, centre_bearing = bearing, bearing
+    # which horizontal point of the box the bearing is fitted to: 0 left edge, 1 right edge, None centre
+    anchor = None if dimension != "height" or len(set(cut) & {"left", "right"}) != 1 else int("left" in cut)
+    if anchor is not None:
+        box_bearing = float(camera.bearing(np.array([[box.x2 if anchor else box.x1, box.center[1]]]))[0])
 
     def frame() -> tuple[np.ndarray, np.ndarray]:
         # p_cam = R (corner - C) with C = (l + rho u, mount height): a fixed part and rho times a shift
@@ -376,27 +412,71 @@ def projective_range(
         pts = base - rho * shift
         return None if np.any(pts[:, 2] <= 1e-6) else camera.project(pts)
 
+    def extent(uv: np.ndarray) -> np.ndarray | None:  # [[u1, v1], [u2, v2]] of the (clipped) projection
+        return np.array([uv.min(0), uv.max(0)]) if clip is None else _clipped_extent(uv, axis, *clip)
+
     def size_at(rho: float) -> float:
         uv = project(rho)
-        return math.inf if uv is None else float(np.ptp(uv[:, axis]))
+        ext = None if uv is None else extent(uv)
+        if uv is None:
+            return math.inf
+        return 1e-9 if ext is None else float(ext[1, axis] - ext[0, axis])  # 1e-9: none of it in view
 
     lo = face_offset(landmark, u) + 0.05
     rho = math.nan
-    for _ in range(3):  # the centre's bearing and the range, in turn; two rounds settle to < 1e-6
+    # The centre's bearing and the range, in turn: the range solved at each bearing, the bearing moved so
+    # that the fitted point lands on the box's. One for one for a whole box (two rounds settle to < 1e-6);
+    # a cut box's point moves less, and secant steps on the miss keep that to a few rounds too.
+    last: tuple[float, float] | None = None
+    for _ in range(12):
         if not size_at(lo) > measured or not size_at(max_range) < measured:
             return math.nan, math.nan, math.nan
         # 1 / size is nearly linear in the range, so Brent's method needs only a few projections
         rho = float(brentq(lambda r: 1.0 / size_at(r) - 1.0 / measured, lo, max_range, xtol=1e-7))
-        uv = project(rho)
-        centre = np.array([[(uv[:, 0].min() + uv[:, 0].max()) / 2, (uv[:, 1].min() + uv[:, 1].max()) / 2]])
-        step = box_bearing - float(camera.bearing(centre)[0])
-        centre_bearing += step
-        if abs(step) < 1e-7:
+        ext = extent(project(rho))
+        if ext is None:
+            return math.nan, math.nan, math.nan
+        point = ext.mean(0, keepdims=True)
+        if anchor is not None:
+            point[0, 0] = ext[anchor, 0]
+        miss = box_bearing - float(camera.bearing(point)[0])
+        if abs(miss) < 1e-8:
             break
+        slope = 1.0 if last is None or last[1] == miss else (last[1] - miss) / (centre_bearing - last[0])
+        last = (centre_bearing, miss)
+        centre_bearing += miss / slope if 0.2 < slope < 5 else miss
         base, shift = frame()
     step = 1e-4 * rho
     a, b = max(rho - step, lo), rho + step
     return rho, centre_bearing, (size_at(b) - size_at(a)) / (b - a)
+
+
+_CORNER_PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])
+
+
+def _clipped_extent(uv: np.ndarray, axis: int, lo: float, hi: float) -> np.ndarray | None:
+    """The bounding box of the convex hull of ``uv`` cut to ``lo <= uv[:, 1 - axis] <= hi`` (None if empty).
+
+    Along ``axis`` the extremes of the cut hull lie at corners inside the slab or where a hull edge
+    crosses its sides; every segment between two corners lies in the hull and the hull's edges are among
+    them, so the corners inside plus all segment crossings give the extremes exactly.
+    """
+    other = 1 - axis
+    inside = uv[(uv[:, other] >= lo) & (uv[:, other] <= hi), axis]
+    a, b = uv[_CORNER_PAIRS[:, 0]], uv[_CORNER_PAIRS[:, 1]]
+    found = [inside]
+    for c in (lo, hi):
+        da, db = a[:, other] - c, b[:, other] - c
+        m = da * db < 0
+        t = da[m] / (da[m] - db[m])
+        found.append(a[m, axis] + t * (b[m, axis] - a[m, axis]))
+    vals = np.concatenate(found)
+    if vals.size == 0:
+        return None
+    ext = np.empty((2, 2))
+    ext[:, axis] = vals.min(), vals.max()
+    ext[:, other] = max(uv[:, other].min(), lo), min(uv[:, other].max(), hi)
+    return ext
 
 
 def _viewpoint(
@@ -425,15 +505,22 @@ def _centre_range(
     else:
         u, where = None, ""
     if method == "projective" and u is not None:
+        clip = (0.0, float(camera.width)) if settings.dimension == "height" else (0.0, float(camera.height))
         rho, b, slope = projective_range(lm, camera, r.box, r.bearing, u, dimension=settings.dimension,
-                                         max_range=limit)
+                                         max_range=limit, clip=clip, cut=r.cut)
         if math.isfinite(rho) and slope < 0:
             sigma_size, sigma_u = box_noise(r.box, settings)
+            if r.cut:  # the centre comes from the one edge in view, not the mean of two
+                sigma_u *= math.sqrt(2)
             return replace(r, offset=rho - r.range_face, offset_method=f"projective ({where})", range=rho,
                            sigma_range=sigma_size / -slope, bearing=b,
                            sigma_bearing=sigma_u * math.cos(b) ** 2 / camera.fx,
                            u_px=camera.cx - camera.fx * math.tan(b))
         method = "geometric"
+    if r.cut:
+        why = "the projective fit found no range" if u is not None else "no viewing direction is known"
+        return replace(r, gate=f"truncated: touches the {', '.join(r.cut)} image border, and {why} "
+                               "(a cut box is ranged only by the projective model)")
     if method == "none":
         q, how = 0.0, "none"
     elif method == "geometric" and u is not None:
@@ -451,16 +538,22 @@ def _add_offsets(
     ok = [r for r in ranged if r.ok]
     limit = 2 * floor_diameter(site)
     ranges = np.array([r.range_face + site.landmark(r.class_name).reference_offset() for r in ok])
-    out = ok
-    # The projective model refines its own viewpoint: better ranges give a better provisional pose, which
-    # gives better viewing directions; iterate until the viewpoint moves less than a millimetre.
+    out = seen = ok
+    # A cut box's first range and bearing are its visible part's: leave them out of the first viewpoint
+    # when the whole boxes suffice.
+    whole = [i for i, r in enumerate(ok) if not r.cut]
+    if len({ok[i].class_name for i in whole}) >= 2:
+        seen, ranges = [ok[i] for i in whole], ranges[whole]
+    # The projective model refines its own viewpoint: better ranges (and centre bearings) give a better
+    # provisional pose, which gives better viewing directions; iterate until it moves less than a millimetre.
     passes = MAX_VIEW_PASSES if settings.offset == "projective" and pose_hint is None else 1
     previous: np.ndarray | None = None
     for _ in range(passes):
-        view, source = _viewpoint(ok, site, ranges, pose_hint) if settings.offset != "none" else (None, "")
+        view, source = _viewpoint(seen, site, ranges, pose_hint) if settings.offset != "none" else (None, "")
         out = [_centre_range(r, site.landmark(r.class_name), camera, settings.offset, view, source, settings,
                              limit) for r in ok]
-        ranges = np.array([r.range for r in out])
+        seen = [r for r in out if r.ok]
+        ranges = np.array([r.range for r in seen])
         if view is None or (previous is not None and np.hypot(*(view - previous)) < 1e-3):
             break
         previous = view

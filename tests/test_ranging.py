@@ -185,14 +185,82 @@ def test_provisional_pose_recovers_an_exact_pose():
     assert pose.x == pytest.approx(1.5) and pose.y == pytest.approx(2.0) and pose.theta == pytest.approx(0.7)
 
 
-def test_border_touching_box_is_gated_with_its_reason():
+@pytest.mark.parametrize(
+    ("cut_box", "settings", "where"),
+    [
+        (Box(0.0, 100, 40, 300), RangingSettings(border_margin=2, truncated="gate"), "left (x1=0)"),
+        (Box(0.0, 100, 40, 300), RangingSettings(border_margin=2, offset="geometric"), "left (x1=0)"),
+        (Box(300, 0.5, 340, 300), RangingSettings(border_margin=2), "top (y1=0.5)"),  # its height is lost
+        (Box(0.0, 100, 40, 480), RangingSettings(), "left (x1=0), bottom (y2=480 of height 480)"),
+    ],
+)
+def test_border_touching_box_is_gated_with_its_reason(cut_box, settings, where):
     cam, site = _camera(), _site()
-    dets = [Detection("post", Box(0.0, 100, 40, 300)), Detection("box", _centred_box(cam, 80))]
-    obs, gated = observations_from_boxes(dets, cam, site, settings=RangingSettings(border_margin=2))
+    dets = [Detection("post", cut_box), Detection("box", _centred_box(cam, 80))]
+    obs, gated = observations_from_boxes(dets, cam, site, settings=settings)
     assert [o.landmark for o in obs] == ["box"]
     assert len(gated) == 1 and gated[0].class_name == "post"
-    assert gated[0].gate.startswith("truncated: touches the left (x1=0) image border within 2 px")
+    assert gated[0].gate.startswith(f"truncated: touches the {where} image border within")
     assert "too long" in gated[0].gate
+
+
+def _visible_box(lm, cam: Camera, pose: Pose) -> Box | None:
+    """The box of the projected hull cut to the image, by OpenCV's polygon intersection (independent)."""
+    import cv2
+
+    pts = cam.to_camera_frame(lm.corners(), pose)
+    if np.any(pts[:, 2] <= 1e-6):
+        return None
+    hull = cv2.convexHull(cam.project(pts).astype(np.float32))
+    frame = np.array([[0, 0], [cam.width, 0], [cam.width, cam.height], [0, cam.height]], np.float32)
+    area, inter = cv2.intersectConvexConvex(hull, frame)
+    if area <= 0 or inter is None:
+        return None
+    (x1, y1), (x2, y2) = inter.reshape(-1, 2).min(0), inter.reshape(-1, 2).max(0)
+    return Box(float(x1), float(y1), float(x2), float(y2))
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(x=st.floats(0.5, 9.5), y=st.floats(0.5, 9.5), turn=st.floats(0.3, 0.75), side=st.sampled_from([-1, 1]),
+       yaw=st.floats(0, 90))
+def test_property_side_cut_box_is_ranged_to_the_centre_by_the_clipped_projection(x, y, turn, side, yaw):
+    """Seeded property: a landmark cut by the left or right border, whose visible box is shorter than
+    its whole projection, is ranged to its centre and the centre's bearing (out of view) is recovered."""
+    site = site_from_mapping({"floor": {"width": 10, "depth": 10, "wall_height": 3.5}, "landmarks": [
+        {"class": "a", "x": 5, "y": 5, "width": 1.2, "depth": 0.6, "height": 1.4, "yaw": yaw}]})
+    lm, cam = site.landmark("a"), _camera(pitch=0.05)
+    d = lm.position - np.array([x, y])
+    assume(np.hypot(*d) > 1.5)
+    pose = Pose(x, y, math.atan2(d[1], d[0]) + side * turn)
+    box, whole = project_box(lm, cam, pose), project_box(lm, cam, pose, clip=False)
+    assume(box is not None and (whole.x1 < -2 or whole.x2 > cam.width + 2) and box.width > 8)
+    assume(box.y1 > 2 and box.y2 < cam.height - 2)
+    reference = _visible_box(lm, cam, pose)
+    np.testing.assert_allclose(box.to_array(), reference.to_array(), atol=2e-3)  # float32 in OpenCV
+    (r,) = range_boxes([Detection("a", box)], cam, site, pose_hint=pose)
+    assert r.ok and r.cut in (("left",), ("right",))
+    assert r.range == pytest.approx(np.hypot(*d), rel=1e-3)
+    assert r.bearing == pytest.approx(math.atan2(d[1], d[0]) - pose.theta, abs=1e-4)
+    gate = RangingSettings(truncated="gate")
+    (gated,) = range_boxes([Detection("a", box)], cam, site, gate, pose_hint=pose)
+    assert not gated.ok
+
+
+def test_side_cut_boxes_in_a_ward_view_are_ranged_without_a_hint():
+    """From the boxes of one view alone (no pose hint), the cut landmarks' ranges come out right."""
+    site, cam = load_site("ward"), load_camera("robot-cam")
+    cut = 0
+    for where in [(2.0, 3.0, 10), (6.5, 2.5, 60), (4.0, 4.5, -100), (1.5, 1.5, 35)]:
+        pose = Pose(where[0], where[1], math.radians(where[2]))
+        ranged = range_boxes(_views(site, cam, pose), cam, site, RangingSettings(border_margin=0.5))
+        for r in ranged:
+            true = np.hypot(*(pose.position - site.landmark(r.class_name).position))
+            if r.ok:
+                assert abs(r.range - true) < 1e-3 * true, (where, r.class_name, r.cut)
+                cut += bool(r.cut)
+            else:
+                assert {"top", "bottom"} & set(r.gate.split(" (")[0].split()) or "bottom" in r.gate
+    assert cut == 3  # the bed, the monitor cart and the cabinet, each cut at one side
 
 
 @pytest.mark.parametrize(

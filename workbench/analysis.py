@@ -245,11 +245,16 @@ def add_true_ranges(ranges: pd.DataFrame, truth: dict[str, Pose], site: Site) ->
 
 
 def pose_summary(records: pd.DataFrame, visible: dict[str, int], *, min_landmarks: int = 2) -> pd.DataFrame:
-    """Per source and solver: success rate over images that see >= ``min_landmarks``, error statistics."""
+    """Per source and solver: success rate over images that see >= ``min_landmarks``, error statistics.
+
+    ``visible`` counts each image's whole (uncut) landmarks; ``localized_all`` counts the successes
+    over every image, those that see fewer whole landmarks included (cut boxes and the projective model
+    localize some of them), out of ``all_images``.
+    """
     rows = []
     eligible = {k for k, n in visible.items() if n >= min_landmarks}
-    for (source, solver), g in records.groupby(["source", "solver"], sort=False):
-        g = g[g["key"].isin(eligible)]
+    for (source, solver), everything in records.groupby(["source", "solver"], sort=False):
+        g = everything[everything["key"].isin(eligible)]
         ok = g[g["status"] == "ok"]
         e, h = ok["error"].dropna().to_numpy(), ok["heading_error_deg"].dropna().to_numpy()
         crlb = ok["crlb_bound"].to_numpy(dtype=float)
@@ -260,6 +265,8 @@ def pose_summary(records: pd.DataFrame, visible: dict[str, int], *, min_landmark
                 "images": len(g),
                 "localized": len(ok),
                 "success_rate": len(ok) / len(g) if len(g) else math.nan,
+                "all_images": len(everything),
+                "localized_all": int((everything["status"] == "ok").sum()),
                 "mean": _stat(e, np.mean),
                 "median": _stat(e, np.median),
                 "p90": _stat(e, lambda v: np.percentile(v, 90)),
