@@ -415,3 +415,20 @@ print("ok")
     assert res.stdout.strip() == "ok"
     rows = _rows(tmp_path / "p.csv")
     assert sorted({r["image"] for r in rows}) == ["f0.png", "f1.png"] and len(rows) == 2 * 6
+
+
+def test_truncated_flag_fits_or_gates_boxes_cut_at_the_side(tmp_path):
+    site, narrow = _tiny_site(), Camera("narrow", 640, 480, 420.0, 420.0, 319.5, 239.5, mount_height=1.0)
+    _files(tmp_path, site, narrow, n=30, seed=3)
+    common = ["--detections", str(tmp_path / "d.json"), "--site", str(tmp_path / "site.yaml"),
+              "--camera", str(tmp_path / "cam.yaml")]
+    gated = {}
+    for mode in ("fit", "gate"):
+        ranges = tmp_path / f"ranges-{mode}.csv"
+        args = ["--solver", "range_bearing", "--out", str(tmp_path / f"p-{mode}.csv"), "--ranges-out",
+                str(ranges), "--truncated", mode, "--border-margin", "0.5", "--quiet"]
+        assert main(["localize", *common, *args]) == 0
+        gated[mode] = sum("truncated" in (r.get("gate") or r.get("gated") or "") for r in _rows(ranges))
+    assert gated["gate"] > gated["fit"], gated
+    with pytest.raises(SystemExit):
+        main(["localize", *common, "--truncated", "clip", "--out", str(tmp_path / "x.csv")])
