@@ -131,3 +131,40 @@ def test_report_settings_refuse_bad_noise(tmp_path, field, value, message):
     with pytest.raises(ConfigError, match=message):
         ReportSettings(model=tmp_path, annotations=tmp_path, truth=tmp_path, site="ward", camera="robot-cam",
                        out=tmp_path, **{field: value})
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"imgsz": 300}, r"imgsz must be a multiple of 32\. Got 300 instead\."),
+        ({"train_minutes": 0}, r"train_minutes must be positive\. Got 0 instead\."),
+        ({"eval_images": -5}, r"eval_images must be positive\. Got -5 instead\."),
+    ],
+)
+def test_demo_settings_refuse_bad_values_before_any_work(kw, match):
+    from workbench.errors import ConfigError
+    from workbench.pipeline import DemoSettings
+
+    with pytest.raises(ConfigError, match=match):
+        DemoSettings(**kw)
+
+
+def test_demo_sizes_default_quick_and_overridden():
+    from workbench.pipeline import DemoSettings
+
+    assert DemoSettings().sizes == (1200, 200, 10.0)
+    assert DemoSettings(quick=True).sizes == (240, 60, 1.5)
+    assert DemoSettings(quick=True, train_minutes=3, eval_images=20).sizes == (240, 20, 3)
+
+
+def test_demo_cli_passes_imgsz_and_refuses_a_bad_one(monkeypatch, capsys):
+    from workbench import pipeline
+    from workbench.cli import main
+
+    seen = {}
+    monkeypatch.setattr(pipeline, "run_demo", lambda s: seen.setdefault("s", s))
+    monkeypatch.setattr(pipeline, "print_headline", lambda r: None)
+    assert main(["demo", "--quick", "--imgsz", "384", "somewhere"]) == 0
+    assert seen["s"].imgsz == 384 and seen["s"].quick and str(seen["s"].out) == "somewhere"
+    assert main(["demo", "--imgsz", "100"]) != 0
+    assert "imgsz must be a multiple of 32. Got 100 instead." in capsys.readouterr().err

@@ -443,6 +443,7 @@ class DemoSettings:
         for name in ("train_minutes", "train_images", "eval_images"):
             v = getattr(self, name)
             require(v is None or v > 0, name, "be positive", v)
+        require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
 
     @property
     def sizes(self) -> tuple[int, int, float]:

@@ -21,6 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--train-minutes", type=float, default=None, help="training budget (default 10, quick 1.5)"
     )
+    p.add_argument("--imgsz", type=int, default=None, help="detector input size, a multiple of 32 (320)")
     p.set_defaults(func=_demo)
 
     p = sub.add_parser(
@@ -81,6 +82,7 @@ def _demo(args: argparse.Namespace) -> int:
         camera=args.camera,
         seed=args.seed,
         train_minutes=args.train_minutes,
+        **({} if args.imgsz is None else {"imgsz": args.imgsz}),
     )
     print_headline(run_demo(settings))
     return 0
