@@ -102,8 +102,17 @@ def range_vs_height(table: pd.DataFrame) -> Any:
         else table
     )
     if not t.empty:
-        ax.scatter(t["height_err_pct"], t["range_err_det_pct"], s=8, alpha=0.6, label="matched detections")
-        lim = float(np.nanpercentile(np.abs(t["height_err_pct"]), 99)) + 1
+        dh, dr = t["height_err_pct"].to_numpy(float), t["range_err_det_pct"].to_numpy(float)
+        lim = float(np.nanpercentile(np.abs(dh), 99)) + 1
+        # a few boxes cut by the border or hidden behind a nearer landmark range hundreds of % long;
+        # drawn at the edge, they leave the scale to the relation the plot is about
+        ylim = max(2 * lim, 1.2 * float(np.nanpercentile(np.abs(dr), 95)))
+        out = np.abs(dr) > ylim
+        ax.scatter(dh[~out], dr[~out], s=8, alpha=0.6, label="matched detections")
+        if out.any():
+            ax.scatter(dh[out], np.sign(dr[out]) * 0.97 * ylim, s=14, marker="^", color="C3",
+                       label=f"{int(out.sum())} beyond ±{ylim:.0f} %, drawn at the edge")
+            ax.set_ylim(-ylim, ylim)
         x = np.linspace(-lim, lim, 50)
         ax.plot(x, 100 * (1 / (1 + x / 100) - 1), "k--", lw=1, label="predicted: D ∝ 1/h")
         ax.set_xlim(-lim, lim)

@@ -1,0 +1,34 @@
+"""Report figures: what they draw, on hand-made tables (structure, not pixels)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from workbench import figures
+
+
+@pytest.mark.parametrize("outliers", [0, 3])
+def test_range_vs_height_keeps_its_scale_and_counts_what_it_puts_at_the_edge(outliers):
+    rng = np.random.default_rng(0)
+    dh = rng.normal(0, 3, 200)
+    dr = 100 * (1 / (1 + dh / 100) - 1) + rng.normal(0, 0.5, 200)
+    dr[:outliers] = [250.0, -180.0, 500.0][:outliers]
+    fig = figures.range_vs_height(pd.DataFrame({"height_err_pct": dh, "range_err_det_pct": dr}))
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    if outliers:
+        lo, hi = ax.get_ylim()
+        assert hi < 100 and lo > -100  # the three long ranges do not set the scale
+        assert f"{outliers} beyond ±{hi:.0f} %, drawn at the edge" in labels
+        edge = ax.collections[1].get_offsets()
+        assert len(edge) == outliers and np.all(np.abs(edge[:, 1]) < hi)
+    else:
+        assert not any("beyond" in label for label in labels)
+    assert "predicted: D ∝ 1/h" in labels
+
+
+def test_range_vs_height_of_an_empty_table_draws_axes_only():
+    fig = figures.range_vs_height(pd.DataFrame({"height_err_pct": [], "range_err_det_pct": []}))
+    assert fig.axes[0].get_xlabel() == "box height error (%)"
