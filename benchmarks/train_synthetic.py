@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/train_synthetic.py                  # render ward (1000 + 200 images), train
     .venv/bin/python benchmarks/train_synthetic.py --data /tmp/ward1200/yolo/data.yaml   # an existing render
     .venv/bin/python benchmarks/train_synthetic.py --images 200 --val-images 40 --minutes 1.5 --skip-real
-    .venv/bin/python benchmarks/train_synthetic.py --set lr=0.004 --set batch=8      # other settings
+    .venv/bin/python benchmarks/train_synthetic.py --set lr=0.004 --set batch=16     # other settings
 
 Prints mAP50, mAP50-95, median and p90 |height error| %, false positives per image, training
 wall time and images/s, against issue 4's goals on the 2-core development machine (mAP50 >= 0.95,

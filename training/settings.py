@@ -34,7 +34,10 @@ class TrainSettings:
     reg_max: int = 16
     # schedule
     epochs: int = 60
-    batch: int = 16
+    # 8 rather than 16: in a time budget on a CPU, twice the updates at a little less speed per image.
+    # Measured (benchmarks/train_synthetic.py, 15 min, 2 cores): batch 16 mAP50-95 0.852, median
+    # |height error| 1.90 %; batch 8 0.865, 1.55 %; batch 4 0.854, 1.72 % (and 2x the false positives).
+    batch: int = 8
     optimizer: str = "adamw"
     lr: float = 0.002
     lr_final: float = 0.05  # the cosine ends at lr * lr_final
