@@ -417,9 +417,9 @@ def projective_range(
 
     def size_at(rho: float) -> float:
         uv = project(rho)
-        ext = None if uv is None else extent(uv)
         if uv is None:
             return math.inf
+        ext = extent(uv)
         return 1e-9 if ext is None else float(ext[1, axis] - ext[0, axis])  # 1e-9: none of it in view
 
     lo = face_offset(landmark, u) + 0.05

@@ -510,8 +510,11 @@ def run_demo(s: DemoSettings) -> ReportResult:
     st.next("export to ONNX, with the parity check")
     onnx_path, export_report = _export(best, out / "model.onnx")
     st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
-    _, detections, classes = _detect_eval(onnx_path, evalset.dataset_paths["voc"], out)
-    noise = _box_noise(onnx_path, data_yaml)
+    from .export.runtime import load_detector
+
+    detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
+    _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out)
+    noise = _box_noise(detector, data_yaml)
     st.next("calibrate ranging from the calibration captures")
     camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
     st.next(
@@ -593,13 +596,11 @@ def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
     return out, report
 
 
-def _detect_eval(model: Path, voc: Path, out: Path) -> tuple[Any, list, tuple[str, ...]]:
+def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[str, ...]]:
     """Predictions as ``lwb predict`` writes them (JSON, VOC, YOLO, drawn images), in dataset order."""
     from .datasets.io import load_dataset
-    from .export.runtime import load_detector
     from .training.predict import detections_from_json, read_predictions, write_predictions
 
-    detector = load_detector(model)
     ds = load_dataset(voc, classes=list(detector.classes))
     images = {ds.image_path(im).parent for im in ds.images}
     if len(images) != 1:
@@ -610,13 +611,11 @@ def _detect_eval(model: Path, voc: Path, out: Path) -> tuple[Any, list, tuple[st
     return ds, [by_name[Path(im.path).name] for im in ds.images], tuple(detector.classes)
 
 
-def _box_noise(model: Path, data_yaml: Path) -> dict[str, float]:
+def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
     """The detector's box noise model, fitted on the validation split (never on the evaluation poses)."""
     from .datasets.io import load_dataset
-    from .export.runtime import load_detector
     from .training.evaluate import box_error_rows
 
-    detector = load_detector(model)
     val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")
     detections = [detector.predict(val.image_path(im)) for im in val.images]
     rows = box_error_rows(val, detections, conf=0.25, match_iou=0.5)[3]
