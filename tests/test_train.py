@@ -370,6 +370,49 @@ def test_time_limit_is_refitted_from_the_mean_epoch_so_far():
     assert sched.lr_lambdas[0].total_iters == 50
     clock.start -= 60.0  # over budget: this epoch is the last
     assert _fit_to_time(s, rt, clock, 3, 5, sched, 10) == 3
+    # 35.8 s spent, 11.93 s per epoch: two more would end at 59.7 s, within a tenth of an epoch of
+    # the limit, which is kept in hand for epochs that run a little long
+    clock.start = time.perf_counter() - 34.9
+    assert _fit_to_time(s, rt, clock, 3, 50, sched, 10) == 4
+
+
+@pytest.mark.parametrize(
+    ("amp", "device", "native_bf16", "expected"),
+    [
+        (True, "cuda", False, torch.float16),
+        (True, "cpu", True, torch.bfloat16),
+        (True, "cpu", False, None),  # emulated bfloat16 is slower than float32
+        (False, "cpu", True, None),
+        (False, "cuda", True, None),
+    ],
+)
+def test_autocast_dtype(monkeypatch, amp, device, native_bf16, expected):
+    from workbench.training import train as train_mod
+    from workbench.training.settings import TrainSettings
+
+    monkeypatch.setattr(train_mod, "cpu_has_native_bf16", lambda: native_bf16)
+    assert train_mod.autocast_dtype(TrainSettings(amp=amp), torch.device(device)) is expected
+
+
+def test_results_png_is_drawn_every_few_epochs_and_at_the_end(rects, tmp_path, monkeypatch):
+    from workbench.training import train as train_mod
+
+    monkeypatch.setattr(train_mod, "PLOT_EVERY", 2)
+    train_ds, val_ds = rects
+    seen = []
+
+    def look(epoch, row):
+        seen.append((tmp_path / "p" / "results.png").is_file())
+
+    train_mod.train(
+        tiny_settings(tmp_path / "p", epochs=3, plots=True),
+        dataset=train_ds,
+        val_dataset=val_ds,
+        epoch_callback=look,
+    )
+    assert seen == [False, True, True]
+    with open(tmp_path / "p" / "results.csv", encoding="utf-8") as fh:
+        assert [r["epoch"] for r in csv.DictReader(fh)] == ["1", "2", "3"]  # the CSV has every epoch
 
 
 def test_time_limit_fits_the_epochs_to_the_budget(rects, tmp_path):

@@ -68,7 +68,7 @@ class TrainSettings:
     max_det: int = 100
     # runtime
     device: str = "auto"
-    amp: bool = True  # automatic mixed precision on CUDA (ignored on the CPU)
+    amp: bool = True  # mixed precision: float16 on CUDA, bfloat16 on CPUs that compute it natively
     threads: int = 0  # torch CPU threads per process; 0 = all cores shared among local processes
     seed: int = 0
     time_limit: float = 0.0  # minutes; > 0 fits the number of epochs to this budget after epoch 1

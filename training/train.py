@@ -7,11 +7,13 @@ composed by one :func:`train`.
 * Seeded everything: model init, the sampler (seed + epoch) and each sample's augmentation
   (seed, epoch, index). With ``workers=0`` on the CPU an interrupted and resumed run ends with the
   same weights as an uninterrupted one.
-* CUDA: automatic mixed precision. Several processes (``torchrun``): DistributedDataParallel
+* Mixed precision (``amp``): float16 on CUDA, bfloat16 on CPUs with native bfloat16 (AVX512-BF16,
+  AMX), where the forward and backward passes take two thirds of the float32 time.
+* Several processes (``torchrun``): DistributedDataParallel
   (gloo on the CPU, NCCL on GPUs), a distributed sampler, ``batch`` split across processes, and
   rank 0 alone evaluating and writing files.
 * Outputs under ``out``: ``last.pt``, ``best.pt`` (by mAP50-95), ``results.csv`` (one row per
-  epoch), ``results.png``, ``settings.yaml``.
+  epoch), ``results.png`` (every ``PLOT_EVERY`` epochs and at the end), ``settings.yaml``.
 """
 
 from __future__ import annotations
@@ -73,6 +75,31 @@ class Runtime:
     @property
     def amp_device(self) -> str:
         return self.device.type
+
+
+def autocast_dtype(settings: TrainSettings, device: torch.device) -> torch.dtype | None:
+    """The reduced precision the forward pass runs in, or ``None`` for float32.
+
+    CUDA: float16 (with a gradient scaler). CPU: bfloat16, but only where the cores compute it
+    natively (AVX512-BF16 or AMX); elsewhere oneDNN emulates it and it is slower than float32.
+    Measured on this project's 2-core Xeon (AMX): the detector's forward and backward at batch 8
+    take 138 ms in bfloat16 against 212 ms in float32. The loss always runs in float32, and the
+    weights, the EMA, validation and export stay float32.
+    """
+    if not settings.amp:
+        return None
+    if device.type == "cuda":
+        return torch.float16
+    if device.type == "cpu" and cpu_has_native_bf16():
+        return torch.bfloat16
+    return None
+
+
+def cpu_has_native_bf16() -> bool:
+    try:
+        return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    except AttributeError:  # a torch without these probes: stay in float32
+        return False
 
 
 def usable_cpus() -> int:
@@ -280,7 +307,7 @@ def train_one_epoch(
     from tqdm import tqdm
 
     model.train()
-    use_amp = s.amp and rt.device.type == "cuda"
+    amp_dtype = autocast_dtype(s, rt.device)
     sums = {"loss": 0.0, "box": 0.0, "cls": 0.0, "dfl": 0.0}
     n = 0
     bar = tqdm(loader, desc=f"epoch {epoch + 1}/{s.epochs}", unit="batch", disable=not rt.is_main, leave=True)
@@ -289,7 +316,7 @@ def train_one_epoch(
         images = to_model_input(images, rt.device)
         targets = {k: v.to(rt.device, non_blocking=True) for k, v in targets.items()}
         bn_ramp.step(scheduler.last_epoch)  # the scheduler counts the run's steps (also after a resume)
-        with torch.autocast(rt.amp_device, dtype=torch.float16, enabled=use_amp):
+        with torch.autocast(rt.amp_device, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
             raw = model(images)
         loss, parts = criterion(raw, targets, s.imgsz)
         if not torch.isfinite(loss):
@@ -409,19 +436,20 @@ def train(
     ``resume`` (a run folder or its ``last.pt``) continues that run with its own settings
     (``resume_overrides`` may change only :data:`RESUME_OVERRIDABLE`).
     """
+    clock = RunClock()  # the time limit counts from here: loading the data is part of the run
     state = None
     if resume is not None:
         state, settings = _resume_state(resume, resume_overrides or {})
     s = settings
     rt = setup_runtime(s)
     try:
-        return _run(s, rt, state, dataset, val_dataset, epoch_callback)
+        return _run(s, rt, state, dataset, val_dataset, epoch_callback, clock)
     finally:
         if rt.distributed and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
 
 
-def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
+def _run(s, rt, state, dataset, val_dataset, epoch_callback, clock) -> dict[str, Any]:
     train_ds, val_ds = _load_data(s, dataset, val_dataset)
     classes = tuple(train_ds.classes)
     if state is not None and tuple(state["classes"]) != classes:
@@ -485,7 +513,6 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
         model = nn.parallel.DistributedDataParallel(model, device_ids=ddp_ids)
 
     epoch = start
-    clock = RunClock()
     while epoch < total_epochs:  # not a range: time_limit refits the run's length after every epoch
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)
@@ -515,7 +542,8 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback) -> dict[str, Any]:
             if improved:
                 save_checkpoint(out / "best.pt", ckpt)
             history.append(row)
-            _write_history(out, history, plots=s.plots)
+            plot = s.plots and ((epoch + 1) % PLOT_EVERY == 0 or epoch + 1 == total_epochs)
+            _write_history(out, history, plots=plot)
             _print_row(row)
         if epoch_callback is not None:
             epoch_callback(epoch, row)
@@ -548,6 +576,10 @@ def _validate(
     )["summary"]
     return {f"val/{k}": m[k] for k in VAL_COLUMNS}
 
+
+# results.png every this many epochs and at the end (results.csv every epoch): drawing it costs
+# 0.6 s, a fiftieth of an epoch on the ward, every one of them out of a time-limited run.
+PLOT_EVERY = 10
 
 VAL_COLUMNS = (
     "map50",
@@ -586,10 +618,12 @@ def _fit_to_time(
 
     Refitted every epoch from the mean epoch so far (training, validation, checkpoints), so a
     first epoch slowed by start-up, or other processes on the same cores, do not decide alone.
+    A tenth of an epoch is kept in hand: epochs vary by a few per cent, and a limit is a limit.
     """
     spent = time.perf_counter() - clock.start + clock.validation_estimate()
-    per_epoch = spent / max(done, 1)
-    fit = max(done, min(s.epochs, done + int(max(0.0, s.time_limit * 60 - spent) // max(per_epoch, 1e-6))))
+    per_epoch = max(spent / max(done, 1), 1e-6)
+    left = s.time_limit * 60 - spent - 0.1 * per_epoch
+    fit = max(done, min(s.epochs, done + int(max(0.0, left) // per_epoch)))
     if rt.distributed:
         t = torch.tensor([fit], device=rt.device)
         torch.distributed.broadcast(t, 0)
