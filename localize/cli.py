@@ -61,7 +61,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="box centre noise proportional to the width, a fraction (0); adds as hypot")
     p.add_argument("--border-margin", type=float, help="px from the border that count as truncated (1)")
     p.add_argument("--truncated", choices=("fit", "gate"),
-                   help="boxes cut at the side: fit the clipped projective model, or gate them (fit)")
+                   help="boxes cut by the border: fit the clipped projective model, or gate them (fit)")
+    p.add_argument("--hidden", choices=("fit", "ignore"),
+                   help="boxes whose lower edge a nearer landmark hides: range by the top edge (fit)")
     p.add_argument("--min-score", type=float, help="ignore detections below this score (0)")
     p.add_argument("--min-range", type=float, help="shortest plausible range, site units")
     p.add_argument("--max-range", type=float, help="longest plausible range, site units")
@@ -128,7 +130,8 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
     data: dict[str, Any] = load_yaml_mapping(args.config) if args.config else {}
     flags = {"dimension": args.dimension, "sigma_h": args.sigma_h, "sigma_u": args.sigma_u,
              "sigma_h_rel": args.sigma_h_rel, "sigma_u_rel": args.sigma_u_rel,
-             "border_margin": args.border_margin, "truncated": args.truncated, "min_score": args.min_score,
+             "border_margin": args.border_margin, "truncated": args.truncated, "hidden": args.hidden,
+             "min_score": args.min_score,
              "duplicates": args.duplicates}
     data.update({k: v for k, v in flags.items() if v is not None})
     lo, hi = args.min_range, args.max_range

@@ -37,13 +37,19 @@ Caveats: widths depend on the viewing angle (the visible width of a ``w x d`` fo
 only), which is why heights are the default. A camera above a landmark's top sees the top face, and the
 box then spans more than ``H``: the per-landmark calibration (:mod:`workbench.localize.calibrate`)
 absorbs such biases. Boxes cut by the image border measure part of the landmark (the range comes out too
-long). A box cut at the top or bottom has lost its height and is gated out; one cut only at the left or
-right keeps it, but its visible height may be short of the landmark's (a face seen at an angle is tallest
-at its nearest edge, which may be the part cut off) and its centre is not the landmark's: with
-``truncated="fit"`` (the default) the projective model is clipped to the image as the box was and
-fitted to it, which recovers the range and the bearing of the centre from the edge that is seen (widths:
-top and bottom cuts, likewise). The pinhole offsets cannot do that and gate such boxes, as does
-``truncated="gate"``. Ranges outside plausible limits are gated too; every gated box says why.
+long). One cut at the left or right keeps its height, but its visible height may be short of the
+landmark's (a face seen at an angle is tallest at its nearest edge, which may be the part cut off) and its
+centre is not the landmark's: with ``truncated="fit"`` (the default) the projective model is clipped to
+the image as the box was and fitted to it, which recovers the range and the bearing of the centre from
+the edge that is seen (widths: top and bottom cuts, likewise). A box cut at the bottom has lost its
+height but keeps its top edge, whose row the range fixes once the camera's mount height and pitch are
+known (the projective model uses both anyway): it is ranged by that edge (cut at the top, by its bottom
+edge; at both, it is gated). So is a box whose lower edge a nearer landmark hides (``hidden="fit"``,
+:func:`find_hidden`): a shelf behind an armchair. An edge is well placed when the landmark's top is far
+from the camera's height (the range error is ``sigma_h`` over the edge's pixels per metre), so such a
+range is less certain than a height's, and says so in ``sigma_range``. The pinhole offsets cannot do
+any of this and gate cut boxes, as does ``truncated="gate"``. Ranges outside plausible limits are gated
+too; every gated box says why.
 """
 
 from __future__ import annotations
@@ -87,8 +93,11 @@ class RangingSettings:
     box-centre noise (px); ``sigma_h_rel``/``sigma_u_rel``: the part proportional to the box's size
     (a fraction of its height, of its width), combined as ``hypot``; fit them to a detector's errors
     on held-out images (the demo does). ``border_margin``: a box edge within this many pixels of the
-    image border counts as truncated; ``truncated``: ``"fit"`` ranges boxes cut at the sides with the
-    clipped projective model, ``"gate"`` gates every truncated box (see the module docstring).
+    image border counts as truncated; ``truncated``: ``"fit"`` ranges cut boxes with the clipped
+    projective model (cut at the sides: their height; at the top or the bottom: the other edge),
+    ``"gate"`` gates every truncated box (see the module docstring). ``hidden``: ``"fit"`` ranges a box
+    whose lower edge a nearer landmark's box hides by its top edge (:func:`find_hidden`), ``"ignore"``
+    ranges it by its height.
     ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
     grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
     of each class and gates the others (a site's landmarks are unique), ``"keep"`` passes all to the
@@ -106,6 +115,7 @@ class RangingSettings:
     sigma_u_rel: float = 0.0
     border_margin: float = 1.0
     truncated: str = "fit"
+    hidden: str = "fit"
     min_box_px: float = 4.0
     min_score: float = 0.0
     min_range: float = 0.2
@@ -120,6 +130,7 @@ class RangingSettings:
         require_choice(self.duplicates, "duplicates", ("best", "keep"))
         require_choice(self.unknown_classes, "unknown_classes", ("error", "gate"))
         require_choice(self.truncated, "truncated", ("fit", "gate"))
+        require_choice(self.hidden, "hidden", ("fit", "ignore"))
         for name in ("sigma_h", "sigma_u"):
             v = getattr(self, name)
             require(math.isfinite(v) and v > 0, name, "be a positive number", v)
@@ -159,6 +170,7 @@ class RangedBox:
     sigma_bearing: float = math.nan
     u_px: float = math.nan
     cut: tuple[str, ...] = ()  # the image borders the box touches, when it was ranged nonetheless
+    hidden_by: str = ""  # the nearer landmark whose box holds this box's lower edge (see find_hidden)
     gate: str | None = None
 
     @property
@@ -284,10 +296,6 @@ def _truncation(box: Box, width: int, height: int, margin: float) -> tuple[tuple
         f"{margin:g} px; the range would come out too long")
 
 
-# the borders that cut a box across the ranged dimension, so that the range survives (fit="fit")
-_SIDE_CUTS = {"height": {"left", "right"}, "width": {"top", "bottom"}}
-
-
 def box_noise(box: Box, settings: RangingSettings) -> tuple[float, float]:
     """One-sigma noise (px) of the ranged size and of the box centre: fixed plus proportional parts."""
     size = box.height if settings.dimension == "height" else box.width
@@ -321,7 +329,7 @@ def _range_one(
         return replace(base, gate=f"score {base.score:.3g} is below min_score {settings.min_score:g}")
     cut, message = _truncation(box, *image_size, settings.border_margin)
     if cut and (settings.truncated == "gate" or settings.offset != "projective"
-                or not set(cut) <= _SIDE_CUTS[settings.dimension]):
+                or not _fittable(cut, settings.dimension)):
         return replace(base, gate=message)
     base = replace(base, cut=cut)
     if size < settings.min_box_px:
@@ -385,7 +393,10 @@ def projective_range(
     for heights, ``(0, height)`` for widths) clips the projection across the ranged dimension to the
     image, as the border clipped a cut box: its height is then read where the image ends. ``cut`` names
     the borders the box touches (``"left"``, ``"right"``): the bearing is then fitted to the edge in view,
-    which moves with the landmark one for one (the visible centre moves half as much).
+    which moves with the landmark one for one (the visible centre moves half as much). A box cut (or
+    hidden) at the bottom has lost its height but not its top edge: with ``"bottom"`` in ``cut`` the
+    range is the one at which the projected top edge lands on the box's (``"top"``: the bottom edge),
+    which the camera's mount height and pitch fix; the slope is then that edge's, in pixels per metre.
     """
     from scipy.optimize import brentq
 
@@ -399,6 +410,9 @@ def projective_range(
     anchor = None if dimension != "height" or len(set(cut) & {"left", "right"}) != 1 else int("left" in cut)
     if anchor is not None:
         box_bearing = float(camera.bearing(np.array([[box.x2 if anchor else box.x1, box.center[1]]]))[0])
+    # what is fitted: the size, or (one of top and bottom cut) the edge in view: 0 the top, 1 the bottom
+    edge = _fitted_edge(cut, dimension)
+    target = measured if edge is None else (box.y1, box.y2)[edge]
 
     def frame() -> tuple[np.ndarray, np.ndarray]:
         # p_cam = R (corner - C) with C = (l + rho u, mount height): a fixed part and rho times a shift
@@ -413,7 +427,16 @@ def projective_range(
         return None if np.any(pts[:, 2] <= 1e-6) else camera.project(pts)
 
     def extent(uv: np.ndarray) -> np.ndarray | None:  # [[u1, v1], [u2, v2]] of the (clipped) projection
-        return np.array([uv.min(0), uv.max(0)]) if clip is None else _clipped_extent(uv, axis, *clip)
+        if clip is None:
+            return np.array([uv.min(0), uv.max(0)])
+        ext = _clipped_extent(uv, axis, *clip)
+        if ext is not None and edge is not None:  # cut at the top or bottom: its columns are those in view
+            across = _clipped_extent(uv, 0, 0.0, float(camera.height))
+            if across is None:
+                return None
+            ext[:, 0] = np.clip(across[:, 0], *clip)
+            ext[:, 1] = np.clip(ext[:, 1], 0.0, float(camera.height))  # and its rows
+        return ext
 
     def size_at(rho: float) -> float:
         uv = project(rho)
@@ -422,17 +445,28 @@ def projective_range(
         ext = extent(uv)
         return 1e-9 if ext is None else float(ext[1, axis] - ext[0, axis])  # 1e-9: none of it in view
 
+    def edge_at(rho: float) -> float:
+        uv = project(rho)
+        ext = None if uv is None else extent(uv)
+        return math.nan if ext is None else float(ext[edge, axis])
+
     lo = face_offset(landmark, u) + 0.05
     rho = math.nan
+    if edge is None:  # 1 / size is nearly linear in the range, so Brent's method needs only a few projections
+        fitted, miss_at = size_at, lambda r: 1.0 / size_at(r) - 1.0 / measured
+    else:
+        fitted, miss_at = edge_at, lambda r: edge_at(r) - target
     # The centre's bearing and the range, in turn: the range solved at each bearing, the bearing moved so
     # that the fitted point lands on the box's. One for one for a whole box (two rounds settle to < 1e-6);
     # a cut box's point moves less, and secant steps on the miss keep that to a few rounds too.
     last: tuple[float, float] | None = None
     for _ in range(12):
-        if not size_at(lo) > measured or not size_at(max_range) < measured:
+        if edge is not None:  # a pitched camera close by has corners behind it: start where all are seen
+            lo = _first_valid(lo, max_range, lambda r: math.isfinite(edge_at(r)))
+        ends = miss_at(lo), miss_at(max_range)
+        if not (np.isfinite(ends).all() and ends[0] * ends[1] < 0):
             return math.nan, math.nan, math.nan
-        # 1 / size is nearly linear in the range, so Brent's method needs only a few projections
-        rho = float(brentq(lambda r: 1.0 / size_at(r) - 1.0 / measured, lo, max_range, xtol=1e-7))
+        rho = float(brentq(miss_at, lo, max_range, xtol=1e-7))
         ext = extent(project(rho))
         if ext is None:
             return math.nan, math.nan, math.nan
@@ -444,11 +478,41 @@ def projective_range(
             break
         slope = 1.0 if last is None or last[1] == miss else (last[1] - miss) / (centre_bearing - last[0])
         last = (centre_bearing, miss)
-        centre_bearing += miss / slope if 0.2 < slope < 5 else miss
+        centre_bearing += miss / slope if 0.02 < slope < 20 else miss
         base, shift = frame()
     step = 1e-4 * rho
     a, b = max(rho - step, lo), rho + step
-    return rho, centre_bearing, (size_at(b) - size_at(a)) / (b - a)
+    return rho, centre_bearing, (fitted(b) - fitted(a)) / (b - a)
+
+
+def _first_valid(lo: float, hi: float, valid: Any) -> float:
+    """The smallest range in ``[lo, hi]`` where ``valid`` holds, to 1e-7 relative (valid stays so beyond)."""
+    if valid(lo):
+        return lo
+    grid = np.geomspace(lo, hi, 40)
+    k = next((i for i, r in enumerate(grid) if valid(r)), None)
+    if k is None:
+        return hi
+    a, b = grid[k - 1], grid[k]
+    while b - a > 1e-7 * b:
+        m = 0.5 * (a + b)
+        a, b = (a, m) if valid(m) else (m, b)
+    return float(b)
+
+
+def _fitted_edge(cut: Sequence[str], dimension: str) -> int | None:
+    """For heights cut at exactly one of top and bottom, the edge in view (0 top, 1 bottom), else None."""
+    vertical = set(cut) & {"top", "bottom"}
+    if dimension != "height" or len(vertical) != 1:
+        return None
+    return 0 if "bottom" in vertical else 1
+
+
+def _fittable(cut: Sequence[str], dimension: str) -> bool:
+    """Whether the clipped projective model can range a box cut at these borders (see the docstring)."""
+    if dimension == "width":
+        return set(cut) <= {"top", "bottom"}
+    return not {"top", "bottom"} <= set(cut)
 
 
 _CORNER_PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])
@@ -504,16 +568,23 @@ def _centre_range(
         u, where = front_normal(lm), "front face"
     else:
         u, where = None, ""
+    if r.hidden_by and "top" in r.cut:
+        return replace(r, gate=f"hidden: its lower edge lies inside the box of {r.hidden_by!r}, nearer the "
+                               "camera, and it is cut at the top: neither edge is its own")
     if method == "projective" and u is not None:
         clip = (0.0, float(camera.width)) if settings.dimension == "height" else (0.0, float(camera.height))
+        cut = r.cut + (("bottom",) if r.hidden_by else ())
         rho, b, slope = projective_range(lm, camera, r.box, r.bearing, u, dimension=settings.dimension,
-                                         max_range=limit, clip=clip, cut=r.cut)
-        if math.isfinite(rho) and slope < 0:
+                                         max_range=limit, clip=clip, cut=cut)
+        edge = _fitted_edge(cut, settings.dimension)
+        # a size shrinks with the range; an edge moves either way (toward the horizon), but must move
+        if math.isfinite(rho) and (slope < 0 if edge is None else abs(slope) > 1e-9):
             sigma_size, sigma_u = box_noise(r.box, settings)
-            if r.cut:  # the centre comes from the one edge in view, not the mean of two
+            if {"left", "right"} & set(cut):  # the centre from one edge in view, not the mean of two
                 sigma_u *= math.sqrt(2)
-            return replace(r, offset=rho - r.range_face, offset_method=f"projective ({where})", range=rho,
-                           sigma_range=sigma_size / -slope, bearing=b,
+            how = where if edge is None else f"{where}, from its {('top', 'bottom')[edge]} edge"
+            return replace(r, offset=rho - r.range_face, offset_method=f"projective ({how})", range=rho,
+                           sigma_range=sigma_size / abs(slope), bearing=b,
                            sigma_bearing=sigma_u * math.cos(b) ** 2 / camera.fx,
                            u_px=camera.cx - camera.fx * math.tan(b))
         method = "geometric"
@@ -521,6 +592,10 @@ def _centre_range(
         why = "the projective fit found no range" if u is not None else "no viewing direction is known"
         return replace(r, gate=f"truncated: touches the {', '.join(r.cut)} image border, and {why} "
                                "(a cut box is ranged only by the projective model)")
+    if r.hidden_by:
+        why = "the projective fit found no range" if u is not None else "no viewing direction is known"
+        return replace(r, gate=f"hidden: its lower edge lies inside the box of {r.hidden_by!r}, nearer the "
+                               f"camera, and {why}; its height would give too long a range")
     if method == "none":
         q, how = 0.0, "none"
     elif method == "geometric" and u is not None:
@@ -541,7 +616,7 @@ def _add_offsets(
     out = seen = ok
     # A cut box's first range and bearing are its visible part's: leave them out of the first viewpoint
     # when the whole boxes suffice.
-    whole = [i for i, r in enumerate(ok) if not r.cut]
+    whole = [i for i, r in enumerate(ok) if not r.cut and not r.hidden_by]
     if len({ok[i].class_name for i in whole}) >= 2:
         seen, ranges = [ok[i] for i in whole], ranges[whole]
     # The projective model refines its own viewpoint: better ranges (and centre bearings) give a better
@@ -626,7 +701,37 @@ def range_boxes(
                                     math.nan, gate=f"class {det.class_name!r} is not in site {site.name!r}"))
             continue
         ranged.append(_range_one(i, det, camera, site.landmark(det.class_name), settings, tuple(size)))
+    if settings.hidden == "fit" and settings.offset == "projective" and settings.dimension == "height":
+        ranged = find_hidden(ranged)
     return _gate_ranges(_add_offsets(ranged, site, camera, settings, pose_hint), site, settings)
+
+
+def find_hidden(ranged: list[RangedBox], min_cover: float = 0.5) -> list[RangedBox]:
+    """Mark the boxes whose lower edge a nearer landmark hides (``hidden_by``): they are ranged by
+    their top edge, as boxes cut at the bottom are.
+
+    A landmark behind another shows only its upper part, so its box is short and its range from the
+    height long (30 to 55 % on the ward, truth boxes and all). Box ``A`` counts as hidden by box ``B``
+    when ``A``'s lower edge lies inside ``B``'s rows, ``B`` spans at least ``min_cover`` of ``A``'s
+    width there, and ``B`` reaches lower in the image by a tenth of ``A``'s height (on a floor, the
+    nearer of two objects reaches lower; a wall-mounted landmark is behind anything in front of it).
+    Any box may hide one: gated ones too (the armchair cut by the border that hides a shelf).
+    """
+    out = []
+    for a in ranged:
+        if not a.ok or "bottom" in a.cut or not a.box.is_finite():
+            out.append(a)
+            continue
+        for b in ranged:
+            if b is a or not b.box.is_finite():
+                continue
+            cover = (min(a.box.x2, b.box.x2) - max(a.box.x1, b.box.x1)) / max(a.box.width, 1e-9)
+            if (b.box.y1 < a.box.y2 <= b.box.y2 and b.box.y2 - a.box.y2 >= 0.1 * a.box.height
+                    and cover >= min_cover):
+                a = replace(a, hidden_by=b.class_name)
+                break
+        out.append(a)
+    return out
 
 
 def to_observation(r: RangedBox, site: Site, camera: Camera) -> Observation:

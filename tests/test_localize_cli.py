@@ -432,3 +432,5 @@ def test_truncated_flag_fits_or_gates_boxes_cut_at_the_side(tmp_path):
     assert gated["gate"] > gated["fit"], gated
     with pytest.raises(SystemExit):
         main(["localize", *common, "--truncated", "clip", "--out", str(tmp_path / "x.csv")])
+    with pytest.raises(SystemExit):
+        main(["localize", *common, "--hidden", "gate", "--out", str(tmp_path / "x.csv")])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -169,7 +170,7 @@ def test_projective_model_ranges_landmarks_below_and_above_the_camera(where, pin
     worse = 0
     for p, g in ok:
         true = np.hypot(*(pose.position - site.landmark(p.class_name).position))
-        assert p.offset_method == "projective (provisional pose)"
+        assert p.offset_method.startswith("projective (provisional pose")
         assert abs(p.range - true) < 0.01 * true
         assert abs(p.range - true) <= abs(g.range - true) + 1e-3
         worse += abs(g.range - true) > 0.03 * true
@@ -190,8 +191,9 @@ def test_provisional_pose_recovers_an_exact_pose():
     [
         (Box(0.0, 100, 40, 300), RangingSettings(border_margin=2, truncated="gate"), "left (x1=0)"),
         (Box(0.0, 100, 40, 300), RangingSettings(border_margin=2, offset="geometric"), "left (x1=0)"),
-        (Box(300, 0.5, 340, 300), RangingSettings(border_margin=2), "top (y1=0.5)"),  # its height is lost
-        (Box(0.0, 100, 40, 480), RangingSettings(), "left (x1=0), bottom (y2=480 of height 480)"),
+        (Box(100, 0.5, 140, 300), RangingSettings(border_margin=2, truncated="gate"), "top (y1=0.5)"),
+        (Box(100, 0.0, 140, 480), RangingSettings(), "top (y1=0), bottom (y2=480 of height 480)"),  # no edge
+        (Box(100, 300, 140, 480), RangingSettings(offset="reference"), "bottom (y2=480 of height 480)"),
     ],
 )
 def test_border_touching_box_is_gated_with_its_reason(cut_box, settings, where):
@@ -261,6 +263,82 @@ def test_side_cut_boxes_in_a_ward_view_are_ranged_without_a_hint():
             else:
                 assert {"top", "bottom"} & set(r.gate.split(" (")[0].split()) or "bottom" in r.gate
     assert cut == 3  # the bed, the monitor cart and the cabinet, each cut at one side
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(rho=st.floats(1.0, 2.0), turn=st.floats(-0.3, 0.3), yaw=st.floats(0, 90), pitch=st.floats(-0.08, 0.08),
+       top=st.sampled_from([0.5, 1.6]))
+def test_property_box_cut_at_the_bottom_is_ranged_by_its_top_edge(rho, turn, yaw, pitch, top):
+    """Seeded property: a near landmark cut by the bottom border (its height lost) is ranged to its
+    centre from the row of its top edge, below or above the camera's height."""
+    site = site_from_mapping({"floor": {"width": 10, "depth": 10, "wall_height": 3.5}, "landmarks": [
+        {"class": "a", "x": 5, "y": 5, "width": 1.0, "depth": 0.5, "height": top, "yaw": yaw}]})
+    lm, cam = site.landmark("a"), _camera(pitch=pitch)
+    pose = Pose(5 - rho * math.cos(turn), 5 - rho * math.sin(turn), turn)
+    box = project_box(lm, cam, pose)
+    assume(box is not None and box.y2 >= cam.height - 1 and box.y1 > 2)
+    assume(box.x1 > 2 and box.x2 < cam.width - 2)
+    (r,) = range_boxes([Detection("a", box)], cam, site, pose_hint=pose)
+    assert r.ok and r.cut == ("bottom",) and "from its top edge" in r.offset_method
+    assert r.range == pytest.approx(rho, rel=1e-3)
+    assert r.bearing == pytest.approx(0.0, abs=1e-4)
+    gate = RangingSettings(truncated="gate")
+    (gated,) = range_boxes([Detection("a", box)], cam, site, gate, pose_hint=pose)
+    assert not gated.ok and "bottom" in gated.gate
+
+
+def test_box_cut_at_the_top_is_ranged_by_its_bottom_edge():
+    site, cam = _site(z=1.5, height=1.0), _camera()  # a high sign, 2 m away: its top is out of view
+    pose = Pose(3.0, 3.0, 0.0)
+    box = project_box(site.landmark("post"), cam, pose)
+    assert box.y1 == 0.0 and box.y2 < cam.height - 1
+    (r,) = range_boxes([Detection("post", box)], cam, site, pose_hint=pose)
+    assert r.ok and r.cut == ("top",) and "from its bottom edge" in r.offset_method
+    assert r.range == pytest.approx(2.0, rel=1e-3)
+
+
+def _ranged(cls: str, box: Box, gate: str | None = None):
+    from workbench.localize.ranging import RangedBox
+
+    return RangedBox(0, cls, 1.0, box, box.height, gate=gate)
+
+
+@pytest.mark.parametrize(
+    ("behind", "front", "hidden_by"),
+    [
+        (Box(100, 50, 300, 250), Box(80, 200, 320, 480), "front"),  # lower edge inside, covered, nearer
+        (Box(100, 50, 300, 250), Box(250, 200, 400, 480), ""),  # covers a quarter of its width: seen
+        (Box(100, 50, 300, 250), Box(80, 260, 320, 480), ""),  # starts below its lower edge
+        (Box(100, 50, 300, 250), Box(80, 200, 320, 255), ""),  # hardly reaches lower: not nearer
+        (Box(100, 50, 300, 250), Box(80, 0, 320, 240), ""),  # ends above its lower edge
+        (Box(100, 50, 300, 480), Box(80, 200, 320, 480), ""),  # cut at the bottom already
+    ],
+)
+def test_find_hidden(behind, front, hidden_by):
+    from workbench.localize.ranging import find_hidden
+
+    cut = ("bottom",) if behind.y2 >= 480 else ()
+    a = replace(_ranged("behind", behind), cut=cut)
+    out = find_hidden([a, _ranged("front", front, gate="truncated: touches the bottom")])
+    assert out[0].hidden_by == hidden_by
+    assert out[1].hidden_by == ""  # the front box's lower edge is its own
+
+
+def test_landmark_hidden_behind_a_nearer_one_is_ranged_by_its_top_edge():
+    site = site_from_mapping({"floor": {"width": 10, "depth": 10}, "landmarks": [
+        {"class": "shelf", "x": 5, "y": 8, "width": 1.2, "depth": 0.4, "height": 1.9},
+        {"class": "chair", "x": 5, "y": 5.6, "width": 1.0, "depth": 0.8, "height": 0.9}]})
+    cam, pose = _camera(), Pose(5.0, 4.0, math.pi / 2)
+    shelf, chair = (project_box(site.landmark(c), cam, pose) for c in ("shelf", "chair"))
+    # what a camera sees: the chair hides the shelf's lower part, down to the chair's top
+    seen = Box(shelf.x1, shelf.y1, shelf.x2, chair.y1 + 2)
+    dets = [Detection("shelf", seen), Detection("chair", chair)]
+    fit = {r.class_name: r for r in range_boxes(dets, cam, site, pose_hint=pose)}
+    assert fit["shelf"].hidden_by == "chair" and "from its top edge" in fit["shelf"].offset_method
+    assert fit["shelf"].range == pytest.approx(4.0, rel=1e-3)
+    assert fit["chair"].range == pytest.approx(1.6, rel=1e-3)
+    ignore = range_boxes(dets, cam, site, RangingSettings(hidden="ignore"), pose_hint=pose)[0]
+    assert ignore.hidden_by == "" and ignore.range > 1.2 * 4.0  # by its height: far too long
 
 
 @pytest.mark.parametrize(
@@ -337,6 +415,7 @@ def test_unknown_class_and_image_size_errors():
         ({"sigma_h_rel": -0.1}, r"sigma_h_rel must be a number >= 0\. Got -0\.1 instead"),
         ({"max_range": 0.1}, r"max_range must exceed min_range \(0\.2\)"),
         ({"dimension": "hieght"}, r"Did you mean 'height'\?"),
+        ({"hidden": "gate"}, r"hidden must be one of 'fit', 'ignore'"),
     ],
 )
 def test_settings_errors(kw, match):

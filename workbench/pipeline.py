@@ -47,6 +47,11 @@ class ReportSettings:
     sigma_h_rel: float = 0.0
     sigma_u: float = 1.0
     sigma_u_rel: float = 0.0
+    # A detector's box of a landmark cut at the bottom often ends a few px short of the border (the
+    # demo's: 61 % within 1 px of it, 94 % within 8 px; 3 of its 377 whole boxes end that close). A box
+    # counted as cut is ranged by its other edge, so counting a whole one costs little; missing a cut
+    # one costs a range tens of per cent long. Truth boxes keep the ranging default (1 px).
+    border_margin: float = 8.0
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -55,6 +60,7 @@ class ReportSettings:
             require(getattr(self, name) > 0, name, "be positive", getattr(self, name))
         for name in ("sigma_h_rel", "sigma_u_rel"):
             require(getattr(self, name) >= 0, name, "be at least 0", getattr(self, name))
+        require(self.border_margin >= 0, "border_margin", "be at least 0", self.border_margin)
         require(self.sample_maps >= 0, "sample_maps", "be at least 0", self.sample_maps)
         require(self.min_landmarks >= 1, "min_landmarks", "be at least 1", self.min_landmarks)
 
@@ -160,6 +166,7 @@ def detector_ranging(s: ReportSettings) -> Any:
         sigma_h_rel=s.sigma_h_rel,
         sigma_u=s.sigma_u,
         sigma_u_rel=s.sigma_u_rel,
+        border_margin=s.border_margin,
     )
 
 

@@ -46,6 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sigma-u", type=float, default=1.0, help="detector box-centre noise, fixed part (1 px)")
     p.add_argument("--sigma-u-rel", type=float, default=0.0,
                    help="detector box-centre noise as a fraction of the width (0)")
+    p.add_argument("--border-margin", type=float, default=8.0,
+                   help="px from the image border within which a detector box counts as cut (8)")
     p.set_defaults(func=_report)
 
 
@@ -67,6 +69,7 @@ def _report(args: argparse.Namespace) -> int:
         sigma_h_rel=args.sigma_h_rel,
         sigma_u=args.sigma_u,
         sigma_u_rel=args.sigma_u_rel,
+        border_margin=args.border_margin,
     )
     print_headline(run_report(settings))
     return 0
