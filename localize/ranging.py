@@ -54,6 +54,7 @@ too; every gated box says why.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -461,12 +462,11 @@ def projective_range(
     # a cut box's point moves less, and secant steps on the miss keep that to a few rounds too.
     last: tuple[float, float] | None = None
     for _ in range(12):
-        if edge is not None:  # a pitched camera close by has corners behind it: start where all are seen
-            lo = _first_valid(lo, max_range, lambda r: math.isfinite(edge_at(r)))
-        ends = miss_at(lo), miss_at(max_range)
+        bracket = (lo, max_range) if edge is None else _far_bracket(miss_at, lo, max_range)
+        ends = np.array([miss_at(r) for r in bracket]) if bracket else np.full(2, np.nan)
         if not (np.isfinite(ends).all() and ends[0] * ends[1] < 0):
             return math.nan, math.nan, math.nan
-        rho = float(brentq(miss_at, lo, max_range, xtol=1e-7))
+        rho = float(brentq(miss_at, *bracket, xtol=1e-7))
         ext = extent(project(rho))
         if ext is None:
             return math.nan, math.nan, math.nan
@@ -485,19 +485,24 @@ def projective_range(
     return rho, centre_bearing, (fitted(b) - fitted(a)) / (b - a)
 
 
-def _first_valid(lo: float, hi: float, valid: Any) -> float:
-    """The smallest range in ``[lo, hi]`` where ``valid`` holds, to 1e-7 relative (valid stays so beyond)."""
-    if valid(lo):
-        return lo
-    grid = np.geomspace(lo, hi, 40)
-    k = next((i for i, r in enumerate(grid) if valid(r)), None)
-    if k is None:
-        return hi
-    a, b = grid[k - 1], grid[k]
-    while b - a > 1e-7 * b:
-        m = 0.5 * (a + b)
-        a, b = (a, m) if valid(m) else (m, b)
-    return float(b)
+def _far_bracket(miss: Any, lo: float, hi: float, steps: int = 48) -> tuple[float, float] | None:
+    """The farthest range interval in ``[lo, hi]`` over which ``miss`` changes sign, or None.
+
+    An edge's row moves away from the horizon as the landmark comes nearer, until corners pass behind
+    a pitched camera or far off-axis, where the distortion polynomial folds the projection back: the
+    fit is the first crossing met coming in from far away, not one in that garbage.
+    """
+    grid = np.geomspace(hi, lo, steps)
+    far = miss(grid[0])
+    if not math.isfinite(far):
+        return None
+    for near_end, r in itertools.pairwise(grid):
+        m = miss(r)
+        if not math.isfinite(m):
+            return None
+        if m * far < 0:
+            return float(r), float(near_end)
+    return None
 
 
 def _fitted_edge(cut: Sequence[str], dimension: str) -> int | None:
@@ -712,9 +717,11 @@ def find_hidden(ranged: list[RangedBox], min_cover: float = 0.5) -> list[RangedB
 
     A landmark behind another shows only its upper part, so its box is short and its range from the
     height long (30 to 55 % on the ward, truth boxes and all). Box ``A`` counts as hidden by box ``B``
-    when ``A``'s lower edge lies inside ``B``'s rows, ``B`` spans at least ``min_cover`` of ``A``'s
-    width there, and ``B`` reaches lower in the image by a tenth of ``A``'s height (on a floor, the
-    nearer of two objects reaches lower; a wall-mounted landmark is behind anything in front of it).
+    when ``A``'s lower edge lies inside ``B``'s rows (or up to a twentieth of ``A``'s height above
+    them: that edge is ``B``'s upper outline, and a detector's edges are a few px off), ``B`` spans at
+    least ``min_cover`` of ``A``'s width there, and ``B`` reaches lower in the image by a tenth of
+    ``A``'s height (on a floor, the nearer of two objects reaches lower; a wall-mounted landmark is
+    behind anything in front of it).
     Any box may hide one: gated ones too (the armchair cut by the border that hides a shelf).
     """
     out = []
@@ -726,7 +733,8 @@ def find_hidden(ranged: list[RangedBox], min_cover: float = 0.5) -> list[RangedB
             if b is a or not b.box.is_finite():
                 continue
             cover = (min(a.box.x2, b.box.x2) - max(a.box.x1, b.box.x1)) / max(a.box.width, 1e-9)
-            if (b.box.y1 < a.box.y2 <= b.box.y2 and b.box.y2 - a.box.y2 >= 0.1 * a.box.height
+            tol = max(2.0, 0.05 * a.box.height)  # a hidden box's lower edge is its hider's top, give or take
+            if (b.box.y1 - tol < a.box.y2 <= b.box.y2 and b.box.y2 - a.box.y2 >= 0.1 * a.box.height
                     and cover >= min_cover):
                 a = replace(a, hidden_by=b.class_name)
                 break

@@ -308,7 +308,8 @@ def _ranged(cls: str, box: Box, gate: str | None = None):
     [
         (Box(100, 50, 300, 250), Box(80, 200, 320, 480), "front"),  # lower edge inside, covered, nearer
         (Box(100, 50, 300, 250), Box(250, 200, 400, 480), ""),  # covers a quarter of its width: seen
-        (Box(100, 50, 300, 250), Box(80, 260, 320, 480), ""),  # starts below its lower edge
+        (Box(100, 50, 300, 250), Box(80, 256, 320, 480), "front"),  # starts just below it: its top outline
+        (Box(100, 50, 300, 250), Box(80, 270, 320, 480), ""),  # starts well below its lower edge
         (Box(100, 50, 300, 250), Box(80, 200, 320, 255), ""),  # hardly reaches lower: not nearer
         (Box(100, 50, 300, 250), Box(80, 0, 320, 240), ""),  # ends above its lower edge
         (Box(100, 50, 300, 480), Box(80, 200, 320, 480), ""),  # cut at the bottom already
