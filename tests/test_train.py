@@ -94,6 +94,7 @@ def rects(tmp_path_factory) -> tuple[Dataset, Dataset]:
         ({"model": "xl"}, r"model must be one of 'n', 's', 'm'"),
         ({"device": "tpu"}, r"device must be 'auto', 'cpu', 'cuda' or 'cuda:N'. Got 'tpu' instead."),
         ({"lr": -1.0}, r"lr must be positive. Got -1.0 instead."),
+        ({"final_fraction": 1.0}, r"final_fraction must be in \[0, 1\). Got 1.0 instead."),
         ({"imgszz": 320}, r"unknown TrainSettings key 'imgszz'. Did you mean 'imgsz'\?"),
         ({"batch": "16"}, r"batch must be of type int"),
     ],
@@ -392,6 +393,41 @@ def test_autocast_dtype(monkeypatch, amp, device, native_bf16, expected):
 
     monkeypatch.setattr(train_mod, "cpu_has_native_bf16", lambda: native_bf16)
     assert train_mod.autocast_dtype(TrainSettings(amp=amp), torch.device(device)) is expected
+
+
+@pytest.mark.parametrize(
+    ("total", "fraction", "final"),
+    [(20, 0.15, [17, 18, 19]), (2, 0.15, [1]), (10, 0.0, []), (1, 0.5, [0]), (27, 0.15, [23, 24, 25, 26])],
+)
+def test_final_phase_is_the_last_fraction_of_the_epochs(total, fraction, final):
+    from workbench.training.settings import TrainSettings
+    from workbench.training.train import in_final_phase
+
+    s = TrainSettings(final_fraction=fraction)
+    assert [e for e in range(total) if in_final_phase(e, total, s)] == final
+
+
+def test_last_epochs_train_with_the_final_augmentation(rects, tmp_path, monkeypatch):
+    from workbench.training import train as train_mod
+
+    seen = []
+    inner = train_mod.train_one_epoch
+
+    def spy(*args, **kw):
+        loader = args[8]
+        aug = loader.dataset.augmenter
+        seen.append(None if aug is None else aug.preserves_box_heights)
+        return inner(*args, **kw)
+
+    monkeypatch.setattr(train_mod, "train_one_epoch", spy)
+    train_ds, val_ds = rects
+    kw = dict(epochs=3, augment="light", final_fraction=0.34)
+    train_mod.train(tiny_settings(tmp_path / "f", **kw), dataset=train_ds, val_dataset=val_ds)
+    assert seen == [False, False, True]  # light rescales; photometric keeps heights
+    seen.clear()
+    kw = dict(epochs=2, augment="none", final_fraction=0.5)  # nothing to settle: no augmentation is added
+    train_mod.train(tiny_settings(tmp_path / "g", **kw), dataset=train_ds, val_dataset=val_ds)
+    assert seen == [None, None]
 
 
 def test_results_png_is_drawn_every_few_epochs_and_at_the_end(rects, tmp_path, monkeypatch):

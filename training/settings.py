@@ -55,6 +55,11 @@ class TrainSettings:
     topk: int = 10
     # data
     augment: str = "light"
+    # The last final_fraction of the epochs train with final_augment, a preset that keeps box heights,
+    # when augment does not: the box edges settle at the scale the images come in (as Ultralytics
+    # closes mosaic for its last 10 epochs). 0 keeps augment to the end.
+    final_augment: str = "photometric"
+    final_fraction: float = 0.15
     no_flip_classes: tuple[str, ...] = ()
     train_split: str = "train"
     val_split: str = "val"
@@ -91,6 +96,7 @@ class TrainSettings:
         require(self.reg_max >= 2, "reg_max", "be at least 2", self.reg_max)
         require(self.topk >= 1, "topk", "be at least 1", self.topk)
         require(0 < self.val_fraction < 1, "val_fraction", "be in (0, 1)", self.val_fraction)
+        require(0 <= self.final_fraction < 1, "final_fraction", "be in [0, 1)", self.final_fraction)
         require(self.workers >= 0, "workers", "be non-negative", self.workers)
         require(self.val_interval >= 1, "val_interval", "be at least 1", self.val_interval)
         require(0 <= self.conf <= 1, "conf", "be in [0, 1]", self.conf)

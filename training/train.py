@@ -7,6 +7,8 @@ composed by one :func:`train`.
 * Seeded everything: model init, the sampler (seed + epoch) and each sample's augmentation
   (seed, epoch, index). With ``workers=0`` on the CPU an interrupted and resumed run ends with the
   same weights as an uninterrupted one.
+* The last ``final_fraction`` of the epochs train with ``final_augment`` (a preset that keeps box
+  heights) when ``augment`` rescales: the box edges settle at the images' own scale.
 * Mixed precision (``amp``): float16 on CUDA, bfloat16 on CPUs with native bfloat16 (AVX512-BF16,
   AMX), where the forward and backward passes take two thirds of the float32 time.
 * Several processes (``torchrun``): DistributedDataParallel
@@ -466,6 +468,11 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback, clock) -> dict[str,
     )
     model = build_model(cfg).to(rt.device).to(memory_format=torch.channels_last)
     augmenter = make_augmenter(s.augment, classes, s.no_flip_classes)
+    final_augmenter = (
+        make_augmenter(s.final_augment, classes, s.no_flip_classes)
+        if s.final_fraction > 0 and augmenter is not None and not augmenter.preserves_box_heights
+        else augmenter
+    )
     data = DetectionDataset(train_ds, s.imgsz, augmenter=augmenter, seed=s.seed)
     sampler = torch.utils.data.DistributedSampler(
         data, num_replicas=rt.world_size, rank=rt.rank, shuffle=True, seed=s.seed, drop_last=False
@@ -517,6 +524,7 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback, clock) -> dict[str,
         t0 = time.perf_counter()
         sampler.set_epoch(epoch)
         data.set_epoch(epoch)
+        data.augmenter = final_augmenter if in_final_phase(epoch, total_epochs, s) else augmenter
         s_now = replace(s, epochs=total_epochs)
         row = {"epoch": epoch + 1}
         row |= train_one_epoch(
@@ -558,6 +566,13 @@ def _run(s, rt, state, dataset, val_dataset, epoch_callback, clock) -> dict[str,
         "epochs": total_epochs,
         "history": history,
     }
+
+
+def in_final_phase(epoch: int, total_epochs: int, s: TrainSettings) -> bool:
+    """Whether 0-based ``epoch`` is among the last ``final_fraction`` of the run (at least one epoch)."""
+    if s.final_fraction <= 0:
+        return False
+    return epoch >= total_epochs - max(1, round(s.final_fraction * total_epochs))
 
 
 def _validate(

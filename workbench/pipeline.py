@@ -389,7 +389,7 @@ def _site_maps(
     runs: analysis.PoseRuns,
 ) -> None:
     """Sample poses (median, quartile and worst error) drawn like the reference works' figures."""
-    from .localize.ranging import RangingSettings, observations_from_boxes
+    from .localize.ranging import observations_from_boxes
     from .localize.solvers import make_solver
     from .localize.uncertainty import confidence_ellipse
 
@@ -408,7 +408,7 @@ def _site_maps(
             camera,
             site,
             image_size=frame.size,
-            settings=RangingSettings(unknown_classes="gate"),
+            settings=detector_ranging(s),  # the rings the solvers saw: the detector's noise and margin
         )
         rings = [(o.landmark, o.range, o.sigma_range) for o in obs if o.range and o.sigma_range]
         region = getattr(make_solver("region").fit(obs, site), "region_", None) if len(obs) >= 2 else None
