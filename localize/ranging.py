@@ -54,7 +54,6 @@ too; every gated box says why.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -462,7 +461,12 @@ def projective_range(
     # a cut box's point moves less, and secant steps on the miss keep that to a few rounds too.
     last: tuple[float, float] | None = None
     for _ in range(12):
-        bracket = (lo, max_range) if edge is None else _far_bracket(miss_at, lo, max_range)
+        if edge is None:
+            bracket: tuple[float, float] | None = (lo, max_range)
+        else:  # after the first round the root moves little: look next to it before scanning in from afar
+            near = (max(lo, rho / 1.1), min(max_range, rho * 1.1)) if math.isfinite(rho) else None
+            bracket = near if near and miss_at(near[0]) * miss_at(near[1]) < 0 else None
+            bracket = bracket or _far_bracket(miss_at, lo, max_range)
         ends = np.array([miss_at(r) for r in bracket]) if bracket else np.full(2, np.nan)
         if not (np.isfinite(ends).all() and ends[0] * ends[1] < 0):
             return math.nan, math.nan, math.nan
@@ -490,18 +494,20 @@ def _far_bracket(miss: Any, lo: float, hi: float, steps: int = 48) -> tuple[floa
 
     An edge's row moves away from the horizon as the landmark comes nearer, until corners pass behind
     a pitched camera or far off-axis, where the distortion polynomial folds the projection back: the
-    fit is the first crossing met coming in from far away, not one in that garbage.
+    fit is the first crossing met coming in from far away, not one in that garbage. Far away, a
+    landmark cut at the side may be out of view altogether (no row): the scan starts where it is seen.
     """
     grid = np.geomspace(hi, lo, steps)
-    far = miss(grid[0])
-    if not math.isfinite(far):
-        return None
-    for near_end, r in itertools.pairwise(grid):
+    prev: tuple[float, float] | None = None  # (range, miss) of the last point in view
+    for r in grid:
         m = miss(r)
         if not math.isfinite(m):
-            return None
-        if m * far < 0:
-            return float(r), float(near_end)
+            if prev is None:
+                continue  # not in view yet
+            return None  # in view, then not: no crossing before the projection breaks down
+        if prev is not None and m * prev[1] < 0:
+            return float(r), prev[0]
+        prev = (float(r), m)
     return None
 
 

@@ -251,18 +251,18 @@ def test_property_side_cut_box_is_ranged_to_the_centre_by_the_clipped_projection
 def test_side_cut_boxes_in_a_ward_view_are_ranged_without_a_hint():
     """From the boxes of one view alone (no pose hint), the cut landmarks' ranges come out right."""
     site, cam = load_site("ward"), load_camera("robot-cam")
-    cut = 0
+    cuts = []
     for where in [(2.0, 3.0, 10), (6.5, 2.5, 60), (4.0, 4.5, -100), (1.5, 1.5, 35)]:
         pose = Pose(where[0], where[1], math.radians(where[2]))
         ranged = range_boxes(_views(site, cam, pose), cam, site, RangingSettings(border_margin=0.5))
         for r in ranged:
             true = np.hypot(*(pose.position - site.landmark(r.class_name).position))
-            if r.ok:
-                assert abs(r.range - true) < 1e-3 * true, (where, r.class_name, r.cut)
-                cut += bool(r.cut)
-            else:
-                assert {"top", "bottom"} & set(r.gate.split(" (")[0].split()) or "bottom" in r.gate
-    assert cut == 3  # the bed, the monitor cart and the cabinet, each cut at one side
+            assert r.ok, (where, r.class_name, r.gate)
+            assert abs(r.range - true) < 1e-3 * true, (where, r.class_name, r.cut)
+            cuts += [(r.class_name, r.cut)] if r.cut else []
+    # the bed, the monitor cart and the cabinet are cut at one side; the armchair at a side and the bottom
+    assert sorted(cuts) == [("armchair", ("left", "bottom")), ("bed", ("right",)), ("cabinet", ("right",)),
+                            ("monitor_cart", ("left",))]
 
 
 @settings(max_examples=30, deadline=None, derandomize=True)
