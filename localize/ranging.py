@@ -736,7 +736,7 @@ def find_hidden(ranged: list[RangedBox], min_cover: float = 0.5) -> list[RangedB
             out.append(a)
             continue
         for b in ranged:
-            if b is a or not b.box.is_finite():
+            if b.class_name == a.class_name or not b.box.is_finite():  # itself, or a duplicate of it
                 continue
             cover = (min(a.box.x2, b.box.x2) - max(a.box.x1, b.box.x1)) / max(a.box.width, 1e-9)
             tol = max(2.0, 0.05 * a.box.height)  # a hidden box's lower edge is its hider's top, give or take

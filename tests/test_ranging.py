@@ -323,6 +323,8 @@ def test_find_hidden(behind, front, hidden_by):
     out = find_hidden([a, _ranged("front", front, gate="truncated: touches the bottom")])
     assert out[0].hidden_by == hidden_by
     assert out[1].hidden_by == ""  # the front box's lower edge is its own
+    twin = find_hidden([a, _ranged("behind", front, gate="duplicate: detection 0 scores higher")])
+    assert twin[0].hidden_by == ""  # a second box of the same landmark hides nothing
 
 
 def test_landmark_hidden_behind_a_nearer_one_is_ranged_by_its_top_edge():
