@@ -267,13 +267,10 @@ def project_box(landmark: Landmark, camera: Camera, pose: Pose, *, clip: bool = 
     uv = camera.project(pts)
     if not clip:
         return Box(float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max()))
-    # the u-extent of hull & image is that of hull & (rows slab), cut to the columns; likewise for v
-    across = _clipped_extent(uv, 0, 0.0, float(camera.height))
-    down = _clipped_extent(uv, 1, 0.0, float(camera.width))
-    if across is None or down is None:
+    ext = _visible_extent(uv, camera)
+    if ext is None:
         return None
-    box = Box(float(across[0, 0]), float(down[0, 1]), float(across[1, 0]), float(down[1, 1]))
-    inside = box.clip(camera.width, camera.height)
+    inside = Box(float(ext[0, 0]), float(ext[0, 1]), float(ext[1, 0]), float(ext[1, 1]))
     return inside if inside.width > 0 and inside.height > 0 else None
 
 
@@ -429,14 +426,9 @@ def projective_range(
     def extent(uv: np.ndarray) -> np.ndarray | None:  # [[u1, v1], [u2, v2]] of the (clipped) projection
         if clip is None:
             return np.array([uv.min(0), uv.max(0)])
-        ext = _clipped_extent(uv, axis, *clip)
-        if ext is not None and edge is not None:  # cut at the top or bottom: its columns are those in view
-            across = _clipped_extent(uv, 0, 0.0, float(camera.height))
-            if across is None:
-                return None
-            ext[:, 0] = np.clip(across[:, 0], *clip)
-            ext[:, 1] = np.clip(ext[:, 1], 0.0, float(camera.height))  # and its rows
-        return ext
+        if edge is not None:  # cut at the top or bottom (heights): the part in view, as the box is
+            return _visible_extent(uv, camera)
+        return _clipped_extent(uv, axis, *clip)
 
     def size_at(rho: float) -> float:
         uv = project(rho)
@@ -529,6 +521,19 @@ def _fittable(cut: Sequence[str], dimension: str) -> bool:
 _CORNER_PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])
 
 
+def _visible_extent(uv: np.ndarray, camera: Camera) -> np.ndarray | None:
+    """``[[u1, v1], [u2, v2]]`` of the projected hull cut to the image (None if none of it is in view).
+
+    The u-extent of hull & image is that of hull & (rows slab), cut to the columns; likewise for v.
+    """
+    across = _clipped_extent(uv, 0, 0.0, float(camera.height))
+    down = _clipped_extent(uv, 1, 0.0, float(camera.width))
+    if across is None or down is None:
+        return None
+    return np.array([[min(max(across[0, 0], 0.0), camera.width), min(max(down[0, 1], 0.0), camera.height)],
+                     [min(max(across[1, 0], 0.0), camera.width), min(max(down[1, 1], 0.0), camera.height)]])
+
+
 def _clipped_extent(uv: np.ndarray, axis: int, lo: float, hi: float) -> np.ndarray | None:
     """The bounding box of the convex hull of ``uv`` cut to ``lo <= uv[:, 1 - axis] <= hi`` (None if empty).
 
@@ -599,12 +604,11 @@ def _centre_range(
                            sigma_bearing=sigma_u * math.cos(b) ** 2 / camera.fx,
                            u_px=camera.cx - camera.fx * math.tan(b))
         method = "geometric"
+    why = "the projective fit found no range" if u is not None else "no viewing direction is known"
     if r.cut:
-        why = "the projective fit found no range" if u is not None else "no viewing direction is known"
         return replace(r, gate=f"truncated: touches the {', '.join(r.cut)} image border, and {why} "
                                "(a cut box is ranged only by the projective model)")
     if r.hidden_by:
-        why = "the projective fit found no range" if u is not None else "no viewing direction is known"
         return replace(r, gate=f"hidden: its lower edge lies inside the box of {r.hidden_by!r}, nearer the "
                                f"camera, and {why}; its height would give too long a range")
     if method == "none":

@@ -140,8 +140,8 @@ def run_report(
     runs = analysis.run_solvers(
         ds, detections, truth, site, camera, names, detector_ranging=detector_ranging(s), progress=s.progress
     )
-    # the success rate counts images that see enough whole landmarks: a cut one is ranged only when its
-    # cut is at the side, and only by the projective model (localized_all counts every image)
+    # the success rate counts images that see enough whole landmarks: a cut one is ranged only by the
+    # projective model, from the part in view (localized_all counts every image)
     visible = {
         analysis.image_key(im.path): len({o.class_name for o in im.objects if not o.truncated})
         for im in ds.images
@@ -332,8 +332,8 @@ def _write(
         sec,
         f"Position errors in {u}; success rate over images that see at least {s.min_landmarks} whole (not "
         "truncated) landmarks in their truth boxes; localized_all counts the localized images among "
-        "all_images, those that see fewer whole landmarks included (boxes cut at the side are ranged by the "
-        "clipped projective model); crlb_median is the median Cramer-Rao bound "
+        "all_images, those that see fewer whole landmarks included (cut boxes are ranged by the clipped "
+        "projective model, from the part in view); crlb_median is the median Cramer-Rao bound "
         "sqrt(tr J^-1) of the estimates. The solvers weight and gate the detector's boxes with its noise "
         f"model, height sigma = hypot({s.sigma_h:g} px, {s.sigma_h_rel * 100:.2f} % of h) and centre "
         f"sigma = hypot({s.sigma_u:g} px, {s.sigma_u_rel * 100:.2f} % of w); truth boxes with 1 px.",
