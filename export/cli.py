@@ -35,6 +35,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="selection: per-class NMS or one detection per class (default: the checkpoint's)",
     )
     p.add_argument(
+        "--no-merge",
+        dest="merge",
+        action="store_false",
+        default=None,
+        help="keep each selected box as its anchor predicted it (default: the checkpoint's setting, "
+        "normally the score-weighted mean of the boxes it overlaps)",
+    )
+    p.add_argument(
         "--conf",
         type=float,
         default=0.001,
@@ -70,6 +78,7 @@ def _export(args: argparse.Namespace) -> int:
             "dynamic_batch": not args.static_batch,
             "postprocess": args.postprocess,
             "decode": args.decode,
+            "merge": args.merge,
             "conf": args.conf,
             "iou": args.iou,
             "max_det": args.max_det,
@@ -93,7 +102,7 @@ def format_report(report: dict) -> list[str]:
     d = report["decode"]
     lines = [
         f"wrote {report['model']} ({report['size_mb']:.2f} MB, {report['variant']}, imgsz {report['imgsz']}, "
-        f"opset {report['opset']}, decode {d['mode']})",
+        f"opset {report['opset']}, decode {d['mode']}{', merged boxes' if d.get('merge') else ''})",
         f"data: {report['data']}",
     ]
     if report.get("parity"):

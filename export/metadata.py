@@ -13,7 +13,7 @@ Python repr), so any client (C++, a phone, ``onnx.load``) can read it::
                 "scale": 1/255, "mean": [0, 0, 0], "std": [1, 1, 1]},
       "letterbox": {"pad_value": 114, "centered": true, "rule": "..."},
       "outputs": [{"name": ..., "shape": [...], "layout": "..."}],
-      "decode": {"mode": "nms" | "unique", "conf": ..., "iou": ..., "max_det": ...},
+      "decode": {"mode": "nms" | "unique", "conf": ..., "iou": ..., "max_det": ..., "merge": true},
       "training": {...},                        # data, epochs, metrics of the checkpoint
       "quantization": null | {"format": "QDQ", ...}
     }
@@ -86,7 +86,7 @@ class ModelMetadata:
     reg_max: int
     variant: str = "raw"
     decode: dict[str, Any] = field(
-        default_factory=lambda: {"mode": "nms", "conf": 0.001, "iou": 0.6, "max_det": 100}
+        default_factory=lambda: {"mode": "nms", "conf": 0.001, "iou": 0.6, "max_det": 100, "merge": True}
     )
     strides: tuple[int, ...] = STRIDES
     opset: int = 17
@@ -112,6 +112,14 @@ class ModelMetadata:
     @property
     def num_classes(self) -> int:
         return len(self.classes)
+
+    @property
+    def merges(self) -> bool:
+        """Whether boxes are merged: in the graph (``postprocess``) or, by default, by the runtime.
+
+        Models exported before merging existed have no ``merge`` key: their graphs do not merge.
+        """
+        return bool(self.decode.get("merge", self.variant == "raw"))
 
     @property
     def output_layout(self) -> dict[str, Any]:

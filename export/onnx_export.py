@@ -9,8 +9,10 @@ Sigmoid, Mul, Add, Concat, MaxPool, Resize, Slice, Reshape and Transpose that on
 
 The ``--postprocess`` variant appends, with ``onnx.helper``, the decoding of
 :mod:`workbench.training.postprocess` to the raw graph (anchors and strides as constants), then the
-selection: per-class top-1 (``unique``) or ONNX ``NonMaxSuppression`` (``nms``). Its output layouts
-are :data:`workbench.export.metadata.OUTPUT_LAYOUTS`.
+selection: per-class top-1 (``unique``) or ONNX ``NonMaxSuppression`` (``nms``), then, with
+``merge``, the box merging of :func:`workbench.training.postprocess.merge_boxes` (a batched
+MatMul of the weights with the candidate boxes). Its output layouts are
+:data:`workbench.export.metadata.OUTPUT_LAYOUTS`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from workbench.training.postprocess import MERGE_POWER
 
 from .metadata import INPUT_NAME, STRIDES, ModelMetadata, write_metadata
 
@@ -122,6 +126,41 @@ def _reduce_max(g: _Graph, x: str, axis: int, opset: int) -> str:
     return g.op("ReduceMax", [x], axes=[axis], keepdims=1)
 
 
+def _merge_nodes(g: _Graph, picked: str, cand: str, weight: str, iou: float) -> str:
+    """``merge_boxes`` in the graph: picked ``(X, Y, 1, 4)``, candidates ``(X, 1|Y, N, 4)``, their
+    scores ``(X, Y, N, 1)`` -> merged boxes ``(X, Y, 1, 4)`` (the picked box where no weight is left)."""
+
+    def area(b: str, name: str) -> str:
+        wh = g.op("Sub", [g.slice_last(b, 2, 4, f"{name}_rb"), g.slice_last(b, 0, 2, f"{name}_lt")])
+        wh = g.op("Relu", [wh])
+        return g.op("Mul", [g.slice_last(wh, 0, 1, f"{name}_w"), g.slice_last(wh, 1, 2, f"{name}_h")])
+
+    lt = g.op("Max", [g.slice_last(picked, 0, 2, "mp_lt"), g.slice_last(cand, 0, 2, "mc_lt")])
+    rb = g.op("Min", [g.slice_last(picked, 2, 4, "mp_rb"), g.slice_last(cand, 2, 4, "mc_rb")])
+    inter = area(g.op("Concat", [lt, rb], axis=-1), "mi")  # (X, Y, N, 1)
+    union = g.op("Sub", [g.op("Add", [area(picked, "mpa"), area(cand, "mca")]), inter])
+    overlap = g.op("Div", [inter, g.op("Max", [union, g.const("m_eps", np.array(1e-9, np.float32))])])
+    near = g.op("Cast", [g.op("Greater", [overlap, g.const("m_iou", np.array(iou, np.float32))])], to=1)
+    power = g.const("m_power", np.array(MERGE_POWER, np.float32))
+    w = g.op("Mul", [near, g.op("Pow", [weight, power])])  # (X, Y, N, 1)
+    ones = g.op(
+        "Add",
+        [
+            g.op("Mul", [g.slice_last(cand, 0, 1, "m_one"), g.const("m_zero", np.zeros((), np.float32))]),
+            g.const("m_unit", np.ones((), np.float32)),
+        ],
+    )
+    cand1 = g.op("Concat", [cand, ones], axis=-1)  # (X, 1|Y, N, 5)
+    acc = g.op("MatMul", [g.op("Transpose", [w], perm=[0, 1, 3, 2]), cand1])  # (X, Y, 1, 5)
+    num, den = g.slice_last(acc, 0, 4, "m_num"), g.slice_last(acc, 4, 5, "m_den")
+    merged = g.op("Div", [num, g.op("Max", [den, g.const("m_tiny", np.array(1e-30, np.float32))])])
+    return g.op("Where", [g.op("Greater", [den, g.const("m_nil", np.zeros((), np.float32))]), merged, picked])
+
+
+def _reshape(g: _Graph, x: str, shape: list[int], name: str) -> str:
+    return g.op("Reshape", [x, g.const(name, np.array(shape, np.int64))])
+
+
 def _unique_nodes(g: _Graph, boxes: str, scores: str, meta: ModelMetadata) -> str:
     """Per-class top-1 (ties: the first anchor, as numpy's argmax): ``(B, C, 6)``."""
     idx = g.op("ArgMax", [scores], axis=1, keepdims=1)  # (B, 1, C)
@@ -130,6 +169,16 @@ def _unique_nodes(g: _Graph, boxes: str, scores: str, meta: ModelMetadata) -> st
         "Expand", [g.op("Transpose", [idx], perm=[0, 2, 1]), g.const("four", np.array([1, 1, 4], np.int64))]
     )
     picked = g.op("GatherElements", [boxes, idx], axis=1)  # (B, C, 4)
+    if meta.merges:
+        scores_t = g.op("Transpose", [scores], perm=[0, 2, 1])  # (B, C, N)
+        merged = _merge_nodes(
+            g,
+            _reshape(g, picked, [0, 0, 1, 4], "u_picked"),
+            _reshape(g, boxes, [0, 1, -1, 4], "u_cand"),
+            _reshape(g, scores_t, [0, 0, -1, 1], "u_weight"),
+            float(meta.decode["iou"]),
+        )
+        picked = _reshape(g, merged, [0, 0, 4], "u_merged")
     cls = g.const("class_ids", np.arange(meta.num_classes, dtype=np.float32).reshape(1, -1, 1))
     cls = g.op("Expand", [cls, g.op("Shape", [best])])  # (B, C, 1)
     return g.op("Concat", [picked, best, cls], DET_OUTPUT, axis=2)
@@ -153,6 +202,17 @@ def _nms_nodes(g: _Graph, boxes: str, scores: str, meta: ModelMetadata) -> str:
         k: g.const(f"col_{k}", np.array(v, np.int64)) for k, v in {"bn": [0, 2], "b": [0], "c": [1]}.items()
     }
     picked = g.op("GatherND", [boxes, g.op("Gather", [sel, cols["bn"]], axis=1)])  # (K, 4)
+    if meta.merges:
+        image = g.op("Gather", [sel, g.const("col_b0", np.array(0, np.int64))], axis=1)  # (K,)
+        image_class = g.op("Gather", [sel, g.const("col_bc", np.array([0, 1], np.int64))], axis=1)
+        merged = _merge_nodes(
+            g,
+            _reshape(g, picked, [-1, 1, 1, 4], "n_picked"),
+            _reshape(g, g.op("Gather", [boxes, image], axis=0), [0, 1, -1, 4], "n_cand"),  # (K, 1, N, 4)
+            _reshape(g, g.op("GatherND", [scores_t, image_class]), [0, 1, -1, 1], "n_weight"),
+            float(d["iou"]),
+        )
+        picked = _reshape(g, merged, [-1, 4], "n_merged")
     score = g.op("Unsqueeze", [g.op("GatherND", [scores_t, sel]), g.const("ax1", np.array([1], np.int64))])
     batch = g.op("Cast", [g.op("Gather", [sel, cols["b"]], axis=1)], to=1)  # float32 (K, 1)
     cls = g.op("Cast", [g.op("Gather", [sel, cols["c"]], axis=1)], to=1)
@@ -223,11 +283,13 @@ def export_onnx(
     max_det: int = 100,
     dynamic_batch: bool = True,
     training: dict[str, Any] | None = None,
+    merge: bool = True,
 ) -> ModelMetadata:
     """Export a torch :class:`~workbench.training.model.Detector` to ``out``; returns the metadata written.
 
     ``postprocess`` puts decoding and selection (``decode`` ``"nms"`` or ``"unique"``, with ``conf``,
-    ``iou``, ``max_det`` baked in) into the graph; otherwise the graph returns the raw head output.
+    ``iou``, ``max_det`` and ``merge`` baked in) into the graph; otherwise the graph returns the raw
+    head output (and ``merge`` is the runtime's default).
     """
     cfg = model.cfg
     if len(classes) != cfg.num_classes:
@@ -243,7 +305,13 @@ def export_onnx(
         variant="postprocess" if postprocess else "raw",
         dynamic_batch=dynamic_batch,
         training=training or {},
-        decode={"mode": decode, "conf": float(conf), "iou": float(iou), "max_det": int(max_det)},
+        decode={
+            "mode": decode,
+            "conf": float(conf),
+            "iou": float(iou),
+            "max_det": int(max_det),
+            "merge": bool(merge),
+        },
     )
     proto = export_raw_proto(model, meta.imgsz, opset=opset, dynamic_batch=dynamic_batch)
     if postprocess:
@@ -289,6 +357,7 @@ class ExportSettings:
     dynamic_batch: bool = True
     postprocess: bool = False
     decode: str | None = None  # "nms" or "unique"; default: the checkpoint's training setting
+    merge: bool | None = None  # box merging (in the graph with postprocess); default: the checkpoint's
     conf: float = 0.001  # score threshold baked into a --postprocess graph (the runtime filters above it)
     iou: float | None = None
     max_det: int = 100
@@ -372,6 +441,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
     imgsz = s.imgsz or int(meta["imgsz"])
     decode = s.decode or train_s.get("decode", "nms")
     iou = s.iou if s.iou is not None else float(train_s.get("iou", 0.6))
+    merge = s.merge if s.merge is not None else bool(train_s.get("merge", True))
     out = Path(s.out) if s.out else Path(s.model).with_suffix(".onnx")
     md = ModelMetadata(
         classes=meta["classes"],
@@ -382,7 +452,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
         opset=s.opset,
         dynamic_batch=s.dynamic_batch,
         training=training_summary(meta, s.model),
-        decode={"mode": decode, "conf": s.conf, "iou": iou, "max_det": s.max_det},
+        decode={"mode": decode, "conf": s.conf, "iou": iou, "max_det": s.max_det, "merge": merge},
     )
     train_ds, val_ds, data_note = training_data(meta, s.data)
     report: dict[str, Any] = {
@@ -435,6 +505,7 @@ def _parity(model: Any, out: Path, raw_path: Path, md: ModelMetadata, s: ExportS
         conf=max(s.parity_conf, md.decode["conf"]),
         iou=md.decode["iou"],
         max_det=md.decode["max_det"],
+        merge=md.merges,
         source=source,
     )
     return {**rep.to_dict(), "lines": rep.lines()}

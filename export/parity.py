@@ -223,6 +223,7 @@ def check_parity(
     opencv: bool = True,
     source: str = "",
     min_conf: float = 0.001,
+    merge: bool = True,
 ) -> ParityReport:
     """Compare an exported model with its torch model on ``images`` (RGB arrays).
 
@@ -242,6 +243,7 @@ def check_parity(
         unique=decode == "unique",
         max_det=max_det,
         providers=["CPUExecutionProvider"],
+        merge=merge,
     )
     raw_onnx = raw_onnx or (onnx_path if onnx_det.metadata.variant == "raw" else None)
     report = ParityReport(images=len(images), source=source)
@@ -257,7 +259,7 @@ def check_parity(
         if opencv:
             report.opencv = opencv_output(raw_onnx, x, ref)
     torch_det = TorchDetector(
-        torch_model, classes, imgsz=imgsz, conf=conf, iou=iou, decode=decode, max_det=max_det
+        torch_model, classes, imgsz=imgsz, conf=conf, iou=iou, decode=decode, max_det=max_det, merge=merge
     )
     for a, b in zip(torch_det.predict(list(images)), onnx_det.predict(list(images))):
         m = match_detections(a, b, conf=conf)

@@ -91,8 +91,10 @@ class OnnxDetector:
 
     ``conf``, ``iou``, ``max_det`` select the detections; ``unique`` (None: the model's decode mode)
     keeps at most one detection per class; ``decode`` (``"nms"`` or ``"unique"``) says the same in
-    ``TorchDetector``'s words (give one of the two). ``imgsz``, ``classes`` and ``reg_max`` are needed
-    only for models without our metadata (they override nothing otherwise; a mismatch is refused).
+    ``TorchDetector``'s words (give one of the two). ``merge`` (None: the model's) replaces each
+    selected box by the weighted mean of the boxes it overlaps (:mod:`workbench.training.postprocess`).
+    ``imgsz``, ``classes`` and ``reg_max`` are needed only for models without our metadata (they
+    override nothing otherwise; a mismatch is refused).
     """
 
     def __init__(
@@ -109,6 +111,7 @@ class OnnxDetector:
         reg_max: int | None = None,
         threads: int | None = None,
         decode: str | None = None,
+        merge: bool | None = None,
     ) -> None:
         if decode is not None:
             if decode not in ("nms", "unique"):
@@ -127,11 +130,20 @@ class OnnxDetector:
         self.classes, self.imgsz = self.metadata.classes, self.metadata.imgsz
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
         self.decode = ("unique" if unique else "nms") if unique is not None else self.metadata.decode["mode"]
+        self.merge = self.metadata.merges if merge is None else bool(merge)
         if self.metadata.variant == "postprocess" and self.decode != self.metadata.decode["mode"]:
             raise InputError(
                 f"this model selects detections in its graph with {self.metadata.decode['mode']!r}; "
                 f"export a raw model to decode with {self.decode!r}",
                 file=self.path,
+                show_value=False,
+            )
+        if self.metadata.variant == "postprocess" and self.merge != self.metadata.merges:
+            raise InputError(
+                f"this model's graph {'merges' if self.metadata.merges else 'does not merge'} boxes; "
+                f"export a raw model to decode with merge={self.merge}",
+                file=self.path,
+                field="merge",
                 show_value=False,
             )
         shape = self.session.get_inputs()[0].shape
@@ -255,7 +267,7 @@ class OnnxDetector:
 
     def _decode(self, out: np.ndarray, infos: list) -> list[Detections]:
         m = self.metadata
-        sel = dict(conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det)
+        sel = dict(conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge)
         if m.variant == "raw":
             boxes, scores = decode_raw(out, self.imgsz, m.reg_max, m.strides)
             lb = [select_detections(b, s, **sel) for b, s in zip(boxes, scores)]
@@ -310,13 +322,15 @@ def load_detector(
     max_det: int = 100,
     device: str = "cpu",
     imgsz: int | None = None,
+    merge: bool | None = None,
 ) -> Any:
     """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file.
 
     A zip archive is a checkpoint; a ``.onnx`` file or any file that parses as ONNX is an ONNX model;
     anything else goes to the checkpoint reader, whose error says why it is not one.
 
-    ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata).
+    ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata);
+    ``merge`` (box merging, :mod:`workbench.training.postprocess`) likewise.
     ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
     CUDA provider). torch is imported only for a checkpoint.
     """
@@ -336,7 +350,9 @@ def load_detector(
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         model, meta = load_checkpoint(path, device)
-        decode = decode or dict(meta.get("settings", {})).get("decode", "nms")
+        train_s = dict(meta.get("settings", {}))
+        decode = decode or train_s.get("decode", "nms")
+        merge = bool(train_s.get("merge", True)) if merge is None else merge
         return TorchDetector(
             model,
             meta["classes"],
@@ -346,6 +362,7 @@ def load_detector(
             iou=iou,
             decode=decode,
             max_det=max_det,
+            merge=merge,
         )
     if device == "cpu":
         providers: list[str] | None = ["CPUExecutionProvider"]
@@ -355,5 +372,12 @@ def load_detector(
         providers = None  # auto: CUDA when this onnxruntime has it
     unique = None if decode is None else decode == "unique"
     return OnnxDetector(
-        path, providers=providers, conf=conf, iou=iou, unique=unique, max_det=max_det, imgsz=imgsz
+        path,
+        providers=providers,
+        conf=conf,
+        iou=iou,
+        unique=unique,
+        max_det=max_det,
+        imgsz=imgsz,
+        merge=merge,
     )

@@ -101,6 +101,9 @@ def work(tmp_path_factory):
         "raw": {},
         "nms": dict(postprocess=True, decode="nms"),
         "unique": dict(postprocess=True, decode="unique"),
+        "nms_plain": dict(postprocess=True, decode="nms", merge=False),
+        # the untrained model's best boxes overlap their neighbours by less than 0.6: merge at 0.3
+        "unique_03": dict(postprocess=True, decode="unique", iou=0.3),
     }.items():
         paths[name] = root / f"{name}.onnx"
         export_onnx(model, paths[name], classes=RECT_CLASSES, imgsz=IMGSZ, **kw)
@@ -229,16 +232,19 @@ def test_check_site_accepts_the_same_names_and_lists_differences(work):
 
 def test_unique_graph_returns_the_best_anchor_of_each_class(work):
     from workbench.export.parity import ort_output
-    from workbench.training.postprocess import decode_raw
+    from workbench.training.postprocess import decode_raw, merge_boxes
 
     _, p = work
     x = np.random.default_rng(3).random((2, 3, IMGSZ, IMGSZ), dtype=np.float32)
-    raw, det = (ort_output(p[name], x) for name in ("raw", "unique"))
-    assert det.shape == (2, 3, 6)
+    raw, det, det_03 = (ort_output(p[name], x) for name in ("raw", "unique", "unique_03"))
+    assert det.shape == det_03.shape == (2, 3, 6)
     boxes, scores = decode_raw(raw, IMGSZ, 16)
     for b in range(2):
         best = scores[b].argmax(axis=0)
-        np.testing.assert_allclose(det[b, :, :4], boxes[b, best], atol=1e-3)
+        for out, iou in ((det, 0.6), (det_03, 0.3)):
+            merged = merge_boxes(boxes[b, best], np.arange(3), boxes[b], scores[b], iou)
+            np.testing.assert_allclose(out[b, :, :4], merged, atol=1e-3)
+        assert np.abs(det_03[b, :, :4] - boxes[b, best]).max() > 1  # that merge moved the boxes
         np.testing.assert_allclose(det[b, :, 4], scores[b].max(axis=0), atol=1e-6)
         np.testing.assert_array_equal(det[b, :, 5], [0, 1, 2])
 
@@ -249,13 +255,35 @@ def test_nms_graph_selects_what_the_numpy_decoding_selects(work):
 
     _, p = work
     images = rgb_images(4)
-    raw = OnnxDetector(p["raw"], conf=0.05, decode="nms").predict(images)
-    graph = OnnxDetector(p["nms"], conf=0.05).predict(images)
-    assert sum(len(d) for d in raw) >= 4
-    for a, b in zip(raw, graph):
-        m = match_detections(a, b, conf=0.05)
-        assert m["mismatched"] == 0 and m["box"] <= 0.01 and m["score"] <= 1e-4
-        assert len(a) == len(b)
+    for graph_name, merge in (("nms", True), ("nms_plain", False)):
+        raw = OnnxDetector(p["raw"], conf=0.05, decode="nms", merge=merge).predict(images)
+        graph = OnnxDetector(p[graph_name], conf=0.05).predict(images)
+        assert sum(len(d) for d in raw) >= 4
+        for a, b in zip(raw, graph):
+            m = match_detections(a, b, conf=0.05)
+            assert m["mismatched"] == 0 and m["box"] <= 0.01 and m["score"] <= 1e-4
+            assert len(a) == len(b)
+
+
+def test_merging_is_the_models_default_and_a_graph_cannot_change_it(work, tmp_path):
+    from workbench.export.metadata import METADATA_KEY, read_metadata
+    from workbench.export.runtime import OnnxDetector
+
+    _, p = work
+    assert OnnxDetector(p["raw"]).merge and OnnxDetector(p["nms"]).merge
+    assert not OnnxDetector(p["nms_plain"]).merge and not OnnxDetector(p["raw"], merge=False).merge
+    with pytest.raises(InputError, match=r"this model's graph does not merge boxes; export a raw model"):
+        OnnxDetector(p["nms_plain"], merge=True)
+    # a model exported before merging existed has no 'merge' key: its graph does not merge
+    for name, merges in (("nms", False), ("raw", True)):
+        proto = onnx.load(str(p[name]))
+        for prop in proto.metadata_props:
+            if prop.key == METADATA_KEY:
+                doc = json.loads(prop.value)
+                del doc["decode"]["merge"]
+                prop.value = json.dumps(doc)
+        onnx.save(proto, str(tmp_path / f"old_{name}.onnx"))
+        assert read_metadata(tmp_path / f"old_{name}.onnx").merges is merges
 
 
 # --- parity ----------------------------------------------------------------------------------
@@ -421,7 +449,29 @@ def test_lwb_val_gives_the_same_map_for_onnx_and_checkpoint(work, pseudo_val, da
         assert round(a[key], 3) == round(b[key], 3), key
 
 
-def test_lwb_predict_writes_the_same_detections_for_onnx_and_checkpoint(work, tmp_path):
+@pytest.mark.parametrize("name", ["ckpt", "raw", "nms", "nms_plain"])
+def test_no_merge_flag_reaches_either_detector(work, name):
+    import argparse
+
+    from workbench.cli import build_parser
+    from workbench.training.cli import load_detector
+
+    _, p = work
+    parser = build_parser()
+    for flags in ([], ["--no-merge"]):
+        args = parser.parse_args(["val", str(p[name]), "data", *flags])
+        assert isinstance(args, argparse.Namespace)
+        if name == "nms" and flags:  # a graph that merges cannot be told not to
+            with pytest.raises(InputError, match="graph merges boxes; export a raw model"):
+                load_detector(p[name], args)
+        elif name == "nms_plain":  # its graph's own setting
+            assert load_detector(p[name], args).merge is False
+        else:
+            assert load_detector(p[name], args).merge is not bool(flags)
+
+
+@pytest.mark.parametrize("merge_flag", [[], ["--no-merge"]])
+def test_lwb_predict_writes_the_same_detections_for_onnx_and_checkpoint(work, tmp_path, merge_flag):
     from workbench.cli import main
 
     _, p = work
@@ -430,7 +480,7 @@ def test_lwb_predict_writes_the_same_detections_for_onnx_and_checkpoint(work, tm
     for name in ("ckpt", "raw"):
         out = tmp_path / name
         argv = ["predict", str(p[name]), str(images), "--out", str(out), "--no-draw", "--conf", "0.1"]
-        assert main([*argv, "--device", "cpu"]) == 0
+        assert main([*argv, *merge_flag, "--device", "cpu"]) == 0
         got[name] = json.loads((out / "predictions.json").read_text())
     assert [e["path"] for e in got["ckpt"]] == [e["path"] for e in got["raw"]]
     n = 0

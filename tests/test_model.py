@@ -20,11 +20,14 @@ from workbench.training.letterbox import (
 )
 from workbench.training.model import DetectorConfig, build_model, config_for, decode_raw_torch
 from workbench.training.postprocess import (
+    MERGE_POWER,
     Detections,
     batched_nms,
     decode_raw,
     make_anchors,
+    merge_boxes,
     nms,
+    pairwise_iou,
     select_detections,
 )
 
@@ -175,14 +178,65 @@ def test_batched_nms_matches_brute_force(n, seed):
 def test_unique_decoding_keeps_the_best_box_per_class():
     boxes = np.array([[0, 0, 10, 10], [50, 50, 60, 60], [1, 1, 11, 11], [80, 0, 90, 10]], float)
     scores = np.array([[0.9, 0.0], [0.8, 0.1], [0.2, 0.7], [0.1, 0.95]])
-    det = select_detections(boxes, scores, conf=0.25, mode="unique")
+    det = select_detections(boxes, scores, conf=0.25, mode="unique", merge=False)
     assert det.class_ids.tolist() == [1, 0] and det.scores.tolist() == [0.95, 0.9]
     assert det.boxes.tolist() == [[80, 0, 90, 10], [0, 0, 10, 10]]
-    nmsed = select_detections(boxes, scores, conf=0.25, mode="nms")
+    nmsed = select_detections(boxes, scores, conf=0.25, mode="nms", merge=False)
     assert sorted(nmsed.class_ids.tolist()) == [0, 0, 1, 1]  # two separate class-0 boxes survive NMS
     assert len(select_detections(boxes, scores, conf=0.99, mode="unique")) == 0
     with pytest.raises(ValueError, match=r"mode must be one of 'nms', 'unique'. Got 'best' instead."):
         select_detections(boxes, scores, mode="best")
+
+
+@pytest.mark.parametrize("mode", ["nms", "unique"])
+def test_merging_averages_the_overlapping_boxes_of_the_class(mode):
+    boxes = np.array(
+        [
+            [0, 0, 10, 10],  # kept, score 0.9
+            [0, 0, 10, 12],  # IoU 0.83 with it: merged, weight 0.6 ** 4
+            [0, 0, 10, 30],  # IoU 0.33: not merged
+            [0, 0, 10, 11],  # another class: not merged into class 0
+        ],
+        float,
+    )
+    scores = np.array([[0.9, 0.0], [0.6, 0.0], [0.8, 0.0], [0.0, 0.7]])
+    plain = select_detections(boxes, scores, conf=0.25, mode=mode, merge=False)
+    merged = select_detections(boxes, scores, conf=0.25, mode=mode)
+    assert merged.scores.tolist() == plain.scores.tolist()
+    assert merged.class_ids.tolist() == plain.class_ids.tolist()
+    w = np.array([0.9, 0.6]) ** MERGE_POWER
+    expected_bottom = (w[0] * 10 + w[1] * 12) / w.sum()
+    first = plain.boxes.tolist().index([0, 0, 10, 10])
+    np.testing.assert_allclose(merged.boxes[first], [0, 0, 10, expected_bottom], rtol=0, atol=1e-12)
+    for k in range(len(plain)):
+        if k != first:  # the lone boxes (no neighbour above the IoU threshold) stay as they were
+            np.testing.assert_array_equal(merged.boxes[k], plain.boxes[k])
+
+
+def test_merging_nothing_and_a_lone_box():
+    assert merge_boxes(np.zeros((0, 4)), np.zeros(0, int), np.zeros((5, 4)), np.zeros((5, 2)), 0.6).shape == (
+        0,
+        4,
+    )
+    box = np.array([[3.0, 4.0, 9.0, 20.0]])
+    np.testing.assert_array_equal(merge_boxes(box, np.array([1]), box, np.array([[0.0, 0.5]]), 0.6), box)
+    # a kept box whose own score is 0 has no weight at all: it stays as it is
+    np.testing.assert_array_equal(merge_boxes(box, np.array([0]), box, np.array([[0.0, 0.5]]), 0.6), box)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.integers(1, 25), st.integers(0, 2**31 - 1))
+def test_merged_edges_lie_within_the_merged_candidates(n, seed):
+    rng = np.random.default_rng(seed)
+    base = np.array([20.0, 30.0, 60.0, 90.0])
+    boxes = base + rng.normal(0, 3, (n, 4))
+    boxes[:, 2:] = np.maximum(boxes[:, 2:], boxes[:, :2] + 1)
+    scores = rng.uniform(0.01, 1, (n, 2))
+    det = select_detections(boxes, scores, conf=0.0, iou=0.6, mode="unique")
+    for box, c in zip(det.boxes, det.class_ids):
+        kept = boxes[scores[:, c].argmax()]
+        near = boxes[pairwise_iou(kept[None], boxes)[0] > 0.6]
+        assert np.all(box >= near.min(axis=0) - 1e-9) and np.all(box <= near.max(axis=0) + 1e-9)
 
 
 def test_detections_checks_lengths():

@@ -23,6 +23,7 @@ _TRAIN_FLAGS = (
     "optimizer",
     "augment",
     "decode",
+    "merge",
     "threads",
     "time_limit",
     "val_data",
@@ -63,6 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--augment", help="augmentation preset (none, light, medium, heavy, photometric) or pipeline file"
     )
     p.add_argument("--decode", help="nms (default) or unique: at most one detection per class per image")
+    _add_merge_flag(p)
     p.add_argument("--val", dest="val_data", help="separate validation dataset")
     p.add_argument(
         "--time-limit", dest="time_limit", type=float, help="minutes: fit the epochs to this budget"
@@ -104,8 +106,20 @@ def _add_decode_flags(p: argparse.ArgumentParser) -> None:
         default="nms",
         help="per-class NMS, or at most one detection per class per image (unique landmarks)",
     )
+    _add_merge_flag(p)
     p.add_argument("--imgsz", type=int, help="input side (default: the model's)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+
+
+def _add_merge_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-merge",
+        dest="merge",
+        action="store_false",
+        default=None,
+        help="keep each selected box as its anchor predicted it (default: the score-weighted mean of "
+        "the boxes it overlaps, steadier edges)",
+    )
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -141,7 +155,13 @@ def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
     from workbench.export.runtime import load_detector as choose_detector
 
     return choose_detector(
-        path, conf=args.conf, iou=args.iou, decode=args.decode, imgsz=args.imgsz or None, device=args.device
+        path,
+        conf=args.conf,
+        iou=args.iou,
+        decode=args.decode,
+        merge=args.merge,
+        imgsz=args.imgsz or None,
+        device=args.device,
     )
 
 

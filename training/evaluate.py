@@ -319,6 +319,7 @@ def evaluate(
     iou: float = 0.6,
     decode: str = "nms",
     max_det: int = 100,
+    merge: bool = True,
     progress: bool = False,
 ) -> dict[str, Any]:
     """Predict ``dataset`` with a torch ``model`` and score it (mAP on detections down to score 0.001)."""
@@ -333,6 +334,7 @@ def evaluate(
         iou=iou,
         decode=decode,
         max_det=max_det,
+        merge=merge,
     )
     detections = detector.predict_dataset(dataset, batch=batch, progress=progress)
     return evaluate_detections(dataset, detections, conf=conf)

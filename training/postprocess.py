@@ -15,6 +15,22 @@ The anchor point of cell ``(x, y)`` on a map of stride ``s`` is ``((x + 0.5) * s
 in letterbox pixels. Decoding: ``d = sum_k softmax(logits)_k * k`` per edge, then
 ``box = (ax - d_l * s, ay - d_t * s, ax + d_r * s, ay + d_b * s)`` and ``score = sigmoid(logit)``.
 :func:`decode_raw` does exactly this; ``workbench.training.model.decode_raw_torch`` is its torch twin.
+
+Box merging
+-----------
+Several neighbouring anchors predict the same landmark, each with its own small error on each
+edge. Keeping only the best-scoring one (plain NMS or top-1) throws the others away; averaging
+them is the cheap way to a steadier box height, which is what ranging needs. With ``merge=True``
+(the default) each selected box ``b*`` of class ``c`` is replaced by
+
+    b = sum_i w_i b_i / sum_i w_i,   w_i = s_ic ** MERGE_POWER  for every anchor i with IoU(b_i, b*) > iou
+
+(its own anchor included; no score threshold, so the result does not depend on ``conf``). Scores
+are trained to predict the IoU of their box (IoU-aware soft targets), so the power puts the weight
+on the anchors that localise best. Measured on the ward validation set with three trained models (mean
+of their median |height error|): 1.50 -> 1.40 %, and 1.81 -> 1.57 % on a demo's evaluation poses;
+mAP50-95 +0.006 to +0.018, false positives unchanged (scores and the selection itself are kept).
+This is YOLOv5's ``merge`` NMS with a sharper weight; powers 4 to 8 measured alike.
 """
 
 from __future__ import annotations
@@ -25,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 STRIDES = (8, 16, 32)
+MERGE_POWER = 4.0
 
 
 @dataclass(frozen=True)
@@ -128,6 +145,34 @@ def batched_nms(
     return nms(boxes + offset, scores, iou_threshold, max_keep)
 
 
+def pairwise_iou(a: NDArray, b: NDArray) -> NDArray:
+    """IoU of every xyxy box of ``a`` ``(K, 4)`` with every one of ``b`` ``(N, 4)`` -> ``(K, N)``."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
+    area_a = np.clip(a[:, 2:] - a[:, :2], 0, None).prod(axis=-1)
+    area_b = np.clip(b[:, 2:] - b[:, :2], 0, None).prod(axis=-1)
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+
+
+def merge_boxes(
+    kept: NDArray, class_ids: NDArray, boxes: NDArray, scores: NDArray, iou_threshold: float
+) -> NDArray:
+    """Selected boxes ``(K, 4)`` of classes ``(K,)`` -> their merged boxes (module docstring).
+
+    ``boxes`` ``(N, 4)`` and ``scores`` ``(N, C)`` are every anchor's candidates of the image.
+    """
+    kept = np.asarray(kept, dtype=np.float64).reshape(-1, 4)
+    if not len(kept):
+        return kept
+    overlap = pairwise_iou(kept, boxes)  # (K, N)
+    weight = np.where(overlap > iou_threshold, scores[:, class_ids].T ** MERGE_POWER, 0.0)  # (K, N)
+    total = weight.sum(axis=1, keepdims=True)
+    merged = weight @ boxes / np.where(total > 0, total, 1.0)
+    return np.where(total > 0, merged, kept)
+
+
 def select_detections(
     boxes: NDArray,
     scores: NDArray,
@@ -137,12 +182,15 @@ def select_detections(
     mode: str = "nms",
     max_det: int = 100,
     pre_nms: int = 3000,
+    merge: bool = True,
 ) -> Detections:
     """Candidates of one image (``(N, 4)`` boxes, ``(N, C)`` scores) -> final :class:`Detections`.
 
     ``mode="nms"``: every (anchor, class) pair scoring at least ``conf`` is a candidate, then
     per-class NMS (the usual choice for ordinary datasets). ``mode="unique"``: at most one detection
-    per class, the best-scoring anchor of that class (site landmarks are unique).
+    per class, the best-scoring anchor of that class (site landmarks are unique). ``merge``: each
+    selected box becomes the weighted mean of its class's boxes overlapping it by more than ``iou``
+    (module docstring); scores and which detections are kept do not change.
     """
     boxes, scores = np.asarray(boxes, dtype=np.float64), np.asarray(scores, dtype=np.float64)
     if mode == "unique":
@@ -150,7 +198,8 @@ def select_detections(
         best_scores = scores[best, np.arange(scores.shape[1])]
         cls = np.nonzero(best_scores >= conf)[0]
         order = cls[np.argsort(-best_scores[cls], kind="stable")][:max_det]
-        return Detections(boxes[best[order]], best_scores[order], order)
+        det = Detections(boxes[best[order]], best_scores[order], order)
+        return _merged(det, boxes, scores, iou) if merge else det
     if mode != "nms":
         raise ValueError(f"mode must be one of 'nms', 'unique'. Got {mode!r} instead.")
     anchor, cls = np.nonzero(scores >= conf)
@@ -159,4 +208,9 @@ def select_detections(
         top = np.argpartition(-cand, pre_nms)[:pre_nms]
         anchor, cls, cand = anchor[top], cls[top], cand[top]
     keep = batched_nms(boxes[anchor], cand, cls, iou, max_det)
-    return Detections(boxes[anchor[keep]], cand[keep], cls[keep])
+    det = Detections(boxes[anchor[keep]], cand[keep], cls[keep])
+    return _merged(det, boxes, scores, iou) if merge else det
+
+
+def _merged(det: Detections, boxes: NDArray, scores: NDArray, iou: float) -> Detections:
+    return Detections(merge_boxes(det.boxes, det.class_ids, boxes, scores, iou), det.scores, det.class_ids)

@@ -40,9 +40,11 @@ class TorchDetector:
         iou: float = 0.6,
         decode: str = "nms",
         max_det: int = 100,
+        merge: bool = True,
     ) -> None:
         self.model, self.classes, self.imgsz = model, tuple(classes), int(imgsz)
         self.device, self.conf, self.iou, self.decode, self.max_det = device, conf, iou, decode, max_det
+        self.merge = bool(merge)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: Any = "cpu", **kwargs: Any) -> TorchDetector:
@@ -73,7 +75,7 @@ class TorchDetector:
         out = []
         for b, s, info in zip(boxes, scores, infos):
             det = select_detections(
-                b, s, conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det
+                b, s, conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge
             )
             out.append(Detections(boxes_from_letterbox(det.boxes, info), det.scores, det.class_ids))
         return out

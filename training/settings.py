@@ -70,6 +70,7 @@ class TrainSettings:
     conf: float = 0.25  # precision, recall and box metrics are reported at this score
     iou: float = 0.6  # NMS IoU threshold
     decode: str = "nms"  # or "unique": at most one detection per class per image
+    merge: bool = True  # each kept box becomes the weighted mean of its overlapping candidates
     max_det: int = 100
     # runtime
     device: str = "auto"

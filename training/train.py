@@ -588,6 +588,7 @@ def _validate(
         iou=s.iou,
         decode=s.decode,
         max_det=s.max_det,
+        merge=s.merge,
     )["summary"]
     return {f"val/{k}": m[k] for k in VAL_COLUMNS}
 
