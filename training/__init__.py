@@ -19,8 +19,9 @@ Raw output layout and decoding (:mod:`.postprocess`, numpy)
     columns = 4 x ``reg_max`` edge-distance logits (left, top, right, bottom; softmax, expectation
     times stride) then ``C`` class logits (sigmoid). ``make_anchors(S)``, ``decode_raw(raw, S,
     reg_max) -> (boxes, scores)``, ``nms``, ``batched_nms``, ``select_detections(boxes, scores, *,
-    conf, iou, mode="nms" | "unique", max_det) -> Detections``. ``Detections(boxes (N, 4),
-    scores (N,), class_ids (N,))``.
+    conf, iou, mode="nms" | "unique", max_det, merge=True) -> Detections``, ``merge_boxes``
+    (each kept box -> the score-weighted mean of its class's boxes overlapping it by more than
+    ``iou``). ``Detections(boxes (N, 4), scores (N,), class_ids (N,))``.
 
 Letterbox (:mod:`.letterbox`, numpy + OpenCV)
     ``letterbox(image, S) -> (canvas, LetterboxInfo)``; ``LetterboxInfo(orig_width, orig_height,
