@@ -118,6 +118,23 @@ def test_fit_box_noise_recovers_proportional_errors_and_falls_back_without_match
     assert fit_box_noise([]) == {"sigma_h": 1.0, "sigma_h_rel": 0.0, "sigma_u": 1.0, "sigma_u_rel": 0.0}
 
 
+def test_fit_box_noise_covers_the_shoulder_of_heavy_tailed_errors():
+    """85 % of the boxes within a 2 % core, 15 % with 8 % errors: a 3-sigma gate should keep nearly
+    all of them, as it would Gaussian errors (1.4826 x MAD would fit the core and gate a tenth)."""
+    from workbench.analysis import fit_box_noise
+
+    rng = np.random.default_rng(4)
+    rows = []
+    for h in rng.uniform(20, 300, 4000):
+        rel = 0.02 if rng.random() < 0.85 else 0.08
+        gt = [0.0, 0.0, h / 2, h]
+        rows.append({"gt_box": gt, "pred_box": [0.0, 0.0, h / 2, h + rng.normal(0, rel * h)]})
+    errors = np.array([abs(r["pred_box"][3] - r["gt_box"][3]) / r["gt_box"][3] for r in rows])
+    sigma = fit_box_noise(rows)["sigma_h_rel"]
+    mad_sigma = 1.4826 * np.median(errors)
+    assert np.mean(errors > 3 * sigma) < 0.05 < np.mean(errors > 3 * mad_sigma)
+
+
 @pytest.mark.parametrize(
     "field, value, message",
     [

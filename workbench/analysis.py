@@ -190,9 +190,16 @@ def run_solvers(
 def fit_box_noise(rows: Sequence[dict[str, Any]], floor_px: float = 1.0) -> dict[str, float]:
     """A detector's box noise as fractions of the box size, from matched detections (``box_error_rows``).
 
-    Robust sigmas (1.4826 x the median absolute error) of the height error over the true height and of
-    the horizontal centre error over the true width; ``floor_px`` is the fixed part they add to (as
-    ``hypot``). With no matched boxes the noise is the fixed part alone.
+    Sigmas of the height error over the true height and of the horizontal centre error over the true
+    width, each read off the 90th percentile of its absolute value (``p90 / 1.645``: the sigma of a
+    Gaussian for Gaussian errors); ``floor_px`` is the fixed part they add to (as ``hypot``). With no
+    matched boxes the noise is the fixed part alone.
+
+    Why not ``1.4826 x`` the median absolute error: a detector's errors have heavier tails than a
+    Gaussian, and the solvers gate at 3 sigma. Fitted to the median, the model describes the core
+    alone: on the demo's validation split 9 to 10 % of the merged boxes lay beyond its 3 sigma (a
+    Gaussian puts 0.3 % there), and ransac refused pairs of landmarks that agreed as well as such
+    boxes do. The 90th percentile still ignores the gross errors (misplaced boxes) that the gate is for.
     """
     gt = np.array([r["gt_box"] for r in rows], dtype=float).reshape(-1, 4)
     pred = np.array([r["pred_box"] for r in rows], dtype=float).reshape(-1, 4)
@@ -202,12 +209,12 @@ def fit_box_noise(rows: Sequence[dict[str, Any]], floor_px: float = 1.0) -> dict
         return {"sigma_h": floor_px, "sigma_h_rel": 0.0, "sigma_u": floor_px, "sigma_u_rel": 0.0}
     dh = (pred[:, 3] - pred[:, 1]) - h
     du = (pred[:, 0] + pred[:, 2] - gt[:, 0] - gt[:, 2]) / 2
-    mad = 1.4826
+    z90 = 1.6449  # the 90th percentile of |N(0, 1)|
     return {
         "sigma_h": floor_px,
-        "sigma_h_rel": float(mad * np.median(np.abs(dh[ok]) / h[ok])),
+        "sigma_h_rel": float(np.percentile(np.abs(dh[ok]) / h[ok], 90) / z90),
         "sigma_u": floor_px,
-        "sigma_u_rel": float(mad * np.median(np.abs(du[ok]) / w[ok])),
+        "sigma_u_rel": float(np.percentile(np.abs(du[ok]) / w[ok], 90) / z90),
     }
 
 
