@@ -19,6 +19,15 @@ the labels, and inputs are never modified), trains ``yolov8n.yaml`` from scratch
 download) with Ultralytics' defaults at the same image size and batch as ours, limited by its
 ``time`` argument, then predicts the validation images at score 0.001 (as our evaluation does) and
 writes ``OUT/predictions.json`` in ``lwb predict``'s format and ``OUT/train_info.json``.
+
+Measured here (2 cores, 15 minutes each, the ward render of train_synthetic.py, 1000 + 200 images):
+
+    model     params epochs  mAP50 mAP50-95 |dh|%med |dh|%p90 FP/img  img/s
+    ours       1.35M     29  0.985    0.892     1.40     4.96  0.170   32.7
+    yolov8n    3.01M      9  0.813    0.546     4.02    16.39  0.295    9.9
+
+YOLOv8n trains in float32 here (Ultralytics uses mixed precision on CUDA only; ours runs bfloat16
+where the CPU computes it natively), with Ultralytics 8.4.190 on torch 2.14.1.
 """
 
 from __future__ import annotations
@@ -116,8 +125,8 @@ def score(args: argparse.Namespace) -> None:
     from workbench.training.predict import detections_from_json, read_predictions
 
     val = load_dataset(args.data).subset("val")
-    by_name = {e["path"]: d for e, d in zip(*(lambda es: (es, detections_from_json(es)))(
-        read_predictions(args.out / "predictions.json")))}
+    entries = read_predictions(args.out / "predictions.json")
+    by_name = {e["path"]: d for e, d in zip(entries, detections_from_json(entries))}
     missing = [im.path for im in val.images if Path(im.path).name not in by_name]
     if missing:
         raise SystemExit(f"predictions.json lacks {len(missing)} validation images, e.g. {missing[0]}")

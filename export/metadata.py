@@ -53,20 +53,22 @@ OUTPUT_LAYOUTS: dict[str, dict[str, Any]] = {
         "layout": "rows: anchor points, stride 8 then 16 then 32, row-major (y outer, x inner); columns "
         "0..4*reg_max-1: logits of the left, top, right, bottom edge distributions (reg_max bins "
         "each, bin k = k strides); then num_classes class logits (sigmoid). Decode with "
-        "workbench.training.postprocess.decode_raw.",
+        "workbench.training.postprocess.decode_raw, then select_detections (with decode.merge).",
     },
     "unique": {
         "name": "detections",
         "shape": ["batch", "num_classes", 6],
         "layout": "row c is class c's best anchor: x1, y1, x2, y2 (letterbox pixels), score, class_id; "
-        "keep rows with score >= conf",
+        "keep rows with score >= conf; with decode.merge the box is the merged one "
+        "(workbench.training.postprocess.merge_boxes)",
     },
     "nms": {
         "name": "detections",
         "shape": ["K", 7],
         "layout": "one row per kept box of the whole batch: batch_index, x1, y1, x2, y2 (letterbox pixels), "
         "score, class_id; per-class NonMaxSuppression with the decode settings baked in, at most "
-        "max_det boxes per class and image (sort by score and keep max_det per image)",
+        "max_det boxes per class and image (sort by score and keep max_det per image); with "
+        "decode.merge the boxes are the merged ones (workbench.training.postprocess.merge_boxes)",
     },
 }
 
