@@ -151,7 +151,10 @@ def main() -> None:
     t.add_argument("--imgsz", type=int, default=320)
     t.add_argument("--batch", type=int, default=8)
     args = ap.parse_args()
-    train(args) if args.step == "train" else score(args)
+    if args.step == "train":
+        train(args)
+    else:
+        score(args)
 
 
 if __name__ == "__main__":

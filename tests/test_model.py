@@ -27,7 +27,6 @@ from workbench.training.postprocess import (
     make_anchors,
     merge_boxes,
     nms,
-    pairwise_iou,
     select_detections,
 )
 
@@ -227,6 +226,8 @@ def test_merging_nothing_and_a_lone_box():
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.integers(1, 25), st.integers(0, 2**31 - 1))
 def test_merged_edges_lie_within_the_merged_candidates(n, seed):
+    from workbench.boxes import box_iou
+
     rng = np.random.default_rng(seed)
     base = np.array([20.0, 30.0, 60.0, 90.0])
     boxes = base + rng.normal(0, 3, (n, 4))
@@ -235,7 +236,7 @@ def test_merged_edges_lie_within_the_merged_candidates(n, seed):
     det = select_detections(boxes, scores, conf=0.0, iou=0.6, mode="unique")
     for box, c in zip(det.boxes, det.class_ids):
         kept = boxes[scores[:, c].argmax()]
-        near = boxes[pairwise_iou(kept[None], boxes)[0] > 0.6]
+        near = boxes[box_iou(kept, boxes)[0] > 0.6]
         assert np.all(box >= near.min(axis=0) - 1e-9) and np.all(box <= near.max(axis=0) + 1e-9)
 
 

@@ -40,6 +40,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from workbench.boxes import box_iou
+
 STRIDES = (8, 16, 32)
 MERGE_POWER = 4.0
 
@@ -145,17 +147,6 @@ def batched_nms(
     return nms(boxes + offset, scores, iou_threshold, max_keep)
 
 
-def pairwise_iou(a: NDArray, b: NDArray) -> NDArray:
-    """IoU of every xyxy box of ``a`` ``(K, 4)`` with every one of ``b`` ``(N, 4)`` -> ``(K, N)``."""
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
-    area_a = np.clip(a[:, 2:] - a[:, :2], 0, None).prod(axis=-1)
-    area_b = np.clip(b[:, 2:] - b[:, :2], 0, None).prod(axis=-1)
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-
-
 def merge_boxes(
     kept: NDArray, class_ids: NDArray, boxes: NDArray, scores: NDArray, iou_threshold: float
 ) -> NDArray:
@@ -166,7 +157,7 @@ def merge_boxes(
     kept = np.asarray(kept, dtype=np.float64).reshape(-1, 4)
     if not len(kept):
         return kept
-    overlap = pairwise_iou(kept, boxes)  # (K, N)
+    overlap = box_iou(kept, boxes)  # (K, N)
     weight = np.where(overlap > iou_threshold, scores[:, class_ids].T ** MERGE_POWER, 0.0)  # (K, N)
     total = weight.sum(axis=1, keepdims=True)
     merged = weight @ boxes / np.where(total > 0, total, 1.0)
