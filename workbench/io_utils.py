@@ -102,3 +102,34 @@ def link_or_copy(src: str | Path, dst: str | Path, mode: str = "copy") -> None:
     else:
         raise ValueError(f"mode must be one of 'copy', 'hardlink', 'symlink'. Got {mode!r} instead.")
     os.replace(tmp, dst)
+
+
+MAX_COMPONENT_LENGTH = 200  # bytes in UTF-8; most file systems allow 255, and a suffix follows
+
+
+def check_path_component(
+    name: object, *, file: str | Path | None = None, field: str = "name"
+) -> str:
+    """Return ``name`` if it can be one file-name component; else raise :class:`InputError`.
+
+    Strings from input files (a site's name, a class name) become parts of output file names.
+    ``"/some/dir/notes"`` or ``"x/../../ESCAPED"`` would steer the write elsewhere, so a name
+    must hold no path separator, be neither ``.`` nor ``..``, hold no NUL or control
+    character and be at most ``MAX_COMPONENT_LENGTH`` bytes long.
+    """
+    if not isinstance(name, str):
+        raise InputError("must be a string (quote it in YAML)", file=file, field=field, value=name)
+    problem = None
+    if not name.strip():
+        problem = "must not be empty"
+    elif "/" in name or "\\" in name:
+        problem = "must not hold a path separator ('/' or '\\\\'): it becomes part of a file name"
+    elif name in (".", ".."):
+        problem = "must not be '.' or '..': it becomes part of a file name"
+    elif any(ord(ch) < 32 or ord(ch) == 127 for ch in name):
+        problem = "must not hold a NUL, newline or other control character"
+    elif len(name.encode("utf-8")) > MAX_COMPONENT_LENGTH:
+        problem = f"must be at most {MAX_COMPONENT_LENGTH} bytes long: it becomes part of a file name"
+    if problem:
+        raise InputError(problem, file=file, field=field, value=name)
+    return name
