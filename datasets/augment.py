@@ -604,6 +604,21 @@ def augment_dataset(
     ``if_exists`` (``fail``, ``replace``, ``append``): what to do with a non-empty ``out``, as in
     :func:`~workbench.datasets.io.save_dataset`; checked before any image is augmented.
     """
+    from .io import check_out_folder, dataset_folder
+
+    if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
+        raise ConfigError("copies must be a positive integer", field="copies", value=copies)
+    fmt = format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
+    out = _checked_out(dataset.root, Path(out))
+    check_out_folder(out, if_exists)
+    with dataset_folder(out, if_exists, command="augment") as build:  # renamed in at the end
+        manifest = _augment_into(dataset, build, out, copies, augmenter, seed, fmt, keep_original, progress)
+    return manifest
+
+
+def _augment_into(dataset: Dataset, build: Path, out: Path, copies: int, augmenter: Augmenter, seed: int,
+                  fmt: str, keep_original: bool, progress: bool) -> dict[str, Any]:
+    """The body of :func:`augment_dataset`: augment into ``build``, which becomes ``out``."""
     import shutil
     import tempfile
 
@@ -612,16 +627,10 @@ def augment_dataset(
     from workbench import __version__
     from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
 
-    from .io import check_out_folder, save_dataset
+    from .io import save_dataset
     from .layout import output_names
 
-    if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
-        raise ConfigError("copies must be a positive integer", field="copies", value=copies)
-    fmt = format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
-    out = _checked_out(dataset.root, Path(out))
-    check_out_folder(out, if_exists)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".lwb-augment-", dir=out.parent))
+    staging = Path(tempfile.mkdtemp(prefix=".lwb-augment-", dir=build.parent))
     images: list[ImageAnnotation] = []
     entries: list[dict[str, Any]] = []
     skipped: list[dict[str, Any]] = []
@@ -648,8 +657,7 @@ def augment_dataset(
             raise InputError("two output images would share one name", field="path", value=dupes[:5])
         staged = Dataset(root=staging, images=images, classes=dataset.classes, format=fmt, info=dataset.info)
         # Hard links from the staging folder (beside out: same file system) avoid a second copy.
-        written = Path(save_dataset(staged, out, format=fmt, image_mode="hardlink", if_exists=if_exists,
-                                    progress=progress))
+        save_dataset(staged, build, format=fmt, image_mode="hardlink", if_exists="append", progress=progress)
         final = dict(zip(names, output_names(images)))
         for entry in entries:
             entry["output_name"] = final[entry["image"]]
@@ -657,10 +665,10 @@ def augment_dataset(
         shutil.rmtree(staging, ignore_errors=True)
     manifest = {
         "tool": "lwb augment", "workbench_version": __version__, "source_dataset": str(dataset.root),
-        "source_format": dataset.format, "format": fmt, "output": str(written), "copies": copies,
+        "source_format": dataset.format, "format": fmt, "output": str(out), "copies": copies,
         "seed": seed, "seed_rule": "derive_seed(seed, image_index, copy) = SeedSequence([seed, i, k])",
         "keep_original": keep_original, "pipeline": augmenter.describe(), "skipped_objects": skipped,
         "images": entries,
     }
-    atomic_write_json(Path(written) / "augment_manifest.json", manifest)
+    atomic_write_json(build / "augment_manifest.json", manifest)
     return manifest

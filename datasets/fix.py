@@ -244,7 +244,7 @@ def write_fixed(
     Returns the report with ``fix`` filled in. Raises :class:`InputError` before writing anything
     when ``out`` is the source or inside it, or when an image path would escape ``out``.
     """
-    from .io import check_out_folder, save_dataset
+    from .io import check_out_folder, dataset_folder, save_dataset
 
     ds = report.dataset
     if ds is None:
@@ -257,11 +257,12 @@ def write_fixed(
     fmt = to or ds.format
     if layout is None and fmt == ds.format:
         layout = ds.info.get("layout")
-    save_dataset(fixed, out, format=fmt, image_mode=image_mode, layout=layout, if_exists=if_exists,
-                 progress=progress)
     unfixed = unfixed_findings(report, changes)
     fix = FixReport(out, fmt, tuple(changes), unfixed, len(fixed), fixed.num_objects)
-    atomic_write_json(out / FIX_REPORT_NAME, {"source": report.source, **fix.to_dict()})
+    with dataset_folder(out, if_exists, command="validate --fix") as build:  # renamed in at the end
+        save_dataset(fixed, build, format=fmt, image_mode=image_mode, layout=layout, if_exists="append",
+                     progress=progress)
+        atomic_write_json(build / FIX_REPORT_NAME, {"source": report.source, **fix.to_dict()})
     return dataclasses.replace(report, fix=fix)
 
 

@@ -23,17 +23,16 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 from workbench.annotations import Dataset, ImageAnnotation
 from workbench.errors import InputError
+from workbench.io_utils import appending_folder, check_output_folder, output_folder
 
 from .findings import Findings
-from .layout import DEFAULT_LAYOUT, FORMATS, IMAGE_SUFFIXES, LAYOUTS, Layout, detect_layout, output_names
+from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, Layout, detect_layout, output_names
 
 IMAGE_MODES = ("copy", "hardlink", "symlink")
 
@@ -94,78 +93,35 @@ def _check_output(ds: Dataset, out: Path) -> None:
 
 
 IF_EXISTS = ("fail", "replace", "append")
-# What a dataset writer puts at the top of its output folder: "replace" moves these aside (all
-# formats and layouts, so that a yolo tree replaced by a VOC devkit leaves no labels/ behind).
-_DATASET_ENTRIES = frozenset(
-    {"Annotations", "JPEGImages", "ImageSets", "annotations", "images", "labels", "data.yaml", "classes.txt"}
-)
-_DATASET_SUFFIXES = IMAGE_SUFFIXES | {".xml", ".txt", ".json", ".yaml", ".yml"}
 
 
 def check_out_folder(out: str | os.PathLike[str], if_exists: str) -> None:
-    """Refuse a non-empty ``out`` when ``if_exists`` is ``"fail"``; check the value of ``if_exists``.
+    """Refuse ``out`` for ``if_exists`` before long work; check the value of ``if_exists``.
 
+    ``"fail"`` refuses a non-empty ``out``; ``"replace"`` refuses one holding any file the workbench
+    did not write (see :func:`workbench.io_utils.check_output_folder`); ``"append"`` takes any.
     Commands call this before long work, so that a refusal comes before the work, not after it.
     """
     if if_exists not in IF_EXISTS:
         raise InputError(
             f"if_exists must be one of {', '.join(IF_EXISTS)}", field="if_exists", value=if_exists
         )
-    out = Path(out)
-    if if_exists == "fail" and out.is_dir() and any(out.iterdir()):
-        raise InputError(
-            "output folder is not empty: files of an earlier run would mix with this one "
-            "(pass --overwrite, or if_exists='replace', to replace the dataset in it)",
-            file=out,
-            show_value=False,
-        )
-
-
-def _previous_dataset(out: Path) -> list[Path]:
-    """The entries of ``out`` an earlier dataset write made (see ``_DATASET_ENTRIES``), or may have."""
-    if not out.is_dir():
-        return []
-    return sorted(
-        p
-        for p in out.iterdir()
-        if p.name in _DATASET_ENTRIES
-        or (not p.is_dir() and not p.name.startswith(".") and p.suffix.lower() in _DATASET_SUFFIXES)
-    )
+    if if_exists != "append":
+        check_output_folder(out, overwrite=if_exists == "replace")
 
 
 @contextlib.contextmanager
-def _replacing(out: Path, if_exists: str) -> Iterator[None]:
-    """With ``"replace"``, move an earlier dataset in ``out`` aside while the new one is written.
-
-    On success the old entries are deleted; on failure the new, partial entries are removed and
-    the old ones put back, so ``out`` is as it was. Files of other kinds (a README) stay.
-    """
-    old = _previous_dataset(out) if if_exists == "replace" else []
-    if not old:
-        yield
+def dataset_folder(out: str | os.PathLike[str], if_exists: str, command: str) -> Iterator[Path]:
+    """The folder to write a dataset into: for ``"fail"`` and ``"replace"`` a build folder beside
+    ``out`` that replaces it at the end (:func:`workbench.io_utils.output_folder`); for
+    ``"append"`` ``out`` itself (the caller owns it, as ``lwb synth`` owns its sub-folders)."""
+    check_out_folder(out, if_exists)
+    if if_exists == "append":
+        with appending_folder(out, command=command) as folder:
+            yield folder
         return
-    before = {p.name for p in out.iterdir()}
-    aside = Path(tempfile.mkdtemp(prefix=".lwb-replaced-", dir=out))
-    for p in old:
-        os.replace(p, aside / p.name)
-    try:
-        yield
-    except BaseException:
-        for p in out.iterdir():
-            if p != aside and (p.name not in before or p.name in {q.name for q in old}):
-                _remove(p)
-        for p in old:
-            os.replace(aside / p.name, p)
-        aside.rmdir()
-        raise
-    shutil.rmtree(aside)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
+    with output_folder(out, overwrite=if_exists == "replace", command=command) as build:
+        yield build
 
 
 def save_dataset(
@@ -193,12 +149,15 @@ def save_dataset(
     ``if_exists`` says what happens when ``out`` is not empty (as in pandas' ``to_sql``):
 
     * ``"fail"`` raises :class:`InputError` before writing (what the CLIs do without ``--overwrite``);
-    * ``"replace"`` replaces an earlier dataset in ``out``: the folders ``Annotations``, ``JPEGImages``,
-      ``ImageSets``, ``annotations``, ``images``, ``labels``, the files ``data.yaml``, ``classes.txt``
-      and any image, ``.xml``, ``.txt``, ``.json`` or ``.yaml`` file at the top of ``out`` are moved
-      aside and deleted once the new dataset is written (put back if writing fails); other files stay;
+    * ``"replace"`` replaces an earlier output of the workbench in ``out``: every file in it must be
+      listed in the manifest (``.lwb-manifest.json``) the workbench wrote there, else it is refused
+      before writing, naming a few of the others;
     * ``"append"`` (the default, for callers that prepare ``out`` themselves) writes into ``out`` and
       leaves every other file there, stale ones of an earlier run included.
+
+    With ``"fail"`` and ``"replace"`` the dataset is built in a hidden folder beside ``out`` and
+    renamed into place at the end, under a lock: an interrupted run leaves ``out`` as it was, and
+    a second run into the same ``out`` meanwhile is refused.
 
     ``progress`` shows a tqdm bar while the images are written.
     """
@@ -218,15 +177,15 @@ def save_dataset(
     _check_output(ds, out)
     check_out_folder(out, if_exists)
     names = output_names(ds.images)
-    out.mkdir(parents=True, exist_ok=True)
     if format == "voc":
         from .voc import write_voc as write
     elif format == "yolo":
         from .yolo import write_yolo as write
     else:
         from .coco import write_coco as write
-    with _replacing(out, if_exists):
-        return write(ds, out, names, image_mode=image_mode, layout=layout, progress=progress)
+    with dataset_folder(out, if_exists, command=f"convert --to {format}") as build:
+        write(ds, build, names, image_mode=image_mode, layout=layout, progress=progress)
+    return out
 
 
 def merge_datasets(*datasets: Dataset) -> tuple[Dataset, list[str]]:

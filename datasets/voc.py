@@ -36,9 +36,9 @@ from defusedxml import DefusedXmlException
 from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.boxes import Box, voc_to_xyxy, xyxy_to_voc
 from workbench.errors import InputError
-from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
+from workbench.io_utils import atomic_write_text, link_or_copy, published_path, safe_join
 
-from .findings import Findings
+from .findings import Findings, class_name_problem
 from .imageinfo import ImageInfo, read_image_info
 from .layout import (
     IMAGE_SUFFIXES,
@@ -474,7 +474,8 @@ def write_voc(
             im = replace(im, channels=read_image_info(src).channels)
         link_or_copy(src, image_out, image_mode)
         text = voc_xml(
-            im, folder=image_out.parent.name, filename=PurePosixPath(name).name, path=str(image_out)
+            im, folder=image_out.parent.name, filename=PurePosixPath(name).name,
+            path=str(published_path(image_out))
         )
         atomic_write_text(xml_out, text)
         if im.split is not None:

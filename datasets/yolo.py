@@ -372,7 +372,9 @@ def yolo_rows(im: ImageAnnotation, classes: tuple[str, ...]) -> str:
 
 
 def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
-    cfg: dict[str, Any] = {"path": str(out.resolve())}
+    # No `path:` key: the dataset is built beside OUT and renamed in, and may be moved later; without
+    # one, Ultralytics (check_det_dataset) and our reader resolve splits from the YAML's own folder.
+    cfg: dict[str, Any] = {}
     if splits:
         cfg.update({s: f"images/{s}" for s in SPLIT_KEYS if s in splits})
         header = ""

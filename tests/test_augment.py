@@ -480,7 +480,7 @@ def test_augment_photometric_keeps_boxes_in_yolo(raccoon_subset, tmp_path):
 
 def test_augment_cli_errors(raccoon_subset, tmp_path, capsys):
     assert _run_cli("augment", raccoon_subset, "-k", "1", raccoon_subset / "out", "-q") == 2
-    assert "output folder must lie outside the source dataset" in capsys.readouterr().err
+    assert "OUT: output lies inside the input folder DATASET" in capsys.readouterr().err
     assert _run_cli("augment", raccoon_subset, "-k", "0", tmp_path / "o", "-q") == 2
     assert "copies must be a positive integer. Got 0 instead" in capsys.readouterr().err
     pipe = tmp_path / "p.yaml"
@@ -495,8 +495,13 @@ def test_augment_cli_errors(raccoon_subset, tmp_path, capsys):
     (tmp_path / "full" / "old.jpg").write_bytes(b"")
     assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "full", "-q") == 2
     assert "full: output folder is not empty" in capsys.readouterr().err
-    assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "full", "-q", "--overwrite") == 0
-    assert not (tmp_path / "full" / "old.jpg").exists()
+    # old.jpg is not the workbench's: --overwrite refuses to delete it, and names it
+    assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "full", "-q", "--overwrite") == 2
+    assert "--overwrite replaces only files the workbench wrote" in capsys.readouterr().err
+    (tmp_path / "full" / "old.jpg").unlink()
+    assert _run_cli("augment", raccoon_subset, "-k", "1", tmp_path / "full", "-q") == 0
+    assert _run_cli("augment", raccoon_subset, "-k", "2", tmp_path / "full", "-q", "--overwrite") == 0
+    assert len(list((tmp_path / "full").rglob("*_aug1.jpg"))) == 10  # the second run replaced the first
 
 
 def test_one_augmenter_shared_by_threads_stays_deterministic():

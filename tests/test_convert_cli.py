@@ -74,7 +74,7 @@ def test_summary_counts_polygons(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["{src}", "--to", "voc", "{src}"], "output folder must not be the dataset's folder"),
+        (["{src}", "--to", "voc", "{src}"], "OUT: output is the input SRC (inputs are never modified)"),
         (["{tmp}/nope", "--to", "voc", "{tmp}/o"], "nope: dataset path does not exist"),
         (["{src}", "--format", "coco", "--to", "voc", "{tmp}/o"], "no format 'coco' dataset found"),
     ],
@@ -96,7 +96,7 @@ def test_convert_refuses_a_non_empty_out_unless_overwrite(raccoon_subset, bccd_s
         p.name for p in (raccoon_subset / "images").iterdir()
     )  # no train/ val/ test/ folders of the bccd tree are left
     assert main(["convert", str(raccoon_subset), "--to", "voc", str(raccoon_subset / "v")]) == 2
-    assert "output folder must lie outside the source dataset" in capsys.readouterr().err
+    assert "OUT: output lies inside the input folder SRC" in capsys.readouterr().err
     assert not (raccoon_subset / "v").exists()
 
 

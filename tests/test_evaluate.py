@@ -197,7 +197,7 @@ def test_commands_report_bad_inputs(trained, tmp_path, capsys):
     best, _, _ = trained
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint")
-    assert main(["predict", str(junk), str(tmp_path), "--out", str(tmp_path / "p")]) == 2
+    assert main(["predict", str(junk), str(tmp_path / "junk.pt"), "--out", str(tmp_path / "p")]) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -184,7 +184,7 @@ def test_cli_fix(bccd_subset, tmp_path, capsys, io):
     data = json.loads((tmp_path / "r.json").read_text())
     assert data["fix"]["counts"] == {"dropped:box_zero_area": 2}
     assert main(["validate", str(bccd_subset), "--fix", str(bccd_subset / "fixed")]) == 2
-    assert "must not be the source folder" in capsys.readouterr().err
+    assert "--fix: output lies inside the input folder SRC" in capsys.readouterr().err
     assert main(["validate", str(bccd_subset), "--fix", out_dir, "-q"]) == 2  # an earlier copy is there
     assert "out: output folder is not empty" in capsys.readouterr().err
     assert main(["validate", str(bccd_subset), "--fix", out_dir, "-q", "--overwrite"]) == 0

@@ -186,11 +186,15 @@ def test_if_exists_replace_leaves_no_stale_files_of_any_format(raccoon_subset, b
     out = tmp_path / "out"
     save_dataset(load_dataset(bccd_subset), out, format="yolo")  # 10 images in images/<split>, labels/
     (out / "README.md").write_text("kept")
+    with pytest.raises(InputError, match=r"replaces only files the workbench wrote.* 1 others .*README\.md"):
+        save_dataset(load_dataset(raccoon_subset), out, format="voc", if_exists="replace")
+    assert (out / "README.md").read_text() == "kept" and (out / "labels").is_dir()
+    (out / "README.md").unlink()
     save_dataset(load_dataset(raccoon_subset), out, format="voc", if_exists="replace")
-    assert sorted(p.name for p in out.iterdir()) == ["Annotations", "JPEGImages", "README.md", "classes.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [".lwb-manifest.json", "Annotations", "JPEGImages",
+                                                     "classes.txt"]
     back = load_dataset(out)
     assert len(back) == 10 and back.classes == ("raccoon",)
-    assert (out / "README.md").read_text() == "kept"
 
 
 def test_if_exists_append_keeps_stale_files(raccoon_subset, tmp_path):
@@ -208,7 +212,9 @@ def test_if_exists_replace_puts_the_old_dataset_back_when_writing_fails(raccoon_
     ds = Dataset(tmp_path, [ImageAnnotation("gone.jpg", 40, 30)], ["a"])
     with pytest.raises(InputError, match=r"gone\.jpg: path: image file does not exist"):
         save_dataset(ds, out, format="voc", if_exists="replace")
-    assert digest(out) == before and not [p for p in out.iterdir() if p.name.startswith(".")]
+    assert digest(out) == before and not [p for p in out.iterdir() if p.name.startswith(".lwb-")
+                                          and p.name != ".lwb-manifest.json"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no build folder or lock file left
 
 
 class _Terminal(io.StringIO):

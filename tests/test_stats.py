@@ -232,7 +232,7 @@ def test_lwb_split_writes_lists(raccoon_subset: Path, tmp_path: Path, capsys: py
 
 def test_lwb_split_errors(raccoon_subset: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["split", str(raccoon_subset), str(raccoon_subset / "out"), "--no-dedup"]) == 2
-    assert "OUT: the output folder must lie outside the source dataset" in capsys.readouterr().err
+    assert "OUT: output lies inside the input folder SRC" in capsys.readouterr().err
     assert main(["split", str(raccoon_subset), str(tmp_path / "o"), "--val", "1.5", "--no-dedup"]) == 2
     assert "val must be a fraction in [0, 1). Got 1.5 instead." in capsys.readouterr().err
     assert not (raccoon_subset / "out").exists()

@@ -297,8 +297,12 @@ def test_overwrite_leaves_no_stale_images(tmp_path):
     out = tmp_path / "ward"
     render_dataset("ward", "robot-cam", out, n_images=4, seed=1, formats=("voc",), progress=False)
     (out / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match=r"--overwrite replaces only files the workbench wrote.*notes\.txt"):
+        render_dataset("ward", "robot-cam", out, n_images=2, seed=2, formats=("voc",), progress=False,
+                       overwrite=True)
+    assert (out / "notes.txt").read_text() == "mine" and len(list((out / "images").iterdir())) == 4
+    (out / "notes.txt").unlink()
     render_dataset("ward", "robot-cam", out, n_images=2, seed=2, formats=("voc",), progress=False,
                    overwrite=True)
     assert len(list((out / "images").iterdir())) == 2
     assert len(load_dataset(out / "voc")) == 2
-    assert (out / "notes.txt").read_text() == "mine"  # files the renderer did not write are kept

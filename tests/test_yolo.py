@@ -182,8 +182,7 @@ def test_writer_rows_data_yaml_and_empty_files(tmp_path):
     )
     assert (out / "labels/train/c.txt").read_text() == "" and (out / "labels/train/d.txt").read_text() == ""
     cfg = yaml.safe_load((out / "data.yaml").read_text())
-    assert cfg == {
-        "path": str(out.resolve()),
+    assert cfg == {  # no `path`: Ultralytics and our reader then resolve splits from the YAML's folder
         "train": "images/train",
         "val": "images/val",
         "names": {0: "sign", 1: "door"},

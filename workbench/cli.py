@@ -10,6 +10,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from . import __version__
 from .errors import WorkbenchError
@@ -36,6 +37,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# The arguments that name what a command writes; every other argument that names an existing path is
+# an input. One rule covers every command, so a new command cannot forget it.
+OUTPUT_ARGS = ("out", "json", "csv", "fix", "ranges_out", "plot")
+# Arguments read and then written again on purpose: a resumed training run continues its own folder.
+_CONTINUED_ARGS = ("resume",)
+# Arguments naming a dataset: a data.yaml or COCO JSON given there stands for the folder holding it.
+_DATASET_ARGS = ("src", "data", "dataset", "val_data", "captures", "annotations", "merge")
+
+
+def io_paths(args: argparse.Namespace) -> tuple[dict[str, list[Path]], dict[str, Path]]:
+    """The inputs (by argument) and outputs of a parsed command line, for the overwrite guard."""
+    inputs: dict[str, list[Path]] = {}
+    outputs: dict[str, Path] = {}
+    for name, value in vars(args).items():
+        if name in ("func", "command") or name in _CONTINUED_ARGS or value is None:
+            continue
+        values = value if isinstance(value, list | tuple) else [value]
+        paths = [Path(v) for v in values if isinstance(v, str | Path) and str(v) not in ("", "-")]
+        if name in OUTPUT_ARGS:
+            if paths:
+                outputs[f"--{name.replace('_', '-')}" if name != "out" else "OUT"] = paths[0]
+            continue
+        existing = [p for p in paths if _exists(p)]
+        if name in _DATASET_ARGS:
+            existing += [p.parent for p in existing if p.is_file()]
+        if existing:
+            inputs[name.upper() if name in ("src", "data", "dataset", "model", "images") else
+                   f"--{name.replace('_', '-')}"] = existing
+    return inputs, outputs
+
+
+def _exists(path: Path) -> bool:
+    try:
+        return path.exists()
+    except (OSError, ValueError):  # a name too long for the file system, a NUL byte
+        return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -43,6 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        from .io_utils import refuse_overwriting_inputs
+
+        refuse_overwriting_inputs(*io_paths(args))
         return int(args.func(args) or 0)
     except WorkbenchError as exc:
         print(f"lwb {args.command}: error: {exc}", file=sys.stderr)

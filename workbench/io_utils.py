@@ -7,7 +7,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
@@ -81,6 +81,19 @@ def safe_join(root: str | Path, relative: str, *, source: str | Path | None = No
     return target
 
 
+def published_path(path: str | Path) -> Path:
+    """Where ``path`` will lie once the build folder of :func:`output_folder` holding it is renamed in.
+
+    A writer that records an absolute path of its own output (VOC's ``<path>``, a symlink between
+    two output files) records this one, not the hidden build folder's.
+    """
+    parts = list(Path(os.path.abspath(path)).parts)
+    for i, part in enumerate(parts):
+        if part.startswith(".") and _BUILD_TAG in part:
+            parts[i] = part[1:].rsplit(_BUILD_TAG, 1)[0]
+    return Path(*parts)
+
+
 def link_or_copy(src: str | Path, dst: str | Path, mode: str = "copy") -> None:
     """Place ``src`` at ``dst`` by ``copy`` (atomic), ``hardlink`` or ``symlink``; never touches src."""
     src, dst = Path(src), Path(dst)
@@ -98,7 +111,7 @@ def link_or_copy(src: str | Path, dst: str | Path, mode: str = "copy") -> None:
             atomic_copy(src, dst)
             return
     elif mode == "symlink":
-        os.symlink(src.resolve(), tmp)
+        os.symlink(published_path(src.resolve()), tmp)
     else:
         raise ValueError(f"mode must be one of 'copy', 'hardlink', 'symlink'. Got {mode!r} instead.")
     os.replace(tmp, dst)
@@ -133,3 +146,224 @@ def check_path_component(
     if problem:
         raise InputError(problem, file=file, field=field, value=name)
     return name
+
+
+# ---- folder outputs: built beside OUT, renamed in, replaced only when the workbench wrote them ------
+
+MANIFEST_NAME = ".lwb-manifest.json"
+_BUILD_TAG, _OLD_TAG, _LOCK_TAG = ".lwb-build-", ".lwb-old-", ".lwb-lock"
+
+
+def _manifest_files(out: Path) -> set[str] | None:
+    """The files the workbench wrote into ``out`` (from its manifest), or None without one."""
+    manifest = out / MANIFEST_NAME
+    if not manifest.is_file():
+        return None
+    try:
+        data = json.loads(manifest.read_text(encoding="utf-8"))
+        files = data["files"]
+    except (ValueError, KeyError, TypeError, OSError):
+        return None
+    return {str(f) for f in files} if isinstance(files, list) else None
+
+
+def _files_under(root: Path) -> list[str]:
+    """Every file or link under ``root`` (relative POSIX paths); folders are not listed."""
+    found = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        base = Path(dirpath)
+        for name in filenames + [d for d in dirnames if (base / d).is_symlink()]:
+            found.append((base / name).relative_to(root).as_posix())
+    return sorted(found)
+
+
+def check_output_folder(out: str | Path, *, overwrite: bool, flag: str = "--overwrite") -> None:
+    """Refuse ``out`` before any work unless it is new, empty, or (with ``overwrite``) ours alone.
+
+    ``overwrite`` replaces a folder only when every file in it is listed in the manifest that the
+    workbench wrote there: a note, a photo or a config the user put in OUT is never deleted.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError("output must be a folder; it is an existing file", file=out, show_value=False)
+    if not out.is_dir():
+        return
+    present = [f for f in _files_under(out) if f != MANIFEST_NAME]
+    if not present and not (out / MANIFEST_NAME).exists() and not any(out.iterdir()):
+        return
+    if not overwrite:
+        raise InputError(
+            f"output folder is not empty: files of an earlier run would mix with this one (pass {flag} "
+            "to replace a folder the workbench wrote)", file=out, show_value=False)
+    ours = _manifest_files(out)
+    foreign = present if ours is None else [f for f in present if f not in ours]
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        why = "it has no workbench manifest" if ours is None else "they are not in its workbench manifest"
+        raise InputError(
+            f"{flag} replaces only files the workbench wrote, and this folder holds {len(foreign)} others "
+            f"({why}): {shown}; move them or choose another folder", file=out, show_value=False)
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out`` (a lock file beside it) so two runs never mix their files."""
+    import fcntl
+
+    lock = out.parent / f".{out.name}{_LOCK_TAG}"
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise InputError("another lwb run is writing this output folder now; wait for it or choose "
+                             "another folder", file=out, show_value=False) from None
+        # the holder before us may have removed the file between our open and our lock: lock anew
+        with contextlib.suppress(FileNotFoundError):
+            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
+                break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(lock)
+        os.close(fd)
+
+
+def _sweep(out: Path) -> None:
+    """Remove build folders of earlier runs into ``out`` that were killed (we hold the lock now)."""
+    for stale in out.parent.glob(f".{out.name}{_BUILD_TAG}*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    for stale in out.parent.glob(f".{out.name}{_OLD_TAG}*"):
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def write_manifest(folder: str | Path, command: str, *, exclude: Iterable[str] = ()) -> None:
+    """List every file in ``folder`` (less ``exclude``) in its manifest: what ``--overwrite`` may
+    later remove."""
+    from . import __version__
+
+    folder = Path(folder)
+    skip = {MANIFEST_NAME, *exclude}
+    files = [f for f in _files_under(folder) if f not in skip]
+    atomic_write_json(folder / MANIFEST_NAME, {"tool": f"lwb {command}".strip(),
+                                               "workbench_version": __version__, "files": files})
+
+
+@contextlib.contextmanager
+def output_folder(out: str | Path, *, overwrite: bool = False, command: str = "") -> Iterator[Path]:
+    """Build a folder output in a sibling temporary folder and rename it to ``out`` at the end.
+
+    Yields the build folder: write everything there. On success a manifest of the files is added
+    and the folder replaces ``out`` (a new, empty or, with ``overwrite``, an earlier workbench
+    output: see :func:`check_output_folder`). On any failure, a kill included, ``out`` is as it
+    was: an interrupted run leaves only a hidden ``.OUT.lwb-build-*`` folder, which the next run
+    into ``out`` removes. A second run into the same ``out`` meanwhile is refused.
+    """
+    out = Path(os.path.abspath(out))
+    if out.is_symlink() and out.is_dir():
+        out = Path(os.path.realpath(out))
+    check_output_folder(out, overwrite=overwrite)
+    with enospc_names(out):
+        out.parent.mkdir(parents=True, exist_ok=True)
+    with _exclusive(out):
+        check_output_folder(out, overwrite=overwrite)  # again, now that no one else can write it
+        _sweep(out)
+        build = Path(tempfile.mkdtemp(prefix=f".{out.name}{_BUILD_TAG}", dir=out.parent))
+        try:
+            with enospc_names(out):
+                yield build
+                write_manifest(build, command)
+            os.chmod(build, 0o777 & ~_umask())  # mkdtemp makes it 0700
+            _swap_in(build, out)
+        except BaseException:
+            shutil.rmtree(build, ignore_errors=True)
+            raise
+
+
+@contextlib.contextmanager
+def appending_folder(out: str | Path, *, command: str = "") -> Iterator[Path]:
+    """Write into ``out`` as it is (for callers that own it), then list what the workbench wrote.
+
+    Files that were there before and not in an earlier manifest stay out of the manifest, so a
+    later ``--overwrite`` still refuses to delete them.
+    """
+    out = Path(out)
+    ours = _manifest_files(out) if out.is_dir() else set()
+    foreign = [f for f in _files_under(out) if f not in (ours or set()) and f != MANIFEST_NAME] \
+        if out.is_dir() else []
+    out.mkdir(parents=True, exist_ok=True)
+    with enospc_names(out):
+        yield out
+        write_manifest(out, command, exclude=foreign)
+
+
+def _swap_in(build: Path, out: Path) -> None:
+    if not out.exists():
+        os.rename(build, out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}{_OLD_TAG}", dir=out.parent))
+    os.rename(out, old / "out")
+    try:
+        os.rename(build, out)
+    except BaseException:
+        os.rename(old / "out", out)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def enospc_names(target: str | Path) -> Iterator[None]:
+    """Turn "no space left on device" into one line naming what was being written."""
+    import errno
+
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+            raise
+        where = exc.filename or target
+        raise InputError(f"no space left on device while writing {where}; nothing was left half-written",
+                         file=target, show_value=False) from None
+
+
+# ---- one rule for every command: no output may be an input, or lie inside an input folder ---------
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def refuse_overwriting_inputs(inputs: dict[str, list[Path]], outputs: dict[str, Path]) -> None:
+    """Raise :class:`InputError` when an output is an input or lies inside an input folder.
+
+    ``inputs`` maps an argument name to the paths it names (files, or folders whose whole tree is
+    input: a dataset, an image folder); ``outputs`` maps an argument name to the path it writes.
+    Called before any work starts. Two outputs that are the same path are refused too.
+    """
+    seen: dict[Path, str] = {}
+    for oname, opath in outputs.items():
+        real = Path(os.path.realpath(opath))
+        if real in seen:
+            raise InputError(f"output is also the output of {seen[real]}", file=opath, field=oname,
+                             show_value=False)
+        seen[real] = oname
+        for iname, paths in inputs.items():
+            for ipath in paths:
+                ireal = Path(os.path.realpath(ipath))
+                if real == ireal or _same_file(opath, ipath):
+                    raise InputError(f"output is the input {iname} (inputs are never modified)",
+                                     file=opath, field=oname, value=str(ipath))
+                if ipath.is_dir() and ireal in real.parents:
+                    raise InputError(f"output lies inside the input folder {iname} (inputs are never "
+                                     "modified)", file=opath, field=oname, value=str(ipath))
+                if real.is_dir() and real in ireal.parents and ipath.exists():
+                    raise InputError(f"output folder holds the input {iname} (inputs are never modified)",
+                                     file=opath, field=oname, value=str(ipath))

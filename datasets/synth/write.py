@@ -18,13 +18,14 @@ groundtruth.jsonl keeps all): see :meth:`LandmarkTruth.attributes`, plus ``dista
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
-import shutil
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+import os
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +34,7 @@ import numpy as np
 from workbench.annotations import Dataset, ImageAnnotation
 from workbench.camera import Camera, load_camera, save_camera
 from workbench.config import require, require_choice
-from workbench.errors import InputError
-from workbench.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text
+from workbench.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, output_folder
 from workbench.site import Site, load_site, save_site
 
 from .effects import encode_jpeg, jpeg_quality
@@ -44,9 +44,6 @@ from .render import View, render
 from .scene import Scene, build_scene
 
 MODES = ("random", "path", "calibration")
-# what a render writes into OUT, and so what overwrite=True clears first (nothing else is touched)
-_OWNED = ("images", "voc", "yolo", "coco", "poses.csv", "groundtruth.jsonl", "site.yaml", "camera.yaml",
-          "manifest.json", "calibration.csv")
 FORMATS = ("voc", "yolo", "coco")
 INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
@@ -84,33 +81,37 @@ class _Threads:
 
 
 def _as_site(site: Site | str | Path) -> Site:
-    return site if isinstance(site, Site) else load_site(site)
+    from workbench.io_utils import check_path_component
+
+    site = site if isinstance(site, Site) else load_site(site)
+    # the site's and the landmarks' names become image file names: checked before anything is written
+    # (load_site checks them too; a Site built in Python has not been)
+    check_path_component(site.name, file=site.source, field="name")
+    for i, lm in enumerate(site.landmarks):
+        check_path_component(lm.class_name, file=site.source, field=f"landmarks[{i}].class")
+    return site
 
 
 def _as_camera(camera: Camera | str | Path) -> Camera:
     return camera if isinstance(camera, Camera) else load_camera(camera)
 
 
-def _prepare_out(out: str | Path, overwrite: bool) -> Path:
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError("output must be a folder", file=out, show_value=False)
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise InputError(
-            "output folder is not empty (pass overwrite=True / --overwrite to write into it)",
-            file=out,
-            show_value=False,
-        )
-    if overwrite:
-        # a rerun must not leave images of an earlier, larger render in the new dataset
-        for name in _OWNED:
-            target = out / name
-            if target.is_dir() and not target.is_symlink():
-                shutil.rmtree(target)
-            elif target.exists() or target.is_symlink():
-                target.unlink()
-    (out / "images").mkdir(parents=True, exist_ok=True)
-    return out
+@contextlib.contextmanager
+def _building(out: str | Path, overwrite: bool) -> Iterator[tuple[Path, Path]]:
+    """``(build, out)``: render into ``build``, beside ``out``, which replaces ``out`` at the end.
+
+    ``overwrite`` replaces only an earlier output of the workbench (every file listed in its
+    manifest); a folder holding anything else is refused before a single image is rendered.
+    """
+    final = Path(os.path.abspath(out))
+    with output_folder(final, overwrite=overwrite, command="synth") as build:
+        (build / "images").mkdir()
+        yield build, final
+
+
+def _rebased(ds: Dataset, paths: dict[str, Path], build: Path, out: Path) -> tuple[Dataset, dict[str, Path]]:
+    """What was written under ``build`` as it lies now under ``out``."""
+    return replace(ds, root=out), {f: out / p.relative_to(build) for f, p in paths.items()}
 
 
 def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
@@ -311,50 +312,51 @@ def render_dataset(
         )
         if scene.profile != prof:
             scene = scene.with_profile(prof)
-        out = _prepare_out(out, overwrite)  # after every check: --overwrite must not clear OUT for an error
-        split = _splits(n_images, val_fraction, mode, seed)
-        if mode == "path":
-            poses = path_poses(scene, np.random.default_rng([seed, _PATH_STREAM]), n_images, step=speed / fps)
-            crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
-        writer = _Writer(scene, out)
-        for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):
-            rng = np.random.default_rng([seed, i])
+        with _building(out, overwrite) as (build, out):  # after every check: an error leaves OUT as it was
+            split = _splits(n_images, val_fraction, mode, seed)
             if mode == "path":
-                pose = poses[i]
-                view = render(scene, pose, rng, people=crowd.step(1 / fps, pose.position))
-            else:
-                view = render(scene, random_pose(scene, rng), rng)
-            name = f"{site.name}-s{seed}-{i:06d}.jpg"
-            writer.add(
-                name,
-                view,
-                rng,
-                split[i],
-                [t.to_object() for t in view.annotated],
-                {"frame": i} if mode == "path" else {},
+                poses = path_poses(scene, np.random.default_rng([seed, _PATH_STREAM]), n_images, step=speed / fps)
+                crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
+            writer = _Writer(scene, build)
+            for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):
+                rng = np.random.default_rng([seed, i])
+                if mode == "path":
+                    pose = poses[i]
+                    view = render(scene, pose, rng, people=crowd.step(1 / fps, pose.position))
+                else:
+                    view = render(scene, random_pose(scene, rng), rng)
+                name = f"{site.name}-s{seed}-{i:06d}.jpg"
+                writer.add(
+                    name,
+                    view,
+                    rng,
+                    split[i],
+                    [t.to_object() for t in view.annotated],
+                    {"frame": i} if mode == "path" else {},
+                )
+            manifest = {
+                "seed": seed,
+                "site_seed": site_seed,
+                "mode": mode,
+                "profile": prof.name,
+                "site": site.name,
+                "camera": camera.name,
+                "val_fraction": val_fraction,
+                "min_visible": scene.min_visible,
+                "clutter": len(scene.clutter),
+                **({"fps": fps, "speed_m_s": speed} if mode == "path" else {}),
+            }
+            cols = (
+                "image",
+                "x",
+                "y",
+                "heading_deg",
+                "split",
+                "camera_height",
+                *(("frame",) if mode == "path" else ()),
             )
-        manifest = {
-            "seed": seed,
-            "site_seed": site_seed,
-            "mode": mode,
-            "profile": prof.name,
-            "site": site.name,
-            "camera": camera.name,
-            "val_fraction": val_fraction,
-            "min_visible": scene.min_visible,
-            "clutter": len(scene.clutter),
-            **({"fps": fps, "speed_m_s": speed} if mode == "path" else {}),
-        }
-        cols = (
-            "image",
-            "x",
-            "y",
-            "heading_deg",
-            "split",
-            "camera_height",
-            *(("frame",) if mode == "path" else ()),
-        )
-        ds, paths = writer.finish(formats, image_mode, manifest, cols)
+            ds, paths = writer.finish(formats, image_mode, manifest, cols)
+        ds, paths = _rebased(ds, paths, build, out)
     return SynthResult(
         out,
         paths,
@@ -411,82 +413,83 @@ def render_calibration(
     with _Threads():
         scene = scene or build_scene(site, camera, prof, site_seed=site_seed, clutter=clutter)
         scene = scene.with_profile(prof)
-        out = _prepare_out(out, overwrite)  # after every check: --overwrite must not clear OUT for an error
-        captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
-        writer = _Writer(scene, out)
-        rows = []
-        for k, cap in enumerate(
-            tqdm(captures, desc=f"calibrate {site.name}", unit="img", disable=not progress)
-        ):
-            rng = np.random.default_rng([seed, k])
-            view = render(scene, cap.pose, rng, people=(), camera=cap.camera)
-            truth = next((t for t in view.truths if t.index == cap.index), None)
-            d_in = cap.distance / INCH
-            label = f"{cap.class_name} at {d_in:g} in"
-            if truth is None or not truth.annotated or truth.truncated or truth.occluded:
-                why = (
-                    "not in view"
-                    if truth is None
-                    else "truncated by the image border"
-                    if truth.truncated
-                    else "hidden by another object"
-                    if truth.occluded
-                    else "too small or hidden"
+        with _building(out, overwrite) as (build, out):  # after every check: an error leaves OUT as it was
+            captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
+            writer = _Writer(scene, build)
+            rows = []
+            for k, cap in enumerate(
+                tqdm(captures, desc=f"calibrate {site.name}", unit="img", disable=not progress)
+            ):
+                rng = np.random.default_rng([seed, k])
+                view = render(scene, cap.pose, rng, people=(), camera=cap.camera)
+                truth = next((t for t in view.truths if t.index == cap.index), None)
+                d_in = cap.distance / INCH
+                label = f"{cap.class_name} at {d_in:g} in"
+                if truth is None or not truth.annotated or truth.truncated or truth.occluded:
+                    why = (
+                        "not in view"
+                        if truth is None
+                        else "truncated by the image border"
+                        if truth.truncated
+                        else "hidden by another object"
+                        if truth.occluded
+                        else "too small or hidden"
+                    )
+                    skipped.append(f"{label}: {why}")
+                    continue
+                obj = truth.to_object(
+                    {
+                        "distance": round(cap.distance, 9),
+                        "distance_face": round(cap.distance_face, 9),
+                        "calibration_face": cap.face,
+                    }
                 )
-                skipped.append(f"{label}: {why}")
-                continue
-            obj = truth.to_object(
-                {
-                    "distance": round(cap.distance, 9),
-                    "distance_face": round(cap.distance_face, 9),
-                    "calibration_face": cap.face,
-                }
+                name = f"{site.name}-calib-{cap.class_name}-{f'{d_in:g}'.replace('.', 'p')}in.jpg"
+                writer.add(name, view, rng, "train", [obj], {"landmark": cap.class_name})
+                rows.append(
+                    {
+                        "image": name,
+                        "landmark": cap.class_name,
+                        "distance": f"{d_in:g}",
+                        "unit": "in",
+                        "distance_face_m": f"{cap.distance_face:.6f}",
+                        "face": cap.face,
+                        "box_height": f"{truth.box.height:g}",
+                        "pinhole_height": f"{cap.camera.fy * truth.real_height / cap.distance_face:.4f}",
+                    }
+                )
+            manifest = {
+                "seed": seed,
+                "site_seed": site_seed,
+                "mode": "calibration",
+                "profile": prof.name,
+                "site": site.name,
+                "camera": camera.name,
+                "height": height,
+                "distances_in": dist_in,
+                "skipped": skipped,
+            }
+            ds, paths = writer.finish(
+                formats,
+                image_mode,
+                manifest,
+                ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"),
             )
-            name = f"{site.name}-calib-{cap.class_name}-{f'{d_in:g}'.replace('.', 'p')}in.jpg"
-            writer.add(name, view, rng, "train", [obj], {"landmark": cap.class_name})
-            rows.append(
-                {
-                    "image": name,
-                    "landmark": cap.class_name,
-                    "distance": f"{d_in:g}",
-                    "unit": "in",
-                    "distance_face_m": f"{cap.distance_face:.6f}",
-                    "face": cap.face,
-                    "box_height": f"{truth.box.height:g}",
-                    "pinhole_height": f"{cap.camera.fy * truth.real_height / cap.distance_face:.4f}",
-                }
+            _write_csv(
+                build / "calibration.csv",
+                rows,
+                (
+                    "image",
+                    "landmark",
+                    "distance",
+                    "unit",
+                    "distance_face_m",
+                    "face",
+                    "box_height",
+                    "pinhole_height",
+                ),
             )
-        manifest = {
-            "seed": seed,
-            "site_seed": site_seed,
-            "mode": "calibration",
-            "profile": prof.name,
-            "site": site.name,
-            "camera": camera.name,
-            "height": height,
-            "distances_in": dist_in,
-            "skipped": skipped,
-        }
-        ds, paths = writer.finish(
-            formats,
-            image_mode,
-            manifest,
-            ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"),
-        )
-        _write_csv(
-            out / "calibration.csv",
-            rows,
-            (
-                "image",
-                "landmark",
-                "distance",
-                "unit",
-                "distance_face_m",
-                "face",
-                "box_height",
-                "pinhole_height",
-            ),
-        )
+        ds, paths = _rebased(ds, paths, build, out)
     return SynthResult(
         out,
         paths,
