@@ -16,12 +16,16 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
 
 def _param(text: str) -> tuple[str, Any]:
-    import yaml
+    from workbench.config import parse_yaml
+    from workbench.errors import InputError, value_excerpt
 
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE. Got {text!r} instead.")
-    return key.strip(), yaml.safe_load(value)
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE. Got {value_excerpt(text)} instead.")
+    try:  # a YAML value, as in a settings file: 3, 1e-3, huber, [1, 2]
+        return key.strip(), parse_yaml(value)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(f"{key.strip()}: {exc}") from None
 
 
 def _add_site_solver(p: argparse.ArgumentParser) -> None:
@@ -193,13 +197,13 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
                              ) from None
     import cv2
 
+    from workbench.images import read_bgr
+
     detector = OnnxDetector(model)
     site.check_classes(detector.classes, what="model")
     frames = []
     for path, name in _images(images):
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise InputError("cannot be read as an image", file=path, show_value=False)
+        bgr = read_bgr(path)  # regular files only, size checked from the header, InputError naming it
         frames.append(Frame(name, bgr.shape[1], bgr.shape[0],
                             _as_detections(detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)),
                                            detector.classes), str(path)))
@@ -246,7 +250,7 @@ def _solve_and_write(args: argparse.Namespace, site: Any, records: list[Any]) ->
 
 
 def _localize(args: argparse.Namespace) -> int:
-    from workbench.camera import load_camera
+    from workbench.camera import check_mount_height, load_camera
     from workbench.errors import InputError
     from workbench.site import load_site
 
@@ -254,6 +258,7 @@ def _localize(args: argparse.Namespace) -> int:
     from .io import RANGE_COLUMNS, frames_from_dataset, read_detections_json, write_csv
 
     site, camera = load_site(args.site), load_camera(args.camera)
+    check_mount_height(camera, site)
     solvers = make_solvers(solver_names(args.solver), dict(args.param))
     settings = _ranging_settings(args, site)
     if args.images and args.model is None:

@@ -463,7 +463,9 @@ def projective_range(
         if not (np.isfinite(ends).all() and ends[0] * ends[1] < 0):
             return math.nan, math.nan, math.nan
         rho = float(brentq(miss_at, *bracket, xtol=1e-7))
-        ext = extent(project(rho))
+        # Brent's method also settles on the jump where corners pass behind the camera (size_at: inf)
+        uv = project(rho)
+        ext = None if uv is None else extent(uv)
         if ext is None:
             return math.nan, math.nan, math.nan
         point = ext.mean(0, keepdims=True)

@@ -208,7 +208,8 @@ def test_poses_are_never_inside_a_landmark_or_off_the_floor(name):
 def test_a_camera_above_the_ceiling_is_refused():
     cam = replace(pinhole(height=3.0), source="cam.yaml")
     with pytest.raises(InputError, match=r"^cam\.yaml: mount_height: the camera must be mounted between the "
-                       r"floor and the ceiling of site 't' \(wall height 2\.5 m\)\. Got 3\.0 instead"):
+                       r"floor and the ceiling of site 't' \(wall height 2\.5 m; a higher room declares "
+                       r"floor\.wall_height\)\. Got 3\.0 instead"):
         build_scene(small_site(), cam, "clean")
 
 

@@ -42,12 +42,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from .config import check_keys, load_yaml_mapping
+from .config import check_keys, dump_yaml, load_yaml_mapping
 from .errors import InputError
+from .images import MAX_IMAGE_PIXELS as IMAGE_PIXEL_LIMIT
 from .io_utils import atomic_write_text
-from .site import resolve_file
+from .site import Site, resolve_file
 from .units import unit_scale
 
 _CAMERA_KEYS = (
@@ -65,6 +65,9 @@ _CAMERA_KEYS = (
     "description",
 )
 _CALIB_KEYS = ("method", "focal_px", "fits", "source")
+# The largest image a camera file may declare: `lwb synth` allocates about 8 bytes a pixel, and a
+# 100000 x 100000 camera asked for 74.5 GiB. 100 megapixels is more than any camera the workbench targets.
+MAX_IMAGE_PIXELS = IMAGE_PIXEL_LIMIT  # one limit for declared and decoded image sizes
 
 
 @dataclass(frozen=True)
@@ -267,6 +270,14 @@ def camera_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> 
         raise InputError(
             "must be [width, height] in positive integers", file=file, field="image_size", value=size
         )
+    if size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise InputError(
+            f"must be at most {MAX_IMAGE_PIXELS / 1e6:g} megapixels; "
+            f"this is {size[0]} x {size[1]} = {size[0] * size[1]:,} pixels",
+            file=file,
+            field="image_size",
+            value=size,
+        )
     scale = unit_scale(data.get("units", "m"), file=file)
     dist = data.get("distortion") or [0.0] * 5
     if (
@@ -312,6 +323,25 @@ def camera_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> 
     )
 
 
+def check_mount_height(camera: Camera, site: Site, *, rendering: bool = False) -> None:
+    """Refuse a camera mounted above the site's ceiling (rendering: also on the floor or the ceiling).
+
+    From above the ceiling every rendered view is the ceiling's back, and ranged boxes put the
+    camera tens of metres up: usually a camera file in other units than it says.
+    """
+    h, top = camera.mount_height, site.wall_height
+    if (0 < h < top) if rendering else (0 <= h <= top):
+        return
+    scale = unit_scale(camera.units)
+    raise InputError(
+        f"the camera must be mounted between the floor and the ceiling of site {site.name!r} "
+        f"(wall height {top / scale:g} {camera.units}; a higher room declares floor.wall_height)",
+        file=camera.source,
+        field="mount_height",
+        value=round(h / scale, 9),
+    )
+
+
 def load_camera(spec: str | Path) -> Camera:
     """Load a camera file, or a packaged preset by name (``robot-cam``, ``phone-cam``)."""
     path = resolve_file(spec, "camera")
@@ -343,4 +373,4 @@ def camera_to_mapping(camera: Camera) -> dict[str, Any]:
 
 
 def save_camera(camera: Camera, path: str | Path) -> None:
-    atomic_write_text(path, yaml.safe_dump(camera_to_mapping(camera), sort_keys=False))
+    atomic_write_text(path, dump_yaml(camera_to_mapping(camera)))

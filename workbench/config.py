@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -16,7 +17,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError, value_excerpt
 
 T = TypeVar("T")
 
@@ -34,7 +35,8 @@ def check_keys(
     for key in keys:
         if key not in valid:
             raise ConfigError(
-                f"unknown {what} key {key!r}.{suggest(key, valid)} Valid keys: {', '.join(sorted(valid))}",
+                f"unknown {what} key {value_excerpt(key)}.{suggest(str(key), valid)} "
+                f"Valid keys: {', '.join(sorted(valid))}",
                 file=file,
                 field=key,
                 show_value=False,
@@ -80,15 +82,120 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any], *, file: str | Path |
         raise
 
 
-def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
-    """Read a YAML file holding one mapping (``yaml.safe_load``: no Python objects from files)."""
+# --- reading YAML ----------------------------------------------------------------------------
+# Every YAML the workbench reads goes through parse_yaml: yaml.SafeLoader (no Python objects, so
+# ``!!python/...`` tags stay refused) with two changes. Aliases may repeat at most MAX_ALIAS_NODES
+# nodes in all: a 1 KB "billion laughs" file (``&a [..]`` / ``*a`` nested nine deep) expands to 10^9
+# strings, which took a minute and 4 GB before a MemoryError. And floats with an exponent but no dot
+# or no sign (``1e-9``, ``1.5e3``) are floats, as in YAML 1.2: YAML 1.1 reads them as strings.
+MAX_ALIAS_NODES = 10_000
+MAX_DEPTH = 100  # nested [ and {: PyYAML's scanner is quadratic in the depth, its composer recursive
+_FLOAT_EXPONENT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+
+
+class _AliasBudgetExceeded(yaml.YAMLError):
+    pass
+
+
+class _TooDeep(yaml.YAMLError):
+    pass
+
+
+class SafeYamlLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses alias bombs and reads ``1e-9`` as a float (see parse_yaml)."""
+
+    def fetch_flow_collection_start(self, TokenClass: type) -> None:
+        if self.flow_level >= MAX_DEPTH:  # 20,000 nested [ took 1.3 s to reach a RecursionError
+            raise _TooDeep
+        super().fetch_flow_collection_start(TokenClass)
+
+    def compose_document(self) -> yaml.Node:
+        node = super().compose_document()
+        _check_alias_expansion(node)
+        return node
+
+
+class SafeYamlDumper(yaml.SafeDumper):
+    """``yaml.SafeDumper`` that quotes strings SafeYamlLoader would read as floats (``'1e5'``)."""
+
+
+for _cls in (SafeYamlLoader, SafeYamlDumper):
+    _cls.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_EXPONENT, list("-+0123456789."))
+
+
+def _check_alias_expansion(root: yaml.Node) -> None:
+    """Walk the document as if every alias were written out; stop once aliases repeat too much."""
+    seen: set[int] = set()
+    repeated = 0
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if id(node) in seen:  # reached again: through an alias (the composer shares the node)
+            repeated += 1
+            if repeated > MAX_ALIAS_NODES:
+                raise _AliasBudgetExceeded(
+                    f"YAML aliases (*name) would repeat more than {MAX_ALIAS_NODES:,} values: an alias "
+                    "bomb, or an alias inside its own anchor; write the values out"
+                )
+        seen.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend(node.value)
+        elif isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                stack.extend((key, value))
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """One line: PyYAML's messages span several lines, with a snippet of the file."""
+    if not isinstance(exc, yaml.MarkedYAMLError):
+        return "not valid YAML: " + re.sub(r' in "<unicode string>",', " at", " ".join(str(exc).split()))
+    mark = exc.problem_mark or exc.context_mark
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    tag = re.search(r"constructor for the tag '([^']*)'", exc.problem or "")
+    if tag:  # !!python/object/apply:os.system, and any other tag that would build an object
+        name = re.sub(r"^tag:yaml\.org,2002:", "!!", tag[1])
+        return f"the YAML tag {name}{where} is refused: only plain data (no Python objects)"
+    problem = exc.problem or exc.context or "syntax error"
+    context = f" ({exc.context})" if exc.context and exc.problem else ""
+    return f"not valid YAML: {problem}{context}{where}"
+
+
+def parse_yaml(text: str, *, file: str | Path | None = None) -> Any:
+    """Parse YAML ``text`` (from ``file``, named in errors) safely; any problem is one InputError line."""
+    try:
+        return yaml.load(text, Loader=SafeYamlLoader)  # a SafeLoader subclass
+    except _AliasBudgetExceeded as exc:
+        raise InputError(str(exc), file=file, show_value=False) from None
+    except (_TooDeep, RecursionError):
+        raise InputError(
+            f"not valid YAML: nested too deeply (more than {MAX_DEPTH} levels)", file=file, show_value=False
+        ) from None
+    except yaml.YAMLError as exc:
+        raise InputError(_yaml_problem(exc), file=file, show_value=False) from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise InputError(f"not valid YAML: {exc}", file=file, show_value=False) from None
+
+
+def dump_yaml(data: Any) -> str:
+    """``yaml.safe_dump`` (keys in order, Unicode as is) that parse_yaml reads back to the same data."""
+    return yaml.dump(data, Dumper=SafeYamlDumper, sort_keys=False, allow_unicode=True)
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read and parse the YAML file ``path`` (see parse_yaml)."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ConfigError("file not found", file=path, show_value=False) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"not valid YAML ({exc})", file=path, show_value=False) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the file ({exc})", file=path, show_value=False) from None
+    return parse_yaml(text, file=path)
+
+
+def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
+    """Read a YAML file holding one mapping (parse_yaml: no Python objects, no alias bombs)."""
+    data = load_yaml(path)
     if data is None:
         return {}
     if not isinstance(data, dict):

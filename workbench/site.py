@@ -49,11 +49,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from .config import check_keys, load_yaml_mapping, suggest
-from .errors import InputError
-from .io_utils import atomic_write_text
+from .config import check_keys, dump_yaml, load_yaml_mapping, suggest
+from .errors import InputError, value_excerpt
+from .io_utils import atomic_write_text, check_path_component
 from .units import unit_scale
 
 _LANDMARK_KEYS = (
@@ -73,6 +72,7 @@ _SITE_KEYS = ("name", "units", "floor", "landmarks", "description")
 _FLOOR_KEYS = ("width", "depth", "polygon", "wall_height", "origin")
 _OFFSET_KEYS = ("vertex", "vertical_edge", "horizontal_edge")
 _TOL = 1e-6  # metres: a wall-mounted landmark may touch the wall
+MIN_LANDMARK_SIZE = _TOL  # metres: below the map's own tolerance the floor and overlap checks mean nothing
 
 
 @dataclass(frozen=True)
@@ -326,15 +326,18 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
     for key in data:
         if key not in _LANDMARK_KEYS:  # check_keys would name the key without the landmark it is in
             raise InputError(
-                f"unknown landmark key {key!r}.{suggest(str(key), _LANDMARK_KEYS)} "
+                f"unknown landmark key {value_excerpt(key)}.{suggest(str(key), _LANDMARK_KEYS)} "
                 f"Valid keys: {', '.join(sorted(_LANDMARK_KEYS))}",
                 file=file,
                 field=f"{where}.{key}",
                 show_value=False,
             )
     name = data.get("class")
-    if not isinstance(name, str) or not name.strip():
+    if name is None or (isinstance(name, str) and not name.strip()):
         raise InputError("must be a non-empty string", file=file, field=f"{where}.class", value=name)
+    # not a string (`class: yes` is True, quote it), a separator, a control character: class names
+    # become file names (`lwb synth --mode calibration`) and lines of classes.txt
+    check_path_component(name, file=file, field=f"{where}.class")
     mount = data.get("mount", "floor")
     if mount not in ("floor", "wall"):
         raise InputError("must be 'floor' or 'wall'", file=file, field=f"{where}.mount", value=mount)
@@ -354,6 +357,15 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
     size = {
         k: _number(data, k, where, file, positive=True, scale=scale) for k in ("width", "depth", "height")
     }
+    for k, v in size.items():
+        if v < MIN_LANDMARK_SIZE:
+            raise InputError(
+                f"must be at least {MIN_LANDMARK_SIZE * 1e6:g} micrometre, the map's tolerance "
+                "(are the site's units right?)",
+                file=file,
+                field=f"{where}.{k}",
+                value=data[k],
+            )
     z = _number(data, "z", where, file, default=0.0, scale=scale)
     if z < 0:
         raise InputError("must be at least 0 (the floor)", file=file, field=f"{where}.z", value=data["z"])
@@ -419,6 +431,8 @@ def _check_on_floor(lm: Landmark, i: int, floor: np.ndarray, scale: float, file:
 
 def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Site:
     check_keys(data, _SITE_KEYS, what="site", file=file)
+    if data.get("name") not in (None, ""):  # first of all: `lwb synth` names its images after the site
+        check_path_component(data["name"], file=file, field="name")
     units = data.get("units", "m")
     scale = unit_scale(units, file=file)
     floor, wall_height = _parse_floor(data.get("floor"), scale, file)
@@ -523,4 +537,4 @@ def site_to_mapping(site: Site) -> dict[str, Any]:
 
 
 def save_site(site: Site, path: str | Path) -> None:
-    atomic_write_text(path, yaml.safe_dump(site_to_mapping(site), sort_keys=False))
+    atomic_write_text(path, dump_yaml(site_to_mapping(site)))

@@ -20,11 +20,9 @@ from functools import cached_property
 
 import numpy as np
 
-from workbench.camera import Camera
+from workbench.camera import Camera, check_mount_height
 from workbench.config import require
-from workbench.errors import InputError
 from workbench.site import Landmark, Site
-from workbench.units import unit_scale
 
 from . import textures as tx
 from .geometry import NEAR, Lens, clip_rect, make_lens, segment_distance
@@ -333,15 +331,7 @@ def build_scene(
     require(0 <= min_visible <= 1, "min_visible", "lie in [0, 1]", min_visible)
     require(clutter >= 0, "clutter", "be >= 0", clutter)
     require(min_size >= 0, "min_size", "be >= 0", min_size)
-    if not 0 < camera.mount_height < site.wall_height:
-        # above the ceiling every view is the ceiling's back: a dataset of grey images
-        raise InputError(
-            f"the camera must be mounted between the floor and the ceiling of site {site.name!r} "
-            f"(wall height {site.wall_height / unit_scale(camera.units):g} {camera.units})",
-            file=camera.source,
-            field="mount_height",
-            value=round(camera.mount_height / unit_scale(camera.units), 9),
-        )
+    check_mount_height(camera, site, rendering=True)  # above the ceiling every view is its back
     lrng = tx.texture_rng("light", site.name, site_seed)
     light = np.array([lrng.uniform(-0.6, 0.6), lrng.uniform(-0.6, 0.6), 1.0])
     light /= np.linalg.norm(light)

@@ -1,0 +1,503 @@
+"""Safety suite, inputs: YAML bombs and tags, long values in messages, site and camera files (issue 12).
+
+Each hostile input class runs through every command that reads it, under the ``guarded`` harness
+(exit code, one error line naming the file, field and value, inputs unchanged, nothing written
+outside OUT); each message also has a ``pytest.raises(match=...)`` unit test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from workbench.camera import MAX_IMAGE_PIXELS, camera_from_mapping, check_mount_height, load_camera
+from workbench.config import MAX_ALIAS_NODES, dump_yaml, load_yaml_mapping, parse_yaml
+from workbench.errors import InputError, value_excerpt
+from workbench.site import load_site, site_from_mapping
+
+PRESETS = Path(__file__).resolve().parent.parent / "workbench" / "presets"
+CAMERA_TEXT = (PRESETS / "camera-robot-cam.yaml").read_text()
+SITE_BODY = """units: m
+floor: {width: 6, depth: 5, wall_height: 2.8}
+landmarks:
+  - {class: fridge, x: 5.5, y: 4.5, width: 0.6, depth: 0.6, height: 1.8}
+  - {class: shelf, x: 1.0, y: 1.0, width: 0.8, depth: 0.4, height: 1.5}
+"""
+
+
+def bomb_anchors(levels: int = 9) -> list[str]:
+    """``&a0 [9 strings]``, ``&a1 [9 x *a0]`` ...: under 1 KB, and ``*a8`` stands for 9^9 strings."""
+    items = ["&a0 [" + ", ".join(['"lol"'] * 9) + "]"]
+    items += [f"&a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, levels)]
+    return items
+
+
+def bomb_mapping(levels: int = 9) -> str:
+    return "{" + ", ".join(f"l{i}: {a}" for i, a in enumerate(bomb_anchors(levels))) + "}"
+
+
+BOMB_REF = "*a8"
+
+
+# ---- fixtures ----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ward(tmp_path_factory) -> Path:
+    """Three rendered ward images in VOC and YOLO: real annotations for localize, validate, convert."""
+    from workbench.datasets.synth import render_dataset
+
+    out = tmp_path_factory.mktemp("ward") / "render"
+    render_dataset("ward", "robot-cam", out, n_images=3, seed=0, formats=("voc", "yolo"), progress=False)
+    return out
+
+
+def write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def site_file(tmp_path: Path, head: str, body: str = SITE_BODY) -> Path:
+    return write(tmp_path / "site.yaml", head + "\n" + body)
+
+
+def camera_file(tmp_path: Path, **changes: str) -> Path:
+    text = CAMERA_TEXT
+    for key, value in changes.items():
+        lines = [ln for ln in text.splitlines() if not ln.startswith(f"{key}:")]
+        text = "\n".join([*lines, f"{key}: {value}"]) + "\n"
+    return write(tmp_path / "cam.yaml", text)
+
+
+def site_commands(tmp_path: Path, ward: Path, site: Path, camera: str | Path = "robot-cam"):
+    """Every command that reads a site file: (argv, outputs)."""
+    out = tmp_path / "w" / "out"  # two levels down: a name with ../ would land inside tmp_path
+    out.parent.mkdir(exist_ok=True)
+    ranges = write(tmp_path / "ranges.csv", "image,landmark,range\na,fridge,2.0\na,shelf,3.0\n")
+    poses = tmp_path / "w" / "poses.csv"
+    return {
+        "synth": (["synth", site, camera, out, "--images", "2", "--no-progress"], [out]),
+        "synth-path": (["synth", site, camera, out, "--images", "2", "--mode", "path", "--no-progress"],
+                       [out]),
+        "synth-calibration": (["synth", site, camera, out, "--mode", "calibration", "--distances", "40,60",
+                               "--no-progress"], [out]),
+        "localize": (["localize", "--annotations", ward / "voc", "--site", site, "--camera", camera,
+                      "--out", poses, "--quiet"], [poses]),
+        "trilaterate": (["trilaterate", "--ranges", ranges, "--site", site, "--out", poses, "--quiet"],
+                        [poses]),
+    }
+
+
+SITE_COMMANDS = ("synth", "synth-path", "synth-calibration", "localize", "trilaterate")
+CAMERA_COMMANDS = ("synth", "synth-calibration", "localize")
+
+
+# ---- 1. names from input files steer output paths (item 1) -----------------------------------------
+
+# (case, the site file's head, field, a needle of the message); {notes} is a folder inside tmp_path
+NAME_CASES = {
+    "absolute-name": ('name: "{notes}/notes"', "name", "path separator"),
+    "dotdot-name": ('name: "x/../../../../ESCAPED"', "name", "x/../../../../ESCAPED"),
+    "backslash-name": ('name: "x\\\\..\\\\ESCAPED"', "name", "path separator"),
+    "dot-name": ('name: ".."', "name", "must not be '.' or '..'"),
+    "newline-name": ('name: "a\\nb"', "name", "control character"),
+    "nul-name": ('name: "a\\0b"', "name", "control character"),
+    "long-name": ("name: " + "n" * 300, "name", "at most 200 bytes"),
+    "number-name": ("name: 2024", "name", "quote it"),
+}
+CLASS_CASES = {
+    "slash-class": ("a/b", "path separator"),
+    "dotdot-class": ("..", "must not be '.' or '..'"),
+    "newline-class": ('"a\\nb"', "control character"),
+    "yes-class": ("yes", "quote it"),
+}
+
+
+@pytest.mark.parametrize("command", SITE_COMMANDS)
+@pytest.mark.parametrize("case", sorted(NAME_CASES))
+def test_a_site_name_that_is_not_one_path_component_is_refused_before_any_write(
+    case, command, tmp_path, ward, guarded
+):
+    notes = tmp_path / "notesdir"
+    notes.mkdir()
+    head, field, needle = NAME_CASES[case]
+    site = site_file(tmp_path, head.format(notes=notes))
+    argv, outputs = site_commands(tmp_path, ward, site)[command]
+    r = guarded(argv, inputs=[site], outputs=outputs)
+    r.expect_error(2, str(site), f" {field}: ", needle)
+    assert not any(notes.iterdir())
+    assert not list(tmp_path.rglob("ESCAPED*")) and not list(tmp_path.parent.glob("ESCAPED*"))
+
+
+@pytest.mark.parametrize("command", SITE_COMMANDS)
+@pytest.mark.parametrize("case", sorted(CLASS_CASES))
+def test_a_class_name_that_is_not_one_path_component_is_refused(case, command, tmp_path, ward, guarded):
+    name, needle = CLASS_CASES[case]
+    body = SITE_BODY.replace("class: shelf", f"class: {name}")
+    site = site_file(tmp_path, "name: lab", body)
+    argv, outputs = site_commands(tmp_path, ward, site)[command]
+    guarded(argv, inputs=[site], outputs=outputs).expect_error(2, str(site), "landmarks[1].class", needle)
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("/some/dir/notes",
+         r"^s\.yaml: name: must not hold a path separator .*Got '/some/dir/notes' instead\.$"),
+        ("x/../../ESCAPED", r"^s\.yaml: name: must not hold a path separator"),
+        ("..", r"^s\.yaml: name: must not be '\.' or '\.\.'"),
+        ("a\tb", r"^s\.yaml: name: must not hold a NUL, newline or other control character\. Got 'a\\tb'"),
+        (True, r"^s\.yaml: name: must be a string \(quote it in YAML\)\. Got True instead\.$"),
+    ],
+)
+def test_site_name_messages(name, message):
+    data = {"name": name, **parse_yaml(SITE_BODY)}
+    with pytest.raises(InputError, match=message):
+        site_from_mapping(data, file="s.yaml")
+
+
+def test_class_name_messages():
+    data = parse_yaml(SITE_BODY)
+    data["landmarks"][0]["class"] = "../fridge"
+    with pytest.raises(InputError, match=r"^s\.yaml: landmarks\[0\]\.class: must not hold a path separator"):
+        site_from_mapping(data, file="s.yaml")
+    data["landmarks"][0]["class"] = False  # `class: no`
+    with pytest.raises(InputError, match=r"landmarks\[0\]\.class: must be a string \(quote it in YAML\)"):
+        site_from_mapping(data, file="s.yaml")
+
+
+def test_a_site_built_in_python_is_checked_before_rendering(tmp_path):
+    from workbench.datasets.synth import render_calibration, render_dataset
+
+    site = replace(load_site("lab-room"), name=str(tmp_path / "notes"))
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match=r"name: must not hold a path separator"):
+        render_dataset(site, "robot-cam", out, n_images=1, seed=0, progress=False)
+    lm = replace(site.landmarks[0], class_name="../x")
+    site = replace(load_site("lab-room"), landmarks=(lm, *site.landmarks[1:]))
+    with pytest.raises(InputError, match=r"landmarks\[0\]\.class: must not hold a path separator"):
+        render_calibration(site, "robot-cam", out, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+# ---- 2. YAML alias bombs, tags, nesting (item 8) ---------------------------------------------------
+
+
+def _timed(run):
+    start = time.perf_counter()
+    result = run()
+    # A guard against a regression to the minute-long expansion, not a speed goal: refusing takes ms.
+    assert time.perf_counter() - start < 10
+    return result
+
+
+SITE_BOMBS = {
+    "name-alias-bomb": f"description: {bomb_mapping()}\nname: {BOMB_REF}",
+    "recursive-alias": "name: &n [*n]",
+    "python-tag": 'name: !!python/object/apply:os.system ["touch PWNED"]',
+    "deep-nesting": "description: " + "[" * 20000 + "]" * 20000,
+}
+SITE_BOMB_NEEDLES = {
+    "name-alias-bomb": f"aliases (*name) would repeat more than {MAX_ALIAS_NODES:,} values",
+    "recursive-alias": "alias bomb, or an alias inside its own anchor",
+    "python-tag": "the YAML tag !!python/object/apply:os.system at line 1, column 7 is refused",
+    "deep-nesting": "not valid YAML: nested too deeply",
+}
+
+
+@pytest.mark.parametrize("command", SITE_COMMANDS)
+@pytest.mark.parametrize("case", sorted(SITE_BOMBS))
+def test_a_hostile_site_yaml_is_refused_at_once(case, command, tmp_path, ward, guarded, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    site = site_file(tmp_path, SITE_BOMBS[case])
+    argv, outputs = site_commands(tmp_path, ward, site)[command]
+    r = _timed(lambda: guarded(argv, inputs=[site], outputs=outputs))
+    r.expect_error(2, str(site), SITE_BOMB_NEEDLES[case])
+    assert not (tmp_path / "PWNED").exists()
+
+
+@pytest.mark.parametrize("command", CAMERA_COMMANDS)
+@pytest.mark.parametrize("case", ["name-alias-bomb", "python-tag"])
+def test_a_hostile_camera_yaml_is_refused_at_once(case, command, tmp_path, ward, guarded, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    text = {
+        "name-alias-bomb": f"description: {bomb_mapping()}\nname: {BOMB_REF}\n",
+        "python-tag": 'name: !!python/object/apply:os.system ["touch PWNED"]\n',
+    }[case]
+    cam = write(tmp_path / "cam.yaml", text + CAMERA_TEXT.split("\n", 2)[2])
+    site = site_file(tmp_path, "name: lab")
+    argv, outputs = site_commands(tmp_path, ward, site, camera=cam)[command]
+    r = _timed(lambda: guarded(argv, inputs=[site, cam], outputs=outputs))
+    r.expect_error(2, str(cam), "aliases (*name)" if case == "name-alias-bomb" else "!!python/object")
+    assert not (tmp_path / "PWNED").exists()
+
+
+DATA_YAML_BOMBS = {
+    "names-alias-bomb": "\n".join(f"l{i}: {a}" for i, a in enumerate(bomb_anchors()))
+    + f"\ntrain: images/train\nval: images/val\nnames: {BOMB_REF}\n",
+    "python-tag": "train: images/train\nval: images/val\n"
+    "names: !!python/object/apply:os.system [touch PWNED]\n",
+}
+
+
+@pytest.mark.parametrize(
+    "command",
+    ["validate", "convert", "stats", "augment"],
+)
+@pytest.mark.parametrize("case", sorted(DATA_YAML_BOMBS))
+def test_a_hostile_data_yaml_is_refused_at_once(case, command, tmp_path, ward, guarded, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ds = tmp_path / "ds"
+    shutil.copytree(ward / "yolo", ds)
+    data_yaml = write(ds / "data.yaml", DATA_YAML_BOMBS[case])
+    out = tmp_path / "out"
+    argv = {
+        "validate": ["validate", ds],
+        "convert": ["convert", ds, "--to", "voc", out],
+        "stats": ["stats", ds],
+        "augment": ["augment", ds, out, "--copies", "1"],
+    }[command]
+    r = _timed(lambda: guarded(argv, inputs=[ds], outputs=[out]))
+    bomb = case == "names-alias-bomb"
+    needle = "aliases (*name) would repeat" if bomb else "!!python/object/apply:os.system"
+    r.expect_error(2, "data.yaml", needle)
+    assert data_yaml.read_text() == DATA_YAML_BOMBS[case]
+    assert not (tmp_path / "PWNED").exists()
+
+
+@pytest.mark.parametrize("case", ["alias-bomb", "python-tag"])
+def test_a_hostile_settings_yaml_is_refused_at_once(case, tmp_path, ward, guarded):
+    text = {
+        "alias-bomb": "sigma_h: [" + ", ".join(bomb_anchors()) + "]\n",
+        "python-tag": "sigma_h: !!python/object/apply:os.system [touch PWNED]\n",
+    }[case]
+    cfg = write(tmp_path / "ranging.yaml", text)
+    poses = tmp_path / "poses.csv"
+    argv = ["localize", "--annotations", ward / "voc", "--site", "ward", "--camera", "robot-cam",
+            "--out", poses, "--config", cfg, "--quiet"]
+    r = _timed(lambda: guarded(argv, inputs=[cfg], outputs=[poses]))
+    r.expect_error(2, str(cfg), "aliases (*name)" if case == "alias-bomb" else "!!python/object")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (f"description: {bomb_mapping()}\nname: {BOMB_REF}",
+         rf"^b\.yaml: YAML aliases \(\*name\) would repeat more than {MAX_ALIAS_NODES:,} values: an alias "
+         r"bomb, or an alias inside its own anchor; write the values out$"),
+        ("a: &a [*a]", r"^b\.yaml: YAML aliases \(\*name\) would repeat more than"),
+        ("a: !!python/object/apply:os.system [echo]",
+         r"^b\.yaml: the YAML tag !!python/object/apply:os\.system at line 1, column 4 is refused: only "
+         r"plain data \(no Python objects\)$"),
+        ("a: !!python/name:os.system",
+         r"the YAML tag !!python/name:os\.system at line 1, column 4 is refused"),
+        ("[" * 20000, r"^b\.yaml: not valid YAML: nested too deeply \(more than 100 levels\)$"),
+        ("".join(" " * i + "a:\n" for i in range(2000)), r"^b\.yaml: not valid YAML: nested too deeply"),
+        ("a: [1, 2\nb: 3", r"^b\.yaml: not valid YAML: expected ',' or '\]', but got ':' \(while parsing a "
+                           r"flow sequence\) at line 2, column 2$"),
+        ("a: *missing", r"^b\.yaml: not valid YAML: found undefined alias 'missing' at line 1, column 4$"),
+        ("a: " + "1" * 5000, r"^b\.yaml: not valid YAML: Exceeds the limit \(4300 digits\)"),
+    ],
+    ids=["alias-bomb", "recursive-alias", "python-object", "python-name", "deep-nesting", "deep-blocks",
+         "syntax", "undefined-alias", "huge-int"],
+)
+def test_parse_yaml_messages(text, message):
+    with pytest.raises(InputError, match=message) as info:
+        _timed(lambda: parse_yaml(text, file="b.yaml"))
+    assert "\n" not in str(info.value)
+
+
+def test_aliases_within_the_budget_still_work(tmp_path):
+    text = "base: &b {lr: 0.1, epochs: 3}\nrun: {<<: *b, epochs: 5}\nsame: *b\n"
+    assert parse_yaml(text) == {"base": {"lr": 0.1, "epochs": 3}, "run": {"lr": 0.1, "epochs": 5},
+                                "same": {"lr": 0.1, "epochs": 3}}
+    four = "\n".join(f"k{i}: {a}" for i, a in enumerate(bomb_anchors(4)))
+    assert len(parse_yaml(four)["k3"]) == 9  # about 8,300 repeated values: within the budget
+    with pytest.raises(InputError, match="would repeat more than"):
+        parse_yaml("\n".join(f"k{i}: {a}" for i, a in enumerate(bomb_anchors(6))))
+    assert load_yaml_mapping(write(tmp_path / "e.yaml", "")) == {}
+    deep = parse_yaml("[" * 100 + "]" * 100)  # 100 levels: still read
+    for _ in range(99):
+        (deep,) = deep
+    assert deep == []
+
+
+# ---- 3. YAML 1.2 floats: 1e-9 is a number (item 10) ------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        ("1e-9", 1e-9), ("1E+3", 1000.0), ("1.5e3", 1500.0), ("-2e2", -200.0), (".5e1", 5.0),
+        ("1_0e1", 100.0),
+        ("1.0", 1.0), ("1.0e+5", 1e5), ("10", 10), ("0x1F", 31), ("08", "08"), ("1e5x", "1e5x"), ("e5", "e5"),
+        ("2001-12-14", __import__("datetime").date(2001, 12, 14)), ("yes", True), ("'1e5'", "1e5"),
+    ],
+)
+def test_yaml_floats_with_an_exponent_are_numbers(text, value):
+    got = parse_yaml(f"v: {text}")["v"]
+    assert got == value and type(got) is type(value)
+
+
+def test_dump_yaml_quotes_strings_that_would_read_back_as_floats():
+    data = {"names": ["1e5", "1.5e3", "08", "x"], "width": 1e-9, "ok": True}
+    text = dump_yaml(data)
+    assert "'1e5'" in text and "'1.5e3'" in text
+    assert parse_yaml(text) == data
+
+
+def test_a_width_of_1e_9_is_read_as_a_number_and_judged_on_its_merits(tmp_path):
+    floor = site_file(tmp_path, "name: lab", SITE_BODY.replace("width: 6,", "width: 6e0,"))
+    assert load_site(floor).bounds == (0.0, 0.0, 6.0, 5.0)
+    tiny = site_file(tmp_path, "name: lab", SITE_BODY.replace("width: 0.6", "width: 1e-9"))
+    with pytest.raises(InputError, match=r"site\.yaml: landmarks\[0\]\.width: must be at least 1 micrometre, "
+                                         r"the map's tolerance \(are the site's units right\?\)\. Got 1e-09"):
+        load_site(tiny)
+    no_floor = site_file(tmp_path, "name: lab", SITE_BODY.replace("width: 6,", "width: 1e-9,"))
+    with pytest.raises(InputError, match=r"landmarks\[0\]: landmark lies outside the floor"):
+        load_site(no_floor)
+
+
+@pytest.mark.parametrize("command", ["synth", "localize"])
+def test_a_1e_9_landmark_width_is_refused_as_too_small_not_as_a_string(command, tmp_path, ward, guarded):
+    site = site_file(tmp_path, "name: lab", SITE_BODY.replace("width: 0.6", "width: 1e-9"))
+    argv, outputs = site_commands(tmp_path, ward, site)[command]
+    r = guarded(argv, inputs=[site], outputs=outputs)
+    r.expect_error(2, str(site), "landmarks[0].width", "at least 1 micrometre", "Got 1e-09 instead")
+
+
+def test_localize_param_values_are_read_as_yaml(tmp_path):
+    from workbench.localize.cli import _param
+
+    assert _param("f_scale=1e-1") == ("f_scale", 0.1)
+    assert _param("loss=huber") == ("loss", "huber")
+    with pytest.raises(argparse.ArgumentTypeError, match=r"^loss: not valid YAML: .* at line 1, column 4$"):
+        _param("loss=[1,")
+    with pytest.raises(argparse.ArgumentTypeError, match=r"^x: YAML aliases \(\*name\) would repeat"):
+        _param("x=[" + ", ".join(bomb_anchors()) + "]")
+    with pytest.raises(argparse.ArgumentTypeError, match=r"^expected KEY=VALUE\. Got '=+…=+' \(1,000 char"):
+        _param("=" * 1000)
+
+
+# ---- 4. values in error messages are cut (item 8) --------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "value",
+    [None, True, 1.5, -1, "abc", "it's", b"ab", (), (1,), [1, (2, 3)], {1: {2: [3]}}, set(), {4},
+     frozenset(), frozenset({5}), "x" * 100, list(range(30)), Path("a  b"), "a\nb"],
+)
+def test_a_short_value_is_shown_as_its_repr(value):
+    assert value_excerpt(value) == repr(value)
+
+
+@pytest.mark.parametrize(
+    ("value", "shown"),
+    [
+        ("a" * 1_000_000, "'" + "a" * 60 + "…" + "a" * 20 + "' (1,000,000 characters)"),
+        (b"b" * 500, "b'" + "b" * 60 + "'… (500 bytes)"),
+        (list(range(100_000)),
+         "[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 2… "
+         "(list of 100,000 items)"),
+        (10**5000, "<an integer of 16,610 bits>"),
+    ],
+    ids=["str", "bytes", "list", "int"],
+)
+def test_a_long_value_is_cut_to_an_excerpt_with_its_size(value, shown):
+    assert value_excerpt(value) == shown
+
+
+def test_an_input_error_cuts_a_huge_value_quickly():
+    nested: list = ["lol"] * 9
+    for _ in range(8):
+        nested = [nested] * 9  # 9^9 strings, shared: the repr would be 3.9 GB
+    exc = _timed(lambda: InputError("must be a string", file="s.yaml", field="name", value=nested))
+    assert str(exc).startswith("s.yaml: name: must be a string. Got [[[[[[[[['lol', 'lol',")
+    assert str(exc).endswith("… (list of 9 items) instead.") and len(str(exc)) < 200
+    loop: list = []
+    loop.append(loop)
+    assert len(str(InputError("bad", value=loop))) < 200
+    long_field = InputError("unknown key", file="s.yaml", field="k" * 10_000, show_value=False)
+    assert str(long_field) == "s.yaml: " + "k" * 60 + "…" + "k" * 20 + ": unknown key"
+
+
+@pytest.mark.parametrize("command", ["synth", "localize"])
+def test_a_megabyte_value_in_a_site_gives_a_short_message(command, tmp_path, ward, guarded):
+    site = site_file(tmp_path, "name: lab", SITE_BODY.replace("width: 0.6", "width: " + "a" * 1_000_000))
+    argv, outputs = site_commands(tmp_path, ward, site)[command]
+    r = guarded(argv, inputs=[site], outputs=outputs)
+    r.expect_error(2, str(site), "landmarks[0].width", "must be a finite number", "(1,000,000 characters)")
+
+
+# ---- 5. a declared image size above the limit (item 8) ---------------------------------------------
+
+
+@pytest.mark.parametrize("command", CAMERA_COMMANDS)
+@pytest.mark.parametrize("size", ["[100000, 100000]", "[20000, 5001]"])
+def test_a_huge_camera_image_size_is_refused_before_rendering(size, command, tmp_path, ward, guarded):
+    cam = camera_file(tmp_path, image_size=size)
+    site = site_file(tmp_path, "name: lab")
+    argv, outputs = site_commands(tmp_path, ward, site, camera=cam)[command]
+    r = guarded(argv, inputs=[cam, site], outputs=outputs)
+    r.expect_error(2, str(cam), "image_size", f"at most {MAX_IMAGE_PIXELS / 1e6:g} megapixels", size)
+
+
+def test_image_size_messages():
+    data = parse_yaml(CAMERA_TEXT)
+    with pytest.raises(InputError, match=r"^c\.yaml: image_size: must be at most 100 megapixels; this is "
+                                         r"100000 x 100000 = 10,000,000,000 pixels\. Got \[100000, 100000\] "
+                                         r"instead\.$"):
+        camera_from_mapping({**data, "image_size": [100000, 100000]}, file="c.yaml")
+    at_limit = {**data, "image_size": [10000, 10000], "cx": 4999.5, "cy": 4999.5}
+    assert camera_from_mapping(at_limit).width == 10000
+
+
+# ---- 6. a camera mounted above the ceiling (item 9) ------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["localize", "synth"])
+def test_a_camera_above_the_ceiling_is_one_line_in_every_command(command, tmp_path, ward, guarded):
+    cam = camera_file(tmp_path, mount_height="100")
+    poses, out = tmp_path / "poses.csv", tmp_path / "out"
+    argv, outputs = {
+        "localize": (["localize", "--annotations", ward / "voc", "--site", "ward", "--camera", cam,
+                      "--out", poses, "--quiet"], [poses]),
+        "synth": (["synth", "ward", cam, out, "--images", "2", "--no-progress"], [out]),
+    }[command]
+    r = guarded(argv, inputs=[cam], outputs=outputs)
+    r.expect_error(2, str(cam), "mount_height", "between the floor and the ceiling of site 'ward'",
+                   "Got 100.0 instead")
+
+
+def test_mount_height_messages():
+    site, cam = load_site("ward"), replace(load_camera("robot-cam"), source="c.yaml")
+    check_mount_height(replace(cam, mount_height=0.0), site)  # on the floor: fine for ranging
+    check_mount_height(replace(cam, mount_height=2.8), site)
+    message = (r"^c\.yaml: mount_height: the camera must be mounted between the floor and the ceiling of "
+               r"site 'ward' \(wall height 2\.8 m; a higher room declares floor\.wall_height\)\. "
+               r"Got 100\.0 instead\.$")
+    with pytest.raises(InputError, match=message):
+        check_mount_height(replace(cam, mount_height=100.0), site)
+    with pytest.raises(InputError, match=r"Got 0\.0 instead"):
+        check_mount_height(replace(cam, mount_height=0.0), site, rendering=True)
+
+
+def test_a_box_that_puts_corners_behind_the_camera_is_gated_not_a_traceback(tmp_path, ward, guarded):
+    """The root cause: Brent's method settled on the jump where corners pass behind the camera."""
+    import csv
+
+    site = write(tmp_path / "tall.yaml", (PRESETS / "site-ward.yaml").read_text()
+                 .replace("wall_height: 2.8", "wall_height: 200"))
+    cam = camera_file(tmp_path, mount_height="100")
+    poses = tmp_path / "poses.csv"
+    r = guarded(["localize", "--annotations", ward / "voc", "--site", site, "--camera", cam,
+                 "--out", poses, "--quiet"], inputs=[site, cam], outputs=[poses])
+    assert r.code == 0, r.err
+    rows = list(csv.DictReader(poses.open()))
+    assert len(rows) == 3 and all(row["status"] for row in rows)
