@@ -19,12 +19,15 @@ Python repr), so any client (C++, a phone, ``onnx.load``) can read it::
     }
 
 The output layouts (``OUTPUT_LAYOUTS``) are fixed; the runtime and any other client rely on them.
+:func:`check_document` checks every field a reader relies on, in one place, before any is used.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -156,47 +159,16 @@ class ModelMetadata:
 
     @classmethod
     def from_json(cls, text: str, *, source: str | Path | None = None) -> ModelMetadata:
-        """Parse and check a metadata document (format, schema, the class hash)."""
+        """Parse and check a metadata document (:func:`check_document`, then the class hash)."""
         try:
             d = json.loads(text)
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, RecursionError) as exc:
+            why = exc if isinstance(exc, json.JSONDecodeError) else "nested too deeply"
             raise InputError(
-                f"metadata {METADATA_KEY!r} is not valid JSON ({exc})", file=source, show_value=False
+                f"metadata {METADATA_KEY!r} is not valid JSON ({why})", file=source, show_value=False
             ) from None
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise InputError(
-                f"metadata {METADATA_KEY!r} is not a {FORMAT} document", file=source, show_value=False
-            )
-        if int(d.get("schema", 0)) > SCHEMA:
-            raise InputError(
-                f"metadata schema {d.get('schema')} is newer than this workbench reads ({SCHEMA})",
-                file=source,
-                show_value=False,
-            )
-        try:
-            meta = cls(
-                **{
-                    k: d[k]
-                    for k in (
-                        "classes",
-                        "imgsz",
-                        "reg_max",
-                        "variant",
-                        "decode",
-                        "strides",
-                        "opset",
-                        "dynamic_batch",
-                        "training",
-                        "quantization",
-                        "workbench_version",
-                    )
-                    if k in d
-                }
-            )
-        except (TypeError, ValueError) as exc:
-            raise InputError(
-                f"metadata {METADATA_KEY!r} is incomplete or invalid ({exc})", file=source, show_value=False
-            ) from None
+        check_document(d, source)
+        meta = cls(**{k: d[k] for k in _FIELDS if k in d})
         if d.get("classes_sha256") != class_hash(meta.classes):
             raise InputError(
                 "metadata class names do not match their recorded sha256 (edited or corrupt file)",
@@ -205,6 +177,90 @@ class ModelMetadata:
                 value=d.get("classes_sha256"),
             )
         return meta
+
+
+_FIELDS = ("classes", "imgsz", "reg_max", "variant", "decode", "strides", "opset", "dynamic_batch",
+           "training", "quantization", "workbench_version")
+MAX_IMGSZ = 8192  # TrainSettings' limit (not imported: this module runs without torch)
+
+
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def check_document(d: Any, source: str | Path | None = None) -> None:
+    """Refuse, naming the file, the field and the value, a metadata document that is not ours.
+
+    Every field a reader relies on is checked here, in one place: format and schema, the class
+    names, ``imgsz`` (a multiple of the largest stride), ``reg_max``, ``strides``, the variant, the
+    decode settings, and the types of the informational fields.
+    """
+
+    def bad(field: str, message: str, value: Any) -> InputError:
+        return InputError(message, file=source, field=f"{METADATA_KEY}.{field}", value=value)
+
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise InputError(f"metadata {METADATA_KEY!r} is not a {FORMAT} document", file=source,
+                         field=f"{METADATA_KEY}.format",
+                         value=d.get("format") if isinstance(d, dict) else d)
+    schema = d.get("schema", 0)
+    if not _int(schema) or schema < 0:
+        raise bad("schema", "must be a non-negative integer", schema)
+    if schema > SCHEMA:
+        raise bad("schema", f"is newer than this workbench reads ({SCHEMA}); upgrade", schema)
+    missing = [k for k in ("classes", "imgsz", "reg_max") if k not in d]
+    if missing:
+        raise InputError(f"metadata {METADATA_KEY!r} lacks the entries {missing}", file=source,
+                         show_value=False)
+    classes = d["classes"]
+    if not isinstance(classes, list) or not classes:
+        raise bad("classes", "must be a non-empty list of class names", classes)
+    for i, name in enumerate(classes):
+        if not isinstance(name, str) or not name.strip():
+            raise bad(f"classes[{i}]", "must be a non-empty string", name)
+    twice = sorted(c for c, n in Counter(classes).items() if n > 1)
+    if twice:
+        raise bad("classes", "must name each class once", twice)
+    strides = d.get("strides", list(STRIDES))
+    if (not isinstance(strides, list) or not strides or not all(_int(v) and 1 <= v <= 1024 for v in strides)
+            or strides != sorted(set(strides))):
+        raise bad("strides", "must be a list of increasing integers from 1 to 1024", strides)
+    imgsz = d["imgsz"]
+    if not _int(imgsz) or not 32 <= imgsz <= MAX_IMGSZ or imgsz % max(strides):
+        raise bad("imgsz", f"must be a multiple of {max(strides)} from 32 to {MAX_IMGSZ}", imgsz)
+    if not _int(d["reg_max"]) or not 2 <= d["reg_max"] <= 256:
+        raise bad("reg_max", "must be an integer from 2 to 256", d["reg_max"])
+    if d.get("variant", "raw") not in ("raw", "postprocess"):
+        raise bad("variant", "must be one of 'raw', 'postprocess'", d.get("variant"))
+    _check_decode(d.get("decode", {"mode": "nms"}), bad)
+    for key, ok, need in (
+        ("opset", _int, "an integer"),
+        ("dynamic_batch", lambda v: isinstance(v, bool), "true or false"),
+        ("training", lambda v: isinstance(v, dict), "a JSON object"),
+        ("quantization", lambda v: v is None or isinstance(v, dict), "null or a JSON object"),
+        ("workbench_version", lambda v: isinstance(v, str), "a string"),
+    ):
+        if key in d and not ok(d[key]):
+            raise bad(key, f"must be {need}", d[key])
+
+
+def _check_decode(dec: Any, bad: Any) -> None:
+    if not isinstance(dec, dict):
+        raise bad("decode", "must be a JSON object (mode, conf, iou, max_det, merge)", dec)
+    if dec.get("mode") not in ("nms", "unique"):
+        raise bad("decode.mode", "must be one of 'nms', 'unique'", dec.get("mode"))
+    for key, ok, need in (
+        ("conf", lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
+        ("iou", lambda v: _number(v) and 0 < v <= 1, "a number in (0, 1]"),
+        ("max_det", lambda v: _int(v) and v >= 1, "an integer of at least 1"),
+        ("merge", lambda v: isinstance(v, bool), "true or false"),
+    ):
+        if key in dec and not ok(dec[key]):
+            raise bad(f"decode.{key}", f"must be {need}", dec[key])
 
 
 def write_metadata(model: Any, meta: ModelMetadata, extra: Mapping[str, str] | None = None) -> None:

@@ -253,7 +253,7 @@ def finalize(model: Any, meta: ModelMetadata, out: str | Path) -> Path:
     """Set the metadata, run ``onnx.checker`` (full check, with shape inference), write ``out`` atomically."""
     import onnx
 
-    from workbench.io_utils import atomic_write_bytes
+    from workbench.io_utils import atomic_write_bytes, enospc_names
 
     write_metadata(model, meta)
     model.producer_name, model.doc_string = (
@@ -265,7 +265,8 @@ def finalize(model: Any, meta: ModelMetadata, out: str | Path) -> Path:
     )
     onnx.checker.check_model(model, full_check=True)
     out = Path(out)
-    atomic_write_bytes(out, model.SerializeToString())
+    with enospc_names(out):  # a full disk: one line naming the file, and no half-written one
+        atomic_write_bytes(out, model.SerializeToString())
     return out
 
 
@@ -432,7 +433,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
     """Export a checkpoint as ``lwb export`` does; returns the report (also written as ``<out>.json``)."""
     import tempfile
 
-    from workbench.io_utils import atomic_write_json
+    from workbench.io_utils import atomic_write_json, enospc_names
     from workbench.training.checkpoint import load_checkpoint
 
     s = settings
@@ -476,7 +477,8 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
             report["parity"] = _parity(model, out, raw_path, md, s, _pool(val_ds, train_ds, s.parity_images))
         if s.int8:
             report["int8"] = _int8(raw_path, out, md, s, train_ds, val_ds, train_s)
-    atomic_write_json(out.with_suffix(".json"), _json_safe(report))
+    with enospc_names(out.with_suffix(".json")):
+        atomic_write_json(out.with_suffix(".json"), _json_safe(report))
     return report
 
 
@@ -530,8 +532,11 @@ def _int8(
         images, source = synthetic_images(min(s.calib_images, 16), seed=s.seed), "synthetic noise images"
     int8_path = out.with_name(out.stem + ".int8.onnx")
     q_raw = out.with_name(f".{out.stem}.int8-raw.onnx")
+    from workbench.io_utils import enospc_names
+
     try:
-        info = quantize_int8(raw_path, q_raw, images, imgsz=md.imgsz)
+        with enospc_names(q_raw):
+            info = quantize_int8(raw_path, q_raw, images, imgsz=md.imgsz)
         q = onnx.load(str(q_raw))
     finally:
         q_raw.unlink(missing_ok=True)

@@ -148,6 +148,13 @@ class OnnxDetector:
             )
         shape = self.session.get_inputs()[0].shape
         self.max_batch = shape[0] if isinstance(shape[0], int) else None
+        side = [d for d in shape[2:] if isinstance(d, int)] if len(shape) == 4 else []
+        if any(d != self.imgsz for d in side):
+            raise InputError(
+                f"disagrees with the graph, whose input is {shape[2]} x {shape[3]}",
+                file=self.path, field=f"{METADATA_KEY}.imgsz", value=self.imgsz,
+            )
+        self._output_checked = False
 
     def _metadata(
         self, imgsz: int | None, classes: Sequence[str] | None, reg_max: int | None
@@ -265,7 +272,28 @@ class OnnxDetector:
         dets = self._decode(out, infos)
         return dets[0] if single else dets
 
+    def _check_output(self, out: np.ndarray) -> None:
+        """Refuse metadata that does not describe the graph's output (once, on the first run)."""
+        m, shape = self.metadata, tuple(out.shape)
+        if m.variant == "raw":
+            anchors, cols = sum((m.imgsz // s) ** 2 for s in m.strides), 4 * m.reg_max + m.num_classes
+            fits = len(shape) == 3 and shape[1:] == (anchors, cols)
+            need = f"(batch, {anchors}, {cols}) from imgsz, strides, reg_max and classes"
+        elif m.decode["mode"] == "unique":
+            fits, need = len(shape) == 3 and shape[1:] == (m.num_classes, 6), f"(batch, {m.num_classes}, 6)"
+        else:
+            fits, need = len(shape) == 2 and shape[1] == 7, "(K, 7)"
+        if not fits:
+            raise InputError(
+                f"does not describe this graph: its output has shape {list(shape)}, the metadata implies "
+                f"{need}",
+                file=self.path, field=METADATA_KEY, show_value=False,
+            )
+        self._output_checked = True
+
     def _decode(self, out: np.ndarray, infos: list) -> list[Detections]:
+        if not self._output_checked:
+            self._check_output(out)
         m = self.metadata
         sel = dict(conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge)
         if m.variant == "raw":

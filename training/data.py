@@ -8,6 +8,8 @@ Targets come padded to the largest box count of the batch, with a mask.
 
 from __future__ import annotations
 
+import os
+import sys
 import warnings
 from typing import Any
 
@@ -83,6 +85,56 @@ class DetectionDataset(TorchDataset):
             torch.from_numpy(boxes.astype(np.float32)),
             torch.from_numpy(np.asarray(labels, dtype=np.int64).reshape(-1)),
         )
+
+
+def undecodable_images(dataset: Dataset, *, workers: int = 0) -> list[tuple[ImageAnnotation, str]]:
+    """``(image, why)`` for every image of ``dataset`` that is missing or does not decode fully.
+
+    Each file is decoded whole (``workbench.datasets.validate.decode_problem``: a JPEG cut short
+    with a readable header is caught here, where OpenCV would only print libjpeg's nameless
+    warning and return a half-grey image), in a thread pool: decoders release the GIL.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from workbench.datasets.validate import decode_problem
+
+    def problem(im: ImageAnnotation) -> str:
+        path = dataset.image_path(im)
+        if not path.is_file():
+            return "the image file does not exist"
+        return decode_problem(path)
+
+    images = dataset.images
+    with ThreadPoolExecutor(max_workers=workers or min(8, os.cpu_count() or 1)) as pool:
+        found = list(pool.map(problem, images))
+    return [(im, why) for im, why in zip(images, found) if why]
+
+
+def leave_out_undecodable(
+    train: Dataset, val: Dataset, *, report: bool = True
+) -> tuple[Dataset, Dataset]:
+    """Check every training and validation image before training (as Ultralytics does): name each
+    one that cannot be decoded fully on stderr, leave it out, and say how many; refuse when a set
+    would be left empty. The split is made before, so it is the same with or without them."""
+    kept = []
+    for name, ds in (("training", train), ("validation", val)):
+        bad = undecodable_images(ds)
+        if report:
+            for im, why in bad:
+                print(f"warning: image_undecodable {ds.image_path(im)}: {why}; left out of {name}",
+                      file=sys.stderr)
+        if bad and len(bad) == len(ds.images):
+            raise InputError(
+                f"none of the {len(ds.images)} {name} images can be decoded fully "
+                "(`lwb validate --decode` lists them)",
+                file=ds.root, field="images", show_value=False,
+            )
+        if bad and report:
+            print(f"warning: {len(bad)} of {len(ds.images)} {name} images cannot be decoded fully and "
+                  "are left out (`lwb validate --decode` lists every finding)", file=sys.stderr)
+        drop = {id(im) for im, _ in bad}
+        kept.append(ds.with_images(im for im in ds.images if id(im) not in drop) if bad else ds)
+    return kept[0], kept[1]
 
 
 def collate(batch: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, dict]:

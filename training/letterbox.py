@@ -134,9 +134,12 @@ def read_rgb(path: str, *, source: str | None = None) -> NDArray[np.uint8]:
 
     # IMREAD_COLOR applies the EXIF orientation (as annotation tools display the image) and turns
     # grayscale, 16-bit and alpha images into 8-bit BGR.
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise InputError("image cannot be read or decoded", file=source or path, show_value=False)
+    from workbench.images import read_bgr
+
+    try:  # regular files only, the size checked from the header before decoding
+        image = read_bgr(path)
+    except InputError as exc:
+        raise InputError(exc.reason, file=source or path, show_value=False) from None
     try:
         return to_rgb_uint8(image, source=str(path))
     except ValueError as exc:

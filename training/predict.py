@@ -8,7 +8,6 @@ so :func:`write_predictions` and :func:`workbench.training.evaluate.evaluate_det
 from __future__ import annotations
 
 import glob
-import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -243,8 +242,15 @@ def _json_entry(path: str, w: int, h: int, det: Detections, classes: Sequence[st
 
 
 def read_predictions(path: str | Path) -> list[dict[str, Any]]:
-    """Read back ``predictions.json``."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))
+    """Read back ``predictions.json``: a list of entries, each with its ``detections``."""
+    from workbench.json_input import read_json
+
+    data = read_json(path)
+    if not isinstance(data, list) or not all(isinstance(e, dict) and isinstance(e.get("detections"), list)
+                                             for e in data):
+        raise InputError("must hold a list of entries, each with a list of detections", file=path,
+                         value=type(data).__name__)
+    return data
 
 
 def detections_from_json(entries: Iterable[dict[str, Any]]) -> list[Detections]:

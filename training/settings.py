@@ -15,6 +15,8 @@ from workbench.config import require, require_choice
 
 from .model import MODEL_SIZES
 
+MAX_IMGSZ = 8192  # a larger side is a typo or a crafted file (one 8192 x 8192 batch is 0.8 GB of input)
+
 
 @dataclass(frozen=True)
 class TrainSettings:
@@ -82,6 +84,7 @@ class TrainSettings:
 
     def __post_init__(self) -> None:
         require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
+        require(self.imgsz <= MAX_IMGSZ, "imgsz", f"be at most {MAX_IMGSZ}", self.imgsz)
         require_choice(self.model, "model", MODEL_SIZES)
         require(self.epochs >= 1, "epochs", "be at least 1", self.epochs)
         require(self.batch >= 1, "batch", "be at least 1", self.batch)

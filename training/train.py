@@ -36,11 +36,11 @@ import torch
 from torch import nn
 
 from workbench.annotations import Dataset
-from workbench.config import from_mapping, to_dict
+from workbench.config import dump_yaml, from_mapping, to_dict
 from workbench.errors import ConfigError, InputError, WorkbenchError
 
 from .checkpoint import read_checkpoint, save_checkpoint
-from .data import DetectionDataset, collate, make_augmenter, split_train_val
+from .data import DetectionDataset, collate, leave_out_undecodable, make_augmenter, split_train_val
 from .evaluate import evaluate
 from .loss import DetectionLoss, TaskAlignedAssigner
 from .model import Detector, DetectorConfig, build_model, config_for
@@ -453,6 +453,7 @@ def train(
 
 def _run(s, rt, state, dataset, val_dataset, epoch_callback, clock) -> dict[str, Any]:
     train_ds, val_ds = _load_data(s, dataset, val_dataset)
+    train_ds, val_ds = leave_out_undecodable(train_ds, val_ds, report=rt.is_main)
     classes = tuple(train_ds.classes)
     if state is not None and tuple(state["classes"]) != classes:
         raise InputError(
@@ -696,11 +697,9 @@ def _print_row(row: dict[str, Any]) -> None:
 
 
 def _write_settings(out: Path, s: TrainSettings) -> None:
-    import yaml
-
     from workbench.io_utils import atomic_write_text
 
-    atomic_write_text(out / "settings.yaml", yaml.safe_dump(to_dict(s), sort_keys=False))
+    atomic_write_text(out / "settings.yaml", dump_yaml(to_dict(s)))
 
 
 def _read_history(path: Path) -> list[dict[str, Any]]:
