@@ -14,6 +14,11 @@
   ``attributes`` dict, as CVAT writes it (pycocotools ignores unknown keys).
 * Image ids: kept when every image has a unique one, else numbered from 0; annotation ids likewise,
   numbered from 1 (pycocotools' COCOeval reads id 0 as "no match").
+* Reading refuses what would attach boxes to the wrong image or class (``InputError`` when strict,
+  a fatal finding and the entry left out when lenient): two ``images`` entries with one id (both are
+  left out, with their annotations), a repeated annotation id (the later one is left out), an
+  ``image_id`` or ``category_id`` no entry has, a boolean where a number belongs (JSON ``true`` is
+  1 in Python). Category names must be non-empty strings without control characters.
 
 Files: a single JSON, or a folder ``annotations/instances_<split>.json``; images are looked for in
 ``images/<split>/``, ``<split>/``, ``images/`` and beside the JSON, in that order.
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -32,7 +38,7 @@ from workbench.boxes import Box, coco_to_xyxy, xyxy_to_coco
 from workbench.errors import InputError
 from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
 
-from .findings import Findings
+from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info
 from .layout import Layout, Reporter, load_json, looks_like_coco, posix_relative, progress_bar
 
@@ -81,14 +87,24 @@ def _categories(data: dict[str, Any], path: Path, known: dict[int, dict[str, Any
         raise InputError(
             "categories must be a list", file=path, field="categories", value=type(cats).__name__
         )
+    here: dict[int, int] = {}  # id -> index in this file
     for i, cat in enumerate(cats):
-        if not (
-            isinstance(cat, dict) and isinstance(cat.get("id"), int) and isinstance(cat.get("name"), str)
-        ):
+        if not (isinstance(cat, dict) and _is_int(cat.get("id")) and "name" in cat):
             raise InputError(
                 "category needs an integer id and a name", file=path, field=f"categories[{i}]", value=cat
             )
+        problem = class_name_problem(cat["name"])
+        if problem:
+            raise InputError(problem, file=path, field=f"categories[{i}].name", value=cat["name"])
         cid = cat["id"]
+        if cid in here:
+            raise InputError(
+                f"categories[{here[cid]}] and categories[{i}] both have id {cid}",
+                file=path,
+                field=f"categories[{i}].id",
+                value=cid,
+            )
+        here[cid] = i
         entry = {"id": cid, "name": cat["name"], "supercategory": cat.get("supercategory", "")}
         if cid in known and known[cid]["name"] != cat["name"]:
             raise InputError(
@@ -100,10 +116,18 @@ def _categories(data: dict[str, Any], path: Path, known: dict[int, dict[str, Any
         known[cid] = entry
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)  # JSON true is no id
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def _read_image_entry(
     entry: Any, i: int, path: Path, image_dir: Path, root: Path, split: str | None, rep: Reporter
 ) -> ImageAnnotation | None:
-    if not (isinstance(entry, dict) and isinstance(entry.get("id"), int) and entry.get("file_name")):
+    if not (isinstance(entry, dict) and _is_int(entry.get("id")) and entry.get("file_name")):
         rep.problem(
             "field_invalid",
             "image needs an integer id and a file_name",
@@ -114,7 +138,7 @@ def _read_image_entry(
         return None
     image = image_dir / str(entry["file_name"]).replace("\\", "/")
     width, height = entry.get("width"), entry.get("height")
-    if not (isinstance(width, int) and isinstance(height, int) and width > 0 and height > 0):
+    if not (_is_int(width) and _is_int(height) and width > 0 and height > 0):
         try:
             info = read_image_info(image)
         except InputError as exc:
@@ -154,8 +178,12 @@ def _read_annotation(ann: Any, i: int, path: Path, names: dict[int, str], rep: R
     if not isinstance(ann, dict) or "image_id" not in ann:
         rep.problem("field_invalid", "annotation needs an image_id", file=path, field=field, value=ann)
         return None
+    if not _is_int(ann["image_id"]):
+        rep.problem("field_invalid", "image_id must be an integer", file=path, field=f"{field}.image_id",
+                    value=ann["image_id"])
+        return None
     bbox = ann.get("bbox")
-    if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(v, int | float) for v in bbox)):
+    if not (isinstance(bbox, list) and len(bbox) == 4 and all(_is_number(v) for v in bbox)):
         rep.problem(
             "field_invalid",
             "bbox must be 4 numbers [x, y, w, h]",
@@ -168,10 +196,11 @@ def _read_annotation(ann: Any, i: int, path: Path, names: dict[int, str], rep: R
         rep.problem("value_not_finite", "bbox is not finite", file=path, field=f"{field}.bbox", value=bbox)
         return None
     cid = ann.get("category_id")
-    if cid not in names:
+    if not _is_int(cid) or cid not in names:
+        known = ", ".join(str(k) for k in sorted(names)[:10]) + (" ..." if len(names) > 10 else "")
         rep.problem(
             "class_id_out_of_range",
-            "category_id is not a category of this file",
+            f"category_id is not a category of this file (its ids: {known or 'none'})",
             file=path,
             field=f"{field}.category_id",
             value=cid,
@@ -219,19 +248,28 @@ def _read_file(
     names = {cid: c["name"] for cid, c in cats.items()}
     split = split_from_name(path)
     image_dir = _image_dir(path, root, data["images"])
+    anns = _annotation_list(data, path, rep)
+    shared = _shared_image_ids(data["images"], anns, path, rep)
     images: dict[Any, ImageAnnotation] = {}
     objects: dict[Any, list[ObjectAnnotation]] = {}
     entries = progress_bar(data["images"], desc=f"reading {path.name}", enabled=progress, unit="img")
     for i, entry in enumerate(entries):
+        if isinstance(entry, dict) and _is_int(entry.get("id")) and entry["id"] in shared:
+            continue  # reported by _shared_image_ids: which file do its annotations belong to?
         im = _read_image_entry(entry, i, path, image_dir, root, split, rep)
         if im is not None:
             images[entry["id"]] = im
             objects[entry["id"]] = []
-    for i, ann in enumerate(data.get("annotations") or []):
+    first_ann: dict[Any, int] = {}
+    for i, ann in enumerate(anns):
+        if _repeated_annotation_id(ann, i, first_ann, path, rep):
+            continue
         parsed = _read_annotation(ann, i, path, names, rep)
         if parsed is None:
             continue
         image_id, obj = parsed
+        if image_id in shared:
+            continue  # counted in the id_duplicate finding of its images
         if image_id not in objects:
             rep.problem(
                 "field_invalid",
@@ -243,6 +281,68 @@ def _read_file(
             continue
         objects[image_id].append(obj)
     return [im.with_objects(objects[k]) for k, im in images.items()]
+
+
+def _annotation_list(data: dict[str, Any], path: Path, rep: Reporter) -> list[Any]:
+    anns = data.get("annotations")
+    if anns is None:
+        return []
+    if not isinstance(anns, list):
+        rep.problem("field_invalid", "annotations must be a list", file=path, field="annotations",
+                    value=type(anns).__name__)
+        return []
+    return anns
+
+
+def _shared_image_ids(entries: list[Any], anns: list[Any], path: Path, rep: Reporter) -> set[int]:
+    """Image ids that two or more ``images`` entries claim: reported, and left out with their annotations.
+
+    Keeping either entry would attach the boxes of one image to the other file, so neither is kept.
+    """
+    seen: dict[int, int] = {}
+    repeats: list[tuple[int, int, int]] = []  # (first index, this index, id)
+    for i, entry in enumerate(entries):
+        if isinstance(entry, dict) and _is_int(entry.get("id")):
+            if entry["id"] in seen:
+                repeats.append((seen[entry["id"]], i, entry["id"]))
+            else:
+                seen[entry["id"]] = i
+    if not repeats:
+        return set()
+    shared = {image_id for _, _, image_id in repeats}
+    per_id = Counter(a["image_id"] for a in anns if isinstance(a, dict) and _is_int(a.get("image_id"))
+                     and a["image_id"] in shared)
+    for first, i, image_id in repeats:
+        n = per_id[image_id]
+        rep.problem(
+            "id_duplicate",
+            f"images[{first}] and images[{i}] both have id {image_id}: both images and the {n} "
+            f"annotation{'' if n == 1 else 's'} with image_id {image_id} are left out (which file do they "
+            "belong to?)",
+            file=path,
+            field=f"images[{i}].id",
+            value=image_id,
+        )
+    return shared
+
+
+def _repeated_annotation_id(ann: Any, i: int, first: dict[Any, int], path: Path, rep: Reporter) -> bool:
+    """True (after reporting) when annotation ``i`` repeats an earlier annotation's id; it is left out."""
+    ann_id = ann.get("id") if isinstance(ann, dict) else None
+    if not (_is_int(ann_id) or isinstance(ann_id, str)):
+        return False
+    if ann_id not in first:
+        first[ann_id] = i
+        return False
+    rep.problem(
+        "id_duplicate",
+        f"annotations[{first[ann_id]}] and annotations[{i}] both have id {ann_id!r}: annotations[{i}] is "
+        "left out",
+        file=path,
+        field=f"annotations[{i}].id",
+        value=ann_id,
+    )
+    return True
 
 
 def read_coco(

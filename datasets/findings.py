@@ -10,6 +10,7 @@ Codes are stable (users grep and filter on them); add new ones, never rename.
 from __future__ import annotations
 
 import enum
+import unicodedata
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
@@ -30,10 +31,13 @@ class Severity(str, enum.Enum):
 CODES: dict[str, tuple[Severity, str]] = {
     "file_unparsable": (Severity.FATAL, "annotation file cannot be parsed"),
     "image_missing": (Severity.FATAL, "annotated image file does not exist"),
+    "image_symlink": (Severity.INFO, "image is a symbolic link leading outside the dataset (followed)"),
     "image_undecodable": (Severity.FATAL, "image cannot be decoded or is truncated"),
     "size_mismatch": (Severity.FATAL, "annotation size disagrees with the image (EXIF orientation included)"),
     "size_from_header": (Severity.INFO, "annotation has no size; it was read from the image header"),
     "box_outside_image": (Severity.WARNING, "box extends outside the image"),
+    "box_far_outside": (Severity.FATAL, "box lies wholly outside the image, or reaches past it by more than "
+                                        "the image's own width or height"),
     "box_inverted": (Severity.FATAL, "box has x2 < x1 or y2 < y1"),
     "box_zero_area": (Severity.FATAL, "box has zero or negative area"),
     "box_tiny": (Severity.WARNING, "box is under 2 px wide or high"),
@@ -47,6 +51,7 @@ CODES: dict[str, tuple[Severity, str]] = {
     "color_mode": (Severity.WARNING, "image is not RGB (grayscale, CMYK, RGBA, palette, 16-bit)"),
     "polygon_converted": (Severity.INFO, "polygon row (segmentation export) converted to its bounding box"),
     "field_invalid": (Severity.FATAL, "a field holds a value of the wrong kind"),
+    "id_duplicate": (Severity.FATAL, "two entries of one COCO file share an id"),
 }
 
 
@@ -114,6 +119,29 @@ class Findings:
     @property
     def fatal(self) -> list[Finding]:
         return [f for f in self._items if f.severity is Severity.FATAL]
+
+
+_YAML_WORDS = {True: "yes, true or on", False: "no, false or off", None: "null, ~ or nothing"}
+
+
+def class_name_problem(name: Any, *, yaml: bool = False) -> str | None:
+    """Why ``name`` cannot be a class name, or None when it can (``yaml``: it was read from YAML).
+
+    A class name is a non-empty string without control characters or line breaks: class lists are
+    written one name a line (``classes.txt``), so a newline in a name makes a file that reads back
+    as two classes. Any other character is allowed ("traffic light/red" is a fine class name).
+    """
+    if yaml and (isinstance(name, bool) or name is None):
+        return (f"class name must be a string: YAML reads an unquoted {_YAML_WORDS[name]} as {name}; put "
+                "the name in quotes ('no', not no)")
+    if not isinstance(name, str):
+        return f"class name must be a string, not {type(name).__name__}" + ("; quote it" if yaml else "")
+    if not name.strip():
+        return "class name must not be empty"
+    bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Zl", "Zp")), None)
+    if bad is not None:
+        return f"class name must not hold a control character or line break ({bad!r})"
+    return None
 
 
 def report_or_raise(

@@ -18,7 +18,6 @@ problem reporter).
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ from typing import Any
 
 from workbench.errors import InputError
 
-from .findings import CODES, Findings, Severity, report_or_raise
+from .findings import CODES, Findings, Severity, class_name_problem, report_or_raise
 
 FORMATS = ("voc", "yolo", "coco")
 LAYOUTS: dict[str, tuple[str, ...]] = {  # layout -> formats it can hold
@@ -92,6 +91,10 @@ def read_class_file(path: Path) -> list[str]:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the class list ({exc})", file=path, show_value=False) from None
     names = [line.strip() for line in text.splitlines() if line.strip()]
+    for i, name in enumerate(names):
+        problem = class_name_problem(name)
+        if problem:
+            raise InputError(problem, file=path, field=f"names[{i}]", value=name)
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise InputError("class names must be unique", file=path, field="names", value=dupes)
@@ -269,11 +272,13 @@ def progress_bar(items: Any, *, desc: str, enabled: bool, unit: str = "file") ->
 
 
 def load_json(path: Path, reporter: Reporter) -> Any:
+    """The parsed file, or None after a ``file_unparsable`` finding (bad JSON, nesting too deep...)."""
+    from workbench.json_input import read_json
+
     try:
-        with path.open("r", encoding="utf-8-sig") as fh:
-            return json.load(fh)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        reporter.problem("file_unparsable", f"not valid JSON ({exc})", file=path)
+        return read_json(path)
+    except InputError as exc:
+        reporter.problem("file_unparsable", exc.reason, file=path)
         return None
 
 

@@ -66,11 +66,13 @@ def _clip(text: str, width: int, *, tail: bool = False) -> str:
     return "..." + text[-(width - 3):] if tail else text[: width - 3] + "..."
 
 
-def format_report(report: Any, *, max_rows: int = 40, per_code: int = 8) -> str:
+def format_report(report: Any, *, max_rows: int = 40, per_code: int = 8,
+                  more: str = "write them all with --json PATH or --csv PATH") -> str:
     """The terminal view: a summary line, counts per code, then the findings (fatal first).
 
     At most ``per_code`` findings of one code and ``max_rows`` in all are listed, so that one noisy
-    code cannot hide the others; the rest are counted (all of them are in ``--json``/``--csv``).
+    code cannot hide the others; the rest are counted (all of them are in ``--json``/``--csv``;
+    ``more`` says where, on the line that counts them).
     """
     fmt = "" if report.dataset is None else f" ({report.dataset.format})"
     lines = [f"{report.source}{fmt}: {report.num_images} images, {report.num_objects} objects, "
@@ -90,7 +92,7 @@ def format_report(report: Any, *, max_rows: int = 40, per_code: int = 8) -> str:
     lines.append(table.render())
     rest = len(report.findings) - listed
     if rest:
-        lines.append(f"... and {rest} more findings (write them all with --json PATH or --csv PATH)")
+        lines.append(f"... and {rest} more findings ({more})")
     return "\n".join(lines)
 
 

@@ -53,6 +53,7 @@ from .layout import (
 _STANDARD_OBJECT_TAGS = frozenset({"name", "pose", "truncated", "difficult", "occluded", "bndbox"})
 _FLAGS = ("truncated", "difficult", "occluded")
 _BOX_TAGS = ("xmin", "ymin", "xmax", "ymax")
+MAX_XML_DEPTH = 32  # elements nested in one another; LabelImg writes 4 (annotation/object/bndbox/xmin)
 
 
 # ---------------------------------------------------------------------------------------------- reading
@@ -150,6 +151,10 @@ def _parse_object(obj: Element, rep: Reporter, file: Path, index: int) -> Object
     if name is None:
         rep.problem("field_invalid", "object has no <name>", file=file, field="name", object_index=index)
         return None
+    problem = class_name_problem(name)
+    if problem:
+        rep.problem("field_invalid", problem, file=file, field="name", value=name, object_index=index)
+        return None
     box = _parse_box(obj, rep, file, index)
     if box is None:
         return None
@@ -161,10 +166,35 @@ def _parse_object(obj: Element, rep: Reporter, file: Path, index: int) -> Object
     return ObjectAnnotation(name, box, attributes=attributes, **flags)
 
 
+class _TooDeep(Exception):
+    pass
+
+
+def _parse_shallow(path: Path) -> Element:
+    """Parse ``path`` (defusedxml), refusing more than ``MAX_XML_DEPTH`` nested elements as it reads.
+
+    Deep nesting is no problem for expat, but it is for everything that walks the tree afterwards
+    (a RecursionError in :func:`_to_json`); a LabelImg file is 4 levels deep.
+    """
+    depth, root = 0, None
+    with open(path, "rb") as fh:
+        for event, elem in DET.iterparse(fh, events=("start", "end")):
+            if event == "end":
+                depth -= 1
+                continue
+            depth += 1
+            root = elem if root is None else root
+            if depth > MAX_XML_DEPTH:
+                raise _TooDeep
+    if root is None:  # expat raises on an empty document; this is only a guard
+        raise ParseError("no element found")
+    return root
+
+
 def parse_voc_file(path: Path, rep: Reporter) -> Element | None:
     """The root element of a VOC file; entity declarations (billion laughs) are refused."""
     try:
-        root = DET.parse(path).getroot()
+        root = _parse_shallow(path)
     except DefusedXmlException as exc:
         rep.problem(
             "file_unparsable",
@@ -172,7 +202,12 @@ def parse_voc_file(path: Path, rep: Reporter) -> Element | None:
             file=path,
         )
         return None
-    except (ParseError, OSError, UnicodeDecodeError) as exc:
+    except (_TooDeep, RecursionError):
+        rep.problem("file_unparsable", "not valid XML: nesting is too deep (more than "
+                    f"{MAX_XML_DEPTH} levels of elements)", file=path)
+        return None
+    except (ParseError, OSError, UnicodeDecodeError, LookupError, ValueError) as exc:
+        # LookupError: an unknown encoding in the XML declaration
         rep.problem("file_unparsable", f"not well-formed XML ({exc})", file=path)
         return None
     if root.tag != "annotation":
@@ -293,7 +328,12 @@ def read_splits(root: Path, ids: set[str], rep: Reporter) -> dict[str, str]:
     lists.sort(key=lambda p: p.stem == "trainval")
     assigned: dict[str, str] = {}
     for path in lists:
-        for line in path.read_text(encoding="utf-8-sig").splitlines():
+        try:
+            text = path.read_text(encoding="utf-8-sig")
+        except (OSError, UnicodeDecodeError) as exc:
+            rep.problem("file_unparsable", f"cannot read the split list ({exc})", file=path)
+            continue
+        for line in text.splitlines():
             tokens = line.split()
             if not tokens:
                 continue

@@ -33,7 +33,7 @@ from workbench.boxes import Box, xyxy_to_yolo, yolo_to_xyxy
 from workbench.errors import InputError
 from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
 
-from .findings import Findings
+from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info
 from .layout import (
     Layout,
@@ -50,8 +50,10 @@ SPLIT_KEYS = ("train", "val", "test")
 
 # ---------------------------------------------------------------------------------------------- config
 def read_data_yaml(path: Path) -> dict[str, Any]:
+    from workbench.config import parse_yaml  # the one safe YAML reader: no alias bombs, YAML 1.2 floats
+
     try:
-        cfg = yaml.safe_load(path.read_text(encoding="utf-8-sig"))
+        cfg = parse_yaml(path.read_text(encoding="utf-8-sig"), file=path)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise InputError(f"cannot read the dataset YAML ({exc})", file=path, show_value=False) from None
     if not isinstance(cfg, dict):
@@ -59,18 +61,32 @@ def read_data_yaml(path: Path) -> dict[str, Any]:
     return cfg
 
 
+def _class_name(value: Any, path: Path, field: str) -> str:
+    """One ``names`` entry as a class name: a string, or an integer (``names: [0, 1, 2]``, as
+    Ultralytics accepts for digit classes); a boolean, null, float or a name with a control
+    character is refused (YAML reads an unquoted ``no`` as False: "False" would become a class)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    problem = class_name_problem(value, yaml=True)
+    if problem:
+        raise InputError(problem, file=path, field=field, value=value)
+    return value
+
+
 def names_from_yaml(names: Any, path: Path, nc: Any = None) -> list[str]:
     """``names`` as a list or as a dict ``{0: a, 1: b}`` (keys must be 0..n-1) -> ordered names."""
     if isinstance(names, dict):
         try:
-            keyed = {int(k): str(v) for k, v in names.items()}
+            if any(isinstance(k, bool) for k in names):
+                raise TypeError("a boolean key")
+            keyed = {int(k): v for k, v in names.items()}
         except (TypeError, ValueError):
             raise InputError("names keys must be class ids", file=path, field="names", value=names) from None
         if sorted(keyed) != list(range(len(keyed))):
             raise InputError("names ids must be 0..n-1", file=path, field="names", value=sorted(keyed))
-        result = [keyed[i] for i in range(len(keyed))]
+        result = [_class_name(keyed[i], path, f"names[{i}]") for i in range(len(keyed))]
     elif isinstance(names, list | tuple):
-        result = [str(n) for n in names]
+        result = [_class_name(n, path, f"names[{i}]") for i, n in enumerate(names)]
     else:
         raise InputError("names must be a list or a mapping", file=path, field="names", value=names)
     if nc is not None and nc != len(result):
@@ -102,7 +118,12 @@ def _split_images(entry: Any, root: Path, yaml_path: Path, split: str, rep: Repo
         if target.is_dir():
             images += list_images(target)
         elif target.is_file() and target.suffix.lower() == ".txt":
-            for line in target.read_text(encoding="utf-8-sig").splitlines():
+            try:
+                text = target.read_text(encoding="utf-8-sig")
+            except (OSError, UnicodeDecodeError) as exc:
+                rep.problem("file_unparsable", f"cannot read the image list ({exc})", file=target)
+                continue
+            for line in text.splitlines():
                 line = line.strip()
                 if line:
                     p = Path(line)
@@ -382,7 +403,9 @@ def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
         cfg.update({"train": "images", "val": "images"})
         header = "# Not split yet: train and val name the same images (run `lwb split` to make a val set).\n"
     cfg["names"] = dict(enumerate(classes))
-    return header + yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True)
+    from workbench.config import dump_yaml  # a class named 1e5 must read back as a string
+
+    return header + dump_yaml(cfg)
 
 
 _YOLO_OUT = {  # layout -> (image folder, label folder) inside OUT; split folders go below them

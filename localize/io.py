@@ -19,7 +19,6 @@ Poses CSV: one row per image and solver, see :data:`POSE_COLUMNS` (with GDOP and
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -163,13 +162,10 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> Detection:
 
 def read_detections_json(path: str | Path, site: Site | None = None) -> list[Frame]:
     """Frames from a detections JSON (see the module docstring); classes checked against ``site``."""
+    from workbench.json_input import read_json
+
     file = str(path)
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("file not found", file=file, show_value=False) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"not valid JSON ({exc})", file=file, show_value=False) from None
+    data = read_json(path)  # InputError for a missing file, bad JSON or nesting too deep
     if isinstance(data, Mapping) and "images" in data:
         data = data["images"]
     if not isinstance(data, list):

@@ -12,10 +12,12 @@ from workbench.cli import main
 
 
 def test_convert_voc_to_yolo_prints_a_summary(bccd_subset, tmp_path, capsys):
-    assert main(["convert", str(bccd_subset), "--to", "yolo", str(tmp_path / "y")]) == 0
+    # bccd has two zero-area boxes, which lwb validate calls fatal: --fix drops them, and says so
+    assert main(["convert", str(bccd_subset), "--to", "yolo", str(tmp_path / "y"), "--fix"]) == 0
     out = capsys.readouterr().out
     assert "read voc-devkit (voc)" in out
-    assert "wrote yolo to" in out and "10 images, 170 objects, 3 classes (WBC, RBC, Platelets)" in out
+    assert "wrote yolo to" in out and "10 images, 168 objects, 3 classes (WBC, RBC, Platelets)" in out
+    assert "--fix: 2 changes (dropped box_zero_area 2)" in out
     assert "splits: train 3, val 4, test 3" in out  # train, val, test: not the lists' file order
     assert "objects lose their difficult/truncated/occluded flags (YOLO has none)" in out
     cfg = yaml.safe_load((tmp_path / "y" / "data.yaml").read_text())
@@ -88,7 +90,7 @@ def test_convert_errors_exit_2(raccoon_subset, tmp_path, capsys, args, message):
 
 def test_convert_refuses_a_non_empty_out_unless_overwrite(raccoon_subset, bccd_subset, tmp_path, capsys):
     out = tmp_path / "o"
-    assert main(["convert", str(bccd_subset), "--to", "yolo", str(out), "-q"]) == 0
+    assert main(["convert", str(bccd_subset), "--to", "yolo", str(out), "-q", "--skip-invalid"]) == 0
     assert main(["convert", str(raccoon_subset), "--to", "yolo", str(out), "-q"]) == 2
     assert "o: output folder is not empty: files of an earlier run would mix" in capsys.readouterr().err
     assert main(["convert", str(raccoon_subset), "--to", "yolo", str(out), "-q", "--overwrite"]) == 0
@@ -103,15 +105,16 @@ def test_convert_refuses_a_non_empty_out_unless_overwrite(raccoon_subset, bccd_s
 def test_convert_merge_maps_classes_by_name_and_says_so(raccoon_subset, bccd_subset, tmp_path, capsys):
     coco = tmp_path / "c"
     assert main(["convert", str(bccd_subset), "--to", "coco", str(coco), "-q",
-                 "--classes", "Platelets,RBC,WBC"]) == 0
+                 "--classes", "Platelets,RBC,WBC", "--fix"]) == 0  # bccd's two zero-area boxes dropped
     capsys.readouterr()
     out = tmp_path / "merged"
-    assert main(["convert", str(bccd_subset), "--merge", str(coco), "--to", "coco", str(out), "-q"]) == 0
+    assert main(["convert", str(bccd_subset), "--merge", str(coco), "--to", "coco", str(out), "-q",
+                 "--fix"]) == 0
     text = capsys.readouterr().out
     assert "merged: dataset 2 (" in text and "class ids remapped by name: 'Platelets' 0 -> 2" in text
-    assert "wrote coco to" in text and "20 images, 340 objects, 3 classes (WBC, RBC, Platelets)" in text
+    assert "wrote coco to" in text and "20 images, 336 objects, 3 classes (WBC, RBC, Platelets)" in text
     assert main(["convert", str(raccoon_subset), "--merge", str(bccd_subset), "--to", "yolo",
-                 str(tmp_path / "y"), "-q"]) == 2  # raccoon has no splits, bccd has
+                 str(tmp_path / "y"), "-q", "--fix"]) == 2  # raccoon has no splits, bccd has
     assert "images have no split while others do" in capsys.readouterr().err
 
 

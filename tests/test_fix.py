@@ -33,7 +33,8 @@ FIX_CASES = [  # (box, expected kept box or None, [(action, reason)])
     ((10, 10, 5, 50), None, [("dropped", "box_inverted")]),
     ((10, 10, 10, 50), None, [("dropped", "box_zero_area")]),
     ((NAN, 10, 20, 50), None, [("dropped", "value_not_finite")]),
-    ((120, 10, 130, 50), None, [("clipped", "box_outside_image"), ("dropped", "box_tiny")]),
+    ((120, 10, 130, 50), None, [("dropped", "box_far_outside")]),  # wholly outside: nothing to clip to
+    ((10, 10, 1e308, 50), None, [("dropped", "box_far_outside")]),  # past the image by more than its size
 ]
 
 
