@@ -511,15 +511,9 @@ def read_image_rgb(path: str | Path) -> np.ndarray:
     """An image file as (H, W, 3) uint8 RGB (grayscale expanded; EXIF orientation applied by OpenCV)."""
     import cv2
 
-    path = Path(path)
-    try:
-        data = np.fromfile(path, dtype=np.uint8)  # np.fromfile + imdecode: non-ASCII paths work too
-    except OSError:
-        raise InputError("image file cannot be read", file=path, show_value=False) from None
-    bgr = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
-    if bgr is None:
-        raise InputError("image cannot be decoded", file=path, show_value=False)
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    from workbench.images import read_bgr
+
+    return cv2.cvtColor(read_bgr(path), cv2.COLOR_BGR2RGB)
 
 
 def encode_image_rgb(image: np.ndarray, suffix: str, *, jpeg_quality: int = 95) -> bytes:

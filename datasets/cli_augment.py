@@ -9,6 +9,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from .cli_convert import add_write_check_args
+
 FORMATS = ("voc", "yolo", "coco")
 PRESETS = ("none", "light", "medium", "heavy", "photometric")  # == augment.PRESETS (checked by a test)
 
@@ -47,9 +49,13 @@ def _register_augment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
     p.add_argument("--to", choices=FORMATS, help="output format (default: the source's)")
     p.add_argument("--keep-original", action="store_true", help="also write the unaugmented images")
+    add_write_check_args(p)
     p.add_argument("--overwrite", action="store_true",
-                   help="OUT may hold an earlier dataset: replace it (without this flag a non-empty OUT is "
-                        "refused)")
+                   help="OUT may hold an earlier output of the workbench: replace it (only files listed in "
+                        "its manifest; a folder holding others is refused)")
+    p.add_argument("--no-follow-symlinks", action="store_true",
+                   help="refuse images that are symbolic links leading outside DATASET (by default a link "
+                        "to a real image is followed and counted)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_augment)
 
@@ -105,7 +111,19 @@ def _run_augment(args: argparse.Namespace) -> int:
 
     if_exists = "replace" if args.overwrite else "fail"
     check_out_folder(args.out, if_exists)  # before the augmentation, not after it
-    ds = _load(args, lenient=False)
+    from .cli_validate import parse_classes
+    from .write_checks import FindingsError, check_for_writing, refuse
+
+    try:  # lwb validate's checks: a fatal finding stops here, before any image is augmented
+        checked = check_for_writing(args.dataset, format=args.format, classes=parse_classes(args.classes),
+                                    fix=args.fix, skip_invalid=args.skip_invalid,
+                                    follow_symlinks=not args.no_follow_symlinks, progress=not args.quiet)
+    except FindingsError as exc:
+        return refuse(exc, args.command)
+    ds = checked.dataset
+    from .io import linked_images
+
+    linked = linked_images(ds, follow_symlinks=not args.no_follow_symlinks)
     augmenter = Augmenter(str(args.pipeline) if args.pipeline else (args.preset or "light"),
                           classes=ds.classes, no_flip_classes=_names(args.no_flip),
                           min_visibility=args.min_visibility)
@@ -116,6 +134,11 @@ def _run_augment(args: argparse.Namespace) -> int:
     n_out = sum(e["objects_out"] for e in manifest["images"])
     print(f"wrote {len(manifest['images'])} augmented images ({n_out} of {n_in} boxes kept) as "
           f"{manifest['format']} to {manifest['output']}; manifest: augment_manifest.json")
+    if checked.summary_lines():
+        print("\n".join(checked.summary_lines()))
+    if linked:
+        print(f"  {linked} images are symbolic links leading outside {ds.root} (followed; "
+              "--no-follow-symlinks refuses them)")
     if manifest["skipped_objects"]:
         print(f"lwb augment: warning: {len(manifest['skipped_objects'])} object(s) with no area inside their "
               "image were left out (listed in the manifest under skipped_objects)", file=sys.stderr)

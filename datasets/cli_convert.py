@@ -55,15 +55,37 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="copy",
         help="how OUT gets its images (default: copy)",
     )
+    add_write_check_args(p)
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="OUT may hold an earlier dataset: replace it (its Annotations/, JPEGImages/, images/, labels/, "
-        "annotations/, ImageSets/ and top-level image/xml/txt/json/yaml files); without it a non-empty OUT "
-        "is refused",
+        help="OUT may hold an earlier output of the workbench: replace it (only the files listed in its "
+        ".lwb-manifest.json; a folder holding anything else is refused, naming a few); without it a "
+        "non-empty OUT is refused",
+    )
+    p.add_argument(
+        "--no-follow-symlinks",
+        action="store_true",
+        help="refuse images that are symbolic links leading outside SRC (by default a link to a real image "
+        "is followed, and counted in the summary)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_run)
+
+
+def add_write_check_args(p: argparse.ArgumentParser) -> None:
+    """--fix and --skip-invalid: what a writing command does with the fatal findings of lwb validate."""
+    g = p.add_argument_group(
+        "invalid input", "SRC is checked as lwb validate checks it; a fatal finding stops the command "
+        "before anything is written (exit code 1), unless one of these says what to do with it")
+    g.add_argument("--fix", action="store_true",
+                   help="repair what can be repaired, as lwb validate --fix does (boxes clipped to the "
+                        "image, degenerate and duplicate boxes dropped, a size that disagrees with the image "
+                        "file replaced by the file's), and count each change in the summary")
+    g.add_argument("--skip-invalid", action="store_true",
+                   help="leave out each object with a fatal finding (its image keeps the others) and each "
+                        "image that cannot be written as annotated, counted in the summary; with --fix, what "
+                        "no fix can resolve")
 
 
 def parse_classes(value: str | None) -> list[str] | None:
@@ -82,6 +104,8 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
     ``sources``: the datasets ``ds`` was merged from (default: ``ds`` itself), ``remapped``: what
     :func:`~workbench.datasets.io.merge_datasets` said about their classes.
     """
+    from .findings import CODES, Severity
+
     sources = [ds] if sources is None else list(sources)
     rank = {"train": 0, "val": 1, "test": 2}
     named = sorted(ds.splits, key=lambda s: rank.get(s, len(rank)))  # stable: others keep their order
@@ -100,7 +124,9 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
     for src in sources:
         for code, n in (src.info.get("notes") or {}).items():
             notes[code] = notes.get(code, 0) + n
-    lines += [f"  {n} {_NOTE_TEXT.get(code, code)}" for code, n in sorted(notes.items()) if n]
+    # fatal codes are counted by the checks' own lines (write_checks.Checked.summary_lines)
+    lines += [f"  {n} {_NOTE_TEXT.get(code, code)}" for code, n in sorted(notes.items())
+              if n and CODES.get(code, (Severity.INFO,))[0] is not Severity.FATAL]
     if target == "yolo":
         flagged = sum(o.difficult or o.truncated or o.occluded for im in ds for o in im.objects)
         if flagged:
@@ -109,14 +135,22 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .io import load_dataset, merge_datasets, save_dataset
+    from .io import linked_images, merge_datasets, save_dataset
 
     if_exists = "replace" if args.overwrite else "fail"
     progress = not args.quiet
     classes = parse_classes(args.classes)
-    sources = [load_dataset(args.src, format=args.format, layout=args.layout, classes=classes,
-                            progress=progress)]
-    sources += [load_dataset(src, classes=classes, progress=progress) for src in args.merge]
+    from .write_checks import FindingsError, check_for_writing, refuse
+
+    try:  # lwb validate's checks: a fatal finding stops here, before anything is written
+        checked = [check_for_writing(src, format=fmt, layout=layout, classes=classes, fix=args.fix,
+                                     skip_invalid=args.skip_invalid,
+                                     follow_symlinks=not args.no_follow_symlinks, progress=progress)
+                   for src, fmt, layout in [(args.src, args.format, args.layout),
+                                            *((m, None, None) for m in args.merge)]]
+    except FindingsError as exc:
+        return refuse(exc, args.command)
+    sources = [c.dataset for c in checked]
     for src in sources:
         if src.root.resolve() in args.out.resolve().parents:  # save_dataset allows it (lwb synth needs it)
             from workbench.errors import InputError
@@ -124,7 +158,13 @@ def _run(args: argparse.Namespace) -> int:
             raise InputError("output folder must lie outside the source dataset (inputs are never modified)",
                              file=args.out, field="out", value=str(src.root))
     ds, remapped = merge_datasets(*sources) if len(sources) > 1 else (sources[0], [])
+    linked = linked_images(ds, follow_symlinks=not args.no_follow_symlinks)  # before anything is written
     out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout,
                        if_exists=if_exists, progress=progress)
     print("\n".join(summary(ds, out, args.to, sources, remapped)))
+    for c in checked:
+        print("\n".join(c.summary_lines()))
+    if linked:
+        print(f"  {linked} images are symbolic links leading outside the source folder (followed; "
+              "--no-follow-symlinks refuses them)")
     return 0

@@ -48,8 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="how the fixed copy gets its images")
     g.add_argument("--keep-duplicates", action="store_true", help="do not drop duplicate boxes when fixing")
     g.add_argument("--overwrite", action="store_true",
-                   help="the --fix folder may hold an earlier fixed copy: replace it (without this flag a "
-                        "non-empty folder is refused)")
+                   help="the --fix folder may hold an earlier output of the workbench: replace it (only "
+                        "files listed in its manifest; a folder holding others is refused)")
+    p.add_argument("--no-follow-symlinks", action="store_true",
+                   help="refuse images that are symbolic links leading outside SRC (by default a link to a "
+                        "real image is followed and counted)")
     p.set_defaults(func=_run)
 
 
@@ -93,6 +96,7 @@ def _run(args: argparse.Namespace) -> int:
         args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
         unique_classes=_unique(args.unique_classes), decode_images=args.decode, duplicate_iou=args.iou,
         min_box_size=args.min_size, workers=args.workers, progress=not args.quiet,
+        follow_symlinks=not args.no_follow_symlinks,
     )
     if args.fix is not None:
         from .fix import format_fix, write_fixed

@@ -51,14 +51,9 @@ def hash_file(path: str | Path) -> int:
     """The pHash of an image file; an unreadable file raises :class:`InputError` naming it."""
     import cv2
 
-    path = Path(path)
-    data = np.fromfile(path, dtype=np.uint8) if path.is_file() else None
-    if data is None:
-        raise InputError("image file does not exist", file=path, show_value=False)
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
-    if img is None:
-        raise InputError("image cannot be decoded", file=path, show_value=False)
-    return phash(img)
+    from workbench.images import read_bgr
+
+    return phash(read_bgr(path, flags=cv2.IMREAD_GRAYSCALE))
 
 
 def hash_dataset(

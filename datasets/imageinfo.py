@@ -14,11 +14,11 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 from PIL import Image, UnidentifiedImageError
 
 from workbench.errors import InputError
+from workbench.images import check_image_size, check_regular_file, header_size
 
 _EXIF_ORIENTATION = 0x0112
 _SWAPPING_ORIENTATIONS = frozenset({5, 6, 7, 8})
@@ -73,7 +73,7 @@ def read_image_info(path: str | os.PathLike[str]) -> ImageInfo:
 
     Raises :class:`InputError` naming the file when it is missing or is not an image Pillow knows.
     """
-    path = Path(path)
+    path = check_regular_file(path)  # a FIFO named x.jpg would block the read forever
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
@@ -89,7 +89,11 @@ def read_image_info(path: str | os.PathLike[str]) -> ImageInfo:
         raise InputError("expected an image file, found a folder", file=path, show_value=False) from None
     except UnidentifiedImageError:
         raise InputError("not an image file Pillow can read", file=path, show_value=False) from None
-    except (Image.DecompressionBombError, OSError, SyntaxError, ValueError) as exc:
+    except Image.DecompressionBombError:
+        # Pillow will not even open it: the size alone says why, and no pixel is ever decoded
+        check_image_size(path, *header_size(path))
+        raise
+    except (OSError, SyntaxError, ValueError) as exc:
         raise InputError(f"cannot read the image header ({exc})", file=path, show_value=False) from None
     swap = orientation in _SWAPPING_ORIENTATIONS
     return ImageInfo(

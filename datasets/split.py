@@ -425,12 +425,11 @@ def _write_lists(ds: Dataset, out: Path, lists: list[str]) -> dict[str, Path]:
 
 
 def _write_data_yaml(ds: Dataset, out: Path, lists: list[str]) -> Path:
-    import yaml
-
+    from workbench.config import dump_yaml  # quotes a class named 1e5, which the reader takes for a float
     from workbench.io_utils import atomic_write_text
 
     data: dict[str, Any] = {"path": str(out)}
     data.update({s: f"{s}.txt" for s in lists})
     data["names"] = dict(enumerate(_class_list(ds)))
-    atomic_write_text(out / "data.yaml", yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+    atomic_write_text(out / "data.yaml", dump_yaml(data))
     return out / "data.yaml"

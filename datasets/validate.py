@@ -35,7 +35,8 @@ from workbench.annotations import Dataset, ImageAnnotation
 from workbench.boxes import Box, box_iou, xyxy_to_coco, xyxy_to_voc
 from workbench.config import require, suggest, to_dict
 from workbench.errors import ConfigError, InputError
-from workbench.io_utils import safe_join
+from workbench.images import check_image_size, check_regular_file, image_format
+from workbench.io_utils import escapes_lexically, safe_join
 
 from .findings import CODES, Finding, Findings, Severity
 from .imageinfo import ImageInfo, read_image_info
@@ -43,8 +44,8 @@ from .validate_report import SEVERITY_ORDER, findings_frame, format_report, json
 
 __all__ = [
     "ValidateSettings", "ValidationReport", "box_problem", "check_image", "check_objects", "decode_problem",
-    "duplicate_pairs", "findings_frame", "format_report", "outside_by", "source_box", "validate",
-    "write_csv", "write_json",
+    "duplicate_pairs", "far_outside", "findings_frame", "format_report", "object_findings", "outside_by",
+    "source_box", "validate", "write_csv", "write_json",
 ]
 
 _EPS = 1e-6  # coordinates are floats; a box ending at width + 1e-9 is not outside the image
@@ -67,7 +68,9 @@ class ValidateSettings:
     ``unique_classes``: True when every class is a unique site landmark (at most one per image), or
     the names of the unique ones. ``duplicate_iou``: two boxes of one class with at least this IoU
     are duplicates. ``min_box_size``: boxes narrower or lower than this (px) are tiny.
-    ``workers``: threads for full decoding (0 = one per CPU, at most 8).
+    ``workers``: threads for full decoding (0 = one per CPU, at most 8). ``follow_symlinks``: an
+    image that is a link leading outside the dataset is read when it is an image by its content
+    (``image_symlink``, info); False refuses it (``field_invalid``), as before links were followed.
     """
 
     unique_classes: bool | tuple[str, ...] = False
@@ -75,6 +78,7 @@ class ValidateSettings:
     duplicate_iou: float = 0.95
     min_box_size: float = 2.0
     workers: int = 0
+    follow_symlinks: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.unique_classes, bool):
@@ -106,8 +110,11 @@ class ValidationReport:
     objects, for the images from which the reader left out objects it could not read (elsewhere
     object ``i`` is the file's object ``i``). ``unreadable_images`` holds the ``path`` of each image
     that is missing, cannot be decoded or lies outside the dataset folder (a fix cannot copy those).
-    ``reader_findings``: how many of the first findings came from the reader. ``fix`` is filled by
-    :func:`workbench.datasets.fix.write_fixed`.
+    ``reader_findings``: how many of the first findings came from the reader. ``subjects`` holds,
+    for each finding, what it is about: ``(image path, position in that image's objects)``, ``(image
+    path, None)`` for the image itself, or ``(None, None)`` for what is not in the dataset (a file
+    the reader could not use, an object it left out); fixes and ``--skip-invalid`` act on these.
+    ``fix`` is filled by :func:`workbench.datasets.fix.write_fixed`.
     """
 
     source: str
@@ -118,6 +125,7 @@ class ValidationReport:
     reader_findings: int = 0  # the first ones came from the reader
     object_indices: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
     fix: Any = None  # FixReport, kept untyped here so that fix.py can import this module
+    subjects: tuple[tuple[str | None, int | None], ...] = ()
 
     @property
     def num_images(self) -> int:
@@ -185,6 +193,7 @@ def validate(
     min_box_size: float = 2.0,
     workers: int = 0,
     progress: bool = False,
+    follow_symlinks: bool = True,
 ) -> ValidationReport:
     """Read ``src`` (a dataset folder in any supported layout, or a :class:`Dataset`) and check it all.
 
@@ -198,6 +207,7 @@ def validate(
         duplicate_iou=duplicate_iou,
         min_box_size=min_box_size,
         workers=workers,
+        follow_symlinks=follow_symlinks,
     )
     findings = Findings()
     if isinstance(src, Dataset):
@@ -212,15 +222,16 @@ def validate(
     unique = settings.unique_set(ds.classes)
     n_reader = len(findings)
     indices = source_indices(ds, findings)
-    out = _Collector(findings)
+    out = _Collector(findings, reader_subjects(ds, findings, indices))
     unreadable = _check_images(ds, settings, out, progress=progress)
     for im in ds.images:
-        for kwargs in check_objects(ds, im, settings, unique, indices.get(im.path)):
-            out.add(**kwargs)
-    return ValidationReport(source, ds, tuple(findings), settings, frozenset(unreadable), n_reader, indices)
+        for pos, kwargs in object_findings(ds, im, settings, unique, indices.get(im.path)):
+            out.add(subject=(im.path, pos), **kwargs)
+    return ValidationReport(source, ds, tuple(findings), settings, frozenset(unreadable), n_reader, indices,
+                            subjects=tuple(out.subjects))
 
 
-_DROPPING = frozenset({"value_not_finite", "class_id_out_of_range", "field_invalid"})
+_DROPPING = frozenset({"value_not_finite", "class_id_out_of_range", "field_invalid", "id_duplicate"})
 _KEPT_FIELDS = frozenset({"truncated", "difficult", "occluded"})  # a bad flag is reported, the object kept
 
 
@@ -248,20 +259,49 @@ def source_indices(ds: Dataset, findings: Iterable[Finding]) -> dict[str, tuple[
     return out
 
 
-class _Collector:
-    """Adds findings, skipping one the reader already recorded (same code, file, object and field)."""
+def reader_subjects(ds: Dataset, findings: Iterable[Finding], indices: Mapping[str, Sequence[int]]
+                    ) -> list[tuple[str | None, int | None]]:
+    """What each reader finding is about (see :class:`ValidationReport`'s ``subjects``).
 
-    def __init__(self, findings: Findings) -> None:
+    A finding names its annotation file; that file is an image's only when no other image was read
+    from it (a COCO JSON holds many images, so its findings stay unattributed).
+    """
+    owners: dict[str, list[ImageAnnotation]] = {}
+    for im in ds.images:
+        if im.source:
+            owners.setdefault(im.source, []).append(im)
+    subjects: list[tuple[str | None, int | None]] = []
+    for f in findings:
+        ims = owners.get(f.file or "", [])
+        if len(ims) != 1 or dropped_by_reader(f):
+            subjects.append((None, None))
+            continue
+        im = ims[0]
+        if f.object_index is None:
+            subjects.append((im.path, None))
+            continue
+        kept = list(indices.get(im.path, range(len(im.objects))))
+        subjects.append((im.path, kept.index(f.object_index)) if f.object_index in kept else (None, None))
+    return subjects
+
+
+class _Collector:
+    """Adds findings, skipping one the reader already recorded (same code, file, object and field),
+    and keeps what each one is about (``subjects``, parallel to the findings)."""
+
+    def __init__(self, findings: Findings, subjects: list[tuple[str | None, int | None]]) -> None:
         self.findings = findings
+        self.subjects = subjects
         self.seen = {(f.code, f.file, f.object_index, f.field) for f in findings}
         self.files_missing = {f.file for f in findings if f.code in ("label_orphan", "image_missing")}
 
-    def add(self, code: str, **kwargs: Any) -> None:
+    def add(self, code: str, subject: tuple[str | None, int | None] = (None, None), **kwargs: Any) -> None:
         key = (code, kwargs.get("file"), kwargs.get("object_index"), kwargs.get("field"))
         if key in self.seen:
             return
         self.seen.add(key)
         self.findings.add(code, **kwargs)
+        self.subjects.append(subject)
 
 
 # --- image checks ------------------------------------------------------------------------------
@@ -270,6 +310,7 @@ class _Collector:
 def _check_images(ds: Dataset, settings: ValidateSettings, out: _Collector, *, progress: bool) -> set[str]:
     """Run :func:`check_image` on every image (threads when decoding); return the unreadable paths."""
     images = ds.images
+    follow = settings.follow_symlinks
     if progress:
         from tqdm import tqdm
 
@@ -278,9 +319,10 @@ def _check_images(ds: Dataset, settings: ValidateSettings, out: _Collector, *, p
     if settings.decode_images:
         workers = settings.workers or min(8, os.cpu_count() or 1)
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(lambda im: check_image(ds, im, decode=True), images))
+            results = list(pool.map(lambda im: check_image(ds, im, decode=True, follow_symlinks=follow),
+                                    images))
     else:
-        results = [check_image(ds, im) for im in images]
+        results = [check_image(ds, im, follow_symlinks=follow) for im in images]
     unreadable: set[str] = set()
     for im, found in zip(ds.images, results):
         for kwargs in found:
@@ -288,7 +330,7 @@ def _check_images(ds: Dataset, settings: ValidateSettings, out: _Collector, *, p
                 unreadable.add(im.path)
                 if kwargs["code"] == "image_missing" and (im.source in out.files_missing):
                     continue  # the reader already said this label has no image
-            out.add(**kwargs)
+            out.add(subject=(im.path, None), **kwargs)
     return unreadable
 
 
@@ -298,17 +340,51 @@ def _finding(code: str, file: str | None, *, object_index: int | None = None, fi
             "message": message}
 
 
-def check_image(ds: Dataset, im: ImageAnnotation, *, decode: bool = False) -> list[dict[str, Any]]:
-    """Findings about one image file: missing, undecodable, size disagreeing, not RGB."""
+def check_image(ds: Dataset, im: ImageAnnotation, *, decode: bool = False,
+                follow_symlinks: bool = True) -> list[dict[str, Any]]:
+    """Findings about one image file: missing, undecodable, size disagreeing, not RGB.
+
+    An image reached through a symbolic link that leads outside the dataset folder (the workbench's
+    own ``--link symlink`` output, an ``images/`` folder on shared storage) is followed and noted
+    (``image_symlink``), and must be an image by its content; with ``follow_symlinks=False`` it is
+    refused, as a path written with ``..`` always is.
+    """
     ann_file = im.source or im.path
-    try:
-        path = safe_join(ds.root, im.path, source=ann_file)
-    except InputError:
+    leaves = escapes_lexically(im.path)
+    linked = False
+    if not leaves:
+        try:
+            safe_join(ds.root, im.path, source=ann_file)
+        except InputError:
+            linked, leaves = True, not follow_symlinks
+    if leaves:
+        how = " through a symbolic link (--no-follow-symlinks)" if linked else ""
         return [_finding("field_invalid", ann_file, field="path", value=im.path,
-                         message="image path leads outside the dataset folder; it is not read, and a fix "
-                                 "leaves the image out")]
+                         message=f"image path leads outside the dataset folder{how}; it is not read, and a "
+                                 "fix leaves the image out")]
     path = ds.image_path(im)  # unresolved, as the user wrote it (symlinked images stay readable)
     image_file = str(path)
+    if linked and path.is_file():
+        target = os.path.realpath(path)
+        if image_format(path) is None:
+            return [_finding("image_undecodable", image_file, field="path", value=target,
+                             message="a symbolic link to a file that is not an image by its content; it is "
+                                     "never copied or linked into an output")]
+    notes = [_finding("image_symlink", image_file, field="link", value=os.path.realpath(path),
+                      message="image is a symbolic link to a file outside the dataset folder (followed)")
+             ] if linked and path.is_file() else []
+    return notes + _check_image_file(ds, im, path, ann_file, decode)
+
+
+def _check_image_file(ds: Dataset, im: ImageAnnotation, path: Path, ann_file: str,
+                      decode: bool) -> list[dict[str, Any]]:
+    image_file = str(path)
+    if path.exists() and not path.is_file():  # a FIFO would block the read forever
+        try:
+            check_regular_file(path)
+        except InputError as exc:
+            return [_finding("image_undecodable", image_file, field="path", value=im.path,
+                             message=exc.reason)]
     if not path.is_file():
         return [_finding("image_missing", ann_file, field="path", value=im.path,
                          message=f"the annotated image {im.path} does not exist under {ds.root}")]
@@ -317,6 +393,11 @@ def check_image(ds: Dataset, im: ImageAnnotation, *, decode: bool = False) -> li
     except Exception as exc:  # InputError from the header reader, or anything Pillow throws
         reason = getattr(exc, "reason", None) or str(exc)
         return [_finding("image_undecodable", image_file, field="header", value=im.path, message=reason)]
+    try:
+        check_image_size(path, info.raw_width, info.raw_height)
+    except InputError as exc:
+        return [_finding("image_undecodable", image_file, field="size", value=f"{info.width}x{info.height}",
+                         message=exc.reason)]
     found = []
     # Without --decode, a JPEG with no end marker in its last 4 KB (a cut download or copy) is decoded
     # to be sure: data appended after the image (motion photos) decodes fine and is no finding.
@@ -479,6 +560,29 @@ def duplicate_pairs(objects: Sequence[Any], iou: float, indices: Sequence[int] |
     return sorted(pairs, key=lambda p: p[1])
 
 
+def far_outside(box: Box, width: float, height: float, fmt: str = "internal"
+                ) -> tuple[str, str, Any, str] | None:
+    """(code, field, value, message) for a box with nothing inside a ``width`` x ``height`` image, or
+    reaching past it by more than the image's own size (``xmax = 1e308``), else None. The value is
+    the box as ``fmt`` writes it (:func:`source_box`).
+
+    Clipping such a box would invent one the annotator never drew, and YOLO coordinates past 1 make
+    Ultralytics refuse the whole label file; so it is dropped, not clipped, by a fix.
+    """
+    if not (width > 0 and height > 0):
+        return None
+    value = _fmt_box(source_box(fmt, box))
+    if box.x2 <= _EPS or box.y2 <= _EPS or box.x1 >= width - _EPS or box.y1 >= height - _EPS:
+        return ("box_far_outside", "box", value, f"the box lies wholly outside the {width}x{height} image")
+    over = {"left": -box.x1, "top": -box.y1, "right": box.x2 - width, "bottom": box.y2 - height}
+    limit = {"left": width, "right": width, "top": height, "bottom": height}
+    far = [f"{side} {px:g} px" for side, px in over.items() if px > limit[side]]
+    if far:
+        return ("box_far_outside", "box", value, f"the box reaches past the {width}x{height} image by "
+                f"{', '.join(far)}: more than the image's own size")
+    return None
+
+
 def check_objects(
     ds: Dataset, im: ImageAnnotation, settings: ValidateSettings, unique: frozenset[str] = frozenset(),
     indices: Sequence[int] | None = None,
@@ -487,6 +591,14 @@ def check_objects(
 
     ``indices``: the file index of each object (default: its position), used in every finding.
     """
+    return [kwargs for _, kwargs in object_findings(ds, im, settings, unique, indices)]
+
+
+def object_findings(
+    ds: Dataset, im: ImageAnnotation, settings: ValidateSettings, unique: frozenset[str] = frozenset(),
+    indices: Sequence[int] | None = None,
+) -> list[tuple[int, dict[str, Any]]]:
+    """:func:`check_objects`, each finding with the position of its object in ``im.objects``."""
     ix = list(range(len(im.objects))) if indices is None else list(indices)
     fmt = im.attributes.get("format", ds.format)
     file = im.source or im.path
@@ -498,7 +610,7 @@ def check_objects(
             found.append(_finding("class_unknown", file, object_index=idx, field="name", value=obj.class_name,
                                   message=f"class {obj.class_name!r} is not in the class list"
                                           f"{suggest(obj.class_name, ds.classes)}"))
-        problem = box_problem(fmt, obj.box)
+        problem = box_problem(fmt, obj.box) or far_outside(obj.box, im.width, im.height, fmt)
         if problem:
             code, fld, value, message = problem
             found.append(_finding(code, file, object_index=idx, field=fld, value=value, message=message))
@@ -511,10 +623,13 @@ def check_objects(
                               message=f"duplicates object {ix[first]} ({im.objects[later].class_name}, "
                                       f"IoU {iou:.3f})"))
     found.extend(_unique_findings(im, unique, file, ix))
+    located = []
     for f in found:  # positions -> the indices the user finds in the file
-        f["message"] += _which(im.objects[f["object_index"]])
-        f["object_index"] = ix[f["object_index"]]
-    return found
+        pos = f["object_index"]
+        f["message"] += _which(im.objects[pos])
+        f["object_index"] = ix[pos]
+        located.append((pos, f))
+    return located
 
 
 def _which(obj: Any) -> str:

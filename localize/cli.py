@@ -174,6 +174,10 @@ def _images(paths: list[Path]) -> list[tuple[Path, str]]:
                        if f.suffix.lower() in IMAGE_SUFFIXES)
         elif p.is_file():
             out.append((p, p.name))
+        elif p.exists():  # a FIFO or a device: say so, never open it
+            from workbench.images import check_regular_file
+
+            check_regular_file(p)
         else:
             raise InputError("file not found", file=p, show_value=False)
     if not out:

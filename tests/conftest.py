@@ -120,3 +120,15 @@ def guarded(tmp_path, capsys):
         return _run_guarded(argv, inputs=inputs, outputs=outputs, tmp_path=tmp_path, capsys=capsys)
 
     return run
+
+
+@pytest.fixture(autouse=True)
+def _denormals_restored():
+    """Training turns on torch's flush-denormal mode for the process (it made training up to 50x
+    faster); turn it off after each test so that hypothesis, which refuses to run in that mode,
+    sees the IEEE default whatever ran before it."""
+    yield
+    import sys
+
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_flush_denormal(False)

@@ -123,7 +123,7 @@ def test_cluster_hashes_many_blocks_matches_brute_force() -> None:
 def test_hash_dataset_strict_and_lenient(dup_folder: Path) -> None:
     (dup_folder / "broken.jpg").write_bytes(b"not an image")
     ds = _dataset(dup_folder, ["a.jpg", "broken.jpg", "missing.jpg"])
-    with pytest.raises(InputError, match=r"broken.jpg: image cannot be decoded"):
+    with pytest.raises(InputError, match=r"broken.jpg: not an image file Pillow can read"):
         hash_dataset(ds)
     with pytest.raises(InputError, match=r"missing.jpg: image file does not exist"):
         find_near_duplicates(_dataset(dup_folder, ["missing.jpg"]))

@@ -118,7 +118,7 @@ def test_bad_inputs(tiny, tmp_path):
     with pytest.raises(ConfigError, match=r"preview file must end in \.png, \.jpg or \.jpeg"):
         render_preview(tiny, tmp_path / "grid.gif", tile=TILE)
     (tiny.root / "images" / "im1.png").unlink()
-    with pytest.raises(InputError, match=r"im1\.png: image file cannot be read"):
+    with pytest.raises(InputError, match=r"im1\.png: image file does not exist"):
         render_preview(tiny, tile=TILE)
 
 

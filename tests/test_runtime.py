@@ -171,7 +171,7 @@ def test_an_unreadable_image_file_is_refused(models, tmp_path):
 
     _, p = models
     (tmp_path / "broken.png").write_bytes(b"not a png")
-    with pytest.raises(InputError, match=r"broken.png: image cannot be read or decoded"):
+    with pytest.raises(InputError, match=r"broken.png: not an image file Pillow can read"):
         OnnxDetector(p["raw"]).predict(tmp_path / "broken.png")
 
 

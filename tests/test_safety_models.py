@@ -643,3 +643,40 @@ def test_training_refuses_when_no_image_decodes(tmp_path):
               val_dataset=_jpeg_dataset(tmp_path / "v", 2))
     assert not (tmp_path / "run").exists()
 
+
+
+# --- images the detector commands must not hang on or decode: a FIFO, a 50000 x 50000 header ------
+
+
+def _huge_png(path: Path, side: int = 50000) -> None:
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", side, side, 8, 2, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64))
+                     + chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("image", ["fifo", "huge"])
+@pytest.mark.parametrize("command", ["predict", "localize"])
+def test_detector_commands_refuse_unsafe_images(guarded, case, base, image, command):
+    import os
+
+    tmp, data = case
+    model = tmp / ("m.onnx" if command == "localize" else "m.pt")
+    model.write_bytes(base["onnx_bytes"] if command == "localize" else base["ckpt_bytes"])
+    images = tmp / "imgs"
+    images.mkdir()
+    name = "x.jpg" if image == "fifo" else "x.png"
+    if image == "fifo":
+        os.mkfifo(images / name)
+    else:
+        _huge_png(images / name)
+    argv, outputs = _command(command, model, data, tmp)
+    argv = [images / name if a == data / "JPEGImages" else a for a in argv]  # named, not listed
+    r = guarded(argv, inputs=[model, data], outputs=outputs)
+    needle = "not a regular file" if image == "fifo" else "50000 x 50000 = 2500 megapixels, above the limit"
+    r.expect_error(2, name, needle)

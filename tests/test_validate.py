@@ -478,7 +478,26 @@ def _voc(*objects):
     return lambda root: write_voc(root, "a", list(objects))
 
 
+def _coco_shared_id(root: Path) -> None:
+    make_image(root / "images" / "a.jpg")
+    make_image(root / "images" / "b.jpg")
+    (root / "instances.json").write_text(json.dumps({
+        "images": [{"id": 5, "file_name": "a.jpg", "width": 64, "height": 48},
+                   {"id": 5, "file_name": "b.jpg", "width": 64, "height": 48}],
+        "categories": [{"id": 1, "name": "sign"}],
+        "annotations": [{"id": 1, "image_id": 5, "category_id": 1, "bbox": [1, 1, 9, 9]}]}))
+
+
+def _symlinked(root: Path) -> None:
+    """images/a.jpg is a link to a real image on "shared storage" outside the dataset."""
+    write_voc(root, "a", [("sign", (1, 1, 9, 9))], image=False)
+    make_image(root.parent / "shared" / "a.jpg")
+    (root / "images").mkdir(parents=True, exist_ok=True)
+    (root / "images" / "a.jpg").symlink_to(root.parent / "shared" / "a.jpg")
+
+
 FILE_CASES = {  # code -> (writer, validate kwargs, expected object index)
+    "image_symlink": (_symlinked, {}, None),
     "file_unparsable": (lambda r: write_voc(r, "a", text="<annotation><size>"), {}, None),
     "image_missing": (lambda r: (write_voc(r, "a", [("sign", (1, 1, 9, 9))], image=False),
                                  write_voc(r, "b", [("sign", (1, 1, 9, 9))])), {}, None),
@@ -487,6 +506,7 @@ FILE_CASES = {  # code -> (writer, validate kwargs, expected object index)
                                  make_image(r / "images" / "a.jpg", (50, 48))), {}, None),
     "size_from_header": (_no_size, {}, None),
     "box_outside_image": (lambda r: write_voc(r, "a", [("sign", (1, 1, 70, 20))]), {}, 0),
+    "box_far_outside": (lambda r: write_voc(r, "a", [("sign", (70, 1, 90, 20))]), {}, 0),
     "box_inverted": (_voc(("sign", (1, 1, 30, 30)), ("sign", (30, 1, 10, 20))), {}, 1),
     "box_zero_area": (lambda r: write_voc(r, "a", [("sign", (20, 20, 20, 30))]), {}, 0),
     "box_tiny": (lambda r: write_voc(r, "a", [("sign", (20, 20, 20.5, 30))]), {}, 0),
@@ -504,6 +524,7 @@ FILE_CASES = {  # code -> (writer, validate kwargs, expected object index)
     "color_mode": (_grey, {}, None),
     "polygon_converted": (lambda r: _yolo(r, "0 0.1 0.1 0.4 0.1 0.4 0.4\n"), {}, 0),
     "field_invalid": (lambda r: write_voc(r, "a", [("sign", ("one", 1, 9, 9))]), {}, 0),
+    "id_duplicate": (_coco_shared_id, {}, None),
 }
 
 

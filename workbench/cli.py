@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -46,7 +47,8 @@ _CONTINUED_ARGS = ("resume",)
 _DATASET_ARGS = ("src", "data", "dataset", "val_data", "captures", "annotations", "merge")
 
 
-def io_paths(args: argparse.Namespace) -> tuple[dict[str, list[Path]], dict[str, Path]]:
+def io_paths(args: argparse.Namespace, argv: Sequence[str] = ()) -> tuple[dict[str, list[Path]],
+                                                                         dict[str, Path]]:
     """The inputs (by argument) and outputs of a parsed command line, for the overwrite guard."""
     inputs: dict[str, list[Path]] = {}
     outputs: dict[str, Path] = {}
@@ -55,17 +57,30 @@ def io_paths(args: argparse.Namespace) -> tuple[dict[str, list[Path]], dict[str,
             continue
         values = value if isinstance(value, list | tuple) else [value]
         paths = [Path(v) for v in values if isinstance(v, str | Path) and str(v) not in ("", "-")]
+        flag = f"--{name.replace('_', '-')}"
+        label = flag if flag in argv else name.upper()  # as the user wrote it: an option or a positional
         if name in OUTPUT_ARGS:
             if paths:
-                outputs[f"--{name.replace('_', '-')}" if name != "out" else "OUT"] = paths[0]
+                outputs[label] = paths[0]
             continue
         existing = [p for p in paths if _exists(p)]
         if name in _DATASET_ARGS:
             existing += [p.parent for p in existing if p.is_file()]
+        existing += [folder for p in existing if p.is_file() and (folder := _workbench_folder(p))]
         if existing:
-            inputs[name.upper() if name in ("src", "data", "dataset", "model", "images") else
-                   f"--{name.replace('_', '-')}"] = existing
+            inputs[label] = existing
     return inputs, outputs
+
+
+def _workbench_folder(path: Path) -> Path | None:
+    """The nearest folder above ``path`` that the workbench wrote (it holds a manifest): a file read
+    from a rendered dataset makes that whole dataset an input."""
+    from .io_utils import MANIFEST_NAME
+
+    for folder in Path(os.path.abspath(path)).parents:
+        if (folder / MANIFEST_NAME).is_file():
+            return folder
+    return None
 
 
 def _exists(path: Path) -> bool:
@@ -77,6 +92,7 @@ def _exists(path: Path) -> bool:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
@@ -84,11 +100,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         from .io_utils import refuse_overwriting_inputs
 
-        refuse_overwriting_inputs(*io_paths(args))
+        refuse_overwriting_inputs(*io_paths(args, argv))
         return int(args.func(args) or 0)
     except WorkbenchError as exc:
         print(f"lwb {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return int(getattr(exc, "exit_code", 2))  # 1: fatal findings listed above, as lwb validate
     except KeyboardInterrupt:
         print(f"lwb {args.command}: interrupted", file=sys.stderr)
         return 130

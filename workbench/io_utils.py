@@ -63,19 +63,24 @@ def atomic_copy(src: str | Path, dst: str | Path) -> None:
         shutil.copyfileobj(fin, fout)
 
 
+def escapes_lexically(relative: str) -> bool:
+    """True for a path that leaves its folder by its text alone: absolute, a drive, or ``..``."""
+    rel = PurePosixPath(relative.replace("\\", "/"))
+    return rel.is_absolute() or bool(rel.parts and rel.parts[0].endswith(":")) or ".." in rel.parts
+
+
 def safe_join(root: str | Path, relative: str, *, source: str | Path | None = None) -> Path:
     """``root / relative``, refusing any path that would land outside ``root``.
 
     ``relative`` comes from untrusted annotation files (``../../x.jpg``, ``/etc/passwd``,
     ``C:\\x``); such a path raises :class:`InputError` naming the file it came from.
     """
-    rel = PurePosixPath(relative.replace("\\", "/"))
-    if rel.is_absolute() or (rel.parts and rel.parts[0].endswith(":")) or ".." in rel.parts:
+    if escapes_lexically(relative):
         raise InputError(
             "path would escape the output folder", file=source, field="path", value=relative
         )
     root = Path(root).resolve()
-    target = (root / rel).resolve()
+    target = (root / PurePosixPath(relative.replace("\\", "/"))).resolve()
     if target != root and root not in target.parents:
         raise InputError("path would escape the output folder", file=source, field="path", value=relative)
     return target
@@ -95,8 +100,12 @@ def published_path(path: str | Path) -> Path:
 
 
 def link_or_copy(src: str | Path, dst: str | Path, mode: str = "copy") -> None:
-    """Place ``src`` at ``dst`` by ``copy`` (atomic), ``hardlink`` or ``symlink``; never touches src."""
+    """Place the image ``src`` at ``dst`` by ``copy`` (atomic), ``hardlink`` or ``symlink``; never
+    touches src. A file that is not an image by its content is refused."""
+    from .images import check_is_image
+
     src, dst = Path(src), Path(dst)
+    check_is_image(src)  # /etc/passwd behind a link named x.jpg never reaches an output
     dst.parent.mkdir(parents=True, exist_ok=True)
     if mode == "copy":
         atomic_copy(src, dst)

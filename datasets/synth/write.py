@@ -315,7 +315,8 @@ def render_dataset(
         with _building(out, overwrite) as (build, out):  # after every check: an error leaves OUT as it was
             split = _splits(n_images, val_fraction, mode, seed)
             if mode == "path":
-                poses = path_poses(scene, np.random.default_rng([seed, _PATH_STREAM]), n_images, step=speed / fps)
+                path_rng = np.random.default_rng([seed, _PATH_STREAM])
+                poses = path_poses(scene, path_rng, n_images, step=speed / fps)
                 crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
             writer = _Writer(scene, build)
             for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):

@@ -1,0 +1,339 @@
+"""Safety suite, outputs: no write escapes OUT, no input is overwritten, --overwrite deletes only what
+the workbench wrote, folder outputs are atomic, symlinks lead only to real images, and what cannot be
+read safely (FIFOs, huge images, a full disk) is refused in one line.
+
+Each case runs a real ``lwb`` command through the ``guarded`` fixture (tests/conftest.py): exit code,
+one error line naming the file/field/value, sha256 of every input unchanged, nothing new outside OUT.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import struct
+import zlib
+from pathlib import Path
+
+import pytest
+
+from workbench.errors import InputError
+from workbench.io_utils import MANIFEST_NAME, output_folder, write_manifest
+
+RACCOON = Path(__file__).parent / "data" / "raccoon"
+
+
+@pytest.fixture
+def ds(tmp_path: Path) -> Path:
+    """A 3-image copy of the raccoon subset (annotations/ + images/), inside the sandbox."""
+    root = tmp_path / "ds"
+    for sub in ("annotations", "images"):
+        (root / sub).mkdir(parents=True)
+    for i in (1, 2, 3):
+        shutil.copy(RACCOON / "annotations" / f"raccoon-{i}.xml", root / "annotations")
+        shutil.copy(RACCOON / "images" / f"raccoon-{i}.jpg", root / "images")
+    return root
+
+
+# --- 3. an output that is an input, or lies inside an input folder, is refused before any work -------
+
+def _same_file_cases(tmp_path: Path, ds: Path) -> dict[str, tuple[list[str], list[Path], str, str]]:
+    """name -> (argv, inputs, the output argument named, the input argument named)."""
+    ckpt = tmp_path / "best.pt"
+    ranges = tmp_path / "r.csv"
+    cam = tmp_path / "cam.yaml"
+    poses = ds / "poses.csv"
+    for f in (ckpt, ranges, cam, poses):
+        f.write_text("x\n")
+    img = ds / "images" / "raccoon-1.jpg"
+    return {
+        "export --out the checkpoint": (["export", ckpt, "--out", ckpt], [ckpt], "--out", "MODEL"),
+        "preview onto an image": (["preview", ds, img], [ds], "OUT", "DATASET"),
+        "localize --out into the dataset": (["localize", "--annotations", ds, "--site", "ward", "--camera",
+                                              "robot-cam", "--out", poses], [ds], "--out", "--annotations"),
+        "validate --json into the dataset": (["validate", ds, "--json", ds / "x.xml"], [ds], "--json", "SRC"),
+        "trilaterate --out the ranges": (["trilaterate", "--ranges", ranges, "--site", "ward", "--out",
+                                          ranges], [ranges], "--out", "--ranges"),
+        "calibrate --out the camera": (["calibrate", ds, "--site", "ward", "--camera", cam, "--out", cam],
+                                       [ds, cam], "--out", "--camera"),
+        "stats --out the dataset": (["stats", ds, "--out", ds], [ds], "--out", "SRC"),
+        "predict into the image folder": (["predict", ckpt, ds / "images", "--out", ds / "images" / "p"],
+                                          [ds, ckpt], "--out", "IMAGES"),
+        "train into the dataset": (["train", ds, "--out", ds / "run"], [ds], "--out", "DATA"),
+        # a file read from a folder the workbench wrote (a render's poses.csv) makes it an input folder
+        "evaluate-poses into the dataset": (["evaluate-poses", poses, poses, "--out", ds / "eval"],
+                                            [ds], "--out", "ESTIMATES"),
+        "convert into the source": (["convert", ds, "--to", "yolo", ds / "yolo"], [ds], "OUT", "SRC"),
+        "split into the source": (["split", ds, ds / "split"], [ds], "OUT", "SRC"),
+        "augment into the source": (["augment", ds, "-k", "1", ds / "aug"], [ds], "OUT", "DATASET"),
+        "validate --fix into the source": (["validate", ds, "--fix", ds / "fixed"], [ds], "--fix", "SRC"),
+        "one file for two outputs": (["validate", ds, "--json", tmp_path / "a", "--csv", tmp_path / "a"],
+                                     [ds], "--csv", ""),
+    }
+
+
+CASES = ["export --out the checkpoint", "preview onto an image", "localize --out into the dataset",
+         "validate --json into the dataset", "trilaterate --out the ranges", "calibrate --out the camera",
+         "stats --out the dataset", "predict into the image folder", "train into the dataset",
+         "evaluate-poses into the dataset", "convert into the source", "split into the source",
+         "augment into the source", "validate --fix into the source", "one file for two outputs"]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_an_output_that_is_an_input_is_refused_before_any_work(case, tmp_path, ds, guarded):
+    argv, inputs, out_arg, in_arg = _same_file_cases(tmp_path, ds)[case]
+    write_manifest(ds, "synth")  # as a render would leave it
+    r = guarded(argv, inputs=[*inputs, tmp_path / "best.pt", tmp_path / "r.csv", tmp_path / "cam.yaml"])
+    r.expect_error(2, f"{out_arg}:", in_arg, "never modified" if in_arg else "also the output")
+
+
+def test_a_hard_link_to_an_input_counts_as_the_input(tmp_path, guarded):
+    ckpt = tmp_path / "best.pt"
+    ckpt.write_bytes(b"weights")
+    os.link(ckpt, tmp_path / "alias.onnx")
+    guarded(["export", ckpt, "--out", tmp_path / "alias.onnx"], inputs=[tmp_path]).expect_error(
+        2, "--out: output is the input MODEL")
+
+
+# --- 4. --overwrite removes only what the workbench wrote ---------------------------------------------
+
+def _foreign(out: Path) -> list[Path]:
+    files = [out / "notes.txt", out / "config.yaml", out / "images" / "my_holiday_photo.jpg"]
+    for f in files:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("mine")
+    return files
+
+
+OVERWRITE_CASES = {
+    "convert": lambda ds, out: ["convert", ds, "--to", "yolo", out, "--overwrite", "-q"],
+    "validate --fix": lambda ds, out: ["validate", ds, "--fix", out, "--overwrite", "-q"],
+    "augment": lambda ds, out: ["augment", ds, "-k", "1", out, "--overwrite", "-q"],
+    "synth": lambda ds, out: ["synth", "ward", "robot-cam", out, "--images", "1", "--overwrite",
+                              "--no-progress"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(OVERWRITE_CASES))
+def test_overwrite_refuses_a_folder_holding_files_it_did_not_write(command, tmp_path, ds, guarded):
+    out = tmp_path / "out"
+    mine = _foreign(out)
+    r = guarded(OVERWRITE_CASES[command](ds, out), inputs=[ds, out], outputs=[])
+    r.expect_error(2, str(out), "--overwrite replaces only files the workbench wrote", "3 others",
+                   "notes.txt")
+    assert all(f.read_text() == "mine" for f in mine)
+
+
+@pytest.mark.parametrize("command", sorted(OVERWRITE_CASES))
+def test_overwrite_replaces_an_earlier_output_exactly(command, tmp_path, ds, capsys):
+    from workbench.cli import main
+
+    out = tmp_path / "out"
+    argv = [str(a) for a in OVERWRITE_CASES[command](ds, out)]
+    first = [a for a in argv if a != "--overwrite"]
+    assert main(first) in (0, 1)  # validate --fix exits 1 for what no fix resolves
+    assert (out / MANIFEST_NAME).is_file()
+    assert main(first) == 2 and "output folder is not empty" in capsys.readouterr().err
+    (out / "stale.txt").write_text("left by hand")
+    assert main(argv) == 2 and "stale.txt" in capsys.readouterr().err
+    (out / "stale.txt").unlink()
+    assert main(argv) in (0, 1)
+    assert not [p for p in tmp_path.iterdir() if ".lwb-" in p.name]  # no build folder, no lock left
+
+
+# --- 5. folder outputs are atomic ----------------------------------------------------------------------
+
+def test_a_failed_convert_leaves_no_output(tmp_path, ds, guarded):
+    (ds / "images" / "raccoon-3.jpg").unlink()  # the third image's annotation names a missing file
+    r = guarded(["convert", ds, "--to", "voc", tmp_path / "out", "-q"], inputs=[ds])
+    assert r.code != 0
+    assert not (tmp_path / "out").exists()  # no empty Annotations/ or JPEGImages/ either
+
+
+def test_an_interrupted_convert_leaves_nothing_that_looks_complete(tmp_path, ds, monkeypatch, capsys):
+    from workbench import io_utils
+    from workbench.cli import main
+
+    calls = []
+
+    def dying_copy(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # as a kill would, half-way through the images
+        return real_copy(src, dst)
+
+    real_copy = io_utils.atomic_copy
+    monkeypatch.setattr(io_utils, "atomic_copy", dying_copy)
+    assert main(["convert", str(ds), "--to", "yolo", str(tmp_path / "out"), "-q"]) == 130
+    assert not (tmp_path / "out").exists()
+    monkeypatch.setattr(io_utils, "atomic_copy", real_copy)
+    assert main(["convert", str(ds), "--to", "yolo", str(tmp_path / "out"), "-q"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "out"]
+
+
+def test_a_second_run_into_the_same_out_is_refused_while_the_first_writes(tmp_path, ds, guarded):
+    out = tmp_path / "out"
+    with output_folder(out, command="test") as build:  # the first run, still writing
+        (build / "half.txt").write_text("...")
+        r = guarded(["convert", ds, "--to", "yolo", out, "-q"], inputs=[ds], outputs=[out])
+        r.expect_error(2, str(out), "another lwb run is writing this output folder now")
+    assert (out / "half.txt").is_file() and len(os.listdir(out)) == 2  # the first run's files alone
+
+
+def test_a_build_folder_left_by_a_killed_run_is_swept(tmp_path, ds, capsys):
+    from workbench.cli import main
+
+    stale = tmp_path / ".out.lwb-build-abc123"
+    stale.mkdir()
+    (stale / "x.jpg").write_bytes(b"half")
+    assert main(["convert", str(ds), "--to", "coco", str(tmp_path / "out"), "-q"]) == 0
+    assert not stale.exists()
+
+
+def test_disk_full_is_one_line_and_leaves_no_partial_output(tmp_path, ds, monkeypatch, guarded):
+    from workbench import io_utils
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+
+    monkeypatch.setattr(io_utils, "atomic_copy", full)
+    r = guarded(["convert", ds, "--to", "voc", tmp_path / "out", "-q"], inputs=[ds])
+    r.expect_error(2, "no space left on device while writing", "raccoon-1.jpg")
+    assert not (tmp_path / "out").exists()
+
+
+def test_output_folder_is_renamed_in_only_on_success(tmp_path):
+    out = tmp_path / "o"
+    with pytest.raises(RuntimeError), output_folder(out) as build:
+        (build / "a.txt").write_text("a")
+        raise RuntimeError("boom")
+    assert not out.exists() and os.listdir(tmp_path) == []
+    with output_folder(out) as build:
+        (build / "a.txt").write_text("a")
+    assert sorted(os.listdir(out)) == [MANIFEST_NAME, "a.txt"]
+
+
+# --- 2. symbolic links: followed to real images only ---------------------------------------------------
+
+@pytest.fixture
+def leaky(tmp_path: Path, ds: Path) -> Path:
+    """ds with images/raccoon-1.jpg a link to a secret text file outside it (as to /etc/passwd)."""
+    secret = tmp_path / "secret" / "passwd"
+    secret.parent.mkdir()
+    secret.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    (ds / "images" / "raccoon-1.jpg").unlink()
+    (ds / "images" / "raccoon-1.jpg").symlink_to(secret)
+    return ds
+
+
+@pytest.mark.parametrize("command", ["convert", "augment"])
+def test_a_link_to_a_file_that_is_no_image_is_never_copied(command, tmp_path, leaky, guarded):
+    out = tmp_path / "out"
+    argv = (["convert", leaky, "--to", "yolo", out] if command == "convert" else
+            ["augment", leaky, "-k", "1", out])
+    r = guarded([*argv, "-q"], inputs=[leaky, tmp_path / "secret"])
+    assert r.code != 0 and "Traceback" not in r.err
+    assert "raccoon-1.jpg" in r.err
+    assert not out.exists()
+    copies = [p for p in tmp_path.rglob("*") if p.is_file() and not p.is_symlink() and "secret" not in p.parts
+              and "root:x:0" in p.read_text(errors="ignore")]
+    assert not copies
+
+
+def test_validate_names_the_link_to_a_non_image(leaky, capsys):
+    from workbench.cli import main
+
+    assert main(["validate", str(leaky), "-q"]) == 1
+    from workbench.datasets.validate import validate
+
+    found = [f for f in validate(leaky).findings if f.code == "image_undecodable"]
+    assert len(found) == 1 and "not an image by its content" in found[0].message
+
+
+def test_links_to_real_images_are_followed_and_counted(tmp_path, ds, capsys):
+    from workbench.cli import main
+
+    linked = tmp_path / "linked"
+    assert main(["convert", str(ds), "--to", "yolo", str(linked), "--link", "symlink", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["validate", str(linked), "-q"]) == 0  # a link to a real image is no fatal finding
+    assert main(["convert", str(linked), "--to", "voc", str(tmp_path / "back"), "-q"]) == 0
+    printed = capsys.readouterr().out
+    assert "3 images are symbolic links leading outside the source folder (followed" in printed
+    assert len(list((tmp_path / "back" / "JPEGImages").glob("*.jpg"))) == 3
+    # lwb validate's checks run first: each refused link is a fatal finding, listed (exit 1, as validate)
+    strict = ["convert", str(linked), "--to", "voc", str(tmp_path / "strict"), "--no-follow-symlinks"]
+    assert main(strict) == 1
+    assert "through a symbolic link (--no-follow-symlinks)" in capsys.readouterr().err
+    assert not (tmp_path / "strict").exists()
+
+
+def test_an_images_folder_linked_to_shared_storage_is_read(tmp_path, ds, capsys):
+    from workbench.cli import main
+
+    shared = tmp_path / "shared_images"
+    shutil.move(ds / "images", shared)
+    (ds / "images").symlink_to(shared, target_is_directory=True)
+    assert main(["validate", str(ds), "-q"]) == 0
+    assert main(["convert", str(ds), "--to", "coco", str(tmp_path / "c"), "-q"]) == 0
+    assert main(["validate", str(ds), "-q", "--no-follow-symlinks"]) == 1
+
+
+# --- 8. what cannot be read safely: FIFOs, images too large to decode ---------------------------------
+
+def _huge_png(path: Path, side: int = 50000) -> Path:
+    """A PNG whose header declares side x side pixels (the file itself is a few bytes)."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", side, side, 8, 2, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64))
+                     + chunk(b"IEND", b""))
+    return path
+
+
+@pytest.mark.parametrize("command", ["preview", "stats", "validate --decode", "augment"])
+def test_an_image_too_large_is_refused_from_its_header(command, tmp_path, ds, guarded):
+    shutil.copy(ds / "annotations" / "raccoon-1.xml", ds / "annotations" / "huge.xml")
+    text = (ds / "annotations" / "huge.xml").read_text().replace("raccoon-1.jpg", "huge.png")
+    (ds / "annotations" / "huge.xml").write_text(text.replace("<width>650</width>", "<width>50000</width>")
+                                                 .replace("<height>417</height>", "<height>50000</height>"))
+    _huge_png(ds / "images" / "huge.png")
+    out = tmp_path / "out"
+    argv = {"preview": ["preview", ds, out / "p.png"], "stats": ["stats", ds, "--out", out],
+            "validate --decode": ["validate", ds, "--decode"],
+            "augment": ["augment", ds, "-k", "1", out, "-q"]}
+    r = guarded(argv[command], inputs=[ds], outputs=[out])
+    assert "Traceback" not in r.err
+    if command == "preview":
+        r.expect_error(2, "huge.png", "50000 x 50000", "above the limit")
+    elif command == "stats":  # stats goes on, and counts the image it could not hash
+        assert r.code == 0 and "not hashed: images/huge.png" in r.out
+    elif command == "augment":  # a fatal finding, listed, and nothing written
+        r.expect_error(1, "huge.png", "50000 x 50000", "above the limit")
+        assert not out.exists()
+    else:
+        assert r.code == 1 and "huge.png" in r.out and "above the limit" in r.out
+
+
+@pytest.mark.parametrize("command", ["preview", "validate", "convert"])
+def test_a_fifo_named_like_an_image_never_hangs(command, tmp_path, ds, guarded):
+    (ds / "images" / "raccoon-2.jpg").unlink()
+    os.mkfifo(ds / "images" / "raccoon-2.jpg")
+    out = tmp_path / "out"
+    argv = {"preview": ["preview", ds, out / "p.png"], "validate": ["validate", ds],
+            "convert": ["convert", ds, "--to", "yolo", out, "-q"]}[command]
+    r = guarded(argv, inputs=[ds / "annotations"], outputs=[out])  # (sha256 of a FIFO would block too)
+    assert r.code in (1, 2) and "Traceback" not in r.err
+    assert "raccoon-2.jpg" in r.out + r.err and "not a regular file" in r.out + r.err
+
+
+def test_read_bgr_refuses_from_the_header(tmp_path, monkeypatch):
+    from workbench.images import read_bgr
+
+    with pytest.raises(InputError, match=r"huge\.png: image is 50000 x 50000 = 2500 megapixels, above the "
+                                         r"limit of 100 \(set LWB_MAX_IMAGE_PIXELS"):
+        read_bgr(_huge_png(tmp_path / "huge.png"))
+    monkeypatch.setenv("LWB_MAX_IMAGE_PIXELS", "100")
+    with pytest.raises(InputError, match=r"raccoon-1\.jpg: image is 650 x 417"):
+        read_bgr(RACCOON / "images" / "raccoon-1.jpg")
