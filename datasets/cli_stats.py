@@ -116,7 +116,10 @@ def _run_stats(args: argparse.Namespace) -> int:
             print(f"  {len(stats.unhashed)} images could not be read and were not hashed: "
                   + ", ".join(stats.unhashed[:5]) + (" ..." if len(stats.unhashed) > 5 else ""))
     if args.out is not None:
-        written = write_stats(stats, args.out, bins=args.bins)
+        from workbench.io_utils import output_folder
+
+        with output_folder(args.out, overwrite=True, command="stats") as build:  # replaces only its own
+            written = write_stats(stats, build, bins=args.bins)
         print(f"\n{len(written)} files written to {args.out}")
     return 0
 
@@ -129,7 +132,10 @@ def _run_split(args: argparse.Namespace) -> int:
     ds = _load(args, lenient=False)
     out = split_dataset(ds, val=args.val, test=args.test, seed=args.seed, group_key=args.group,
                         dedup=not args.no_dedup, max_distance=args.max_distance, progress=not args.quiet)
-    write_split(out, args.out)
+    from workbench.io_utils import output_folder
+
+    with output_folder(args.out, overwrite=True, command="split") as build:  # replaces only its own
+        write_split(out, build)
     info = out.info["split"]
     with pd.option_context("display.width", 200, "display.max_rows", 500, "display.max_columns", 20):
         print(split_summary(out).to_string(index=False))

@@ -365,8 +365,8 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
     """Write the split of ``ds`` into ``out`` without copying an image; the files written by role.
 
     - ``train.txt``, ``val.txt`` (and ``test.txt`` when the split has one): absolute image paths,
-      and ``data.yaml`` naming them with ``path``, ``train``, ``val``, ``test``, ``names`` as
-      Ultralytics reads them;
+      and ``data.yaml`` naming them with ``train``, ``val``, ``test``, ``names`` as Ultralytics
+      reads them (no ``path``: the lists are found from the YAML's own folder);
     - ``ImageSets/Main/{train,val,test,trainval}.txt``: VOC image ids;
     - ``split_summary.csv`` (:func:`split_summary`), ``assignments.csv`` (image, split) and, for a
       split made by :func:`split_dataset`, ``split.json`` (its settings, groups, duplicate clusters
@@ -428,7 +428,7 @@ def _write_data_yaml(ds: Dataset, out: Path, lists: list[str]) -> Path:
     from workbench.config import dump_yaml  # quotes a class named 1e5, which the reader takes for a float
     from workbench.io_utils import atomic_write_text
 
-    data: dict[str, Any] = {"path": str(out)}
+    data: dict[str, Any] = {}  # no `path`: Ultralytics resolves the lists from the YAML's own folder
     data.update({s: f"{s}.txt" for s in lists})
     data["names"] = dict(enumerate(_class_list(ds)))
     atomic_write_text(out / "data.yaml", dump_yaml(data))

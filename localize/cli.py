@@ -164,6 +164,26 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
     return from_mapping(RangingSettings, data, file=args.config)
 
 
+def _write_pose_evaluation(ev: Any, out: Path) -> None:
+    import math
+
+    from workbench.io_utils import atomic_write_json
+
+    from .evaluate import METRIC_COLUMNS, plot_error_cdf
+    from .io import write_csv
+
+    def clean(v: Any) -> Any:
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+
+    atomic_write_json(out / "pose_metrics.json", {
+        "metrics": [{k: clean(v) for k, v in m.items()} for m in ev.metrics],
+        "range_mape_pct": ev.range_mape_pct, "n_ranges": ev.n_ranges, "unmatched": ev.unmatched,
+        "units": ev.units or None})
+    write_csv(out / "pose_metrics.csv", ev.metrics, METRIC_COLUMNS)
+    write_csv(out / "pose_errors.csv", ev.errors, ("image", "solver", "status", "error", "heading_error_deg"))
+    plot_error_cdf(ev, out / "pose_error_cdf.png")
+
+
 def _images(paths: list[Path]) -> list[tuple[Path, str]]:
     from workbench.errors import InputError
 
@@ -340,11 +360,10 @@ def _rendered_distances(captures: Path) -> Path | None:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from workbench.io_utils import atomic_write_json
     from workbench.site import load_site
 
-    from .evaluate import METRIC_COLUMNS, evaluate_poses, plot_error_cdf
-    from .io import format_table, write_csv
+    from .evaluate import evaluate_poses
+    from .io import format_table
 
     site = load_site(args.site) if args.site else None
     ev = evaluate_poses(args.estimates, args.truth, ranges=args.ranges, site=site)
@@ -357,18 +376,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(f"{len(ev.unmatched)} estimated image(s) have no truth row and were not scored: "
               f"{', '.join(ev.unmatched[:5])}{' ...' if len(ev.unmatched) > 5 else ''}")
     if args.out:
-        import math
+        from workbench.io_utils import output_folder
 
-        def clean(v: Any) -> Any:
-            return None if isinstance(v, float) and not math.isfinite(v) else v
-
-        atomic_write_json(args.out / "pose_metrics.json", {
-            "metrics": [{k: clean(v) for k, v in m.items()} for m in ev.metrics],
-            "range_mape_pct": ev.range_mape_pct, "n_ranges": ev.n_ranges, "unmatched": ev.unmatched,
-            "units": ev.units or None})
-        write_csv(args.out / "pose_metrics.csv", ev.metrics, METRIC_COLUMNS)
-        write_csv(args.out / "pose_errors.csv", ev.errors, ("image", "solver", "status", "error",
-                                                            "heading_error_deg"))
-        plot_error_cdf(ev, args.out / "pose_error_cdf.png")
+        with output_folder(args.out, overwrite=True, command="evaluate-poses") as build:
+            _write_pose_evaluation(ev, build)
         print(f"wrote {args.out}/pose_metrics.json, pose_metrics.csv, pose_errors.csv, pose_error_cdf.png")
     return 0

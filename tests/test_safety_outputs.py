@@ -141,6 +141,25 @@ def test_overwrite_replaces_an_earlier_output_exactly(command, tmp_path, ds, cap
     assert not [p for p in tmp_path.iterdir() if ".lwb-" in p.name]  # no build folder, no lock left
 
 
+REPORT_CASES = {  # report folders: a rerun replaces the command's own earlier output, nothing else
+    "stats --out": lambda ds, out: ["stats", ds, "--out", out, "-q"],
+    "split": lambda ds, out: ["split", ds, out, "-q"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(REPORT_CASES))
+def test_report_folders_replace_only_their_own_output(command, tmp_path, ds, capsys):
+    from workbench.cli import main
+
+    out = tmp_path / "out"
+    argv = [str(a) for a in REPORT_CASES[command](ds, out)]
+    assert main(argv) == 0 and (out / MANIFEST_NAME).is_file()
+    assert main(argv) == 0  # a rerun replaces its own files
+    (out / "notes.txt").write_text("mine")
+    assert main(argv) == 2 and "notes.txt" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine"
+
+
 # --- 5. folder outputs are atomic ----------------------------------------------------------------------
 
 def test_a_failed_convert_leaves_no_output(tmp_path, ds, guarded):

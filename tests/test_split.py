@@ -226,7 +226,7 @@ def test_write_split_lists_yaml_and_voc_sets(tmp_path: Path) -> None:
     out = tmp_path / "out"
     written = write_split(ds, out)
     data = yaml.safe_load((out / "data.yaml").read_text())
-    assert data == {"path": str(out.absolute()), "train": "train.txt", "val": "val.txt", "test": "test.txt",
+    assert data == {"train": "train.txt", "val": "val.txt", "test": "test.txt",
                     "names": {0: "b", 1: "a"}}
     for s in ("train", "val", "test"):
         listed = (out / f"{s}.txt").read_text().splitlines()

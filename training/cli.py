@@ -197,6 +197,8 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 
 
 def _val(args: argparse.Namespace) -> int:
+    from workbench.io_utils import output_folder, published_path
+
     from .evaluate import evaluate_detections, format_table, write_report
     from .predict import predict_dataset
 
@@ -208,19 +210,23 @@ def _val(args: argparse.Namespace) -> int:
     metrics = evaluate_detections(ds, detections, conf=conf)
     metrics["model"], metrics["data"] = str(args.model), str(args.data)
     out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
-    paths = write_report(metrics, out, plots=args.plots)
+    with output_folder(out, overwrite=True, command="val") as build:  # a rerun replaces its own report
+        paths = write_report(metrics, build, plots=args.plots)
     print(format_table(metrics))
-    print(f"report: {', '.join(str(p) for p in paths.values())}")
+    print(f"report: {', '.join(str(published_path(p)) for p in paths.values())}")
     return 0
 
 
 def _predict(args: argparse.Namespace) -> int:
+    from workbench.io_utils import output_folder
+
     from .predict import write_predictions
 
     detector = load_detector(args.model, args)
-    result = write_predictions(detector, args.images, args.out, batch=args.batch, draw=args.draw)
+    with output_folder(args.out, overwrite=True, command="predict") as build:  # a rerun replaces its own
+        result = write_predictions(detector, args.images, build, batch=args.batch, draw=args.draw)
     print(
-        f"{result['detections']} detections in {result['images']} images; written to {result['out']} "
+        f"{result['detections']} detections in {result['images']} images; written to {args.out} "
         "(predictions.json, voc/, yolo/, images/)"
     )
     return 0

@@ -21,6 +21,7 @@ from . import analysis, figures
 from .camera import Camera, load_camera
 from .config import require, require_choice
 from .errors import InputError
+from .io_utils import check_output_folder, output_folder, published_path
 from .report import Report
 from .site import Site, load_site
 
@@ -119,6 +120,7 @@ def run_report(
     site, camera = load_site(s.site), load_camera(s.camera)
     names = _solvers(s.solvers)
     require_choice(s.primary, "primary", names)
+    check_output_folder(s.out, overwrite=True)  # before the long work: OUT holds only an earlier report
     if detections is None:
         probe = _model_classes(s.model)
         site.check_classes(probe, what="model")
@@ -151,9 +153,13 @@ def run_report(
     ranging = analysis.ranging_comparison(ds, truth, site, camera)
     if on_report is not None:
         on_report()
-    result = _write(s, site, camera, ds, detections, truth, metrics, runs, summary, boxes, ranging, visible)
-    _write_tables(s.out, runs, metrics)
-    return result
+    # built beside OUT and renamed in: a rerun replaces only its own earlier report, an interrupted one
+    # leaves OUT as it was
+    with output_folder(s.out, overwrite=True, command="report") as build:
+        result = _write(replace(s, out=build), site, camera, ds, detections, truth, metrics, runs, summary,
+                        boxes, ranging, visible)
+        _write_tables(build, runs, metrics)
+    return replace(result, out=Path(s.out), html=published_path(result.html))
 
 
 def detector_ranging(s: ReportSettings) -> Any:
