@@ -92,16 +92,21 @@ def _command(kind: str, model: Path, data: Path, tmp: Path) -> tuple[list, list[
 # --- checkpoints: what the file holds ------------------------------------------------------------
 
 
-def _edit(state: dict, **changes) -> dict:
-    out = dict(state)
+def _edited(d: dict, nested: str, changes: dict) -> dict:
+    """A copy of ``d`` with ``changes``: ``"<nested>.key"`` edits inside d[nested], _DROP removes."""
+    out = dict(d)
     for key, value in changes.items():
-        if key.startswith("settings."):
-            out["settings"] = {**out["settings"], key.split(".", 1)[1]: value}
+        if key.startswith(f"{nested}."):
+            out[nested] = {**out[nested], key.split(".", 1)[1]: value}
         elif value is _DROP:
             out.pop(key)
         else:
             out[key] = value
     return out
+
+
+def _edit(state: dict, **changes) -> dict:
+    return _edited(state, "settings", changes)
 
 
 _DROP = object()
@@ -380,15 +385,7 @@ def _with_metadata(onnx_bytes: bytes, doc, path: Path) -> Path:
 
 
 def _meta(d: dict, **changes) -> dict:
-    out = dict(d)
-    for key, value in changes.items():
-        if key.startswith("decode."):
-            out["decode"] = {**out["decode"], key.split(".", 1)[1]: value}
-        elif value is _DROP:
-            out.pop(key)
-        else:
-            out[key] = value
-    return out
+    return _edited(d, "decode", changes)
 
 
 K = "landmark_workbench"
@@ -648,21 +645,9 @@ def test_training_refuses_when_no_image_decodes(tmp_path):
 # --- images the detector commands must not hang on or decode: a FIFO, a 50000 x 50000 header ------
 
 
-def _huge_png(path: Path, side: int = 50000) -> None:
-    import struct
-    import zlib
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    ihdr = struct.pack(">IIBBBBB", side, side, 8, 2, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64))
-                     + chunk(b"IEND", b""))
-
-
 @pytest.mark.parametrize("image", ["fifo", "huge"])
 @pytest.mark.parametrize("command", ["predict", "localize"])
-def test_detector_commands_refuse_unsafe_images(guarded, case, base, image, command):
+def test_detector_commands_refuse_unsafe_images(guarded, case, base, image, command, huge_png):
     import os
 
     tmp, data = case
@@ -674,7 +659,7 @@ def test_detector_commands_refuse_unsafe_images(guarded, case, base, image, comm
     if image == "fifo":
         os.mkfifo(images / name)
     else:
-        _huge_png(images / name)
+        huge_png(images / name)
     argv, outputs = _command(command, model, data, tmp)
     argv = [images / name if a == data / "JPEGImages" else a for a in argv]  # named, not listed
     r = guarded(argv, inputs=[model, data], outputs=outputs)

@@ -11,8 +11,6 @@ from __future__ import annotations
 import errno
 import os
 import shutil
-import struct
-import zlib
 from pathlib import Path
 
 import pytest
@@ -300,24 +298,13 @@ def test_an_images_folder_linked_to_shared_storage_is_read(tmp_path, ds, capsys)
 
 # --- 8. what cannot be read safely: FIFOs, images too large to decode ---------------------------------
 
-def _huge_png(path: Path, side: int = 50000) -> Path:
-    """A PNG whose header declares side x side pixels (the file itself is a few bytes)."""
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    ihdr = struct.pack(">IIBBBBB", side, side, 8, 2, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64))
-                     + chunk(b"IEND", b""))
-    return path
-
-
 @pytest.mark.parametrize("command", ["preview", "stats", "validate --decode", "augment"])
-def test_an_image_too_large_is_refused_from_its_header(command, tmp_path, ds, guarded):
+def test_an_image_too_large_is_refused_from_its_header(command, tmp_path, ds, guarded, huge_png):
     shutil.copy(ds / "annotations" / "raccoon-1.xml", ds / "annotations" / "huge.xml")
     text = (ds / "annotations" / "huge.xml").read_text().replace("raccoon-1.jpg", "huge.png")
     (ds / "annotations" / "huge.xml").write_text(text.replace("<width>650</width>", "<width>50000</width>")
                                                  .replace("<height>417</height>", "<height>50000</height>"))
-    _huge_png(ds / "images" / "huge.png")
+    huge_png(ds / "images" / "huge.png")
     out = tmp_path / "out"
     argv = {"preview": ["preview", ds, out / "p.png"], "stats": ["stats", ds, "--out", out],
             "validate --decode": ["validate", ds, "--decode"],
@@ -347,12 +334,12 @@ def test_a_fifo_named_like_an_image_never_hangs(command, tmp_path, ds, guarded):
     assert "raccoon-2.jpg" in r.out + r.err and "not a regular file" in r.out + r.err
 
 
-def test_read_bgr_refuses_from_the_header(tmp_path, monkeypatch):
+def test_read_bgr_refuses_from_the_header(tmp_path, monkeypatch, huge_png):
     from workbench.images import read_bgr
 
     with pytest.raises(InputError, match=r"huge\.png: image is 50000 x 50000 = 2500 megapixels, above the "
                                          r"limit of 100 \(set LWB_MAX_IMAGE_PIXELS"):
-        read_bgr(_huge_png(tmp_path / "huge.png"))
+        read_bgr(huge_png(tmp_path / "huge.png"))
     monkeypatch.setenv("LWB_MAX_IMAGE_PIXELS", "100")
     with pytest.raises(InputError, match=r"raccoon-1\.jpg: image is 650 x 417"):
         read_bgr(RACCOON / "images" / "raccoon-1.jpg")
