@@ -343,3 +343,16 @@ def test_read_bgr_refuses_from_the_header(tmp_path, monkeypatch, huge_png):
     monkeypatch.setenv("LWB_MAX_IMAGE_PIXELS", "100")
     with pytest.raises(InputError, match=r"raccoon-1\.jpg: image is 650 x 417"):
         read_bgr(RACCOON / "images" / "raccoon-1.jpg")
+
+
+def test_disk_full_while_rendering_is_one_line_and_leaves_no_output(tmp_path, monkeypatch, guarded):
+    from workbench.datasets.synth import write
+
+    def full(path, data):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(write, "atomic_write_bytes", full)
+    out = tmp_path / "ward"
+    r = guarded(["synth", "ward", "robot-cam", out, "--images", "2", "--no-progress"], inputs=[])
+    r.expect_error(2, "no space left on device while writing", "ward-s0-000000.jpg")
+    assert sorted(os.listdir(tmp_path)) == []
