@@ -21,6 +21,7 @@ import pandas as pd
 
 from workbench.annotations import Dataset
 from workbench.io_utils import atomic_open, atomic_write_json
+from workbench.plotting import subplots
 
 SPLITS = ("train", "val", "test")  # listed first, in this order; other split names follow as met
 ALL = "all"
@@ -247,10 +248,6 @@ def plot_histograms(
     boxes: pd.DataFrame, classes: Sequence[str], quantity: str, path: str | Path, *, bins: int = 30
 ) -> None:
     """One PNG of ``quantity`` histograms, a panel per class (shared bins), written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
     classes = list(classes) or ["(no classes)"]
@@ -258,7 +255,7 @@ def plot_histograms(
     nrows = math.ceil(len(classes) / ncols)
     values = boxes[quantity].to_numpy(dtype=float)
     edges = _bins(values, quantity, bins)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 2.4 * nrows), squeeze=False, sharex=True)
+    fig, axes = subplots(nrows, ncols, figsize=(3.2 * ncols, 2.4 * nrows), squeeze=False, sharex=True)
     subs = (1.0, 2.0, 5.0) if edges[-1] / max(edges[0], 1e-12) <= 100 else (1.0,)  # readable log ticks
     unit = {"width": " (px)", "height": " (px)", "area": " (px², log)", "aspect": " (w/h, log)"}[quantity]
     for ax, name in zip(axes.flat, classes):
@@ -278,8 +275,5 @@ def plot_histograms(
     for ax in axes[-1]:
         ax.set_xlabel(f"box {quantity}{unit}", fontsize=8)
     fig.tight_layout()
-    try:
-        with atomic_open(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=100)
-    finally:
-        plt.close(fig)
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=100)

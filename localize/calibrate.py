@@ -31,6 +31,7 @@ from workbench.annotations import Dataset
 from workbench.camera import Calibration, Camera, reference_focal_length
 from workbench.config import require_choice, suggest
 from workbench.errors import InputError
+from workbench.plotting import subplots
 from workbench.site import Site
 from workbench.units import unit_scale
 
@@ -223,17 +224,13 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
 
     Distances are shown in ``units`` (``scale`` metres each, a site's ``units`` and ``scale``).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from workbench.io_utils import atomic_open
 
     n = max(len(fits), 1)
     cols = min(n, 4)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), dpi=110, squeeze=False)
+    fig, axes = subplots(rows, cols, figsize=(3.2 * cols, 2.8 * rows), dpi=110, squeeze=False)
     for ax, fit in zip(axes.flat, fits):
         mine = [c for c in captures if c.landmark == fit.landmark]
         x = np.array([scale / c.distance for c in mine])  # 1 / D in 1/units
@@ -256,6 +253,5 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png")
-    plt.close(fig)
     return Path(path)
 

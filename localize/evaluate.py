@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from workbench.errors import InputError
+from workbench.plotting import subplots
 from workbench.site import Site
 
 from .io import read_poses_csv
@@ -208,14 +209,9 @@ def evaluate_poses(
 
 def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
     """Empirical CDF of the position error of each solver's successful estimates (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from workbench.io_utils import atomic_open
 
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    fig, ax = subplots(figsize=(6, 4), dpi=120)
     curves = {m["solver"]: np.sort([r["error"] for r in evaluation.errors if r["solver"] == m["solver"]
                                     and r["status"] == "ok" and math.isfinite(r["error"])])
               for m in evaluation.metrics}
@@ -242,5 +238,4 @@ def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png")
-    plt.close(fig)
     return Path(path)

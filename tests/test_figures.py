@@ -32,3 +32,23 @@ def test_range_vs_height_keeps_its_scale_and_counts_what_it_puts_at_the_edge(out
 def test_range_vs_height_of_an_empty_table_draws_axes_only():
     fig = figures.range_vs_height(pd.DataFrame({"height_err_pct": [], "range_err_det_pct": []}))
     assert fig.axes[0].get_xlabel() == "box height error (%)"
+
+
+def test_library_figures_leave_matplotlibs_global_state_alone(tmp_path):
+    """No backend switch (a notebook keeps its own) and no figure left in pyplot's registry."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    from workbench.localize.evaluate import PoseEvaluation, plot_error_cdf
+    from workbench.plotting import subplots
+
+    before = matplotlib.get_backend()
+    open_before = plt.get_fignums()
+    fig, ax = subplots(figsize=(2, 2))
+    ax.plot([0, 1], [0, 1])
+    fig.savefig(tmp_path / "a.png")
+    ev = PoseEvaluation(metrics=[{"solver": "ransac", "n_images": 1}], errors=[
+        {"image": "a", "solver": "ransac", "status": "ok", "error": 0.1, "heading_error_deg": 1.0}])
+    plot_error_cdf(ev, tmp_path / "cdf.png")
+    assert (tmp_path / "a.png").stat().st_size > 0 and (tmp_path / "cdf.png").stat().st_size > 0
+    assert matplotlib.get_backend() == before and plt.get_fignums() == open_before

@@ -28,6 +28,7 @@ import numpy as np
 
 from workbench.annotations import Dataset
 from workbench.boxes import box_iou, xyxy_to_coco
+from workbench.plotting import subplots
 
 from .postprocess import Detections
 
@@ -433,16 +434,11 @@ def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True
 
 def plot_pr_curve(metrics: dict[str, Any], path: Path) -> None:
     """Precision-recall at IoU 0.5 per class (COCOeval's interpolated curves) and their mean."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from workbench.io_utils import atomic_open
 
     rec = np.asarray(metrics["pr_curve"]["recall"])
     curves = metrics["pr_curve"]["precision"]
-    fig, ax = plt.subplots(figsize=(7, 5), dpi=100)
+    fig, ax = subplots(figsize=(7, 5), dpi=100)
     for (name, prec), row in zip(curves.items(), metrics["per_class"]):
         if row["instances"]:
             ax.plot(rec, prec, lw=1, alpha=0.7, label=f"{name} {_fmt(row['ap50'])}")
@@ -463,4 +459,3 @@ def plot_pr_curve(metrics: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png")
-    plt.close(fig)

@@ -38,6 +38,7 @@ from torch import nn
 from workbench.annotations import Dataset
 from workbench.config import dump_yaml, from_mapping, to_dict
 from workbench.errors import ConfigError, InputError, WorkbenchError
+from workbench.plotting import subplots
 
 from .checkpoint import read_checkpoint, save_checkpoint
 from .data import DetectionDataset, collate, leave_out_undecodable, make_augmenter, split_train_val
@@ -727,17 +728,12 @@ def _write_history(out: Path, history: list[dict[str, Any]], *, plots: bool) -> 
 
 def plot_history(history: list[dict[str, Any]], path: Path) -> None:
     """One small plot per column of results.csv against the epoch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from workbench.io_utils import atomic_open
 
     keys = [k for k in dict.fromkeys(k for r in history for k in r) if k not in ("epoch", "seconds")]
     cols = 4
     rows = max(1, math.ceil(len(keys) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), dpi=90, squeeze=False)
+    fig, axes = subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), dpi=90, squeeze=False)
     for ax, key in zip(axes.flat, keys):
         pts = [(r["epoch"], r[key]) for r in history if key in r and not math.isnan(float(r[key]))]
         if pts:
@@ -749,4 +745,3 @@ def plot_history(history: list[dict[str, Any]], path: Path) -> None:
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png")
-    plt.close(fig)

@@ -9,16 +9,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .plotting import subplots
 from .site import Site
-
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _legend(ax: Any, **kwargs: Any) -> None:
@@ -31,8 +23,7 @@ def _legend(ax: Any, **kwargs: Any) -> None:
 
 def pr_curves(metrics: Mapping[str, Any]) -> Any:
     """Precision against recall per class (COCOeval at IoU 0.5)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = subplots(figsize=(6, 4.5))
     curve = metrics.get("pr_curve", {})
     recall = np.asarray(curve.get("recall", []), dtype=float)
     for name, prec in curve.get("precision", {}).items():
@@ -50,10 +41,9 @@ def pr_curves(metrics: Mapping[str, Any]) -> Any:
 
 
 def confusion(metrics: Mapping[str, Any]) -> Any:
-    plt = _plt()
     labels = metrics["confusion"]["labels"]
     m = np.asarray(metrics["confusion"]["matrix"], dtype=float)
-    fig, ax = plt.subplots(figsize=(0.5 * len(labels) + 2.5, 0.5 * len(labels) + 2))
+    fig, ax = subplots(figsize=(0.5 * len(labels) + 2.5, 0.5 * len(labels) + 2))
     ax.imshow(np.log1p(m), cmap="Blues")
     ax.set_xticks(range(len(labels)), [*labels[:-1], "missed"], rotation=60, ha="right", fontsize=7)
     ax.set_yticks(range(len(labels)), labels, fontsize=7)
@@ -67,8 +57,7 @@ def confusion(metrics: Mapping[str, Any]) -> Any:
 
 def box_errors(table: pd.DataFrame) -> Any:
     """|height error| % against true range, coloured by truncation, and against visible fraction."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = subplots(1, 2, figsize=(10, 4))
     if not table.empty:
         t = table[np.isfinite(table["true_range"])]
         for trunc, colour in ((False, "tab:blue"), (True, "tab:red")):
@@ -94,8 +83,7 @@ def box_errors(table: pd.DataFrame) -> Any:
 
 def range_vs_height(table: pd.DataFrame) -> Any:
     """Range error % against box-height error %, with the predicted relation dD/D = -dh/h drawn over it."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = subplots(figsize=(6, 4.5))
     t = (
         table[np.isfinite(table.get("range_err_det_pct", pd.Series(dtype=float)))]
         if not table.empty
@@ -125,8 +113,7 @@ def range_vs_height(table: pd.DataFrame) -> Any:
 
 def range_vs_distance(ranges: pd.DataFrame) -> Any:
     """Range error % against true range, for truth boxes and detector boxes."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = subplots(figsize=(6, 4.5))
     if not ranges.empty:
         ok = ranges[~ranges["gated"].astype(bool) & np.isfinite(ranges["range_err_pct"])]
         for source, marker in (("gt_boxes", "o"), ("detector", "x")):
@@ -142,9 +129,8 @@ def range_vs_distance(ranges: pd.DataFrame) -> Any:
 
 def error_cdfs(records: pd.DataFrame, solvers: Sequence[str]) -> Any:
     """Position-error CDF per solver; one panel per source (true ranges, truth boxes, detector boxes)."""
-    plt = _plt()
     sources = [s for s in ("true", "gt_boxes", "detector") if s in set(records["source"])]
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         1, max(len(sources), 1), figsize=(4.2 * max(len(sources), 1), 3.8), squeeze=False
     )
     for ax, source in zip(axes[0], sources):
@@ -185,11 +171,10 @@ def site_map(
 ) -> Any:
     """One pose on the map, like the reference works' figures: landmarks, range rings with their error
     bounds (``rings``: landmark, range, sigma in metres), the region, the estimates, the 95 % ellipse."""
-    plt = _plt()
     from matplotlib.patches import Ellipse
 
     s = site.scale
-    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fig, ax = subplots(figsize=(7.5, 5))
     _draw_site(ax, site, s)
     if region is not None and getattr(region, "cells", None) is not None and len(region.cells):
         c = np.asarray(region.cells) / s
@@ -242,7 +227,6 @@ def site_map(
 
 def error_heatmap(site: Site, records: pd.DataFrame, *, cell: float = 0.5, title: str = "") -> Any:
     """Median position error per floor cell (``cell`` metres) at the true camera positions."""
-    plt = _plt()
     s = site.scale
     x0, y0, x1, y1 = site.bounds
     nx, ny = max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell))
@@ -252,7 +236,7 @@ def error_heatmap(site: Site, records: pd.DataFrame, *, cell: float = 0.5, title
     iy = np.clip(((ok["true_y"] - y0) / cell).astype(int), 0, ny - 1)
     for (i, j), g in ok.groupby([iy, ix]):
         grid[i, j] = g["error"].median() / s
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, ax = subplots(figsize=(6, 5))
     im = ax.imshow(grid, origin="lower", extent=(x0 / s, x1 / s, y0 / s, y1 / s), cmap="viridis")
     fig.colorbar(im, ax=ax, label=f"median position error ({site.units})")
     _draw_site(ax, site, s)
@@ -262,8 +246,7 @@ def error_heatmap(site: Site, records: pd.DataFrame, *, cell: float = 0.5, title
 
 def calibration_fit(comparison: pd.DataFrame) -> Any:
     """Range MAPE per landmark for each ranging model (bars)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = subplots(figsize=(8, 4))
     if not comparison.empty:
         pivot = comparison.pivot_table(index="landmark", columns="model", values="mape_pct")
         pivot.plot.bar(ax=ax)

@@ -105,13 +105,10 @@ class Report:
 
     def figure(self, section: Section, name: str, fig: Figure, caption: str = "") -> Path:
         """Save a matplotlib figure as ``<name>.png`` now (atomically) and add it to the section."""
-        import matplotlib.pyplot as plt
-
         name = self._unique(name)
         path = self.out / f"{name}.png"
         with atomic_open(path, "wb") as fh:
             fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
-        plt.close(fig)
         section.items.append(_Figure(name, caption, path))
         return path
 
