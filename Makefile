@@ -16,8 +16,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/lwb demo $(ARGS)
 
+# The pytest script, not `python -m pytest`: -m would put the repository root on sys.path, and
+# `import datasets` would then find ./datasets instead of the installed packages.
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest $(ARGS)
+	$(VENV)/bin/pytest $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
