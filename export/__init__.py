@@ -10,7 +10,7 @@ from typing import Any
 
 _LAZY = {
     "OnnxDetector": "runtime",
-    "load_detector": "runtime",
+    "load_detector": "loader",
     "ModelMetadata": "metadata",
     "read_metadata": "metadata",
     "check_site": "metadata",

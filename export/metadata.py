@@ -33,14 +33,14 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from workbench.detection.decode import IOU, MAX_DET, STRIDES
+from workbench.detection.letterbox import PAD_VALUE
 from workbench.errors import InputError
 
 METADATA_KEY = "landmark_workbench"
 FORMAT = "landmark-workbench-onnx"
 SCHEMA = 1
 INPUT_NAME = "images"
-PAD_VALUE = 114
-STRIDES = (8, 16, 32)
 LETTERBOX_RULE = (
     "scale s = min(S / w, S / h); resize to round(w * s) x round(h * s) (cv2.INTER_AREA when shrinking, "
     "else INTER_LINEAR); paste at pad = ((S - new_w) // 2, (S - new_h) // 2) on an S x S canvas of "
@@ -56,14 +56,14 @@ OUTPUT_LAYOUTS: dict[str, dict[str, Any]] = {
         "layout": "rows: anchor points, stride 8 then 16 then 32, row-major (y outer, x inner); columns "
         "0..4*reg_max-1: logits of the left, top, right, bottom edge distributions (reg_max bins "
         "each, bin k = k strides); then num_classes class logits (sigmoid). Decode with "
-        "workbench.training.postprocess.decode_raw, then select_detections (with decode.merge).",
+        "workbench.detection.decode.decode_raw, then select_detections (with decode.merge).",
     },
     "unique": {
         "name": "detections",
         "shape": ["batch", "num_classes", 6],
         "layout": "row c is class c's best anchor: x1, y1, x2, y2 (letterbox pixels), score, class_id; "
         "keep rows with score >= conf; with decode.merge the box is the merged one "
-        "(workbench.training.postprocess.merge_boxes)",
+        "(workbench.detection.decode.merge_boxes)",
     },
     "nms": {
         "name": "detections",
@@ -71,7 +71,7 @@ OUTPUT_LAYOUTS: dict[str, dict[str, Any]] = {
         "layout": "one row per kept box of the whole batch: batch_index, x1, y1, x2, y2 (letterbox pixels), "
         "score, class_id; per-class NonMaxSuppression with the decode settings baked in, at most "
         "max_det boxes per class and image (sort by score and keep max_det per image); with "
-        "decode.merge the boxes are the merged ones (workbench.training.postprocess.merge_boxes)",
+        "decode.merge the boxes are the merged ones (workbench.detection.decode.merge_boxes)",
     },
 }
 
@@ -91,7 +91,7 @@ class ModelMetadata:
     reg_max: int
     variant: str = "raw"
     decode: dict[str, Any] = field(
-        default_factory=lambda: {"mode": "nms", "conf": 0.001, "iou": 0.6, "max_det": 100, "merge": True}
+        default_factory=lambda: {"mode": "nms", "conf": 0.001, "iou": IOU, "max_det": MAX_DET, "merge": True}
     )
     strides: tuple[int, ...] = STRIDES
     opset: int = 17

@@ -8,9 +8,9 @@ Sigmoid, Mul, Add, Concat, MaxPool, Resize, Slice, Reshape and Transpose that on
 ``cv2.dnn.readNetFromONNX`` both run.
 
 The ``--postprocess`` variant appends, with ``onnx.helper``, the decoding of
-:mod:`workbench.training.postprocess` to the raw graph (anchors and strides as constants), then the
+:mod:`workbench.detection.decode` to the raw graph (anchors and strides as constants), then the
 selection: per-class top-1 (``unique``) or ONNX ``NonMaxSuppression`` (``nms``), then, with
-``merge``, the box merging of :func:`workbench.training.postprocess.merge_boxes` (a batched
+``merge``, the box merging of :func:`workbench.detection.decode.merge_boxes` (a batched
 MatMul of the weights with the candidate boxes). Its output layouts are
 :data:`workbench.export.metadata.OUTPUT_LAYOUTS`.
 """
@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from workbench.training.postprocess import MERGE_POWER
+from workbench.detection.decode import MERGE_POWER, STRIDES, make_anchors
 
-from .metadata import INPUT_NAME, STRIDES, ModelMetadata, write_metadata
+from .metadata import INPUT_NAME, ModelMetadata, write_metadata
 
 RAW_OUTPUT = "raw"
 DET_OUTPUT = "detections"
@@ -69,8 +69,6 @@ def export_raw_proto(model: Any, imgsz: int, *, opset: int = 17, dynamic_batch: 
 
 
 def _anchor_constants(imgsz: int, strides: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    from workbench.training.postprocess import make_anchors
-
     points, stride = make_anchors(imgsz, strides)
     return points.astype(np.float32), stride.astype(np.float32)[:, None]  # (N, 2), (N, 1)
 

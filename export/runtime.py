@@ -1,12 +1,12 @@
 """The onnxruntime detector: onnxruntime, numpy and OpenCV only (a robot has no torch).
 
 :class:`OnnxDetector` reads the model's metadata (:mod:`workbench.export.metadata`), letterboxes
-with :mod:`workbench.training.letterbox`, runs onnxruntime (CUDA when the provider is present, else
-CPU) and decodes with :mod:`workbench.training.postprocess`, so it returns the same
-:class:`~workbench.training.postprocess.Detections`, in original-image pixels, as the torch
-``TorchDetector``; ``evaluate_detections`` and ``write_predictions`` take either.
-
-:func:`load_detector` picks the right one for a path: a torch checkpoint (a zip archive) or an ONNX file.
+with :mod:`workbench.detection.letterbox`, runs onnxruntime (CUDA when the provider is present, else
+CPU) and decodes with :mod:`workbench.detection.decode`, so it returns the same
+:class:`~workbench.detection.Detections`, in original-image pixels and named by the model's
+classes, as the torch ``TorchDetector``; ``evaluate_detections`` and ``write_predictions`` take
+either. Nothing here imports torch, not even inside a function: choosing between the two detectors
+for a model file is :func:`workbench.export.loader.load_detector`'s job.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from workbench.detection import Detections
+from workbench.detection.decode import CONF, IOU, MAX_DET, REG_MAX, decode_raw, select_detections
+from workbench.detection.letterbox import detections_from_letterbox, letterbox, read_rgb
+from workbench.detection.predictions import predict_dataset
 from workbench.errors import InputError
-from workbench.training.letterbox import boxes_from_letterbox, letterbox, read_rgb
-from workbench.training.postprocess import Detections, decode_raw, select_detections
 
 from .metadata import METADATA_KEY, ModelMetadata, metadata_from_map
-
-DEFAULT_REG_MAX = 16
 
 
 def default_providers() -> list[str]:
@@ -92,7 +92,7 @@ class OnnxDetector:
     ``conf``, ``iou``, ``max_det`` select the detections; ``unique`` (None: the model's decode mode)
     keeps at most one detection per class; ``decode`` (``"nms"`` or ``"unique"``) says the same in
     ``TorchDetector``'s words (give one of the two). ``merge`` (None: the model's) replaces each
-    selected box by the weighted mean of the boxes it overlaps (:mod:`workbench.training.postprocess`).
+    selected box by the weighted mean of the boxes it overlaps (:mod:`workbench.detection.decode`).
     ``imgsz``, ``classes`` and ``reg_max`` are needed only for models without our metadata (they
     override nothing otherwise; a mismatch is refused).
     """
@@ -102,10 +102,10 @@ class OnnxDetector:
         path: str | Path,
         *,
         providers: Sequence[str] | None = None,
-        conf: float = 0.25,
-        iou: float = 0.6,
+        conf: float = CONF,
+        iou: float = IOU,
         unique: bool | None = None,
-        max_det: int = 100,
+        max_det: int = MAX_DET,
         imgsz: int | None = None,
         classes: Sequence[str] | None = None,
         reg_max: int | None = None,
@@ -186,11 +186,11 @@ class OnnxDetector:
             raise InputError(
                 f"the model has no Landmark Workbench metadata ({METADATA_KEY!r}); pass "
                 + " and ".join(n for n, v in (("imgsz=...", imgsz), ("classes=[...]", classes)) if v is None)
-                + " (and reg_max=... if it is not 16) to use it as a raw-output detector",
+                + f" (and reg_max=... if it is not {REG_MAX}) to use it as a raw-output detector",
                 file=self.path,
                 show_value=False,
             )
-        reg_max = reg_max or DEFAULT_REG_MAX
+        reg_max = reg_max or REG_MAX
         shape = list(out.shape)
         if len(shape) != 3 or not isinstance(shape[-1], int):  # symbolic: one run on a blank image tells
             shape = list(
@@ -307,10 +307,7 @@ class OnnxDetector:
                 self._rows(out[out[:, 0] == i, 1:5], out[out[:, 0] == i, 5], out[out[:, 0] == i, 6])
                 for i in range(len(infos))
             ]
-        return [
-            Detections(boxes_from_letterbox(d.boxes, info), d.scores, d.class_ids)
-            for d, info in zip(lb, infos)
-        ]
+        return [detections_from_letterbox(d, info).named(self.classes) for d, info in zip(lb, infos)]
 
     def _rows(self, boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray) -> Detections:
         keep = np.nonzero(scores >= self.conf)[0]
@@ -318,94 +315,5 @@ class OnnxDetector:
         return Detections(boxes[keep], scores[keep], np.rint(classes[keep]).astype(np.int64))
 
     def predict_dataset(self, dataset: Any, *, batch: int = 16, progress: bool = False) -> list[Detections]:
-        from workbench.training.predict import predict_dataset
-
         return predict_dataset(self, dataset, batch=batch, progress=progress)
 
-
-def is_torch_checkpoint(path: str | Path) -> bool:
-    """True for a torch checkpoint (``torch.save`` writes a zip archive), False for anything else."""
-    with open(path, "rb") as fh:
-        return fh.read(4) == b"PK\x03\x04"
-
-
-def looks_like_onnx(path: str | Path) -> bool:
-    """True for a ``.onnx`` file, or for any file that parses as an ONNX model with a graph."""
-    if Path(path).suffix.lower() == ".onnx":
-        return True
-    import onnx
-
-    try:
-        return len(onnx.load(str(path), load_external_data=False).graph.node) > 0
-    except Exception:  # not a protobuf, or not an ONNX one
-        return False
-
-
-def load_detector(
-    path: str | Path,
-    *,
-    conf: float = 0.25,
-    iou: float = 0.6,
-    decode: str | None = None,
-    max_det: int = 100,
-    device: str = "cpu",
-    imgsz: int | None = None,
-    merge: bool | None = None,
-) -> Any:
-    """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file.
-
-    A zip archive is a checkpoint; a ``.onnx`` file or any file that parses as ONNX is an ONNX model;
-    anything else goes to the checkpoint reader, whose error says why it is not one.
-
-    ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata);
-    ``merge`` (box merging, :mod:`workbench.training.postprocess`) likewise.
-    ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
-    CUDA provider). torch is imported only for a checkpoint.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(
-            "model file not found (a checkpoint .pt or an exported .onnx)", file=path, show_value=False
-        )
-    if decode not in (None, "nms", "unique"):
-        raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
-    if is_torch_checkpoint(path) or not looks_like_onnx(path):  # not ONNX: let the checkpoint reader say why
-        import torch
-
-        from workbench.training.checkpoint import load_checkpoint
-        from workbench.training.predict import TorchDetector
-
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        model, meta = load_checkpoint(path, device)
-        train_s = dict(meta.get("settings", {}))
-        decode = decode or train_s.get("decode", "nms")
-        merge = bool(train_s.get("merge", True)) if merge is None else merge
-        return TorchDetector(
-            model,
-            meta["classes"],
-            imgsz=imgsz or meta["imgsz"],
-            device=device,
-            conf=conf,
-            iou=iou,
-            decode=decode,
-            max_det=max_det,
-            merge=merge,
-        )
-    if device == "cpu":
-        providers: list[str] | None = ["CPUExecutionProvider"]
-    elif str(device).startswith("cuda"):
-        providers = ["CUDAExecutionProvider", "CPUExecutionProvider"]
-    else:
-        providers = None  # auto: CUDA when this onnxruntime has it
-    unique = None if decode is None else decode == "unique"
-    return OnnxDetector(
-        path,
-        providers=providers,
-        conf=conf,
-        iou=iou,
-        unique=unique,
-        max_det=max_det,
-        imgsz=imgsz,
-        merge=merge,
-    )

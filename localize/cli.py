@@ -228,22 +228,9 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     frames = []
     for path, name in _images(images):
         bgr = read_bgr(path)  # regular files only, size checked from the header, InputError naming it
-        frames.append(Frame(name, bgr.shape[1], bgr.shape[0],
-                            _as_detections(detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)),
-                                           detector.classes), str(path)))
+        found = detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))  # named by the model's classes
+        frames.append(Frame(name, bgr.shape[1], bgr.shape[0], found, str(path)))
     return frames
-
-
-def _as_detections(found: Any, classes: Any) -> tuple[Any, ...]:
-    """The detector's output (a Detections of arrays, or objects with class_name/box/score) as Detection."""
-    from workbench.boxes import Box
-
-    from .ranging import Detection
-
-    if hasattr(found, "boxes") and hasattr(found, "class_ids"):
-        return tuple(Detection(classes[int(c)], Box.from_array(b), float(s), int(c))
-                     for b, s, c in zip(found.boxes, found.scores, found.class_ids))
-    return tuple(Detection(d.class_name, d.box, float(d.score)) for d in found)
 
 
 def _summary(records: list[Any], site: Any) -> str:

@@ -29,12 +29,13 @@ import numpy as np
 
 from workbench.boxes import Box
 from workbench.config import suggest
+from workbench.detection import DetectedBox, Detections
 from workbench.errors import InputError
 from workbench.io_utils import atomic_open
 from workbench.site import Site
 
 from .observations import Observation
-from .ranging import Detection, RangedBox
+from .ranging import RangedBox
 
 POSE_COLUMNS = (
     "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
@@ -54,7 +55,7 @@ class Frame:
     image: str
     width: int | None
     height: int | None
-    detections: tuple[Detection, ...]
+    detections: Detections
     source: str | None = None
 
     @property
@@ -137,7 +138,7 @@ def _field(entry: Mapping[str, Any], key: str, where: str, file: str, kind: type
     return v
 
 
-def _detection(d: Any, where: str, file: str, site: Site | None) -> Detection:
+def _detection(d: Any, where: str, file: str, site: Site | None) -> DetectedBox:
     if not isinstance(d, Mapping):
         raise InputError("must be a mapping", file=file, field=where, value=d)
     name = _field(d, "class_name", where, file, str)
@@ -157,7 +158,7 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> Detection:
     if isinstance(score, bool) or not isinstance(score, int | float) or not math.isfinite(score):
         raise InputError("must be a finite number", file=file, field=f"{where}.score", value=score)
     cid = d.get("class_id")
-    return Detection(name, Box.from_array(box), float(score), cid if isinstance(cid, int) else None)
+    return DetectedBox(name, Box.from_array(box), float(score), cid if isinstance(cid, int) else None)
 
 
 def read_detections_json(path: str | Path, site: Site | None = None) -> list[Frame]:
@@ -183,8 +184,9 @@ def read_detections_json(path: str | Path, site: Site | None = None) -> list[Fra
         dets = entry.get("detections", [])
         if not isinstance(dets, list):
             raise InputError("must be a list", file=file, field=f"{where}.detections", value=dets)
-        frames.append(Frame(image, w, h, tuple(_detection(d, f"{where}.detections[{j}]", file, site)
-                                               for j, d in enumerate(dets)), file))
+        found = Detections.from_boxes(_detection(d, f"{where}.detections[{j}]", file, site)
+                                      for j, d in enumerate(dets))
+        frames.append(Frame(image, w, h, found, file))
     return frames
 
 
@@ -202,8 +204,8 @@ def frames_from_dataset(src: str | Path, site: Site) -> list[Frame]:
                     f"{suggest(obj.class_name, site.classes)} Site classes: {', '.join(site.classes)}",
                     file=im.source or str(src), field=f"objects[{k}].name", show_value=False,
                 )
-        dets = tuple(Detection(o.class_name, o.box, 1.0) for o in im.objects)
-        frames.append(Frame(im.path, im.width, im.height, dets, im.source))
+        frames.append(Frame(im.path, im.width, im.height, Detections.from_truth(im.objects, ds.classes),
+                            im.source))
     return frames
 
 

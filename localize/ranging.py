@@ -64,6 +64,7 @@ import numpy as np
 from workbench.boxes import Box
 from workbench.camera import Camera, Pose
 from workbench.config import require, require_choice, suggest
+from workbench.detection import DetectedBox
 from workbench.errors import InputError
 from workbench.site import Landmark, Site
 
@@ -72,16 +73,6 @@ from .observations import Observation
 MAX_VIEW_PASSES = 8  # provisional-pose refinements of the projective model (usually 2 to 4 suffice)
 OFFSETS = ("projective", "geometric", "reference", "none")
 DIMENSIONS = ("height", "width")
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One box of one landmark class in one image (what detectors and annotation readers give)."""
-
-    class_name: str
-    box: Box
-    score: float = 1.0
-    class_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -315,7 +306,12 @@ def _size_model(camera: Camera, lm: Landmark, settings: RangingSettings) -> tupl
 
 
 def _range_one(
-    i: int, det: Any, camera: Camera, lm: Landmark, settings: RangingSettings, image_size: tuple[int, int]
+    i: int,
+    det: DetectedBox,
+    camera: Camera,
+    lm: Landmark,
+    settings: RangingSettings,
+    image_size: tuple[int, int],
 ) -> RangedBox:
     box: Box = det.box
     size = box.height if settings.dimension == "height" else box.width
@@ -684,7 +680,7 @@ def _gate_ranges(ranged: list[RangedBox], site: Site, settings: RangingSettings)
 
 
 def range_boxes(
-    detections: Iterable[Any],
+    detections: Iterable[DetectedBox],
     camera: Camera,
     site: Site,
     settings: RangingSettings | None = None,
@@ -693,7 +689,8 @@ def range_boxes(
     pose_hint: Pose | Sequence[float] | None = None,
     source: str | None = None,
 ) -> list[RangedBox]:
-    """Range every detection (objects with ``class_name``, ``box`` and ``score``), gated ones included.
+    """Range every detection (a :class:`~workbench.detection.Detections`, or any :class:`DetectedBox`
+    rows: objects with ``class_name``, ``box`` and ``score``), gated ones included.
 
     ``image_size`` (width, height) defaults to the camera's; ``source`` names the input in errors.
     """
@@ -783,7 +780,7 @@ def to_observation(r: RangedBox, site: Site, camera: Camera) -> Observation:
 
 
 def observations_from_boxes(
-    detections: Iterable[Any],
+    detections: Iterable[DetectedBox],
     camera: Camera,
     site: Site,
     *,

@@ -9,6 +9,7 @@ from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.boxes import Box
 from workbench.camera import Camera, load_camera
 from workbench.cli import main
+from workbench.detection import DetectedBox
 from workbench.errors import InputError
 from workbench.localize.calibrate import (
     calibrate,
@@ -16,7 +17,7 @@ from workbench.localize.calibrate import (
     fit_landmark,
     read_distances_csv,
 )
-from workbench.localize.ranging import Detection, RangingSettings, range_boxes
+from workbench.localize.ranging import RangingSettings, range_boxes
 from workbench.site import site_from_mapping
 
 F_TRUE = 540.0
@@ -82,7 +83,7 @@ def test_calibrate_then_range_gives_the_known_distances_back(tmp_path, method):
     assert fits[0].n == len(DISTANCES)
     s = RangingSettings(offset="geometric")
     d = DISTANCES[4]
-    (r,) = range_boxes([Detection("sign", _box(F_TRUE * 0.3 / (d - 0.05)))], calibrated, site, s,
+    (r,) = range_boxes([DetectedBox("sign", _box(F_TRUE * 0.3 / (d - 0.05)))], calibrated, site, s,
                        pose_hint=(3.0, 5.9 - 2.0))
     assert r.range == pytest.approx(d, rel=1e-4)
 

@@ -13,8 +13,9 @@ from test_train import RECT_CLASSES, make_rect_dataset, tiny_settings
 
 from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.boxes import Box
-from workbench.training.evaluate import evaluate_detections, format_table, match_detections, write_report
-from workbench.training.postprocess import Detections
+from workbench.detection import Detections
+from workbench.detection.metrics import evaluate_detections, match_detections
+from workbench.training.evaluate import format_table, write_report
 
 
 def _dataset(tmp_path: Path) -> Dataset:

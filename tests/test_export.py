@@ -231,8 +231,8 @@ def test_check_site_accepts_the_same_names_and_lists_differences(work):
 
 
 def test_unique_graph_returns_the_best_anchor_of_each_class(work):
+    from workbench.detection.decode import decode_raw, merge_boxes
     from workbench.export.parity import ort_output
-    from workbench.training.postprocess import decode_raw, merge_boxes
 
     _, p = work
     x = np.random.default_rng(3).random((2, 3, IMGSZ, IMGSZ), dtype=np.float32)
@@ -325,8 +325,8 @@ def test_parity_fails_for_another_model(work):
 
 
 def test_borderline_scores_are_not_mismatches():
+    from workbench.detection import Detections
     from workbench.export.parity import match_detections
-    from workbench.training.postprocess import Detections
 
     a = Detections([[0, 0, 10, 10], [5, 5, 20, 20]], [0.9, 0.25001], [0, 1])
     b = Detections([[0, 0, 10, 10.004]], [0.90003], [0])
@@ -411,7 +411,7 @@ def test_lwb_export_of_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def pseudo_val(work):
     """Synthetic val images labelled with the torch model's confident detections (so mAP is not 0)."""
-    from workbench.training.letterbox import read_rgb
+    from workbench.detection.letterbox import read_rgb
     from workbench.training.predict import TorchDetector
 
     model, p = work

@@ -6,14 +6,13 @@ import csv
 import json
 import math
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from workbench.camera import Camera, Pose, save_camera
 from workbench.cli import main
+from workbench.detection import Detections
 from workbench.errors import ConfigError, InputError
 from workbench.localize.batch import make_solvers, solver_names
 from workbench.localize.io import read_detections_json, read_ranges_csv
@@ -237,30 +236,8 @@ def main_raising(argv):
     return args.func(args)
 
 
-def test_localize_never_imports_torch(tmp_path):
-    site = _tiny_site()
-    _files(tmp_path, site, WIDE, n=2)
-    d, s, c, p = (str(tmp_path / n) for n in ("d.json", "site.yaml", "cam.yaml", "p.csv"))
-    code = f"""
-import sys
-import workbench.localize.ranging, workbench.localize.calibrate, workbench.localize.evaluate
-import workbench.localize.io, workbench.localize.batch, workbench.localize.cli
-from workbench.cli import main
-rc = main(["localize", "--detections", {d!r}, "--site", {s!r}, "--camera", {c!r}, "--solver", "all",
-           "--out", {p!r}, "--quiet"])
-assert rc == 0, rc
-assert "torch" not in sys.modules, "torch was imported"
-print("ok")
-"""
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert res.stdout.strip() == "ok"
-
-
 def test_localize_from_a_model_uses_the_onnx_detector(tmp_path, monkeypatch):
-    """The --model path with a stand-in for OnnxDetector (its Detections: boxes, scores, class_ids)."""
-    import types
-
+    """The --model path with a stand-in for OnnxDetector (Detections named by the model's classes)."""
     import cv2
 
     import workbench.export
@@ -280,9 +257,8 @@ def test_localize_from_a_model_uses_the_onnx_detector(tmp_path, monkeypatch):
         def predict(self, image):
             assert image.shape == (480, 640, 3)
             dets = by_name[int(image[0, 0, 0])]["detections"]
-            return types.SimpleNamespace(boxes=np.array([d["box"] for d in dets]).reshape(-1, 4),
-                                         scores=np.array([d["score"] for d in dets]),
-                                         class_ids=np.array([d["class_id"] for d in dets]))
+            return Detections([d["box"] for d in dets], [d["score"] for d in dets],
+                              [d["class_id"] for d in dets]).named(self.classes)
 
     monkeypatch.setattr(workbench.export, "OnnxDetector", FakeDetector, raising=False)
     save_site(site, tmp_path / "site.yaml")
@@ -383,8 +359,9 @@ def test_bad_flags_are_one_line_errors_in_site_units(tmp_path, capsys, extra, ma
     assert re.search(match, capsys.readouterr().err)
 
 
-def test_localize_from_a_real_onnx_model_never_imports_torch(tmp_path):
-    """--model with a real exported ONNX file (an untrained detector: the path matters, not the boxes)."""
+def test_localize_never_imports_torch(tmp_path, without_torch):
+    """Where torch cannot be imported: every localize module, a solve from a detections JSON, and
+    --model with a real exported ONNX file (an untrained detector: the path matters, not the boxes)."""
     import cv2
     import torch
 
@@ -392,28 +369,27 @@ def test_localize_from_a_real_onnx_model_never_imports_torch(tmp_path):
     from workbench.training.model import build_model, config_for
 
     site = _tiny_site()
-    _files(tmp_path, site, WIDE, n=1)
+    poses = _files(tmp_path, site, WIDE, n=2)
     torch.manual_seed(0)
     export_onnx(build_model(config_for("n", len(site.classes))).eval(), tmp_path / "m.onnx",
                 classes=site.classes, imgsz=64)
     (tmp_path / "imgs").mkdir()
     for i in range(2):
         cv2.imwrite(str(tmp_path / "imgs" / f"f{i}.png"), np.full((480, 640, 3), 60 * i, np.uint8))
-    m, imgs, s, c, p = (str(tmp_path / n) for n in ("m.onnx", "imgs", "site.yaml", "cam.yaml", "p.csv"))
-    code = f"""
-import sys
-from workbench.cli import main
-rc = main(["localize", "--model", {m!r}, {imgs!r}, "--site", {s!r}, "--camera", {c!r}, "--solver", "all",
-           "--min-score", "0", "--out", {p!r}, "--quiet"])
-assert rc == 0, rc
-mods = [k for k in sys.modules if k == "torch" or k.startswith("torch.")]
-assert not mods, mods[:5]
-print("ok")
-"""
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.strip() == "ok"
-    rows = _rows(tmp_path / "p.csv")
+    d, m, imgs, s, c = (str(tmp_path / n) for n in ("d.json", "m.onnx", "imgs", "site.yaml", "cam.yaml"))
+    p1, p2 = str(tmp_path / "p1.csv"), str(tmp_path / "p2.csv")
+    without_torch(f"""
+        import workbench.localize.ranging, workbench.localize.calibrate, workbench.localize.evaluate
+        import workbench.localize.io, workbench.localize.batch, workbench.localize.cli
+        from workbench.cli import main
+        common = ["--site", {s!r}, "--camera", {c!r}, "--solver", "all", "--quiet"]
+        assert main(["localize", "--detections", {d!r}, *common, "--out", {p1!r}]) == 0
+        model = ["--model", {m!r}, {imgs!r}, "--min-score", "0"]
+        assert main(["localize", *model, *common, "--out", {p2!r}]) == 0
+    """)
+    solved = [r for r in _rows(tmp_path / "p1.csv") if r["status"] == "ok"]
+    assert {r["image"] for r in solved} == set(poses)
+    rows = _rows(tmp_path / "p2.csv")
     assert sorted({r["image"] for r in rows}) == ["f0.png", "f1.png"] and len(rows) == 2 * 6
 
 

@@ -2,26 +2,14 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.training.letterbox import (
-    boxes_from_letterbox,
-    boxes_to_letterbox,
-    letterbox,
-    letterbox_info,
-    to_rgb_uint8,
-)
-from workbench.training.model import DetectorConfig, build_model, config_for, decode_raw_torch
-from workbench.training.postprocess import (
+from workbench.detection.decode import (
     MERGE_POWER,
-    Detections,
     batched_nms,
     decode_raw,
     make_anchors,
@@ -29,6 +17,14 @@ from workbench.training.postprocess import (
     nms,
     select_detections,
 )
+from workbench.detection.letterbox import (
+    boxes_from_letterbox,
+    boxes_to_letterbox,
+    letterbox,
+    letterbox_info,
+    to_rgb_uint8,
+)
+from workbench.training.model import DetectorConfig, build_model, config_for, decode_raw_torch
 
 # --- model -----------------------------------------------------------------------------------
 
@@ -75,14 +71,6 @@ def test_decoding_puts_edges_where_the_bins_say():
         raw[0, i, edge * reg_max + dist] = 50.0
     boxes, _ = decode_raw(raw, size, reg_max)
     assert np.allclose(boxes[0, i], [12 - 8, 12 - 0, 12 + 24, 12 + 16])
-
-
-def test_letterbox_and_postprocess_do_not_import_torch():
-    code = (
-        "import sys, workbench.training.letterbox, workbench.training.postprocess; "
-        "assert 'torch' not in sys.modules, 'torch imported'"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 # --- letterbox -------------------------------------------------------------------------------
@@ -238,12 +226,6 @@ def test_merged_edges_lie_within_the_merged_candidates(n, seed):
         kept = boxes[scores[:, c].argmax()]
         near = boxes[box_iou(kept, boxes)[0] > 0.6]
         assert np.all(box >= near.min(axis=0) - 1e-9) and np.all(box <= near.max(axis=0) + 1e-9)
-
-
-def test_detections_checks_lengths():
-    assert len(Detections()) == 0
-    with pytest.raises(ValueError, match=r"must have the same length. Got 1, 2 and 1 instead."):
-        Detections([[0, 0, 1, 1]], [0.5, 0.4], [0])
 
 
 # --- assigner and loss -----------------------------------------------------------------------

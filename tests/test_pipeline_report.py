@@ -33,7 +33,7 @@ def ward_eval(tmp_path_factory):
 
 
 def _fake_detections(ds, rng):
-    from workbench.training.postprocess import Detections
+    from workbench.detection import Detections
 
     dets = []
     for k, im in enumerate(ds.images):

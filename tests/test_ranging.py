@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 from workbench.boxes import Box
 from workbench.camera import Calibration, Camera, Pose, load_camera
+from workbench.detection import DetectedBox
 from workbench.errors import ConfigError, InputError
 from workbench.localize.ranging import (
-    Detection,
     RangingSettings,
     face_offset,
     floor_diameter,
@@ -70,29 +70,30 @@ def test_centred_box_ranges_by_pinhole_with_focal_choice():
     box = _centred_box(cam, 120.0)
     assert off_axis_factor(cam, box) == pytest.approx(1.0, abs=1e-9)
     s = RangingSettings(offset="none")
-    (r,) = range_boxes([Detection("post", box)], cam, site, s)
+    (r,) = range_boxes([DetectedBox("post", box)], cam, site, s)
     assert r.ok and r.range == pytest.approx(2.0 * 600 / 120) and r.bearing == pytest.approx(0, abs=1e-12)
     assert r.sigma_range == pytest.approx(r.range**2 / (600 * 2.0))
     # a detector's noise grows with the box: the proportional part adds to the fixed one as hypot
-    (r,) = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="none", sigma_h_rel=0.05,
+    (r,) = range_boxes([DetectedBox("post", box)], cam, site, RangingSettings(offset="none", sigma_h_rel=0.05,
                                                                            sigma_u=2.0, sigma_u_rel=0.0))
     assert r.sigma_range == pytest.approx(r.range**2 * np.hypot(1.0, 0.05 * 120) / (600 * 2.0))
     assert r.sigma_bearing == pytest.approx(2.0 / cam.fx)
     calibrated = cam.with_calibration(Calibration(focal_px={"post": 660.0}))
-    (r,) = range_boxes([Detection("post", box)], calibrated, site, s)
+    (r,) = range_boxes([DetectedBox("post", box)], calibrated, site, s)
     assert r.focal_px == 660.0 and r.range == pytest.approx(2.0 * 660 / 120)
-    (r,) = range_boxes([Detection("post", box)], calibrated, site, RangingSettings(offset="none",
+    (r,) = range_boxes([DetectedBox("post", box)], calibrated, site, RangingSettings(offset="none",
                                                                                   use_calibration=False))
     assert r.range == pytest.approx(10.0)
     # widths: W f / w with fx
-    (r,) = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="none", dimension="width"))
+    (r,) = range_boxes([DetectedBox("post", box)], cam, site,
+                       RangingSettings(offset="none", dimension="width"))
     assert r.range == pytest.approx(0.4 * 500 / 40, rel=1e-3)
 
 
 def test_huber_calibration_fit_ranges_with_its_offset():
     cam, site = _camera(), _site()
     cal = Calibration(method="huber", fits={"post": {"slope": 1000.0, "intercept": 5.0}})
-    (r,) = range_boxes([Detection("post", _centred_box(cam, 105.0))], cam.with_calibration(cal), site,
+    (r,) = range_boxes([DetectedBox("post", _centred_box(cam, 105.0))], cam.with_calibration(cal), site,
                        RangingSettings(offset="none"))
     assert r.range == pytest.approx(1000.0 / 100.0)
 
@@ -114,9 +115,9 @@ def test_off_axis_corrected_range_is_exact_for_a_thin_post(pitch):
     lm = site.landmark("pole")
     for pose in (Pose(1.0, 2.0, math.atan2(3, 4) + 0.4), Pose(8.0, 1.0, math.atan2(4, -3) - 0.3)):
         box = project_box(lm, cam, pose)
-        (r,) = range_boxes([Detection("pole", box)], cam, site, RangingSettings(offset="none"))
+        (r,) = range_boxes([DetectedBox("pole", box)], cam, site, RangingSettings(offset="none"))
         assert r.range == pytest.approx(np.hypot(*(pose.position - lm.position)), rel=1e-4)
-        (plain,) = range_boxes([Detection("pole", box)], cam, site, RangingSettings(offset="none",
+        (plain,) = range_boxes([DetectedBox("pole", box)], cam, site, RangingSettings(offset="none",
                                                                                    off_axis=False))
         assert abs(plain.range - r.range) > 0.01  # the factor matters off-axis
 
@@ -140,21 +141,22 @@ def test_offsets_added_to_the_face_range():
     cam, site = _camera(), _site()
     box = _centred_box(cam, 100.0)
     hint = Pose(5.0, 0.0, math.pi / 2)  # straight in front of the post's front face
-    face = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="none"))[0].range
-    geo = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="geometric"),
+    face = range_boxes([DetectedBox("post", box)], cam, site, RangingSettings(offset="none"))[0].range
+    geo = range_boxes([DetectedBox("post", box)], cam, site, RangingSettings(offset="geometric"),
                       pose_hint=hint)[0]
-    ref = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset="reference"))[0]
+    ref = range_boxes([DetectedBox("post", box)], cam, site, RangingSettings(offset="reference"))[0]
     assert geo.offset_method == "geometric (pose hint)"
     assert geo.range == pytest.approx(face + 0.1)
     assert ref.range == pytest.approx(face + site.landmark("post").reference_offset())
     # without any viewing direction a floor landmark falls back to the reference offset, and says so
     for method in ("geometric", "projective"):
-        alone = range_boxes([Detection("post", box)], cam, site, RangingSettings(offset=method))[0]
+        alone = range_boxes([DetectedBox("post", box)], cam, site, RangingSettings(offset=method))[0]
         assert alone.offset_method == "reference (no viewing direction known)"
 
 
 def _views(site, cam, pose):
-    return [Detection(lm.class_name, b, 0.9) for lm in site if (b := project_box(lm, cam, pose)) is not None]
+    return [DetectedBox(lm.class_name, b, 0.9) for lm in site
+            if (b := project_box(lm, cam, pose)) is not None]
 
 
 @pytest.mark.parametrize(("where", "pinhole_misses"), [((2.5, 3.5, -20), 0), ((6.0, 2.0, 120), 1)])
@@ -198,7 +200,7 @@ def test_provisional_pose_recovers_an_exact_pose():
 )
 def test_border_touching_box_is_gated_with_its_reason(cut_box, settings, where):
     cam, site = _camera(), _site()
-    dets = [Detection("post", cut_box), Detection("box", _centred_box(cam, 80))]
+    dets = [DetectedBox("post", cut_box), DetectedBox("box", _centred_box(cam, 80))]
     obs, gated = observations_from_boxes(dets, cam, site, settings=settings)
     assert [o.landmark for o in obs] == ["box"]
     assert len(gated) == 1 and gated[0].class_name == "post"
@@ -239,12 +241,12 @@ def test_property_side_cut_box_is_ranged_to_the_centre_by_the_clipped_projection
     assume(box.y1 > 2 and box.y2 < cam.height - 2)
     reference = _visible_box(lm, cam, pose)
     np.testing.assert_allclose(box.to_array(), reference.to_array(), atol=2e-3)  # float32 in OpenCV
-    (r,) = range_boxes([Detection("a", box)], cam, site, pose_hint=pose)
+    (r,) = range_boxes([DetectedBox("a", box)], cam, site, pose_hint=pose)
     assert r.ok and r.cut in (("left",), ("right",))
     assert r.range == pytest.approx(np.hypot(*d), rel=1e-3)
     assert r.bearing == pytest.approx(math.atan2(d[1], d[0]) - pose.theta, abs=1e-4)
     gate = RangingSettings(truncated="gate")
-    (gated,) = range_boxes([Detection("a", box)], cam, site, gate, pose_hint=pose)
+    (gated,) = range_boxes([DetectedBox("a", box)], cam, site, gate, pose_hint=pose)
     assert not gated.ok
 
 
@@ -278,12 +280,12 @@ def test_property_box_cut_at_the_bottom_is_ranged_by_its_top_edge(rho, turn, yaw
     box = project_box(lm, cam, pose)
     assume(box is not None and box.y2 >= cam.height - 1 and box.y1 > 2)
     assume(box.x1 > 2 and box.x2 < cam.width - 2)
-    (r,) = range_boxes([Detection("a", box)], cam, site, pose_hint=pose)
+    (r,) = range_boxes([DetectedBox("a", box)], cam, site, pose_hint=pose)
     assert r.ok and r.cut == ("bottom",) and "from its top edge" in r.offset_method
     assert r.range == pytest.approx(rho, rel=1e-3)
     assert r.bearing == pytest.approx(0.0, abs=1e-4)
     gate = RangingSettings(truncated="gate")
-    (gated,) = range_boxes([Detection("a", box)], cam, site, gate, pose_hint=pose)
+    (gated,) = range_boxes([DetectedBox("a", box)], cam, site, gate, pose_hint=pose)
     assert not gated.ok and "bottom" in gated.gate
 
 
@@ -292,7 +294,7 @@ def test_box_cut_at_the_top_is_ranged_by_its_bottom_edge():
     pose = Pose(3.0, 3.0, 0.0)
     box = project_box(site.landmark("post"), cam, pose)
     assert box.y1 == 0.0 and box.y2 < cam.height - 1
-    (r,) = range_boxes([Detection("post", box)], cam, site, pose_hint=pose)
+    (r,) = range_boxes([DetectedBox("post", box)], cam, site, pose_hint=pose)
     assert r.ok and r.cut == ("top",) and "from its bottom edge" in r.offset_method
     assert r.range == pytest.approx(2.0, rel=1e-3)
 
@@ -335,7 +337,7 @@ def test_landmark_hidden_behind_a_nearer_one_is_ranged_by_its_top_edge():
     shelf, chair = (project_box(site.landmark(c), cam, pose) for c in ("shelf", "chair"))
     # what a camera sees: the chair hides the shelf's lower part, down to the chair's top
     seen = Box(shelf.x1, shelf.y1, shelf.x2, chair.y1 + 2)
-    dets = [Detection("shelf", seen), Detection("chair", chair)]
+    dets = [DetectedBox("shelf", seen), DetectedBox("chair", chair)]
     fit = {r.class_name: r for r in range_boxes(dets, cam, site, pose_hint=pose)}
     assert fit["shelf"].hidden_by == "chair" and "from its top edge" in fit["shelf"].offset_method
     assert fit["shelf"].range == pytest.approx(4.0, rel=1e-3)
@@ -356,7 +358,7 @@ def test_landmark_hidden_behind_a_nearer_one_is_ranged_by_its_top_edge():
 )
 def test_implausible_boxes_are_gated(h, settings, match):
     cam, site = _camera(), _site()
-    obs, gated = observations_from_boxes([Detection("post", _centred_box(cam, h))], cam, site,
+    obs, gated = observations_from_boxes([DetectedBox("post", _centred_box(cam, h))], cam, site,
                                          settings=settings)
     assert not obs and len(gated) == 1
     assert gated[0].gate is not None and __import__("re").search(match, gated[0].gate)
@@ -370,15 +372,15 @@ def test_range_gates_speak_the_sites_units():
                                              "height": 80}]})
     h = 500.0 * 80 * 0.0254 / (150 * 0.0254)  # 150 inches to the face
     settings = RangingSettings(offset="none", max_range=100 * 0.0254)
-    _, gated = observations_from_boxes([Detection("post", _centred_box(cam, h))], cam, site,
+    _, gated = observations_from_boxes([DetectedBox("post", _centred_box(cam, h))], cam, site,
                                        settings=settings)
     assert gated[0].gate == "range 150 in is beyond max_range 100 in"
 
 
 def test_low_scores_and_duplicates_are_gated():
     cam, site = _camera(), _site()
-    dets = [Detection("post", _centred_box(cam, 100), 0.5), Detection("post", _centred_box(cam, 90), 0.9),
-            Detection("box", _centred_box(cam, 80), 0.1)]
+    dets = [DetectedBox("post", _centred_box(cam, 100), 0.5), DetectedBox("post", _centred_box(cam, 90), 0.9),
+            DetectedBox("box", _centred_box(cam, 80), 0.1)]
     obs, gated = observations_from_boxes(dets, cam, site, settings=RangingSettings(min_score=0.2))
     assert [o.landmark for o in obs] == ["post"] and obs[0].h_px == pytest.approx(90)
     reasons = {g.index: g.gate for g in gated}
@@ -402,8 +404,8 @@ def test_unknown_class_and_image_size_errors():
     cam, site = _camera(), _site()
     with pytest.raises(InputError, match=r"d\.json: detections\[0\]\.class_name: class 'psot' is not a "
                                          r"landmark of site 't'\. Did you mean 'post'\?"):
-        range_boxes([Detection("psot", _centred_box(cam, 50))], cam, site, source="d.json")
-    (r,) = range_boxes([Detection("psot", _centred_box(cam, 50))], cam, site,
+        range_boxes([DetectedBox("psot", _centred_box(cam, 50))], cam, site, source="d.json")
+    (r,) = range_boxes([DetectedBox("psot", _centred_box(cam, 50))], cam, site,
                        RangingSettings(unknown_classes="gate"))
     assert r.gate == "class 'psot' is not in site 't'"
     with pytest.raises(InputError, match=r"image size 1280x720 does not match camera 'c' \(640x480\)"):
@@ -446,7 +448,7 @@ def test_property_projective_range_is_exact_for_any_upright_box(x, y, turn, heig
     pose = Pose(x, y, math.atan2(d[1], d[0]) + turn)
     box = project_box(lm, cam, pose)
     assume(box is not None and box.x1 > 2 and box.y1 > 2 and box.x2 < 638 and box.y2 < 478)
-    (r,) = range_boxes([Detection("a", box)], cam, site, RangingSettings(offset="projective"),
+    (r,) = range_boxes([DetectedBox("a", box)], cam, site, RangingSettings(offset="projective"),
                        pose_hint=pose)
     assert r.range == pytest.approx(np.hypot(*d), rel=1e-3)
     assert r.bearing == pytest.approx(math.atan2(d[1], d[0]) - pose.theta, abs=1e-4)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -38,33 +36,29 @@ def models(tmp_path_factory):
     return model, out
 
 
-def test_runtime_never_imports_torch(models):
+def test_runtime_never_imports_torch(models, without_torch):
+    """The detection contract and the ONNX detector run where torch cannot even be imported."""
     _, p = models
-    code = (
-        "import sys, numpy as np\n"
-        "import workbench.export\n"
-        "assert 'torch' not in sys.modules, 'import workbench.export imported torch'\n"
-        "from workbench.export import OnnxDetector, load_detector\n"
-        f"det = OnnxDetector({str(p['raw'])!r})\n"
-        "img = np.full((48, 80, 3), 100, np.uint8)\n"
-        "det.predict(img); det.predict([img, img])\n"
-        f"load_detector({str(p['nms'])!r}).predict(img)\n"
-        "mods = [m for m in sys.modules if m == 'torch' or m.startswith('torch.')]\n"
-        "assert not mods, mods[:5]\n"
-        "print('ok')\n"
-    )
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.strip() == "ok"
+    without_torch(f"""
+        import numpy as np
+        import workbench.detection.decode, workbench.detection.letterbox, workbench.detection.metrics
+        import workbench.detection.predictions
+        from workbench.export import OnnxDetector, load_detector
+        det = OnnxDetector({str(p['raw'])!r})
+        img = np.full((48, 80, 3), 100, np.uint8)
+        det.predict(img); det.predict([img, img])
+        found = load_detector({str(p['nms'])!r}).predict(img)
+        assert all(b.class_name in det.classes for b in found)  # named rows, as localize ranges them
+    """)
 
 
 @pytest.mark.parametrize(
     ("name", "decode"), [("raw", "nms"), ("raw", "unique"), ("unique", None), ("nms", None)]
 )
 def test_detections_are_in_original_pixels_like_the_torch_detector(models, name, decode):
+    from workbench.detection import Detections
     from workbench.export.parity import match_detections
     from workbench.export.runtime import OnnxDetector
-    from workbench.training.postprocess import Detections
     from workbench.training.predict import TorchDetector
 
     model, p = models
@@ -229,7 +223,8 @@ def test_metadata_settings_cannot_be_overridden(models):
 def test_load_detector_chooses_by_content(models, tmp_path):
     import shutil
 
-    from workbench.export.runtime import OnnxDetector, load_detector
+    from workbench.export.loader import load_detector
+    from workbench.export.runtime import OnnxDetector
     from workbench.training.predict import TorchDetector
 
     _, p = models
@@ -252,8 +247,8 @@ def test_load_detector_chooses_by_content(models, tmp_path):
 def test_predict_dataset_matches_evaluate_inputs(models, tmp_path):
     from test_train import make_rect_dataset
 
+    from workbench.detection.metrics import evaluate_detections
     from workbench.export.runtime import OnnxDetector
-    from workbench.training.evaluate import evaluate_detections
 
     _, p = models
     ds = make_rect_dataset(tmp_path / "rects", 5, seed=3)

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import math
 import re
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -356,7 +354,6 @@ def test_observation_validation_and_arrays():
     assert observations_to_arrays([])["landmarks"].shape == (0, 2)
 
 
-def test_localize_never_imports_torch():
-    code = ("import sys, workbench.localize.solvers, workbench.localize.uncertainty, "
-            "workbench.localize.region; assert 'torch' not in sys.modules, 'torch imported'")
-    subprocess.run([sys.executable, "-c", code], check=True)
+def test_localize_never_imports_torch(without_torch):
+    without_torch("import workbench.localize.solvers, workbench.localize.uncertainty, "
+                  "workbench.localize.region")

@@ -1,7 +1,9 @@
 """The small landmark detector: model, losses, training loop, evaluation, checkpoints.
 
-Importing this package imports nothing heavy; :mod:`.letterbox` and :mod:`.postprocess` use only
-numpy and OpenCV (never torch), so the onnxruntime detector can share them.
+Importing this package imports nothing heavy. What a detection *is* (the letterbox, the raw output
+layout and its decoding, the selection and merging, the ``Detections`` type, the metrics and the
+prediction files) is torch-free and lives in :mod:`workbench.detection`, shared with the ONNX
+runtime and localization; this package holds the torch side and imports its constants from there.
 
 Public API (for ``workbench.export`` and the pipeline)
 ------------------------------------------------------
@@ -12,23 +14,8 @@ Model (:mod:`.model`, torch)
     ``"n" | "s" | "m"``; ``build_model(cfg) -> Detector``. ``Detector.forward(x)``: ``x`` float
     ``(B, 3, S, S)`` RGB in ``[0, 1]``, ``S`` a multiple of 32, letterboxed; returns the raw output
     ``(B, N, 4 * reg_max + C)`` in train and eval mode alike. ``Detector.decode(raw, S)`` and
-    ``decode_raw_torch(raw, S, reg_max) -> (boxes (B, N, 4) letterbox xyxy, scores (B, N, C))``.
-
-Raw output layout and decoding (:mod:`.postprocess`, numpy)
-    Documented in that module: rows = anchor points of strides 8, 16, 32 in that order, row-major;
-    columns = 4 x ``reg_max`` edge-distance logits (left, top, right, bottom; softmax, expectation
-    times stride) then ``C`` class logits (sigmoid). ``make_anchors(S)``, ``decode_raw(raw, S,
-    reg_max) -> (boxes, scores)``, ``nms``, ``batched_nms``, ``select_detections(boxes, scores, *,
-    conf, iou, mode="nms" | "unique", max_det, merge=True) -> Detections``, ``merge_boxes``
-    (each kept box -> the score-weighted mean of its class's boxes overlapping it by more than
-    ``iou``). ``Detections(boxes (N, 4), scores (N,), class_ids (N,))``.
-
-Letterbox (:mod:`.letterbox`, numpy + OpenCV)
-    ``letterbox(image, S) -> (canvas, LetterboxInfo)``; ``LetterboxInfo(orig_width, orig_height,
-    size, scale_x, scale_y, pad_x, pad_y)``; ``boxes_to_letterbox(boxes, info)``,
-    ``boxes_from_letterbox(boxes, info, clip=True)`` (exact inverse); pad value 114, RGB,
-    ``cv2.INTER_AREA`` when shrinking, ``cv2.INTER_LINEAR`` when enlarging; ``read_rgb(path)``,
-    ``to_rgb_uint8(array)`` for grayscale / BGRA / 16-bit input.
+    ``decode_raw_torch(raw, S, reg_max) -> (boxes (B, N, 4) letterbox xyxy, scores (B, N, C))``,
+    the torch twin of ``workbench.detection.decode.decode_raw``.
 
 Checkpoints (:mod:`.checkpoint`)
     ``load_checkpoint(path, device="cpu", weights="ema") -> (Detector in eval mode, meta)`` with
@@ -39,12 +26,12 @@ Checkpoints (:mod:`.checkpoint`)
 Prediction and evaluation (:mod:`.predict`, :mod:`.evaluate`)
     ``TorchDetector(model, classes, *, imgsz, device, conf, iou, decode, max_det)`` /
     ``TorchDetector.from_checkpoint(path, device, **kw)``: ``.classes``, ``.conf`` (settable),
-    ``.predict(list of RGB uint8 images) -> list[Detections]`` in original pixels. Any object with
-    that shape works with ``predict_dataset(detector, dataset)``, ``write_predictions(detector,
-    images, out)`` and ``lwb val`` / ``lwb predict`` (``.onnx`` paths load
-    ``workbench.export.OnnxDetector(path, conf=, iou=, decode=[, imgsz=])``).
-    ``evaluate_detections(dataset, detections, *, conf=0.25, match_iou=0.5) -> metrics`` (COCOeval
-    mAP + box metrics), ``format_table(metrics)``, ``write_report(metrics, out)``.
+    ``.predict(list of RGB uint8 images) -> list[Detections]`` in original pixels, named by
+    ``classes``. Any object with that shape works with ``workbench.detection.predictions``
+    (``predict_dataset``, ``write_predictions``), ``workbench.detection.metrics.evaluate_detections``
+    and ``lwb val`` / ``lwb predict`` (``.onnx`` paths load ``workbench.export.OnnxDetector``).
+    ``evaluate(model, dataset, *, imgsz, ...) -> metrics`` (the training loop's validation),
+    ``format_table(metrics)``, ``write_report(metrics, out)``.
 
 Training (:mod:`.train`, :mod:`.settings`)
     ``TrainSettings`` (frozen; ``workbench.config.from_mapping`` / ``load_settings``);

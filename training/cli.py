@@ -149,10 +149,10 @@ def _train(args: argparse.Namespace) -> int:
 def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
     """A checkpoint's :class:`TorchDetector` or an ONNX model's ``OnnxDetector``, chosen by content.
 
-    :func:`workbench.export.runtime.load_detector` chooses (torch is imported only for a checkpoint;
+    :func:`workbench.export.loader.load_detector` chooses (torch is imported only for a checkpoint;
     ``--device auto`` means CUDA when present, for onnxruntime too).
     """
-    from workbench.export.runtime import load_detector as choose_detector
+    from workbench.export.loader import load_detector as choose_detector
 
     return choose_detector(
         path,
@@ -197,10 +197,11 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 
 
 def _val(args: argparse.Namespace) -> int:
+    from workbench.detection.metrics import evaluate_detections
+    from workbench.detection.predictions import predict_dataset
     from workbench.io_utils import output_folder, published_path
 
-    from .evaluate import evaluate_detections, format_table, write_report
-    from .predict import predict_dataset
+    from .evaluate import format_table, write_report
 
     detector = load_detector(args.model, args)
     ds = dataset_for_model(args.data, tuple(detector.classes), args.split)
@@ -218,9 +219,8 @@ def _val(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
+    from workbench.detection.predictions import write_predictions
     from workbench.io_utils import output_folder
-
-    from .predict import write_predictions
 
     detector = load_detector(args.model, args)
     with output_folder(args.out, overwrite=True, command="predict") as build:  # a rerun replaces its own

@@ -18,9 +18,8 @@ import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from workbench.annotations import Dataset, ImageAnnotation
+from workbench.detection.letterbox import pad_to_square, read_rgb, resize_to_fit
 from workbench.errors import InputError
-
-from .letterbox import pad_to_square, read_rgb, resize_to_fit
 
 
 def sample_seed(seed: int, epoch: int, index: int) -> int:

@@ -21,8 +21,10 @@ import math
 import torch
 import torch.nn.functional as F
 
+from workbench.detection.decode import STRIDES
+
 from .assign import EPS, TaskAlignedAssigner
-from .model import STRIDES, dfl_expectation, make_anchors_torch
+from .model import dfl_expectation, make_anchors_torch
 
 
 def ciou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

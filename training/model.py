@@ -11,7 +11,8 @@ Design, for boxes precise to the pixel (a 2 % error in box height is a 2 % error
   so an occluded bottom edge does not drag the top edge with it.
 * A decoupled head: separate convolutions for box and class, which do not fight over features.
 * Output in one raw tensor ``(B, N, 4 * reg_max + C)``; its layout and decoding are documented in
-  :mod:`workbench.training.postprocess` (numpy) and mirrored by :func:`decode_raw_torch` here.
+  :mod:`workbench.detection.decode` (numpy, with the strides and the default ``reg_max``) and
+  mirrored by :func:`decode_raw_torch` here.
 """
 
 from __future__ import annotations
@@ -23,8 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-STRIDES = (8, 16, 32)
-
+from workbench.detection.decode import REG_MAX, STRIDES
 
 # --------------------------------------------------------------------------------------------
 # Config
@@ -45,7 +45,7 @@ class DetectorConfig:
     depths: tuple[int, int, int, int] = (1, 1, 1, 1)
     neck_depth: int = 1
     head_width: int = 48
-    reg_max: int = 16
+    reg_max: int = REG_MAX
 
     def __post_init__(self) -> None:
         if self.num_classes < 1:
@@ -292,7 +292,7 @@ def build_model(cfg: DetectorConfig) -> Detector:
     return Detector(cfg)
 
 
-def config_for(size: str, num_classes: int, reg_max: int = 16) -> DetectorConfig:
+def config_for(size: str, num_classes: int, reg_max: int = REG_MAX) -> DetectorConfig:
     """The :class:`DetectorConfig` of a named size (``"n"``, ``"s"``, ``"m"``)."""
     if size not in MODEL_SIZES:
         raise ValueError(f"model must be one of {', '.join(map(repr, MODEL_SIZES))}. Got {size!r} instead.")
@@ -300,7 +300,7 @@ def config_for(size: str, num_classes: int, reg_max: int = 16) -> DetectorConfig
 
 
 # --------------------------------------------------------------------------------------------
-# Anchors and decoding (torch twin of workbench.training.postprocess.decode_raw)
+# Anchors and decoding (torch twin of workbench.detection.decode.decode_raw)
 # --------------------------------------------------------------------------------------------
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from workbench.config import require, require_choice
+from workbench.detection.decode import CONF, IOU, MAX_DET, REG_MAX
 
 from .model import MODEL_SIZES
 
@@ -33,7 +34,7 @@ class TrainSettings:
     # model and input
     model: str = "s"
     imgsz: int = 320
-    reg_max: int = 16
+    reg_max: int = REG_MAX
     # schedule
     epochs: int = 60
     # 8 rather than 16: in a time budget on a CPU, twice the updates at a little less speed per image.
@@ -69,11 +70,11 @@ class TrainSettings:
     workers: int = 0
     # evaluation during training and decoding
     val_interval: int = 1
-    conf: float = 0.25  # precision, recall and box metrics are reported at this score
-    iou: float = 0.6  # NMS IoU threshold
+    conf: float = CONF  # precision, recall and box metrics are reported at this score
+    iou: float = IOU  # NMS IoU threshold
     decode: str = "nms"  # or "unique": at most one detection per class per image
     merge: bool = True  # each kept box becomes the weighted mean of its overlapping candidates
-    max_det: int = 100
+    max_det: int = MAX_DET
     # runtime
     device: str = "auto"
     amp: bool = True  # mixed precision: float16 on CUDA, bfloat16 on CPUs that compute it natively

@@ -23,8 +23,8 @@ import numpy as np
 import pandas as pd
 
 from .annotations import Dataset
-from .boxes import Box
 from .camera import Camera, Pose
+from .detection import Detections
 from .errors import InputError
 from .site import Site
 
@@ -51,11 +51,9 @@ def read_truth_poses(path: str, site: Site) -> dict[str, Pose]:
 
 
 def remap_detections(
-    detections: Sequence[Any], from_classes: Sequence[str], to_classes: Sequence[str]
-) -> list:
+    detections: Sequence[Detections], from_classes: Sequence[str], to_classes: Sequence[str]
+) -> list[Detections]:
     """Detections whose class ids index ``from_classes`` -> ids indexing ``to_classes`` (by name)."""
-    from .training.postprocess import Detections
-
     lookup = np.array(
         [list(to_classes).index(c) if c in to_classes else -1 for c in from_classes], dtype=np.int64
     )
@@ -63,25 +61,20 @@ def remap_detections(
     for det in detections:
         ids = lookup[det.class_ids] if len(det) else det.class_ids
         keep = ids >= 0
-        out.append(Detections(det.boxes[keep], det.scores[keep], ids[keep]))
+        out.append(replace(det.take(keep), class_ids=ids[keep]))
     return out
 
 
-def frames(dataset: Dataset, detections: Sequence[Any] | None = None) -> list:
+def frames(dataset: Dataset, detections: Sequence[Detections] | None = None) -> list:
     """One localize Frame per image: the detections (ids index ``dataset.classes``) or the truth boxes."""
     from .localize.io import Frame
-    from .localize.ranging import Detection
 
     out = []
     for i, im in enumerate(dataset.images):
         if detections is None:
-            dets = tuple(Detection(o.class_name, o.box, 1.0) for o in im.objects)
+            dets = Detections.from_truth(im.objects, dataset.classes)
         else:
-            d = detections[i]
-            dets = tuple(
-                Detection(dataset.classes[int(c)], Box.from_array(b), float(s), int(c))
-                for b, s, c in zip(d.boxes, d.scores, d.class_ids)
-            )
+            dets = detections[i].named(dataset.classes)
         out.append(Frame(im.path, im.width, im.height, dets, im.source))
     return out
 

@@ -95,8 +95,8 @@ def _attach_images(ds: Any, images: Path | None) -> Any:
 
 def detect(model: Path, dataset: Any, *, progress: bool) -> tuple[list, tuple[str, ...]]:
     """Run the model on every image (ONNX through onnxruntime, no torch; a checkpoint through torch)."""
-    from .export.runtime import load_detector
-    from .training.predict import predict_dataset
+    from .detection.predictions import predict_dataset
+    from .export.loader import load_detector
 
     detector = load_detector(model)
     return predict_dataset(detector, dataset, progress=progress), tuple(detector.classes)
@@ -115,7 +115,7 @@ def run_report(
     ``on_report`` is called when the measuring is done and the writing starts (the demo's banner).
     """
     from .datasets.io import load_dataset
-    from .training.evaluate import evaluate_detections
+    from .detection.metrics import evaluate_detections
 
     site, camera = load_site(s.site), load_camera(s.camera)
     names = _solvers(s.solvers)
@@ -183,7 +183,7 @@ def _solvers(spec: str) -> list[str]:
 
 
 def _model_classes(model: Path) -> tuple[str, ...]:
-    from .export.runtime import load_detector
+    from .export.loader import load_detector
 
     return tuple(load_detector(model).classes)
 
@@ -523,7 +523,7 @@ def run_demo(s: DemoSettings) -> ReportResult:
     st.next("export to ONNX, with the parity check")
     onnx_path, export_report = _export(best, out / "model.onnx")
     st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
-    from .export.runtime import load_detector
+    from .export.loader import load_detector
 
     detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
     _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out)
@@ -612,7 +612,7 @@ def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
 def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[str, ...]]:
     """Predictions as ``lwb predict`` writes them (JSON, VOC, YOLO, drawn images), in dataset order."""
     from .datasets.io import load_dataset
-    from .training.predict import detections_from_json, read_predictions, write_predictions
+    from .detection.predictions import detections_from_json, read_predictions, write_predictions
 
     ds = load_dataset(voc, classes=list(detector.classes))
     images = {ds.image_path(im).parent for im in ds.images}
@@ -627,7 +627,7 @@ def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[
 def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
     """The detector's box noise model, fitted on the validation split (never on the evaluation poses)."""
     from .datasets.io import load_dataset
-    from .training.evaluate import box_error_rows
+    from .detection.metrics import box_error_rows
 
     val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")
     detections = [detector.predict(val.image_path(im)) for im in val.images]

@@ -1,6 +1,7 @@
 """The letterbox: fit an image into a square, keep its aspect, pad the rest, and map boxes both ways.
 
-numpy and OpenCV only (no torch), so the onnxruntime detector on a robot uses the very same code.
+numpy and OpenCV only (no torch): training, the torch detector and the onnxruntime detector on a
+robot use the very same code, and an exported model's metadata records :data:`PAD_VALUE`.
 
 The map is an exact affine one per axis. The image of ``w x h`` pixels is resized to
 ``new_w x new_h = round(w * s) x round(h * s)`` with ``s = min(S / w, S / h)`` and placed at the
@@ -13,13 +14,15 @@ coordinates ``x' = x * sx``). A box maps with ``x' = x * sx + pad_x`` and back w
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-PAD_VALUE = 114
+from .detections import Detections
+
+PAD_VALUE = 114  # the grey of the padding (Ultralytics' value, so their models' inputs look alike)
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,11 @@ def boxes_from_letterbox(boxes: ArrayLike, info: LetterboxInfo, *, clip: bool = 
         b[:, [0, 2]] = b[:, [0, 2]].clip(0.0, info.orig_width)
         b[:, [1, 3]] = b[:, [1, 3]].clip(0.0, info.orig_height)
     return b
+
+
+def detections_from_letterbox(det: Detections, info: LetterboxInfo) -> Detections:
+    """The same detections with their boxes mapped back to the original image (and clipped to it)."""
+    return replace(det, boxes=boxes_from_letterbox(det.boxes, info))
 
 
 def to_rgb_uint8(image: NDArray, *, source: str | None = None) -> NDArray[np.uint8]:

@@ -1,0 +1,103 @@
+"""A model file -> its detector: a ``TorchDetector`` for a checkpoint, an ``OnnxDetector`` for ONNX.
+
+Kept apart from :mod:`workbench.export.runtime` because a checkpoint needs torch, and the runtime a
+robot runs never imports it; this module imports torch only for a checkpoint.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from workbench.detection.decode import CONF, IOU, MAX_DET
+from workbench.errors import InputError
+
+from .runtime import OnnxDetector
+
+
+def is_torch_checkpoint(path: str | Path) -> bool:
+    """True for a torch checkpoint (``torch.save`` writes a zip archive), False for anything else."""
+    with open(path, "rb") as fh:
+        return fh.read(4) == b"PK\x03\x04"
+
+
+def looks_like_onnx(path: str | Path) -> bool:
+    """True for a ``.onnx`` file, or for any file that parses as an ONNX model with a graph."""
+    if Path(path).suffix.lower() == ".onnx":
+        return True
+    import onnx
+
+    try:
+        return len(onnx.load(str(path), load_external_data=False).graph.node) > 0
+    except Exception:  # not a protobuf, or not an ONNX one
+        return False
+
+
+def load_detector(
+    path: str | Path,
+    *,
+    conf: float = CONF,
+    iou: float = IOU,
+    decode: str | None = None,
+    max_det: int = MAX_DET,
+    device: str = "cpu",
+    imgsz: int | None = None,
+    merge: bool | None = None,
+) -> Any:
+    """A ``TorchDetector`` for a checkpoint or an :class:`OnnxDetector` for an ONNX file.
+
+    A zip archive is a checkpoint; a ``.onnx`` file or any file that parses as ONNX is an ONNX model;
+    anything else goes to the checkpoint reader, whose error says why it is not one.
+
+    ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata);
+    ``merge`` (box merging, :mod:`workbench.detection.decode`) likewise.
+    ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
+    CUDA provider). torch is imported only for a checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(
+            "model file not found (a checkpoint .pt or an exported .onnx)", file=path, show_value=False
+        )
+    if decode not in (None, "nms", "unique"):
+        raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
+    if is_torch_checkpoint(path) or not looks_like_onnx(path):  # not ONNX: let the checkpoint reader say why
+        import torch
+
+        from workbench.training.checkpoint import load_checkpoint
+        from workbench.training.predict import TorchDetector
+
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        model, meta = load_checkpoint(path, device)
+        train_s = dict(meta.get("settings", {}))
+        decode = decode or train_s.get("decode", "nms")
+        merge = bool(train_s.get("merge", True)) if merge is None else merge
+        return TorchDetector(
+            model,
+            meta["classes"],
+            imgsz=imgsz or meta["imgsz"],
+            device=device,
+            conf=conf,
+            iou=iou,
+            decode=decode,
+            max_det=max_det,
+            merge=merge,
+        )
+    if device == "cpu":
+        providers: list[str] | None = ["CPUExecutionProvider"]
+    elif str(device).startswith("cuda"):
+        providers = ["CUDAExecutionProvider", "CPUExecutionProvider"]
+    else:
+        providers = None  # auto: CUDA when this onnxruntime has it
+    unique = None if decode is None else decode == "unique"
+    return OnnxDetector(
+        path,
+        providers=providers,
+        conf=conf,
+        iou=iou,
+        unique=unique,
+        max_det=max_det,
+        imgsz=imgsz,
+        merge=merge,
+    )
