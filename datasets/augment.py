@@ -621,23 +621,28 @@ def _augment_into(dataset: Dataset, build: Path, out: Path, copies: int, augment
     from workbench import __version__
     from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
 
-    from .io import save_dataset
-    from .layout import output_names
+    from .io import output_plan_for, save_dataset
 
     staging = Path(tempfile.mkdtemp(prefix=".lwb-augment-", dir=build.parent))
     images: list[ImageAnnotation] = []
     entries: list[dict[str, Any]] = []
     skipped: list[dict[str, Any]] = []
+    unreadable: list[dict[str, Any]] = []
     try:
         bar = tqdm(total=len(dataset) * copies, desc="augment", unit="img", disable=not progress)
         for i, ann in enumerate(dataset.images):
             ann, dropped = _drop_arealess(ann)
             skipped.extend(dropped)
             source_file = dataset.image_path(ann)
+            try:  # the checks read headers and JPEG end markers; corrupt data inside shows only here
+                pixels = read_image_rgb(source_file)
+            except InputError as exc:
+                unreadable.append({"image": ann.path, "file": str(source_file), "reason": exc.reason})
+                bar.update(copies)
+                continue
             if keep_original:
                 link_or_copy(source_file, safe_join(staging, ann.path), mode="hardlink")
                 images.append(ann)
-            pixels = read_image_rgb(source_file)
             for k in range(copies):
                 new_ann, entry = _augment_one(augmenter, pixels, ann, staging, seed=derive_seed(seed, i, k),
                                               copy_index=k)
@@ -652,7 +657,7 @@ def _augment_into(dataset: Dataset, build: Path, out: Path, copies: int, augment
         staged = Dataset(root=staging, images=images, classes=dataset.classes, format=fmt, info=dataset.info)
         # Hard links from the staging folder (beside out: same file system) avoid a second copy.
         save_dataset(staged, build, format=fmt, image_mode="hardlink", if_exists="append", progress=progress)
-        final = dict(zip(names, output_names(images)))
+        final = dict(zip(names, output_plan_for(staged, fmt).names))  # the names save_dataset gave them
         for entry in entries:
             entry["output_name"] = final[entry["image"]]
     finally:
@@ -662,7 +667,7 @@ def _augment_into(dataset: Dataset, build: Path, out: Path, copies: int, augment
         "source_format": dataset.format, "format": fmt, "output": str(out), "copies": copies,
         "seed": seed, "seed_rule": "derive_seed(seed, image_index, copy) = SeedSequence([seed, i, k])",
         "keep_original": keep_original, "pipeline": augmenter.describe(), "skipped_objects": skipped,
-        "images": entries,
+        "skipped_images": unreadable, "images": entries,
     }
     atomic_write_json(build / "augment_manifest.json", manifest)
     return manifest

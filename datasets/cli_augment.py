@@ -81,7 +81,7 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
-    from .cli_validate import parse_classes
+    from .cli_args import parse_classes
     from .findings import Findings
     from .io import load_dataset
 
@@ -111,7 +111,7 @@ def _run_augment(args: argparse.Namespace) -> int:
 
     if_exists = "replace" if args.overwrite else "fail"
     check_out_folder(args.out, if_exists)  # before the augmentation, not after it
-    from .cli_validate import parse_classes
+    from .cli_args import parse_classes
     from .write_checks import FindingsError, check_for_writing, refuse
 
     try:  # lwb validate's checks: a fatal finding stops here, before any image is augmented
@@ -139,6 +139,15 @@ def _run_augment(args: argparse.Namespace) -> int:
     if linked:
         print(f"  {linked} images are symbolic links leading outside {ds.root} (followed; "
               "--no-follow-symlinks refuses them)")
+    if manifest["skipped_images"]:
+        from .cli_args import image_problem, warn_unreadable
+
+        unreadable = manifest["skipped_images"]
+        warn_unreadable("augment", [image_problem(e["file"], e["reason"]) for e in unreadable],
+                        "left out (listed in the manifest under skipped_images)")
+        n = len(unreadable)
+        print(f"  {n} image{'s' if n != 1 else ''} could not be decoded and {'were' if n != 1 else 'was'} "
+              "left out (named above)")
     if manifest["skipped_objects"]:
         print(f"lwb augment: warning: {len(manifest['skipped_objects'])} object(s) with no area inside their "
               "image were left out (listed in the manifest under skipped_objects)", file=sys.stderr)
@@ -156,7 +165,14 @@ def _run_preview(args: argparse.Namespace) -> int:
     augment = None
     if args.augment:
         augment = Augmenter(args.augment, classes=ds.classes, no_flip_classes=_names(args.no_flip))
+    from .cli_args import image_problem, warn_unreadable
+
+    skipped: list[tuple[str, str]] = []
     grid = render_preview(ds, args.out, n=args.n, cols=args.cols, seed=args.seed, augment=augment,
-                          tile=args.tile)
-    print(f"wrote {args.out} ({grid.shape[1]}x{grid.shape[0]}, {min(args.n, len(ds))} of {len(ds)} images)")
+                          tile=args.tile, skipped=skipped)
+    warn_unreadable("preview", [image_problem(path, why) for path, why in skipped], "not shown")
+    shown = min(args.n, len(ds) - len(skipped))
+    print(f"wrote {args.out} ({grid.shape[1]}x{grid.shape[0]}, {shown} of {len(ds)} images"
+          + (f"; {len(skipped)} unreadable image{'s' if len(skipped) != 1 else ''} not shown, named above)"
+             if skipped else ")"))
     return 0

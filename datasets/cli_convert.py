@@ -8,8 +8,20 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-FORMATS = ("voc", "yolo", "coco")
-LAYOUTS = ("voc-devkit", "split-dirs", "side-by-side", "ultralytics", "coco")
+from .cli_args import parse_classes  # one --classes rule for every command
+from .layout import LAYOUTS as _READ_LAYOUTS
+from .layout import READ_FORMATS, WRITE_LAYOUTS
+
+FORMATS = ("voc", "yolo", "coco")  # written
+LAYOUTS = tuple(_READ_LAYOUTS)  # read: every layout in datasets/layout.py's table
+# --val-from: what a written data.yaml's `val:` names when the source has no validation split
+# (Ultralytics refuses a data.yaml without one). The default, `train`, is what Ultralytics' own
+# tutorial set does (coco128.yaml: `val: images/train2017`, the train images), with a warning that
+# metrics on training images say little: a conversion then keeps every image in the split its
+# source gave it, so the converted set is the source's, image for image, and converts back to it
+# exactly. `split` makes a val split as `lwb split` would (--val of the train images, --seed),
+# which takes those images out of training: the user's choice, never a conversion's side effect.
+VAL_FROM = ("train", "split")
 
 # what each note in Dataset.info["notes"] means, for the summary
 _NOTE_TEXT = {
@@ -19,6 +31,8 @@ _NOTE_TEXT = {
     "label_orphan": "label files without an image (left out)",
     "split_overlap": "images listed in more than one split (first split kept)",
     "split_id_without_annotation": "split-list ids without an annotation file (ignored)",
+    "label_cache_ignored": "Ultralytics label caches (pickles) never read: the .txt labels were read",
+    "cvat_shape_without_box": "CVAT tags and cuboids left out (no box)",
 }
 
 
@@ -33,14 +47,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("src", metavar="SRC", help="dataset folder, YOLO data.yaml or COCO JSON file")
     p.add_argument("--to", required=True, choices=FORMATS, help="output format")
     p.add_argument("out", metavar="OUT", type=Path, help="output folder, new or empty (outside SRC)")
-    p.add_argument("--format", choices=FORMATS, help="format of SRC (default: detected)")
-    p.add_argument("--layout", choices=LAYOUTS, help="folder layout of SRC (default: detected)")
+    p.add_argument("--format", choices=READ_FORMATS, help="format of SRC (default: detected)")
+    p.add_argument("--layout", choices=LAYOUTS, help="folder layout of SRC (default: detected; see the "
+                   "README's layout table)")
     p.add_argument(
         "--out-layout",
-        choices=LAYOUTS,
+        choices=WRITE_LAYOUTS,
         help="folder layout of OUT (default: voc-devkit, ultralytics or coco)",
     )
+    v = p.add_argument_group(
+        "validation split", "Ultralytics needs a val split in data.yaml; when SRC has none (a COCO train "
+        "set, a CVAT task), these say where it comes from")
+    v.add_argument("--val-from", choices=VAL_FROM, default="train",
+                   help="train (default): val names the train images, as Ultralytics' coco128 does, with a "
+                        "warning; split: make a val split from the train images as lwb split does")
+    v.add_argument("--val", type=float, default=0.1, metavar="FRACTION",
+                   help="with --val-from split: the fraction of the train images for val (default 0.1)")
+    v.add_argument("--seed", type=int, default=0, help="with --val-from split: the random seed (default 0)")
     p.add_argument("--classes", help="class order: comma-separated names or a file with one name per line")
+    p.add_argument("--drop-empty-classes", action="store_true",
+                   help="leave out the classes no object uses (Roboflow's unused category 0, its project "
+                        "name), renumbering the classes after them; what is dropped is printed")
     p.add_argument(
         "--merge",
         action="append",
@@ -88,16 +115,6 @@ def add_write_check_args(p: argparse.ArgumentParser) -> None:
                         "no fix can resolve")
 
 
-def parse_classes(value: str | None) -> list[str] | None:
-    """``--classes``: a file with one name per line, or comma-separated names."""
-    if value is None:
-        return None
-    path = Path(value)
-    if path.is_file():
-        return [line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
-    return [name.strip() for name in value.split(",") if name.strip()]
-
-
 def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
     """The lines ``lwb convert`` prints: what was read, what was written, what was converted.
 
@@ -134,6 +151,45 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
     return lines
 
 
+def _renamed_lines(ds, out: Path, target: str) -> list[str]:
+    """What :func:`~workbench.datasets.io.save_dataset` renamed to keep the flat output's names unique."""
+    from .io import RENAMED_NAME, output_plan_for
+
+    plan = output_plan_for(ds, target)
+    if not plan.renamed:
+        return []
+    return [f"  {len(plan.renamed)} images renamed, their file names clashing in the flat output folders "
+            f"({plan.summary()}): listed in {out / RENAMED_NAME}"]
+
+
+def _val_split(ds, args: argparse.Namespace, progress: bool):
+    """``ds`` (splits named as written: valid -> val) and the summary lines about its val split."""
+    from .io import add_val_split, canonical_splits
+
+    ds = canonical_splits(ds)
+    if "val" in ds.splits:
+        kept = ["  --val-from split: the source has a val split, kept as it is"]
+        return ds, kept if args.val_from == "split" else []
+    if args.val_from == "split":
+        if not 0.0 < args.val < 1.0:
+            from workbench.errors import InputError
+
+            raise InputError("--val must lie strictly between 0 and 1", field="--val", value=args.val)
+        ds = add_val_split(ds, val=args.val, seed=args.seed, progress=progress)
+        n = len(ds.subset("val"))
+        return ds, [f"  no validation split in the source: {n} of the train images moved to val, as lwb "
+                    f"split does (--val {args.val:g}, seed {args.seed})"]
+    if args.to != "yolo":
+        return ds, []
+    from .yolo import yaml_splits
+
+    _, notes = yaml_splits(ds.splits)
+    if not ds.splits:
+        notes = ["the source is not split: data.yaml's train and val name the same images (`--val-from "
+                 "split` or `lwb split` makes a val split)"]
+    return ds, [f"  warning: {n}" for n in notes]
+
+
 def _run(args: argparse.Namespace) -> int:
     from .io import linked_images, merge_datasets, save_dataset
 
@@ -158,13 +214,35 @@ def _run(args: argparse.Namespace) -> int:
             raise InputError("output folder must lie outside the source dataset (inputs are never modified)",
                              file=args.out, field="out", value=str(src.root))
     ds, remapped = merge_datasets(*sources) if len(sources) > 1 else (sources[0], [])
+    ds, class_lines = _empty_classes(ds, drop=args.drop_empty_classes)
+    ds, val_lines = _val_split(ds, args, progress)
     linked = linked_images(ds, follow_symlinks=not args.no_follow_symlinks)  # before anything is written
     out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout,
                        if_exists=if_exists, progress=progress)
-    print("\n".join(summary(ds, out, args.to, sources, remapped)))
+    val_lines += _renamed_lines(ds, out, args.to)
+    print("\n".join(summary(ds, out, args.to, sources, remapped) + val_lines))
+    if class_lines:
+        print("\n".join(class_lines))
     for c in checked:
         print("\n".join(c.summary_lines()))
     if linked:
         print(f"  {linked} images are symbolic links leading outside the source folder (followed; "
               "--no-follow-symlinks refuses them)")
     return 0
+
+
+def _empty_classes(ds, *, drop: bool):
+    """``--drop-empty-classes``: the dataset without the classes no object uses, and the summary lines
+    (what was dropped and renumbered; without the flag, which ones are kept)."""
+    from .categories import describe_class, drop_empty_classes, empty_classes
+
+    if drop:
+        ds, messages = drop_empty_classes(ds)
+        return ds, [f"  {m}" for m in messages]
+    empty = empty_classes(ds) if ds.images else []
+    if not empty:
+        return ds, []
+    names = ", ".join(describe_class(ds, c) for c in empty[:5]) + (" ..." if len(empty) > 5 else "")
+    one = len(empty) == 1
+    return ds, [f"  {len(empty)} class{'' if one else 'es'} with no objects kept: {names} "
+                f"(--drop-empty-classes leaves {'it' if one else 'them'} out)"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .layout import FORMATS, LAYOUTS
+from .layout import LAYOUTS, READ_FORMATS
 
 DEFAULT_MAX_DISTANCE = 10  # dedup.DEFAULT_MAX_DISTANCE (a test keeps them equal); dedup imports numpy
 _MAX_CLUSTERS_SHOWN = 20
@@ -16,7 +16,7 @@ _MAX_CLUSTERS_SHOWN = 20
 
 def _source_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("src", metavar="SRC", help="dataset folder: VOC devkit, annotations/+images/, YOLO, COCO")
-    p.add_argument("--format", choices=FORMATS, help="annotation format (default: detected)")
+    p.add_argument("--format", choices=READ_FORMATS, help="annotation format (default: detected)")
     p.add_argument("--layout", choices=list(LAYOUTS), help="folder layout (default: detected)")
     p.add_argument("--classes", help="class list: comma-separated names or a file with one name per line")
 
@@ -65,17 +65,50 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
-    from .cli_validate import parse_classes
+    from .cli_args import parse_classes
     from .findings import Findings
     from .io import load_dataset
 
     findings = Findings() if lenient else None
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
                       findings=findings, progress=not args.quiet)
+    if findings and findings.fatal and not ds.images:  # nothing read: an error, not a table of zeros
+        from workbench.errors import InputError
+
+        first = findings.fatal[0]
+        raise InputError(f"no image could be read; the first of {len(findings.fatal)} fatal problems: "
+                         f"{first.message}", file=first.file, field=first.field, value=first.value,
+                         show_value=first.value is not None)
     if findings:
         codes = ", ".join(f"{code} x{n}" for code, n in sorted(findings.by_code().items()))
         print(f"note: {len(findings)} problems while reading ({codes}); `lwb validate {args.src}` lists them")
     return ds
+
+
+_IMAGE_CODES = ("image_missing", "image_undecodable")
+
+
+def _load_skipping_images(args: argparse.Namespace):
+    """The dataset, strict about annotations, and the images the reader could not read, left out
+    (``(file, code, reason)``): one unreadable image must not stop the command."""
+    from workbench.errors import InputError
+
+    from .cli_args import parse_classes
+    from .findings import Findings, Severity
+    from .io import load_dataset
+
+    findings = Findings()
+    ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
+                      findings=findings, progress=not args.quiet)
+    for f in findings:  # what strict reading raises, but for images
+        if f.severity is Severity.FATAL and f.code not in _IMAGE_CODES:
+            where = f.field if f.object_index is None else f"object[{f.object_index}].{f.field or ''}"
+            where = where.rstrip(".") if where else None
+            raise InputError(f.message, file=f.file, field=where, value=f.value,
+                             show_value=f.value is not None)
+    skipped = [(str(f.file), f.code, f"{f.message} ({f.value})" if f.value is not None else f.message)
+               for f in findings if f.code in _IMAGE_CODES]
+    return ds, skipped
 
 
 def _print_clusters(stats, max_distance: int) -> None:
@@ -127,11 +160,22 @@ def _run_stats(args: argparse.Namespace) -> int:
 def _run_split(args: argparse.Namespace) -> int:
     import pandas as pd
 
+    from .cli_args import image_problem, warn_unreadable
+    from .dedup import hash_dataset
     from .split import split_dataset, split_summary, write_split
 
-    ds = _load(args, lenient=False)
+    ds, skipped = _load_skipping_images(args)
+    hashes = None
+    if not args.no_dedup and ds.images:  # the one step that decodes the images
+        errors: dict[str, str] = {}
+        hashes, unreadable = hash_dataset(ds, skip_unreadable=True, progress=not args.quiet, errors=errors)
+        skipped += [image_problem(ds.root / rel, errors[rel]) for rel in unreadable]
+        left_out = set(unreadable)
+        ds = ds.with_images(im for im in ds.images if im.path not in left_out)
+    warn_unreadable("split", skipped, "left out of the split")
     out = split_dataset(ds, val=args.val, test=args.test, seed=args.seed, group_key=args.group,
-                        dedup=not args.no_dedup, max_distance=args.max_distance, progress=not args.quiet)
+                        dedup=not args.no_dedup, max_distance=args.max_distance, hashes=hashes,
+                        progress=not args.quiet)
     from workbench.io_utils import output_folder
 
     with output_folder(args.out, overwrite=True, command="split") as build:  # replaces only its own
@@ -141,7 +185,9 @@ def _run_split(args: argparse.Namespace) -> int:
         print(split_summary(out).to_string(index=False))
     print(f"\n{len(out)} images in {info['groups']} groups; seed {args.seed}; "
           f"{len(info['near_duplicate_clusters'])} near-duplicate clusters kept together"
-          + ("" if args.group is None else f"; grouped by {args.group!r}"))
+          + ("" if args.group is None else f"; grouped by {args.group!r}")
+          + (f"; {len(skipped)} unreadable image{'s' if len(skipped) != 1 else ''} left out (named above)"
+             if skipped else ""))
     for item in info["limited_by_grouping"]:
         print(f"warning: class {item['class']!r} has {item['images']} images but they lie in "
               f"{item['groups']} group(s): it cannot be in {', '.join(item['missing_from'])}")

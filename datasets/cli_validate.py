@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .cli_args import parse_classes  # one --classes rule for every command
+
 FORMATS = ("voc", "yolo", "coco")
 
 
@@ -20,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "when a fatal finding exists (see --fail-on), else 0.",
     )
     p.add_argument("src", metavar="SRC", help="dataset folder: VOC devkit, annotations/+images/, YOLO, COCO")
-    p.add_argument("--format", choices=FORMATS, help="annotation format (default: detected)")
+    p.add_argument("--format", choices=(*FORMATS, "cvat"), help="annotation format (default: detected)")
     p.add_argument("--layout", help="folder layout (default: detected)")
     p.add_argument("--classes", help="class list: comma-separated names or a file with one name per line")
     p.add_argument("--unique-classes", nargs="*", metavar="NAME",
@@ -31,8 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--iou", type=float, default=0.95, help="IoU at which two same-class boxes are duplicates")
     p.add_argument("--min-size", type=float, default=2.0, help="boxes under this many px are tiny")
     p.add_argument("--workers", type=int, default=0, help="decoding threads (0: one per CPU)")
-    p.add_argument("--json", type=Path, metavar="PATH", help="write the full report as JSON")
-    p.add_argument("--csv", type=Path, metavar="PATH", help="write the findings as CSV")
+    p.add_argument("--json", metavar="PATH",
+                   help="write the full report as JSON ('-': to standard output, the table then goes to "
+                        "standard error)")
+    p.add_argument("--csv", metavar="PATH", help="write the findings as CSV ('-': to standard output)")
     p.add_argument("--max-rows", type=int, default=40, help="findings listed on the terminal")
     p.add_argument("--fail-on", choices=("fatal", "warning", "never"), default="fatal",
                    help="which findings make the exit code 1 (default: fatal)")
@@ -56,17 +60,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def parse_classes(value: str | None) -> list[str] | None:
-    """``--classes``: a file with one name per line, or comma-separated names."""
-    if value is None:
-        return None
-    path = Path(value)
-    if path.is_file():
-        lines = path.read_text(encoding="utf-8").splitlines()
-        return [line.strip() for line in lines if line.strip()]
-    return [name.strip() for name in value.split(",") if name.strip()]
-
-
 def _unique(value: list[str] | None) -> bool | list[str]:
     if value is None:
         return False
@@ -84,9 +77,27 @@ def _exit_code(report, fail_on: str) -> int:
     return report.exit_code if report.fix is None else report.fix.exit_code
 
 
+def _check_report_paths(args: argparse.Namespace) -> None:
+    """--json/--csv: '-' is standard output (once); a file's folder must exist (never created)."""
+    from workbench.errors import InputError
+    from workbench.io_utils import require_parent_folder
+
+    if args.json == "-" and args.csv == "-":
+        raise InputError("--json and --csv cannot both go to standard output; give one of them a file",
+                         field="--csv", value="-")
+    for flag, value in (("--json", args.json), ("--csv", args.csv)):
+        if value and value != "-":
+            require_parent_folder(value, field=flag)
+
+
 def _run(args: argparse.Namespace) -> int:
+    import sys
+
     from .validate import format_report, validate, write_csv, write_json
 
+    _check_report_paths(args)  # before the (long) validation, not after it
+    # With --json - or --csv -, standard output is the report's alone: the table goes to stderr
+    terminal = sys.stderr if "-" in (args.json, args.csv) else sys.stdout
     if_exists = "replace" if args.overwrite else "fail"
     if args.fix is not None:  # refuse before the (long) validation, not after it
         from .io import check_out_folder
@@ -105,13 +116,12 @@ def _run(args: argparse.Namespace) -> int:
                              drop_duplicates=not args.keep_duplicates, if_exists=if_exists,
                              progress=not args.quiet)
     text = format_report(report, max_rows=args.max_rows)
-    print(text.splitlines()[0] if args.quiet else text)
+    print(text.splitlines()[0] if args.quiet else text, file=terminal)
     if report.fix is not None:
-        print(format_fix(report.fix, max_rows=0 if args.quiet else 20))
-    if args.json:
-        write_json(report, args.json)
-        print(f"report written to {args.json}")
-    if args.csv:
-        write_csv(report, args.csv)
-        print(f"findings written to {args.csv}")
+        print(format_fix(report.fix, max_rows=0 if args.quiet else 20), file=terminal)
+    for value, write, what in ((args.json, write_json, "report"), (args.csv, write_csv, "findings")):
+        if value:
+            write(report, value, make_parents=False)  # a folder named by the user is never created
+            if value != "-":
+                print(f"{what} written to {value}", file=terminal)
     return _exit_code(report, args.fail_on)

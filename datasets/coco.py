@@ -20,8 +20,9 @@
   ``image_id`` or ``category_id`` no entry has, a boolean where a number belongs (JSON ``true`` is
   1 in Python). Category names must be non-empty strings without control characters.
 
-Files: a single JSON, or a folder ``annotations/instances_<split>.json``; images are looked for in
-``images/<split>/``, ``<split>/``, ``images/`` and beside the JSON, in that order.
+Files: a single JSON, a folder ``annotations/instances_<split>.json``, or Roboflow's export
+(``train/``, ``valid/``, ``test/``, each with ``_annotations.coco.json`` beside its images); images
+are looked for in ``images/<split>/``, ``<split>/``, ``images/`` and beside the JSON, in that order.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.boxes import Box, coco_to_xyxy, xyxy_to_coco
@@ -58,11 +61,20 @@ def split_from_name(path: Path) -> str | None:
     return None
 
 
+def split_folder_files(folder: Path) -> list[Path]:
+    """Roboflow's export: ``train/``, ``valid/``, ``test/`` each holding ``_annotations.coco.json``
+    beside its images. The COCO files in the sub-folders of ``folder`` whose name says a split."""
+    subs = sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
+    return [p for d in subs if _SPLIT_RE.search(f"_{d.name.lower()}_")
+            for p in sorted(d.glob("*.json")) if looks_like_coco(p)]
+
+
 def _coco_files(layout: Layout) -> list[Path]:
     assert layout.annotations is not None
     if layout.annotations.is_file():
         return [layout.annotations]
-    return sorted(p for p in layout.annotations.glob("*.json") if looks_like_coco(p))
+    files = sorted(p for p in layout.annotations.glob("*.json") if looks_like_coco(p))
+    return files or split_folder_files(layout.annotations)
 
 
 def _image_dir(json_path: Path, root: Path, images: list[dict[str, Any]]) -> Path:
@@ -391,9 +403,11 @@ def read_coco(
 
 # ---------------------------------------------------------------------------------------------- writing
 def _category_list(ds: Dataset) -> list[dict[str, Any]]:
-    stored = ds.info.get("coco_categories")
-    if isinstance(stored, list | tuple) and [c["name"] for c in stored] == list(ds.classes):
-        return [dict(c) for c in stored]
+    from .categories import coco_categories  # a COCO source's, or a VOC/YOLO sidecar's
+
+    stored = coco_categories(ds)
+    if stored is not None:
+        return stored
     return [{"id": i + 1, "name": name, "supercategory": ""} for i, name in enumerate(ds.classes)]
 
 
@@ -402,18 +416,66 @@ def _unique_ids(values: list[Any], start: int) -> list[int]:
     return list(values) if ok and len(set(values)) == len(values) else list(range(start, start + len(values)))
 
 
-def coco_annotation(obj: ObjectAnnotation, ann_id: int, image_id: int, category_id: int) -> dict[str, Any]:
-    """One annotation dict; the stored bbox/area/segmentation are reused while the box is unchanged."""
+# A box that ends past the image edge by at most this much was put there by rounding (YOLO's 6
+# decimals: up to ~0.001 px at 1000 px), not by the annotator: as lwb validate's tolerance.
+_EDGE_ROUNDING_PX = 0.01
+
+
+def _shortest_decimal(value: float, tol: float) -> float:
+    """The value with the fewest decimals (0..6) within ``tol`` of ``value``."""
+    for decimals in range(7):
+        rounded = round(value, decimals)
+        if abs(rounded - value) <= tol:
+            return rounded + 0.0  # no -0.0
+    return value
+
+
+def new_bbox(box: Box, size: tuple[int, int] | None = None, *, snap: bool = False) -> list[float]:
+    """``[x, y, w, h]`` for a box with no stored bbox.
+
+    With the image ``size``, an edge past the image by no more than rounding (0.01 px) is put on
+    the edge, so YOLO -> COCO never writes a box 0.0004 px outside its image. ``snap`` (boxes read
+    from YOLO, whose 6 decimals put an edge up to ``0.75e-6 * side`` px off) writes each value as the
+    shortest decimal within ``1e-6 * side`` of it: COCO -> YOLO -> COCO gives back ``[40.5, 10.25, 15.75,
+    30.5]``, not ``[40.499968, 10.249992, 15.750016, 30.500016]``; other boxes lose only float noise
+    (within 1e-9 px).
+    """
+    x1, y1, x2, y2 = (float(v) for v in box.to_array())
+    if size is None or not (size[0] > 0 and size[1] > 0):
+        return [float(v) for v in xyxy_to_coco(np.array([x1, y1, x2, y2]))]
+    width, height = size
+    x1, y1 = (0.0 if -_EDGE_ROUNDING_PX <= v < 0 else v for v in (x1, y1))
+    x2 = float(width) if width < x2 <= width + _EDGE_ROUNDING_PX else x2
+    y2 = float(height) if height < y2 <= height + _EDGE_ROUNDING_PX else y2
+    x, y, w, h = (float(v) for v in xyxy_to_coco(np.array([x1, y1, x2, y2])))
+    # Without snap, only the float noise of x2 - x1 goes (VOC's 37.833 - 12.5 is 25.333000000000002).
+    tol = 1e-6 * max(width, height) if snap else 1e-9
+    x, y, w, h = (_shortest_decimal(v, tol) for v in (x, y, w, h))
+    # snapping moves an edge by at most 2 * tol: keep a box that ended on the edge on it
+    w = width - x if width < x + w <= width + _EDGE_ROUNDING_PX else w
+    h = height - y if height < y + h <= height + _EDGE_ROUNDING_PX else h
+    return [x, y, w, h]
+
+
+def coco_annotation(
+    obj: ObjectAnnotation, ann_id: int, image_id: int, category_id: int, *,
+    size: tuple[int, int] | None = None, snap: bool = False,
+) -> dict[str, Any]:
+    """One annotation dict; the stored bbox/area/segmentation are reused while the box is unchanged.
+
+    A changed or new box gets :func:`new_bbox` (``size`` and ``snap`` are passed on) and
+    ``area = w * h``.
+    """
     attrs = obj.attributes
     stored = attrs.get("coco_bbox")
     same = stored is not None and Box.from_array(coco_to_xyxy(list(stored))) == obj.box
-    bbox = list(stored) if same else [float(v) for v in xyxy_to_coco(obj.box.to_array())]
+    bbox = list(stored) if same else new_bbox(obj.box, size, snap=snap)
     ann: dict[str, Any] = {
         "id": ann_id,
         "image_id": image_id,
         "category_id": category_id,
         "bbox": bbox,
-        "area": attrs["area"] if same and "area" in attrs else float(obj.box.area),
+        "area": attrs["area"] if same and "area" in attrs else float(bbox[2] * bbox[3]),
         "iscrowd": int(obj.difficult),
         "segmentation": attrs["segmentation"] if same and "segmentation" in attrs else [],
     }
@@ -437,6 +499,7 @@ def coco_document(
     """The instances JSON of ``images`` (one split) with ``file_name`` = each image's output name."""
     cats = _category_list(ds)
     cat_id = {c["name"]: c["id"] for c in cats}
+    from_yolo = ds.format == "yolo"  # boxes rounded to 6 normalised decimals: see new_bbox
     out_images, out_anns = [], []
     for im, name, image_id in zip(images, names, image_ids):
         extra = im.attributes.get("coco")
@@ -447,7 +510,8 @@ def coco_document(
                 raise InputError(
                     "class name is not in the class list", file=im.source, field="name", value=obj.class_name
                 )
-            out_anns.append(coco_annotation(obj, next(ann_ids), image_id, cat_id[obj.class_name]))
+            out_anns.append(coco_annotation(obj, next(ann_ids), image_id, cat_id[obj.class_name],
+                                            size=(im.width, im.height), snap=from_yolo))
     info = ds.info.get("coco_info") or {"description": "written by Landmark Workbench"}
     return {
         "info": dict(info),

@@ -57,13 +57,14 @@ def hash_file(path: str | Path) -> int:
 
 
 def hash_dataset(
-    ds: Dataset, *, skip_unreadable: bool = False, progress: bool = False
+    ds: Dataset, *, skip_unreadable: bool = False, progress: bool = False,
+    errors: dict[str, str] | None = None,
 ) -> tuple[dict[str, int], list[str]]:
     """Hashes of every image of ``ds`` by image path, and the paths that could not be read.
 
     Strict by default: the first missing or undecodable image raises :class:`InputError`. With
     ``skip_unreadable`` such images are left out of the hashes and listed instead (so that a caller
-    can report them: nothing is dropped silently).
+    can report them: nothing is dropped silently); ``errors``, when given, gets why for each.
     """
     from tqdm import tqdm
 
@@ -73,10 +74,12 @@ def hash_dataset(
     for rel in tqdm(paths, desc="hashing images", unit="img", disable=not progress, leave=False):
         try:
             hashes[rel] = hash_file(ds.root / rel)
-        except InputError:
+        except InputError as exc:
             if not skip_unreadable:
                 raise
             unreadable.append(rel)
+            if errors is not None:
+                errors[rel] = exc.reason
     return hashes, unreadable
 
 

@@ -52,6 +52,10 @@ CODES: dict[str, tuple[Severity, str]] = {
     "polygon_converted": (Severity.INFO, "polygon row (segmentation export) converted to its bounding box"),
     "field_invalid": (Severity.FATAL, "a field holds a value of the wrong kind"),
     "id_duplicate": (Severity.FATAL, "two entries of one COCO file share an id"),
+    "class_unused": (Severity.INFO, "class (COCO category) that no object uses; --drop-empty-classes removes "
+                                    "it when converting"),
+    "exif_orientation_invalid": (Severity.WARNING, "EXIF orientation is not 1..8; read as 1 (not rotated), "
+                                                   "as Pillow, OpenCV and Ultralytics do"),
 }
 
 

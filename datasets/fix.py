@@ -390,7 +390,7 @@ def write_fixed(
     done = repair(report, drop_duplicates=drop_duplicates)
     fixed = done.dataset
     check_paths(fixed, out)
-    fmt = to or ds.format
+    fmt = to or (ds.format if ds.format in ("voc", "yolo", "coco") else "coco")  # CVAT XML is read only
     if layout is None and fmt == ds.format:
         layout = ds.info.get("layout")
     fix = FixReport(out, fmt, done.changes, done.unresolved, len(fixed), fixed.num_objects)

@@ -6,7 +6,9 @@ complete (a truncated JPEG) is a question for validation, which decodes on purpo
 
 EXIF orientations 5-8 rotate the image by 90 degrees: a phone photo stored 4000x3000 with
 orientation 6 is *shown* (and annotated, by LabelImg and most tools) as 3000x4000. ``width`` and
-``height`` are the displayed size; ``raw_width`` and ``raw_height`` the stored one.
+``height`` are the displayed size; ``raw_width`` and ``raw_height`` the stored one. An orientation
+tag outside 1..8 (0, 65537) is read as 1, as Pillow, OpenCV and Ultralytics read it, and kept in
+``invalid_orientation`` (``lwb validate`` warns: ``exif_orientation_invalid``).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 from PIL import Image, UnidentifiedImageError
 
@@ -36,6 +39,7 @@ class ImageInfo:
     exif_orientation: int = 1
     raw_width: int = 0
     raw_height: int = 0
+    invalid_orientation: Any = None  # the EXIF orientation tag when it is not 1..8 (read as 1)
 
     def __post_init__(self) -> None:
         # raw size defaults to the displayed one (orientation 1), so ImageInfo(w, h, c, m, f) is valid
@@ -54,18 +58,23 @@ class ImageInfo:
         return self.mode == "RGB"
 
 
-def _orientation(im: Image.Image) -> int:
+def _orientation(im: Image.Image) -> tuple[int, Any]:
+    """(orientation, the tag's value when it is not one of 1..8, else None).
+
+    An invalid value (0, 65537, text) is read as 1, not rotated, as Pillow's ``exif_transpose``,
+    OpenCV and Ultralytics read it; it is kept so that validation can say so.
+    """
     # Image.Image.getexif, not the subclass's: PngImageFile.getexif decodes the whole image to find
     # an EXIF chunk placed after the pixel data. The base method reads what the header gave.
     try:
-        value = Image.Image.getexif(im).get(_EXIF_ORIENTATION, 1)
+        raw = Image.Image.getexif(im).get(_EXIF_ORIENTATION, 1)
     except Exception:  # a broken EXIF block is no reason to refuse the image; orientation unknown = 1
-        return 1
+        return 1, None
     try:
-        value = int(value)
+        value = int(raw)
     except (TypeError, ValueError):
-        return 1
-    return value if 1 <= value <= 8 else 1
+        return 1, raw if isinstance(raw, int | float | str) else repr(raw)[:40]
+    return (value, None) if 1 <= value <= 8 else (1, value)
 
 
 def read_image_info(path: str | os.PathLike[str]) -> ImageInfo:
@@ -81,7 +90,7 @@ def read_image_info(path: str | os.PathLike[str]) -> ImageInfo:
                 raw_w, raw_h = im.size
                 mode = im.mode
                 fmt = im.format
-                orientation = _orientation(im)
+                orientation, invalid = _orientation(im)
                 channels = len(im.getbands())
     except FileNotFoundError:
         raise InputError("image file does not exist", file=path, show_value=False) from None
@@ -105,4 +114,5 @@ def read_image_info(path: str | os.PathLike[str]) -> ImageInfo:
         exif_orientation=orientation,
         raw_width=raw_w,
         raw_height=raw_h,
+        invalid_orientation=invalid,
     )

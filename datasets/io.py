@@ -32,7 +32,17 @@ from workbench.errors import InputError
 from workbench.io_utils import appending_folder, check_output_folder, output_folder
 
 from .findings import Findings
-from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, Layout, detect_layout, output_names
+from .layout import (
+    DEFAULT_LAYOUT,
+    FORMATS,
+    LAYOUTS,
+    WRITE_LAYOUTS,
+    Layout,
+    OutputPlan,
+    canonical_split,
+    detect_layout,
+    output_plan,
+)
 
 IMAGE_MODES = ("copy", "hardlink", "symlink")
 
@@ -48,9 +58,11 @@ def load_dataset(
 ) -> Dataset:
     """Read the dataset at ``src``: a folder in any supported layout, a YOLO ``data.yaml`` or a COCO JSON.
 
-    ``format`` (voc, yolo, coco) and ``layout`` (voc-devkit, split-dirs, side-by-side, ultralytics,
-    coco) are detected when not given. ``classes`` fixes the class order (VOC has no class list of
-    its own; YOLO and COCO files name theirs, and an explicit list replaces it). ``findings``:
+    ``format`` (voc, yolo, coco, cvat) and ``layout`` (see :mod:`.layout`'s table) are detected when
+    not given; a forced one that finds no image raises :class:`InputError` naming what detection
+    would pick (unless detection picks the same: then the dataset is empty). ``classes`` fixes the
+    class order (VOC has no class list of its own; YOLO and COCO files name theirs, and an explicit
+    list replaces it). ``findings``:
     see the module docstring. ``progress`` shows a tqdm bar while the files are read (the CLIs'
     default; off here so that tests and library callers print nothing).
     """
@@ -58,7 +70,30 @@ def load_dataset(
     class_list = None if classes is None else list(classes)
     if class_list is not None and len(set(class_list)) != len(class_list):
         raise InputError("classes must be unique", field="classes", value=class_list)
-    return read_layout(found, classes=class_list, findings=findings, progress=progress)
+    ds = read_layout(found, classes=class_list, findings=findings, progress=progress)
+    if not ds.images and (format is not None or layout is not None):
+        _refuse_forced_empty(Path(src), found)
+    from .categories import with_sidecar  # a VOC/YOLO set converted from COCO: its category ids
+
+    ann = found.annotations
+    return with_sidecar(ds, ann.parent if ann is not None and ann.is_file() else None, found.root)
+
+
+def _refuse_forced_empty(src: Path, found: Layout) -> None:
+    """A forced layout or format that finds no image is a mistake, not an empty dataset, unless
+    detection picks the same layout (then the dataset is empty: one the workbench wrote may be)."""
+    from .layout import describe
+
+    try:
+        auto: Layout | None = detect_layout(src)
+    except InputError:
+        auto = None
+    if auto is not None and (auto.name, auto.format, auto.root) == (found.name, found.format, found.root):
+        return
+    detected = (f"without --layout/--format it is detected as {describe(auto)}" if auto is not None
+                else "nor does detection without --layout/--format find a dataset here")
+    raise InputError(f"no images found reading it as layout {describe(found)}; {detected}", file=src,
+                     show_value=False)
 
 
 def read_layout(
@@ -73,6 +108,10 @@ def read_layout(
         from .yolo import read_yolo
 
         return read_yolo(found, classes=classes, findings=findings, progress=progress)
+    if found.format == "cvat":
+        from .cvat import read_cvat
+
+        return read_cvat(found, classes=classes, findings=findings, progress=progress)
     from .coco import read_coco
 
     return read_coco(found, classes=classes, findings=findings, progress=progress)
@@ -146,6 +185,11 @@ def save_dataset(
     (:mod:`.voc`, :mod:`.yolo`, :mod:`.coco`); YOLO files cannot hold the difficult, truncated and
     occluded flags.
 
+    The output is flat whatever the source's folders (:func:`~workbench.datasets.layout.output_plan`):
+    each image keeps its file name in ``images/<split>/`` (VOC: ``JPEGImages/``), split names as
+    Ultralytics spells them (``valid`` -> ``val``); images whose names would clash there are renamed,
+    and listed in ``renamed_images.yaml`` beside the dataset.
+
     ``if_exists`` says what happens when ``out`` is not empty (as in pandas' ``to_sql``):
 
     * ``"fail"`` raises :class:`InputError` before writing (what the CLIs do without ``--overwrite``);
@@ -168,15 +212,16 @@ def save_dataset(
             f"image_mode must be one of {', '.join(IMAGE_MODES)}", field="image_mode", value=image_mode
         )
     layout = layout or DEFAULT_LAYOUT[format]
-    if format not in LAYOUTS.get(layout, ()):
-        valid = [name for name, fmts in LAYOUTS.items() if format in fmts]
+    if format not in LAYOUTS.get(layout, ()) or layout not in WRITE_LAYOUTS:
+        valid = [name for name in WRITE_LAYOUTS if format in LAYOUTS[name]]
         raise InputError(
             f"layout for {format} must be one of {', '.join(valid)}", field="layout", value=layout
         )
     out = Path(out)
     _check_output(ds, out)
     check_out_folder(out, if_exists)
-    names = output_names(ds.images)
+    ds = canonical_splits(ds)
+    plan = output_plan_for(ds, format)
     if format == "voc":
         from .voc import write_voc as write
     elif format == "yolo":
@@ -184,8 +229,67 @@ def save_dataset(
     else:
         from .coco import write_coco as write
     with dataset_folder(out, if_exists, command=f"convert --to {format}") as build:
-        write(ds, build, names, image_mode=image_mode, layout=layout, progress=progress)
+        write(ds, build, plan.names, image_mode=image_mode, layout=layout, progress=progress)
+        if plan.renamed:
+            write_renamed(plan, build)
+        if format != "coco":  # COCO category ids and supercategories, which VOC and YOLO cannot hold
+            from .categories import write_sidecar
+
+            write_sidecar(ds, build)
     return out
+
+
+RENAMED_NAME = "renamed_images.yaml"  # beside the dataset, when save_dataset renamed images
+
+
+def write_renamed(plan: OutputPlan, folder: Path) -> Path:
+    """``renamed_images.yaml``: which images got another file name in the flat output, and why."""
+    from workbench.config import dump_yaml
+    from workbench.io_utils import atomic_write_text
+
+    header = ("# Written by Landmark Workbench. The output folders are flat (images/<split>/<file>):\n"
+              "# these images' file names clashed with another's in the same folder, so each took the\n"
+              "# folders it came from (then _2, _3...) as part of its name. image: its path in the source;\n"
+              "# name: its file name here.\n")
+    path = folder / RENAMED_NAME
+    atomic_write_text(path, header + dump_yaml({"renamed": plan.renamed}))
+    return path
+
+
+def canonical_splits(ds: Dataset) -> Dataset:
+    """``ds`` with the split names writers use: Roboflow's ``valid`` (and ``validation``) become ``val``."""
+    if all(canonical_split(im.split) == im.split for im in ds.images):
+        return ds
+    return ds.with_images(replace(im, split=canonical_split(im.split)) for im in ds.images)
+
+
+def output_plan_for(ds: Dataset, format: str) -> OutputPlan:
+    """The file names :func:`save_dataset` gives the images of ``ds`` in ``format``, and the renamed
+    ones: unique per split for YOLO and COCO (``images/<split>/``), over the whole set for VOC (one
+    ``JPEGImages/``)."""
+    return output_plan(canonical_splits(ds).images, per_split=format != "voc")
+
+
+def add_val_split(ds: Dataset, *, val: float = 0.1, seed: int = 0, progress: bool = False) -> Dataset:
+    """``ds`` with a val split made from its train images (all images when it has no split), as
+    ``lwb split`` makes one (:func:`~workbench.datasets.split.split_dataset`: near-duplicates kept
+    together, every class in both where it can be, seeded); a test split is kept as it is. ``ds``
+    itself when it has a val split already."""
+    ds = canonical_splits(ds)
+    if "val" in ds.splits:
+        return ds
+    from .split import split_dataset
+
+    pool = [k for k, im in enumerate(ds.images) if im.split in (None, "train")]
+    if len(pool) < 2:
+        raise InputError("at least 2 train images are needed to make a val split", field="--val-from",
+                         value=len(pool))
+    done = split_dataset(ds.with_images(ds.images[k] for k in pool), val=val, test=0.0, seed=seed,
+                         progress=progress)
+    images = list(ds.images)
+    for k, im in zip(pool, done.images):
+        images[k] = im
+    return replace(ds, images=tuple(images), info={**ds.info, "split": done.info["split"]})
 
 
 def linked_images(ds: Dataset, *, follow_symlinks: bool = True) -> int:

@@ -1,40 +1,56 @@
 """Dataset folder layouts found in the wild, detected from what is on disk or chosen by name.
 
 ==================  ======  ==================================================================
-layout              format  what it looks like
+layout              format  what it looks like (the tools that write it)
 ==================  ======  ==================================================================
 ``voc-devkit``      voc     ``Annotations/*.xml``, ``JPEGImages/``, ``ImageSets/Main/<split>.txt``
+                            (Pascal VOC, CVAT "PASCAL VOC 1.1")
 ``split-dirs``      voc     ``annotations/`` (or ``annots/``) with XML, beside ``images/``
                     yolo    the same with darknet ``.txt`` files (and ``classes.txt``)
 ``side-by-side``    voc     ``x.xml`` beside ``x.jpg`` in one folder (LabelImg's default)
-                    yolo    ``x.txt`` beside ``x.jpg`` with ``classes.txt`` / ``obj.names``
-``ultralytics``     yolo    ``data.yaml``, ``images/<split>/`` and ``labels/<split>/``
-``coco``            coco    an instances JSON file, or ``annotations/*.json`` beside images
+                    yolo    ``x.txt`` beside ``x.jpg`` with ``classes.txt`` / ``obj.names`` (LabelImg)
+``ultralytics``     yolo    ``data.yaml``, ``images/<split>/`` and ``labels/<split>/`` (Ultralytics,
+                            CVAT "Ultralytics YOLO"); Roboflow's ``train/images``, ``valid/labels``
+                            with ``train: ../train/images``; a pickled ``labels.cache`` is never read
+``darknet``         yolo    ``obj.data`` + ``obj.names`` + ``train.txt`` image lists, labels beside
+                            the images (CVAT "YOLO 1.1", AlexeyAB darknet)
+``label-studio``    yolo    ``classes.txt``, ``notes.json``, ``images/``, ``labels/`` (Label Studio)
+``coco``            coco    an instances JSON file, or ``annotations/*.json`` beside images, or
+                            Roboflow's ``train/``, ``valid/`` each with ``_annotations.coco.json``
+``cvat-xml``        cvat    ``annotations.xml`` + ``images/`` (CVAT "CVAT for images 1.1"; read only)
 ==================  ======  ==================================================================
 
 Also here: the small helpers every reader shares (image listing, class files, the strict/lenient
-problem reporter).
+problem reporter) and the output file names every writer uses (:func:`output_plan`: flat
+``images/<split>/<file>`` names, collisions renamed and recorded).
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from workbench.errors import InputError
 
 from .findings import CODES, Findings, Severity, class_name_problem, report_or_raise
 
-FORMATS = ("voc", "yolo", "coco")
-LAYOUTS: dict[str, tuple[str, ...]] = {  # layout -> formats it can hold
+FORMATS = ("voc", "yolo", "coco")  # the formats the workbench writes (and reads)
+READ_FORMATS = (*FORMATS, "cvat")  # and those it only reads
+LAYOUTS: dict[str, tuple[str, ...]] = {  # layout -> formats it can hold (the first: when forced alone)
     "voc-devkit": ("voc",),
     "split-dirs": ("voc", "yolo"),
     "side-by-side": ("voc", "yolo"),
     "ultralytics": ("yolo",),
+    "darknet": ("yolo",),
+    "label-studio": ("yolo",),
     "coco": ("coco",),
+    "cvat-xml": ("cvat",),
 }
+WRITE_LAYOUTS = ("voc-devkit", "split-dirs", "side-by-side", "ultralytics", "coco")
+# Split names as tools spell them -> the names the workbench (and Ultralytics' data.yaml keys) use
+SPLIT_ALIASES = {"valid": "val", "validation": "val"}
 DEFAULT_LAYOUT = {"voc": "voc-devkit", "yolo": "ultralytics", "coco": "coco"}
 IMAGE_SUFFIXES = frozenset(
     {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".gif", ".mpo", ".pgm", ".ppm", ".dng"}
@@ -42,20 +58,28 @@ IMAGE_SUFFIXES = frozenset(
 ANNOTATION_DIRS = ("Annotations", "annotations", "annots", "Annots", "annotation")
 IMAGE_DIRS = ("JPEGImages", "images", "Images", "imgs", "img")
 CLASS_FILES = ("classes.txt", "obj.names", "labels.txt", "classes.names")
+DARKNET_LISTS = ("train.txt", "valid.txt", "val.txt", "test.txt")
 
 _LOOKED_FOR = (
     "a VOC devkit (Annotations/ + JPEGImages/), an Ultralytics tree (data.yaml, or images/ + labels/), "
-    "annotations/ or annots/ + images/, a COCO instances JSON, or .xml/.txt files beside the images"
+    "a darknet obj.data, annotations/ or annots/ + images/, a COCO instances JSON, a CVAT annotations.xml, "
+    "or .xml/.txt files beside the images"
 )
+
+
+def canonical_split(name: str | None) -> str | None:
+    """``valid`` (Roboflow, darknet) and ``validation`` -> ``val``; other names unchanged."""
+    return None if name is None else SPLIT_ALIASES.get(name.lower(), name)
 
 
 @dataclass(frozen=True)
 class Layout:
     """Where a dataset's parts are. ``root`` is the folder image paths are relative to.
 
-    ``annotations`` is the annotation folder (VOC, darknet txt), the ``data.yaml`` (Ultralytics; None
-    when there is none) or the COCO JSON file or folder; ``images`` the image folder (None when the
-    format's files say where the images are).
+    ``annotations`` is the annotation folder (VOC, darknet txt, Label Studio's ``labels/``), the
+    ``data.yaml`` (Ultralytics; None when there is none), darknet's ``obj.data`` (None when only its
+    lists are there), CVAT's ``annotations.xml`` or the COCO JSON file or folder; ``images`` the image
+    folder (None when the format's files say where the images are).
     """
 
     name: str
@@ -84,12 +108,20 @@ def posix_relative(path: Path, root: Path) -> str:
     return Path(os.path.relpath(path, root)).as_posix()
 
 
+def read_text_file(path: Path, what: str) -> str:
+    """The UTF-8 text of a regular file (a FIFO named obj.names would block), or :class:`InputError`."""
+    from workbench.images import check_regular_file
+
+    check_regular_file(path, what=what)
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the {what} ({exc})", file=path, show_value=False) from None
+
+
 def read_class_file(path: Path) -> list[str]:
     """One class name a line (darknet ``obj.names``, ``classes.txt``); blank lines ignored."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the class list ({exc})", file=path, show_value=False) from None
+    text = read_text_file(path, "class list")
     names = [line.strip() for line in text.splitlines() if line.strip()]
     for i, name in enumerate(names):
         problem = class_name_problem(name)
@@ -162,13 +194,73 @@ def _has_suffix(folder: Path, suffix: str, *, recursive: bool = False) -> bool:
     return any(p.is_file() and p.name not in CLASS_FILES for p in it)
 
 
-def looks_like_coco(path: Path) -> bool:
+def _head(path: Path, size: int = 1 << 16) -> bytes:
+    """The first ``size`` bytes of a regular file (b"" for anything else: a FIFO would block)."""
     try:
+        if not path.is_file():
+            return b""
         with path.open("rb") as fh:
-            head = fh.read(1 << 16)
+            return fh.read(size)
     except OSError:
+        return b""
+
+
+def looks_like_coco(path: Path) -> bool:
+    if path.name == "notes.json":  # Label Studio's YOLO export: {"categories": [...], "info": {...}}
         return False
+    head = _head(path)
     return b'"images"' in head or b'"annotations"' in head or b'"categories"' in head
+
+
+def looks_like_cvat(path: Path) -> bool:
+    """A CVAT XML export: an ``<annotations>`` root holding ``<version>``, ``<meta>`` or ``<image>``."""
+    head = _head(path)
+    return b"<annotations" in head and any(t in head for t in (b"<version>", b"<meta>", b"<image "))
+
+
+def darknet_data_file(folder: Path) -> Path | None:
+    """darknet's ``obj.data`` (``names = ...``, ``train = ...``) in ``folder``, or another ``*.data``."""
+    files = sorted(folder.glob("*.data"), key=lambda p: (p.name != "obj.data", p.name))
+    for path in files:
+        head = _head(path, 1 << 14).decode("utf-8", "replace")
+        keys = {line.split("=", 1)[0].strip().lower() for line in head.splitlines() if "=" in line}
+        if "train" in keys or "names" in keys:
+            return path
+    return None
+
+
+def _darknet_lists(folder: Path) -> bool:
+    """``train.txt`` (and friends) listing images, beside ``obj.names``: darknet without ``obj.data``."""
+    if find_class_file(folder) is None:
+        return False
+    for name in DARKNET_LISTS:
+        first = _head(folder / name, 4096).decode("utf-8", "replace").strip().splitlines()[:1]
+        if first and is_image(Path(first[0].strip())):
+            return True
+    return False
+
+
+def _yolo_candidates(src: Path) -> list[Layout]:
+    found: list[Layout] = []
+    yaml_file = _yaml_in(src)
+    if yaml_file is not None:
+        found.append(Layout("ultralytics", "yolo", src, yaml_file, src / "images"))
+    data_file = darknet_data_file(src)
+    if data_file is not None:
+        found.append(Layout("darknet", "yolo", src, data_file, None))
+    if (src / "labels").is_dir() and (src / "notes.json").is_file():
+        found.append(Layout("label-studio", "yolo", src, src / "labels", src / "images"))
+    if yaml_file is None and (src / "images").is_dir() and (src / "labels").is_dir():
+        found.append(Layout("ultralytics", "yolo", src, None, src / "images"))
+    if data_file is None and _darknet_lists(src):
+        found.append(Layout("darknet", "yolo", src, None, None))
+    return found
+
+
+def _coco_split_folders(src: Path) -> bool:
+    from .coco import split_folder_files  # coco imports this module
+
+    return bool(split_folder_files(src))
 
 
 def _candidates(src: Path) -> list[Layout]:
@@ -177,9 +269,10 @@ def _candidates(src: Path) -> list[Layout]:
     for base in (src, *sorted(p for p in src.iterdir() if p.is_dir())):
         if (base / "Annotations").is_dir() and (base / "JPEGImages").is_dir():
             found.append(Layout("voc-devkit", "voc", base, base / "Annotations", base / "JPEGImages"))
-    yaml_file = _yaml_in(src)
-    if yaml_file is not None or ((src / "images").is_dir() and (src / "labels").is_dir()):
-        found.append(Layout("ultralytics", "yolo", src, yaml_file, src / "images"))
+    if looks_like_cvat(src / "annotations.xml"):
+        images = src / "images" if (src / "images").is_dir() else src
+        found.append(Layout("cvat-xml", "cvat", src, src / "annotations.xml", images))
+    found += _yolo_candidates(src)
     ann, img = _first_dir(src, ANNOTATION_DIRS), _first_dir(src, IMAGE_DIRS)
     if ann is not None and img is not None:
         if _has_suffix(ann, ".xml", recursive=True):
@@ -188,7 +281,11 @@ def _candidates(src: Path) -> list[Layout]:
             found.append(Layout("split-dirs", "yolo", src, ann, img))
     if ann is not None and any(looks_like_coco(p) for p in ann.glob("*.json")):
         found.append(Layout("coco", "coco", src, ann, None))
-    if any(looks_like_coco(p) for p in src.glob("*.json")):
+    if any(looks_like_coco(p) for p in src.glob("*.json") if p.name != "notes.json"):
+        # an annotations/ folder (ours, COCO's own) has its images beside it: its parent is the root
+        root = src.parent if src.name.lower() == "annotations" else src
+        found.append(Layout("coco", "coco", root, src, None))
+    elif _coco_split_folders(src):  # Roboflow's COCO export: train/, valid/, test/ each with its JSON
         found.append(Layout("coco", "coco", src, src, None))
     if list_images(src, recursive=False):
         if _has_suffix(src, ".xml"):
@@ -203,23 +300,29 @@ def _check_choice(value: str | None, valid: tuple[str, ...] | list[str], what: s
         raise InputError(f"{what} must be one of {', '.join(valid)}", field=what, value=value)
 
 
+def describe(found: Layout) -> str:
+    """``'ultralytics' (yolo)``: a layout as messages name it."""
+    return f"{found.name!r} ({found.format})"
+
+
 def detect_layout(src: str | Path, *, format: str | None = None, layout: str | None = None) -> Layout:
-    """The layout of ``src`` (a folder, a ``data.yaml`` or a COCO JSON), optionally forced by name.
+    """The layout of ``src`` (a folder, a ``data.yaml``, an ``obj.data``, a COCO JSON or a CVAT XML),
+    optionally forced by name.
 
     ``format`` and ``layout`` narrow the choice; when nothing matches, the error lists what was
-    looked for.
+    looked for, what would be detected without them, and which subfolders hold a dataset when
+    ``src`` is the folder above one (Roboflow's ``train/``, ``valid/``).
     """
-    _check_choice(format, FORMATS, "format")
+    _check_choice(format, READ_FORMATS, "format")
     _check_choice(layout, list(LAYOUTS), "layout")
     src = Path(src)
     if not src.exists():
         raise InputError("dataset path does not exist", file=src, show_value=False)
     if src.is_file():
         return _file_layout(src, format, layout)
+    found = _candidates(src)
     options = [
-        c
-        for c in _candidates(src)
-        if (format is None or c.format == format) and (layout is None or c.name == layout)
+        c for c in found if (format is None or c.format == format) and (layout is None or c.name == layout)
     ]
     if options:
         return options[0]
@@ -228,11 +331,33 @@ def detect_layout(src: str | Path, *, format: str | None = None, layout: str | N
         forced = _forced_layout(src, layout, format)
         if forced is not None:
             return forced
+    if found:  # something else is here: say what, rather than only what was looked for
+        raise InputError(
+            f"no {wanted} dataset found; without --layout/--format it is detected as {describe(found[0])}",
+            file=src,
+            show_value=False,
+        )
     raise InputError(
-        f"no {wanted + ' ' if wanted else ''}dataset found. Looked for {_LOOKED_FOR}",
+        f"no {wanted + ' ' if wanted else ''}dataset found. Looked for {_LOOKED_FOR}{_inside(src)}",
         file=src,
         show_value=False,
     )
+
+
+def _inside(src: Path) -> str:
+    """``src`` is the folder above a dataset (Roboflow's export root holding train/, valid/): say where."""
+    held = []
+    for sub in sorted(p for p in src.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        try:
+            found = _candidates(sub)
+        except OSError:
+            continue
+        if found:
+            held.append(f"{sub.name}/ ({found[0].name}, {found[0].format})")
+    if not held:
+        return ""
+    return (f". These subfolders hold a dataset: {', '.join(held[:8])}{' ...' if len(held) > 8 else ''}; "
+            "pass one of them (or its data.yaml / JSON file) as SRC")
 
 
 def _forced_layout(src: Path, layout: str, format: str | None) -> Layout | None:
@@ -244,8 +369,9 @@ def _forced_layout(src: Path, layout: str, format: str | None) -> Layout | None:
         )
     if layout == "side-by-side":
         return Layout(layout, fmt, src, src, src)
-    if layout == "ultralytics" and (src / "images").is_dir():
-        return Layout(layout, fmt, src, _yaml_in(src), src / "images")
+    if layout in ("ultralytics", "label-studio") and (src / "images").is_dir():
+        annotations = _yaml_in(src) if layout == "ultralytics" else src / "labels"
+        return Layout(layout, fmt, src, annotations, src / "images")
     return None
 
 
@@ -253,11 +379,19 @@ def _file_layout(src: Path, format: str | None, layout: str | None) -> Layout:
     suffix = src.suffix.lower()
     if suffix in (".yaml", ".yml") and format in (None, "yolo") and layout in (None, "ultralytics"):
         return Layout("ultralytics", "yolo", src.parent, src, None)
+    if suffix == ".data" and format in (None, "yolo") and layout in (None, "darknet"):
+        return Layout("darknet", "yolo", src.parent, src, None)
     if suffix == ".json" and format in (None, "coco") and layout in (None, "coco"):
         root = src.parent.parent if src.parent.name.lower() == "annotations" else src.parent
         return Layout("coco", "coco", root, src, None)
+    cvat = format in (None, "cvat") and layout in (None, "cvat-xml")
+    if suffix == ".xml" and cvat and looks_like_cvat(src):
+        images = src.parent / "images" if (src.parent / "images").is_dir() else src.parent
+        return Layout("cvat-xml", "cvat", src.parent, src, images)
     raise InputError(
-        "expected a dataset folder, a YOLO data.yaml or a COCO .json file", file=src, show_value=False
+        "expected a dataset folder, a YOLO data.yaml, a darknet obj.data, a COCO .json or a CVAT XML file",
+        file=src,
+        show_value=False,
     )
 
 
@@ -282,36 +416,79 @@ def load_json(path: Path, reporter: Reporter) -> Any:
         return None
 
 
-def output_names(images: Any) -> list[str]:
-    """Each image's file name inside a writer's image folder, unique, in the images' order.
+@dataclass(frozen=True)
+class OutputPlan:
+    """Each image's file name inside a writer's (flat) image folder, and the images renamed for it.
 
-    A leading image-folder name (``images/``, ``JPEGImages/``) and then a leading split folder
-    (``train/`` for an image of split ``train``) are dropped, so ``images/train/x.jpg`` becomes
-    ``x.jpg``; where that makes two names clash, the split folder is kept. What remains is still
-    untrusted (``../x.jpg``): writers pass it through :func:`workbench.io_utils.safe_join`.
+    ``renamed`` holds one ``{"image", "split", "name"}`` entry per image whose name is not its
+    source file name, in the images' order.
     """
-    from pathlib import PurePosixPath
 
-    short, long = [], []
+    names: list[str]
+    renamed: list[dict[str, Any]]
+
+    def summary(self, limit: int = 3) -> str:
+        shown = ", ".join(f"{r['image']} -> {r['name']}" for r in self.renamed[:limit])
+        more = f", ... ({len(self.renamed) - limit} more)" if len(self.renamed) > limit else ""
+        return f"{shown}{more}"
+
+
+def _stem(name: str) -> str:
+    return name.rsplit(".", 1)[0] if "." in name else name
+
+
+def _key(name: str) -> str:
+    """What two output names must not share: the stem (x.jpg, x.png -> x.txt), case folded (macOS and
+    Windows file systems are case-insensitive)."""
+    return _stem(name).casefold()
+
+
+def output_plan(images: Any, *, per_split: bool = True) -> OutputPlan:
+    """Flat output names: ``images/<split>/<file>``, as Ultralytics, COCO and VOC tools expect.
+
+    Every image keeps its own file name, without the folders above it (Roboflow's
+    ``valid/images/x.jpg`` becomes ``x.jpg`` in ``images/val/``: Ultralytics finds a label by
+    replacing the last ``/images/`` of the path with ``/labels/``, so a nested ``images/`` breaks it).
+    Names must be unique by stem (``x.jpg`` and ``x.png`` would share ``x.txt``/``x.xml``) within a
+    split (``per_split``, YOLO and COCO) or within the whole set (VOC: one ``JPEGImages/``). Where
+    they clash, each clashing image takes the folders it came from as a prefix (``cam1/001.jpg`` ->
+    ``cam1_001.jpg``; the image-folder names and, per split, the split's own folder left out), and
+    a name still taken gets ``_2``, ``_3``... in the order of the source paths: deterministic, and
+    listed in ``renamed``. A source path that leaves the dataset (``../x.jpg``) is refused, as
+    validation refuses it.
+    """
+    from workbench.io_utils import escapes_lexically
+
+    images = list(images)
     for im in images:
-        parts = PurePosixPath(im.path).parts
-        if len(parts) > 1 and parts[0] in IMAGE_DIRS:
-            parts = parts[1:]
-        long.append("/".join(parts))
-        if len(parts) > 1 and im.split is not None and parts[0] == im.split:
-            parts = parts[1:]
-        short.append("/".join(parts))
-    stems = Counter(str(PurePosixPath(n).with_suffix("")) for n in short)
-    names = [s if stems[str(PurePosixPath(s).with_suffix(""))] == 1 else lg for s, lg in zip(short, long)]
-    seen: dict[str, str] = {}
-    for im, name in zip(images, names):
-        stem = str(PurePosixPath(name).with_suffix(""))
-        if stem in seen:
-            raise InputError(
-                f"two images would get the same annotation file name (also {seen[stem]!r})",
-                file=im.source,
-                field="path",
-                value=im.path,
-            )
-        seen[stem] = im.path
-    return names
+        if escapes_lexically(im.path):
+            raise InputError("path would escape the output folder", file=im.source or im.path, field="path",
+                             value=im.path)
+    names = [PurePosixPath(im.path).name for im in images]
+    groups: dict[tuple[Any, str], list[int]] = {}
+    for k, (im, name) in enumerate(zip(images, names)):
+        groups.setdefault((im.split if per_split else None, _key(name)), []).append(k)
+    taken = {(scope, stem) for (scope, stem), ks in groups.items() if len(ks) == 1}
+    clashing = sorted((k for ks in groups.values() if len(ks) > 1 for k in ks), key=lambda k: images[k].path)
+    for k in clashing:
+        im, scope = images[k], images[k].split if per_split else None
+        skip = {d.lower() for d in IMAGE_DIRS}
+        if per_split and im.split is not None:
+            skip |= {im.split.lower(), *(a for a, c in SPLIT_ALIASES.items() if c == im.split)}
+        folders = [part for part in PurePosixPath(im.path).parts[:-1] if part.lower() not in skip]
+        candidate = "_".join([*folders, names[k]])
+        stem, suffix = _stem(candidate), candidate[len(_stem(candidate)):]
+        n = 1
+        while (scope, _key(f"{stem}_{n}{suffix}" if n > 1 else candidate)) in taken:
+            n += 1
+        final = f"{stem}_{n}{suffix}" if n > 1 else candidate
+        taken.add((scope, _key(final)))
+        names[k] = final
+    renamed = [{"image": im.path, "split": im.split, "name": name}
+               for im, name in zip(images, names) if name != PurePosixPath(im.path).name]
+    return OutputPlan(names, renamed)
+
+
+def output_names(images: Any, *, per_split: bool = True) -> list[str]:
+    """Each image's file name inside a writer's image folder (see :func:`output_plan`)."""
+    return output_plan(images, per_split=per_split).names

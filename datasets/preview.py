@@ -177,6 +177,7 @@ def render_preview(
     seed: int = 0,
     augment: Any = None,
     tile: int = 256,
+    skipped: list[tuple[str, str]] | None = None,
 ) -> np.ndarray:
     """Draw ``n`` images of ``dataset`` (chosen by ``seed``) in a grid of ``cols`` columns.
 
@@ -184,6 +185,10 @@ def render_preview(
     ``Augmenter(...)`` accepts (a preset name, a pipeline file); tile ``k`` is augmented with
     ``derive_seed(seed, k)``. Returns the RGB grid and, when ``out`` is given, writes it there
     atomically (PNG or JPEG by the suffix).
+
+    An image that cannot be read raises :class:`InputError`, unless ``skipped`` is a list: then it
+    is left out, ``(image file, reason)`` is appended there, and the next image in an order drawn
+    from ``seed`` takes its place (the same images as without it otherwise).
     """
     from .augment import Augmenter, derive_seed
 
@@ -199,11 +204,23 @@ def render_preview(
         augmenter = Augmenter(augment, classes=dataset.classes)
     colors = class_colors(len(dataset.classes))
     chosen = choose_images(len(dataset), n, seed)
-    tiles = [
-        _tile(dataset, dataset.images[i], size=tile, augmenter=augmenter, seed=derive_seed(seed, k),
-              colors=colors)
-        for k, i in enumerate(chosen)
-    ]
+    spare = [int(i) for i in np.random.default_rng(seed).permutation(len(dataset)) if i not in set(chosen)]
+    tiles: list[np.ndarray] = []
+    queue = list(chosen)
+    while queue and len(tiles) < n:
+        i = queue.pop(0)
+        try:
+            tiles.append(_tile(dataset, dataset.images[i], size=tile, augmenter=augmenter,
+                               seed=derive_seed(seed, len(tiles)), colors=colors))
+        except InputError as exc:
+            if skipped is None:
+                raise
+            skipped.append((str(dataset.image_path(dataset.images[i])), exc.reason))
+            if spare:
+                queue.append(spare.pop(0))
+    if not tiles:
+        raise InputError(f"none of the {len(dataset)} images can be read", file=dataset.root,
+                         show_value=False)
     cols = min(cols, len(tiles))
     blank = np.full_like(tiles[0], 255)
     tiles += [blank] * (-len(tiles) % cols)

@@ -198,8 +198,8 @@ def validate(
     """Read ``src`` (a dataset folder in any supported layout, or a :class:`Dataset`) and check it all.
 
     ``format``, ``layout`` and ``classes`` go to :func:`workbench.datasets.io.load_dataset`.
-    Folder-level checks (unparsable files, images without labels, labels without images) come
-    from the reader, so they are only made when ``src`` is a path.
+    Folder-level checks (unparsable files, images without labels, labels without images, classes
+    of the class list that no object uses) are only made when ``src`` is a path.
     """
     settings = ValidateSettings(
         unique_classes=unique_classes if isinstance(unique_classes, bool) else tuple(unique_classes),
@@ -227,8 +227,30 @@ def validate(
     for im in ds.images:
         for pos, kwargs in object_findings(ds, im, settings, unique, indices.get(im.path)):
             out.add(subject=(im.path, pos), **kwargs)
+    if not isinstance(src, Dataset):  # a check of the source's class list (a file's categories, names)
+        for kwargs in unused_class_findings(ds):
+            out.add(**kwargs)
     return ValidationReport(source, ds, tuple(findings), settings, frozenset(unreadable), n_reader, indices,
                             subjects=tuple(out.subjects))
+
+
+def unused_class_findings(ds: Dataset) -> list[dict[str, Any]]:
+    """A ``class_unused`` (info) finding for each class that no object of ``ds`` uses.
+
+    Often on purpose (a landmark not captured yet), but Roboflow writes its project's name as an
+    unused category 0, which becomes class 0 of every YOLO or VOC export: say so, never silently.
+    """
+    from .categories import describe_class, empty_classes
+
+    empty = empty_classes(ds)
+    if not empty or not ds.images:
+        return []
+    file = str(ds.info.get("source") or ds.root)
+    field = "categories" if ds.format == "coco" else "classes"
+    return [_finding("class_unused", file, field=field, value=name,
+                     message=f"class {describe_class(ds, name)} has no objects in any image; lwb convert "
+                             "--drop-empty-classes leaves it out (and renumbers the classes after it)")
+            for name in empty]
 
 
 _DROPPING = frozenset({"value_not_finite", "class_id_out_of_range", "field_invalid", "id_duplicate"})
@@ -296,10 +318,11 @@ class _Collector:
         self.files_missing = {f.file for f in findings if f.code in ("label_orphan", "image_missing")}
 
     def add(self, code: str, subject: tuple[str | None, int | None] = (None, None), **kwargs: Any) -> None:
+        # Only the reader's findings are skipped: a COCO file holds many images, so two images' object 0
+        # share code, file, index and field, and both are findings (adding the key here hid the second).
         key = (code, kwargs.get("file"), kwargs.get("object_index"), kwargs.get("field"))
         if key in self.seen:
             return
-        self.seen.add(key)
         self.findings.add(code, **kwargs)
         self.subjects.append(subject)
 
@@ -359,7 +382,7 @@ def check_image(ds: Dataset, im: ImageAnnotation, *, decode: bool = False,
             linked, leaves = True, not follow_symlinks
     if leaves:
         how = " through a symbolic link (--no-follow-symlinks)" if linked else ""
-        return [_finding("field_invalid", ann_file, field="path", value=im.path,
+        return [_finding("field_invalid", ann_file, field=_entry_field(im, "path"), value=im.path,
                          message=f"image path leads outside the dataset folder{how}; it is not read, and a "
                                  "fix leaves the image out")]
     path = ds.image_path(im)  # unresolved, as the user wrote it (symlinked images stay readable)
@@ -386,7 +409,7 @@ def _check_image_file(ds: Dataset, im: ImageAnnotation, path: Path, ann_file: st
             return [_finding("image_undecodable", image_file, field="path", value=im.path,
                              message=exc.reason)]
     if not path.is_file():
-        return [_finding("image_missing", ann_file, field="path", value=im.path,
+        return [_finding("image_missing", ann_file, field=_entry_field(im, "path"), value=im.path,
                          message=f"the annotated image {im.path} does not exist under {ds.root}")]
     try:
         info = read_image_info(path)
@@ -408,14 +431,39 @@ def _check_image_file(ds: Dataset, im: ImageAnnotation, path: Path, ann_file: st
                                   message=problem))
     mismatch = _size_mismatch(im, info)
     if mismatch:
-        found.append(_finding("size_mismatch", ann_file, field="size", value=f"{im.width}x{im.height}",
-                              message=mismatch))
+        if _coco_entry(im):  # one JSON holds every image: name the image, and its entry in the JSON
+            found.append(_finding("size_mismatch", image_file, field=_entry_field(im, "size"),
+                                  value=f"{im.width}x{im.height}", message=f"{mismatch} (COCO entry "
+                                  f"{_entry_field(im, 'size')} in {ann_file})"))
+        else:
+            found.append(_finding("size_mismatch", ann_file, field="size", value=f"{im.width}x{im.height}",
+                                  message=mismatch))
+    if info.invalid_orientation is not None:
+        found.append(_finding("exif_orientation_invalid", image_file, field="exif_orientation",
+                              value=info.invalid_orientation,
+                              message=f"EXIF orientation {info.invalid_orientation!r} is not one of 1..8: "
+                                      "read as 1 (not rotated), as Pillow, OpenCV and Ultralytics read it; "
+                                      "check that the image is shown the right way up"))
     mode = _colour_mode(path, info)
     if mode != "RGB":
         name = _MODE_NAMES.get(mode, mode)
         found.append(_finding("color_mode", image_file, field="mode", value=mode,
                               message=f"image is {name} ({mode}), not 8-bit RGB"))
     return found
+
+
+def _coco_entry(im: ImageAnnotation) -> bool:
+    """Whether ``im`` was read from a COCO JSON (which holds many images), not a file of its own."""
+    return im.attributes.get("coco_id") is not None and (im.source or "").lower().endswith(".json")
+
+
+def _entry_field(im: ImageAnnotation, field: str) -> str:
+    """``field``, or for an image of a COCO JSON where in the JSON it is (``images[id=7].file_name``),
+    so that the findings of two images of one file differ and each can be found there."""
+    if not _coco_entry(im):
+        return field
+    key = {"path": "file_name", "size": "width/height"}.get(field, field)
+    return f"images[id={im.attributes['coco_id']}].{key}"
 
 
 def _size_mismatch(im: ImageAnnotation, info: ImageInfo) -> str:

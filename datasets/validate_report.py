@@ -32,16 +32,29 @@ def findings_frame(findings: Iterable[Finding]):  # -> pandas.DataFrame (importe
     return df
 
 
-def write_json(report: Any, path: str | os.PathLike[str]) -> None:
+def write_json(report: Any, path: str | os.PathLike[str], *, make_parents: bool = True) -> None:
+    """The full report as JSON at ``path`` (atomically); ``"-"`` writes it to standard output."""
+    import json
+    import sys
+
     from workbench.io_utils import atomic_write_json
 
-    atomic_write_json(path, report.to_dict())
+    if str(path) == "-":
+        sys.stdout.write(json.dumps(report.to_dict(), indent=2, ensure_ascii=False, allow_nan=False) + "\n")
+        return
+    atomic_write_json(path, report.to_dict(), make_parents=make_parents)
 
 
-def write_csv(report: Any, path: str | os.PathLike[str]) -> None:
+def write_csv(report: Any, path: str | os.PathLike[str], *, make_parents: bool = True) -> None:
+    """The findings as CSV at ``path`` (atomically); ``"-"`` writes them to standard output."""
+    import sys
+
     from workbench.io_utils import atomic_open
 
-    with atomic_open(path, "w") as fh:
+    if str(path) == "-":
+        findings_frame(report.findings).to_csv(sys.stdout, index=False)
+        return
+    with atomic_open(path, "w", make_parents=make_parents) as fh:
         findings_frame(report.findings).to_csv(fh, index=False)
 
 

@@ -3,9 +3,10 @@
 Coordinates: VOC stores 1-based inclusive pixel indices; they become the continuous 0-based form
 with :func:`workbench.boxes.voc_to_xyxy` (``xmin - 1, ymin - 1, xmax, ymax``) and go back exactly
 with :func:`workbench.boxes.xyxy_to_voc`. Decimal coordinates (VOC2012 has some) pass through the
-same map. On writing, a coordinate within ``max(0.01, 2e-6 * image side)`` px of an integer is
-written as that integer: that is the precision a YOLO file with 6 decimals carries, so VOC -> YOLO
--> VOC gives back LabelImg's integers; other values keep up to 6 decimals.
+same map. On writing, a box whose four coordinates are within ``2e-6 * image side`` px of integers
+is written as those integers: that is the precision a YOLO file with 6 decimals carries, so VOC ->
+YOLO -> VOC gives back LabelImg's integers; any other box is written with 6 decimals on all four
+(``576.765452``, ``580.009500``), never half and half.
 
 The image is located by ``<filename>`` relative to the image folder; ``<path>`` (an absolute path on
 the annotator's machine) is kept in ``attributes["voc_path"]`` for reference and never opened. A
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -429,13 +431,31 @@ def _resolve_classes(
 
 
 # ---------------------------------------------------------------------------------------------- writing
+VOC_DECIMALS = 6  # of a box that is not integral: as many as YOLO's normalised coordinates carry
+
+
+def integral_tolerance(width: int, height: int) -> float:
+    """How far (px) from an integer a coordinate may be and still be that integer: what a YOLO file's
+    6 decimals carry (at most ``0.75e-6 * side`` off), with a margin; 0.0013 px at 640 px."""
+    return 2e-6 * max(width, height, 1)
+
+
+def format_voc_box(values: Sequence[float], width: int, height: int) -> list[str]:
+    """``xmin ymin xmax ymax`` as written: integers when every one is an integer to within
+    :func:`integral_tolerance` (LabelImg's boxes back from YOLO), else each with ``VOC_DECIMALS``.
+
+    One box is never written half as integers and half as decimals, and a coordinate 0.0095 px off
+    an integer is not rounded to it on a 640 px image.
+    """
+    tol = integral_tolerance(width, height)
+    if all(abs(v - round(v)) <= tol for v in values):
+        return [str(int(round(v))) for v in values]  # noqa: RUF046 (numpy floats round to floats)
+    return [f"{round(v, VOC_DECIMALS) + 0.0:.{VOC_DECIMALS}f}" for v in values]
+
+
 def format_voc_coordinate(value: float, width: int, height: int) -> str:
-    """An integer when ``value`` is one to within what YOLO's 6 decimals carry; else <= 6 decimals."""
-    tol = max(0.01, 2e-6 * max(width, height))
-    nearest = round(value)
-    if abs(value - nearest) <= tol:
-        return str(int(nearest))
-    return f"{value:.6f}".rstrip("0").rstrip(".")
+    """One coordinate as :func:`format_voc_box` writes it (an integer, or ``VOC_DECIMALS`` decimals)."""
+    return format_voc_box([value], width, height)[0]
 
 
 def voc_xml(im: ImageAnnotation, *, folder: str, filename: str, path: str) -> str:
@@ -460,9 +480,7 @@ def voc_xml(im: ImageAnnotation, *, folder: str, filename: str, path: str) -> st
         f"\t<segmented>{int(im.attributes.get('segmented', 0))}</segmented>",
     ]
     for obj in im.objects:
-        xmin, ymin, xmax, ymax = (
-            format_voc_coordinate(v, im.width, im.height) for v in xyxy_to_voc(obj.box.to_array())
-        )
+        xmin, ymin, xmax, ymax = format_voc_box(xyxy_to_voc(obj.box.to_array()), im.width, im.height)
         lines += [
             "\t<object>",
             f"\t\t<name>{escape(obj.class_name)}</name>",

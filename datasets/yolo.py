@@ -10,9 +10,18 @@ the image header, after EXIF orientation, as Ultralytics does). Reading also acc
   as background too; it is reported as ``image_unlabeled``).
 
 Classes come from ``data.yaml`` ``names`` (a list, or a dict ``{0: name, ...}``), else from darknet
-``obj.names`` / ``classes.txt``. Splits come from ``train``/``val``/``test`` (folders, list files or
-lists of either); when they all name the same images (a ``train: images``, ``val: images`` file
-written for an unsplit set) the dataset is unsplit.
+``obj.names`` / ``classes.txt`` (Label Studio: ``classes.txt``, checked against ``notes.json``).
+Splits come from ``train``/``val``/``test`` (folders, list files or lists of either), resolved as
+Ultralytics' ``check_det_dataset`` resolves them (:func:`split_targets`: Roboflow's
+``train: ../train/images`` is ``train/images`` beside the YAML); an error names every path tried.
+When they all name the same images the dataset is unsplit (``train: images``, ``val: images``,
+written for an unsplit set), or that split (``val: images/train``, written for a set without a val
+split). darknet's ``obj.data`` and image lists are read by :mod:`.darknet`. An Ultralytics label
+cache (``labels/train.cache``, a pickle) is never read: it is ignored beside the labels, and named
+in an error where it is all that is left of them.
+
+Writing: the flat ``images/<split>/``, ``labels/<split>/`` tree and a ``data.yaml`` that always has
+the ``train`` and ``val`` Ultralytics requires (:func:`yaml_splits`).
 
 YOLO files cannot hold the difficult, truncated and occluded flags nor any attribute: writing YOLO
 drops them (VOC -> YOLO -> VOC gives back the boxes and classes, with flags reset to 0).
@@ -22,6 +31,7 @@ Coordinates are written with 6 decimals, as Ultralytics writes them.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -36,13 +46,16 @@ from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
 from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info
 from .layout import (
+    DARKNET_LISTS,
     Layout,
     Reporter,
+    canonical_split,
     find_class_file,
     list_images,
     posix_relative,
     progress_bar,
     read_class_file,
+    read_text_file,
 )
 
 SPLIT_KEYS = ("train", "val", "test")
@@ -108,36 +121,60 @@ def _dataset_root(cfg: dict[str, Any], yaml_path: Path) -> Path:
     return root if root.is_dir() else yaml_path.parent
 
 
+def split_targets(entry: Any, root: Path) -> list[tuple[Any, list[Path]]]:
+    """Each folder or list file one ``train``/``val``/``test`` entry names, as Ultralytics resolves it.
+
+    ``check_det_dataset``: a string is ``root / entry``, and when that does not exist and the entry
+    starts with ``../`` (Roboflow's ``train: ../train/images``, written for a folder above the
+    YAML), ``root / entry[3:]``; the items of a list are ``root / item``, with no second try.
+    Returns ``[(item, [paths tried, the one to use last])]``.
+    """
+    if isinstance(entry, list | tuple):
+        return [(item, [_under(root, item)]) for item in entry]
+    tried = [_under(root, entry)]
+    if not tried[0].exists() and str(entry).startswith("../"):
+        tried.append(_under(root, str(entry)[3:]))
+    return [(entry, tried)]
+
+
+def _under(root: Path, item: Any) -> Path:
+    target = Path(str(item)).expanduser()
+    return target if target.is_absolute() else Path(os.path.normpath(root / target))
+
+
 def _split_images(entry: Any, root: Path, yaml_path: Path, split: str, rep: Reporter) -> list[Path]:
     """Images named by one ``train``/``val``/``test`` entry: folder(s), list file(s), or a list of them."""
-    entries = entry if isinstance(entry, list | tuple) else [entry]
     images: list[Path] = []
-    for item in entries:
-        target = Path(str(item)).expanduser()
-        target = target if target.is_absolute() else root / target
+    for item, tried in split_targets(entry, root):
+        target = tried[-1]
         if target.is_dir():
             images += list_images(target)
         elif target.is_file() and target.suffix.lower() == ".txt":
-            try:
-                text = target.read_text(encoding="utf-8-sig")
-            except (OSError, UnicodeDecodeError) as exc:
-                rep.problem("file_unparsable", f"cannot read the image list ({exc})", file=target)
-                continue
-            for line in text.splitlines():
-                line = line.strip()
-                if line:
-                    p = Path(line)
-                    images.append(
-                        p if p.is_absolute() else (target.parent if line.startswith("./") else root) / p
-                    )
+            images += _list_file(target, root, rep)
         else:
+            what = "is neither an image folder nor a .txt image list" if target.exists() else "does not exist"
             rep.problem(
                 "field_invalid",
-                "split is neither an image folder nor a list file",
+                f"split path {what} (tried {', then '.join(str(t) for t in tried)})",
                 file=yaml_path,
                 field=split,
                 value=str(item),
             )
+    return images
+
+
+def _list_file(target: Path, root: Path, rep: Reporter) -> list[Path]:
+    try:
+        text = read_text_file(target, "image list")
+    except InputError as exc:
+        rep.problem("file_unparsable", exc.reason, file=target)
+        return []
+    images = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line:
+            p = Path(line)
+            images.append(p if p.is_absolute() else (target.parent if line.startswith("./") else root) / p)
     return images
 
 
@@ -278,30 +315,57 @@ def _read_image(
 def _image_sources(
     layout: Layout, rep: Reporter
 ) -> tuple[Path, dict[str, Any], list[tuple[str | None, Path]]]:
-    """(root, yaml config, [(split, image)]) for any YOLO layout."""
-    cfg: dict[str, Any] = {}
+    """(root, yaml config or obj.data entries, [(split, image)]) for any YOLO layout."""
     if layout.name == "ultralytics" and layout.annotations is not None:
-        cfg = read_data_yaml(layout.annotations)
-        root = _dataset_root(cfg, layout.annotations)
-        per_split = {
-            s: _split_images(cfg[s], root, layout.annotations, s, rep) for s in SPLIT_KEYS if cfg.get(s)
-        }
-        lists = [sorted(v) for v in per_split.values()]
-        if len(lists) > 1 and all(v == lists[0] for v in lists):  # train: images, val: images = unsplit
-            return root, cfg, [(None, p) for p in lists[0]]
-        return root, cfg, [(s, p) for s, paths in per_split.items() for p in paths]
+        return _yaml_sources(layout.annotations, rep)
+    if layout.name == "darknet":
+        from .darknet import image_sources
+
+        data, sources = image_sources(layout, rep)
+        return layout.root, data, sources
     root = layout.root
     assert layout.images is not None
-    if layout.name == "ultralytics":
+    if not layout.images.is_dir():
+        raise InputError(
+            "no images/ folder: a Label Studio YOLO export holds images only when exported with them; put "
+            "the images in images/" if layout.name == "label-studio" else "image folder does not exist",
+            file=layout.images, show_value=False)
+    if layout.name in ("ultralytics", "label-studio"):
         subdirs = sorted(d for d in layout.images.iterdir() if d.is_dir())
         if subdirs and not list_images(layout.images, recursive=False):
-            return root, cfg, [(d.name, p) for d in subdirs for p in list_images(d)]
-    return root, cfg, [(None, p) for p in list_images(layout.images, recursive=layout.name != "side-by-side")]
+            return root, {}, [(canonical_split(d.name), p) for d in subdirs for p in list_images(d)]
+    return root, {}, [(None, p) for p in list_images(layout.images, recursive=layout.name != "side-by-side")]
+
+
+def _yaml_sources(
+    yaml_path: Path, rep: Reporter
+) -> tuple[Path, dict[str, Any], list[tuple[str | None, Path]]]:
+    cfg = read_data_yaml(yaml_path)
+    if "val" not in cfg and "validation" in cfg:  # Ultralytics renames it too
+        cfg["val"] = cfg.pop("validation")
+    root = _dataset_root(cfg, yaml_path)
+    per_split = {s: _split_images(cfg[s], root, yaml_path, s, rep) for s in SPLIT_KEYS if cfg.get(s)}
+    folders = [tried[-1] for s in per_split for _, tried in split_targets(cfg[s], root) if tried[-1].is_dir()]
+    outside = [f for f in folders if f != root and root not in f.parents]
+    if outside:  # `train: ../other/images` that exists: image paths stay relative, without `..`
+        root = Path(os.path.commonpath([root, *outside]))
+    lists = [sorted(v) for v in per_split.values()]
+    if len(lists) > 1 and all(v == lists[0] for v in lists):
+        # `train: images, val: images` is an unsplit set; `train: images/train, val: images/train` (ours,
+        # for a source without a val split) is the train split lent to val
+        first = next(iter(per_split))
+        named = canonical_split(Path(str(cfg[first])).name) if isinstance(cfg[first], str) else None
+        return root, cfg, [(named if named in SPLIT_KEYS else None, p) for p in lists[0]]
+    return root, cfg, [(s, p) for s, paths in per_split.items() for p in paths]
 
 
 def _label_for(layout: Layout, image: Path) -> Path:
-    if layout.name == "ultralytics":
+    if layout.name in ("ultralytics", "label-studio"):
         return label_path_ultralytics(image)
+    if layout.name == "darknet":
+        from .darknet import label_path
+
+        return label_path(image)
     if layout.name == "side-by-side":
         return image.with_suffix(".txt")
     assert layout.images is not None and layout.annotations is not None
@@ -311,9 +375,24 @@ def _label_for(layout: Layout, image: Path) -> Path:
 def _classes(layout: Layout, cfg: dict[str, Any], root: Path, given: list[str] | None) -> list[str]:
     if given is not None:
         return given
-    if "names" in cfg:
+    if layout.name == "ultralytics" and "names" in cfg:
         assert layout.annotations is not None
         return names_from_yaml(cfg["names"], layout.annotations, cfg.get("nc"))
+    if layout.name == "darknet":
+        from .darknet import check_class_count, class_file
+
+        named = class_file(layout, cfg)
+        names = read_class_file(named) if named is not None else _class_file_names(layout, root)
+        check_class_count(layout, cfg, names)
+        return names
+    if layout.name == "label-studio":
+        from .labelstudio import label_studio_classes
+
+        return label_studio_classes(root)
+    return _class_file_names(layout, root)
+
+
+def _class_file_names(layout: Layout, root: Path) -> list[str]:
     labels_dir = root / "labels" if layout.name == "ultralytics" else layout.annotations
     class_file = find_class_file(root, labels_dir, layout.images)
     if class_file is None:
@@ -333,37 +412,66 @@ def read_yolo(
     findings: Findings | None = None,
     progress: bool = False,
 ) -> Dataset:
-    """Read a YOLO dataset in the ``ultralytics``, ``split-dirs`` or ``side-by-side`` layout."""
+    """Read a YOLO dataset in the ``ultralytics``, ``darknet``, ``label-studio``, ``split-dirs`` or
+    ``side-by-side`` layout."""
     rep = Reporter(findings)
     root, cfg, sources = _image_sources(layout, rep)
     class_list = _classes(layout, cfg, root, classes)
-    kpt = "kpt_shape" in cfg
+    kpt = layout.name == "ultralytics" and "kpt_shape" in cfg
     images: list[ImageAnnotation] = []
-    used_labels: set[Path] = set()
     seen: set[Path] = set()
-    for split, image in progress_bar(sources, desc="reading YOLO", enabled=progress):
+    listed: list[tuple[str | None, Path, Path]] = []
+    for split, image in sources:
         key = image.resolve()
         if key in seen:
             rep.notes["split_overlap"] += 1
             continue
         seen.add(key)
-        label = _label_for(layout, image)
-        used_labels.add(label.resolve())
+        listed.append((split, image, _label_for(layout, image)))
+    _check_label_caches([label for _, _, label in listed], rep)
+    for split, image, label in progress_bar(listed, desc="reading YOLO", enabled=progress):
         im = _read_image(image, label, root, split, class_list, rep, kpt)
         if im is not None:
             images.append(im)
-    _report_orphans(layout, root, used_labels, rep)
+    _report_orphans(layout, root, {label.resolve() for _, _, label in listed}, rep)
     info = {"layout": layout.name, "source": str(layout.annotations or root), "notes": dict(rep.notes)}
     return Dataset(root, images, class_list, format="yolo", info=info)
 
 
+def _check_label_caches(labels: list[Path], rep: Reporter) -> None:
+    """Ultralytics' ``labels.cache`` (``<label folder>.cache``) is a pickle: it is never read, since
+    unpickling a file can run any code. Beside the .txt labels it is ignored (counted); where it is all
+    that is left of the labels, that is said, naming it."""
+    by_folder: dict[Path, list[Path]] = {}
+    for label in labels:
+        by_folder.setdefault(label.parent, []).append(label)
+    for folder, files in by_folder.items():
+        cache = folder.with_suffix(".cache")  # Ultralytics: Path(label_files[0]).parent.with_suffix(".cache")
+        if not cache.is_file():
+            continue
+        if any(f.is_file() for f in files):
+            rep.notes["label_cache_ignored"] += 1
+            continue
+        rep.problem(
+            "file_unparsable",
+            f"the only labels of these {len(files)} images are in Ultralytics' label cache, a pickle, which "
+            "is never read (unpickling a file can run any code); put the .txt label files it was made from "
+            f"in {folder}",
+            file=cache,
+        )
+
+
 def _report_orphans(layout: Layout, root: Path, used: set[Path], rep: Reporter) -> None:
     if layout.name == "side-by-side":
-        folder, files = root, sorted(root.glob("*.txt"))
+        files = sorted(root.glob("*.txt"))
     else:
-        folder = root / "labels" if layout.name == "ultralytics" else layout.annotations
-        files = sorted(folder.rglob("*.txt")) if folder is not None and folder.is_dir() else []
-    skip = {"classes.txt", "obj.names", "labels.txt"}
+        folders = {label.parent for label in used}
+        if layout.name in ("ultralytics", "label-studio"):
+            folders.add((root / "labels").resolve())
+        elif layout.name != "darknet" and layout.annotations is not None:
+            folders.add(layout.annotations.resolve())
+        files = sorted({p for f in folders if f.is_dir() for p in f.rglob("*.txt")})
+    skip = {"classes.txt", "obj.names", "labels.txt", *DARKNET_LISTS}
     for path in files:
         if path.name not in skip and path.resolve() not in used:
             rep.problem("label_orphan", "label file has no image (left out)", file=path)
@@ -392,17 +500,39 @@ def yolo_rows(im: ImageAnnotation, classes: tuple[str, ...]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def yaml_splits(splits: list[str] | tuple[str, ...]) -> tuple[dict[str, str], list[str]]:
+    """The ``train``/``val``/``test`` entries of a data.yaml we write, and what each borrowed one means.
+
+    Ultralytics (``check_det_dataset``) refuses a data.yaml without ``train:`` or ``val:``. A source
+    with no validation split gets ``val`` = its train images (else its test images), one with no
+    train split ``train`` = its val images; each such borrowing is returned as a sentence, for the
+    YAML's header and the command's summary. An unsplit source names ``images`` twice.
+    """
+    if not splits:
+        return {"train": "images", "val": "images"}, []
+    have = {s: f"images/{s}" for s in SPLIT_KEYS if s in splits}
+    notes = []
+    if "val" not in have:
+        lender = "train" if "train" in have else "test"
+        notes.append(f"the source has no validation split: val names the {lender} images (metrics on them "
+                     "say how well the model fits what it trained on; `lwb convert --val-from split` makes a "
+                     "val split)")
+        have["val"] = have[lender]
+    if "train" not in have:
+        notes.append("the source has no train split: train names the val images")
+        have["train"] = have["val"]
+    return {s: have[s] for s in SPLIT_KEYS if s in have}, notes
+
+
 def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
     # No `path:` key: the dataset is built beside OUT and renamed in, and may be moved later; without
     # one, Ultralytics (check_det_dataset) and our reader resolve splits from the YAML's own folder.
-    cfg: dict[str, Any] = {}
+    cfg, notes = yaml_splits(splits)
     if splits:
-        cfg.update({s: f"images/{s}" for s in SPLIT_KEYS if s in splits})
-        header = ""
+        header = "".join(f"# Note: {n}.\n" for n in notes)
     else:
-        cfg.update({"train": "images", "val": "images"})
         header = "# Not split yet: train and val name the same images (run `lwb split` to make a val set).\n"
-    cfg["names"] = dict(enumerate(classes))
+    cfg = {**cfg, "names": dict(enumerate(classes))}
     from workbench.config import dump_yaml  # a class named 1e5 must read back as a string
 
     return header + dump_yaml(cfg)

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import subprocess
+import sys
+import textwrap
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,6 +125,40 @@ def guarded(tmp_path, capsys):
     return run
 
 
+# Prepended to the code of `without_torch`: a finder ahead of all others refuses torch, so every import
+# of it (direct, indirect through another module, or inside a function) raises ImportError. (A None in
+# sys.modules would do the same, but libraries that probe sys.modules for torch, as scipy does, break.)
+_TORCH_BLOCKED = """\
+import sys
+
+class _NoTorch:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ModuleNotFoundError(f"torch is not installed here (blocked: {name})", name=name)
+
+sys.meta_path.insert(0, _NoTorch())
+"""
+_TORCH_UNTOUCHED = """
+mods = [m for m in sys.modules if m == "torch" or m.startswith("torch.")]
+assert not mods, mods[:5]
+print("ok")
+"""
+
+
+@pytest.fixture
+def without_torch():
+    """``without_torch(code)`` runs ``code`` in a fresh interpreter where torch cannot be imported
+    (the robot's environment) and checks that it ran to the end and loaded nothing of torch."""
+
+    def run(code: str) -> None:
+        program = _TORCH_BLOCKED + textwrap.dedent(code) + _TORCH_UNTOUCHED
+        res = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=180)
+        assert res.returncode == 0, res.stderr[-3000:]
+        assert res.stdout.strip().endswith("ok"), res.stdout[-2000:]
+
+    return run
+
+
 @pytest.fixture(autouse=True)
 def _denormals_restored():
     """Training turns on torch's flush-denormal mode for the process (it made training up to 50x
@@ -151,3 +188,86 @@ def huge_png():
         return path
 
     return write
+
+
+# ---- Ultralytics' own path rules ------------------------------------------------------------------
+# Ultralytics is not a dependency, so the rules by which it loads a data.yaml are written out here, and
+# every YOLO export the tests write can be held to them: ``loads_in_ultralytics(out, ds)``.
+_ULTRALYTICS_IMAGE_SUFFIXES = {"bmp", "dng", "jpeg", "jpg", "mpo", "png", "tif", "tiff", "webp", "pfm",
+                               "heic"}
+
+
+def ultralytics_load(data_yaml: Path) -> tuple[list[str], dict[str, list[tuple[str, str]]]]:
+    """What Ultralytics would load from ``data_yaml``, by its own rules (it is not a dependency, so
+    they are written out here): ``check_det_dataset`` (``train`` and ``val`` keys required, ``names``
+    or ``nc`` and their agreement, splits under ``path`` or the YAML's folder, a ``../x`` string that
+    does not exist tried as ``x``), ``get_img_files`` (a folder's files recursively, a list file's
+    lines with ``./`` meaning the list's folder) and ``img2label_paths`` (the last ``/images/``
+    becomes ``/labels/``, the suffix ``.txt``). Returns (names, {split: [(image, label file)]});
+    an AssertionError is what Ultralytics would refuse."""
+    import glob
+
+    import yaml
+
+    data = yaml.safe_load(data_yaml.read_text())
+    for k in ("train", "val"):
+        if k not in data:
+            assert k == "val" and "validation" in data, f"{data_yaml} '{k}:' key missing"
+            data["val"] = data.pop("validation")
+    assert "names" in data or "nc" in data, f"{data_yaml} key missing: either 'names' or 'nc' are required"
+    if "names" in data and "nc" in data:
+        assert len(data["names"]) == data["nc"], "'names' length and 'nc' must match"
+    names = data.get("names") or [f"class_{i}" for i in range(data["nc"])]
+    if isinstance(names, dict):
+        assert sorted(names) == list(range(len(names))), f"names keys must be 0..n-1, not {sorted(names)}"
+        names = [names[i] for i in range(len(names))]
+    path = Path(data.get("path") or data_yaml.parent)  # a relative `path` is relative to the working folder
+    assert path.exists(), f"dataset root {path} does not exist"
+    splits: dict[str, list[tuple[str, str]]] = {}
+    for k in ("train", "val", "test", "minival"):
+        if not data.get(k):
+            continue
+        if isinstance(data[k], str):
+            x = (path / data[k]).resolve()
+            if not x.exists() and data[k].startswith("../"):
+                x = (path / data[k][3:]).resolve()
+            targets = [x]
+        else:
+            targets = [(path / x).resolve() for x in data[k]]
+        files: list[str] = []
+        for p in targets:
+            if p.is_dir():
+                files += glob.glob(str(p / "**" / "*.*"), recursive=True)
+            else:
+                assert p.is_file(), f"{k}: {p} does not exist"
+                parent = str(p.parent) + os.sep
+                files += [x.replace("./", parent) if x.startswith("./") else x
+                          for x in p.read_text().strip().splitlines()]
+        images = sorted(f for f in files if f.split(".")[-1].lower() in _ULTRALYTICS_IMAGE_SUFFIXES)
+        assert images, f"{k}: no images found in {data[k]}"
+        sa, sb = f"{os.sep}images{os.sep}", f"{os.sep}labels{os.sep}"
+        splits[k] = [(im, sb.join(im.rsplit(sa, 1)).rsplit(".", 1)[0] + ".txt") for im in images]
+    return names, splits
+
+
+def _assert_loads_in_ultralytics(out: Path, ds) -> None:
+    """Every image of the YOLO export ``out`` of ``ds`` is found, each with its label file and boxes."""
+    names, splits = ultralytics_load(out / "data.yaml")
+    assert names == list(ds.classes)
+    found = {im for pairs in splits.values() for im, _ in pairs}
+    assert len(found) == len(ds), f"Ultralytics finds {len(found)} of {len(ds)} images"
+    rows: dict[str, int] = {}  # per image: a val that names the train images counts them once
+    for pairs in splits.values():
+        for im, label in pairs:
+            assert os.path.isfile(label), f"no label for {im}: Ultralytics looks for {label}"
+            lines = [line.split() for line in Path(label).read_text().splitlines() if line.strip()]
+            assert all(len(t) == 5 and 0 <= int(t[0]) < len(names) for t in lines), label
+            rows[im] = len(lines)
+    assert sum(rows.values()) == ds.num_objects
+
+
+@pytest.fixture
+def loads_in_ultralytics():
+    """``loads_in_ultralytics(out, ds)``: Ultralytics finds every image of the YOLO export ``out`` of
+    ``ds``, with its label file and ``ds``'s number of boxes (see :func:`ultralytics_load`)."""
+    return _assert_loads_in_ultralytics

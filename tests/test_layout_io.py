@@ -19,7 +19,7 @@ from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.boxes import Box, voc_to_xyxy, xyxy_to_voc, xyxy_to_yolo, yolo_to_xyxy
 from workbench.datasets.coco import coco_annotation
 from workbench.datasets.io import load_dataset, merge_datasets, save_dataset
-from workbench.datasets.layout import detect_layout, output_names
+from workbench.datasets.layout import detect_layout, output_names, output_plan
 from workbench.datasets.voc import format_voc_coordinate
 from workbench.errors import InputError
 
@@ -90,7 +90,7 @@ def test_detect_files_and_forced_choices(tmp_path):
             r"no dataset found. Looked for a VOC devkit \(Annotations/ \+ JPEGImages/\), an Ultralytics tree",
         ),
         ({"format": "coco"}, r"no format 'coco' dataset found. Looked for"),
-        ({"format": "pascal"}, r"format: format must be one of voc, yolo, coco. Got 'pascal' instead"),
+        ({"format": "pascal"}, r"format: format must be one of voc, yolo, coco, cvat. Got 'pascal' instead"),
         ({"layout": "devkit"}, r"layout: layout must be one of voc-devkit, split-dirs, side-by-side"),
         (
             {"layout": "ultralytics", "format": "voc"},
@@ -108,7 +108,7 @@ def test_detect_missing_and_odd_files(tmp_path):
     with pytest.raises(InputError, match="dataset path does not exist"):
         detect_layout(tmp_path / "nope")
     (tmp_path / "x.csv").write_text("")
-    with pytest.raises(InputError, match=r"x\.csv: expected a dataset folder, a YOLO data\.yaml or a COCO"):
+    with pytest.raises(InputError, match=r"x\.csv: expected a dataset folder, a YOLO data\.yaml, a darkn"):
         detect_layout(tmp_path / "x.csv")
 
 
@@ -246,18 +246,26 @@ def test_linked_images(raccoon_subset, tmp_path, mode):
     assert placed.read_bytes() == (raccoon_subset / "images" / "raccoon-1.jpg").read_bytes()
 
 
-def test_output_names_strip_folders_and_resolve_clashes():
+def test_output_names_are_flat_and_clashes_are_renamed_deterministically():
     ims = [
         ImageAnnotation("images/train/a.jpg", 1, 1, split="train"),
         ImageAnnotation("images/val/a.jpg", 1, 1, split="val"),
         ImageAnnotation("JPEGImages/b.jpg", 1, 1),
         ImageAnnotation("sub/c.jpg", 1, 1),
     ]
-    assert output_names(ims) == ["train/a.jpg", "val/a.jpg", "b.jpg", "sub/c.jpg"]
-    with pytest.raises(
-        InputError, match=r"two images would get the same annotation file name \(also 'x.jpg'\)"
-    ):
-        output_names([ImageAnnotation("x.jpg", 1, 1), ImageAnnotation("x.png", 1, 1)])
+    assert output_names(ims) == ["a.jpg", "a.jpg", "b.jpg", "c.jpg"]  # YOLO, COCO: images/<split>/<file>
+    voc = output_plan(ims, per_split=False)  # VOC: one JPEGImages/ for every split
+    assert voc.names == ["train_a.jpg", "val_a.jpg", "b.jpg", "c.jpg"]
+    assert voc.renamed == [{"image": "images/train/a.jpg", "split": "train", "name": "train_a.jpg"},
+                           {"image": "images/val/a.jpg", "split": "val", "name": "val_a.jpg"}]
+    clash = [ImageAnnotation(p, 1, 1) for p in ("cam2/001.jpg", "cam1/001.jpg", "001.png", "cam1_001.jpg",
+                                                "X.jpg", "x.JPG")]
+    names = dict(zip((im.path for im in clash), output_names(clash)))
+    assert names == {"cam2/001.jpg": "cam2_001.jpg", "cam1/001.jpg": "cam1_001_2.jpg", "001.png": "001.png",
+                     "cam1_001.jpg": "cam1_001.jpg", "X.jpg": "X.jpg", "x.JPG": "x_2.JPG"}
+    assert dict(zip((im.path for im in clash[::-1]), output_names(clash[::-1]))) == names  # order-free
+    with pytest.raises(InputError, match=r"evil\.xml: path: path would escape the output folder"):
+        output_names([ImageAnnotation("../x.jpg", 1, 1, source="evil.xml")])
 
 
 # ---------------------------------------------------------------------------------------------- round trips
@@ -307,11 +315,14 @@ def _key(ds: Dataset, flags: bool) -> list:
         ("yolo", "coco", "yolo"),
     ],
 )
-def test_round_trips(tmp_path, n_images, chain):
+def test_round_trips(tmp_path, n_images, chain, loads_in_ultralytics):
     ds = _crafted(tmp_path / "src", n_images, split=n_images > 1)
     current = ds
     for k, fmt in enumerate(chain):
-        current = load_dataset(save_dataset(current, tmp_path / f"step{k}", format=fmt), format=fmt)
+        written = save_dataset(current, tmp_path / f"step{k}", format=fmt)
+        if fmt == "yolo" and n_images:  # Ultralytics finds every image and label of what we write
+            loads_in_ultralytics(written, current)
+        current = load_dataset(written, format=fmt)
     flags = "yolo" not in chain  # YOLO cannot hold the flags
     assert _key(current, flags) == _key(ds, flags)
     assert current.classes == ds.classes  # order and unused classes kept by every format

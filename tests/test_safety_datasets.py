@@ -409,7 +409,7 @@ def test_localize_annotations_with_deep_xml_are_one_line(tmp_path, guarded):
 
 
 def test_predictions_json_reader(tmp_path):
-    from workbench.training.predict import read_predictions
+    from workbench.detection.predictions import read_predictions
 
     path = tmp_path / "predictions.json"
     path.write_text("[" * DEEP + "]" * DEEP)

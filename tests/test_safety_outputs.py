@@ -311,8 +311,11 @@ def test_an_image_too_large_is_refused_from_its_header(command, tmp_path, ds, gu
             "augment": ["augment", ds, "-k", "1", out, "-q"]}
     r = guarded(argv[command], inputs=[ds], outputs=[out])
     assert "Traceback" not in r.err
-    if command == "preview":
-        r.expect_error(2, "huge.png", "50000 x 50000", "above the limit")
+    if command == "preview":  # the image is left out, named in a warning; the others are drawn
+        warning = [line for line in r.err.splitlines() if ": warning: " in line]
+        assert r.code == 0 and len(warning) == 1
+        assert "huge.png" in warning[0] and "above the limit" in warning[0]
+        assert "1 unreadable image not shown" in r.out and (out / "p.png").is_file()
     elif command == "stats":  # stats goes on, and counts the image it could not hash
         assert r.code == 0 and "not hashed: images/huge.png" in r.out
     elif command == "augment":  # a fatal finding, listed, and nothing written
@@ -330,7 +333,8 @@ def test_a_fifo_named_like_an_image_never_hangs(command, tmp_path, ds, guarded):
     argv = {"preview": ["preview", ds, out / "p.png"], "validate": ["validate", ds],
             "convert": ["convert", ds, "--to", "yolo", out, "-q"]}[command]
     r = guarded(argv, inputs=[ds / "annotations"], outputs=[out])  # (sha256 of a FIFO would block too)
-    assert r.code in (1, 2) and "Traceback" not in r.err
+    # preview leaves the image out with a warning and draws the others; the rest stop on it
+    assert r.code in ((0,) if command == "preview" else (1, 2)) and "Traceback" not in r.err
     assert "raccoon-2.jpg" in r.out + r.err and "not a regular file" in r.out + r.err
 
 

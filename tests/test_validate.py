@@ -474,6 +474,13 @@ def _exif(root: Path) -> None:
     make_image(root / "images" / "a.jpg", (64, 48), exif=exif.tobytes())
 
 
+def _exif_invalid(root: Path) -> None:
+    write_voc(root, "a", [("sign", (1, 1, 30, 30))], image=False)
+    exif = Image.Exif()
+    exif[0x0112] = 0  # not an orientation: read as 1, and said
+    make_image(root / "images" / "a.jpg", (64, 48), exif=exif.tobytes())
+
+
 def _voc(*objects):
     return lambda root: write_voc(root, "a", list(objects))
 
@@ -525,6 +532,8 @@ FILE_CASES = {  # code -> (writer, validate kwargs, expected object index)
     "polygon_converted": (lambda r: _yolo(r, "0 0.1 0.1 0.4 0.1 0.4 0.4\n"), {}, 0),
     "field_invalid": (lambda r: write_voc(r, "a", [("sign", ("one", 1, 9, 9))]), {}, 0),
     "id_duplicate": (_coco_shared_id, {}, None),
+    "class_unused": (lambda r: _yolo(r, "0 0.5 0.5 0.2 0.2\n"), {}, None),  # fridge: no object
+    "exif_orientation_invalid": (_exif_invalid, {}, None),
 }
 
 

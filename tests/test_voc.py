@@ -9,7 +9,7 @@ from PIL import Image
 
 from workbench.datasets.findings import Findings
 from workbench.datasets.io import load_dataset, save_dataset
-from workbench.datasets.voc import format_voc_coordinate, voc_xml
+from workbench.datasets.voc import format_voc_box, format_voc_coordinate, voc_xml
 from workbench.errors import InputError
 
 OBJ = """<object><name>{name}</name><pose>Unspecified</pose><truncated>{trunc}</truncated>
@@ -230,16 +230,32 @@ def test_labelimg_output_matches_the_original(raccoon_subset, tmp_path):
     ("value", "size", "text"),
     [
         (10.0, 640, "10"),
-        (10.0005, 640, "10"),
-        (10.5, 640, "10.5"),
-        (10.25, 640, "10.25"),
+        (10.0005, 640, "10"),  # YOLO's 6 decimals at 640 px carry ~0.0005 px
+        (10.5, 640, "10.500000"),  # not integral: a fixed 6 decimals
+        (10.25, 640, "10.250000"),
         (10.004, 4000, "10"),
+        (580.0095, 640, "580.009500"),  # 0.0095 px off is no rounding of a 640 px image (was "580")
         (0.123456789, 100, "0.123457"),
         (-3.0, 10, "-3"),
+        (-1e-9, 10, "0"),
     ],
 )
 def test_coordinate_formatting(value, size, text):
     assert format_voc_coordinate(value, size, size) == text
+
+
+@pytest.mark.parametrize(
+    ("box", "size", "text"),
+    [
+        ((5, 7, 34, 26), 64, ["5", "7", "34", "26"]),
+        ((4.9999995, 7.0000004, 34, 26), 640, ["5", "7", "34", "26"]),  # back from YOLO: integral
+        ((576.765452, 10, 580.0095, 40), 640, ["576.765452", "10.000000", "580.009500", "40.000000"]),
+        ((41.5, 11.25, 56.25, 40.75), 64, ["41.500000", "11.250000", "56.250000", "40.750000"]),
+        ((), 64, []),
+    ],
+)
+def test_a_box_is_written_all_integers_or_all_with_six_decimals(box, size, text):
+    assert format_voc_box(box, size, size) == text
 
 
 def test_xml_escapes_names(raccoon_subset):

@@ -139,7 +139,7 @@ def test_split_entries_list_files_lists_and_foreign_path(tmp_path):
     cfg.update(train="train.txt", val=["images/val"], test="missing_dir")
     (tmp_path / "data.yaml").write_text(yaml.safe_dump(cfg))
     with pytest.raises(
-        InputError, match=r"data\.yaml: test: split is neither an image folder nor a list file"
+        InputError, match=r"data\.yaml: test: split path does not exist \(tried /.*/missing_dir\)"
     ):
         load_dataset(tmp_path)
     del cfg["test"]
@@ -173,10 +173,11 @@ def test_label_path_rule():
     assert label_path_ultralytics(Path("d/images/a/x.png")) == Path("d/labels/a/x.txt")
 
 
-def test_writer_rows_data_yaml_and_empty_files(tmp_path):
+def test_writer_rows_data_yaml_and_empty_files(tmp_path, loads_in_ultralytics):
     ultralytics_tree(tmp_path / "src")
     ds = load_dataset(tmp_path / "src")
     out = save_dataset(ds, tmp_path / "out", format="yolo")
+    loads_in_ultralytics(out, ds)
     assert (out / "labels/train/a.txt").read_text() == "0 0.500000 0.500000 0.200000 0.400000\n" + (
         "1 0.250000 0.250000 0.100000 0.100000\n"
     )
@@ -196,7 +197,7 @@ def test_writer_rows_data_yaml_and_empty_files(tmp_path):
         assert (again / path.relative_to(out)).read_text() == path.read_text()
 
 
-def test_unsplit_dataset_reads_back_unsplit(tmp_path):
+def test_unsplit_dataset_reads_back_unsplit(tmp_path, loads_in_ultralytics):
     image(tmp_path / "src" / "x.jpg")
     ds = Dataset(
         tmp_path / "src",
@@ -205,6 +206,7 @@ def test_unsplit_dataset_reads_back_unsplit(tmp_path):
     )
     out = save_dataset(ds, tmp_path / "out", format="yolo")
     assert "Not split yet" in (out / "data.yaml").read_text()
+    loads_in_ultralytics(out, ds)
     back = load_dataset(out)
     assert back.splits == () and back.images[0].path == "images/x.jpg"
     assert back.images[0].objects[0].box.to_array() == pytest.approx([1, 2, 30, 40], abs=1e-4)

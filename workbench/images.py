@@ -52,7 +52,8 @@ def check_regular_file(path: str | os.PathLike[str], *, what: str = "image") -> 
         raise InputError(f"{what} file cannot be read ({exc.strerror})", file=path,
                          show_value=False) from None
     if stat.S_ISDIR(mode):
-        raise InputError(f"expected an {what} file, found a folder", file=path, show_value=False)
+        article = "an" if what[:1] in "aeiou" else "a"
+        raise InputError(f"expected {article} {what} file, found a folder", file=path, show_value=False)
     if not stat.S_ISREG(mode):
         raise InputError(f"{what} is not a regular file (a FIFO, device or socket); only regular files "
                          "are read", file=path, show_value=False)

@@ -14,16 +14,31 @@ from typing import IO, Any
 from .errors import InputError
 
 
+def require_parent_folder(path: str | Path, *, field: str | None = None) -> None:
+    """Refuse a file output whose folder does not exist (a typo in ``--json /data/reprots/x.json``
+    should not create ``/data/reprots``): one line naming the path and the missing folder."""
+    parent = Path(os.path.abspath(path)).parent
+    if not parent.is_dir():
+        what = "is not a folder" if parent.exists() else "does not exist"
+        raise InputError(f"the folder {parent} {what}; create it first or choose another path", file=path,
+                         field=field, show_value=False)
+
+
 @contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8") -> Iterator[IO[Any]]:
+def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8", *,
+                make_parents: bool = True) -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; on success it replaces ``path`` in one step.
 
     An interrupted run leaves the old file (or none), never a half-written one. There is no fsync:
     it made copying 10,000 small images take 48 s instead of 5 s, and it guards against a power cut,
-    not against an interrupted run.
+    not against an interrupted run. ``make_parents=False`` (a file the user named on the command
+    line) refuses a missing folder instead of creating it (:func:`require_parent_folder`).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if make_parents:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    else:
+        require_parent_folder(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     binary = "b" in mode
     try:
@@ -44,18 +59,19 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    with atomic_open(path, "w") as fh:
+def atomic_write_text(path: str | Path, text: str, *, make_parents: bool = True) -> None:
+    with atomic_open(path, "w", make_parents=make_parents) as fh:
         fh.write(text)
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    with atomic_open(path, "wb") as fh:
+def atomic_write_bytes(path: str | Path, data: bytes, *, make_parents: bool = True) -> None:
+    with atomic_open(path, "wb", make_parents=make_parents) as fh:
         fh.write(data)
 
 
-def atomic_write_json(path: str | Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False) + "\n")
+def atomic_write_json(path: str | Path, obj: Any, *, make_parents: bool = True) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False) + "\n",
+                      make_parents=make_parents)
 
 
 def atomic_copy(src: str | Path, dst: str | Path) -> None:
