@@ -2,7 +2,7 @@
 
 Symbols
 -------
-``h``    a capture's box height (px), divided by its off-axis factor ``g`` (:mod:`.ranging`)
+``h``    a capture's box height (px), divided by its off-axis factor ``g`` (:mod:`.pinhole`)
 ``D_f``  the known distance to the landmark's front face (metres): the given distance, less the
          face-on centre offset when the distances are to the centre (``distance_to="center"``)
 ``H``    the landmark's real height
@@ -35,7 +35,7 @@ from workbench.plotting import subplots
 from workbench.site import Site
 from workbench.units import unit_scale
 
-from .ranging import face_offset, front_normal, off_axis_factor
+from .pinhole import face_offset, front_normal, off_axis_factor
 
 METHODS = ("reference", "huber", "ransac")
 FIT_COLUMNS = ("landmark", "n", "focal_reference", "focal_reference_std", "slope", "intercept",

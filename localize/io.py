@@ -35,7 +35,7 @@ from workbench.io_utils import atomic_open
 from workbench.site import Site
 
 from .observations import Observation
-from .ranging import RangedBox
+from .ranging_types import RangedBox
 
 POSE_COLUMNS = (
     "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
