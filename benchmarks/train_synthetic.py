@@ -79,9 +79,8 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
 
 def run(name: str, data: Path, val_data: Path | None, out: Path, minutes: float, extra: dict) -> dict:
     from workbench.config import from_mapping
-    from workbench.datasets.io import load_dataset
     from workbench.training.checkpoint import load_checkpoint
-    from workbench.training.data import split_train_val
+    from workbench.training.data import training_datasets
     from workbench.training.evaluate import evaluate
     from workbench.training.settings import TrainSettings
     from workbench.training.train import train
@@ -103,19 +102,7 @@ def run(name: str, data: Path, val_data: Path | None, out: Path, minutes: float,
     result = train(settings)
     wall = time.perf_counter() - t0
     model, meta = load_checkpoint(result["best"])
-    ds = load_dataset(data)
-    val = load_dataset(val_data, classes=ds.classes) if val_data else None
-    train_ds, val = (
-        split_train_val(
-            ds,
-            train=settings.train_split,
-            val=settings.val_split,
-            fraction=settings.val_fraction,
-            seed=settings.seed,
-        )
-        if val is None
-        else (ds.subset(settings.train_split) if settings.train_split in ds.splits else ds, val)
-    )
+    train_ds, val = training_datasets(settings)  # the run's own split
     s = evaluate(model, val, imgsz=meta["imgsz"], conf=settings.conf, decode=settings.decode)["summary"]
     train_seconds = sum(r["seconds"] for r in result["history"])
     return {

@@ -6,6 +6,15 @@ Heavy imports (torch, onnx, onnxruntime) happen inside the handler.
 from __future__ import annotations
 
 import argparse
+from typing import Any
+
+from workbench.training.cli import defaults_help, field_defaults
+
+
+def _export_defaults() -> dict[str, Any]:
+    from .onnx_export import ExportSettings
+
+    return field_defaults(ExportSettings)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -13,6 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "export",
         help="export a checkpoint to ONNX (metadata, parity checks, optional int8)",
+        formatter_class=defaults_help(_export_defaults),
         description="Export a trained checkpoint to ONNX with the public torch.onnx.export (TorchScript "
         "exporter), "
         "check it with onnx.checker, write its metadata (classes, input size, letterbox, output "
@@ -22,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("model", metavar="MODEL", help="a checkpoint (best.pt / last.pt)")
     p.add_argument("--out", help="the ONNX file to write (default: MODEL with the suffix .onnx)")
     p.add_argument("--imgsz", type=int, help="input side, a multiple of 32 (default: the checkpoint's)")
-    p.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
+    p.add_argument("--opset", type=int, help="ONNX opset (default {default})")
     p.add_argument("--static-batch", action="store_true", help="fix the batch size to 1 (default: dynamic)")
     p.add_argument(
         "--postprocess",
@@ -45,21 +55,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--conf",
         type=float,
-        default=0.001,
-        help="score threshold baked into a --postprocess graph (default 0.001; runtimes filter above)",
+        help="score threshold baked into a --postprocess graph (default {default}; runtimes filter above)",
     )
     p.add_argument("--iou", type=float, help="NMS IoU threshold (default: the checkpoint's)")
-    p.add_argument("--max-det", type=int, default=100, help="at most this many detections per image (100)")
+    p.add_argument("--max-det", type=int, help="at most this many detections per image (default {default})")
     p.add_argument(
         "--int8",
         action="store_true",
         help="also write a static int8 (QDQ, per-channel) model calibrated on training images",
     )
-    p.add_argument("--calib-images", type=int, default=64, help="calibration images for --int8 (64)")
+    p.add_argument("--calib-images", type=int, help="calibration images for --int8 (default {default})")
     p.add_argument("--data", help="training data for calibration and validation (default: the checkpoint's)")
     p.add_argument("--no-parity", action="store_true", help="skip the onnxruntime/OpenCV vs torch checks")
-    p.add_argument("--parity-images", type=int, default=4, help="images for the parity checks (4)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the image choices (0)")
+    p.add_argument("--parity-images", type=int, help="images for the parity checks (default {default})")
+    p.add_argument("--seed", type=int, help="seed of the image choices (default {default})")
     p.set_defaults(func=_export)
 
 
@@ -68,28 +77,27 @@ def _export(args: argparse.Namespace) -> int:
 
     from .onnx_export import ExportSettings, run_export
 
-    settings = from_mapping(
-        ExportSettings,
-        {
-            "model": args.model,
-            "out": args.out,
-            "imgsz": args.imgsz,
-            "opset": args.opset,
-            "dynamic_batch": not args.static_batch,
-            "postprocess": args.postprocess,
-            "decode": args.decode,
-            "merge": args.merge,
-            "conf": args.conf,
-            "iou": args.iou,
-            "max_det": args.max_det,
-            "parity": not args.no_parity,
-            "parity_images": args.parity_images,
-            "int8": args.int8,
-            "calib_images": args.calib_images,
-            "data": args.data,
-            "seed": args.seed,
-        },
-    )
+    given = {
+        "model": args.model,
+        "out": args.out,
+        "imgsz": args.imgsz,
+        "opset": args.opset,
+        "dynamic_batch": not args.static_batch,
+        "postprocess": args.postprocess,
+        "decode": args.decode,
+        "merge": args.merge,
+        "conf": args.conf,
+        "iou": args.iou,
+        "max_det": args.max_det,
+        "parity": not args.no_parity,
+        "parity_images": args.parity_images,
+        "int8": args.int8,
+        "calib_images": args.calib_images,
+        "data": args.data,
+        "seed": args.seed,
+    }
+    # a flag left out is None: ExportSettings' own default applies (the one the help shows)
+    settings = from_mapping(ExportSettings, {k: v for k, v in given.items() if v is not None})
     report = run_export(settings)
     for line in format_report(report):
         print(line)

@@ -66,13 +66,14 @@ def load_detector(
 
         from workbench.training.checkpoint import load_checkpoint
         from workbench.training.predict import TorchDetector
+        from workbench.training.settings import recorded_settings
 
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         model, meta = load_checkpoint(path, device)
-        train_s = dict(meta.get("settings", {}))
-        decode = decode or train_s.get("decode", "nms")
-        merge = bool(train_s.get("merge", True)) if merge is None else merge
+        train_s = recorded_settings(meta.get("settings", {}))
+        decode = decode or train_s.decode
+        merge = train_s.merge if merge is None else merge
         return TorchDetector(
             model,
             meta["classes"],

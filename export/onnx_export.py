@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from workbench.detection.decode import MERGE_POWER, STRIDES, make_anchors
+from workbench.detection.decode import IOU, MAX_DET, MERGE_POWER, STRIDES, make_anchors
+from workbench.training.settings import TrainSettings, recorded_settings
 
 from .metadata import INPUT_NAME, ModelMetadata, write_metadata
 
@@ -278,8 +279,8 @@ def export_onnx(
     postprocess: bool = False,
     decode: str = "nms",
     conf: float = 0.001,
-    iou: float = 0.6,
-    max_det: int = 100,
+    iou: float = IOU,
+    max_det: int = MAX_DET,
     dynamic_batch: bool = True,
     training: dict[str, Any] | None = None,
     merge: bool = True,
@@ -320,7 +321,10 @@ def export_onnx(
 
 
 def training_summary(meta: dict[str, Any], path: str | Path) -> dict[str, Any]:
-    """What a model file should say about its training, from ``load_checkpoint``'s metadata."""
+    """What a model file should say about its training, from ``load_checkpoint``'s metadata.
+
+    Only what the checkpoint recorded: a setting it lacks is None here, not today's default.
+    """
     s = meta.get("settings", {})
     return {
         "checkpoint": Path(path).name,
@@ -359,7 +363,7 @@ class ExportSettings:
     merge: bool | None = None  # box merging (in the graph with postprocess); default: the checkpoint's
     conf: float = 0.001  # score threshold baked into a --postprocess graph (the runtime filters above it)
     iou: float | None = None
-    max_det: int = 100
+    max_det: int = MAX_DET
     parity: bool = True
     parity_images: int = 4
     parity_conf: float = 0.05
@@ -386,35 +390,25 @@ class ExportSettings:
 
 
 def training_data(meta: dict[str, Any], override: str | None) -> tuple[Any, Any, str]:
-    """(train, val, note): the checkpoint's data when it can be read here, else (None, None, why)."""
-    from workbench.datasets.io import load_dataset
-    from workbench.errors import WorkbenchError
-    from workbench.training.data import split_train_val
+    """(train, val, note): the checkpoint's data when it can be read here, else (None, None, why).
 
-    s = meta.get("settings", {})
-    path, val_path = (
-        _locate(override or s.get("data"), meta),
-        _locate(None if override else s.get("val_data"), meta),
-    )
+    Split as the run split it (:func:`workbench.training.data.training_datasets`, with the run's
+    settings); ``override`` replaces the recorded data (and then no recorded ``val_data`` applies).
+    """
+    from workbench.errors import WorkbenchError
+    from workbench.training.data import training_datasets
+
+    s = recorded_settings(meta.get("settings", {}))
+    given = override or s.data
+    path, val_path = _locate(given, meta), _locate(None if override else s.val_data, meta)
     if path is None:
-        given = override or s.get("data")
         return None, None, f"training data {given!r} not found here" if given else "no training data recorded"
+    run = replace(s, data=str(path), val_data=None if val_path is None else str(val_path))
     try:
-        ds = load_dataset(path, classes=list(meta["classes"]))
-        val = load_dataset(val_path, classes=list(meta["classes"])) if val_path else None
+        train, val = training_datasets(run, classes=list(meta["classes"]))
     except WorkbenchError as exc:
         return None, None, f"training data {str(path)!r} cannot be read ({exc})"
-    if val is not None:
-        train = ds.subset(s.get("train_split", "train")) if s.get("train_split", "train") in ds.splits else ds
-        return train, val, f"{path} (val {val_path})"
-    train, val = split_train_val(
-        ds,
-        train=s.get("train_split", "train"),
-        val=s.get("val_split", "val"),
-        fraction=float(s.get("val_fraction", 0.2)),
-        seed=int(s.get("seed", 0)),
-    )
-    return train, val, str(path)
+    return train, val, f"{path} (val {val_path})" if val_path else str(path)
 
 
 def _locate(path: str | None, meta: dict[str, Any]) -> Path | None:
@@ -436,11 +430,11 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
 
     s = settings
     model, meta = load_checkpoint(s.model, "cpu")
-    train_s = meta.get("settings", {})
+    train_s = recorded_settings(meta.get("settings", {}))  # a default is TrainSettings', never retyped
     imgsz = s.imgsz or int(meta["imgsz"])
-    decode = s.decode or train_s.get("decode", "nms")
-    iou = s.iou if s.iou is not None else float(train_s.get("iou", 0.6))
-    merge = s.merge if s.merge is not None else bool(train_s.get("merge", True))
+    decode = s.decode or train_s.decode
+    iou = s.iou if s.iou is not None else train_s.iou
+    merge = s.merge if s.merge is not None else train_s.merge
     out = Path(s.out) if s.out else Path(s.model).with_suffix(".onnx")
     md = ModelMetadata(
         classes=meta["classes"],
@@ -512,7 +506,13 @@ def _parity(model: Any, out: Path, raw_path: Path, md: ModelMetadata, s: ExportS
 
 
 def _int8(
-    raw_path: Path, out: Path, md: ModelMetadata, s: ExportSettings, train_ds: Any, val_ds: Any, train_s: dict
+    raw_path: Path,
+    out: Path,
+    md: ModelMetadata,
+    s: ExportSettings,
+    train_ds: Any,
+    val_ds: Any,
+    train_s: TrainSettings,
 ) -> dict[str, Any]:
     import onnx
 
@@ -552,7 +552,7 @@ def _int8(
         acc = compare_accuracy(
             {"fp32": out, "int8": int8_path},
             val_ds,
-            conf=float(train_s.get("conf", 0.25)),
+            conf=train_s.conf,
             iou=md.decode["iou"],
             decode=md.decode["mode"],
         )

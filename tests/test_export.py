@@ -396,6 +396,20 @@ def test_lwb_export_refuses_bad_settings(work, argv, mapping, error, capsys):
         from_mapping(ExportSettings, {"model": "x.pt", "imgsize": 320})
 
 
+def test_export_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
+    from dataclasses import fields
+
+    from test_train import help_defaults
+
+    from workbench.export.onnx_export import ExportSettings
+
+    shown = help_defaults("export", capsys, monkeypatch)
+    defaults = {f.name: f.default for f in fields(ExportSettings)}
+    assert set(shown) == {"opset", "conf", "max-det", "calib-images", "parity-images", "seed"}
+    for flag, text in shown.items():
+        assert text == str(defaults[flag.replace("-", "_")]), flag
+
+
 def test_lwb_export_of_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
     from workbench.cli import main
 

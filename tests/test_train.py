@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import re
 from pathlib import Path
 
 import cv2
@@ -127,8 +128,8 @@ def test_settings_load_from_yaml(tmp_path):
 def test_runtime_sets_threads_and_flushes_denormals_whatever_the_caller_did(monkeypatch):
     import cv2
 
+    from workbench.training.runtime import setup_runtime, usable_cpus
     from workbench.training.settings import TrainSettings
-    from workbench.training.train import setup_runtime, usable_cpus
 
     monkeypatch.delenv("WORLD_SIZE", raising=False)
     monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
@@ -148,7 +149,7 @@ def test_runtime_sets_threads_and_flushes_denormals_whatever_the_caller_did(monk
 
 
 def test_warmup_then_cosine():
-    from workbench.training.train import WarmupCosine
+    from workbench.training.schedule import WarmupCosine
 
     f = WarmupCosine(warmup_iters=10, total_iters=110, final=0.05)
     assert f(0) == pytest.approx(0.1) and f(9) == pytest.approx(1.0)
@@ -160,7 +161,7 @@ def test_warmup_then_cosine():
 
 
 def test_ema_follows_the_weights():
-    from workbench.training.train import ModelEMA
+    from workbench.training.averages import ModelEMA
 
     model = torch.nn.Linear(2, 1)
     ema = ModelEMA(model, decay=0.9, tau=1.0)
@@ -173,7 +174,7 @@ def test_ema_follows_the_weights():
 
 
 def test_batchnorm_statistics_keep_nothing_of_their_start():
-    from workbench.training.train import BatchNormRamp
+    from workbench.training.averages import BatchNormRamp
 
     torch.manual_seed(0)
     bn = torch.nn.BatchNorm2d(3, momentum=0.03)
@@ -195,7 +196,7 @@ def test_batchnorm_statistics_keep_nothing_of_their_start():
 
 
 def test_precise_bn_recomputes_statistics_from_the_last_batches():
-    from workbench.training.train import PreciseBN
+    from workbench.training.averages import PreciseBN
 
     torch.manual_seed(0)
     model = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 1), torch.nn.BatchNorm2d(4, momentum=0.03)).eval()
@@ -300,15 +301,16 @@ def test_resume_of_a_finished_run_is_refused(rects, tmp_path):
 
 def test_non_finite_loss_stops_the_run(rects, tmp_path, monkeypatch):
     from workbench.training import train as train_mod
+    from workbench.training.loss import DetectionLoss
 
     train_ds, val_ds = rects
-    real = train_mod.DetectionLoss.__call__
+    real = DetectionLoss.__call__
 
     def nan_loss(self, raw, targets, size):
         loss, parts = real(self, raw, targets, size)
         return loss * float("nan"), parts
 
-    monkeypatch.setattr(train_mod.DetectionLoss, "__call__", nan_loss)
+    monkeypatch.setattr(DetectionLoss, "__call__", nan_loss)
     with pytest.raises(train_mod.TrainingError, match=r"loss is not finite \(nan\) at epoch 1, iteration 1"):
         train_mod.train(tiny_settings(tmp_path / "nan"), dataset=train_ds, val_dataset=val_ds)
 
@@ -355,26 +357,37 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
 def test_time_limit_is_refitted_from_the_mean_epoch_so_far():
     import time
 
-    from workbench.training.settings import TrainSettings
-    from workbench.training.train import RunClock, Runtime, _fit_to_time, build_scheduler
+    from workbench.training.schedule import RunClock
 
-    model = torch.nn.Linear(2, 1)
-    opt = torch.optim.SGD(model.parameters(), lr=0.1)
-    s = TrainSettings(epochs=50, time_limit=1.0, warmup_epochs=0)
-    sched = build_scheduler(opt, s, iters_per_epoch=10, epochs=50)
     clock = RunClock()
     clock.start = time.perf_counter() - 30.0  # 3 epochs in 30 s; no validation yet: 10 % of 9 s assumed
     for _ in range(3):
         clock.trained(9.0)
-    rt = Runtime(torch.device("cpu"))
-    assert _fit_to_time(s, rt, clock, 3, 50, sched, 10) == 5  # 30.9 s spent, 10.3 s per epoch
-    assert sched.lr_lambdas[0].total_iters == 50
+    assert clock.epochs_that_fit(1.0, 3, 50) == 5  # 30.9 s spent, 10.3 s per epoch
+    assert clock.epochs_that_fit(1.0, 3, 4) == 4  # never more than the epochs asked for
     clock.start -= 60.0  # over budget: this epoch is the last
-    assert _fit_to_time(s, rt, clock, 3, 5, sched, 10) == 3
+    assert clock.epochs_that_fit(1.0, 3, 50) == 3
     # 35.8 s spent, 11.93 s per epoch: two more would end at 59.7 s, within a tenth of an epoch of
     # the limit, which is kept in hand for epochs that run a little long
     clock.start = time.perf_counter() - 34.9
-    assert _fit_to_time(s, rt, clock, 3, 50, sched, 10) == 4
+    assert clock.epochs_that_fit(1.0, 3, 50) == 4
+
+
+def test_refitted_schedule_ends_its_cosine_at_the_new_length():
+    from workbench.training.schedule import build_scheduler
+    from workbench.training.settings import TrainSettings
+
+    opt = torch.optim.SGD(torch.nn.Linear(2, 1).parameters(), lr=0.1)
+    sched = build_scheduler(opt, TrainSettings(warmup_epochs=2, warmup_min_iters=0), 10, epochs=50)
+    f = sched.lr_lambdas[0]
+    assert (f.warmup_iters, f.total_iters) == (20, 500)
+    f.refit(50)
+    assert (f.warmup_iters, f.total_iters) == (20, 50) and f(50) == pytest.approx(f.final)
+    f.refit(30)  # the warm-up stays within the first half of a shortened run
+    assert (f.warmup_iters, f.total_iters) == (15, 30)
+    restored = build_scheduler(opt, TrainSettings(), 10, epochs=50)
+    restored.load_state_dict(sched.state_dict())  # a resumed run continues on the refitted curve
+    assert restored.lr_lambdas[0].total_iters == 30
 
 
 @pytest.mark.parametrize(
@@ -388,11 +401,11 @@ def test_time_limit_is_refitted_from_the_mean_epoch_so_far():
     ],
 )
 def test_autocast_dtype(monkeypatch, amp, device, native_bf16, expected):
-    from workbench.training import train as train_mod
+    from workbench.training import runtime
     from workbench.training.settings import TrainSettings
 
-    monkeypatch.setattr(train_mod, "cpu_has_native_bf16", lambda: native_bf16)
-    assert train_mod.autocast_dtype(TrainSettings(amp=amp), torch.device(device)) is expected
+    monkeypatch.setattr(runtime, "cpu_has_native_bf16", lambda: native_bf16)
+    assert runtime.autocast_dtype(TrainSettings(amp=amp), torch.device(device)) is expected
 
 
 @pytest.mark.parametrize(
@@ -400,8 +413,8 @@ def test_autocast_dtype(monkeypatch, amp, device, native_bf16, expected):
     [(20, 0.15, [17, 18, 19]), (2, 0.15, [1]), (10, 0.0, []), (1, 0.5, [0]), (27, 0.15, [23, 24, 25, 26])],
 )
 def test_final_phase_is_the_last_fraction_of_the_epochs(total, fraction, final):
+    from workbench.training.schedule import in_final_phase
     from workbench.training.settings import TrainSettings
-    from workbench.training.train import in_final_phase
 
     s = TrainSettings(final_fraction=fraction)
     assert [e for e in range(total) if in_final_phase(e, total, s)] == final
@@ -414,7 +427,7 @@ def test_last_epochs_train_with_the_final_augmentation(rects, tmp_path, monkeypa
     inner = train_mod.train_one_epoch
 
     def spy(*args, **kw):
-        loader = args[8]
+        loader = args[1]
         aug = loader.dataset.augmenter
         seen.append(None if aug is None else aug.preserves_box_heights)
         return inner(*args, **kw)
@@ -431,9 +444,10 @@ def test_last_epochs_train_with_the_final_augmentation(rects, tmp_path, monkeypa
 
 
 def test_results_png_is_drawn_every_few_epochs_and_at_the_end(rects, tmp_path, monkeypatch):
+    from workbench.training import history
     from workbench.training import train as train_mod
 
-    monkeypatch.setattr(train_mod, "PLOT_EVERY", 2)
+    monkeypatch.setattr(history, "PLOT_EVERY", 2)
     train_ds, val_ds = rects
     seen = []
 
@@ -474,3 +488,48 @@ def test_train_command_refuses_unknown_config_keys(tmp_path, capsys):
     assert "unknown TrainSettings key 'epoch'. Did you mean 'epochs'" in err and "cfg.yaml" in err
     assert main(["train"]) == 2
     assert "DATA is required (or --resume RUN)" in capsys.readouterr().err
+
+
+def help_defaults(command: str, capsys, monkeypatch) -> dict[str, str]:
+    """``{flag: X}`` for every ``(default X)`` in ``lwb COMMAND --help`` (a wide terminal: a flag a line)."""
+    from workbench.cli import main
+
+    monkeypatch.setenv("COLUMNS", "1000")
+    with pytest.raises(SystemExit) as done:
+        main([command, "--help"])
+    assert done.value.code == 0
+    helps: dict[str, str] = {}
+    flag = None
+    for line in capsys.readouterr().out.splitlines():
+        start = re.match(r"  --([\w-]+)(?: [A-Z_]+)?(.*)$", line)
+        if start:  # a flag, its help beside it or (a long flag) on the lines below
+            flag, line = start.group(1), start.group(2)
+        elif not line.startswith("    "):
+            flag = None
+        if flag:
+            helps[flag] = f"{helps.get(flag, '')} {line.strip()}"
+    defaults = {k: re.search(r"\(default ([^:;)]+)", v) for k, v in helps.items()}
+    return {k: m.group(1) for k, m in defaults.items() if m}
+
+
+def test_train_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
+    from dataclasses import fields
+
+    from workbench.training.cli import _TRAIN_FLAGS
+    from workbench.training.settings import TrainSettings
+
+    shown = help_defaults("train", capsys, monkeypatch)
+    defaults = {f.name: f.default for f in fields(TrainSettings)}
+    # every flag that sets a value (not a switch, not an optional path) says its default
+    valued = {k for k in _TRAIN_FLAGS if not isinstance(defaults[k], bool) and defaults[k] is not None}
+    assert {flag.replace("-", "_") for flag in shown} == valued and len(valued) >= 14
+    for flag, text in shown.items():
+        assert text == str(defaults[flag.replace("-", "_")]), flag
+    assert shown["batch"] == str(TrainSettings().batch)
+
+
+@pytest.mark.parametrize("command", ["val", "predict"])
+def test_val_and_predict_help_show_the_detection_defaults(command, capsys, monkeypatch):
+    from workbench.detection.decode import CONF, IOU
+
+    assert help_defaults(command, capsys, monkeypatch) == {"conf": str(CONF), "iou": str(IOU)}

@@ -33,8 +33,15 @@ Prediction and evaluation (:mod:`.predict`, :mod:`.evaluate`)
     ``evaluate(model, dataset, *, imgsz, ...) -> metrics`` (the training loop's validation),
     ``format_table(metrics)``, ``write_report(metrics, out)``.
 
-Training (:mod:`.train`, :mod:`.settings`)
+Training (:mod:`.train`, :mod:`.settings`, :mod:`.data`)
     ``TrainSettings`` (frozen; ``workbench.config.from_mapping`` / ``load_settings``);
+    ``recorded_settings(checkpoint_meta["settings"]) -> TrainSettings`` (what a checkpoint's run
+    used, defaults for what it predates); ``training_datasets(settings, *, classes=None) -> (train,
+    val)``, the run's data split as the run split it;
     ``train(settings, *, dataset=None, val_dataset=None, resume=None) -> {"out", "best", "last",
-    "best_fitness", "epochs", "history"}``.
+    "best_fitness", "epochs", "history"}``. The loop's parts: :mod:`.runtime` (threads, device,
+    processes, mixed precision), :mod:`.state` (``TrainState``: model, EMA, optimizer, scheduler,
+    scaler, and where the run stands), :mod:`.averages` (EMA, BatchNorm statistics),
+    :mod:`.schedule` (optimizer, warm-up + cosine, the ``time_limit`` clock), :mod:`.history`
+    (``results.csv`` / ``results.png``).
 """

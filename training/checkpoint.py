@@ -34,7 +34,7 @@ from workbench.errors import InputError
 from workbench.io_utils import atomic_open
 
 from .model import Detector, DetectorConfig, build_model
-from .settings import MAX_IMGSZ
+from .settings import MAX_IMGSZ, recorded_settings
 
 FORMAT = "landmark-workbench-detector"
 VERSION = 1
@@ -243,17 +243,13 @@ def _check_rng(rng: Mapping[str, Any], path: Path) -> None:
 
 def _check_settings(settings: Mapping[str, Any], path: Path) -> None:
     """The recorded training settings, through :class:`TrainSettings` (keys it no longer has are left)."""
-    from workbench.config import from_mapping
     from workbench.errors import ConfigError
 
-    from .settings import TrainSettings
-
-    known = {f.name for f in fields(TrainSettings)}
     for key in settings:
         if not isinstance(key, str):
             raise _bad(path, "settings", "must have string keys", key)
     try:
-        from_mapping(TrainSettings, {k: v for k, v in settings.items() if k in known})
+        recorded_settings(settings)
     except ConfigError as exc:
         # exc.reason names the setting ("imgsz must be a multiple of 32", "iou must be of type float")
         raise InputError(exc.reason, file=path, field="settings", value=exc.value) from None

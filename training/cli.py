@@ -6,6 +6,8 @@ Handlers import torch and the training modules inside the function, so ``lwb --h
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Mapping
+from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any
 
@@ -32,11 +34,55 @@ _TRAIN_FLAGS = (
 )
 
 
+def defaults_help(defaults: Callable[[], Mapping[str, Any]]) -> type[argparse.HelpFormatter]:
+    """A help formatter that writes ``{default}`` in a flag's help as ``defaults()[flag's dest]``.
+
+    The defaults live once, in a settings dataclass (:func:`field_defaults`); the flags themselves
+    default to None so that a flag left out keeps a config file's value. ``defaults`` is called only
+    when the help is printed: importing the settings (numpy, PyYAML) at registration would slow
+    every ``lwb --help``.
+    """
+
+    class SettingsDefaultsFormatter(argparse.HelpFormatter):
+        def _get_help_string(self, action: argparse.Action) -> str | None:
+            # the hook argparse.ArgumentDefaultsHelpFormatter overrides too
+            text = super()._get_help_string(action)
+            if text and "{default}" in text:
+                text = text.replace("{default}", str(defaults()[action.dest]))
+            return text
+
+    return SettingsDefaultsFormatter
+
+
+def field_defaults(cls: type) -> dict[str, Any]:
+    """``{field name: default}`` of a dataclass (fields without a plain default left out)."""
+    return {f.name: f.default for f in fields(cls) if f.default is not MISSING}
+
+
+def _train_defaults() -> dict[str, Any]:
+    from .settings import TrainSettings
+
+    return field_defaults(TrainSettings)
+
+
+def _decode_defaults() -> dict[str, Any]:
+    from workbench.detection.decode import CONF, IOU
+
+    return {"conf": CONF, "iou": IOU}  # what load_detector uses when --conf / --iou are left out
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``train``, ``val`` and ``predict``."""
+    _register_train(sub)
+    _register_val(sub)
+    _register_predict(sub)
+
+
+def _register_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
         help="train the landmark detector from scratch",
+        formatter_class=defaults_help(_train_defaults),
         description="Train the small landmark detector on DATA (a YOLO data.yaml, a VOC folder, "
         "a COCO JSON or a synthetic site output). Several processes: "
         "torchrun --nproc_per_node K -m workbench train ...",
@@ -49,25 +95,35 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="continue the interrupted run in this folder (or its last.pt); "
         "its own settings are used, only --device, --workers and --threads may change",
     )
-    p.add_argument("--imgsz", type=int, help="square input side, a multiple of 32 (default 320)")
-    p.add_argument("--epochs", type=int, help="number of epochs (default 60)")
-    p.add_argument("--batch", type=int, help="images per step, over all processes (default 16)")
-    p.add_argument("--device", help="auto, cpu, cuda or cuda:N (default auto)")
-    p.add_argument("--out", help="run folder (default runs/train)")
-    p.add_argument("--model", help="model size: n, s (default) or m")
-    p.add_argument("--workers", type=int, help="data loader worker processes (default 0)")
-    p.add_argument("--threads", type=int, help="torch CPU threads per process (default: cores / processes)")
-    p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--lr", type=float, help="peak learning rate (default 0.002)")
-    p.add_argument("--optimizer", help="adamw (default) or sgd")
+    p.add_argument("--imgsz", type=int, help="square input side, a multiple of 32 (default {default})")
+    p.add_argument("--epochs", type=int, help="number of epochs (default {default})")
+    p.add_argument("--batch", type=int, help="images per step, over all processes (default {default})")
+    p.add_argument("--device", help="auto, cpu, cuda or cuda:N (default {default})")
+    p.add_argument("--out", help="run folder (default {default})")
+    p.add_argument("--model", help="model size: n, s or m (default {default})")
+    p.add_argument("--workers", type=int, help="data loader worker processes (default {default})")
     p.add_argument(
-        "--augment", help="augmentation preset (none, light, medium, heavy, photometric) or pipeline file"
+        "--threads", type=int, help="torch CPU threads per process (default {default}: cores / processes)"
     )
-    p.add_argument("--decode", help="nms (default) or unique: at most one detection per class per image")
+    p.add_argument("--seed", type=int, help="random seed (default {default})")
+    p.add_argument("--lr", type=float, help="peak learning rate (default {default})")
+    p.add_argument("--optimizer", help="adamw or sgd (default {default})")
+    p.add_argument(
+        "--augment",
+        help="augmentation preset (none, light, medium, heavy, photometric) or pipeline file "
+        "(default {default})",
+    )
+    p.add_argument(
+        "--decode",
+        help="nms, or unique: at most one detection per class per image (default {default})",
+    )
     _add_merge_flag(p)
     p.add_argument("--val", dest="val_data", help="separate validation dataset")
     p.add_argument(
-        "--time-limit", dest="time_limit", type=float, help="minutes: fit the epochs to this budget"
+        "--time-limit",
+        dest="time_limit",
+        type=float,
+        help="minutes: fit the epochs to this budget (default {default}: no limit)",
     )
     p.add_argument(
         "--exist-ok", dest="exist_ok", action="store_true", default=None, help="overwrite a run in --out"
@@ -75,7 +131,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", dest="plots", action="store_false", default=None, help="skip the PNG curves")
     p.set_defaults(func=_train)
 
-    v = sub.add_parser("val", help="evaluate a detector on a dataset (COCO mAP and box metrics)")
+
+def _register_val(sub: argparse._SubParsersAction) -> None:
+    v = sub.add_parser(
+        "val",
+        help="evaluate a detector on a dataset (COCO mAP and box metrics)",
+        formatter_class=defaults_help(_decode_defaults),
+    )
     v.add_argument("model", help="checkpoint (.pt) or ONNX model")
     v.add_argument("data", help="dataset to evaluate on")
     v.add_argument("--split", help="split to evaluate (default: 'val' if the data has it, else every image)")
@@ -85,8 +147,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--no-plots", dest="plots", action="store_false")
     v.set_defaults(func=_val)
 
+
+def _register_predict(sub: argparse._SubParsersAction) -> None:
     q = sub.add_parser(
-        "predict", help="detect landmarks in images; write VOC XML, YOLO txt, JSON and drawings"
+        "predict",
+        help="detect landmarks in images; write VOC XML, YOLO txt, JSON and drawings",
+        formatter_class=defaults_help(_decode_defaults),
     )
     q.add_argument("model", help="checkpoint (.pt) or ONNX model")
     q.add_argument("images", help="an image, a folder (searched recursively) or a glob pattern")
@@ -98,8 +164,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_decode_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
-    p.add_argument("--iou", type=float, default=0.6, help="NMS IoU threshold (default 0.6)")
+    p.add_argument("--conf", type=float, help="score threshold (default {default})")
+    p.add_argument("--iou", type=float, help="NMS IoU threshold (default {default})")
     p.add_argument(
         "--decode",
         choices=("nms", "unique"),
@@ -154,10 +220,10 @@ def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
     """
     from workbench.export.loader import load_detector as choose_detector
 
+    given = {k: getattr(args, k) for k in ("conf", "iou") if getattr(args, k) is not None}
     return choose_detector(
         path,
-        conf=args.conf,
-        iou=args.iou,
+        **given,  # the others: the loader's defaults, which the help shows
         decode=args.decode,
         merge=args.merge,
         imgsz=args.imgsz or None,

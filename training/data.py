@@ -1,5 +1,9 @@
 """Training data: a torch ``Dataset`` over a workbench :class:`~workbench.annotations.Dataset`.
 
+:func:`training_datasets` turns settings into the run's training and validation sets (the training
+loop and ``lwb export``'s calibration both read a run's data through it); :class:`TrainData` holds
+what the loop reads each epoch.
+
 Per sample: read the image (RGB), resize it to fit the square (the letterbox scale), augment it
 with the shared :class:`workbench.datasets.augment.Augmenter`, seeded by ``(run seed, epoch, sample
 index)`` so a resumed run draws exactly what an uninterrupted one would, then pad it to the square.
@@ -11,7 +15,9 @@ from __future__ import annotations
 import os
 import sys
 import warnings
-from typing import Any
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -19,7 +25,13 @@ from torch.utils.data import Dataset as TorchDataset
 
 from workbench.annotations import Dataset, ImageAnnotation
 from workbench.detection.letterbox import pad_to_square, read_rgb, resize_to_fit
-from workbench.errors import InputError
+from workbench.errors import ConfigError, InputError
+
+from .schedule import in_final_phase
+from .settings import TrainSettings
+
+if TYPE_CHECKING:
+    from .runtime import Runtime
 
 
 def sample_seed(seed: int, epoch: int, index: int) -> int:
@@ -183,3 +195,88 @@ def split_train_val(
         dataset.with_images(im for i, im in enumerate(images) if i not in val_idx),
         dataset.with_images(im for i, im in enumerate(images) if i in val_idx),
     )
+
+
+def training_datasets(
+    s: TrainSettings,
+    dataset: Dataset | None = None,
+    val_dataset: Dataset | None = None,
+    *,
+    classes: Sequence[str] | None = None,
+) -> tuple[Dataset, Dataset]:
+    """The (train, val) sets of a run with settings ``s``.
+
+    ``dataset`` / ``val_dataset`` stand for ``s.data`` / ``s.val_data`` when given; otherwise those
+    are loaded (in the order of ``classes`` when given: a checkpoint's). Without a validation set:
+    the data's ``val_split``, or a hold-out of ``val_fraction`` seeded by ``seed``.
+    """
+    if dataset is None:
+        if not s.data:
+            raise ConfigError(
+                "data must name a dataset (a folder, a data.yaml or a COCO JSON)",
+                field="data",
+                value=s.data,
+                show_value=False,
+            )
+        from workbench.datasets.io import load_dataset
+
+        dataset = load_dataset(s.data, classes=classes)
+        if s.val_data:
+            val_dataset = load_dataset(s.val_data, classes=dataset.classes)
+    if val_dataset is None:
+        return split_train_val(
+            dataset, train=s.train_split, val=s.val_split, fraction=s.val_fraction, seed=s.seed
+        )
+    if tuple(val_dataset.classes) != tuple(dataset.classes):
+        raise InputError(
+            "validation classes differ from training classes",
+            field="val_data",
+            value=list(val_dataset.classes),
+        )
+    train_ds = dataset.subset(s.train_split) if s.train_split in dataset.splits else dataset
+    return train_ds, val_dataset
+
+
+@dataclass
+class TrainData:
+    """What the loop reads: the loader over ``train`` (this process's share), and the ``val`` set.
+
+    The augmentation switches to ``final_augmenter`` for the last ``final_fraction`` of the epochs.
+    """
+
+    train: Dataset
+    val: Dataset
+    samples: DetectionDataset
+    sampler: torch.utils.data.DistributedSampler
+    loader: torch.utils.data.DataLoader
+    augmenter: Any
+    final_augmenter: Any
+
+    @classmethod
+    def create(cls, train: Dataset, val: Dataset, s: TrainSettings, rt: Runtime) -> TrainData:
+        classes = tuple(train.classes)
+        augmenter = make_augmenter(s.augment, classes, s.no_flip_classes)
+        # only a pipeline that rescales has box edges to settle at the images' own scale
+        settle = s.final_fraction > 0 and augmenter is not None and not augmenter.preserves_box_heights
+        final = make_augmenter(s.final_augment, classes, s.no_flip_classes) if settle else augmenter
+        samples = DetectionDataset(train, s.imgsz, augmenter=augmenter, seed=s.seed)
+        # shuffled by (seed, epoch), not by the global RNG, so a resumed run draws the same order
+        sampler = torch.utils.data.DistributedSampler(
+            samples, num_replicas=rt.world_size, rank=rt.rank, shuffle=True, seed=s.seed, drop_last=False
+        )
+        loader = torch.utils.data.DataLoader(
+            samples,
+            batch_size=max(1, s.batch // rt.world_size),  # `batch` counts all processes
+            sampler=sampler,
+            num_workers=s.workers,
+            collate_fn=collate,
+            pin_memory=rt.device.type == "cuda",
+        )
+        return cls(train, val, samples, sampler, loader, augmenter, final)
+
+    def set_epoch(self, epoch: int, total_epochs: int, s: TrainSettings) -> None:
+        """Seed the order and the augmentation of ``epoch``, and pick its augmentation pipeline."""
+        self.sampler.set_epoch(epoch)
+        self.samples.set_epoch(epoch)
+        final = in_final_phase(epoch, total_epochs, s)
+        self.samples.augmenter = self.final_augmenter if final else self.augmenter

@@ -9,12 +9,12 @@ workbench.errors.ConfigError: imgsz must be a multiple of 32. Got 300 instead.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
 
-from workbench.config import require, require_choice
+from workbench.config import from_mapping, require, require_choice
 from workbench.detection.decode import CONF, IOU, MAX_DET, REG_MAX
-
-from .model import MODEL_SIZES
 
 MAX_IMGSZ = 8192  # a larger side is a typo or a crafted file (one 8192 x 8192 batch is 0.8 GB of input)
 
@@ -38,8 +38,7 @@ class TrainSettings:
     # schedule
     epochs: int = 60
     # 8 rather than 16: in a time budget on a CPU, twice the updates at a little less speed per image.
-    # Measured (benchmarks/train_synthetic.py, 15 min, 2 cores): batch 16 mAP50-95 0.852, median
-    # |height error| 1.90 %; batch 8 0.865, 1.55 %; batch 4 0.854, 1.72 % (and 2x the false positives).
+    # benchmarks/train_synthetic.py compares them (--set batch=16, --set batch=4) on the machine at hand.
     batch: int = 8
     optimizer: str = "adamw"
     lr: float = 0.002
@@ -86,6 +85,9 @@ class TrainSettings:
     def __post_init__(self) -> None:
         require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
         require(self.imgsz <= MAX_IMGSZ, "imgsz", f"be at most {MAX_IMGSZ}", self.imgsz)
+        # imported here, not at the top: `lwb train --help` reads this class's fields without torch
+        from .model import MODEL_SIZES
+
         require_choice(self.model, "model", MODEL_SIZES)
         require(self.epochs >= 1, "epochs", "be at least 1", self.epochs)
         require(self.batch >= 1, "batch", "be at least 1", self.batch)
@@ -117,3 +119,13 @@ class TrainSettings:
         require(self.threads >= 0, "threads", "be non-negative (0 = automatic)", self.threads)
         require(self.seed >= 0, "seed", "be non-negative", self.seed)
         require(self.time_limit >= 0, "time_limit", "be non-negative (0 = none)", self.time_limit)
+
+
+def recorded_settings(recorded: Mapping[str, Any]) -> TrainSettings:
+    """The settings a checkpoint recorded, as :class:`TrainSettings`.
+
+    Keys this version no longer has are left out; those it has added take their defaults, so a
+    reader of an older checkpoint gets the same defaults as a new run (never retyped beside it).
+    """
+    known = {f.name for f in fields(TrainSettings)}
+    return from_mapping(TrainSettings, {k: v for k, v in recorded.items() if k in known})
