@@ -56,8 +56,7 @@ def test_report_structure(ward_eval, tmp_path):
     classes = load_site("ward").classes
     ds = load_dataset(ward_eval.dataset_paths["voc"], classes=list(classes))
     dets = _fake_detections(ds, np.random.default_rng(0))
-    s = ReportSettings(
-        model=tmp_path / "unused.onnx",
+    s = ReportSettings(  # no model: the detections and their class names are given
         annotations=ward_eval.dataset_paths["voc"],
         truth=ward_eval.poses_csv,
         site="ward",
@@ -153,21 +152,42 @@ def test_report_settings_refuse_bad_noise(tmp_path, field, value, message):
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
+        ({}, r"^model must be given when no detections are passed\. Got None instead\.$"),
+        (
+            {"detections": []},
+            r"^model_classes must be given with detections when there is no model to read the class names "
+            r"from\. Got None instead\.$",
+        ),
+    ],
+)
+def test_run_report_without_model_refuses_a_run_it_cannot_name_boxes_for(tmp_path, kw, match):
+    from workbench.errors import ConfigError
+
+    s = ReportSettings(annotations=tmp_path / "voc", truth=tmp_path / "poses.csv", site="ward",
+                       camera="robot-cam", out=tmp_path / "rep")
+    with pytest.raises(ConfigError, match=match):
+        run_report(s, **kw)
+    assert not (tmp_path / "rep").exists()  # refused before any work
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
         ({"imgsz": 300}, r"imgsz must be a multiple of 32\. Got 300 instead\."),
         ({"train_minutes": 0}, r"train_minutes must be positive\. Got 0 instead\."),
         ({"eval_images": -5}, r"eval_images must be positive\. Got -5 instead\."),
     ],
 )
 def test_demo_settings_refuse_bad_values_before_any_work(kw, match):
+    from workbench.demo import DemoSettings
     from workbench.errors import ConfigError
-    from workbench.pipeline import DemoSettings
 
     with pytest.raises(ConfigError, match=match):
         DemoSettings(**kw)
 
 
 def test_demo_sizes_default_quick_and_overridden():
-    from workbench.pipeline import DemoSettings
+    from workbench.demo import DemoSettings
 
     assert DemoSettings().sizes == (1200, 200, 10.0)
     assert DemoSettings(quick=True).sizes == (240, 60, 1.5)
@@ -175,11 +195,11 @@ def test_demo_sizes_default_quick_and_overridden():
 
 
 def test_demo_cli_passes_imgsz_and_refuses_a_bad_one(monkeypatch, capsys):
-    from workbench import pipeline
+    from workbench import demo, pipeline
     from workbench.cli import main
 
     seen = {}
-    monkeypatch.setattr(pipeline, "run_demo", lambda s: seen.setdefault("s", s))
+    monkeypatch.setattr(demo, "run_demo", lambda s: seen.setdefault("s", s))
     monkeypatch.setattr(pipeline, "print_headline", lambda r: None)
     assert main(["demo", "--quick", "--imgsz", "384", "somewhere"]) == 0
     assert seen["s"].imgsz == 384 and seen["s"].quick and str(seen["s"].out) == "somewhere"

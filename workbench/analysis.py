@@ -190,9 +190,10 @@ def fit_box_noise(rows: Sequence[dict[str, Any]], floor_px: float = 1.0) -> dict
 
     Why not ``1.4826 x`` the median absolute error: a detector's errors have heavier tails than a
     Gaussian, and the solvers gate at 3 sigma. Fitted to the median, the model describes the core
-    alone: on the demo's validation split 9 to 10 % of the merged boxes lay beyond its 3 sigma (a
-    Gaussian puts 0.3 % there), and ransac refused pairs of landmarks that agreed as well as such
-    boxes do. The 90th percentile still ignores the gross errors (misplaced boxes) that the gate is for.
+    alone: far more boxes than a Gaussian's 0.3 % lie beyond its 3 sigma (on a mixture of 2 % and 8 %
+    errors, tests/test_pipeline_report.py shows it), and ransac refuses pairs of landmarks that agree
+    as well as such boxes do (the demo's figures: benchmarks/demo_pipeline.py). The 90th percentile
+    still ignores the gross errors (misplaced boxes) that the gate is for.
     """
     gt = np.array([r["gt_box"] for r in rows], dtype=float).reshape(-1, 4)
     pred = np.array([r["pred_box"] for r in rows], dtype=float).reshape(-1, 4)

@@ -1,4 +1,5 @@
-"""``lwb demo`` and ``lwb report``: the end-to-end jobs (one pipeline, see workbench.pipeline)."""
+"""``lwb demo`` and ``lwb report``: the end-to-end jobs (one pipeline, see workbench.pipeline and
+workbench.demo)."""
 
 from __future__ import annotations
 
@@ -76,7 +77,8 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .pipeline import DemoSettings, print_headline, run_demo
+    from .demo import DemoSettings, run_demo
+    from .pipeline import print_headline
 
     settings = DemoSettings(
         out=args.out,

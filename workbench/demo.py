@@ -1,0 +1,267 @@
+"""``lwb demo``: all six steps on the built-in synthetic ward, with no download.
+
+Render the site (training images, separate evaluation poses, calibration captures), validate and split
+the data, train the detector, export it to ONNX, detect on the evaluation images with onnxruntime, fit
+the detector's box noise, calibrate ranging, and then run the very same report as ``lwb report``
+(:func:`workbench.pipeline.run_report`). Every intermediate is kept under the output folder.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from . import analysis
+from .camera import Camera, load_camera
+from .config import require
+from .errors import InputError
+from .pipeline import ReportResult, ReportSettings, json_safe, run_report
+from .site import Site, load_site
+
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """``lwb demo``: sizes of the synthetic sets and the training budget; ``quick`` shrinks all."""
+
+    out: Path = Path("demo_out")
+    quick: bool = False
+    site: str = "ward"
+    camera: str = "robot-cam"
+    seed: int = 0
+    train_minutes: float | None = None  # default: 10 (quick: 1.5)
+    train_images: int | None = None  # default: 1200 (quick: 240), a sixth of them for validation
+    eval_images: int | None = None  # default: 200 (quick: 60), rendered with another seed
+    imgsz: int = 320
+
+    def __post_init__(self) -> None:
+        for name in ("train_minutes", "train_images", "eval_images"):
+            v = getattr(self, name)
+            require(v is None or v > 0, name, "be positive", v)
+        require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
+
+    @property
+    def sizes(self) -> tuple[int, int, float]:
+        n_train, n_eval, minutes = (240, 60, 1.5) if self.quick else (1200, 200, 10.0)
+        return (
+            self.train_images or n_train,
+            self.eval_images or n_eval,
+            self.train_minutes if self.train_minutes is not None else minutes,
+        )
+
+
+class _Stages:
+    """Numbered stage banners with timings, so a user sees where the minutes go."""
+
+    def __init__(self, total: int) -> None:
+        self.total, self.index, self.timings = total, 0, {}
+        self._start = time.perf_counter()
+        self._name: str | None = None
+
+    def next(self, name: str) -> None:
+        self._close()
+        self.index += 1
+        self._name, self._start = name, time.perf_counter()
+        print(f"[{self.index}/{self.total}] {name}", flush=True)
+
+    def _close(self) -> None:
+        if self._name is not None:
+            self.timings[self._name] = time.perf_counter() - self._start
+            print(f"      done in {self.timings[self._name]:.1f} s", flush=True)
+
+    def finish(self) -> dict[str, float]:
+        self._close()
+        self._name = None
+        return self.timings
+
+
+def run_demo(s: DemoSettings) -> ReportResult:
+    """All six steps on the built-in site; every intermediate is kept under ``s.out``."""
+    out = Path(s.out)
+    site, camera = load_site(s.site), load_camera(s.camera)
+    n_train, n_eval, minutes = s.sizes
+    st = _Stages(8)
+    st.next(f"render site {site.name!r}: {n_train} train/val images, {n_eval} evaluation poses, calibration")
+    data, evalset, calib = _render(site, camera, out, s.seed, n_train, n_eval)
+    st.next("validate, summarise and split the data")
+    data_yaml = _check_and_split(data.dataset_paths["yolo"], out / "checks", s.seed)
+    st.next(f"train the detector (budget {minutes:g} min)")
+    best = _train(data_yaml, out / "train", s, minutes)
+    st.next("export to ONNX, with the parity check")
+    onnx_path, export_report = _export(best, out / "model.onnx")
+    st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
+    from .export.loader import load_detector
+
+    detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
+    _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out)
+    noise = _box_noise(detector, data_yaml)
+    st.next("calibrate ranging from the calibration captures")
+    camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
+    st.next(
+        "localize every evaluation image with every solver, from detector boxes, truth boxes and true ranges"
+    )
+    settings = ReportSettings(
+        model=onnx_path,
+        annotations=evalset.dataset_paths["voc"],
+        truth=evalset.poses_csv,
+        site=s.site,
+        camera=str(camera_file),
+        out=out / "report",
+        **noise,
+    )
+    result = run_report(
+        settings,
+        detections=detections,
+        model_classes=classes,
+        on_report=lambda: st.next("write the report: HTML, Markdown, CSVs and PNGs"),
+    )
+    timings = st.finish()
+    _write_demo_summary(out, timings, result, export_report)
+    return result
+
+
+def _render(site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_eval: int) -> tuple[Any, ...]:
+    """The training set (a sixth for validation), the evaluation poses and the calibration captures.
+
+    The evaluation poses are rendered with another seed: poses the detector was not trained on.
+    """
+    from .datasets.synth import render_calibration, render_dataset
+
+    data = render_dataset(
+        site, camera, out / "data", n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True
+    )
+    evalset = render_dataset(
+        site,
+        camera,
+        out / "eval",
+        n_images=n_eval,
+        seed=seed + 1000,
+        val_fraction=0.0,
+        formats=("voc",),
+        overwrite=True,
+    )
+    calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
+    return data, evalset, calib
+
+
+def _check_and_split(src: Path, out: Path, seed: int) -> Path:
+    from .datasets.io import load_dataset
+    from .datasets.split import split_dataset, write_split
+    from .datasets.stats import compute_stats, write_stats
+    from .datasets.validate import validate, write_json
+
+    report = validate(src)
+    write_json(report, out / "validation.json")
+    print(
+        f"      validation: {report.num_images} images, {report.num_objects} objects, "
+        f"{len(report.findings)} findings ({len(report.fatal)} fatal)"
+    )
+    if report.fatal:
+        raise InputError(
+            f"the rendered data has {len(report.fatal)} fatal findings; see {out / 'validation.json'}",
+            file=src,
+            show_value=False,
+        )
+    ds = load_dataset(src)
+    stats = compute_stats(ds)
+    write_stats(stats, out / "stats")
+    split = split_dataset(ds, val=1 / 6, seed=seed, dedup=False)
+    paths = write_split(split, out / "split")
+    counts = {k: sum(im.split == k for im in split.images) for k in ("train", "val")}
+    print(f"      split: {counts['train']} train / {counts['val']} val images, every class in val")
+    return Path(paths["data.yaml"])
+
+
+def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> Path:
+    from .training.settings import TrainSettings
+    from .training.train import train
+
+    settings = TrainSettings(
+        data=str(data_yaml),
+        out=str(out),
+        exist_ok=True,
+        imgsz=s.imgsz,
+        epochs=200,
+        time_limit=minutes,
+        decode="unique",
+        seed=s.seed,
+        plots=True,
+    )
+    train(settings)
+    return out / "best.pt"
+
+
+def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
+    from .export.onnx_export import ExportSettings, run_export
+
+    report = run_export(ExportSettings(model=str(checkpoint), out=str(out)))
+    for line in report.get("parity", {}).get("lines", ["parity: not run"]):
+        print(f"      {line}")
+    return out, report
+
+
+def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[str, ...]]:
+    """Predictions as ``lwb predict`` writes them (JSON, VOC, YOLO, drawn images), in dataset order."""
+    from .datasets.io import load_dataset
+    from .detection.predictions import detections_from_json, read_predictions, write_predictions
+
+    ds = load_dataset(voc, classes=list(detector.classes))
+    images = {ds.image_path(im).parent for im in ds.images}
+    if len(images) != 1:
+        raise InputError("evaluation images must lie in one folder", file=voc, value=sorted(map(str, images)))
+    write_predictions(detector, images.pop(), out / "detections", progress=True)
+    entries = read_predictions(out / "detections" / "predictions.json")
+    by_name = {Path(e["path"]).name: d for e, d in zip(entries, detections_from_json(entries))}
+    return ds, [by_name[Path(im.path).name] for im in ds.images], tuple(detector.classes)
+
+
+def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
+    """The detector's box noise model, fitted on the validation split (never on the evaluation poses)."""
+    from .datasets.io import load_dataset
+    from .detection.metrics import box_error_rows
+
+    val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")
+    detections = [detector.predict(val.image_path(im)) for im in val.images]
+    rows = box_error_rows(val, detections, conf=0.25, match_iou=0.5)[3]
+    noise = analysis.fit_box_noise(rows)
+    print(
+        f"      box noise on {len(val)} validation images ({len(rows)} matched boxes): height "
+        f"{noise['sigma_h_rel'] * 100:.2f} % of h, centre {noise['sigma_u_rel'] * 100:.2f} % of w (plus 1 px)"
+    )
+    return noise
+
+
+def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, out: Path) -> Path:
+    from .camera import save_camera
+    from .datasets.io import load_dataset
+    from .localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
+
+    ds = load_dataset(captures, classes=list(site.classes))
+    caps = captures_from_dataset(ds, site, camera, distances=read_distances_csv(distances_csv, site))
+    calibrated, fits = calibrate(caps, camera, site, method="reference", source=str(captures))
+    path = out / "camera_calibrated.yaml"
+    save_camera(calibrated, path)
+    plot_fits(fits, caps, out / "calibration_fits.png")
+    focal = calibrated.calibration.focal_px if calibrated.calibration else {}
+    spread = (min(focal.values()), max(focal.values())) if focal else (math.nan, math.nan)
+    print(f"      per-landmark focal lengths {spread[0]:.1f}..{spread[1]:.1f} px (fy = {camera.fy:.1f})")
+    return path
+
+
+def _write_demo_summary(out: Path, timings: dict[str, float], result: ReportResult, export: dict) -> None:
+    from .io_utils import atomic_write_json
+
+    atomic_write_json(
+        out / "demo_summary.json",
+        json_safe(
+            {
+                "stage_seconds": timings,
+                "total_seconds": sum(timings.values()),
+                "headline": result.headline,
+                "report": str(result.html),
+                "export": {k: export.get(k) for k in ("model", "size_mb", "parity")},
+            }
+        ),
+    )
