@@ -120,9 +120,9 @@ def train(args: argparse.Namespace) -> None:
 
 
 def score(args: argparse.Namespace) -> None:
+    from workbench.core.detection.metrics import evaluate_detections
+    from workbench.core.detection.predictions import detections_from_json, read_predictions
     from workbench.datasets.io import load_dataset
-    from workbench.detection.metrics import evaluate_detections
-    from workbench.detection.predictions import detections_from_json, read_predictions
 
     val = load_dataset(args.data).subset("val")
     entries = read_predictions(args.out / "predictions.json")

@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from workbench.demo import DemoSettings, run_demo
+from workbench.app.demo import DemoSettings, run_demo
 
 
 def main() -> None:

@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from workbench.core.site import Landmark, Site
 from workbench.localize.observations import Observation, simulate_observations
 from workbench.localize.solvers import (
     LinearLS,
@@ -32,7 +33,6 @@ from workbench.localize.solvers import (
     linear_ls_batch,
 )
 from workbench.localize.uncertainty import crlb, fisher_information
-from workbench.site import Landmark, Site
 
 FX, CX, WIDTH, HEIGHT_PX = 525.0, 319.5, 640, 480  # the robot-cam preset
 HALF_FOV = math.atan((WIDTH / 2) / FX) * 0.95

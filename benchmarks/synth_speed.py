@@ -17,10 +17,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import cv2
 import numpy as np
 
-from workbench.camera import load_camera
+from workbench.core.camera import load_camera
+from workbench.core.site import load_site
 from workbench.datasets.synth import build_scene, random_pose, render, render_dataset
 from workbench.datasets.synth.effects import encode_jpeg, jpeg_quality
-from workbench.site import load_site
 
 GOAL = 20.0  # images per second at 640x480 (issue 3)
 

@@ -78,7 +78,7 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
 
 
 def run(name: str, data: Path, val_data: Path | None, out: Path, minutes: float, extra: dict) -> dict:
-    from workbench.config import from_mapping
+    from workbench.core.config import from_mapping
     from workbench.training.checkpoint import load_checkpoint
     from workbench.training.data import training_datasets
     from workbench.training.evaluate import evaluate

@@ -7,7 +7,7 @@ same object.
 Box convention
 --------------
 albumentations' ``pascal_voc`` format is absolute ``x_min, y_min, x_max, y_max`` in the same
-continuous, 0-based convention as :mod:`workbench.boxes` (it normalises by dividing by the image
+continuous, 0-based convention as :mod:`workbench.core.boxes` (it normalises by dividing by the image
 width and height, and a flip maps ``x`` to ``width - x``), so boxes pass in and out without
 conversion. ``tests/test_augment.py`` checks this against the pixels for flips, scaling, translation
 and 90-degree rotation.
@@ -44,10 +44,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.config import load_yaml_mapping, suggest
-from workbench.errors import ConfigError, InputError
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.config import load_yaml_mapping, suggest
+from workbench.core.errors import ConfigError, InputError
 
 PRESETS: tuple[str, ...] = ("none", "light", "medium", "heavy", "photometric")
 
@@ -511,7 +511,7 @@ def read_image_rgb(path: str | Path) -> np.ndarray:
     """An image file as (H, W, 3) uint8 RGB (grayscale expanded; EXIF orientation applied by OpenCV)."""
     import cv2
 
-    from workbench.images import read_bgr
+    from workbench.core.images import read_bgr
 
     return cv2.cvtColor(read_bgr(path), cv2.COLOR_BGR2RGB)
 
@@ -565,7 +565,7 @@ def _augment_one(
     copy_index: int,
 ) -> tuple[ImageAnnotation, dict[str, Any]]:
     """One augmented copy written under ``staging``: its annotation and its manifest entry."""
-    from workbench.io_utils import atomic_write_bytes, safe_join
+    from workbench.core.io_utils import atomic_write_bytes, safe_join
 
     name = _output_name(ann.path, copy_index)
     new_pixels, new_ann, record = augmenter.apply_annotation_record(pixels, ann, seed=seed)
@@ -619,7 +619,7 @@ def _augment_into(dataset: Dataset, build: Path, out: Path, copies: int, augment
     from tqdm import tqdm
 
     from workbench import __version__
-    from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
+    from workbench.core.io_utils import atomic_write_json, link_or_copy, safe_join
 
     from .io import output_plan_for, save_dataset
 

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from workbench.errors import InputError
+from workbench.core.errors import InputError
 
 # A --classes value ending so names a class list file (darknet obj.names, classes.txt, labels.txt)
 CLASS_FILE_SUFFIXES = (".names", ".txt", ".list", ".labels")

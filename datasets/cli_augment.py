@@ -100,7 +100,7 @@ def _names(values: list[str]) -> list[str]:
 
 
 def _run_augment(args: argparse.Namespace) -> int:
-    from workbench.errors import ConfigError
+    from workbench.core.errors import ConfigError
 
     from .augment import Augmenter, augment_dataset
 

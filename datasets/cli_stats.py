@@ -73,7 +73,7 @@ def _load(args: argparse.Namespace, *, lenient: bool):
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
                       findings=findings, progress=not args.quiet)
     if findings and findings.fatal and not ds.images:  # nothing read: an error, not a table of zeros
-        from workbench.errors import InputError
+        from workbench.core.errors import InputError
 
         first = findings.fatal[0]
         raise InputError(f"no image could be read; the first of {len(findings.fatal)} fatal problems: "
@@ -91,7 +91,7 @@ _IMAGE_CODES = ("image_missing", "image_undecodable")
 def _load_skipping_images(args: argparse.Namespace):
     """The dataset, strict about annotations, and the images the reader could not read, left out
     (``(file, code, reason)``): one unreadable image must not stop the command."""
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     from .cli_args import parse_classes
     from .findings import Findings, Severity
@@ -149,7 +149,7 @@ def _run_stats(args: argparse.Namespace) -> int:
             print(f"  {len(stats.unhashed)} images could not be read and were not hashed: "
                   + ", ".join(stats.unhashed[:5]) + (" ..." if len(stats.unhashed) > 5 else ""))
     if args.out is not None:
-        from workbench.io_utils import output_folder
+        from workbench.core.io_utils import output_folder
 
         with output_folder(args.out, overwrite=True, command="stats") as build:  # replaces only its own
             written = write_stats(stats, build, bins=args.bins)
@@ -176,7 +176,7 @@ def _run_split(args: argparse.Namespace) -> int:
     out = split_dataset(ds, val=args.val, test=args.test, seed=args.seed, group_key=args.group,
                         dedup=not args.no_dedup, max_distance=args.max_distance, hashes=hashes,
                         progress=not args.quiet)
-    from workbench.io_utils import output_folder
+    from workbench.core.io_utils import output_folder
 
     with output_folder(args.out, overwrite=True, command="split") as build:  # replaces only its own
         write_split(out, build)

@@ -96,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def parse_distances(text: str) -> list[float]:
     """``40:100:5`` (inclusive) or ``40,60,80``."""
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     try:
         if ":" in text:
@@ -117,7 +117,7 @@ def parse_distances(text: str) -> list[float]:
 
 
 def parse_formats(text: str) -> tuple[str, ...]:
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     if text.strip().lower() == "none":
         return ()
@@ -133,9 +133,9 @@ def parse_formats(text: str) -> tuple[str, ...]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from workbench.camera import load_camera
-    from workbench.errors import InputError
-    from workbench.site import load_site
+    from workbench.core.camera import load_camera
+    from workbench.core.errors import InputError
+    from workbench.core.site import load_site
 
     from .synth import render_calibration, render_dataset
 

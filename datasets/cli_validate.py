@@ -79,8 +79,8 @@ def _exit_code(report, fail_on: str) -> int:
 
 def _check_report_paths(args: argparse.Namespace) -> None:
     """--json/--csv: '-' is standard output (once); a file's folder must exist (never created)."""
-    from workbench.errors import InputError
-    from workbench.io_utils import require_parent_folder
+    from workbench.core.errors import InputError
+    from workbench.core.io_utils import require_parent_folder
 
     if args.json == "-" and args.csv == "-":
         raise InputError("--json and --csv cannot both go to standard output; give one of them a file",

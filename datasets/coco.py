@@ -36,10 +36,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box, coco_to_xyxy, xyxy_to_coco
-from workbench.errors import InputError
-from workbench.io_utils import atomic_write_json, link_or_copy, safe_join
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box, coco_to_xyxy, xyxy_to_coco
+from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_json, link_or_copy, safe_join
 
 from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info

@@ -37,10 +37,10 @@ from xml.etree.ElementTree import Element, ParseError
 import defusedxml.ElementTree as DET
 from defusedxml import DefusedXmlException
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.errors import InputError
-from workbench.images import check_regular_file
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import InputError
+from workbench.core.images import check_regular_file
 
 from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from pathlib import Path, PurePosixPath
 
-from workbench.errors import InputError
+from workbench.core.errors import InputError
 
 from .layout import DARKNET_LISTS, Layout, Reporter, canonical_split, is_image, read_text_file
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from workbench.annotations import Dataset
-from workbench.errors import InputError
+from workbench.core.annotations import Dataset
+from workbench.core.errors import InputError
 
 #: Bits (of 64) two hashes may differ by and still be near-duplicates. Re-encodes and resizes of one
 #: photo differ by 0-6 bits; unrelated photos by ~32 (binomial, sd 4), so 10 leaves a wide margin.
@@ -51,7 +51,7 @@ def hash_file(path: str | Path) -> int:
     """The pHash of an image file; an unreadable file raises :class:`InputError` naming it."""
     import cv2
 
-    from workbench.images import read_bgr
+    from workbench.core.images import read_bgr
 
     return phash(read_bgr(path, flags=cv2.IMREAD_GRAYSCALE))
 

@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from workbench.errors import InputError
+from workbench.core.errors import InputError
 
 
 class Severity(str, enum.Enum):

@@ -17,7 +17,7 @@ listed. Findings no fix can resolve (an unknown class, a repeated unique landmar
 file, two COCO images with one id) are listed as ``unfixed``; :func:`repair` with
 ``skip_invalid=True`` (``--skip-invalid`` of the writing commands) leaves those out. The source is never
 written to: the output folder may not be the source or lie inside it, and every image path is
-checked with :func:`workbench.io_utils.safe_join` before anything is written, so a ``../../x.jpg``
+checked with :func:`workbench.core.io_utils.safe_join` before anything is written, so a ``../../x.jpg``
 in an annotation cannot make a write land outside OUT.
 """
 
@@ -31,9 +31,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.errors import InputError
-from workbench.io_utils import atomic_write_json, safe_join
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_json, safe_join
 
 from .findings import Finding, Severity
 from .validate import (

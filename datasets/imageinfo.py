@@ -20,8 +20,8 @@ from typing import Any
 
 from PIL import Image, UnidentifiedImageError
 
-from workbench.errors import InputError
-from workbench.images import check_image_size, check_regular_file, header_size
+from workbench.core.errors import InputError
+from workbench.core.images import check_image_size, check_regular_file, header_size
 
 _EXIF_ORIENTATION = 0x0112
 _SWAPPING_ORIENTATIONS = frozenset({5, 6, 7, 8})

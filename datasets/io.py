@@ -27,9 +27,9 @@ from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from workbench.annotations import Dataset, ImageAnnotation
-from workbench.errors import InputError
-from workbench.io_utils import appending_folder, check_output_folder, output_folder
+from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.errors import InputError
+from workbench.core.io_utils import appending_folder, check_output_folder, output_folder
 
 from .findings import Findings
 from .layout import (
@@ -138,7 +138,7 @@ def check_out_folder(out: str | os.PathLike[str], if_exists: str) -> None:
     """Refuse ``out`` for ``if_exists`` before long work; check the value of ``if_exists``.
 
     ``"fail"`` refuses a non-empty ``out``; ``"replace"`` refuses one holding any file the workbench
-    did not write (see :func:`workbench.io_utils.check_output_folder`); ``"append"`` takes any.
+    did not write (see :func:`workbench.core.io_utils.check_output_folder`); ``"append"`` takes any.
     Commands call this before long work, so that a refusal comes before the work, not after it.
     """
     if if_exists not in IF_EXISTS:
@@ -152,7 +152,7 @@ def check_out_folder(out: str | os.PathLike[str], if_exists: str) -> None:
 @contextlib.contextmanager
 def dataset_folder(out: str | os.PathLike[str], if_exists: str, command: str) -> Iterator[Path]:
     """The folder to write a dataset into: for ``"fail"`` and ``"replace"`` a build folder beside
-    ``out`` that replaces it at the end (:func:`workbench.io_utils.output_folder`); for
+    ``out`` that replaces it at the end (:func:`workbench.core.io_utils.output_folder`); for
     ``"append"`` ``out`` itself (the caller owns it, as ``lwb synth`` owns its sub-folders)."""
     check_out_folder(out, if_exists)
     if if_exists == "append":
@@ -177,7 +177,7 @@ def save_dataset(
 
     Images are copied, hard-linked or symlinked (``image_mode``) from ``ds.root``; the source is never
     written to. Every file is written atomically, and every output path goes through
-    :func:`~workbench.io_utils.safe_join`: an annotation naming ``../../x.jpg`` raises
+    :func:`~workbench.core.io_utils.safe_join`: an annotation naming ``../../x.jpg`` raises
     :class:`InputError` instead of writing outside ``out``.
 
     ``layout``: for voc ``voc-devkit`` (default), ``split-dirs`` or ``side-by-side``; for yolo
@@ -244,8 +244,8 @@ RENAMED_NAME = "renamed_images.yaml"  # beside the dataset, when save_dataset re
 
 def write_renamed(plan: OutputPlan, folder: Path) -> Path:
     """``renamed_images.yaml``: which images got another file name in the flat output, and why."""
-    from workbench.config import dump_yaml
-    from workbench.io_utils import atomic_write_text
+    from workbench.core.config import dump_yaml
+    from workbench.core.io_utils import atomic_write_text
 
     header = ("# Written by Landmark Workbench. The output folders are flat (images/<split>/<file>):\n"
               "# these images' file names clashed with another's in the same folder, so each took the\n"
@@ -299,8 +299,8 @@ def linked_images(ds: Dataset, *, follow_symlinks: bool = True) -> int:
     that is not an image by its content is refused, and with ``follow_symlinks=False`` every such
     link is, naming the first. Called before any output is written.
     """
-    from workbench.images import check_is_image
-    from workbench.io_utils import safe_join
+    from workbench.core.images import check_is_image
+    from workbench.core.io_utils import safe_join
 
     count = 0
     for im in ds.images:

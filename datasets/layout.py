@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from workbench.errors import InputError
+from workbench.core.errors import InputError
 
 from .findings import CODES, Findings, Severity, class_name_problem, report_or_raise
 
@@ -110,7 +110,7 @@ def posix_relative(path: Path, root: Path) -> str:
 
 def read_text_file(path: Path, what: str) -> str:
     """The UTF-8 text of a regular file (a FIFO named obj.names would block), or :class:`InputError`."""
-    from workbench.images import check_regular_file
+    from workbench.core.images import check_regular_file
 
     check_regular_file(path, what=what)
     try:
@@ -407,7 +407,7 @@ def progress_bar(items: Any, *, desc: str, enabled: bool, unit: str = "file") ->
 
 def load_json(path: Path, reporter: Reporter) -> Any:
     """The parsed file, or None after a ``file_unparsable`` finding (bad JSON, nesting too deep...)."""
-    from workbench.json_input import read_json
+    from workbench.core.json_input import read_json
 
     try:
         return read_json(path)
@@ -457,7 +457,7 @@ def output_plan(images: Any, *, per_split: bool = True) -> OutputPlan:
     listed in ``renamed``. A source path that leaves the dataset (``../x.jpg``) is refused, as
     validation refuses it.
     """
-    from workbench.io_utils import escapes_lexically
+    from workbench.core.io_utils import escapes_lexically
 
     images = list(images)
     for im in images:

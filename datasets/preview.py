@@ -3,7 +3,7 @@
 Each class has one colour of its own (the same in every tile and in the legend), so a mislabelled
 box stands out. Tiles are letterboxed to a fixed size and the boxes are drawn after resizing, so line
 widths and labels read the same on a 4000 px photo and a 64 px crop. Works on any
-:class:`~workbench.annotations.Dataset`, augmented (``augment=``) or not.
+:class:`~workbench.core.annotations.Dataset`, augmented (``augment=``) or not.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset, ImageAnnotation
-from workbench.config import require
-from workbench.errors import ConfigError, InputError
+from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.config import require
+from workbench.core.errors import ConfigError, InputError
 
 # Tableau-like first colours (RGB), easy to tell apart; further classes get golden-ratio hues.
 _BASE_COLORS: tuple[tuple[int, int, int], ...] = (
@@ -55,7 +55,7 @@ def draw_boxes(
     """A copy of the RGB ``image`` with each xyxy box outlined in its colour and labelled.
 
     Box ``[x1, x2)`` covers pixels ``x1 .. x2 - 1`` (the continuous convention of
-    :mod:`workbench.boxes`), so the outline is drawn on the box's own outermost pixels.
+    :mod:`workbench.core.boxes`), so the outline is drawn on the box's own outermost pixels.
     """
     import cv2
 
@@ -235,7 +235,7 @@ def render_preview(
 
 def write_picture(out: str | Path, image: np.ndarray) -> Path:
     """Write an RGB picture atomically; the suffix (.png, .jpg, .jpeg) picks the encoding."""
-    from workbench.io_utils import atomic_write_bytes
+    from workbench.core.io_utils import atomic_write_bytes
 
     from .augment import encode_image_rgb
 

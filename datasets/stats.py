@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from workbench.annotations import Dataset
-from workbench.io_utils import atomic_open, atomic_write_json
-from workbench.plotting import subplots
+from workbench.core.annotations import Dataset
+from workbench.core.io_utils import atomic_open, atomic_write_json
+from workbench.core.plotting import subplots
 
 SPLITS = ("train", "val", "test")  # listed first, in this order; other split names follow as met
 ALL = "all"

@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset, ImageAnnotation
-from workbench.boxes import Box, box_iou, xyxy_to_coco, xyxy_to_voc
-from workbench.config import require, suggest, to_dict
-from workbench.errors import ConfigError, InputError
-from workbench.images import check_image_size, check_regular_file, image_format
-from workbench.io_utils import escapes_lexically, safe_join
+from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.boxes import Box, box_iou, xyxy_to_coco, xyxy_to_voc
+from workbench.core.config import require, suggest, to_dict
+from workbench.core.errors import ConfigError, InputError
+from workbench.core.images import check_image_size, check_regular_file, image_format
+from workbench.core.io_utils import escapes_lexically, safe_join
 
 from .findings import CODES, Finding, Findings, Severity
 from .imageinfo import ImageInfo, read_image_info

@@ -1,8 +1,8 @@
 """Pascal VOC XML as LabelImg writes it: reading (defusedxml) and writing.
 
 Coordinates: VOC stores 1-based inclusive pixel indices; they become the continuous 0-based form
-with :func:`workbench.boxes.voc_to_xyxy` (``xmin - 1, ymin - 1, xmax, ymax``) and go back exactly
-with :func:`workbench.boxes.xyxy_to_voc`. Decimal coordinates (VOC2012 has some) pass through the
+with :func:`workbench.core.boxes.voc_to_xyxy` (``xmin - 1, ymin - 1, xmax, ymax``) and go back exactly
+with :func:`workbench.core.boxes.xyxy_to_voc`. Decimal coordinates (VOC2012 has some) pass through the
 same map. On writing, a box whose four coordinates are within ``2e-6 * image side`` px of integers
 is written as those integers: that is the precision a YOLO file with 6 decimals carries, so VOC ->
 YOLO -> VOC gives back LabelImg's integers; any other box is written with 6 decimals on all four
@@ -35,10 +35,10 @@ from xml.sax.saxutils import escape, quoteattr
 import defusedxml.ElementTree as DET
 from defusedxml import DefusedXmlException
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box, voc_to_xyxy, xyxy_to_voc
-from workbench.errors import InputError
-from workbench.io_utils import atomic_write_text, link_or_copy, published_path, safe_join
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box, voc_to_xyxy, xyxy_to_voc
+from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_text, link_or_copy, published_path, safe_join
 
 from .findings import Findings, class_name_problem
 from .imageinfo import ImageInfo, read_image_info

@@ -24,8 +24,8 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from workbench.annotations import Dataset
-from workbench.errors import InputError
+from workbench.core.annotations import Dataset
+from workbench.core.errors import InputError
 
 from .findings import Finding, Severity
 from .fix import Repair, change_line, repair

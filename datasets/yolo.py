@@ -38,10 +38,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box, xyxy_to_yolo, yolo_to_xyxy
-from workbench.errors import InputError
-from workbench.io_utils import atomic_write_text, link_or_copy, safe_join
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box, xyxy_to_yolo, yolo_to_xyxy
+from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_text, link_or_copy, safe_join
 
 from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info
@@ -63,7 +63,7 @@ SPLIT_KEYS = ("train", "val", "test")
 
 # ---------------------------------------------------------------------------------------------- config
 def read_data_yaml(path: Path) -> dict[str, Any]:
-    from workbench.config import parse_yaml  # the one safe YAML reader: no alias bombs, YAML 1.2 floats
+    from workbench.core.config import parse_yaml  # the one safe YAML reader: no alias bombs, YAML 1.2 floats
 
     try:
         cfg = parse_yaml(path.read_text(encoding="utf-8-sig"), file=path)
@@ -533,7 +533,7 @@ def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
     else:
         header = "# Not split yet: train and val name the same images (run `lwb split` to make a val set).\n"
     cfg = {**cfg, "names": dict(enumerate(classes))}
-    from workbench.config import dump_yaml  # a class named 1e5 must read back as a string
+    from workbench.core.config import dump_yaml  # a class named 1e5 must read back as a string
 
     return header + dump_yaml(cfg)
 

@@ -73,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from workbench.config import from_mapping
+    from workbench.core.config import from_mapping
 
     from .onnx_export import ExportSettings, run_export
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from workbench.detection.decode import CONF, IOU, MAX_DET
-from workbench.errors import InputError
+from workbench.core.detection.decode import CONF, IOU, MAX_DET
+from workbench.core.errors import InputError
 
 from .runtime import OnnxDetector
 
@@ -50,7 +50,7 @@ def load_detector(
     anything else goes to the checkpoint reader, whose error says why it is not one.
 
     ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata);
-    ``merge`` (box merging, :mod:`workbench.detection.decode`) likewise.
+    ``merge`` (box merging, :mod:`workbench.core.detection.decode`) likewise.
     ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
     CUDA provider). torch is imported only for a checkpoint.
     """

@@ -33,9 +33,9 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from workbench.detection.decode import IOU, MAX_DET, STRIDES
-from workbench.detection.letterbox import PAD_VALUE
-from workbench.errors import InputError
+from workbench.core.detection.decode import IOU, MAX_DET, STRIDES
+from workbench.core.detection.letterbox import PAD_VALUE
+from workbench.core.errors import InputError
 
 METADATA_KEY = "landmark_workbench"
 FORMAT = "landmark-workbench-onnx"
@@ -56,14 +56,14 @@ OUTPUT_LAYOUTS: dict[str, dict[str, Any]] = {
         "layout": "rows: anchor points, stride 8 then 16 then 32, row-major (y outer, x inner); columns "
         "0..4*reg_max-1: logits of the left, top, right, bottom edge distributions (reg_max bins "
         "each, bin k = k strides); then num_classes class logits (sigmoid). Decode with "
-        "workbench.detection.decode.decode_raw, then select_detections (with decode.merge).",
+        "workbench.core.detection.decode.decode_raw, then select_detections (with decode.merge).",
     },
     "unique": {
         "name": "detections",
         "shape": ["batch", "num_classes", 6],
         "layout": "row c is class c's best anchor: x1, y1, x2, y2 (letterbox pixels), score, class_id; "
         "keep rows with score >= conf; with decode.merge the box is the merged one "
-        "(workbench.detection.decode.merge_boxes)",
+        "(workbench.core.detection.decode.merge_boxes)",
     },
     "nms": {
         "name": "detections",
@@ -71,7 +71,7 @@ OUTPUT_LAYOUTS: dict[str, dict[str, Any]] = {
         "layout": "one row per kept box of the whole batch: batch_index, x1, y1, x2, y2 (letterbox pixels), "
         "score, class_id; per-class NonMaxSuppression with the decode settings baked in, at most "
         "max_det boxes per class and image (sort by score and keep max_det per image); with "
-        "decode.merge the boxes are the merged ones (workbench.detection.decode.merge_boxes)",
+        "decode.merge the boxes are the merged ones (workbench.core.detection.decode.merge_boxes)",
     },
 }
 
@@ -305,7 +305,7 @@ def class_differences(
 def check_site(meta: ModelMetadata | Sequence[str], site: Any) -> None:
     """Refuse a model whose class names differ from the site's landmarks, listing the differences.
 
-    ``meta`` is a :class:`ModelMetadata` or a class list; ``site`` a :class:`workbench.site.Site`.
+    ``meta`` is a :class:`ModelMetadata` or a class list; ``site`` a :class:`workbench.core.site.Site`.
     Classes are paired by name (the order of ids does not matter to localization).
     """
     classes = meta.classes if isinstance(meta, ModelMetadata) else tuple(meta)

@@ -8,9 +8,9 @@ Sigmoid, Mul, Add, Concat, MaxPool, Resize, Slice, Reshape and Transpose that on
 ``cv2.dnn.readNetFromONNX`` both run.
 
 The ``--postprocess`` variant appends, with ``onnx.helper``, the decoding of
-:mod:`workbench.detection.decode` to the raw graph (anchors and strides as constants), then the
+:mod:`workbench.core.detection.decode` to the raw graph (anchors and strides as constants), then the
 selection: per-class top-1 (``unique``) or ONNX ``NonMaxSuppression`` (``nms``), then, with
-``merge``, the box merging of :func:`workbench.detection.decode.merge_boxes` (a batched
+``merge``, the box merging of :func:`workbench.core.detection.decode.merge_boxes` (a batched
 MatMul of the weights with the candidate boxes). Its output layouts are
 :data:`workbench.export.metadata.OUTPUT_LAYOUTS`.
 """
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from workbench.detection.decode import IOU, MAX_DET, MERGE_POWER, STRIDES, make_anchors
+from workbench.core.detection.decode import IOU, MAX_DET, MERGE_POWER, STRIDES, make_anchors
 from workbench.training.settings import TrainSettings, recorded_settings
 
 from .metadata import INPUT_NAME, ModelMetadata, write_metadata
@@ -252,7 +252,7 @@ def finalize(model: Any, meta: ModelMetadata, out: str | Path) -> Path:
     """Set the metadata, run ``onnx.checker`` (full check, with shape inference), write ``out`` atomically."""
     import onnx
 
-    from workbench.io_utils import atomic_write_bytes, enospc_names
+    from workbench.core.io_utils import atomic_write_bytes, enospc_names
 
     write_metadata(model, meta)
     model.producer_name, model.doc_string = (
@@ -373,7 +373,7 @@ class ExportSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        from workbench.config import require, require_choice
+        from workbench.core.config import require, require_choice
 
         require(bool(self.model), "model", "name a checkpoint", self.model)
         if self.imgsz is not None:
@@ -395,7 +395,7 @@ def training_data(meta: dict[str, Any], override: str | None) -> tuple[Any, Any,
     Split as the run split it (:func:`workbench.training.data.training_datasets`, with the run's
     settings); ``override`` replaces the recorded data (and then no recorded ``val_data`` applies).
     """
-    from workbench.errors import WorkbenchError
+    from workbench.core.errors import WorkbenchError
     from workbench.training.data import training_datasets
 
     s = recorded_settings(meta.get("settings", {}))
@@ -425,7 +425,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
     """Export a checkpoint as ``lwb export`` does; returns the report (also written as ``<out>.json``)."""
     import tempfile
 
-    from workbench.io_utils import atomic_write_json, enospc_names
+    from workbench.core.io_utils import atomic_write_json, enospc_names
     from workbench.training.checkpoint import load_checkpoint
 
     s = settings
@@ -530,7 +530,7 @@ def _int8(
         images, source = synthetic_images(min(s.calib_images, 16), seed=s.seed), "synthetic noise images"
     int8_path = out.with_name(out.stem + ".int8.onnx")
     q_raw = out.with_name(f".{out.stem}.int8-raw.onnx")
-    from workbench.io_utils import enospc_names
+    from workbench.core.io_utils import enospc_names
 
     try:
         with enospc_names(q_raw):

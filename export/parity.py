@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from workbench.detection import Detections
+from workbench.core.detection import Detections
 
 RAW_ATOL = 1e-4
 BOX_ATOL = 0.01
@@ -121,8 +121,8 @@ def synthetic_images(n: int = 4, *, seed: int = 0) -> list[np.ndarray]:
 
 
 def dataset_images(dataset: Any, n: int = 4, *, seed: int = 0) -> list[np.ndarray]:
-    """``n`` images of a :class:`~workbench.annotations.Dataset`, chosen with ``seed``, as RGB."""
-    from workbench.detection.letterbox import read_rgb
+    """``n`` images of a :class:`~workbench.core.annotations.Dataset`, chosen with ``seed``, as RGB."""
+    from workbench.core.detection.letterbox import read_rgb
 
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(dataset.images), size=min(n, len(dataset.images)), replace=False)

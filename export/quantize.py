@@ -43,7 +43,7 @@ class LetterboxCalibrationReader(CalibrationDataReader):
         self._it: Iterator[dict[str, np.ndarray]] | None = None
 
     def _batches(self) -> Iterator[dict[str, np.ndarray]]:
-        from workbench.detection.letterbox import letterbox
+        from workbench.core.detection.letterbox import letterbox
 
         from .runtime import as_rgb_uint8
 
@@ -174,7 +174,7 @@ def compare_accuracy(
     decode: str | None = None,
 ) -> dict[str, dict[str, float]]:
     """mAP50, mAP50-95 and median |height error| % of each ONNX model (by label) on ``dataset``."""
-    from workbench.detection.metrics import evaluate_detections
+    from workbench.core.detection.metrics import evaluate_detections
 
     from .runtime import OnnxDetector
 

@@ -1,9 +1,9 @@
 """The onnxruntime detector: onnxruntime, numpy and OpenCV only (a robot has no torch).
 
 :class:`OnnxDetector` reads the model's metadata (:mod:`workbench.export.metadata`), letterboxes
-with :mod:`workbench.detection.letterbox`, runs onnxruntime (CUDA when the provider is present, else
-CPU) and decodes with :mod:`workbench.detection.decode`, so it returns the same
-:class:`~workbench.detection.Detections`, in original-image pixels and named by the model's
+with :mod:`workbench.core.detection.letterbox`, runs onnxruntime (CUDA when the provider is present, else
+CPU) and decodes with :mod:`workbench.core.detection.decode`, so it returns the same
+:class:`~workbench.core.detection.Detections`, in original-image pixels and named by the model's
 classes, as the torch ``TorchDetector``; ``evaluate_detections`` and ``write_predictions`` take
 either. Nothing here imports torch, not even inside a function: choosing between the two detectors
 for a model file is :func:`workbench.export.loader.load_detector`'s job.
@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from workbench.detection import Detections
-from workbench.detection.decode import CONF, IOU, MAX_DET, REG_MAX, decode_raw, select_detections
-from workbench.detection.letterbox import detections_from_letterbox, letterbox, read_rgb
-from workbench.detection.predictions import predict_dataset
-from workbench.errors import InputError
+from workbench.core.detection import Detections
+from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX, decode_raw, select_detections
+from workbench.core.detection.letterbox import detections_from_letterbox, letterbox, read_rgb
+from workbench.core.detection.predictions import predict_dataset
+from workbench.core.errors import InputError
 
 from .metadata import METADATA_KEY, ModelMetadata, metadata_from_map
 
@@ -92,7 +92,7 @@ class OnnxDetector:
     ``conf``, ``iou``, ``max_det`` select the detections; ``unique`` (None: the model's decode mode)
     keeps at most one detection per class; ``decode`` (``"nms"`` or ``"unique"``) says the same in
     ``TorchDetector``'s words (give one of the two). ``merge`` (None: the model's) replaces each
-    selected box by the weighted mean of the boxes it overlaps (:mod:`workbench.detection.decode`).
+    selected box by the weighted mean of the boxes it overlaps (:mod:`workbench.core.detection.decode`).
     ``imgsz``, ``classes`` and ``reg_max`` are needed only for models without our metadata (they
     override nothing otherwise; a mismatch is refused).
     """

@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench.camera import Camera
-from workbench.config import suggest
-from workbench.errors import ConfigError
-from workbench.site import Site
+from workbench.core.camera import Camera
+from workbench.core.config import suggest
+from workbench.core.errors import ConfigError
+from workbench.core.site import Site
 
 from .io import Frame, PoseRecord, ranged_rows
 from .observations import Observation

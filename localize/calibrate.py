@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset
-from workbench.camera import Calibration, Camera, reference_focal_length
-from workbench.config import require_choice, suggest
-from workbench.errors import InputError
-from workbench.plotting import subplots
-from workbench.site import Site
-from workbench.units import unit_scale
+from workbench.core.annotations import Dataset
+from workbench.core.camera import Calibration, Camera, reference_focal_length
+from workbench.core.config import require_choice, suggest
+from workbench.core.errors import InputError
+from workbench.core.plotting import subplots
+from workbench.core.site import Site
+from workbench.core.units import unit_scale
 
 from .pinhole import face_offset, front_normal, off_axis_factor
 
@@ -225,7 +225,7 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
     Distances are shown in ``units`` (``scale`` metres each, a site's ``units`` and ``scale``).
     """
 
-    from workbench.io_utils import atomic_open
+    from workbench.core.io_utils import atomic_open
 
     n = max(len(fits), 1)
     cols = min(n, 4)

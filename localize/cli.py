@@ -16,8 +16,8 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
 
 def _param(text: str) -> tuple[str, Any]:
-    from workbench.config import parse_yaml
-    from workbench.errors import InputError, value_excerpt
+    from workbench.core.config import parse_yaml
+    from workbench.core.errors import InputError, value_excerpt
 
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
@@ -126,8 +126,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
-    from workbench.config import from_mapping, load_yaml_mapping
-    from workbench.errors import ConfigError
+    from workbench.core.config import from_mapping, load_yaml_mapping
+    from workbench.core.errors import ConfigError
 
     from .ranging import RangingSettings
 
@@ -167,7 +167,7 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
 def _write_pose_evaluation(ev: Any, out: Path) -> None:
     import math
 
-    from workbench.io_utils import atomic_write_json
+    from workbench.core.io_utils import atomic_write_json
 
     from .evaluate import METRIC_COLUMNS, plot_error_cdf
     from .io import write_csv
@@ -185,7 +185,7 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
 
 
 def _images(paths: list[Path]) -> list[tuple[Path, str]]:
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     out = []
     for p in paths:
@@ -195,7 +195,7 @@ def _images(paths: list[Path]) -> list[tuple[Path, str]]:
         elif p.is_file():
             out.append((p, p.name))
         elif p.exists():  # a FIFO or a device: say so, never open it
-            from workbench.images import check_regular_file
+            from workbench.core.images import check_regular_file
 
             check_regular_file(p)
         else:
@@ -207,7 +207,7 @@ def _images(paths: list[Path]) -> list[tuple[Path, str]]:
 
 
 def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
-    from workbench.errors import InputError, WorkbenchError
+    from workbench.core.errors import InputError, WorkbenchError
 
     from .io import Frame
 
@@ -221,7 +221,7 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
                              ) from None
     import cv2
 
-    from workbench.images import read_bgr
+    from workbench.core.images import read_bgr
 
     detector = OnnxDetector(model)
     site.check_classes(detector.classes, what="model")
@@ -261,9 +261,9 @@ def _solve_and_write(args: argparse.Namespace, site: Any, records: list[Any]) ->
 
 
 def _localize(args: argparse.Namespace) -> int:
-    from workbench.camera import check_mount_height, load_camera
-    from workbench.errors import InputError
-    from workbench.site import load_site
+    from workbench.core.camera import check_mount_height, load_camera
+    from workbench.core.errors import InputError
+    from workbench.core.site import load_site
 
     from .batch import localize_frames, make_solvers, solver_names
     from .io import RANGE_COLUMNS, frames_from_dataset, read_detections_json, write_csv
@@ -291,7 +291,7 @@ def _localize(args: argparse.Namespace) -> int:
 
 
 def _trilaterate(args: argparse.Namespace) -> int:
-    from workbench.site import load_site
+    from workbench.core.site import load_site
 
     from .batch import make_solvers, solve, solver_names
     from .io import read_ranges_gated
@@ -307,9 +307,9 @@ def _trilaterate(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from workbench.camera import load_camera, save_camera
+    from workbench.core.camera import load_camera, save_camera
+    from workbench.core.site import load_site
     from workbench.datasets.io import load_dataset
-    from workbench.site import load_site
 
     from .calibrate import FIT_COLUMNS, calibrate, captures_from_dataset, plot_fits, read_distances_csv
     from .io import format_table
@@ -347,7 +347,7 @@ def _rendered_distances(captures: Path) -> Path | None:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from workbench.site import load_site
+    from workbench.core.site import load_site
 
     from .evaluate import evaluate_poses
     from .io import format_table
@@ -363,7 +363,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(f"{len(ev.unmatched)} estimated image(s) have no truth row and were not scored: "
               f"{', '.join(ev.unmatched[:5])}{' ...' if len(ev.unmatched) > 5 else ''}")
     if args.out:
-        from workbench.io_utils import output_folder
+        from workbench.core.io_utils import output_folder
 
         with output_folder(args.out, overwrite=True, command="evaluate-poses") as build:
             _write_pose_evaluation(ev, build)

@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from workbench.errors import InputError
-from workbench.plotting import subplots
-from workbench.site import Site
+from workbench.core.errors import InputError
+from workbench.core.plotting import subplots
+from workbench.core.site import Site
 
 from .io import read_poses_csv
 
@@ -209,7 +209,7 @@ def evaluate_poses(
 
 def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
     """Empirical CDF of the position error of each solver's successful estimates (PNG)."""
-    from workbench.io_utils import atomic_open
+    from workbench.core.io_utils import atomic_open
 
     fig, ax = subplots(figsize=(6, 4), dpi=120)
     curves = {m["solver"]: np.sort([r["error"] for r in evaluation.errors if r["solver"] == m["solver"]

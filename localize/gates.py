@@ -15,8 +15,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from workbench.boxes import Box
-from workbench.site import Site
+from workbench.core.boxes import Box
+from workbench.core.site import Site
 
 from .ranging_types import RangedBox, RangingSettings
 

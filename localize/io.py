@@ -6,7 +6,7 @@ inside, lengths are metres and angles radians. Outputs are written atomically.
 Detections JSON (as ``lwb predict`` writes it): a list (or ``{"images": [...]}``) of
 ``{"path" | "image": str, "width": int, "height": int, "detections": [{"class_name": str,
 "class_id": int, "score": float, "box": [x1, y1, x2, y2]}]}`` with boxes in the workbench's
-continuous pixel xyxy (:mod:`workbench.boxes`).
+continuous pixel xyxy (:mod:`workbench.core.boxes`).
 
 Ranges CSV (``lwb trilaterate``): columns ``image, landmark, range`` and optionally ``bearing``
 (degrees, positive left), ``sigma`` (range sigma, site units), ``sigma_bearing`` (degrees); rows
@@ -27,12 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from workbench.boxes import Box
-from workbench.config import suggest
-from workbench.detection import DetectedBox, Detections
-from workbench.errors import InputError
-from workbench.io_utils import atomic_open
-from workbench.site import Site
+from workbench.core.boxes import Box
+from workbench.core.config import suggest
+from workbench.core.detection import DetectedBox, Detections
+from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_open
+from workbench.core.site import Site
 
 from .observations import Observation
 from .ranging_types import RangedBox
@@ -163,7 +163,7 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> DetectedBox:
 
 def read_detections_json(path: str | Path, site: Site | None = None) -> list[Frame]:
     """Frames from a detections JSON (see the module docstring); classes checked against ``site``."""
-    from workbench.json_input import read_json
+    from workbench.core.json_input import read_json
 
     file = str(path)
     data = read_json(path)  # InputError for a missing file, bad JSON or nesting too deep

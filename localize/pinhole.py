@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from workbench.boxes import Box
-from workbench.camera import Camera, Pose
-from workbench.site import Landmark
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, Pose
+from workbench.core.site import Landmark
 
 
 def range_from_size(size_px: Any, real_size: Any, focal_px: Any) -> Any:

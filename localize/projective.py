@@ -12,9 +12,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from workbench.boxes import Box
-from workbench.camera import Camera, Pose
-from workbench.site import Landmark
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, Pose
+from workbench.core.site import Landmark
 
 from .pinhole import face_offset
 

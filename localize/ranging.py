@@ -47,12 +47,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from workbench.boxes import Box
-from workbench.camera import Camera, Pose
-from workbench.config import suggest
-from workbench.detection import DetectedBox
-from workbench.errors import InputError
-from workbench.site import Landmark, Site
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, Pose
+from workbench.core.config import suggest
+from workbench.core.detection import DetectedBox
+from workbench.core.errors import InputError
+from workbench.core.site import Landmark, Site
 
 from .gates import (
     box_gate,
@@ -268,7 +268,7 @@ def range_boxes(
     pose_hint: Pose | Sequence[float] | None = None,
     source: str | None = None,
 ) -> list[RangedBox]:
-    """Range every detection (a :class:`~workbench.detection.Detections`, or any :class:`DetectedBox`
+    """Range every detection (a :class:`~workbench.core.detection.Detections`, or any :class:`DetectedBox`
     rows: objects with ``class_name``, ``box`` and ``score``), gated ones included.
 
     ``image_size`` (width, height) defaults to the camera's; ``source`` names the input in errors.

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from workbench.boxes import Box
-from workbench.config import require, require_choice
+from workbench.core.boxes import Box
+from workbench.core.config import require, require_choice
 
 OFFSETS = ("projective", "geometric", "reference", "none")
 DIMENSIONS = ("height", "width")

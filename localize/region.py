@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from ..site import Site
+from workbench.core.site import Site
+
 from .observations import Observation
 from .solvers_base import Solver, SolverFailure, break_tie, require_landmarks, unused_flag
 

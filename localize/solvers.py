@@ -35,9 +35,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from ..config import suggest
-from ..errors import ConfigError
-from ..site import Site
+from workbench.core.config import suggest
+from workbench.core.errors import ConfigError
+from workbench.core.site import Site
+
 from .observations import Observation
 from .region import Region
 from .solvers_base import STATUSES, LocalizationError, Solver

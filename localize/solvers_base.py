@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import WorkbenchError
-from ..site import Site
+from workbench.core.errors import WorkbenchError
+from workbench.core.site import Site
+
 from .observations import Observation, observations_to_arrays
 from .uncertainty import DEFAULT_MAX_CONDITION, check_geometry
 
@@ -76,7 +77,7 @@ class Solver:
         return {n: getattr(self, n) for n in self._param_names()}
 
     def set_params(self, **params: Any) -> Solver:
-        from ..config import suggest
+        from workbench.core.config import suggest
 
         valid = self._param_names()
         for k, v in params.items():

@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from ..site import Site
+from workbench.core.site import Site
+
 from .observations import Observation
 from .solvers_base import Solver, SolverFailure, require_landmarks, unused_flag
 

@@ -29,8 +29,9 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import least_squares, leastsq
 
-from ..config import suggest
-from ..site import Site
+from workbench.core.config import suggest
+from workbench.core.site import Site
+
 from .observations import Observation
 from .solvers_base import (
     Solver,

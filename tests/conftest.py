@@ -98,7 +98,7 @@ def _run_guarded(
     ``tmp_path`` is the sandbox the case built its inputs in: any new path under it must lie
     under one of ``outputs``.
     """
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     before_inputs = snapshot(inputs)
     before_tree = tree(tmp_path)

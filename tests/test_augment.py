@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.annotations import Box, ImageAnnotation, ObjectAnnotation
+from workbench.core.annotations import Box, ImageAnnotation, ObjectAnnotation
+from workbench.core.errors import ConfigError, InputError
 from workbench.datasets import cli_augment
 from workbench.datasets.augment import PRESETS, Augmenter, derive_seed, load_pipeline, preset_transforms
-from workbench.errors import ConfigError, InputError
 
 W, H = 64, 48
 RANDOM_PRESETS = ("light", "medium", "heavy", "photometric")
@@ -419,7 +419,7 @@ def _tree_hash(root: Path) -> dict[str, str]:
 
 
 def _run_cli(*argv: str) -> int:
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     return main([str(a) for a in argv])
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.boxes import (
+from workbench.core.boxes import (
     Box,
     box_iou,
     coco_to_xyxy,

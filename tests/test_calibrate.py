@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.camera import Camera, load_camera
-from workbench.cli import main
-from workbench.detection import DetectedBox
-from workbench.errors import InputError
+from workbench.app.cli import main
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, load_camera
+from workbench.core.detection import DetectedBox
+from workbench.core.errors import InputError
+from workbench.core.site import site_from_mapping
 from workbench.localize.calibrate import (
     calibrate,
     captures_from_dataset,
@@ -18,7 +19,6 @@ from workbench.localize.calibrate import (
     read_distances_csv,
 )
 from workbench.localize.ranging import RangingSettings, range_boxes
-from workbench.site import site_from_mapping
 
 F_TRUE = 540.0
 DISTANCES = np.arange(40, 101, 5) * 0.0254  # the reference thesis: 40 to 100 inches in steps of 5
@@ -138,8 +138,8 @@ def test_lwb_calibrate_writes_the_camera_plot_and_table(tmp_path, capsys):
                    for im in ds.images for o in im.objects)
     (tmp_path / "dist.csv").write_text("image,landmark,distance,unit\n" + rows)
     site_file, cam_file = tmp_path / "site.yaml", tmp_path / "cam.yaml"
-    from workbench.camera import save_camera
-    from workbench.site import save_site
+    from workbench.core.camera import save_camera
+    from workbench.core.site import save_site
 
     save_site(_site(), site_file)
     save_camera(_camera(), cam_file)
@@ -159,8 +159,8 @@ def test_lwb_calibrate_writes_the_camera_plot_and_table(tmp_path, capsys):
 
 def test_lwb_calibrate_finds_the_rendered_calibration_csv(tmp_path, capsys):
     """lwb synth --mode calibration writes OUT/calibration.csv beside OUT/voc (VOC carries no distances)."""
-    from workbench.camera import save_camera
-    from workbench.site import save_site
+    from workbench.core.camera import save_camera
+    from workbench.core.site import save_site
 
     ds = _dataset(tmp_path / "src")
     root = tmp_path / "render"

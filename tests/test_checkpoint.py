@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from workbench.errors import InputError
+from workbench.core.errors import InputError
 from workbench.training.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from workbench.training.model import build_model, config_for
 

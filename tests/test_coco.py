@@ -8,12 +8,12 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import InputError
 from workbench.datasets.coco import coco_annotation, split_from_name
 from workbench.datasets.findings import Findings
 from workbench.datasets.io import load_dataset, save_dataset
-from workbench.errors import InputError
 
 
 def coco_doc() -> dict:

@@ -8,7 +8,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from workbench.cli import main
+from workbench.app.cli import main
 
 
 def test_convert_voc_to_yolo_prints_a_summary(bccd_subset, tmp_path, capsys):

@@ -16,9 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box, coco_to_xyxy, xyxy_to_coco, xyxy_to_yolo, yolo_to_xyxy
-from workbench.cli import main
+from workbench.app.cli import main
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box, coco_to_xyxy, xyxy_to_coco, xyxy_to_yolo, yolo_to_xyxy
+from workbench.core.errors import InputError
 from workbench.datasets.categories import SIDECAR_NAME, drop_empty_classes, read_sidecar
 from workbench.datasets.cli_args import parse_classes
 from workbench.datasets.coco import new_bbox
@@ -26,7 +27,6 @@ from workbench.datasets.imageinfo import read_image_info
 from workbench.datasets.io import load_dataset, save_dataset
 from workbench.datasets.layout import detect_layout
 from workbench.datasets.validate import validate
-from workbench.errors import InputError
 
 DATA = Path(__file__).parent / "data"
 ROBOFLOW = DATA / "roboflow-coco"
@@ -478,7 +478,7 @@ def test_validate_refuses_a_report_in_a_missing_folder(tmp_path, guarded, flag):
 
 
 def test_atomic_writes_can_refuse_a_missing_folder(tmp_path):
-    from workbench.io_utils import atomic_write_text
+    from workbench.core.io_utils import atomic_write_text
 
     with pytest.raises(InputError, match=r"x\.txt: the folder .*nope does not exist; create it first"):
         atomic_write_text(tmp_path / "nope" / "x.txt", "hi", make_parents=False)

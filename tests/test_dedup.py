@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from workbench.annotations import Dataset, ImageAnnotation
+from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.errors import InputError
 from workbench.datasets.dedup import (
     DEFAULT_MAX_DISTANCE,
     cluster_hashes,
@@ -19,7 +20,6 @@ from workbench.datasets.dedup import (
     hash_file,
     phash,
 )
-from workbench.errors import InputError
 
 
 def _scene(seed: int, size: tuple[int, int] = (240, 320)) -> np.ndarray:

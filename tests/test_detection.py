@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench.annotations import ObjectAnnotation
-from workbench.boxes import Box
-from workbench.detection import DetectedBox, Detections
-from workbench.detection.letterbox import boxes_from_letterbox, detections_from_letterbox, letterbox_info
-from workbench.detection.predictions import detections_from_json
+from workbench.core.annotations import ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.detection import DetectedBox, Detections
+from workbench.core.detection.letterbox import boxes_from_letterbox, detections_from_letterbox, letterbox_info
+from workbench.core.detection.predictions import detections_from_json
 
 THREE = Detections(
     [[0.5, 1.0, 10.25, 20.0], [3, 4, 5, 6], [100.125, 0, 120, 40]], [0.9, 0.5, 0.25], [2, 0, -1],

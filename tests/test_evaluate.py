@@ -11,10 +11,10 @@ import torch
 from defusedxml import ElementTree as DET
 from test_train import RECT_CLASSES, make_rect_dataset, tiny_settings
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.detection import Detections
-from workbench.detection.metrics import evaluate_detections, match_detections
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.detection import Detections
+from workbench.core.detection.metrics import evaluate_detections, match_detections
 from workbench.training.evaluate import format_table, write_report
 
 
@@ -143,7 +143,7 @@ def test_torch_detector_matches_evaluate(trained):
 
 
 def test_val_and_predict_commands(trained, tmp_path, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     best, data, root = trained
     yaml_path = data / "data.yaml" if (data / "data.yaml").exists() else data
@@ -193,7 +193,7 @@ def test_val_and_predict_commands(trained, tmp_path, capsys):
 
 
 def test_commands_report_bad_inputs(trained, tmp_path, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     best, _, _ = trained
     junk = tmp_path / "junk.pt"

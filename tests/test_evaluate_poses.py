@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from workbench.cli import main
-from workbench.errors import InputError
+from workbench.app.cli import main
+from workbench.core.errors import InputError
+from workbench.core.site import site_from_mapping
 from workbench.localize.evaluate import evaluate_poses, wrap_degrees
-from workbench.site import site_from_mapping
 
 TRUTH = "image,x,y,heading_deg\na,0,0,10\nb,10,0,170\nc,0,10,0\nd,5,5,\n"
 # errors for s1: a 3-4-5 (5), b 1 (1), c failed, d 2 (2, no truth heading); s2: a 0, b failed but finite

@@ -18,9 +18,9 @@ import pytest
 import torch
 from test_train import RECT_CLASSES, make_rect_dataset
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.errors import ConfigError, InputError
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import ConfigError, InputError
 
 IMGSZ = 64
 
@@ -54,7 +54,7 @@ def seeded_model(num_classes: int = len(RECT_CLASSES), seed: int = 0, size: str 
 def save_tiny_checkpoint(
     path: Path, model, *, classes=RECT_CLASSES, data: str = "", decode: str = "nms"
 ) -> Path:
-    from workbench.config import to_dict
+    from workbench.core.config import to_dict
     from workbench.training.checkpoint import save_checkpoint
     from workbench.training.settings import TrainSettings
 
@@ -204,7 +204,7 @@ def test_read_metadata_of_a_file_that_is_not_onnx(tmp_path):
 
 
 def _site(classes):
-    from workbench.site import site_from_mapping
+    from workbench.core.site import site_from_mapping
 
     landmarks = [
         dict(x=1.0 + 2 * i, y=1.0, z=0.0, width=0.5, depth=0.5, height=1.0, yaw=0, **{"class": c})
@@ -231,7 +231,7 @@ def test_check_site_accepts_the_same_names_and_lists_differences(work):
 
 
 def test_unique_graph_returns_the_best_anchor_of_each_class(work):
-    from workbench.detection.decode import decode_raw, merge_boxes
+    from workbench.core.detection.decode import decode_raw, merge_boxes
     from workbench.export.parity import ort_output
 
     _, p = work
@@ -325,7 +325,7 @@ def test_parity_fails_for_another_model(work):
 
 
 def test_borderline_scores_are_not_mismatches():
-    from workbench.detection import Detections
+    from workbench.core.detection import Detections
     from workbench.export.parity import match_detections
 
     a = Detections([[0, 0, 10, 10], [5, 5, 20, 20]], [0.9, 0.25001], [0, 1])
@@ -341,7 +341,7 @@ def test_borderline_scores_are_not_mismatches():
 
 
 def test_lwb_export_writes_the_model_and_a_passing_report(work, tmp_path, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     _, p = work
     out = tmp_path / "m.onnx"
@@ -362,7 +362,7 @@ def test_lwb_export_writes_the_model_and_a_passing_report(work, tmp_path, capsys
 def test_lwb_export_default_out_and_no_parity(work, tmp_path, capsys):
     import shutil
 
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     _, p = work
     ckpt = tmp_path / "last.pt"
@@ -383,8 +383,8 @@ def test_lwb_export_default_out_and_no_parity(work, tmp_path, capsys):
     ],
 )
 def test_lwb_export_refuses_bad_settings(work, argv, mapping, error, capsys):
-    from workbench.cli import main
-    from workbench.config import from_mapping
+    from workbench.app.cli import main
+    from workbench.core.config import from_mapping
     from workbench.export.onnx_export import ExportSettings
 
     _, p = work
@@ -411,7 +411,7 @@ def test_export_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 
 
 def test_lwb_export_of_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     bad = tmp_path / "model.pt"
     bad.write_bytes(b"\x00" * 100)
@@ -425,7 +425,7 @@ def test_lwb_export_of_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def pseudo_val(work):
     """Synthetic val images labelled with the torch model's confident detections (so mAP is not 0)."""
-    from workbench.detection.letterbox import read_rgb
+    from workbench.core.detection.letterbox import read_rgb
     from workbench.training.predict import TorchDetector
 
     model, p = work
@@ -447,7 +447,7 @@ def pseudo_val(work):
 
 @pytest.mark.parametrize("data_name", ["pseudo", "rects"])
 def test_lwb_val_gives_the_same_map_for_onnx_and_checkpoint(work, pseudo_val, data_name, tmp_path):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     _, p = work
     data = pseudo_val if data_name == "pseudo" else p["data"]
@@ -467,7 +467,7 @@ def test_lwb_val_gives_the_same_map_for_onnx_and_checkpoint(work, pseudo_val, da
 def test_no_merge_flag_reaches_either_detector(work, name):
     import argparse
 
-    from workbench.cli import build_parser
+    from workbench.app.cli import build_parser
     from workbench.training.cli import load_detector
 
     _, p = work
@@ -486,7 +486,7 @@ def test_no_merge_flag_reaches_either_detector(work, name):
 
 @pytest.mark.parametrize("merge_flag", [[], ["--no-merge"]])
 def test_lwb_predict_writes_the_same_detections_for_onnx_and_checkpoint(work, tmp_path, merge_flag):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     _, p = work
     images = p["data"]

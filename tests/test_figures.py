@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from workbench import figures
+from workbench.app import figures
 
 
 @pytest.mark.parametrize("outliers", [0, 3])
@@ -39,8 +39,8 @@ def test_library_figures_leave_matplotlibs_global_state_alone(tmp_path):
     import matplotlib
     import matplotlib.pyplot as plt
 
+    from workbench.core.plotting import subplots
     from workbench.localize.evaluate import PoseEvaluation, plot_error_cdf
-    from workbench.plotting import subplots
 
     before = matplotlib.get_backend()
     open_before = plt.get_fignums()

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.cli import main
+from workbench.app.cli import main
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import InputError
 from workbench.datasets.fix import FIX_REPORT_NAME, check_output_folder, fix_dataset, fix_image, write_fixed
 from workbench.datasets.validate import validate
-from workbench.errors import InputError
 
 NAN = float("nan")
 

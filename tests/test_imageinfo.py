@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from PIL import Image
 
+from workbench.core.errors import InputError
 from workbench.datasets.imageinfo import ImageInfo, read_image_info
-from workbench.errors import InputError
 
 
 @pytest.mark.parametrize(

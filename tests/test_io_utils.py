@@ -7,8 +7,8 @@ import stat
 
 import pytest
 
-from workbench.errors import InputError
-from workbench.io_utils import atomic_open, atomic_write_text, safe_join
+from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_open, atomic_write_text, safe_join
 
 
 def test_atomic_write_replaces_and_leaves_nothing_on_failure(tmp_path):

@@ -15,13 +15,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box, voc_to_xyxy, xyxy_to_voc, xyxy_to_yolo, yolo_to_xyxy
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box, voc_to_xyxy, xyxy_to_voc, xyxy_to_yolo, yolo_to_xyxy
+from workbench.core.errors import InputError
 from workbench.datasets.coco import coco_annotation
 from workbench.datasets.io import load_dataset, merge_datasets, save_dataset
 from workbench.datasets.layout import detect_layout, output_names, output_plan
 from workbench.datasets.voc import format_voc_coordinate
-from workbench.errors import InputError
 
 
 def digest(folder: Path) -> dict[str, str]:
@@ -382,7 +382,7 @@ finite = st.floats(0, 5000, allow_nan=False, allow_infinity=False)
 @SETTINGS
 @given(st.lists(finite, min_size=4, max_size=4))
 def test_property_coco_bbox_floats_survive(bbox):
-    from workbench.boxes import coco_to_xyxy
+    from workbench.core.boxes import coco_to_xyxy
 
     obj = ObjectAnnotation("a", Box.from_array(coco_to_xyxy(bbox)), attributes={"coco_bbox": bbox})
     assert coco_annotation(obj, 1, 0, 0)["bbox"] == bbox

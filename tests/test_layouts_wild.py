@@ -16,13 +16,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.cli import main
+from workbench.app.cli import main
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import InputError
 from workbench.datasets.findings import Findings
 from workbench.datasets.io import RENAMED_NAME, load_dataset, save_dataset
 from workbench.datasets.layout import detect_layout, output_plan
-from workbench.errors import InputError
 
 WILD = Path(__file__).resolve().parent / "data" / "wild"
 

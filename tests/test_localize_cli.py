@@ -10,14 +10,14 @@ import re
 import numpy as np
 import pytest
 
-from workbench.camera import Camera, Pose, save_camera
-from workbench.cli import main
-from workbench.detection import Detections
-from workbench.errors import ConfigError, InputError
+from workbench.app.cli import main
+from workbench.core.camera import Camera, Pose, save_camera
+from workbench.core.detection import Detections
+from workbench.core.errors import ConfigError, InputError
+from workbench.core.site import load_site, save_site, site_from_mapping
 from workbench.localize.batch import make_solvers, solver_names
 from workbench.localize.io import read_detections_json, read_ranges_csv
 from workbench.localize.ranging import project_box
-from workbench.site import load_site, save_site, site_from_mapping
 
 WIDE = Camera("wide", 640, 480, 260.0, 260.0, 319.5, 239.5, mount_height=1.0)
 
@@ -230,7 +230,7 @@ def test_model_path_needs_images(tmp_path):
 
 
 def main_raising(argv):
-    from workbench.cli import build_parser
+    from workbench.app.cli import build_parser
 
     args = build_parser().parse_args(argv)
     return args.func(args)
@@ -296,7 +296,7 @@ def test_trilaterate_keeps_images_whose_every_range_is_gated(tmp_path):
 
 def test_auto_offset_is_projective_even_with_a_calibrated_camera(tmp_path):
     """As lwb demo/report range; the calibration section serves --offset geometric and reference."""
-    from workbench.camera import Calibration
+    from workbench.core.camera import Calibration
 
     site = _tiny_site()
     _files(tmp_path, site, WIDE, n=2)
@@ -381,7 +381,7 @@ def test_localize_never_imports_torch(tmp_path, without_torch):
     without_torch(f"""
         import workbench.localize.ranging, workbench.localize.calibrate, workbench.localize.evaluate
         import workbench.localize.io, workbench.localize.batch, workbench.localize.cli
-        from workbench.cli import main
+        from workbench.app.cli import main
         common = ["--site", {s!r}, "--camera", {c!r}, "--solver", "all", "--quiet"]
         assert main(["localize", "--detections", {d!r}, *common, "--out", {p1!r}]) == 0
         model = ["--model", {m!r}, {imgs!r}, "--min-score", "0"]

@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.detection.decode import (
+from workbench.core.detection.decode import (
     MERGE_POWER,
     batched_nms,
     decode_raw,
@@ -17,7 +17,7 @@ from workbench.detection.decode import (
     nms,
     select_detections,
 )
-from workbench.detection.letterbox import (
+from workbench.core.detection.letterbox import (
     boxes_from_letterbox,
     boxes_to_letterbox,
     letterbox,
@@ -141,7 +141,7 @@ def test_batched_nms_table(boxes, scores, classes, expected):
 
 
 def _brute_force_nms(boxes, scores, classes, thr):
-    from workbench.boxes import box_iou
+    from workbench.core.boxes import box_iou
 
     keep = []
     for i in sorted(range(len(scores)), key=lambda k: (-scores[k], k)):
@@ -214,7 +214,7 @@ def test_merging_nothing_and_a_lone_box():
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.integers(1, 25), st.integers(0, 2**31 - 1))
 def test_merged_edges_lie_within_the_merged_candidates(n, seed):
-    from workbench.boxes import box_iou
+    from workbench.core.boxes import box_iou
 
     rng = np.random.default_rng(seed)
     base = np.array([20.0, 30.0, 60.0, 90.0])

@@ -49,7 +49,8 @@ def test_a_wheel_built_from_the_tree_holds_every_package_folder(tmp_path):
     (wheel,) = tmp_path.glob("*.whl")
     with zipfile.ZipFile(wheel) as zf:
         packaged = {str(Path(n).parent).replace("/", ".") for n in zf.namelist() if n.endswith("__init__.py")}
-        presets = [n for n in zf.namelist() if n.startswith("workbench/presets/") and n.endswith(".yaml")]
+        presets = [n for n in zf.namelist()
+                   if n.startswith("workbench/core/presets/") and n.endswith(".yaml")]
     missing = _package_folders() - packaged
     assert not missing, f"package folders left out of the wheel (add them to pyproject.toml): {missing}"
     assert presets, "the preset YAML files are package data"

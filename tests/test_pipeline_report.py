@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from workbench.pipeline import ReportSettings, run_report
+from workbench.app.pipeline import ReportSettings, run_report
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def ward_eval(tmp_path_factory):
 
 
 def _fake_detections(ds, rng):
-    from workbench.detection import Detections
+    from workbench.core.detection import Detections
 
     dets = []
     for k, im in enumerate(ds.images):
@@ -50,8 +50,8 @@ def _fake_detections(ds, rng):
 
 
 def test_report_structure(ward_eval, tmp_path):
+    from workbench.core.site import load_site
     from workbench.datasets.io import load_dataset
-    from workbench.site import load_site
 
     classes = load_site("ward").classes
     ds = load_dataset(ward_eval.dataset_paths["voc"], classes=list(classes))
@@ -101,7 +101,7 @@ def test_report_structure(ward_eval, tmp_path):
 
 
 def test_fit_box_noise_recovers_proportional_errors_and_falls_back_without_matches():
-    from workbench.analysis import fit_box_noise
+    from workbench.app.analysis import fit_box_noise
 
     rng = np.random.default_rng(3)
     rows = []
@@ -120,7 +120,7 @@ def test_fit_box_noise_recovers_proportional_errors_and_falls_back_without_match
 def test_fit_box_noise_covers_the_shoulder_of_heavy_tailed_errors():
     """85 % of the boxes within a 2 % core, 15 % with 8 % errors: a 3-sigma gate should keep nearly
     all of them, as it would Gaussian errors (1.4826 x MAD would fit the core and gate a tenth)."""
-    from workbench.analysis import fit_box_noise
+    from workbench.app.analysis import fit_box_noise
 
     rng = np.random.default_rng(4)
     rows = []
@@ -142,7 +142,7 @@ def test_fit_box_noise_covers_the_shoulder_of_heavy_tailed_errors():
     ],
 )
 def test_report_settings_refuse_bad_noise(tmp_path, field, value, message):
-    from workbench.errors import ConfigError
+    from workbench.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=message):
         ReportSettings(model=tmp_path, annotations=tmp_path, truth=tmp_path, site="ward", camera="robot-cam",
@@ -161,7 +161,7 @@ def test_report_settings_refuse_bad_noise(tmp_path, field, value, message):
     ],
 )
 def test_run_report_without_model_refuses_a_run_it_cannot_name_boxes_for(tmp_path, kw, match):
-    from workbench.errors import ConfigError
+    from workbench.core.errors import ConfigError
 
     s = ReportSettings(annotations=tmp_path / "voc", truth=tmp_path / "poses.csv", site="ward",
                        camera="robot-cam", out=tmp_path / "rep")
@@ -179,15 +179,15 @@ def test_run_report_without_model_refuses_a_run_it_cannot_name_boxes_for(tmp_pat
     ],
 )
 def test_demo_settings_refuse_bad_values_before_any_work(kw, match):
-    from workbench.demo import DemoSettings
-    from workbench.errors import ConfigError
+    from workbench.app.demo import DemoSettings
+    from workbench.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=match):
         DemoSettings(**kw)
 
 
 def test_demo_sizes_default_quick_and_overridden():
-    from workbench.demo import DemoSettings
+    from workbench.app.demo import DemoSettings
 
     assert DemoSettings().sizes == (1200, 200, 10.0)
     assert DemoSettings(quick=True).sizes == (240, 60, 1.5)
@@ -195,8 +195,8 @@ def test_demo_sizes_default_quick_and_overridden():
 
 
 def test_demo_cli_passes_imgsz_and_refuses_a_bad_one(monkeypatch, capsys):
-    from workbench import demo, pipeline
-    from workbench.cli import main
+    from workbench.app import demo, pipeline
+    from workbench.app.cli import main
 
     seen = {}
     monkeypatch.setattr(demo, "run_demo", lambda s: seen.setdefault("s", s))

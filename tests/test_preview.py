@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from workbench.annotations import Box, Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.config import ConfigError
+from workbench.core.annotations import Box, Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.config import ConfigError
+from workbench.core.errors import InputError
 from workbench.datasets.augment import Augmenter
 from workbench.datasets.preview import choose_images, class_colors, draw_boxes, render_preview
-from workbench.errors import InputError
 
 TILE = 64
 CAPTION = 20
@@ -123,7 +123,7 @@ def test_bad_inputs(tiny, tmp_path):
 
 
 def test_cli_preview_on_real_data(raccoon_subset, bccd_subset, tmp_path, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     out = tmp_path / "raccoon.png"
     assert main(["preview", str(raccoon_subset), str(out), "--n", "6", "--cols", "3", "--tile", "96"]) == 0

@@ -91,7 +91,7 @@ def test_latency_measure_reports_percentiles(fp32):
 
 @pytest.mark.parametrize("postprocess", [False, True])
 def test_lwb_export_int8_reports_accuracy_and_speed(tmp_path, capsys, postprocess):
-    from workbench.cli import main
+    from workbench.app.cli import main
     from workbench.export.metadata import read_metadata
     from workbench.export.runtime import OnnxDetector
 

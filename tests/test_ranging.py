@@ -10,10 +10,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from workbench.boxes import Box
-from workbench.camera import Calibration, Camera, Pose, load_camera
-from workbench.detection import DetectedBox
-from workbench.errors import ConfigError, InputError
+from workbench.core.boxes import Box
+from workbench.core.camera import Calibration, Camera, Pose, load_camera
+from workbench.core.detection import DetectedBox
+from workbench.core.errors import ConfigError, InputError
+from workbench.core.site import load_site, site_from_mapping
 from workbench.localize.ranging import (
     RangingSettings,
     face_offset,
@@ -26,7 +27,6 @@ from workbench.localize.ranging import (
     range_from_size,
     range_sigma,
 )
-from workbench.site import load_site, site_from_mapping
 
 
 def _camera(**over) -> Camera:

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from workbench.report import Report
+from workbench.app.report import Report
 
 
 def test_report_writes_html_md_csv_png(tmp_path):

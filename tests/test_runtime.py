@@ -10,7 +10,7 @@ import pytest
 from test_export import IMGSZ, rgb_images, save_tiny_checkpoint, seeded_model
 from test_train import RECT_CLASSES
 
-from workbench.errors import InputError
+from workbench.core.errors import InputError
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +41,9 @@ def test_runtime_never_imports_torch(models, without_torch):
     _, p = models
     without_torch(f"""
         import numpy as np
-        import workbench.detection.decode, workbench.detection.letterbox, workbench.detection.metrics
-        import workbench.detection.predictions
+        import workbench.core.detection.decode, workbench.core.detection.letterbox
+        import workbench.core.detection.metrics
+        import workbench.core.detection.predictions
         from workbench.export import OnnxDetector, load_detector
         det = OnnxDetector({str(p['raw'])!r})
         img = np.full((48, 80, 3), 100, np.uint8)
@@ -56,7 +57,7 @@ def test_runtime_never_imports_torch(models, without_torch):
     ("name", "decode"), [("raw", "nms"), ("raw", "unique"), ("unique", None), ("nms", None)]
 )
 def test_detections_are_in_original_pixels_like_the_torch_detector(models, name, decode):
-    from workbench.detection import Detections
+    from workbench.core.detection import Detections
     from workbench.export.parity import match_detections
     from workbench.export.runtime import OnnxDetector
     from workbench.training.predict import TorchDetector
@@ -247,7 +248,7 @@ def test_load_detector_chooses_by_content(models, tmp_path):
 def test_predict_dataset_matches_evaluate_inputs(models, tmp_path):
     from test_train import make_rect_dataset
 
-    from workbench.detection.metrics import evaluate_detections
+    from workbench.core.detection.metrics import evaluate_detections
     from workbench.export.runtime import OnnxDetector
 
     _, p = models

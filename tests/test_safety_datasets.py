@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
+from workbench.core.errors import InputError
 from workbench.datasets.io import load_dataset
 from workbench.datasets.validate import validate
-from workbench.errors import InputError
 
 RACCOON = Path(__file__).resolve().parent / "data" / "raccoon"
 X_SIZE, Y_SIZE = (650, 417), (450, 495)  # raccoon-1.jpg, raccoon-10.jpg
@@ -409,7 +409,7 @@ def test_localize_annotations_with_deep_xml_are_one_line(tmp_path, guarded):
 
 
 def test_predictions_json_reader(tmp_path):
-    from workbench.detection.predictions import read_predictions
+    from workbench.core.detection.predictions import read_predictions
 
     path = tmp_path / "predictions.json"
     path.write_text("[" * DEEP + "]" * DEEP)
@@ -424,7 +424,7 @@ def test_predictions_json_reader(tmp_path):
 
 @pytest.mark.parametrize(("depth", "deep"), [(1, False), (64, False), (65, True), (5000, True)])
 def test_too_deep_counts_containers_iteratively(depth, deep):
-    from workbench.json_input import too_deep
+    from workbench.core.json_input import too_deep
 
     data: object = 1
     for i in range(depth):

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import pytest
 
-from workbench.camera import MAX_IMAGE_PIXELS, camera_from_mapping, check_mount_height, load_camera
-from workbench.config import MAX_ALIAS_NODES, dump_yaml, load_yaml_mapping, parse_yaml
-from workbench.errors import InputError, value_excerpt
-from workbench.site import load_site, site_from_mapping
+from workbench.core.camera import MAX_IMAGE_PIXELS, camera_from_mapping, check_mount_height, load_camera
+from workbench.core.config import MAX_ALIAS_NODES, dump_yaml, load_yaml_mapping, parse_yaml
+from workbench.core.errors import InputError, value_excerpt
+from workbench.core.site import load_site, site_from_mapping
 
-PRESETS = Path(__file__).resolve().parent.parent / "workbench" / "presets"
+PRESETS = Path(__file__).resolve().parent.parent / "workbench" / "core" / "presets"
 CAMERA_TEXT = (PRESETS / "camera-robot-cam.yaml").read_text()
 SITE_BODY = """units: m
 floor: {width: 6, depth: 5, wall_height: 2.8}

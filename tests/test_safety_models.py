@@ -22,9 +22,9 @@ import torch
 from test_export import IMGSZ, RECT_CLASSES, save_tiny_checkpoint, seeded_model, write_voc
 from test_train import make_rect_dataset
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.errors import InputError
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import InputError
 
 MARKER = "PAYLOAD_RAN"
 
@@ -516,7 +516,7 @@ def test_a_good_export_still_reads(base, tmp_path):
 
 def _enospc_for(name_part: str, monkeypatch) -> None:
     """Make writes to any file whose name holds ``name_part`` fail with ENOSPC after a few bytes."""
-    import workbench.io_utils as io_utils
+    import workbench.core.io_utils as io_utils
 
     real_fdopen = os.fdopen
 

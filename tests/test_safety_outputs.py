@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from workbench.errors import InputError
-from workbench.io_utils import MANIFEST_NAME, output_folder, write_manifest
+from workbench.core.errors import InputError
+from workbench.core.io_utils import MANIFEST_NAME, output_folder, write_manifest
 
 RACCOON = Path(__file__).parent / "data" / "raccoon"
 
@@ -124,7 +124,7 @@ def test_overwrite_refuses_a_folder_holding_files_it_did_not_write(command, tmp_
 
 @pytest.mark.parametrize("command", sorted(OVERWRITE_CASES))
 def test_overwrite_replaces_an_earlier_output_exactly(command, tmp_path, ds, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     out = tmp_path / "out"
     argv = [str(a) for a in OVERWRITE_CASES[command](ds, out)]
@@ -147,7 +147,7 @@ REPORT_CASES = {  # report folders: a rerun replaces the command's own earlier o
 
 @pytest.mark.parametrize("command", sorted(REPORT_CASES))
 def test_report_folders_replace_only_their_own_output(command, tmp_path, ds, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     out = tmp_path / "out"
     argv = [str(a) for a in REPORT_CASES[command](ds, out)]
@@ -168,8 +168,8 @@ def test_a_failed_convert_leaves_no_output(tmp_path, ds, guarded):
 
 
 def test_an_interrupted_convert_leaves_nothing_that_looks_complete(tmp_path, ds, monkeypatch, capsys):
-    from workbench import io_utils
-    from workbench.cli import main
+    from workbench.app.cli import main
+    from workbench.core import io_utils
 
     calls = []
 
@@ -198,7 +198,7 @@ def test_a_second_run_into_the_same_out_is_refused_while_the_first_writes(tmp_pa
 
 
 def test_a_build_folder_left_by_a_killed_run_is_swept(tmp_path, ds, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     stale = tmp_path / ".out.lwb-build-abc123"
     stale.mkdir()
@@ -208,7 +208,7 @@ def test_a_build_folder_left_by_a_killed_run_is_swept(tmp_path, ds, capsys):
 
 
 def test_disk_full_is_one_line_and_leaves_no_partial_output(tmp_path, ds, monkeypatch, guarded):
-    from workbench import io_utils
+    from workbench.core import io_utils
 
     def full(src, dst):
         raise OSError(errno.ENOSPC, "No space left on device", str(dst))
@@ -258,7 +258,7 @@ def test_a_link_to_a_file_that_is_no_image_is_never_copied(command, tmp_path, le
 
 
 def test_validate_names_the_link_to_a_non_image(leaky, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     assert main(["validate", str(leaky), "-q"]) == 1
     from workbench.datasets.validate import validate
@@ -268,7 +268,7 @@ def test_validate_names_the_link_to_a_non_image(leaky, capsys):
 
 
 def test_links_to_real_images_are_followed_and_counted(tmp_path, ds, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     linked = tmp_path / "linked"
     assert main(["convert", str(ds), "--to", "yolo", str(linked), "--link", "symlink", "-q"]) == 0
@@ -286,7 +286,7 @@ def test_links_to_real_images_are_followed_and_counted(tmp_path, ds, capsys):
 
 
 def test_an_images_folder_linked_to_shared_storage_is_read(tmp_path, ds, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     shared = tmp_path / "shared_images"
     shutil.move(ds / "images", shared)
@@ -339,7 +339,7 @@ def test_a_fifo_named_like_an_image_never_hangs(command, tmp_path, ds, guarded):
 
 
 def test_read_bgr_refuses_from_the_header(tmp_path, monkeypatch, huge_png):
-    from workbench.images import read_bgr
+    from workbench.core.images import read_bgr
 
     with pytest.raises(InputError, match=r"huge\.png: image is 50000 x 50000 = 2500 megapixels, above the "
                                          r"limit of 100 \(set LWB_MAX_IMAGE_PIXELS"):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from workbench.camera import (
+from workbench.core.camera import (
     Camera,
     Pose,
     camera_from_mapping,
@@ -16,8 +16,8 @@ from workbench.camera import (
     reference_focal_length,
     save_camera,
 )
-from workbench.errors import InputError
-from workbench.site import load_site, save_site, site_from_mapping
+from workbench.core.errors import InputError
+from workbench.core.site import load_site, save_site, site_from_mapping
 
 
 def _site(**over):

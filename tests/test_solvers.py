@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.errors import ConfigError
+from workbench.core.errors import ConfigError
+from workbench.core.site import Landmark, Site, load_site
 from workbench.localize.observations import Observation, observations_to_arrays, simulate_observations
 from workbench.localize.solvers import (
     SOLVERS,
@@ -25,7 +26,6 @@ from workbench.localize.solvers import (
     localize,
     make_solver,
 )
-from workbench.site import Landmark, Site, load_site
 
 F = 500.0
 POSE = (3.1, 2.2, 0.35)

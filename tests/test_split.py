@@ -12,10 +12,10 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import ConfigError, InputError
 from workbench.datasets.split import split_dataset, split_summary, write_split
-from workbench.errors import ConfigError, InputError
 
 
 def _hadamard(k: int) -> int:

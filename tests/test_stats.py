@@ -12,9 +12,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.cli import main
+from workbench.app.cli import main
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
 from workbench.datasets import cli_stats, dedup
 from workbench.datasets.io import load_dataset
 from workbench.datasets.stats import compute_stats, format_table, write_stats

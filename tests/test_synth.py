@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 import yaml
 
-from workbench.camera import Camera, load_camera, reference_focal_length, save_camera
-from workbench.cli import main
-from workbench.config import ConfigError
+from workbench.app.cli import main
+from workbench.core.camera import Camera, load_camera, reference_focal_length, save_camera
+from workbench.core.config import ConfigError
+from workbench.core.errors import InputError
+from workbench.core.site import load_site, save_site, site_from_mapping
 from workbench.datasets.io import load_dataset
 from workbench.datasets.synth import Profile, get_profile, render_calibration, render_dataset
 from workbench.datasets.synth.textures import landmark_textures
-from workbench.errors import InputError
-from workbench.site import load_site, save_site, site_from_mapping
 
 W, H = 160, 120
 

@@ -10,12 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from workbench.camera import Camera, Pose, load_camera
+from workbench.core.camera import Camera, Pose, load_camera
+from workbench.core.errors import InputError
+from workbench.core.site import load_site, site_from_mapping
 from workbench.datasets.synth import build_scene, calibration_captures, path_poses, random_pose, render
 from workbench.datasets.synth.geometry import clip_rect, convex_hull, convex_mask, make_lens, polygon_area
 from workbench.datasets.synth.scene import Person
-from workbench.errors import InputError
-from workbench.site import load_site, site_from_mapping
 
 
 def small_site(landmarks=None, size=(6.0, 6.0)):
@@ -273,8 +273,8 @@ def test_clip_rect_area(poly, area):
 
 
 def test_a_big_landmark_cut_by_the_border_is_labelled_truncated():
+    from workbench.core.site import load_site
     from workbench.datasets.synth.render import TRUNCATED_MIN_PX
-    from workbench.site import load_site
 
     scene = build_scene(load_site("ward"), load_camera("robot-cam"), "clean", clutter=0)
     shelf = scene.site.landmark("shelf")  # 2 m tall against the west wall, facing +x

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 import torch
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.config import from_mapping
-from workbench.errors import ConfigError, InputError
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.config import from_mapping
+from workbench.core.errors import ConfigError, InputError
 
 RECT_CLASSES = ("red", "green", "blue")
 RECT_COLOURS = {"red": (220, 40, 40), "green": (40, 200, 60), "blue": (40, 60, 220)}
@@ -108,7 +108,7 @@ def test_settings_refuse_bad_values(mapping, message):
 
 
 def test_settings_load_from_yaml(tmp_path):
-    from workbench.config import load_settings
+    from workbench.core.config import load_settings
     from workbench.training.settings import TrainSettings
 
     cfg = tmp_path / "cfg.yaml"
@@ -479,7 +479,7 @@ def test_time_limit_fits_the_epochs_to_the_budget(rects, tmp_path):
 
 
 def test_train_command_refuses_unknown_config_keys(tmp_path, capsys):
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("epoch: 3\n", encoding="utf-8")
@@ -492,7 +492,7 @@ def test_train_command_refuses_unknown_config_keys(tmp_path, capsys):
 
 def help_defaults(command: str, capsys, monkeypatch) -> dict[str, str]:
     """``{flag: X}`` for every ``(default X)`` in ``lwb COMMAND --help`` (a wide terminal: a flag a line)."""
-    from workbench.cli import main
+    from workbench.app.cli import main
 
     monkeypatch.setenv("COLUMNS", "1000")
     with pytest.raises(SystemExit) as done:
@@ -530,6 +530,6 @@ def test_train_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 
 @pytest.mark.parametrize("command", ["val", "predict"])
 def test_val_and_predict_help_show_the_detection_defaults(command, capsys, monkeypatch):
-    from workbench.detection.decode import CONF, IOU
+    from workbench.core.detection.decode import CONF, IOU
 
     assert help_defaults(command, capsys, monkeypatch) == {"conf": str(CONF), "iou": str(IOU)}

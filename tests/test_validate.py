@@ -11,9 +11,10 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
-from workbench.cli import main
+from workbench.app.cli import main
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import ConfigError
 from workbench.datasets.findings import CODES
 from workbench.datasets.validate import (
     ValidateSettings,
@@ -24,7 +25,6 @@ from workbench.datasets.validate import (
     write_csv,
     write_json,
 )
-from workbench.errors import ConfigError
 
 NAN, INF = float("nan"), float("inf")
 
@@ -370,7 +370,7 @@ def test_xml_entity_bomb_is_refused(tmp_path, io):
     report = validate(tmp_path)
     (f,) = [f for f in report.findings if f.code == "file_unparsable"]
     assert f.file.endswith("a.xml")
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     with pytest.raises(InputError, match=r"a\.xml"):
         io.load_dataset(tmp_path)
@@ -577,7 +577,7 @@ def test_exif_rotated_file_disagrees_with_its_annotation(tmp_path, io):
     ],
 )
 def test_strict_reading_raises_on_the_same_files(tmp_path, io, code, message):
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     write, kwargs, _ = FILE_CASES[code]
     write(tmp_path)

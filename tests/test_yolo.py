@@ -8,12 +8,12 @@ import pytest
 import yaml
 from PIL import Image
 
-from workbench.annotations import Dataset, ImageAnnotation, ObjectAnnotation
-from workbench.boxes import Box
+from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.errors import InputError
 from workbench.datasets.findings import Findings
 from workbench.datasets.io import load_dataset, save_dataset
 from workbench.datasets.yolo import label_path_ultralytics, names_from_yaml, yolo_rows
-from workbench.errors import InputError
 
 
 def image(path: Path, size=(100, 50)) -> Path:

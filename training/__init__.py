@@ -2,7 +2,7 @@
 
 Importing this package imports nothing heavy. What a detection *is* (the letterbox, the raw output
 layout and its decoding, the selection and merging, the ``Detections`` type, the metrics and the
-prediction files) is torch-free and lives in :mod:`workbench.detection`, shared with the ONNX
+prediction files) is torch-free and lives in :mod:`workbench.core.detection`, shared with the ONNX
 runtime and localization; this package holds the torch side and imports its constants from there.
 
 Public API (for ``workbench.export`` and the pipeline)
@@ -15,26 +15,26 @@ Model (:mod:`.model`, torch)
     ``(B, 3, S, S)`` RGB in ``[0, 1]``, ``S`` a multiple of 32, letterboxed; returns the raw output
     ``(B, N, 4 * reg_max + C)`` in train and eval mode alike. ``Detector.decode(raw, S)`` and
     ``decode_raw_torch(raw, S, reg_max) -> (boxes (B, N, 4) letterbox xyxy, scores (B, N, C))``,
-    the torch twin of ``workbench.detection.decode.decode_raw``.
+    the torch twin of ``workbench.core.detection.decode.decode_raw``.
 
 Checkpoints (:mod:`.checkpoint`)
     ``load_checkpoint(path, device="cpu", weights="ema") -> (Detector in eval mode, meta)`` with
     ``meta = {"classes": tuple, "imgsz": int, "model_config": DetectorConfig, "epoch", "metrics",
     "settings", "path"}``; ``read_checkpoint(path) -> dict``; ``save_checkpoint(path, state)``.
-    Corrupt or foreign files raise ``workbench.errors.InputError``.
+    Corrupt or foreign files raise ``workbench.core.errors.InputError``.
 
 Prediction and evaluation (:mod:`.predict`, :mod:`.evaluate`)
     ``TorchDetector(model, classes, *, imgsz, device, conf, iou, decode, max_det)`` /
     ``TorchDetector.from_checkpoint(path, device, **kw)``: ``.classes``, ``.conf`` (settable),
     ``.predict(list of RGB uint8 images) -> list[Detections]`` in original pixels, named by
-    ``classes``. Any object with that shape works with ``workbench.detection.predictions``
-    (``predict_dataset``, ``write_predictions``), ``workbench.detection.metrics.evaluate_detections``
+    ``classes``. Any object with that shape works with ``workbench.core.detection.predictions``
+    (``predict_dataset``, ``write_predictions``), ``workbench.core.detection.metrics.evaluate_detections``
     and ``lwb val`` / ``lwb predict`` (``.onnx`` paths load ``workbench.export.OnnxDetector``).
     ``evaluate(model, dataset, *, imgsz, ...) -> metrics`` (the training loop's validation),
     ``format_table(metrics)``, ``write_report(metrics, out)``.
 
 Training (:mod:`.train`, :mod:`.settings`, :mod:`.data`)
-    ``TrainSettings`` (frozen; ``workbench.config.from_mapping`` / ``load_settings``);
+    ``TrainSettings`` (frozen; ``workbench.core.config.from_mapping`` / ``load_settings``);
     ``recorded_settings(checkpoint_meta["settings"]) -> TrainSettings`` (what a checkpoint's run
     used, defaults for what it predates); ``training_datasets(settings, *, classes=None) -> (train,
     val)``, the run's data split as the run split it;

@@ -1,4 +1,4 @@
-"""``lwb train``, ``lwb val`` and ``lwb predict`` (registered by :mod:`workbench.cli`).
+"""``lwb train``, ``lwb val`` and ``lwb predict`` (registered by :mod:`workbench.app.cli`).
 
 Handlers import torch and the training modules inside the function, so ``lwb --help`` stays fast.
 """
@@ -66,7 +66,7 @@ def _train_defaults() -> dict[str, Any]:
 
 
 def _decode_defaults() -> dict[str, Any]:
-    from workbench.detection.decode import CONF, IOU
+    from workbench.core.detection.decode import CONF, IOU
 
     return {"conf": CONF, "iou": IOU}  # what load_detector uses when --conf / --iou are left out
 
@@ -189,7 +189,7 @@ def _add_merge_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from workbench.config import from_mapping, load_yaml_mapping
+    from workbench.core.config import from_mapping, load_yaml_mapping
 
     from .settings import TrainSettings
     from .train import train
@@ -199,7 +199,7 @@ def _train(args: argparse.Namespace) -> int:
         result = train(TrainSettings(), resume=args.resume, resume_overrides=flags)
     else:
         if not args.data:
-            from workbench.errors import ConfigError
+            from workbench.core.errors import ConfigError
 
             raise ConfigError(
                 "DATA is required (or --resume RUN)", field="data", value=None, show_value=False
@@ -235,8 +235,8 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
     """Load ``data`` and put it in the model's class order (every class must be one the model knows)."""
     from dataclasses import replace
 
+    from workbench.core.errors import InputError
     from workbench.datasets.io import load_dataset
-    from workbench.errors import InputError
 
     ds = load_dataset(data)
     unknown = [
@@ -263,9 +263,9 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 
 
 def _val(args: argparse.Namespace) -> int:
-    from workbench.detection.metrics import evaluate_detections
-    from workbench.detection.predictions import predict_dataset
-    from workbench.io_utils import output_folder, published_path
+    from workbench.core.detection.metrics import evaluate_detections
+    from workbench.core.detection.predictions import predict_dataset
+    from workbench.core.io_utils import output_folder, published_path
 
     from .evaluate import format_table, write_report
 
@@ -285,8 +285,8 @@ def _val(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from workbench.detection.predictions import write_predictions
-    from workbench.io_utils import output_folder
+    from workbench.core.detection.predictions import write_predictions
+    from workbench.core.io_utils import output_folder
 
     detector = load_detector(args.model, args)
     with output_folder(args.out, overwrite=True, command="predict") as build:  # a rerun replaces its own

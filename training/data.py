@@ -1,4 +1,4 @@
-"""Training data: a torch ``Dataset`` over a workbench :class:`~workbench.annotations.Dataset`.
+"""Training data: a torch ``Dataset`` over a workbench :class:`~workbench.core.annotations.Dataset`.
 
 :func:`training_datasets` turns settings into the run's training and validation sets (the training
 loop and ``lwb export``'s calibration both read a run's data through it); :class:`TrainData` holds
@@ -23,9 +23,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from workbench.annotations import Dataset, ImageAnnotation
-from workbench.detection.letterbox import pad_to_square, read_rgb, resize_to_fit
-from workbench.errors import ConfigError, InputError
+from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.detection.letterbox import pad_to_square, read_rgb, resize_to_fit
+from workbench.core.errors import ConfigError, InputError
 
 from .schedule import in_final_phase
 from .settings import TrainSettings

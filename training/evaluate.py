@@ -1,7 +1,7 @@
 """Evaluating the torch model (the training loop, ``lwb val``) and the metrics' reports.
 
 The metrics themselves are torch-free and shared with the ONNX detector:
-:func:`workbench.detection.metrics.evaluate_detections`. Here: :func:`evaluate` runs a torch model
+:func:`workbench.core.detection.metrics.evaluate_detections`. Here: :func:`evaluate` runs a torch model
 over a dataset and scores it; :func:`format_table`, :func:`write_report` and :func:`plot_pr_curve`
 present any detector's metrics.
 """
@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset
-from workbench.detection.decode import CONF, IOU, MAX_DET
-from workbench.detection.metrics import evaluate_detections
-from workbench.plotting import subplots
+from workbench.core.annotations import Dataset
+from workbench.core.detection.decode import CONF, IOU, MAX_DET
+from workbench.core.detection.metrics import evaluate_detections
+from workbench.core.plotting import subplots
 
 # --------------------------------------------------------------------------------------------
 # Evaluating a torch model (used by the training loop and `lwb val`)
@@ -108,7 +108,7 @@ def _json_safe(v: Any) -> Any:
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    from workbench.io_utils import atomic_open
+    from workbench.core.io_utils import atomic_open
 
     with atomic_open(path, "w") as fh:
         if not rows:
@@ -120,7 +120,7 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True) -> dict[str, Path]:
     """Write ``metrics.json``, ``per_class.csv``, ``box_errors.csv`` and ``pr_curve.png`` under ``out``."""
-    from workbench.io_utils import atomic_write_json
+    from workbench.core.io_utils import atomic_write_json
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -150,7 +150,7 @@ def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True
 
 def plot_pr_curve(metrics: dict[str, Any], path: Path) -> None:
     """Precision-recall at IoU 0.5 per class (COCOeval's interpolated curves) and their mean."""
-    from workbench.io_utils import atomic_open
+    from workbench.core.io_utils import atomic_open
 
     rec = np.asarray(metrics["pr_curve"]["recall"])
     curves = metrics["pr_curve"]["precision"]

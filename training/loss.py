@@ -21,7 +21,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from workbench.detection.decode import STRIDES
+from workbench.core.detection.decode import STRIDES
 
 from .assign import EPS, TaskAlignedAssigner
 from .model import dfl_expectation, make_anchors_torch

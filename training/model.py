@@ -11,7 +11,7 @@ Design, for boxes precise to the pixel (a 2 % error in box height is a 2 % error
   so an occluded bottom edge does not drag the top edge with it.
 * A decoupled head: separate convolutions for box and class, which do not fight over features.
 * Output in one raw tensor ``(B, N, 4 * reg_max + C)``; its layout and decoding are documented in
-  :mod:`workbench.detection.decode` (numpy, with the strides and the default ``reg_max``) and
+  :mod:`workbench.core.detection.decode` (numpy, with the strides and the default ``reg_max``) and
   mirrored by :func:`decode_raw_torch` here.
 """
 
@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from workbench.detection.decode import REG_MAX, STRIDES
+from workbench.core.detection.decode import REG_MAX, STRIDES
 
 # --------------------------------------------------------------------------------------------
 # Config
@@ -300,7 +300,7 @@ def config_for(size: str, num_classes: int, reg_max: int = REG_MAX) -> DetectorC
 
 
 # --------------------------------------------------------------------------------------------
-# Anchors and decoding (torch twin of workbench.detection.decode.decode_raw)
+# Anchors and decoding (torch twin of workbench.core.detection.decode.decode_raw)
 # --------------------------------------------------------------------------------------------
 
 

@@ -1,9 +1,10 @@
-"""The torch detector: a trained model with the shared letterbox and selection of :mod:`workbench.detection`.
+"""The torch detector: a trained model with the shared letterbox and selection of
+:mod:`workbench.core.detection`.
 
 :class:`TorchDetector` and the ONNX detector of :mod:`workbench.export` share one call shape:
 ``detector.classes`` and ``detector.predict(images_rgb) -> list[Detections]`` in original pixels,
-so :func:`workbench.detection.predictions.write_predictions` and
-:func:`workbench.detection.metrics.evaluate_detections` take either.
+so :func:`workbench.core.detection.predictions.write_predictions` and
+:func:`workbench.core.detection.metrics.evaluate_detections` take either.
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset
-from workbench.detection import Detections
-from workbench.detection.decode import CONF, IOU, MAX_DET, select_detections
-from workbench.detection.letterbox import detections_from_letterbox, letterbox
-from workbench.detection.predictions import predict_dataset
+from workbench.core.annotations import Dataset
+from workbench.core.detection import Detections
+from workbench.core.detection.decode import CONF, IOU, MAX_DET, select_detections
+from workbench.core.detection.letterbox import detections_from_letterbox, letterbox
+from workbench.core.detection.predictions import predict_dataset
 
 
 class TorchDetector:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from workbench.errors import ConfigError
+from workbench.core.errors import ConfigError
 
 from .model import Detector
 from .settings import TrainSettings

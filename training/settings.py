@@ -1,10 +1,10 @@
 """The settings of a training run: one frozen dataclass, filled from the CLI, a YAML file or a dict.
 
->>> from workbench.config import from_mapping
+>>> from workbench.core.config import from_mapping
 >>> from_mapping(TrainSettings, {"imgsz": 300})
 Traceback (most recent call last):
 ...
-workbench.errors.ConfigError: imgsz must be a multiple of 32. Got 300 instead.
+workbench.core.errors.ConfigError: imgsz must be a multiple of 32. Got 300 instead.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from workbench.config import from_mapping, require, require_choice
-from workbench.detection.decode import CONF, IOU, MAX_DET, REG_MAX
+from workbench.core.config import from_mapping, require, require_choice
+from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX
 
 MAX_IMGSZ = 8192  # a larger side is a typo or a crafted file (one 8192 x 8192 batch is 0.8 GB of input)
 

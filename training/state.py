@@ -15,8 +15,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from workbench.config import from_mapping, to_dict
-from workbench.errors import InputError
+from workbench.core.config import from_mapping, to_dict
+from workbench.core.errors import InputError
 
 from .averages import BatchNormRamp, ModelEMA, PreciseBN
 from .checkpoint import read_checkpoint

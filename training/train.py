@@ -35,8 +35,8 @@ from typing import Any
 import torch
 from torch import nn
 
-from workbench.annotations import Dataset
-from workbench.errors import ConfigError, InputError, WorkbenchError
+from workbench.core.annotations import Dataset
+from workbench.core.errors import ConfigError, InputError, WorkbenchError
 
 from .checkpoint import save_checkpoint
 from .data import TrainData, leave_out_undecodable, training_datasets

@@ -7,7 +7,7 @@ the canvas into the distorted image, and the same map (nearest-neighbour) turns 
 buffer into the distorted ID buffer the boxes are read from, so pixels and boxes share one geometry.
 
 Canvas coordinates follow OpenCV (pixel centres on integers); continuous workbench coordinates are
-OpenCV's + 0.5 (see :mod:`workbench.camera`).
+OpenCV's + 0.5 (see :mod:`workbench.core.camera`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from workbench.camera import Camera
+from workbench.core.camera import Camera
 
 NEAR = 0.02  # metres: the near clipping plane
 

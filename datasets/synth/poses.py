@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from workbench.camera import Camera, Pose
+from workbench.core.camera import Camera, Pose
 
 from .geometry import wrap_angle
 from .scene import Person, Scene

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from workbench.config import require, require_choice
+from workbench.core.config import require, require_choice
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from workbench.annotations import ObjectAnnotation
-from workbench.boxes import Box
-from workbench.camera import Camera, Pose
+from workbench.core.annotations import ObjectAnnotation
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, Pose
 
 from .effects import apply_effects
 from .geometry import NEAR, clip_near, clip_rect, convex_hull, convex_mask, densify, polygon_area, wrap_angle

@@ -20,9 +20,9 @@ from functools import cached_property
 
 import numpy as np
 
-from workbench.camera import Camera, check_mount_height
-from workbench.config import require
-from workbench.site import Landmark, Site
+from workbench.core.camera import Camera, check_mount_height
+from workbench.core.config import require
+from workbench.core.site import Landmark, Site
 
 from . import textures as tx
 from .geometry import NEAR, Lens, clip_rect, make_lens, segment_distance

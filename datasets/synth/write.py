@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset, ImageAnnotation
-from workbench.camera import Camera, load_camera, save_camera
-from workbench.config import require, require_choice
-from workbench.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, output_folder
-from workbench.site import Site, load_site, save_site
+from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.camera import Camera, load_camera, save_camera
+from workbench.core.config import require, require_choice
+from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, output_folder
+from workbench.core.site import Site, load_site, save_site
 
 from .effects import encode_jpeg, jpeg_quality
 from .poses import Crowd, calibration_captures, path_poses, random_pose
@@ -81,7 +81,7 @@ class _Threads:
 
 
 def _as_site(site: Site | str | Path) -> Site:
-    from workbench.io_utils import check_path_component
+    from workbench.core.io_utils import check_path_component
 
     site = site if isinstance(site, Site) else load_site(site)
     # the site's and the landmarks' names become image file names: checked before anything is written

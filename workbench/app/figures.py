@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .plotting import subplots
-from .site import Site
+from workbench.core.plotting import subplots
+from workbench.core.site import Site
 
 
 def _legend(ax: Any, **kwargs: Any) -> None:

@@ -43,9 +43,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from workbench.boxes import box_iou
-
-from .detections import Detections
+from workbench.core.boxes import box_iou
+from workbench.core.detection.detections import Detections
 
 STRIDES = (8, 16, 32)  # the output maps' strides, in raw-output row order
 REG_MAX = 16  # bins per edge distribution: distances up to 15 strides (a model's config may differ)

@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from .errors import ConfigError, InputError, value_excerpt
+from workbench.core.errors import ConfigError, InputError, value_excerpt
 
 T = TypeVar("T")
 

@@ -26,6 +26,6 @@ written once and no stage has to import another to read it:
 Only the type is imported here: ``workbench.localize`` needs it and nothing that loads OpenCV.
 """
 
-from .detections import DetectedBox, Detections
+from workbench.core.detection.detections import DetectedBox, Detections
 
 __all__ = ["DetectedBox", "Detections"]

@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from workbench.core.errors import InputError
 
 MAX_JSON_DEPTH = 64
 _CONTAINERS = (list, dict)

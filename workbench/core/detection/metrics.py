@@ -24,11 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench.annotations import Dataset
-from workbench.boxes import box_iou, xyxy_to_coco
-
-from .decode import CONF
-from .detections import Detections
+from workbench.core.annotations import Dataset
+from workbench.core.boxes import box_iou, xyxy_to_coco
+from workbench.core.detection.decode import CONF
+from workbench.core.detection.detections import Detections
 
 # --------------------------------------------------------------------------------------------
 # COCO mAP

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from workbench.core.errors import InputError
 
 # Declared sizes above this are refused before decoding (a 100 MP RGB image decodes to 300 MB).
 # LWB_MAX_IMAGE_PIXELS overrides it for the rare user with gigapixel scans.

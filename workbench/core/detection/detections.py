@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from workbench.annotations import ObjectAnnotation
-from workbench.boxes import Box
+from workbench.core.annotations import ObjectAnnotation
+from workbench.core.boxes import Box
 
 NO_CLASS_ID = -1  # a detection known by its class name only (a detections JSON without class_id)
 

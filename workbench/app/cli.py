@@ -13,8 +13,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__
-from .errors import WorkbenchError
+from workbench import __version__
+from workbench.core.errors import WorkbenchError
 
 # Order is the order of the help listing: the pipeline's stages, then the end-to-end jobs.
 _REGISTRARS = (
@@ -22,7 +22,7 @@ _REGISTRARS = (
     "workbench.training.cli",
     "workbench.export.cli",
     "workbench.localize.cli",
-    "workbench.pipeline_cli",
+    "workbench.app.pipeline_cli",
 )
 
 
@@ -75,7 +75,7 @@ def io_paths(args: argparse.Namespace, argv: Sequence[str] = ()) -> tuple[dict[s
 def _workbench_folder(path: Path) -> Path | None:
     """The nearest folder above ``path`` that the workbench wrote (it holds a manifest): a file read
     from a rendered dataset makes that whole dataset an input."""
-    from .io_utils import MANIFEST_NAME
+    from workbench.core.io_utils import MANIFEST_NAME
 
     for folder in Path(os.path.abspath(path)).parents:
         if (folder / MANIFEST_NAME).is_file():
@@ -98,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        from .io_utils import refuse_overwriting_inputs
+        from workbench.core.io_utils import refuse_overwriting_inputs
 
         refuse_overwriting_inputs(*io_paths(args, argv))
         return int(args.func(args) or 0)

@@ -16,12 +16,11 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from workbench.annotations import Dataset
-from workbench.boxes import xyxy_to_voc, xyxy_to_yolo
-from workbench.errors import InputError
-
-from .detections import Detections
-from .letterbox import read_rgb
+from workbench.core.annotations import Dataset
+from workbench.core.boxes import xyxy_to_voc, xyxy_to_yolo
+from workbench.core.detection.detections import Detections
+from workbench.core.detection.letterbox import read_rgb
+from workbench.core.errors import InputError
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -136,7 +135,7 @@ def write_predictions(
     import cv2
     from tqdm import tqdm
 
-    from workbench.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, safe_join
+    from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, safe_join
 
     root, files = list_images(source)
     out = Path(out)
@@ -184,7 +183,7 @@ def _json_entry(path: str, w: int, h: int, det: Detections, classes: Sequence[st
 
 def read_predictions(path: str | Path) -> list[dict[str, Any]]:
     """Read back ``predictions.json``: a list of entries, each with its ``detections``."""
-    from workbench.json_input import read_json
+    from workbench.core.json_input import read_json
 
     data = read_json(path)
     if not isinstance(data, list) or not all(isinstance(e, dict) and isinstance(e.get("detections"), list)

@@ -5,7 +5,7 @@ Pixel convention
 ``fx, fy, cx, cy`` and the distortion ``k1, k2, p1, p2, k3`` in a camera file are exactly what
 OpenCV's ``calibrateCamera`` returns, so a user can paste them in. OpenCV puts pixel centres on
 integer coordinates; the workbench's boxes are continuous (pixel ``i`` covers ``[i, i + 1)``, see
-:mod:`workbench.boxes`). :meth:`Camera.project` therefore returns ``u_cv + 0.5, v_cv + 0.5``, and
+:mod:`workbench.core.boxes`). :meth:`Camera.project` therefore returns ``u_cv + 0.5, v_cv + 0.5``, and
 :meth:`Camera.pixel_rays` takes continuous coordinates.
 
 Frames
@@ -43,12 +43,12 @@ from typing import Any
 
 import numpy as np
 
-from .config import check_keys, dump_yaml, load_yaml_mapping
-from .errors import InputError
-from .images import MAX_IMAGE_PIXELS as IMAGE_PIXEL_LIMIT
-from .io_utils import atomic_write_text
-from .site import Site, resolve_file
-from .units import unit_scale
+from workbench.core.config import check_keys, dump_yaml, load_yaml_mapping
+from workbench.core.errors import InputError
+from workbench.core.images import MAX_IMAGE_PIXELS as IMAGE_PIXEL_LIMIT
+from workbench.core.io_utils import atomic_write_text
+from workbench.core.site import Site, resolve_file
+from workbench.core.units import unit_scale
 
 _CAMERA_KEYS = (
     "name",

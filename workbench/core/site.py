@@ -50,10 +50,10 @@ from typing import Any
 
 import numpy as np
 
-from .config import check_keys, dump_yaml, load_yaml_mapping, suggest
-from .errors import InputError, value_excerpt
-from .io_utils import atomic_write_text, check_path_component
-from .units import unit_scale
+from workbench.core.config import check_keys, dump_yaml, load_yaml_mapping, suggest
+from workbench.core.errors import InputError, value_excerpt
+from workbench.core.io_utils import atomic_write_text, check_path_component
+from workbench.core.units import unit_scale
 
 _LANDMARK_KEYS = (
     "class",
@@ -475,7 +475,7 @@ def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Si
 
 def preset_path(name: str, kind: str) -> Path:
     """The packaged preset file ``<name>.yaml`` of ``kind`` ('site' or 'camera')."""
-    root = resources.files("workbench.presets")
+    root = resources.files("workbench.core.presets")
     candidate = root / f"{kind}-{name}.yaml"
     if not candidate.is_file():
         names = sorted(

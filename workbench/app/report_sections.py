@@ -1,8 +1,8 @@
 """The page ``lwb report`` writes: one function per section, all reading one :class:`ReportContext`.
 
-:func:`workbench.pipeline.run_report` measures (detect, range, localize, compare with the truth) and
+:func:`workbench.app.pipeline.run_report` measures (detect, range, localize, compare with the truth) and
 puts every result in a :class:`ReportContext`; :func:`write_report` lays it out, section by section,
-with :class:`workbench.report.Report`. Nothing here measures: a section only formats and draws what
+with :class:`workbench.app.report.Report`. Nothing here measures: a section only formats and draws what
 the context holds, so a new section is a new function in :data:`SECTIONS`.
 """
 
@@ -17,19 +17,19 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from . import analysis, figures
-from .annotations import Dataset
-from .camera import Camera, Pose
-from .detection import Detections
-from .report import Report
-from .site import Site
+from workbench.app import analysis, figures
+from workbench.app.report import Report
+from workbench.core.annotations import Dataset
+from workbench.core.camera import Camera, Pose
+from workbench.core.detection import Detections
+from workbench.core.site import Site
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from .localize.io import Frame
-    from .localize.ranging import RangingSettings
-    from .pipeline import ReportSettings
+    from workbench.app.pipeline import ReportSettings
+    from workbench.localize.io import Frame
+    from workbench.localize.ranging import RangingSettings
 
 
 @dataclass(frozen=True)
@@ -248,9 +248,9 @@ def _sample_images(records: pd.DataFrame, n: int) -> list[str]:
 def _site_map(ctx: ReportContext, image: str, frame: Frame) -> Figure:
     """One pose drawn like the reference works' figures: every solver's estimate, the range rings and
     region the detector's boxes give, and the primary solver's 95 % ellipse."""
-    from .localize.ranging import observations_from_boxes
-    from .localize.solvers import make_solver
-    from .localize.uncertainty import confidence_ellipse
+    from workbench.localize.ranging import observations_from_boxes
+    from workbench.localize.solvers import make_solver
+    from workbench.localize.uncertainty import confidence_ellipse
 
     site, primary, records = ctx.site, ctx.settings.primary, ctx.runs.records
     recs = records[(records["image"] == image) & (records["source"] == "detector")]

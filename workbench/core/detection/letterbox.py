@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .detections import Detections
+from workbench.core.detection.detections import Detections
 
 PAD_VALUE = 114  # the grey of the padding (Ultralytics' value, so their models' inputs look alike)
 
@@ -138,11 +138,11 @@ def to_rgb_uint8(image: NDArray, *, source: str | None = None) -> NDArray[np.uin
 
 def read_rgb(path: str, *, source: str | None = None) -> NDArray[np.uint8]:
     """Read an image file as RGB uint8, whatever its mode; raise ``InputError`` if it cannot be read."""
-    from workbench.errors import InputError
+    from workbench.core.errors import InputError
 
     # IMREAD_COLOR applies the EXIF orientation (as annotation tools display the image) and turns
     # grayscale, 16-bit and alpha images into 8-bit BGR.
-    from workbench.images import read_bgr
+    from workbench.core.images import read_bgr
 
     try:  # regular files only, the size checked from the header before decoding
         image = read_bgr(path)

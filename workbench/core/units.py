@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .errors import InputError
+from workbench.core.errors import InputError
 
 METRES_PER_UNIT: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
 

@@ -100,7 +100,7 @@ class InputError(WorkbenchError, ValueError):
     >>> raise InputError("must be positive", file="site.yaml", field="landmarks[2].height", value=-1)
     Traceback (most recent call last):
     ...
-    workbench.errors.InputError: site.yaml: landmarks[2].height: must be positive. Got -1 instead.
+    workbench.core.errors.InputError: site.yaml: landmarks[2].height: must be positive. Got -1 instead.
     """
 
     def __init__(

@@ -1,5 +1,5 @@
-"""``lwb demo`` and ``lwb report``: the end-to-end jobs (one pipeline, see workbench.pipeline and
-workbench.demo)."""
+"""``lwb demo`` and ``lwb report``: the end-to-end jobs (one pipeline, see workbench.app.pipeline and
+workbench.app.demo)."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .pipeline import ReportSettings, print_headline, run_report
+    from workbench.app.pipeline import ReportSettings, print_headline, run_report
 
     settings = ReportSettings(
         model=args.model,
@@ -77,8 +77,8 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .demo import DemoSettings, run_demo
-    from .pipeline import print_headline
+    from workbench.app.demo import DemoSettings, run_demo
+    from workbench.app.pipeline import print_headline
 
     settings = DemoSettings(
         out=args.out,

@@ -1,6 +1,6 @@
 """The one annotation model every stage shares: objects, image annotations and datasets.
 
-Boxes are always :class:`workbench.boxes.Box` (absolute pixel xyxy, continuous 0-based); readers and
+Boxes are always :class:`workbench.core.boxes.Box` (absolute pixel xyxy, continuous 0-based); readers and
 writers in :mod:`workbench.datasets` convert at the boundary. Class order is explicit: a dataset's
 ``classes`` tuple is the order of class ids, and nothing reorders it silently.
 """
@@ -13,7 +13,7 @@ from pathlib import Path, PurePosixPath
 from types import MappingProxyType
 from typing import Any
 
-from .boxes import Box
+from workbench.core.boxes import Box
 
 
 def _freeze(mapping: Mapping[str, Any] | None) -> Mapping[str, Any]:

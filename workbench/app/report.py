@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .io_utils import atomic_open, atomic_write_text
+from workbench.core.io_utils import atomic_open, atomic_write_text
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -1,9 +1,9 @@
 """The end-to-end job: boxes -> ranges -> poses, measured against ground truth, written as a report.
 
 There is one pipeline: ``lwb report`` runs :func:`run_report` on a user's recordings, and ``lwb demo``
-(:mod:`workbench.demo`) prepares the built-in synthetic ward (render, check, train, export, calibrate)
+(:mod:`workbench.app.demo`) prepares the built-in synthetic ward (render, check, train, export, calibrate)
 and then calls the very same :func:`run_report`. :func:`run_report` measures; the page it writes is laid
-out, one function per section, by :mod:`workbench.report_sections`.
+out, one function per section, by :mod:`workbench.app.report_sections`.
 """
 
 from __future__ import annotations
@@ -16,18 +16,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import analysis
-from .annotations import Dataset
-from .camera import Camera, load_camera
-from .config import require, require_choice
-from .detection import Detections
-from .errors import InputError
-from .io_utils import check_output_folder, output_folder, published_path
-from .report_sections import ReportContext, write_report
-from .site import Site, load_site
+from workbench.app import analysis
+from workbench.app.report_sections import ReportContext, write_report
+from workbench.core.annotations import Dataset
+from workbench.core.camera import Camera, load_camera
+from workbench.core.config import require, require_choice
+from workbench.core.detection import Detections
+from workbench.core.errors import InputError
+from workbench.core.io_utils import check_output_folder, output_folder, published_path
+from workbench.core.site import Site, load_site
 
 if TYPE_CHECKING:
-    from .localize.ranging import RangingSettings
+    from workbench.localize.ranging import RangingSettings
 
 
 @dataclass(frozen=True)
@@ -135,7 +135,7 @@ def _dataset_and_detections(
     model_classes: Sequence[str] | None,
 ) -> tuple[Dataset, list[Detections]]:
     """The truth dataset and one detections per image, their ids remapped to index ``ds.classes``."""
-    from .datasets.io import load_dataset
+    from workbench.datasets.io import load_dataset
 
     if detections is None:
         probe = _model_classes(s.model)
@@ -153,7 +153,7 @@ def _measure(
     s: ReportSettings, site: Site, camera: Camera, ds: Dataset, detections: list[Detections], names: list[str]
 ) -> ReportContext:
     """Every measurement the report shows, against the truth poses of ``s.truth``."""
-    from .detection.metrics import evaluate_detections
+    from workbench.core.detection.metrics import evaluate_detections
 
     truth = analysis.read_truth_poses(str(s.truth), site)
     missing = [im.path for im in ds.images if analysis.image_key(im.path) not in truth]
@@ -213,8 +213,8 @@ def _attach_images(ds: Dataset, images: Path | None) -> Dataset:
 
 def detect(model: Path, dataset: Dataset, *, progress: bool) -> tuple[list[Detections], tuple[str, ...]]:
     """Run the model on every image (ONNX through onnxruntime, no torch; a checkpoint through torch)."""
-    from .detection.predictions import predict_dataset
-    from .export.loader import load_detector
+    from workbench.core.detection.predictions import predict_dataset
+    from workbench.export.loader import load_detector
 
     detector = load_detector(model)
     return predict_dataset(detector, dataset, progress=progress), tuple(detector.classes)
@@ -222,7 +222,7 @@ def detect(model: Path, dataset: Dataset, *, progress: bool) -> tuple[list[Detec
 
 def detector_ranging(s: ReportSettings) -> RangingSettings:
     """Ranging settings for the detector's boxes: the gating defaults plus its noise model."""
-    from .localize.ranging import RangingSettings
+    from workbench.localize.ranging import RangingSettings
 
     return RangingSettings(
         unknown_classes="gate",
@@ -235,20 +235,20 @@ def detector_ranging(s: ReportSettings) -> RangingSettings:
 
 
 def _solvers(spec: str) -> list[str]:
-    from .localize.batch import solver_names
+    from workbench.localize.batch import solver_names
 
     return solver_names(spec)
 
 
 def _model_classes(model: Path) -> tuple[str, ...]:
-    from .export.loader import load_detector
+    from workbench.export.loader import load_detector
 
     return tuple(load_detector(model).classes)
 
 
 def _write_tables(out: Path, runs: analysis.PoseRuns, metrics: dict[str, Any]) -> None:
     """The whole pose and range tables (the page shows summaries) and the detector's metrics."""
-    from .io_utils import atomic_open, atomic_write_json
+    from workbench.core.io_utils import atomic_open, atomic_write_json
 
     for name, frame in (("poses_all", runs.records), ("ranges_all", runs.ranges)):
         with atomic_open(Path(out) / f"{name}.csv", "w") as fh:
