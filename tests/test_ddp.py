@@ -12,6 +12,8 @@ from test_train import make_rect_dataset
 
 from workbench.training.checkpoint import load_checkpoint
 
+pytestmark = pytest.mark.slow  # every test here trains, exports or runs processes
+
 
 @pytest.mark.slow
 def test_two_cpu_processes_train_and_write_one_checkpoint(tmp_path):

@@ -126,6 +126,7 @@ def trained(tmp_path_factory):
     return Path(result["best"]), data, root
 
 
+@pytest.mark.slow
 def test_torch_detector_matches_evaluate(trained):
     from workbench.training.checkpoint import load_checkpoint
     from workbench.training.evaluate import evaluate
@@ -142,6 +143,7 @@ def test_torch_detector_matches_evaluate(trained):
     assert stored == pytest.approx(m2["summary"]["map50_95"], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_val_and_predict_commands(trained, tmp_path, capsys):
     from workbench.app.cli import main
 

@@ -22,6 +22,8 @@ from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotatio
 from workbench.core.boxes import Box
 from workbench.core.errors import ConfigError, InputError
 
+pytestmark = pytest.mark.slow  # every test here trains, exports or runs processes
+
 IMGSZ = 64
 
 

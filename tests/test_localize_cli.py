@@ -98,6 +98,7 @@ def test_localize_from_detections_end_to_end(tmp_path, capsys):
                        < 0.1 for r in tri)
 
 
+@pytest.mark.slow
 def test_inches_in_inches_out_with_the_lab_room(tmp_path, capsys):
     site = load_site("lab-room")
     entries, poses = _scene(site, WIDE, 10, seed=3)
@@ -359,6 +360,7 @@ def test_bad_flags_are_one_line_errors_in_site_units(tmp_path, capsys, extra, ma
     assert re.search(match, capsys.readouterr().err)
 
 
+@pytest.mark.slow
 def test_localize_never_imports_torch(tmp_path, without_torch):
     """Where torch cannot be imported: every localize module, a solve from a detections JSON, and
     --model with a real exported ONNX file (an untrained detector: the path matters, not the boxes)."""
@@ -393,6 +395,7 @@ def test_localize_never_imports_torch(tmp_path, without_torch):
     assert sorted({r["image"] for r in rows}) == ["f0.png", "f1.png"] and len(rows) == 2 * 6
 
 
+@pytest.mark.slow
 def test_truncated_flag_fits_or_gates_boxes_cut_at_the_side(tmp_path):
     site, narrow = _tiny_site(), Camera("narrow", 640, 480, 420.0, 420.0, 319.5, 239.5, mount_height=1.0)
     _files(tmp_path, site, narrow, n=30, seed=3)

@@ -269,6 +269,7 @@ def test_ciou_and_dfl_reach_their_optimum():
     assert torch.allclose(expected, target.clamp(max=14.99), atol=0.02)
 
 
+@pytest.mark.slow
 def test_loss_falls_when_overfitting_one_batch():
     from workbench.training.loss import DetectionLoss
 

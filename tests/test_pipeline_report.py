@@ -49,6 +49,7 @@ def _fake_detections(ds, rng):
     return dets
 
 
+@pytest.mark.slow
 def test_report_structure(ward_eval, tmp_path):
     from workbench.core.site import load_site
     from workbench.datasets.io import load_dataset

@@ -10,6 +10,8 @@ import pytest
 from test_export import IMGSZ, rgb_images, save_tiny_checkpoint, seeded_model, write_voc
 from test_train import RECT_CLASSES, make_rect_dataset
 
+pytestmark = pytest.mark.slow  # every test here trains, exports or runs processes
+
 
 @pytest.fixture(scope="module")
 def fp32(tmp_path_factory):

@@ -36,6 +36,7 @@ def models(tmp_path_factory):
     return model, out
 
 
+@pytest.mark.slow
 def test_runtime_never_imports_torch(models, without_torch):
     """The detection contract and the ONNX detector run where torch cannot even be imported."""
     _, p = models

@@ -122,6 +122,7 @@ def test_overwrite_refuses_a_folder_holding_files_it_did_not_write(command, tmp_
     assert all(f.read_text() == "mine" for f in mine)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", sorted(OVERWRITE_CASES))
 def test_overwrite_replaces_an_earlier_output_exactly(command, tmp_path, ds, capsys):
     from workbench.app.cli import main

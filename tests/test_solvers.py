@@ -354,6 +354,7 @@ def test_observation_validation_and_arrays():
     assert observations_to_arrays([])["landmarks"].shape == (0, 2)
 
 
+@pytest.mark.slow
 def test_localize_never_imports_torch(without_torch):
     without_torch("import workbench.localize.solvers, workbench.localize.uncertainty, "
                   "workbench.localize.region")

@@ -269,6 +269,7 @@ def test_write_split_refuses_output_inside_source_and_unsplit_images(tmp_path: P
         write_split(unsplit, tmp_path / "out")
 
 
+@pytest.mark.slow
 @pytest.mark.realdata
 def test_raccoon_duplicates_stay_together_and_bccd_classes_reach_every_split(realdata: Path) -> None:
     from workbench.datasets.io import load_dataset

@@ -95,6 +95,7 @@ def test_empty_dataset_stats_and_files(tmp_path: Path) -> None:
     write_stats(no_boxes, tmp_path / "nb")
 
 
+@pytest.mark.slow
 def test_write_stats_files(tiny: Dataset, tmp_path: Path) -> None:
     stats = compute_stats(tiny, near_duplicates=[["a.jpg", "b.jpg"]])
     names = {p.name for p in write_stats(stats, tmp_path)}
@@ -180,6 +181,7 @@ def test_cli_default_distance_is_dedups() -> None:
     assert cli_stats.DEFAULT_MAX_DISTANCE == dedup.DEFAULT_MAX_DISTANCE
 
 
+@pytest.mark.slow
 def test_lwb_stats_prints_and_writes(bccd_subset: Path, tmp_path: Path,
                                      capsys: pytest.CaptureFixture) -> None:
     assert main(["stats", str(bccd_subset), "--out", str(tmp_path / "st"), "-q"]) == 0

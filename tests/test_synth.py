@@ -290,6 +290,7 @@ def test_cli_synth(site, camera, tmp_path, capsys):
     assert json.loads((cal / "manifest.json").read_text())["distances_in"] == [60.0, 70.0, 80.0]
 
 
+@pytest.mark.slow
 def test_overwrite_leaves_no_stale_images(tmp_path):
     from workbench.datasets.io import load_dataset
     from workbench.datasets.synth import render_dataset

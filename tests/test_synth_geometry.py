@@ -216,6 +216,7 @@ def test_a_camera_above_the_ceiling_is_refused():
 @pytest.mark.parametrize(
     ("name", "camera"), [("ward", "robot-cam"), ("lab-room", "robot-cam"), ("lab-room", "phone-cam")]
 )
+@pytest.mark.slow
 def test_random_views_annotate_every_landmark_of_the_presets(name, camera):
     # a landmark the cameras can never frame (a low table in the middle of a small room, seen from
     # chest height) would be a class without training boxes

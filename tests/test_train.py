@@ -22,6 +22,8 @@ from workbench.core.boxes import Box
 from workbench.core.config import from_mapping
 from workbench.core.errors import ConfigError, InputError
 
+pytestmark = pytest.mark.slow  # every test here trains, exports or runs processes
+
 RECT_CLASSES = ("red", "green", "blue")
 RECT_COLOURS = {"red": (220, 40, 40), "green": (40, 200, 60), "blue": (40, 60, 220)}
 
