@@ -27,6 +27,11 @@ from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
 from workbench.core.errors import InputError
 from workbench.core.site import Site
+from workbench.localize.batch import localize_frames, make_solvers, solve
+from workbench.localize.evaluate import read_truth
+from workbench.localize.io import Frame
+from workbench.localize.observations import simulate_observations
+from workbench.localize.ranging import RangingSettings
 
 SOURCES = ("true", "gt_boxes", "detector")
 
@@ -38,7 +43,6 @@ def image_key(path: str) -> str:
 
 def read_truth_poses(path: str, site: Site) -> dict[str, Pose]:
     """Truth poses (CSV ``image, x, y[, heading_deg]`` in the site's units) -> metres/radians by image key."""
-    from workbench.localize.evaluate import read_truth
 
     out: dict[str, Pose] = {}
     for image, row in read_truth(path).items():
@@ -67,7 +71,6 @@ def remap_detections(
 
 def frames(dataset: Dataset, detections: Sequence[Detections] | None = None) -> list:
     """One localize Frame per image: the detections (ids index ``dataset.classes``) or the truth boxes."""
-    from workbench.localize.io import Frame
 
     out = []
     for i, im in enumerate(dataset.images):
@@ -81,7 +84,6 @@ def frames(dataset: Dataset, detections: Sequence[Detections] | None = None) -> 
 
 def true_observations(pose: Pose, site: Site, camera: Camera, names: Sequence[str]) -> list:
     """Noise-free observations of ``names`` from ``pose``: exact ranges and bearings (geometry only)."""
-    from workbench.localize.observations import simulate_observations
 
     names = [n for n in dict.fromkeys(names) if n in site.classes]
     if not names:
@@ -156,8 +158,6 @@ def run_solvers(
     ``ranging`` ranges the truth boxes, ``detector_ranging`` (default: the same) the detector's, whose
     noise model (``sigma_h_rel``...) differs.
     """
-    from workbench.localize.batch import localize_frames, make_solvers, solve
-    from workbench.localize.ranging import RangingSettings
 
     settings = ranging or RangingSettings(unknown_classes="gate")
     rows: list[dict[str, Any]] = []
@@ -340,8 +340,6 @@ def ranging_comparison(dataset: Dataset, truth: dict[str, Pose], site: Site, cam
     """Per landmark: range MAPE (%) from truth boxes with the intrinsic focal length (projective and
     reference pinhole models), and with the reference works' per-landmark calibration if the camera
     file has one."""
-    from workbench.localize.batch import localize_frames
-    from workbench.localize.ranging import RangingSettings
 
     base = RangingSettings(unknown_classes="gate")
     variants = {

@@ -16,10 +16,21 @@ from typing import Any
 
 from workbench.app import analysis
 from workbench.app.pipeline import ReportResult, ReportSettings, json_safe, run_report
-from workbench.core.camera import Camera, load_camera
+from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
+from workbench.core.detection.metrics import box_error_rows
+from workbench.core.detection.predictions import detections_from_json, read_predictions, write_predictions
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_json
 from workbench.core.site import Site, load_site
+from workbench.datasets.io import load_dataset
+from workbench.datasets.split import split_dataset, write_split
+from workbench.datasets.stats import compute_stats, write_stats
+from workbench.datasets.synth import render_calibration, render_dataset
+from workbench.datasets.validate import validate, write_json
+from workbench.export.loader import load_detector
+from workbench.export.onnx_export import ExportSettings, run_export
+from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
 
 
 @dataclass(frozen=True)
@@ -92,7 +103,6 @@ def run_demo(s: DemoSettings) -> ReportResult:
     st.next("export to ONNX, with the parity check")
     onnx_path, export_report = _export(best, out / "model.onnx")
     st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
-    from workbench.export.loader import load_detector
 
     detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
     _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out)
@@ -127,7 +137,6 @@ def _render(site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_ev
 
     The evaluation poses are rendered with another seed: poses the detector was not trained on.
     """
-    from workbench.datasets.synth import render_calibration, render_dataset
 
     data = render_dataset(
         site, camera, out / "data", n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True
@@ -147,10 +156,6 @@ def _render(site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_ev
 
 
 def _check_and_split(src: Path, out: Path, seed: int) -> Path:
-    from workbench.datasets.io import load_dataset
-    from workbench.datasets.split import split_dataset, write_split
-    from workbench.datasets.stats import compute_stats, write_stats
-    from workbench.datasets.validate import validate, write_json
 
     report = validate(src)
     write_json(report, out / "validation.json")
@@ -194,7 +199,6 @@ def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> Path:
 
 
 def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
-    from workbench.export.onnx_export import ExportSettings, run_export
 
     report = run_export(ExportSettings(model=str(checkpoint), out=str(out)))
     for line in report.get("parity", {}).get("lines", ["parity: not run"]):
@@ -204,8 +208,6 @@ def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
 
 def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[str, ...]]:
     """Predictions as ``lwb predict`` writes them (JSON, VOC, YOLO, drawn images), in dataset order."""
-    from workbench.core.detection.predictions import detections_from_json, read_predictions, write_predictions
-    from workbench.datasets.io import load_dataset
 
     ds = load_dataset(voc, classes=list(detector.classes))
     images = {ds.image_path(im).parent for im in ds.images}
@@ -219,8 +221,6 @@ def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[
 
 def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
     """The detector's box noise model, fitted on the validation split (never on the evaluation poses)."""
-    from workbench.core.detection.metrics import box_error_rows
-    from workbench.datasets.io import load_dataset
 
     val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")
     detections = [detector.predict(val.image_path(im)) for im in val.images]
@@ -234,9 +234,6 @@ def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
 
 
 def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, out: Path) -> Path:
-    from workbench.core.camera import save_camera
-    from workbench.datasets.io import load_dataset
-    from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
 
     ds = load_dataset(captures, classes=list(site.classes))
     caps = captures_from_dataset(ds, site, camera, distances=read_distances_csv(distances_csv, site))
@@ -251,7 +248,6 @@ def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, 
 
 
 def _write_demo_summary(out: Path, timings: dict[str, float], result: ReportResult, export: dict) -> None:
-    from workbench.core.io_utils import atomic_write_json
 
     atomic_write_json(
         out / "demo_summary.json",

@@ -22,9 +22,21 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
 from workbench.core.config import require, require_choice
 from workbench.core.detection import Detections
+from workbench.core.detection.metrics import evaluate_detections
+from workbench.core.detection.predictions import predict_dataset
 from workbench.core.errors import InputError
-from workbench.core.io_utils import check_output_folder, output_folder, published_path
+from workbench.core.io_utils import (
+    atomic_open,
+    atomic_write_json,
+    check_output_folder,
+    output_folder,
+    published_path,
+)
 from workbench.core.site import Site, load_site
+from workbench.datasets.io import load_dataset
+from workbench.export.loader import load_detector
+from workbench.localize.batch import solver_names
+from workbench.localize.ranging import RangingSettings
 
 if TYPE_CHECKING:
     from workbench.localize.ranging import RangingSettings
@@ -135,7 +147,6 @@ def _dataset_and_detections(
     model_classes: Sequence[str] | None,
 ) -> tuple[Dataset, list[Detections]]:
     """The truth dataset and one detections per image, their ids remapped to index ``ds.classes``."""
-    from workbench.datasets.io import load_dataset
 
     if detections is None:
         probe = _model_classes(s.model)
@@ -153,7 +164,6 @@ def _measure(
     s: ReportSettings, site: Site, camera: Camera, ds: Dataset, detections: list[Detections], names: list[str]
 ) -> ReportContext:
     """Every measurement the report shows, against the truth poses of ``s.truth``."""
-    from workbench.core.detection.metrics import evaluate_detections
 
     truth = analysis.read_truth_poses(str(s.truth), site)
     missing = [im.path for im in ds.images if analysis.image_key(im.path) not in truth]
@@ -213,8 +223,6 @@ def _attach_images(ds: Dataset, images: Path | None) -> Dataset:
 
 def detect(model: Path, dataset: Dataset, *, progress: bool) -> tuple[list[Detections], tuple[str, ...]]:
     """Run the model on every image (ONNX through onnxruntime, no torch; a checkpoint through torch)."""
-    from workbench.core.detection.predictions import predict_dataset
-    from workbench.export.loader import load_detector
 
     detector = load_detector(model)
     return predict_dataset(detector, dataset, progress=progress), tuple(detector.classes)
@@ -222,7 +230,6 @@ def detect(model: Path, dataset: Dataset, *, progress: bool) -> tuple[list[Detec
 
 def detector_ranging(s: ReportSettings) -> RangingSettings:
     """Ranging settings for the detector's boxes: the gating defaults plus its noise model."""
-    from workbench.localize.ranging import RangingSettings
 
     return RangingSettings(
         unknown_classes="gate",
@@ -235,20 +242,17 @@ def detector_ranging(s: ReportSettings) -> RangingSettings:
 
 
 def _solvers(spec: str) -> list[str]:
-    from workbench.localize.batch import solver_names
 
     return solver_names(spec)
 
 
 def _model_classes(model: Path) -> tuple[str, ...]:
-    from workbench.export.loader import load_detector
 
     return tuple(load_detector(model).classes)
 
 
 def _write_tables(out: Path, runs: analysis.PoseRuns, metrics: dict[str, Any]) -> None:
     """The whole pose and range tables (the page shows summaries) and the detector's metrics."""
-    from workbench.core.io_utils import atomic_open, atomic_write_json
 
     for name, frame in (("poses_all", runs.records), ("ranges_all", runs.ranges)):
         with atomic_open(Path(out) / f"{name}.csv", "w") as fh:

@@ -23,6 +23,9 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
 from workbench.core.site import Site
+from workbench.localize.ranging import observations_from_boxes
+from workbench.localize.solvers import make_solver
+from workbench.localize.uncertainty import confidence_ellipse
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -248,9 +251,6 @@ def _sample_images(records: pd.DataFrame, n: int) -> list[str]:
 def _site_map(ctx: ReportContext, image: str, frame: Frame) -> Figure:
     """One pose drawn like the reference works' figures: every solver's estimate, the range rings and
     region the detector's boxes give, and the primary solver's 95 % ellipse."""
-    from workbench.localize.ranging import observations_from_boxes
-    from workbench.localize.solvers import make_solver
-    from workbench.localize.uncertainty import confidence_ellipse
 
     site, primary, records = ctx.site, ctx.settings.primary, ctx.runs.records
     recs = records[(records["image"] == image) & (records["source"] == "detector")]
