@@ -34,7 +34,6 @@ import copy
 import hashlib
 import importlib.util
 import json
-import math
 import random
 import sys
 import threading
@@ -246,21 +245,10 @@ def derive_seed(seed: int, *keys: int) -> int:
 
 def _jsonable(value: Any) -> Any:
     """Recorded transform parameters as plain JSON (large arrays summarised, non-finite as strings)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        if value.size > _ARRAY_LIMIT:
-            return {"array_shape": list(value.shape), "dtype": str(value.dtype)}
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return _jsonable(value.item())
-    if isinstance(value, float):
-        return value if math.isfinite(value) else str(value)
-    if value is None or isinstance(value, bool | int | str):
-        return value
-    return getattr(value, "value", None) if hasattr(value, "value") else repr(value)
+    from workbench.core.io_utils import json_safe
+
+    return json_safe(value, nonfinite="text", max_array=_ARRAY_LIMIT,
+                     other=lambda v: getattr(v, "value", None) if hasattr(v, "value") else repr(v))
 
 
 def _border_sides(boxes: np.ndarray, width: float, height: float) -> np.ndarray:
@@ -508,12 +496,11 @@ class Augmenter:
 # --- images ------------------------------------------------------------------------------------
 
 def read_image_rgb(path: str | Path) -> np.ndarray:
-    """An image file as (H, W, 3) uint8 RGB (grayscale expanded; EXIF orientation applied by OpenCV)."""
-    import cv2
+    """An image file as (H, W, 3) uint8 RGB: the detector's own reader, so that an augmented copy
+    is made from exactly the pixels training and prediction see."""
+    from workbench.core.detection.letterbox import read_rgb
 
-    from workbench.core.images import read_bgr
-
-    return cv2.cvtColor(read_bgr(path), cv2.COLOR_BGR2RGB)
+    return read_rgb(str(path))
 
 
 def encode_image_rgb(image: np.ndarray, suffix: str, *, jpeg_quality: int = 95) -> bytes:

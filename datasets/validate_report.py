@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import os
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+from workbench.core.io_utils import json_safe as _json_safe
 
 from .findings import CODES, Finding, Severity
 
@@ -16,7 +17,7 @@ SEVERITY_ORDER = {Severity.FATAL: 0, Severity.WARNING: 1, Severity.INFO: 2}
 
 def json_safe(record: dict[str, Any]) -> dict[str, Any]:
     # NaN/inf are findings' values, and strict JSON cannot hold them: write them as text
-    return {k: (repr(v) if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
+    return _json_safe(record, nonfinite="text")
 
 
 # --- output ------------------------------------------------------------------------------------

@@ -568,12 +568,6 @@ def _int8(
 
 
 def _json_safe(v: Any) -> Any:
-    if isinstance(v, float):
-        return None if not np.isfinite(v) else v
-    if isinstance(v, dict):
-        return {str(k): _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    if isinstance(v, np.generic):
-        return _json_safe(v.item())
-    return v
+    from workbench.core.io_utils import json_safe
+
+    return json_safe(v)

@@ -165,20 +165,15 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
 
 
 def _write_pose_evaluation(ev: Any, out: Path) -> None:
-    import math
 
-    from workbench.core.io_utils import atomic_write_json
+    from workbench.core.io_utils import atomic_write_json, json_safe
 
     from .evaluate import METRIC_COLUMNS, plot_error_cdf
     from .io import write_csv
 
-    def clean(v: Any) -> Any:
-        return None if isinstance(v, float) and not math.isfinite(v) else v
-
-    atomic_write_json(out / "pose_metrics.json", {
-        "metrics": [{k: clean(v) for k, v in m.items()} for m in ev.metrics],
-        "range_mape_pct": ev.range_mape_pct, "n_ranges": ev.n_ranges, "unmatched": ev.unmatched,
-        "units": ev.units or None})
+    atomic_write_json(out / "pose_metrics.json", json_safe({
+        "metrics": ev.metrics, "range_mape_pct": ev.range_mape_pct, "n_ranges": ev.n_ranges,
+        "unmatched": ev.unmatched, "units": ev.units or None}))
     write_csv(out / "pose_metrics.csv", ev.metrics, METRIC_COLUMNS)
     write_csv(out / "pose_errors.csv", ev.errors, ("image", "solver", "status", "error", "heading_error_deg"))
     plot_error_cdf(ev, out / "pose_error_cdf.png")

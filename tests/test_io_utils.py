@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import stat
 
+import numpy as np
 import pytest
 
 from workbench.core.errors import InputError
@@ -39,3 +40,36 @@ def test_safe_join_refuses_escapes(tmp_path, bad):
 @pytest.mark.parametrize("good", ["x.jpg", "a/b/x.jpg", "a/./x.jpg"])
 def test_safe_join_accepts_inside(tmp_path, good):
     assert tmp_path.resolve() in safe_join(tmp_path, good).parents
+
+
+@pytest.mark.parametrize(
+    ("value", "nonfinite", "expected"),
+    [
+        ({}, "null", {}),
+        ([], "text", []),
+        ({"a": float("nan"), 2: [float("inf"), -float("inf"), 1.5]}, "null",
+         {"a": None, "2": [None, None, 1.5]}),
+        ({"a": float("nan"), "b": (float("inf"),)}, "text", {"a": "nan", "b": ["inf"]}),
+        ([np.float32(0.5), np.int64(3), np.array([1, 2]), np.bool_(True)], "null", [0.5, 3, [1, 2], True]),
+        ([np.float64("nan")], "text", ["nan"]),
+        ({"x": None, "y": "s", "z": True}, "null", {"x": None, "y": "s", "z": True}),
+    ],
+)
+def test_json_safe_gives_strict_json(value, nonfinite, expected):
+    import json
+
+    from workbench.core.io_utils import json_safe
+
+    out = json_safe(value, nonfinite=nonfinite)
+    assert out == expected
+    json.dumps(out, allow_nan=False)
+
+
+def test_json_safe_summarises_large_arrays_and_maps_other_objects():
+    from workbench.core.io_utils import json_safe
+
+    summary = {"a": {"array_shape": [10, 10], "dtype": "float64"}}
+    assert json_safe({"a": np.zeros((10, 10))}, max_array=64) == summary
+    assert json_safe([object], other=lambda v: "obj") == ["obj"]
+    with pytest.raises(ValueError, match=r"nonfinite must be 'null' or 'text'\. Got 'zero' instead\."):
+        json_safe(1.0, nonfinite="zero")

@@ -4,6 +4,7 @@ imports the installed ``workbench`` only, never the stage folders under their ba
 from __future__ import annotations
 
 import importlib.util
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -44,8 +45,12 @@ def test_the_workbench_stages_are_the_installed_ones():
 
 @pytest.mark.slow
 def test_a_wheel_built_from_the_tree_holds_every_package_folder(tmp_path):
+    # built from a copy: setuptools writes build/ and *.egg-info into the tree it builds
+    tree = tmp_path / "tree"
+    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "data",
+                                                            "__pycache__", ".*_cache", "demo_out", "runs"))
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(tmp_path), str(ROOT)], check=True, capture_output=True, timeout=300)
+                    "-w", str(tmp_path), str(tree)], check=True, capture_output=True, timeout=300)
     (wheel,) = tmp_path.glob("*.whl")
     with zipfile.ZipFile(wheel) as zf:
         packaged = {str(Path(n).parent).replace("/", ".") for n in zf.namelist() if n.endswith("__init__.py")}

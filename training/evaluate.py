@@ -98,13 +98,9 @@ def format_table(metrics: dict[str, Any]) -> str:
 
 
 def _json_safe(v: Any) -> Any:
-    if isinstance(v, float):
-        return None if math.isnan(v) or math.isinf(v) else v
-    if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    return v
+    from workbench.core.io_utils import json_safe
+
+    return json_safe(v)
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:

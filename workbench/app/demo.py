@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from workbench.app import analysis
-from workbench.app.pipeline import ReportResult, ReportSettings, json_safe, run_report
+from workbench.app.pipeline import ReportResult, ReportSettings, run_report
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
 from workbench.core.detection.metrics import box_error_rows
 from workbench.core.detection.predictions import detections_from_json, read_predictions, write_predictions
 from workbench.core.errors import InputError
-from workbench.core.io_utils import atomic_write_json
+from workbench.core.io_utils import atomic_write_json, json_safe
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.datasets.split import split_dataset, write_split

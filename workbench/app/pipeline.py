@@ -8,13 +8,10 @@ out, one function per section, by :mod:`workbench.app.report_sections`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import numpy as np
 
 from workbench.app import analysis
 from workbench.app.report_sections import ReportContext, write_report
@@ -29,6 +26,7 @@ from workbench.core.io_utils import (
     atomic_open,
     atomic_write_json,
     check_output_folder,
+    json_safe,
     output_folder,
     published_path,
 )
@@ -260,19 +258,6 @@ def _write_tables(out: Path, runs: analysis.PoseRuns, metrics: dict[str, Any]) -
     atomic_write_json(
         Path(out) / "detector_metrics.json", json_safe({k: v for k, v in metrics.items() if k != "box_rows"})
     )
-
-
-def json_safe(v: Any) -> Any:
-    """``v`` as strict JSON takes it: string keys, plain numbers, NaN and infinities as None."""
-    if isinstance(v, dict):
-        return {str(k): json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [json_safe(x) for x in v]
-    if isinstance(v, float | np.floating):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
 
 
 def print_headline(result: ReportResult) -> None:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
@@ -67,6 +68,36 @@ def atomic_write_text(path: str | Path, text: str, *, make_parents: bool = True)
 def atomic_write_bytes(path: str | Path, data: bytes, *, make_parents: bool = True) -> None:
     with atomic_open(path, "wb", make_parents=make_parents) as fh:
         fh.write(data)
+
+
+def json_safe(value: Any, *, nonfinite: str = "null", max_array: int | None = None,
+              other: Callable[[Any], Any] | None = None) -> Any:
+    """``value`` as strict JSON takes it: string keys, lists, plain numbers (numpy's included).
+
+    NaN and the infinities have no JSON form: ``nonfinite="null"`` writes them as ``null`` (a metric
+    that could not be computed), ``"text"`` as ``"nan"``/``"inf"`` (a value a finding reports, which
+    the reader must see as it was). Arrays longer than ``max_array`` are summarised by shape and dtype.
+    ``other`` turns any other object (an enum, a callable) into JSON; by default it is kept as is.
+    """
+    if nonfinite not in ("null", "text"):
+        raise ValueError(f"nonfinite must be 'null' or 'text'. Got {nonfinite!r} instead.")
+    return _json_safe(value, nonfinite, max_array, other)
+
+
+def _json_safe(v: Any, nonfinite: str, max_array: int | None, other: Callable[[Any], Any] | None) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _json_safe(x, nonfinite, max_array, other) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x, nonfinite, max_array, other) for x in v]
+    if hasattr(v, "dtype") and hasattr(v, "tolist"):  # numpy, without importing it for plain data
+        if getattr(v, "ndim", 0) and max_array is not None and v.size > max_array:
+            return {"array_shape": list(v.shape), "dtype": str(v.dtype)}
+        return _json_safe(v.tolist(), nonfinite, max_array, other)
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if nonfinite == "null" else str(v)
+    if v is None or isinstance(v, bool | int | float | str) or other is None:
+        return v
+    return other(v)
 
 
 def atomic_write_json(path: str | Path, obj: Any, *, make_parents: bool = True) -> None:
