@@ -65,12 +65,27 @@ _MODE_NAMES = {
 class ValidateSettings:
     """How strict :func:`validate` is.
 
-    ``unique_classes``: True when every class is a unique site landmark (at most one per image), or
-    the names of the unique ones. ``duplicate_iou``: two boxes of one class with at least this IoU
-    are duplicates. ``min_box_size``: boxes narrower or lower than this (px) are tiny.
-    ``workers``: threads for full decoding (0 = one per CPU, at most 8). ``follow_symlinks``: an
-    image that is a link leading outside the dataset is read when it is an image by its content
-    (``image_symlink``, info); False refuses it (``field_invalid``), as before links were followed.
+    Parameters
+    ----------
+    unique_classes : bool or tuple of str, default=False
+        True when every class is a unique site landmark (at most one per image), or the names of the
+        unique ones; a repeat is a fatal ``unique_class_repeated`` finding. False, since an ordinary
+        dataset may show several objects of a class in one image.
+    decode_images : bool, default=False
+        Decode every image in full, on ``workers`` threads: slow, but it also finds corrupt data in
+        complete files and truncated PNGs. False reads headers only, and the last 4 KB of each JPEG
+        (see the module docstring). benchmarks/import_speed.py (``--decode``) times both against
+        issue 2's goal.
+    duplicate_iou : float, default=0.95
+        Two boxes of one class with at least this IoU are duplicates (``box_duplicate``; ``--fix``
+        drops the later one). 0.95 takes (nearly) identical boxes only, not two objects that overlap.
+    min_box_size : float, default=2.0
+        Boxes narrower or lower than this (px) are tiny (``box_tiny``; ``--fix`` drops them).
+    workers : int, default=0
+        Threads for full decoding (``decode_images``); 0 = one per CPU, at most 8.
+    follow_symlinks : bool, default=True
+        An image that is a link leading outside the dataset is read when it is an image by its content
+        (``image_symlink``, info); False refuses it (``field_invalid``), as before links were followed.
     """
 
     unique_classes: bool | tuple[str, ...] = False

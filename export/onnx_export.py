@@ -351,7 +351,61 @@ def training_summary(meta: dict[str, Any], path: str | Path) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class ExportSettings:
-    """Everything ``lwb export`` depends on. None means: take it from the checkpoint."""
+    """Everything ``lwb export`` depends on; None means: take it from the checkpoint.
+
+    Parameters
+    ----------
+    model : str, default=""
+        The checkpoint to export (a run's ``best.pt`` or ``last.pt``); required.
+    out : str or None, default=None
+        The ONNX file to write; None: the checkpoint's path with the suffix ``.onnx``. The report is
+        written beside it (suffix ``.json``), the int8 twin as ``<stem>.int8.onnx``.
+    imgsz : int or None, default=None
+        Input side, a multiple of 32; None: the side the checkpoint trained at.
+    opset : int, default=17
+        ONNX opset, 11 to 20 (from 18 on, ReduceMax takes its axes as an input; the in-graph decoding
+        writes either form).
+    dynamic_batch : bool, default=True
+        A dynamic batch dimension, so that one file serves any batch size; False fixes it to 1
+        (``--static-batch``).
+    postprocess : bool, default=False
+        Decode and select the detections inside the graph (output ``detections``, described in the
+        metadata). False writes the raw output, which the torch-free ``OnnxDetector`` decodes in numpy.
+    decode : str or None, default=None
+        ``"nms"`` or ``"unique"``; None: the checkpoint's training setting. Recorded in the metadata.
+    merge : bool or None, default=None
+        Box merging (in the graph with ``postprocess``); None: the checkpoint's setting.
+    conf : float, default=0.001
+        Score threshold baked into a ``postprocess`` graph. Low, so that a runtime can filter above it
+        at any operating score, and mAP can be computed from its output (as evaluation does at 0.001).
+    iou : float or None, default=None
+        NMS IoU threshold; None: the checkpoint's.
+    max_det : int, default=MAX_DET
+        At most this many detections per image.
+    parity : bool, default=True
+        Compare the exported model with the torch model: raw outputs, detections, and OpenCV DNN as a
+        second client (tolerances in :mod:`workbench.export.parity`); ``lwb export`` exits 1 when a
+        check fails. On by default: an export must predict what the validated model predicted.
+    parity_images : int, default=4
+        Images for the parity checks: validation images when there are enough of them, else training
+        images, else synthetic noise images.
+    parity_conf : float, default=0.05
+        The score at which the parity check compares detections (never below the graph's ``conf``).
+        :func:`~workbench.export.parity.check_parity` lowers it for a model that scores lower, so that
+        an untrained model still gives detections to compare.
+    int8 : bool, default=False
+        Also write a static int8 (QDQ, per-channel) model calibrated on training images, with its
+        latency and accuracy beside the float32 model's in the report. benchmarks/export_latency.py
+        measures both against issue 5's goals.
+    calib_images : int, default=64
+        Training images the int8 calibration reads (chosen by ``seed``; at most the training set);
+        without reachable training data, at most 16 synthetic noise images.
+    data : str or None, default=None
+        Data for calibration and validation; None: the checkpoint's recorded data, found as recorded
+        or relative to the checkpoint's folder.
+    seed : int, default=0
+        Seed of the image choices (parity and calibration).
+    """
 
     model: str = ""
     out: str | None = None  # default: the checkpoint's path with the suffix .onnx

@@ -19,7 +19,7 @@ import numpy as np
 
 from workbench.core.detection import Detections
 from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX, decode_raw, select_detections
-from workbench.core.detection.letterbox import detections_from_letterbox, letterbox, read_rgb
+from workbench.core.detection.letterbox import detections_from_letterbox, letterbox, read_rgb, to_rgb_uint8
 from workbench.core.detection.predictions import predict_dataset
 from workbench.core.errors import InputError
 
@@ -35,38 +35,14 @@ def default_providers() -> list[str]:
 
 
 def as_rgb_uint8(image: Any, *, source: str = "image") -> np.ndarray:
-    """An ``H x W x 3`` RGB uint8 copy of an RGB(-like) array; converts or refuses with a message.
+    """An ``H x W x 3`` RGB uint8 copy of an RGB(-like) array, or of the image file at a path.
 
-    Grayscale (``H x W`` or ``H x W x 1``) is repeated to three channels, RGBA drops alpha, 16-bit
-    is scaled to 8-bit (``/ 257``); empty, float, other channel counts are refused.
+    The one converter of the detection contract (:func:`~workbench.core.detection.letterbox.to_rgb_uint8`)
+    in the channel order callers pass: RGB.
     """
     if isinstance(image, str | Path):
         return read_rgb(str(image))
-    a = np.asarray(image)
-    if a.size == 0 or a.ndim not in (2, 3):
-        raise InputError(
-            f"expected an image of shape H x W or H x W x C, not empty (shape {a.shape})",
-            file=source,
-            show_value=False,
-        )
-    if a.dtype == np.uint16:
-        a = (a.astype(np.float32) / 257.0).round().astype(np.uint8)
-    elif a.dtype != np.uint8:
-        raise InputError(
-            f"unsupported pixel type {a.dtype}: pass uint8 or uint16 pixels (scale floats to 0..255 "
-            "and cast to uint8)",
-            file=source,
-            show_value=False,
-        )
-    if a.ndim == 2:
-        a = a[:, :, None]
-    if a.shape[2] == 1:
-        return np.ascontiguousarray(np.repeat(a, 3, axis=2))
-    if a.shape[2] == 4:
-        return np.ascontiguousarray(a[:, :, :3])
-    if a.shape[2] != 3:
-        raise InputError(f"expected 1, 3 or 4 channels, got {a.shape[2]}", file=source, show_value=False)
-    return np.ascontiguousarray(a)
+    return to_rgb_uint8(image, source=source, order="rgb")
 
 
 def _session(path: Path, providers: Sequence[str] | None, threads: int | None) -> Any:

@@ -23,8 +23,128 @@ MAX_IMGSZ = 8192  # a larger side is a typo or a crafted file (one 8192 x 8192 b
 class TrainSettings:
     """Everything a training run depends on (stored in every checkpoint).
 
-    data / val_data: dataset paths (anything ``load_dataset`` reads); without ``val_data`` the data's
-    ``val_split`` is used, or, when it has no splits, a seeded ``val_fraction`` hold-out.
+    Filled from ``lwb train``'s flags, a ``--config`` YAML file or a mapping
+    (:func:`~workbench.core.config.from_mapping`); the flags' help shows the defaults below.
+
+    Parameters
+    ----------
+    data : str, default=""
+        The dataset to train on: anything :func:`~workbench.datasets.io.load_dataset` reads (a folder,
+        a ``data.yaml``, a COCO JSON). There is no sensible default: a run without data is refused.
+    val_data : str or None, default=None
+        A separate validation dataset, with the same classes. None: the data's ``val_split`` is used,
+        or, when it has no splits, a seeded ``val_fraction`` hold-out.
+    out : str, default="runs/train"
+        The run folder: ``best.pt``, ``last.pt``, ``results.csv`` and, with ``plots``, ``results.png``.
+    exist_ok : bool, default=False
+        Let a new run overwrite the run in ``out`` (its ``last.pt``). False, so that no run is lost by
+        accident: an interrupted one is continued with ``--resume``.
+    model : str, default="s"
+        Model size: ``"n"``, ``"s"`` or ``"m"`` (:data:`~workbench.training.model.MODEL_SIZES`). ``"s"``
+        is the size benchmarks/train_synthetic.py measures against issue 4's goals.
+    imgsz : int, default=320
+        Square input side in pixels, a multiple of 32 (the largest stride) and at most ``MAX_IMGSZ``;
+        images are letterboxed to it. Larger sides see smaller landmarks at a quadratic cost in time.
+    reg_max : int, default=REG_MAX
+        Bins of each box-edge distribution (DFL): an edge lies at most ``reg_max - 1`` strides from its
+        anchor. The default is the one shared constant of :mod:`workbench.core.detection.decode` (16,
+        as in YOLOv8); a checkpoint records its own and export and the runtimes read it from there.
+    epochs : int, default=60
+        Number of epochs; with ``time_limit`` the most the clock may fit (``lwb demo`` sets 200).
+    batch : int, default=8
+        Images per optimizer step, over all processes (``batch // K`` each of K). 8 rather than 16: in a
+        time budget on a CPU, twice the updates at a little less speed per image.
+        benchmarks/train_synthetic.py compares them (``--set batch=16``, ``--set batch=4``) on the
+        machine at hand.
+    optimizer : str, default="adamw"
+        ``"adamw"`` or ``"sgd"`` (with Nesterov momentum); norms and biases get no weight decay.
+    lr : float, default=0.002
+        Peak learning rate, reached at the end of the warm-up.
+    lr_final : float, default=0.05
+        The cosine schedule ends at ``lr * lr_final``.
+    momentum : float, default=0.9
+        SGD momentum, AdamW beta1 (beta2 is 0.999).
+    weight_decay : float, default=0.05
+        Weight decay of every weight but the norms' and the biases (decoupled with AdamW).
+    warmup_epochs : float, default=2.0
+        Length of the linear learning-rate warm-up in epochs, at most half the run; 0 turns it off.
+    warmup_min_iters : int, default=50
+        The shortest warm-up in iterations, so that a small dataset (few iterations an epoch) still
+        warms up.
+    ema_decay : float, default=0.9995
+        Decay of the exponential moving average of the weights. The EMA weights are what validation
+        scores and what checkpoints load by default (so what ``lwb export`` exports).
+    ema_tau : float, default=500.0
+        The EMA decay ramps up as ``ema_decay * (1 - exp(-updates / ema_tau))``, so the first, random
+        weights are soon forgotten.
+    grad_clip : float, default=10.0
+        The largest gradient norm of a step (larger ones are scaled down); 0 turns clipping off.
+    box_gain : float, default=7.5
+        Weight of the box-overlap (CIoU) loss (:mod:`workbench.training.loss`). The three gains are
+        YOLOv8's.
+    cls_gain : float, default=0.5
+        Weight of the classification loss (binary cross-entropy against IoU-aware soft targets).
+    dfl_gain : float, default=1.5
+        Weight of the edge-distribution (DFL) loss, which fits every edge on its own, to sub-pixel
+        resolution: what ranging by box height needs.
+    topk : int, default=10
+        Candidate anchors per true box in the task-aligned assigner (10, as in YOLOv8).
+    augment : str, default="light"
+        Augmentation preset (``none``, ``light``, ``medium``, ``heavy``, ``photometric``) or pipeline
+        file, as :class:`~workbench.datasets.augment.Augmenter` takes it.
+    final_augment : str, default="photometric"
+        The preset of the last ``final_fraction`` of the epochs when ``augment`` does not keep box
+        heights: the box edges settle at the scale the images come in (as Ultralytics closes mosaic
+        for its last 10 epochs). ``"photometric"`` keeps box heights.
+    final_fraction : float, default=0.15
+        The share of the epochs (at least one) that train with ``final_augment``; 0 keeps ``augment``
+        to the end.
+    no_flip_classes : tuple of str, default=()
+        Classes whose meaning depends on side: an image holding any of them is never mirrored.
+    train_split : str, default="train"
+        The split trained on when the data has splits.
+    val_split : str, default="val"
+        The split validated on when the data has splits and no ``val_data`` is given; data that has
+        ``train_split`` but not this split is refused, not split at random.
+    val_fraction : float, default=0.2
+        The share of the images held out (seeded by ``seed``) when the data has no splits.
+    workers : int, default=0
+        Data-loader worker processes; 0 loads in the training process.
+    val_interval : int, default=1
+        Validate every this many epochs (and always after the last).
+    conf : float, default=CONF
+        The score at which precision, recall and the box metrics are reported (mAP uses every score
+        down to 0.001); the shared operating score of every detector.
+    iou : float, default=IOU
+        NMS IoU threshold; also the overlap of the boxes a merged box averages.
+    decode : str, default="nms"
+        ``"nms"`` (per-class NMS, the usual choice for ordinary datasets) or ``"unique"``: at most one
+        detection per class per image (site landmarks are unique; ``lwb demo`` trains so). Recorded in
+        the checkpoint: export and the loaders decode so unless told otherwise.
+    merge : bool, default=True
+        Each kept box becomes the weighted mean of its overlapping candidates: steadier edges. What it
+        changed, and how that was measured: the :mod:`workbench.core.detection.decode` docstring.
+    max_det : int, default=MAX_DET
+        At most this many detections per image.
+    device : str, default="auto"
+        ``"auto"`` (CUDA when there is one, else the CPU), ``"cpu"``, ``"cuda"`` (under ``torchrun``
+        one GPU per process) or ``"cuda:N"``.
+    amp : bool, default=True
+        Mixed precision: float16 on CUDA, bfloat16 on CPUs that compute it natively (AVX512-BF16 or
+        AMX), float32 elsewhere (emulated bfloat16 is slower than float32). The loss, the weights, the
+        EMA, validation and export stay float32. benchmarks/train_synthetic.py against
+        ``--set amp=false`` measures the difference on a machine (its images/s column).
+    threads : int, default=0
+        torch CPU threads per process; 0 = the usable cores (affinity mask, container CPU quota)
+        shared among the local processes: more threads than cores make every convolution wait.
+    seed : int, default=0
+        Seeds the initial weights, the hold-out, the order of the images and their augmentation (by
+        seed and epoch, so a resumed run draws the same).
+    time_limit : float, default=0.0
+        Minutes; > 0 fits the number of epochs to this budget after epoch 1 (data loading counts) and
+        ends the cosine schedule there. 0: no limit.
+    plots : bool, default=True
+        Draw ``results.png`` (every 10 epochs and at the end) beside ``results.csv``.
     """
 
     data: str = ""

@@ -119,21 +119,34 @@ def detections_from_letterbox(det: Detections, info: LetterboxInfo) -> Detection
     return replace(det, boxes=boxes_from_letterbox(det.boxes, info))
 
 
-def to_rgb_uint8(image: NDArray, *, source: str | None = None) -> NDArray[np.uint8]:
-    """Grayscale, BGRA/RGBA, 16-bit: converted to 3-channel 8-bit. Input is ``cv2.imread`` order (BGR)."""
-    if image is None or image.size == 0:
-        raise ValueError(f"{source or 'image'}: image is empty or could not be decoded")
-    if image.dtype == np.uint16:
-        image = (image.astype(np.float32) / 257.0).round().astype(np.uint8)
-    elif image.dtype != np.uint8:
-        raise ValueError(f"{source or 'image'}: unsupported pixel type {image.dtype}")
-    if image.ndim == 2:
-        return cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
-    if image.shape[2] == 1:
-        return cv2.cvtColor(image[:, :, 0], cv2.COLOR_GRAY2RGB)
-    if image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+def to_rgb_uint8(image: NDArray, *, source: str | None = None, order: str = "bgr") -> NDArray[np.uint8]:
+    """An ``H x W x 3`` RGB uint8 array from any image mode; converts or refuses with a message.
+
+    Grayscale (``H x W`` or ``H x W x 1``) is repeated to three channels, an alpha channel is dropped,
+    16-bit is scaled to 8-bit (``/ 257``); empty, float and other channel counts raise
+    :class:`~workbench.core.errors.InputError` naming ``source``. ``order`` is the channel order of
+    ``image``: ``"bgr"`` as ``cv2.imread`` gives it, ``"rgb"`` as a caller's array usually is.
+    """
+    from workbench.core.errors import InputError
+
+    where = source or "image"
+    a = np.asarray(image) if image is not None else np.zeros((0,), np.uint8)
+    if a.size == 0 or a.ndim not in (2, 3):
+        raise InputError(f"expected an image of shape H x W or H x W x C, not empty (shape {a.shape}); "
+                         "the image is empty or could not be decoded", file=where, show_value=False)
+    if a.dtype == np.uint16:
+        a = (a.astype(np.float32) / 257.0).round().astype(np.uint8)
+    elif a.dtype != np.uint8:
+        raise InputError(f"unsupported pixel type {a.dtype}: pass uint8 or uint16 pixels (scale floats to "
+                         "0..255 and cast to uint8)", file=where, show_value=False)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.shape[2] not in (1, 3, 4):
+        raise InputError(f"expected 1, 3 or 4 channels, got {a.shape[2]}", file=where, show_value=False)
+    if a.shape[2] == 1:
+        return np.ascontiguousarray(np.repeat(a, 3, axis=2))
+    a = a[:, :, :3]
+    return np.ascontiguousarray(a[:, :, ::-1] if order == "bgr" else a)
 
 
 def read_rgb(path: str, *, source: str | None = None) -> NDArray[np.uint8]:
@@ -150,5 +163,5 @@ def read_rgb(path: str, *, source: str | None = None) -> NDArray[np.uint8]:
         raise InputError(exc.reason, file=source or path, show_value=False) from None
     try:
         return to_rgb_uint8(image, source=str(path))
-    except ValueError as exc:
-        raise InputError(str(exc), file=source or path, show_value=False) from None
+    except InputError as exc:
+        raise InputError(exc.reason, file=source or path, show_value=False) from None
