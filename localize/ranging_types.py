@@ -31,21 +31,60 @@ _NON_NEGATIVE = ("sigma_h_rel", "sigma_u_rel", "border_margin", "min_box_px", "m
 class RangingSettings:
     """How boxes become ranges. Lengths in metres, pixels in pixels.
 
-    ``offset``: see the :mod:`.ranging` docstring. ``use_calibration``: range with the camera's
-    per-landmark calibration (pinhole offsets only). ``sigma_h``/``sigma_u``: the fixed part of the
-    box-height and box-centre noise (px); ``sigma_h_rel``/``sigma_u_rel``: the part proportional to the
-    box's size (a fraction of its height, of its width), combined as ``hypot``; fit them to a detector's
-    errors on held-out images (the demo does). ``border_margin``: a box edge within this many pixels of
-    the image border counts as truncated; ``truncated``: ``"fit"`` ranges cut boxes with the clipped
-    projective model (cut at the sides: their height; at the top or the bottom: the other edge),
-    ``"gate"`` gates every truncated box (see the :mod:`.ranging` docstring). ``hidden``: ``"fit"``
-    ranges a box whose lower edge a nearer landmark's box hides by its top edge
-    (:func:`~workbench.localize.gates.find_hidden`), ``"ignore"`` ranges it by its height.
-    ``max_range``: None means no limit but the floor's diameter (its longest vertex-to-vertex span)
-    grown by ``diameter_slack`` (a fraction). ``duplicates``: ``"best"`` keeps the highest-scoring box
-    of each class and gates the others (a site's landmarks are unique), ``"keep"`` passes all to the
-    solvers (for robust solvers that pick among them). ``unknown_classes``: ``"error"`` refuses a class
-    that is not in the site, ``"gate"`` gates it with its reason.
+    Parameters
+    ----------
+    dimension : str, default="height"
+        The box side ranged with: ``"height"`` or ``"width"``. Heights, since a width depends on the
+        viewing angle (see the :mod:`.ranging` docstring).
+    offset : str, default="projective"
+        The centre offset: ``"projective"`` fits the landmark's projected 3D box to the measured one
+        (it needs the camera's intrinsics to be right); the pinhole offsets are ``"geometric"``,
+        ``"reference"`` and ``"none"``. See the :mod:`.ranging` docstring. Projective is the default,
+        the one ``lwb demo`` and ``lwb report`` range with, and the only one that ranges cut and
+        hidden boxes.
+    off_axis : bool, default=True
+        Correct the pinhole ranges by the off-axis factor ``g`` (:mod:`.pinhole`); False ranges as the
+        reference works do. The projective model models the whole camera either way.
+    use_calibration : bool, default=True
+        Range with the camera's per-landmark calibration (pinhole offsets only).
+    sigma_h : float, default=1.0
+        The fixed part of the box-height noise (px), which sets each range's ``sigma_range``.
+    sigma_u : float, default=1.0
+        The fixed part of the box-centre noise (px), which sets each bearing's ``sigma_bearing``.
+    sigma_h_rel : float, default=0.0
+        The part of the box-height noise proportional to the box's height (a fraction), combined with
+        ``sigma_h`` as ``hypot``. A detector's errors grow with the box: fit the four noise terms to
+        its errors on held-out images (the demo does); the defaults suit truth boxes.
+    sigma_u_rel : float, default=0.0
+        The part of the box-centre noise proportional to the box's width (a fraction), as above.
+    border_margin : float, default=1.0
+        A box edge within this many pixels of the image border counts as truncated. 1 px suits truth
+        boxes; a detector's boxes need a wider margin (``lwb report`` gives them 8 px).
+    truncated : str, default="fit"
+        ``"fit"`` ranges cut boxes with the clipped projective model (cut at the sides: their height;
+        at the top or the bottom: the other edge); ``"gate"`` gates every truncated box (see the
+        :mod:`.ranging` docstring).
+    hidden : str, default="fit"
+        ``"fit"`` ranges a box whose lower edge a nearer landmark's box hides by its top edge
+        (:func:`~workbench.localize.gates.find_hidden`); ``"ignore"`` ranges it by its height.
+    min_box_px : float, default=4.0
+        Boxes whose ranged side is shorter than this (px) are gated as too small.
+    min_score : float, default=0.0
+        Detections scoring below this are gated; 0 keeps every box the detector returned (it has
+        applied its own score threshold).
+    min_range : float, default=0.2
+        Ranges shorter than this are gated as implausible.
+    max_range : float or None, default=None
+        Ranges longer than this are gated. None means no limit but the floor's diameter (its longest
+        vertex-to-vertex span) grown by ``diameter_slack``.
+    diameter_slack : float, default=0.05
+        The fraction by which the floor's diameter is grown when ``max_range`` is None.
+    duplicates : str, default="best"
+        ``"best"`` keeps the highest-scoring box of each class and gates the others (a site's
+        landmarks are unique); ``"keep"`` passes all to the solvers (for robust solvers that pick
+        among them).
+    unknown_classes : str, default="error"
+        ``"error"`` refuses a class that is not in the site; ``"gate"`` gates it with its reason.
     """
 
     dimension: str = "height"

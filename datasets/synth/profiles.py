@@ -25,7 +25,46 @@ from workbench.core.config import require, require_choice
 
 @dataclass(frozen=True)
 class Profile:
-    """Per-image randomisation ranges; ``(lo, hi)`` pairs are sampled uniformly."""
+    """Per-image randomisation ranges; ``(lo, hi)`` pairs are sampled uniformly.
+
+    Every default is the ``clean`` profile's: a perfect pinhole sensor with nothing randomised, so a
+    profile names only what its camera adds. benchmarks/synth_speed.py times each profile.
+
+    Parameters
+    ----------
+    name : str
+        The profile's name (``clean``, ``robot``, ``cheap``, or one's own).
+    people_mean : float, default=0.0
+        Poisson mean of the moving people per image.
+    people_max : int, default=0
+        At most this many people per image.
+    occluder_share : float, default=0.5
+        The share of the people placed between the camera and a landmark.
+    gain : (float, float), default=(1.0, 1.0)
+        Global exposure gain.
+    gradient : float, default=0.0
+        The largest relative brightness change across the image (a light from one side).
+    color_cast : float, default=0.0
+        The largest relative per-channel gain (white balance error).
+    vignette : float, default=0.0
+        Relative darkening in the corners.
+    noise_sigma : (float, float), default=(0.0, 0.0)
+        Read noise, grey levels.
+    shot_noise : float, default=0.0
+        Extra noise sigma at full white (it grows with the square root of brightness), grey levels.
+    motion_blur_prob : float, default=0.0
+        The probability that an image is motion-blurred.
+    motion_blur_px : (float, float), default=(0.0, 0.0)
+        Blur length in pixels (under 1.5 px: no blur).
+    motion_blur_any_direction : bool, default=False
+        False: mostly horizontal blur (a robot turning); True: in any direction.
+    defocus_sigma : (float, float), default=(0.0, 0.0)
+        Gaussian blur sigma in pixels (up to 0.3: no blur).
+    downsample : float, default=1.0
+        Sensor resolution relative to the image (cheap sensors upscale).
+    jpeg_quality : (int, int), default=(95, 95)
+        JPEG quality of the written image.
+    """
 
     name: str
     people_mean: float = 0.0  # Poisson mean of moving people per image

@@ -35,7 +35,32 @@ from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_
 
 @dataclass(frozen=True)
 class DemoSettings:
-    """``lwb demo``: sizes of the synthetic sets and the training budget; ``quick`` shrinks all."""
+    """``lwb demo``: sizes of the synthetic sets and the training budget; ``quick`` shrinks all.
+
+    Parameters
+    ----------
+    out : Path, default=Path("demo_out")
+        The folder every intermediate is kept in (renders, checks, the run, the ONNX model, the report).
+    quick : bool, default=False
+        Small data and a short training run, for a first look in minutes: the defaults of the three
+        sizes below become their quick values. benchmarks/demo_pipeline.py (``--quick``) times either
+        run against issue 7's goals.
+    site : str, default="ward"
+        Site preset or file; the built-in ward needs no download.
+    camera : str, default="robot-cam"
+        Camera preset or file.
+    seed : int, default=0
+        Seeds the training renders, the calibration captures, the split and the training run.
+    train_minutes : float or None, default=None
+        The training budget (``TrainSettings.time_limit``); None: 10 minutes (quick: 1.5).
+    train_images : int or None, default=None
+        Rendered training images, a sixth of them for validation; None: 1200 (quick: 240).
+    eval_images : int or None, default=None
+        Evaluation poses, rendered with another seed (poses the detector was not trained on); None:
+        200 (quick: 60).
+    imgsz : int, default=320
+        The detector's input side, a multiple of 32 (checked before anything is rendered).
+    """
 
     out: Path = Path("demo_out")
     quick: bool = False
