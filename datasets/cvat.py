@@ -32,19 +32,16 @@ from __future__ import annotations
 import math
 from pathlib import Path, PurePosixPath
 from typing import Any
-from xml.etree.ElementTree import Element, ParseError
-
-import defusedxml.ElementTree as DET
-from defusedxml import DefusedXmlException
+from xml.etree.ElementTree import Element
 
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import InputError
-from workbench.core.images import check_regular_file
 
 from .findings import Findings, class_name_problem
 from .imageinfo import read_image_info
 from .layout import Layout, Reporter, canonical_split, posix_relative, progress_bar
+from .voc import parse_xml_file
 
 MAX_XML_DEPTH = 32  # CVAT writes 5 (annotations/meta/task/labels/label/...); a skeleton's points 4
 SHAPES_AS_BOUNDS = ("polygon", "polyline", "points", "ellipse", "mask", "skeleton")
@@ -52,43 +49,9 @@ NO_BOX = ("tag", "cuboid")
 _FLAG_ATTRIBUTES = ("truncated", "difficult")
 
 
-class _TooDeep(Exception):
-    pass
-
-
 def parse_xml(path: Path, rep: Reporter) -> Element | None:
-    """The root of ``path`` (defusedxml: entities and DTDs refused), at most ``MAX_XML_DEPTH`` deep."""
-    try:
-        check_regular_file(path, what="annotation")
-        depth, root = 0, None
-        with open(path, "rb") as fh:
-            for event, elem in DET.iterparse(fh, events=("start", "end")):
-                if event == "end":
-                    depth -= 1
-                    continue
-                depth += 1
-                root = elem if root is None else root
-                if depth > MAX_XML_DEPTH:
-                    raise _TooDeep
-    except InputError as exc:
-        rep.problem("file_unparsable", exc.reason, file=path)
-        return None
-    except DefusedXmlException as exc:
-        rep.problem("file_unparsable", f"XML refused for safety: {type(exc).__name__} (entity or DTD "
-                    "declarations are not allowed)", file=path)
-        return None
-    except (_TooDeep, RecursionError):
-        rep.problem("file_unparsable", f"not valid XML: nesting is too deep (more than {MAX_XML_DEPTH} "
-                    "levels of elements)", file=path)
-        return None
-    except (ParseError, OSError, UnicodeDecodeError, LookupError, ValueError) as exc:
-        rep.problem("file_unparsable", f"not well-formed XML ({exc})", file=path)
-        return None
-    if root is None or root.tag != "annotations":
-        rep.problem("file_unparsable", "root element must be <annotations> (CVAT for images)", file=path,
-                    value=None if root is None else root.tag)
-        return None
-    return root
+    """The root of ``path``, read as the VOC reader reads its files (defusedxml, bounded depth)."""
+    return parse_xml_file(path, rep, root_tag="annotations", what=" (CVAT for images)")
 
 
 def _number(text: str | None) -> float | None:

@@ -38,6 +38,7 @@ from defusedxml import DefusedXmlException
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box, voc_to_xyxy, xyxy_to_voc
 from workbench.core.errors import InputError
+from workbench.core.images import check_regular_file
 from workbench.core.io_utils import atomic_write_text, link_or_copy, published_path, safe_join
 
 from .findings import Findings, class_name_problem
@@ -195,8 +196,19 @@ def _parse_shallow(path: Path) -> Element:
 
 def parse_voc_file(path: Path, rep: Reporter) -> Element | None:
     """The root element of a VOC file; entity declarations (billion laughs) are refused."""
+    return parse_xml_file(path, rep, root_tag="annotation")
+
+
+def parse_xml_file(path: Path, rep: Reporter, *, root_tag: str, what: str = "") -> Element | None:
+    """The root element of an annotation XML file whose root must be ``<root_tag>``, or None with
+    the problem reported: a FIFO, entity or DTD declarations (billion laughs), nesting deeper than
+    ``MAX_XML_DEPTH``, malformed XML. ``what`` names the format in the root-element message."""
     try:
+        check_regular_file(path, what="annotation")  # a FIFO named x.xml would block the read forever
         root = _parse_shallow(path)
+    except InputError as exc:
+        rep.problem("file_unparsable", exc.reason, file=path)
+        return None
     except DefusedXmlException as exc:
         rep.problem(
             "file_unparsable",
@@ -212,8 +224,8 @@ def parse_voc_file(path: Path, rep: Reporter) -> Element | None:
         # LookupError: an unknown encoding in the XML declaration
         rep.problem("file_unparsable", f"not well-formed XML ({exc})", file=path)
         return None
-    if root.tag != "annotation":
-        rep.problem("file_unparsable", "root element must be <annotation>", file=path, value=root.tag)
+    if root.tag != root_tag:
+        rep.problem("file_unparsable", f"root element must be <{root_tag}>{what}", file=path, value=root.tag)
         return None
     return root
 
