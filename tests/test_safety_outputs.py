@@ -361,3 +361,10 @@ def test_disk_full_while_rendering_is_one_line_and_leaves_no_output(tmp_path, mo
     r = guarded(["synth", "ward", "robot-cam", out, "--images", "2", "--no-progress"], inputs=[])
     r.expect_error(2, "no space left on device while writing", "ward-s0-000000.jpg")
     assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_an_option_given_with_an_equals_sign_is_named_as_an_option(tmp_path, guarded):
+    ckpt = tmp_path / "best.pt"
+    ckpt.write_bytes(b"weights")
+    r = guarded(["export", ckpt, f"--out={ckpt}"], inputs=[ckpt])
+    r.expect_error(2, "--out: output is the input MODEL")

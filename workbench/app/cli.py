@@ -58,7 +58,8 @@ def io_paths(args: argparse.Namespace, argv: Sequence[str] = ()) -> tuple[dict[s
         values = value if isinstance(value, list | tuple) else [value]
         paths = [Path(v) for v in values if isinstance(v, str | Path) and str(v) not in ("", "-")]
         flag = f"--{name.replace('_', '-')}"
-        label = flag if flag in argv else name.upper()  # as the user wrote it: an option or a positional
+        given = any(a == flag or a.startswith(f"{flag}=") for a in argv)
+        label = flag if given else name.upper()  # as the user wrote it: an option or a positional
         if name in OUTPUT_ARGS:
             if paths:
                 outputs[label] = paths[0]
