@@ -19,6 +19,7 @@ _TRAIN_FLAGS = (
     "device",
     "out",
     "model",
+    "weights",
     "workers",
     "seed",
     "lr",
@@ -101,6 +102,12 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", help="auto, cpu, cuda or cuda:N (default {default})")
     p.add_argument("--out", help="run folder (default {default})")
     p.add_argument("--model", help="model size: n, s or m (default {default})")
+    p.add_argument(
+        "--weights",
+        metavar="CKPT",
+        help="fine-tune: start from this checkpoint's weights (same --model; classes matched by name, "
+        "new ones get fresh class rows)",
+    )
     p.add_argument("--workers", type=int, help="data loader worker processes (default {default})")
     p.add_argument(
         "--threads", type=int, help="torch CPU threads per process (default {default}: cores / processes)"

@@ -42,6 +42,11 @@ class TrainSettings:
     model : str, default="s"
         Model size: ``"n"``, ``"s"`` or ``"m"`` (:data:`~workbench.training.model.MODEL_SIZES`). ``"s"``
         is the size benchmarks/train_synthetic.py measures against issue 4's goals.
+    weights : str or None, default=None
+        Start from this checkpoint's weights instead of a random initialisation (fine-tuning, e.g. a
+        synthetic pretrain of the site on a few real photos): the model size must match, classes are
+        matched by name, a new class gets a fresh class row (:mod:`workbench.training.finetune`).
+        The schedule, warm-up included, starts anew.
     imgsz : int, default=320
         Square input side in pixels, a multiple of 32 (the largest stride) and at most ``MAX_IMGSZ``;
         images are letterboxed to it. Larger sides see smaller landmarks at a quadratic cost in time.
@@ -153,6 +158,7 @@ class TrainSettings:
     exist_ok: bool = False
     # model and input
     model: str = "s"
+    weights: str | None = None
     imgsz: int = 320
     reg_max: int = REG_MAX
     # schedule

@@ -41,6 +41,7 @@ from workbench.core.errors import ConfigError, InputError, WorkbenchError
 from .checkpoint import save_checkpoint
 from .data import TrainData, leave_out_undecodable, training_datasets
 from .evaluate import evaluate
+from .finetune import load_pretrained
 from .history import print_row, read_history, write_history, write_settings
 from .model import DetectorConfig, build_model, config_for
 from .runtime import Runtime, autocast_dtype, seed_everything, setup_runtime, to_model_input, unwrap
@@ -120,7 +121,10 @@ def build(
     dataset: Dataset | None,
     val_dataset: Dataset | None,
 ) -> tuple[Run, TrainState]:
-    """A run and its state: fresh from ``s``, or where ``ckpt`` (the checkpoint resumed) ended."""
+    """A run and its state: fresh from ``s`` (from ``s.weights`` when given), or where ``ckpt`` (the
+    checkpoint resumed) ended."""
+    if s.weights and ckpt is None and not Path(s.weights).is_file():  # before the data is read
+        raise InputError("checkpoint file not found", file=s.weights, field="weights", show_value=False)
     train_ds, val_ds = training_datasets(s, dataset, val_dataset)
     train_ds, val_ds = leave_out_undecodable(train_ds, val_ds, report=rt.is_main)
     classes = tuple(train_ds.classes)
@@ -135,7 +139,12 @@ def build(
         if ckpt
         else config_for(s.model, len(classes), s.reg_max)
     )
-    model = build_model(cfg).to(rt.device).to(memory_format=torch.channels_last)
+    model = build_model(cfg)
+    if s.weights and ckpt is None:
+        notes = load_pretrained(model, s.weights, classes)
+        if rt.is_main:
+            print("\n".join(notes))
+    model = model.to(rt.device).to(memory_format=torch.channels_last)
     data = TrainData.create(train_ds, val_ds, s, rt)
     total_epochs = int(ckpt.get("total_epochs", s.epochs)) if ckpt else s.epochs
     state = TrainState.create(model, classes, s, rt.device, len(data.loader), total_epochs)
