@@ -121,9 +121,7 @@ def _run_augment(args: argparse.Namespace) -> int:
     except FindingsError as exc:
         return refuse(exc, args.command)
     ds = checked.dataset
-    from .io import linked_images
-
-    linked = linked_images(ds, follow_symlinks=not args.no_follow_symlinks)
+    linked = checked.linked_images
     augmenter = Augmenter(str(args.pipeline) if args.pipeline else (args.preset or "light"),
                           classes=ds.classes, no_flip_classes=_names(args.no_flip),
                           min_visibility=args.min_visibility)

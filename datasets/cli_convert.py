@@ -191,7 +191,7 @@ def _val_split(ds, args: argparse.Namespace, progress: bool):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .io import linked_images, merge_datasets, save_dataset
+    from .io import merge_datasets, save_dataset
 
     if_exists = "replace" if args.overwrite else "fail"
     progress = not args.quiet
@@ -216,7 +216,6 @@ def _run(args: argparse.Namespace) -> int:
     ds, remapped = merge_datasets(*sources) if len(sources) > 1 else (sources[0], [])
     ds, class_lines = _empty_classes(ds, drop=args.drop_empty_classes)
     ds, val_lines = _val_split(ds, args, progress)
-    linked = linked_images(ds, follow_symlinks=not args.no_follow_symlinks)  # before anything is written
     out = save_dataset(ds, args.out, format=args.to, image_mode=args.link, layout=args.out_layout,
                        if_exists=if_exists, progress=progress)
     val_lines += _renamed_lines(ds, out, args.to)
@@ -225,6 +224,7 @@ def _run(args: argparse.Namespace) -> int:
         print("\n".join(class_lines))
     for c in checked:
         print("\n".join(c.summary_lines()))
+    linked = sum(c.linked_images for c in checked)
     if linked:
         print(f"  {linked} images are symbolic links leading outside the source folder (followed; "
               "--no-follow-symlinks refuses them)")

@@ -292,33 +292,6 @@ def add_val_split(ds: Dataset, *, val: float = 0.1, seed: int = 0, progress: boo
     return replace(ds, images=tuple(images), info={**ds.info, "split": done.info["split"]})
 
 
-def linked_images(ds: Dataset, *, follow_symlinks: bool = True) -> int:
-    """How many images of ``ds`` are symbolic links (or lie in linked folders) leading outside it.
-
-    A link to a real image is followed (the count goes in the command's summary); a link to a file
-    that is not an image by its content is refused, and with ``follow_symlinks=False`` every such
-    link is, naming the first. Called before any output is written.
-    """
-    from workbench.core.images import check_is_image
-    from workbench.core.io_utils import safe_join
-
-    count = 0
-    for im in ds.images:
-        try:
-            safe_join(ds.root, im.path, source=im.source or im.path)
-            continue
-        except InputError:
-            pass
-        path = ds.image_path(im)
-        if not follow_symlinks:
-            raise InputError("image is a symbolic link leading outside the dataset folder (--no-follow-"
-                             "symlinks)", file=path, field="path", value=os.path.realpath(path))
-        if path.exists():
-            check_is_image(path)
-            count += 1
-    return count
-
-
 def merge_datasets(*datasets: Dataset) -> tuple[Dataset, list[str]]:
     """Combine datasets into one, mapping classes by name; also return what was remapped.
 

@@ -60,6 +60,12 @@ class Checked:
     def dataset(self) -> Dataset:
         return self.repaired.dataset
 
+    @property
+    def linked_images(self) -> int:
+        """Images that are symbolic links leading outside the source, followed (the checks refused
+        any link to a non-image, and every such link under --no-follow-symlinks)."""
+        return sum(f.code == "image_symlink" for f in self.report.findings)
+
     def summary_lines(self, *, max_changes: int = 10) -> list[str]:
         """What the checks changed and found, for the command's summary (indented lines)."""
         lines = []

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from workbench.training.cli import defaults_help, field_defaults
+from workbench.core.cli_help import defaults_help, field_defaults
 
 
 def _export_defaults() -> dict[str, Any]:

@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 from onnxruntime.quantization import CalibrationDataReader
 
+from workbench.core.detection.decode import CONF, IOU
+
 from .metadata import INPUT_NAME
 
 ACTIVATIONS = ("Sigmoid", "Relu", "Mul", "HardSwish", "LeakyRelu", "Clip")
@@ -169,8 +171,8 @@ def compare_accuracy(
     models: dict[str, str | Path],
     dataset: Any,
     *,
-    conf: float = 0.25,
-    iou: float = 0.6,
+    conf: float = CONF,
+    iou: float = IOU,
     decode: str | None = None,
 ) -> dict[str, dict[str, float]]:
     """mAP50, mAP50-95 and median |height error| % of each ONNX model (by label) on ``dataset``."""

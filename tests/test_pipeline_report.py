@@ -206,3 +206,17 @@ def test_demo_cli_passes_imgsz_and_refuses_a_bad_one(monkeypatch, capsys):
     assert seen["s"].imgsz == 384 and seen["s"].quick and str(seen["s"].out) == "somewhere"
     assert main(["demo", "--imgsz", "100"]) != 0
     assert "imgsz must be a multiple of 32. Got 100 instead." in capsys.readouterr().err
+
+
+def test_report_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
+    from dataclasses import fields
+
+    from test_train import help_defaults
+
+    from workbench.app.pipeline import ReportSettings
+    from workbench.app.pipeline_cli import _REPORT_FLAGS
+
+    defaults = {f.name: f.default for f in fields(ReportSettings)}
+    shown = help_defaults("report", capsys, monkeypatch)
+    assert {flag.replace("-", "_"): text for flag, text in shown.items()} == {
+        k: str(defaults[k]) for k in _REPORT_FLAGS}

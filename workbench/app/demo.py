@@ -18,6 +18,7 @@ from workbench.app import analysis
 from workbench.app.pipeline import ReportResult, ReportSettings, run_report
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
+from workbench.core.detection.decode import CONF
 from workbench.core.detection.metrics import box_error_rows
 from workbench.core.detection.predictions import detections_from_json, read_predictions, write_predictions
 from workbench.core.errors import InputError
@@ -249,7 +250,7 @@ def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
 
     val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")
     detections = [detector.predict(val.image_path(im)) for im in val.images]
-    rows = box_error_rows(val, detections, conf=0.25, match_iou=0.5)[3]
+    rows = box_error_rows(val, detections, conf=CONF, match_iou=0.5)[3]
     noise = analysis.fit_box_noise(rows)
     print(
         f"      box noise on {len(val)} validation images ({len(rows)} matched boxes): height "

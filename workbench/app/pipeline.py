@@ -19,6 +19,7 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
 from workbench.core.config import require, require_choice
 from workbench.core.detection import Detections
+from workbench.core.detection.decode import CONF
 from workbench.core.detection.metrics import evaluate_detections
 from workbench.core.detection.predictions import predict_dataset
 from workbench.core.errors import InputError
@@ -67,7 +68,7 @@ class ReportSettings:
         Comma list of solver names, or ``"all"``.
     primary : str, default="ransac"
         The solver of the headline figures, the sample maps and the error heat map; one of ``solvers``.
-    conf : float, default=0.25
+    conf : float, default=CONF
         The score at which precision, recall and the box metrics are reported (mAP uses every score).
     sample_maps : int, default=4
         Sample pose maps drawn: the images of median, lower-quartile, worst and upper-quartile error,
@@ -106,7 +107,7 @@ class ReportSettings:
     images: Path | None = None
     solvers: str = "all"
     primary: str = "ransac"
-    conf: float = 0.25
+    conf: float = CONF
     sample_maps: int = 4
     min_landmarks: int = 2
     # the detector's box noise (px, plus fractions of the box height and width): weights and gates

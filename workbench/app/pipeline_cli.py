@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
+
+from workbench.core.cli_help import defaults_help, field_defaults
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="detector-to-pose error analysis of a model on your own annotated recordings",
         description="Detects with MODEL on the annotated images, ranges every box, localizes every image "
         "with every solver from detector boxes, truth boxes and true ranges, and writes report.html.",
+        formatter_class=defaults_help(_report_defaults),
     )
     p.add_argument("out", type=Path, help="output folder")
     p.add_argument("--model", required=True, type=Path, help="ONNX model (or a .pt checkpoint)")
@@ -38,23 +42,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--site", required=True, help="site file or preset")
     p.add_argument("--camera", required=True, help="camera file (with a calibration section, if any)")
     p.add_argument("--images", type=Path, default=None, help="image folder, when not beside the annotations")
-    p.add_argument("--solvers", default="all", help="comma list of solvers, or all (default)")
-    p.add_argument("--primary", default="ransac", help="solver of the headline figures (default ransac)")
-    p.add_argument("--conf", type=float, default=0.25, help="score threshold for precision/recall/ranging")
-    p.add_argument("--sigma-h", type=float, default=1.0, help="detector box-height noise, fixed part (1 px)")
-    p.add_argument("--sigma-h-rel", type=float, default=0.0,
-                   help="detector box-height noise as a fraction of the height (0; lwb demo fits it)")
-    p.add_argument("--sigma-u", type=float, default=1.0, help="detector box-centre noise, fixed part (1 px)")
-    p.add_argument("--sigma-u-rel", type=float, default=0.0,
-                   help="detector box-centre noise as a fraction of the width (0)")
-    p.add_argument("--border-margin", type=float, default=8.0,
-                   help="px from the image border within which a detector box counts as cut (8)")
+    # no defaults here: a flag left out takes ReportSettings' own, which the help shows
+    p.add_argument("--solvers", help="comma list of solvers, or all (default {default})")
+    p.add_argument("--primary", help="solver of the headline figures (default {default})")
+    p.add_argument("--conf", type=float,
+                   help="score threshold of the detector metrics: precision, recall, box errors "
+                   "(default {default})")
+    p.add_argument("--sigma-h", type=float,
+                   help="detector box-height noise, fixed part in px (default {default})")
+    p.add_argument("--sigma-h-rel", type=float,
+                   help="detector box-height noise as a fraction of the height (default {default}; lwb demo "
+                   "fits it)")
+    p.add_argument("--sigma-u", type=float,
+                   help="detector box-centre noise, fixed part in px (default {default})")
+    p.add_argument("--sigma-u-rel", type=float,
+                   help="detector box-centre noise as a fraction of the width (default {default})")
+    p.add_argument("--border-margin", type=float,
+                   help="px from the image border within which a detector box counts as cut "
+                   "(default {default})")
     p.set_defaults(func=_report)
+
+
+_REPORT_FLAGS = ("solvers", "primary", "conf", "sigma_h", "sigma_h_rel", "sigma_u", "sigma_u_rel",
+                 "border_margin")
+
+
+def _report_defaults() -> dict[str, Any]:
+    from workbench.app.pipeline import ReportSettings
+
+    return field_defaults(ReportSettings)
 
 
 def _report(args: argparse.Namespace) -> int:
     from workbench.app.pipeline import ReportSettings, print_headline, run_report
 
+    given = {k: getattr(args, k) for k in _REPORT_FLAGS if getattr(args, k) is not None}
     settings = ReportSettings(
         model=args.model,
         annotations=args.annotations,
@@ -63,14 +85,7 @@ def _report(args: argparse.Namespace) -> int:
         camera=args.camera,
         out=args.out,
         images=args.images,
-        solvers=args.solvers,
-        primary=args.primary,
-        conf=args.conf,
-        sigma_h=args.sigma_h,
-        sigma_h_rel=args.sigma_h_rel,
-        sigma_u=args.sigma_u,
-        sigma_u_rel=args.sigma_u_rel,
-        border_margin=args.border_margin,
+        **given,
     )
     print_headline(run_report(settings))
     return 0
