@@ -1,5 +1,9 @@
 """Procedural textures: landmark faces, floor, walls, ceiling, people and clutter.
 
+Landmark faces come from materials (:mod:`.materials`, :mod:`.upholstery`, :mod:`.decor` over the
+finishes of :mod:`.surfaces`) or from the user's photos (:mod:`.photos`); people from
+:mod:`.people`. Those modules build on the helpers here, so this one imports them where used.
+
 Every texture is a pure function of a *stable seed* (:func:`stable_seed`, a SHA-256 of its parts),
 never of an image's generator: a landmark looks the same in every image and in every dataset
 rendered from the same site, whatever the dataset's seed, just as a real site's shelf does.
@@ -11,9 +15,13 @@ from __future__ import annotations
 
 import hashlib
 import math
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from workbench.core.site import Landmark
 
 FACES = ("front", "back", "left", "right", "top", "bottom")
 LANDMARK_PX_PER_M = 400.0
@@ -139,79 +147,39 @@ def _pattern(kind: str, h: int, w: int, rng: np.random.Generator, pal: dict[str,
 _PATTERNS = ("hstripes", "vstripes", "dstripes", "checker", "dots", "grid", "frames", "blocks", "blotches")
 
 
-def _label(class_name: str) -> str:
-    words = [w for w in class_name.replace("-", "_").split("_") if w]
-    head = words[0][:6].upper() if words else class_name[:6].upper()
-    return head if len(words) < 2 else head + words[1][0].upper()
-
-
-def _glyph(img: np.ndarray, text: str, rng: np.random.Generator, pal: dict[str, np.ndarray]) -> None:
-    """A label panel with the landmark's name and a symbol, drawn in place."""
-    h, w = img.shape[:2]
-    ph, pw = int(h * rng.uniform(0.3, 0.5)), int(w * rng.uniform(0.6, 0.9))
-    x0, y0 = (w - pw) // 2, int((h - ph) * rng.uniform(0.15, 0.85))
-    panel_col = pal["third"] if rng.random() < 0.5 else pal["accent"]
-    cv2.rectangle(img, (x0, y0), (x0 + pw, y0 + ph), panel_col.tolist(), -1)
-    luma = 0.3 * panel_col[0] + 0.59 * panel_col[1] + 0.11 * panel_col[2]
-    ink = (20, 20, 24) if luma > 120 else (245, 245, 240)
-    cv2.rectangle(img, (x0, y0), (x0 + pw, y0 + ph), ink, max(1, min(ph, pw) // 25))
-    font = [cv2.FONT_HERSHEY_SIMPLEX, cv2.FONT_HERSHEY_DUPLEX, cv2.FONT_HERSHEY_TRIPLEX][int(rng.integers(3))]
-    (tw, th), _ = cv2.getTextSize(text, font, 1.0, 2)
-    symbol = ph * 0.8 if pw > 2.2 * ph else 0.0
-    scale = max(0.2, min((pw - symbol) * 0.85 / tw, ph * 0.55 / th))
-    thick = max(1, round(scale * 2))
-    (tw, th), _ = cv2.getTextSize(text, font, scale, thick)
-    tx = int(x0 + symbol + (pw - symbol - tw) / 2)
-    ty = int(y0 + (ph + th) / 2)
-    cv2.putText(img, text, (tx, ty), font, scale, ink, thick, cv2.LINE_AA)
-    if symbol:
-        cx, cy, r = int(x0 + symbol / 2 + 2), int(y0 + ph / 2), int(ph * 0.3)
-        kind = int(rng.integers(4))
-        if kind == 0:
-            cv2.circle(img, (cx, cy), r, ink, max(1, r // 4), cv2.LINE_AA)
-        elif kind == 1:
-            cv2.line(img, (cx - r, cy), (cx + r, cy), ink, max(1, r // 3), cv2.LINE_AA)
-            cv2.line(img, (cx, cy - r), (cx, cy + r), ink, max(1, r // 3), cv2.LINE_AA)
-        elif kind == 2:
-            tri = np.array([[cx, cy - r], [cx + r, cy + r], [cx - r, cy + r]], np.int32)
-            cv2.fillConvexPoly(img, tri, ink, cv2.LINE_AA)
-        else:
-            cv2.arrowedLine(img, (cx - r, cy), (cx + r, cy), ink, max(1, r // 3), cv2.LINE_AA, tipLength=0.5)
-
-
 def landmark_textures(
-    class_name: str, width: float, depth: float, height: float, site_seed: int = 0
+    class_name: str,
+    width: float,
+    depth: float,
+    height: float,
+    site_seed: int = 0,
+    *,
+    material: str | None = None,
+    variant: int = 0,
 ) -> dict[str, np.ndarray]:
     """The six face textures of a landmark (keys :data:`FACES`), from its class name and the site seed.
 
-    The front carries a label panel (name and symbol) over a pattern; the other faces share the
-    palette with patterns of their own, so every face of every landmark is distinct.
+    No face carries the class's name: the look is a procedural material
+    (:func:`.materials.material_for` picks it by the name, ``material`` overrides it) laid out as the
+    object is. ``variant > 0`` is a look-alike distractor: the same layout and family in other
+    colours, stable per ``(site_seed, class_name, variant)``.
     """
-    rng = texture_rng("landmark", site_seed, class_name)
-    pal = _palette(rng)
-    sizes = {
-        "front": (width, height),
-        "back": (width, height),
-        "left": (depth, height),
-        "right": (depth, height),
-        "top": (width, depth),
-        "bottom": (width, depth),
-    }
-    kinds = rng.permutation(_PATTERNS)
-    out = {}
-    for i, face in enumerate(FACES):
-        w, h = texture_size(*sizes[face], LANDMARK_PX_PER_M)
-        frng = texture_rng("landmark-face", site_seed, class_name, face)
-        if face in ("top", "bottom"):
-            img = _fill(h, w, (pal["base"] * (0.85 if face == "top" else 0.6)).astype(np.uint8))
-        else:
-            img = _pattern(str(kinds[i % len(kinds)]), h, w, frng, pal)
-            if face == "front" or (face == "back" and rng.random() < 0.5):
-                _glyph(img, _label(class_name), frng, pal)
-            edge = max(1, int(min(h, w) * 0.03))
-            cv2.rectangle(img, (0, 0), (w - 1, h - 1), (pal["base"] * 0.55).astype(np.uint8).tolist(), edge)
-        out[face] = add_grain(img, frng, amount=4.0, mottle=0.06)
-    return out
+    from .materials import material_textures  # materials builds on this module's helpers
+
+    return material_textures(class_name, width, depth, height, site_seed, material=material, variant=variant)
+
+
+def landmark_face_textures(lm: Landmark, site_seed: int, variant: int = 0) -> dict[str, np.ndarray]:
+    """A site landmark's six face textures: from its photos when it has ``appearance``, else procedural.
+
+    ``variant > 0`` is a look-alike of it (see :func:`landmark_textures`; of the photos, a recoloured copy).
+    """
+    if lm.appearance is not None:
+        from .photos import photo_textures, recolour
+
+        tex = photo_textures(lm.appearance, lm.width, lm.depth, lm.height)
+        return recolour(tex, stable_seed("look-alike", site_seed, lm.class_name, variant)) if variant else tex
+    return landmark_textures(lm.class_name, lm.width, lm.depth, lm.height, site_seed, variant=variant)
 
 
 # --- the room ----------------------------------------------------------------------------
@@ -334,49 +302,13 @@ PERSON_TEXELS = (64, 192)  # width, height
 
 
 def person_texture(rng: np.random.Generator) -> np.ndarray:
-    """An RGBA cut-out of a standing person, shaded like a cylinder (alpha 0 around the silhouette)."""
-    w, h = PERSON_TEXELS
-    img = np.zeros((h, w, 4), np.uint8)
-    skin = hsv_color(rng.uniform(15, 35), rng.uniform(0.25, 0.6), rng.uniform(0.35, 0.95))
-    hair = hsv_color(rng.uniform(10, 40), rng.uniform(0.2, 0.7), rng.uniform(0.05, 0.6))
-    shirt = hsv_color(rng.uniform(0, 360), rng.uniform(0.0, 0.9), rng.uniform(0.25, 0.98))
-    trousers = hsv_color(rng.uniform(200, 260), rng.uniform(0.0, 0.6), rng.uniform(0.1, 0.6))
-    coat = rng.random() < 0.3  # white or green coats in a hospital
-    if coat:
-        shirt = np.array([235, 238, 240], np.uint8) if rng.random() < 0.6 else hsv_color(150, 0.35, 0.6)
+    """An RGBA cut-out of a standing person (:data:`PERSON_TEXELS`, alpha 0 around the silhouette).
 
-    def c(col: np.ndarray, k: float = 1.0) -> tuple[int, int, int, int]:
-        v = (col.astype(np.float32) * k).clip(0, 255).astype(int)
-        return (int(v[0]), int(v[1]), int(v[2]), 255)
+    Clothing varies as a ward's or an office's people do (see :mod:`.people`).
+    """
+    from .people import draw_person  # people builds on this module's helpers
 
-    cx = w // 2
-    cv2.fillConvexPoly(
-        img, np.array([[cx - 16, 100], [cx - 1, 100], [cx - 2, 182], [cx - 14, 182]]), c(trousers)
-    )
-    cv2.fillConvexPoly(
-        img, np.array([[cx + 1, 100], [cx + 16, 100], [cx + 14, 182], [cx + 2, 182]]), c(trousers)
-    )
-    cv2.rectangle(img, (cx - 16, 182), (cx - 1, 190), c(np.array([30, 28, 26])), -1)
-    cv2.rectangle(img, (cx + 1, 182), (cx + 16, 190), c(np.array([30, 28, 26])), -1)
-    bottom = 140 if coat else 104
-    cv2.fillConvexPoly(
-        img, np.array([[cx - 20, 34], [cx + 20, 34], [cx + 18, bottom], [cx - 18, bottom]]), c(shirt)
-    )
-    for side in (-1, 1):
-        arm = np.array(
-            [[cx + side * 20, 36], [cx + side * 27, 40], [cx + side * 26, 96], [cx + side * 20, 96]]
-        )
-        cv2.fillConvexPoly(img, arm, c(shirt, 0.85))
-        cv2.circle(img, (cx + side * 23, 99), 4, c(skin), -1, cv2.LINE_AA)
-    cv2.rectangle(img, (cx - 4, 26), (cx + 4, 35), c(skin), -1)
-    cv2.ellipse(img, (cx, 17), (9, 12), 0, 0, 360, c(skin), -1, cv2.LINE_AA)
-    cv2.ellipse(img, (cx, 14), (10, 10), 0, 180, 360, c(hair), -1, cv2.LINE_AA)
-    # cylinder shading across the width
-    xs = (np.arange(w) - (w - 1) / 2) / (w / 2)
-    shade = (0.62 + 0.38 * np.sqrt(np.clip(1 - xs**2, 0, 1))).astype(np.float32)
-    rgb = (img[..., :3].astype(np.float32) * shade[None, :, None]).clip(0, 255).astype(np.uint8)
-    rgb = add_grain(rgb, rng, amount=4.0, mottle=0.1)
-    return np.dstack([rgb, img[..., 3]])
+    return draw_person(rng)
 
 
 def person_bank(seed: int, n: int = 32) -> tuple[np.ndarray, ...]:

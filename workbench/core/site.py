@@ -37,6 +37,8 @@ Site file (YAML)::
           vertex: 0.26
           vertical_edge: 0.2
           horizontal_edge: 0.15
+        appearance:              # optional: photos of its faces (see workbench.core.appearance)
+          front: photos/exit-sign.jpg
 """
 
 from __future__ import annotations
@@ -50,6 +52,7 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.appearance import Appearance, appearance_to_mapping, parse_appearance
 from workbench.core.config import check_keys, dump_yaml, load_yaml_mapping, suggest
 from workbench.core.errors import InputError, value_excerpt
 from workbench.core.io_utils import atomic_write_text, check_path_component
@@ -67,6 +70,7 @@ _LANDMARK_KEYS = (
     "mount",
     "center_offsets",
     "description",
+    "appearance",
 )
 _SITE_KEYS = ("name", "units", "floor", "landmarks", "description")
 _FLOOR_KEYS = ("width", "depth", "polygon", "wall_height", "origin")
@@ -103,6 +107,7 @@ class Landmark:
     mount: str = "floor"
     center_offsets: CenterOffsets | None = None
     description: str = ""
+    appearance: Appearance | None = None  # photos of its faces; None: the renderer's own materials
 
     @property
     def position(self) -> np.ndarray:
@@ -370,6 +375,12 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
     if z < 0:
         raise InputError("must be at least 0 (the floor)", file=file, field=f"{where}.z", value=data["z"])
     yaw = math.radians(_number(data, "yaw", where, file, default=0.0))
+    appearance = None
+    if data.get("appearance") is not None:
+        base = Path(file).parent if file else Path.cwd()
+        appearance = parse_appearance(
+            data["appearance"], base_dir=base, file=file, field=f"{where}.appearance"
+        )
     return Landmark(
         name,
         num["x"],
@@ -382,6 +393,7 @@ def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landma
         mount,
         offsets,
         str(data.get("description", "")),
+        appearance,
     )
 
 
@@ -531,6 +543,8 @@ def site_to_mapping(site: Site) -> dict[str, Any]:
             item["center_offsets"] = {k: u(getattr(lm.center_offsets, k)) for k in _OFFSET_KEYS}
         if lm.description:
             item["description"] = lm.description
+        if lm.appearance is not None:
+            item["appearance"] = appearance_to_mapping(lm.appearance)
         landmarks.append(item)
     floor = {"polygon": [[u(x), u(y)] for x, y in site.floor], "wall_height": u(site.wall_height)}
     return {"name": site.name, "units": site.units, "floor": floor, "landmarks": landmarks}
