@@ -22,8 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(a camera file or preset: robot-cam, phone-cam): textured walls, floor and landmarks, people "
         "walking by, the camera's distortion and the profile's lighting, noise, blur and JPEG. Writes "
         "images/, voc/, yolo/, coco/, poses.csv, groundtruth.jsonl (every landmark's tight and amodal "
-        "box, visible fraction, ranges, bearing), copies of the site and camera files and manifest.json. "
-        "The same seed gives byte-identical files.",
+        "box, visible fraction, ranges, bearing; the look-alike distractors seen, which are never "
+        "annotated), copies of the site and camera files and manifest.json. The same seed and look give "
+        "byte-identical files.",
     )
     p.add_argument("site", metavar="SITE", help="site file or preset name")
     p.add_argument("camera", metavar="CAMERA", help="camera file or preset name")
@@ -58,7 +59,32 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--site-seed",
         type=int,
         default=0,
-        help="the site's look: textures, clutter, light (keep it between train and test sets)",
+        help="the landmarks' appearance (keep it between train and test sets; with --look it also "
+        "seeds the room)",
+    )
+    p.add_argument(
+        "--look",
+        default="default",
+        help="the site on another day: walls, floor, ceiling, lights, people, clutter, distractors and "
+        "the camera's exposure, white balance and noise change, the landmarks do not. Any name is a "
+        "look (its parameters come from a hash of the name and --site-seed); seed:N is look number N, "
+        "for sweeps; 'default' is the renderer's own room (default: default)",
+    )
+    p.add_argument(
+        "--distractors",
+        type=float,
+        default=None,
+        metavar="RATE",
+        help="look-alike objects per landmark that are not in the map: hard negatives, never annotated, "
+        "listed in groundtruth.jsonl (default: 0.3 for robot and cheap, 0 for clean)",
+    )
+    p.add_argument(
+        "--backgrounds",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a folder of photos for the walls and floor instead of procedural ones (an input: OUT "
+        "may not lie inside it)",
     )
     p.add_argument(
         "--clutter", type=int, default=3, help="static non-landmark boxes along the walls (default: 3)"
@@ -132,6 +158,48 @@ def parse_formats(text: str) -> tuple[str, ...]:
     return names
 
 
+def check_look(text: str) -> str:
+    """``--look``: any non-empty name; ``seed:N`` needs a non-negative integer N."""
+    from workbench.core.errors import InputError
+
+    if not text.strip() or text != text.strip() or not text.isprintable():
+        raise InputError(
+            "must be a non-empty printable name without surrounding spaces", field="--look", value=text
+        )
+    if text.startswith("seed:") and not text[5:].isdigit():
+        raise InputError("seed:N needs a non-negative integer N", field="--look", value=text)
+    return text
+
+
+def check_distractors(rate: float | None) -> float | None:
+    """``--distractors``: a finite rate in [0, MAX_DISTRACTORS] per landmark, or None (the profile's)."""
+    import math
+
+    from workbench.core.errors import InputError
+
+    from .synth.profiles import MAX_DISTRACTORS
+
+    if rate is not None and not (math.isfinite(rate) and 0 <= rate <= MAX_DISTRACTORS):
+        raise InputError(
+            f"must lie in [0, {MAX_DISTRACTORS:g}] (look-alikes per landmark)",
+            field="--distractors",
+            value=rate,
+        )
+    return rate
+
+
+def check_backgrounds(folder: Path | None) -> Path | None:
+    """``--backgrounds``: an existing folder (its photos are checked when the scene is built)."""
+    from workbench.core.errors import InputError
+
+    if folder is not None and not folder.is_dir():
+        what = "does not exist" if not folder.exists() else "is not a folder"
+        raise InputError(
+            f"{what}; give a folder of wall and floor photos", field="--backgrounds", value=str(folder)
+        )
+    return folder
+
+
 def _run(args: argparse.Namespace) -> int:
     from workbench.core.camera import load_camera
     from workbench.core.errors import InputError
@@ -143,6 +211,9 @@ def _run(args: argparse.Namespace) -> int:
     formats = parse_formats(args.formats)
     progress = not args.no_progress
     common = {
+        "look": check_look(args.look),
+        "distractors": check_distractors(args.distractors),
+        "backgrounds": check_backgrounds(args.backgrounds),
         "formats": formats,
         "progress": progress,
         "site_seed": args.site_seed,
@@ -193,6 +264,15 @@ def summary(result) -> list[str]:
         f"(splits: {splits})",
         "  per class: " + (", ".join(f"{c} {per_class[c]}" for c in ds.classes) or "-"),
     ]
+    if result.manifest is not None and result.manifest.is_file():
+        import json
+
+        m = json.loads(result.manifest.read_text())
+        d = m.get("distractors", {})
+        lines.append(
+            f"  look {m.get('look')!r}; {d.get('placed', 0)} look-alike distractors placed, "
+            f"{d.get('boxes', 0)} seen (not annotated; listed in groundtruth.jsonl)"
+        )
     empty = sum(1 for im in ds if not im.objects)
     if empty:
         lines.append(f"  {empty} images show no landmark above the visibility threshold (kept as negatives)")

@@ -3,12 +3,16 @@
 >>> from workbench.datasets.synth import render_dataset
 >>> result = render_dataset("ward", "robot-cam", "/tmp/ward", n_images=200, seed=0)  # doctest: +SKIP
 
-Modules: :mod:`.profiles` (camera quality), :mod:`.textures` (procedural looks), :mod:`.scene`
-(faces built once per site and camera), :mod:`.geometry` (lens, clipping), :mod:`.render` (the
-rasteriser and the ground truth), :mod:`.effects` (photometric effects), :mod:`.poses` (where the
-camera stands, people), :mod:`.write` (whole datasets).
+Modules: :mod:`.profiles` (camera quality), :mod:`.look` (the site on another day: room, lights,
+people, the camera's exposure and white balance), :mod:`.textures` (procedural textures),
+:mod:`.lighting` (the look's lights: baked into the room, a factor per object face),
+:mod:`.distractors` (look-alikes not in the map), :mod:`.faces` (textured plane patches),
+:mod:`.scene` (faces built once per site, camera and look), :mod:`.geometry` (lens, clipping),
+:mod:`.render` (the rasteriser and the ground truth), :mod:`.effects` (photometric effects),
+:mod:`.poses` (where the camera stands, people), :mod:`.write` (whole datasets).
 """
 
+from .look import Light, Look, get_look
 from .poses import CalibrationCapture, calibration_captures, path_poses, random_pose, sample_people
 from .profiles import PROFILES, Profile, get_profile
 from .render import LandmarkTruth, View, render, render_view
@@ -21,6 +25,8 @@ __all__ = [
     "PROFILES",
     "CalibrationCapture",
     "LandmarkTruth",
+    "Light",
+    "Look",
     "Person",
     "Profile",
     "Scene",
@@ -28,6 +34,7 @@ __all__ = [
     "View",
     "build_scene",
     "calibration_captures",
+    "get_look",
     "get_profile",
     "path_poses",
     "random_pose",

@@ -1,10 +1,10 @@
 """Photometric effects of a camera profile: sensor resolution, defocus, motion blur, lighting, noise, JPEG.
 
-Applied in the order light takes: the scene's lighting (global exposure gain, a brightness
-gradient from a light on one side, white-balance cast, vignetting) and the optics (a soft sensor,
-defocus, motion blur) act on the clean render, then sensor noise (read noise plus shot noise that
-grows with brightness), then the JPEG encoder. None of them moves a pixel, so the ground truth
-boxes from the ID buffer stay exact.
+Applied in the order light takes: the scene's lighting (global exposure gain, a brightness gradient
+from a light on one side, a white-balance cast around the look's white balance, vignetting) and the
+optics (a soft sensor, defocus, motion blur) act on the clean render, then sensor noise (read noise
+plus shot noise that grows with brightness), then the JPEG encoder. None of them moves a pixel, so
+the ground truth boxes from the ID buffer stay exact.
 """
 
 from __future__ import annotations
@@ -72,7 +72,14 @@ def apply_effects(
             img = cv2.filter2D(img, -1, _motion_kernel(length, angle), borderType=cv2.BORDER_REFLECT)
             params["motion_blur"] = [round(length, 2), round(math.degrees(angle), 1)]
     gain = _uniform(rng, profile.gain)
-    lit = gain != 1.0 or profile.gradient > 0 or profile.vignette > 0 or profile.color_cast > 0
+    wb = np.asarray(profile.white_balance, dtype=np.float64)
+    lit = (
+        gain != 1.0
+        or profile.gradient > 0
+        or profile.vignette > 0
+        or profile.color_cast > 0
+        or profile.white_balance != (1.0, 1.0, 1.0)
+    )
     noise_sigma = _uniform(rng, profile.noise_sigma)
     if not lit and noise_sigma <= 0 and profile.shot_noise <= 0:
         return np.ascontiguousarray(img), params
@@ -83,7 +90,7 @@ def apply_effects(
         # multiply in OpenCV's saturating uint8 path
         phi = rng.uniform(0, 2 * math.pi)
         g = rng.uniform(-1, 1) * profile.gradient
-        cast = 1 + rng.uniform(-1, 1, 3) * profile.color_cast
+        cast = wb * (1 + rng.uniform(-1, 1, 3) * profile.color_cast)  # around the look's white balance
         field = (np.float32(g * math.cos(phi)) * xs)[None, :] + (np.float32(g * math.sin(phi)) * ys)[:, None]
         field = np.float32(128) * (1 + field) * (1 - np.float32(profile.vignette) * r2)
         field8 = cv2.cvtColor(np.clip(field, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2RGB)

@@ -7,12 +7,14 @@ both valid. Every range is sampled per image from the image's own generator.
 =========  ===================================================================================
 profile    what it models
 =========  ===================================================================================
-clean      a perfect pinhole sensor: no people, fixed lighting, no noise or blur, JPEG 95.
-           For geometry checks and ranging calibration.
+clean      a perfect pinhole sensor: no people, fixed lighting, no noise or blur, no
+           look-alike distractors, JPEG 95. For geometry checks and ranging calibration.
 robot      a robot's fixed-focus camera in a busy ward: a few people walking, exposure and
-           light-gradient changes, mild noise, occasional horizontal motion blur, JPEG 75-92.
+           light-gradient changes, mild noise, occasional horizontal motion blur, JPEG 75-92,
+           0.3 look-alike distractors per landmark.
 cheap      a low-cost webcam or an old phone: more people, strong exposure swings and colour
-           casts, heavy noise, soft optics, motion blur in any direction, JPEG 35-70.
+           casts, heavy noise, soft optics, motion blur in any direction, JPEG 35-70,
+           0.3 distractors per landmark.
 =========  ===================================================================================
 """
 
@@ -21,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from workbench.core.config import require, require_choice
+
+MAX_DISTRACTORS = 5.0  # per landmark; more would crowd the free floor the camera needs
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,11 @@ class Profile:
         Sensor resolution relative to the image (cheap sensors upscale).
     jpeg_quality : (int, int), default=(95, 95)
         JPEG quality of the written image.
+    white_balance : (float, float, float), default=(1.0, 1.0, 1.0)
+        Per-channel RGB gains the random colour cast varies around (a look sets it: the camera's
+        white balance on that day).
+    distractors : float, default=0.0
+        Expected look-alike objects per landmark that are not in the map (hard negatives).
     """
 
     name: str
@@ -82,6 +91,8 @@ class Profile:
     defocus_sigma: tuple[float, float] = (0.0, 0.0)  # Gaussian blur sigma in pixels
     downsample: float = 1.0  # sensor resolution relative to the image (cheap sensors upscale)
     jpeg_quality: tuple[int, int] = (95, 95)
+    white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    distractors: float = 0.0
 
     def __post_init__(self) -> None:
         require(self.people_mean >= 0, "people_mean", "be >= 0", self.people_mean)
@@ -98,6 +109,18 @@ class Profile:
         )
         require(0 < self.downsample <= 1, "downsample", "lie in (0, 1]", self.downsample)
         require(0 <= self.motion_blur_prob <= 1, "motion_blur_prob", "lie in [0, 1]", self.motion_blur_prob)
+        require(
+            len(self.white_balance) == 3 and all(g > 0 for g in self.white_balance),
+            "white_balance",
+            "be three positive gains",
+            self.white_balance,
+        )
+        require(
+            0 <= self.distractors <= MAX_DISTRACTORS,
+            "distractors",
+            f"lie in [0, {MAX_DISTRACTORS}]",
+            self.distractors,
+        )
 
     def without_people(self) -> Profile:
         return replace(self, people_mean=0.0, people_max=0)
@@ -120,6 +143,7 @@ PROFILES: dict[str, Profile] = {
         motion_blur_px=(2.0, 7.0),
         defocus_sigma=(0.0, 0.6),
         jpeg_quality=(75, 92),
+        distractors=0.3,
     ),
     "cheap": Profile(
         "cheap",
@@ -138,6 +162,7 @@ PROFILES: dict[str, Profile] = {
         defocus_sigma=(0.5, 1.3),
         downsample=0.6,
         jpeg_quality=(35, 70),
+        distractors=0.3,
     ),
 }
 

@@ -30,7 +30,7 @@ from workbench.core.camera import Camera, Pose
 
 from .effects import apply_effects
 from .geometry import NEAR, clip_near, clip_rect, convex_hull, convex_mask, densify, polygon_area, wrap_angle
-from .scene import Face, Person, Scene, person_face
+from .scene import DISTRACTOR_ID, Face, Person, Scene, person_face
 
 _BACKGROUND = (128, 128, 128)
 
@@ -38,6 +38,7 @@ _BACKGROUND = (128, 128, 128)
 #: A landmark cut by the image border is annotated (truncated) when its visible part is at least this
 #: many pixels on its short side and at least ``min_visible`` of its in-image part is unhidden.
 TRUNCATED_MIN_PX = 24.0
+
 
 @dataclass(frozen=True)
 class LandmarkTruth:
@@ -105,7 +106,11 @@ class LandmarkTruth:
 
 @dataclass(frozen=True, eq=False)
 class View:
-    """One rendered view: the final RGB image, the ID buffer, and the truth of every landmark in view."""
+    """One rendered view: the final RGB image, the ID buffer, the truth of every landmark in view.
+
+    ``distractors`` holds a truth per look-alike distractor with visible pixels (``index`` counts
+    the scene's distractors, ``annotated`` is always False: they are hard negatives).
+    """
 
     image: np.ndarray  # (H, W, 3) uint8 RGB
     ids: np.ndarray  # (H, W) uint16, see scene.py for the ID ranges
@@ -114,6 +119,7 @@ class View:
     camera_height: float
     people: tuple[Person, ...] = ()
     effects: dict[str, Any] = field(default_factory=dict)
+    distractors: tuple[LandmarkTruth, ...] = ()  # look-alikes with visible pixels, never annotated
 
     @property
     def annotated(self) -> list[LandmarkTruth]:
@@ -160,6 +166,8 @@ def _draw(frame: _Frame, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray
     Hm = K @ R @ np.column_stack([a, b, face.origin - C + 0.5 * (a + b)])
     Hm = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ Hm
     warped = cv2.warpPerspective(tex, Hm, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    if face.lut is not None:  # the face's light (a lookup table is the cheapest per-channel multiply)
+        warped = cv2.LUT(warped, face.lut)
     if face.exact:
         mask = convex_mask(uv, x0, y0, w, h)
     else:
@@ -186,10 +194,11 @@ def _draw(frame: _Frame, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray
     cv2.copyTo(warped, mask, frame.color[y0:y1, x0:x1])
 
 
-def _silhouette(scene: Scene, index: int, R: np.ndarray, C: np.ndarray, camera: Camera) -> np.ndarray | None:
-    """The landmark's projected outline in continuous image pixels (distorted), or None when behind."""
-    faces = scene.landmark_faces[index + 1]
-    corners = scene.site.landmarks[index].corners()
+def _silhouette(
+    scene: Scene, box: Any, faces: tuple[Face, ...], R: np.ndarray, C: np.ndarray, camera: Camera
+) -> np.ndarray | None:
+    """The box's projected outline in continuous image pixels (distorted), or None when behind."""
+    corners = box.corners()
     pc = (corners - C) @ R.T
     if (pc[:, 2] < NEAR).all():
         return None
@@ -219,60 +228,92 @@ def _ranges(lm: Any, pose: Pose, height: float) -> tuple[float, float, float, fl
     return rc, rc2, float(math.sqrt(ex * ex + ey * ey + ez * ez)), float(math.hypot(ex, ey)), bearing
 
 
-def _truths(scene: Scene, ids: np.ndarray, pose: Pose, camera: Camera, R: np.ndarray, C: np.ndarray):
+def _truth(
+    scene: Scene,
+    box_3d: Any,
+    faces: tuple[Face, ...],
+    obj_id: int,
+    index: int,
+    ids: np.ndarray,
+    pose: Pose,
+    camera: Camera,
+    R: np.ndarray,
+    C: np.ndarray,
+    annotate: bool,
+) -> LandmarkTruth | None:
+    """The truth of one box (landmark or distractor) in view, None when its outline misses the image."""
     W, H = camera.width, camera.height
-    out = []
-    for i, lm in enumerate(scene.site.landmarks):
-        sil = _silhouette(scene, i, R, C, camera)
-        if sil is None:
-            continue
-        in_area = polygon_area(clip_rect(sil, 0, 0, W, H))
-        if in_area <= 0:
-            continue
-        area = polygon_area(sil)
-        amodal = Box(*(float(v) for v in (*sil.min(0), *sil.max(0))))
-        x0, y0 = max(math.floor(amodal.x1) - 2, 0), max(math.floor(amodal.y1) - 2, 0)
-        x1, y1 = min(math.ceil(amodal.x2) + 2, W), min(math.ceil(amodal.y2) + 2, H)
-        m = ids[y0:y1, x0:x1] == i + 1
-        count = int(np.count_nonzero(m))
-        box = None
-        if count:
-            rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
-            box = Box(
-                float(x0 + cols[0]), float(y0 + rows[0]), float(x0 + cols[-1] + 1), float(y0 + rows[-1] + 1)
-            )
-        frac = min(1.0, count / area) if area > 0 else 0.0
-        occl = float(np.clip(1 - count / in_area, 0.0, 1.0))
-        trunc = amodal.x1 < -1e-6 or amodal.y1 < -1e-6 or amodal.x2 > W + 1e-6 or amodal.y2 > H + 1e-6
-        rc, rc2, rf, rf2, bearing = _ranges(lm, pose, float(C[2]))
-        ok = box is not None and min(box.width, box.height) >= scene.min_size and (
+    sil = _silhouette(scene, box_3d, faces, R, C, camera)
+    if sil is None:
+        return None
+    in_area = polygon_area(clip_rect(sil, 0, 0, W, H))
+    if in_area <= 0:
+        return None
+    area = polygon_area(sil)
+    amodal = Box(*(float(v) for v in (*sil.min(0), *sil.max(0))))
+    x0, y0 = max(math.floor(amodal.x1) - 2, 0), max(math.floor(amodal.y1) - 2, 0)
+    x1, y1 = min(math.ceil(amodal.x2) + 2, W), min(math.ceil(amodal.y2) + 2, H)
+    m = ids[y0:y1, x0:x1] == obj_id
+    count = int(np.count_nonzero(m))
+    box = None
+    if count:
+        rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+        box = Box(
+            float(x0 + cols[0]), float(y0 + rows[0]), float(x0 + cols[-1] + 1), float(y0 + rows[-1] + 1)
+        )
+    frac = min(1.0, count / area) if area > 0 else 0.0
+    occl = float(np.clip(1 - count / in_area, 0.0, 1.0))
+    trunc = amodal.x1 < -1e-6 or amodal.y1 < -1e-6 or amodal.x2 > W + 1e-6 or amodal.y2 > H + 1e-6
+    rc, rc2, rf, rf2, bearing = _ranges(box_3d, pose, float(C[2]))
+    ok = (
+        annotate
+        and box is not None
+        and min(box.width, box.height) >= scene.min_size
+        and (
             frac >= scene.min_visible
             # a big landmark cut by the border is still labelled (flagged truncated), as KITTI and VOC
             # do: left unlabelled, every detection of it would count as a false positive
             or (trunc and 1 - occl >= scene.min_visible and min(box.width, box.height) >= TRUNCATED_MIN_PX)
         )
-        out.append(
-            LandmarkTruth(
-                lm.class_name,
-                i,
-                box,
-                amodal,
-                count,
-                area,
-                frac,
-                occl,
-                trunc,
-                rc,
-                rc2,
-                rf,
-                rf2,
-                bearing,
-                lm.height,
-                lm.width,
-                ok,
-            )
+    )
+    return LandmarkTruth(
+        box_3d.class_name,
+        index,
+        box,
+        amodal,
+        count,
+        area,
+        frac,
+        occl,
+        trunc,
+        rc,
+        rc2,
+        rf,
+        rf2,
+        bearing,
+        box_3d.height,
+        box_3d.width,
+        ok,
+    )
+
+
+def _truths(
+    scene: Scene, ids: np.ndarray, pose: Pose, camera: Camera, R: np.ndarray, C: np.ndarray
+) -> tuple[tuple[LandmarkTruth, ...], tuple[LandmarkTruth, ...]]:
+    """The landmarks' truths (outline in the image) and the distractors' (some pixels visible)."""
+    lms = []
+    for i, lm in enumerate(scene.site.landmarks):
+        t = _truth(scene, lm, scene.landmark_faces[i + 1], i + 1, i, ids, pose, camera, R, C, True)
+        if t is not None:
+            lms.append(t)
+    dis = []
+    for j, d in enumerate(scene.distractors):
+        t = _truth(
+            scene, d.box, scene.distractor_faces[j], DISTRACTOR_ID + j, j, ids, pose, camera, R, C, False
         )
-    return tuple(out)
+        if t is not None and t.visible_px > 0:
+            dis.append(t)
+    return tuple(lms), tuple(dis)
 
 
 def _check_camera(scene: Scene, camera: Camera) -> None:
@@ -326,11 +367,11 @@ def render(
     if scene.lens.distorted:
         color = cv2.remap(color, *scene.lens.map_linear, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         ids = cv2.remap(ids, *scene.lens.map_nearest, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-    truths = _truths(scene, ids, pose, camera, R, C)
+    truths, distractors = _truths(scene, ids, pose, camera, R, C)
     params: dict[str, Any] = {}
     if effects:
-        color, params = apply_effects(color, rng, scene.profile)
-    return View(color, ids, truths, pose, float(C[2]), people, params)
+        color, params = apply_effects(color, rng, scene.camera_profile)
+    return View(color, ids, truths, pose, float(C[2]), people, params, distractors)
 
 
 def render_view(

@@ -1,22 +1,28 @@
-"""A renderable scene: the site's room and landmarks as textured planar faces, built once per site and camera.
+"""A renderable scene: the site's room, landmarks, clutter and distractors as textured faces, built once.
 
-Faces
------
-Every surface is a :class:`Face`: a textured plane patch with a texture frame (``origin`` at the
-texture's top-left texel corner, ``u`` along its width, ``v`` down its height, both full-length
-world vectors), the polygon that is actually drawn, its mip pyramid and the ID it writes to the ID
-buffer. Landmark faces are oriented so that their texture reads upright from outside; the outward
-normal is ``-(u x v)``.
+Every surface is a :class:`~.faces.Face` (a textured plane patch, see :mod:`.faces`). A scene is
+built for one site, camera and :class:`~.look.Look`; the look picks the room's textures, the
+clutter, the people, the distractors and the lights, never the landmarks' own textures, which
+depend on the site name and ``site_seed`` only.
 
 IDs: ``0`` background (floor, walls, ceiling), ``1..N`` the site's landmarks in file order,
-``1000 + i`` static clutter, ``2000 + i`` the people of one view.
+``1000 + i`` static clutter, ``2000 + i`` the people of one view, ``3000 + i`` the look-alike
+distractors (:mod:`.distractors`; never annotated, listed apart in the ground truth).
+
+Light
+-----
+The look's lights (:mod:`.lighting`) are baked into the room's textures texel by texel; an
+object's face keeps its texture and carries a per-face RGB factor (``Face.lut``) applied when it is
+drawn, so :attr:`Scene.landmark_faces` hold the same pyramids in every look.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -25,33 +31,27 @@ from workbench.core.config import require
 from workbench.core.site import Landmark, Site
 
 from . import textures as tx
-from .geometry import NEAR, Lens, clip_rect, make_lens, segment_distance
-from .profiles import Profile, get_profile
+from .distractors import Distractor, place_distractors
+from .faces import Face, box_faces, ceiling_faces, floor_faces, wall_faces
+from .geometry import NEAR, Lens, make_lens, segment_distance
+from .lighting import SceneLights, place_lights, tint_lut
+from .look import Look, get_look, look_rng
+from .profiles import MAX_DISTRACTORS, Profile, get_profile
+
+__all__ = [
+    "CLUTTER_ID",
+    "DISTRACTOR_ID",
+    "PERSON_ID",
+    "Face",
+    "Person",
+    "Scene",
+    "build_scene",
+    "person_face",
+]
 
 CLUTTER_ID = 1000
 PERSON_ID = 2000
-FLOOR_CELL_M = 1.28  # 128 texels at 100 px/m: a power-of-two cell keeps every mip level aligned
-WALL_CELL_M = 1.28
-
-
-@dataclass(frozen=True, eq=False)
-class Face:
-    """One textured plane patch (see the module docstring)."""
-
-    origin: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    polygon: np.ndarray  # (K, 3) world points, in the plane
-    pyramid: tuple[np.ndarray, ...]
-    obj_id: int
-    exact: bool = True  # centre-exact mask (objects); False: cv2.fillPoly (room surfaces, may be non-convex)
-    cull: bool = True
-    name: str = ""
-
-    @cached_property
-    def normal(self) -> np.ndarray:
-        n = -np.cross(self.u, self.v)
-        return n / np.linalg.norm(n)
+DISTRACTOR_ID = 3000
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,16 @@ class Scene:
     min_visible: float = 0.3
     min_size: float = 4.0
     landmark_faces: dict[int, tuple[Face, ...]] = field(default_factory=dict)
+    look: Look = field(default_factory=lambda: get_look("default"))
+    distractors: tuple[Distractor, ...] = ()
+    distractor_faces: dict[int, tuple[Face, ...]] = field(default_factory=dict)  # by index
+    person_lut: np.ndarray | None = None  # the colour of the look's light on people
+    backgrounds: str | None = None  # the folder of wall and floor photos, None: procedural
+
+    @cached_property
+    def camera_profile(self) -> Profile:
+        """The profile as the camera behaves in this look (exposure, white balance, noise shifted)."""
+        return self.look.camera_profile(self.profile)
 
     @cached_property
     def face_arrays(self) -> dict[str, np.ndarray]:
@@ -126,6 +136,9 @@ class Scene:
         free &= segment_distance(pts, self.site.floor) >= margin
         for lm in self.clutter:
             free &= ~lm.contains(pts, margin)
+        for d in self.distractors:
+            if d.box.z < 1.0 or (height is not None and d.box.z <= height + margin):
+                free &= ~d.box.contains(pts, margin)
         if height is not None:
             for lm in self.site.landmarks:
                 if lm.z <= height + margin:
@@ -134,149 +147,6 @@ class Scene:
 
     def with_profile(self, profile: str | Profile) -> Scene:
         return replace(self, profile=get_profile(profile))
-
-
-# --- faces ------------------------------------------------------------------------------
-
-
-def box_faces(
-    lm: Landmark, tex: dict[str, np.ndarray], obj_id: int, light: np.ndarray, name: str
-) -> tuple[Face, ...]:
-    """The six faces of an upright box with textures keyed by :data:`textures.FACES`."""
-    c = lm.corners()
-    b0, b1, b2, b3, t0, t1, t2, t3 = c
-    frames = {
-        "front": (t0, t1 - t0, b0 - t0, [t0, t1, b1, b0]),
-        "back": (t2, t3 - t2, b2 - t2, [t2, t3, b3, b2]),
-        "left": (t3, t0 - t3, b3 - t3, [t3, t0, b0, b3]),
-        "right": (t1, t2 - t1, b1 - t1, [t1, t2, b2, b1]),
-        "top": (t3, t2 - t3, t0 - t3, [t3, t2, t1, t0]),
-        "bottom": (b0, b1 - b0, b3 - b0, [b0, b1, b2, b3]),
-    }
-    faces = []
-    for key, (o, u, v, poly) in frames.items():
-        normal = -np.cross(u, v)
-        img = tx.apply_shade(tex[key], tx.shade_factor(normal, light))
-        faces.append(Face(o, u, v, np.array(poly), tx.pyramid(img), obj_id, True, True, f"{name}:{key}"))
-    return tuple(faces)
-
-
-def _floor_faces(site: Site, seed: int, light: np.ndarray, blockers: list[Landmark]) -> list[Face]:
-    x0, y0, x1, y1 = site.bounds
-    ppm = tx.ROOM_PX_PER_M
-    cell = FLOOR_CELL_M
-    nx, ny = math.ceil((x1 - x0) / cell), math.ceil((y1 - y0) / cell)
-    tex = tx.floor_texture(nx * cell, ny * cell, seed, ppm)
-    tex = _contact_shadows(tex, blockers, x0, y1, ppm)
-    tex = tx.apply_shade(tex, tx.shade_factor(np.array([0.0, 0.0, 1.0]), light))
-    ct = round(cell * ppm)
-    faces = []
-    for j in range(ny):
-        for i in range(nx):
-            cx0, cy1 = x0 + i * cell, y1 - j * cell
-            poly = clip_rect(site.floor, cx0, cy1 - cell, cx0 + cell, cy1)
-            if len(poly) < 3:
-                continue
-            sub = tex[j * ct : (j + 1) * ct, i * ct : (i + 1) * ct]
-            faces.append(
-                Face(
-                    np.array([cx0, cy1, 0.0]),
-                    np.array([cell, 0.0, 0.0]),
-                    np.array([0.0, -cell, 0.0]),
-                    np.column_stack([poly, np.zeros(len(poly))]),
-                    tx.pyramid(sub),
-                    0,
-                    False,
-                    True,
-                    "floor",
-                )
-            )
-    return faces
-
-
-def _ceiling_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
-    x0, y0, x1, y1 = site.bounds
-    ppm = tx.ROOM_PX_PER_M / 2
-    cell = 2 * FLOOR_CELL_M
-    nx, ny = math.ceil((x1 - x0) / cell), math.ceil((y1 - y0) / cell)
-    tex = tx.ceiling_texture(nx * cell, ny * cell, seed, ppm)
-    tex = tx.apply_shade(tex, 0.85)
-    ct = round(cell * ppm)
-    z = site.wall_height
-    faces = []
-    for j in range(ny):
-        for i in range(nx):
-            cx0, cy0 = x0 + i * cell, y0 + j * cell
-            poly = clip_rect(site.floor, cx0, cy0, cx0 + cell, cy0 + cell)
-            if len(poly) < 3:
-                continue
-            sub = tex[j * ct : (j + 1) * ct, i * ct : (i + 1) * ct]
-            faces.append(
-                Face(
-                    np.array([cx0, cy0, z]),
-                    np.array([cell, 0.0, 0.0]),
-                    np.array([0.0, cell, 0.0]),
-                    np.column_stack([poly, np.full(len(poly), z)]),
-                    tx.pyramid(sub),
-                    0,
-                    False,
-                    True,
-                    "ceiling",
-                )
-            )
-    return faces
-
-
-def _wall_faces(site: Site, seed: int, light: np.ndarray) -> list[Face]:
-    ppm = tx.ROOM_PX_PER_M
-    h = site.wall_height
-    faces = []
-    floor = site.floor
-    for k in range(len(floor)):
-        a, b = floor[k], floor[(k + 1) % len(floor)]
-        length = float(np.hypot(*(a - b)))
-        if length < 1e-6:
-            continue
-        d = (a - b) / length  # seen from inside, the wall runs from b (left) to a (right)
-        normal = np.array([-(b - a)[1], (b - a)[0], 0.0]) / length
-        keep_out = []
-        for lm in site.landmarks:  # where wall-mounted landmarks hang on this wall
-            fp = lm.footprint()
-            if segment_distance(fp, np.array([a, b])).min() < 0.1:
-                along = (fp - b) @ d
-                keep_out.append((float(along.min()), float(along.max())))
-        tex = tx.wall_texture(length, h, seed, k, ppm, tuple(keep_out))
-        tex = tx.apply_shade(tex, tx.shade_factor(normal, light))
-        n_seg = math.ceil(length / WALL_CELL_M)
-        for s in range(n_seg):
-            s0, s1 = s * WALL_CELL_M, min(length, (s + 1) * WALL_CELL_M)
-            c0, c1 = round(s0 * ppm), max(round(s0 * ppm) + 2, round(s1 * ppm))
-            p0 = np.array([*(b + d * s0), h])
-            u = np.array([*(d * (s1 - s0)), 0.0])
-            v = np.array([0.0, 0.0, -h])
-            poly = np.array([p0, p0 + u, p0 + u + v, p0 + v])
-            faces.append(Face(p0, u, v, poly, tx.pyramid(tex[:, c0:c1]), 0, False, True, f"wall{k}"))
-    return faces
-
-
-def _contact_shadows(
-    tex: np.ndarray, blockers: list[Landmark], x0: float, y1: float, ppm: float
-) -> np.ndarray:
-    """Soft dark patches on the floor texture under floor-standing objects."""
-    import cv2
-
-    mask = np.zeros(tex.shape[:2], np.float32)
-    for lm in blockers:
-        if lm.z > 0.05:
-            continue
-        grown = Landmark(lm.class_name, lm.x, lm.y, 0.0, lm.width + 0.08, lm.depth + 0.08, 1.0, lm.yaw)
-        fp = grown.footprint()
-        pts = np.column_stack([(fp[:, 0] - x0) * ppm, (y1 - fp[:, 1]) * ppm])
-        cv2.fillConvexPoly(mask, np.round(pts * 16).astype(np.int32), 1.0, cv2.LINE_AA, shift=4)
-    if not mask.any():
-        return tex
-    mask = cv2.GaussianBlur(mask, (0, 0), 0.07 * ppm)
-    return (tex.astype(np.float32) * (1 - 0.45 * mask[..., None])).clip(0, 255).astype(np.uint8)
 
 
 def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
@@ -311,6 +181,85 @@ def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
     return tuple(placed)
 
 
+# --- textures: the one place the materials and photos modules are wired in ---------------
+
+
+def _face_textures(lm: Landmark, site_seed: int, variant: int = 0) -> dict[str, np.ndarray]:
+    """The six face textures of ``lm`` (``variant`` > 0: a differently coloured look-alike).
+
+    They depend on the landmark and ``site_seed`` only, never on the look.
+    """
+    return tx.landmark_face_textures(lm, site_seed, variant)
+
+
+def load_background_photos(folder: str | Path) -> tuple[np.ndarray, ...]:
+    """The wall and floor photos of ``folder`` (``lwb synth --backgrounds``), refused when none is there."""
+    from .photos import load_backgrounds
+
+    return load_backgrounds(Path(folder))
+
+
+def _room_makers(seed: int, photos: tuple[np.ndarray, ...] | None) -> tuple[Callable, Callable, Callable]:
+    """Texture makers for the floor, the walls and the ceiling: procedural, or from ``photos``."""
+    if photos is None:
+        return (
+            lambda w, d, ppm: tx.floor_texture(w, d, seed, ppm),
+            lambda k, length, h, ppm, keep: tx.wall_texture(length, h, seed, k, ppm, keep),
+            lambda w, d, ppm: tx.ceiling_texture(w, d, seed, ppm),
+        )
+    from .photos import background_texture as background
+
+    return (
+        lambda w, d, ppm: background(photos, w, d, ppm, tx.stable_seed(seed, "floor"), "floor"),
+        lambda k, length, h, ppm, keep: background(
+            photos, length, h, ppm, tx.stable_seed(seed, "wall", k), "wall"
+        ),
+        lambda w, d, ppm: tx.ceiling_texture(w, d, seed, ppm),
+    )
+
+
+def _person_lut(site: Site, lights: SceneLights) -> np.ndarray | None:
+    """The colour of the light on a person in the middle of the room (brightness is in their texture)."""
+    x0, y0, x1, y1 = site.bounds
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 1.0])
+    e = np.mean(
+        [lights.irradiance(centre, (math.cos(a), math.sin(a), 0.0))[0] for a in np.arange(8) * math.pi / 4], 0
+    )
+    return tint_lut(e / (0.3 * e[0] + 0.59 * e[1] + 0.11 * e[2]), alpha=True)
+
+
+def room_seed(site: Site, site_seed: int, look: Look) -> int:
+    """The seed of the room's textures, clutter and people: the default look keeps the pre-look room."""
+    if look.is_default:
+        return tx.stable_seed(site.name, site_seed)
+    return tx.stable_seed(site.name, site_seed, "look", look.seed)
+
+
+def _object_faces(
+    site: Site,
+    items: tuple[Landmark, ...],
+    placed: tuple[Distractor, ...],
+    lights: SceneLights,
+    site_seed: int,
+    seed: int,
+) -> tuple[list[Face], dict[int, tuple[Face, ...]], dict[int, tuple[Face, ...]]]:
+    """The faces of the landmarks, the clutter and the distractors; the first and last also by ID."""
+    faces: list[Face] = []
+    landmark_faces: dict[int, tuple[Face, ...]] = {}
+    for i, lm in enumerate(site.landmarks):
+        landmark_faces[i + 1] = box_faces(lm, _face_textures(lm, site_seed), i + 1, lights, lm.class_name)
+        faces.extend(landmark_faces[i + 1])
+    for j, box in enumerate(items):
+        tex = tx.clutter_textures(j, box.width, box.depth, box.height, seed)
+        faces.extend(box_faces(box, tex, CLUTTER_ID + j, lights, box.class_name))
+    distractor_faces: dict[int, tuple[Face, ...]] = {}
+    for j, d in enumerate(placed):
+        tex = _face_textures(site.landmarks[d.source], site_seed, d.variant)
+        distractor_faces[j] = box_faces(d.box, tex, DISTRACTOR_ID + j, lights, f"distractor{j}")
+        faces.extend(distractor_faces[j])
+    return faces, landmark_faces, distractor_faces
+
+
 def build_scene(
     site: Site,
     camera: Camera,
@@ -320,48 +269,62 @@ def build_scene(
     clutter: int = 3,
     min_visible: float = 0.3,
     min_size: float = 4.0,
+    look: str | Look = "default",
+    distractors: float | None = None,
+    backgrounds: str | Path | None = None,
 ) -> Scene:
     """Textures, faces and the lens for ``site`` seen by ``camera`` (a fraction of a second).
 
-    ``site_seed`` picks the site's look (textures, clutter, light direction); it is independent of
-    the seed of any dataset rendered from the scene, so train and test sets show the same site.
-    ``min_visible`` and ``min_size`` (pixels) decide which landmarks are annotated.
+    ``site_seed`` picks the landmarks' appearance (and, with the look, the rest); it is
+    independent of the seed of any dataset rendered from the scene, so train and test sets show
+    the same site. ``look`` (a name, see :mod:`.look`) picks the room's textures, clutter, people,
+    lights, distractor placement and the camera's exposure, white balance and noise. ``min_visible``
+    and ``min_size`` (pixels) decide which landmarks are annotated. ``distractors``: expected
+    look-alikes per landmark (None: the profile's). ``backgrounds``: a folder of photos for the
+    walls and floor instead of procedural ones.
     """
     # ConfigError (a ValueError): `lwb synth --min-visible 2` gets a one-line error, not a traceback
     require(0 <= min_visible <= 1, "min_visible", "lie in [0, 1]", min_visible)
     require(clutter >= 0, "clutter", "be >= 0", clutter)
     require(min_size >= 0, "min_size", "be >= 0", min_size)
+    prof = get_profile(profile)
+    rate = prof.distractors if distractors is None else distractors
+    require(
+        math.isfinite(rate) and 0 <= rate <= MAX_DISTRACTORS,
+        "distractors",
+        f"lie in [0, {MAX_DISTRACTORS:g}]",
+        rate,
+    )
     check_mount_height(camera, site, rendering=True)  # above the ceiling every view is its back
-    lrng = tx.texture_rng("light", site.name, site_seed)
-    light = np.array([lrng.uniform(-0.6, 0.6), lrng.uniform(-0.6, 0.6), 1.0])
-    light /= np.linalg.norm(light)
-    seed = tx.stable_seed(site.name, site_seed)
+    look = get_look(look, site_seed)
+    photos = None if backgrounds is None else load_background_photos(backgrounds)
+    seed = room_seed(site, site_seed, look)
+    lights = place_lights(look, site, site_seed)
     items = _place_clutter(site, clutter, seed)
-    faces: list[Face] = []
-    landmark_faces: dict[int, tuple[Face, ...]] = {}
-    for i, lm in enumerate(site.landmarks):
-        tex = tx.landmark_textures(lm.class_name, lm.width, lm.depth, lm.height, site_seed)
-        landmark_faces[i + 1] = box_faces(lm, tex, i + 1, light, lm.class_name)
-        faces.extend(landmark_faces[i + 1])
-    for j, box in enumerate(items):
-        tex = tx.clutter_textures(j, box.width, box.depth, box.height, seed)
-        faces.extend(box_faces(box, tex, CLUTTER_ID + j, light, box.class_name))
-    faces += _floor_faces(site, seed, light, [*site.landmarks, *items])
-    faces += _wall_faces(site, seed, light)
-    faces += _ceiling_faces(site, seed, light)
-    people = tuple(tx.pyramid(t) for t in tx.person_bank(seed))
+    placed = place_distractors(site, items, rate, look_rng(look, "distractors", site.name, site_seed))
+    faces, landmark_faces, distractor_faces = _object_faces(site, items, placed, lights, site_seed, seed)
+    floor_tex, wall_tex, ceiling_tex = _room_makers(seed, photos)
+    boxes = [*site.landmarks, *items, *(d.box for d in placed)]
+    faces += floor_faces(site, floor_tex, lights, boxes)
+    faces += wall_faces(site, wall_tex, lights, [*site.landmarks, *(d.box for d in placed)])
+    faces += ceiling_faces(site, ceiling_tex, lights)
     return Scene(
         site,
         camera,
-        get_profile(profile),
+        prof,
         make_lens(camera),
         tuple(faces),
         items,
-        people,
+        tuple(tx.pyramid(t) for t in tx.person_bank(seed)),
         site_seed,
         float(min_visible),
         float(min_size),
         landmark_faces,
+        look=look,
+        distractors=placed,
+        distractor_faces=distractor_faces,
+        person_lut=_person_lut(site, lights),
+        backgrounds=None if backgrounds is None else str(backgrounds),
     )
 
 
@@ -376,4 +339,4 @@ def person_face(person: Person, camera_xy: np.ndarray, scene: Scene, index: int)
     u, v = right * person.width, np.array([0.0, 0.0, -person.height])
     poly = np.array([o, o + u, o + u + v, o + v])
     pyr = scene.people[person.texture % len(scene.people)]
-    return Face(o, u, v, poly, pyr, PERSON_ID + index, True, False, f"person{index}")
+    return Face(o, u, v, poly, pyr, PERSON_ID + index, True, False, f"person{index}", scene.person_lut)

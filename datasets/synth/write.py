@@ -5,11 +5,12 @@ Output folder::
     OUT/
       images/<site>-s<seed>-000000.jpg    the rendered images (the formats below link to them)
       voc/ yolo/ coco/                    the dataset in each requested format (save_dataset)
-      groundtruth.jsonl                   one line per image: pose, effects, every landmark in view
+      groundtruth.jsonl                   one line per image: pose, look, effects, every landmark in
+                                          view, every look-alike distractor seen (never annotated)
       poses.csv                           image, x, y, heading_deg (site units), split, camera_height, ...
       calibration.csv                     calibration mode: image, landmark, distance, unit, ...
       site.yaml  camera.yaml              copies of the inputs (save_site / save_camera)
-      manifest.json                       seed, mode, profile, counts, what was skipped
+      manifest.json                       seed, mode, profile, look, counts (distractors too), skipped
 
 Object attributes (metres and radians; COCO keeps the scalar ones, VOC and YOLO none; the
 groundtruth.jsonl keeps all): see :meth:`LandmarkTruth.attributes`, plus ``distance``,
@@ -19,28 +20,25 @@ groundtruth.jsonl keeps all): see :meth:`LandmarkTruth.attributes`, plus ``dista
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
-import json
 import math
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from workbench.core.annotations import Dataset, ImageAnnotation
-from workbench.core.camera import Camera, load_camera, save_camera
+from workbench.core.annotations import Dataset
+from workbench.core.camera import Camera, load_camera
 from workbench.core.config import require, require_choice
-from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, output_folder
-from workbench.core.site import Site, load_site, save_site
+from workbench.core.io_utils import output_folder
+from workbench.core.site import Site, load_site
 
-from .effects import encode_jpeg, jpeg_quality
+from .look import Look
 from .poses import Crowd, calibration_captures, path_poses, random_pose
 from .profiles import Profile, get_profile
-from .render import View, render
+from .records import Writer, write_csv
+from .render import render
 from .scene import Scene, build_scene
 
 MODES = ("random", "path", "calibration")
@@ -121,122 +119,9 @@ def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
     return formats
 
 
-def _pose_row(name: str, view: View, site: Site, split: str, extra: dict[str, Any]) -> dict[str, Any]:
-    u = site.scale
-    p = view.pose
-    return {
-        "image": name,
-        "x": f"{p.x / u:.6f}",
-        "y": f"{p.y / u:.6f}",
-        "heading_deg": f"{math.degrees(p.theta):.6f}",
-        "split": split,
-        "camera_height": f"{view.camera_height / u:.6f}",
-        **extra,
-    }
-
-
-def _truth_record(name: str, view: View, split: str, quality: int) -> dict[str, Any]:
-    p = view.pose
-    return {
-        "image": name,
-        "split": split,
-        "pose": {"x": p.x, "y": p.y, "theta": p.theta},
-        "camera_height": view.camera_height,
-        "jpeg_quality": quality,
-        "effects": view.effects,
-        "people": [
-            [round(q.x, 4), round(q.y, 4), round(q.width, 3), round(q.height, 3)] for q in view.people
-        ],
-        "landmarks": [
-            {
-                "class": t.class_name,
-                "annotated": t.annotated,
-                "box": None if t.box is None else [t.box.x1, t.box.y1, t.box.x2, t.box.y2],
-                "visible_px": t.visible_px,
-                "truncated": t.truncated,
-                **t.attributes(),
-            }
-            for t in view.truths
-        ],
-    }
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]], columns: Sequence[str]) -> None:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n", extrasaction="ignore")
-    w.writeheader()
-    for r in rows:
-        w.writerow({c: r.get(c, "") for c in columns})
-    atomic_write_text(path, buf.getvalue())
-
-
-class _Writer:
-    """Collects images, annotations and tables while rendering, then writes the outputs."""
-
-    def __init__(self, scene: Scene, out: Path) -> None:
-        self.scene, self.out = scene, out
-        self.images: list[ImageAnnotation] = []
-        self.poses: list[dict[str, Any]] = []
-        self.truth_lines: list[str] = []
-        self.n_objects = 0
-
-    def add(
-        self,
-        name: str,
-        view: View,
-        rng: np.random.Generator,
-        split: str,
-        objects: list,
-        pose_extra: dict[str, Any] | None = None,
-    ) -> None:
-        q = jpeg_quality(rng, self.scene.profile)
-        atomic_write_bytes(self.out / "images" / name, encode_jpeg(view.image, q))
-        cam = self.scene.camera
-        attrs = {"jpeg_quality": q, "database": "Landmark Workbench synthetic"}
-        self.images.append(
-            ImageAnnotation(
-                f"images/{name}", cam.width, cam.height, tuple(objects), 3, split, attributes=attrs
-            )
-        )
-        self.poses.append(_pose_row(name, view, self.scene.site, split, pose_extra or {}))
-        self.truth_lines.append(json.dumps(_truth_record(name, view, split, q), allow_nan=False))
-        self.n_objects += len(objects)
-
-    def finish(
-        self, formats: tuple[str, ...], image_mode: str, manifest: dict[str, Any], pose_columns: Sequence[str]
-    ) -> tuple[Dataset, dict[str, Path]]:
-        site, cam = self.scene.site, self.scene.camera
-        ds = Dataset(
-            self.out,
-            tuple(self.images),
-            site.classes,
-            "synthetic",
-            info={"generator": "lwb synth", **{k: v for k, v in manifest.items() if k != "skipped"}},
-        )
-        paths = {}
-        if formats:
-            from workbench.datasets.io import save_dataset
-
-            for f in formats:
-                paths[f] = save_dataset(ds, self.out / f, format=f, image_mode=image_mode)
-        _write_csv(self.out / "poses.csv", self.poses, pose_columns)
-        atomic_write_text(self.out / "groundtruth.jsonl", "\n".join(self.truth_lines) + "\n")
-        save_site(site, self.out / "site.yaml")
-        save_camera(cam, self.out / "camera.yaml")
-        splits: dict[str, int] = {}
-        for im in self.images:
-            splits[im.split or ""] = splits.get(im.split or "", 0) + 1
-        manifest = {
-            **manifest,
-            "n_images": len(self.images),
-            "n_objects": self.n_objects,
-            "splits": splits,
-            "formats": {f: str(p.relative_to(self.out)) for f, p in paths.items()},
-            "classes": list(site.classes),
-            "image_size": [cam.width, cam.height],
-        }
-        atomic_write_json(self.out / "manifest.json", manifest)
-        return ds, paths
+def _rate(scene: Scene, distractors: float | None) -> float:
+    """The distractor rate asked for (the profile's when none was given)."""
+    return float(scene.profile.distractors if distractors is None else distractors)
 
 
 def _splits(n: int, val_fraction: float, mode: str, seed: int) -> list[str]:
@@ -273,14 +158,22 @@ def render_dataset(
     fps: float = 10.0,
     speed: float = 0.8,
     scene: Scene | None = None,
+    look: str | Look = "default",
+    distractors: float | None = None,
+    backgrounds: str | Path | None = None,
 ) -> SynthResult:
     """Render ``n_images`` views of ``site`` through ``camera`` and write them as datasets.
 
     ``mode='random'``: independent poses on the free floor facing landmarks; ``'path'``: one smooth
     walk at ``speed`` m/s filmed at ``fps``, with people walking through; ``'calibration'``: see
     :func:`render_calibration` (``n_images`` is then ignored). The same ``seed`` (and the same
-    inputs) gives byte-identical files. ``site_seed`` picks the site's look and is best left alone
-    between a training and a test set. ``image_mode``: how the format folders get the images.
+    inputs) gives byte-identical files. ``site_seed`` picks the landmarks' appearance and is best left
+    alone between a training and a test set; ``look`` (any name, see :mod:`.look`) is the site on
+    another day: the room, lights, people, clutter, distractors and the camera's exposure and white
+    balance change, the landmarks do not. ``distractors``: expected look-alikes per landmark (None:
+    the profile's); ``backgrounds``: a folder of wall and floor photos. ``image_mode``: how the
+    format folders get the images. A given ``scene`` is rendered as it is (its look, distractors and
+    backgrounds; only the profile is replaced).
     """
     require_choice(mode, "mode", MODES)
     site, camera = _as_site(site), _as_camera(camera)
@@ -298,6 +191,9 @@ def render_dataset(
             image_mode=image_mode,
             overwrite=overwrite,
             scene=scene,
+            look=look,
+            distractors=distractors,
+            backgrounds=backgrounds,
         )
     require(isinstance(n_images, int) and n_images >= 1, "n_images", "be a positive integer", n_images)
     require(0 <= val_fraction < 1, "val_fraction", "lie in [0, 1)", val_fraction)
@@ -308,7 +204,15 @@ def render_dataset(
 
     with _Threads():
         scene = scene or build_scene(
-            site, camera, prof, site_seed=site_seed, clutter=clutter, min_visible=min_visible
+            site,
+            camera,
+            prof,
+            site_seed=site_seed,
+            clutter=clutter,
+            min_visible=min_visible,
+            look=look,
+            distractors=distractors,
+            backgrounds=backgrounds,
         )
         if scene.profile != prof:
             scene = scene.with_profile(prof)
@@ -318,7 +222,7 @@ def render_dataset(
                 path_rng = np.random.default_rng([seed, _PATH_STREAM])
                 poses = path_poses(scene, path_rng, n_images, step=speed / fps)
                 crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
-            writer = _Writer(scene, build)
+            writer = Writer(scene, build)
             for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):
                 rng = np.random.default_rng([seed, i])
                 if mode == "path":
@@ -345,6 +249,7 @@ def render_dataset(
                 "val_fraction": val_fraction,
                 "min_visible": scene.min_visible,
                 "clutter": len(scene.clutter),
+                "distractor_rate": _rate(scene, distractors),
                 **({"fps": fps, "speed_m_s": speed} if mode == "path" else {}),
             }
             cols = (
@@ -387,6 +292,9 @@ def render_calibration(
     image_mode: str = "hardlink",
     overwrite: bool = False,
     scene: Scene | None = None,
+    look: str | Look = "default",
+    distractors: float | None = None,
+    backgrounds: str | Path | None = None,
 ) -> SynthResult:
     """Calibration captures: each landmark faced squarely from each distance (inches, as in the thesis).
 
@@ -397,7 +305,9 @@ def render_calibration(
     camera at the landmark's centre height with no pitch (so ``h = fy * H / distance_face``);
     ``'mount'`` at the camera file's height and pitch. Only the target is annotated (every object of
     a calibration set must carry its distance); captures where it is cut by the border, hidden or
-    out of the floor are skipped and listed in the manifest. People are never rendered.
+    out of the floor are skipped and listed in the manifest. People are never rendered;
+    ``look``, ``distractors`` and ``backgrounds`` are as in :func:`render_dataset` (the clean profile
+    places no distractors unless asked).
     """
     site, camera = _as_site(site), _as_camera(camera)
     dist_in = [float(d) for d in distances_in]
@@ -412,11 +322,20 @@ def render_calibration(
     from tqdm import tqdm
 
     with _Threads():
-        scene = scene or build_scene(site, camera, prof, site_seed=site_seed, clutter=clutter)
+        scene = scene or build_scene(
+            site,
+            camera,
+            prof,
+            site_seed=site_seed,
+            clutter=clutter,
+            look=look,
+            distractors=distractors,
+            backgrounds=backgrounds,
+        )
         scene = scene.with_profile(prof)
         with _building(out, overwrite) as (build, out):  # after every check: an error leaves OUT as it was
             captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
-            writer = _Writer(scene, build)
+            writer = Writer(scene, build)
             rows = []
             for k, cap in enumerate(
                 tqdm(captures, desc=f"calibrate {site.name}", unit="img", disable=not progress)
@@ -468,6 +387,7 @@ def render_calibration(
                 "camera": camera.name,
                 "height": height,
                 "distances_in": dist_in,
+                "distractor_rate": _rate(scene, distractors),
                 "skipped": skipped,
             }
             ds, paths = writer.finish(
@@ -476,7 +396,7 @@ def render_calibration(
                 manifest,
                 ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"),
             )
-            _write_csv(
+            write_csv(
                 build / "calibration.csv",
                 rows,
                 (
