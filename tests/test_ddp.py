@@ -59,7 +59,13 @@ def test_two_cpu_processes_train_and_write_one_checkpoint(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "world size 2" in proc.stdout
     assert proc.stdout.count("training 3 classes") == 1  # rank 0 alone reports
-    assert sorted(p.name for p in out.iterdir()) == ["best.pt", "last.pt", "results.csv", "settings.yaml"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "best.pt",
+        "last.pt",
+        "results.csv",
+        "run.json",
+        "settings.yaml",
+    ]
     _, meta = load_checkpoint(out / "last.pt")
     assert meta["epoch"] == 1 and meta["classes"] == ("red", "green", "blue")
     state = torch.load(out / "last.pt", weights_only=True)

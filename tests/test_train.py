@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import math
 import re
 from pathlib import Path
@@ -130,7 +131,7 @@ def test_settings_load_from_yaml(tmp_path):
 def test_runtime_sets_threads_and_flushes_denormals_whatever_the_caller_did(monkeypatch):
     import cv2
 
-    from workbench.training.runtime import setup_runtime, usable_cpus
+    from workbench.training.runtime import auto_threads, setup_runtime
     from workbench.training.settings import TrainSettings
 
     monkeypatch.delenv("WORLD_SIZE", raising=False)
@@ -140,8 +141,9 @@ def test_runtime_sets_threads_and_flushes_denormals_whatever_the_caller_did(monk
         torch.set_num_threads(1)
         cv2.setNumThreads(1)  # as the synthetic renderer does
         supported = torch.set_flush_denormal(False)  # False on CPUs without flush-to-zero
-        setup_runtime(TrainSettings(device="cpu"))
-        assert torch.get_num_threads() == usable_cpus()
+        rt = setup_runtime(TrainSettings(device="cpu"))
+        assert rt.load is not None  # threads 0: chosen from what other processes leave free
+        assert torch.get_num_threads() == auto_threads(rt.load)
         assert (float(torch.tensor([1e-39]) * 1.0) == 0.0) == supported  # denormals flushed to zero
         setup_runtime(TrainSettings(device="cpu", threads=1))
         assert torch.get_num_threads() == 1
@@ -356,7 +358,7 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
     assert np.allclose(b.numpy(), expected, atol=1e-4)
 
 
-def test_time_limit_is_refitted_from_the_mean_epoch_so_far():
+def test_time_limit_is_refitted_from_the_recent_epochs():
     import time
 
     from workbench.training.schedule import RunClock
@@ -369,10 +371,13 @@ def test_time_limit_is_refitted_from_the_mean_epoch_so_far():
     assert clock.epochs_that_fit(1.0, 3, 4) == 4  # never more than the epochs asked for
     clock.start -= 60.0  # over budget: this epoch is the last
     assert clock.epochs_that_fit(1.0, 3, 50) == 3
-    # 35.8 s spent, 11.93 s per epoch: two more would end at 59.7 s, within a tenth of an epoch of
-    # the limit, which is kept in hand for epochs that run a little long
-    clock.start = time.perf_counter() - 34.9
+    # 9.9 s an epoch (loading the data took the rest of the 41.9 s spent; it is not an epoch's):
+    # two more would end at 61.7 s, past the limit
+    clock.start = time.perf_counter() - 41.0
     assert clock.epochs_that_fit(1.0, 3, 50) == 4
+    # 50.5 s spent: one more would end at 60.4 s, within the tenth of an epoch kept in hand
+    clock.start = time.perf_counter() - 49.6
+    assert clock.epochs_that_fit(1.0, 3, 50) == 3
 
 
 def test_refitted_schedule_ends_its_cosine_at_the_new_length():
@@ -475,6 +480,12 @@ def test_time_limit_fits_the_epochs_to_the_budget(rects, tmp_path):
         tiny_settings(tmp_path / "t", epochs=5, time_limit=1e-6), dataset=train_ds, val_dataset=val_ds
     )
     assert result["epochs"] == 1 and len(result["history"]) == 1
+    # too few epochs: said in what train() returns and in run.json, with the pace and the load
+    summary = json.loads((tmp_path / "t" / "run.json").read_text(encoding="utf-8"))
+    assert summary["epochs_done"] == result["epochs_done"] == 1 and summary["epochs_planned"] == 5
+    assert result["warnings"] == summary["warnings"] and len(summary["epoch_seconds"]) == 1
+    assert summary["warnings"][0].startswith("only 1 epoch fit in the 1e-06-minute budget (fewer than 5")
+    assert summary["threads"] == 1 and summary["load_seen"]["start"] is None  # threads were set
     state = torch.load(tmp_path / "t" / "last.pt", weights_only=True)
     assert state["total_epochs"] == 1
     assert state["scheduler"]["lr_lambdas"][0]["total_iters"] == 2  # 8 images, batch 4: the cosine ends here

@@ -39,9 +39,12 @@ Training (:mod:`.train`, :mod:`.settings`, :mod:`.data`)
     used, defaults for what it predates); ``training_datasets(settings, *, classes=None) -> (train,
     val)``, the run's data split as the run split it;
     ``train(settings, *, dataset=None, val_dataset=None, resume=None) -> {"out", "best", "last",
-    "best_fitness", "epochs", "history"}``. The loop's parts: :mod:`.runtime` (threads, device,
-    processes, mixed precision), :mod:`.state` (``TrainState``: model, EMA, optimizer, scheduler,
-    scaler, and where the run stands), :mod:`.averages` (EMA, BatchNorm statistics),
-    :mod:`.schedule` (optimizer, warm-up + cosine, the ``time_limit`` clock), :mod:`.history`
-    (``results.csv`` / ``results.png``).
+    "best_fitness", "epochs", "history"}`` plus the run's summary (``run.json``: ``epochs_done``,
+    ``epochs_planned``, ``threads``, ``load_seen``, ``epoch_seconds``, ``warnings``, ...). The loop's
+    parts: :mod:`.runtime` (threads, device, processes, mixed precision), :mod:`.cpuload` (other
+    processes' use of the cores, the threads that leave it room), :mod:`.state` (``TrainState``:
+    model, EMA, optimizer, scheduler, scaler, and where the run stands), :mod:`.averages` (EMA,
+    BatchNorm statistics), :mod:`.schedule` (optimizer, warm-up + cosine, the ``time_limit``
+    clock), :mod:`.summary` (``run.json`` and its warnings), :mod:`.history` (``results.csv`` /
+    ``results.png``).
 """

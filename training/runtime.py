@@ -17,6 +17,7 @@ from torch import nn
 
 from workbench.core.errors import ConfigError
 
+from .cpuload import CpuLoad, free_threads, measure_load
 from .model import Detector
 from .settings import TrainSettings
 
@@ -29,6 +30,9 @@ class Runtime:
     rank: int = 0
     world_size: int = 1
     local_rank: int = 0
+    # what the threads were chosen from: other processes' use of the cores when the run started
+    # (None: ``threads`` was set, or the run is on a GPU)
+    load: CpuLoad | None = None
 
     @property
     def distributed(self) -> bool:
@@ -75,11 +79,20 @@ def setup_runtime(settings: TrainSettings) -> Runtime:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
     local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
-    torch.set_num_threads(settings.threads or max(1, usable_cpus() // max(local_world, 1)))
     device = _device(settings.device, world, local_rank)
+    load = None if settings.threads or device.type != "cpu" else measure_load()
+    torch.set_num_threads(settings.threads or auto_threads(load, local_world))
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
-    return Runtime(device, rank, world, local_rank)
+    return Runtime(device, rank, world, local_rank, load)
+
+
+def auto_threads(load: CpuLoad | None, local_world: int = 1) -> int:
+    """Torch threads per process when ``threads`` is 0: the usable cores that other processes
+    (``load``; None: none measured) leave free, shared among the ``local_world`` local processes."""
+    cpus = usable_cpus()
+    free = free_threads(cpus, load.busy_cores) if load is not None else cpus
+    return max(1, free // max(local_world, 1))
 
 
 def _device(want: str, world: int, local_rank: int) -> torch.device:

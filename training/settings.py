@@ -141,13 +141,22 @@ class TrainSettings:
         ``--set amp=false`` measures the difference on a machine (its images/s column).
     threads : int, default=0
         torch CPU threads per process; 0 = the usable cores (affinity mask, container CPU quota)
-        shared among the local processes: more threads than cores make every convolution wait.
+        that other processes leave free, measured at the start and again after every epoch
+        (:mod:`~workbench.training.cpuload`), shared among the local processes: more threads than
+        free cores make every convolution wait (a 17-fold slower step was measured).
     seed : int, default=0
         Seeds the initial weights, the hold-out, the order of the images and their augmentation (by
         seed and epoch, so a resumed run draws the same).
     time_limit : float, default=0.0
-        Minutes; > 0 fits the number of epochs to this budget after epoch 1 (data loading counts) and
-        ends the cosine schedule there. 0: no limit.
+        Minutes; > 0 fits the number of epochs to this budget (data loading counts) and ends the
+        cosine schedule there, re-estimated after every epoch from the median of the latest three
+        (:class:`~workbench.training.schedule.RunClock`), so one slow epoch does not decide the
+        run's length. 0: no limit.
+    warn_below_epochs : int, default=15
+        A run that ends with fewer epochs than this (or than ``epochs``, when that is fewer) says so:
+        a ``warning:`` line and an entry in ``run.json``'s ``warnings``, with the epochs' pace and
+        the load other processes put on the cores. 15: below it a ``time_limit`` run of the demo's
+        ward falls short of the demo's goals. 0: no warning.
     plots : bool, default=True
         Draw ``results.png`` (every 10 epochs and at the end) beside ``results.csv``.
     """
@@ -203,9 +212,10 @@ class TrainSettings:
     # runtime
     device: str = "auto"
     amp: bool = True  # mixed precision: float16 on CUDA, bfloat16 on CPUs that compute it natively
-    threads: int = 0  # torch CPU threads per process; 0 = all cores shared among local processes
+    threads: int = 0  # torch CPU threads per process; 0 = the free cores, shared among local processes
     seed: int = 0
-    time_limit: float = 0.0  # minutes; > 0 fits the number of epochs to this budget after epoch 1
+    time_limit: float = 0.0  # minutes; > 0 fits the number of epochs to this budget, epoch by epoch
+    warn_below_epochs: int = 15  # a run ending with fewer epochs warns (console and run.json)
     plots: bool = True
 
     def __post_init__(self) -> None:
@@ -245,6 +255,12 @@ class TrainSettings:
         require(self.threads >= 0, "threads", "be non-negative (0 = automatic)", self.threads)
         require(self.seed >= 0, "seed", "be non-negative", self.seed)
         require(self.time_limit >= 0, "time_limit", "be non-negative (0 = none)", self.time_limit)
+        require(
+            self.warn_below_epochs >= 0,
+            "warn_below_epochs",
+            "be non-negative (0 = never)",
+            self.warn_below_epochs,
+        )
 
 
 def recorded_settings(recorded: Mapping[str, Any]) -> TrainSettings:

@@ -15,7 +15,11 @@
   (gloo on the CPU, NCCL on GPUs), a distributed sampler, ``batch`` split across processes, and
   rank 0 alone evaluating and writing files.
 * Outputs under ``out``: ``last.pt``, ``best.pt`` (by mAP50-95), ``results.csv`` (one row per
-  epoch), ``results.png`` (every ``PLOT_EVERY`` epochs and at the end), ``settings.yaml``.
+  epoch), ``results.png`` (every ``PLOT_EVERY`` epochs and at the end), ``settings.yaml``,
+  ``run.json`` (:mod:`.summary`: epochs done and planned, threads, the load seen, each epoch's
+  seconds, warnings such as a time limit that fit fewer than ``warn_below_epochs`` epochs).
+* Threads (``threads`` 0): the cores other processes leave free, at the start and after every
+  epoch (:mod:`.cpuload`); ``time_limit``: re-estimated after every epoch (:class:`.schedule.RunClock`).
 
 The parts: :mod:`.runtime` (threads, device, processes, precision), :mod:`.state` (the
 :class:`~.state.TrainState` the loop threads through and checkpoints), :mod:`.averages` (EMA and
@@ -39,15 +43,25 @@ from workbench.core.annotations import Dataset
 from workbench.core.errors import ConfigError, InputError, WorkbenchError
 
 from .checkpoint import save_checkpoint
+from .cpuload import CpuLoad, CpuWatch, free_threads, loadavg
 from .data import TrainData, leave_out_undecodable, training_datasets
 from .evaluate import evaluate
 from .finetune import load_pretrained
 from .history import print_row, read_history, write_history, write_settings
 from .model import DetectorConfig, build_model, config_for
-from .runtime import Runtime, autocast_dtype, seed_everything, setup_runtime, to_model_input, unwrap
+from .runtime import (
+    Runtime,
+    autocast_dtype,
+    seed_everything,
+    setup_runtime,
+    to_model_input,
+    unwrap,
+    usable_cpus,
+)
 from .schedule import RunClock
 from .settings import TrainSettings
 from .state import RESUME_OVERRIDABLE, TrainState, read_resume
+from .summary import RunRecord, run_summary, write_summary
 
 __all__ = ["RESUME_OVERRIDABLE", "VAL_COLUMNS", "TrainingError", "train", "train_one_epoch"]
 
@@ -78,6 +92,13 @@ class Run:
     data: TrainData
     clock: RunClock
     fit_to_time: bool  # refit the length to time_limit after each epoch (a resumed run keeps its own)
+    record: RunRecord  # per epoch: seconds, threads, other processes' load (for run.json)
+    watch: CpuWatch  # other processes' load during each epoch
+
+    @property
+    def adapts_threads(self) -> bool:
+        """Whether the threads follow the free cores epoch by epoch: ``threads`` 0, one process on a CPU."""
+        return not self.s.threads and self.rt.device.type == "cpu" and not self.rt.distributed
 
 
 def train(
@@ -89,7 +110,10 @@ def train(
     resume_overrides: dict[str, Any] | None = None,
     epoch_callback: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Train a detector; returns ``{"out", "best", "last", "best_fitness", "epochs", "history"}``.
+    """Train a detector; returns ``{"out", "best", "last", "best_fitness", "epochs", "history"}`` and
+    the fields of ``run.json`` (:func:`.summary.run_summary`: ``epochs_done``, ``epochs_planned``,
+    ``warn_below_epochs``, ``time_limit``, ``seconds``, ``threads``, ``threads_per_epoch``,
+    ``load_seen``, ``epoch_seconds``, ``warnings``).
 
     ``dataset``/``val_dataset`` replace ``settings.data``/``val_data`` (programmatic use, tests).
     ``resume`` (a run folder or its ``last.pt``) continues that run with its own settings
@@ -155,9 +179,19 @@ def build(
         print(
             f"training {cfg.num_classes} classes on {len(train_ds)} images (val {len(val_ds)}), "
             f"{model.num_parameters() / 1e6:.2f} M parameters, {rt.device}, world size {rt.world_size}"
+            + _threads_note(rt)
         )
     state.model = rt.wrap(model)  # after the EMA copied it and the checkpoint filled it
-    return Run(s, rt, out, data, clock, fit_to_time=ckpt is None and s.time_limit > 0), state
+    record = RunRecord(usable_cpus(), rt.load)
+    fit = ckpt is None and s.time_limit > 0
+    return Run(s, rt, out, data, clock, fit, record, CpuWatch()), state
+
+
+def _threads_note(rt: Runtime) -> str:
+    if rt.device.type != "cpu":
+        return ""
+    seen = "" if rt.load is None else f" (other processes: {rt.load.busy_cores:.1f} busy cores)"
+    return f", {torch.get_num_threads()} threads on {usable_cpus()} cores{seen}"
 
 
 def _prepare_out(s: TrainSettings, resuming: bool) -> Path:
@@ -195,12 +229,14 @@ def run_epochs(
     s, rt = run.s, run.rt
     while st.epoch < st.total_epochs:  # not a range: time_limit refits the run's length after every epoch
         t0 = time.perf_counter()
+        threads = torch.get_num_threads()
         run.data.set_epoch(st.epoch, st.total_epochs, s)
         row: dict[str, Any] = {"epoch": st.epoch + 1}
-        row |= train_one_epoch(st, run.data.loader, rt, s)
+        steps: list[float] = []
+        row |= train_one_epoch(st, run.data.loader, rt, s, step_seconds=steps)
         if rt.is_main:  # before validating and saving, so a resumed run continues from the same EMA
             st.precise_bn.apply(st.ema.module, lambda x: to_model_input(x, rt.device))
-        run.clock.trained(time.perf_counter() - t0)
+        run.clock.trained(time.perf_counter() - t0, steps)
         if run.fit_to_time:
             _fit_to_time(run, st)
         if rt.is_main and ((st.epoch + 1) % s.val_interval == 0 or st.epoch + 1 == st.total_epochs):
@@ -213,8 +249,10 @@ def run_epochs(
         if epoch_callback is not None:
             epoch_callback(st.epoch, row)
         rt.barrier()
+        _epoch_ended(run, time.perf_counter() - t0, threads, last=st.epoch + 1 >= st.total_epochs)
         st.epoch += 1
     out = run.out
+    summary = _summary(run, st)
     return {
         "out": str(out),
         "last": str(out / "last.pt"),
@@ -222,13 +260,22 @@ def run_epochs(
         "best_fitness": st.best_fitness,
         "epochs": st.total_epochs,
         "history": st.history,
-    }
+    } | summary
 
 
 def train_one_epoch(
-    st: TrainState, loader: torch.utils.data.DataLoader, rt: Runtime, s: TrainSettings
+    st: TrainState,
+    loader: torch.utils.data.DataLoader,
+    rt: Runtime,
+    s: TrainSettings,
+    *,
+    step_seconds: list[float] | None = None,
 ) -> dict[str, float]:
-    """One pass over ``loader`` (epoch ``st.epoch``); returns the mean loss terms and the last LR."""
+    """One pass over ``loader`` (epoch ``st.epoch``); returns the mean loss terms and the last LR.
+
+    ``step_seconds``, when given, receives each iteration's seconds (loading its batch included):
+    the clock reads the epoch's latest pace from them.
+    """
     from tqdm import tqdm
 
     st.model.train()
@@ -237,6 +284,7 @@ def train_one_epoch(
     n = 0
     desc = f"epoch {st.epoch + 1}/{st.total_epochs}"
     bar = tqdm(loader, desc=desc, unit="batch", disable=not rt.is_main, leave=True)
+    tick = time.perf_counter()
     for i, (images, targets) in enumerate(bar):
         st.precise_bn.add(images)
         images = to_model_input(images, rt.device)
@@ -258,6 +306,9 @@ def train_one_epoch(
             sums[k] += v
         lr = {"lr": f"{st.scheduler.get_last_lr()[0]:.2e}"}
         bar.set_postfix({k: f"{v / n:.3f}" for k, v in sums.items()} | lr)
+        if step_seconds is not None:
+            step_seconds.append(time.perf_counter() - tick)
+            tick = time.perf_counter()
     means = {f"train/{k}": v / max(n, 1) for k, v in sums.items()}
     return means | {"lr": st.scheduler.get_last_lr()[0]}
 
@@ -316,3 +367,31 @@ def _save(run: Run, st: TrainState, row: dict[str, Any]) -> None:
     st.history.append(row)
     write_history(run.out, st.history, last=st.epoch + 1 == st.total_epochs, plots=run.s.plots)
     print_row(row)
+
+
+def _epoch_ended(run: Run, seconds: float, threads: int, *, last: bool) -> None:
+    """Record the epoch; with automatic threads, take the cores other processes left free during it."""
+    run.clock.epoch_ended(seconds)
+    busy = run.watch.lap()
+    run.record.add(seconds, threads, busy)
+    if busy is None or last or not run.adapts_threads:
+        return
+    want = free_threads(usable_cpus(), busy)
+    if want != torch.get_num_threads():
+        if run.rt.is_main:
+            print(
+                f"threads {torch.get_num_threads()} -> {want}: other processes used {busy:.1f} of "
+                f"{usable_cpus()} cores during the epoch"
+            )
+        torch.set_num_threads(want)
+
+
+def _summary(run: Run, st: TrainState) -> dict[str, Any]:
+    """The run's summary (:mod:`.summary`); rank 0 writes ``run.json`` and prints its warnings."""
+    rec = run.record
+    end = CpuLoad(rec.epoch_busy[-1], loadavg(), "proc_stat") if rec.epoch_busy else None
+    seconds = time.perf_counter() - run.clock.start
+    summary = run_summary(run.s, rec, epochs_done=st.epoch, seconds=seconds, load_end=end)
+    if run.rt.is_main:
+        write_summary(run.out, summary)
+    return summary
