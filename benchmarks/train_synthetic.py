@@ -1,17 +1,33 @@
-"""Train the detector with default settings on the synthetic ``ward`` site and print its figures.
+"""Train the detector on one look of the synthetic ``ward`` and score it on that look and a held-out one.
 
-    .venv/bin/python benchmarks/train_synthetic.py                  # render ward (1000 + 200 images), train
-    .venv/bin/python benchmarks/train_synthetic.py --data /tmp/ward1200/yolo/data.yaml   # an existing render
-    .venv/bin/python benchmarks/train_synthetic.py --images 200 --val-images 40 --minutes 1.5 --skip-real
-    .venv/bin/python benchmarks/train_synthetic.py --set lr=0.004 --set batch=16     # other settings
+    .venv/bin/python benchmarks/train_synthetic.py                  # ~24 min on 2 cores, +5 raccoon
+    .venv/bin/python benchmarks/train_synthetic.py --images 200 --val-images 40 --minutes 1.5 \\
+        --held-out-images 40 --finetune-minutes 0.5 --skip-real      # a smoke run
+    .venv/bin/python benchmarks/train_synthetic.py --skip-finetune --set lr=0.004   # other settings
 
-Prints mAP50, mAP50-95, median and p90 |height error| %, false positives per image, training
-wall time and images/s, against issue 4's goals on the 2-core development machine (mAP50 >= 0.95,
-mAP50-95 >= 0.80, median height error <= 1.5 %, at most 15 minutes of training); then the same
-figures for the real raccoon set when ../shared/realdata holds it (no goal: a real-data sanity line).
-Training is time-limited (``time_limit``): after the first epoch the number of epochs is fitted to
-the budget and the cosine schedule is stretched to end there. The machine's load average is
-printed beside the figures: other processes on the same cores slow a time-limited run down.
+1. Renders the ward in ``--look`` (1000 + 200 images) and trains on it for ``--minutes``.
+2. Scores the run's best.pt on that look's val split (in-domain) and on ``--held-out-images`` poses
+   rendered in ``--held-out-look`` with another seed (the landmarks keep their appearance; walls,
+   floors, lighting, people and the camera's photometrics change), printing mAP50, mAP50-95,
+   median and p90 |height error| % and false positives per image in two columns, against issue 15's
+   goals: in-domain mAP50-95 >= 0.80 and median |dh| <= 1.5 %; held-out mAP50-95 >= 0.70 and
+   median |dh| <= 2.5 %.
+3. Fine-tuning: renders ``--finetune-images`` training images of the held-out look (with a sixth as
+   many more to pick best.pt on, never the evaluation poses), fine-tunes the first run's best.pt on
+   them for ``--finetune-minutes`` and trains from scratch on them for as long, and scores both on
+   the held-out evaluation poses (goal: the fine-tuned median |dh| <= 2.0 % and at most half of
+   scratch's).
+4. The real raccoon set, when ../shared/realdata holds it, for ``--real-minutes`` (5) on its own
+   hold-out (no goal: a real-data sanity line; benchmarks/compare_yolov8n.py compares on the
+   ``lwb split`` split).
+
+At the defaults on a 2-core CPU: about a minute of renders, 15 minutes of training, 2 x 3 minutes of
+fine-tuning, a minute of scoring, then the 5-minute raccoon run (``--skip-real`` skips it).
+
+Renders are reused when their folder holds the same render (look, seed, sizes). The CPU's model
+name, whether it computes bfloat16 natively, and the load average are printed beside the figures:
+other processes on the same cores slow a time-limited run down, and the run's own warnings (epochs
+fit, load seen) follow its row.
 """
 
 from __future__ import annotations
@@ -19,42 +35,60 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 REALDATA = Path(os.environ.get("LWB_REALDATA", REPO.parent / "shared" / "realdata"))
-GOALS = {"map50": 0.95, "map50_95": 0.80, "height_err_pct_median": 1.5}
+
+# (metric, comparison, bound) per evaluation column; issue 15's goals at a 15-minute budget
+GOALS = {
+    "in-domain": (("map50_95", ">=", 0.80), ("height_err_pct_median", "<=", 1.5)),
+    "held-out": (("map50_95", ">=", 0.70), ("height_err_pct_median", "<=", 2.5)),
+}
+FINETUNE_GOAL_PCT = 2.0  # and at most half of scratch's
 
 
-def render_ward(out: Path, n_train: int, n_val: int, seed: int) -> Path:
-    """Render the ward (train + val splits, YOLO) with the synth API unless ``out`` already holds it."""
+@dataclass(frozen=True)
+class Render:
+    """A YOLO render of the ward in one look: its data.yaml and whether to score its val split only."""
+
+    data_yaml: Path
+    val_only: bool
+
+
+def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int) -> Path:
+    """Render the ward in ``look`` (train + val, YOLO) unless ``out`` already holds that render.
+
+    ``n_train == 0`` renders ``n_val`` images all in the train split (the renderer's val fraction
+    lies below 1): an evaluation set, scored whole.
+    """
     from workbench.datasets.synth import render_dataset
 
+    n = n_train + n_val
+    key = {"look": look, "seed": seed, "n_train": n_train, "n_val": n_val}
+    marker = out.with_name(out.name + ".render.json")  # beside: the render's folder is its own
     data_yaml = out / "yolo" / "data.yaml"
-    manifest = out / "manifest.json"
-    if data_yaml.is_file() and manifest.is_file():
-        meta = json.loads(manifest.read_text(encoding="utf-8"))
-        if meta.get("n_images") == n_train + n_val and meta.get("seed") == seed:
-            return data_yaml
+    if data_yaml.is_file() and marker.is_file() and json.loads(marker.read_text(encoding="utf-8")) == key:
+        return data_yaml
+    t0 = time.perf_counter()
     render_dataset(
         "ward",
         "robot-cam",
         out,
-        n_images=n_train + n_val,
+        n_images=n,
         seed=seed,
-        val_fraction=n_val / (n_train + n_val),
+        val_fraction=n_val / n if n_train else 0.0,
         formats=("yolo",),
         overwrite=True,
+        look=look,
     )
+    marker.write_text(json.dumps(key), encoding="utf-8")
+    print(f"rendered {n} images of look {look!r} (seed {seed}) in {time.perf_counter() - t0:.0f} s")
     return data_yaml
-
-
-def dataset_name(path: Path) -> str:
-    """The folder that names a dataset: ``/tmp/ward1200/yolo/data.yaml`` -> ``ward1200``."""
-    parts = [p for p in path.resolve().parts if p not in ("data.yaml", "yolo", "voc", "coco", "labels")]
-    return parts[-1] if parts else str(path)
 
 
 def load_average() -> str:
@@ -62,6 +96,22 @@ def load_average() -> str:
         return " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:
         return "n/a"
+
+
+def machine_line() -> str:
+    """The CPU's model name, cores, native bfloat16 and the load average, for beside the figures."""
+    from workbench.training.runtime import cpu_has_native_bf16
+
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+        model = next(
+            (ln.split(":", 1)[1].strip() for ln in lscpu.splitlines() if ln.startswith("Model name")),
+            "unknown CPU",
+        )
+    except (OSError, subprocess.SubprocessError):
+        model = "unknown CPU (no lscpu)"
+    bf16 = "native bfloat16" if cpu_has_native_bf16() else "no native bfloat16 (float32 training)"
+    return f"machine: {model}, {os.cpu_count()} cores, {bf16}; load average {load_average()}"
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, Any]:
@@ -77,108 +127,176 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
-def run(name: str, data: Path, val_data: Path | None, out: Path, minutes: float, extra: dict) -> dict:
+def train_run(data: Path, out: Path, minutes: float, extra: dict[str, Any]) -> dict[str, Any]:
+    """Train for ``minutes``; the run's result plus its wall time, load and images/s."""
     from workbench.core.config import from_mapping
-    from workbench.training.checkpoint import load_checkpoint
-    from workbench.training.data import training_datasets
-    from workbench.training.evaluate import evaluate
     from workbench.training.settings import TrainSettings
     from workbench.training.train import train
 
-    settings = from_mapping(
-        TrainSettings,
-        {
-            "data": str(data),
-            "val_data": None if val_data is None else str(val_data),
-            "out": str(out),
-            "exist_ok": True,
-            "time_limit": minutes,
-            "epochs": 300,  # the time limit decides
-            **extra,
-        },
-    )
+    fields = {"data": str(data), "out": str(out), "exist_ok": True, "time_limit": minutes, "epochs": 300}
+    settings = from_mapping(TrainSettings, {**fields, **extra})  # the time limit decides the epochs
     load_before = load_average()
     t0 = time.perf_counter()
     result = train(settings)
-    wall = time.perf_counter() - t0
-    model, meta = load_checkpoint(result["best"])
-    train_ds, val = training_datasets(settings)  # the run's own split
-    s = evaluate(model, val, imgsz=meta["imgsz"], conf=settings.conf, decode=settings.decode)["summary"]
-    train_seconds = sum(r["seconds"] for r in result["history"])
+    history = result.get("history") or []
+    train_seconds = sum(r.get("seconds", 0.0) for r in history)
     return {
-        "name": name,
-        "train": len(train_ds),
-        "val": len(val),
-        "epochs": result["epochs"],
-        "wall_s": wall,
-        "img_per_s": len(train_ds) * result["epochs"] / max(train_seconds, 1e-9),
+        **result,
+        "wall_s": time.perf_counter() - t0,
         "load": f"{load_before} -> {load_average()}",
-        **s,
+        "epochs_done": result.get("epochs_done", len(history) or result["epochs"]),
+        "warnings": list(result.get("warnings") or []),  # train()'s own: epochs fit, load seen
+        "train_seconds": train_seconds,
     }
 
 
-COLUMNS = [
-    ("name", "data", "{:<8}"),
-    ("train", "train", "{:>5}"),
-    ("val", "val", "{:>4}"),
-    ("epochs", "epochs", "{:>6}"),
-    ("map50", "mAP50", "{:>6.3f}"),
-    ("map50_95", "mAP50-95", "{:>8.3f}"),
-    ("height_err_pct_median", "|dh|%med", "{:>8.2f}"),
-    ("height_err_pct_p90", "|dh|%p90", "{:>8.2f}"),
-    ("fp_per_image", "FP/img", "{:>6.3f}"),
-    ("wall_s", "wall s", "{:>6.0f}"),
-    ("img_per_s", "img/s", "{:>6.1f}"),
+def score(best: Path, render: Render) -> dict[str, Any]:
+    """mAP and box metrics of ``best`` on the render (its val split, or all of it)."""
+    from workbench.datasets.io import load_dataset
+    from workbench.training.checkpoint import load_checkpoint
+    from workbench.training.evaluate import evaluate
+
+    model, meta = load_checkpoint(best)
+    ds = load_dataset(render.data_yaml, classes=list(meta["classes"]))
+    ds = ds.subset("val") if render.val_only else ds
+    decode = meta.get("settings", {}).get("decode", "nms")
+    s = evaluate(model, ds, imgsz=meta["imgsz"], decode=decode)["summary"]
+    return {**s, "images": len(ds)}
+
+
+ROWS = [
+    ("images", "images", "{:>10}"),
+    ("map50", "mAP50", "{:>10.3f}"),
+    ("map50_95", "mAP50-95", "{:>10.3f}"),
+    ("height_err_pct_median", "|dh|% median", "{:>10.2f}"),
+    ("height_err_pct_p90", "|dh|% p90", "{:>10.2f}"),
+    ("fp_per_image", "FP/img", "{:>10.3f}"),
 ]
 
 
-def print_table(rows: list[dict], minutes: float) -> None:
-    if not rows:
-        print("no runs")
+def goal_marks(name: str, s: dict[str, Any]) -> str:
+    """``met``/``MISSED`` per goal of the column ``name`` (empty for a column without goals)."""
+    marks = []
+    for key, op, bound in GOALS.get(name, ()):
+        v = s.get(key, float("nan"))
+        ok = v >= bound if op == ">=" else v <= bound
+        marks.append(f"{key} {op} {bound:g}: {'met' if ok else 'MISSED'}")
+    return "; ".join(marks)
+
+
+def print_columns(title: str, columns: dict[str, dict[str, Any]]) -> None:
+    """One metric a line, one column per evaluation set, then each column's goals."""
+    print(f"\n{title}")
+    print(f"{'':<14}" + "".join(f"{name:>16}" for name in columns))
+    for key, label, fmt in ROWS:
+        cells = "".join(f"{fmt.format(c.get(key, float('nan'))):>16}" for c in columns.values())
+        print(f"{label:<14}{cells}")
+    for name, c in columns.items():
+        if goal_marks(name, c):
+            print(f"  {name} goals: {goal_marks(name, c)}")
+
+
+def print_run(label: str, run: dict[str, Any], minutes: float) -> None:
+    n = run.get("epochs_done", run["epochs"])
+    rate = f", {run['train_seconds'] / n:.0f} s/epoch" if n and run.get("train_seconds") else ""
+    print(f"{label}: {n} epochs in {run['wall_s']:.0f} s (budget {minutes:g} min{rate}); load {run['load']}")
+    for w in run["warnings"]:
+        print(f"  WARNING: {w}")
+
+
+def finetune_section(args: argparse.Namespace, best: Path, held_out: Render, extra: dict[str, Any]) -> None:
+    """Fine-tune ``best`` and train from scratch on the held-out look's images; score both."""
+    n = args.finetune_images
+    tune = render_look(
+        args.work / f"tune_{args.held_out_look}", args.held_out_look, n, max(n // 6, 2), args.seed + 2
+    )
+    runs = {
+        "fine-tuned": train_run(
+            tune, args.work / "run_finetune", args.finetune_minutes, {**extra, "weights": str(best)}
+        ),
+        "from scratch": train_run(tune, args.work / "run_scratch", args.finetune_minutes, extra),
+    }
+    for label, run in runs.items():
+        print_run(label, run, args.finetune_minutes)
+    cols = {label: score(Path(run["best"]), held_out) for label, run in runs.items()}
+    print_columns(
+        f"fine-tuning on {n} images of {args.held_out_look!r}, {args.finetune_minutes:g} min each; "
+        "scored on the held-out evaluation poses",
+        cols,
+    )
+    tuned, scratch = (cols[k]["height_err_pct_median"] for k in ("fine-tuned", "from scratch"))
+    ok = tuned <= FINETUNE_GOAL_PCT and tuned <= scratch / 2
+    print(
+        f"  goal (fine-tuned |dh| median <= {FINETUNE_GOAL_PCT:g} % and <= half of scratch's "
+        f"{scratch:.2f} %): {'met' if ok else 'MISSED'}"
+    )
+
+
+def real_section(args: argparse.Namespace, extra: dict[str, Any]) -> None:
+    raccoon = REALDATA / "raccoon"
+    if args.skip_real or not raccoon.is_dir():
         return
-    header = " ".join(f"{h:>{len(f.format(rows[0][k]))}}" for k, h, f in COLUMNS)
-    print(f"{header}  load average before -> after")
-    for r in rows:
-        print(" ".join(f.format(r[k]) for k, _, f in COLUMNS) + f"  {r['load']}")
-    ward = rows[0] if rows[0]["name"].startswith("ward") else None
-    if ward:
-        ok = [
-            ward["map50"] >= GOALS["map50"],
-            ward["map50_95"] >= GOALS["map50_95"],
-            ward["height_err_pct_median"] <= GOALS["height_err_pct_median"],
-            ward["wall_s"] <= 15 * 60,
-        ]
-        print(
-            f"goals (mAP50 >= 0.95, mAP50-95 >= 0.80, |dh| median <= 1.5 %, <= 15 min; "
-            f"budget {minutes:g} min): {' '.join('met' if g else 'MISSED' for g in ok)}"
-        )
+    minutes = args.real_minutes
+    run = train_run(raccoon, args.work / "run_raccoon", minutes, extra)
+    print_run("raccoon", run, minutes)
+    s = run["history"][-1] if run["history"] else {}
+    print(
+        f"raccoon (its own hold-out, no goal): mAP50 {s.get('val/map50', float('nan')):.3f} "
+        f"mAP50-95 {s.get('val/map50_95', float('nan')):.3f} "
+        f"|dh|% median {s.get('val/height_err_pct_median', float('nan')):.2f}"
+    )
+
+
+def parse_args() -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--look", default="default", help="the look trained on (default: default)")
+    ap.add_argument(
+        "--data", type=Path, help="an existing YOLO data.yaml (train + val) instead of --look's render"
+    )
+    ap.add_argument("--held-out-look", default="evening-shift", help="the look scored as held out")
+    ap.add_argument("--images", type=int, default=1000, help="training images of --look")
+    ap.add_argument("--val-images", type=int, default=200, help="its validation images")
+    ap.add_argument("--held-out-images", type=int, default=200, help="evaluation poses of --held-out-look")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the training render (others: +1, +2)")
+    ap.add_argument("--minutes", type=float, default=15.0, help="training budget of the first run")
+    ap.add_argument("--finetune-images", type=int, default=100, help="held-out-look images to fine-tune on")
+    ap.add_argument("--finetune-minutes", type=float, default=3.0, help="budget of each fine-tuning run")
+    ap.add_argument("--real-minutes", type=float, default=5.0, help="budget of the raccoon run")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a TrainSettings field")
+    ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_train")
+    ap.add_argument("--skip-finetune", action="store_true")
+    ap.add_argument("--skip-real", action="store_true")
+    return ap.parse_args()
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, help="an existing dataset (default: render the ward)")
-    ap.add_argument("--val-data", type=Path, help="its validation set (default: its val split)")
-    ap.add_argument("--images", type=int, default=1000, help="ward training images to render")
-    ap.add_argument("--val-images", type=int, default=200, help="ward validation images to render")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the ward render")
-    ap.add_argument("--minutes", type=float, default=15.0, help="training time budget per run")
-    ap.add_argument("--real-minutes", type=float, help="budget of the raccoon run (default: --minutes)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a TrainSettings field")
-    ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_train")
-    ap.add_argument("--skip-real", action="store_true")
-    args = ap.parse_args()
+    args = parse_args()
     extra = parse_overrides(args.set)
-    if args.data:
-        data, val, name = args.data, args.val_data, dataset_name(args.data)
-    else:
-        data, val = render_ward(args.work / "ward", args.images, args.val_images, args.seed), None
-        name = "ward"
-    rows = [run(name, data, val, args.work / "run_ward", args.minutes, extra)]
-    raccoon = REALDATA / "raccoon"
-    if not args.skip_real and raccoon.is_dir():
-        minutes = args.minutes if args.real_minutes is None else args.real_minutes
-        rows.append(run("raccoon", raccoon, None, args.work / "run_raccoon", minutes, extra))
-    print_table(rows, args.minutes)
+    print(machine_line())
+    data = args.data or render_look(
+        args.work / f"ward_{args.look}", args.look, args.images, args.val_images, args.seed
+    )
+    held_out = Render(
+        render_look(
+            args.work / f"eval_{args.held_out_look}",
+            args.held_out_look,
+            0,
+            args.held_out_images,
+            args.seed + 1,
+        ),
+        val_only=False,
+    )
+    run = train_run(data, args.work / f"run_{args.look}", args.minutes, extra)
+    print_run(f"trained on {args.look!r}", run, args.minutes)
+    best = Path(run["best"])
+    cols = {"in-domain": score(best, Render(data, val_only=True)), "held-out": score(best, held_out)}
+    print_columns(
+        f"trained {args.minutes:g} min on {args.look!r}; held-out look {args.held_out_look!r}", cols
+    )
+    if not args.skip_finetune:
+        finetune_section(args, best, held_out, extra)
+    real_section(args, extra)
+    print(machine_line())
 
 
 if __name__ == "__main__":

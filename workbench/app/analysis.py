@@ -152,8 +152,10 @@ def run_solvers(
     ranging: Any = None,
     detector_ranging: Any = None,
     progress: bool = False,
+    sources: Sequence[str] = SOURCES,
 ) -> PoseRuns:
-    """Localize every image with every solver from the three sources (module docstring).
+    """Localize every image with every solver from the three sources (module docstring), or from
+    ``sources`` only.
 
     ``ranging`` ranges the truth boxes, ``detector_ranging`` (default: the same) the detector's, whose
     noise model (``sigma_h_rel``...) differs.
@@ -163,13 +165,15 @@ def run_solvers(
     rows: list[dict[str, Any]] = []
     ranges: list[dict[str, Any]] = []
     for source, dets in (("gt_boxes", None), ("detector", detections)):
+        if source not in sources:
+            continue
         solvers = make_solvers(solver_names)
         use = settings if source == "gt_boxes" or detector_ranging is None else detector_ranging
         recs, table = localize_frames(frames(dataset, dets), camera, site, solvers, use, progress=progress)
         rows += _record_rows(recs, source)
         ranges += [{**r, "source": source} for r in table]
     solvers = make_solvers(solver_names)
-    for im in dataset.images:
+    for im in dataset.images if "true" in sources else ():
         pose = truth.get(image_key(im.path))
         if pose is None:
             continue

@@ -10,12 +10,21 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from workbench.app import analysis
-from workbench.app.pipeline import ReportResult, ReportSettings, run_report
+from workbench.app.demo_checks import (
+    Expectations,
+    TrainingRun,
+    demo_warnings,
+    look_figures,
+    looks_table,
+    training_run,
+)
+from workbench.app.pipeline import ReportResult, ReportSettings, measure, run_report
+from workbench.app.report_sections import ReportContext, ReportExtras
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
 from workbench.core.detection.decode import CONF
@@ -32,6 +41,15 @@ from workbench.datasets.validate import validate, write_json
 from workbench.export.loader import load_detector
 from workbench.export.onnx_export import ExportSettings, run_export
 from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
+
+# The default run's training budget. The other stages of the default demo take about 3.7 minutes on a
+# 2-core AVX2 CPU: renders of 1200 + 200 + 200 images and the calibration captures ~60 s, checks and
+# split ~30 s, export ~3 s, detection and the noise fit ~15 s, calibration ~3 s, the held-out look
+# (its primary solver from the detector's boxes only) ~15 s, localizing 200 images with every solver
+# ~80 s, the report ~10 s (CPU seconds measured with 240 training images and 200 evaluation poses,
+# scaled to 1200; benchmarks/demo_pipeline.py prints each stage's seconds). 10 minutes of training
+# leaves the whole demo at about 14 of issue 15's 15.
+DEFAULT_TRAIN_MINUTES = 10.0
 
 
 @dataclass(frozen=True)
@@ -53,7 +71,8 @@ class DemoSettings:
     seed : int, default=0
         Seeds the training renders, the calibration captures, the split and the training run.
     train_minutes : float or None, default=None
-        The training budget (``TrainSettings.time_limit``); None: 10 minutes (quick: 1.5).
+        The training budget (``TrainSettings.time_limit``); None: DEFAULT_TRAIN_MINUTES (quick: 1.5),
+        what leaves the whole default demo within 15 minutes on a 2-core CPU (see that constant).
     train_images : int or None, default=None
         Rendered training images, a sixth of them for validation; None: 1200 (quick: 240).
     eval_images : int or None, default=None
@@ -61,6 +80,13 @@ class DemoSettings:
         200 (quick: 60).
     imgsz : int, default=320
         The detector's input side, a multiple of 32 (checked before anything is rendered).
+    held_out_look : str or None, default="evening-shift"
+        The evaluation poses are also rendered in this look (other walls, floors, lighting, people and
+        camera photometrics; the same landmarks), and the report shows its detector and pose figures
+        beside the training look's. None: the training look only.
+    min_epochs : int or None, default=None
+        Fewer training epochs than this and the console and the report say so first; None: 8 (quick:
+        2). The default run fits 9 on an idle 2-core AVX2 CPU without bfloat16.
     """
 
     out: Path = Path("demo_out")
@@ -72,21 +98,36 @@ class DemoSettings:
     train_images: int | None = None  # default: 1200 (quick: 240), a sixth of them for validation
     eval_images: int | None = None  # default: 200 (quick: 60), rendered with another seed
     imgsz: int = 320
+    held_out_look: str | None = "evening-shift"
+    min_epochs: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("train_minutes", "train_images", "eval_images"):
             v = getattr(self, name)
             require(v is None or v > 0, name, "be positive", v)
         require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
+        require(
+            self.min_epochs is None or self.min_epochs >= 1, "min_epochs", "be at least 1", self.min_epochs
+        )
+        require(self.held_out_look != "", "held_out_look", "name a look (or be None)", self.held_out_look)
 
     @property
     def sizes(self) -> tuple[int, int, float]:
-        n_train, n_eval, minutes = (240, 60, 1.5) if self.quick else (1200, 200, 10.0)
+        n_train, n_eval, minutes = (240, 60, 1.5) if self.quick else (1200, 200, DEFAULT_TRAIN_MINUTES)
         return (
             self.train_images or n_train,
             self.eval_images or n_eval,
             self.train_minutes if self.train_minutes is not None else minutes,
         )
+
+    @property
+    def expectations(self) -> Expectations:
+        """What the run is expected to reach: the README's goals for the default run (median position
+        error <= 10 cm, >= 95 % localized); a quick run, a first look, has an epoch floor only."""
+        floor = self.min_epochs or (2 if self.quick else 8)
+        if self.quick:
+            return Expectations(min_epochs=floor)
+        return Expectations(min_epochs=floor, max_position_error=0.10, min_localized=0.95)
 
 
 class _Stages:
@@ -119,25 +160,26 @@ def run_demo(s: DemoSettings) -> ReportResult:
     out = Path(s.out)
     site, camera = load_site(s.site), load_camera(s.camera)
     n_train, n_eval, minutes = s.sizes
-    st = _Stages(8)
-    st.next(f"render site {site.name!r}: {n_train} train/val images, {n_eval} evaluation poses, calibration")
-    data, evalset, calib = _render(site, camera, out, s.seed, n_train, n_eval)
+    look = s.held_out_look
+    st = _Stages(9 if look else 8)
+    also = f" (also in the held-out look {look!r})" if look else ""
+    st.next(
+        f"render site {site.name!r}: {n_train} train/val images, {n_eval} evaluation poses{also}, calibration"
+    )
+    data, evalset, calib, held_out = _render(site, camera, out, s.seed, n_train, n_eval, look)
     st.next("validate, summarise and split the data")
     data_yaml = _check_and_split(data.dataset_paths["yolo"], out / "checks", s.seed)
     st.next(f"train the detector (budget {minutes:g} min)")
-    best = _train(data_yaml, out / "train", s, minutes)
+    best, run = _train(data_yaml, out / "train", s, minutes)
     st.next("export to ONNX, with the parity check")
     onnx_path, export_report = _export(best, out / "model.onnx")
     st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
 
     detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
-    _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out)
+    _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out / "detections")
     noise = _box_noise(detector, data_yaml)
     st.next("calibrate ranging from the calibration captures")
     camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
-    st.next(
-        "localize every evaluation image with every solver, from detector boxes, truth boxes and true ranges"
-    )
     settings = ReportSettings(
         model=onnx_path,
         annotations=evalset.dataset_paths["voc"],
@@ -147,19 +189,60 @@ def run_demo(s: DemoSettings) -> ReportResult:
         out=out / "report",
         **noise,
     )
+    columns: dict[str, dict[str, float]] = {}
+    if held_out is not None:
+        st.next(
+            f"detect and localize ({settings.primary}) the evaluation poses in the held-out look {look!r}"
+        )
+        columns[f"held-out look ({look})"] = _measure_held_out(detector, held_out, settings, out)
+    st.next(
+        "localize every evaluation image with every solver, from detector boxes, truth boxes and true ranges"
+    )
+    extras = _Extras(run, s.expectations, columns)
     result = run_report(
         settings,
         detections=detections,
         model_classes=classes,
         on_report=lambda: st.next("write the report: HTML, Markdown, CSVs and PNGs"),
+        extras=extras,
     )
     timings = st.finish()
-    _write_demo_summary(out, timings, result, export_report)
+    print_demo_summary(extras.made)
+    _write_demo_summary(out, timings, result, export_report, run, extras.made)
     return result
 
 
-def _render(site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_eval: int) -> tuple[Any, ...]:
-    """The training set (a sixth for validation), the evaluation poses and the calibration captures.
+class _Extras:
+    """``run_report``'s ``extras``: the warnings and the looks table, made from the training look's
+    measurements (kept in ``made`` for the console and demo_summary.json)."""
+
+    def __init__(self, run: TrainingRun, expect: Expectations, held_out: dict[str, dict[str, float]]) -> None:
+        self.run, self.expect, self.held_out = run, expect, held_out
+        self.made = ReportExtras()
+
+    def __call__(self, ctx: ReportContext) -> ReportExtras:
+        primary = ctx.settings.primary
+        columns = {"training look": look_figures(ctx.metrics, ctx.summary, primary), **self.held_out}
+        warnings = demo_warnings(self.run, columns["training look"], self.expect)
+        looks = looks_table(columns, primary) if self.held_out else None
+        self.made = ReportExtras(warnings=tuple(warnings), looks=looks)
+        return self.made
+
+
+def print_demo_summary(extras: ReportExtras) -> None:
+    """The demo's closing lines: its warnings first, then the training and held-out looks side by side."""
+    print()
+    for w in extras.warnings:
+        print(f"WARNING: {w}")
+    if extras.looks is not None:
+        print(extras.looks.to_string(index=False))
+
+
+def _render(
+    site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_eval: int, look: str | None
+) -> tuple[Any, ...]:
+    """The training set (a sixth for validation), the evaluation poses and the calibration captures,
+    and the evaluation poses in the held-out ``look`` (None without one).
 
     The evaluation poses are rendered with another seed: poses the detector was not trained on.
     """
@@ -167,18 +250,31 @@ def _render(site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_ev
     data = render_dataset(
         site, camera, out / "data", n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True
     )
-    evalset = render_dataset(
-        site,
-        camera,
-        out / "eval",
-        n_images=n_eval,
-        seed=seed + 1000,
-        val_fraction=0.0,
-        formats=("voc",),
-        overwrite=True,
-    )
+    evaluation = {"n_images": n_eval, "seed": seed + 1000, "val_fraction": 0.0, "formats": ("voc",)}
+    evalset = render_dataset(site, camera, out / "eval", overwrite=True, **evaluation)
+    held_out = None
+    if look is not None:
+        held_out = render_dataset(
+            site, camera, out / "eval_held_out", overwrite=True, look=look, **evaluation
+        )
     calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
-    return data, evalset, calib
+    return data, evalset, calib, held_out
+
+
+def _measure_held_out(detector: Any, held_out: Any, settings: ReportSettings, out: Path) -> dict[str, float]:
+    """The held-out look's detector and primary-solver figures (:func:`look_figures`)."""
+    _, detections, classes = _detect_eval(
+        detector, held_out.dataset_paths["voc"], out / "detections_held_out"
+    )
+    look = replace(
+        settings,
+        annotations=held_out.dataset_paths["voc"],
+        truth=held_out.poses_csv,
+        solvers=settings.primary,
+        progress=False,
+    )
+    ctx = measure(look, detections=detections, model_classes=classes, sources=("detector",))
+    return look_figures(ctx.metrics, ctx.summary, settings.primary)
 
 
 def _check_and_split(src: Path, out: Path, seed: int) -> Path:
@@ -205,7 +301,9 @@ def _check_and_split(src: Path, out: Path, seed: int) -> Path:
     return Path(paths["data.yaml"])
 
 
-def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> Path:
+def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> tuple[Path, TrainingRun]:
+    """Train within ``minutes``; the best checkpoint and how the run went (said at once when it falls
+    short of the epoch floor: the rest of the demo takes minutes more)."""
     from workbench.training.settings import TrainSettings
     from workbench.training.train import train
 
@@ -219,9 +317,13 @@ def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> Path:
         decode="unique",
         seed=s.seed,
         plots=True,
+        warn_below_epochs=s.expectations.min_epochs,  # train() says it at once, and why
     )
-    train(settings)
-    return out / "best.pt"
+    run = training_run(train(settings), minutes)
+    # train() has printed its own warnings; these are the demo's (none where train() checked its floor)
+    for line in demo_warnings(replace(run, warnings=()), {}, Expectations(s.expectations.min_epochs)):
+        print(f"      WARNING: {line}")
+    return out / "best.pt", run
 
 
 def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
@@ -233,14 +335,15 @@ def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
 
 
 def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[str, ...]]:
-    """Predictions as ``lwb predict`` writes them (JSON, VOC, YOLO, drawn images), in dataset order."""
+    """Predictions as ``lwb predict`` writes them into ``out`` (JSON, VOC, YOLO, drawn images), in dataset
+    order."""
 
     ds = load_dataset(voc, classes=list(detector.classes))
     images = {ds.image_path(im).parent for im in ds.images}
     if len(images) != 1:
         raise InputError("evaluation images must lie in one folder", file=voc, value=sorted(map(str, images)))
-    write_predictions(detector, images.pop(), out / "detections", progress=True)
-    entries = read_predictions(out / "detections" / "predictions.json")
+    write_predictions(detector, images.pop(), out, progress=True)
+    entries = read_predictions(out / "predictions.json")
     by_name = {Path(e["path"]).name: d for e, d in zip(entries, detections_from_json(entries))}
     return ds, [by_name[Path(im.path).name] for im in ds.images], tuple(detector.classes)
 
@@ -273,15 +376,26 @@ def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, 
     return path
 
 
-def _write_demo_summary(out: Path, timings: dict[str, float], result: ReportResult, export: dict) -> None:
+def _write_demo_summary(
+    out: Path,
+    timings: dict[str, float],
+    result: ReportResult,
+    export: dict,
+    run: TrainingRun,
+    extras: ReportExtras,
+) -> None:
 
+    looks = None if extras.looks is None else extras.looks.to_dict(orient="records")
     atomic_write_json(
         out / "demo_summary.json",
         json_safe(
             {
+                "warnings": list(extras.warnings),
                 "stage_seconds": timings,
                 "total_seconds": sum(timings.values()),
                 "headline": result.headline,
+                "looks": looks,
+                "training": asdict(run),
                 "report": str(result.html),
                 "export": {k: export.get(k) for k in ("model", "size_mb", "parity")},
             }

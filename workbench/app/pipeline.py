@@ -13,8 +13,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import pandas as pd
+
 from workbench.app import analysis
-from workbench.app.report_sections import ReportContext, write_report
+from workbench.app.report_sections import ReportContext, ReportExtras, write_report
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
 from workbench.core.config import require, require_choice
@@ -149,12 +151,14 @@ def run_report(
     detections: Sequence[Detections] | None = None,
     model_classes: Sequence[str] | None = None,
     on_report: Callable[[], None] | None = None,
+    extras: Callable[[ReportContext], ReportExtras] | None = None,
 ) -> ReportResult:
     """Detect, range, localize and measure every image; write the report. See the module docstring.
 
     ``detections`` (one per annotated image, ids indexing ``model_classes``) skip the detection step;
     without ``model_classes`` the class names are read from ``s.model``. ``on_report`` is called when
-    the measuring is done and the writing starts (the demo's banner).
+    the measuring is done and the writing starts (the demo's banner). ``extras(ctx)`` adds what the
+    caller makes of the measurements (the demo's warnings and held-out look) to the page.
     """
     site, camera = load_site(s.site), load_camera(s.camera)
     names = _solvers(s.solvers)
@@ -163,6 +167,8 @@ def run_report(
     check_output_folder(s.out, overwrite=True)  # before the long work: OUT holds only an earlier report
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
     ctx = _measure(s, site, camera, ds, detections, names)
+    if extras is not None:
+        ctx = replace(ctx, extras=extras(ctx))
     if on_report is not None:
         on_report()
     # built beside OUT and renamed in: a rerun replaces only its own earlier report, an interrupted one
@@ -171,6 +177,25 @@ def run_report(
         html, headline = write_report(ctx, build)
         _write_tables(build, ctx.runs, ctx.metrics)
     return ReportResult(Path(s.out), published_path(html), headline)
+
+
+def measure(
+    s: ReportSettings,
+    *,
+    detections: Sequence[Detections] | None = None,
+    model_classes: Sequence[str] | None = None,
+    sources: Sequence[str] = analysis.SOURCES,
+) -> ReportContext:
+    """What :func:`run_report` measures, without writing a report: ``s.solvers`` and ``sources`` only
+    (the demo's held-out look: its primary solver from the detector's boxes). The ranging-model
+    comparison, which reads the truth alone, is left out (an empty ``ranging``). ``s.out`` is not
+    touched."""
+    site, camera = load_site(s.site), load_camera(s.camera)
+    names = _solvers(s.solvers)
+    require_choice(s.primary, "primary", names)
+    _require_boxes(s, detections, model_classes)
+    ds, detections = _dataset_and_detections(s, site, detections, model_classes)
+    return _measure(s, site, camera, ds, detections, names, sources=sources, ranging_models=False)
 
 
 def _require_boxes(
@@ -212,9 +237,18 @@ def _dataset_and_detections(
 
 
 def _measure(
-    s: ReportSettings, site: Site, camera: Camera, ds: Dataset, detections: list[Detections], names: list[str]
+    s: ReportSettings,
+    site: Site,
+    camera: Camera,
+    ds: Dataset,
+    detections: list[Detections],
+    names: list[str],
+    *,
+    sources: Sequence[str] = analysis.SOURCES,
+    ranging_models: bool = True,
 ) -> ReportContext:
-    """Every measurement the report shows, against the truth poses of ``s.truth``."""
+    """Every measurement the report shows, against the truth poses of ``s.truth`` (:func:`measure`
+    narrows it)."""
 
     truth = analysis.read_truth_poses(str(s.truth), site)
     missing = [im.path for im in ds.images if analysis.image_key(im.path) not in truth]
@@ -228,7 +262,15 @@ def _measure(
     metrics = evaluate_detections(ds, detections, conf=s.conf)
     ranging = detector_ranging(s)
     runs = analysis.run_solvers(
-        ds, detections, truth, site, camera, names, detector_ranging=ranging, progress=s.progress
+        ds,
+        detections,
+        truth,
+        site,
+        camera,
+        names,
+        detector_ranging=ranging,
+        progress=s.progress,
+        sources=sources,
     )
     # the success rate counts images that see enough whole landmarks: a cut one is ranged only by the
     # projective model, from the part in view (localized_all counts every image)
@@ -247,7 +289,7 @@ def _measure(
         runs=runs,
         summary=analysis.pose_summary(runs.records, visible, min_landmarks=s.min_landmarks),
         boxes=analysis.box_range_table(metrics, runs.ranges, ds),
-        ranging=analysis.ranging_comparison(ds, truth, site, camera),
+        ranging=analysis.ranging_comparison(ds, truth, site, camera) if ranging_models else pd.DataFrame(),
         visible=visible,
         detector_ranging=ranging,
     )

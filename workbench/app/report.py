@@ -27,6 +27,7 @@ text-align:right}th{background:#eef2f6}td:first-child,th:first-child{text-align:
 figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{font-size:.9em;color:#555}
 .headline{display:flex;flex-wrap:wrap;gap:1em}.headline div{background:#eef2f6;padding:.6em 1em;
 border-radius:6px}.headline b{display:block;font-size:1.4em}nav a{margin-right:1em}
+.warning{background:#fff3cd;border:1px solid #e0a800;padding:.5em 1em;border-radius:6px;margin:.5em 0}
 """
 
 
@@ -63,12 +64,16 @@ class Section:
 
 
 class Report:
-    """Collects sections, then :meth:`write` puts report.html, report.md, CSVs and PNGs in ``out``."""
+    """Collects sections, then :meth:`write` puts report.html, report.md, CSVs and PNGs in ``out``.
+
+    ``warnings`` are the page's first lines, under the title (a figure the reader must not trust).
+    """
 
     def __init__(self, title: str, out: str | Path) -> None:
         self.title = title
         self.out = Path(out)
         self.headline: dict[str, str] = {}
+        self.warnings: list[str] = []
         self.sections: list[Section] = []
         self._names: set[str] = set()
 
@@ -142,6 +147,9 @@ class Report:
         self.out.mkdir(parents=True, exist_ok=True)
         html_parts = [f"<h1>{html.escape(self.title)}</h1>"]
         md_parts = [f"# {self.title}"]
+        for w in self.warnings:
+            html_parts.append(f'<p class="warning"><b>Warning:</b> {html.escape(w)}</p>')
+            md_parts.append(f"> **Warning:** {w}")
         if self.headline:
             cells = "".join(
                 f"<div>{html.escape(k)}<b>{html.escape(v)}</b></div>" for k, v in self.headline.items()

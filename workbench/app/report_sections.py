@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +36,16 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
+class ReportExtras:
+    """What a caller adds to the page beside the measurements: ``warnings`` (its first lines) and
+    ``looks`` (:func:`workbench.app.demo_checks.looks_table`: the figures per look, the demo's
+    training look beside a held-out one)."""
+
+    warnings: tuple[str, ...] = ()
+    looks: pd.DataFrame | None = None
+
+
+@dataclass(frozen=True)
 class ReportContext:
     """Everything the sections show, measured once by ``run_report``.
 
@@ -44,7 +54,7 @@ class ReportContext:
     ``analysis.box_range_table``; ``ranging`` is ``analysis.ranging_comparison`` (range MAPE per
     landmark and ranging model); ``visible`` counts each image's whole landmarks (by image key);
     ``detector_ranging`` is what the solvers ranged the detector's boxes with, so the site maps draw
-    the rings the solvers saw.
+    the rings the solvers saw; ``extras`` what the caller adds (:class:`ReportExtras`).
     """
 
     settings: ReportSettings
@@ -60,6 +70,7 @@ class ReportContext:
     ranging: pd.DataFrame
     visible: dict[str, int]
     detector_ranging: RangingSettings
+    extras: ReportExtras = field(default_factory=ReportExtras)
 
     @property
     def primary_records(self) -> pd.DataFrame:
@@ -75,6 +86,7 @@ def write_report(ctx: ReportContext, out: Path) -> tuple[Path, dict[str, str]]:
     """
     rep = Report(f"Landmark Workbench report: {ctx.site.name}", out)
     rep.headline = headline(ctx)
+    rep.warnings = list(ctx.extras.warnings)
     for section in SECTIONS:
         section(rep, ctx)
     return rep.write(), rep.headline
@@ -100,6 +112,20 @@ def headline(ctx: ReportContext) -> dict[str, str]:
         if r is not None
         else "n/a",
     }
+
+
+def _looks(rep: Report, ctx: ReportContext) -> None:
+    looks = ctx.extras.looks
+    if looks is None:
+        return
+    sec = rep.section("Training look and held-out look")
+    rep.text(
+        sec,
+        "The same evaluation poses rendered in the look the detector was trained on and in a look it never "
+        "saw (other walls, floors, lighting, people and camera photometrics; the landmarks keep their "
+        "appearance), as a real site looks on another day. The sections below are the training look's.",
+    )
+    rep.table(sec, "looks", looks)
 
 
 def _detector(rep: Report, ctx: ReportContext) -> None:
@@ -295,7 +321,9 @@ def _failures(rep: Report, ctx: ReportContext) -> None:
 
 
 # The page, in order; each function adds one section (the numbers in the titles follow this order).
+# _looks adds its unnumbered section only when the caller measured a held-out look.
 SECTIONS: tuple[Callable[[Report, ReportContext], None], ...] = (
+    _looks,
     _detector,
     _box_accuracy,
     _ranging,
