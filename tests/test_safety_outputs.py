@@ -351,12 +351,12 @@ def test_read_bgr_refuses_from_the_header(tmp_path, monkeypatch, huge_png):
 
 
 def test_disk_full_while_rendering_is_one_line_and_leaves_no_output(tmp_path, monkeypatch, guarded):
-    from workbench.datasets.synth import write
+    from workbench.datasets.synth import records
 
     def full(path, data):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr(write, "atomic_write_bytes", full)
+    monkeypatch.setattr(records, "atomic_write_bytes", full)
     out = tmp_path / "ward"
     r = guarded(["synth", "ward", "robot-cam", out, "--images", "2", "--no-progress"], inputs=[])
     r.expect_error(2, "no space left on device while writing", "ward-s0-000000.jpg")
