@@ -69,7 +69,10 @@ def _photometric(strength: str) -> list[Any]:
 
     s = {"light": 0.5, "medium": 1.0, "heavy": 1.6}[strength]
     return [
-        A.ColorJitter(brightness=0.2 * s, contrast=0.2 * s, saturation=0.25 * s, hue=0.015 * s, p=0.8),
+        # brightness spans what another day's light does to a landmark's face (up to 1.5x in the synth
+        # looks even after auto-exposure); the illuminant's colour temperature changes with it
+        A.ColorJitter(brightness=0.2 + 0.2 * s, contrast=0.2 * s, saturation=0.25 * s, hue=0.015 * s, p=0.8),
+        A.PlanckianJitter(mode="blackbody", p=0.3),
         A.RandomGamma(gamma_limit=(round(100 - 20 * s), round(100 + 20 * s)), p=0.3),
         A.OneOf(
             [

@@ -18,6 +18,19 @@ import numpy as np
 
 from .profiles import Profile
 
+#: The mean luma auto-exposure brings a render to: the median over ward views in the default look
+#: before metering existed (measured 116 on 25 random poses), so the default look keeps its brightness.
+AE_TARGET = 116.0
+AE_RANGE = (0.5, 2.0)  # a camera's metering range around its nominal gain
+
+
+def metered_gain(image: np.ndarray) -> float:
+    """The gain that brings ``image``'s mean luma (RGB ``uint8``) to AE_TARGET, clipped to AE_RANGE."""
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (max(1, w // 8), max(1, h // 8)), interpolation=cv2.INTER_AREA)
+    luma = float((small.reshape(-1, 3).astype(np.float32) @ np.float32([0.3, 0.59, 0.11])).mean())
+    return float(np.clip(AE_TARGET / max(luma, 1.0), *AE_RANGE))
+
 
 @lru_cache(maxsize=8)
 def _grids(w: int, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -72,6 +85,10 @@ def apply_effects(
             img = cv2.filter2D(img, -1, _motion_kernel(length, angle), borderType=cv2.BORDER_REFLECT)
             params["motion_blur"] = [round(length, 2), round(math.degrees(angle), 1)]
     gain = _uniform(rng, profile.gain)
+    if profile.auto_exposure:
+        metered = metered_gain(img)
+        gain *= metered
+        params["auto_exposure"] = round(metered, 4)
     wb = np.asarray(profile.white_balance, dtype=np.float64)
     lit = (
         gain != 1.0

@@ -213,7 +213,8 @@ def _drawn_look(name: str, seed: int) -> Look:
         tuple(lights),
         ambient=float(rng.uniform(0.45, 0.65)),
         ambient_kelvin=float(rng.uniform(4000, 7500)),
-        exposure=float(math.exp(rng.uniform(math.log(0.75), math.log(1.3)))),
+        # the camera meters every image (Profile.auto_exposure), so a day's exposure is a metering bias
+        exposure=float(math.exp(rng.uniform(math.log(0.85), math.log(1.15)))),
         white_balance=(float(wb[0]), float(wb[1]), float(wb[2])),
         noise_offset=float(rng.uniform(0.0, 2.0)),
     )

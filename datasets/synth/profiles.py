@@ -71,6 +71,11 @@ class Profile:
     white_balance : (float, float, float), default=(1.0, 1.0, 1.0)
         Per-channel RGB gains the random colour cast varies around (a look sets it: the camera's
         white balance on that day).
+    auto_exposure : bool, default=False
+        Meter every image as a camera's auto-exposure does: the gain first brings the render's mean
+        luma to :data:`~workbench.datasets.synth.effects.AE_TARGET`, then ``gain`` (and the look's
+        exposure) vary around it. Without it a brighter day (more light on the landmarks' faces)
+        would reach the sensor unmetered, as no real camera lets it.
     distractors : float, default=0.0
         Expected look-alike objects per landmark that are not in the map (hard negatives).
     """
@@ -93,6 +98,7 @@ class Profile:
     jpeg_quality: tuple[int, int] = (95, 95)
     white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
     distractors: float = 0.0
+    auto_exposure: bool = False
 
     def __post_init__(self) -> None:
         require(self.people_mean >= 0, "people_mean", "be >= 0", self.people_mean)
@@ -144,6 +150,7 @@ PROFILES: dict[str, Profile] = {
         defocus_sigma=(0.0, 0.6),
         jpeg_quality=(75, 92),
         distractors=0.3,
+        auto_exposure=True,
     ),
     "cheap": Profile(
         "cheap",
@@ -163,6 +170,7 @@ PROFILES: dict[str, Profile] = {
         downsample=0.6,
         jpeg_quality=(35, 70),
         distractors=0.3,
+        auto_exposure=True,
     ),
 }
 
