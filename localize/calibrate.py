@@ -128,6 +128,8 @@ def captures_from_dataset(
     Distances in metres (a dataset attribute is in metres, as the synthetic calibration mode writes it).
     """
     require_choice(distance_to, "distance_to", ("center", "face"))
+    site.require_unique_classes("calibration (a box's class names its landmark)",
+                                "calibrate on a site with one landmark per class")
     require_choice(offset, "offset", ("geometric", "reference", "none"))
     out = []
     for im in ds.images:
@@ -205,6 +207,8 @@ def calibrate(
 ) -> tuple[Camera, list[LandmarkFit]]:
     """The camera with its calibration section filled in, and the fit of every captured landmark."""
     require_choice(method, "method", METHODS)
+    site.require_unique_classes("calibration (a capture names its landmark by class)",
+                                "calibrate on a site with one landmark per class")
     if not captures:
         raise InputError("no landmark boxes to calibrate from", file=source or None, show_value=False)
     fits = []

@@ -159,6 +159,8 @@ def range_mape(
         t = _value(row, "true_range", i, file) if "true_range" in row else math.nan
         key = match(row["image"]) if truth else None
         if not math.isfinite(t) and truth is not None and site is not None and key is not None:
+            site.require_unique_classes("true ranges from a ranges table (rows name landmarks by class)",
+                                        "give a true_range column")
             lm = site.landmark(row["landmark"]) if row["landmark"] in site.classes else None
             if lm is None:
                 raise InputError(f"is not a landmark of site {site.name!r}", file=file,

@@ -258,6 +258,8 @@ def read_ranges_csv(path: str | Path, site: Site) -> tuple[dict[str, list[Observ
 def read_ranges_gated(path: str | Path, site: Site) -> tuple[dict[str, list[Observation]], dict[str, int]]:
     """:func:`read_ranges_csv` with the skipped (gated) rows counted per image."""
     file = str(path)
+    site.require_unique_classes("a ranges table (its rows name landmarks by class)",
+                                "trilaterate on a site with one landmark per class")
     rows = _read_csv(path, ("image", "landmark", "range"))
     s = site.scale
     out: dict[str, list[Observation]] = {}

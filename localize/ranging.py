@@ -273,6 +273,8 @@ def range_boxes(
 
     ``image_size`` (width, height) defaults to the camera's; ``source`` names the input in errors.
     """
+    # a box's class names its landmark here; sites with look-alike instances go through association
+    site.require_unique_classes("ranging a box as the landmark of its class")
     settings = settings or RangingSettings()
     size = image_size or camera.image_size
     if tuple(size) != camera.image_size:
@@ -307,6 +309,7 @@ def to_observation(r: RangedBox, site: Site, camera: Camera) -> Observation:
     scaled so that the pixel model's implied range error ``sigma_h D / h`` equals ``sigma_range``.
     ``u_px``/``fx`` follow the solvers' bearing model ``u = cx - fx tan(bearing)``.
     """
+    site.require_unique_classes("an observation named by its class")
     lm = site.landmark(r.class_name)
     if not r.ok:
         raise ValueError(f"detection {r.index} ({r.class_name!r}) was gated out: {r.gate}")

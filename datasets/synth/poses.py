@@ -58,7 +58,7 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
     if len(lms) > 1 and rng.random() < 0.3:
         d = np.linalg.norm(site.positions() - lms[t].position, axis=1)
         group = [int(i) for i in np.argsort(d)[: int(rng.integers(2, 4))]]
-    target = site.positions([lms[i].class_name for i in group]).mean(0)
+    target = site.positions([lms[i].id for i in group]).mean(0)
     lm = lms[t]
     whole = rng.random() < 0.8  # most views keep the whole landmark inside the vertical field of view
     z0, z1 = (lm.z, lm.z + lm.height) if whole else (lm.z + lm.height / 2,) * 2

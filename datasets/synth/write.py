@@ -310,6 +310,10 @@ def render_calibration(
     places no distractors unless asked).
     """
     site, camera = _as_site(site), _as_camera(camera)
+    # images and calibration.csv rows are named by class: look-alike instances would share names
+    site.require_unique_classes(
+        "the calibration mode", "render calibration captures on a site with one landmark per class"
+    )
     dist_in = [float(d) for d in distances_in]
     require(
         len(dist_in) > 0 and all(d > 0 and math.isfinite(d) for d in dist_in),

@@ -34,6 +34,7 @@ from workbench.localize.observations import simulate_observations
 from workbench.localize.ranging import RangingSettings
 
 SOURCES = ("true", "gt_boxes", "detector")
+_NO_ASSOCIATION = "this analysis takes a box's class for its landmark (no data association yet)"
 
 
 def image_key(path: str) -> str:
@@ -85,6 +86,7 @@ def frames(dataset: Dataset, detections: Sequence[Detections] | None = None) -> 
 def true_observations(pose: Pose, site: Site, camera: Camera, names: Sequence[str]) -> list:
     """Noise-free observations of ``names`` from ``pose``: exact ranges and bearings (geometry only)."""
 
+    site.require_unique_classes("true observations named by class", _NO_ASSOCIATION)
     names = [n for n in dict.fromkeys(names) if n in site.classes]
     if not names:
         return []
@@ -234,6 +236,9 @@ def add_true_ranges(ranges: pd.DataFrame, truth: dict[str, Pose], site: Site) ->
     """The ranges table (site units, as localize writes it) with true horizontal ranges and % errors."""
     if ranges.empty:
         return ranges
+    site.require_unique_classes(
+        "true ranges of a ranges table (rows name landmarks by class)", _NO_ASSOCIATION
+    )
     keys = ranges["image"].map(image_key)
     true = []
     for key, name in zip(keys, ranges["landmark"]):

@@ -1,4 +1,4 @@
-"""The site map: the floor and its landmarks, each a class of its own with a known position and size.
+"""The site map: the floor, its walls and rooms, and its landmarks, each with a class and an id.
 
 Frames and units
 ----------------
@@ -14,6 +14,23 @@ whose outward normal is the local ``-y`` axis: with ``yaw: 0`` it faces ``-y``, 
 faces ``+x``, with ``yaw: 180`` ``+y`` and with ``yaw: 270`` ``-x``. Against a wall, turn it to face
 the room (the renderer and the calibration captures look at the front).
 
+Classes and instances
+---------------------
+A landmark's ``class`` is what a detector predicts; its ``id`` names the instance and is unique in
+the site. The id defaults to the class, so a site whose classes are all different needs no ids (and
+means what it meant before ids existed); a building with six identical beds gives each its own id.
+:attr:`Site.classes` lists each class once (the detector's classes), :attr:`Site.ids` every
+instance; solvers that take a detection's class for its landmark call
+:meth:`Site.require_unique_classes` first.
+
+Walls and rooms
+---------------
+``walls`` are centre-line polylines with a thickness and door openings (see
+:mod:`workbench.core.walls`); they hide what lies behind them (:meth:`Site.line_of_sight`). The
+floor polygon's edges are the outer walls. ``rooms`` name parts of the floor; when a site has
+rooms, every landmark's centre lies in one. A landmark on a wall sits against its face, half the
+thickness off the centre line, and faces into its room.
+
 Site file (YAML)::
 
     name: ward
@@ -23,10 +40,18 @@ Site file (YAML)::
       depth: 6.0
       wall_height: 2.8           # optional, for rendering
     # floor: {polygon: [[0, 0], [8, 0], [8, 6], [0, 6]]}   ... or a polygon
+    walls:                       # optional: interior walls
+      - points: [[0, 3], [8, 3]]               # centre line
+        thickness: 0.12                        # optional (0.12 m)
+        openings: [{start: 1.0, end: 1.9}]     # doors, metres along the line; height: 2.1 m
+    rooms:                       # optional
+      - {name: south, polygon: [[0, 0], [8, 0], [8, 3], [0, 3]]}
+      - {name: north, polygon: [[0, 3], [8, 3], [8, 6], [0, 6]]}
     landmarks:
       - class: exit_sign
+        id: exit-north           # optional: the class name
         x: 4.0
-        y: 5.97
+        y: 5.98
         z: 2.0
         width: 0.4
         depth: 0.04
@@ -52,31 +77,55 @@ from typing import Any
 
 import numpy as np
 
-from workbench.core.appearance import Appearance, appearance_to_mapping, parse_appearance
+from workbench.core.appearance import Appearance
 from workbench.core.config import check_keys, dump_yaml, load_yaml_mapping, suggest
-from workbench.core.errors import InputError, value_excerpt
+from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_text, check_path_component
-from workbench.core.units import unit_scale
-
-_LANDMARK_KEYS = (
-    "class",
-    "x",
-    "y",
-    "z",
-    "width",
-    "depth",
-    "height",
-    "yaw",
-    "mount",
-    "center_offsets",
-    "description",
-    "appearance",
+from workbench.core.site_parse import (
+    MIN_LANDMARK_SIZE,
+    SITE_KEYS,
+    check_height,
+    check_id,
+    check_on_floor,
+    check_overlaps,
+    check_rooms,
+    check_walls,
+    landmark_fields,
+    landmark_mapping,
+    parse_floor,
+    parse_rooms,
+    parse_walls,
+    wall_mapping,
 )
-_SITE_KEYS = ("name", "units", "floor", "landmarks", "description")
-_FLOOR_KEYS = ("width", "depth", "polygon", "wall_height", "origin")
-_OFFSET_KEYS = ("vertex", "vertical_edge", "horizontal_edge")
-_TOL = 1e-6  # metres: a wall-mounted landmark may touch the wall
-MIN_LANDMARK_SIZE = _TOL  # metres: below the map's own tolerance the floor and overlap checks mean nothing
+from workbench.core.units import unit_scale
+from workbench.core.walls import (
+    Opening,
+    Room,
+    Wall,
+    line_of_sight,
+    points_in_polygon,
+    polygon_edges,
+    room_of,
+    segment_distance,
+    wall_boxes,
+)
+
+__all__ = [
+    "MIN_LANDMARK_SIZE",
+    "CenterOffsets",
+    "Landmark",
+    "Opening",
+    "Room",
+    "Site",
+    "Wall",
+    "load_site",
+    "points_in_polygon",
+    "preset_path",
+    "resolve_file",
+    "save_site",
+    "site_from_mapping",
+    "site_to_mapping",
+]
 
 
 @dataclass(frozen=True)
@@ -94,7 +143,10 @@ class CenterOffsets:
 
 @dataclass(frozen=True)
 class Landmark:
-    """One fixed landmark (metres, radians inside; see the module docstring)."""
+    """One fixed landmark (metres, radians inside; see the module docstring).
+
+    ``id`` names the instance, unique in its site; left empty, it is the class name.
+    """
 
     class_name: str
     x: float
@@ -108,6 +160,11 @@ class Landmark:
     center_offsets: CenterOffsets | None = None
     description: str = ""
     appearance: Appearance | None = None  # photos of its faces; None: the renderer's own materials
+    id: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.id:
+            object.__setattr__(self, "id", self.class_name)
 
     @property
     def position(self) -> np.ndarray:
@@ -157,7 +214,29 @@ class Landmark:
 
 @dataclass(frozen=True)
 class Site:
-    """A floor polygon (metres) and landmarks with unique class names, in file order."""
+    """A floor polygon (metres), its walls and rooms, and landmarks with unique ids, in file order.
+
+    Parameters
+    ----------
+    name
+        The site's name (it becomes part of file names).
+    floor
+        ``(V, 2)`` polygon vertices, counter-clockwise; its edges are the outer walls.
+    landmarks
+        Every landmark, ids unique.
+    units
+        The file's unit; values here are in metres.
+    wall_height
+        Metres, for rendering; a wall without its own height is this tall.
+    source
+        The file it came from, for messages.
+    description
+        Free text.
+    walls
+        Interior walls (centre lines, thickness, doors).
+    rooms
+        Named parts of the floor.
+    """
 
     name: str
     floor: np.ndarray  # (V, 2) polygon vertices, counter-clockwise
@@ -166,11 +245,39 @@ class Site:
     wall_height: float = 2.8
     source: str | None = None
     description: str = ""
-    _by_name: Mapping[str, Landmark] = field(init=False, repr=False, compare=False)
+    walls: tuple[Wall, ...] = ()
+    rooms: tuple[Room, ...] = ()
+    _by_id: Mapping[str, Landmark] = field(init=False, repr=False, compare=False)
+    _by_class: Mapping[str, tuple[Landmark, ...]] = field(init=False, repr=False, compare=False)
+    _solid: np.ndarray = field(init=False, repr=False, compare=False)  # (M, 2, 2) wall pieces
+    _half: np.ndarray = field(init=False, repr=False, compare=False)  # (M,) their half thickness
+    _occluders: np.ndarray = field(init=False, repr=False, compare=False)  # walls and the floor's edges
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "landmarks", tuple(self.landmarks))
-        object.__setattr__(self, "_by_name", {lm.class_name: lm for lm in self.landmarks})
+        for name in ("landmarks", "walls", "rooms"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        by_id: dict[str, Landmark] = {}
+        by_class: dict[str, list[Landmark]] = {}
+        for lm in self.landmarks:
+            if lm.id in by_id:
+                raise InputError(
+                    f"landmark id used twice in site {self.name!r}: give each landmark of a repeated class "
+                    "its own id",
+                    file=self.source,
+                    field="landmarks",
+                    value=lm.id,
+                )
+            by_id[lm.id] = lm
+            by_class.setdefault(lm.class_name, []).append(lm)
+        object.__setattr__(self, "_by_id", by_id)
+        object.__setattr__(self, "_by_class", {c: tuple(v) for c, v in by_class.items()})
+        pieces = [w.pieces(w.solid_intervals()) for w in self.walls]
+        object.__setattr__(self, "_solid", np.concatenate([np.zeros((0, 2, 2)), *pieces]))
+        half = [np.full(len(p), w.thickness / 2) for p, w in zip(pieces, self.walls)]
+        object.__setattr__(self, "_half", np.concatenate([np.zeros(0), *half]))
+        occluders = np.concatenate([self._solid, polygon_edges(np.asarray(self.floor, dtype=float))])
+        occluders.setflags(write=False)  # handed out by the occluders property
+        object.__setattr__(self, "_occluders", occluders)
 
     def __iter__(self) -> Iterator[Landmark]:
         return iter(self.landmarks)
@@ -180,7 +287,18 @@ class Site:
 
     @property
     def classes(self) -> tuple[str, ...]:
-        return tuple(lm.class_name for lm in self.landmarks)
+        """Each class once, in order of first appearance: what a detector of this site predicts."""
+        return tuple(self._by_class)
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        """Every landmark's id, in file order."""
+        return tuple(lm.id for lm in self.landmarks)
+
+    @property
+    def unique_classes(self) -> bool:
+        """Whether every class is one landmark (so a detection's class names its landmark)."""
+        return len(self._by_class) == len(self.landmarks)
 
     @property
     def scale(self) -> float:
@@ -193,31 +311,66 @@ class Site:
         (x0, y0), (x1, y1) = self.floor.min(0), self.floor.max(0)
         return float(x0), float(y0), float(x1), float(y1)
 
-    def landmark(self, name: str) -> Landmark:
+    def landmark(self, id: str) -> Landmark:
+        """The landmark of this id (on a site without ids, the class name is the id)."""
         try:
-            return self._by_name[name]
+            return self._by_id[id]
         except KeyError:
-            raise KeyError(
-                f"no landmark {name!r} in site {self.name!r}.{suggest(name, self._by_name)}"
-            ) from None
+            many = self._by_class.get(id, ())
+            hint = (
+                f" It is the class of {len(many)} landmarks: name one by its id ({many[0].id!r}, ...)."
+                if many
+                else suggest(id, self._by_id)
+            )
+            raise KeyError(f"no landmark {id!r} in site {self.name!r}.{hint}") from None
 
-    def positions(self, names: Iterable[str] | None = None) -> np.ndarray:
-        """Landmark floor positions ``(N, 2)`` in the given order (all, in file order, by default)."""
-        chosen = self.landmarks if names is None else [self.landmark(n) for n in names]
+    def instances(self, class_name: str) -> tuple[Landmark, ...]:
+        """The landmarks of a class, in file order (none for a class the site lacks)."""
+        return self._by_class.get(class_name, ())
+
+    def positions(self, ids: Iterable[str] | None = None) -> np.ndarray:
+        """Landmark floor positions ``(N, 2)`` in the given order of ids (all, in file order, by default)."""
+        chosen = self.landmarks if ids is None else [self.landmark(n) for n in ids]
         return np.array([lm.position for lm in chosen]).reshape(-1, 2)
+
+    def require_unique_classes(self, what: str, hint: str = "use --associate") -> None:
+        """Refuse a site with a class of several landmarks, for ``what`` maps a class to one landmark."""
+        for name, lms in self._by_class.items():
+            if len(lms) > 1:
+                raise InputError(
+                    f"site {self.name!r} has {len(lms)} landmarks of class {name!r}; {what} needs unique "
+                    f"classes: {hint}",
+                    file=self.source,
+                    show_value=False,
+                )
 
     def on_floor(self, points: np.ndarray) -> np.ndarray:
         """Which points ``(N, 2)`` lie inside the floor polygon (boundary included): ``(N,) bool``."""
         return points_in_polygon(np.atleast_2d(points), self.floor)
 
     def is_free(self, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """On the floor and outside every floor-standing landmark grown by ``margin``: ``(N,) bool``."""
+        """On the floor, off the walls and outside every floor-standing landmark, all grown by ``margin``."""
         pts = np.atleast_2d(points)
         free = self.on_floor(pts)
         for lm in self.landmarks:
             if lm.z < 1.0:  # wall signs high up do not block the floor under them
                 free &= ~lm.contains(pts, margin)
+        if len(self._solid):
+            free &= ~(segment_distance(pts, self._solid) <= self._half + margin).any(axis=1)
         return free
+
+    @property
+    def occluders(self) -> np.ndarray:
+        """The segments ``(M, 2, 2)`` that hide in the floor plane: solid wall pieces, the floor's edges."""
+        return self._occluders
+
+    def line_of_sight(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """``(N, M) bool``: whether each floor point sees each target past the walls (see walls.py)."""
+        return line_of_sight(points, targets, self.occluders)
+
+    def room_of(self, points: np.ndarray) -> list[str | None]:
+        """The room holding each point ``(N, 2)`` (the first, where rooms overlap), None outside all."""
+        return room_of(points, self.rooms)
 
     def to_file_units(self, metres: np.ndarray | float) -> np.ndarray | float:
         return np.asarray(metres) / self.scale if isinstance(metres, np.ndarray) else metres / self.scale
@@ -240,249 +393,40 @@ class Site:
             )
 
 
-def points_in_polygon(points: np.ndarray, polygon: np.ndarray, tol: float = _TOL) -> np.ndarray:
-    """Vectorised even-odd test; points within ``tol`` of an edge count as inside."""
-    x, y = points[:, 0:1], points[:, 1:2]
-    a, b = polygon, np.roll(polygon, -1, axis=0)
-    ax, ay, bx, by = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
-    crosses = (ay > y) != (by > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = ax + (y - ay) * (bx - ax) / (by - ay)
-    inside = (crosses & (x < x_at)).sum(axis=1) % 2 == 1
-    # distance to each edge, for the boundary
-    ab = b - a
-    t = np.clip(((x - ax) * ab[:, 0] + (y - ay) * ab[:, 1]) / np.maximum((ab**2).sum(1), 1e-300), 0, 1)
-    dist = np.hypot(x - (ax + t * ab[:, 0]), y - (ay + t * ab[:, 1])).min(axis=1)
-    return inside | (dist <= tol)
-
-
-def _rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test for two convex quadrilaterals ``(4, 2)``; touching is not overlapping."""
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=0) - poly
-        for nx, ny in np.column_stack([-edges[:, 1], edges[:, 0]]):
-            pa, pb = a @ (nx, ny), b @ (nx, ny)
-            if pa.max() <= pb.min() + _TOL or pb.max() <= pa.min() + _TOL:
-                return False
-    return True
-
-
 # --- loading ---------------------------------------------------------------------------------
 
 
-def _number(
-    data: Mapping[str, Any],
-    key: str,
-    where: str,
-    file: str | None,
-    *,
-    default: float | None = None,
-    positive: bool = False,
-    scale: float = 1.0,
-) -> float:
-    if key not in data:
-        if default is None:
-            raise InputError("is required", file=file, field=f"{where}.{key}", show_value=False)
-        return default
-    value = data[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError("must be a finite number", file=file, field=f"{where}.{key}", value=value)
-    if positive and value <= 0:
-        raise InputError("must be positive", file=file, field=f"{where}.{key}", value=value)
-    return float(value) * scale
-
-
-def _parse_floor(data: Any, scale: float, file: str | None) -> tuple[np.ndarray, float]:
-    if not isinstance(data, Mapping):
-        raise InputError(
-            "must be a mapping with width/depth or polygon", file=file, field="floor", value=data
-        )
-    check_keys(data, _FLOOR_KEYS, what="floor", file=file)
-    wall_height = _number(data, "wall_height", "floor", file, default=2.8 / scale, positive=True, scale=scale)
-    if "polygon" in data:
-        try:
-            poly = np.array(data["polygon"], dtype=float) * scale
-        except (TypeError, ValueError):
-            raise InputError(
-                "must be a list of [x, y] pairs", file=file, field="floor.polygon", value=data["polygon"]
-            ) from None
-        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.isfinite(poly).all():
-            raise InputError(
-                "must be at least 3 finite [x, y] pairs",
-                file=file,
-                field="floor.polygon",
-                value=data["polygon"],
-            )
-        area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
-        if abs(area2) < _TOL:
-            raise InputError(
-                "must enclose a non-zero area", file=file, field="floor.polygon", value=data["polygon"]
-            )
-        return (poly if area2 > 0 else poly[::-1]), wall_height
-    w = _number(data, "width", "floor", file, positive=True, scale=scale)
-    d = _number(data, "depth", "floor", file, positive=True, scale=scale)
-    return np.array([[0.0, 0.0], [w, 0.0], [w, d], [0.0, d]]), wall_height
-
-
-def _parse_landmark(data: Any, i: int, scale: float, file: str | None) -> Landmark:
-    where = f"landmarks[{i}]"
-    if not isinstance(data, Mapping):
-        raise InputError("must be a mapping", file=file, field=where, value=data)
-    for key in data:
-        if key not in _LANDMARK_KEYS:  # check_keys would name the key without the landmark it is in
-            raise InputError(
-                f"unknown landmark key {value_excerpt(key)}.{suggest(str(key), _LANDMARK_KEYS)} "
-                f"Valid keys: {', '.join(sorted(_LANDMARK_KEYS))}",
-                file=file,
-                field=f"{where}.{key}",
-                show_value=False,
-            )
-    name = data.get("class")
-    if name is None or (isinstance(name, str) and not name.strip()):
-        raise InputError("must be a non-empty string", file=file, field=f"{where}.class", value=name)
-    # not a string (`class: yes` is True, quote it), a separator, a control character: class names
-    # become file names (`lwb synth --mode calibration`) and lines of classes.txt
-    check_path_component(name, file=file, field=f"{where}.class")
-    mount = data.get("mount", "floor")
-    if mount not in ("floor", "wall"):
-        raise InputError("must be 'floor' or 'wall'", file=file, field=f"{where}.mount", value=mount)
-    offsets = None
-    if data.get("center_offsets") is not None:
-        raw = data["center_offsets"]
-        if not isinstance(raw, Mapping):
-            raise InputError("must be a mapping", file=file, field=f"{where}.center_offsets", value=raw)
-        check_keys(raw, _OFFSET_KEYS, what="center_offsets", file=file)
-        offsets = CenterOffsets(
-            *(
-                _number(raw, k, f"{where}.center_offsets", file, positive=True, scale=scale)
-                for k in _OFFSET_KEYS
-            )
-        )
-    num = {k: _number(data, k, where, file, scale=scale) for k in ("x", "y")}
-    size = {
-        k: _number(data, k, where, file, positive=True, scale=scale) for k in ("width", "depth", "height")
-    }
-    for k, v in size.items():
-        if v < MIN_LANDMARK_SIZE:
-            raise InputError(
-                f"must be at least {MIN_LANDMARK_SIZE * 1e6:g} micrometre, the map's tolerance "
-                "(are the site's units right?)",
-                file=file,
-                field=f"{where}.{k}",
-                value=data[k],
-            )
-    z = _number(data, "z", where, file, default=0.0, scale=scale)
-    if z < 0:
-        raise InputError("must be at least 0 (the floor)", file=file, field=f"{where}.z", value=data["z"])
-    yaw = math.radians(_number(data, "yaw", where, file, default=0.0))
-    appearance = None
-    if data.get("appearance") is not None:
-        base = Path(file).parent if file else Path.cwd()
-        appearance = parse_appearance(
-            data["appearance"], base_dir=base, file=file, field=f"{where}.appearance"
-        )
-    return Landmark(
-        name,
-        num["x"],
-        num["y"],
-        z,
-        size["width"],
-        size["depth"],
-        size["height"],
-        yaw,
-        mount,
-        offsets,
-        str(data.get("description", "")),
-        appearance,
-    )
-
-
-def _edges_cross(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether an edge of closed polygon ``a`` properly crosses an edge of closed polygon ``b``."""
-    p, r = a[:, None, :], (np.roll(a, -1, axis=0) - a)[:, None, :]
-    q, t = b[None, :, :], (np.roll(b, -1, axis=0) - b)[None, :, :]
-
-    def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-    denom = cross(r, t)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ua, ub = cross(q - p, t) / denom, cross(q - p, r) / denom
-    eps = 1e-9  # touching (a sign flush against a wall) is not crossing
-    return bool(np.any((np.abs(denom) > 1e-15) & (ua > eps) & (ua < 1 - eps) & (ub > eps) & (ub < 1 - eps)))
-
-
-def _check_on_floor(lm: Landmark, i: int, floor: np.ndarray, scale: float, file: str | None) -> None:
-    """The whole footprint on the floor: every corner inside, and no wall (of a concave floor) cutting it."""
-    fp = lm.footprint()
-    outside = ~points_in_polygon(fp, floor)
-    if outside.any():
-        x, y = fp[np.argmax(outside)] / scale
-        xmin, ymin = floor.min(0) / scale
-        xmax, ymax = floor.max(0) / scale
-        raise InputError(
-            f"landmark lies outside the floor: its footprint corner ({x:.4g}, {y:.4g}) is off the floor "
-            f"(x {xmin:.4g}..{xmax:.4g}, y {ymin:.4g}..{ymax:.4g})",
-            file=file,
-            field=f"landmarks[{i}]",
-            value=lm.class_name,
-        )
-    poking = lm.contains(floor, margin=-_TOL)
-    if poking.any() or _edges_cross(fp, floor):
-        what = "a wall"
-        if poking.any():
-            x, y = floor[np.argmax(poking)] / scale
-            what = f"the floor's corner ({x:.4g}, {y:.4g})"
-        raise InputError(
-            f"landmark lies outside the floor: {what} cuts through its footprint",
-            file=file,
-            field=f"landmarks[{i}]",
-            value=lm.class_name,
-        )
+def _landmark(data: Any, i: int, scale: float, file: str | None) -> Landmark:
+    fields = landmark_fields(data, i, scale, file)
+    if fields["center_offsets"] is not None:
+        fields["center_offsets"] = CenterOffsets(*fields["center_offsets"])
+    return Landmark(**fields)
 
 
 def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Site:
-    check_keys(data, _SITE_KEYS, what="site", file=file)
+    check_keys(data, SITE_KEYS, what="site", file=file)
     if data.get("name") not in (None, ""):  # first of all: `lwb synth` names its images after the site
         check_path_component(data["name"], file=file, field="name")
     units = data.get("units", "m")
     scale = unit_scale(units, file=file)
-    floor, wall_height = _parse_floor(data.get("floor"), scale, file)
+    floor, wall_height = parse_floor(data.get("floor"), scale, file)
+    walls = parse_walls(data.get("walls"), scale, wall_height, floor, file)
+    rooms = parse_rooms(data.get("rooms"), scale, floor, file)
     raw = data.get("landmarks")
     if not isinstance(raw, list) or not raw:
         raise InputError("must be a non-empty list", file=file, field="landmarks", value=raw)
-    landmarks = [_parse_landmark(item, i, scale, file) for i, item in enumerate(raw)]
+    landmarks = [_landmark(item, i, scale, file) for i, item in enumerate(raw)]
     seen: dict[str, int] = {}
     for i, lm in enumerate(landmarks):
-        if lm.class_name in seen:
-            raise InputError(
-                f"duplicated class name (also landmarks[{seen[lm.class_name]}])",
-                file=file,
-                field=f"landmarks[{i}].class",
-                value=lm.class_name,
-            )
-        seen[lm.class_name] = i
-        _check_on_floor(lm, i, floor, scale, file)
-        if lm.z + lm.height > wall_height + _TOL:
-            raise InputError(
-                f"landmark top ({(lm.z + lm.height) / scale:g}) is above the wall height",
-                file=file,
-                field=f"landmarks[{i}].height",
-                value=lm.height / scale,
-            )
-    for i, a in enumerate(landmarks):
-        for j in range(i):
-            b = landmarks[j]
-            z_overlap = min(a.z + a.height, b.z + b.height) - max(a.z, b.z) > _TOL
-            if z_overlap and _rectangles_overlap(a.footprint(), b.footprint()):
-                raise InputError(
-                    f"landmark overlaps landmarks[{j}] ({b.class_name!r})",
-                    file=file,
-                    field=f"landmarks[{i}]",
-                    value=a.class_name,
-                )
+        check_id(lm, i, seen, raw[i], file)
+        check_on_floor(lm, i, floor, scale, file)
+        check_height(lm, i, wall_height, scale, file)
+    check_overlaps(landmarks, file)
+    check_walls(landmarks, wall_boxes(walls, wall_height), scale, file)
+    check_rooms(landmarks, rooms, scale, file)
     name = str(data.get("name") or (Path(file).stem if file else "site"))
-    return Site(name, floor, tuple(landmarks), units, wall_height, file, str(data.get("description", "")))
+    description = str(data.get("description", ""))
+    return Site(name, floor, tuple(landmarks), units, wall_height, file, description, walls, rooms)
 
 
 def preset_path(name: str, kind: str) -> Path:
@@ -514,7 +458,7 @@ def resolve_file(spec: str | Path, kind: str) -> Path:
 
 
 def load_site(spec: str | Path) -> Site:
-    """Load a site file, or a packaged preset by name (``ward``, ``lab-room``)."""
+    """Load a site file, or a packaged preset by name (``ward``, ``lab-room``, ``clinic``)."""
     path = resolve_file(spec, "site")
     return site_from_mapping(load_yaml_mapping(path), file=str(path))
 
@@ -526,28 +470,18 @@ def site_to_mapping(site: Site) -> dict[str, Any]:
     def u(v: float) -> float:
         return round(float(v) / s, 9)
 
-    landmarks = []
-    for lm in site.landmarks:
-        item: dict[str, Any] = {
-            "class": lm.class_name,
-            "x": u(lm.x),
-            "y": u(lm.y),
-            "z": u(lm.z),
-            "width": u(lm.width),
-            "depth": u(lm.depth),
-            "height": u(lm.height),
-            "yaw": round(math.degrees(lm.yaw), 9),
-            "mount": lm.mount,
-        }
-        if lm.center_offsets is not None:
-            item["center_offsets"] = {k: u(getattr(lm.center_offsets, k)) for k in _OFFSET_KEYS}
-        if lm.description:
-            item["description"] = lm.description
-        if lm.appearance is not None:
-            item["appearance"] = appearance_to_mapping(lm.appearance)
-        landmarks.append(item)
     floor = {"polygon": [[u(x), u(y)] for x, y in site.floor], "wall_height": u(site.wall_height)}
-    return {"name": site.name, "units": site.units, "floor": floor, "landmarks": landmarks}
+    out: dict[str, Any] = {
+        "name": site.name,
+        "units": site.units,
+        "floor": floor,
+        "landmarks": [landmark_mapping(lm, u) for lm in site.landmarks],
+    }
+    if site.walls:
+        out["walls"] = [wall_mapping(w, u) for w in site.walls]
+    if site.rooms:
+        out["rooms"] = [{"name": r.name, "polygon": [[u(x), u(y)] for x, y in r.polygon]} for r in site.rooms]
+    return out
 
 
 def save_site(site: Site, path: str | Path) -> None:
