@@ -1,0 +1,388 @@
+"""Pose hypotheses for data association: candidate rows, minimal pairs, and the gates that prune them.
+
+Everything here is vectorised over hypotheses (numpy, no torch); :class:`~.association.Associator`
+composes it. Symbols are those of the :class:`~.association.Associator` docstring: ``j`` a detection,
+``i`` an instance, a *row* ``(j, i)`` one detection read as one candidate instance, ``H`` hypotheses
+``(p, theta)``.
+
+Why the rows are scored by projecting the instance: the pixel model of
+:class:`~.solvers_pixel.PixelMLE`, ``h = k / d`` with ``k = D h``, needs the range ``D`` to the centre,
+and the projective ranging that gives it needs the viewing direction, unknown until the pose is. A bed
+below the camera shows its top face, and the pinhole range of its box is 20 to 40 % short. So a row is
+scored by the same residuals, box height and box centre in pixels, with the instance's eight corners
+projected through the camera from each hypothesised pose (:func:`project_rows`): the pixel model's
+likelihood without its ``1 / d`` linearisation, for every viewing direction at once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.core.camera import Camera
+from workbench.core.site import Landmark, Site
+
+from .observations import Observation
+from .pinhole import front_normal
+from .ranging_types import RangedBox, RangingSettings, box_noise
+from .solvers_base import wrap_angle
+
+MAX_BIAS = 0.7  # the largest relative pinhole range bias counted
+NEAR = 1.0  # metres: the nearest range the bias bound believes (nearer, a landmark fills the image)
+REALIGN_ROUNDS = 2  # range / pose rounds of a minimal pair (the projected heights settle in two)
+#: The noise a minimal pair's pose adds, ``(relative height, radians)``: a few centimetres at a few metres
+SEARCH_SLACK = (0.05, 0.02)
+
+
+def offset_spread(lm: Landmark) -> tuple[float, float]:
+    """``(mid, half)`` of the centre offset ``q`` over every viewing direction.
+
+    ``q = max_k (c_k - l) . u`` ranges from ``min(w, d) / 2`` (face-on to the long side) to
+    ``hypot(w, d) / 2`` (along a diagonal).
+    """
+    lo, hi = min(lm.width, lm.depth) / 2, math.hypot(lm.width, lm.depth) / 2
+    return (lo + hi) / 2, (hi - lo) / 2
+
+
+def pinhole_bias(lm: Landmark, mount_height: float, range_face: float) -> float:
+    """How much longer than the pinhole range ``range_face`` the true one may be, relative (0 for a face
+    that spans the camera's height): a box of a landmark below (above) the camera spans its top (bottom)
+    face too, by ``gap / H * e / (rho + e)`` at most (``e`` the footprint's diagonal, ``rho`` the range to
+    its nearest edge, longer than the pinhole range, which the bound uses)."""
+    top, bottom = lm.z + lm.height, lm.z
+    gap = max(0.0, mount_height - top, bottom - mount_height)
+    e = math.hypot(lm.width, lm.depth)
+    return min(MAX_BIAS, gap / lm.height * e / (max(range_face, NEAR) + e))
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Every ``(detection, candidate instance)`` pair of one frame, grouped by detection.
+
+    Per row: ``det`` the detection index (into the frame's detections), ``inst`` the instance index
+    (into ``site.landmarks``), ``L`` its floor position, ``corners`` its eight corners ``(R, 8, 3)``,
+    ``normal`` its front normal and ``flat`` whether it is wall-mounted (unseen from behind); the
+    measured box height ``h`` and centre column ``u`` with their noise ``sigma_h``, ``sigma_u`` (px);
+    the pinhole range ``D`` (to the centre, bias halved) and its loose sigma ``sigma_D`` (m), the bearing
+    ``b`` and ``sigma_b`` (radians) and the angular half size ``half`` (m, the footprint's half diagonal),
+    which only the minimal pairs and the cheap gates use. ``starts`` is the first row of each usable
+    detection, ``dets`` those detections.
+    """
+
+    det: np.ndarray
+    inst: np.ndarray
+    L: np.ndarray
+    corners: np.ndarray
+    normal: np.ndarray
+    flat: np.ndarray
+    h: np.ndarray
+    u: np.ndarray
+    sigma_h: np.ndarray
+    sigma_u: np.ndarray
+    D: np.ndarray
+    sigma_D: np.ndarray
+    b: np.ndarray
+    sigma_b: np.ndarray
+    half: np.ndarray
+    starts: np.ndarray
+    dets: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.det)
+
+
+def build_rows(
+    ranged: Sequence[RangedBox],
+    site: Site,
+    camera: Camera,
+    instances: Mapping[str, np.ndarray],
+    settings: RangingSettings,
+    corners: np.ndarray | None = None,
+) -> Rows:
+    """Rows from boxes ranged to their nearest face (``offset="none"``); ``instances`` maps a class to
+    its landmarks' indices in ``site.landmarks``; ``corners`` their :meth:`Landmark.corners` ``(N, 8, 3)``, if
+    already known. Gated boxes and unknown classes give no rows."""
+    keep = [r for r in ranged if r.ok and len(instances.get(r.class_name, ())) > 0]
+    counts = np.array([len(instances[r.class_name]) for r in keep], dtype=int)
+    per_det = np.zeros((len(keep), 8))
+    for n, r in enumerate(keep):
+        lm = site.landmarks[instances[r.class_name][0]]  # the class's size: every instance has it
+        mid, half = offset_spread(lm)
+        bias = pinhole_bias(lm, camera.mount_height, r.range)
+        D = r.range * (1 + bias / 2) + mid
+        sigma_D = math.sqrt(r.sigma_range**2 + half**2 + (r.range * bias / 2) ** 2)
+        sigma_h, sigma_u = box_noise(r.box, settings)
+        per_det[n] = (r.box.height, r.box.center[0], sigma_h, sigma_u, D, sigma_D, r.bearing, r.sigma_bearing)
+    rep = np.repeat(per_det, counts, axis=0)
+    inst = np.concatenate([instances[r.class_name] for r in keep]).astype(int) if keep else np.zeros(0, int)
+    lms = [site.landmarks[i] for i in inst]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int) if keep else np.zeros(0, int)
+    return Rows(
+        det=np.repeat(np.array([r.index for r in keep], dtype=int), counts),
+        inst=inst,
+        L=np.array([lm.position for lm in lms], dtype=float).reshape(-1, 2),
+        corners=(
+            np.array([lm.corners() for lm in lms], dtype=float).reshape(-1, 8, 3)
+            if corners is None
+            else corners[inst]
+        ),
+        normal=np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2),
+        flat=np.array([lm.mount == "wall" for lm in lms], dtype=bool),
+        h=rep[:, 0],
+        u=rep[:, 1],
+        sigma_h=rep[:, 2],
+        sigma_u=rep[:, 3],
+        D=rep[:, 4],
+        sigma_D=rep[:, 5],
+        b=rep[:, 6],
+        sigma_b=rep[:, 7],
+        half=np.array([math.hypot(lm.width, lm.depth) / 2 for lm in lms], dtype=float),
+        starts=starts,
+        dets=np.array([r.index for r in keep], dtype=int),
+    )
+
+
+def project_rows(
+    camera: Camera, corners: np.ndarray, P: np.ndarray, TH: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """The amodal box of each of ``K`` landmarks from its own pose: corners ``(K, 8, 3)``, poses
+    ``P (K, 2)``, ``TH (K,)`` -> box height and centre column ``(K,)`` (px), NaN where a corner is behind
+    the camera. :meth:`Camera.world_to_camera` and :meth:`Camera.project` (distortion included), batched."""
+    ct, st = np.cos(TH), np.sin(TH)
+    cp, sp = math.cos(camera.pitch), math.sin(camera.pitch)
+    # rows of world_to_camera: right (st, -ct, 0), down = forward x right (sp ct, sp st, -cp), forward
+    dx, dy = corners[..., 0] - P[:, :1], corners[..., 1] - P[:, 1:]
+    dz = corners[..., 2] - camera.mount_height
+    ct, st = ct[:, None], st[:, None]
+    along = ct * dx + st * dy
+    z = cp * along + sp * dz
+    behind = (z <= 1e-6).any(1)
+    cam = np.stack([st * dx - ct * dy, sp * along - cp * dz, np.where(z > 1e-6, z, 1.0)], -1)
+    uv = camera.project(cam.reshape(-1, 3)).reshape(-1, 8, 2)
+    h = uv[..., 1].max(1) - uv[..., 1].min(1)
+    u = (uv[..., 0].max(1) + uv[..., 0].min(1)) / 2
+    return np.where(behind, np.nan, h), np.where(behind, np.nan, u)
+
+
+def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses from every pair of rows of two detections and two instances: ``(S (H, 2), P (H, 2), TH (H,))``.
+
+    A pair survives when the distance between its two camera-frame points ``q = D (cos b, sin b)`` matches
+    that between its instances within ``gate`` sigmas: most instance pairs fail it before any pose is
+    computed. The pose is the 2D rigid alignment of ``q`` to the map, then each range is corrected by the
+    ratio of the projected to the measured box height and the pair aligned again (:data:`REALIGN_ROUNDS`).
+    """
+    det, inst, D, b, L = rows.det, rows.inst, rows.D, rows.b, rows.L
+    ra, rb = np.nonzero((det[:, None] < det[None, :]) & (inst[:, None] != inst[None, :]))
+    q = np.column_stack([D * np.cos(b), D * np.sin(b)])
+    dq = np.hypot(*(q[ra] - q[rb]).T)
+    dl = np.hypot(*(L[ra] - L[rb]).T)
+    lateral = (D * rows.sigma_b) ** 2
+    sd = np.sqrt(rows.sigma_D[ra] ** 2 + rows.sigma_D[rb] ** 2 + lateral[ra] + lateral[rb])
+    ok = (np.abs(dq - dl) <= gate * sd) & (dl > 1e-9)
+    S = np.column_stack([ra[ok], rb[ok]])
+    ranges, bearings, flat = D[S], b[S], S.ravel()
+    for n in range(REALIGN_ROUNDS + 1):
+        P, TH = _align(ranges, bearings, L[S])
+        if n == REALIGN_ROUNDS or not len(S):
+            break
+        P2, TH2 = np.repeat(P, 2, 0), np.repeat(TH, 2)
+        h, u = project_rows(camera, rows.corners[flat], P2, TH2)
+        delta = L[flat] - P2
+        d = np.hypot(*delta.T)
+        centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ranges = (d * h / rows.h[flat]).reshape(-1, 2)  # h ~ 1 / d near the pose
+            # the box centre is not the centre's projection (a bed seen at an angle): move the bearing
+            # by the measured box centre's offset from the predicted one, u = cx - fx tan b
+            bearings = (centre + (u - rows.u[flat]) * np.cos(centre) ** 2 / camera.fx).reshape(-1, 2)
+    good = np.isfinite(P).all(1) & np.isfinite(TH)
+    return S[good], P[good], TH[good]
+
+
+def _align(ranges: np.ndarray, bearings: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid 2D alignment of camera-frame pairs ``D (cos b, sin b)`` ``(H, 2, 2)`` to map pairs ``M``."""
+    Q = np.stack([ranges * np.cos(bearings), ranges * np.sin(bearings)], -1)
+    qc, lc = Q - Q.mean(1, keepdims=True), M - M.mean(1, keepdims=True)
+    th = np.arctan2((qc[..., 0] * lc[..., 1] - qc[..., 1] * lc[..., 0]).sum(1), (qc * lc).sum((1, 2)))
+    c, s = np.cos(th), np.sin(th)
+    qm = Q.mean(1)
+    P = M.mean(1) - np.column_stack([c * qm[:, 0] - s * qm[:, 1], s * qm[:, 0] + c * qm[:, 1]])
+    return P, th
+
+
+def candidates(rows: Rows, P: np.ndarray, TH: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(hypothesis, row)`` index pairs worth projecting: the cheap gates on the pinhole range and the
+    bearing (loose: the bearing slack is the instance's angular half size), and flat instances facing."""
+    delta = rows.L[None] - P[:, None]  # camera -> instance
+    d = np.hypot(delta[..., 0], delta[..., 1])
+    bhat = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - TH[:, None])
+    slack = np.arctan(rows.half / np.maximum(d, 0.3))
+    ok = np.abs(d - rows.D) <= gate * rows.sigma_D
+    ok &= np.abs(wrap_angle(bhat - rows.b)) <= gate * (rows.sigma_b + SEARCH_SLACK[1]) + slack
+    ok &= ~rows.flat | ((-delta * rows.normal).sum(2) > 0)
+    return np.nonzero(ok)
+
+
+def row_costs(
+    rows: Rows,
+    camera: Camera,
+    P: np.ndarray,
+    TH: np.ndarray,
+    gate: float,
+    site: Site | None = None,
+    slack: tuple[float, float] = (0.0, 0.0),
+) -> np.ndarray:
+    """``(H, R)``: each row's chi-square ``r_h^2 + r_u^2`` where both residuals are within ``gate`` (and,
+    with ``site``, the instance is in the line of sight), else inf.
+
+    ``slack = (relative height, radians)`` widens the noise, ``hypot(sigma_h, slack[0] h)`` and
+    ``hypot(sigma_u, slack[1] fx)``, for poses that are only as good as a minimal pair (:data:`SEARCH_SLACK`).
+    """
+    cost = np.full((len(P), len(rows)), np.inf)
+    hi, ri = candidates(rows, P, TH, gate)
+    if site is not None and len(hi):
+        seen = line_of_sight(site, P, rows)
+        keep = seen[hi, ri]
+        hi, ri = hi[keep], ri[keep]
+    if not len(hi):
+        return cost
+    h, u = project_rows(camera, rows.corners[ri], P[hi], TH[hi])
+    sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
+    su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
+    rh, ru = (rows.h[ri] - h) / sh, (rows.u[ri] - u) / su
+    with np.errstate(invalid="ignore"):
+        ok = (np.abs(rh) <= gate) & (np.abs(ru) <= gate)
+    cost[hi[ok], ri[ok]] = rh[ok] ** 2 + ru[ok] ** 2
+    return cost
+
+
+def line_of_sight(site: Site, P: np.ndarray, rows: Rows) -> np.ndarray:
+    """``(H, R)``: whether each row's instance is in sight from each pose (walls, the floor's edges)."""
+    if not len(P) or not len(rows):
+        return np.ones((len(P), len(rows)), dtype=bool)
+    used, col = np.unique(rows.inst, return_inverse=True)
+    targets = np.array([site.landmarks[i].position for i in used], dtype=float).reshape(-1, 2)
+    return np.asarray(site.line_of_sight(P, targets), dtype=bool)[:, col.reshape(-1)]
+
+
+def detection_costs(cost: np.ndarray, starts: np.ndarray, clutter: float) -> np.ndarray:
+    """Each detection's cost per hypothesis ``(H, U)``: its best row's, or ``clutter`` if that is more."""
+    if not cost.shape[1]:
+        return np.zeros((len(cost), 0))
+    return np.minimum(np.minimum.reduceat(cost, starts, axis=1), clutter)
+
+
+def assign_one(cost: np.ndarray, rows: Rows, clutter: float) -> np.ndarray:
+    """One hypothesis's rows ``(U,)`` (-1: clutter), one-to-one: greedily, cheapest row first."""
+    chosen = np.full(len(rows.starts), -1)
+    group = np.searchsorted(rows.starts, np.arange(len(rows)), side="right") - 1
+    taken: set[int] = set()
+    for r in np.argsort(cost, kind="stable"):
+        if not cost[r] < clutter:
+            break
+        u, i = int(group[r]), int(rows.inst[r])
+        if chosen[u] < 0 and i not in taken:
+            chosen[u] = r
+            taken.add(i)
+    return chosen
+
+
+def linearised(
+    rows: Rows, sel: np.ndarray, x: np.ndarray, camera: Camera, site: Site
+) -> dict[str, np.ndarray] | None:
+    """Observation arrays (:func:`~.observations.observations_to_arrays`' layout) of rows ``sel`` for the
+    pixel model, linearised at pose ``x``: ``k = h^ d`` and each bearing moved by its box centre's offset
+    from the centre's projection, so that at ``x`` the model's residuals are the projected ones.
+    None where fewer than two rows project."""
+    P, TH = np.tile(x[:2], (len(sel), 1)), np.full(len(sel), x[2])
+    ph, pu = project_rows(camera, rows.corners[sel], P, TH)
+    ok = np.isfinite(ph)
+    if ok.sum() < 2:
+        return None
+    sel, P, TH, ph, pu = sel[ok], P[ok], TH[ok], ph[ok], pu[ok]
+    n, fx = len(sel), camera.fx
+    delta = rows.L[sel] - P
+    d = np.hypot(delta[:, 0], delta[:, 1])
+    centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH)
+    b = np.arctan(np.tan(centre) - (rows.u[sel] - pu) / fx)  # u = cx - fx tan b
+    nan = np.full(n, np.nan)
+    return {
+        "names": np.array([site.landmarks[i].id for i in rows.inst[sel]], dtype=object),
+        "landmarks": rows.L[sel],
+        "range": nan,
+        "sigma_range": nan,
+        "h_px": rows.h[sel],
+        "real_height": nan,
+        "focal_px": nan,
+        "sigma_h": rows.sigma_h[sel],
+        "bearing": b,
+        "sigma_bearing": rows.sigma_u[sel] * np.cos(b) ** 2 / fx,
+        "u_px": nan,
+        "fx": np.full(n, fx),
+        "score": np.ones(n),
+        "fH": ph * d,
+        "D": d,
+        "rows": sel,
+    }
+
+
+def row_observation(a: dict[str, np.ndarray], k: int, lm: Landmark) -> Observation:
+    """Row ``k`` of linearised arrays as an :class:`Observation` (``focal_px H = k``, the pixel model's)."""
+    return Observation(
+        landmark=lm.id,
+        position=(lm.x, lm.y),
+        h_px=float(a["h_px"][k]),
+        real_height=lm.height,
+        focal_px=float(a["fH"][k]) / lm.height,
+        sigma_h=float(a["sigma_h"][k]),
+        bearing=float(a["bearing"][k]),
+        sigma_bearing=float(a["sigma_bearing"][k]),
+        fx=float(a["fx"][k]),
+    )
+
+
+def spread(P: np.ndarray, order: np.ndarray, radius: float, n: int, scan: int = 512) -> np.ndarray:
+    """Up to ``n`` poses in ``order`` (best first), each farther than ``radius`` from those kept before it."""
+    kept: list[int] = []
+    for k in order[:scan]:
+        if kept and np.min(np.hypot(*(P[kept] - P[k]).T)) < radius:
+            continue
+        kept.append(int(k))
+        if len(kept) == n:
+            break
+    return np.array(kept, dtype=int)
+
+
+def prior_cost(
+    prior: Sequence[float | None] | None, P: np.ndarray, TH: np.ndarray, gate: float
+) -> np.ndarray:
+    """The prior's chi-square per pose ``(H,)``; inf beyond ``gate`` sigmas in position or heading."""
+    if prior is None:
+        return np.zeros(len(P))
+    x0, y0, th0, sxy, sth = prior
+    zx = np.hypot(P[:, 0] - x0, P[:, 1] - y0) / sxy
+    cost = zx**2
+    if th0 is not None:
+        zt = np.abs(wrap_angle(TH - th0)) / sth
+        cost = cost + zt**2
+        zx = np.maximum(zx, zt)
+    return np.where(zx <= gate, cost, np.inf)
+
+
+def with_prior(
+    prior: Sequence[float | None] | None, r: np.ndarray, J: np.ndarray, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals ``r`` and Jacobian ``J`` over ``(x, y, theta)`` with the prior's rows appended."""
+    if prior is None:
+        return r, J
+    x0, y0, th0, sxy, sth = prior
+    pr = [(x[0] - x0) / sxy, (x[1] - y0) / sxy]
+    pj = [[1 / sxy, 0.0, 0.0], [0.0, 1 / sxy, 0.0]]
+    if th0 is not None:
+        pr.append(float(wrap_angle(x[2] - th0)) / sth)
+        pj.append([0.0, 0.0, 1 / sth])
+    return np.concatenate([r, pr]), np.vstack([J, pj])

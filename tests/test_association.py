@@ -1,0 +1,262 @@
+"""Data association: boxes of look-alike landmarks assigned to their instances, with the pose and rivals."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, Pose
+from workbench.core.detection import DetectedBox
+from workbench.core.errors import ConfigError
+from workbench.core.site import Landmark, Site, load_site
+
+pytestmark = pytest.mark.skipif(
+    not hasattr(Site, "instances"), reason="needs the repeated-landmark site schema (issue 16, item 1)"
+)
+
+from workbench.localize.association import Associator  # noqa: E402
+from workbench.localize.hypotheses import project_rows  # noqa: E402
+from workbench.localize.pinhole import front_normal  # noqa: E402
+from workbench.localize.projective import project_box  # noqa: E402
+from workbench.localize.ranging import observations_from_boxes  # noqa: E402
+from workbench.localize.solvers import Ransac  # noqa: E402
+
+CAMERA = Camera("test-cam", 640, 480, 525.0, 525.0, 319.5, 239.5, mount_height=1.2)
+
+
+def _room(ox: float, tag: str) -> list[Landmark]:
+    """One ward of the test building, its west wall at ``x = ox``: the same five look-alikes in each."""
+    return [
+        Landmark("exit_sign", ox + 3.0, 7.98, 2.0, 0.40, 0.04, 0.30, 0.0, "wall", id=f"exit-{tag}"),
+        Landmark("bed", ox + 2.0, 6.2, 0.0, 2.0, 0.9, 0.6, math.pi / 2, id=f"bed-{tag}1"),
+        Landmark("bed", ox + 4.0, 6.2, 0.0, 2.0, 0.9, 0.6, math.pi / 2, id=f"bed-{tag}2"),
+        Landmark("hand_sanitizer", ox + 5.0, 7.98, 1.1, 0.15, 0.04, 0.30, 0.0, "wall", id=f"sanitizer-{tag}"),
+        Landmark("fire_extinguisher", ox + 0.5, 7.5, 0.0, 0.25, 0.25, 0.6, id=f"extinguisher-{tag}"),
+    ]
+
+
+def building() -> Site:
+    """12 x 8 m: a corridor (y < 2) with a desk and a vending machine, two identical wards north of it
+    (x < 6 and x > 6) with a door each; only ward a has a clock (on its west wall)."""
+    from workbench.core.site import Opening, Room, Wall
+
+    landmarks = [
+        *_room(0.0, "a"),
+        *_room(6.0, "b"),
+        Landmark("clock", 0.02, 5.0, 1.9, 0.35, 0.04, 0.35, math.pi / 2, "wall", id="clock-a"),
+        Landmark("reception_desk", 3.0, 0.8, 0.0, 1.6, 0.6, 1.0),
+        Landmark("vending_machine", 9.0, 0.45, 0.0, 0.9, 0.8, 1.8, math.pi),
+    ]
+    walls = (
+        Wall(np.array([[0.0, 2.0], [12.0, 2.0]]), openings=(Opening(4.5, 5.4), Opening(10.5, 11.4))),
+        Wall(np.array([[6.0, 2.0], [6.0, 8.0]])),
+    )
+    rooms = (
+        Room("corridor", np.array([[0, 0], [12, 0], [12, 2], [0, 2]], dtype=float)),
+        Room("ward-a", np.array([[0, 2], [6, 2], [6, 8], [0, 8]], dtype=float)),
+        Room("ward-b", np.array([[6, 2], [12, 2], [12, 8], [6, 8]], dtype=float)),
+    )
+    floor = np.array([[0, 0], [12, 0], [12, 8], [0, 8]], dtype=float)
+    return Site("test-building", floor, tuple(landmarks), walls=walls, rooms=rooms)
+
+
+def frame(
+    site: Site,
+    pose: tuple[float, float, float],
+    rng: np.random.Generator | None = None,
+    sigma_px: float = 0.5,
+) -> tuple[list[DetectedBox], list[str]]:
+    """The whole boxes (none cut by the border, none hidden by a wall, no sign seen from behind) of the
+    landmarks seen from ``pose``, their edges jittered by ``sigma_px`` with ``rng``; and their ids."""
+    p = np.array(pose[:2])
+    seen = site.line_of_sight(p[None], site.positions())[0]
+    dets, ids = [], []
+    for lm, visible in zip(site.landmarks, seen):
+        if not visible or (lm.mount == "wall" and front_normal(lm) @ (p - lm.position) <= 0):
+            continue
+        box = project_box(lm, CAMERA, Pose(*pose))
+        if box is None or box.height < 8 or box.x1 < 2 or box.y1 < 2 or box.x2 > 638 or box.y2 > 478:
+            continue
+        if rng is not None:
+            box = Box(*(box.to_array() + rng.normal(0.0, sigma_px, 4)))
+        dets.append(DetectedBox(lm.class_name, box))
+        ids.append(lm.id)
+    return dets, ids
+
+
+# ward a, looking north-west: the clock, a bed, the extinguisher and the exit sign (ward b has no clock)
+CLOCK_VIEW = (4.5, 3.0, 2.3)
+# ward a, looking north: what ward b shows from (9.0, 2.5) too
+SYMMETRIC_VIEW = (3.0, 2.5, math.pi / 2)
+
+
+def _ward(landmark_id: str) -> str:
+    return landmark_id.split("-")[1][0]
+
+
+def _error(est: Associator, pose: tuple[float, float, float]) -> float:
+    return float(np.hypot(*(est.position_ - pose[:2])))
+
+
+@pytest.mark.parametrize("rng", [None, np.random.default_rng(7)], ids=["exact", "noisy"])
+def test_assigns_each_box_to_its_instance_and_fits_the_pose(rng):
+    site = building()
+    dets, truth = frame(site, CLOCK_VIEW, rng)
+    assert len(dets) >= 4 and "clock-a" in truth
+    est = Associator(site, CAMERA).fit(dets)
+    assert est.status_ == "ok", est.message_
+    assert est.assignment_ == truth
+    assert _error(est, CLOCK_VIEW) < (0.01 if rng is None else 0.1)
+    assert abs(est.heading_ - CLOCK_VIEW[2]) < (1e-3 if rng is None else 0.02)
+    assert est.covariance_.shape == (3, 3) and np.all(np.isfinite(est.covariance_))
+    assert est.alternatives_[0][2] == 0.0 and all(alt[2] <= 0 for alt in est.alternatives_)
+    assert {o.landmark for o in est.observations_} == set(truth)
+
+
+def test_two_identical_wards_are_ambiguous():
+    site = building()
+    dets, truth = frame(site, SYMMETRIC_VIEW)
+    assert len(dets) >= 4 and {_ward(t) for t in truth} == {"a"}
+    est = Associator(site, CAMERA).fit(dets)
+    assert est.status_ == "ambiguous", est.message_
+    (best, _, _), (runner_up, _, llr) = est.alternatives_[:2]
+    twin = (SYMMETRIC_VIEW[0] + 6.0, SYMMETRIC_VIEW[1])
+    found = sorted([best[:2], runner_up[:2]])
+    np.testing.assert_allclose(found, [SYMMETRIC_VIEW[:2], twin], atol=0.05)
+    assert llr > -math.log(100.0)
+    # each explanation names its own ward's instances
+    assert sorted("".join(sorted({_ward(i) for i in alt[1] if i})) for alt in est.alternatives_[:2]) == [
+        "a",
+        "b",
+    ]
+
+
+def test_a_prior_resolves_the_twin_wards():
+    site = building()
+    dets, truth = frame(site, SYMMETRIC_VIEW)
+    prior = (3.2, 2.4, math.pi / 2, 1.0, 0.3)
+    est = Associator(site, CAMERA, prior=prior).fit(dets)
+    assert est.status_ == "ok", est.message_
+    assert est.assignment_ == truth
+    assert _error(est, SYMMETRIC_VIEW) < 0.02
+
+
+def test_one_box_fails_without_raising():
+    site = building()
+    dets, _ = frame(site, CLOCK_VIEW)
+    est = Associator(site, CAMERA).fit(dets[:1])
+    assert est.status_ == "failed"
+    assert "two boxes" in est.message_
+    assert est.assignment_ == [None]
+    assert np.isnan(est.position_).all() and est.heading_ is None
+
+
+def test_clutter_and_unknown_classes_are_left_unassigned():
+    site = building()
+    dets, truth = frame(site, CLOCK_VIEW, np.random.default_rng(3))
+    extra = [
+        DetectedBox("bed", Box(20.0, 300.0, 90.0, 330.0)),
+        DetectedBox("stretcher", Box(400, 200, 440, 260)),
+    ]
+    est = Associator(site, CAMERA).fit(dets + extra)
+    assert est.status_ == "ok", est.message_
+    assert est.assignment_ == [*truth, None, None]
+    assert _error(est, CLOCK_VIEW) < 0.1
+
+
+def test_unique_classes_give_todays_answer():
+    """On a site of one landmark per class the pose is the one the RANSAC solver finds today."""
+    site = load_site("ward")
+    pose = (1.5, 1.5, 0.7)
+    dets, truth = frame(site, pose, np.random.default_rng(11))
+    assert len(dets) >= 3
+    obs, _ = observations_from_boxes(dets, CAMERA, site)
+    today = Ransac().fit(obs, site)
+    est = Associator(site, CAMERA).fit(dets)
+    assert est.status_ == "ok", est.message_
+    assert est.assignment_ == truth
+    np.testing.assert_allclose(est.position_, today.position_, atol=1e-3)
+    assert abs(est.heading_ - today.heading_) < 1e-3
+
+
+def test_projected_rows_match_project_box():
+    site = building()
+    lms = site.landmarks[:5]
+    poses = np.array([[3.0, 2.6, 1.5], [4.5, 3.0, 2.3], [2.0, 3.0, 1.2], [3.5, 3.5, 1.8], [1.0, 3.0, 1.0]])
+    h, u = project_rows(CAMERA, np.array([lm.corners() for lm in lms]), poses[:, :2], poses[:, 2])
+    for lm, (x, y, th), hk, uk in zip(lms, poses, h, u):
+        box = project_box(lm, CAMERA, Pose(x, y, th), clip=False)
+        assert box is not None
+        assert hk == pytest.approx(box.height, abs=1e-9)
+        assert uk == pytest.approx(box.center[0], abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("params", "match"),
+    [
+        ({"gate_sigma": 0.0}, "gate_sigma"),
+        ({"ambiguity_ratio": 0.5}, "ambiguity_ratio"),
+        ({"ambiguity_distance": -1.0}, "ambiguity_distance"),
+        ({"max_hypotheses": 0}, "max_hypotheses"),
+        ({"prior": (1.0, 2.0, 0.0)}, "prior"),
+        ({"prior": (1.0, 2.0, 0.0, 0.0, 0.1)}, "prior"),
+    ],
+)
+def test_bad_parameters_are_refused_at_fit(params, match):
+    est = Associator(building(), CAMERA, **params)
+    with pytest.raises(ConfigError, match=match):
+        est.fit([])
+
+
+def test_timing_eight_boxes(capsys):
+    """Association plus pose with eight boxes (five seen, three clutter of repeated classes); printed,
+    not asserted: the machine's load decides."""
+    site = building()
+    rng = np.random.default_rng(5)
+    dets, _ = frame(site, SYMMETRIC_VIEW, rng)
+    clutter = [
+        DetectedBox(c, Box(x, 250.0, x + 40.0, 250.0 + hgt))
+        for c, x, hgt in [("bed", 30.0, 25.0), ("exit_sign", 500.0, 12.0), ("fire_extinguisher", 200.0, 30.0)]
+    ]
+    dets = (dets + clutter)[:8]
+    est = Associator(site, CAMERA)
+    est.fit(dets)  # warm
+    n = 20
+    t0 = time.perf_counter()
+    for _ in range(n):
+        est.fit(dets)
+    ms = (time.perf_counter() - t0) / n * 1e3
+    with capsys.disabled():
+        print(
+            f"\nassociation + pose, {len(dets)} boxes: {ms:.1f} ms/frame ({est.n_hypotheses_} hypotheses, "
+            f"status {est.status_})"
+        )
+
+
+def test_timing_clinic_corridor(capsys):
+    """The same on the clinic preset's corridor (periodic doors: the hard case), printed, not asserted."""
+    try:
+        site = load_site("clinic")
+    except Exception as exc:  # the preset is issue 16's item 2, written beside this module
+        pytest.skip(f"no clinic preset yet: {exc}")
+    pose = (7.0, 7.0, 0.0)
+    dets, truth = frame(site, pose, np.random.default_rng(2))
+    dets, truth = dets[:8], truth[:8]
+    est = Associator(site, CAMERA)
+    est.fit(dets)
+    n = 10
+    t0 = time.perf_counter()
+    for _ in range(n):
+        est.fit(dets)
+    ms = (time.perf_counter() - t0) / n * 1e3
+    right = sum(a == t for a, t in zip(est.assignment_, truth))
+    with capsys.disabled():
+        print(
+            f"\nclinic corridor, {len(dets)} boxes: {ms:.1f} ms/frame ({est.n_hypotheses_} hypotheses, "
+            f"status {est.status_}, {right}/{len(truth)} assigned right, error "
+            f"{_error(est, pose):.3f} m)"
+        )
