@@ -160,3 +160,27 @@ def test_report_writes_its_warnings_first(tmp_path):
     body = html[html.index("<body>") :]
     assert body.index("Warning:") < body.index('class="headline"') < body.index("body</p>")
     assert "&lt;load&gt;" in body  # escaped
+
+
+@pytest.mark.parametrize(
+    ("given", "want"),
+    [
+        (None, {}),
+        ("none", {"held_out_look": None}),
+        ("NONE ", {"held_out_look": None}),
+        ("dusk", {"held_out_look": "dusk"}),
+    ],
+)
+def test_demo_cli_held_out_look(given, want):
+    from workbench.app.pipeline_cli import _held_out
+
+    assert _held_out(given) == want
+
+
+def test_demo_settings_refuse_a_bad_look_before_rendering():
+    from workbench.app.demo import DemoSettings
+    from workbench.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="seed:"):
+        DemoSettings(held_out_look="seed:x")
+    assert DemoSettings(held_out_look=None).held_out_look is None

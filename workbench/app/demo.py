@@ -37,6 +37,7 @@ from workbench.datasets.io import load_dataset
 from workbench.datasets.split import split_dataset, write_split
 from workbench.datasets.stats import compute_stats, write_stats
 from workbench.datasets.synth import render_calibration, render_dataset
+from workbench.datasets.synth.look import get_look
 from workbench.datasets.validate import validate, write_json
 from workbench.export.loader import load_detector
 from workbench.export.onnx_export import ExportSettings, run_export
@@ -110,6 +111,8 @@ class DemoSettings:
             self.min_epochs is None or self.min_epochs >= 1, "min_epochs", "be at least 1", self.min_epochs
         )
         require(self.held_out_look != "", "held_out_look", "name a look (or be None)", self.held_out_look)
+        if self.held_out_look is not None:
+            get_look(self.held_out_look)  # refuses a bad "seed:N" before anything is rendered
 
     @property
     def sizes(self) -> tuple[int, int, float]:

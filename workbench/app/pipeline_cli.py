@@ -26,6 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--train-minutes", type=float, default=None, help="training budget (default 10, quick 1.5)"
     )
     p.add_argument("--imgsz", type=int, default=None, help="detector input size, a multiple of 32 (320)")
+    p.add_argument(
+        "--held-out-look",
+        default=None,
+        metavar="NAME",
+        help="the evaluation poses are also rendered in this look (lwb synth --look) and the report shows "
+        "both; 'none' for the training look only (default: DemoSettings.held_out_look, evening-shift)",
+    )
     p.set_defaults(func=_demo)
 
     p = sub.add_parser(
@@ -91,6 +98,12 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _held_out(name: str | None) -> dict[str, Any]:
+    if name is None:
+        return {}
+    return {"held_out_look": None if name.strip().lower() == "none" else name}
+
+
 def _demo(args: argparse.Namespace) -> int:
     from workbench.app.demo import DemoSettings, run_demo
     from workbench.app.pipeline import print_headline
@@ -103,6 +116,7 @@ def _demo(args: argparse.Namespace) -> int:
         seed=args.seed,
         train_minutes=args.train_minutes,
         **({} if args.imgsz is None else {"imgsz": args.imgsz}),
+        **_held_out(args.held_out_look),
     )
     print_headline(run_demo(settings))
     return 0
