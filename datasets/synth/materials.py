@@ -22,7 +22,15 @@ from workbench.core.config import require_choice
 
 from . import decor
 from . import surfaces as sf
-from .textures import LANDMARK_PX_PER_M, add_grain, hsv_color, stable_seed, texture_rng, texture_size
+from .textures import (
+    LANDMARK_PX_PER_M,
+    add_grain,
+    face_sizes,
+    hsv_color,
+    stable_seed,
+    texture_rng,
+    texture_size,
+)
 from .upholstery import upholstered
 
 MATERIALS = (
@@ -177,18 +185,6 @@ def make_look(
     trim = sf.metal_colour(rng)
     tall = "cart" in _tokens(class_name) or "stand" in _tokens(class_name) or size[2] > 1.6 * size[0]
     return Look(mat, kind, base, accent, trim, size, tall)
-
-
-def face_sizes(width: float, depth: float, height: float) -> dict[str, tuple[float, float]]:
-    """Each face's ``(across, up)`` size in metres, keyed by :data:`textures.FACES`."""
-    return {
-        "front": (width, height),
-        "back": (width, height),
-        "left": (depth, height),
-        "right": (depth, height),
-        "top": (width, depth),
-        "bottom": (width, depth),
-    }
 
 
 def material_textures(

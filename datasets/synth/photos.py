@@ -20,7 +20,7 @@ from workbench.core.appearance import Appearance
 from workbench.core.errors import InputError
 from workbench.core.images import check_is_image, check_regular_file, read_bgr
 
-from .textures import LANDMARK_PX_PER_M, add_grain, texture_rng, texture_size
+from .textures import LANDMARK_PX_PER_M, add_grain, face_sizes, texture_rng, texture_size
 
 MAX_BACKGROUNDS = 64  # photos read from a backgrounds folder (by name); more only costs memory
 MAX_BACKGROUND_SIDE = 1024  # texels: a wall is drawn at ROOM_PX_PER_M, finer detail is never seen
@@ -57,14 +57,7 @@ def photo_textures(
     that side, blended with its median colour; a missing top from its top strip; a missing back
     is a darker copy of the sides' colours; the bottom is dark.
     """
-    sizes = {
-        "front": (width, height),
-        "back": (width, height),
-        "left": (depth, height),
-        "right": (depth, height),
-        "top": (width, depth),
-        "bottom": (width, depth),
-    }
+    sizes = face_sizes(width, depth, height)
     px = {face: texture_size(*m, LANDMARK_PX_PER_M) for face, m in sizes.items()}
     photos = {face: read_rgb(path) for face, path in appearance.photos().items()}
     front = photos["front"]

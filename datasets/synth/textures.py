@@ -47,6 +47,18 @@ def pyramid(image: np.ndarray, min_side: int = 4) -> tuple[np.ndarray, ...]:
     return tuple(levels)
 
 
+def face_sizes(width: float, depth: float, height: float) -> dict[str, tuple[float, float]]:
+    """Each face's ``(across, up)`` size in metres, keyed by :data:`FACES`."""
+    return {
+        "front": (width, height),
+        "back": (width, height),
+        "left": (depth, height),
+        "right": (depth, height),
+        "top": (width, depth),
+        "bottom": (width, depth),
+    }
+
+
 def texture_size(width_m: float, height_m: float, px_per_m: float) -> tuple[int, int]:
     """Texture ``(width, height)`` in texels for a face, clamped to [8, MAX_TEXTURE_SIDE]."""
 
@@ -327,14 +339,7 @@ def clutter_textures(
         "bin": hsv_color(rng.uniform(0, 360), rng.uniform(0.1, 0.6), rng.uniform(0.3, 0.7)),
         "crate": hsv_color(rng.uniform(0, 360), rng.uniform(0.2, 0.5), rng.uniform(0.25, 0.6)),
     }[kind]
-    sizes = {
-        "front": (width, height),
-        "back": (width, height),
-        "left": (depth, height),
-        "right": (depth, height),
-        "top": (width, depth),
-        "bottom": (width, depth),
-    }
+    sizes = face_sizes(width, depth, height)
     out = {}
     for face in FACES:
         w, h = texture_size(*sizes[face], ROOM_PX_PER_M * 2)
