@@ -40,6 +40,7 @@ def views_per_second(scene, n: int, encode: bool) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=int, default=60)
+    ap.add_argument("--look", default="default", help="the look rendered (lwb synth --look)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     rows = []
@@ -47,7 +48,7 @@ def main() -> None:
         site, cam = load_site(site_name), load_camera(cam_name)
         for profile in ("clean", "robot", "cheap"):
             t0 = time.perf_counter()
-            scene = build_scene(site, cam, profile)
+            scene = build_scene(site, cam, profile, look=args.look)
             build = time.perf_counter() - t0
             render_rate = views_per_second(scene, args.images, encode=False)
             jpeg_rate = views_per_second(scene, args.images, encode=True)
