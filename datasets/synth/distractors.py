@@ -4,9 +4,9 @@ A real ward has a second fridge, another cabinet, a second clock: a detector mus
 mapped landmark, and a localiser must not range to them. A distractor copies its landmark's size
 (and, on a wall, its mounting height), takes a differently coloured variant of its textures, and
 stands where nothing else does: on free floor (floor-standing classes, against a wall or free in
-the room) or on a wall (wall-mounted classes), always more than :data:`MIN_SEPARATION` from the
-landmark it imitates. Distractors are never annotated as landmarks (they are hard negatives);
-the ground truth lists them separately.
+the room) or on an outer wall (wall-mounted classes), never in an interior wall or a doorway, always
+more than :data:`MIN_SEPARATION` from the landmark it imitates. Distractors are never annotated as
+landmarks (they are hard negatives); the ground truth lists them separately.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from workbench.core.site import Landmark, Site
+
+from .building import clear_of_walls
 
 MIN_SEPARATION = 1.5  # metres from the landmark imitated (centre to centre, on the floor plane)
 WALL_GAP = 0.01  # metres between a wall and the back of a distractor against it
@@ -80,6 +82,8 @@ def _fits(site: Site, box: Landmark, source: Landmark, others: list[Landmark]) -
     if not site.on_floor(_outline(box)).all():
         return False
     if math.hypot(box.x - source.x, box.y - source.y) <= MIN_SEPARATION:
+        return False
+    if not clear_of_walls(site, box, CLEARANCE):  # nor in a wall or a doorway of a building
         return False
     return not any(overlaps(box, o, CLEARANCE) for o in others)
 

@@ -146,10 +146,11 @@ def wall_faces(
     lights: SceneLights,
     hanging: list[Landmark],
 ) -> list[Face]:
-    """The walls: ``make(index, length_m, height_m, px_per_m, keep_out)`` gives each one's texture.
+    """The outer walls: ``make(index, length_m, height_m, px_per_m, keep_out)`` gives each one's texture.
 
     ``keep_out``: intervals (metres from the texture's left edge) where the boxes of ``hanging``
-    stand against that wall, so that no door is painted behind them.
+    stand against that wall or an interior wall meets it, so that no door is painted there. The
+    interior walls are :mod:`.building`'s.
     """
     ppm = tx.ROOM_PX_PER_M
     h = site.wall_height
@@ -168,6 +169,11 @@ def wall_faces(
             if segment_distance(fp, np.array([a, b])).min() < 0.1:
                 along = (fp - b) @ d
                 keep_out.append((float(along.min()), float(along.max())))
+        for wall in site.walls:  # nor where an interior wall meets it
+            for p in (wall.points[0], wall.points[-1]):
+                if segment_distance(p[None], np.array([a, b]))[0] < 1e-3:
+                    at = float((p - b) @ d)
+                    keep_out.append((at - wall.thickness, at + wall.thickness))
         tex = make(k, length, h, ppm, tuple(keep_out))
         top_left = np.array([*b, h])
         tex = bake(tex, lights, top_left, np.array([*(a - b), 0.0]), np.array([0.0, 0.0, -h]), normal)

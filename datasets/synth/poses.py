@@ -47,50 +47,73 @@ def random_pose(scene: Scene, rng: np.random.Generator, *, margin: float = 0.3) 
     The range is log-uniform between where the target fills most of the image height and fits in
     the vertical field of view (camera height and pitch included; in one view of five only its
     centre must) and where it is :data:`MIN_BOX_PX` pixels tall; the viewpoint favours the
-    landmark's front (always, for wall-mounted ones).
+    landmark's front (always, for wall-mounted ones). In a building the camera stands in a room,
+    sees the target's centre past the walls (:meth:`Site.line_of_sight`), and the group is made of
+    landmarks the target sees; a corridor's signs are mostly seen obliquely, so later tries widen
+    the angle around the front.
     """
     site, cam = scene.site, scene.camera
-    hfov, vfov = fov(cam)
-    height = cam.mount_height
+    hfov, _ = fov(cam)
     lms = site.landmarks
+    building = bool(site.walls)
     t = int(rng.integers(len(lms)))
     group = [t]
     if len(lms) > 1 and rng.random() < 0.3:
         d = np.linalg.norm(site.positions() - lms[t].position, axis=1)
-        group = [int(i) for i in np.argsort(d)[: int(rng.integers(2, 4))]]
+        if building:  # neighbours behind a wall would turn the camera towards the wall
+            d = np.where(scene.landmark_sight[t], d, np.inf)
+        group = [int(i) for i in np.argsort(d)[: int(rng.integers(2, 4))] if np.isfinite(d[i])]
     target = site.positions([lms[i].id for i in group]).mean(0)
     lm = lms[t]
-    whole = rng.random() < 0.8  # most views keep the whole landmark inside the vertical field of view
-    z0, z1 = (lm.z, lm.z + lm.height) if whole else (lm.z + lm.height / 2,) * 2
-    half = max(lm.width, lm.depth) / 2
-    near = max(
-        cam.fy * lm.height / (0.85 * cam.height) + half,
-        _vertical_reach(z0, z1, height, cam.pitch, (0.95 if whole else 0.8) * vfov / 2) + half,
-        half + margin,
-        0.5,
-    )
-    x0, y0, x1, y1 = site.bounds
-    diag = math.hypot(x1 - x0, y1 - y0)
-    near = min(near, 0.6 * diag)  # a small room cannot do better: take what it allows
-    far = max(min(cam.fy * lm.height / MIN_BOX_PX, diag), near * 1.5)
+    near, far = _range(scene, lm, rng.random() < 0.8, margin)
     front = math.atan2(*_front_normal(lm.yaw)[::-1])
     for attempt in range(8):
         n = 64
         dist = np.exp(rng.uniform(math.log(near), math.log(far), n))
         frontal = (rng.random(n) < 0.65) | (lm.mount == "wall") | (attempt < 2)
+        spread = 1.2 if building and attempt >= 2 else 0.6
         phi = np.where(
-            frontal, front + np.clip(rng.normal(0, 0.6, n), -1.3, 1.3), rng.uniform(0, 2 * math.pi, n)
+            frontal, front + np.clip(rng.normal(0, spread, n), -1.3, 1.3), rng.uniform(0, 2 * math.pi, n)
         )
         pts = target + dist[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
-        ok = np.flatnonzero(scene.is_free(pts, margin, height=height))
+        ok = np.flatnonzero(_usable(scene, pts, lm, margin))
         if ok.size:
             p = pts[ok[0]]
             break
     else:
-        p = _farthest_free(scene, rng, target, lm, margin, height)
+        p = _farthest_free(scene, rng, target, lm, margin, cam.mount_height)
     look = math.atan2(target[1] - p[1], target[0] - p[0])
     jitter = float(np.clip(rng.normal(0, hfov / 5), -0.45 * hfov, 0.45 * hfov))
     return Pose(float(p[0]), float(p[1]), wrap_angle(look + jitter))
+
+
+def _range(scene: Scene, lm, whole: bool, margin: float) -> tuple[float, float]:
+    """The nearest and farthest camera distances for viewing ``lm`` (see :func:`random_pose`)."""
+    cam = scene.camera
+    _, vfov = fov(cam)
+    z0, z1 = (lm.z, lm.z + lm.height) if whole else (lm.z + lm.height / 2,) * 2
+    half = max(lm.width, lm.depth) / 2
+    near = max(
+        cam.fy * lm.height / (0.85 * cam.height) + half,
+        _vertical_reach(z0, z1, cam.mount_height, cam.pitch, (0.95 if whole else 0.8) * vfov / 2) + half,
+        half + margin,
+        0.5,
+    )
+    x0, y0, x1, y1 = scene.site.bounds
+    diag = math.hypot(x1 - x0, y1 - y0)
+    near = min(near, 0.6 * diag)  # a small room cannot do better: take what it allows
+    return near, max(min(cam.fy * lm.height / MIN_BOX_PX, diag), near * 1.5)
+
+
+def _usable(scene: Scene, pts: np.ndarray, lm, margin: float) -> np.ndarray:
+    """Which camera points ``(N, 2)`` are free, in a room (if any are named) and see ``lm``'s centre."""
+    site = scene.site
+    ok = scene.is_free(pts, margin, height=scene.camera.mount_height)
+    if site.walls and ok.any():
+        ok &= site.line_of_sight(pts, lm.position[None])[:, 0]
+    if site.rooms and ok.any():
+        ok &= np.array([r is not None for r in site.room_of(pts)])
+    return ok
 
 
 def _farthest_free(
@@ -100,10 +123,11 @@ def _farthest_free(
 
     For a room too small for the wanted range (a low table seen by a camera at chest height): the
     farthest views frame the landmark best; a random free point mostly showed a wall or cut it off.
+    In a building, only points that see the landmark count.
     """
     x0, y0, x1, y1 = scene.site.bounds
     pts = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
-    ok = scene.is_free(pts, margin, height=height)
+    ok = _usable(scene, pts, lm, margin) if scene.site.walls else scene.is_free(pts, margin, height=height)
     if lm.mount == "wall":
         ok &= (pts - lm.position) @ _front_normal(lm.yaw) > 0
     pts = pts[ok]
@@ -209,7 +233,10 @@ def _new_person(scene: Scene, rng: np.random.Generator, x: float, y: float) -> P
 def sample_people(
     scene: Scene, pose: Pose, rng: np.random.Generator, *, camera_height: float
 ) -> tuple[Person, ...]:
-    """The profile's people for one view: some stand between the camera and a landmark in view."""
+    """The profile's people for one view: some stand between the camera and a landmark in view.
+
+    In a building, only landmarks and places the camera sees past the walls are used.
+    """
     prof = scene.profile
     if prof.people_max == 0 or prof.people_mean <= 0:
         return ()
@@ -219,10 +246,12 @@ def sample_people(
     count = min(int(rng.poisson(prof.people_mean * crowding)), prof.people_max)
     hfov, _ = fov(scene.camera)
     cam = pose.position
+    walls = bool(scene.site.walls)
+    seen = scene.site.line_of_sight(cam[None], scene.site.positions())[0] if walls else None
     in_view = []
-    for lm in scene.site.landmarks:
+    for i, lm in enumerate(scene.site.landmarks):
         b = wrap_angle(math.atan2(lm.y - pose.y, lm.x - pose.x) - pose.theta)
-        if abs(b) < hfov / 2:
+        if abs(b) < hfov / 2 and (seen is None or seen[i]):
             in_view.append(lm.position)
     people: list[Person] = []
     for _ in range(count):
@@ -237,6 +266,8 @@ def sample_people(
                 p = cam + rng.uniform(1.0, 7.0) * np.array([math.cos(ang), math.sin(ang)])
             if np.hypot(*(p - cam)) < 1.2 or not scene.is_free(p, 0.3)[0]:
                 continue
+            if walls and not scene.site.line_of_sight(cam[None], p[None])[0, 0]:
+                continue  # behind a wall: a person nobody would see
             if any(math.hypot(q.x - p[0], q.y - p[1]) < 0.5 for q in people):
                 continue
             people.append(_new_person(scene, rng, *p))
@@ -266,7 +297,9 @@ class Crowd:
                 a = self.rng.normal(0, 0.6)
                 vx, vy = vx * math.cos(a) - vy * math.sin(a), vx * math.sin(a) + vy * math.cos(a)
             q = np.array([p.x + vx * dt, p.y + vy * dt])
-            if not self.scene.is_free(q, 0.3)[0] or np.hypot(*(q - camera_xy)) < 0.6:
+            site = self.scene.site
+            through = bool(site.walls) and not site.line_of_sight(np.array([[p.x, p.y]]), q[None])[0, 0]
+            if through or not self.scene.is_free(q, 0.3)[0] or np.hypot(*(q - camera_xy)) < 0.6:
                 a = self.rng.uniform(math.pi / 2, 3 * math.pi / 2)
                 vx, vy = vx * math.cos(a) - vy * math.sin(a), vx * math.sin(a) + vy * math.cos(a)
                 q = np.array([p.x, p.y])

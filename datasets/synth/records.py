@@ -56,6 +56,7 @@ def truth_record(name: str, view: View, split: str, quality: int, look: str) -> 
         "landmarks": [
             {
                 "class": t.class_name,
+                "id": t.id,
                 "annotated": t.annotated,
                 "box": None if t.box is None else [t.box.x1, t.box.y1, t.box.x2, t.box.y2],
                 "visible_px": t.visible_px,

@@ -30,7 +30,7 @@ from workbench.core.camera import Camera, Pose
 
 from .effects import apply_effects
 from .geometry import NEAR, clip_near, clip_rect, convex_hull, convex_mask, densify, polygon_area, wrap_angle
-from .scene import DISTRACTOR_ID, Face, Person, Scene, person_face
+from .scene import DISTRACTOR_ID, Face, Person, Scene, frustum_normals, person_face
 
 _BACKGROUND = (128, 128, 128)
 
@@ -47,7 +47,9 @@ class LandmarkTruth:
     ``box`` is the tight box of the visible pixels (None when none is visible); ``amodal_box`` the
     box of the whole projected landmark, as if nothing hid it and the sensor had no border.
     ``visible_fraction`` = visible pixels / amodal silhouette area (occlusion and the image border
-    both lower it); ``occlusion`` is the share of the in-image silhouette hidden by nearer things.
+    both lower it); ``occlusion`` is the share of the in-image silhouette hidden by nearer things
+    (people, other objects, a building's walls: a landmark behind a wall has no visible pixels).
+    ``id`` is the landmark's instance id (``class_name`` is what a detector predicts).
     ``range_center``: camera centre to the landmark's 3D centre; ``range_face``: to the nearest
     point of its box (the perpendicular distance to the face it is seen squarely from); the ``_2d``
     variants are the same on the floor plane. ``bearing``: of the landmark's centre, relative to
@@ -71,6 +73,7 @@ class LandmarkTruth:
     real_height: float
     real_width: float
     annotated: bool
+    id: str = ""  # the landmark's instance id (a distractor: that of the landmark it imitates)
 
     @property
     def occluded(self) -> bool:
@@ -294,20 +297,41 @@ def _truth(
         box_3d.height,
         box_3d.width,
         ok,
+        box_3d.id,
     )
+
+
+def _may_be_seen(scene: Scene, R: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Per landmark, then per distractor: False where it cannot show (behind or beside the view).
+
+    That is where a box lies wholly behind the camera or beyond a side of the canvas's frustum
+    (moved out by two pixels: the image reaches half a pixel past the canvas). The canvas covers
+    the whole image, so such a box has no outline in it (:func:`_truth` would return None); the
+    test only saves the silhouette's cost for the many boxes of a building.
+    """
+    pc = (scene.box_corners - C) @ R.T  # (B, 8, 3)
+    behind = (pc[..., 2] < NEAR).all(axis=1)
+    outside = ((pc @ frustum_normals(scene.lens, 2.0).T) < 0).all(axis=1).any(axis=1)
+    return ~(behind | outside)
 
 
 def _truths(
     scene: Scene, ids: np.ndarray, pose: Pose, camera: Camera, R: np.ndarray, C: np.ndarray
 ) -> tuple[tuple[LandmarkTruth, ...], tuple[LandmarkTruth, ...]]:
     """The landmarks' truths (outline in the image) and the distractors' (some pixels visible)."""
+    seen = _may_be_seen(scene, R, C)
+    n = len(scene.site.landmarks)
     lms = []
     for i, lm in enumerate(scene.site.landmarks):
+        if not seen[i]:
+            continue
         t = _truth(scene, lm, scene.landmark_faces[i + 1], i + 1, i, ids, pose, camera, R, C, True)
         if t is not None:
             lms.append(t)
     dis = []
     for j, d in enumerate(scene.distractors):
+        if not seen[n + j]:
+            continue
         t = _truth(
             scene, d.box, scene.distractor_faces[j], DISTRACTOR_ID + j, j, ids, pose, camera, R, C, False
         )

@@ -5,9 +5,15 @@ built for one site, camera and :class:`~.look.Look`; the look picks the room's t
 clutter, the people, the distractors and the lights, never the landmarks' own textures, which
 depend on the site name and ``site_seed`` only.
 
-IDs: ``0`` background (floor, walls, ceiling), ``1..N`` the site's landmarks in file order,
-``1000 + i`` static clutter, ``2000 + i`` the people of one view, ``3000 + i`` the look-alike
-distractors (:mod:`.distractors`; never annotated, listed apart in the ground truth).
+IDs: ``0`` background (floor, walls, ceiling, and a building's interior walls with their door
+frames, see :mod:`.building`), ``1..N`` the site's landmarks in file order, ``1000 + i`` static
+clutter, ``2000 + i`` the people of one view, ``3000 + i`` the look-alike distractors
+(:mod:`.distractors`; never annotated, listed apart in the ground truth).
+
+Culling
+-------
+:meth:`Scene.visible_faces` drops the faces outside the view frustum and, in a building, those its
+walls hide entirely (:mod:`.occlusion`); both tests are conservative, so what is drawn is exact.
 
 Light
 -----
@@ -29,13 +35,16 @@ import numpy as np
 from workbench.core.camera import Camera, check_mount_height
 from workbench.core.config import require
 from workbench.core.site import Landmark, Site
+from workbench.core.walls import segment_distance as wall_distance
 
 from . import textures as tx
+from .building import clear_of_walls, interior_wall_faces
 from .distractors import Distractor, place_distractors
 from .faces import Face, box_faces, ceiling_faces, floor_faces, wall_faces
 from .geometry import NEAR, Lens, make_lens, segment_distance
 from .lighting import SceneLights, place_lights, tint_lut
 from .look import Look, get_look, look_rng
+from .occlusion import Occluders, footprint_arrays, hidden, site_occluders
 from .profiles import MAX_DISTRACTORS, Profile, get_profile
 
 __all__ = [
@@ -104,49 +113,111 @@ class Scene:
             "normal": np.array([f.normal for f in self.faces]),
             "origin": np.array([f.origin for f in self.faces]),
             "cull": np.array([f.cull for f in self.faces]),
+            "foot": footprint_arrays([f.polygon for f in self.faces]),
         }
 
+    @cached_property
+    def frustum(self) -> np.ndarray:
+        """The inward unit normals ``(4, 3)`` of the canvas's side planes (camera frame, through C)."""
+        return frustum_normals(self.lens)
+
+    @cached_property
+    def box_corners(self) -> np.ndarray:
+        """The corners ``(B, 8, 3)`` of the landmarks, then of the distractors."""
+        boxes = [*self.site.landmarks, *(d.box for d in self.distractors)]
+        return np.array([b.corners() for b in boxes]).reshape(-1, 8, 3)
+
+    @cached_property
+    def occluders(self) -> Occluders:
+        """The walls that hide whole faces (none in a single room)."""
+        return site_occluders(self.site)
+
+    @cached_property
+    def landmark_sight(self) -> np.ndarray:
+        """``(N, N) bool``: which landmarks see which past the walls (floor plane, centre to centre)."""
+        pos = self.site.positions()
+        return self.site.line_of_sight(pos, pos)
+
     def visible_faces(self, R: np.ndarray, C: np.ndarray) -> list[Face]:
-        """The static faces that face the camera and may intersect the canvas's view frustum."""
+        """The static faces that face the camera, may intersect the view frustum and no wall hides whole."""
         a = self.face_arrays
         front = ~a["cull"] | (np.einsum("ij,ij->i", a["normal"], C - a["origin"]) > 1e-9)
         pc = (a["centre"] - C) @ R.T
         r = a["radius"]
         ok = front & (pc[:, 2] + r > NEAR)
-        K = self.lens.K
-        w, h = self.lens.size
-        for nrm in (
-            (K[0, 0], 0.0, K[0, 2]),
-            (-K[0, 0], 0.0, w - K[0, 2]),
-            (0.0, K[1, 1], K[1, 2]),
-            (0.0, -K[1, 1], h - K[1, 2]),
-        ):
-            n = np.array(nrm) / np.linalg.norm(nrm)
+        for n in self.frustum:
             ok &= pc @ n > -r
-        return [self.faces[i] for i in np.flatnonzero(ok)]
+        idx = np.flatnonzero(ok)
+        if not self.occluders.empty:  # a building: drop what its walls hide entirely
+            idx = idx[~hidden(self.occluders, a["foot"][idx], np.asarray(C[:2], dtype=np.float64))]
+        return [self.faces[i] for i in idx]
 
     def is_free(self, points: np.ndarray, margin: float = 0.3, height: float | None = None) -> np.ndarray:
         """Floor points ``(N, 2)`` at least ``margin`` from walls, landmarks and clutter: ``(N,) bool``.
 
         With ``height`` (metres), landmarks whose vertical extent reaches that height block too,
-        wall-mounted ones included (:meth:`Site.is_free` ignores landmarks mounted above 1 m).
+        wall-mounted ones included (:meth:`Site.is_free` ignores landmarks mounted above 1 m, and
+        so does this without ``height``). All boxes are tested at once (a building has many).
         """
         pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
-        free = self.site.is_free(pts, margin)
+        b = self.floor_blockers
+        free = self.site.on_floor(pts)
+        if len(b["solid"]):
+            free &= ~(wall_distance(pts, b["solid"]) <= b["half"] + margin).any(axis=1)
         free &= segment_distance(pts, self.site.floor) >= margin
-        for lm in self.clutter:
-            free &= ~lm.contains(pts, margin)
-        for d in self.distractors:
-            if d.box.z < 1.0 or (height is not None and d.box.z <= height + margin):
-                free &= ~d.box.contains(pts, margin)
+        z, clutter = b["z"], b["kind"] == 1
+        block = clutter | (z < 1.0)
         if height is not None:
-            for lm in self.site.landmarks:
-                if lm.z <= height + margin:
-                    free &= ~lm.contains(pts, margin)
+            block |= z <= height + margin
+        sel = np.flatnonzero(block)
+        if sel.size and free.any():
+            px, py = pts[:, 0:1] - b["x"][sel], pts[:, 1:2] - b["y"][sel]
+            c, s = b["c"][sel], b["s"][sel]
+            # the same arithmetic as Landmark.contains, so that a point on an edge is decided alike
+            lx, ly = px * c + py * s, -px * s + py * c
+            inside = (np.abs(lx) <= b["hw"][sel] + margin) & (np.abs(ly) <= b["hd"][sel] + margin)
+            free &= ~inside.any(axis=1)
         return free
+
+    @cached_property
+    def floor_blockers(self) -> dict[str, np.ndarray]:
+        """The boxes on the floor (kind 0 landmarks, 1 clutter, 2 distractors) and the walls, as arrays."""
+        boxes = [*self.site.landmarks, *self.clutter, *(d.box for d in self.distractors)]
+        kinds = [0] * len(self.site.landmarks) + [1] * len(self.clutter) + [2] * len(self.distractors)
+        walls = self.site.walls
+        pieces = [w.pieces(w.solid_intervals()) for w in walls]
+        return {
+            "x": np.array([lm.x for lm in boxes], dtype=np.float64),
+            "y": np.array([lm.y for lm in boxes], dtype=np.float64),
+            "c": np.array([math.cos(lm.yaw) for lm in boxes], dtype=np.float64),
+            "s": np.array([math.sin(lm.yaw) for lm in boxes], dtype=np.float64),
+            "hw": np.array([lm.width / 2 for lm in boxes], dtype=np.float64),
+            "hd": np.array([lm.depth / 2 for lm in boxes], dtype=np.float64),
+            "z": np.array([lm.z for lm in boxes], dtype=np.float64),
+            "kind": np.array(kinds, dtype=np.int64),
+            "solid": np.concatenate([np.zeros((0, 2, 2)), *pieces]),
+            "half": np.concatenate(
+                [np.zeros(0), *(np.full(len(p), w.thickness / 2) for p, w in zip(pieces, walls))]
+            ),
+        }
 
     def with_profile(self, profile: str | Profile) -> Scene:
         return replace(self, profile=get_profile(profile))
+
+
+def frustum_normals(lens: Lens, slack: float = 0.0) -> np.ndarray:
+    """The inward unit normals ``(4, 3)`` of the canvas's side planes, moved out by ``slack`` pixels.
+
+    Each plane passes through the camera centre (camera frame) and one edge of the canvas.
+    """
+    K, (w, h) = lens.K, lens.size
+    planes = (
+        (K[0, 0], 0.0, K[0, 2] + slack),
+        (-K[0, 0], 0.0, w - K[0, 2] + slack),
+        (0.0, K[1, 1], K[1, 2] + slack),
+        (0.0, -K[1, 1], h - K[1, 2] + slack),
+    )
+    return np.array([np.array(p) / np.linalg.norm(p) for p in planes])
 
 
 def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
@@ -170,6 +241,8 @@ def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
         box = Landmark(f"clutter_{len(placed)}", float(p[0]), float(p[1]), 0.0, w, d, h, yaw)
         fp = box.footprint()
         if not site.on_floor(fp).all() or not site.is_free(fp, 0.15).all():
+            continue
+        if not clear_of_walls(site, box, 0.15):  # a partition may run between its corners
             continue
         if any(o.contains(fp, 0.1).any() or box.contains(o.footprint(), 0.1).any() for o in placed):
             continue
@@ -246,8 +319,12 @@ def _object_faces(
     """The faces of the landmarks, the clutter and the distractors; the first and last also by ID."""
     faces: list[Face] = []
     landmark_faces: dict[int, tuple[Face, ...]] = {}
+    made: dict[tuple, dict[str, np.ndarray]] = {}  # the instances of a class share their textures
     for i, lm in enumerate(site.landmarks):
-        landmark_faces[i + 1] = box_faces(lm, _face_textures(lm, site_seed), i + 1, lights, lm.class_name)
+        key = (lm.class_name, lm.width, lm.depth, lm.height, id(lm.appearance))
+        if key not in made:
+            made[key] = _face_textures(lm, site_seed)
+        landmark_faces[i + 1] = box_faces(lm, made[key], i + 1, lights, lm.class_name)
         faces.extend(landmark_faces[i + 1])
     for j, box in enumerate(items):
         tex = tx.clutter_textures(j, box.width, box.depth, box.height, seed)
@@ -306,7 +383,9 @@ def build_scene(
     floor_tex, wall_tex, ceiling_tex = _room_makers(seed, photos)
     boxes = [*site.landmarks, *items, *(d.box for d in placed)]
     faces += floor_faces(site, floor_tex, lights, boxes)
-    faces += wall_faces(site, wall_tex, lights, [*site.landmarks, *(d.box for d in placed)])
+    hanging = [*site.landmarks, *(d.box for d in placed)]
+    faces += wall_faces(site, wall_tex, lights, hanging)
+    faces += interior_wall_faces(site, wall_tex, lights, hanging)
     faces += ceiling_faces(site, ceiling_tex, lights)
     return Scene(
         site,

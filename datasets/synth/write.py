@@ -6,13 +6,16 @@ Output folder::
       images/<site>-s<seed>-000000.jpg    the rendered images (the formats below link to them)
       voc/ yolo/ coco/                    the dataset in each requested format (save_dataset)
       groundtruth.jsonl                   one line per image: pose, look, effects, every landmark in
-                                          view, every look-alike distractor seen (never annotated)
+                                          view (its class and instance id; hidden ones, behind a
+                                          wall too, with no box), every look-alike distractor seen
+                                          (never annotated)
       poses.csv                           image, x, y, heading_deg (site units), split, camera_height, ...
       calibration.csv                     calibration mode: image, landmark, distance, unit, ...
       site.yaml  camera.yaml              copies of the inputs (save_site / save_camera)
       manifest.json                       seed, mode, profile, look, counts (distractors too), skipped
 
-Object attributes (metres and radians; COCO keeps the scalar ones, VOC and YOLO none; the
+VOC, YOLO and COCO label objects by class (what a detector predicts; look-alike instances share
+it). Object attributes (metres and radians; COCO keeps the scalar ones, VOC and YOLO none; the
 groundtruth.jsonl keeps all): see :meth:`LandmarkTruth.attributes`, plus ``distance``,
 ``distance_face`` and ``calibration_face`` in calibration captures.
 """
