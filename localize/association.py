@@ -21,12 +21,13 @@ The search, in three stages (the symbols are the class docstring's):
    its eight corners projected from the pose, gives a box whose height and centre are within ``t`` sigmas
    of the measured one, a flat (wall-mounted) instance faces the camera and, for the best few poses, the
    instance is in the line of sight past the walls.
-3. *Refinement.* The best few distinct poses are assigned one-to-one and refined (damped Gauss-Newton,
-   soft-L1 as :class:`~.solvers_pixel.RangeBearing`) on the pixel model of
-   :class:`~.solvers_pixel.RangeBearing` (heights ``h = k / d``, centres ``u = cx - fx tan b``),
+3. *Refinement.* The best few distinct poses are assigned one-to-one and refined, all at once (damped
+   Gauss-Newton, soft-L1 as :class:`~.solvers_pixel.RangeBearing`, batched by :mod:`.association_refine`)
+   on the pixel model of :class:`~.solvers_pixel.RangeBearing` (heights ``h = k / d``, centres
+   ``u = cx - fx tan b``),
    linearised at the pose so that there its residuals are the projected ones (``k = h^ d``); reassigned,
    relinearised and refined again until both settle, then deduplicated within ``ambiguity_distance`` and
-   ranked by cost. The best one is polished by ``scipy.optimize.least_squares``; on a site whose classes
+   ranked by cost. The best one is polished (Gauss-Newton to convergence); on a site whose classes
    are unique, its boxes are instead ranged as :func:`~.ranging.observations_from_boxes` ranges them today
    and its pose refit on them by ``least_squares``, so that such sites get today's answer.
 
@@ -46,10 +47,11 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from workbench.core.camera import Camera
-from workbench.core.config import require
+from workbench.core.config import require, require_choice
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site
 
+from .association_refine import FreeFloor, gauss_newton_batch, linearised_batch
 from .hypotheses import (
     SEARCH_SLACK,
     Rows,
@@ -66,14 +68,16 @@ from .hypotheses import (
 )
 from .observations import Observation, observations_to_arrays
 from .ranging import range_boxes, to_observation
-from .ranging_types import RangingSettings
+from .ranging_types import RangedBox, RangingSettings
 from .solvers_base import wrap_angle
-from .solvers_pixel import _Model, robust
+from .solvers_pixel import PixelModel, robust
 
 STATUSES = ("ok", "ambiguous", "failed")
+LOSSES = ("linear", "soft_l1", "huber", "cauchy")  # robust()'s, as the pixel solvers take them
 SEARCH_SPREAD = 0.5  # of ambiguity_distance: how far apart the poses sent to the line-of-sight test are
 MAX_ROUNDS = 4  # assign / refine rounds per hypothesis (two usually settle it)
 SETTLED = 1e-3  # metres and radians: a refit that moves less has converged (the last one polishes)
+POLISH_STEPS = 30  # Gauss-Newton steps at most for the best pose (five or six usually converge)
 
 
 class _Failed(Exception):
@@ -146,6 +150,7 @@ class Associator:
     alternatives_ : list of ``((x, y, theta), assignment, Lambda)``, best first (``Lambda = 0``)
     status_ : one of :data:`STATUSES`; message_ : str; flags_ : list of str
     observations_ : the observations of the final fit (``landmark`` = instance id)
+    ranged_ : every box ranged to its nearest face as the class's template (``offset="none"``), gated ones too
     n_hypotheses_ : poses that survived the floor, wall and prior pruning
     """
 
@@ -208,6 +213,7 @@ class Associator:
         self.assignment_: list[str | None] = [None] * len(dets)
         self.alternatives_: list[tuple[tuple[float, float, float], list[str | None], float]] = []
         self.observations_: list[Observation] = []
+        self.ranged_: list[RangedBox] = []
         self.flags_: list[str] = []
         self.n_hypotheses_ = 0
         self.status_, self.message_ = "ok", ""
@@ -226,6 +232,8 @@ class Associator:
         require(self.gate_sigma > 0, "gate_sigma", "be positive", self.gate_sigma)
         require(self.ambiguity_ratio >= 1, "ambiguity_ratio", "be >= 1", self.ambiguity_ratio)
         require(self.ambiguity_distance > 0, "ambiguity_distance", "be positive", self.ambiguity_distance)
+        require_choice(self.loss, "loss", LOSSES)
+        require(self.f_scale > 0, "f_scale", "be positive", self.f_scale)
         require(
             isinstance(self.max_hypotheses, int) and self.max_hypotheses >= 1,
             "max_hypotheses",
@@ -261,6 +269,7 @@ class Associator:
             site if self._plain else Site(site.name, site.floor, templates, site.units, site.wall_height)
         )
         self._corners = np.array([lm.corners() for lm in site.landmarks], dtype=float).reshape(-1, 8, 3)
+        self._free = FreeFloor.from_site(site)
         self._prepared_for = site
 
     def _settings(self, offset: str | None) -> RangingSettings:
@@ -269,6 +278,7 @@ class Associator:
 
     def _fit(self, dets: list[DetectedBox], image_size: tuple[int, int] | None) -> None:
         ranged = range_boxes(dets, self.camera, self._template, self._settings("none"), image_size=image_size)
+        self.ranged_ = ranged
         rows = build_rows(
             ranged, self.site, self.camera, self._instances, self._settings("none"), self._corners
         )
@@ -277,8 +287,7 @@ class Associator:
                 f"{len(rows.starts)} usable detection(s) of {len(dets)}: two boxes with a range "
                 "and a bearing are needed to fix a pose"
             )
-        found = [self._refine(rows, h) for h in self._search(rows)]
-        ranked = self._rank([h for h in found if h is not None])
+        ranked = self._rank(self._refine_all(rows, self._search(rows)))
         if not ranked:
             raise _Failed(f"no pose hypothesis survives the gates ({self.n_hypotheses_} tried)")
         best = ranked[0]
@@ -304,7 +313,7 @@ class Associator:
         prior = prior_cost(self.prior, P, TH, self.gate_sigma)
         keep = np.isfinite(prior)
         if len(P):  # on the floor, off the walls, outside floor-standing landmarks
-            keep &= self.site.is_free(P)
+            keep &= self._free(P)
         P, TH, prior = P[keep], TH[keep], prior[keep]
         self.n_hypotheses_ = len(P)
         if not len(P):
@@ -332,28 +341,43 @@ class Associator:
 
     # --- refinement ----------------------------------------------------------------------------
 
-    def _refine(self, rows: Rows, hyp: _Hypothesis) -> _Hypothesis | None:
-        """Least squares on the assigned rows, reassigned until stable; None where the pose falls apart."""
-        x, chosen, clutter = hyp.x, hyp.chosen, self._clutter()
+    def _refine_all(self, rows: Rows, hyps: list[_Hypothesis]) -> list[_Hypothesis]:
+        """Least squares on each hypothesis' assigned rows, reassigned until stable, every hypothesis in one
+        batch (:func:`~.association_refine.gauss_newton_batch`); those whose pose falls apart are dropped."""
+        clutter, H = self._clutter(), len(hyps)
+        X = np.array([h.x for h in hyps], dtype=float).reshape(-1, 3)
+        chosen = [h.chosen for h in hyps]
+        live, todo = np.ones(H, bool), np.ones(H, bool)
+        cost_rows = np.full((H, len(rows)), np.inf)
+        Js: list[np.ndarray | None] = [None] * H
         for _ in range(MAX_ROUNDS):
-            a = linearised(rows, chosen[chosen >= 0], x, self.camera, self.site)
-            if a is None:
-                return None
-            new_x, J = self._gauss_newton(a, x)
-            cost_rows = self._costs(rows, new_x[None, :2], new_x[2:], True)[0]
-            new = assign_one(cost_rows, rows, clutter)
-            settled = np.array_equal(new, chosen) and np.abs(new_x - x).max() < SETTLED
-            x, chosen = new_x, new
-            if settled:
+            idx = np.flatnonzero(live & todo)
+            if not len(idx):
                 break
-        p = x[None, :2]
-        if (chosen >= 0).sum() < 2 or not self.site.is_free(p)[0]:
-            return None
-        prior = float(prior_cost(self.prior, p, x[2:], self.gate_sigma)[0])
-        if not math.isfinite(prior):
-            return None
-        cost = float(cost_rows[chosen[chosen >= 0]].sum()) + clutter * int((chosen < 0).sum()) + prior
-        return _Hypothesis(np.array([x[0], x[1], float(wrap_angle(x[2]))]), chosen, cost, J)
+            sels = [chosen[k][chosen[k] >= 0] for k in idx]
+            a, owner, ok = linearised_batch(rows, sels, X[idx], self.camera, self.site)
+            live[idx[~ok]] = False  # fewer than two rows project: the pose fell apart
+            owner = np.cumsum(ok)[owner] - 1  # renumbered over the ok hypotheses
+            idx = idx[ok]
+            if not len(idx):
+                break
+            fit = gauss_newton_batch(a, owner, X[idx], prior=self.prior, loss=self.loss, f_scale=self.f_scale)
+            costs = self._costs(rows, fit.X[:, :2], fit.X[:, 2], True)
+            for n, k in enumerate(idx):
+                new = assign_one(costs[n], rows, clutter)
+                todo[k] = not (np.array_equal(new, chosen[k]) and np.abs(fit.X[n] - X[k]).max() < SETTLED)
+                X[k], chosen[k], cost_rows[k], Js[k] = fit.X[n], new, costs[n], fit.J[n]
+        live &= np.array([(c >= 0).sum() >= 2 for c in chosen], dtype=bool)
+        if live.any():
+            live[live] = self._free(X[live, :2])
+        prior = prior_cost(self.prior, X[:, :2], X[:, 2], self.gate_sigma)
+        out = []
+        for k in np.flatnonzero(live & np.isfinite(prior)):
+            c = chosen[k]
+            cost = float(cost_rows[k][c[c >= 0]].sum()) + clutter * int((c < 0).sum()) + float(prior[k])
+            x = np.array([X[k, 0], X[k, 1], float(wrap_angle(X[k, 2]))])
+            out.append(_Hypothesis(x, c, cost, Js[k]))
+        return out
 
     def _rank(self, hyps: list[_Hypothesis]) -> list[_Hypothesis]:
         """Best first; a hypothesis within ``ambiguity_distance`` of a better one is that one."""
@@ -363,12 +387,26 @@ class Associator:
                 out.append(h)
         return out[: self.max_hypotheses]
 
+    def _polish(self, a: dict[str, np.ndarray], x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(x, J~)``: :meth:`_least_squares`' fit by damped Gauss-Newton run to convergence (``1e-7``
+        a step), a fraction of a millisecond where scipy's wrapper costs one and a half."""
+        fit = gauss_newton_batch(
+            a,
+            np.zeros(len(a["rows"]), int),
+            np.asarray(x0, float)[None],
+            prior=self.prior,
+            loss=self.loss,
+            f_scale=self.f_scale,
+            steps=POLISH_STEPS,
+        )
+        return fit.X[0], fit.J[0]
+
     def _least_squares(
         self, a: dict[str, np.ndarray], x0: np.ndarray, tol: float = 1e-10
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(x, J~)``: the robust pixel fit of ``(x, y, theta)`` on observation arrays ``a``, prior too
         (``tol``: scipy's ``xtol``, ``ftol``, ``gtol``; the search's rounds need less than the final fit)."""
-        model = _Model(a, 1.0, 0.005)
+        model = PixelModel(a, 1.0, 0.005)
         cache: dict[str, np.ndarray] = {}
 
         def rows(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -390,27 +428,7 @@ class Associator:
         )
         return fit.x, rows(fit.x)[1]
 
-    def _gauss_newton(
-        self, a: dict[str, np.ndarray], x0: np.ndarray, steps: int = 8
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``(x, J~)``: the fit of :meth:`_least_squares` by a few damped Gauss-Newton steps, for the search's
-        rounds (scipy's wrapper costs a millisecond a call; the best hypothesis is polished by it)."""
-        model = _Model(a, 1.0, 0.005)
-        x, lam = np.asarray(x0, float).copy(), 1e-6
-        r, J = self._stacked(model, x)
-        for _ in range(steps):
-            A = J.T @ J
-            dx = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -J.T @ r)
-            r2, J2 = self._stacked(model, x + dx)
-            if r2 @ r2 <= r @ r:
-                x, r, J, lam = x + dx, r2, J2, lam * 0.1
-                if np.abs(dx).max() < 1e-7:
-                    break
-            else:
-                lam *= 10
-        return x, J
-
-    def _stacked(self, model: _Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _stacked(self, model: PixelModel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The loss-weighted residuals and Jacobian of heights, bearings and the prior at ``x``."""
         r1, J1 = model.range_rows(x[:2])
         r2, J2 = model.bearing_rows(x[:2], x[2])
@@ -430,8 +448,8 @@ class Associator:
         chosen = {int(rows.dets[u]): int(rows.inst[r]) for u, r in enumerate(best.chosen) if r >= 0}
         x, J = best.x, best.J
         a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site)
-        if a is not None and not self._plain:  # the search's Gauss-Newton pose, polished by least_squares
-            x, J = self._least_squares(a, x)
+        if a is not None and not self._plain:  # the search's pose, polished on its final linearisation
+            x, J = self._polish(a, x)
             a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site) or a
         obs = (
             []
@@ -477,7 +495,7 @@ class Associator:
     ) -> tuple[np.ndarray, np.ndarray, list[tuple[int, Observation]]]:
         """Fit, then drop the observations beyond the gate at the fit and fit again (once)."""
         x, Jt = self._least_squares(observations_to_arrays([o for _, o in pairs]), x0)
-        e = _Model(observations_to_arrays([o for _, o in pairs]), 1.0, 0.005).gate(x[:2], x[2])
+        e = PixelModel(observations_to_arrays([o for _, o in pairs]), 1.0, 0.005).gate(x[:2], x[2])
         inl = e <= self.gate_sigma
         if not inl.all() and inl.sum() >= 2:
             pairs = [p for p, keep in zip(pairs, inl) if keep]

@@ -3,6 +3,8 @@
 Registration is argparse only; handlers import numpy, scipy, scikit-learn and OpenCV inside, and
 nothing here ever imports torch (a robot runs this with onnxruntime, numpy and OpenCV only). Lengths
 on the command line are in the site's units, like every file the commands read and write.
+``lwb localize --associate`` (:mod:`.associate_cli`) assigns boxes to instances first, for sites whose
+classes repeat; without it a box's class names its landmark, as before.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ def _param(text: str) -> tuple[str, Any]:
 
 def _add_site_solver(p: argparse.ArgumentParser) -> None:
     p.add_argument("--site", required=True, help="site file or preset name (ward, lab-room)")
-    p.add_argument("--solver", default="ransac",
+    p.add_argument("--solver",
                    help="solver name, a comma list, or 'all' (default: ransac)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
                    help="solver parameter, repeatable (given to every solver that has it), e.g. loss=huber")
@@ -79,6 +81,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-off-axis", action="store_true",
                    help="no off-axis correction, as the reference works (pinhole offsets: geometric, "
                         "reference, none; projective models the whole camera)")
+    p.add_argument("--associate", action="store_true",
+                   help="assign each box to a landmark instance and fit the pose with them (sites whose "
+                        "classes repeat need it); --param sets gate_sigma, ambiguity_ratio, "
+                        "ambiguity_distance, max_hypotheses, loss, f_scale")
+    p.add_argument("--prior", metavar="X,Y,HEADING,SIGMA",
+                   help="with --associate: the pose roughly known, site units and degrees (HEADING '-': "
+                        "unknown; a fifth value is the heading's sigma, 15 by default)")
+    p.add_argument("--json", type=Path,
+                   help="with --associate: also write per image the assignment and the ranked alternatives")
     p.set_defaults(func=_localize)
 
     p = sub.add_parser("trilaterate", help="camera poses straight from measured ranges (CSV)",
@@ -265,8 +276,13 @@ def _localize(args: argparse.Namespace) -> int:
 
     site, camera = load_site(args.site), load_camera(args.camera)
     check_mount_height(camera, site)
-    solvers = make_solvers(solver_names(args.solver), dict(args.param))
     settings = _ranging_settings(args, site)
+    if args.associate:
+        estimator = _associator(args, site, camera, settings)
+    else:
+        _refuse_association_flags(args)
+        site.require_unique_classes("lwb localize without --associate (a box's class names its landmark)")
+        solvers = make_solvers(solver_names(args.solver or "ransac"), dict(args.param))
     if args.images and args.model is None:
         raise InputError("IMAGES go with --model only", field="images", show_value=False)
     if args.detections is not None:
@@ -275,14 +291,44 @@ def _localize(args: argparse.Namespace) -> int:
         frames = frames_from_dataset(args.annotations, site)
     else:
         frames = _frames_from_model(args.model, args.images, site)
-    records, table = localize_frames(frames, camera, site, solvers, settings,
-                                     progress=not args.quiet and sys.stderr.isatty())
+    progress = not args.quiet and sys.stderr.isatty()
+    if args.associate:
+        from .associate_cli import run_associate
+
+        records, notes = run_associate(frames, estimator, site, out=args.out, ranges_out=args.ranges_out,
+                                       json_out=args.json, progress=progress)
+        if not args.quiet:
+            print(_summary(records, site))
+            print("\n".join(notes))
+        return 0
+    records, table = localize_frames(frames, camera, site, solvers, settings, progress=progress)
     if args.ranges_out:
         write_csv(args.ranges_out, table, RANGE_COLUMNS)
         if not args.quiet:
             gated = sum(bool(r["gated"]) for r in table)
             print(f"wrote {args.ranges_out} ({len(table)} boxes, {gated} gated)")
     return _solve_and_write(args, site, records)
+
+
+def _associator(args: argparse.Namespace, site: Any, camera: Any, settings: Any) -> Any:
+    """The Associator of ``--associate``, its ``--prior`` and ``--param`` values checked."""
+    from workbench.core.errors import ConfigError
+
+    from .associate_cli import make_associator, parse_prior
+
+    if args.solver is not None:
+        raise ConfigError("--associate fits the pose itself: drop --solver (--param sets the association's "
+                          "parameters)", field="solver", show_value=False)
+    prior = None if args.prior is None else parse_prior(args.prior, site.scale)
+    return make_associator(site, camera, settings, prior, dict(args.param))
+
+
+def _refuse_association_flags(args: argparse.Namespace) -> None:
+    from workbench.core.errors import ConfigError
+
+    for flag, value in (("--prior", args.prior), ("--json", args.json)):
+        if value is not None:
+            raise ConfigError(f"{flag} goes with --associate", field=flag.lstrip("-"), show_value=False)
 
 
 def _trilaterate(args: argparse.Namespace) -> int:
@@ -292,7 +338,7 @@ def _trilaterate(args: argparse.Namespace) -> int:
     from .io import read_ranges_gated
 
     site = load_site(args.site)
-    solvers = make_solvers(solver_names(args.solver), dict(args.param))
+    solvers = make_solvers(solver_names(args.solver or "ransac"), dict(args.param))
     per_image, gated = read_ranges_gated(args.ranges, site)
     records = [r for image, obs in per_image.items()
                for r in solve(image, obs, solvers, site, n_gated=gated.get(image, 0))]

@@ -35,6 +35,7 @@ NEAR = 1.0  # metres: the nearest range the bias bound believes (nearer, a landm
 REALIGN_ROUNDS = 2  # range / pose rounds of a minimal pair (the projected heights settle in two)
 #: The noise a minimal pair's pose adds, ``(relative height, radians)``: a few centimetres at a few metres
 SEARCH_SLACK = (0.05, 0.02)
+CHUNK = 512  # landmarks projected at once (see project_planes)
 
 
 def offset_spread(lm: Landmark) -> tuple[float, float]:
@@ -63,7 +64,8 @@ class Rows:
     """Every ``(detection, candidate instance)`` pair of one frame, grouped by detection.
 
     Per row: ``det`` the detection index (into the frame's detections), ``inst`` the instance index
-    (into ``site.landmarks``), ``L`` its floor position, ``corners`` its eight corners ``(R, 8, 3)``,
+    (into ``site.landmarks``), ``L`` its floor position, ``corners`` its eight corners coordinate-major,
+    ``(3, 8, R)`` (:func:`project_planes` takes them so; row ``r`` is ``corners[:, :, r].T``),
     ``normal`` its front normal and ``flat`` whether it is wall-mounted (unseen from behind); the
     measured box height ``h`` and centre column ``u`` with their noise ``sigma_h``, ``sigma_u`` (px);
     the pinhole range ``D`` (to the centre, bias halved) and its loose sigma ``sigma_D`` (m), the bearing
@@ -124,10 +126,12 @@ def build_rows(
         det=np.repeat(np.array([r.index for r in keep], dtype=int), counts),
         inst=inst,
         L=np.array([lm.position for lm in lms], dtype=float).reshape(-1, 2),
-        corners=(
-            np.array([lm.corners() for lm in lms], dtype=float).reshape(-1, 8, 3)
-            if corners is None
-            else corners[inst]
+        corners=np.ascontiguousarray(
+            (
+                np.array([lm.corners() for lm in lms], dtype=float).reshape(-1, 8, 3)
+                if corners is None
+                else corners[inst]
+            ).transpose(2, 1, 0)
         ),
         normal=np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2),
         flat=np.array([lm.mount == "wall" for lm in lms], dtype=bool),
@@ -151,19 +155,51 @@ def project_rows(
     """The amodal box of each of ``K`` landmarks from its own pose: corners ``(K, 8, 3)``, poses
     ``P (K, 2)``, ``TH (K,)`` -> box height and centre column ``(K,)`` (px), NaN where a corner is behind
     the camera. :meth:`Camera.world_to_camera` and :meth:`Camera.project` (distortion included), batched."""
+    return project_planes(camera, np.ascontiguousarray(np.asarray(corners).transpose(2, 1, 0)), P, TH)
+
+
+def project_planes(
+    camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """:func:`project_rows` of corners given coordinate-major, ``(3, 8, K)`` (:attr:`Rows.corners`): the
+    search's hot loop, written out on contiguous ``(8, K)`` arrays, where numpy's reductions over a short
+    last axis and ``x**3`` would cost more than the rest (the tests hold it to ``project_box``), and in
+    chunks of :data:`CHUNK` landmarks, whose temporaries stay in the cache and on the heap (a few
+    thousand at once made the allocator hand pages back and fault them in again, twice the time)."""
+    if len(TH) <= CHUNK:
+        return _project_chunk(camera, planes, P, TH)
+    parts = [
+        _project_chunk(camera, planes[:, :, k : k + CHUNK], P[k : k + CHUNK], TH[k : k + CHUNK])
+        for k in range(0, len(TH), CHUNK)
+    ]
+    return np.concatenate([h for h, _ in parts]), np.concatenate([u for _, u in parts])
+
+
+def _project_chunk(
+    camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """One chunk of :func:`project_planes`."""
     ct, st = np.cos(TH), np.sin(TH)
     cp, sp = math.cos(camera.pitch), math.sin(camera.pitch)
     # rows of world_to_camera: right (st, -ct, 0), down = forward x right (sp ct, sp st, -cp), forward
-    dx, dy = corners[..., 0] - P[:, :1], corners[..., 1] - P[:, 1:]
-    dz = corners[..., 2] - camera.mount_height
-    ct, st = ct[:, None], st[:, None]
+    dx, dy, dz = planes[0] - P[:, 0], planes[1] - P[:, 1], planes[2] - camera.mount_height
     along = ct * dx + st * dy
     z = cp * along + sp * dz
-    behind = (z <= 1e-6).any(1)
-    cam = np.stack([st * dx - ct * dy, sp * along - cp * dz, np.where(z > 1e-6, z, 1.0)], -1)
-    uv = camera.project(cam.reshape(-1, 3)).reshape(-1, 8, 2)
-    h = uv[..., 1].max(1) - uv[..., 1].min(1)
-    u = (uv[..., 0].max(1) + uv[..., 0].min(1)) / 2
+    behind = (z <= 1e-6).any(0)
+    depth = np.where(z > 1e-6, z, 1.0)
+    x, y = (st * dx - ct * dy) / depth, (sp * along - cp * dz) / depth
+    if camera.has_distortion:  # Camera.project's model, term for term
+        k1, k2, p1, p2, k3 = camera.distortion
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * (r2 * r2) + k3 * (r2 * r2 * r2)
+        x, y = (
+            x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
+        )
+    u = camera.fx * x + camera.cx + 0.5
+    v = camera.fy * y + camera.cy + 0.5
+    h = v.max(0) - v.min(0)
+    u = (u.max(0) + u.min(0)) / 2
     return np.where(behind, np.nan, h), np.where(behind, np.nan, u)
 
 
@@ -190,7 +226,7 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
         if n == REALIGN_ROUNDS or not len(S):
             break
         P2, TH2 = np.repeat(P, 2, 0), np.repeat(TH, 2)
-        h, u = project_rows(camera, rows.corners[flat], P2, TH2)
+        h, u = project_planes(camera, rows.corners[:, :, flat], P2, TH2)
         delta = L[flat] - P2
         d = np.hypot(*delta.T)
         centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH2)
@@ -204,27 +240,33 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
 
 
 def _align(ranges: np.ndarray, bearings: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rigid 2D alignment of camera-frame pairs ``D (cos b, sin b)`` ``(H, 2, 2)`` to map pairs ``M``."""
-    Q = np.stack([ranges * np.cos(bearings), ranges * np.sin(bearings)], -1)
-    qc, lc = Q - Q.mean(1, keepdims=True), M - M.mean(1, keepdims=True)
-    th = np.arctan2((qc[..., 0] * lc[..., 1] - qc[..., 1] * lc[..., 0]).sum(1), (qc * lc).sum((1, 2)))
+    """Rigid 2D alignment of camera-frame pairs ``D (cos b, sin b)`` ``(H, 2)`` to map pairs ``M (H, 2, 2)``:
+    for two points the rotation turns one difference onto the other and the midpoints meet."""
+    qx, qy = ranges * np.cos(bearings), ranges * np.sin(bearings)
+    dqx, dqy = qx[:, 0] - qx[:, 1], qy[:, 0] - qy[:, 1]
+    dmx, dmy = M[:, 0, 0] - M[:, 1, 0], M[:, 0, 1] - M[:, 1, 1]
+    th = np.arctan2(dqx * dmy - dqy * dmx, dqx * dmx + dqy * dmy)
     c, s = np.cos(th), np.sin(th)
-    qm = Q.mean(1)
-    P = M.mean(1) - np.column_stack([c * qm[:, 0] - s * qm[:, 1], s * qm[:, 0] + c * qm[:, 1]])
-    return P, th
+    qmx, qmy = (qx[:, 0] + qx[:, 1]) / 2, (qy[:, 0] + qy[:, 1]) / 2
+    mx, my = (M[:, 0, 0] + M[:, 1, 0]) / 2, (M[:, 0, 1] + M[:, 1, 1]) / 2
+    return np.column_stack([mx - (c * qmx - s * qmy), my - (s * qmx + c * qmy)]), th
 
 
 def candidates(rows: Rows, P: np.ndarray, TH: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
     """The ``(hypothesis, row)`` index pairs worth projecting: the cheap gates on the pinhole range and the
-    bearing (loose: the bearing slack is the instance's angular half size), and flat instances facing."""
-    delta = rows.L[None] - P[:, None]  # camera -> instance
-    d = np.hypot(delta[..., 0], delta[..., 1])
-    bhat = wrap_angle(np.arctan2(delta[..., 1], delta[..., 0]) - TH[:, None])
-    slack = np.arctan(rows.half / np.maximum(d, 0.3))
-    ok = np.abs(d - rows.D) <= gate * rows.sigma_D
-    ok &= np.abs(wrap_angle(bhat - rows.b)) <= gate * (rows.sigma_b + SEARCH_SLACK[1]) + slack
-    ok &= ~rows.flat | ((-delta * rows.normal).sum(2) > 0)
-    return np.nonzero(ok)
+    bearing (loose: the bearing slack is the instance's angular half size), and flat instances facing.
+
+    The range gate runs on every pair, the others on the pairs it passes only (most fail it)."""
+    dx, dy = rows.L[:, 0] - P[:, :1], rows.L[:, 1] - P[:, 1:]  # camera -> instance, (H, R)
+    d = np.hypot(dx, dy)
+    hi, ri = np.nonzero(np.abs(d - rows.D) <= gate * rows.sigma_D)
+    dx, dy, d = dx[hi, ri], dy[hi, ri], d[hi, ri]
+    bhat = wrap_angle(np.arctan2(dy, dx) - TH[hi])
+    slack = np.arctan(rows.half[ri] / np.maximum(d, 0.3))
+    ok = np.abs(wrap_angle(bhat - rows.b[ri])) <= gate * (rows.sigma_b[ri] + SEARCH_SLACK[1]) + slack
+    normal = rows.normal[ri]
+    ok &= ~rows.flat[ri] | (-dx * normal[:, 0] - dy * normal[:, 1] > 0)
+    return hi[ok], ri[ok]
 
 
 def row_costs(
@@ -250,7 +292,7 @@ def row_costs(
         hi, ri = hi[keep], ri[keep]
     if not len(hi):
         return cost
-    h, u = project_rows(camera, rows.corners[ri], P[hi], TH[hi])
+    h, u = project_planes(camera, rows.corners[:, :, ri], P[hi], TH[hi])
     sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
     su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
     rh, ru = (rows.h[ri] - h) / sh, (rows.u[ri] - u) / su
@@ -299,11 +341,19 @@ def linearised(
     from the centre's projection, so that at ``x`` the model's residuals are the projected ones.
     None where fewer than two rows project."""
     P, TH = np.tile(x[:2], (len(sel), 1)), np.full(len(sel), x[2])
-    ph, pu = project_rows(camera, rows.corners[sel], P, TH)
-    ok = np.isfinite(ph)
-    if ok.sum() < 2:
-        return None
-    sel, P, TH, ph, pu = sel[ok], P[ok], TH[ok], ph[ok], pu[ok]
+    a = linearised_rows(rows, sel, P, TH, camera, site)
+    return a if len(a["rows"]) >= 2 else None
+
+
+def linearised_rows(
+    rows: Rows, sel: np.ndarray, P: np.ndarray, TH: np.ndarray, camera: Camera, site: Site
+) -> dict[str, np.ndarray]:
+    """:func:`linearised` with each row ``sel[n]`` at its own pose ``P[n], TH[n]`` (many hypotheses at
+    once); rows that do not project are left out: ``"rows"`` are the kept ones, ``"kept"`` the mask over
+    ``sel``."""
+    ph, pu = project_planes(camera, rows.corners[:, :, sel], P, TH)
+    kept = np.isfinite(ph)
+    sel, P, TH, ph, pu = sel[kept], P[kept], TH[kept], ph[kept], pu[kept]
     n, fx = len(sel), camera.fx
     delta = rows.L[sel] - P
     d = np.hypot(delta[:, 0], delta[:, 1])
@@ -327,6 +377,7 @@ def linearised(
         "fH": ph * d,
         "D": d,
         "rows": sel,
+        "kept": kept,
     }
 
 
@@ -346,14 +397,19 @@ def row_observation(a: dict[str, np.ndarray], k: int, lm: Landmark) -> Observati
 
 
 def spread(P: np.ndarray, order: np.ndarray, radius: float, n: int, scan: int = 512) -> np.ndarray:
-    """Up to ``n`` poses in ``order`` (best first), each farther than ``radius`` from those kept before it."""
+    """Up to ``n`` poses in ``order`` (best first), each farther than ``radius`` from those kept before it.
+
+    Greedy, a pose at a time: keep the best left, drop every pose within ``radius`` of it (those are the
+    ones the kept pose would shadow later), repeat; so the loop runs at most ``n`` times, not once per
+    pose scanned (the true pose's many minimal pairs crowd the head of ``order``)."""
+    left = np.asarray(order[:scan], dtype=int)
     kept: list[int] = []
-    for k in order[:scan]:
-        if kept and np.min(np.hypot(*(P[kept] - P[k]).T)) < radius:
-            continue
-        kept.append(int(k))
-        if len(kept) == n:
-            break
+    while len(left) and len(kept) < n:
+        k = int(left[0])
+        kept.append(k)
+        left = left[1:]
+        d = P[left] - P[k]
+        left = left[np.hypot(d[:, 0], d[:, 1]) >= radius]
     return np.array(kept, dtype=int)
 
 

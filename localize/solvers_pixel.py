@@ -67,8 +67,14 @@ def robust(r: np.ndarray, loss: str, f: float) -> tuple[np.ndarray, np.ndarray]:
     return r * ratio, 1 / ((1 + z) * ratio)
 
 
-class _Model:
-    """Rows of a fit: box heights (pixel residuals) or ranges, and bearings (see the module docstring)."""
+class PixelModel:
+    """Rows of a fit: box heights (pixel residuals) or ranges, and bearings (see the module docstring).
+
+    Built from :func:`~.observations.observations_to_arrays`' layout, with ``sigma_u`` (px) and
+    ``sigma_bearing`` (radians) for observations without their own bearing noise. :meth:`range_rows` and
+    :meth:`bearing_rows` evaluate one pose; :meth:`stacked_rows` many at once, for the search's
+    hypotheses (:mod:`.association`).
+    """
 
     def __init__(self, a: dict[str, np.ndarray], sigma_u: float, sigma_bearing: float) -> None:
         h, rng, fH = a["h_px"], a["range"], a["fH"]
@@ -108,6 +114,10 @@ class _Model:
         self._pxb = self.b_px[sel]
         self._fxb = np.where(self._pxb, self.fx[sel], 1.0)
         self._tanb = np.tan(self._bb)
+        # every row a box height and a pixel bearing (the association search's rows): one pass serves both
+        self._pixel_pairs = bool(
+            self.has_range.all() and self.has_b.all() and self._all_h and self._pxb.all()
+        )
 
     def range_rows(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normalised residuals ``(M,)`` of the range/height rows and their Jacobian ``(M, 2)``."""
@@ -134,6 +144,54 @@ class _Model:
         dr = np.where(px, fx / np.cos(bhat) ** 2, -1.0) / self._sbb
         return r, dr[:, None] * grad
 
+    def stacked_rows(self, P: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Range rows then bearing rows (:class:`RangeBearing`'s layout) at each pose ``P (H, 2)``,
+        ``TH (H,)``: normalised residuals ``(H, M + K)`` and their Jacobian ``(H, M + K, 3)``, row ``h``
+        equal to :meth:`range_rows` and :meth:`bearing_rows` at pose ``h``."""
+        P, TH = np.asarray(P, dtype=float).reshape(-1, 2), np.asarray(TH, dtype=float).reshape(-1)
+        if self._pixel_pairs:
+            return self._pixel_pair_rows(P, TH)
+        delta = P[:, None, :] - self._Lr  # (H, M, 2)
+        d2 = delta[..., 0] ** 2 + delta[..., 1] ** 2
+        d = np.sqrt(d2)
+        if self._all_h:
+            g = self._kr / d
+            r1, dr1 = (self._mr - g) / self._sr, g / (d2 * self._sr)
+        else:
+            hr = self._hr
+            r1 = (self._mr - np.where(hr, self._kr / d, d)) / self._sr
+            dr1 = np.where(hr, self._kr / (d2 * d), -1 / d) / self._sr
+        db = P[:, None, :] - self._Lb  # (H, K, 2)
+        d2b = db[..., 0] ** 2 + db[..., 1] ** 2
+        bhat = wrap_angle(np.arctan2(-db[..., 1], -db[..., 0]) - TH[:, None])
+        px, fx = self._pxb, self._fxb
+        r2 = np.where(px, fx * (np.tan(bhat) - self._tanb), wrap_angle(self._bb - bhat)) / self._sbb
+        dr2 = np.where(px, fx / np.cos(bhat) ** 2, -1.0) / self._sbb
+        M = r1.shape[1]
+        J = np.zeros((len(P), M + r2.shape[1], 3))
+        J[:, :M, :2] = dr1[..., None] * delta
+        J[:, M:, 0] = dr2 * (-db[..., 1] / d2b)
+        J[:, M:, 1] = dr2 * (db[..., 0] / d2b)
+        J[:, M:, 2] = -dr2
+        return np.concatenate([r1, r2], axis=1), J
+
+    def _pixel_pair_rows(self, P: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`stacked_rows` where every row has a box height and a pixel bearing: the same arithmetic
+        on ``(H, N)`` arrays, the offsets to the landmarks computed once for both kinds of row."""
+        dx, dy = P[:, :1] - self._Lr[:, 0], P[:, 1:] - self._Lr[:, 1]
+        d2 = dx**2 + dy**2
+        g = self._kr / np.sqrt(d2)
+        dr1 = g / (d2 * self._sr)
+        bhat = np.arctan2(-dy, -dx) - TH[:, None]  # unwrapped: tan and cos have the period
+        fx = self._fxb
+        r2 = fx * (np.tan(bhat) - self._tanb) / self._sbb
+        dr2 = fx / np.cos(bhat) ** 2 / self._sbb
+        N = dx.shape[1]
+        J = np.zeros((len(P), 2 * N, 3))
+        J[:, :N, 0], J[:, :N, 1] = dr1 * dx, dr1 * dy
+        J[:, N:, 0], J[:, N:, 1], J[:, N:, 2] = dr2 * (-dy / d2), dr2 * (dx / d2), -dr2
+        return np.concatenate([(self._mr - g) / self._sr, r2], axis=1), J
+
     def gate(self, p: np.ndarray, theta: float | None) -> np.ndarray:
         """Per observation, the largest absolute normalised residual (height or range, bearing), in sigmas."""
         return self.gate_batch(np.asarray(p)[None], None if theta is None else np.array([theta]))[0]
@@ -152,6 +210,9 @@ class _Model:
                           np.abs(wrap_angle(self._bb - bhat))) / self._sbb
             e[:, self.has_b] = np.maximum(e[:, self.has_b], eb)
         return e
+
+
+_Model = PixelModel  # the name the solvers in this package import
 
 
 def _check_loss(loss: str, f_scale: float, backend: str) -> None:
@@ -228,7 +289,7 @@ class PixelMLE(Solver):
         _check_loss(self.loss, self.f_scale, self.backend)
 
     def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
-        model = _Model(a, 1.0, 1.0)
+        model = PixelModel(a, 1.0, 1.0)
         require_landmarks(model.has_range, a, self.min_landmarks, "a box height or a range")
         self.used_ = model.has_range
         self.flags_ += unused_flag(model.has_range, "a box height or a range")
@@ -320,7 +381,7 @@ class RangeBearing(Solver):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive. Got {getattr(self, name)!r} instead.")
 
-    def _stack(self, model: _Model, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _stack(self, model: PixelModel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r1, J1 = model.range_rows(x[:2])
         r2, J2 = model.bearing_rows(x[:2], x[2])
         J = np.zeros((len(r1) + len(r2), 3))
@@ -329,7 +390,7 @@ class RangeBearing(Solver):
         return np.concatenate([r1, r2]), J
 
     def _fit(self, obs: list[Observation], a: dict[str, np.ndarray], site: Site | None) -> None:
-        model = _Model(a, self.sigma_u, self.sigma_bearing)
+        model = PixelModel(a, self.sigma_u, self.sigma_bearing)
         both = model.has_range & model.has_b
         require_landmarks(both, a, 2, "both a range (or box height) and a bearing")
         used = model.has_range | model.has_b

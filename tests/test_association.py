@@ -204,6 +204,8 @@ def test_projected_rows_match_project_box():
         ({"max_hypotheses": 0}, "max_hypotheses"),
         ({"prior": (1.0, 2.0, 0.0)}, "prior"),
         ({"prior": (1.0, 2.0, 0.0, 0.0, 0.1)}, "prior"),
+        ({"loss": "hubr"}, r"loss must be one of .*Did you mean .huber.\?"),
+        ({"f_scale": 0.0}, "f_scale"),
     ],
 )
 def test_bad_parameters_are_refused_at_fit(params, match):
@@ -260,3 +262,118 @@ def test_timing_clinic_corridor(capsys):
             f"status {est.status_}, {right}/{len(truth)} assigned right, error "
             f"{_error(est, pose):.3f} m)"
         )
+
+
+# --- the batched refinement and the free-floor test are today's one-at-a-time answers ---------------
+
+
+def _reference_gauss_newton(a, x0, prior=None, loss="soft_l1", f_scale=3.0, steps=8):
+    """The one-hypothesis damped Gauss-Newton the batch replaced, as it was."""
+    from workbench.localize.hypotheses import with_prior
+    from workbench.localize.solvers_pixel import PixelModel, robust
+
+    model = PixelModel(a, 1.0, 0.005)
+
+    def stacked(x):
+        r1, J1 = model.range_rows(x[:2])
+        r2, J2 = model.bearing_rows(x[:2], x[2])
+        J = np.zeros((len(r1) + len(r2), 3))
+        J[: len(r1), :2], J[len(r1) :] = J1, J2
+        rt, g = robust(np.concatenate([r1, r2]), loss, f_scale)
+        return with_prior(prior, rt, g[:, None] * J, x)
+
+    x, lam = np.asarray(x0, float).copy(), 1e-6
+    r, J = stacked(x)
+    for _ in range(steps):
+        A = J.T @ J
+        dx = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -J.T @ r)
+        r2, J2 = stacked(x + dx)
+        if r2 @ r2 <= r @ r:
+            x, r, J, lam = x + dx, r2, J2, lam * 0.1
+            if np.abs(dx).max() < 1e-7:
+                break
+        else:
+            lam *= 10
+    return x, J
+
+
+def _search_rows():
+    """The clock view's rows and four of its search hypotheses (poses and assignments)."""
+    from workbench.localize.hypotheses import build_rows
+
+    site = building()
+    dets, _ = frame(site, CLOCK_VIEW, np.random.default_rng(4))
+    est = Associator(site, CAMERA)
+    est.fit(dets)
+    ranged = est.ranged_
+    rows = build_rows(ranged, site, CAMERA, est._instances, est._settings("none"), est._corners)
+    return site, rows, est._search(rows)
+
+
+def test_stacked_rows_are_range_and_bearing_rows_at_each_pose():
+    from workbench.localize.hypotheses import linearised
+
+    site, rows, hyps = _search_rows()
+    from workbench.localize.solvers_pixel import PixelModel
+
+    a = linearised(rows, hyps[0].chosen[hyps[0].chosen >= 0], hyps[0].x, CAMERA, site)
+    model = PixelModel(a, 1.0, 0.005)
+    X = np.array([[4.4, 3.1, 2.2], [4.6, 2.9, 2.4], [3.0, 3.5, 1.9]])
+    r, J = model.stacked_rows(X[:, :2], X[:, 2])
+    for x, rk, Jk in zip(X, r, J):
+        r1, J1 = model.range_rows(x[:2])
+        r2, J2 = model.bearing_rows(x[:2], x[2])
+        np.testing.assert_allclose(rk, np.concatenate([r1, r2]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(Jk[: len(r1), :2], J1, rtol=1e-12, atol=1e-12)
+        assert not Jk[: len(r1), 2].any()
+        np.testing.assert_allclose(Jk[len(r1) :], J2, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("prior", [None, (4.4, 3.1, 2.2, 1.0, 0.3), (4.4, 3.1, None, 1.0, None)])
+def test_batched_gauss_newton_matches_one_hypothesis_at_a_time(prior):
+    from workbench.localize.association_refine import gauss_newton_batch, linearised_batch
+
+    site, rows, hyps = _search_rows()
+    # the search's hypotheses, each moved off its pose so that the steps have work to do
+    X0 = np.array([h.x for h in hyps]) + np.array([0.05, -0.04, 0.02])
+    sels = [h.chosen[h.chosen >= 0] for h in hyps]
+    a, owner, ok = linearised_batch(rows, sels, X0, CAMERA, site)
+    assert ok.all() and len(hyps) >= 2
+    fit = gauss_newton_batch(a, owner, X0, prior=prior, loss="soft_l1", f_scale=3.0)
+    for k in range(len(hyps)):
+        ak = {key: v[owner == k] for key, v in a.items()}
+        x, J = _reference_gauss_newton(ak, X0[k], prior)
+        np.testing.assert_allclose(fit.X[k], x, atol=1e-9)
+        np.testing.assert_allclose(fit.J[k].T @ fit.J[k], J.T @ J, rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["building", "clinic", "ward"])
+def test_free_floor_is_site_is_free(name):
+    from workbench.localize.association_refine import FreeFloor
+
+    site = building() if name == "building" else load_site(name)
+    x0, y0, x1, y1 = site.bounds
+    pts = np.random.default_rng(1).uniform([x0 - 0.5, y0 - 0.5], [x1 + 0.5, y1 + 0.5], (4000, 2))
+    pts = np.vstack([pts, site.positions(), site.floor])  # inside footprints, and on the floor's corners
+    free = FreeFloor.from_site(site)
+    np.testing.assert_array_equal(free(pts), site.is_free(pts))
+    assert free(pts[:1]).shape == (1,)
+
+
+@pytest.mark.parametrize(
+    ("radius", "n", "scan"), [(0.5, 4, 512), (1.0, 16, 512), (0.2, 3, 10), (5.0, 8, 512)]
+)
+def test_spread_keeps_what_the_pose_by_pose_scan_kept(radius, n, scan):
+    from workbench.localize.hypotheses import spread
+
+    rng = np.random.default_rng(int(radius * 10) + n)
+    P = np.vstack([rng.normal([3.0, 2.0], 0.05, (300, 2)), rng.uniform(0, 10, (300, 2))])
+    order = rng.permutation(len(P))
+    kept: list[int] = []
+    for k in order[:scan]:
+        if kept and np.min(np.hypot(*(P[kept] - P[k]).T)) < radius:
+            continue
+        kept.append(int(k))
+        if len(kept) == n:
+            break
+    np.testing.assert_array_equal(spread(P, order, radius, n, scan), kept)
