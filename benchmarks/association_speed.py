@@ -25,8 +25,7 @@ from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site, load_site
 from workbench.localize.association import Associator
-from workbench.localize.pinhole import front_normal
-from workbench.localize.projective import project_box
+from workbench.localize.projective import whole_boxes
 
 GOAL_MS = 20.0
 N_BOXES = 8
@@ -46,16 +45,8 @@ def frame(
     site: Site, camera: Camera, pose: tuple[float, float, float], rng: np.random.Generator
 ) -> tuple[list[DetectedBox], list[str | None]]:
     """Up to :data:`N_BOXES` whole boxes seen from ``pose`` (jittered), padded with clutter; their ids."""
-    p = np.array(pose[:2])
-    seen = site.line_of_sight(p[None], site.positions())[0]
     dets, ids = [], []
-    for lm, visible in zip(site.landmarks, seen):
-        if not visible or (lm.mount == "wall" and front_normal(lm) @ (p - lm.position) <= 0):
-            continue
-        box = project_box(lm, camera, Pose(*pose))
-        w, h = camera.image_size
-        if box is None or box.height < 8 or box.x1 < 2 or box.y1 < 2 or box.x2 > w - 2 or box.y2 > h - 2:
-            continue
+    for lm, box in whole_boxes(site, camera, Pose(*pose)):
         dets.append(DetectedBox(lm.class_name, Box(*(box.to_array() + rng.normal(0.0, 0.5, 4)))))
         ids.append(lm.id)
     for c, x, hgt in CLUTTER[: max(0, N_BOXES - len(dets))]:

@@ -14,9 +14,9 @@ import numpy as np
 
 from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose
-from workbench.core.site import Landmark
+from workbench.core.site import Landmark, Site
 
-from .pinhole import face_offset
+from .pinhole import face_offset, front_normal
 
 MAX_ROUNDS = 12  # bearing/range rounds of one fit (a whole box settles in two, a cut one in a few)
 _CORNER_PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])
@@ -318,3 +318,28 @@ def clipped_extent(uv: np.ndarray, axis: int, lo: float, hi: float) -> np.ndarra
     ext[:, axis] = vals.min(), vals.max()
     ext[:, other] = max(uv[:, other].min(), lo), min(uv[:, other].max(), hi)
     return ext
+
+
+def whole_boxes(
+    site: Site, camera: Camera, pose: Pose, *, margin: float = 2.0, min_height: float = 8.0
+) -> list[tuple[Landmark, Box]]:
+    """The landmarks seen whole from ``pose`` and their projected boxes, in site order.
+
+    Seen: in line of sight past the walls, a wall-mounted sign from its front, the box at least
+    ``min_height`` pixels tall and ``margin`` pixels inside the image (none cut by the border). What
+    an ideal detector reports: the truth frames of association tests and benchmarks.
+    """
+    p = np.array([pose.x, pose.y])
+    seen = site.line_of_sight(p[None], site.positions())[0]
+    w, h = camera.image_size
+    out = []
+    for lm, visible in zip(site.landmarks, seen):
+        if not visible or (lm.mount == "wall" and front_normal(lm) @ (p - lm.position) <= 0):
+            continue
+        box = project_box(lm, camera, pose)
+        if box is None or box.height < min_height:
+            continue
+        if box.x1 < margin or box.y1 < margin or box.x2 > w - margin or box.y2 > h - margin:
+            continue
+        out.append((lm, box))
+    return out

@@ -16,8 +16,7 @@ from workbench.core.errors import ConfigError
 from workbench.core.site import load_site, save_site, site_from_mapping
 from workbench.localize.associate_cli import COLUMNS, PRIOR_SIGMA_HEADING_DEG, parse_prior
 from workbench.localize.io import POSE_COLUMNS, RANGE_COLUMNS
-from workbench.localize.pinhole import front_normal
-from workbench.localize.projective import project_box
+from workbench.localize.projective import whole_boxes
 
 CAMERA = "robot-cam"
 # in the corridor at ward-1's door, looking south through it: its sanitizer and beds, which ward-2's
@@ -31,16 +30,8 @@ RECEPTION = (2.0, 4.0, 1.2)
 
 def _boxes(site, camera, pose):
     """The whole boxes of the landmarks seen from ``pose`` (past the walls, signs from the front)."""
-    p = np.array(pose[:2])
-    seen = site.line_of_sight(p[None], site.positions())[0]
     out = []
-    for lm, visible in zip(site.landmarks, seen):
-        if not visible or (lm.mount == "wall" and front_normal(lm) @ (p - lm.position) <= 0):
-            continue
-        b = project_box(lm, camera, Pose(*pose))
-        w, h = camera.image_size
-        if b is None or b.height < 8 or b.x1 < 2 or b.y1 < 2 or b.x2 > w - 2 or b.y2 > h - 2:
-            continue
+    for lm, b in whole_boxes(site, camera, Pose(*pose)):
         out.append(
             (
                 {

@@ -20,8 +20,7 @@ pytestmark = pytest.mark.skipif(
 
 from workbench.localize.association import Associator  # noqa: E402
 from workbench.localize.hypotheses import project_rows  # noqa: E402
-from workbench.localize.pinhole import front_normal  # noqa: E402
-from workbench.localize.projective import project_box  # noqa: E402
+from workbench.localize.projective import project_box, whole_boxes  # noqa: E402
 from workbench.localize.ranging import observations_from_boxes  # noqa: E402
 from workbench.localize.solvers import Ransac  # noqa: E402
 
@@ -72,15 +71,8 @@ def frame(
 ) -> tuple[list[DetectedBox], list[str]]:
     """The whole boxes (none cut by the border, none hidden by a wall, no sign seen from behind) of the
     landmarks seen from ``pose``, their edges jittered by ``sigma_px`` with ``rng``; and their ids."""
-    p = np.array(pose[:2])
-    seen = site.line_of_sight(p[None], site.positions())[0]
     dets, ids = [], []
-    for lm, visible in zip(site.landmarks, seen):
-        if not visible or (lm.mount == "wall" and front_normal(lm) @ (p - lm.position) <= 0):
-            continue
-        box = project_box(lm, CAMERA, Pose(*pose))
-        if box is None or box.height < 8 or box.x1 < 2 or box.y1 < 2 or box.x2 > 638 or box.y2 > 478:
-            continue
+    for lm, box in whole_boxes(site, CAMERA, Pose(*pose)):
         if rng is not None:
             box = Box(*(box.to_array() + rng.normal(0.0, sigma_px, 4)))
         dets.append(DetectedBox(lm.class_name, box))
