@@ -8,6 +8,7 @@ outside OUT); each message also has a ``pytest.raises(match=...)`` unit test.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import time
 from dataclasses import replace
@@ -501,3 +502,47 @@ def test_a_box_that_puts_corners_behind_the_camera_is_gated_not_a_traceback(tmp_
     assert r.code == 0, r.err
     rows = list(csv.DictReader(poses.open()))
     assert len(rows) == 3 and all(row["status"] for row in rows)
+
+
+# ---- photos the renderer reads: a site's appearance: and lwb synth --backgrounds (issue 15) -------------
+
+
+def _hostile_photo(case: str, folder: Path, huge_png) -> Path:
+    """A file named like a photo that is not one a reader may decode."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / ("front.png" if case == "huge-png" else "front.jpg")
+    if case == "fifo":
+        os.mkfifo(path)
+    elif case == "huge-png":
+        huge_png(path)
+    elif case == "text-as-jpg":
+        path.write_text("not an image\n", encoding="utf-8")
+    elif case == "link-to-text":
+        target = write(folder / "notes.txt", "not an image\n")
+        path.symlink_to(target)
+    return path
+
+
+PHOTO_CASES = ("fifo", "huge-png", "text-as-jpg", "link-to-text")
+
+
+@pytest.mark.parametrize("case", PHOTO_CASES)
+def test_a_hostile_appearance_photo_is_refused_naming_the_field(case, tmp_path, huge_png, guarded):
+    photo = _hostile_photo(case, tmp_path / "photos", huge_png)
+    body = SITE_BODY.replace(
+        "height: 1.8}", f"height: 1.8, appearance: {{front: photos/{photo.name}}}}}"
+    )
+    site = site_file(tmp_path, "name: lab", body)
+    out = tmp_path / "out"
+    argv = ["synth", site, "robot-cam", out, "--images", "2", "--no-progress"]
+    guarded(argv, inputs=[site], outputs=[out]).expect_error(2, str(site), "landmarks[0].appearance.front")
+
+
+@pytest.mark.parametrize("case", PHOTO_CASES)
+def test_a_backgrounds_folder_of_hostile_files_is_refused(case, tmp_path, huge_png, guarded):
+    folder = tmp_path / "backgrounds"
+    _hostile_photo(case, folder, huge_png)
+    out = tmp_path / "out"
+    argv = ["synth", "ward", "robot-cam", out, "--images", "2", "--no-progress", "--backgrounds", folder]
+    # one line naming the folder (no photo in it) or the photo that is a decompression bomb
+    guarded(argv, inputs=[folder], outputs=[out]).expect_error(2, str(folder))

@@ -26,7 +26,7 @@ from typing import Any
 
 from workbench.core.config import check_keys
 from workbench.core.errors import InputError
-from workbench.core.images import check_is_image, check_regular_file
+from workbench.core.images import check_image_size, check_is_image, check_regular_file, header_size
 
 APPEARANCE_FACES = ("front", "back", "left", "right", "top")
 
@@ -62,6 +62,7 @@ def _photo_path(raw: Any, base_dir: Path, file: str | None, field: str) -> Path:
     try:
         check_regular_file(path, what="photo")
         check_is_image(path)
+        check_image_size(path, *header_size(path))  # a decompression bomb is refused here, named by field
     except InputError as exc:  # re-raised naming the site file and the field, with the path tried
         raise InputError(f"{exc.reason} ({path})", file=file, field=field, value=raw) from None
     return path
