@@ -17,18 +17,14 @@ import cv2
 import numpy as np
 
 from workbench.core.appearance import Appearance
+from workbench.core.detection.letterbox import read_rgb
 from workbench.core.errors import InputError
-from workbench.core.images import check_is_image, check_regular_file, read_bgr
+from workbench.core.images import check_is_image, check_regular_file
 
 from .textures import LANDMARK_PX_PER_M, add_grain, face_sizes, texture_rng, texture_size
 
 MAX_BACKGROUNDS = 64  # photos read from a backgrounds folder (by name); more only costs memory
 MAX_BACKGROUND_SIDE = 1024  # texels: a wall is drawn at ROOM_PX_PER_M, finer detail is never seen
-
-
-def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
-    """An image file as RGB ``uint8``, through :func:`workbench.core.images.read_bgr`'s checks."""
-    return cv2.cvtColor(read_bgr(path), cv2.COLOR_BGR2RGB)
 
 
 def _fit(img: np.ndarray, w: int, h: int) -> np.ndarray:
@@ -59,7 +55,7 @@ def photo_textures(
     """
     sizes = face_sizes(width, depth, height)
     px = {face: texture_size(*m, LANDMARK_PX_PER_M) for face, m in sizes.items()}
-    photos = {face: read_rgb(path) for face, path in appearance.photos().items()}
+    photos = {face: read_rgb(str(path)) for face, path in appearance.photos().items()}
     front = photos["front"]
     out = {face: _fit(img, *px[face]) for face, img in photos.items()}
     median = np.median(front.reshape(-1, 3), axis=0).astype(np.float32)
@@ -146,7 +142,7 @@ def load_backgrounds(folder: str | os.PathLike[str]) -> tuple[np.ndarray, ...]:
         )
     out = []
     for image in images[:MAX_BACKGROUNDS]:
-        rgb = read_rgb(image)
+        rgb = read_rgb(str(image))
         scale = MAX_BACKGROUND_SIDE / max(rgb.shape[:2])
         if scale < 1:
             size = (max(1, round(rgb.shape[1] * scale)), max(1, round(rgb.shape[0] * scale)))
