@@ -44,7 +44,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, linear_sum_assignment
 
 from workbench.core.camera import Camera
 from workbench.core.config import require, require_choice
@@ -77,6 +77,7 @@ LOSSES = ("linear", "soft_l1", "huber", "cauchy")  # robust()'s, as the pixel so
 SEARCH_SPREAD = 0.5  # of ambiguity_distance: how far apart the poses sent to the line-of-sight test are
 MAX_ROUNDS = 4  # assign / refine rounds per hypothesis (two usually settle it)
 SETTLED = 1e-3  # metres and radians: a refit that moves less has converged (the last one polishes)
+CUT_MATCH_IOU = 0.5  # a cut box and an instance's projection cut to the image: the least IoU to name it
 POLISH_STEPS = 30  # Gauss-Newton steps at most for the best pose (five or six usually converge)
 
 
@@ -295,6 +296,7 @@ class Associator:
             (self._pose(h.x), self._ids(rows, h.chosen, len(dets)), -(h.cost - best.cost) / 2) for h in ranked
         ]
         self._final(dets, rows, best, image_size)
+        self._assign_cut(dets)
         self._set_status()
 
     # --- search --------------------------------------------------------------------------------
@@ -489,6 +491,41 @@ class Associator:
         lost = len(chosen) - len(kept)
         if lost:
             self.flags_.append(f"final fit dropped {lost} assigned detection(s) as outliers")
+
+    def _assign_cut(self, dets: list[DetectedBox]) -> None:
+        """Name the instances of the boxes the fit could not range (cut by the image border), from the
+        fitted pose: each is matched one-to-one, by IoU at least :data:`CUT_MATCH_IOU`, to the box an
+        unassigned instance of its class in the line of sight projects to, cut to the image as the box
+        is. The pose keeps its fit: a cut box's height says nothing of its range."""
+        from workbench.core.boxes import box_iou
+        from workbench.core.camera import Pose
+
+        from .projective import project_box
+
+        cut = [r.index for r in self.ranged_ if not r.ok and (r.gate or "").startswith("truncated")]
+        if not cut:
+            return
+        pose = Pose(*self.pose_)
+        taken = set(self.assignment_)
+        n = 0
+        for cls in dict.fromkeys(dets[j].class_name for j in cut):
+            mine = [j for j in cut if dets[j].class_name == cls]
+            lms = [lm for lm in self.site.instances(cls) if lm.id not in taken]
+            seen = self.site.line_of_sight(self.position_[None], np.array([lm.position for lm in lms]))[0]
+            proj = [project_box(lm, self.camera, pose) if ok else None for lm, ok in zip(lms, seen)]
+            keep = [k for k, b in enumerate(proj) if b is not None]
+            if not keep:
+                continue
+            iou = box_iou(
+                np.array([dets[j].box.to_array() for j in mine]), np.array([proj[k].to_array() for k in keep])
+            )
+            for r, c in zip(*linear_sum_assignment(-iou)):
+                if iou[r, c] >= CUT_MATCH_IOU:
+                    self.assignment_[mine[r]] = lms[keep[c]].id
+                    n += 1
+        if n:
+            self.flags_.append(f"{n} cut box(es) assigned from the fitted pose (not used in its fit)")
+            self.alternatives_[0] = (self.alternatives_[0][0], list(self.assignment_), 0.0)
 
     def _refit(
         self, pairs: list[tuple[int, Observation]], x0: np.ndarray

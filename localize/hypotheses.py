@@ -67,11 +67,11 @@ class Rows:
     (into ``site.landmarks``), ``L`` its floor position, ``corners`` its eight corners coordinate-major,
     ``(3, 8, R)`` (:func:`project_planes` takes them so; row ``r`` is ``corners[:, :, r].T``),
     ``normal`` its front normal and ``flat`` whether it is wall-mounted (unseen from behind); the
-    measured box height ``h`` and centre column ``u`` with their noise ``sigma_h``, ``sigma_u`` (px);
-    the pinhole range ``D`` (to the centre, bias halved) and its loose sigma ``sigma_D`` (m), the bearing
-    ``b`` and ``sigma_b`` (radians) and the angular half size ``half`` (m, the footprint's half diagonal),
-    which only the minimal pairs and the cheap gates use. ``starts`` is the first row of each usable
-    detection, ``dets`` those detections.
+    measured box height ``h``, centre column ``u`` and width ``w`` with their noise ``sigma_h``,
+    ``sigma_u`` (px); the pinhole range ``D`` (to the centre, bias halved) and its loose sigma
+    ``sigma_D`` (m), the bearing ``b`` and ``sigma_b`` (radians) and the angular half size ``half`` (m,
+    the footprint's half diagonal), which only the minimal pairs and the cheap gates use. ``starts`` is
+    the first row of each usable detection, ``dets`` those detections.
     """
 
     det: np.ndarray
@@ -82,6 +82,7 @@ class Rows:
     flat: np.ndarray
     h: np.ndarray
     u: np.ndarray
+    w: np.ndarray
     sigma_h: np.ndarray
     sigma_u: np.ndarray
     D: np.ndarray
@@ -109,7 +110,7 @@ def build_rows(
     already known. Gated boxes and unknown classes give no rows."""
     keep = [r for r in ranged if r.ok and len(instances.get(r.class_name, ())) > 0]
     counts = np.array([len(instances[r.class_name]) for r in keep], dtype=int)
-    per_det = np.zeros((len(keep), 8))
+    per_det = np.zeros((len(keep), 9))
     for n, r in enumerate(keep):
         lm = site.landmarks[instances[r.class_name][0]]  # the class's size: every instance has it
         mid, half = offset_spread(lm)
@@ -117,7 +118,9 @@ def build_rows(
         D = r.range * (1 + bias / 2) + mid
         sigma_D = math.sqrt(r.sigma_range**2 + half**2 + (r.range * bias / 2) ** 2)
         sigma_h, sigma_u = box_noise(r.box, settings)
-        per_det[n] = (r.box.height, r.box.center[0], sigma_h, sigma_u, D, sigma_D, r.bearing, r.sigma_bearing)
+        box = r.box
+        per_det[n] = (box.height, box.center[0], sigma_h, sigma_u, D, sigma_D, r.bearing, r.sigma_bearing,
+                      box.width)
     rep = np.repeat(per_det, counts, axis=0)
     inst = np.concatenate([instances[r.class_name] for r in keep]).astype(int) if keep else np.zeros(0, int)
     lms = [site.landmarks[i] for i in inst]
@@ -137,6 +140,7 @@ def build_rows(
         flat=np.array([lm.mount == "wall" for lm in lms], dtype=bool),
         h=rep[:, 0],
         u=rep[:, 1],
+        w=rep[:, 8],
         sigma_h=rep[:, 2],
         sigma_u=rep[:, 3],
         D=rep[:, 4],
@@ -153,8 +157,9 @@ def project_rows(
     camera: Camera, corners: np.ndarray, P: np.ndarray, TH: np.ndarray
 ) -> tuple[np.ndarray, ...]:
     """The amodal box of each of ``K`` landmarks from its own pose: corners ``(K, 8, 3)``, poses
-    ``P (K, 2)``, ``TH (K,)`` -> box height and centre column ``(K,)`` (px), NaN where a corner is behind
-    the camera. :meth:`Camera.world_to_camera` and :meth:`Camera.project` (distortion included), batched."""
+    ``P (K, 2)``, ``TH (K,)`` -> box height, centre column and width ``(K,)`` (px), NaN where a corner is
+    behind the camera. :meth:`Camera.world_to_camera` and :meth:`Camera.project` (distortion included),
+    batched."""
     return project_planes(camera, np.ascontiguousarray(np.asarray(corners).transpose(2, 1, 0)), P, TH)
 
 
@@ -172,7 +177,7 @@ def project_planes(
         _project_chunk(camera, planes[:, :, k : k + CHUNK], P[k : k + CHUNK], TH[k : k + CHUNK])
         for k in range(0, len(TH), CHUNK)
     ]
-    return np.concatenate([h for h, _ in parts]), np.concatenate([u for _, u in parts])
+    return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
 
 
 def _project_chunk(
@@ -199,8 +204,19 @@ def _project_chunk(
     u = camera.fx * x + camera.cx + 0.5
     v = camera.fy * y + camera.cy + 0.5
     h = v.max(0) - v.min(0)
-    u = (u.max(0) + u.min(0)) / 2
-    return np.where(behind, np.nan, h), np.where(behind, np.nan, u)
+    lo, hi = u.min(0), u.max(0)
+    return tuple(np.where(behind, np.nan, a) for a in (h, (hi + lo) / 2, hi - lo))
+
+
+def visible_centre(u: np.ndarray, w: np.ndarray, u_hat: np.ndarray, w_hat: np.ndarray) -> np.ndarray:
+    """The centre column a box of width ``w`` should have where the instance projects to ``u_hat`` wide
+    ``w_hat``: the projection's own centre, or, for a box narrower than the projection (the rest hidden
+    by a person, another landmark, a door jamb), the nearest centre that keeps the box inside it. A
+    hidden part moves the box's centre by up to half of it; read as the bearing's error it pulled the
+    pose and pushed the other boxes out of their gates. A box as wide as its projection gets the
+    projection's centre, as before."""
+    room = np.maximum(w_hat - w, 0.0) / 2
+    return np.clip(u, u_hat - room, u_hat + room)
 
 
 def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -226,7 +242,7 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
         if n == REALIGN_ROUNDS or not len(S):
             break
         P2, TH2 = np.repeat(P, 2, 0), np.repeat(TH, 2)
-        h, u = project_planes(camera, rows.corners[:, :, flat], P2, TH2)
+        h, u, _ = project_planes(camera, rows.corners[:, :, flat], P2, TH2)
         delta = L[flat] - P2
         d = np.hypot(*delta.T)
         centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH2)
@@ -292,7 +308,8 @@ def row_costs(
         hi, ri = hi[keep], ri[keep]
     if not len(hi):
         return cost
-    h, u = project_planes(camera, rows.corners[:, :, ri], P[hi], TH[hi])
+    h, u, w = project_planes(camera, rows.corners[:, :, ri], P[hi], TH[hi])
+    u = visible_centre(rows.u[ri], rows.w[ri], u, w)
     sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
     su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
     rh, ru = (rows.h[ri] - h) / sh, (rows.u[ri] - u) / su
@@ -351,9 +368,10 @@ def linearised_rows(
     """:func:`linearised` with each row ``sel[n]`` at its own pose ``P[n], TH[n]`` (many hypotheses at
     once); rows that do not project are left out: ``"rows"`` are the kept ones, ``"kept"`` the mask over
     ``sel``."""
-    ph, pu = project_planes(camera, rows.corners[:, :, sel], P, TH)
+    ph, pu, pw = project_planes(camera, rows.corners[:, :, sel], P, TH)
     kept = np.isfinite(ph)
-    sel, P, TH, ph, pu = sel[kept], P[kept], TH[kept], ph[kept], pu[kept]
+    sel, P, TH, ph, pw = sel[kept], P[kept], TH[kept], ph[kept], pw[kept]
+    pu = visible_centre(rows.u[sel], rows.w[sel], pu[kept], pw)
     n, fx = len(sel), camera.fx
     delta = rows.L[sel] - P
     d = np.hypot(delta[:, 0], delta[:, 1])

@@ -179,7 +179,7 @@ def test_projected_rows_match_project_box():
     site = building()
     lms = site.landmarks[:5]
     poses = np.array([[3.0, 2.6, 1.5], [4.5, 3.0, 2.3], [2.0, 3.0, 1.2], [3.5, 3.5, 1.8], [1.0, 3.0, 1.0]])
-    h, u = project_rows(CAMERA, np.array([lm.corners() for lm in lms]), poses[:, :2], poses[:, 2])
+    h, u, _ = project_rows(CAMERA, np.array([lm.corners() for lm in lms]), poses[:, :2], poses[:, 2])
     for lm, (x, y, th), hk, uk in zip(lms, poses, h, u):
         box = project_box(lm, CAMERA, Pose(x, y, th), clip=False)
         assert box is not None

@@ -114,33 +114,35 @@ class PoseRuns:
         pd.DataFrame
     )  # image, key, source, solver, x, y, heading, status, message, n_used, crlb_bound, ...
     ranges: pd.DataFrame  # image, key, source, landmark, h_px, range, sigma, bearing, gated, true_range, ...
+    # on a site whose classes repeat: each frame's association_analysis.Association, for the figures
+    associations: tuple = ()
 
 
 def _record_rows(records: Sequence[Any], source: str) -> list[dict[str, Any]]:
-    rows = []
-    for r in records:
-        rows.append(
-            {
-                "image": r.image,
-                "key": image_key(r.image),
-                "source": source,
-                "solver": r.solver,
-                "x": r.x,
-                "y": r.y,
-                "heading": math.nan if r.heading is None else r.heading,
-                "status": r.status,
-                "message": r.message,
-                "n_detections": r.n_detections,
-                "n_used": r.n_used,
-                "n_gated": r.n_gated,
-                "crlb_bound": r.crlb_bound,
-                "cov_xx": float(r.covariance[0, 0]),
-                "cov_xy": float(r.covariance[0, 1]),
-                "cov_yy": float(r.covariance[1, 1]),
-                "flags": ";".join(r.flags),
-            }
-        )
-    return rows
+    return [record_row(r, source) for r in records]
+
+
+def record_row(r: Any, source: str) -> dict[str, Any]:
+    """One pose record (``localize.io.PoseRecord``) as a row of the pose table."""
+    return {
+        "image": r.image,
+        "key": image_key(r.image),
+        "source": source,
+        "solver": r.solver,
+        "x": r.x,
+        "y": r.y,
+        "heading": math.nan if r.heading is None else r.heading,
+        "status": r.status,
+        "message": r.message,
+        "n_detections": r.n_detections,
+        "n_used": r.n_used,
+        "n_gated": r.n_gated,
+        "crlb_bound": r.crlb_bound,
+        "cov_xx": float(r.covariance[0, 0]),
+        "cov_xy": float(r.covariance[0, 1]),
+        "cov_yy": float(r.covariance[1, 1]),
+        "flags": ";".join(r.flags),
+    }
 
 
 def run_solvers(

@@ -23,7 +23,7 @@ from workbench.app.demo_checks import (
     looks_table,
     training_run,
 )
-from workbench.app.pipeline import ReportResult, ReportSettings, measure, run_report
+from workbench.app.pipeline import ReportResult, ReportSettings, for_site, measure, run_report
 from workbench.app.report_sections import ReportContext, ReportExtras
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
@@ -126,10 +126,13 @@ class DemoSettings:
     @property
     def expectations(self) -> Expectations:
         """What the run is expected to reach: the README's goals for the default run (median position
-        error <= 10 cm, >= 95 % localized); a quick run, a first look, has an epoch floor only."""
+        error <= 10 cm, >= 95 % localized; on a site whose classes repeat, issue 16's median <= 15 cm over
+        the localized frames); a quick run, a first look, has an epoch floor only."""
         floor = self.min_epochs or (2 if self.quick else 8)
         if self.quick:
             return Expectations(min_epochs=floor)
+        if not load_site(self.site).unique_classes:  # issue 16's goal; many clinic views see one landmark
+            return Expectations(min_epochs=floor, max_position_error=0.15)
         return Expectations(min_epochs=floor, max_position_error=0.10, min_localized=0.95)
 
 
@@ -164,7 +167,7 @@ def run_demo(s: DemoSettings) -> ReportResult:
     site, camera = load_site(s.site), load_camera(s.camera)
     n_train, n_eval, minutes = s.sizes
     look = s.held_out_look
-    st = _Stages(9 if look else 8)
+    st = _Stages((9 if look else 8) - (0 if site.unique_classes else 1))  # no calibration on a clinic
     also = f" (also in the held-out look {look!r})" if look else ""
     st.next(
         f"render site {site.name!r}: {n_train} train/val images, {n_eval} evaluation poses{also}, calibration"
@@ -180,9 +183,11 @@ def run_demo(s: DemoSettings) -> ReportResult:
 
     detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
     _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out / "detections")
-    noise = _box_noise(detector, data_yaml)
-    st.next("calibrate ranging from the calibration captures")
-    camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
+    noise = fit_detector_noise(detector, data_yaml)
+    camera_file: Path | str = s.camera
+    if calib is not None:
+        st.next("calibrate ranging from the calibration captures")
+        camera_file = _calibrate(calib.dataset_paths["voc"], calib.calibration_csv, site, camera, out)
     settings = ReportSettings(
         model=onnx_path,
         annotations=evalset.dataset_paths["voc"],
@@ -192,6 +197,7 @@ def run_demo(s: DemoSettings) -> ReportResult:
         out=out / "report",
         **noise,
     )
+    settings, _ = for_site(settings, site)  # a clinic's poses come from data association
     columns: dict[str, dict[str, float]] = {}
     if held_out is not None:
         st.next(
@@ -200,6 +206,8 @@ def run_demo(s: DemoSettings) -> ReportResult:
         columns[f"held-out look ({look})"] = _measure_held_out(detector, held_out, settings, out)
     st.next(
         "localize every evaluation image with every solver, from detector boxes, truth boxes and true ranges"
+        if site.unique_classes
+        else "associate and localize every evaluation image, from detector boxes and truth boxes"
     )
     extras = _Extras(run, s.expectations, columns)
     result = run_report(
@@ -244,8 +252,8 @@ def print_demo_summary(extras: ReportExtras) -> None:
 def _render(
     site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_eval: int, look: str | None
 ) -> tuple[Any, ...]:
-    """The training set (a sixth for validation), the evaluation poses and the calibration captures,
-    and the evaluation poses in the held-out ``look`` (None without one).
+    """The training set (a sixth for validation), the evaluation poses and the calibration captures (None
+    on a site whose classes repeat), and the evaluation poses in the held-out ``look`` (None without one).
 
     The evaluation poses are rendered with another seed: poses the detector was not trained on.
     """
@@ -260,7 +268,10 @@ def _render(
         held_out = render_dataset(
             site, camera, out / "eval_held_out", overwrite=True, look=look, **evaluation
         )
-    calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
+    calib = None
+    # the reference works' per-landmark focal calibration names a landmark by its class
+    if site.unique_classes:
+        calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
     return data, evalset, calib, held_out
 
 
@@ -317,7 +328,8 @@ def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> tuple
         imgsz=s.imgsz,
         epochs=200,
         time_limit=minutes,
-        decode="unique",
+        # one box a class where a class is one landmark; a clinic shows several beds at once
+        decode="unique" if load_site(s.site).unique_classes else "nms",
         seed=s.seed,
         plots=True,
         warn_below_epochs=s.expectations.min_epochs,  # train() says it at once, and why
@@ -351,7 +363,7 @@ def _detect_eval(detector: Any, voc: Path, out: Path) -> tuple[Any, list, tuple[
     return ds, [by_name[Path(im.path).name] for im in ds.images], tuple(detector.classes)
 
 
-def _box_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
+def fit_detector_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
     """The detector's box noise model, fitted on the validation split (never on the evaluation poses)."""
 
     val = load_dataset(data_yaml, classes=list(detector.classes)).subset("val")

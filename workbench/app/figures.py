@@ -149,13 +149,23 @@ def error_cdfs(records: pd.DataFrame, solvers: Sequence[str]) -> Any:
     return fig
 
 
-def _draw_site(ax: Any, site: Site, s: float) -> None:
+def draw_site(ax: Any, site: Site, s: float, *, labels: bool = True) -> None:
+    """The floor outline, the walls with their door openings, room names and the landmarks' footprints
+    (named by class when ``labels``) on ``ax``, in site units (``s`` metres a unit)."""
+    from workbench.core.walls import solid_segments
+
     floor = np.vstack([site.floor, site.floor[:1]]) / s
     ax.plot(floor[:, 0], floor[:, 1], "k-", lw=1.5)
+    for a, b in solid_segments(site.walls) / s if site.walls else ():
+        ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="0.35", lw=1.6)
+    for room in site.rooms:
+        c = np.asarray(room.polygon, dtype=float).mean(0) / s
+        ax.text(c[0], c[1], room.name, fontsize=6, color="0.45", ha="center", va="center", style="italic")
     for lm in site.landmarks:
         fp = np.vstack([lm.footprint(), lm.footprint()[:1]]) / s
         ax.fill(fp[:, 0], fp[:, 1], color="tab:gray", alpha=0.5)
-        ax.text(lm.x / s, lm.y / s, lm.class_name, fontsize=6, ha="center", va="center")
+        if labels:
+            ax.text(lm.x / s, lm.y / s, lm.class_name, fontsize=6, ha="center", va="center")
     ax.set_aspect("equal")
 
 
@@ -175,7 +185,7 @@ def site_map(
 
     s = site.scale
     fig, ax = subplots(figsize=(7.5, 5))
-    _draw_site(ax, site, s)
+    draw_site(ax, site, s)
     if region is not None and getattr(region, "cells", None) is not None and len(region.cells):
         c = np.asarray(region.cells) / s
         ax.scatter(c[:, 0], c[:, 1], s=1, c="tab:orange", alpha=0.3, label="region", marker="s")
@@ -239,7 +249,7 @@ def error_heatmap(site: Site, records: pd.DataFrame, *, cell: float = 0.5, title
     fig, ax = subplots(figsize=(6, 5))
     im = ax.imshow(grid, origin="lower", extent=(x0 / s, x1 / s, y0 / s, y1 / s), cmap="viridis")
     fig.colorbar(im, ax=ax, label=f"median position error ({site.units})")
-    _draw_site(ax, site, s)
+    draw_site(ax, site, s)
     ax.set_title(title, fontsize=9)
     return fig
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from workbench.app import analysis
+from workbench.app.association_analysis import run_association
 from workbench.app.report_sections import ReportContext, ReportExtras, write_report
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
@@ -36,6 +37,7 @@ from workbench.core.io_utils import (
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.export.loader import load_detector
+from workbench.localize.associate_cli import SOLVER as ASSOCIATE
 from workbench.localize.batch import solver_names
 from workbench.localize.ranging import RangingSettings
 
@@ -161,8 +163,7 @@ def run_report(
     caller makes of the measurements (the demo's warnings and held-out look) to the page.
     """
     site, camera = load_site(s.site), load_camera(s.camera)
-    names = _solvers(s.solvers)
-    require_choice(s.primary, "primary", names)
+    s, names = for_site(s, site)
     _require_boxes(s, detections, model_classes)
     check_output_folder(s.out, overwrite=True)  # before the long work: OUT holds only an earlier report
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
@@ -191,11 +192,31 @@ def measure(
     comparison, which reads the truth alone, is left out (an empty ``ranging``). ``s.out`` is not
     touched."""
     site, camera = load_site(s.site), load_camera(s.camera)
-    names = _solvers(s.solvers)
-    require_choice(s.primary, "primary", names)
+    s, names = for_site(s, site)
     _require_boxes(s, detections, model_classes)
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
     return _measure(s, site, camera, ds, detections, names, sources=sources, ranging_models=False)
+
+
+def for_site(s: ReportSettings, site: Site) -> tuple[ReportSettings, list[str]]:
+    """The settings and solver names for ``site``. Where its classes repeat, a box's class does not name
+    its landmark: the one estimator is data association (``associate``), the headline's too; a solver
+    list or primary naming others is refused in one line."""
+    if site.unique_classes:
+        names = _solvers(s.solvers)
+        require_choice(s.primary, "primary", names)
+        return s, names
+    defaults = ReportSettings.__dataclass_fields__
+    for name in ("solvers", "primary"):
+        value = getattr(s, name)
+        if value not in (defaults[name].default, ASSOCIATE):
+            raise InputError(
+                f"site {site.name!r} repeats landmark classes, so its poses come from data association "
+                f"alone: {name} must be {ASSOCIATE!r}",
+                field=name,
+                value=value,
+            )
+    return replace(s, solvers=ASSOCIATE, primary=ASSOCIATE), [ASSOCIATE]
 
 
 def _require_boxes(
@@ -261,23 +282,30 @@ def _measure(
         )
     metrics = evaluate_detections(ds, detections, conf=s.conf)
     ranging = detector_ranging(s)
-    runs = analysis.run_solvers(
-        ds,
-        detections,
-        truth,
-        site,
-        camera,
-        names,
-        detector_ranging=ranging,
-        progress=s.progress,
-        sources=sources,
-    )
-    # the success rate counts images that see enough whole landmarks: a cut one is ranged only by the
-    # projective model, from the part in view (localized_all counts every image)
-    visible = {
-        analysis.image_key(im.path): len({o.class_name for o in im.objects if not o.truncated})
-        for im in ds.images
-    }
+    if site.unique_classes:
+        runs = analysis.run_solvers(
+            ds,
+            detections,
+            truth,
+            site,
+            camera,
+            names,
+            detector_ranging=ranging,
+            progress=s.progress,
+            sources=sources,
+        )
+        # the success rate counts images that see enough whole landmarks: a cut one is ranged only by
+        # the projective model, from the part in view (localized_all counts every image)
+        visible = {
+            analysis.image_key(im.path): len({o.class_name for o in im.objects if not o.truncated})
+            for im in ds.images
+        }
+    else:  # the instances each image's truth boxes show count as what it sees
+        runs, visible = run_association(
+            ds, detections, truth, site, camera,
+            detector_ranging=ranging, sources=sources, progress=s.progress,
+        )
+        ranging_models = False  # the ranging models' comparison names landmarks by class
     return ReportContext(
         settings=s,
         site=site,
@@ -324,14 +352,16 @@ def detect(model: Path, dataset: Dataset, *, progress: bool) -> tuple[list[Detec
 def detector_ranging(s: ReportSettings) -> RangingSettings:
     """Ranging settings for the detector's boxes: the gating defaults plus its noise model."""
 
-    return RangingSettings(
-        unknown_classes="gate",
-        sigma_h=s.sigma_h,
-        sigma_h_rel=s.sigma_h_rel,
-        sigma_u=s.sigma_u,
-        sigma_u_rel=s.sigma_u_rel,
-        border_margin=s.border_margin,
-    )
+    noise = {k: getattr(s, k) for k in ("sigma_h", "sigma_h_rel", "sigma_u", "sigma_u_rel")}
+    return noise_ranging(noise, border_margin=s.border_margin)
+
+
+def noise_ranging(noise: dict[str, float], *, border_margin: float | None = None) -> RangingSettings:
+    """Ranging settings for boxes of a fitted noise model (``analysis.fit_box_noise``'s keys), a box
+    within ``border_margin`` px of the border counted as cut (None: :class:`ReportSettings`' default)."""
+    if border_margin is None:
+        border_margin = ReportSettings.__dataclass_fields__["border_margin"].default
+    return RangingSettings(unknown_classes="gate", border_margin=border_margin, **noise)
 
 
 def _solvers(spec: str) -> list[str]:

@@ -19,6 +19,7 @@ import pandas as pd
 
 from workbench.app import analysis, figures
 from workbench.app.report import Report
+from workbench.app.report_association import association_section
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
@@ -235,7 +236,7 @@ def _pose(rep: Report, ctx: ReportContext) -> None:
         f"sigma = hypot({s.sigma_u:g} px, {s.sigma_u_rel * 100:.2f} % of w); truth boxes with 1 px.",
     )
     lengths = ("mean", "median", "p90", "max", "crlb_median")
-    rep.table(sec, "pose_summary", _in_units(ctx.summary, lengths, ctx.site))
+    rep.table(sec, "pose_summary", in_units(ctx.summary, lengths, ctx.site))
     rep.figure(sec, "error_cdfs", figures.error_cdfs(records, solvers), "Position-error CDFs per source")
 
 
@@ -247,12 +248,13 @@ def _error_budget(rep: Report, ctx: ReportContext) -> None:
         "with ranges from truth boxes (ranging model) and from detector boxes (detector).",
     )
     budget = analysis.error_budget(ctx.summary)
-    rep.table(sec, "error_budget", _in_units(budget, [c for c in budget.columns if c != "solver"], ctx.site))
+    rep.table(sec, "error_budget", in_units(budget, [c for c in budget.columns if c != "solver"], ctx.site))
 
 
 def _site_maps(rep: Report, ctx: ReportContext) -> None:
     sec = rep.section("6. Site maps")
-    if ctx.settings.sample_maps:
+    # on a site whose classes repeat, the data-association section draws its frames' alternatives instead
+    if ctx.settings.sample_maps and ctx.site.unique_classes:
         by_image = {f.image: f for f in analysis.frames(ctx.dataset, ctx.detections)}
         for image in _sample_images(ctx.primary_records, ctx.settings.sample_maps):
             rep.figure(sec, f"map_{analysis.image_key(image)}", _site_map(ctx, image, by_image[image]),
@@ -328,6 +330,7 @@ SECTIONS: tuple[Callable[[Report, ReportContext], None], ...] = (
     _box_accuracy,
     _ranging,
     _pose,
+    association_section,
     _error_budget,
     _site_maps,
     _failures,
@@ -343,7 +346,7 @@ def _fmt_len(v: float, site: Site) -> str:
     return f"{v / site.scale:.2f} {site.units}"
 
 
-def _in_units(frame: pd.DataFrame, cols: Sequence[str], site: Site) -> pd.DataFrame:
+def in_units(frame: pd.DataFrame, cols: Sequence[str], site: Site) -> pd.DataFrame:
     """``cols`` of ``frame`` from metres into the site's units (the tables speak the user's units)."""
     out = frame.copy()
     for c in cols:
