@@ -35,6 +35,7 @@ NEAR = 1.0  # metres: the nearest range the bias bound believes (nearer, a landm
 REALIGN_ROUNDS = 2  # range / pose rounds of a minimal pair (the projected heights settle in two)
 #: The noise a minimal pair's pose adds, ``(relative height, radians)``: a few centimetres at a few metres
 SEARCH_SLACK = (0.05, 0.02)
+SIGHT_POINTS = 5  # a landmark's centre and its footprint's corners, for the line of sight
 CHUNK = 512  # landmarks projected at once (see project_planes)
 
 
@@ -320,12 +321,21 @@ def row_costs(
 
 
 def line_of_sight(site: Site, P: np.ndarray, rows: Rows) -> np.ndarray:
-    """``(H, R)``: whether each row's instance is in sight from each pose (walls, the floor's edges)."""
+    """``(H, R)``: whether each row's instance is in sight from each pose (walls, the floor's edges): its
+    centre or a corner of its footprint (pulled a tenth toward the centre, off the wall it may stand
+    against). The centre alone hid a bed seen through a door from a pose a few decimetres off, and the
+    search's poses are only as good as a minimal pair."""
     if not len(P) or not len(rows):
         return np.ones((len(P), len(rows)), dtype=bool)
     used, col = np.unique(rows.inst, return_inverse=True)
-    targets = np.array([site.landmarks[i].position for i in used], dtype=float).reshape(-1, 2)
-    return np.asarray(site.line_of_sight(P, targets), dtype=bool)[:, col.reshape(-1)]
+    targets = np.concatenate([_sight_points(site.landmarks[i]) for i in used])
+    seen = np.asarray(site.line_of_sight(P, targets), dtype=bool).reshape(len(P), len(used), SIGHT_POINTS)
+    return seen.any(axis=2)[:, col.reshape(-1)]
+
+
+def _sight_points(lm: Landmark) -> np.ndarray:
+    centre = np.asarray(lm.position, dtype=float)
+    return np.vstack([centre, centre + 0.9 * (lm.footprint() - centre)])
 
 
 def detection_costs(cost: np.ndarray, starts: np.ndarray, clutter: float) -> np.ndarray:
