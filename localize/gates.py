@@ -113,20 +113,22 @@ def find_hidden(ranged: list[RangedBox], min_cover: float = 0.5) -> list[RangedB
     behind anything in front of it).
     Any box may hide one: gated ones too (the armchair cut by the border that hides a shelf).
     """
+    if not ranged:
+        return []
+    xyxy = np.array([[r.box.x1, r.box.y1, r.box.x2, r.box.y2] for r in ranged], dtype=float)
+    x1, y1, x2, y2 = (c[:, None] for c in xyxy.T)  # a's (rows); b's are the transposes (columns)
+    finite = np.isfinite(xyxy).all(1)
+    names = np.array([r.class_name for r in ranged], dtype=object)
+    with np.errstate(invalid="ignore"):
+        cover = (np.minimum(x2, x2.T) - np.maximum(x1, x1.T)) / np.maximum(x2 - x1, 1e-9)
+        tol = np.maximum(2.0, 0.05 * (y2 - y1))  # a hidden box's lower edge is its hider's top, give or take
+        hides = ((y1.T - tol < y2) & (y2 <= y2.T) & (y2.T - y2 >= 0.1 * (y2 - y1)) & (cover >= min_cover)
+                 & finite[None, :] & (names[:, None] != names[None, :]))  # not itself, nor a duplicate of it
     out = []
-    for a in ranged:
-        if not a.ok or "bottom" in a.cut or not a.box.is_finite():
-            out.append(a)
-            continue
-        for b in ranged:
-            if b.class_name == a.class_name or not b.box.is_finite():  # itself, or a duplicate of it
-                continue
-            cover = (min(a.box.x2, b.box.x2) - max(a.box.x1, b.box.x1)) / max(a.box.width, 1e-9)
-            tol = max(2.0, 0.05 * a.box.height)  # a hidden box's lower edge is its hider's top, give or take
-            if (b.box.y1 - tol < a.box.y2 <= b.box.y2 and b.box.y2 - a.box.y2 >= 0.1 * a.box.height
-                    and cover >= min_cover):
-                a = replace(a, hidden_by=b.class_name)
-                break
+    for i, a in enumerate(ranged):
+        hider = np.flatnonzero(hides[i])
+        if a.ok and "bottom" not in a.cut and finite[i] and hider.size:
+            a = replace(a, hidden_by=ranged[hider[0]].class_name)
         out.append(a)
     return out
 

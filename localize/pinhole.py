@@ -81,19 +81,30 @@ def off_axis_factor(camera: Camera, box: Box, dimension: str = "height") -> floa
     Heights: ``g = h / (fy (tan e_top - tan e_bottom))`` through the box's top and bottom centre pixels.
     Widths: ``g = w / (2 fx tan(db / 2))`` with ``db`` the bearing span of the left and right centre pixels.
     """
-    cu, cv = box.center
+    return float(off_axis_factors(camera, np.array([[box.x1, box.y1, box.x2, box.y2]]), dimension)[0])
+
+
+def off_axis_factors(camera: Camera, xyxy: np.ndarray, dimension: str = "height") -> np.ndarray:
+    """:func:`off_axis_factor` of ``N`` boxes ``(N, 4)`` (x1, y1, x2, y2) at once: ``(N,)``, NaN where
+    the box's rays span no angle."""
+    xyxy = np.asarray(xyxy, dtype=float).reshape(-1, 4)
+    x1, y1, x2, y2 = xyxy.T
+    cu, cv = (x1 + x2) / 2, (y1 + y2) / 2
     if dimension == "height":
         # A tilted camera sees vertical edges converge on the vanishing point straight above or below
         # the principal point: read the top and bottom where that line through the box centre meets them.
-        u_top = u_bottom = cu
+        u_top, u_bottom = cu.copy(), cu.copy()
         if abs(math.sin(camera.pitch)) > 1e-12:
             u0, v_vp = camera.cx + 0.5, camera.cy + 0.5 - camera.fy / math.tan(camera.pitch)
-            if abs(cv - v_vp) > 1e-9:
-                u_top = u0 + (cu - u0) * (box.y1 - v_vp) / (cv - v_vp)
-                u_bottom = u0 + (cu - u0) * (box.y2 - v_vp) / (cv - v_vp)
-        t = _elevation_tan(camera, np.array([[u_top, box.y1], [u_bottom, box.y2]]))
-        span = float(t[0] - t[1])
-        return box.height / (camera.fy * span) if span > 0 else math.nan
-    b = camera.bearing(np.array([[box.x1, cv], [box.x2, cv]]))
-    span = float(b[0] - b[1])
-    return box.width / (2 * camera.fx * math.tan(span / 2)) if span > 0 else math.nan
+            off = np.abs(cv - v_vp) > 1e-9
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u_top = np.where(off, u0 + (cu - u0) * (y1 - v_vp) / (cv - v_vp), cu)
+                u_bottom = np.where(off, u0 + (cu - u0) * (y2 - v_vp) / (cv - v_vp), cu)
+        t = _elevation_tan(camera, np.column_stack([u_top, y1, u_bottom, y2]).reshape(-1, 2)).reshape(-1, 2)
+        span = t[:, 0] - t[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(span > 0, (y2 - y1) / (camera.fy * span), np.nan)
+    b = camera.bearing(np.column_stack([x1, cv, x2, cv]).reshape(-1, 2)).reshape(-1, 2)
+    span = b[:, 0] - b[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(span > 0, (x2 - x1) / (2 * camera.fx * np.tan(span / 2)), np.nan)

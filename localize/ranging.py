@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -65,8 +66,16 @@ from .gates import (
     unknown_class,
 )
 from .observations import Observation
-from .pinhole import face_offset, front_normal, off_axis_factor, range_from_size, range_sigma
+from .pinhole import (
+    face_offset,
+    front_normal,
+    off_axis_factor,
+    off_axis_factors,
+    range_from_size,
+    range_sigma,
+)
 from .projective import ProjectiveFit, fitted_edge, project_box, projective_range
+from .projective_batch import ProjectiveBatch
 from .ranging_types import DIMENSIONS, OFFSETS, RangedBox, RangingSettings, box_noise
 
 __all__ = [
@@ -96,41 +105,47 @@ def _size_model(camera: Camera, lm: Landmark, settings: RangingSettings) -> tupl
     return f, f * lm.height, 0.0
 
 
-def _range_one(
-    i: int,
-    det: DetectedBox,
-    camera: Camera,
-    lm: Landmark,
-    settings: RangingSettings,
-    image_size: tuple[int, int],
-) -> RangedBox:
+def _gated(i: int, det: DetectedBox, settings: RangingSettings, image_size: tuple[int, int]) -> RangedBox:
+    """One detection with the box gates applied (``gate`` set where it is not ranged)."""
     box: Box = det.box
     size = box.height if settings.dimension == "height" else box.width
     score = float(getattr(det, "score", 1.0))
     cut, gate = box_gate(box, score, settings, image_size)
-    base = RangedBox(i, lm.class_name, score, box, float(size), cut=cut, gate=gate)
-    if gate is not None:
-        return base
-    f, fH, bias = _size_model(camera, lm, settings)
-    g = off_axis_factor(camera, box, settings.dimension) if settings.off_axis else 1.0
-    gate = model_gate(size, g, bias, settings.dimension)
-    if gate is not None:
-        return replace(base, gate=gate)
-    d_face = fH / (size / g - bias)  # the calibration fits h / g = fH / D_f + bias (calibrate.py)
-    cu, cv = box.center
-    bearing = float(camera.bearing(np.array([[cu, cv]]))[0])  # of the visible part, for a cut box
-    sigma_size, sigma_u = box_noise(box, settings)
-    return replace(
-        base,
-        real_size=lm.height if settings.dimension == "height" else lm.width,
-        focal_px=f,
-        off_axis=g,
-        range_face=d_face,
-        sigma_range=d_face**2 * sigma_size / (g * fH),
-        bearing=bearing,
-        sigma_bearing=sigma_u * math.cos(bearing) ** 2 / camera.fx,
-        u_px=camera.cx - camera.fx * math.tan(bearing),
-    )
+    return RangedBox(i, det.class_name, score, box, float(size), cut=cut, gate=gate)
+
+
+def _range_faces(
+    boxes: list[RangedBox], camera: Camera, lms: list[Landmark], settings: RangingSettings
+) -> list[RangedBox]:
+    """The pinhole range to the face and the bearing of each box passed by the box gates, the off-axis
+    factors and bearings of all of them computed together."""
+    if not boxes:
+        return []
+    xyxy = np.array([[r.box.x1, r.box.y1, r.box.x2, r.box.y2] for r in boxes])
+    gs = off_axis_factors(camera, xyxy, settings.dimension) if settings.off_axis else np.ones(len(boxes))
+    bearings = camera.bearing(np.column_stack([xyxy[:, 0] + xyxy[:, 2], xyxy[:, 1] + xyxy[:, 3]]) / 2)
+    out = []
+    for r, lm, g, bearing in zip(boxes, lms, gs.tolist(), bearings.tolist()):
+        size = r.size_px
+        f, fH, bias = _size_model(camera, lm, settings)
+        gate = model_gate(size, g, bias, settings.dimension)
+        if gate is not None:
+            out.append(replace(r, gate=gate))
+            continue
+        d_face = fH / (size / g - bias)  # the calibration fits h / g = fH / D_f + bias (calibrate.py)
+        sigma_size, sigma_u = box_noise(r.box, settings)
+        out.append(replace(  # the bearing is the visible part's, for a cut box
+            r,
+            real_size=lm.height if settings.dimension == "height" else lm.width,
+            focal_px=f,
+            off_axis=g,
+            range_face=d_face,
+            sigma_range=d_face**2 * sigma_size / (g * fH),
+            bearing=bearing,
+            sigma_bearing=sigma_u * math.cos(bearing) ** 2 / camera.fx,
+            u_px=camera.cx - camera.fx * math.tan(bearing),
+        ))
+    return out
 
 
 # --- centre offsets: the range to the face -> the range to the centre --------------------------
@@ -148,16 +163,15 @@ def provisional_pose(ranges: np.ndarray, bearings: np.ndarray, positions: np.nda
 
 
 def _viewpoint(
-    ok: list[RangedBox], site: Site, ranges: np.ndarray, pose_hint: Pose | Sequence[float] | None
+    names: list[str], bearings: np.ndarray, site: Site, ranges: np.ndarray,
+    pose_hint: Pose | Sequence[float] | None,
 ) -> tuple[np.ndarray | None, str]:
     """Where the camera roughly is: the hint, or a provisional pose from 2+ ranges and bearings."""
     if pose_hint is not None:
         xy = pose_hint.position if isinstance(pose_hint, Pose) else np.asarray(pose_hint, float)[:2]
         return xy, "pose hint"
-    if len({r.class_name for r in ok}) >= 2:
-        pose = provisional_pose(ranges, np.array([r.bearing for r in ok]),
-                                site.positions([r.class_name for r in ok]))
-        return pose.position, "provisional pose"
+    if len(set(names)) >= 2:
+        return provisional_pose(ranges, bearings, site.positions(names)).position, "provisional pose"
     return None, ""
 
 
@@ -171,14 +185,11 @@ def _toward_camera(lm: Landmark, view: np.ndarray | None, source: str) -> tuple[
 
 
 def _projective_centre(
-    r: RangedBox, lm: Landmark, camera: Camera, u: np.ndarray, where: str, settings: RangingSettings,
-    limit: float,
-) -> RangedBox | None:
-    """The box ranged by the projective model, or None where it found no range."""
-    clip = (0.0, float(camera.width)) if settings.dimension == "height" else (0.0, float(camera.height))
-    cut = r.cut + (("bottom",) if r.hidden_by else ())
-    rho, b, slope = projective_range(lm, camera, r.box, r.bearing, u, dimension=settings.dimension,
-                                     max_range=limit, clip=clip, cut=cut)
+    r: RangedBox, camera: Camera, where: str, settings: RangingSettings, cut: tuple[str, ...],
+    rho: float, b: float, slope: float,
+) -> dict[str, Any] | None:
+    """The fields of a box ranged by the projective model's fit ``(rho, b, slope)``, or None where it
+    found no range."""
     edge = fitted_edge(cut, settings.dimension)
     # a size shrinks with the range; an edge moves either way (toward the horizon), but must move
     if not (math.isfinite(rho) and (slope < 0 if edge is None else abs(slope) > 1e-9)):
@@ -187,13 +198,15 @@ def _projective_centre(
     if {"left", "right"} & set(cut):  # the centre from one edge in view, not the mean of two
         sigma_u *= math.sqrt(2)
     how = where if edge is None else f"{where}, from its {('top', 'bottom')[edge]} edge"
-    return replace(r, offset=rho - r.range_face, offset_method=f"projective ({how})", range=rho,
-                   sigma_range=sigma_size / abs(slope), bearing=b,
-                   sigma_bearing=sigma_u * math.cos(b) ** 2 / camera.fx,
-                   u_px=camera.cx - camera.fx * math.tan(b))
+    return dict(offset=rho - r.range_face, offset_method=f"projective ({how})", range=rho,
+                sigma_range=sigma_size / abs(slope), bearing=b,
+                sigma_bearing=sigma_u * math.cos(b) ** 2 / camera.fx,
+                u_px=camera.cx - camera.fx * math.tan(b))
 
 
-def _pinhole_centre(r: RangedBox, lm: Landmark, method: str, u: np.ndarray | None, where: str) -> RangedBox:
+def _pinhole_centre(
+    r: RangedBox, lm: Landmark, method: str, u: np.ndarray | None, where: str
+) -> dict[str, Any]:
     if method == "none":
         q, how = 0.0, "none"
     elif method == "geometric" and u is not None:
@@ -201,27 +214,52 @@ def _pinhole_centre(r: RangedBox, lm: Landmark, method: str, u: np.ndarray | Non
     else:
         q = lm.reference_offset()
         how = "reference" if method == "reference" else "reference (no viewing direction known)"
-    return replace(r, offset=q, offset_method=how, range=r.range_face + q)
+    return dict(offset=q, offset_method=how, range=r.range_face + q)
+
+
+def _fitted_cut(r: RangedBox) -> tuple[str, ...]:
+    """The borders the projective model clips a box at: its cuts, and the bottom of a hidden box."""
+    return r.cut + (("bottom",) if r.hidden_by else ())
+
+
+def _projective_fits(
+    batch: ProjectiveBatch, ok: list[RangedBox], lms: list[Landmark],
+    dirs: list[tuple[np.ndarray | None, str]], settings: RangingSettings,
+    warm: dict[int, tuple[float, float]],
+) -> dict[int, tuple[float, float, float]]:
+    """``{i: (rho, b, slope)}`` for the boxes the projective model fits, all solved together. Newton's
+    method starts from ``warm`` (the last pass's fits), else a whole box's pinhole range."""
+    todo = [i for i, (u, _) in enumerate(dirs) if u is not None and hidden_cut_gate(ok[i]) is None]
+    if settings.offset != "projective" or not todo:
+        return {}
+    guess = [(ok[i].range_face + lms[i].reference_offset(), ok[i].bearing)
+             if not ok[i].cut and not ok[i].hidden_by else (math.nan, math.nan) for i in todo]
+    start = np.array([warm.get(ok[i].index, g) for i, g in zip(todo, guess)]).T
+    batch.fit([lms[i] for i in todo], [ok[i].box for i in todo], [ok[i].bearing for i in todo],
+              np.array([dirs[i][0] for i in todo]), [_fitted_cut(ok[i]) for i in todo],
+              start=(start[0], start[1]))
+    return {i: (float(batch.range_[k]), float(batch.bearing_[k]), float(batch.slope_[k]))
+            for k, i in enumerate(todo)}
 
 
 def _centre_range(
-    r: RangedBox, lm: Landmark, camera: Camera, method: str, view: np.ndarray | None, source: str,
-    settings: RangingSettings, limit: float,
-) -> RangedBox:
-    """Add the centre offset to one ungated box (see the module docstring for the methods)."""
-    u, where = _toward_camera(lm, view, source)
+    r: RangedBox, lm: Landmark, camera: Camera, method: str, u: np.ndarray | None, where: str,
+    settings: RangingSettings, fitted: tuple[float, float, float] | None,
+) -> dict[str, Any]:
+    """The centre offset of one ungated box (see the module docstring for the methods): the fields it
+    changes, ``gate`` among them where it gates the box."""
     gate = hidden_cut_gate(r)
     if gate is not None:
-        return replace(r, gate=gate)
-    if method == "projective" and u is not None:
-        fitted = _projective_centre(r, lm, camera, u, where, settings, limit)
-        if fitted is not None:
-            return fitted
+        return {"gate": gate}
+    if fitted is not None:
+        done = _projective_centre(r, camera, where, settings, _fitted_cut(r), *fitted)
+        if done is not None:
+            return done
         method = "geometric"  # the next best, where the pinhole model may range the box at all
     why = "the projective fit found no range" if u is not None else "no viewing direction is known"
     gate = unfitted_gate(r, why)
     if gate is not None:
-        return replace(r, gate=gate)
+        return {"gate": gate}
     return _pinhole_centre(r, lm, method, u, where)
 
 
@@ -230,28 +268,42 @@ def _add_offsets(
     pose_hint: Pose | Sequence[float] | None,
 ) -> list[RangedBox]:
     ok = [r for r in ranged if r.ok]
+    lms = [site.landmark(r.class_name) for r in ok]
     limit = 2 * floor_diameter(site)
-    ranges = np.array([r.range_face + site.landmark(r.class_name).reference_offset() for r in ok])
-    out = seen = ok
+    ranges = np.array([r.range_face + lm.reference_offset() for r, lm in zip(ok, lms)])
+    seen = list(range(len(ok)))
     # A cut box's first range and bearing are its visible part's: leave them out of the first viewpoint
     # when the whole boxes suffice.
     whole = [i for i, r in enumerate(ok) if not r.cut and not r.hidden_by]
     if len({ok[i].class_name for i in whole}) >= 2:
-        seen, ranges = [ok[i] for i in whole], ranges[whole]
+        seen, ranges = whole, ranges[whole]
+    bearings = np.array([ok[i].bearing for i in seen])
     # The projective model refines its own viewpoint: better ranges (and centre bearings) give a better
     # provisional pose, which gives better viewing directions; iterate until it moves less than a millimetre.
+    # Each pass's fits start Newton's method from the last pass's (the view moves little); the boxes
+    # themselves are made in the last pass only.
     passes = MAX_VIEW_PASSES if settings.offset == "projective" and pose_hint is None else 1
     previous: np.ndarray | None = None
-    for _ in range(passes):
-        view, source = _viewpoint(seen, site, ranges, pose_hint) if settings.offset != "none" else (None, "")
-        out = [_centre_range(r, site.landmark(r.class_name), camera, settings.offset, view, source, settings,
-                             limit) for r in ok]
-        seen = [r for r in out if r.ok]
-        ranges = np.array([r.range for r in seen])
-        if view is None or (previous is not None and np.hypot(*(view - previous)) < 1e-3):
+    warm: dict[int, tuple[float, float]] = {}
+    batch = ProjectiveBatch(camera, dimension=settings.dimension, max_range=limit)
+    changes: list[dict[str, Any]] = []
+    for k in range(passes):
+        view, source = (_viewpoint([ok[i].class_name for i in seen], bearings, site, ranges, pose_hint)
+                        if settings.offset != "none" else (None, ""))
+        last = (k == passes - 1 or view is None
+                or (previous is not None and np.hypot(*(view - previous)) < 1e-3))
+        dirs = [_toward_camera(lm, view, source) for lm in lms]
+        fits = _projective_fits(batch, ok, lms, dirs, settings, warm)
+        warm = {ok[i].index: f[:2] for i, f in fits.items() if math.isfinite(f[0])}
+        changes = [_centre_range(r, lm, camera, settings.offset, u, where, settings, fits.get(i))
+                   for i, (r, lm, (u, where)) in enumerate(zip(ok, lms, dirs))]
+        if last:
             break
+        seen = [i for i, c in enumerate(changes) if "gate" not in c]
+        ranges = np.array([changes[i]["range"] for i in seen])
+        bearings = np.array([changes[i].get("bearing", ok[i].bearing) for i in seen])
         previous = view
-    done = {r.index: r for r in out}
+    done = {r.index: replace(r, **c) for r, c in zip(ok, changes)}
     return [done.get(r.index, r) for r in ranged]
 
 
@@ -283,7 +335,7 @@ def range_boxes(
             f"({camera.width}x{camera.height}); its intrinsics would be wrong",
             file=source, field="width/height", show_value=False,
         )
-    ranged = []
+    ranged: list[RangedBox] = []
     for i, det in enumerate(detections):
         if det.class_name not in site.classes:
             if settings.unknown_classes == "error":
@@ -295,7 +347,12 @@ def range_boxes(
             ranged.append(RangedBox(i, det.class_name, float(getattr(det, "score", 1.0)), det.box,
                                     math.nan, gate=unknown_class(det.class_name, site)))
             continue
-        ranged.append(_range_one(i, det, camera, site.landmark(det.class_name), settings, tuple(size)))
+        ranged.append(_gated(i, det, settings, tuple(size)))
+    todo = [k for k, r in enumerate(ranged) if r.ok]
+    lms = [site.landmark(ranged[k].class_name) for k in todo]
+    faces = _range_faces([ranged[k] for k in todo], camera, lms, settings)
+    for k, r in zip(todo, faces):
+        ranged[k] = r
     if settings.fits_hidden_boxes:
         ranged = find_hidden(ranged)
     return gate_ranges(_add_offsets(ranged, site, camera, settings, pose_hint), site, settings)
