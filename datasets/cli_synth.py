@@ -9,7 +9,9 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
-MODES = ("random", "path", "calibration")
+from .cli_synth_board import add_board_arguments, run_board
+
+MODES = ("random", "path", "calibration", "calibration-board")
 PROFILE_NAMES = ("clean", "robot", "cheap")
 FORMATS = ("voc", "yolo", "coco")
 
@@ -35,8 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--mode",
         choices=MODES,
         default="random",
-        help="random poses facing landmarks, one smooth path (tracking), or calibration captures "
-        "at known distances (default: random)",
+        help="random poses facing landmarks, one smooth path (tracking), calibration captures "
+        "at known distances, or calibration-board: photos of a chessboard through CAMERA for lwb "
+        "calibrate-camera (SITE is not used there; write -) (default: random)",
     )
     p.add_argument(
         "--profile",
@@ -117,6 +120,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--overwrite", action="store_true", help="write into a folder that is not empty")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_board_arguments(p)  # --mode calibration-board
     p.set_defaults(func=_run)
 
 
@@ -207,6 +211,8 @@ def _run(args: argparse.Namespace) -> int:
 
     from .synth import render_calibration, render_dataset
 
+    if args.mode == "calibration-board":
+        return run_board(args)
     site, camera = load_site(args.site), load_camera(args.camera)
     formats = parse_formats(args.formats)
     progress = not args.no_progress

@@ -125,12 +125,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
                        description="Mean, median, p90 and max position error, heading error, success rate, "
                                    "a CDF plot, and the reference works' figures.")
-    p.add_argument("estimates", type=Path, help="poses CSV from lwb localize or trilaterate")
-    p.add_argument("truth", type=Path, help="CSV image, x, y[, heading_deg] in site units")
-    p.add_argument("--out", type=Path, help="folder for metrics JSON/CSV, errors CSV and the CDF plot")
+    p.add_argument("estimates", type=Path,
+                   help="poses CSV from lwb localize or trilaterate, or a trajectory (lwb track's "
+                        "trajectory.csv or a TUM file)")
+    p.add_argument("truth", type=Path,
+                   help="CSV image, x, y[, heading_deg] in site units; for a trajectory, with time (or "
+                        "frame: the poses.csv of lwb synth --mode path)")
+    p.add_argument("--out", type=Path, help="folder for metrics JSON/CSV, errors CSV and the CDF plot "
+                                            "(trajectories: metrics, errors and the trajectory plot)")
     p.add_argument("--ranges", type=Path, help="ranges CSV (lwb localize --ranges-out) for the distance MAPE")
-    p.add_argument("--site", help="site, to compute true ranges from the truth poses")
+    p.add_argument("--site", help="site, to compute true ranges from the truth poses (trajectories: the map "
+                                  "of the plot and the units)")
+    p.add_argument("--fps", type=float, help="trajectories: the truth's frame rate, when it has frames but "
+                                             "no time and no manifest.json beside it")
+    p.add_argument("--kidnaps", help="trajectories: kidnap times in seconds, comma-separated (default: the "
+                                     "truth's kidnapped column or manifest)")
+    p.add_argument("--segment", type=float, default=1.0,
+                   help="trajectories: segment length of the relative error, site units (1)")
+    p.add_argument("--threshold", type=float, default=0.5,
+                   help="trajectories: error within which a fix counts as found, site units (0.5)")
     p.set_defaults(func=_evaluate)
+
+    from .camera_calibration_cli import register as register_calibrate_camera  # lwb calibrate-camera
+    register_calibrate_camera(sub)
 
 
 # --- handlers --------------------------------------------------------------------------------

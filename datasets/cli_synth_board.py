@@ -1,0 +1,69 @@
+"""``lwb synth - CAMERA OUT --mode calibration-board``: board photos through a known camera, for
+``lwb calibrate-camera`` and its tests (see :mod:`workbench.datasets.synth.board`).
+
+Registration is argparse only; the renderer (numpy, OpenCV) is imported in the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_board_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``--mode calibration-board`` (``--images`` counts the views there, 20 by default)."""
+    g = p.add_argument_group("calibration-board mode")
+    g.add_argument(
+        "--board-pattern",
+        choices=("chessboard", "charuco"),
+        default="chessboard",
+        help="the board rendered (default: chessboard)",
+    )
+    g.add_argument("--board-inner", default="9x6", help="inner corners across x down (default: 9x6)")
+    g.add_argument("--board-square", default="25mm", help="side of a square with its unit (default: 25mm)")
+    g.add_argument(
+        "--floor-images",
+        type=int,
+        default=1,
+        help="photos of the board on the floor from the camera as mounted (default: 1)",
+    )
+    g.add_argument(
+        "--supersample",
+        type=int,
+        default=4,
+        help="sub-pixels per pixel along each axis, for anti-aliased edges (default: 4)",
+    )
+
+
+def run_board(args: argparse.Namespace) -> int:
+    from workbench.core.board import board_from_text
+    from workbench.core.camera import load_camera
+
+    from .synth.board import render_board_set
+
+    board = board_from_text(args.board_pattern, args.board_inner, args.board_square)
+    camera = load_camera(args.camera)
+    n_views = 20 if args.images is None else args.images
+    result = render_board_set(
+        camera,
+        args.out,
+        board=board,
+        n_views=n_views,
+        n_floor=args.floor_images,
+        seed=args.seed,
+        supersample=args.supersample,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+    )
+    print(
+        f"rendered {n_views} views and {args.floor_images} floor photo(s) of a {board.cols}x{board.rows} "
+        f"{board.pattern} ({board.square * 1000:g} mm squares) through camera {camera.name!r} to "
+        f"{result['out']}"
+    )
+    print(f"  views: {result['views']}; floor: {result['floor']}; true camera: {result['truth']}")
+    pattern = " --pattern charuco" if board.pattern == "charuco" else ""
+    floor = f" --floor {result['floor']}" if args.floor_images else ""
+    print(
+        f"  lwb calibrate-camera {result['views']}{pattern} --inner {board.cols}x{board.rows} --square "
+        f"{board.square * 1000:g}mm{floor} --out camera.yaml"
+    )
+    return 0

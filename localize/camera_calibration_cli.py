@@ -1,0 +1,331 @@
+"""``lwb calibrate-camera IMAGES --pattern chessboard --inner 9x6 --square 25mm --out camera.yaml``.
+
+Registration is argparse only; the handler imports OpenCV and the maths of
+:mod:`.camera_calibration` inside. ``--inner`` and ``--square`` are read as text and checked in the
+handler, so that a bad value is one ``InputError`` line naming the option and the value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from .camera_calibration_settings import K3_CHOICES, CalibrationSettings
+
+_DEFAULTS = CalibrationSettings()
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate-camera",
+        help="intrinsics, distortion and the mount's height and pitch from board photos",
+        description="Find a chessboard or ChArUco board in IMAGES (files or folders), run OpenCV's "
+        "calibrateCamera and write a camera file (fx, fy, cx, cy, distortion, image size). With "
+        "--floor, photos from the mounted camera of the board lying flat on the floor give the "
+        "camera's height and pitch (roll is reported). Photos without the board are skipped and "
+        "counted; a PNG report shows the error per view, the corners' coverage and the "
+        "parameters with their standard deviations.",
+    )
+    p.add_argument(
+        "images",
+        nargs="+",
+        type=Path,
+        metavar="IMAGES",
+        help="board photos from varied angles (files or folders)",
+    )
+    p.add_argument(
+        "--pattern",
+        choices=("chessboard", "charuco"),
+        default="chessboard",
+        help="board type (chessboard; charuco tolerates a partly hidden board)",
+    )
+    p.add_argument(
+        "--inner", required=True, help="inner corners across x down, e.g. 9x6 (a board of 10 x 7 squares)"
+    )
+    p.add_argument("--square", required=True, help="side of a square with its unit: 25mm, 2.5cm, 1in")
+    p.add_argument("--marker", type=float, default=0.7, help="charuco: marker side / square side (0.7)")
+    p.add_argument(
+        "--dictionary", default="DICT_5X5_100", help="charuco: the ArUco dictionary (DICT_5X5_100)"
+    )
+    p.add_argument(
+        "--floor",
+        nargs="+",
+        type=Path,
+        metavar="IMAGES",
+        help="photos from the mounted camera of the board lying flat on the floor: height and pitch",
+    )
+    p.add_argument(
+        "--board-thickness", default="0mm", help="the board's thickness on the floor, with its unit (0mm)"
+    )
+    p.add_argument(
+        "--max-error",
+        type=float,
+        default=_DEFAULTS.max_error,
+        help=f"views above this RMS reprojection error (px) are named ({_DEFAULTS.max_error:g})",
+    )
+    p.add_argument(
+        "--drop-high-error", action="store_true", help="leave the views above --max-error out and refit"
+    )
+    p.add_argument(
+        "--k3",
+        choices=K3_CHOICES,
+        default=_DEFAULTS.k3,
+        help="the radial k3 term: fit it, fix it at 0, or auto: keep it only when significant (auto)",
+    )
+    p.add_argument(
+        "--base",
+        metavar="CAMERA",
+        help="camera file or preset whose name, units, mount height and pitch to keep (without --floor)",
+    )
+    p.add_argument(
+        "--name", help="the camera's name in the file (default: --base's, else the --out file's stem)"
+    )
+    p.add_argument("--out", required=True, type=Path, help="camera YAML to write")
+    p.add_argument("--plot", type=Path, help="PNG report (default: beside --out, .png)")
+    p.add_argument("--json", type=Path, help="also write every estimate, view and warning as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no per-view table")
+    p.set_defaults(func=run)
+
+
+def _board(args: argparse.Namespace) -> Any:
+    from workbench.core.board import board_from_text
+    from workbench.core.errors import InputError
+
+    if args.pattern == "chessboard" and (args.marker != 0.7 or args.dictionary != "DICT_5X5_100"):
+        raise InputError(
+            "--marker and --dictionary go with --pattern charuco", field="pattern", show_value=False
+        )
+    if not (math.isfinite(args.marker) and 0.2 <= args.marker <= 0.95):
+        raise InputError(
+            "must lie in [0.2, 0.95] (the marker's side over the square's)",
+            field="--marker",
+            value=args.marker,
+        )
+    board = board_from_text(
+        args.pattern, args.inner, args.square, marker=args.marker, dictionary=args.dictionary
+    )
+    if board.pattern == "charuco":
+        board.charuco()  # an unknown or too small dictionary: refused now, before any photo is read
+    return board
+
+
+def _floor_views(
+    args: argparse.Namespace, board: Any, size: tuple[int, int], progress: bool
+) -> tuple[list[Any], list[str]]:
+    """The board found in the --floor photos (read before any fitting: a bad photo stops the run early)."""
+    from workbench.core.errors import InputError
+
+    from .camera_calibration import detect_files
+    from .cli import _images
+
+    found, missed = detect_files(_images(args.floor), board, progress=progress)
+    if not found:
+        raise InputError(
+            f"the board was found in none of the {len(missed)} --floor photo(s); it must lie flat and "
+            "whole in view",
+            field="floor",
+            show_value=False,
+        )
+    if size is not None and found[0].image_size != size:
+        raise InputError(
+            f"the floor photos are {found[0].image_size[0]}x{found[0].image_size[1]}, the views "
+            f"{size[0]}x{size[1]}: one camera at one resolution",
+            field="floor",
+            show_value=False,
+        )
+    return found, missed
+
+
+def _default_plot(out: Path, files: list[tuple[Path, str]]) -> Path:
+    """``--out``'s name with .png, never the camera file itself nor one of the photos read."""
+    import os
+
+    plot = (
+        out.with_suffix(".png") if out.suffix.lower() != ".png" else out.with_name(f"{out.stem}-report.png")
+    )
+    inputs = {os.path.realpath(p) for p, _ in files}
+    if os.path.realpath(plot) in inputs:
+        from workbench.core.errors import InputError
+
+        raise InputError(
+            f"the report would go to {plot}, which is one of the photos read; give --plot",
+            field="plot",
+            show_value=False,
+        )
+    return plot
+
+
+def _camera(args: argparse.Namespace, base: Any, cal: Any, mean: Any) -> tuple[Any, list[str]]:
+    from workbench.core.camera import Camera
+
+    notes = []
+    if base is not None and base.calibration is not None:
+        notes.append(
+            f"the per-landmark calibration section of {args.base} is not kept: it was fitted to the old "
+            "intrinsics (run lwb calibrate again)"
+        )
+    name = args.name or (base.name if base else args.out.stem)
+    i = cal.intrinsics()
+    mount = mean.height if mean else (base.mount_height if base else 1.2)
+    pitch = mean.pitch if mean else (base.pitch if base else 0.0)
+    if mean is None and base is None:
+        notes.append(
+            "no --floor and no --base: mount_height 1.2 m and pitch 0 are placeholders; measure them or "
+            "photograph the board on the floor (--floor)"
+        )
+    w, h = cal.image_size_
+    camera = Camera(
+        name,
+        w,
+        h,
+        i["fx"],
+        i["fy"],
+        i["cx"],
+        i["cy"],
+        tuple(cal.dist_coeffs_.tolist()),
+        mount,
+        pitch,
+        base.units if base else "m",
+    )
+    return camera, notes
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from workbench.core.board import parse_length
+    from workbench.core.camera import load_camera, save_camera
+    from workbench.core.errors import InputError
+    from workbench.core.units import unit_scale
+
+    from .camera_calibration import CameraCalibration, combine_mounts, detect_files, mount_from_floor
+    from .camera_calibration_report import plot_report
+    from .cli import _images
+
+    board = _board(args)
+    base = load_camera(args.base) if args.base else None  # a bad file stops the run before any work
+    thickness = parse_length(args.board_thickness, field="--board-thickness", largest=0.2, zero=True)
+    settings = CalibrationSettings(max_error=args.max_error, drop_high_error=args.drop_high_error, k3=args.k3)
+    progress = not args.quiet and sys.stderr.isatty()
+    files = _images(args.images)
+    plot = args.plot or _default_plot(args.out, files)
+    views, missed = detect_files(files, board, progress=progress)
+    size = views[0].image_size if views else None
+    floor, floor_missed = _floor_views(args, board, size, progress) if args.floor else ([], [])
+    if len(views) < 3:
+        raise InputError(
+            f"the board ({board.cols}x{board.rows} inner corners, {board.pattern}) was found in "
+            f"{len(views)} of {len(files)} photo(s), and calibration needs 3 or more; check --inner "
+            "(corners where four squares meet, not squares) and --pattern",
+            field="IMAGES",
+            show_value=False,
+        )
+    cal = CameraCalibration(settings).fit(views, size)
+    mounts = [mount_from_floor(f, cal.camera_matrix_, cal.dist_coeffs_, thickness=thickness) for f in floor]
+    mean = combine_mounts(mounts) if mounts else None
+    camera, notes = _camera(args, base, cal, mean)
+    save_camera(camera, args.out)
+    scale = unit_scale(camera.units)
+    plot_report(cal, plot, mounts=mounts, mean=mean, units=camera.units, scale=scale, skipped=len(missed))
+    if args.json:
+        _write_json(args.json, cal, mounts, mean, missed, floor_missed)
+    _print_summary(args, cal, mounts, mean, missed, floor_missed, notes, camera, plot)
+    return 0
+
+
+def _write_json(
+    path: Path, cal: Any, mounts: list[Any], mean: Any, missed: list[str], floor_missed: list[str]
+) -> None:
+    from dataclasses import asdict
+
+    from workbench.core.io_utils import atomic_write_json, json_safe
+
+    atomic_write_json(
+        path,
+        json_safe(
+            {
+                "image_size": list(cal.image_size_),
+                "rms_px": cal.rms_,
+                "intrinsics": cal.intrinsics(),
+                "std": cal.std_,
+                "coverage": cal.coverage_,
+                "k3": cal.k3_note_,
+                "views": [
+                    {"image": v.name, "corners": len(v.image_points), "rms_px": e}
+                    for v, e in zip(cal.views_, cal.view_rms_)
+                ],
+                "high_error": cal.high_error_,
+                "dropped": cal.dropped_,
+                "skipped": missed,
+                "floor": [
+                    {**asdict(m), "pitch_deg": math.degrees(m.pitch), "roll_deg": math.degrees(m.roll)}
+                    for m in mounts
+                ],
+                "floor_skipped": floor_missed,
+                "mount": asdict(mean) if mean else None,
+                "warnings": cal.warnings_,
+            }
+        ),
+    )
+
+
+def _print_summary(
+    args: argparse.Namespace,
+    cal: Any,
+    mounts: list[Any],
+    mean: Any,
+    missed: list[str],
+    floor_missed: list[str],
+    notes: list[str],
+    camera: Any,
+    plot: Path,
+) -> None:
+    from .camera_calibration_report import mount_lines, parameter_lines
+    from .io import format_table
+
+    n = len(cal.views_) + len(cal.dropped_) + len(missed)
+    lines = [
+        f"found the board in {n - len(missed)} of {n} photos"
+        + (
+            f"; skipped {len(missed)}: {', '.join(missed[:5])}{' ...' if len(missed) > 5 else ''}"
+            if missed
+            else ""
+        )
+    ]
+    if not args.quiet:
+        rows = [
+            {
+                "view": v.name,
+                "corners": len(v.image_points),
+                "rms_px": float(e),
+                "flag": "high" if v.name in cal.high_error_ else "",
+            }
+            for v, e in zip(cal.views_, cal.view_rms_)
+        ]
+        rows += [{"view": name, "flag": "dropped"} for name in cal.dropped_]
+        lines.append(format_table(rows, ["view", "corners", "rms_px", "flag"]))
+    lines.append(
+        f"RMS reprojection error {cal.rms_:.4g} px over {len(cal.views_)} views "
+        f"({sum(len(v.image_points) for v in cal.views_)} corners); corners cover {cal.coverage_:.0%} "
+        "of the image"
+    )
+    lines += parameter_lines(cal)
+    lines += mount_lines(mounts, mean, camera.units, _scale(camera.units))
+    if floor_missed:
+        lines.append(
+            f"the board was not found in {len(floor_missed)} floor photo(s): {', '.join(floor_missed[:5])}"
+        )
+    lines += [f"note: {note}" for note in notes] + [f"warning: {w}" for w in cal.warnings_]
+    lines.append(
+        f"wrote {args.out} (camera {camera.name!r}, {camera.width}x{camera.height}) and {plot}"
+        + (f" and {args.json}" if args.json else "")
+    )
+    print("\n".join(lines))
+
+
+def _scale(units: str) -> float:
+    from workbench.core.units import unit_scale
+
+    return unit_scale(units)
