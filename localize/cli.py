@@ -409,8 +409,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from .evaluate import evaluate_poses
     from .io import format_table
+    from .trajectory import is_trajectory_file
 
     site = load_site(args.site) if args.site else None
+    if is_trajectory_file(args.estimates):  # matched by time; the truth must have time or frames
+        from .trajectory_cli import evaluate_trajectories
+
+        return evaluate_trajectories(args, site)
     ev = evaluate_poses(args.estimates, args.truth, ranges=args.ranges, site=site)
     shown = ["solver", "n_ok", "success_rate", "mean", "median", "p90", "max", "heading_median_deg",
              "mean_euclidean_all"]

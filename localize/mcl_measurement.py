@@ -1,0 +1,372 @@
+"""The particle filter's measurement model: pixel-space box likelihood over look-alike instances.
+
+Vectorised over particles (numpy): every ``(particle, instance)`` pair that survives cheap gates (the
+instance's class was detected, it lies in the field of view, in the line of sight past the walls, a
+flat sign seen from the front) has the instance's eight corners projected from the particle's pose, and
+each detection of that class is compared with the projected box, in pixels. A detection takes its best
+instance (data association per particle: look-alikes are resolved by the particles, over time), or the
+clutter floor when none explains it, so one false box does not kill a particle; an instance that should
+have been seen whole but explains no box costs the miss factor.
+
+Symbols
+-------
+``x_n = (p_n, theta_n)``  particle ``n``'s pose; ``j`` a detection with box ``z_j = (u1, v1, u2, v2)``
+``i``                  an instance; ``z^_ni`` its projected box from ``x_n`` (pinhole: the detections are
+                       undistorted once per frame instead of distorting every projected corner)
+``sigma_j``            per coordinate: ``box_sigma_px + box_sigma_rel * (box width or height)``
+``d2_nji``             ``|(z_j - z^_ni) / sigma_j|^2``; on a side where the box touches the image border
+                       only a projection that stops short of it counts (one-sided)
+``c``                  ``clutter``: the likelihood of an unexplained box relative to a perfect match
+``log L_n``            ``sum_j max(-min_i d2_nji / 2, log c) + m_n log(miss)``; ``m_n`` the instances
+                       expected whole in view from ``x_n`` that explain no box
+
+Line of sight and the free floor are looked up in a grid (:class:`SightGrid`, cells of ``cell`` metres,
+computed once per site with :meth:`Site.line_of_sight` from each cell's centre).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.core.camera import Camera
+from workbench.core.detection import Detections
+from workbench.core.site import Site
+
+from .association_refine import FreeFloor
+from .pinhole import front_normal
+
+BORDER_PX = 2.0  # a box side this close to the image border is cut there (one-sided residual)
+NEAREST = 0.3  # metres: nearer than this a landmark fills the view (not gated as seen)
+_GRIDS: dict[tuple[int, float], tuple[Site, SightGrid]] = {}  # per site object: computing one costs ~1 s
+
+
+@dataclass(frozen=True)
+class SightGrid:
+    """Which landmarks each floor cell sees, and which cells are free floor.
+
+    Parameters
+    ----------
+    origin : tuple of float
+        ``(x0, y0)`` of the grid's corner (the floor's bounds), metres.
+    cell : float
+        Cell size, metres.
+    shape : tuple of int
+        ``(nx, ny)`` cells.
+    sees : ndarray (nx * ny, L) bool
+        Line of sight from each cell's centre to each landmark's centre (site order).
+    free : ndarray (nx * ny,) bool
+        The cell's centre is free floor (:class:`~.association_refine.FreeFloor`).
+    """
+
+    origin: tuple[float, float]
+    cell: float
+    shape: tuple[int, int]
+    sees: np.ndarray
+    free: np.ndarray
+
+    @classmethod
+    def for_site(cls, site: Site, cell: float = 0.1) -> SightGrid:
+        """The site's grid, computed once per site object and cell size."""
+        key = (id(site), float(cell))
+        hit = _GRIDS.get(key)
+        if hit is not None and hit[0] is site:
+            return hit[1]
+        x0, y0, x1, y1 = site.bounds
+        nx, ny = max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell))
+        gx, gy = np.meshgrid(
+            x0 + (np.arange(nx) + 0.5) * cell, y0 + (np.arange(ny) + 0.5) * cell, indexing="ij"
+        )
+        centres = np.column_stack([gx.ravel(), gy.ravel()])
+        free = FreeFloor.from_site(site)(centres)
+        sees = np.zeros((len(centres), len(site.landmarks)), dtype=bool)
+        if free.any():
+            sees[free] = site.line_of_sight(centres[free], site.positions())
+        grid = cls((x0, y0), float(cell), (nx, ny), sees, free)
+        if len(_GRIDS) >= 8:
+            _GRIDS.pop(next(iter(_GRIDS)))
+        _GRIDS[key] = (site, grid)
+        return grid
+
+    def index(self, points: np.ndarray) -> np.ndarray:
+        """The cell of each point ``(N, 2)``, ``-1`` off the grid."""
+        ix = np.floor((points[:, 0] - self.origin[0]) / self.cell).astype(np.int64)
+        iy = np.floor((points[:, 1] - self.origin[1]) / self.cell).astype(np.int64)
+        inside = (ix >= 0) & (ix < self.shape[0]) & (iy >= 0) & (iy < self.shape[1])
+        return np.where(inside, ix * self.shape[1] + iy, -1)
+
+    def is_free(self, points: np.ndarray) -> np.ndarray:
+        """``(N,) bool``: the point's cell is free floor."""
+        k = self.index(points)
+        return (k >= 0) & self.free[np.maximum(k, 0)]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame's usable detections, prepared for the likelihood (undistorted, pinhole pixels).
+
+    ``boxes (J, 4)`` xyxy, ``sigma (J, 4)`` px, ``cut (J, 4)`` the sides at the image border, ``cls (J,)``
+    the class index (into ``site.classes``), ``order`` the detections' positions in the input.
+    """
+
+    boxes: np.ndarray
+    sigma: np.ndarray
+    cut: np.ndarray
+    cls: np.ndarray
+    order: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.cls)
+
+
+class BoxLikelihood:
+    """``log L_n`` for every particle (see the module docstring for the symbols).
+
+    Parameters
+    ----------
+    site, camera : Site, Camera
+        The map and the camera (its distortion is undone on the detections).
+    box_sigma_px, box_sigma_rel : float
+        The box coordinates' noise: pixels, plus this fraction of the box's width (u) or height (v).
+    clutter : float
+        ``c`` in (0, 1).
+    miss : float
+        The factor per expected-but-unexplained instance, in (0, 1].
+    min_height_px : float
+        Instances expected smaller than this (estimated from the range) are not counted as missed.
+    cell : float
+        The sight grid's cell size (metres).
+    """
+
+    def __init__(
+        self,
+        site: Site,
+        camera: Camera,
+        *,
+        box_sigma_px: float = 4.0,
+        box_sigma_rel: float = 0.05,
+        clutter: float = 0.01,
+        miss: float = 0.7,
+        min_height_px: float = 16.0,
+        cell: float = 0.1,
+    ) -> None:
+        self.site, self.camera = site, camera
+        self.box_sigma_px, self.box_sigma_rel = box_sigma_px, box_sigma_rel
+        self.clutter, self.miss, self.min_height_px = clutter, miss, min_height_px
+        self.grid = SightGrid.for_site(site, cell)
+        lms = site.landmarks
+        self.class_index = {c: k for k, c in enumerate(site.classes)}
+        self.inst_cls = np.array([self.class_index[lm.class_name] for lm in lms], dtype=np.int64)
+        self.L = site.positions()
+        foot = np.array([lm.footprint() for lm in lms], dtype=float).reshape(-1, 4, 2)
+        # float32 for the per-pair arrays: a tenth of a millimetre and 1e-4 px, at half the memory traffic
+        self.foot_x = np.ascontiguousarray(foot[:, :, 0].T, dtype=np.float32)
+        self.foot_y = np.ascontiguousarray(foot[:, :, 1].T, dtype=np.float32)
+        self.dz = np.array([[lm.z, lm.z + lm.height] for lm in lms], dtype=float) - camera.mount_height
+        self.half = np.array([math.hypot(lm.width, lm.depth) / 2 for lm in lms], dtype=float)
+        self.height = np.array([lm.height for lm in lms], dtype=float)
+        self.centre_dz = self.dz.mean(axis=1)
+        self.dz32 = np.ascontiguousarray(self.dz.T, dtype=np.float32)
+        self.L32 = np.ascontiguousarray(self.L.T, dtype=np.float32)
+        self.flat = np.array([lm.mount == "wall" for lm in lms], dtype=bool)
+        self.normal = np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2)
+        w, h = camera.image_size
+        half_fov = math.atan2(w / 2, camera.fx) + math.radians(3.0)  # distortion widens it a little
+        self.fov_cos, self.fov_sin = math.cos(half_fov), math.sin(half_fov)
+        whole = half_fov - math.radians(9.0)  # expected whole in view: well inside the borders
+        self.whole_cos, self.whole_sin = math.cos(whole), math.sin(whole)
+        self.max_expect2 = (camera.fy * self.height / min_height_px) ** 2  # nearer: tall enough to detect
+        self.vtan2 = math.tan(math.atan2(h / 2, camera.fy) - math.radians(4.0)) ** 2
+        self.centre_dz2 = self.centre_dz**2
+        self.normal32 = np.ascontiguousarray(self.normal.T, dtype=np.float32)
+        self.half32, self.expect2_32 = self.half.astype(np.float32), self.max_expect2.astype(np.float32)
+        self.centre_dz2_32 = self.centre_dz2.astype(np.float32)
+
+    # --- the frame -------------------------------------------------------------------------------
+
+    def frame(self, detections: Detections | None) -> Frame:
+        """The detections of known classes as a :class:`Frame` (none: an empty one)."""
+        empty = np.zeros((0, 4))
+        if detections is None or not len(detections):
+            return Frame(empty, empty, empty.astype(bool), np.zeros(0, np.int64), np.zeros(0, np.int64))
+        names = detections.class_names
+        if names is None:  # ids index the site's classes, as a detector trained on it predicts them
+            names = detections.named(self.site.classes).class_names or ()
+        order = np.array([k for k, n in enumerate(names) if n in self.class_index], dtype=np.int64)
+        cls = np.array([self.class_index[names[k]] for k in order], dtype=np.int64)
+        raw = detections.boxes[order].reshape(-1, 4)
+        w, h = self.camera.image_size
+        cut = np.column_stack(
+            [
+                raw[:, 0] <= BORDER_PX,
+                raw[:, 1] <= BORDER_PX,
+                raw[:, 2] >= w - BORDER_PX,
+                raw[:, 3] >= h - BORDER_PX,
+            ]
+        )
+        boxes = self._undistort(raw)
+        size = np.column_stack([boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]])
+        sigma = self.box_sigma_px + self.box_sigma_rel * np.abs(size[:, [0, 1, 0, 1]])
+        return Frame(boxes, sigma, cut, cls, order)
+
+    def _undistort(self, boxes: np.ndarray) -> np.ndarray:
+        """Boxes in pinhole pixels: the extremes of the undistorted corners and side midpoints."""
+        cam = self.camera
+        if not cam.has_distortion or not len(boxes):
+            return boxes.copy()
+        x1, y1, x2, y2 = boxes.T
+        xm, ym = (x1 + x2) / 2, (y1 + y2) / 2
+        pts = np.stack(
+            [
+                np.column_stack(p)
+                for p in ((x1, y1), (x2, y1), (x2, y2), (x1, y2), (xm, y1), (x2, ym), (xm, y2), (x1, ym))
+            ],
+            axis=1,
+        )
+        rays = cam.pixel_rays(pts.reshape(-1, 2))
+        uv = np.column_stack(
+            [cam.fx * rays[:, 0] / rays[:, 2] + cam.cx + 0.5, cam.fy * rays[:, 1] / rays[:, 2] + cam.cy + 0.5]
+        ).reshape(-1, 8, 2)
+        left, right = uv[:, [0, 3, 7], 0].min(1), uv[:, [1, 2, 5], 0].max(1)
+        top, bottom = uv[:, [0, 1, 4], 1].min(1), uv[:, [2, 3, 6], 1].max(1)
+        return np.column_stack([left, top, right, bottom])
+
+    # --- the likelihood --------------------------------------------------------------------------
+
+    def log_likelihood(self, X: np.ndarray, frame: Frame) -> np.ndarray:
+        """``log L_n`` ``(N,)`` for particles ``X (N, 3)``; zeros for an empty frame."""
+        N, J = len(X), len(frame)
+        if not J:
+            return np.zeros(N)
+        cell = self.grid.index(X[:, :2])
+        sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]  # (N, L)
+        X32 = X.astype(np.float32)  # the (N, L) gates in float32: half the memory traffic
+        ct, st = np.cos(X32[:, 2]), np.sin(X32[:, 2])
+        dx, dy = self.L32[0] - X32[:, :1], self.L32[1] - X32[:, 1:2]
+        along, lateral = ct[:, None] * dx + st[:, None] * dy, np.abs(st[:, None] * dx - ct[:, None] * dy)
+        d2 = dx * dx + dy * dy
+        facing = ~self.flat | (dx * self.normal32[0] + dy * self.normal32[1] < 0)
+        # in the field of view: the disk of the footprint's half diagonal reaches inside the wedge
+        in_view = sees & facing & (d2 > NEAREST**2)
+        in_view &= lateral * self.fov_cos - along * self.fov_sin <= self.half32
+        detected = np.zeros(len(self.site.classes), dtype=bool)
+        detected[frame.cls] = True
+        pn, pi = np.nonzero(in_view & detected[self.inst_cls])  # row-major: pn ascending
+        best, explained = self._best_costs(X, ct, st, frame, pn, pi)
+        loglik = -0.5 * best.sum(0)
+        if self.miss < 1.0:
+            expect = in_view & (lateral * self.whole_cos - along * self.whole_sin <= -self.half32)
+            expect &= (d2 <= self.expect2_32) & (self.centre_dz2_32 <= self.vtan2 * d2)
+            hit = explained & expect[pn, pi]
+            missed = expect.sum(1) - np.bincount(pn[hit], minlength=N)
+            loglik += math.log(self.miss) * missed
+        return loglik
+
+    def explained(self, X: np.ndarray, frame: Frame) -> np.ndarray:
+        """``(N,)``: how many of the frame's boxes each pose ``X (N, 3)`` explains better than clutter."""
+        if not len(frame):
+            return np.zeros(len(X), dtype=np.int64)
+        cell = self.grid.index(X[:, :2])
+        sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]
+        ct, st = np.cos(X[:, 2]), np.sin(X[:, 2])
+        dx, dy = self.L[:, 0] - X[:, :1], self.L[:, 1] - X[:, 1:2]
+        facing = ~self.flat | (dx * self.normal[:, 0] + dy * self.normal[:, 1] < 0)
+        in_view = sees & facing & (dx * dx + dy * dy > NEAREST**2)
+        in_view &= (
+            np.abs(st[:, None] * dx - ct[:, None] * dy) * self.fov_cos
+            - (ct[:, None] * dx + st[:, None] * dy) * self.fov_sin
+            <= self.half
+        )
+        detected = np.zeros(len(self.site.classes), dtype=bool)
+        detected[frame.cls] = True
+        pn, pi = np.nonzero(in_view & detected[self.inst_cls])
+        best, _ = self._best_costs(X, ct, st, frame, pn, pi)
+        return (best < -2.0 * math.log(self.clutter)).sum(0)
+
+    def _best_costs(
+        self, X: np.ndarray, ct: np.ndarray, st: np.ndarray, frame: Frame, pn: np.ndarray, pi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``min(min_i d2_nji, c2)`` ``(J, N)`` (``c2 = -2 log c``), and which pairs explain some box.
+
+        Per detected class: its detections ``(Jc,)`` against its pairs ``(Kc,)`` as one dense block, the
+        minimum over each particle's run of pairs by ``minimum.reduceat`` (the pairs come sorted by
+        particle)."""
+        N, J = len(X), len(frame)
+        c2 = -2.0 * math.log(self.clutter)
+        best = np.full((J, N), c2)  # detection-major: the sums over detections run element-wise
+        explained = np.zeros(len(pn), dtype=bool)
+        if not len(pn):
+            return best, explained
+        box, ok = self.project(X, pn, pi, ct[pn], st[pn])
+        pair_cls = np.where(ok, self.inst_cls[pi], -1)
+        boxes, inv_sigma = frame.boxes.astype(np.float32), (1.0 / frame.sigma).astype(np.float32)
+        for c in np.unique(frame.cls):
+            ks = np.flatnonzero(pair_cls == c)
+            if not len(ks):
+                continue
+            js = np.flatnonzero(frame.cls == c)
+            part = np.take(box, ks, axis=1)  # (4, Kc), C-ordered
+            d2 = np.zeros((len(js), len(ks)), dtype=np.float32)
+            for q in range(4):  # u1, v1, u2, v2: a (Jc, Kc) block each
+                r = (part[q] - boxes[js, q][:, None]) * inv_sigma[js, q][:, None]
+                cut = frame.cut[js, q]
+                if cut.any():  # cut at the border: only a projection that stops inside the image misses
+                    r = np.where(cut[:, None], np.maximum(r if q < 2 else -r, 0.0), r)
+                d2 += r * r
+            explained[ks] = (d2 < c2).any(0)
+            p = pn[ks]
+            starts = np.flatnonzero(np.concatenate([[True], p[1:] != p[:-1]]))
+            best[js[:, None], p[starts]] = np.minimum(np.minimum.reduceat(d2, starts, axis=1), c2)
+        return best, explained
+
+    def project(
+        self,
+        X: np.ndarray,
+        pn: np.ndarray,
+        inst: np.ndarray,
+        ct: np.ndarray | None = None,
+        st: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The pinhole boxes ``(4, K)`` (rows ``u1, v1, u2, v2``) of instances ``inst (K,)`` from the poses
+        ``X[pn]``, and whether each projects (no corner behind the camera). Coordinate-major ``(4, K)``
+        arrays (``np.take`` keeps them C-ordered, fancy indexing would not): numpy reduces over a short
+        leading axis element-wise, over a short last one slowly. ``ct, st``: the poses' cos and sin."""
+        cam = self.camera
+        if ct is None or st is None:
+            ct, st = np.cos(X[pn, 2]), np.sin(X[pn, 2])
+        ct, st = ct.astype(np.float32, copy=False), st.astype(np.float32, copy=False)
+        fx_ = np.take(self.foot_x, inst, axis=1) - X[pn, 0].astype(np.float32)
+        fy_ = np.take(self.foot_y, inst, axis=1) - X[pn, 1].astype(np.float32)
+        along, lateral = ct * fx_ + st * fy_, st * fx_ - ct * fy_  # (4, K)
+        lo, hi = self.dz32[0, inst], self.dz32[1, inst]
+        if cam.pitch == 0.0:  # a level camera: the rows' extremes come from the nearest and farthest corner
+            ok = along.min(0) > 1e-3
+            inv = 1.0 / np.maximum(along, 1e-3)
+            u = lateral * inv
+            u1, u2 = u.min(0), u.max(0)
+            near, far = inv.max(0), inv.min(0)
+            v1 = -hi * np.where(hi > 0, near, far)  # the top edge: -dz / depth, smallest
+            v2 = -lo * np.where(lo < 0, near, far)
+        else:
+            cp, sp = math.cos(cam.pitch), math.sin(cam.pitch)
+            zs = [cp * along + sp * dz for dz in (lo, hi)]
+            ok = (zs[0] > 1e-3).all(0) & (zs[1] > 1e-3).all(0)
+            invs = [1.0 / np.where(z > 1e-3, z, 1.0) for z in zs]
+            us = [lateral * inv for inv in invs]
+            vs = [(sp * along - cp * dz) * inv for dz, inv in zip((lo, hi), invs)]
+            u1, u2 = np.minimum(us[0].min(0), us[1].min(0)), np.maximum(us[0].max(0), us[1].max(0))
+            v1, v2 = np.minimum(vs[0].min(0), vs[1].min(0)), np.maximum(vs[0].max(0), vs[1].max(0))
+        box = np.stack(
+            [cam.fx * u1 + cam.cx, cam.fy * v1 + cam.cy, cam.fx * u2 + cam.cx, cam.fy * v2 + cam.cy]
+        )
+        return box + 0.5, ok
+
+
+def instance_boxes(model: BoxLikelihood, X: np.ndarray, ids: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`BoxLikelihood.project` of the instances ``ids`` from one pose ``X (3,)`` (tests, figures)."""
+    inst = np.asarray(ids, dtype=np.int64)
+    box, ok = model.project(np.asarray(X, float).reshape(1, 3), np.zeros(len(inst), np.int64), inst)
+    return box.T, ok

@@ -1,0 +1,491 @@
+"""Monte Carlo localization of a moving camera from box detections (issue 17), as AMCL does with a laser.
+
+:class:`MonteCarloLocalizer` keeps particles ``(x, y, theta)`` over the site's free floor. Each
+:meth:`~MonteCarloLocalizer.step`:
+
+1. *Motion.* Odometry (relative motion in the robot frame) moves each particle by Probabilistic Robotics'
+   odometry model; without it, a constant-velocity model from the recent estimates, with larger noise. A
+   small diffusion keeps the cloud alive when the robot stands still.
+2. *Seeding* (only while initializing or lost, or when augmented MCL asks for injection, every
+   ``associate_every`` frames with two or more boxes). The frame's :class:`~.association.Associator`
+   hypotheses (the best pose and its ranked alternatives) replace a share of the lightest particles with
+   samples around them: the first fix comes from one frame instead of a random cloud over 400 m^2.
+3. *Measurement.* The pixel-space box likelihood with per-particle association over look-alike instances
+   (:class:`~.mcl_measurement.BoxLikelihood`); particles off the free floor are down-weighted. Frames
+   without detections carry the motion model.
+4. *Estimate.* The dominant mode (:func:`~.mcl_sampling.dominant_mode`): its weighted mean and
+   covariance. Status ``initializing`` until the first fix, then ``tracking`` or ``lost``. A fix needs
+   the mode to hold ``fix_weight`` of the weight with a spread of at most ``lost_spread``, and its pose to
+   explain ``min_fix_boxes`` of the frame's boxes (a cloud can collapse on the few particles that happen
+   to explain one or two boxes); a fix is kept while the mode holds ``min_mode_weight``. While searching,
+   each measurement is tempered so that the effective sample size stays at ``anneal_ess`` of the count.
+5. *Resampling*, only when the effective sample size ``1 / sum w^2`` falls below ``resample_ess`` of the
+   particle count: low variance, the count by KLD-sampling (or fixed), and augmented MCL's random
+   injection over the free floor with probability ``max(0, 1 - w_fast / w_slow)``, so a kidnapped robot
+   is found again.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from workbench.core.camera import Camera, Pose
+from workbench.core.config import require
+from workbench.core.detection import Detections
+from workbench.core.site import Site
+
+from .mcl_measurement import BoxLikelihood, Frame
+from .mcl_sampling import (
+    dominant_mode,
+    kld_count,
+    low_variance,
+    move_body,
+    sample_free,
+    sample_gaussian,
+    sample_odometry,
+    wrap,
+)
+
+STATUSES = ("initializing", "tracking", "lost")
+OFF_FLOOR = math.log(1e-3)  # log-weight factor of a particle in a wall or outside the floor, per step
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """Settings of :class:`MonteCarloLocalizer` (metres, radians, seconds).
+
+    Parameters
+    ----------
+    n_particles : int, default=2000
+        Particles of the global initialization (and the fixed count when ``adaptive`` is off).
+    min_particles, max_particles : int, default=300, 5000
+        KLD-sampling's bounds on the count after resampling.
+    kld_epsilon, kld_z : float, default=0.05, 2.33
+        KLD-sampling's error bound and the normal quantile of its confidence (2.33: 99 %).
+    kld_bin : tuple of float, default=(0.25, 10 degrees)
+        KLD-sampling's histogram bin: position (m) and heading (rad).
+    box_sigma_px : float, default=4.0
+        The box coordinates' noise in pixels (plus ``box_sigma_rel`` of the box's size).
+    clutter : float, default=0.01
+        The likelihood of a box no instance explains (a false box), relative to a perfect match.
+    motion_noise : tuple of float, default=(0.1, 0.05, 0.1, 0.05)
+        ``alpha1 .. alpha4`` of Probabilistic Robotics' odometry model (rotation from rotation, rotation
+        from translation, translation from translation, translation from rotation).
+    alpha_slow, alpha_fast : float, default=0.001, 0.1
+        Augmented MCL's averaging rates of the per-box likelihood; random injection when the fast
+        average falls below the slow one.
+    lost_spread : float, default=1.0
+        Position spread (m) of the dominant mode above which there is no fix (``initializing`` /
+        ``lost``).
+    seed : int, default=0
+        The random generator's seed: the same seed and inputs give the same track.
+    box_sigma_rel : float, default=0.05
+        The relative part of the box noise: this fraction of the box's width (u) or height (v).
+    miss : float, default=0.7
+        Likelihood factor per instance expected whole in view that explains no box.
+    adaptive : bool, default=True
+        KLD-sampling; False keeps ``n_particles`` always.
+    resample_ess : float, default=0.5
+        Resample when the effective sample size falls below this share of the count.
+    diffusion : tuple of float, default=(0.05, 2 degrees)
+        Noise added every step, per square-root second: position (m) and heading (rad).
+    velocity_noise : tuple of float, default=(0.5, 45 degrees)
+        The constant-velocity model's noise per second (without odometry): m/s and rad/s.
+    velocity_window : float, default=0.5
+        Seconds of confident estimates the constant velocity is measured over.
+    min_mode_weight : float, default=0.6
+        The dominant mode's share of the weight needed for a fix.
+    mode_radius : float, default=2.0
+        Metres: particles this close to the mode's centre are its members.
+    associate : bool, default=True
+        Seed particles from the association search while initializing or lost.
+    associate_every : int, default=5
+        Frames between association searches.
+    seed_fraction : float, default=0.3
+        Share of the particles that association seeds replace.
+    grid_cell : float, default=0.1
+        Metres: the cell of the line-of-sight and free-floor grid.
+    likelihood_power : float, default=1.0
+        The measurement log-likelihood is scaled by this (tempering, in (0, 1]): frames 1/30 s apart are not
+        independent evidence, and counting each fully makes the cloud collapse onto one of two twins.
+    anneal_ess : float, default=0.2
+        While initializing or lost, the measurement is tempered so that the effective sample size stays at
+        least this share of the count (0: never tempered).
+    min_fix_boxes : int, default=3
+        A fix (from initializing or lost) needs a frame whose boxes the mode's pose explains this many of.
+    fix_weight : float, default=0.9
+        ... and the mode's share of the weight at least this (``min_mode_weight`` keeps a fix).
+    """
+
+    n_particles: int = 2000
+    min_particles: int = 300
+    max_particles: int = 5000
+    kld_epsilon: float = 0.05
+    kld_z: float = 2.33
+    kld_bin: tuple[float, float] = (0.25, math.radians(10))
+    box_sigma_px: float = 4.0
+    clutter: float = 0.01
+    motion_noise: tuple[float, float, float, float] = (0.1, 0.05, 0.1, 0.05)
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.1
+    lost_spread: float = 1.0
+    seed: int = 0
+    box_sigma_rel: float = 0.05
+    miss: float = 0.7
+    adaptive: bool = True
+    resample_ess: float = 0.5
+    diffusion: tuple[float, float] = (0.05, math.radians(2.0))
+    velocity_noise: tuple[float, float] = (0.5, math.radians(45.0))
+    velocity_window: float = 0.5
+    min_mode_weight: float = 0.6
+    mode_radius: float = 2.0
+    associate: bool = True
+    associate_every: int = 5
+    seed_fraction: float = 0.3
+    grid_cell: float = 0.1
+    likelihood_power: float = 1.0
+    anneal_ess: float = 0.2
+    min_fix_boxes: int = 3
+    fix_weight: float = 0.9
+
+    def check(self) -> None:
+        """Refuse settings out of range (a :class:`~workbench.core.errors.ConfigError` naming the field)."""
+        for name in ("n_particles", "min_particles", "max_particles", "associate_every", "min_fix_boxes"):
+            v = getattr(self, name)
+            require(isinstance(v, int) and not isinstance(v, bool) and v >= 1, name, "be an integer >= 1", v)
+        require(
+            self.min_particles <= self.max_particles,
+            "min_particles",
+            "be at most max_particles",
+            self.min_particles,
+        )
+        require(0 < self.kld_epsilon < 1, "kld_epsilon", "lie in (0, 1)", self.kld_epsilon)
+        require(self.kld_z > 0, "kld_z", "be positive", self.kld_z)
+        require(
+            len(self.kld_bin) == 2 and min(self.kld_bin) > 0, "kld_bin", "be two positive sizes", self.kld_bin
+        )
+        require(self.box_sigma_px > 0, "box_sigma_px", "be positive", self.box_sigma_px)
+        require(self.box_sigma_rel >= 0, "box_sigma_rel", "be >= 0", self.box_sigma_rel)
+        require(0 < self.clutter < 1, "clutter", "lie in (0, 1)", self.clutter)
+        require(0 < self.miss <= 1, "miss", "lie in (0, 1]", self.miss)
+        require(
+            len(self.motion_noise) == 4 and min(self.motion_noise) >= 0,
+            "motion_noise",
+            "be four numbers >= 0 (alpha1..alpha4)",
+            self.motion_noise,
+        )
+        require(
+            0 < self.alpha_slow < self.alpha_fast <= 1,
+            "alpha_slow",
+            "satisfy 0 < alpha_slow < alpha_fast <= 1",
+            (self.alpha_slow, self.alpha_fast),
+        )
+        require(self.lost_spread > 0, "lost_spread", "be positive", self.lost_spread)
+        require(0 < self.resample_ess <= 1, "resample_ess", "lie in (0, 1]", self.resample_ess)
+        require(0 < self.min_mode_weight <= 1, "min_mode_weight", "lie in (0, 1]", self.min_mode_weight)
+        require(self.min_mode_weight <= self.fix_weight <= 1, "fix_weight", "lie in [min_mode_weight, 1]",
+                self.fix_weight)
+        require(self.mode_radius > 0, "mode_radius", "be positive", self.mode_radius)
+        require(0 <= self.seed_fraction < 1, "seed_fraction", "lie in [0, 1)", self.seed_fraction)
+        require(self.grid_cell > 0, "grid_cell", "be positive", self.grid_cell)
+        require(0 < self.likelihood_power <= 1, "likelihood_power", "lie in (0, 1]", self.likelihood_power)
+        require(0 <= self.anneal_ess < 1, "anneal_ess", "lie in [0, 1)", self.anneal_ess)
+        require(self.velocity_window > 0, "velocity_window", "be positive", self.velocity_window)
+        for name in ("diffusion", "velocity_noise"):
+            v = getattr(self, name)
+            require(len(v) == 2 and min(v) >= 0, name, "be two numbers >= 0", v)
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """One step's estimate: time (s), pose (metres, radians), ``covariance (3, 3)`` over
+    ``(x, y, heading)``, ``status`` (one of :data:`STATUSES`), the particle count and how many of the
+    frame's detections were used (of a class the site knows)."""
+
+    t: float
+    x: float
+    y: float
+    heading: float
+    covariance: np.ndarray = field(repr=False)
+    status: str
+    n_particles: int
+    n_detections: int
+
+    @property
+    def pose(self) -> Pose:
+        return Pose(self.x, self.y, self.heading)
+
+
+class MonteCarloLocalizer:
+    """Track a camera through a site with a particle filter (see the module docstring).
+
+    Symbols
+    -------
+    ``X (N, 3)``     the particles ``(x, y, theta)``; ``w (N,)`` their normalized weights
+    ``L_n``          particle ``n``'s measurement likelihood (:class:`~.mcl_measurement.BoxLikelihood`)
+    ``ESS``          ``1 / sum w^2``, the effective sample size
+    ``l``            the frame's per-box likelihood ``(sum_n w_n L_n)^(1 / J)`` over its ``J`` boxes
+    ``w_slow``, ``w_fast``  its slow and fast averages; injection probability ``max(0, 1 - w_fast / w_slow)``
+
+    Parameters
+    ----------
+    site : Site
+        The map: floor, walls, instances.
+    camera : Camera
+        The camera the detections come from.
+    settings : TrackSettings
+        See :class:`TrackSettings`.
+
+    Attributes
+    ----------
+    position_ : ndarray (2,); heading_ : float; covariance_ : ndarray (3, 3); status_ : str
+    particles_ : ndarray (N, 3); weights_ : ndarray (N,), summing to one
+    state_ : TrackState, the last step's; w_slow_, w_fast_ : float or None
+    """
+
+    def __init__(self, site: Site, camera: Camera, settings: TrackSettings = TrackSettings()) -> None:
+        self.site = site
+        self.camera = camera
+        self.settings = settings
+        settings.check()
+        s = settings
+        self.model_ = BoxLikelihood(
+            site,
+            camera,
+            box_sigma_px=s.box_sigma_px,
+            box_sigma_rel=s.box_sigma_rel,
+            clutter=s.clutter,
+            miss=s.miss,
+            cell=s.grid_cell,
+        )
+        self.reset()
+
+    # --- initialization ----------------------------------------------------------------------
+
+    def reset(self, prior: Pose | None = None, sigma: tuple[float, float] | None = None) -> None:
+        """Start again: particles uniform over the free floor (``prior`` None), or Gaussian around
+        ``prior`` with ``sigma = (metres, radians)`` (default 0.5 m, 30 degrees)."""
+        s = self.settings
+        self.rng_ = np.random.default_rng(s.seed)
+        n = s.n_particles
+        if prior is None:
+            self.particles_ = sample_free(self.model_.grid, n, self.rng_)
+        else:
+            sxy, sth = sigma or (0.5, math.radians(30))
+            require(sxy > 0 and sth > 0, "sigma", "be two positive numbers", sigma)
+            self.particles_ = sample_gaussian(
+                np.array([prior.x, prior.y, prior.theta]), sxy, sth, n, self.rng_
+            )
+        self._logw = np.full(n, -math.log(n))
+        self.weights_ = np.full(n, 1.0 / n)
+        self.w_slow_: float | None = None
+        self.w_fast_: float | None = None
+        self.status_ = "initializing"
+        self.position_, self.heading_ = np.full(2, np.nan), math.nan
+        self.covariance_ = np.full((3, 3), np.nan)
+        self.state_: TrackState | None = None
+        self._t: float | None = None
+        self._history: deque[tuple[float, np.ndarray]] = deque()
+        self._since_association = s.associate_every  # search on the first usable frame
+        self._fixed = False
+
+    # --- one step ------------------------------------------------------------------------------
+
+    def step(self, t: float, detections: Detections | None, odometry: Pose | None = None) -> TrackState:
+        """Advance to time ``t`` (seconds) with the frame's detections (None: no frame) and the relative
+        motion since the previous step (``odometry``: ``x`` forward, ``y`` left, ``theta`` turned; None:
+        constant velocity)."""
+        require(
+            math.isfinite(t) and (self._t is None or t >= self._t),
+            "t",
+            "be finite and not before the previous step's",
+            t,
+        )
+        dt = 0.0 if self._t is None else t - self._t
+        if detections is not None and detections.class_names is None and len(detections):
+            # a detector trained on the site: its class ids index the site's classes
+            detections = detections.named(self.site.classes)
+        self._predict(dt, odometry)
+        frame = self.model_.frame(detections)
+        self._since_association += 1
+        if len(frame) >= 2 and self._wants_seeds():
+            self._seed(detections, frame)
+        loglik = self.settings.likelihood_power * self.model_.log_likelihood(self.particles_, frame)
+        free = self.model_.grid.is_free(self.particles_[:, :2])
+        loglik = loglik + np.where(free, 0.0, OFF_FLOOR)
+        if len(frame):
+            self._update_averages(loglik, len(frame))
+            loglik = loglik * self._tempering(loglik)
+        self._logw = self._logw + loglik
+        self._normalize()
+        self._estimate(t, frame)
+        if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
+            self._resample()
+        self._t = t
+        return self.state_
+
+    def _predict(self, dt: float, odometry: Pose | None) -> None:
+        s, X, rng = self.settings, self.particles_, self.rng_
+        if odometry is not None:
+            X = sample_odometry(X, (odometry.x, odometry.y, odometry.theta), s.motion_noise, rng)
+        elif dt > 0:
+            v = self._velocity()
+            motion = np.tile(v * dt, (len(X), 1))
+            motion[:, :2] += rng.normal(0.0, s.velocity_noise[0] * dt, (len(X), 2))
+            motion[:, 2] += rng.normal(0.0, s.velocity_noise[1] * dt, len(X))
+            X = move_body(X, motion)
+        if dt > 0:
+            root = math.sqrt(dt)
+            X = X.copy() if X is self.particles_ else X
+            X[:, :2] += rng.normal(0.0, s.diffusion[0] * root, (len(X), 2))
+            X[:, 2] = wrap(X[:, 2] + rng.normal(0.0, s.diffusion[1] * root, len(X)))
+        self.particles_ = X
+
+    def _velocity(self) -> np.ndarray:
+        """``(forward, left, turn)`` per second from the confident estimates of the last window."""
+        h = self._history
+        if len(h) < 2 or h[-1][0] - h[0][0] < self.settings.velocity_window / 2:
+            return np.zeros(3)
+        (t0, a), (t1, b) = h[0], h[-1]
+        c, s_ = math.cos(a[2]), math.sin(a[2])
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        rel = np.array([c * dx + s_ * dy, -s_ * dx + c * dy, float(wrap(np.array(b[2] - a[2])))])
+        return rel / (t1 - t0)
+
+    # --- seeding from the association search ---------------------------------------------------
+
+    def _inject_probability(self) -> float:
+        if self.w_slow_ is None or self.w_fast_ is None or self.w_slow_ <= 0:
+            return 0.0
+        return max(0.0, 1.0 - self.w_fast_ / self.w_slow_)
+
+    def _wants_seeds(self) -> bool:
+        s = self.settings
+        if not s.associate or s.seed_fraction <= 0 or self._since_association < s.associate_every:
+            return False
+        return self.status_ != "tracking" or self._inject_probability() > 0.1
+
+    def _seed(self, detections: Detections, frame: Frame) -> None:
+        """Replace the lightest particles by samples around the association search's hypotheses."""
+        from .association import Associator
+
+        self._since_association = 0
+        fit = Associator(self.site, self.camera).fit(
+            detections.take(frame.order), image_size=self.camera.image_size
+        )
+        if fit.status_ == "failed" or not fit.alternatives_:
+            return
+        poses = np.array([a[0] for a in fit.alternatives_], dtype=float)
+        share = np.exp(np.array([a[2] for a in fit.alternatives_], dtype=float))
+        share /= share.sum()
+        n = round(self.settings.seed_fraction * len(self.particles_))
+        counts = self.rng_.multinomial(n, share)
+        seeds = np.vstack(
+            [sample_gaussian(p, 0.15, math.radians(4.0), k, self.rng_) for p, k in zip(poses, counts)]
+        )
+        lightest = np.argsort(self._logw, kind="stable")[: len(seeds)]
+        self.particles_ = self.particles_.copy()
+        self.particles_[lightest] = seeds
+        # a seed competes as an average particle: the measurement update that follows decides
+        self._logw[lightest] = (
+            float(np.log(np.mean(np.exp(self._logw - self._logw.max())))) + self._logw.max()
+        )
+        self._normalize()
+
+    # --- weights, estimate, resampling ----------------------------------------------------------
+
+    def _update_averages(self, loglik: np.ndarray, n_boxes: int) -> None:
+        a = loglik + np.log(np.maximum(self.weights_, 1e-300))
+        top = float(a.max())
+        l_frame = math.exp((top + math.log(float(np.exp(a - top).sum()))) / n_boxes)
+        s = self.settings
+        if self.w_slow_ is None or self.w_fast_ is None:
+            self.w_slow_ = self.w_fast_ = l_frame
+            return
+        self.w_slow_ += s.alpha_slow * (l_frame - self.w_slow_)
+        self.w_fast_ += s.alpha_fast * (l_frame - self.w_fast_)
+
+    def _tempering(self, loglik: np.ndarray) -> float:
+        """``beta``: 1 while tracking; else the largest in (0, 1] that keeps the effective sample size at
+        ``anneal_ess`` of the count, so that one frame's few boxes do not put all the weight on the handful
+        of particles of a random global cloud that happen to explain them (the cloud would collapse on one
+        of many places that look alike, and call it a fix); the evidence then accumulates over frames."""
+        s = self.settings
+        if self.status_ == "tracking" or s.anneal_ess <= 0:
+            return 1.0
+        target = s.anneal_ess * len(loglik)
+
+        def ess(beta: float) -> float:
+            a = self._logw + beta * loglik
+            w = np.exp(a - a.max())
+            return float(w.sum() ** 2 / (w * w).sum())
+
+        if ess(1.0) >= target:
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(12):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if ess(mid) >= target else (lo, mid)
+        return lo
+
+    def _normalize(self) -> None:
+        top = float(self._logw.max())
+        w = np.exp(self._logw - top)
+        total = float(w.sum())
+        self.weights_ = w / total
+        self._logw = np.log(np.maximum(self.weights_, 1e-300))
+
+    def _estimate(self, t: float, frame: Frame) -> None:
+        s, n_boxes = self.settings, len(frame)
+        mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
+        confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
+        if confident and self.status_ != "tracking":
+            # a fix needs boxes that the mode explains, not only a cloud that collapsed on a few boxes, and
+            # a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling alone
+            confident = mode.weight >= s.fix_weight and (
+                int(self.model_.explained(mode.pose[None], frame)[0]) >= s.min_fix_boxes
+            )
+        self._fixed |= confident
+        self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
+        self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
+        self.covariance_ = mode.covariance
+        if confident:
+            self._history.append((t, mode.pose.copy()))
+            while self._history and t - self._history[0][0] > s.velocity_window:
+                self._history.popleft()
+        else:
+            self._history.clear()
+        self.state_ = TrackState(
+            t,
+            float(mode.pose[0]),
+            float(mode.pose[1]),
+            float(mode.pose[2]),
+            mode.covariance,
+            self.status_,
+            len(self.particles_),
+            n_boxes,
+        )
+
+    def _resample(self) -> None:
+        s, rng = self.settings, self.rng_
+        if s.adaptive:
+            drawn = self.particles_[low_variance(self.weights_, s.max_particles, rng)]
+            drawn = drawn[rng.permutation(len(drawn))]  # KLD-sampling counts bins in random draw order
+            # while searching, never fewer than the initial count: few particles drift onto one of two twins
+            lo = s.min_particles if self.status_ == "tracking" else max(s.min_particles, s.n_particles)
+            n = kld_count(drawn, s.kld_bin, s.kld_epsilon, s.kld_z, min(lo, s.max_particles), s.max_particles)
+            X = drawn[:n]
+        else:
+            X = self.particles_[low_variance(self.weights_, s.n_particles, rng)]
+        p = self._inject_probability()
+        k = int(rng.binomial(len(X), p)) if p > 0 else 0
+        if k:
+            X = X.copy()
+            X[rng.choice(len(X), k, replace=False)] = sample_free(self.model_.grid, k, rng)
+        self.particles_ = X
+        self._logw = np.full(len(X), -math.log(len(X)))
+        self.weights_ = np.full(len(X), 1.0 / len(X))

@@ -1,0 +1,120 @@
+"""``lwb evaluate-poses`` on trajectories: the handler's trajectory branch (:mod:`.cli` dispatches here)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from workbench.core.errors import InputError
+
+
+def parse_times(text: str | None) -> list[float] | None:
+    """``"12.5,40"`` -> ``[12.5, 40.0]`` (seconds); None stays None."""
+    if text is None:
+        return None
+    out = []
+    for part in (p.strip() for p in text.split(",")):
+        try:
+            v = float(part)
+        except ValueError:
+            raise InputError(
+                "must be times in seconds, comma-separated", field="--kidnaps", value=text
+            ) from None
+        if not math.isfinite(v):
+            raise InputError("must be finite times in seconds", field="--kidnaps", value=text)
+        out.append(v)
+    return out
+
+
+SHOWN = (
+    ("ate_rmse_m", "ATE RMSE", "m"),
+    ("ate_median_m", "ATE median", "m"),
+    ("ate_max_m", "ATE max", "m"),
+    ("ate_rmse_after_fix_m", "ATE RMSE after the first fix", "m"),
+    ("ate_max_after_fix_m", "ATE max after the first fix", "m"),
+    ("heading_rmse_deg", "heading RMSE after the first fix", "deg"),
+    ("rpe_per_m", "relative error per metre", "m/m"),
+    ("rpe_heading_deg_per_m", "relative heading error per metre", "deg/m"),
+    ("first_fix_s", "time to first fix", "s"),
+    ("converged_s", "time to a fix within the threshold", "s"),
+    ("recovery_max_s", "longest recovery after a kidnap", "s"),
+    ("tracking_share", "share tracking", ""),
+    ("lost_share", "share lost", ""),
+    ("wrong_confident_share", "share tracking but > 1 m off", ""),
+)
+
+
+def summary_lines(ev: Any) -> list[str]:
+    m = ev.metrics
+    lines = [
+        f"trajectory: {m['n_matched']} of {m['n_estimates']} poses matched with {m['n_truth']} truth poses "
+        f"by time"
+    ]
+    for key, label, unit in SHOWN:
+        v = m.get(key)
+        text = "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
+        lines.append(f"  {label:<38} {text} {unit}".rstrip())
+    for k, r in enumerate(ev.recoveries, start=1):
+        rec = r["recovery_s"]
+        lines.append(
+            f"  kidnap {k} at {r['kidnap_s']:.2f} s: "
+            + (f"recovered after {rec:.2f} s" if math.isfinite(rec) else "not recovered")
+        )
+    return lines
+
+
+def evaluate_trajectories(args: argparse.Namespace, site: Any) -> int:
+    """Evaluate ``args.estimates`` (a trajectory) against ``args.truth``; print, and write ``--out``."""
+    from .evaluate import evaluate_trajectory_files
+
+    if args.ranges is not None:
+        raise InputError(
+            "--ranges is for per-image poses, not trajectories", field="--ranges", value=str(args.ranges)
+        )
+    ev, est, tru = evaluate_trajectory_files(
+        args.estimates,
+        args.truth,
+        site=site,
+        fps=args.fps,
+        kidnaps=parse_times(args.kidnaps),
+        segment=args.segment,
+        threshold=args.threshold,
+    )
+    print("\n".join(summary_lines(ev)))
+    if ev.n_unmatched:
+        print(f"{ev.n_unmatched} estimated pose(s) have no truth pose at their time and were not scored")
+    if args.out:
+        write_trajectory_evaluation(args.out, ev, est, tru, site)
+        print(f"wrote {args.out}/trajectory_metrics.json, trajectory_errors.csv, trajectory.png")
+    return 0
+
+
+def write_trajectory_evaluation(out: Any, ev: Any, est: Any, tru: Any, site: Any) -> None:
+    """trajectory_metrics.json (metrics, recoveries), trajectory_errors.csv and trajectory.png in ``out``."""
+    from workbench.core.io_utils import atomic_write_json, json_safe, output_folder
+
+    from .io import write_csv
+    from .trajectory_metrics import ERROR_COLUMNS, plot_trajectory
+
+    with output_folder(out, overwrite=True, command="evaluate-poses") as build:
+        atomic_write_json(
+            build / "trajectory_metrics.json",
+            json_safe(
+                {
+                    "metrics": ev.metrics,
+                    "recoveries": ev.recoveries,
+                    "n_unmatched": ev.n_unmatched,
+                    "units": "m",
+                }
+            ),
+        )
+        write_csv(build / "trajectory_errors.csv", ev.errors, ERROR_COLUMNS)
+        name = site.name if site is not None else ""
+        plot_trajectory(
+            build / "trajectory.png",
+            tru,
+            est,
+            site=site,
+            title=f"{name} trajectory: ATE RMSE {ev.metrics['ate_rmse_m']:.3f} m".strip(),
+        )

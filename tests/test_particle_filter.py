@@ -1,0 +1,287 @@
+"""Monte Carlo localization on the clinic: global fix, twin rooms, kidnapping, frames without boxes."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from workbench.core.boxes import Box
+from workbench.core.camera import Camera, Pose, load_camera
+from workbench.core.detection import DetectedBox, Detections
+from workbench.core.errors import ConfigError
+from workbench.core.site import load_site
+from workbench.localize.mcl_measurement import BoxLikelihood, instance_boxes
+from workbench.localize.mcl_sampling import dominant_mode, kld_bound, kld_count, low_variance, sample_odometry
+from workbench.localize.particle_filter import MonteCarloLocalizer, TrackSettings, TrackState
+from workbench.localize.projective import project_box, whole_boxes
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def clinic():
+    return load_site("clinic")  # one object: its sight grid is computed once for the module
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return load_camera("robot-cam")
+
+
+def boxes(site, camera, pose: Pose) -> Detections:
+    """What an ideal detector sees from ``pose``."""
+    return Detections.from_boxes(
+        DetectedBox(lm.class_name, b, 1.0, None) for lm, b in whole_boxes(site, camera, pose)
+    )
+
+
+def relative(a: Pose, b: Pose) -> Pose:
+    """The motion from ``a`` to ``b`` in ``a``'s frame (what odometry reports)."""
+    c, s = math.cos(a.theta), math.sin(a.theta)
+    dx, dy = b.x - a.x, b.y - a.y
+    return Pose(c * dx + s * dy, -s * dx + c * dy, math.remainder(b.theta - a.theta, 2 * math.pi))
+
+
+def line(start: Pose, step: float, n: int, turn: float = 0.0) -> list[Pose]:
+    """``n`` poses from ``start``, ``step`` metres forward and ``turn`` radians a frame."""
+    out, p = [], start
+    for _ in range(n):
+        out.append(p)
+        th = p.theta + turn
+        p = Pose(p.x + step * math.cos(th), p.y + step * math.sin(th), th)
+    return out
+
+
+def run(loc, site, camera, poses, *, odometry=True, blind=(), t0=0.0, odo_from=None) -> list[TrackState]:
+    """Step ``loc`` along ``poses`` (truth); ``blind``: frame numbers without detections; ``odo_from``: the
+    poses odometry is computed from (default the truth: a teleport is then invisible to it)."""
+    src = odo_from or poses
+    states = []
+    for k, p in enumerate(poses):
+        odo = relative(src[k - 1], src[k]) if odometry and k else None
+        dets = None if k in blind else boxes(site, camera, p)
+        states.append(loc.step(t0 + k / FPS, dets, odo))
+    return states
+
+
+def err(state: TrackState, pose: Pose) -> float:
+    return math.hypot(state.x - pose.x, state.y - pose.y)
+
+
+# --- the filter on the clinic -------------------------------------------------------------------
+
+
+def test_converges_from_global_init(clinic, camera):
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=1))
+    poses = line(Pose(7.5, 7.0, 0.0), 0.04, 60)
+    states = run(loc, clinic, camera, poses)
+    first = next(k for k, s in enumerate(states) if s.status == "tracking")
+    assert first / FPS <= 2.0
+    assert all(err(s, p) < 0.3 for s, p in zip(states[first:], poses[first:]))
+    assert err(states[-1], poses[-1]) < 0.1
+    assert abs(math.remainder(states[-1].heading - poses[-1].theta, 2 * math.pi)) < math.radians(3)
+    assert states[-1].covariance.shape == (3, 3) and np.all(
+        np.linalg.eigvalsh(states[-1].covariance) >= -1e-12
+    )
+    assert loc.particles_.shape == (len(loc.weights_), 3) and math.isclose(loc.weights_.sum(), 1.0)
+    assert states[-1].n_particles < 2000  # KLD-sampling shrank the cloud once it was tracking
+
+
+def test_without_association_seeds_a_prior_converges(clinic, camera):
+    settings = TrackSettings(associate=False, seed=2)
+    loc = MonteCarloLocalizer(clinic, camera, settings)
+    loc.reset(Pose(7.9, 7.3, 0.1), (0.5, math.radians(10)))
+    poses = line(Pose(7.5, 7.0, 0.0), 0.04, 45)
+    states = run(loc, clinic, camera, poses)
+    assert states[-1].status == "tracking" and err(states[-1], poses[-1]) < 0.1
+
+
+def test_resolves_twin_rooms_over_time(clinic, camera):
+    """Inside ward-1 the view is ward-2's; out in the corridor the extinguishers tell them apart."""
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=5))
+    poses = line(Pose(9.0, 3.0, -math.pi / 2), 0.0, 15)  # facing the beds (too near to be seen whole)
+    poses += line(Pose(9.0, 3.0, -math.pi / 2), 0.0, 30, turn=math.pi / 30)  # turning to the door
+    poses += line(poses[-1], 0.05, 80)[1:]  # out through the door, across the corridor
+    poses += line(poses[-1], 0.0, 30, turn=-math.pi / 60)[1:]  # turning east
+    poses += line(poses[-1], 0.05, 40)[1:]
+    states = run(loc, clinic, camera, poses)
+    # through the door the exit sign and sanitizer across the corridor are those any door shows: no fix
+    assert not any(s.status == "tracking" and err(s, p) > 1.0 for s, p in zip(states, poses))
+    first = next(k for k, s in enumerate(states) if s.status == "tracking")
+    assert first > 45
+    assert states[-1].status == "tracking" and err(states[-1], poses[-1]) < 0.15
+
+
+def test_recovers_after_a_kidnap(clinic, camera):
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=4))
+    before = line(Pose(7.5, 7.0, 0.0), 0.04, 45)
+    states = run(loc, clinic, camera, before)
+    assert states[-1].status == "tracking"
+    after = line(Pose(25.0, 7.2, math.pi), 0.04, 120)  # teleported to the corridor's east end, facing west
+    planned = line(before[-1], 0.04, 120)  # what odometry says: on as before
+    states = run(loc, clinic, camera, after, t0=len(before) / FPS, odo_from=planned)
+    back = next(
+        (k for k, (s, p) in enumerate(zip(states, after)) if s.status == "tracking" and err(s, p) < 0.3), None
+    )
+    assert back is not None and back / FPS <= 3.0
+    assert err(states[-1], after[-1]) < 0.15
+
+
+@pytest.mark.parametrize("odometry", [True, False], ids=["odometry", "constant-velocity"])
+def test_frames_without_detections_carry_the_motion(clinic, camera, odometry):
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=5))
+    poses = line(Pose(7.5, 7.0, 0.0), 0.03, 90)
+    blind = set(range(60, 90))  # the last second: no boxes at all
+    states = run(loc, clinic, camera, poses, odometry=odometry, blind=blind)
+    assert states[59].status == "tracking"
+    assert all(s.n_detections == 0 for s in states[60:])
+    moved = math.hypot(states[-1].x - states[59].x, states[-1].y - states[59].y)
+    assert moved == pytest.approx(0.03 * 30, abs=0.15)
+    assert err(states[-1], poses[-1]) < 0.2
+
+
+def test_one_false_box_does_not_break_tracking(clinic, camera):
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=6))
+    poses = line(Pose(7.5, 7.0, 0.0), 0.04, 50)
+    run(loc, clinic, camera, poses[:30])
+    for k, p in enumerate(poses[30:], start=30):
+        d = boxes(clinic, camera, p)
+        fake = DetectedBox("bed", Box(500.0, 300.0, 600.0, 360.0), 0.9, None)
+        state = loc.step(k / FPS, Detections.from_boxes([*d, fake]), relative(poses[k - 1], p))
+    assert state.status == "tracking" and err(state, poses[-1]) < 0.1
+
+
+def test_same_seed_same_track(clinic, camera):
+    poses = line(Pose(7.5, 7.0, 0.0), 0.04, 12)
+    a = run(MonteCarloLocalizer(clinic, camera, TrackSettings(seed=7)), clinic, camera, poses)
+    b = run(MonteCarloLocalizer(clinic, camera, TrackSettings(seed=7)), clinic, camera, poses)
+    assert [(s.x, s.y, s.heading, s.status) for s in a] == [(s.x, s.y, s.heading, s.status) for s in b]
+
+
+def test_fixed_particle_count(clinic, camera):
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(adaptive=False, n_particles=800, seed=8))
+    states = run(loc, clinic, camera, line(Pose(7.5, 7.0, 0.0), 0.04, 20))
+    assert {s.n_particles for s in states} == {800}
+
+
+def test_class_ids_name_the_sites_classes(clinic, camera):
+    pose = Pose(8.0, 7.0, 0.0)
+    named = boxes(clinic, camera, pose)
+    ids = Detections(named.boxes, named.scores, [clinic.classes.index(n) for n in named.class_names])
+    a = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=9))
+    b = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=9))
+    sa, sb = a.step(0.0, named), b.step(0.0, ids)
+    assert (sa.x, sa.y, sa.heading, sa.status, sa.n_detections) == (
+        sb.x,
+        sb.y,
+        sb.heading,
+        sb.status,
+        sb.n_detections,
+    )
+
+
+# --- the measurement model and the sampling steps ----------------------------------------------
+
+
+@pytest.mark.parametrize("pitch_deg", [0.0, -5.0, 8.0])
+def test_vectorised_projection_matches_project_box(clinic, pitch_deg):
+    cam = Camera(
+        "pinhole", 640, 480, 525.0, 525.0, 319.5, 239.5, mount_height=1.2, pitch=math.radians(pitch_deg)
+    )
+    model = BoxLikelihood(clinic, cam)
+    for pose in (Pose(8.0, 7.0, 0.0), Pose(9.0, 3.0, -1.2), Pose(20.0, 7.0, math.pi)):
+        ids = list(range(len(clinic.landmarks)))
+        got, ok = instance_boxes(model, np.array([pose.x, pose.y, pose.theta]), ids)
+        for k in ids:
+            want = project_box(clinic.landmarks[k], cam, pose, clip=False)
+            if want is None:
+                assert not ok[k]
+            else:
+                assert ok[k]
+                if np.abs(want.to_array()).max() < 1e4:  # a corner at a millimetre's depth: off in float32
+                    np.testing.assert_allclose(got[k], want.to_array(), rtol=1e-5, atol=2e-3)
+
+
+def test_likelihood_prefers_the_true_pose_and_floors_clutter(clinic, camera):
+    model = BoxLikelihood(clinic, camera)
+    pose = Pose(8.0, 7.0, 0.0)
+    frame = model.frame(boxes(clinic, camera, pose))
+    X = np.array([[8.0, 7.0, 0.0], [8.3, 7.0, 0.0], [8.0, 7.0, 0.2], [20.0, 3.0, 1.0]])
+    ll = model.log_likelihood(X, frame)
+    assert np.argmax(ll) == 0 and ll[0] > ll[1] and ll[0] > ll[2]
+    assert ll[3] >= len(frame) * math.log(model.clutter) + len(clinic.landmarks) * math.log(model.miss) - 1e-9
+    assert np.all(model.log_likelihood(X, model.frame(None)) == 0)
+
+
+def test_unknown_classes_are_left_out(clinic, camera):
+    model = BoxLikelihood(clinic, camera)
+    d = Detections.from_boxes([DetectedBox("unicorn", Box(10, 10, 50, 50), 1.0, None)])
+    assert len(model.frame(d)) == 0
+
+
+def test_low_variance_resampling_is_proportional():
+    rng = np.random.default_rng(0)
+    w = np.array([0.1, 0.0, 0.6, 0.3])
+    counts = np.bincount(low_variance(w, 1000, rng), minlength=4)
+    np.testing.assert_allclose(counts, w * 1000, atol=1)
+
+
+def test_kld_count_grows_with_the_spread():
+    rng = np.random.default_rng(0)
+    tight = np.column_stack([rng.normal(5, 0.02, 5000), rng.normal(5, 0.02, 5000), rng.normal(0, 0.01, 5000)])
+    wide = np.column_stack([rng.uniform(0, 30, 5000), rng.uniform(0, 14, 5000), rng.uniform(-3, 3, 5000)])
+    small = kld_count(tight, (0.25, math.radians(10)), 0.05, 2.33, 300, 5000)
+    large = kld_count(wide, (0.25, math.radians(10)), 0.05, 2.33, 300, 5000)
+    assert small == 300 and large == 5000
+    assert kld_bound(np.array([2, 10, 100]), 0.05, 2.33).tolist() == sorted(
+        kld_bound(np.array([2, 10, 100]), 0.05, 2.33).tolist()
+    )
+
+
+def test_odometry_model_noise_free_moves_exactly():
+    X = np.array([[1.0, 2.0, 0.5], [0.0, 0.0, -1.0]])
+    out = sample_odometry(X, (0.4, 0.1, 0.2), (0, 0, 0, 0), np.random.default_rng(0))
+    for (x, y, th), (ox, oy, oth) in zip(X, out):
+        assert ox == pytest.approx(x + 0.4 * math.cos(th) - 0.1 * math.sin(th))
+        assert oy == pytest.approx(y + 0.4 * math.sin(th) + 0.1 * math.cos(th))
+        assert oth == pytest.approx(th + 0.2)
+    back = sample_odometry(X, (-0.3, 0.0, 0.0), (0, 0, 0, 0), np.random.default_rng(0))
+    assert back[0, 0] == pytest.approx(1.0 - 0.3 * math.cos(0.5)) and back[0, 2] == pytest.approx(0.5)
+
+
+def test_dominant_mode_takes_the_heavier_cluster():
+    rng = np.random.default_rng(0)
+    a = np.column_stack([rng.normal(3, 0.05, 300), rng.normal(3, 0.05, 300), rng.normal(3.1, 0.02, 300)])
+    b = np.column_stack([rng.normal(9, 0.05, 300), rng.normal(3, 0.05, 300), rng.normal(0, 0.02, 300)])
+    w = np.concatenate([np.full(300, 0.3), np.full(300, 0.7)]) / 300
+    mode = dominant_mode(np.vstack([a, b]), w, 0.5, 2.0)
+    assert mode.pose[0] == pytest.approx(9, abs=0.02) and mode.weight == pytest.approx(0.7)
+    wrapped = dominant_mode(a, np.full(300, 1 / 300), 0.5, 2.0)  # headings around +-pi average to pi
+    assert abs(math.remainder(wrapped.pose[2] - 3.1, 2 * math.pi)) < 0.01 and wrapped.spread < 0.1
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"n_particles": 0}, "n_particles must be an integer >= 1"),
+        ({"min_particles": 600, "max_particles": 500}, "min_particles must be at most max_particles"),
+        ({"clutter": 0.0}, r"clutter must lie in \(0, 1\)"),
+        ({"alpha_slow": 0.5, "alpha_fast": 0.1}, "alpha_slow must satisfy"),
+        ({"motion_noise": (0.1, 0.1, -1.0, 0.1)}, "motion_noise must be four numbers"),
+        ({"kld_bin": (0.25, 0.0)}, "kld_bin must be two positive sizes"),
+        ({"lost_spread": 0.0}, "lost_spread must be positive"),
+    ],
+)
+def test_bad_settings_are_refused(clinic, camera, change, message):
+    with pytest.raises(ConfigError, match=message):
+        MonteCarloLocalizer(clinic, camera, replace(TrackSettings(), **change))
+
+
+def test_time_must_not_go_back(clinic, camera):
+    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(n_particles=300, associate=False))
+    loc.step(1.0, None)
+    with pytest.raises(ConfigError, match="t must be finite and not before"):
+        loc.step(0.5, None)

@@ -1,0 +1,339 @@
+"""Trajectories: TUM and CSV files, timestamped truth, metrics without alignment, evaluate-poses on them."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from workbench.core.camera import Pose
+from workbench.core.errors import ConfigError, InputError
+from workbench.localize.trajectory import (
+    Trajectory,
+    is_timestamped_truth,
+    is_trajectory_file,
+    match_times,
+    read_trajectory,
+    read_trajectory_csv,
+    read_truth_trajectory,
+    read_tum,
+    write_trajectory_csv,
+    write_tum,
+)
+from workbench.localize.trajectory_metrics import evaluate_trajectory, settled_from, trajectory_figure
+
+
+def traj(t, x, y, h=None, status=None, kidnaps=()) -> Trajectory:
+    t = np.asarray(t, float)
+    h = np.zeros(len(t)) if h is None else np.asarray(h, float)
+    return Trajectory(t, np.asarray(x, float), np.asarray(y, float), h, status, None, tuple(kidnaps))
+
+
+def straight(n=21, dt=0.1, speed=1.0, **kw) -> Trajectory:
+    t = np.arange(n) * dt
+    return traj(t, speed * t, np.zeros(n), **kw)
+
+
+# --- TUM -------------------------------------------------------------------------------------
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-math.pi + 1e-6, math.pi - 1e-6)),
+        min_size=1,
+        max_size=20,
+    )
+)
+def test_tum_round_trip(tmp_path_factory, poses):
+    path = tmp_path_factory.mktemp("tum") / "t.tum"
+    t = np.arange(len(poses)) * 0.1
+    a = traj(t, [p[0] for p in poses], [p[1] for p in poses], [p[2] for p in poses])
+    write_tum(path, a, z=1.2)
+    b = read_tum(path)
+    np.testing.assert_allclose(b.t, a.t, atol=1e-6)
+    np.testing.assert_allclose(np.column_stack([b.x, b.y]), a.xy, atol=1e-6)
+    np.testing.assert_allclose(np.cos(b.heading - a.heading), 1.0, atol=1e-9)
+    assert b.status is None and b.statuses() == ("tracking",) * len(poses)
+
+
+def test_tum_lines_and_poses_form(tmp_path):
+    path = write_tum(
+        tmp_path / "a.txt", [0.0, 0.5], [Pose(1.0, 2.0, math.pi / 2), Pose(3.0, 4.0, 0.0)], z=1.2
+    )
+    lines = [ln.split() for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    assert lines[0][:4] == ["0.000000", "1.000000", "2.000000", "1.200000"]
+    qx, qy, qz, qw = map(float, lines[0][4:])
+    assert (
+        (qx, qy) == (0, 0)
+        and qz == pytest.approx(math.sin(math.pi / 4))
+        and qw == pytest.approx(math.cos(math.pi / 4))
+    )
+    assert read_trajectory(path).heading[0] == pytest.approx(math.pi / 2)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", "has no poses"),
+        ("# only a comment\n", "has no poses"),
+        ("0 1 2 3 0 0 0\n", "line 1: must have 8 numbers"),
+        ("0 1 2 3 0 0 0 one\n", "line 1: must be numbers"),
+        ("0 1 2 nan 0 0 0 1\n", "line 1: must be finite numbers"),
+        ("0 1 2 3 0 0 0 0\n", "has a zero quaternion"),
+        ("1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n", "timestamps must not decrease"),
+    ],
+)
+def test_bad_tum_files_are_refused(tmp_path, text, message):
+    path = tmp_path / "bad.tum"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        read_tum(path)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_a_fifo_is_refused_not_opened(tmp_path):
+    fifo = tmp_path / "pipe.tum"
+    os.mkfifo(fifo)
+    with pytest.raises(InputError, match="not a regular file"):
+        read_tum(fifo)
+
+
+# --- the trajectory CSV and the truth --------------------------------------------------------
+
+
+def test_csv_round_trip_in_site_units(tmp_path):
+    cov = np.tile(np.diag([0.01, 0.04, math.radians(2) ** 2]), (3, 1, 1))
+    a = Trajectory(
+        np.array([0.0, 0.1, 0.2]),
+        np.array([1.0, 1.1, np.nan]),
+        np.array([2.0, 2.0, np.nan]),
+        np.array([0.1, 0.2, np.nan]),
+        ("initializing", "tracking", "lost"),
+        cov,
+    )
+    path = write_trajectory_csv(tmp_path / "t.csv", a, scale=0.3048)  # a site in feet
+    b = read_trajectory_csv(path, scale=0.3048)
+    np.testing.assert_allclose(b.x[:2], a.x[:2])
+    assert np.isnan(b.x[2]) and b.status == a.status
+    np.testing.assert_allclose(b.covariance[:, [0, 1, 2], [0, 1, 2]], cov[:, [0, 1, 2], [0, 1, 2]], rtol=1e-5)
+    assert is_trajectory_file(path) and not is_timestamped_truth(tmp_path / "missing.csv")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("x,y\n1,2\n", "missing required column 'time'"),
+        ("time,x,y\n", "has no rows"),
+        ("time,x,y\nsoon,1,2\n", r"row 2: time: must be a number"),
+        ("time,x,y\n,1,2\n", r"row 2: time: must be a number"),
+        ("time,x,y,status\n0,1,2,confused\n", r"row 2: status: must be one of"),
+        ("time,x,y\n1,1,2\n0,1,2\n", "timestamps must not decrease"),
+    ],
+)
+def test_bad_trajectory_csvs_are_refused(tmp_path, text, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        read_trajectory_csv(path)
+
+
+def test_truth_from_frames_manifest_and_kidnapped_column(tmp_path):
+    rows = ["image,x,y,heading_deg,frame,kidnapped"] + [
+        f"f{k}.jpg,{0.1 * k},0,0,{k},{int(k == 5)}" for k in range(10)
+    ]
+    (tmp_path / "poses.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "manifest.json").write_text(json.dumps({"fps": 10.0}))
+    truth = read_truth_trajectory(tmp_path / "poses.csv")
+    np.testing.assert_allclose(truth.t, np.arange(10) / 10)
+    assert truth.kidnaps == (0.5,)
+    assert is_timestamped_truth(tmp_path / "poses.csv")
+
+
+@pytest.mark.parametrize(
+    ("manifest", "expected"),
+    [
+        ({"fps": 10, "kidnaps": [{"frame": 3, "time": 0.3}]}, (0.3,)),
+        ({"fps": 10, "kidnaps": [0.7]}, (0.7,)),
+        ({"fps": 10}, (0.6,)),
+    ],  # no list: the jump in the truth
+)
+def test_kidnaps_from_the_manifest_or_the_jump(tmp_path, manifest, expected):
+    xs = [0.1 * k if k < 6 else 9 + 0.1 * k for k in range(10)]
+    rows = ["image,x,y,frame"] + [f"f{k}.jpg,{x},0,{k}" for k, x in enumerate(xs)]
+    (tmp_path / "poses.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    assert read_truth_trajectory(tmp_path / "poses.csv").kidnaps == pytest.approx(expected)
+
+
+@pytest.mark.parametrize(
+    ("text", "manifest", "message"),
+    [
+        ("image,x,y\na,1,2\n", None, "needs a time or a frame column"),
+        ("image,x,y,frame\na,1,2,0\n", None, "has frames but no time"),
+        ("image,x,y,frame\na,1,2,0\n", {"fps": 10, "kidnaps": "soon"}, "kidnaps: must be a list of times"),
+    ],
+)
+def test_bad_truth_is_refused(tmp_path, text, manifest, message):
+    (tmp_path / "poses.csv").write_text(text)
+    if manifest is not None:
+        (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match=message):
+        read_truth_trajectory(tmp_path / "poses.csv")
+
+
+def test_match_times_nearest_within_half_a_frame():
+    truth = straight(5, dt=0.1)
+    est = traj([0.0, 0.04, 0.26, 0.5, 1.0], np.zeros(5), np.zeros(5))
+    ei, ti = match_times(est, truth)
+    assert ei.tolist() == [0, 1, 2] and ti.tolist() == [0, 0, 3]
+    assert [len(a) for a in match_times(traj([], [], []), truth)] == [0, 0]
+
+
+# --- metrics ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("offset", "ate_rmse", "ate_max"),
+    [((0.0, 0.0), 0.0, 0.0), ((0.3, 0.4), 0.5, 0.5), ((0.0, -0.1), 0.1, 0.1)],
+)
+def test_constant_offset_gives_ate_and_no_relative_error(offset, ate_rmse, ate_max):
+    truth = straight()
+    est = traj(truth.t, truth.x + offset[0], truth.y + offset[1])
+    m = evaluate_trajectory(est, truth).metrics
+    assert m["ate_rmse_m"] == pytest.approx(ate_rmse) and m["ate_max_m"] == pytest.approx(ate_max)
+    assert m["rpe_per_m"] == pytest.approx(0.0, abs=1e-12) and m["rpe_segments"] > 0
+    assert m["n_matched"] == len(truth) and m["first_fix_s"] == 0.0
+
+
+def test_scale_drift_shows_as_relative_error_per_metre():
+    truth = straight(41)
+    est = traj(truth.t, 1.1 * truth.x, truth.y)  # 10 % too far every metre
+    m = evaluate_trajectory(est, truth, segment=1.0).metrics
+    assert m["rpe_per_m"] == pytest.approx(0.1, rel=0.05)
+
+
+def test_heading_error_wraps():
+    truth = straight(5, h=np.full(5, math.pi - 0.01))
+    est = traj(truth.t, truth.x, truth.y, h=np.full(5, -math.pi + 0.01))
+    assert evaluate_trajectory(est, truth).metrics["heading_max_deg"] == pytest.approx(math.degrees(0.02))
+
+
+def test_first_fix_after_fix_metrics_and_shares():
+    truth = straight(20)
+    status = ("initializing",) * 5 + ("tracking",) * 15
+    x = truth.x.copy()
+    x[:5] += 5.0  # far off before the fix
+    m = evaluate_trajectory(traj(truth.t, x, truth.y, status=status), truth).metrics
+    assert m["first_fix_s"] == pytest.approx(0.5) and m["ate_max_m"] == pytest.approx(5.0)
+    assert m["ate_max_after_fix_m"] == pytest.approx(0.0) and m["tracking_share"] == pytest.approx(0.75)
+    assert m["wrong_confident_share"] == 0.0 and m["lost_share"] == 0.0
+
+
+def test_recovery_time_after_each_kidnap():
+    truth = straight(60, kidnaps=(2.0, 4.0))
+    x = truth.x.copy()
+    status = ["tracking"] * 60
+    for k in range(20, 27):  # 0.7 s off after the first kidnap
+        x[k] += 3.0
+        status[k] = "lost"
+    x[40:] += 3.0  # never back after the second
+    ev = evaluate_trajectory(traj(truth.t, x, truth.y, status=tuple(status), kidnaps=truth.kidnaps), truth)
+    assert ev.recoveries[0]["recovery_s"] == pytest.approx(0.7)
+    assert math.isnan(ev.recoveries[1]["recovery_s"]) and math.isnan(ev.metrics["recovery_max_s"])
+    assert ev.metrics["ate_max_after_fix_m"] == pytest.approx(0.0)  # recovery windows left out
+    assert ev.metrics["wrong_confident_share"] == pytest.approx(20 / 60)
+    kid = evaluate_trajectory(traj(truth.t, x, truth.y, status=tuple(status)), truth, kidnaps=[2.0])
+    assert kid.metrics["n_kidnaps"] == 1
+
+
+@pytest.mark.parametrize(
+    ("good", "hold", "expected"),
+    [
+        ([0, 0, 1, 1, 1, 1], 0.2, 0.2),
+        ([0, 1, 0, 1, 1, 1], 0.2, 0.3),
+        ([1, 1, 1, 1, 1, 0], 0.2, 0.0),
+        ([0, 0, 0, 0, 0, 0], 0.2, math.nan),
+        ([0, 0, 0, 0, 0, 1], 0.2, 0.5),  # a run that reaches the end counts
+    ],
+)
+def test_settled_from(good, hold, expected):
+    t = np.arange(6) * 0.1
+    got = settled_from(t, np.array(good, bool), hold)
+    assert (math.isnan(got) and math.isnan(expected)) or got == pytest.approx(expected)
+
+
+def test_empty_and_unmatched_cases():
+    truth = straight(5)
+    empty = evaluate_trajectory(traj([], [], []), truth)
+    assert empty.metrics["n_matched"] == 0 and math.isnan(empty.metrics["ate_rmse_m"]) and empty.errors == []
+    with pytest.raises(InputError, match="no estimate's time matches a truth time"):
+        evaluate_trajectory(traj([10.0, 11.0], [0, 0], [0, 0]), truth)
+    with pytest.raises(ConfigError, match="segment must be positive"):
+        evaluate_trajectory(truth, truth, segment=0)
+
+
+def test_figure_draws_the_site_and_the_statuses():
+    from workbench.core.site import load_site
+
+    truth = straight(10, kidnaps=(0.5,))
+    est = traj(
+        truth.t, truth.x, truth.y + 0.1, status=("initializing",) * 3 + ("tracking",) * 4 + ("lost",) * 3
+    )
+    fig = trajectory_figure(truth, est, site=load_site("clinic"), title="t")
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert {"truth", "estimate (tracking)", "estimate (lost)", "estimate (initializing)", "kidnap"} <= set(
+        labels
+    )
+
+
+# --- lwb evaluate-poses on trajectories -------------------------------------------------------
+
+
+def _sequence(tmp_path):
+    rows = ["image,x,y,heading_deg,split,camera_height,frame,time,kidnapped"]
+    rows += [f"f{k}.jpg,{8 + 0.05 * k:.3f},7.0,0,train,1.2,{k},{k / 10:.6f},0" for k in range(30)]
+    truth = tmp_path / "seq" / "poses.csv"
+    truth.parent.mkdir()
+    truth.write_text("\n".join(rows) + "\n")
+    t = np.arange(30) / 10
+    est = Trajectory(t, 8 + 0.05 * np.arange(30) + 0.02, np.full(30, 7.0), np.zeros(30), ("tracking",) * 30)
+    return truth, write_trajectory_csv(tmp_path / "trajectory.csv", est), write_tum(tmp_path / "t.tum", est)
+
+
+@pytest.mark.parametrize("kind", ["csv", "tum"])
+def test_evaluate_poses_on_a_trajectory(tmp_path, capsys, kind):
+    from workbench.app.cli import main
+
+    truth, csv_path, tum_path = _sequence(tmp_path)
+    out = tmp_path / "eval"
+    est = csv_path if kind == "csv" else tum_path
+    assert main(["evaluate-poses", str(est), str(truth), "--site", "clinic", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "ATE RMSE" in text and "30 of 30 poses matched" in text
+    metrics = json.loads((out / "trajectory_metrics.json").read_text())["metrics"]
+    assert metrics["ate_rmse_m"] == pytest.approx(0.02, abs=1e-6)
+    assert (out / "trajectory.png").stat().st_size > 0 and (out / "trajectory_errors.csv").is_file()
+
+
+def test_evaluate_poses_per_image_is_unchanged(tmp_path, capsys):
+    from workbench.app.cli import main
+
+    (tmp_path / "truth.csv").write_text("image,x,y,heading_deg\na.jpg,1,2,0\n")
+    (tmp_path / "est.csv").write_text("image,solver,x,y,heading_deg,status\na.jpg,ransac,1.1,2,0,ok\n")
+    assert main(["evaluate-poses", str(tmp_path / "est.csv"), str(tmp_path / "truth.csv")]) == 0
+    assert "ransac" in capsys.readouterr().out
+
+
+def test_evaluate_poses_refuses_a_trajectory_against_untimed_truth(tmp_path, capsys):
+    from workbench.app.cli import main
+
+    _, csv_path, _ = _sequence(tmp_path)
+    (tmp_path / "truth.csv").write_text("image,x,y\na.jpg,1,2\n")
+    assert main(["evaluate-poses", str(csv_path), str(tmp_path / "truth.csv")]) == 2
+    assert "needs a time or a frame column" in capsys.readouterr().err
