@@ -113,6 +113,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=float, default=10.0, help="path mode: frames per second (default: 10)")
     p.add_argument("--speed", type=float, default=0.8, help="path mode: walking speed in m/s (default: 0.8)")
     p.add_argument(
+        "--odometry-noise",
+        default=None,
+        metavar="A|A1,A2,A3,A4",
+        help="path mode: drift of odometry.csv, the std of each step's error per unit of motion: rotation "
+        "per radian, rotation per metre, translation per metre, translation per radian (one value: all "
+        "four; 0: exact odometry) (default: 0.02,0.02,0.02,0.005)",
+    )
+    kid = p.add_mutually_exclusive_group()
+    kid.add_argument(
+        "--kidnap",
+        type=int,
+        default=0,
+        metavar="N",
+        help="path mode: teleport the robot N times, spread over the walk, to a random free pose; the "
+        "odometry does not show the jump (default: 0)",
+    )
+    kid.add_argument(
+        "--kidnap-at",
+        metavar="T1,T2,...",
+        help="path mode: teleport the robot at these times in seconds",
+    )
+    p.add_argument(
         "--link",
         choices=("copy", "hardlink", "symlink"),
         default="hardlink",
@@ -253,11 +275,37 @@ def _run(args: argparse.Namespace) -> int:
             min_visible=args.min_visible,
             fps=args.fps,
             speed=args.speed,
+            **_path_options(args),
             **common,
         )
     for line in summary(result):
         print(line)
     return 0
+
+
+def _path_options(args: argparse.Namespace) -> dict:
+    """``--odometry-noise``, ``--kidnap`` and ``--kidnap-at`` as render_dataset's arguments (path mode)."""
+    from workbench.core.errors import InputError
+
+    from .synth.odometry import OdometryNoise
+
+    given = [f for f, v in (("--kidnap", args.kidnap), ("--kidnap-at", args.kidnap_at)) if v]
+    if args.mode != "path":
+        if given or args.odometry_noise is not None:
+            flag = given[0] if given else "--odometry-noise"
+            raise InputError("goes with --mode path only", field=flag, show_value=False)
+        return {}
+    times: tuple[float, ...] = ()
+    if args.kidnap_at:
+        try:
+            times = tuple(float(t) for t in args.kidnap_at.split(","))
+        except ValueError:
+            raise InputError("must be a comma-separated list of seconds", field="--kidnap-at",
+                             value=args.kidnap_at) from None
+    if args.kidnap < 0:
+        raise InputError("must be a non-negative integer", field="--kidnap", value=args.kidnap)
+    noise = OdometryNoise() if args.odometry_noise is None else OdometryNoise.parse(args.odometry_noise)
+    return {"odometry_noise": noise, "kidnap": args.kidnap, "kidnap_at": times}
 
 
 def summary(result) -> list[str]:
@@ -285,6 +333,8 @@ def summary(result) -> list[str]:
     for fmt, path in result.dataset_paths.items():
         lines.append(f"  {fmt}: {path}")
     lines.append(f"  poses: {result.poses_csv}; ground truth: {result.groundtruth}")
+    if (result.out / "odometry.csv").is_file():
+        lines.append(f"  odometry: {result.out / 'odometry.csv'}")
     if result.calibration_csv is not None:
         lines.append(f"  calibration distances: {result.calibration_csv}")
     if result.skipped:

@@ -181,40 +181,78 @@ def path_poses(
     step: float = 0.08,
     margin: float = 0.35,
     pan: float = 0.35,
+    start: np.ndarray | None = None,
 ) -> list[Pose]:
     """``n`` poses ``step`` metres apart along a smooth route through free space.
 
-    Random waypoints joined by free straight segments, rounded with Chaikin's corner cutting
-    (kept only where it stays free), resampled by arc length. The heading follows the route's
-    tangent plus a slow pan of amplitude ``pan`` radians, as a robot that looks around.
+    On an open floor: random waypoints joined by free straight segments; in a building (a site
+    with walls): room to room through the doors (:func:`.route.building_route`). Both are rounded
+    with Chaikin's corner cutting (kept only where it stays free) and resampled by arc length. The
+    heading follows the route's tangent plus a slow pan of amplitude ``pan`` radians, as a robot
+    that looks around (in a building the tangent is smoothed over about a metre, so that a turn at
+    a door or a goal takes a second or so at 0.8 m/s). ``start``: the first position (a free
+    point), else a random one.
     """
     height = scene.camera.mount_height
     need = (n - 1) * step + 0.5
-    pts = [_random_free(scene, rng, margin, height)]
-    raw, target = 0.0, need
-    while True:
-        while raw < target:
-            pts.append(_next_waypoint(scene, rng, pts, margin, height))
-            raw += float(np.hypot(*(pts[-1] - pts[-2])))
-        route = np.array(pts)
-        for iterations in (3, 1):  # round the corners as much as free space allows
-            smooth = _chaikin(route, iterations)
-            if scene.is_free(smooth, margin * 0.5, height=height).all():
-                route = smooth
-                break
-        length = float(np.hypot(*np.diff(route, axis=0).T).sum())
-        if length >= need:
-            break
-        target = raw + 1.5 * (need - length) + 0.5  # corner cutting shortened the route: walk on
+    building = bool(scene.site.walls)
+    if building:
+        from .route import building_route
+
+        taut = building_route(scene, rng, need, margin, height, start)
+        route = _rounded(scene, taut, margin, height, dense=True)
+    else:
+        route = _open_route(scene, rng, need, margin, height, start)
     seg = np.hypot(*np.diff(route, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     at = np.arange(n) * step
     xy = np.column_stack([np.interp(at, s, route[:, 0]), np.interp(at, s, route[:, 1])])
     ahead = np.column_stack([np.interp(at + 0.15, s, route[:, 0]), np.interp(at + 0.15, s, route[:, 1])])
     tangent = np.arctan2(ahead[:, 1] - xy[:, 1], ahead[:, 0] - xy[:, 0])
+    if building and n > 1:
+        from scipy.ndimage import gaussian_filter1d
+
+        tangent = gaussian_filter1d(np.unwrap(tangent), 0.5 / step, mode="nearest")
     phase = rng.uniform(0, 2 * math.pi)
     heading = tangent + pan * np.sin(2 * math.pi * at / 6.0 + phase)
     return [Pose(float(x), float(y), wrap_angle(float(h))) for (x, y), h in zip(xy, heading)]
+
+
+def _rounded(
+    scene: Scene, route: np.ndarray, margin: float, height: float, dense: bool = False
+) -> np.ndarray:
+    """``route`` with its corners cut as much as free space allows; ``dense``: judged along the
+    segments too, not at the vertices only (a corner cut beside a door jamb clips the jamb between
+    two free vertices)."""
+    for iterations in (3, 1):
+        smooth = _chaikin(route, iterations)
+        pts = smooth if not dense else _densified(smooth, 0.05)
+        if scene.is_free(pts, margin * 0.5, height=height).all():
+            return smooth
+    return route
+
+
+def _densified(route: np.ndarray, spacing: float) -> np.ndarray:
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    at = np.linspace(0.0, s[-1], max(2, int(s[-1] / spacing) + 2))
+    return np.column_stack([np.interp(at, s, route[:, 0]), np.interp(at, s, route[:, 1])])
+
+
+def _open_route(
+    scene: Scene, rng: np.random.Generator, need: float, margin: float, height: float,
+    start: np.ndarray | None,
+) -> np.ndarray:
+    pts = [np.asarray(start, dtype=float) if start is not None else _random_free(scene, rng, margin, height)]
+    raw, target = 0.0, need
+    while True:
+        while raw < target:
+            pts.append(_next_waypoint(scene, rng, pts, margin, height))
+            raw += float(np.hypot(*(pts[-1] - pts[-2])))
+        route = _rounded(scene, np.array(pts), margin, height)
+        length = float(np.hypot(*np.diff(route, axis=0).T).sum())
+        if length >= need:
+            return route
+        target = raw + 1.5 * (need - length) + 0.5  # corner cutting shortened the route: walk on
 
 
 # --- people ---------------------------------------------------------------------------------

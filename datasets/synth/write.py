@@ -10,6 +10,8 @@ Output folder::
                                           wall too, with no box), every look-alike distractor seen
                                           (never annotated)
       poses.csv                           image, x, y, heading_deg (site units), split, camera_height, ...
+                                          (path mode: frame, time in seconds, kidnapped 0/1)
+      odometry.csv                        path mode: the drifting odometry per frame (see .odometry)
       calibration.csv                     calibration mode: image, landmark, distance, unit, ...
       site.yaml  camera.yaml              copies of the inputs (save_site / save_camera)
       manifest.json                       seed, mode, profile, look, counts (distractors too), skipped
@@ -26,7 +28,7 @@ import contextlib
 import math
 import os
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +40,8 @@ from workbench.core.io_utils import output_folder
 from workbench.core.site import Site, load_site
 
 from .look import Look
-from .poses import Crowd, calibration_captures, path_poses, random_pose
+from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
+from .poses import Crowd, calibration_captures, random_pose
 from .profiles import Profile, get_profile
 from .records import Writer, write_csv
 from .render import render
@@ -48,6 +51,7 @@ MODES = ("random", "path", "calibration")
 FORMATS = ("voc", "yolo", "coco")
 INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
+_ODOMETRY_STREAM, _KIDNAP_STREAM = (1 << 40) + 3, (1 << 40) + 4
 
 
 @dataclass(frozen=True)
@@ -164,6 +168,9 @@ def render_dataset(
     look: str | Look = "default",
     distractors: float | None = None,
     backgrounds: str | Path | None = None,
+    odometry_noise: OdometryNoise | None = None,
+    kidnap: int = 0,
+    kidnap_at: tuple[float, ...] = (),
 ) -> SynthResult:
     """Render ``n_images`` views of ``site`` through ``camera`` and write them as datasets.
 
@@ -176,7 +183,10 @@ def render_dataset(
     balance change, the landmarks do not. ``distractors``: expected look-alikes per landmark (None:
     the profile's); ``backgrounds``: a folder of wall and floor photos. ``image_mode``: how the
     format folders get the images. A given ``scene`` is rendered as it is (its look, distractors and
-    backgrounds; only the profile is replaced).
+    backgrounds; only the profile is replaced). Path mode also writes ``odometry.csv`` with
+    ``odometry_noise`` (None: :class:`.odometry.OdometryNoise`'s defaults, 2 %) and teleports the
+    robot ``kidnap`` times (spread over the walk) or at the ``kidnap_at`` seconds; the kidnaps'
+    frames and times are in the manifest and in poses.csv's ``kidnapped`` column.
     """
     require_choice(mode, "mode", MODES)
     site, camera = _as_site(site), _as_camera(camera)
@@ -203,6 +213,9 @@ def render_dataset(
     require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
     formats = _check_formats(formats)
     prof = get_profile(profile)
+    noise = odometry_noise or OdometryNoise()
+    kidnaps = kidnap_frames(n_images, fps, np.random.default_rng([seed, _KIDNAP_STREAM]), count=kidnap,
+                            times=tuple(kidnap_at)) if mode == "path" else []
     from tqdm import tqdm
 
     with _Threads():
@@ -223,7 +236,7 @@ def render_dataset(
             split = _splits(n_images, val_fraction, mode, seed)
             if mode == "path":
                 path_rng = np.random.default_rng([seed, _PATH_STREAM])
-                poses = path_poses(scene, path_rng, n_images, step=speed / fps)
+                poses = path_with_kidnaps(scene, path_rng, n_images, speed / fps, kidnaps)
                 crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
             writer = Writer(scene, build)
             for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):
@@ -240,7 +253,7 @@ def render_dataset(
                     rng,
                     split[i],
                     [t.to_object() for t in view.annotated],
-                    {"frame": i} if mode == "path" else {},
+                    _path_extra(i, fps, kidnaps) if mode == "path" else {},
                 )
             manifest = {
                 "seed": seed,
@@ -253,7 +266,7 @@ def render_dataset(
                 "min_visible": scene.min_visible,
                 "clutter": len(scene.clutter),
                 "distractor_rate": _rate(scene, distractors),
-                **({"fps": fps, "speed_m_s": speed} if mode == "path" else {}),
+                **(_path_manifest(fps, speed, noise, kidnaps) if mode == "path" else {}),
             }
             cols = (
                 "image",
@@ -262,9 +275,13 @@ def render_dataset(
                 "heading_deg",
                 "split",
                 "camera_height",
-                *(("frame",) if mode == "path" else ()),
+                *(("frame", "time", "kidnapped") if mode == "path" else ()),
             )
             ds, paths = writer.finish(formats, image_mode, manifest, cols)
+            if mode == "path":
+                odo_rng = np.random.default_rng([seed, _ODOMETRY_STREAM])
+                rows = odometry_rows(poses, fps, kidnaps, noise, odo_rng, site.scale)
+                write_csv(build / "odometry.csv", rows, ODOMETRY_COLUMNS)
         ds, paths = _rebased(ds, paths, build, out)
     return SynthResult(
         out,
@@ -277,6 +294,19 @@ def render_dataset(
         None,
         ds,
     )
+
+
+def _path_extra(i: int, fps: float, kidnaps: list[int]) -> dict:
+    return {"frame": i, "time": f"{i / fps:.6f}", "kidnapped": int(i in kidnaps)}
+
+
+def _path_manifest(fps: float, speed: float, noise: OdometryNoise, kidnaps: list[int]) -> dict:
+    return {
+        "fps": fps,
+        "speed_m_s": speed,
+        "odometry_noise": asdict(noise),
+        "kidnaps": [{"frame": k, "time": round(k / fps, 6)} for k in kidnaps],
+    }
 
 
 def render_calibration(

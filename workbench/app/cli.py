@@ -22,6 +22,7 @@ _REGISTRARS = (
     "workbench.training.cli",
     "workbench.export.cli",
     "workbench.localize.cli",
+    "workbench.app.track_cli",
     "workbench.app.pipeline_cli",
 )
 
