@@ -82,6 +82,7 @@ def site_commands(tmp_path: Path, ward: Path, site: Path, camera: str | Path = "
     out.parent.mkdir(exist_ok=True)
     ranges = write(tmp_path / "ranges.csv", "image,landmark,range\na,fridge,2.0\na,shelf,3.0\n")
     poses = tmp_path / "w" / "poses.csv"
+    dets = write(tmp_path / "dets.jsonl", '{"frame": 0, "detections": []}\n')
     return {
         "synth": (["synth", site, camera, out, "--images", "2", "--no-progress"], [out]),
         "synth-path": (["synth", site, camera, out, "--images", "2", "--mode", "path", "--no-progress"],
@@ -92,11 +93,14 @@ def site_commands(tmp_path: Path, ward: Path, site: Path, camera: str | Path = "
                       "--out", poses, "--quiet"], [poses]),
         "trilaterate": (["trilaterate", "--ranges", ranges, "--site", site, "--out", poses, "--quiet"],
                         [poses]),
+        "track": (["track", site, camera, "--detections", dets, "--out", out, "--quiet"], [out]),
+        "synth-board": (["synth", "-", camera, out, "--mode", "calibration-board", "--images", "2",
+                         "--floor-images", "0", "--no-progress"], [out]),
     }
 
 
-SITE_COMMANDS = ("synth", "synth-path", "synth-calibration", "localize", "trilaterate")
-CAMERA_COMMANDS = ("synth", "synth-calibration", "localize")
+SITE_COMMANDS = ("synth", "synth-path", "synth-calibration", "localize", "trilaterate", "track")
+CAMERA_COMMANDS = ("synth", "synth-calibration", "localize", "track", "synth-board")
 
 
 # ---- 1. names from input files steer output paths (item 1) -----------------------------------------
