@@ -97,8 +97,10 @@ class TrackSettings:
         The constant-velocity model's noise per second (without odometry): m/s and rad/s.
     velocity_window : float, default=0.5
         Seconds of confident estimates the constant velocity is measured over.
-    min_mode_weight : float, default=0.6
-        The dominant mode's share of the weight needed for a fix.
+    min_mode_weight : float, default=0.4
+        The dominant mode's share of the weight that keeps a fix (``fix_weight`` makes one). 0.6 declared
+        the filter lost in rooms where the detector sees little, and its lost-frame estimates, the mode of
+        a spreading cloud, were most of the trajectory error (benchmarks/track_path.py).
     mode_radius : float, default=2.0
         Metres: particles this close to the mode's centre are its members.
     associate : bool, default=True
@@ -109,9 +111,12 @@ class TrackSettings:
         Share of the particles that association seeds replace.
     grid_cell : float, default=0.1
         Metres: the cell of the line-of-sight and free-floor grid.
-    likelihood_power : float, default=1.0
+    likelihood_power : float, default=0.3
         The measurement log-likelihood is scaled by this (tempering, in (0, 1]): frames 1/30 s apart are not
         independent evidence, and counting each fully makes the cloud collapse onto one of two twins.
+        With a 15-minute clinic detector, 0.3 (and ``min_mode_weight`` 0.4) cut the ATE RMSE after the
+        first fix from 2.95 to 0.73 m and from 4.96 to 0.24 m on two walks (benchmarks/track_path.py,
+        seeds 7 and 8).
     anneal_ess : float, default=0.2
         While initializing or lost, the measurement is tempered so that the effective sample size stays at
         least this share of the count (0: never tempered).
@@ -141,13 +146,13 @@ class TrackSettings:
     diffusion: tuple[float, float] = (0.05, math.radians(2.0))
     velocity_noise: tuple[float, float] = (0.5, math.radians(45.0))
     velocity_window: float = 0.5
-    min_mode_weight: float = 0.6
+    min_mode_weight: float = 0.4
     mode_radius: float = 2.0
     associate: bool = True
     associate_every: int = 5
     seed_fraction: float = 0.3
     grid_cell: float = 0.1
-    likelihood_power: float = 1.0
+    likelihood_power: float = 0.3
     anneal_ess: float = 0.2
     min_fix_boxes: int = 3
     fix_weight: float = 0.9
