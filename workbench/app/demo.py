@@ -23,8 +23,10 @@ from workbench.app.demo_checks import (
     looks_table,
     training_run,
 )
+from workbench.app.demo_tracking import filter_settings, onnx_detect, render_path, track_path
 from workbench.app.pipeline import ReportResult, ReportSettings, for_site, measure, run_report
 from workbench.app.report_sections import ReportContext, ReportExtras
+from workbench.app.report_tracking import TrackingSummary, tracking_lines
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
 from workbench.core.detection.decode import CONF
@@ -51,6 +53,11 @@ from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_
 # scaled to 1200; benchmarks/demo_pipeline.py prints each stage's seconds). 10 minutes of training
 # leaves the whole demo at about 14 of issue 15's 15.
 DEFAULT_TRAIN_MINUTES = 10.0
+# The tracking stage's walk (10 frames a second). 300 frames on the 2-core CPU, measured while other jobs
+# kept the load at 2-3: 24 s on the ward (render ~9 s, detection ~11 s, filter ~2 s, evaluation and plot
+# ~2 s), 38 s on the clinic (its building renders slower); inside what the estimate above leaves of the
+# 15 minutes.
+TRACK_FRAMES, QUICK_TRACK_FRAMES, MIN_TRACK_FRAMES = 300, 100, 20
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,11 @@ class DemoSettings:
     min_epochs : int or None, default=None
         Fewer training epochs than this and the console and the report say so first; None: 8 (quick:
         2). The default run fits 9 on an idle 2-core AVX2 CPU without bfloat16.
+    track_frames : int or None, default=None
+        Frames of the tracking stage's walk through the site (10 per second, drifting odometry, one
+        kidnap), detected with the ONNX model and tracked with the particle filter (``lwb track``);
+        the report and the summary show its trajectory error. None: TRACK_FRAMES (quick:
+        QUICK_TRACK_FRAMES); 0: no tracking stage.
     """
 
     out: Path = Path("demo_out")
@@ -101,6 +113,7 @@ class DemoSettings:
     imgsz: int = 320
     held_out_look: str | None = "evening-shift"
     min_epochs: int | None = None
+    track_frames: int | None = None  # default: 300 (quick: 100); 0: no tracking stage
 
     def __post_init__(self) -> None:
         for name in ("train_minutes", "train_images", "eval_images"):
@@ -111,6 +124,14 @@ class DemoSettings:
             self.min_epochs is None or self.min_epochs >= 1, "min_epochs", "be at least 1", self.min_epochs
         )
         require(self.held_out_look != "", "held_out_look", "name a look (or be None)", self.held_out_look)
+        v = self.track_frames
+        whole = isinstance(v, int) and not isinstance(v, bool)
+        require(
+            v is None or (whole and (v == 0 or v >= MIN_TRACK_FRAMES)),
+            "track_frames",
+            f"be 0 (no tracking stage) or an integer of at least {MIN_TRACK_FRAMES}",
+            v,
+        )
         if self.held_out_look is not None:
             get_look(self.held_out_look)  # refuses a bad "seed:N" before anything is rendered
 
@@ -122,6 +143,13 @@ class DemoSettings:
             self.eval_images or n_eval,
             self.train_minutes if self.train_minutes is not None else minutes,
         )
+
+    @property
+    def tracked_frames(self) -> int:
+        """The tracking stage's frames (0: none)."""
+        if self.track_frames is not None:
+            return self.track_frames
+        return QUICK_TRACK_FRAMES if self.quick else TRACK_FRAMES
 
     @property
     def expectations(self) -> Expectations:
@@ -167,7 +195,9 @@ def run_demo(s: DemoSettings) -> ReportResult:
     site, camera = load_site(s.site), load_camera(s.camera)
     n_train, n_eval, minutes = s.sizes
     look = s.held_out_look
-    st = _Stages((9 if look else 8) - (0 if site.unique_classes else 1))  # no calibration on a clinic
+    n_track = s.tracked_frames
+    # no calibration on a clinic
+    st = _Stages((9 if look else 8) - (0 if site.unique_classes else 1) + (1 if n_track else 0))
     also = f" (also in the held-out look {look!r})" if look else ""
     st.next(
         f"render site {site.name!r}: {n_train} train/val images, {n_eval} evaluation poses{also}, calibration"
@@ -204,12 +234,19 @@ def run_demo(s: DemoSettings) -> ReportResult:
             f"detect and localize ({settings.primary}) the evaluation poses in the held-out look {look!r}"
         )
         columns[f"held-out look ({look})"] = _measure_held_out(detector, held_out, settings, out)
+    tracking = None
+    if n_track:
+        st.next(
+            f"track a {n_track}-frame walk through the site (odometry, one kidnap) with the particle filter, "
+            "from the ONNX model's boxes"
+        )
+        tracking = _track(detector, site, camera, out, n_track, s.seed)
     st.next(
         "localize every evaluation image with every solver, from detector boxes, truth boxes and true ranges"
         if site.unique_classes
         else "associate and localize every evaluation image, from detector boxes and truth boxes"
     )
-    extras = _Extras(run, s.expectations, columns)
+    extras = _Extras(run, s.expectations, columns, tracking)
     result = run_report(
         settings,
         detections=detections,
@@ -218,7 +255,7 @@ def run_demo(s: DemoSettings) -> ReportResult:
         extras=extras,
     )
     timings = st.finish()
-    print_demo_summary(extras.made)
+    print_demo_summary(extras.made, site)
     _write_demo_summary(out, timings, result, export_report, run, extras.made)
     return result
 
@@ -227,26 +264,50 @@ class _Extras:
     """``run_report``'s ``extras``: the warnings and the looks table, made from the training look's
     measurements (kept in ``made`` for the console and demo_summary.json)."""
 
-    def __init__(self, run: TrainingRun, expect: Expectations, held_out: dict[str, dict[str, float]]) -> None:
-        self.run, self.expect, self.held_out = run, expect, held_out
-        self.made = ReportExtras()
+    def __init__(
+        self,
+        run: TrainingRun,
+        expect: Expectations,
+        held_out: dict[str, dict[str, float]],
+        tracking: TrackingSummary | None = None,
+    ) -> None:
+        self.run, self.expect, self.held_out, self.tracking = run, expect, held_out, tracking
+        self.made = ReportExtras(tracking=tracking)
 
     def __call__(self, ctx: ReportContext) -> ReportExtras:
         primary = ctx.settings.primary
         columns = {"training look": look_figures(ctx.metrics, ctx.summary, primary), **self.held_out}
         warnings = demo_warnings(self.run, columns["training look"], self.expect)
         looks = looks_table(columns, primary) if self.held_out else None
-        self.made = ReportExtras(warnings=tuple(warnings), looks=looks)
+        self.made = ReportExtras(warnings=tuple(warnings), looks=looks, tracking=self.tracking)
         return self.made
 
 
-def print_demo_summary(extras: ReportExtras) -> None:
-    """The demo's closing lines: its warnings first, then the training and held-out looks side by side."""
+def print_demo_summary(extras: ReportExtras, site: Site | None = None) -> None:
+    """The demo's closing lines: its warnings first, then the training and held-out looks side by side,
+    then the tracked walk's figures."""
     print()
     for w in extras.warnings:
         print(f"WARNING: {w}")
     if extras.looks is not None:
         print(extras.looks.to_string(index=False))
+    if extras.tracking is not None:
+        print("\n".join(tracking_lines(extras.tracking, site)))
+
+
+def _track(detector: Any, site: Site, camera: Camera, out: Path, n_frames: int, seed: int) -> TrackingSummary:
+    """The tracking stage: a walk rendered with another seed, detected and tracked (track/ holds the
+    trajectory as lwb track writes it, track_evaluation/ what lwb evaluate-poses writes)."""
+    path = render_path(site, camera, out / "track_path", n_frames, seed + 2000)
+    tracked = track_path(
+        site, camera, path, onnx_detect(detector), out / "track", evaluation_out=out / "track_evaluation",
+        settings=filter_settings(site, seed),
+    )
+    print(
+        f"      {tracked.summary.n_frames} frames tracked in {tracked.summary.seconds:.1f} s "
+        f"({tracked.detect_seconds:.1f} s of it detection)"
+    )
+    return tracked.summary
 
 
 def _render(
@@ -401,6 +462,7 @@ def _write_demo_summary(
 ) -> None:
 
     looks = None if extras.looks is None else extras.looks.to_dict(orient="records")
+    tracking = None if extras.tracking is None else extras.tracking.figures()
     atomic_write_json(
         out / "demo_summary.json",
         json_safe(
@@ -410,6 +472,7 @@ def _write_demo_summary(
                 "total_seconds": sum(timings.values()),
                 "headline": result.headline,
                 "looks": looks,
+                "tracking": tracking,
                 "training": asdict(run),
                 "report": str(result.html),
                 "export": {k: export.get(k) for k in ("model", "size_mb", "parity")},

@@ -16,6 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="render the built-in ward, train, export, localize and report: all six steps, no download",
         description="Runs every stage on the built-in synthetic ward site and writes an HTML report. "
         "--quick makes a short first look (minutes); the default run trains for up to 10 minutes.",
+        formatter_class=defaults_help(_demo_defaults),
     )
     p.add_argument("out", nargs="?", default="demo_out", type=Path, help="output folder (default: demo_out)")
     p.add_argument("--quick", action="store_true", help="small data and a short training run")
@@ -32,6 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="the evaluation poses are also rendered in this look (lwb synth --look) and the report shows "
         "both; 'none' for the training look only (default: DemoSettings.held_out_look, evening-shift)",
+    )
+    p.add_argument(
+        "--track-frames",
+        type=int,
+        default=None,
+        metavar="N",
+        help="frames of the tracking stage: a walk through the site with odometry and one kidnap, tracked "
+        "with the particle filter from the ONNX model's boxes; 0: no tracking stage (default {default})",
     )
     p.set_defaults(func=_demo)
 
@@ -72,6 +81,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 _REPORT_FLAGS = ("solvers", "primary", "conf", "sigma_h", "sigma_h_rel", "sigma_u", "sigma_u_rel",
                  "border_margin")
+
+
+def _demo_defaults() -> dict[str, Any]:
+    from workbench.app.demo import QUICK_TRACK_FRAMES, TRACK_FRAMES, DemoSettings
+
+    return {**field_defaults(DemoSettings), "track_frames": f"{TRACK_FRAMES}, quick {QUICK_TRACK_FRAMES}"}
 
 
 def _report_defaults() -> dict[str, Any]:
@@ -117,6 +132,7 @@ def _demo(args: argparse.Namespace) -> int:
         train_minutes=args.train_minutes,
         **({} if args.imgsz is None else {"imgsz": args.imgsz}),
         **_held_out(args.held_out_look),
+        track_frames=args.track_frames,
     )
     print_headline(run_demo(settings))
     return 0

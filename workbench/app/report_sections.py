@@ -20,6 +20,7 @@ import pandas as pd
 from workbench.app import analysis, figures
 from workbench.app.report import Report
 from workbench.app.report_association import association_section
+from workbench.app.report_tracking import TrackingSummary, tracking_section
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
@@ -38,12 +39,14 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class ReportExtras:
-    """What a caller adds to the page beside the measurements: ``warnings`` (its first lines) and
+    """What a caller adds to the page beside the measurements: ``warnings`` (its first lines),
     ``looks`` (:func:`workbench.app.demo_checks.looks_table`: the figures per look, the demo's
-    training look beside a held-out one)."""
+    training look beside a held-out one) and ``tracking`` (a tracked walk against its truth:
+    :mod:`workbench.app.report_tracking`)."""
 
     warnings: tuple[str, ...] = ()
     looks: pd.DataFrame | None = None
+    tracking: TrackingSummary | None = None
 
 
 @dataclass(frozen=True)
@@ -323,7 +326,8 @@ def _failures(rep: Report, ctx: ReportContext) -> None:
 
 
 # The page, in order; each function adds one section (the numbers in the titles follow this order).
-# _looks adds its unnumbered section only when the caller measured a held-out look.
+# _looks adds its unnumbered section only when the caller measured a held-out look, tracking_section
+# its own only when the caller tracked a walk.
 SECTIONS: tuple[Callable[[Report, ReportContext], None], ...] = (
     _looks,
     _detector,
@@ -334,6 +338,7 @@ SECTIONS: tuple[Callable[[Report, ReportContext], None], ...] = (
     _error_budget,
     _site_maps,
     _failures,
+    tracking_section,
 )
 
 

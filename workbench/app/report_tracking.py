@@ -1,0 +1,173 @@
+"""The report's tracking section and the demo's tracking lines (issue 17): a path through the site,
+tracked with the particle filter from the detector's boxes and the odometry, against the path's truth.
+
+What is measured is :mod:`workbench.app.demo_tracking`'s (the filter's steps and
+:func:`workbench.localize.trajectory_metrics.evaluate_trajectory`); this module only lays it out: the
+table of :func:`tracking_table`, the trajectory plot, the console lines and the figures of
+demo_summary.json.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
+
+from workbench.core.site import Site
+from workbench.localize.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from workbench.app.report import Report
+    from workbench.app.report_sections import ReportContext
+
+# Issue 17's goals with odometry (on a 2000-frame path through the building preset: a reference for the
+# demo's shorter path, not its pass mark)
+GOALS = {"ate_rmse_after_fix_m": 0.10, "ate_max_after_fix_m": 0.50, "first_fix_s": 2.0, "recovery_max_s": 3.0}
+
+
+@dataclass(frozen=True)
+class TrackingSummary:
+    """One tracked path: what the filter did and how far it was from the truth.
+
+    Parameters
+    ----------
+    metrics : mapping
+        :func:`~workbench.localize.trajectory_metrics.evaluate_trajectory`'s metrics (metres, seconds).
+    truth, estimate : Trajectory
+        The path's truth and the tracked trajectory (metres, radians), for the plot.
+    seconds : float
+        Wall time of the tracking loop: detection and the filter's steps of every frame.
+    fps : float
+        The path's frame rate (frames per second of the rendered walk).
+    recoveries : tuple of dict
+        Per kidnap: ``kidnap_s``, ``recovered_s``, ``recovery_s`` (NaN: never recovered).
+    source : str
+        Where the boxes came from (``detector``: the demo's ONNX model).
+    """
+
+    metrics: Mapping[str, Any]
+    truth: Trajectory = field(repr=False)
+    estimate: Trajectory = field(repr=False)
+    seconds: float
+    fps: float
+    recoveries: tuple[dict[str, float], ...] = ()
+    source: str = "detector"
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.estimate)
+
+    @property
+    def frames_per_second(self) -> float:
+        """Frames tracked per second of wall time (detection included)."""
+        return self.n_frames / self.seconds if self.seconds > 0 else math.nan
+
+    def figures(self) -> dict[str, float]:
+        """The figures of the table, console and demo_summary.json (metres, seconds, shares 0..1)."""
+        m = self.metrics
+        keys = ("ate_rmse_after_fix_m", "ate_median_after_fix_m", "ate_max_after_fix_m", "ate_rmse_m",
+                "first_fix_s", "recovery_max_s", "tracking_share", "n_kidnaps")
+        return {
+            "frames": self.n_frames,
+            "path_seconds": self.n_frames / self.fps if self.fps > 0 else math.nan,
+            **{k: _float(m.get(k)) for k in keys},
+            "seconds": float(self.seconds),
+            "frames_per_second": self.frames_per_second,
+        }
+
+
+def _float(v: Any) -> float:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+
+
+def _length(v: float, site: Site | None) -> str:
+    """cm on a metric site (or without one), else the site's own units, as the page's other lengths."""
+    if not math.isfinite(v):
+        return "n/a"
+    if site is None or site.units == "m":
+        return f"{v * 100:.1f} cm"
+    return f"{v / site.scale:.2f} {site.units}"
+
+
+def _seconds(v: float) -> str:
+    return f"{v:.2f} s" if math.isfinite(v) else "never"
+
+
+def _kidnaps(f: Mapping[str, float]) -> str:
+    n = int(f["n_kidnaps"]) if math.isfinite(f["n_kidnaps"]) else 0
+    return "no kidnap" if n == 0 else f"{n} kidnap" + ("s" if n > 1 else "")
+
+
+def _recovery(summary: TrackingSummary) -> str:
+    n = int(summary.metrics.get("n_kidnaps", 0) or 0)
+    if n == 0:
+        return "no kidnap"
+    return _seconds(_float(summary.metrics.get("recovery_max_s")))
+
+
+def tracking_table(summary: TrackingSummary, site: Site | None = None) -> pd.DataFrame:
+    """One row per figure: its value on this path and issue 17's goal with odometry."""
+    f = summary.figures()
+    rows = (
+        ("ATE RMSE after the first fix", _length(f["ate_rmse_after_fix_m"], site),
+         _length(GOALS["ate_rmse_after_fix_m"], site)),
+        ("ATE median after the first fix", _length(f["ate_median_after_fix_m"], site), ""),
+        ("ATE max after the first fix", _length(f["ate_max_after_fix_m"], site),
+         _length(GOALS["ate_max_after_fix_m"], site)),
+        ("ATE RMSE over every frame (the search before the first fix too)", _length(f["ate_rmse_m"], site),
+         ""),
+        ("first fix", _seconds(f["first_fix_s"]), _seconds(GOALS["first_fix_s"])),
+        ("recovery after the kidnap", _recovery(summary), _seconds(GOALS["recovery_max_s"])),
+        ("share of frames tracking",
+         f"{f['tracking_share'] * 100:.1f} %" if math.isfinite(f["tracking_share"]) else "n/a", ""),
+        ("frames per second (detection + filter)",
+         f"{f['frames_per_second']:.1f}" if math.isfinite(f["frames_per_second"]) else "n/a", "30"),
+    )
+    return pd.DataFrame([{"figure": a, "value": b, "goal": c} for a, b, c in rows])
+
+
+def tracking_lines(summary: TrackingSummary, site: Site | None = None) -> list[str]:
+    """What the demo prints after its run."""
+    f = summary.figures()
+    return [
+        f"tracking: {f['frames']} frames ({f['path_seconds']:.0f} s of path, {_kidnaps(f)}) in "
+        f"{summary.seconds:.1f} s ({f['frames_per_second']:.1f} frames/s, detection included)",
+        f"  after the first fix: ATE RMSE {_length(f['ate_rmse_after_fix_m'], site)}, median "
+        f"{_length(f['ate_median_after_fix_m'], site)}, max {_length(f['ate_max_after_fix_m'], site)}; "
+        f"first fix {_seconds(f['first_fix_s'])}, "
+        f"recovery after the kidnap {_recovery(summary)}, tracking {f['tracking_share'] * 100:.1f} % of "
+        "the frames",
+    ]
+
+
+def tracking_section(rep: Report, ctx: ReportContext) -> None:
+    """Added to the page only when the caller tracked a path (``ctx.extras.tracking``)."""
+    from workbench.localize.trajectory_metrics import trajectory_figure
+
+    summary = getattr(ctx.extras, "tracking", None)
+    if summary is None:
+        return
+    f = summary.figures()
+    sec = rep.section("Tracking a moving camera")
+    rep.text(
+        sec,
+        f"A {f['path_seconds']:.0f}-second walk through the site ({f['frames']} frames at {summary.fps:g} "
+        f"frames per second, with drifting odometry and {_kidnaps(f)}: a teleport the odometry "
+        "does not show), its every frame detected by the "
+        f"{'ONNX model' if summary.source == 'detector' else summary.source} and tracked with the particle "
+        "filter (lwb track; Monte Carlo localization over the free floor). Absolute trajectory error "
+        "without alignment, the map frame being known; from the first fix on, each kidnap's recovery "
+        "window left out, unless said. The goals are issue 17's with odometry, set for a 2000-frame path "
+        "through the building preset: a reference here, not a pass mark.",
+    )
+    rep.table(sec, "tracking_summary", tracking_table(summary, ctx.site))
+    title = f"{ctx.site.name}: ATE RMSE after the first fix {_length(f['ate_rmse_after_fix_m'], ctx.site)}"
+    rep.figure(
+        sec,
+        "trajectory",
+        trajectory_figure(summary.truth, summary.estimate, site=ctx.site, title=title),
+        "The tracked trajectory (coloured by status) against the truth on the site map",
+    )
