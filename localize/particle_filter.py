@@ -114,9 +114,13 @@ class TrackSettings:
     likelihood_power : float, default=0.3
         The measurement log-likelihood is scaled by this (tempering, in (0, 1]): frames 1/30 s apart are not
         independent evidence, and counting each fully makes the cloud collapse onto one of two twins.
-        With a 15-minute clinic detector, 0.3 (and ``min_mode_weight`` 0.4) cut the ATE RMSE after the
-        first fix from 2.95 to 0.73 m and from 4.96 to 0.24 m on two walks (benchmarks/track_path.py,
+        Steps with odometry take this; steps without take ``likelihood_power_no_odometry``. With a
+        15-minute clinic detector and odometry, 0.3 (and ``min_mode_weight`` 0.4) cut the ATE RMSE after
+        the first fix from 2.95 to 0.73 m and from 4.96 to 0.24 m on two walks (benchmarks/track_path.py,
         seeds 7 and 8).
+    likelihood_power_no_odometry : float, default=1.0
+        The tempering of steps without odometry. At 0.3 the constant-velocity cloud drifted off and stayed
+        confident: 81 % of the frames wrong but confident on the seed-7 walk, against 4 % at 1.0.
     anneal_ess : float, default=0.2
         While initializing or lost, the measurement is tempered so that the effective sample size stays at
         least this share of the count (0: never tempered).
@@ -153,6 +157,7 @@ class TrackSettings:
     seed_fraction: float = 0.3
     grid_cell: float = 0.1
     likelihood_power: float = 0.3
+    likelihood_power_no_odometry: float = 1.0
     anneal_ess: float = 0.2
     min_fix_boxes: int = 3
     fix_weight: float = 0.9
@@ -197,7 +202,8 @@ class TrackSettings:
         require(self.mode_radius > 0, "mode_radius", "be positive", self.mode_radius)
         require(0 <= self.seed_fraction < 1, "seed_fraction", "lie in [0, 1)", self.seed_fraction)
         require(self.grid_cell > 0, "grid_cell", "be positive", self.grid_cell)
-        require(0 < self.likelihood_power <= 1, "likelihood_power", "lie in (0, 1]", self.likelihood_power)
+        for name in ("likelihood_power", "likelihood_power_no_odometry"):
+            require(0 < getattr(self, name) <= 1, name, "lie in (0, 1]", getattr(self, name))
         require(0 <= self.anneal_ess < 1, "anneal_ess", "lie in [0, 1)", self.anneal_ess)
         require(self.velocity_window > 0, "velocity_window", "be positive", self.velocity_window)
         for name in ("diffusion", "velocity_noise"):
@@ -319,7 +325,11 @@ class MonteCarloLocalizer:
         self._since_association += 1
         if len(frame) >= 2 and self._wants_seeds():
             self._seed(detections, frame)
-        loglik = self.settings.likelihood_power * self.model_.log_likelihood(self.particles_, frame)
+        # odometry constrains the particles between frames, and frames are not independent evidence; with
+        # constant velocity only, the measurement must hold the cloud on its own
+        s = self.settings
+        power = s.likelihood_power if odometry is not None else s.likelihood_power_no_odometry
+        loglik = power * self.model_.log_likelihood(self.particles_, frame)
         free = self.model_.grid.is_free(self.particles_[:, :2])
         loglik = loglik + np.where(free, 0.0, OFF_FLOOR)
         if len(frame):
