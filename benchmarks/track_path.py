@@ -1,6 +1,6 @@
 """Tracking goals (issue 17): a 2000-frame path through the clinic, from a detector's boxes.
 
-    .venv/bin/python benchmarks/association.py --skip-real   # once: trains the clinic detector (~20 min)
+    .venv/bin/python benchmarks/association.py   # once: trains the clinic detector (~20 min)
     .venv/bin/python benchmarks/track_path.py                 # ~6 min on 2 cores
     .venv/bin/python benchmarks/track_path.py --frames 300 --kidnaps 1   # a smoke run
 
