@@ -46,7 +46,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares, linear_sum_assignment
 
-from workbench.core.camera import Camera
+from workbench.core.boxes import box_iou
+from workbench.core.camera import Camera, Pose
 from workbench.core.config import require, require_choice
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site
@@ -63,10 +64,12 @@ from .hypotheses import (
     prior_cost,
     row_costs,
     row_observation,
+    sight_points,
     spread,
     with_prior,
 )
 from .observations import Observation, observations_to_arrays
+from .projective import project_box
 from .ranging import range_boxes, to_observation
 from .ranging_types import RangedBox, RangingSettings
 from .solvers_base import wrap_angle
@@ -270,6 +273,7 @@ class Associator:
             site if self._plain else Site(site.name, site.floor, templates, site.units, site.wall_height)
         )
         self._corners = np.array([lm.corners() for lm in site.landmarks], dtype=float).reshape(-1, 8, 3)
+        self._sight = sight_points(site.landmarks)
         self._free = FreeFloor.from_site(site)
         self._prepared_for = site
 
@@ -281,7 +285,8 @@ class Associator:
         ranged = range_boxes(dets, self.camera, self._template, self._settings("none"), image_size=image_size)
         self.ranged_ = ranged
         rows = build_rows(
-            ranged, self.site, self.camera, self._instances, self._settings("none"), self._corners
+            ranged, self.site, self.camera, self._instances, self._settings("none"),
+            self._corners, self._sight,
         )
         if len(rows.starts) < 2:
             raise _Failed(
@@ -497,11 +502,6 @@ class Associator:
         fitted pose: each is matched one-to-one, by IoU at least :data:`CUT_MATCH_IOU`, to the box an
         unassigned instance of its class in the line of sight projects to, cut to the image as the box
         is. The pose keeps its fit: a cut box's height says nothing of its range."""
-        from workbench.core.boxes import box_iou
-        from workbench.core.camera import Pose
-
-        from .projective import project_box
-
         cut = [r.index for r in self.ranged_ if not r.ok and (r.gate or "").startswith("truncated")]
         if not cut:
             return

@@ -67,7 +67,8 @@ class Rows:
     Per row: ``det`` the detection index (into the frame's detections), ``inst`` the instance index
     (into ``site.landmarks``), ``L`` its floor position, ``corners`` its eight corners coordinate-major,
     ``(3, 8, R)`` (:func:`project_planes` takes them so; row ``r`` is ``corners[:, :, r].T``),
-    ``normal`` its front normal and ``flat`` whether it is wall-mounted (unseen from behind); the
+    ``normal`` its front normal and ``flat`` whether it is wall-mounted (unseen from behind), ``sight``
+    the :data:`SIGHT_POINTS` floor points the line of sight is tested to, ``(R, SIGHT_POINTS, 2)``; the
     measured box height ``h``, centre column ``u`` and width ``w`` with their noise ``sigma_h``,
     ``sigma_u`` (px); the pinhole range ``D`` (to the centre, bias halved) and its loose sigma
     ``sigma_D`` (m), the bearing ``b`` and ``sigma_b`` (radians) and the angular half size ``half`` (m,
@@ -81,6 +82,7 @@ class Rows:
     corners: np.ndarray
     normal: np.ndarray
     flat: np.ndarray
+    sight: np.ndarray
     h: np.ndarray
     u: np.ndarray
     w: np.ndarray
@@ -105,10 +107,12 @@ def build_rows(
     instances: Mapping[str, np.ndarray],
     settings: RangingSettings,
     corners: np.ndarray | None = None,
+    sight: np.ndarray | None = None,
 ) -> Rows:
     """Rows from boxes ranged to their nearest face (``offset="none"``); ``instances`` maps a class to
-    its landmarks' indices in ``site.landmarks``; ``corners`` their :meth:`Landmark.corners` ``(N, 8, 3)``, if
-    already known. Gated boxes and unknown classes give no rows."""
+    its landmarks' indices in ``site.landmarks``; ``corners`` their :meth:`Landmark.corners` ``(N, 8, 3)``
+    and ``sight`` their :func:`sight_points` ``(N, SIGHT_POINTS, 2)``, if already known. Gated boxes and
+    unknown classes give no rows."""
     keep = [r for r in ranged if r.ok and len(instances.get(r.class_name, ())) > 0]
     counts = np.array([len(instances[r.class_name]) for r in keep], dtype=int)
     per_det = np.zeros((len(keep), 9))
@@ -139,6 +143,7 @@ def build_rows(
         ),
         normal=np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2),
         flat=np.array([lm.mount == "wall" for lm in lms], dtype=bool),
+        sight=(sight_points(lms) if sight is None else sight[inst]).reshape(-1, SIGHT_POINTS, 2),
         h=rep[:, 0],
         u=rep[:, 1],
         w=rep[:, 8],
@@ -327,15 +332,20 @@ def line_of_sight(site: Site, P: np.ndarray, rows: Rows) -> np.ndarray:
     search's poses are only as good as a minimal pair."""
     if not len(P) or not len(rows):
         return np.ones((len(P), len(rows)), dtype=bool)
-    used, col = np.unique(rows.inst, return_inverse=True)
-    targets = np.concatenate([_sight_points(site.landmarks[i]) for i in used])
+    used, first, col = np.unique(rows.inst, return_index=True, return_inverse=True)
+    targets = rows.sight[first].reshape(-1, 2)
     seen = np.asarray(site.line_of_sight(P, targets), dtype=bool).reshape(len(P), len(used), SIGHT_POINTS)
     return seen.any(axis=2)[:, col.reshape(-1)]
 
 
-def _sight_points(lm: Landmark) -> np.ndarray:
-    centre = np.asarray(lm.position, dtype=float)
-    return np.vstack([centre, centre + 0.9 * (lm.footprint() - centre)])
+def sight_points(landmarks: Sequence[Landmark]) -> np.ndarray:
+    """``(N, SIGHT_POINTS, 2)``: each landmark's centre and its footprint's corners pulled a tenth toward
+    the centre (off the wall it may stand against)."""
+    out = np.zeros((len(landmarks), SIGHT_POINTS, 2))
+    for k, lm in enumerate(landmarks):
+        centre = np.asarray(lm.position, dtype=float)
+        out[k] = np.vstack([centre, centre + 0.9 * (lm.footprint() - centre)])
+    return out
 
 
 def detection_costs(cost: np.ndarray, starts: np.ndarray, clutter: float) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from workbench.app import figures
+from workbench.app.analysis import image_key
 from workbench.app.association_analysis import (
     WRONG_CONFIDENT_M,
     Association,
@@ -59,7 +60,7 @@ def association_section(rep: Report, ctx: ReportContext) -> None:
         caption="By the distinct instances a frame's truth boxes show",
     )
     for assoc in sample_frames(records, ctx.runs.associations, MAX_MAPS):
-        key = assoc.image.rsplit("/", 1)[-1].rsplit(".", 1)[0]
+        key = image_key(assoc.image)
         row = records[(records["image"] == assoc.image) & (records["source"] == assoc.source)].iloc[0]
         rep.figure(
             sec,
