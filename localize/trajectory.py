@@ -33,8 +33,8 @@ more than :data:`JUMP` metres between frames of the truth.
 
 from __future__ import annotations
 
-import json
 import math
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +46,7 @@ from workbench.core.camera import Pose
 from workbench.core.errors import InputError
 from workbench.core.images import check_regular_file
 from workbench.core.io_utils import atomic_write_text
+from workbench.core.json_input import loads_json
 
 from .io import read_poses_csv, write_csv
 
@@ -67,6 +68,18 @@ CSV_COLUMNS = (
 STATUSES = ("initializing", "tracking", "lost")
 TUM_SUFFIXES = (".tum", ".txt")
 JUMP = 1.0  # metres in one frame: a truth step this long is a teleport (no robot drives 30 m/s)
+
+# Bounds on the numbers of a trajectory or truth file: far beyond any real recording (Unix time in seconds
+# is about 2e9, a UTM northing 1e7 m), and small enough that their squares, sums and unit conversions stay
+# finite. A number past them is a broken file, refused with its line and column.
+MAX_TIME = 1e12  # seconds
+MAX_COORD = 1e9  # metres or site units
+MAX_ANGLE = 1e6  # degrees or radians
+MAX_VARIANCE = 1e18  # site units squared, deg^2
+MAX_FRAME = 1e12
+FPS_RANGE = (1e-3, 1e4)  # frames per second of a truth given by frame numbers
+MIN_QUATERNION_NORM = 1e-9
+FLAG_TRUE, FLAG_FALSE = ("1", "true", "yes"), ("", "0", "false", "no")
 
 
 @dataclass(frozen=True)
@@ -156,10 +169,11 @@ def write_tum(
 
 
 def read_tum(path: str | Path) -> Trajectory:
-    """A TUM trajectory file; the heading is the quaternion's yaw. Time order is checked."""
+    """A TUM trajectory file; the heading is the yaw of the normalised quaternion. Times must increase
+    strictly (a duplicated time is refused, as evo's trajectory check does)."""
     file = str(path)
     text = _read_text(path, "trajectory")
-    rows = []
+    rows, lines = [], []
     for i, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -172,26 +186,34 @@ def read_tum(path: str | Path) -> Trajectory:
                 field=f"line {i}",
                 value=line,
             )
-        try:
-            values = [float(p) for p in parts]
-        except ValueError:
+        values = [
+            _number(p, file, f"line {i}: {name}", limit)
+            for p, name, limit in zip(parts, TUM_FIELDS, TUM_LIMITS)
+        ]
+        q = np.array(values[4:])
+        norm = float(np.linalg.norm(q))
+        if not norm >= MIN_QUATERNION_NORM:
             raise InputError(
-                "must be numbers: timestamp tx ty tz qx qy qz qw", file=file, field=f"line {i}", value=line
-            ) from None
-        if not all(math.isfinite(v) for v in values):
-            raise InputError("must be finite numbers", file=file, field=f"line {i}", value=line)
-        rows.append(values)
+                "must be a rotation: the quaternion qx qy qz qw has norm 0",
+                file=file,
+                field=f"line {i}: qx qy qz qw",
+                value=" ".join(parts[4:]),
+            )
+        rows.append(values[:4] + list(q / norm))
+        lines.append(i)
     if not rows:
         raise InputError(
             "has no poses (TUM format: timestamp tx ty tz qx qy qz qw)", file=file, show_value=False
         )
     a = np.array(rows)
     qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
-    if np.any(np.hypot(np.hypot(qx, qy), np.hypot(qz, qw)) < 1e-9):
-        raise InputError("has a zero quaternion", file=file, field="qx qy qz qw", show_value=False)
     heading = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
-    _check_order(a[:, 0], file)
+    _check_order(a[:, 0], file, lines, "line")
     return Trajectory(a[:, 0], a[:, 1], a[:, 2], heading, None, None, (), file)
+
+
+TUM_FIELDS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
+TUM_LIMITS = (MAX_TIME, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD)
 
 
 # --- the trajectory CSV ----------------------------------------------------------------------
@@ -227,17 +249,30 @@ def write_trajectory_csv(path: str | Path, trajectory: Trajectory, *, scale: flo
 
 
 def read_trajectory_csv(path: str | Path, *, scale: float = 1.0) -> Trajectory:
-    """A trajectory CSV (module docstring) in site units (``scale``: metres per unit) as metres."""
+    """A trajectory CSV (module docstring) in site units (``scale``: metres per unit) as metres.
+
+    ``x`` and ``y`` empty (or ``nan``) together: a pose without a position (the tracker found none); any
+    other number must be finite and within its bound (:data:`MAX_COORD` and the like). Times must increase
+    strictly."""
     file = str(check_regular_file(path, what="trajectory"))
-    rows = read_poses_csv(path, required=("time", "x", "y"))
-    if not rows:
-        raise InputError("has no rows", file=file, show_value=False)
+    rows = _rows(path, ("time", "x", "y"), file)
     t = _column(rows, "time", file, required=True)
     x, y = _column(rows, "x", file) * scale, _column(rows, "y", file) * scale
+    half = np.flatnonzero(np.isnan(x) != np.isnan(y))
+    if len(half):
+        i = int(half[0])
+        raise InputError(
+            "x and y must be both numbers or both empty (no position)",
+            file=file,
+            field=f"row {i + 2}: x, y",
+            value=f"{rows[i]['x']},{rows[i]['y']}",
+        )
     if "heading_deg" in rows[0]:
-        heading = np.radians(_column(rows, "heading_deg", file))
+        heading = np.radians(_column(rows, "heading_deg", file, limit=MAX_ANGLE))
+    elif "heading" in rows[0]:
+        heading = _column(rows, "heading", file, limit=MAX_ANGLE)
     else:
-        heading = _column(rows, "heading", file) if "heading" in rows[0] else np.full(len(rows), np.nan)
+        heading = np.full(len(rows), np.nan)
     status = None
     if "status" in rows[0]:
         status = tuple(r["status"] or "tracking" for r in rows)
@@ -248,16 +283,21 @@ def read_trajectory_csv(path: str | Path, *, scale: float = 1.0) -> Trajectory:
                 )
     cov = None
     if all(f"cov_{k}" in rows[0] for k in ("xx", "xy", "yy")):
-        c = {k: _column(rows, f"cov_{k}", file) for k in ("xx", "xy", "yy")}
-        tt = (
-            np.radians(np.radians(_column(rows, "cov_tt", file)))
-            if "cov_tt" in rows[0]
-            else np.full(len(t), np.nan)
-        )
+        c = {k: _column(rows, f"cov_{k}", file, limit=MAX_VARIANCE) for k in ("xx", "xy", "yy", "tt")}
+        for k in ("xx", "yy", "tt"):
+            bad = np.flatnonzero(c[k] < 0)
+            if len(bad):
+                i = int(bad[0])
+                raise InputError(
+                    "must be a variance (>= 0)",
+                    file=file,
+                    field=f"row {i + 2}: cov_{k}",
+                    value=rows[i][f"cov_{k}"],
+                )
         cov = np.zeros((len(t), 3, 3))
         cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0] = c["xx"] * scale**2, c["xy"] * scale**2, c["xy"] * scale**2
-        cov[:, 1, 1], cov[:, 2, 2] = c["yy"] * scale**2, tt
-    _check_order(t, file)
+        cov[:, 1, 1], cov[:, 2, 2] = c["yy"] * scale**2, np.radians(np.radians(c["tt"]))
+    _check_order(t, file, np.arange(len(t)) + 2, "row")
     return Trajectory(t, x, y, heading, status, cov, (), file)
 
 
@@ -290,25 +330,15 @@ def read_truth_trajectory(
     path: str | Path, *, scale: float = 1.0, fps: float | None = None, kidnaps: Sequence[float] | None = None
 ) -> Trajectory:
     """Timestamped truth (module docstring) in site units as metres; ``kidnaps`` (seconds) overrides what
-    the file and its manifest say."""
+    the file and its manifest say. Every pose needs a finite position; no two may share a time; each
+    kidnap lies after the first pose and no later than the last."""
     file = str(check_regular_file(path, what="truth"))
-    rows = read_poses_csv(path, required=("x", "y"))
-    if not rows:
-        raise InputError("has no rows", file=file, show_value=False)
+    rows = _rows(path, ("x", "y"), file)
     manifest = _manifest(Path(path))
     if "time" in rows[0]:
         t = _column(rows, "time", file, required=True)
     elif "frame" in rows[0]:
-        rate = fps if fps is not None else manifest.get("fps")
-        if not isinstance(rate, int | float) or isinstance(rate, bool) or not rate > 0:
-            raise InputError(
-                "has frames but no time: give the frame rate (--fps) or keep the manifest.json "
-                "with its fps beside it",
-                file=file,
-                field="frame",
-                show_value=False,
-            )
-        t = _column(rows, "frame", file, required=True) / float(rate)
+        t = _column(rows, "frame", file, required=True, limit=MAX_FRAME) / _frame_rate(fps, manifest, file)
     else:
         raise InputError(
             "needs a time or a frame column to be matched with a trajectory",
@@ -316,17 +346,52 @@ def read_truth_trajectory(
             field="time",
             show_value=False,
         )
-    x, y = _column(rows, "x", file, required=True) * scale, _column(rows, "y", file, required=True) * scale
+    x = _column(rows, "x", file, required=True) * scale
+    y = _column(rows, "y", file, required=True) * scale
     heading = (
-        np.radians(_column(rows, "heading_deg", file))
+        np.radians(_column(rows, "heading_deg", file, limit=MAX_ANGLE))
         if "heading_deg" in rows[0]
         else np.full(len(t), np.nan)
     )
     order = np.argsort(t, kind="stable")
     t, x, y, heading = t[order], x[order], y[order], heading[order]
+    _check_order(t, file, order + 2, "row")
     if kidnaps is None:
-        kidnaps = _kidnaps(rows, order, t, x, y, manifest, file)
-    return Trajectory(t, x, y, heading, None, None, tuple(float(k) for k in kidnaps), file)
+        found = _kidnaps(rows, order, t, x, y, manifest, file)
+    else:
+        found = [(_as_float(k), file, "--kidnaps", k) for k in kidnaps]  # the CLI's option gives them
+    for k, where, name, value in found:
+        if not (math.isfinite(k) and t[0] < k <= t[-1]):
+            raise InputError(
+                f"must be a time after the truth's first pose and no later than its last "
+                f"({t[0]:.6g} < time <= {t[-1]:.6g} s)",
+                file=where,
+                field=name,
+                value=value,
+            )
+    return Trajectory(t, x, y, heading, None, None, tuple(sorted(k for k, *_ in found)), file)
+
+
+def _frame_rate(fps: float | None, manifest: Mapping[str, Any], file: str) -> float:
+    """The frame rate of a truth with frames: ``fps`` (given) or the manifest's, within :data:`FPS_RANGE`."""
+    rate = fps if fps is not None else manifest.get("fps")
+    if rate is None:
+        raise InputError(
+            "has frames but no time: give the frame rate (--fps) or keep the manifest.json "
+            "with its fps beside it",
+            file=file,
+            field="frame",
+            show_value=False,
+        )
+    lo, hi = FPS_RANGE
+    if not isinstance(rate, int | float) or isinstance(rate, bool) or not lo <= rate <= hi:
+        raise InputError(
+            f"must be a frame rate from {lo:g} to {hi:g} frames per second",
+            file=file if fps is not None else str(Path(file).parent / "manifest.json"),
+            field="fps",
+            value=rate,
+        )
+    return float(rate)
 
 
 def _kidnaps(
@@ -337,11 +402,24 @@ def _kidnaps(
     y: np.ndarray,
     manifest: Mapping[str, Any],
     file: str,
-) -> list[float]:
+) -> list[tuple[float, str, str, Any]]:
+    """``(time, file, field, value)`` of each kidnap: the column's flags, the manifest's list, or the
+    truth's jumps."""
     for col in ("kidnapped", "kidnap"):
         if col in rows[0]:
-            flags = np.array([rows[k][col].lower() in ("1", "true", "yes") for k in order], dtype=bool)
-            return [float(v) for v in t[flags]]
+            out = []
+            for j, k in enumerate(order):
+                flag = rows[k][col].lower()
+                if flag not in FLAG_TRUE + FLAG_FALSE:
+                    raise InputError(
+                        "must be 1 or 0 (true or false)",
+                        file=file,
+                        field=f"row {k + 2}: {col}",
+                        value=rows[k][col],
+                    )
+                if flag in FLAG_TRUE:
+                    out.append((float(t[j]), file, f"row {k + 2}: {col}", rows[k][col]))
+            return out
     if "kidnaps" in manifest:
         value = manifest["kidnaps"]
         times = (
@@ -350,13 +428,14 @@ def _kidnaps(
         if times is None or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in times):
             raise InputError(
                 "must be a list of times in seconds or of {frame, time}",
-                file=file,
-                field="manifest.json kidnaps",
+                file=str(Path(file).parent / "manifest.json"),
+                field="kidnaps",
                 value=value,
             )
-        return [float(v) for v in times]
+        where = str(Path(file).parent / "manifest.json")
+        return [(_as_float(v), where, f"kidnaps[{i}]", v) for i, v in enumerate(times)]
     step = np.hypot(np.diff(x), np.diff(y))
-    return [float(v) for v in t[1:][step > JUMP]]
+    return [(float(v), file, "kidnap", float(v)) for v in t[1:][step > JUMP]]
 
 
 # --- matching --------------------------------------------------------------------------------
@@ -396,34 +475,81 @@ def _read_text(path: str | Path, what: str) -> str:
         raise InputError("is not UTF-8 text", file=str(path), show_value=False) from None
 
 
-def _column(rows: list[dict[str, str]], key: str, file: str, *, required: bool = False) -> np.ndarray:
+def _as_float(v: Any) -> float:
+    """``float(v)``; a number too large for a float (a JSON integer of 400 digits) is infinite."""
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf
+
+
+def _number(text: str, file: str, field: str, limit: float) -> float:
+    """``text`` as a finite number within ``+-limit``, else an InputError naming ``field``."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError("must be a number", file=file, field=field, value=text) from None
+    if not (math.isfinite(v) and abs(v) <= limit):
+        raise InputError(f"must be a finite number within +-{limit:g}", file=file, field=field, value=text)
+    return v
+
+
+def _column(
+    rows: list[dict[str, str]], key: str, file: str, *, required: bool = False, limit: float | None = None
+) -> np.ndarray:
+    """``key`` of every row as numbers within ``+-limit`` (:data:`MAX_TIME` for ``time``, else
+    :data:`MAX_COORD`); an optional field may be empty or ``nan`` (unknown: NaN), never infinite."""
+    if limit is None:
+        limit = MAX_TIME if key == "time" else MAX_COORD
     out = np.empty(len(rows))
     for i, row in enumerate(rows):
         text = row.get(key, "")
-        if text == "":
-            if required:
-                raise InputError("must be a number", file=file, field=f"row {i + 2}: {key}", value=text)
+        if not required and (text == "" or text.lower() == "nan"):
             out[i] = np.nan
             continue
-        try:
-            out[i] = float(text)
-        except ValueError:
-            raise InputError("must be a number", file=file, field=f"row {i + 2}: {key}", value=text) from None
-        if not math.isfinite(out[i]) and required:
-            raise InputError("must be finite", file=file, field=f"row {i + 2}: {key}", value=text)
+        if text == "":
+            raise InputError("must be a number", file=file, field=f"row {i + 2}: {key}", value=text)
+        out[i] = _number(text, file, f"row {i + 2}: {key}", limit)
     return out
 
 
-def _check_order(t: np.ndarray, file: str) -> None:
-    back = np.flatnonzero(np.diff(t) < 0)
+def _check_order(t: np.ndarray, file: str, lines: Sequence[int] | np.ndarray, unit: str) -> None:
+    """Times strictly increasing; ``lines`` the line (``unit``: ``line`` or ``row``) of each time."""
+    step = np.diff(t)
+    back = np.flatnonzero(step <= 0)
     if len(back):
         i = int(back[0]) + 1
+        a, b = int(lines[i - 1]), int(lines[i])
+        same = step[i - 1] == 0
         raise InputError(
-            f"timestamps must not decrease (pose {i + 1} is earlier than pose {i})",
+            f"timestamps must increase: {unit} {b} "
+            + (f"repeats the time of {unit} {a}" if same else f"is earlier than {unit} {a}"),
             file=file,
-            field="time",
+            field=f"{unit} {b}: time",
             value=float(t[i]),
         )
+
+
+def _rows(path: str | Path, required: Sequence[str], file: str) -> list[dict[str, str]]:
+    """The rows of a CSV (:func:`~.io.read_poses_csv`); a repeated column, a field past the csv module's
+    size limit, text that is not UTF-8 or no rows at all is refused."""
+    import csv
+
+    try:
+        rows = read_poses_csv(path, required=required)
+    except csv.Error as exc:
+        raise InputError(f"is not a readable CSV ({exc})", file=file, show_value=False) from None
+    except UnicodeDecodeError:
+        raise InputError("is not UTF-8 text", file=file, show_value=False) from None
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        header = next(csv.reader([fh.readline(1 << 20)]), [])
+    names = [c.strip() for c in header]
+    repeated = sorted(c for c, n in Counter(names).items() if n > 1)
+    if repeated:
+        raise InputError("has a repeated column", file=file, field=repeated[0], value=",".join(names))
+    if not rows:
+        raise InputError("has no rows", file=file, show_value=False)
+    return rows
 
 
 def _has_columns(path: str | Path, need: Sequence[str], refuse: Sequence[str]) -> bool:
@@ -443,7 +569,7 @@ def _has_columns(path: str | Path, need: Sequence[str], refuse: Sequence[str]) -
 def _manifest(path: Path) -> dict[str, Any]:
     m = path.parent / "manifest.json"
     try:
-        data = json.loads(check_regular_file(m, what="manifest").read_text(encoding="utf-8"))
+        data = loads_json(check_regular_file(m, what="manifest").read_text(encoding="utf-8"), file=m)
     except (InputError, OSError, ValueError):
         return {}
     return data if isinstance(data, dict) else {}

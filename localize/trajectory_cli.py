@@ -10,7 +10,10 @@ from workbench.core.errors import InputError
 
 
 def parse_times(text: str | None) -> list[float] | None:
-    """``"12.5,40"`` -> ``[12.5, 40.0]`` (seconds); None stays None."""
+    """``"12.5,40"`` -> ``[12.5, 40.0]`` (seconds, finite, within :data:`~.trajectory.MAX_TIME`); None
+    stays None. Whether each lies within the truth is checked when the truth is read."""
+    from .trajectory import MAX_TIME
+
     if text is None:
         return None
     out = []
@@ -21,10 +24,29 @@ def parse_times(text: str | None) -> list[float] | None:
             raise InputError(
                 "must be times in seconds, comma-separated", field="--kidnaps", value=text
             ) from None
-        if not math.isfinite(v):
-            raise InputError("must be finite times in seconds", field="--kidnaps", value=text)
+        if not (math.isfinite(v) and abs(v) <= MAX_TIME):
+            raise InputError(
+                f"must be finite times in seconds (within +-{MAX_TIME:g})", field="--kidnaps", value=text
+            )
         out.append(v)
     return out
+
+
+def check_options(args: argparse.Namespace) -> None:
+    """``--fps``, ``--segment`` and ``--threshold`` within their ranges, before any file is read."""
+    from .trajectory import FPS_RANGE
+    from .trajectory_metrics import MAX_DISTANCE, MIN_DISTANCE
+
+    lo, hi = FPS_RANGE
+    if args.fps is not None and not lo <= args.fps <= hi:
+        raise InputError(
+            f"must be a frame rate from {lo:g} to {hi:g} frames per second", field="--fps", value=args.fps
+        )
+    for flag, v in (("--segment", args.segment), ("--threshold", args.threshold)):
+        if not (math.isfinite(v) and MIN_DISTANCE <= v <= MAX_DISTANCE):
+            raise InputError(
+                f"must be a length from {MIN_DISTANCE:g} to {MAX_DISTANCE:g} site units", field=flag, value=v
+            )
 
 
 SHOWN = (
@@ -51,6 +73,15 @@ def summary_lines(ev: Any) -> list[str]:
         f"trajectory: {m['n_matched']} of {m['n_estimates']} poses matched with {m['n_truth']} truth poses "
         f"by time"
     ]
+    if m.get("n_no_position"):
+        lines.append(
+            f"  {m['n_no_position']} of the {m['n_matched']} matched poses ({m['no_position_share']:.1%}) "
+            f"have no position: not localized; the ATE is over the {m['n_positioned']} with one"
+        )
+    if m.get("n_tracking_no_position"):
+        lines.append(
+            f"  {m['n_tracking_no_position']} of them have status tracking: counted as tracking but wrong"
+        )
     for key, label, unit in SHOWN:
         v = m.get(key)
         text = "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
@@ -72,6 +103,7 @@ def evaluate_trajectories(args: argparse.Namespace, site: Any) -> int:
         raise InputError(
             "--ranges is for per-image poses, not trajectories", field="--ranges", value=str(args.ranges)
         )
+    check_options(args)
     ev, est, tru = evaluate_trajectory_files(
         args.estimates,
         args.truth,

@@ -18,6 +18,13 @@
   ``wrong_distance`` from the truth.
 
 A trajectory without status (a TUM file) counts every pose as ``tracking``.
+
+A pose without a finite position (the tracker had none: NaN, or inf in memory) is matched and counted like
+any other: it is not localized, so it never counts as ``tracking`` (nor as a first fix, nor as converged);
+the ATE figures are over the matched poses with a position (``n_positioned``), and ``n_no_position`` /
+``no_position_share`` say how many had none. A pose whose status is ``tracking`` without a position
+(``n_tracking_no_position``) is a confident claim with nothing behind it: it counts in
+``wrong_confident_share``.
 """
 
 from __future__ import annotations
@@ -41,6 +48,10 @@ METRIC_KEYS = (
     "n_truth",
     "n_estimates",
     "n_matched",
+    "n_positioned",
+    "n_no_position",
+    "no_position_share",
+    "n_tracking_no_position",
     "ate_rmse_m",
     "ate_median_m",
     "ate_max_m",
@@ -170,13 +181,7 @@ def evaluate_trajectory(
     kidnaps: Sequence[float] | None = None,
 ) -> TrajectoryEvaluation:
     """The metrics of the module docstring; ``kidnaps`` (seconds) overrides the truth's own."""
-    require(segment > 0, "segment", "be positive", segment)
-    require(
-        threshold > 0 and wrong_distance > 0 and hold >= 0,
-        "threshold, wrong_distance and hold",
-        "be positive (hold >= 0)",
-        (threshold, wrong_distance, hold),
-    )
+    _check_settings(segment, threshold, wrong_distance, hold, max_dt, kidnaps)
     ei, ti = match_times(estimate, truth, max_dt)
     if len(estimate) and not len(ei):
         raise InputError(
@@ -196,7 +201,10 @@ def evaluate_trajectory(
     status = np.array(estimate.statuses(), dtype=object)[ei] if len(ei) else np.zeros(0, object)
     err = np.hypot(e[:, 0] - g[:, 0], e[:, 1] - g[:, 1])
     herr = np.degrees(np.abs(_wrap(e[:, 2] - g[:, 2])))
-    tracking = status == "tracking"
+    positioned = np.isfinite(e[:, 0]) & np.isfinite(e[:, 1])
+    err[~positioned] = np.nan  # inf - inf is NaN already; inf - 8 is not
+    claims = status == "tracking"
+    tracking = claims & positioned  # no position is not localized, whatever the status says
     good = tracking & (err <= threshold)
     t0 = float(truth.t[0]) if len(truth) else math.nan
     fix = np.flatnonzero(tracking)
@@ -214,8 +222,15 @@ def evaluate_trajectory(
         )
         window |= (t >= tk) & (t < (back if math.isfinite(back) else stop))
     after = (t >= t_fix) & ~window
-    finite = np.isfinite(err)
-    metrics: dict[str, Any] = {"n_truth": len(truth), "n_estimates": len(estimate), "n_matched": len(ei)}
+    metrics: dict[str, Any] = {
+        "n_truth": len(truth),
+        "n_estimates": len(estimate),
+        "n_matched": len(ei),
+        "n_positioned": int(positioned.sum()),
+        "n_no_position": int((~positioned).sum()),
+        "no_position_share": float((~positioned).mean()) if len(t) else math.nan,
+        "n_tracking_no_position": int((claims & ~positioned).sum()),
+    }
     metrics |= _stats(err, "ate", "_m")
     metrics |= _stats(err[after], "ate", "_after_fix_m")
     metrics["ate_rmse_tracking_m"] = _stats(err[tracking], "ate", "")["ate_rmse"]
@@ -231,9 +246,8 @@ def evaluate_trajectory(
     n = max(len(t), 1)
     metrics["tracking_share"] = float(tracking.sum()) / n if len(t) else math.nan
     metrics["lost_share"] = float((status == "lost").sum()) / n if len(t) else math.nan
-    metrics["wrong_confident_share"] = (
-        float((tracking & finite & (err > wrong_distance)).sum()) / n if len(t) else math.nan
-    )
+    wrong = claims & (~positioned | (err > wrong_distance))
+    metrics["wrong_confident_share"] = float(wrong.sum()) / n if len(t) else math.nan
     errors = [
         {
             "time": float(t[k]),
@@ -250,6 +264,41 @@ def evaluate_trajectory(
         for k in range(len(t))
     ]
     return TrajectoryEvaluation(metrics, errors, recoveries, len(estimate) - len(ei))
+
+
+# a segment, threshold or distance outside these (metres) is a typo, not a setting; 1e-300 m segments
+# would divide the relative error into infinity
+MIN_DISTANCE, MAX_DISTANCE = 1e-6, 1e6
+MAX_SECONDS = 1e6  # a hold or a matching tolerance past this (11 days) likewise
+
+
+def _check_settings(
+    segment: float,
+    threshold: float,
+    wrong_distance: float,
+    hold: float,
+    max_dt: float | None,
+    kidnaps: Sequence[float] | None,
+) -> None:
+    """Every setting finite and within its range."""
+    for name, v in (("segment", segment), ("threshold", threshold), ("wrong_distance", wrong_distance)):
+        require(
+            math.isfinite(v) and MIN_DISTANCE <= v <= MAX_DISTANCE,
+            name,
+            f"be a distance from {MIN_DISTANCE:g} to {MAX_DISTANCE:g} metres",
+            v,
+        )
+    require(math.isfinite(hold) and 0 <= hold <= MAX_SECONDS, "hold", f"be 0 to {MAX_SECONDS:g} s", hold)
+    if max_dt is not None:
+        require(
+            math.isfinite(max_dt) and 0 < max_dt <= MAX_SECONDS,
+            "max_dt",
+            f"be a positive time up to {MAX_SECONDS:g} s",
+            max_dt,
+        )
+    if kidnaps is not None:
+        bad = [k for k in kidnaps if not math.isfinite(k)]
+        require(not bad, "kidnaps", "be finite times in seconds", list(kidnaps))
 
 
 def _rpe(e: np.ndarray, g: np.ndarray, kid: np.ndarray, t: np.ndarray, segment: float) -> dict[str, Any]:
@@ -299,7 +348,8 @@ def trajectory_figure(
     title: str = "",
 ) -> Any:
     """The estimated trajectory (coloured by status) against the truth, on the site map when given."""
-    x0 = min(np.nanmin(truth.x, initial=0), np.nanmin(estimate.x, initial=0))
+    shown = np.isfinite(estimate.x) & np.isfinite(estimate.y)  # a pose without a position is not drawn
+    x0 = min(np.nanmin(truth.x, initial=0), np.min(estimate.x[shown], initial=0))
     fig, ax = subplots(figsize=(9, 5) if site is None or _wide(site) else (6, 7), dpi=120)
     if site is not None:
         draw_site(ax, site)
@@ -311,7 +361,7 @@ def trajectory_figure(
         "initializing": ("0.6", "initializing"),
     }
     for name, (colour, label) in styles.items():
-        m = status == name
+        m = (status == name) & shown
         if m.any():
             ax.scatter(estimate.x[m], estimate.y[m], s=3, color=colour, label=f"estimate ({label})", zorder=3)
     kid = truth.kidnaps if kidnaps is None else tuple(kidnaps)

@@ -83,10 +83,11 @@ def test_tum_lines_and_poses_form(tmp_path):
         ("", "has no poses"),
         ("# only a comment\n", "has no poses"),
         ("0 1 2 3 0 0 0\n", "line 1: must have 8 numbers"),
-        ("0 1 2 3 0 0 0 one\n", "line 1: must be numbers"),
-        ("0 1 2 nan 0 0 0 1\n", "line 1: must be finite numbers"),
-        ("0 1 2 3 0 0 0 0\n", "has a zero quaternion"),
-        ("1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n", "timestamps must not decrease"),
+        ("0 1 2 3 0 0 0 one\n", r"line 1: qw: must be a number\. Got 'one'"),
+        ("0 1 2 nan 0 0 0 1\n", r"line 1: tz: must be a finite number within \+-1e\+09\. Got 'nan'"),
+        ("0 1 2 3 0 0 0 0\n", r"line 1: qx qy qz qw: must be a rotation: the quaternion .* has norm 0"),
+        ("1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n", "timestamps must increase: line 2 is earlier than line 1"),
+        ("# c\n1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "line 3 repeats the time of line 2"),
     ],
 )
 def test_bad_tum_files_are_refused(tmp_path, text, message):
@@ -133,7 +134,7 @@ def test_csv_round_trip_in_site_units(tmp_path):
         ("time,x,y\nsoon,1,2\n", r"row 2: time: must be a number"),
         ("time,x,y\n,1,2\n", r"row 2: time: must be a number"),
         ("time,x,y,status\n0,1,2,confused\n", r"row 2: status: must be one of"),
-        ("time,x,y\n1,1,2\n0,1,2\n", "timestamps must not decrease"),
+        ("time,x,y\n1,1,2\n0,1,2\n", "timestamps must increase: row 3 is earlier than row 2"),
     ],
 )
 def test_bad_trajectory_csvs_are_refused(tmp_path, text, message):
@@ -274,7 +275,7 @@ def test_empty_and_unmatched_cases():
     assert empty.metrics["n_matched"] == 0 and math.isnan(empty.metrics["ate_rmse_m"]) and empty.errors == []
     with pytest.raises(InputError, match="no estimate's time matches a truth time"):
         evaluate_trajectory(traj([10.0, 11.0], [0, 0], [0, 0]), truth)
-    with pytest.raises(ConfigError, match="segment must be positive"):
+    with pytest.raises(ConfigError, match="segment must be a distance from 1e-06 to 1e"):
         evaluate_trajectory(truth, truth, segment=0)
 
 
