@@ -29,6 +29,14 @@ with a ``time`` column, or ``frame`` and the frame rate (``fps`` of the ``manife
 given). Kidnaps (teleports) are read from a ``kidnapped`` (or ``kidnap``) column, 1 on the first frame after
 one, or the manifest's ``kidnaps`` (``[{"frame": k, "time": s}, ...]`` or seconds), else found as jumps of
 more than :data:`JUMP` metres between frames of the truth.
+
+Reading refuses, in one line naming the file, the line (TUM) or row (CSV, the header is row 1) and the
+column: a number that is not finite or lies past its bound (:data:`MAX_TIME`, :data:`MAX_COORD`,
+:data:`MAX_ANGLE`, :data:`MAX_VARIANCE`, :data:`MAX_FRAME`); a time that repeats or goes back (each
+estimate must meet at most one truth pose, and evo's trajectory check refuses duplicates too); a zero
+quaternion; a frame rate outside :data:`FPS_RANGE`; a kidnap not after the truth's first pose or past its
+last. An estimate's ``x`` and ``y`` may be empty (or ``nan``) together: a pose without a position, which
+the metrics count as not localized.
 """
 
 from __future__ import annotations

@@ -2,9 +2,26 @@
 
 from __future__ import annotations
 
+import math
 import os
+import time
 
+import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from workbench.core.errors import InputError
+from workbench.localize.trajectory import (
+    MAX_ANGLE,
+    MAX_COORD,
+    MAX_TIME,
+    Trajectory,
+    read_trajectory_csv,
+    read_truth_trajectory,
+    read_tum,
+)
+from workbench.localize.trajectory_metrics import evaluate_trajectory
 
 TRUTH = "image,x,y,heading_deg,frame,time,kidnapped\na.jpg,8,7,0,0,0.0,0\nb.jpg,8.1,7,0,1,0.1,0\n"
 TRAJ = "time,x,y,heading_deg,status\n0.0,8,7,0,tracking\n0.1,8.1,7,0,tracking\n"
@@ -252,3 +269,132 @@ def test_hostile_times_and_options(tmp_path, guarded, truth, manifest, extra, ne
     )
     result.expect_error(2, *needles)
     assert not out.exists()
+
+
+# --- properties: random numbers into every numeric field of the readers ----------------------------
+
+HOSTILE = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e308", "1e309", "0", "-0", "", "NaN", "Infinity"]),
+    st.integers(-(10**400), 10**400).map(str),
+    st.integers(1, 2000).map(lambda n: "9" * n),
+)
+PROPERTY = settings(
+    max_examples=40,
+    deadline=2000,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+LIMIT_S = 2.0  # seconds a three-row file may take to be read or refused
+
+
+def _read_or_refuse(reader, path):
+    start = time.perf_counter()
+    try:
+        got = reader(path)
+    except InputError as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 600, str(exc)
+        got = None
+    assert time.perf_counter() - start < LIMIT_S
+    return got
+
+
+def _valid(tr: Trajectory, coord_limit: float = MAX_COORD) -> None:
+    assert np.isfinite(tr.t).all() and (np.diff(tr.t) > 0).all() and (np.abs(tr.t) <= MAX_TIME).all()
+    assert (np.isnan(tr.x) == np.isnan(tr.y)).all()
+    for v in (tr.x, tr.y):
+        assert (np.abs(v[~np.isnan(v)]) <= coord_limit).all()
+    h = tr.heading[~np.isnan(tr.heading)]
+    assert (np.abs(h) <= math.radians(MAX_ANGLE) + MAX_ANGLE).all()
+    if tr.covariance is not None:
+        c = tr.covariance
+        assert not np.isinf(c).any()
+        assert not (c[:, [0, 1, 2], [0, 1, 2]] < 0).any()
+    assert all(math.isfinite(k) and tr.t[0] < k <= tr.t[-1] for k in tr.kidnaps)
+
+
+@PROPERTY
+@given(st.integers(0, 2), st.integers(0, 7), HOSTILE)
+def test_property_trajectory_csv_numbers(tmp_path_factory, row, column, text):
+    rows = list(EST_ROWS)
+    rows[row] = _replace(rows[row], ",", column, text)
+    path = tmp_path_factory.mktemp("csv") / "trajectory.csv"
+    path.write_text(EST_HEADER + "\n".join(rows) + "\n")
+    got = _read_or_refuse(lambda p: read_trajectory_csv(p, scale=0.3048), path)
+    if got is not None:
+        _valid(got)
+
+
+@PROPERTY
+@given(st.integers(0, 2), st.integers(0, 7), HOSTILE)
+def test_property_tum_numbers(tmp_path_factory, row, column, text):
+    rows = list(TUM_ROWS)
+    rows[row] = _replace(rows[row], " ", column, text or "0")
+    path = tmp_path_factory.mktemp("tum") / "est.tum"
+    path.write_text("\n".join(rows) + "\n")
+    got = _read_or_refuse(read_tum, path)
+    if got is not None:
+        _valid(got)
+        assert np.isfinite(got.x).all() and np.isfinite(got.heading).all()
+
+
+@PROPERTY
+@given(st.integers(1, 3), st.integers(1, 6), HOSTILE, st.sampled_from([None, "10", "1e-300", "NaN", "[1]"]))
+def test_property_truth_numbers(tmp_path_factory, row, column, text, fps):
+    lines = TRUTH3.splitlines()
+    if fps is not None:  # frames and the manifest's rate, no time column
+        lines = [",".join(p for k, p in enumerate(line.split(",")) if k != 5) for line in lines]
+        column = min(column, 5)
+    lines[row] = _replace(lines[row], ",", column, text)
+    folder = tmp_path_factory.mktemp("truth")
+    (folder / "poses.csv").write_text("\n".join(lines) + "\n")
+    if fps is not None:
+        (folder / "manifest.json").write_text(f'{{"fps": {fps}}}')
+    got = _read_or_refuse(read_truth_trajectory, folder / "poses.csv")
+    if got is not None:
+        _valid(got)
+        assert np.isfinite(got.x).all() and np.isfinite(got.y).all()
+
+
+COORD = st.floats(-1e6, 1e6)
+
+
+@st.composite
+def _pairs(draw):
+    n = draw(st.integers(1, 25))
+    steps = draw(st.lists(st.floats(1e-3, 10.0), min_size=n, max_size=n))
+    t = np.cumsum(steps)
+    xy = np.array(draw(st.lists(st.tuples(COORD, COORD), min_size=n, max_size=n)))
+    h = np.array(draw(st.lists(st.floats(-10, 10), min_size=n, max_size=n)))
+    truth = Trajectory(
+        t,
+        xy[:, 0],
+        xy[:, 1],
+        h,
+        kidnaps=tuple(sorted(draw(st.sets(st.sampled_from(list(t[1:]) or [t[0]]), max_size=3)) - {t[0]})),
+    )
+    est_xy = xy + np.array(draw(st.lists(st.tuples(COORD, COORD), min_size=n, max_size=n)))
+    lost = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+    est_xy[lost] = np.nan
+    status = tuple(
+        draw(st.lists(st.sampled_from(["initializing", "tracking", "lost"]), min_size=n, max_size=n))
+    )
+    est = Trajectory(t + draw(st.floats(-1e-4, 1e-4)), est_xy[:, 0], est_xy[:, 1], h[::-1].copy(), status)
+    return est, truth, draw(st.floats(1e-3, 100.0))
+
+
+@PROPERTY
+@given(_pairs())
+def test_property_metrics_on_random_valid_trajectories_are_finite(pair):
+    est, truth, segment = pair
+    start = time.perf_counter()
+    ev = evaluate_trajectory(est, truth, segment=segment)
+    assert time.perf_counter() - start < LIMIT_S
+    m = ev.metrics
+    assert m["n_positioned"] + m["n_no_position"] == m["n_matched"] == len(est)
+    for key, v in m.items():
+        assert not (isinstance(v, float) and math.isinf(v)), (key, v)
+    for key in ("tracking_share", "lost_share", "wrong_confident_share", "no_position_share"):
+        assert 0.0 <= m[key] <= 1.0
+    assert math.isfinite(m["ate_rmse_m"]) == (m["n_positioned"] > 0)
+    assert m["tracking_share"] <= m["n_positioned"] / m["n_matched"]

@@ -338,3 +338,118 @@ def test_evaluate_poses_refuses_a_trajectory_against_untimed_truth(tmp_path, cap
     (tmp_path / "truth.csv").write_text("image,x,y\na.jpg,1,2\n")
     assert main(["evaluate-poses", str(csv_path), str(tmp_path / "truth.csv")]) == 2
     assert "needs a time or a frame column" in capsys.readouterr().err
+
+
+# --- poses without a position, quaternions, duplicates, settings ---------------------------------
+
+
+def test_poses_without_a_position_are_counted_not_dropped():
+    truth = straight(20)
+    x, y = truth.x + 0.1, truth.y.copy()
+    x[10:], y[10:] = np.nan, np.nan  # the tracker lost its position half-way
+    status = ("tracking",) * 10 + ("lost",) * 5 + ("tracking",) * 5
+    m = evaluate_trajectory(traj(truth.t, x, y, status=status), truth).metrics
+    assert m["n_matched"] == 20 and m["n_positioned"] == 10 and m["n_no_position"] == 10
+    assert m["no_position_share"] == pytest.approx(0.5) and m["n_tracking_no_position"] == 5
+    assert m["ate_rmse_m"] == pytest.approx(0.1)  # over the 10 poses with a position
+    assert m["tracking_share"] == pytest.approx(0.5)  # the 5 "tracking" without a position do not count
+    assert m["wrong_confident_share"] == pytest.approx(0.25)  # ... they count as confident and wrong
+    assert m["lost_share"] == pytest.approx(0.25)
+
+
+def test_a_trajectory_without_any_position_has_no_fix_and_no_tracking():
+    truth = straight(20)
+    nan = np.full(20, np.nan)
+    m = evaluate_trajectory(traj(truth.t, nan, nan, status=("lost",) * 20), truth).metrics
+    assert m["n_no_position"] == 20 and m["tracking_share"] == 0.0 and math.isnan(m["first_fix_s"])
+    assert math.isnan(m["ate_rmse_m"]) and math.isnan(m["converged_s"]) and m["wrong_confident_share"] == 0
+    inf = np.full(20, np.inf)  # what a diverged filter may hold in memory
+    m = evaluate_trajectory(traj(truth.t, inf, nan, status=("tracking",) * 20), truth).metrics
+    assert m["n_no_position"] == 20 and m["tracking_share"] == 0.0 and m["wrong_confident_share"] == 1.0
+
+
+def test_summary_says_how_many_poses_have_no_position():
+    from workbench.localize.trajectory_cli import summary_lines
+
+    truth = straight(4)
+    est = traj(truth.t, [0.0, np.nan, np.nan, 0.3], [0, np.nan, np.nan, 0], status=("tracking",) * 4)
+    text = "\n".join(summary_lines(evaluate_trajectory(est, truth)))
+    assert "4 of 4 poses matched" in text and "2 of the 4 matched poses (50.0%) have no position" in text
+    assert "the ATE is over the 2 with one" in text and "2 of them have status tracking" in text
+
+
+def test_csv_poses_without_a_position_read_as_nan(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("time,x,y,status\n0,1,2,tracking\n0.1,,,lost\n0.2,nan,NaN,lost\n")
+    a = read_trajectory_csv(path)
+    assert np.isnan(a.x[1:]).all() and np.isnan(a.y[1:]).all() and a.x[0] == 1.0
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.0, 1e-3])
+def test_tum_quaternions_are_normalised(tmp_path, scale):
+    h = math.radians(50)
+    path = tmp_path / "q.tum"
+    q = np.array([0.0, 0.0, math.sin(h / 2), math.cos(h / 2)]) * scale
+    path.write_text("0 1 2 0 " + " ".join(f"{v:.12g}" for v in q) + "\n")
+    assert read_tum(path).heading[0] == pytest.approx(h)
+
+
+def test_tum_yaw_of_a_tilted_unnormalised_quaternion(tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_euler("ZYX", [0.7, 0.1, -0.2]).as_quat()  # x, y, z, w
+    path = tmp_path / "q.tum"
+    path.write_text("0 1 2 0 " + " ".join(f"{3 * v:.12g}" for v in q) + "\n")
+    assert read_tum(path).heading[0] == pytest.approx(0.7, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("image,x,y,time\na,1,2,0\nb,1,2,0.1\nc,1,2,0\n", "row 4 repeats the time of row 2"),
+        ("image,x,y,frame\na,1,2,0\nb,1,2,0\n", "row 3 repeats the time of row 2"),
+        ("image,x,y,time\na,1,2,0\nb,1,nan,0.1\n", r"row 3: y: must be a finite number"),
+        ("image,x,y,time,kidnapped\na,1,2,0,0\nb,1,2,0.1,2\n", r"row 3: kidnapped: must be 1 or 0"),
+        ("image,x,y,time,kidnapped\na,1,2,0,yes\nb,1,2,0.1,0\n", r"row 2: kidnapped: must be a time after"),
+    ],
+)
+def test_bad_truth_numbers_and_times_are_refused(tmp_path, text, message):
+    (tmp_path / "poses.csv").write_text(text)
+    (tmp_path / "manifest.json").write_text(json.dumps({"fps": 10}))
+    with pytest.raises(InputError, match=message):
+        read_truth_trajectory(tmp_path / "poses.csv")
+
+
+@pytest.mark.parametrize(
+    ("kw", "fps", "message"),
+    [
+        ({"kidnaps": [math.nan]}, None, r"--kidnaps: must be a time after .* Got nan"),
+        ({"kidnaps": [-1.0]}, None, r"0 < time <= 0\.9 s\)\. Got -1\.0"),
+        ({}, 1e-300, r"fps: must be a frame rate from 0\.001 to 10000"),
+        ({}, math.nan, r"fps: must be a frame rate"),
+    ],
+)
+def test_truth_fps_and_kidnap_ranges(tmp_path, kw, fps, message):
+    rows = ["image,x,y,frame"] + [f"f{k}.jpg,{0.1 * k},0,{k}" for k in range(10)]
+    (tmp_path / "poses.csv").write_text("\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=message):
+        read_truth_trajectory(tmp_path / "poses.csv", fps=10.0 if fps is None else fps, **kw)
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"segment": math.nan}, "segment must be a distance"),
+        ({"segment": 1e-300}, "segment must be a distance"),
+        ({"threshold": math.inf}, "threshold must be a distance"),
+        ({"wrong_distance": -1.0}, "wrong_distance must be a distance"),
+        ({"hold": math.nan}, "hold must be 0 to"),
+        ({"max_dt": math.nan}, "max_dt must be a positive time"),
+        ({"max_dt": 0.0}, "max_dt must be a positive time"),
+        ({"kidnaps": [math.nan]}, "kidnaps must be finite times"),
+    ],
+)
+def test_metric_settings_have_ranges(kw, message):
+    truth = straight(5)
+    with pytest.raises(ConfigError, match=message):
+        evaluate_trajectory(truth, truth, **kw)
