@@ -125,3 +125,41 @@ def test_no_estimate_pairs_with_the_truth_is_an_error(tmp_path):
     with pytest.raises(InputError, match=r"est\.csv: image: none of its 1 rows names an image of the truth .*"
                                          r"estimates name e\.g\. 'q\.jpg', the truth 'a\.jpg'"):
         evaluate_poses(tmp_path / "est.csv", tmp_path / "truth.csv")
+
+
+# --- trajectories: a pose without a position is counted, never dropped -------------------------------
+
+
+def _walk(tmp_path, est_rows):
+    truth = tmp_path / "poses.csv"
+    truth.write_text("image,x,y,heading_deg,frame,time\n"
+                     + "".join(f"f{k}.jpg,{8 + 0.1 * k:.2f},7,0,{k},{k / 10:.1f}\n" for k in range(20)))
+    est = tmp_path / "trajectory.csv"
+    est.write_text("time,x,y,heading_deg,status\n" + "".join(est_rows))
+    return est, truth
+
+
+def test_evaluate_poses_counts_poses_without_a_position(tmp_path, capsys):
+    rows = [f"{k / 10:.1f},{8 + 0.1 * k + 0.3:.2f},7,0,tracking\n" for k in range(10)]
+    rows += [f"{k / 10:.1f},,,,lost\n" for k in range(10, 20)]
+    est, truth = _walk(tmp_path, rows)
+    assert main(["evaluate-poses", str(est), str(truth), "--out", str(tmp_path / "ev")]) == 0
+    out = capsys.readouterr().out
+    assert "20 of 20 poses matched" in out
+    assert "10 of the 20 matched poses (50.0%) have no position: not localized; the ATE is over the 10" in out
+    data = json.loads((tmp_path / "ev" / "trajectory_metrics.json").read_text())["metrics"]
+    assert data["n_no_position"] == 10 and data["n_positioned"] == 10 and data["tracking_share"] == 0.5
+    assert data["ate_rmse_m"] == pytest.approx(0.3) and data["lost_share"] == 0.5
+    lines = (tmp_path / "ev" / "trajectory_errors.csv").read_text().splitlines()
+    assert len(lines) == 1 + 20  # every matched pose has its row, with or without a position
+
+
+def test_an_estimate_without_any_position_scores_no_fix_and_no_tracking(tmp_path, capsys):
+    est, truth = _walk(tmp_path, [f"{k / 10:.1f},,,,tracking\n" for k in range(20)])
+    assert main(["evaluate-poses", str(est), str(truth)]) == 0
+    out = capsys.readouterr().out
+    assert "20 of the 20 matched poses (100.0%) have no position" in out
+    assert "20 of them have status tracking: counted as tracking but wrong" in out
+    shown = {line[:40].strip(): line[40:].strip() for line in out.splitlines()[3:]}
+    assert shown["share tracking"] == "0" and shown["time to first fix"] == "- s"
+    assert shown["ATE RMSE"] == "- m" and shown["share tracking but > 1 m off"] == "1"
