@@ -41,6 +41,7 @@ the metrics count as not localized.
 
 from __future__ import annotations
 
+import csv
 import math
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
@@ -176,6 +177,10 @@ def write_tum(
     return Path(path)
 
 
+TUM_FIELDS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
+TUM_LIMITS = (MAX_TIME, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD)
+
+
 def read_tum(path: str | Path) -> Trajectory:
     """A TUM trajectory file; the heading is the yaw of the normalised quaternion. Times must increase
     strictly (a duplicated time is refused, as evo's trajectory check does)."""
@@ -218,10 +223,6 @@ def read_tum(path: str | Path) -> Trajectory:
     heading = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
     _check_order(a[:, 0], file, lines, "line")
     return Trajectory(a[:, 0], a[:, 1], a[:, 2], heading, None, None, (), file)
-
-
-TUM_FIELDS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
-TUM_LIMITS = (MAX_TIME, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD)
 
 
 # --- the trajectory CSV ----------------------------------------------------------------------
@@ -433,14 +434,14 @@ def _kidnaps(
         times = (
             [v.get("time") if isinstance(v, dict) else v for v in value] if isinstance(value, list) else None
         )
+        where = str(Path(file).parent / "manifest.json")
         if times is None or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in times):
             raise InputError(
                 "must be a list of times in seconds or of {frame, time}",
-                file=str(Path(file).parent / "manifest.json"),
+                file=where,
                 field="kidnaps",
                 value=value,
             )
-        where = str(Path(file).parent / "manifest.json")
         return [(_as_float(v), where, f"kidnaps[{i}]", v) for i, v in enumerate(times)]
     step = np.hypot(np.diff(x), np.diff(y))
     return [(float(v), file, "kidnap", float(v)) for v in t[1:][step > JUMP]]
@@ -541,8 +542,6 @@ def _check_order(t: np.ndarray, file: str, lines: Sequence[int] | np.ndarray, un
 def _rows(path: str | Path, required: Sequence[str], file: str) -> list[dict[str, str]]:
     """The rows of a CSV (:func:`~.io.read_poses_csv`); a repeated column, a field past the csv module's
     size limit, text that is not UTF-8 or no rows at all is refused."""
-    import csv
-
     try:
         rows = read_poses_csv(path, required=required)
     except csv.Error as exc:
