@@ -42,6 +42,13 @@ from .pinhole import front_normal
 BORDER_PX = 2.0  # a box side this close to the image border is cut there (one-sided residual)
 NEAREST = 0.3  # metres: nearer than this a landmark fills the view (not gated as seen)
 _GRIDS: dict[tuple[int, float], tuple[Site, SightGrid]] = {}  # per site object: computing one costs ~1 s
+# Bounds on what one site or one frame may make the filter allocate, whatever the input: the sight grid's
+# cells (the clinic at 0.1 m has 42,000; each costs a line-of-sight test per landmark) and its cell x
+# landmark flags (bytes), and the elements of one block of per-pair work in the likelihood.
+MAX_GRID_CELLS = 2_000_000
+MAX_SIGHT_FLAGS = 250_000_000
+MAX_BLOCK = 2_000_000
+FAR_BOX = 1.0  # image sizes: a box side farther than this outside the image is no detection of it
 
 
 @dataclass(frozen=True)
@@ -77,6 +84,7 @@ class SightGrid:
             return hit[1]
         x0, y0, x1, y1 = site.bounds
         nx, ny = max(1, math.ceil((x1 - x0) / cell)), max(1, math.ceil((y1 - y0) / cell))
+        check_grid_size(nx, ny, len(site.landmarks), cell, (x1 - x0, y1 - y0))
         gx, gy = np.meshgrid(
             x0 + (np.arange(nx) + 0.5) * cell, y0 + (np.arange(ny) + 0.5) * cell, indexing="ij"
         )
@@ -104,12 +112,33 @@ class SightGrid:
         return (k >= 0) & self.free[np.maximum(k, 0)]
 
 
+def check_grid_size(nx: int, ny: int, n_landmarks: int, cell: float, extent: tuple[float, float]) -> None:
+    """Refuse a sight grid of more than :data:`MAX_GRID_CELLS` cells or :data:`MAX_SIGHT_FLAGS` flags
+    (a :class:`~workbench.core.errors.ConfigError` naming ``grid_cell``), before anything is allocated."""
+    from workbench.core.errors import ConfigError
+
+    flags = nx * ny * max(n_landmarks, 1)
+    if nx * ny > MAX_GRID_CELLS or flags > MAX_SIGHT_FLAGS:
+        least = cell * math.sqrt(max(nx * ny / MAX_GRID_CELLS, flags / MAX_SIGHT_FLAGS))
+        raise ConfigError(
+            f"grid_cell must be at least {least:.3g} m on this site ({extent[0]:.6g} x {extent[1]:.6g} m, "
+            f"{n_landmarks} landmarks): its sight grid would hold {nx * ny:,} cells, at most "
+            f"{MAX_GRID_CELLS:,} (and {MAX_SIGHT_FLAGS:,} cell-landmark pairs)",
+            field="grid_cell",
+            value=cell,
+            show_field=False,
+        )
+
+
 @dataclass(frozen=True)
 class Frame:
     """One frame's usable detections, prepared for the likelihood (undistorted, pinhole pixels).
 
     ``boxes (J, 4)`` xyxy, ``sigma (J, 4)`` px, ``cut (J, 4)`` the sides at the image border, ``cls (J,)``
     the class index (into ``site.classes``), ``order`` the detections' positions in the input.
+    ``rejected``: boxes of known classes left out as no detection (not finite, empty or inverted, or
+    farther than :data:`FAR_BOX` image sizes outside the image); ``capped``: those left out beyond
+    ``max_boxes`` (the lowest scores).
     """
 
     boxes: np.ndarray
@@ -117,6 +146,8 @@ class Frame:
     cut: np.ndarray
     cls: np.ndarray
     order: np.ndarray
+    rejected: int = 0
+    capped: int = 0
 
     def __len__(self) -> int:
         return len(self.cls)
@@ -139,6 +170,8 @@ class BoxLikelihood:
         Instances expected smaller than this (estimated from the range) are not counted as missed.
     cell : float
         The sight grid's cell size (metres).
+    max_boxes : int or None
+        The most boxes of a frame that count (the highest scores); None: all.
     """
 
     def __init__(
@@ -152,8 +185,10 @@ class BoxLikelihood:
         miss: float = 0.7,
         min_height_px: float = 16.0,
         cell: float = 0.1,
+        max_boxes: int | None = None,
     ) -> None:
         self.site, self.camera = site, camera
+        self.max_boxes = max_boxes
         self.box_sigma_px, self.box_sigma_rel = box_sigma_px, box_sigma_rel
         self.clutter, self.miss, self.min_height_px = clutter, miss, min_height_px
         self.grid = SightGrid.for_site(site, cell)
@@ -196,6 +231,7 @@ class BoxLikelihood:
         if names is None:  # ids index the site's classes, as a detector trained on it predicts them
             names = detections.named(self.site.classes).class_names or ()
         order = np.array([k for k, n in enumerate(names) if n in self.class_index], dtype=np.int64)
+        order, rejected, capped = self._usable(detections, order)
         cls = np.array([self.class_index[names[k]] for k in order], dtype=np.int64)
         raw = detections.boxes[order].reshape(-1, 4)
         w, h = self.camera.image_size
@@ -210,7 +246,25 @@ class BoxLikelihood:
         boxes = self._undistort(raw)
         size = np.column_stack([boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]])
         sigma = self.box_sigma_px + self.box_sigma_rel * np.abs(size[:, [0, 1, 0, 1]])
-        return Frame(boxes, sigma, cut, cls, order)
+        return Frame(boxes, sigma, cut, cls, order, rejected, capped)
+
+    def _usable(self, detections: Detections, order: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """``order`` without the boxes that are no detection, then at most ``max_boxes`` of the highest
+        scores (in input order); how many were rejected and how many capped. One box at 1e300 made the
+        likelihood NaN, and every later pose with it; 200 boxes of one class took GB a frame."""
+        w, h = self.camera.image_size
+        b = detections.boxes[order].reshape(-1, 4)
+        with np.errstate(invalid="ignore", over="ignore"):
+            sane = np.isfinite(b).all(1) & (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
+            sane &= (b[:, 0] < (1 + FAR_BOX) * w) & (b[:, 2] > -FAR_BOX * w)
+            sane &= (b[:, 1] < (1 + FAR_BOX) * h) & (b[:, 3] > -FAR_BOX * h)
+        kept = order[sane]
+        rejected = len(order) - len(kept)
+        if self.max_boxes is None or len(kept) <= self.max_boxes:
+            return kept, rejected, 0
+        score = np.nan_to_num(detections.scores[kept], nan=-np.inf)
+        top = np.sort(np.argsort(-score, kind="stable")[: self.max_boxes])
+        return kept[top], rejected, len(kept) - self.max_boxes
 
     def _undistort(self, boxes: np.ndarray) -> np.ndarray:
         """Boxes in pinhole pixels: the extremes of the undistorted corners and side midpoints."""
@@ -236,11 +290,23 @@ class BoxLikelihood:
 
     # --- the likelihood --------------------------------------------------------------------------
 
+    def _chunks(self, n: int) -> list[slice]:
+        """Particle ranges whose ``(n, L)`` gates hold at most :data:`MAX_BLOCK` elements."""
+        step = max(1, MAX_BLOCK // max(len(self.site.landmarks), 1))
+        return [slice(a, min(a + step, n)) for a in range(0, max(n, 1), step)]
+
     def log_likelihood(self, X: np.ndarray, frame: Frame) -> np.ndarray:
-        """``log L_n`` ``(N,)`` for particles ``X (N, 3)``; zeros for an empty frame."""
-        N, J = len(X), len(frame)
-        if not J:
-            return np.zeros(N)
+        """``log L_n`` ``(N,)`` for particles ``X (N, 3)``; zeros for an empty frame. Every particle's
+        value is its own, so the particles are taken in chunks of bounded memory."""
+        if not len(frame):
+            return np.zeros(len(X))
+        parts = self._chunks(len(X))
+        if len(parts) > 1:
+            return np.concatenate([self._log_likelihood(X[p], frame) for p in parts])
+        return self._log_likelihood(X, frame)
+
+    def _log_likelihood(self, X: np.ndarray, frame: Frame) -> np.ndarray:
+        N = len(X)
         cell = self.grid.index(X[:, :2])
         sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]  # (N, L)
         X32 = X.astype(np.float32)  # the (N, L) gates in float32: half the memory traffic
@@ -269,6 +335,9 @@ class BoxLikelihood:
         """``(N,)``: how many of the frame's boxes each pose ``X (N, 3)`` explains better than clutter."""
         if not len(frame):
             return np.zeros(len(X), dtype=np.int64)
+        parts = self._chunks(len(X))
+        if len(parts) > 1:
+            return np.concatenate([self.explained(X[p], frame) for p in parts])
         cell = self.grid.index(X[:, :2])
         sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]
         ct, st = np.cos(X[:, 2]), np.sin(X[:, 2])
@@ -291,9 +360,9 @@ class BoxLikelihood:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``min(min_i d2_nji, c2)`` ``(J, N)`` (``c2 = -2 log c``), and which pairs explain some box.
 
-        Per detected class: its detections ``(Jc,)`` against its pairs ``(Kc,)`` as one dense block, the
-        minimum over each particle's run of pairs by ``minimum.reduceat`` (the pairs come sorted by
-        particle)."""
+        Per detected class: its detections ``(Jc,)`` against its pairs ``(Kc,)`` in dense blocks of whole
+        particle runs (at most about :data:`MAX_BLOCK` elements each), the minimum over each particle's
+        run of pairs by ``minimum.reduceat`` (the pairs come sorted by particle)."""
         N, J = len(X), len(frame)
         c2 = -2.0 * math.log(self.clutter)
         best = np.full((J, N), c2)  # detection-major: the sums over detections run element-wise
@@ -302,25 +371,37 @@ class BoxLikelihood:
             return best, explained
         box, ok = self.project(X, pn, pi, ct[pn], st[pn])
         pair_cls = np.where(ok, self.inst_cls[pi], -1)
-        boxes, inv_sigma = frame.boxes.astype(np.float32), (1.0 / frame.sigma).astype(np.float32)
         for c in np.unique(frame.cls):
             ks = np.flatnonzero(pair_cls == c)
             if not len(ks):
                 continue
             js = np.flatnonzero(frame.cls == c)
-            part = np.take(box, ks, axis=1)  # (4, Kc), C-ordered
-            d2 = np.zeros((len(js), len(ks)), dtype=np.float32)
-            for q in range(4):  # u1, v1, u2, v2: a (Jc, Kc) block each
-                r = (part[q] - boxes[js, q][:, None]) * inv_sigma[js, q][:, None]
-                cut = frame.cut[js, q]
-                if cut.any():  # cut at the border: only a projection that stops inside the image misses
-                    r = np.where(cut[:, None], np.maximum(r if q < 2 else -r, 0.0), r)
-                d2 += r * r
-            explained[ks] = (d2 < c2).any(0)
             p = pn[ks]
             starts = np.flatnonzero(np.concatenate([[True], p[1:] != p[:-1]]))
-            best[js[:, None], p[starts]] = np.minimum(np.minimum.reduceat(d2, starts, axis=1), c2)
+            # blocks of whole particle runs with at most about MAX_BLOCK (detection, pair) elements each
+            step = max(1, MAX_BLOCK // len(js))
+            at = np.minimum(np.searchsorted(starts, np.arange(0, len(ks), step)), len(starts) - 1)
+            cuts = np.unique(starts[at])
+            for a, b in zip(cuts, [*cuts[1:], len(ks)]):
+                run = starts[(starts >= a) & (starts < b)] - a
+                d2 = self._block(box, ks[a:b], js, frame)
+                explained[ks[a:b]] = (d2 < c2).any(0)
+                best[js[:, None], p[a:b][run]] = np.minimum(np.minimum.reduceat(d2, run, axis=1), c2)
         return best, explained
+
+    @staticmethod
+    def _block(box: np.ndarray, ks: np.ndarray, js: np.ndarray, frame: Frame) -> np.ndarray:
+        """``d2 (Jc, Kc)`` float32 of detections ``js`` against the projected boxes of pairs ``ks``."""
+        boxes, inv_sigma = frame.boxes[js].astype(np.float32), (1.0 / frame.sigma[js]).astype(np.float32)
+        part = np.take(box, ks, axis=1)  # (4, Kc), C-ordered
+        d2 = np.zeros((len(js), len(ks)), dtype=np.float32)
+        for q in range(4):  # u1, v1, u2, v2: a (Jc, Kc) block each
+            r = (part[q] - boxes[:, q][:, None]) * inv_sigma[:, q][:, None]
+            cut = frame.cut[js, q]
+            if cut.any():  # cut at the border: only a projection that stops inside the image misses
+                r = np.where(cut[:, None], np.maximum(r if q < 2 else -r, 0.0), r)
+            d2 += r * r
+        return d2
 
     def project(
         self,

@@ -13,6 +13,9 @@ import numpy as np
 
 from .mcl_measurement import SightGrid
 
+MAX_STEP = 1e6  # metres: the longest relative motion sample_odometry takes (its squares stay finite)
+MAX_BINS_PER_AXIS = 1_000_000  # dominant_mode coarsens its cell beyond this many cells along an axis
+
 
 def wrap(a: np.ndarray) -> np.ndarray:
     """Angles to ``[-pi, pi)``."""
@@ -28,8 +31,15 @@ def sample_odometry(
     """Probabilistic Robotics' ``sample_motion_model_odometry`` (table 5.6) for a relative motion
     ``(dx forward, dy left, dtheta)`` in the robot frame: rotate ``rot1``, translate ``trans``, rotate
     ``rot2``, each with noise of standard deviation ``sqrt(a1 rot^2 + a2 trans^2)`` (rotations) and
-    ``sqrt(a3 trans^2 + a4 (rot1^2 + rot2^2))`` (translation). Backward motion is a negative ``trans``."""
-    dx, dy, dth = odometry
+    ``sqrt(a3 trans^2 + a4 (rot1^2 + rot2^2))`` (translation). Backward motion is a negative ``trans``.
+
+    A motion that is not finite or longer than :data:`MAX_STEP` metres is refused (``ValueError``): its
+    squares overflow, and no particle could follow it (the localizer skips such steps before this)."""
+    dx, dy, dth = (float(v) for v in odometry)
+    if not all(math.isfinite(v) for v in (dx, dy, dth)) or math.hypot(dx, dy) > MAX_STEP:
+        raise ValueError(
+            f"odometry must be three finite numbers moving at most {MAX_STEP:g} m. Got {odometry!r} instead."
+        )
     trans = math.hypot(dx, dy)
     rot1 = math.atan2(dy, dx) if trans > 1e-9 else 0.0
     if dx < 0 and trans > 1e-9:  # driving backwards: turn less, translate negatively
@@ -79,12 +89,12 @@ def kld_bound(k: np.ndarray, epsilon: float, z: float) -> np.ndarray:
 def kld_count(X: np.ndarray, bins: tuple[float, float], epsilon: float, z: float, lo: int, hi: int) -> int:
     """How many of the drawn particles ``X`` (in random order) KLD-sampling keeps: the first ``n`` with
     ``n >= bound(k(n))``, ``k(n)`` the bins the first ``n`` occupy, within ``[lo, hi]``."""
-    key = (
-        np.floor(X[:, 0] / bins[0]).astype(np.int64) * 1_000_003
-        + np.floor(X[:, 1] / bins[0]).astype(np.int64) * 1_009
-        + np.floor((X[:, 2] + math.pi) / bins[1]).astype(np.int64)
+    # the occupied bins only (a dense histogram would be sized by the cloud's spread); whole-row keys, so
+    # that no two bins share a key however far apart they lie
+    cells = np.column_stack(
+        [np.floor(X[:, 0] / bins[0]), np.floor(X[:, 1] / bins[0]), np.floor((X[:, 2] + math.pi) / bins[1])]
     )
-    _, first = np.unique(key, return_index=True)
+    _, first = np.unique(np.clip(cells, -(2.0**62), 2.0**62).astype(np.int64), axis=0, return_index=True)
     k = np.zeros(len(X), dtype=np.int64)
     k[first] = 1
     k = np.cumsum(k)
@@ -136,15 +146,11 @@ def dominant_mode(X: np.ndarray, w: np.ndarray, cell: float, radius: float) -> M
     weighted mean, then the particles within ``radius`` of it (and within 60 degrees of their circular
     mean heading), twice; its weighted mean (circular for the heading) and covariance."""
     x0, y0 = X[:, 0].min(), X[:, 1].min()
+    # a cloud spread over more than a million cells (kilometres) is binned coarser: its keys stay int64
+    cell = max(cell, float(X[:, 0].max() - x0) / MAX_BINS_PER_AXIS, float(X[:, 1].max() - y0) / MAX_BINS_PER_AXIS)
     ix = np.floor((X[:, 0] - x0) / cell).astype(np.int64)
     iy = np.floor((X[:, 1] - y0) / cell).astype(np.int64)
-    nx, ny = int(ix.max()) + 3, int(iy.max()) + 3
-    hist = np.bincount((ix + 1) * ny + iy + 1, weights=w, minlength=nx * ny).reshape(nx, ny)
-    # the 3 x 3 sums (the histogram has a zero border), so that a mode on a cell corner is not split
-    rows = hist[:-2] + hist[1:-1] + hist[2:]
-    block = rows[:, :-2] + rows[:, 1:-1] + rows[:, 2:]
-    bx, by = np.unravel_index(int(np.argmax(block)), block.shape)
-    bx, by = bx + 1, by + 1
+    bx, by = _heaviest_block(ix, iy, w)
     near = (np.abs(ix + 1 - bx) <= 1) & (np.abs(iy + 1 - by) <= 1)
     centre = _mean(X[near], w[near])
     member = near
@@ -161,6 +167,29 @@ def dominant_mode(X: np.ndarray, w: np.ndarray, cell: float, radius: float) -> M
     cov = (d * (wm / max(total, 1e-300))[:, None]).T @ d
     spread = float(np.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0)))
     return Mode(centre, cov, total / max(float(w.sum()), 1e-300), spread)
+
+
+def _heaviest_block(ix: np.ndarray, iy: np.ndarray, w: np.ndarray) -> tuple[int, int]:
+    """The centre cell ``(bx, by)`` (in cells shifted by one) of the heaviest 3 x 3 block of cells.
+
+    Over the occupied cells and their neighbours only, never a dense histogram (sized by the cloud's
+    spread, it took GB to TiB once particles scattered); the sums are added in the order a dense one's
+    would be, and ties go to the first block in row-major order, so the mode is the same."""
+    ny = int(iy.max()) + 3
+    cells, inverse = np.unique((ix + 1) * ny + iy + 1, return_inverse=True)
+    hist = np.bincount(inverse.reshape(-1), weights=w, minlength=len(cells))
+    offsets = [(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
+    centres = np.unique((cells[:, None] + np.array([dx * ny + dy for dx, dy in offsets])[None]).ravel())
+
+    def weight(keys: np.ndarray) -> np.ndarray:
+        at = np.minimum(np.searchsorted(cells, keys), len(cells) - 1)
+        return np.where(cells[at] == keys, hist[at], 0.0)
+
+    # rows[x, y] = h[x-1, y] + h[x, y] + h[x+1, y]; block[x, y] = rows[x, y-1] + rows[x, y] + rows[x, y+1]
+    rows = [weight(centres - ny + dy) + weight(centres + dy) + weight(centres + ny + dy) for dy in (-1, 0, 1)]
+    block = rows[0] + rows[1] + rows[2]
+    best = int(centres[int(np.argmax(block))])
+    return best // ny, best % ny
 
 
 def _mean(X: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -52,6 +52,7 @@ from .mcl_sampling import (
 
 STATUSES = ("initializing", "tracking", "lost")
 OFF_FLOOR = math.log(1e-3)  # log-weight factor of a particle in a wall or outside the floor, per step
+MOTION_MARGIN = 0.2  # metres an odometry step may exceed max_speed * dt by (a jittery clock, a bump)
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,22 @@ class TrackSettings:
         A fix (from initializing or lost) needs a frame whose boxes the mode's pose explains this many of.
     fix_weight : float, default=0.9
         ... and the mode's share of the weight at least this (``min_mode_weight`` keeps a fix).
+    max_boxes : int, default=40
+        The most boxes of a frame the measurement takes: those of the highest scores (its cost grows with
+        the boxes times the particles; 200 boxes of one class took GB a frame). The rest are counted in
+        :attr:`MonteCarloLocalizer.dropped_boxes_`.
+    max_speed : float, default=3.0
+        Metres per second no robot or person carrying the camera exceeds. An odometry step longer than
+        ``max_speed * dt + 0.2 m`` (or not finite) is a glitch: it is skipped (the step runs without
+        odometry, as if none were given), counted in :attr:`MonteCarloLocalizer.skipped_motion_` and
+        flagged in the step's :class:`TrackState`.
+    max_gap : float, default=5.0
+        Seconds: across a longer gap between two steps the camera may be anywhere, so the search starts
+        again over the free floor (status ``lost`` once there was a fix), counted in ``restarts_``,
+        instead of diffusing the cloud over the gap.
+    lost_after : int, default=15
+        A fix is dropped (status ``lost``) after this many frames in a row with two or more boxes of
+        which the estimate explains none: the boxes disagree with it.
     """
 
     n_particles: int = 2000
@@ -161,61 +178,136 @@ class TrackSettings:
     anneal_ess: float = 0.2
     min_fix_boxes: int = 3
     fix_weight: float = 0.9
+    max_boxes: int = 40
+    max_speed: float = 3.0
+    max_gap: float = 5.0
+    lost_after: int = 15
+
+    def __post_init__(self) -> None:
+        self.check()
 
     def check(self) -> None:
-        """Refuse settings out of range (a :class:`~workbench.core.errors.ConfigError` naming the field)."""
-        for name in ("n_particles", "min_particles", "max_particles", "associate_every", "min_fix_boxes"):
-            v = getattr(self, name)
-            require(isinstance(v, int) and not isinstance(v, bool) and v >= 1, name, "be an integer >= 1", v)
+        """Refuse settings out of range (a :class:`~workbench.core.errors.ConfigError` naming the field).
+
+        Every number must be finite and lie in its range (NaN fails every comparison, so each check is
+        written as the condition that must hold). The upper bounds keep the filter's memory and time
+        bounded and refuse values that make it silently wrong: ``box_sigma_px=inf`` or
+        ``resample_ess=1e-300`` reported ``tracking`` 10-12 m off."""
+        for name, lo, hi in _INTEGERS:
+            _integer(self, name, lo, hi)
+        for name in ("adaptive", "associate"):
+            require(isinstance(getattr(self, name), bool), name, "be true or false", getattr(self, name))
+        for name, lo, hi, lo_open, hi_open in _NUMBERS:
+            _number(name, getattr(self, name), lo, hi, lo_open, hi_open)
+        for name, parts in _TUPLES.items():
+            _numbers(name, getattr(self, name), parts)
         require(
             self.min_particles <= self.max_particles,
             "min_particles",
             "be at most max_particles",
             self.min_particles,
         )
-        require(0 < self.kld_epsilon < 1, "kld_epsilon", "lie in (0, 1)", self.kld_epsilon)
-        require(self.kld_z > 0, "kld_z", "be positive", self.kld_z)
         require(
-            len(self.kld_bin) == 2 and min(self.kld_bin) > 0, "kld_bin", "be two positive sizes", self.kld_bin
-        )
-        require(self.box_sigma_px > 0, "box_sigma_px", "be positive", self.box_sigma_px)
-        require(self.box_sigma_rel >= 0, "box_sigma_rel", "be >= 0", self.box_sigma_rel)
-        require(0 < self.clutter < 1, "clutter", "lie in (0, 1)", self.clutter)
-        require(0 < self.miss <= 1, "miss", "lie in (0, 1]", self.miss)
-        require(
-            len(self.motion_noise) == 4 and min(self.motion_noise) >= 0,
-            "motion_noise",
-            "be four numbers >= 0 (alpha1..alpha4)",
-            self.motion_noise,
-        )
-        require(
-            0 < self.alpha_slow < self.alpha_fast <= 1,
+            self.alpha_slow < self.alpha_fast,
             "alpha_slow",
             "satisfy 0 < alpha_slow < alpha_fast <= 1",
             (self.alpha_slow, self.alpha_fast),
         )
-        require(self.lost_spread > 0, "lost_spread", "be positive", self.lost_spread)
-        require(0 < self.resample_ess <= 1, "resample_ess", "lie in (0, 1]", self.resample_ess)
-        require(0 < self.min_mode_weight <= 1, "min_mode_weight", "lie in (0, 1]", self.min_mode_weight)
-        require(self.min_mode_weight <= self.fix_weight <= 1, "fix_weight", "lie in [min_mode_weight, 1]",
+        require(self.min_mode_weight <= self.fix_weight, "fix_weight", "lie in [min_mode_weight, 1]",
                 self.fix_weight)
-        require(self.mode_radius > 0, "mode_radius", "be positive", self.mode_radius)
-        require(0 <= self.seed_fraction < 1, "seed_fraction", "lie in [0, 1)", self.seed_fraction)
-        require(self.grid_cell > 0, "grid_cell", "be positive", self.grid_cell)
-        for name in ("likelihood_power", "likelihood_power_no_odometry"):
-            require(0 < getattr(self, name) <= 1, name, "lie in (0, 1]", getattr(self, name))
-        require(0 <= self.anneal_ess < 1, "anneal_ess", "lie in [0, 1)", self.anneal_ess)
-        require(self.velocity_window > 0, "velocity_window", "be positive", self.velocity_window)
-        for name in ("diffusion", "velocity_noise"):
-            v = getattr(self, name)
-            require(len(v) == 2 and min(v) >= 0, name, "be two numbers >= 0", v)
+        require(self.min_fix_boxes <= self.max_boxes, "min_fix_boxes", "be at most max_boxes",
+                self.min_fix_boxes)
+
+
+# (name, lowest, highest) of the integer settings
+_INTEGERS = (
+    ("n_particles", 10, 100_000),
+    ("min_particles", 10, 100_000),
+    ("max_particles", 10, 100_000),
+    ("seed", 0, 2**32 - 1),
+    ("associate_every", 1, 10_000),
+    ("min_fix_boxes", 1, 1000),
+    ("max_boxes", 1, 1000),
+    ("lost_after", 1, 100_000),
+)
+# (name, low, high, low open, high open) of the real settings
+_NUMBERS = (
+    ("kld_epsilon", 0.0, 1.0, True, True),
+    ("kld_z", 0.0, 10.0, True, False),
+    ("box_sigma_px", 0.0, 100.0, True, False),
+    ("box_sigma_rel", 0.0, 1.0, False, False),
+    ("clutter", 0.0, 1.0, True, True),
+    ("miss", 0.0, 1.0, True, False),
+    ("alpha_slow", 0.0, 1.0, True, False),
+    ("alpha_fast", 0.0, 1.0, True, False),
+    ("lost_spread", 0.0, 10.0, True, False),
+    ("resample_ess", 0.1, 1.0, False, False),
+    ("velocity_window", 0.0, 60.0, True, False),
+    ("min_mode_weight", 0.1, 1.0, False, False),
+    ("mode_radius", 0.0, 50.0, True, False),
+    ("seed_fraction", 0.0, 1.0, False, True),
+    ("grid_cell", 0.02, 5.0, False, False),
+    ("likelihood_power", 0.01, 1.0, False, False),
+    ("likelihood_power_no_odometry", 0.01, 1.0, False, False),
+    ("anneal_ess", 0.0, 1.0, False, True),
+    ("fix_weight", 0.1, 1.0, False, False),
+    ("max_speed", 0.0, 100.0, True, False),
+    ("max_gap", 0.0, 3600.0, True, False),
+)
+_TAU = 2 * math.pi
+# the tuple settings: (what, low, high, low open) of each part
+_TUPLES = {
+    "kld_bin": (("position", 0.01, 10.0, False), ("heading", 0.0, _TAU, True)),
+    "motion_noise": tuple((f"alpha{k}", 0.0, 10.0, False) for k in range(1, 5)),
+    "diffusion": (("position", 0.0, 5.0, False), ("heading", 0.0, math.pi, False)),
+    "velocity_noise": (("speed", 0.0, 10.0, False), ("turn rate", 0.0, _TAU, False)),
+}
+
+
+def _interval(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def _is_real(v: object) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_)
+
+
+def _inside(v: float, lo: float, hi: float, lo_open: bool, hi_open: bool) -> bool:
+    try:
+        v = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        return False
+    return (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)  # False for NaN
+
+
+def _integer(settings: TrackSettings, name: str, lo: int, hi: int) -> None:
+    v = getattr(settings, name)
+    ok = isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_) and lo <= v <= hi
+    require(ok, name, f"be an integer in [{lo}, {hi}]", v)
+
+
+def _number(name: str, v: object, lo: float, hi: float, lo_open: bool, hi_open: bool) -> None:
+    ok = _is_real(v) and _inside(float(v), lo, hi, lo_open, hi_open)  # type: ignore[arg-type]
+    require(ok, name, f"be a finite number in {_interval(lo, hi, lo_open, hi_open)}", v)
+
+
+def _numbers(name: str, v: object, parts: tuple[tuple[str, float, float, bool], ...]) -> None:
+    ranges = ", ".join(f"{what} in {_interval(lo, hi, lo_open, False)}" for what, lo, hi, lo_open in parts)
+    words = {2: "two", 4: "four"}[len(parts)]
+    ok = isinstance(v, tuple | list) and len(v) == len(parts) and all(
+        _is_real(x) and _inside(float(x), lo, hi, lo_open, False) for x, (_, lo, hi, lo_open) in zip(v, parts)
+    )
+    require(ok, name, f"be {words} finite numbers ({ranges})", v)
 
 
 @dataclass(frozen=True)
 class TrackState:
     """One step's estimate: time (s), pose (metres, radians), ``covariance (3, 3)`` over
     ``(x, y, heading)``, ``status`` (one of :data:`STATUSES`), the particle count and how many of the
-    frame's detections were used (of a class the site knows)."""
+    frame's detections were used (of a class the site knows). ``dropped_boxes``: the frame's boxes of known
+    classes left out (beyond ``max_boxes``, or no detection: not finite, empty, far outside the image);
+    ``motion_skipped``: the step's odometry was a glitch (``max_speed``) and was not applied;
+    ``restarted``: a time gap longer than ``max_gap`` started the search again."""
 
     t: float
     x: float
@@ -225,6 +317,9 @@ class TrackState:
     status: str
     n_particles: int
     n_detections: int
+    dropped_boxes: int = 0
+    motion_skipped: bool = False
+    restarted: bool = False
 
     @property
     def pose(self) -> Pose:
@@ -256,6 +351,21 @@ class MonteCarloLocalizer:
     position_ : ndarray (2,); heading_ : float; covariance_ : ndarray (3, 3); status_ : str
     particles_ : ndarray (N, 3); weights_ : ndarray (N,), summing to one
     state_ : TrackState, the last step's; w_slow_, w_fast_ : float or None
+
+    Counters since :meth:`reset` (cumulative ints; ``lwb track`` reports them):
+
+    dropped_boxes_ : int
+        Boxes of known classes the measurement left out: beyond ``max_boxes`` (the lowest scores), and the
+        ``rejected_boxes_``.
+    rejected_boxes_ : int
+        Of those, the boxes that are no detection: not finite, empty or inverted, or farther than an image
+        size outside the image (one box at 1e300 made every later pose NaN).
+    skipped_motion_ : int
+        Odometry steps not applied: not finite, or longer than ``max_speed * dt + 0.2 m`` (a glitch).
+    restarts_ : int
+        Searches started again over the free floor after a time gap longer than ``max_gap``.
+    uninformative_frames_ : int
+        Frames whose likelihood was not finite for any particle, taken as no information.
     """
 
     def __init__(self, site: Site, camera: Camera, settings: TrackSettings = TrackSettings()) -> None:
@@ -272,6 +382,7 @@ class MonteCarloLocalizer:
             clutter=s.clutter,
             miss=s.miss,
             cell=s.grid_cell,
+            max_boxes=s.max_boxes,
         )
         self.reset()
 
@@ -286,11 +397,30 @@ class MonteCarloLocalizer:
         if prior is None:
             self.particles_ = sample_free(self.model_.grid, n, self.rng_)
         else:
-            sxy, sth = sigma or (0.5, math.radians(30))
-            require(sxy > 0 and sth > 0, "sigma", "be two positive numbers", sigma)
+            sxy, sth = self._check_prior(prior, sigma or (0.5, math.radians(30)))
             self.particles_ = sample_gaussian(
                 np.array([prior.x, prior.y, prior.theta]), sxy, sth, n, self.rng_
             )
+        self.dropped_boxes_ = self.rejected_boxes_ = self.skipped_motion_ = 0
+        self.restarts_ = self.uninformative_frames_ = 0
+        self._start(n)
+
+    def _check_prior(self, prior: Pose, sigma: tuple[float, float]) -> tuple[float, float]:
+        """``sigma`` as two floats, once the prior lies within the site's bounds and the sigmas are in range
+        (a sigma of 1e15 m, or a prior 1e5 m away, scattered the particles over kilometres)."""
+        x0, y0, x1, y1 = self.site.bounds
+        finite = all(_is_real(v) and math.isfinite(v) for v in (prior.x, prior.y, prior.theta))
+        require(finite and x0 <= prior.x <= x1 and y0 <= prior.y <= y1, "prior",
+                f"lie within the site's bounds ([{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m)", (prior.x, prior.y))
+        diagonal = math.hypot(x1 - x0, y1 - y0)
+        ok = isinstance(sigma, tuple | list) and len(sigma) == 2 and all(_is_real(v) for v in sigma)
+        ok = ok and _inside(sigma[0], 0.0, diagonal, True, False) and _inside(sigma[1], 0.0, _TAU, True, False)
+        require(ok, "sigma", f"be two positive numbers: metres up to the site's diagonal ({diagonal:.4g}) "
+                f"and radians up to 2 pi", sigma)
+        return float(sigma[0]), float(sigma[1])
+
+    def _start(self, n: int) -> None:
+        """Uniform weights over the ``n`` particles, no estimate yet (status ``initializing``)."""
         self._logw = np.full(n, -math.log(n))
         self.weights_ = np.full(n, 1.0 / n)
         self.w_slow_: float | None = None
@@ -301,8 +431,9 @@ class MonteCarloLocalizer:
         self.state_: TrackState | None = None
         self._t: float | None = None
         self._history: deque[tuple[float, np.ndarray]] = deque()
-        self._since_association = s.associate_every  # search on the first usable frame
+        self._since_association = self.settings.associate_every  # search on the first usable frame
         self._fixed = False
+        self._unexplained = 0  # frames in a row whose boxes the estimate explains none of
 
     # --- one step ------------------------------------------------------------------------------
 
@@ -311,25 +442,40 @@ class MonteCarloLocalizer:
         motion since the previous step (``odometry``: ``x`` forward, ``y`` left, ``theta`` turned; None:
         constant velocity)."""
         require(
-            math.isfinite(t) and (self._t is None or t >= self._t),
+            _is_real(t) and math.isfinite(t) and (self._t is None or t >= self._t),
             "t",
             "be finite and not before the previous step's",
             t,
         )
-        dt = 0.0 if self._t is None else t - self._t
+        dt = 0.0 if self._t is None else float(t) - self._t
         if detections is not None and detections.class_names is None and len(detections):
             # a detector trained on the site: its class ids index the site's classes
             detections = detections.named(self.site.classes)
-        self._predict(dt, odometry)
+        s = self.settings
+        restarted = not math.isfinite(dt) or dt > s.max_gap
+        skipped = False
+        if restarted:
+            self._restart()
+            odometry = None
+        else:
+            skipped = odometry is not None and not self._plausible(odometry, dt)
+            if skipped:
+                self.skipped_motion_ += 1
+                odometry = None  # the step runs as one without odometry
+            self._predict(dt, odometry)
         frame = self.model_.frame(detections)
+        self.rejected_boxes_ += frame.rejected
+        self.dropped_boxes_ += frame.rejected + frame.capped
         self._since_association += 1
         if len(frame) >= 2 and self._wants_seeds():
             self._seed(detections, frame)
         # odometry constrains the particles between frames, and frames are not independent evidence; with
         # constant velocity only, the measurement must hold the cloud on its own
-        s = self.settings
         power = s.likelihood_power if odometry is not None else s.likelihood_power_no_odometry
         loglik = power * self.model_.log_likelihood(self.particles_, frame)
+        if not np.isfinite(loglik).all():  # no particle's value can be trusted: no information
+            self.uninformative_frames_ += 1
+            loglik = np.zeros(len(self.particles_))
         free = self.model_.grid.is_free(self.particles_[:, :2])
         loglik = loglik + np.where(free, 0.0, OFF_FLOOR)
         if len(frame):
@@ -338,10 +484,31 @@ class MonteCarloLocalizer:
         self._logw = self._logw + loglik
         self._normalize()
         self._estimate(t, frame)
+        self.state_ = replace(self.state_, dropped_boxes=frame.rejected + frame.capped, motion_skipped=skipped,
+                              restarted=restarted)
         if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
             self._resample()
-        self._t = t
+        self._t = float(t)
         return self.state_
+
+    def _plausible(self, odometry: Pose, dt: float) -> bool:
+        """The odometry is finite and no longer than ``max_speed * dt`` plus :data:`MOTION_MARGIN`: one
+        glitch of 1000 m otherwise moved every particle off the map, and a cloud re-formed 17 m off was
+        reported ``tracking`` for 164 frames."""
+        values = (odometry.x, odometry.y, odometry.theta)
+        if not all(_is_real(v) and math.isfinite(v) for v in values):
+            return False
+        return math.hypot(odometry.x, odometry.y) <= self.settings.max_speed * dt + MOTION_MARGIN
+
+    def _restart(self) -> None:
+        """After a long time gap: the particles uniform over the free floor again, the search restarted
+        (status ``lost`` once there was a fix), the averages and the velocity forgotten."""
+        s = self.settings
+        self.restarts_ += 1
+        self.particles_ = sample_free(self.model_.grid, s.n_particles, self.rng_)
+        fixed = self._fixed
+        self._start(s.n_particles)
+        self._fixed = fixed
 
     def _predict(self, dt: float, odometry: Pose | None) -> None:
         s, X, rng = self.settings, self.particles_, self.rng_
@@ -449,6 +616,9 @@ class MonteCarloLocalizer:
 
     def _normalize(self) -> None:
         top = float(self._logw.max())
+        if not math.isfinite(top):  # never NaN weights: with no usable value, every particle is as likely
+            self._logw = np.zeros(len(self._logw))
+            top = 0.0
         w = np.exp(self._logw - top)
         total = float(w.sum())
         self.weights_ = w / total
@@ -464,7 +634,10 @@ class MonteCarloLocalizer:
             confident = mode.weight >= s.fix_weight and (
                 int(self.model_.explained(mode.pose[None], frame)[0]) >= s.min_fix_boxes
             )
+        if confident and self.status_ == "tracking":
+            confident = self._boxes_agree(mode.pose, frame)
         self._fixed |= confident
+        self._unexplained = self._unexplained if confident else 0
         self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
         self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
         self.covariance_ = mode.covariance
@@ -484,6 +657,17 @@ class MonteCarloLocalizer:
             len(self.particles_),
             n_boxes,
         )
+
+    def _boxes_agree(self, pose: np.ndarray, frame: Frame) -> bool:
+        """False once ``lost_after`` frames in a row with two or more boxes had none the estimate explains:
+        a cloud that is confident but wrong (after a glitch) must not stay ``tracking``."""
+        if len(frame) >= 2:
+            explains = int(self.model_.explained(pose[None], frame)[0]) > 0
+            self._unexplained = 0 if explains else self._unexplained + 1
+        if self._unexplained >= self.settings.lost_after:
+            self._unexplained = 0
+            return False
+        return True
 
     def _resample(self) -> None:
         s, rng = self.settings, self.rng_

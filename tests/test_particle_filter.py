@@ -266,18 +266,19 @@ def test_dominant_mode_takes_the_heavier_cluster():
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        ({"n_particles": 0}, "n_particles must be an integer >= 1"),
+        ({"n_particles": 0}, r"n_particles must be an integer in \[10, 100000\]. Got 0 instead"),
         ({"min_particles": 600, "max_particles": 500}, "min_particles must be at most max_particles"),
-        ({"clutter": 0.0}, r"clutter must lie in \(0, 1\)"),
+        ({"clutter": 0.0}, r"clutter must be a finite number in \(0, 1\)"),
         ({"alpha_slow": 0.5, "alpha_fast": 0.1}, "alpha_slow must satisfy"),
-        ({"motion_noise": (0.1, 0.1, -1.0, 0.1)}, "motion_noise must be four numbers"),
-        ({"kld_bin": (0.25, 0.0)}, "kld_bin must be two positive sizes"),
-        ({"lost_spread": 0.0}, "lost_spread must be positive"),
+        ({"motion_noise": (0.1, 0.1, -1.0, 0.1)}, r"motion_noise must be four finite numbers \(alpha1 in"),
+        ({"kld_bin": (0.25, 0.0)}, r"kld_bin must be two finite numbers \(position in \[0.01, 10\], heading"),
+        ({"lost_spread": 0.0}, r"lost_spread must be a finite number in \(0, 10\]"),
+        ({"min_fix_boxes": 50, "max_boxes": 40}, "min_fix_boxes must be at most max_boxes"),
     ],
 )
-def test_bad_settings_are_refused(clinic, camera, change, message):
+def test_bad_settings_are_refused(change, message):
     with pytest.raises(ConfigError, match=message):
-        MonteCarloLocalizer(clinic, camera, replace(TrackSettings(), **change))
+        replace(TrackSettings(), **change)
 
 
 def test_time_must_not_go_back(clinic, camera):
