@@ -43,10 +43,10 @@ BORDER_PX = 2.0  # a box side this close to the image border is cut there (one-s
 NEAREST = 0.3  # metres: nearer than this a landmark fills the view (not gated as seen)
 _GRIDS: dict[tuple[int, float], tuple[Site, SightGrid]] = {}  # per site object: computing one costs ~1 s
 # Bounds on what one site or one frame may make the filter allocate, whatever the input: the sight grid's
-# cells (the clinic at 0.1 m has 42,000; each costs a line-of-sight test per landmark) and its cell x
-# landmark flags (bytes), and the elements of one block of per-pair work in the likelihood.
-MAX_GRID_CELLS = 2_000_000
-MAX_SIGHT_FLAGS = 250_000_000
+# cells and its cell x landmark flags (bytes; a line-of-sight test each: the clinic's 42,000 cells at 0.1 m
+# times 35 landmarks take 0.7 s), and the elements of one block of per-pair work in the likelihood.
+MAX_GRID_CELLS = 1_000_000
+MAX_SIGHT_FLAGS = 50_000_000
 MAX_BLOCK = 2_000_000
 FAR_BOX = 1.0  # image sizes: a box side farther than this outside the image is no detection of it
 

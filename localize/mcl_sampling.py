@@ -89,12 +89,12 @@ def kld_bound(k: np.ndarray, epsilon: float, z: float) -> np.ndarray:
 def kld_count(X: np.ndarray, bins: tuple[float, float], epsilon: float, z: float, lo: int, hi: int) -> int:
     """How many of the drawn particles ``X`` (in random order) KLD-sampling keeps: the first ``n`` with
     ``n >= bound(k(n))``, ``k(n)`` the bins the first ``n`` occupy, within ``[lo, hi]``."""
-    # the occupied bins only (a dense histogram would be sized by the cloud's spread); whole-row keys, so
-    # that no two bins share a key however far apart they lie
+    # the occupied bins only (a dense histogram would be sized by the cloud's spread), keyed by whole rows
+    # of (float) bin numbers, so that no two bins share a key however far apart they lie
     cells = np.column_stack(
         [np.floor(X[:, 0] / bins[0]), np.floor(X[:, 1] / bins[0]), np.floor((X[:, 2] + math.pi) / bins[1])]
     )
-    _, first = np.unique(np.clip(cells, -(2.0**62), 2.0**62).astype(np.int64), axis=0, return_index=True)
+    _, first = np.unique(cells, axis=0, return_index=True)
     k = np.zeros(len(X), dtype=np.int64)
     k[first] = 1
     k = np.cumsum(k)
@@ -147,7 +147,8 @@ def dominant_mode(X: np.ndarray, w: np.ndarray, cell: float, radius: float) -> M
     mean heading), twice; its weighted mean (circular for the heading) and covariance."""
     x0, y0 = X[:, 0].min(), X[:, 1].min()
     # a cloud spread over more than a million cells (kilometres) is binned coarser: its keys stay int64
-    cell = max(cell, float(X[:, 0].max() - x0) / MAX_BINS_PER_AXIS, float(X[:, 1].max() - y0) / MAX_BINS_PER_AXIS)
+    extent = max(float(X[:, 0].max() - x0), float(X[:, 1].max() - y0))
+    cell = max(cell, extent / MAX_BINS_PER_AXIS)
     ix = np.floor((X[:, 0] - x0) / cell).astype(np.int64)
     iy = np.floor((X[:, 1] - y0) / cell).astype(np.int64)
     bx, by = _heaviest_block(ix, iy, w)

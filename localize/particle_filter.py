@@ -53,6 +53,10 @@ from .mcl_sampling import (
 STATUSES = ("initializing", "tracking", "lost")
 OFF_FLOOR = math.log(1e-3)  # log-weight factor of a particle in a wall or outside the floor, per step
 MOTION_MARGIN = 0.2  # metres an odometry step may exceed max_speed * dt by (a jittery clock, a bump)
+# Seconds: across a longer gap without odometry the camera may be anywhere, so the search starts again over
+# the free floor instead of diffusing the cloud over the gap (an hour's gap spread it over kilometres);
+# with odometry the gap is predicted across once, its diffusion that of MAX_GAP.
+MAX_GAP = 10.0
 
 
 @dataclass(frozen=True)
@@ -138,13 +142,10 @@ class TrackSettings:
         ``max_speed * dt + 0.2 m`` (or not finite) is a glitch: it is skipped (the step runs without
         odometry, as if none were given), counted in :attr:`MonteCarloLocalizer.skipped_motion_` and
         flagged in the step's :class:`TrackState`.
-    max_gap : float, default=5.0
-        Seconds: across a longer gap between two steps the camera may be anywhere, so the search starts
-        again over the free floor (status ``lost`` once there was a fix), counted in ``restarts_``,
-        instead of diffusing the cloud over the gap.
-    lost_after : int, default=15
+    lost_after : int, default=30
         A fix is dropped (status ``lost``) after this many frames in a row with two or more boxes of
-        which the estimate explains none: the boxes disagree with it.
+        which the estimate explains fewer than half: the boxes disagree with it, however confident the
+        cloud (a cloud that re-formed 17 m off after an odometry glitch stayed ``tracking``).
     """
 
     n_particles: int = 2000
@@ -180,8 +181,7 @@ class TrackSettings:
     fix_weight: float = 0.9
     max_boxes: int = 40
     max_speed: float = 3.0
-    max_gap: float = 5.0
-    lost_after: int = 15
+    lost_after: int = 30
 
     def __post_init__(self) -> None:
         self.check()
@@ -252,7 +252,6 @@ _NUMBERS = (
     ("anneal_ess", 0.0, 1.0, False, True),
     ("fix_weight", 0.1, 1.0, False, False),
     ("max_speed", 0.0, 100.0, True, False),
-    ("max_gap", 0.0, 3600.0, True, False),
 )
 _TAU = 2 * math.pi
 # the tuple settings: (what, low, high, low open) of each part
@@ -307,7 +306,7 @@ class TrackState:
     frame's detections were used (of a class the site knows). ``dropped_boxes``: the frame's boxes of known
     classes left out (beyond ``max_boxes``, or no detection: not finite, empty, far outside the image);
     ``motion_skipped``: the step's odometry was a glitch (``max_speed``) and was not applied;
-    ``restarted``: a time gap longer than ``max_gap`` started the search again."""
+    ``restarted``: a time gap longer than :data:`MAX_GAP` without odometry started the search again."""
 
     t: float
     x: float
@@ -363,7 +362,8 @@ class MonteCarloLocalizer:
     skipped_motion_ : int
         Odometry steps not applied: not finite, or longer than ``max_speed * dt + 0.2 m`` (a glitch).
     restarts_ : int
-        Searches started again over the free floor after a time gap longer than ``max_gap``.
+        Searches started again over the free floor after a time gap longer than :data:`MAX_GAP` without
+        odometry.
     uninformative_frames_ : int
         Frames whose likelihood was not finite for any particle, taken as no information.
     """
@@ -414,7 +414,8 @@ class MonteCarloLocalizer:
                 f"lie within the site's bounds ([{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m)", (prior.x, prior.y))
         diagonal = math.hypot(x1 - x0, y1 - y0)
         ok = isinstance(sigma, tuple | list) and len(sigma) == 2 and all(_is_real(v) for v in sigma)
-        ok = ok and _inside(sigma[0], 0.0, diagonal, True, False) and _inside(sigma[1], 0.0, _TAU, True, False)
+        ok = ok and _inside(sigma[0], 0.0, diagonal, True, False)
+        ok = ok and _inside(sigma[1], 0.0, _TAU, True, False)
         require(ok, "sigma", f"be two positive numbers: metres up to the site's diagonal ({diagonal:.4g}) "
                 f"and radians up to 2 pi", sigma)
         return float(sigma[0]), float(sigma[1])
@@ -433,7 +434,7 @@ class MonteCarloLocalizer:
         self._history: deque[tuple[float, np.ndarray]] = deque()
         self._since_association = self.settings.associate_every  # search on the first usable frame
         self._fixed = False
-        self._unexplained = 0  # frames in a row whose boxes the estimate explains none of
+        self._unexplained = 0  # frames in a row whose boxes the estimate explains fewer than half of
 
     # --- one step ------------------------------------------------------------------------------
 
@@ -452,17 +453,15 @@ class MonteCarloLocalizer:
             # a detector trained on the site: its class ids index the site's classes
             detections = detections.named(self.site.classes)
         s = self.settings
-        restarted = not math.isfinite(dt) or dt > s.max_gap
-        skipped = False
+        skipped = odometry is not None and not self._plausible(odometry, dt)
+        if skipped:
+            self.skipped_motion_ += 1
+            odometry = None  # the step runs as one without odometry
+        restarted = odometry is None and not dt <= MAX_GAP
         if restarted:
             self._restart()
-            odometry = None
         else:
-            skipped = odometry is not None and not self._plausible(odometry, dt)
-            if skipped:
-                self.skipped_motion_ += 1
-                odometry = None  # the step runs as one without odometry
-            self._predict(dt, odometry)
+            self._predict(min(dt, MAX_GAP), odometry)
         frame = self.model_.frame(detections)
         self.rejected_boxes_ += frame.rejected
         self.dropped_boxes_ += frame.rejected + frame.capped
@@ -484,8 +483,8 @@ class MonteCarloLocalizer:
         self._logw = self._logw + loglik
         self._normalize()
         self._estimate(t, frame)
-        self.state_ = replace(self.state_, dropped_boxes=frame.rejected + frame.capped, motion_skipped=skipped,
-                              restarted=restarted)
+        dropped = frame.rejected + frame.capped
+        self.state_ = replace(self.state_, dropped_boxes=dropped, motion_skipped=skipped, restarted=restarted)
         if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
             self._resample()
         self._t = float(t)
@@ -511,6 +510,8 @@ class MonteCarloLocalizer:
         self._fixed = fixed
 
     def _predict(self, dt: float, odometry: Pose | None) -> None:
+        """Move the particles by the odometry (or ``dt`` seconds of constant velocity) and diffuse them over
+        ``dt`` seconds (at most :data:`MAX_GAP`)."""
         s, X, rng = self.settings, self.particles_, self.rng_
         if odometry is not None:
             X = sample_odometry(X, (odometry.x, odometry.y, odometry.theta), s.motion_noise, rng)
@@ -659,10 +660,10 @@ class MonteCarloLocalizer:
         )
 
     def _boxes_agree(self, pose: np.ndarray, frame: Frame) -> bool:
-        """False once ``lost_after`` frames in a row with two or more boxes had none the estimate explains:
-        a cloud that is confident but wrong (after a glitch) must not stay ``tracking``."""
+        """False once ``lost_after`` frames in a row with two or more boxes had fewer than half of them
+        explained by the estimate: a cloud that is confident but wrong must not stay ``tracking``."""
         if len(frame) >= 2:
-            explains = int(self.model_.explained(pose[None], frame)[0]) > 0
+            explains = 2 * int(self.model_.explained(pose[None], frame)[0]) >= len(frame)
             self._unexplained = 0 if explains else self._unexplained + 1
         if self._unexplained >= self.settings.lost_after:
             self._unexplained = 0
