@@ -23,6 +23,11 @@
    particle count: low variance, the count by KLD-sampling (or fixed), and augmented MCL's random
    injection over the free floor with probability ``max(0, 1 - w_fast / w_slow)``, so a kidnapped robot
    is found again.
+
+Bounded whatever the input: an odometry step beyond ``max_speed`` (or not finite) is skipped, a time gap
+beyond :data:`MAX_GAP` without odometry restarts the search, boxes that are no detection are left out and
+at most ``max_boxes`` count, a frame without a finite likelihood carries no information, and every
+setting has a range; the counts are the localizer's ``dropped_boxes_``, ``skipped_motion_`` & co.
 """
 
 from __future__ import annotations
