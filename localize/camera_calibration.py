@@ -194,45 +194,68 @@ class CameraCalibration:
     def fit(self, views: Sequence[BoardDetection], image_size: tuple[int, int]) -> CameraCalibration:
         s = self.settings
         views = list(views)
+        kept, repeats = unique_views(views, s.duplicate_px)
+        self.duplicates_ = [(views[i].name, views[j].name, d) for i, j, d in repeats]
         self.dropped_: list[str] = []
         self.k3_fixed_ = s.k3 == "fix"
-        self._fit(views, image_size)
+        self._fit(kept, image_size)
         while s.drop_high_error and self.high_error_ and len(self.views_) - len(self.high_error_) >= 3:
             self.dropped_ += self.high_error_
             self._fit([v for v in self.views_ if v.name not in self.high_error_], image_size)
-        k3, sd = self.dist_coeffs_[4], self.std_["k3"]
-        if s.k3 == "auto" and not abs(k3) > K3_SIGNIFICANCE * sd:
-            # k3 lies within noise of 0: it only bends the unobserved borders (up to 1 px in the
-            # corners of the benchmark's images), so hold it at 0 and fit again
-            self.k3_note_ = f"k3 held at 0: {k3:.4g} ± {sd:.2g} is not significant (auto, --k3 fit keeps it)"
-            self.k3_fixed_ = True
-            self._fit(self.views_, image_size)
-        else:
-            self.k3_note_ = "k3 held at 0 (--k3 fix)" if self.k3_fixed_ else f"k3 fitted: {k3:.4g} ± {sd:.2g}"
+        k3_warning = self._choose_k3(image_size)
         self.image_size_ = image_size
         self.coverage_ = coverage(self.views_, image_size, s.coverage_grid)[1]
-        self.warnings_ = self._warnings()
+        self.warnings_ = self._warnings() + ([k3_warning] if k3_warning else [])
         return self
+
+    def _choose_k3(self, image_size: tuple[int, int]) -> str | None:
+        """Settle ``k3`` as ``--k3`` says and set ``k3_note_``; the warning to give, if any."""
+        s = self.settings
+        k3, sd = self.dist_coeffs_[4], self.std_["k3"]
+        if s.k3 != "auto" or abs(k3) > K3_SIGNIFICANCE * sd:
+            self.k3_note_ = "k3 held at 0 (--k3 fix)" if self.k3_fixed_ else f"k3 fitted: {k3:.4g} ± {sd:.2g}"
+            return None
+        # k3 lies within noise of 0: it only bends the unobserved borders (up to 1 px in the corners
+        # of the benchmark's images), so hold it at 0 and fit again, unless that moves the intrinsics
+        full = {name: getattr(self, name) for name in _FIT_STATE}
+        full_intrinsics, full_std = self.intrinsics(), dict(self.std_)
+        self.k3_fixed_ = True
+        self._fit(self.views_, image_size)
+        hold, note, warning = k3_decision(full_intrinsics, full_std, self.intrinsics(), s.k3_max_shift)
+        if not hold:
+            self.k3_fixed_ = False
+            for name, value in full.items():
+                setattr(self, name, value)
+        self.k3_note_ = note
+        return warning
 
     def _fit(self, views: list[BoardDetection], image_size: tuple[int, int]) -> None:
         import cv2
 
         if len(views) < 3:
+            copies = (
+                f" ({len(self.duplicates_)} more repeat one of them and count once)"
+                if self.duplicates_
+                else ""
+            )
             raise InputError(
-                f"the board was found in {len(views)} photo(s); calibration needs at least 3 "
-                f"(10 or more from varied angles is better)",
+                f"the board was found in {len(views)} distinct photo(s){copies}; calibration needs at "
+                "least 3 (10 or more from varied angles is better)",
                 field="IMAGES",
                 show_value=False,
             )
         flags = cv2.CALIB_FIX_K3 if self.k3_fixed_ else 0
-        obj = [v.object_points.astype(np.float32) for v in views]
+        # the board's points in units of its own size: the estimates do not depend on the unit, but
+        # OpenCV's standard deviations do (0 or NaN for a board of micrometres or of kilometres)
+        scale = board_scale(views)
+        obj = [(v.object_points / scale).astype(np.float32) for v in views]
         img = [v.image_points.astype(np.float32).reshape(-1, 1, 2) for v in views]
         rms, K, d, rvecs, tvecs, std, _, per_view = cv2.calibrateCameraExtended(
             obj, img, image_size, None, None, flags=flags, criteria=(3, 200, 1e-12)
         )
         self.rms_, self.camera_matrix_, self.dist_coeffs_ = float(rms), K, np.asarray(d, float).ravel()[:5]
         self.std_ = dict(zip(INTRINSIC_NAMES, np.asarray(std, float).ravel()[:9].tolist()))
-        self.views_, self.rvecs_, self.tvecs_ = views, list(rvecs), list(tvecs)
+        self.views_, self.rvecs_, self.tvecs_ = views, list(rvecs), [t * scale for t in tvecs]
         self.view_rms_ = np.asarray(per_view, float).ravel()
         self.high_error_ = [v.name for v, e in zip(views, self.view_rms_) if e > self.settings.max_error]
 
@@ -249,6 +272,8 @@ class CameraCalibration:
                 f"{s.coverage_grid[1]} grid; {s.min_coverage:.0%} recommended): the distortion is "
                 "extrapolated towards the empty borders; add views with the board near the edges and corners"
             )
+        if self.duplicates_:
+            out.append(repeat_warning("", self.duplicates_))
         if self.high_error_:
             verb = "remain" if self.dropped_ else "were kept (--drop-high-error leaves them out)"
             out.append(
@@ -260,6 +285,98 @@ class CameraCalibration:
     def intrinsics(self) -> dict[str, float]:
         K, d = self.camera_matrix_, self.dist_coeffs_
         return dict(zip(INTRINSIC_NAMES, (float(v) for v in (K[0, 0], K[1, 1], K[0, 2], K[1, 2], *d))))
+
+
+_FIT_STATE = (  # what _fit sets: kept aside while --k3 auto tries k3 = 0
+    "rms_",
+    "camera_matrix_",
+    "dist_coeffs_",
+    "std_",
+    "views_",
+    "rvecs_",
+    "tvecs_",
+    "view_rms_",
+    "high_error_",
+)
+
+
+def board_scale(views: Iterable[BoardDetection]) -> float:
+    """The largest coordinate of the board's points seen (metres): the unit OpenCV is given them in."""
+    return max((float(np.abs(v.object_points).max()) for v in views), default=1.0) or 1.0
+
+
+def k3_decision(
+    full: dict[str, float], std: dict[str, float], held: dict[str, float], max_shift: float
+) -> tuple[bool, str, str | None]:
+    """Whether ``--k3 auto`` holds an insignificant ``k3`` at 0: ``(hold, note, warning)``.
+
+    ``full`` and ``std`` are the estimates and standard deviations of the fit with ``k3``, ``held``
+    those of the fit with ``k3 = 0``. Holding it is kept only where none of ``fx, fy, cx, cy`` moves
+    by more than ``max_shift`` of its standard deviation: a coefficient within its noise of 0 that
+    still moves the focal length is one the views cannot separate from it, and dropping it would
+    change the camera unnoticed. A standard deviation that is 0 or not finite counts any move as
+    too far.
+    """
+    k3, sd = full["k3"], std["k3"]
+    shifts = {}
+    for name in ("fx", "fy", "cx", "cy"):
+        move = held[name] - full[name]
+        ok = math.isfinite(std[name]) and std[name] > 0
+        shifts[name] = abs(move) / std[name] if ok else (0.0 if move == 0 else math.inf)
+    if max(shifts.values()) <= max_shift:
+        return True, f"k3 held at 0: {k3:.4g} ± {sd:.2g} is not significant (auto, --k3 fit keeps it)", None
+    moves = ", ".join(
+        f"{name} {full[name]:.1f} -> {held[name]:.1f} px ({shift:.1f} sd)"
+        for name, shift in shifts.items()
+        if shift > max_shift
+    )
+    moved = f"holding it at 0 moves {moves}, more than {max_shift:g} standard deviations of the fit"
+    note = f"k3 fitted: {k3:.4g} ± {sd:.2g}, kept although not significant: {moved} (auto, --k3 fix holds it)"
+    warning = (
+        f"the intrinsics depend on k3, which the views do not pin down: {moved}; add views from varied "
+        "angles and distances, with the board near the image's edges and corners"
+    )
+    return False, note, warning
+
+
+def unique_views(
+    views: Sequence[BoardDetection], tolerance_px: float
+) -> tuple[list[BoardDetection], list[tuple[int, int, float]]]:
+    """The views less those that repeat an earlier one, and the repeats ``(index, earlier index, px)``.
+
+    A view repeats another where it holds the same board points and each of its corners lies within
+    ``tolerance_px`` of the other's (``px``: the largest distance; 0 for a copy of the same photo): it
+    adds no information, and counted twice it would weigh that pose twice.
+    """
+    kept: list[BoardDetection] = []
+    kept_at: list[int] = []
+    groups: dict[bytes, list[int]] = {}  # board points -> positions in kept
+    repeats = []
+    for i, view in enumerate(views):
+        key = np.ascontiguousarray(view.object_points, dtype=np.float64).tobytes()
+        group = groups.setdefault(key, [])
+        if group:
+            seen = np.stack([kept[k].image_points for k in group])
+            far = np.linalg.norm(seen - view.image_points, axis=2).max(axis=1)
+            best = int(np.argmin(far))
+            if far[best] <= tolerance_px:
+                repeats.append((i, kept_at[group[best]], float(far[best])))
+                continue
+        group.append(len(kept))
+        kept.append(view)
+        kept_at.append(i)
+    return kept, repeats
+
+
+def repeat_warning(kind: str, repeats: Sequence[tuple[str, str, float]]) -> str:
+    """One line naming the photos that repeat another: ``(name, earlier name, px)``."""
+    shown = ", ".join(
+        f"{a} = {b} ({'identical' if d == 0 else f'within {d:.2g} px'})" for a, b, d in repeats[:5]
+    )
+    return (
+        f"{len(repeats)} {kind + ' ' if kind else ''}photo(s) repeat another (the same corners: a copy, "
+        f"or nothing moved) and count once: {shown}{' ...' if len(repeats) > 5 else ''}"
+    )
 
 
 def coverage(
@@ -298,7 +415,8 @@ def mount_from_floor(
     """
     import cv2
 
-    obj, img = view.object_points.astype(np.float64), view.image_points.astype(np.float64)
+    scale = board_scale([view])  # the board in its own size, as in the calibration: t scales back
+    obj, img = view.object_points.astype(np.float64) / scale, view.image_points.astype(np.float64)
     _, rvecs, tvecs, errors = cv2.solvePnPGeneric(
         obj, img, camera_matrix, dist_coeffs, flags=cv2.SOLVEPNP_IPPE
     )
@@ -306,7 +424,7 @@ def mount_from_floor(
     rvec, tvec = cv2.solvePnPRefineLM(
         obj, img, camera_matrix, dist_coeffs, rvecs[best].copy(), tvecs[best].copy()
     )
-    R, t = cv2.Rodrigues(rvec)[0], tvec.ravel()
+    R, t = cv2.Rodrigues(rvec)[0], tvec.ravel() * scale
     normal = R[:, 2]
     up = normal if normal @ t < 0 else -normal  # the board's normal on the camera's side
     proj = cv2.projectPoints(obj, rvec, tvec, camera_matrix, dist_coeffs)[0].reshape(-1, 2)
@@ -324,6 +442,58 @@ def combine_mounts(mounts: Sequence[MountEstimate]) -> MountEstimate:
     """The mean of several floor photos' estimates (``rms``: their mean)."""
     mean = np.mean([[m.height, m.pitch, m.roll, m.rms] for m in mounts], axis=0)
     return MountEstimate(f"mean of {len(mounts)}", *(float(v) for v in mean))
+
+
+def _length(metres: float) -> str:
+    """``0.75 m``, ``3 cm``, ``30 um``: a length in the unit that reads best."""
+    for unit, size in (("m", 1.0), ("cm", 0.01), ("mm", 0.001)):
+        if abs(metres) >= size:
+            return f"{metres / size:.3g} {unit}"
+    return f"{metres / 1e-6:.3g} um"
+
+
+def mount_warnings(
+    mounts: Sequence[MountEstimate], mean: MountEstimate, settings: CalibrationSettings
+) -> list[str]:
+    """What makes the mount from ``--floor`` implausible: a height no camera is mounted at (most
+    often a wrong ``--square``), floor photos that disagree (one mounted camera has one pose: photos
+    of the board held up to the camera give one height and tilt each), a pitch or roll no mounted
+    camera that sees the floor has."""
+    s, out = settings, []
+    low, high = s.mount_height_range
+    if not low <= mean.height <= high:
+        out.append(
+            f"the mount height {_length(mean.height)} lies outside {_length(low)} - {_length(high)}: "
+            "check --square (the side of one printed square, with its unit) and --board-thickness"
+        )
+    heights = np.array([m.height for m in mounts])
+    pitches, rolls = (np.degrees([getattr(m, a) for m in mounts]) for a in ("pitch", "roll"))
+    spread = []
+    if len(mounts) > 1 and heights.std() > s.max_mount_spread * abs(mean.height):
+        spread.append(f"heights {_length(heights.min())} to {_length(heights.max())}")
+    for name, values in (("pitch", pitches), ("roll", rolls)):
+        if len(mounts) > 1 and values.std() > s.max_angle_spread:
+            spread.append(f"{name} {values.min():.1f} to {values.max():.1f} deg")
+    if spread:
+        out.append(
+            f"the {len(mounts)} floor photos disagree ({', '.join(spread)}), but one mounted camera has "
+            "one height and tilt: --floor takes photos of the board lying flat on the floor, from the "
+            "camera as mounted, which did not move"
+        )
+    pitch, roll = math.degrees(mean.pitch), math.degrees(mean.roll)
+    lo, hi = s.pitch_range
+    if not lo <= pitch <= hi:
+        out.append(
+            f"the mount's pitch {pitch:.1f} deg lies outside [{lo:g}, {hi:g}] deg, implausible for a "
+            "mounted camera that sees the landmarks: is the board lying flat on the floor, not held "
+            "up to the camera?"
+        )
+    if abs(roll) > s.max_roll:
+        out.append(
+            f"the mount's roll {roll:.1f} deg exceeds {s.max_roll:g} deg; the camera file holds no roll: "
+            "level the camera, or check that the board lies flat on the floor"
+        )
+    return out
 
 
 def distortion_difference(

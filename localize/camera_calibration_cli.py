@@ -89,8 +89,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _board(args: argparse.Namespace) -> Any:
-    from workbench.core.board import board_from_text
+def _settings(args: argparse.Namespace) -> CalibrationSettings:
+    """The settings from the command line; ``--inner`` and ``--square`` are read from their text here."""
+    from workbench.core.board import parse_inner, parse_length
+
+    return CalibrationSettings(
+        inner=parse_inner(args.inner),
+        square=parse_length(args.square),
+        max_error=args.max_error,
+        drop_high_error=args.drop_high_error,
+        k3=args.k3,
+    )
+
+
+def _board(args: argparse.Namespace, settings: CalibrationSettings) -> Any:
+    from workbench.core.board import Board
     from workbench.core.errors import InputError
 
     if args.pattern == "chessboard" and (args.marker != 0.7 or args.dictionary != "DICT_5X5_100"):
@@ -103,8 +116,8 @@ def _board(args: argparse.Namespace) -> Any:
             field="--marker",
             value=args.marker,
         )
-    board = board_from_text(
-        args.pattern, args.inner, args.square, marker=args.marker, dictionary=args.dictionary
+    board = Board(
+        args.pattern, *settings.inner, settings.square, marker=args.marker, dictionary=args.dictionary
     )
     if board.pattern == "charuco":
         board.charuco()  # an unknown or too small dictionary: refused now, before any photo is read
@@ -136,6 +149,31 @@ def _floor_views(
             show_value=False,
         )
     return found, missed
+
+
+def _distinct_floor(
+    floor: list[Any], views: list[Any], settings: CalibrationSettings
+) -> tuple[list[Any], list[str]]:
+    """The floor photos less those repeating another, and warnings naming the repeats and any floor
+    photo that is one of the calibration views (not a photo of the board on the floor, then)."""
+    from .camera_calibration import repeat_warning, unique_views
+
+    kept, repeats = unique_views(floor, settings.duplicate_px)
+    notes = (
+        [repeat_warning("floor", [(floor[i].name, floor[j].name, d) for i, j, d in repeats])]
+        if repeats
+        else []
+    )
+    _, shared = unique_views([*views, *kept], settings.duplicate_px)
+    shared = [(kept[i - len(views)].name, views[j].name) for i, j, _ in shared if i >= len(views) > j]
+    if shared:
+        names = ", ".join(a if a == b else f"{a} = {b}" for a, b in shared[:5])
+        names += " ..." if len(shared) > 5 else ""
+        notes.append(
+            f"{len(shared)} floor photo(s) are also calibration views ({names}): "
+            "--floor takes photos of the board lying flat on the floor, from the camera as mounted"
+        )
+    return kept, notes
 
 
 def _default_plot(out: Path, files: list[tuple[Path, str]]) -> Path:
@@ -200,14 +238,20 @@ def run(args: argparse.Namespace) -> int:
     from workbench.core.errors import InputError
     from workbench.core.units import unit_scale
 
-    from .camera_calibration import CameraCalibration, combine_mounts, detect_files, mount_from_floor
+    from .camera_calibration import (
+        CameraCalibration,
+        combine_mounts,
+        detect_files,
+        mount_from_floor,
+        mount_warnings,
+    )
     from .camera_calibration_report import plot_report
     from .cli import _images
 
-    board = _board(args)
+    settings = _settings(args)
+    board = _board(args, settings)
     base = load_camera(args.base) if args.base else None  # a bad file stops the run before any work
     thickness = parse_length(args.board_thickness, field="--board-thickness", largest=0.2, zero=True)
-    settings = CalibrationSettings(max_error=args.max_error, drop_high_error=args.drop_high_error, k3=args.k3)
     progress = not args.quiet and sys.stderr.isatty()
     files = _images(args.images)
     plot = args.plot or _default_plot(args.out, files)
@@ -223,8 +267,11 @@ def run(args: argparse.Namespace) -> int:
             show_value=False,
         )
     cal = CameraCalibration(settings).fit(views, size)
+    floor, floor_notes = _distinct_floor(floor, views, settings)
     mounts = [mount_from_floor(f, cal.camera_matrix_, cal.dist_coeffs_, thickness=thickness) for f in floor]
     mean = combine_mounts(mounts) if mounts else None
+    # the report, the JSON and the summary give cal.warnings_: the mount's go with them
+    cal.warnings_ += floor_notes + (mount_warnings(mounts, mean, settings) if mean else [])
     camera, notes = _camera(args, base, cal, mean)
     save_camera(camera, args.out)
     scale = unit_scale(camera.units)
@@ -258,6 +305,7 @@ def _write_json(
                 ],
                 "high_error": cal.high_error_,
                 "dropped": cal.dropped_,
+                "duplicates": [{"image": a, "repeats": b, "px": d} for a, b, d in cal.duplicates_],
                 "skipped": missed,
                 "floor": [
                     {**asdict(m), "pitch_deg": math.degrees(m.pitch), "roll_deg": math.degrees(m.roll)}
@@ -285,9 +333,10 @@ def _print_summary(
     from .camera_calibration_report import mount_lines, parameter_lines
     from .io import format_table
 
-    n = len(cal.views_) + len(cal.dropped_) + len(missed)
+    n = len(cal.views_) + len(cal.dropped_) + len(cal.duplicates_) + len(missed)
     lines = [
         f"found the board in {n - len(missed)} of {n} photos"
+        + (f" ({len(cal.duplicates_)} repeating another, counted once)" if cal.duplicates_ else "")
         + (
             f"; skipped {len(missed)}: {', '.join(missed[:5])}{' ...' if len(missed) > 5 else ''}"
             if missed
@@ -305,6 +354,7 @@ def _print_summary(
             for v, e in zip(cal.views_, cal.view_rms_)
         ]
         rows += [{"view": name, "flag": "dropped"} for name in cal.dropped_]
+        rows += [{"view": name, "flag": f"repeats {earlier}"} for name, earlier, _ in cal.duplicates_]
         lines.append(format_table(rows, ["view", "corners", "rms_px", "flag"]))
     lines.append(
         f"RMS reprojection error {cal.rms_:.4g} px over {len(cal.views_)} views "

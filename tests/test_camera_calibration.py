@@ -204,7 +204,7 @@ def test_few_views_and_poor_coverage_warn(views):
 
 def test_fewer_than_three_views_is_an_input_error(views):
     with pytest.raises(
-        InputError, match=r"IMAGES: the board was found in 2 photo\(s\); calibration needs at least 3"
+        InputError, match=r"IMAGES: the board was found in 2 distinct photo\(s\); calibration needs at least"
     ):
         CameraCalibration().fit(views[:2], SMALL.image_size)
 
@@ -353,3 +353,144 @@ def test_k3_auto_holds_a_k3_within_its_noise(views):
     assert not fit.k3_fixed_ and fit.dist_coeffs_[4] != 0 and fit.k3_note_.startswith("k3 fitted")
     with pytest.raises(InputError, match=r"--k3 must be one of auto, fit, fix. Got 'maybe' instead"):
         CalibrationSettings(k3="maybe")
+
+
+# ---- --k3 auto: dropping k3 must not move the intrinsics unnoticed ----------------------------------
+
+_FULL = {"fx": 457.0, "fy": 455.0, "cx": 320.0, "cy": 240.0, "k3": 0.4}
+_STD = {"fx": 20.0, "fy": 20.0, "cx": 5.0, "cy": 5.0, "k3": 0.3}
+
+
+@pytest.mark.parametrize(
+    "held, std, hold, needle",
+    [
+        ({"fx": 447.0, "fy": 450.0, "cx": 321.0, "cy": 239.0}, _STD, True, "not significant"),
+        ({"fx": 417.0, "fy": 455.0, "cx": 320.0, "cy": 240.0}, _STD, True, "not significant"),  # 2.0 sd
+        ({"fx": 331.0, "fy": 330.0, "cx": 320.0, "cy": 240.0}, _STD, False, "fx 457.0 -> 331.0 px (6.3 sd)"),
+        ({"fx": 457.0, "fy": 455.0, "cx": 320.0, "cy": 229.0}, _STD, False, "cy 240.0 -> 229.0 px (2.2 sd)"),
+        ({"fx": 456.0, "fy": 455.0, "cx": 320.0, "cy": 240.0}, {**_STD, "fx": 0.0}, False, "fx"),
+        ({"fx": 456.0, "fy": 455.0, "cx": 320.0, "cy": 240.0}, {**_STD, "fx": math.nan}, False, "fx"),
+        ({"fx": 457.0, "fy": 455.0, "cx": 320.0, "cy": 240.0}, {**_STD, "fx": math.nan}, True, "held at 0"),
+    ],
+)
+def test_k3_decision_keeps_k3_where_holding_it_moves_the_intrinsics(held, std, hold, needle):
+    from workbench.localize.camera_calibration import k3_decision
+
+    got_hold, note, warning = k3_decision(_FULL, std, {**held, "k3": 0.0}, 2.0)
+    assert got_hold is hold and (warning is None) is hold
+    assert needle in note
+    if not hold:
+        assert note.startswith("k3 fitted: 0.4 ± 0.3, kept although not significant")
+        assert "more than 2 standard deviations" in warning and "add views" in warning
+
+
+@pytest.fixture(scope="module")
+def wide_views() -> list[BoardDetection]:
+    """Three views through a wide lens (k3 = -0.06), as ``lwb synth --mode calibration-board --seed 6
+    --images 3 --floor-images 0`` renders them: too few to pin the lens down."""
+    cam = replace(SMALL, distortion=(-0.4, 0.2, 0.0, 0.0, -0.06))
+    board = Board("chessboard", 7, 5, 0.04)
+    r, rng = BoardRenderer(cam, board, supersample=2), np.random.default_rng(6)
+    detector = BoardDetector(board)
+    return [detector.detect(r.render(R, t, rng), f"v{i}") for i, (R, t) in enumerate(random_views(r, 3, rng))]
+
+
+def test_k3_auto_keeps_k3_when_holding_it_would_move_fx(wide_views):
+    auto = CameraCalibration().fit(wide_views, SMALL.image_size)
+    fit = CameraCalibration(CalibrationSettings(k3="fit")).fit(wide_views, SMALL.image_size)
+    fix = CameraCalibration(CalibrationSettings(k3="fix")).fit(wide_views, SMALL.image_size)
+    k3, sd = fit.dist_coeffs_[4], fit.std_["k3"]
+    assert abs(k3) < 3 * sd  # not significant: the old rule held it at 0 ...
+    assert abs(fix.intrinsics()["fx"] - fit.intrinsics()["fx"]) > 3 * fit.std_["fx"]  # ... and moved fx
+    assert not auto.k3_fixed_ and auto.intrinsics() == fit.intrinsics() and auto.std_ == fit.std_
+    assert auto.k3_note_.startswith("k3 fitted") and "kept although not significant" in auto.k3_note_
+    assert any("the intrinsics depend on k3" in w and "fx " in w for w in auto.warnings_)
+    assert fix.dist_coeffs_[4] == 0 and not any("depend on k3" in w for w in fix.warnings_)
+
+
+def test_k3_auto_still_holds_a_k3_that_moves_nothing(views):
+    auto = CameraCalibration().fit(views, SMALL.image_size)
+    fit = CameraCalibration(CalibrationSettings(k3="fit")).fit(views, SMALL.image_size)
+    for key in ("fx", "fy", "cx", "cy"):
+        assert abs(auto.intrinsics()[key] - fit.intrinsics()[key]) <= 2 * fit.std_[key]
+    assert auto.k3_fixed_ and not any("depend on k3" in w for w in auto.warnings_)
+
+
+# ---- the board's unit, repeated views ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("square", [1e-6, 1e-4, 2.0])
+def test_the_estimates_and_their_deviations_do_not_depend_on_the_boards_unit(views, square):
+    """OpenCV's standard deviations collapsed to 0 for boards of micrometres (and k3 auto with them)."""
+    k = square / BOARD.square
+    scaled = [replace(v, object_points=v.object_points * k) for v in views]
+    a = CameraCalibration(CalibrationSettings(k3="fit")).fit(views, SMALL.image_size)
+    b = CameraCalibration(CalibrationSettings(k3="fit")).fit(scaled, SMALL.image_size)
+    for key, value in a.intrinsics().items():
+        assert b.intrinsics()[key] == pytest.approx(value, rel=1e-5, abs=1e-7)
+        assert b.std_[key] == pytest.approx(a.std_[key], rel=1e-3, abs=1e-9)
+    np.testing.assert_allclose(np.ravel(b.tvecs_), np.ravel(a.tvecs_) * k, rtol=1e-5)
+
+
+def test_repeated_views_count_once(views):
+    from workbench.localize.camera_calibration import unique_views
+
+    rng = np.random.default_rng(1)
+    copy = replace(views[0], name="copy.png")
+    jitter = rng.normal(0, 0.05, views[1].image_points.shape)
+    near = replace(views[1], name="near.png", image_points=views[1].image_points + jitter)
+    moved = replace(views[2], name="moved.png", image_points=views[2].image_points + np.array([2.0, 0.0]))
+    fewer = replace(  # other corners: another view
+        views[3],
+        name="fewer.png",
+        image_points=views[3].image_points[:-1],
+        object_points=views[3].object_points[:-1],
+    )
+    given = [*views[:4], copy, near, moved, fewer]
+    kept, repeats = unique_views(given, 0.5)
+    assert [v.name for v in kept] == [v.name for v in views[:4]] + ["moved.png", "fewer.png"]
+    assert [(given[i].name, given[j].name) for i, j, _ in repeats] == [("copy.png", "v0"), ("near.png", "v1")]
+    assert repeats[0][2] == 0 and 0 < repeats[1][2] < 0.5
+    assert unique_views(given, 0.0)[1] == [(4, 0, 0.0)]  # 0: byte-identical photos only
+
+    cal = CameraCalibration(CalibrationSettings(k3="fix", min_views=5)).fit(
+        [*views[:4], copy, near], SMALL.image_size
+    )
+    assert len(cal.views_) == 4
+    assert [d[:2] for d in cal.duplicates_] == [("copy.png", "v0"), ("near.png", "v1")]
+    assert any("only 4 views" in w for w in cal.warnings_)
+    assert any("2 photo(s) repeat another" in w and "copy.png = v0 (identical)" in w for w in cal.warnings_)
+    with pytest.raises(InputError, match=r"found in 1 distinct photo\(s\) \(5 more repeat one of them"):
+        CameraCalibration().fit([replace(views[0], name=f"c{i}") for i in range(6)], SMALL.image_size)
+
+
+# ---- the mount's plausibility ---------------------------------------------------------------------
+
+
+def _mount(height=0.8, pitch=-25.0, roll=0.0, name="f"):
+    from workbench.localize.camera_calibration import MountEstimate
+
+    return MountEstimate(name, height, math.radians(pitch), math.radians(roll), 0.1)
+
+
+@pytest.mark.parametrize(
+    "mounts, needles",
+    [
+        ([_mount()], []),
+        ([_mount(0.80), _mount(0.81, -24.0, 1.0)], []),
+        ([_mount(30e-6)], ["mount height 30 um lies outside 5 cm - 5 m", "check --square"]),
+        ([_mount(30.5)], ["mount height 30.5 m lies outside", "check --square"]),
+        ([_mount(0.45), _mount(1.05)], ["floor photos disagree (heights 45 cm to 1.05 m)", "did not move"]),
+        ([_mount(pitch=-60.0), _mount(pitch=-45.0)], ["disagree (pitch -60.0 to -45.0 deg)"]),
+        ([_mount(roll=-30.0), _mount(roll=40.0)], ["disagree (roll -30.0 to 40.0 deg)"]),
+        ([_mount(pitch=-85.0)], ["pitch -85.0 deg lies outside [-70, 30] deg", "not held up to the camera"]),
+        ([_mount(roll=20.0)], ["roll 20.0 deg exceeds 15 deg", "holds no roll"]),
+    ],
+)
+def test_implausible_mounts_are_warned_of(mounts, needles):
+    from workbench.localize.camera_calibration import combine_mounts, mount_warnings
+
+    warnings = mount_warnings(mounts, combine_mounts(mounts), CalibrationSettings())
+    assert len(warnings) == (1 if needles else 0), warnings
+    for needle in needles:
+        assert needle in warnings[0], (needle, warnings)
