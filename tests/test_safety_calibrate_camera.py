@@ -6,6 +6,7 @@ file or option and the value, inputs unchanged, nothing written outside the outp
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -265,3 +266,132 @@ def test_six_copies_of_one_photo_are_one_view(board_set, tmp_path, guarded):
                 inputs=[copies], outputs=[out])
     r.expect_error(2, "IMAGES", "found in 1 distinct photo(s) (5 more repeat one of them")
     assert not out.exists()
+
+
+# ---- seeded properties: any number in any numeric setting is a clean error or valid settings ------
+
+_HOSTILE = [0, -1, 1, 2, 3, 0.5, -0.0, 1e-300, 1e308, -1e308, 10**30, -(10**30)]
+_HOSTILE += [math.nan, math.inf, -math.inf, True]
+
+
+def _numbers():
+    from hypothesis import strategies as st
+
+    hostile = st.one_of(
+        st.sampled_from(_HOSTILE),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.integers(-(10**40), 10**40),
+    )
+    plausible = st.one_of(st.floats(0, 10), st.integers(0, 20))  # many of them valid, some at the edges
+    return st.one_of(hostile, plausible, plausible)
+
+
+_SCALARS = [
+    "square",
+    "max_error",
+    "k3_max_shift",
+    "duplicate_px",
+    "min_views",
+    "min_coverage",
+    "max_mount_spread",
+    "max_angle_spread",
+    "max_roll",
+]
+_PAIRS = ["inner", "coverage_grid", "mount_height_range", "pitch_range"]
+
+
+def _settings_or_error(**fields):
+    from workbench.core.errors import InputError
+    from workbench.localize.camera_calibration_settings import CalibrationSettings
+
+    try:
+        settings = CalibrationSettings(**fields)
+    except InputError as e:
+        line = str(e)
+        assert "\n" not in line and " must " in line and "Got " in line and line.endswith("instead."), line
+        assert any(n in line or n.replace("_", "-") in line for n in fields), line  # it names the setting
+        return None
+    for name, value in fields.items():  # what is accepted is a finite number in its range
+        if name == "k3":
+            continue
+        for v in value if isinstance(value, tuple) else (value,):
+            assert math.isfinite(v), (name, value)
+    return settings
+
+
+def test_any_number_in_a_setting_is_a_clean_error_or_valid():
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=60, deadline=2000, derandomize=True, suppress_health_check=list(HealthCheck))
+    @given(
+        name=st.sampled_from(_SCALARS + _PAIRS),
+        a=_numbers(),
+        b=_numbers(),
+        k3=st.sampled_from(["auto", "fit", "fix", "maybe", "", "AUTO"]),
+    )
+    def check(name, a, b, k3):
+        value = (a, b) if name in _PAIRS else a
+        got = _settings_or_error(**{name: value, "k3": k3})
+        if got is not None:
+            assert got.k3 in ("auto", "fit", "fix")
+            if name == "inner":
+                assert all(isinstance(v, int) and 3 <= v <= 60 for v in got.inner)
+            if name == "square":
+                assert 1e-6 <= got.square <= 2
+
+    check()
+
+
+def _text_settings(inner="9x6", square="25mm", max_error=1.0):
+    """``_settings`` of the command line as typed: a settings object, or None after a clean error."""
+    import argparse
+
+    from workbench.core.errors import InputError
+    from workbench.localize.camera_calibration_cli import _settings
+
+    args = argparse.Namespace(inner=inner, square=square, max_error=max_error, drop_high_error=False)
+    args.k3 = "auto"
+    try:
+        got = _settings(args)
+    except InputError as e:
+        line = str(e)
+        assert "\n" not in line and any(f in line for f in ("--inner", "--square", "--max-error")), line
+        return None
+    assert min(got.inner) >= 3 and max(got.inner) <= 60 and 1e-6 <= got.square <= 2
+    assert math.isfinite(got.max_error) and got.max_error > 0
+    return got
+
+
+def test_any_typed_square_is_a_clean_error_or_valid_settings():
+    """--square as typed: numbers of any size and sign, with real and made-up units."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    units = st.sampled_from(["mm", "cm", "m", "in", "ft", "MM", " mm", "um", "furlongs", "", "mmm"])
+    typed = st.sampled_from(["1e-300", "1e400", "nan", "inf", "-0", ".5", "5.", "0x10", "1_0", "1e-6"])
+    number = st.one_of(_numbers().map(str), typed, st.floats(1e-8, 3).map(str))
+
+    @settings(max_examples=60, deadline=2000, derandomize=True, suppress_health_check=list(HealthCheck))
+    @given(number=number, unit=units, error=_numbers())
+    def check(number, unit, error):
+        _text_settings(square=f"{number}{unit}", max_error=error)
+
+    check()
+
+
+def test_any_typed_inner_is_a_clean_error_or_valid_settings():
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    edges = st.sampled_from([-1, 0, 1, 2, 3, 60, 61, 10**30, 2**63])
+    count = st.one_of(st.integers(3, 60), edges, st.integers(-(10**6), 10**6))
+
+    @settings(max_examples=40, deadline=2000, derandomize=True, suppress_health_check=list(HealthCheck))
+    @given(cols=count, rows=count, sep=st.sampled_from(["x", "X", "×", " x ", "*", ""]))
+    def check(cols, rows, sep):
+        got = _text_settings(inner=f"{cols}{sep}{rows}")
+        if got is not None:
+            assert got.inner == (cols, rows)
+
+    check()
