@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="board type (chessboard; charuco tolerates a partly hidden board)",
     )
     p.add_argument(
-        "--inner", required=True, help="inner corners across x down, e.g. 9x6 (a board of 10 x 7 squares)"
+        "--inner", required=True, help="inner corners across x down, 3x3 or more, e.g. 9x6 (10 x 7 squares)"
     )
     p.add_argument("--square", required=True, help="side of a square with its unit: 25mm, 2.5cm, 1in")
     p.add_argument("--marker", type=float, default=0.7, help="charuco: marker side / square side (0.7)")
@@ -72,7 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--k3",
         choices=K3_CHOICES,
         default=_DEFAULTS.k3,
-        help="the radial k3 term: fit it, fix it at 0, or auto: keep it only when significant (auto)",
+        help="the radial k3 term: fit it, fix it at 0, or auto: hold it at 0 where it is not significant "
+        f"and that moves none of fx, fy, cx, cy beyond {_DEFAULTS.k3_max_shift:g} standard deviations (auto)",
     )
     p.add_argument(
         "--base",

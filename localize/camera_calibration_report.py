@@ -84,14 +84,16 @@ def plot_report(
         *mount_lines(mounts, mean, units, scale),
         *(f"warning: {w}" for w in cal.warnings_),
     ]
+    block = "\n".join(_wrap(line, 70) for line in text)
+    rows = block.count("\n") + 1
     ax.text(
         0,
         1,
-        "\n".join(_wrap(line, 70) for line in text),
+        block,
         va="top",
         ha="left",
         family="monospace",
-        fontsize=7.5,
+        fontsize=7.5 if rows <= 36 else max(4.0, 7.5 * 36 / rows),  # many warnings: smaller, all shown
         transform=ax.transAxes,
     )
     fig.tight_layout()

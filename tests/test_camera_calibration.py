@@ -494,3 +494,31 @@ def test_implausible_mounts_are_warned_of(mounts, needles):
     assert len(warnings) == (1 if needles else 0), warnings
     for needle in needles:
         assert needle in warnings[0], (needle, warnings)
+
+
+def test_k3_auto_on_three_synth_views_keeps_k3_and_says_why(tmp_path, capsys, monkeypatch):
+    """``lwb synth --mode calibration-board`` renders of a wide lens, then ``lwb calibrate-camera``."""
+    import json
+
+    from workbench.app.cli import main
+    from workbench.core.camera import save_camera
+    from workbench.localize import camera_calibration_report
+
+    monkeypatch.setattr(camera_calibration_report, "plot_report", lambda cal, path, **kw: None)  # slow
+    save_camera(replace(SMALL, distortion=(-0.4, 0.2, 0.0, 0.0, -0.06)), tmp_path / "wide.yaml")
+    synth = ["synth", "-", tmp_path / "wide.yaml", tmp_path / "set", "--mode", "calibration-board"]
+    synth += ["--images", "3", "--floor-images", "0", "--board-inner", "7x5", "--board-square", "4cm"]
+    assert main([str(a) for a in [*synth, "--supersample", "2", "--seed", "6", "--no-progress"]]) == 0
+    results = {}
+    for k3 in ("auto", "fix"):
+        out = tmp_path / k3
+        argv = ["calibrate-camera", tmp_path / "set" / "views", "--inner", "7x5", "--square", "4cm"]
+        argv += ["--k3", k3, "--out", out.with_suffix(".yaml"), "--json", out.with_suffix(".json")]
+        assert main([str(a) for a in argv]) == 0
+        results[k3] = json.loads(out.with_suffix(".json").read_text())
+    text = capsys.readouterr().out
+    auto, fix = results["auto"], results["fix"]
+    assert "kept although not significant" in auto["k3"] and auto["intrinsics"]["k3"] != 0
+    assert abs(auto["intrinsics"]["fx"] - fix["intrinsics"]["fx"]) > 3 * auto["std"]["fx"]
+    assert any("the intrinsics depend on k3" in w for w in auto["warnings"])
+    assert "warning: the intrinsics depend on k3" in text
