@@ -38,6 +38,10 @@ def _interval(value: Any, low: float, high: float) -> bool:
 class CalibrationSettings:
     """Settings of ``lwb calibrate-camera``.
 
+    ``inner`` and ``square`` are the command line's board, checked here with the other numbers before
+    any photo is read; :class:`~.camera_calibration.CameraCalibration` takes the board's points from
+    the views themselves.
+
     Parameters
     ----------
     inner : tuple of int
