@@ -594,7 +594,7 @@ def augment_dataset(
         raise ConfigError("copies must be a positive integer", field="copies", value=copies)
     fmt = format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
     out = _checked_out(dataset.root, Path(out))
-    check_out_folder(out, if_exists)
+    check_out_folder(out, if_exists, "augment")
     with dataset_folder(out, if_exists, command="augment") as build:  # renamed in at the end
         manifest = _augment_into(dataset, build, out, copies, augmenter, seed, fmt, keep_original, progress)
     return manifest

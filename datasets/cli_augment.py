@@ -77,7 +77,8 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
                    help=f"show the images augmented: a preset ({', '.join(PRESETS)}) or a pipeline file")
     p.add_argument("--no-flip", nargs="+", default=[], metavar="CLASS",
                    help="as for lwb augment (put DATASET and OUT before the flag)")
-    p.set_defaults(func=_run_preview)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing file at OUT")
+    p.set_defaults(func=_run_preview, file_outputs=("out",))
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
@@ -110,7 +111,7 @@ def _run_augment(args: argparse.Namespace) -> int:
     from .io import check_out_folder
 
     if_exists = "replace" if args.overwrite else "fail"
-    check_out_folder(args.out, if_exists)  # before the augmentation, not after it
+    check_out_folder(args.out, if_exists, "augment")  # before the augmentation, not after it
     from .cli_args import parse_classes
     from .write_checks import FindingsError, check_for_writing, refuse
 

@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _source_arguments(p)
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="write per_class.csv, per_split.csv, boxes.csv, images.csv, stats.json, "
-                        "near_duplicates.csv and hist_{width,height,area,aspect}.png here")
+                        "near_duplicates.csv and hist_{width,height,area,aspect}.png here (a rerun "
+                        "replaces its own earlier output, nothing else)")
     p.add_argument("--bins", type=int, default=30, help="histogram bins (default 30)")
     _dedup_arguments(p)
     p.set_defaults(func=_run_stats)
@@ -53,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "OUT/ImageSets/Main/*.txt, OUT/split_summary.csv and OUT/assignments.csv. SRC is not modified.",
     )
     _source_arguments(p)
-    p.add_argument("out", metavar="OUT", type=Path, help="output folder (outside SRC)")
+    p.add_argument("out", metavar="OUT", type=Path,
+                   help="output folder (outside SRC; a rerun replaces its own earlier output, nothing else)")
     p.add_argument("--val", type=float, default=0.1, help="fraction of images for val (default 0.1)")
     p.add_argument("--test", type=float, default=0.0, help="fraction of images for test (default 0)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same split")
@@ -130,9 +132,13 @@ def _run_stats(args: argparse.Namespace) -> int:
 
     import pandas as pd
 
+    from workbench.core.io_utils import check_output_folder
+
     from .dedup import cluster_hashes, hash_dataset
     from .stats import compute_stats, format_table, write_stats
 
+    if args.out is not None:  # before the hashing: a rerun replaces its own output, and nothing else
+        check_output_folder(args.out, overwrite=True, command="stats")
     ds = _load(args, lenient=True)
     stats = compute_stats(ds)
     if not args.no_dedup:
@@ -160,10 +166,13 @@ def _run_stats(args: argparse.Namespace) -> int:
 def _run_split(args: argparse.Namespace) -> int:
     import pandas as pd
 
+    from workbench.core.io_utils import check_output_folder
+
     from .cli_args import image_problem, warn_unreadable
     from .dedup import hash_dataset
     from .split import split_dataset, split_summary, write_split
 
+    check_output_folder(args.out, overwrite=True, command="split")  # before the hashing, not after it
     ds, skipped = _load_skipping_images(args)
     hashes = None
     if not args.no_dedup and ds.images:  # the one step that decodes the images

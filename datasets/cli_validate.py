@@ -52,12 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="how the fixed copy gets its images")
     g.add_argument("--keep-duplicates", action="store_true", help="do not drop duplicate boxes when fixing")
     g.add_argument("--overwrite", action="store_true",
-                   help="the --fix folder may hold an earlier output of the workbench: replace it (only "
-                        "files listed in its manifest; a folder holding others is refused)")
+                   help="the --fix folder may hold an earlier output of lwb validate --fix: replace it (only "
+                        "files listed in its manifest; a folder holding others is refused); existing "
+                        "--json and --csv files are replaced too")
     p.add_argument("--no-follow-symlinks", action="store_true",
                    help="refuse images that are symbolic links leading outside SRC (by default a link to a "
                         "real image is followed and counted)")
-    p.set_defaults(func=_run)
+    p.set_defaults(func=_run, file_outputs=("json", "csv"), stdout_outputs=("json", "csv"))
 
 
 def _unique(value: list[str] | None) -> bool | list[str]:
@@ -102,7 +103,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.fix is not None:  # refuse before the (long) validation, not after it
         from .io import check_out_folder
 
-        check_out_folder(args.fix, if_exists)
+        check_out_folder(args.fix, if_exists, "validate --fix")
     report = validate(
         args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
         unique_classes=_unique(args.unique_classes), decode_images=args.decode, duplicate_iou=args.iou,

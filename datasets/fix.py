@@ -386,7 +386,7 @@ def write_fixed(
         raise InputError("the report holds no dataset to fix", file=report.source, show_value=False)
     out = Path(out)
     check_output_folder(ds.root, out)
-    check_out_folder(out, if_exists)
+    check_out_folder(out, if_exists, "validate --fix")
     done = repair(report, drop_duplicates=drop_duplicates)
     fixed = done.dataset
     check_paths(fixed, out)

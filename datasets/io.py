@@ -134,11 +134,12 @@ def _check_output(ds: Dataset, out: Path) -> None:
 IF_EXISTS = ("fail", "replace", "append")
 
 
-def check_out_folder(out: str | os.PathLike[str], if_exists: str) -> None:
+def check_out_folder(out: str | os.PathLike[str], if_exists: str, command: str) -> None:
     """Refuse ``out`` for ``if_exists`` before long work; check the value of ``if_exists``.
 
     ``"fail"`` refuses a non-empty ``out``; ``"replace"`` refuses one holding any file the workbench
-    did not write (see :func:`workbench.core.io_utils.check_output_folder`); ``"append"`` takes any.
+    did not write, or one another command wrote (see
+    :func:`workbench.core.io_utils.check_output_folder`); ``"append"`` takes any.
     Commands call this before long work, so that a refusal comes before the work, not after it.
     """
     if if_exists not in IF_EXISTS:
@@ -146,7 +147,7 @@ def check_out_folder(out: str | os.PathLike[str], if_exists: str) -> None:
             f"if_exists must be one of {', '.join(IF_EXISTS)}", field="if_exists", value=if_exists
         )
     if if_exists != "append":
-        check_output_folder(out, overwrite=if_exists == "replace")
+        check_output_folder(out, overwrite=if_exists == "replace", command=command)
 
 
 @contextlib.contextmanager
@@ -154,7 +155,7 @@ def dataset_folder(out: str | os.PathLike[str], if_exists: str, command: str) ->
     """The folder to write a dataset into: for ``"fail"`` and ``"replace"`` a build folder beside
     ``out`` that replaces it at the end (:func:`workbench.core.io_utils.output_folder`); for
     ``"append"`` ``out`` itself (the caller owns it, as ``lwb synth`` owns its sub-folders)."""
-    check_out_folder(out, if_exists)
+    check_out_folder(out, if_exists, command)
     if if_exists == "append":
         with appending_folder(out, command=command) as folder:
             yield folder
@@ -219,7 +220,7 @@ def save_dataset(
         )
     out = Path(out)
     _check_output(ds, out)
-    check_out_folder(out, if_exists)
+    check_out_folder(out, if_exists, f"convert --to {format}")
     ds = canonical_splits(ds)
     plan = output_plan_for(ds, format)
     if format == "voc":

@@ -31,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("model", metavar="MODEL", help="a checkpoint (best.pt / last.pt)")
     p.add_argument("--out", help="the ONNX file to write (default: MODEL with the suffix .onnx)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing files at OUT, OUT's .json and OUT.int8.onnx")
     p.add_argument("--imgsz", type=int, help="input side, a multiple of 32 (default: the checkpoint's)")
     p.add_argument("--opset", type=int, help="ONNX opset (default {default})")
     p.add_argument("--static-batch", action="store_true", help="fix the batch size to 1 (default: dynamic)")
@@ -69,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-parity", action="store_true", help="skip the onnxruntime/OpenCV vs torch checks")
     p.add_argument("--parity-images", type=int, help="images for the parity checks (default {default})")
     p.add_argument("--seed", type=int, help="seed of the image choices (default {default})")
-    p.set_defaults(func=_export)
+    p.set_defaults(func=_export, file_outputs=("out",))
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -98,11 +100,29 @@ def _export(args: argparse.Namespace) -> int:
     }
     # a flag left out is None: ExportSettings' own default applies (the one the help shows)
     settings = from_mapping(ExportSettings, {k: v for k, v in given.items() if v is not None})
+    _check_outputs(settings, args.overwrite)
     report = run_export(settings)
     for line in format_report(report):
         print(line)
     parity = report.get("parity")
     return 1 if parity is not None and not parity["passed"] else 0
+
+
+def _check_outputs(s: Any, overwrite: bool) -> None:
+    """OUT (given or the default), its .json report and the int8 model: an existing file is replaced
+    only with --overwrite, checked before the export."""
+    from pathlib import Path
+
+    from workbench.core.errors import InputError
+    from workbench.core.io_utils import beside, check_output_file, output_kind
+
+    out = Path(s.out) if s.out else Path(s.model).with_suffix(".onnx")
+    if output_kind(out) == "stream":
+        raise InputError("output must be a file: the export reads the model back for its checks, and writes "
+                         "its report beside it", file=out, field="--out", show_value=False)
+    check_output_file(out, overwrite=overwrite, field="--out")
+    for extra in (beside(out, ".json"), beside(out, ".int8.onnx") if s.int8 else None):
+        check_output_file(extra, overwrite=overwrite, field="--out")
 
 
 def format_report(report: dict) -> list[str]:

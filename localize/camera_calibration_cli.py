@@ -82,11 +82,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--name", help="the camera's name in the file (default: --base's, else the --out file's stem)"
     )
-    p.add_argument("--out", required=True, type=Path, help="camera YAML to write")
-    p.add_argument("--plot", type=Path, help="PNG report (default: beside --out, .png)")
+    p.add_argument("--out", required=True, type=Path,
+                   help="camera YAML to write (a device such as /dev/null is written through)")
+    p.add_argument("--plot", type=Path,
+                   help="PNG report (default: beside --out, .png; none when --out is a device)")
     p.add_argument("--json", type=Path, help="also write every estimate, view and warning as JSON")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing files at --out, --plot (or the default plot) and --json")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no per-view table")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, file_outputs=("out", "plot", "json"))
 
 
 def _board(args: argparse.Namespace) -> Any:
@@ -138,13 +142,19 @@ def _floor_views(
     return found, missed
 
 
-def _default_plot(out: Path, files: list[tuple[Path, str]]) -> Path:
-    """``--out``'s name with .png, never the camera file itself nor one of the photos read."""
+def _default_plot(out: Path, files: list[tuple[Path, str]], overwrite: bool) -> Path | None:
+    """``--out``'s name with .png, never the camera file itself nor one of the photos read; None when
+    ``--out`` is a device or a FIFO (``/dev/null.png`` is nobody's file). An existing file there is
+    replaced only with ``--overwrite``."""
     import os
 
-    plot = (
-        out.with_suffix(".png") if out.suffix.lower() != ".png" else out.with_name(f"{out.stem}-report.png")
-    )
+    from workbench.core.io_utils import beside, check_output_file
+
+    plot = beside(out, ".png")
+    if plot is None:
+        return None
+    if out.suffix.lower() == ".png":
+        plot = out.with_name(f"{out.stem}-report.png")
     inputs = {os.path.realpath(p) for p, _ in files}
     if os.path.realpath(plot) in inputs:
         from workbench.core.errors import InputError
@@ -154,6 +164,7 @@ def _default_plot(out: Path, files: list[tuple[Path, str]]) -> Path:
             field="plot",
             show_value=False,
         )
+    check_output_file(plot, overwrite=overwrite, field="--plot (the default, beside --out)")
     return plot
 
 
@@ -210,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     settings = CalibrationSettings(max_error=args.max_error, drop_high_error=args.drop_high_error, k3=args.k3)
     progress = not args.quiet and sys.stderr.isatty()
     files = _images(args.images)
-    plot = args.plot or _default_plot(args.out, files)
+    plot = args.plot or _default_plot(args.out, files, args.overwrite)
     views, missed = detect_files(files, board, progress=progress)
     size = views[0].image_size if views else None
     floor, floor_missed = _floor_views(args, board, size, progress) if args.floor else ([], [])
@@ -228,7 +239,9 @@ def run(args: argparse.Namespace) -> int:
     camera, notes = _camera(args, base, cal, mean)
     save_camera(camera, args.out)
     scale = unit_scale(camera.units)
-    plot_report(cal, plot, mounts=mounts, mean=mean, units=camera.units, scale=scale, skipped=len(missed))
+    if plot is not None:
+        plot_report(cal, plot, mounts=mounts, mean=mean, units=camera.units, scale=scale,
+                    skipped=len(missed))
     if args.json:
         _write_json(args.json, cal, mounts, mean, missed, floor_missed)
     _print_summary(args, cal, mounts, mean, missed, floor_missed, notes, camera, plot)
@@ -319,7 +332,8 @@ def _print_summary(
         )
     lines += [f"note: {note}" for note in notes] + [f"warning: {w}" for w in cal.warnings_]
     lines.append(
-        f"wrote {args.out} (camera {camera.name!r}, {camera.width}x{camera.height}) and {plot}"
+        f"wrote {args.out} (camera {camera.name!r}, {camera.width}x{camera.height})"
+        + (f" and {plot}" if plot is not None else "")
         + (f" and {args.json}" if args.json else "")
     )
     print("\n".join(lines))

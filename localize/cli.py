@@ -37,7 +37,14 @@ def _add_site_solver(p: argparse.ArgumentParser) -> None:
     p.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
                    help="solver parameter, repeatable (given to every solver that has it), e.g. loss=huber")
     p.add_argument("--out", required=True, type=Path, help="poses CSV to write (site units)")
+    _add_overwrite(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+
+
+def _add_overwrite(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing files at the outputs named (without it an existing file is "
+                        "refused; a device such as /dev/null is written through)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,14 +97,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "unknown; a fifth value is the heading's sigma, 15 by default)")
     p.add_argument("--json", type=Path,
                    help="with --associate: also write per image the assignment and the ranked alternatives")
-    p.set_defaults(func=_localize)
+    p.set_defaults(func=_localize, file_outputs=("out", "ranges_out", "json"))
 
     p = sub.add_parser("trilaterate", help="camera poses straight from measured ranges (CSV)",
                        description="Run the solvers on ranges from any sensor: CSV columns image, landmark, "
                                    "range, optional bearing (degrees), sigma, sigma_bearing, in site units.")
     p.add_argument("--ranges", required=True, type=Path, help="ranges CSV")
     _add_site_solver(p)
-    p.set_defaults(func=_trilaterate)
+    p.set_defaults(func=_trilaterate, file_outputs=("out",))
 
     p = sub.add_parser("calibrate", help="per-landmark ranging calibration from captures at known distances",
                        description="Fit FL = h D / H (the reference works) and h = a / D + b (robust) per "
@@ -118,9 +125,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--offset", choices=("geometric", "reference", "none"), default="geometric",
                    help="centre-to-face correction for --distance-to center")
     p.add_argument("--residual-threshold", type=float, default=3.0, help="RANSAC inlier threshold, px")
-    p.add_argument("--plot", type=Path, help="PNG of the fits (default: beside --out)")
+    p.add_argument("--plot", type=Path, help="PNG of the fits (default: beside --out; none when --out is a "
+                                             "device)")
     p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=_calibrate)
+    _add_overwrite(p)
+    p.set_defaults(func=_calibrate, file_outputs=("out", "plot"))
 
     p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
                        description="Mean, median, p90 and max position error, heading error, success rate, "
@@ -132,7 +141,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="CSV image, x, y[, heading_deg] in site units; for a trajectory, with time (or "
                         "frame: the poses.csv of lwb synth --mode path)")
     p.add_argument("--out", type=Path, help="folder for metrics JSON/CSV, errors CSV and the CDF plot "
-                                            "(trajectories: metrics, errors and the trajectory plot)")
+                                            "(trajectories: metrics, errors and the trajectory plot); a "
+                                            "rerun replaces its own earlier output, nothing else")
     p.add_argument("--ranges", type=Path, help="ranges CSV (lwb localize --ranges-out) for the distance MAPE")
     p.add_argument("--site", help="site, to compute true ranges from the truth poses (trajectories: the map "
                                   "of the plot and the units)")
@@ -366,12 +376,15 @@ def _trilaterate(args: argparse.Namespace) -> int:
 
 def _calibrate(args: argparse.Namespace) -> int:
     from workbench.core.camera import load_camera, save_camera
+    from workbench.core.io_utils import beside, check_output_file
     from workbench.core.site import load_site
     from workbench.datasets.io import load_dataset
 
     from .calibrate import FIT_COLUMNS, calibrate, captures_from_dataset, plot_fits, read_distances_csv
     from .io import format_table
 
+    plot = args.plot or beside(args.out, ".png")  # checked before the fits, as --out and --plot are
+    check_output_file(plot, overwrite=args.overwrite, field="--plot")
     site, camera = load_site(args.site), load_camera(args.camera)
     ds = load_dataset(args.captures)
     csv_file = args.distances or _rendered_distances(args.captures)
@@ -385,10 +398,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     calibrated, fits = calibrate(captures, camera, site, method=args.method,
                                  residual_threshold=args.residual_threshold, seed=args.seed, source=source)
     save_camera(calibrated, args.out)
-    plot = args.plot or args.out.with_suffix(".png")
-    plot_fits(fits, captures, plot, units=site.units, scale=site.scale)
+    if plot is not None:
+        plot_fits(fits, captures, plot, units=site.units, scale=site.scale)
     print(format_table([f.as_row() for f in fits], FIT_COLUMNS))
-    print(f"camera fy = {camera.fy:g} px; wrote {args.out} (method {args.method}) and {plot}")
+    print(f"camera fy = {camera.fy:g} px; wrote {args.out} (method {args.method})"
+          + (f" and {plot}" if plot is not None else ""))
     return 0
 
 
@@ -412,6 +426,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     from .trajectory import is_trajectory_file
 
     site = load_site(args.site) if args.site else None
+    if args.out:  # before the evaluation: a rerun replaces its own earlier output, and nothing else
+        from workbench.core.io_utils import check_output_folder
+
+        check_output_folder(args.out, overwrite=True, command="evaluate-poses")
     if is_trajectory_file(args.estimates):  # matched by time; the truth must have time or frames
         from .trajectory_cli import evaluate_trajectories
 

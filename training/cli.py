@@ -123,7 +123,8 @@ def _register_val(sub: argparse._SubParsersAction) -> None:
     v.add_argument("model", help="checkpoint (.pt) or ONNX model")
     v.add_argument("data", help="dataset to evaluate on")
     v.add_argument("--split", help="split to evaluate (default: 'val' if the data has it, else every image)")
-    v.add_argument("--out", help="report folder (default: beside the model, <model dir>/val)")
+    v.add_argument("--out", help="report folder (default: beside the model, <model dir>/val); a rerun "
+                                 "replaces its own earlier report, nothing else")
     _add_decode_flags(v)
     v.add_argument("--batch", type=int, default=16)
     v.add_argument("--no-plots", dest="plots", action="store_false")
@@ -138,7 +139,8 @@ def _register_predict(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument("model", help="checkpoint (.pt) or ONNX model")
     q.add_argument("images", help="an image, a folder (searched recursively) or a glob pattern")
-    q.add_argument("--out", required=True, help="output folder")
+    q.add_argument("--out", required=True,
+                   help="output folder (a rerun replaces its own earlier output, nothing else)")
     _add_decode_flags(q)
     q.add_argument("--batch", type=int, default=8)
     q.add_argument("--no-draw", dest="draw", action="store_false", help="skip the images with boxes drawn")

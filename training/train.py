@@ -41,6 +41,7 @@ from torch import nn
 
 from workbench.core.annotations import Dataset
 from workbench.core.errors import ConfigError, InputError, WorkbenchError
+from workbench.core.io_utils import check_not_another_output
 
 from .checkpoint import save_checkpoint
 from .cpuload import CpuLoad, CpuWatch, free_threads, loadavg
@@ -204,6 +205,7 @@ def _prepare_out(s: TrainSettings, resuming: bool) -> Path:
             value=str(out),
             show_value=False,
         )
+    check_not_another_output(out, "train")  # a run folder is written in place: never into another's output
     out.mkdir(parents=True, exist_ok=True)
     return out
 

@@ -54,13 +54,11 @@ def io_paths(args: argparse.Namespace, argv: Sequence[str] = ()) -> tuple[dict[s
     inputs: dict[str, list[Path]] = {}
     outputs: dict[str, Path] = {}
     for name, value in vars(args).items():
-        if name in ("func", "command") or name in _CONTINUED_ARGS or value is None:
+        if name in ("func", "command", *_OUTPUT_KINDS) or name in _CONTINUED_ARGS or value is None:
             continue
         values = value if isinstance(value, list | tuple) else [value]
         paths = [Path(v) for v in values if isinstance(v, str | Path) and str(v) not in ("", "-")]
-        flag = f"--{name.replace('_', '-')}"
-        given = any(a == flag or a.startswith(f"{flag}=") for a in argv)
-        label = flag if given else name.upper()  # as the user wrote it: an option or a positional
+        label = _label(name, argv)
         if name in OUTPUT_ARGS:
             if paths:
                 outputs[label] = paths[0]
@@ -72,6 +70,28 @@ def io_paths(args: argparse.Namespace, argv: Sequence[str] = ()) -> tuple[dict[s
         if existing:
             inputs[label] = existing
     return inputs, outputs
+
+
+def _label(name: str, argv: Sequence[str]) -> str:
+    """The argument as the user wrote it: an option (``--out``) or a positional (``OUT``)."""
+    flag = f"--{name.replace('_', '-')}"
+    given = any(a == flag or a.startswith(f"{flag}=") for a in argv)
+    return flag if given else name.upper()
+
+
+# A command that writes files names their arguments with ``set_defaults(file_outputs=(...))`` (and
+# those where '-' is standard output with ``stdout_outputs``): an existing file there is replaced only
+# with --overwrite, a device or FIFO is written through, all checked before any work.
+_OUTPUT_KINDS = ("file_outputs", "stdout_outputs")
+
+
+def check_file_outputs(args: argparse.Namespace, argv: Sequence[str] = ()) -> None:
+    from workbench.core.io_utils import check_output_file
+
+    overwrite = bool(getattr(args, "overwrite", False))
+    for name in getattr(args, "file_outputs", ()):
+        check_output_file(getattr(args, name, None), overwrite=overwrite, field=_label(name, argv),
+                          stdout=name in getattr(args, "stdout_outputs", ()))
 
 
 def _workbench_folder(path: Path) -> Path | None:
@@ -103,6 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from workbench.core.io_utils import refuse_overwriting_inputs
 
         refuse_overwriting_inputs(*io_paths(args, argv))
+        check_file_outputs(args, argv)
         return int(args.func(args) or 0)
     except WorkbenchError as exc:
         print(f"lwb {args.command}: error: {exc}", file=sys.stderr)

@@ -33,7 +33,7 @@ from workbench.core.detection.decode import CONF
 from workbench.core.detection.metrics import box_error_rows
 from workbench.core.detection.predictions import detections_from_json, read_predictions, write_predictions
 from workbench.core.errors import InputError
-from workbench.core.io_utils import atomic_write_json, json_safe
+from workbench.core.io_utils import atomic_write_json, check_not_another_output, json_safe
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.datasets.split import split_dataset, write_split
@@ -192,6 +192,7 @@ class _Stages:
 def run_demo(s: DemoSettings) -> ReportResult:
     """All six steps on the built-in site; every intermediate is kept under ``s.out``."""
     out = Path(s.out)
+    check_not_another_output(out, "demo")  # its parts replace only their own earlier outputs under OUT
     site, camera = load_site(s.site), load_camera(s.camera)
     n_train, n_eval, minutes = s.sizes
     look = s.held_out_look

@@ -165,7 +165,7 @@ def run_report(
     site, camera = load_site(s.site), load_camera(s.camera)
     s, names = for_site(s, site)
     _require_boxes(s, detections, model_classes)
-    check_output_folder(s.out, overwrite=True)  # before the long work: OUT holds only an earlier report
+    check_output_folder(s.out, overwrite=True, command="report")  # before the long work: only its own report
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
     ctx = _measure(s, site, camera, ds, detections, names)
     if extras is not None:

@@ -18,7 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--quick makes a short first look (minutes); the default run trains for up to 10 minutes.",
         formatter_class=defaults_help(_demo_defaults),
     )
-    p.add_argument("out", nargs="?", default="demo_out", type=Path, help="output folder (default: demo_out)")
+    p.add_argument("out", nargs="?", default="demo_out", type=Path,
+                   help="output folder (default: demo_out); a rerun replaces its own parts there, and a "
+                        "folder another command wrote is refused")
     p.add_argument("--quick", action="store_true", help="small data and a short training run")
     p.add_argument("--site", default="ward", help="site preset or file (default: ward)")
     p.add_argument("--camera", default="robot-cam", help="camera preset or file (default: robot-cam)")
@@ -51,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "with every solver from detector boxes, truth boxes and true ranges, and writes report.html.",
         formatter_class=defaults_help(_report_defaults),
     )
-    p.add_argument("out", type=Path, help="output folder")
+    p.add_argument("out", type=Path,
+                   help="output folder (a rerun replaces its own earlier report, nothing else)")
     p.add_argument("--model", required=True, type=Path, help="ONNX model (or a .pt checkpoint)")
     p.add_argument("--annotations", required=True, type=Path, help="truth boxes (VOC folder, YOLO, COCO)")
     p.add_argument("--truth", required=True, type=Path, help="truth poses CSV: image, x, y[, heading_deg]")

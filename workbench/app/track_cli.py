@@ -127,7 +127,7 @@ def _start_at(localizer: Any, text: str, site: Any) -> None:
 
 def _track(args: argparse.Namespace) -> int:
     from workbench.core.camera import check_mount_height, load_camera
-    from workbench.core.io_utils import output_folder
+    from workbench.core.io_utils import check_output_folder, output_folder
     from workbench.core.site import load_site
 
     from . import track
@@ -135,6 +135,7 @@ def _track(args: argparse.Namespace) -> int:
     from .track_video import AnnotatedVideo
 
     _check_args(args)
+    check_output_folder(args.out, overwrite=args.overwrite, command="track")  # before the tracking, not after
     site, camera = load_site(args.site), load_camera(args.camera)
     check_mount_height(camera, site)
     settings = dict(args.param)

@@ -6,7 +6,9 @@ import contextlib
 import json
 import math
 import os
+import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path, PurePosixPath
@@ -34,8 +36,21 @@ def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8
     it made copying 10,000 small images take 48 s instead of 5 s, and it guards against a power cut,
     not against an interrupted run. ``make_parents=False`` (a file the user named on the command
     line) refuses a missing folder instead of creating it (:func:`require_parent_folder`).
+
+    What is not a regular file is never replaced by the rename: a character device (``/dev/null``),
+    a FIFO or a descriptor's link (``/dev/stdout``) is written through; a symbolic link to a file is
+    followed, and its target replaced; a folder, a socket or a block device is refused in one line.
     """
     path = Path(path)
+    kind = output_kind(path)
+    if kind == "stream":
+        with _open_through(path, mode, encoding) as fh:
+            yield fh
+        return
+    if kind in ("folder", "other"):
+        _refuse_kind(path, kind)
+    if path.is_symlink():  # keep the link: the file it leads to is the output
+        path = Path(os.path.realpath(path))
     if make_parents:
         path.parent.mkdir(parents=True, exist_ok=True)
     else:
@@ -52,6 +67,118 @@ def atomic_open(path: str | Path, mode: str = "w", encoding: str | None = "utf-8
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+# a link that names an open descriptor: /dev/stdout -> /proc/self/fd/1, /dev/fd/2
+_FD_LINK = re.compile(r"^/(?:proc/(?P<pid>[^/]+)|dev)/fd/(?P<fd>\d+)$")
+
+
+def _descriptor_link(path: Path) -> tuple[bool, int | None]:
+    """Whether ``path`` is, or leads by links to, a descriptor's link (``/proc/self/fd/1``), and the
+    descriptor when it is one of this process's own. The file behind such a link, a regular one
+    included, belongs to whoever opened the descriptor: it is written through, never replaced."""
+    current = os.path.abspath(path)
+    for _ in range(40):  # the kernel's own limit on a chain of links
+        found = _FD_LINK.match(current)
+        if found:
+            own = found["pid"] in (None, "self", "thread-self", str(os.getpid()))
+            return True, int(found["fd"]) if own else None
+        if not os.path.islink(current):
+            return False, None
+        target = os.readlink(current)
+        current = os.path.normpath(os.path.join(os.path.dirname(current), target))
+    return False, None
+
+
+def output_kind(path: str | Path) -> str:
+    """What ``path`` is as an output: ``"new"`` (nothing there, or a link to nothing), ``"file"`` (a
+    regular file, through links), ``"stream"`` (a character device, a FIFO or a descriptor's link:
+    written through), ``"folder"`` or ``"other"`` (a socket, a block device: refused)."""
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return "new"
+    except OSError:  # a name too long, a loop of links: the write will say so
+        return "new"
+    if stat.S_ISDIR(st.st_mode):
+        return "folder"
+    if stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode) or _descriptor_link(path)[0]:
+        return "stream"
+    return "file" if stat.S_ISREG(st.st_mode) else "other"
+
+
+def _refuse_kind(path: Path, kind: str, field: str | None = None) -> None:
+    what = ("output must be a file; it is an existing folder" if kind == "folder" else
+            "output is not a regular file, a character device or a FIFO (a socket or a block device); "
+            "choose a file")
+    raise InputError(what, file=path, field=field, show_value=False)
+
+
+@contextlib.contextmanager
+def _open_through(path: Path, mode: str, encoding: str | None) -> Iterator[IO[Any]]:
+    """Write into a device, a FIFO or a descriptor's link as it is: no temporary file, no rename.
+
+    This process's own descriptor (``/dev/stdout``) is written through a copy of it, so that what
+    the command prints there stays in order with it; a FIFO nobody reads would block the command for
+    ever, so it is refused in one line instead."""
+    import errno
+    import sys
+
+    is_link, own = _descriptor_link(path)
+    if own is not None:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                if stream.fileno() == own:
+                    stream.flush()
+        fd = os.dup(own)
+    else:
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK | (os.O_APPEND if is_link else 0))
+        except OSError as exc:
+            if exc.errno == errno.ENXIO:
+                raise InputError("output is a FIFO that no process reads; start its reader first or choose "
+                                 "a file", file=path, show_value=False) from None
+            raise InputError(f"output cannot be opened for writing ({exc.strerror})", file=path,
+                             show_value=False) from None
+        os.set_blocking(fd, True)
+    binary = "b" in mode
+    with os.fdopen(fd, mode.replace("x", "w"), encoding=None if binary else encoding) as fh:
+        yield fh
+
+
+def check_output_file(path: str | Path | None, *, overwrite: bool, field: str | None = None,
+                      flag: str = "--overwrite", stdout: bool = False) -> None:
+    """Refuse, before any work, a file output that would replace what it should not.
+
+    An existing regular file (a link to one included) is replaced only with ``overwrite``; a folder,
+    a socket or a block device is refused; a character device (``/dev/null``), a FIFO or
+    ``/dev/stdout`` is written through (:func:`atomic_open`). ``-`` means standard output where the
+    command prints there (``stdout=True``) and is refused elsewhere. A missing folder is refused
+    (:func:`require_parent_folder`). ``field`` is the option as the user wrote it.
+    """
+    if path is None:
+        return
+    if str(path) == "-":
+        if stdout:
+            return
+        raise InputError("'-' (standard output) is not an output of this option; name a file (./- for a "
+                         "file named '-')", file="-", field=field, show_value=False)
+    path = Path(path)
+    kind = output_kind(path)
+    if kind in ("folder", "other"):
+        _refuse_kind(path, kind, field)
+    if kind == "file" and not overwrite:
+        raise InputError(f"output file exists; pass {flag} to replace it, or choose another path", file=path,
+                         field=field, show_value=False)
+
+
+def beside(path: str | Path, suffix: str) -> Path | None:
+    """The default output beside the output ``path`` (its plot: ``cam.yaml`` -> ``cam.png``), or None
+    when ``path`` is a device, a FIFO or ``-``: ``/dev/null.png`` is nobody's file."""
+    if str(path) == "-" or output_kind(path) == "stream":
+        return None
+    return Path(path).with_suffix(suffix)
 
 
 def _umask() -> int:
@@ -154,6 +281,8 @@ def link_or_copy(src: str | Path, dst: str | Path, mode: str = "copy") -> None:
     src, dst = Path(src), Path(dst)
     check_is_image(src)  # /etc/passwd behind a link named x.jpg never reaches an output
     dst.parent.mkdir(parents=True, exist_ok=True)
+    if dst.is_symlink():  # a link left in OUT may lead to the source: replace it, never write through it
+        dst.unlink()
     if mode == "copy":
         atomic_copy(src, dst)
         return
@@ -210,17 +339,57 @@ MANIFEST_NAME = ".lwb-manifest.json"
 _BUILD_TAG, _OLD_TAG, _LOCK_TAG = ".lwb-build-", ".lwb-old-", ".lwb-lock"
 
 
-def _manifest_files(out: Path) -> set[str] | None:
-    """The files the workbench wrote into ``out`` (from its manifest), or None without one."""
+def _manifest(out: Path) -> dict[str, Any] | None:
+    """The manifest the workbench wrote into ``out`` (with its ``files`` list), or None without one."""
     manifest = out / MANIFEST_NAME
     if not manifest.is_file():
         return None
     try:
         data = json.loads(manifest.read_text(encoding="utf-8"))
-        files = data["files"]
-    except (ValueError, KeyError, TypeError, OSError):
+    except (ValueError, OSError):
         return None
-    return {str(f) for f in files} if isinstance(files, list) else None
+    return data if isinstance(data, dict) and isinstance(data.get("files"), list) else None
+
+
+def _manifest_files(out: Path) -> set[str] | None:
+    """The files the workbench wrote into ``out`` (from its manifest), or None without one."""
+    data = _manifest(out)
+    return None if data is None else {str(f) for f in data["files"]}
+
+
+def _tool(data: dict[str, Any]) -> str:
+    """The command a manifest names, as ``lwb synth`` (its options left out), "" when it names none."""
+    words = str(data.get("tool", "")).split()
+    return " ".join(words[:2]) if words[:1] == ["lwb"] and len(words) > 1 and not words[1].startswith("-") \
+        else ""
+
+
+def _as_tool(command: str) -> str:
+    words = command.split()
+    return f"lwb {words[0]}" if words else ""
+
+
+def check_not_another_output(out: str | Path, command: str) -> None:
+    """Refuse ``out`` when another command wrote it, or when it is a part of an output of the
+    workbench (``W/voc`` of a ``lwb synth`` dataset ``W``): replacing either would delete what that
+    command wrote. ``command`` is the one about to write (``"evaluate-poses"``); the same command
+    may replace its own output (see :func:`check_output_folder`)."""
+    out = Path(os.path.abspath(out))
+    mine = _as_tool(command)
+    for folder in out.parents:
+        data = _manifest(folder)
+        if data is None:
+            continue
+        rel = out.relative_to(folder).as_posix()
+        if any(str(f) == rel or str(f).startswith(rel + "/") for f in data["files"]):
+            owner = _tool(data) or "an unknown lwb command"
+            raise InputError(f"output folder is part of the {owner} output {folder}; replacing it would "
+                             "break that output: choose another folder", file=out, show_value=False)
+    data = _manifest(out) if out.is_dir() else None
+    if data is not None and _tool(data) != mine:
+        owner = _tool(data) or "an unknown lwb command"
+        raise InputError(f"output folder was written by {owner}, not {mine or 'this command'}; choose "
+                         "another folder", file=out, show_value=False)
 
 
 def _files_under(root: Path) -> list[str]:
@@ -233,15 +402,21 @@ def _files_under(root: Path) -> list[str]:
     return sorted(found)
 
 
-def check_output_folder(out: str | Path, *, overwrite: bool, flag: str = "--overwrite") -> None:
-    """Refuse ``out`` before any work unless it is new, empty, or (with ``overwrite``) ours alone.
+def check_output_folder(out: str | Path, *, overwrite: bool, command: str,
+                        flag: str = "--overwrite") -> None:
+    """Refuse ``out`` before any work unless it is new, empty, or (with ``overwrite``) an earlier
+    output of the same ``command`` and of nothing else.
 
-    ``overwrite`` replaces a folder only when every file in it is listed in the manifest that the
-    workbench wrote there: a note, a photo or a config the user put in OUT is never deleted.
+    ``overwrite`` replaces a folder only when its manifest says ``command`` wrote it (``lwb
+    evaluate-poses`` never replaces a ``lwb synth`` dataset, ``lwb track`` never the ``voc/`` folder
+    inside one: :func:`check_not_another_output`) and every file in it is listed there: a note, a
+    photo or a config the user put in OUT is never deleted. Report commands pass ``overwrite=True``:
+    a rerun replaces their own earlier report, and nothing else.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError("output must be a folder; it is an existing file", file=out, show_value=False)
+    check_not_another_output(out, command)
     if not out.is_dir():
         return
     present = [f for f in _files_under(out) if f != MANIFEST_NAME]
@@ -250,7 +425,8 @@ def check_output_folder(out: str | Path, *, overwrite: bool, flag: str = "--over
     if not overwrite:
         raise InputError(
             f"output folder is not empty: files of an earlier run would mix with this one (pass {flag} "
-            "to replace a folder the workbench wrote)", file=out, show_value=False)
+            f"to replace an earlier output of {_as_tool(command) or 'this command'})", file=out,
+            show_value=False)
     ours = _manifest_files(out)
     foreign = present if ours is None else [f for f in present if f not in ours]
     if foreign:
@@ -323,11 +499,11 @@ def output_folder(out: str | Path, *, overwrite: bool = False, command: str = ""
     out = Path(os.path.abspath(out))
     if out.is_symlink() and out.is_dir():
         out = Path(os.path.realpath(out))
-    check_output_folder(out, overwrite=overwrite)
+    check_output_folder(out, overwrite=overwrite, command=command)
     with enospc_names(out):
         out.parent.mkdir(parents=True, exist_ok=True)
     with _exclusive(out):
-        check_output_folder(out, overwrite=overwrite)  # again, now that no one else can write it
+        check_output_folder(out, overwrite=overwrite, command=command)  # again, now that it is locked
         _sweep(out)
         build = Path(tempfile.mkdtemp(prefix=f".{out.name}{_BUILD_TAG}", dir=out.parent))
         try:
@@ -407,6 +583,8 @@ def refuse_overwriting_inputs(inputs: dict[str, list[Path]], outputs: dict[str, 
     seen: dict[Path, str] = {}
     for oname, opath in outputs.items():
         real = Path(os.path.realpath(opath))
+        if output_kind(opath) == "stream":  # /dev/null for two outputs, or a FIFO: nothing is replaced
+            continue
         if real in seen:
             raise InputError(f"output is also the output of {seen[real]}", file=opath, field=oname,
                              show_value=False)
