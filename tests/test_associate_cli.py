@@ -88,6 +88,7 @@ def _localize(tmp_path, d, *extra, site="clinic"):
             CAMERA,
             "--out",
             str(out),
+            "--overwrite",  # a test calls it again into the same file
             "--quiet",
             *extra,
         ]

@@ -308,7 +308,7 @@ def test_auto_offset_is_projective_even_with_a_calibrated_camera(tmp_path):
         assert main(["localize", "--detections", str(tmp_path / "d.json"), "--site",
                      str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cal.yaml"), "--offset", offset,
                      "--out", str(tmp_path / "p.csv"), "--ranges-out", str(ranges), "--border-margin", "0.5",
-                     "--quiet"]) == 0
+                     "--overwrite", "--quiet"]) == 0
         used = {r["offset_method"].split(" ")[0] for r in _rows(ranges) if not r["gated"]}
         assert used == {method}, (offset, used)
 

@@ -9,6 +9,7 @@ one error line naming the file/field/value, sha256 of every input unchanged, not
 from __future__ import annotations
 
 import errno
+import json
 import os
 import shutil
 from pathlib import Path
@@ -368,3 +369,149 @@ def test_an_option_given_with_an_equals_sign_is_named_as_an_option(tmp_path, gua
     ckpt.write_bytes(b"weights")
     r = guarded(["export", ckpt, f"--out={ckpt}"], inputs=[ckpt])
     r.expect_error(2, "--out: output is the input MODEL")
+
+
+# --- 9. a folder is replaced only by the command that wrote it -----------------------------------------
+# `lwb evaluate-poses`, `report`, `stats` and `split` replace their own earlier output without a flag;
+# any manifest used to count, so they deleted a whole `lwb synth` dataset. Each case writes into a
+# rendered dataset W (or into W/voc, a part of it) and must leave it as it was.
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory) -> Path:
+    """A 6-frame `lwb synth --mode path` walk through the ward (images, VOC, YOLO, COCO, poses.csv)."""
+    from workbench.app.cli import main
+
+    root = tmp_path_factory.mktemp("rendered") / "W"
+    assert main(["synth", "ward", "robot-cam", str(root), "--images", "6", "--mode", "path",
+                 "--no-progress"]) == 0
+    return root
+
+
+@pytest.fixture
+def w(tmp_path: Path, rendered: Path) -> Path:
+    """A copy of the rendered walk, with its manifests, inside the sandbox."""
+    return Path(shutil.copytree(rendered, tmp_path / "W"))
+
+
+def _into_another(tmp_path: Path, w: Path, ds: Path) -> dict[str, tuple[list, Path]]:
+    """name -> (argv, the folder written into); inputs are copies outside W."""
+    truth = Path(shutil.copy(w / "poses.csv", tmp_path / "truth.csv"))
+    est = Path(shutil.copy(w / "poses.csv", tmp_path / "est.csv"))
+    ann = Path(shutil.copytree(w / "voc", tmp_path / "ann"))
+    (ann / MANIFEST_NAME).unlink()
+    model = tmp_path / "model.onnx"
+    model.write_bytes(b"not a model")
+    dets = tmp_path / "dets.jsonl"
+    dets.write_text('{"frame": 0, "detections": []}\n')
+    track = ["track", "ward", "robot-cam", "--detections", dets, "--quiet"]
+    return {
+        "evaluate-poses --out W": (["evaluate-poses", est, truth, "--out", w], w),
+        "evaluate-poses --out W/voc": (["evaluate-poses", est, truth, "--out", w / "voc"], w / "voc"),
+        "report into W": (["report", "--model", model, "--annotations", ann, "--truth", truth, "--site",
+                           "ward", "--camera", "robot-cam", w], w),
+        "track --out W/voc --overwrite": ([*track, "--out", w / "voc", "--overwrite"], w / "voc"),
+        "track --out W --overwrite": ([*track, "--out", w, "--overwrite"], w),
+        "stats --out W": (["stats", ds, "--out", w, "-q"], w),
+        "split into W/yolo": (["split", ds, w / "yolo", "-q"], w / "yolo"),
+        "convert --overwrite into W/voc": (["convert", ds, "--to", "voc", w / "voc", "--overwrite", "-q"],
+                                           w / "voc"),
+        "convert --overwrite into W": (["convert", ds, "--to", "yolo", w, "--overwrite", "-q"], w),
+        "augment --overwrite into W": (["augment", ds, "-k", "1", w, "--overwrite", "-q"], w),
+        "validate --fix --overwrite into W/coco": (["validate", ds, "--fix", w / "coco", "--overwrite", "-q"],
+                                                   w / "coco"),
+        "synth --overwrite into W/yolo": (["synth", "ward", "robot-cam", w / "yolo", "--images", "1",
+                                           "--overwrite", "--no-progress"], w / "yolo"),
+        "predict --out W": (["predict", model, ann / "JPEGImages", "--out", w], w),
+        "val --out W": (["val", model, ann, "--out", w], w),
+    }
+
+
+INTO_ANOTHER = ["evaluate-poses --out W", "evaluate-poses --out W/voc", "report into W",
+                "track --out W/voc --overwrite", "track --out W --overwrite", "stats --out W",
+                "split into W/yolo", "convert --overwrite into W/voc", "convert --overwrite into W",
+                "augment --overwrite into W", "validate --fix --overwrite into W/coco",
+                "synth --overwrite into W/yolo", "predict --out W", "val --out W"]
+
+
+@pytest.mark.parametrize("case", INTO_ANOTHER)
+def test_a_folder_another_command_wrote_is_never_replaced(case, tmp_path, w, ds, guarded):
+    argv, target = _into_another(tmp_path, w, ds)[case]
+    inputs = [w, ds, tmp_path / "truth.csv", tmp_path / "est.csv", tmp_path / "ann"]
+    r = guarded(argv, inputs=inputs, outputs=[])
+    part = target != w
+    why = "part of the lwb synth output" if part else "written by lwb synth"
+    r.expect_error(2, str(target), why, "choose another folder")
+    assert (w / "voc" / "JPEGImages").is_dir() and len(list((w / "images").iterdir())) == 6
+
+
+def test_the_refusal_names_both_commands(tmp_path, w, capsys):
+    from workbench.app.cli import main
+
+    shutil.copy(w / "poses.csv", tmp_path / "truth.csv")
+    truth = str(tmp_path / "truth.csv")
+    assert main(["evaluate-poses", truth, truth, "--out", str(w)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"lwb evaluate-poses: error: {w}: output folder was written by lwb synth, not lwb " \
+                  "evaluate-poses; choose another folder"
+
+
+def test_a_rerun_replaces_its_own_report_folder(tmp_path, w, capsys):
+    from workbench.app.cli import main
+
+    truth = shutil.copy(w / "poses.csv", tmp_path / "truth.csv")
+    out = tmp_path / "eval"
+    argv = ["evaluate-poses", str(truth), str(truth), "--out", str(out)]
+    assert main(argv) == 0 and main(argv) == 0  # its own earlier output, replaced without a flag
+    assert json.loads((out / MANIFEST_NAME).read_text())["tool"] == "lwb evaluate-poses"
+    (out / "notes.txt").write_text("mine")
+    assert main(argv) == 2 and "notes.txt" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize(("tool", "command", "allowed"), [
+    ("lwb synth", "synth", True),
+    ("lwb synth --mode calibration-board", "synth", True),  # options do not make another command
+    ("lwb convert --to voc", "convert --to yolo", True),
+    ("lwb synth", "evaluate-poses", False),
+    ("lwb report", "stats", False),
+    ("lwb", "track", False),  # a manifest naming no command
+])
+def test_check_output_folder_compares_the_commands(tmp_path, tool, command, allowed):
+    from workbench.core.io_utils import check_output_folder
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "a.txt").write_text("a")
+    (out / MANIFEST_NAME).write_text(json.dumps({"tool": tool, "files": ["a.txt"]}))
+    if allowed:
+        check_output_folder(out, overwrite=True, command=command)
+        with pytest.raises(InputError, match="output folder is not empty"):
+            check_output_folder(out, overwrite=False, command=command)
+    else:
+        written = r"output folder was written by (lwb \w+|an unknown lwb command), not lwb .*choose another"
+        with pytest.raises(InputError, match=written):
+            check_output_folder(out, overwrite=True, command=command)
+
+
+def test_a_part_of_an_output_is_refused_for_every_command_but_a_new_folder_beside_it_is_not(tmp_path):
+    from workbench.core.io_utils import check_not_another_output
+
+    parent = tmp_path / "W"
+    (parent / "voc" / "Annotations").mkdir(parents=True)
+    (parent / "voc" / "Annotations" / "a.xml").write_text("<a/>")
+    write_manifest(parent, "synth")
+    for command in ("synth", "convert", "track"):
+        with pytest.raises(InputError, match=r"W/voc: output folder is part of the lwb synth output .*W; "):
+            check_not_another_output(parent / "voc", command)
+        with pytest.raises(InputError, match="is part of the lwb synth output"):
+            check_not_another_output(parent / "voc" / "Annotations", command)
+    check_not_another_output(parent / "eval", "evaluate-poses")  # nothing of W's there: W is left whole
+
+
+def test_demo_refuses_an_output_of_another_command(tmp_path, w, guarded):
+    guarded(["demo", w, "--quick"], inputs=[w]).expect_error(2, str(w), "written by lwb synth, not lwb demo")
+
+
+def test_train_refuses_an_output_of_another_command(tmp_path, w, ds, guarded):
+    r = guarded(["train", ds, "--out", w], inputs=[w, ds])
+    r.expect_error(2, str(w), "written by lwb synth, not lwb train")

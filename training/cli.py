@@ -249,10 +249,12 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 def _val(args: argparse.Namespace) -> int:
     from workbench.core.detection.metrics import evaluate_detections
     from workbench.core.detection.predictions import predict_dataset
-    from workbench.core.io_utils import output_folder, published_path
+    from workbench.core.io_utils import check_output_folder, output_folder, published_path
 
     from .evaluate import format_table, write_report
 
+    out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
+    check_output_folder(out, overwrite=True, command="val")  # before the detection, not after it
     detector = load_detector(args.model, args)
     ds = dataset_for_model(args.data, tuple(detector.classes), args.split)
     conf = detector.conf
@@ -260,7 +262,6 @@ def _val(args: argparse.Namespace) -> int:
     detections = predict_dataset(detector, ds, batch=args.batch, progress=True)
     metrics = evaluate_detections(ds, detections, conf=conf)
     metrics["model"], metrics["data"] = str(args.model), str(args.data)
-    out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
     with output_folder(out, overwrite=True, command="val") as build:  # a rerun replaces its own report
         paths = write_report(metrics, build, plots=args.plots)
     print(format_table(metrics))
@@ -270,8 +271,9 @@ def _val(args: argparse.Namespace) -> int:
 
 def _predict(args: argparse.Namespace) -> int:
     from workbench.core.detection.predictions import write_predictions
-    from workbench.core.io_utils import output_folder
+    from workbench.core.io_utils import check_output_folder, output_folder
 
+    check_output_folder(args.out, overwrite=True, command="predict")  # before loading the model
     detector = load_detector(args.model, args)
     with output_folder(args.out, overwrite=True, command="predict") as build:  # a rerun replaces its own
         result = write_predictions(detector, args.images, build, batch=args.batch, draw=args.draw)
