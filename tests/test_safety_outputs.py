@@ -12,6 +12,7 @@ import errno
 import json
 import os
 import shutil
+import stat
 from pathlib import Path
 
 import pytest
@@ -515,3 +516,219 @@ def test_demo_refuses_an_output_of_another_command(tmp_path, w, guarded):
 def test_train_refuses_an_output_of_another_command(tmp_path, w, ds, guarded):
     r = guarded(["train", ds, "--out", w], inputs=[w, ds])
     r.expect_error(2, str(w), "written by lwb synth, not lwb train")
+
+
+# --- 10. a file is replaced only with --overwrite; what is not a regular file is never renamed over ------
+
+@pytest.fixture(scope="module")
+def board_views(tmp_path_factory) -> Path:
+    """Four rendered photos of a 9x6 chessboard (25 mm squares): calibrate-camera's input."""
+    from workbench.app.cli import main
+
+    root = tmp_path_factory.mktemp("board") / "B"
+    assert main(["synth", "-", "robot-cam", str(root), "--mode", "calibration-board", "--images", "4",
+                 "--floor-images", "0", "--no-progress"]) == 0
+    return root / "views"
+
+
+CALIBRATE = ["calibrate-camera", "{views}", "--inner", "9x6", "--square", "25mm", "--quiet"]
+
+
+def _file_cases(tmp_path: Path, views: Path, w: Path, ds: Path) -> dict[str, tuple[list, Path, str]]:
+    """name -> (argv, the user's file it would replace, the option named in the refusal)."""
+    cal = [views if a == "{views}" else a for a in CALIBRATE]
+    mine = tmp_path / "mine"
+    ranges = tmp_path / "ranges.csv"
+    ranges.write_text("image,landmark,range\na,fridge,2.0\na,shelf,3.0\n")
+    ckpt = tmp_path / "best.pt"
+    ckpt.write_bytes(b"not a checkpoint")
+    loc = ["localize", "--annotations", w / "voc", "--site", "ward", "--camera", "robot-cam", "--quiet"]
+    return {
+        "calibrate-camera --out": ([*cal, "--out", mine / "cam.yaml"], mine / "cam.yaml", "--out"),
+        "calibrate-camera's plot beside --out": ([*cal, "--out", mine / "cam.yaml"], mine / "cam.png",
+                                                 "--plot (the default, beside --out)"),
+        "calibrate-camera --plot": ([*cal, "--out", tmp_path / "c.yaml", "--plot", mine / "p.png"],
+                                    mine / "p.png", "--plot"),
+        "calibrate-camera --json": ([*cal, "--out", tmp_path / "c.yaml", "--json", mine / "c.json"],
+                                    mine / "c.json", "--json"),
+        "localize --out": ([*loc, "--out", mine / "poses.csv"], mine / "poses.csv", "--out"),
+        "localize --ranges-out": ([*loc, "--out", tmp_path / "p.csv", "--ranges-out", mine / "r.csv"],
+                                  mine / "r.csv", "--ranges-out"),
+        "trilaterate --out": (["trilaterate", "--ranges", ranges, "--site", "ward", "--out", mine / "t.csv",
+                               "--quiet"], mine / "t.csv", "--out"),
+        "validate --json": (["validate", ds, "--json", mine / "v.json", "-q"], mine / "v.json", "--json"),
+        "validate --csv": (["validate", ds, "--csv", mine / "v.csv", "-q"], mine / "v.csv", "--csv"),
+        "preview OUT": (["preview", ds, mine / "grid.png"], mine / "grid.png", "OUT"),
+        "export --out": (["export", ckpt, "--out", mine / "m.onnx"], mine / "m.onnx", "--out"),
+        "export's report beside --out": (["export", ckpt, "--out", mine / "m.onnx"], mine / "m.json",
+                                         "--out"),
+    }
+
+
+FILE_CASES = ["calibrate-camera --out", "calibrate-camera's plot beside --out", "calibrate-camera --plot",
+              "calibrate-camera --json", "localize --out", "localize --ranges-out", "trilaterate --out",
+              "validate --json", "validate --csv", "preview OUT", "export --out",
+              "export's report beside --out"]
+
+
+@pytest.mark.parametrize("case", FILE_CASES)
+def test_an_existing_file_is_replaced_only_with_overwrite(case, tmp_path, board_views, w, ds, guarded):
+    argv, existing, option = _file_cases(tmp_path, board_views, w, ds)[case]
+    existing.parent.mkdir(exist_ok=True)
+    existing.write_text("the user's own file\n")
+    r = guarded(argv, inputs=[existing, w, ds, board_views], outputs=[])
+    r.expect_error(2, str(existing), f"{option}: output file exists; pass --overwrite")
+    assert existing.read_text() == "the user's own file\n"
+
+
+@pytest.mark.parametrize("case", ["calibrate-camera --out", "calibrate-camera's plot beside --out",
+                                  "localize --out", "validate --json"])
+def test_overwrite_replaces_the_named_file_and_nothing_else(case, tmp_path, board_views, w, ds, capsys):
+    from workbench.app.cli import main
+
+    argv, existing, _ = _file_cases(tmp_path, board_views, w, ds)[case]
+    existing.parent.mkdir(exist_ok=True)
+    existing.write_text("the user's own file\n")
+    note = existing.parent / "notes.txt"
+    note.write_text("mine")
+    assert main([str(a) for a in argv] + ["--overwrite"]) in (0, 1)  # validate: 1 for its findings
+    assert existing.read_bytes() != b"the user's own file\n" and note.read_text() == "mine"
+
+
+def test_calibrate_camera_never_replaces_the_board_sets_truth(tmp_path, board_views, guarded):
+    board = Path(shutil.copytree(board_views.parent, tmp_path / "B"))
+    argv = [board / "views" if a == "{views}" else a for a in CALIBRATE]
+    r = guarded([*argv, "--out", board / "truth.yaml"], inputs=[board])
+    r.expect_error(2, "truth.yaml", "--out: output file exists")
+
+
+def _calibrate_argv(views: Path, *rest) -> list[str]:
+    return [str(views if a == "{views}" else a) for a in CALIBRATE] + [str(a) for a in rest]
+
+
+def test_a_link_is_followed_and_kept(tmp_path, board_views, capsys):
+    from workbench.app.cli import main
+
+    real = tmp_path / "cameras" / "real.yaml"
+    real.parent.mkdir()
+    real.write_text("old\n")
+    link = tmp_path / "cam.yaml"
+    link.symlink_to(real)
+    assert main(_calibrate_argv(board_views, "--out", link)) == 2  # a link to a file is that file
+    assert "output file exists" in capsys.readouterr().err and real.read_text() == "old\n"
+    assert main(_calibrate_argv(board_views, "--out", link, "--overwrite")) == 0
+    assert link.is_symlink() and os.readlink(link) == str(real)
+    assert real.read_text().startswith("name: cam")
+    dangling = tmp_path / "new.yaml"
+    dangling.symlink_to(tmp_path / "cameras" / "made.yaml")
+    assert main(_calibrate_argv(board_views, "--out", dangling)) == 0
+    assert dangling.is_symlink() and (tmp_path / "cameras" / "made.yaml").is_file()
+
+
+def test_a_fifo_with_a_reader_is_written_through(tmp_path, board_views, capsys):
+    import threading
+
+    from workbench.app.cli import main
+
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    try:
+        code = main(_calibrate_argv(board_views, "--out", tmp_path / "c.yaml", "--json", fifo))
+    finally:
+        reader.join(10)
+        if reader.is_alive():  # the command never opened it: release the reader
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            reader.join(10)
+    assert code == 0, capsys.readouterr().err
+    assert json.loads(got[0])["image_size"] == [640, 480]
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+
+
+@pytest.mark.parametrize("command", ["localize", "calibrate-camera --json"])
+def test_a_fifo_nobody_reads_is_refused_in_one_line(command, tmp_path, board_views, w, guarded):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    argv = (["localize", "--annotations", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out", fifo,
+             "--quiet"] if command == "localize" else
+            _calibrate_argv(board_views, "--out", tmp_path / "c.yaml", "--json", fifo))
+    r = guarded(argv, inputs=[w], outputs=[tmp_path / "c.yaml", tmp_path / "c.png"])
+    r.expect_error(2, str(fifo), "output is a FIFO that no process reads")
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+
+
+def test_a_link_to_standard_output_is_written_through_and_kept(tmp_path, board_views, capfd):
+    from workbench.app.cli import main
+
+    link = tmp_path / "out.json"
+    link.symlink_to("/dev/stdout")
+    assert main(_calibrate_argv(board_views, "--out", tmp_path / "c.yaml", "--json", link)) == 0
+    printed = capfd.readouterr().out
+    assert printed.startswith("{") and "wrote " in printed.splitlines()[-1]  # the JSON first, in order
+    assert json.loads(printed[: printed.index("\n}\n") + 2])["image_size"] == [640, 480]
+    assert link.is_symlink() and os.readlink(link) == "/dev/stdout"
+
+
+def test_a_character_device_is_written_through(tmp_path, board_views, capsys):
+    from workbench.app.cli import main
+
+    device = tmp_path / "null"
+    try:  # a node of its own for the null device: the real /dev/null is never at stake
+        os.mknod(device, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except (PermissionError, OSError):
+        pytest.skip("cannot create a device node here")
+    assert main(_calibrate_argv(board_views, "--out", device, "--json", device)) == 0
+    assert stat.S_ISCHR(os.lstat(device).st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null"]  # no null.png beside it
+    assert "wrote " + str(device) in capsys.readouterr().out
+
+
+def test_dev_null_stays_a_device(tmp_path, w, capsys):
+    from workbench.app.cli import main
+    from workbench.core.io_utils import output_kind
+
+    before = os.stat("/dev/null")
+    assert stat.S_ISCHR(before.st_mode) and output_kind("/dev/null") == "stream"  # written through
+    argv = ["localize", "--annotations", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out",
+            "/dev/null", "--ranges-out", "/dev/null", "--quiet"]
+    assert main([str(a) for a in argv]) == 0
+    after = os.stat("/dev/null")
+    assert stat.S_ISCHR(after.st_mode) and after.st_rdev == before.st_rdev and after.st_ino == before.st_ino
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    ("folder", "output must be a file; it is an existing folder"),
+    ("dash", "'-' (standard output) is not an output of this option"),
+])
+def test_an_output_that_cannot_be_a_file_is_refused(make, message, tmp_path, w, guarded):
+    target = tmp_path / "d" if make == "folder" else "-"
+    if make == "folder":
+        target.mkdir()
+    argv = ["localize", "--annotations", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out",
+            target, "--quiet"]
+    guarded(argv, inputs=[w]).expect_error(2, "--out", message)
+
+
+def test_validate_still_writes_to_standard_output(ds, capsys):
+    from workbench.app.cli import main
+
+    assert main(["validate", str(ds), "--json", "-"]) == 0
+    assert json.loads(capsys.readouterr().out)["summary"]
+
+
+def test_check_output_file_unit(tmp_path):
+    from workbench.core.io_utils import beside, check_output_file, output_kind
+
+    f = tmp_path / "a.yaml"
+    check_output_file(f, overwrite=False, field="--out")  # new
+    f.write_text("x")
+    with pytest.raises(InputError, match=r"a\.yaml: --out: output file exists; pass --overwrite"):
+        check_output_file(f, overwrite=False, field="--out")
+    check_output_file(f, overwrite=True, field="--out")
+    check_output_file("-", overwrite=False, stdout=True)
+    assert output_kind(f) == "file" and output_kind(tmp_path) == "folder"
+    assert output_kind(tmp_path / "n") == "new"
+    assert beside(f, ".png") == tmp_path / "a.png" and beside("-", ".png") is None
+    assert beside("/dev/null", ".png") is None  # never /dev/null.png
