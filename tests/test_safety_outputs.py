@@ -732,3 +732,18 @@ def test_check_output_file_unit(tmp_path):
     assert output_kind(tmp_path / "n") == "new"
     assert beside(f, ".png") == tmp_path / "a.png" and beside("-", ".png") is None
     assert beside("/dev/null", ".png") is None  # never /dev/null.png
+
+
+def test_a_link_into_a_part_of_an_output_is_that_part(tmp_path, w, ds, guarded):
+    (tmp_path / "alias").symlink_to(w / "voc", target_is_directory=True)
+    r = guarded(["convert", ds, "--to", "voc", tmp_path / "alias", "--overwrite", "-q"], inputs=[w, ds])
+    r.expect_error(2, "alias", "part of the lwb synth output")
+
+
+@pytest.mark.parametrize("which", ["--out", "the plot beside --out"])
+def test_calibrate_refuses_to_replace_a_users_file(which, tmp_path, w, guarded):
+    mine = tmp_path / ("cam.yaml" if which == "--out" else "cam.png")
+    mine.write_text("mine")
+    r = guarded(["calibrate", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out",
+                 tmp_path / "cam.yaml"], inputs=[w, mine])
+    r.expect_error(2, str(mine), "output file exists; pass --overwrite")

@@ -374,7 +374,8 @@ def check_not_another_output(out: str | Path, command: str) -> None:
     workbench (``W/voc`` of a ``lwb synth`` dataset ``W``): replacing either would delete what that
     command wrote. ``command`` is the one about to write (``"evaluate-poses"``); the same command
     may replace its own output (see :func:`check_output_folder`)."""
-    out = Path(os.path.abspath(out))
+    shown = Path(out)
+    out = Path(os.path.realpath(out))  # a link into W/voc is W/voc
     mine = _as_tool(command)
     for folder in out.parents:
         data = _manifest(folder)
@@ -384,12 +385,12 @@ def check_not_another_output(out: str | Path, command: str) -> None:
         if any(str(f) == rel or str(f).startswith(rel + "/") for f in data["files"]):
             owner = _tool(data) or "an unknown lwb command"
             raise InputError(f"output folder is part of the {owner} output {folder}; replacing it would "
-                             "break that output: choose another folder", file=out, show_value=False)
+                             "break that output: choose another folder", file=shown, show_value=False)
     data = _manifest(out) if out.is_dir() else None
     if data is not None and _tool(data) != mine:
         owner = _tool(data) or "an unknown lwb command"
         raise InputError(f"output folder was written by {owner}, not {mine or 'this command'}; choose "
-                         "another folder", file=out, show_value=False)
+                         "another folder", file=shown, show_value=False)
 
 
 def _files_under(root: Path) -> list[str]:
