@@ -747,3 +747,11 @@ def test_calibrate_refuses_to_replace_a_users_file(which, tmp_path, w, guarded):
     r = guarded(["calibrate", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out",
                  tmp_path / "cam.yaml"], inputs=[w, mine])
     r.expect_error(2, str(mine), "output file exists; pass --overwrite")
+
+
+def test_a_folder_output_that_is_a_fifo_is_refused(tmp_path, ds, guarded):
+    fifo = tmp_path / "out"
+    os.mkfifo(fifo)
+    r = guarded(["stats", ds, "--out", fifo, "-q"], inputs=[ds])
+    r.expect_error(2, str(fifo), "output must be a folder; it is a device, a FIFO or a socket")
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)

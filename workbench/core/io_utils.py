@@ -143,7 +143,7 @@ def _open_through(path: Path, mode: str, encoding: str | None) -> Iterator[IO[An
                              show_value=False) from None
         os.set_blocking(fd, True)
     binary = "b" in mode
-    with os.fdopen(fd, mode.replace("x", "w"), encoding=None if binary else encoding) as fh:
+    with os.fdopen(fd, mode, encoding=None if binary else encoding) as fh:
         yield fh
 
 
@@ -154,8 +154,8 @@ def check_output_file(path: str | Path | None, *, overwrite: bool, field: str | 
     An existing regular file (a link to one included) is replaced only with ``overwrite``; a folder,
     a socket or a block device is refused; a character device (``/dev/null``), a FIFO or
     ``/dev/stdout`` is written through (:func:`atomic_open`). ``-`` means standard output where the
-    command prints there (``stdout=True``) and is refused elsewhere. A missing folder is refused
-    (:func:`require_parent_folder`). ``field`` is the option as the user wrote it.
+    command prints there (``stdout=True``) and is refused elsewhere. A missing folder is left to the
+    writer (each command keeps its own rule). ``field`` is the option as the user wrote it.
     """
     if path is None:
         return
@@ -360,11 +360,13 @@ def _manifest_files(out: Path) -> set[str] | None:
 def _tool(data: dict[str, Any]) -> str:
     """The command a manifest names, as ``lwb synth`` (its options left out), "" when it names none."""
     words = str(data.get("tool", "")).split()
-    return " ".join(words[:2]) if words[:1] == ["lwb"] and len(words) > 1 and not words[1].startswith("-") \
-        else ""
+    if len(words) < 2 or words[0] != "lwb" or words[1].startswith("-"):
+        return ""
+    return f"lwb {words[1]}"
 
 
 def _as_tool(command: str) -> str:
+    """``"convert --to voc"`` as a manifest's tool is compared: ``lwb convert``."""
     words = command.split()
     return f"lwb {words[0]}" if words else ""
 
@@ -416,7 +418,8 @@ def check_output_folder(out: str | Path, *, overwrite: bool, command: str,
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise InputError("output must be a folder; it is an existing file", file=out, show_value=False)
+        what = "an existing file" if out.is_file() else "a device, a FIFO or a socket"
+        raise InputError(f"output must be a folder; it is {what}", file=out, show_value=False)
     check_not_another_output(out, command)
     if not out.is_dir():
         return
