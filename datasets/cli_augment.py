@@ -51,7 +51,7 @@ def _register_augment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--keep-original", action="store_true", help="also write the unaugmented images")
     add_write_check_args(p)
     p.add_argument("--overwrite", action="store_true",
-                   help="OUT may hold an earlier output of the workbench: replace it (only files listed in "
+                   help="OUT may hold an earlier output of lwb augment: replace it (only files listed in "
                         "its manifest; a folder holding others is refused)")
     p.add_argument("--no-follow-symlinks", action="store_true",
                    help="refuse images that are symbolic links leading outside DATASET (by default a link "

@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="OUT may hold an earlier output of the workbench: replace it (only the files listed in its "
+        help="OUT may hold an earlier output of lwb convert: replace it (only the files listed in its "
         ".lwb-manifest.json; a folder holding anything else is refused, naming a few); without it a "
         "non-empty OUT is refused",
     )

@@ -140,7 +140,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="hardlink",
         help="how the format folders get the images from images/ (default: hardlink)",
     )
-    p.add_argument("--overwrite", action="store_true", help="write into a folder that is not empty")
+    p.add_argument("--overwrite", action="store_true",
+                   help="OUT may hold an earlier output of lwb synth: replace it (only files listed in its "
+                        "manifest; a folder holding others, or written by another command, is refused)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_board_arguments(p)  # --mode calibration-board
     p.set_defaults(func=_run)

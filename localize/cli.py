@@ -384,7 +384,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     from .io import format_table
 
     plot = args.plot or beside(args.out, ".png")  # checked before the fits, as --out and --plot are
-    check_output_file(plot, overwrite=args.overwrite, field="--plot")
+    check_output_file(plot, overwrite=args.overwrite,
+                      field="--plot" if args.plot else "--plot (the default, beside --out)")
     site, camera = load_site(args.site), load_camera(args.camera)
     ds = load_dataset(args.captures)
     csv_file = args.distances or _rendered_distances(args.captures)
