@@ -755,3 +755,13 @@ def test_a_folder_output_that_is_a_fifo_is_refused(tmp_path, ds, guarded):
     r = guarded(["stats", ds, "--out", fifo, "-q"], inputs=[ds])
     r.expect_error(2, str(fifo), "output must be a folder; it is a device, a FIFO or a socket")
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+
+
+def test_a_closed_descriptor_is_one_line(tmp_path):
+    from workbench.core.io_utils import atomic_write_text
+
+    r, w = os.pipe()
+    os.close(r)
+    os.close(w)  # w is now a descriptor of nobody's
+    with pytest.raises(InputError, match=rf"/dev/fd/{w}: output cannot be opened for writing"):
+        atomic_write_text(f"/dev/fd/{w}", "x")

@@ -95,15 +95,15 @@ def output_kind(path: str | Path) -> str:
     regular file, through links), ``"stream"`` (a character device, a FIFO or a descriptor's link:
     written through), ``"folder"`` or ``"other"`` (a socket, a block device: refused)."""
     path = Path(path)
+    if _descriptor_link(path)[0]:  # open or closed: never a temporary file in /proc/self/fd
+        return "stream"
     try:
         st = os.stat(path)
-    except FileNotFoundError:
-        return "new"
-    except OSError:  # a name too long, a loop of links: the write will say so
+    except OSError:  # nothing there; or a name too long, a loop of links: the write will say so
         return "new"
     if stat.S_ISDIR(st.st_mode):
         return "folder"
-    if stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode) or _descriptor_link(path)[0]:
+    if stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode):
         return "stream"
     return "file" if stat.S_ISREG(st.st_mode) else "other"
 
@@ -131,7 +131,11 @@ def _open_through(path: Path, mode: str, encoding: str | None) -> Iterator[IO[An
             with contextlib.suppress(Exception):
                 if stream.fileno() == own:
                     stream.flush()
-        fd = os.dup(own)
+        try:
+            fd = os.dup(own)
+        except OSError as exc:  # the descriptor is closed
+            raise InputError(f"output cannot be opened for writing ({exc.strerror})", file=path,
+                             show_value=False) from None
     else:
         try:
             fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK | (os.O_APPEND if is_link else 0))
