@@ -765,3 +765,23 @@ def test_a_closed_descriptor_is_one_line(tmp_path):
     os.close(w)  # w is now a descriptor of nobody's
     with pytest.raises(InputError, match=rf"/dev/fd/{w}: output cannot be opened for writing"):
         atomic_write_text(f"/dev/fd/{w}", "x")
+
+
+FOLDER_COMMANDS = {  # commands whose OUT is a folder: (argv builder, the message)
+    "train": lambda ds, f: ["train", ds, "--out", f],
+    "stats": lambda ds, f: ["stats", ds, "--out", f, "-q"],
+    "split": lambda ds, f: ["split", ds, f, "-q"],
+    "convert": lambda ds, f: ["convert", ds, "--to", "yolo", f, "--overwrite", "-q"],
+    "synth": lambda ds, f: ["synth", "ward", "robot-cam", f, "--images", "1", "--overwrite", "--no-progress"],
+    "evaluate-poses": lambda ds, f: ["evaluate-poses", ds / "est.csv", ds / "est.csv", "--out", f],
+}
+
+
+@pytest.mark.parametrize("command", sorted(FOLDER_COMMANDS))
+def test_a_folder_output_that_is_a_users_file_is_refused(command, tmp_path, ds, guarded):
+    (ds / "est.csv").write_text("image,x,y\na,1,2\n")
+    mine = tmp_path / "mine.txt"
+    mine.write_text("mine")
+    r = guarded(FOLDER_COMMANDS[command](ds, mine), inputs=[ds, mine])
+    r.expect_error(2, "mine.txt", "output must be a folder")
+    assert mine.read_text() == "mine"

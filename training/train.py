@@ -205,6 +205,9 @@ def _prepare_out(s: TrainSettings, resuming: bool) -> Path:
             value=str(out),
             show_value=False,
         )
+    if out.exists() and not out.is_dir():
+        raise InputError("output must be a folder (the run's); it is an existing file", file=out, field="out",
+                         show_value=False)
     check_not_another_output(out, "train")  # a run folder is written in place: never into another's output
     out.mkdir(parents=True, exist_ok=True)
     return out
