@@ -58,7 +58,7 @@ def single_frame(work: Path, model: Path, images: Path, truth: Path) -> str:
     """The single-frame associator's figures on the same frames, as evaluate-poses prints them."""
     poses = work / "single.csv"
     seconds = lwb("localize", "--associate", "--model", str(model), str(images), "--site", "clinic",
-                  "--camera", "robot-cam", "--out", str(poses))
+                  "--camera", "robot-cam", "--out", str(poses), "--overwrite")
     done = subprocess.run([LWB, "evaluate-poses", str(poses), str(truth), "--out", str(work / "single_eval")],
                           capture_output=True, text=True, check=True)
     return f"single-frame associate ({seconds:.0f} s):\n{done.stdout.strip()}"
