@@ -51,7 +51,7 @@ def _register_augment(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--keep-original", action="store_true", help="also write the unaugmented images")
     add_write_check_args(p)
     p.add_argument("--overwrite", action="store_true",
-                   help="OUT may hold an earlier output of the workbench: replace it (only files listed in "
+                   help="OUT may hold an earlier output of lwb augment: replace it (only files listed in "
                         "its manifest; a folder holding others is refused)")
     p.add_argument("--no-follow-symlinks", action="store_true",
                    help="refuse images that are symbolic links leading outside DATASET (by default a link "
@@ -77,7 +77,8 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
                    help=f"show the images augmented: a preset ({', '.join(PRESETS)}) or a pipeline file")
     p.add_argument("--no-flip", nargs="+", default=[], metavar="CLASS",
                    help="as for lwb augment (put DATASET and OUT before the flag)")
-    p.set_defaults(func=_run_preview)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing file at OUT")
+    p.set_defaults(func=_run_preview, file_outputs=("out",))
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
@@ -110,7 +111,7 @@ def _run_augment(args: argparse.Namespace) -> int:
     from .io import check_out_folder
 
     if_exists = "replace" if args.overwrite else "fail"
-    check_out_folder(args.out, if_exists)  # before the augmentation, not after it
+    check_out_folder(args.out, if_exists, "augment")  # before the augmentation, not after it
     from .cli_args import parse_classes
     from .write_checks import FindingsError, check_for_writing, refuse
 

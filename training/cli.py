@@ -123,7 +123,8 @@ def _register_val(sub: argparse._SubParsersAction) -> None:
     v.add_argument("model", help="checkpoint (.pt) or ONNX model")
     v.add_argument("data", help="dataset to evaluate on")
     v.add_argument("--split", help="split to evaluate (default: 'val' if the data has it, else every image)")
-    v.add_argument("--out", help="report folder (default: beside the model, <model dir>/val)")
+    v.add_argument("--out", help="report folder (default: beside the model, <model dir>/val); a rerun "
+                                 "replaces its own earlier report, nothing else")
     _add_decode_flags(v)
     v.add_argument("--batch", type=int, default=16)
     v.add_argument("--no-plots", dest="plots", action="store_false")
@@ -138,7 +139,8 @@ def _register_predict(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument("model", help="checkpoint (.pt) or ONNX model")
     q.add_argument("images", help="an image, a folder (searched recursively) or a glob pattern")
-    q.add_argument("--out", required=True, help="output folder")
+    q.add_argument("--out", required=True,
+                   help="output folder (a rerun replaces its own earlier output, nothing else)")
     _add_decode_flags(q)
     q.add_argument("--batch", type=int, default=8)
     q.add_argument("--no-draw", dest="draw", action="store_false", help="skip the images with boxes drawn")
@@ -247,10 +249,12 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 def _val(args: argparse.Namespace) -> int:
     from workbench.core.detection.metrics import evaluate_detections
     from workbench.core.detection.predictions import predict_dataset
-    from workbench.core.io_utils import output_folder, published_path
+    from workbench.core.io_utils import check_output_folder, output_folder, published_path
 
     from .evaluate import format_table, write_report
 
+    out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
+    check_output_folder(out, overwrite=True, command="val")  # before the detection, not after it
     detector = load_detector(args.model, args)
     ds = dataset_for_model(args.data, tuple(detector.classes), args.split)
     conf = detector.conf
@@ -258,7 +262,6 @@ def _val(args: argparse.Namespace) -> int:
     detections = predict_dataset(detector, ds, batch=args.batch, progress=True)
     metrics = evaluate_detections(ds, detections, conf=conf)
     metrics["model"], metrics["data"] = str(args.model), str(args.data)
-    out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
     with output_folder(out, overwrite=True, command="val") as build:  # a rerun replaces its own report
         paths = write_report(metrics, build, plots=args.plots)
     print(format_table(metrics))
@@ -268,8 +271,9 @@ def _val(args: argparse.Namespace) -> int:
 
 def _predict(args: argparse.Namespace) -> int:
     from workbench.core.detection.predictions import write_predictions
-    from workbench.core.io_utils import output_folder
+    from workbench.core.io_utils import check_output_folder, output_folder
 
+    check_output_folder(args.out, overwrite=True, command="predict")  # before loading the model
     detector = load_detector(args.model, args)
     with output_folder(args.out, overwrite=True, command="predict") as build:  # a rerun replaces its own
         result = write_predictions(detector, args.images, build, batch=args.batch, draw=args.draw)
