@@ -101,7 +101,7 @@ def test_a_bad_odometry_csv_names_file_line_and_field(tmp_path, detections, guar
          ("line 1.detections[0].class_name", "characters")),
         ('{"detections": [{"class_name": "bed", "box": [1e400, 2, 3, 4]}]}', ("line 1.detections[0].box",)),
         ('{"detections": "' + "y" * 2_000_000 + '"}', ("line 1", "longer than")),
-        ('{"frame": 99999999999999999999999}\n{"frame": 0}', ("frames must increase",)),
+        ('{"frame": 99999999999999999999999}\n{"frame": 0}', ("line 1.frame", "below 1,000,000,000", "99999999999999999999999")),
     ],
 )
 def test_a_hostile_detections_file_is_one_line(tmp_path, guarded, line, needles):
@@ -180,6 +180,7 @@ def test_an_image_of_another_size_in_the_folder_names_it(tmp_path, detections, g
     folder.mkdir()
     cv2.imwrite(str(folder / "0.png"), np.zeros((480, 640, 3), np.uint8))
     cv2.imwrite(str(folder / "1.png"), np.zeros((100, 100, 3), np.uint8))
+    cv2.imwrite(str(folder / "2.png"), np.zeros((480, 640, 3), np.uint8))
     out = tmp_path / "out"
     guarded(track(folder, "--detections", detections, "--out", out), inputs=[folder, detections],
             outputs=[out]).expect_error(2, "1.png", "100 x 100")

@@ -132,8 +132,8 @@ def test_source_frames_without_a_detections_line_carry_no_measurement(tmp_path):
     folder.mkdir()
     import cv2
 
-    for i in range(3):
-        cv2.imwrite(str(folder / f"f-{i:06d}.png"), np.zeros((480, 640, 3), np.uint8))
+    for i in range(3):  # the names the lines give: a line pairs with the image it names
+        cv2.imwrite(str(folder / f"f-{i:06d}.jpg"), np.zeros((480, 640, 3), np.uint8))
     path = write_lines(tmp_path / "d.jsonl", [detection_line(1, walk(2)[1])])
     lines = read_detection_lines(path, SITE, CAMERA)
     source = FrameSource(str(folder), CAMERA, fps=5.0)
@@ -184,7 +184,8 @@ def test_odometry_errors_name_the_file_line_and_field(tmp_path, text, match):
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("time\n0\n0.1\n0.05\n", r"t\.csv: line 4: time: times must not decrease\. Got 0\.05"),
+        ("time\n0\n0.1\n0.05\n", r"t\.csv: line 4: time: times must increase \(this row goes back from the "
+         r"row before's 0\.1\)\. Got '0\.05'"),
         ("frame\n0\n", r"t\.csv: columns: needs a 'time' column"),
         ("time\n0\ninf\n", r"line 3: time: must be a finite number"),
     ],

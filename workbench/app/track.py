@@ -25,9 +25,14 @@ import numpy as np
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
 from workbench.core.site import Site
-from workbench.localize.trajectory import CSV_COLUMNS as TRAJECTORY_COLUMNS
+from workbench.localize.trajectory import CSV_COLUMNS
 
-from .track_io import DetectionLine, FrameSource, Odometry
+from .track_io import DetectionLine, FrameSource, Odometry, pair_with_folder, where_of
+
+# the trajectory CSV's columns, and per frame what the filter left out: boxes past its per-frame cap or
+# no detection at all (dropped_boxes), an odometry step beyond max_speed (skipped_motion, 0 or 1)
+TRAJECTORY_COLUMNS = (*CSV_COLUMNS, "dropped_boxes", "skipped_motion")
+LONG_GAP = 10.0  # seconds between frames that the summary names: the filter predicts across them at once
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,8 @@ class TrackRecord:
 
     frame: TrackFrame
     state: Any  # localize.particle_filter.TrackState
+    dropped_boxes: int = 0
+    skipped_motion: bool = False
 
 
 @dataclass
@@ -56,6 +63,10 @@ class TrackResult:
     records: list[TrackRecord] = field(default_factory=list)
     seconds: float = 0.0
     interrupted: bool = False
+    odometry_steps: int = 0  # steps that had odometry to give (frames after the first)
+    odometry_missing: int = 0  # ... of which the odometry's record did not reach one end
+    counts: dict[str, int] = field(default_factory=dict)  # the filter's own tallies (see run_track)
+    notes: list[str] = field(default_factory=list)  # what the frames' reader left out
 
     @property
     def fps(self) -> float:
@@ -91,21 +102,39 @@ def frames_from_model(source: FrameSource, detector: Any) -> Iterator[TrackFrame
 
 
 def frames_from_lines(
-    lines: list[DetectionLine], times: np.ndarray, source: FrameSource | None = None
+    lines: list[DetectionLine], times: np.ndarray | None, source: FrameSource | None = None, *,
+    file: str = "--detections", notes: list[str] | None = None,
 ) -> Iterator[TrackFrame]:
-    """Frames of a detections file; with ``source``, its images matched by frame index.
+    """Frames of a detections file; with ``source``, its images matched to the lines.
 
-    A source frame without a detections line gets ``None`` (no measurement: the motion model
-    carries it), unlike a line with no boxes (the detector saw nothing).
+    A folder's images are matched by the image a line names, else by its frame (see
+    :func:`~workbench.app.track_io.pair_with_folder`: a line that matches no image is an error, found
+    before the first frame); a video's or camera's by frame, and lines past the video's last frame
+    are counted in ``notes``. A source frame without a detections line gets ``None`` (no measurement:
+    the motion model carries it), unlike a line with no boxes (the detector saw nothing).
     """
     if source is None:
-        for ln, t in zip(lines, times):
-            yield TrackFrame(ln.frame, float(t), ln.name, None, ln.detections)
-        return
-    by_frame = {ln.frame: ln for ln in lines}
+        return (TrackFrame(ln.frame, float(t), ln.name, None, ln.detections)
+                for ln, t in zip(lines, times if times is not None else []))
+    if source.kind == "folder":  # paired here, before the first frame: a mismatch stops nothing half-way
+        by_index = pair_with_folder(lines, source.files, source.root, file)
+    else:
+        by_index = {ln.frame: ln for ln in lines}
+    return _paired(source, by_index, notes)
+
+
+def _paired(source: FrameSource, by_index: dict[int, DetectionLine], notes: list[str] | None
+            ) -> Iterator[TrackFrame]:
+    last = -1
     for f in source:
-        ln = by_frame.get(f.index)
+        ln = by_index.get(f.index)
+        last = f.index
         yield TrackFrame(f.index, f.time, ln.name if ln else f.name, f.image, ln.detections if ln else None)
+    past = [ln for i, ln in by_index.items() if i > last]
+    stopped = source.max_frames is not None and last + 1 >= source.max_frames  # --max-frames: on purpose
+    if past and not stopped and notes is not None:
+        notes.append(f"{len(past)} detections lines past the source's last frame ({last}) were not used "
+                     f"(the first: {where_of(past[0])}, frame {past[0].frame})")
 
 
 # --- the loop ----------------------------------------------------------------------------------
@@ -123,6 +152,8 @@ def run_track(
     """Step ``localizer`` through ``frames``; ``on_frame(frame, state)`` after each (the video).
 
     Ctrl-C stops a live camera cleanly: what was tracked so far is kept (``interrupted``).
+    Each record carries what the filter left out of its frame, read from the filter's running
+    tallies (:data:`FILTER_COUNTS`; a filter without one counts nothing there).
     """
     from tqdm import tqdm
 
@@ -135,8 +166,13 @@ def run_track(
             motion = None
             if odometry is not None and prev is not None:
                 motion = odometry.between(prev.index, prev.time, f.index, f.time)
+                result.odometry_steps += 1
+                result.odometry_missing += motion is None
+            before = _tallies(localizer)
             state = localizer.step(f.time, f.detections, motion)
-            result.records.append(TrackRecord(f, state))
+            after = _tallies(localizer)
+            result.records.append(TrackRecord(f, state, after["dropped_boxes_"] - before["dropped_boxes_"],
+                                              after["skipped_motion_"] > before["skipped_motion_"]))
             if on_frame is not None:
                 on_frame(f, state)
             bar.update(1)
@@ -148,7 +184,20 @@ def run_track(
     finally:
         bar.close()
     result.seconds = time.perf_counter() - t0
+    result.counts = _tallies(localizer)
     return result
+
+
+# the filter's running tallies (ints), read with getattr: a filter without one counts 0 there
+FILTER_COUNTS = {
+    "dropped_boxes_": "boxes left out (beyond max_boxes, or no detection: not finite, empty, off the image)",
+    "skipped_motion_": "odometry steps skipped as glitches (beyond max_speed)",
+    "restarts_": "restarts after a time gap without odometry",
+}
+
+
+def _tallies(localizer: Any) -> dict[str, int]:
+    return {name: int(getattr(localizer, name, 0) or 0) for name in FILTER_COUNTS}
 
 
 # --- outputs -----------------------------------------------------------------------------------
@@ -179,6 +228,8 @@ def trajectory_rows(records: Iterable[TrackRecord], site: Site) -> list[dict[str
             "frame": r.frame.index,
             "image": r.frame.name,
             "n_particles": int(s.n_particles),
+            "dropped_boxes": int(r.dropped_boxes),
+            "skipped_motion": int(r.skipped_motion),
         })
     return rows
 
@@ -208,4 +259,19 @@ def summary(result: TrackResult, out: Path, notes: list[str]) -> list[str]:
     if first is not None:
         lines.append(f"  first fix {first - result.records[0].state.t:.2f} s after the first frame")
     lines.append(f"  wrote {out / 'trajectory.csv'} and {out / 'trajectory.tum'}")
-    return lines + [f"  {n}" for n in notes]
+    return lines + [f"  {n}" for n in [*input_notes(result), *notes]]
+
+
+def input_notes(result: TrackResult) -> list[str]:
+    """What the run left out or stepped over, each counted: the filter's tallies, the steps the
+    odometry did not reach, the long time gaps, and what the frames' reader noted."""
+    notes = [f"{v} {FILTER_COUNTS[k]}" for k, v in result.counts.items() if v]
+    if result.odometry_missing:
+        notes.append(f"{result.odometry_missing} of {result.odometry_steps} steps outside the odometry's "
+                     "record (they ran without odometry)")
+    times = np.array([r.frame.time for r in result.records])
+    gaps = np.diff(times) if len(times) > 1 else np.zeros(0)
+    if (gaps > LONG_GAP).any():
+        notes.append(f"{int((gaps > LONG_GAP).sum())} gaps of more than {LONG_GAP:g} s between frames (the "
+                     f"longest {gaps.max():,.0f} s), each predicted across in one step")
+    return notes + result.notes

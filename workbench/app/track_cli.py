@@ -60,27 +60,68 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_track)
 
 
+FPS_RANGE = (0.1, 1000.0)  # frames per second; a slower or irregular source gives --timestamps
+MAX_SEED = 2**63 - 1
+
+
 def _check_args(args: argparse.Namespace) -> None:
     from workbench.core.errors import InputError
-    from workbench.core.io_utils import check_path_component
+
+    from .track_io import MAX_FRAME
 
     if args.model is not None and args.source is None:
         raise InputError("--model needs SOURCE (a video, an image folder or a camera index)", field="SOURCE",
                          show_value=False)
-    if args.fps is not None and not (0 < args.fps < 10_000):
-        raise InputError("must be a positive frame rate", field="--fps", value=args.fps)
-    if args.max_frames is not None and args.max_frames < 1:
-        raise InputError("must be a positive integer", field="--max-frames", value=args.max_frames)
+    lo, hi = FPS_RANGE
+    if args.fps is not None and not (lo <= args.fps <= hi):  # NaN fails this too
+        raise InputError(f"must be a frame rate in [{lo:g}, {hi:g}] frames per second (with --timestamps "
+                         "for a slower or irregular source)", field="--fps", value=args.fps)
+    if args.max_frames is not None and not 1 <= args.max_frames < MAX_FRAME:
+        raise InputError(f"must be an integer in [1, {MAX_FRAME:,})", field="--max-frames",
+                         value=args.max_frames)
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
+        raise InputError("must be an integer in [0, 2**63 - 1]", field="--seed", value=args.seed)
     if args.video is not None:
-        check_path_component(args.video, field="--video")
-        if args.source is None:
-            raise InputError("needs SOURCE: the video shows its frames", field="--video", show_value=False)
+        _check_video_name(args)
 
 
-def _frames(args: argparse.Namespace, site: Any, camera: Any) -> tuple[Any, int | None, float]:
-    """The frames to track, their count if known, and their frame rate (for the video)."""
+def _check_video_name(args: argparse.Namespace) -> None:
+    """``--video``: one file in OUT that OpenCV can write, and none of the command's other outputs."""
+    import os
+
+    from workbench.core.errors import InputError
+    from workbench.core.io_utils import MANIFEST_NAME, check_path_component
+
+    from .track_video import VIDEO_SUFFIXES
+
+    check_path_component(args.video, field="--video")
+    if args.source is None:
+        raise InputError("needs SOURCE: the video shows its frames", field="--video", show_value=False)
+    if args.video.lower() in ("trajectory.csv", "trajectory.tum", MANIFEST_NAME.lower()):
+        raise InputError("names a file lwb track writes itself into OUT", field="--video", value=args.video)
+    if Path(args.video).suffix.lower() not in VIDEO_SUFFIXES:
+        raise InputError(f"must end in one of {', '.join(VIDEO_SUFFIXES)} (an MP4 video OpenCV writes)",
+                         field="--video", value=args.video)
+    target = os.path.realpath(args.out / args.video)
+    for name in ("source", "detections", "odometry", "timestamps", "model", "site", "camera"):
+        given = getattr(args, name, None)
+        if given is not None and os.path.realpath(str(given)) == target:
+            raise InputError(f"is the input {name.upper() if name == 'source' else '--' + name} (inputs are "
+                             "never modified)", field="--video", value=args.video)
+
+
+def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, notes: list[str]
+            ) -> tuple[Any, int | None, float]:
+    """The frames to track, their count if known, and their frame rate (for the video); what the
+    reader leaves out is added to ``notes``."""
     from .track import frames_from_lines, frames_from_model
-    from .track_io import FrameSource, detection_times, read_detection_lines, read_timestamps
+    from .track_io import (
+        FrameSource,
+        check_odometry_meets,
+        detection_times,
+        read_detection_lines,
+        read_timestamps,
+    )
 
     times = read_timestamps(args.timestamps) if args.timestamps else None
     label = str(args.timestamps)
@@ -92,12 +133,19 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any) -> tuple[Any, int 
         detector = _detector(args.model, site)
         return frames_from_model(source, detector), source.known_length(), source.fps
     lines = read_detection_lines(args.detections, site, camera)
+    fps = args.fps or (source.fps if source is not None else 30.0)
+    if source is not None:
+        if odometry is not None and source.kind == "folder":
+            indices = range(len(source))
+            check_odometry_meets(odometry, indices, [source.time(i) for i in indices])
+        return (frames_from_lines(lines, None, source, file=str(args.detections), notes=notes),
+                source.known_length(), fps)
     if args.max_frames:
         lines = lines[: args.max_frames]
-    fps = args.fps or (source.fps if source is not None else 30.0)
-    stamps = detection_times(lines, fps, times, label)
-    total = source.known_length() if source is not None else len(lines)
-    return frames_from_lines(lines, stamps, source), total, fps
+    stamps = detection_times(lines, fps, times, label, str(args.detections))
+    if odometry is not None:
+        check_odometry_meets(odometry, [ln.frame for ln in lines], stamps)
+    return frames_from_lines(lines, stamps), len(lines), fps
 
 
 def _detector(model: Path, site: Any) -> Any:
@@ -121,8 +169,31 @@ def _start_at(localizer: Any, text: str, site: Any) -> None:
     from workbench.localize.associate_cli import parse_prior
 
     x, y, heading, sigma, sigma_h = parse_prior(text, site.scale)
+    _check_prior(text, site, x, y, sigma, sigma_h)
     # an unknown heading: a spread of pi, about uniform once wrapped
     localizer.reset(Pose(x, y, heading or 0.0), (sigma, sigma_h if heading is not None else math.pi))
+
+
+def _check_prior(text: str, site: Any, x: float, y: float, sigma: float, sigma_h: float | None) -> None:
+    """The prior lies on the floor and is narrower than the site: a prior 1e5 m away or a sigma of 1e15
+    spread the particles over a plane the site is a speck of."""
+    import math
+
+    import numpy as np
+
+    from workbench.core.errors import InputError
+
+    x0, y0, x1, y1 = site.bounds
+    extent = math.hypot(x1 - x0, y1 - y0)
+    unit, u = site.units or "m", site.scale
+    if not site.on_floor(np.array([[x, y]]))[0]:
+        raise InputError(f"its position must lie on the site's floor (x {x0 / u:g}..{x1 / u:g}, "
+                         f"y {y0 / u:g}..{y1 / u:g} {unit})", field="--prior", value=text)
+    if sigma > extent:
+        raise InputError(f"its sigma must be at most the site's diagonal, {extent / site.scale:.4g} {unit} "
+                         "(without --prior the whole floor is searched)", field="--prior", value=text)
+    if sigma_h is not None and sigma_h > math.pi:
+        raise InputError("its heading sigma must be at most 180 degrees", field="--prior", value=text)
 
 
 def _track(args: argparse.Namespace) -> int:
@@ -144,7 +215,8 @@ def _track(args: argparse.Namespace) -> int:
     if args.prior is not None:
         _start_at(localizer, args.prior, site)
     odometry = read_odometry(args.odometry, site) if args.odometry else None
-    frames, total, fps = _frames(args, site, camera)
+    notes: list[str] = []
+    frames, total, fps = _frames(args, site, camera, odometry, notes)
     progress = not args.quiet and sys.stderr.isatty()
     with output_folder(args.out, overwrite=args.overwrite, command="track") as build:
         video = AnnotatedVideo(build / args.video, site, fps, localizer) if args.video else None
@@ -154,7 +226,8 @@ def _track(args: argparse.Namespace) -> int:
         finally:
             if video is not None:
                 video.close()
-        notes = track.write_trajectory(build, result, site, camera)
+        result.notes += notes
+        written = track.write_trajectory(build, result, site, camera)
     if not args.quiet:
-        print("\n".join(track.summary(result, args.out, notes)))
+        print("\n".join(track.summary(result, args.out, written)))
     return 0

@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,13 @@ from workbench.core.errors import InputError
 from workbench.core.site import Site
 
 MAX_LINE_CHARS = 1_000_000  # a detections line longer than this is not a frame's boxes
+MAX_FRAME = 10**9  # frame indices stop below this: 3 years of frames at 10 per second
+MAX_SECONDS = 1e10  # times lie within this many seconds of zero (a Unix time in seconds does)
+MAX_ODOMETRY_M = 1e6  # odometry lengths (positions in its frame, steps) within 1,000 km
+MAX_ODOMETRY_DEG = 1e6  # odometry angles within about 2,800 turns (a heading summed over a long run)
+MAX_CAMERA_INDEX = 9999  # OpenCV's camera indices (an API's offset plus the device number) stay below
+SCORE_RANGE = (0.0, 1.0)
+BOX_SLACK_PX = 1.0  # a box may overshoot the image by this much (a detector's rounding at the edge)
 
 
 @dataclass(frozen=True)
@@ -89,19 +97,23 @@ class FrameSource:
                  max_frames: int | None = None) -> None:
         self.spec, self.camera, self.times, self.max_frames = spec, camera, times, max_frames
         self.times_file = times_file
+        self.root = Path(spec)
         self.kind, self.files, self.count = self._kind(spec)
         self.fps = fps if fps is not None else (self._video_fps() if self.kind == "video" else 30.0)
 
     def _kind(self, spec: str) -> tuple[str, list[Path], int | None]:
         from workbench.core.images import check_regular_file
 
-        if spec.strip().isdigit():
+        if re.fullmatch(r"[0-9]+", spec.strip()):
+            if len(spec.strip()) > 4 or int(spec) > MAX_CAMERA_INDEX:
+                raise InputError(f"a camera index must lie in 0..{MAX_CAMERA_INDEX}", field="SOURCE",
+                                 value=spec.strip())
             return "camera", [], None
         path = Path(spec)
         if path.is_dir():
             from workbench.core.detection.predictions import list_images
 
-            _, files = list_images(path)  # InputError naming the folder when it holds no image
+            self.root, files = list_images(path)  # InputError naming the folder when it holds no image
             return "folder", files, len(files)
         if not path.exists():
             raise InputError("not found (give a video file, an image folder or a camera index)", file=path,
@@ -185,7 +197,25 @@ def _number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _box(d: Any, where: str, file: str, site: Site) -> DetectedBox:
+def check_box(box: Sequence[float], score: float, where: str, file: str, camera: Camera) -> None:
+    """A detection's box is ``[x1, y1, x2, y2]`` of positive size inside the camera's image (within
+    :data:`BOX_SLACK_PX`) and its score a confidence in [0, 1]: anything else is no detector's output,
+    and one box at 1e300 turned every later pose of the track into NaN."""
+    x1, y1, x2, y2 = (float(v) for v in box)
+    if not (x1 < x2 and y1 < y2):
+        raise InputError("must have x1 < x2 and y1 < y2 (a box of positive size)", file=file,
+                         field=f"{where}.box", value=[float(v) for v in box])
+    w, h, e = camera.width, camera.height, BOX_SLACK_PX
+    if not (-e <= x1 and -e <= y1 and x2 <= w + e and y2 <= h + e):
+        raise InputError(f"must lie inside the camera's {w} x {h} image", file=file, field=f"{where}.box",
+                         value=[float(v) for v in box])
+    lo, hi = SCORE_RANGE
+    if not lo <= score <= hi:
+        raise InputError(f"must be a confidence in [{lo:g}, {hi:g}]", file=file, field=f"{where}.score",
+                         value=score)
+
+
+def _box(d: Any, where: str, file: str, site: Site, camera: Camera) -> DetectedBox:
     if not isinstance(d, Mapping):
         raise InputError("must be a mapping", file=file, field=where, value=d)
     name = d.get("class_name")
@@ -202,44 +232,78 @@ def _box(d: Any, where: str, file: str, site: Site) -> DetectedBox:
     score = d.get("score", 1.0)
     if not _number(score):
         raise InputError("must be a finite number", file=file, field=f"{where}.score", value=score)
+    check_box(box, float(score), where, file, camera)
     return DetectedBox(name, Box.from_array(box), float(score))
 
 
 @dataclass(frozen=True)
 class DetectionLine:
-    """One frame of a detections file: its frame index, optional time and name, and its boxes."""
+    """One frame of a detections file: its frame index, optional time and name, and its boxes.
+
+    ``image`` is the image the line names (None when it names none): with a SOURCE folder the
+    line belongs to that image, wherever it lies in the folder's order.
+    """
 
     frame: int
     time: float | None
     name: str
     detections: Detections
+    image: str | None = None
+    where: str = ""  # where it stands in its file, for messages: "line 3" (a JSON's entry: "[2]")
+
+
+def _frame_index(frame: Any, field: str, file: str) -> int:
+    if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < MAX_FRAME:
+        raise InputError(f"must be a non-negative integer below {MAX_FRAME:,}", file=file, field=field, value=frame)
+    return frame
+
+
+def _seconds(t: Any, field: str, file: str) -> float:
+    if not _number(t) or abs(t) > MAX_SECONDS:
+        raise InputError(f"must be a finite number of seconds within ±{MAX_SECONDS:.0e}", file=file,
+                         field=field, value=t)
+    return float(t)
 
 
 def _line(entry: Any, line: int, k: int, file: str, site: Site, camera: Camera) -> DetectionLine:
     where = f"line {line}"
     if not isinstance(entry, Mapping):
         raise InputError("must be a JSON object", file=file, field=where, value=entry)
-    frame, t = entry.get("frame", k), entry.get("time")
-    if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
-        raise InputError("must be a non-negative integer", file=file, field=f"{where}.frame", value=frame)
-    if t is not None and not _number(t):
-        raise InputError("must be a finite number of seconds", file=file, field=f"{where}.time", value=t)
+    frame = _frame_index(entry.get("frame", k), f"{where}.frame", file)
+    t = entry.get("time")
+    t = None if t is None else _seconds(t, f"{where}.time", file)
     for key, size in (("width", camera.width), ("height", camera.height)):
         if key in entry and entry[key] != size:
             raise InputError(f"must be the camera's {key}, {size} px", file=file, field=f"{where}.{key}",
                              value=entry[key])
-    name = entry.get("image", entry.get("path", f"frame-{frame:06d}"))
-    if not isinstance(name, str):
-        raise InputError("must be a string", file=file, field=f"{where}.image", value=name)
+    named = entry.get("image", entry.get("path"))
+    if named is not None and not (isinstance(named, str) and named.strip()):
+        raise InputError("must be an image name (a string)", file=file, field=f"{where}.image", value=named)
     dets = entry.get("detections", [])
     if not isinstance(dets, list):
         raise InputError("must be a list", file=file, field=f"{where}.detections", value=dets)
-    found = Detections.from_boxes(_box(d, f"{where}.detections[{j}]", file, site) for j, d in enumerate(dets))
-    return DetectionLine(frame, None if t is None else float(t), name, found)
+    found = Detections.from_boxes(_box(d, f"{where}.detections[{j}]", file, site, camera)
+                                  for j, d in enumerate(dets))
+    return DetectionLine(frame, t, named or f"frame-{frame:06d}", found, named, where)
+
+
+def _predict_json(path: Path, site: Site, camera: Camera) -> list[DetectionLine]:
+    """An ``lwb predict`` JSON: one entry per image, in order; boxes held to :func:`check_box`."""
+    from workbench.localize.io import read_detections_json
+
+    lines = []
+    for k, f in enumerate(read_detections_json(path, site)):
+        for j, (box, score) in enumerate(zip(f.detections.boxes, f.detections.scores)):
+            check_box(box, float(score), f"[{k}].detections[{j}]", str(path), camera)
+        lines.append(DetectionLine(k, None, f.image, f.detections, f.image, f"[{k}]"))
+    return lines
 
 
 def read_detection_lines(path: str | Path, site: Site, camera: Camera) -> list[DetectionLine]:
-    """The frames of a detections JSON-lines file (or an ``lwb predict`` JSON), frame indices increasing."""
+    """The frames of a detections JSON-lines file (or an ``lwb predict`` JSON), frame indices increasing.
+
+    A file without a single frame is refused: tracking nothing would write an empty trajectory.
+    """
     from workbench.core.images import check_regular_file
     from workbench.core.json_input import loads_json
 
@@ -249,24 +313,63 @@ def read_detection_lines(path: str | Path, site: Site, camera: Camera) -> list[D
     check_regular_file(path, what="detections file")
     file = str(path)
     if path.suffix.lower() == ".json":
-        from workbench.localize.io import read_detections_json
-
-        frames = read_detections_json(path, site)
-        return [DetectionLine(k, None, f.image, f.detections) for k, f in enumerate(frames)]
-    lines = []
-    with _text(path) as fh:
-        for k, text in enumerate(fh):
-            if len(text) > MAX_LINE_CHARS:
-                raise InputError(f"is longer than {MAX_LINE_CHARS:,} characters", file=file,
-                                 field=f"line {k + 1}", show_value=False)
-            if text.strip():
-                entry = loads_json(text, file=f"{file}: line {k + 1}")
-                lines.append(_line(entry, k + 1, len(lines), file, site, camera))
+        lines = _predict_json(path, site, camera)
+    else:
+        lines = []
+        with _text(path) as fh:
+            for k, text in enumerate(fh):
+                if len(text) > MAX_LINE_CHARS:
+                    raise InputError(f"is longer than {MAX_LINE_CHARS:,} characters", file=file,
+                                     field=f"line {k + 1}", show_value=False)
+                if text.strip():
+                    entry = loads_json(text, file=f"{file}: line {k + 1}")
+                    lines.append(_line(entry, k + 1, len(lines), file, site, camera))
+    if not lines:
+        raise InputError("holds no frames (one JSON object per frame: {\"frame\", \"detections\": [...]})",
+                         file=file, show_value=False)
     for a, b in itertools.pairwise(lines):
         if b.frame <= a.frame:
             raise InputError(f"frames must increase (the line before is frame {a.frame})", file=file,
-                             field="frame", value=b.frame)
+                             field=f"{where_of(b)}.frame", value=b.frame)
     return lines
+
+
+def pair_with_folder(lines: Sequence[DetectionLine], files: Sequence[Path], root: Path, file: str,
+                     source: str = "SOURCE") -> dict[int, DetectionLine]:
+    """Each line's image index in the folder ``files`` (under ``root``): the image it names (its path
+    under the folder or, when that is unique there, its file name), else its frame.
+
+    A named image that is not in the folder, two lines of one image, and a frame past the folder's
+    last image are errors: they used to pair boxes with the wrong image, or drop them without a word.
+    """
+    by_path = {f.relative_to(root).as_posix(): i for i, f in enumerate(files)}
+    by_name: dict[str, int | None] = {}
+    for i, f in enumerate(files):
+        by_name[f.name] = None if f.name in by_name else i  # None: the name is not unique
+    out: dict[int, DetectionLine] = {}
+    for ln in lines:
+        where = where_of(ln)
+        if ln.image is not None:
+            named = ln.image.strip().replace("\\", "/").removeprefix("./")
+            i = by_path.get(named, by_name.get(Path(named).name))
+            if i is None:
+                raise InputError(f"names an image that is not in the {source} folder ({len(files)} images; "
+                                 "or a name not unique there)", file=file, field=f"{where}.image",
+                                 value=ln.image)
+        elif ln.frame >= len(files):
+            raise InputError(f"is past the end of the {source} folder ({len(files)} images)", file=file,
+                             field=f"{where}.frame", value=ln.frame)
+        else:
+            i = ln.frame
+        if i in out:
+            raise InputError(f"pairs with image {files[i].name!r}, as {where_of(out[i])} does", file=file,
+                             field=where, value=ln.image if ln.image is not None else ln.frame)
+        out[i] = ln
+    return out
+
+
+def where_of(ln: DetectionLine) -> str:
+    return ln.where or f"frame {ln.frame}"
 
 
 class _text:
@@ -310,6 +413,10 @@ def _rows(path: str | Path, what: str) -> tuple[list[str], list[tuple[int, dict[
             raise InputError(f"not a readable CSV ({exc})", file=path, field=f"line {reader.line_num}",
                              show_value=False) from None
         columns = [c.strip() for c in reader.fieldnames or []]
+    twice = next((c for i, c in enumerate(columns) if c in columns[:i]), None)
+    if twice is not None:  # csv.DictReader keeps the last of two equal names: the first would be lost
+        raise InputError(f"column {twice!r} is given twice", file=path, field="columns",
+                         value=", ".join(columns))
     if not rows:
         raise InputError("has no rows", file=path, show_value=False)
     clean = [(n, {(k or "").strip(): v.strip() if isinstance(v, str) else "" for k, v in r.items()})
@@ -317,7 +424,9 @@ def _rows(path: str | Path, what: str) -> tuple[list[str], list[tuple[int, dict[
     return columns, clean
 
 
-def _value(row: Mapping[str, str], key: str, line: int, file: str) -> float:
+def _value(row: Mapping[str, str], key: str, line: int, file: str, limit: float = math.inf,
+           what: str = "") -> float:
+    """The number in ``row[key]``: finite, and within ``±limit`` (``what`` says in what unit)."""
     text = row.get(key, "")
     try:
         v = float(text)
@@ -325,34 +434,53 @@ def _value(row: Mapping[str, str], key: str, line: int, file: str) -> float:
         v = math.nan
     if not math.isfinite(v):
         raise InputError("must be a finite number", file=file, field=f"line {line}: {key}", value=text)
+    if abs(v) > limit:
+        raise InputError(f"must lie within ±{limit:.0e}{what}", file=file, field=f"line {line}: {key}",
+                         value=text)
     return v
 
 
+def _increasing(key: np.ndarray, rows: Sequence[tuple[int, Mapping[str, str]]], column: str, file: str,
+                what: str) -> None:
+    bad = np.flatnonzero(np.diff(key) <= 0)
+    if bad.size:
+        n = rows[int(bad[0]) + 1][0]
+        word = "repeats" if key[bad[0] + 1] == key[bad[0]] else "goes back from"
+        raise InputError(f"{what} must increase (this row {word} the row before's {key[bad[0]]:g})",
+                         file=file, field=f"line {n}: {column}", value=rows[int(bad[0]) + 1][1][column])
+
+
 def read_timestamps(path: str | Path) -> np.ndarray:
-    """The ``time`` column of a timestamps CSV (seconds, non-decreasing), one row per frame."""
+    """The ``time`` column of a timestamps CSV (seconds, increasing), one row per frame.
+
+    Two frames at one time or a time that goes back are refused (which frame came first?); a long
+    gap (an hour, a day) is kept: the filter predicts across it in one step.
+    """
     file = str(path)
     columns, rows = _rows(path, "timestamps CSV")
     if "time" not in columns:
         raise InputError("needs a 'time' column (seconds)", file=file, field="columns", value=columns)
-    times = np.array([_value(r, "time", n, file) for n, r in rows])
-    back = np.flatnonzero(np.diff(times) < 0)
-    if back.size:
-        n = rows[int(back[0]) + 1][0]
-        raise InputError("times must not decrease", file=file, field=f"line {n}: time",
-                         value=float(times[back[0] + 1]))
+    times = np.array([_value(r, "time", n, file, MAX_SECONDS, " seconds") for n, r in rows])
+    _increasing(times, rows, "time", file, "times")
     return times
 
 
 class Odometry:
     """Odometry poses (metres, radians) keyed by frame or time; :meth:`between` gives a step's motion."""
 
-    def __init__(self, key: np.ndarray, poses: np.ndarray, by: str) -> None:
+    def __init__(self, key: np.ndarray, poses: np.ndarray, by: str, file: str = "--odometry") -> None:
         self.key, self.poses, self.by = key, poses, by  # poses (N, 3), heading unwrapped
+        self.file = file
+
+    def covers(self, frame: int, t: float) -> bool:
+        """Whether the record reaches this frame (or time)."""
+        k = float(frame) if self.by != "time" else t
+        return bool(self.key[0] <= k <= self.key[-1])
 
     def pose(self, frame: int, t: float) -> np.ndarray | None:
-        k = float(frame) if self.by != "time" else t
-        if k < self.key[0] or k > self.key[-1]:
+        if not self.covers(frame, t):
             return None
+        k = float(frame) if self.by != "time" else t
         return np.array([np.interp(k, self.key, self.poses[:, j]) for j in range(3)])
 
     def between(self, frame0: int, t0: float, frame1: int, t1: float) -> Pose | None:
@@ -364,40 +492,67 @@ class Odometry:
         dx, dy = b[0] - a[0], b[1] - a[1]
         return Pose(c * dx + s * dy, -s * dx + c * dy, float(b[2] - a[2]))
 
+    def span(self) -> str:
+        """The record's extent, for messages: ``frames 0..59`` or ``times 0..5.9 s``."""
+        lo, hi = float(self.key[0]), float(self.key[-1])
+        return f"times {lo:g}..{hi:g} s" if self.by == "time" else f"frames {lo:g}..{hi:g}"
+
 
 def read_odometry(path: str | Path, site: Site) -> Odometry:
-    """An odometry CSV (see the module docstring) in the site's units."""
+    """An odometry CSV (see the module docstring) in the site's units.
+
+    Lengths beyond :data:`MAX_ODOMETRY_M` and angles beyond :data:`MAX_ODOMETRY_DEG` are refused
+    (a dx of 1e154 overflowed the motion model); a step too long for its time is the filter's
+    ``max_speed`` to judge, as :func:`workbench.app.track.run_track` does.
+    """
     from workbench.datasets.synth.odometry import integrate
 
     file = str(path)
     columns, rows = _rows(path, "odometry CSV")
     u = site.scale
+    metres, degrees = MAX_ODOMETRY_M / u, MAX_ODOMETRY_DEG
     if {"dx", "dy", "dtheta_deg"} <= set(columns):
-        motion = np.array([[_value(r, "dx", n, file) * u, _value(r, "dy", n, file) * u,
-                            math.radians(_value(r, "dtheta_deg", n, file))] for n, r in rows])
-        poses = integrate(motion)
+        names = ("dx", "dy", "dtheta_deg")
+        relative = True
     else:
         names = next((c for c in (("x", "y", "heading_deg"), ("odom_x", "odom_y", "odom_heading_deg"))
                       if set(c) <= set(columns)), None)
         if names is None:
             raise InputError("needs columns dx, dy, dtheta_deg (motion) or x, y, heading_deg (poses)",
                              file=file, field="columns", value=columns)
-        poses = np.array([[_value(r, names[0], n, file) * u, _value(r, names[1], n, file) * u,
-                           math.radians(_value(r, names[2], n, file))] for n, r in rows])
+        relative = False
+    unit = f" {site.units}" if site.units else ""
+    values = np.array([[_value(r, names[0], n, file, metres, unit) * u,
+                        _value(r, names[1], n, file, metres, unit) * u,
+                        math.radians(_value(r, names[2], n, file, degrees, " degrees"))] for n, r in rows])
+    poses = integrate(values) if relative else values
     poses[:, 2] = np.unwrap(poses[:, 2])
     by = "frame" if "frame" in columns else "time" if "time" in columns else "row"
-    key = (np.array([_value(r, by, n, file) for n, r in rows]) if by != "row"
-           else np.arange(len(rows), dtype=float))
-    bad = np.flatnonzero(np.diff(key) <= 0)
-    if bad.size:
-        raise InputError(f"{by}s must increase", file=file, field=f"line {rows[int(bad[0]) + 1][0]}: {by}",
-                         value=float(key[bad[0] + 1]))
-    return Odometry(key, poses, by)
+    if by == "frame":
+        key = np.array([_odometry_frame(r, n, file) for n, r in rows], dtype=float)
+    elif by == "time":
+        key = np.array([_value(r, "time", n, file, MAX_SECONDS, " seconds") for n, r in rows])
+    else:
+        key = np.arange(len(rows), dtype=float)
+    if by != "row":
+        _increasing(key, rows, by, file, f"{by}s")
+    return Odometry(key, poses, by, file)
+
+
+def _odometry_frame(row: Mapping[str, str], line: int, file: str) -> int:
+    v = _value(row, "frame", line, file)
+    if not (v.is_integer() and 0 <= v < MAX_FRAME):
+        raise InputError(f"must be a non-negative integer below {MAX_FRAME:,}", file=file, field=f"line {line}: frame",
+                         value=row.get("frame"))
+    return int(v)
 
 
 def detection_times(lines: Sequence[DetectionLine], fps: float, times: np.ndarray | None,
-                    times_file: str = "--timestamps") -> np.ndarray:
-    """Each detections line's time: ``--timestamps`` rows by frame, else the line's own, else frame / fps."""
+                    times_file: str = "--timestamps", file: str = "--detections") -> np.ndarray:
+    """Each detections line's time: ``--timestamps`` rows by frame, else the line's own, else frame / fps.
+
+    The lines' own times must increase with their frames (the filter cannot step back in time).
+    """
     out = np.empty(len(lines))
     for k, ln in enumerate(lines):
         if times is not None:
@@ -407,4 +562,21 @@ def detection_times(lines: Sequence[DetectionLine], fps: float, times: np.ndarra
             out[k] = times[ln.frame]
         else:
             out[k] = ln.time if ln.time is not None else ln.frame / fps
+        if k and out[k] <= out[k - 1]:
+            raise InputError(f"times must increase with the frames (the line before is at {out[k - 1]:g} s)",
+                             file=file, field=f"{where_of(ln)}.time", value=float(out[k]))
     return out
+
+
+def check_odometry_meets(odometry: Odometry, frames: Sequence[int], times: Sequence[float]) -> None:
+    """Refuse odometry whose record reaches no step of the tracked frames (both ends of a step inside
+    it): it was ignored without a word. A partial overlap runs, and the summary counts the steps
+    left without odometry."""
+    inside = [odometry.covers(f, float(t)) for f, t in zip(frames, times)]
+    if len(inside) < 2 or any(a and b for a, b in itertools.pairwise(inside)):
+        return
+    tracked = (f"times {float(times[0]):g}..{float(times[-1]):g} s" if odometry.by == "time"
+               else f"frames {frames[0]}..{frames[-1]}")
+    raise InputError(f"its {odometry.span()} never meet the tracked {tracked}: no step would get odometry",
+                     file=odometry.file, field="rows" if odometry.by == "row" else odometry.by,
+                     show_value=False)

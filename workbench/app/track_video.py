@@ -15,6 +15,7 @@ import numpy as np
 
 from workbench.core.site import Site
 
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".mkv", ".avi")  # containers OpenCV writes with the mp4v codec
 STATUS_COLOURS = {"tracking": (60, 180, 60), "initializing": (0, 170, 255), "lost": (60, 60, 230)}  # BGR
 
 
@@ -99,6 +100,10 @@ class AnnotatedVideo:
                     STATUS_COLOURS.get(state.status, (255, 255, 255)), 1, cv2.LINE_AA)
         if self.writer is None:
             self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            if not self.writer.isOpened():  # a build of OpenCV without the codec: say so, never exit 0
+                from workbench.core.errors import WorkbenchError
+
+                raise WorkbenchError(f"--video: OpenCV cannot write {self.path.name!r} (mp4v codec)")
         self.writer.write(img)
 
     def close(self) -> None:
