@@ -61,7 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 FPS_RANGE = (0.1, 1000.0)  # frames per second; a slower or irregular source gives --timestamps
-MAX_SEED = 2**63 - 1
+MAX_SEED = 2**32 - 1  # what numpy's seeding and TrackSettings.seed take
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -80,7 +80,7 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError(f"must be an integer in [1, {MAX_FRAME:,})", field="--max-frames",
                          value=args.max_frames)
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
-        raise InputError("must be an integer in [0, 2**63 - 1]", field="--seed", value=args.seed)
+        raise InputError(f"must be an integer in [0, {MAX_SEED:,}]", field="--seed", value=args.seed)
     if args.video is not None:
         _check_video_name(args)
 
