@@ -667,3 +667,35 @@ def test_any_numbers_as_timestamps_are_read_or_refused_cleanly(values):
             _clean(err, "t.csv", ": time")
             return
     assert np.isfinite(times).all() and (np.abs(times) <= MAX_SECONDS).all() and (np.diff(times) > 0).all()
+
+
+@pytest.mark.parametrize(
+    "det, needles",
+    [
+        ({"class_name": "bed", "box": [10, 10, 700, 50], "score": 0.5},
+         ("[1].detections[0].box", "640 x 480")),
+        ({"class_name": "bed", "box": [10, 10, 50, 50], "score": 7}, ("[1].detections[0].score", "[0, 1]")),
+    ],
+)
+def test_an_lwb_predict_json_is_held_to_the_same_box_rules(tmp_path, guarded, det, needles):
+    dets = tmp_path / "pred.json"
+    dets.write_text(json.dumps({"images": [{"image": "a.jpg", "detections": []},
+                                           {"image": "b.jpg", "detections": [det]}]}))
+    out = tmp_path / "out"
+    guarded(track("--detections", dets, "--out", out, *FAST), inputs=[dets], outputs=[out]).expect_error(
+        2, "pred.json", *needles)
+
+
+@needs_bounded_filter
+def test_boxes_past_the_filters_cap_are_dropped_and_counted(walk, tmp_path, guarded):
+    lines = json.loads(json.dumps(walk["lines"]))
+    lines[5]["detections"] = [{"class_name": "bed", "score": 0.5, "box": [10 + 5 * k, 100, 60 + 5 * k, 200]}
+                              for k in range(100)]
+    dets = _lines_file(tmp_path, lines)
+    out = tmp_path / "out"
+    r = guarded(track("--detections", dets, "--out", out, "--param", "max_boxes=40", *FAST[:-1]),
+                inputs=[dets], outputs=[out])
+    assert r.code == 0, r.err
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    assert int(rows[5]["dropped_boxes"]) >= 60 and sum(int(r["dropped_boxes"]) for r in rows) >= 60
+    assert "boxes left out (beyond max_boxes" in r.out

@@ -143,6 +143,23 @@ def test_source_frames_without_a_detections_line_carry_no_measurement(tmp_path):
     assert frames[0].image.shape == (480, 640, 3)
 
 
+def test_lines_past_a_videos_last_frame_are_counted_in_the_notes(tmp_path):
+    import cv2
+
+    video = tmp_path / "walk.mp4"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (640, 480))
+    for _ in range(3):
+        w.write(np.zeros((480, 640, 3), np.uint8))
+    w.release()
+    path = write_lines(tmp_path / "d.jsonl", [detection_line(i, p) for i, p in enumerate(walk(5))])
+    notes: list[str] = []
+    frames = list(frames_from_lines(read_detection_lines(path, SITE, CAMERA), None,
+                                    FrameSource(str(video), CAMERA), notes=notes))
+    assert [f.index for f in frames] == [0, 1, 2] and all(f.detections is not None for f in frames)
+    assert notes == ["2 detections lines past the source's last frame (2) were not used (the first: line 4, "
+                     "frame 3)"]
+
+
 # ---- readers -----------------------------------------------------------------------------------
 
 

@@ -36,17 +36,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     det.add_argument("--model", type=Path, help="ONNX detector (lwb export, or the model.onnx of lwb demo)")
     det.add_argument("--detections", type=Path,
                      help="detections per frame: JSON lines ({frame, time, image, detections: [...]}) or an "
-                     "lwb predict JSON")
+                     "lwb predict JSON; with a SOURCE folder a line belongs to the image it names")
     p.add_argument("--odometry", type=Path,
                    help="odometry CSV: dx, dy, dtheta_deg per row, or poses x, y, heading_deg; by frame or "
                    "time (lwb synth --mode path writes odometry.csv)")
     when = p.add_mutually_exclusive_group()
     when.add_argument("--timestamps", type=Path, help="CSV with a time column (seconds), one row per frame")
     when.add_argument("--fps", type=float,
-                      help="frame rate (default: the video's own; 30 for image folders and detections)")
+                      help="frame rate, 0.1 to 1000 (default: the video's own; 30 for image folders and "
+                      "detections)")
     p.add_argument("--out", required=True, type=Path, help="output folder (new or empty, unless --overwrite)")
     p.add_argument("--video", nargs="?", const="annotated.mp4", metavar="NAME",
-                   help="also write an annotated video into OUT (default name: annotated.mp4)")
+                   help="also write an annotated video into OUT (default name: annotated.mp4; .mp4, .m4v, "
+                   ".mov, .mkv or .avi)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
                    help="particle filter setting (TrackSettings field), repeatable, e.g. n_particles=3000")
     p.add_argument("--seed", type=int, default=None,

@@ -11,12 +11,18 @@ Detections JSON lines (``--detections``): one JSON object per frame, in order::
 
 ``frame``, ``image``, ``time``, ``width`` and ``height`` are optional (a line's position is its
 frame); boxes are as ``lwb predict`` writes them, and a ``.json`` file in ``lwb predict``'s format
-is read too. Timestamps CSV (``--timestamps``): a ``time`` column in seconds, one row per frame
-(``frame`` or ``image`` columns are ignored). Odometry CSV (``--odometry``): ``dx, dy, dtheta_deg``
+is read too. A box has a positive size and lies inside the camera's image, a score is in [0, 1],
+frames and times increase, and a file without a frame is refused. With a SOURCE folder a line
+belongs to the image it names (else to its frame's image); a named image the folder lacks, or a
+frame past its last image, is an error. Timestamps CSV (``--timestamps``): a ``time`` column in
+seconds, increasing, one row per frame (``frame`` or ``image`` columns are ignored).
+Odometry CSV (``--odometry``): ``dx, dy, dtheta_deg``
 (each row the motion since the row before, in the robot frame: forward, left, counter-clockwise),
 or poses ``x, y, heading_deg`` (or ``odom_x, odom_y, odom_heading_deg``) in an odometry frame; a
 ``frame`` column ties rows to frames, else a ``time`` column (interpolated), else the row order.
-Lengths are in the site's units, as every file the workbench reads.
+Lengths are in the site's units, as every file the workbench reads. A column given twice, numbers
+that are not finite or lie past the bounds below (:data:`MAX_ODOMETRY_M`, :data:`MAX_SECONDS`...)
+are refused naming the line and the column.
 """
 
 from __future__ import annotations
@@ -254,7 +260,8 @@ class DetectionLine:
 
 def _frame_index(frame: Any, field: str, file: str) -> int:
     if isinstance(frame, bool) or not isinstance(frame, int) or not 0 <= frame < MAX_FRAME:
-        raise InputError(f"must be a non-negative integer below {MAX_FRAME:,}", file=file, field=field, value=frame)
+        raise InputError(f"must be a non-negative integer below {MAX_FRAME:,}", file=file, field=field,
+                         value=frame)
     return frame
 
 
@@ -293,6 +300,10 @@ def _predict_json(path: Path, site: Site, camera: Camera) -> list[DetectionLine]
 
     lines = []
     for k, f in enumerate(read_detections_json(path, site)):
+        for key, size, want in (("width", f.width, camera.width), ("height", f.height, camera.height)):
+            if size is not None and size != want:
+                raise InputError(f"must be the camera's {key}, {want} px", file=str(path),
+                                 field=f"[{k}].{key}", value=size)
         for j, (box, score) in enumerate(zip(f.detections.boxes, f.detections.scores)):
             check_box(box, float(score), f"[{k}].detections[{j}]", str(path), camera)
         lines.append(DetectionLine(k, None, f.image, f.detections, f.image, f"[{k}]"))
@@ -542,7 +553,8 @@ def read_odometry(path: str | Path, site: Site) -> Odometry:
 def _odometry_frame(row: Mapping[str, str], line: int, file: str) -> int:
     v = _value(row, "frame", line, file)
     if not (v.is_integer() and 0 <= v < MAX_FRAME):
-        raise InputError(f"must be a non-negative integer below {MAX_FRAME:,}", file=file, field=f"line {line}: frame",
+        raise InputError(f"must be a non-negative integer below {MAX_FRAME:,}", file=file,
+                         field=f"line {line}: frame",
                          value=row.get("frame"))
     return int(v)
 
