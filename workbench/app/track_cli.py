@@ -82,7 +82,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError(f"must be an integer in [1, {MAX_FRAME:,})", field="--max-frames",
                          value=args.max_frames)
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
-        raise InputError(f"must be an integer in [0, {MAX_SEED:,}]", field="--seed", value=args.seed)
+        raise InputError(f"--seed must be an integer in [0, {MAX_SEED:,}]", field="--seed", value=args.seed,
+                         show_field=False)
     if args.video is not None:
         _check_video_name(args)
 
@@ -178,7 +179,8 @@ def _start_at(localizer: Any, text: str, site: Any) -> None:
 
 def _check_prior(text: str, site: Any, x: float, y: float, sigma: float, sigma_h: float | None) -> None:
     """The prior lies on the floor and is narrower than the site: a prior 1e5 m away or a sigma of 1e15
-    spread the particles over a plane the site is a speck of."""
+    spread the particles over a plane the site is a speck of. (Worded as the filter's own check of
+    the same, which names the prior in metres and radians rather than as written.)"""
     import math
 
     import numpy as np
@@ -189,13 +191,13 @@ def _check_prior(text: str, site: Any, x: float, y: float, sigma: float, sigma_h
     extent = math.hypot(x1 - x0, y1 - y0)
     unit, u = site.units or "m", site.scale
     if not site.on_floor(np.array([[x, y]]))[0]:
-        raise InputError(f"its position must lie on the site's floor (x {x0 / u:g}..{x1 / u:g}, "
-                         f"y {y0 / u:g}..{y1 / u:g} {unit})", field="--prior", value=text)
-    if sigma > extent:
-        raise InputError(f"its sigma must be at most the site's diagonal, {extent / site.scale:.4g} {unit} "
-                         "(without --prior the whole floor is searched)", field="--prior", value=text)
-    if sigma_h is not None and sigma_h > math.pi:
-        raise InputError("its heading sigma must be at most 180 degrees", field="--prior", value=text)
+        raise InputError(f"prior must lie within the site's bounds, on its floor ([{x0 / u:g}, {x1 / u:g}] x "
+                         f"[{y0 / u:g}, {y1 / u:g}] {unit})", field="--prior", value=text)
+    if not sigma <= extent or (sigma_h is not None and not sigma_h <= 2 * math.pi):
+        shown = f"{sigma / u!r} {unit}" + ("" if sigma_h is None else f", {math.degrees(sigma_h)!r} degrees")
+        raise InputError(f"sigma must be two positive numbers: {unit} up to the site's diagonal "
+                         f"({extent / u:.4g}) and degrees up to 360 (without --prior the whole floor is "
+                         f"searched). Got {shown} from {text!r} instead.", field="--prior", show_value=False)
 
 
 def _track(args: argparse.Namespace) -> int:
