@@ -447,6 +447,14 @@ def test_hostile_odometry_is_one_line_naming_its_row(walk, tmp_path, guarded, ed
             inputs=[odo, walk["detections"]], outputs=[out]).expect_error(2, "odo.csv", *needles)
 
 
+def test_odometry_that_never_meets_the_source_folders_frames_is_refused(walk, tmp_path, guarded):
+    odo = _odometry(walk, tmp_path, _shift_frames(500))
+    out = tmp_path / "out"
+    guarded(track(walk["images"], "--detections", walk["detections"], "--odometry", odo, "--out", out, *FAST),
+            inputs=[walk["W"], odo, walk["detections"]], outputs=[out]).expect_error(
+        2, "odo.csv", "frames 500..559 never meet the tracked frames 0..59")
+
+
 def test_odometry_that_meets_part_of_the_frames_is_counted(walk, tmp_path, guarded):
     odo = _odometry(walk, tmp_path, _shift_frames(40))
     out = tmp_path / "out"

@@ -132,15 +132,15 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, not
     if args.source is not None:
         source = FrameSource(args.source, camera, fps=args.fps, times=times, times_file=label,
                              max_frames=args.max_frames)
+        if odometry is not None and source.kind == "folder":  # a video's or camera's frames are not known yet
+            indices = range(len(source))
+            check_odometry_meets(odometry, indices, [source.time(i) for i in indices])
     if args.model is not None:
         detector = _detector(args.model, site)
         return frames_from_model(source, detector), source.known_length(), source.fps
     lines = read_detection_lines(args.detections, site, camera)
     fps = args.fps or (source.fps if source is not None else 30.0)
     if source is not None:
-        if odometry is not None and source.kind == "folder":
-            indices = range(len(source))
-            check_odometry_meets(odometry, indices, [source.time(i) for i in indices])
         return (frames_from_lines(lines, None, source, file=str(args.detections), notes=notes),
                 source.known_length(), fps)
     if args.max_frames:
