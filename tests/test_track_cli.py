@@ -132,8 +132,8 @@ def test_source_frames_without_a_detections_line_carry_no_measurement(tmp_path):
     folder.mkdir()
     import cv2
 
-    for i in range(3):
-        cv2.imwrite(str(folder / f"f-{i:06d}.png"), np.zeros((480, 640, 3), np.uint8))
+    for i in range(3):  # the names the lines give: a line pairs with the image it names
+        cv2.imwrite(str(folder / f"f-{i:06d}.jpg"), np.zeros((480, 640, 3), np.uint8))
     path = write_lines(tmp_path / "d.jsonl", [detection_line(1, walk(2)[1])])
     lines = read_detection_lines(path, SITE, CAMERA)
     source = FrameSource(str(folder), CAMERA, fps=5.0)
@@ -141,6 +141,23 @@ def test_source_frames_without_a_detections_line_carry_no_measurement(tmp_path):
     assert [f.detections is None for f in frames] == [True, False, True]
     assert [f.time for f in frames] == pytest.approx([0.0, 0.2, 0.4])
     assert frames[0].image.shape == (480, 640, 3)
+
+
+def test_lines_past_a_videos_last_frame_are_counted_in_the_notes(tmp_path):
+    import cv2
+
+    video = tmp_path / "walk.mp4"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (640, 480))
+    for _ in range(3):
+        w.write(np.zeros((480, 640, 3), np.uint8))
+    w.release()
+    path = write_lines(tmp_path / "d.jsonl", [detection_line(i, p) for i, p in enumerate(walk(5))])
+    notes: list[str] = []
+    frames = list(frames_from_lines(read_detection_lines(path, SITE, CAMERA), None,
+                                    FrameSource(str(video), CAMERA), notes=notes))
+    assert [f.index for f in frames] == [0, 1, 2] and all(f.detections is not None for f in frames)
+    assert notes == ["2 detections lines past the source's last frame (2) were not used (the first: line 4, "
+                     "frame 3)"]
 
 
 # ---- readers -----------------------------------------------------------------------------------
@@ -184,7 +201,8 @@ def test_odometry_errors_name_the_file_line_and_field(tmp_path, text, match):
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("time\n0\n0.1\n0.05\n", r"t\.csv: line 4: time: times must not decrease\. Got 0\.05"),
+        ("time\n0\n0.1\n0.05\n", r"t\.csv: line 4: time: times must increase \(this row goes back from the "
+         r"row before's 0\.1\)\. Got '0\.05'"),
         ("frame\n0\n", r"t\.csv: columns: needs a 'time' column"),
         ("time\n0\ninf\n", r"line 3: time: must be a finite number"),
     ],
