@@ -256,17 +256,6 @@ FAST = ["--param", "n_particles=300", "--param", "min_particles=100", "--param",
         "--quiet"]
 
 
-def _filter_is_bounded() -> bool:
-    """Whether the particle filter skips odometry glitches and predicts across long time gaps at once
-    (TrackSettings.max_speed): the cases that need it would take gigabytes without."""
-    from workbench.localize.particle_filter import TrackSettings
-
-    return hasattr(TrackSettings, "max_speed")
-
-
-needs_bounded_filter = pytest.mark.skipif(not _filter_is_bounded(), reason="the filter lacks max_speed")
-
-
 @pytest.fixture(scope="session")
 def walk(tmp_path_factory) -> dict:
     """The rendered walk W and its truth boxes as detection lines (built once per session)."""
@@ -464,7 +453,6 @@ def test_odometry_that_meets_part_of_the_frames_is_counted(walk, tmp_path, guard
     assert "40 of 59 steps outside the odometry's record" in r.out
 
 
-@needs_bounded_filter
 @pytest.mark.parametrize("step", ["10000", "1e6"])
 def test_an_odometry_step_no_robot_makes_is_skipped_and_flagged(walk, tmp_path, guarded, step):
     odo = _odometry(walk, tmp_path, _set(30, "dx", step))
@@ -512,7 +500,6 @@ def test_hostile_timestamps_are_one_line_naming_their_row(walk, tmp_path, guarde
             inputs=[times, walk["detections"]], outputs=[out]).expect_error(2, "times.csv", *needles)
 
 
-@needs_bounded_filter
 @pytest.mark.parametrize("gap", [3600.0, 86400.0])
 def test_a_gap_of_an_hour_or_a_day_is_predicted_across_once(walk, tmp_path, guarded, gap):
     times = _times(walk, tmp_path, _gap(gap))
@@ -694,7 +681,6 @@ def test_an_lwb_predict_json_is_held_to_the_same_box_rules(tmp_path, guarded, de
         2, "pred.json", *needles)
 
 
-@needs_bounded_filter
 def test_boxes_past_the_filters_cap_are_dropped_and_counted(walk, tmp_path, guarded):
     lines = json.loads(json.dumps(walk["lines"]))
     lines[5]["detections"] = [{"class_name": "bed", "score": 0.5, "box": [10 + 5 * k, 100, 60 + 5 * k, 200]}
