@@ -10,6 +10,18 @@ from collections import Counter
 from pathlib import Path
 
 from .cli_synth_board import add_board_arguments, run_board
+from .synth_limits import (
+    FPS_RANGE,
+    MAX_CLUTTER,
+    MAX_DISTANCE_IN,
+    MAX_DISTANCES,
+    MAX_IMAGES,
+    MAX_SEED,
+    MAX_WALK,
+    MIN_KIDNAP_GAP,
+    MIN_STEP,
+    SPEED_RANGE,
+)
 
 MODES = ("random", "path", "calibration", "calibration-board")
 PROFILE_NAMES = ("clean", "robot", "cheap")
@@ -31,8 +43,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("site", metavar="SITE", help="site file or preset name")
     p.add_argument("camera", metavar="CAMERA", help="camera file or preset name")
     p.add_argument("out", metavar="OUT", type=Path, help="output folder (new or empty, unless --overwrite)")
-    p.add_argument("--images", type=int, help="number of images (random and path modes)")
-    p.add_argument("--seed", type=int, default=0, help="seed of poses, people and effects (default: 0)")
+    p.add_argument(
+        "--images",
+        type=int,
+        help=f"number of images, 1 to {MAX_IMAGES} (random and path modes; calibration-board: views)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, help=f"seed of poses, people and effects, 0 to {MAX_SEED} (default: 0)"
+    )
     p.add_argument(
         "--mode",
         choices=MODES,
@@ -51,7 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--val-fraction",
         type=float,
         default=0.2,
-        help="share of images in the val split (path mode: the last frames) (default: 0.2)",
+        help="share of images in the val split, in [0, 1) (path mode: the last frames) (default: 0.2)",
     )
     p.add_argument(
         "--formats",
@@ -62,8 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--site-seed",
         type=int,
         default=0,
-        help="the landmarks' appearance (keep it between train and test sets; with --look it also "
-        "seeds the room)",
+        help=f"the landmarks' appearance, 0 to {MAX_SEED} (keep it between train and test sets; with "
+        "--look it also seeds the room) (default: 0)",
     )
     p.add_argument(
         "--look",
@@ -78,8 +96,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         metavar="RATE",
-        help="look-alike objects per landmark that are not in the map: hard negatives, never annotated, "
-        "listed in groundtruth.jsonl (default: 0.3 for robot and cheap, 0 for clean)",
+        help="look-alike objects per landmark that are not in the map, 0 to 5: hard negatives, never "
+        "annotated, listed in groundtruth.jsonl (default: 0.3 for robot and cheap, 0 for clean)",
     )
     p.add_argument(
         "--backgrounds",
@@ -90,19 +108,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         "may not lie inside it)",
     )
     p.add_argument(
-        "--clutter", type=int, default=3, help="static non-landmark boxes along the walls (default: 3)"
+        "--clutter",
+        type=int,
+        default=3,
+        help=f"static non-landmark boxes along the walls, 0 to {MAX_CLUTTER} (default: 3)",
     )
     p.add_argument(
         "--min-visible",
         type=float,
         default=0.3,
-        help="landmarks with a smaller visible fraction are not annotated (default: 0.3)",
+        help="landmarks with a smaller visible fraction, in [0, 1], are not annotated (default: 0.3)",
     )
     p.add_argument(
         "--distances",
         default="40:100:5",
         help="calibration distances to the landmark centre in inches: START:STOP:STEP or a "
-        "comma-separated list (default: 40:100:5, as the reference thesis)",
+        f"comma-separated list, up to {MAX_DISTANCES} distances of at most {MAX_DISTANCE_IN:g} in "
+        "(default: 40:100:5, as the reference thesis)",
     )
     p.add_argument(
         "--height",
@@ -110,8 +132,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="center",
         help="calibration camera height: the landmark's centre (head-on) or the camera's mount",
     )
-    p.add_argument("--fps", type=float, default=10.0, help="path mode: frames per second (default: 10)")
-    p.add_argument("--speed", type=float, default=0.8, help="path mode: walking speed in m/s (default: 0.8)")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=10.0,
+        help=f"path mode: frames per second, {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} (default: 10)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=0.8,
+        help=f"path mode: walking speed in m/s, {SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g}; the walk, "
+        f"(images - 1) * speed / fps, is at most {MAX_WALK:g} m, and at least {MIN_STEP * 1000:g} mm "
+        "a frame (default: 0.8)",
+    )
     p.add_argument(
         "--odometry-noise",
         default=None,
@@ -127,12 +161,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0,
         metavar="N",
         help="path mode: teleport the robot N times, spread over the walk, to a random free pose; the "
-        "odometry does not show the jump (default: 0)",
+        f"odometry does not show the jump; at least {MIN_KIDNAP_GAP} frames apart (default: 0)",
     )
     kid.add_argument(
         "--kidnap-at",
         metavar="T1,T2,...",
-        help="path mode: teleport the robot at these times in seconds",
+        help="path mode: teleport the robot at these times in seconds, inside the walk (1/fps to "
+        "(images - 1)/fps)",
     )
     p.add_argument(
         "--link",
@@ -147,15 +182,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def parse_distances(text: str) -> list[float]:
-    """``40:100:5`` (inclusive) or ``40,60,80``."""
+    """``40:100:5`` (inclusive) or ``40,60,80``: at most MAX_DISTANCES distances in (0, MAX_DISTANCE_IN]."""
+    import math
+
     from workbench.core.errors import InputError
 
     try:
         if ":" in text:
             start, stop, step = (float(v) for v in text.split(":"))
-            if step <= 0 or stop < start:
+            if not all(map(math.isfinite, (start, stop, step))) or step <= 0 or stop < start:
                 raise ValueError
-            n = round((stop - start) / step)
+            count = (stop - start) / step  # counted before the list is built: 1:1e9:1e-9 is 10^18
+            n = round(count) if count < MAX_DISTANCES else MAX_DISTANCES
             values = [start + k * step for k in range(n + 1) if start + k * step <= stop + 1e-9]
         else:
             values = [float(v) for v in text.split(",") if v.strip()]
@@ -163,9 +201,75 @@ def parse_distances(text: str) -> list[float]:
         raise InputError(
             "must be START:STOP:STEP or a comma-separated list of inches", field="--distances", value=text
         ) from None
-    if not values or any(v <= 0 for v in values):
-        raise InputError("must hold positive distances", field="--distances", value=text)
+    if not values or not all(0 < v <= MAX_DISTANCE_IN for v in values):
+        raise InputError(f"must hold positive distances up to {MAX_DISTANCE_IN:g} in", field="--distances",
+                         value=text)
+    if len(values) > MAX_DISTANCES:
+        raise InputError(f"must hold at most {MAX_DISTANCES} distances", field="--distances", value=text)
     return values
+
+
+def _number_in(value: float | int, option: str, lo: float, hi: float, what: str, *, integer: bool = False,
+               below: bool = False) -> None:
+    """``value`` of ``option`` lies in ``[lo, hi]`` (``[lo, hi)`` when ``below``), finite; else one line."""
+    import math
+
+    from workbench.core.errors import InputError
+
+    if isinstance(value, int):  # a 400-digit integer compares, but does not convert to a float
+        ok = lo <= value and (value < hi if below else value <= hi)
+    else:
+        ok = not integer and math.isfinite(value) and lo <= value and (value < hi if below else value <= hi)
+    if not ok:
+        kind, a, b = ("an integer", f"{lo}", f"{hi}") if integer else ("a number", f"{lo:g}", f"{hi:g}")
+        closing = ")" if below else "]"
+        raise InputError(f"must be {kind} in [{a}, {b}{closing}{what}", field=option, value=value)
+
+
+def check_numbers(args: argparse.Namespace) -> None:
+    """Every number of ``lwb synth`` in its range (:mod:`.synth_limits`), before a file is read or a
+    frame planned: a bad one is one line naming its option and value."""
+    from workbench.core.errors import InputError
+
+    from .synth_limits import MAX_FLOOR, MAX_VIEWS, SUPERSAMPLE
+
+    _number_in(args.seed, "--seed", 0, MAX_SEED, "", integer=True)
+    _number_in(args.site_seed, "--site-seed", 0, MAX_SEED, "", integer=True)
+    _number_in(args.clutter, "--clutter", 0, MAX_CLUTTER, " (boxes)", integer=True)
+    _number_in(args.min_visible, "--min-visible", 0, 1, " (a visible fraction)")
+    _number_in(args.val_fraction, "--val-fraction", 0, 1, " (a share of the images)", below=True)
+    check_distractors(args.distractors)
+    _number_in(args.fps, "--fps", *FPS_RANGE, " frames per second")
+    _number_in(args.speed, "--speed", *SPEED_RANGE, " m/s")
+    _number_in(args.floor_images, "--floor-images", 0, MAX_FLOOR, " (photos)", integer=True)
+    _number_in(args.supersample, "--supersample", *SUPERSAMPLE, " (sub-pixels per pixel)", integer=True)
+    if args.mode == "calibration-board":
+        if args.images is not None:
+            _number_in(args.images, "--images", 0, MAX_VIEWS, " (board views)", integer=True)
+    elif args.mode != "calibration":
+        if args.images is None:
+            raise InputError("is required in random and path modes", field="--images", show_value=False)
+        _number_in(args.images, "--images", 1, MAX_IMAGES, "", integer=True)
+        if args.mode == "path":
+            check_walk(args.images, args.fps, args.speed)
+
+
+def check_walk(n: int, fps: float, speed: float) -> None:
+    """Path mode: the step between frames and the whole walk lie in their ranges (:mod:`.synth_limits`)."""
+    from workbench.core.errors import InputError
+
+    step = speed / fps
+    if step < MIN_STEP:
+        raise InputError(
+            f"--speed / --fps, the step between frames, must be at least {MIN_STEP * 1000:g} mm",
+            value=f"{speed:g} m/s / {fps:g} fps = {step * 1000:.3g} mm",
+        )
+    walk = (n - 1) * step
+    if walk > MAX_WALK:
+        raise InputError(
+            f"(--images - 1) * --speed / --fps, the length of the walk, must be at most {MAX_WALK:g} m",
+            value=f"({n} - 1) * {speed:g} m/s / {fps:g} fps = {walk:.4g} m",
+        )
 
 
 def parse_formats(text: str) -> tuple[str, ...]:
@@ -228,19 +332,22 @@ def check_backgrounds(folder: Path | None) -> Path | None:
 
 def _run(args: argparse.Namespace) -> int:
     from workbench.core.camera import load_camera
-    from workbench.core.errors import InputError
     from workbench.core.site import load_site
 
     from .synth import render_calibration, render_dataset
 
+    check_numbers(args)
     if args.mode == "calibration-board":
         return run_board(args)
-    site, camera = load_site(args.site), load_camera(args.camera)
     formats = parse_formats(args.formats)
+    path = _path_options(args)
+    distances = parse_distances(args.distances) if args.mode == "calibration" else []
+    look = check_look(args.look)
+    site, camera = load_site(args.site), load_camera(args.camera)
     progress = not args.no_progress
     common = {
-        "look": check_look(args.look),
-        "distractors": check_distractors(args.distractors),
+        "look": look,
+        "distractors": args.distractors,
         "backgrounds": check_backgrounds(args.backgrounds),
         "formats": formats,
         "progress": progress,
@@ -254,15 +361,13 @@ def _run(args: argparse.Namespace) -> int:
             site,
             camera,
             args.out,
-            distances_in=parse_distances(args.distances),
+            distances_in=distances,
             seed=args.seed,
             height=args.height,
             profile=args.profile or "clean",
             **common,
         )
     else:
-        if args.images is None:
-            raise InputError("is required in random and path modes", field="--images", show_value=False)
         result = render_dataset(
             site,
             camera,
@@ -275,7 +380,7 @@ def _run(args: argparse.Namespace) -> int:
             min_visible=args.min_visible,
             fps=args.fps,
             speed=args.speed,
-            **_path_options(args),
+            **path,
             **common,
         )
     for line in summary(result):
@@ -284,7 +389,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _path_options(args: argparse.Namespace) -> dict:
-    """``--odometry-noise``, ``--kidnap`` and ``--kidnap-at`` as render_dataset's arguments (path mode)."""
+    """``--odometry-noise``, ``--kidnap`` and ``--kidnap-at`` as render_dataset's arguments (path mode),
+    checked against the walk that ``--images`` and ``--fps`` make."""
     from workbench.core.errors import InputError
 
     from .synth.odometry import OdometryNoise
@@ -295,6 +401,7 @@ def _path_options(args: argparse.Namespace) -> dict:
             flag = given[0] if given else "--odometry-noise"
             raise InputError("goes with --mode path only", field=flag, show_value=False)
         return {}
+    n, fps = args.images, args.fps
     times: tuple[float, ...] = ()
     if args.kidnap_at:
         try:
@@ -302,8 +409,21 @@ def _path_options(args: argparse.Namespace) -> dict:
         except ValueError:
             raise InputError("must be a comma-separated list of seconds", field="--kidnap-at",
                              value=args.kidnap_at) from None
-    if args.kidnap < 0:
-        raise InputError("must be a non-negative integer", field="--kidnap", value=args.kidnap)
+        # the frame a time falls on, as render_dataset rounds it; a time past the walk (1e308 s, inf,
+        # nan) is refused before it is rounded
+        if not all(abs(t * fps) <= n and 1 <= round(t * fps) <= n - 1 for t in times):
+            raise InputError(
+                f"must lie inside the walk, after the first frame: {1 / fps:g} to {(n - 1) / fps:g} s at "
+                f"--fps {fps:g} and --images {n}",
+                field="--kidnap-at", value=args.kidnap_at,
+            )
+    most = max(0, (n - 1) // MIN_KIDNAP_GAP)
+    if not 0 <= args.kidnap <= most:
+        raise InputError(
+            f"must be an integer in [0, {most}]: {MIN_KIDNAP_GAP} frames or more between kidnaps in a "
+            f"walk of {n} frames",
+            field="--kidnap", value=args.kidnap,
+        )
     noise = OdometryNoise() if args.odometry_noise is None else OdometryNoise.parse(args.odometry_noise)
     return {"odometry_noise": noise, "kidnap": args.kidnap, "kidnap_at": times}
 

@@ -173,7 +173,7 @@ def test_path_render_writes_timestamps_odometry_and_kidnaps(clinic, tmp_path):
         (["--mode", "random", "--odometry-noise", "0.1"], "--odometry-noise: goes with --mode path only"),
         (["--mode", "path", "--odometry-noise", "2"], "--odometry-noise: must be one number or four"),
         (["--mode", "path", "--kidnap-at", "1,x"], "--kidnap-at: must be a comma-separated list of seconds"),
-        (["--mode", "path", "--kidnap-at", "100"], "kidnap_at must lie inside the walk"),
+        (["--mode", "path", "--kidnap-at", "100"], "--kidnap-at: must lie inside the walk"),
     ],
 )
 def test_cli_path_options_are_checked_before_rendering(tmp_path, capsys, extra, needle):

@@ -37,6 +37,8 @@ from workbench.core.config import dump_yaml, require
 from workbench.core.errors import InputError
 from workbench.core.io_utils import output_folder
 
+from ..synth_limits import MAX_FLOOR, MAX_VIEWS, SUPERSAMPLE, check_seed
+
 _CRITERIA = (3, 60, 1e-13)  # COUNT | EPS: iterate undistortion to convergence, not OpenCV's fixed 5 steps
 
 
@@ -91,10 +93,11 @@ class BoardRenderer:
     ) -> None:
         import cv2
 
+        lo, hi = SUPERSAMPLE
         require(
-            isinstance(supersample, int) and 1 <= supersample <= 8,
+            isinstance(supersample, int) and lo <= supersample <= hi,
             "supersample",
-            "be an integer in [1, 8]",
+            f"be an integer in [{lo}, {hi}]",
             supersample,
         )
         self.camera, self.board, self.supersample, self.px_per_square = (
@@ -171,10 +174,23 @@ def random_views(
     """``n`` board poses ``(R, t)``: tilted up to ``max_tilt`` about both board axes, as wide as ``fill``
     of the image width (before the tilt), anywhere in the image where the whole board is seen."""
     cam, (bw, bh) = renderer.camera, renderer.board.size
+    farthest = cam.fx * bw / (fill[0] * cam.width)  # the board's centre, as small as views show it
+    if n and farthest + math.hypot(bw, bh) < 0.05:
+        # every point of the board nearer than in_view's 5 cm at every pose: refused before the
+        # n * 400 tries that would all fail
+        b = renderer.board
+        raise InputError(
+            f"a {b.cols}x{b.rows} board this small would have to stand {farthest * 1000:.2g} mm from the "
+            "lens to fill a fifth of the image; print squares of a few millimetres or more",
+            field="--board-square",
+            value=f"{b.square * 1000:g}mm",
+        )
     views: list[tuple[np.ndarray, np.ndarray]] = []
-    for _ in range(n * 400):
+    for k in range(n * 400):
         if len(views) == n:
             return views
+        if k == 4000 and not views:
+            break  # none in ten views' worth of tries: the board does not fit, and n * 400 would take minutes
         R = _rotation(*rng.uniform(-max_tilt, max_tilt, 2), rng.uniform(-math.pi / 6, math.pi / 6))
         z = cam.fx * bw / (rng.uniform(*fill) * cam.width)
         u, v = rng.uniform(0.05, 0.95) * cam.width, rng.uniform(0.05, 0.95) * cam.height
@@ -184,9 +200,11 @@ def random_views(
             views.append((R, t))
     if len(views) == n:
         return views
+    b = renderer.board
     raise InputError(
-        f"found only {len(views)} of {n} views that show the whole board; the board is too "
-        "large or too small for this camera",
+        f"found only {len(views)} of {n} views that show the whole {b.cols}x{b.rows} board of "
+        f"{b.square * 1000:g} mm squares; the board is too large or too small for this camera "
+        "(--board-inner, --board-square)",
         field="board",
         show_value=False,
     )
@@ -258,14 +276,18 @@ def render_board_set(
 
     board = board or Board()
     require(
-        isinstance(n_views, int) and 0 <= n_views <= 1000, "--images", "be an integer in [0, 1000]", n_views
+        isinstance(n_views, int) and 0 <= n_views <= MAX_VIEWS,
+        "--images",
+        f"be an integer in [0, {MAX_VIEWS}]",
+        n_views,
     )
     require(
-        isinstance(n_floor, int) and 0 <= n_floor <= 100,
+        isinstance(n_floor, int) and 0 <= n_floor <= MAX_FLOOR,
         "--floor-images",
-        "be an integer in [0, 100]",
+        f"be an integer in [0, {MAX_FLOOR}]",
         n_floor,
     )
+    check_seed(seed)
     rng = np.random.default_rng(seed)
     renderer = BoardRenderer(camera, board, supersample=supersample)
     views, floor = random_views(renderer, n_views, rng), floor_views(renderer, n_floor, rng)

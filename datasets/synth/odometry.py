@@ -27,6 +27,7 @@ import numpy as np
 from workbench.core.camera import Pose
 from workbench.core.config import require
 
+from ..synth_limits import MIN_KIDNAP_GAP
 from .scene import Scene
 
 ODOMETRY_COLUMNS = ("frame", "time", "dx", "dy", "dtheta_deg", "odom_x", "odom_y", "odom_heading_deg")
@@ -123,14 +124,15 @@ def kidnap_frames(n: int, fps: float, rng: np.random.Generator, *, count: int = 
     require(isinstance(count, int) and count >= 0, "kidnap", "be a non-negative integer", count)
     if times:
         require(not count, "kidnap", "be given as a count or as times, not both", (count, list(times)))
-        finite = all(math.isfinite(float(t)) for t in times)
-        frames = sorted({round(float(t) * fps) for t in times}) if finite else [-1]
-        require(finite and frames[0] >= 1 and frames[-1] <= n - 1,
+        # a time far past the walk (1e308 s) is refused before it is rounded to a frame (an overflow)
+        near = all(math.isfinite(float(t) * fps) and abs(float(t) * fps) <= n for t in times)
+        frames = sorted({round(float(t) * fps) for t in times}) if near else [-1]
+        require(near and frames[0] >= 1 and frames[-1] <= n - 1,
                 "kidnap_at", f"lie inside the walk, after the first frame (1/fps .. {(n - 1) / fps:g} s)",
                 list(times))
         return frames
-    require(count <= max(0, (n - 1) // 10), "kidnap",
-            f"leave at least 10 frames between kidnaps ({n} frames)", count)
+    require(count <= max(0, (n - 1) // MIN_KIDNAP_GAP), "kidnap",
+            f"leave at least {MIN_KIDNAP_GAP} frames between kidnaps ({n} frames)", count)
     part = n / (count + 1)
     frames = [round((k + 1) * part + rng.uniform(-0.2, 0.2) * part) for k in range(count)]
     return sorted({min(max(f, 1), n - 1) for f in frames})

@@ -37,6 +37,7 @@ from workbench.core.config import require
 from workbench.core.site import Landmark, Site
 from workbench.core.walls import segment_distance as wall_distance
 
+from ..synth_limits import MAX_CLUTTER
 from . import textures as tx
 from .building import clear_of_walls, interior_wall_faces
 from .distractors import Distractor, place_distractors
@@ -362,7 +363,8 @@ def build_scene(
     """
     # ConfigError (a ValueError): `lwb synth --min-visible 2` gets a one-line error, not a traceback
     require(0 <= min_visible <= 1, "min_visible", "lie in [0, 1]", min_visible)
-    require(clutter >= 0, "clutter", "be >= 0", clutter)
+    require(isinstance(clutter, int) and 0 <= clutter <= MAX_CLUTTER, "clutter",
+            f"be an integer in [0, {MAX_CLUTTER}]", clutter)
     require(min_size >= 0, "min_size", "be >= 0", min_size)
     prof = get_profile(profile)
     rate = prof.distractors if distractors is None else distractors

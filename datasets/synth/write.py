@@ -39,6 +39,16 @@ from workbench.core.config import require, require_choice
 from workbench.core.io_utils import output_folder
 from workbench.core.site import Site, load_site
 
+from ..synth_limits import (
+    FPS_RANGE,
+    MAX_DISTANCE_IN,
+    MAX_DISTANCES,
+    MAX_IMAGES,
+    MAX_WALK,
+    MIN_STEP,
+    SPEED_RANGE,
+    check_seed,
+)
 from .look import Look
 from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
 from .poses import Crowd, calibration_captures, random_pose
@@ -52,6 +62,17 @@ FORMATS = ("voc", "yolo", "coco")
 INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
 _ODOMETRY_STREAM, _KIDNAP_STREAM = (1 << 40) + 3, (1 << 40) + 4
+
+def check_path_numbers(n_images: int, fps: float, speed: float) -> None:
+    """The frame rate, speed and walk length of path mode lie in their ranges (see the constants above)."""
+    require(math.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1], "fps",
+            f"lie in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}] frames per second", fps)
+    require(math.isfinite(speed) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1], "speed",
+            f"lie in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}] m/s", speed)
+    require(speed / fps >= MIN_STEP, "speed / fps", f"be at least {MIN_STEP:g} m between frames",
+            (speed, fps))
+    require((n_images - 1) * speed / fps <= MAX_WALK, "n_images * speed / fps",
+            f"walk at most {MAX_WALK:g} m", (n_images, speed, fps))
 
 
 @dataclass(frozen=True)
@@ -208,9 +229,15 @@ def render_dataset(
             distractors=distractors,
             backgrounds=backgrounds,
         )
-    require(isinstance(n_images, int) and n_images >= 1, "n_images", "be a positive integer", n_images)
+    require(isinstance(n_images, int) and 1 <= n_images <= MAX_IMAGES, "n_images",
+            f"be a positive integer, at most {MAX_IMAGES}", n_images)
+    check_seed(seed)
+    check_seed(site_seed, "site_seed")
     require(0 <= val_fraction < 1, "val_fraction", "lie in [0, 1)", val_fraction)
-    require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
+    if mode == "path":
+        check_path_numbers(n_images, fps, speed)
+    else:
+        require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
     formats = _check_formats(formats)
     prof = get_profile(profile)
     noise = odometry_noise or OdometryNoise()
@@ -349,11 +376,13 @@ def render_calibration(
     )
     dist_in = [float(d) for d in distances_in]
     require(
-        len(dist_in) > 0 and all(d > 0 and math.isfinite(d) for d in dist_in),
+        0 < len(dist_in) <= MAX_DISTANCES and all(0 < d <= MAX_DISTANCE_IN for d in dist_in),
         "distances_in",
-        "be a non-empty list of positive numbers",
+        f"be a non-empty list of at most {MAX_DISTANCES} distances in (0, {MAX_DISTANCE_IN:g}] inches",
         dist_in,
     )
+    check_seed(seed)
+    check_seed(site_seed, "site_seed")
     formats = _check_formats(formats)
     prof = get_profile(profile).without_people()
     from tqdm import tqdm
