@@ -88,6 +88,9 @@ def test_random_kidnaps_are_spread_over_the_walk():
         ({"times": (0.0,)}, r"kidnap_at must lie inside the walk"),
         ({"times": (12.0,)}, r"inside the walk, after the first frame \(1/fps \.\. 9\.9 s\)"),
         ({"times": (math.nan,)}, r"kidnap_at must lie inside the walk"),
+        ({"times": (1e308,)}, r"kidnap_at must lie inside the walk"),  # an overflow when rounded
+        ({"times": (1.0, math.inf)}, r"kidnap_at must lie inside the walk"),
+        ({"times": (-1e308,)}, r"kidnap_at must lie inside the walk"),
         ({"count": 11}, r"kidnap must leave at least 10 frames between kidnaps"),
         ({"count": -1}, r"kidnap must be a non-negative integer"),
         ({"count": 1, "times": (1.0,)}, r"kidnap must be given as a count or as times, not both"),
