@@ -88,8 +88,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="default",
         help="the site on another day: walls, floor, ceiling, lights, people, clutter, distractors and "
         "the camera's exposure, white balance and noise change, the landmarks do not. Any name is a "
-        "look (its parameters come from a hash of the name and --site-seed); seed:N is look number N, "
-        "for sweeps; 'default' is the renderer's own room (default: default)",
+        "look (its parameters come from a hash of the name and --site-seed); seed:N is look number N "
+        f"(0 to {MAX_SEED}), for sweeps; 'default' is the renderer's own room (default: default)",
     )
     p.add_argument(
         "--distractors",
@@ -289,15 +289,18 @@ def parse_formats(text: str) -> tuple[str, ...]:
 
 
 def check_look(text: str) -> str:
-    """``--look``: any non-empty name; ``seed:N`` needs a non-negative integer N."""
+    """``--look``: any non-empty name; ``seed:N`` needs an integer N in [0, MAX_SEED]."""
     from workbench.core.errors import InputError
 
     if not text.strip() or text != text.strip() or not text.isprintable():
         raise InputError(
             "must be a non-empty printable name without surrounding spaces", field="--look", value=text
         )
-    if text.startswith("seed:") and not text[5:].isdigit():
-        raise InputError("seed:N needs a non-negative integer N", field="--look", value=text)
+    digits = text[5:].lstrip("0") or "0"
+    if text.startswith("seed:") and not (text[5:].isdecimal() and len(digits) <= len(str(MAX_SEED))
+                                         and int(digits) <= MAX_SEED):
+        raise InputError(f"seed:N needs a non-negative integer N up to {MAX_SEED}", field="--look",
+                         value=text)
     return text
 
 

@@ -91,6 +91,10 @@ CASES = [
     ("random", ["--images", "2", "--clutter=-1"], ["--clutter", "-1"]),
     ("random", ["--images", "2", "--distractors", "nan"], ["--distractors", "nan"]),
     ("random", ["--images", "2", "--distractors", "1e308"], ["--distractors", "1e+308"]),
+    # seed:N looks: N is a seed (int() refused 5000 digits with a traceback, and a superscript two)
+    ("random", ["--images", "2", "--look", "seed:" + "9" * 5000], ["--look", "5,005 characters"]),
+    ("random", ["--images", "2", "--look", "seed:\u00b2"], ["--look", "'seed:\u00b2'"]),
+    ("random", ["--images", "2", "--look", "seed:4294967296"], ["--look", "'seed:4294967296'"]),
     # calibration distances: a range of 10^300 steps was a list built in memory
     ("calibration", ["--distances", "1:1e308:1e-300"], ["--distances", "1:1e308:1e-300", "1000"]),
     ("calibration", ["--distances", "1:1000:0.001"], ["--distances", "'1:1000:0.001'"]),
@@ -177,6 +181,17 @@ def test_render_dataset_refuses_before_writing(tmp_path, kwargs, match):
     with pytest.raises(ConfigError, match=match):
         render_dataset("ward", "robot-cam", out, **args)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["seed:" + "9" * 5000, "seed:\u00b2", f"seed:{2**32}"])
+def test_get_look_refuses_seeds_out_of_range(name):
+    from workbench.core.config import ConfigError
+    from workbench.datasets.synth import get_look
+
+    with pytest.raises(ConfigError, match=r"look must be a name or seed:N with N a non-negative integer up"):
+        get_look(name)
+    assert get_look(f"seed:{MAX_SEED}").name == f"seed:{MAX_SEED}"
+    assert get_look("seed:0007").name == "seed:7"
 
 
 def test_render_calibration_refuses_far_and_many_distances(tmp_path):

@@ -21,6 +21,7 @@ import numpy as np
 
 from workbench.core.config import require
 
+from ..synth_limits import MAX_SEED
 from .profiles import Profile
 from .textures import stable_seed, texture_rng
 
@@ -223,8 +224,8 @@ def _drawn_look(name: str, seed: int) -> Look:
 def get_look(name: str | Look, site_seed: int = 0) -> Look:
     """The look called ``name`` (any name; see the module docstring), or a :class:`Look` as given.
 
-    ``"seed:N"`` must carry a non-negative integer N. The parameters of every look but the default
-    are drawn from a stable hash of the name and ``site_seed``.
+    ``"seed:N"`` must carry a non-negative integer N up to ``MAX_SEED``. The parameters of every look
+    but the default are drawn from a stable hash of the name and ``site_seed``.
     """
     if isinstance(name, Look):
         return name
@@ -233,7 +234,11 @@ def get_look(name: str | Look, site_seed: int = 0) -> Look:
         return _default_look()
     if name.startswith(SEED_PREFIX):
         n = name[len(SEED_PREFIX) :]
-        require(n.isdigit(), "look", "be a name or seed:N with N a non-negative integer", name)
+        # isdecimal, not isdigit: int() refuses a superscript digit; N is bounded as every seed is,
+        # its length first (int() refuses more than 4300 digits)
+        digits = n.lstrip("0") or "0"
+        require(n.isdecimal() and len(digits) <= len(str(MAX_SEED)) and int(digits) <= MAX_SEED,
+                "look", f"be a name or seed:N with N a non-negative integer up to {MAX_SEED}", name)
         name = f"{SEED_PREFIX}{int(n)}"  # seed:007 and seed:7 are one look
     return _drawn_look(name, stable_seed("look", name, site_seed))
 
