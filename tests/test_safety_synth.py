@@ -139,6 +139,31 @@ def test_hostile_numbers(tmp_path, guarded, mode, extra, needles):
     assert time.perf_counter() - start < 30, "a refusal must come before the work"
 
 
+_BIG_SITE = """name: big
+units: m
+floor: {{width: {w}, depth: {d}, wall_height: 2.8}}
+walls:
+  - {{points: [[10, 0], [10, 0.9]], thickness: 0.12}}
+landmarks:
+  - {{class: fridge, x: 3.0, y: 0.5, z: 0, width: 0.7, depth: 0.7, height: 1.8, yaw: 0}}
+"""
+
+
+@pytest.mark.parametrize(("w", "d", "needle"), [(3000, 3000, "3000 x 3000 m"), (400, 1, "400 x 1 m"),
+                                                (80, 80, "80 x 80 m")])
+@pytest.mark.parametrize("mode", ["random", "path", "calibration"])
+def test_a_floor_too_large_to_render_is_refused(tmp_path, guarded, w, d, needle, mode):
+    """A 3 km floor was one texture of 300,000 x 300,000 texels: a MemoryError of 1006 GiB."""
+    site = tmp_path / "big.yaml"
+    site.write_text(_BIG_SITE.format(w=w, d=d))
+    out = tmp_path / "out"
+    extra = ["--distances", "40"] if mode == "calibration" else ["--images", "2"]
+    result = guarded(["synth", site, "robot-cam", out, "--mode", mode, "--no-progress", *extra],
+                     inputs=[site], outputs=[out])
+    result.expect_error(2, "big.yaml", "floor", needle, "300 m a side", "5000 m2")
+    assert not out.exists()
+
+
 def test_a_board_no_view_shows_is_refused_in_bounded_time(tmp_path, guarded):
     """1 mm squares: every random pose puts the board nearer than the lens allows; the search stops
     after a bounded number of tries instead of 400 per view asked for."""

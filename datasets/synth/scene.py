@@ -37,7 +37,7 @@ from workbench.core.config import require
 from workbench.core.site import Landmark, Site
 from workbench.core.walls import segment_distance as wall_distance
 
-from ..synth_limits import MAX_CLUTTER
+from ..synth_limits import MAX_CLUTTER, MAX_FLOOR_AREA, MAX_FLOOR_SIDE
 from . import textures as tx
 from .building import clear_of_walls, interior_wall_faces
 from .distractors import Distractor, place_distractors
@@ -221,6 +221,21 @@ def frustum_normals(lens: Lens, slack: float = 0.0) -> np.ndarray:
     return np.array([np.array(p) / np.linalg.norm(p) for p in planes])
 
 
+def check_floor_size(site: Site) -> None:
+    """The floor fits the renderer: at most MAX_FLOOR_SIDE metres a side and MAX_FLOOR_AREA square
+    metres (its texture, and path mode's route grid, grow with the area)."""
+    from workbench.core.errors import InputError
+
+    x0, y0, x1, y1 = site.bounds
+    w, d = x1 - x0, y1 - y0
+    if not (w <= MAX_FLOOR_SIDE and d <= MAX_FLOOR_SIDE and w * d <= MAX_FLOOR_AREA):
+        raise InputError(
+            f"the renderer draws floors up to {MAX_FLOOR_SIDE:g} m a side and {MAX_FLOOR_AREA:g} m2 "
+            "(the floor is one texture); split the site or render part of it",
+            file=site.source, field="floor", value=f"{w:g} x {d:g} m",
+        )
+
+
 def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
     """Static non-landmark boxes against the walls, clear of landmarks and of each other."""
     rng = tx.texture_rng("clutter-place", seed)
@@ -375,6 +390,7 @@ def build_scene(
         rate,
     )
     check_mount_height(camera, site, rendering=True)  # above the ceiling every view is its back
+    check_floor_size(site)
     look = get_look(look, site_seed)
     photos = None if backgrounds is None else load_background_photos(backgrounds)
     seed = room_seed(site, site_seed, look)
