@@ -164,6 +164,39 @@ def test_a_floor_too_large_to_render_is_refused(tmp_path, guarded, w, d, needle,
     assert not out.exists()
 
 
+_BIG_CAMERA = """name: big
+units: m
+image_size: [8000, 6000]
+fx: 6000.0
+fy: 6000.0
+cx: 3999.5
+cy: 2999.5
+distortion: [-0.02, 0.005, 0.0, 0.0, 0.0]
+mount_height: 1.2
+pitch: -0.4
+"""
+
+
+@pytest.mark.parametrize(
+    ("size", "supersample", "hint"),
+    [((8000, 6000), "4", "use --supersample 1."), ((8000, 6000), "8", "use --supersample 1."),
+     ((2000, 1500), "8", "use --supersample 4 or less")],
+)
+def test_board_rays_past_memory_are_refused(tmp_path, guarded, size, supersample, hint):
+    """A 48 MP camera at 4 x 4 sub-pixels held 768 million rays: 24 GB before the first photo."""
+    camera = tmp_path / "big.yaml"
+    w, h = size
+    camera.write_text(_BIG_CAMERA.replace("[8000, 6000]", f"[{w}, {h}]").replace("3999.5", f"{w / 2 - 0.5}")
+                      .replace("2999.5", f"{h / 2 - 0.5}"))
+    out = tmp_path / "out"
+    argv = ["synth", "-", camera, out, "--mode", "calibration-board", "--images", "1", "--floor-images", "0",
+            "--supersample", supersample, "--no-progress"]
+    result = guarded(argv, inputs=[camera], outputs=[out])
+    result.expect_error(2, "big.yaml", "--supersample", f"{w}x{h}", "million rays", hint,
+                        f"Got {supersample} instead")
+    assert not out.exists()
+
+
 def test_a_board_no_view_shows_is_refused_in_bounded_time(tmp_path, guarded):
     """1 mm squares: every random pose puts the board nearer than the lens allows; the search stops
     after a bounded number of tries instead of 400 per view asked for."""

@@ -37,7 +37,7 @@ from workbench.core.config import dump_yaml, require
 from workbench.core.errors import InputError
 from workbench.core.io_utils import output_folder
 
-from ..synth_limits import MAX_FLOOR, MAX_VIEWS, SUPERSAMPLE, check_seed
+from ..synth_limits import MAX_FLOOR, MAX_SUBPIXELS, MAX_VIEWS, SUPERSAMPLE, check_seed
 
 _CRITERIA = (3, 60, 1e-13)  # COUNT | EPS: iterate undistortion to convergence, not OpenCV's fixed 5 steps
 
@@ -66,6 +66,21 @@ def _rotation(ax: float, ay: float, az: float) -> np.ndarray:
     ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
     return rz @ ry @ rx
+
+
+def _check_subpixels(camera: Camera, supersample: int) -> None:
+    """The rays of ``camera`` at ``supersample`` fit in memory (:data:`~.synth_limits.MAX_SUBPIXELS`)."""
+    pixels = camera.width * camera.height
+    if pixels * supersample**2 > MAX_SUBPIXELS:
+        largest = math.isqrt(MAX_SUBPIXELS // pixels)
+        hint = (f"use --supersample {largest}{' or less' if largest > 1 else ''}" if largest
+                else "use a smaller camera for board photos")
+        raise InputError(
+            f"a {camera.width}x{camera.height} camera at {supersample}x{supersample} sub-pixels a pixel "
+            f"is {pixels * supersample**2 / 1e6:.3g} million rays, more than the {MAX_SUBPIXELS / 1e6:g} "
+            f"million the board renderer holds; {hint}",
+            file=camera.source, field="--supersample", value=supersample,
+        )
 
 
 def project(camera: Camera, points_cam: np.ndarray) -> np.ndarray:
@@ -100,6 +115,7 @@ class BoardRenderer:
             f"be an integer in [{lo}, {hi}]",
             supersample,
         )
+        _check_subpixels(camera, supersample)
         self.camera, self.board, self.supersample, self.px_per_square = (
             camera,
             board,
