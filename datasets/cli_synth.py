@@ -17,6 +17,7 @@ from .synth_limits import (
     MAX_DISTANCES,
     MAX_IMAGES,
     MAX_SEED,
+    MAX_VIEWS,
     MAX_WALK,
     MIN_KIDNAP_GAP,
     MIN_STEP,
@@ -46,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--images",
         type=int,
-        help=f"number of images, 1 to {MAX_IMAGES} (random and path modes; calibration-board: views)",
+        help=f"number of images, 1 to {MAX_IMAGES} (random and path modes; calibration-board: views, 0 "
+        f"to {MAX_VIEWS}, default 20)",
     )
     p.add_argument(
         "--seed", type=int, default=0, help=f"seed of poses, people and effects, 0 to {MAX_SEED} (default: 0)"
@@ -231,7 +233,7 @@ def check_numbers(args: argparse.Namespace) -> None:
     frame planned: a bad one is one line naming its option and value."""
     from workbench.core.errors import InputError
 
-    from .synth_limits import MAX_FLOOR, MAX_VIEWS, SUPERSAMPLE
+    from .synth_limits import MAX_FLOOR, SUPERSAMPLE
 
     _number_in(args.seed, "--seed", 0, MAX_SEED, "", integer=True)
     _number_in(args.site_seed, "--site-seed", 0, MAX_SEED, "", integer=True)

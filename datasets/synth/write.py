@@ -63,8 +63,9 @@ INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
 _ODOMETRY_STREAM, _KIDNAP_STREAM = (1 << 40) + 3, (1 << 40) + 4
 
+
 def check_path_numbers(n_images: int, fps: float, speed: float) -> None:
-    """The frame rate, speed and walk length of path mode lie in their ranges (see the constants above)."""
+    """The frame rate, speed and walk length of path mode lie in their ranges (:mod:`..synth_limits`)."""
     require(math.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1], "fps",
             f"lie in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}] frames per second", fps)
     require(math.isfinite(speed) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1], "speed",
