@@ -187,3 +187,26 @@ def test_cli_path_options_are_checked_before_rendering(tmp_path, capsys, extra, 
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_the_shortest_step_lwb_synth_accepts_keeps_a_smooth_walk(clinic):
+    """At MIN_STEP between frames the heading's smoothing kernel is 0.5 / step frames wide: the walk
+    still has every pose, finite, moving by one step a frame (the step's range bounds that kernel)."""
+    from workbench.datasets.synth_limits import MIN_STEP
+
+    poses = path_poses(clinic, np.random.default_rng(3), 3000, step=MIN_STEP)
+    assert len(poses) == 3000
+    p = np.array([[q.x, q.y, q.theta] for q in poses])
+    assert np.isfinite(p).all()
+    assert np.hypot(*np.diff(p[:, :2], axis=0).T) == pytest.approx(MIN_STEP, rel=1e-3, abs=1e-9)
+    assert clinic.is_free(p[:, :2], 0.3).all()
+
+
+@pytest.mark.slow
+def test_the_longest_walk_lwb_synth_accepts_is_planned(clinic):
+    """MAX_WALK metres in the fewest frames the step allows: the route planner walks it to the end."""
+    from workbench.datasets.synth_limits import MAX_WALK
+
+    n = 1001
+    poses = path_poses(clinic, np.random.default_rng(4), n, step=MAX_WALK / (n - 1))
+    assert len(poses) == n and clinic.is_free(xy(poses), 0.3).all()
