@@ -88,6 +88,9 @@ def test_random_kidnaps_are_spread_over_the_walk():
         ({"times": (0.0,)}, r"kidnap_at must lie inside the walk"),
         ({"times": (12.0,)}, r"inside the walk, after the first frame \(1/fps \.\. 9\.9 s\)"),
         ({"times": (math.nan,)}, r"kidnap_at must lie inside the walk"),
+        ({"times": (1e308,)}, r"kidnap_at must lie inside the walk"),  # an overflow when rounded
+        ({"times": (1.0, math.inf)}, r"kidnap_at must lie inside the walk"),
+        ({"times": (-1e308,)}, r"kidnap_at must lie inside the walk"),
         ({"count": 11}, r"kidnap must leave at least 10 frames between kidnaps"),
         ({"count": -1}, r"kidnap must be a non-negative integer"),
         ({"count": 1, "times": (1.0,)}, r"kidnap must be given as a count or as times, not both"),
@@ -173,7 +176,7 @@ def test_path_render_writes_timestamps_odometry_and_kidnaps(clinic, tmp_path):
         (["--mode", "random", "--odometry-noise", "0.1"], "--odometry-noise: goes with --mode path only"),
         (["--mode", "path", "--odometry-noise", "2"], "--odometry-noise: must be one number or four"),
         (["--mode", "path", "--kidnap-at", "1,x"], "--kidnap-at: must be a comma-separated list of seconds"),
-        (["--mode", "path", "--kidnap-at", "100"], "kidnap_at must lie inside the walk"),
+        (["--mode", "path", "--kidnap-at", "100"], "--kidnap-at: must lie inside the walk"),
     ],
 )
 def test_cli_path_options_are_checked_before_rendering(tmp_path, capsys, extra, needle):
@@ -184,3 +187,26 @@ def test_cli_path_options_are_checked_before_rendering(tmp_path, capsys, extra, 
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_the_shortest_step_lwb_synth_accepts_keeps_a_smooth_walk(clinic):
+    """At MIN_STEP between frames the heading's smoothing kernel is 0.5 / step frames wide: the walk
+    still has every pose, finite, moving by one step a frame (the step's range bounds that kernel)."""
+    from workbench.datasets.synth_limits import MIN_STEP
+
+    poses = path_poses(clinic, np.random.default_rng(3), 3000, step=MIN_STEP)
+    assert len(poses) == 3000
+    p = np.array([[q.x, q.y, q.theta] for q in poses])
+    assert np.isfinite(p).all()
+    assert np.hypot(*np.diff(p[:, :2], axis=0).T) == pytest.approx(MIN_STEP, rel=1e-3, abs=1e-9)
+    assert clinic.is_free(p[:, :2], 0.3).all()
+
+
+@pytest.mark.slow
+def test_the_longest_walk_lwb_synth_accepts_is_planned(clinic):
+    """MAX_WALK metres in the fewest frames the step allows: the route planner walks it to the end."""
+    from workbench.datasets.synth_limits import MAX_WALK
+
+    n = 1001
+    poses = path_poses(clinic, np.random.default_rng(4), n, step=MAX_WALK / (n - 1))
+    assert len(poses) == n and clinic.is_free(xy(poses), 0.3).all()
