@@ -303,6 +303,24 @@ def test_the_baseline_walk_tracks_and_writes_the_filters_tallies(walk, tmp_path,
     assert "tracked 60 frames" in r.out and "outside the odometry" not in r.out
 
 
+def test_synth_truth_lines_track_as_perfect_boxes(walk, tmp_path, guarded):
+    out = tmp_path / "out"
+    truth = walk["W"] / "groundtruth.jsonl"
+    r = guarded(track("--detections", truth, "--out", out, *FAST), inputs=[walk["W"]], outputs=[out])
+    assert r.code == 0, r.err
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    seen = [sum(1 for lm in e["detections"]) for e in walk["lines"]]
+    assert [int(row["n_detections"]) for row in rows] == seen
+
+
+def test_a_line_without_detections_or_truth_boxes_is_refused(tmp_path, guarded):
+    dets = tmp_path / "other.jsonl"
+    dets.write_text('{"frame": 0, "boxes": []}\n')
+    out = tmp_path / "out"
+    guarded(track("--detections", dets, "--out", out, *FAST), inputs=[dets],
+            outputs=[out]).expect_error(2, "other.jsonl", "line 1", "no 'detections' list")
+
+
 @pytest.mark.parametrize(
     "change, needles",
     [
@@ -330,8 +348,10 @@ def test_a_hostile_box_or_score_is_one_line_naming_its_line(walk, tmp_path, guar
         ('{"frame": ' + "9" * 400 + "}\n", ("line 1.frame", "below 1,000,000,000", "bits")),
         ('{"frame": 0, "time": NaN}\n', ("line 1.time", "finite number of seconds", "nan")),
         ('{"frame": 0, "time": 1e300}\n', ("line 1.time", "1e+300")),
-        ('{"frame": 0, "time": 5}\n{"frame": 1, "time": 4}\n', ("line 2.time", "times must increase", "4.0")),
-        ('{"frame": 0, "time": 5}\n{"frame": 1, "time": 5}\n', ("line 2.time", "times must increase")),
+        ('{"frame": 0, "time": 5, "detections": []}\n{"frame": 1, "time": 4, "detections": []}\n',
+         ("line 2.time", "times must increase", "4.0")),
+        ('{"frame": 0, "time": 5, "detections": []}\n{"frame": 1, "time": 5, "detections": []}\n',
+         ("line 2.time", "times must increase")),
         ("", ("holds no frames",)),
         ("\n\n  \n", ("holds no frames",)),
     ],

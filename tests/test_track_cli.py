@@ -227,7 +227,8 @@ def test_timestamp_errors_name_the_file_line_and_field(tmp_path, text, match):
         ('{"time": "soon"}', r"line 1\.time: must be a finite number of seconds"),
         ("[1, 2]", r"line 1: must be a JSON object"),
         ("{not json", r"d\.jsonl: line 1: not valid JSON"),
-        ('{"frame": 3}\n{"frame": 2}', r"frame: frames must increase \(the line before is frame 3\)\. Got 2"),
+        ('{"frame": 3, "detections": []}\n{"frame": 2, "detections": []}',
+         r"frame: frames must increase \(the line before is frame 3\)\. Got 2"),
     ],
 )
 def test_detection_line_errors_name_the_file_line_and_field(tmp_path, line, match):
@@ -237,7 +238,7 @@ def test_detection_line_errors_name_the_file_line_and_field(tmp_path, line, matc
 
 
 def test_blank_lines_are_skipped_and_a_line_without_frame_is_its_position(tmp_path):
-    (tmp_path / "d.jsonl").write_text('{"time": 0.5}\n\n{"detections": []}\n')
+    (tmp_path / "d.jsonl").write_text('{"time": 0.5, "detections": []}\n\n{"detections": []}\n')
     lines = read_detection_lines(tmp_path / "d.jsonl", SITE, CAMERA)
     assert [(ln.frame, ln.time, len(ln.detections)) for ln in lines] == [(0, 0.5, 0), (1, None, 0)]
 

@@ -272,6 +272,23 @@ def _seconds(t: Any, field: str, file: str) -> float:
     return float(t)
 
 
+def _line_boxes(entry: Mapping[str, Any], where: str, file: str) -> list[Any]:
+    """A line's boxes: its ``detections`` list, or, for a line of ``lwb synth``'s groundtruth.jsonl, its
+    annotated landmarks as boxes of score 1 (tracking from perfect boxes). A line with neither is refused:
+    read as a frame without boxes, a file of another kind would track nothing without a word."""
+    if "detections" in entry:
+        dets = entry["detections"]
+        if not isinstance(dets, list):
+            raise InputError("must be a list", file=file, field=f"{where}.detections", value=dets)
+        return dets
+    truth = entry.get("landmarks")
+    if not isinstance(truth, list):
+        raise InputError("has no 'detections' list (one line per frame: {\"frame\": 0, \"detections\": "
+                         "[...]})", file=file, field=where, value=entry)
+    return [{"class_name": lm.get("class"), "box": lm["box"], "score": 1.0} for lm in truth
+            if isinstance(lm, Mapping) and lm.get("annotated") and lm.get("box") is not None]
+
+
 def _line(entry: Any, line: int, k: int, file: str, site: Site, camera: Camera) -> DetectionLine:
     where = f"line {line}"
     if not isinstance(entry, Mapping):
@@ -286,9 +303,7 @@ def _line(entry: Any, line: int, k: int, file: str, site: Site, camera: Camera) 
     named = entry.get("image", entry.get("path"))
     if named is not None and not (isinstance(named, str) and named.strip()):
         raise InputError("must be an image name (a string)", file=file, field=f"{where}.image", value=named)
-    dets = entry.get("detections", [])
-    if not isinstance(dets, list):
-        raise InputError("must be a list", file=file, field=f"{where}.detections", value=dets)
+    dets = _line_boxes(entry, where, file)
     found = Detections.from_boxes(_box(d, f"{where}.detections[{j}]", file, site, camera)
                                   for j, d in enumerate(dets))
     return DetectionLine(frame, t, named or f"frame-{frame:06d}", found, named, where)
