@@ -119,17 +119,37 @@ class SafeYamlDumper(yaml.SafeDumper):
     """``yaml.SafeDumper`` that quotes strings SafeYamlLoader would read as floats (``'1e5'``)."""
 
 
-for _cls in (SafeYamlLoader, SafeYamlDumper):
-    _cls.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_EXPONENT, list("-+0123456789."))
+_CSafeLoader = getattr(yaml, "CSafeLoader", None)  # libyaml's parser, when PyYAML was built with it
+_FastSafeYamlLoader: type | None = None
+if _CSafeLoader is not None:
+
+    class _FastSafeYamlLoader(_CSafeLoader):  # type: ignore[no-redef,valid-type,misc]
+        """SafeYamlLoader's rules on libyaml's parser: a 10,000-landmark site parses in a second, where
+        the pure-Python scanner took ten. Its composer is C, so the depth and alias checks walk the
+        composed document before anything is constructed."""
+
+        def get_single_data(self) -> Any:
+            node = self.get_single_node()
+            if node is None:
+                return None
+            _check_alias_expansion(node)
+            return self.construct_document(node)
+
+
+for _cls in (SafeYamlLoader, SafeYamlDumper, _FastSafeYamlLoader):
+    if _cls is not None:
+        _cls.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_EXPONENT, list("-+0123456789."))
 
 
 def _check_alias_expansion(root: yaml.Node) -> None:
     """Walk the document as if every alias were written out; stop once aliases repeat too much."""
     seen: set[int] = set()
     repeated = 0
-    stack = [root]
+    stack = [(root, 0)]
     while stack:
-        node = stack.pop()
+        node, depth = stack.pop()
+        if depth > MAX_DEPTH and id(node) not in seen:  # libyaml's composer allows 1,000 levels
+            raise _TooDeep
         if id(node) in seen:  # reached again: through an alias (the composer shares the node)
             repeated += 1
             if repeated > MAX_ALIAS_NODES:
@@ -139,10 +159,10 @@ def _check_alias_expansion(root: yaml.Node) -> None:
                 )
         seen.add(id(node))
         if isinstance(node, yaml.SequenceNode):
-            stack.extend(node.value)
+            stack.extend((item, depth + 1) for item in node.value)
         elif isinstance(node, yaml.MappingNode):
             for key, value in node.value:
-                stack.extend((key, value))
+                stack.extend(((key, depth + 1), (value, depth + 1)))
 
 
 def _yaml_problem(exc: yaml.YAMLError) -> str:
@@ -163,7 +183,7 @@ def _yaml_problem(exc: yaml.YAMLError) -> str:
 def parse_yaml(text: str, *, file: str | Path | None = None) -> Any:
     """Parse YAML ``text`` (from ``file``, named in errors) safely; any problem is one InputError line."""
     try:
-        return yaml.load(text, Loader=SafeYamlLoader)  # a SafeLoader subclass
+        return _load_yaml_text(text)
     except _AliasBudgetExceeded as exc:
         raise InputError(str(exc), file=file, show_value=False) from None
     except (_TooDeep, RecursionError):
@@ -174,6 +194,19 @@ def parse_yaml(text: str, *, file: str | Path | None = None) -> Any:
         raise InputError(_yaml_problem(exc), file=file, show_value=False) from None
     except ValueError as exc:  # an integer of more than 4300 digits
         raise InputError(f"not valid YAML: {exc}", file=file, show_value=False) from None
+
+
+def _load_yaml_text(text: str) -> Any:
+    """libyaml's parser where PyYAML has it; on any complaint, the pure-Python one, whose messages
+    (and line numbers) the errors quote."""
+    if _FastSafeYamlLoader is not None:
+        try:
+            return yaml.load(text, Loader=_FastSafeYamlLoader)
+        except (_AliasBudgetExceeded, _TooDeep):
+            raise
+        except yaml.YAMLError:
+            pass
+    return yaml.load(text, Loader=SafeYamlLoader)  # a SafeLoader subclass
 
 
 def dump_yaml(data: Any) -> str:

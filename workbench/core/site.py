@@ -84,12 +84,8 @@ from workbench.core.io_utils import atomic_write_text, check_path_component
 from workbench.core.site_parse import (
     MIN_LANDMARK_SIZE,
     SITE_KEYS,
-    check_height,
-    check_id,
-    check_on_floor,
-    check_overlaps,
-    check_rooms,
-    check_walls,
+    check_count,
+    check_landmarks,
     landmark_fields,
     landmark_mapping,
     parse_floor,
@@ -107,7 +103,6 @@ from workbench.core.walls import (
     polygon_edges,
     room_of,
     segment_distance,
-    wall_boxes,
 )
 
 __all__ = [
@@ -312,11 +307,17 @@ class Site:
         return float(x0), float(y0), float(x1), float(y1)
 
     def landmark(self, id: str) -> Landmark:
-        """The landmark of this id (on a site without ids, the class name is the id)."""
+        """The landmark of this id, or the one landmark of a class that has one (what a detection names).
+
+        On a site without ids the class name is the id. A site file cannot give a landmark an id that
+        is another class, so a class of one landmark names that landmark whatever its id.
+        """
         try:
             return self._by_id[id]
         except KeyError:
             many = self._by_class.get(id, ())
+            if len(many) == 1:
+                return many[0]
             hint = (
                 f" It is the class of {len(many)} landmarks: name one by its id ({many[0].id!r}, ...)."
                 if many
@@ -415,15 +416,9 @@ def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Si
     raw = data.get("landmarks")
     if not isinstance(raw, list) or not raw:
         raise InputError("must be a non-empty list", file=file, field="landmarks", value=raw)
+    check_count(raw, "landmarks", "landmarks", file)
     landmarks = [_landmark(item, i, scale, file) for i, item in enumerate(raw)]
-    seen: dict[str, int] = {}
-    for i, lm in enumerate(landmarks):
-        check_id(lm, i, seen, raw[i], file)
-        check_on_floor(lm, i, floor, scale, file)
-        check_height(lm, i, wall_height, scale, file)
-    check_overlaps(landmarks, file)
-    check_walls(landmarks, wall_boxes(walls, wall_height), scale, file)
-    check_rooms(landmarks, rooms, scale, file)
+    check_landmarks(landmarks, raw, floor, wall_height, walls, rooms, scale, file)
     name = str(data.get("name") or (Path(file).stem if file else "site"))
     description = str(data.get("description", ""))
     return Site(name, floor, tuple(landmarks), units, wall_height, file, description, walls, rooms)

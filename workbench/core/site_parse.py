@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,11 +27,15 @@ from workbench.core.walls import (
     Room,
     Wall,
     WallBox,
-    edges_cross,
+    disc_pairs,
+    in_any_polygon,
     points_in_polygon,
-    rectangles_overlap,
-    segment_distance,
+    polygon_edges,
+    quads_cross_segments,
+    quads_overlap,
+    segment_pairs,
     signed_area,
+    wall_boxes,
 )
 
 if TYPE_CHECKING:
@@ -58,6 +63,9 @@ WALL_KEYS = ("points", "thickness", "openings", "height")
 OPENING_KEYS = ("start", "end", "height")
 ROOM_KEYS = ("name", "polygon")
 MIN_LANDMARK_SIZE = TOL  # metres: below the map's own tolerance the floor and overlap checks mean nothing
+MAX_LENGTH = 1e7  # metres, a quarter of the Earth's girth: room for UTM-like coordinates, not for 1e308
+TOO_FAR = "must lie within 10,000 km (1e7 m) of zero: a site is one building (are the site's units right?)"
+MAX_ITEMS = 100_000  # landmarks, rooms, wall points, polygon vertices or openings in one site
 
 
 def number(
@@ -69,18 +77,42 @@ def number(
     default: float | None = None,
     positive: bool = False,
     scale: float = 1.0,
+    length: bool = True,
 ) -> float:
-    """``data[key]`` as a finite float times ``scale``; ``default`` (already in file units) when absent."""
+    """``data[key]`` as a finite float times ``scale``; ``default`` (already in file units) when absent.
+
+    A ``length`` (every number of a site but a yaw) lies within :data:`MAX_LENGTH` metres of zero.
+    """
     if key not in data:
         if default is None:
             raise InputError("is required", file=file, field=f"{where}.{key}", show_value=False)
         return default * scale
     value = data[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    finite = isinstance(value, int | float) and not isinstance(value, bool)
+    try:
+        finite = finite and math.isfinite(value)
+    except OverflowError:  # an integer of hundreds of digits
+        finite = False
+    if not finite:
         raise InputError("must be a finite number", file=file, field=f"{where}.{key}", value=value)
     if positive and value <= 0:
         raise InputError("must be positive", file=file, field=f"{where}.{key}", value=value)
-    return float(value) * scale
+    metres = float(value) * scale
+    if length and abs(metres) > MAX_LENGTH:
+        raise InputError(TOO_FAR, file=file, field=f"{where}.{key}", value=value)
+    return metres
+
+
+def check_count(items: Sequence[Any], what: str, field: str, file: str | None) -> None:
+    """At most :data:`MAX_ITEMS` ``what`` (landmarks, wall points, ...): each check below is about
+    linear in them, and a site past that is a generated file gone wrong, not a building."""
+    if len(items) > MAX_ITEMS:
+        raise InputError(
+            f"holds {len(items):,} {what}; a site may hold at most {MAX_ITEMS:,}",
+            file=file,
+            field=field,
+            show_value=False,
+        )
 
 
 def _mapping(data: Any, where: str, file: str | None, keys: Sequence[str], what: str) -> Mapping[str, Any]:
@@ -108,14 +140,18 @@ def _list(data: Any, field: str, file: str | None) -> list[Any]:
 
 def _pairs(raw: Any, scale: float, field: str, file: str | None, at_least: int) -> np.ndarray:
     """``[[x, y], ...]`` as a ``(K, 2)`` array in metres, at least ``at_least`` finite pairs."""
+    if isinstance(raw, list):
+        check_count(raw, "points", field, file)
     try:
         pts = np.array(raw, dtype=float) * scale
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError("must be a list of [x, y] pairs", file=file, field=field, value=raw) from None
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < at_least or not np.isfinite(pts).all():
         raise InputError(
             f"must be at least {at_least} finite [x, y] pairs", file=file, field=field, value=raw
         )
+    if (np.abs(pts) > MAX_LENGTH).any():
+        raise InputError(TOO_FAR, file=file, field=field, value=raw)
     return pts
 
 
@@ -202,7 +238,7 @@ def landmark_fields(data: Any, i: int, scale: float, file: str | None) -> dict[s
     z = number(data, "z", where, file, default=0.0, scale=scale)
     if z < 0:
         raise InputError("must be at least 0 (the floor)", file=file, field=f"{where}.z", value=data["z"])
-    yaw = math.radians(number(data, "yaw", where, file, default=0.0))
+    yaw = math.radians(number(data, "yaw", where, file, default=0.0, length=False))
     appearance = None
     if data.get("appearance") is not None:
         base = Path(file).parent if file else Path.cwd()
@@ -227,8 +263,10 @@ def landmark_fields(data: Any, i: int, scale: float, file: str | None) -> dict[s
 
 
 def _openings(raw: Any, where: str, length: float, scale: float, file: str | None) -> tuple[Opening, ...]:
+    items = _list(raw, f"{where}.openings", file)
+    check_count(items, "openings", f"{where}.openings", file)
     out: list[Opening] = []
-    for j, item in enumerate(_list(raw, f"{where}.openings", file)):
+    for j, item in enumerate(items):
         at = f"{where}.openings[{j}]"
         item = _mapping(item, at, file, OPENING_KEYS, "opening")
         start = number(item, "start", at, file, scale=scale)
@@ -245,16 +283,32 @@ def _openings(raw: Any, where: str, length: float, scale: float, file: str | Non
             )
         if end - start <= TOL:
             raise InputError("must be greater than start", file=file, field=f"{at}.end", value=end / scale)
-        for k, o in enumerate(out):
-            if start < o.end - TOL and o.start < end - TOL:
-                raise InputError(
-                    f"opening overlaps {where}.openings[{k}]",
-                    file=file,
-                    field=at,
-                    value=[start / scale, end / scale],
-                )
         out.append(Opening(max(start, 0.0), min(end, length), height))
+    _check_openings_apart(out, where, scale, file)
     return tuple(out)
+
+
+def _check_openings_apart(openings: Sequence[Opening], where: str, scale: float, file: str | None) -> None:
+    """No two openings overlap by more than TOL: sorted by start, each must begin after the furthest
+    end before it (a sweep, not a comparison of every pair)."""
+    if len(openings) < 2:
+        return
+    ab = np.array([(o.start, o.end) for o in openings], dtype=float)
+    order = np.argsort(ab[:, 0], kind="stable")
+    ends = ab[order, 1]
+    furthest = np.maximum.accumulate(ends)[:-1]  # the furthest end among the openings sorted before
+    clash = ab[order[1:], 0] < furthest - TOL
+    if clash.any():
+        k = int(np.argmax(clash)) + 1
+        b = int(order[k])
+        a = int(order[int(np.argmax(ends[:k]))])
+        a, b = min(a, b), max(a, b)
+        raise InputError(
+            f"opening overlaps {where}.openings[{a}]",
+            file=file,
+            field=f"{where}.openings[{b}]",
+            value=[openings[b].start / scale, openings[b].end / scale],
+        )
 
 
 def _wall(data: Any, i: int, scale: float, wall_height: float, floor: np.ndarray, file: str | None) -> Wall:
@@ -291,143 +345,308 @@ def _wall(data: Any, i: int, scale: float, wall_height: float, floor: np.ndarray
 def parse_walls(
     raw: Any, scale: float, wall_height: float, floor: np.ndarray, file: str | None
 ) -> tuple[Wall, ...]:
-    """The ``walls:`` list (absent: none)."""
+    """The ``walls:`` list (absent: none); at most :data:`MAX_ITEMS` points in all."""
     items = _list(raw, "walls", file)
+    check_count(items, "walls", "walls", file)
+    points = sum(
+        len(w["points"]) for w in items if isinstance(w, Mapping) and isinstance(w.get("points"), list)
+    )
+    if points > MAX_ITEMS:
+        raise InputError(
+            f"hold {points:,} points in all; a site may hold at most {MAX_ITEMS:,}",
+            file=file,
+            field="walls",
+            show_value=False,
+        )
     return tuple(_wall(item, i, scale, wall_height, floor, file) for i, item in enumerate(items))
 
 
 def parse_rooms(raw: Any, scale: float, floor: np.ndarray, file: str | None) -> tuple[Room, ...]:
     """The ``rooms:`` list (absent: none); names unique, polygons on the floor."""
+    items = _list(raw, "rooms", file)
+    check_count(items, "rooms", "rooms", file)
     rooms: list[Room] = []
-    for i, item in enumerate(_list(raw, "rooms", file)):
+    named: dict[str, int] = {}
+    vertices = 0
+    for i, item in enumerate(items):
         where = f"rooms[{i}]"
         item = _mapping(item, where, file, ROOM_KEYS, "room")
         if "name" not in item:
             raise InputError("is required", file=file, field=f"{where}.name", show_value=False)
         name = check_path_component(item["name"], file=file, field=f"{where}.name")
-        for j, other in enumerate(rooms):
-            if other.name == name:
-                raise InputError(
-                    f"duplicated room name (also rooms[{j}])", file=file, field=f"{where}.name", value=name
-                )
+        if name in named:
+            raise InputError(
+                f"duplicated room name (also rooms[{named[name]}])",
+                file=file,
+                field=f"{where}.name",
+                value=name,
+            )
+        named[name] = i
         if "polygon" not in item:
             raise InputError("is required", file=file, field=f"{where}.polygon", show_value=False)
         poly = _area_polygon(item["polygon"], scale, f"{where}.polygon", file)
+        vertices += len(poly)
+        if vertices > MAX_ITEMS:
+            raise InputError(
+                f"the rooms' polygons hold more than {MAX_ITEMS:,} vertices in all",
+                file=file,
+                field=f"{where}.polygon",
+                show_value=False,
+            )
         _check_on(poly, floor, scale, f"{where}.polygon", file)
         rooms.append(Room(name, poly))
     return tuple(rooms)
 
 
 # --- checks between landmarks, the floor, walls and rooms -------------------------------------
+# Every check runs on all landmarks at once (numpy), and the ones between pairs of shapes only on
+# the pairs whose bounding discs meet (walls.disc_pairs): 10,000 landmarks load in seconds, where a
+# loop over every pair took minutes.
 
 
-def check_id(lm: Landmark, i: int, seen: dict[str, int], raw: Mapping[str, Any], file: str | None) -> None:
-    """``landmarks[i]``'s id not among the earlier ones (``seen``: id -> index, updated here).
+@dataclass(frozen=True)
+class _Shapes:
+    """The landmarks as arrays: centres ``(N, 2)``, bottoms, tops, footprints ``(N, 4, 2)``, the
+    footprint's half sizes and yaw's cosine and sine."""
 
-    A class used twice without ids gets the old message, told how to tell its landmarks apart.
+    centres: np.ndarray
+    bottom: np.ndarray
+    top: np.ndarray
+    footprints: np.ndarray
+    half: np.ndarray  # (N, 2): half width, half depth
+    cos_sin: np.ndarray  # (N, 2)
+
+    @classmethod
+    def of(cls, landmarks: Sequence[Landmark]) -> _Shapes:
+        a = np.array([(lm.x, lm.y, lm.z, lm.width, lm.depth, lm.height, lm.yaw) for lm in landmarks], float)
+        a = a.reshape(-1, 7)
+        hw, hd, c, s = a[:, 3] / 2, a[:, 4] / 2, np.cos(a[:, 6]), np.sin(a[:, 6])
+        lx = np.stack([-hw, hw, hw, -hw], axis=1)
+        ly = np.stack([-hd, -hd, hd, hd], axis=1)
+        # Landmark.footprint's local @ [[c, s], [-s, c]] + position, for every landmark
+        fp = np.stack([lx * c[:, None] + ly * -s[:, None], lx * s[:, None] + ly * c[:, None]], axis=-1)
+        fp += a[:, None, 0:2]
+        return cls(a[:, 0:2], a[:, 2], a[:, 2] + a[:, 5], fp, np.stack([hw, hd], 1), np.stack([c, s], 1))
+
+    @property
+    def reach(self) -> np.ndarray:
+        """The radius of each footprint's bounding disc."""
+        return np.hypot(self.half[:, 0], self.half[:, 1])
+
+    def contains(self, i: np.ndarray, points: np.ndarray, margin: float) -> np.ndarray:
+        """Landmark.contains for pairs: whether ``points[k]`` lies in footprint ``i[k]`` grown by margin."""
+        p = points - self.centres[i]
+        c, s = self.cos_sin[i, 0], self.cos_sin[i, 1]
+        local_x, local_y = p[:, 0] * c + p[:, 1] * s, -p[:, 0] * s + p[:, 1] * c
+        return (np.abs(local_x) <= self.half[i, 0] + margin) & (np.abs(local_y) <= self.half[i, 1] + margin)
+
+
+def _z_overlap(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    return np.minimum(a1, b1) - np.maximum(a0, b0) > TOL
+
+
+def _first(mask: np.ndarray) -> int | None:
+    return int(np.argmax(mask)) if mask.any() else None
+
+
+def _id_problem(
+    landmarks: Sequence[Landmark], raws: Sequence[Any], file: str | None
+) -> tuple[int, InputError] | None:
+    """The first landmark whose id is taken (by an earlier landmark) or names another class.
+
+    A class used twice without ids gets the old message, told how to tell its landmarks apart. An id
+    that is another landmark's class would make that class's detections find this landmark.
     """
-    if lm.id in seen:
-        j = seen[lm.id]
-        if "id" in raw:
-            raise InputError(
-                f"duplicated landmark id (also landmarks[{j}])",
+    classes: dict[str, int] = {}
+    for i, lm in enumerate(landmarks):
+        classes.setdefault(lm.class_name, i)
+    seen: dict[str, int] = {}
+    for i, lm in enumerate(landmarks):
+        raw = raws[i]
+        if lm.id in seen:
+            j = seen[lm.id]
+            if "id" in raw:
+                return i, InputError(
+                    f"duplicated landmark id (also landmarks[{j}])",
+                    file=file,
+                    field=f"landmarks[{i}].id",
+                    value=lm.id,
+                )
+            return i, InputError(
+                f"duplicated class name (also landmarks[{j}]): a class with several landmarks needs an "
+                f"id on each (id: {lm.class_name}-2)",
+                file=file,
+                field=f"landmarks[{i}].class",
+                value=lm.class_name,
+            )
+        if lm.id != lm.class_name and lm.id in classes:
+            j = classes[lm.id]
+            return i, InputError(
+                f"id is the class of landmarks[{j}] ({landmarks[j].id!r}): that class's detections would "
+                "name this landmark; an id is its own class or a name no class has",
                 file=file,
                 field=f"landmarks[{i}].id",
                 value=lm.id,
             )
-        raise InputError(
-            f"duplicated class name (also landmarks[{j}]): a class with several landmarks needs an "
-            f"id on each (id: {lm.class_name}-2)",
-            file=file,
-            field=f"landmarks[{i}].class",
-            value=lm.class_name,
-        )
-    seen[lm.id] = i
+        seen[lm.id] = i
+    return None
 
 
-def check_on_floor(lm: Landmark, i: int, floor: np.ndarray, scale: float, file: str | None) -> None:
-    """The whole footprint on the floor: every corner inside, and no wall (of a concave floor) cutting it."""
-    fp = lm.footprint()
-    outside = ~points_in_polygon(fp, floor)
-    if outside.any():
-        x, y = fp[np.argmax(outside)] / scale
+def _floor_problem(
+    landmarks: Sequence[Landmark], shapes: _Shapes, floor: np.ndarray, scale: float, file: str | None
+) -> tuple[int, InputError] | None:
+    """The first landmark whose footprint leaves the floor: a corner outside, or a floor corner or
+    edge (a wall of a concave floor) cutting it."""
+    n = len(landmarks)
+    outside = ~points_in_polygon(shapes.footprints.reshape(-1, 2), floor).reshape(n, 4)
+    first_out = _first(outside.any(axis=1))
+    edges = polygon_edges(floor)
+    cut: int | None = None  # the first landmark a floor corner or edge cuts
+    for i, e in segment_pairs(shapes.centres, shapes.reach, edges):
+        bad = shapes.contains(i, floor[e], -TOL) | quads_cross_segments(shapes.footprints[i], edges[e])
+        if bad.any():
+            cut = int(i[bad].min()) if cut is None else min(cut, int(i[bad].min()))
+    if first_out is not None and (cut is None or first_out <= cut):
+        i = first_out
+        x, y = shapes.footprints[i, int(np.argmax(outside[i]))] / scale
         xmin, ymin = floor.min(0) / scale
         xmax, ymax = floor.max(0) / scale
-        raise InputError(
+        return i, InputError(
             f"landmark lies outside the floor: its footprint corner ({x:.4g}, {y:.4g}) is off the floor "
             f"(x {xmin:.4g}..{xmax:.4g}, y {ymin:.4g}..{ymax:.4g})",
             file=file,
             field=f"landmarks[{i}]",
-            value=lm.id,
+            value=landmarks[i].id,
         )
-    poking = lm.contains(floor, margin=-TOL)
-    if poking.any() or edges_cross(fp, floor):
-        what = "a wall"
-        if poking.any():
-            x, y = floor[np.argmax(poking)] / scale
-            what = f"the floor's corner ({x:.4g}, {y:.4g})"
-        raise InputError(
-            f"landmark lies outside the floor: {what} cuts through its footprint",
-            file=file,
-            field=f"landmarks[{i}]",
-            value=lm.id,
+    if cut is None:
+        return None
+    pokes = shapes.contains(np.full(len(floor), cut), floor, -TOL)
+    what = "a wall"
+    if pokes.any():
+        x, y = floor[int(np.argmax(pokes))] / scale
+        what = f"the floor's corner ({x:.4g}, {y:.4g})"
+    return cut, InputError(
+        f"landmark lies outside the floor: {what} cuts through its footprint",
+        file=file,
+        field=f"landmarks[{cut}]",
+        value=landmarks[cut].id,
+    )
+
+
+def _height_problem(
+    landmarks: Sequence[Landmark], shapes: _Shapes, wall_height: float, scale: float, file: str | None
+) -> tuple[int, InputError] | None:
+    i = _first(shapes.top > wall_height + TOL)
+    if i is None:
+        return None
+    lm = landmarks[i]
+    return i, InputError(
+        f"landmark top ({(lm.z + lm.height) / scale:g}) is above the wall height",
+        file=file,
+        field=f"landmarks[{i}].height",
+        value=lm.height / scale,
+    )
+
+
+def check_landmarks(
+    landmarks: Sequence[Landmark],
+    raws: Sequence[Any],
+    floor: np.ndarray,
+    wall_height: float,
+    walls: Sequence[Wall],
+    rooms: Sequence[Room],
+    scale: float,
+    file: str | None,
+) -> None:
+    """Every check between the landmarks and the rest of the site, all landmarks at once.
+
+    The first landmark with a problem is named; for one landmark, a taken id comes before the floor,
+    the floor before the height; then overlaps, walls and rooms, in that order.
+    """
+    shapes = _Shapes.of(landmarks)
+    found = [
+        p
+        for p in (
+            _id_problem(landmarks, raws, file),
+            _floor_problem(landmarks, shapes, floor, scale, file),
+            _height_problem(landmarks, shapes, wall_height, scale, file),
         )
+        if p is not None
+    ]
+    if found:
+        raise min(found, key=lambda p: p[0])[1]  # min() keeps the first of equal indices
+    check_overlaps(landmarks, file, shapes=shapes)
+    check_walls(landmarks, wall_boxes(walls, wall_height), scale, file, shapes=shapes)
+    check_rooms(landmarks, rooms, scale, file)
 
 
-def _z_overlap(a0: float, a1: float, b0: float, b1: float) -> bool:
-    return min(a1, b1) - max(a0, b0) > TOL
-
-
-def check_overlaps(landmarks: Sequence[Landmark], file: str | None) -> None:
-    for i, a in enumerate(landmarks):
-        for j in range(i):
-            b = landmarks[j]
-            if _z_overlap(a.z, a.z + a.height, b.z, b.z + b.height) and rectangles_overlap(
-                a.footprint(), b.footprint()
-            ):
-                raise InputError(
-                    f"landmark overlaps landmarks[{j}] ({b.id!r})",
-                    file=file,
-                    field=f"landmarks[{i}]",
-                    value=a.id,
-                )
+def check_overlaps(landmarks: Sequence[Landmark], file: str | None, *, shapes: _Shapes | None = None) -> None:
+    """No two landmarks share volume (touching is fine); the pair named is the first in file order of
+    the first block of candidate pairs that has one."""
+    shapes = shapes or _Shapes.of(landmarks)
+    # 3D discs (spheres): landmarks stacked up a wall do not all pair with each other
+    centres = np.column_stack([shapes.centres, (shapes.bottom + shapes.top) / 2])
+    radii = np.hypot(shapes.reach, (shapes.top - shapes.bottom) / 2)
+    for i, j in disc_pairs(centres, radii):
+        a, b = np.maximum(i, j), np.minimum(i, j)
+        bad = _z_overlap(shapes.bottom[a], shapes.top[a], shapes.bottom[b], shapes.top[b])
+        bad &= quads_overlap(shapes.footprints[a], shapes.footprints[b])
+        if bad.any():
+            k = np.lexsort((b[bad], a[bad]))[0]
+            ia, ib = int(a[bad][k]), int(b[bad][k])
+            raise InputError(
+                f"landmark overlaps landmarks[{ib}] ({landmarks[ib].id!r})",
+                file=file,
+                field=f"landmarks[{ia}]",
+                value=landmarks[ia].id,
+            )
 
 
 def check_walls(
-    landmarks: Sequence[Landmark], boxes: Sequence[WallBox], scale: float, file: str | None
+    landmarks: Sequence[Landmark],
+    boxes: Sequence[WallBox],
+    scale: float,
+    file: str | None,
+    *,
+    shapes: _Shapes | None = None,
 ) -> None:
     """No wall slab (a solid piece, or a lintel above a door) cuts a landmark; touching a face is fine."""
     if not boxes or not landmarks:
         return
+    shapes = shapes or _Shapes.of(landmarks)
     segs = np.array([[b.start, b.end] for b in boxes], dtype=float)
-    reach = np.array([math.hypot(lm.width, lm.depth) / 2 for lm in landmarks])[:, None]
-    near = (
-        segment_distance(np.array([lm.position for lm in landmarks]), segs)
-        < reach + np.array([b.thickness / 2 for b in boxes]) + TOL
-    )
-    for i, k in zip(*np.nonzero(near)):
-        lm, box = landmarks[i], boxes[k]
-        if _z_overlap(lm.z, lm.z + lm.height, box.bottom, box.top) and rectangles_overlap(
-            box.footprint(), lm.footprint()
-        ):
+    half = np.array([b.thickness / 2 for b in boxes])
+    bottom, top = np.array([b.bottom for b in boxes]), np.array([b.top for b in boxes])
+    for i, k in segment_pairs(shapes.centres, shapes.reach, segs, half):
+        bad = _z_overlap(shapes.bottom[i], shapes.top[i], bottom[k], top[k])
+        bad &= quads_overlap(_slab_footprints(segs[k], half[k]), shapes.footprints[i])
+        if bad.any():
+            n = int(np.argmax(bad))  # the pairs come sorted by (landmark, slab)
+            lm, box = landmarks[int(i[n])], boxes[int(k[n])]
             what = " (its lintel above a door)" if box.bottom > 0 else ""
             raise InputError(
                 f"walls[{box.wall}]{what} cuts through the landmark: a landmark on a wall sits against its "
                 f"face, {box.thickness / 2 / scale:g} off the centre line",
                 file=file,
-                field=f"landmarks[{i}]",
+                field=f"landmarks[{int(i[n])}]",
                 value=lm.id,
             )
+
+
+def _slab_footprints(segs: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """WallBox.footprint for many slabs: ``(K, 4, 2)``."""
+    a, b = segs[:, 0], segs[:, 1]
+    d = (b - a) / np.maximum(np.hypot(*(b - a).T), 1e-300)[:, None]
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1) * half[:, None]
+    return np.stack([a - n, b - n, b + n, a + n], axis=1)
 
 
 def check_rooms(landmarks: Sequence[Landmark], rooms: Sequence[Room], scale: float, file: str | None) -> None:
     """Each landmark's centre in some room, when the site names rooms."""
     if not rooms:
         return
-    centres = np.array([lm.position for lm in landmarks])
-    inside = np.zeros(len(landmarks), dtype=bool)
-    for room in rooms:
-        inside |= room.contains(centres)
+    centres = np.array([(lm.x, lm.y) for lm in landmarks], dtype=float).reshape(-1, 2)
+    inside = in_any_polygon(centres, [r.polygon for r in rooms])
     if not inside.all():
         i = int(np.argmin(inside))
         x, y = centres[i] / scale
@@ -437,16 +656,6 @@ def check_rooms(landmarks: Sequence[Landmark], rooms: Sequence[Room], scale: flo
             file=file,
             field=f"landmarks[{i}]",
             value=landmarks[i].id,
-        )
-
-
-def check_height(lm: Landmark, i: int, wall_height: float, scale: float, file: str | None) -> None:
-    if lm.z + lm.height > wall_height + TOL:
-        raise InputError(
-            f"landmark top ({(lm.z + lm.height) / scale:g}) is above the wall height",
-            file=file,
-            field=f"landmarks[{i}].height",
-            value=lm.height / scale,
         )
 
 
