@@ -27,9 +27,9 @@ from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
 from workbench.core.errors import InputError
 from workbench.core.site import Site
+from workbench.core.walls import in_any_polygon
 from workbench.localize.batch import localize_frames, make_solvers, solve
-from workbench.localize.evaluate import read_truth
-from workbench.localize.io import Frame
+from workbench.localize.io import Frame, read_poses_csv
 from workbench.localize.observations import simulate_observations
 from workbench.localize.ranging import RangingSettings
 
@@ -43,16 +43,76 @@ def image_key(path: str) -> str:
 
 
 def read_truth_poses(path: str, site: Site) -> dict[str, Pose]:
-    """Truth poses (CSV ``image, x, y[, heading_deg]`` in the site's units) -> metres/radians by image key."""
+    """Truth poses (CSV ``image, x, y[, heading_deg]`` in the site's units) -> metres/radians by image key.
 
+    Each row names another image (two rows of one image would score its estimates twice), and each
+    pose stands where a camera can: on the floor, in a room when the site names rooms, outside the
+    walls. Rows are numbered from 2 (the header is row 1), as a spreadsheet shows them.
+    """
+    rows = read_poses_csv(path, required=("image", "x", "y"))
     out: dict[str, Pose] = {}
-    for image, row in read_truth(path).items():
+    row_of: dict[str, int] = {}
+    for i, row in enumerate(rows, start=2):
+        image = row["image"]
+        if not image:
+            raise InputError("must name an image", file=path, field=f"row {i}: image", value=image)
         key = image_key(image)
-        if key in out:
-            raise InputError("two rows name the same image", file=path, field="image", value=image)
-        heading = math.radians(row["heading_deg"]) if math.isfinite(row["heading_deg"]) else math.nan
-        out[key] = Pose(row["x"] * site.scale, row["y"] * site.scale, heading)
+        if key in row_of:
+            raise InputError(
+                f"names the same image as row {row_of[key]} (each image has one truth pose)",
+                file=path,
+                field=f"row {i}: image",
+                value=image,
+            )
+        x, y = (_truth_number(row, k, i, path) for k in ("x", "y"))
+        heading = _truth_number(row, "heading_deg", i, path, required=False)
+        row_of[key] = i
+        out[key] = Pose(
+            x * site.scale, y * site.scale, math.radians(heading) if math.isfinite(heading) else math.nan
+        )
+    _check_truth_on_floor(out, row_of, rows, path, site)
     return out
+
+
+def _truth_number(row: dict[str, str], key: str, i: int, file: str, *, required: bool = True) -> float:
+    """A truth cell as a float: finite; an empty (or ``nan``) heading means none."""
+    text = row.get(key, "")
+    try:
+        value = float(text) if text else math.nan
+    except ValueError:
+        raise InputError("must be a number", file=file, field=f"row {i}: {key}", value=text) from None
+    if math.isinf(value) or (required and not math.isfinite(value)):
+        raise InputError("must be a finite number", file=file, field=f"row {i}: {key}", value=text)
+    return value
+
+
+def _check_truth_on_floor(
+    poses: dict[str, Pose], row_of: dict[str, int], rows: Sequence[dict[str, str]], file: str, site: Site
+) -> None:
+    """Refuse the first truth pose off the floor, outside every room or inside a wall."""
+    if not poses:
+        return
+    keys = list(poses)
+    pts = np.array([(poses[k].x, poses[k].y) for k in keys])
+    x0, y0, x1, y1 = (v / site.scale for v in site.bounds)
+    walls = site.in_wall(pts)
+    checks = [
+        (~site.on_floor(pts), lambda k: f"off the floor (x {x0:.4g}..{x1:.4g}, y {y0:.4g}..{y1:.4g})"),
+        (walls >= 0, lambda k: f"inside walls[{walls[k]}]"),
+    ]
+    if site.rooms:
+        outside = ~in_any_polygon(pts, [r.polygon for r in site.rooms])
+        checks.insert(1, (outside, lambda k: f"outside every one of the {len(site.rooms)} rooms"))
+    for bad, where in checks:
+        if bad.any():
+            k = int(np.argmax(bad))
+            row = rows[row_of[keys[k]] - 2]
+            raise InputError(
+                f"the truth pose lies {where(k)} of site {site.name!r}, where no camera stands",
+                file=file,
+                field=f"row {row_of[keys[k]]}: x, y",
+                value=(row["x"], row["y"]),
+            )
 
 
 def remap_detections(

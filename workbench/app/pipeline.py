@@ -19,7 +19,7 @@ from workbench.app import analysis
 from workbench.app.association_analysis import run_association
 from workbench.app.report_sections import ReportContext, ReportExtras, write_report
 from workbench.core.annotations import Dataset
-from workbench.core.camera import Camera, load_camera
+from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.config import require, require_choice
 from workbench.core.detection import Detections
 from workbench.core.detection.decode import CONF
@@ -165,9 +165,10 @@ def run_report(
     site, camera = load_site(s.site), load_camera(s.camera)
     s, names = for_site(s, site)
     _require_boxes(s, detections, model_classes)
+    truth = analysis.read_truth_poses(str(s.truth), site)  # before detecting: a bad row costs no minutes
     check_output_folder(s.out, overwrite=True)  # before the long work: OUT holds only an earlier report
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
-    ctx = _measure(s, site, camera, ds, detections, names)
+    ctx = _measure(s, site, camera, ds, detections, names, truth)
     if extras is not None:
         ctx = replace(ctx, extras=extras(ctx))
     if on_report is not None:
@@ -194,8 +195,9 @@ def measure(
     site, camera = load_site(s.site), load_camera(s.camera)
     s, names = for_site(s, site)
     _require_boxes(s, detections, model_classes)
+    truth = analysis.read_truth_poses(str(s.truth), site)
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
-    return _measure(s, site, camera, ds, detections, names, sources=sources, ranging_models=False)
+    return _measure(s, site, camera, ds, detections, names, truth, sources=sources, ranging_models=False)
 
 
 def for_site(s: ReportSettings, site: Site) -> tuple[ReportSettings, list[str]]:
@@ -264,14 +266,14 @@ def _measure(
     ds: Dataset,
     detections: list[Detections],
     names: list[str],
+    truth: dict[str, Pose],
     *,
     sources: Sequence[str] = analysis.SOURCES,
     ranging_models: bool = True,
 ) -> ReportContext:
-    """Every measurement the report shows, against the truth poses of ``s.truth`` (:func:`measure`
-    narrows it)."""
+    """Every measurement the report shows, against the truth poses read from ``s.truth``
+    (:func:`measure` narrows it)."""
 
-    truth = analysis.read_truth_poses(str(s.truth), site)
     missing = [im.path for im in ds.images if analysis.image_key(im.path) not in truth]
     if missing:
         raise InputError(

@@ -95,14 +95,17 @@ from workbench.core.site_parse import (
 )
 from workbench.core.units import unit_scale
 from workbench.core.walls import (
+    TOL,
     Opening,
     Room,
     Wall,
     line_of_sight,
+    pair_segment_distance,
     points_in_polygon,
     polygon_edges,
     room_of,
     segment_distance,
+    segment_pairs,
 )
 
 __all__ = [
@@ -359,6 +362,23 @@ class Site:
         if len(self._solid):
             free &= ~(segment_distance(pts, self._solid) <= self._half + margin).any(axis=1)
         return free
+
+    def in_wall(self, points: np.ndarray) -> np.ndarray:
+        """For each point ``(N, 2)``, the index in :attr:`walls` of the first wall whose solid body holds
+        it, -1 for none: a point on a face (within TOL) or in a doorway is in no wall."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        found = np.full(len(pts), -1)
+        if not len(self._solid) or not len(pts):
+            return found
+        owner = np.concatenate(
+            [np.full(len(w.pieces(w.solid_intervals())), k) for k, w in enumerate(self.walls)]
+        )
+        first = np.full(len(pts), len(self.walls))
+        for i, k in segment_pairs(pts, np.zeros(len(pts)), self._solid, self._half):
+            hit = pair_segment_distance(pts[i], self._solid[k]) < self._half[k] - TOL
+            np.minimum.at(first, i[hit], owner[k[hit]])  # the first wall, where walls meet
+        found[first < len(self.walls)] = first[first < len(self.walls)]
+        return found
 
     @property
     def occluders(self) -> np.ndarray:

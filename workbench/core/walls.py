@@ -528,11 +528,21 @@ def segment_discs(
 
 def piece_length(reach: np.ndarray, segments: np.ndarray, budget: int = 200_000) -> float:
     """How finely :func:`segment_discs` cuts ``segments`` against discs of radii ``reach``: about
-    twice the median disc, but into no more than ``budget`` pieces in all."""
+    twice the median disc, into no more than four pieces a disc or segment (and ``budget``) in all."""
     seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
     total = float(np.hypot(*(seg[:, 1] - seg[:, 0]).T).sum())
     typical = 2 * float(np.median(reach)) if len(reach) else math.inf
-    return max(typical, total / budget, TOL)
+    pieces = min(budget, 4 * (len(reach) + len(seg)))
+    return max(typical, total / max(pieces, 1), TOL)
+
+
+def pair_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """:func:`segment_distance` for ``K`` pairs of a point ``(K, 2)`` and a segment ``(K, 2, 2)``."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    a, b = segments[:, 0], segments[:, 1]
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-300), 0.0, 1.0)
+    return np.hypot(*(p - (a + t[:, None] * ab)).T)
 
 
 def segment_pairs(
