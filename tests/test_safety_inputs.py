@@ -1,4 +1,5 @@
-"""Safety suite, inputs: YAML bombs and tags, long values in messages, site and camera files (issue 12).
+"""Safety suite, inputs: YAML bombs and tags, long values in messages, site and camera files, sites of
+thousands of landmarks and hostile numbers in every numeric site field.
 
 Each hostile input class runs through every command that reads it, under the ``guarded`` harness
 (exit code, one error line naming the file, field and value, inputs unchanged, nothing written
@@ -8,12 +9,14 @@ outside OUT); each message also has a ``pytest.raises(match=...)`` unit test.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from workbench.core.camera import MAX_IMAGE_PIXELS, camera_from_mapping, check_mount_height, load_camera
@@ -550,3 +553,186 @@ def test_a_backgrounds_folder_of_hostile_files_is_refused(case, tmp_path, huge_p
     argv = ["synth", "ward", "robot-cam", out, "--images", "2", "--no-progress", "--backgrounds", folder]
     # one line naming the folder (no photo in it) or the photo that is a decompression bomb
     guarded(argv, inputs=[folder], outputs=[out]).expect_error(2, str(folder))
+
+
+# ---- sites of many landmarks and wall points, and hostile numbers in every numeric field (issue 23) -------
+
+
+def generated_site(n: int, wall_points: int = 0, *, rooms: bool = True) -> str:
+    """A grid of ``n`` one-metre-apart landmarks between straight walls (and, with ``wall_points``, one
+    wall of that many points along the far side), as a site file's text."""
+    side = int(n**0.5) + 1
+    w = side + 2.0
+    lines = ["name: big", "units: m", f"floor: {{width: {w}, depth: {w + 1}}}", "landmarks:"]
+    lines += [f"  - {{class: c{i}, x: {1 + i % side}, y: {1 + i // side}, width: 0.3, depth: 0.3, height: 1}}"
+              for i in range(n)]
+    lines.append("walls:")
+    lines += [f"  - {{points: [[0.5, {r + 0.5}], [{w - 0.5}, {r + 0.5}]], thickness: 0.1}}"
+              for r in range(side)]
+    if wall_points:
+        pts = ", ".join(f"[{0.25 + (w - 0.5) * k / wall_points:.6f}, {w + 0.5}]" for k in range(wall_points))
+        lines.append(f"  - {{points: [{pts}], thickness: 0.05}}")
+    if rooms:
+        lines += ["rooms:", f"  - {{name: south, polygon: [[0, 0], [{w}, 0], [{w}, {w / 2}], [0, {w / 2}]]}}",
+                  f"  - {{name: north, polygon: [[0, {w / 2}], [{w}, {w / 2}], [{w}, {w + 1}], "
+                  f"[0, {w + 1}]]}}"]
+    return "\n".join(lines) + "\n"
+
+
+def test_a_site_of_thousands_of_landmarks_and_a_long_wall_loads_at_once(tmp_path):
+    # A guard against the pairwise checks coming back (2,000 landmarks took minutes), not a speed goal:
+    # benchmarks are for figures; this loads in well under a second.
+    site = _timed(lambda: load_site(write(tmp_path / "big.yaml", generated_site(2000, 20000))))
+    assert len(site) == 2000 and len(site.walls[-1].points) == 20000
+
+
+def test_the_checks_of_a_large_site_still_name_the_first_problem(tmp_path):
+    data = parse_yaml(generated_site(2000))
+    data["landmarks"][1500]["x"] = data["landmarks"][1499]["x"] + 0.1  # onto its neighbour
+    data["landmarks"][1700]["y"] = data["landmarks"][1700]["y"] - 0.5  # onto a wall
+    with pytest.raises(InputError, match=r"landmarks\[1500\]: landmark overlaps landmarks\[1499\] \('c14"):
+        _timed(lambda: site_from_mapping(data, file="s.yaml"))
+    data["landmarks"][1500]["x"] += 0.5
+    with pytest.raises(InputError, match=r"landmarks\[1700\]: walls\[\d+\] cuts through the landmark"):
+        _timed(lambda: site_from_mapping(data, file="s.yaml"))
+
+
+ROUND_FLOOR = "floor: {polygon: [" + ", ".join(
+    f"[{3 + 3 * math.cos(k / 10):.5f}, {2.5 + 2.5 * math.sin(k / 10):.5f}]" for k in range(63)) + "]}"
+SIZE_CASES = {  # case -> (the site text, the field, a needle), the cap lowered to 50 for the test
+    "landmarks": (generated_site(60, rooms=False), "landmarks", "holds 60 landmarks; a site may hold at"),
+    "wall-points": (generated_site(4, 80, rooms=False), "walls", "hold 86 points in all; a site may hold"),
+    "floor-vertices": (SITE_BODY.replace("floor: {width: 6, depth: 5, wall_height: 2.8}", ROUND_FLOOR),
+                       "floor.polygon", "holds 63 points; a site may hold at most 50"),
+}
+
+
+@pytest.mark.parametrize("command", ["localize", "trilaterate"])
+@pytest.mark.parametrize("case", sorted(SIZE_CASES))
+def test_a_site_past_the_size_caps_is_one_line(case, command, tmp_path, ward, guarded, monkeypatch):
+    monkeypatch.setattr("workbench.core.site_parse.MAX_ITEMS", 50)
+    text, field, needle = SIZE_CASES[case]
+    site = write(tmp_path / "site.yaml", text)
+    argv, outputs = site_commands(tmp_path, ward, site)[command]
+    guarded(argv, inputs=[site], outputs=outputs).expect_error(2, str(site), f" {field}: ", needle)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("landmarks", 0, "x", 10**400), r"landmarks\[0\]\.x: must be a finite number\. Got <an integer of"),
+        (("landmarks", 0, "width", 1e300), r"landmarks\[0\]\.width: must lie within 10,000 km \(1e7 m\)"),
+        (("floor", "width", 2e7), r"floor\.width: must lie within 10,000 km"),
+        (("landmarks", 1, "yaw", 1e308), r"landmarks\[1\]: landmark lies outside the floor|^$"),
+    ],
+    ids=["huge-int", "huge-width", "huge-floor", "huge-yaw"],
+)
+def test_huge_site_numbers_are_refused_in_one_line(change, message):
+    data = parse_yaml(SITE_BODY)
+    *path, key, value = change
+    target = data
+    for p in path:
+        target = target[p]
+    target[key] = value
+    if message.endswith("|^$"):  # a yaw is an angle: any finite one is a turn
+        load = site_from_mapping(data, file="s.yaml")
+        assert len(load) == 2
+        return
+    with pytest.raises(InputError, match=message):
+        site_from_mapping(data, file="s.yaml")
+
+
+def test_an_id_that_is_another_landmarks_class_is_refused():
+    data = parse_yaml(SITE_BODY)
+    data["landmarks"][0]["id"] = "fridge-1"
+    data["landmarks"][1]["id"] = "fridge"  # a shelf the fridge's detections would find
+    with pytest.raises(InputError, match=r"^s\.yaml: landmarks\[1\]\.id: id is the class of landmarks\[0\] "
+                                         r"\('fridge-1'\): that class's detections would name this landmark"):
+        site_from_mapping(data, file="s.yaml")
+    data["landmarks"][1]["id"] = "shelf-by-the-door"  # its own name: found by its class too
+    site = site_from_mapping(data, file="s.yaml")
+    assert site.landmark("shelf") is site.landmark("shelf-by-the-door")
+
+
+def _ids_site(tmp_path: Path) -> Path:
+    """The ward preset with an id on every landmark: its classes are still one landmark each."""
+    text = (PRESETS / "site-ward.yaml").read_text()
+    data = parse_yaml(text)
+    for lm in data["landmarks"]:
+        lm["id"] = f"{lm['class']}-1"
+    return write(tmp_path / "ward-ids.yaml", dump_yaml(data))
+
+
+@pytest.mark.parametrize("solver", ["ransac", "all"])
+def test_localize_without_associate_on_a_site_whose_landmarks_carry_ids(solver, tmp_path, ward, guarded):
+    import csv
+
+    site = _ids_site(tmp_path)
+    poses = tmp_path / "poses.csv"
+    r = guarded(["localize", "--annotations", ward / "voc", "--site", site, "--camera", "robot-cam",
+                 "--solver", solver, "--out", poses, "--quiet"], inputs=[site, ward], outputs=[poses])
+    assert r.code == 0 and "Traceback" not in r.err, r.err
+    rows = list(csv.DictReader(poses.open()))
+    assert rows and any(row["status"] == "ok" for row in rows)
+
+
+# Every numeric field of a site file, with the value a hostile file puts there; the reader answers
+# with a site or one InputError, never another exception, and quickly.
+NUMERIC_FIELDS = [
+    ("floor", "width"), ("floor", "depth"), ("floor", "wall_height"),
+    ("landmarks", 0, "x"), ("landmarks", 0, "y"), ("landmarks", 0, "z"), ("landmarks", 0, "width"),
+    ("landmarks", 0, "depth"), ("landmarks", 0, "height"), ("landmarks", 0, "yaw"),
+    ("landmarks", 1, "center_offsets", "vertex"),
+    ("walls", 0, "thickness"), ("walls", 0, "height"),
+    ("walls", 0, "points", 1, 0), ("walls", 0, "points", 0, 1),
+    ("walls", 0, "openings", 0, "start"), ("walls", 0, "openings", 0, "end"),
+    ("walls", 0, "openings", 0, "height"),
+    ("rooms", 0, "polygon", 2, 1), ("units",),
+]
+PROPERTY_SITE = SITE_BODY + """walls:
+  - {points: [[0, 2.5], [6, 2.5]], thickness: 0.12, openings: [{start: 2, end: 3}]}
+rooms:
+  - {name: south, polygon: [[0, 0], [6, 0], [6, 2.5], [0, 2.5]]}
+  - {name: north, polygon: [[0, 2.5], [6, 2.5], [6, 5], [0, 5]]}
+"""
+
+
+def _hostile_numbers():
+    from hypothesis import strategies as st
+
+    special = st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 0, 0.0, -0.0, 10**400, -(10**30),
+                               2**63, 1e-300, 5e-324, True, "1e3", None])
+    return st.one_of(special, st.floats(allow_nan=True, allow_infinity=True), st.integers(-(10**20), 10**20))
+
+
+def test_hostile_numbers_in_every_numeric_site_field_give_a_site_or_one_line():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    base = parse_yaml(PROPERTY_SITE)
+    base["landmarks"][1]["center_offsets"] = {"vertex": 0.3, "vertical_edge": 0.2, "horizontal_edge": 0.1}
+
+    picks = st.lists(st.tuples(st.sampled_from(NUMERIC_FIELDS), _hostile_numbers()), min_size=1, max_size=3)
+
+    @settings(max_examples=40, deadline=None, derandomize=True)
+    @given(picks=picks)
+    def check(picks):
+        import copy
+
+        data = copy.deepcopy(base)
+        for path, value in picks:
+            target = data
+            for p in path[:-1]:
+                target = target[p]
+            target[path[-1]] = value
+        start = time.perf_counter()
+        try:
+            site = site_from_mapping(data, file="s.yaml")
+        except InputError as exc:
+            text = str(exc)
+            assert text.startswith("s.yaml: ") and "\n" not in text and len(text) < 600, text
+        else:
+            assert len(site) == 2 and np.isfinite(site.floor).all() and np.isfinite(site.positions()).all()
+        assert time.perf_counter() - start < 2
+
+    check()
