@@ -95,14 +95,15 @@ def _check_truth_on_floor(
     keys = list(poses)
     pts = np.array([(poses[k].x, poses[k].y) for k in keys])
     x0, y0, x1, y1 = (v / site.scale for v in site.bounds)
-    walls = site.in_wall(pts)
-    checks = [
-        (~site.on_floor(pts), lambda k: f"off the floor (x {x0:.4g}..{x1:.4g}, y {y0:.4g}..{y1:.4g})"),
-        (walls >= 0, lambda k: f"inside walls[{walls[k]}]"),
-    ]
-    if site.rooms:
-        outside = ~in_any_polygon(pts, [r.polygon for r in site.rooms])
-        checks.insert(1, (outside, lambda k: f"outside every one of the {len(site.rooms)} rooms"))
+    with np.errstate(over="ignore", invalid="ignore"):  # a pose at 1e308 is simply off the floor
+        walls = site.in_wall(pts)
+        checks = [
+            (~site.on_floor(pts), lambda k: f"off the floor (x {x0:.4g}..{x1:.4g}, y {y0:.4g}..{y1:.4g})"),
+            (walls >= 0, lambda k: f"inside walls[{walls[k]}]"),
+        ]
+        if site.rooms:
+            outside = ~in_any_polygon(pts, [r.polygon for r in site.rooms])
+            checks.insert(1, (outside, lambda k: f"outside every one of the {len(site.rooms)} rooms"))
     for bad, where in checks:
         if bad.any():
             k = int(np.argmax(bad))
