@@ -119,6 +119,8 @@ class SafeYamlDumper(yaml.SafeDumper):
     """``yaml.SafeDumper`` that quotes strings SafeYamlLoader would read as floats (``'1e5'``)."""
 
 
+_PLAIN_FLOAT = re.compile(r"[-+]?[0-9]+\.[0-9]*\Z")
+_PLAIN_INT = re.compile(r"[-+]?(?:0|[1-9][0-9]*)\Z")
 _CSafeLoader = getattr(yaml, "CSafeLoader", None)  # libyaml's parser, when PyYAML was built with it
 _FastSafeYamlLoader: type | None = None
 if _CSafeLoader is not None:
@@ -127,6 +129,16 @@ if _CSafeLoader is not None:
         """SafeYamlLoader's rules on libyaml's parser: a 10,000-landmark site parses in a second, where
         the pure-Python scanner took ten. Its composer is C, so the depth and alias checks walk the
         composed document before anything is constructed."""
+
+        def resolve(self, kind: type, value: Any, implicit: tuple[bool, bool]) -> str:
+            # most scalars of a large site are plain decimals: tag them without trying every regex
+            # of YAML 1.1 (1.5, 1., 01.5 are floats, 0 and 10 integers there too; 08 and 1_0 go on)
+            if kind is yaml.ScalarNode and implicit[0]:
+                if _PLAIN_FLOAT.match(value):
+                    return "tag:yaml.org,2002:float"
+                if _PLAIN_INT.match(value):
+                    return "tag:yaml.org,2002:int"
+            return super().resolve(kind, value, implicit)
 
         def get_single_data(self) -> Any:
             node = self.get_single_node()
