@@ -584,13 +584,18 @@ def check_overlaps(landmarks: Sequence[Landmark], file: str | None, *, shapes: _
     """No two landmarks share volume (touching is fine); the pair named is the first in file order of
     the first block of candidate pairs that has one."""
     shapes = shapes or _Shapes.of(landmarks)
-    # 3D discs (spheres): landmarks stacked up a wall do not all pair with each other
+    # spheres around each landmark's box in a space scaled by the median half size along each axis:
+    # landmarks stacked up a wall or laid side by side pair only with their neighbours, however
+    # thin (scaling keeps boxes that overlap overlapping, and a box's sphere holds its box)
     centres = np.column_stack([shapes.centres, (shapes.bottom + shapes.top) / 2])
-    radii = np.hypot(shapes.reach, (shapes.top - shapes.bottom) / 2)
-    for i, j in disc_pairs(centres, radii):
+    fp = shapes.footprints
+    half = np.column_stack([(fp.max(1) - fp.min(1)) / 2, (shapes.top - shapes.bottom) / 2])
+    unit = np.maximum(np.median(half, axis=0), TOL)
+    radii = np.sqrt(((half / unit) ** 2).sum(axis=1))
+    for i, j in disc_pairs(centres / unit, radii, tol=0.0):
         a, b = np.maximum(i, j), np.minimum(i, j)
         bad = _z_overlap(shapes.bottom[a], shapes.top[a], shapes.bottom[b], shapes.top[b])
-        bad &= quads_overlap(shapes.footprints[a], shapes.footprints[b])
+        bad[bad] = quads_overlap(shapes.footprints[a[bad]], shapes.footprints[b[bad]])  # only where z meets
         if bad.any():
             k = np.lexsort((b[bad], a[bad]))[0]
             ia, ib = int(a[bad][k]), int(b[bad][k])
@@ -619,7 +624,7 @@ def check_walls(
     bottom, top = np.array([b.bottom for b in boxes]), np.array([b.top for b in boxes])
     for i, k in segment_pairs(shapes.centres, shapes.reach, segs, half):
         bad = _z_overlap(shapes.bottom[i], shapes.top[i], bottom[k], top[k])
-        bad &= quads_overlap(_slab_footprints(segs[k], half[k]), shapes.footprints[i])
+        bad[bad] = quads_overlap(_slab_footprints(segs[k[bad]], half[k[bad]]), shapes.footprints[i[bad]])
         if bad.any():
             n = int(np.argmax(bad))  # the pairs come sorted by (landmark, slab)
             lm, box = landmarks[int(i[n])], boxes[int(k[n])]

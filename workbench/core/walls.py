@@ -471,7 +471,7 @@ def disc_pairs(
             if within:
                 keep &= (rt[t] < rq[q]) | (t < q)
             q, t = q[keep], t[keep]
-            meet = np.hypot(*(cq[q] - ct[t]).T) <= rq[q] + rt[t] + tol
+            meet = np.sqrt(((cq[q] - ct[t]) ** 2).sum(axis=1)) <= rq[q] + rt[t] + tol  # 2D or 3D
             i, j = (t[meet], q[meet]) if swapped else (q[meet], t[meet])
             if len(i):
                 order = np.lexsort((j, i))
