@@ -66,6 +66,9 @@ class RegionResult:
         return self.cells[self.labels == self.chosen]
 
 
+MAX_CELL = 1e4  # metres: a grid step beyond a site's size grids nothing
+
+
 class Region(Solver):
     """Error-bounded region search (see the module docstring for the symbols and the method).
 
@@ -96,8 +99,15 @@ class Region(Solver):
 
     def _validate_params(self) -> None:
         for name in ("step", "resolution", "coarse"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive. Got {getattr(self, name)!r} instead.")
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f"{name} must be positive. Got {value!r} instead.")
+            if value > MAX_CELL:
+                raise ValueError(f"{name} must be at most {MAX_CELL:g} m. Got {value!r} instead.")
+        if not 0 < self.tie_ratio <= 1:
+            raise ValueError(f"tie_ratio must be in (0, 1]. Got {self.tie_ratio!r} instead.")
+        if self.max_cells < 1:
+            raise ValueError(f"max_cells must be at least 1. Got {self.max_cells!r} instead.")
         if not 0 <= self.err <= self.max_err:
             raise ValueError(f"err must lie in [0, max_err={self.max_err!r}]. Got {self.err!r} instead.")
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import typing
 from collections.abc import Sequence
 from typing import Any
 
@@ -51,6 +52,13 @@ class SolverFailure(Exception):
     def __init__(self, status: str, message: str) -> None:
         super().__init__(message)
         self.status = status
+
+
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer of hundreds of digits
+        return False
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
@@ -125,8 +133,45 @@ class Solver:
             raise LocalizationError(self.message_, self.status_)
         return self
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        # every solver's _validate_params first checks each parameter's type against its __init__
+        # annotation: its own range checks compare numbers, and `--param f_scale=nan` (YAML reads
+        # the string 'nan') or `--param loss=1` made them raise TypeError instead of a message
+        super().__init_subclass__(**kwargs)
+        own = cls.__dict__.get("_validate_params")
+        if own is not None and not getattr(own, "_checks_types", False):
+
+            def checked(self: Solver, _own: Any = own) -> None:
+                self._check_param_types()
+                _own(self)
+
+            checked._checks_types = True  # type: ignore[attr-defined]
+            cls._validate_params = checked  # type: ignore[method-assign]
+
+    def _check_param_types(self) -> None:
+        """Each parameter of the kind its ``__init__`` annotation names: a finite number (not a bool)
+        for ``float``, an integer for ``int``, a string for ``str``; None where the annotation allows."""
+        hints = typing.get_type_hints(type(self).__init__)
+        for name in self._param_names():
+            hint, value = hints.get(name), getattr(self, name)
+            kinds = typing.get_args(hint) or (hint,)
+            if value is None and type(None) in kinds:
+                continue
+            if float in kinds:
+                ok = isinstance(value, int | float) and not isinstance(value, bool) and _finite(value)
+                what = "a finite number"
+            elif int in kinds:
+                ok, what = isinstance(value, int) and not isinstance(value, bool), "an integer"
+            elif str in kinds:
+                ok, what = isinstance(value, str), "a string"
+            else:
+                continue
+            if not ok:
+                raise ValueError(f"{name} must be {what}. Got {value!r} instead.")
+
     def _validate_params(self) -> None:
         """Check parameters at fit time, as scikit-learn does; subclasses extend."""
+        self._check_param_types()
 
     def _fit(self, obs: list[Observation], arrays: dict[str, np.ndarray], site: Site | None) -> None:
         raise NotImplementedError

@@ -54,6 +54,10 @@ class Ransac(Solver):
     def _validate_params(self) -> None:
         if not self.threshold > 0:
             raise ValueError(f"threshold must be positive. Got {self.threshold!r} instead.")
+        for name, low in (("max_rounds", 1), ("n_local", 1), ("min_inliers", 1)):
+            value = getattr(self, name)
+            if value is not None and value < low:
+                raise ValueError(f"{name} must be at least {low}. Got {value!r} instead.")
         if self.solver is not None and not isinstance(self.solver, PixelMLE | RangeBearing):
             raise ValueError(f"solver must be a PixelMLE or a RangeBearing. Got {self.solver!r} instead.")
 

@@ -736,3 +736,30 @@ def test_hostile_numbers_in_every_numeric_site_field_give_a_site_or_one_line():
         assert time.perf_counter() - start < 2
 
     check()
+
+
+# ---- solver parameters from --param: hostile values are one line, not a TypeError -----------------------
+
+PARAM_CASES = {  # --param KEY=VALUE -> a needle of the one error line
+    "f_scale=nan": "f_scale must be a finite number. Got 'nan' instead",  # YAML reads nan as a string
+    "f_scale=.nan": "f_scale must be a finite number. Got nan instead",
+    "threshold=.inf": "threshold must be a finite number. Got inf instead",
+    "loss=1": "loss must be a string. Got 1 instead",
+    "max_rounds=0": "max_rounds must be at least 1. Got 0 instead",
+    "max_rounds=1e308": "max_rounds must be an integer. Got 1e+308 instead",
+    "min_inliers=[1]": "min_inliers must be an integer. Got [1] instead",
+    "tie_ratio=1e308": "tie_ratio must be in (0, 1]. Got 1e+308 instead",
+    "tie_ratio=99999999999999999999999": "tie_ratio must be in (0, 1]",
+    "coarse=1e308": "coarse must be at most 10000 m. Got 1e+308 instead",
+    "max_cells=0": "max_cells must be at least 1",
+    "err=abc": "err must be a finite number. Got 'abc' instead",
+}
+
+
+@pytest.mark.parametrize("param", sorted(PARAM_CASES))
+def test_a_hostile_solver_parameter_is_one_line(param, tmp_path, ward, guarded):
+    poses = tmp_path / "poses.csv"
+    argv = ["localize", "--annotations", ward / "voc", "--site", "ward", "--camera", "robot-cam",
+            "--solver", "all", "--param", param, "--out", poses, "--quiet"]
+    guarded(argv, inputs=[ward], outputs=[poses]).expect_error(2, "param", PARAM_CASES[param])
+    assert not poses.exists()
