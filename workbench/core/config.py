@@ -126,9 +126,9 @@ _FastSafeYamlLoader: type | None = None
 if _CSafeLoader is not None:
 
     class _FastSafeYamlLoader(_CSafeLoader):  # type: ignore[no-redef,valid-type,misc]
-        """SafeYamlLoader's rules on libyaml's parser: a 10,000-landmark site parses in a second, where
-        the pure-Python scanner took ten. Its composer is C, so the depth and alias checks walk the
-        composed document before anything is constructed."""
+        """SafeYamlLoader's rules on libyaml's parser, several times faster than the pure-Python
+        scanner on a large site. Its composer is C, so the depth and alias checks walk the composed
+        document before anything is constructed."""
 
         def resolve(self, kind: type, value: Any, implicit: tuple[bool, bool]) -> str:
             # most scalars of a large site are plain decimals: tag them without trying every regex

@@ -31,6 +31,14 @@ floor polygon's edges are the outer walls. ``rooms`` name parts of the floor; wh
 rooms, every landmark's centre lies in one. A landmark on a wall sits against its face, half the
 thickness off the centre line, and faces into its room.
 
+Limits
+------
+A site holds at most 100,000 landmarks, rooms, wall points, polygon vertices or openings
+(``site_parse.MAX_ITEMS``), and every length lies within 10,000 km of zero (``MAX_LENGTH``): past
+that a file is generated gone wrong, not a building. The checks between landmarks, walls, rooms and
+the floor run on all of them at once and on the pairs of shapes that come near each other only, so
+loading grows about linearly with the site.
+
 Site file (YAML)::
 
     name: ward

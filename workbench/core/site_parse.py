@@ -400,8 +400,8 @@ def parse_rooms(raw: Any, scale: float, floor: np.ndarray, file: str | None) -> 
 
 # --- checks between landmarks, the floor, walls and rooms -------------------------------------
 # Every check runs on all landmarks at once (numpy), and the ones between pairs of shapes only on
-# the pairs whose bounding discs meet (walls.disc_pairs): 10,000 landmarks load in seconds, where a
-# loop over every pair took minutes.
+# the pairs whose bounding discs meet (walls.disc_pairs), so the load grows about linearly with
+# the landmarks, not with their pairs.
 
 
 @dataclass(frozen=True)

@@ -411,7 +411,7 @@ def edges_cross(a: np.ndarray, b: np.ndarray) -> bool:
 
 # --- many shapes at once ------------------------------------------------------------------------
 # The site checks compare every landmark with every other, with every wall slab and with every floor
-# edge. Pairing all of them is quadratic (10,000 landmarks took minutes), so disc_pairs finds the
+# edge. Pairing all of them is quadratic in the landmarks, so disc_pairs finds the
 # pairs whose bounding discs meet with a k-d tree, and the exact tests below run on those pairs only.
 
 
