@@ -31,6 +31,14 @@ floor polygon's edges are the outer walls. ``rooms`` name parts of the floor; wh
 rooms, every landmark's centre lies in one. A landmark on a wall sits against its face, half the
 thickness off the centre line, and faces into its room.
 
+Limits
+------
+A site holds at most 100,000 landmarks, rooms, wall points, polygon vertices or openings
+(``site_parse.MAX_ITEMS``), and every length lies within 10,000 km of zero (``MAX_LENGTH``): past
+that a file is generated gone wrong, not a building. The checks between landmarks, walls, rooms and
+the floor run on all of them at once and on the pairs of shapes that come near each other only, so
+loading grows about linearly with the site.
+
 Site file (YAML)::
 
     name: ward
@@ -84,12 +92,8 @@ from workbench.core.io_utils import atomic_write_text, check_path_component
 from workbench.core.site_parse import (
     MIN_LANDMARK_SIZE,
     SITE_KEYS,
-    check_height,
-    check_id,
-    check_on_floor,
-    check_overlaps,
-    check_rooms,
-    check_walls,
+    check_count,
+    check_landmarks,
     landmark_fields,
     landmark_mapping,
     parse_floor,
@@ -99,15 +103,17 @@ from workbench.core.site_parse import (
 )
 from workbench.core.units import unit_scale
 from workbench.core.walls import (
+    TOL,
     Opening,
     Room,
     Wall,
     line_of_sight,
+    pair_segment_distance,
     points_in_polygon,
     polygon_edges,
     room_of,
     segment_distance,
-    wall_boxes,
+    segment_pairs,
 )
 
 __all__ = [
@@ -312,11 +318,17 @@ class Site:
         return float(x0), float(y0), float(x1), float(y1)
 
     def landmark(self, id: str) -> Landmark:
-        """The landmark of this id (on a site without ids, the class name is the id)."""
+        """The landmark of this id, or the one landmark of a class that has one (what a detection names).
+
+        On a site without ids the class name is the id. A site file cannot give a landmark an id that
+        is another class, so a class of one landmark names that landmark whatever its id.
+        """
         try:
             return self._by_id[id]
         except KeyError:
             many = self._by_class.get(id, ())
+            if len(many) == 1:
+                return many[0]
             hint = (
                 f" It is the class of {len(many)} landmarks: name one by its id ({many[0].id!r}, ...)."
                 if many
@@ -358,6 +370,23 @@ class Site:
         if len(self._solid):
             free &= ~(segment_distance(pts, self._solid) <= self._half + margin).any(axis=1)
         return free
+
+    def in_wall(self, points: np.ndarray) -> np.ndarray:
+        """For each point ``(N, 2)``, the index in :attr:`walls` of the first wall whose solid body holds
+        it, -1 for none: a point on a face (within TOL) or in a doorway is in no wall."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        found = np.full(len(pts), -1)
+        if not len(self._solid) or not len(pts):
+            return found
+        owner = np.concatenate(
+            [np.full(len(w.pieces(w.solid_intervals())), k) for k, w in enumerate(self.walls)]
+        )
+        first = np.full(len(pts), len(self.walls))
+        for i, k in segment_pairs(pts, np.zeros(len(pts)), self._solid, self._half):
+            hit = pair_segment_distance(pts[i], self._solid[k]) < self._half[k] - TOL
+            np.minimum.at(first, i[hit], owner[k[hit]])  # the first wall, where walls meet
+        found[first < len(self.walls)] = first[first < len(self.walls)]
+        return found
 
     @property
     def occluders(self) -> np.ndarray:
@@ -415,15 +444,9 @@ def site_from_mapping(data: Mapping[str, Any], *, file: str | None = None) -> Si
     raw = data.get("landmarks")
     if not isinstance(raw, list) or not raw:
         raise InputError("must be a non-empty list", file=file, field="landmarks", value=raw)
+    check_count(raw, "landmarks", "landmarks", file)
     landmarks = [_landmark(item, i, scale, file) for i, item in enumerate(raw)]
-    seen: dict[str, int] = {}
-    for i, lm in enumerate(landmarks):
-        check_id(lm, i, seen, raw[i], file)
-        check_on_floor(lm, i, floor, scale, file)
-        check_height(lm, i, wall_height, scale, file)
-    check_overlaps(landmarks, file)
-    check_walls(landmarks, wall_boxes(walls, wall_height), scale, file)
-    check_rooms(landmarks, rooms, scale, file)
+    check_landmarks(landmarks, raw, floor, wall_height, walls, rooms, scale, file)
     name = str(data.get("name") or (Path(file).stem if file else "site"))
     description = str(data.get("description", ""))
     return Site(name, floor, tuple(landmarks), units, wall_height, file, description, walls, rooms)
