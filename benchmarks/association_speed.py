@@ -1,7 +1,7 @@
 """Data association speed: association plus pose, ms per frame with eight detections, on one core.
 
 Run: ``OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/association_speed.py [--repeat 20] [--profile]``.
-Goal (issue 16): at most 20 ms per frame with eight detections. The frames are the clinic preset's truth
+Goal: at most 20 ms per frame with eight detections. The frames are the clinic preset's truth
 boxes (whole boxes, edges jittered by 0.5 px) from a few poses in its corridor and reception, cut
 to eight, with boxes of repeated classes that no landmark explains added where fewer are seen. Prints,
 never asserts: the machine's load decides the figures, so say what else was running beside them.

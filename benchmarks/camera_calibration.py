@@ -1,4 +1,4 @@
-"""lwb calibrate-camera against the truth (issue 18): intrinsics, distortion, mount, and ranging.
+"""lwb calibrate-camera against the truth: intrinsics, distortion, mount, and ranging.
 
 A true camera (robot-cam's 640x480 intrinsics and distortion, mounted ``--mount`` m high at pitch
 ``--pitch`` degrees) photographs a 9x6 chessboard (``--square``) from 20 random views and lying on

@@ -31,12 +31,7 @@ download) with Ultralytics' defaults at the same image size and batch as ours, l
 ``time`` argument, in float32 (Ultralytics uses mixed precision on CUDA only), then predicts the val
 images at score 0.001 (as our evaluation does) into OUT/yolov8n/predictions.json.
 
-Measured earlier (2 cores, 15 minutes each, the ward render of train_synthetic.py, 1000 + 200 images,
-at score 0.25, before the fixed-recall column):
-
-    model     params epochs  mAP50 mAP50-95 |dh|%med |dh|%p90 FP/img  img/s
-    ours       1.35M     29  0.985    0.892     1.40     4.96  0.170   32.7
-    yolov8n    3.01M      9  0.813    0.546     4.02    16.39  0.295    9.9
+Its figures, and those of an earlier comparison on the ward render, are in benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations

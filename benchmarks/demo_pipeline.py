@@ -2,7 +2,7 @@
 
     python benchmarks/demo_pipeline.py [--quick] [--out demo_out]
 
-Goals (issue 7): --quick in at most 3 minutes, the default run in at most 15; with the default run a
+Goals: --quick in at most 3 minutes, the default run in at most 15; with the default run a
 median position error from detector boxes of at most 10 cm on the 8 m x 6 m ward, a median heading
 error of at most 2 degrees, and at least 95 % of the evaluation poses that see two or more whole
 landmarks localized.

@@ -1,4 +1,4 @@
-"""Inference latency of the exported detector (issue 5): torch eager, onnxruntime fp32 and int8, OpenCV DNN.
+"""Inference latency of the exported detector: torch eager, onnxruntime fp32 and int8, OpenCV DNN.
 
     python benchmarks/export_latency.py                        # default-size model, random weights
     python benchmarks/export_latency.py runs/train/best.pt     # a trained checkpoint (+ int8 accuracy)

@@ -1,4 +1,4 @@
-"""Import + validate speed on generated LabelImg data (issue 2, goal: 10,000 files in under 20 s).
+"""Import + validate speed on generated LabelImg data (goal: 10,000 files in under 20 s).
 
     python benchmarks/import_speed.py --n 10000            # in a temporary folder, removed afterwards
     python benchmarks/import_speed.py --n 2000 --out /tmp/bench --keep --decode

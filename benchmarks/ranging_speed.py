@@ -2,7 +2,7 @@
 
 Run: ``taskset -c 0 python benchmarks/ranging_speed.py [--frames 60] [--repeat 5] [--profile]`` (it sets
 the OpenMP, MKL and OpenBLAS threads to 1).
-Goal (issue 17, item 5): at most 2 ms per frame for ten boxes with the projective model (the default).
+Goal: at most 2 ms per frame for ten boxes with the projective model (the default).
 
 Frames: the projected boxes (every landmark in line of sight, clipped by the image border, edges jittered
 by 1.5 px, as a detector's) seen from random free poses facing a landmark, seeded:

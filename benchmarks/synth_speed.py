@@ -22,7 +22,7 @@ from workbench.core.site import load_site
 from workbench.datasets.synth import build_scene, random_pose, render, render_dataset
 from workbench.datasets.synth.effects import encode_jpeg, jpeg_quality
 
-GOAL = 20.0  # images per second at 640x480 (issue 3)
+GOAL = 20.0  # images per second at 640x480: the renderer's goal
 
 
 def views_per_second(scene, n: int, encode: bool) -> float:

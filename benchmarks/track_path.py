@@ -1,4 +1,4 @@
-"""Tracking goals (issue 17): a 2000-frame path through the clinic, from a detector's boxes.
+"""Tracking accuracy against its goals: a 2000-frame path through the clinic, from a detector's boxes.
 
     .venv/bin/python benchmarks/association.py   # once: trains the clinic detector (~20 min)
     .venv/bin/python benchmarks/track_path.py                 # ~6 min on 2 cores

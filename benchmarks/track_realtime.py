@@ -1,4 +1,4 @@
-"""Real-time budget of the tracking path (issue 17 item 5): milliseconds per frame of each stage.
+"""Real-time budget of the tracking path: milliseconds per frame of each stage.
 
 Run: ``python benchmarks/track_realtime.py --model demo_out/model.onnx [--frames 300] [--data DIR]``.
 ``lwb demo`` writes the ONNX model as ``OUT/model.onnx`` (its export step); any model from
@@ -41,7 +41,7 @@ import numpy as np
 
 STAGES = ("decode", "letterbox", "onnx", "box decoding", "ranging", "association", "filter step")
 DETECTOR_STAGES = STAGES[:4]
-GOALS = {1: 30.0, 2: 60.0}  # frames per second, issue 17
+GOALS = {1: 30.0, 2: 60.0}  # frames per second: the real-time goals
 
 
 def cpu_line() -> str:

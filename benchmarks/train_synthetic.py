@@ -9,7 +9,7 @@
 2. Scores the run's best.pt on that look's val split (in-domain) and on ``--held-out-images`` poses
    rendered in ``--held-out-look`` with another seed (the landmarks keep their appearance; walls,
    floors, lighting, people and the camera's photometrics change), printing mAP50, mAP50-95,
-   median and p90 |height error| % and false positives per image in two columns, against issue 15's
+   median and p90 |height error| % and false positives per image in two columns, against the detector
    goals: in-domain mAP50-95 >= 0.80 and median |dh| <= 1.5 %; held-out mAP50-95 >= 0.70 and
    median |dh| <= 2.5 %.
 3. Fine-tuning: renders ``--finetune-images`` training images of the held-out look (with a sixth as
@@ -44,7 +44,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 REALDATA = Path(os.environ.get("LWB_REALDATA", REPO.parent / "shared" / "realdata"))
 
-# (metric, comparison, bound) per evaluation column; issue 15's goals at a 15-minute budget
+# (metric, comparison, bound) per evaluation column; the detector goals at a 15-minute budget
 GOALS = {
     "in-domain": (("map50_95", ">=", 0.80), ("height_err_pct_median", "<=", 1.5)),
     "held-out": (("map50_95", ">=", 0.70), ("height_err_pct_median", "<=", 2.5)),

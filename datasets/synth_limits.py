@@ -25,7 +25,7 @@ MAX_VIEWS = 1000  # calibration-board mode: random views (--images), each sought
 MAX_FLOOR = 100  # calibration-board mode: floor photos (--floor-images)
 SUPERSAMPLE = (1, 8)  # calibration-board mode: sub-pixels per pixel and axis (8: 64 rays a pixel held)
 MAX_SUBPIXELS = 50_000_000  # calibration-board mode: rays held at once (about 64 bytes each while they
-# are computed): a 12 MP camera at --supersample 2, robot-cam at 8; a 48 MP camera at 4 took 24 GB
+# are computed): a 12 MP camera at --supersample 2, robot-cam at 8; a 48 MP camera at 4 needs far more
 
 
 def check_seed(seed: object, name: str = "seed") -> None:

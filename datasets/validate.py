@@ -75,7 +75,7 @@ class ValidateSettings:
         Decode every image in full, on ``workers`` threads: slow, but it also finds corrupt data in
         complete files and truncated PNGs. False reads headers only, and the last 4 KB of each JPEG
         (see the module docstring). benchmarks/import_speed.py (``--decode``) times both against
-        issue 2's goal.
+        its goal.
     duplicate_iou : float, default=0.95
         Two boxes of one class with at least this IoU are duplicates (``box_duplicate``; ``--fix``
         drops the later one). 0.95 takes (nearly) identical boxes only, not two objects that overlap.

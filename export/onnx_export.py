@@ -323,7 +323,7 @@ def export_onnx(
 def training_summary(meta: dict[str, Any], path: str | Path) -> dict[str, Any]:
     """What a model file should say about its training, from ``load_checkpoint``'s metadata.
 
-    Only what the checkpoint recorded: a setting it lacks is None here, not today's default.
+    Only what the checkpoint recorded: a setting it lacks is None here, not the current default.
     """
     s = meta.get("settings", {})
     return {
@@ -396,7 +396,7 @@ class ExportSettings:
     int8 : bool, default=False
         Also write a static int8 (QDQ, per-channel) model calibrated on training images, with its
         latency and accuracy beside the float32 model's in the report. benchmarks/export_latency.py
-        measures both against issue 5's goals.
+        measures both against its latency goals.
     calib_images : int, default=64
         Training images the int8 calibration reads (chosen by ``seed``; at most the training set);
         without reachable training data, at most 16 synthetic noise images.

@@ -28,8 +28,9 @@ The search, in three stages (the symbols are the class docstring's):
    linearised at the pose so that there its residuals are the projected ones (``k = h^ d``); reassigned,
    relinearised and refined again until both settle, then deduplicated within ``ambiguity_distance`` and
    ranked by cost. The best one is polished (Gauss-Newton to convergence); on a site whose classes
-   are unique, its boxes are instead ranged as :func:`~.ranging.observations_from_boxes` ranges them today
-   and its pose refit on them by ``least_squares``, so that such sites get today's answer.
+   are unique, its boxes are instead ranged as :func:`~.ranging.observations_from_boxes` ranges them
+   and its pose refit on them by ``least_squares``, so that such sites get the answer of the plain
+   solvers without association.
 
 The status is ``"ambiguous"`` when a hypothesis farther than ``ambiguity_distance`` from the best explains
 the boxes almost as well (a likelihood ratio below ``ambiguity_ratio``), ``"failed"`` when no pose can be
@@ -267,7 +268,7 @@ class Associator:
         }
         # ranging needs one landmark per class name: every instance of a class has its size
         templates = tuple(replace(site.instances(c)[0], id=c) for c in site.classes)
-        # today's ranging and solvers, unchanged, where every class is one instance named after it
+        # the plain ranging and solvers, unchanged, where every class is one instance named after it
         self._plain = site.unique_classes and all(lm.id == lm.class_name for lm in site.landmarks)
         self._template = (
             site if self._plain else Site(site.name, site.floor, templates, site.units, site.wall_height)
@@ -451,7 +452,8 @@ class Associator:
         self, dets: list[DetectedBox], rows: Rows, best: _Hypothesis, image_size: tuple[int, int] | None
     ) -> None:
         """The best hypothesis' pose, covariance and observations. On a site of unique classes its boxes are
-        ranged again as today (:func:`~.ranging.observations_from_boxes`) and the pose refit on them."""
+        ranged again as plain ranging does (:func:`~.ranging.observations_from_boxes`) and the pose refit
+        on them."""
         chosen = {int(rows.dets[u]): int(rows.inst[r]) for u, r in enumerate(best.chosen) if r >= 0}
         x, J = best.x, best.J
         a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site)

@@ -1,4 +1,4 @@
-"""Monte Carlo localization of a moving camera from box detections (issue 17), as AMCL does with a laser.
+"""Monte Carlo localization of a moving camera from box detections, as AMCL does with a laser.
 
 :class:`MonteCarloLocalizer` keeps particles ``(x, y, theta)`` over the site's free floor. Each
 :meth:`~MonteCarloLocalizer.step`:
@@ -108,9 +108,10 @@ class TrackSettings:
     velocity_window : float, default=0.5
         Seconds of confident estimates the constant velocity is measured over.
     min_mode_weight : float, default=0.4
-        The dominant mode's share of the weight that keeps a fix (``fix_weight`` makes one). 0.6 declared
-        the filter lost in rooms where the detector sees little, and its lost-frame estimates, the mode of
-        a spreading cloud, were most of the trajectory error (benchmarks/track_path.py).
+        The dominant mode's share of the weight that keeps a fix (``fix_weight`` makes one). A higher share
+        declares the filter lost in rooms where the detector sees little, and its lost-frame estimates,
+        the mode of a spreading cloud, then make most of the trajectory error (benchmarks/track_path.py;
+        figures in benchmarks/RESULTS.md).
     mode_radius : float, default=2.0
         Metres: particles this close to the mode's centre are its members.
     associate : bool, default=True
@@ -124,10 +125,10 @@ class TrackSettings:
     likelihood_power : float, default=0.3
         The measurement log-likelihood is scaled by this (tempering, in (0, 1]): frames 1/30 s apart are not
         independent evidence, and counting each fully makes the cloud collapse onto one of two twins.
-        Steps with odometry take this; steps without take ``likelihood_power_no_odometry``. With a
-        15-minute clinic detector and odometry, 0.3 (and ``min_mode_weight`` 0.4) cut the ATE RMSE after
-        the first fix from 2.95 to 0.73 m and from 4.96 to 0.24 m on two walks (benchmarks/track_path.py,
-        seeds 7 and 8).
+        Steps with odometry take this; steps without take ``likelihood_power_no_odometry``. 0.3 (with
+        ``min_mode_weight`` 0.4) makes lost frames rarer, and so the ATE after the first fix smaller, on
+        walks through the clinic with odometry (benchmarks/track_path.py; figures in
+        benchmarks/RESULTS.md).
     likelihood_power_no_odometry : float, default=1.0
         The tempering of steps without odometry. At 0.3 the constant-velocity cloud drifted off and stayed
         confident: 81 % of the frames wrong but confident on the seed-7 walk, against 4 % at 1.0.

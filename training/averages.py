@@ -63,10 +63,9 @@ class PreciseBN:
     """Recompute the BatchNorm statistics of a model from the last training batches ("precise BN").
 
     Running statistics average batches of *earlier* weights; early in a run the weights move so fast
-    that those averages no longer fit them. Measured on 200 ward images (batch 16): after 4 epochs
-    the evaluation-mode model had mAP50 0.000 with its running statistics and 0.294 with
-    statistics recomputed from 64 images; after 8 epochs 0.16 against 0.44. The last batches of
-    each epoch are kept (uint8, about 5 MB per 16 images at 320) and run through the model in
+    that those averages no longer fit them, and an early evaluation-mode model scores far below the
+    same weights with statistics recomputed from a few batches (benchmarks/RESULTS.md). The last
+    batches of each epoch are kept (uint8, about 5 MB per 16 images at 320) and run through the model in
     training mode, without gradients, before it is validated and saved.
     """
 

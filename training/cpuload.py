@@ -1,10 +1,9 @@
 """Other processes' use of the cores a run may use, and the torch threads that leave them room.
 
-Measured on the 2-core AVX2 CPU of issue 15: a training step of the ``s`` model at imgsz 320 took
-0.36 s on 2 threads with the cores idle, 0.51 s on 1 thread; with one other process keeping a
-core busy, 0.73-0.88 s on 2 threads against 0.58 s on 1; with several other helpers' runs on the
-cores, 6.4 s on 2 threads. A torch thread that waits for a descheduled sibling at every
-convolution's barrier stalls the whole step, so a run takes only the cores nobody else is using.
+A torch thread that waits for a descheduled sibling at every convolution's barrier stalls the whole
+step: on a busy machine two threads train slower than one, and several other processes on the cores
+make a step many times slower (benchmarks/RESULTS.md has the figures). So a run takes only the cores
+nobody else is using.
 
 Other processes' use is the busy time of the usable cores in ``/proc/stat`` (summed over the CPUs
 of this process's affinity mask) less this process's own CPU time and its children's (data-loader

@@ -78,8 +78,8 @@ class DetectorConfig:
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
-# Named sizes. "s" is the default: 1.35 M parameters, 0.43 GMAC per 320x320 image (measured on this
-# 2-core CPU: about 0.05 s per image for a training step on one thread). "n" is a tiny one for tests
+# Named sizes. "s" is the default: 1.35 M parameters, 0.43 GMAC per 320x320 image (its training speed on
+# a CPU: benchmarks/RESULTS.md). "n" is a tiny one for tests
 # and quick runs, "m" a larger one for a GPU.
 MODEL_SIZES: dict[str, dict] = {
     "n": dict(widths=(16, 16, 32, 48, 96), depths=(1, 1, 1, 1), head_width=32),

@@ -41,7 +41,7 @@ class TrainSettings:
         accident: an interrupted one is continued with ``--resume``.
     model : str, default="s"
         Model size: ``"n"``, ``"s"`` or ``"m"`` (:data:`~workbench.training.model.MODEL_SIZES`). ``"s"``
-        is the size benchmarks/train_synthetic.py measures against issue 4's goals.
+        is the size benchmarks/train_synthetic.py measures against its detector goals.
     weights : str or None, default=None
         Start from this checkpoint's weights instead of a random initialisation (fine-tuning, e.g. a
         synthetic pretrain of the site on a few real photos): the model size must match, classes are
@@ -143,7 +143,7 @@ class TrainSettings:
         torch CPU threads per process; 0 = the usable cores (affinity mask, container CPU quota)
         that other processes leave free, measured at the start and again after every epoch
         (:mod:`~workbench.training.cpuload`), shared among the local processes: more threads than
-        free cores make every convolution wait (a 17-fold slower step was measured).
+        free cores make every convolution wait (benchmarks/RESULTS.md).
     seed : int, default=0
         Seeds the initial weights, the hold-out, the order of the images and their augmentation (by
         seed and epoch, so a resumed run draws the same).

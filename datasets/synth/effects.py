@@ -19,7 +19,7 @@ import numpy as np
 from .profiles import Profile
 
 #: The mean luma auto-exposure brings a render to: the median over ward views in the default look
-#: before metering existed (measured 116 on 25 random poses), so the default look keeps its brightness.
+#: without metering (benchmarks/RESULTS.md), so that metering keeps the default look's brightness.
 AE_TARGET = 116.0
 AE_RANGE = (0.5, 2.0)  # a camera's metering range around its nominal gain
 

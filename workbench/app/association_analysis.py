@@ -1,4 +1,4 @@
-"""Measure data association against truth poses, on a site whose landmark classes repeat (issue 16).
+"""Measure data association against truth poses, on a site whose landmark classes repeat.
 
 The report's pose runs on such a site come from :class:`~workbench.localize.association.Associator`
 (solver ``associate``) instead of the solvers that take a box's class for its landmark. Beside the pose
@@ -40,7 +40,7 @@ from workbench.localize.association import Associator
 from workbench.localize.ranging import RangingSettings
 
 MATCH_IOU = 0.3  # a box and an instance's projected box: below this the box shows no instance
-WRONG_CONFIDENT_M = 1.0  # issue 16: status ok, error above this is wrong but confident
+WRONG_CONFIDENT_M = 1.0  # status ok, error above this: wrong but confident
 SEEN_BINS = (1, 2, 3, 4, 5)  # instances seen per frame, the last bin open ("5+")
 RANGE_TABLE = (
     "image",

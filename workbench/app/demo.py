@@ -45,18 +45,13 @@ from workbench.export.loader import load_detector
 from workbench.export.onnx_export import ExportSettings, run_export
 from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
 
-# The default run's training budget. The other stages of the default demo take about 3.7 minutes on a
-# 2-core AVX2 CPU: renders of 1200 + 200 + 200 images and the calibration captures ~60 s, checks and
-# split ~30 s, export ~3 s, detection and the noise fit ~15 s, calibration ~3 s, the held-out look
-# (its primary solver from the detector's boxes only) ~15 s, localizing 200 images with every solver
-# ~80 s, the report ~10 s (CPU seconds measured with 240 training images and 200 evaluation poses,
-# scaled to 1200; benchmarks/demo_pipeline.py prints each stage's seconds). 10 minutes of training
-# leaves the whole demo at about 14 of issue 15's 15.
+# The default run's training budget: what the demo's 15-minute goal on a 2-core CPU leaves after its
+# other stages (renders, checks, export, detection, calibration, the held-out look, localizing with
+# every solver, the report). benchmarks/demo_pipeline.py prints each stage's seconds;
+# benchmarks/RESULTS.md keeps them.
 DEFAULT_TRAIN_MINUTES = 10.0
-# The tracking stage's walk (10 frames a second). 300 frames on the 2-core CPU, measured while other jobs
-# kept the load at 2-3: 24 s on the ward (render ~9 s, detection ~11 s, filter ~2 s, evaluation and plot
-# ~2 s), 38 s on the clinic (its building renders slower); inside what the estimate above leaves of the
-# 15 minutes.
+# The tracking stage's walk (10 frames a second): a length that fits, render and detection included,
+# in what the training budget above leaves of the 15 minutes (its seconds: benchmarks/RESULTS.md).
 TRACK_FRAMES, QUICK_TRACK_FRAMES, MIN_TRACK_FRAMES = 300, 100, 20
 
 
@@ -71,7 +66,7 @@ class DemoSettings:
     quick : bool, default=False
         Small data and a short training run, for a first look in minutes: the defaults of the three
         sizes below become their quick values. benchmarks/demo_pipeline.py (``--quick``) times either
-        run against issue 7's goals.
+        run against its time goals.
     site : str, default="ward"
         Site preset or file; the built-in ward needs no download.
     camera : str, default="robot-cam"
@@ -154,12 +149,12 @@ class DemoSettings:
     @property
     def expectations(self) -> Expectations:
         """What the run is expected to reach: the README's goals for the default run (median position
-        error <= 10 cm, >= 95 % localized; on a site whose classes repeat, issue 16's median <= 15 cm over
+        error <= 10 cm, >= 95 % localized; on a site whose classes repeat, a median <= 15 cm over
         the localized frames); a quick run, a first look, has an epoch floor only."""
         floor = self.min_epochs or (2 if self.quick else 8)
         if self.quick:
             return Expectations(min_epochs=floor)
-        if not load_site(self.site).unique_classes:  # issue 16's goal; many clinic views see one landmark
+        if not load_site(self.site).unique_classes:  # the look-alike goal; many clinic views see one landmark
             return Expectations(min_epochs=floor, max_position_error=0.15)
         return Expectations(min_epochs=floor, max_position_error=0.10, min_localized=0.95)
 

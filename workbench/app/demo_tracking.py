@@ -1,4 +1,4 @@
-"""``lwb demo``'s tracking stage (issue 17): a walk through the demo's site, tracked from its detector.
+"""``lwb demo``'s tracking stage: a walk through the demo's site, tracked from its detector.
 
 :func:`render_path` films a path with drifting odometry and one kidnap (``lwb synth --mode path``);
 :func:`track_path` detects every frame (the demo's ONNX model, in batches), steps the particle filter

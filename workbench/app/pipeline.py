@@ -79,7 +79,7 @@ class ReportSettings:
         in that order; 0 draws none.
     min_landmarks : int, default=2
         The success rate counts the images that see at least this many whole (uncut) landmarks
-        (``localized_all`` counts every image). 2, as issue 7's goal counts them
+        (``localized_all`` counts every image). 2, as the demo's localized-share goal counts them
         (benchmarks/demo_pipeline.py).
     sigma_h : float, default=1.0
         The detector's box-height noise, fixed part (px). The four noise terms weight and gate the

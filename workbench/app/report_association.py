@@ -1,4 +1,4 @@
-"""The report's data-association section, on a site whose landmark classes repeat (issue 16, item 4).
+"""The report's data-association section, on a site whose landmark classes repeat.
 
 Association accuracy (boxes assigned to their true instance, frames wholly right), the shares of frames
 that are ambiguous, failed, and wrong but confident, the pose error by how many distinct instances a

@@ -1,4 +1,4 @@
-"""The report's tracking section and the demo's tracking lines (issue 17): a path through the site,
+"""The report's tracking section and the demo's tracking lines: a path through the site,
 tracked with the particle filter from the detector's boxes and the odometry, against the path's truth.
 
 What is measured is :mod:`workbench.app.demo_tracking`'s (the filter's steps and
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from workbench.app.report import Report
     from workbench.app.report_sections import ReportContext
 
-# Issue 17's goals with odometry (on a 2000-frame path through the building preset: a reference for the
+# The tracking goals with odometry (on a 2000-frame path through the building preset: a reference for the
 # demo's shorter path, not its pass mark)
 GOALS = {"ate_rmse_after_fix_m": 0.10, "ate_max_after_fix_m": 0.50, "first_fix_s": 2.0, "recovery_max_s": 3.0}
 
@@ -109,7 +109,7 @@ def _recovery(summary: TrackingSummary) -> str:
 
 
 def tracking_table(summary: TrackingSummary, site: Site | None = None) -> pd.DataFrame:
-    """One row per figure: its value on this path and issue 17's goal with odometry."""
+    """One row per figure: its value on this path and the tracking goal with odometry."""
     f = summary.figures()
     rows = (
         ("ATE RMSE after the first fix", _length(f["ate_rmse_after_fix_m"], site),

@@ -366,7 +366,7 @@ def pair_with_folder(lines: Sequence[DetectionLine], files: Sequence[Path], root
     under the folder or, when that is unique there, its file name), else its frame.
 
     A named image that is not in the folder, two lines of one image, and a frame past the folder's
-    last image are errors: they used to pair boxes with the wrong image, or drop them without a word.
+    last image are errors: read on, they would pair boxes with the wrong image, or drop them unsaid.
     """
     by_path = {f.relative_to(root).as_posix(): i for i, f in enumerate(files)}
     by_name: dict[str, int | None] = {}

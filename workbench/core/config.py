@@ -105,7 +105,7 @@ class SafeYamlLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses alias bombs and reads ``1e-9`` as a float (see parse_yaml)."""
 
     def fetch_flow_collection_start(self, TokenClass: type) -> None:
-        if self.flow_level >= MAX_DEPTH:  # 20,000 nested [ took 1.3 s to reach a RecursionError
+        if self.flow_level >= MAX_DEPTH:  # deep nesting is slow to reach a RecursionError
             raise _TooDeep
         super().fetch_flow_collection_start(TokenClass)
 

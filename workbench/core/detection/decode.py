@@ -32,10 +32,9 @@ them is the cheap way to a steadier box height, which is what ranging needs. Wit
 
 (its own anchor included; no score threshold, so the result does not depend on ``conf``). Scores
 are trained to predict the IoU of their box (IoU-aware soft targets), so the power puts the weight
-on the anchors that localise best. Measured on the ward validation set with three trained models (mean
-of their median |height error|): 1.50 -> 1.40 %, and 1.81 -> 1.57 % on a demo's evaluation poses;
-mAP50-95 +0.007 to +0.018, false positives within 0.005 per image (scores and selection are kept).
-This is YOLOv5's ``merge`` NMS with a sharper weight; powers 4 to 8 measured alike.
+on the anchors that localise best: the merged boxes' height error is smaller than the kept anchor's,
+while scores and selection stay as they are (benchmarks/RESULTS.md has the figures). This is YOLOv5's
+``merge`` NMS with a sharper weight; powers 4 to 8 do alike.
 """
 
 from __future__ import annotations
