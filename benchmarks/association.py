@@ -1,4 +1,4 @@
-"""Data association on the clinic preset, against its goals: from truth boxes, and from a detector trained on it.
+"""Data association on the clinic preset against its goals: from truth boxes, and from a trained detector.
 
     .venv/bin/python benchmarks/association.py                       # ~20 min on 2 cores
     .venv/bin/python benchmarks/association.py --model runs/bench_association/run/best.pt   # no training

@@ -1,4 +1,8 @@
-"""Ranging calibration from captures at known distances: the reference works' focal length and robust fits.
+"""Ranging calibration from captures at known distances: a per-landmark focal length and robust fits.
+
+The focal length ``FL`` is the per-landmark focal calibration of V. M. Salas Pacheco, "Trilateration-Based
+Localization in Known Environments with Object Detection", M.S. thesis, University of South Florida, 2021
+(the Salas Pacheco thesis elsewhere in these docs).
 
 Symbols
 -------
@@ -6,7 +10,7 @@ Symbols
 ``D_f``  the known distance to the landmark's front face (metres): the given distance, less the
          face-on centre offset when the distances are to the centre (``distance_to="center"``)
 ``H``    the landmark's real height
-``FL``   the reference works' focal length, the mean over captures of ``h D_f / H``
+``FL``   the Salas Pacheco thesis' focal length, the mean over captures of ``h D_f / H``
 ``a, b`` the robust fit ``h = a / D_f + b`` per landmark (scikit-learn's ``HuberRegressor`` or
          ``RANSACRegressor``): ``a = f H`` (px m), ``b`` a pixel bias (a detector's box margin, a top face
          seen from above), with the residual spread ``s`` (px, a robust standard deviation)

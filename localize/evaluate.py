@@ -1,11 +1,12 @@
-"""Pose evaluation: estimated poses against the truth, per solver, and the reference works' own figures.
+"""Pose evaluation: estimated poses against the truth, per solver, and the figures the
+relative-coordinate paper and the Salas Pacheco thesis report.
 
 Both CSVs are in the site's units (errors come out in them too): the estimates as ``lwb localize``
 writes them (``image, solver, x, y, heading_deg, status, ...``), the truth with ``image, x, y`` and
 optionally ``heading_deg``. Per solver: success rate (status ``ok`` among the truth images), mean,
 median, p90, max and RMS position error over the successful estimates, the heading error (wrapped to
-[-180, 180) degrees, absolute) where both sides have one, and the reference works' mean Euclidean
-position error, which they computed over every estimate they had (here: every finite one, whatever
+[-180, 180) degrees, absolute) where both sides have one, and the two reference works' mean
+Euclidean position error, which they computed over every estimate they had (here: every finite one, whatever
 its status). With a ranges table (``image, landmark, range`` and ``true_range``, or a site to compute
 the true ranges from the truth poses) also the distance mean absolute percentage error (MAPE) they
 report for ranging.

@@ -9,7 +9,7 @@ centre offset and gates it; every name the parts define for users is importable 
 Centre offsets (``offset=``): ``"projective"`` (the default) fits the landmark's projected 3D box to
 the measured one (:func:`~workbench.localize.projective.projective_range`): it needs the camera's
 intrinsics to be right and ignores the per-landmark focal calibration, which exists to absorb what the
-pinhole model leaves out. The pinhole offsets: ``"reference"`` adds the reference works' ``q`` (mean
+pinhole model leaves out. The pinhole offsets: ``"reference"`` adds the Salas Pacheco thesis' ``q`` (mean
 centre-to-vertex, -vertical-edge and -horizontal-edge distance, :meth:`Landmark.reference_offset`);
 ``"geometric"`` adds the depth of the footprint's nearest vertical edge in front of the centre along the
 viewing direction ``u`` (unit, landmark -> camera), ``q = max_k (c_k - l) . u`` over the footprint corners

@@ -44,7 +44,8 @@ class RangingSettings:
         hidden boxes.
     off_axis : bool, default=True
         Correct the pinhole ranges by the off-axis factor ``g`` (:mod:`.pinhole`); False ranges as the
-        reference works do. The projective model models the whole camera either way.
+        relative-coordinate paper and the Salas Pacheco thesis do. The projective model models the whole
+        camera either way.
     use_calibration : bool, default=True
         Range with the camera's per-landmark calibration (pinhole offsets only).
     sigma_h : float, default=1.0

@@ -1,4 +1,7 @@
-"""Reference work 1's error-bounded region: every floor cell that every range annulus admits.
+"""The error-bounded region: every floor cell that every range annulus admits.
+
+The method of the paper "Efficient Relative Coordinate Inference for Dynamic SLAM Exploiting Monocular
+Cameras" (eq. 8; the relative-coordinate paper elsewhere in these docs).
 
 Symbols
 -------

@@ -1,4 +1,4 @@
-"""Trilateration solvers: the two reference works' methods and the estimators the measurements support.
+"""Trilateration solvers: two reference works' methods and the estimators the measurements support.
 
 Symbols
 -------
@@ -16,9 +16,9 @@ Solvers (``SOLVERS`` maps the CLI names):
 ==============  ===============  ===============================================================
 name            class            what it does
 ==============  ===============  ===============================================================
-linear_ls       LinearLS         reference work 1: least squares on cyclic (or nearest) differences
-three_circles   ThreeCircles     reference work 2: exact solution of the three tallest boxes' circles
-region          Region           reference work 1: error-bounded region, its densest cluster
+linear_ls       LinearLS         relative-coordinate paper: least squares on cyclic (or nearest) differences
+three_circles   ThreeCircles     Salas Pacheco thesis: exact solution of the three tallest boxes' circles
+region          Region           relative-coordinate paper: error-bounded region, its densest cluster
 pixel_mle       PixelMLE         maximum likelihood on box heights (px), robust loss
 range_bearing   RangeBearing     heights and bearings: position and heading
 ransac          Ransac           exhaustive minimal subsets gated in pixels, refit on the inliers

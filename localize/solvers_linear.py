@@ -1,4 +1,10 @@
-"""The linear trilateration methods of the reference works, and the circle geometry they share.
+"""The linear trilateration methods of two reference works, and the circle geometry they share.
+
+``linear_ls`` is the linear least squares of the paper "Efficient Relative Coordinate Inference for
+Dynamic SLAM Exploiting Monocular Cameras" (eq. 4-7; here the relative-coordinate paper);
+``three_circles`` is the three-circle trilateration of V. M. Salas Pacheco, "Trilateration-Based
+Localization in Known Environments with Object Detection", M.S. thesis, University of South Florida,
+2021 (here the Salas Pacheco thesis).
 
 Symbols
 -------
@@ -130,7 +136,7 @@ def _range_residuals(p: np.ndarray, L: np.ndarray, D: np.ndarray) -> np.ndarray:
 
 
 class LinearLS(Solver):
-    """Reference work 1: ``x = argmin ||A x - b||`` on differenced circle equations.
+    """The relative-coordinate paper (eq. 4-7): ``x = argmin ||A x - b||`` on differenced circle equations.
 
     ``reference="cyclic"``: row ``i`` pairs ``l_i`` with ``l_{i+1}`` (the last with the first),
     ``A_i = 2 (X_{i+1} - X_i, Y_{i+1} - Y_i)``,
@@ -166,7 +172,8 @@ class LinearLS(Solver):
 
 
 class ThreeCircles(Solver):
-    """Reference work 2: the three detections with the largest box height, their circles solved exactly.
+    """The Salas Pacheco thesis: the three detections with the largest box height, their circles solved
+    exactly.
 
     Differencing the three circle equations against the first gives a 2x2 linear system whose
     solution is the radical centre: exact when the ranges are consistent, the same whichever circle

@@ -349,7 +349,7 @@ def box_range_table(metrics: dict[str, Any], ranges: pd.DataFrame, dataset: Data
 
 def ranging_comparison(dataset: Dataset, truth: dict[str, Pose], site: Site, camera: Camera) -> pd.DataFrame:
     """Per landmark: range MAPE (%) from truth boxes with the intrinsic focal length (projective and
-    reference pinhole models), and with the reference works' per-landmark calibration if the camera
+    reference pinhole models), and with the Salas Pacheco thesis' per-landmark calibration if the camera
     file has one."""
 
     base = RangingSettings(unknown_classes="gate")

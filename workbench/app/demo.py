@@ -326,7 +326,7 @@ def _render(
             site, camera, out / "eval_held_out", overwrite=True, look=look, **evaluation
         )
     calib = None
-    # the reference works' per-landmark focal calibration names a landmark by its class
+    # the Salas Pacheco thesis' per-landmark focal calibration names a landmark by its class
     if site.unique_classes:
         calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
     return data, evalset, calib, held_out

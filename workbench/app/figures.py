@@ -179,7 +179,8 @@ def site_map(
     ellipse: tuple[np.ndarray, np.ndarray, float] | None = None,
     title: str = "",
 ) -> Any:
-    """One pose on the map, like the reference works' figures: landmarks, range rings with their error
+    """One pose on the map, like the relative-coordinate paper's and the Salas Pacheco thesis'
+    figures: landmarks, range rings with their error
     bounds (``rings``: landmark, range, sigma in metres), the region, the estimates, the 95 % ellipse."""
     from matplotlib.patches import Ellipse
 

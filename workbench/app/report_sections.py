@@ -280,8 +280,9 @@ def _sample_images(records: pd.DataFrame, n: int) -> list[str]:
 
 
 def _site_map(ctx: ReportContext, image: str, frame: Frame) -> Figure:
-    """One pose drawn like the reference works' figures: every solver's estimate, the range rings and
-    region the detector's boxes give, and the primary solver's 95 % ellipse."""
+    """One pose drawn like the relative-coordinate paper's and the Salas Pacheco thesis' figures: every
+    solver's estimate, the range rings and region the detector's boxes give, and the primary solver's
+    95 % ellipse."""
 
     site, primary, records = ctx.site, ctx.settings.primary, ctx.runs.records
     recs = records[(records["image"] == image) & (records["source"] == "detector")]

@@ -1,4 +1,4 @@
-"""The camera: intrinsics, distortion, how it is mounted, and the reference works' focal calibration.
+"""The camera: intrinsics, distortion, how it is mounted, and the Salas Pacheco thesis' focal calibration.
 
 Pixel convention
 ----------------
@@ -193,7 +193,7 @@ class Camera:
 
 
 def reference_focal_length(h_px: Sequence[float], distances: Sequence[float], real_height: float) -> float:
-    """The reference works' focal length in pixels: mean of ``FL = h_px * D / H_real`` over captures."""
+    """The Salas Pacheco thesis' focal length in pixels: mean of ``FL = h_px * D / H_real`` over captures."""
     h, d = np.asarray(h_px, dtype=float), np.asarray(distances, dtype=float)
     if h.shape != d.shape or h.size == 0:
         raise ValueError(
