@@ -19,7 +19,7 @@ over ``s^2`` plus its boundary, not to the floor's area.
 
 The answer is the centroid of the largest 8-connected cluster of cells (what DBSCAN with
 ``eps = s sqrt(2)`` and ``min_samples=1`` returns, computed with ``scipy.ndimage.label`` on the
-region's bitmap, which is ~50x faster for the same labels), unless a second cluster is nearly as
+region's bitmap, which is far faster for the same labels), unless a second cluster is nearly as
 large: two mirror-image regions (two landmarks, or collinear ones) are told apart by the free floor
 and the bearings, as the other solvers do, or the answer is ``degenerate``.
 """

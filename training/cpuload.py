@@ -120,8 +120,8 @@ def loadavg() -> float:
 def free_threads(cpus: int, busy_cores: float) -> int:
     """Threads for ``cpus`` usable cores of which others keep ``busy_cores`` busy: at least 1.
 
-    Half a busy core counts as a busy core: with it, 2 threads were no faster than 1 (0.55 against
-    0.57 s a step), and above it slower.
+    Half a busy core counts as a busy core: with it, 2 threads are no faster than 1, and above it
+    slower (benchmarks/RESULTS.md).
     """
     return max(1, cpus - math.floor(busy_cores + 0.5))
 

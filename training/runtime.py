@@ -74,7 +74,7 @@ class Runtime:
 def setup_runtime(settings: TrainSettings) -> Runtime:
     """Threads, denormals, the device, and the process group when launched by ``torchrun``."""
     # Denormal floats take a slow path on x86; a small detector's weights and gradients hit it often
-    # (DEVELOPERS.md: up to 50x slower training without this).
+    # (training is many times slower without this: benchmarks/RESULTS.md).
     torch.set_flush_denormal(True)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))

@@ -86,8 +86,9 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any], *, file: str | Path |
 # Every YAML the workbench reads goes through parse_yaml: yaml.SafeLoader (no Python objects, so
 # ``!!python/...`` tags stay refused) with two changes. Aliases may repeat at most MAX_ALIAS_NODES
 # nodes in all: a 1 KB "billion laughs" file (``&a [..]`` / ``*a`` nested nine deep) expands to 10^9
-# strings, which took a minute and 4 GB before a MemoryError. And floats with an exponent but no dot
-# or no sign (``1e-9``, ``1.5e3``) are floats, as in YAML 1.2: YAML 1.1 reads them as strings.
+# strings, minutes and gigabytes before a MemoryError (benchmarks/RESULTS.md). And floats with an
+# exponent but no dot or no sign (``1e-9``, ``1.5e3``) are floats, as in YAML 1.2: YAML 1.1 reads them
+# as strings.
 MAX_ALIAS_NODES = 10_000
 MAX_DEPTH = 100  # nested [ and {: PyYAML's scanner is quadratic in the depth, its composer recursive
 _FLOAT_EXPONENT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
