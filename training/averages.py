@@ -42,9 +42,9 @@ class BatchNormRamp:
 
     The running statistics start at mean 0 and variance 1, far from the real ones (the stem's
     output variance is about 0.003), and with the usual momentum of 0.03 that start still weighs
-    ``0.97^n``: after the 90 steps of a 1.5-minute run, the stem's running variance was 20 times its
-    batch variance, the evaluation-mode model gave every image the same scores (at most 0.0006)
-    and mAP50 stayed 0 while the very same weights, with recomputed statistics, scored 0.58. With
+    ``0.97^n``: after the steps of a short run the running variance is still many times the batch
+    variance, and the evaluation-mode model gives every image the same scores while the very same
+    weights, with recomputed statistics, detect (benchmarks/RESULTS.md). With
     momentum ``max(base, 1 / (step + 1))`` the running statistics equal the average of the batches
     seen so far until ``1 / base`` steps, then follow the usual EMA; nothing of the start remains.
     """

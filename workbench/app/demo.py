@@ -89,7 +89,8 @@ class DemoSettings:
         beside the training look's. None: the training look only.
     min_epochs : int or None, default=None
         Fewer training epochs than this and the console and the report say so first; None: 8 (quick:
-        2). The default run fits 9 on an idle 2-core AVX2 CPU without bfloat16.
+        2), a little under what the default run fits on an idle 2-core AVX2 CPU without bfloat16
+        (benchmarks/RESULTS.md).
     track_frames : int or None, default=None
         Frames of the tracking stage's walk through the site (10 per second, drifting odometry, one
         kidnap), detected with the ONNX model and tracked with the particle filter (``lwb track``);
