@@ -193,8 +193,8 @@ class Landmark:
     def reference_offset(self) -> float:
         """The centre correction q, added to a range measured to the visible face.
 
-The centre offset of V. M. Salas Pacheco, "Trilateration-Based Localization in Known Environments
-with Object Detection", M.S. thesis, University of South Florida, 2021.
+        The centre offset of V. M. Salas Pacheco, "Trilateration-Based Localization in Known Environments
+        with Object Detection", M.S. thesis, University of South Florida, 2021.
 
         q is the mean of the centre-to-vertex, centre-to-vertical-edge and centre-to-horizontal-edge
         distances: the measured ones when the site file has them, otherwise computed from the size
