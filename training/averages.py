@@ -42,9 +42,9 @@ class BatchNormRamp:
 
     The running statistics start at mean 0 and variance 1, far from the real ones (the stem's
     output variance is about 0.003), and with the usual momentum of 0.03 that start still weighs
-    ``0.97^n``: after the 90 steps of a 1.5-minute run, the stem's running variance was 20 times its
-    batch variance, the evaluation-mode model gave every image the same scores (at most 0.0006)
-    and mAP50 stayed 0 while the very same weights, with recomputed statistics, scored 0.58. With
+    ``0.97^n``: after the steps of a short run the running variance is still many times the batch
+    variance, and the evaluation-mode model gives every image the same scores while the very same
+    weights, with recomputed statistics, detect (benchmarks/RESULTS.md). With
     momentum ``max(base, 1 / (step + 1))`` the running statistics equal the average of the batches
     seen so far until ``1 / base`` steps, then follow the usual EMA; nothing of the start remains.
     """
@@ -63,10 +63,9 @@ class PreciseBN:
     """Recompute the BatchNorm statistics of a model from the last training batches ("precise BN").
 
     Running statistics average batches of *earlier* weights; early in a run the weights move so fast
-    that those averages no longer fit them. Measured on 200 ward images (batch 16): after 4 epochs
-    the evaluation-mode model had mAP50 0.000 with its running statistics and 0.294 with
-    statistics recomputed from 64 images; after 8 epochs 0.16 against 0.44. The last batches of
-    each epoch are kept (uint8, about 5 MB per 16 images at 320) and run through the model in
+    that those averages no longer fit them, and an early evaluation-mode model scores far below the
+    same weights with statistics recomputed from a few batches (benchmarks/RESULTS.md). The last
+    batches of each epoch are kept (uint8, about 5 MB per 16 images at 320) and run through the model in
     training mode, without gradients, before it is validated and saved.
     """
 

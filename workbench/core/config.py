@@ -86,8 +86,9 @@ def from_mapping(cls: type[T], mapping: Mapping[str, Any], *, file: str | Path |
 # Every YAML the workbench reads goes through parse_yaml: yaml.SafeLoader (no Python objects, so
 # ``!!python/...`` tags stay refused) with two changes. Aliases may repeat at most MAX_ALIAS_NODES
 # nodes in all: a 1 KB "billion laughs" file (``&a [..]`` / ``*a`` nested nine deep) expands to 10^9
-# strings, which took a minute and 4 GB before a MemoryError. And floats with an exponent but no dot
-# or no sign (``1e-9``, ``1.5e3``) are floats, as in YAML 1.2: YAML 1.1 reads them as strings.
+# strings, minutes and gigabytes before a MemoryError (benchmarks/RESULTS.md). And floats with an
+# exponent but no dot or no sign (``1e-9``, ``1.5e3``) are floats, as in YAML 1.2: YAML 1.1 reads them
+# as strings.
 MAX_ALIAS_NODES = 10_000
 MAX_DEPTH = 100  # nested [ and {: PyYAML's scanner is quadratic in the depth, its composer recursive
 _FLOAT_EXPONENT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
@@ -105,7 +106,7 @@ class SafeYamlLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses alias bombs and reads ``1e-9`` as a float (see parse_yaml)."""
 
     def fetch_flow_collection_start(self, TokenClass: type) -> None:
-        if self.flow_level >= MAX_DEPTH:  # 20,000 nested [ took 1.3 s to reach a RecursionError
+        if self.flow_level >= MAX_DEPTH:  # deep nesting is slow to reach a RecursionError
             raise _TooDeep
         super().fetch_flow_collection_start(TokenClass)
 
