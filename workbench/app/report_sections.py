@@ -168,8 +168,9 @@ def _ranging(rep: Report, ctx: ReportContext) -> None:
     mape = ok.groupby("source")["range_err_pct"].apply(lambda v: v.abs().mean()).reset_index(name="mape_pct")
     rep.text(
         sec,
-        "Distance mean absolute percentage error (MAPE), as the reference works report it, from "
-        "truth boxes and from detector boxes; gated boxes (truncated, implausible) left out.",
+        "Distance mean absolute percentage error (MAPE), as the relative-coordinate paper and the "
+        "Salas Pacheco thesis report it, from truth boxes and from detector boxes; gated boxes "
+        "(truncated, implausible) left out.",
     )
     rep.table(sec, "range_mape", mape)
     rep.figure(
@@ -181,7 +182,7 @@ def _ranging(rep: Report, ctx: ReportContext) -> None:
     rep.figure(sec, "range_vs_distance", figures.range_vs_distance(ranges), "Range error against distance")
     rep.text(
         sec,
-        f"Intrinsic focal length fy = {camera.fy:.1f} px against the reference works' "
+        f"Intrinsic focal length fy = {camera.fy:.1f} px against the Salas Pacheco thesis' "
         f"per-landmark calibration{' (none in this camera file)' if camera.calibration is None else ''}.",
     )
     calibration = _calibration_table(camera)

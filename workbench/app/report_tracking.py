@@ -160,8 +160,8 @@ def tracking_section(rep: Report, ctx: ReportContext) -> None:
         f"{'ONNX model' if summary.source == 'detector' else summary.source} and tracked with the particle "
         "filter (lwb track; Monte Carlo localization over the free floor). Absolute trajectory error "
         "without alignment, the map frame being known; from the first fix on, each kidnap's recovery "
-        "window left out, unless said. The goals are issue 17's with odometry, set for a 2000-frame path "
-        "through the building preset: a reference here, not a pass mark.",
+        "window left out, unless said. The goals are the tracking goals with odometry, set for a "
+        "2000-frame path through the building preset: a reference here, not a pass mark.",
     )
     rep.table(sec, "tracking_summary", tracking_table(summary, ctx.site))
     title = f"{ctx.site.name}: ATE RMSE after the first fix {_length(f['ate_rmse_after_fix_m'], ctx.site)}"
