@@ -12,6 +12,7 @@ import pytest
 from workbench.core.appearance import Appearance
 from workbench.core.errors import ConfigError, InputError
 from workbench.core.site import load_site
+from workbench.datasets.synth import texels
 from workbench.datasets.synth import textures as tx
 from workbench.datasets.synth.materials import MATERIALS, make_look, material_for
 from workbench.datasets.synth.photos import background_texture, load_backgrounds, photo_textures
@@ -90,16 +91,16 @@ def test_faces_have_the_texel_size_of_their_face(lm):
         "top": (lm.width, lm.depth),
         "bottom": (lm.width, lm.depth),
     }
-    assert tuple(tex) == tx.FACES
+    assert tuple(tex) == texels.FACES
     for face, img in tex.items():
-        w, h = tx.texture_size(*sizes[face], tx.LANDMARK_PX_PER_M)
+        w, h = texels.texture_size(*sizes[face], texels.LANDMARK_PX_PER_M)
         assert img.shape == (h, w, 3) and img.dtype == np.uint8, face
 
 
 def test_textures_are_pure_functions_of_class_site_seed_and_variant():
     a = tx.landmark_textures("fridge", 0.6, 0.6, 1.8, 5, variant=2)
     b = tx.landmark_textures("fridge", 0.6, 0.6, 1.8, 5, variant=2)
-    assert all(np.array_equal(a[f], b[f]) for f in tx.FACES)
+    assert all(np.array_equal(a[f], b[f]) for f in texels.FACES)
     assert not np.array_equal(
         a["front"], tx.landmark_textures("fridge", 0.6, 0.6, 1.8, 6, variant=2)["front"]
     )
@@ -175,7 +176,7 @@ def test_photo_textures_fill_every_face(tmp_path):
     right = _photo(tmp_path / "right.jpg", (30, 180, 60))
     app = Appearance(front=front, right=right)
     tex = photo_textures(app, 0.6, 0.5, 1.2)
-    assert tuple(sorted(tex)) == tuple(sorted(tx.FACES))
+    assert tuple(sorted(tex)) == tuple(sorted(texels.FACES))
     sizes = {
         "front": (0.6, 1.2),
         "back": (0.6, 1.2),
@@ -185,7 +186,7 @@ def test_photo_textures_fill_every_face(tmp_path):
         "bottom": (0.6, 0.5),
     }
     for face, img in tex.items():
-        w, h = tx.texture_size(*sizes[face], tx.LANDMARK_PX_PER_M)
+        w, h = texels.texture_size(*sizes[face], texels.LANDMARK_PX_PER_M)
         assert img.shape == (h, w, 3) and img.dtype == np.uint8, face
     assert np.allclose(tex["front"][5, -5], (200, 40, 40), atol=3)  # read as RGB
     assert np.allclose(tex["right"][5, -5], (30, 180, 60), atol=3)  # its own photo
@@ -208,7 +209,7 @@ def test_landmark_face_textures_dispatch(tmp_path):
     assert np.allclose(own["front"][5, -5], (40, 60, 200), atol=3)
     alike = tx.landmark_face_textures(with_photo, 2, variant=1)
     assert np.abs(_mean_rgb(alike["front"]) - _mean_rgb(own["front"])).sum() > 40
-    assert all(alike[f].shape == own[f].shape for f in tx.FACES)
+    assert all(alike[f].shape == own[f].shape for f in texels.FACES)
     assert np.array_equal(alike["front"], tx.landmark_face_textures(with_photo, 2, variant=1)["front"])
 
 

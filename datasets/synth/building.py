@@ -23,7 +23,7 @@ import numpy as np
 from workbench.core.site import Landmark, Site
 from workbench.core.walls import TOL, Wall, rectangles_overlap, segment_distance, wall_boxes
 
-from . import textures as tx
+from . import texels
 from .faces import WALL_CELL_M, Face
 from .lighting import SceneLights, bake
 
@@ -139,14 +139,14 @@ def _face(
     normal = normal / np.linalg.norm(normal)
     lit = bake(tex, lights, origin, u, v, normal)
     poly = np.array([origin, origin + u, origin + u + v, origin + v])
-    return Face(origin, u, v, poly, tx.pyramid(lit), 0, True, True, name)
+    return Face(origin, u, v, poly, texels.pyramid(lit), 0, True, True, name)
 
 
 def _side_faces(
     tex: np.ndarray, slab: dict, side: int, half: float, length: float, lights: SceneLights, name: str
 ) -> list[Face]:
     """One long side of a slab, baked, cut into cells along the wall."""
-    ppm = tx.ROOM_PX_PER_M
+    ppm = texels.ROOM_PX_PER_M
     (s0, s1), (p0, p1), (e0, e1), (z0, z1) = slab["s"], slab["p"], slab["ext"], slab["z"]
     d = (p1 - p0) / max(float(np.hypot(*(p1 - p0))), 1e-300)
     n = np.array([d[1], -d[0]]) if side == 0 else np.array([-d[1], d[0]])
@@ -168,12 +168,12 @@ def _side_faces(
 
 
 def _height(tex: np.ndarray) -> float:
-    return tex.shape[0] / tx.ROOM_PX_PER_M
+    return tex.shape[0] / texels.ROOM_PX_PER_M
 
 
 def _cap_faces(tex: np.ndarray, slab: dict, half: float, lights: SceneLights, name: str) -> list[Face]:
     """The slab's two end caps (door jambs, wall ends) and, under a lintel, its soffit."""
-    ppm = tx.ROOM_PX_PER_M
+    ppm = texels.ROOM_PX_PER_M
     (s0, s1), (p0, p1), (e0, e1), (z0, z1) = slab["s"], slab["p"], slab["ext"], slab["z"]
     d = (p1 - p0) / max(float(np.hypot(*(p1 - p0))), 1e-300)
     right = np.array([d[1], -d[0]])
@@ -215,7 +215,7 @@ def _cap_faces(tex: np.ndarray, slab: dict, half: float, lights: SceneLights, na
 
 def _top_face(tex: np.ndarray, slab: dict, half: float, lights: SceneLights, name: str) -> Face:
     """The top of a wall lower than the ceiling."""
-    ppm = tx.ROOM_PX_PER_M
+    ppm = texels.ROOM_PX_PER_M
     (s0, s1), (p0, p1), (e0, e1), (_, z1) = slab["s"], slab["p"], slab["ext"], slab["z"]
     d = (p1 - p0) / max(float(np.hypot(*(p1 - p0))), 1e-300)
     right = np.array([d[1], -d[0]])
@@ -235,7 +235,7 @@ def interior_wall_faces(
     hanging: list[Landmark],
 ) -> list[Face]:
     """Every interior wall's faces (see the module docstring); none for a site without walls."""
-    ppm = tx.ROOM_PX_PER_M
+    ppm = texels.ROOM_PX_PER_M
     lines = _wall_lines(site)
     faces: list[Face] = []
     for w, wall in enumerate(site.walls):

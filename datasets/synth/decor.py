@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from . import surfaces as sf
-from .textures import hsv_color, smooth_noise
+from .texels import hsv_color, smooth_noise
 
 if TYPE_CHECKING:
     from .materials import Look

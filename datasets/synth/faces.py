@@ -22,7 +22,7 @@ import numpy as np
 
 from workbench.core.site import Landmark, Site
 
-from . import textures as tx
+from . import texels
 from .geometry import clip_rect, segment_distance
 from .lighting import CEILING_LEVEL, FLOOR_TARGET, REF, SceneLights, bake, tint_lut
 
@@ -55,7 +55,7 @@ class Face:
 def box_faces(
     lm: Landmark, tex: dict[str, np.ndarray], obj_id: int, lights: SceneLights, name: str
 ) -> tuple[Face, ...]:
-    """The six faces of an upright box with textures keyed by :data:`textures.FACES`, lit by ``lights``.
+    """The six faces of an upright box with textures keyed by :data:`texels.FACES`, lit by ``lights``.
 
     Each face gets one RGB factor (the irradiance at its centre), applied when it is drawn.
     """
@@ -72,7 +72,7 @@ def box_faces(
     for key, (o, u, v, poly) in frames.items():
         poly = np.array(poly)
         lut = tint_lut(lights.face_factor(poly, -np.cross(u, v)))
-        faces.append(Face(o, u, v, poly, tx.pyramid(tex[key]), obj_id, True, True, f"{name}:{key}", lut))
+        faces.append(Face(o, u, v, poly, texels.pyramid(tex[key]), obj_id, True, True, f"{name}:{key}", lut))
     return tuple(faces)
 
 
@@ -95,9 +95,8 @@ def _cells(
             origin = np.array([cx0, cy0 + cell if down else cy0, z])
             v = np.array([0.0, -cell if down else cell, 0.0])
             polygon = np.column_stack([poly, np.full(len(poly), z)])
-            faces.append(
-                Face(origin, np.array([cell, 0.0, 0.0]), v, polygon, tx.pyramid(sub), 0, False, True, name)
-            )
+            levels = texels.pyramid(sub)
+            faces.append(Face(origin, np.array([cell, 0.0, 0.0]), v, polygon, levels, 0, False, True, name))
     return faces
 
 
@@ -109,7 +108,7 @@ def floor_faces(
 ) -> list[Face]:
     """The floor: ``make(width_m, depth_m, px_per_m)`` gives its texture (row 0 = far y), shadowed and lit."""
     x0, y0, x1, y1 = site.bounds
-    ppm, cell = tx.ROOM_PX_PER_M, FLOOR_CELL_M
+    ppm, cell = texels.ROOM_PX_PER_M, FLOOR_CELL_M
     nx, ny = math.ceil((x1 - x0) / cell), math.ceil((y1 - y0) / cell)
     tex = contact_shadows(make(nx * cell, ny * cell, ppm), blockers, x0, y1, ppm)
     tex = bake(
@@ -123,7 +122,7 @@ def ceiling_faces(
 ) -> list[Face]:
     """The ceiling (row 0 = near y), lit by bounced light: brightest around the panels."""
     x0, y0, x1, y1 = site.bounds
-    ppm, cell = tx.ROOM_PX_PER_M / 2, 2 * FLOOR_CELL_M
+    ppm, cell = texels.ROOM_PX_PER_M / 2, 2 * FLOOR_CELL_M
     nx, ny = math.ceil((x1 - x0) / cell), math.ceil((y1 - y0) / cell)
     z = site.wall_height
     # the light that reaches the floor, sampled REF below the ceiling, stands in for what bounces back
@@ -152,7 +151,7 @@ def wall_faces(
     stand against that wall or an interior wall meets it, so that no door is painted there. The
     interior walls are :mod:`.building`'s.
     """
-    ppm = tx.ROOM_PX_PER_M
+    ppm = texels.ROOM_PX_PER_M
     h = site.wall_height
     faces = []
     floor = site.floor
@@ -184,7 +183,7 @@ def wall_faces(
             u = np.array([*(d * (s1 - s0)), 0.0])
             v = np.array([0.0, 0.0, -h])
             poly = np.array([p0, p0 + u, p0 + u + v, p0 + v])
-            faces.append(Face(p0, u, v, poly, tx.pyramid(tex[:, c0:c1]), 0, False, True, f"wall{k}"))
+            faces.append(Face(p0, u, v, poly, texels.pyramid(tex[:, c0:c1]), 0, False, True, f"wall{k}"))
     return faces
 
 

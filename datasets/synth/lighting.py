@@ -27,7 +27,7 @@ import numpy as np
 
 from workbench.core.site import Site
 
-from . import textures as tx
+from . import texels
 from .look import Look, kelvin_rgb
 
 REF = 2.0  # metres below a panel where it gives its full power
@@ -75,7 +75,7 @@ class SceneLights:
 
 def site_light_direction(site: Site, site_seed: int) -> np.ndarray:
     """The site's own light direction, the renderer's only light before looks existed."""
-    lrng = tx.texture_rng("light", site.name, site_seed)
+    lrng = texels.texture_rng("light", site.name, site_seed)
     light = np.array([lrng.uniform(-0.6, 0.6), lrng.uniform(-0.6, 0.6), 1.0])
     return light / np.linalg.norm(light)
 

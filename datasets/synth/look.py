@@ -6,7 +6,7 @@ camera's exposure, white balance and noise), and nothing of the landmarks' own a
 textures depend on the site name and ``site_seed`` only, so a detector trained on one look can be
 evaluated on another, as on the real site a week later.
 
-Any name is a look: :func:`get_look` draws its parameters from :func:`textures.stable_seed` of the
+Any name is a look: :func:`get_look` draws its parameters from :func:`texels.stable_seed` of the
 name (and the site seed). ``"default"`` is the look the renderer had before looks existed (the same
 walls, floor, ceiling, clutter and people; neutral white light from the same direction, plus two
 ceiling panels). ``"seed:N"`` (N a non-negative integer) is the look numbered N, for sweeps.
@@ -23,7 +23,7 @@ from workbench.core.config import require
 
 from ..synth_limits import MAX_SEED
 from .profiles import Profile
-from .textures import stable_seed, texture_rng
+from .texels import stable_seed, texture_rng
 
 DEFAULT = "default"
 SEED_PREFIX = "seed:"

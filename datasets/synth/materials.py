@@ -22,7 +22,7 @@ from workbench.core.config import require_choice
 
 from . import decor
 from . import surfaces as sf
-from .textures import (
+from .texels import (
     LANDMARK_PX_PER_M,
     add_grain,
     face_sizes,
@@ -197,7 +197,7 @@ def material_textures(
     material: str | None = None,
     variant: int = 0,
 ) -> dict[str, np.ndarray]:
-    """The six face textures (RGB ``uint8``, keys :data:`textures.FACES`) of a class's material."""
+    """The six face textures (RGB ``uint8``, keys :data:`texels.FACES`) of a class's material."""
     look = make_look(class_name, (width, depth, height), site_seed, material=material, variant=variant)
     painter = _PAINTERS.get(look.material) or decor.PAINTERS[look.material]
     out = {}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .textures import PERSON_TEXELS, add_grain, hsv_color
+from .texels import PERSON_TEXELS, add_grain, hsv_color
 
 _OUTFITS = ("shirt", "dress", "skirt", "coat", "scrubs")
 _OUTFIT_P = (0.36, 0.14, 0.12, 0.2, 0.18)
@@ -110,7 +110,7 @@ def _hair(img: np.ndarray, rng: np.random.Generator, cx: int, hair: np.ndarray, 
 
 
 def draw_person(rng: np.random.Generator) -> np.ndarray:
-    """One person, RGBA ``(h, w, 4) uint8`` of :data:`.textures.PERSON_TEXELS`, shaded like a cylinder."""
+    """One person, RGBA ``(h, w, 4) uint8`` of :data:`.texels.PERSON_TEXELS`, shaded like a cylinder."""
     w, h = PERSON_TEXELS
     img = np.zeros((h, w, 4), np.uint8)
     outfit = str(rng.choice(_OUTFITS, p=_OUTFIT_P))

@@ -21,7 +21,7 @@ from workbench.core.detection.letterbox import read_rgb
 from workbench.core.errors import InputError
 from workbench.core.images import check_is_image, check_regular_file
 
-from .textures import LANDMARK_PX_PER_M, add_grain, face_sizes, texture_rng, texture_size
+from .texels import LANDMARK_PX_PER_M, add_grain, face_sizes, texture_rng, texture_size
 
 MAX_BACKGROUNDS = 64  # photos read from a backgrounds folder (by name); more only costs memory
 MAX_BACKGROUND_SIDE = 1024  # texels: a wall is drawn at ROOM_PX_PER_M, finer detail is never seen
@@ -46,10 +46,10 @@ def _strip_face(
 def photo_textures(
     appearance: Appearance, width: float, depth: float, height: float
 ) -> dict[str, np.ndarray]:
-    """Six face textures (RGB ``uint8``, keys :data:`textures.FACES`) from a landmark's photos.
+    """Six face textures (RGB ``uint8``, keys :data:`texels.FACES`) from a landmark's photos.
 
-    Each photo is resized to its face's texel size (:func:`textures.texture_size` at
-    :data:`textures.LANDMARK_PX_PER_M`). Missing sides come from the front photo's border strip on
+    Each photo is resized to its face's texel size (:func:`texels.texture_size` at
+    :data:`texels.LANDMARK_PX_PER_M`). Missing sides come from the front photo's border strip on
     that side, blended with its median colour; a missing top from its top strip; a missing back
     is a darker copy of the sides' colours; the bottom is dark.
     """

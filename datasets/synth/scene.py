@@ -38,6 +38,7 @@ from workbench.core.site import Landmark, Site
 from workbench.core.walls import segment_distance as wall_distance
 
 from ..synth_limits import MAX_CLUTTER, MAX_FLOOR_AREA, MAX_FLOOR_SIDE
+from . import texels
 from . import textures as tx
 from .building import clear_of_walls, interior_wall_faces
 from .distractors import Distractor, place_distractors
@@ -238,7 +239,7 @@ def check_floor_size(site: Site) -> None:
 
 def _place_clutter(site: Site, n: int, seed: int) -> tuple[Landmark, ...]:
     """Static non-landmark boxes against the walls, clear of landmarks and of each other."""
-    rng = tx.texture_rng("clutter-place", seed)
+    rng = texels.texture_rng("clutter-place", seed)
     placed: list[Landmark] = []
     floor = site.floor
     for _ in range(n * 40):
@@ -299,9 +300,9 @@ def _room_makers(seed: int, photos: tuple[np.ndarray, ...] | None) -> tuple[Call
     from .photos import background_texture as background
 
     return (
-        lambda w, d, ppm: background(photos, w, d, ppm, tx.stable_seed(seed, "floor"), "floor"),
+        lambda w, d, ppm: background(photos, w, d, ppm, texels.stable_seed(seed, "floor"), "floor"),
         lambda k, length, h, ppm, keep: background(
-            photos, length, h, ppm, tx.stable_seed(seed, "wall", k), "wall"
+            photos, length, h, ppm, texels.stable_seed(seed, "wall", k), "wall"
         ),
         lambda w, d, ppm: tx.ceiling_texture(w, d, seed, ppm),
     )
@@ -320,8 +321,8 @@ def _person_lut(site: Site, lights: SceneLights) -> np.ndarray | None:
 def room_seed(site: Site, site_seed: int, look: Look) -> int:
     """The seed of the room's textures, clutter and people: the default look keeps the pre-look room."""
     if look.is_default:
-        return tx.stable_seed(site.name, site_seed)
-    return tx.stable_seed(site.name, site_seed, "look", look.seed)
+        return texels.stable_seed(site.name, site_seed)
+    return texels.stable_seed(site.name, site_seed, "look", look.seed)
 
 
 def _object_faces(
@@ -412,7 +413,7 @@ def build_scene(
         make_lens(camera),
         tuple(faces),
         items,
-        tuple(tx.pyramid(t) for t in tx.person_bank(seed)),
+        tuple(texels.pyramid(t) for t in tx.person_bank(seed)),
         site_seed,
         float(min_visible),
         float(min_size),

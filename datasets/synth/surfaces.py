@@ -12,7 +12,7 @@ import math
 import cv2
 import numpy as np
 
-from .textures import hsv_color, smooth_noise
+from .texels import hsv_color, smooth_noise
 
 GAP = np.array([34, 33, 32], np.float32)  # the shadowed space under a table or behind a chair's legs
 

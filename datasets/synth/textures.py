@@ -2,7 +2,7 @@
 
 Landmark faces come from materials (:mod:`.materials`, :mod:`.upholstery`, :mod:`.decor` over the
 finishes of :mod:`.surfaces`) or from the user's photos (:mod:`.photos`); people from
-:mod:`.people`. Those modules build on the helpers here, so this one imports them where used.
+:mod:`.people`. Those modules build on the texel helpers of :mod:`.texels`, a leaf module.
 
 Every texture is a pure function of a *stable seed* (:func:`stable_seed`, a SHA-256 of its parts),
 never of an image's generator: a landmark looks the same in every image and in every dataset
@@ -13,69 +13,29 @@ picks from by distance.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
+from .materials import material_textures
+from .people import draw_person
+from .photos import photo_textures, recolour
+from .texels import (
+    FACES,
+    ROOM_PX_PER_M,
+    add_grain,
+    face_sizes,
+    hsv_color,
+    smooth_noise,
+    stable_seed,
+    texture_rng,
+    texture_size,
+)
+
 if TYPE_CHECKING:
     from workbench.core.site import Landmark
-
-FACES = ("front", "back", "left", "right", "top", "bottom")
-LANDMARK_PX_PER_M = 400.0
-ROOM_PX_PER_M = 100.0
-MAX_TEXTURE_SIDE = 1024
-
-
-def stable_seed(*parts: object) -> int:
-    """A 64-bit seed from the string forms of ``parts`` (the same on every machine and Python run)."""
-    digest = hashlib.sha256("\x1f".join(str(p) for p in parts).encode("utf-8")).digest()
-    return int.from_bytes(digest[:8], "little")
-
-
-def texture_rng(*parts: object) -> np.random.Generator:
-    return np.random.default_rng(stable_seed(*parts))
-
-
-def pyramid(image: np.ndarray, min_side: int = 4) -> tuple[np.ndarray, ...]:
-    """Mip levels: the image, then ``cv2.pyrDown`` halvings while both sides stay >= ``min_side``."""
-    levels = [np.ascontiguousarray(image)]
-    while min(levels[-1].shape[:2]) >= 2 * min_side:
-        levels.append(cv2.pyrDown(levels[-1]))
-    return tuple(levels)
-
-
-def face_sizes(width: float, depth: float, height: float) -> dict[str, tuple[float, float]]:
-    """Each face's ``(across, up)`` size in metres, keyed by :data:`FACES`."""
-    return {
-        "front": (width, height),
-        "back": (width, height),
-        "left": (depth, height),
-        "right": (depth, height),
-        "top": (width, depth),
-        "bottom": (width, depth),
-    }
-
-
-def texture_size(width_m: float, height_m: float, px_per_m: float) -> tuple[int, int]:
-    """Texture ``(width, height)`` in texels for a face, clamped to [8, MAX_TEXTURE_SIDE]."""
-
-    def side(m: float) -> int:
-        return int(np.clip(round(m * px_per_m), 8, MAX_TEXTURE_SIDE))
-
-    return side(width_m), side(height_m)
-
-
-# --- colour helpers ------------------------------------------------------------------------
-
-
-def hsv_color(h: float, s: float, v: float) -> np.ndarray:
-    """RGB ``uint8 (3,)`` from hue in degrees and saturation/value in [0, 1]."""
-    px = np.array([[[(h % 360) / 2, s * 255, v * 255]]], dtype=np.float32).round().astype(np.uint8)
-    return cv2.cvtColor(px, cv2.COLOR_HSV2RGB)[0, 0]
-
 
 def _palette(rng: np.random.Generator) -> dict[str, np.ndarray]:
     hue = rng.uniform(0, 360)
@@ -85,25 +45,6 @@ def _palette(rng: np.random.Generator) -> dict[str, np.ndarray]:
     luma = 0.3 * base[0] + 0.59 * base[1] + 0.11 * base[2]
     ink = np.array([20, 20, 24], np.uint8) if luma > 120 else np.array([240, 240, 235], np.uint8)
     return {"base": base, "accent": accent, "third": third, "ink": ink}
-
-
-def smooth_noise(rng: np.random.Generator, h: int, w: int, cell: float) -> np.ndarray:
-    """Low-frequency noise in [0, 1], ``(h, w) float32``, with features about ``cell`` texels wide."""
-    gh, gw = max(2, int(h / cell) + 2), max(2, int(w / cell) + 2)
-    grid = rng.random((gh, gw), dtype=np.float32)
-    return cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC).clip(0, 1)
-
-
-def add_grain(
-    img: np.ndarray, rng: np.random.Generator, amount: float = 6.0, mottle: float = 0.08
-) -> np.ndarray:
-    """Fine grain and mottling, so flat colours do not look computer-drawn."""
-    h, w = img.shape[:2]
-    m = 1.0 + mottle * (smooth_noise(rng, h, w, max(h, w) / 4) - 0.5) * 2
-    # uniform grain with the requested standard deviation (a uniform on [-a, a] has sd a / sqrt(3))
-    g = (rng.random((h, w), dtype=np.float32) - np.float32(0.5)) * np.float32(2 * math.sqrt(3) * amount)
-    out = img[..., :3].astype(np.float32) * m[..., None].astype(np.float32) + g[..., None]
-    return out.clip(0, 255).astype(np.uint8)
 
 
 def _fill(h: int, w: int, color: np.ndarray) -> np.ndarray:
@@ -176,8 +117,6 @@ def landmark_textures(
     object is. ``variant > 0`` is a look-alike distractor: the same layout and family in other
     colours, stable per ``(site_seed, class_name, variant)``.
     """
-    from .materials import material_textures  # materials builds on this module's helpers
-
     return material_textures(class_name, width, depth, height, site_seed, material=material, variant=variant)
 
 
@@ -187,8 +126,6 @@ def landmark_face_textures(lm: Landmark, site_seed: int, variant: int = 0) -> di
     ``variant > 0`` is a look-alike of it (see :func:`landmark_textures`; of the photos, a recoloured copy).
     """
     if lm.appearance is not None:
-        from .photos import photo_textures, recolour
-
         tex = photo_textures(lm.appearance, lm.width, lm.depth, lm.height)
         return recolour(tex, stable_seed("look-alike", site_seed, lm.class_name, variant)) if variant else tex
     return landmark_textures(lm.class_name, lm.width, lm.depth, lm.height, site_seed, variant=variant)
@@ -310,7 +247,6 @@ def ceiling_texture(
 
 # --- people and clutter -------------------------------------------------------------------
 
-PERSON_TEXELS = (64, 192)  # width, height
 
 
 def person_texture(rng: np.random.Generator) -> np.ndarray:
@@ -318,8 +254,6 @@ def person_texture(rng: np.random.Generator) -> np.ndarray:
 
     Clothing varies as a ward's or an office's people do (see :mod:`.people`).
     """
-    from .people import draw_person  # people builds on this module's helpers
-
     return draw_person(rng)
 
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from . import surfaces as sf
-from .textures import hsv_color
+from .texels import hsv_color
 
 if TYPE_CHECKING:
     from .materials import Look
