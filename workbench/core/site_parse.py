@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from workbench.core.appearance import appearance_to_mapping, parse_appearance
 from workbench.core.config import check_keys, suggest
 from workbench.core.errors import InputError, value_excerpt
 from workbench.core.io_utils import check_path_component
+from workbench.core.landmark import Landmark
 from workbench.core.walls import (
     DEFAULT_DOOR_HEIGHT,
     DEFAULT_THICKNESS,
@@ -37,9 +38,6 @@ from workbench.core.walls import (
     signed_area,
     wall_boxes,
 )
-
-if TYPE_CHECKING:
-    from workbench.core.site import Landmark
 
 LANDMARK_KEYS = (
     "class",
