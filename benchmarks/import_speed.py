@@ -113,9 +113,9 @@ def table(rows: list[tuple[str, int, float]]) -> str:
 
 
 def run(root: Path, *, decode: bool, profile: bool) -> tuple[list[tuple[str, int, float]], object]:
-    from workbench.datasets.findings import Findings
     from workbench.datasets.io import load_dataset
-    from workbench.datasets.validate import validate
+    from workbench.datasets.validation.findings import Findings
+    from workbench.datasets.validation.validate import validate
 
     findings = Findings()
     t0 = time.perf_counter()

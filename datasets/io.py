@@ -4,7 +4,7 @@
 >>> out = save_dataset(ds, "/tmp/raccoon_yolo", format="yolo")  # Ultralytics tree + data.yaml
 
 ``load_dataset`` reads strictly by default (the first problem raises :class:`InputError` naming the
-file, the field and the value); given a :class:`~workbench.datasets.findings.Findings` collector it
+file, the field and the value); given a :class:`~workbench.datasets.validation.findings.Findings` collector it
 reads leniently, records every problem and returns what it could read. What happens to a problem
 when reading leniently:
 
@@ -31,18 +31,9 @@ from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.errors import InputError
 from workbench.core.io_utils import appending_folder, check_output_folder, output_folder
 
-from .findings import Findings
-from .layout import (
-    DEFAULT_LAYOUT,
-    FORMATS,
-    LAYOUTS,
-    WRITE_LAYOUTS,
-    Layout,
-    OutputPlan,
-    canonical_split,
-    detect_layout,
-    output_plan,
-)
+from .formats.output_names import OutputPlan, output_plan
+from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, WRITE_LAYOUTS, Layout, canonical_split, detect_layout
+from .validation.findings import Findings
 
 IMAGE_MODES = ("copy", "hardlink", "symlink")
 
@@ -101,18 +92,18 @@ def read_layout(
 ) -> Dataset:
     """Read a dataset whose layout is already known (see :func:`~workbench.datasets.layout.detect_layout`)."""
     if found.format == "voc":
-        from .voc import read_voc
+        from .formats.voc import read_voc
 
         return read_voc(found, classes=classes, findings=findings, progress=progress)
     if found.format == "yolo":
-        from .yolo import read_yolo
+        from .formats.yolo import read_yolo
 
         return read_yolo(found, classes=classes, findings=findings, progress=progress)
     if found.format == "cvat":
-        from .cvat import read_cvat
+        from .formats.cvat import read_cvat
 
         return read_cvat(found, classes=classes, findings=findings, progress=progress)
-    from .coco import read_coco
+    from .formats.coco import read_coco
 
     return read_coco(found, classes=classes, findings=findings, progress=progress)
 
@@ -224,11 +215,11 @@ def save_dataset(
     ds = canonical_splits(ds)
     plan = output_plan_for(ds, format)
     if format == "voc":
-        from .voc import write_voc as write
+        from .formats.voc import write_voc as write
     elif format == "yolo":
-        from .yolo import write_yolo as write
+        from .formats.yolo import write_yolo as write
     else:
-        from .coco import write_coco as write
+        from .formats.coco import write_coco as write
     with dataset_folder(out, if_exists, command=f"convert --to {format}") as build:
         write(ds, build, plan.names, image_mode=image_mode, layout=layout, progress=progress)
         if plan.renamed:

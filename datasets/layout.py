@@ -27,14 +27,11 @@ problem reporter) and the output file names every writer uses (:func:`output_pla
 
 from __future__ import annotations
 
-from collections import Counter
+import re
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
-from typing import Any
+from pathlib import Path
 
 from workbench.core.errors import InputError
-
-from .findings import CODES, Findings, Severity, class_name_problem, report_or_raise
 
 FORMATS = ("voc", "yolo", "coco")  # the formats the workbench writes (and reads)
 READ_FORMATS = (*FORMATS, "cvat")  # and those it only reads
@@ -70,6 +67,9 @@ _LOOKED_FOR = (
 def canonical_split(name: str | None) -> str | None:
     """``valid`` (Roboflow, darknet) and ``validation`` -> ``val``; other names unchanged."""
     return None if name is None else SPLIT_ALIASES.get(name.lower(), name)
+
+
+_SPLIT_RE = re.compile(r"(?:^|[_\-.])(train|val|valid|validation|test)(?:\d*)(?:$|[_\-.])")
 
 
 @dataclass(frozen=True)
@@ -108,31 +108,6 @@ def posix_relative(path: Path, root: Path) -> str:
     return Path(os.path.relpath(path, root)).as_posix()
 
 
-def read_text_file(path: Path, what: str) -> str:
-    """The UTF-8 text of a regular file (a FIFO named obj.names would block), or :class:`InputError`."""
-    from workbench.core.images import check_regular_file
-
-    check_regular_file(path, what=what)
-    try:
-        return path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the {what} ({exc})", file=path, show_value=False) from None
-
-
-def read_class_file(path: Path) -> list[str]:
-    """One class name a line (darknet ``obj.names``, ``classes.txt``); blank lines ignored."""
-    text = read_text_file(path, "class list")
-    names = [line.strip() for line in text.splitlines() if line.strip()]
-    for i, name in enumerate(names):
-        problem = class_name_problem(name)
-        if problem:
-            raise InputError(problem, file=path, field=f"names[{i}]", value=name)
-    dupes = sorted({n for n in names if names.count(n) > 1})
-    if dupes:
-        raise InputError("class names must be unique", file=path, field="names", value=dupes)
-    return names
-
-
 def find_class_file(*folders: Path | None) -> Path | None:
     for folder in folders:
         if folder is None:
@@ -141,41 +116,6 @@ def find_class_file(*folders: Path | None) -> Path | None:
             if (folder / name).is_file():
                 return folder / name
     return None
-
-
-class Reporter:
-    """Strict or lenient problem handling shared by the readers.
-
-    Fatal codes raise :class:`InputError` when reading strictly (``findings is None``) and are recorded
-    otherwise. Non-fatal codes (a size read from the header, a polygon turned into its box) never
-    raise; they are recorded when collecting and always counted in ``notes``, so that ``lwb convert``
-    can say what it converted.
-    """
-
-    def __init__(self, findings: Findings | None) -> None:
-        self.findings = findings
-        self.notes: Counter[str] = Counter()
-
-    def problem(
-        self,
-        code: str,
-        message: str,
-        *,
-        file: Path | str | None,
-        field: str | None = None,
-        value: Any = None,
-        object_index: int | None = None,
-    ) -> None:
-        file_s = None if file is None else str(file)
-        self.notes[code] += 1
-        if CODES[code][0] is Severity.FATAL:
-            report_or_raise(
-                self.findings, code, message, file=file_s, field=field, value=value, object_index=object_index
-            )
-        elif self.findings is not None:
-            self.findings.add(
-                code, file=file_s, object_index=object_index, field=field, value=value, message=message
-            )
 
 
 def _first_dir(base: Path, names: tuple[str, ...]) -> Path | None:
@@ -257,9 +197,24 @@ def _yolo_candidates(src: Path) -> list[Layout]:
     return found
 
 
-def _coco_split_folders(src: Path) -> bool:
-    from .coco import split_folder_files  # coco imports this module
+def split_from_name(path: Path) -> str | None:
+    """``instances_train2017.json`` -> train; Roboflow's ``valid/_annotations.coco.json`` -> val."""
+    for text in (path.stem, path.parent.name):
+        match = _SPLIT_RE.search(f"_{text.lower()}_")
+        if match:
+            return {"valid": "val", "validation": "val"}.get(match.group(1), match.group(1))
+    return None
 
+
+def split_folder_files(folder: Path) -> list[Path]:
+    """Roboflow's export: ``train/``, ``valid/``, ``test/`` each holding ``_annotations.coco.json``
+    beside its images. The COCO files in the sub-folders of ``folder`` whose name says a split."""
+    subs = sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
+    return [p for d in subs if _SPLIT_RE.search(f"_{d.name.lower()}_")
+            for p in sorted(d.glob("*.json")) if looks_like_coco(p)]
+
+
+def _coco_split_folders(src: Path) -> bool:
     return bool(split_folder_files(src))
 
 
@@ -393,102 +348,3 @@ def _file_layout(src: Path, format: str | None, layout: str | None) -> Layout:
         file=src,
         show_value=False,
     )
-
-
-def progress_bar(items: Any, *, desc: str, enabled: bool, unit: str = "file") -> Any:
-    """``items``, with a tqdm bar when ``enabled`` and stderr is a terminal (never in logs, as in
-    ``lwb validate``). The CLIs turn it on; the library's default is off."""
-    if not enabled:
-        return items
-    from tqdm import tqdm
-
-    return tqdm(items, desc=desc, unit=unit, leave=False, dynamic_ncols=True, disable=None)
-
-
-def load_json(path: Path, reporter: Reporter) -> Any:
-    """The parsed file, or None after a ``file_unparsable`` finding (bad JSON, nesting too deep...)."""
-    from workbench.core.json_input import read_json
-
-    try:
-        return read_json(path)
-    except InputError as exc:
-        reporter.problem("file_unparsable", exc.reason, file=path)
-        return None
-
-
-@dataclass(frozen=True)
-class OutputPlan:
-    """Each image's file name inside a writer's (flat) image folder, and the images renamed for it.
-
-    ``renamed`` holds one ``{"image", "split", "name"}`` entry per image whose name is not its
-    source file name, in the images' order.
-    """
-
-    names: list[str]
-    renamed: list[dict[str, Any]]
-
-    def summary(self, limit: int = 3) -> str:
-        shown = ", ".join(f"{r['image']} -> {r['name']}" for r in self.renamed[:limit])
-        more = f", ... ({len(self.renamed) - limit} more)" if len(self.renamed) > limit else ""
-        return f"{shown}{more}"
-
-
-def _stem(name: str) -> str:
-    return name.rsplit(".", 1)[0] if "." in name else name
-
-
-def _key(name: str) -> str:
-    """What two output names must not share: the stem (x.jpg, x.png -> x.txt), case folded (macOS and
-    Windows file systems are case-insensitive)."""
-    return _stem(name).casefold()
-
-
-def output_plan(images: Any, *, per_split: bool = True) -> OutputPlan:
-    """Flat output names: ``images/<split>/<file>``, as Ultralytics, COCO and VOC tools expect.
-
-    Every image keeps its own file name, without the folders above it (Roboflow's
-    ``valid/images/x.jpg`` becomes ``x.jpg`` in ``images/val/``: Ultralytics finds a label by
-    replacing the last ``/images/`` of the path with ``/labels/``, so a nested ``images/`` breaks it).
-    Names must be unique by stem (``x.jpg`` and ``x.png`` would share ``x.txt``/``x.xml``) within a
-    split (``per_split``, YOLO and COCO) or within the whole set (VOC: one ``JPEGImages/``). Where
-    they clash, each clashing image takes the folders it came from as a prefix (``cam1/001.jpg`` ->
-    ``cam1_001.jpg``; the image-folder names and, per split, the split's own folder left out), and
-    a name still taken gets ``_2``, ``_3``... in the order of the source paths: deterministic, and
-    listed in ``renamed``. A source path that leaves the dataset (``../x.jpg``) is refused, as
-    validation refuses it.
-    """
-    from workbench.core.io_utils import escapes_lexically
-
-    images = list(images)
-    for im in images:
-        if escapes_lexically(im.path):
-            raise InputError("path would escape the output folder", file=im.source or im.path, field="path",
-                             value=im.path)
-    names = [PurePosixPath(im.path).name for im in images]
-    groups: dict[tuple[Any, str], list[int]] = {}
-    for k, (im, name) in enumerate(zip(images, names)):
-        groups.setdefault((im.split if per_split else None, _key(name)), []).append(k)
-    taken = {(scope, stem) for (scope, stem), ks in groups.items() if len(ks) == 1}
-    clashing = sorted((k for ks in groups.values() if len(ks) > 1 for k in ks), key=lambda k: images[k].path)
-    for k in clashing:
-        im, scope = images[k], images[k].split if per_split else None
-        skip = {d.lower() for d in IMAGE_DIRS}
-        if per_split and im.split is not None:
-            skip |= {im.split.lower(), *(a for a, c in SPLIT_ALIASES.items() if c == im.split)}
-        folders = [part for part in PurePosixPath(im.path).parts[:-1] if part.lower() not in skip]
-        candidate = "_".join([*folders, names[k]])
-        stem, suffix = _stem(candidate), candidate[len(_stem(candidate)):]
-        n = 1
-        while (scope, _key(f"{stem}_{n}{suffix}" if n > 1 else candidate)) in taken:
-            n += 1
-        final = f"{stem}_{n}{suffix}" if n > 1 else candidate
-        taken.add((scope, _key(final)))
-        names[k] = final
-    renamed = [{"image": im.path, "split": im.split, "name": name}
-               for im, name in zip(images, names) if name != PurePosixPath(im.path).name]
-    return OutputPlan(names, renamed)
-
-
-def output_names(images: Any, *, per_split: bool = True) -> list[str]:
-    """Each image's file name inside a writer's image folder (see :func:`output_plan`)."""
-    return output_plan(images, per_split=per_split).names

@@ -132,7 +132,7 @@ def _tile(
     dataset: Dataset, ann: ImageAnnotation, *, size: int, augmenter: Any, seed: int,
     colors: Sequence[tuple[int, int, int]],
 ) -> np.ndarray:
-    from .augment import read_image_rgb
+    from .augmentation.dataset import read_image_rgb
 
     image = read_image_rgb(dataset.image_path(ann))
     note = ""
@@ -181,7 +181,7 @@ def render_preview(
 ) -> np.ndarray:
     """Draw ``n`` images of ``dataset`` (chosen by ``seed``) in a grid of ``cols`` columns.
 
-    ``augment`` is None, an :class:`~workbench.datasets.augment.Augmenter` or anything
+    ``augment`` is None, an :class:`~workbench.datasets.augmentation.augmenter.Augmenter` or anything
     ``Augmenter(...)`` accepts (a preset name, a pipeline file); tile ``k`` is augmented with
     ``derive_seed(seed, k)``. Returns the RGB grid and, when ``out`` is given, writes it there
     atomically (PNG or JPEG by the suffix).
@@ -190,7 +190,7 @@ def render_preview(
     is left out, ``(image file, reason)`` is appended there, and the next image in an order drawn
     from ``seed`` takes its place (the same images as without it otherwise).
     """
-    from .augment import Augmenter, derive_seed
+    from .augmentation.augmenter import Augmenter, derive_seed
 
     require(isinstance(n, int) and n >= 1, "n", "be a positive integer", n)
     require(isinstance(cols, int) and cols >= 1, "cols", "be a positive integer", cols)
@@ -237,7 +237,7 @@ def write_picture(out: str | Path, image: np.ndarray) -> Path:
     """Write an RGB picture atomically; the suffix (.png, .jpg, .jpeg) picks the encoding."""
     from workbench.core.io_utils import atomic_write_bytes
 
-    from .augment import encode_image_rgb
+    from .augmentation.dataset import encode_image_rgb
 
     out = _check_suffix(Path(out))
     atomic_write_bytes(out, encode_image_rgb(image, out.suffix.lower()))

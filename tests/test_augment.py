@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 
 from workbench.core.annotations import Box, ImageAnnotation, ObjectAnnotation
 from workbench.core.errors import ConfigError, InputError
-from workbench.datasets import cli_augment
-from workbench.datasets.augment import PRESETS, Augmenter, derive_seed, load_pipeline, preset_transforms
+from workbench.datasets.augmentation.augmenter import Augmenter, derive_seed
+from workbench.datasets.augmentation.pipelines import PRESETS, load_pipeline, preset_transforms
+from workbench.datasets.cli import augment as cli_augment
 
 W, H = 64, 48
 RANDOM_PRESETS = ("light", "medium", "heavy", "photometric")

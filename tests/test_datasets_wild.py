@@ -21,12 +21,12 @@ from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotatio
 from workbench.core.boxes import Box, coco_to_xyxy, xyxy_to_coco, xyxy_to_yolo, yolo_to_xyxy
 from workbench.core.errors import InputError
 from workbench.datasets.categories import SIDECAR_NAME, drop_empty_classes, read_sidecar
-from workbench.datasets.cli_args import parse_classes
-from workbench.datasets.coco import new_bbox
+from workbench.datasets.cli.args import parse_classes
+from workbench.datasets.formats.coco import new_bbox
 from workbench.datasets.imageinfo import read_image_info
 from workbench.datasets.io import load_dataset, save_dataset
 from workbench.datasets.layout import detect_layout
-from workbench.datasets.validate import validate
+from workbench.datasets.validation.validate import validate
 
 DATA = Path(__file__).parent / "data"
 ROBOFLOW = DATA / "roboflow-coco"
@@ -315,7 +315,7 @@ def test_preview_of_only_unreadable_images_is_an_error(tmp_path, cut, guarded):
 
 
 def test_augment_leaves_out_an_image_that_fails_to_decode(tmp_path, monkeypatch):
-    from workbench.datasets import augment as aug
+    from workbench.datasets.augmentation import dataset as aug
 
     real = aug.read_image_rgb
 

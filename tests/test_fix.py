@@ -13,8 +13,14 @@ from workbench.app.cli import main
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import InputError
-from workbench.datasets.fix import FIX_REPORT_NAME, check_output_folder, fix_dataset, fix_image, write_fixed
-from workbench.datasets.validate import validate
+from workbench.datasets.validation.fix import (
+    FIX_REPORT_NAME,
+    check_output_folder,
+    fix_dataset,
+    fix_image,
+    write_fixed,
+)
+from workbench.datasets.validation.validate import validate
 
 NAN = float("nan")
 

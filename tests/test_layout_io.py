@@ -18,10 +18,11 @@ from PIL import Image
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box, voc_to_xyxy, xyxy_to_voc, xyxy_to_yolo, yolo_to_xyxy
 from workbench.core.errors import InputError
-from workbench.datasets.coco import coco_annotation
+from workbench.datasets.formats.coco import coco_annotation
+from workbench.datasets.formats.output_names import output_names, output_plan
+from workbench.datasets.formats.voc import format_voc_coordinate
 from workbench.datasets.io import load_dataset, merge_datasets, save_dataset
-from workbench.datasets.layout import detect_layout, output_names, output_plan
-from workbench.datasets.voc import format_voc_coordinate
+from workbench.datasets.layout import detect_layout
 
 
 def digest(folder: Path) -> dict[str, str]:

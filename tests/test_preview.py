@@ -9,7 +9,7 @@ import pytest
 from workbench.core.annotations import Box, Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.config import ConfigError
 from workbench.core.errors import InputError
-from workbench.datasets.augment import Augmenter
+from workbench.datasets.augmentation.augmenter import Augmenter
 from workbench.datasets.preview import choose_images, class_colors, draw_boxes, render_preview
 
 TILE = 64

@@ -17,7 +17,7 @@ import pytest
 
 from workbench.core.errors import InputError
 from workbench.datasets.io import load_dataset
-from workbench.datasets.validate import validate
+from workbench.datasets.validation.validate import validate
 
 RACCOON = Path(__file__).resolve().parent / "data" / "raccoon"
 X_SIZE, Y_SIZE = (650, 417), (450, 495)  # raccoon-1.jpg, raccoon-10.jpg
@@ -299,7 +299,7 @@ def test_yaml_names_that_are_not_strings_are_refused(tmp_path, guarded, names, c
     ],
 )
 def test_names_from_yaml_messages(names, match):
-    from workbench.datasets.yolo import names_from_yaml
+    from workbench.datasets.formats.yolo import names_from_yaml
 
     with pytest.raises(InputError, match=match):
         names_from_yaml(names, Path("data.yaml"))
@@ -434,7 +434,7 @@ def test_too_deep_counts_containers_iteratively(depth, deep):
 
 
 def test_a_resized_image_keeps_its_other_fatal_findings(tmp_path):
-    from workbench.datasets.fix import repair
+    from workbench.datasets.validation.fix import repair
 
     src = voc_dataset(tmp_path / "src", ("sofa", (10, 10, 50, 50)), x_size=(100, 100))
     done = repair(validate(src, classes=["raccoon"]), fix=True)

@@ -264,7 +264,7 @@ def test_validate_names_the_link_to_a_non_image(leaky, capsys):
     from workbench.app.cli import main
 
     assert main(["validate", str(leaky), "-q"]) == 1
-    from workbench.datasets.validate import validate
+    from workbench.datasets.validation.validate import validate
 
     found = [f for f in validate(leaky).findings if f.code == "image_undecodable"]
     assert len(found) == 1 and "not an image by its content" in found[0].message

@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from workbench.core.errors import InputError
-from workbench.datasets.cli_synth import _path_options, check_numbers, parse_distances
+from workbench.datasets.cli.synth import _path_options, check_numbers, parse_distances
 from workbench.datasets.synth.odometry import OdometryNoise, kidnap_frames
 from workbench.datasets.synth_limits import (
     FPS_RANGE,

@@ -15,7 +15,8 @@ import yaml
 from workbench.app.cli import main
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
-from workbench.datasets import cli_stats, dedup
+from workbench.datasets import dedup
+from workbench.datasets.cli import stats as cli_stats
 from workbench.datasets.io import load_dataset
 from workbench.datasets.stats import compute_stats, format_table, write_stats
 

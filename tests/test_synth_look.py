@@ -15,7 +15,7 @@ from workbench.core.camera import Camera, save_camera
 from workbench.core.config import ConfigError
 from workbench.core.errors import InputError
 from workbench.core.site import save_site, site_from_mapping
-from workbench.datasets.cli_synth import check_backgrounds, check_distractors, check_look
+from workbench.datasets.cli.synth import check_backgrounds, check_distractors, check_look
 from workbench.datasets.io import load_dataset
 from workbench.datasets.synth import build_scene, get_look, random_pose, render, render_dataset
 from workbench.datasets.synth.distractors import MIN_SEPARATION, overlaps

@@ -334,7 +334,7 @@ def test_split_without_val_is_a_seeded_holdout(rects):
 
 
 def test_loader_sample_is_letterboxed_and_deterministic(rects):
-    from workbench.datasets.augment import Augmenter
+    from workbench.datasets.augmentation.augmenter import Augmenter
     from workbench.training.data import DetectionDataset, collate
 
     ds = rects[0]

@@ -5,8 +5,9 @@ loop and ``lwb export``'s calibration both read a run's data through it); :class
 what the loop reads each epoch.
 
 Per sample: read the image (RGB), resize it to fit the square (the letterbox scale), augment it
-with the shared :class:`workbench.datasets.augment.Augmenter`, seeded by ``(run seed, epoch, sample
-index)`` so a resumed run draws exactly what an uninterrupted one would, then pad it to the square.
+with the shared :class:`~workbench.datasets.augmentation.augmenter.Augmenter`, seeded by
+``(run seed, epoch, sample index)`` so a resumed run draws exactly what an uninterrupted one would,
+then pad it to the square.
 Targets come padded to the largest box count of the batch, with a mask.
 """
 
@@ -36,7 +37,7 @@ if TYPE_CHECKING:
 
 def sample_seed(seed: int, epoch: int, index: int) -> int:
     """The augmentation seed of sample ``index`` in ``epoch`` of a run seeded with ``seed``."""
-    from workbench.datasets.augment import derive_seed
+    from workbench.datasets.augmentation.augmenter import derive_seed
 
     return derive_seed(seed, epoch, index)
 
@@ -101,13 +102,13 @@ class DetectionDataset(TorchDataset):
 def undecodable_images(dataset: Dataset, *, workers: int = 0) -> list[tuple[ImageAnnotation, str]]:
     """``(image, why)`` for every image of ``dataset`` that is missing or does not decode fully.
 
-    Each file is decoded whole (``workbench.datasets.validate.decode_problem``: a JPEG cut short
-    with a readable header is caught here, where OpenCV would only print libjpeg's nameless
+    Each file is decoded whole (``workbench.datasets.validation.image_checks.decode_problem``: a JPEG
+    cut short with a readable header is caught here, where OpenCV would only print libjpeg's nameless
     warning and return a half-grey image), in a thread pool: decoders release the GIL.
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from workbench.datasets.validate import decode_problem
+    from workbench.datasets.validation.image_checks import decode_problem
 
     def problem(im: ImageAnnotation) -> str:
         path = dataset.image_path(im)
@@ -164,7 +165,7 @@ def make_augmenter(name: str, classes: tuple[str, ...], no_flip_classes: tuple[s
     """The shared augmentation pipeline (``None`` for ``"none"``)."""
     if name == "none":
         return None
-    from workbench.datasets.augment import Augmenter
+    from workbench.datasets.augmentation.augmenter import Augmenter
 
     return Augmenter(name, classes=classes, no_flip_classes=no_flip_classes)
 

@@ -96,7 +96,7 @@ class TrainSettings:
         Candidate anchors per true box in the task-aligned assigner (10, as in YOLOv8).
     augment : str, default="light"
         Augmentation preset (``none``, ``light``, ``medium``, ``heavy``, ``photometric``) or pipeline
-        file, as :class:`~workbench.datasets.augment.Augmenter` takes it.
+        file, as :class:`~workbench.datasets.augmentation.augmenter.Augmenter` takes it.
     final_augment : str, default="photometric"
         The preset of the last ``final_fraction`` of the epochs when ``augment`` does not keep box
         heights: the box edges settle at the scale the images come in (as Ultralytics closes mosaic

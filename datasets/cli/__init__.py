@@ -6,7 +6,7 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from . import cli_augment, cli_convert, cli_stats, cli_synth, cli_validate
+    from . import augment, convert, stats, synth, validate
 
-    for module in (cli_convert, cli_validate, cli_stats, cli_synth, cli_augment):
+    for module in (convert, validate, stats, synth, augment):
         module.register(sub)

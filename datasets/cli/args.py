@@ -26,7 +26,7 @@ def parse_classes(value: str | None) -> list[str] | None:
         return None
     path = Path(value).expanduser()
     if path.is_file():
-        from .layout import read_class_file
+        from ..formats.inputs import read_class_file
 
         return read_class_file(path)
     looks_like_path = (("/" in value or os.sep in value) and "," not in value) or \

@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .cli_convert import add_write_check_args
+from .convert import add_write_check_args
 
 FORMATS = ("voc", "yolo", "coco")
 PRESETS = ("none", "light", "medium", "heavy", "photometric")  # == augment.PRESETS (checked by a test)
@@ -82,9 +82,9 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
-    from .cli_args import parse_classes
-    from .findings import Findings
-    from .io import load_dataset
+    from ..io import load_dataset
+    from ..validation.findings import Findings
+    from .args import parse_classes
 
     findings = Findings() if lenient else None
     classes = parse_classes(args.classes)
@@ -103,17 +103,18 @@ def _names(values: list[str]) -> list[str]:
 def _run_augment(args: argparse.Namespace) -> int:
     from workbench.core.errors import ConfigError
 
-    from .augment import Augmenter, augment_dataset
+    from ..augmentation.augmenter import Augmenter
+    from ..augmentation.dataset import augment_dataset
 
     if args.preset and args.pipeline:
         raise ConfigError("give --preset or --pipeline, not both", field="--pipeline",
                           value=str(args.pipeline))
-    from .io import check_out_folder
+    from ..io import check_out_folder
 
     if_exists = "replace" if args.overwrite else "fail"
     check_out_folder(args.out, if_exists, "augment")  # before the augmentation, not after it
-    from .cli_args import parse_classes
-    from .write_checks import FindingsError, check_for_writing, refuse
+    from ..validation.write_checks import FindingsError, check_for_writing, refuse
+    from .args import parse_classes
 
     try:  # lwb validate's checks: a fatal finding stops here, before any image is augmented
         checked = check_for_writing(args.dataset, format=args.format, classes=parse_classes(args.classes),
@@ -139,7 +140,7 @@ def _run_augment(args: argparse.Namespace) -> int:
         print(f"  {linked} images are symbolic links leading outside {ds.root} (followed; "
               "--no-follow-symlinks refuses them)")
     if manifest["skipped_images"]:
-        from .cli_args import image_problem, warn_unreadable
+        from .args import image_problem, warn_unreadable
 
         unreadable = manifest["skipped_images"]
         warn_unreadable("augment", [image_problem(e["file"], e["reason"]) for e in unreadable],
@@ -157,14 +158,14 @@ def _run_augment(args: argparse.Namespace) -> int:
 
 
 def _run_preview(args: argparse.Namespace) -> int:
-    from .augment import Augmenter
-    from .preview import render_preview
+    from ..augmentation.augmenter import Augmenter
+    from ..preview import render_preview
 
     ds = _load(args, lenient=True)
     augment = None
     if args.augment:
         augment = Augmenter(args.augment, classes=ds.classes, no_flip_classes=_names(args.no_flip))
-    from .cli_args import image_problem, warn_unreadable
+    from .args import image_problem, warn_unreadable
 
     skipped: list[tuple[str, str]] = []
     grid = render_preview(ds, args.out, n=args.n, cols=args.cols, seed=args.seed, augment=augment,

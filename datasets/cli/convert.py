@@ -8,9 +8,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli_args import parse_classes  # one --classes rule for every command
-from .layout import LAYOUTS as _READ_LAYOUTS
-from .layout import READ_FORMATS, WRITE_LAYOUTS
+from ..layout import LAYOUTS as _READ_LAYOUTS
+from ..layout import READ_FORMATS, WRITE_LAYOUTS
+from .args import parse_classes  # one --classes rule for every command
 
 FORMATS = ("voc", "yolo", "coco")  # written
 LAYOUTS = tuple(_READ_LAYOUTS)  # read: every layout in datasets/layout.py's table
@@ -121,7 +121,7 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
     ``sources``: the datasets ``ds`` was merged from (default: ``ds`` itself), ``remapped``: what
     :func:`~workbench.datasets.io.merge_datasets` said about their classes.
     """
-    from .findings import CODES, Severity
+    from ..validation.findings import CODES, Severity
 
     sources = [ds] if sources is None else list(sources)
     rank = {"train": 0, "val": 1, "test": 2}
@@ -153,7 +153,7 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
 
 def _renamed_lines(ds, out: Path, target: str) -> list[str]:
     """What :func:`~workbench.datasets.io.save_dataset` renamed to keep the flat output's names unique."""
-    from .io import RENAMED_NAME, output_plan_for
+    from ..io import RENAMED_NAME, output_plan_for
 
     plan = output_plan_for(ds, target)
     if not plan.renamed:
@@ -164,7 +164,7 @@ def _renamed_lines(ds, out: Path, target: str) -> list[str]:
 
 def _val_split(ds, args: argparse.Namespace, progress: bool):
     """``ds`` (splits named as written: valid -> val) and the summary lines about its val split."""
-    from .io import add_val_split, canonical_splits
+    from ..io import add_val_split, canonical_splits
 
     ds = canonical_splits(ds)
     if "val" in ds.splits:
@@ -181,7 +181,7 @@ def _val_split(ds, args: argparse.Namespace, progress: bool):
                     f"split does (--val {args.val:g}, seed {args.seed})"]
     if args.to != "yolo":
         return ds, []
-    from .yolo import yaml_splits
+    from ..formats.yolo import yaml_splits
 
     _, notes = yaml_splits(ds.splits)
     if not ds.splits:
@@ -191,12 +191,12 @@ def _val_split(ds, args: argparse.Namespace, progress: bool):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .io import merge_datasets, save_dataset
+    from ..io import merge_datasets, save_dataset
 
     if_exists = "replace" if args.overwrite else "fail"
     progress = not args.quiet
     classes = parse_classes(args.classes)
-    from .write_checks import FindingsError, check_for_writing, refuse
+    from ..validation.write_checks import FindingsError, check_for_writing, refuse
 
     try:  # lwb validate's checks: a fatal finding stops here, before anything is written
         checked = [check_for_writing(src, format=fmt, layout=layout, classes=classes, fix=args.fix,
@@ -234,7 +234,7 @@ def _run(args: argparse.Namespace) -> int:
 def _empty_classes(ds, *, drop: bool):
     """``--drop-empty-classes``: the dataset without the classes no object uses, and the summary lines
     (what was dropped and renumbered; without the flag, which ones are kept)."""
-    from .categories import describe_class, drop_empty_classes, empty_classes
+    from ..categories import describe_class, drop_empty_classes, empty_classes
 
     if drop:
         ds, messages = drop_empty_classes(ds)

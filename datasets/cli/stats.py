@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .layout import LAYOUTS, READ_FORMATS
+from ..layout import LAYOUTS, READ_FORMATS
 
 DEFAULT_MAX_DISTANCE = 10  # dedup.DEFAULT_MAX_DISTANCE (a test keeps them equal); dedup imports numpy
 _MAX_CLUSTERS_SHOWN = 20
@@ -67,9 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
-    from .cli_args import parse_classes
-    from .findings import Findings
-    from .io import load_dataset
+    from ..io import load_dataset
+    from ..validation.findings import Findings
+    from .args import parse_classes
 
     findings = Findings() if lenient else None
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
@@ -95,9 +95,9 @@ def _load_skipping_images(args: argparse.Namespace):
     (``(file, code, reason)``): one unreadable image must not stop the command."""
     from workbench.core.errors import InputError
 
-    from .cli_args import parse_classes
-    from .findings import Findings, Severity
-    from .io import load_dataset
+    from ..io import load_dataset
+    from ..validation.findings import Findings, Severity
+    from .args import parse_classes
 
     findings = Findings()
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
@@ -134,8 +134,8 @@ def _run_stats(args: argparse.Namespace) -> int:
 
     from workbench.core.io_utils import check_output_folder
 
-    from .dedup import cluster_hashes, hash_dataset
-    from .stats import compute_stats, format_table, write_stats
+    from ..dedup import cluster_hashes, hash_dataset
+    from ..stats import compute_stats, format_table, write_stats
 
     if args.out is not None:  # before the hashing: a rerun replaces its own output, and nothing else
         check_output_folder(args.out, overwrite=True, command="stats")
@@ -168,9 +168,9 @@ def _run_split(args: argparse.Namespace) -> int:
 
     from workbench.core.io_utils import check_output_folder
 
-    from .cli_args import image_problem, warn_unreadable
-    from .dedup import hash_dataset
-    from .split import split_dataset, split_summary, write_split
+    from ..dedup import hash_dataset
+    from ..split import split_dataset, split_summary, write_split
+    from .args import image_problem, warn_unreadable
 
     check_output_folder(args.out, overwrite=True, command="split")  # before the hashing, not after it
     ds, skipped = _load_skipping_images(args)

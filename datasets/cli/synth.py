@@ -9,8 +9,7 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
-from .cli_synth_board import add_board_arguments, run_board
-from .synth_limits import (
+from ..synth_limits import (
     FPS_RANGE,
     MAX_CLUTTER,
     MAX_DISTANCE_IN,
@@ -23,6 +22,7 @@ from .synth_limits import (
     MIN_STEP,
     SPEED_RANGE,
 )
+from .synth_board import add_board_arguments, run_board
 
 MODES = ("random", "path", "calibration", "calibration-board")
 PROFILE_NAMES = ("clean", "robot", "cheap")
@@ -235,7 +235,7 @@ def check_numbers(args: argparse.Namespace) -> None:
     frame planned: a bad one is one line naming its option and value."""
     from workbench.core.errors import InputError
 
-    from .synth_limits import MAX_FLOOR, SUPERSAMPLE
+    from ..synth_limits import MAX_FLOOR, SUPERSAMPLE
 
     _number_in(args.seed, "--seed", 0, MAX_SEED, "", integer=True)
     _number_in(args.site_seed, "--site-seed", 0, MAX_SEED, "", integer=True)
@@ -314,7 +314,7 @@ def check_distractors(rate: float | None) -> float | None:
 
     from workbench.core.errors import InputError
 
-    from .synth.profiles import MAX_DISTRACTORS
+    from ..synth.profiles import MAX_DISTRACTORS
 
     if rate is not None and not (math.isfinite(rate) and 0 <= rate <= MAX_DISTRACTORS):
         raise InputError(
@@ -341,7 +341,7 @@ def _run(args: argparse.Namespace) -> int:
     from workbench.core.camera import load_camera
     from workbench.core.site import load_site
 
-    from .synth import render_calibration, render_dataset
+    from ..synth import render_calibration, render_dataset
 
     check_numbers(args)
     if args.mode == "calibration-board":
@@ -400,7 +400,7 @@ def _path_options(args: argparse.Namespace) -> dict:
     checked against the walk that ``--images`` and ``--fps`` make."""
     from workbench.core.errors import InputError
 
-    from .synth.odometry import OdometryNoise
+    from ..synth.odometry import OdometryNoise
 
     given = [f for f, v in (("--kidnap", args.kidnap), ("--kidnap-at", args.kidnap_at)) if v]
     if args.mode != "path":

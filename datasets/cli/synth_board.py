@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from .synth_limits import MAX_FLOOR, SUPERSAMPLE
+from ..synth_limits import MAX_FLOOR, SUPERSAMPLE
 
 
 def add_board_arguments(p: argparse.ArgumentParser) -> None:
@@ -46,7 +46,7 @@ def run_board(args: argparse.Namespace) -> int:
     from workbench.core.board import Board, parse_inner, parse_length
     from workbench.core.camera import load_camera
 
-    from .synth.board import render_board_set
+    from ..synth.board import render_board_set
 
     # parsed here, not by board_from_text, so that an error names synth's own options
     cols, rows = parse_inner(args.board_inner, field="--board-inner")

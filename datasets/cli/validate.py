@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli_args import parse_classes  # one --classes rule for every command
+from .args import parse_classes  # one --classes rule for every command
 
 FORMATS = ("voc", "yolo", "coco")
 
@@ -68,7 +68,7 @@ def _unique(value: list[str] | None) -> bool | list[str]:
 
 
 def _exit_code(report, fail_on: str) -> int:
-    from .findings import Severity
+    from ..validation.findings import Severity
 
     if fail_on == "never":
         return 0
@@ -94,14 +94,15 @@ def _check_report_paths(args: argparse.Namespace) -> None:
 def _run(args: argparse.Namespace) -> int:
     import sys
 
-    from .validate import format_report, validate, write_csv, write_json
+    from ..validation.report import format_report, write_csv, write_json
+    from ..validation.validate import validate
 
     _check_report_paths(args)  # before the (long) validation, not after it
     # With --json - or --csv -, standard output is the report's alone: the table goes to stderr
     terminal = sys.stderr if "-" in (args.json, args.csv) else sys.stdout
     if_exists = "replace" if args.overwrite else "fail"
     if args.fix is not None:  # refuse before the (long) validation, not after it
-        from .io import check_out_folder
+        from ..io import check_out_folder
 
         check_out_folder(args.fix, if_exists, "validate --fix")
     report = validate(
@@ -111,7 +112,7 @@ def _run(args: argparse.Namespace) -> int:
         follow_symlinks=not args.no_follow_symlinks,
     )
     if args.fix is not None:
-        from .fix import format_fix, write_fixed
+        from ..validation.fix import format_fix, write_fixed
 
         report = write_fixed(report, args.fix, to=args.to, layout=args.to_layout, image_mode=args.image_mode,
                              drop_duplicates=not args.keep_duplicates, if_exists=if_exists,

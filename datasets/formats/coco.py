@@ -28,7 +28,6 @@ are looked for in ``images/<split>/``, ``<split>/``, ``images/`` and beside the 
 from __future__ import annotations
 
 import math
-import re
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -41,32 +40,16 @@ from workbench.core.boxes import Box, coco_to_xyxy, xyxy_to_coco
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, link_or_copy, safe_join
 
-from .findings import Findings, class_name_problem
-from .imageinfo import read_image_info
-from .layout import Layout, Reporter, load_json, looks_like_coco, posix_relative, progress_bar
+from ..imageinfo import read_image_info
+from ..layout import Layout, looks_like_coco, posix_relative, split_folder_files, split_from_name
+from ..reporting import Reporter, progress_bar
+from ..validation.findings import Findings, class_name_problem
+from .inputs import load_json
 
 _IMAGE_KEYS = ("id", "file_name", "width", "height")
 _ANN_KEYS = ("id", "image_id", "category_id", "bbox", "area", "iscrowd", "segmentation", "attributes")
 _FLAG_KEYS = ("occluded", "truncated")
-_SPLIT_RE = re.compile(r"(?:^|[_\-.])(train|val|valid|validation|test)(?:\d*)(?:$|[_\-.])")
 _OWN_ATTRIBUTES = frozenset({"coco_id", "coco_bbox", "coco", "iscrowd", "area", "segmentation"})
-
-
-def split_from_name(path: Path) -> str | None:
-    """``instances_train2017.json`` -> train; Roboflow's ``valid/_annotations.coco.json`` -> val."""
-    for text in (path.stem, path.parent.name):
-        match = _SPLIT_RE.search(f"_{text.lower()}_")
-        if match:
-            return {"valid": "val", "validation": "val"}.get(match.group(1), match.group(1))
-    return None
-
-
-def split_folder_files(folder: Path) -> list[Path]:
-    """Roboflow's export: ``train/``, ``valid/``, ``test/`` each holding ``_annotations.coco.json``
-    beside its images. The COCO files in the sub-folders of ``folder`` whose name says a split."""
-    subs = sorted(d for d in folder.iterdir() if d.is_dir()) if folder.is_dir() else []
-    return [p for d in subs if _SPLIT_RE.search(f"_{d.name.lower()}_")
-            for p in sorted(d.glob("*.json")) if looks_like_coco(p)]
 
 
 def _coco_files(layout: Layout) -> list[Path]:
@@ -403,7 +386,7 @@ def read_coco(
 
 # ---------------------------------------------------------------------------------------------- writing
 def _category_list(ds: Dataset) -> list[dict[str, Any]]:
-    from .categories import coco_categories  # a COCO source's, or a VOC/YOLO sidecar's
+    from ..categories import coco_categories  # a COCO source's, or a VOC/YOLO sidecar's
 
     stored = coco_categories(ds)
     if stored is not None:

@@ -23,7 +23,9 @@ from pathlib import Path, PurePosixPath
 
 from workbench.core.errors import InputError
 
-from .layout import DARKNET_LISTS, Layout, Reporter, canonical_split, is_image, read_text_file
+from ..layout import DARKNET_LISTS, Layout, canonical_split, is_image
+from ..reporting import Reporter
+from .inputs import read_text_file
 
 SPLIT_KEYS = {"train": "train", "valid": "val", "val": "val", "test": "test"}
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from workbench.core.errors import InputError
 
-from .findings import class_name_problem
-from .layout import read_class_file
+from ..validation.findings import class_name_problem
+from .inputs import read_class_file
 
 
 def label_studio_classes(root: Path) -> list[str]:

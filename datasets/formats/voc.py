@@ -41,17 +41,11 @@ from workbench.core.errors import InputError
 from workbench.core.images import check_regular_file
 from workbench.core.io_utils import atomic_write_text, link_or_copy, published_path, safe_join
 
-from .findings import Findings, class_name_problem
-from .imageinfo import ImageInfo, read_image_info
-from .layout import (
-    IMAGE_SUFFIXES,
-    Layout,
-    Reporter,
-    find_class_file,
-    posix_relative,
-    progress_bar,
-    read_class_file,
-)
+from ..imageinfo import ImageInfo, read_image_info
+from ..layout import IMAGE_SUFFIXES, Layout, find_class_file, posix_relative
+from ..reporting import Reporter, progress_bar
+from ..validation.findings import Findings, class_name_problem
+from .inputs import read_class_file
 
 _STANDARD_OBJECT_TAGS = frozenset({"name", "pose", "truncated", "difficult", "occluded", "bndbox"})
 _FLAGS = ("truncated", "difficult", "occluded")
@@ -405,7 +399,7 @@ def _note_unannotated(
     An image is annotated when a read annotation names it or an annotation file has its name (one
     that could not be read is reported as such, not as a missing annotation).
     """
-    from .layout import list_images
+    from ..layout import list_images
 
     assert layout.images is not None and layout.annotations is not None
     known = {(layout.root / im.path).resolve() for im in images}

@@ -165,3 +165,9 @@ def report_or_raise(
             where = f"object[{object_index}].{field}" if field else f"object[{object_index}]"
         raise InputError(message, file=file, field=where, value=value, show_value=value is not None)
     findings.add(code, file=file, object_index=object_index, field=field, value=value, message=message)
+
+
+def _finding(code: str, file: str | None, *, object_index: int | None = None, field: str | None = None,
+             value: Any = None, message: str = "") -> dict[str, Any]:
+    return {"code": code, "file": file, "object_index": object_index, "field": field, "value": value,
+            "message": message}

@@ -1,4 +1,4 @@
-"""The views of a :class:`~workbench.datasets.validate.ValidationReport`: terminal table, JSON, CSV."""
+"""The views of a :class:`~.validate.ValidationReport`: terminal table, JSON, CSV."""
 
 from __future__ import annotations
 

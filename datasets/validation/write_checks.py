@@ -1,11 +1,11 @@
 """The checks a command runs before it writes a dataset (``lwb convert``, ``lwb augment``).
 
 They are ``lwb validate``'s: the source is read leniently and every image header and box is checked
-(:func:`~workbench.datasets.validate.validate` without ``decode_images``: a header read and the last
+(:func:`~.validate.validate` without ``decode_images``: a header read and the last
 4 KB of each JPEG, so a cut file is found without decoding every image). A fatal finding stops the
 command before anything is written, with the findings listed, unless the user asked for
 
-* ``--fix``: the repairs of ``lwb validate --fix`` (:func:`~workbench.datasets.fix.repair`), counted
+* ``--fix``: the repairs of ``lwb validate --fix`` (:func:`~.fix.repair`), counted
   in the summary: boxes clipped or dropped, an annotation's size replaced by the image's own;
 * ``--skip-invalid``: each object with a fatal finding is left out (its image keeps the others), so
   is each image whose file is missing, unreadable or of another size than its annotation says, and
@@ -29,7 +29,8 @@ from workbench.core.errors import InputError
 
 from .findings import Finding, Severity
 from .fix import Repair, change_line, repair
-from .validate import ValidationReport, format_report, validate
+from .report import format_report
+from .validate import ValidationReport, validate
 
 MAX_LISTED = 20  # findings listed before a refusal (the rest are counted)
 

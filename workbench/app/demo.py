@@ -40,7 +40,8 @@ from workbench.datasets.split import split_dataset, write_split
 from workbench.datasets.stats import compute_stats, write_stats
 from workbench.datasets.synth import render_calibration, render_dataset
 from workbench.datasets.synth.look import get_look
-from workbench.datasets.validate import validate, write_json
+from workbench.datasets.validation.report import write_json
+from workbench.datasets.validation.validate import validate
 from workbench.export.loader import load_detector
 from workbench.export.onnx_export import ExportSettings, run_export
 from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv

@@ -1,0 +1,1 @@
+"""Readers and writers of the dataset formats: VOC, YOLO (with darknet and Label Studio files), COCO, CVAT."""
