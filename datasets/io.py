@@ -177,7 +177,7 @@ def save_dataset(
     (:mod:`.voc`, :mod:`.yolo`, :mod:`.coco`); YOLO files cannot hold the difficult, truncated and
     occluded flags.
 
-    The output is flat whatever the source's folders (:func:`~workbench.datasets.layout.output_plan`):
+    The output is flat whatever the source's folders (:func:`~.formats.output_names.output_plan`):
     each image keeps its file name in ``images/<split>/`` (VOC: ``JPEGImages/``), split names as
     Ultralytics spells them (``valid`` -> ``val``); images whose names would clash there are renamed,
     and listed in ``renamed_images.yaml`` beside the dataset.

@@ -20,9 +20,10 @@ layout              format  what it looks like (the tools that write it)
 ``cvat-xml``        cvat    ``annotations.xml`` + ``images/`` (CVAT "CVAT for images 1.1"; read only)
 ==================  ======  ==================================================================
 
-Also here: the small helpers every reader shares (image listing, class files, the strict/lenient
-problem reporter) and the output file names every writer uses (:func:`output_plan`: flat
-``images/<split>/<file>`` names, collisions renamed and recorded).
+Also here: the small helpers every reader shares (image listing, finding a class file, which
+split a COCO file's name says). The strict/lenient problem reporter is in :mod:`.reporting`, the
+input files' readers in :mod:`.formats.inputs` and the writers' output names in
+:mod:`.formats.output_names`.
 """
 
 from __future__ import annotations
