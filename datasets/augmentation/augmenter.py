@@ -1,4 +1,4 @@
-"""Box-aware augmentation: albumentations pipelines that keep every box valid, presets, and datasets.
+"""Box-aware augmentation: an albumentations pipeline that keeps every box valid.
 
 :class:`Augmenter` wraps one albumentations pipeline with the workbench's box handling, so that the
 offline command (``lwb augment``), the preview (``lwb preview``) and the training loader all take the
