@@ -24,8 +24,8 @@ from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site, load_site
-from workbench.localize.association import Associator
-from workbench.localize.projective import whole_boxes
+from workbench.localize.association.associator import Associator
+from workbench.localize.ranging.projective import whole_boxes
 
 GOAL_MS = 20.0
 N_BOXES = 8

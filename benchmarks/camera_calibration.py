@@ -37,7 +37,7 @@ import numpy as np
 from workbench.core.board import Board
 from workbench.core.camera import Camera, load_camera
 from workbench.datasets.synth.board import BoardRenderer, floor_views, random_views
-from workbench.localize.camera_calibration import (
+from workbench.localize.camera_calibration.calibration import (
     BoardDetector,
     CameraCalibration,
     distortion_difference,
@@ -119,7 +119,7 @@ def ranging_errors(truth: Camera, cameras: dict[str, Camera], n_images: int, see
     from workbench.core.site import load_site
     from workbench.datasets.synth import render_dataset
     from workbench.localize.io import frames_from_dataset
-    from workbench.localize.ranging import RangingSettings, range_boxes
+    from workbench.localize.ranging.boxes import RangingSettings, range_boxes
 
     site = load_site("ward")
     with tempfile.TemporaryDirectory() as tmp:

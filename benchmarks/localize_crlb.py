@@ -23,7 +23,7 @@ import numpy as np
 
 from workbench.core.site import Landmark, Site
 from workbench.localize.observations import Observation, simulate_observations
-from workbench.localize.solvers import (
+from workbench.localize.solvers.registry import (
     LinearLS,
     PixelMLE,
     RangeBearing,
@@ -32,7 +32,7 @@ from workbench.localize.solvers import (
     ThreeCircles,
     linear_ls_batch,
 )
-from workbench.localize.uncertainty import crlb, fisher_information
+from workbench.localize.solvers.uncertainty import crlb, fisher_information
 
 FX, CX, WIDTH, HEIGHT_PX = 525.0, 319.5, 640, 480  # the robot-cam preset
 HALF_FOV = math.atan((WIDTH / 2) / FX) * 0.95

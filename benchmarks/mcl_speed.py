@@ -30,8 +30,8 @@ def main() -> None:
     from workbench.core.camera import Pose, load_camera
     from workbench.core.detection import DetectedBox, Detections
     from workbench.core.site import load_site
-    from workbench.localize.particle_filter import MonteCarloLocalizer, TrackSettings
-    from workbench.localize.projective import whole_boxes
+    from workbench.localize.ranging.projective import whole_boxes
+    from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings
 
     site, camera = load_site("clinic"), load_camera("robot-cam")
     pose = Pose(8.0, 7.0, 0.0)

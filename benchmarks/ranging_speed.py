@@ -38,9 +38,9 @@ from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site, load_site
-from workbench.localize.pinhole import front_normal
-from workbench.localize.projective import project_box
-from workbench.localize.ranging import RangingSettings, range_boxes
+from workbench.localize.ranging.boxes import RangingSettings, range_boxes
+from workbench.localize.ranging.pinhole import front_normal
+from workbench.localize.ranging.projective import project_box
 
 GOAL_MS = 2.0
 N_BOXES = 10

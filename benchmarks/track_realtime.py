@@ -80,7 +80,7 @@ def load_frames(data: Path, limit: int) -> tuple[list[Path], list, float]:
 def truth_boxes(site, camera, poses, rng) -> list[list]:
     from workbench.core.boxes import Box
     from workbench.core.detection import DetectedBox
-    from workbench.localize.projective import whole_boxes
+    from workbench.localize.ranging.projective import whole_boxes
 
     return [[(lm, DetectedBox(lm.class_name, Box(*(b.to_array() + rng.normal(0, 0.5, 4)))))
              for lm, b in whole_boxes(site, camera, p)] for p in poses]
@@ -117,9 +117,9 @@ def time_frames(n_threads: int, model: Path, images, poses, boxes, fps: float, s
 
     from workbench.core.detection import DetectedBox, Detections
     from workbench.export import OnnxDetector
-    from workbench.localize.association import Associator
-    from workbench.localize.particle_filter import MonteCarloLocalizer
-    from workbench.localize.ranging import range_boxes
+    from workbench.localize.association.associator import Associator
+    from workbench.localize.ranging.boxes import range_boxes
+    from workbench.localize.tracking.particle_filter import MonteCarloLocalizer
 
     detector = OnnxDetector(model, threads=n_threads, providers=["CPUExecutionProvider"])
     # ranging names a box's landmark by its class: one class per instance, as after association

@@ -2,7 +2,7 @@
 
 Batch use never stops at one bad image: a solver's failure is a status in its record, and a gated
 box is a row with its reason in the ranges table. The Cramer-Rao bound of each estimate is
-evaluated at the estimate from the observations it used (:mod:`workbench.localize.uncertainty`).
+evaluated at the estimate from the observations it used (:mod:`workbench.localize.solvers.uncertainty`).
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from workbench.core.site import Site
 
 from .io import Frame, PoseRecord, ranged_rows
 from .observations import Observation
-from .ranging import RangingSettings, range_boxes, to_observation
+from .ranging.boxes import RangingSettings, range_boxes, to_observation
 
 
 def solver_names(spec: str | Sequence[str]) -> list[str]:
     """``"all"``, one name or a comma list -> solver names, refusing unknown ones with the nearest."""
-    from .solvers import SOLVERS
+    from .solvers.registry import SOLVERS
 
     names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     if names == ["all"]:
@@ -50,7 +50,7 @@ def _used_mask(solver: Any, n: int) -> np.ndarray:
 def crlb_bound(observations: Sequence[Observation], position: np.ndarray, heading: float | None) -> float:
     """``sqrt(tr J^-1)`` (metres) at ``position`` from ``observations`` (heights, ranges, bearings)."""
     from .observations import observations_to_arrays
-    from .uncertainty import fisher_information, position_error_bound
+    from .solvers.uncertainty import fisher_information, position_error_bound
 
     if not observations or not np.isfinite(position).all():
         return math.nan
@@ -65,7 +65,7 @@ def crlb_bound(observations: Sequence[Observation], position: np.ndarray, headin
 
 
 def _gdop(observations: Sequence[Observation], position: np.ndarray) -> float:
-    from .uncertainty import gdop
+    from .solvers.uncertainty import gdop
 
     if len(observations) < 2 or not np.isfinite(position).all():
         return math.nan
@@ -109,7 +109,7 @@ def solve(
 
 def make_solvers(names: Iterable[str], params: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Fresh solvers by name; ``params`` go to every solver that has such a parameter."""
-    from .solvers import SOLVERS, make_solver
+    from .solvers.registry import SOLVERS, make_solver
 
     params = dict(params or {})
     unknown = [k for k in params if not any(k in SOLVERS[n]._param_names() for n in SOLVERS)]

@@ -249,7 +249,7 @@ def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
 def is_trajectory_pair(estimates: str | Path, truth: str | Path) -> bool:
     """Whether ``estimates`` is a trajectory (TUM, or a CSV with ``time``) to be matched by time with a
     timestamped truth (``time`` or ``frame``): :func:`evaluate_trajectory_files` evaluates such a pair."""
-    from .trajectory import is_timestamped_truth, is_trajectory_file
+    from .tracking.trajectory import is_timestamped_truth, is_trajectory_file
 
     return is_trajectory_file(estimates) and is_timestamped_truth(truth)
 
@@ -261,8 +261,8 @@ def evaluate_trajectory_files(
     """A trajectory file against a timestamped truth file: ``(evaluation, estimate, truth)``
     (:func:`~.trajectory_metrics.evaluate_trajectory`; site units are converted to metres with the site's
     scale, a TUM file is in metres already)."""
-    from .trajectory import read_trajectory, read_truth_trajectory
-    from .trajectory_metrics import evaluate_trajectory
+    from .tracking.trajectory import read_trajectory, read_truth_trajectory
+    from .tracking.trajectory_metrics import evaluate_trajectory
 
     scale = site.scale if site is not None else 1.0
     est = read_trajectory(estimates, scale=scale)

@@ -35,7 +35,7 @@ from workbench.core.io_utils import atomic_open
 from workbench.core.site import Site
 
 from .observations import Observation
-from .ranging_types import RangedBox
+from .ranging.types import RangedBox
 
 POSE_COLUMNS = (
     "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
@@ -88,7 +88,7 @@ class PoseRecord:
         ``ellipse95_*``: the 95 % confidence ellipse of the covariance (semi-axes, the major axis's
         direction in degrees counter-clockwise from +x), empty where the covariance is unknown.
         """
-        from .uncertainty import confidence_ellipse
+        from .solvers.uncertainty import confidence_ellipse
 
         s = site.scale
         c = np.asarray(self.covariance, dtype=float)[:2, :2] / s**2

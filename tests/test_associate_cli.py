@@ -14,9 +14,9 @@ from workbench.app.cli import main
 from workbench.core.camera import Pose, load_camera
 from workbench.core.errors import ConfigError
 from workbench.core.site import load_site, save_site, site_from_mapping
-from workbench.localize.associate_cli import COLUMNS, PRIOR_SIGMA_HEADING_DEG, parse_prior
+from workbench.localize.cli.associate import COLUMNS, PRIOR_SIGMA_HEADING_DEG, parse_prior
 from workbench.localize.io import POSE_COLUMNS, RANGE_COLUMNS
-from workbench.localize.projective import whole_boxes
+from workbench.localize.ranging.projective import whole_boxes
 
 CAMERA = "robot-cam"
 # in the corridor at ward-1's door, looking south through it: its sanitizer and beds, which ward-2's

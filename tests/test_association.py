@@ -18,11 +18,11 @@ pytestmark = pytest.mark.skipif(
     not hasattr(Site, "instances"), reason="needs the repeated-landmark site schema (issue 16, item 1)"
 )
 
-from workbench.localize.association import Associator  # noqa: E402
-from workbench.localize.hypotheses import project_rows  # noqa: E402
-from workbench.localize.projective import project_box, whole_boxes  # noqa: E402
-from workbench.localize.ranging import observations_from_boxes  # noqa: E402
-from workbench.localize.solvers import Ransac  # noqa: E402
+from workbench.localize.association.associator import Associator  # noqa: E402
+from workbench.localize.association.hypotheses import project_rows  # noqa: E402
+from workbench.localize.ranging.boxes import observations_from_boxes  # noqa: E402
+from workbench.localize.ranging.projective import project_box, whole_boxes  # noqa: E402
+from workbench.localize.solvers.registry import Ransac  # noqa: E402
 
 CAMERA = Camera("test-cam", 640, 480, 525.0, 525.0, 319.5, 239.5, mount_height=1.2)
 
@@ -261,8 +261,8 @@ def test_timing_clinic_corridor(capsys):
 
 def _reference_gauss_newton(a, x0, prior=None, loss="soft_l1", f_scale=3.0, steps=8):
     """The one-hypothesis damped Gauss-Newton the batch replaced, as it was."""
-    from workbench.localize.hypotheses import with_prior
-    from workbench.localize.solvers_pixel import PixelModel, robust
+    from workbench.localize.association.hypotheses import with_prior
+    from workbench.localize.solvers.pixel import PixelModel, robust
 
     model = PixelModel(a, 1.0, 0.005)
 
@@ -291,7 +291,7 @@ def _reference_gauss_newton(a, x0, prior=None, loss="soft_l1", f_scale=3.0, step
 
 def _search_rows():
     """The clock view's rows and four of its search hypotheses (poses and assignments)."""
-    from workbench.localize.hypotheses import build_rows
+    from workbench.localize.association.hypotheses import build_rows
 
     site = building()
     dets, _ = frame(site, CLOCK_VIEW, np.random.default_rng(4))
@@ -303,10 +303,10 @@ def _search_rows():
 
 
 def test_stacked_rows_are_range_and_bearing_rows_at_each_pose():
-    from workbench.localize.hypotheses import linearised
+    from workbench.localize.association.hypotheses import linearised
 
     site, rows, hyps = _search_rows()
-    from workbench.localize.solvers_pixel import PixelModel
+    from workbench.localize.solvers.pixel import PixelModel
 
     a = linearised(rows, hyps[0].chosen[hyps[0].chosen >= 0], hyps[0].x, CAMERA, site)
     model = PixelModel(a, 1.0, 0.005)
@@ -323,7 +323,7 @@ def test_stacked_rows_are_range_and_bearing_rows_at_each_pose():
 
 @pytest.mark.parametrize("prior", [None, (4.4, 3.1, 2.2, 1.0, 0.3), (4.4, 3.1, None, 1.0, None)])
 def test_batched_gauss_newton_matches_one_hypothesis_at_a_time(prior):
-    from workbench.localize.association_refine import gauss_newton_batch, linearised_batch
+    from workbench.localize.association.refine import gauss_newton_batch, linearised_batch
 
     site, rows, hyps = _search_rows()
     # the search's hypotheses, each moved off its pose so that the steps have work to do
@@ -341,7 +341,7 @@ def test_batched_gauss_newton_matches_one_hypothesis_at_a_time(prior):
 
 @pytest.mark.parametrize("name", ["building", "clinic", "ward"])
 def test_free_floor_is_site_is_free(name):
-    from workbench.localize.association_refine import FreeFloor
+    from workbench.localize.association.refine import FreeFloor
 
     site = building() if name == "building" else load_site(name)
     x0, y0, x1, y1 = site.bounds
@@ -356,7 +356,7 @@ def test_free_floor_is_site_is_free(name):
     ("radius", "n", "scan"), [(0.5, 4, 512), (1.0, 16, 512), (0.2, 3, 10), (5.0, 8, 512)]
 )
 def test_spread_keeps_what_the_pose_by_pose_scan_kept(radius, n, scan):
-    from workbench.localize.hypotheses import spread
+    from workbench.localize.association.hypotheses import spread
 
     rng = np.random.default_rng(int(radius * 10) + n)
     P = np.vstack([rng.normal([3.0, 2.0], 0.05, (300, 2)), rng.uniform(0, 10, (300, 2))])

@@ -19,7 +19,7 @@ from workbench.core.camera import Pose, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.errors import InputError
 from workbench.core.site import load_site
-from workbench.localize.projective import whole_boxes
+from workbench.localize.ranging.projective import whole_boxes
 
 CORRIDOR = Pose(7.0, 7.0, 0.0)
 

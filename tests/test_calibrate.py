@@ -12,13 +12,13 @@ from workbench.core.camera import Camera, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.errors import InputError
 from workbench.core.site import site_from_mapping
-from workbench.localize.calibrate import (
+from workbench.localize.ranging.boxes import RangingSettings, range_boxes
+from workbench.localize.ranging.calibrate import (
     calibrate,
     captures_from_dataset,
     fit_landmark,
     read_distances_csv,
 )
-from workbench.localize.ranging import RangingSettings, range_boxes
 
 F_TRUE = 540.0
 DISTANCES = np.arange(40, 101, 5) * 0.0254  # the reference thesis: 40 to 100 inches in steps of 5

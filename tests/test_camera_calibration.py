@@ -12,7 +12,7 @@ from workbench.core.board import Board, board_from_text, parse_inner, parse_leng
 from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.errors import InputError
 from workbench.datasets.synth.board import BoardRenderer, floor_views, random_views
-from workbench.localize.camera_calibration import (
+from workbench.localize.camera_calibration.calibration import (
     BoardDetection,
     BoardDetector,
     CalibrationSettings,
@@ -20,7 +20,7 @@ from workbench.localize.camera_calibration import (
     distortion_difference,
     mount_from_floor,
 )
-from workbench.localize.camera_calibration_report import distortion_shift
+from workbench.localize.camera_calibration.report import distortion_shift
 
 ROBOT = load_camera("robot-cam")
 # robot-cam's lens at half the size (fast), mounted 0.8 m high looking 25 degrees down
@@ -374,7 +374,7 @@ _STD = {"fx": 20.0, "fy": 20.0, "cx": 5.0, "cy": 5.0, "k3": 0.3}
     ],
 )
 def test_k3_decision_keeps_k3_where_holding_it_moves_the_intrinsics(held, std, hold, needle):
-    from workbench.localize.camera_calibration import k3_decision
+    from workbench.localize.camera_calibration.calibration import k3_decision
 
     got_hold, note, warning = k3_decision(_FULL, std, {**held, "k3": 0.0}, 2.0)
     assert got_hold is hold and (warning is None) is hold
@@ -433,7 +433,7 @@ def test_the_estimates_and_their_deviations_do_not_depend_on_the_boards_unit(vie
 
 
 def test_repeated_views_count_once(views):
-    from workbench.localize.camera_calibration import unique_views
+    from workbench.localize.camera_calibration.calibration import unique_views
 
     rng = np.random.default_rng(1)
     copy = replace(views[0], name="copy.png")
@@ -468,7 +468,7 @@ def test_repeated_views_count_once(views):
 
 
 def _mount(height=0.8, pitch=-25.0, roll=0.0, name="f"):
-    from workbench.localize.camera_calibration import MountEstimate
+    from workbench.localize.camera_calibration.calibration import MountEstimate
 
     return MountEstimate(name, height, math.radians(pitch), math.radians(roll), 0.1)
 
@@ -488,7 +488,7 @@ def _mount(height=0.8, pitch=-25.0, roll=0.0, name="f"):
     ],
 )
 def test_implausible_mounts_are_warned_of(mounts, needles):
-    from workbench.localize.camera_calibration import combine_mounts, mount_warnings
+    from workbench.localize.camera_calibration.calibration import combine_mounts, mount_warnings
 
     warnings = mount_warnings(mounts, combine_mounts(mounts), CalibrationSettings())
     assert len(warnings) == (1 if needles else 0), warnings

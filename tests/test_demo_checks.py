@@ -172,7 +172,7 @@ def test_report_writes_its_warnings_first(tmp_path):
     ],
 )
 def test_demo_cli_held_out_look(given, want):
-    from workbench.app.pipeline_cli import _held_out
+    from workbench.app.cli.pipeline import _held_out
 
     assert _held_out(given) == want
 

@@ -1,6 +1,6 @@
 """``lwb demo``'s tracking stage (issue 17): the settings, the report section, the console lines and
 demo_summary.json from a summary built by hand, and the stage itself on a short rendered walk with
-ideal boxes (:func:`workbench.localize.projective.whole_boxes`) standing in for the ONNX model."""
+ideal boxes (:func:`workbench.localize.ranging.projective.whole_boxes`) standing in for the ONNX model."""
 
 from __future__ import annotations
 
@@ -24,9 +24,9 @@ from workbench.core.config import ConfigError
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.site import load_site
 from workbench.localize.io import read_poses_csv
-from workbench.localize.projective import whole_boxes
-from workbench.localize.trajectory import Trajectory
-from workbench.localize.trajectory_metrics import evaluate_trajectory
+from workbench.localize.ranging.projective import whole_boxes
+from workbench.localize.tracking.trajectory import Trajectory
+from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
 
 WARD = load_site("ward")
 CAMERA = load_camera("robot-cam")

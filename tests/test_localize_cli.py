@@ -17,7 +17,7 @@ from workbench.core.errors import ConfigError, InputError
 from workbench.core.site import load_site, save_site, site_from_mapping
 from workbench.localize.batch import make_solvers, solver_names
 from workbench.localize.io import read_detections_json, read_ranges_csv
-from workbench.localize.ranging import project_box
+from workbench.localize.ranging.boxes import project_box
 
 WIDE = Camera("wide", 640, 480, 260.0, 260.0, 319.5, 239.5, mount_height=1.0)
 
@@ -314,7 +314,7 @@ def test_auto_offset_is_projective_even_with_a_calibrated_camera(tmp_path):
 
 
 def test_poses_csv_has_gdop_and_the_95_percent_ellipse_in_site_units(tmp_path):
-    from workbench.localize.uncertainty import gdop
+    from workbench.localize.solvers.uncertainty import gdop
 
     marks = [{"class": c, "x": x, "y": y, "width": 10, "depth": 10, "height": 30}
              for c, x, y in (("a", 20, 180), ("b", 220, 180), ("c", 120, 10))]
@@ -381,7 +381,8 @@ def test_localize_never_imports_torch(tmp_path, without_torch):
     d, m, imgs, s, c = (str(tmp_path / n) for n in ("d.json", "m.onnx", "imgs", "site.yaml", "cam.yaml"))
     p1, p2 = str(tmp_path / "p1.csv"), str(tmp_path / "p2.csv")
     without_torch(f"""
-        import workbench.localize.ranging, workbench.localize.calibrate, workbench.localize.evaluate
+        import workbench.localize.ranging.boxes, workbench.localize.ranging.calibrate
+        import workbench.localize.evaluate
         import workbench.localize.io, workbench.localize.batch, workbench.localize.cli
         from workbench.app.cli import main
         common = ["--site", {s!r}, "--camera", {c!r}, "--solver", "all", "--quiet"]

@@ -13,10 +13,16 @@ from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.errors import ConfigError
 from workbench.core.site import load_site
-from workbench.localize.mcl_measurement import BoxLikelihood, instance_boxes
-from workbench.localize.mcl_sampling import dominant_mode, kld_bound, kld_count, low_variance, sample_odometry
-from workbench.localize.particle_filter import MonteCarloLocalizer, TrackSettings, TrackState
-from workbench.localize.projective import project_box, whole_boxes
+from workbench.localize.ranging.projective import project_box, whole_boxes
+from workbench.localize.tracking.measurement import BoxLikelihood, instance_boxes
+from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings, TrackState
+from workbench.localize.tracking.sampling import (
+    dominant_mode,
+    kld_bound,
+    kld_count,
+    low_variance,
+    sample_odometry,
+)
 
 FPS = 30.0
 

@@ -213,8 +213,8 @@ def test_report_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 
     from test_train import help_defaults
 
+    from workbench.app.cli.pipeline import _REPORT_FLAGS
     from workbench.app.pipeline import ReportSettings
-    from workbench.app.pipeline_cli import _REPORT_FLAGS
 
     defaults = {f.name: f.default for f in fields(ReportSettings)}
     shown = help_defaults("report", capsys, monkeypatch)

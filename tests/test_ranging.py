@@ -15,7 +15,7 @@ from workbench.core.camera import Calibration, Camera, Pose, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.errors import ConfigError, InputError
 from workbench.core.site import load_site, site_from_mapping
-from workbench.localize.ranging import (
+from workbench.localize.ranging.boxes import (
     RangingSettings,
     face_offset,
     floor_diameter,
@@ -300,7 +300,7 @@ def test_box_cut_at_the_top_is_ranged_by_its_bottom_edge():
 
 
 def _ranged(cls: str, box: Box, gate: str | None = None):
-    from workbench.localize.ranging import RangedBox
+    from workbench.localize.ranging.boxes import RangedBox
 
     return RangedBox(0, cls, 1.0, box, box.height, gate=gate)
 
@@ -318,7 +318,7 @@ def _ranged(cls: str, box: Box, gate: str | None = None):
     ],
 )
 def test_find_hidden(behind, front, hidden_by):
-    from workbench.localize.ranging import find_hidden
+    from workbench.localize.ranging.boxes import find_hidden
 
     cut = ("bottom",) if behind.y2 >= 480 else ()
     a = replace(_ranged("behind", behind), cut=cut)

@@ -13,11 +13,11 @@ from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.detection import DetectedBox
 from workbench.core.site import load_site, site_from_mapping
-from workbench.localize.gates import border_cuts, fittable
-from workbench.localize.pinhole import off_axis_factor, off_axis_factors
-from workbench.localize.projective import ProjectiveFit, project_box
-from workbench.localize.projective_batch import ProjectiveBatch, far_crossing
-from workbench.localize.ranging import RangingSettings, range_boxes
+from workbench.localize.ranging.boxes import RangingSettings, range_boxes
+from workbench.localize.ranging.gates import border_cuts, fittable
+from workbench.localize.ranging.pinhole import off_axis_factor, off_axis_factors
+from workbench.localize.ranging.projective import ProjectiveFit, project_box
+from workbench.localize.ranging.projective_batch import ProjectiveBatch, far_crossing
 
 
 def _camera(**over) -> Camera:

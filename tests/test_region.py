@@ -11,7 +11,7 @@ import pytest
 
 from workbench.core.site import Landmark, Site
 from workbench.localize.observations import Observation
-from workbench.localize.region import Region
+from workbench.localize.solvers.region import Region
 
 L = np.array([[7.5, 2.0], [6.0, 5.5], [4.5, 5.8], [7.2, 4.4], [5.2, 1.0]])
 TRUTH = np.array([3.1, 2.2])

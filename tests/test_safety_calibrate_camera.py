@@ -302,7 +302,7 @@ _PAIRS = ["inner", "coverage_grid", "mount_height_range", "pitch_range"]
 
 def _settings_or_error(**fields):
     from workbench.core.errors import InputError
-    from workbench.localize.camera_calibration_settings import CalibrationSettings
+    from workbench.localize.camera_calibration.settings import CalibrationSettings
 
     try:
         settings = CalibrationSettings(**fields)
@@ -348,7 +348,7 @@ def _text_settings(inner="9x6", square="25mm", max_error=1.0):
     import argparse
 
     from workbench.core.errors import InputError
-    from workbench.localize.camera_calibration_cli import _settings
+    from workbench.localize.cli.camera_calibration import _settings
 
     args = argparse.Namespace(inner=inner, square=square, max_error=max_error, drop_high_error=False)
     args.k3 = "auto"

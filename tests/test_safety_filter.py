@@ -27,10 +27,10 @@ from workbench.core.camera import Pose, load_camera
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.errors import ConfigError
 from workbench.core.site import load_site
-from workbench.localize.mcl_measurement import MAX_GRID_CELLS, BoxLikelihood, check_grid_size
-from workbench.localize.mcl_sampling import dominant_mode, kld_count, sample_odometry
-from workbench.localize.particle_filter import MonteCarloLocalizer, TrackSettings
-from workbench.localize.projective import whole_boxes
+from workbench.localize.ranging.projective import whole_boxes
+from workbench.localize.tracking.measurement import MAX_GRID_CELLS, BoxLikelihood, check_grid_size
+from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings
+from workbench.localize.tracking.sampling import dominant_mode, kld_count, sample_odometry
 
 SITE, CAMERA = load_site("clinic"), load_camera("robot-cam")
 FPS = 30.0

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from workbench.core.camera import Pose, load_camera
 from workbench.core.errors import InputError
 from workbench.core.site import load_site
-from workbench.localize.projective import whole_boxes
+from workbench.localize.ranging.projective import whole_boxes
 
 SITE, CAMERA = load_site("clinic"), load_camera("robot-cam")
 
@@ -395,8 +395,8 @@ def test_lines_that_match_no_image_of_the_source_folder_are_refused(walk, tmp_pa
 
 def test_lines_pair_with_the_image_they_name_not_their_position(walk, tmp_path):
     """Every other frame's line, numbered 0, 1, 2, ...: each still belongs to the image it names."""
-    from workbench.app.track import frames_from_lines
-    from workbench.app.track_io import FrameSource, read_detection_lines
+    from workbench.localize.tracking.inputs import FrameSource, read_detection_lines
+    from workbench.localize.tracking.tracker import frames_from_lines
 
     kept = [dict(e, frame=k) for k, e in enumerate(walk["lines"][::2])]
     lines = read_detection_lines(_lines_file(tmp_path, kept), SITE, CAMERA)
@@ -617,7 +617,7 @@ def _clean(err: InputError, file: str, field: str) -> None:
        value=NUMBERS)
 @PROPERTY
 def test_any_number_in_any_detections_field_is_read_or_refused_cleanly(field, value):
-    from workbench.app.track_io import MAX_FRAME, MAX_SECONDS, read_detection_lines
+    from workbench.localize.tracking.inputs import MAX_FRAME, MAX_SECONDS, read_detection_lines
 
     box = {"x1": 100, "y1": 100, "x2": 200, "y2": 220}
     entry = {"frame": 3, "time": 0.3, "width": 640, "height": 480}
@@ -644,7 +644,7 @@ def test_any_number_in_any_detections_field_is_read_or_refused_cleanly(field, va
        poses=st.booleans())
 @PROPERTY
 def test_any_number_in_any_odometry_field_is_read_or_refused_cleanly(field, value, poses):
-    from workbench.app.track_io import read_odometry
+    from workbench.localize.tracking.inputs import read_odometry
 
     names = ("x", "y", "heading_deg") if poses else ("dx", "dy", "dtheta_deg")
     key = "frame" if field == "frame" else "time"
@@ -671,7 +671,7 @@ def test_any_number_in_any_odometry_field_is_read_or_refused_cleanly(field, valu
 @given(values=st.lists(NUMBERS, min_size=1, max_size=6))
 @PROPERTY
 def test_any_numbers_as_timestamps_are_read_or_refused_cleanly(values):
-    from workbench.app.track_io import MAX_SECONDS, read_timestamps
+    from workbench.localize.tracking.inputs import MAX_SECONDS, read_timestamps
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "t.csv"

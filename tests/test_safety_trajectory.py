@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from workbench.core.errors import InputError
-from workbench.localize.trajectory import (
+from workbench.localize.tracking.trajectory import (
     MAX_ANGLE,
     MAX_COORD,
     MAX_TIME,
@@ -21,7 +21,7 @@ from workbench.localize.trajectory import (
     read_truth_trajectory,
     read_tum,
 )
-from workbench.localize.trajectory_metrics import evaluate_trajectory
+from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
 
 TRUTH = "image,x,y,heading_deg,frame,time,kidnapped\na.jpg,8,7,0,0,0.0,0\nb.jpg,8.1,7,0,1,0.1,0\n"
 TRAJ = "time,x,y,heading_deg,status\n0.0,8,7,0,tracking\n0.1,8.1,7,0,tracking\n"

@@ -139,10 +139,10 @@ def _refusal(name: str, site: Site) -> None:
     import pandas as pd
 
     from workbench.app.analysis import add_true_ranges, true_observations
-    from workbench.localize.calibrate import calibrate, captures_from_dataset
     from workbench.localize.evaluate import range_mape
     from workbench.localize.io import read_ranges_gated
-    from workbench.localize.ranging import range_boxes
+    from workbench.localize.ranging.boxes import range_boxes
+    from workbench.localize.ranging.calibrate import calibrate, captures_from_dataset
 
     cam = load_camera("robot-cam")
     row = {"image": "a.jpg", "landmark": "bed", "range": "2"}

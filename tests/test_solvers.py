@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from workbench.core.errors import ConfigError
 from workbench.core.site import Landmark, Site, load_site
 from workbench.localize.observations import Observation, observations_to_arrays, simulate_observations
-from workbench.localize.solvers import (
+from workbench.localize.solvers.registry import (
     SOLVERS,
     LinearLS,
     LocalizationError,
@@ -356,5 +356,5 @@ def test_observation_validation_and_arrays():
 
 @pytest.mark.slow
 def test_localize_never_imports_torch(without_torch):
-    without_torch("import workbench.localize.solvers, workbench.localize.uncertainty, "
-                  "workbench.localize.region")
+    without_torch("import workbench.localize.solvers.registry, workbench.localize.solvers.uncertainty, "
+                  "workbench.localize.solvers.region")

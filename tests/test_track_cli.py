@@ -1,7 +1,7 @@
 """lwb track (issue 17 item 1): frame sources, detections lines, odometry and timestamps, the loop, outputs.
 
 The end-to-end cases track a straight walk down the clinic's corridor from an ideal detector's
-boxes (:func:`workbench.localize.projective.whole_boxes`); the loop's own cases use a stand-in
+boxes (:func:`workbench.localize.ranging.projective.whole_boxes`); the loop's own cases use a stand-in
 filter that records what it was given.
 """
 
@@ -19,18 +19,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from workbench.app.cli import main
-from workbench.app.track import TRAJECTORY_COLUMNS, TrackFrame, frames_from_lines, run_track, trajectory_rows
-from workbench.app.track_io import (
+from workbench.app.track import TRAJECTORY_COLUMNS, trajectory_rows
+from workbench.core.camera import Pose, load_camera
+from workbench.core.detection import Detections
+from workbench.core.errors import InputError
+from workbench.core.site import load_site
+from workbench.localize.ranging.projective import whole_boxes
+from workbench.localize.tracking.inputs import (
     FrameSource,
     read_detection_lines,
     read_odometry,
     read_timestamps,
 )
-from workbench.core.camera import Pose, load_camera
-from workbench.core.detection import Detections
-from workbench.core.errors import InputError
-from workbench.core.site import load_site
-from workbench.localize.projective import whole_boxes
+from workbench.localize.tracking.tracker import TrackFrame, frames_from_lines, run_track
 
 SITE, CAMERA = load_site("clinic"), load_camera("robot-cam")
 STEP, FPS = 0.08, 10.0
@@ -115,7 +116,7 @@ def test_the_loop_gives_each_step_its_time_detections_and_the_odometry_since_the
 
 def test_trajectory_rows_are_in_site_units_with_the_heading_variance_in_degrees_squared():
     frame = TrackFrame(3, 0.3, "f.jpg", None, None)
-    from workbench.app.track import TrackRecord
+    from workbench.localize.tracking.tracker import TrackRecord
 
     state = StandIn().step(0.3, None)
     inches = replace(SITE, units="in")
@@ -273,7 +274,7 @@ def test_track_follows_a_corridor_walk_from_ideal_boxes_and_odometry(corridor, t
     truth = corridor["poses"][-1]
     assert math.hypot(float(rows[-1]["x"]) - truth.x, float(rows[-1]["y"]) - truth.y) < 0.3
     assert "tracked 30 frames" in capsys.readouterr().out
-    from workbench.localize.trajectory import read_tum
+    from workbench.localize.tracking.trajectory import read_tum
 
     tum = read_tum(out / "trajectory.tum")  # metres, what evo reads
     finite = [r for r in rows if r["x"]]
@@ -302,7 +303,7 @@ def test_track_reads_a_video_and_writes_the_annotated_one(corridor, tmp_path, mo
     for i in range(5):
         w.write(np.full((480, 640, 3), 40 * i, np.uint8))
     w.release()
-    import workbench.app.track as track
+    import workbench.localize.tracking.tracker as track
 
     monkeypatch.setattr(track, "make_localizer", lambda *a, **k: StandIn())
     out = tmp_path / "out"
@@ -319,8 +320,8 @@ def test_track_reads_a_video_and_writes_the_annotated_one(corridor, tmp_path, mo
 def test_track_with_a_model_detects_every_image_of_a_folder(tmp_path, monkeypatch):
     import cv2
 
-    import workbench.app.track as track
-    import workbench.app.track_cli as track_cli
+    import workbench.app.cli.track as track_cli
+    import workbench.localize.tracking.tracker as track
 
     folder = tmp_path / "frames"
     folder.mkdir()
@@ -382,7 +383,8 @@ def test_track_with_a_real_onnx_model_never_imports_torch(corridor, tmp_path, wi
                                       corridor["odometry"]))
     o1, o2 = str(tmp_path / "o1"), str(tmp_path / "o2")
     without_torch(f"""
-        import workbench.app.track, workbench.app.track_io, workbench.app.track_video
+        import workbench.localize.tracking.tracker, workbench.localize.tracking.inputs
+        import workbench.app.track, workbench.app.track_video
         from workbench.app.cli import main
         common = ["--param", "n_particles=300", "--quiet"]
         assert main(["track", "clinic", "robot-cam", {imgs!r}, "--model", {m!r}, "--out", {o1!r},
@@ -403,7 +405,7 @@ def test_track_with_a_real_onnx_model_never_imports_torch(corridor, tmp_path, wi
     ],
 )
 def test_a_prior_starts_the_filter_around_the_pose(corridor, tmp_path, monkeypatch, prior, pose, sigma):
-    import workbench.app.track as track
+    import workbench.localize.tracking.tracker as track
 
     made = StandIn()
     monkeypatch.setattr(track, "make_localizer", lambda *a, **k: made)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from workbench.core.camera import Pose
 from workbench.core.errors import ConfigError, InputError
-from workbench.localize.trajectory import (
+from workbench.localize.tracking.trajectory import (
     Trajectory,
     is_timestamped_truth,
     is_trajectory_file,
@@ -25,7 +25,11 @@ from workbench.localize.trajectory import (
     write_trajectory_csv,
     write_tum,
 )
-from workbench.localize.trajectory_metrics import evaluate_trajectory, settled_from, trajectory_figure
+from workbench.localize.tracking.trajectory_metrics import (
+    evaluate_trajectory,
+    settled_from,
+    trajectory_figure,
+)
 
 
 def traj(t, x, y, h=None, status=None, kidnaps=()) -> Trajectory:
@@ -369,7 +373,7 @@ def test_a_trajectory_without_any_position_has_no_fix_and_no_tracking():
 
 
 def test_summary_says_how_many_poses_have_no_position():
-    from workbench.localize.trajectory_cli import summary_lines
+    from workbench.localize.cli.trajectory import summary_lines
 
     truth = straight(4)
     est = traj(truth.t, [0.0, np.nan, np.nan, 0.3], [0, np.nan, np.nan, 0], status=("tracking",) * 4)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from workbench.localize.observations import simulate_observations
-from workbench.localize.solvers import PixelMLE, RangeBearing
-from workbench.localize.uncertainty import (
+from workbench.localize.solvers.registry import PixelMLE, RangeBearing
+from workbench.localize.solvers.uncertainty import (
     check_geometry,
     condition_number,
     confidence_ellipse,

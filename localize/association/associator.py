@@ -3,12 +3,12 @@
 A building has many identical exit signs, beds and sanitizers; the detector names the class, not the
 instance. :class:`Associator` searches for the assignment of one frame's boxes to the site's instances
 together with the pose, scores each hypothesis with the pixel-space likelihood of
-:class:`~.solvers_pixel.PixelMLE` (box heights and box centres, in pixels) plus a clutter term, and
+:class:`~.solvers.pixel.PixelMLE` (box heights and box centres, in pixels) plus a clutter term, and
 reports the best pose, its ranked alternatives and whether the frame is ambiguous.
 
 The search, in three stages (the symbols are the class docstring's):
 
-1. *Rows.* Each box is ranged once to its nearest face (:func:`~.ranging.range_boxes`, ``offset="none"``)
+1. *Rows.* Each box is ranged once to its nearest face (:func:`~.boxes.range_boxes`, ``offset="none"``)
    and read as every instance of its class: a row ``(j, i)``. The centre offset and the pinhole's bias
    (a box below the camera spans the top face too) depend on the viewing direction, unknown yet: the rows
    count them as loose range noise, used only to seed and pre-gate (:mod:`.hypotheses`).
@@ -22,13 +22,13 @@ The search, in three stages (the symbols are the class docstring's):
    of the measured one, a flat (wall-mounted) instance faces the camera and, for the best few poses, the
    instance is in the line of sight past the walls.
 3. *Refinement.* The best few distinct poses are assigned one-to-one and refined, all at once (damped
-   Gauss-Newton, soft-L1 as :class:`~.solvers_pixel.RangeBearing`, batched by :mod:`.association_refine`)
-   on the pixel model of :class:`~.solvers_pixel.RangeBearing` (heights ``h = k / d``, centres
+   Gauss-Newton, soft-L1 as :class:`~.solvers.pixel.RangeBearing`, batched by :mod:`.refine`)
+   on the pixel model of :class:`~.solvers.pixel.RangeBearing` (heights ``h = k / d``, centres
    ``u = cx - fx tan b``),
    linearised at the pose so that there its residuals are the projected ones (``k = h^ d``); reassigned,
    relinearised and refined again until both settle, then deduplicated within ``ambiguity_distance`` and
    ranked by cost. The best one is polished (Gauss-Newton to convergence); on a site whose classes
-   are unique, its boxes are instead ranged as :func:`~.ranging.observations_from_boxes` ranges them today
+   are unique, its boxes are instead ranged as :func:`~.boxes.observations_from_boxes` ranges them today
    and its pose refit on them by ``least_squares``, so that such sites get today's answer.
 
 The status is ``"ambiguous"`` when a hypothesis farther than ``ambiguity_distance`` from the best explains
@@ -52,7 +52,12 @@ from workbench.core.config import require, require_choice
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site
 
-from .association_refine import FreeFloor, gauss_newton_batch, linearised_batch
+from ..observations import Observation, observations_to_arrays
+from ..ranging.boxes import range_boxes, to_observation
+from ..ranging.projective import project_box
+from ..ranging.types import RangedBox, RangingSettings
+from ..solvers.base import wrap_angle
+from ..solvers.pixel import PixelModel, robust
 from .hypotheses import (
     SEARCH_SLACK,
     Rows,
@@ -68,12 +73,7 @@ from .hypotheses import (
     spread,
     with_prior,
 )
-from .observations import Observation, observations_to_arrays
-from .projective import project_box
-from .ranging import range_boxes, to_observation
-from .ranging_types import RangedBox, RangingSettings
-from .solvers_base import wrap_angle
-from .solvers_pixel import PixelModel, robust
+from .refine import FreeFloor, gauss_newton_batch, linearised_batch
 
 STATUSES = ("ok", "ambiguous", "failed")
 LOSSES = ("linear", "soft_l1", "huber", "cauchy")  # robust()'s, as the pixel solvers take them
@@ -112,7 +112,7 @@ class Associator:
                            corners projected through the camera
     ``r_ji``               the pixel residuals of detection ``j`` read as instance ``i``: height
                            ``(h_j - h^_i) / sigma_h`` and centre ``(u_j - u^_i) / sigma_u``, the residuals of
-                           :class:`~.solvers_pixel.RangeBearing` (``h^ = k / d`` there)
+                           :class:`~workbench.localize.solvers.pixel.RangeBearing` (``h^ = k / d`` there)
     ``t``                  ``gate_sigma``: a row is admissible when both residuals are within ``t``
     ``c = 2 t^2``          the cost of a detection explained by no instance (clutter)
     ``a(j)``               the assignment: an instance, or clutter; one-to-one
@@ -145,7 +145,7 @@ class Associator:
         and on a site of unique classes the final fit's centre offset; None is the default settings.
         Duplicate boxes of a class are kept and unknown classes gated, whatever it says.
     loss, f_scale : str, float, default="soft_l1", 3.0
-        The robust loss of the refinement, as :class:`~.solvers_pixel.RangeBearing`'s.
+        The robust loss of the refinement, as :class:`~workbench.localize.solvers.pixel.RangeBearing`'s.
 
     Attributes
     ----------
@@ -350,7 +350,7 @@ class Associator:
 
     def _refine_all(self, rows: Rows, hyps: list[_Hypothesis]) -> list[_Hypothesis]:
         """Least squares on each hypothesis' assigned rows, reassigned until stable, every hypothesis in one
-        batch (:func:`~.association_refine.gauss_newton_batch`); those whose pose falls apart are dropped."""
+        batch (:func:`~.refine.gauss_newton_batch`); those whose pose falls apart are dropped."""
         clutter, H = self._clutter(), len(hyps)
         X = np.array([h.x for h in hyps], dtype=float).reshape(-1, 3)
         chosen = [h.chosen for h in hyps]
@@ -451,7 +451,7 @@ class Associator:
         self, dets: list[DetectedBox], rows: Rows, best: _Hypothesis, image_size: tuple[int, int] | None
     ) -> None:
         """The best hypothesis' pose, covariance and observations. On a site of unique classes its boxes are
-        ranged again as today (:func:`~.ranging.observations_from_boxes`) and the pose refit on them."""
+        ranged again as today (:func:`~.boxes.observations_from_boxes`) and the pose refit on them."""
         chosen = {int(rows.dets[u]): int(rows.inst[r]) for u, r in enumerate(best.chosen) if r >= 0}
         x, J = best.x, best.J
         a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site)

@@ -1,12 +1,12 @@
 """Pose hypotheses for data association: candidate rows, minimal pairs, and the gates that prune them.
 
-Everything here is vectorised over hypotheses (numpy, no torch); :class:`~.association.Associator`
-composes it. Symbols are those of the :class:`~.association.Associator` docstring: ``j`` a detection,
+Everything here is vectorised over hypotheses (numpy, no torch); :class:`~.associator.Associator`
+composes it. Symbols are those of the :class:`~.associator.Associator` docstring: ``j`` a detection,
 ``i`` an instance, a *row* ``(j, i)`` one detection read as one candidate instance, ``H`` hypotheses
 ``(p, theta)``.
 
 Why the rows are scored by projecting the instance: the pixel model of
-:class:`~.solvers_pixel.PixelMLE`, ``h = k / d`` with ``k = D h``, needs the range ``D`` to the centre,
+:class:`~.solvers.pixel.PixelMLE`, ``h = k / d`` with ``k = D h``, needs the range ``D`` to the centre,
 and the projective ranging that gives it needs the viewing direction, unknown until the pose is. A bed
 below the camera shows its top face, and the pinhole range of its box is 20 to 40 % short. So a row is
 scored by the same residuals, box height and box centre in pixels, with the instance's eight corners
@@ -25,10 +25,10 @@ import numpy as np
 from workbench.core.camera import Camera
 from workbench.core.site import Landmark, Site
 
-from .observations import Observation
-from .pinhole import front_normal
-from .ranging_types import RangedBox, RangingSettings, box_noise
-from .solvers_base import wrap_angle
+from ..observations import Observation
+from ..ranging.pinhole import front_normal
+from ..ranging.types import RangedBox, RangingSettings, box_noise
+from ..solvers.base import wrap_angle
 
 MAX_BIAS = 0.7  # the largest relative pinhole range bias counted
 NEAR = 1.0  # metres: the nearest range the bias bound believes (nearer, a landmark fills the image)

@@ -1,10 +1,10 @@
 """The association search's refinement, batched over its hypotheses (numpy), and a fast free-floor test.
 
-:class:`~.association.Associator` refines its best few hypotheses by damped Gauss-Newton on the pixel
-model of :class:`~.solvers_pixel.RangeBearing`; one hypothesis at a time, the numpy calls' overhead,
+:class:`~.associator.Associator` refines its best few hypotheses by damped Gauss-Newton on the pixel
+model of :class:`~.solvers.pixel.RangeBearing`; one hypothesis at a time, the numpy calls' overhead,
 not the arithmetic, is the cost (a handful of rows each). Here every hypothesis' rows are stacked into
-one :class:`~.solvers_pixel.PixelModel`, evaluated at every hypothesis' pose at once
-(:meth:`~.solvers_pixel.PixelModel.stacked_rows`) and masked to its owner, so that one step costs what
+one :class:`~workbench.localize.solvers.pixel.PixelModel`, evaluated at every hypothesis' pose at once
+(:meth:`~.solvers.pixel.PixelModel.stacked_rows`) and masked to its owner, so that one step costs what
 one hypothesis' step did. Each hypothesis keeps its own damping, acceptance and stop, so the poses are
 those of the one-at-a-time steps (:func:`gauss_newton_batch`).
 
@@ -24,9 +24,9 @@ from workbench.core.camera import Camera
 from workbench.core.site import Site
 from workbench.core.walls import points_in_polygon
 
+from ..solvers.base import wrap_angle
+from ..solvers.pixel import PixelModel, robust
 from .hypotheses import Rows, linearised_rows
-from .solvers_base import wrap_angle
-from .solvers_pixel import PixelModel, robust
 
 FLOOR_STANDING = 1.0  # metres: a landmark whose bottom is lower blocks the floor (Site.is_free's rule)
 
@@ -152,7 +152,7 @@ def gauss_newton_batch(
 ) -> BatchFit:
     """Damped Gauss-Newton on each hypothesis' rows (``owner``), all hypotheses in one numpy pass a step.
 
-    Per hypothesis as :meth:`~.association.Associator` did one at a time: Levenberg damping ``lam``
+    Per hypothesis as :meth:`~.associator.Associator` did one at a time: Levenberg damping ``lam``
     (``1e-6``, times 0.1 on a step that lowers the cost, else times 10) and a stop once a step moves less
     than ``1e-7``; a hypothesis that stopped keeps its pose while the others go on.
     """

@@ -33,7 +33,7 @@ import numpy as np
 from workbench.core.board import Board
 from workbench.core.errors import InputError
 
-from .camera_calibration_settings import CalibrationSettings
+from .settings import CalibrationSettings
 
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 K3_SIGNIFICANCE = 3.0  # --k3 auto keeps k3 when it lies this many standard deviations from 0

@@ -15,7 +15,7 @@ import numpy as np
 
 from workbench.core.plotting import subplots
 
-from .camera_calibration import CameraCalibration, MountEstimate, coverage
+from .calibration import CameraCalibration, MountEstimate, coverage
 
 
 def distortion_shift(

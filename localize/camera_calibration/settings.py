@@ -39,7 +39,7 @@ class CalibrationSettings:
     """Settings of ``lwb calibrate-camera``.
 
     ``inner`` and ``square`` are the command line's board, checked here with the other numbers before
-    any photo is read; :class:`~.camera_calibration.CameraCalibration` takes the board's points from
+    any photo is read; :class:`~.calibration.CameraCalibration` takes the board's points from
     the views themselves.
 
     Parameters

@@ -3,7 +3,7 @@
 Registration is argparse only; handlers import numpy, scipy, scikit-learn and OpenCV inside, and
 nothing here ever imports torch (a robot runs this with onnxruntime, numpy and OpenCV only). Lengths
 on the command line are in the site's units, like every file the commands read and write.
-``lwb localize --associate`` (:mod:`.associate_cli`) assigns boxes to instances first, for sites whose
+``lwb localize --associate`` (:mod:`.associate`) assigns boxes to instances first, for sites whose
 classes repeat; without it a box's class names its landmark, as before.
 """
 
@@ -156,7 +156,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trajectories: error within which a fix counts as found, site units (0.5)")
     p.set_defaults(func=_evaluate)
 
-    from .camera_calibration_cli import register as register_calibrate_camera  # lwb calibrate-camera
+    from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
     register_calibrate_camera(sub)
 
 
@@ -167,7 +167,7 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
     from workbench.core.config import from_mapping, load_yaml_mapping
     from workbench.core.errors import ConfigError
 
-    from .ranging import RangingSettings
+    from ..ranging.boxes import RangingSettings
 
     data: dict[str, Any] = load_yaml_mapping(args.config) if args.config else {}
     flags = {"dimension": args.dimension, "sigma_h": args.sigma_h, "sigma_u": args.sigma_u,
@@ -206,8 +206,8 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
 
     from workbench.core.io_utils import atomic_write_json, json_safe
 
-    from .evaluate import METRIC_COLUMNS, plot_error_cdf
-    from .io import write_csv
+    from ..evaluate import METRIC_COLUMNS, plot_error_cdf
+    from ..io import write_csv
 
     atomic_write_json(out / "pose_metrics.json", json_safe({
         "metrics": ev.metrics, "range_mape_pct": ev.range_mape_pct, "n_ranges": ev.n_ranges,
@@ -242,7 +242,7 @@ def _images(paths: list[Path]) -> list[tuple[Path, str]]:
 def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     from workbench.core.errors import InputError, WorkbenchError
 
-    from .io import Frame
+    from ..io import Frame
 
     if not images:
         raise InputError("--model needs IMAGES (files or folders)", field="images", show_value=False)
@@ -269,7 +269,7 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
 def _summary(records: list[Any], site: Any) -> str:
     import numpy as np
 
-    from .io import format_table
+    from ..io import format_table
 
     rows = []
     for solver in dict.fromkeys(r.solver for r in records):
@@ -284,7 +284,7 @@ def _summary(records: list[Any], site: Any) -> str:
 
 
 def _solve_and_write(args: argparse.Namespace, site: Any, records: list[Any]) -> int:
-    from .io import write_poses_csv
+    from ..io import write_poses_csv
 
     write_poses_csv(args.out, records, site)
     if not args.quiet:
@@ -298,8 +298,8 @@ def _localize(args: argparse.Namespace) -> int:
     from workbench.core.errors import InputError
     from workbench.core.site import load_site
 
-    from .batch import localize_frames, make_solvers, solver_names
-    from .io import RANGE_COLUMNS, frames_from_dataset, read_detections_json, write_csv
+    from ..batch import localize_frames, make_solvers, solver_names
+    from ..io import RANGE_COLUMNS, frames_from_dataset, read_detections_json, write_csv
 
     site, camera = load_site(args.site), load_camera(args.camera)
     check_mount_height(camera, site)
@@ -320,7 +320,7 @@ def _localize(args: argparse.Namespace) -> int:
         frames = _frames_from_model(args.model, args.images, site)
     progress = not args.quiet and sys.stderr.isatty()
     if args.associate:
-        from .associate_cli import run_associate
+        from .associate import run_associate
 
         records, notes = run_associate(frames, estimator, site, out=args.out, ranges_out=args.ranges_out,
                                        json_out=args.json, progress=progress)
@@ -341,7 +341,7 @@ def _associator(args: argparse.Namespace, site: Any, camera: Any, settings: Any)
     """The Associator of ``--associate``, its ``--prior`` and ``--param`` values checked."""
     from workbench.core.errors import ConfigError
 
-    from .associate_cli import make_associator, parse_prior
+    from .associate import make_associator, parse_prior
 
     if args.solver is not None:
         raise ConfigError("--associate fits the pose itself: drop --solver (--param sets the association's "
@@ -361,8 +361,8 @@ def _refuse_association_flags(args: argparse.Namespace) -> None:
 def _trilaterate(args: argparse.Namespace) -> int:
     from workbench.core.site import load_site
 
-    from .batch import make_solvers, solve, solver_names
-    from .io import read_ranges_gated
+    from ..batch import make_solvers, solve, solver_names
+    from ..io import read_ranges_gated
 
     site = load_site(args.site)
     solvers = make_solvers(solver_names(args.solver or "ransac"), dict(args.param))
@@ -380,8 +380,14 @@ def _calibrate(args: argparse.Namespace) -> int:
     from workbench.core.site import load_site
     from workbench.datasets.io import load_dataset
 
-    from .calibrate import FIT_COLUMNS, calibrate, captures_from_dataset, plot_fits, read_distances_csv
-    from .io import format_table
+    from ..io import format_table
+    from ..ranging.calibrate import (
+        FIT_COLUMNS,
+        calibrate,
+        captures_from_dataset,
+        plot_fits,
+        read_distances_csv,
+    )
 
     plot = args.plot or beside(args.out, ".png")  # checked before the fits, as --out and --plot are
     check_output_file(plot, overwrite=args.overwrite,
@@ -422,9 +428,9 @@ def _rendered_distances(captures: Path) -> Path | None:
 def _evaluate(args: argparse.Namespace) -> int:
     from workbench.core.site import load_site
 
-    from .evaluate import evaluate_poses
-    from .io import format_table
-    from .trajectory import is_trajectory_file
+    from ..evaluate import evaluate_poses
+    from ..io import format_table
+    from ..tracking.trajectory import is_trajectory_file
 
     site = load_site(args.site) if args.site else None
     if args.out:  # before the evaluation: a rerun replaces its own earlier output, and nothing else
@@ -432,7 +438,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
         check_output_folder(args.out, overwrite=True, command="evaluate-poses")
     if is_trajectory_file(args.estimates):  # matched by time; the truth must have time or frames
-        from .trajectory_cli import evaluate_trajectories
+        from .trajectory import evaluate_trajectories
 
         return evaluate_trajectories(args, site)
     ev = evaluate_poses(args.estimates, args.truth, ranges=args.ranges, site=site)

@@ -1,4 +1,4 @@
-"""``lwb localize --associate``: the :class:`~.association.Associator` per image, and what it writes.
+"""``lwb localize --associate``: the :class:`~.associator.Associator` per image, and what it writes.
 
 On a site whose classes repeat (a clinic's exit signs, beds) a box's class does not name its landmark:
 each image's boxes are assigned to instances and the pose fitted with them. The poses CSV keeps every
@@ -35,9 +35,9 @@ from workbench.core.config import suggest
 from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
-from .association import Associator
-from .io import POSE_COLUMNS, RANGE_COLUMNS, Frame, PoseRecord, ranged_rows
-from .ranging_types import RangingSettings
+from ..association.associator import Associator
+from ..io import POSE_COLUMNS, RANGE_COLUMNS, Frame, PoseRecord, ranged_rows
+from ..ranging.types import RangingSettings
 
 SOLVER = "associate"
 EXTRA_COLUMNS = ("assignment", "likelihood_ratio", "alternatives", "n_hypotheses")
@@ -152,8 +152,8 @@ def associate_frames(
 
 def pose_record(image: str, est: Associator) -> PoseRecord:
     """The poses CSV's record of one fitted image (the heading too where the frame is ambiguous)."""
-    from .batch import crlb_bound
-    from .uncertainty import gdop
+    from ..batch import crlb_bound
+    from ..solvers.uncertainty import gdop
 
     found = est.status_ != "failed"
     pos = np.asarray(est.position_, dtype=float)
@@ -242,7 +242,7 @@ def run_associate(
     the notes saying what was written, for the console."""
     from workbench.core.io_utils import atomic_write_json, json_safe
 
-    from .io import write_csv
+    from ..io import write_csv
 
     records, rows, table, entries = associate_frames(frames, est, site, progress=progress)
     write_csv(out, rows, COLUMNS)

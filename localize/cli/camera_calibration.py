@@ -1,7 +1,8 @@
 """``lwb calibrate-camera IMAGES --pattern chessboard --inner 9x6 --square 25mm --out camera.yaml``.
 
 Registration is argparse only; the handler imports OpenCV and the maths of
-:mod:`.camera_calibration` inside. ``--inner`` and ``--square`` are read as text and checked in the
+:mod:`.camera_calibration.calibration`
+inside. ``--inner`` and ``--square`` are read as text and checked in the
 handler, so that a bad value is one ``InputError`` line naming the option and the value.
 """
 
@@ -12,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .camera_calibration_settings import K3_CHOICES, CalibrationSettings
+from ..camera_calibration.settings import K3_CHOICES, CalibrationSettings
 
 _DEFAULTS = CalibrationSettings()
 
@@ -135,8 +136,8 @@ def _floor_views(
     """The board found in the --floor photos (read before any fitting: a bad photo stops the run early)."""
     from workbench.core.errors import InputError
 
-    from .camera_calibration import detect_files
-    from .cli import _images
+    from ..camera_calibration.calibration import detect_files
+    from . import _images
 
     found, missed = detect_files(_images(args.floor), board, progress=progress)
     if not found:
@@ -161,7 +162,7 @@ def _distinct_floor(
 ) -> tuple[list[Any], list[str]]:
     """The floor photos less those repeating another, and warnings naming the repeats and any floor
     photo that is one of the calibration views (not a photo of the board on the floor, then)."""
-    from .camera_calibration import repeat_warning, unique_views
+    from ..camera_calibration.calibration import repeat_warning, unique_views
 
     kept, repeats = unique_views(floor, settings.duplicate_px)
     notes = (
@@ -250,15 +251,15 @@ def run(args: argparse.Namespace) -> int:
     from workbench.core.errors import InputError
     from workbench.core.units import unit_scale
 
-    from .camera_calibration import (
+    from ..camera_calibration.calibration import (
         CameraCalibration,
         combine_mounts,
         detect_files,
         mount_from_floor,
         mount_warnings,
     )
-    from .camera_calibration_report import plot_report
-    from .cli import _images
+    from ..camera_calibration.report import plot_report
+    from . import _images
 
     settings = _settings(args)
     board = _board(args, settings)
@@ -344,8 +345,8 @@ def _print_summary(
     camera: Any,
     plot: Path,
 ) -> None:
-    from .camera_calibration_report import mount_lines, parameter_lines
-    from .io import format_table
+    from ..camera_calibration.report import mount_lines, parameter_lines
+    from ..io import format_table
 
     n = len(cal.views_) + len(cal.dropped_) + len(cal.duplicates_) + len(missed)
     lines = [

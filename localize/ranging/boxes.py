@@ -3,11 +3,11 @@
 The parts, each in its module: the pinhole closed forms and the symbols used throughout
 (:mod:`.pinhole`: ``D_f = g f H / h``, the off-axis factor ``g``), the projective model
 (:mod:`.projective`), the gates (:mod:`.gates`), the settings and the result type
-(:mod:`.ranging_types`). This module composes them: :func:`range_boxes` ranges each box, adds its
+(:mod:`.types`). This module composes them: :func:`range_boxes` ranges each box, adds its
 centre offset and gates it; every name the parts define for users is importable from here too.
 
 Centre offsets (``offset=``): ``"projective"`` (the default) fits the landmark's projected 3D box to
-the measured one (:func:`~workbench.localize.projective.projective_range`): it needs the camera's
+the measured one (:func:`~workbench.localize.ranging.projective.projective_range`): it needs the camera's
 intrinsics to be right and ignores the per-landmark focal calibration, which exists to absorb what the
 pinhole model leaves out. The pinhole offsets: ``"reference"`` adds the reference works' ``q`` (mean
 centre-to-vertex, -vertical-edge and -horizontal-edge distance, :meth:`Landmark.reference_offset`);
@@ -22,7 +22,7 @@ reference offset and says so.
 Caveats: widths depend on the viewing angle (the visible width of a ``w x d`` footprint seen at angle
 ``a`` from its front normal is ``w |cos a| + d |sin a|``; the default ``W`` is ``w``, exact face-on
 only), which is why heights are the default. A camera above a landmark's top sees the top face, and the
-box then spans more than ``H``: the per-landmark calibration (:mod:`workbench.localize.calibrate`)
+box then spans more than ``H``: the per-landmark calibration (:mod:`workbench.localize.ranging.calibrate`)
 absorbs such biases. Boxes cut by the image border measure part of the landmark (the range comes out too
 long). One cut at the left or right keeps its height, but its visible height may be short of the
 landmark's (a face seen at an angle is tallest at its nearest edge, which may be the part cut off) and its
@@ -32,7 +32,7 @@ the edge that is seen (widths: top and bottom cuts, likewise). A box cut at the 
 height but keeps its top edge, whose row the range fixes once the camera's mount height and pitch are
 known (the projective model uses both anyway): it is ranged by that edge (cut at the top, by its bottom
 edge; at both, it is gated). So is a box whose lower edge a nearer landmark hides (``hidden="fit"``,
-:func:`~workbench.localize.gates.find_hidden`): a shelf behind an armchair. An edge is well placed when
+:func:`~.ranging.gates.find_hidden`): a shelf behind an armchair. An edge is well placed when
 the landmark's top is far from the camera's height (the range error is ``sigma_h`` over the edge's
 pixels per metre), so such a range is less certain than a height's, and says so in ``sigma_range``.
 The pinhole offsets cannot do any of this and gate cut boxes, as does ``truncated="gate"``. Ranges
@@ -55,6 +55,7 @@ from workbench.core.detection import DetectedBox
 from workbench.core.errors import InputError
 from workbench.core.site import Landmark, Site
 
+from ..observations import Observation
 from .gates import (
     box_gate,
     find_hidden,
@@ -65,7 +66,6 @@ from .gates import (
     unfitted_gate,
     unknown_class,
 )
-from .observations import Observation
 from .pinhole import (
     face_offset,
     front_normal,
@@ -76,7 +76,7 @@ from .pinhole import (
 )
 from .projective import ProjectiveFit, fitted_edge, project_box, projective_range
 from .projective_batch import ProjectiveBatch
-from .ranging_types import DIMENSIONS, OFFSETS, RangedBox, RangingSettings, box_noise
+from .types import DIMENSIONS, OFFSETS, RangedBox, RangingSettings, box_noise
 
 __all__ = [
     "DIMENSIONS", "MAX_VIEW_PASSES", "OFFSETS", "ProjectiveFit", "RangedBox", "RangingSettings", "box_noise",

@@ -12,7 +12,7 @@ Symbols
          seen from above), with the residual spread ``s`` (px, a robust standard deviation)
 
 Ranging then uses ``D_f = FL H / h`` (method ``reference``) or ``D_f = a / (h - b)`` (``huber`` and
-``ransac``), see :func:`workbench.localize.ranging.range_boxes`. The captures face each landmark's
+``ransac``), see :func:`workbench.localize.ranging.boxes.range_boxes`. The captures face each landmark's
 front, as the synthetic calibration mode renders them (and as the reference thesis took them, 40 to
 100 inches in steps of 5); the pinhole offsets are used to go from centre to face.
 """
@@ -83,7 +83,7 @@ def read_distances_csv(path: str | Path, site: Site) -> dict[tuple[str, str], fl
 
     ``unit`` (m, cm, mm, in, ft) defaults to the site's units.
     """
-    from .io import _read_csv
+    from ..io import _read_csv
 
     file = str(path)
     out = {}

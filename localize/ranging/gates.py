@@ -18,7 +18,7 @@ import numpy as np
 from workbench.core.boxes import Box
 from workbench.core.site import Site
 
-from .ranging_types import RangedBox, RangingSettings
+from .types import RangedBox, RangingSettings
 
 
 def unknown_class(class_name: str, site: Site) -> str:
@@ -48,7 +48,7 @@ def border_cuts(box: Box, width: int, height: int, margin: float) -> tuple[tuple
 
 
 def fittable(cut: Sequence[str], dimension: str) -> bool:
-    """Whether the clipped projective model can range a box cut at these borders (see :mod:`.ranging`)."""
+    """Whether the clipped projective model can range a box cut at these borders (see :mod:`.boxes`)."""
     if dimension == "width":
         return set(cut) <= {"top", "bottom"}
     return not {"top", "bottom"} <= set(cut)

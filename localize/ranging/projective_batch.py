@@ -1,6 +1,6 @@
 """The projective fit of every box of a frame at once: :class:`ProjectiveBatch`.
 
-:class:`~workbench.localize.projective.ProjectiveFit` solves one box with Brent's method on the range
+:class:`~workbench.localize.ranging.projective.ProjectiveFit` solves one box with Brent's method on the range
 and secant steps on the bearing, some 40 projections of eight corners each, one at a time. Here all the
 boxes are projected together (arrays ``(M, 8)``): a scan of the range grid the scalar fit scans, then
 Newton's method on the range and the bearing together, warm-started from the last frame or view, then
@@ -30,7 +30,7 @@ _STEPS: dict[int, np.ndarray] = {}
 
 
 def _clipped(uv: np.ndarray, axis: int, lo: float, hi: float) -> np.ndarray:
-    """:func:`~workbench.localize.projective.clipped_extent` of ``M`` point sets ``(M, 8, 2)``:
+    """:func:`~workbench.localize.ranging.projective.clipped_extent` of ``M`` point sets ``(M, 8, 2)``:
     ``(M, 2, 2)``, NaN rows where none of the hull lies in the slab."""
     other = 1 - axis
     o, a = uv[..., other], uv[..., axis]
@@ -73,7 +73,7 @@ def far_crossing(grid: np.ndarray, miss: np.ndarray) -> np.ndarray:
 class ProjectiveBatch:
     """Fit ``N`` landmarks' projected 3D boxes to their measured boxes together (one frame's).
 
-    Symbols as in :class:`~workbench.localize.projective.ProjectiveFit`; ``N`` boxes, ``M`` the
+    Symbols as in :class:`~workbench.localize.ranging.projective.ProjectiveFit`; ``N`` boxes, ``M`` the
     (box, range, bearing) triples projected at once.
 
     Parameters
@@ -81,11 +81,11 @@ class ProjectiveBatch:
     camera : Camera
         The camera all boxes were seen by.
     dimension : str, default="height"
-        The box side fitted, as :func:`~workbench.localize.projective.projective_range`'s.
+        The box side fitted, as :func:`~workbench.localize.ranging.projective.projective_range`'s.
     max_range : float, default=100.0
         The farthest range tried.
 
-    The projection is clipped to the image as :mod:`.ranging` clips it (``(0, width)`` for heights,
+    The projection is clipped to the image as :mod:`.boxes` clips it (``(0, width)`` for heights,
     ``(0, height)`` for widths). :meth:`fit` sets ``range_``, ``bearing_`` and ``slope_`` ``(N,)``
     (NaN where no range fits) and ``scalar_`` ``(N,)``, True where the box was handed to
     :class:`ProjectiveFit`.
@@ -191,7 +191,7 @@ class ProjectiveBatch:
         return ext, behind
 
     def _visible(self, uv: np.ndarray, down: np.ndarray) -> np.ndarray:
-        """:func:`~workbench.localize.projective.visible_extent` of ``(M, 8, 2)`` point sets, given their
+        """:func:`~.ranging.projective.visible_extent` of ``(M, 8, 2)`` point sets, given their
         extent clipped to the image's columns (``down``)."""
         w, h = float(self.camera.width), float(self.camera.height)
         across = _clipped(uv, 0, 0.0, h)

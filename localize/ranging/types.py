@@ -1,6 +1,6 @@
 """What ranging takes and what it gives: :class:`RangingSettings` and :class:`RangedBox`.
 
-Their own module so that the gates (:mod:`.gates`) and the ranging steps (:mod:`.ranging`) can both
+Their own module so that the gates (:mod:`.gates`) and the ranging steps (:mod:`.boxes`) can both
 use them without importing each other. Symbols as in :mod:`.pinhole`.
 """
 
@@ -35,11 +35,11 @@ class RangingSettings:
     ----------
     dimension : str, default="height"
         The box side ranged with: ``"height"`` or ``"width"``. Heights, since a width depends on the
-        viewing angle (see the :mod:`.ranging` docstring).
+        viewing angle (see the :mod:`.boxes` docstring).
     offset : str, default="projective"
         The centre offset: ``"projective"`` fits the landmark's projected 3D box to the measured one
         (it needs the camera's intrinsics to be right); the pinhole offsets are ``"geometric"``,
-        ``"reference"`` and ``"none"``. See the :mod:`.ranging` docstring. Projective is the default,
+        ``"reference"`` and ``"none"``. See the :mod:`.boxes` docstring. Projective is the default,
         the one ``lwb demo`` and ``lwb report`` range with, and the only one that ranges cut and
         hidden boxes.
     off_axis : bool, default=True
@@ -63,10 +63,10 @@ class RangingSettings:
     truncated : str, default="fit"
         ``"fit"`` ranges cut boxes with the clipped projective model (cut at the sides: their height;
         at the top or the bottom: the other edge); ``"gate"`` gates every truncated box (see the
-        :mod:`.ranging` docstring).
+        :mod:`.boxes` docstring).
     hidden : str, default="fit"
         ``"fit"`` ranges a box whose lower edge a nearer landmark's box hides by its top edge
-        (:func:`~workbench.localize.gates.find_hidden`); ``"ignore"`` ranges it by its height.
+        (:func:`~workbench.localize.ranging.gates.find_hidden`); ``"ignore"`` ranges it by its height.
     min_box_px : float, default=4.0
         Boxes whose ranged side is shorter than this (px) are gated as too small.
     min_score : float, default=0.0

@@ -10,7 +10,7 @@ Symbols
 A solver follows scikit-learn: ``__init__`` stores parameters only, ``fit(observations, site)``
 validates and sets the fitted attributes (trailing underscore). Failure is a status, not an
 exception, so that batch use keeps going; ``fit(..., raise_on_failure=True)`` (and
-:func:`workbench.localize.solvers.localize`) raises :class:`LocalizationError` with the same message.
+:func:`workbench.localize.solvers.registry.localize`) raises :class:`LocalizationError` with the same message.
 
 Floor policy: an estimate off the floor polygon or inside a floor-standing landmark is *flagged*, not
 moved (``flags_`` gets ``"outside_floor"`` or ``"inside_landmark:<name>"``; ``status_`` stays ``ok``),
@@ -32,7 +32,7 @@ import numpy as np
 from workbench.core.errors import WorkbenchError
 from workbench.core.site import Site
 
-from .observations import Observation, observations_to_arrays
+from ..observations import Observation, observations_to_arrays
 from .uncertainty import DEFAULT_MAX_CONDITION, check_geometry
 
 STATUSES = ("ok", "too_few_landmarks", "degenerate", "no_solution")

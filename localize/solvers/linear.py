@@ -17,8 +17,8 @@ import numpy as np
 
 from workbench.core.site import Site
 
-from .observations import Observation
-from .solvers_base import Solver, SolverFailure, require_landmarks, unused_flag
+from ..observations import Observation
+from .base import Solver, SolverFailure, require_landmarks, unused_flag
 
 _RANK_TOL = 1e-9  # relative singular value below which the linear system counts as rank deficient
 

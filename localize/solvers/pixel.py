@@ -32,8 +32,8 @@ from scipy.optimize import least_squares, leastsq
 from workbench.core.config import suggest
 from workbench.core.site import Site
 
-from .observations import Observation
-from .solvers_base import (
+from ..observations import Observation
+from .base import (
     Solver,
     SolverFailure,
     choose_mirror,
@@ -42,7 +42,7 @@ from .solvers_base import (
     unused_flag,
     wrap_angle,
 )
-from .solvers_linear import circle_candidates
+from .linear import circle_candidates
 from .uncertainty import DEFAULT_MAX_CONDITION
 
 _LOSSES = ("linear", "soft_l1", "huber", "cauchy")
@@ -73,7 +73,7 @@ class PixelModel:
     Built from :func:`~.observations.observations_to_arrays`' layout, with ``sigma_u`` (px) and
     ``sigma_bearing`` (radians) for observations without their own bearing noise. :meth:`range_rows` and
     :meth:`bearing_rows` evaluate one pose; :meth:`stacked_rows` many at once, for the search's
-    hypotheses (:mod:`.association`).
+    hypotheses (:mod:`workbench.localize.association.associator`).
     """
 
     def __init__(self, a: dict[str, np.ndarray], sigma_u: float, sigma_bearing: float) -> None:
@@ -269,7 +269,7 @@ class PixelMLE(Solver):
     Every detection counts, weighted by the model itself (``dh/dd = -k / d^2``: near landmarks count
     more). Observations with a range but no box height join with ``(D_i - d_i) / sigma_D``. Started
     from the nearest-reference linear solution; with two landmarks or collinear ones from both
-    mirror points, resolved by the site (see :mod:`workbench.localize.solvers_base`).
+    mirror points, resolved by the site (see :mod:`workbench.localize.solvers.base`).
     ``f_scale`` is in sigmas (the residuals are normalised). ``covariance_ = (J^T J)^-1`` of the
     normalised, loss-weighted residuals (the CRLB at the estimate); scaled by ``chi^2 / dof`` only where
     a range comes without its sigma. ``residuals_``: measured minus predicted (px for box heights,

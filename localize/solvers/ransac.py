@@ -17,10 +17,10 @@ import numpy as np
 
 from workbench.core.site import Site
 
-from .observations import Observation
-from .solvers_base import Solver, SolverFailure, require_landmarks
-from .solvers_linear import circle_candidates, linear_ls_batch
-from .solvers_pixel import PixelMLE, RangeBearing, _Model
+from ..observations import Observation
+from .base import Solver, SolverFailure, require_landmarks
+from .linear import circle_candidates, linear_ls_batch
+from .pixel import PixelMLE, RangeBearing, _Model
 
 
 class Ransac(Solver):

@@ -31,8 +31,8 @@ from scipy import ndimage
 
 from workbench.core.site import Site
 
-from .observations import Observation
-from .solvers_base import Solver, SolverFailure, break_tie, require_landmarks, unused_flag
+from ..observations import Observation
+from .base import Solver, SolverFailure, break_tie, require_landmarks, unused_flag
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ class Region(Solver):
                 a: dict[str, np.ndarray], site: Site | None) -> int:
         """The largest cluster; but where the landmarks are (nearly) collinear, so that the region has a
         mirror image, and another cluster holds at least ``tie_ratio`` of its cells, the mirror rules of
-        :mod:`~workbench.localize.solvers_base` (free floor, bearings) decide, or ``degenerate``.
+        :mod:`~workbench.localize.solvers.base` (free floor, bearings) decide, or ``degenerate``.
         """
         order = np.argsort(-counts, kind="stable")
         rivals = [int(k) for k in order if counts[k] >= self.tie_ratio * counts[order[0]]]

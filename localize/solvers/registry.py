@@ -24,10 +24,10 @@ range_bearing   RangeBearing     heights and bearings: position and heading
 ransac          Ransac           exhaustive minimal subsets gated in pixels, refit on the inliers
 ==============  ===============  ===============================================================
 
-See :mod:`workbench.localize.solvers_base` for the fitted attributes, the status vocabulary and the
-floor policy; :mod:`~workbench.localize.solvers_linear`, :mod:`~workbench.localize.solvers_pixel`
-(which explains the two nonlinear backends), :mod:`~workbench.localize.solvers_ransac` and
-:mod:`~workbench.localize.region` for each method. This module is the public face: import from here.
+See :mod:`workbench.localize.solvers.base` for the fitted attributes, the status vocabulary and the
+floor policy; :mod:`~workbench.localize.solvers.linear`, :mod:`~workbench.localize.solvers.pixel`
+(which explains the two nonlinear backends), :mod:`~workbench.localize.solvers.ransac` and
+:mod:`~workbench.localize.solvers.region` for each method. This module is the public face: import from here.
 """
 
 from __future__ import annotations
@@ -39,12 +39,12 @@ from workbench.core.config import suggest
 from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
-from .observations import Observation
+from ..observations import Observation
+from .base import STATUSES, LocalizationError, Solver
+from .linear import LinearLS, ThreeCircles, circle_candidates, linear_ls_batch
+from .pixel import PixelMLE, RangeBearing, rigid_alignment, robust
+from .ransac import Ransac
 from .region import Region
-from .solvers_base import STATUSES, LocalizationError, Solver
-from .solvers_linear import LinearLS, ThreeCircles, circle_candidates, linear_ls_batch
-from .solvers_pixel import PixelMLE, RangeBearing, rigid_alignment, robust
-from .solvers_ransac import Ransac
 
 __all__ = [
     "SOLVERS",

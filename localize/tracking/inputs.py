@@ -529,7 +529,7 @@ def read_odometry(path: str | Path, site: Site) -> Odometry:
 
     Lengths beyond :data:`MAX_ODOMETRY_M` and angles beyond :data:`MAX_ODOMETRY_DEG` are refused
     (a dx of 1e154 overflowed the motion model); a step too long for its time is the filter's
-    ``max_speed`` to judge, as :func:`workbench.app.track.run_track` does.
+    ``max_speed`` to judge, as :func:`workbench.localize.tracking.tracker.run_track` does.
     """
     from workbench.datasets.synth.odometry import integrate
 

@@ -36,8 +36,8 @@ from workbench.core.camera import Camera
 from workbench.core.detection import Detections
 from workbench.core.site import Site
 
-from .association_refine import FreeFloor
-from .pinhole import front_normal
+from ..association.refine import FreeFloor
+from ..ranging.pinhole import front_normal
 
 BORDER_PX = 2.0  # a box side this close to the image border is cut there (one-sided residual)
 NEAREST = 0.3  # metres: nearer than this a landmark fills the view (not gated as seen)
@@ -66,7 +66,7 @@ class SightGrid:
     sees : ndarray (nx * ny, L) bool
         Line of sight from each cell's centre to each landmark's centre (site order).
     free : ndarray (nx * ny,) bool
-        The cell's centre is free floor (:class:`~.association_refine.FreeFloor`).
+        The cell's centre is free floor (:class:`~workbench.localize.association.refine.FreeFloor`).
     """
 
     origin: tuple[float, float]

@@ -7,13 +7,13 @@
    odometry model; without it, a constant-velocity model from the recent estimates, with larger noise. A
    small diffusion keeps the cloud alive when the robot stands still.
 2. *Seeding* (only while initializing or lost, or when augmented MCL asks for injection, every
-   ``associate_every`` frames with two or more boxes). The frame's :class:`~.association.Associator`
+   ``associate_every`` frames with two or more boxes). The frame's :class:`~.associator.Associator`
    hypotheses (the best pose and its ranked alternatives) replace a share of the lightest particles with
    samples around them: the first fix comes from one frame instead of a random cloud over 400 m^2.
 3. *Measurement.* The pixel-space box likelihood with per-particle association over look-alike instances
-   (:class:`~.mcl_measurement.BoxLikelihood`); particles off the free floor are down-weighted. Frames
+   (:class:`~.measurement.BoxLikelihood`); particles off the free floor are down-weighted. Frames
    without detections carry the motion model.
-4. *Estimate.* The dominant mode (:func:`~.mcl_sampling.dominant_mode`): its weighted mean and
+4. *Estimate.* The dominant mode (:func:`~.sampling.dominant_mode`): its weighted mean and
    covariance. Status ``initializing`` until the first fix, then ``tracking`` or ``lost``. A fix needs
    the mode to hold ``fix_weight`` of the weight with a spread of at most ``lost_spread``, and its pose to
    explain ``min_fix_boxes`` of the frame's boxes (a cloud can collapse on the few particles that happen
@@ -43,8 +43,8 @@ from workbench.core.config import require
 from workbench.core.detection import Detections
 from workbench.core.site import Site
 
-from .mcl_measurement import BoxLikelihood, Frame
-from .mcl_sampling import (
+from .measurement import BoxLikelihood, Frame
+from .sampling import (
     dominant_mode,
     kld_count,
     low_variance,
@@ -336,7 +336,7 @@ class MonteCarloLocalizer:
     Symbols
     -------
     ``X (N, 3)``     the particles ``(x, y, theta)``; ``w (N,)`` their normalized weights
-    ``L_n``          particle ``n``'s measurement likelihood (:class:`~.mcl_measurement.BoxLikelihood`)
+    ``L_n``          particle ``n``'s measurement likelihood (:class:`~.measurement.BoxLikelihood`)
     ``ESS``          ``1 / sum w^2``, the effective sample size
     ``l``            the frame's per-box likelihood ``(sum_n w_n L_n)^(1 / J)`` over its ``J`` boxes
     ``w_slow``, ``w_fast``  its slow and fast averages; injection probability ``max(0, 1 - w_fast / w_slow)``
@@ -559,7 +559,7 @@ class MonteCarloLocalizer:
 
     def _seed(self, detections: Detections, frame: Frame) -> None:
         """Replace the lightest particles by samples around the association search's hypotheses."""
-        from .association import Associator
+        from ..association.associator import Associator
 
         self._since_association = 0
         fit = Associator(self.site, self.camera).fit(

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mcl_measurement import SightGrid
+from .measurement import SightGrid
 
 MAX_STEP = 1e6  # metres: the longest relative motion sample_odometry takes (its squares stay finite)
 MAX_BINS_PER_AXIS = 1_000_000  # dominant_mode coarsens its cell beyond this many cells along an axis

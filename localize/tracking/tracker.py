@@ -1,14 +1,9 @@
-"""``lwb track``: follow a moving camera through a video, an image folder or a live camera.
+"""The loop of ``lwb track``: frames (with their detections) through the particle filter, one step each.
 
-Per frame: the detections (the ONNX detector on the image, or a detections file), the odometry
+Per frame: the detections (a detector on the image, or a detections file), the odometry
 since the frame before (if given), then one step of the particle filter
-(:class:`workbench.localize.particle_filter.MonteCarloLocalizer`). Frames without landmarks carry
-the motion model. Writes into OUT:
-
-* ``trajectory.csv``: :data:`TRAJECTORY_COLUMNS`, one row per frame, in the site's units
-  (covariances in units squared, ``cov_tt`` the heading variance in deg^2);
-* ``trajectory.tum``: the TUM format (``time tx ty tz qx qy qz qw``), which evo reads;
-* optionally an annotated video: the boxes and a map inset with the particles and the estimate.
+(:class:`workbench.localize.tracking.particle_filter.MonteCarloLocalizer`). Frames without landmarks carry
+the motion model. Writing the records out is the application's (``lwb track``).
 """
 
 from __future__ import annotations
@@ -17,22 +12,15 @@ import math
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from workbench.core.camera import Camera, Pose
+from workbench.core.camera import Camera
 from workbench.core.detection import Detections
 from workbench.core.site import Site
-from workbench.localize.trajectory import CSV_COLUMNS
 
-from .track_io import DetectionLine, FrameSource, Odometry, pair_with_folder, where_of
-
-# the trajectory CSV's columns, and per frame what the filter left out: boxes past its per-frame cap or
-# no detection at all (dropped_boxes), an odometry step beyond max_speed (skipped_motion, 0 or 1)
-TRAJECTORY_COLUMNS = (*CSV_COLUMNS, "dropped_boxes", "skipped_motion")
-LONG_GAP = 10.0  # seconds between frames that the summary names: the filter predicts across them at once
+from .inputs import DetectionLine, FrameSource, Odometry, pair_with_folder, where_of
 
 
 @dataclass(frozen=True)
@@ -84,7 +72,7 @@ def make_localizer(
 ) -> Any:
     """The particle filter with ``settings`` (TrackSettings fields; unknown keys are refused)."""
     from workbench.core.config import from_mapping
-    from workbench.localize.particle_filter import MonteCarloLocalizer, TrackSettings
+    from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings
 
     return MonteCarloLocalizer(site, camera, from_mapping(TrackSettings, dict(settings), file=file))
 
@@ -108,7 +96,7 @@ def frames_from_lines(
     """Frames of a detections file; with ``source``, its images matched to the lines.
 
     A folder's images are matched by the image a line names, else by its frame (see
-    :func:`~workbench.app.track_io.pair_with_folder`: a line that matches no image is an error, found
+    :func:`~.inputs.pair_with_folder`: a line that matches no image is an error, found
     before the first frame); a video's or camera's by frame, and lines past the video's last frame
     are counted in ``notes``. A source frame without a detections line gets ``None`` (no measurement:
     the motion model carries it), unlike a line with no boxes (the detector saw nothing).
@@ -198,80 +186,3 @@ FILTER_COUNTS = {
 
 def _tallies(localizer: Any) -> dict[str, int]:
     return {name: int(getattr(localizer, name, 0) or 0) for name in FILTER_COUNTS}
-
-
-# --- outputs -----------------------------------------------------------------------------------
-
-
-def _num(v: float) -> str:
-    return f"{v:.10g}" if math.isfinite(v) else ""
-
-
-def trajectory_rows(records: Iterable[TrackRecord], site: Site) -> list[dict[str, Any]]:
-    """The trajectory CSV's rows in the site's units (see :data:`TRAJECTORY_COLUMNS`)."""
-    u = site.scale
-    rows = []
-    for r in records:
-        s = r.state
-        c = np.asarray(s.covariance, dtype=float).reshape(3, 3)
-        rows.append({
-            "time": f"{float(s.t):.6f}",
-            "x": _num(float(s.x) / u),
-            "y": _num(float(s.y) / u),
-            "heading_deg": _num(math.degrees(float(s.heading))),
-            "cov_xx": _num(c[0, 0] / u**2),
-            "cov_xy": _num(c[0, 1] / u**2),
-            "cov_yy": _num(c[1, 1] / u**2),
-            "cov_tt": _num(math.degrees(math.degrees(c[2, 2]))),  # rad^2 -> deg^2
-            "status": s.status,
-            "n_detections": int(s.n_detections),
-            "frame": r.frame.index,
-            "image": r.frame.name,
-            "n_particles": int(s.n_particles),
-            "dropped_boxes": int(r.dropped_boxes),
-            "skipped_motion": int(r.skipped_motion),
-        })
-    return rows
-
-
-def write_trajectory(build: Path, result: TrackResult, site: Site, camera: Camera) -> list[str]:
-    """trajectory.csv (site units) and trajectory.tum (metres, the mount height as z); notes to print."""
-    from workbench.localize.io import write_csv
-
-    write_csv(build / "trajectory.csv", trajectory_rows(result.records, site), TRAJECTORY_COLUMNS)
-    from workbench.localize.trajectory import write_tum
-
-    states = [r.state for r in result.records]
-    poses = [Pose(float(s.x), float(s.y), float(s.heading)) for s in states]
-    write_tum(build / "trajectory.tum", [float(s.t) for s in states], poses, camera.mount_height)
-    missing = sum(not np.isfinite([p.x, p.y, p.theta]).all() for p in poses)
-    return [f"{missing} frames without an estimate are left out of trajectory.tum"] if missing else []
-
-
-def summary(result: TrackResult, out: Path, notes: list[str]) -> list[str]:
-    """What ``lwb track`` prints after the run."""
-    counts = ", ".join(f"{k} {v}" for k, v in result.statuses().items()) or "none"
-    lines = [f"tracked {len(result.records)} frames in {result.seconds:.1f} s ({result.fps:.1f} frames/s); "
-             f"status: {counts}"]
-    if result.interrupted:
-        lines.append("  stopped by Ctrl-C: the frames tracked so far are written")
-    first = next((r.state.t for r in result.records if r.state.status == "tracking"), None)
-    if first is not None:
-        lines.append(f"  first fix {first - result.records[0].state.t:.2f} s after the first frame")
-    lines.append(f"  wrote {out / 'trajectory.csv'} and {out / 'trajectory.tum'}")
-    return lines + [f"  {n}" for n in [*input_notes(result), *notes]]
-
-
-def input_notes(result: TrackResult) -> list[str]:
-    """What the run left out or stepped over, each counted: the filter's tallies, the steps the
-    odometry did not reach, the long time gaps, and what the frames' reader noted."""
-    notes = [f"{v} {FILTER_COUNTS[k]}" for k, v in result.counts.items() if v]
-    if result.odometry_missing:
-        notes.append(f"{result.odometry_missing} of {result.odometry_steps} steps outside the odometry's "
-                     "record (they ran without odometry)")
-    times = np.array([r.frame.time for r in result.records])
-    gaps = np.diff(times) if len(times) > 1 else np.zeros(0)
-    if (gaps > LONG_GAP).any():
-        notes.append(f"{int((gaps > LONG_GAP).sum())} gaps of more than {LONG_GAP:g} s between frames (the "
-                     f"longest {gaps.max():,.0f} s), each predicted across in one step")
-    return notes + result.notes

@@ -57,7 +57,7 @@ from workbench.core.images import check_regular_file
 from workbench.core.io_utils import atomic_write_text
 from workbench.core.json_input import loads_json
 
-from .io import read_poses_csv, write_csv
+from ..io import read_poses_csv, write_csv
 
 CSV_COLUMNS = (
     "time",

@@ -31,7 +31,7 @@ from workbench.core.walls import in_any_polygon
 from workbench.localize.batch import localize_frames, make_solvers, solve
 from workbench.localize.io import Frame, read_poses_csv
 from workbench.localize.observations import simulate_observations
-from workbench.localize.ranging import RangingSettings
+from workbench.localize.ranging.boxes import RangingSettings
 
 SOURCES = ("true", "gt_boxes", "detector")
 _NO_ASSOCIATION = "this analysis takes a box's class for its landmark (no data association yet)"

@@ -1,11 +1,11 @@
 """Measure data association against truth poses, on a site whose landmark classes repeat (issue 16).
 
-The report's pose runs on such a site come from :class:`~workbench.localize.association.Associator`
+The report's pose runs on such a site come from :class:`~workbench.localize.association.associator.Associator`
 (solver ``associate``) instead of the solvers that take a box's class for its landmark. Beside the pose
 error it measures what association adds:
 
 ``true instance``     the instance a box shows: from the true pose every instance of the box's class is
-                      projected (:func:`~workbench.localize.projective.project_box`, cut to the image) and
+                      projected (:func:`~.ranging.projective.project_box`, cut to the image) and
                       the boxes are matched one-to-one to those projections by IoU (at least
                       :data:`MATCH_IOU`); a box that matches none (a false detection, a landmark hidden
                       mostly by a person) has no true instance
@@ -35,9 +35,9 @@ from workbench.core.boxes import box_iou
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.site import Site
-from workbench.localize.associate_cli import extra_fields, pose_record
-from workbench.localize.association import Associator
-from workbench.localize.ranging import RangingSettings
+from workbench.localize.association.associator import Associator
+from workbench.localize.cli.associate import extra_fields, pose_record
+from workbench.localize.ranging.boxes import RangingSettings
 
 MATCH_IOU = 0.3  # a box and an instance's projected box: below this the box shows no instance
 WRONG_CONFIDENT_M = 1.0  # issue 16: status ok, error above this is wrong but confident
@@ -61,7 +61,7 @@ RANGE_TABLE = (
 
 def true_instances(site: Site, camera: Camera, pose: Pose, boxes: Sequence[DetectedBox]) -> list[str | None]:
     """The instance id each box shows from the true ``pose`` (module docstring), or None."""
-    from workbench.localize.projective import project_box
+    from workbench.localize.ranging.projective import project_box
 
     out: list[str | None] = [None] * len(boxes)
     for cls in dict.fromkeys(b.class_name for b in boxes):

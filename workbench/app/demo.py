@@ -43,7 +43,12 @@ from workbench.datasets.synth.look import get_look
 from workbench.datasets.validate import validate, write_json
 from workbench.export.loader import load_detector
 from workbench.export.onnx_export import ExportSettings, run_export
-from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
+from workbench.localize.ranging.calibrate import (
+    calibrate,
+    captures_from_dataset,
+    plot_fits,
+    read_distances_csv,
+)
 
 # The default run's training budget. The other stages of the default demo take about 3.7 minutes on a
 # 2-core AVX2 CPU: renders of 1200 + 200 + 200 images and the calibration captures ~60 s, checks and

@@ -2,9 +2,9 @@
 
 :func:`render_path` films a path with drifting odometry and one kidnap (``lwb synth --mode path``);
 :func:`track_path` detects every frame (the demo's ONNX model, in batches), steps the particle filter
-with the odometry (:func:`workbench.app.track.run_track`, the loop of ``lwb track``), writes the
-trajectory as ``lwb track`` does (trajectory.csv, trajectory.tum) and evaluates it against the path's
-truth. Torch-free: it needs the ONNX runtime, OpenCV and the filter only.
+with the odometry (:func:`~workbench.localize.tracking.tracker.run_track`, the loop of ``lwb track``),
+writes the trajectory as ``lwb track`` does (trajectory.csv, trajectory.tum) and evaluates it against
+the path's truth. Torch-free: it needs the ONNX runtime, OpenCV and the filter only.
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ from typing import Any
 from workbench.core.camera import Camera
 from workbench.core.detection import Detections
 from workbench.core.site import Site
+from workbench.localize.tracking.tracker import TrackFrame, make_localizer, run_track
 
 from .report_tracking import TrackingSummary
-from .track import TrackFrame, make_localizer, run_track, write_trajectory
+from .track import write_trajectory
 
 KIDNAPS = 1  # one teleport, about half way: the recovery is part of the table
 DETECT_BATCH = 16  # images per detector call: onnxruntime's per-call overhead is shared by a batch
@@ -88,11 +89,10 @@ def track_path(
     ``out`` as ``lwb track`` does, and its evaluation against poses.csv (metres and seconds) into
     ``evaluation_out`` as ``lwb evaluate-poses`` does (None: not written)."""
     from workbench.core.io_utils import output_folder
-    from workbench.localize.trajectory import from_states, read_truth_trajectory
-    from workbench.localize.trajectory_cli import write_trajectory_evaluation
-    from workbench.localize.trajectory_metrics import evaluate_trajectory
-
-    from .track_io import read_odometry
+    from workbench.localize.cli.trajectory import write_trajectory_evaluation
+    from workbench.localize.tracking.inputs import read_odometry
+    from workbench.localize.tracking.trajectory import from_states, read_truth_trajectory
+    from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
 
     truth = read_truth_trajectory(path / "poses.csv", scale=site.scale)
     localizer = make_localizer(site, camera, filter_settings(site) if settings is None else settings)

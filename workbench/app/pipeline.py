@@ -37,12 +37,12 @@ from workbench.core.io_utils import (
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.export.loader import load_detector
-from workbench.localize.associate_cli import SOLVER as ASSOCIATE
 from workbench.localize.batch import solver_names
-from workbench.localize.ranging import RangingSettings
+from workbench.localize.cli.associate import SOLVER as ASSOCIATE
+from workbench.localize.ranging.boxes import RangingSettings
 
 if TYPE_CHECKING:
-    from workbench.localize.ranging import RangingSettings
+    from workbench.localize.ranging.boxes import RangingSettings
 
 
 @dataclass(frozen=True)

@@ -25,16 +25,16 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
 from workbench.core.site import Site
-from workbench.localize.ranging import observations_from_boxes
-from workbench.localize.solvers import make_solver
-from workbench.localize.uncertainty import confidence_ellipse
+from workbench.localize.ranging.boxes import observations_from_boxes
+from workbench.localize.solvers.registry import make_solver
+from workbench.localize.solvers.uncertainty import confidence_ellipse
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from workbench.app.pipeline import ReportSettings
     from workbench.localize.io import Frame
-    from workbench.localize.ranging import RangingSettings
+    from workbench.localize.ranging.boxes import RangingSettings
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 tracked with the particle filter from the detector's boxes and the odometry, against the path's truth.
 
 What is measured is :mod:`workbench.app.demo_tracking`'s (the filter's steps and
-:func:`workbench.localize.trajectory_metrics.evaluate_trajectory`); this module only lays it out: the
+:func:`workbench.localize.tracking.trajectory_metrics.evaluate_trajectory`); this module only lays it out: the
 table of :func:`tracking_table`, the trajectory plot, the console lines and the figures of
 demo_summary.json.
 """
@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from workbench.core.site import Site
-from workbench.localize.trajectory import Trajectory
+from workbench.localize.tracking.trajectory import Trajectory
 
 if TYPE_CHECKING:
     from workbench.app.report import Report
@@ -35,7 +35,7 @@ class TrackingSummary:
     Parameters
     ----------
     metrics : mapping
-        :func:`~workbench.localize.trajectory_metrics.evaluate_trajectory`'s metrics (metres, seconds).
+        :func:`~.tracking.trajectory_metrics.evaluate_trajectory`'s metrics (metres, seconds).
     truth, estimate : Trajectory
         The path's truth and the tracked trajectory (metres, radians), for the plot.
     seconds : float
@@ -145,7 +145,7 @@ def tracking_lines(summary: TrackingSummary, site: Site | None = None) -> list[s
 
 def tracking_section(rep: Report, ctx: ReportContext) -> None:
     """Added to the page only when the caller tracked a path (``ctx.extras.tracking``)."""
-    from workbench.localize.trajectory_metrics import trajectory_figure
+    from workbench.localize.tracking.trajectory_metrics import trajectory_figure
 
     summary = getattr(ctx.extras, "tracking", None)
     if summary is None:

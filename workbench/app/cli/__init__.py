@@ -22,8 +22,8 @@ _REGISTRARS = (
     "workbench.training.cli",
     "workbench.export.cli",
     "workbench.localize.cli",
-    "workbench.app.track_cli",
-    "workbench.app.pipeline_cli",
+    "workbench.app.cli.track",
+    "workbench.app.cli.pipeline",
 )
 
 

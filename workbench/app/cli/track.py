@@ -68,8 +68,7 @@ MAX_SEED = 2**32 - 1  # what numpy's seeding and TrackSettings.seed take
 
 def _check_args(args: argparse.Namespace) -> None:
     from workbench.core.errors import InputError
-
-    from .track_io import MAX_FRAME
+    from workbench.localize.tracking.inputs import MAX_FRAME
 
     if args.model is not None and args.source is None:
         raise InputError("--model needs SOURCE (a video, an image folder or a camera index)", field="SOURCE",
@@ -95,7 +94,7 @@ def _check_video_name(args: argparse.Namespace) -> None:
     from workbench.core.errors import InputError
     from workbench.core.io_utils import MANIFEST_NAME, check_path_component
 
-    from .track_video import VIDEO_SUFFIXES
+    from ..track_video import VIDEO_SUFFIXES
 
     check_path_component(args.video, field="--video")
     if args.source is None:
@@ -117,14 +116,14 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, not
             ) -> tuple[Any, int | None, float]:
     """The frames to track, their count if known, and their frame rate (for the video); what the
     reader leaves out is added to ``notes``."""
-    from .track import frames_from_lines, frames_from_model
-    from .track_io import (
+    from workbench.localize.tracking.inputs import (
         FrameSource,
         check_odometry_meets,
         detection_times,
         read_detection_lines,
         read_timestamps,
     )
+    from workbench.localize.tracking.tracker import frames_from_lines, frames_from_model
 
     times = read_timestamps(args.timestamps) if args.timestamps else None
     label = str(args.timestamps)
@@ -169,7 +168,7 @@ def _start_at(localizer: Any, text: str, site: Any) -> None:
     import math
 
     from workbench.core.camera import Pose
-    from workbench.localize.associate_cli import parse_prior
+    from workbench.localize.cli.associate import parse_prior
 
     x, y, heading, sigma, sigma_h = parse_prior(text, site.scale)
     _check_prior(text, site, x, y, sigma, sigma_h)
@@ -204,10 +203,11 @@ def _track(args: argparse.Namespace) -> int:
     from workbench.core.camera import check_mount_height, load_camera
     from workbench.core.io_utils import check_output_folder, output_folder
     from workbench.core.site import load_site
+    from workbench.localize.tracking import tracker
+    from workbench.localize.tracking.inputs import read_odometry
 
-    from . import track
-    from .track_io import read_odometry
-    from .track_video import AnnotatedVideo
+    from .. import track
+    from ..track_video import AnnotatedVideo
 
     _check_args(args)
     check_output_folder(args.out, overwrite=args.overwrite, command="track")  # before the tracking, not after
@@ -216,7 +216,7 @@ def _track(args: argparse.Namespace) -> int:
     settings = dict(args.param)
     if args.seed is not None:
         settings["seed"] = args.seed
-    localizer = track.make_localizer(site, camera, settings)
+    localizer = tracker.make_localizer(site, camera, settings)
     if args.prior is not None:
         _start_at(localizer, args.prior, site)
     odometry = read_odometry(args.odometry, site) if args.odometry else None
@@ -226,8 +226,8 @@ def _track(args: argparse.Namespace) -> int:
     with output_folder(args.out, overwrite=args.overwrite, command="track") as build:
         video = AnnotatedVideo(build / args.video, site, fps, localizer) if args.video else None
         try:
-            result = track.run_track(frames, localizer, odometry=odometry, total=total, progress=progress,
-                                     on_frame=video)
+            result = tracker.run_track(frames, localizer, odometry=odometry, total=total, progress=progress,
+                                       on_frame=video)
         finally:
             if video is not None:
                 video.close()

@@ -1,0 +1,1 @@
+"""Camera calibration from photos of a board: the intrinsics, the mount, the report and the settings."""

@@ -1,0 +1,2 @@
+"""Tracking a moving camera: the particle filter, its models, ``lwb track``'s inputs and
+loop, trajectories and their metrics."""
