@@ -144,7 +144,7 @@ def test_lwb_calibrate_writes_the_camera_plot_and_table(tmp_path, capsys):
     save_site(_site(), site_file)
     save_camera(_camera(), cam_file)
     out = tmp_path / "cal" / "cam_calibrated.yaml"
-    code = main(["calibrate", str(caps), "--site", str(site_file), "--camera", str(cam_file),
+    code = main(["calibrate-ranging", str(caps), "--site", str(site_file), "--camera", str(cam_file),
                  "--out", str(out), "--method", "huber", "--distances", str(tmp_path / "dist.csv")])
     assert code == 0
     printed = capsys.readouterr().out
@@ -173,5 +173,8 @@ def test_lwb_calibrate_finds_the_rendered_calibration_csv(tmp_path, capsys):
     out = tmp_path / "cal.yaml"
     assert main(["calibrate", str(root / "voc"), "--site", str(tmp_path / "site.yaml"), "--camera",
                  str(tmp_path / "cam.yaml"), "--out", str(out)]) == 0
-    assert f"distances from {root / 'calibration.csv'}" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert f"distances from {root / 'calibration.csv'}" in printed.out
+    # the old name still works, and says the new one on stderr, in one line
+    assert printed.err == "lwb calibrate is now lwb calibrate-ranging (the old name still works)\n"
     assert load_camera(out).calibration.focal_px["sign"] == pytest.approx(F_TRUE, rel=0.01)

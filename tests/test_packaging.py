@@ -39,8 +39,9 @@ def test_the_repository_root_is_not_on_sys_path():
 def test_the_workbench_stages_are_the_installed_ones():
     import workbench.localize.ranging.boxes as ranging
 
-    assert Path(ranging.__file__).resolve() == ROOT / "localize" / "ranging.py"
-    assert "localize.ranging" not in sys.modules  # one Observation class, not two
+    assert Path(ranging.__file__).resolve() == ROOT / "localize" / "ranging" / "boxes.py"
+    # one Observation class, not two
+    assert "localize.ranging" not in sys.modules and "localize.ranging.boxes" not in sys.modules
 
 
 @pytest.mark.slow

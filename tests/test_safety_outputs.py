@@ -54,8 +54,8 @@ def _same_file_cases(tmp_path: Path, ds: Path) -> dict[str, tuple[list[str], lis
         "validate --json into the dataset": (["validate", ds, "--json", ds / "x.xml"], [ds], "--json", "SRC"),
         "trilaterate --out the ranges": (["trilaterate", "--ranges", ranges, "--site", "ward", "--out",
                                           ranges], [ranges], "--out", "--ranges"),
-        "calibrate --out the camera": (["calibrate", ds, "--site", "ward", "--camera", cam, "--out", cam],
-                                       [ds, cam], "--out", "--camera"),
+        "calibrate-ranging --out the camera": (["calibrate-ranging", ds, "--site", "ward", "--camera", cam,
+                                                "--out", cam], [ds, cam], "--out", "--camera"),
         "stats --out the dataset": (["stats", ds, "--out", ds], [ds], "--out", "SRC"),
         "predict into the image folder": (["predict", ckpt, ds / "images", "--out", ds / "images" / "p"],
                                           [ds, ckpt], "--out", "IMAGES"),
@@ -73,7 +73,8 @@ def _same_file_cases(tmp_path: Path, ds: Path) -> dict[str, tuple[list[str], lis
 
 
 CASES = ["export --out the checkpoint", "preview onto an image", "localize --out into the dataset",
-         "validate --json into the dataset", "trilaterate --out the ranges", "calibrate --out the camera",
+         "validate --json into the dataset", "trilaterate --out the ranges",
+         "calibrate-ranging --out the camera",
          "stats --out the dataset", "predict into the image folder", "train into the dataset",
          "evaluate-poses into the dataset", "convert into the source", "split into the source",
          "augment into the source", "validate --fix into the source", "one file for two outputs"]
@@ -744,7 +745,7 @@ def test_a_link_into_a_part_of_an_output_is_that_part(tmp_path, w, ds, guarded):
 def test_calibrate_refuses_to_replace_a_users_file(which, tmp_path, w, guarded):
     mine = tmp_path / ("cam.yaml" if which == "--out" else "cam.png")
     mine.write_text("mine")
-    r = guarded(["calibrate", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out",
+    r = guarded(["calibrate-ranging", w / "voc", "--site", "ward", "--camera", "robot-cam", "--out",
                  tmp_path / "cam.yaml"], inputs=[w, mine])
     r.expect_error(2, str(mine), "output file exists; pass --overwrite")
 

@@ -360,7 +360,7 @@ def render_calibration(
     """Calibration captures: each landmark faced squarely from each distance (inches, as in the thesis).
 
     ``distance`` (object attribute, metres, and calibration.csv in inches) is the horizontal
-    distance from the camera to the landmark's *centre*, what ``lwb calibrate`` expects by default
+    distance from the camera to the landmark's *centre*, what ``lwb calibrate-ranging`` expects by default
     (``--distance-to center``); ``distance_face`` is to the face seen. The face is the front, else
     the back, else a side, whichever has most distances on free floor. ``height='center'`` puts the
     camera at the landmark's centre height with no pitch (so ``h = fy * H / distance_face``);

@@ -1,4 +1,4 @@
-"""Subcommands of the localization stage: localize, trilaterate, calibrate, evaluate-poses.
+"""Subcommands of the localization stage: localize, trilaterate, calibrate-ranging, evaluate-poses.
 
 Registration is argparse only; handlers import numpy, scipy, scikit-learn and OpenCV inside, and
 nothing here ever imports torch (a robot runs this with onnxruntime, numpy and OpenCV only). Lengths
@@ -106,7 +106,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_site_solver(p)
     p.set_defaults(func=_trilaterate, file_outputs=("out",))
 
-    p = sub.add_parser("calibrate", help="per-landmark ranging calibration from captures at known distances",
+    # `calibrate` is the command's old name, kept as an alias that names the new one (see _calibrate_ranging)
+    p = sub.add_parser("calibrate-ranging", aliases=["calibrate"],
+                       help="per-landmark ranging calibration from captures at known distances",
                        description="Fit FL = h D / H (the reference works) and h = a / D + b (robust) per "
                                    "landmark, and write the camera file's calibration section.")
     p.add_argument("captures", type=Path, help="dataset (VOC, YOLO, COCO) of calibration captures")
@@ -129,7 +131,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                              "device)")
     p.add_argument("--seed", type=int, default=0)
     _add_overwrite(p)
-    p.set_defaults(func=_calibrate, file_outputs=("out", "plot"))
+    p.set_defaults(func=_calibrate_ranging, file_outputs=("out", "plot"))
 
     p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
                        description="Mean, median, p90 and max position error, heading error, success rate, "
@@ -372,6 +374,12 @@ def _trilaterate(args: argparse.Namespace) -> int:
     if gated and not args.quiet:
         print(f"skipped {sum(gated.values())} gated row(s) of {args.ranges}")
     return _solve_and_write(args, site, records)
+
+
+def _calibrate_ranging(args: argparse.Namespace) -> int:
+    if args.command == "calibrate":
+        print("lwb calibrate is now lwb calibrate-ranging (the old name still works)", file=sys.stderr)
+    return _calibrate(args)
 
 
 def _calibrate(args: argparse.Namespace) -> int:

@@ -215,7 +215,7 @@ def _camera(args: argparse.Namespace, base: Any, cal: Any, mean: Any) -> tuple[A
     if base is not None and base.calibration is not None:
         notes.append(
             f"the per-landmark calibration section of {args.base} is not kept: it was fitted to the old "
-            "intrinsics (run lwb calibrate again)"
+            "intrinsics (run lwb calibrate-ranging again)"
         )
     name = args.name or (base.name if base else args.out.stem)
     i = cal.intrinsics()
