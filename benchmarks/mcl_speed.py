@@ -31,7 +31,7 @@ def main() -> None:
     from workbench.core.detection import DetectedBox, Detections
     from workbench.core.site import load_site
     from workbench.localize.ranging.projective import whole_boxes
-    from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings
+    from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
 
     site, camera = load_site("clinic"), load_camera("robot-cam")
     pose = Pose(8.0, 7.0, 0.0)
@@ -39,8 +39,8 @@ def main() -> None:
     dets = Detections.from_boxes(DetectedBox(lm.class_name, b, 1.0, None) for lm, b in seen)
     print(f"load average {os.getloadavg()[0]:.2f}; {len(dets)} boxes, {args.particles} particles, one thread")
     for label, settings in (
-        ("fixed count", TrackSettings(n_particles=args.particles, adaptive=False, associate=False)),
-        ("adaptive (KLD)", TrackSettings(n_particles=args.particles)),
+        ("fixed count", MCLSettings(n_particles=args.particles, adaptive=False, associate=False)),
+        ("adaptive (KLD)", MCLSettings(n_particles=args.particles)),
     ):
         loc = MonteCarloLocalizer(site, camera, settings)
         loc.reset(pose, (0.2, math.radians(5)))

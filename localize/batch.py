@@ -18,7 +18,7 @@ from workbench.core.config import suggest
 from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
-from .io import Frame, PoseRecord, ranged_rows
+from .io import ImageDetections, PoseRecord, ranged_rows
 from .observations import Observation
 from .ranging.boxes import RangingSettings, range_boxes, to_observation
 
@@ -128,7 +128,7 @@ def make_solvers(names: Iterable[str], params: Mapping[str, Any] | None = None) 
 
 
 def localize_frames(
-    frames: Iterable[Frame],
+    frames: Iterable[ImageDetections],
     camera: Camera,
     site: Site,
     solvers: Mapping[str, Any],

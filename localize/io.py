@@ -49,7 +49,7 @@ RANGE_COLUMNS = (
 
 
 @dataclass(frozen=True)
-class Frame:
+class ImageDetections:
     """The detections of one image, with the image's size and the file they came from."""
 
     image: str
@@ -161,7 +161,7 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> DetectedBox:
     return DetectedBox(name, Box.from_array(box), float(score), cid if isinstance(cid, int) else None)
 
 
-def read_detections_json(path: str | Path, site: Site | None = None) -> list[Frame]:
+def read_detections_json(path: str | Path, site: Site | None = None) -> list[ImageDetections]:
     """Frames from a detections JSON (see the module docstring); classes checked against ``site``."""
     from workbench.core.json_input import read_json
 
@@ -186,11 +186,11 @@ def read_detections_json(path: str | Path, site: Site | None = None) -> list[Fra
             raise InputError("must be a list", file=file, field=f"{where}.detections", value=dets)
         found = Detections.from_boxes(_detection(d, f"{where}.detections[{j}]", file, site)
                                       for j, d in enumerate(dets))
-        frames.append(Frame(image, w, h, found, file))
+        frames.append(ImageDetections(image, w, h, found, file))
     return frames
 
 
-def frames_from_dataset(src: str | Path, site: Site) -> list[Frame]:
+def frames_from_dataset(src: str | Path, site: Site) -> list[ImageDetections]:
     """Ground-truth boxes of a dataset (VOC, YOLO or COCO) as frames: the oracle case."""
     from workbench.datasets.io import load_dataset
 
@@ -204,8 +204,8 @@ def frames_from_dataset(src: str | Path, site: Site) -> list[Frame]:
                     f"{suggest(obj.class_name, site.classes)} Site classes: {', '.join(site.classes)}",
                     file=im.source or str(src), field=f"objects[{k}].name", show_value=False,
                 )
-        frames.append(Frame(im.path, im.width, im.height, Detections.from_truth(im.objects, ds.classes),
-                            im.source))
+        frames.append(ImageDetections(im.path, im.width, im.height,
+                                      Detections.from_truth(im.objects, ds.classes), im.source))
     return frames
 
 

@@ -15,7 +15,7 @@ from workbench.core.errors import ConfigError
 from workbench.core.site import load_site
 from workbench.localize.ranging.projective import project_box, whole_boxes
 from workbench.localize.tracking.measurement import BoxLikelihood, instance_boxes
-from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings, TrackState
+from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer, TrackState
 from workbench.localize.tracking.sampling import (
     dominant_mode,
     kld_bound,
@@ -81,7 +81,7 @@ def err(state: TrackState, pose: Pose) -> float:
 
 
 def test_converges_from_global_init(clinic, camera):
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=1))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=1))
     poses = line(Pose(7.5, 7.0, 0.0), 0.04, 60)
     states = run(loc, clinic, camera, poses)
     first = next(k for k, s in enumerate(states) if s.status == "tracking")
@@ -97,7 +97,7 @@ def test_converges_from_global_init(clinic, camera):
 
 
 def test_without_association_seeds_a_prior_converges(clinic, camera):
-    settings = TrackSettings(associate=False, seed=2)
+    settings = MCLSettings(associate=False, seed=2)
     loc = MonteCarloLocalizer(clinic, camera, settings)
     loc.reset(Pose(7.9, 7.3, 0.1), (0.5, math.radians(10)))
     poses = line(Pose(7.5, 7.0, 0.0), 0.04, 45)
@@ -107,7 +107,7 @@ def test_without_association_seeds_a_prior_converges(clinic, camera):
 
 def test_resolves_twin_rooms_over_time(clinic, camera):
     """Inside ward-1 the view is ward-2's; out in the corridor the extinguishers tell them apart."""
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=5))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=5))
     poses = line(Pose(9.0, 3.0, -math.pi / 2), 0.0, 15)  # facing the beds (too near to be seen whole)
     poses += line(Pose(9.0, 3.0, -math.pi / 2), 0.0, 30, turn=math.pi / 30)  # turning to the door
     poses += line(poses[-1], 0.05, 80)[1:]  # out through the door, across the corridor
@@ -122,7 +122,7 @@ def test_resolves_twin_rooms_over_time(clinic, camera):
 
 
 def test_recovers_after_a_kidnap(clinic, camera):
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=4))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=4))
     before = line(Pose(7.5, 7.0, 0.0), 0.04, 45)
     states = run(loc, clinic, camera, before)
     assert states[-1].status == "tracking"
@@ -138,7 +138,7 @@ def test_recovers_after_a_kidnap(clinic, camera):
 
 @pytest.mark.parametrize("odometry", [True, False], ids=["odometry", "constant-velocity"])
 def test_frames_without_detections_carry_the_motion(clinic, camera, odometry):
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=5))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=5))
     poses = line(Pose(7.5, 7.0, 0.0), 0.03, 90)
     blind = set(range(60, 90))  # the last second: no boxes at all
     states = run(loc, clinic, camera, poses, odometry=odometry, blind=blind)
@@ -150,7 +150,7 @@ def test_frames_without_detections_carry_the_motion(clinic, camera, odometry):
 
 
 def test_one_false_box_does_not_break_tracking(clinic, camera):
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=6))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=6))
     poses = line(Pose(7.5, 7.0, 0.0), 0.04, 50)
     run(loc, clinic, camera, poses[:30])
     for k, p in enumerate(poses[30:], start=30):
@@ -162,13 +162,13 @@ def test_one_false_box_does_not_break_tracking(clinic, camera):
 
 def test_same_seed_same_track(clinic, camera):
     poses = line(Pose(7.5, 7.0, 0.0), 0.04, 12)
-    a = run(MonteCarloLocalizer(clinic, camera, TrackSettings(seed=7)), clinic, camera, poses)
-    b = run(MonteCarloLocalizer(clinic, camera, TrackSettings(seed=7)), clinic, camera, poses)
+    a = run(MonteCarloLocalizer(clinic, camera, MCLSettings(seed=7)), clinic, camera, poses)
+    b = run(MonteCarloLocalizer(clinic, camera, MCLSettings(seed=7)), clinic, camera, poses)
     assert [(s.x, s.y, s.heading, s.status) for s in a] == [(s.x, s.y, s.heading, s.status) for s in b]
 
 
 def test_fixed_particle_count(clinic, camera):
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(adaptive=False, n_particles=800, seed=8))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(adaptive=False, n_particles=800, seed=8))
     states = run(loc, clinic, camera, line(Pose(7.5, 7.0, 0.0), 0.04, 20))
     assert {s.n_particles for s in states} == {800}
 
@@ -177,8 +177,8 @@ def test_class_ids_name_the_sites_classes(clinic, camera):
     pose = Pose(8.0, 7.0, 0.0)
     named = boxes(clinic, camera, pose)
     ids = Detections(named.boxes, named.scores, [clinic.classes.index(n) for n in named.class_names])
-    a = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=9))
-    b = MonteCarloLocalizer(clinic, camera, TrackSettings(seed=9))
+    a = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=9))
+    b = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=9))
     sa, sb = a.step(0.0, named), b.step(0.0, ids)
     assert (sa.x, sa.y, sa.heading, sa.status, sa.n_detections) == (
         sb.x,
@@ -284,11 +284,11 @@ def test_dominant_mode_takes_the_heavier_cluster():
 )
 def test_bad_settings_are_refused(change, message):
     with pytest.raises(ConfigError, match=message):
-        replace(TrackSettings(), **change)
+        replace(MCLSettings(), **change)
 
 
 def test_time_must_not_go_back(clinic, camera):
-    loc = MonteCarloLocalizer(clinic, camera, TrackSettings(n_particles=300, associate=False))
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(n_particles=300, associate=False))
     loc.step(1.0, None)
     with pytest.raises(ConfigError, match="t must be finite and not before"):
         loc.step(0.5, None)

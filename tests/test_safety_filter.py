@@ -1,6 +1,6 @@
 """Safety suite, the particle filter: hostile settings, motions, time gaps, priors and boxes.
 
-What is asserted: every TrackSettings field refuses NaN, inf and values out of its range with one
+What is asserted: every MCLSettings field refuses NaN, inf and values out of its range with one
 scikit-learn-like line (and ``lwb track --param`` prints it as one error line); no input makes the filter
 allocate without bound (dense histograms sized by the cloud's spread took GB to TiB), run for long, or
 report NaN poses; odometry glitches and boxes that are no detection are skipped and counted
@@ -29,7 +29,7 @@ from workbench.core.errors import ConfigError
 from workbench.core.site import load_site
 from workbench.localize.ranging.projective import whole_boxes
 from workbench.localize.tracking.measurement import MAX_GRID_CELLS, BoxLikelihood, check_grid_size
-from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings
+from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
 from workbench.localize.tracking.sampling import dominant_mode, kld_count, sample_odometry
 
 SITE, CAMERA = load_site("clinic"), load_camera("robot-cam")
@@ -59,7 +59,7 @@ def walk(n: int, start: Pose = START, step: float = 0.04) -> list[Pose]:
 
 def fixed(seed: int = 1, **change) -> tuple[MonteCarloLocalizer, list[Pose]]:
     """A localizer that has its fix on the clinic's corridor after 30 frames of ideal boxes."""
-    loc = MonteCarloLocalizer(SITE, CAMERA, TrackSettings(seed=seed, **change))
+    loc = MonteCarloLocalizer(SITE, CAMERA, MCLSettings(seed=seed, **change))
     poses = walk(30)
     for k, p in enumerate(poses):
         state = loc.step(k / FPS, truth_boxes(p), Pose(0.04, 0.0, 0.0) if k else None)
@@ -222,7 +222,7 @@ def test_boxes_beyond_max_boxes_are_capped_by_score():
 
 
 def test_200_boxes_of_one_class_take_bounded_time_and_memory():
-    loc = MonteCarloLocalizer(SITE, CAMERA, TrackSettings(max_particles=5000, associate=False))
+    loc = MonteCarloLocalizer(SITE, CAMERA, MCLSettings(max_particles=5000, associate=False))
     rng = np.random.default_rng(1)
     x, y = rng.uniform(0, 600, 200), rng.uniform(0, 400, 200)
     d = named(np.column_stack([x, y, x + 40, y + 80]), rng.random(200), ["bed"] * 200)
@@ -290,14 +290,14 @@ HOSTILE = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.integers(min_value=-(10**20), max_value=10**20),
 )
-FIELDS = {f.name: f for f in dataclasses.fields(TrackSettings)}
+FIELDS = {f.name: f for f in dataclasses.fields(MCLSettings)}
 NUMERIC = [n for n, f in FIELDS.items() if f.type in ("int", "float")]
 TUPLES = [n for n, f in FIELDS.items() if f.type.startswith("tuple")]
 
 
 def _assert_refused_or_valid(change: dict) -> None:
     try:
-        made = dataclasses.replace(TrackSettings(), **change)
+        made = dataclasses.replace(MCLSettings(), **change)
     except ConfigError as exc:
         name = next(iter(change))
         text = str(exc)
@@ -343,7 +343,7 @@ GAP = st.one_of(st.floats(0, 0.2), st.sampled_from([0.0, 1e-9, 30.0, 3600.0, 864
 @settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(steps=st.lists(st.tuples(GAP, MOTION, st.lists(BOX, max_size=60)), min_size=1, max_size=3))
 def test_property_random_steps_give_a_finite_estimate_in_bounded_time_and_memory(steps):
-    loc = MonteCarloLocalizer(SITE, CAMERA, TrackSettings(n_particles=500, seed=3))
+    loc = MonteCarloLocalizer(SITE, CAMERA, MCLSettings(n_particles=500, seed=3))
     t = 0.0
     for gap, motion, boxes in steps:
         t += gap

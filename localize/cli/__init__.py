@@ -244,7 +244,7 @@ def _images(paths: list[Path]) -> list[tuple[Path, str]]:
 def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     from workbench.core.errors import InputError, WorkbenchError
 
-    from ..io import Frame
+    from ..io import ImageDetections
 
     if not images:
         raise InputError("--model needs IMAGES (files or folders)", field="images", show_value=False)
@@ -264,7 +264,7 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     for path, name in _images(images):
         bgr = read_bgr(path)  # regular files only, size checked from the header, InputError naming it
         found = detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))  # named by the model's classes
-        frames.append(Frame(name, bgr.shape[1], bgr.shape[0], found, str(path)))
+        frames.append(ImageDetections(name, bgr.shape[1], bgr.shape[0], found, str(path)))
     return frames
 
 

@@ -36,7 +36,7 @@ from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
 from ..association.associator import Associator
-from ..io import POSE_COLUMNS, RANGE_COLUMNS, Frame, PoseRecord, ranged_rows
+from ..io import POSE_COLUMNS, RANGE_COLUMNS, ImageDetections, PoseRecord, ranged_rows
 from ..ranging.types import RangingSettings
 
 SOLVER = "associate"
@@ -129,7 +129,7 @@ def make_associator(
 
 
 def associate_frames(
-    frames: Iterable[Frame], est: Associator, site: Site, *, progress: bool = False
+    frames: Iterable[ImageDetections], est: Associator, site: Site, *, progress: bool = False
 ) -> tuple[list[PoseRecord], list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
     """Associate and fit every frame: ``(pose records, poses CSV rows, ranges CSV rows, JSON entries)``,
     in site units."""
@@ -195,7 +195,7 @@ def extra_fields(est: Associator, site: Site) -> dict[str, str]:
     }
 
 
-def json_entry(frame: Frame, est: Associator, site: Site) -> dict[str, Any]:
+def json_entry(frame: ImageDetections, est: Associator, site: Site) -> dict[str, Any]:
     """One image of ``--json``: pose, status, the assignment per detection and the ranked alternatives."""
     s = site.scale
     found = est.status_ != "failed"
@@ -229,7 +229,7 @@ def json_entry(frame: Frame, est: Associator, site: Site) -> dict[str, Any]:
 
 
 def run_associate(
-    frames: Sequence[Frame],
+    frames: Sequence[ImageDetections],
     est: Associator,
     site: Site,
     *,

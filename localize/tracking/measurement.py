@@ -131,7 +131,7 @@ def check_grid_size(nx: int, ny: int, n_landmarks: int, cell: float, extent: tup
 
 
 @dataclass(frozen=True)
-class Frame:
+class FrameMeasurement:
     """One frame's usable detections, prepared for the likelihood (undistorted, pinhole pixels).
 
     ``boxes (J, 4)`` xyxy, ``sigma (J, 4)`` px, ``cut (J, 4)`` the sides at the image border, ``cls (J,)``
@@ -222,11 +222,12 @@ class BoxLikelihood:
 
     # --- the frame -------------------------------------------------------------------------------
 
-    def frame(self, detections: Detections | None) -> Frame:
-        """The detections of known classes as a :class:`Frame` (none: an empty one)."""
+    def frame(self, detections: Detections | None) -> FrameMeasurement:
+        """The detections of known classes as a :class:`FrameMeasurement` (none: an empty one)."""
         empty = np.zeros((0, 4))
         if detections is None or not len(detections):
-            return Frame(empty, empty, empty.astype(bool), np.zeros(0, np.int64), np.zeros(0, np.int64))
+            return FrameMeasurement(empty, empty, empty.astype(bool), np.zeros(0, np.int64),
+                                    np.zeros(0, np.int64))
         names = detections.class_names
         if names is None:  # ids index the site's classes, as a detector trained on it predicts them
             names = detections.named(self.site.classes).class_names or ()
@@ -246,7 +247,7 @@ class BoxLikelihood:
         boxes = self._undistort(raw)
         size = np.column_stack([boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]])
         sigma = self.box_sigma_px + self.box_sigma_rel * np.abs(size[:, [0, 1, 0, 1]])
-        return Frame(boxes, sigma, cut, cls, order, rejected, capped)
+        return FrameMeasurement(boxes, sigma, cut, cls, order, rejected, capped)
 
     def _usable(self, detections: Detections, order: np.ndarray) -> tuple[np.ndarray, int, int]:
         """``order`` without the boxes that are no detection, then at most ``max_boxes`` of the highest
@@ -295,7 +296,7 @@ class BoxLikelihood:
         step = max(1, MAX_BLOCK // max(len(self.site.landmarks), 1))
         return [slice(a, min(a + step, n)) for a in range(0, max(n, 1), step)]
 
-    def log_likelihood(self, X: np.ndarray, frame: Frame) -> np.ndarray:
+    def log_likelihood(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
         """``log L_n`` ``(N,)`` for particles ``X (N, 3)``; zeros for an empty frame. Every particle's
         value is its own, so the particles are taken in chunks of bounded memory."""
         if not len(frame):
@@ -305,7 +306,7 @@ class BoxLikelihood:
             return np.concatenate([self._log_likelihood(X[p], frame) for p in parts])
         return self._log_likelihood(X, frame)
 
-    def _log_likelihood(self, X: np.ndarray, frame: Frame) -> np.ndarray:
+    def _log_likelihood(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
         N = len(X)
         cell = self.grid.index(X[:, :2])
         sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]  # (N, L)
@@ -331,7 +332,7 @@ class BoxLikelihood:
             loglik += math.log(self.miss) * missed
         return loglik
 
-    def explained(self, X: np.ndarray, frame: Frame) -> np.ndarray:
+    def explained(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
         """``(N,)``: how many of the frame's boxes each pose ``X (N, 3)`` explains better than clutter."""
         if not len(frame):
             return np.zeros(len(X), dtype=np.int64)
@@ -356,7 +357,8 @@ class BoxLikelihood:
         return (best < -2.0 * math.log(self.clutter)).sum(0)
 
     def _best_costs(
-        self, X: np.ndarray, ct: np.ndarray, st: np.ndarray, frame: Frame, pn: np.ndarray, pi: np.ndarray
+        self, X: np.ndarray, ct: np.ndarray, st: np.ndarray, frame: FrameMeasurement, pn: np.ndarray,
+        pi: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """``min(min_i d2_nji, c2)`` ``(J, N)`` (``c2 = -2 log c``), and which pairs explain some box.
 
@@ -390,7 +392,7 @@ class BoxLikelihood:
         return best, explained
 
     @staticmethod
-    def _block(box: np.ndarray, ks: np.ndarray, js: np.ndarray, frame: Frame) -> np.ndarray:
+    def _block(box: np.ndarray, ks: np.ndarray, js: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
         """``d2 (Jc, Kc)`` float32 of detections ``js`` against the projected boxes of pairs ``ks``."""
         boxes, inv_sigma = frame.boxes[js].astype(np.float32), (1.0 / frame.sigma[js]).astype(np.float32)
         part = np.take(box, ks, axis=1)  # (4, Kc), C-ordered

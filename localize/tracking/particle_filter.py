@@ -43,7 +43,7 @@ from workbench.core.config import require
 from workbench.core.detection import Detections
 from workbench.core.site import Site
 
-from .measurement import BoxLikelihood, Frame
+from .measurement import BoxLikelihood, FrameMeasurement
 from .sampling import (
     dominant_mode,
     kld_count,
@@ -65,7 +65,7 @@ MAX_GAP = 10.0
 
 
 @dataclass(frozen=True)
-class TrackSettings:
+class MCLSettings:
     """Settings of :class:`MonteCarloLocalizer` (metres, radians, seconds).
 
     Parameters
@@ -284,7 +284,7 @@ def _inside(v: float, lo: float, hi: float, lo_open: bool, hi_open: bool) -> boo
     return (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)  # False for NaN
 
 
-def _integer(settings: TrackSettings, name: str, lo: int, hi: int) -> None:
+def _integer(settings: MCLSettings, name: str, lo: int, hi: int) -> None:
     v = getattr(settings, name)
     ok = isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_) and lo <= v <= hi
     require(ok, name, f"be an integer in [{lo}, {hi}]", v)
@@ -347,8 +347,8 @@ class MonteCarloLocalizer:
         The map: floor, walls, instances.
     camera : Camera
         The camera the detections come from.
-    settings : TrackSettings
-        See :class:`TrackSettings`.
+    settings : MCLSettings
+        See :class:`MCLSettings`.
 
     Attributes
     ----------
@@ -373,7 +373,7 @@ class MonteCarloLocalizer:
         Frames whose likelihood was not finite for any particle, taken as no information.
     """
 
-    def __init__(self, site: Site, camera: Camera, settings: TrackSettings = TrackSettings()) -> None:
+    def __init__(self, site: Site, camera: Camera, settings: MCLSettings = MCLSettings()) -> None:
         self.site = site
         self.camera = camera
         self.settings = settings
@@ -557,7 +557,7 @@ class MonteCarloLocalizer:
             return False
         return self.status_ != "tracking" or self._inject_probability() > 0.1
 
-    def _seed(self, detections: Detections, frame: Frame) -> None:
+    def _seed(self, detections: Detections, frame: FrameMeasurement) -> None:
         """Replace the lightest particles by samples around the association search's hypotheses."""
         from ..association.associator import Associator
 
@@ -630,7 +630,7 @@ class MonteCarloLocalizer:
         self.weights_ = w / total
         self._logw = np.log(np.maximum(self.weights_, 1e-300))
 
-    def _estimate(self, t: float, frame: Frame) -> None:
+    def _estimate(self, t: float, frame: FrameMeasurement) -> None:
         s, n_boxes = self.settings, len(frame)
         mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
         confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
@@ -664,7 +664,7 @@ class MonteCarloLocalizer:
             n_boxes,
         )
 
-    def _boxes_agree(self, pose: np.ndarray, frame: Frame) -> bool:
+    def _boxes_agree(self, pose: np.ndarray, frame: FrameMeasurement) -> bool:
         """False once ``lost_after`` frames in a row with two or more boxes had fewer than half of them
         explained by the estimate: a cloud that is confident but wrong must not stay ``tracking``."""
         if len(frame) >= 2:

@@ -70,11 +70,11 @@ class TrackResult:
 def make_localizer(
     site: Site, camera: Camera, settings: Mapping[str, Any], *, file: str | None = None
 ) -> Any:
-    """The particle filter with ``settings`` (TrackSettings fields; unknown keys are refused)."""
+    """The particle filter with ``settings`` (MCLSettings fields; unknown keys are refused)."""
     from workbench.core.config import from_mapping
-    from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackSettings
+    from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
 
-    return MonteCarloLocalizer(site, camera, from_mapping(TrackSettings, dict(settings), file=file))
+    return MonteCarloLocalizer(site, camera, from_mapping(MCLSettings, dict(settings), file=file))
 
 
 # --- frames ------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from workbench.core.errors import InputError
 from workbench.core.site import Site
 from workbench.core.walls import in_any_polygon
 from workbench.localize.batch import localize_frames, make_solvers, solve
-from workbench.localize.io import Frame, read_poses_csv
+from workbench.localize.io import ImageDetections, read_poses_csv
 from workbench.localize.observations import simulate_observations
 from workbench.localize.ranging.boxes import RangingSettings
 
@@ -132,7 +132,8 @@ def remap_detections(
 
 
 def frames(dataset: Dataset, detections: Sequence[Detections] | None = None) -> list:
-    """One localize Frame per image: the detections (ids index ``dataset.classes``) or the truth boxes."""
+    """One :class:`~workbench.localize.io.ImageDetections` per image: the detections (ids index
+    ``dataset.classes``) or the truth boxes."""
 
     out = []
     for i, im in enumerate(dataset.images):
@@ -140,7 +141,7 @@ def frames(dataset: Dataset, detections: Sequence[Detections] | None = None) -> 
             dets = Detections.from_truth(im.objects, dataset.classes)
         else:
             dets = detections[i].named(dataset.classes)
-        out.append(Frame(im.path, im.width, im.height, dets, im.source))
+        out.append(ImageDetections(im.path, im.width, im.height, dets, im.source))
     return out
 
 

@@ -115,7 +115,7 @@ def track_path(
 
 
 def filter_settings(site: Site, seed: int = 0) -> dict[str, Any]:
-    """The particle filter's settings for the demo's site: TrackSettings' defaults and ``seed``, and on a
+    """The particle filter's settings for the demo's site: MCLSettings' defaults and ``seed``, and on a
     site whose classes are unique (the ward) a fix from two boxes and a slower fast average.
 
     Why: ``min_fix_boxes=3`` guards against twin rooms, which a site of unique classes has none of (two

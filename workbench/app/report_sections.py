@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from workbench.app.pipeline import ReportSettings
-    from workbench.localize.io import Frame
+    from workbench.localize.io import ImageDetections
     from workbench.localize.ranging.boxes import RangingSettings
 
 
@@ -279,7 +279,7 @@ def _sample_images(records: pd.DataFrame, n: int) -> list[str]:
     return list(dict.fromkeys(ranked["image"].iloc[[k // 2, k // 4, k - 1, 3 * k // 4]]))[:n]
 
 
-def _site_map(ctx: ReportContext, image: str, frame: Frame) -> Figure:
+def _site_map(ctx: ReportContext, image: str, frame: ImageDetections) -> Figure:
     """One pose drawn like the reference works' figures: every solver's estimate, the range rings and
     region the detector's boxes give, and the primary solver's 95 % ellipse."""
 

@@ -50,9 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also write an annotated video into OUT (default name: annotated.mp4; .mp4, .m4v, "
                    ".mov, .mkv or .avi)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="KEY=VALUE",
-                   help="particle filter setting (TrackSettings field), repeatable, e.g. n_particles=3000")
+                   help="particle filter setting (MCLSettings field), repeatable, e.g. n_particles=3000")
     p.add_argument("--seed", type=int, default=None,
-                   help="seed of the particle filter (default: TrackSettings')")
+                   help="seed of the particle filter (default: MCLSettings')")
     p.add_argument("--prior", metavar="X,Y,HEADING,SIGMA",
                    help="start around a known pose instead of the whole free floor: site units and degrees "
                    "(HEADING '-': unknown; a fifth value is the heading's sigma, 15 by default)")
@@ -63,7 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 FPS_RANGE = (0.1, 1000.0)  # frames per second; a slower or irregular source gives --timestamps
-MAX_SEED = 2**32 - 1  # what numpy's seeding and TrackSettings.seed take
+MAX_SEED = 2**32 - 1  # what numpy's seeding and MCLSettings.seed take
 
 
 def _check_args(args: argparse.Namespace) -> None:
