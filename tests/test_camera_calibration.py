@@ -502,7 +502,7 @@ def test_k3_auto_on_three_synth_views_keeps_k3_and_says_why(tmp_path, capsys, mo
 
     from workbench.app.cli import main
     from workbench.core.camera import save_camera
-    from workbench.localize import camera_calibration_report
+    from workbench.localize.camera_calibration import report as camera_calibration_report
 
     monkeypatch.setattr(camera_calibration_report, "plot_report", lambda cal, path, **kw: None)  # slow
     save_camera(replace(SMALL, distortion=(-0.4, 0.2, 0.0, 0.0, -0.06)), tmp_path / "wide.yaml")

@@ -226,7 +226,7 @@ def test_implausible_results_are_written_with_a_warning(
 ):
     import json
 
-    from workbench.localize import camera_calibration_report
+    from workbench.localize.camera_calibration import report as camera_calibration_report
 
     # the PNG report takes most of a run and is not what is tested: its text is cal.warnings_ too
     monkeypatch.setattr(camera_calibration_report, "plot_report", lambda cal, path, **kw: Path(path).touch())
