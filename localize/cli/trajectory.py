@@ -1,4 +1,4 @@
-"""``lwb evaluate-poses`` on trajectories: the handler's trajectory branch (:mod:`.` dispatches here)."""
+"""``lwb evaluate-poses`` on trajectories: the handler's trajectory branch (:mod:`~.cli` dispatches here)."""
 
 from __future__ import annotations
 
