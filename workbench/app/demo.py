@@ -44,7 +44,12 @@ from workbench.datasets.validation.report import write_json
 from workbench.datasets.validation.validate import validate
 from workbench.export.loader import load_detector
 from workbench.export.onnx_export import ExportSettings, run_export
-from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
+from workbench.localize.ranging.calibrate import (
+    calibrate,
+    captures_from_dataset,
+    plot_fits,
+    read_distances_csv,
+)
 
 # The default run's training budget: what the demo's 15-minute goal on a 2-core CPU leaves after its
 # other stages (renders, checks, export, detection, calibration, the held-out look, localizing with

@@ -25,16 +25,16 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import Detections
 from workbench.core.site import Site
-from workbench.localize.ranging import observations_from_boxes
-from workbench.localize.solvers import make_solver
-from workbench.localize.uncertainty import confidence_ellipse
+from workbench.localize.ranging.boxes import observations_from_boxes
+from workbench.localize.solvers.registry import make_solver
+from workbench.localize.solvers.uncertainty import confidence_ellipse
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from workbench.app.pipeline import ReportSettings
-    from workbench.localize.io import Frame
-    from workbench.localize.ranging import RangingSettings
+    from workbench.localize.io import ImageDetections
+    from workbench.localize.ranging.boxes import RangingSettings
 
 
 @dataclass(frozen=True)
@@ -280,7 +280,7 @@ def _sample_images(records: pd.DataFrame, n: int) -> list[str]:
     return list(dict.fromkeys(ranked["image"].iloc[[k // 2, k // 4, k - 1, 3 * k // 4]]))[:n]
 
 
-def _site_map(ctx: ReportContext, image: str, frame: Frame) -> Figure:
+def _site_map(ctx: ReportContext, image: str, frame: ImageDetections) -> Figure:
     """One pose drawn like the relative-coordinate paper's and the Salas Pacheco thesis' figures: every
     solver's estimate, the range rings and region the detector's boxes give, and the primary solver's
     95 % ellipse."""

@@ -1,0 +1,697 @@
+"""Monte Carlo localization of a moving camera from box detections, as AMCL does with a laser.
+
+:class:`MonteCarloLocalizer` keeps particles ``(x, y, theta)`` over the site's free floor. Each
+:meth:`~MonteCarloLocalizer.step`:
+
+1. *Motion.* Odometry (relative motion in the robot frame) moves each particle by Probabilistic Robotics'
+   odometry model; without it, a constant-velocity model from the recent estimates, with larger noise. A
+   small diffusion keeps the cloud alive when the robot stands still.
+2. *Seeding* (only while initializing or lost, or when augmented MCL asks for injection, every
+   ``associate_every`` frames with two or more boxes). The frame's :class:`~.associator.Associator`
+   hypotheses (the best pose and its ranked alternatives) replace a share of the lightest particles with
+   samples around them: the first fix comes from one frame instead of a random cloud over 400 m^2.
+3. *Measurement.* The pixel-space box likelihood with per-particle association over look-alike instances
+   (:class:`~.measurement.BoxLikelihood`); particles off the free floor are down-weighted. Frames
+   without detections carry the motion model.
+4. *Estimate.* The dominant mode (:func:`~.sampling.dominant_mode`): its weighted mean and
+   covariance. Status ``initializing`` until the first fix, then ``tracking`` or ``lost``. A fix needs
+   the mode to hold ``fix_weight`` of the weight with a spread of at most ``lost_spread``, and its pose to
+   explain ``min_fix_boxes`` of the frame's boxes (a cloud can collapse on the few particles that happen
+   to explain one or two boxes); a fix is kept while the mode holds ``min_mode_weight``. While searching,
+   each measurement is tempered so that the effective sample size stays at ``anneal_ess`` of the count.
+5. *Resampling*, only when the effective sample size ``1 / sum w^2`` falls below ``resample_ess`` of the
+   particle count: low variance, the count by KLD-sampling (or fixed), and augmented MCL's random
+   injection over the free floor with probability ``max(0, 1 - w_fast / w_slow)``, so a kidnapped robot
+   is found again.
+
+Bounded whatever the input: an odometry step beyond ``max_speed`` (or not finite) is skipped, a time gap
+beyond :data:`MAX_GAP` without odometry restarts the search, boxes that are no detection are left out and
+at most ``max_boxes`` count, a frame without a finite likelihood carries no information, and every
+setting has a range; the counts are the localizer's ``dropped_boxes_``, ``skipped_motion_`` & co.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from workbench.core.camera import Camera, Pose
+from workbench.core.config import require
+from workbench.core.detection import Detections
+from workbench.core.site import Site
+
+from .measurement import BoxLikelihood, FrameMeasurement
+from .sampling import (
+    dominant_mode,
+    kld_count,
+    low_variance,
+    move_body,
+    sample_free,
+    sample_gaussian,
+    sample_odometry,
+    wrap,
+)
+
+STATUSES = ("initializing", "tracking", "lost")
+OFF_FLOOR = math.log(1e-3)  # log-weight factor of a particle in a wall or outside the floor, per step
+MOTION_MARGIN = 0.2  # metres an odometry step may exceed max_speed * dt by (a jittery clock, a bump)
+# Seconds: across a longer gap without odometry the camera may be anywhere, so the search starts again over
+# the free floor instead of diffusing the cloud over the gap (an hour's gap spread it over kilometres);
+# with odometry the gap is predicted across once, its diffusion that of MAX_GAP.
+MAX_GAP = 10.0
+
+
+@dataclass(frozen=True)
+class MCLSettings:
+    """Settings of :class:`MonteCarloLocalizer` (metres, radians, seconds).
+
+    Parameters
+    ----------
+    n_particles : int, default=2000
+        Particles of the global initialization (and the fixed count when ``adaptive`` is off).
+    min_particles, max_particles : int, default=300, 5000
+        KLD-sampling's bounds on the count after resampling.
+    kld_epsilon, kld_z : float, default=0.05, 2.33
+        KLD-sampling's error bound and the normal quantile of its confidence (2.33: 99 %).
+    kld_bin : tuple of float, default=(0.25, 10 degrees)
+        KLD-sampling's histogram bin: position (m) and heading (rad).
+    box_sigma_px : float, default=4.0
+        The box coordinates' noise in pixels (plus ``box_sigma_rel`` of the box's size).
+    clutter : float, default=0.01
+        The likelihood of a box no instance explains (a false box), relative to a perfect match.
+    motion_noise : tuple of float, default=(0.1, 0.05, 0.1, 0.05)
+        ``alpha1 .. alpha4`` of Probabilistic Robotics' odometry model (rotation from rotation, rotation
+        from translation, translation from translation, translation from rotation).
+    alpha_slow, alpha_fast : float, default=0.001, 0.1
+        Augmented MCL's averaging rates of the per-box likelihood; random injection when the fast
+        average falls below the slow one.
+    lost_spread : float, default=1.0
+        Position spread (m) of the dominant mode above which there is no fix (``initializing`` /
+        ``lost``).
+    seed : int, default=0
+        The random generator's seed: the same seed and inputs give the same track.
+    box_sigma_rel : float, default=0.05
+        The relative part of the box noise: this fraction of the box's width (u) or height (v).
+    miss : float, default=0.7
+        Likelihood factor per instance expected whole in view that explains no box.
+    adaptive : bool, default=True
+        KLD-sampling; False keeps ``n_particles`` always.
+    resample_ess : float, default=0.5
+        Resample when the effective sample size falls below this share of the count.
+    diffusion : tuple of float, default=(0.05, 2 degrees)
+        Noise added every step, per square-root second: position (m) and heading (rad).
+    velocity_noise : tuple of float, default=(0.5, 45 degrees)
+        The constant-velocity model's noise per second (without odometry): m/s and rad/s.
+    velocity_window : float, default=0.5
+        Seconds of confident estimates the constant velocity is measured over.
+    min_mode_weight : float, default=0.4
+        The dominant mode's share of the weight that keeps a fix (``fix_weight`` makes one). A higher share
+        declares the filter lost in rooms where the detector sees little, and its lost-frame estimates,
+        the mode of a spreading cloud, then make most of the trajectory error (benchmarks/track_path.py;
+        figures in benchmarks/RESULTS.md).
+    mode_radius : float, default=2.0
+        Metres: particles this close to the mode's centre are its members.
+    associate : bool, default=True
+        Seed particles from the association search while initializing or lost.
+    associate_every : int, default=5
+        Frames between association searches.
+    seed_fraction : float, default=0.3
+        Share of the particles that association seeds replace.
+    grid_cell : float, default=0.1
+        Metres: the cell of the line-of-sight and free-floor grid.
+    likelihood_power : float, default=0.3
+        The measurement log-likelihood is scaled by this (tempering, in (0, 1]): frames 1/30 s apart are not
+        independent evidence, and counting each fully makes the cloud collapse onto one of two twins.
+        Steps with odometry take this; steps without take ``likelihood_power_no_odometry``. 0.3 (with
+        ``min_mode_weight`` 0.4) makes lost frames rarer, and so the ATE after the first fix smaller, on
+        walks through the clinic with odometry (benchmarks/track_path.py; figures in
+        benchmarks/RESULTS.md).
+    likelihood_power_no_odometry : float, default=1.0
+        The tempering of steps without odometry. At 0.3 the constant-velocity cloud drifted off and stayed
+        confident: 81 % of the frames wrong but confident on the seed-7 walk, against 4 % at 1.0.
+    anneal_ess : float, default=0.2
+        While initializing or lost, the measurement is tempered so that the effective sample size stays at
+        least this share of the count (0: never tempered).
+    min_fix_boxes : int, default=3
+        A fix (from initializing or lost) needs a frame whose boxes the mode's pose explains this many of.
+    fix_weight : float, default=0.9
+        ... and the mode's share of the weight at least this (``min_mode_weight`` keeps a fix).
+    max_boxes : int, default=40
+        The most boxes of a frame the measurement takes: those of the highest scores (its cost grows with
+        the boxes times the particles; 200 boxes of one class took GB a frame). The rest are counted in
+        :attr:`MonteCarloLocalizer.dropped_boxes_`.
+    max_speed : float, default=3.0
+        Metres per second no robot or person carrying the camera exceeds. An odometry step longer than
+        ``max_speed * dt + 0.2 m`` (or not finite) is a glitch: it is skipped (the step runs without
+        odometry, as if none were given), counted in :attr:`MonteCarloLocalizer.skipped_motion_` and
+        flagged in the step's :class:`TrackState`.
+    lost_after : int, default=30
+        A fix is dropped (status ``lost``) after this many frames in a row with two or more boxes of
+        which the estimate explains fewer than half: the boxes disagree with it, however confident the
+        cloud (a cloud that re-formed 17 m off after an odometry glitch stayed ``tracking``).
+    """
+
+    n_particles: int = 2000
+    min_particles: int = 300
+    max_particles: int = 5000
+    kld_epsilon: float = 0.05
+    kld_z: float = 2.33
+    kld_bin: tuple[float, float] = (0.25, math.radians(10))
+    box_sigma_px: float = 4.0
+    clutter: float = 0.01
+    motion_noise: tuple[float, float, float, float] = (0.1, 0.05, 0.1, 0.05)
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.1
+    lost_spread: float = 1.0
+    seed: int = 0
+    box_sigma_rel: float = 0.05
+    miss: float = 0.7
+    adaptive: bool = True
+    resample_ess: float = 0.5
+    diffusion: tuple[float, float] = (0.05, math.radians(2.0))
+    velocity_noise: tuple[float, float] = (0.5, math.radians(45.0))
+    velocity_window: float = 0.5
+    min_mode_weight: float = 0.4
+    mode_radius: float = 2.0
+    associate: bool = True
+    associate_every: int = 5
+    seed_fraction: float = 0.3
+    grid_cell: float = 0.1
+    likelihood_power: float = 0.3
+    likelihood_power_no_odometry: float = 1.0
+    anneal_ess: float = 0.2
+    min_fix_boxes: int = 3
+    fix_weight: float = 0.9
+    max_boxes: int = 40
+    max_speed: float = 3.0
+    lost_after: int = 30
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    def check(self) -> None:
+        """Refuse settings out of range (a :class:`~workbench.core.errors.ConfigError` naming the field).
+
+        Every number must be finite and lie in its range (NaN fails every comparison, so each check is
+        written as the condition that must hold). The upper bounds keep the filter's memory and time
+        bounded and refuse values that make it silently wrong: ``box_sigma_px=inf`` or
+        ``resample_ess=1e-300`` reported ``tracking`` 10-12 m off."""
+        for name, lo, hi in _INTEGERS:
+            _integer(self, name, lo, hi)
+        for name in ("adaptive", "associate"):
+            require(isinstance(getattr(self, name), bool), name, "be true or false", getattr(self, name))
+        for name, lo, hi, lo_open, hi_open in _NUMBERS:
+            _number(name, getattr(self, name), lo, hi, lo_open, hi_open)
+        for name, parts in _TUPLES.items():
+            _numbers(name, getattr(self, name), parts)
+        require(
+            self.min_particles <= self.max_particles,
+            "min_particles",
+            "be at most max_particles",
+            self.min_particles,
+        )
+        require(
+            self.alpha_slow < self.alpha_fast,
+            "alpha_slow",
+            "satisfy 0 < alpha_slow < alpha_fast <= 1",
+            (self.alpha_slow, self.alpha_fast),
+        )
+        require(self.min_mode_weight <= self.fix_weight, "fix_weight", "lie in [min_mode_weight, 1]",
+                self.fix_weight)
+        require(self.min_fix_boxes <= self.max_boxes, "min_fix_boxes", "be at most max_boxes",
+                self.min_fix_boxes)
+
+
+# (name, lowest, highest) of the integer settings
+_INTEGERS = (
+    ("n_particles", 10, 100_000),
+    ("min_particles", 10, 100_000),
+    ("max_particles", 10, 100_000),
+    ("seed", 0, 2**32 - 1),
+    ("associate_every", 1, 10_000),
+    ("min_fix_boxes", 1, 1000),
+    ("max_boxes", 1, 1000),
+    ("lost_after", 1, 100_000),
+)
+# (name, low, high, low open, high open) of the real settings
+_NUMBERS = (
+    ("kld_epsilon", 0.0, 1.0, True, True),
+    ("kld_z", 0.0, 10.0, True, False),
+    ("box_sigma_px", 0.0, 100.0, True, False),
+    ("box_sigma_rel", 0.0, 1.0, False, False),
+    ("clutter", 0.0, 1.0, True, True),
+    ("miss", 0.0, 1.0, True, False),
+    ("alpha_slow", 0.0, 1.0, True, False),
+    ("alpha_fast", 0.0, 1.0, True, False),
+    ("lost_spread", 0.0, 10.0, True, False),
+    ("resample_ess", 0.1, 1.0, False, False),
+    ("velocity_window", 0.0, 60.0, True, False),
+    ("min_mode_weight", 0.1, 1.0, False, False),
+    ("mode_radius", 0.0, 50.0, True, False),
+    ("seed_fraction", 0.0, 1.0, False, True),
+    ("grid_cell", 0.02, 5.0, False, False),
+    ("likelihood_power", 0.01, 1.0, False, False),
+    ("likelihood_power_no_odometry", 0.01, 1.0, False, False),
+    ("anneal_ess", 0.0, 1.0, False, True),
+    ("fix_weight", 0.1, 1.0, False, False),
+    ("max_speed", 0.0, 100.0, True, False),
+)
+_TAU = 2 * math.pi
+# the tuple settings: (what, low, high, low open) of each part
+_TUPLES = {
+    "kld_bin": (("position", 0.01, 10.0, False), ("heading", 0.0, _TAU, True)),
+    "motion_noise": tuple((f"alpha{k}", 0.0, 10.0, False) for k in range(1, 5)),
+    "diffusion": (("position", 0.0, 5.0, False), ("heading", 0.0, math.pi, False)),
+    "velocity_noise": (("speed", 0.0, 10.0, False), ("turn rate", 0.0, _TAU, False)),
+}
+
+
+def _interval(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def _is_real(v: object) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_)
+
+
+def _inside(v: float, lo: float, hi: float, lo_open: bool, hi_open: bool) -> bool:
+    try:
+        v = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        return False
+    return (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)  # False for NaN
+
+
+def _integer(settings: MCLSettings, name: str, lo: int, hi: int) -> None:
+    v = getattr(settings, name)
+    ok = isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_) and lo <= v <= hi
+    require(ok, name, f"be an integer in [{lo}, {hi}]", v)
+
+
+def _number(name: str, v: object, lo: float, hi: float, lo_open: bool, hi_open: bool) -> None:
+    ok = _is_real(v) and _inside(float(v), lo, hi, lo_open, hi_open)  # type: ignore[arg-type]
+    require(ok, name, f"be a finite number in {_interval(lo, hi, lo_open, hi_open)}", v)
+
+
+def _numbers(name: str, v: object, parts: tuple[tuple[str, float, float, bool], ...]) -> None:
+    ranges = ", ".join(f"{what} in {_interval(lo, hi, lo_open, False)}" for what, lo, hi, lo_open in parts)
+    words = {2: "two", 4: "four"}[len(parts)]
+    ok = isinstance(v, tuple | list) and len(v) == len(parts) and all(
+        _is_real(x) and _inside(float(x), lo, hi, lo_open, False) for x, (_, lo, hi, lo_open) in zip(v, parts)
+    )
+    require(ok, name, f"be {words} finite numbers ({ranges})", v)
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """One step's estimate: time (s), pose (metres, radians), ``covariance (3, 3)`` over
+    ``(x, y, heading)``, ``status`` (one of :data:`STATUSES`), the particle count and how many of the
+    frame's detections were used (of a class the site knows). ``dropped_boxes``: the frame's boxes of known
+    classes left out (beyond ``max_boxes``, or no detection: not finite, empty, far outside the image);
+    ``motion_skipped``: the step's odometry was a glitch (``max_speed``) and was not applied;
+    ``restarted``: a time gap longer than :data:`MAX_GAP` without odometry started the search again."""
+
+    t: float
+    x: float
+    y: float
+    heading: float
+    covariance: np.ndarray = field(repr=False)
+    status: str
+    n_particles: int
+    n_detections: int
+    dropped_boxes: int = 0
+    motion_skipped: bool = False
+    restarted: bool = False
+
+    @property
+    def pose(self) -> Pose:
+        return Pose(self.x, self.y, self.heading)
+
+
+class MonteCarloLocalizer:
+    """Track a camera through a site with a particle filter (see the module docstring).
+
+    Symbols
+    -------
+    ``X (N, 3)``     the particles ``(x, y, theta)``; ``w (N,)`` their normalized weights
+    ``L_n``          particle ``n``'s measurement likelihood (:class:`~.measurement.BoxLikelihood`)
+    ``ESS``          ``1 / sum w^2``, the effective sample size
+    ``l``            the frame's per-box likelihood ``(sum_n w_n L_n)^(1 / J)`` over its ``J`` boxes
+    ``w_slow``, ``w_fast``  its slow and fast averages; injection probability ``max(0, 1 - w_fast / w_slow)``
+
+    Parameters
+    ----------
+    site : Site
+        The map: floor, walls, instances.
+    camera : Camera
+        The camera the detections come from.
+    settings : MCLSettings
+        See :class:`MCLSettings`.
+
+    Attributes
+    ----------
+    position_ : ndarray (2,); heading_ : float; covariance_ : ndarray (3, 3); status_ : str
+    particles_ : ndarray (N, 3); weights_ : ndarray (N,), summing to one
+    state_ : TrackState, the last step's; w_slow_, w_fast_ : float or None
+
+    Counters since :meth:`reset` (cumulative ints; ``lwb track`` reports them):
+
+    dropped_boxes_ : int
+        Boxes of known classes the measurement left out: beyond ``max_boxes`` (the lowest scores), and the
+        ``rejected_boxes_``.
+    rejected_boxes_ : int
+        Of those, the boxes that are no detection: not finite, empty or inverted, or farther than an image
+        size outside the image (one box at 1e300 made every later pose NaN).
+    skipped_motion_ : int
+        Odometry steps not applied: not finite, or longer than ``max_speed * dt + 0.2 m`` (a glitch).
+    restarts_ : int
+        Searches started again over the free floor after a time gap longer than :data:`MAX_GAP` without
+        odometry.
+    uninformative_frames_ : int
+        Frames whose likelihood was not finite for any particle, taken as no information.
+    """
+
+    def __init__(self, site: Site, camera: Camera, settings: MCLSettings = MCLSettings()) -> None:
+        self.site = site
+        self.camera = camera
+        self.settings = settings
+        settings.check()
+        s = settings
+        self.model_ = BoxLikelihood(
+            site,
+            camera,
+            box_sigma_px=s.box_sigma_px,
+            box_sigma_rel=s.box_sigma_rel,
+            clutter=s.clutter,
+            miss=s.miss,
+            cell=s.grid_cell,
+            max_boxes=s.max_boxes,
+        )
+        self.reset()
+
+    # --- initialization ----------------------------------------------------------------------
+
+    def reset(self, prior: Pose | None = None, sigma: tuple[float, float] | None = None) -> None:
+        """Start again: particles uniform over the free floor (``prior`` None), or Gaussian around
+        ``prior`` with ``sigma = (metres, radians)`` (default 0.5 m, 30 degrees)."""
+        s = self.settings
+        self.rng_ = np.random.default_rng(s.seed)
+        n = s.n_particles
+        if prior is None:
+            self.particles_ = sample_free(self.model_.grid, n, self.rng_)
+        else:
+            sxy, sth = self._check_prior(prior, sigma or (0.5, math.radians(30)))
+            self.particles_ = sample_gaussian(
+                np.array([prior.x, prior.y, prior.theta]), sxy, sth, n, self.rng_
+            )
+        self.dropped_boxes_ = self.rejected_boxes_ = self.skipped_motion_ = 0
+        self.restarts_ = self.uninformative_frames_ = 0
+        self._start(n)
+
+    def _check_prior(self, prior: Pose, sigma: tuple[float, float]) -> tuple[float, float]:
+        """``sigma`` as two floats, once the prior lies within the site's bounds and the sigmas are in range
+        (a sigma of 1e15 m, or a prior 1e5 m away, scattered the particles over kilometres)."""
+        x0, y0, x1, y1 = self.site.bounds
+        finite = all(_is_real(v) and math.isfinite(v) for v in (prior.x, prior.y, prior.theta))
+        require(finite and x0 <= prior.x <= x1 and y0 <= prior.y <= y1, "prior",
+                f"lie within the site's bounds ([{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m)", (prior.x, prior.y))
+        diagonal = math.hypot(x1 - x0, y1 - y0)
+        ok = isinstance(sigma, tuple | list) and len(sigma) == 2 and all(_is_real(v) for v in sigma)
+        ok = ok and _inside(sigma[0], 0.0, diagonal, True, False)
+        ok = ok and _inside(sigma[1], 0.0, _TAU, True, False)
+        require(ok, "sigma", f"be two positive numbers: metres up to the site's diagonal ({diagonal:.4g}) "
+                f"and radians up to 2 pi", sigma)
+        return float(sigma[0]), float(sigma[1])
+
+    def _start(self, n: int) -> None:
+        """Uniform weights over the ``n`` particles, no estimate yet (status ``initializing``)."""
+        self._logw = np.full(n, -math.log(n))
+        self.weights_ = np.full(n, 1.0 / n)
+        self.w_slow_: float | None = None
+        self.w_fast_: float | None = None
+        self.status_ = "initializing"
+        self.position_, self.heading_ = np.full(2, np.nan), math.nan
+        self.covariance_ = np.full((3, 3), np.nan)
+        self.state_: TrackState | None = None
+        self._t: float | None = None
+        self._history: deque[tuple[float, np.ndarray]] = deque()
+        self._since_association = self.settings.associate_every  # search on the first usable frame
+        self._fixed = False
+        self._unexplained = 0  # frames in a row whose boxes the estimate explains fewer than half of
+
+    # --- one step ------------------------------------------------------------------------------
+
+    def step(self, t: float, detections: Detections | None, odometry: Pose | None = None) -> TrackState:
+        """Advance to time ``t`` (seconds) with the frame's detections (None: no frame) and the relative
+        motion since the previous step (``odometry``: ``x`` forward, ``y`` left, ``theta`` turned; None:
+        constant velocity)."""
+        require(
+            _is_real(t) and math.isfinite(t) and (self._t is None or t >= self._t),
+            "t",
+            "be finite and not before the previous step's",
+            t,
+        )
+        dt = 0.0 if self._t is None else float(t) - self._t
+        if detections is not None and detections.class_names is None and len(detections):
+            # a detector trained on the site: its class ids index the site's classes
+            detections = detections.named(self.site.classes)
+        s = self.settings
+        skipped = odometry is not None and not self._plausible(odometry, dt)
+        if skipped:
+            self.skipped_motion_ += 1
+            odometry = None  # the step runs as one without odometry
+        restarted = odometry is None and not dt <= MAX_GAP
+        if restarted:
+            self._restart()
+        else:
+            self._predict(min(dt, MAX_GAP), odometry)
+        frame = self.model_.frame(detections)
+        self.rejected_boxes_ += frame.rejected
+        self.dropped_boxes_ += frame.rejected + frame.capped
+        self._since_association += 1
+        if len(frame) >= 2 and self._wants_seeds():
+            self._seed(detections, frame)
+        # odometry constrains the particles between frames, and frames are not independent evidence; with
+        # constant velocity only, the measurement must hold the cloud on its own
+        power = s.likelihood_power if odometry is not None else s.likelihood_power_no_odometry
+        loglik = power * self.model_.log_likelihood(self.particles_, frame)
+        if not np.isfinite(loglik).all():  # no particle's value can be trusted: no information
+            self.uninformative_frames_ += 1
+            loglik = np.zeros(len(self.particles_))
+        free = self.model_.grid.is_free(self.particles_[:, :2])
+        loglik = loglik + np.where(free, 0.0, OFF_FLOOR)
+        if len(frame):
+            self._update_averages(loglik, len(frame))
+            loglik = loglik * self._tempering(loglik)
+        self._logw = self._logw + loglik
+        self._normalize()
+        self._estimate(t, frame)
+        dropped = frame.rejected + frame.capped
+        self.state_ = replace(self.state_, dropped_boxes=dropped, motion_skipped=skipped, restarted=restarted)
+        if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
+            self._resample()
+        self._t = float(t)
+        return self.state_
+
+    def _plausible(self, odometry: Pose, dt: float) -> bool:
+        """The odometry is finite and no longer than ``max_speed * dt`` plus :data:`MOTION_MARGIN`: one
+        glitch of 1000 m otherwise moved every particle off the map, and a cloud re-formed 17 m off was
+        reported ``tracking`` for 164 frames."""
+        values = (odometry.x, odometry.y, odometry.theta)
+        if not all(_is_real(v) and math.isfinite(v) for v in values):
+            return False
+        return math.hypot(odometry.x, odometry.y) <= self.settings.max_speed * dt + MOTION_MARGIN
+
+    def _restart(self) -> None:
+        """After a long time gap: the particles uniform over the free floor again, the search restarted
+        (status ``lost`` once there was a fix), the averages and the velocity forgotten."""
+        s = self.settings
+        self.restarts_ += 1
+        self.particles_ = sample_free(self.model_.grid, s.n_particles, self.rng_)
+        fixed = self._fixed
+        self._start(s.n_particles)
+        self._fixed = fixed
+
+    def _predict(self, dt: float, odometry: Pose | None) -> None:
+        """Move the particles by the odometry (or ``dt`` seconds of constant velocity) and diffuse them over
+        ``dt`` seconds (at most :data:`MAX_GAP`)."""
+        s, X, rng = self.settings, self.particles_, self.rng_
+        if odometry is not None:
+            X = sample_odometry(X, (odometry.x, odometry.y, odometry.theta), s.motion_noise, rng)
+        elif dt > 0:
+            v = self._velocity()
+            motion = np.tile(v * dt, (len(X), 1))
+            motion[:, :2] += rng.normal(0.0, s.velocity_noise[0] * dt, (len(X), 2))
+            motion[:, 2] += rng.normal(0.0, s.velocity_noise[1] * dt, len(X))
+            X = move_body(X, motion)
+        if dt > 0:
+            root = math.sqrt(dt)
+            X = X.copy() if X is self.particles_ else X
+            X[:, :2] += rng.normal(0.0, s.diffusion[0] * root, (len(X), 2))
+            X[:, 2] = wrap(X[:, 2] + rng.normal(0.0, s.diffusion[1] * root, len(X)))
+        self.particles_ = X
+
+    def _velocity(self) -> np.ndarray:
+        """``(forward, left, turn)`` per second from the confident estimates of the last window."""
+        h = self._history
+        if len(h) < 2 or h[-1][0] - h[0][0] < self.settings.velocity_window / 2:
+            return np.zeros(3)
+        (t0, a), (t1, b) = h[0], h[-1]
+        c, s_ = math.cos(a[2]), math.sin(a[2])
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        rel = np.array([c * dx + s_ * dy, -s_ * dx + c * dy, float(wrap(np.array(b[2] - a[2])))])
+        return rel / (t1 - t0)
+
+    # --- seeding from the association search ---------------------------------------------------
+
+    def _inject_probability(self) -> float:
+        if self.w_slow_ is None or self.w_fast_ is None or self.w_slow_ <= 0:
+            return 0.0
+        return max(0.0, 1.0 - self.w_fast_ / self.w_slow_)
+
+    def _wants_seeds(self) -> bool:
+        s = self.settings
+        if not s.associate or s.seed_fraction <= 0 or self._since_association < s.associate_every:
+            return False
+        return self.status_ != "tracking" or self._inject_probability() > 0.1
+
+    def _seed(self, detections: Detections, frame: FrameMeasurement) -> None:
+        """Replace the lightest particles by samples around the association search's hypotheses."""
+        from ..association.associator import Associator
+
+        self._since_association = 0
+        fit = Associator(self.site, self.camera).fit(
+            detections.take(frame.order), image_size=self.camera.image_size
+        )
+        if fit.status_ == "failed" or not fit.alternatives_:
+            return
+        poses = np.array([a[0] for a in fit.alternatives_], dtype=float)
+        share = np.exp(np.array([a[2] for a in fit.alternatives_], dtype=float))
+        share /= share.sum()
+        n = round(self.settings.seed_fraction * len(self.particles_))
+        counts = self.rng_.multinomial(n, share)
+        seeds = np.vstack(
+            [sample_gaussian(p, 0.15, math.radians(4.0), k, self.rng_) for p, k in zip(poses, counts)]
+        )
+        lightest = np.argsort(self._logw, kind="stable")[: len(seeds)]
+        self.particles_ = self.particles_.copy()
+        self.particles_[lightest] = seeds
+        # a seed competes as an average particle: the measurement update that follows decides
+        self._logw[lightest] = (
+            float(np.log(np.mean(np.exp(self._logw - self._logw.max())))) + self._logw.max()
+        )
+        self._normalize()
+
+    # --- weights, estimate, resampling ----------------------------------------------------------
+
+    def _update_averages(self, loglik: np.ndarray, n_boxes: int) -> None:
+        a = loglik + np.log(np.maximum(self.weights_, 1e-300))
+        top = float(a.max())
+        l_frame = math.exp((top + math.log(float(np.exp(a - top).sum()))) / n_boxes)
+        s = self.settings
+        if self.w_slow_ is None or self.w_fast_ is None:
+            self.w_slow_ = self.w_fast_ = l_frame
+            return
+        self.w_slow_ += s.alpha_slow * (l_frame - self.w_slow_)
+        self.w_fast_ += s.alpha_fast * (l_frame - self.w_fast_)
+
+    def _tempering(self, loglik: np.ndarray) -> float:
+        """``beta``: 1 while tracking; else the largest in (0, 1] that keeps the effective sample size at
+        ``anneal_ess`` of the count, so that one frame's few boxes do not put all the weight on the handful
+        of particles of a random global cloud that happen to explain them (the cloud would collapse on one
+        of many places that look alike, and call it a fix); the evidence then accumulates over frames."""
+        s = self.settings
+        if self.status_ == "tracking" or s.anneal_ess <= 0:
+            return 1.0
+        target = s.anneal_ess * len(loglik)
+
+        def ess(beta: float) -> float:
+            a = self._logw + beta * loglik
+            w = np.exp(a - a.max())
+            return float(w.sum() ** 2 / (w * w).sum())
+
+        if ess(1.0) >= target:
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(12):
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if ess(mid) >= target else (lo, mid)
+        return lo
+
+    def _normalize(self) -> None:
+        top = float(self._logw.max())
+        if not math.isfinite(top):  # never NaN weights: with no usable value, every particle is as likely
+            self._logw = np.zeros(len(self._logw))
+            top = 0.0
+        w = np.exp(self._logw - top)
+        total = float(w.sum())
+        self.weights_ = w / total
+        self._logw = np.log(np.maximum(self.weights_, 1e-300))
+
+    def _estimate(self, t: float, frame: FrameMeasurement) -> None:
+        s, n_boxes = self.settings, len(frame)
+        mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
+        confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
+        if confident and self.status_ != "tracking":
+            # a fix needs boxes that the mode explains, not only a cloud that collapsed on a few boxes, and
+            # a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling alone
+            confident = mode.weight >= s.fix_weight and (
+                int(self.model_.explained(mode.pose[None], frame)[0]) >= s.min_fix_boxes
+            )
+        if confident and self.status_ == "tracking":
+            confident = self._boxes_agree(mode.pose, frame)
+        self._fixed |= confident
+        self._unexplained = self._unexplained if confident else 0
+        self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
+        self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
+        self.covariance_ = mode.covariance
+        if confident:
+            self._history.append((t, mode.pose.copy()))
+            while self._history and t - self._history[0][0] > s.velocity_window:
+                self._history.popleft()
+        else:
+            self._history.clear()
+        self.state_ = TrackState(
+            t,
+            float(mode.pose[0]),
+            float(mode.pose[1]),
+            float(mode.pose[2]),
+            mode.covariance,
+            self.status_,
+            len(self.particles_),
+            n_boxes,
+        )
+
+    def _boxes_agree(self, pose: np.ndarray, frame: FrameMeasurement) -> bool:
+        """False once ``lost_after`` frames in a row with two or more boxes had fewer than half of them
+        explained by the estimate: a cloud that is confident but wrong must not stay ``tracking``."""
+        if len(frame) >= 2:
+            explains = 2 * int(self.model_.explained(pose[None], frame)[0]) >= len(frame)
+            self._unexplained = 0 if explains else self._unexplained + 1
+        if self._unexplained >= self.settings.lost_after:
+            self._unexplained = 0
+            return False
+        return True
+
+    def _resample(self) -> None:
+        s, rng = self.settings, self.rng_
+        if s.adaptive:
+            drawn = self.particles_[low_variance(self.weights_, s.max_particles, rng)]
+            drawn = drawn[rng.permutation(len(drawn))]  # KLD-sampling counts bins in random draw order
+            # while searching, never fewer than the initial count: few particles drift onto one of two twins
+            lo = s.min_particles if self.status_ == "tracking" else max(s.min_particles, s.n_particles)
+            n = kld_count(drawn, s.kld_bin, s.kld_epsilon, s.kld_z, min(lo, s.max_particles), s.max_particles)
+            X = drawn[:n]
+        else:
+            X = self.particles_[low_variance(self.weights_, s.n_particles, rng)]
+        p = self._inject_probability()
+        k = int(rng.binomial(len(X), p)) if p > 0 else 0
+        if k:
+            X = X.copy()
+            X[rng.choice(len(X), k, replace=False)] = sample_free(self.model_.grid, k, rng)
+        self.particles_ = X
+        self._logw = np.full(len(X), -math.log(len(X)))
+        self.weights_ = np.full(len(X), 1.0 / len(X))
