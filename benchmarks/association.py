@@ -101,7 +101,7 @@ def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object
     from workbench.core.detection.predictions import predict_dataset
     from workbench.datasets.io import load_dataset
     from workbench.export.loader import load_detector
-    from workbench.export.onnx_export import ExportSettings, run_export
+    from workbench.export.run import ExportSettings, run_export
 
     best = args.model
     if best is None:

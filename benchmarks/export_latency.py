@@ -106,9 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep --out")
     args = ap.parse_args(argv)
 
-    from workbench.export.onnx_export import training_data, training_summary
+    from workbench.export.onnx_export import training_summary
     from workbench.export.parity import synthetic_images
     from workbench.export.quantize import compare_accuracy
+    from workbench.export.run import training_data
 
     load = os.getloadavg()
     print(
@@ -200,12 +201,12 @@ def export_pair(model, classes, imgsz: int, out: Path, calib, note: str, summary
     import onnx
 
     from workbench.export.metadata import read_metadata
-    from workbench.export.onnx_export import export_onnx, finalize
+    from workbench.export.onnx_export import OnnxSettings, export_onnx, finalize
     from workbench.export.quantize import quantize_int8
 
     out.mkdir(parents=True, exist_ok=True)
     fp32, int8, q_raw = out / "model.onnx", out / "model.int8.onnx", out / "int8-raw.onnx"
-    export_onnx(model, fp32, classes=classes, imgsz=imgsz, training=summary)
+    export_onnx(model, fp32, OnnxSettings(imgsz=imgsz), classes=classes, training=summary)
     info = quantize_int8(fp32, q_raw, calib, imgsz=imgsz)
     meta = read_metadata(fp32).with_quantization({**info, "calibration_source": note})
     finalize(onnx.load(str(q_raw)), meta, int8)

@@ -12,7 +12,7 @@ from workbench.core.cli_help import defaults_help, field_defaults
 
 
 def _export_defaults() -> dict[str, Any]:
-    from .onnx_export import ExportSettings
+    from .run import ExportSettings
 
     return field_defaults(ExportSettings)
 
@@ -77,7 +77,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _export(args: argparse.Namespace) -> int:
     from workbench.core.config import from_mapping
 
-    from .onnx_export import ExportSettings, run_export
+    from .run import ExportSettings, run_export
 
     given = {
         "model": args.model,

@@ -92,7 +92,7 @@ def rgb_images(n: int = 3, seed: int = 0) -> list[np.ndarray]:
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     """A seeded model, its checkpoint (pointing at a synthetic VOC dataset on disk) and its exports."""
-    from workbench.export.onnx_export import export_onnx
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
 
     root = tmp_path_factory.mktemp("export")
     data = write_voc(make_rect_dataset(root / "src", 12, seed=5), root / "data")
@@ -108,7 +108,7 @@ def work(tmp_path_factory):
         "unique_03": dict(postprocess=True, decode="unique", iou=0.3),
     }.items():
         paths[name] = root / f"{name}.onnx"
-        export_onnx(model, paths[name], classes=RECT_CLASSES, imgsz=IMGSZ, **kw)
+        export_onnx(model, paths[name], OnnxSettings(imgsz=IMGSZ, **kw), classes=RECT_CLASSES)
     return model, paths
 
 
@@ -387,7 +387,7 @@ def test_lwb_export_default_out_and_no_parity(work, tmp_path, capsys):
 def test_lwb_export_refuses_bad_settings(work, argv, mapping, error, capsys):
     from workbench.app.cli import main
     from workbench.core.config import from_mapping
-    from workbench.export.onnx_export import ExportSettings
+    from workbench.export.run import ExportSettings
 
     _, p = work
     assert main(["export", str(p["ckpt"]), *argv]) == 2
@@ -403,7 +403,7 @@ def test_export_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 
     from test_train import help_defaults
 
-    from workbench.export.onnx_export import ExportSettings
+    from workbench.export.run import ExportSettings
 
     shown = help_defaults("export", capsys, monkeypatch)
     defaults = {f.name: f.default for f in fields(ExportSettings)}

@@ -367,14 +367,14 @@ def test_localize_never_imports_torch(tmp_path, without_torch):
     import cv2
     import torch
 
-    from workbench.export.onnx_export import export_onnx
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
     from workbench.training.model import build_model, config_for
 
     site = _tiny_site()
     poses = _files(tmp_path, site, WIDE, n=2)
     torch.manual_seed(0)
     export_onnx(build_model(config_for("n", len(site.classes))).eval(), tmp_path / "m.onnx",
-                classes=site.classes, imgsz=64)
+                OnnxSettings(imgsz=64), classes=site.classes)
     (tmp_path / "imgs").mkdir()
     for i in range(2):
         cv2.imwrite(str(tmp_path / "imgs" / f"f{i}.png"), np.full((480, 640, 3), 60 * i, np.uint8))

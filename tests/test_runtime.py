@@ -15,7 +15,7 @@ from workbench.core.errors import InputError
 
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
-    from workbench.export.onnx_export import export_onnx
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
 
     root = tmp_path_factory.mktemp("runtime")
     model = seeded_model(seed=2)
@@ -28,7 +28,7 @@ def models(tmp_path_factory):
         "static_nms": dict(dynamic_batch=False, postprocess=True),
     }.items():
         out[name] = root / f"{name}.onnx"
-        export_onnx(model, out[name], classes=RECT_CLASSES, imgsz=IMGSZ, **kw)
+        export_onnx(model, out[name], OnnxSettings(imgsz=IMGSZ, **kw), classes=RECT_CLASSES)
     bare = onnx.load(str(out["raw"]))
     del bare.metadata_props[:]
     out["bare"] = root / "bare.onnx"

@@ -34,13 +34,13 @@ MARKER = "PAYLOAD_RAN"
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
-    from workbench.export.onnx_export import export_onnx
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
 
     root = tmp_path_factory.mktemp("safety_models")
     model = seeded_model()
     ckpt = save_tiny_checkpoint(root / "good.pt", model)
     onnx_path = root / "good.onnx"
-    export_onnx(model, onnx_path, classes=RECT_CLASSES, imgsz=IMGSZ)
+    export_onnx(model, onnx_path, OnnxSettings(imgsz=IMGSZ), classes=RECT_CLASSES)
     data = write_voc(make_rect_dataset(root / "src", 4, seed=7), root / "data")
     return {
         "state": torch.load(ckpt, map_location="cpu", weights_only=True),

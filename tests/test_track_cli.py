@@ -369,12 +369,12 @@ def test_track_with_a_real_onnx_model_never_imports_torch(corridor, tmp_path, wi
     import cv2
     import torch
 
-    from workbench.export.onnx_export import export_onnx
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
     from workbench.training.model import build_model, config_for
 
     torch.manual_seed(0)
     export_onnx(build_model(config_for("n", len(SITE.classes))).eval(), tmp_path / "m.onnx",
-                classes=SITE.classes, imgsz=64)
+                OnnxSettings(imgsz=64), classes=SITE.classes)
     (tmp_path / "imgs").mkdir()
     for i in range(3):
         cv2.imwrite(str(tmp_path / "imgs" / f"f{i}.png"), np.full((480, 640, 3), 60 * i, np.uint8))

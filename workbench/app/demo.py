@@ -42,7 +42,7 @@ from workbench.datasets.synth import render_calibration, render_dataset
 from workbench.datasets.synth.look import get_look
 from workbench.datasets.validate import validate, write_json
 from workbench.export.loader import load_detector
-from workbench.export.onnx_export import ExportSettings, run_export
+from workbench.export.run import ExportSettings, run_export
 from workbench.localize.calibrate import calibrate, captures_from_dataset, plot_fits, read_distances_csv
 
 # The default run's training budget. The other stages of the default demo take about 3.7 minutes on a
