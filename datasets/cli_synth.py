@@ -50,6 +50,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"number of images, 1 to {MAX_IMAGES} (random and path modes; calibration-board: views, 0 "
         f"to {MAX_VIEWS}, default 20)",
     )
+    _add_mode(p)
+    _add_dataset_and_room(p)
+    _add_calibration(p)
+    _add_path(p)
+    _add_output(p)
+    add_board_arguments(p)  # --mode calibration-board
+    p.set_defaults(func=_run)
+
+
+def _add_mode(p: argparse.ArgumentParser) -> None:
+    """The seed of the poses, the mode and the camera profile."""
     p.add_argument(
         "--seed", type=int, default=0, help=f"seed of poses, people and effects, 0 to {MAX_SEED} (default: 0)"
     )
@@ -67,6 +78,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="camera quality: clean, robot or cheap (default: robot; clean for calibration)",
     )
+
+
+def _add_dataset_and_room(p: argparse.ArgumentParser) -> None:
+    """The split and formats written, the room's look and clutter, which landmarks are annotated."""
     p.add_argument(
         "--val-fraction",
         type=float,
@@ -121,6 +136,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.3,
         help="landmarks with a smaller visible fraction, in [0, 1], are not annotated (default: 0.3)",
     )
+
+
+def _add_calibration(p: argparse.ArgumentParser) -> None:
+    """--mode calibration: the distances and the camera height."""
     p.add_argument(
         "--distances",
         default="40:100:5",
@@ -134,6 +153,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="center",
         help="calibration camera height: the landmark's centre (head-on) or the camera's mount",
     )
+
+
+def _add_path(p: argparse.ArgumentParser) -> None:
+    """--mode path: the walk, its odometry and kidnaps."""
     p.add_argument(
         "--fps",
         type=float,
@@ -171,6 +194,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="path mode: teleport the robot at these times in seconds, inside the walk (1/fps to "
         "(images - 1)/fps)",
     )
+
+
+def _add_output(p: argparse.ArgumentParser) -> None:
+    """How OUT is written."""
     p.add_argument(
         "--link",
         choices=("copy", "hardlink", "symlink"),
@@ -181,8 +208,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="OUT may hold an earlier output of lwb synth: replace it (only files listed in its "
                         "manifest; a folder holding others, or written by another command, is refused)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_board_arguments(p)  # --mode calibration-board
-    p.set_defaults(func=_run)
 
 
 def parse_distances(text: str) -> list[float]:

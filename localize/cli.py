@@ -49,6 +49,15 @@ def _add_overwrite(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this stage's subcommands to ``sub``. Heavy imports belong inside the handlers."""
+    _add_localize(sub)
+    _add_trilaterate(sub)
+    _add_calibrate(sub)
+    _add_evaluate_poses(sub)
+    from .camera_calibration_cli import register as register_calibrate_camera  # lwb calibrate-camera
+    register_calibrate_camera(sub)
+
+
+def _add_localize(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("localize", help="camera poses from landmark boxes (model, detections or annotations)",
                        description="Range every landmark box and trilaterate the camera on the site map.")
     src = p.add_mutually_exclusive_group(required=True)
@@ -99,6 +108,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="with --associate: also write per image the assignment and the ranked alternatives")
     p.set_defaults(func=_localize, file_outputs=("out", "ranges_out", "json"))
 
+
+def _add_trilaterate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trilaterate", help="camera poses straight from measured ranges (CSV)",
                        description="Run the solvers on ranges from any sensor: CSV columns image, landmark, "
                                    "range, optional bearing (degrees), sigma, sigma_bearing, in site units.")
@@ -106,6 +117,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_site_solver(p)
     p.set_defaults(func=_trilaterate, file_outputs=("out",))
 
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="per-landmark ranging calibration from captures at known distances",
                        description="Fit FL = h D / H (the reference works) and h = a / D + b (robust) per "
                                    "landmark, and write the camera file's calibration section.")
@@ -131,6 +144,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_overwrite(p)
     p.set_defaults(func=_calibrate, file_outputs=("out", "plot"))
 
+
+def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
                        description="Mean, median, p90 and max position error, heading error, success rate, "
                                    "a CDF plot, and the reference works' figures.")
@@ -155,9 +170,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threshold", type=float, default=0.5,
                    help="trajectories: error within which a fix counts as found, site units (0.5)")
     p.set_defaults(func=_evaluate)
-
-    from .camera_calibration_cli import register as register_calibrate_camera  # lwb calibrate-camera
-    register_calibrate_camera(sub)
 
 
 # --- handlers --------------------------------------------------------------------------------
