@@ -208,30 +208,76 @@ def match_detections(
     return out
 
 
+@dataclass(frozen=True)
+class ParitySettings:
+    """What :func:`check_parity` compares, and at which thresholds.
+
+    Parameters
+    ----------
+    classes : tuple of str
+        The model's classes, in order.
+    imgsz : int
+        The model's input side, a multiple of 32.
+    decode : str, default="nms"
+        ``"nms"`` or ``"unique"``, as the exported model decodes.
+    conf : float, default=0.05
+        The score at which detections are compared (lowered for a model that scores lower, not
+        below ``min_conf``).
+    iou : float, default=0.6
+        NMS IoU threshold.
+    max_det : int, default=100
+        At most this many detections per image.
+    opencv : bool, default=True
+        Also run the raw graph through OpenCV DNN as a second client.
+    min_conf : float, default=0.001
+        The threshold baked into a decoding graph: ``conf`` is never lowered below it.
+    merge : bool, default=True
+        Box merging, as the exported model does it.
+    """
+
+    classes: tuple[str, ...]
+    imgsz: int
+    decode: str = "nms"
+    conf: float = 0.05
+    iou: float = 0.6
+    max_det: int = 100
+    opencv: bool = True
+    min_conf: float = 0.001
+    merge: bool = True
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require, require_choice
+
+        object.__setattr__(self, "classes", tuple(self.classes))
+        require(len(self.classes) >= 1, "classes", "name at least one class", self.classes)
+        require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
+        require_choice(self.decode, "decode", ("nms", "unique"))
+        require(0 <= self.conf <= 1, "conf", "be in [0, 1]", self.conf)
+        require(0 < self.iou <= 1, "iou", "be in (0, 1]", self.iou)
+        require(self.max_det >= 1, "max_det", "be at least 1", self.max_det)
+        require(0 <= self.min_conf <= 1, "min_conf", "be in [0, 1]", self.min_conf)
+
+
 def check_parity(
     torch_model: Any,
     onnx_path: str | Path,
     images: Sequence[np.ndarray],
+    settings: ParitySettings,
     *,
-    classes: Sequence[str],
-    imgsz: int,
     raw_onnx: str | Path | None = None,
-    decode: str = "nms",
-    conf: float = 0.05,
-    iou: float = 0.6,
-    max_det: int = 100,
-    opencv: bool = True,
     source: str = "",
-    min_conf: float = 0.001,
-    merge: bool = True,
 ) -> ParityReport:
     """Compare an exported model with its torch model on ``images`` (RGB arrays).
 
     ``raw_onnx``: the raw graph, for the raw-output and OpenCV checks when ``onnx_path`` decodes in
-    its graph (defaults to ``onnx_path`` itself for a raw model). Detections are compared at ``conf``,
-    lowered (not below ``min_conf``, the threshold baked into a decoding graph) to half the median best
-    score per image when that is lower, so that an untrained model still gives detections to compare.
+    its graph (defaults to ``onnx_path`` itself for a raw model). Detections are compared at
+    ``settings.conf``, lowered (not below ``settings.min_conf``, the threshold baked into a decoding
+    graph) to half the median best score per image when that is lower, so that an untrained model
+    still gives detections to compare.
     """
+    s = settings
+    classes, imgsz, decode, conf, iou, max_det = s.classes, s.imgsz, s.decode, s.conf, s.iou, s.max_det
+    opencv, min_conf, merge = s.opencv, s.min_conf, s.merge
     from workbench.training.predict import TorchDetector
 
     from .runtime import OnnxDetector

@@ -203,26 +203,22 @@ def _pool(val_ds: Any, train_ds: Any, n: int) -> Any:
 
 
 def _parity(model: Any, out: Path, raw_path: Path, md: ModelMetadata, s: ExportSettings, ds: Any) -> dict:
-    from .parity import check_parity, dataset_images, synthetic_images
+    from .parity import ParitySettings, check_parity, dataset_images, synthetic_images
 
     if ds is not None and len(ds.images):
         images, source = dataset_images(ds, s.parity_images, seed=s.seed), "images of the training data"
     else:
         images, source = synthetic_images(s.parity_images, seed=s.seed), "synthetic noise images"
-    rep = check_parity(
-        model,
-        out,
-        images,
+    settings = ParitySettings(
         classes=md.classes,
         imgsz=md.imgsz,
-        raw_onnx=raw_path,
         decode=md.decode["mode"],
         conf=max(s.parity_conf, md.decode["conf"]),
         iou=md.decode["iou"],
         max_det=md.decode["max_det"],
         merge=md.merges,
-        source=source,
     )
+    rep = check_parity(model, out, images, settings, raw_onnx=raw_path, source=source)
     return {**rep.to_dict(), "lines": rep.lines()}
 
 

@@ -295,20 +295,11 @@ def test_merging_is_the_models_default_and_a_graph_cannot_change_it(work, tmp_pa
     ("name", "decode"), [("raw", "nms"), ("raw", "unique"), ("nms", "nms"), ("unique", "unique")]
 )
 def test_parity_with_torch(work, name, decode):
-    from workbench.export.parity import check_parity
+    from workbench.export.parity import ParitySettings, check_parity
 
     model, p = work
-    rep = check_parity(
-        model,
-        p[name],
-        rgb_images(3),
-        classes=RECT_CLASSES,
-        imgsz=IMGSZ,
-        raw_onnx=p["raw"],
-        decode=decode,
-        conf=0.05,
-        source="test",
-    )
+    settings = ParitySettings(classes=RECT_CLASSES, imgsz=IMGSZ, decode=decode, conf=0.05)
+    rep = check_parity(model, p[name], rgb_images(3), settings, raw_onnx=p["raw"], source="test")
     assert rep.passed, rep.lines()
     assert rep.raw_max_abs <= 1e-4 and rep.opencv_passed
     assert rep.detections_torch == rep.detections_onnx == rep.matched > 0
@@ -316,13 +307,12 @@ def test_parity_with_torch(work, name, decode):
 
 
 def test_parity_fails_for_another_model(work):
-    from workbench.export.parity import check_parity
+    from workbench.export.parity import ParitySettings, check_parity
 
     _, p = work
     other = seeded_model(seed=1)
-    rep = check_parity(
-        other, p["raw"], rgb_images(2), classes=RECT_CLASSES, imgsz=IMGSZ, conf=0.05, opencv=False
-    )
+    settings = ParitySettings(classes=RECT_CLASSES, imgsz=IMGSZ, conf=0.05, opencv=False)
+    rep = check_parity(other, p["raw"], rgb_images(2), settings)
     assert not rep.passed and rep.raw_max_abs > 1e-4
 
 
