@@ -36,19 +36,21 @@ GOAL_AMBIGUOUS = 0.15
 
 
 def render(out: Path, n: int, seed: int, val_fraction: float, formats: tuple[str, ...]) -> object:
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     t0 = time.perf_counter()
     done = render_dataset(
         "clinic",
         "robot-cam",
         out,
-        n_images=n,
-        seed=seed,
-        val_fraction=val_fraction,
-        formats=formats,
-        overwrite=True,
-        progress=False,
+        SynthSettings(
+            n_images=n,
+            seed=seed,
+            val_fraction=val_fraction,
+            formats=formats,
+            overwrite=True,
+            progress=False,
+        ),
     )
     print(f"rendered {n} clinic images (seed {seed}) in {time.perf_counter() - t0:.0f} s")
     return done

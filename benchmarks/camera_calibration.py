@@ -117,14 +117,17 @@ def ranging_errors(truth: Camera, cameras: dict[str, Camera], n_images: int, see
     import csv
 
     from workbench.core.site import load_site
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
     from workbench.localize.io import frames_from_dataset
     from workbench.localize.ranging import RangingSettings, range_boxes
 
     site = load_site("ward")
     with tempfile.TemporaryDirectory() as tmp:
         render_dataset(
-            site, truth, f"{tmp}/ward", n_images=n_images, seed=seed, formats=("voc",), progress=False
+            site,
+            truth,
+            f"{tmp}/ward",
+            SynthSettings(n_images=n_images, seed=seed, formats=("voc",), progress=False),
         )
         with open(f"{tmp}/ward/poses.csv", newline="") as fh:
             poses = {row["image"]: row for row in csv.DictReader(fh)}

@@ -19,7 +19,7 @@ import numpy as np
 
 from workbench.core.camera import load_camera
 from workbench.core.site import load_site
-from workbench.datasets.synth import build_scene, random_pose, render, render_dataset
+from workbench.datasets.synth import SynthSettings, build_scene, random_pose, render, render_dataset
 from workbench.datasets.synth.effects import encode_jpeg, jpeg_quality
 
 GOAL = 20.0  # images per second at 640x480 (issue 3)
@@ -58,11 +58,13 @@ def main() -> None:
                     site,
                     cam,
                     tmp,
-                    n_images=args.images,
-                    seed=0,
-                    profile=profile,
-                    progress=False,
-                    overwrite=True,
+                    SynthSettings(
+                        n_images=args.images,
+                        seed=0,
+                        profile=profile,
+                        progress=False,
+                        overwrite=True,
+                    ),
                     scene=scene,
                 )
                 dataset_rate = args.images / (time.perf_counter() - t0)

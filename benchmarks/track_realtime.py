@@ -56,12 +56,16 @@ def cpu_line() -> str:
 
 
 def render(frames: int, seed: int) -> Path:
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     out = Path(tempfile.mkdtemp(prefix="lwb-track-bench-")) / "clinic-path"
     print(f"rendering {frames} frames of a clinic path into {out} ...", flush=True)
-    render_dataset("clinic", "robot-cam", out, n_images=frames, seed=seed, mode="path", formats=(),
-                   progress=True)
+    render_dataset(
+        "clinic",
+        "robot-cam",
+        out,
+        SynthSettings(n_images=frames, seed=seed, mode="path", formats=(), progress=True),
+    )
     return out
 
 

@@ -66,7 +66,7 @@ def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int) -> Pa
     ``n_train == 0`` renders ``n_val`` images all in the train split (the renderer's val fraction
     lies below 1): an evaluation set, scored whole.
     """
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     n = n_train + n_val
     key = {"look": look, "seed": seed, "n_train": n_train, "n_val": n_val}
@@ -79,12 +79,14 @@ def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int) -> Pa
         "ward",
         "robot-cam",
         out,
-        n_images=n,
-        seed=seed,
-        val_fraction=n_val / n if n_train else 0.0,
-        formats=("yolo",),
-        overwrite=True,
-        look=look,
+        SynthSettings(
+            n_images=n,
+            seed=seed,
+            val_fraction=n_val / n if n_train else 0.0,
+            formats=("yolo",),
+            overwrite=True,
+            look=look,
+        ),
     )
     marker.write_text(json.dumps(key), encoding="utf-8")
     print(f"rendered {n} images of look {look!r} (seed {seed}) in {time.perf_counter() - t0:.0f} s")

@@ -366,7 +366,7 @@ def _run(args: argparse.Namespace) -> int:
     from workbench.core.camera import load_camera
     from workbench.core.site import load_site
 
-    from .synth import render_calibration, render_dataset
+    from .synth import SynthSettings, render_calibration, render_dataset
 
     check_numbers(args)
     if args.mode == "calibration-board":
@@ -388,33 +388,22 @@ def _run(args: argparse.Namespace) -> int:
         "image_mode": args.link,
         "overwrite": args.overwrite,
     }
-    if args.mode == "calibration":
-        result = render_calibration(
-            site,
-            camera,
-            args.out,
-            distances_in=distances,
-            seed=args.seed,
-            height=args.height,
-            profile=args.profile or "clean",
-            **common,
-        )
-    else:
-        result = render_dataset(
-            site,
-            camera,
-            args.out,
-            n_images=args.images,
-            seed=args.seed,
-            mode=args.mode,
-            profile=args.profile or "robot",
-            val_fraction=args.val_fraction,
-            min_visible=args.min_visible,
-            fps=args.fps,
-            speed=args.speed,
-            **path,
-            **common,
-        )
+    settings = SynthSettings(
+        n_images=args.images if args.mode != "calibration" else None,
+        seed=args.seed,
+        mode=args.mode,
+        profile=args.profile or ("clean" if args.mode == "calibration" else "robot"),
+        val_fraction=args.val_fraction,
+        min_visible=args.min_visible,
+        fps=args.fps,
+        speed=args.speed,
+        distances_in=distances or SynthSettings.distances_in,
+        height=args.height,
+        **path,
+        **common,
+    )
+    render = render_calibration if args.mode == "calibration" else render_dataset
+    result = render(site, camera, args.out, settings)
     for line in summary(result):
         print(line)
     return 0

@@ -113,18 +113,14 @@ def test_a_clinic_report_takes_association_and_refuses_unique_class_solvers(clin
 def test_report_on_a_clinic_shows_association_figures(clinic, tmp_path):
     from workbench.core.detection import Detections
     from workbench.datasets.io import load_dataset
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     site, _ = clinic
     ev = render_dataset(
         "clinic",
         "robot-cam",
         tmp_path / "eval",
-        n_images=16,
-        seed=5,
-        val_fraction=0.0,
-        formats=("voc",),
-        progress=False,
+        SynthSettings(n_images=16, seed=5, val_fraction=0.0, formats=("voc",), progress=False),
     )
     ds = load_dataset(ev.dataset_paths["voc"], classes=list(site.classes))
     dets = [Detections.from_truth(im.objects, ds.classes) for im in ds.images]

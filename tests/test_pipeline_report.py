@@ -17,18 +17,14 @@ from workbench.app.pipeline import ReportSettings, run_report
 
 @pytest.fixture(scope="module")
 def ward_eval(tmp_path_factory):
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     out = tmp_path_factory.mktemp("ward_eval")
     return render_dataset(
         "ward",
         "robot-cam",
         out / "eval",
-        n_images=14,
-        seed=7,
-        val_fraction=0.0,
-        formats=("voc",),
-        progress=False,
+        SynthSettings(n_images=14, seed=7, val_fraction=0.0, formats=("voc",), progress=False),
     )
 
 

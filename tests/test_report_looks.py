@@ -27,7 +27,7 @@ def _truth_detections(ds):
 def test_run_report_puts_the_callers_warnings_and_looks_first(tmp_path):
     from workbench.core.site import load_site
     from workbench.datasets.io import load_dataset
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     looks = {}
     for look in ("default", "evening-shift"):
@@ -35,12 +35,7 @@ def test_run_report_puts_the_callers_warnings_and_looks_first(tmp_path):
             "ward",
             "robot-cam",
             tmp_path / look,
-            n_images=6,
-            seed=7,
-            val_fraction=0.0,
-            formats=("voc",),
-            progress=False,
-            look=look,
+            SynthSettings(n_images=6, seed=7, val_fraction=0.0, formats=("voc",), progress=False, look=look),
         )
     classes = load_site("ward").classes
 

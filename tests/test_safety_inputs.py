@@ -54,10 +54,15 @@ BOMB_REF = "*a8"
 @pytest.fixture(scope="module")
 def ward(tmp_path_factory) -> Path:
     """Three rendered ward images in VOC and YOLO: real annotations for localize, validate, convert."""
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     out = tmp_path_factory.mktemp("ward") / "render"
-    render_dataset("ward", "robot-cam", out, n_images=3, seed=0, formats=("voc", "yolo"), progress=False)
+    render_dataset(
+        "ward",
+        "robot-cam",
+        out,
+        SynthSettings(n_images=3, seed=0, formats=("voc", "yolo"), progress=False),
+    )
     return out
 
 
@@ -181,16 +186,16 @@ def test_class_name_messages():
 
 
 def test_a_site_built_in_python_is_checked_before_rendering(tmp_path):
-    from workbench.datasets.synth import render_calibration, render_dataset
+    from workbench.datasets.synth import SynthSettings, render_calibration, render_dataset
 
     site = replace(load_site("lab-room"), name=str(tmp_path / "notes"))
     out = tmp_path / "out"
     with pytest.raises(InputError, match=r"name: must not hold a path separator"):
-        render_dataset(site, "robot-cam", out, n_images=1, seed=0, progress=False)
+        render_dataset(site, "robot-cam", out, SynthSettings(n_images=1, seed=0, progress=False))
     lm = replace(site.landmarks[0], class_name="../x")
     site = replace(load_site("lab-room"), landmarks=(lm, *site.landmarks[1:]))
     with pytest.raises(InputError, match=r"landmarks\[0\]\.class: must not hold a path separator"):
-        render_calibration(site, "robot-cam", out, progress=False)
+        render_calibration(site, "robot-cam", out, SynthSettings(progress=False))
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 

@@ -127,12 +127,16 @@ SITES = {"ids": _ids_site, "cm": lambda: _in_cm(_ids_site())}
 
 @pytest.fixture(scope="module", params=sorted(SITES))
 def rendered(request, tmp_path_factory):
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     root = tmp_path_factory.mktemp(f"report_{request.param}")
     site = _write(root / "site.yaml", dump_yaml(SITES[request.param]()))
-    result = render_dataset(str(site), "robot-cam", root / "data", n_images=4, seed=3, val_fraction=0.0,
-                            formats=("voc",), progress=False)
+    result = render_dataset(
+        str(site),
+        "robot-cam",
+        root / "data",
+        SynthSettings(n_images=4, seed=3, val_fraction=0.0, formats=("voc",), progress=False),
+    )
     return site, result
 
 

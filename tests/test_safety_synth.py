@@ -232,12 +232,12 @@ def test_a_board_no_view_shows_is_refused_in_bounded_time(tmp_path, guarded):
 )
 def test_render_dataset_refuses_before_writing(tmp_path, kwargs, match):
     from workbench.core.config import ConfigError
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     out = tmp_path / "out"
     args = {"n_images": 5, "seed": 0, "formats": (), "progress": False, **kwargs}
     with pytest.raises(ConfigError, match=match):
-        render_dataset("ward", "robot-cam", out, **args)
+        render_dataset("ward", "robot-cam", out, SynthSettings(**args))
     assert not out.exists()
 
 
@@ -254,13 +254,18 @@ def test_get_look_refuses_seeds_out_of_range(name):
 
 def test_render_calibration_refuses_far_and_many_distances(tmp_path):
     from workbench.core.config import ConfigError
-    from workbench.datasets.synth import render_calibration
+    from workbench.datasets.synth import SynthSettings, render_calibration
 
     for distances in ([1e300], [math.inf], list(range(1, 2000))):
         with pytest.raises(ConfigError, match=r"distances_in must be a non-empty list of at most 1000"):
-            render_calibration("ward", "robot-cam", tmp_path / "out", distances_in=distances, progress=False)
+            render_calibration(
+                "ward",
+                "robot-cam",
+                tmp_path / "out",
+                SynthSettings(distances_in=distances, progress=False),
+            )
     with pytest.raises(ConfigError, match=r"seed must be an integer in \[0, 4294967295\]"):
-        render_calibration("ward", "robot-cam", tmp_path / "out", seed=-3, progress=False)
+        render_calibration("ward", "robot-cam", tmp_path / "out", SynthSettings(seed=-3, progress=False))
     assert not (tmp_path / "out").exists()
 
 
@@ -337,7 +342,7 @@ def test_the_walk_is_refused_or_bounded(images, fps, speed):
     """--images, --fps and --speed together: accepted only where the library accepts them too, with a
     step of at least MIN_STEP and a walk of at most MAX_WALK metres (what the route planner walks)."""
     from workbench.core.config import ConfigError
-    from workbench.datasets.synth.write import check_path_numbers
+    from workbench.datasets.synth.settings import check_path_numbers
 
     args = _parse("--mode", "path", f"--images={images}", f"--fps={fps!r}", f"--speed={speed!r}")
     try:

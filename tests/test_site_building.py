@@ -167,10 +167,10 @@ def test_class_keyed_callers_refuse_repeated_classes(name):
 
 
 def test_calibration_rendering_refuses_repeated_classes(tmp_path):
-    from workbench.datasets.synth import render_calibration
+    from workbench.datasets.synth import SynthSettings, render_calibration
 
     with pytest.raises(InputError, match=r"has 9 landmarks of class 'exit_sign'; the calibration mode"):
-        render_calibration("clinic", "robot-cam", tmp_path / "out", progress=False)
+        render_calibration("clinic", "robot-cam", tmp_path / "out", SynthSettings(progress=False))
     assert not (tmp_path / "out").exists()
 
 

@@ -18,7 +18,7 @@ from workbench.core.config import ConfigError
 from workbench.core.errors import InputError
 from workbench.core.site import load_site, save_site, site_from_mapping
 from workbench.datasets.io import load_dataset
-from workbench.datasets.synth import Profile, get_profile, render_calibration, render_dataset
+from workbench.datasets.synth import Profile, SynthSettings, get_profile, render_calibration, render_dataset
 from workbench.datasets.synth.textures import landmark_textures
 
 W, H = 160, 120
@@ -58,7 +58,12 @@ def camera():
 @pytest.fixture(scope="module")
 def rendered(site, camera, tmp_path_factory):
     out = tmp_path_factory.mktemp("synth") / "ds"
-    return render_dataset(site, camera, out, n_images=8, seed=7, profile="robot", progress=False)
+    return render_dataset(
+        site,
+        camera,
+        out,
+        SynthSettings(n_images=8, seed=7, profile="robot", progress=False),
+    )
 
 
 def _boxes(ds):
@@ -140,7 +145,10 @@ def test_poses_csv_in_site_units_matches_ground_truth(rendered, site):
 
 def test_same_seed_gives_byte_identical_files(site, camera, tmp_path, rendered):
     again = render_dataset(
-        site, camera, tmp_path / "again", n_images=8, seed=7, profile="robot", progress=False
+        site,
+        camera,
+        tmp_path / "again",
+        SynthSettings(n_images=8, seed=7, profile="robot", progress=False),
     )
     files = sorted(p.relative_to(rendered.out) for p in rendered.out.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(again.out) for p in again.out.rglob("*") if p.is_file())
@@ -148,7 +156,10 @@ def test_same_seed_gives_byte_identical_files(site, camera, tmp_path, rendered):
         a = (rendered.out / rel).read_bytes().replace(str(rendered.out).encode(), b"OUT")
         assert a == (again.out / rel).read_bytes().replace(str(again.out).encode(), b"OUT"), rel
     other = render_dataset(
-        site, camera, tmp_path / "other", n_images=2, seed=8, profile="robot", formats=(), progress=False
+        site,
+        camera,
+        tmp_path / "other",
+        SynthSettings(n_images=2, seed=8, profile="robot", formats=(), progress=False),
     )
     first = sorted((rendered.out / "images").glob("*.jpg"))[0].read_bytes()
     assert sorted((other.out / "images").glob("*.jpg"))[0].read_bytes() != first
@@ -159,14 +170,16 @@ def test_path_mode_is_a_continuous_walk_with_a_contiguous_val_split(site, camera
         site,
         camera,
         tmp_path / "path",
-        n_images=10,
-        seed=1,
-        mode="path",
-        profile="robot",
-        formats=("yolo",),
-        fps=10,
-        speed=0.5,
-        progress=False,
+        SynthSettings(
+            n_images=10,
+            seed=1,
+            mode="path",
+            profile="robot",
+            formats=("yolo",),
+            fps=10,
+            speed=0.5,
+            progress=False,
+        ),
     )
     rows = list(csv.DictReader(r.poses_csv.open()))
     xy = np.array([[float(q["x"]), float(q["y"])] for q in rows]) * 0.0254
@@ -182,7 +195,12 @@ def test_path_mode_is_a_continuous_walk_with_a_contiguous_val_split(site, camera
 
 def test_calibration_heights_follow_the_pinhole_model(site, tmp_path):
     cam = Camera("pin", W, H, 150.0, 150.0, 79.5, 59.5, (0.0,) * 5, 1.0)
-    r = render_calibration(site, cam, tmp_path / "cal", distances_in=[50, 70, 90], progress=False)
+    r = render_calibration(
+        site,
+        cam,
+        tmp_path / "cal",
+        SynthSettings(distances_in=[50, 70, 90], progress=False),
+    )
     assert r.n_images > 0 and r.n_images == r.n_objects
     by_class: dict[str, list] = {}
     for im in r.dataset:
@@ -222,18 +240,23 @@ def test_profiles_validate_and_suggest():
 
 def test_render_dataset_refuses_bad_arguments(site, camera, tmp_path):
     with pytest.raises(ConfigError, match="n_images must be a positive integer"):
-        render_dataset(site, camera, tmp_path / "a", n_images=0, seed=0)
+        render_dataset(site, camera, tmp_path / "a", SynthSettings(n_images=0, seed=0))
     with pytest.raises(ConfigError, match="mode must be one of"):
-        render_dataset(site, camera, tmp_path / "a", n_images=1, seed=0, mode="walk")
+        render_dataset(site, camera, tmp_path / "a", SynthSettings(n_images=1, seed=0, mode="walk"))
     with pytest.raises(ConfigError, match="formats must be one of"):
-        render_dataset(site, camera, tmp_path / "a", n_images=1, seed=0, formats=("pascal",))
+        render_dataset(site, camera, tmp_path / "a", SynthSettings(n_images=1, seed=0, formats=("pascal",)))
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x.txt").write_text("x")
     with pytest.raises(InputError, match="output folder is not empty"):
-        render_dataset(site, camera, tmp_path / "full", n_images=1, seed=0)
+        render_dataset(site, camera, tmp_path / "full", SynthSettings(n_images=1, seed=0))
     (tmp_path / "full" / "poses.csv").write_text("an earlier render's")
     with pytest.raises(ConfigError, match=r"min_visible must lie in \[0, 1\]\. Got 2 instead"):
-        render_dataset(site, camera, tmp_path / "full", n_images=1, seed=0, min_visible=2, overwrite=True)
+        render_dataset(
+            site,
+            camera,
+            tmp_path / "full",
+            SynthSettings(n_images=1, seed=0, min_visible=2, overwrite=True),
+        )
     assert (tmp_path / "full" / "poses.csv").exists()  # a refused run never clears OUT, even with overwrite
 
 
@@ -293,17 +316,30 @@ def test_cli_synth(site, camera, tmp_path, capsys):
 @pytest.mark.slow
 def test_overwrite_leaves_no_stale_images(tmp_path):
     from workbench.datasets.io import load_dataset
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     out = tmp_path / "ward"
-    render_dataset("ward", "robot-cam", out, n_images=4, seed=1, formats=("voc",), progress=False)
+    render_dataset(
+        "ward",
+        "robot-cam",
+        out,
+        SynthSettings(n_images=4, seed=1, formats=("voc",), progress=False),
+    )
     (out / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match=r"--overwrite replaces only files the workbench wrote.*notes\.txt"):
-        render_dataset("ward", "robot-cam", out, n_images=2, seed=2, formats=("voc",), progress=False,
-                       overwrite=True)
+        render_dataset(
+            "ward",
+            "robot-cam",
+            out,
+            SynthSettings(n_images=2, seed=2, formats=("voc",), progress=False, overwrite=True),
+        )
     assert (out / "notes.txt").read_text() == "mine" and len(list((out / "images").iterdir())) == 4
     (out / "notes.txt").unlink()
-    render_dataset("ward", "robot-cam", out, n_images=2, seed=2, formats=("voc",), progress=False,
-                   overwrite=True)
+    render_dataset(
+        "ward",
+        "robot-cam",
+        out,
+        SynthSettings(n_images=2, seed=2, formats=("voc",), progress=False, overwrite=True),
+    )
     assert len(list((out / "images").iterdir())) == 2
     assert len(load_dataset(out / "voc")) == 2

@@ -12,7 +12,14 @@ import pytest
 from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.errors import InputError
 from workbench.core.site import load_site, site_from_mapping
-from workbench.datasets.synth import build_scene, random_pose, render, render_calibration, render_dataset
+from workbench.datasets.synth import (
+    SynthSettings,
+    build_scene,
+    random_pose,
+    render,
+    render_calibration,
+    render_dataset,
+)
 from workbench.datasets.synth.building import clear_of_walls
 from workbench.datasets.synth.geometry import segment_distance
 from workbench.datasets.synth.occlusion import Occluders, first_hit, hidden, site_occluders
@@ -222,13 +229,13 @@ def test_look_alike_instances_share_their_textures(clinic):
 def test_groundtruth_names_instances_and_formats_name_classes(tmp_path):
     site = two_rooms(CRATES)
     kw = dict(n_images=4, seed=2, profile="robot", progress=False, formats=("yolo", "coco"))
-    r = render_dataset(site, pinhole(), tmp_path / "a", **kw)
+    r = render_dataset(site, pinhole(), tmp_path / "a", SynthSettings(**kw))
     lines = [json.loads(s) for s in r.groundtruth.read_text().splitlines()]
     listed = [(lm["class"], lm["id"]) for line in lines for lm in line["landmarks"]]
     assert listed and {c for c, _ in listed} == {"crate"} and {i for _, i in listed} <= set(site.ids)
     assert json.loads((r.out / "manifest.json").read_text())["classes"] == ["crate"]
     assert r.dataset.classes == ("crate",)
-    again = render_dataset(site, pinhole(), tmp_path / "b", **kw)
+    again = render_dataset(site, pinhole(), tmp_path / "b", SynthSettings(**kw))
     assert again.groundtruth.read_bytes() == r.groundtruth.read_bytes()
     for a in sorted((r.out / "images").iterdir()):
         assert (again.out / "images" / a.name).read_bytes() == a.read_bytes()
@@ -236,15 +243,15 @@ def test_groundtruth_names_instances_and_formats_name_classes(tmp_path):
 
 def test_calibration_refuses_look_alike_instances(tmp_path):
     with pytest.raises(InputError, match="unique classes"):
-        render_calibration(two_rooms(CRATES), pinhole(), tmp_path / "c", progress=False)
+        render_calibration(two_rooms(CRATES), pinhole(), tmp_path / "c", SynthSettings(progress=False))
     assert not (tmp_path / "c").exists()
 
 
 @pytest.mark.slow
 def test_clinic_dataset_renders_and_is_deterministic(tmp_path):
     kw = dict(n_images=3, seed=4, progress=False, formats=("voc",))
-    r = render_dataset("clinic", "robot-cam", tmp_path / "a", **kw)
-    again = render_dataset("clinic", "robot-cam", tmp_path / "b", **kw)
+    r = render_dataset("clinic", "robot-cam", tmp_path / "a", SynthSettings(**kw))
+    again = render_dataset("clinic", "robot-cam", tmp_path / "b", SynthSettings(**kw))
     assert r.groundtruth.read_bytes() == again.groundtruth.read_bytes()
     lines = [json.loads(s) for s in r.groundtruth.read_text().splitlines()]
     assert len(lines) == 3 and r.n_objects >= 3

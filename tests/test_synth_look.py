@@ -17,7 +17,7 @@ from workbench.core.errors import InputError
 from workbench.core.site import save_site, site_from_mapping
 from workbench.datasets.cli_synth import check_backgrounds, check_distractors, check_look
 from workbench.datasets.io import load_dataset
-from workbench.datasets.synth import build_scene, get_look, random_pose, render, render_dataset
+from workbench.datasets.synth import SynthSettings, build_scene, get_look, random_pose, render, render_dataset
 from workbench.datasets.synth.distractors import MIN_SEPARATION, overlaps
 from workbench.datasets.synth.effects import apply_effects
 from workbench.datasets.synth.lighting import place_lights
@@ -162,10 +162,10 @@ def test_a_held_out_look_changes_the_room_but_not_the_landmarks(site, camera):
 
 def test_same_seed_and_look_give_identical_files_and_another_look_other_pixels(site, camera, tmp_path):
     kw = {"n_images": 3, "seed": 4, "profile": "robot", "progress": False, "look": "evening"}
-    r1 = render_dataset(site, camera, tmp_path / "a", **kw)
-    r2 = render_dataset(site, camera, tmp_path / "b", **kw)
+    r1 = render_dataset(site, camera, tmp_path / "a", SynthSettings(**kw))
+    r2 = render_dataset(site, camera, tmp_path / "b", SynthSettings(**kw))
     assert _files(r1.out) == _files(r2.out)
-    r3 = render_dataset(site, camera, tmp_path / "c", **{**kw, "look": "morning"})
+    r3 = render_dataset(site, camera, tmp_path / "c", SynthSettings(**{**kw, "look": "morning"}))
     one, other = _files(r1.out), _files(r3.out)
     assert one.keys() == other.keys()
     assert all(one[k] != other[k] for k in one if k.startswith("images/"))
@@ -230,7 +230,10 @@ def test_distractors_are_placed_clear_of_everything_and_away_from_their_landmark
 
 def test_distractors_are_counted_in_the_truth_but_never_labelled(site, camera, tmp_path):
     r = render_dataset(
-        site, camera, tmp_path / "d", n_images=10, seed=3, profile="clean", distractors=2.0, progress=False
+        site,
+        camera,
+        tmp_path / "d",
+        SynthSettings(n_images=10, seed=3, profile="clean", distractors=2.0, progress=False),
     )
     manifest = json.loads(r.manifest.read_text())
     assert manifest["distractors"]["placed"] >= 4 and manifest["distractor_rate"] == 2.0

@@ -13,7 +13,7 @@ import pytest
 from workbench.core.camera import Pose, load_camera
 from workbench.core.errors import InputError
 from workbench.core.site import load_site
-from workbench.datasets.synth import render_dataset
+from workbench.datasets.synth import SynthSettings, render_dataset
 from workbench.datasets.synth.odometry import (
     OdometryNoise,
     integrate,
@@ -150,9 +150,9 @@ def test_odometry_noise_parse():
 
 
 def test_path_render_writes_timestamps_odometry_and_kidnaps(clinic, tmp_path):
-    kw = dict(n_images=12, seed=4, mode="path", formats=(), progress=False, fps=5.0, scene=clinic,
-              kidnap_at=(1.2,))
-    r = render_dataset("clinic", "robot-cam", tmp_path / "a", **kw)
+    settings = SynthSettings(n_images=12, seed=4, mode="path", formats=(), progress=False, fps=5.0,
+                             kidnap_at=(1.2,))
+    r = render_dataset("clinic", "robot-cam", tmp_path / "a", settings, scene=clinic)
     rows = list(csv.DictReader(r.poses_csv.open()))
     assert [float(q["time"]) for q in rows] == pytest.approx(np.arange(12) / 5.0)
     assert [q["kidnapped"] for q in rows] == ["0"] * 6 + ["1"] + ["0"] * 5
@@ -164,7 +164,7 @@ def test_path_render_writes_timestamps_odometry_and_kidnaps(clinic, tmp_path):
     assert [int(q["frame"]) for q in odo] == list(range(12))
     step = np.hypot([float(q["dx"]) for q in odo[1:]], [float(q["dy"]) for q in odo[1:]])
     assert step == pytest.approx(np.full(11, 0.16), rel=0.1)  # 0.8 m/s at 5 fps, 2 % noise
-    again = render_dataset("clinic", "robot-cam", tmp_path / "b", **kw)
+    again = render_dataset("clinic", "robot-cam", tmp_path / "b", settings, scene=clinic)
     for name in ("odometry.csv", "poses.csv"):
         assert (again.out / name).read_bytes() == (r.out / name).read_bytes()
 

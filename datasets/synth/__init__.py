@@ -1,7 +1,7 @@
 """The synthetic site: render a site's room and landmarks with exact ground truth for boxes, ranges and poses.
 
->>> from workbench.datasets.synth import render_dataset
->>> result = render_dataset("ward", "robot-cam", "/tmp/ward", n_images=200, seed=0)  # doctest: +SKIP
+>>> from workbench.datasets.synth import SynthSettings, render_dataset
+>>> result = render_dataset("ward", "robot-cam", "/tmp/ward", SynthSettings(n_images=200))  # doctest: +SKIP
 
 Modules: :mod:`.profiles` (camera quality), :mod:`.look` (the site on another day: room, lights,
 people, the camera's exposure and white balance), :mod:`.textures` (procedural textures),
@@ -17,7 +17,8 @@ from .poses import CalibrationCapture, calibration_captures, path_poses, random_
 from .profiles import PROFILES, Profile, get_profile
 from .render import LandmarkTruth, View, render, render_view
 from .scene import Person, Scene, build_scene
-from .write import FORMATS, MODES, SynthResult, render_calibration, render_dataset
+from .settings import FORMATS, MODES, SynthSettings
+from .write import SynthResult, render_calibration, render_dataset
 
 __all__ = [
     "FORMATS",
@@ -31,6 +32,7 @@ __all__ = [
     "Profile",
     "Scene",
     "SynthResult",
+    "SynthSettings",
     "View",
     "build_scene",
     "calibration_captures",

@@ -25,9 +25,8 @@ groundtruth.jsonl keeps all): see :meth:`LandmarkTruth.attributes`, plus ``dista
 from __future__ import annotations
 
 import contextlib
-import math
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -35,45 +34,22 @@ import numpy as np
 
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
-from workbench.core.config import require, require_choice
+from workbench.core.config import require
 from workbench.core.io_utils import output_folder
 from workbench.core.site import Site, load_site
 
-from ..synth_limits import (
-    FPS_RANGE,
-    MAX_DISTANCE_IN,
-    MAX_DISTANCES,
-    MAX_IMAGES,
-    MAX_WALK,
-    MIN_STEP,
-    SPEED_RANGE,
-    check_seed,
-)
-from .look import Look
+from ..synth_limits import MAX_IMAGES
 from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
 from .poses import Crowd, calibration_captures, random_pose
-from .profiles import Profile, get_profile
+from .profiles import get_profile
 from .records import Writer, write_csv
 from .render import render
 from .scene import Scene, build_scene
+from .settings import SynthSettings
 
-MODES = ("random", "path", "calibration")
-FORMATS = ("voc", "yolo", "coco")
 INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2
 _ODOMETRY_STREAM, _KIDNAP_STREAM = (1 << 40) + 3, (1 << 40) + 4
-
-
-def check_path_numbers(n_images: int, fps: float, speed: float) -> None:
-    """The frame rate, speed and walk length of path mode lie in their ranges (:mod:`..synth_limits`)."""
-    require(math.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1], "fps",
-            f"lie in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}] frames per second", fps)
-    require(math.isfinite(speed) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1], "speed",
-            f"lie in [{SPEED_RANGE[0]:g}, {SPEED_RANGE[1]:g}] m/s", speed)
-    require(speed / fps >= MIN_STEP, "speed / fps", f"be at least {MIN_STEP:g} m between frames",
-            (speed, fps))
-    require((n_images - 1) * speed / fps <= MAX_WALK, "n_images * speed / fps",
-            f"walk at most {MAX_WALK:g} m", (n_images, speed, fps))
 
 
 @dataclass(frozen=True)
@@ -141,13 +117,6 @@ def _rebased(ds: Dataset, paths: dict[str, Path], build: Path, out: Path) -> tup
     return replace(ds, root=out), {f: out / p.relative_to(build) for f, p in paths.items()}
 
 
-def _check_formats(formats: Iterable[str]) -> tuple[str, ...]:
-    formats = tuple(formats)
-    for f in formats:
-        require_choice(f, "formats", FORMATS)
-    return formats
-
-
 def _rate(scene: Scene, distractors: float | None) -> float:
     """The distractor rate asked for (the profile's when none was given)."""
     return float(scene.profile.distractors if distractors is None else distractors)
@@ -171,79 +140,32 @@ def render_dataset(
     site: Site | str | Path,
     camera: Camera | str | Path,
     out: str | Path,
+    settings: SynthSettings,
     *,
-    n_images: int,
-    seed: int,
-    mode: str = "random",
-    profile: str | Profile = "robot",
-    val_fraction: float = 0.2,
-    formats: Iterable[str] = FORMATS,
-    progress: bool = True,
-    site_seed: int = 0,
-    clutter: int = 3,
-    min_visible: float = 0.3,
-    image_mode: str = "hardlink",
-    overwrite: bool = False,
-    fps: float = 10.0,
-    speed: float = 0.8,
     scene: Scene | None = None,
-    look: str | Look = "default",
-    distractors: float | None = None,
-    backgrounds: str | Path | None = None,
-    odometry_noise: OdometryNoise | None = None,
-    kidnap: int = 0,
-    kidnap_at: tuple[float, ...] = (),
 ) -> SynthResult:
-    """Render ``n_images`` views of ``site`` through ``camera`` and write them as datasets.
+    """Render ``settings.n_images`` views of ``site`` through ``camera`` and write them as datasets.
 
-    ``mode='random'``: independent poses on the free floor facing landmarks; ``'path'``: one smooth
-    walk at ``speed`` m/s filmed at ``fps``, with people walking through; ``'calibration'``: see
-    :func:`render_calibration` (``n_images`` is then ignored). The same ``seed`` (and the same
-    inputs) gives byte-identical files. ``site_seed`` picks the landmarks' appearance and is best left
-    alone between a training and a test set; ``look`` (any name, see :mod:`.look`) is the site on
-    another day: the room, lights, people, clutter, distractors and the camera's exposure and white
-    balance change, the landmarks do not. ``distractors``: expected look-alikes per landmark (None:
-    the profile's); ``backgrounds``: a folder of wall and floor photos. ``image_mode``: how the
-    format folders get the images. A given ``scene`` is rendered as it is (its look, distractors and
-    backgrounds; only the profile is replaced). Path mode also writes ``odometry.csv`` with
-    ``odometry_noise`` (None: :class:`.odometry.OdometryNoise`'s defaults, 2 %) and teleports the
-    robot ``kidnap`` times (spread over the walk) or at the ``kidnap_at`` seconds; the kidnaps'
-    frames and times are in the manifest and in poses.csv's ``kidnapped`` column.
+    The modes, the look and every other setting: :class:`.settings.SynthSettings` (its ``profile``
+    None is ``"robot"`` here, in every mode); mode ``"calibration"`` is :func:`render_calibration`.
+    A given ``scene`` is rendered as it is (its look, distractors and backgrounds; only the profile
+    is replaced). Path mode also writes ``odometry.csv`` with ``odometry_noise`` (None:
+    :class:`.odometry.OdometryNoise`'s defaults, 2 %) and teleports the robot ``kidnap`` times
+    (spread over the walk) or at the ``kidnap_at`` seconds; the kidnaps' frames and times are in
+    the manifest and in poses.csv's ``kidnapped`` column.
     """
-    require_choice(mode, "mode", MODES)
+    s = settings
     site, camera = _as_site(site), _as_camera(camera)
-    if mode == "calibration":
-        return render_calibration(
-            site,
-            camera,
-            out,
-            seed=seed,
-            profile=profile,
-            formats=formats,
-            progress=progress,
-            site_seed=site_seed,
-            clutter=clutter,
-            image_mode=image_mode,
-            overwrite=overwrite,
-            scene=scene,
-            look=look,
-            distractors=distractors,
-            backgrounds=backgrounds,
-        )
-    require(isinstance(n_images, int) and 1 <= n_images <= MAX_IMAGES, "n_images",
-            f"be a positive integer, at most {MAX_IMAGES}", n_images)
-    check_seed(seed)
-    check_seed(site_seed, "site_seed")
-    require(0 <= val_fraction < 1, "val_fraction", "lie in [0, 1)", val_fraction)
-    if mode == "path":
-        check_path_numbers(n_images, fps, speed)
-    else:
-        require(fps > 0 and speed > 0, "fps and speed", "be positive", (fps, speed))
-    formats = _check_formats(formats)
+    profile = "robot" if s.profile is None else s.profile
+    if s.mode == "calibration":
+        return render_calibration(site, camera, out, replace(s, profile=profile), scene=scene)
+    require(s.n_images is not None, "n_images", f"be a positive integer, at most {MAX_IMAGES}", s.n_images)
+    n_images, seed, mode, val_fraction, formats = s.n_images, s.seed, s.mode, s.val_fraction, s.formats
+    fps, speed, look, distractors = s.fps, s.speed, s.look, s.distractors
     prof = get_profile(profile)
-    noise = odometry_noise or OdometryNoise()
-    kidnaps = kidnap_frames(n_images, fps, np.random.default_rng([seed, _KIDNAP_STREAM]), count=kidnap,
-                            times=tuple(kidnap_at)) if mode == "path" else []
+    noise = s.odometry_noise or OdometryNoise()
+    kidnaps = kidnap_frames(n_images, fps, np.random.default_rng([seed, _KIDNAP_STREAM]), count=s.kidnap,
+                            times=s.kidnap_at) if mode == "path" else []
     from tqdm import tqdm
 
     with _Threads():
@@ -251,23 +173,23 @@ def render_dataset(
             site,
             camera,
             prof,
-            site_seed=site_seed,
-            clutter=clutter,
-            min_visible=min_visible,
+            site_seed=s.site_seed,
+            clutter=s.clutter,
+            min_visible=s.min_visible,
             look=look,
             distractors=distractors,
-            backgrounds=backgrounds,
+            backgrounds=s.backgrounds,
         )
         if scene.profile != prof:
             scene = scene.with_profile(prof)
-        with _building(out, overwrite) as (build, out):  # after every check: an error leaves OUT as it was
+        with _building(out, s.overwrite) as (build, out):  # after every check: an error leaves OUT as it was
             split = _splits(n_images, val_fraction, mode, seed)
             if mode == "path":
                 path_rng = np.random.default_rng([seed, _PATH_STREAM])
                 poses = path_with_kidnaps(scene, path_rng, n_images, speed / fps, kidnaps)
                 crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
             writer = Writer(scene, build)
-            for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not progress):
+            for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not s.progress):
                 rng = np.random.default_rng([seed, i])
                 if mode == "path":
                     pose = poses[i]
@@ -285,7 +207,7 @@ def render_dataset(
                 )
             manifest = {
                 "seed": seed,
-                "site_seed": site_seed,
+                "site_seed": s.site_seed,
                 "mode": mode,
                 "profile": prof.name,
                 "site": site.name,
@@ -305,7 +227,7 @@ def render_dataset(
                 "camera_height",
                 *(("frame", "time", "kidnapped") if mode == "path" else ()),
             )
-            ds, paths = writer.finish(formats, image_mode, manifest, cols)
+            ds, paths = writer.finish(formats, s.image_mode, manifest, cols)
             if mode == "path":
                 odo_rng = np.random.default_rng([seed, _ODOMETRY_STREAM])
                 rows = odometry_rows(poses, fps, kidnaps, noise, odo_rng, site.scale)
@@ -341,21 +263,9 @@ def render_calibration(
     site: Site | str | Path,
     camera: Camera | str | Path,
     out: str | Path,
+    settings: SynthSettings | None = None,
     *,
-    distances_in: Iterable[float] = range(40, 101, 5),
-    seed: int = 0,
-    height: str = "center",
-    profile: str | Profile = "clean",
-    formats: Iterable[str] = FORMATS,
-    progress: bool = True,
-    site_seed: int = 0,
-    clutter: int = 3,
-    image_mode: str = "hardlink",
-    overwrite: bool = False,
     scene: Scene | None = None,
-    look: str | Look = "default",
-    distractors: float | None = None,
-    backgrounds: str | Path | None = None,
 ) -> SynthResult:
     """Calibration captures: each landmark faced squarely from each distance (inches, as in the thesis).
 
@@ -368,23 +278,19 @@ def render_calibration(
     a calibration set must carry its distance); captures where it is cut by the border, hidden or
     out of the floor are skipped and listed in the manifest. People are never rendered;
     ``look``, ``distractors`` and ``backgrounds`` are as in :func:`render_dataset` (the clean profile
-    places no distractors unless asked).
+    places no distractors unless asked). ``settings`` (default ``SynthSettings()``): the distances
+    (``distances_in``), ``height``, ``seed`` and the look; its ``profile`` None is ``"clean"`` here;
+    ``n_images``, ``mode``, ``val_fraction``, ``min_visible`` and the path settings are not used.
     """
+    s = settings or SynthSettings()
     site, camera = _as_site(site), _as_camera(camera)
     # images and calibration.csv rows are named by class: look-alike instances would share names
     site.require_unique_classes(
         "the calibration mode", "render calibration captures on a site with one landmark per class"
     )
-    dist_in = [float(d) for d in distances_in]
-    require(
-        0 < len(dist_in) <= MAX_DISTANCES and all(0 < d <= MAX_DISTANCE_IN for d in dist_in),
-        "distances_in",
-        f"be a non-empty list of at most {MAX_DISTANCES} distances in (0, {MAX_DISTANCE_IN:g}] inches",
-        dist_in,
-    )
-    check_seed(seed)
-    check_seed(site_seed, "site_seed")
-    formats = _check_formats(formats)
+    dist_in = list(s.distances_in)
+    seed, height, formats, progress = s.seed, s.height, s.formats, s.progress
+    profile = "clean" if s.profile is None else s.profile
     prof = get_profile(profile).without_people()
     from tqdm import tqdm
 
@@ -393,14 +299,14 @@ def render_calibration(
             site,
             camera,
             prof,
-            site_seed=site_seed,
-            clutter=clutter,
-            look=look,
-            distractors=distractors,
-            backgrounds=backgrounds,
+            site_seed=s.site_seed,
+            clutter=s.clutter,
+            look=s.look,
+            distractors=s.distractors,
+            backgrounds=s.backgrounds,
         )
         scene = scene.with_profile(prof)
-        with _building(out, overwrite) as (build, out):  # after every check: an error leaves OUT as it was
+        with _building(out, s.overwrite) as (build, out):  # after every check: an error leaves OUT as it was
             captures, skipped = calibration_captures(scene, [d * INCH for d in dist_in], height=height)
             writer = Writer(scene, build)
             rows = []
@@ -447,19 +353,19 @@ def render_calibration(
                 )
             manifest = {
                 "seed": seed,
-                "site_seed": site_seed,
+                "site_seed": s.site_seed,
                 "mode": "calibration",
                 "profile": prof.name,
                 "site": site.name,
                 "camera": camera.name,
                 "height": height,
                 "distances_in": dist_in,
-                "distractor_rate": _rate(scene, distractors),
+                "distractor_rate": _rate(scene, s.distractors),
                 "skipped": skipped,
             }
             ds, paths = writer.finish(
                 formats,
-                image_mode,
+                s.image_mode,
                 manifest,
                 ("image", "x", "y", "heading_deg", "split", "camera_height", "landmark"),
             )

@@ -38,7 +38,7 @@ from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.datasets.split import split_dataset, write_split
 from workbench.datasets.stats import compute_stats, write_stats
-from workbench.datasets.synth import render_calibration, render_dataset
+from workbench.datasets.synth import SynthSettings, render_calibration, render_dataset
 from workbench.datasets.synth.look import get_look
 from workbench.datasets.validate import validate, write_json
 from workbench.export.loader import load_detector
@@ -321,19 +321,30 @@ def _render(
     """
 
     data = render_dataset(
-        site, camera, out / "data", n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True
+        site,
+        camera,
+        out / "data",
+        SynthSettings(n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True),
     )
     evaluation = {"n_images": n_eval, "seed": seed + 1000, "val_fraction": 0.0, "formats": ("voc",)}
-    evalset = render_dataset(site, camera, out / "eval", overwrite=True, **evaluation)
+    evalset = render_dataset(site, camera, out / "eval", SynthSettings(overwrite=True, **evaluation))
     held_out = None
     if look is not None:
         held_out = render_dataset(
-            site, camera, out / "eval_held_out", overwrite=True, look=look, **evaluation
+            site,
+            camera,
+            out / "eval_held_out",
+            SynthSettings(overwrite=True, look=look, **evaluation),
         )
     calib = None
     # the reference works' per-landmark focal calibration names a landmark by its class
     if site.unique_classes:
-        calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
+        calib = render_calibration(
+            site,
+            camera,
+            out / "calib",
+            SynthSettings(seed=seed, formats=("voc",), overwrite=True),
+        )
     return data, evalset, calib, held_out
 
 

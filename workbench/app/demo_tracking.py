@@ -44,12 +44,23 @@ def render_path(
 ) -> Path:
     """A walk of ``n_frames`` through ``site`` with odometry and :data:`KIDNAPS` kidnap into ``out``
     (images and truth only: no dataset formats, which the tracker does not read)."""
-    from workbench.datasets.synth import render_dataset
+    from workbench.datasets.synth import SynthSettings, render_dataset
 
     kidnap = KIDNAPS if n_frames > 10 * KIDNAPS else 0  # render_dataset keeps 10 frames between kidnaps
     result = render_dataset(
-        site, camera, out, n_images=n_frames, seed=seed, mode="path", val_fraction=0.0, formats=(),
-        kidnap=kidnap, overwrite=True, progress=progress,
+        site,
+        camera,
+        out,
+        SynthSettings(
+            n_images=n_frames,
+            seed=seed,
+            mode="path",
+            val_fraction=0.0,
+            formats=(),
+            kidnap=kidnap,
+            overwrite=True,
+            progress=progress,
+        ),
     )
     return Path(result.out)
 
