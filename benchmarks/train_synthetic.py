@@ -157,12 +157,13 @@ def score(best: Path, render: Render) -> dict[str, Any]:
     from workbench.datasets.io import load_dataset
     from workbench.training.checkpoint import load_checkpoint
     from workbench.training.evaluate import evaluate
+    from workbench.training.settings import TrainSettings
 
     model, meta = load_checkpoint(best)
     ds = load_dataset(render.data_yaml, classes=list(meta["classes"]))
     ds = ds.subset("val") if render.val_only else ds
     decode = meta.get("settings", {}).get("decode", "nms")
-    s = evaluate(model, ds, imgsz=meta["imgsz"], decode=decode)["summary"]
+    s = evaluate(model, ds, TrainSettings(imgsz=meta["imgsz"], decode=decode))["summary"]
     return {**s, "images": len(ds)}
 
 

@@ -131,13 +131,14 @@ def test_torch_detector_matches_evaluate(trained):
     from workbench.training.checkpoint import load_checkpoint
     from workbench.training.evaluate import evaluate
     from workbench.training.predict import TorchDetector
+    from workbench.training.settings import TrainSettings
 
     best, _, root = trained
     model, meta = load_checkpoint(best)
     ds = make_rect_dataset(root / "imgs", 4, seed=5)
     det = TorchDetector(model, meta["classes"], imgsz=meta["imgsz"], conf=0.001)
     m1 = evaluate_detections(ds, det.predict_dataset(ds))
-    m2 = evaluate(model, ds, imgsz=meta["imgsz"])
+    m2 = evaluate(model, ds, TrainSettings(imgsz=meta["imgsz"]))
     assert m1["summary"]["map50_95"] == m2["summary"]["map50_95"]
     stored = torch.load(best, weights_only=True)["metrics"]["val/map50_95"]
     assert stored == pytest.approx(m2["summary"]["map50_95"], abs=1e-9)

@@ -30,7 +30,7 @@ Prediction and evaluation (:mod:`.predict`, :mod:`.evaluate`)
     ``classes``. Any object with that shape works with ``workbench.core.detection.predictions``
     (``predict_dataset``, ``write_predictions``), ``workbench.core.detection.metrics.evaluate_detections``
     and ``lwb val`` / ``lwb predict`` (``.onnx`` paths load ``workbench.export.OnnxDetector``).
-    ``evaluate(model, dataset, *, imgsz, ...) -> metrics`` (the training loop's validation),
+    ``evaluate(model, dataset, settings: TrainSettings) -> metrics`` (the training loop's validation),
     ``format_table(metrics)``, ``write_report(metrics, out)``.
 
 Training (:mod:`.train`, :mod:`.settings`, :mod:`.data`)

@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from workbench.core.annotations import Dataset
-from workbench.core.detection.decode import CONF, IOU, MAX_DET
 from workbench.core.detection.metrics import evaluate_detections
 from workbench.core.plotting import subplots
+
+from .settings import TrainSettings
 
 # --------------------------------------------------------------------------------------------
 # Evaluating a torch model (used by the training loop and `lwb val`)
@@ -28,33 +29,33 @@ from workbench.core.plotting import subplots
 def evaluate(
     model: Any,
     dataset: Dataset,
+    settings: TrainSettings,
     *,
-    imgsz: int,
     device: Any = "cpu",
     batch: int = 16,
-    conf: float = CONF,
-    iou: float = IOU,
-    decode: str = "nms",
-    max_det: int = MAX_DET,
-    merge: bool = True,
     progress: bool = False,
 ) -> dict[str, Any]:
-    """Predict ``dataset`` with a torch ``model`` and score it (mAP on detections down to score 0.001)."""
+    """Predict ``dataset`` with a torch ``model`` and score it (mAP on detections down to score 0.001).
+
+    The run's ``settings`` give the input side and the decoding (``imgsz``, ``iou``, ``decode``,
+    ``max_det``, ``merge``) and the score of the box metrics (``conf``).
+    """
     from .predict import TorchDetector
 
+    s = settings
     detector = TorchDetector(
         model,
         dataset.classes,
-        imgsz=imgsz,
+        imgsz=s.imgsz,
         device=device,
         conf=0.001,
-        iou=iou,
-        decode=decode,
-        max_det=max_det,
-        merge=merge,
+        iou=s.iou,
+        decode=s.decode,
+        max_det=s.max_det,
+        merge=s.merge,
     )
     detections = detector.predict_dataset(dataset, batch=batch, progress=progress)
-    return evaluate_detections(dataset, detections, conf=conf)
+    return evaluate_detections(dataset, detections, conf=s.conf)
 
 
 # --------------------------------------------------------------------------------------------

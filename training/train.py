@@ -346,16 +346,7 @@ def _validate(run: Run, model: nn.Module) -> dict[str, float]:
     """The EMA model's metrics on the validation set, as ``val/<name>`` columns."""
     s = run.s
     m = evaluate(
-        model,
-        run.data.val,
-        imgsz=s.imgsz,
-        device=run.rt.device,
-        batch=max(run.data.loader.batch_size, 8),
-        conf=s.conf,
-        iou=s.iou,
-        decode=s.decode,
-        max_det=s.max_det,
-        merge=s.merge,
+        model, run.data.val, s, device=run.rt.device, batch=max(run.data.loader.batch_size, 8)
     )["summary"]
     return {f"val/{k}": m[k] for k in VAL_COLUMNS}
 
