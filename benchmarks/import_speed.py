@@ -115,7 +115,7 @@ def table(rows: list[tuple[str, int, float]]) -> str:
 def run(root: Path, *, decode: bool, profile: bool) -> tuple[list[tuple[str, int, float]], object]:
     from workbench.datasets.findings import Findings
     from workbench.datasets.io import load_dataset
-    from workbench.datasets.validate import validate
+    from workbench.datasets.validate import ValidateSettings, validate
 
     findings = Findings()
     t0 = time.perf_counter()
@@ -129,7 +129,7 @@ def run(root: Path, *, decode: bool, profile: bool) -> tuple[list[tuple[str, int
         report = prof.runcall(validate, ds, decode_images=decode)
         pstats.Stats(prof).sort_stats("cumulative").print_stats(15)
     else:
-        report = validate(ds, decode_images=decode)
+        report = validate(ds, ValidateSettings(decode_images=decode))
     t2 = time.perf_counter()
     n = len(ds)
     rows = [("load_dataset (lenient)", n, t1 - t0),

@@ -94,7 +94,7 @@ def _check_report_paths(args: argparse.Namespace) -> None:
 def _run(args: argparse.Namespace) -> int:
     import sys
 
-    from .validate import format_report, validate, write_csv, write_json
+    from .validate import ValidateSettings, format_report, validate, write_csv, write_json
 
     _check_report_paths(args)  # before the (long) validation, not after it
     # With --json - or --csv -, standard output is the report's alone: the table goes to stderr
@@ -104,12 +104,12 @@ def _run(args: argparse.Namespace) -> int:
         from .io import check_out_folder
 
         check_out_folder(args.fix, if_exists, "validate --fix")
-    report = validate(
-        args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
+    settings = ValidateSettings(
         unique_classes=_unique(args.unique_classes), decode_images=args.decode, duplicate_iou=args.iou,
-        min_box_size=args.min_size, workers=args.workers, progress=not args.quiet,
-        follow_symlinks=not args.no_follow_symlinks,
+        min_box_size=args.min_size, workers=args.workers, follow_symlinks=not args.no_follow_symlinks,
     )
+    report = validate(args.src, settings, format=args.format, layout=args.layout,
+                      classes=parse_classes(args.classes), progress=not args.quiet)
     if args.fix is not None:
         from .fix import format_fix, write_fixed
 

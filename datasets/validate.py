@@ -198,32 +198,21 @@ class ValidationReport:
 
 def validate(
     src: str | os.PathLike[str] | Dataset,
+    settings: ValidateSettings | None = None,
     *,
     format: str | None = None,
     layout: str | None = None,
     classes: Sequence[str] | None = None,
-    unique_classes: bool | Iterable[str] = False,
-    decode_images: bool = False,
-    duplicate_iou: float = 0.95,
-    min_box_size: float = 2.0,
-    workers: int = 0,
     progress: bool = False,
-    follow_symlinks: bool = True,
 ) -> ValidationReport:
     """Read ``src`` (a dataset folder in any supported layout, or a :class:`Dataset`) and check it all.
 
-    ``format``, ``layout`` and ``classes`` go to :func:`workbench.datasets.io.load_dataset`.
-    Folder-level checks (unparsable files, images without labels, labels without images, classes
-    of the class list that no object uses) are only made when ``src`` is a path.
+    ``settings`` (default ``ValidateSettings()``) say what is checked and how; ``format``, ``layout``
+    and ``classes`` go to :func:`workbench.datasets.io.load_dataset`. Folder-level checks (unparsable
+    files, images without labels, labels without images, classes of the class list that no object
+    uses) are only made when ``src`` is a path.
     """
-    settings = ValidateSettings(
-        unique_classes=unique_classes if isinstance(unique_classes, bool) else tuple(unique_classes),
-        decode_images=decode_images,
-        duplicate_iou=duplicate_iou,
-        min_box_size=min_box_size,
-        workers=workers,
-        follow_symlinks=follow_symlinks,
-    )
+    settings = settings or ValidateSettings()
     findings = Findings()
     if isinstance(src, Dataset):
         ds, source = src, str(src.root)

@@ -29,7 +29,7 @@ from workbench.core.errors import InputError
 
 from .findings import Finding, Severity
 from .fix import Repair, change_line, repair
-from .validate import ValidationReport, format_report, validate
+from .validate import ValidateSettings, ValidationReport, format_report, validate
 
 MAX_LISTED = 20  # findings listed before a refusal (the rest are counted)
 
@@ -104,8 +104,8 @@ def check_for_writing(
 
     Raises :class:`FindingsError` when fatal findings remain, before anything is written.
     """
-    report = validate(src, format=format, layout=layout, classes=classes, follow_symlinks=follow_symlinks,
-                      progress=progress)
+    report = validate(src, ValidateSettings(follow_symlinks=follow_symlinks), format=format, layout=layout,
+                      classes=classes, progress=progress)
     repaired = repair(report, fix=fix, skip_invalid=skip_invalid)
     if repaired.unresolved:
         raise _refusal(report, repaired.unresolved, fix=fix)

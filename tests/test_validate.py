@@ -148,7 +148,7 @@ def test_duplicate_boxes_of_one_class(tmp_path, second, other_class, expected):
 
 def test_duplicate_threshold_is_a_setting(tmp_path):
     objs = [("sign", (1, 1, 20, 20)), ("sign", (1, 1, 20, 21.5))]
-    assert validate(dataset(tmp_path, objs), duplicate_iou=0.9).of_code("box_duplicate")
+    assert validate(dataset(tmp_path, objs), ValidateSettings(duplicate_iou=0.9)).of_code("box_duplicate")
 
 
 def test_duplicate_pairs_reports_each_later_box_once():
@@ -162,16 +162,16 @@ def test_unique_landmark_twice_in_one_image(tmp_path):
             ("fridge", (1, 20, 10, 40))]
     ds = dataset(tmp_path, objs)
     assert not validate(ds).of_code("unique_class_repeated")  # off by default
-    every = validate(ds, unique_classes=True).of_code("unique_class_repeated")
+    every = validate(ds, ValidateSettings(unique_classes=True)).of_code("unique_class_repeated")
     assert [(f.object_index, f.value) for f in every] == [(2, "sign"), (3, "fridge")]
-    only_sign = validate(ds, unique_classes=["sign"]).of_code("unique_class_repeated")
+    only_sign = validate(ds, ValidateSettings(unique_classes=["sign"])).of_code("unique_class_repeated")
     assert [(f.object_index, f.value) for f in only_sign] == [(2, "sign")]
     assert "appears 2 times in this image (objects 0, 2)" in only_sign[0].message
 
 
 def test_unique_classes_naming_an_unknown_class_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"unique_classes names a class .* Did you mean 'sign'"):
-        validate(dataset(tmp_path), unique_classes=["sigh"])
+        validate(dataset(tmp_path), ValidateSettings(unique_classes=["sigh"]))
 
 
 @pytest.mark.parametrize(
@@ -212,7 +212,8 @@ def test_truncated_jpeg_is_found_when_decoding(tmp_path):
     path = tmp_path / "images" / "a.jpg"
     data = path.read_bytes()
     path.write_bytes(data[: len(data) * 2 // 3])
-    for report in (validate(ds), validate(ds, decode_images=True, workers=2)):  # the tail gives it away
+    decoding = ValidateSettings(decode_images=True, workers=2)
+    for report in (validate(ds), validate(ds, decoding)):  # the tail gives it away
         assert codes(report) == ["image_undecodable"]
         assert report.findings[0].field == "pixels"
         assert "truncated" in report.findings[0].message
@@ -222,7 +223,7 @@ def test_data_after_the_jpeg_end_marker_is_not_truncation(tmp_path):
     ds = dataset(tmp_path, size=(64, 48))
     path = tmp_path / "images" / "a.jpg"
     path.write_bytes(path.read_bytes() + bytes(range(256)) * 40)  # a motion photo's appended video
-    assert validate(ds).findings == () and validate(ds, decode_images=True).findings == ()
+    assert validate(ds).findings == () and validate(ds, ValidateSettings(decode_images=True)).findings == ()
 
 
 def test_jpeg_without_end_marker_is_truncated_even_if_pillow_is_lenient(tmp_path, monkeypatch):
@@ -523,7 +524,7 @@ FILE_CASES = {  # code -> (writer, validate kwargs, expected object index)
                       {"classes": ["sign", "fridge"]}, 1),
     "box_duplicate": (_voc(("sign", (1, 1, 30, 30)), ("sign", (1, 1, 30, 30))), {}, 1),
     "unique_class_repeated": (_voc(("sign", (1, 1, 9, 9)), ("sign", (20, 1, 29, 9))),
-                              {"unique_classes": True}, 1),
+                              {"settings": ValidateSettings(unique_classes=True)}, 1),
     "image_unlabeled": (lambda r: (write_voc(r, "a", [("sign", (1, 1, 9, 9))]),
                                    make_image(r / "images" / "b.jpg")), {}, None),
     "label_orphan": (lambda r: (_yolo(r, "0 0.5 0.5 0.2 0.2\n"),
@@ -555,7 +556,7 @@ def test_crafted_file_gives_its_code(tmp_path, io, code):
 
 def test_truncated_jpeg_file_is_found_with_and_without_decode(tmp_path, io):
     _truncate(tmp_path)
-    for report in (validate(tmp_path), validate(tmp_path, decode_images=True)):
+    for report in (validate(tmp_path), validate(tmp_path, ValidateSettings(decode_images=True))):
         (f,) = report.of_code("image_undecodable")
         assert f.file.endswith("a.jpg") and "truncated" in f.message
 
