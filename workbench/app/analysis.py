@@ -168,6 +168,18 @@ def true_observations(pose: Pose, site: Site, camera: Camera, names: Sequence[st
 
 
 @dataclass(frozen=True)
+class PoseInputs:
+    """What the report's pose runs read: the annotated images, one detection set per image (in its
+    order), the truth poses by image key, the site and the camera."""
+
+    dataset: Dataset
+    detections: Sequence[Any]
+    truth: dict[str, Pose]
+    site: Site
+    camera: Camera
+
+
+@dataclass(frozen=True)
 class PoseRuns:
     """Per-image pose records of every solver from each source, and the ranges tables."""
 
@@ -207,11 +219,7 @@ def record_row(r: Any, source: str) -> dict[str, Any]:
 
 
 def run_solvers(
-    dataset: Dataset,
-    detections: Sequence[Any],
-    truth: dict[str, Pose],
-    site: Site,
-    camera: Camera,
+    inputs: PoseInputs,
     solver_names: Sequence[str],
     *,
     ranging: Any = None,
@@ -219,12 +227,14 @@ def run_solvers(
     progress: bool = False,
     sources: Sequence[str] = SOURCES,
 ) -> PoseRuns:
-    """Localize every image with every solver from the three sources (module docstring), or from
-    ``sources`` only.
+    """Localize every image of ``inputs`` with every solver from the three sources (module
+    docstring), or from ``sources`` only.
 
     ``ranging`` ranges the truth boxes, ``detector_ranging`` (default: the same) the detector's, whose
     noise model (``sigma_h_rel``...) differs.
     """
+    dataset, detections, truth = inputs.dataset, inputs.detections, inputs.truth
+    site, camera = inputs.site, inputs.camera
 
     settings = ranging or RangingSettings(unknown_classes="gate")
     rows: list[dict[str, Any]] = []

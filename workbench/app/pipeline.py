@@ -19,7 +19,7 @@ from workbench.app import analysis
 from workbench.app.association_analysis import run_association
 from workbench.app.report_sections import ReportContext, ReportExtras, write_report
 from workbench.core.annotations import Dataset
-from workbench.core.camera import Camera, Pose, load_camera
+from workbench.core.camera import load_camera
 from workbench.core.config import require, require_choice
 from workbench.core.detection import Detections
 from workbench.core.detection.decode import CONF
@@ -168,7 +168,7 @@ def run_report(
     truth = analysis.read_truth_poses(str(s.truth), site)  # before detecting: a bad row costs no minutes
     check_output_folder(s.out, overwrite=True, command="report")  # before the long work: only its own report
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
-    ctx = _measure(s, site, camera, ds, detections, names, truth)
+    ctx = _measure(s, analysis.PoseInputs(ds, detections, truth, site, camera), names)
     if extras is not None:
         ctx = replace(ctx, extras=extras(ctx))
     if on_report is not None:
@@ -197,7 +197,8 @@ def measure(
     _require_boxes(s, detections, model_classes)
     truth = analysis.read_truth_poses(str(s.truth), site)
     ds, detections = _dataset_and_detections(s, site, detections, model_classes)
-    return _measure(s, site, camera, ds, detections, names, truth, sources=sources, ranging_models=False)
+    inputs = analysis.PoseInputs(ds, detections, truth, site, camera)
+    return _measure(s, inputs, names, sources=sources, ranging_models=False)
 
 
 def for_site(s: ReportSettings, site: Site) -> tuple[ReportSettings, list[str]]:
@@ -261,18 +262,17 @@ def _dataset_and_detections(
 
 def _measure(
     s: ReportSettings,
-    site: Site,
-    camera: Camera,
-    ds: Dataset,
-    detections: list[Detections],
+    inputs: analysis.PoseInputs,
     names: list[str],
-    truth: dict[str, Pose],
     *,
     sources: Sequence[str] = analysis.SOURCES,
     ranging_models: bool = True,
 ) -> ReportContext:
     """Every measurement the report shows, against the truth poses read from ``s.truth``
     (:func:`measure` narrows it)."""
+    ds, detections, truth, site, camera = (
+        inputs.dataset, inputs.detections, inputs.truth, inputs.site, inputs.camera
+    )
 
     missing = [im.path for im in ds.images if analysis.image_key(im.path) not in truth]
     if missing:
@@ -286,11 +286,7 @@ def _measure(
     ranging = detector_ranging(s)
     if site.unique_classes:
         runs = analysis.run_solvers(
-            ds,
-            detections,
-            truth,
-            site,
-            camera,
+            inputs,
             names,
             detector_ranging=ranging,
             progress=s.progress,
