@@ -170,7 +170,7 @@ def _run_split(args: argparse.Namespace) -> int:
 
     from .cli_args import image_problem, warn_unreadable
     from .dedup import hash_dataset
-    from .split import split_dataset, split_summary, write_split
+    from .split import SplitSettings, split_dataset, split_summary, write_split
 
     check_output_folder(args.out, overwrite=True, command="split")  # before the hashing, not after it
     ds, skipped = _load_skipping_images(args)
@@ -182,9 +182,9 @@ def _run_split(args: argparse.Namespace) -> int:
         left_out = set(unreadable)
         ds = ds.with_images(im for im in ds.images if im.path not in left_out)
     warn_unreadable("split", skipped, "left out of the split")
-    out = split_dataset(ds, val=args.val, test=args.test, seed=args.seed, group_key=args.group,
-                        dedup=not args.no_dedup, max_distance=args.max_distance, hashes=hashes,
-                        progress=not args.quiet)
+    settings = SplitSettings(val=args.val, test=args.test, seed=args.seed, group_key=args.group,
+                             dedup=not args.no_dedup, max_distance=args.max_distance)
+    out = split_dataset(ds, settings, hashes=hashes, progress=not args.quiet)
     from workbench.core.io_utils import output_folder
 
     with output_folder(args.out, overwrite=True, command="split") as build:  # replaces only its own

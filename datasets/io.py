@@ -279,14 +279,17 @@ def add_val_split(ds: Dataset, *, val: float = 0.1, seed: int = 0, progress: boo
     ds = canonical_splits(ds)
     if "val" in ds.splits:
         return ds
-    from .split import split_dataset
+    from .split import SplitSettings, split_dataset
 
     pool = [k for k, im in enumerate(ds.images) if im.split in (None, "train")]
     if len(pool) < 2:
         raise InputError("at least 2 train images are needed to make a val split", field="--val-from",
                          value=len(pool))
-    done = split_dataset(ds.with_images(ds.images[k] for k in pool), val=val, test=0.0, seed=seed,
-                         progress=progress)
+    done = split_dataset(
+        ds.with_images(ds.images[k] for k in pool),
+        SplitSettings(val=val, test=0.0, seed=seed),
+        progress=progress,
+    )
     images = list(ds.images)
     for k, im in zip(pool, done.images):
         images[k] = im

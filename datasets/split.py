@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Callable, Hashable, Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
 
@@ -244,30 +244,60 @@ def _class_list(ds: Dataset) -> list[str]:
     return [*ds.classes, *(c for c in used if c not in ds.classes)]
 
 
+@dataclass(frozen=True)
+class SplitSettings:
+    """How :func:`split_dataset` splits (``lwb split``'s flags).
+
+    Parameters
+    ----------
+    val : float, default=0.1
+        Fraction of the images in the val split, in [0, 1).
+    test : float, default=0.0
+        Fraction in the test split (0: no test split); ``val + test`` is below 1.
+    seed : int, default=0
+        The same seed gives the same split, whatever the order of the images.
+    group_key : str or callable or None, default=None
+        Images of one group share a split: ``"folder"`` (the image's parent folder), the name of an
+        image attribute (e.g. a capture session), or a callable ``ImageAnnotation -> key``; None: no
+        groups.
+    dedup : bool, default=True
+        Keep near-duplicate images (pHash) together; reads every image.
+    max_distance : int, default=DEFAULT_MAX_DISTANCE
+        Near duplicates: pHashes within this many bits.
+    """
+
+    val: float = 0.1
+    test: float = 0.0
+    seed: int = 0
+    group_key: GroupKey = None
+    dedup: bool = True
+    max_distance: int = DEFAULT_MAX_DISTANCE
+
+    def __post_init__(self) -> None:
+        _check_fractions(self.val, self.test)
+
+
 def split_dataset(
     ds: Dataset,
+    settings: SplitSettings | None = None,
     *,
-    val: float = 0.1,
-    test: float = 0.0,
-    seed: int = 0,
-    group_key: GroupKey = None,
-    dedup: bool = True,
-    max_distance: int = DEFAULT_MAX_DISTANCE,
     hashes: Mapping[str, int] | None = None,
     progress: bool = False,
 ) -> Dataset:
     """A copy of ``ds`` with every image's ``split`` set to ``"train"``, ``"val"`` or ``"test"``.
 
-    ``val`` and ``test`` are fractions of the images (``test=0`` makes no test split). Every class
-    with at least 2 images lands in train and val (and with 3 in test when ``test > 0``) unless the
-    grouping makes it impossible, which ``info["split"]`` then reports. ``group_key``: ``"folder"``
-    (the image's parent folder), the name of an image attribute (e.g. a capture session), or a
-    callable ``ImageAnnotation -> key`` (None: no group). ``dedup`` keeps near-duplicate images
-    (pHash within ``max_distance`` bits; ``hashes`` reuses ones already computed) together, which
-    reads every image: a missing one raises :class:`InputError`. The result does not depend on the
-    order of ``ds.images``; the same seed gives the same split. ``ds`` itself is not modified.
+    ``settings`` (default ``SplitSettings()``): ``val`` and ``test`` are fractions of the images
+    (``test=0`` makes no test split). Every class with at least 2 images lands in train and val (and
+    with 3 in test when ``test > 0``) unless the grouping (``group_key``) makes it impossible, which
+    ``info["split"]`` then reports. ``dedup`` keeps near-duplicate images (pHash within
+    ``max_distance`` bits; ``hashes`` reuses ones already computed) together, which reads every
+    image: a missing one raises :class:`InputError`. The result does not depend on the order of
+    ``ds.images``; the same seed gives the same split. ``ds`` itself is not modified.
     """
-    _check_fractions(val, test)
+    s = settings or SplitSettings()
+    val, test, seed, group_key, dedup, max_distance = (
+        s.val, s.test, s.seed, s.group_key, s.dedup, s.max_distance
+    )
     # only the splits asked for take part: with val=0 and test>0, a class of 2 groups goes to train+test
     active = [(name, f) for name, f in zip(SPLITS, (1.0 - val - test, val, test)) if name == "train" or f > 0]
     split_names = [name for name, _ in active]

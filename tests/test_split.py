@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import ConfigError, InputError
-from workbench.datasets.split import split_dataset, split_summary, write_split
+from workbench.datasets.split import SplitSettings, split_dataset, split_summary, write_split
 
 
 def _hadamard(k: int) -> int:
@@ -88,7 +88,7 @@ def _feasible(has: np.ndarray, required: np.ndarray) -> bool:
 @given(split_cases())
 def test_split_properties(case: tuple[Dataset, dict[str, int], dict[str, object]]) -> None:
     ds, hashes, kwargs = case
-    out = split_dataset(ds, hashes=hashes, **kwargs)
+    out = split_dataset(ds, SplitSettings(**kwargs), hashes=hashes)
     active = ["train"] + [s for s in ("val", "test") if kwargs[s] > 0]
     # a partition of the same images, in the same order, objects untouched, the input untouched
     assert [im.path for im in out.images] == [im.path for im in ds.images]
@@ -96,7 +96,7 @@ def test_split_properties(case: tuple[Dataset, dict[str, int], dict[str, object]
     assert all(im.split in active for im in out.images)
     assert all(im.split is None for im in ds.images)
     # same seed, same split, whatever the input order
-    again = split_dataset(ds.with_images(ds.images[::-1]), hashes=hashes, **kwargs)
+    again = split_dataset(ds.with_images(ds.images[::-1]), SplitSettings(**kwargs), hashes=hashes)
     assert {im.path: im.split for im in again.images} == {im.path: im.split for im in out.images}
     # groups (key and duplicates) never straddle splits
     groups = _groups(ds, hashes, kwargs["group_key"])
@@ -120,7 +120,7 @@ def test_every_class_with_two_images_reaches_val_and_three_reaches_test() -> Non
     images += [_image("r1.jpg", ["rare2"]), _image("r2.jpg", ["rare2", "common"])]
     images += [_image(f"t{i}.jpg", ["rare3"]) for i in range(3)] + [_image("solo.jpg", ["solo"])]
     ds = Dataset("/data", images, ["common", "rare2", "rare3", "solo", "unused"])
-    out = split_dataset(ds, val=0.1, test=0.1, seed=3, dedup=False)
+    out = split_dataset(ds, SplitSettings(val=0.1, test=0.1, seed=3, dedup=False))
     summary = split_summary(out).set_index("class")
     assert summary.loc["rare2", ["images_train", "images_val", "images_test"]].tolist() == [1, 1, 0]
     assert summary.loc["rare3", ["images_train", "images_val", "images_test"]].tolist() == [1, 1, 1]
@@ -136,7 +136,10 @@ def test_fractions_are_met_on_a_large_ungrouped_set() -> None:
     names = [f"c{k}" for k in range(5)]
     images = [_image(f"img{i:04d}.jpg", list(rng.choice(names, size=rng.integers(0, 3))))
               for i in range(1000)]
-    out = split_dataset(Dataset("/data", images, names), val=0.15, test=0.05, seed=1, dedup=False)
+    out = split_dataset(
+        Dataset("/data", images, names),
+        SplitSettings(val=0.15, test=0.05, seed=1, dedup=False),
+    )
     counts = {s: sum(im.split == s for im in out.images) for s in ("train", "val", "test")}
     assert counts == {"train": 800, "val": 150, "test": 50}
     per_class = split_summary(out).set_index("class")
@@ -148,7 +151,7 @@ def test_fractions_are_met_on_a_large_ungrouped_set() -> None:
 def test_seed_changes_the_split_and_default_is_90_10() -> None:
     images = [_image(f"img{i:03d}.jpg", ["a"]) for i in range(100)]
     ds = Dataset("/data", images, ["a"])
-    a, b = (split_dataset(ds, seed=s, dedup=False) for s in (0, 1))
+    a, b = (split_dataset(ds, SplitSettings(seed=s, dedup=False)) for s in (0, 1))
     assert sum(im.split == "val" for im in a.images) == 10
     assert {im.split for im in a.images} == {"train", "val"}
     assert [im.split for im in a.images] != [im.split for im in b.images]
@@ -159,7 +162,7 @@ def test_group_limits_coverage_and_says_so() -> None:
     images = [_image("s1/a.jpg", ["x"]), _image("s1/b.jpg", ["x"])] + [
         _image(f"s{i}/c.jpg", ["y"]) for i in range(2, 12)
     ]
-    out = split_dataset(Dataset("/data", images, ["x", "y"]), group_key="folder", dedup=False)
+    out = split_dataset(Dataset("/data", images, ["x", "y"]), SplitSettings(group_key="folder", dedup=False))
     assert out.images[0].split == out.images[1].split == "train"
     assert out.info["split"]["limited_by_grouping"] == [
         {"class": "x", "images": 2, "groups": 1, "missing_from": ["val"]}
@@ -169,7 +172,10 @@ def test_group_limits_coverage_and_says_so() -> None:
 def test_two_groups_keep_the_bulk_in_train_and_the_fractions_say_so() -> None:
     # one class in a big and a small group: coverage needs both splits; the big one belongs in train
     images = [_image(f"big/{i}.jpg", ["x"]) for i in range(9)] + [_image("small/0.jpg", ["x"])]
-    out = split_dataset(Dataset("/data", images, ["x"]), val=0.3, group_key="folder", dedup=False)
+    out = split_dataset(
+        Dataset("/data", images, ["x"]),
+        SplitSettings(val=0.3, group_key="folder", dedup=False),
+    )
     assert [im.split for im in out.images] == ["train"] * 9 + ["val"]
     assert out.info["split"]["fractions"] == {"train": 0.9, "val": 0.1}
 
@@ -177,8 +183,8 @@ def test_two_groups_keep_the_bulk_in_train_and_the_fractions_say_so() -> None:
 def test_callable_group_key_and_none_means_ungrouped() -> None:
     images = [_image(f"img{i}.jpg", ["a"]) for i in range(10)]
     out = split_dataset(
-        Dataset("/data", images, ["a"]), val=0.5, group_key=lambda im: "g" if im.stem < "img5" else None,
-        dedup=False,
+        Dataset("/data", images, ["a"]),
+        SplitSettings(val=0.5, group_key=lambda im: "g" if im.stem < "img5" else None, dedup=False),
     )
     assert len({im.split for im in out.images[:5]}) == 1
     assert out.info["split"]["groups"] == 6
@@ -187,12 +193,12 @@ def test_callable_group_key_and_none_means_ungrouped() -> None:
 def test_unmet_coverage_is_reported() -> None:
     # three images, three classes, each class in two images: no 2-colouring gives every class both splits
     images = [_image("1.jpg", ["a", "b"]), _image("2.jpg", ["a", "c"]), _image("3.jpg", ["b", "c"])]
-    out = split_dataset(Dataset("/data", images, ["a", "b", "c"]), val=0.3, dedup=False)
+    out = split_dataset(Dataset("/data", images, ["a", "b", "c"]), SplitSettings(val=0.3, dedup=False))
     assert len(out.info["split"]["unmet"]) == 1
 
 
 def test_empty_dataset_splits_to_empty() -> None:
-    out = split_dataset(Dataset("/data", [], ["a"]), val=0.2, test=0.1)
+    out = split_dataset(Dataset("/data", [], ["a"]), SplitSettings(val=0.2, test=0.1))
     assert out.images == () and out.info["split"]["groups"] == 0
     assert split_summary(out).to_dict("records") == [{"class": "(all)"}, {"class": "a"}]
 
@@ -210,7 +216,7 @@ def test_empty_dataset_splits_to_empty() -> None:
 def test_bad_arguments(kwargs: dict[str, object], error: type[Exception], match: str) -> None:
     ds = Dataset("/data", [_image("img0.jpg", ["a"])], ["a"])
     with pytest.raises(error, match=match):
-        split_dataset(ds, dedup=False, **kwargs)
+        split_dataset(ds, SplitSettings(dedup=False, **kwargs))
 
 
 def test_dedup_reads_images_and_refuses_missing_ones(tmp_path: Path) -> None:
@@ -222,7 +228,10 @@ def test_dedup_reads_images_and_refuses_missing_ones(tmp_path: Path) -> None:
 def test_write_split_lists_yaml_and_voc_sets(tmp_path: Path) -> None:
     src = tmp_path / "src"
     images = [_image(f"images/img{i}.jpg", ["a" if i % 2 else "b"]) for i in range(10)]
-    ds = split_dataset(Dataset(src, images, ["b", "a"]), val=0.2, test=0.2, seed=0, dedup=False)
+    ds = split_dataset(
+        Dataset(src, images, ["b", "a"]),
+        SplitSettings(val=0.2, test=0.2, seed=0, dedup=False),
+    )
     out = tmp_path / "out"
     written = write_split(ds, out)
     data = yaml.safe_load((out / "data.yaml").read_text())
@@ -246,11 +255,14 @@ def test_write_split_lists_yaml_and_voc_sets(tmp_path: Path) -> None:
 
 def test_write_split_without_test_and_with_colliding_stems(tmp_path: Path) -> None:
     images = [_image("x/img.jpg", ["a"]), _image("y/img.jpg", ["a"])]
-    ds = split_dataset(Dataset(tmp_path / "src", images, ["a"]), val=0.5, dedup=False)
+    ds = split_dataset(Dataset(tmp_path / "src", images, ["a"]), SplitSettings(val=0.5, dedup=False))
     write_split(ds, tmp_path / "out")
     data = yaml.safe_load((tmp_path / "out" / "data.yaml").read_text())
     assert "test" not in data and not (tmp_path / "out" / "test.txt").exists()
-    with_test = split_dataset(Dataset(tmp_path / "src", images * 2, ["a"]), val=0.3, test=0.3, dedup=False)
+    with_test = split_dataset(
+        Dataset(tmp_path / "src", images * 2, ["a"]),
+        SplitSettings(val=0.3, test=0.3, dedup=False),
+    )
     write_split(with_test, tmp_path / "again")
     assert (tmp_path / "again" / "test.txt").exists()
     write_split(ds, tmp_path / "again")  # the earlier test lists must not outlive their split
@@ -261,7 +273,7 @@ def test_write_split_without_test_and_with_colliding_stems(tmp_path: Path) -> No
 
 
 def test_write_split_refuses_output_inside_source_and_unsplit_images(tmp_path: Path) -> None:
-    ds = split_dataset(Dataset(tmp_path, [_image("a.jpg", ["a"])], ["a"]), dedup=False)
+    ds = split_dataset(Dataset(tmp_path, [_image("a.jpg", ["a"])], ["a"]), SplitSettings(dedup=False))
     with pytest.raises(InputError, match=r"OUT: the output folder must lie outside the source dataset"):
         write_split(ds, tmp_path / "splits")
     unsplit = Dataset(tmp_path / "src", [_image("a.jpg", ["a"])], ["a"])
@@ -275,13 +287,13 @@ def test_raccoon_duplicates_stay_together_and_bccd_classes_reach_every_split(rea
     from workbench.datasets.io import load_dataset
 
     raccoon = load_dataset(realdata / "raccoon")
-    out = split_dataset(raccoon, val=0.2, seed=0)
+    out = split_dataset(raccoon, SplitSettings(val=0.2, seed=0))
     clusters = out.info["split"]["near_duplicate_clusters"]
     assert len(clusters) == 6  # byte-identical copies in the published set
     split_of = {im.path: im.split for im in out.images}
     assert all(len({split_of[p] for p in c}) == 1 for c in clusters)
     assert sum(s == "val" for s in split_of.values()) == 40
-    bccd = split_dataset(load_dataset(realdata / "bccd" / "BCCD"), val=0.1, test=0.1, seed=0)
+    bccd = split_dataset(load_dataset(realdata / "bccd" / "BCCD"), SplitSettings(val=0.1, test=0.1, seed=0))
     summary = split_summary(bccd).set_index("class")
     counts = summary.loc[["WBC", "RBC", "Platelets"], ["images_train", "images_val", "images_test"]]
     assert (counts > 0).all().all()

@@ -36,7 +36,7 @@ from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, check_not_another_output, json_safe
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
-from workbench.datasets.split import split_dataset, write_split
+from workbench.datasets.split import SplitSettings, split_dataset, write_split
 from workbench.datasets.stats import compute_stats, write_stats
 from workbench.datasets.synth import SynthSettings, render_calibration, render_dataset
 from workbench.datasets.synth.look import get_look
@@ -381,7 +381,7 @@ def _check_and_split(src: Path, out: Path, seed: int) -> Path:
     ds = load_dataset(src)
     stats = compute_stats(ds)
     write_stats(stats, out / "stats")
-    split = split_dataset(ds, val=1 / 6, seed=seed, dedup=False)
+    split = split_dataset(ds, SplitSettings(val=1 / 6, seed=seed, dedup=False))
     paths = write_split(split, out / "split")
     counts = {k: sum(im.split == k for im in split.images) for k in ("train", "val")}
     print(f"      split: {counts['train']} train / {counts['val']} val images, every class in val")
