@@ -38,6 +38,7 @@ import random
 import sys
 import threading
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -567,42 +568,70 @@ def _augment_one(
     return out_ann, entry
 
 
+@dataclass(frozen=True)
+class AugmentSettings:
+    """How :func:`augment_dataset` writes its copies (``lwb augment``'s flags; the transforms are the
+    :class:`Augmenter`'s).
+
+    Parameters
+    ----------
+    copies : int
+        Augmented variants written per image, at least 1.
+    seed : int, default=0
+        Copy ``k`` of image ``i`` is seeded with :func:`derive_seed` ``(seed, i, k)``.
+    format : str or None, default=None
+        Output format; None: the dataset's own when it is VOC, YOLO or COCO, else VOC.
+    keep_original : bool, default=False
+        Also write the original images.
+    progress : bool, default=True
+        Show a progress bar.
+    if_exists : str, default="append"
+        What to do with a non-empty output folder (``fail``, ``replace``, ``append``), as in
+        :func:`~workbench.datasets.io.save_dataset`.
+    """
+
+    copies: int
+    seed: int = 0
+    format: str | None = None
+    keep_original: bool = False
+    progress: bool = True
+    if_exists: str = "append"
+
+    def __post_init__(self) -> None:
+        copies = self.copies
+        if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
+            raise ConfigError("copies must be a positive integer", field="copies", value=copies)
+
+
 def augment_dataset(
-    dataset: Dataset,
-    out: str | Path,
-    *,
-    copies: int,
-    augmenter: Augmenter,
-    seed: int = 0,
-    format: str | None = None,
-    keep_original: bool = False,
-    progress: bool = True,
-    if_exists: str = "append",
+    dataset: Dataset, out: str | Path, augmenter: Augmenter, settings: AugmentSettings
 ) -> dict[str, Any]:
-    """Write ``copies`` augmented variants of every image of ``dataset`` to ``out`` in ``format``.
+    """Write ``settings.copies`` augmented variants of every image of ``dataset`` to ``out``.
 
     Copy ``k`` of image ``i`` is seeded with :func:`derive_seed` ``(seed, i, k)``, so a run is
     reproducible and independent of order. The dataset is written by
     :func:`workbench.datasets.io.save_dataset`; ``out/augment_manifest.json`` records, for each output
     image, its source, seed and the transforms applied with their parameters. Returns the manifest.
-    ``if_exists`` (``fail``, ``replace``, ``append``): what to do with a non-empty ``out``, as in
-    :func:`~workbench.datasets.io.save_dataset`; checked before any image is augmented.
+    ``settings.if_exists`` is checked before any image is augmented.
     """
     from .io import check_out_folder, dataset_folder
 
-    if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1:
-        raise ConfigError("copies must be a positive integer", field="copies", value=copies)
-    fmt = format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
+    s = settings
+    fmt = s.format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
     out = _checked_out(dataset.root, Path(out))
-    check_out_folder(out, if_exists, "augment")
-    with dataset_folder(out, if_exists, command="augment") as build:  # renamed in at the end
-        manifest = _augment_into(dataset, build, out, copies, augmenter, seed, fmt, keep_original, progress)
+    check_out_folder(out, s.if_exists, "augment")
+    with dataset_folder(out, s.if_exists, command="augment") as build:  # renamed in at the end
+        manifest = _augment_into(dataset, build, out, augmenter, s, fmt)
     return manifest
 
 
-def _augment_into(dataset: Dataset, build: Path, out: Path, copies: int, augmenter: Augmenter, seed: int,
-                  fmt: str, keep_original: bool, progress: bool) -> dict[str, Any]:
+def _augment_into(
+    dataset: Dataset, build: Path, out: Path, augmenter: Augmenter, settings: AugmentSettings, fmt: str
+) -> dict[str, Any]:
     """The body of :func:`augment_dataset`: augment into ``build``, which becomes ``out``."""
+    copies, seed, keep_original, progress = (
+        settings.copies, settings.seed, settings.keep_original, settings.progress
+    )
     import shutil
     import tempfile
 

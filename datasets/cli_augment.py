@@ -103,7 +103,7 @@ def _names(values: list[str]) -> list[str]:
 def _run_augment(args: argparse.Namespace) -> int:
     from workbench.core.errors import ConfigError
 
-    from .augment import Augmenter, augment_dataset
+    from .augment import Augmenter, AugmentSettings, augment_dataset
 
     if args.preset and args.pipeline:
         raise ConfigError("give --preset or --pipeline, not both", field="--pipeline",
@@ -126,9 +126,9 @@ def _run_augment(args: argparse.Namespace) -> int:
     augmenter = Augmenter(str(args.pipeline) if args.pipeline else (args.preset or "light"),
                           classes=ds.classes, no_flip_classes=_names(args.no_flip),
                           min_visibility=args.min_visibility)
-    manifest = augment_dataset(ds, args.out, copies=args.copies, augmenter=augmenter, seed=args.seed,
-                               format=args.to, keep_original=args.keep_original, progress=not args.quiet,
-                               if_exists=if_exists)
+    settings = AugmentSettings(copies=args.copies, seed=args.seed, format=args.to,
+                               keep_original=args.keep_original, progress=not args.quiet, if_exists=if_exists)
+    manifest = augment_dataset(ds, args.out, augmenter, settings)
     n_in = sum(e["objects_in"] for e in manifest["images"])
     n_out = sum(e["objects_out"] for e in manifest["images"])
     print(f"wrote {len(manifest['images'])} augmented images ({n_out} of {n_in} boxes kept) as "

@@ -325,8 +325,8 @@ def test_augment_leaves_out_an_image_that_fails_to_decode(tmp_path, monkeypatch)
         return real(path)
 
     monkeypatch.setattr(aug, "read_image_rgb", read)
-    manifest = aug.augment_dataset(load_dataset(RACCOON), tmp_path / "out", copies=1,
-                                   augmenter=aug.Augmenter("none"), progress=False)
+    manifest = aug.augment_dataset(load_dataset(RACCOON), tmp_path / "out", aug.Augmenter("none"),
+                                   aug.AugmentSettings(copies=1, progress=False))
     assert [e["image"] for e in manifest["skipped_images"]] == ["images/raccoon-2.jpg"]
     assert len(manifest["images"]) == 9
 
