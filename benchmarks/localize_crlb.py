@@ -32,7 +32,7 @@ from workbench.localize.solvers import (
     ThreeCircles,
     linear_ls_batch,
 )
-from workbench.localize.uncertainty import crlb, fisher_information
+from workbench.localize.uncertainty import ObservationModel, crlb, fisher_information
 
 FX, CX, WIDTH, HEIGHT_PX = 525.0, 319.5, 640, 480  # the robot-cam preset
 HALF_FOV = math.atan((WIDTH / 2) / FX) * 0.95
@@ -76,8 +76,8 @@ def make_trials(n: int, trials: int, outlier: bool, seed: int) -> list[dict]:
             k = int(rng.integers(n))
             factor = rng.uniform(1.3, 1.5) if rng.random() < 0.5 else rng.uniform(0.5, 0.7)
             obs[k] = Observation(**{**obs[k].__dict__, "h_px": obs[k].h_px * factor})
-        J_h = fisher_information(pose[:2], L, fH=FX * H)
-        J_hb = fisher_information(pose[:2], L, fH=FX * H, heading=pose[2], fx=FX)
+        J_h = fisher_information(pose[:2], L, ObservationModel(fH=FX * H))
+        J_hb = fisher_information(pose[:2], L, ObservationModel(fH=FX * H, fx=FX), heading=pose[2])
         out.append({"site": site, "pose": pose, "obs": obs, "L": L,
                     "crlb_h": np.trace(crlb(J_h)), "crlb_hb": np.trace(crlb(J_hb)[:2, :2]),
                     "crlb_th": crlb(J_hb)[2, 2]})

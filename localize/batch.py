@@ -50,16 +50,18 @@ def _used_mask(solver: Any, n: int) -> np.ndarray:
 def crlb_bound(observations: Sequence[Observation], position: np.ndarray, heading: float | None) -> float:
     """``sqrt(tr J^-1)`` (metres) at ``position`` from ``observations`` (heights, ranges, bearings)."""
     from .observations import observations_to_arrays
-    from .uncertainty import fisher_information, position_error_bound
+    from .uncertainty import ObservationModel, fisher_information, position_error_bound
 
     if not observations or not np.isfinite(position).all():
         return math.nan
     a = observations_to_arrays(observations)
     with_b = np.isfinite(a["bearing"]) & np.isfinite(a["sigma_bearing"])
+    model = ObservationModel(
+        fH=a["fH"], sigma_h=a["sigma_h"], sigma_range=a["sigma_range"], bearing_rows=with_b,
+        sigma_bearing=np.where(with_b, a["sigma_bearing"], np.nan),
+    )
     J = fisher_information(
-        position, a["landmarks"], fH=a["fH"], sigma_h=a["sigma_h"], sigma_range=a["sigma_range"],
-        heading=heading if heading is not None and with_b.any() else None,
-        bearing_rows=with_b, sigma_bearing=np.where(with_b, a["sigma_bearing"], np.nan),
+        position, a["landmarks"], model, heading=heading if heading is not None and with_b.any() else None
     )
     return position_error_bound(J)
 

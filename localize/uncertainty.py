@@ -24,6 +24,7 @@ weighted by ``(fx / cos^2 b)^2 / sigma_u^2`` in pixels or ``1 / sigma_b^2`` in r
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import chi2
@@ -39,26 +40,65 @@ def _per_row(value: float | np.ndarray | None, n: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=float), (n,)).astype(float)
 
 
+@dataclass(frozen=True, eq=False)
+class ObservationModel:
+    """What each landmark's observation tells about the pose, for :func:`fisher_information`.
+
+    Every field is a scalar (all landmarks) or one value per landmark.
+
+    Parameters
+    ----------
+    fH : array or None, default=None
+        ``f_i H_i`` (focal length times the landmark's height, pixels times site units): the
+        landmark contributes its box height where it is finite, else its range.
+    sigma_h : float or array, default=1.0
+        Box height noise in pixels.
+    sigma_range : float or array or None, default=None
+        Range noise in site units, where ``fH`` is not finite.
+    bearing_rows : array of bool or None, default=None
+        The landmarks that add a bearing when a heading is given (None: all).
+    fx : float or array or None, default=None
+        Focal length in pixels: a bearing is measured in pixels where it is finite.
+    sigma_u : float or array, default=1.0
+        Box centre noise in pixels (bearings in pixels).
+    sigma_bearing : float or array or None, default=None
+        Bearing noise in radians, where ``fx`` is not finite.
+    """
+
+    fH: np.ndarray | None = None
+    sigma_h: float | np.ndarray = 1.0
+    sigma_range: float | np.ndarray | None = None
+    bearing_rows: np.ndarray | None = None
+    fx: float | np.ndarray | None = None
+    sigma_u: float | np.ndarray = 1.0
+    sigma_bearing: float | np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require
+
+        for name in ("sigma_h", "sigma_range", "sigma_u", "sigma_bearing"):
+            value = getattr(self, name)
+            if value is not None and np.ndim(value) == 0:
+                require(not float(value) < 0, name, "be non-negative", value)
+
+
 def fisher_information(
     position: np.ndarray,
     landmarks: np.ndarray,
+    model: ObservationModel,
     *,
-    fH: np.ndarray | None = None,
-    sigma_h: float | np.ndarray = 1.0,
-    sigma_range: float | np.ndarray | None = None,
     heading: float | None = None,
-    bearing_rows: np.ndarray | None = None,
-    fx: float | np.ndarray | None = None,
-    sigma_u: float | np.ndarray = 1.0,
-    sigma_bearing: float | np.ndarray | None = None,
 ) -> np.ndarray:
     """The Fisher information ``J`` at ``position`` ``(2,)`` from landmarks ``(N, 2)``.
 
-    Each landmark contributes its box height where ``fH`` (``f_i H_i``) is finite, else its range
-    where ``sigma_range`` is finite. With ``heading`` given, ``J`` is ``(3, 3)`` over ``(x, y, theta)``
-    and every landmark in ``bearing_rows`` (bool mask, all by default) adds a bearing: in pixels where
-    ``fx`` is finite, else in radians with ``sigma_bearing``.
+    Each landmark contributes its box height where ``model.fH`` (``f_i H_i``) is finite, else its
+    range where ``model.sigma_range`` is finite. With ``heading`` given, ``J`` is ``(3, 3)`` over
+    ``(x, y, theta)`` and every landmark in ``model.bearing_rows`` (bool mask, all by default) adds a
+    bearing: in pixels where ``model.fx`` is finite, else in radians with ``model.sigma_bearing``.
     """
+    m = model
+    fH, sigma_h, sigma_range, bearing_rows = m.fH, m.sigma_h, m.sigma_range, m.bearing_rows
+    fx, sigma_u, sigma_bearing = m.fx, m.sigma_u, m.sigma_bearing
     p = np.asarray(position, dtype=float)[:2]
     lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
     n = len(lm)

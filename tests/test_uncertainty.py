@@ -11,6 +11,7 @@ import pytest
 from workbench.localize.observations import simulate_observations
 from workbench.localize.solvers import PixelMLE, RangeBearing
 from workbench.localize.uncertainty import (
+    ObservationModel,
     check_geometry,
     condition_number,
     confidence_ellipse,
@@ -46,7 +47,7 @@ def numeric_information(pose, sigma_h=1.0, sigma_u=1.0, with_heading=False):
 
 
 def test_fisher_information_of_box_heights_matches_the_numeric_jacobian():
-    J = fisher_information(POSE[:2], L, fH=F * H, sigma_h=2.0)
+    J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H, sigma_h=2.0))
     np.testing.assert_allclose(J, numeric_information(POSE, sigma_h=2.0), rtol=1e-6)
     # the textbook form, term by term
     d = np.hypot(*(np.array(POSE[:2]) - L).T)
@@ -56,12 +57,14 @@ def test_fisher_information_of_box_heights_matches_the_numeric_jacobian():
 
 
 def test_fisher_information_with_pixel_bearings_matches_the_numeric_jacobian():
-    J = fisher_information(POSE[:2], L, fH=F * H, heading=POSE[2], fx=F, sigma_u=1.5, sigma_h=1.0)
+    model = ObservationModel(fH=F * H, fx=F, sigma_u=1.5, sigma_h=1.0)
+    J = fisher_information(POSE[:2], L, model, heading=POSE[2])
     np.testing.assert_allclose(J, numeric_information(POSE, sigma_u=1.5, with_heading=True), rtol=1e-5)
 
 
 def test_bearings_in_radians_and_ranges():
-    J = fisher_information(POSE[:2], L[:2], sigma_range=0.1, heading=0.0, sigma_bearing=0.01)
+    model = ObservationModel(sigma_range=0.1, sigma_bearing=0.01)
+    J = fisher_information(POSE[:2], L[:2], model, heading=0.0)
     d = np.hypot(*(np.array(POSE[:2]) - L[:2]).T)
     assert J.shape == (3, 3)
     assert J[2, 2] == pytest.approx(2 / 0.01**2)
@@ -69,7 +72,7 @@ def test_bearings_in_radians_and_ranges():
 
 
 def test_crlb_bound_and_gdop():
-    J = fisher_information(POSE[:2], L, fH=F * H)
+    J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H))
     cov = crlb(J)
     np.testing.assert_allclose(cov @ J, np.eye(2), atol=1e-9)
     assert position_error_bound(J) == pytest.approx(math.sqrt(np.trace(cov)))
@@ -81,14 +84,15 @@ def test_crlb_bound_and_gdop():
 
 def test_collinear_camera_and_landmarks_are_degenerate():
     line = np.array([[1.0, 3.0], [6.0, 3.0], [7.0, 3.0]])
-    J = fisher_information((3.0, 3.0), line, fH=np.full(3, 500.0))
+    J = fisher_information((3.0, 3.0), line, ObservationModel(fH=np.full(3, 500.0)))
     assert math.isinf(condition_number(J))
     assert "degenerate geometry" in check_geometry(J)
-    J = fisher_information(POSE[:2], L, fH=F * H)
+    J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H))
     assert check_geometry(J) is None and 1 <= condition_number(J) < 1e3
     # a narrow spread: everything far away in one direction
     far = np.array([[100.0, 0.0], [100.0, 0.01], [100.0, -0.01]])
-    assert check_geometry(fisher_information((0.0, 0.0), far, fH=np.full(3, 500.0)), 1e6) is not None
+    far_model = ObservationModel(fH=np.full(3, 500.0))
+    assert check_geometry(fisher_information((0.0, 0.0), far, far_model), 1e6) is not None
 
 
 def test_confidence_ellipse_uses_the_chi_square_quantile():
@@ -119,7 +123,7 @@ def test_confidence_ellipse_covers_its_mass():
 def test_pixel_mle_covariance_matches_the_crlb_by_monte_carlo():
     """300 seeded trials: the empirical covariance of PixelMLE is the CRLB within 20 %."""
     rng = np.random.default_rng(42)
-    J = fisher_information(POSE[:2], L, fH=F * H, sigma_h=1.0)
+    J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H, sigma_h=1.0))
     bound = crlb(J)
     est = np.array([PixelMLE().fit(simulate_observations(L, H, POSE, focal_px=F, rng=rng, bearings=False))
                     .position_ for _ in range(300)])
@@ -135,7 +139,7 @@ def test_pixel_mle_covariance_matches_the_crlb_by_monte_carlo():
 
 def test_range_bearing_heading_variance_matches_the_crlb():
     rng = np.random.default_rng(7)
-    J = fisher_information(POSE[:2], L, fH=F * H, heading=POSE[2], fx=F)
+    J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H, fx=F), heading=POSE[2])
     bound = crlb(J)
     fits = [RangeBearing().fit(simulate_observations(L, H, POSE, focal_px=F, rng=rng)) for _ in range(300)]
     states = np.array([[*f.position_, f.heading_] for f in fits])
