@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from workbench.core.site import Landmark, Site
-from workbench.localize.observations import Observation, simulate_observations
+from workbench.localize.observations import Observation, SimulatedCamera, simulate_observations
 from workbench.localize.solvers import (
     LinearLS,
     PixelMLE,
@@ -71,7 +71,7 @@ def make_trials(n: int, trials: int, outlier: bool, seed: int) -> list[dict]:
     out = []
     for _ in range(trials):
         site, pose, L, H = random_trial(n, rng)
-        obs = simulate_observations(L, H, pose, focal_px=FX, fx=FX, rng=rng)
+        obs = simulate_observations(L, H, pose, SimulatedCamera(focal_px=FX, fx=FX), rng=rng)
         if outlier:
             k = int(rng.integers(n))
             factor = rng.uniform(1.3, 1.5) if rng.random() < 0.5 else rng.uniform(0.5, 0.7)

@@ -106,26 +106,60 @@ def observations_to_arrays(observations: Sequence[Observation]) -> dict[str, np.
     return out
 
 
+@dataclass(frozen=True)
+class SimulatedCamera:
+    """The camera and box noise of :func:`simulate_observations`.
+
+    Parameters
+    ----------
+    focal_px : float
+        Vertical focal length in pixels (``h_i = focal_px H_i / d_i``), positive.
+    fx : float or None, default=None
+        Horizontal focal length in pixels, for the bearings; None: ``focal_px``.
+    sigma_h : float, default=1.0
+        Box height noise in pixels, non-negative.
+    sigma_u : float, default=1.0
+        Box centre noise in pixels, non-negative.
+    bearings : bool, default=True
+        Also observe each landmark's bearing.
+    """
+
+    focal_px: float
+    fx: float | None = None
+    sigma_h: float = 1.0
+    sigma_u: float = 1.0
+    bearings: bool = True
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require
+
+        require(self.focal_px > 0, "focal_px", "be positive", self.focal_px)
+        if self.fx is not None:
+            require(self.fx > 0, "fx", "be positive", self.fx)
+        require(self.sigma_h >= 0, "sigma_h", "be non-negative", self.sigma_h)
+        require(self.sigma_u >= 0, "sigma_u", "be non-negative", self.sigma_u)
+
+
 def simulate_observations(
     landmarks: np.ndarray,
     heights: np.ndarray,
     pose: tuple[float, float, float],
+    camera: SimulatedCamera,
     *,
-    focal_px: float,
-    fx: float | None = None,
-    sigma_h: float = 1.0,
-    sigma_u: float = 1.0,
     rng: np.random.Generator | None = None,
     names: Sequence[str] | None = None,
-    bearings: bool = True,
 ) -> list[Observation]:
     """Observations of landmarks ``(N, 2)`` with real heights ``(N,)`` from ``pose = (x, y, theta)``.
 
     The pinhole model gives ``h_i = focal_px H_i / d_i`` plus ``N(0, sigma_h^2)`` noise and, with
     ``bearings``, the box centre ``u_i = cx - fx tan(b_i)`` plus ``N(0, sigma_u^2)``, turned back into a
-    bearing (``cx`` cancels). Noise-free without ``rng``. A landmark behind the camera
-    (``|b_i| >= pi/2``) cannot be imaged: ValueError. For tests and benchmarks.
+    bearing (``cx`` cancels); the focal lengths, noise and ``bearings`` are ``camera``'s. Noise-free
+    without ``rng``. A landmark behind the camera (``|b_i| >= pi/2``) cannot be imaged: ValueError.
+    For tests and benchmarks.
     """
+    focal_px, fx, sigma_h, sigma_u, bearings = (
+        camera.focal_px, camera.fx, camera.sigma_h, camera.sigma_u, camera.bearings
+    )
     L = np.asarray(landmarks, dtype=float).reshape(-1, 2)
     H = np.broadcast_to(np.asarray(heights, dtype=float), (len(L),))
     x, y, theta = pose

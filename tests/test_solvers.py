@@ -13,7 +13,12 @@ from hypothesis import strategies as st
 
 from workbench.core.errors import ConfigError
 from workbench.core.site import Landmark, Site, load_site
-from workbench.localize.observations import Observation, observations_to_arrays, simulate_observations
+from workbench.localize.observations import (
+    Observation,
+    SimulatedCamera,
+    observations_to_arrays,
+    simulate_observations,
+)
 from workbench.localize.solvers import (
     SOLVERS,
     LinearLS,
@@ -35,7 +40,7 @@ HEIGHTS = np.array([1.2, 0.5, 1.8, 0.9, 0.4])
 
 
 def scene(rng: np.random.Generator | None = None, bearings: bool = True, pose=POSE, L=LANDMARKS, H=HEIGHTS):
-    return simulate_observations(L, H, pose, focal_px=F, rng=rng, bearings=bearings)
+    return simulate_observations(L, H, pose, SimulatedCamera(focal_px=F, bearings=bearings), rng=rng)
 
 
 def rect_site(width: float = 8.0, depth: float = 6.0, landmarks=()) -> Site:
@@ -148,7 +153,7 @@ def test_shifting_or_rotating_the_map_moves_the_estimate_with_it(seed, angle, sh
     R = np.array([[c, -s], [s, c]])
 
     def noisy(L, pose):
-        obs = simulate_observations(L, HEIGHTS, pose, focal_px=F)
+        obs = simulate_observations(L, HEIGHTS, pose, SimulatedCamera(focal_px=F))
         return [replace(o, h_px=o.h_px + nh, bearing=math.atan(math.tan(o.bearing) + nu / F))
                 for o, nh, nu in zip(obs, noise_h, noise_u)]
 
@@ -315,7 +320,7 @@ def test_a_site_in_inches_gives_the_pose_back_in_inches():
     ]
     assert len(visible) >= 3
     obs = simulate_observations([lm.position for lm in visible], [lm.height for lm in visible], pose,
-                                focal_px=F, names=[lm.class_name for lm in visible])
+                                SimulatedCamera(focal_px=F), names=[lm.class_name for lm in visible])
     est = localize(obs, "range_bearing", site)
     np.testing.assert_allclose(site.to_file_units(est.position_), truth_in, atol=1e-5)
 

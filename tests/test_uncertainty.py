@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from workbench.localize.observations import simulate_observations
+from workbench.localize.observations import SimulatedCamera, simulate_observations
 from workbench.localize.solvers import PixelMLE, RangeBearing
 from workbench.localize.uncertainty import (
     ObservationModel,
@@ -125,7 +125,8 @@ def test_pixel_mle_covariance_matches_the_crlb_by_monte_carlo():
     rng = np.random.default_rng(42)
     J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H, sigma_h=1.0))
     bound = crlb(J)
-    est = np.array([PixelMLE().fit(simulate_observations(L, H, POSE, focal_px=F, rng=rng, bearings=False))
+    pixels_only = SimulatedCamera(focal_px=F, bearings=False)
+    est = np.array([PixelMLE().fit(simulate_observations(L, H, POSE, pixels_only, rng=rng))
                     .position_ for _ in range(300)])
     emp = np.cov(est.T)
     assert np.trace(emp) == pytest.approx(np.trace(bound), rel=0.2)
@@ -133,7 +134,7 @@ def test_pixel_mle_covariance_matches_the_crlb_by_monte_carlo():
         np.linalg.cholesky(bound), emp).T))  # whitened: eigenvalues near 1
     assert ev.min() > 0.75 and ev.max() < 1.3
     # and the estimator reports the same covariance at each estimate
-    one = PixelMLE().fit(simulate_observations(L, H, POSE, focal_px=F))
+    one = PixelMLE().fit(simulate_observations(L, H, POSE, SimulatedCamera(focal_px=F)))
     np.testing.assert_allclose(one.covariance_, bound, rtol=1e-6)
 
 
@@ -141,7 +142,8 @@ def test_range_bearing_heading_variance_matches_the_crlb():
     rng = np.random.default_rng(7)
     J = fisher_information(POSE[:2], L, ObservationModel(fH=F * H, fx=F), heading=POSE[2])
     bound = crlb(J)
-    fits = [RangeBearing().fit(simulate_observations(L, H, POSE, focal_px=F, rng=rng)) for _ in range(300)]
+    camera = SimulatedCamera(focal_px=F)
+    fits = [RangeBearing().fit(simulate_observations(L, H, POSE, camera, rng=rng)) for _ in range(300)]
     states = np.array([[*f.position_, f.heading_] for f in fits])
     emp = np.cov(states.T)
     assert emp[2, 2] == pytest.approx(bound[2, 2], rel=0.25)

@@ -30,7 +30,7 @@ from workbench.core.site import Site
 from workbench.core.walls import in_any_polygon
 from workbench.localize.batch import localize_frames, make_solvers, solve
 from workbench.localize.io import Frame, read_poses_csv
-from workbench.localize.observations import simulate_observations
+from workbench.localize.observations import SimulatedCamera, simulate_observations
 from workbench.localize.ranging import RangingSettings
 
 SOURCES = ("true", "gt_boxes", "detector")
@@ -161,8 +161,7 @@ def true_observations(pose: Pose, site: Site, camera: Camera, names: Sequence[st
         np.array([lm.position for lm in chosen]),
         np.array([lm.height for lm in chosen]),
         (pose.x, pose.y, pose.theta),
-        focal_px=camera.fy,
-        fx=camera.fx,
+        SimulatedCamera(focal_px=camera.fy, fx=camera.fx),
         names=[lm.class_name for lm in chosen],
     )
 
