@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -290,18 +291,32 @@ def run(args: argparse.Namespace) -> int:
     if plot is not None:
         plot_report(cal, plot, mounts=mounts, mean=mean, units=camera.units, scale=scale,
                     skipped=len(missed))
+    outcome = _Outcome(cal, mounts, mean, missed, floor_missed)
     if args.json:
-        _write_json(args.json, cal, mounts, mean, missed, floor_missed)
-    _print_summary(args, cal, mounts, mean, missed, floor_missed, notes, camera, plot)
+        _write_json(args.json, outcome)
+    _print_summary(args, outcome, notes, camera, plot)
     return 0
 
 
-def _write_json(
-    path: Path, cal: Any, mounts: list[Any], mean: Any, missed: list[str], floor_missed: list[str]
-) -> None:
+@dataclass(frozen=True)
+class _Outcome:
+    """What a calibration run found: the fitted calibration, the mounts from the floor photos and
+    their mean, and the photos (board, floor) in which no board was found."""
+
+    cal: Any
+    mounts: list[Any]
+    mean: Any
+    missed: list[str]
+    floor_missed: list[str]
+
+
+def _write_json(path: Path, outcome: _Outcome) -> None:
     from dataclasses import asdict
 
     from workbench.core.io_utils import atomic_write_json, json_safe
+
+    cal, mounts, mean = outcome.cal, outcome.mounts, outcome.mean
+    missed, floor_missed = outcome.missed, outcome.floor_missed
 
     atomic_write_json(
         path,
@@ -334,18 +349,13 @@ def _write_json(
 
 
 def _print_summary(
-    args: argparse.Namespace,
-    cal: Any,
-    mounts: list[Any],
-    mean: Any,
-    missed: list[str],
-    floor_missed: list[str],
-    notes: list[str],
-    camera: Any,
-    plot: Path,
+    args: argparse.Namespace, outcome: _Outcome, notes: list[str], camera: Any, plot: Path
 ) -> None:
     from .camera_calibration_report import mount_lines, parameter_lines
     from .io import format_table
+
+    cal, mounts, mean = outcome.cal, outcome.mounts, outcome.mean
+    missed, floor_missed = outcome.missed, outcome.floor_missed
 
     n = len(cal.views_) + len(cal.dropped_) + len(cal.duplicates_) + len(missed)
     lines = [
