@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from workbench.core.site import Landmark, Site
-from workbench.localize.observations import Observation, simulate_observations
+from workbench.localize.observations import Observation, SimulatedCamera, simulate_observations
 from workbench.localize.solvers.registry import (
     LinearLS,
     PixelMLE,
@@ -32,7 +32,7 @@ from workbench.localize.solvers.registry import (
     ThreeCircles,
     linear_ls_batch,
 )
-from workbench.localize.solvers.uncertainty import crlb, fisher_information
+from workbench.localize.solvers.uncertainty import ObservationModel, crlb, fisher_information
 
 FX, CX, WIDTH, HEIGHT_PX = 525.0, 319.5, 640, 480  # the robot-cam preset
 HALF_FOV = math.atan((WIDTH / 2) / FX) * 0.95
@@ -71,13 +71,13 @@ def make_trials(n: int, trials: int, outlier: bool, seed: int) -> list[dict]:
     out = []
     for _ in range(trials):
         site, pose, L, H = random_trial(n, rng)
-        obs = simulate_observations(L, H, pose, focal_px=FX, fx=FX, rng=rng)
+        obs = simulate_observations(L, H, pose, SimulatedCamera(focal_px=FX, fx=FX), rng=rng)
         if outlier:
             k = int(rng.integers(n))
             factor = rng.uniform(1.3, 1.5) if rng.random() < 0.5 else rng.uniform(0.5, 0.7)
             obs[k] = Observation(**{**obs[k].__dict__, "h_px": obs[k].h_px * factor})
-        J_h = fisher_information(pose[:2], L, fH=FX * H)
-        J_hb = fisher_information(pose[:2], L, fH=FX * H, heading=pose[2], fx=FX)
+        J_h = fisher_information(pose[:2], L, ObservationModel(fH=FX * H))
+        J_hb = fisher_information(pose[:2], L, ObservationModel(fH=FX * H, fx=FX), heading=pose[2])
         out.append({"site": site, "pose": pose, "obs": obs, "L": L,
                     "crlb_h": np.trace(crlb(J_h)), "crlb_hb": np.trace(crlb(J_hb)[:2, :2]),
                     "crlb_th": crlb(J_hb)[2, 2]})

@@ -92,7 +92,7 @@ def rgb_images(n: int = 3, seed: int = 0) -> list[np.ndarray]:
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     """A seeded model, its checkpoint (pointing at a synthetic VOC dataset on disk) and its exports."""
-    from workbench.export.onnx_export import export_onnx
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
 
     root = tmp_path_factory.mktemp("export")
     data = write_voc(make_rect_dataset(root / "src", 12, seed=5), root / "data")
@@ -108,7 +108,7 @@ def work(tmp_path_factory):
         "unique_03": dict(postprocess=True, decode="unique", iou=0.3),
     }.items():
         paths[name] = root / f"{name}.onnx"
-        export_onnx(model, paths[name], classes=RECT_CLASSES, imgsz=IMGSZ, **kw)
+        export_onnx(model, paths[name], OnnxSettings(imgsz=IMGSZ, **kw), classes=RECT_CLASSES)
     return model, paths
 
 
@@ -295,20 +295,11 @@ def test_merging_is_the_models_default_and_a_graph_cannot_change_it(work, tmp_pa
     ("name", "decode"), [("raw", "nms"), ("raw", "unique"), ("nms", "nms"), ("unique", "unique")]
 )
 def test_parity_with_torch(work, name, decode):
-    from workbench.export.parity import check_parity
+    from workbench.export.parity import ParitySettings, check_parity
 
     model, p = work
-    rep = check_parity(
-        model,
-        p[name],
-        rgb_images(3),
-        classes=RECT_CLASSES,
-        imgsz=IMGSZ,
-        raw_onnx=p["raw"],
-        decode=decode,
-        conf=0.05,
-        source="test",
-    )
+    settings = ParitySettings(classes=RECT_CLASSES, imgsz=IMGSZ, decode=decode, conf=0.05)
+    rep = check_parity(model, p[name], rgb_images(3), settings, raw_onnx=p["raw"], source="test")
     assert rep.passed, rep.lines()
     assert rep.raw_max_abs <= 1e-4 and rep.opencv_passed
     assert rep.detections_torch == rep.detections_onnx == rep.matched > 0
@@ -316,13 +307,12 @@ def test_parity_with_torch(work, name, decode):
 
 
 def test_parity_fails_for_another_model(work):
-    from workbench.export.parity import check_parity
+    from workbench.export.parity import ParitySettings, check_parity
 
     _, p = work
     other = seeded_model(seed=1)
-    rep = check_parity(
-        other, p["raw"], rgb_images(2), classes=RECT_CLASSES, imgsz=IMGSZ, conf=0.05, opencv=False
-    )
+    settings = ParitySettings(classes=RECT_CLASSES, imgsz=IMGSZ, conf=0.05, opencv=False)
+    rep = check_parity(other, p["raw"], rgb_images(2), settings)
     assert not rep.passed and rep.raw_max_abs > 1e-4
 
 
@@ -387,7 +377,7 @@ def test_lwb_export_default_out_and_no_parity(work, tmp_path, capsys):
 def test_lwb_export_refuses_bad_settings(work, argv, mapping, error, capsys):
     from workbench.app.cli import main
     from workbench.core.config import from_mapping
-    from workbench.export.onnx_export import ExportSettings
+    from workbench.export.run import ExportSettings
 
     _, p = work
     assert main(["export", str(p["ckpt"]), *argv]) == 2
@@ -403,7 +393,7 @@ def test_export_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 
     from test_train import help_defaults
 
-    from workbench.export.onnx_export import ExportSettings
+    from workbench.export.run import ExportSettings
 
     shown = help_defaults("export", capsys, monkeypatch)
     defaults = {f.name: f.default for f in fields(ExportSettings)}

@@ -30,7 +30,7 @@ from workbench.core.errors import InputError
 from .findings import Finding, Severity
 from .fix import Repair, change_line, repair
 from .report import format_report
-from .validate import ValidationReport, validate
+from .validate import ValidateSettings, ValidationReport, validate
 
 MAX_LISTED = 20  # findings listed before a refusal (the rest are counted)
 
@@ -105,8 +105,8 @@ def check_for_writing(
 
     Raises :class:`FindingsError` when fatal findings remain, before anything is written.
     """
-    report = validate(src, format=format, layout=layout, classes=classes, follow_symlinks=follow_symlinks,
-                      progress=progress)
+    report = validate(src, ValidateSettings(follow_symlinks=follow_symlinks), format=format, layout=layout,
+                      classes=classes, progress=progress)
     repaired = repair(report, fix=fix, skip_invalid=skip_invalid)
     if repaired.unresolved:
         raise _refusal(report, repaired.unresolved, fix=fix)

@@ -49,6 +49,15 @@ def _add_overwrite(p: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add this stage's subcommands to ``sub``. Heavy imports belong inside the handlers."""
+    _add_localize(sub)
+    _add_trilaterate(sub)
+    _add_calibrate(sub)
+    _add_evaluate_poses(sub)
+    from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
+    register_calibrate_camera(sub)
+
+
+def _add_localize(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("localize", help="camera poses from landmark boxes (model, detections or annotations)",
                        description="Range every landmark box and trilaterate the camera on the site map.")
     src = p.add_mutually_exclusive_group(required=True)
@@ -86,7 +95,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-calibration", action="store_true",
                    help="ignore the camera's calibration section (geometric and reference offsets use it)")
     p.add_argument("--no-off-axis", action="store_true",
-                   help="no off-axis correction, as the reference works (pinhole offsets: geometric, "
+                   help="no off-axis correction, as the Salas Pacheco thesis (pinhole offsets: geometric, "
                         "reference, none; projective models the whole camera)")
     p.add_argument("--associate", action="store_true",
                    help="assign each box to a landmark instance and fit the pose with them (sites whose "
@@ -99,6 +108,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="with --associate: also write per image the assignment and the ranked alternatives")
     p.set_defaults(func=_localize, file_outputs=("out", "ranges_out", "json"))
 
+
+def _add_trilaterate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("trilaterate", help="camera poses straight from measured ranges (CSV)",
                        description="Run the solvers on ranges from any sensor: CSV columns image, landmark, "
                                    "range, optional bearing (degrees), sigma, sigma_bearing, in site units.")
@@ -106,11 +117,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_site_solver(p)
     p.set_defaults(func=_trilaterate, file_outputs=("out",))
 
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     # `calibrate` is the command's old name, kept as an alias that names the new one (see _calibrate_ranging)
     p = sub.add_parser("calibrate-ranging", aliases=["calibrate"],
                        help="per-landmark ranging calibration from captures at known distances",
-                       description="Fit FL = h D / H (the reference works) and h = a / D + b (robust) per "
-                                   "landmark, and write the camera file's calibration section.")
+                       description="Fit FL = h D / H (the Salas Pacheco thesis) and h = a / D + b (robust) "
+                                   "per landmark, and write the camera file's calibration section.")
     p.add_argument("captures", type=Path, help="dataset (VOC, YOLO, COCO) of calibration captures")
     p.add_argument("--site", required=True)
     p.add_argument("--camera", required=True)
@@ -133,9 +146,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_overwrite(p)
     p.set_defaults(func=_calibrate_ranging, file_outputs=("out", "plot"))
 
+
+def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
                        description="Mean, median, p90 and max position error, heading error, success rate, "
-                                   "a CDF plot, and the reference works' figures.")
+                                   "a CDF plot, and the two reference works' figures.")
     p.add_argument("estimates", type=Path,
                    help="poses CSV from lwb localize or trilaterate, or a trajectory (lwb track's "
                         "trajectory.csv or a TUM file)")
@@ -157,9 +172,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threshold", type=float, default=0.5,
                    help="trajectories: error within which a fix counts as found, site units (0.5)")
     p.set_defaults(func=_evaluate)
-
-    from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
-    register_calibrate_camera(sub)
 
 
 # --- handlers --------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ from workbench.core.site import Site
 from workbench.core.walls import in_any_polygon
 from workbench.localize.batch import localize_frames, make_solvers, solve
 from workbench.localize.io import ImageDetections, read_poses_csv
-from workbench.localize.observations import simulate_observations
+from workbench.localize.observations import SimulatedCamera, simulate_observations
 from workbench.localize.ranging.boxes import RangingSettings
 
 SOURCES = ("true", "gt_boxes", "detector")
@@ -162,10 +162,21 @@ def true_observations(pose: Pose, site: Site, camera: Camera, names: Sequence[st
         np.array([lm.position for lm in chosen]),
         np.array([lm.height for lm in chosen]),
         (pose.x, pose.y, pose.theta),
-        focal_px=camera.fy,
-        fx=camera.fx,
+        SimulatedCamera(focal_px=camera.fy, fx=camera.fx),
         names=[lm.class_name for lm in chosen],
     )
+
+
+@dataclass(frozen=True)
+class PoseInputs:
+    """What the report's pose runs read: the annotated images, one detection set per image (in its
+    order), the truth poses by image key, the site and the camera."""
+
+    dataset: Dataset
+    detections: Sequence[Any]
+    truth: dict[str, Pose]
+    site: Site
+    camera: Camera
 
 
 @dataclass(frozen=True)
@@ -208,11 +219,7 @@ def record_row(r: Any, source: str) -> dict[str, Any]:
 
 
 def run_solvers(
-    dataset: Dataset,
-    detections: Sequence[Any],
-    truth: dict[str, Pose],
-    site: Site,
-    camera: Camera,
+    inputs: PoseInputs,
     solver_names: Sequence[str],
     *,
     ranging: Any = None,
@@ -220,12 +227,14 @@ def run_solvers(
     progress: bool = False,
     sources: Sequence[str] = SOURCES,
 ) -> PoseRuns:
-    """Localize every image with every solver from the three sources (module docstring), or from
-    ``sources`` only.
+    """Localize every image of ``inputs`` with every solver from the three sources (module
+    docstring), or from ``sources`` only.
 
     ``ranging`` ranges the truth boxes, ``detector_ranging`` (default: the same) the detector's, whose
     noise model (``sigma_h_rel``...) differs.
     """
+    dataset, detections, truth = inputs.dataset, inputs.detections, inputs.truth
+    site, camera = inputs.site, inputs.camera
 
     settings = ranging or RangingSettings(unknown_classes="gate")
     rows: list[dict[str, Any]] = []

@@ -36,14 +36,14 @@ from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, check_not_another_output, json_safe
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
-from workbench.datasets.split import split_dataset, write_split
+from workbench.datasets.split import SplitSettings, split_dataset, write_split
 from workbench.datasets.stats import compute_stats, write_stats
-from workbench.datasets.synth import render_calibration, render_dataset
+from workbench.datasets.synth import SynthSettings, render_calibration, render_dataset
 from workbench.datasets.synth.look import get_look
 from workbench.datasets.validation.report import write_json
 from workbench.datasets.validation.validate import validate
 from workbench.export.loader import load_detector
-from workbench.export.onnx_export import ExportSettings, run_export
+from workbench.export.run import ExportSettings, run_export
 from workbench.localize.ranging.calibrate import (
     calibrate,
     captures_from_dataset,
@@ -323,19 +323,30 @@ def _render(
     """
 
     data = render_dataset(
-        site, camera, out / "data", n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True
+        site,
+        camera,
+        out / "data",
+        SynthSettings(n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True),
     )
     evaluation = {"n_images": n_eval, "seed": seed + 1000, "val_fraction": 0.0, "formats": ("voc",)}
-    evalset = render_dataset(site, camera, out / "eval", overwrite=True, **evaluation)
+    evalset = render_dataset(site, camera, out / "eval", SynthSettings(overwrite=True, **evaluation))
     held_out = None
     if look is not None:
         held_out = render_dataset(
-            site, camera, out / "eval_held_out", overwrite=True, look=look, **evaluation
+            site,
+            camera,
+            out / "eval_held_out",
+            SynthSettings(overwrite=True, look=look, **evaluation),
         )
     calib = None
     # the Salas Pacheco thesis' per-landmark focal calibration names a landmark by its class
     if site.unique_classes:
-        calib = render_calibration(site, camera, out / "calib", seed=seed, formats=("voc",), overwrite=True)
+        calib = render_calibration(
+            site,
+            camera,
+            out / "calib",
+            SynthSettings(seed=seed, formats=("voc",), overwrite=True),
+        )
     return data, evalset, calib, held_out
 
 
@@ -372,7 +383,7 @@ def _check_and_split(src: Path, out: Path, seed: int) -> Path:
     ds = load_dataset(src)
     stats = compute_stats(ds)
     write_stats(stats, out / "stats")
-    split = split_dataset(ds, val=1 / 6, seed=seed, dedup=False)
+    split = split_dataset(ds, SplitSettings(val=1 / 6, seed=seed, dedup=False))
     paths = write_split(split, out / "split")
     counts = {k: sum(im.split == k for im in split.images) for k in ("train", "val")}
     print(f"      split: {counts['train']} train / {counts['val']} val images, every class in val")
