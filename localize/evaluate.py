@@ -258,15 +258,19 @@ def is_trajectory_pair(estimates: str | Path, truth: str | Path) -> bool:
 def evaluate_trajectory_files(
     estimates: str | Path, truth: str | Path, *, site: Site | None = None, fps: float | None = None,
     kidnaps: Sequence[float] | None = None, segment: float = 1.0, threshold: float = 0.5,
+    max_dt: float | None = None, align: str = "none",
 ) -> tuple[Any, Any, Any]:
     """A trajectory file against a timestamped truth file: ``(evaluation, estimate, truth)``
-    (:func:`~.trajectory_metrics.evaluate_trajectory`; site units are converted to metres with the site's
-    scale, a TUM file is in metres already)."""
-    from .tracking.trajectory import read_trajectory, read_truth_trajectory
+    (:func:`~.trajectory_metrics.evaluate_trajectory`, ``max_dt`` seconds, by default evo's 0.01,
+    ``align`` none or se2; the
+    estimate as aligned; site units are converted to metres with the site's scale, a TUM file is in
+    metres already)."""
+    from .tracking.trajectory import T_MAX_DIFF, read_trajectory, read_truth_trajectory
     from .tracking.trajectory_metrics import evaluate_trajectory
 
     scale = site.scale if site is not None else 1.0
     est = read_trajectory(estimates, scale=scale)
     tru = read_truth_trajectory(truth, scale=scale, fps=fps, kidnaps=kidnaps)
-    ev = evaluate_trajectory(est, tru, segment=segment * scale, threshold=threshold * scale)
-    return ev, est, tru
+    ev = evaluate_trajectory(est, tru, segment=segment * scale, threshold=threshold * scale, align=align,
+                             max_dt=T_MAX_DIFF if max_dt is None else max_dt)
+    return ev, (ev.aligned if ev.aligned is not None else est), tru

@@ -192,12 +192,28 @@ def test_bad_truth_is_refused(tmp_path, text, manifest, message):
         read_truth_trajectory(tmp_path / "poses.csv")
 
 
-def test_match_times_nearest_within_half_a_frame():
+def test_match_times_within_t_max_diff_one_to_one():
     truth = straight(5, dt=0.1)
-    est = traj([0.0, 0.04, 0.26, 0.5, 1.0], np.zeros(5), np.zeros(5))
+    # 0.004 s would meet truth 0 too: one to one, the nearer (0.0) keeps it; 0.26 is 0.04 s off
+    est = traj([0.0, 0.004, 0.1095, 0.26, 0.5, 1.0], np.zeros(6), np.zeros(6))
     ei, ti = match_times(est, truth)
-    assert ei.tolist() == [0, 1, 2] and ti.tolist() == [0, 0, 3]
+    assert ei.tolist() == [0, 2] and ti.tolist() == [0, 1]
+    ei, ti = match_times(est, truth, max_dt=0.05)
+    assert ei.tolist() == [0, 2, 3] and ti.tolist() == [0, 1, 3]
     assert [len(a) for a in match_times(traj([], [], []), truth)] == [0, 0]
+
+
+def test_match_times_walks_the_shorter_trajectory_as_evo_does():
+    """evo pairs each pose of the shorter trajectory with the nearest of the longer; so do we, either way."""
+    dense = straight(31, dt=0.01)  # 100 Hz
+    sparse = traj([0.004, 0.1, 0.196, 0.3], np.zeros(4), np.zeros(4))
+    ei, ti = match_times(sparse, dense)  # the estimate is the shorter
+    assert ei.tolist() == [0, 1, 2, 3] and ti.tolist() == [0, 10, 20, 30]
+    ei, ti = match_times(dense, sparse)  # the truth is the shorter
+    assert ei.tolist() == [0, 10, 20, 30] and ti.tolist() == [0, 1, 2, 3]
+    # a tie goes to the earlier pose, as numpy's argmin does in evo
+    ei, ti = match_times(traj([0.005], [0], [0]), straight(3, dt=0.01))
+    assert ti.tolist() == [0]
 
 
 # --- metrics ---------------------------------------------------------------------------------

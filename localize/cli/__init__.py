@@ -156,7 +156,9 @@ def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
                         "trajectory.csv or a TUM file)")
     p.add_argument("truth", type=Path,
                    help="CSV image, x, y[, heading_deg] in site units; for a trajectory, with time (or "
-                        "frame: the poses.csv of lwb synth --mode path)")
+                        "frame: the poses.csv of lwb synth --mode path), or a TUM file (.txt, .tum: "
+                        "timestamp tx ty tz qx qy qz qw, metres, as evo and the TUM RGB-D benchmark "
+                        "write it), taken on the x-y plane: tz dropped, heading = yaw about z")
     p.add_argument("--out", type=Path, help="folder for metrics JSON/CSV, errors CSV and the CDF plot "
                                             "(trajectories: metrics, errors and the trajectory plot); a "
                                             "rerun replaces its own earlier output, nothing else")
@@ -171,6 +173,14 @@ def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
                    help="trajectories: segment length of the relative error, site units (1)")
     p.add_argument("--threshold", type=float, default=0.5,
                    help="trajectories: error within which a fix counts as found, site units (0.5)")
+    p.add_argument("--t-max-diff", type=float, default=0.01,
+                   help="trajectories: largest time difference of an estimate and its truth pose, seconds "
+                        "(0.01, as evo's --t_max_diff; > 0, at most 1e6): each pose of the shorter "
+                        "trajectory meets the nearest in time of the other, one to one")
+    p.add_argument("--align", choices=("none", "se2"), default="none",
+                   help="trajectories: none (the map frame is known), or se2: the estimate is given in "
+                        "another frame and is first aligned to the truth by the least-squares rotation "
+                        "and translation in the plane, no scale (Umeyama), over every matched pose")
     p.set_defaults(func=_evaluate)
 
 

@@ -33,9 +33,10 @@ def parse_times(text: str | None) -> list[float] | None:
 
 
 def check_options(args: argparse.Namespace) -> None:
-    """``--fps``, ``--segment`` and ``--threshold`` within their ranges, before any file is read."""
+    """``--fps``, ``--segment``, ``--threshold`` and ``--t-max-diff`` within their ranges, before any file
+    is read (``--align`` is a choice argparse checks)."""
     from ..tracking.trajectory import FPS_RANGE
-    from ..tracking.trajectory_metrics import MAX_DISTANCE, MIN_DISTANCE
+    from ..tracking.trajectory_metrics import MAX_DISTANCE, MAX_SECONDS, MIN_DISTANCE
 
     lo, hi = FPS_RANGE
     if args.fps is not None and not lo <= args.fps <= hi:
@@ -47,6 +48,12 @@ def check_options(args: argparse.Namespace) -> None:
             raise InputError(
                 f"must be a length from {MIN_DISTANCE:g} to {MAX_DISTANCE:g} site units", field=flag, value=v
             )
+    dt = args.t_max_diff
+    if not (math.isfinite(dt) and 0 < dt <= MAX_SECONDS):
+        raise InputError(
+            f"must be a time difference above 0 and at most {MAX_SECONDS:g} seconds", field="--t-max-diff",
+            value=dt,
+        )
 
 
 SHOWN = (
@@ -64,6 +71,7 @@ SHOWN = (
     ("tracking_share", "share tracking", ""),
     ("lost_share", "share lost", ""),
     ("wrong_confident_share", "share tracking but > 1 m off", ""),
+    ("nees_in_band_share", "share tracking with NEES in 95% band", ""),
 )
 
 
@@ -71,8 +79,14 @@ def summary_lines(ev: Any) -> list[str]:
     m = ev.metrics
     lines = [
         f"trajectory: {m['n_matched']} of {m['n_estimates']} poses matched with {m['n_truth']} truth poses "
-        f"by time"
+        f"by time (within {m['t_max_diff_s']:g} s)"
     ]
+    if m.get("align") == "se2":
+        lines.append(
+            f"  aligned (--align se2: least-squares rotation and translation in the plane, no scale, over "
+            f"{m['n_positioned']} poses): rotated {m['align_rotation_deg']:.4g} deg, moved "
+            f"({m['align_tx_m']:.4g}, {m['align_ty_m']:.4g}) m"
+        )
     if m.get("n_no_position"):
         lines.append(
             f"  {m['n_no_position']} of the {m['n_matched']} matched poses ({m['no_position_share']:.1%}) "
@@ -86,12 +100,38 @@ def summary_lines(ev: Any) -> list[str]:
         v = m.get(key)
         text = "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.4g}"
         lines.append(f"  {label:<38} {text} {unit}".rstrip())
+    if m.get("n_nees_no_covariance"):
+        lines.append(
+            f"  {m['n_nees_no_covariance']} tracking poses have no covariance: left out of the NEES share "
+            f"(over {m['n_nees']})"
+        )
+    if m.get("n_nees"):
+        lines.append(
+            f"  NEES band (chi-square, 2 dof, 95 %): {m['nees_band_low']:.4g} .. {m['nees_band_high']:.4g}; "
+            f"below {m['nees_below_band_share']:.1%} (covariance too large), above "
+            f"{m['nees_above_band_share']:.1%} (too small)"
+        )
     for k, r in enumerate(ev.recoveries, start=1):
         rec = r["recovery_s"]
         lines.append(
             f"  kidnap {k} at {r['kidnap_s']:.2f} s: "
             + (f"recovered after {rec:.2f} s" if math.isfinite(rec) else "not recovered")
         )
+    return lines
+
+
+def plane_lines(est: Any, tru: Any) -> list[str]:
+    """What became of a TUM file's third dimension: one line per TUM input."""
+    from ..tracking.trajectory import TUM_PLANE
+
+    lines = []
+    for name, tr in (("estimate", est), ("truth", tru)):
+        z = tr.extra.get("z") if tr.extra else None
+        if z is not None and len(z):
+            lines.append(
+                f"{name} {tr.source}: TUM, metres, taken on {TUM_PLANE}; tz spans "
+                f"{float(z.min()):.4g} .. {float(z.max()):.4g} m"
+            )
     return lines
 
 
@@ -112,8 +152,10 @@ def evaluate_trajectories(args: argparse.Namespace, site: Any) -> int:
         kidnaps=parse_times(args.kidnaps),
         segment=args.segment,
         threshold=args.threshold,
+        max_dt=args.t_max_diff,
+        align=args.align,
     )
-    print("\n".join(summary_lines(ev)))
+    print("\n".join(plane_lines(est, tru) + summary_lines(ev)))
     if ev.n_unmatched:
         print(f"{ev.n_unmatched} estimated pose(s) have no truth pose at their time and were not scored")
     if args.out:

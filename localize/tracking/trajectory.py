@@ -15,6 +15,13 @@ seconds and metres (whatever the site's unit: the format is SI), ``tz`` the came
 the quaternion the rotation about the vertical axis by the heading: ``(0, 0, sin(h / 2), cos(h / 2))``.
 Reading takes the yaw of any quaternion.
 
+A TUM file, estimate or truth, may hold a 3D trajectory (the TUM RGB-D benchmark's ground truth is the
+camera's optical frame in the motion-capture frame): it is taken on the floor plane as the map's
+``x``-``y`` plane (:data:`TUM_PLANE`), ``tz`` dropped (kept in ``extra["z"]`` to be reported), the heading
+the yaw about ``z`` of the pose's ``x`` axis. Seen from above, the ATE in that plane is evo's
+``evo_ape`` (translation part) whenever both files have the same ``tz`` (or with its
+``--project_to_plane xy``).
+
 Trajectory CSV (:data:`CSV_COLUMNS`, what ``lwb track`` writes), in the site's units like every poses CSV
 of the workbench::
 
@@ -24,11 +31,12 @@ seconds; ``x``, ``y`` and the position covariance in site units (squared), ``cov
 variance in deg^2; ``status`` one of ``initializing``, ``tracking``, ``lost``. Only ``time``, ``x``, ``y``
 are required on reading; ``heading`` (radians) stands in for ``heading_deg``.
 
-Truth with time: the poses.csv of ``lwb synth --mode path`` (``image, x, y, heading_deg, ..., frame``)
-with a ``time`` column, or ``frame`` and the frame rate (``fps`` of the ``manifest.json`` beside it, or
-given). Kidnaps (teleports) are read from a ``kidnapped`` (or ``kidnap``) column, 1 on the first frame after
-one, or the manifest's ``kidnaps`` (``[{"frame": k, "time": s}, ...]`` or seconds), else found as jumps of
-more than :data:`JUMP` metres between frames of the truth.
+Truth with time: a TUM file (``.tum``, ``.txt``; metres, as above), or the poses.csv of
+``lwb synth --mode path`` (``image, x, y, heading_deg, ..., frame``) with a ``time`` column, or
+``frame`` and the frame rate (``fps`` of the ``manifest.json`` beside it, or given). Kidnaps
+(teleports) are read from a ``kidnapped`` (or ``kidnap``) column, 1 on the first frame after one, or
+the manifest's ``kidnaps`` (``[{"frame": k, "time": s}, ...]`` or seconds), else found as jumps of more
+than :data:`JUMP` metres between frames of the truth.
 
 Reading refuses, in one line naming the file, the line (TUM) or row (CSV, the header is row 1) and the
 column: a number that is not finite or lies past its bound (:data:`MAX_TIME`, :data:`MAX_COORD`,
@@ -76,6 +84,8 @@ CSV_COLUMNS = (
 )
 STATUSES = ("initializing", "tracking", "lost")
 TUM_SUFFIXES = (".tum", ".txt")
+TUM_PLANE = "the x-y plane (tz dropped, heading = yaw about z)"
+T_MAX_DIFF = 0.01  # seconds: evo's default --t_max_diff for associating two trajectories by time
 JUMP = 1.0  # metres in one frame: a truth step this long is a teleport (no robot drives 30 m/s)
 
 # Bounds on the numbers of a trajectory or truth file: far beyond any real recording (Unix time in seconds
@@ -181,11 +191,12 @@ TUM_FIELDS = ("timestamp", "tx", "ty", "tz", "qx", "qy", "qz", "qw")
 TUM_LIMITS = (MAX_TIME, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD, MAX_COORD)
 
 
-def read_tum(path: str | Path) -> Trajectory:
-    """A TUM trajectory file; the heading is the yaw of the normalised quaternion. Times must increase
-    strictly (a duplicated time is refused, as evo's trajectory check does)."""
+def read_tum(path: str | Path, *, what: str = "trajectory") -> Trajectory:
+    """A TUM trajectory file (``what`` names it in messages: trajectory or truth) on :data:`TUM_PLANE`;
+    the heading is the yaw of the normalised quaternion, ``extra["z"]`` the dropped ``tz``. Times must
+    increase strictly (a duplicated time is refused, as evo's trajectory check does)."""
     file = str(path)
-    text = _read_text(path, "trajectory")
+    text = _read_text(path, what)
     rows, lines = [], []
     for i, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
@@ -222,7 +233,7 @@ def read_tum(path: str | Path) -> Trajectory:
     qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
     heading = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy**2 + qz**2))
     _check_order(a[:, 0], file, lines, "line")
-    return Trajectory(a[:, 0], a[:, 1], a[:, 2], heading, None, None, (), file)
+    return Trajectory(a[:, 0], a[:, 1], a[:, 2], heading, None, None, (), file, {"z": a[:, 3]})
 
 
 # --- the trajectory CSV ----------------------------------------------------------------------
@@ -326,7 +337,10 @@ def is_trajectory_file(path: str | Path) -> bool:
 
 
 def is_timestamped_truth(path: str | Path) -> bool:
-    """Whether a truth CSV has ``time`` or ``frame`` (a path sequence) besides ``x``, ``y``."""
+    """Whether the truth is a TUM file or a CSV with ``time`` or ``frame`` (a path sequence) besides ``x``,
+    ``y``."""
+    if Path(path).suffix.lower() in TUM_SUFFIXES:
+        return True
     return _has_columns(path, ("x", "y"), ()) and (
         _has_columns(path, ("time",), ()) or _has_columns(path, ("frame",), ())
     )
@@ -340,7 +354,11 @@ def read_truth_trajectory(
 ) -> Trajectory:
     """Timestamped truth (module docstring) in site units as metres; ``kidnaps`` (seconds) overrides what
     the file and its manifest say. Every pose needs a finite position; no two may share a time; each
-    kidnap lies after the first pose and no later than the last."""
+    kidnap lies after the first pose and no later than the last. A TUM file (``.tum``, ``.txt``) is read
+    by :func:`read_tum` (metres: ``scale`` and ``fps`` do not apply); its kidnaps are ``kidnaps``, else
+    the manifest's beside it, else the jumps."""
+    if Path(path).suffix.lower() in TUM_SUFFIXES:
+        return _tum_truth(path, kidnaps)
     file = str(check_regular_file(path, what="truth"))
     rows = _rows(path, ("x", "y"), file)
     manifest = _manifest(Path(path))
@@ -369,6 +387,27 @@ def read_truth_trajectory(
         found = _kidnaps(rows, order, t, x, y, manifest, file)
     else:
         found = [(_as_float(k), file, "--kidnaps", k) for k in kidnaps]  # the CLI's option gives them
+    _check_kidnaps(found, t)
+    return Trajectory(t, x, y, heading, None, None, tuple(sorted(k for k, *_ in found)), file)
+
+
+def _tum_truth(path: str | Path, kidnaps: Sequence[float] | None) -> Trajectory:
+    """A TUM truth file with its kidnaps (:func:`read_truth_trajectory`)."""
+    tum = read_tum(path, what="truth")
+    file = tum.source
+    if kidnaps is None:
+        order = np.arange(len(tum))
+        found = _kidnaps([{}], order, tum.t, tum.x, tum.y, _manifest(Path(path)), file)
+    else:
+        found = [(_as_float(k), file, "--kidnaps", k) for k in kidnaps]
+    _check_kidnaps(found, tum.t)
+    return Trajectory(
+        tum.t, tum.x, tum.y, tum.heading, None, None, tuple(sorted(k for k, *_ in found)), file, tum.extra
+    )
+
+
+def _check_kidnaps(found: Sequence[tuple[float, str, str, Any]], t: np.ndarray) -> None:
+    """Each kidnap finite, after the truth's first pose and no later than its last."""
     for k, where, name, value in found:
         if not (math.isfinite(k) and t[0] < k <= t[-1]):
             raise InputError(
@@ -378,7 +417,6 @@ def read_truth_trajectory(
                 field=name,
                 value=value,
             )
-    return Trajectory(t, x, y, heading, None, None, tuple(sorted(k for k, *_ in found)), file)
 
 
 def _frame_rate(fps: float | None, manifest: Mapping[str, Any], file: str) -> float:
@@ -451,22 +489,34 @@ def _kidnaps(
 
 
 def match_times(
-    estimate: Trajectory, truth: Trajectory, max_dt: float | None = None
+    estimate: Trajectory, truth: Trajectory, max_dt: float = T_MAX_DIFF
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(estimate index, truth index)`` pairs: each estimate's nearest truth time within ``max_dt``
-    (default half the truth's median frame period, or 1 ms for a single truth pose)."""
+    """``(estimate index, truth index)`` pairs by time, as evo's ``associate_trajectories`` pairs them:
+    each pose of the shorter trajectory (the estimate when both are as long) meets the nearest pose in
+    time of the other (the earlier on a tie) when they lie at most ``max_dt`` seconds apart (evo's
+    ``--t_max_diff``). Pairs are one to one: where two poses would meet the same one (poses closer than
+    ``2 * max_dt``, where evo pairs it twice), the nearer in time keeps it (the earlier on a tie).
+    Sorted by the estimate's index."""
     if not len(estimate) or not len(truth):
         return np.zeros(0, int), np.zeros(0, int)
-    if max_dt is None:
-        gaps = np.diff(truth.t)
-        gaps = gaps[gaps > 0]
-        max_dt = 0.5 * float(np.median(gaps)) if len(gaps) else 1e-3
-    k = np.clip(np.searchsorted(truth.t, estimate.t), 1, max(len(truth) - 1, 1))
-    left = np.maximum(k - 1, 0)
-    right = np.minimum(k, len(truth) - 1)
-    pick = np.where(np.abs(truth.t[left] - estimate.t) <= np.abs(truth.t[right] - estimate.t), left, right)
-    ok = np.abs(truth.t[pick] - estimate.t) <= max_dt + 1e-9
-    return np.flatnonzero(ok), pick[ok]
+    estimate_longer = len(estimate) > len(truth)
+    short, long = (truth.t, estimate.t) if estimate_longer else (estimate.t, truth.t)
+    k = np.searchsorted(long, short)
+    left = np.clip(k - 1, 0, len(long) - 1)
+    right = np.clip(k, 0, len(long) - 1)
+    pick = np.where(np.abs(long[left] - short) <= np.abs(long[right] - short), left, right)
+    gap = np.abs(long[pick] - short)
+    si = np.flatnonzero(gap <= max_dt)
+    li = pick[si]
+    # one to one: by (long index, gap, short index), the first of each long index stays
+    order = np.lexsort((si, gap[si], li))
+    first = np.ones(len(order), bool)
+    first[1:] = li[order][1:] != li[order][:-1]
+    si = np.sort(si[order][first])
+    li = pick[si]
+    ei, ti = (li, si) if estimate_longer else (si, li)
+    order = np.argsort(ei, kind="stable")
+    return ei[order], ti[order]
 
 
 # --- helpers ---------------------------------------------------------------------------------

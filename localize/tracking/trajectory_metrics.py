@@ -1,7 +1,11 @@
-"""Trajectory metrics without alignment (the map frame is known) and the trajectory plot on the site map.
+"""Trajectory metrics, without alignment (the map frame is known) or aligned in the plane, and the
+trajectory plot on the site map.
 
 :func:`evaluate_trajectory` matches an estimated :class:`~.trajectory.Trajectory` with the truth by time
-(:func:`~.trajectory.match_times`) and reports, in metres, seconds and degrees:
+(:func:`~.trajectory.match_times`: evo's association, within ``max_dt``, 0.01 s by default), aligns the
+estimate when asked (``align="se2"``: :func:`align_se2`, Umeyama's least-squares rotation and translation
+in the plane, no scale, over every matched pose with a position, as ``evo_ape --align`` does in 3D) and
+reports, in metres, seconds and degrees:
 
 - ``ate_*``: absolute trajectory error, the position error of each matched pose, RMSE / median / max
   over every matched pose; ``*_after_fix`` from the first fix on, leaving out each kidnap's recovery
@@ -15,7 +19,14 @@
   time from which the error stays within ``threshold`` with status ``tracking`` for ``hold`` seconds;
 - per kidnap, the recovery time: from the kidnap to the first such time after it (NaN: never);
 - shares of poses ``tracking`` and ``lost``, and ``wrong_confident_share``: tracking but farther than
-  ``wrong_distance`` from the truth.
+  ``wrong_distance`` from the truth;
+- ``nees_in_band_share``: over the ``tracking`` poses with a position and a covariance (``n_nees``), the
+  share whose normalized estimation error squared ``e^T C^-1 e`` (``e`` the position error, ``C`` the
+  reported 2 x 2 position covariance) lies inside the chi-square 95 % band of 2 degrees of freedom
+  (:data:`NEES_BAND`, 2.5 % to 97.5 %): about 0.95 when the covariance is honest, lower when it is too
+  small (``nees_above_band_share``) or too large (``nees_below_band_share``). A pose without a
+  covariance (none in the file, or NaN) is left out and counted (``n_nees_no_covariance``); one that is
+  not positive definite (a zero variance) claims a certainty it cannot have and counts as outside the band.
 
 A trajectory without status (a TUM file) counts every pose as ``tracking``.
 
@@ -31,18 +42,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.stats import chi2
 
 from workbench.core.config import require
 from workbench.core.errors import InputError
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
 
-from .trajectory import Trajectory, match_times
+from .trajectory import T_MAX_DIFF, Trajectory, match_times
 
 METRIC_KEYS = (
     "n_truth",
@@ -73,7 +85,22 @@ METRIC_KEYS = (
     "tracking_share",
     "lost_share",
     "wrong_confident_share",
+    "nees_in_band_share",
+    "nees_below_band_share",
+    "nees_above_band_share",
+    "n_nees",
+    "n_nees_no_covariance",
+    "nees_band_low",
+    "nees_band_high",
+    "t_max_diff_s",
+    "align",
+    "align_rotation_deg",
+    "align_tx_m",
+    "align_ty_m",
 )
+ALIGNMENTS = ("none", "se2")
+NEES_DOF = 2  # the position in the plane
+NEES_BAND = (float(chi2.ppf(0.025, NEES_DOF)), float(chi2.ppf(0.975, NEES_DOF)))
 ERROR_COLUMNS = (
     "time",
     "x",
@@ -97,6 +124,7 @@ class TrajectoryEvaluation:
     errors: list[dict[str, Any]]
     recoveries: list[dict[str, float]] = field(default_factory=list)
     n_unmatched: int = 0
+    aligned: Trajectory | None = None  # the estimate moved into the truth's frame (align="se2")
 
 
 def _stats(v: np.ndarray, prefix: str, suffix: str) -> dict[str, float]:
@@ -177,11 +205,14 @@ def evaluate_trajectory(
     threshold: float = 0.5,
     hold: float = 0.5,
     wrong_distance: float = 1.0,
-    max_dt: float | None = None,
+    max_dt: float = T_MAX_DIFF,
     kidnaps: Sequence[float] | None = None,
+    align: str = "none",
 ) -> TrajectoryEvaluation:
-    """The metrics of the module docstring; ``kidnaps`` (seconds) overrides the truth's own."""
+    """The metrics of the module docstring; ``kidnaps`` (seconds) overrides the truth's own; ``align``
+    one of :data:`ALIGNMENTS`."""
     _check_settings(segment, threshold, wrong_distance, hold, max_dt, kidnaps)
+    require(align in ALIGNMENTS, "align", f"be one of {', '.join(ALIGNMENTS)}", align)
     ei, ti = match_times(estimate, truth, max_dt)
     if len(estimate) and not len(ei):
         raise InputError(
@@ -194,6 +225,10 @@ def evaluate_trajectory(
             field="time",
             show_value=False,
         )
+    alignment, aligned = (math.nan, math.nan, math.nan), None
+    if align == "se2":
+        alignment = align_se2(estimate.xy[ei], truth.xy[ti], estimate.source)
+        estimate = aligned = transform_se2(estimate, *alignment)
     kid = np.sort(np.asarray(truth.kidnaps if kidnaps is None else kidnaps, dtype=float))
     t = estimate.t[ei]
     e = np.column_stack([estimate.x[ei], estimate.y[ei], estimate.heading[ei]])
@@ -248,6 +283,15 @@ def evaluate_trajectory(
     metrics["lost_share"] = float((status == "lost").sum()) / n if len(t) else math.nan
     wrong = claims & (~positioned | (err > wrong_distance))
     metrics["wrong_confident_share"] = float(wrong.sum()) / n if len(t) else math.nan
+    cov = estimate.covariance[ei] if estimate.covariance is not None else None
+    metrics |= nees_share(e[:, :2] - g[:, :2], cov, tracking)
+    metrics |= {
+        "t_max_diff_s": max_dt,
+        "align": align,
+        "align_rotation_deg": math.degrees(alignment[0]),
+        "align_tx_m": alignment[1],
+        "align_ty_m": alignment[2],
+    }
     errors = [
         {
             "time": float(t[k]),
@@ -263,7 +307,79 @@ def evaluate_trajectory(
         }
         for k in range(len(t))
     ]
-    return TrajectoryEvaluation(metrics, errors, recoveries, len(estimate) - len(ei))
+    return TrajectoryEvaluation(metrics, errors, recoveries, len(estimate) - len(ei), aligned)
+
+
+def nees(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """``e^T C^-1 e`` of each position error ``(N, 2)`` with its covariance ``(N, 2, 2)`` (or larger: the
+    top-left 2 x 2 block); NaN where the covariance has a NaN, inf where it is not positive definite."""
+    cxx, cxy, cyy = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+    det = cxx * cyy - cxy**2
+    ex, ey = error[:, 0], error[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        out = (cyy * ex**2 - 2 * cxy * ex * ey + cxx * ey**2) / det
+    out = np.where((cxx > 0) & (det > 0) & np.isfinite(out), out, math.inf)
+    return np.where(np.isnan(det), math.nan, out)
+
+
+def nees_share(error: np.ndarray, cov: np.ndarray | None, tracking: np.ndarray) -> dict[str, Any]:
+    """The NEES figures of the module docstring over the poses ``tracking`` (with a position)."""
+    n_tracking = int(tracking.sum())
+    if cov is None:
+        v = np.zeros(0)
+    else:
+        v = nees(error[tracking], cov[tracking])
+        v = v[~np.isnan(v)]
+    lo, hi = NEES_BAND
+    inside = (v >= lo) & (v <= hi)
+    return {
+        "nees_in_band_share": float(inside.mean()) if len(v) else math.nan,
+        "nees_below_band_share": float((v < lo).mean()) if len(v) else math.nan,
+        "nees_above_band_share": float((v > hi).mean()) if len(v) else math.nan,
+        "n_nees": len(v),
+        "n_nees_no_covariance": n_tracking - len(v),
+        "nees_band_low": lo,
+        "nees_band_high": hi,
+    }
+
+
+def align_se2(src: np.ndarray, dst: np.ndarray, file: str = "") -> tuple[float, float, float]:
+    """``(angle, tx, ty)`` (radians, metres) of the rotation and translation in the plane, no scale,
+    that bring the points ``src (N, 2)`` nearest to ``dst`` in the least-squares sense (Umeyama, 1991,
+    with scale 1); pairs without a finite position are left out. At least two distinct positions are
+    needed, else an InputError naming ``file``."""
+    ok = np.isfinite(src).all(1) & np.isfinite(dst).all(1)
+    src, dst = src[ok], dst[ok]
+    mu_s, mu_d = src.mean(0) if len(src) else np.zeros(2), dst.mean(0) if len(dst) else np.zeros(2)
+    spread = min(np.abs(src - mu_s).max(initial=0.0), np.abs(dst - mu_d).max(initial=0.0))
+    if len(src) < 2 or not spread > 1e-9 * max(1.0, float(np.abs(mu_s).max()), float(np.abs(mu_d).max())):
+        raise InputError(
+            "--align se2 needs at least 2 matched poses with a position at distinct places "
+            f"(got {len(src)} with a position)",
+            file=file,
+            field="--align",
+            show_value=False,
+        )
+    sigma = (dst - mu_d).T @ (src - mu_s) / len(src)
+    u, _, vt = np.linalg.svd(sigma)
+    w = np.diag([1.0, np.sign(np.linalg.det(u) * np.linalg.det(vt)) or 1.0])
+    r = u @ w @ vt
+    t = mu_d - r @ mu_s
+    return math.atan2(r[1, 0], r[0, 0]), float(t[0]), float(t[1])
+
+
+def transform_se2(trajectory: Trajectory, angle: float, tx: float, ty: float) -> Trajectory:
+    """``trajectory`` rotated by ``angle`` about the origin, then moved by ``(tx, ty)``: positions,
+    headings and the position covariance (``R C R^T``)."""
+    c, s = math.cos(angle), math.sin(angle)
+    x = c * trajectory.x - s * trajectory.y + tx
+    y = s * trajectory.x + c * trajectory.y + ty
+    cov = trajectory.covariance
+    if cov is not None:
+        r = np.eye(3)
+        r[:2, :2] = [[c, -s], [s, c]]
+        cov = r @ cov @ r.T
+    return replace(trajectory, x=x, y=y, heading=trajectory.heading + angle, covariance=cov)
 
 
 # a segment, threshold or distance outside these (metres) is a typo, not a setting; 1e-300 m segments
@@ -277,7 +393,7 @@ def _check_settings(
     threshold: float,
     wrong_distance: float,
     hold: float,
-    max_dt: float | None,
+    max_dt: float,
     kidnaps: Sequence[float] | None,
 ) -> None:
     """Every setting finite and within its range."""
@@ -289,13 +405,12 @@ def _check_settings(
             v,
         )
     require(math.isfinite(hold) and 0 <= hold <= MAX_SECONDS, "hold", f"be 0 to {MAX_SECONDS:g} s", hold)
-    if max_dt is not None:
-        require(
-            math.isfinite(max_dt) and 0 < max_dt <= MAX_SECONDS,
-            "max_dt",
-            f"be a positive time up to {MAX_SECONDS:g} s",
-            max_dt,
-        )
+    require(
+        math.isfinite(max_dt) and 0 < max_dt <= MAX_SECONDS,
+        "max_dt",
+        f"be a positive time up to {MAX_SECONDS:g} s",
+        max_dt,
+    )
     if kidnaps is not None:
         bad = [k for k in kidnaps if not math.isfinite(k)]
         require(not bad, "kidnaps", "be finite times in seconds", list(kidnaps))
