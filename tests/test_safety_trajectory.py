@@ -271,6 +271,108 @@ def test_hostile_times_and_options(tmp_path, guarded, truth, manifest, extra, ne
     assert not out.exists()
 
 
+# --- a TUM truth (evo's and the TUM RGB-D benchmark's groundtruth.txt) and the evo-like options -------
+
+TUM_TRUTH = "# timestamp tx ty tz qx qy qz qw\n" + "\n".join(TUM_ROWS) + "\n"
+
+
+def _evaluate_tum_truth(tmp_path, guarded, truth_text, *extra, est_text=None):
+    truth = tmp_path / "truth" / "groundtruth.txt"
+    truth.parent.mkdir()
+    truth.write_text(truth_text)
+    est = tmp_path / "trajectory.csv"
+    est.write_text(est_text if est_text is not None else EST_HEADER + "\n".join(EST_ROWS) + "\n")
+    out = tmp_path / "eval"
+    result = guarded(
+        ["evaluate-poses", est, truth, "--out", out, *extra], inputs=[est, truth.parent], outputs=[out]
+    )
+    return result, out
+
+
+def _tum_with(row: int, column: int, text: str) -> str:
+    rows = list(TUM_ROWS)
+    rows[row] = _replace(rows[row], " ", column, text)
+    return "# timestamp tx ty tz qx qy qz qw\n" + "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "needles"),
+    [
+        (_tum_with(1, 0, "nan"), ["line 3: timestamp", "'nan'"]),
+        (_tum_with(1, 0, "inf"), ["line 3: timestamp", "'inf'"]),
+        (_tum_with(1, 1, "-inf"), ["line 3: tx", "'-inf'"]),
+        (_tum_with(1, 2, "1e308"), ["line 3: ty", "1e308"]),
+        (_tum_with(1, 3, DIGITS), ["line 3: tz"]),
+        (_tum_with(1, 6, "nan"), ["line 3: qz", "'nan'"]),
+        (_tum_with(1, 0, "0.0"), ["line 3: time", "repeats the time of line 2"]),
+        (_tum_with(2, 0, "0.05"), ["line 4: time", "earlier than line 3"]),
+        (_tum_with(1, 7, "0"), ["line 3: qx qy qz qw", "norm 0", "0 0 0 0"]),
+        (_tum_with(1, 7, "0 0"), ["line 3", "must have 8 numbers"]),
+        ("0.0 8 7 1.2 0 0 1\n", ["line 1", "must have 8 numbers"]),
+        ("0.0,8,7\n", ["line 1", "must have 8 numbers"]),
+        ("# only comments\n", ["has no poses"]),
+        (_tum_with(1, 1, "9" * 2_000_000), ["line 3: tx", "characters"]),
+        ("# " + "c" * 2_000_000 + "\n" + "\n".join(TUM_ROWS[:1]) + "\n1e13 8 7 1.2 0 0 0 1\n", ["line 3"]),
+    ],
+    ids=[
+        "nan-time", "inf-time", "inf-x", "huge-y", "digits-z", "nan-quaternion", "repeated-time",
+        "decreasing-time", "zero-quaternion", "too-many-columns", "too-few-columns", "csv-like", "no-poses",
+        "huge-field", "huge-comment-then-far-time",
+    ],
+)
+def test_hostile_tum_truth(tmp_path, guarded, text, needles):
+    result, out = _evaluate_tum_truth(tmp_path, guarded, text)
+    result.expect_error(2, "groundtruth.txt", *needles)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "needles"),
+    [
+        (["--t-max-diff", "nan"], ["--t-max-diff", "nan"]),
+        (["--t-max-diff", "inf"], ["--t-max-diff", "inf"]),
+        (["--t-max-diff", "0"], ["--t-max-diff", "above 0", "Got 0.0"]),
+        (["--t-max-diff", "-0.01"], ["--t-max-diff", "-0.01"]),
+        (["--t-max-diff", "1e9"], ["--t-max-diff", "at most 1e+06"]),
+    ],
+)
+def test_hostile_evo_options(tmp_path, guarded, extra, needles):
+    result, out = _evaluate_tum_truth(tmp_path, guarded, TUM_TRUTH, *extra)
+    result.expect_error(2, *needles)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "needles"),
+    [
+        (["--t-max-diff", "soon"], ["--t-max-diff", "invalid float value", "'soon'"]),
+        (["--align", "sim3"], ["--align", "invalid choice", "'sim3'", "'none', 'se2'"]),
+        (["--align", ""], ["--align", "invalid choice"]),
+    ],
+)
+def test_evo_options_argparse_refuses(tmp_path, capsys, extra, needles):
+    """What argparse refuses (a word for a number, an unknown alignment) exits 2 with its one error line."""
+    from workbench.app.cli import main
+
+    (tmp_path / "groundtruth.txt").write_text(TUM_TRUTH)
+    (tmp_path / "trajectory.csv").write_text(EST_HEADER + "\n".join(EST_ROWS) + "\n")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate-poses", str(tmp_path / "trajectory.csv"), str(tmp_path / "groundtruth.txt"),
+              "--out", str(tmp_path / "eval"), *extra])
+    assert exc.value.code == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and all(n in errors[0] for n in needles), errors
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_align_se2_without_two_distinct_positions_is_refused(tmp_path, guarded):
+    est = EST_HEADER + "0.0,8,7,0,0.01,0,0.01,4,tracking\n0.1,,,,,,,,lost\n"
+    result, out = _evaluate_tum_truth(tmp_path, guarded, TUM_TRUTH, "--align", "se2", est_text=est)
+    result.expect_error(2, "trajectory.csv", "--align", "needs at least 2 matched poses", "got 1")
+    assert not out.exists()
+
+
 # --- properties: random numbers into every numeric field of the readers ----------------------------
 
 HOSTILE = st.one_of(
@@ -354,6 +456,17 @@ def test_property_truth_numbers(tmp_path_factory, row, column, text, fps):
     if got is not None:
         _valid(got)
         assert np.isfinite(got.x).all() and np.isfinite(got.y).all()
+
+
+@PROPERTY
+@given(st.integers(0, 2), st.integers(0, 7), HOSTILE)
+def test_property_tum_truth_numbers(tmp_path_factory, row, column, text):
+    path = tmp_path_factory.mktemp("tumtruth") / "groundtruth.txt"
+    path.write_text(_tum_with(row, column, text or "0"))
+    got = _read_or_refuse(read_truth_trajectory, path)
+    if got is not None:
+        _valid(got)
+        assert np.isfinite(got.x).all() and np.isfinite(got.y).all() and np.isfinite(got.heading).all()
 
 
 COORD = st.floats(-1e6, 1e6)

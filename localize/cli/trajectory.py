@@ -102,8 +102,8 @@ def summary_lines(ev: Any) -> list[str]:
         lines.append(f"  {label:<38} {text} {unit}".rstrip())
     if m.get("n_nees_no_covariance"):
         lines.append(
-            f"  {m['n_nees_no_covariance']} tracking poses have no covariance: left out of the NEES share "
-            f"(over {m['n_nees']})"
+            f"  {m['n_nees_no_covariance']} of the tracking poses have no covariance: the NEES share leaves "
+            f"them out (it is over {m['n_nees']})"
         )
     if m.get("n_nees"):
         lines.append(
