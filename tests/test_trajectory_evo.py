@@ -63,6 +63,15 @@ def test_ate_of_a_hand_computed_tum_pair_as_evo_ape_gives_it(pair, capsys):
     assert m["ate_max_m"] == pytest.approx(1.2, abs=5e-7)
     assert m["t_max_diff_s"] == 0.01 and m["align"] == "none"
     assert m["n_nees"] == 0 and m["n_nees_no_covariance"] == 4 and m["nees_in_band_share"] is None
+    # aligned in the plane: what evo's Umeyama (evo.core.geometry.umeyama_alignment, no scale) gives on
+    # these 2D points; evo_ape --align itself refuses the pair (a planar trajectory has a degenerate 3D
+    # covariance)
+    assert main(["evaluate-poses", str(est), str(truth), "--align", "se2", "--out", str(out)]) == 0
+    assert "rotated -1.79 deg, moved (-0.1109, -0.3248) m" in capsys.readouterr().out
+    m = json.loads((out / "trajectory_metrics.json").read_text())["metrics"]
+    assert (m["ate_rmse_m"], m["ate_median_m"], m["ate_max_m"]) == pytest.approx(
+        (0.5202917, 0.4506795, 0.8155069), abs=5e-7
+    )
     # a wider window lets the pose at 0.35 s meet the truth's 0.3 (0.3095 s is nearer and keeps it)
     assert main(["evaluate-poses", str(est), str(truth), "--t-max-diff", "0.05"]) == 0
     assert "4 of 6 poses matched" in capsys.readouterr().out
@@ -173,3 +182,25 @@ def test_nees_share_over_tracking_poses_printed_and_saved(tmp_path, capsys):
     m = json.loads((out / "trajectory_metrics.json").read_text())["metrics"]
     assert m["nees_in_band_share"] == 0.5 and m["n_nees"] == 4 and m["n_nees_no_covariance"] == 1
     assert m["nees_band_low"] == pytest.approx(0.0506356) and m["nees_band_high"] == pytest.approx(7.377759)
+
+
+@pytest.mark.slow
+def test_lwb_track_output_meets_every_frame_of_lwb_synth_truth(tmp_path, capsys):
+    """lwb track's trajectory (times to the microsecond, from lwb synth's poses.csv) matches every frame of
+    that truth within the default 0.01 s, as CSV and as TUM, and against the truth written as TUM."""
+    w, t = tmp_path / "W", tmp_path / "T"
+    synth = ["synth", "clinic", "robot-cam", str(w), "--mode", "path", "--images", "12", "--seed", "3"]
+    assert main(synth) == 0
+    track = ["track", "clinic", "robot-cam", str(w / "images"), "--detections", str(w / "groundtruth.jsonl"),
+             "--odometry", str(w / "odometry.csv"), "--timestamps", str(w / "poses.csv"), "--out", str(t)]
+    assert main(track) == 0
+    write_tum(tmp_path / "groundtruth.txt", read_truth_trajectory(w / "poses.csv"), z=1.2)
+    capsys.readouterr()
+    rmse = []
+    for est, truth in ((t / "trajectory.csv", w / "poses.csv"), (t / "trajectory.tum", w / "poses.csv"),
+                       (t / "trajectory.tum", tmp_path / "groundtruth.txt")):
+        out = tmp_path / f"eval-{len(rmse)}"
+        assert main(["evaluate-poses", str(est), str(truth), "--site", "clinic", "--out", str(out)]) == 0
+        assert "12 of 12 poses matched with 12 truth poses by time (within 0.01 s)" in capsys.readouterr().out
+        rmse.append(json.loads((out / "trajectory_metrics.json").read_text())["metrics"]["ate_rmse_m"])
+    assert rmse == pytest.approx([rmse[0]] * 3, abs=1e-6)
