@@ -7,10 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from workbench.app.cli import main
 from workbench.core.errors import InputError
-from workbench.localize.tracking.trajectory import Trajectory, read_truth_trajectory, write_tum
+from workbench.localize.tracking.trajectory import Trajectory, match_times, read_truth_trajectory, write_tum
 from workbench.localize.tracking.trajectory_metrics import (
     NEES_BAND,
     align_se2,
@@ -75,6 +77,35 @@ def test_ate_of_a_hand_computed_tum_pair_as_evo_ape_gives_it(pair, capsys):
     # a wider window lets the pose at 0.35 s meet the truth's 0.3 (0.3095 s is nearer and keeps it)
     assert main(["evaluate-poses", str(est), str(truth), "--t-max-diff", "0.05"]) == 0
     assert "4 of 6 poses matched" in capsys.readouterr().out
+
+
+def _evo_pairs(est_t, truth_t, max_diff):
+    """evo's associate_trajectories, written out: the shorter walks, each stamp's nearest (the earlier on
+    a tie) within max_diff; then one to one, the nearer (the earlier) keeping a pose met twice."""
+    est_longer = len(est_t) > len(truth_t)
+    short, long = (truth_t, est_t) if est_longer else (est_t, truth_t)
+    best = {}
+    for i, t in enumerate(short):
+        d = np.abs(long - t)
+        j = int(np.argmin(d))
+        if d[j] <= max_diff and (j not in best or d[j] < best[j][0]):
+            best[j] = (d[j], i)
+    pairs = sorted((i, j) if not est_longer else (j, i) for j, (_, i) in best.items())
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+@settings(max_examples=60, deadline=2000, derandomize=True)
+@given(
+    st.lists(st.integers(0, 400), min_size=0, max_size=30, unique=True),
+    st.lists(st.integers(0, 400), min_size=1, max_size=30, unique=True),
+    st.sampled_from([0.001, 0.01, 0.05]),
+)
+def test_property_association_is_evos_one_to_one(est_ms, truth_ms, max_diff):
+    est_t, truth_t = np.sort(est_ms) / 1000.0, np.sort(truth_ms) / 1000.0
+    zeros = np.zeros(len(est_t)), np.zeros(len(truth_t))
+    ei, ti = match_times(Trajectory(est_t, *[zeros[0]] * 3), Trajectory(truth_t, *[zeros[1]] * 3), max_diff)
+    assert (ei.tolist(), ti.tolist()) == _evo_pairs(est_t, truth_t, max_diff)
+    assert len(set(ei.tolist())) == len(ei) and len(set(ti.tolist())) == len(ti)
 
 
 def test_truth_in_tum_is_read_on_the_floor_plane(tmp_path):

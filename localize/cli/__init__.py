@@ -150,7 +150,10 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate-poses", help="pose errors against the truth, per solver",
                        description="Mean, median, p90 and max position error, heading error, success rate, "
-                                   "a CDF plot, and the two reference works' figures.")
+                                   "a CDF plot, and the two reference works' figures. For a trajectory: "
+                                   "the ATE (as evo_ape), relative error, fix and recovery times, and the "
+                                   "share of tracking frames whose NEES (position error against the "
+                                   "reported covariance, 2 dof) lies in the chi-square 95 % band.")
     p.add_argument("estimates", type=Path,
                    help="poses CSV from lwb localize or trilaterate, or a trajectory (lwb track's "
                         "trajectory.csv or a TUM file)")
