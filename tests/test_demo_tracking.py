@@ -17,8 +17,9 @@ from workbench.app.demo import DemoSettings, print_demo_summary
 from workbench.app.demo_checks import TrainingRun
 from workbench.app.demo_tracking import filter_settings, path_frames, render_path, track_path
 from workbench.app.report import Report
-from workbench.app.report_sections import SECTIONS, ReportExtras
-from workbench.app.report_tracking import TrackingSummary, tracking_lines, tracking_section, tracking_table
+from workbench.app.report_context import ReportExtras, TrackingSummary
+from workbench.app.report_sections import SECTIONS
+from workbench.app.report_tracking import tracking_lines, tracking_section, tracking_table
 from workbench.core.camera import Pose, load_camera
 from workbench.core.config import ConfigError
 from workbench.core.detection import DetectedBox, Detections

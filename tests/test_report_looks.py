@@ -8,7 +8,7 @@ import pytest
 
 from workbench.app.demo_checks import look_figures, looks_table
 from workbench.app.pipeline import ReportSettings, measure, run_report
-from workbench.app.report_sections import ReportExtras
+from workbench.app.report_context import ReportExtras
 
 
 def _truth_detections(ds):

@@ -25,8 +25,8 @@ from workbench.app.demo_checks import (
 )
 from workbench.app.demo_tracking import filter_settings, onnx_detect, render_path, track_path
 from workbench.app.pipeline import ReportResult, ReportSettings, for_site, measure, run_report
-from workbench.app.report_sections import ReportContext, ReportExtras
-from workbench.app.report_tracking import TrackingSummary, tracking_lines
+from workbench.app.report_context import ReportContext, ReportExtras, TrackingSummary
+from workbench.app.report_tracking import tracking_lines
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
 from workbench.core.detection.decode import CONF

@@ -21,7 +21,7 @@ from workbench.core.detection import Detections
 from workbench.core.site import Site
 from workbench.localize.tracking.tracker import TrackFrame, make_localizer, run_track
 
-from .report_tracking import TrackingSummary
+from .report_context import TrackingSummary
 from .track import write_trajectory
 
 KIDNAPS = 1  # one teleport, about half way: the recovery is part of the table

@@ -23,13 +23,13 @@ from workbench.app.association_analysis import (
     error_by_instances,
     wrong_but_confident,
 )
+from workbench.app.report_context import ReportContext, in_units
 from workbench.core.camera import Pose
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
 
 if TYPE_CHECKING:
     from workbench.app.report import Report
-    from workbench.app.report_sections import ReportContext
 
 MAX_MAPS = 4
 
@@ -38,8 +38,6 @@ def association_section(rep: Report, ctx: ReportContext) -> None:
     """Added to the page only where the site's classes repeat (else the solvers' sections say it all)."""
     if ctx.site.unique_classes:
         return
-    from workbench.app.report_sections import in_units as _in_units
-
     records, site = ctx.runs.records, ctx.site
     sec = rep.section("Data association")
     rep.text(
@@ -52,11 +50,11 @@ def association_section(rep: Report, ctx: ReportContext) -> None:
         "another pose, farther than the ambiguity distance, explains the boxes about as well (twin rooms).",
     )
     lengths = ("median", "p90")
-    rep.table(sec, "association_summary", _in_units(association_summary(records), lengths, site))
+    rep.table(sec, "association_summary", in_units(association_summary(records), lengths, site))
     rep.table(
         sec,
         "error_by_instances",
-        _in_units(error_by_instances(records), lengths, site),
+        in_units(error_by_instances(records), lengths, site),
         caption="By the distinct instances a frame's truth boxes show",
     )
     for assoc in sample_frames(records, ctx.runs.associations, MAX_MAPS):

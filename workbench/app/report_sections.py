@@ -9,10 +9,9 @@ the context holds, so a new section is a new function in :data:`SECTIONS`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -20,10 +19,9 @@ import pandas as pd
 from workbench.app import analysis, figures
 from workbench.app.report import Report
 from workbench.app.report_association import association_section
-from workbench.app.report_tracking import TrackingSummary, tracking_section
-from workbench.core.annotations import Dataset
-from workbench.core.camera import Camera, Pose
-from workbench.core.detection import Detections
+from workbench.app.report_context import ReportContext, in_units
+from workbench.app.report_tracking import tracking_section
+from workbench.core.camera import Camera
 from workbench.core.site import Site
 from workbench.localize.ranging.boxes import observations_from_boxes
 from workbench.localize.solvers.registry import make_solver
@@ -32,55 +30,7 @@ from workbench.localize.solvers.uncertainty import confidence_ellipse
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from workbench.app.pipeline import ReportSettings
     from workbench.localize.io import ImageDetections
-    from workbench.localize.ranging.boxes import RangingSettings
-
-
-@dataclass(frozen=True)
-class ReportExtras:
-    """What a caller adds to the page beside the measurements: ``warnings`` (its first lines),
-    ``looks`` (:func:`workbench.app.demo_checks.looks_table`: the figures per look, the demo's
-    training look beside a held-out one) and ``tracking`` (a tracked walk against its truth:
-    :mod:`workbench.app.report_tracking`)."""
-
-    warnings: tuple[str, ...] = ()
-    looks: pd.DataFrame | None = None
-    tracking: TrackingSummary | None = None
-
-
-@dataclass(frozen=True)
-class ReportContext:
-    """Everything the sections show, measured once by ``run_report``.
-
-    ``detections`` are one per image of ``dataset``, ids indexing ``dataset.classes``; ``metrics`` is
-    ``evaluate_detections``' result; ``summary`` is ``analysis.pose_summary``; ``boxes`` is
-    ``analysis.box_range_table``; ``ranging`` is ``analysis.ranging_comparison`` (range MAPE per
-    landmark and ranging model); ``visible`` counts each image's whole landmarks (by image key);
-    ``detector_ranging`` is what the solvers ranged the detector's boxes with, so the site maps draw
-    the rings the solvers saw; ``extras`` what the caller adds (:class:`ReportExtras`).
-    """
-
-    settings: ReportSettings
-    site: Site
-    camera: Camera
-    dataset: Dataset
-    detections: Sequence[Detections]
-    truth: dict[str, Pose]
-    metrics: dict[str, Any]
-    runs: analysis.PoseRuns
-    summary: pd.DataFrame
-    boxes: pd.DataFrame
-    ranging: pd.DataFrame
-    visible: dict[str, int]
-    detector_ranging: RangingSettings
-    extras: ReportExtras = field(default_factory=ReportExtras)
-
-    @property
-    def primary_records(self) -> pd.DataFrame:
-        """The pose records of the headline solver from the detector's boxes."""
-        records = self.runs.records
-        return records[(records["source"] == "detector") & (records["solver"] == self.settings.primary)]
 
 
 def write_report(ctx: ReportContext, out: Path) -> tuple[Path, dict[str, str]]:
@@ -351,12 +301,3 @@ def _fmt_len(v: float, site: Site) -> str:
     if site.units == "m":
         return f"{v * 100:.1f} cm"
     return f"{v / site.scale:.2f} {site.units}"
-
-
-def in_units(frame: pd.DataFrame, cols: Sequence[str], site: Site) -> pd.DataFrame:
-    """``cols`` of ``frame`` from metres into the site's units (the tables speak the user's units)."""
-    out = frame.copy()
-    for c in cols:
-        if c in out:
-            out[c] = out[c] / site.scale
-    return out

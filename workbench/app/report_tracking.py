@@ -11,76 +11,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
+from workbench.app.report_context import TrackingSummary
 from workbench.core.site import Site
-from workbench.localize.tracking.trajectory import Trajectory
 
 if TYPE_CHECKING:
     from workbench.app.report import Report
-    from workbench.app.report_sections import ReportContext
+    from workbench.app.report_context import ReportContext
 
 # The tracking goals with odometry (on a 2000-frame path through the building preset: a reference for the
 # demo's shorter path, not its pass mark)
 GOALS = {"ate_rmse_after_fix_m": 0.10, "ate_max_after_fix_m": 0.50, "first_fix_s": 2.0, "recovery_max_s": 3.0}
-
-
-@dataclass(frozen=True)
-class TrackingSummary:
-    """One tracked path: what the filter did and how far it was from the truth.
-
-    Parameters
-    ----------
-    metrics : mapping
-        :func:`~.tracking.trajectory_metrics.evaluate_trajectory`'s metrics (metres, seconds).
-    truth, estimate : Trajectory
-        The path's truth and the tracked trajectory (metres, radians), for the plot.
-    seconds : float
-        Wall time of the tracking loop: detection and the filter's steps of every frame.
-    fps : float
-        The path's frame rate (frames per second of the rendered walk).
-    recoveries : tuple of dict
-        Per kidnap: ``kidnap_s``, ``recovered_s``, ``recovery_s`` (NaN: never recovered).
-    source : str
-        Where the boxes came from (``detector``: the demo's ONNX model).
-    """
-
-    metrics: Mapping[str, Any]
-    truth: Trajectory = field(repr=False)
-    estimate: Trajectory = field(repr=False)
-    seconds: float
-    fps: float
-    recoveries: tuple[dict[str, float], ...] = ()
-    source: str = "detector"
-
-    @property
-    def n_frames(self) -> int:
-        return len(self.estimate)
-
-    @property
-    def frames_per_second(self) -> float:
-        """Frames tracked per second of wall time (detection included)."""
-        return self.n_frames / self.seconds if self.seconds > 0 else math.nan
-
-    def figures(self) -> dict[str, float]:
-        """The figures of the table, console and demo_summary.json (metres, seconds, shares 0..1)."""
-        m = self.metrics
-        keys = ("ate_rmse_after_fix_m", "ate_median_after_fix_m", "ate_max_after_fix_m", "ate_rmse_m",
-                "first_fix_s", "recovery_max_s", "tracking_share", "n_kidnaps")
-        return {
-            "frames": self.n_frames,
-            "path_seconds": self.n_frames / self.fps if self.fps > 0 else math.nan,
-            **{k: _float(m.get(k)) for k in keys},
-            "seconds": float(self.seconds),
-            "frames_per_second": self.frames_per_second,
-        }
-
-
-def _float(v: Any) -> float:
-    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
 
 
 def _length(v: float, site: Site | None) -> str:
@@ -105,7 +49,7 @@ def _recovery(summary: TrackingSummary) -> str:
     n = int(summary.metrics.get("n_kidnaps", 0) or 0)
     if n == 0:
         return "no kidnap"
-    return _seconds(_float(summary.metrics.get("recovery_max_s")))
+    return _seconds(summary.figures()["recovery_max_s"])
 
 
 def tracking_table(summary: TrackingSummary, site: Site | None = None) -> pd.DataFrame:
