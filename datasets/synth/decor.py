@@ -9,16 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from . import surfaces as sf
+from .material_look import Look
 from .texels import hsv_color, smooth_noise
-
-if TYPE_CHECKING:
-    from .materials import Look
 
 _GLASS = np.array([14, 16, 20], np.float32)
 

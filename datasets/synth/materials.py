@@ -13,7 +13,6 @@ distractor that is not in the map. Screens, pictures, signs and clocks are drawn
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -22,6 +21,7 @@ from workbench.core.config import require_choice
 
 from . import decor
 from . import surfaces as sf
+from .material_look import Look
 from .texels import (
     LANDMARK_PX_PER_M,
     add_grain,
@@ -90,32 +90,6 @@ def material_for(class_name: str) -> str:
     if rule is not None:
         return rule[0]
     return _GENERIC[stable_seed("material", class_name) % len(_GENERIC)]
-
-
-@dataclass(frozen=True, eq=False)
-class Look:
-    """One object's material, layout and colours, shared by its six faces.
-
-    Parameters
-    ----------
-    material, kind
-        The family (:data:`MATERIALS`) and the layout (``fridge``, ``shelf``, ``bed``, ... or
-        ``generic``).
-    base, accent, trim
-        RGB colours: the body, a second colour (a freezer door, a blanket, a cushion), metal parts.
-    size
-        ``(width, depth, height)`` in metres.
-    tall
-        Whether the object stands on a narrow base (a monitor on a cart).
-    """
-
-    material: str
-    kind: str
-    base: np.ndarray
-    accent: np.ndarray
-    trim: np.ndarray
-    size: tuple[float, float, float]
-    tall: bool = False
 
 
 def _palette(material: str, kind: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

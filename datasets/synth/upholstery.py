@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import cv2
 import numpy as np
 
 from . import surfaces as sf
+from .material_look import Look
 from .texels import hsv_color
-
-if TYPE_CHECKING:
-    from .materials import Look
 
 _LINEN = np.array([236, 234, 226], np.float32)
 
