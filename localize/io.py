@@ -34,6 +34,7 @@ from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_open
 from workbench.core.site import Site
 
+from .csv_rows import read_csv_rows
 from .observations import Observation
 from .ranging.types import RangedBox
 
@@ -212,24 +213,6 @@ def frames_from_dataset(src: str | Path, site: Site) -> list[ImageDetections]:
 # --- ranges CSV -------------------------------------------------------------------------------
 
 
-def _read_csv(path: str | Path, required: Sequence[str]) -> list[dict[str, str]]:
-    file = str(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            reader = csv.DictReader(fh)
-            columns = [c.strip() for c in (reader.fieldnames or [])]
-            rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k is not None} for row in reader]
-    except FileNotFoundError:
-        raise InputError("file not found", file=file, show_value=False) from None
-    for col in required:
-        if col not in columns:
-            raise InputError(
-                f"missing required column {col!r}.{suggest(col, columns)} Columns found: "
-                f"{', '.join(columns) or '(none)'}", file=file, field=col, show_value=False,
-            )
-    return rows
-
-
 def _float(row: Mapping[str, str], key: str, i: int, file: str, *, positive: bool = False) -> float | None:
     text = row.get(key, "")
     if text == "":
@@ -260,7 +243,7 @@ def read_ranges_gated(path: str | Path, site: Site) -> tuple[dict[str, list[Obse
     file = str(path)
     site.require_unique_classes("a ranges table (its rows name landmarks by class)",
                                 "trilaterate on a site with one landmark per class")
-    rows = _read_csv(path, ("image", "landmark", "range"))
+    rows = read_csv_rows(path, ("image", "landmark", "range"))
     s = site.scale
     out: dict[str, list[Observation]] = {}
     gated: dict[str, int] = {}
@@ -331,7 +314,7 @@ def read_poses_csv(
     path: str | Path, *, required: Sequence[str] = ("image", "x", "y")
 ) -> list[dict[str, str]]:
     """Rows of a poses CSV (estimates or truth) as strings, checking the required columns."""
-    return _read_csv(path, required)
+    return read_csv_rows(path, required)
 
 
 def format_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], *, digits: int = 4) -> str:

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+from .images import image_files
 
 
 def _param(text: str) -> tuple[str, Any]:
@@ -231,28 +231,6 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
     plot_error_cdf(ev, out / "pose_error_cdf.png")
 
 
-def _images(paths: list[Path]) -> list[tuple[Path, str]]:
-    from workbench.core.errors import InputError
-
-    out = []
-    for p in paths:
-        if p.is_dir():
-            out.extend((f, f.relative_to(p).as_posix()) for f in sorted(p.rglob("*"))
-                       if f.suffix.lower() in IMAGE_SUFFIXES)
-        elif p.is_file():
-            out.append((p, p.name))
-        elif p.exists():  # a FIFO or a device: say so, never open it
-            from workbench.core.images import check_regular_file
-
-            check_regular_file(p)
-        else:
-            raise InputError("file not found", file=p, show_value=False)
-    if not out:
-        raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) found", file=", ".join(map(str, paths)),
-                         show_value=False)
-    return out
-
-
 def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     from workbench.core.errors import InputError, WorkbenchError
 
@@ -273,7 +251,7 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     detector = OnnxDetector(model)
     site.check_classes(detector.classes, what="model")
     frames = []
-    for path, name in _images(images):
+    for path, name in image_files(images):
         bgr = read_bgr(path)  # regular files only, size checked from the header, InputError naming it
         found = detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))  # named by the model's classes
         frames.append(ImageDetections(name, bgr.shape[1], bgr.shape[0], found, str(path)))

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..camera_calibration.settings import K3_CHOICES, CalibrationSettings
+from .images import image_files
 
 _DEFAULTS = CalibrationSettings()
 
@@ -138,9 +139,7 @@ def _floor_views(
     from workbench.core.errors import InputError
 
     from ..camera_calibration.calibration import detect_files
-    from . import _images
-
-    found, missed = detect_files(_images(args.floor), board, progress=progress)
+    found, missed = detect_files(image_files(args.floor), board, progress=progress)
     if not found:
         raise InputError(
             f"the board was found in none of the {len(missed)} --floor photo(s); it must lie flat and "
@@ -260,14 +259,12 @@ def run(args: argparse.Namespace) -> int:
         mount_warnings,
     )
     from ..camera_calibration.report import plot_report
-    from . import _images
-
     settings = _settings(args)
     board = _board(args, settings)
     base = load_camera(args.base) if args.base else None  # a bad file stops the run before any work
     thickness = parse_length(args.board_thickness, field="--board-thickness", largest=0.2, zero=True)
     progress = not args.quiet and sys.stderr.isatty()
-    files = _images(args.images)
+    files = image_files(args.images)
     plot = args.plot or _default_plot(args.out, files, args.overwrite)
     views, missed = detect_files(files, board, progress=progress)
     size = views[0].image_size if views else None

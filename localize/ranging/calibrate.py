@@ -39,6 +39,7 @@ from workbench.core.plotting import subplots
 from workbench.core.site import Site
 from workbench.core.units import unit_scale
 
+from ..csv_rows import read_csv_rows
 from .pinhole import face_offset, front_normal, off_axis_factor
 
 METHODS = ("reference", "huber", "ransac")
@@ -87,11 +88,9 @@ def read_distances_csv(path: str | Path, site: Site) -> dict[tuple[str, str], fl
 
     ``unit`` (m, cm, mm, in, ft) defaults to the site's units.
     """
-    from ..io import _read_csv
-
     file = str(path)
     out = {}
-    for i, row in enumerate(_read_csv(path, ("image", "landmark", "distance")), start=2):
+    for i, row in enumerate(read_csv_rows(path, ("image", "landmark", "distance")), start=2):
         if row["landmark"] not in site.classes:
             hint = suggest(row["landmark"], site.classes)
             raise InputError(f"is not a landmark of site {site.name!r}.{hint}", file=file,
