@@ -113,8 +113,8 @@ def table(rows: list[tuple[str, int, float]]) -> str:
 
 
 def run(root: Path, *, decode: bool, profile: bool) -> tuple[list[tuple[str, int, float]], object]:
+    from workbench.datasets.findings import Findings
     from workbench.datasets.io import load_dataset
-    from workbench.datasets.validation.findings import Findings
     from workbench.datasets.validation.validate import ValidateSettings, validate
 
     findings = Findings()

@@ -4,7 +4,7 @@
 >>> out = save_dataset(ds, "/tmp/raccoon_yolo", format="yolo")  # Ultralytics tree + data.yaml
 
 ``load_dataset`` reads strictly by default (the first problem raises :class:`InputError` naming the
-file, the field and the value); given a :class:`~workbench.datasets.validation.findings.Findings` collector it
+file, the field and the value); given a :class:`~workbench.datasets.findings.Findings` collector it
 reads leniently, records every problem and returns what it could read. What happens to a problem
 when reading leniently:
 
@@ -31,9 +31,9 @@ from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.errors import InputError
 from workbench.core.io_utils import appending_folder, check_output_folder, output_folder
 
+from .findings import Findings
 from .formats.output_names import OutputPlan, output_plan
 from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, WRITE_LAYOUTS, Layout, canonical_split, detect_layout
-from .validation.findings import Findings
 
 IMAGE_MODES = ("copy", "hardlink", "symlink")
 

@@ -7,7 +7,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from .validation.findings import CODES, Findings, Severity, report_or_raise
+from .findings import CODES, Findings, Severity, report_or_raise
 
 
 class Reporter:

@@ -11,10 +11,10 @@ from PIL import Image
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import InputError
+from workbench.datasets.findings import Findings
 from workbench.datasets.formats.coco import coco_annotation
 from workbench.datasets.io import load_dataset, save_dataset
 from workbench.datasets.layout import split_from_name
-from workbench.datasets.validation.findings import Findings
 
 
 def coco_doc() -> dict:

@@ -20,10 +20,10 @@ from workbench.app.cli import main
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import InputError
+from workbench.datasets.findings import Findings
 from workbench.datasets.formats.output_names import output_plan
 from workbench.datasets.io import RENAMED_NAME, load_dataset, save_dataset
 from workbench.datasets.layout import detect_layout
-from workbench.datasets.validation.findings import Findings
 
 WILD = Path(__file__).resolve().parent / "data" / "wild"
 

@@ -15,8 +15,8 @@ from workbench.app.cli import main
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import ConfigError
+from workbench.datasets.findings import CODES
 from workbench.datasets.validation.box_checks import duplicate_pairs
-from workbench.datasets.validation.findings import CODES
 from workbench.datasets.validation.image_checks import decode_problem
 from workbench.datasets.validation.report import format_report, write_csv, write_json
 from workbench.datasets.validation.validate import ValidateSettings, validate

@@ -8,9 +8,9 @@ import pytest
 from PIL import Image
 
 from workbench.core.errors import InputError
+from workbench.datasets.findings import Findings
 from workbench.datasets.formats.voc import format_voc_box, format_voc_coordinate, voc_xml
 from workbench.datasets.io import load_dataset, save_dataset
-from workbench.datasets.validation.findings import Findings
 
 OBJ = """<object><name>{name}</name><pose>Unspecified</pose><truncated>{trunc}</truncated>
 <difficult>0</difficult><bndbox><xmin>{x1}</xmin><ymin>{y1}</ymin><xmax>{x2}</xmax><ymax>{y2}</ymax></bndbox>

@@ -11,9 +11,9 @@ from PIL import Image
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.errors import InputError
+from workbench.datasets.findings import Findings
 from workbench.datasets.formats.yolo import label_path_ultralytics, names_from_yaml, yolo_rows
 from workbench.datasets.io import load_dataset, save_dataset
-from workbench.datasets.validation.findings import Findings
 
 
 def image(path: Path, size=(100, 50)) -> Path:

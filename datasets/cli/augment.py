@@ -82,8 +82,8 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
+    from ..findings import Findings
     from ..io import load_dataset
-    from ..validation.findings import Findings
     from .args import parse_classes
 
     findings = Findings() if lenient else None

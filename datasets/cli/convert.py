@@ -121,7 +121,7 @@ def summary(ds, out: Path, target: str, sources=None, remapped=()) -> list[str]:
     ``sources``: the datasets ``ds`` was merged from (default: ``ds`` itself), ``remapped``: what
     :func:`~workbench.datasets.io.merge_datasets` said about their classes.
     """
-    from ..validation.findings import CODES, Severity
+    from ..findings import CODES, Severity
 
     sources = [ds] if sources is None else list(sources)
     rank = {"train": 0, "val": 1, "test": 2}

@@ -67,8 +67,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(args: argparse.Namespace, *, lenient: bool):
+    from ..findings import Findings
     from ..io import load_dataset
-    from ..validation.findings import Findings
     from .args import parse_classes
 
     findings = Findings() if lenient else None
@@ -95,8 +95,8 @@ def _load_skipping_images(args: argparse.Namespace):
     (``(file, code, reason)``): one unreadable image must not stop the command."""
     from workbench.core.errors import InputError
 
+    from ..findings import Findings, Severity
     from ..io import load_dataset
-    from ..validation.findings import Findings, Severity
     from .args import parse_classes
 
     findings = Findings()

@@ -68,7 +68,7 @@ def _unique(value: list[str] | None) -> bool | list[str]:
 
 
 def _exit_code(report, fail_on: str) -> int:
-    from ..validation.findings import Severity
+    from ..findings import Severity
 
     if fail_on == "never":
         return 0

@@ -40,10 +40,10 @@ from workbench.core.boxes import Box, coco_to_xyxy, xyxy_to_coco
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, link_or_copy, safe_join
 
+from ..findings import Findings, class_name_problem
 from ..imageinfo import read_image_info
 from ..layout import Layout, looks_like_coco, posix_relative, split_folder_files, split_from_name
 from ..reporting import Reporter, progress_bar
-from ..validation.findings import Findings, class_name_problem
 from .inputs import load_json
 
 _IMAGE_KEYS = ("id", "file_name", "width", "height")

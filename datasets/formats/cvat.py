@@ -38,10 +38,10 @@ from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotatio
 from workbench.core.boxes import Box
 from workbench.core.errors import InputError
 
+from ..findings import Findings, class_name_problem
 from ..imageinfo import read_image_info
 from ..layout import Layout, canonical_split, posix_relative
 from ..reporting import Reporter, progress_bar
-from ..validation.findings import Findings, class_name_problem
 from .voc import parse_xml_file
 
 MAX_XML_DEPTH = 32  # CVAT writes 5 (annotations/meta/task/labels/label/...); a skeleton's points 4

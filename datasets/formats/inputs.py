@@ -7,8 +7,8 @@ from typing import Any
 
 from workbench.core.errors import InputError
 
+from ..findings import class_name_problem
 from ..reporting import Reporter
-from ..validation.findings import class_name_problem
 
 
 def read_text_file(path: Path, what: str) -> str:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from workbench.core.errors import InputError
 
-from ..validation.findings import class_name_problem
+from ..findings import class_name_problem
 from .inputs import read_class_file
 
 

@@ -41,10 +41,10 @@ from workbench.core.errors import InputError
 from workbench.core.images import check_regular_file
 from workbench.core.io_utils import atomic_write_text, link_or_copy, published_path, safe_join
 
+from ..findings import Findings, class_name_problem
 from ..imageinfo import ImageInfo, read_image_info
 from ..layout import IMAGE_SUFFIXES, Layout, find_class_file, posix_relative
 from ..reporting import Reporter, progress_bar
-from ..validation.findings import Findings, class_name_problem
 from .inputs import read_class_file
 
 _STANDARD_OBJECT_TAGS = frozenset({"name", "pose", "truncated", "difficult", "occluded", "bndbox"})

@@ -43,10 +43,10 @@ from workbench.core.boxes import Box, xyxy_to_yolo, yolo_to_xyxy
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_text, link_or_copy, safe_join
 
+from ..findings import Findings, class_name_problem
 from ..imageinfo import read_image_info
 from ..layout import DARKNET_LISTS, Layout, canonical_split, find_class_file, list_images, posix_relative
 from ..reporting import Reporter, progress_bar
-from ..validation.findings import Findings, class_name_problem
 from .inputs import read_class_file, read_text_file
 
 SPLIT_KEYS = ("train", "val", "test")

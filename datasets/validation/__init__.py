@@ -1,1 +1,2 @@
-"""Validation: findings, the checks of images and boxes, the report, the fix, the checks before writing."""
+"""Validation: the checks of images and boxes, the report, the fix, the checks before writing (the
+findings they report: :mod:`workbench.datasets.findings`)."""

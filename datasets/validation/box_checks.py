@@ -12,7 +12,7 @@ from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.boxes import Box, box_iou, xyxy_to_coco, xyxy_to_voc
 from workbench.core.config import suggest
 
-from .findings import _finding
+from ..findings import _finding
 from .settings import ValidateSettings
 
 __all__ = [

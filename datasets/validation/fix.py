@@ -35,8 +35,8 @@ from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotatio
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, safe_join
 
+from ..findings import Finding, Severity
 from .box_checks import box_problem, duplicate_pairs, far_outside, outside_by
-from .findings import Finding, Severity
 from .report import json_safe
 from .validate import ValidationReport, dropped_by_reader
 

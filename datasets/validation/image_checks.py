@@ -11,8 +11,8 @@ from workbench.core.errors import InputError
 from workbench.core.images import check_image_size, check_regular_file, image_format
 from workbench.core.io_utils import escapes_lexically, safe_join
 
+from ..findings import _finding
 from ..imageinfo import ImageInfo, read_image_info
-from .findings import _finding
 
 __all__ = ["check_image", "decode_problem"]
 

@@ -10,7 +10,7 @@ from typing import Any
 
 from workbench.core.io_utils import json_safe as _json_safe
 
-from .findings import CODES, Finding, Severity
+from ..findings import CODES, Finding, Severity
 
 SEVERITY_ORDER = {Severity.FATAL: 0, Severity.WARNING: 1, Severity.INFO: 2}
 

@@ -1,10 +1,10 @@
 """Dataset validation: read everything, report every problem (``lwb validate``).
 
 :func:`validate` loads a dataset leniently (the readers record file-level problems such as an
-unparsable file or a label without an image in a :class:`~workbench.datasets.validation.findings.Findings`
+unparsable file or a label without an image in a :class:`~workbench.datasets.findings.Findings`
 instead of raising) and then checks every image and every box. Nothing stops at the first
 problem; each finding carries a stable code, the file, the object index, the field, the value and a
-severity (codes and severities live in :mod:`workbench.datasets.validation.findings`).
+severity (codes and severities live in :mod:`workbench.datasets.findings`).
 
 Degenerate boxes are judged in the coordinates the user wrote. A LabelImg box with ``xmin == xmax``
 is a click without a drag: in the workbench's continuous convention it is one pixel wide
@@ -30,8 +30,8 @@ from typing import Any
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.config import to_dict
 
+from ..findings import CODES, Finding, Findings, Severity, _finding
 from .box_checks import object_findings
-from .findings import CODES, Finding, Findings, Severity, _finding
 from .image_checks import check_image
 from .report import SEVERITY_ORDER, findings_frame, format_report, json_safe, write_csv, write_json
 from .settings import ValidateSettings

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from workbench.core.annotations import Dataset
 from workbench.core.errors import InputError
 
-from .findings import Finding, Severity
+from ..findings import Finding, Severity
 from .fix import Repair, change_line, repair
 from .report import format_report
 from .validate import ValidateSettings, ValidationReport, validate
