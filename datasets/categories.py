@@ -29,7 +29,9 @@ from pathlib import Path
 from typing import Any
 
 from workbench.core.annotations import Dataset
+from workbench.core.config import dump_yaml, load_yaml
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_text
 
 SIDECAR_NAME = "coco_categories.yaml"
 _HEADER = (
@@ -56,9 +58,6 @@ def _is_default(categories: list[dict[str, Any]]) -> bool:
 
 def write_sidecar(ds: Dataset, folder: Path) -> Path | None:
     """Write ``folder/coco_categories.yaml`` when ``ds`` has COCO categories a new file would not get."""
-    from workbench.core.config import dump_yaml
-    from workbench.core.io_utils import atomic_write_text
-
     categories = coco_categories(ds)
     if not categories or _is_default(categories):
         return None
@@ -75,8 +74,6 @@ def read_sidecar(*folders: Path | None) -> list[dict[str, Any]] | None:
     A file that is there but not as written is refused (``InputError`` naming the file and entry):
     it is input, and ignoring it would renumber the categories silently.
     """
-    from workbench.core.config import load_yaml
-
     found = [Path(f) / SIDECAR_NAME for f in folders if f is not None]
     path = next((p for p in found if p.is_file()), None)
     if path is None:

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from workbench.core.annotations import Dataset
 from workbench.core.errors import InputError
+from workbench.core.images import read_bgr
 
 #: Bits (of 64) two hashes may differ by and still be near-duplicates. Re-encodes and resizes of one
 #: photo differ by 0-6 bits; unrelated photos by ~32 (binomial, sd 4), so 10 leaves a wide margin.
@@ -51,7 +52,6 @@ def hash_file(path: str | Path) -> int:
     """The pHash of an image file; an unreadable file raises :class:`InputError` naming it."""
     import cv2
 
-    from workbench.core.images import read_bgr
 
     return phash(read_bgr(path, flags=cv2.IMREAD_GRAYSCALE))
 

@@ -28,12 +28,31 @@ from dataclasses import replace
 from pathlib import Path
 
 from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.config import dump_yaml
 from workbench.core.errors import InputError
-from workbench.core.io_utils import appending_folder, check_output_folder, output_folder
+from workbench.core.io_utils import appending_folder, atomic_write_text, check_output_folder, output_folder
 
+from .categories import (
+    with_sidecar,  # a VOC/YOLO set converted from COCO: its category ids
+    write_sidecar,
+)
 from .findings import Findings
+from .formats.coco import read_coco, write_coco
+from .formats.cvat import read_cvat
 from .formats.output_names import OutputPlan, output_plan
-from .layout import DEFAULT_LAYOUT, FORMATS, LAYOUTS, WRITE_LAYOUTS, Layout, canonical_split, detect_layout
+from .formats.voc import read_voc, write_voc
+from .formats.yolo import read_yolo, write_yolo
+from .layout import (
+    DEFAULT_LAYOUT,
+    FORMATS,
+    LAYOUTS,
+    WRITE_LAYOUTS,
+    Layout,
+    canonical_split,
+    describe,
+    detect_layout,
+)
+from .split import SplitSettings, split_dataset
 
 IMAGE_MODES = ("copy", "hardlink", "symlink")
 
@@ -64,7 +83,6 @@ def load_dataset(
     ds = read_layout(found, classes=class_list, findings=findings, progress=progress)
     if not ds.images and (format is not None or layout is not None):
         _refuse_forced_empty(Path(src), found)
-    from .categories import with_sidecar  # a VOC/YOLO set converted from COCO: its category ids
 
     ann = found.annotations
     return with_sidecar(ds, ann.parent if ann is not None and ann.is_file() else None, found.root)
@@ -73,8 +91,6 @@ def load_dataset(
 def _refuse_forced_empty(src: Path, found: Layout) -> None:
     """A forced layout or format that finds no image is a mistake, not an empty dataset, unless
     detection picks the same layout (then the dataset is empty: one the workbench wrote may be)."""
-    from .layout import describe
-
     try:
         auto: Layout | None = detect_layout(src)
     except InputError:
@@ -92,18 +108,11 @@ def read_layout(
 ) -> Dataset:
     """Read a dataset whose layout is already known (see :func:`~workbench.datasets.layout.detect_layout`)."""
     if found.format == "voc":
-        from .formats.voc import read_voc
-
         return read_voc(found, classes=classes, findings=findings, progress=progress)
     if found.format == "yolo":
-        from .formats.yolo import read_yolo
-
         return read_yolo(found, classes=classes, findings=findings, progress=progress)
     if found.format == "cvat":
-        from .formats.cvat import read_cvat
-
         return read_cvat(found, classes=classes, findings=findings, progress=progress)
-    from .formats.coco import read_coco
 
     return read_coco(found, classes=classes, findings=findings, progress=progress)
 
@@ -214,18 +223,12 @@ def save_dataset(
     check_out_folder(out, if_exists, f"convert --to {format}")
     ds = canonical_splits(ds)
     plan = output_plan_for(ds, format)
-    if format == "voc":
-        from .formats.voc import write_voc as write
-    elif format == "yolo":
-        from .formats.yolo import write_yolo as write
-    else:
-        from .formats.coco import write_coco as write
+    write = {"voc": write_voc, "yolo": write_yolo}.get(format, write_coco)
     with dataset_folder(out, if_exists, command=f"convert --to {format}") as build:
         write(ds, build, plan.names, image_mode=image_mode, layout=layout, progress=progress)
         if plan.renamed:
             write_renamed(plan, build)
         if format != "coco":  # COCO category ids and supercategories, which VOC and YOLO cannot hold
-            from .categories import write_sidecar
 
             write_sidecar(ds, build)
     return out
@@ -236,9 +239,6 @@ RENAMED_NAME = "renamed_images.yaml"  # beside the dataset, when save_dataset re
 
 def write_renamed(plan: OutputPlan, folder: Path) -> Path:
     """``renamed_images.yaml``: which images got another file name in the flat output, and why."""
-    from workbench.core.config import dump_yaml
-    from workbench.core.io_utils import atomic_write_text
-
     header = ("# Written by Landmark Workbench. The output folders are flat (images/<split>/<file>):\n"
               "# these images' file names clashed with another's in the same folder, so each took the\n"
               "# folders it came from (then _2, _3...) as part of its name. image: its path in the source;\n"
@@ -270,7 +270,6 @@ def add_val_split(ds: Dataset, *, val: float = 0.1, seed: int = 0, progress: boo
     ds = canonical_splits(ds)
     if "val" in ds.splits:
         return ds
-    from .split import SplitSettings, split_dataset
 
     pool = [k for k, im in enumerate(ds.images) if im.split in (None, "train")]
     if len(pool) < 2:

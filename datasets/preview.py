@@ -18,6 +18,10 @@ import numpy as np
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.config import require
 from workbench.core.errors import ConfigError, InputError
+from workbench.core.io_utils import atomic_write_bytes
+
+from .augmentation.augmenter import Augmenter, derive_seed
+from .augmentation.dataset import encode_image_rgb, read_image_rgb
 
 # Tableau-like first colours (RGB), easy to tell apart; further classes get golden-ratio hues.
 _BASE_COLORS: tuple[tuple[int, int, int], ...] = (
@@ -132,8 +136,6 @@ def _tile(
     dataset: Dataset, ann: ImageAnnotation, *, size: int, augmenter: Any, seed: int,
     colors: Sequence[tuple[int, int, int]],
 ) -> np.ndarray:
-    from .augmentation.dataset import read_image_rgb
-
     image = read_image_rgb(dataset.image_path(ann))
     note = ""
     if augmenter is not None:
@@ -190,8 +192,6 @@ def render_preview(
     is left out, ``(image file, reason)`` is appended there, and the next image in an order drawn
     from ``seed`` takes its place (the same images as without it otherwise).
     """
-    from .augmentation.augmenter import Augmenter, derive_seed
-
     require(isinstance(n, int) and n >= 1, "n", "be a positive integer", n)
     require(isinstance(cols, int) and cols >= 1, "cols", "be a positive integer", cols)
     require(isinstance(tile, int) and tile >= 32, "tile", "be an integer >= 32", tile)
@@ -235,10 +235,6 @@ def render_preview(
 
 def write_picture(out: str | Path, image: np.ndarray) -> Path:
     """Write an RGB picture atomically; the suffix (.png, .jpg, .jpeg) picks the encoding."""
-    from workbench.core.io_utils import atomic_write_bytes
-
-    from .augmentation.dataset import encode_image_rgb
-
     out = _check_suffix(Path(out))
     atomic_write_bytes(out, encode_image_rgb(image, out.suffix.lower()))
     return out

@@ -36,7 +36,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.config import (
+    dump_yaml,  # quotes a class named 1e5, which the reader takes for a float
+)
 from workbench.core.errors import ConfigError, InputError
+from workbench.core.io_utils import atomic_open, atomic_write_json, atomic_write_text
 
 from .dedup import DEFAULT_MAX_DISTANCE, cluster_hashes, hash_dataset
 
@@ -407,7 +411,6 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
     """
     import pandas as pd
 
-    from workbench.core.io_utils import atomic_open, atomic_write_json
 
     out = Path(out).absolute()
     out_r, root_r = out.resolve(), ds.root.resolve()
@@ -432,8 +435,6 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
 
 def _write_lists(ds: Dataset, out: Path, lists: list[str]) -> dict[str, Path]:
     """``<split>.txt`` of absolute image paths and ``ImageSets/Main/<split>.txt`` of VOC ids."""
-    from workbench.core.io_utils import atomic_write_text
-
     root = ds.root.absolute()
     ids = _voc_ids(ds)
     written: dict[str, Path] = {}
@@ -455,11 +456,6 @@ def _write_lists(ds: Dataset, out: Path, lists: list[str]) -> dict[str, Path]:
 
 
 def _write_data_yaml(ds: Dataset, out: Path, lists: list[str]) -> Path:
-    from workbench.core.config import (
-        dump_yaml,  # quotes a class named 1e5, which the reader takes for a float
-    )
-    from workbench.core.io_utils import atomic_write_text
-
     data: dict[str, Any] = {}  # no `path`: Ultralytics resolves the lists from the YAML's own folder
     data.update({s: f"{s}.txt" for s in lists})
     data["names"] = dict(enumerate(_class_list(ds)))

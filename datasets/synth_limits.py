@@ -7,6 +7,8 @@ allocation no machine has; every loop the renderer runs on these numbers is boun
 
 from __future__ import annotations
 
+from workbench.core.config import require
+
 MAX_SEED = 2**32 - 1  # scikit-learn's random_state range; the seed is also part of every image name
 MAX_IMAGES = 100_000  # random and path modes: hours of rendering, ~10 GB of JPEGs
 FPS_RANGE = (0.1, 1000.0)  # path mode, frames per second
@@ -31,8 +33,6 @@ MAX_SUBPIXELS = 50_000_000  # calibration-board mode: rays held at once (about 6
 def check_seed(seed: object, name: str = "seed") -> None:
     """``seed`` is an integer in ``[0, MAX_SEED]`` (numpy refuses negatives; a huge one makes the
     image names too long for the file system)."""
-    from workbench.core.config import require
-
     require(
         isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED,
         name,

@@ -9,6 +9,8 @@ import argparse
 from typing import Any
 
 from workbench.core.cli_help import defaults_help, field_defaults
+from workbench.core.config import from_mapping
+from workbench.core.errors import InputError
 
 
 def _export_defaults() -> dict[str, Any]:
@@ -75,8 +77,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from workbench.core.config import from_mapping
-
     from .run import ExportSettings, run_export
 
     given = {
@@ -113,7 +113,6 @@ def _check_outputs(s: Any, overwrite: bool) -> None:
     only with --overwrite, checked before the export."""
     from pathlib import Path
 
-    from workbench.core.errors import InputError
     from workbench.core.io_utils import beside, check_output_file, output_kind
 
     out = Path(s.out) if s.out else Path(s.model).with_suffix(".onnx")

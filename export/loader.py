@@ -11,6 +11,8 @@ from typing import Any
 
 from workbench.core.detection.decode import CONF, IOU, MAX_DET
 from workbench.core.errors import InputError
+from workbench.training.predict import TorchDetector
+from workbench.training.settings import recorded_settings
 
 from .runtime import OnnxDetector
 
@@ -65,8 +67,6 @@ def load_detector(
         import torch
 
         from workbench.training.checkpoint import load_checkpoint
-        from workbench.training.predict import TorchDetector
-        from workbench.training.settings import recorded_settings
 
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from workbench import __version__
 from workbench.core.detection.decode import IOU, MAX_DET, STRIDES
 from workbench.core.detection.letterbox import PAD_VALUE
 from workbench.core.errors import InputError
@@ -108,8 +109,6 @@ class ModelMetadata:
                 f"decode mode must be one of 'nms', 'unique'. Got {self.decode.get('mode')!r} instead."
             )
         if not self.workbench_version:
-            from workbench import __version__
-
             object.__setattr__(self, "workbench_version", __version__)
         object.__setattr__(self, "classes", tuple(self.classes))
         object.__setattr__(self, "strides", tuple(self.strides))

@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.config import require, require_choice
 from workbench.core.detection.decode import IOU, MAX_DET, STRIDES
+from workbench.core.io_utils import atomic_write_bytes, enospc_names
 
 from .graph import RAW_OUTPUT, add_postprocess
 from .metadata import INPUT_NAME, ModelMetadata, write_metadata
@@ -67,7 +69,6 @@ def finalize(model: Any, meta: ModelMetadata, out: str | Path) -> Path:
     """Set the metadata, run ``onnx.checker`` (full check, with shape inference), write ``out`` atomically."""
     import onnx
 
-    from workbench.core.io_utils import atomic_write_bytes, enospc_names
 
     write_metadata(model, meta)
     model.producer_name, model.doc_string = (
@@ -125,8 +126,6 @@ class OnnxSettings:
     merge: bool = True
 
     def __post_init__(self) -> None:
-        from workbench.core.config import require, require_choice
-
         require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
         require(11 <= self.opset <= 20, "opset", "be in [11, 20]", self.opset)
         require_choice(self.decode, "decode", ("nms", "unique"))

@@ -23,7 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.config import require, require_choice
 from workbench.core.detection import Detections
+from workbench.core.detection.letterbox import read_rgb
+from workbench.training.predict import TorchDetector
+
+from .runtime import OnnxDetector
 
 RAW_ATOL = 1e-4
 BOX_ATOL = 0.01
@@ -122,8 +127,6 @@ def synthetic_images(n: int = 4, *, seed: int = 0) -> list[np.ndarray]:
 
 def dataset_images(dataset: Any, n: int = 4, *, seed: int = 0) -> list[np.ndarray]:
     """``n`` images of a :class:`~workbench.core.annotations.Dataset`, chosen with ``seed``, as RGB."""
-    from workbench.core.detection.letterbox import read_rgb
-
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(dataset.images), size=min(n, len(dataset.images)), replace=False)
     return [
@@ -246,8 +249,6 @@ class ParitySettings:
     merge: bool = True
 
     def __post_init__(self) -> None:
-        from workbench.core.config import require, require_choice
-
         object.__setattr__(self, "classes", tuple(self.classes))
         require(len(self.classes) >= 1, "classes", "name at least one class", self.classes)
         require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
@@ -278,9 +279,7 @@ def check_parity(
     s = settings
     classes, imgsz, decode, conf, iou, max_det = s.classes, s.imgsz, s.decode, s.conf, s.iou, s.max_det
     opencv, min_conf, merge = s.opencv, s.min_conf, s.merge
-    from workbench.training.predict import TorchDetector
 
-    from .runtime import OnnxDetector
 
     onnx_det = OnnxDetector(
         onnx_path,

@@ -22,8 +22,11 @@ import numpy as np
 from onnxruntime.quantization import CalibrationDataReader
 
 from workbench.core.detection.decode import CONF, IOU
+from workbench.core.detection.letterbox import letterbox
+from workbench.core.detection.metrics import evaluate_detections
 
 from .metadata import INPUT_NAME
+from .runtime import OnnxDetector, as_rgb_uint8
 
 ACTIVATIONS = ("Sigmoid", "Relu", "Mul", "HardSwish", "LeakyRelu", "Clip")
 
@@ -45,10 +48,6 @@ class LetterboxCalibrationReader(CalibrationDataReader):
         self._it: Iterator[dict[str, np.ndarray]] | None = None
 
     def _batches(self) -> Iterator[dict[str, np.ndarray]]:
-        from workbench.core.detection.letterbox import letterbox
-
-        from .runtime import as_rgb_uint8
-
         for start in range(0, len(self.images), self.batch):
             chunk = [
                 letterbox(as_rgb_uint8(im), self.imgsz)[0] for im in self.images[start : start + self.batch]
@@ -176,10 +175,6 @@ def compare_accuracy(
     decode: str | None = None,
 ) -> dict[str, dict[str, float]]:
     """mAP50, mAP50-95 and median |height error| % of each ONNX model (by label) on ``dataset``."""
-    from workbench.core.detection.metrics import evaluate_detections
-
-    from .runtime import OnnxDetector
-
     out = {}
     for label, path in models.items():
         det = OnnxDetector(

@@ -8,12 +8,17 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.config import require, require_choice
 from workbench.core.detection.decode import MAX_DET
+from workbench.core.errors import WorkbenchError
+from workbench.core.io_utils import atomic_write_json, enospc_names, json_safe
 from workbench.training.settings import TrainSettings, recorded_settings
 
 from .graph import add_postprocess
 from .metadata import ModelMetadata
 from .onnx_export import export_raw_proto, finalize, training_summary
+from .parity import ParitySettings, check_parity, dataset_images, synthetic_images
+from .quantize import compare_accuracy, measure_latency, quantize_int8
 
 
 @dataclass(frozen=True)
@@ -94,8 +99,6 @@ class ExportSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        from workbench.core.config import require, require_choice
-
         require(bool(self.model), "model", "name a checkpoint", self.model)
         if self.imgsz is not None:
             require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
@@ -116,8 +119,7 @@ def training_data(meta: dict[str, Any], override: str | None) -> tuple[Any, Any,
     Split as the run split it (:func:`workbench.training.data.training_datasets`, with the run's
     settings); ``override`` replaces the recorded data (and then no recorded ``val_data`` applies).
     """
-    from workbench.core.errors import WorkbenchError
-    from workbench.training.data import training_datasets
+    from workbench.training.data import training_datasets  # torch: app.demo imports this module
 
     s = recorded_settings(meta.get("settings", {}))
     given = override or s.data
@@ -146,8 +148,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
     """Export a checkpoint as ``lwb export`` does; returns the report (also written as ``<out>.json``)."""
     import tempfile
 
-    from workbench.core.io_utils import atomic_write_json, enospc_names
-    from workbench.training.checkpoint import load_checkpoint
+    from workbench.training.checkpoint import load_checkpoint  # torch: app.demo imports this module
 
     s = settings
     model, meta = load_checkpoint(s.model, "cpu")
@@ -203,8 +204,6 @@ def _pool(val_ds: Any, train_ds: Any, n: int) -> Any:
 
 
 def _parity(model: Any, out: Path, raw_path: Path, md: ModelMetadata, s: ExportSettings, ds: Any) -> dict:
-    from .parity import ParitySettings, check_parity, dataset_images, synthetic_images
-
     if ds is not None and len(ds.images):
         images, source = dataset_images(ds, s.parity_images, seed=s.seed), "images of the training data"
     else:
@@ -233,8 +232,6 @@ def _int8(
 ) -> dict[str, Any]:
     import onnx
 
-    from .parity import synthetic_images
-    from .quantize import compare_accuracy, measure_latency, quantize_int8
 
     if train_ds is not None and len(train_ds.images):
         rng = np.random.default_rng(s.seed)
@@ -247,7 +244,6 @@ def _int8(
         images, source = synthetic_images(min(s.calib_images, 16), seed=s.seed), "synthetic noise images"
     int8_path = out.with_name(out.stem + ".int8.onnx")
     q_raw = out.with_name(f".{out.stem}.int8-raw.onnx")
-    from workbench.core.io_utils import enospc_names
 
     try:
         with enospc_names(q_raw):
@@ -285,6 +281,4 @@ def _int8(
 
 
 def _json_safe(v: Any) -> Any:
-    from workbench.core.io_utils import json_safe
-
     return json_safe(v)

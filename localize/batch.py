@@ -19,14 +19,14 @@ from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
 from .io import ImageDetections, PoseRecord, ranged_rows
-from .observations import Observation
+from .observations import Observation, observations_to_arrays
 from .ranging.boxes import RangingSettings, range_boxes, to_observation
+from .solvers.registry import SOLVERS, make_solver
+from .solvers.uncertainty import ObservationModel, fisher_information, gdop, position_error_bound
 
 
 def solver_names(spec: str | Sequence[str]) -> list[str]:
     """``"all"``, one name or a comma list -> solver names, refusing unknown ones with the nearest."""
-    from .solvers.registry import SOLVERS
-
     names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
     if names == ["all"]:
         return list(SOLVERS)
@@ -49,9 +49,6 @@ def _used_mask(solver: Any, n: int) -> np.ndarray:
 
 def crlb_bound(observations: Sequence[Observation], position: np.ndarray, heading: float | None) -> float:
     """``sqrt(tr J^-1)`` (metres) at ``position`` from ``observations`` (heights, ranges, bearings)."""
-    from .observations import observations_to_arrays
-    from .solvers.uncertainty import ObservationModel, fisher_information, position_error_bound
-
     if not observations or not np.isfinite(position).all():
         return math.nan
     a = observations_to_arrays(observations)
@@ -67,8 +64,6 @@ def crlb_bound(observations: Sequence[Observation], position: np.ndarray, headin
 
 
 def _gdop(observations: Sequence[Observation], position: np.ndarray) -> float:
-    from .solvers.uncertainty import gdop
-
     if len(observations) < 2 or not np.isfinite(position).all():
         return math.nan
     return gdop(position, np.array([o.position for o in observations]))
@@ -111,8 +106,6 @@ def solve(
 
 def make_solvers(names: Iterable[str], params: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Fresh solvers by name; ``params`` go to every solver that has such a parameter."""
-    from .solvers.registry import SOLVERS, make_solver
-
     params = dict(params or {})
     unknown = [k for k in params if not any(k in SOLVERS[n]._param_names() for n in SOLVERS)]
     if unknown:

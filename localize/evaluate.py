@@ -28,10 +28,18 @@ from typing import Any
 import numpy as np
 
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_open
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
 
 from .io import read_poses_csv
+from .tracking.trajectory import (
+    is_timestamped_truth,
+    is_trajectory_file,
+    read_trajectory,
+    read_truth_trajectory,
+)
+from .tracking.trajectory_metrics import evaluate_trajectory
 
 METRIC_COLUMNS = (
     "solver", "n_images", "n_estimates", "n_ok", "success_rate", "mean", "median", "p90", "max", "rmse",
@@ -212,8 +220,6 @@ def evaluate_poses(
 
 def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
     """Empirical CDF of the position error of each solver's successful estimates (PNG)."""
-    from workbench.core.io_utils import atomic_open
-
     fig, ax = subplots(figsize=(6, 4), dpi=120)
     curves = {m["solver"]: np.sort([r["error"] for r in evaluation.errors if r["solver"] == m["solver"]
                                     and r["status"] == "ok" and math.isfinite(r["error"])])
@@ -250,8 +256,6 @@ def plot_error_cdf(evaluation: PoseEvaluation, path: str | Path) -> Path:
 def is_trajectory_pair(estimates: str | Path, truth: str | Path) -> bool:
     """Whether ``estimates`` is a trajectory (TUM, or a CSV with ``time``) to be matched by time with a
     timestamped truth (``time`` or ``frame``): :func:`evaluate_trajectory_files` evaluates such a pair."""
-    from .tracking.trajectory import is_timestamped_truth, is_trajectory_file
-
     return is_trajectory_file(estimates) and is_timestamped_truth(truth)
 
 
@@ -262,9 +266,6 @@ def evaluate_trajectory_files(
     """A trajectory file against a timestamped truth file: ``(evaluation, estimate, truth)``
     (:func:`~.trajectory_metrics.evaluate_trajectory`; site units are converted to metres with the site's
     scale, a TUM file is in metres already)."""
-    from .tracking.trajectory import read_trajectory, read_truth_trajectory
-    from .tracking.trajectory_metrics import evaluate_trajectory
-
     scale = site.scale if site is not None else 1.0
     est = read_trajectory(estimates, scale=scale)
     tru = read_truth_trajectory(truth, scale=scale, fps=fps, kidnaps=kidnaps)

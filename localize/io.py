@@ -32,11 +32,14 @@ from workbench.core.config import suggest
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_open
+from workbench.core.json_input import read_json
 from workbench.core.site import Site
+from workbench.datasets.io import load_dataset
 
 from .csv_rows import read_csv_rows
 from .observations import Observation
 from .ranging.types import RangedBox
+from .solvers.uncertainty import confidence_ellipse
 
 POSE_COLUMNS = (
     "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
@@ -89,8 +92,6 @@ class PoseRecord:
         ``ellipse95_*``: the 95 % confidence ellipse of the covariance (semi-axes, the major axis's
         direction in degrees counter-clockwise from +x), empty where the covariance is unknown.
         """
-        from .solvers.uncertainty import confidence_ellipse
-
         s = site.scale
         c = np.asarray(self.covariance, dtype=float)[:2, :2] / s**2
         _, semi, angle = confidence_ellipse(c, 0.95)
@@ -164,8 +165,6 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> DetectedBox:
 
 def read_detections_json(path: str | Path, site: Site | None = None) -> list[ImageDetections]:
     """Frames from a detections JSON (see the module docstring); classes checked against ``site``."""
-    from workbench.core.json_input import read_json
-
     file = str(path)
     data = read_json(path)  # InputError for a missing file, bad JSON or nesting too deep
     if isinstance(data, Mapping) and "images" in data:
@@ -193,8 +192,6 @@ def read_detections_json(path: str | Path, site: Site | None = None) -> list[Ima
 
 def frames_from_dataset(src: str | Path, site: Site) -> list[ImageDetections]:
     """Ground-truth boxes of a dataset (VOC, YOLO or COCO) as frames: the oracle case."""
-    from workbench.datasets.io import load_dataset
-
     ds = load_dataset(src)
     frames = []
     for im in ds.images:

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from workbench.core.config import require
+
 
 def _check_positive(name: str, value: float | None, landmark: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
@@ -131,8 +133,6 @@ class SimulatedCamera:
     bearings: bool = True
 
     def __post_init__(self) -> None:
-        from workbench.core.config import require
-
         require(self.focal_px > 0, "focal_px", "be positive", self.focal_px)
         if self.fx is not None:
             require(self.fx > 0, "fx", "be positive", self.fx)

@@ -30,8 +30,8 @@ from typing import Any
 
 import torch
 
-from workbench.core.errors import InputError
-from workbench.core.io_utils import atomic_open
+from workbench.core.errors import ConfigError, InputError
+from workbench.core.io_utils import atomic_open, enospc_names
 
 from .model import Detector, DetectorConfig, build_model
 from .settings import MAX_IMGSZ, recorded_settings
@@ -43,8 +43,6 @@ REQUIRED = ("format", "version", "model_config", "classes", "imgsz", "model")
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     """Write ``state`` (see the module docstring) atomically: a crash never leaves half a file."""
-    from workbench.core.io_utils import enospc_names
-
     state = {"format": FORMAT, "version": VERSION, **state}
     with enospc_names(path), atomic_open(path, "wb") as fh:  # a full disk: one line naming the file
         torch.save(state, fh)
@@ -243,8 +241,6 @@ def _check_rng(rng: Mapping[str, Any], path: Path) -> None:
 
 def _check_settings(settings: Mapping[str, Any], path: Path) -> None:
     """The recorded training settings, through :class:`TrainSettings` (keys it no longer has are left)."""
-    from workbench.core.errors import ConfigError
-
     for key in settings:
         if not isinstance(key, str):
             raise _bad(path, "settings", "must have string keys", key)

@@ -10,6 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from workbench.core.cli_help import defaults_help, field_defaults
+from workbench.core.config import from_mapping, load_yaml_mapping
+from workbench.core.errors import ConfigError, InputError
 
 # CLI flag -> TrainSettings field, for the flags that map one to one.
 _TRAIN_FLAGS = (
@@ -173,8 +175,6 @@ def _add_merge_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from workbench.core.config import from_mapping, load_yaml_mapping
-
     from .settings import TrainSettings
     from .train import train
 
@@ -183,8 +183,6 @@ def _train(args: argparse.Namespace) -> int:
         result = train(TrainSettings(), resume=args.resume, resume_overrides=flags)
     else:
         if not args.data:
-            from workbench.core.errors import ConfigError
-
             raise ConfigError(
                 "DATA is required (or --resume RUN)", field="data", value=None, show_value=False
             )
@@ -219,7 +217,6 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
     """Load ``data`` and put it in the model's class order (every class must be one the model knows)."""
     from dataclasses import replace
 
-    from workbench.core.errors import InputError
     from workbench.datasets.io import load_dataset
 
     ds = load_dataset(data)

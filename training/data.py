@@ -27,6 +27,9 @@ from torch.utils.data import Dataset as TorchDataset
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.detection.letterbox import pad_to_square, read_rgb, resize_to_fit
 from workbench.core.errors import ConfigError, InputError
+from workbench.datasets.augmentation.augmenter import Augmenter, derive_seed
+from workbench.datasets.io import load_dataset
+from workbench.datasets.validation.image_checks import decode_problem
 
 from .schedule import in_final_phase
 from .settings import TrainSettings
@@ -37,8 +40,6 @@ if TYPE_CHECKING:
 
 def sample_seed(seed: int, epoch: int, index: int) -> int:
     """The augmentation seed of sample ``index`` in ``epoch`` of a run seeded with ``seed``."""
-    from workbench.datasets.augmentation.augmenter import derive_seed
-
     return derive_seed(seed, epoch, index)
 
 
@@ -108,7 +109,6 @@ def undecodable_images(dataset: Dataset, *, workers: int = 0) -> list[tuple[Imag
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from workbench.datasets.validation.image_checks import decode_problem
 
     def problem(im: ImageAnnotation) -> str:
         path = dataset.image_path(im)
@@ -165,7 +165,6 @@ def make_augmenter(name: str, classes: tuple[str, ...], no_flip_classes: tuple[s
     """The shared augmentation pipeline (``None`` for ``"none"``)."""
     if name == "none":
         return None
-    from workbench.datasets.augmentation.augmenter import Augmenter
 
     return Augmenter(name, classes=classes, no_flip_classes=no_flip_classes)
 
@@ -219,7 +218,6 @@ def training_datasets(
                 value=s.data,
                 show_value=False,
             )
-        from workbench.datasets.io import load_dataset
 
         dataset = load_dataset(s.data, classes=classes)
         if s.val_data:

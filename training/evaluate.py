@@ -17,8 +17,10 @@ import numpy as np
 
 from workbench.core.annotations import Dataset
 from workbench.core.detection.metrics import evaluate_detections
+from workbench.core.io_utils import atomic_open, atomic_write_json, json_safe
 from workbench.core.plotting import subplots
 
+from .predict import TorchDetector
 from .settings import TrainSettings
 
 # --------------------------------------------------------------------------------------------
@@ -40,8 +42,6 @@ def evaluate(
     The run's ``settings`` give the input side and the decoding (``imgsz``, ``iou``, ``decode``,
     ``max_det``, ``merge``) and the score of the box metrics (``conf``).
     """
-    from .predict import TorchDetector
-
     s = settings
     detector = TorchDetector(
         model,
@@ -99,14 +99,10 @@ def format_table(metrics: dict[str, Any]) -> str:
 
 
 def _json_safe(v: Any) -> Any:
-    from workbench.core.io_utils import json_safe
-
     return json_safe(v)
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    from workbench.core.io_utils import atomic_open
-
     with atomic_open(path, "w") as fh:
         if not rows:
             return
@@ -117,8 +113,6 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True) -> dict[str, Path]:
     """Write ``metrics.json``, ``per_class.csv``, ``box_errors.csv`` and ``pr_curve.png`` under ``out``."""
-    from workbench.core.io_utils import atomic_write_json
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {
@@ -147,8 +141,6 @@ def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True
 
 def plot_pr_curve(metrics: dict[str, Any], path: Path) -> None:
     """Precision-recall at IoU 0.5 per class (COCOeval's interpolated curves) and their mean."""
-    from workbench.core.io_utils import atomic_open
-
     rec = np.asarray(metrics["pr_curve"]["recall"])
     curves = metrics["pr_curve"]["precision"]
     fig, ax = subplots(figsize=(7, 5), dpi=100)

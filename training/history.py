@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from workbench.core.config import dump_yaml, to_dict
+from workbench.core.io_utils import atomic_open, atomic_write_text
 from workbench.core.plotting import subplots
 
 from .settings import TrainSettings
@@ -22,8 +23,6 @@ PLOT_EVERY = 10
 
 
 def write_settings(out: Path, s: TrainSettings) -> None:
-    from workbench.core.io_utils import atomic_write_text
-
     atomic_write_text(out / "settings.yaml", dump_yaml(to_dict(s)))
 
 
@@ -41,8 +40,6 @@ def read_history(path: Path, upto: int) -> list[dict[str, Any]]:
 
 def write_history(out: Path, history: list[dict[str, Any]], *, last: bool, plots: bool) -> None:
     """``results.csv`` every epoch; with ``plots``, ``results.png`` every PLOT_EVERY epochs and the last."""
-    from workbench.core.io_utils import atomic_open
-
     columns = list(dict.fromkeys(k for r in history for k in r))
     with atomic_open(out / "results.csv", "w") as fh:
         w = csv.DictWriter(fh, fieldnames=columns, lineterminator="\n", restval="")
@@ -55,8 +52,6 @@ def write_history(out: Path, history: list[dict[str, Any]], *, last: bool, plots
 
 def plot_history(history: list[dict[str, Any]], path: Path) -> None:
     """One small plot per column of results.csv against the epoch."""
-    from workbench.core.io_utils import atomic_open
-
     keys = [k for k in dict.fromkeys(k for r in history for k in r) if k not in ("epoch", "seconds")]
     cols = 4
     rows = max(1, math.ceil(len(keys) / cols))

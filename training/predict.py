@@ -44,7 +44,7 @@ class TorchDetector:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: Any = "cpu", **kwargs: Any) -> TorchDetector:
-        from .checkpoint import load_checkpoint
+        from .checkpoint import load_checkpoint  # torch: `lwb val MODEL.onnx` imports this module
 
         model, meta = load_checkpoint(path, device)
         kwargs.setdefault("imgsz", meta["imgsz"])

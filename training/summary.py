@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from workbench.core.io_utils import atomic_write_json, json_safe
+
 from .cpuload import CpuLoad
 from .settings import TrainSettings
 
@@ -103,8 +105,6 @@ def _why(rec: RunRecord, load_end: CpuLoad | None) -> str:
 
 def write_summary(out: Path, summary: dict[str, Any], *, echo: bool = True) -> None:
     """``run.json`` in ``out``; with ``echo``, each warning as a ``warning:`` line on stderr."""
-    from workbench.core.io_utils import atomic_write_json, json_safe
-
     atomic_write_json(out / SUMMARY_FILE, json_safe(summary))
     if echo:
         for w in summary["warnings"]:

@@ -44,6 +44,7 @@ from workbench.core.annotations import ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.config import suggest
 from workbench.core.errors import ConfigError, InputError
+from workbench.core.io_utils import json_safe
 
 from .pipelines import TransformSpec, _is_compose, _nodes, _resolve
 
@@ -63,8 +64,6 @@ def derive_seed(seed: int, *keys: int) -> int:
 
 def _jsonable(value: Any) -> Any:
     """Recorded transform parameters as plain JSON (large arrays summarised, non-finite as strings)."""
-    from workbench.core.io_utils import json_safe
-
     return json_safe(value, nonfinite="text", max_array=_ARRAY_LIMIT,
                      other=lambda v: getattr(v, "value", None) if hasattr(v, "value") else repr(v))
 

@@ -8,9 +8,13 @@ from typing import Any
 
 import numpy as np
 
+from workbench import __version__
 from workbench.core.annotations import Dataset, ImageAnnotation
+from workbench.core.detection.letterbox import read_rgb
 from workbench.core.errors import ConfigError, InputError
+from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, link_or_copy, safe_join
 
+from ..io import check_out_folder, dataset_folder, output_plan_for, save_dataset
 from .augmenter import Augmenter, derive_seed
 
 # --- images ------------------------------------------------------------------------------------
@@ -18,8 +22,6 @@ from .augmenter import Augmenter, derive_seed
 def read_image_rgb(path: str | Path) -> np.ndarray:
     """An image file as (H, W, 3) uint8 RGB: the detector's own reader, so that an augmented copy
     is made from exactly the pixels training and prediction see."""
-    from workbench.core.detection.letterbox import read_rgb
-
     return read_rgb(str(path))
 
 
@@ -72,8 +74,6 @@ def _augment_one(
     copy_index: int,
 ) -> tuple[ImageAnnotation, dict[str, Any]]:
     """One augmented copy written under ``staging``: its annotation and its manifest entry."""
-    from workbench.core.io_utils import atomic_write_bytes, safe_join
-
     name = _output_name(ann.path, copy_index)
     new_pixels, new_ann, record = augmenter.apply_annotation_record(pixels, ann, seed=seed)
     atomic_write_bytes(safe_join(staging, name), encode_image_rgb(new_pixels, PurePosixPath(name).suffix))
@@ -130,8 +130,6 @@ def augment_dataset(
     image, its source, seed and the transforms applied with their parameters. Returns the manifest.
     ``settings.if_exists`` is checked before any image is augmented.
     """
-    from ..io import check_out_folder, dataset_folder
-
     s = settings
     fmt = s.format or (dataset.format if dataset.format in ("voc", "yolo", "coco") else "voc")
     out = _checked_out(dataset.root, Path(out))
@@ -153,10 +151,7 @@ def _augment_into(
 
     from tqdm import tqdm
 
-    from workbench import __version__
-    from workbench.core.io_utils import atomic_write_json, link_or_copy, safe_join
 
-    from ..io import output_plan_for, save_dataset
 
     staging = Path(tempfile.mkdtemp(prefix=".lwb-augment-", dir=build.parent))
     images: list[ImageAnnotation] = []

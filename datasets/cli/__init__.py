@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from . import augment, convert, stats, synth, validate
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from . import augment, convert, stats, synth, validate
-
     for module in (convert, validate, stats, synth, augment):
         module.register(sub)

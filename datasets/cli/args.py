@@ -1,5 +1,6 @@
 """What the dataset commands share on the command line: ``--classes``, and the warning for an image
-that cannot be read (the command goes on without it)."""
+that cannot be read (the command goes on without it). The readers are imported lazily so that
+``lwb --help`` stays fast."""
 
 from __future__ import annotations
 

@@ -9,6 +9,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from workbench.core.errors import ConfigError
+
+from .args import image_problem, parse_classes, warn_unreadable
 from .convert import add_write_check_args
 
 FORMATS = ("voc", "yolo", "coco")
@@ -84,7 +87,6 @@ def _register_preview(sub: argparse._SubParsersAction) -> None:
 def _load(args: argparse.Namespace, *, lenient: bool):
     from ..findings import Findings
     from ..io import load_dataset
-    from .args import parse_classes
 
     findings = Findings() if lenient else None
     classes = parse_classes(args.classes)
@@ -101,8 +103,6 @@ def _names(values: list[str]) -> list[str]:
 
 
 def _run_augment(args: argparse.Namespace) -> int:
-    from workbench.core.errors import ConfigError
-
     from ..augmentation.augmenter import Augmenter
     from ..augmentation.dataset import AugmentSettings, augment_dataset
 
@@ -114,7 +114,6 @@ def _run_augment(args: argparse.Namespace) -> int:
     if_exists = "replace" if args.overwrite else "fail"
     check_out_folder(args.out, if_exists, "augment")  # before the augmentation, not after it
     from ..validation.write_checks import FindingsError, check_for_writing, refuse
-    from .args import parse_classes
 
     try:  # lwb validate's checks: a fatal finding stops here, before any image is augmented
         checked = check_for_writing(args.dataset, format=args.format, classes=parse_classes(args.classes),
@@ -140,8 +139,6 @@ def _run_augment(args: argparse.Namespace) -> int:
         print(f"  {linked} images are symbolic links leading outside {ds.root} (followed; "
               "--no-follow-symlinks refuses them)")
     if manifest["skipped_images"]:
-        from .args import image_problem, warn_unreadable
-
         unreadable = manifest["skipped_images"]
         warn_unreadable("augment", [image_problem(e["file"], e["reason"]) for e in unreadable],
                         "left out (listed in the manifest under skipped_images)")
@@ -165,7 +162,6 @@ def _run_preview(args: argparse.Namespace) -> int:
     augment = None
     if args.augment:
         augment = Augmenter(args.augment, classes=ds.classes, no_flip_classes=_names(args.no_flip))
-    from .args import image_problem, warn_unreadable
 
     skipped: list[tuple[str, str]] = []
     grid = render_preview(ds, args.out, n=args.n, cols=args.cols, seed=args.seed, augment=augment,

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from workbench.core.errors import InputError
+
 from ..layout import LAYOUTS as _READ_LAYOUTS
 from ..layout import READ_FORMATS, WRITE_LAYOUTS
 from .args import parse_classes  # one --classes rule for every command
@@ -172,8 +174,6 @@ def _val_split(ds, args: argparse.Namespace, progress: bool):
         return ds, kept if args.val_from == "split" else []
     if args.val_from == "split":
         if not 0.0 < args.val < 1.0:
-            from workbench.core.errors import InputError
-
             raise InputError("--val must lie strictly between 0 and 1", field="--val", value=args.val)
         ds = add_val_split(ds, val=args.val, seed=args.seed, progress=progress)
         n = len(ds.subset("val"))
@@ -209,7 +209,6 @@ def _run(args: argparse.Namespace) -> int:
     sources = [c.dataset for c in checked]
     for src in sources:
         if src.root.resolve() in args.out.resolve().parents:  # save_dataset allows it (lwb synth needs it)
-            from workbench.core.errors import InputError
 
             raise InputError("output folder must lie outside the source dataset (inputs are never modified)",
                              file=args.out, field="out", value=str(src.root))

@@ -8,7 +8,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from workbench.core.errors import InputError
+
 from ..layout import LAYOUTS, READ_FORMATS
+from .args import image_problem, parse_classes, warn_unreadable
 
 DEFAULT_MAX_DISTANCE = 10  # dedup.DEFAULT_MAX_DISTANCE (a test keeps them equal); dedup imports numpy
 _MAX_CLUSTERS_SHOWN = 20
@@ -69,13 +72,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _load(args: argparse.Namespace, *, lenient: bool):
     from ..findings import Findings
     from ..io import load_dataset
-    from .args import parse_classes
 
     findings = Findings() if lenient else None
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
                       findings=findings, progress=not args.quiet)
     if findings and findings.fatal and not ds.images:  # nothing read: an error, not a table of zeros
-        from workbench.core.errors import InputError
 
         first = findings.fatal[0]
         raise InputError(f"no image could be read; the first of {len(findings.fatal)} fatal problems: "
@@ -93,11 +94,8 @@ _IMAGE_CODES = ("image_missing", "image_undecodable")
 def _load_skipping_images(args: argparse.Namespace):
     """The dataset, strict about annotations, and the images the reader could not read, left out
     (``(file, code, reason)``): one unreadable image must not stop the command."""
-    from workbench.core.errors import InputError
-
     from ..findings import Findings, Severity
     from ..io import load_dataset
-    from .args import parse_classes
 
     findings = Findings()
     ds = load_dataset(args.src, format=args.format, layout=args.layout, classes=parse_classes(args.classes),
@@ -170,7 +168,6 @@ def _run_split(args: argparse.Namespace) -> int:
 
     from ..dedup import hash_dataset
     from ..split import SplitSettings, split_dataset, split_summary, write_split
-    from .args import image_problem, warn_unreadable
 
     check_output_folder(args.out, overwrite=True, command="split")  # before the hashing, not after it
     ds, skipped = _load_skipping_images(args)

@@ -9,11 +9,14 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
+from workbench.core.errors import InputError
+
 from ..synth_limits import (
     FPS_RANGE,
     MAX_CLUTTER,
     MAX_DISTANCE_IN,
     MAX_DISTANCES,
+    MAX_FLOOR,
     MAX_IMAGES,
     MAX_SEED,
     MAX_VIEWS,
@@ -21,6 +24,7 @@ from ..synth_limits import (
     MIN_KIDNAP_GAP,
     MIN_STEP,
     SPEED_RANGE,
+    SUPERSAMPLE,
 )
 from .synth_board import add_board_arguments, run_board
 
@@ -214,7 +218,6 @@ def parse_distances(text: str) -> list[float]:
     """``40:100:5`` (inclusive) or ``40,60,80``: at most MAX_DISTANCES distances in (0, MAX_DISTANCE_IN]."""
     import math
 
-    from workbench.core.errors import InputError
 
     try:
         if ":" in text:
@@ -243,7 +246,6 @@ def _number_in(value: float | int, option: str, lo: float, hi: float, what: str,
     """``value`` of ``option`` lies in ``[lo, hi]`` (``[lo, hi)`` when ``below``), finite; else one line."""
     import math
 
-    from workbench.core.errors import InputError
 
     if isinstance(value, int):  # a 400-digit integer compares, but does not convert to a float
         ok = lo <= value and (value < hi if below else value <= hi)
@@ -258,10 +260,6 @@ def _number_in(value: float | int, option: str, lo: float, hi: float, what: str,
 def check_numbers(args: argparse.Namespace) -> None:
     """Every number of ``lwb synth`` in its range (:mod:`.synth_limits`), before a file is read or a
     frame planned: a bad one is one line naming its option and value."""
-    from workbench.core.errors import InputError
-
-    from ..synth_limits import MAX_FLOOR, SUPERSAMPLE
-
     _number_in(args.seed, "--seed", 0, MAX_SEED, "", integer=True)
     _number_in(args.site_seed, "--site-seed", 0, MAX_SEED, "", integer=True)
     _number_in(args.clutter, "--clutter", 0, MAX_CLUTTER, " (boxes)", integer=True)
@@ -285,8 +283,6 @@ def check_numbers(args: argparse.Namespace) -> None:
 
 def check_walk(n: int, fps: float, speed: float) -> None:
     """Path mode: the step between frames and the whole walk lie in their ranges (:mod:`.synth_limits`)."""
-    from workbench.core.errors import InputError
-
     step = speed / fps
     if step < MIN_STEP:
         raise InputError(
@@ -302,8 +298,6 @@ def check_walk(n: int, fps: float, speed: float) -> None:
 
 
 def parse_formats(text: str) -> tuple[str, ...]:
-    from workbench.core.errors import InputError
-
     if text.strip().lower() == "none":
         return ()
     names = tuple(f.strip() for f in text.split(",") if f.strip())
@@ -319,8 +313,6 @@ def parse_formats(text: str) -> tuple[str, ...]:
 
 def check_look(text: str) -> str:
     """``--look``: any non-empty name; ``seed:N`` needs an integer N in [0, MAX_SEED]."""
-    from workbench.core.errors import InputError
-
     if not text.strip() or text != text.strip() or not text.isprintable():
         raise InputError(
             "must be a non-empty printable name without surrounding spaces", field="--look", value=text
@@ -337,8 +329,6 @@ def check_distractors(rate: float | None) -> float | None:
     """``--distractors``: a finite rate in [0, MAX_DISTRACTORS] per landmark, or None (the profile's)."""
     import math
 
-    from workbench.core.errors import InputError
-
     from ..synth.profiles import MAX_DISTRACTORS
 
     if rate is not None and not (math.isfinite(rate) and 0 <= rate <= MAX_DISTRACTORS):
@@ -352,8 +342,6 @@ def check_distractors(rate: float | None) -> float | None:
 
 def check_backgrounds(folder: Path | None) -> Path | None:
     """``--backgrounds``: an existing folder (its photos are checked when the scene is built)."""
-    from workbench.core.errors import InputError
-
     if folder is not None and not folder.is_dir():
         what = "does not exist" if not folder.exists() else "is not a folder"
         raise InputError(
@@ -413,8 +401,6 @@ def _run(args: argparse.Namespace) -> int:
 def _path_options(args: argparse.Namespace) -> dict:
     """``--odometry-noise``, ``--kidnap`` and ``--kidnap-at`` as render_dataset's arguments (path mode),
     checked against the walk that ``--images`` and ``--fps`` make."""
-    from workbench.core.errors import InputError
-
     from ..synth.odometry import OdometryNoise
 
     given = [f for f, v in (("--kidnap", args.kidnap), ("--kidnap-at", args.kidnap_at)) if v]

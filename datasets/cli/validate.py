@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from workbench.core.errors import InputError
+
 from .args import parse_classes  # one --classes rule for every command
 
 FORMATS = ("voc", "yolo", "coco")
@@ -80,7 +82,6 @@ def _exit_code(report, fail_on: str) -> int:
 
 def _check_report_paths(args: argparse.Namespace) -> None:
     """--json/--csv: '-' is standard output (once); a file's folder must exist (never created)."""
-    from workbench.core.errors import InputError
     from workbench.core.io_utils import require_parent_folder
 
     if args.json == "-" and args.csv == "-":

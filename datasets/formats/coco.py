@@ -40,6 +40,7 @@ from workbench.core.boxes import Box, coco_to_xyxy, xyxy_to_coco
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, link_or_copy, safe_join
 
+from ..categories import coco_categories  # a COCO source's, or a VOC/YOLO sidecar's
 from ..findings import Findings, class_name_problem
 from ..imageinfo import read_image_info
 from ..layout import Layout, looks_like_coco, posix_relative, split_folder_files, split_from_name
@@ -386,8 +387,6 @@ def read_coco(
 
 # ---------------------------------------------------------------------------------------------- writing
 def _category_list(ds: Dataset) -> list[dict[str, Any]]:
-    from ..categories import coco_categories  # a COCO source's, or a VOC/YOLO sidecar's
-
     stored = coco_categories(ds)
     if stored is not None:
         return stored

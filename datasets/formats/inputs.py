@@ -6,6 +6,8 @@ from pathlib import Path
 from typing import Any
 
 from workbench.core.errors import InputError
+from workbench.core.images import check_regular_file
+from workbench.core.json_input import read_json
 
 from ..findings import class_name_problem
 from ..reporting import Reporter
@@ -13,8 +15,6 @@ from ..reporting import Reporter
 
 def read_text_file(path: Path, what: str) -> str:
     """The UTF-8 text of a regular file (a FIFO named obj.names would block), or :class:`InputError`."""
-    from workbench.core.images import check_regular_file
-
     check_regular_file(path, what=what)
     try:
         return path.read_text(encoding="utf-8-sig")
@@ -38,8 +38,6 @@ def read_class_file(path: Path) -> list[str]:
 
 def load_json(path: Path, reporter: Reporter) -> Any:
     """The parsed file, or None after a ``file_unparsable`` finding (bad JSON, nesting too deep...)."""
-    from workbench.core.json_input import read_json
-
     try:
         return read_json(path)
     except InputError as exc:

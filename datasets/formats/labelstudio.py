@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from workbench.core.errors import InputError
+from workbench.core.json_input import read_json
 
 from ..findings import class_name_problem
 from .inputs import read_class_file
@@ -22,8 +23,6 @@ from .inputs import read_class_file
 def label_studio_classes(root: Path) -> list[str]:
     """``classes.txt``, checked against ``notes.json``'s categories (ids 0..n-1), which replace it when
     it is missing."""
-    from workbench.core.json_input import read_json
-
     notes_path = root / "notes.json"
     notes = read_json(notes_path)
     cats = notes.get("categories") if isinstance(notes, dict) else None

@@ -8,6 +8,7 @@ from pathlib import PurePosixPath
 from typing import Any
 
 from workbench.core.errors import InputError
+from workbench.core.io_utils import escapes_lexically
 
 from ..layout import IMAGE_DIRS, SPLIT_ALIASES
 
@@ -53,8 +54,6 @@ def output_plan(images: Any, *, per_split: bool = True) -> OutputPlan:
     listed in ``renamed``. A source path that leaves the dataset (``../x.jpg``) is refused, as
     validation refuses it.
     """
-    from workbench.core.io_utils import escapes_lexically
-
     images = list(images)
     for im in images:
         if escapes_lexically(im.path):

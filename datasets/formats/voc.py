@@ -43,7 +43,7 @@ from workbench.core.io_utils import atomic_write_text, link_or_copy, published_p
 
 from ..findings import Findings, class_name_problem
 from ..imageinfo import ImageInfo, read_image_info
-from ..layout import IMAGE_SUFFIXES, Layout, find_class_file, posix_relative
+from ..layout import IMAGE_SUFFIXES, Layout, find_class_file, list_images, posix_relative
 from ..reporting import Reporter, progress_bar
 from .inputs import read_class_file
 
@@ -399,8 +399,6 @@ def _note_unannotated(
     An image is annotated when a read annotation names it or an annotation file has its name (one
     that could not be read is reported as such, not as a missing annotation).
     """
-    from ..layout import list_images
-
     assert layout.images is not None and layout.annotations is not None
     known = {(layout.root / im.path).resolve() for im in images}
     stems = {p.relative_to(layout.annotations).with_suffix("") for p in files}

@@ -40,6 +40,10 @@ import yaml
 
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box, xyxy_to_yolo, yolo_to_xyxy
+from workbench.core.config import (
+    dump_yaml,  # a class named 1e5 must read back as a string
+    parse_yaml,  # the one safe YAML reader: no alias bombs, YAML 1.2 floats
+)
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_text, link_or_copy, safe_join
 
@@ -47,15 +51,15 @@ from ..findings import Findings, class_name_problem
 from ..imageinfo import read_image_info
 from ..layout import DARKNET_LISTS, Layout, canonical_split, find_class_file, list_images, posix_relative
 from ..reporting import Reporter, progress_bar
+from .darknet import check_class_count, class_file, image_sources, label_path
 from .inputs import read_class_file, read_text_file
+from .labelstudio import label_studio_classes
 
 SPLIT_KEYS = ("train", "val", "test")
 
 
 # ---------------------------------------------------------------------------------------------- config
 def read_data_yaml(path: Path) -> dict[str, Any]:
-    from workbench.core.config import parse_yaml  # the one safe YAML reader: no alias bombs, YAML 1.2 floats
-
     try:
         cfg = parse_yaml(path.read_text(encoding="utf-8-sig"), file=path)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
@@ -310,8 +314,6 @@ def _image_sources(
     if layout.name == "ultralytics" and layout.annotations is not None:
         return _yaml_sources(layout.annotations, rep)
     if layout.name == "darknet":
-        from .darknet import image_sources
-
         data, sources = image_sources(layout, rep)
         return layout.root, data, sources
     root = layout.root
@@ -354,8 +356,6 @@ def _label_for(layout: Layout, image: Path) -> Path:
     if layout.name in ("ultralytics", "label-studio"):
         return label_path_ultralytics(image)
     if layout.name == "darknet":
-        from .darknet import label_path
-
         return label_path(image)
     if layout.name == "side-by-side":
         return image.with_suffix(".txt")
@@ -370,15 +370,11 @@ def _classes(layout: Layout, cfg: dict[str, Any], root: Path, given: list[str] |
         assert layout.annotations is not None
         return names_from_yaml(cfg["names"], layout.annotations, cfg.get("nc"))
     if layout.name == "darknet":
-        from .darknet import check_class_count, class_file
-
         named = class_file(layout, cfg)
         names = read_class_file(named) if named is not None else _class_file_names(layout, root)
         check_class_count(layout, cfg, names)
         return names
     if layout.name == "label-studio":
-        from .labelstudio import label_studio_classes
-
         return label_studio_classes(root)
     return _class_file_names(layout, root)
 
@@ -524,7 +520,6 @@ def _data_yaml(out: Path, classes: tuple[str, ...], splits: list[str]) -> str:
     else:
         header = "# Not split yet: train and val name the same images (run `lwb split` to make a val set).\n"
     cfg = {**cfg, "names": dict(enumerate(classes))}
-    from workbench.core.config import dump_yaml  # a class named 1e5 must read back as a string
 
     return header + dump_yaml(cfg)
 

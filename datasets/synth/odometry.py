@@ -26,8 +26,10 @@ import numpy as np
 
 from workbench.core.camera import Pose
 from workbench.core.config import require
+from workbench.core.errors import InputError
 
 from ..synth_limits import MIN_KIDNAP_GAP
+from .poses import _random_free, path_poses
 from .scene import Scene
 
 ODOMETRY_COLUMNS = ("frame", "time", "dx", "dy", "dtheta_deg", "odom_x", "odom_y", "odom_heading_deg")
@@ -63,8 +65,6 @@ class OdometryNoise:
     @classmethod
     def parse(cls, text: str) -> OdometryNoise:
         """``A`` (all four alike, 0 for exact odometry) or ``A1,A2,A3,A4``."""
-        from workbench.core.errors import InputError
-
         try:
             values = [float(v) for v in text.split(",")]
         except ValueError:
@@ -140,8 +140,6 @@ def kidnap_frames(n: int, fps: float, rng: np.random.Generator, *, count: int = 
 
 def kidnap_destination(scene: Scene, rng: np.random.Generator, here: np.ndarray, margin: float) -> np.ndarray:
     """A free floor point, the farthest of a few random ones unless one lies :data:`KIDNAP_DISTANCE` away."""
-    from .poses import _random_free
-
     height = scene.camera.mount_height
     pts = np.array([_random_free(scene, rng, margin, height) for _ in range(8)])
     d = np.hypot(*(pts - here).T)
@@ -153,8 +151,6 @@ def path_with_kidnaps(
     scene: Scene, rng: np.random.Generator, n: int, step: float, kidnaps: Sequence[int], margin: float = 0.35
 ) -> list[Pose]:
     """``n`` path poses (:func:`.poses.path_poses`) that restart far away at each frame of ``kidnaps``."""
-    from .poses import path_poses
-
     bounds = [0, *kidnaps, n]
     poses: list[Pose] = []
     for a, b in itertools.pairwise(bounds):

@@ -13,6 +13,7 @@ import numpy as np
 from workbench.core.camera import Camera, Pose
 
 from .geometry import wrap_angle
+from .route import building_route
 from .scene import Person, Scene
 
 MIN_BOX_PX = 14.0  # random poses keep the target landmark at least this tall in the image
@@ -197,8 +198,6 @@ def path_poses(
     need = (n - 1) * step + 0.5
     building = bool(scene.site.walls)
     if building:
-        from .route import building_route
-
         taut = building_route(scene, rng, need, margin, height, start)
         route = _rounded(scene, taut, margin, height, dense=True)
     else:

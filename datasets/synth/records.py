@@ -20,6 +20,7 @@ from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.camera import save_camera
 from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text
 from workbench.core.site import Site, save_site
+from workbench.datasets.io import save_dataset
 
 from .effects import encode_jpeg, jpeg_quality
 from .render import View
@@ -138,8 +139,6 @@ class Writer:
         )
         paths = {}
         if formats:
-            from workbench.datasets.io import save_dataset
-
             for f in formats:
                 paths[f] = save_dataset(ds, self.out / f, format=f, image_mode=image_mode)
         write_csv(self.out / "poses.csv", self.poses, pose_columns)

@@ -30,6 +30,7 @@ from workbench.core.camera import Camera, Pose
 
 from .effects import apply_effects
 from .geometry import NEAR, clip_near, clip_rect, convex_hull, convex_mask, densify, polygon_area, wrap_angle
+from .poses import sample_people
 from .scene import DISTRACTOR_ID, Face, Person, Scene, frustum_normals, person_face
 
 _BACKGROUND = (128, 128, 128)
@@ -373,8 +374,6 @@ def render(
     those. ``camera`` overrides the scene camera's mount height and pitch (calibration captures).
     ``effects=False`` skips the photometric effects (the clean render).
     """
-    from .poses import sample_people
-
     camera = scene.camera if camera is None else camera
     if camera is not scene.camera:
         _check_camera(scene, camera)

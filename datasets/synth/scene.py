@@ -34,6 +34,7 @@ import numpy as np
 
 from workbench.core.camera import Camera, check_mount_height
 from workbench.core.config import require
+from workbench.core.errors import InputError
 from workbench.core.site import Landmark, Site
 from workbench.core.walls import segment_distance as wall_distance
 
@@ -47,6 +48,8 @@ from .geometry import NEAR, Lens, make_lens, segment_distance
 from .lighting import SceneLights, place_lights, tint_lut
 from .look import Look, get_look, look_rng
 from .occlusion import Occluders, footprint_arrays, hidden, site_occluders
+from .photos import background_texture as background
+from .photos import load_backgrounds
 from .profiles import MAX_DISTRACTORS, Profile, get_profile
 
 __all__ = [
@@ -225,8 +228,6 @@ def frustum_normals(lens: Lens, slack: float = 0.0) -> np.ndarray:
 def check_floor_size(site: Site) -> None:
     """The floor fits the renderer: at most MAX_FLOOR_SIDE metres a side and MAX_FLOOR_AREA square
     metres (its texture, and path mode's route grid, grow with the area)."""
-    from workbench.core.errors import InputError
-
     x0, y0, x1, y1 = site.bounds
     w, d = x1 - x0, y1 - y0
     if not (w <= MAX_FLOOR_SIDE and d <= MAX_FLOOR_SIDE and w * d <= MAX_FLOOR_AREA):
@@ -284,8 +285,6 @@ def _face_textures(lm: Landmark, site_seed: int, variant: int = 0) -> dict[str, 
 
 def load_background_photos(folder: str | Path) -> tuple[np.ndarray, ...]:
     """The wall and floor photos of ``folder`` (``lwb synth --backgrounds``), refused when none is there."""
-    from .photos import load_backgrounds
-
     return load_backgrounds(Path(folder))
 
 
@@ -297,7 +296,6 @@ def _room_makers(seed: int, photos: tuple[np.ndarray, ...] | None) -> tuple[Call
             lambda k, length, h, ppm, keep: tx.wall_texture(length, h, seed, k, ppm, keep),
             lambda w, d, ppm: tx.ceiling_texture(w, d, seed, ppm),
         )
-    from .photos import background_texture as background
 
     return (
         lambda w, d, ppm: background(photos, w, d, ppm, texels.stable_seed(seed, "floor"), "floor"),

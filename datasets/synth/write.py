@@ -35,7 +35,7 @@ import numpy as np
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
 from workbench.core.config import require
-from workbench.core.io_utils import output_folder
+from workbench.core.io_utils import check_path_component, output_folder
 from workbench.core.site import Site, load_site
 
 from ..synth_limits import MAX_IMAGES
@@ -84,8 +84,6 @@ class _Threads:
 
 
 def _as_site(site: Site | str | Path) -> Site:
-    from workbench.core.io_utils import check_path_component
-
     site = site if isinstance(site, Site) else load_site(site)
     # the site's and the landmarks' names become image file names: checked before anything is written
     # (load_site checks them too; a Site built in Python has not been)

@@ -36,6 +36,8 @@ from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_json, safe_join
 
 from ..findings import Finding, Severity
+from ..imageinfo import read_image_info
+from ..io import check_out_folder, dataset_folder, save_dataset
 from .box_checks import box_problem, duplicate_pairs, far_outside, outside_by
 from .report import json_safe
 from .validate import ValidationReport, dropped_by_reader
@@ -272,8 +274,6 @@ def _repair_image(ledger: _Ledger, im: ImageAnnotation, *, fix: bool, skip_inval
 def _true_size(ledger: _Ledger, im: ImageAnnotation) -> ImageAnnotation:
     """``im`` with the size of its image file, unless the annotation matches the stored, unrotated
     size of an EXIF-rotated photo (its boxes are then likely in that frame: no size is a fix)."""
-    from ..imageinfo import read_image_info
-
     ds = ledger.report.dataset
     assert ds is not None
     try:
@@ -373,8 +373,6 @@ def write_fixed(
     Returns the report with ``fix`` filled in. Raises :class:`InputError` before writing anything
     when ``out`` is the source or inside it, or when an image path would escape ``out``.
     """
-    from ..io import check_out_folder, dataset_folder, save_dataset
-
     ds = report.dataset
     if ds is None:
         raise InputError("the report holds no dataset to fix", file=report.source, show_value=False)

@@ -8,6 +8,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from workbench.core.io_utils import atomic_open, atomic_write_json
 from workbench.core.io_utils import json_safe as _json_safe
 
 from ..findings import CODES, Finding, Severity
@@ -38,7 +39,6 @@ def write_json(report: Any, path: str | os.PathLike[str], *, make_parents: bool 
     import json
     import sys
 
-    from workbench.core.io_utils import atomic_write_json
 
     if str(path) == "-":
         sys.stdout.write(json.dumps(report.to_dict(), indent=2, ensure_ascii=False, allow_nan=False) + "\n")
@@ -50,7 +50,6 @@ def write_csv(report: Any, path: str | os.PathLike[str], *, make_parents: bool =
     """The findings as CSV at ``path`` (atomically); ``"-"`` writes them to standard output."""
     import sys
 
-    from workbench.core.io_utils import atomic_open
 
     if str(path) == "-":
         findings_frame(report.findings).to_csv(sys.stdout, index=False)

@@ -30,7 +30,9 @@ from typing import Any
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.config import to_dict
 
+from ..categories import describe_class, empty_classes
 from ..findings import CODES, Finding, Findings, Severity, _finding
+from ..io import load_dataset
 from .box_checks import object_findings
 from .image_checks import check_image
 from .report import SEVERITY_ORDER, findings_frame, format_report, json_safe, write_csv, write_json
@@ -141,8 +143,6 @@ def validate(
     if isinstance(src, Dataset):
         ds, source = src, str(src.root)
     else:
-        from ..io import load_dataset
-
         ds = load_dataset(
             src, format=format, layout=layout, classes=classes, findings=findings, progress=progress
         )
@@ -168,8 +168,6 @@ def unused_class_findings(ds: Dataset) -> list[dict[str, Any]]:
     Often on purpose (a landmark not captured yet), but Roboflow writes its project's name as an
     unused category 0, which becomes class 0 of every YOLO or VOC export: say so, never silently.
     """
-    from ..categories import describe_class, empty_classes
-
     empty = empty_classes(ds)
     if not empty or not ds.images:
         return []

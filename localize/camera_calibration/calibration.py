@@ -32,6 +32,7 @@ import numpy as np
 
 from workbench.core.board import Board
 from workbench.core.errors import InputError
+from workbench.core.images import read_bgr
 
 from .settings import CalibrationSettings
 
@@ -152,7 +153,6 @@ def detect_files(
     """
     from tqdm import tqdm
 
-    from workbench.core.images import read_bgr
 
     detector, found, missed = BoardDetector(board), [], []
     size: tuple[int, int] | None = None

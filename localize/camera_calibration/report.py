@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench.core.io_utils import atomic_open
 from workbench.core.plotting import subplots
 
 from .calibration import CameraCalibration, MountEstimate, coverage
@@ -69,8 +70,6 @@ def plot_report(
     skipped: int = 0,
 ) -> Path:
     """Write the four-panel PNG report of a fitted :class:`CameraCalibration` to ``path``."""
-    from workbench.core.io_utils import atomic_open
-
     fig, axes = subplots(2, 2, figsize=(11, 8), dpi=100)
     _errors_panel(axes[0, 0], cal)
     _coverage_panel(fig, axes[0, 1], cal)

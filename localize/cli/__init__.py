@@ -14,13 +14,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from workbench.core.config import from_mapping, load_yaml_mapping, parse_yaml
+from workbench.core.errors import ConfigError, InputError, WorkbenchError, value_excerpt
+
+from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
 from .images import image_files
 
 
 def _param(text: str) -> tuple[str, Any]:
-    from workbench.core.config import parse_yaml
-    from workbench.core.errors import InputError, value_excerpt
-
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE. Got {value_excerpt(text)} instead.")
@@ -53,7 +54,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_trilaterate(sub)
     _add_calibrate(sub)
     _add_evaluate_poses(sub)
-    from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
     register_calibrate_camera(sub)
 
 
@@ -178,9 +178,6 @@ def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
 
 
 def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
-    from workbench.core.config import from_mapping, load_yaml_mapping
-    from workbench.core.errors import ConfigError
-
     from ..ranging.boxes import RangingSettings
 
     data: dict[str, Any] = load_yaml_mapping(args.config) if args.config else {}
@@ -232,8 +229,6 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
 
 
 def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
-    from workbench.core.errors import InputError, WorkbenchError
-
     from ..io import ImageDetections
 
     if not images:
@@ -287,7 +282,6 @@ def _solve_and_write(args: argparse.Namespace, site: Any, records: list[Any]) ->
 
 def _localize(args: argparse.Namespace) -> int:
     from workbench.core.camera import check_mount_height, load_camera
-    from workbench.core.errors import InputError
     from workbench.core.site import load_site
 
     from ..batch import localize_frames, make_solvers, solver_names
@@ -331,8 +325,6 @@ def _localize(args: argparse.Namespace) -> int:
 
 def _associator(args: argparse.Namespace, site: Any, camera: Any, settings: Any) -> Any:
     """The Associator of ``--associate``, its ``--prior`` and ``--param`` values checked."""
-    from workbench.core.errors import ConfigError
-
     from .associate import make_associator, parse_prior
 
     if args.solver is not None:
@@ -343,8 +335,6 @@ def _associator(args: argparse.Namespace, site: Any, camera: Any, settings: Any)
 
 
 def _refuse_association_flags(args: argparse.Namespace) -> None:
-    from workbench.core.errors import ConfigError
-
     for flag, value in (("--prior", args.prior), ("--json", args.json)):
         if value is not None:
             raise ConfigError(f"{flag} goes with --associate", field=flag.lstrip("-"), show_value=False)

@@ -33,11 +33,14 @@ import numpy as np
 from workbench.core.camera import Camera
 from workbench.core.config import suggest
 from workbench.core.errors import ConfigError
+from workbench.core.io_utils import atomic_write_json, json_safe
 from workbench.core.site import Site
 
 from ..association.associator import Associator
-from ..io import POSE_COLUMNS, RANGE_COLUMNS, ImageDetections, PoseRecord, ranged_rows
+from ..batch import crlb_bound
+from ..io import POSE_COLUMNS, RANGE_COLUMNS, ImageDetections, PoseRecord, ranged_rows, write_csv
 from ..ranging.types import RangingSettings
+from ..solvers.uncertainty import gdop
 
 SOLVER = "associate"
 EXTRA_COLUMNS = ("assignment", "likelihood_ratio", "alternatives", "n_hypotheses")
@@ -152,9 +155,6 @@ def associate_frames(
 
 def pose_record(image: str, est: Associator) -> PoseRecord:
     """The poses CSV's record of one fitted image (the heading too where the frame is ambiguous)."""
-    from ..batch import crlb_bound
-    from ..solvers.uncertainty import gdop
-
     found = est.status_ != "failed"
     pos = np.asarray(est.position_, dtype=float)
     obs = est.observations_
@@ -240,10 +240,6 @@ def run_associate(
 ) -> tuple[list[PoseRecord], list[str]]:
     """Associate every frame and write the poses CSV (and the ranges CSV, the JSON): ``(records, notes)``,
     the notes saying what was written, for the console."""
-    from workbench.core.io_utils import atomic_write_json, json_safe
-
-    from ..io import write_csv
-
     records, rows, table, entries = associate_frames(frames, est, site, progress=progress)
     write_csv(out, rows, COLUMNS)
     notes = [f"wrote {out} ({len(rows)} rows, lengths in {site.units})"]

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from workbench.core.errors import InputError
+
 from ..camera_calibration.settings import K3_CHOICES, CalibrationSettings
 from .images import image_files
 
@@ -112,7 +114,6 @@ def _settings(args: argparse.Namespace) -> CalibrationSettings:
 
 def _board(args: argparse.Namespace, settings: CalibrationSettings) -> Any:
     from workbench.core.board import Board
-    from workbench.core.errors import InputError
 
     if args.pattern == "chessboard" and (args.marker != 0.7 or args.dictionary != "DICT_5X5_100"):
         raise InputError(
@@ -136,8 +137,6 @@ def _floor_views(
     args: argparse.Namespace, board: Any, size: tuple[int, int], progress: bool
 ) -> tuple[list[Any], list[str]]:
     """The board found in the --floor photos (read before any fitting: a bad photo stops the run early)."""
-    from workbench.core.errors import InputError
-
     from ..camera_calibration.calibration import detect_files
     found, missed = detect_files(image_files(args.floor), board, progress=progress)
     if not found:
@@ -197,8 +196,6 @@ def _default_plot(out: Path, files: list[tuple[Path, str]], overwrite: bool) -> 
         plot = out.with_name(f"{out.stem}-report.png")
     inputs = {os.path.realpath(p) for p, _ in files}
     if os.path.realpath(plot) in inputs:
-        from workbench.core.errors import InputError
-
         raise InputError(
             f"the report would go to {plot}, which is one of the photos read; give --plot",
             field="plot",
@@ -248,7 +245,6 @@ def run(args: argparse.Namespace) -> int:
 
     from workbench.core.board import parse_length
     from workbench.core.camera import load_camera, save_camera
-    from workbench.core.errors import InputError
     from workbench.core.units import unit_scale
 
     from ..camera_calibration.calibration import (

@@ -7,13 +7,17 @@ import math
 from typing import Any
 
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_json, json_safe, output_folder
+
+from ..evaluate import evaluate_trajectory_files
+from ..io import write_csv
+from ..tracking.trajectory import FPS_RANGE, MAX_TIME
+from ..tracking.trajectory_metrics import ERROR_COLUMNS, MAX_DISTANCE, MIN_DISTANCE, plot_trajectory
 
 
 def parse_times(text: str | None) -> list[float] | None:
     """``"12.5,40"`` -> ``[12.5, 40.0]`` (seconds, finite, within :data:`~.trajectory.MAX_TIME`); None
     stays None. Whether each lies within the truth is checked when the truth is read."""
-    from ..tracking.trajectory import MAX_TIME
-
     if text is None:
         return None
     out = []
@@ -34,9 +38,6 @@ def parse_times(text: str | None) -> list[float] | None:
 
 def check_options(args: argparse.Namespace) -> None:
     """``--fps``, ``--segment`` and ``--threshold`` within their ranges, before any file is read."""
-    from ..tracking.trajectory import FPS_RANGE
-    from ..tracking.trajectory_metrics import MAX_DISTANCE, MIN_DISTANCE
-
     lo, hi = FPS_RANGE
     if args.fps is not None and not lo <= args.fps <= hi:
         raise InputError(
@@ -97,8 +98,6 @@ def summary_lines(ev: Any) -> list[str]:
 
 def evaluate_trajectories(args: argparse.Namespace, site: Any) -> int:
     """Evaluate ``args.estimates`` (a trajectory) against ``args.truth``; print, and write ``--out``."""
-    from ..evaluate import evaluate_trajectory_files
-
     if args.ranges is not None:
         raise InputError(
             "--ranges is for per-image poses, not trajectories", field="--ranges", value=str(args.ranges)
@@ -124,11 +123,6 @@ def evaluate_trajectories(args: argparse.Namespace, site: Any) -> int:
 
 def write_trajectory_evaluation(out: Any, ev: Any, est: Any, tru: Any, site: Any) -> None:
     """trajectory_metrics.json (metrics, recoveries), trajectory_errors.csv and trajectory.png in ``out``."""
-    from workbench.core.io_utils import atomic_write_json, json_safe, output_folder
-
-    from ..io import write_csv
-    from ..tracking.trajectory_metrics import ERROR_COLUMNS, plot_trajectory
-
     with output_folder(out, overwrite=True, command="evaluate-poses") as build:
         atomic_write_json(
             build / "trajectory_metrics.json",

@@ -35,6 +35,7 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Calibration, Camera, reference_focal_length
 from workbench.core.config import require_choice, suggest
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_open
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
 from workbench.core.units import unit_scale
@@ -232,7 +233,6 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
     Distances are shown in ``units`` (``scale`` metres each, a site's ``units`` and ``scale``).
     """
 
-    from workbench.core.io_utils import atomic_open
 
     n = max(len(fits), 1)
     cols = min(n, 4)

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.config import suggest
 from workbench.core.errors import WorkbenchError
 from workbench.core.site import Site
 
@@ -85,8 +86,6 @@ class Solver:
         return {n: getattr(self, n) for n in self._param_names()}
 
     def set_params(self, **params: Any) -> Solver:
-        from workbench.core.config import suggest
-
         valid = self._param_names()
         for k, v in params.items():
             if k not in valid:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
+from workbench.core.config import require
+
 #: Above this condition number of the position information the geometry counts as degenerate
 #: (collinear with the camera, or so narrow that one error axis is 1000x the other).
 DEFAULT_MAX_CONDITION = 1e6
@@ -74,8 +76,6 @@ class ObservationModel:
     sigma_bearing: float | np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        from workbench.core.config import require
-
         for name in ("sigma_h", "sigma_range", "sigma_u", "sigma_bearing"):
             value = getattr(self, name)
             if value is not None and np.ndim(value) == 0:

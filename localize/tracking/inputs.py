@@ -41,8 +41,13 @@ import numpy as np
 from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose
 from workbench.core.detection import DetectedBox, Detections
+from workbench.core.detection.predictions import list_images
 from workbench.core.errors import InputError
+from workbench.core.images import check_regular_file, max_image_pixels, read_bgr
+from workbench.core.json_input import loads_json
 from workbench.core.site import Site
+from workbench.datasets.synth.odometry import integrate
+from workbench.localize.io import read_detections_json
 
 MAX_LINE_CHARS = 1_000_000  # a detections line longer than this is not a frame's boxes
 MAX_FRAME = 10**9  # frame indices stop below this: 3 years of frames at 10 per second
@@ -80,7 +85,6 @@ def _open_capture(spec: Any, label: str) -> Any:
 def _check_video_size(cap: Any, label: str, camera: Camera) -> None:
     import cv2
 
-    from workbench.core.images import max_image_pixels
 
     w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     if w * h > max_image_pixels():
@@ -108,8 +112,6 @@ class FrameSource:
         self.fps = fps if fps is not None else (self._video_fps() if self.kind == "video" else 30.0)
 
     def _kind(self, spec: str) -> tuple[str, list[Path], int | None]:
-        from workbench.core.images import check_regular_file
-
         if re.fullmatch(r"[0-9]+", spec.strip()):
             if len(spec.strip()) > 4 or int(spec) > MAX_CAMERA_INDEX:
                 raise InputError(f"a camera index must lie in 0..{MAX_CAMERA_INDEX}", field="SOURCE",
@@ -117,8 +119,6 @@ class FrameSource:
             return "camera", [], None
         path = Path(spec)
         if path.is_dir():
-            from workbench.core.detection.predictions import list_images
-
             self.root, files = list_images(path)  # InputError naming the folder when it holds no image
             return "folder", files, len(files)
         if not path.exists():
@@ -165,8 +165,6 @@ class FrameSource:
             yield from self._capture()
 
     def _folder(self) -> Iterator[SourceFrame]:
-        from workbench.core.images import read_bgr
-
         for i, path in enumerate(self.files[: len(self)]):
             image = read_bgr(path)  # regular files only, size checked from the header
             if (image.shape[1], image.shape[0]) != tuple(self.camera.image_size):
@@ -314,8 +312,6 @@ def _line(entry: Any, line: int, k: int, file: str, site: Site, camera: Camera) 
 
 def _predict_json(path: Path, site: Site, camera: Camera) -> list[DetectionLine]:
     """An ``lwb predict`` JSON: one entry per image, in order; boxes held to :func:`check_box`."""
-    from workbench.localize.io import read_detections_json
-
     lines = []
     for k, f in enumerate(read_detections_json(path, site)):
         for key, size, want in (("width", f.width, camera.width), ("height", f.height, camera.height)):
@@ -333,9 +329,6 @@ def read_detection_lines(path: str | Path, site: Site, camera: Camera) -> list[D
 
     A file without a single frame is refused: tracking nothing would write an empty trajectory.
     """
-    from workbench.core.images import check_regular_file
-    from workbench.core.json_input import loads_json
-
     path = Path(path)
     if not path.exists():
         raise InputError("file not found", file=path, show_value=False)
@@ -428,8 +421,6 @@ class _text:
 
 
 def _rows(path: str | Path, what: str) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
-    from workbench.core.images import check_regular_file
-
     path = Path(path)
     if not path.exists():
         raise InputError("file not found", file=path, show_value=False)
@@ -534,8 +525,6 @@ def read_odometry(path: str | Path, site: Site) -> Odometry:
     (a dx of 1e154 overflowed the motion model); a step too long for its time is the filter's
     ``max_speed`` to judge, as :func:`workbench.localize.tracking.tracker.run_track` does.
     """
-    from workbench.datasets.synth.odometry import integrate
-
     file = str(path)
     columns, rows = _rows(path, "odometry CSV")
     u = site.scale

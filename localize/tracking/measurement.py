@@ -34,6 +34,7 @@ import numpy as np
 
 from workbench.core.camera import Camera
 from workbench.core.detection import Detections
+from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
 from ..association.refine import FreeFloor
@@ -115,8 +116,6 @@ class SightGrid:
 def check_grid_size(nx: int, ny: int, n_landmarks: int, cell: float, extent: tuple[float, float]) -> None:
     """Refuse a sight grid of more than :data:`MAX_GRID_CELLS` cells or :data:`MAX_SIGHT_FLAGS` flags
     (a :class:`~workbench.core.errors.ConfigError` naming ``grid_cell``), before anything is allocated."""
-    from workbench.core.errors import ConfigError
-
     flags = nx * ny * max(n_landmarks, 1)
     if nx * ny > MAX_GRID_CELLS or flags > MAX_SIGHT_FLAGS:
         least = cell * math.sqrt(max(nx * ny / MAX_GRID_CELLS, flags / MAX_SIGHT_FLAGS))

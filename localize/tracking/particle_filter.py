@@ -43,6 +43,7 @@ from workbench.core.config import require
 from workbench.core.detection import Detections
 from workbench.core.site import Site
 
+from ..association.associator import Associator
 from .measurement import BoxLikelihood, FrameMeasurement
 from .sampling import (
     dominant_mode,
@@ -560,8 +561,6 @@ class MonteCarloLocalizer:
 
     def _seed(self, detections: Detections, frame: FrameMeasurement) -> None:
         """Replace the lightest particles by samples around the association search's hypotheses."""
-        from ..association.associator import Associator
-
         self._since_association = 0
         fit = Associator(self.site, self.camera).fit(
             detections.take(frame.order), image_size=self.camera.image_size

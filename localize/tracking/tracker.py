@@ -17,8 +17,10 @@ from typing import Any
 import numpy as np
 
 from workbench.core.camera import Camera
+from workbench.core.config import from_mapping
 from workbench.core.detection import Detections
 from workbench.core.site import Site
+from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
 
 from .inputs import DetectionLine, FrameSource, Odometry, pair_with_folder, where_of
 
@@ -71,9 +73,6 @@ def make_localizer(
     site: Site, camera: Camera, settings: Mapping[str, Any], *, file: str | None = None
 ) -> Any:
     """The particle filter with ``settings`` (MCLSettings fields; unknown keys are refused)."""
-    from workbench.core.config import from_mapping
-    from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
-
     return MonteCarloLocalizer(site, camera, from_mapping(MCLSettings, dict(settings), file=file))
 
 

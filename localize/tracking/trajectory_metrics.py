@@ -39,6 +39,7 @@ import numpy as np
 
 from workbench.core.config import require
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_open
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
 
@@ -392,8 +393,6 @@ def _wide(site: Site) -> bool:
 
 def plot_trajectory(path: str | Path, truth: Trajectory, estimate: Trajectory, **kwargs: Any) -> Path:
     """:func:`trajectory_figure` written to ``path`` (PNG, atomically)."""
-    from workbench.core.io_utils import atomic_open
-
     fig = trajectory_figure(truth, estimate, **kwargs)
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png")

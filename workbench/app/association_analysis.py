@@ -38,6 +38,7 @@ from workbench.core.site import Site
 from workbench.localize.association.associator import Associator
 from workbench.localize.cli.associate import extra_fields, pose_record
 from workbench.localize.ranging.boxes import RangingSettings
+from workbench.localize.ranging.projective import project_box
 
 MATCH_IOU = 0.3  # a box and an instance's projected box: below this the box shows no instance
 WRONG_CONFIDENT_M = 1.0  # status ok, error above this: wrong but confident
@@ -61,8 +62,6 @@ RANGE_TABLE = (
 
 def true_instances(site: Site, camera: Camera, pose: Pose, boxes: Sequence[DetectedBox]) -> list[str | None]:
     """The instance id each box shows from the true ``pose`` (module docstring), or None."""
-    from workbench.localize.ranging.projective import project_box
-
     out: list[str | None] = [None] * len(boxes)
     for cls in dict.fromkeys(b.class_name for b in boxes):
         mine = [j for j, b in enumerate(boxes) if b.class_name == cls]

@@ -50,6 +50,7 @@ from workbench.localize.ranging.calibrate import (
     plot_fits,
     read_distances_csv,
 )
+from workbench.training.settings import TrainSettings
 
 # The default run's training budget: what the demo's 15-minute goal on a 2-core CPU leaves after its
 # other stages (renders, checks, export, detection, calibration, the held-out look, localizing with
@@ -393,8 +394,7 @@ def _check_and_split(src: Path, out: Path, seed: int) -> Path:
 def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> tuple[Path, TrainingRun]:
     """Train within ``minutes``; the best checkpoint and how the run went (said at once when it falls
     short of the epoch floor: the rest of the demo takes minutes more)."""
-    from workbench.training.settings import TrainSettings
-    from workbench.training.train import train
+    from workbench.training.train import train  # torch, only when the demo trains a model
 
     settings = TrainSettings(
         data=str(data_yaml),

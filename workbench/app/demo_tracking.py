@@ -18,8 +18,15 @@ from typing import Any
 
 from workbench.core.camera import Camera
 from workbench.core.detection import Detections
+from workbench.core.io_utils import output_folder
 from workbench.core.site import Site
+from workbench.datasets.synth import SynthSettings, render_dataset
+from workbench.localize.cli.trajectory import write_trajectory_evaluation
+from workbench.localize.io import read_poses_csv
+from workbench.localize.tracking.inputs import read_odometry
 from workbench.localize.tracking.tracker import TrackFrame, make_localizer, run_track
+from workbench.localize.tracking.trajectory import from_states, read_truth_trajectory
+from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
 
 from .report_context import TrackingSummary
 from .track import write_trajectory
@@ -45,8 +52,6 @@ def render_path(
 ) -> Path:
     """A walk of ``n_frames`` through ``site`` with odometry and :data:`KIDNAPS` kidnap into ``out``
     (images and truth only: no dataset formats, which the tracker does not read)."""
-    from workbench.datasets.synth import SynthSettings, render_dataset
-
     kidnap = KIDNAPS if n_frames > 10 * KIDNAPS else 0  # render_dataset keeps 10 frames between kidnaps
     result = render_dataset(
         site,
@@ -79,8 +84,6 @@ def path_frames(path: Path, detect: Detect, *, batch: int = DETECT_BATCH, clock:
                 ) -> Iterator[TrackFrame]:
     """The walk's frames in order (poses.csv's ``frame``, ``time``, ``image``), detected ``batch`` at a
     time; ``clock[0]`` sums the seconds spent detecting."""
-    from workbench.localize.io import read_poses_csv
-
     rows = read_poses_csv(path / "poses.csv", required=("image", "frame", "time"))
     for start in range(0, len(rows), batch):
         chunk = rows[start : start + batch]
@@ -99,12 +102,6 @@ def track_path(
     """Track the walk in ``path`` from ``detect``'s boxes and its odometry.csv, write the trajectory into
     ``out`` as ``lwb track`` does, and its evaluation against poses.csv (metres and seconds) into
     ``evaluation_out`` as ``lwb evaluate-poses`` does (None: not written)."""
-    from workbench.core.io_utils import output_folder
-    from workbench.localize.cli.trajectory import write_trajectory_evaluation
-    from workbench.localize.tracking.inputs import read_odometry
-    from workbench.localize.tracking.trajectory import from_states, read_truth_trajectory
-    from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
-
     truth = read_truth_trajectory(path / "poses.csv", scale=site.scale)
     localizer = make_localizer(site, camera, filter_settings(site) if settings is None else settings)
     clock = [0.0]

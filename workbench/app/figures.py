@@ -11,6 +11,7 @@ import pandas as pd
 
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
+from workbench.core.walls import solid_segments
 
 
 def _legend(ax: Any, **kwargs: Any) -> None:
@@ -152,8 +153,6 @@ def error_cdfs(records: pd.DataFrame, solvers: Sequence[str]) -> Any:
 def draw_site(ax: Any, site: Site, s: float, *, labels: bool = True) -> None:
     """The floor outline, the walls with their door openings, room names and the landmarks' footprints
     (named by class when ``labels``) on ``ax``, in site units (``s`` metres a unit)."""
-    from workbench.core.walls import solid_segments
-
     floor = np.vstack([site.floor, site.floor[:1]]) / s
     ax.plot(floor[:, 0], floor[:, 1], "k-", lw=1.5)
     for a, b in solid_segments(site.walls) / s if site.walls else ():

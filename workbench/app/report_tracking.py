@@ -17,6 +17,7 @@ import pandas as pd
 
 from workbench.app.report_context import TrackingSummary
 from workbench.core.site import Site
+from workbench.localize.tracking.trajectory_metrics import trajectory_figure
 
 if TYPE_CHECKING:
     from workbench.app.report import Report
@@ -89,8 +90,6 @@ def tracking_lines(summary: TrackingSummary, site: Site | None = None) -> list[s
 
 def tracking_section(rep: Report, ctx: ReportContext) -> None:
     """Added to the page only when the caller tracked a path (``ctx.extras.tracking``)."""
-    from workbench.localize.tracking.trajectory_metrics import trajectory_figure
-
     summary = getattr(ctx.extras, "tracking", None)
     if summary is None:
         return

@@ -19,8 +19,9 @@ import numpy as np
 
 from workbench.core.camera import Camera, Pose
 from workbench.core.site import Site
+from workbench.localize.io import write_csv
 from workbench.localize.tracking.tracker import FILTER_COUNTS, TrackRecord, TrackResult
-from workbench.localize.tracking.trajectory import CSV_COLUMNS
+from workbench.localize.tracking.trajectory import CSV_COLUMNS, write_tum
 
 # the trajectory CSV's columns, and per frame what the filter left out: boxes past its per-frame cap or
 # no detection at all (dropped_boxes), an odometry step beyond max_speed (skipped_motion, 0 or 1)
@@ -65,10 +66,7 @@ def trajectory_rows(records: Iterable[TrackRecord], site: Site) -> list[dict[str
 
 def write_trajectory(build: Path, result: TrackResult, site: Site, camera: Camera) -> list[str]:
     """trajectory.csv (site units) and trajectory.tum (metres, the mount height as z); notes to print."""
-    from workbench.localize.io import write_csv
-
     write_csv(build / "trajectory.csv", trajectory_rows(result.records, site), TRAJECTORY_COLUMNS)
-    from workbench.localize.tracking.trajectory import write_tum
 
     states = [r.state for r in result.records]
     poses = [Pose(float(s.x), float(s.y), float(s.heading)) for s in states]

@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from workbench.core.errors import WorkbenchError
 from workbench.core.site import Site
+from workbench.core.walls import solid_segments
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".mkv", ".avi")  # containers OpenCV writes with the mp4v codec
 STATUS_COLOURS = {"tracking": (60, 180, 60), "initializing": (0, 170, 255), "lost": (60, 60, 230)}  # BGR
@@ -25,7 +27,6 @@ class MapInset:
     def __init__(self, site: Site, width: int = 240) -> None:
         import cv2
 
-        from workbench.core.walls import solid_segments
 
         x0, y0, x1, y1 = site.bounds
         self.scale = (width - 8) / max(x1 - x0, 1e-9)
@@ -101,7 +102,6 @@ class AnnotatedVideo:
         if self.writer is None:
             self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
             if not self.writer.isOpened():  # a build of OpenCV without the codec: say so, never exit 0
-                from workbench.core.errors import WorkbenchError
 
                 raise WorkbenchError(f"--video: OpenCV cannot write {self.path.name!r} (mp4v codec)")
         self.writer.write(img)

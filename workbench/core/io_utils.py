@@ -14,7 +14,9 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
+from workbench import __version__
 from workbench.core.errors import InputError
+from workbench.core.images import check_is_image
 
 
 def require_parent_folder(path: str | Path, *, field: str | None = None) -> None:
@@ -280,8 +282,6 @@ def published_path(path: str | Path) -> Path:
 def link_or_copy(src: str | Path, dst: str | Path, mode: str = "copy") -> None:
     """Place the image ``src`` at ``dst`` by ``copy`` (atomic), ``hardlink`` or ``symlink``; never
     touches src. A file that is not an image by its content is refused."""
-    from workbench.core.images import check_is_image
-
     src, dst = Path(src), Path(dst)
     check_is_image(src)  # /etc/passwd behind a link named x.jpg never reaches an output
     dst.parent.mkdir(parents=True, exist_ok=True)
@@ -485,8 +485,6 @@ def _sweep(out: Path) -> None:
 def write_manifest(folder: str | Path, command: str, *, exclude: Iterable[str] = ()) -> None:
     """List every file in ``folder`` (less ``exclude``) in its manifest: what ``--overwrite`` may
     later remove."""
-    from workbench import __version__
-
     folder = Path(folder)
     skip = {MANIFEST_NAME, *exclude}
     files = [f for f in _files_under(folder) if f not in skip]

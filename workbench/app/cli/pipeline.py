@@ -1,5 +1,8 @@
 """``lwb demo`` and ``lwb report``: the end-to-end jobs (one pipeline, see workbench.app.pipeline and
-workbench.app.demo)."""
+workbench.app.demo).
+
+Handlers import the pipeline lazily so that ``lwb --help`` stays fast.
+"""
 
 from __future__ import annotations
 

@@ -11,10 +11,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from workbench.core.errors import InputError, WorkbenchError
+from workbench.localize.cli import _param as parse
+
 
 def _param(text: str) -> tuple[str, Any]:
-    from workbench.localize.cli import _param as parse
-
     return parse(text)
 
 
@@ -67,7 +68,6 @@ MAX_SEED = 2**32 - 1  # what numpy's seeding and MCLSettings.seed take
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    from workbench.core.errors import InputError
     from workbench.localize.tracking.inputs import MAX_FRAME
 
     if args.model is not None and args.source is None:
@@ -91,7 +91,6 @@ def _check_video_name(args: argparse.Namespace) -> None:
     """``--video``: one file in OUT that OpenCV can write, and none of the command's other outputs."""
     import os
 
-    from workbench.core.errors import InputError
     from workbench.core.io_utils import MANIFEST_NAME, check_path_component
 
     from ..track_video import VIDEO_SUFFIXES
@@ -151,8 +150,6 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, not
 
 
 def _detector(model: Path, site: Any) -> Any:
-    from workbench.core.errors import WorkbenchError
-
     try:
         from workbench.export import OnnxDetector
     except ImportError:
@@ -184,7 +181,6 @@ def _check_prior(text: str, site: Any, x: float, y: float, sigma: float, sigma_h
 
     import numpy as np
 
-    from workbench.core.errors import InputError
 
     x0, y0, x1, y1 = site.bounds
     extent = math.hypot(x1 - x0, y1 - y0)

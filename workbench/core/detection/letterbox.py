@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from workbench.core.detection.detections import Detections
+from workbench.core.errors import InputError
+from workbench.core.images import read_bgr
 
 PAD_VALUE = 114  # the grey of the padding (Ultralytics' value, so their models' inputs look alike)
 
@@ -127,8 +129,6 @@ def to_rgb_uint8(image: NDArray, *, source: str | None = None, order: str = "bgr
     :class:`~workbench.core.errors.InputError` naming ``source``. ``order`` is the channel order of
     ``image``: ``"bgr"`` as ``cv2.imread`` gives it, ``"rgb"`` as a caller's array usually is.
     """
-    from workbench.core.errors import InputError
-
     where = source or "image"
     a = np.asarray(image) if image is not None else np.zeros((0,), np.uint8)
     if a.size == 0 or a.ndim not in (2, 3):
@@ -151,11 +151,8 @@ def to_rgb_uint8(image: NDArray, *, source: str | None = None, order: str = "bgr
 
 def read_rgb(path: str, *, source: str | None = None) -> NDArray[np.uint8]:
     """Read an image file as RGB uint8, whatever its mode; raise ``InputError`` if it cannot be read."""
-    from workbench.core.errors import InputError
-
     # IMREAD_COLOR applies the EXIF orientation (as annotation tools display the image) and turns
     # grayscale, 16-bit and alpha images into 8-bit BGR.
-    from workbench.core.images import read_bgr
 
     try:  # regular files only, the size checked from the header before decoding
         image = read_bgr(path)

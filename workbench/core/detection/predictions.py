@@ -21,6 +21,8 @@ from workbench.core.boxes import xyxy_to_voc, xyxy_to_yolo
 from workbench.core.detection.detections import Detections
 from workbench.core.detection.letterbox import read_rgb
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, safe_join
+from workbench.core.json_input import read_json
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -135,7 +137,6 @@ def write_predictions(
     import cv2
     from tqdm import tqdm
 
-    from workbench.core.io_utils import atomic_write_bytes, atomic_write_json, atomic_write_text, safe_join
 
     root, files = list_images(source)
     out = Path(out)
@@ -183,8 +184,6 @@ def _json_entry(path: str, w: int, h: int, det: Detections, classes: Sequence[st
 
 def read_predictions(path: str | Path) -> list[dict[str, Any]]:
     """Read back ``predictions.json``: a list of entries, each with its ``detections``."""
-    from workbench.core.json_input import read_json
-
     data = read_json(path)
     if not isinstance(data, list) or not all(isinstance(e, dict) and isinstance(e.get("detections"), list)
                                              for e in data):
