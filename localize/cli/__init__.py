@@ -214,7 +214,6 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
 
 
 def _write_pose_evaluation(ev: Any, out: Path) -> None:
-
     from workbench.core.io_utils import atomic_write_json, json_safe
 
     from ..evaluate import METRIC_COLUMNS, plot_error_cdf

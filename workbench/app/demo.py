@@ -368,7 +368,6 @@ def _measure_held_out(detector: Any, held_out: Any, settings: ReportSettings, ou
 
 
 def _check_and_split(src: Path, out: Path, seed: int) -> Path:
-
     report = validate(src)
     write_json(report, out / "validation.json")
     print(
@@ -417,7 +416,6 @@ def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> tuple
 
 
 def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
-
     report = run_export(ExportSettings(model=str(checkpoint), out=str(out)))
     for line in report.get("parity", {}).get("lines", ["parity: not run"]):
         print(f"      {line}")
@@ -453,7 +451,6 @@ def fit_detector_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
 
 
 def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, out: Path) -> Path:
-
     ds = load_dataset(captures, classes=list(site.classes))
     caps = captures_from_dataset(ds, site, camera, distances=read_distances_csv(distances_csv, site))
     calibrated, fits = calibrate(caps, camera, site, method="reference", source=str(captures))
@@ -474,7 +471,6 @@ def _write_demo_summary(
     run: TrainingRun,
     extras: ReportExtras,
 ) -> None:
-
     looks = None if extras.looks is None else extras.looks.to_dict(orient="records")
     tracking = None if extras.tracking is None else extras.tracking.figures()
     atomic_write_json(
