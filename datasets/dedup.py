@@ -52,7 +52,6 @@ def hash_file(path: str | Path) -> int:
     """The pHash of an image file; an unreadable file raises :class:`InputError` naming it."""
     import cv2
 
-
     return phash(read_bgr(path, flags=cv2.IMREAD_GRAYSCALE))
 
 

@@ -411,7 +411,6 @@ def write_split(ds: Dataset, out: str | Path) -> dict[str, Path]:
     """
     import pandas as pd
 
-
     out = Path(out).absolute()
     out_r, root_r = out.resolve(), ds.root.resolve()
     if out_r == root_r or root_r in out_r.parents:

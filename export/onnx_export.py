@@ -69,7 +69,6 @@ def finalize(model: Any, meta: ModelMetadata, out: str | Path) -> Path:
     """Set the metadata, run ``onnx.checker`` (full check, with shape inference), write ``out`` atomically."""
     import onnx
 
-
     write_metadata(model, meta)
     model.producer_name, model.doc_string = (
         "landmark-workbench",

@@ -280,7 +280,6 @@ def check_parity(
     classes, imgsz, decode, conf, iou, max_det = s.classes, s.imgsz, s.decode, s.conf, s.iou, s.max_det
     opencv, min_conf, merge = s.opencv, s.min_conf, s.merge
 
-
     onnx_det = OnnxDetector(
         onnx_path,
         conf=conf,

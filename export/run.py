@@ -232,7 +232,6 @@ def _int8(
 ) -> dict[str, Any]:
     import onnx
 
-
     if train_ds is not None and len(train_ds.images):
         rng = np.random.default_rng(s.seed)
         pick = sorted(

@@ -109,7 +109,6 @@ def undecodable_images(dataset: Dataset, *, workers: int = 0) -> list[tuple[Imag
     """
     from concurrent.futures import ThreadPoolExecutor
 
-
     def problem(im: ImageAnnotation) -> str:
         path = dataset.image_path(im)
         if not path.is_file():

@@ -76,8 +76,6 @@ class TorchDetector:
             out.append(detections_from_letterbox(det, info).named(self.classes))
         return out
 
-
-
     def predict_dataset(
         self, dataset: Dataset, *, batch: int = 16, progress: bool = False
     ) -> list[Detections]:

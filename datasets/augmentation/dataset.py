@@ -151,8 +151,6 @@ def _augment_into(
 
     from tqdm import tqdm
 
-
-
     staging = Path(tempfile.mkdtemp(prefix=".lwb-augment-", dir=build.parent))
     images: list[ImageAnnotation] = []
     entries: list[dict[str, Any]] = []

@@ -218,7 +218,6 @@ def parse_distances(text: str) -> list[float]:
     """``40:100:5`` (inclusive) or ``40,60,80``: at most MAX_DISTANCES distances in (0, MAX_DISTANCE_IN]."""
     import math
 
-
     try:
         if ":" in text:
             start, stop, step = (float(v) for v in text.split(":"))
@@ -245,7 +244,6 @@ def _number_in(value: float | int, option: str, lo: float, hi: float, what: str,
                below: bool = False) -> None:
     """``value`` of ``option`` lies in ``[lo, hi]`` (``[lo, hi)`` when ``below``), finite; else one line."""
     import math
-
 
     if isinstance(value, int):  # a 400-digit integer compares, but does not convert to a float
         ok = lo <= value and (value < hi if below else value <= hi)

@@ -39,7 +39,6 @@ def write_json(report: Any, path: str | os.PathLike[str], *, make_parents: bool 
     import json
     import sys
 
-
     if str(path) == "-":
         sys.stdout.write(json.dumps(report.to_dict(), indent=2, ensure_ascii=False, allow_nan=False) + "\n")
         return
@@ -49,7 +48,6 @@ def write_json(report: Any, path: str | os.PathLike[str], *, make_parents: bool 
 def write_csv(report: Any, path: str | os.PathLike[str], *, make_parents: bool = True) -> None:
     """The findings as CSV at ``path`` (atomically); ``"-"`` writes them to standard output."""
     import sys
-
 
     if str(path) == "-":
         findings_frame(report.findings).to_csv(sys.stdout, index=False)

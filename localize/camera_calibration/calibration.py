@@ -153,7 +153,6 @@ def detect_files(
     """
     from tqdm import tqdm
 
-
     detector, found, missed = BoardDetector(board), [], []
     size: tuple[int, int] | None = None
     for path, name in tqdm(files, desc="finding the board", unit="img", disable=not progress):

@@ -233,7 +233,6 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
     Distances are shown in ``units`` (``scale`` metres each, a site's ``units`` and ``scale``).
     """
 
-
     n = max(len(fits), 1)
     cols = min(n, 4)
     rows = math.ceil(n / cols)

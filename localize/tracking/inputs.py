@@ -85,7 +85,6 @@ def _open_capture(spec: Any, label: str) -> Any:
 def _check_video_size(cap: Any, label: str, camera: Camera) -> None:
     import cv2
 
-
     w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     if w * h > max_image_pixels():
         raise InputError(f"frames of {w} x {h} px exceed the {max_image_pixels():,}-pixel limit", file=label,

@@ -27,7 +27,6 @@ class MapInset:
     def __init__(self, site: Site, width: int = 240) -> None:
         import cv2
 
-
         x0, y0, x1, y1 = site.bounds
         self.scale = (width - 8) / max(x1 - x0, 1e-9)
         self.origin = np.array([x0, y1])

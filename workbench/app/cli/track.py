@@ -181,7 +181,6 @@ def _check_prior(text: str, site: Any, x: float, y: float, sigma: float, sigma_h
 
     import numpy as np
 
-
     x0, y0, x1, y1 = site.bounds
     extent = math.hypot(x1 - x0, y1 - y0)
     unit, u = site.units or "m", site.scale

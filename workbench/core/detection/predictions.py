@@ -137,7 +137,6 @@ def write_predictions(
     import cv2
     from tqdm import tqdm
 
-
     root, files = list_images(source)
     out = Path(out)
     classes = tuple(detector.classes)
