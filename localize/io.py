@@ -32,10 +32,14 @@ from workbench.core.config import suggest
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_open
+from workbench.core.json_input import read_json
 from workbench.core.site import Site
+from workbench.datasets.io import load_dataset
 
+from .csv_rows import read_csv_rows
 from .observations import Observation
 from .ranging.types import RangedBox
+from .solvers.uncertainty import confidence_ellipse
 
 POSE_COLUMNS = (
     "image", "solver", "x", "y", "heading_deg", "status", "message", "n_detections", "n_used", "n_gated",
@@ -88,8 +92,6 @@ class PoseRecord:
         ``ellipse95_*``: the 95 % confidence ellipse of the covariance (semi-axes, the major axis's
         direction in degrees counter-clockwise from +x), empty where the covariance is unknown.
         """
-        from .solvers.uncertainty import confidence_ellipse
-
         s = site.scale
         c = np.asarray(self.covariance, dtype=float)[:2, :2] / s**2
         _, semi, angle = confidence_ellipse(c, 0.95)
@@ -163,8 +165,6 @@ def _detection(d: Any, where: str, file: str, site: Site | None) -> DetectedBox:
 
 def read_detections_json(path: str | Path, site: Site | None = None) -> list[ImageDetections]:
     """Frames from a detections JSON (see the module docstring); classes checked against ``site``."""
-    from workbench.core.json_input import read_json
-
     file = str(path)
     data = read_json(path)  # InputError for a missing file, bad JSON or nesting too deep
     if isinstance(data, Mapping) and "images" in data:
@@ -192,8 +192,6 @@ def read_detections_json(path: str | Path, site: Site | None = None) -> list[Ima
 
 def frames_from_dataset(src: str | Path, site: Site) -> list[ImageDetections]:
     """Ground-truth boxes of a dataset (VOC, YOLO or COCO) as frames: the oracle case."""
-    from workbench.datasets.io import load_dataset
-
     ds = load_dataset(src)
     frames = []
     for im in ds.images:
@@ -210,24 +208,6 @@ def frames_from_dataset(src: str | Path, site: Site) -> list[ImageDetections]:
 
 
 # --- ranges CSV -------------------------------------------------------------------------------
-
-
-def _read_csv(path: str | Path, required: Sequence[str]) -> list[dict[str, str]]:
-    file = str(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            reader = csv.DictReader(fh)
-            columns = [c.strip() for c in (reader.fieldnames or [])]
-            rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k is not None} for row in reader]
-    except FileNotFoundError:
-        raise InputError("file not found", file=file, show_value=False) from None
-    for col in required:
-        if col not in columns:
-            raise InputError(
-                f"missing required column {col!r}.{suggest(col, columns)} Columns found: "
-                f"{', '.join(columns) or '(none)'}", file=file, field=col, show_value=False,
-            )
-    return rows
 
 
 def _float(row: Mapping[str, str], key: str, i: int, file: str, *, positive: bool = False) -> float | None:
@@ -260,7 +240,7 @@ def read_ranges_gated(path: str | Path, site: Site) -> tuple[dict[str, list[Obse
     file = str(path)
     site.require_unique_classes("a ranges table (its rows name landmarks by class)",
                                 "trilaterate on a site with one landmark per class")
-    rows = _read_csv(path, ("image", "landmark", "range"))
+    rows = read_csv_rows(path, ("image", "landmark", "range"))
     s = site.scale
     out: dict[str, list[Observation]] = {}
     gated: dict[str, int] = {}
@@ -331,7 +311,7 @@ def read_poses_csv(
     path: str | Path, *, required: Sequence[str] = ("image", "x", "y")
 ) -> list[dict[str, str]]:
     """Rows of a poses CSV (estimates or truth) as strings, checking the required columns."""
-    return _read_csv(path, required)
+    return read_csv_rows(path, required)
 
 
 def format_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str], *, digits: int = 4) -> str:

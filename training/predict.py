@@ -44,7 +44,7 @@ class TorchDetector:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: Any = "cpu", **kwargs: Any) -> TorchDetector:
-        from .checkpoint import load_checkpoint
+        from .checkpoint import load_checkpoint  # torch: `lwb val MODEL.onnx` imports this module
 
         model, meta = load_checkpoint(path, device)
         kwargs.setdefault("imgsz", meta["imgsz"])
@@ -75,8 +75,6 @@ class TorchDetector:
             )
             out.append(detections_from_letterbox(det, info).named(self.classes))
         return out
-
-
 
     def predict_dataset(
         self, dataset: Dataset, *, batch: int = 16, progress: bool = False

@@ -1,10 +1,10 @@
 """Dataset validation: read everything, report every problem (``lwb validate``).
 
 :func:`validate` loads a dataset leniently (the readers record file-level problems such as an
-unparsable file or a label without an image in a :class:`~workbench.datasets.validation.findings.Findings`
+unparsable file or a label without an image in a :class:`~workbench.datasets.findings.Findings`
 instead of raising) and then checks every image and every box. Nothing stops at the first
 problem; each finding carries a stable code, the file, the object index, the field, the value and a
-severity (codes and severities live in :mod:`workbench.datasets.validation.findings`).
+severity (codes and severities live in :mod:`workbench.datasets.findings`).
 
 Degenerate boxes are judged in the coordinates the user wrote. A LabelImg box with ``xmin == xmax``
 is a click without a drag: in the workbench's continuous convention it is one pixel wide
@@ -30,8 +30,10 @@ from typing import Any
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.config import to_dict
 
+from ..categories import describe_class, empty_classes
+from ..findings import CODES, Finding, Findings, Severity, _finding
+from ..io import load_dataset
 from .box_checks import object_findings
-from .findings import CODES, Finding, Findings, Severity, _finding
 from .image_checks import check_image
 from .report import SEVERITY_ORDER, findings_frame, format_report, json_safe, write_csv, write_json
 from .settings import ValidateSettings
@@ -141,8 +143,6 @@ def validate(
     if isinstance(src, Dataset):
         ds, source = src, str(src.root)
     else:
-        from ..io import load_dataset
-
         ds = load_dataset(
             src, format=format, layout=layout, classes=classes, findings=findings, progress=progress
         )
@@ -168,8 +168,6 @@ def unused_class_findings(ds: Dataset) -> list[dict[str, Any]]:
     Often on purpose (a landmark not captured yet), but Roboflow writes its project's name as an
     unused category 0, which becomes class 0 of every YOLO or VOC export: say so, never silently.
     """
-    from ..categories import describe_class, empty_classes
-
     empty = empty_classes(ds)
     if not empty or not ds.images:
         return []

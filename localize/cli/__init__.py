@@ -14,13 +14,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+from workbench.core.config import from_mapping, load_yaml_mapping, parse_yaml
+from workbench.core.errors import ConfigError, InputError, WorkbenchError, value_excerpt
+
+from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
+from .images import image_files
 
 
 def _param(text: str) -> tuple[str, Any]:
-    from workbench.core.config import parse_yaml
-    from workbench.core.errors import InputError, value_excerpt
-
     key, sep, value = text.partition("=")
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE. Got {value_excerpt(text)} instead.")
@@ -53,7 +54,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_trilaterate(sub)
     _add_calibrate(sub)
     _add_evaluate_poses(sub)
-    from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
     register_calibrate_camera(sub)
 
 
@@ -191,9 +191,6 @@ def _add_evaluate_poses(sub: argparse._SubParsersAction) -> None:
 
 
 def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
-    from workbench.core.config import from_mapping, load_yaml_mapping
-    from workbench.core.errors import ConfigError
-
     from ..ranging.boxes import RangingSettings
 
     data: dict[str, Any] = load_yaml_mapping(args.config) if args.config else {}
@@ -230,7 +227,6 @@ def _ranging_settings(args: argparse.Namespace, site: Any) -> Any:
 
 
 def _write_pose_evaluation(ev: Any, out: Path) -> None:
-
     from workbench.core.io_utils import atomic_write_json, json_safe
 
     from ..evaluate import METRIC_COLUMNS, plot_error_cdf
@@ -244,31 +240,7 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
     plot_error_cdf(ev, out / "pose_error_cdf.png")
 
 
-def _images(paths: list[Path]) -> list[tuple[Path, str]]:
-    from workbench.core.errors import InputError
-
-    out = []
-    for p in paths:
-        if p.is_dir():
-            out.extend((f, f.relative_to(p).as_posix()) for f in sorted(p.rglob("*"))
-                       if f.suffix.lower() in IMAGE_SUFFIXES)
-        elif p.is_file():
-            out.append((p, p.name))
-        elif p.exists():  # a FIFO or a device: say so, never open it
-            from workbench.core.images import check_regular_file
-
-            check_regular_file(p)
-        else:
-            raise InputError("file not found", file=p, show_value=False)
-    if not out:
-        raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) found", file=", ".join(map(str, paths)),
-                         show_value=False)
-    return out
-
-
 def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
-    from workbench.core.errors import InputError, WorkbenchError
-
     from ..io import ImageDetections
 
     if not images:
@@ -286,7 +258,7 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
     detector = OnnxDetector(model)
     site.check_classes(detector.classes, what="model")
     frames = []
-    for path, name in _images(images):
+    for path, name in image_files(images):
         bgr = read_bgr(path)  # regular files only, size checked from the header, InputError naming it
         found = detector.predict(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))  # named by the model's classes
         frames.append(ImageDetections(name, bgr.shape[1], bgr.shape[0], found, str(path)))
@@ -322,7 +294,6 @@ def _solve_and_write(args: argparse.Namespace, site: Any, records: list[Any]) ->
 
 def _localize(args: argparse.Namespace) -> int:
     from workbench.core.camera import check_mount_height, load_camera
-    from workbench.core.errors import InputError
     from workbench.core.site import load_site
 
     from ..batch import localize_frames, make_solvers, solver_names
@@ -366,8 +337,6 @@ def _localize(args: argparse.Namespace) -> int:
 
 def _associator(args: argparse.Namespace, site: Any, camera: Any, settings: Any) -> Any:
     """The Associator of ``--associate``, its ``--prior`` and ``--param`` values checked."""
-    from workbench.core.errors import ConfigError
-
     from .associate import make_associator, parse_prior
 
     if args.solver is not None:
@@ -378,8 +347,6 @@ def _associator(args: argparse.Namespace, site: Any, camera: Any, settings: Any)
 
 
 def _refuse_association_flags(args: argparse.Namespace) -> None:
-    from workbench.core.errors import ConfigError
-
     for flag, value in (("--prior", args.prior), ("--json", args.json)):
         if value is not None:
             raise ConfigError(f"{flag} goes with --associate", field=flag.lstrip("-"), show_value=False)

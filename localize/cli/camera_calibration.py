@@ -14,7 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from workbench.core.errors import InputError
+
 from ..camera_calibration.settings import K3_CHOICES, CalibrationSettings
+from .images import image_files
 
 _DEFAULTS = CalibrationSettings()
 
@@ -111,7 +114,6 @@ def _settings(args: argparse.Namespace) -> CalibrationSettings:
 
 def _board(args: argparse.Namespace, settings: CalibrationSettings) -> Any:
     from workbench.core.board import Board
-    from workbench.core.errors import InputError
 
     if args.pattern == "chessboard" and (args.marker != 0.7 or args.dictionary != "DICT_5X5_100"):
         raise InputError(
@@ -135,12 +137,8 @@ def _floor_views(
     args: argparse.Namespace, board: Any, size: tuple[int, int], progress: bool
 ) -> tuple[list[Any], list[str]]:
     """The board found in the --floor photos (read before any fitting: a bad photo stops the run early)."""
-    from workbench.core.errors import InputError
-
     from ..camera_calibration.calibration import detect_files
-    from . import _images
-
-    found, missed = detect_files(_images(args.floor), board, progress=progress)
+    found, missed = detect_files(image_files(args.floor), board, progress=progress)
     if not found:
         raise InputError(
             f"the board was found in none of the {len(missed)} --floor photo(s); it must lie flat and "
@@ -198,8 +196,6 @@ def _default_plot(out: Path, files: list[tuple[Path, str]], overwrite: bool) -> 
         plot = out.with_name(f"{out.stem}-report.png")
     inputs = {os.path.realpath(p) for p, _ in files}
     if os.path.realpath(plot) in inputs:
-        from workbench.core.errors import InputError
-
         raise InputError(
             f"the report would go to {plot}, which is one of the photos read; give --plot",
             field="plot",
@@ -249,7 +245,6 @@ def run(args: argparse.Namespace) -> int:
 
     from workbench.core.board import parse_length
     from workbench.core.camera import load_camera, save_camera
-    from workbench.core.errors import InputError
     from workbench.core.units import unit_scale
 
     from ..camera_calibration.calibration import (
@@ -260,14 +255,12 @@ def run(args: argparse.Namespace) -> int:
         mount_warnings,
     )
     from ..camera_calibration.report import plot_report
-    from . import _images
-
     settings = _settings(args)
     board = _board(args, settings)
     base = load_camera(args.base) if args.base else None  # a bad file stops the run before any work
     thickness = parse_length(args.board_thickness, field="--board-thickness", largest=0.2, zero=True)
     progress = not args.quiet and sys.stderr.isatty()
-    files = _images(args.images)
+    files = image_files(args.images)
     plot = args.plot or _default_plot(args.out, files, args.overwrite)
     views, missed = detect_files(files, board, progress=progress)
     size = views[0].image_size if views else None

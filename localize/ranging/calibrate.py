@@ -35,10 +35,12 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import Calibration, Camera, reference_focal_length
 from workbench.core.config import require_choice, suggest
 from workbench.core.errors import InputError
+from workbench.core.io_utils import atomic_open
 from workbench.core.plotting import subplots
 from workbench.core.site import Site
 from workbench.core.units import unit_scale
 
+from ..csv_rows import read_csv_rows
 from .pinhole import face_offset, front_normal, off_axis_factor
 
 METHODS = ("reference", "huber", "ransac")
@@ -87,11 +89,9 @@ def read_distances_csv(path: str | Path, site: Site) -> dict[tuple[str, str], fl
 
     ``unit`` (m, cm, mm, in, ft) defaults to the site's units.
     """
-    from ..io import _read_csv
-
     file = str(path)
     out = {}
-    for i, row in enumerate(_read_csv(path, ("image", "landmark", "distance")), start=2):
+    for i, row in enumerate(read_csv_rows(path, ("image", "landmark", "distance")), start=2):
         if row["landmark"] not in site.classes:
             hint = suggest(row["landmark"], site.classes)
             raise InputError(f"is not a landmark of site {site.name!r}.{hint}", file=file,
@@ -232,8 +232,6 @@ def plot_fits(fits: Sequence[LandmarkFit], captures: Sequence[Capture], path: st
 
     Distances are shown in ``units`` (``scale`` metres each, a site's ``units`` and ``scale``).
     """
-
-    from workbench.core.io_utils import atomic_open
 
     n = max(len(fits), 1)
     cols = min(n, 4)

@@ -25,8 +25,8 @@ from workbench.app.demo_checks import (
 )
 from workbench.app.demo_tracking import filter_settings, onnx_detect, render_path, track_path
 from workbench.app.pipeline import ReportResult, ReportSettings, for_site, measure, run_report
-from workbench.app.report_sections import ReportContext, ReportExtras
-from workbench.app.report_tracking import TrackingSummary, tracking_lines
+from workbench.app.report_context import ReportContext, ReportExtras, TrackingSummary
+from workbench.app.report_tracking import tracking_lines
 from workbench.core.camera import Camera, load_camera, save_camera
 from workbench.core.config import require
 from workbench.core.detection.decode import CONF
@@ -50,6 +50,7 @@ from workbench.localize.ranging.calibrate import (
     plot_fits,
     read_distances_csv,
 )
+from workbench.training.settings import TrainSettings
 
 # The default run's training budget: what the demo's 15-minute goal on a 2-core CPU leaves after its
 # other stages (renders, checks, export, detection, calibration, the held-out look, localizing with
@@ -367,7 +368,6 @@ def _measure_held_out(detector: Any, held_out: Any, settings: ReportSettings, ou
 
 
 def _check_and_split(src: Path, out: Path, seed: int) -> Path:
-
     report = validate(src)
     write_json(report, out / "validation.json")
     print(
@@ -393,8 +393,7 @@ def _check_and_split(src: Path, out: Path, seed: int) -> Path:
 def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> tuple[Path, TrainingRun]:
     """Train within ``minutes``; the best checkpoint and how the run went (said at once when it falls
     short of the epoch floor: the rest of the demo takes minutes more)."""
-    from workbench.training.settings import TrainSettings
-    from workbench.training.train import train
+    from workbench.training.train import train  # torch, only when the demo trains a model
 
     settings = TrainSettings(
         data=str(data_yaml),
@@ -417,7 +416,6 @@ def _train(data_yaml: Path, out: Path, s: DemoSettings, minutes: float) -> tuple
 
 
 def _export(checkpoint: Path, out: Path) -> tuple[Path, dict[str, Any]]:
-
     report = run_export(ExportSettings(model=str(checkpoint), out=str(out)))
     for line in report.get("parity", {}).get("lines", ["parity: not run"]):
         print(f"      {line}")
@@ -453,7 +451,6 @@ def fit_detector_noise(detector: Any, data_yaml: Path) -> dict[str, float]:
 
 
 def _calibrate(captures: Path, distances_csv: Path, site: Site, camera: Camera, out: Path) -> Path:
-
     ds = load_dataset(captures, classes=list(site.classes))
     caps = captures_from_dataset(ds, site, camera, distances=read_distances_csv(distances_csv, site))
     calibrated, fits = calibrate(caps, camera, site, method="reference", source=str(captures))
@@ -474,7 +471,6 @@ def _write_demo_summary(
     run: TrainingRun,
     extras: ReportExtras,
 ) -> None:
-
     looks = None if extras.looks is None else extras.looks.to_dict(orient="records")
     tracking = None if extras.tracking is None else extras.tracking.figures()
     atomic_write_json(
