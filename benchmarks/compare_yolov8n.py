@@ -223,6 +223,7 @@ def entries_of(ds: Any, detections: Sequence[Any]) -> list[dict[str, Any]]:
 
 def ours(args: argparse.Namespace) -> None:
     """Train the workbench's detector on the train split for ``--minutes``; predict the val split."""
+    from workbench.core.detection.decode import DecodeSettings
     from workbench.training.predict import TorchDetector
     from workbench.training.settings import TrainSettings
     from workbench.training.train import train
@@ -242,7 +243,7 @@ def ours(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     result = train(settings, dataset=train_ds, val_dataset=val)
     wall = time.perf_counter() - t0
-    detector = TorchDetector.from_checkpoint(result["best"], conf=0.001)
+    detector = TorchDetector.from_checkpoint(result["best"], decoding=DecodeSettings(conf=0.001))
     dets = detector.predict_dataset(val, batch=16)
     out.mkdir(parents=True, exist_ok=True)
     (out / "predictions.json").write_text(json.dumps(entries_of(val, dets)), encoding="utf-8")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from workbench.core.detection.decode import CONF, IOU, MAX_DET
+from workbench.core.detection.decode import CONF, IOU, MAX_DET, DecodeSettings
 from workbench.core.errors import InputError
 
 from .runtime import OnnxDetector
@@ -72,33 +72,20 @@ def load_detector(
             device = "cuda" if torch.cuda.is_available() else "cpu"
         model, meta = load_checkpoint(path, device)
         train_s = recorded_settings(meta.get("settings", {}))
-        decode = decode or train_s.decode
-        merge = train_s.merge if merge is None else merge
-        return TorchDetector(
-            model,
-            meta["classes"],
-            imgsz=imgsz or meta["imgsz"],
-            device=device,
+        decoding = DecodeSettings(
             conf=conf,
             iou=iou,
-            decode=decode,
             max_det=max_det,
-            merge=merge,
+            decode=decode or train_s.decode,
+            merge=train_s.merge if merge is None else merge,
         )
+        imgsz = imgsz or meta["imgsz"]
+        return TorchDetector(model, meta["classes"], imgsz=imgsz, device=device, decoding=decoding)
     if device == "cpu":
         providers: list[str] | None = ["CPUExecutionProvider"]
     elif str(device).startswith("cuda"):
         providers = ["CUDAExecutionProvider", "CPUExecutionProvider"]
     else:
         providers = None  # auto: CUDA when this onnxruntime has it
-    unique = None if decode is None else decode == "unique"
-    return OnnxDetector(
-        path,
-        providers=providers,
-        conf=conf,
-        iou=iou,
-        unique=unique,
-        max_det=max_det,
-        imgsz=imgsz,
-        merge=merge,
-    )
+    decoding = DecodeSettings(conf=conf, iou=iou, max_det=max_det, decode=decode, merge=merge)
+    return OnnxDetector(path, decoding=decoding, providers=providers, imgsz=imgsz)

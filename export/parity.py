@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from workbench.core.detection import Detections
+from workbench.core.detection.decode import DecodeSettings
 
 RAW_ATOL = 1e-4
 BOX_ATOL = 0.01
@@ -282,15 +283,8 @@ def check_parity(
 
     from .runtime import OnnxDetector
 
-    onnx_det = OnnxDetector(
-        onnx_path,
-        conf=conf,
-        iou=iou,
-        unique=decode == "unique",
-        max_det=max_det,
-        providers=["CPUExecutionProvider"],
-        merge=merge,
-    )
+    decoding = DecodeSettings(conf=conf, iou=iou, max_det=max_det, decode=decode, merge=merge)
+    onnx_det = OnnxDetector(onnx_path, decoding=decoding, providers=["CPUExecutionProvider"])
     raw_onnx = raw_onnx or (onnx_path if onnx_det.metadata.variant == "raw" else None)
     report = ParityReport(images=len(images), source=source)
     x, _ = onnx_det.preprocess(images)
@@ -304,9 +298,8 @@ def check_parity(
         report.raw_max_abs = float(np.abs(ref.astype(np.float64) - raw).max())
         if opencv:
             report.opencv = opencv_output(raw_onnx, x, ref)
-    torch_det = TorchDetector(
-        torch_model, classes, imgsz=imgsz, conf=conf, iou=iou, decode=decode, max_det=max_det, merge=merge
-    )
+    decoding = DecodeSettings(conf=conf, iou=iou, max_det=max_det, decode=decode, merge=merge)
+    torch_det = TorchDetector(torch_model, classes, imgsz=imgsz, decoding=decoding)
     for a, b in zip(torch_det.predict(list(images)), onnx_det.predict(list(images))):
         m = match_detections(a, b, conf=conf)
         report.detections_torch += len(a)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from onnxruntime.quantization import CalibrationDataReader
 
-from workbench.core.detection.decode import CONF, IOU
+from workbench.core.detection.decode import CONF, IOU, DecodeSettings
 
 from .metadata import INPUT_NAME
 
@@ -182,13 +182,8 @@ def compare_accuracy(
 
     out = {}
     for label, path in models.items():
-        det = OnnxDetector(
-            path,
-            conf=0.001,
-            iou=iou,
-            unique=None if decode is None else decode == "unique",
-            providers=["CPUExecutionProvider"],
-        )
+        decoding = DecodeSettings(conf=0.001, iou=iou, decode=decode)
+        det = OnnxDetector(path, decoding=decoding, providers=["CPUExecutionProvider"])
         s = evaluate_detections(dataset, det.predict_dataset(dataset), conf=conf)["summary"]
         out[label] = {k: float(s[k]) for k in ("map50", "map50_95", "height_err_pct_median", "fp_per_image")}
     return out

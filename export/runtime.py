@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from workbench.core.detection import Detections
-from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX, decode_raw, select_detections
+from workbench.core.detection.decode import REG_MAX, DecodeSettings, decode_raw, select_detections
 from workbench.core.detection.letterbox import detections_from_letterbox, letterbox, read_rgb, to_rgb_uint8
 from workbench.core.detection.predictions import predict_dataset
 from workbench.core.errors import InputError
@@ -65,48 +65,32 @@ def _session(path: Path, providers: Sequence[str] | None, threads: int | None) -
 class OnnxDetector:
     """A detector exported by ``lwb export`` (or any model with the same raw layout), on onnxruntime.
 
-    ``conf``, ``iou``, ``max_det`` select the detections; ``unique`` (None: the model's decode mode)
-    keeps at most one detection per class; ``decode`` (``"nms"`` or ``"unique"``) says the same in
-    ``TorchDetector``'s words (give one of the two). ``merge`` (None: the model's) replaces each
-    selected box by the weighted mean of the boxes it overlaps (:mod:`workbench.core.detection.decode`).
-    ``imgsz``, ``classes`` and ``reg_max`` are needed only for models without our metadata (they
-    override nothing otherwise; a mismatch is refused).
+    ``decoding`` (:class:`~workbench.core.detection.decode.DecodeSettings`) selects the detections;
+    its ``decode`` and ``merge`` left None take the model's own. ``imgsz``, ``classes`` and
+    ``reg_max`` are needed only for models without our metadata (they override nothing otherwise; a
+    mismatch is refused).
     """
 
     def __init__(
         self,
         path: str | Path,
         *,
+        decoding: DecodeSettings | None = None,
         providers: Sequence[str] | None = None,
-        conf: float = CONF,
-        iou: float = IOU,
-        unique: bool | None = None,
-        max_det: int = MAX_DET,
+        threads: int | None = None,
         imgsz: int | None = None,
         classes: Sequence[str] | None = None,
         reg_max: int | None = None,
-        threads: int | None = None,
-        decode: str | None = None,
-        merge: bool | None = None,
     ) -> None:
-        if decode is not None:
-            if decode not in ("nms", "unique"):
-                raise InputError("decode must be one of 'nms', 'unique'", field="decode", value=decode)
-            if unique is not None and unique != (decode == "unique"):
-                raise InputError(
-                    f"unique={unique} contradicts decode={decode!r}; give one of them",
-                    field="decode",
-                    show_value=False,
-                )
-            unique = decode == "unique"
+        d = DecodeSettings() if decoding is None else decoding
         self.path = Path(path)
         self.session = _session(self.path, providers, threads)
         self.input_name = self.session.get_inputs()[0].name
         self.metadata = self._metadata(imgsz, classes, reg_max)
         self.classes, self.imgsz = self.metadata.classes, self.metadata.imgsz
-        self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
-        self.decode = ("unique" if unique else "nms") if unique is not None else self.metadata.decode["mode"]
-        self.merge = self.metadata.merges if merge is None else bool(merge)
+        self.conf, self.iou, self.max_det = float(d.conf), float(d.iou), int(d.max_det)
+        self.decode = self.metadata.decode["mode"] if d.decode is None else d.decode
+        self.merge = self.metadata.merges if d.merge is None else bool(d.merge)
         if self.metadata.variant == "postprocess" and self.decode != self.metadata.decode["mode"]:
             raise InputError(
                 f"this model selects detections in its graph with {self.metadata.decode['mode']!r}; "

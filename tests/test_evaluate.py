@@ -14,6 +14,7 @@ from test_train import RECT_CLASSES, make_rect_dataset, tiny_settings
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
 from workbench.core.detection import Detections
+from workbench.core.detection.decode import DecodeSettings
 from workbench.core.detection.metrics import evaluate_detections, match_detections
 from workbench.training.evaluate import format_table, write_report
 
@@ -136,7 +137,7 @@ def test_torch_detector_matches_evaluate(trained):
     best, _, root = trained
     model, meta = load_checkpoint(best)
     ds = make_rect_dataset(root / "imgs", 4, seed=5)
-    det = TorchDetector(model, meta["classes"], imgsz=meta["imgsz"], conf=0.001)
+    det = TorchDetector(model, meta["classes"], imgsz=meta["imgsz"], decoding=DecodeSettings(conf=0.001))
     m1 = evaluate_detections(ds, det.predict_dataset(ds))
     m2 = evaluate(model, ds, TrainSettings(imgsz=meta["imgsz"]))
     assert m1["summary"]["map50_95"] == m2["summary"]["map50_95"]

@@ -20,6 +20,7 @@ from test_train import RECT_CLASSES, make_rect_dataset
 
 from workbench.core.annotations import Dataset, ImageAnnotation, ObjectAnnotation
 from workbench.core.boxes import Box
+from workbench.core.detection.decode import DecodeSettings
 from workbench.core.errors import ConfigError, InputError
 
 pytestmark = pytest.mark.slow  # every test here trains, exports or runs processes
@@ -258,8 +259,9 @@ def test_nms_graph_selects_what_the_numpy_decoding_selects(work):
     _, p = work
     images = rgb_images(4)
     for graph_name, merge in (("nms", True), ("nms_plain", False)):
-        raw = OnnxDetector(p["raw"], conf=0.05, decode="nms", merge=merge).predict(images)
-        graph = OnnxDetector(p[graph_name], conf=0.05).predict(images)
+        decoding = DecodeSettings(conf=0.05, decode="nms", merge=merge)
+        raw = OnnxDetector(p["raw"], decoding=decoding).predict(images)
+        graph = OnnxDetector(p[graph_name], decoding=DecodeSettings(conf=0.05)).predict(images)
         assert sum(len(d) for d in raw) >= 4
         for a, b in zip(raw, graph):
             m = match_detections(a, b, conf=0.05)
@@ -273,9 +275,10 @@ def test_merging_is_the_models_default_and_a_graph_cannot_change_it(work, tmp_pa
 
     _, p = work
     assert OnnxDetector(p["raw"]).merge and OnnxDetector(p["nms"]).merge
-    assert not OnnxDetector(p["nms_plain"]).merge and not OnnxDetector(p["raw"], merge=False).merge
+    assert not OnnxDetector(p["nms_plain"]).merge
+    assert not OnnxDetector(p["raw"], decoding=DecodeSettings(merge=False)).merge
     with pytest.raises(InputError, match=r"this model's graph does not merge boxes; export a raw model"):
-        OnnxDetector(p["nms_plain"], merge=True)
+        OnnxDetector(p["nms_plain"], decoding=DecodeSettings(merge=True))
     # a model exported before merging existed has no 'merge' key: its graph does not merge
     for name, merges in (("nms", False), ("raw", True)):
         proto = onnx.load(str(p[name]))
@@ -422,7 +425,7 @@ def pseudo_val(work):
 
     model, p = work
     src = make_rect_dataset(p["root"] / "val_src", 8, seed=9)
-    det = TorchDetector(model, RECT_CLASSES, imgsz=IMGSZ, conf=0.3, decode="nms")
+    det = TorchDetector(model, RECT_CLASSES, imgsz=IMGSZ, decoding=DecodeSettings(conf=0.3, decode="nms"))
     images = []
     for im in src.images:
         d = det.predict([read_rgb(str(src.image_path(im)))])[0]

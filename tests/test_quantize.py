@@ -10,6 +10,8 @@ import pytest
 from test_export import IMGSZ, rgb_images, save_tiny_checkpoint, seeded_model, write_voc
 from test_train import RECT_CLASSES, make_rect_dataset
 
+from workbench.core.detection.decode import DecodeSettings
+
 pytestmark = pytest.mark.slow  # every test here trains, exports or runs processes
 
 
@@ -114,5 +116,5 @@ def test_lwb_export_int8_reports_accuracy_and_speed(tmp_path, capsys, postproces
         meta.quantization["format"] == "QDQ" and meta.quantization["calibration_source"] == "training images"
     )
     assert meta.variant == ("postprocess" if postprocess else "raw") and meta.classes == RECT_CLASSES
-    det = OnnxDetector(tmp_path / "best.int8.onnx", conf=0.05)
+    det = OnnxDetector(tmp_path / "best.int8.onnx", decoding=DecodeSettings(conf=0.05))
     assert len(det.predict(rgb_images(2))) == 2

@@ -16,7 +16,7 @@ from workbench.core.site import load_site, site_from_mapping
 from workbench.localize.ranging.boxes import RangingSettings, range_boxes
 from workbench.localize.ranging.gates import border_cuts, fittable
 from workbench.localize.ranging.pinhole import off_axis_factor, off_axis_factors
-from workbench.localize.ranging.projective import ProjectiveFit, project_box
+from workbench.localize.ranging.projective import ProjectiveFit, ProjectiveSettings, project_box
 from workbench.localize.ranging.projective_batch import ProjectiveBatch, far_crossing
 
 
@@ -88,8 +88,8 @@ def test_property_batch_fit_is_the_scalar_fit(x, y, turn, pitch, jitter, seed):
     toward = np.array([pose.position - lm.position for lm in lms]) + rng.normal(0, 0.05, (len(lms), 2))
     batch = ProjectiveBatch(cam, max_range=20.0).fit(lms, boxes, bearings, toward, cuts)
     for i, (lm, box, cut) in enumerate(seen):
-        fit = ProjectiveFit(lm, cam, box, float(bearings[i]), toward[i], max_range=20.0,
-                            clip=(0.0, 640.0), cut=cut).fit()
+        settings = ProjectiveSettings(max_range=20.0, clip=(0.0, 640.0))
+        fit = ProjectiveFit(lm, cam, box, float(bearings[i]), toward[i], settings=settings, cut=cut).fit()
         if math.isfinite(fit.range_):
             assert batch.range_[i] == pytest.approx(fit.range_, rel=1e-6), (i, cut)
             assert batch.bearing_[i] == pytest.approx(fit.bearing_, abs=1e-7), (i, cut)

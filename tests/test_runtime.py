@@ -10,6 +10,7 @@ import pytest
 from test_export import IMGSZ, rgb_images, save_tiny_checkpoint, seeded_model
 from test_train import RECT_CLASSES
 
+from workbench.core.detection.decode import DecodeSettings
 from workbench.core.errors import InputError
 
 
@@ -64,9 +65,9 @@ def test_detections_are_in_original_pixels_like_the_torch_detector(models, name,
     from workbench.training.predict import TorchDetector
 
     model, p = models
-    det = OnnxDetector(p[name], conf=0.05, decode=decode)
+    det = OnnxDetector(p[name], decoding=DecodeSettings(conf=0.05, decode=decode))
     mode = det.decode
-    ref = TorchDetector(model, RECT_CLASSES, imgsz=IMGSZ, conf=0.05, decode=mode)
+    ref = TorchDetector(model, RECT_CLASSES, imgsz=IMGSZ, decoding=DecodeSettings(conf=0.05, decode=mode))
     images = rgb_images(4, seed=1)
     got = det.predict(images)
     assert all(isinstance(d, Detections) for d in got)
@@ -90,7 +91,7 @@ def test_single_image_list_and_path(models, tmp_path):
     from workbench.export.runtime import OnnxDetector
 
     _, p = models
-    det = OnnxDetector(p["raw"], conf=0.05)
+    det = OnnxDetector(p["raw"], decoding=DecodeSettings(conf=0.05))
     img = rgb_images(1, seed=4)[0]
     one = det.predict(img)
     many = det.predict([img, img])
@@ -107,8 +108,8 @@ def test_a_fixed_batch_model_runs_a_list_one_by_one(models, name):
 
     _, p = models
     images = rgb_images(3, seed=5)
-    fixed = OnnxDetector(p[name], conf=0.05)
-    dynamic = OnnxDetector(p["raw"], conf=0.05)
+    fixed = OnnxDetector(p[name], decoding=DecodeSettings(conf=0.05))
+    dynamic = OnnxDetector(p["raw"], decoding=DecodeSettings(conf=0.05))
     assert fixed.max_batch == 1
     for a, b in zip(fixed.predict(images), dynamic.predict(images)):
         assert len(a) == len(b)
@@ -139,7 +140,7 @@ def test_grayscale_rgba_and_16_bit_images_are_converted(models, case):
     _, p = models
     image, expected = _convert_cases()[case]
     np.testing.assert_array_equal(as_rgb_uint8(image), expected)
-    det = OnnxDetector(p["raw"], conf=0.05)
+    det = OnnxDetector(p["raw"], decoding=DecodeSettings(conf=0.05))
     a, b = det.predict(image), det.predict(expected)
     np.testing.assert_array_equal(a.boxes, b.boxes)
     np.testing.assert_array_equal(a.scores, b.scores)
@@ -196,9 +197,9 @@ def test_a_model_without_metadata_needs_explicit_settings(models):
         OnnxDetector(p["bare"])
     with pytest.raises(InputError, match=r"output has 67 columns, but 4 \* reg_max \+ len\(classes\) = 66"):
         OnnxDetector(p["bare"], imgsz=IMGSZ, classes=["a", "b"])
-    bare = OnnxDetector(p["bare"], classes=RECT_CLASSES, conf=0.05)
+    bare = OnnxDetector(p["bare"], classes=RECT_CLASSES, decoding=DecodeSettings(conf=0.05))
     assert bare.imgsz == IMGSZ and bare.metadata.reg_max == 16
-    ours = OnnxDetector(p["raw"], conf=0.05)
+    ours = OnnxDetector(p["raw"], decoding=DecodeSettings(conf=0.05))
     images = rgb_images(2, seed=8)
     for a, b in zip(bare.predict(images), ours.predict(images)):
         np.testing.assert_array_equal(a.boxes, b.boxes)
@@ -213,13 +214,11 @@ def test_metadata_settings_cannot_be_overridden(models):
     ):
         OnnxDetector(p["raw"], imgsz=320)
     with pytest.raises(InputError, match=r"selects detections in its graph with 'nms'; export a raw model"):
-        OnnxDetector(p["nms"], unique=True)
-    with pytest.raises(InputError, match=r"unique=False contradicts decode='unique'"):
-        OnnxDetector(p["raw"], unique=False, decode="unique")
+        OnnxDetector(p["nms"], decoding=DecodeSettings(decode="unique"))
     with pytest.raises(
-        InputError, match=r"decode: decode must be one of 'nms', 'unique'. Got 'top1' instead."
+        InputError, match=r"decode must be one of 'nms', 'unique' or None. Got 'top1' instead."
     ):
-        OnnxDetector(p["raw"], decode="top1")
+        OnnxDetector(p["raw"], decoding=DecodeSettings(decode="top1"))
 
 
 def test_load_detector_chooses_by_content(models, tmp_path):
@@ -254,7 +253,7 @@ def test_predict_dataset_matches_evaluate_inputs(models, tmp_path):
 
     _, p = models
     ds = make_rect_dataset(tmp_path / "rects", 5, seed=3)
-    det = OnnxDetector(p["raw"], conf=0.001)
+    det = OnnxDetector(p["raw"], decoding=DecodeSettings(conf=0.001))
     dets = det.predict_dataset(ds, batch=2)
     assert len(dets) == 5
     metrics = evaluate_detections(ds, dets, conf=0.25)

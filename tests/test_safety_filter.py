@@ -28,7 +28,12 @@ from workbench.core.detection import DetectedBox, Detections
 from workbench.core.errors import ConfigError
 from workbench.core.site import load_site
 from workbench.localize.ranging.projective import whole_boxes
-from workbench.localize.tracking.measurement import MAX_GRID_CELLS, BoxLikelihood, check_grid_size
+from workbench.localize.tracking.measurement import (
+    MAX_GRID_CELLS,
+    BoxLikelihood,
+    LikelihoodSettings,
+    check_grid_size,
+)
 from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
 from workbench.localize.tracking.sampling import dominant_mode, kld_count, sample_odometry
 
@@ -209,7 +214,7 @@ def test_a_box_that_is_no_detection_is_left_out_and_counted(box):
 
 
 def test_boxes_beyond_max_boxes_are_capped_by_score():
-    model = BoxLikelihood(SITE, CAMERA, max_boxes=40)
+    model = BoxLikelihood(SITE, CAMERA, LikelihoodSettings(max_boxes=40))
     x = np.arange(200.0)
     boxes = np.column_stack([x, x, x + 40, x + 80])
     scores = np.random.default_rng(0).permutation(200) / 200

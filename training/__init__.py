@@ -24,7 +24,7 @@ Checkpoints (:mod:`.checkpoint`)
     Corrupt or foreign files raise ``workbench.core.errors.InputError``.
 
 Prediction and evaluation (:mod:`.predict`, :mod:`.evaluate`)
-    ``TorchDetector(model, classes, *, imgsz, device, conf, iou, decode, max_det)`` /
+    ``TorchDetector(model, classes, *, imgsz, device, decoding: DecodeSettings)`` /
     ``TorchDetector.from_checkpoint(path, device, **kw)``: ``.classes``, ``.conf`` (settable),
     ``.predict(list of RGB uint8 images) -> list[Detections]`` in original pixels, named by
     ``classes``. Any object with that shape works with ``workbench.core.detection.predictions``

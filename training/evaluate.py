@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from workbench.core.annotations import Dataset
+from workbench.core.detection.decode import DecodeSettings
 from workbench.core.detection.metrics import evaluate_detections
 from workbench.core.plotting import subplots
 
@@ -43,17 +44,8 @@ def evaluate(
     from .predict import TorchDetector
 
     s = settings
-    detector = TorchDetector(
-        model,
-        dataset.classes,
-        imgsz=s.imgsz,
-        device=device,
-        conf=0.001,
-        iou=s.iou,
-        decode=s.decode,
-        max_det=s.max_det,
-        merge=s.merge,
-    )
+    decoding = DecodeSettings(conf=0.001, iou=s.iou, max_det=s.max_det, decode=s.decode, merge=s.merge)
+    detector = TorchDetector(model, dataset.classes, imgsz=s.imgsz, device=device, decoding=decoding)
     detections = detector.predict_dataset(dataset, batch=batch, progress=progress)
     return evaluate_detections(dataset, detections, conf=s.conf)
 

@@ -17,13 +17,17 @@ import numpy as np
 
 from workbench.core.annotations import Dataset
 from workbench.core.detection import Detections
-from workbench.core.detection.decode import CONF, IOU, MAX_DET, select_detections
+from workbench.core.detection.decode import DecodeSettings, select_detections
 from workbench.core.detection.letterbox import detections_from_letterbox, letterbox
 from workbench.core.detection.predictions import predict_dataset
 
 
 class TorchDetector:
-    """A torch :class:`~workbench.training.model.Detector` with its letterbox and decoding."""
+    """A torch :class:`~workbench.training.model.Detector` with its letterbox and decoding.
+
+    ``decoding`` (:class:`~workbench.core.detection.decode.DecodeSettings`) selects the detections;
+    its ``decode`` left None is ``"nms"``, its ``merge`` left None is on.
+    """
 
     def __init__(
         self,
@@ -32,15 +36,13 @@ class TorchDetector:
         *,
         imgsz: int,
         device: Any = "cpu",
-        conf: float = CONF,
-        iou: float = IOU,
-        decode: str = "nms",
-        max_det: int = MAX_DET,
-        merge: bool = True,
+        decoding: DecodeSettings | None = None,
     ) -> None:
+        d = DecodeSettings() if decoding is None else decoding
         self.model, self.classes, self.imgsz = model, tuple(classes), int(imgsz)
-        self.device, self.conf, self.iou, self.decode, self.max_det = device, conf, iou, decode, max_det
-        self.merge = bool(merge)
+        self.device, self.conf, self.iou, self.max_det = device, d.conf, d.iou, d.max_det
+        self.decode = "nms" if d.decode is None else d.decode
+        self.merge = True if d.merge is None else bool(d.merge)
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: Any = "cpu", **kwargs: Any) -> TorchDetector:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,6 +21,33 @@ from .pinhole import face_offset, front_normal
 
 MAX_ROUNDS = 12  # bearing/range rounds of one fit (a whole box settles in two, a cut one in a few)
 _CORNER_PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])
+
+
+@dataclass(frozen=True)
+class ProjectiveSettings:
+    """What :class:`ProjectiveFit` fits, and over which ranges (see :func:`projective_range`).
+
+    Parameters
+    ----------
+    dimension : {"height", "width"}, default="height"
+        The box side fitted.
+    max_range : float, default=100.0
+        The farthest centre range tried (metres), > 0.
+    clip : tuple of float or None, default=None
+        ``(0, width)`` for heights, ``(0, height)`` for widths: the projection across the ranged
+        dimension is clipped to the image, as the border clipped a cut box; None: not clipped.
+    """
+
+    dimension: str = "height"
+    max_range: float = 100.0
+    clip: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require, require_choice
+
+        require_choice(self.dimension, "dimension", ("height", "width"))
+        require(self.max_range > 0, "max_range", "be positive", self.max_range)
+        require(self.clip is None or len(self.clip) == 2, "clip", "be a pair (low, high) or None", self.clip)
 
 
 class ProjectiveFit:
@@ -52,19 +80,18 @@ class ProjectiveFit:
         bearing: float,
         toward_camera: Sequence[float],
         *,
-        dimension: str = "height",
-        max_range: float = 100.0,
-        clip: tuple[float, float] | None = None,
+        settings: ProjectiveSettings | None = None,
         cut: Sequence[str] = (),
     ) -> None:
+        s = ProjectiveSettings() if settings is None else settings
         self.landmark = landmark
         self.camera = camera
         self.box = box
         self.bearing = bearing
         self.toward_camera = toward_camera
-        self.dimension = dimension
-        self.max_range = max_range
-        self.clip = clip
+        self.dimension = s.dimension
+        self.max_range = s.max_range
+        self.clip = s.clip
         self.cut = cut
 
     # --- setup -------------------------------------------------------------------------------
@@ -226,9 +253,7 @@ def projective_range(
     bearing: float,
     toward_camera: Sequence[float],
     *,
-    dimension: str = "height",
-    max_range: float = 100.0,
-    clip: tuple[float, float] | None = None,
+    settings: ProjectiveSettings | None = None,
     cut: Sequence[str] = (),
 ) -> tuple[float, float, float]:
     """Fit the projected 3D landmark to the measured box: ``(rho, bearing, d size / d rho)``.
@@ -238,17 +263,17 @@ def projective_range(
     one (``bearing`` in is the box centre's), and the slope is in pixels per metre; all NaN if no range
     fits. The camera stands at ``l + rho u`` (``u`` along ``toward_camera``), its eight corners are
     projected with the full camera model (pitch, distortion), so top faces seen from above and signs
-    above the camera's height are ranged right, not only faces that span it. ``clip`` (``(0, width)``
-    for heights, ``(0, height)`` for widths) clips the projection across the ranged dimension to the
-    image, as the border clipped a cut box: its height is then read where the image ends. ``cut`` names
+    above the camera's height are ranged right, not only faces that span it. ``settings``
+    (:class:`ProjectiveSettings`) name the side fitted, the farthest range and ``clip`` (``(0, width)``
+    for heights, ``(0, height)`` for widths), which clips the projection across the ranged dimension to
+    the image, as the border clipped a cut box: its height is then read where the image ends. ``cut`` names
     the borders the box touches (``"left"``, ``"right"``): the bearing is then fitted to the edge in view,
     which moves with the landmark one for one (the visible centre moves half as much). A box cut (or
     hidden) at the bottom has lost its height but not its top edge: with ``"bottom"`` in ``cut`` the
     range is the one at which the projected top edge lands on the box's (``"top"``: the bottom edge),
     which the camera's mount height and pitch fix; the slope is then that edge's, in pixels per metre.
     """
-    fit = ProjectiveFit(landmark, camera, box, bearing, toward_camera, dimension=dimension,
-                        max_range=max_range, clip=clip, cut=cut).fit()
+    fit = ProjectiveFit(landmark, camera, box, bearing, toward_camera, settings=settings, cut=cut).fit()
     return fit.range_, fit.bearing_, fit.slope_
 
 

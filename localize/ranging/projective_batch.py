@@ -20,7 +20,7 @@ from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose
 from workbench.core.site import Landmark
 
-from .projective import ProjectiveFit, fitted_edge
+from .projective import ProjectiveFit, ProjectiveSettings, fitted_edge
 
 GRID = 48  # range grid of the scan, as ProjectiveFit._far_bracket's
 CHECK = 12  # the coarser grid on which a size's solution is checked to be the only crossing
@@ -363,10 +363,10 @@ class ProjectiveBatch:
             good[self._verify(again[c2], rho, b, dm)] = True
         self.range_[good], self.bearing_[good] = rho[good], b[good]
         # boxes ProjectiveFit finds no bracket for stay NaN; the others it solves alone
+        settings = ProjectiveSettings(dimension=self.dimension, max_range=self.max_range, clip=self.clip_)
         for i in np.flatnonzero(found & ~good):
             fit = ProjectiveFit(landmarks[i], self.camera, boxes[i], float(b0[i]), toward_camera[i],
-                                dimension=self.dimension, max_range=self.max_range, clip=self.clip_,
-                                cut=cuts[i]).fit()
+                                settings=settings, cut=cuts[i]).fit()
             self.range_[i], self.bearing_[i], self.slope_[i] = fit.range_, fit.bearing_, fit.slope_
             self.scalar_[i] = True
         return self

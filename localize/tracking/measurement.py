@@ -153,6 +153,49 @@ class FrameMeasurement:
         return len(self.cls)
 
 
+@dataclass(frozen=True)
+class LikelihoodSettings:
+    """The noise and clutter model of :class:`BoxLikelihood`.
+
+    Parameters
+    ----------
+    box_sigma_px : float, default=4.0
+        The box coordinates' noise in pixels, > 0.
+    box_sigma_rel : float, default=0.05
+        Plus this fraction of the box's width (u) or height (v), >= 0.
+    clutter : float, default=0.01
+        ``c`` in (0, 1).
+    miss : float, default=0.7
+        The factor per expected-but-unexplained instance, in (0, 1].
+    min_height_px : float, default=16.0
+        Instances expected smaller than this (estimated from the range) are not counted as missed.
+    cell : float, default=0.1
+        The sight grid's cell size (metres), > 0.
+    max_boxes : int or None, default=None
+        The most boxes of a frame that count (the highest scores); None: all.
+    """
+
+    box_sigma_px: float = 4.0
+    box_sigma_rel: float = 0.05
+    clutter: float = 0.01
+    miss: float = 0.7
+    min_height_px: float = 16.0
+    cell: float = 0.1
+    max_boxes: int | None = None
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require
+
+        require(self.box_sigma_px > 0, "box_sigma_px", "be positive", self.box_sigma_px)
+        require(self.box_sigma_rel >= 0, "box_sigma_rel", "be non-negative", self.box_sigma_rel)
+        require(0 < self.clutter < 1, "clutter", "be in (0, 1)", self.clutter)
+        require(0 < self.miss <= 1, "miss", "be in (0, 1]", self.miss)
+        require(self.min_height_px >= 0, "min_height_px", "be non-negative", self.min_height_px)
+        require(self.cell > 0, "cell", "be positive", self.cell)
+        require(self.max_boxes is None or self.max_boxes >= 1, "max_boxes", "be at least 1 or None",
+                self.max_boxes)
+
+
 class BoxLikelihood:
     """``log L_n`` for every particle (see the module docstring for the symbols).
 
@@ -160,38 +203,17 @@ class BoxLikelihood:
     ----------
     site, camera : Site, Camera
         The map and the camera (its distortion is undone on the detections).
-    box_sigma_px, box_sigma_rel : float
-        The box coordinates' noise: pixels, plus this fraction of the box's width (u) or height (v).
-    clutter : float
-        ``c`` in (0, 1).
-    miss : float
-        The factor per expected-but-unexplained instance, in (0, 1].
-    min_height_px : float
-        Instances expected smaller than this (estimated from the range) are not counted as missed.
-    cell : float
-        The sight grid's cell size (metres).
-    max_boxes : int or None
-        The most boxes of a frame that count (the highest scores); None: all.
+    settings : LikelihoodSettings or None, default=None
+        The noise and clutter model (None: the defaults).
     """
 
-    def __init__(
-        self,
-        site: Site,
-        camera: Camera,
-        *,
-        box_sigma_px: float = 4.0,
-        box_sigma_rel: float = 0.05,
-        clutter: float = 0.01,
-        miss: float = 0.7,
-        min_height_px: float = 16.0,
-        cell: float = 0.1,
-        max_boxes: int | None = None,
-    ) -> None:
+    def __init__(self, site: Site, camera: Camera, settings: LikelihoodSettings | None = None) -> None:
+        s = LikelihoodSettings() if settings is None else settings
         self.site, self.camera = site, camera
-        self.max_boxes = max_boxes
-        self.box_sigma_px, self.box_sigma_rel = box_sigma_px, box_sigma_rel
-        self.clutter, self.miss, self.min_height_px = clutter, miss, min_height_px
-        self.grid = SightGrid.for_site(site, cell)
+        self.max_boxes = s.max_boxes
+        self.box_sigma_px, self.box_sigma_rel = s.box_sigma_px, s.box_sigma_rel
+        self.clutter, self.miss, self.min_height_px = s.clutter, s.miss, s.min_height_px
+        self.grid = SightGrid.for_site(site, s.cell)
         lms = site.landmarks
         self.class_index = {c: k for k, c in enumerate(site.classes)}
         self.inst_cls = np.array([self.class_index[lm.class_name] for lm in lms], dtype=np.int64)
@@ -213,7 +235,7 @@ class BoxLikelihood:
         self.fov_cos, self.fov_sin = math.cos(half_fov), math.sin(half_fov)
         whole = half_fov - math.radians(9.0)  # expected whole in view: well inside the borders
         self.whole_cos, self.whole_sin = math.cos(whole), math.sin(whole)
-        self.max_expect2 = (camera.fy * self.height / min_height_px) ** 2  # nearer: tall enough to detect
+        self.max_expect2 = (camera.fy * self.height / s.min_height_px) ** 2  # nearer: tall enough to detect
         self.vtan2 = math.tan(math.atan2(h / 2, camera.fy) - math.radians(4.0)) ** 2
         self.centre_dz2 = self.centre_dz**2
         self.normal32 = np.ascontiguousarray(self.normal.T, dtype=np.float32)

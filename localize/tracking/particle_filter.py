@@ -43,7 +43,7 @@ from workbench.core.config import require
 from workbench.core.detection import Detections
 from workbench.core.site import Site
 
-from .measurement import BoxLikelihood, FrameMeasurement
+from .measurement import BoxLikelihood, FrameMeasurement, LikelihoodSettings
 from .sampling import (
     dominant_mode,
     kld_count,
@@ -380,9 +380,7 @@ class MonteCarloLocalizer:
         self.settings = settings
         settings.check()
         s = settings
-        self.model_ = BoxLikelihood(
-            site,
-            camera,
+        likelihood = LikelihoodSettings(
             box_sigma_px=s.box_sigma_px,
             box_sigma_rel=s.box_sigma_rel,
             clutter=s.clutter,
@@ -390,6 +388,7 @@ class MonteCarloLocalizer:
             cell=s.grid_cell,
             max_boxes=s.max_boxes,
         )
+        self.model_ = BoxLikelihood(site, camera, likelihood)
         self.reset()
 
     # --- initialization ----------------------------------------------------------------------

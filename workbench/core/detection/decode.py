@@ -39,6 +39,8 @@ while scores and selection stay as they are (benchmarks/RESULTS.md has the figur
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -52,6 +54,42 @@ MERGE_POWER = 4.0  # box merging's score weight (module docstring)
 CONF = 0.25
 IOU = 0.6
 MAX_DET = 100
+
+
+@dataclass(frozen=True)
+class DecodeSettings:
+    """How a detector selects its detections: shared by ``OnnxDetector`` and ``TorchDetector``.
+
+    Parameters
+    ----------
+    conf : float, default=CONF
+        The lowest score a detection keeps.
+    iou : float, default=IOU
+        NMS IoU threshold (and the overlap of the boxes merged into a selected one).
+    max_det : int, default=MAX_DET
+        At most this many detections per image.
+    decode : {"nms", "unique"} or None, default=None
+        ``"unique"`` keeps at most one detection per class; None: the model's own mode (an ONNX
+        model's metadata; ``"nms"`` for a ``TorchDetector``).
+    merge : bool or None, default=None
+        Box merging (module docstring); None: the model's own (an ONNX model's metadata; on for a
+        ``TorchDetector``).
+    """
+
+    conf: float = CONF
+    iou: float = IOU
+    max_det: int = MAX_DET
+    decode: str | None = None
+    merge: bool | None = None
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require
+
+        require(0 <= self.conf <= 1, "conf", "be in [0, 1]", self.conf)
+        require(0 <= self.iou <= 1, "iou", "be in [0, 1]", self.iou)
+        require(self.max_det >= 1, "max_det", "be at least 1", self.max_det)
+        choices = (None, "nms", "unique")
+        require(self.decode in choices, "decode", "be one of 'nms', 'unique' or None", self.decode)
 
 
 def make_anchors(size: int, strides: tuple[int, ...] = STRIDES) -> tuple[NDArray, NDArray]:
