@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(
     not hasattr(Site, "instances"), reason="needs the repeated-landmark site schema (issue 16, item 1)"
 )
 
-from workbench.localize.association.associator import Associator  # noqa: E402
+from workbench.localize.association.associator import AssociationSettings, Associator  # noqa: E402
 from workbench.localize.association.hypotheses import project_rows  # noqa: E402
 from workbench.localize.ranging.boxes import observations_from_boxes  # noqa: E402
 from workbench.localize.ranging.projective import project_box, whole_boxes  # noqa: E402
@@ -200,10 +200,11 @@ def test_projected_rows_match_project_box():
         ({"f_scale": 0.0}, "f_scale"),
     ],
 )
-def test_bad_parameters_are_refused_at_fit(params, match):
-    est = Associator(building(), CAMERA, **params)
+def test_bad_parameters_are_refused(params, match):
+    params = dict(params)
+    prior = params.pop("prior", None)
     with pytest.raises(ConfigError, match=match):
-        est.fit([])
+        Associator(building(), CAMERA, settings=AssociationSettings(**params), prior=prior).fit([])
 
 
 def test_timing_eight_boxes(capsys):

@@ -97,6 +97,47 @@ class _Hypothesis:
     J: np.ndarray | None = None  # the final fit's loss-weighted Jacobian
 
 
+@dataclass(frozen=True)
+class AssociationSettings:
+    """How an :class:`Associator` gates, keeps and compares its hypotheses (symbols as there).
+
+    Parameters
+    ----------
+    gate_sigma : float, default=3.0
+        ``t``: the residual gate in sigmas, also for the minimal pairs' distance test and the prior.
+    ambiguity_ratio : float, default=100.0
+        The status is ``"ambiguous"`` when a distinct hypothesis' likelihood is within this factor of the
+        best's (``Lambda_k > -log(ambiguity_ratio)``).
+    ambiguity_distance : float, default=1.0
+        Hypotheses whose positions lie closer than this (metres) are one; only farther ones can make a
+        frame ambiguous.
+    max_hypotheses : int, default=4
+        How many distinct hypotheses are refined and reported.
+    loss, f_scale : str, float, default="soft_l1", 3.0
+        The robust loss of the refinement, as :class:`~workbench.localize.solvers.pixel.RangeBearing`'s.
+    """
+
+    gate_sigma: float = 3.0
+    ambiguity_ratio: float = 100.0
+    ambiguity_distance: float = 1.0
+    max_hypotheses: int = 4
+    loss: str = "soft_l1"
+    f_scale: float = 3.0
+
+    def __post_init__(self) -> None:
+        require(self.gate_sigma > 0, "gate_sigma", "be positive", self.gate_sigma)
+        require(self.ambiguity_ratio >= 1, "ambiguity_ratio", "be >= 1", self.ambiguity_ratio)
+        require(self.ambiguity_distance > 0, "ambiguity_distance", "be positive", self.ambiguity_distance)
+        require_choice(self.loss, "loss", LOSSES)
+        require(self.f_scale > 0, "f_scale", "be positive", self.f_scale)
+        require(
+            isinstance(self.max_hypotheses, int) and self.max_hypotheses >= 1,
+            "max_hypotheses",
+            "be an integer >= 1",
+            self.max_hypotheses,
+        )
+
+
 class Associator:
     """Assign one frame's boxes to site instances and fit the pose (see the module docstring).
 
@@ -128,16 +169,8 @@ class Associator:
         The building: instances (any number per class), floor, walls.
     camera : Camera
         The camera that took the frame (intrinsics, mount height, pitch).
-    gate_sigma : float, default=3.0
-        ``t``: the residual gate in sigmas, also for the minimal pairs' distance test and the prior.
-    ambiguity_ratio : float, default=100.0
-        The status is ``"ambiguous"`` when a distinct hypothesis' likelihood is within this factor of the
-        best's (``Lambda_k > -log(ambiguity_ratio)``).
-    ambiguity_distance : float, default=1.0
-        Hypotheses whose positions lie closer than this (metres) are one; only farther ones can make a
-        frame ambiguous.
-    max_hypotheses : int, default=4
-        How many distinct hypotheses are refined and reported.
+    settings : AssociationSettings or None, default=None
+        The gate, the ambiguity test, the hypotheses kept and the robust loss; None: the defaults.
     prior : tuple or None, default=None
         ``(x, y, heading, sigma_xy, sigma_heading)`` in metres and radians (``heading`` None: position
         only): a Gaussian term in ``C``, and hypotheses beyond ``t`` sigmas of it are dropped.
@@ -145,8 +178,6 @@ class Associator:
         How boxes are ranged: the noise model (``sigma_h``, ``sigma_u`` and their relative parts), the gates,
         and on a site of unique classes the final fit's centre offset; None is the default settings.
         Duplicate boxes of a class are kept and unknown classes gated, whatever it says.
-    loss, f_scale : str, float, default="soft_l1", 3.0
-        The robust loss of the refinement, as :class:`~workbench.localize.solvers.pixel.RangeBearing`'s.
 
     Attributes
     ----------
@@ -164,39 +195,23 @@ class Associator:
         site: Site,
         camera: Camera,
         *,
-        gate_sigma: float = 3.0,
-        ambiguity_ratio: float = 100.0,
-        ambiguity_distance: float = 1.0,
-        max_hypotheses: int = 4,
+        settings: AssociationSettings | None = None,
         prior: Sequence[float | None] | None = None,
         ranging: RangingSettings | None = None,
-        loss: str = "soft_l1",
-        f_scale: float = 3.0,
     ) -> None:
         self.site = site
         self.camera = camera
-        self.gate_sigma = gate_sigma
-        self.ambiguity_ratio = ambiguity_ratio
-        self.ambiguity_distance = ambiguity_distance
-        self.max_hypotheses = max_hypotheses
+        self.settings = settings
         self.prior = prior
         self.ranging = ranging
-        self.loss = loss
-        self.f_scale = f_scale
+        a = AssociationSettings() if settings is None else settings
+        self.gate_sigma, self.ambiguity_ratio, self.ambiguity_distance = (
+            a.gate_sigma, a.ambiguity_ratio, a.ambiguity_distance
+        )
+        self.max_hypotheses, self.loss, self.f_scale = a.max_hypotheses, a.loss, a.f_scale
 
     def get_params(self, deep: bool = False) -> dict[str, Any]:
-        names = (
-            "site",
-            "camera",
-            "gate_sigma",
-            "ambiguity_ratio",
-            "ambiguity_distance",
-            "max_hypotheses",
-            "prior",
-            "ranging",
-            "loss",
-            "f_scale",
-        )
+        names = ("site", "camera", "settings", "prior", "ranging")
         return {n: getattr(self, n) for n in names}
 
     def __repr__(self) -> str:
@@ -234,17 +249,6 @@ class Associator:
         return float(self.position_[0]), float(self.position_[1]), self.heading_
 
     def _validate_params(self) -> None:
-        require(self.gate_sigma > 0, "gate_sigma", "be positive", self.gate_sigma)
-        require(self.ambiguity_ratio >= 1, "ambiguity_ratio", "be >= 1", self.ambiguity_ratio)
-        require(self.ambiguity_distance > 0, "ambiguity_distance", "be positive", self.ambiguity_distance)
-        require_choice(self.loss, "loss", LOSSES)
-        require(self.f_scale > 0, "f_scale", "be positive", self.f_scale)
-        require(
-            isinstance(self.max_hypotheses, int) and self.max_hypotheses >= 1,
-            "max_hypotheses",
-            "be an integer >= 1",
-            self.max_hypotheses,
-        )
         if self.prior is not None:
             p = tuple(self.prior)
             require(len(p) == 5, "prior", "be (x, y, heading, sigma_xy, sigma_heading)", self.prior)

@@ -35,7 +35,7 @@ from workbench.core.config import suggest
 from workbench.core.errors import ConfigError
 from workbench.core.site import Site
 
-from ..association.associator import Associator
+from ..association.associator import AssociationSettings, Associator
 from ..io import POSE_COLUMNS, RANGE_COLUMNS, ImageDetections, PoseRecord, ranged_rows
 from ..ranging.types import RangingSettings
 
@@ -120,8 +120,10 @@ def make_associator(
     params: Mapping[str, Any],
 ) -> Associator:
     """An :class:`Associator` whose bad parameters are a one-line error now, not at the first image."""
-    est = Associator(site, camera, prior=prior, ranging=settings, **associator_params(params))
+    given = associator_params(params)
     try:
+        est_settings = AssociationSettings(**given)
+        est = Associator(site, camera, settings=est_settings, prior=prior, ranging=settings)
         est._validate_params()
     except ValueError as exc:  # ConfigError included: say which command's parameters they are
         raise ConfigError(f"--associate: {exc}", field="param", show_value=False) from None
