@@ -19,7 +19,14 @@ import numpy as np
 
 from workbench.core.camera import load_camera
 from workbench.core.site import load_site
-from workbench.datasets.synth import SynthSettings, build_scene, random_pose, render, render_dataset
+from workbench.datasets.synth import (
+    SceneSettings,
+    SynthSettings,
+    build_scene,
+    random_pose,
+    render,
+    render_dataset,
+)
 from workbench.datasets.synth.effects import encode_jpeg, jpeg_quality
 
 GOAL = 20.0  # images per second at 640x480: the renderer's goal
@@ -48,7 +55,7 @@ def main() -> None:
         site, cam = load_site(site_name), load_camera(cam_name)
         for profile in ("clean", "robot", "cheap"):
             t0 = time.perf_counter()
-            scene = build_scene(site, cam, profile, look=args.look)
+            scene = build_scene(site, cam, profile, SceneSettings(look=args.look))
             build = time.perf_counter() - t0
             render_rate = views_per_second(scene, args.images, encode=False)
             jpeg_rate = views_per_second(scene, args.images, encode=True)

@@ -259,13 +259,12 @@ def _camera_file(tmp_path) -> str:
 
 
 def test_synth_board_set_is_deterministic(tmp_path):
-    from workbench.datasets.synth.board import render_board_set
+    from workbench.datasets.synth.board import BoardSetSettings, render_board_set
 
     board = Board("chessboard", 7, 5, 0.06)
+    settings = BoardSetSettings(board=board, n_views=2, n_floor=1, seed=4, supersample=2, progress=False)
     for name in ("a", "b"):
-        render_board_set(
-            SMALL, tmp_path / name, board=board, n_views=2, n_floor=1, seed=4, supersample=2, progress=False
-        )
+        render_board_set(SMALL, tmp_path / name, settings)
     files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
     assert {"truth.yaml", "board.yaml", "poses.csv"} <= {str(f) for f in files}
     assert len([f for f in files if f.suffix == ".png"]) == 3

@@ -15,7 +15,13 @@ import pytest
 from workbench.app import demo
 from workbench.app.demo import DemoSettings, print_demo_summary
 from workbench.app.demo_checks import TrainingRun
-from workbench.app.demo_tracking import filter_settings, path_frames, render_path, track_path
+from workbench.app.demo_tracking import (
+    TrackPathSettings,
+    filter_settings,
+    path_frames,
+    render_path,
+    track_path,
+)
 from workbench.app.report import Report
 from workbench.app.report_sections import SECTIONS, ReportExtras
 from workbench.app.report_tracking import TrackingSummary, tracking_lines, tracking_section, tracking_table
@@ -221,7 +227,8 @@ def test_the_frames_come_in_order_detected_in_batches(walk):
 @pytest.mark.slow
 def test_the_stage_tracks_the_walk_and_writes_what_lwb_track_and_evaluate_poses_write(walk, tmp_path):
     tracked = track_path(WARD, CAMERA, walk, ideal_detect(walk), tmp_path / "track",
-                         evaluation_out=tmp_path / "track_evaluation", progress=False)
+                         evaluation_out=tmp_path / "track_evaluation",
+                         settings=TrackPathSettings(progress=False))
     s = tracked.summary
     assert s.n_frames == 40 and s.fps == 10.0 and s.metrics["n_kidnaps"] == 1
     assert s.metrics["first_fix_s"] <= 1.0

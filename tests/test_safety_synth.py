@@ -272,10 +272,11 @@ def test_render_calibration_refuses_far_and_many_distances(tmp_path):
 def test_render_board_set_refuses_a_negative_seed(tmp_path):
     from workbench.core.camera import load_camera
     from workbench.core.config import ConfigError
-    from workbench.datasets.synth.board import render_board_set
+    from workbench.datasets.synth.board import BoardSetSettings, render_board_set
 
     with pytest.raises(ConfigError, match=r"seed must be an integer in \[0, 4294967295\]\. Got -1"):
-        render_board_set(load_camera("robot-cam"), tmp_path / "out", n_views=1, n_floor=0, seed=-1)
+        settings = BoardSetSettings(n_views=1, n_floor=0, seed=-1)
+        render_board_set(load_camera("robot-cam"), tmp_path / "out", settings)
     assert not (tmp_path / "out").exists()
 
 

@@ -13,6 +13,7 @@ from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.errors import InputError
 from workbench.core.site import load_site, site_from_mapping
 from workbench.datasets.synth import (
+    SceneSettings,
     SynthSettings,
     build_scene,
     random_pose,
@@ -59,7 +60,7 @@ def pinhole(height=1.3, w=160, h=120, f=150.0):
 
 
 def clean(site, camera=None):
-    return build_scene(site, camera or pinhole(), "clean", clutter=0)
+    return build_scene(site, camera or pinhole(), "clean", SceneSettings(clutter=0))
 
 
 def truth_of(view, id_):

@@ -13,7 +13,14 @@ from hypothesis import strategies as st
 from workbench.core.camera import Camera, Pose, load_camera
 from workbench.core.errors import InputError
 from workbench.core.site import load_site, site_from_mapping
-from workbench.datasets.synth import build_scene, calibration_captures, path_poses, random_pose, render
+from workbench.datasets.synth import (
+    SceneSettings,
+    build_scene,
+    calibration_captures,
+    path_poses,
+    random_pose,
+    render,
+)
 from workbench.datasets.synth.geometry import clip_rect, convex_hull, convex_mask, make_lens, polygon_area
 from workbench.datasets.synth.scene import Person
 
@@ -37,7 +44,7 @@ def pinhole(height=0.5, distortion=(0.0, 0.0, 0.0, 0.0, 0.0), w=160, h=120, f=15
 
 
 def clean_scene(site, camera):
-    return build_scene(site, camera, "clean", clutter=0)
+    return build_scene(site, camera, "clean", SceneSettings(clutter=0))
 
 
 def view_of(scene, pose, people=(), seed=0):
@@ -112,7 +119,7 @@ def test_people_occlude_landmarks(width, annotated):
 def test_depth_buffer_does_not_depend_on_drawing_order():
     site = load_site("ward")
     cam = pinhole(height=1.2)
-    scene = build_scene(site, cam, "clean", clutter=2)
+    scene = build_scene(site, cam, "clean", SceneSettings(clutter=2))
     flipped = replace(scene, faces=scene.faces[::-1])
     rng = np.random.default_rng(5)
     for _ in range(3):
@@ -172,7 +179,7 @@ def test_truncated_landmark_is_flagged_and_its_box_stays_inside():
 def test_annotated_boxes_lie_inside_the_image_with_people_and_noise():
     site = load_site("ward")
     cam = pinhole(height=1.2, distortion=(-0.05, 0.01, 0, 0, 0), w=200, h=150, f=160.0)
-    scene = build_scene(site, cam, "cheap", clutter=3)
+    scene = build_scene(site, cam, "cheap", SceneSettings(clutter=3))
     rng = np.random.default_rng(11)
     n = 0
     for _ in range(6):
@@ -194,7 +201,7 @@ def test_annotated_boxes_lie_inside_the_image_with_people_and_noise():
 @pytest.mark.parametrize("name", ["ward", "lab-room"])
 def test_poses_are_never_inside_a_landmark_or_off_the_floor(name):
     site = load_site(name)
-    scene = build_scene(site, pinhole(height=1.2), "clean", clutter=3)
+    scene = build_scene(site, pinhole(height=1.2), "clean", SceneSettings(clutter=3))
     rng = np.random.default_rng(0)
     poses = [random_pose(scene, rng) for _ in range(150)] + path_poses(scene, rng, 150)
     pts = np.array([p.position for p in poses])
@@ -224,7 +231,7 @@ def test_random_views_annotate_every_landmark_of_the_presets(name, camera):
     k = 160 / cam.width  # the same field of view, mount and pitch at a fraction of the pixels
     cam = replace(cam, width=160, height=round(cam.height * k), fx=cam.fx * k, fy=cam.fy * k,
                   cx=(cam.cx + 0.5) * k - 0.5, cy=(cam.cy + 0.5) * k - 0.5)
-    scene = build_scene(load_site(name), cam, "clean", clutter=3, min_size=2.0)
+    scene = build_scene(load_site(name), cam, "clean", SceneSettings(clutter=3, min_size=2.0))
     rng = np.random.default_rng(4)
     counts = dict.fromkeys(scene.site.classes, 0)
     for _ in range(50):
@@ -235,7 +242,7 @@ def test_random_views_annotate_every_landmark_of_the_presets(name, camera):
 
 @pytest.mark.parametrize("name", ["ward", "lab-room"])
 def test_every_preset_landmark_can_be_calibrated_from_free_floor(name):
-    scene = build_scene(load_site(name), load_camera("robot-cam"), "clean", clutter=3)
+    scene = build_scene(load_site(name), load_camera("robot-cam"), "clean", SceneSettings(clutter=3))
     distances = [d * 0.0254 for d in range(40, 101, 5)]
     captures, _ = calibration_captures(scene, distances)
     per_class = {c: sum(cap.class_name == c for cap in captures) for c in scene.site.classes}
@@ -277,7 +284,7 @@ def test_a_big_landmark_cut_by_the_border_is_labelled_truncated():
     from workbench.core.site import load_site
     from workbench.datasets.synth.render import TRUNCATED_MIN_PX
 
-    scene = build_scene(load_site("ward"), load_camera("robot-cam"), "clean", clutter=0)
+    scene = build_scene(load_site("ward"), load_camera("robot-cam"), "clean", SceneSettings(clutter=0))
     shelf = scene.site.landmark("shelf")  # 2 m tall against the west wall, facing +x
     # close and looking past it: most of the shelf falls outside the image
     view = render(scene, Pose(shelf.x + 1.2, shelf.y, math.pi + 0.45), np.random.default_rng(0), people=())

@@ -17,7 +17,15 @@ from workbench.core.errors import InputError
 from workbench.core.site import save_site, site_from_mapping
 from workbench.datasets.cli.synth import check_backgrounds, check_distractors, check_look
 from workbench.datasets.io import load_dataset
-from workbench.datasets.synth import SynthSettings, build_scene, get_look, random_pose, render, render_dataset
+from workbench.datasets.synth import (
+    SceneSettings,
+    SynthSettings,
+    build_scene,
+    get_look,
+    random_pose,
+    render,
+    render_dataset,
+)
 from workbench.datasets.synth.distractors import MIN_SEPARATION, overlaps
 from workbench.datasets.synth.effects import apply_effects
 from workbench.datasets.synth.lighting import place_lights
@@ -144,8 +152,8 @@ def test_kelvin_colours_are_warm_below_and_cool_above_neutral():
 
 
 def test_a_held_out_look_changes_the_room_but_not_the_landmarks(site, camera):
-    a = build_scene(site, camera, "clean", look="default", clutter=2)
-    b = build_scene(site, camera, "clean", look="evening", clutter=2)
+    a = build_scene(site, camera, "clean", SceneSettings(look="default", clutter=2))
+    b = build_scene(site, camera, "clean", SceneSettings(look="evening", clutter=2))
     assert a.landmark_faces.keys() == b.landmark_faces.keys()
     for i, faces in a.landmark_faces.items():
         for fa, fb in zip(faces, b.landmark_faces[i]):
@@ -156,7 +164,7 @@ def test_a_held_out_look_changes_the_room_but_not_the_landmarks(site, camera):
         fb = next(f for f in b.faces if f.name == name)
         assert not np.array_equal(fa.pyramid[0], fb.pyramid[0])
     # the default look keeps the room of the renderer before looks: the same floor pattern, lit alike
-    c = build_scene(site, camera, "clean", look="default", clutter=2)
+    c = build_scene(site, camera, "clean", SceneSettings(look="default", clutter=2))
     assert all(np.array_equal(x.pyramid[0], y.pyramid[0]) for x, y in zip(a.faces, c.faces))
 
 
@@ -193,7 +201,7 @@ def test_panels_fall_off_across_the_floor_and_light_faces_by_orientation(site):
 
 
 def test_object_faces_carry_their_light_and_the_room_has_it_baked(site, camera):
-    scene = build_scene(site, camera, "clean", look="evening", clutter=1)
+    scene = build_scene(site, camera, "clean", SceneSettings(look="evening", clutter=1))
     faces = scene.landmark_faces[2]
     assert all(f.lut is not None and f.lut.shape == (256, 1, 3) for f in faces)
     top, bottom = (next(f for f in faces if f.name.endswith(k)) for k in (":top", ":bottom"))
@@ -205,7 +213,7 @@ def test_object_faces_carry_their_light_and_the_room_has_it_baked(site, camera):
 
 
 def test_distractors_are_placed_clear_of_everything_and_away_from_their_landmark(site, camera):
-    scene = build_scene(site, camera, "clean", look="evening", distractors=2.0, clutter=2)
+    scene = build_scene(site, camera, "clean", SceneSettings(look="evening", distractors=2.0, clutter=2))
     placed = scene.distractors
     assert len(placed) >= 4
     boxes = [d.box for d in placed]
@@ -220,11 +228,12 @@ def test_distractors_are_placed_clear_of_everything_and_away_from_their_landmark
             assert not overlaps(d.box, other, 0.1)
         ids = {f.obj_id for f in scene.distractor_faces[k]}
         assert ids == {3000 + k}
-    again = build_scene(site, camera, "clean", look="evening", distractors=2.0, clutter=2)
+    again = build_scene(site, camera, "clean", SceneSettings(look="evening", distractors=2.0, clutter=2))
     assert [d.box for d in again.distractors] == boxes
-    other = build_scene(site, camera, "clean", look="morning", distractors=2.0, clutter=2)
+    other = build_scene(site, camera, "clean", SceneSettings(look="morning", distractors=2.0, clutter=2))
     assert [d.box for d in other.distractors] != boxes
-    assert build_scene(site, camera, "clean", look="evening").distractors == ()  # clean places none
+    clean = build_scene(site, camera, "clean", SceneSettings(look="evening"))
+    assert clean.distractors == ()  # clean places none
     assert len(build_scene(site, camera, "robot").distractors) >= 0  # robot: 0.3 per landmark
 
 
@@ -256,7 +265,7 @@ def test_distractors_are_counted_in_the_truth_but_never_labelled(site, camera, t
 
 
 def test_distractors_occlude_and_show_in_the_id_buffer(site, camera):
-    scene = build_scene(site, camera, "clean", look="evening", distractors=2.0, clutter=0)
+    scene = build_scene(site, camera, "clean", SceneSettings(look="evening", distractors=2.0, clutter=0))
     rng = np.random.default_rng(0)
     hits = 0
     for _ in range(12):
@@ -270,9 +279,9 @@ def test_distractors_occlude_and_show_in_the_id_buffer(site, camera):
 
 def test_distractor_rate_is_checked(site, camera):
     with pytest.raises(ConfigError, match=r"distractors must lie in \[0, 5\]"):
-        build_scene(site, camera, "clean", distractors=-1.0)
+        build_scene(site, camera, "clean", SceneSettings(distractors=-1.0))
     with pytest.raises(ConfigError, match="distractors must lie in"):
-        build_scene(site, camera, "clean", distractors=float("nan"))
+        build_scene(site, camera, "clean", SceneSettings(distractors=float("nan")))
 
 
 # --- the CLI -------------------------------------------------------------------------------------

@@ -46,16 +46,14 @@ def run_board(args: argparse.Namespace) -> int:
     from workbench.core.board import Board, parse_inner, parse_length
     from workbench.core.camera import load_camera
 
-    from ..synth.board import render_board_set
+    from ..synth.board import BoardSetSettings, render_board_set
 
     # parsed here, not by board_from_text, so that an error names synth's own options
     cols, rows = parse_inner(args.board_inner, field="--board-inner")
     board = Board(args.board_pattern, cols, rows, parse_length(args.board_square, field="--board-square"))
     camera = load_camera(args.camera)
     n_views = 20 if args.images is None else args.images
-    result = render_board_set(
-        camera,
-        args.out,
+    settings = BoardSetSettings(
         board=board,
         n_views=n_views,
         n_floor=args.floor_images,
@@ -64,6 +62,7 @@ def run_board(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         progress=not args.no_progress,
     )
+    result = render_board_set(camera, args.out, settings)
     print(
         f"rendered {n_views} views and {args.floor_images} floor photo(s) of a {board.cols}x{board.rows} "
         f"{board.pattern} ({board.square * 1000:g} mm squares) through camera {camera.name!r} to "

@@ -16,7 +16,7 @@ from .look import Light, Look, get_look
 from .poses import CalibrationCapture, calibration_captures, path_poses, random_pose, sample_people
 from .profiles import PROFILES, Profile, get_profile
 from .render import LandmarkTruth, View, render, render_view
-from .scene import Person, Scene, build_scene
+from .scene import Person, Scene, SceneSettings, build_scene
 from .settings import FORMATS, MODES, SynthSettings
 from .write import SynthResult, render_calibration, render_dataset
 
@@ -31,6 +31,7 @@ __all__ = [
     "Person",
     "Profile",
     "Scene",
+    "SceneSettings",
     "SynthResult",
     "SynthSettings",
     "View",

@@ -271,39 +271,68 @@ def render_photos(
         yield BoardPhoto(f"{prefix}-{i:03d}.png", renderer.render(R, t, rng), R, t, renderer.corners_px(R, t))
 
 
-def render_board_set(
-    camera: Camera,
-    out: str | Path,
-    *,
-    board: Board | None = None,
-    n_views: int = 20,
-    n_floor: int = 1,
-    seed: int = 0,
-    supersample: int = 4,
-    overwrite: bool = False,
-    progress: bool = True,
-) -> dict[str, Path | int]:
-    """Write ``n_views`` random views and ``n_floor`` floor photos of ``board`` through ``camera`` to ``out``.
+@dataclass(frozen=True)
+class BoardSetSettings:
+    """What :func:`render_board_set` renders and how it writes it.
 
-    The same seed gives byte-identical files. Returns the paths written and the counts.
+    Parameters
+    ----------
+    board : Board or None, default=None
+        The board photographed; None: a default :class:`~workbench.core.board.Board`.
+    n_views : int, default=20
+        Random views of the board, 0 to ``MAX_VIEWS``.
+    n_floor : int, default=1
+        Photos of the board on the floor from the camera as mounted, 0 to ``MAX_FLOOR``.
+    seed : int, default=0
+        Seed of the views; the same seed gives byte-identical files.
+    supersample : int, default=4
+        Sub-pixels per pixel along each axis, for anti-aliased edges.
+    overwrite : bool, default=False
+        The output folder may hold an earlier render: replace it.
+    progress : bool, default=True
+        Show a progress bar.
+    """
+
+    board: Board | None = None
+    n_views: int = 20
+    n_floor: int = 1
+    seed: int = 0
+    supersample: int = 4
+    overwrite: bool = False
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.board is None:
+            object.__setattr__(self, "board", Board())
+        require(
+            isinstance(self.n_views, int) and 0 <= self.n_views <= MAX_VIEWS,
+            "--images",
+            f"be an integer in [0, {MAX_VIEWS}]",
+            self.n_views,
+        )
+        require(
+            isinstance(self.n_floor, int) and 0 <= self.n_floor <= MAX_FLOOR,
+            "--floor-images",
+            f"be an integer in [0, {MAX_FLOOR}]",
+            self.n_floor,
+        )
+        check_seed(self.seed)
+
+
+def render_board_set(
+    camera: Camera, out: str | Path, settings: BoardSetSettings | None = None
+) -> dict[str, Path | int]:
+    """Write ``settings.n_views`` random views and ``settings.n_floor`` floor photos of ``settings.board``
+    through ``camera`` to ``out``.
+
+    The same settings give byte-identical files. Returns the paths written and the counts.
     """
     import cv2
     from tqdm import tqdm
 
-    board = board or Board()
-    require(
-        isinstance(n_views, int) and 0 <= n_views <= MAX_VIEWS,
-        "--images",
-        f"be an integer in [0, {MAX_VIEWS}]",
-        n_views,
-    )
-    require(
-        isinstance(n_floor, int) and 0 <= n_floor <= MAX_FLOOR,
-        "--floor-images",
-        f"be an integer in [0, {MAX_FLOOR}]",
-        n_floor,
-    )
-    check_seed(seed)
+    s = BoardSetSettings() if settings is None else settings
+    board, n_views, n_floor, seed = s.board, s.n_views, s.n_floor, s.seed
+    supersample, overwrite, progress = s.supersample, s.overwrite, s.progress
     rng = np.random.default_rng(seed)
     renderer = BoardRenderer(camera, board, supersample=supersample)
     views, floor = random_views(renderer, n_views, rng), floor_views(renderer, n_floor, rng)

@@ -231,20 +231,28 @@ def _ranges(lm: Any, pose: Pose, height: float) -> tuple[float, float, float, fl
     return rc, rc2, float(math.sqrt(ex * ex + ey * ey + ez * ez)), float(math.hypot(ex, ey)), bearing
 
 
+@dataclass(frozen=True, eq=False)
+class _TruthView:
+    """What every box's truth of one view shares: the id buffer, the pose, the camera, ``R`` and ``C``."""
+
+    ids: np.ndarray
+    pose: Pose
+    camera: Camera
+    R: np.ndarray
+    C: np.ndarray
+
+
 def _truth(
     scene: Scene,
     box_3d: Any,
     faces: tuple[Face, ...],
     obj_id: int,
     index: int,
-    ids: np.ndarray,
-    pose: Pose,
-    camera: Camera,
-    R: np.ndarray,
-    C: np.ndarray,
+    view: _TruthView,
     annotate: bool,
 ) -> LandmarkTruth | None:
     """The truth of one box (landmark or distractor) in view, None when its outline misses the image."""
+    ids, pose, camera, R, C = view.ids, view.pose, view.camera, view.R, view.C
     W, H = camera.width, camera.height
     sil = _silhouette(scene, box_3d, faces, R, C, camera)
     if sil is None:
@@ -320,21 +328,20 @@ def _truths(
 ) -> tuple[tuple[LandmarkTruth, ...], tuple[LandmarkTruth, ...]]:
     """The landmarks' truths (outline in the image) and the distractors' (some pixels visible)."""
     seen = _may_be_seen(scene, R, C)
+    view = _TruthView(ids, pose, camera, R, C)
     n = len(scene.site.landmarks)
     lms = []
     for i, lm in enumerate(scene.site.landmarks):
         if not seen[i]:
             continue
-        t = _truth(scene, lm, scene.landmark_faces[i + 1], i + 1, i, ids, pose, camera, R, C, True)
+        t = _truth(scene, lm, scene.landmark_faces[i + 1], i + 1, i, view, True)
         if t is not None:
             lms.append(t)
     dis = []
     for j, d in enumerate(scene.distractors):
         if not seen[n + j]:
             continue
-        t = _truth(
-            scene, d.box, scene.distractor_faces[j], DISTRACTOR_ID + j, j, ids, pose, camera, R, C, False
-        )
+        t = _truth(scene, d.box, scene.distractor_faces[j], DISTRACTOR_ID + j, j, view, False)
         if t is not None and t.visible_px > 0:
             dis.append(t)
     return tuple(lms), tuple(dis)

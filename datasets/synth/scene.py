@@ -354,34 +354,60 @@ def _object_faces(
     return faces, landmark_faces, distractor_faces
 
 
+@dataclass(frozen=True)
+class SceneSettings:
+    """What :func:`build_scene` builds besides the site, the camera and the profile.
+
+    Parameters
+    ----------
+    site_seed : int, default=0
+        The landmarks' appearance (and, with the look, the rest); independent of the seed of any
+        dataset rendered from the scene, so train and test sets show the same site.
+    clutter : int, default=3
+        Static non-landmark boxes along the walls, 0 to ``MAX_CLUTTER``.
+    min_visible : float, default=0.3
+        Landmarks with a smaller visible fraction are not annotated, in [0, 1].
+    min_size : float, default=4.0
+        Landmarks with a smaller box side (pixels) are not annotated, >= 0.
+    look : str or Look, default="default"
+        A name (see :mod:`.look`): the room's textures, clutter, people, lights, distractor placement
+        and the camera's exposure, white balance and noise.
+    distractors : float or None, default=None
+        Expected look-alikes per landmark, 0 to ``MAX_DISTRACTORS``; None: the profile's.
+    backgrounds : str or Path or None, default=None
+        A folder of photos for the walls and floor instead of procedural ones.
+    """
+
+    site_seed: int = 0
+    clutter: int = 3
+    min_visible: float = 0.3
+    min_size: float = 4.0
+    look: str | Look = "default"
+    distractors: float | None = None
+    backgrounds: str | Path | None = None
+
+    def __post_init__(self) -> None:
+        # ConfigError (a ValueError): `lwb synth --min-visible 2` gets a one-line error, not a traceback
+        require(0 <= self.min_visible <= 1, "min_visible", "lie in [0, 1]", self.min_visible)
+        require(isinstance(self.clutter, int) and 0 <= self.clutter <= MAX_CLUTTER, "clutter",
+                f"be an integer in [0, {MAX_CLUTTER}]", self.clutter)
+        require(self.min_size >= 0, "min_size", "be >= 0", self.min_size)
+
+
 def build_scene(
     site: Site,
     camera: Camera,
     profile: str | Profile = "robot",
-    *,
-    site_seed: int = 0,
-    clutter: int = 3,
-    min_visible: float = 0.3,
-    min_size: float = 4.0,
-    look: str | Look = "default",
-    distractors: float | None = None,
-    backgrounds: str | Path | None = None,
+    settings: SceneSettings | None = None,
 ) -> Scene:
     """Textures, faces and the lens for ``site`` seen by ``camera`` (a fraction of a second).
 
-    ``site_seed`` picks the landmarks' appearance (and, with the look, the rest); it is
-    independent of the seed of any dataset rendered from the scene, so train and test sets show
-    the same site. ``look`` (a name, see :mod:`.look`) picks the room's textures, clutter, people,
-    lights, distractor placement and the camera's exposure, white balance and noise. ``min_visible``
-    and ``min_size`` (pixels) decide which landmarks are annotated. ``distractors``: expected
-    look-alikes per landmark (None: the profile's). ``backgrounds``: a folder of photos for the
-    walls and floor instead of procedural ones.
+    ``settings`` (:class:`SceneSettings`; None: the defaults) pick the appearance, the clutter, the
+    look and the distractors, and decide which landmarks are annotated.
     """
-    # ConfigError (a ValueError): `lwb synth --min-visible 2` gets a one-line error, not a traceback
-    require(0 <= min_visible <= 1, "min_visible", "lie in [0, 1]", min_visible)
-    require(isinstance(clutter, int) and 0 <= clutter <= MAX_CLUTTER, "clutter",
-            f"be an integer in [0, {MAX_CLUTTER}]", clutter)
-    require(min_size >= 0, "min_size", "be >= 0", min_size)
+    s = SceneSettings() if settings is None else settings
+    site_seed, clutter, min_visible, min_size = s.site_seed, s.clutter, s.min_visible, s.min_size
+    look, distractors, backgrounds = s.look, s.distractors, s.backgrounds
     prof = get_profile(profile)
     rate = prof.distractors if distractors is None else distractors
     require(

@@ -44,7 +44,7 @@ from .poses import Crowd, calibration_captures, random_pose
 from .profiles import get_profile
 from .records import Writer, write_csv
 from .render import render
-from .scene import Scene, build_scene
+from .scene import Scene, SceneSettings, build_scene
 from .settings import SynthSettings
 
 INCH = 0.0254
@@ -173,12 +173,14 @@ def render_dataset(
             site,
             camera,
             prof,
-            site_seed=s.site_seed,
-            clutter=s.clutter,
-            min_visible=s.min_visible,
-            look=look,
-            distractors=distractors,
-            backgrounds=s.backgrounds,
+            SceneSettings(
+                site_seed=s.site_seed,
+                clutter=s.clutter,
+                min_visible=s.min_visible,
+                look=look,
+                distractors=distractors,
+                backgrounds=s.backgrounds,
+            ),
         )
         if scene.profile != prof:
             scene = scene.with_profile(prof)
@@ -299,11 +301,13 @@ def render_calibration(
             site,
             camera,
             prof,
-            site_seed=s.site_seed,
-            clutter=s.clutter,
-            look=s.look,
-            distractors=s.distractors,
-            backgrounds=s.backgrounds,
+            SceneSettings(
+                site_seed=s.site_seed,
+                clutter=s.clutter,
+                look=s.look,
+                distractors=s.distractors,
+                backgrounds=s.backgrounds,
+            ),
         )
         scene = scene.with_profile(prof)
         with _building(out, s.overwrite) as (build, out):  # after every check: an error leaves OUT as it was

@@ -23,7 +23,13 @@ from workbench.app.demo_checks import (
     looks_table,
     training_run,
 )
-from workbench.app.demo_tracking import filter_settings, onnx_detect, render_path, track_path
+from workbench.app.demo_tracking import (
+    TrackPathSettings,
+    filter_settings,
+    onnx_detect,
+    render_path,
+    track_path,
+)
 from workbench.app.pipeline import ReportResult, ReportSettings, for_site, measure, run_report
 from workbench.app.report_sections import ReportContext, ReportExtras
 from workbench.app.report_tracking import TrackingSummary, tracking_lines
@@ -304,7 +310,7 @@ def _track(detector: Any, site: Site, camera: Camera, out: Path, n_frames: int, 
     path = render_path(site, camera, out / "track_path", n_frames, seed + 2000)
     tracked = track_path(
         site, camera, path, onnx_detect(detector), out / "track", evaluation_out=out / "track_evaluation",
-        settings=filter_settings(site, seed),
+        settings=TrackPathSettings(filter=filter_settings(site, seed)),
     )
     print(
         f"      {tracked.summary.n_frames} frames tracked in {tracked.summary.seconds:.1f} s "

@@ -92,13 +92,42 @@ def path_frames(path: Path, detect: Detect, *, batch: int = DETECT_BATCH, clock:
             yield TrackFrame(int(r["frame"]), float(r["time"]), r["image"], None, d)
 
 
+@dataclass(frozen=True)
+class TrackPathSettings:
+    """How :func:`track_path` tracks a walk.
+
+    Parameters
+    ----------
+    filter : mapping or None, default=None
+        The particle filter's settings (``MCLSettings`` fields); None: :func:`filter_settings` of the site.
+    progress : bool, default=True
+        Show a progress bar.
+    source : str, default="detector"
+        What gave the boxes, as the tracking summary names it.
+    """
+
+    filter: Mapping[str, Any] | None = None
+    progress: bool = True
+    source: str = "detector"
+
+    def __post_init__(self) -> None:
+        from workbench.core.config import require
+
+        require(self.filter is None or isinstance(self.filter, Mapping), "filter", "be a mapping or None",
+                self.filter)
+        require(isinstance(self.source, str) and bool(self.source), "source", "be a non-empty str",
+                self.source)
+
+
 def track_path(
     site: Site, camera: Camera, path: Path, detect: Detect, out: Path, *, evaluation_out: Path | None = None,
-    settings: Mapping[str, Any] | None = None, progress: bool = True, source: str = "detector",
+    settings: TrackPathSettings | None = None,
 ) -> TrackedPath:
     """Track the walk in ``path`` from ``detect``'s boxes and its odometry.csv, write the trajectory into
     ``out`` as ``lwb track`` does, and its evaluation against poses.csv (metres and seconds) into
     ``evaluation_out`` as ``lwb evaluate-poses`` does (None: not written)."""
+    s = TrackPathSettings() if settings is None else settings
+    progress, source = s.progress, s.source
     from workbench.core.io_utils import output_folder
     from workbench.localize.cli.trajectory import write_trajectory_evaluation
     from workbench.localize.tracking.inputs import read_odometry
@@ -106,7 +135,7 @@ def track_path(
     from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
 
     truth = read_truth_trajectory(path / "poses.csv", scale=site.scale)
-    localizer = make_localizer(site, camera, filter_settings(site) if settings is None else settings)
+    localizer = make_localizer(site, camera, filter_settings(site) if s.filter is None else s.filter)
     clock = [0.0]
     odometry = read_odometry(path / "odometry.csv", site)
     frames = path_frames(path, detect, clock=clock)
