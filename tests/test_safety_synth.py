@@ -343,7 +343,7 @@ def test_the_walk_is_refused_or_bounded(images, fps, speed):
     """--images, --fps and --speed together: accepted only where the library accepts them too, with a
     step of at least MIN_STEP and a walk of at most MAX_WALK metres (what the route planner walks)."""
     from workbench.core.config import ConfigError
-    from workbench.datasets.synth.settings import check_path_numbers
+    from workbench.datasets.synth_settings import check_path_numbers
 
     args = _parse("--mode", "path", f"--images={images}", f"--fps={fps!r}", f"--speed={speed!r}")
     try:

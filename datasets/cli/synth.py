@@ -22,11 +22,19 @@ from ..synth_limits import (
     MIN_STEP,
     SPEED_RANGE,
 )
+from ..synth_settings import SynthSettings
 from .synth_board import add_board_arguments, run_board
 
 MODES = ("random", "path", "calibration", "calibration-board")
 PROFILE_NAMES = ("clean", "robot", "cheap")
 FORMATS = ("voc", "yolo", "coco")
+#: The options' defaults: SynthSettings' own (the settings module imports none of the renderer).
+DEFAULTS = SynthSettings()
+
+
+def _span(values: tuple[float, ...]) -> str:
+    """``START:STOP:STEP`` of evenly spaced values (``--distances``' form of a default)."""
+    return f"{values[0]:g}:{values[-1]:g}:{values[1] - values[0]:g}"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -62,20 +70,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _add_mode(p: argparse.ArgumentParser) -> None:
     """The seed of the poses, the mode and the camera profile."""
     p.add_argument(
-        "--seed", type=int, default=0, help=f"seed of poses, people and effects, 0 to {MAX_SEED} (default: 0)"
+        "--seed",
+        type=int,
+        default=DEFAULTS.seed,
+        help=f"seed of poses, people and effects, 0 to {MAX_SEED} (default: {DEFAULTS.seed})",
     )
     p.add_argument(
         "--mode",
         choices=MODES,
-        default="random",
+        default=DEFAULTS.mode,
         help="random poses facing landmarks, one smooth path (tracking), calibration captures "
         "at known distances, or calibration-board: photos of a chessboard through CAMERA for lwb "
-        "calibrate-camera (SITE is not used there; write -) (default: random)",
+        f"calibrate-camera (SITE is not used there; write -) (default: {DEFAULTS.mode})",
     )
     p.add_argument(
         "--profile",
         choices=PROFILE_NAMES,
-        default=None,
+        default=DEFAULTS.profile,
         help="camera quality: clean, robot or cheap (default: robot; clean for calibration)",
     )
 
@@ -85,33 +96,34 @@ def _add_dataset_and_room(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--val-fraction",
         type=float,
-        default=0.2,
-        help="share of images in the val split, in [0, 1) (path mode: the last frames) (default: 0.2)",
+        default=DEFAULTS.val_fraction,
+        help="share of images in the val split, in [0, 1) (path mode: the last frames) "
+        f"(default: {DEFAULTS.val_fraction:g})",
     )
     p.add_argument(
         "--formats",
-        default="voc,yolo,coco",
-        help="comma-separated dataset formats to write, or 'none' (default: voc,yolo,coco)",
+        default=",".join(DEFAULTS.formats),
+        help=f"comma-separated dataset formats to write, or 'none' (default: {','.join(DEFAULTS.formats)})",
     )
     p.add_argument(
         "--site-seed",
         type=int,
-        default=0,
+        default=DEFAULTS.site_seed,
         help=f"the landmarks' appearance, 0 to {MAX_SEED} (keep it between train and test sets; with "
-        "--look it also seeds the room) (default: 0)",
+        f"--look it also seeds the room) (default: {DEFAULTS.site_seed})",
     )
     p.add_argument(
         "--look",
-        default="default",
+        default=DEFAULTS.look,
         help="the site on another day: walls, floor, ceiling, lights, people, clutter, distractors and "
         "the camera's exposure, white balance and noise change, the landmarks do not. Any name is a "
         "look (its parameters come from a hash of the name and --site-seed); seed:N is look number N "
-        f"(0 to {MAX_SEED}), for sweeps; 'default' is the renderer's own room (default: default)",
+        f"(0 to {MAX_SEED}), for sweeps; 'default' is the renderer's own room (default: {DEFAULTS.look})",
     )
     p.add_argument(
         "--distractors",
         type=float,
-        default=None,
+        default=DEFAULTS.distractors,
         metavar="RATE",
         help="look-alike objects per landmark that are not in the map, 0 to 5: hard negatives, never "
         "annotated, listed in groundtruth.jsonl (default: 0.3 for robot and cheap, 0 for clean)",
@@ -119,7 +131,7 @@ def _add_dataset_and_room(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--backgrounds",
         type=Path,
-        default=None,
+        default=DEFAULTS.backgrounds,
         metavar="DIR",
         help="a folder of photos for the walls and floor instead of procedural ones (an input: OUT "
         "may not lie inside it)",
@@ -127,14 +139,15 @@ def _add_dataset_and_room(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--clutter",
         type=int,
-        default=3,
-        help=f"static non-landmark boxes along the walls, 0 to {MAX_CLUTTER} (default: 3)",
+        default=DEFAULTS.clutter,
+        help=f"static non-landmark boxes along the walls, 0 to {MAX_CLUTTER} (default: {DEFAULTS.clutter})",
     )
     p.add_argument(
         "--min-visible",
         type=float,
-        default=0.3,
-        help="landmarks with a smaller visible fraction, in [0, 1], are not annotated (default: 0.3)",
+        default=DEFAULTS.min_visible,
+        help="landmarks with a smaller visible fraction, in [0, 1], are not annotated "
+        f"(default: {DEFAULTS.min_visible:g})",
     )
 
 
@@ -142,15 +155,15 @@ def _add_calibration(p: argparse.ArgumentParser) -> None:
     """--mode calibration: the distances and the camera height."""
     p.add_argument(
         "--distances",
-        default="40:100:5",
+        default=_span(DEFAULTS.distances_in),
         help="calibration distances to the landmark centre in inches: START:STOP:STEP or a "
         f"comma-separated list, up to {MAX_DISTANCES} distances of at most {MAX_DISTANCE_IN:g} in "
-        "(default: 40:100:5, as the reference thesis)",
+        f"(default: {_span(DEFAULTS.distances_in)}, as the reference thesis)",
     )
     p.add_argument(
         "--height",
         choices=("center", "mount"),
-        default="center",
+        default=DEFAULTS.height,
         help="calibration camera height: the landmark's centre (head-on) or the camera's mount",
     )
 
@@ -160,16 +173,17 @@ def _add_path(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--fps",
         type=float,
-        default=10.0,
-        help=f"path mode: frames per second, {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} (default: 10)",
+        default=DEFAULTS.fps,
+        help=f"path mode: frames per second, {FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} "
+        f"(default: {DEFAULTS.fps:g})",
     )
     p.add_argument(
         "--speed",
         type=float,
-        default=0.8,
+        default=DEFAULTS.speed,
         help=f"path mode: walking speed in m/s, {SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g}; the walk, "
         f"(images - 1) * speed / fps, is at most {MAX_WALK:g} m, and at least {MIN_STEP * 1000:g} mm "
-        "a frame (default: 0.8)",
+        f"a frame (default: {DEFAULTS.speed:g})",
     )
     p.add_argument(
         "--odometry-noise",
@@ -183,10 +197,11 @@ def _add_path(p: argparse.ArgumentParser) -> None:
     kid.add_argument(
         "--kidnap",
         type=int,
-        default=0,
+        default=DEFAULTS.kidnap,
         metavar="N",
         help="path mode: teleport the robot N times, spread over the walk, to a random free pose; the "
-        f"odometry does not show the jump; at least {MIN_KIDNAP_GAP} frames apart (default: 0)",
+        f"odometry does not show the jump; at least {MIN_KIDNAP_GAP} frames apart "
+        f"(default: {DEFAULTS.kidnap})",
     )
     kid.add_argument(
         "--kidnap-at",
@@ -201,8 +216,8 @@ def _add_output(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--link",
         choices=("copy", "hardlink", "symlink"),
-        default="hardlink",
-        help="how the format folders get the images from images/ (default: hardlink)",
+        default=DEFAULTS.image_mode,
+        help=f"how the format folders get the images from images/ (default: {DEFAULTS.image_mode})",
     )
     p.add_argument("--overwrite", action="store_true",
                    help="OUT may hold an earlier output of lwb synth: replace it (only files listed in its "
@@ -367,7 +382,6 @@ def _run(args: argparse.Namespace) -> int:
     from workbench.core.site import load_site
 
     from ..synth import render_calibration, render_dataset
-    from ..synth.settings import SynthSettings
 
     check_numbers(args)
     if args.mode == "calibration-board":

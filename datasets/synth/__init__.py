@@ -12,12 +12,12 @@ people, the camera's exposure and white balance), :mod:`.textures` (procedural t
 :mod:`.poses` (where the camera stands, people), :mod:`.write` (whole datasets).
 """
 
+from ..synth_settings import FORMATS, MODES, SynthSettings
 from .look import Light, Look, get_look
 from .poses import CalibrationCapture, calibration_captures, path_poses, random_pose, sample_people
 from .profiles import PROFILES, Profile, get_profile
 from .render import LandmarkTruth, View, render, render_view
 from .scene import Person, Scene, SceneSettings, build_scene
-from .settings import FORMATS, MODES, SynthSettings
 from .write import SynthResult, render_calibration, render_dataset
 
 __all__ = [

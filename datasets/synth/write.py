@@ -39,13 +39,13 @@ from workbench.core.io_utils import output_folder
 from workbench.core.site import Site, load_site
 
 from ..synth_limits import MAX_IMAGES
+from ..synth_settings import SynthSettings
 from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
 from .poses import Crowd, calibration_captures, random_pose
 from .profiles import get_profile
 from .records import Writer, write_csv
 from .render import render
 from .scene import Scene, SceneSettings, build_scene
-from .settings import SynthSettings
 
 INCH = 0.0254
 _PATH_STREAM, _SPLIT_STREAM, _CROWD_STREAM = 1 << 40, (1 << 40) + 1, (1 << 40) + 2

@@ -1,5 +1,9 @@
-"""The settings of one ``lwb synth`` run: what :func:`.write.render_dataset` and
-:func:`.write.render_calibration` render and how they write it, as one frozen dataclass."""
+"""The settings of one ``lwb synth`` run: what :func:`.synth.write.render_dataset` and
+:func:`.synth.write.render_calibration` render and how they write it, as one frozen dataclass.
+
+Outside the :mod:`.synth` package, which imports the renderer, so that ``lwb synth``'s options read
+their defaults from :class:`SynthSettings` without ``lwb --help`` importing numpy (as :mod:`.synth_limits`).
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from workbench.core.config import require, require_choice
 
-from ..synth_limits import (
+from .synth_limits import (
     FPS_RANGE,
     MAX_DISTANCE_IN,
     MAX_DISTANCES,
@@ -23,16 +27,16 @@ from ..synth_limits import (
 )
 
 if TYPE_CHECKING:  # annotations only: the settings module imports none of the renderer
-    from .look import Look
-    from .odometry import OdometryNoise
-    from .profiles import Profile
+    from .synth.look import Look
+    from .synth.odometry import OdometryNoise
+    from .synth.profiles import Profile
 
 MODES = ("random", "path", "calibration")
 FORMATS = ("voc", "yolo", "coco")
 
 
 def check_path_numbers(n_images: int, fps: float, speed: float) -> None:
-    """The frame rate, speed and walk length of path mode lie in their ranges (:mod:`..synth_limits`)."""
+    """The frame rate, speed and walk length of path mode lie in their ranges (:mod:`.synth_limits`)."""
     require(math.isfinite(fps) and FPS_RANGE[0] <= fps <= FPS_RANGE[1], "fps",
             f"lie in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}] frames per second", fps)
     require(math.isfinite(speed) and SPEED_RANGE[0] <= speed <= SPEED_RANGE[1], "speed",
@@ -66,10 +70,11 @@ class SynthSettings:
     mode : str, default="random"
         ``"random"``: independent poses on the free floor facing landmarks; ``"path"``: one smooth
         walk at ``speed`` m/s filmed at ``fps``, with people walking through; ``"calibration"``:
-        :func:`.write.render_calibration`.
+        :func:`.synth.write.render_calibration`.
     profile : str or Profile or None, default=None
-        Camera quality (:mod:`.profiles`); None: ``"robot"`` for :func:`.write.render_dataset` (all
-        modes), ``"clean"`` for :func:`.write.render_calibration`.
+        Camera quality (:mod:`.synth.profiles`); None: ``"robot"`` for
+        :func:`.synth.write.render_dataset` (all modes), ``"clean"`` for
+        :func:`.synth.write.render_calibration`.
     val_fraction : float, default=0.2
         Share of images in the val split, in [0, 1) (path mode: the last frames).
     formats : tuple of str, default=FORMATS
@@ -91,14 +96,14 @@ class SynthSettings:
     speed : float, default=0.8
         Path mode: walking speed in m/s.
     look : str or Look, default="default"
-        The site on another day (any name, see :mod:`.look`): the room, lights, people, clutter,
+        The site on another day (any name, see :mod:`.synth.look`): the room, lights, people, clutter,
         distractors and the camera's exposure and white balance change, the landmarks do not.
     distractors : float or None, default=None
         Expected look-alikes per landmark; None: the profile's.
     backgrounds : str or Path or None, default=None
         A folder of wall and floor photos instead of procedural ones.
     odometry_noise : OdometryNoise or None, default=None
-        Path mode: the drift of ``odometry.csv``; None: :class:`.odometry.OdometryNoise`'s defaults.
+        Path mode: the drift of ``odometry.csv``; None: :class:`.synth.odometry.OdometryNoise`'s defaults.
     kidnap : int, default=0
         Path mode: teleport the robot this many times, spread over the walk.
     kidnap_at : tuple of float, default=()
