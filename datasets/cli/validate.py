@@ -8,9 +8,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..validation.settings import ValidateSettings
 from .args import parse_classes  # one --classes rule for every command
 
 FORMATS = ("voc", "yolo", "coco")
+#: The options' defaults: ValidateSettings' own (its module imports neither numpy nor Pillow).
+DEFAULTS = ValidateSettings()
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,9 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "most once per image (names: comma- or space-separated; put SRC before the flag)")
     p.add_argument("--decode", action="store_true",
                    help="decode every image in full (slow; finds truncated files the header check misses)")
-    p.add_argument("--iou", type=float, default=0.95, help="IoU at which two same-class boxes are duplicates")
-    p.add_argument("--min-size", type=float, default=2.0, help="boxes under this many px are tiny")
-    p.add_argument("--workers", type=int, default=0, help="decoding threads (0: one per CPU)")
+    p.add_argument("--iou", type=float, default=DEFAULTS.duplicate_iou,
+                   help="IoU at which two same-class boxes are duplicates")
+    p.add_argument("--min-size", type=float, default=DEFAULTS.min_box_size,
+                   help="boxes under this many px are tiny")
+    p.add_argument("--workers", type=int, default=DEFAULTS.workers, help="decoding threads (0: one per CPU)")
     p.add_argument("--json", metavar="PATH",
                    help="write the full report as JSON ('-': to standard output, the table then goes to "
                         "standard error)")
