@@ -12,13 +12,46 @@ people, the camera's exposure and white balance), :mod:`.textures` (procedural t
 :mod:`.poses` (where the camera stands, people), :mod:`.write` (whole datasets).
 """
 
-from .look import Light, Look, get_look
-from .poses import CalibrationCapture, calibration_captures, path_poses, random_pose, sample_people
-from .profiles import PROFILES, Profile, get_profile
-from .render import LandmarkTruth, View, render, render_view
-from .scene import Person, Scene, build_scene
-from .settings import FORMATS, MODES, SynthSettings
-from .write import SynthResult, render_calibration, render_dataset
+# Each name is imported on first use (PEP 562), so that ``workbench.datasets.synth.settings`` (read by
+# ``lwb synth --help``) imports none of the renderer.
+_WHERE = {
+    "FORMATS": ".settings",
+    "MODES": ".settings",
+    "SynthSettings": ".settings",
+    "Light": ".look",
+    "Look": ".look",
+    "get_look": ".look",
+    "CalibrationCapture": ".poses",
+    "calibration_captures": ".poses",
+    "path_poses": ".poses",
+    "random_pose": ".poses",
+    "sample_people": ".poses",
+    "PROFILES": ".profiles",
+    "Profile": ".profiles",
+    "get_profile": ".profiles",
+    "LandmarkTruth": ".render",
+    "View": ".render",
+    "render": ".render",
+    "render_view": ".render",
+    "Person": ".scene",
+    "Scene": ".scene",
+    "SceneSettings": ".scene",
+    "build_scene": ".scene",
+    "SynthResult": ".write",
+    "render_calibration": ".write",
+    "render_dataset": ".write",
+}
+
+
+def __getattr__(name: str) -> object:
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib import import_module
+
+    value = getattr(import_module(_WHERE[name], __name__), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "FORMATS",
@@ -31,6 +64,7 @@ __all__ = [
     "Person",
     "Profile",
     "Scene",
+    "SceneSettings",
     "SynthResult",
     "SynthSettings",
     "View",
