@@ -296,7 +296,7 @@ def test_scene_is_free_matches_the_per_box_loops(clinic, ward, height):
 def test_truths_skip_only_boxes_out_of_view(clinic, ward, monkeypatch):
     import importlib
 
-    render_module = importlib.import_module("workbench.datasets.synth.render")  # the package shadows it
+    render_module = importlib.import_module("workbench.datasets.synth.raster")
 
     for scene in (clinic, ward):
         for k in range(8):

@@ -282,7 +282,7 @@ def test_clip_rect_area(poly, area):
 
 def test_a_big_landmark_cut_by_the_border_is_labelled_truncated():
     from workbench.core.site import load_site
-    from workbench.datasets.synth.render import TRUNCATED_MIN_PX
+    from workbench.datasets.synth.raster import TRUNCATED_MIN_PX
 
     scene = build_scene(load_site("ward"), load_camera("robot-cam"), "clean", SceneSettings(clutter=0))
     shelf = scene.site.landmark("shelf")  # 2 m tall against the west wall, facing +x

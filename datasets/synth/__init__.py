@@ -8,7 +8,7 @@ people, the camera's exposure and white balance), :mod:`.textures` (procedural t
 :mod:`.lighting` (the look's lights: baked into the room, a factor per object face),
 :mod:`.distractors` (look-alikes not in the map), :mod:`.faces` (textured plane patches),
 :mod:`.scene` (faces built once per site, camera and look), :mod:`.geometry` (lens, clipping),
-:mod:`.render` (the rasteriser and the ground truth), :mod:`.effects` (photometric effects),
+:mod:`.raster` (the rasteriser and the ground truth), :mod:`.effects` (photometric effects),
 :mod:`.poses` (where the camera stands, people), :mod:`.write` (whole datasets).
 """
 
@@ -29,10 +29,10 @@ _WHERE = {
     "PROFILES": ".profiles",
     "Profile": ".profiles",
     "get_profile": ".profiles",
-    "LandmarkTruth": ".render",
-    "View": ".render",
-    "render": ".render",
-    "render_view": ".render",
+    "LandmarkTruth": ".raster",
+    "View": ".raster",
+    "render": ".raster",
+    "render_view": ".raster",
     "Person": ".scene",
     "Scene": ".scene",
     "SceneSettings": ".scene",

@@ -23,7 +23,7 @@ from workbench.core.site import Site, save_site
 from workbench.datasets.io import save_dataset
 
 from .effects import encode_jpeg, jpeg_quality
-from .render import View
+from .raster import View
 from .scene import Scene
 
 

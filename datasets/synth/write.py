@@ -43,7 +43,7 @@ from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_r
 from .poses import Crowd, calibration_captures, random_pose
 from .profiles import get_profile
 from .records import Writer, write_csv
-from .render import render
+from .raster import render
 from .scene import Scene, SceneSettings, build_scene
 from .settings import SynthSettings
 
