@@ -42,8 +42,8 @@ from ..synth_limits import MAX_IMAGES
 from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
 from .poses import Crowd, calibration_captures, random_pose
 from .profiles import get_profile
-from .records import Writer, write_csv
 from .raster import render
+from .records import Writer, write_csv
 from .scene import Scene, SceneSettings, build_scene
 from .settings import SynthSettings
 
