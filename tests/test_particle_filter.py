@@ -219,7 +219,11 @@ def test_likelihood_prefers_the_true_pose_and_floors_clutter(clinic, camera):
     ll = model.log_likelihood(X, frame)
     assert np.argmax(ll) == 0 and ll[0] > ll[1] and ll[0] > ll[2]
     assert ll[3] >= len(frame) * math.log(model.clutter) + len(clinic.landmarks) * math.log(model.miss) - 1e-9
-    assert np.all(model.log_likelihood(X, model.frame(None)) == 0)
+    # a frame without boxes costs each pose the miss factor per instance it expects whole in view
+    _, expected, missed = model.evidence(X, model.frame(None))
+    assert np.array_equal(missed, expected) and expected[0] > 0
+    np.testing.assert_allclose(model.log_likelihood(X, model.frame(None)), math.log(model.miss) * expected)
+    assert np.all(BoxLikelihood(clinic, camera, miss=1.0).log_likelihood(X, model.frame(None)) == 0)
 
 
 def test_unknown_classes_are_left_out(clinic, camera):

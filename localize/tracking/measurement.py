@@ -166,8 +166,11 @@ class BoxLikelihood:
         ``c`` in (0, 1).
     miss : float
         The factor per expected-but-unexplained instance, in (0, 1].
-    min_height_px : float
-        Instances expected smaller than this (estimated from the range) are not counted as missed.
+    min_height_px, min_width_px : float
+        Instances expected shorter or narrower than this in the image (estimated from the range, and for
+        a flat sign from the angle it is seen at) are not counted as missed: the detector's smallest box.
+    max_range : float
+        Metres: instances farther than this are not counted as missed (beyond the detector's reach).
     cell : float
         The sight grid's cell size (metres).
     max_boxes : int or None
@@ -184,6 +187,8 @@ class BoxLikelihood:
         clutter: float = 0.01,
         miss: float = 0.7,
         min_height_px: float = 16.0,
+        min_width_px: float = 6.0,
+        max_range: float = 30.0,
         cell: float = 0.1,
         max_boxes: int | None = None,
     ) -> None:
@@ -214,6 +219,14 @@ class BoxLikelihood:
         whole = half_fov - math.radians(9.0)  # expected whole in view: well inside the borders
         self.whole_cos, self.whole_sin = math.cos(whole), math.sin(whole)
         self.max_expect2 = (camera.fy * self.height / min_height_px) ** 2  # nearer: tall enough to detect
+        # ... and wide enough: a free-standing instance's narrower side, a flat sign's face foreshortened
+        lateral_px = np.array([min(lm.width, lm.depth) for lm in lms], dtype=float) * camera.fx / min_width_px
+        self.max_expect2 = np.minimum(self.max_expect2, np.where(self.flat, np.inf, lateral_px**2))
+        self.max_expect2 = np.minimum(self.max_expect2, max_range**2)
+        self.face_w32 = (np.array([lm.width for lm in lms], dtype=float) * camera.fx / min_width_px).astype(
+            np.float32)
+        self.face_d32 = (np.array([lm.depth for lm in lms], dtype=float) * camera.fx / min_width_px).astype(
+            np.float32)
         self.vtan2 = math.tan(math.atan2(h / 2, camera.fy) - math.radians(4.0)) ** 2
         self.centre_dz2 = self.centre_dz**2
         self.normal32 = np.ascontiguousarray(self.normal.T, dtype=np.float32)
@@ -297,40 +310,63 @@ class BoxLikelihood:
         return [slice(a, min(a + step, n)) for a in range(0, max(n, 1), step)]
 
     def log_likelihood(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
-        """``log L_n`` ``(N,)`` for particles ``X (N, 3)``; zeros for an empty frame. Every particle's
-        value is its own, so the particles are taken in chunks of bounded memory."""
-        if not len(frame):
+        """``log L_n`` ``(N,)`` for particles ``X (N, 3)``. A frame without boxes still carries the miss
+        term: seeing nothing where a particle expects landmarks is evidence against it (zeros only when
+        ``miss`` is 1). Every particle's value is its own, so the particles are taken in chunks of
+        bounded memory."""
+        if not len(frame) and self.miss >= 1.0:
             return np.zeros(len(X))
         parts = self._chunks(len(X))
         if len(parts) > 1:
             return np.concatenate([self._log_likelihood(X[p], frame) for p in parts])
         return self._log_likelihood(X, frame)
 
-    def _log_likelihood(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
-        N = len(X)
-        cell = self.grid.index(X[:, :2])
+    def _gates(self, X32: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The ``(N, L)`` gates of poses ``X32 (N, 3)`` (float32): in the field of view (the disk of the
+        footprint's half diagonal reaches inside the wedge, line of sight clear, a flat sign seen from the
+        front), and expected whole in view and large enough to be detected; with ``cos, sin`` of the
+        headings."""
+        cell = self.grid.index(X32[:, :2])
         sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]  # (N, L)
-        X32 = X.astype(np.float32)  # the (N, L) gates in float32: half the memory traffic
         ct, st = np.cos(X32[:, 2]), np.sin(X32[:, 2])
         dx, dy = self.L32[0] - X32[:, :1], self.L32[1] - X32[:, 1:2]
         along, lateral = ct[:, None] * dx + st[:, None] * dy, np.abs(st[:, None] * dx - ct[:, None] * dy)
         d2 = dx * dx + dy * dy
-        facing = ~self.flat | (dx * self.normal32[0] + dy * self.normal32[1] < 0)
-        # in the field of view: the disk of the footprint's half diagonal reaches inside the wedge
+        front = -(dx * self.normal32[0] + dy * self.normal32[1])  # d cos(incidence) for a flat sign
+        facing = ~self.flat | (front > 0)
         in_view = sees & facing & (d2 > NEAREST**2)
         in_view &= lateral * self.fov_cos - along * self.fov_sin <= self.half32
+        expect = in_view & (lateral * self.whole_cos - along * self.whole_sin <= -self.half32)
+        expect &= (d2 <= self.expect2_32) & (self.centre_dz2_32 <= self.vtan2 * d2)
+        # a flat sign's box is width cos + depth sin of the incidence wide (times fx / d)
+        side = np.sqrt(np.maximum(d2 - front * front, 0.0))
+        expect &= ~self.flat | (self.face_w32 * front + self.face_d32 * side >= d2)
+        return in_view, expect, ct, st
+
+    def _log_likelihood(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
+        loglik, _, _ = self._terms(X, frame, self.miss < 1.0)
+        return loglik
+
+    def _terms(
+        self, X: np.ndarray, frame: FrameMeasurement, with_miss: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``log L_n``, the boxes each pose explains better than clutter, and ``m_n`` (zeros unless
+        ``with_miss``), each ``(N,)``."""
+        N = len(X)
+        X32 = X.astype(np.float32)  # the (N, L) gates in float32: half the memory traffic
+        in_view, expect, ct, st = self._gates(X32)
         detected = np.zeros(len(self.site.classes), dtype=bool)
         detected[frame.cls] = True
         pn, pi = np.nonzero(in_view & detected[self.inst_cls])  # row-major: pn ascending
         best, explained = self._best_costs(X, ct, st, frame, pn, pi)
         loglik = -0.5 * best.sum(0)
-        if self.miss < 1.0:
-            expect = in_view & (lateral * self.whole_cos - along * self.whole_sin <= -self.half32)
-            expect &= (d2 <= self.expect2_32) & (self.centre_dz2_32 <= self.vtan2 * d2)
+        boxes = (best < -2.0 * math.log(self.clutter)).sum(0)
+        missed = np.zeros(N, dtype=np.int64)
+        if with_miss:
             hit = explained & expect[pn, pi]
             missed = expect.sum(1) - np.bincount(pn[hit], minlength=N)
             loglik += math.log(self.miss) * missed
-        return loglik
+        return loglik, boxes, missed
 
     def explained(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
         """``(N,)``: how many of the frame's boxes each pose ``X (N, 3)`` explains better than clutter."""
@@ -339,22 +375,19 @@ class BoxLikelihood:
         parts = self._chunks(len(X))
         if len(parts) > 1:
             return np.concatenate([self.explained(X[p], frame) for p in parts])
-        cell = self.grid.index(X[:, :2])
-        sees = self.grid.sees[np.maximum(cell, 0)] & (cell >= 0)[:, None]
-        ct, st = np.cos(X[:, 2]), np.sin(X[:, 2])
-        dx, dy = self.L[:, 0] - X[:, :1], self.L[:, 1] - X[:, 1:2]
-        facing = ~self.flat | (dx * self.normal[:, 0] + dy * self.normal[:, 1] < 0)
-        in_view = sees & facing & (dx * dx + dy * dy > NEAREST**2)
-        in_view &= (
-            np.abs(st[:, None] * dx - ct[:, None] * dy) * self.fov_cos
-            - (ct[:, None] * dx + st[:, None] * dy) * self.fov_sin
-            <= self.half
-        )
-        detected = np.zeros(len(self.site.classes), dtype=bool)
-        detected[frame.cls] = True
-        pn, pi = np.nonzero(in_view & detected[self.inst_cls])
-        best, _ = self._best_costs(X, ct, st, frame, pn, pi)
-        return (best < -2.0 * math.log(self.clutter)).sum(0)
+        return self._terms(X, frame, False)[1]
+
+    def evidence(self, X: np.ndarray, frame: FrameMeasurement) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What each pose ``X (N, 3)`` makes of the frame, ``(N,)`` each: the boxes it explains better
+        than clutter, the instances it expects whole in view, and how many of those explain no box."""
+        X = np.asarray(X, dtype=float).reshape(-1, 3)
+        parts = self._chunks(len(X))
+        if len(parts) > 1:
+            out = [self.evidence(X[p], frame) for p in parts]
+            return tuple(np.concatenate([o[k] for o in out]) for k in range(3))  # type: ignore[return-value]
+        _, boxes, missed = self._terms(X, frame, True)
+        expected = self._gates(X.astype(np.float32))[1].sum(1)
+        return boxes, expected, missed
 
     def _best_costs(
         self, X: np.ndarray, ct: np.ndarray, st: np.ndarray, frame: FrameMeasurement, pn: np.ndarray,

@@ -62,6 +62,7 @@ MOTION_MARGIN = 0.2  # metres an odometry step may exceed max_speed * dt by (a j
 # the free floor instead of diffusing the cloud over the gap (an hour's gap spread it over kilometres);
 # with odometry the gap is predicted across once, its diffusion that of MAX_GAP.
 MAX_GAP = 10.0
+EVIDENCE_PARTICLES = 64  # the heaviest particles whose evidence decides whether a fix is kept
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,18 @@ class MCLSettings:
         A fix is dropped (status ``lost``) after this many frames in a row with two or more boxes of
         which the estimate explains fewer than half: the boxes disagree with it, however confident the
         cloud (a cloud that re-formed 17 m off after an odometry glitch stayed ``tracking``).
+    miss_min_px : tuple of float, default=(6.0, 16.0)
+        The smallest box (width, height in pixels) the detector finds: instances expected smaller (from
+        the range, and for a flat sign the angle it is seen at) are not counted as missed.
+    miss_range : float, default=30.0
+        Metres beyond which the detector finds no instance: farther ones are not counted as missed.
+    lost_evidence : float, default=3.0
+        A fix is dropped (status ``lost``) once the evidence against the estimate reaches this: per frame,
+        at the estimate's pose, the instances expected whole in view that explain no box plus the boxes
+        it explains no better than clutter, less the boxes it explains, summed over the frames and never
+        below zero. A kidnapped camera that sees boxes the estimate cannot explain, or nothing where the
+        estimate expects landmarks, is declared lost within a few frames; an occluded landmark or a false
+        box now and then is outweighed by the boxes that are explained.
     """
 
     n_particles: int = 2000
@@ -188,6 +201,9 @@ class MCLSettings:
     max_boxes: int = 40
     max_speed: float = 3.0
     lost_after: int = 30
+    miss_min_px: tuple[float, float] = (6.0, 16.0)
+    miss_range: float = 30.0
+    lost_evidence: float = 3.0
 
     def __post_init__(self) -> None:
         self.check()
@@ -258,6 +274,8 @@ _NUMBERS = (
     ("anneal_ess", 0.0, 1.0, False, True),
     ("fix_weight", 0.1, 1.0, False, False),
     ("max_speed", 0.0, 100.0, True, False),
+    ("miss_range", 0.0, 1000.0, True, False),
+    ("lost_evidence", 0.0, 1000.0, True, False),
 )
 _TAU = 2 * math.pi
 # the tuple settings: (what, low, high, low open) of each part
@@ -266,6 +284,7 @@ _TUPLES = {
     "motion_noise": tuple((f"alpha{k}", 0.0, 10.0, False) for k in range(1, 5)),
     "diffusion": (("position", 0.0, 5.0, False), ("heading", 0.0, math.pi, False)),
     "velocity_noise": (("speed", 0.0, 10.0, False), ("turn rate", 0.0, _TAU, False)),
+    "miss_min_px": (("width", 0.0, 10_000.0, True), ("height", 0.0, 10_000.0, True)),
 }
 
 
@@ -387,6 +406,9 @@ class MonteCarloLocalizer:
             box_sigma_rel=s.box_sigma_rel,
             clutter=s.clutter,
             miss=s.miss,
+            min_width_px=s.miss_min_px[0],
+            min_height_px=s.miss_min_px[1],
+            max_range=s.miss_range,
             cell=s.grid_cell,
             max_boxes=s.max_boxes,
         )
@@ -441,6 +463,7 @@ class MonteCarloLocalizer:
         self._since_association = self.settings.associate_every  # search on the first usable frame
         self._fixed = False
         self._unexplained = 0  # frames in a row whose boxes the estimate explains fewer than half of
+        self._against = 0.0  # the evidence against the estimate (see MCLSettings.lost_evidence)
 
     # --- one step ------------------------------------------------------------------------------
 
@@ -477,7 +500,12 @@ class MonteCarloLocalizer:
         # odometry constrains the particles between frames, and frames are not independent evidence; with
         # constant velocity only, the measurement must hold the cloud on its own
         power = s.likelihood_power if odometry is not None else s.likelihood_power_no_odometry
-        loglik = power * self.model_.log_likelihood(self.particles_, frame)
+        # no frame (None) is no measurement; a frame without boxes is one: nothing where landmarks were
+        # expected (the miss term)
+        loglik = power * (
+            self.model_.log_likelihood(self.particles_, frame) if detections is not None
+            else np.zeros(len(self.particles_))
+        )
         if not np.isfinite(loglik).all():  # no particle's value can be trusted: no information
             self.uninformative_frames_ += 1
             loglik = np.zeros(len(self.particles_))
@@ -485,10 +513,10 @@ class MonteCarloLocalizer:
         loglik = loglik + np.where(free, 0.0, OFF_FLOOR)
         if len(frame):
             self._update_averages(loglik, len(frame))
-            loglik = loglik * self._tempering(loglik)
+        loglik = loglik * self._tempering(loglik)
         self._logw = self._logw + loglik
         self._normalize()
-        self._estimate(t, frame)
+        self._estimate(t, frame, detections is not None)
         dropped = frame.rejected + frame.capped
         self.state_ = replace(self.state_, dropped_boxes=dropped, motion_skipped=skipped, restarted=restarted)
         if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
@@ -631,7 +659,7 @@ class MonteCarloLocalizer:
         self.weights_ = w / total
         self._logw = np.log(np.maximum(self.weights_, 1e-300))
 
-    def _estimate(self, t: float, frame: FrameMeasurement) -> None:
+    def _estimate(self, t: float, frame: FrameMeasurement, measured: bool = True) -> None:
         s, n_boxes = self.settings, len(frame)
         mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
         confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
@@ -642,9 +670,10 @@ class MonteCarloLocalizer:
                 int(self.model_.explained(mode.pose[None], frame)[0]) >= s.min_fix_boxes
             )
         if confident and self.status_ == "tracking":
-            confident = self._boxes_agree(mode.pose, frame)
+            confident = self._boxes_agree(mode.pose, frame, measured)
         self._fixed |= confident
         self._unexplained = self._unexplained if confident else 0
+        self._against = self._against if confident else 0.0
         self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
         self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
         self.covariance_ = mode.covariance
@@ -665,14 +694,33 @@ class MonteCarloLocalizer:
             n_boxes,
         )
 
-    def _boxes_agree(self, pose: np.ndarray, frame: FrameMeasurement) -> bool:
+    def _evidence_against(self, frame: FrameMeasurement) -> float:
+        """The frame's evidence against the cloud (see ``lost_evidence``): over its heaviest
+        :data:`EVIDENCE_PARTICLES` particles after the update (evenly spaced ones when the weights are
+        equal), the weighted mean of the instances expected but missed plus the unexplained boxes less
+        the explained ones. The heaviest particles, not the mode's pose alone: a degree off in heading,
+        that explains no far box. (Taken before the update, over the diffused prior, it declared good
+        fixes lost.)"""
+        n = len(self.particles_)
+        if np.ptp(self.weights_) == 0:
+            pick = np.unique(np.linspace(0, n - 1, min(n, EVIDENCE_PARTICLES)).astype(np.int64))
+        else:
+            pick = np.argsort(-self.weights_, kind="stable")[:EVIDENCE_PARTICLES]
+        explained, _, missed = self.model_.evidence(self.particles_[pick], frame)
+        w = self.weights_[pick] / self.weights_[pick].sum()
+        return float(w @ (missed + len(frame) - 2 * explained))
+
+    def _boxes_agree(self, pose: np.ndarray, frame: FrameMeasurement, measured: bool = True) -> bool:
         """False once ``lost_after`` frames in a row with two or more boxes had fewer than half of them
-        explained by the estimate: a cloud that is confident but wrong must not stay ``tracking``."""
+        explained by the estimate, or once the evidence against it reaches ``lost_evidence``: a cloud that
+        is confident but wrong must not stay ``tracking``."""
         if len(frame) >= 2:
             explains = 2 * int(self.model_.explained(pose[None], frame)[0]) >= len(frame)
             self._unexplained = 0 if explains else self._unexplained + 1
-        if self._unexplained >= self.settings.lost_after:
-            self._unexplained = 0
+        if measured:  # no frame is no evidence
+            self._against = max(0.0, self._against + self._evidence_against(frame))
+        if self._unexplained >= self.settings.lost_after or self._against >= self.settings.lost_evidence:
+            self._unexplained, self._against = 0, 0.0
             return False
         return True
 
