@@ -136,6 +136,26 @@ def test_recovers_after_a_kidnap(clinic, camera):
     assert err(states[-1], after[-1]) < 0.15
 
 
+@pytest.mark.parametrize("seen", ["nothing", "no frame"])
+def test_seeing_nothing_where_landmarks_are_expected_ends_the_fix(clinic, camera, seen):
+    """Carried off in the dark: the detector runs and finds nothing where the estimate expects landmarks
+    (negative information), so the fix ends within a third of a second; frames that are not there (None)
+    are no evidence, and the fix stays."""
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=4))
+    poses = line(Pose(7.5, 7.0, 0.0), 0.04, 45)
+    states = run(loc, clinic, camera, poses)
+    assert states[-1].status == "tracking"
+    pose = np.array([states[-1].x, states[-1].y, states[-1].heading])
+    assert loc.model_.evidence(pose, loc.model_.frame(None))[1][0] >= 2  # it expects landmarks
+    frame = Detections.from_boxes([]) if seen == "nothing" else None
+    states = [loc.step((45 + k) / FPS, frame, Pose(0.0, 0.0, 0.0)) for k in range(10)]
+    statuses = [st.status for st in states]
+    if seen == "nothing":
+        assert "lost" in statuses
+    else:
+        assert statuses == ["tracking"] * 10
+
+
 @pytest.mark.parametrize("odometry", [True, False], ids=["odometry", "constant-velocity"])
 def test_frames_without_detections_carry_the_motion(clinic, camera, odometry):
     loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=5))
@@ -224,6 +244,17 @@ def test_likelihood_prefers_the_true_pose_and_floors_clutter(clinic, camera):
     assert np.array_equal(missed, expected) and expected[0] > 0
     np.testing.assert_allclose(model.log_likelihood(X, model.frame(None)), math.log(model.miss) * expected)
     assert np.all(BoxLikelihood(clinic, camera, miss=1.0).log_likelihood(X, model.frame(None)) == 0)
+
+
+def test_a_flat_sign_seen_at_a_grazing_angle_is_not_expected(clinic, camera):
+    """Down the corridor a sanitizer 10 m off is 3 px wide: no detector finds it, so its absence is no
+    evidence (it was counted as missed at the true pose); with a 0.5 px minimum it is expected."""
+    k = [lm.id for lm in clinic.landmarks].index("sanitizer-ward-3")
+    X = np.array([[19.6876, 7.1875, math.radians(178.62)]], dtype=np.float32)
+    assert BoxLikelihood(clinic, camera)._gates(X)[0][0, k]  # in view
+    assert not BoxLikelihood(clinic, camera)._gates(X)[1][0, k]
+    assert BoxLikelihood(clinic, camera, min_width_px=0.5)._gates(X)[1][0, k]
+    assert not BoxLikelihood(clinic, camera, min_width_px=0.5, max_range=5.0)._gates(X)[1][0, k]
 
 
 def test_unknown_classes_are_left_out(clinic, camera):

@@ -18,7 +18,10 @@ Symbols
                        only a projection that stops short of it counts (one-sided)
 ``c``                  ``clutter``: the likelihood of an unexplained box relative to a perfect match
 ``log L_n``            ``sum_j max(-min_i d2_nji / 2, log c) + m_n log(miss)``; ``m_n`` the instances
-                       expected whole in view from ``x_n`` that explain no box
+                       expected whole in view from ``x_n`` (inside the borders with a margin, line of
+                       sight clear, nearer than ``max_range``, and tall and wide enough to be detected: a
+                       flat sign foreshortened by the angle it is seen at) that explain no box; a frame
+                       without boxes costs each particle ``m_n log(miss)`` alone (negative information)
 
 Line of sight and the free floor are looked up in a grid (:class:`SightGrid`, cells of ``cell`` metres,
 computed once per site with :meth:`Site.line_of_sight` from each cell's centre).

@@ -97,7 +97,9 @@ class MCLSettings:
     box_sigma_rel : float, default=0.05
         The relative part of the box noise: this fraction of the box's width (u) or height (v).
     miss : float, default=0.7
-        Likelihood factor per instance expected whole in view that explains no box.
+        Likelihood factor per instance expected whole in view that explains no box (the detector's miss
+        probability), in frames without boxes too. 0.05, the truth boxes' rate, let the cloud slide onto
+        poses that expect nothing after a kidnap in the dark and stay ``tracking`` longer.
     adaptive : bool, default=True
         KLD-sampling; False keeps ``n_particles`` always.
     resample_ess : float, default=0.5
