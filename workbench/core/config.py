@@ -34,9 +34,12 @@ def check_keys(
     valid = list(valid)
     for key in keys:
         if key not in valid:
+            # a close match is what a typo needs; the whole list only when nothing is close (a long
+            # settings class's list would bury the suggestion)
+            hint = suggest(str(key), valid)
+            listing = "" if hint else f" Valid keys: {', '.join(sorted(valid))}"
             raise ConfigError(
-                f"unknown {what} key {value_excerpt(key)}.{suggest(str(key), valid)} "
-                f"Valid keys: {', '.join(sorted(valid))}",
+                f"unknown {what} key {value_excerpt(key)}.{hint}{listing}",
                 file=file,
                 field=key,
                 show_value=False,
