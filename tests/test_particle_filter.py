@@ -243,7 +243,8 @@ def test_likelihood_prefers_the_true_pose_and_floors_clutter(clinic, camera):
     _, expected, missed = model.evidence(X, model.frame(None))
     assert np.array_equal(missed, expected) and expected[0] > 0
     np.testing.assert_allclose(model.log_likelihood(X, model.frame(None)), math.log(model.miss) * expected)
-    assert np.all(BoxLikelihood(clinic, camera, LikelihoodSettings(miss=1.0)).log_likelihood(X, model.frame(None)) == 0)
+    certain = BoxLikelihood(clinic, camera, LikelihoodSettings(miss=1.0))
+    assert np.all(certain.log_likelihood(X, model.frame(None)) == 0)
 
 
 def test_a_flat_sign_seen_at_a_grazing_angle_is_not_expected(clinic, camera):
@@ -254,7 +255,8 @@ def test_a_flat_sign_seen_at_a_grazing_angle_is_not_expected(clinic, camera):
     assert BoxLikelihood(clinic, camera)._gates(X)[0][0, k]  # in view
     assert not BoxLikelihood(clinic, camera)._gates(X)[1][0, k]
     assert BoxLikelihood(clinic, camera, LikelihoodSettings(min_width_px=0.5))._gates(X)[1][0, k]
-    assert not BoxLikelihood(clinic, camera, LikelihoodSettings(min_width_px=0.5, max_range=5.0))._gates(X)[1][0, k]
+    near_only = LikelihoodSettings(min_width_px=0.5, max_range=5.0)
+    assert not BoxLikelihood(clinic, camera, near_only)._gates(X)[1][0, k]
 
 
 def test_unknown_classes_are_left_out(clinic, camera):
