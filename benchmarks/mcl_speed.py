@@ -31,7 +31,8 @@ def main() -> None:
     from workbench.core.detection import DetectedBox, Detections
     from workbench.core.site import load_site
     from workbench.localize.ranging.projective import whole_boxes
-    from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
+    from workbench.localize.tracking.particle_filter import MonteCarloLocalizer
+    from workbench.localize.tracking.settings import MCLSettings
 
     site, camera = load_site("clinic"), load_camera("robot-cam")
     pose = Pose(8.0, 7.0, 0.0)

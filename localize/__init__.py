@@ -29,7 +29,7 @@ _EXPORTS = {
     "make_solver": "solvers.registry",
     "Associator": "association.associator",
     "MonteCarloLocalizer": "tracking.particle_filter",
-    "MCLSettings": "tracking.particle_filter",
+    "MCLSettings": "tracking.settings",
     "TrackState": "tracking.particle_filter",
     "Trajectory": "tracking.trajectory",
     "evaluate_trajectory": "tracking.trajectory_metrics",

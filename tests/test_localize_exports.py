@@ -67,3 +67,11 @@ def test_importing_the_package_imports_no_subpackage():
             "print(sorted(m for m in sys.modules if m.startswith('workbench.localize.')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("name", [n for n in workbench.localize.__all__ if isinstance(
+    getattr(workbench.localize, n), type)])
+def test_each_exported_class_comes_from_the_module_that_defines_it(name):
+    # a class re-imported by another module would still import through a stale entry of the name table
+    where = workbench.localize._EXPORTS[name]
+    assert getattr(workbench.localize, name).__module__ == f"workbench.localize.{where}"

@@ -15,7 +15,7 @@ from workbench.core.errors import ConfigError
 from workbench.core.site import load_site
 from workbench.localize.ranging.projective import project_box, whole_boxes
 from workbench.localize.tracking.measurement import BoxLikelihood, LikelihoodSettings, instance_boxes
-from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer, TrackState
+from workbench.localize.tracking.particle_filter import MonteCarloLocalizer, TrackState
 from workbench.localize.tracking.sampling import (
     dominant_mode,
     kld_bound,
@@ -23,6 +23,7 @@ from workbench.localize.tracking.sampling import (
     low_variance,
     sample_odometry,
 )
+from workbench.localize.tracking.settings import MCLSettings
 
 FPS = 30.0
 

@@ -34,8 +34,9 @@ from workbench.localize.tracking.measurement import (
     LikelihoodSettings,
     check_grid_size,
 )
-from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
+from workbench.localize.tracking.particle_filter import MonteCarloLocalizer
 from workbench.localize.tracking.sampling import dominant_mode, kld_count, sample_odometry
+from workbench.localize.tracking.settings import MCLSettings
 
 SITE, CAMERA = load_site("clinic"), load_camera("robot-cam")
 FPS = 30.0

@@ -20,7 +20,8 @@ from workbench.core.camera import Camera
 from workbench.core.config import from_mapping
 from workbench.core.detection import Detections
 from workbench.core.site import Site
-from workbench.localize.tracking.particle_filter import MCLSettings, MonteCarloLocalizer
+from workbench.localize.tracking.particle_filter import MonteCarloLocalizer
+from workbench.localize.tracking.settings import MCLSettings
 
 from .inputs import DetectionLine, FrameSource, Odometry, pair_with_folder, where_of
 
