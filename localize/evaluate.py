@@ -33,14 +33,9 @@ from workbench.core.plotting import subplots
 from workbench.core.site import Site
 
 from .io import read_poses_csv
-from .tracking.trajectory import (
-    T_MAX_DIFF,
-    is_timestamped_truth,
-    is_trajectory_file,
-    read_trajectory,
-    read_truth_trajectory,
-)
+from .tracking.trajectory import T_MAX_DIFF, is_trajectory_file, read_trajectory
 from .tracking.trajectory_metrics import evaluate_trajectory
+from .tracking.truth import is_timestamped_truth, read_truth_trajectory
 
 METRIC_COLUMNS = (
     "solver", "n_images", "n_estimates", "n_ok", "success_rate", "mean", "median", "p90", "max", "rmse",

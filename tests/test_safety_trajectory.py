@@ -18,10 +18,10 @@ from workbench.localize.tracking.trajectory import (
     MAX_TIME,
     Trajectory,
     read_trajectory_csv,
-    read_truth_trajectory,
     read_tum,
 )
 from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
+from workbench.localize.tracking.truth import read_truth_trajectory
 
 TRUTH = "image,x,y,heading_deg,frame,time,kidnapped\na.jpg,8,7,0,0,0.0,0\nb.jpg,8.1,7,0,1,0.1,0\n"
 TRAJ = "time,x,y,heading_deg,status\n0.0,8,7,0,tracking\n0.1,8.1,7,0,tracking\n"

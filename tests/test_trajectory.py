@@ -15,12 +15,10 @@ from workbench.core.camera import Pose
 from workbench.core.errors import ConfigError, InputError
 from workbench.localize.tracking.trajectory import (
     Trajectory,
-    is_timestamped_truth,
     is_trajectory_file,
     match_times,
     read_trajectory,
     read_trajectory_csv,
-    read_truth_trajectory,
     read_tum,
     write_trajectory_csv,
     write_tum,
@@ -30,6 +28,7 @@ from workbench.localize.tracking.trajectory_metrics import (
     settled_from,
     trajectory_figure,
 )
+from workbench.localize.tracking.truth import is_timestamped_truth, read_truth_trajectory
 
 
 def traj(t, x, y, h=None, status=None, kidnaps=()) -> Trajectory:

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from workbench.app.cli import main
 from workbench.core.errors import InputError
-from workbench.localize.tracking.trajectory import Trajectory, match_times, read_truth_trajectory, write_tum
+from workbench.localize.tracking.trajectory import Trajectory, match_times, write_tum
 from workbench.localize.tracking.trajectory_metrics import (
     NEES_BAND,
     align_se2,
@@ -20,6 +20,7 @@ from workbench.localize.tracking.trajectory_metrics import (
     nees,
     transform_se2,
 )
+from workbench.localize.tracking.truth import read_truth_trajectory
 
 # TUM RGB-D's groundtruth.txt layout: comment lines, then timestamp tx ty tz qx qy qz qw, space separated
 TRUTH_TUM = (

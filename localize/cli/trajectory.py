@@ -11,7 +11,7 @@ from workbench.core.io_utils import atomic_write_json, json_safe, output_folder
 
 from ..evaluate import evaluate_trajectory_files
 from ..io import write_csv
-from ..tracking.trajectory import FPS_RANGE, MAX_TIME
+from ..tracking.trajectory import MAX_TIME
 from ..tracking.trajectory_metrics import (
     ERROR_COLUMNS,
     MAX_DISTANCE,
@@ -19,6 +19,7 @@ from ..tracking.trajectory_metrics import (
     MIN_DISTANCE,
     plot_trajectory,
 )
+from ..tracking.truth import FPS_RANGE
 
 
 def parse_times(text: str | None) -> list[float] | None:

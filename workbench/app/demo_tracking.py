@@ -25,8 +25,9 @@ from workbench.localize.cli.trajectory import write_trajectory_evaluation
 from workbench.localize.io import read_poses_csv
 from workbench.localize.tracking.inputs import read_odometry
 from workbench.localize.tracking.tracker import TrackFrame, make_localizer, run_track
-from workbench.localize.tracking.trajectory import from_states, read_truth_trajectory
+from workbench.localize.tracking.trajectory import from_states
 from workbench.localize.tracking.trajectory_metrics import evaluate_trajectory
+from workbench.localize.tracking.truth import read_truth_trajectory
 
 from .report_context import TrackingSummary
 from .track import write_trajectory
