@@ -1,8 +1,8 @@
 """A landmark of a site: its class, instance id, pose and size in metres (radians inside).
 
-A leaf of the ground: :mod:`workbench.core.site_parse` builds landmarks and checks them,
-:mod:`workbench.core.site` gathers them into a :class:`~workbench.core.site.Site`; both import this
-module, and it imports neither.
+A leaf of the ground: :mod:`workbench.core.site_parse` builds landmarks, :mod:`workbench.core.site_checks`
+checks them, :mod:`workbench.core.site` gathers them into a :class:`~workbench.core.site.Site`; all
+import this module, and it imports none of them.
 """
 
 from __future__ import annotations

@@ -88,11 +88,11 @@ from workbench.core.config import check_keys, dump_yaml, load_yaml_mapping, sugg
 from workbench.core.errors import InputError
 from workbench.core.io_utils import atomic_write_text, check_path_component
 from workbench.core.landmark import CenterOffsets, Landmark
+from workbench.core.site_checks import check_landmarks
 from workbench.core.site_parse import (
     MIN_LANDMARK_SIZE,
     SITE_KEYS,
     check_count,
-    check_landmarks,
     landmark_fields,
     landmark_mapping,
     parse_floor,
