@@ -30,7 +30,8 @@ from pathlib import Path
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.config import dump_yaml
 from workbench.core.errors import InputError
-from workbench.core.io_utils import appending_folder, atomic_write_text, check_output_folder, output_folder
+from workbench.core.io_utils import atomic_write_text
+from workbench.core.output_folders import appending_folder, check_output_folder, output_folder
 
 from .categories import (
     with_sidecar,  # a VOC/YOLO set converted from COCO: its category ids
@@ -139,7 +140,7 @@ def check_out_folder(out: str | os.PathLike[str], if_exists: str, command: str) 
 
     ``"fail"`` refuses a non-empty ``out``; ``"replace"`` refuses one holding any file the workbench
     did not write, or one another command wrote (see
-    :func:`workbench.core.io_utils.check_output_folder`); ``"append"`` takes any.
+    :func:`workbench.core.output_folders.check_output_folder`); ``"append"`` takes any.
     Commands call this before long work, so that a refusal comes before the work, not after it.
     """
     if if_exists not in IF_EXISTS:
@@ -153,7 +154,7 @@ def check_out_folder(out: str | os.PathLike[str], if_exists: str, command: str) 
 @contextlib.contextmanager
 def dataset_folder(out: str | os.PathLike[str], if_exists: str, command: str) -> Iterator[Path]:
     """The folder to write a dataset into: for ``"fail"`` and ``"replace"`` a build folder beside
-    ``out`` that replaces it at the end (:func:`workbench.core.io_utils.output_folder`); for
+    ``out`` that replaces it at the end (:func:`workbench.core.output_folders.output_folder`); for
     ``"append"`` ``out`` itself (the caller owns it, as ``lwb synth`` owns its sub-folders)."""
     check_out_folder(out, if_exists, command)
     if if_exists == "append":

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from workbench.core.errors import InputError
-from workbench.core.io_utils import MANIFEST_NAME, output_folder, write_manifest
+from workbench.core.output_folders import MANIFEST_NAME, output_folder, write_manifest
 
 RACCOON = Path(__file__).parent / "data" / "raccoon"
 
@@ -479,7 +479,7 @@ def test_a_rerun_replaces_its_own_report_folder(tmp_path, w, capsys):
     ("lwb", "track", False),  # a manifest naming no command
 ])
 def test_check_output_folder_compares_the_commands(tmp_path, tool, command, allowed):
-    from workbench.core.io_utils import check_output_folder
+    from workbench.core.output_folders import check_output_folder
 
     out = tmp_path / "out"
     out.mkdir()
@@ -496,7 +496,7 @@ def test_check_output_folder_compares_the_commands(tmp_path, tool, command, allo
 
 
 def test_a_part_of_an_output_is_refused_for_every_command_but_a_new_folder_beside_it_is_not(tmp_path):
-    from workbench.core.io_utils import check_not_another_output
+    from workbench.core.output_folders import check_not_another_output
 
     parent = tmp_path / "W"
     (parent / "voc" / "Annotations").mkdir(parents=True)

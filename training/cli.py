@@ -246,7 +246,8 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 def _val(args: argparse.Namespace) -> int:
     from workbench.core.detection.metrics import evaluate_detections
     from workbench.core.detection.predictions import predict_dataset
-    from workbench.core.io_utils import check_output_folder, output_folder, published_path
+    from workbench.core.io_utils import published_path
+    from workbench.core.output_folders import check_output_folder, output_folder
 
     from .evaluate import format_table, write_report
 
@@ -268,7 +269,7 @@ def _val(args: argparse.Namespace) -> int:
 
 def _predict(args: argparse.Namespace) -> int:
     from workbench.core.detection.predictions import write_predictions
-    from workbench.core.io_utils import check_output_folder, output_folder
+    from workbench.core.output_folders import check_output_folder, output_folder
 
     check_output_folder(args.out, overwrite=True, command="predict")  # before loading the model
     detector = load_detector(args.model, args)

@@ -41,7 +41,7 @@ from torch import nn
 
 from workbench.core.annotations import Dataset
 from workbench.core.errors import ConfigError, InputError, WorkbenchError
-from workbench.core.io_utils import check_not_another_output
+from workbench.core.output_folders import check_not_another_output
 
 from .checkpoint import save_checkpoint
 from .cpuload import CpuLoad, CpuWatch, free_threads, loadavg

@@ -130,7 +130,7 @@ def _run_stats(args: argparse.Namespace) -> int:
 
     import pandas as pd
 
-    from workbench.core.io_utils import check_output_folder
+    from workbench.core.output_folders import check_output_folder
 
     from ..dedup import cluster_hashes, hash_dataset
     from ..stats import compute_stats, format_table, write_stats
@@ -153,7 +153,7 @@ def _run_stats(args: argparse.Namespace) -> int:
             print(f"  {len(stats.unhashed)} images could not be read and were not hashed: "
                   + ", ".join(stats.unhashed[:5]) + (" ..." if len(stats.unhashed) > 5 else ""))
     if args.out is not None:
-        from workbench.core.io_utils import output_folder
+        from workbench.core.output_folders import output_folder
 
         with output_folder(args.out, overwrite=True, command="stats") as build:  # replaces only its own
             written = write_stats(stats, build, bins=args.bins)
@@ -164,7 +164,7 @@ def _run_stats(args: argparse.Namespace) -> int:
 def _run_split(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from workbench.core.io_utils import check_output_folder
+    from workbench.core.output_folders import check_output_folder
 
     from ..dedup import hash_dataset
     from ..split import SplitSettings, split_dataset, split_summary, write_split
@@ -182,7 +182,7 @@ def _run_split(args: argparse.Namespace) -> int:
     settings = SplitSettings(val=args.val, test=args.test, seed=args.seed, group_key=args.group,
                              dedup=not args.no_dedup, max_distance=args.max_distance)
     out = split_dataset(ds, settings, hashes=hashes, progress=not args.quiet)
-    from workbench.core.io_utils import output_folder
+    from workbench.core.output_folders import output_folder
 
     with output_folder(args.out, overwrite=True, command="split") as build:  # replaces only its own
         write_split(out, build)

@@ -35,7 +35,7 @@ from workbench.core.board import Board
 from workbench.core.camera import Camera, Pose, camera_to_mapping
 from workbench.core.config import dump_yaml, require
 from workbench.core.errors import InputError
-from workbench.core.io_utils import output_folder
+from workbench.core.output_folders import output_folder
 
 from ..synth_limits import MAX_FLOOR, MAX_SUBPIXELS, MAX_VIEWS, SUPERSAMPLE, check_seed
 

@@ -35,7 +35,8 @@ import numpy as np
 from workbench.core.annotations import Dataset
 from workbench.core.camera import Camera, load_camera
 from workbench.core.config import require
-from workbench.core.io_utils import check_path_component, output_folder
+from workbench.core.io_utils import check_path_component
+from workbench.core.output_folders import output_folder
 from workbench.core.site import Site, load_site
 
 from ..synth_limits import MAX_IMAGES

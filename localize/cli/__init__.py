@@ -434,7 +434,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     site = load_site(args.site) if args.site else None
     if args.out:  # before the evaluation: a rerun replaces its own earlier output, and nothing else
-        from workbench.core.io_utils import check_output_folder
+        from workbench.core.output_folders import check_output_folder
 
         check_output_folder(args.out, overwrite=True, command="evaluate-poses")
     if is_trajectory_file(args.estimates):  # matched by time; the truth must have time or frames
@@ -451,7 +451,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(f"{len(ev.unmatched)} estimated image(s) have no truth row and were not scored: "
               f"{', '.join(ev.unmatched[:5])}{' ...' if len(ev.unmatched) > 5 else ''}")
     if args.out:
-        from workbench.core.io_utils import output_folder
+        from workbench.core.output_folders import output_folder
 
         with output_folder(args.out, overwrite=True, command="evaluate-poses") as build:
             _write_pose_evaluation(ev, build)

@@ -7,7 +7,8 @@ import math
 from typing import Any
 
 from workbench.core.errors import InputError
-from workbench.core.io_utils import atomic_write_json, json_safe, output_folder
+from workbench.core.io_utils import atomic_write_json, json_safe
+from workbench.core.output_folders import output_folder
 
 from ..evaluate import evaluate_trajectory_files
 from ..io import write_csv

@@ -39,7 +39,8 @@ from workbench.core.detection.decode import CONF
 from workbench.core.detection.metrics import box_error_rows
 from workbench.core.detection.predictions import detections_from_json, read_predictions, write_predictions
 from workbench.core.errors import InputError
-from workbench.core.io_utils import atomic_write_json, check_not_another_output, json_safe
+from workbench.core.io_utils import atomic_write_json, json_safe
+from workbench.core.output_folders import check_not_another_output
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.datasets.split import SplitSettings, split_dataset, write_split

@@ -18,7 +18,7 @@ from typing import Any
 
 from workbench.core.camera import Camera
 from workbench.core.detection import Detections
-from workbench.core.io_utils import output_folder
+from workbench.core.output_folders import output_folder
 from workbench.core.site import Site
 from workbench.datasets.synth import SynthSettings, render_dataset
 from workbench.localize.cli.trajectory import write_trajectory_evaluation

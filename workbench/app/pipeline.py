@@ -27,14 +27,8 @@ from workbench.core.detection import Detections
 from workbench.core.detection.metrics import evaluate_detections
 from workbench.core.detection.predictions import predict_dataset
 from workbench.core.errors import InputError
-from workbench.core.io_utils import (
-    atomic_open,
-    atomic_write_json,
-    check_output_folder,
-    json_safe,
-    output_folder,
-    published_path,
-)
+from workbench.core.io_utils import atomic_open, atomic_write_json, json_safe, published_path
+from workbench.core.output_folders import check_output_folder, output_folder
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
 from workbench.export.loader import load_detector

@@ -97,7 +97,7 @@ def check_file_outputs(args: argparse.Namespace, argv: Sequence[str] = ()) -> No
 def _workbench_folder(path: Path) -> Path | None:
     """The nearest folder above ``path`` that the workbench wrote (it holds a manifest): a file read
     from a rendered dataset makes that whole dataset an input."""
-    from workbench.core.io_utils import MANIFEST_NAME
+    from workbench.core.output_folders import MANIFEST_NAME
 
     for folder in Path(os.path.abspath(path)).parents:
         if (folder / MANIFEST_NAME).is_file():

@@ -91,7 +91,8 @@ def _check_video_name(args: argparse.Namespace) -> None:
     """``--video``: one file in OUT that OpenCV can write, and none of the command's other outputs."""
     import os
 
-    from workbench.core.io_utils import MANIFEST_NAME, check_path_component
+    from workbench.core.io_utils import check_path_component
+    from workbench.core.output_folders import MANIFEST_NAME
 
     from ..track_video import VIDEO_SUFFIXES
 
@@ -196,7 +197,7 @@ def _check_prior(text: str, site: Any, x: float, y: float, sigma: float, sigma_h
 
 def _track(args: argparse.Namespace) -> int:
     from workbench.core.camera import check_mount_height, load_camera
-    from workbench.core.io_utils import check_output_folder, output_folder
+    from workbench.core.output_folders import check_output_folder, output_folder
     from workbench.core.site import load_site
     from workbench.localize.tracking import tracker
     from workbench.localize.tracking.inputs import read_odometry
