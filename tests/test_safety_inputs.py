@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from workbench.core.camera import MAX_IMAGE_PIXELS, camera_from_mapping, check_mount_height, load_camera
-from workbench.core.config import MAX_ALIAS_NODES, dump_yaml, load_yaml_mapping, parse_yaml
+from workbench.core.config import MAX_ALIAS_NODES, dump_yaml, finite_number, load_yaml_mapping, parse_yaml
 from workbench.core.errors import InputError, value_excerpt
 from workbench.core.site import load_site, site_from_mapping
 
@@ -768,3 +768,15 @@ def test_a_hostile_solver_parameter_is_one_line(param, tmp_path, ward, guarded):
             "--solver", "all", "--param", param, "--out", poses, "--quiet"]
     guarded(argv, inputs=[ward], outputs=[poses]).expect_error(2, "param", PARAM_CASES[param])
     assert not poses.exists()
+
+
+@pytest.mark.parametrize(
+    "value, finite",
+    [
+        (1, True), (-2.5, True), (np.float32(2.0), True), (np.int64(3), True), (10**300, True),
+        (10**400, False), (float("nan"), False), (float("inf"), False), (-math.inf, False),
+        (True, False), (np.bool_(True), False), ("1", False), (None, False), ([1.0], False),
+    ],
+)
+def test_a_finite_number_is_a_real_number_a_float_can_hold(value, finite):
+    assert finite_number(value) is finite

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
+from workbench.core.config import finite_number as finite
 from workbench.core.config import require
 
 K3_CHOICES = ("auto", "fit", "fix")
@@ -13,11 +13,6 @@ MIN_INNER = 3  # OpenCV's chessboard detectors refuse fewer inner corners each w
 MAX_INNER = 60  # as workbench.core.board: more than any printable board, and it bounds the work
 MIN_SQUARE = 1e-6  # metres: 0.001 mm; a board that small is a typo, warned of through the mount height
 MAX_SQUARE = 2.0  # metres
-
-
-def _number(value: Any) -> bool:
-    """A real, finite number (bools are not numbers here)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _count(value: Any, low: int, high: int) -> bool:
@@ -29,7 +24,7 @@ def _interval(value: Any, low: float, high: float) -> bool:
     return (
         isinstance(value, tuple)
         and len(value) == 2
-        and all(_number(v) for v in value)
+        and all(finite(v) for v in value)
         and low <= value[0] < value[1] <= high
     )
 
@@ -110,13 +105,13 @@ class CalibrationSettings:
             "x".join(map(str, inner)) if isinstance(inner, tuple) else inner,
         )
         require(
-            _number(self.square) and MIN_SQUARE <= self.square <= MAX_SQUARE,
+            finite(self.square) and MIN_SQUARE <= self.square <= MAX_SQUARE,
             "--square",
             "be the side of one square from 0.001 mm to 2 m",
-            f"{self.square:g} m" if _number(self.square) else self.square,
+            f"{self.square:g} m" if finite(self.square) else self.square,
         )
         require(
-            _number(self.max_error) and self.max_error > 0,
+            finite(self.max_error) and self.max_error > 0,
             "--max-error",
             "be a positive number of px",
             self.max_error,
@@ -128,12 +123,12 @@ class CalibrationSettings:
         checks = [
             (
                 "k3_max_shift",
-                _number(self.k3_max_shift) and 0.5 <= self.k3_max_shift <= 10,
+                finite(self.k3_max_shift) and 0.5 <= self.k3_max_shift <= 10,
                 "lie in [0.5, 10]",
             ),
-            ("duplicate_px", _number(self.duplicate_px) and 0 <= self.duplicate_px <= 5, "lie in [0, 5] px"),
+            ("duplicate_px", finite(self.duplicate_px) and 0 <= self.duplicate_px <= 5, "lie in [0, 5] px"),
             ("min_views", _count(self.min_views, 3, 10_000), "be an integer in [3, 10000]"),
-            ("min_coverage", _number(self.min_coverage) and 0 <= self.min_coverage <= 1, "lie in [0, 1]"),
+            ("min_coverage", finite(self.min_coverage) and 0 <= self.min_coverage <= 1, "lie in [0, 1]"),
             (
                 "coverage_grid",
                 isinstance(self.coverage_grid, tuple)
@@ -148,16 +143,16 @@ class CalibrationSettings:
             ),
             (
                 "max_mount_spread",
-                _number(self.max_mount_spread) and 0 < self.max_mount_spread <= 1,
+                finite(self.max_mount_spread) and 0 < self.max_mount_spread <= 1,
                 "lie in (0, 1]",
             ),
             (
                 "max_angle_spread",
-                _number(self.max_angle_spread) and 0 < self.max_angle_spread <= 90,
+                finite(self.max_angle_spread) and 0 < self.max_angle_spread <= 90,
                 "lie in (0, 90] degrees",
             ),
             ("pitch_range", _interval(self.pitch_range, -90, 90), "be (low, high) degrees in [-90, 90]"),
-            ("max_roll", _number(self.max_roll) and 0 < self.max_roll <= 180, "lie in (0, 180] degrees"),
+            ("max_roll", finite(self.max_roll) and 0 < self.max_roll <= 180, "lie in (0, 180] degrees"),
         ]
         for name, ok, requirement in checks:
             require(ok, name, requirement, getattr(self, name))

@@ -40,6 +40,7 @@ import numpy as np
 
 from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose
+from workbench.core.config import finite_number
 from workbench.core.detection import DetectedBox, Detections
 from workbench.core.detection.predictions import list_images
 from workbench.core.errors import InputError
@@ -196,13 +197,6 @@ class FrameSource:
 # --- detections JSON lines ---------------------------------------------------------------------
 
 
-def _number(v: Any) -> bool:
-    """A finite JSON number that a float can hold (``math.isfinite(10**400)`` overflows instead)."""
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return False
-    return abs(v) < 2.0**1023 if isinstance(v, int) else math.isfinite(v)
-
-
 def check_box(box: Sequence[float], score: float, where: str, file: str, camera: Camera) -> None:
     """A detection's box is ``[x1, y1, x2, y2]`` of positive size inside the camera's image (within
     :data:`BOX_SLACK_PX`) and its score a confidence in [0, 1]: anything else is no detector's output,
@@ -232,11 +226,11 @@ def _box(d: Any, where: str, file: str, site: Site, camera: Camera) -> DetectedB
         raise InputError(f"is not a landmark class of site {site.name!r} ({', '.join(site.classes)})",
                          file=file, field=f"{where}.class_name", value=name)
     box = d.get("box")
-    if not (isinstance(box, list) and len(box) == 4 and all(_number(v) for v in box)):
+    if not (isinstance(box, list) and len(box) == 4 and all(finite_number(v) for v in box)):
         raise InputError("must be [x1, y1, x2, y2], four finite numbers", file=file, field=f"{where}.box",
                          value=box)
     score = d.get("score", 1.0)
-    if not _number(score):
+    if not finite_number(score):
         raise InputError("must be a finite number", file=file, field=f"{where}.score", value=score)
     check_box(box, float(score), where, file, camera)
     return DetectedBox(name, Box.from_array(box), float(score))
@@ -266,7 +260,7 @@ def _frame_index(frame: Any, field: str, file: str) -> int:
 
 
 def _seconds(t: Any, field: str, file: str) -> float:
-    if not _number(t) or abs(t) > MAX_SECONDS:
+    if not finite_number(t) or abs(t) > MAX_SECONDS:
         raise InputError(f"must be a finite number of seconds within ±{MAX_SECONDS:.0e}", file=file,
                          field=field, value=t)
     return float(t)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
+import numbers
 import re
 import types
 import typing
@@ -275,6 +277,17 @@ def to_dict(settings: Any) -> dict[str, Any]:
 
 
 # --- validators used in __post_init__ --------------------------------------------------------
+
+def finite_number(value: Any) -> bool:
+    """A real, finite number that a float can hold: Python's or numpy's, never a bool (True is no
+    number of particles) and never an integer past a float's range (``math.isfinite(10**400)``
+    overflows instead of answering)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or type(value).__name__ == "bool_":
+        return False
+    if isinstance(value, numbers.Integral):
+        return abs(int(value)) < 2.0**1023
+    return math.isfinite(value)
+
 
 def require(condition: bool, name: str, requirement: str, value: Any) -> None:
     """Raise ``ConfigError("<name> must <requirement>. Got <value> instead.")`` unless ``condition``."""
