@@ -20,6 +20,7 @@ MIN_KIDNAP_GAP = 10  # frames between two random kidnaps, for the tracker to rec
 MAX_FLOOR_SIDE = 300.0  # metres: the floor is one texture of 100 texels a metre, under OpenCV's 32767
 MAX_FLOOR_AREA = 5000.0  # square metres of the floor's bounding box: about 0.85 MB of scene each
 # (4 GB here), and the route grid of path mode, 0.1 m cells, about 20 s to plan on
+MAX_LOOKS = MAX_IMAGES  # randomized looks in one render (--looks K): a scene build each, ~0.6 s on the ward
 MAX_CLUTTER = 100  # boxes along the walls: each is tried at 40 spots against every box placed
 MAX_DISTANCE_IN = 4000.0  # calibration mode: inches (about 100 m), farther than any room
 MAX_DISTANCES = 1000  # calibration mode: distances per landmark

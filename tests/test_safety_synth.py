@@ -95,6 +95,13 @@ CASES = [
     ("random", ["--images", "2", "--look", "seed:" + "9" * 5000], ["--look", "5,005 characters"]),
     ("random", ["--images", "2", "--look", "seed:\u00b2"], ["--look", "'seed:\u00b2'"]),
     ("random", ["--images", "2", "--look", "seed:4294967296"], ["--look", "'seed:4294967296'"]),
+    # randomized looks: a count within range, random mode only, instead of --look
+    ("random", ["--images", "2", "--looks", "0"], ["--looks", "'0'"]),
+    ("random", ["--images", "2", "--looks", "nan"], ["--looks", "'nan'"]),
+    ("random", ["--images", "2", "--looks", "9" * 5000], ["--looks", "5,000 characters"]),
+    ("random", ["--images", "2", "--looks=-3"], ["--looks", "'-3'"]),
+    ("random", ["--images", "2", "--looks", "3", "--look", "evening"], ["--looks", "one of the two"]),
+    ("path", ["--images", "5", "--looks", "3"], ["--looks", "needs --mode random"]),
     # calibration distances: a range of 10^300 steps was a list built in memory
     ("calibration", ["--distances", "1:1e308:1e-300"], ["--distances", "1:1e308:1e-300", "1000"]),
     ("calibration", ["--distances", "1:1000:0.001"], ["--distances", "'1:1000:0.001'"]),
@@ -246,7 +253,7 @@ def test_get_look_refuses_seeds_out_of_range(name):
     from workbench.core.config import ConfigError
     from workbench.datasets.synth import get_look
 
-    with pytest.raises(ConfigError, match=r"look must be a name or seed:N with N a non-negative integer up"):
+    with pytest.raises(ConfigError, match=r"look must be a name, seed:N or rand:N with N a non-negative"):
         get_look(name)
     assert get_look(f"seed:{MAX_SEED}").name == f"seed:{MAX_SEED}"
     assert get_look("seed:0007").name == "seed:7"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import fields
 from pathlib import Path
 
 import cv2
@@ -29,8 +30,9 @@ from workbench.datasets.synth import (
 from workbench.datasets.synth.distractors import MIN_SEPARATION, overlaps
 from workbench.datasets.synth.effects import apply_effects
 from workbench.datasets.synth.lighting import place_lights
-from workbench.datasets.synth.look import Light, Look, kelvin_rgb
+from workbench.datasets.synth.look import DEFAULT, Light, Look, kelvin_rgb, training_looks
 from workbench.datasets.synth.profiles import get_profile
+from workbench.datasets.synth.textures import noise_texture
 
 W, H = 160, 120
 
@@ -104,8 +106,8 @@ def test_get_look_is_a_stable_function_of_the_name():
     ("name", "match"),
     [
         ("", "look must be a non-empty name"),
-        ("seed:x", "look must be a name or seed:N with N a non-negative integer"),
-        ("seed:-1", "look must be a name or seed:N"),
+        ("seed:x", "look must be a name, seed:N or rand:N with N a non-negative integer"),
+        ("seed:-1", "look must be a name, seed:N or rand:N"),
     ],
 )
 def test_get_look_refuses_bad_names(name, match):
@@ -337,3 +339,108 @@ def test_cli_look_distractors_and_backgrounds(site, camera, tmp_path, capsys):
     empty.mkdir()
     assert main([*base, str(tmp_path / "new"), "--images", "1", "--backgrounds", str(empty)]) == 2
     assert "--backgrounds" in capsys.readouterr().err and not (tmp_path / "new").exists()
+
+
+# --- domain randomization: randomized looks, held-out looks kept out of training ---------------
+
+HELD_OUT = ("evening-shift", "morning", "seed:0", "seed:7", DEFAULT)
+
+
+def _numbers(look: Look) -> tuple:
+    """Every parameter of a look but its name, as one comparable tuple."""
+    return tuple(getattr(look, f.name) for f in fields(look) if f.name != "name")
+
+
+def test_training_looks_are_stable_per_seed_and_differ_between_seeds():
+    assert training_looks(5, 3) == training_looks(5, 3)
+    assert training_looks(3, 3) == training_looks(5, 3)[:3]  # K more looks extend the list
+    assert not set(training_looks(50, 3)) & set(training_looks(50, 4))
+    assert all(name.startswith("rand:") for name in training_looks(5, 0))
+
+
+def test_no_held_out_look_occurs_in_a_training_set():
+    """Named and seed:N looks come from another distribution: none has a training look's parameters."""
+    train = [get_look(name) for seed in range(4) for name in training_looks(200, seed)]
+    seeds = {lk.seed for lk in train}
+    params = {_numbers(lk) for lk in train}
+    for name in HELD_OUT:
+        held = get_look(name)
+        assert held.name not in {lk.name for lk in train}
+        assert held.seed not in seeds or held.is_default  # the default look's seed is 0, its own room
+        assert _numbers(held) not in params
+
+
+def test_randomized_looks_spread_wider_than_named_looks():
+    rand = [get_look(n) for n in training_looks(300, 0)]
+    named = [get_look(f"seed:{i}") for i in range(300)]
+
+    def spread(looks, key):
+        v = np.array([key(lk) for lk in looks], float)
+        return v.min(), v.max()
+
+    for key in (lambda lk: lk.exposure, lambda lk: lk.ambient, lambda lk: lk.noise_offset,
+                lambda lk: min(li.kelvin for li in lk.lights), lambda lk: max(lk.white_balance)):
+        (r_lo, r_hi), (n_lo, n_hi) = spread(rand, key), spread(named, key)
+        slack = 0.05 * (n_hi - n_lo)  # the named range inside the randomized one, up to sampling
+        assert r_lo <= n_lo + slack and r_hi >= n_hi - slack and r_hi - r_lo > 1.3 * (n_hi - n_lo)
+    assert {lk.surfaces for lk in rand} == {"procedural", "noise"}
+    assert {lk.surfaces for lk in named} == {"procedural"}
+    assert min(lk.clutter_scale for lk in rand) < 0.5 < 2 < max(lk.clutter_scale for lk in rand)
+    assert {len(lk.lights) for lk in rand} == {1, 2, 3, 4}
+
+
+def test_a_randomized_look_scales_the_camera_and_named_looks_keep_blur_and_jpeg():
+    robot = get_profile("robot")
+    for name in training_looks(20, 1):
+        lk = get_look(name)
+        prof = lk.camera_profile(robot)
+        assert 20 <= prof.jpeg_quality[0] <= prof.jpeg_quality[1] <= 98
+        assert prof.motion_blur_prob == pytest.approx(min(1, robot.motion_blur_prob * lk.blur_scale))
+    for name in ("evening-shift", "seed:3"):
+        prof = get_look(name).camera_profile(robot)
+        assert (prof.jpeg_quality, prof.defocus_sigma, prof.people_max) == (
+            robot.jpeg_quality, robot.defocus_sigma, robot.people_max)
+
+
+@pytest.mark.parametrize(
+    ("name", "match"),
+    [("rand:x", "look must be a name, seed:N or rand:N"), ("rand:-1", "seed:N or rand:N with N"),
+     ("rand:4294967296", "up to 4294967295")],
+)
+def test_randomized_look_names_are_checked(name, match):
+    with pytest.raises(ConfigError, match=match):
+        get_look(name)
+    assert get_look("rand:007").name == "rand:7"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"looks": 0}, r"looks must be an integer in \[1, "), ({"looks": "some"}, "or 'random'"),
+     ({"looks": True}, "looks must be"), ({"looks": 3, "mode": "path"}, "a walk is one day"),
+     ({"looks": 3, "look": "evening"}, "give one of the two")],
+)
+def test_synth_settings_check_looks(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        SynthSettings(n_images=4, **kwargs)
+
+
+def test_noise_texture_is_seeded_and_differs_by_part():
+    a, b = noise_texture(2.0, 1.0, 5, "floor", 40), noise_texture(2.0, 1.0, 5, "floor", 40)
+    assert a.shape == (40, 80, 3) and a.dtype == np.uint8 and np.array_equal(a, b)
+    assert not np.array_equal(a, noise_texture(2.0, 1.0, 5, "wall-0", 40))
+
+
+def test_a_randomized_render_draws_its_looks_per_image_and_repeats_byte_for_byte(site, camera, tmp_path):
+    kw = {"n_images": 6, "seed": 2, "profile": "robot", "progress": False, "looks": 3, "val_fraction": 0.5}
+    r1 = render_dataset(site, camera, tmp_path / "a", SynthSettings(**kw))
+    r2 = render_dataset(site, camera, tmp_path / "b", SynthSettings(**kw))
+    assert _files(r1.out) == _files(r2.out)
+    lines = [json.loads(line) for line in r1.groundtruth.read_text().splitlines()]
+    names = training_looks(3, 2)
+    assert [rec["look"] for rec in lines] == [names[i * 3 // 6] for i in range(6)]
+    manifest = json.loads(r1.manifest.read_text())
+    assert manifest["look"] == "randomized" and manifest["looks_summary"]["count"] == 3
+    assert [p["name"] for p in manifest["looks"]] == names
+    every = render_dataset(site, camera, tmp_path / "c", SynthSettings(**{**kw, "looks": "random"}))
+    looks = [json.loads(line)["look"] for line in every.groundtruth.read_text().splitlines()]
+    assert looks == training_looks(6, 2)

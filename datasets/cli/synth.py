@@ -19,6 +19,7 @@ from ..synth_limits import (
     MAX_DISTANCES,
     MAX_FLOOR,
     MAX_IMAGES,
+    MAX_LOOKS,
     MAX_SEED,
     MAX_VIEWS,
     MAX_WALK,
@@ -123,6 +124,16 @@ def _add_dataset_and_room(p: argparse.ArgumentParser) -> None:
         "the camera's exposure, white balance and noise change, the landmarks do not. Any name is a "
         "look (its parameters come from a hash of the name and --site-seed); seed:N is look number N "
         f"(0 to {MAX_SEED}), for sweeps; 'default' is the renderer's own room (default: {DEFAULTS.look})",
+    )
+    p.add_argument(
+        "--looks",
+        default=DEFAULTS.looks,
+        metavar="K|random",
+        help="domain randomization (random mode): render each image in one of K randomized looks, a "
+        "far wider spread than named looks of everything that is not a landmark (lights, bounced light, "
+        "noise surfaces, clutter, people, distractors, exposure, white balance, noise, blur, JPEG), drawn "
+        f"from --seed; 'random': every image its own look (slower: a scene per image); 1 to {MAX_LOOKS}; "
+        "named looks are never among them, so they stay held out (default: one look, --look)",
     )
     p.add_argument(
         "--distractors",
@@ -338,6 +349,22 @@ def check_look(text: str) -> str:
     return text
 
 
+def check_looks(text: str | None, args: argparse.Namespace) -> int | str | None:
+    """``--looks``: an integer K in [1, MAX_LOOKS] or ``random``, in random mode, instead of ``--look``."""
+    if text is None:
+        return None
+    digits = text.lstrip("0") or "0"
+    if text != "random" and not (text.isdecimal() and len(digits) <= len(str(MAX_LOOKS))
+                                 and 1 <= int(digits) <= MAX_LOOKS):
+        raise InputError(f"must be an integer in [1, {MAX_LOOKS}] or 'random'", field="--looks", value=text)
+    if args.mode != "random":
+        raise InputError(f"needs --mode random (a {args.mode} render is one look); drop --looks",
+                         field="--looks", value=text)
+    if args.look != DEFAULTS.look:
+        raise InputError("replaces --look; give one of the two", field="--looks", value=text)
+    return text if text == "random" else int(digits)
+
+
 def check_distractors(rate: float | None) -> float | None:
     """``--distractors``: a finite rate in [0, MAX_DISTRACTORS] per landmark, or None (the profile's)."""
     import math
@@ -378,8 +405,10 @@ def _run(args: argparse.Namespace) -> int:
     look = check_look(args.look)
     site, camera = load_site(args.site), load_camera(args.camera)
     progress = not args.no_progress
+    looks = check_looks(args.looks, args)
     common = {
         "look": look,
+        **({"looks": looks} if looks is not None else {}),
         "distractors": args.distractors,
         "backgrounds": check_backgrounds(args.backgrounds),
         "formats": formats,
@@ -463,8 +492,10 @@ def summary(result) -> list[str]:
 
         m = json.loads(result.manifest.read_text())
         d = m.get("distractors", {})
+        looks = m.get("looks_summary")
+        what = f"{looks['count']} randomized looks" if looks else f"look {m.get('look')!r}"
         lines.append(
-            f"  look {m.get('look')!r}; {d.get('placed', 0)} look-alike distractors placed, "
+            f"  {what}; {d.get('placed', 0)} look-alike distractors placed, "
             f"{d.get('boxes', 0)} seen (not annotated; listed in groundtruth.jsonl)"
         )
     empty = sum(1 for im in ds if not im.objects)

@@ -274,7 +274,7 @@ def sample_people(
 
     In a building, only landmarks and places the camera sees past the walls are used.
     """
-    prof = scene.profile
+    prof = scene.camera_profile  # the look scales the profile's people
     if prof.people_max == 0 or prof.people_mean <= 0:
         return ()
     # the profile's numbers are for a ward-sized room (~50 m2); a small room holds fewer people

@@ -101,6 +101,12 @@ class Writer:
         self.truth_lines: list[str] = []
         self.n_objects = 0
         self.n_distractor_boxes = 0
+        self.looks: dict[str, Scene] = {scene.look.name: scene}
+
+    def use(self, scene: Scene) -> None:
+        """Go on with the images of another look (a randomized render); same site and camera."""
+        self.scene = scene
+        self.looks[scene.look.name] = scene
 
     def add(
         self,
@@ -111,7 +117,7 @@ class Writer:
         objects: list,
         pose_extra: dict[str, Any] | None = None,
     ) -> None:
-        q = jpeg_quality(rng, self.scene.profile)
+        q = jpeg_quality(rng, self.scene.camera_profile)
         atomic_write_bytes(self.out / "images" / name, encode_jpeg(view.image, q))
         cam = self.scene.camera
         attrs = {"jpeg_quality": q, "database": "Landmark Workbench synthetic"}
@@ -148,15 +154,15 @@ class Writer:
         splits: dict[str, int] = {}
         for im in self.images:
             splits[im.split or ""] = splits.get(im.split or "", 0) + 1
-        scene = self.scene
+        scenes = list(self.looks.values())
+        placed = [d for sc in scenes for d in sc.distractors]
         manifest = {
             **manifest,
-            "look": scene.look.name,
-            "look_parameters": scene.look.describe(),
-            "backgrounds": scene.backgrounds,
+            **_looks_manifest(scenes),
+            "backgrounds": self.scene.backgrounds,
             "distractors": {
-                "placed": len(scene.distractors),
-                "per_class": dict(Counter(d.box.class_name for d in scene.distractors)),
+                "placed": len(placed),
+                "per_class": dict(Counter(d.box.class_name for d in placed)),
                 "boxes": self.n_distractor_boxes,
             },
             "n_images": len(self.images),
@@ -168,3 +174,32 @@ class Writer:
         }
         atomic_write_json(self.out / "manifest.json", manifest)
         return ds, paths
+
+
+def _looks_manifest(scenes: list[Scene]) -> dict[str, Any]:
+    """One look's name and parameters; for a randomized render, every look's and their ranges."""
+    if len(scenes) == 1:
+        return {"look": scenes[0].look.name, "look_parameters": scenes[0].look.describe()}
+    params = [sc.look.describe() for sc in scenes]
+    return {"look": "randomized", "looks": params, "looks_summary": looks_summary(params)}
+
+
+def looks_summary(params: list[dict[str, Any]]) -> dict[str, Any]:
+    """The spread of randomized looks: min and max of every number, counts of every choice, lights."""
+    out: dict[str, Any] = {"count": len(params)}
+    for key, value in params[0].items():
+        if key == "name":
+            continue
+        if key == "lights":
+            kelvins = [li["kelvin"] for p in params for li in p["lights"]]
+            counts = [len(p["lights"]) for p in params]
+            out["lights"] = [min(counts), max(counts)]
+            out["light_kelvin"] = [min(kelvins), max(kelvins)]
+        elif isinstance(value, str):
+            out[key] = dict(Counter(p[key] for p in params))
+        elif isinstance(value, list):
+            flat = [x for p in params for x in p[key]]
+            out[key] = [min(flat), max(flat)]
+        else:
+            out[key] = [min(p[key] for p in params), max(p[key] for p in params)]
+    return out

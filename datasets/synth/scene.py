@@ -288,8 +288,16 @@ def load_background_photos(folder: str | Path) -> tuple[np.ndarray, ...]:
     return load_backgrounds(Path(folder))
 
 
-def _room_makers(seed: int, photos: tuple[np.ndarray, ...] | None) -> tuple[Callable, Callable, Callable]:
-    """Texture makers for the floor, the walls and the ceiling: procedural, or from ``photos``."""
+def _room_makers(
+    seed: int, photos: tuple[np.ndarray, ...] | None, surfaces: str = "procedural"
+) -> tuple[Callable, Callable, Callable]:
+    """Texture makers for the floor, the walls and the ceiling: procedural, noise, or from ``photos``."""
+    if photos is None and surfaces == "noise":
+        return (
+            lambda w, d, ppm: tx.noise_texture(w, d, seed, "floor", ppm),
+            lambda k, length, h, ppm, keep: tx.noise_texture(length, h, seed, f"wall-{k}", ppm),
+            lambda w, d, ppm: tx.noise_texture(w, d, seed, "ceiling", ppm),
+        )
     if photos is None:
         return (
             lambda w, d, ppm: tx.floor_texture(w, d, seed, ppm),
@@ -408,6 +416,9 @@ def build_scene(
     look, distractors, backgrounds = s.look, s.distractors, s.backgrounds
     prof = get_profile(profile)
     rate = prof.distractors if distractors is None else distractors
+    look = get_look(look, site_seed)
+    if distractors is None:  # a randomized look scales the profile's rate; an explicit rate stays
+        rate = min(MAX_DISTRACTORS, rate * look.distractor_scale)
     require(
         math.isfinite(rate) and 0 <= rate <= MAX_DISTRACTORS,
         "distractors",
@@ -416,14 +427,13 @@ def build_scene(
     )
     check_mount_height(camera, site, rendering=True)  # above the ceiling every view is its back
     check_floor_size(site)
-    look = get_look(look, site_seed)
     photos = None if backgrounds is None else load_background_photos(backgrounds)
     seed = room_seed(site, site_seed, look)
     lights = place_lights(look, site, site_seed)
-    items = _place_clutter(site, clutter, seed)
+    items = _place_clutter(site, min(MAX_CLUTTER, round(clutter * look.clutter_scale)), seed)
     placed = place_distractors(site, items, rate, look_rng(look, "distractors", site.name, site_seed))
     faces, landmark_faces, distractor_faces = _object_faces(site, items, placed, lights, site_seed, seed)
-    floor_tex, wall_tex, ceiling_tex = _room_makers(seed, photos)
+    floor_tex, wall_tex, ceiling_tex = _room_makers(seed, photos, look.surfaces)
     boxes = [*site.landmarks, *items, *(d.box for d in placed)]
     faces += floor_faces(site, floor_tex, lights, boxes)
     hanging = [*site.landmarks, *(d.box for d in placed)]

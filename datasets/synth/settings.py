@@ -21,6 +21,7 @@ from ..synth_limits import (
     MAX_DISTANCE_IN,
     MAX_DISTANCES,
     MAX_IMAGES,
+    MAX_LOOKS,
     MAX_WALK,
     MIN_STEP,
     SPEED_RANGE,
@@ -99,6 +100,11 @@ class SynthSettings:
     look : str or Look, default="default"
         The site on another day (any name, see :mod:`.synth.look`): the room, lights, people, clutter,
         distractors and the camera's exposure and white balance change, the landmarks do not.
+    looks : int or "random" or None, default=None
+        Domain randomization (random mode): each image is rendered in one of this many randomized
+        looks (:func:`.synth.look.training_looks` of the seed), picked per image at random;
+        ``"random"``: every image its own look (a scene build per image, about half a second each
+        on the ward). None: every image in ``look``.
     distractors : float or None, default=None
         Expected look-alikes per landmark; None: the profile's.
     backgrounds : str or Path or None, default=None
@@ -132,6 +138,7 @@ class SynthSettings:
     fps: float = 10.0
     speed: float = 0.8
     look: str | Look = "default"
+    looks: int | str | None = None
     distractors: float | None = None
     backgrounds: str | Path | None = None
     odometry_noise: OdometryNoise | None = None
@@ -153,6 +160,14 @@ class SynthSettings:
         else:
             require(self.fps > 0 and self.speed > 0, "fps and speed", "be positive", (self.fps, self.speed))
         object.__setattr__(self, "formats", check_formats(self.formats))
+        if self.looks is not None:
+            count = isinstance(self.looks, int) and not isinstance(self.looks, bool)
+            require(self.looks == "random" or (count and 1 <= self.looks <= MAX_LOOKS), "looks",
+                    f"be an integer in [1, {MAX_LOOKS}] or 'random'", self.looks)
+            require(self.mode == "random", "looks", "be used with mode 'random' (a walk is one day)",
+                    self.mode)
+            require(isinstance(self.look, str) and self.look == "default", "looks",
+                    "replace look: give one of the two", self.look)
         object.__setattr__(self, "kidnap_at", tuple(self.kidnap_at))
         dist_in = tuple(float(d) for d in self.distances_in)
         require(

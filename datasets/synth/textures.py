@@ -228,6 +228,35 @@ def wall_texture(
     return add_grain(img, rng, amount=3.0, mottle=0.08)
 
 
+def noise_texture(
+    width_m: float, height_m: float, seed: int, part: str, px_per_m: float = ROOM_PX_PER_M
+) -> np.ndarray:
+    """A surface of coloured noise (a randomized look's floor, wall or ceiling, ``part``).
+
+    Two to four colours blended by noise at random feature sizes (from a few centimetres to
+    metres), sometimes with random stripes: nothing a landmark looks like, and no two alike.
+    """
+    rng = texture_rng("noise-surface", seed, part)
+    w, h = max(8, round(width_m * px_per_m)), max(8, round(height_m * px_per_m))
+    n = int(rng.integers(2, 5))
+    colours = np.stack(
+        [hsv_color(rng.uniform(0, 360), rng.uniform(0.0, 0.7), rng.uniform(0.25, 0.95)) for _ in range(n)]
+    ).astype(np.float32)
+    img = np.broadcast_to(colours[0], (h, w, 3)).astype(np.float32)
+    for c in colours[1:]:
+        cell = float(np.exp(rng.uniform(np.log(0.03), np.log(1.5)))) * px_per_m
+        mask = smooth_noise(rng, h, w, max(1.5, cell))
+        sharp = rng.uniform(1, 8)  # soft blends to hard-edged blotches
+        mask = 1 / (1 + np.exp(-sharp * (mask - rng.uniform(0.35, 0.65)) * 4))
+        img = img * (1 - mask[..., None]) + c * mask[..., None]
+    if rng.random() < 0.3:
+        period = max(3, int(rng.uniform(0.05, 0.5) * px_per_m))
+        axis = np.arange(w if rng.random() < 0.5 else h) % period < period // 2
+        stripes = (axis[None, :] if axis.size == w else axis[:, None]).astype(np.float32)
+        img *= (1 - rng.uniform(0.1, 0.35) * stripes)[..., None]
+    return add_grain(img.clip(0, 255), rng, amount=float(rng.uniform(1, 8)), mottle=0.08)
+
+
 def ceiling_texture(
     width_m: float, depth_m: float, seed: int, px_per_m: float = ROOM_PX_PER_M / 2
 ) -> np.ndarray:

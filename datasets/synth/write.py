@@ -40,6 +40,7 @@ from workbench.core.output_folders import output_folder
 from workbench.core.site import Site, load_site
 
 from ..synth_limits import MAX_IMAGES
+from .look import Look, training_looks
 from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
 from .poses import Crowd, calibration_captures, random_pose
 from .profiles import get_profile
@@ -167,20 +168,17 @@ def render_dataset(
                             times=s.kidnap_at) if mode == "path" else []
     from tqdm import tqdm
 
+    require(scene is None or s.looks is None, "looks", "be None when a scene is given (it has its look)",
+            s.looks)
+    look_names = _image_looks(s, n_images)
+
+    def scene_in(name: str | Look) -> Scene:
+        return build_scene(site, camera, prof, SceneSettings(
+            site_seed=s.site_seed, clutter=s.clutter, min_visible=s.min_visible, look=name,
+            distractors=distractors, backgrounds=s.backgrounds))
+
     with _Threads():
-        scene = scene or build_scene(
-            site,
-            camera,
-            prof,
-            SceneSettings(
-                site_seed=s.site_seed,
-                clutter=s.clutter,
-                min_visible=s.min_visible,
-                look=look,
-                distractors=distractors,
-                backgrounds=s.backgrounds,
-            ),
-        )
+        scene = scene or scene_in(look_names[0] if look_names else look)
         if scene.profile != prof:
             scene = scene.with_profile(prof)
         with _building(out, s.overwrite) as (build, out):  # after every check: an error leaves OUT as it was
@@ -191,6 +189,9 @@ def render_dataset(
                 crowd = Crowd(scene, np.random.default_rng([seed, _CROWD_STREAM]), prof.people_max)
             writer = Writer(scene, build)
             for i in tqdm(range(n_images), desc=f"synth {site.name}", unit="img", disable=not s.progress):
+                if look_names and look_names[i] != scene.look.name:
+                    scene = scene_in(look_names[i])
+                    writer.use(scene)
                 rng = np.random.default_rng([seed, i])
                 if mode == "path":
                     pose = poses[i]
@@ -245,6 +246,19 @@ def render_dataset(
         None,
         ds,
     )
+
+
+def _image_looks(s: SynthSettings, n_images: int) -> list[str]:
+    """Each image's randomized look (``s.looks``), in blocks: image ``i`` of ``n`` in look ``i * K // n``.
+
+    Blocks keep one scene built at a time; the split is drawn per image, so every look is in both.
+    Empty without ``s.looks``.
+    """
+    if s.looks is None:
+        return []
+    k = n_images if s.looks == "random" else min(int(s.looks), n_images)
+    names = training_looks(k, s.seed)
+    return [names[i * k // n_images] for i in range(n_images)]
 
 
 def _path_extra(i: int, fps: float, kidnaps: list[int]) -> dict:
