@@ -1,17 +1,19 @@
-"""Train the detector on one look of the synthetic ``ward`` and score it on that look and a held-out one.
+"""Train the detector on randomized looks of the synthetic ``ward`` and score it on a held-out look.
 
     .venv/bin/python benchmarks/train_synthetic.py                  # ~24 min on 2 cores, +5 raccoon
     .venv/bin/python benchmarks/train_synthetic.py --images 200 --val-images 40 --minutes 1.5 \\
         --held-out-images 40 --finetune-minutes 0.5 --skip-real      # a smoke run
     .venv/bin/python benchmarks/train_synthetic.py --skip-finetune --set lr=0.004   # other settings
+    .venv/bin/python benchmarks/train_synthetic.py --looks 0 --look default          # one look only
 
-1. Renders the ward in ``--look`` (1000 + 200 images) and trains on it for ``--minutes``.
-2. Scores the run's best.pt on that look's val split (in-domain) and on ``--held-out-images`` poses
-   rendered in ``--held-out-look`` with another seed (the landmarks keep their appearance; walls,
-   floors, lighting, people and the camera's photometrics change), printing mAP50, mAP50-95,
-   median and p90 |height error| % and false positives per image in two columns, against the detector
-   goals: in-domain mAP50-95 >= 0.80 and median |dh| <= 1.5 %; held-out mAP50-95 >= 0.70 and
-   median |dh| <= 2.5 %.
+1. Renders the ward in ``--looks`` randomized looks (1000 + 200 images; ``lwb synth --looks``: domain
+   randomization of everything that is not a landmark), prints the spread of the training
+   distribution, and trains on it for ``--minutes``. ``--looks 0`` renders one look, ``--look``.
+2. Scores the run's best.pt on the training distribution's val split and on ``--held-out-images``
+   poses rendered in ``--held-out-look`` with another seed (a named look: never one of the training
+   looks), printing mAP50, mAP50-95, median and p90 |height error| % and false positives per image
+   side by side with the gap, against the detector goals: held-out mAP50-95 >= 0.70 and at most
+   0.05 below the training distribution's; median |dh| <= 2.0 % (training) and <= 2.5 % (held out).
 3. Fine-tuning: renders ``--finetune-images`` training images of the held-out look (with a sixth as
    many more to pick best.pt on, never the evaluation poses), fine-tunes the first run's best.pt on
    them for ``--finetune-minutes`` and trains from scratch on them for as long, and scores both on
@@ -46,9 +48,10 @@ REALDATA = Path(os.environ.get("LWB_REALDATA", REPO.parent / "shared" / "realdat
 
 # (metric, comparison, bound) per evaluation column; the detector goals at a 15-minute budget
 GOALS = {
-    "in-domain": (("map50_95", ">=", 0.80), ("height_err_pct_median", "<=", 1.5)),
+    "training": (("height_err_pct_median", "<=", 2.0),),
     "held-out": (("map50_95", ">=", 0.70), ("height_err_pct_median", "<=", 2.5)),
 }
+MAX_GAP = 0.05  # held-out mAP50-95 at most this far below the training distribution's
 FINETUNE_GOAL_PCT = 2.0  # and at most half of scratch's
 
 
@@ -60,8 +63,9 @@ class Render:
     val_only: bool
 
 
-def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int) -> Path:
-    """Render the ward in ``look`` (train + val, YOLO) unless ``out`` already holds that render.
+def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int, looks: int = 0) -> Path:
+    """Render the ward in ``look``, or in ``looks`` randomized looks (train + val, YOLO), unless ``out``
+    already holds that render.
 
     ``n_train == 0`` renders ``n_val`` images all in the train split (the renderer's val fraction
     lies below 1): an evaluation set, scored whole.
@@ -70,6 +74,8 @@ def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int) -> Pa
 
     n = n_train + n_val
     key = {"look": look, "seed": seed, "n_train": n_train, "n_val": n_val}
+    if looks:
+        key["looks"] = looks
     marker = out.with_name(out.name + ".render.json")  # beside: the render's folder is its own
     data_yaml = out / "yolo" / "data.yaml"
     if data_yaml.is_file() and marker.is_file() and json.loads(marker.read_text(encoding="utf-8")) == key:
@@ -86,11 +92,27 @@ def render_look(out: Path, look: str, n_train: int, n_val: int, seed: int) -> Pa
             formats=("yolo",),
             overwrite=True,
             look=look,
+            looks=looks or None,
         ),
     )
     marker.write_text(json.dumps(key), encoding="utf-8")
-    print(f"rendered {n} images of look {look!r} (seed {seed}) in {time.perf_counter() - t0:.0f} s")
+    what = f"{looks} randomized looks" if looks else f"look {look!r}"
+    print(f"rendered {n} images of {what} (seed {seed}) in {time.perf_counter() - t0:.0f} s")
     return data_yaml
+
+
+def print_distribution(data_yaml: Path) -> None:
+    """The spread of the render's randomized looks (manifest.json's looks_summary), one line a parameter."""
+    manifest = data_yaml.parent.parent / "manifest.json"
+    if not manifest.is_file():
+        return
+    summary = json.loads(manifest.read_text(encoding="utf-8")).get("looks_summary")
+    if not summary:
+        return
+    print(f"training distribution: {summary['count']} randomized looks")
+    for key, value in summary.items():
+        if key != "count":
+            print(f"  {key:<17} {value}")
 
 
 def load_average() -> str:
@@ -187,6 +209,19 @@ def goal_marks(name: str, s: dict[str, Any]) -> str:
     return "; ".join(marks)
 
 
+def with_gap(columns: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """``columns`` plus a ``gap`` column: the held-out look minus the training distribution."""
+    train, held = columns["training"], columns["held-out"]
+    gap = {key: held[key] - train[key] for key, _, _ in ROWS[1:] if key in train and key in held}
+    return {**columns, "gap": gap}
+
+
+def gap_mark(columns: dict[str, dict[str, Any]]) -> str:
+    gap = columns["held-out"]["map50_95"] - columns["training"]["map50_95"]
+    return f"  gap goal (held-out mAP50-95 at most {MAX_GAP:g} below training): {gap:+.3f}: " + (
+        "met" if gap >= -MAX_GAP else "MISSED")
+
+
 def print_columns(title: str, columns: dict[str, dict[str, Any]]) -> None:
     """One metric a line, one column per evaluation set, then each column's goals."""
     print(f"\n{title}")
@@ -252,7 +287,8 @@ def real_section(args: argparse.Namespace, extra: dict[str, Any]) -> None:
 
 def parse_args() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--look", default="default", help="the look trained on (default: default)")
+    ap.add_argument("--looks", type=int, default=64, help="randomized training looks; 0: one look, --look")
+    ap.add_argument("--look", default="default", help="the look trained on with --looks 0 (default: default)")
     ap.add_argument(
         "--data", type=Path, help="an existing YOLO data.yaml (train + val) instead of --look's render"
     )
@@ -276,9 +312,12 @@ def main() -> None:
     args = parse_args()
     extra = parse_overrides(args.set)
     print(machine_line())
+    trained_on = f"{args.looks} randomized looks" if args.looks else repr(args.look)
+    name = f"looks{args.looks}" if args.looks else args.look
     data = args.data or render_look(
-        args.work / f"ward_{args.look}", args.look, args.images, args.val_images, args.seed
+        args.work / f"ward_{name}", args.look, args.images, args.val_images, args.seed, args.looks
     )
+    print_distribution(data)
     held_out = Render(
         render_look(
             args.work / f"eval_{args.held_out_look}",
@@ -289,13 +328,14 @@ def main() -> None:
         ),
         val_only=False,
     )
-    run = train_run(data, args.work / f"run_{args.look}", args.minutes, extra)
-    print_run(f"trained on {args.look!r}", run, args.minutes)
+    run = train_run(data, args.work / f"run_{name}", args.minutes, extra)
+    print_run(f"trained on {trained_on}", run, args.minutes)
     best = Path(run["best"])
-    cols = {"in-domain": score(best, Render(data, val_only=True)), "held-out": score(best, held_out)}
+    cols = {"training": score(best, Render(data, val_only=True)), "held-out": score(best, held_out)}
     print_columns(
-        f"trained {args.minutes:g} min on {args.look!r}; held-out look {args.held_out_look!r}", cols
+        f"trained {args.minutes:g} min on {trained_on}; held-out look {args.held_out_look!r}", with_gap(cols)
     )
+    print(gap_mark(cols))
     if not args.skip_finetune:
         finetune_section(args, best, held_out, extra)
     real_section(args, extra)
