@@ -12,7 +12,7 @@ import pytest
 from workbench.app.demo_checks import Expectations, demo_warnings, look_figures, looks_table, training_run
 
 GOOD = {"position_error": 0.06, "localized": 0.97}
-EXPECT = Expectations(min_epochs=8, max_position_error=0.10, min_localized=0.95)
+EXPECT = Expectations(min_epochs=8, max_position_error=0.10, min_localized=0.95, held_out=(0.15, 0.85))
 # what train() returns once it reports how the run went (issue 15 item 6)
 BUSY = {
     "epochs": 1,
@@ -108,9 +108,10 @@ def test_look_figures_and_table():
     table = looks_table(
         {"training look": f, "held-out look (evening-shift)": {**f, "position_error": 0.12}}, "ransac"
     )
-    assert list(table.columns) == ["figure", "training look", "held-out look (evening-shift)"]
+    assert list(table.columns) == ["figure", "training look", "held-out look (evening-shift)", "gap"]
     assert table["training look"].tolist() == ["0.810", "1.40 %", "6.8 cm", "96.4 %"]
     assert table["held-out look (evening-shift)"].tolist()[2] == "12.0 cm"
+    assert table["gap"].tolist() == ["0.000", "0.00 %", "5.2 cm", "0.0 %"]  # held out minus trained on
 
 
 def test_demo_console_and_summary_put_the_warnings_first(capsys):
@@ -129,12 +130,16 @@ def test_demo_console_and_summary_put_the_warnings_first(capsys):
         },
     )
     made = extras(_ctx(1.56, 0.15))
-    assert made is extras.made and len(made.warnings) == 4
-    assert made.looks is not None and list(made.looks.columns)[1:] == ["training look", "held-out look (x)"]
+    # two of the training look, two of the run, and the held-out look's error and share localized
+    assert made is extras.made and len(made.warnings) == 6
+    assert made.warnings[-2].startswith("in the held-out look (x), the median position error 30.0 cm")
+    assert "50.0 % of the evaluation images were localized, below the 85.0 %" in made.warnings[-1]
+    assert made.looks is not None
+    assert list(made.looks.columns)[1:] == ["training look", "held-out look (x)", "gap"]
     print_demo_summary(made)
     out = [line for line in capsys.readouterr().out.splitlines() if line]
-    assert all(line.startswith("WARNING: ") for line in out[:4])
-    assert "training look" in out[4]
+    assert all(line.startswith("WARNING: ") for line in out[:6])
+    assert "training look" in out[6]
 
 
 def test_demo_expectations_default_and_quick():

@@ -415,7 +415,8 @@ def test_randomized_look_names_are_checked(name, match):
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"looks": 0}, r"looks must be an integer in \[1, "), ({"looks": "some"}, "or 'random'"),
+    [({"looks": 0}, r"looks must be an integer in \[1, "), ({"looks": "some"}, "'random' or look names"),
+     ({"looks": ("rand:1", " ")}, "'random' or look names"),
      ({"looks": True}, "looks must be"), ({"looks": 3, "mode": "path"}, "a walk is one day"),
      ({"looks": 3, "look": "evening"}, "give one of the two")],
 )
@@ -444,3 +445,7 @@ def test_a_randomized_render_draws_its_looks_per_image_and_repeats_byte_for_byte
     every = render_dataset(site, camera, tmp_path / "c", SynthSettings(**{**kw, "looks": "random"}))
     looks = [json.loads(line)["look"] for line in every.groundtruth.read_text().splitlines()]
     assert looks == training_looks(6, 2)
+    # other poses in the same looks: the names of another render's
+    same = render_dataset(site, camera, tmp_path / "d", SynthSettings(**{**kw, "seed": 9, "looks": names}))
+    looks = [json.loads(line)["look"] for line in same.groundtruth.read_text().splitlines()]
+    assert looks == [names[i * 3 // 6] for i in range(6)]

@@ -100,11 +100,12 @@ class SynthSettings:
     look : str or Look, default="default"
         The site on another day (any name, see :mod:`.synth.look`): the room, lights, people, clutter,
         distractors and the camera's exposure and white balance change, the landmarks do not.
-    looks : int or "random" or None, default=None
-        Domain randomization (random mode): each image is rendered in one of this many randomized
-        looks (:func:`.synth.look.training_looks` of the seed), picked per image at random;
+    looks : int or "random" or tuple of str or None, default=None
+        Domain randomization (random mode): the images are rendered in this many randomized looks
+        (:func:`.synth.look.training_looks` of the seed), in equal blocks of consecutive images;
         ``"random"``: every image its own look (a scene build per image, about half a second each
-        on the ward). None: every image in ``look``.
+        on the ward); a tuple of look names: those looks (another render's, for other poses in the
+        same looks). None: every image in ``look``.
     distractors : float or None, default=None
         Expected look-alikes per landmark; None: the profile's.
     backgrounds : str or Path or None, default=None
@@ -161,9 +162,13 @@ class SynthSettings:
             require(self.fps > 0 and self.speed > 0, "fps and speed", "be positive", (self.fps, self.speed))
         object.__setattr__(self, "formats", check_formats(self.formats))
         if self.looks is not None:
+            if isinstance(self.looks, (list, tuple)):
+                object.__setattr__(self, "looks", tuple(self.looks))
             count = isinstance(self.looks, int) and not isinstance(self.looks, bool)
-            require(self.looks == "random" or (count and 1 <= self.looks <= MAX_LOOKS), "looks",
-                    f"be an integer in [1, {MAX_LOOKS}] or 'random'", self.looks)
+            names = isinstance(self.looks, tuple) and 1 <= len(self.looks) <= MAX_LOOKS and all(
+                isinstance(n, str) and n.strip() for n in self.looks)
+            require(self.looks == "random" or names or (count and 1 <= self.looks <= MAX_LOOKS), "looks",
+                    f"be an integer in [1, {MAX_LOOKS}], 'random' or look names", self.looks)
             require(self.mode == "random", "looks", "be used with mode 'random' (a walk is one day)",
                     self.mode)
             require(isinstance(self.look, str) and self.look == "default", "looks",

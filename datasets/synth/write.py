@@ -40,7 +40,7 @@ from workbench.core.output_folders import output_folder
 from workbench.core.site import Site, load_site
 
 from ..synth_limits import MAX_IMAGES
-from .look import Look, training_looks
+from .look import Look, get_look, training_looks
 from .odometry import ODOMETRY_COLUMNS, OdometryNoise, kidnap_frames, odometry_rows, path_with_kidnaps
 from .poses import Crowd, calibration_captures, random_pose
 from .profiles import get_profile
@@ -256,8 +256,11 @@ def _image_looks(s: SynthSettings, n_images: int) -> list[str]:
     """
     if s.looks is None:
         return []
-    k = n_images if s.looks == "random" else min(int(s.looks), n_images)
-    names = training_looks(k, s.seed)
+    if isinstance(s.looks, tuple):
+        names = [get_look(n).name for n in s.looks]  # checked (and made canonical) before any work
+    else:
+        names = training_looks(n_images if s.looks == "random" else min(int(s.looks), n_images), s.seed)
+    k = min(len(names), n_images)
     return [names[i * k // n_images] for i in range(n_images)]
 
 

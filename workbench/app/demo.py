@@ -19,6 +19,7 @@ from workbench.app.demo_checks import (
     Expectations,
     TrainingRun,
     demo_warnings,
+    held_out_warnings,
     look_figures,
     looks_table,
     training_run,
@@ -46,7 +47,8 @@ from workbench.datasets.io import load_dataset
 from workbench.datasets.split import SplitSettings, split_dataset, write_split
 from workbench.datasets.stats import compute_stats, write_stats
 from workbench.datasets.synth import SynthSettings, render_calibration, render_dataset
-from workbench.datasets.synth.look import get_look
+from workbench.datasets.synth.look import get_look, training_looks
+from workbench.datasets.synth_limits import MAX_LOOKS
 from workbench.datasets.validation.report import write_json
 from workbench.datasets.validation.validate import validate
 from workbench.export.loader import load_detector
@@ -67,6 +69,9 @@ DEFAULT_TRAIN_MINUTES = 10.0
 # The tracking stage's walk (10 frames a second): a length that fits, render and detection included,
 # in what the training budget above leaves of the 15 minutes (its seconds: benchmarks/RESULTS.md).
 TRACK_FRAMES, QUICK_TRACK_FRAMES, MIN_TRACK_FRAMES = 300, 100, 20
+# Randomized looks of the training renders (domain randomization): a scene build each, about 0.6 s on
+# the ward, for the training and the evaluation renders.
+DEFAULT_LOOKS = 32
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,11 @@ class DemoSettings:
         200 (quick: 60).
     imgsz : int, default=320
         The detector's input side, a multiple of 32 (checked before anything is rendered).
+    looks : int or None, default=None
+        Domain randomization: the training images are rendered in this many randomized looks
+        (``lwb synth --looks``), and the evaluation poses in the same looks; 0: all in the default
+        look. The held-out look is never one of them. None: DEFAULT_LOOKS (quick: 8; each look is a
+        scene build, about 0.6 s on the ward, twice: training and evaluation renders).
     held_out_look : str or None, default="evening-shift"
         The evaluation poses are also rendered in this look (other walls, floors, lighting, people and
         camera photometrics; the same landmarks), and the report shows its detector and pose figures
@@ -121,6 +131,7 @@ class DemoSettings:
     train_images: int | None = None  # default: 1200 (quick: 240), a sixth of them for validation
     eval_images: int | None = None  # default: 200 (quick: 60), rendered with another seed
     imgsz: int = 320
+    looks: int | None = None  # default: 32 (quick: 8)
     held_out_look: str | None = "evening-shift"
     min_epochs: int | None = None
     track_frames: int | None = None  # default: 300 (quick: 100); 0: no tracking stage
@@ -133,6 +144,8 @@ class DemoSettings:
         require(
             self.min_epochs is None or self.min_epochs >= 1, "min_epochs", "be at least 1", self.min_epochs
         )
+        require(self.looks is None or (isinstance(self.looks, int) and 0 <= self.looks <= MAX_LOOKS), "looks",
+                f"be an integer in [0, {MAX_LOOKS}]", self.looks)
         require(self.held_out_look != "", "held_out_look", "name a look (or be None)", self.held_out_look)
         v = self.track_frames
         whole = isinstance(v, int) and not isinstance(v, bool)
@@ -155,6 +168,13 @@ class DemoSettings:
         )
 
     @property
+    def n_looks(self) -> int:
+        """The randomized training looks (0: the default look only)."""
+        if self.looks is not None:
+            return self.looks
+        return 8 if self.quick else DEFAULT_LOOKS
+
+    @property
     def tracked_frames(self) -> int:
         """The tracking stage's frames (0: none)."""
         if self.track_frames is not None:
@@ -164,14 +184,17 @@ class DemoSettings:
     @property
     def expectations(self) -> Expectations:
         """What the run is expected to reach: the README's goals for the default run (median position
-        error <= 10 cm, >= 95 % localized; on a site whose classes repeat, a median <= 15 cm over
-        the localized frames); a quick run, a first look, has an epoch floor only."""
+        error <= 10 cm, >= 95 % localized, and in the held-out look <= 15 cm, >= 85 %; on a site whose
+        classes repeat, a median <= 15 cm over the localized frames); a quick run, a first look, has
+        an epoch floor only."""
         floor = self.min_epochs or (2 if self.quick else 8)
         if self.quick:
             return Expectations(min_epochs=floor)
         if not load_site(self.site).unique_classes:  # the look-alike goal; many clinic views see one landmark
             return Expectations(min_epochs=floor, max_position_error=0.15)
-        return Expectations(min_epochs=floor, max_position_error=0.10, min_localized=0.95)
+        return Expectations(
+            min_epochs=floor, max_position_error=0.10, min_localized=0.95, held_out=(0.15, 0.85)
+        )
 
 
 class _Stages:
@@ -210,10 +233,11 @@ def run_demo(s: DemoSettings) -> ReportResult:
     # no calibration on a clinic
     st = _Stages((9 if look else 8) - (0 if site.unique_classes else 1) + (1 if n_track else 0))
     also = f" (also in the held-out look {look!r})" if look else ""
+    also = (f" in {s.n_looks} randomized looks" if s.n_looks else "") + also
     st.next(
         f"render site {site.name!r}: {n_train} train/val images, {n_eval} evaluation poses{also}, calibration"
     )
-    data, evalset, calib, held_out = _render(site, camera, out, s.seed, n_train, n_eval, look)
+    data, evalset, calib, held_out = _render(site, camera, out, s, n_train, n_eval)
     st.next("validate, summarise and split the data")
     data_yaml = _check_and_split(data.dataset_paths["yolo"], out / "checks", s.seed)
     st.next(f"train the detector (budget {minutes:g} min)")
@@ -257,7 +281,8 @@ def run_demo(s: DemoSettings) -> ReportResult:
         if site.unique_classes
         else "associate and localize every evaluation image, from detector boxes and truth boxes"
     )
-    extras = _Extras(run, s.expectations, columns, tracking)
+    label = f"training looks ({s.n_looks} randomized)" if s.n_looks else "training look"
+    extras = _Extras(run, s.expectations, columns, tracking, label)
     result = run_report(
         settings,
         detections=detections,
@@ -281,14 +306,19 @@ class _Extras:
         expect: Expectations,
         held_out: dict[str, dict[str, float]],
         tracking: TrackingSummary | None = None,
+        label: str = "training look",
     ) -> None:
         self.run, self.expect, self.held_out, self.tracking = run, expect, held_out, tracking
+        self.label = label  # the training column: one look, or the randomized looks' distribution
         self.made = ReportExtras(tracking=tracking)
 
     def __call__(self, ctx: ReportContext) -> ReportExtras:
         primary = ctx.settings.primary
-        columns = {"training look": look_figures(ctx.metrics, ctx.summary, primary), **self.held_out}
-        warnings = demo_warnings(self.run, columns["training look"], self.expect)
+        trained = look_figures(ctx.metrics, ctx.summary, primary)
+        columns = {self.label: trained, **self.held_out}
+        warnings = demo_warnings(self.run, trained, self.expect)
+        for name, figures in self.held_out.items():
+            warnings += held_out_warnings(name, figures, self.expect)
         looks = looks_table(columns, primary) if self.held_out else None
         self.made = ReportExtras(warnings=tuple(warnings), looks=looks, tracking=self.tracking)
         return self.made
@@ -322,22 +352,26 @@ def _track(detector: Any, site: Site, camera: Camera, out: Path, n_frames: int, 
 
 
 def _render(
-    site: Site, camera: Camera, out: Path, seed: int, n_train: int, n_eval: int, look: str | None
+    site: Site, camera: Camera, out: Path, s: DemoSettings, n_train: int, n_eval: int
 ) -> tuple[Any, ...]:
     """The training set (a sixth for validation), the evaluation poses and the calibration captures (None
-    on a site whose classes repeat), and the evaluation poses in the held-out ``look`` (None without one).
+    on a site whose classes repeat), and the evaluation poses in the held-out look (None without one).
 
-    The evaluation poses are rendered with another seed: poses the detector was not trained on.
+    The training set is rendered in ``s.looks`` randomized looks; the evaluation poses, with another
+    seed (poses the detector was not trained on), in the same looks.
     """
-
+    seed, look = s.seed, s.held_out_look
+    looks = tuple(training_looks(min(s.n_looks, n_train), seed)) if s.n_looks else None
     data = render_dataset(
         site,
         camera,
         out / "data",
-        SynthSettings(n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True),
+        SynthSettings(n_images=n_train, seed=seed, val_fraction=1 / 6, overwrite=True, looks=looks),
     )
     evaluation = {"n_images": n_eval, "seed": seed + 1000, "val_fraction": 0.0, "formats": ("voc",)}
-    evalset = render_dataset(site, camera, out / "eval", SynthSettings(overwrite=True, **evaluation))
+    evalset = render_dataset(
+        site, camera, out / "eval", SynthSettings(overwrite=True, looks=looks, **evaluation)
+    )
     held_out = None
     if look is not None:
         held_out = render_dataset(

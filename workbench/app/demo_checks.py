@@ -33,11 +33,14 @@ class Expectations:
         The most median position error (m, primary solver, detector boxes); None: no goal (quick run).
     min_localized : float or None
         The least share of the evaluation images localized (0..1); None: no goal.
+    held_out : (float, float) or None
+        The held-out look's most median position error (m) and least share localized; None: no goal.
     """
 
     min_epochs: int
     max_position_error: float | None = None
     min_localized: float | None = None
+    held_out: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         require(self.min_epochs >= 1, "min_epochs", "be at least 1", self.min_epochs)
@@ -142,6 +145,22 @@ def demo_warnings(run: TrainingRun, figures: Mapping[str, float], expect: Expect
     return lines
 
 
+def held_out_warnings(label: str, figures: Mapping[str, float], expect: Expectations) -> list[str]:
+    """The held-out look's figures short of ``expect.held_out``, one line each."""
+    if expect.held_out is None:
+        return []
+    max_err, min_loc = expect.held_out
+    err, loc = figures.get("position_error", math.nan), figures.get("localized", math.nan)
+    lines = []
+    if not err <= max_err:
+        lines.append(f"in the {label}, the median position error {_cm(err)} is above the {_cm(max_err)} the "
+                     "demo expects: the detector does not carry over to another day's look.")
+    if not loc >= min_loc:
+        lines.append(f"in the {label}, {_pct(loc)} of the evaluation images were localized, below the "
+                     f"{_pct(min_loc)} the demo expects.")
+    return lines
+
+
 def look_figures(metrics: Mapping[str, Any], summary: pd.DataFrame, primary: str) -> dict[str, float]:
     """The figures compared across looks: detector mAP50-95 and median |box height error| %, and the
     primary solver's median position error (m) and share localized, from the detector's boxes."""
@@ -156,7 +175,11 @@ def look_figures(metrics: Mapping[str, Any], summary: pd.DataFrame, primary: str
 
 
 def looks_table(columns: Mapping[str, Mapping[str, float]], primary: str) -> pd.DataFrame:
-    """One row per figure, one column per look (``columns``: look label -> :func:`look_figures`)."""
+    """One row per figure, one column per look (``columns``: look label -> :func:`look_figures`), and
+    for two looks a ``gap`` column: the second (held out) minus the first (trained on)."""
+    if len(columns) == 2:
+        first, second = columns.values()
+        columns = {**columns, "gap": {k: second.get(k, math.nan) - first.get(k, math.nan) for k in first}}
     rows = (
         ("detector mAP50-95", "map50_95", lambda v: f"{v:.3f}" if math.isfinite(v) else "n/a"),
         (

@@ -33,6 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--imgsz", type=int, default=None, help="detector input size, a multiple of 32 (320)")
     p.add_argument(
+        "--looks",
+        type=int,
+        default=None,
+        metavar="K",
+        help="render the training images and the evaluation poses in K randomized looks (lwb synth "
+        "--looks, domain randomization); 0: the default look only (default: 32, quick 8)",
+    )
+    p.add_argument(
         "--held-out-look",
         default=None,
         metavar="NAME",
@@ -137,6 +145,7 @@ def _demo(args: argparse.Namespace) -> int:
         seed=args.seed,
         train_minutes=args.train_minutes,
         **({} if args.imgsz is None else {"imgsz": args.imgsz}),
+        **({} if args.looks is None else {"looks": args.looks}),
         **_held_out(args.held_out_look),
         track_frames=args.track_frames,
     )
