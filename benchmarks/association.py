@@ -27,15 +27,19 @@ import time
 from pathlib import Path
 
 import pandas as pd
-from train_synthetic import REPO, machine_line, print_run, train_run
+from train_synthetic import REPO, Render, machine_line, print_columns, print_run, score, train_run, with_gap
 
 GOAL_TRUTH_RIGHT = 0.98
 GOAL_MEDIAN_M = 0.15
 GOAL_WRONG_CONFIDENT = 0.01
 GOAL_AMBIGUOUS = 0.15
+GOAL_MAP, GOAL_FP = 0.70, 0.1  # the detector on the evaluation poses: mAP50-95, false boxes per image
 
 
-def render(out: Path, n: int, seed: int, val_fraction: float, formats: tuple[str, ...]) -> object:
+def render(
+    out: Path, n: int, seed: int, val_fraction: float, formats: tuple[str, ...], **look: object
+) -> object:
+    """A clinic render; ``look`` is ``look=NAME`` or ``looks=K`` or ``looks=(names)``, as SynthSettings."""
     from workbench.datasets.synth import SynthSettings, render_dataset
 
     t0 = time.perf_counter()
@@ -50,9 +54,13 @@ def render(out: Path, n: int, seed: int, val_fraction: float, formats: tuple[str
             formats=formats,
             overwrite=True,
             progress=False,
+            **look,
         ),
     )
-    print(f"rendered {n} clinic images (seed {seed}) in {time.perf_counter() - t0:.0f} s")
+    what = f" in {look}" if look else ""
+    if "looks" in look:
+        what = f" in {len(look['looks'])} randomized looks"
+    print(f"rendered {n} clinic images (seed {seed}){what} in {time.perf_counter() - t0:.0f} s")
     return done
 
 
@@ -97,7 +105,9 @@ def truth_section(rendered: object) -> None:
     )
 
 
-def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object) -> None:
+def detector_section(
+    args: argparse.Namespace, data_yaml: Path, rendered: object, held_out: object | None = None
+) -> None:
     from workbench.app.demo import fit_detector_noise
     from workbench.app.pipeline import noise_ranging
     from workbench.core.detection.predictions import predict_dataset
@@ -110,6 +120,17 @@ def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object
         run = train_run(data_yaml, args.work / "run", args.minutes, {"seed": args.seed})
         print_run("trained on the clinic", run, args.minutes)
         best = Path(run["best"])
+    if best.suffix == ".pt":  # mAP, height error and false boxes on the evaluation poses
+        cols = {"training": score(best, Render(Path(rendered.dataset_paths["voc"]), val_only=False))}
+        if held_out is not None:
+            cols["held-out"] = score(best, Render(Path(held_out.dataset_paths["voc"]), val_only=False))
+            cols = with_gap(cols)
+        print_columns(f"the detector on the evaluation poses; held-out look {args.held_out_look!r}", cols)
+        s = cols["training"]
+        for label, key, op, bound in (("mAP50-95", "map50_95", ">=", GOAL_MAP), ("FP/img", "fp_per_image",
+                                                                                    "<=", GOAL_FP)):
+            met = s[key] >= bound if op == ">=" else s[key] <= bound
+            print(f"  clinic {label} {s[key]:.3f} (goal {op} {bound:g}: {'met' if met else 'MISSED'})")
     if best.suffix != ".onnx":  # the demo's path: onnxruntime, no torch
         best = Path(run_export(ExportSettings(model=str(best), out=str(args.work / "model.onnx")))["model"])
     detector = load_detector(best)
@@ -144,6 +165,9 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument("--model", type=Path, help="a trained checkpoint or ONNX model: no training")
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_association")
     ap.add_argument("--skip-detector", action="store_true", help="the truth-box part only")
+    ap.add_argument("--looks", type=int, default=16,
+                    help="randomized training looks (a clinic scene build is ~3 s each); 0: the default look")
+    ap.add_argument("--held-out-look", default="evening-shift", help="also score the detector in this look")
     return ap.parse_args()
 
 
@@ -154,9 +178,14 @@ def main() -> None:
     truth_section(truth)
     if not args.skip_detector:
         n = args.images + args.val_images
-        data = render(args.work / "data", n, args.seed, args.val_images / n, ("yolo",))
-        evaluation = render(args.work / "eval", args.eval_images, args.seed + 1000, 0.0, ("voc",))
-        detector_section(args, Path(data.dataset_paths["yolo"]) / "data.yaml", evaluation)
+        from workbench.datasets.synth.look import training_looks
+
+        looks = {"looks": tuple(training_looks(args.looks, args.seed))} if args.looks else {}
+        data = render(args.work / "data", n, args.seed, args.val_images / n, ("yolo",), **looks)
+        evaluation = render(args.work / "eval", args.eval_images, args.seed + 1000, 0.0, ("voc",), **looks)
+        held_out = render(args.work / "eval_held_out", args.eval_images, args.seed + 3000, 0.0, ("voc",),
+                          look=args.held_out_look)
+        detector_section(args, Path(data.dataset_paths["yolo"]) / "data.yaml", evaluation, held_out)
     print(machine_line())
 
 
