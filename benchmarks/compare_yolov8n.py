@@ -31,6 +31,12 @@ download) with Ultralytics' defaults at the same image size and batch as ours, l
 ``time`` argument, in float32 (Ultralytics uses mixed precision on CUDA only), then predicts the val
 images at score 0.001 (as our evaluation does) into OUT/yolov8n/predictions.json.
 
+``--weights CKPT`` (``run`` and ``ours``) also trains ours from CKPT, a pretraining on randomized
+synthetic renders (``benchmarks/train_synthetic.py``'s best.pt), for the same minutes, into
+OUT/ours+pretrained: whether the pretraining helps on real photos. The classes are matched by name
+(``training/finetune.py``); the real set's are new, so only the backbone, neck and box branches
+carry over.
+
 Its figures, and those of an earlier comparison on the ward render, are in benchmarks/RESULTS.md.
 """
 
@@ -51,6 +57,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parents[1]
 SPLITS = ("train", "val", "test")
 MODELS = ("ours", "yolov8n")
+PRETRAINED = "ours+pretrained"  # ours, started from --weights (a pretraining on randomized renders)
 
 
 # --------------------------------------------------------------------------------------------
@@ -229,8 +236,9 @@ def ours(args: argparse.Namespace) -> None:
     from workbench.training.train import train
 
     ds = split_dataset(args.data, args.split)
-    out = args.out / "ours"
+    out = args.out / (PRETRAINED if args.weights else "ours")
     settings = TrainSettings(
+        weights=str(args.weights) if args.weights else None,
         data=str(args.data),
         out=str(out / "run"),
         exist_ok=True,
@@ -258,6 +266,7 @@ def ours(args: argparse.Namespace) -> None:
         "batch": args.batch,
         "load": load_average(),
         "warnings": list(result.get("warnings") or []),
+        "weights": str(args.weights) if args.weights else None,
     }
     (out / "train_info.json").write_text(json.dumps(info, indent=2), encoding="utf-8")
     print(json.dumps(info))
@@ -295,8 +304,10 @@ def score(args: argparse.Namespace) -> None:
         f"{'matched':>7} "
         f"{'|dh|%med@R':>10} {'p90@R':>6} {'score@R':>7} {'wall s':>6}"
     )
-    for name in MODELS:
+    for name in (*MODELS, PRETRAINED):
         folder = args.out / name
+        if name == PRETRAINED and not folder.is_dir():
+            continue
         if not (folder / "predictions.json").is_file():
             print(
                 f"{name:>8} no predictions in {folder}"
@@ -437,7 +448,9 @@ def train_yolo(args: argparse.Namespace) -> None:
 
 def run_all(args: argparse.Namespace) -> None:
     data_yaml = prepare(args)
-    ours(args)
+    ours(argparse.Namespace(**{**vars(args), "weights": None}))
+    if args.weights:
+        ours(args)
     try:
         import ultralytics  # noqa: F401
     except ImportError:
@@ -468,6 +481,9 @@ def main() -> None:
             p.add_argument(
                 "--split", type=Path, help="list files of the split (lwb split's OUT or data.yaml)"
             )
+        if name in ("run", "ours"):
+            p.add_argument("--weights", type=Path, help="ours also from this checkpoint: a pretraining "
+                           f"on randomized synthetic renders, predicted into OUT/{PRETRAINED}")
         if name in ("run", "ours", "train"):
             p.add_argument("--minutes", type=float, default=5.0)
             p.add_argument("--imgsz", type=int, default=320)
