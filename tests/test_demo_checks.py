@@ -4,6 +4,7 @@ warnings are the first lines of the console summary and of the report."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import pandas as pd
@@ -189,3 +190,12 @@ def test_demo_settings_refuse_a_bad_look_before_rendering():
     with pytest.raises(ConfigError, match="seed:"):
         DemoSettings(held_out_look="seed:x")
     assert DemoSettings(held_out_look=None).held_out_look is None
+
+
+def test_box_range_table_takes_a_detector_that_found_nothing():
+    """No box ranged (an undertrained detector): an empty table, not a KeyError on 'source'."""
+    from workbench.app.analysis import box_range_table
+    from workbench.core.annotations import Dataset
+
+    table = box_range_table({"box_rows": []}, pd.DataFrame(), Dataset(Path(), (), ("sign",), "synthetic"))
+    assert table.empty

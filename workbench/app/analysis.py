@@ -382,6 +382,8 @@ def error_budget(summary: pd.DataFrame) -> pd.DataFrame:
 def box_range_table(metrics: dict[str, Any], ranges: pd.DataFrame, dataset: Dataset) -> pd.DataFrame:
     """Per matched detection: the box errors beside the range errors from that box and from the truth box."""
     flags = {(im.path, o.class_name): o for im in dataset.images for o in im.objects}
+    if "source" not in ranges.columns:  # no box was ranged (a detector that found nothing)
+        ranges = pd.DataFrame(columns=["source", "image", "landmark"])
     det = ranges[ranges["source"] == "detector"].set_index(["image", "landmark"])
     gt = ranges[ranges["source"] == "gt_boxes"].set_index(["image", "landmark"])
     rows = []
