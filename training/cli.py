@@ -130,6 +130,8 @@ def _register_val(sub: argparse._SubParsersAction) -> None:
     _add_decode_flags(v)
     v.add_argument("--batch", type=int, default=16)
     v.add_argument("--no-plots", dest="plots", action="store_false")
+    v.add_argument("--truth", help="the render's groundtruth.jsonl, for recall by range (default: the one "
+                                   "beside DATA, if any; a real set has none)")
     v.set_defaults(func=_val)
 
 
@@ -244,10 +246,12 @@ def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) ->
 
 
 def _val(args: argparse.Namespace) -> int:
+    from workbench.core.detection.breakdown import detection_breakdown, format_breakdown
     from workbench.core.detection.metrics import evaluate_detections
     from workbench.core.detection.predictions import predict_dataset
     from workbench.core.io_utils import published_path
     from workbench.core.output_folders import check_output_folder, output_folder
+    from workbench.datasets.synth.truth_ranges import label_ranges
 
     from .evaluate import format_table, write_report
 
@@ -255,14 +259,20 @@ def _val(args: argparse.Namespace) -> int:
     check_output_folder(out, overwrite=True, command="val")  # before the detection, not after it
     detector = load_detector(args.model, args)
     ds = dataset_for_model(args.data, tuple(detector.classes), args.split)
+    ranges = label_ranges(ds, args.truth, near=[args.data])  # before the detection: a bad file costs nothing
     conf = detector.conf
     detector.conf = 0.001  # mAP needs the whole score range; P/R and box metrics use --conf
     detections = predict_dataset(detector, ds, batch=args.batch, progress=True)
     metrics = evaluate_detections(ds, detections, conf=conf)
     metrics["model"], metrics["data"] = str(args.model), str(args.data)
+    thresholds = getattr(detector, "class_thresholds", None) or conf  # the model's own, where it records them
+    metrics["breakdown"] = detection_breakdown(
+        ds, detections, thresholds=thresholds, ranges=ranges.ranges, range_note=ranges.note
+    )
     with output_folder(out, overwrite=True, command="val") as build:  # a rerun replaces its own report
         paths = write_report(metrics, build, plots=args.plots)
     print(format_table(metrics))
+    print(format_breakdown(metrics["breakdown"]))
     print(f"report: {', '.join(str(published_path(p)) for p in paths.values())}")
     return 0
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from workbench.core.annotations import Dataset
+from workbench.core.detection.breakdown import write_breakdown
 from workbench.core.detection.decode import DecodeSettings
 from workbench.core.detection.metrics import evaluate_detections
 from workbench.core.io_utils import atomic_open, atomic_write_json, json_safe
@@ -104,7 +105,9 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True) -> dict[str, Path]:
-    """Write ``metrics.json``, ``per_class.csv``, ``box_errors.csv`` and ``pr_curve.png`` under ``out``."""
+    """Write ``metrics.json``, ``per_class.csv``, ``box_errors.csv`` and ``pr_curve.png`` under ``out``
+    (and :func:`~workbench.core.detection.breakdown.write_breakdown`'s files, where ``metrics`` holds
+    a ``breakdown``)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {
@@ -128,6 +131,8 @@ def write_report(metrics: dict[str, Any], out: str | Path, *, plots: bool = True
     if plots:
         paths["pr_curve"] = out / "pr_curve.png"
         plot_pr_curve(metrics, paths["pr_curve"])
+    if metrics.get("breakdown"):  # recall and height error by range and box height (`lwb val`)
+        paths.update(write_breakdown(metrics["breakdown"], out, plots=plots))
     return paths
 
 
