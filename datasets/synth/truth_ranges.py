@@ -155,7 +155,7 @@ def label_ranges(
     if path is None:
         return LabelRanges(None, f"the data records no ranges (no {TRUTH_FILE} beside it, as for a real set)")
     if truth is not None and not path.is_file():
-        raise InputError("file not found", file=path, show_value=False)
+        raise InputError("is not a file" if path.exists() else "file not found", file=path, show_value=False)
     records = read_truth_landmarks(path)
     missing = [im.path for im in dataset.images if Path(im.path).name not in records]
     if missing:

@@ -24,6 +24,7 @@ from workbench.core.annotations import Dataset
 from workbench.core.camera import load_camera
 from workbench.core.config import require, require_choice
 from workbench.core.detection import Detections
+from workbench.core.detection.breakdown import detection_breakdown
 from workbench.core.detection.metrics import evaluate_detections
 from workbench.core.detection.predictions import predict_dataset
 from workbench.core.errors import InputError
@@ -31,6 +32,7 @@ from workbench.core.io_utils import atomic_open, atomic_write_json, json_safe, p
 from workbench.core.output_folders import check_output_folder, output_folder
 from workbench.core.site import Site, load_site
 from workbench.datasets.io import load_dataset
+from workbench.datasets.synth.truth_ranges import label_ranges
 from workbench.export.loader import load_detector
 from workbench.localize.batch import solver_names
 from workbench.localize.cli.associate import SOLVER as ASSOCIATE
@@ -184,6 +186,9 @@ def _measure(
             show_value=False,
         )
     metrics = evaluate_detections(ds, detections, conf=s.conf)
+    ranges = label_ranges(ds, near=[s.truth, s.annotations])  # a render's groundtruth.jsonl, if beside
+    breakdown = detection_breakdown(ds, detections, thresholds=s.conf, ranges=ranges.ranges,
+                                    range_note=ranges.note)
     ranging = detector_ranging(s)
     if site.unique_classes:
         runs = analysis.run_solvers(
@@ -219,6 +224,7 @@ def _measure(
         ranging=analysis.ranging_comparison(ds, truth, site, camera) if ranging_models else pd.DataFrame(),
         visible=visible,
         detector_ranging=ranging,
+        breakdown=breakdown,
     )
 
 

@@ -100,7 +100,9 @@ class ReportContext:
     ``analysis.box_range_table``; ``ranging`` is ``analysis.ranging_comparison`` (range MAPE per
     landmark and ranging model); ``visible`` counts each image's whole landmarks (by image key);
     ``detector_ranging`` is what the solvers ranged the detector's boxes with, so the site maps draw
-    the rings the solvers saw; ``extras`` what the caller adds (:class:`ReportExtras`).
+    the rings the solvers saw; ``extras`` what the caller adds (:class:`ReportExtras`); ``breakdown``
+    is :func:`~workbench.core.detection.breakdown.detection_breakdown`'s recall and height error by range
+    and box height (empty: not measured).
     """
 
     settings: ReportSettings
@@ -117,6 +119,7 @@ class ReportContext:
     visible: dict[str, int]
     detector_ranging: RangingSettings
     extras: ReportExtras = field(default_factory=ReportExtras)
+    breakdown: dict[str, Any] = field(default_factory=dict)
 
     @property
     def primary_records(self) -> pd.DataFrame:

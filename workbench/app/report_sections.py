@@ -17,11 +17,12 @@ import numpy as np
 import pandas as pd
 
 from workbench.app import analysis, figures
-from workbench.app.report import Report
+from workbench.app.report import Report, Section
 from workbench.app.report_association import association_section
 from workbench.app.report_context import ReportContext, in_units
 from workbench.app.report_tracking import tracking_section
 from workbench.core.camera import Camera
+from workbench.core.detection.breakdown import breakdown_figure, thresholds_text
 from workbench.core.site import Site
 from workbench.localize.ranging.boxes import observations_from_boxes
 from workbench.localize.solvers.registry import make_solver
@@ -95,6 +96,27 @@ def _detector(rep: Report, ctx: ReportContext) -> None:
     rep.table(sec, "per_class_ap", pd.DataFrame(metrics["per_class"]))
     rep.figure(sec, "pr_curves", figures.pr_curves(metrics), "Precision-recall per class")
     rep.figure(sec, "confusion", figures.confusion(metrics), "Confusion between landmark classes")
+    if ctx.breakdown:
+        _recall_breakdown(rep, sec, ctx.breakdown)
+
+
+def _recall_breakdown(rep: Report, sec: Section, b: dict) -> None:
+    """Recall and median |height error| by range and by box height: where the detector misses."""
+    within = "".join(f", within {r:g} m {v:.3f}" for r, v in b["recall_within"].items() if v == v)
+    rep.text(
+        sec,
+        f"Where it misses: at {thresholds_text(b['thresholds'])}, recall {b['recall']:.3f}{within}; "
+        f"{b['fp_per_image']:.3f} false boxes per image. Per bin: labels, labels found (IoU >= "
+        f"{b['match_iou']:g}), recall, and the median |box height error| % of those found.",
+    )
+    cols = ["bin", "instances", "found", "recall", "height_err_pct_median"]
+    if b["by_range"] is not None:
+        rep.table(sec, "recall_by_range", pd.DataFrame(b["by_range"])[cols], "By range to the landmark")
+    else:
+        rep.text(sec, f"No table by range: {b['range_note']}.")
+    rep.table(sec, "recall_by_height", pd.DataFrame(b["by_height"])[[*cols, "false_boxes"]],
+              "By box height (false boxes: by their own height)")
+    rep.figure(sec, "recall_breakdown", breakdown_figure(b), "Recall against range and box height")
 
 
 def _box_accuracy(rep: Report, ctx: ReportContext) -> None:

@@ -260,8 +260,9 @@ def format_breakdown(b: dict[str, Any]) -> str:
     return format_breakdowns({"": b})
 
 
-def plot_breakdown(b: dict[str, Any], path: str | Path) -> None:
-    """Recall (and the labels per bin) against range and against box height, as a PNG."""
+def breakdown_figure(b: dict[str, Any]) -> Any:
+    """Recall (bars, with the labels per bin) and median |height error| % (line) against range and
+    against box height: a matplotlib ``Figure``."""
     panels = [("box height (px)", b["by_height"])]
     if b["by_range"] is not None:
         panels.insert(0, ("range to the landmark (m)", b["by_range"]))
@@ -290,8 +291,13 @@ def plot_breakdown(b: dict[str, Any], path: str | Path) -> None:
         fontsize=10,
     )
     fig.tight_layout()
+    return fig
+
+
+def plot_breakdown(b: dict[str, Any], path: str | Path) -> None:
+    """:func:`breakdown_figure` as a PNG at ``path``."""
     with atomic_open(Path(path), "wb") as fh:
-        fig.savefig(fh, format="png")
+        breakdown_figure(b).savefig(fh, format="png")
 
 
 def _write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
