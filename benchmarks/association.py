@@ -15,7 +15,9 @@
 3. The detector: trained for ``--minutes`` (15, the ward benchmark's budget) on the training render, its
    box noise fitted on the validation split (as the demo does), run on the evaluation poses, and its
    boxes associated. Goals: median position error at most 15 cm over the localized frames (status ok),
-   wrong but confident (status ok, error above 1 m) at most 1 % of all frames, ambiguous at most 15 %.
+   wrong but confident (status ok, error above 1 m) at most 1 % of all frames, ambiguous at most 15 %;
+   the detector's recall by range and box height, with its goals: recall at least 0.85 for landmarks
+   within 8 m, at most 0.1 false boxes per image.
 
 Prints the CPU's model name and the load average beside the figures; never asserts.
 """
@@ -33,6 +35,8 @@ GOAL_TRUTH_RIGHT = 0.98
 GOAL_MEDIAN_M = 0.15
 GOAL_WRONG_CONFIDENT = 0.01
 GOAL_AMBIGUOUS = 0.15
+GOAL_RECALL_8M = 0.85  # the detector's recall for landmarks within 8 m
+GOAL_FP = 0.1  # its false boxes per image
 
 
 def render(out: Path, n: int, seed: int, val_fraction: float, formats: tuple[str, ...]) -> object:
@@ -100,8 +104,10 @@ def truth_section(rendered: object) -> None:
 def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object) -> None:
     from workbench.app.demo import fit_detector_noise
     from workbench.app.pipeline import noise_ranging
+    from workbench.core.detection.breakdown import format_breakdown
     from workbench.core.detection.predictions import predict_dataset
     from workbench.datasets.io import load_dataset
+    from workbench.datasets.synth.truth_ranges import breakdown_with_ranges
     from workbench.export.loader import load_detector
     from workbench.export.run import ExportSettings, run_export
 
@@ -116,6 +122,9 @@ def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object
     noise = fit_detector_noise(detector, data_yaml)
     ds = load_dataset(rendered.dataset_paths["voc"], classes=list(detector.classes))
     detections = [d.named(detector.classes) for d in predict_dataset(detector, ds, progress=False)]
+    thresholds = getattr(detector, "class_thresholds", None) or detector.conf  # the model's, where recorded
+    b = breakdown_with_ranges(ds, detections, thresholds=thresholds)  # ranges: the render's groundtruth.jsonl
+    print(f"recall by range and box height\n{format_breakdown(b)}")
     ranging = noise_ranging(noise)
     records = associate(rendered, detections, ranging, "detector")
     print_tables(records)
@@ -123,10 +132,13 @@ def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object
     median = float(ok["error"].median())
     wrong = float(((records["status"] == "ok") & (records["error"] > 1.0)).mean())
     ambiguous = float((records["status"] == "ambiguous").mean())
+    near, fp = b["recall_within"].get(8.0, float("nan")), b["fp_per_image"]
     marks = [
         ("median position error (localized)", f"{median * 100:.1f} cm", median <= GOAL_MEDIAN_M, "<= 15 cm"),
         ("wrong but confident", f"{wrong:.1%}", wrong <= GOAL_WRONG_CONFIDENT, "<= 1 %"),
         ("ambiguous", f"{ambiguous:.1%}", ambiguous <= GOAL_AMBIGUOUS, "<= 15 %"),
+        ("detector recall within 8 m", f"{near:.3f}", near >= GOAL_RECALL_8M, f">= {GOAL_RECALL_8M:g}"),
+        ("false boxes per image", f"{fp:.3f}", fp <= GOAL_FP, f"<= {GOAL_FP:g}"),
     ]
     print(f"detector boxes, {len(records)} frames, {len(ok)} localized ({len(ok) / len(records):.1%}):")
     for label, value, met, goal in marks:

@@ -11,7 +11,8 @@
    floors, lighting, people and the camera's photometrics change), printing mAP50, mAP50-95,
    median and p90 |height error| % and false positives per image in two columns, against the detector
    goals: in-domain mAP50-95 >= 0.80 and median |dh| <= 1.5 %; held-out mAP50-95 >= 0.70 and
-   median |dh| <= 2.5 %.
+   median |dh| <= 2.5 %; then recall and median |dh| by range and by box height, both columns side by
+   side (:mod:`workbench.core.detection.breakdown`).
 3. Fine-tuning: renders ``--finetune-images`` training images of the held-out look (with a sixth as
    many more to pick best.pt on, never the evaluation poses), fine-tunes the first run's best.pt on
    them for ``--finetune-minutes`` and trains from scratch on them for as long, and scores both on
@@ -155,16 +156,16 @@ def train_run(data: Path, out: Path, minutes: float, extra: dict[str, Any]) -> d
 def score(best: Path, render: Render) -> dict[str, Any]:
     """mAP and box metrics of ``best`` on the render (its val split, or all of it)."""
     from workbench.datasets.io import load_dataset
+    from workbench.training.breakdown import evaluate_with_breakdown
     from workbench.training.checkpoint import load_checkpoint
-    from workbench.training.evaluate import evaluate
     from workbench.training.settings import TrainSettings
 
     model, meta = load_checkpoint(best)
     ds = load_dataset(render.data_yaml, classes=list(meta["classes"]))
     ds = ds.subset("val") if render.val_only else ds
     decode = meta.get("settings", {}).get("decode", "nms")
-    s = evaluate(model, ds, TrainSettings(imgsz=meta["imgsz"], decode=decode))["summary"]
-    return {**s, "images": len(ds)}
+    m, b = evaluate_with_breakdown(model, ds, TrainSettings(imgsz=meta["imgsz"], decode=decode))
+    return {**m["summary"], "images": len(ds), "breakdown": b}  # b: recall by range and box height
 
 
 ROWS = [
@@ -273,6 +274,8 @@ def parse_args() -> argparse.Namespace:
 
 
 def main() -> None:
+    from workbench.core.detection.breakdown import format_breakdowns
+
     args = parse_args()
     extra = parse_overrides(args.set)
     print(machine_line())
@@ -296,6 +299,8 @@ def main() -> None:
     print_columns(
         f"trained {args.minutes:g} min on {args.look!r}; held-out look {args.held_out_look!r}", cols
     )
+    breakdowns = {k: c["breakdown"] for k, c in cols.items()}
+    print(f"\nrecall by range and box height\n{format_breakdowns(breakdowns)}")
     if not args.skip_finetune:
         finetune_section(args, best, held_out, extra)
     real_section(args, extra)

@@ -5,7 +5,7 @@ A synthetic render records each landmark's range in its ``groundtruth.jsonl`` (o
 :mod:`.records`); its COCO export keeps ``range_center`` as an object attribute, its VOC and YOLO exports
 keep none. :func:`label_ranges` gives ``ranges[i][j]``, the range in metres of object ``j`` of image ``i``
 (:data:`RANGE_KEY`: camera centre to the landmark's 3D centre), for
-:func:`workbench.core.detection.breakdown.detection_breakdown`:
+:func:`workbench.core.detection.breakdown.detection_breakdown` (:func:`breakdown_with_ranges` calls both):
 
 1. from the labels' own ``range_center`` attributes when every label has one;
 2. else from ``truth`` (a groundtruth.jsonl), or the one found beside the data (:func:`find_truth_file`):
@@ -30,6 +30,8 @@ from scipy.optimize import linear_sum_assignment
 from workbench.core.annotations import Dataset, ImageAnnotation
 from workbench.core.boxes import box_iou
 from workbench.core.config import finite_number
+from workbench.core.detection.breakdown import Thresholds, detection_breakdown
+from workbench.core.detection.detections import Detections
 from workbench.core.errors import InputError
 from workbench.core.json_input import loads_json
 
@@ -165,3 +167,19 @@ def label_ranges(
         return LabelRanges(None, f"{path} {what}: not this data's render, ranges left out")
     ranges = [_match(im, records[Path(im.path).name]) for im in dataset.images]
     return LabelRanges(ranges, f"ranges ({RANGE_KEY}, metres) from {path}")
+
+
+def breakdown_with_ranges(
+    dataset: Dataset,
+    detections: Sequence[Detections],
+    *,
+    thresholds: Thresholds,
+    truth: str | Path | None = None,
+    near: Iterable[str | Path] = (),
+) -> dict[str, Any]:
+    """:func:`~workbench.core.detection.breakdown.detection_breakdown` with the ranges :func:`label_ranges`
+    finds (``truth``, ``near``: as there): the one call of the benchmarks."""
+    found = label_ranges(dataset, truth, near=near)
+    return detection_breakdown(
+        dataset, detections, thresholds=thresholds, ranges=found.ranges, range_note=found.note
+    )
