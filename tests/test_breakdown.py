@@ -91,6 +91,9 @@ def test_per_class_thresholds(tmp_path):
     assert "per-class scores sign 0.25, shelf 0.5, sofa 0.25" in format_breakdown(b)
     with pytest.raises(ValueError, match=r"thresholds must name every class; \['sofa'\] missing"):
         class_thresholds(ds.classes, {"sign": 0.2, "shelf": 0.2})
+    assert class_thresholds(ds.classes, [0.1, 0.2, 0.3]).tolist() == [0.1, 0.2, 0.3]  # in class order
+    with pytest.raises(ValueError, match=r"one score per class \(3\). Got 2 instead."):
+        class_thresholds(ds.classes, (0.1, 0.2))
     with pytest.raises(ValueError, match=r"thresholds must lie in \[0, 1\]. Got \[1.5, 1.5, 1.5\] instead."):
         class_thresholds(ds.classes, 1.5)
 

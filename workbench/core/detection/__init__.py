@@ -19,6 +19,9 @@ written once and no stage has to import another to read it:
 :mod:`.metrics` (numpy + pycocotools)
     ``evaluate_detections(dataset, detections, *, conf, match_iou)``: COCO mAP, matching, box-height
     errors, confusion matrix.
+:mod:`.breakdown` (numpy)
+    ``detection_breakdown(dataset, detections, *, thresholds, ranges)``: recall and median box-height
+    error by range and by box height, false boxes per image; its tables and figure.
 :mod:`.predictions`
     ``predict_dataset(detector, dataset)``, ``write_predictions(detector, images, out)`` (VOC XML,
     YOLO txt, ``predictions.json``, drawings), ``read_predictions``, ``detections_from_json``.

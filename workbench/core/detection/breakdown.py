@@ -42,11 +42,12 @@ RANGE_BINS_M = (0.0, 3.0, 6.0, 10.0, math.inf)  # edges: [0, 3), [3, 6), [6, 10)
 HEIGHT_BINS_PX = (0.0, 16.0, 32.0, 64.0, 128.0, math.inf)  # edges of the label's box height, pixels
 WITHIN_M = (8.0,)  # the ranges "recall within R m" is given for (the clinic detector's goal reads 8 m)
 
-Thresholds = float | Mapping[str, float]
+Thresholds = float | Mapping[str, float] | Sequence[float]
 
 
 def class_thresholds(classes: Sequence[str], thresholds: Thresholds) -> np.ndarray:
-    """One score threshold per class of ``classes``: ``thresholds`` for all, or looked up by name."""
+    """One score threshold per class of ``classes``: ``thresholds`` for all, looked up by class name
+    (a mapping), or one per class in their order (a sequence)."""
     if isinstance(thresholds, Mapping):
         missing = [c for c in classes if c not in thresholds]
         if missing:
@@ -54,6 +55,12 @@ def class_thresholds(classes: Sequence[str], thresholds: Thresholds) -> np.ndarr
                 f"thresholds must name every class; {missing} missing. Got {sorted(thresholds)} instead."
             )
         values = np.array([thresholds[c] for c in classes], dtype=np.float64)
+    elif np.ndim(thresholds):
+        values = np.asarray(thresholds, dtype=np.float64)
+        if values.shape != (len(classes),):
+            raise ValueError(
+                f"thresholds must hold one score per class ({len(classes)}). Got {values.shape[0]} instead."
+            )
     else:
         values = np.full(len(classes), thresholds, dtype=np.float64)
     if not np.all((values >= 0) & (values <= 1)):
