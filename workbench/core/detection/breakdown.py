@@ -287,9 +287,11 @@ def breakdown_figure(b: dict[str, Any]) -> Any:
                 fontsize=8,
             )
         err = ax.twinx()  # the box-height error of the labels found, on its own axis
-        err.plot(x, [r["height_err_pct_median"] for r in rows], "o-", color="#e45756", lw=1.5)
+        errs = [r["height_err_pct_median"] for r in rows]
+        err.plot(x, errs, "o-", color="#e45756", lw=1.5)
         err.set_ylabel("median |height error| % (found)", color="#e45756")
-        err.set_ylim(bottom=0)
+        top = np.nanmax(errs) if np.isfinite(errs).any() else 1.0
+        err.set_ylim(0, max(top, 1e-3) * 1.6)  # the line below the bars' labels
         ax.set(xticks=x, xlabel=xlabel, ylabel="recall (bars)", ylim=(0, 1.18))
         ax.set_xticklabels([r["bin"] for r in rows], fontsize=8)
         ax.grid(alpha=0.3, axis="y")
