@@ -13,7 +13,9 @@
    poses rendered in ``--held-out-look`` with another seed (a named look: never one of the training
    looks), printing mAP50, mAP50-95, median and p90 |height error| % and false positives per image
    side by side with the gap, against the detector goals: held-out mAP50-95 >= 0.70 and at most
-   0.05 below the training distribution's; median |dh| <= 2.0 % (training) and <= 2.5 % (held out).
+   0.05 below the training distribution's; median |dh| <= 2.0 % (training) and <= 2.5 % (held out);
+   then recall and median |dh| by range and by box height, both columns side by side
+   (:mod:`workbench.core.detection.breakdown`).
 3. Fine-tuning: renders ``--finetune-images`` training images of the held-out look (with a sixth as
    many more to pick best.pt on, never the evaluation poses), fine-tunes the first run's best.pt on
    them for ``--finetune-minutes`` and trains from scratch on them for as long, and scores both on
@@ -177,16 +179,16 @@ def train_run(data: Path, out: Path, minutes: float, extra: dict[str, Any]) -> d
 def score(best: Path, render: Render) -> dict[str, Any]:
     """mAP and box metrics of ``best`` on the render (its val split, or all of it)."""
     from workbench.datasets.io import load_dataset
+    from workbench.training.breakdown import evaluate_with_breakdown
     from workbench.training.checkpoint import load_checkpoint
-    from workbench.training.evaluate import evaluate
     from workbench.training.settings import TrainSettings
 
     model, meta = load_checkpoint(best)
     ds = load_dataset(render.data_yaml, classes=list(meta["classes"]))
     ds = ds.subset("val") if render.val_only else ds
     decode = meta.get("settings", {}).get("decode", "nms")
-    s = evaluate(model, ds, TrainSettings(imgsz=meta["imgsz"], decode=decode))["summary"]
-    return {**s, "images": len(ds)}
+    m, b = evaluate_with_breakdown(model, ds, TrainSettings(imgsz=meta["imgsz"], decode=decode))
+    return {**m["summary"], "images": len(ds), "breakdown": b}  # b: recall by range and box height
 
 
 ROWS = [
@@ -309,6 +311,8 @@ def parse_args() -> argparse.Namespace:
 
 
 def main() -> None:
+    from workbench.core.detection.breakdown import format_breakdowns
+
     args = parse_args()
     extra = parse_overrides(args.set)
     print(machine_line())
@@ -336,6 +340,8 @@ def main() -> None:
         f"trained {args.minutes:g} min on {trained_on}; held-out look {args.held_out_look!r}", with_gap(cols)
     )
     print(gap_mark(cols))
+    breakdowns = {k: c["breakdown"] for k, c in cols.items()}
+    print(f"\nrecall by range and box height\n{format_breakdowns(breakdowns)}")
     if not args.skip_finetune:
         finetune_section(args, best, held_out, extra)
     real_section(args, extra)
