@@ -124,6 +124,16 @@ def _check_outputs(s: Any, overwrite: bool) -> None:
         check_output_file(extra, overwrite=overwrite, field="--out")
 
 
+def thresholds_line(record: dict | None) -> str:
+    """What the metadata records of the fitted thresholds, or that it records none."""
+    from workbench.core.detection.thresholds import ClassThresholds
+
+    if record is None:
+        return ("thresholds: none recorded (the checkpoint has no fitted thresholds: `lwb val MODEL.pt DATA "
+                "--fit-thresholds` fits them); detectors use conf 0.25 unless given one")
+    return f"thresholds: {ClassThresholds.from_dict(record).describe()}"
+
+
 def format_report(report: dict) -> list[str]:
     """The export report as terminal lines."""
     d = report["decode"]
@@ -131,6 +141,7 @@ def format_report(report: dict) -> list[str]:
         f"wrote {report['model']} ({report['size_mb']:.2f} MB, {report['variant']}, imgsz {report['imgsz']}, "
         f"opset {report['opset']}, decode {d['mode']}{', merged boxes' if d.get('merge') else ''})",
         f"data: {report['data']}",
+        thresholds_line(report.get("thresholds")),
     ]
     if report.get("parity"):
         lines += report["parity"]["lines"]

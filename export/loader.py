@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from workbench.core.detection.decode import CONF, IOU, MAX_DET, DecodeSettings
+from workbench.core.detection.decode import IOU, MAX_DET, DecodeSettings
 from workbench.core.errors import InputError
 from workbench.training.predict import TorchDetector
 from workbench.training.settings import recorded_settings
@@ -38,7 +38,7 @@ def looks_like_onnx(path: str | Path) -> bool:
 def load_detector(
     path: str | Path,
     *,
-    conf: float = CONF,
+    conf: float | None = None,
     iou: float = IOU,
     decode: str | None = None,
     max_det: int = MAX_DET,
@@ -52,7 +52,9 @@ def load_detector(
     anything else goes to the checkpoint reader, whose error says why it is not one.
 
     ``decode``: ``"nms"``, ``"unique"`` or None (the checkpoint's settings / the model's metadata);
-    ``merge`` (box merging, :mod:`workbench.core.detection.decode`) likewise.
+    ``merge`` (box merging, :mod:`workbench.core.detection.decode`) likewise; ``conf`` None: the
+    per-class thresholds the checkpoint or the metadata records, else ``CONF`` (the detector's
+    ``conf_source`` says which).
     ``device``: ``"cpu"``, ``"cuda[:N]"`` or ``"auto"`` (CUDA when present; for ONNX, onnxruntime's
     CUDA provider). torch is imported only for a checkpoint.
     """
@@ -80,7 +82,8 @@ def load_detector(
             merge=train_s.merge if merge is None else merge,
         )
         imgsz = imgsz or meta["imgsz"]
-        return TorchDetector(model, meta["classes"], imgsz=imgsz, device=device, decoding=decoding)
+        return TorchDetector(model, meta["classes"], imgsz=imgsz, device=device, decoding=decoding,
+                             thresholds=meta.get("thresholds"))
     if device == "cpu":
         providers: list[str] | None = ["CPUExecutionProvider"]
     elif str(device).startswith("cuda"):
@@ -89,3 +92,33 @@ def load_detector(
         providers = None  # auto: CUDA when this onnxruntime has it
     decoding = DecodeSettings(conf=conf, iou=iou, max_det=max_det, decode=decode, merge=merge)
     return OnnxDetector(path, decoding=decoding, providers=providers, imgsz=imgsz)
+
+
+def store_thresholds(path: str | Path, record: Any, out: str | Path) -> Path:
+    """Write the model at ``path`` (a checkpoint or an ONNX file) with the fitted thresholds ``record``
+    (a :class:`~workbench.core.detection.thresholds.ClassThresholds`) to ``out``, atomically.
+
+    A checkpoint gets them under ``thresholds``; an ONNX model in its metadata document, whose other
+    entries are kept. ``path`` itself is left as it was.
+    """
+    from dataclasses import replace
+
+    if is_torch_checkpoint(path) or not looks_like_onnx(path):
+        from workbench.training.thresholds import store_thresholds as store_in_checkpoint
+
+        return store_in_checkpoint(path, record, out)
+    import onnx
+
+    from workbench.core.io_utils import atomic_write_bytes, enospc_names
+
+    from .metadata import read_metadata, write_metadata
+
+    meta = read_metadata(path)
+    if meta is None:
+        raise InputError("has no Landmark Workbench metadata to record thresholds in; export the "
+                         "checkpoint with lwb export", file=path, show_value=False)
+    model = onnx.load(str(path))
+    write_metadata(model, replace(meta, thresholds=record.to_dict()))
+    with enospc_names(out):
+        atomic_write_bytes(out, model.SerializeToString())
+    return Path(out)

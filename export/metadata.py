@@ -15,6 +15,15 @@ Python repr), so any client (C++, a phone, ``onnx.load``) can read it::
       "outputs": [{"name": ..., "shape": [...], "layout": "..."}],
       "decode": {"mode": "nms" | "unique", "conf": ..., "iou": ..., "max_det": ..., "merge": true},
       "training": {...},                        # data, epochs, metrics of the checkpoint
+      "thresholds": null | {"target_precision": 0.95, "images": ..., "fp_per_image": ...,
+                            "miss_rate": ..., "tp_per_image": ..., "source": "...",
+                            "per_class": {"exit_sign": {"conf": ..., "instances": ..., "precision": ...,
+                                          "recall": ..., "fp_per_image": ..., "miss_rate": ...,
+                                          "fitted": true}, ...}},
+                                                # per-class score thresholds fitted on the validation
+                                                # split, and the false boxes and misses they leave
+                                                # (workbench.core.detection.thresholds); the runtime
+                                                # applies them when no conf is given
       "quantization": null | {"format": "QDQ", ...}
     }
 
@@ -36,6 +45,7 @@ from typing import Any
 from workbench import __version__
 from workbench.core.detection.decode import IOU, MAX_DET, STRIDES
 from workbench.core.detection.letterbox import PAD_VALUE
+from workbench.core.detection.thresholds import check_record
 from workbench.core.errors import InputError
 
 METADATA_KEY = "landmark_workbench"
@@ -100,6 +110,7 @@ class ModelMetadata:
     training: dict[str, Any] = field(default_factory=dict)
     quantization: dict[str, Any] | None = None
     workbench_version: str = ""
+    thresholds: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.variant not in ("raw", "postprocess"):
@@ -179,7 +190,7 @@ class ModelMetadata:
 
 
 _FIELDS = ("classes", "imgsz", "reg_max", "variant", "decode", "strides", "opset", "dynamic_batch",
-           "training", "quantization", "workbench_version")
+           "training", "quantization", "workbench_version", "thresholds")
 MAX_IMGSZ = 8192  # TrainSettings' limit (not imported: this module runs without torch)
 
 
@@ -245,6 +256,11 @@ def check_document(d: Any, source: str | Path | None = None) -> None:
     ):
         if key in d and not ok(d[key]):
             raise bad(key, f"must be {need}", d[key])
+    if d.get("thresholds") is not None:
+        check_record(d["thresholds"], file=source, field=f"{METADATA_KEY}.thresholds")
+        unknown = sorted(set(d["thresholds"]["per_class"]) - set(classes))
+        if unknown:
+            raise bad("thresholds.per_class", "name only the model's classes", unknown[:5])
 
 
 def _check_decode(dec: Any, bad: Any) -> None:

@@ -168,6 +168,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
         dynamic_batch=s.dynamic_batch,
         training=training_summary(meta, s.model),
         decode={"mode": decode, "conf": s.conf, "iou": iou, "max_det": s.max_det, "merge": merge},
+        thresholds=None if meta.get("thresholds") is None else meta["thresholds"].to_dict(),
     )
     train_ds, val_ds, data_note = training_data(meta, s.data)
     report: dict[str, Any] = {
@@ -175,6 +176,7 @@ def run_export(settings: ExportSettings) -> dict[str, Any]:
         "model": str(out),
         "variant": md.variant,
         "decode": md.decode,
+        "thresholds": md.thresholds,
         "imgsz": imgsz,
         "opset": s.opset,
         "data": data_note,

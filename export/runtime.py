@@ -21,6 +21,7 @@ from workbench.core.detection import Detections
 from workbench.core.detection.decode import REG_MAX, DecodeSettings, decode_raw, select_detections
 from workbench.core.detection.letterbox import detections_from_letterbox, letterbox, read_rgb, to_rgb_uint8
 from workbench.core.detection.predictions import predict_dataset
+from workbench.core.detection.thresholds import ClassThresholds, operating_conf
 from workbench.core.errors import InputError
 
 from .metadata import METADATA_KEY, ModelMetadata, metadata_from_map
@@ -66,7 +67,8 @@ class OnnxDetector:
     """A detector exported by ``lwb export`` (or any model with the same raw layout), on onnxruntime.
 
     ``decoding`` (:class:`~workbench.core.detection.decode.DecodeSettings`) selects the detections;
-    its ``decode`` and ``merge`` left None take the model's own. ``imgsz``, ``classes`` and
+    its ``decode``, ``merge`` and ``conf`` left None take the model's own (``conf``: the per-class
+    thresholds its metadata records, else ``CONF``; ``conf_source`` says which). ``imgsz``, ``classes`` and
     ``reg_max`` are needed only for models without our metadata (they override nothing otherwise; a
     mismatch is refused).
     """
@@ -88,7 +90,11 @@ class OnnxDetector:
         self.input_name = self.session.get_inputs()[0].name
         self.metadata = self._metadata(imgsz, classes, reg_max)
         self.classes, self.imgsz = self.metadata.classes, self.metadata.imgsz
-        self.conf, self.iou, self.max_det = float(d.conf), float(d.iou), int(d.max_det)
+        self.iou, self.max_det = float(d.iou), int(d.max_det)
+        rec = self.metadata.thresholds
+        self.thresholds = None if rec is None else ClassThresholds.from_dict(rec, file=self.path,
+                                                                             field=f"{METADATA_KEY}.thresholds")
+        self.conf, self.class_conf, self.conf_source = operating_conf(d.conf, self.thresholds, self.classes)
         self.decode = self.metadata.decode["mode"] if d.decode is None else d.decode
         self.merge = self.metadata.merges if d.merge is None else bool(d.merge)
         if self.metadata.variant == "postprocess" and self.decode != self.metadata.decode["mode"]:
@@ -180,6 +186,11 @@ class OnnxDetector:
         )
 
     @property
+    def operating_conf(self) -> float | np.ndarray:
+        """The threshold selection applies: the per-class one when set, else ``conf``."""
+        return self.conf if self.class_conf is None else self.class_conf
+
+    @property
     def providers(self) -> list[str]:
         return self.session.get_providers()
 
@@ -255,7 +266,7 @@ class OnnxDetector:
         if not self._output_checked:
             self._check_output(out)
         m = self.metadata
-        sel = dict(conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge)
+        sel = dict(conf=self.operating_conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge)
         if m.variant == "raw":
             boxes, scores = decode_raw(out, self.imgsz, m.reg_max, m.strides)
             lb = [select_detections(b, s, **sel) for b, s in zip(boxes, scores)]
@@ -270,9 +281,11 @@ class OnnxDetector:
         return [detections_from_letterbox(d, info).named(self.classes) for d, info in zip(lb, infos)]
 
     def _rows(self, boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray) -> Detections:
-        keep = np.nonzero(scores >= self.conf)[0]
+        ids = np.rint(classes).astype(np.int64)
+        conf = self.conf if self.class_conf is None else self.class_conf[np.clip(ids, 0, len(self.classes) - 1)]
+        keep = np.nonzero(scores >= conf)[0]
         keep = keep[np.argsort(-scores[keep], kind="stable")][: self.max_det]
-        return Detections(boxes[keep], scores[keep], np.rint(classes[keep]).astype(np.int64))
+        return Detections(boxes[keep], scores[keep], ids[keep])
 
     def predict_dataset(self, dataset: Any, *, batch: int = 16, progress: bool = False) -> list[Detections]:
         return predict_dataset(self, dataset, batch=batch, progress=progress)

@@ -10,6 +10,8 @@ A checkpoint (``last.pt``, ``best.pt``) holds::
     ema_updates     int                                optimizer, scheduler  their state_dicts
     scaler          GradScaler state (or {})           rng      {"torch": ByteTensor, "python": [...]}
     metrics         {name: float} of that epoch        best_fitness  best mAP50-95 so far
+    thresholds      per-class score thresholds fitted on the validation split (best.pt, optional;
+                    workbench.core.detection.thresholds.ClassThresholds.to_dict())
 
 Nothing in it is a pickled Python object, so ``torch.load(path, weights_only=True)`` reads it, and
 nothing else ever reads it. :func:`check_state` checks every entry of what it read (type, range, the
@@ -30,6 +32,7 @@ from typing import Any
 
 import torch
 
+from workbench.core.detection.thresholds import ClassThresholds, check_record
 from workbench.core.errors import ConfigError, InputError
 from workbench.core.io_utils import atomic_open, enospc_names
 
@@ -106,7 +109,7 @@ _NUMBER = (int, float)
 _OPTIONAL = {
     "settings": Mapping, "epoch": int, "total_epochs": int, "ema": Mapping, "ema_updates": int,
     "metrics": Mapping, "best_fitness": _NUMBER,
-    "optimizer": Mapping, "scheduler": Mapping, "scaler": Mapping, "rng": Mapping,
+    "optimizer": Mapping, "scheduler": Mapping, "scaler": Mapping, "rng": Mapping, "thresholds": Mapping,
 }
 _NULLABLE = ("ema", "scaler")  # None: no EMA weights / no mixed-precision scaler
 # Upper bounds that keep a crafted model_config from allocating a model of many gigabytes.
@@ -171,6 +174,8 @@ def check_state(state: Any, path: str | Path) -> None:
         raise _bad(path, "best_fitness", "must be a number", state["best_fitness"])
     if "rng" in state:
         _check_rng(state["rng"], path)
+    if "thresholds" in state:
+        check_record(state["thresholds"], file=path, field="thresholds")
     _check_settings(state.get("settings") or {}, path)
 
 
@@ -258,7 +263,8 @@ def load_checkpoint(
 
     ``weights``: ``"ema"`` (the averaged weights, what validation scored; the default) or ``"model"``.
     ``meta`` holds ``classes`` (tuple), ``imgsz``, ``model_config`` (:class:`DetectorConfig`),
-    ``epoch``, ``metrics``, ``settings`` (dict) and ``path``.
+    ``epoch``, ``metrics``, ``settings`` (dict), ``thresholds`` (a ``ClassThresholds`` or None) and
+    ``path``.
     """
     state = read_checkpoint(path, map_location="cpu")
     cfg = DetectorConfig.from_dict(dict(state["model_config"]))  # checked by read_checkpoint
@@ -286,5 +292,6 @@ def load_checkpoint(
         "epoch": int(state.get("epoch", -1)),
         "metrics": dict(state.get("metrics") or {}),
         "settings": dict(state.get("settings") or {}),
+        "thresholds": ClassThresholds.from_dict(state["thresholds"]) if "thresholds" in state else None,
     }
     return model, meta

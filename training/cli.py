@@ -46,7 +46,8 @@ def _train_defaults() -> dict[str, Any]:
 def _decode_defaults() -> dict[str, Any]:
     from workbench.core.detection.decode import CONF, IOU
 
-    return {"conf": CONF, "iou": IOU}  # what load_detector uses when --conf / --iou are left out
+    # what load_detector uses when --conf / --iou are left out
+    return {"conf": f"the model's fitted per-class thresholds, else {CONF}", "iou": IOU}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -128,6 +129,12 @@ def _register_val(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--out", help="report folder (default: beside the model, <model dir>/val); a rerun "
                                  "replaces its own earlier report, nothing else")
     _add_decode_flags(v)
+    v.add_argument("--fit-thresholds", dest="fit_thresholds", action="store_true",
+                   help="fit per-class score thresholds at --target-precision on this split and write the "
+                        "model with them into the report folder (the model given is left as it was)")
+    v.add_argument("--target-precision", dest="target_precision", type=float,
+                   help="precision each class's threshold is fitted to reach (default: the model's "
+                        "recorded target, else 0.95)")
     v.add_argument("--batch", type=int, default=16)
     v.add_argument("--no-plots", dest="plots", action="store_false")
     v.set_defaults(func=_val)
@@ -155,8 +162,8 @@ def _add_decode_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--decode",
         choices=("nms", "unique"),
-        default="nms",
-        help="per-class NMS, or at most one detection per class per image (unique landmarks)",
+        help="per-class NMS, or at most one detection per class per image (unique landmarks) "
+        "(default: the mode the model was trained and recorded with)",
     )
     _add_merge_flag(p)
     p.add_argument("--imgsz", type=int, help="input side (default: the model's)")
@@ -252,19 +259,59 @@ def _val(args: argparse.Namespace) -> int:
     from .evaluate import format_table, write_report
 
     out = Path(args.out) if args.out else Path(args.model).resolve().parent / "val"
+    _check_fit_flags(args)
     check_output_folder(out, overwrite=True, command="val")  # before the detection, not after it
     detector = load_detector(args.model, args)
     ds = dataset_for_model(args.data, tuple(detector.classes), args.split)
-    conf = detector.conf
-    detector.conf = 0.001  # mAP needs the whole score range; P/R and box metrics use --conf
-    detections = predict_dataset(detector, ds, batch=args.batch, progress=True)
+    conf, conf_source = detector.operating_conf, detector.conf_source
+    detector.conf, detector.class_conf = 0.001, None  # mAP needs the whole score range; P/R and box metrics
+    detections = predict_dataset(detector, ds, batch=args.batch, progress=True)  # use the operating conf
+    fitted = _fit(args, detector, ds, detections) if args.fit_thresholds else None
+    if fitted is not None:
+        conf, conf_source = fitted.conf_for(detector.classes), f"{fitted.describe()}, fitted now"
     metrics = evaluate_detections(ds, detections, conf=conf)
     metrics["model"], metrics["data"] = str(args.model), str(args.data)
+    metrics["decode"], metrics["thresholds"] = detector.decode, conf_source
+    if not isinstance(conf, float):  # per class: by name in the report
+        metrics["conf"] = dict(zip(detector.classes, map(float, conf)))
     with output_folder(out, overwrite=True, command="val") as build:  # a rerun replaces its own report
         paths = write_report(metrics, build, plots=args.plots)
+        if fitted is not None:
+            paths["model"] = _store_fitted(args.model, fitted, build)
     print(format_table(metrics))
+    print(f"decode {detector.decode}; thresholds: {conf_source}")
     print(f"report: {', '.join(str(published_path(p)) for p in paths.values())}")
     return 0
+
+
+def _check_fit_flags(args: argparse.Namespace) -> None:
+    if args.target_precision is not None and not 0 < args.target_precision <= 1:
+        raise ConfigError("--target-precision must be in (0, 1]", field="--target-precision",
+                          value=args.target_precision, show_field=False)
+    if args.target_precision is not None and not args.fit_thresholds:
+        raise ConfigError("--target-precision goes with --fit-thresholds", field="--target-precision",
+                          value=args.target_precision, show_value=False, show_field=False)
+    if args.fit_thresholds and args.conf is not None:
+        raise ConfigError("--conf and --fit-thresholds exclude each other: the fit chooses the thresholds",
+                          field="--conf", value=args.conf, show_value=False, show_field=False)
+
+
+def _fit(args: argparse.Namespace, detector: Any, ds: Any, detections: list) -> Any:
+    from workbench.core.detection.thresholds import TARGET_PRECISION, fit_thresholds
+
+    recorded = detector.thresholds.target_precision if detector.thresholds is not None else TARGET_PRECISION
+    target = args.target_precision or recorded
+    if not ds.num_objects:
+        raise InputError("--fit-thresholds needs boxes; the split evaluated has none", file=args.data,
+                         field="split", show_value=False)
+    return fit_thresholds(ds, detections, target, source=f"{Path(args.data).name}, {detector.decode}")
+
+
+def _store_fitted(model: str, fitted: Any, build: Path) -> Path:
+    """The model with the fitted thresholds, written into the report folder under the model's name."""
+    from workbench.export.loader import store_thresholds
+
+    return store_thresholds(model, fitted, build / Path(model).name)
 
 
 def _predict(args: argparse.Namespace) -> int:
@@ -279,4 +326,5 @@ def _predict(args: argparse.Namespace) -> int:
         f"{result['detections']} detections in {result['images']} images; written to {args.out} "
         "(predictions.json, voc/, yolo/, images/)"
     )
+    print(f"decode {detector.decode}; thresholds: {detector.conf_source}")
     return 0

@@ -61,6 +61,15 @@ def _fmt(v: Any, nd: int = 3) -> str:
     return str(v)
 
 
+def _conf_text(conf: Any) -> str:
+    """``conf 0.25``, or the range of per-class thresholds (a dict or an array of them)."""
+    if isinstance(conf, dict):
+        conf = list(conf.values())
+    if np.ndim(conf) == 0:
+        return f"conf {float(conf):g}"
+    return f"per-class conf {float(np.min(conf)):.3f}-{float(np.max(conf)):.3f}"
+
+
 def format_table(metrics: dict[str, Any]) -> str:
     """The per-class table and the summary, for the terminal."""
     s = metrics["summary"]
@@ -80,7 +89,7 @@ def format_table(metrics: dict[str, Any]) -> str:
         f"{'all':<20} {s['instances']:>5} {_fmt(s['map50']):>6} {_fmt(s['map50_95']):>8} "
         f"{_fmt(s['precision']):>6} {_fmt(s['recall']):>6} {s['fp']:>4} "
         f"{_fmt(s['height_err_pct_median'], 2):>9} {_fmt(s['height_err_pct_p90'], 2):>6}",
-        f"at conf {metrics['conf']}: {s['matched']} matched (IoU >= {metrics['match_iou']}), "
+        f"at {_conf_text(metrics['conf'])}: {s['matched']} matched (IoU >= {metrics['match_iou']}), "
         f"IoU median {_fmt(s['iou_median'])}, height error median {_fmt(s['height_err_px_median'], 2)} px "
         f"(p90 {_fmt(s['height_err_px_p90'], 2)}), "
         f"width error median {_fmt(s['width_err_pct_median'], 2)} %, "

@@ -20,13 +20,16 @@ from workbench.core.detection import Detections
 from workbench.core.detection.decode import DecodeSettings, select_detections
 from workbench.core.detection.letterbox import detections_from_letterbox, letterbox
 from workbench.core.detection.predictions import predict_dataset
+from workbench.core.detection.thresholds import ClassThresholds, operating_conf
 
 
 class TorchDetector:
     """A torch :class:`~workbench.training.model.Detector` with its letterbox and decoding.
 
     ``decoding`` (:class:`~workbench.core.detection.decode.DecodeSettings`) selects the detections;
-    its ``decode`` left None is ``"nms"``, its ``merge`` left None is on.
+    its ``decode`` left None is ``"nms"``, its ``merge`` left None is on, its ``conf`` left None is
+    ``thresholds`` (per class, :class:`~workbench.core.detection.thresholds.ClassThresholds`, what the
+    checkpoint records) when given, else ``CONF``. ``conf_source`` says which applies.
     """
 
     def __init__(
@@ -37,10 +40,12 @@ class TorchDetector:
         imgsz: int,
         device: Any = "cpu",
         decoding: DecodeSettings | None = None,
+        thresholds: ClassThresholds | None = None,
     ) -> None:
         d = DecodeSettings() if decoding is None else decoding
         self.model, self.classes, self.imgsz = model, tuple(classes), int(imgsz)
-        self.device, self.conf, self.iou, self.max_det = device, d.conf, d.iou, d.max_det
+        self.device, self.iou, self.max_det, self.thresholds = device, d.iou, d.max_det, thresholds
+        self.conf, self.class_conf, self.conf_source = operating_conf(d.conf, thresholds, self.classes)
         self.decode = "nms" if d.decode is None else d.decode
         self.merge = True if d.merge is None else bool(d.merge)
 
@@ -50,7 +55,13 @@ class TorchDetector:
 
         model, meta = load_checkpoint(path, device)
         kwargs.setdefault("imgsz", meta["imgsz"])
+        kwargs.setdefault("thresholds", meta.get("thresholds"))
         return cls(model, meta["classes"], device=device, **kwargs)
+
+    @property
+    def operating_conf(self) -> float | np.ndarray:
+        """The threshold selection applies: the per-class one when set, else ``conf``."""
+        return self.conf if self.class_conf is None else self.class_conf
 
     def raw(self, images: Sequence[np.ndarray]) -> tuple[np.ndarray, list]:
         """Letterbox RGB images, run the model: raw output ``(B, N, 4R + C)`` (numpy) and the geometries."""
@@ -73,7 +84,7 @@ class TorchDetector:
         out = []
         for b, s, info in zip(boxes, scores, infos):
             det = select_detections(
-                b, s, conf=self.conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge
+                b, s, conf=self.operating_conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge
             )
             out.append(detections_from_letterbox(det, info).named(self.classes))
         return out

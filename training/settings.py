@@ -15,6 +15,7 @@ from typing import Any
 
 from workbench.core.config import from_mapping, require, require_choice
 from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX
+from workbench.core.detection.thresholds import TARGET_PRECISION
 
 MAX_IMGSZ = 8192  # a larger side is a typo or a crafted file (one 8192 x 8192 batch is 0.8 GB of input)
 
@@ -131,6 +132,11 @@ class TrainSettings:
         changed, and how that was measured: the :mod:`workbench.core.detection.decode` docstring.
     max_det : int, default=MAX_DET
         At most this many detections per image.
+    target_precision : float, default=0.95
+        At the end of the run each class gets the lowest score threshold at which its precision on
+        the validation split reaches this (:mod:`workbench.core.detection.thresholds`), stored in
+        ``best.pt`` and by ``lwb export`` in the ONNX metadata, with the false boxes per image and
+        the miss rate measured there; the detectors apply them when no ``conf`` is given. 0: none.
     device : str, default="auto"
         ``"auto"`` (CUDA when there is one, else the CPU), ``"cpu"``, ``"cuda"`` (under ``torchrun``
         one GPU per process) or ``"cuda:N"``.
@@ -209,6 +215,7 @@ class TrainSettings:
     decode: str = "nms"  # or "unique": at most one detection per class per image
     merge: bool = True  # each kept box becomes the weighted mean of its overlapping candidates
     max_det: int = MAX_DET
+    target_precision: float = TARGET_PRECISION  # per-class thresholds fitted at the end; 0: none
     # runtime
     device: str = "auto"
     amp: bool = True  # mixed precision: float16 on CUDA, bfloat16 on CPUs that compute it natively
@@ -246,6 +253,8 @@ class TrainSettings:
         require(0 < self.iou <= 1, "iou", "be in (0, 1]", self.iou)
         require_choice(self.decode, "decode", ("nms", "unique"))
         require(self.max_det >= 1, "max_det", "be at least 1", self.max_det)
+        require(0 <= self.target_precision <= 1, "target_precision", "be in [0, 1] (0: no thresholds)",
+                self.target_precision)
         require(
             self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:"),
             "device",

@@ -63,6 +63,7 @@ from .schedule import RunClock
 from .settings import TrainSettings
 from .state import RESUME_OVERRIDABLE, TrainState, read_resume
 from .summary import RunRecord, run_summary, write_summary
+from .thresholds import fit_run_thresholds
 
 __all__ = ["RESUME_OVERRIDABLE", "VAL_COLUMNS", "TrainingError", "train", "train_one_epoch"]
 
@@ -257,6 +258,9 @@ def run_epochs(
         _epoch_ended(run, time.perf_counter() - t0, threads, last=st.epoch + 1 >= st.total_epochs)
         st.epoch += 1
     out = run.out
+    if rt.is_main:  # per-class score thresholds at the target precision, into best.pt
+        print(fit_run_thresholds(out / "best.pt", run.data.val, s.target_precision, device=rt.device,
+                                 batch=max(run.data.loader.batch_size, 8)))
     summary = _summary(run, st)
     return {
         "out": str(out),

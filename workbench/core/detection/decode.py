@@ -62,8 +62,9 @@ class DecodeSettings:
 
     Parameters
     ----------
-    conf : float, default=CONF
-        The lowest score a detection keeps.
+    conf : float or None, default=None
+        The lowest score a detection keeps. None: the per-class thresholds the model records
+        (:mod:`workbench.core.detection.thresholds`), else ``CONF``.
     iou : float, default=IOU
         NMS IoU threshold (and the overlap of the boxes merged into a selected one).
     max_det : int, default=MAX_DET
@@ -76,7 +77,7 @@ class DecodeSettings:
         ``TorchDetector``).
     """
 
-    conf: float = CONF
+    conf: float | None = None
     iou: float = IOU
     max_det: int = MAX_DET
     decode: str | None = None
@@ -85,7 +86,7 @@ class DecodeSettings:
     def __post_init__(self) -> None:
         from workbench.core.config import require
 
-        require(0 <= self.conf <= 1, "conf", "be in [0, 1]", self.conf)
+        require(self.conf is None or 0 <= self.conf <= 1, "conf", "be in [0, 1] or None", self.conf)
         require(0 <= self.iou <= 1, "iou", "be in [0, 1]", self.iou)
         require(self.max_det >= 1, "max_det", "be at least 1", self.max_det)
         choices = (None, "nms", "unique")
@@ -185,7 +186,7 @@ def select_detections(
     boxes: NDArray,
     scores: NDArray,
     *,
-    conf: float = CONF,
+    conf: float | NDArray = CONF,
     iou: float = IOU,
     mode: str = "nms",
     max_det: int = MAX_DET,
@@ -193,6 +194,8 @@ def select_detections(
     merge: bool = True,
 ) -> Detections:
     """Candidates of one image (``(N, 4)`` boxes, ``(N, C)`` scores) -> final :class:`Detections`.
+
+    ``conf`` is one score or one per class ``(C,)`` (fitted thresholds).
 
     ``mode="nms"``: every (anchor, class) pair scoring at least ``conf`` is a candidate, then
     per-class NMS (the usual choice for ordinary datasets). ``mode="unique"``: at most one detection

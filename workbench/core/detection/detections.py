@@ -112,9 +112,10 @@ class Detections:
         names = None if self.class_names is None else tuple(self.class_names[i] for i in idx)
         return Detections(self.boxes[idx], self.scores[idx], self.class_ids[idx], names)
 
-    def above(self, conf: float) -> Detections:
-        """The detections scoring at least ``conf``."""
-        return self.take(self.scores >= conf)
+    def above(self, conf: float | ArrayLike) -> Detections:
+        """The detections scoring at least ``conf``: one score, or one per class ``(C,)`` by class id."""
+        conf = np.asarray(conf, dtype=np.float64)
+        return self.take(self.scores >= (conf[self.class_ids] if conf.ndim else conf))
 
     def named(self, classes: Sequence[str]) -> Detections:
         """The same detections with each box named by ``classes[class_id]`` (the ids index ``classes``)."""
