@@ -45,7 +45,7 @@ from typing import Any
 from workbench import __version__
 from workbench.core.detection.decode import IOU, MAX_DET, STRIDES
 from workbench.core.detection.letterbox import PAD_VALUE
-from workbench.core.detection.thresholds import check_record
+from workbench.core.detection.thresholds import check_record, clutter_from_model
 from workbench.core.errors import InputError
 
 METADATA_KEY = "landmark_workbench"
@@ -304,6 +304,14 @@ def read_metadata(path: str | Path) -> ModelMetadata | None:
     except Exception as exc:  # onnx raises DecodeError, ValueError and others for non-ONNX bytes
         raise InputError(f"not an ONNX model ({type(exc).__name__})", file=path, show_value=False) from None
     return metadata_from_map({p.key: p.value for p in model.metadata_props}, source=path)
+
+
+def model_clutter(path: str | Path) -> tuple[float | None, str]:
+    """The particle filter's clutter term from an ONNX model's measured false boxes, and a line saying
+    where it came from (:func:`~workbench.core.detection.thresholds.clutter_from_model`); ``(None,
+    why)`` for a model that records none."""
+    meta = read_metadata(path)
+    return clutter_from_model(meta) if meta is not None else (None, "the model has no workbench metadata")
 
 
 def class_differences(

@@ -266,7 +266,8 @@ class OnnxDetector:
         if not self._output_checked:
             self._check_output(out)
         m = self.metadata
-        sel = dict(conf=self.operating_conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge)
+        sel = dict(conf=self.operating_conf, iou=self.iou, mode=self.decode, max_det=self.max_det,
+                   merge=self.merge)
         if m.variant == "raw":
             boxes, scores = decode_raw(out, self.imgsz, m.reg_max, m.strides)
             lb = [select_detections(b, s, **sel) for b, s in zip(boxes, scores)]
@@ -282,7 +283,8 @@ class OnnxDetector:
 
     def _rows(self, boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray) -> Detections:
         ids = np.rint(classes).astype(np.int64)
-        conf = self.conf if self.class_conf is None else self.class_conf[np.clip(ids, 0, len(self.classes) - 1)]
+        per_class = self.class_conf
+        conf = self.conf if per_class is None else per_class[np.clip(ids, 0, len(per_class) - 1)]
         keep = np.nonzero(scores >= conf)[0]
         keep = keep[np.argsort(-scores[keep], kind="stable")][: self.max_det]
         return Detections(boxes[keep], scores[keep], ids[keep])

@@ -139,13 +139,15 @@ def test_record_round_trips_through_json():
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda d: d.update(target_precision=2), r"thresholds.target_precision: must be a number in \[0, 1\]"),
+        (lambda d: d.update(target_precision=2),
+         r"thresholds.target_precision: must be a number in \[0, 1\]"),
         (lambda d: d.update(images=-1), r"thresholds.images: must be a non-negative integer"),
         (lambda d: d.update(per_class={}), r"thresholds.per_class: must be a non-empty JSON object"),
         (lambda d: d["per_class"]["a"].update(conf="high"),
          r"thresholds.per_class\['a'\].conf: must be a number in \[0, 1\]. Got 'high' instead."),
         (lambda d: d["per_class"]["a"].pop("fitted"), r"thresholds.per_class\['a'\]: must be a JSON object"),
-        (lambda d: d["per_class"]["b"].update(fitted="yes"), r"per_class\['b'\].fitted: must be true or false"),
+        (lambda d: d["per_class"]["b"].update(fitted="yes"),
+         r"per_class\['b'\].fitted: must be true or false"),
         (lambda d: d.update(fp_per_image=float("nan")), r"thresholds.fp_per_image: must be a number"),
     ],
 )

@@ -84,7 +84,8 @@ class TorchDetector:
         out = []
         for b, s, info in zip(boxes, scores, infos):
             det = select_detections(
-                b, s, conf=self.operating_conf, iou=self.iou, mode=self.decode, max_det=self.max_det, merge=self.merge
+                b, s, conf=self.operating_conf, iou=self.iou, mode=self.decode, max_det=self.max_det,
+                merge=self.merge,
             )
             out.append(detections_from_letterbox(det, info).named(self.classes))
         return out

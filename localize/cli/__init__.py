@@ -240,7 +240,7 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
     plot_error_cdf(ev, out / "pose_error_cdf.png")
 
 
-def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
+def _frames_from_model(model: Path, images: list[Path], site: Any, quiet: bool = False) -> list[Any]:
     from ..io import ImageDetections
 
     if not images:
@@ -255,8 +255,10 @@ def _frames_from_model(model: Path, images: list[Path], site: Any) -> list[Any]:
 
     from workbench.core.images import read_bgr
 
-    detector = OnnxDetector(model)
+    detector = OnnxDetector(model)  # the decoding and per-class thresholds the model records
     site.check_classes(detector.classes, what="model")
+    if not quiet:
+        print(f"detector: decode {detector.decode}; thresholds: {detector.conf_source}")
     frames = []
     for path, name in image_files(images):
         bgr = read_bgr(path)  # regular files only, size checked from the header, InputError naming it
@@ -315,7 +317,7 @@ def _localize(args: argparse.Namespace) -> int:
     elif args.annotations is not None:
         frames = frames_from_dataset(args.annotations, site)
     else:
-        frames = _frames_from_model(args.model, args.images, site)
+        frames = _frames_from_model(args.model, args.images, site, args.quiet)
     progress = not args.quiet and sys.stderr.isatty()
     if args.associate:
         from .associate import run_associate

@@ -136,6 +136,8 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, not
             check_odometry_meets(odometry, indices, [source.time(i) for i in indices])
     if args.model is not None:
         detector = _detector(args.model, site)
+        if getattr(detector, "conf_source", None):
+            notes.append(f"detector: decode {detector.decode}; thresholds: {detector.conf_source}")
         return frames_from_model(source, detector), source.known_length(), source.fps
     lines = read_detection_lines(args.detections, site, camera)
     fps = args.fps or (source.fps if source is not None else 30.0)
@@ -212,11 +214,12 @@ def _track(args: argparse.Namespace) -> int:
     settings = dict(args.param)
     if args.seed is not None:
         settings["seed"] = args.seed
+    clutter_note = _model_clutter(args, settings)
     localizer = tracker.make_localizer(site, camera, settings)
     if args.prior is not None:
         _start_at(localizer, args.prior, site)
     odometry = read_odometry(args.odometry, site) if args.odometry else None
-    notes: list[str] = []
+    notes: list[str] = clutter_note
     frames, total, fps = _frames(args, site, camera, odometry, notes)
     progress = not args.quiet and sys.stderr.isatty()
     with output_folder(args.out, overwrite=args.overwrite, command="track") as build:
@@ -232,3 +235,19 @@ def _track(args: argparse.Namespace) -> int:
     if not args.quiet:
         print("\n".join(track.summary(result, args.out, written)))
     return 0
+
+
+def _model_clutter(args: argparse.Namespace, settings: dict[str, Any]) -> list[str]:
+    """With --model and no clutter given: the filter's clutter term from the model's measured false boxes."""
+    if args.model is None or "clutter" in settings or not Path(args.model).is_file():
+        return []  # a missing model: the detector's reader says so, as without thresholds
+    from workbench.export.metadata import model_clutter
+
+    try:
+        clutter, note = model_clutter(args.model)
+    except WorkbenchError:  # not a model of ours: the detector's reader refuses it, naming why
+        return []
+    if clutter is not None:
+        settings["clutter"] = clutter
+    return [f"particle filter: {note}" if clutter is not None else
+            f"particle filter: default clutter ({note})"]

@@ -92,7 +92,7 @@ class ClassThresholds:
         return {
             "target_precision": float(self.target_precision),
             "images": int(self.images),
-            "per_class": {c: {k: r[k] for k in _PER_CLASS_KEYS} for c, r in self.per_class.items()},
+            "per_class": {c: _plain(r) for c, r in self.per_class.items()},
             "fp_per_image": float(self.fp_per_image),
             "miss_rate": float(self.miss_rate),
             "tp_per_image": float(self.tp_per_image),
@@ -100,12 +100,20 @@ class ClassThresholds:
         }
 
     @classmethod
-    def from_dict(cls, d: Any, *, file: str | Path | None = None, field: str = "thresholds") -> ClassThresholds:
+    def from_dict(
+        cls, d: Any, *, file: str | Path | None = None, field: str = "thresholds"
+    ) -> ClassThresholds:
         """Check a stored record (a checkpoint's or a model's metadata) and read it."""
         check_record(d, file=file, field=field)
         per_class = {c: dict(r) for c, r in d["per_class"].items()}
         return cls(float(d["target_precision"]), int(d["images"]), per_class, float(d["fp_per_image"]),
                    float(d["miss_rate"]), float(d["tp_per_image"]), str(d.get("source", "")))
+
+
+def _plain(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A per-class row in plain Python types (a checkpoint's safe loader refuses numpy scalars)."""
+    kinds = {"instances": int, "fitted": bool}
+    return {k: kinds.get(k, float)(row[k]) for k in _PER_CLASS_KEYS}
 
 
 def _number(v: Any, lo: float, hi: float) -> bool:
@@ -116,7 +124,8 @@ def check_record(d: Any, *, file: str | Path | None = None, field: str = "thresh
     """Refuse, naming the file, the field and the value, a thresholds record that is not one of ours."""
 
     def bad(name: str, need: str, value: Any) -> InputError:
-        return InputError(f"must be {need}", file=file, field=f"{field}.{name}" if name else field, value=value)
+        where = f"{field}.{name}" if name else field
+        return InputError(f"must be {need}", file=file, field=where, value=value)
 
     if not isinstance(d, Mapping):
         raise bad("", "a JSON object (target_precision, images, per_class, ...)", d)
@@ -141,7 +150,8 @@ def check_record(d: Any, *, file: str | Path | None = None, field: str = "thresh
                 raise bad(f"{where}.{key}", "a number in [0, 1]", row[key])
         if not _number(row["fp_per_image"], 0, 1e6):
             raise bad(f"{where}.fp_per_image", "a non-negative number", row["fp_per_image"])
-        if not isinstance(row["instances"], int) or isinstance(row["instances"], bool) or row["instances"] < 0:
+        count = row["instances"]
+        if not isinstance(count, int) or isinstance(count, bool) or count < 0:
             raise bad(f"{where}.instances", "a non-negative integer", row["instances"])
         if not isinstance(row["fitted"], bool):
             raise bad(f"{where}.fitted", "true or false", row["fitted"])
