@@ -111,6 +111,14 @@ def _edit(state: dict, **changes) -> dict:
 
 _DROP = object()
 
+
+def _thresholds(name: str = "red", **row_changes) -> dict:
+    """A valid thresholds record (workbench.core.detection.thresholds) with one class's row changed."""
+    row = {"conf": 0.4, "instances": 3, "precision": 1.0, "recall": 1.0, "fp_per_image": 0.0,
+           "miss_rate": 0.0, "fitted": True}
+    return {"target_precision": 0.95, "images": 4, "per_class": {name: {**row, **row_changes}},
+            "fp_per_image": 0.0, "miss_rate": 0.0, "tp_per_image": 1.0, "source": ""}
+
 # name -> (how to change a good checkpoint, needles of the one error line besides the file name)
 CHECKPOINT_CASES = {
     "a_string": (lambda s: "hello", ["not a Landmark Workbench detector checkpoint", "'hello'"]),
@@ -146,6 +154,11 @@ CHECKPOINT_CASES = {
         lambda s: _edit(s, metrics={"val/map50": "high"}), ["metrics['val/map50']", "'high'"]
     ),
     "class_count": (lambda s: _edit(s, classes=["red", "green"]), ["classes", "names 2 classes", "has 3"]),
+    "thresholds_a_string": (lambda s: _edit(s, thresholds="x"), ["thresholds", "must be a dict", "'x'"]),
+    "thresholds_conf": (lambda s: _edit(s, thresholds=_thresholds(conf=2.0)),
+                        ["thresholds.per_class['red'].conf", "must be a number in [0, 1]", "2.0"]),
+    "thresholds_unknown_class": (lambda s: _edit(s, thresholds=_thresholds("cyan")),
+                                 ["thresholds.per_class", "only the checkpoint's classes", "['cyan']"]),
 }
 
 
@@ -410,6 +423,11 @@ METADATA_CASES = {
     "not_json": (lambda d: "{not json", ["is not valid JSON"]),
     "nested_json": (lambda d: "[" * 100_000 + "]" * 100_000, ["is not valid JSON"]),
     "reg_max_not_the_graphs": (lambda d: _meta(d, reg_max=8), [K, "does not describe this graph", "67"]),
+    "thresholds_a_list": (lambda d: _meta(d, thresholds=[1]), [f"{K}.thresholds", "JSON object", "[1]"]),
+    "thresholds_conf": (lambda d: _meta(d, thresholds=_thresholds(conf="high")),
+                        [f"{K}.thresholds.per_class['red'].conf", "'high'"]),
+    "thresholds_unknown_class": (lambda d: _meta(d, thresholds=_thresholds("cyan")),
+                                 [f"{K}.thresholds.per_class", "the model's classes", "['cyan']"]),
 }
 
 
@@ -665,3 +683,46 @@ def test_detector_commands_refuse_unsafe_images(guarded, case, base, image, comm
     r = guarded(argv, inputs=[model, data], outputs=outputs)
     needle = "not a regular file" if image == "fifo" else "50000 x 50000 = 2500 megapixels, above the limit"
     r.expect_error(2, name, needle)
+
+
+# --- lwb val --fit-thresholds: its flags ---------------------------------------------------------
+
+FIT_CASES = {
+    "target_above_one": (["--fit-thresholds", "--target-precision", "2"],
+                         ["--target-precision must be in (0, 1]. Got 2.0 instead."]),
+    "target_nan": (["--fit-thresholds", "--target-precision", "nan"], ["--target-precision", "nan"]),
+    "target_alone": (["--target-precision", "0.9"], ["--target-precision goes with --fit-thresholds"]),
+    "with_conf": (["--fit-thresholds", "--conf", "0.3"], ["--conf and --fit-thresholds exclude each other"]),
+}
+
+
+@pytest.mark.parametrize("model", ["ckpt", "onnx"])
+@pytest.mark.parametrize("name", sorted(FIT_CASES))
+def test_val_fit_thresholds_flags_get_one_line(guarded, case, base, name, model):
+    tmp, data = case
+    path = tmp / ("m.pt" if model == "ckpt" else "m.onnx")
+    path.write_bytes(base["ckpt_bytes"] if model == "ckpt" else base["onnx_bytes"])
+    argv, outputs = _command("val", path, data, tmp)
+    r = guarded([*argv, *FIT_CASES[name][0]], inputs=[path, data], outputs=outputs)
+    r.expect_error(2, *FIT_CASES[name][1])
+
+
+@pytest.mark.parametrize("model", ["ckpt", "onnx"])
+def test_val_fit_thresholds_writes_a_copy_and_leaves_the_model(guarded, case, base, model):
+    """The fitted model goes into the report folder; the model given is an input, never modified."""
+    from workbench.core.detection.thresholds import ClassThresholds
+
+    tmp, data = case
+    path = tmp / ("m.pt" if model == "ckpt" else "m.onnx")
+    path.write_bytes(base["ckpt_bytes"] if model == "ckpt" else base["onnx_bytes"])
+    argv, outputs = _command("val", path, data, tmp)
+    r = guarded([*argv, "--fit-thresholds", "--target-precision", "0.5"], inputs=[path, data], outputs=outputs)
+    assert r.code == 0, r.err
+    copy = tmp / "out" / path.name
+    if model == "ckpt":
+        record = torch.load(copy, weights_only=True)["thresholds"]
+    else:
+        record = _metadata_doc(copy.read_bytes())["thresholds"]
+    fitted = ClassThresholds.from_dict(record)
+    assert set(fitted.per_class) == set(RECT_CLASSES) and fitted.target_precision == 0.5
+    assert "fitted now" in r.out and "thresholds:" in r.out

@@ -189,3 +189,75 @@ def test_clutter_from_model():
     clean = ClassThresholds(0.95, 1000, rec.per_class, 0.0, 0.0, 20.0)  # none in 20,000 true boxes
     assert clutter_from_model(clean)[0] == CLUTTER_RANGE[0]
     assert clutter_from_model(ClassThresholds(0.95, 1, rec.per_class, 5.0, 1.0, 0.0))[0] == CLUTTER_RANGE[1]
+
+
+# --- where the record travels: best.pt, lwb val, lwb export, the detectors, lwb track --------------
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A tiny run trained with decode=unique (its best.pt holds fitted thresholds) and its data on disk."""
+    from test_train import make_rect_dataset, tiny_settings
+
+    from workbench.datasets.io import save_dataset
+    from workbench.training.train import train
+
+    root = tmp_path_factory.mktemp("thr")
+    train_ds = make_rect_dataset(root / "imgs", 8, seed=4, split="train")
+    val_ds = make_rect_dataset(root / "imgs", 4, seed=5, split="val")
+    result = train(tiny_settings(root / "run", epochs=1, decode="unique", target_precision=0.9),
+                   dataset=train_ds, val_dataset=val_ds)
+    data = save_dataset(train_ds.with_images(train_ds.images + val_ds.images), root / "yolo", format="yolo")
+    return Path(result["best"]), data, root
+
+
+@pytest.mark.slow
+def test_training_stores_thresholds_and_the_detectors_default_to_them(run, tmp_path, capsys):
+    import torch
+
+    from workbench.app.cli import main
+    from workbench.export.loader import load_detector
+    from workbench.export.metadata import model_clutter, read_metadata
+    from workbench.export.runtime import OnnxDetector
+
+    best, data, _ = run
+    rec = ClassThresholds.from_dict(torch.load(best, weights_only=True)["thresholds"])
+    assert rec.target_precision == 0.9 and rec.images == 4 and "validation split" in rec.source
+    det = load_detector(best)
+    assert det.decode == "unique" and det.class_conf.tolist() == rec.conf_for(det.classes).tolist()
+    assert load_detector(best, conf=0.3).class_conf is None  # a conf given wins
+
+    assert main(["val", str(best), str(data), "--out", str(tmp_path / "val"), "--no-plots"]) == 0
+    printed = capsys.readouterr().out
+    assert "decode unique; thresholds: per-class thresholds" in printed and "recorded in the model" in printed
+    assert main(["val", str(best), str(data), "--out", str(tmp_path / "v2"), "--no-plots", "--conf", "0.2",
+                 "--decode", "nms"]) == 0
+    assert "decode nms; thresholds: conf 0.2 (given)" in capsys.readouterr().out
+
+    onnx = tmp_path / "m.onnx"
+    assert main(["export", str(best), "--out", str(onnx), "--no-parity"]) == 0
+    assert "thresholds: per-class thresholds" in capsys.readouterr().out
+    assert ClassThresholds.from_dict(read_metadata(onnx).thresholds) == rec
+    runtime = OnnxDetector(onnx)
+    assert runtime.decode == "unique" and runtime.class_conf.tolist() == det.class_conf.tolist()
+    assert model_clutter(onnx) == clutter_from_model(rec)
+
+
+def test_track_takes_the_clutter_from_the_model_unless_given(tmp_path, monkeypatch):
+    import argparse
+
+    import workbench.export.metadata as metadata
+    from workbench.app.cli.track import _model_clutter
+
+    (tmp_path / "m.onnx").write_bytes(b"x")
+    monkeypatch.setattr(metadata, "model_clutter", lambda path: (0.05, "clutter 0.05 from the model"))
+    args = argparse.Namespace(model=tmp_path / "m.onnx")
+    settings: dict = {}
+    assert _model_clutter(args, settings) == ["particle filter: clutter 0.05 from the model"]
+    assert settings == {"clutter": 0.05}
+    given = {"clutter": 0.2}
+    assert _model_clutter(args, given) == [] and given == {"clutter": 0.2}
+    monkeypatch.setattr(metadata, "model_clutter", lambda path: (None, "the model records none"))
+    settings = {}
+    assert _model_clutter(args, settings) == ["particle filter: default clutter (the model records none)"]
+    assert settings == {}

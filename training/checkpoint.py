@@ -176,6 +176,9 @@ def check_state(state: Any, path: str | Path) -> None:
         _check_rng(state["rng"], path)
     if "thresholds" in state:
         check_record(state["thresholds"], file=path, field="thresholds")
+        unknown = sorted(set(state["thresholds"]["per_class"]) - set(state["classes"]))
+        if unknown:
+            raise _bad(path, "thresholds.per_class", "must name only the checkpoint's classes", unknown[:5])
     _check_settings(state.get("settings") or {}, path)
 
 
