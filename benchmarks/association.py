@@ -33,6 +33,7 @@ GOAL_TRUTH_RIGHT = 0.98
 GOAL_MEDIAN_M = 0.15
 GOAL_WRONG_CONFIDENT = 0.01
 GOAL_AMBIGUOUS = 0.15
+GOAL_FALSE_BOXES = 0.1  # per image, at the thresholds the model records
 
 
 def render(out: Path, n: int, seed: int, val_fraction: float, formats: tuple[str, ...]) -> object:
@@ -100,6 +101,7 @@ def truth_section(rendered: object) -> None:
 def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object) -> None:
     from workbench.app.demo import fit_detector_noise
     from workbench.app.pipeline import noise_ranging
+    from workbench.core.detection.metrics import evaluate_detections
     from workbench.core.detection.predictions import predict_dataset
     from workbench.datasets.io import load_dataset
     from workbench.export.loader import load_detector
@@ -116,6 +118,8 @@ def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object
     noise = fit_detector_noise(detector, data_yaml)
     ds = load_dataset(rendered.dataset_paths["voc"], classes=list(detector.classes))
     detections = [d.named(detector.classes) for d in predict_dataset(detector, ds, progress=False)]
+    false_boxes = evaluate_detections(ds, detections, conf=detector.operating_conf)["summary"]["fp_per_image"]
+    print(f"detector: decode {detector.decode}; thresholds: {detector.conf_source}")
     ranging = noise_ranging(noise)
     records = associate(rendered, detections, ranging, "detector")
     print_tables(records)
@@ -127,6 +131,8 @@ def detector_section(args: argparse.Namespace, data_yaml: Path, rendered: object
         ("median position error (localized)", f"{median * 100:.1f} cm", median <= GOAL_MEDIAN_M, "<= 15 cm"),
         ("wrong but confident", f"{wrong:.1%}", wrong <= GOAL_WRONG_CONFIDENT, "<= 1 %"),
         ("ambiguous", f"{ambiguous:.1%}", ambiguous <= GOAL_AMBIGUOUS, "<= 15 %"),
+        ("false boxes per image (evaluation poses)", f"{false_boxes:.3f}", false_boxes <= GOAL_FALSE_BOXES,
+         f"<= {GOAL_FALSE_BOXES:g}"),
     ]
     print(f"detector boxes, {len(records)} frames, {len(ok)} localized ({len(ok) / len(records):.1%}):")
     for label, value, met, goal in marks:
