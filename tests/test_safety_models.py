@@ -716,7 +716,8 @@ def test_val_fit_thresholds_writes_a_copy_and_leaves_the_model(guarded, case, ba
     path = tmp / ("m.pt" if model == "ckpt" else "m.onnx")
     path.write_bytes(base["ckpt_bytes"] if model == "ckpt" else base["onnx_bytes"])
     argv, outputs = _command("val", path, data, tmp)
-    r = guarded([*argv, "--fit-thresholds", "--target-precision", "0.5"], inputs=[path, data], outputs=outputs)
+    fit = ["--fit-thresholds", "--target-precision", "0.5"]
+    r = guarded([*argv, *fit], inputs=[path, data], outputs=outputs)
     assert r.code == 0, r.err
     copy = tmp / "out" / path.name
     if model == "ckpt":

@@ -28,6 +28,7 @@ _TRAIN_FLAGS = (
     "optimizer",
     "augment",
     "decode",
+    "target_precision",
     "merge",
     "threads",
     "time_limit",
@@ -102,6 +103,11 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
         "--decode",
         help="nms, or unique: at most one detection per class per image (default {default})",
     )
+    p.add_argument(
+        "--target-precision", dest="target_precision", type=float,
+        help="per-class score thresholds are fitted at this precision on the validation split at the "
+        "end (default {default}; 0: none)",
+    )
     _add_merge_flag(p)
     p.add_argument("--val", dest="val_data", help="separate validation dataset")
     p.add_argument(
@@ -157,7 +163,7 @@ def _register_predict(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_decode_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--conf", type=float, help="score threshold (default {default})")
+    p.add_argument("--conf", type=float, help="one score threshold for every class (default: {default})")
     p.add_argument("--iou", type=float, help="NMS IoU threshold (default {default})")
     p.add_argument(
         "--decode",

@@ -261,6 +261,7 @@ def run_epochs(
     if rt.is_main:  # per-class score thresholds at the target precision, into best.pt
         print(fit_run_thresholds(out / "best.pt", run.data.val, s.target_precision, device=rt.device,
                                  batch=max(run.data.loader.batch_size, 8)))
+    rt.barrier()  # every process returns once best.pt holds them
     summary = _summary(run, st)
     return {
         "out": str(out),
