@@ -545,4 +545,12 @@ def test_train_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 def test_val_and_predict_help_show_the_detection_defaults(command, capsys, monkeypatch):
     from workbench.core.detection.decode import CONF, IOU
 
-    assert help_defaults(command, capsys, monkeypatch) == {"conf": str(CONF), "iou": str(IOU)}
+    assert help_defaults(command, capsys, monkeypatch) == {"iou": str(IOU)}
+    from workbench.app.cli import main
+
+    monkeypatch.setenv("COLUMNS", "1000")
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out  # conf: the model's own thresholds first, the shared default else
+    assert f"(default: the model's fitted per-class thresholds, else {CONF})" in text
+    assert "(default: the mode the model was trained and recorded with)" in text
