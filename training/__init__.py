@@ -20,18 +20,24 @@ Model (:mod:`.model`, torch)
 Checkpoints (:mod:`.checkpoint`)
     ``load_checkpoint(path, device="cpu", weights="ema") -> (Detector in eval mode, meta)`` with
     ``meta = {"classes": tuple, "imgsz": int, "model_config": DetectorConfig, "epoch", "metrics",
-    "settings", "path"}``; ``read_checkpoint(path) -> dict``; ``save_checkpoint(path, state)``.
+    "settings", "thresholds", "path"}``; ``read_checkpoint(path) -> dict``; ``save_checkpoint(path, state)``.
     Corrupt or foreign files raise ``workbench.core.errors.InputError``.
 
 Prediction and evaluation (:mod:`.predict`, :mod:`.evaluate`)
-    ``TorchDetector(model, classes, *, imgsz, device, decoding: DecodeSettings)`` /
-    ``TorchDetector.from_checkpoint(path, device, **kw)``: ``.classes``, ``.conf`` (settable),
+    ``TorchDetector(model, classes, *, imgsz, device, decoding: DecodeSettings, thresholds=None)`` /
+    ``TorchDetector.from_checkpoint(path, device, **kw)``: ``.classes``, ``.conf`` and ``.class_conf``
+    (settable; per class, from the checkpoint's fitted ``thresholds`` when no conf is given),
+    ``.conf_source``,
     ``.predict(list of RGB uint8 images) -> list[Detections]`` in original pixels, named by
     ``classes``. Any object with that shape works with ``workbench.core.detection.predictions``
     (``predict_dataset``, ``write_predictions``), ``workbench.core.detection.metrics.evaluate_detections``
     and ``lwb val`` / ``lwb predict`` (``.onnx`` paths load ``workbench.export.OnnxDetector``).
     ``evaluate(model, dataset, settings: TrainSettings) -> metrics`` (the training loop's validation),
     ``format_table(metrics)``, ``write_report(metrics, out)``.
+
+Thresholds (:mod:`.thresholds`)
+    ``fit_checkpoint(path, dataset, target_precision) -> ClassThresholds``,
+    ``store_thresholds(path, record, out=None)``; ``lwb train`` fits ``best.pt``'s at the end.
 
 Training (:mod:`.train`, :mod:`.settings`, :mod:`.data`)
     ``TrainSettings`` (frozen; ``workbench.core.config.from_mapping`` / ``load_settings``);

@@ -19,6 +19,11 @@ written once and no stage has to import another to read it:
 :mod:`.metrics` (numpy + pycocotools)
     ``evaluate_detections(dataset, detections, *, conf, match_iou)``: COCO mAP, matching, box-height
     errors, confusion matrix.
+:mod:`.thresholds` (numpy)
+    ``fit_thresholds(dataset, detections, target_precision) -> ClassThresholds``: per-class score
+    thresholds at a target precision and the false boxes per image and misses they leave;
+    ``operating_conf`` (what a detector applies) and ``clutter_from_model`` (the particle filter's
+    clutter term from a model's record).
 :mod:`.predictions`
     ``predict_dataset(detector, dataset)``, ``write_predictions(detector, images, out)`` (VOC XML,
     YOLO txt, ``predictions.json``, drawings), ``read_predictions``, ``detections_from_json``.
