@@ -261,3 +261,39 @@ def test_track_takes_the_clutter_from_the_model_unless_given(tmp_path, monkeypat
     settings = {}
     assert _model_clutter(args, settings) == ["particle filter: default clutter (the model records none)"]
     assert settings == {}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["raw", "unique", "nms"])
+def test_onnx_detector_applies_recorded_thresholds_per_class(tmp_path, variant):
+    """Every variant (raw decoded in numpy, the graphs that select) keeps a class's boxes only from
+    its own recorded threshold up; a conf given replaces them."""
+    from test_export import IMGSZ, seeded_model
+    from test_train import RECT_CLASSES
+
+    from workbench.core.detection.decode import DecodeSettings
+    from workbench.export.loader import store_thresholds
+    from workbench.export.onnx_export import OnnxSettings, export_onnx
+    from workbench.export.runtime import OnnxDetector
+
+    kw = {} if variant == "raw" else dict(postprocess=True, decode=variant)
+    plain = tmp_path / "plain.onnx"
+    export_onnx(seeded_model(seed=2), plain, OnnxSettings(imgsz=IMGSZ, **kw), classes=RECT_CLASSES)
+    images = [np.random.default_rng(i).integers(0, 255, (IMGSZ, IMGSZ, 3), dtype=np.uint8) for i in range(3)]
+    everything = [d for det in OnnxDetector(plain, decoding=DecodeSettings(conf=0.001)).predict(images)
+                  for d in det]
+    scores = {c: sorted(d.score for d in everything if d.class_name == c) for c in RECT_CLASSES}
+    conf = {c: float(np.median(s)) if s else 0.5 for c, s in scores.items()}
+    rows = {c: {"conf": v, "instances": 1, "precision": 1.0, "recall": 1.0, "fp_per_image": 0.0,
+                "miss_rate": 0.0, "fitted": True} for c, v in conf.items()}
+    rec = ClassThresholds(0.95, 3, rows, 0.0, 0.0, 1.0)
+    fitted = store_thresholds(plain, rec, tmp_path / "fitted.onnx")
+    assert OnnxDetector(plain).class_conf is None  # the model given is left as it was
+    det = OnnxDetector(fitted)
+    assert det.conf_source.endswith("recorded in the model")
+    kept = [d for dets in det.predict(images) for d in dets]
+    assert kept and all(d.score >= conf[d.class_name] for d in kept)
+    want = sum(1 for d in everything if d.score >= conf[d.class_name])
+    assert len(kept) == want
+    given = OnnxDetector(fitted, decoding=DecodeSettings(conf=0.001))
+    assert given.class_conf is None and len([d for x in given.predict(images) for d in x]) == len(everything)
