@@ -140,7 +140,8 @@ def detector_section(
     noise = fit_detector_noise(detector, data_yaml)
     ds = load_dataset(rendered.dataset_paths["voc"], classes=list(detector.classes))
     detections = [d.named(detector.classes) for d in predict_dataset(detector, ds, progress=False)]
-    thresholds = getattr(detector, "class_thresholds", None) or detector.conf  # the model's, where recorded
+    thresholds = detector.operating_conf  # the model's recorded per-class thresholds, where it has them
+    print(f"detector: decode {detector.decode}; thresholds: {detector.conf_source}")
     b = breakdown_with_ranges(ds, detections, thresholds=thresholds)  # ranges: the render's groundtruth.jsonl
     print(f"recall by range and box height\n{format_breakdown(b)}")
     ranging = noise_ranging(noise)

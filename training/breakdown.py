@@ -41,6 +41,5 @@ def evaluate_with_breakdown(
     decoding = DecodeSettings(conf=0.001, iou=s.iou, max_det=s.max_det, decode=s.decode, merge=s.merge)
     detector = TorchDetector(model, dataset.classes, imgsz=s.imgsz, device=device, decoding=decoding)
     detections = detector.predict_dataset(dataset, batch=batch)
-    thresholds = getattr(detector, "class_thresholds", None) or s.conf
     metrics = evaluate_detections(dataset, detections, conf=s.conf)
-    return metrics, breakdown_with_ranges(dataset, detections, thresholds=thresholds, truth=truth, near=near)
+    return metrics, breakdown_with_ranges(dataset, detections, thresholds=s.conf, truth=truth, near=near)

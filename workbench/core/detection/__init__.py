@@ -22,6 +22,11 @@ written once and no stage has to import another to read it:
 :mod:`.breakdown` (numpy)
     ``detection_breakdown(dataset, detections, *, thresholds, ranges)``: recall and median box-height
     error by range and by box height, false boxes per image; its tables and figure.
+:mod:`.thresholds` (numpy)
+    ``fit_thresholds(dataset, detections, target_precision) -> ClassThresholds``: per-class score
+    thresholds at a target precision and the false boxes per image and misses they leave;
+    ``operating_conf`` (what a detector applies) and ``clutter_from_model`` (the particle filter's
+    clutter term from a model's record).
 :mod:`.predictions`
     ``predict_dataset(detector, dataset)``, ``write_predictions(detector, images, out)`` (VOC XML,
     YOLO txt, ``predictions.json``, drawings), ``read_predictions``, ``detections_from_json``.
