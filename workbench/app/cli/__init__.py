@@ -23,6 +23,7 @@ _REGISTRARS = (
     "workbench.export.cli",
     "workbench.localize.cli",
     "workbench.app.cli.track",
+    "workbench.app.cli.autolabel",
     "workbench.app.cli.pipeline",
 )
 
