@@ -1,11 +1,14 @@
 """Every landmark of the map projected into a frame from its pose, hidden as the renderer hides it.
 
-The projection is the synthetic renderer's own ground truth (:func:`workbench.datasets.synth.raster.render`)
-of a scene that holds only what the site map knows: its room, walls and landmarks (no clutter, no
-people, no look-alikes). A landmark's box is the tight box of its unhidden pixels in the depth-tested
-ID buffer, so walls and nearer landmarks hide it exactly as they hide a rendered landmark, and the
-camera's distortion bends it the same way; its visible fraction and truncation follow the renderer's
-rule for which landmarks are annotated (``min_visible``, ``min_size``).
+The projection is the synthetic renderer's own ground truth (:mod:`workbench.datasets.synth.raster`)
+of a scene that holds only what the site map knows: its landmarks and interior walls (no clutter, no
+people, no look-alikes; the floor, ceiling and outer walls hide nothing inside the room). Its faces
+are drawn into a depth-tested ID buffer exactly as the renderer draws them (same near clipping, same
+masks, same per-pixel inverse depth, same remap through the camera's distortion), but without
+textures, which the truth never reads; the renderer's truth code then gives each landmark's tight
+box of unhidden pixels, its visible fraction and truncation, and whether it is annotated
+(``min_visible``, ``min_size``). So walls and nearer landmarks hide a landmark exactly as they hide a
+rendered one.
 
 What the map cannot know (a person walking by, a box on the floor) hides nothing here: with a
 detector, such a projection finds no support and is flagged (:mod:`.label`).
@@ -16,14 +19,26 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from workbench.core.camera import Camera, Pose
 from workbench.core.site import Site
-from workbench.datasets.synth.raster import LandmarkTruth, render
-from workbench.datasets.synth.scene import SceneSettings, build_scene
+from workbench.datasets.synth import texels
+from workbench.datasets.synth.building import interior_wall_faces
+from workbench.datasets.synth.faces import Face, box_faces
+from workbench.datasets.synth.geometry import NEAR, clip_near, convex_mask, make_lens
+from workbench.datasets.synth.lighting import place_lights
+from workbench.datasets.synth.look import get_look
+
+# the renderer's truth of one view from its ID buffer: reused, so that the labels follow its rules
+from workbench.datasets.synth.raster import LandmarkTruth, _truths
+from workbench.datasets.synth.scene import Scene, check_floor_size
+from workbench.datasets.synth.profiles import get_profile
 
 from .settings import AutolabelSettings
+
+_TEXEL = np.full((2, 2, 3), 128, np.uint8)  # the faces' texture: never drawn, only their geometry counts
 
 
 @dataclass(frozen=True)
@@ -34,22 +49,50 @@ class Projection:
     pose_rank: float  # in (0, 1]: how well the box survives the pose's sigmas (1: no covariance)
 
 
+def map_scene(site: Site, camera: Camera, settings: AutolabelSettings) -> Scene:
+    """A scene of the site's landmarks (IDs ``1..N``) and interior walls, with placeholder textures."""
+    check_floor_size(site)
+    lights = place_lights(get_look("default"), site, 0)
+    texture = {k: _TEXEL for k in texels.FACES}
+    landmark_faces = {i + 1: box_faces(lm, texture, i + 1, lights, lm.class_name)
+                      for i, lm in enumerate(site.landmarks)}
+    walls = interior_wall_faces(site, _plain_wall, lights, list(site.landmarks))
+    faces = tuple(f for fs in landmark_faces.values() for f in fs) + tuple(walls)
+    return Scene(site, camera, get_profile("clean"), make_lens(camera), faces, (), (), 0,
+                 float(settings.min_visible), float(settings.min_size), landmark_faces)
+
+
+def _plain_wall(index: int, length: float, height: float, ppm: float, keep_out: object) -> np.ndarray:
+    """A wall texture of the size the renderer's own has (its faces are cut from it by texel)."""
+    return np.full((max(8, round(height * ppm)), max(8, round(length * ppm)), 3), 128, np.uint8)
+
+
 class MapProjector:
-    """Projects the site's landmarks from a pose (built once per site and camera: a fraction of a second)."""
+    """Projects the site's landmarks from a pose (built once per site and camera)."""
 
     def __init__(self, site: Site, camera: Camera, settings: AutolabelSettings) -> None:
         self.site, self.camera = site, camera
-        scene_settings = SceneSettings(clutter=0, distractors=0.0, min_visible=settings.min_visible,
-                                       min_size=settings.min_size)
-        self.scene = build_scene(site, camera, "clean", scene_settings)
-        self._rng = np.random.default_rng(0)  # unused: no people are sampled and no effects drawn
+        self.scene = map_scene(site, camera, settings)
+
+    def ids(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The distorted ID buffer seen from ``pose``, with the camera's ``R`` and ``C``."""
+        scene = self.scene
+        R, C = self.camera.world_to_camera(pose)
+        w, h = scene.lens.size
+        ids, invz = np.zeros((h, w), np.uint16), np.zeros((h, w), np.float32)
+        for face in scene.visible_faces(R, C):
+            draw_ids(ids, invz, face, R, C, scene.lens.K)
+        if scene.lens.distorted:
+            ids = cv2.remap(ids, *scene.lens.map_nearest, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        return ids, R, C
 
     def project(self, pose: Pose, sigma: float = math.nan,
                 heading_sigma: float = math.nan) -> list[Projection]:
-        """The annotated landmarks seen from ``pose`` (metres, radians), with each one's expected IoU
-        under the pose's sigmas (site units and degrees; NaN: 1)."""
-        view = render(self.scene, pose, self._rng, people=[], effects=False)
-        return [Projection(t, self._pose_rank(t, sigma, heading_sigma)) for t in view.annotated]
+        """The annotated landmarks seen from ``pose`` (metres, radians), each ranked under the pose's
+        sigmas (site units and degrees; NaN: 1)."""
+        ids, R, C = self.ids(pose)
+        truths, _ = _truths(self.scene, ids, pose, self.camera, R, C)
+        return [Projection(t, self._pose_rank(t, sigma, heading_sigma)) for t in truths if t.annotated]
 
     def _pose_rank(self, t: LandmarkTruth, sigma: float, heading_sigma: float) -> float:
         """A rank of how well the box survives the pose's sigmas: ``w / (w + d)``.
@@ -65,3 +108,42 @@ class MapProjector:
         d = fx * sigma * self.site.scale / max(t.range_face_2d, 0.3) + fx * math.radians(heading_sigma)
         w = min(t.box.width, t.box.height)
         return float(w / (w + d)) if w > 0 else 0.0
+
+
+def draw_ids(ids: np.ndarray, invz: np.ndarray, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray) -> None:
+    """Write ``face.obj_id`` where the face is nearer than what is drawn: the renderer's ``_draw``
+    without its texture (the same clipping, mask and inverse depth, so the same pixels win)."""
+    if face.cull and float(face.normal @ (C - face.origin)) <= 1e-9:
+        return  # back-facing
+    pc = (face.polygon - C) @ R.T
+    if (pc[:, 2] < NEAR).all():
+        return
+    pc = clip_near(pc)
+    if len(pc) < 3:
+        return
+    uv = pc @ K.T
+    uv = uv[:, :2] / uv[:, 2:3]
+    H, W = ids.shape
+    x0, y0 = max(math.floor(uv[:, 0].min()), 0), max(math.floor(uv[:, 1].min()), 0)
+    x1, y1 = min(math.ceil(uv[:, 0].max()) + 1, W), min(math.ceil(uv[:, 1].max()) + 1, H)
+    if x1 <= x0 or y1 <= y0:
+        return
+    w, h = x1 - x0, y1 - y0
+    if face.exact:
+        mask = convex_mask(uv, x0, y0, w, h)
+    else:
+        mask = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(mask, [np.round((uv - (x0, y0)) * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
+    n = R @ face.normal
+    d = float(n @ (R @ (face.origin - C)))
+    if abs(d) < 1e-12:
+        return  # the plane passes through the camera centre: seen edge-on
+    ax, by = n[0] / (K[0, 0] * d), n[1] / (K[1, 1] * d)
+    c0 = (n[2] - n[0] * K[0, 2] / K[0, 0] - n[1] * K[1, 2] / K[1, 1]) / d
+    u = np.arange(x0, x1, dtype=np.float32)
+    v = np.arange(y0, y1, dtype=np.float32)
+    z = (np.float32(ax) * u)[None, :] + (np.float32(by) * v + np.float32(c0))[:, None]
+    zb = invz[y0:y1, x0:x1]
+    mask = cv2.bitwise_and(mask, cv2.compare(z, zb, cv2.CMP_GT))
+    cv2.copyTo(z, mask, zb)
+    cv2.copyTo(np.full((h, w), face.obj_id, np.uint16), mask, ids[y0:y1, x0:x1])

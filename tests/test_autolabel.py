@@ -1,0 +1,257 @@
+"""lwb autolabel: confident frames, the map's projections against the renderer's truth, detector support."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from workbench.app.autolabel.evaluate import compare
+from workbench.app.autolabel.label import label_frame, match
+from workbench.app.autolabel.poses import HEADING_SIGMA, NO_POSE, NOT_TRACKING, SIGMA, WalkPoses
+from workbench.app.autolabel.settings import AutolabelSettings
+from workbench.core.detection import Detections
+from workbench.core.errors import ConfigError
+from workbench.core.site import load_site
+
+CAMERA = """name: small
+units: m
+image_size: [160, 120]
+fx: 130.0
+fy: 130.0
+cx: 79.5
+cy: 59.5
+distortion: [-0.02, 0.005, 0.0, 0.0, 0.0]
+mount_height: 1.2
+pitch: 0.0
+"""
+COLUMNS = ["time", "x", "y", "heading_deg", "cov_xx", "cov_xy", "cov_yy", "cov_tt", "status", "frame", "image"]
+
+
+def lwb(*argv) -> int:
+    from workbench.app.cli import main
+
+    return main([str(a) for a in argv])
+
+
+def truth_trajectory(walk: Path, out: Path, *, sigma: float = 0.05, status=None, offset=(0.0, 0.0)) -> Path:
+    """trajectory.csv from a rendered walk's own poses (the perfect tracker), one sigma for all."""
+    rows = list(csv.DictReader(open(walk / "poses.csv")))
+    with open(out, "w", newline="") as fh:
+        w = csv.DictWriter(fh, COLUMNS)
+        w.writeheader()
+        for k, r in enumerate(rows):
+            w.writerow({"time": r["time"], "x": float(r["x"]) + offset[0], "y": float(r["y"]) + offset[1],
+                        "heading_deg": r["heading_deg"], "cov_xx": sigma**2, "cov_xy": 0, "cov_yy": sigma**2,
+                        "cov_tt": 1.0, "status": (status or {}).get(k, "tracking"), "frame": r["frame"],
+                        "image": r["image"]})
+    return out
+
+
+@pytest.fixture(scope="module")
+def walk(tmp_path_factory) -> dict[str, Path]:
+    """A 12-frame clean walk through the clinic (walls between its rooms), no people nor clutter."""
+    root = tmp_path_factory.mktemp("walk")
+    cam = root / "small.yaml"
+    cam.write_text(CAMERA)
+    w = root / "W"
+    assert lwb("synth", "clinic", cam, w, "--mode", "path", "--images", 12, "--profile", "clean", "--clutter", 0,
+               "--distractors", 0, "--seed", 3, "--no-progress", "--formats", "yolo") == 0
+    return {"W": w, "camera": cam, "images": w / "images", "truth": w / "groundtruth.jsonl"}
+
+
+# ---- settings -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("field, value, match_", [
+    ("max_sigma", 0.0, "max_sigma must be a number > 0"),
+    ("max_sigma", math.nan, "max_sigma must"),
+    ("max_heading_sigma", -1.0, "max_heading_sigma must"),
+    ("min_visible", 1.5, r"min_visible must lie in \[0, 1\]"),
+    ("iou", 0.0, r"iou must lie in \(0, 1\]"),
+    ("unsupported", "keep", "unsupported must be one of"),
+    ("edges", "mean", "edges must be one of"),
+    ("val_fraction", 1.0, "val_fraction must"),
+    ("min_gap", 0, "min_gap must be an integer"),
+])
+def test_settings_refuse_values_out_of_range(field, value, match_):
+    with pytest.raises(ConfigError, match=match_):
+        AutolabelSettings(**{field: value})
+
+
+# ---- which frames ------------------------------------------------------------------------------
+
+
+def test_frames_are_left_out_by_status_and_sigmas(tmp_path):
+    site = load_site("ward")
+    path = tmp_path / "t.csv"
+    rows = [
+        (0.0, 1, 1, 0, 0.01, 0, 0.01, 1, "tracking"),
+        (0.1, 1, 1, 0, 0.01, 0, 0.01, 1, "lost"),
+        (0.2, 1, 1, 0, 0.25, 0, 0.01, 1, "tracking"),  # sigma 0.5 m
+        (0.3, 1, 1, 0, 0.01, 0, 0.01, 400, "tracking"),  # 20 degrees
+        (0.4, "", "", 0, 0.01, 0, 0.01, 1, "tracking"),
+    ]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(COLUMNS[:9] + ["frame"])
+        for k, r in enumerate(rows):
+            w.writerow([*r, k * 2])  # frames 0, 2, 4, ...
+    poses, s = WalkPoses(path, site), AutolabelSettings()
+    got = [poses.frame_pose(i, 0.0, "", s).reason for i in range(0, 10)]
+    assert got == [None, NO_POSE, f"{NOT_TRACKING} (lost)", NO_POSE, SIGMA, NO_POSE, HEADING_SIGMA, NO_POSE,
+                   "the trajectory has no position", NO_POSE]
+    assert poses.frame_pose(4, 0.0, "", s).sigma == pytest.approx(0.5)
+
+
+def test_a_tum_trajectory_meets_frames_by_time(tmp_path):
+    path = tmp_path / "t.tum"
+    path.write_text("0.0 1 1 1.2 0 0 0 1\n0.1 2 1 1.2 0 0 0 1\n")
+    poses, s = WalkPoses(path, load_site("ward")), AutolabelSettings()
+    assert poses.frame_pose(7, 0.1, "x", s).pose.x == pytest.approx(2.0)
+    assert poses.frame_pose(8, 0.2, "x", s).reason == NO_POSE
+    assert not poses.has_covariance
+
+
+# ---- detector support ---------------------------------------------------------------------------
+
+
+class _Truth:
+    def __init__(self, cls, box, id_):
+        from workbench.core.boxes import Box
+
+        self.class_name, self.box, self.id = cls, Box(*box), id_
+        self.visible_fraction, self.truncated = 1.0, False
+
+
+def _proj(cls, box, id_="a"):
+    from workbench.app.autolabel.project import Projection
+
+    return Projection(_Truth(cls, box, id_), 0.8)
+
+
+def test_match_pairs_only_the_same_class_above_the_iou():
+    projections = [_proj("sign", (0, 0, 10, 10)), _proj("bed", (20, 0, 30, 10))]
+    dets = Detections([[1, 0, 11, 10], [20, 0, 30, 10], [40, 0, 50, 10]], [0.9, 0.9, 0.9], [0, 0, 1],
+                      ("sign", "sign", "bed"))
+    assert match(projections, dets, dets.class_names, 0.5) == {0: 0}  # the bed detection lies elsewhere
+
+
+@pytest.mark.parametrize("policy, n_labels, flagged", [("flag", 2, 1), ("drop", 1, 0), ("drop-frame", 1, 0)])
+def test_an_unsupported_projection_is_flagged_or_dropped(policy, n_labels, flagged):
+    projections = [_proj("sign", (0, 0, 10, 10)), _proj("bed", (20, 0, 30, 10), "b")]
+    dets = Detections([[1, 0, 11, 10]], [0.6], [0], ("sign",))
+    got = label_frame(projections, dets, AutolabelSettings(unsupported=policy))
+    assert (len(got.labels), got.unsupported, got.unexplained) == (n_labels, 1, 0)
+    assert sum(lb.supported is False for lb in got.labels) == flagged
+    supported = got.labels[0]
+    assert supported.box.to_array().tolist() == [1, 0, 11, 10]  # the detector's edges
+    assert supported.confidence == pytest.approx(1 - 0.2 * 0.4)
+    if flagged:
+        obj = got.labels[1].to_object()
+        assert obj.difficult and obj.attributes["supported"] is False
+
+
+def test_edges_projection_keeps_the_projected_box():
+    dets = Detections([[1, 0, 11, 10]], [0.6], [0], ("sign",))
+    got = label_frame([_proj("sign", (0, 0, 10, 10))], dets, AutolabelSettings(edges="projection"))
+    assert got.labels[0].box.to_array().tolist() == [0, 0, 10, 10] and got.labels[0].supported
+
+
+# ---- end to end against the renderer's truth -------------------------------------------------------
+
+
+def test_truth_poses_give_the_renderers_boxes_through_the_walls(walk, tmp_path):
+    traj = truth_trajectory(walk["W"], tmp_path / "trajectory.csv")
+    out = tmp_path / "DS"
+    assert lwb("autolabel", "clinic", walk["camera"], walk["images"], "--trajectory", traj, "--out", out,
+               "--min-visible", 0.3, "--min-size", 4, "--quiet") == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["kept"] == 12 and summary["boxes"] > 0
+    got = compare(out / "labels.jsonl", walk["truth"])
+    # the same renderer, the same pose, nothing the map does not know: the very boxes, every one
+    assert got["median_iou"] == pytest.approx(1.0) and got["wrong_or_nothing"] == 0 and got["truth_missed"] == 0
+    for sub in ("voc", "yolo", "coco", "preview.png", "frames.csv", "images"):
+        assert (out / sub).exists()
+    coco = json.loads(next((out / "coco" / "annotations").glob("*.json")).read_text())
+    assert all(0 < a["score"] <= 1 for a in coco["annotations"])
+
+
+def test_a_pose_off_by_a_metre_is_counted_wrong(walk, tmp_path):
+    traj = truth_trajectory(walk["W"], tmp_path / "t.csv", offset=(1.0, 0.0))
+    out = tmp_path / "DS"
+    assert lwb("autolabel", "clinic", walk["camera"], walk["images"], "--trajectory", traj, "--out", out,
+               "--quiet") == 0
+    assert compare(out / "labels.jsonl", walk["truth"])["median_iou"] < 0.9
+
+
+def test_left_out_frames_are_listed_with_their_reason(walk, tmp_path, capsys):
+    traj = truth_trajectory(walk["W"], tmp_path / "t.csv", status={0: "initializing", 1: "lost"})
+    out = tmp_path / "DS"
+    assert lwb("autolabel", "clinic", walk["camera"], walk["images"], "--trajectory", traj, "--out", out,
+               "--min-gap", 2) == 0
+    printed = capsys.readouterr().out
+    rows = list(csv.DictReader(open(out / "frames.csv")))
+    assert len(rows) == 12
+    assert [r["reason"] for r in rows[:4]] == ["not tracking (initializing)", "not tracking (lost)", "",
+                                               "within --min-gap of a kept frame"]
+    assert "left out 2: not tracking" not in printed and "left out 1: not tracking (lost)" in printed
+    ds_splits = json.loads((out / "summary.json").read_text())
+    assert ds_splits["kept"] == 5  # frames 2, 4, 6, 8, 10
+
+
+def test_a_fake_detector_supports_and_flags(walk, tmp_path):
+    """autolabel_frames with a detector that sees every truth box but one class."""
+    from workbench.app.autolabel.poses import WalkPoses
+    from workbench.app.autolabel.project import MapProjector
+    from workbench.app.autolabel.run import autolabel_frames
+    from workbench.core.camera import load_camera
+    from workbench.localize.tracking.inputs import FrameSource
+
+    site, cam = load_site("clinic"), load_camera(walk["camera"])
+    truth = {json.loads(x)["image"]: json.loads(x) for x in walk["truth"].read_text().splitlines()}
+    blind = sorted({lm["class"] for t in truth.values() for lm in t["landmarks"] if lm["annotated"]})[0]
+
+    class Fake:
+        def __init__(self):
+            self.names = iter(sorted(truth))
+
+        def predict(self, image):
+            lms = [lm for lm in truth[next(self.names)]["landmarks"] if lm["annotated"] and lm["class"] != blind]
+            boxes = np.array([np.add(lm["box"], [1, 0, 1, 0]) for lm in lms]).reshape(-1, 4)
+            return Detections(boxes, np.full(len(lms), 0.9), np.zeros(len(lms), int),
+                              tuple(lm["class"] for lm in lms))
+
+    s = AutolabelSettings(min_visible=0.3, min_size=4)
+    traj = truth_trajectory(walk["W"], tmp_path / "t.csv")
+    build = tmp_path / "b"
+    results = autolabel_frames(FrameSource(str(walk["images"]), cam), WalkPoses(traj, site),
+                               MapProjector(site, cam, s), Fake(), s, build, None)
+    labels = [lb for r in results for lb in r.labels]
+    assert labels and all(lb.supported == (lb.class_name != blind) for lb in labels)
+    assert all(lb.box_source == "detector" for lb in labels if lb.supported)
+    assert (build / "images").is_dir()
+
+
+# ---- fine-tuning on them -------------------------------------------------------------------------
+
+
+def test_a_data_yaml_lists_the_autolabels_beside_the_synthetic_set(walk, tmp_path):
+    from workbench.datasets.io import load_dataset
+
+    traj = truth_trajectory(walk["W"], tmp_path / "t.csv")
+    auto = tmp_path / "auto"
+    assert lwb("autolabel", "clinic", walk["camera"], walk["images"], "--trajectory", traj, "--out", auto,
+               "--quiet") == 0
+    synth = walk["W"] / "yolo" / "images" / "train"  # the rendered set beside the autolabelled one
+    mix = tmp_path / "mix.yaml"
+    mix.write_text(f"path: {tmp_path}\ntrain: [auto/yolo/images/train, {synth}]\n"
+                   f"val: auto/yolo/images/val\nnames: {list(load_site('clinic').classes)}\n")
+    ds = load_dataset(mix)
+    n_auto = len(list((auto / "yolo" / "images").rglob("*.jpg")))
+    n_synth = len(list(synth.glob("*.jpg")))
+    assert len(ds) == n_auto + n_synth
