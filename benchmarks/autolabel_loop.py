@@ -48,7 +48,8 @@ SITE, CAMERA = "ward", "robot-cam"
 TRACK_KEYS = ("ate_rmse_m", "ate_rmse_after_fix_m", "ate_max_after_fix_m", "recovery_max_s",
               "wrong_confident_share", "tracking_share", "first_fix_s")
 BETTER = ("ate_rmse_m", "recovery_max_s", "wrong_confident_share")  # lower is better on each
-SMOKE = dict(truth_track=True, frames=60, kidnaps=0, images=40, val_images=10, eval_images=10, minutes=0.3, finetune_minutes=0.2,
+SMOKE = dict(truth_track=True, frames=60, kidnaps=0, images=40, val_images=10, eval_images=10, minutes=0.3,
+             finetune_minutes=0.2,
              set=["imgsz=96", "model=n"])
 
 
@@ -57,7 +58,8 @@ def lwb(*args: Any) -> float:
     t0 = time.perf_counter()
     done = subprocess.run([LWB, *map(str, args)], capture_output=True, text=True)
     if done.returncode:
-        raise SystemExit(f"lwb {' '.join(map(str, args))} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+        line = " ".join(map(str, args))
+        raise SystemExit(f"lwb {line} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
     return time.perf_counter() - t0
 
 
@@ -152,7 +154,8 @@ def finetune_section(args, best: Path, auto: Path, walk: Path, synth: Path | Non
                      extra: dict[str, Any]) -> Path:
     """Fine-tune on the autolabels and on the truth; score the three; the autolabel run's best.pt."""
     sets = {"autolabels": beside(auto / "yolo" / "data.yaml", synth, args.work / "mix_auto"),
-            "true boxes": beside(truth_set(walk, auto, args.work / "truth_set"), synth, args.work / "mix_truth")}
+            "true boxes": beside(truth_set(walk, auto, args.work / "truth_set"), synth,
+                                 args.work / "mix_truth")}
     runs = {}
     for label, data in sets.items():
         runs[label] = train_run(data, args.work / f"ft_{label.replace(' ', '_')}", args.finetune_minutes,
@@ -209,8 +212,8 @@ def main() -> None:
     best, synth = first_detector(args, extra)
     model = export(best, args.work / "first.onnx")
     walk = render_walk(args)
-    held = Render(render_look(args.work / f"eval_{args.held_out_look}", args.held_out_look, 0, args.eval_images,
-                              args.seed + 1), val_only=False)
+    held = Render(render_look(args.work / f"eval_{args.held_out_look}", args.held_out_look, 0,
+                              args.eval_images, args.seed + 1), val_only=False)
     t_track, first = track(walk, None if args.truth_track else model, args.work / "track_first")
     auto = args.work / "autolabels"
     t_auto = lwb("autolabel", SITE, CAMERA, walk / "images", "--trajectory", args.work / "track_first" /

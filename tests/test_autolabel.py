@@ -29,7 +29,8 @@ distortion: [-0.02, 0.005, 0.0, 0.0, 0.0]
 mount_height: 1.2
 pitch: 0.0
 """
-COLUMNS = ["time", "x", "y", "heading_deg", "cov_xx", "cov_xy", "cov_yy", "cov_tt", "status", "frame", "image"]
+COLUMNS = ["time", "x", "y", "heading_deg", "cov_xx", "cov_xy", "cov_yy", "cov_tt", "status", "frame",
+           "image"]
 
 
 def lwb(*argv) -> int:
@@ -40,7 +41,7 @@ def lwb(*argv) -> int:
 
 def truth_trajectory(walk: Path, out: Path, *, sigma: float = 0.05, status=None, offset=(0.0, 0.0)) -> Path:
     """trajectory.csv from a rendered walk's own poses (the perfect tracker), one sigma for all."""
-    rows = list(csv.DictReader(open(walk / "poses.csv")))
+    rows = list(csv.DictReader((walk / "poses.csv").read_text().splitlines()))
     with open(out, "w", newline="") as fh:
         w = csv.DictWriter(fh, COLUMNS)
         w.writeheader()
@@ -59,8 +60,8 @@ def walk(tmp_path_factory) -> dict[str, Path]:
     cam = root / "small.yaml"
     cam.write_text(CAMERA)
     w = root / "W"
-    assert lwb("synth", "clinic", cam, w, "--mode", "path", "--images", 12, "--profile", "clean", "--clutter", 0,
-               "--distractors", 0, "--seed", 3, "--no-progress", "--formats", "yolo") == 0
+    assert lwb("synth", "clinic", cam, w, "--mode", "path", "--images", 12, "--profile", "clean",
+               "--clutter", 0, "--distractors", 0, "--seed", 3, "--no-progress", "--formats", "yolo") == 0
     return {"W": w, "camera": cam, "images": w / "images", "truth": w / "groundtruth.jsonl"}
 
 
@@ -98,7 +99,7 @@ def test_frames_are_left_out_by_status_and_sigmas(tmp_path):
     ]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(COLUMNS[:9] + ["frame"])
+        w.writerow([*COLUMNS[:9], "frame"])
         for k, r in enumerate(rows):
             w.writerow([*r, k * 2])  # frames 0, 2, 4, ...
     poses, s = WalkPoses(path, site), AutolabelSettings()
@@ -174,7 +175,8 @@ def test_truth_poses_give_the_renderers_boxes_through_the_walls(walk, tmp_path):
     assert summary["kept"] == 12 and summary["boxes"] > 0
     got = compare(out / "labels.jsonl", walk["truth"])
     # the same renderer, the same pose, nothing the map does not know: the very boxes, every one
-    assert got["median_iou"] == pytest.approx(1.0) and got["wrong_or_nothing"] == 0 and got["truth_missed"] == 0
+    assert got["median_iou"] == pytest.approx(1.0)
+    assert got["wrong_or_nothing"] == 0 and got["truth_missed"] == 0
     for sub in ("voc", "yolo", "coco", "preview.png", "frames.csv", "images"):
         assert (out / sub).exists()
     coco = json.loads(next((out / "coco" / "annotations").glob("*.json")).read_text())
@@ -195,7 +197,7 @@ def test_left_out_frames_are_listed_with_their_reason(walk, tmp_path, capsys):
     assert lwb("autolabel", "clinic", walk["camera"], walk["images"], "--trajectory", traj, "--out", out,
                "--min-gap", 2) == 0
     printed = capsys.readouterr().out
-    rows = list(csv.DictReader(open(out / "frames.csv")))
+    rows = list(csv.DictReader((out / "frames.csv").read_text().splitlines()))
     assert len(rows) == 12
     assert [r["reason"] for r in rows[:4]] == ["not tracking (initializing)", "not tracking (lost)", "",
                                                "within --min-gap of a kept frame"]
@@ -221,7 +223,8 @@ def test_a_fake_detector_supports_and_flags(walk, tmp_path):
             self.names = iter(sorted(truth))
 
         def predict(self, image):
-            lms = [lm for lm in truth[next(self.names)]["landmarks"] if lm["annotated"] and lm["class"] != blind]
+            lms = [lm for lm in truth[next(self.names)]["landmarks"]
+                   if lm["annotated"] and lm["class"] != blind]
             boxes = np.array([np.add(lm["box"], [1, 0, 1, 0]) for lm in lms]).reshape(-1, 4)
             return Detections(boxes, np.full(len(lms), 0.9), np.zeros(len(lms), int),
                               tuple(lm["class"] for lm in lms))

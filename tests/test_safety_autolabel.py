@@ -44,8 +44,8 @@ def walk(tmp_path) -> dict[str, Path]:
 
 
 def autolabel(walk, out, *extra, trajectory=None) -> list:
-    return ["autolabel", "ward", walk["camera"], walk["images"], "--trajectory", trajectory or walk["trajectory"],
-            "--out", out, "--quiet", *extra]
+    return ["autolabel", "ward", walk["camera"], walk["images"], "--trajectory",
+            trajectory or walk["trajectory"], "--out", out, "--quiet", *extra]
 
 
 def inputs_of(walk) -> list[Path]:
@@ -75,8 +75,8 @@ def test_a_broken_trajectory_is_refused_naming_row_and_column(walk, tmp_path, gu
     else:
         traj.write_text(HEADER + rows)
     out = tmp_path / "DS"
-    guarded(autolabel(walk, out, trajectory=traj), inputs=[*inputs_of(walk), traj], outputs=[out]).expect_error(
-        2, "bad.csv", *needles)
+    guarded(autolabel(walk, out, trajectory=traj), inputs=[*inputs_of(walk), traj],
+            outputs=[out]).expect_error(2, "bad.csv", *needles)
     assert not out.exists()
 
 

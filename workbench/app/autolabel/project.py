@@ -30,11 +30,11 @@ from workbench.datasets.synth.faces import Face, box_faces
 from workbench.datasets.synth.geometry import NEAR, clip_near, convex_mask, make_lens
 from workbench.datasets.synth.lighting import place_lights
 from workbench.datasets.synth.look import get_look
+from workbench.datasets.synth.profiles import get_profile
 
 # the renderer's truth of one view from its ID buffer: reused, so that the labels follow its rules
 from workbench.datasets.synth.raster import LandmarkTruth, _truths
 from workbench.datasets.synth.scene import Scene, check_floor_size
-from workbench.datasets.synth.profiles import get_profile
 
 from .settings import AutolabelSettings
 
@@ -110,7 +110,8 @@ class MapProjector:
         return float(w / (w + d)) if w > 0 else 0.0
 
 
-def draw_ids(ids: np.ndarray, invz: np.ndarray, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray) -> None:
+def draw_ids(ids: np.ndarray, invz: np.ndarray, face: Face, R: np.ndarray, C: np.ndarray,
+             K: np.ndarray) -> None:
     """Write ``face.obj_id`` where the face is nearer than what is drawn: the renderer's ``_draw``
     without its texture (the same clipping, mask and inverse depth, so the same pixels win)."""
     if face.cull and float(face.normal @ (C - face.origin)) <= 1e-9:
