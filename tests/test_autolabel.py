@@ -206,6 +206,17 @@ def test_left_out_frames_are_listed_with_their_reason(walk, tmp_path, capsys):
     assert ds_splits["kept"] == 5  # frames 2, 4, 6, 8, 10
 
 
+def test_truth_boxes_as_detections_support_every_projection(walk, tmp_path):
+    traj = truth_trajectory(walk["W"], tmp_path / "t.csv")
+    out = tmp_path / "DS"
+    assert lwb("autolabel", "clinic", walk["camera"], walk["images"], "--trajectory", traj, "--out", out,
+               "--detections", walk["truth"], "--min-visible", 0.3, "--min-size", 4, "--quiet") == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["boxes"] > 0 and summary["flagged_boxes"] == 0
+    assert summary["boxes_by_source"] == {"detector": summary["boxes"]}
+    assert summary["inputs"]["labelled_frames_without_detections"] == 0
+
+
 def test_a_fake_detector_supports_and_flags(walk, tmp_path):
     """autolabel_frames with a detector that sees every truth box but one class."""
     from workbench.app.autolabel.poses import WalkPoses

@@ -128,6 +128,14 @@ def test_a_model_that_is_no_model_is_refused(walk, tmp_path, guarded):
             outputs=[out]).expect_error(2, "m.onnx")
 
 
+def test_a_detections_line_naming_another_image_is_refused(walk, tmp_path, guarded):
+    dets = tmp_path / "d.jsonl"
+    dets.write_text('{"frame": 0, "image": "elsewhere.jpg", "detections": []}\n')
+    out = tmp_path / "DS"
+    guarded(autolabel(walk, out, "--detections", dets), inputs=[*inputs_of(walk), dets],
+            outputs=[out]).expect_error(2, "d.jsonl", "image", "elsewhere.jpg")
+
+
 def test_out_inside_the_source_is_refused(walk, guarded):
     out = walk["images"] / "DS"
     guarded(autolabel(walk, out), inputs=inputs_of(walk), outputs=[out]).expect_error(2, "--out", "input")

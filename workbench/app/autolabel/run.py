@@ -74,9 +74,32 @@ def _labels(f: Any, fp: FramePose, projector: MapProjector, detector: Any,
 
     projections = projector.project(fp.pose, fp.sigma, fp.heading_sigma)
     detections = None
-    if detector is not None:
+    if isinstance(detector, FileDetections):
+        detections = detector.of(f.index)
+    elif detector is not None:
         detections = detector.predict(cv2.cvtColor(f.image, cv2.COLOR_BGR2RGB))
     return label_frame(projections, detections, settings)
+
+
+class FileDetections:
+    """A detections file's boxes by SOURCE frame (``lwb track --detections``' formats and pairing).
+
+    A frame without a line gets no boxes: the labels of a frame the detector never saw are
+    unsupported, as they would be where it saw nothing.
+    """
+
+    def __init__(self, by_frame: dict[int, Any]) -> None:
+        self.by_frame = by_frame
+        self.missing = 0
+
+    def of(self, index: int) -> Any:
+        from workbench.core.detection import Detections
+
+        line = self.by_frame.get(index)
+        if line is None:
+            self.missing += 1
+            return Detections(class_names=())
+        return line.detections
 
 
 def _write_image(f: Any, build: Path, files: list[Path] | None, used: set[str], cv2: Any) -> str:

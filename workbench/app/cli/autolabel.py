@@ -43,8 +43,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the walk's poses: lwb track's trajectory.csv (its image or frame column meets the "
                    "frames) or a TUM file (by time)")
     p.add_argument("--out", required=True, type=Path, help="output folder (new or empty, unless --overwrite)")
-    p.add_argument("--model", type=Path, help="detector (ONNX or .pt checkpoint) whose boxes support the "
-                   "projections and lend them their edges")
+    det = p.add_mutually_exclusive_group()
+    det.add_argument("--model", type=Path, help="detector (ONNX or .pt checkpoint) whose boxes support the "
+                     "projections and lend them their edges")
+    det.add_argument("--detections", type=Path,
+                     help="or its boxes per frame, as lwb track reads them (JSON lines, lwb predict's JSON); "
+                     "a frame without a line supports nothing")
     p.add_argument("--conf", type=float, default=SUPPORT_CONF,
                    help="the detector's score threshold for support: low, since the map proposes the box and "
                    "the detection only confirms it (default %(default)s)")
@@ -111,7 +115,9 @@ def _check_args(args: argparse.Namespace) -> None:
                          "frames are gone once tracked)", field="SOURCE", value=args.source)
 
 
-def _detector(args: argparse.Namespace, site):
+def _detector(args: argparse.Namespace, site, camera, source):
+    if args.detections is not None:
+        return _file_detections(args, site, camera, source)
     if args.model is None:
         return None
     from workbench.export import load_detector
@@ -119,6 +125,16 @@ def _detector(args: argparse.Namespace, site):
     detector = load_detector(args.model, conf=args.conf)
     site.check_classes(detector.classes, what="model")
     return detector
+
+
+def _file_detections(args: argparse.Namespace, site, camera, source):
+    from workbench.app.autolabel.run import FileDetections
+    from workbench.localize.tracking.inputs import pair_with_folder, read_detection_lines
+
+    lines = read_detection_lines(args.detections, site, camera)
+    if source.kind == "folder":
+        return FileDetections(pair_with_folder(lines, source.files, source.root, str(args.detections)))
+    return FileDetections({ln.frame: ln for ln in lines})
 
 
 def _autolabel(args: argparse.Namespace) -> int:
@@ -142,21 +158,27 @@ def _autolabel(args: argparse.Namespace) -> int:
     times = read_timestamps(args.timestamps) if args.timestamps else None
     source = FrameSource(args.source, camera, fps=args.fps, times=times, times_file=str(args.timestamps),
                          max_frames=args.max_frames)
-    detector = _detector(args, site)
+    detector = _detector(args, site, camera, source)
     projector = MapProjector(site, camera, settings)
     files = source.files if source.kind == "folder" else None
     bar = tqdm(total=source.known_length(), unit="frame", disable=args.quiet or not sys.stderr.isatty())
     inputs = {"site": str(args.site), "camera": str(args.camera), "source": str(args.source),
               "trajectory": str(args.trajectory), "model": None if args.model is None else str(args.model),
+              "detections": None if args.detections is None else str(args.detections),
               "trajectory_has_covariance": poses.has_covariance}
     with output_folder(args.out, overwrite=args.overwrite, command="autolabel") as build:
         try:
             results = autolabel_frames(source, poses, projector, detector, settings, build, files, bar.update)
         finally:
             bar.close()
+        if args.detections is not None:
+            inputs["labelled_frames_without_detections"] = detector.missing
         summary = write_outputs(build, results, site, settings, inputs)
     if not args.quiet:
         print("\n".join(summary_lines(summary, args.out)))
+        if getattr(detector, "missing", 0):
+            print(f"  {detector.missing} labelled frames had no line in --detections (their projections "
+                  "are unsupported)")
         if not poses.has_covariance:
             print("  note: the trajectory has no covariance: every pose with a position counts as confident")
     return 0
