@@ -233,12 +233,13 @@ def test_a_fake_detector_supports_and_flags(walk, tmp_path):
         def __init__(self):
             self.names = iter(sorted(truth))
 
-        def predict(self, image):
+        def predict(self, images):  # a list of one RGB image, as both runtimes take it
+            assert len(images) == 1 and images[0].ndim == 3
             lms = [lm for lm in truth[next(self.names)]["landmarks"]
                    if lm["annotated"] and lm["class"] != blind]
             boxes = np.array([np.add(lm["box"], [1, 0, 1, 0]) for lm in lms]).reshape(-1, 4)
-            return Detections(boxes, np.full(len(lms), 0.9), np.zeros(len(lms), int),
-                              tuple(lm["class"] for lm in lms))
+            return [Detections(boxes, np.full(len(lms), 0.9), np.zeros(len(lms), int),
+                               tuple(lm["class"] for lm in lms))]
 
     s = AutolabelSettings(min_visible=0.3, min_size=4)
     traj = truth_trajectory(walk["W"], tmp_path / "t.csv")

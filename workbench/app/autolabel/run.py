@@ -77,7 +77,8 @@ def _labels(f: Any, fp: FramePose, projector: MapProjector, detector: Any,
     if isinstance(detector, FileDetections):
         detections = detector.of(f.index)
     elif detector is not None:
-        detections = detector.predict(cv2.cvtColor(f.image, cv2.COLOR_BGR2RGB))
+        # a list of one: the torch detector takes only lists, the ONNX one either
+        detections = detector.predict([cv2.cvtColor(f.image, cv2.COLOR_BGR2RGB)])[0]
     return label_frame(projections, detections, settings)
 
 
