@@ -80,6 +80,15 @@ def test_a_broken_trajectory_is_refused_naming_row_and_column(walk, tmp_path, gu
     assert not out.exists()
 
 
+def test_a_trajectory_of_another_walk_is_refused(walk, tmp_path, guarded):
+    traj = tmp_path / "other.tum"
+    traj.write_text("100.0 2 3 1.2 0 0 0 1\n100.1 2 3 1.2 0 0 0 1\n")
+    out = tmp_path / "DS"
+    guarded(autolabel(walk, out, trajectory=traj), inputs=[*inputs_of(walk), traj],
+            outputs=[out]).expect_error(2, "other.tum", "meets none of the 3 frames")
+    assert not out.exists()
+
+
 def test_a_missing_trajectory_is_named(walk, tmp_path, guarded):
     out = tmp_path / "DS"
     guarded(autolabel(walk, out, trajectory=tmp_path / "none.csv"), inputs=inputs_of(walk),

@@ -171,14 +171,30 @@ def _autolabel(args: argparse.Namespace) -> int:
             results = autolabel_frames(source, poses, projector, detector, settings, build, files, bar.update)
         finally:
             bar.close()
+        _check_met(results, args)
         if args.detections is not None:
             inputs["labelled_frames_without_detections"] = detector.missing
         summary = write_outputs(build, results, site, settings, inputs)
     if not args.quiet:
         print("\n".join(summary_lines(summary, args.out)))
-        if getattr(detector, "missing", 0):
-            print(f"  {detector.missing} labelled frames had no line in --detections (their projections "
-                  "are unsupported)")
-        if not poses.has_covariance:
-            print("  note: the trajectory has no covariance: every pose with a position counts as confident")
+        _notes(detector, poses)
     return 0
+
+
+def _check_met(results: list, args: argparse.Namespace) -> None:
+    """A trajectory that meets none of SOURCE's frames is another walk's (or another source's): an
+    error, before any output is kept."""
+    from workbench.app.autolabel.poses import NO_POSE
+
+    if results and all(r.reason == NO_POSE for r in results):
+        raise InputError(f"meets none of the {len(results)} frames of SOURCE (by the image column, the frame "
+                         "column, or time within 0.01 s: give --fps or --timestamps as lwb track had them)",
+                         file=args.trajectory, field="--trajectory", show_value=False)
+
+
+def _notes(detector, poses) -> None:
+    if getattr(detector, "missing", 0):
+        print(f"  {detector.missing} labelled frames had no line in --detections (their projections are "
+              "unsupported)")
+    if not poses.has_covariance:
+        print("  note: the trajectory has no covariance: every pose with a position counts as confident")
