@@ -105,7 +105,7 @@ def test_frames_are_left_out_by_status_and_sigmas(tmp_path):
     poses, s = WalkPoses(path, site), AutolabelSettings()
     got = [poses.frame_pose(i, 0.0, "", s).reason for i in range(0, 10)]
     assert got == [None, NO_POSE, f"{NOT_TRACKING} (lost)", NO_POSE, SIGMA, NO_POSE, HEADING_SIGMA, NO_POSE,
-                   "the trajectory has no position", NO_POSE]
+                   "the trajectory has no position or heading", NO_POSE]
     assert poses.frame_pose(4, 0.0, "", s).sigma == pytest.approx(0.5)
 
 

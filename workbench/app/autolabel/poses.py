@@ -10,7 +10,6 @@ reason, so the summary accounts for each.
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,13 +19,14 @@ import numpy as np
 from workbench.core.camera import Pose
 from workbench.core.errors import InputError
 from workbench.core.site import Site
+from workbench.localize.io import read_poses_csv
 from workbench.localize.tracking.trajectory import T_MAX_DIFF, Trajectory, read_trajectory
 
 from .settings import AutolabelSettings
 
 # reasons a frame is left out, as the summary names them
 NO_POSE = "no pose in the trajectory"
-NO_POSITION = "the trajectory has no position"
+NO_POSITION = "the trajectory has no position or heading"
 NOT_TRACKING = "not tracking"
 SIGMA = "position sigma above --max-sigma"
 HEADING_SIGMA = "heading sigma above --max-heading-sigma"
@@ -97,8 +97,7 @@ def _index_columns(path: str | Path) -> tuple[list[str] | None, list[int | None]
     """A trajectory CSV's ``image`` and ``frame`` columns (None where the file has none; TUM has none)."""
     if Path(path).suffix.lower() in (".tum", ".txt"):
         return None, None
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        rows = list(csv.DictReader(fh))
+    rows = read_poses_csv(path, required=("time", "x", "y"))  # the rows read_trajectory read, in order
     if not rows:
         return None, None
     images = [(r.get("image") or "").strip() for r in rows] if "image" in rows[0] else None
