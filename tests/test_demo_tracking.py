@@ -17,7 +17,6 @@ from workbench.app.demo import DemoSettings, print_demo_summary
 from workbench.app.demo_checks import TrainingRun
 from workbench.app.demo_tracking import (
     TrackPathSettings,
-    filter_settings,
     path_frames,
     render_path,
     track_path,
@@ -182,9 +181,6 @@ def test_the_section_is_on_the_page_only_with_a_tracked_walk(tmp_path):
     assert (tmp_path / "with" / "tracking-summary.csv").is_file()
 
 
-def test_the_filter_keeps_the_defaults_on_a_site_of_look_alikes():
-    assert filter_settings(load_site("clinic"), 3) == {"seed": 3}
-    assert filter_settings(WARD, 3)["min_fix_boxes"] == 2
 
 
 # --- the stage on a rendered walk ----------------------------------------------------------------

@@ -25,7 +25,6 @@ from workbench.app.demo_checks import (
 )
 from workbench.app.demo_tracking import (
     TrackPathSettings,
-    filter_settings,
     onnx_detect,
     render_path,
     track_path,
@@ -312,7 +311,7 @@ def _track(detector: Any, site: Site, camera: Camera, out: Path, n_frames: int, 
     path = render_path(site, camera, out / "track_path", n_frames, seed + 2000)
     tracked = track_path(
         site, camera, path, onnx_detect(detector), out / "track", evaluation_out=out / "track_evaluation",
-        settings=TrackPathSettings(filter=filter_settings(site, seed)),
+        settings=TrackPathSettings(filter={"seed": seed}),
     )
     print(
         f"      {tracked.summary.n_frames} frames tracked in {tracked.summary.seconds:.1f} s "

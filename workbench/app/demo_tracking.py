@@ -103,7 +103,8 @@ class TrackPathSettings:
     Parameters
     ----------
     filter : mapping or None, default=None
-        The particle filter's settings (``MCLSettings`` fields); None: :func:`filter_settings` of the site.
+        The particle filter's settings (``MCLSettings`` fields); None: MCLSettings' defaults (one set
+        for every site).
     progress : bool, default=True
         Show a progress bar.
     source : str, default="detector"
@@ -133,7 +134,7 @@ def track_path(
     s = TrackPathSettings() if settings is None else settings
     progress, source = s.progress, s.source
     truth = read_truth_trajectory(path / "poses.csv", scale=site.scale)
-    localizer = make_localizer(site, camera, filter_settings(site) if s.filter is None else s.filter)
+    localizer = make_localizer(site, camera, {} if s.filter is None else s.filter)
     clock = [0.0]
     odometry = read_odometry(path / "odometry.csv", site)
     frames = path_frames(path, detect, clock=clock)
@@ -150,20 +151,3 @@ def track_path(
         recoveries=tuple(evaluation.recoveries), source=source,
     )
     return TrackedPath(summary, path, Path(out), clock[0])
-
-
-def filter_settings(site: Site, seed: int = 0) -> dict[str, Any]:
-    """The particle filter's settings for the demo's site: MCLSettings' defaults and ``seed``, and on a
-    site whose classes are unique (the ward) a fix from two boxes and a slower fast average.
-
-    Why: ``min_fix_boxes=3`` guards against twin rooms, which a site of unique classes has none of (two
-    boxes name their landmarks, and so the pose); in the ward most frames show one or two whole landmarks,
-    and the per-box likelihood of those frames swings, so that the default ``alpha_fast`` injects up to
-    80 % random particles into a cloud that is right to a few centimetres and calls it lost. On the
-    ward's 300-frame walk with ideal boxes: 14 % of the frames tracking -> 99 %, the kidnap recovered at
-    once instead of never; with the default demo's detector 7 % -> 33 % (the clinic keeps the defaults,
-    which fare better there).
-    """
-    if not site.unique_classes:
-        return {"seed": seed}
-    return {"seed": seed, "min_fix_boxes": 2, "alpha_fast": 0.01}
