@@ -9,12 +9,14 @@ earlier render (it is reused as it is).
 Stages, each timed per frame: decode (``cv2.imread`` of the JPEG), letterbox (BGR to RGB, resize,
 pad, scale to float: the detector's preprocessing), ONNX (onnxruntime at the model's size, 320 for
 the demo's), box decoding (anchors, NMS, back to image pixels), ranging (:func:`range_boxes` of the
-frame's boxes, each box named by its instance, as after association), association
-(:class:`Associator` on the frame's boxes) and the filter step (:class:`MonteCarloLocalizer` with
-the truth odometry). The demo's model is trained on the ward, not the clinic, so its detections on
-these frames mean nothing: ranging, association and the filter take the ideal detector's boxes
-(:func:`whole_boxes` of the true pose, edges jittered by 0.5 px), which also keeps their box
-count, and so their cost, what a working detector would give.
+frame's boxes, each box named by its instance, as after association) and the filter step
+(:class:`MonteCarloLocalizer` with the truth odometry). The association search (:class:`Associator`)
+runs inside the filter step, only while the filter searches (initializing, lost, or injecting); it is
+printed apart on the frames that ran it, and the frames/s count it where it ran, as a robot pays it.
+The demo's model is trained on the ward, not the clinic, so its detections on these frames mean
+nothing: ranging, association and the filter take the ideal detector's boxes (:func:`whole_boxes` of
+the true pose, edges jittered by 0.5 px), which also keeps their box count, and so their cost, what a
+working detector would give.
 
 Each configuration pins the process to its cores (``sched_setaffinity``), limits onnxruntime,
 OpenCV and the BLAS pools (threadpoolctl) to as many threads, and prints per stage the median and
@@ -39,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES = ("decode", "letterbox", "onnx", "box decoding", "ranging", "association", "filter step")
+STAGES = ("decode", "letterbox", "onnx", "box decoding", "ranging", "filter step")
 DETECTOR_STAGES = STAGES[:4]
 GOALS = {1: 30.0, 2: 60.0}  # frames per second: the real-time goals
 
@@ -128,8 +130,18 @@ def time_frames(n_threads: int, model: Path, images, poses, boxes, fps: float, s
     detector = OnnxDetector(model, threads=n_threads, providers=["CPUExecutionProvider"])
     # ranging names a box's landmark by its class: one class per instance, as after association
     by_id = replace(site, landmarks=tuple(replace(lm, class_name=lm.id) for lm in site.landmarks))
-    associator = Associator(site, camera)
     mcl = MonteCarloLocalizer(site, camera)
+    searched: list[float] = []  # ms of the association search, on the frames the filter ran it
+    fit = Associator.fit
+
+    def timed_fit(self, *a, **k):
+        t0 = time.perf_counter()
+        try:
+            return fit(self, *a, **k)
+        finally:
+            searched.append((time.perf_counter() - t0) * 1e3)
+
+    Associator.fit = timed_fit  # the filter's own searches, timed where they run
     ms = {s: [] for s in STAGES}
     prev = None
     for i, (path, pose, seen) in enumerate(zip(images, poses, boxes)):
@@ -145,13 +157,13 @@ def time_frames(n_threads: int, model: Path, images, poses, boxes, fps: float, s
         range_boxes([DetectedBox(lm.id, d.box) for lm, d in seen], camera, by_id)
         t.append(time.perf_counter())
         dets = Detections.from_boxes(d for _, d in seen)
-        associator.fit(dets)
-        t.append(time.perf_counter())
         mcl.step(i / fps, dets, _motion(prev, pose))
         t.append(time.perf_counter())
         prev = pose
         for s, a, b in zip(STAGES, t[:-1], t[1:]):
             ms[s].append((b - a) * 1e3)
+    Associator.fit = fit
+    ms["association searches"] = searched
     return ms
 
 
@@ -167,6 +179,7 @@ def _motion(prev, pose):
 
 
 def report(n: int, ms: dict, warmup: int, n_boxes: list[int], busy: int) -> None:
+    searches = ms.pop("association searches")
     med = {s: float(np.median(v[warmup:])) for s, v in ms.items()}
     p90 = {s: float(np.percentile(v[warmup:], 90)) for s, v in ms.items()}
     total = sum(med.values())
@@ -177,6 +190,9 @@ def report(n: int, ms: dict, warmup: int, n_boxes: list[int], busy: int) -> None
           f"{len(next(iter(ms.values()))) - warmup} frames after {warmup} warm-up:")
     for s in STAGES:
         print(f"  {s:13s} median {med[s]:7.2f} ms   p90 {p90[s]:7.2f} ms")
+    if searches:
+        print(f"  association: {len(searches)} searches in {len(per_frame) + warmup} frames (inside the "
+              f"filter step), median {np.median(searches):.2f} ms, p90 {np.percentile(searches, 90):.2f} ms")
     goal = GOALS.get(n, 0)
     print(f"  {'all':13s} median {total:7.2f} ms   -> {1e3 / total:6.1f} frames/s (goal {goal:g}); "
           f"per frame: median {np.median(per_frame):.2f} ms, p90 {np.percentile(per_frame, 90):.2f} ms")

@@ -7,9 +7,11 @@
    odometry model; without it, a constant-velocity model from the recent estimates, with larger noise. A
    small diffusion keeps the cloud alive when the robot stands still.
 2. *Seeding* (only while initializing or lost, or when augmented MCL asks for injection, every
-   ``associate_every`` frames with two or more boxes). The frame's :class:`~.associator.Associator`
-   hypotheses (the best pose and its ranked alternatives) replace a share of the lightest particles with
-   samples around them: the first fix comes from one frame instead of a random cloud over 400 m^2.
+   ``associate_every`` frames with boxes). The frame's :class:`~.associator.Associator` hypotheses (the
+   best pose and its ranked alternatives, from two boxes or more) and, while searching, the few poses
+   that single boxes allow (sensor resetting, :mod:`.resetting`; boxes cut by the image border too)
+   replace a share of the lightest particles with samples around them: the first fix comes from one
+   frame instead of a random cloud over 400 m^2.
 3. *Measurement.* The pixel-space box likelihood with per-particle association over look-alike instances
    (:class:`~.measurement.BoxLikelihood`); particles off the free floor are down-weighted. Frames
    without detections carry the motion model.
@@ -45,6 +47,7 @@ from workbench.core.site import Site
 
 from ..association.associator import Associator
 from .measurement import BoxLikelihood, FrameMeasurement, LikelihoodSettings
+from .resetting import single_box_candidates
 from .sampling import (
     dominant_mode,
     kld_count,
@@ -239,7 +242,7 @@ class MonteCarloLocalizer:
         self.rejected_boxes_ += frame.rejected
         self.dropped_boxes_ += frame.rejected + frame.capped
         self._since_association += 1
-        if len(frame) >= 2 and self._wants_seeds():
+        if len(frame) and self._wants_seeds():
             self._seed(detections, frame)
         # odometry constrains the particles between frames, and frames are not independent evidence; with
         # constant velocity only, the measurement must hold the cloud on its own
@@ -260,7 +263,7 @@ class MonteCarloLocalizer:
         loglik = loglik * self._tempering(loglik)
         self._logw = self._logw + loglik
         self._normalize()
-        self._estimate(t, frame, detections is not None, power)
+        self._estimate(t, frame, detections is not None, power, min(dt, MAX_GAP))
         dropped = frame.rejected + frame.capped
         self.state_ = replace(self.state_, dropped_boxes=dropped, motion_skipped=skipped, restarted=restarted)
         if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
@@ -331,18 +334,28 @@ class MonteCarloLocalizer:
         return self.status_ != "tracking" or self._inject_probability() > 0.1
 
     def _seed(self, detections: Detections, frame: FrameMeasurement) -> None:
-        """Replace the lightest particles by samples around the association search's hypotheses."""
+        """Replace the lightest particles by samples around the association search's hypotheses (two
+        boxes or more) and, while searching, the poses single boxes allow (:mod:`.resetting`), half and
+        half when both have some."""
         self._since_association = 0
-        fit = Associator(self.site, self.camera).fit(
-            detections.take(frame.order), image_size=self.camera.image_size
-        )
-        if fit.status_ == "failed" or not fit.alternatives_:
+        sources = []
+        if len(frame) >= 2:
+            fit = Associator(self.site, self.camera).fit(
+                detections.take(frame.order), image_size=self.camera.image_size
+            )
+            if fit.status_ != "failed" and fit.alternatives_:
+                sources.append((np.array([a[0] for a in fit.alternatives_], dtype=float),
+                                np.array([a[2] for a in fit.alternatives_], dtype=float)))
+        if self.status_ != "tracking":
+            poses, score = single_box_candidates(self.model_, frame, self.camera, self.rng_)
+            if len(poses):
+                sources.append((poses, self.settings.likelihood_power * score))
+        if not sources:
             return
-        poses = np.array([a[0] for a in fit.alternatives_], dtype=float)
-        share = np.exp(np.array([a[2] for a in fit.alternatives_], dtype=float))
-        share /= share.sum()
         n = round(self.settings.seed_fraction * len(self.particles_))
-        counts = self.rng_.multinomial(n, share)
+        poses = np.vstack([p for p, _ in sources])
+        share = np.concatenate([np.exp(v - v.max()) / np.exp(v - v.max()).sum() for _, v in sources])
+        counts = self.rng_.multinomial(n, share / share.sum())
         seeds = np.vstack(
             [sample_gaussian(p, 0.15, math.radians(4.0), k, self.rng_) for p, k in zip(poses, counts)]
         )
@@ -401,14 +414,15 @@ class MonteCarloLocalizer:
         self.weights_ = w / total
         self._logw = np.log(np.maximum(self.weights_, 1e-300))
 
-    def _estimate(self, t: float, frame: FrameMeasurement, measured: bool = True, power: float = 1.0) -> None:
+    def _estimate(self, t: float, frame: FrameMeasurement, measured: bool = True, power: float = 1.0,
+                  dt: float = 0.0) -> None:
         s, n_boxes = self.settings, len(frame)
         mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
         confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
         if confident and self.status_ != "tracking":
             # a fix needs boxes that the mode explains, not only a cloud that collapsed on a few boxes, and
             # a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling alone
-            confident = mode.weight >= s.fix_weight and (
+            confident = mode.weight >= s.fix_weight and mode.spread <= s.fix_spread and (
                 int(self.model_.explained(mode.pose[None], frame)[0]) >= self._fix_boxes(frame)
             )
         if confident and self.status_ == "tracking":
@@ -419,9 +433,11 @@ class MonteCarloLocalizer:
         self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
         self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
         # the tempered likelihood (``power``) widens the cloud by ``1 / power`` in variance over frames the
-        # measurement dominates; the reported covariance takes that back, so that it matches the error
-        # (NEES inside the chi-square band on 74 -> 82 % and 81 -> 87 % of the tracking frames, seeds 3, 4)
-        self.covariance_ = mode.covariance * power
+        # measurement dominates: the reported covariance takes that back; and adds the step's diffusion,
+        # the process noise the weighted cloud under-represents, so that it matches the error (NEES in the
+        # chi-square band on the truth-box walks: benchmarks/RESULTS.md)
+        process = np.diag([s.diffusion[0] ** 2, s.diffusion[0] ** 2, s.diffusion[1] ** 2]) * dt
+        self.covariance_ = mode.covariance * power + process
         if confident:
             self._history.append((t, mode.pose.copy()))
             while self._history and t - self._history[0][0] > s.velocity_window:

@@ -111,6 +111,10 @@ class MCLSettings:
         the range, and for a flat sign the angle it is seen at) are not counted as missed.
     miss_range : float, default=30.0
         Metres beyond which the detector finds no instance: farther ones are not counted as missed.
+    fix_spread : float, default=0.3
+        Metres: a fix (from initializing or lost) also needs the mode's spread at most this (``lost_spread``
+        keeps it). A cloud half a metre wide over two boxes of a unique landmark pair is localized, but
+        not to the ten centimetres a fix claims.
     lost_evidence : float, default=3.0
         A fix is dropped (status ``lost``) once the evidence against the estimate reaches this: per frame,
         at the estimate's pose, the instances expected whole in view that explain no box plus the boxes
@@ -157,6 +161,7 @@ class MCLSettings:
     miss_min_px: tuple[float, float] = (6.0, 16.0)
     miss_range: float = 30.0
     lost_evidence: float = 3.0
+    fix_spread: float = 0.3
 
     def __post_init__(self) -> None:
         self.check()
@@ -190,6 +195,7 @@ class MCLSettings:
         )
         require(self.min_mode_weight <= self.fix_weight, "fix_weight", "lie in [min_mode_weight, 1]",
                 self.fix_weight)
+        require(self.fix_spread <= self.lost_spread, "fix_spread", "be at most lost_spread", self.fix_spread)
         require(self.min_fix_boxes <= self.max_boxes, "min_fix_boxes", "be at most max_boxes",
                 self.min_fix_boxes)
 
@@ -229,6 +235,7 @@ _NUMBERS = (
     ("max_speed", 0.0, 100.0, True, False),
     ("miss_range", 0.0, 1000.0, True, False),
     ("lost_evidence", 0.0, 1000.0, True, False),
+    ("fix_spread", 0.0, 10.0, True, False),
 )
 _TAU = 2 * math.pi
 # the tuple settings: (what, low, high, low open) of each part
