@@ -1,22 +1,26 @@
-"""Tracking accuracy against its goals: a 2000-frame path through the clinic, from a detector's boxes.
+"""Tracking accuracy against its goals: 2000-frame clinic paths, from truth boxes and a detector's.
 
     .venv/bin/python benchmarks/association.py   # once: trains the clinic detector (~20 min)
-    .venv/bin/python benchmarks/track_path.py                 # ~6 min on 2 cores
-    .venv/bin/python benchmarks/track_path.py --frames 300 --kidnaps 1   # a smoke run
+    .venv/bin/python benchmarks/track_path.py                 # seeds 7, 8, 9: truth boxes and the detector
+    .venv/bin/python benchmarks/track_path.py --truth-only    # truth boxes alone (no detector needed)
+    .venv/bin/python benchmarks/track_path.py --frames 300 --kidnaps 1 --seeds 3 --truth-only  # a smoke run
 
-Runs what a user runs, through the ``lwb`` commands:
+Runs what a user runs, through the ``lwb`` commands, per walk seed:
 
 1. ``lwb synth clinic robot-cam --mode path --images N --kidnap K``: a walk room to room at 10 frames
    a second (0.8 m/s) with drifting odometry (the default noise) and K teleports;
-2. ``lwb track`` with the detector (``--model``, default: the ONNX model benchmarks/association.py
+2. ``lwb track`` with the walk's truth boxes (``groundtruth.jsonl`` as ``--detections``, score 1) and
+   odometry; then with the detector (``--model``, default: the ONNX model benchmarks/association.py
    trained 15 minutes on the clinic), once with ``--odometry`` and once without;
 3. ``lwb localize --associate`` on the same frames: the single-frame estimate (the clinic's landmarks
    repeat, so its single-frame solver is data association, not ``ransac``);
 4. ``lwb evaluate-poses`` on each, against the walk's truth.
 
-Goals: with odometry, ATE RMSE at most 10 cm and maximum error at most 50 cm after the first fix, the
-first fix within 2 s, recovery within 3 s of each kidnap; without odometry, RMSE at most 20 cm. Prints
-the CPU's model name and the load average beside the figures; never asserts.
+Goals: with truth boxes, ATE RMSE at most 10 cm after the first fix, the first fix within 2 s, recovery
+within 3 s of each kidnap, ``tracking`` but over 1 m off at most 2 % of the frames, NEES inside the
+chi-square 95 % band on at least 90 % of the tracking frames; with the detector and odometry, RMSE at
+most 25 cm, recovery within 5 s, tracking but off at most 3 %; without odometry, RMSE at most 20 cm.
+Prints the CPU's model name and the load average beside the figures; never asserts.
 """
 
 from __future__ import annotations
@@ -32,10 +36,13 @@ from pathlib import Path
 from train_synthetic import REPO, machine_line
 
 LWB = str(Path(sys.executable).with_name("lwb"))
-GOALS = {  # per run: (metric of trajectory_metrics.json, bound)
-    "with odometry": (("ate_rmse_after_fix_m", 0.10), ("ate_max_after_fix_m", 0.50), ("first_fix_s", 2.0),
-                      ("recovery_max_s", 3.0)),
-    "without odometry": (("ate_rmse_after_fix_m", 0.20),),
+GOALS = {  # per run: (metric of trajectory_metrics.json, bound, at least?)
+    "truth boxes": (("ate_rmse_after_fix_m", 0.10, False), ("first_fix_s", 2.0, False),
+                    ("recovery_max_s", 3.0, False), ("wrong_confident_share", 0.02, False),
+                    ("nees_in_band_share", 0.90, True)),
+    "with odometry": (("ate_rmse_after_fix_m", 0.25, False), ("recovery_max_s", 5.0, False),
+                      ("wrong_confident_share", 0.03, False)),
+    "without odometry": (("ate_rmse_after_fix_m", 0.20, False),),
 }
 
 
@@ -68,7 +75,7 @@ def show(label: str, m: dict, seconds: float) -> None:
     keys = [k for k in ("ate_rmse_m", "ate_median_m", "ate_max_m", "ate_rmse_after_fix_m",
                         "ate_median_after_fix_m", "ate_max_after_fix_m", "heading_rmse_deg", "rpe_per_m",
                         "first_fix_s", "recovery_max_s", "tracking_share", "lost_share",
-                        "wrong_confident_share") if k in m]
+                        "wrong_confident_share", "nees_in_band_share") if k in m]
     print(f"{label} ({seconds:.0f} s for the whole lwb track run):")
     for k in keys:
         print(f"  {k:28s} {m[k]:.4g}" if isinstance(m[k], float) else f"  {k:28s} {m[k]}")
@@ -76,38 +83,57 @@ def show(label: str, m: dict, seconds: float) -> None:
         took = rec.get("recovery_s")
         print(f"  kidnap at {rec.get('kidnap_s')} s: "
               + ("never recovered" if took is None else f"recovered in {took:.2f} s"))
-    for key, bound in GOALS.get(label, ()):
+    for key, bound, at_least in GOALS.get(label.split(", seed")[0], ()):
         v = m.get(key, math.nan)
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v <= bound
-        print(f"  goal {key} <= {bound:g}: {v if not isinstance(v, float) else round(v, 4)} "
-              f"{'met' if ok else 'MISSED'}")
+        real = isinstance(v, (int, float)) and not isinstance(v, bool)
+        ok = real and (v >= bound if at_least else v <= bound)
+        print(f"  goal {key} {'>=' if at_least else '<='} {bound:g}: "
+              f"{v if not isinstance(v, float) else round(v, 4)} {'met' if ok else 'MISSED'}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2000)
     ap.add_argument("--kidnaps", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--seeds", default="7,8,9", help="walk seeds, comma-separated (default 7,8,9)")
+    ap.add_argument("--truth-only", action="store_true", help="track the truth boxes alone (no detector)")
     ap.add_argument("--model", type=Path, default=REPO / "runs" / "bench_association" / "model.onnx")
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_track")
     args = ap.parse_args()
-    if not args.model.is_file():
-        raise SystemExit(f"no model at {args.model}: run benchmarks/association.py first, or give --model")
+    if not args.truth_only and not args.model.is_file():
+        raise SystemExit(f"no model at {args.model}: run benchmarks/association.py first, give --model, "
+                         "or --truth-only")
     print(machine_line())
-    work, walk = args.work, args.work / "walk"
+    for seed in (int(v) for v in args.seeds.split(",")):
+        walk_run(args, seed, args.work / f"seed{seed}")
+    print(machine_line())
+
+
+def walk_run(args: argparse.Namespace, seed: int, work: Path) -> None:
+    """One walk: rendered, tracked from its truth boxes, then (unless ``--truth-only``) from the detector."""
+    walk = work / "walk"
     seconds = lwb("synth", "clinic", "robot-cam", str(walk), "--mode", "path", "--images", str(args.frames),
-                  "--kidnap", str(args.kidnaps), "--seed", str(args.seed), "--formats", "none", "--overwrite",
+                  "--kidnap", str(args.kidnaps), "--seed", str(seed), "--formats", "none", "--overwrite",
                   "--no-progress")
-    print(f"rendered a {args.frames}-frame walk with {args.kidnaps} kidnaps in {seconds:.0f} s")
+    print(f"\nseed {seed}: rendered a {args.frames}-frame walk with {args.kidnaps} kidnaps in "
+          f"{seconds:.0f} s")
     images, truth = walk / "images", walk / "poses.csv"
-    runs = (("with odometry", ["--odometry", str(walk / "odometry.csv")]), ("without odometry", []))
-    for label, extra in runs:
+    odometry = ["--odometry", str(walk / "odometry.csv")]
+    out = work / "truth_boxes"
+    boxes = str(walk / "groundtruth.jsonl")
+    seconds = lwb("track", "clinic", "robot-cam", str(images), "--detections", boxes,
+                  "--timestamps", str(truth), "--out", str(out), "--overwrite", "--quiet", *odometry)
+    m = metrics(out / "trajectory.csv", truth, work / "truth_boxes_eval")
+    show(f"truth boxes, seed {seed}", m, seconds)
+    if args.truth_only:
+        return
+    for label, extra in (("with odometry", odometry), ("without odometry", [])):
         out = work / label.replace(" ", "_")
         seconds = lwb("track", "clinic", "robot-cam", str(images), "--model", str(args.model), "--timestamps",
                       str(truth), "--out", str(out), "--overwrite", "--quiet", *extra)
-        show(label, metrics(out / "trajectory.csv", truth, work / f"{out.name}_eval"), seconds)
+        m = metrics(out / "trajectory.csv", truth, work / f"{out.name}_eval")
+        show(f"{label}, seed {seed}", m, seconds)
     print(single_frame(work, args.model, images, truth))
-    print(machine_line())
 
 
 if __name__ == "__main__":

@@ -54,6 +54,7 @@ def single_box_candidates(
 
 
 def _scored(model: BoxLikelihood, frame: FrameMeasurement, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    X = X[np.isfinite(X).all(axis=1)]  # a degenerate box (its edge at the horizon) gives no range
     X = X[model.grid.is_free(X[:, :2])]
     X[:, 2] = (X[:, 2] + math.pi) % (2 * math.pi) - math.pi
     score = model.log_likelihood(X, frame) if len(X) else np.zeros(0)
