@@ -112,9 +112,9 @@ class MCLSettings:
     miss_range : float, default=30.0
         Metres beyond which the detector finds no instance: farther ones are not counted as missed.
     fix_spread : float, default=0.3
-        Metres: a fix (from initializing or lost) also needs the mode's spread at most this (``lost_spread``
-        keeps it). A cloud half a metre wide over two boxes of a unique landmark pair is localized, but
-        not to the ten centimetres a fix claims.
+        Metres: a fix (from initializing or lost) also needs the mode's spread at most this and
+        ``lost_spread`` (which keeps it). A cloud half a metre wide over two boxes of a unique landmark
+        pair is localized, but not to the ten centimetres a fix claims.
     lost_evidence : float, default=3.0
         A fix is dropped (status ``lost``) once the evidence against the estimate reaches this: per frame,
         at the estimate's pose, the instances expected whole in view that explain no box plus the boxes
@@ -195,7 +195,6 @@ class MCLSettings:
         )
         require(self.min_mode_weight <= self.fix_weight, "fix_weight", "lie in [min_mode_weight, 1]",
                 self.fix_weight)
-        require(self.fix_spread <= self.lost_spread, "fix_spread", "be at most lost_spread", self.fix_spread)
         require(self.min_fix_boxes <= self.max_boxes, "min_fix_boxes", "be at most max_boxes",
                 self.min_fix_boxes)
 
