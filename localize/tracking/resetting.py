@@ -21,11 +21,11 @@ from workbench.core.camera import Camera
 
 from .measurement import NEAREST, BoxLikelihood, FrameMeasurement
 
-RING_STEPS = 180  # candidate directions around each instance (2 degrees)
+RING_STEPS = 90  # candidate directions around each instance (4 degrees; refined locally)
 RADII = (0.75, 0.85, 0.95, 1.05, 1.2)  # ranges tried, relative to the box's (faces, tops seen from above)
 CUT_RADII = (0.3, 0.5, 0.7, 0.85, 1.0)  # ... when the box is cut above and below (the range at most that)
 CUT_SHIFTS = 4  # bearings tried for a box cut at a side (its centre is out of view)
-MAX_SINGLE_BOXES = 3  # the tallest boxes of a frame that seed
+MAX_SINGLE_BOXES = 2  # the tallest boxes of a frame that seed
 COARSE = 32  # best ring poses refined locally
 LOCAL = 32  # local samples around each (0.15 m and 2 degrees)
 KEEP = 8  # candidates kept per frame, at least DISTINCT metres apart
