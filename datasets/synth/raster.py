@@ -324,7 +324,7 @@ def _may_be_seen(scene: Scene, R: np.ndarray, C: np.ndarray) -> np.ndarray:
     return ~(behind | outside)
 
 
-def _truths(
+def landmark_truths(
     scene: Scene, ids: np.ndarray, pose: Pose, camera: Camera, R: np.ndarray, C: np.ndarray
 ) -> tuple[tuple[LandmarkTruth, ...], tuple[LandmarkTruth, ...]]:
     """The landmarks' truths (outline in the image) and the distractors' (some pixels visible)."""
@@ -397,7 +397,7 @@ def render(
     if scene.lens.distorted:
         color = cv2.remap(color, *scene.lens.map_linear, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         ids = cv2.remap(ids, *scene.lens.map_nearest, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-    truths, distractors = _truths(scene, ids, pose, camera, R, C)
+    truths, distractors = landmark_truths(scene, ids, pose, camera, R, C)
     params: dict[str, Any] = {}
     if effects:
         color, params = apply_effects(color, rng, scene.camera_profile)

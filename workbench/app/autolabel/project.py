@@ -33,7 +33,7 @@ from workbench.datasets.synth.look import get_look
 from workbench.datasets.synth.profiles import get_profile
 
 # the renderer's truth of one view from its ID buffer: reused, so that the labels follow its rules
-from workbench.datasets.synth.raster import LandmarkTruth, _truths
+from workbench.datasets.synth.raster import LandmarkTruth, landmark_truths
 from workbench.datasets.synth.scene import Scene, check_floor_size
 
 from .settings import AutolabelSettings
@@ -91,7 +91,7 @@ class MapProjector:
         """The annotated landmarks seen from ``pose`` (metres, radians), each ranked under the pose's
         sigmas (site units and degrees; NaN: 1)."""
         ids, R, C = self.ids(pose)
-        truths, _ = _truths(self.scene, ids, pose, self.camera, R, C)
+        truths, _ = landmark_truths(self.scene, ids, pose, self.camera, R, C)
         return [Projection(t, self._pose_rank(t, sigma, heading_sigma)) for t in truths if t.annotated]
 
     def _pose_rank(self, t: LandmarkTruth, sigma: float, heading_sigma: float) -> float:
