@@ -1,0 +1,138 @@
+"""What the camera sees from many poses at once: every landmark's box, and whether a box is usable.
+
+Vectorised over poses (numpy): each landmark's eight corners are moved into the camera frame of each
+pose (:meth:`Camera.world_to_camera`'s axes: right, down, forward, pitch included), projected through
+the camera's intrinsics and distortion (:meth:`Camera.project`'s model), and the box is their hull. A box
+is *usable*, as the associator ranges it, when the landmark lies in the line of sight past the walls
+(from the position to the landmark's centre, :meth:`Site.line_of_sight`, through the tracking's
+:class:`~workbench.localize.tracking.measurement.SightGrid` on the plan's grid), a wall-mounted one is seen
+from the front, every corner is in front of the camera, the box lies whole inside the image (a cut box is
+not ranged) and neither side is shorter than ``min_box_px``.
+
+Symbols: ``X (P, 3)`` poses ``(x, y, theta)``; ``L`` landmarks; boxes ``(P, L, 4)`` as ``u1, v1, u2, v2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from workbench.core.camera import Camera
+from workbench.core.site import Site
+
+from ..ranging.pinhole import front_normal
+from .settings import PlanSettings
+
+NEAREST = 0.3  # metres: nearer than this a landmark fills the view (the tracking's rule)
+CHUNK = 400_000  # pose-landmark pairs projected at once (8 corners each: ~100 MB of float64 work)
+
+
+@dataclass
+class Views:
+    """The boxes of landmarks ``ids`` from poses ``X``: ``boxes (P, M, 4)``, ``usable (P, M)``, and the
+    box heights, centres and widths (px) with their noise ``sigma_h``, ``sigma_u``."""
+
+    X: np.ndarray
+    ids: np.ndarray
+    boxes: np.ndarray
+    usable: np.ndarray
+    seen: np.ndarray  # projects in front of the camera, in the line of sight, from the front (maybe cut)
+
+    @property
+    def h(self) -> np.ndarray:
+        return self.boxes[..., 3] - self.boxes[..., 1]
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.boxes[..., 2] - self.boxes[..., 0]
+
+    @property
+    def u(self) -> np.ndarray:
+        return (self.boxes[..., 0] + self.boxes[..., 2]) / 2
+
+
+class ViewModel:
+    """Projects a site's landmarks from batches of poses (see the module docstring)."""
+
+    def __init__(self, site: Site, camera: Camera, settings: PlanSettings) -> None:
+        self.site, self.camera, self.settings = site, camera, settings
+        lms = site.landmarks
+        self.corners = np.array([lm.corners() for lm in lms], dtype=float).reshape(-1, 8, 3)
+        self.positions = site.positions().reshape(-1, 2)
+        self.flat = np.array([lm.mount == "wall" for lm in lms], dtype=bool)
+        self.normal = np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2)
+        self.class_index = {c: k for k, c in enumerate(site.classes)}
+        self.cls = np.array([self.class_index[lm.class_name] for lm in lms], dtype=np.int64)
+
+    def sigmas(self, h: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One-sigma noise of box heights and centres (px): :func:`~..ranging.types.box_noise`'s model."""
+        s = self.settings
+        return np.hypot(s.sigma_h, s.sigma_h_rel * h), np.hypot(s.sigma_u, s.sigma_u_rel * w)
+
+    def sight(self, points: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
+        """``(P, M) bool``: line of sight from each position to each landmark's centre past the walls."""
+        pos = self.positions if ids is None else self.positions[ids]
+        if not len(points) or not len(pos):
+            return np.zeros((len(points), len(pos)), dtype=bool)
+        return self.site.line_of_sight(points, pos)
+
+    def project(self, X: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes ``(P, M, 4)`` of landmarks ``ids (M,)`` (or ``(P, M)``, one list per pose) from poses
+        ``X (P, 3)``, and whether every corner lies in front of the camera ``(P, M)``."""
+        X = np.asarray(X, dtype=float).reshape(-1, 3)
+        ids = np.broadcast_to(np.asarray(ids, dtype=np.int64), (len(X), np.shape(ids)[-1]))
+        P, M = ids.shape
+        boxes, front = np.zeros((P, M, 4)), np.zeros((P, M), dtype=bool)
+        step = max(1, CHUNK // max(M, 1))
+        for a in range(0, P, step):
+            b = min(a + step, P)
+            boxes[a:b], front[a:b] = self._project(X[a:b], ids[a:b])
+        return boxes, front
+
+    def _project(self, X: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cam = self.camera
+        ct, st = np.cos(X[:, 2])[:, None, None], np.sin(X[:, 2])[:, None, None]
+        cp, sp = math.cos(cam.pitch), math.sin(cam.pitch)
+        c = self.corners[ids]  # (P, M, 8, 3)
+        dx, dy = c[..., 0] - X[:, 0, None, None], c[..., 1] - X[:, 1, None, None]
+        dz = c[..., 2] - cam.mount_height
+        right = st * dx - ct * dy
+        along = ct * dx + st * dy
+        forward = cp * along + sp * dz
+        down = sp * along - cp * dz  # forward x right: the image's down axis
+        ok = (forward > 1e-6).all(-1)
+        z = np.where(forward > 1e-6, forward, 1.0)
+        x, y = right / z, down / z
+        if cam.has_distortion:
+            k1, k2, p1, p2, k3 = cam.distortion
+            r2 = x * x + y * y
+            radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
+            x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                    y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+        u, v = cam.fx * x + cam.cx + 0.5, cam.fy * y + cam.cy + 0.5
+        return np.stack([u.min(-1), v.min(-1), u.max(-1), v.max(-1)], axis=-1), ok
+
+    def views(self, X: np.ndarray, ids: np.ndarray | None = None, sees: np.ndarray | None = None) -> Views:
+        """Every landmark of ``ids`` (all by default) from each pose of ``X``; ``sees (P, M)``: the line of
+        sight when known (a grid's), else computed."""
+        X = np.asarray(X, dtype=float).reshape(-1, 3)
+        ids = np.arange(len(self.positions)) if ids is None else np.asarray(ids, dtype=np.int64)
+        if sees is None:
+            sees = self.sight(X[:, :2], ids)
+        boxes, front = self.project(X, ids)
+        rel = X[:, None, :2] - self.positions[ids]  # landmark -> camera
+        facing = ~self.flat[ids] | ((rel * self.normal[ids]).sum(-1) > 0)
+        near = (rel**2).sum(-1) > NEAREST**2
+        seen = sees & front & facing & near
+        usable = seen & self.whole(boxes)
+        return Views(X, ids, boxes, usable, seen)
+
+    def whole(self, boxes: np.ndarray) -> np.ndarray:
+        """Boxes inside the image by ``border_margin`` and at least ``min_box_px`` on each side."""
+        W, H = self.camera.image_size
+        m, s = self.settings.border_margin, self.settings.min_box_px
+        b = boxes
+        inside = (b[..., 0] > m) & (b[..., 1] > m) & (b[..., 2] < W - m) & (b[..., 3] < H - m)
+        return inside & (b[..., 2] - b[..., 0] >= s) & (b[..., 3] - b[..., 1] >= s)
