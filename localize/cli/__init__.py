@@ -19,6 +19,7 @@ from workbench.core.errors import ConfigError, InputError, WorkbenchError, value
 
 from .camera_calibration import register as register_calibrate_camera  # lwb calibrate-camera
 from .images import image_files
+from .plan import register as register_plan_site  # lwb plan-site
 
 
 def _param(text: str) -> tuple[str, Any]:
@@ -55,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_calibrate(sub)
     _add_evaluate_poses(sub)
     register_calibrate_camera(sub)
+    register_plan_site(sub)
 
 
 def _add_localize(sub: argparse._SubParsersAction) -> None:

@@ -56,14 +56,15 @@ class Views:
 class ViewModel:
     """Projects a site's landmarks from batches of poses (see the module docstring)."""
 
-    def __init__(self, site: Site, camera: Camera, settings: PlanSettings) -> None:
+    def __init__(self, site: Site, camera: Camera, settings: PlanSettings, landmarks=None) -> None:
+        """``landmarks``: others than the site's (candidates to place), seen past the site's walls."""
         self.site, self.camera, self.settings = site, camera, settings
-        lms = site.landmarks
+        lms = site.landmarks if landmarks is None else tuple(landmarks)
         self.corners = np.array([lm.corners() for lm in lms], dtype=float).reshape(-1, 8, 3)
-        self.positions = site.positions().reshape(-1, 2)
+        self.positions = np.array([lm.position for lm in lms], dtype=float).reshape(-1, 2)
         self.flat = np.array([lm.mount == "wall" for lm in lms], dtype=bool)
         self.normal = np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2)
-        self.class_index = {c: k for k, c in enumerate(site.classes)}
+        self.class_index = {c: k for k, c in enumerate(dict.fromkeys(lm.class_name for lm in lms))}
         self.cls = np.array([self.class_index[lm.class_name] for lm in lms], dtype=np.int64)
 
     def sigmas(self, h: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,241 @@
+"""``--add N``: place N new wall-mounted landmarks from a catalogue where they help single-frame localization most.
+
+Candidates lie every :data:`SPACING` metres along both faces of every wall's solid pieces and along the
+floor's edges (the outer walls), each catalogue item at its mounting height, facing away from the wall.
+A candidate is refused where it would hang in a door opening (it must fit whole on a solid piece), inside
+another landmark (footprints, grown by :data:`CLEARANCE`), inside a wall (at a corner) or with no free
+floor in front of it.
+
+The choice is greedy. A new landmark of a class of its own tells the associator which instance it is, so
+it localizes every pose that sees it and one other box (a look-alike would have to map it onto itself):
+each candidate's gain is the number of not-yet-localized scoring poses (the plan's cells, every second one
+in x and y, and half the headings) that see it usable and see another box already. The best is added,
+the scoring poses it reaches are predicted again exactly (:func:`predict_poses`, which also judges an
+instance of an existing class), and the next is chosen, at least :data:`APART` metres from those placed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from workbench.core.camera import Camera
+from workbench.core.config import load_yaml
+from workbench.core.errors import InputError
+from workbench.core.landmark import Landmark
+from workbench.core.site import Site
+from workbench.core.walls import quads_overlap
+
+from ..association.refine import FreeFloor
+from .grid import plan_poses
+from .predict import predict_poses
+from .settings import PlanSettings
+from .views import ViewModel
+
+SPACING = 0.5  # metres between candidate positions along a face
+CLEARANCE = 0.1  # metres a new landmark keeps from every other one
+APART = 1.5  # metres between two placed landmarks
+STANDOFF = 0.005  # metres between a wall's face and a landmark's back
+MAX_ADD = 50
+MAX_ITEMS = 50
+MAX_CANDIDATES = 20_000
+
+
+@dataclass(frozen=True)
+class Item:
+    """A catalogue entry: a flat wall-mounted landmark (metres). ``class_name`` empty: each placed one is a
+    class of its own, ``name_K``; else an instance of that (existing) class."""
+
+    name: str
+    width: float
+    height: float
+    depth: float
+    z: float
+    class_name: str = ""
+
+
+#: The built-in catalogue: a framed picture, a coloured room sign and a poster, each its own new class.
+BUILT_IN = (
+    Item("framed_picture", width=0.60, height=0.45, depth=0.04, z=1.30),
+    Item("room_sign", width=0.30, height=0.30, depth=0.02, z=1.50),
+    Item("poster", width=0.60, height=0.85, depth=0.01, z=1.00),
+)
+
+
+def load_catalogue(path: str | Path) -> tuple[Item, ...]:
+    """Items from a YAML list of ``{name, width, height, depth, z[, class]}`` (metres); one clear error
+    naming the file, the entry and the field otherwise."""
+    data = load_yaml(path)
+    if isinstance(data, Mapping) and "items" in data:
+        data = data["items"]
+    if not isinstance(data, list) or not data or len(data) > MAX_ITEMS:
+        raise InputError(f"a catalogue must be a list of 1 to {MAX_ITEMS} items", file=str(path),
+                         field="items", value=type(data).__name__ if not isinstance(data, list) else len(data))
+    return tuple(_item(entry, k, str(path)) for k, entry in enumerate(data))
+
+
+def _item(entry: object, k: int, file: str) -> Item:
+    where = f"items[{k}]"
+    if not isinstance(entry, Mapping):
+        raise InputError("a catalogue item must be a mapping", file=file, field=where, value=entry)
+    unknown = set(entry) - {"name", "width", "height", "depth", "z", "class"}
+    if unknown:
+        raise InputError("unknown catalogue key", file=file, field=f"{where}.{sorted(unknown)[0]}",
+                         value=sorted(unknown)[0])
+    name = entry.get("name")
+    if not isinstance(name, str) or not name.strip() or not name.replace("_", "").replace("-", "").isalnum():
+        raise InputError("name must be a word (letters, digits, _ or -)", file=file, field=f"{where}.name",
+                         value=name)
+    nums = {}
+    for key, least in (("width", 0.0), ("height", 0.0), ("depth", 0.0), ("z", -1.0)):
+        v = entry.get(key)
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        if not ok or (v <= least if key != "z" else v < 0) or v > 20:
+            need = "a number from 0 to 20" if key == "z" else "a positive number up to 20"
+            raise InputError(f"{key} must be {need} (metres)", file=file, field=f"{where}.{key}", value=v)
+        nums[key] = float(v)
+    cls = entry.get("class", "")
+    if not isinstance(cls, str):
+        raise InputError("class must be a class name", file=file, field=f"{where}.class", value=cls)
+    return Item(name.strip(), nums["width"], nums["height"], nums["depth"], nums["z"], cls.strip())
+
+
+def check_items(items: Sequence[Item], site: Site, camera: Camera, file: str | None) -> None:
+    """An item's class must be the site's when it names one, and it must hang below the walls' top."""
+    for k, it in enumerate(items):
+        if it.class_name and it.class_name not in site.classes:
+            raise InputError(f"class is not one of the site's classes ({', '.join(site.classes)})", file=file,
+                             field=f"items[{k}].class", value=it.class_name)
+        if it.z + it.height > site.wall_height:
+            raise InputError(f"the item's top (z + height) must lie below the site's wall height "
+                             f"({site.wall_height:g} m)", file=file, field=f"items[{k}].z", value=it.z)
+
+
+def candidates(site: Site, items: Sequence[Item]) -> list[Landmark]:
+    """Every admissible placement of every item (see the module docstring), as landmarks."""
+    faces = _faces(site)
+    free = FreeFloor.from_site(site)
+    out: list[Landmark] = []
+    for it in items:
+        for a, b, normal, offset in faces:
+            length = float(np.hypot(*(b - a)))
+            span = length - it.width - 2 * CLEARANCE
+            if span < 0:
+                continue
+            ts = np.arange(it.width / 2 + CLEARANCE, length - it.width / 2 - CLEARANCE + 1e-9, SPACING)
+            along = (b - a) / length
+            yaw = math.atan2(normal[0], -normal[1])  # front_normal(yaw) = normal
+            for t in ts:
+                p = a + along * t + normal * (offset + it.depth / 2 + STANDOFF)
+                out.append(_landmark(it, p, yaw))
+    out = [lm for lm in out if _fits(lm, site, free)]
+    return out[:MAX_CANDIDATES]
+
+
+def _landmark(it: Item, p: np.ndarray, yaw: float) -> Landmark:
+    cls = it.class_name or it.name
+    return Landmark(cls, float(p[0]), float(p[1]), it.z, it.width, it.depth, it.height, yaw, "wall",
+                    id=f"{cls}@{p[0]:.2f},{p[1]:.2f}")
+
+
+def _faces(site: Site) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """``(a, b, outward normal, offset from the line)`` of every face a landmark may hang on: both sides
+    of each solid wall piece (openings cut out), and the floor's edges, facing in."""
+    out = []
+    for w in site.walls:
+        for a, b in w.pieces(w.solid_intervals()):
+            d = (b - a) / max(float(np.hypot(*(b - a))), 1e-12)
+            n = np.array([-d[1], d[0]])
+            out += [(a, b, n, w.thickness / 2), (a, b, -n, w.thickness / 2)]
+    floor = np.asarray(site.floor, dtype=float)
+    for a, b in zip(floor, np.roll(floor, -1, axis=0)):
+        d = (b - a) / max(float(np.hypot(*(b - a))), 1e-12)
+        out.append((a, b, np.array([-d[1], d[0]]), 0.0))  # counter-clockwise floor: left is inside
+    return out
+
+
+def _fits(lm: Landmark, site: Site, free: FreeFloor) -> bool:
+    fp = lm.footprint()
+    normal = np.array([math.sin(lm.yaw), -math.cos(lm.yaw)])
+    ahead = lm.position + normal * np.array([[0.3], [0.6]])
+    if not free(ahead).all() or not site.on_floor(fp).all() or (site.in_wall(fp) >= 0).any():
+        return False
+    others = [o for o in site.landmarks]
+    if not others:
+        return True
+    grown = np.array([_grown(o) for o in others])
+    return not quads_overlap(np.broadcast_to(_grown(lm), grown.shape), grown).any()
+
+
+def _grown(lm: Landmark) -> np.ndarray:
+    return replace(lm, width=lm.width + 2 * CLEARANCE, depth=lm.depth + 2 * CLEARANCE).footprint()
+
+
+def scoring_poses(site: Site, settings: PlanSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Every second planned cell in x and y, every second heading: ``X (P, 3)`` and the line of sight."""
+    grid, cells, theta = plan_poses(site, settings)
+    nx, ny = grid.shape
+    ix, iy = cells // ny, cells % ny
+    cells = cells[(ix % 2 == 0) & (iy % 2 == 0)]
+    theta = theta[::2] if len(theta) > 1 else theta
+    centres = np.column_stack([grid.origin[0] + (cells // ny + 0.5) * grid.cell,
+                               grid.origin[1] + (cells % ny + 0.5) * grid.cell])
+    X = np.column_stack([np.repeat(centres, len(theta), axis=0), np.tile(theta, len(cells))])
+    return X, np.repeat(grid.sees[cells], len(theta), axis=0)
+
+
+def add_landmarks(site: Site, camera: Camera, n: int, items: Sequence[Item] = BUILT_IN,
+                  settings: PlanSettings | None = None) -> tuple[Site, list[dict]]:
+    """The site with ``n`` landmarks added greedily (see the module docstring), and per pick its item,
+    place and the scoring poses' localized share after it."""
+    s = PlanSettings() if settings is None else settings
+    cands = candidates(site, items)
+    X, sees = scoring_poses(site, s)
+    if not cands or not len(X) or n < 1:
+        return site, []
+    cv = ViewModel(site, camera, s, landmarks=cands).views(X)
+    V = cv.usable  # (P, C)
+    pred = predict_poses(site, camera, X, s, sees=sees)
+    loc, nbox = pred.localized.copy(), pred.n_boxes.copy()
+    placed: list[Landmark] = []
+    picks: list[dict] = []
+    counts: dict[str, int] = {}
+    alive = np.ones(len(cands), dtype=bool)
+    pos = np.array([c.position for c in cands])
+    for _ in range(n):
+        gain = (V & (~loc & (nbox >= 1))[:, None]).sum(0).astype(float)
+        gain[~alive] = -1
+        c = int(gain.argmax())
+        if gain[c] <= 0:
+            break
+        lm = _named(cands[c], counts, site)
+        placed.append(lm)
+        alive &= np.hypot(*(pos - pos[c]).T) >= APART
+        site = replace(site, landmarks=(*site.landmarks, lm))
+        reach = V[:, c] | loc
+        sees_new = site.line_of_sight(X[reach, :2], site.positions()) if reach.any() else None
+        again = predict_poses(site, camera, X[reach], s, sees=sees_new)
+        loc[reach], nbox[reach] = again.localized, again.n_boxes
+        picks.append({"id": lm.id, "class": lm.class_name, "x": lm.x, "y": lm.y, "z": lm.z,
+                      "yaw_deg": math.degrees(lm.yaw) % 360, "width": lm.width, "height": lm.height,
+                      "gain_poses": int(gain[c]), "scoring_localized": float(loc.mean())})
+    return site, picks
+
+
+def _named(lm: Landmark, counts: dict[str, int], site: Site) -> Landmark:
+    """A new class ``name_K`` for a catalogue item of its own, or a new id of an existing class."""
+    base = lm.class_name
+    counts[base] = counts.get(base, 0) + 1
+    k = counts[base]
+    if base in site.classes and not base.startswith(tuple(f"{b}_" for b in ())):
+        existing = set(site.ids)
+        while f"{base}-planned-{k}" in existing:
+            k += 1
+        return replace(lm, id=f"{base}-planned-{k}")
+    while f"{base}_{k}" in site.classes:
+        k += 1
+    return replace(lm, class_name=f"{base}_{k}", id=f"{base}_{k}")
