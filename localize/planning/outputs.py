@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from workbench.core.io_utils import atomic_write_json, atomic_write_text
+from workbench.core.io_utils import atomic_write_json, atomic_write_text, json_safe
 from workbench.core.plotting import subplots
 
 from .grid import SitePlan
@@ -149,4 +149,4 @@ def write_totals(path: Path, plans: dict[str, SitePlan], picks: Sequence[dict]) 
     out = {name: {**p.totals, "stretches": p.stretches} for name, p in plans.items()}
     out["settings"] = to_dict(next(iter(plans.values())).settings)
     out["placed"] = list(picks)
-    atomic_write_json(path, out)
+    atomic_write_json(path, json_safe(out))
