@@ -1,7 +1,7 @@
-"""`lwb plan-site` checked against the world it predicts: predicted against measured single-frame localization.
+"""`lwb plan-site` checked against the world it predicts: predicted and measured single-frame localization.
 
-    .venv/bin/python benchmarks/plan_site.py                  # ward and clinic, 600 poses each, + planned clinic
-    .venv/bin/python benchmarks/plan_site.py --smoke          # 20 poses a site, coarse plans: minutes
+    .venv/bin/python benchmarks/plan_site.py          # ward, clinic, planned clinic: 600 poses each
+    .venv/bin/python benchmarks/plan_site.py --smoke  # 20 poses a site, coarse plans: minutes
 
 Per site (the ward, the clinic and the clinic with ``--add`` planned landmarks):
 
@@ -56,11 +56,44 @@ def plan(site, camera, settings):
 
 
 def render_and_localize(site_spec: str, out: Path, n: int, seed: int) -> tuple[Path, Path]:
-    run([LWB, "synth", site_spec, "robot-cam", str(out / "render"), "--images", str(n), "--seed", str(seed),
-         "--formats", "voc", "--val-fraction", "0", "--overwrite", "--no-progress"])
+    run(
+        [
+            LWB,
+            "synth",
+            site_spec,
+            "robot-cam",
+            str(out / "render"),
+            "--images",
+            str(n),
+            "--seed",
+            str(seed),
+            "--formats",
+            "voc",
+            "--val-fraction",
+            "0",
+            "--overwrite",
+            "--no-progress",
+        ]
+    )
     poses = out / "localized.csv"
-    run([LWB, "localize", "--annotations", str(out / "render" / "voc"), "--camera", "robot-cam", "--site",
-         site_spec, "--associate", *NOISE, "--out", str(poses), "--overwrite", "--quiet"])
+    run(
+        [
+            LWB,
+            "localize",
+            "--annotations",
+            str(out / "render" / "voc"),
+            "--camera",
+            "robot-cam",
+            "--site",
+            site_spec,
+            "--associate",
+            *NOISE,
+            "--out",
+            str(poses),
+            "--overwrite",
+            "--quiet",
+        ]
+    )
     return out / "render" / "poses.csv", poses
 
 
@@ -83,8 +116,13 @@ def measured(truth_csv: Path, poses_csv: Path, site) -> dict:
         err.append(math.hypot(float(r["x"]) * site.scale - t.x, float(r["y"]) * site.scale - t.y))
     n = max(len(truth), 1)
     e = np.array(err)
-    return {"n": len(truth), "localized": ok / n, "median_m": float(np.median(e)) if len(e) else math.nan,
-            "wrong": float((e > 1.0).sum() / n), "truth": truth}
+    return {
+        "n": len(truth),
+        "localized": ok / n,
+        "median_m": float(np.median(e)) if len(e) else math.nan,
+        "wrong": float((e > 1.0).sum() / n),
+        "truth": truth,
+    }
 
 
 def noisy_median(voc: Path, truth: dict, site, camera, seed: int) -> tuple[float, float]:
@@ -107,7 +145,9 @@ def noisy_median(voc: Path, truth: dict, site, camera, seed: int) -> tuple[float
             h = b.height + rng.normal(0, math.hypot(1.0, 0.03 * b.height))
             u = (b.x1 + b.x2) / 2 + rng.normal(0, math.hypot(1.0, 0.02 * b.width))
             v = (b.y1 + b.y2) / 2
-            dets.append(DetectedBox(a.class_name, Box(u - b.width / 2, v - h / 2, u + b.width / 2, v + h / 2)))
+            dets.append(
+                DetectedBox(a.class_name, Box(u - b.width / 2, v - h / 2, u + b.width / 2, v + h / 2))
+            )
         assoc.fit(dets, image_size=camera.image_size)
         if assoc.status_ == "ok":
             ok += 1
@@ -124,8 +164,10 @@ def check_site(name: str, site_spec: str, args, settings, seed: int) -> dict:
 
     site, camera = load_site(site_spec), load_camera("robot-cam")
     p, cpu = plan(site, camera, settings)
-    print(f"{name}: plan of {p.totals['poses']:,} poses in {cpu:.1f} s CPU; map-wide predicted localized "
-          f"{p.totals['localized']:.1%}, ambiguous {p.totals['ambiguous']:.1%}")
+    print(
+        f"{name}: plan of {p.totals['poses']:,} poses in {cpu:.1f} s CPU; map-wide predicted localized "
+        f"{p.totals['localized']:.1%}, ambiguous {p.totals['ambiguous']:.1%}"
+    )
     out = args.work / name.replace(" ", "_")
     truth_csv, poses_csv = render_and_localize(site_spec, out, args.poses, seed)
     m = measured(truth_csv, poses_csv, site)
@@ -133,14 +175,27 @@ def check_site(name: str, site_spec: str, args, settings, seed: int) -> dict:
     pred = predict_poses(site, camera, X, settings)
     share = float(pred.localized.mean())
     noisy_share, noisy_med = noisy_median(out / "render" / "voc", m["truth"], site, camera, seed)
-    row = {"site": name, "poses": m["n"], "plan_cpu_s": cpu, "map_predicted": p.totals["localized"],
-           "predicted": share, "measured": m["localized"], "gap": share - m["localized"],
-           "wrong": m["wrong"], "median_truth_m": m["median_m"], "predicted_median_m": predicted_median_error(pred),
-           "noisy_measured": noisy_share, "median_noisy_m": noisy_med}
-    print(f"  {m['n']} rendered poses (seed {seed}): predicted {share:.1%}, measured {m['localized']:.1%} "
-          f"(gap {100 * row['gap']:+.1f} points); confidently wrong {m['wrong']:.1%}; median error "
-          f"{100 * m['median_m']:.1f} cm (exact truth boxes), {100 * noisy_med:.1f} cm with the model's noise "
-          f"(localized {noisy_share:.1%}) against {100 * row['predicted_median_m']:.1f} cm predicted", flush=True)
+    row = {
+        "site": name,
+        "poses": m["n"],
+        "plan_cpu_s": cpu,
+        "map_predicted": p.totals["localized"],
+        "predicted": share,
+        "measured": m["localized"],
+        "gap": share - m["localized"],
+        "wrong": m["wrong"],
+        "median_truth_m": m["median_m"],
+        "predicted_median_m": predicted_median_error(pred),
+        "noisy_measured": noisy_share,
+        "median_noisy_m": noisy_med,
+    }
+    print(
+        f"  {m['n']} rendered poses (seed {seed}): predicted {share:.1%}, measured {m['localized']:.1%} "
+        f"(gap {100 * row['gap']:+.1f} points); confidently wrong {m['wrong']:.1%}; median error "
+        f"{100 * m['median_m']:.1f} cm (exact truth boxes), {100 * noisy_med:.1f} cm with the model's noise "
+        f"(localized {noisy_share:.1%}) against {100 * row['predicted_median_m']:.1f} cm predicted",
+        flush=True,
+    )
     return row
 
 
@@ -167,9 +222,13 @@ def main() -> None:
     rows = [check_site(s, s, args, settings, args.seed + k) for k, s in enumerate(args.sites)]
     if args.add and "clinic" in args.sites:
         t0 = time.process_time()
-        planned, picks = add_landmarks(load_site("clinic"), load_camera("robot-cam"), args.add, settings=settings)
-        print(f"placed {len(picks)} landmarks in {time.process_time() - t0:.1f} s CPU: "
-              + ", ".join(f"{p['id']} ({p['x']:.2f}, {p['y']:.2f})" for p in picks))
+        planned, picks = add_landmarks(
+            load_site("clinic"), load_camera("robot-cam"), args.add, settings=settings
+        )
+        print(
+            f"placed {len(picks)} landmarks in {time.process_time() - t0:.1f} s CPU: "
+            + ", ".join(f"{p['id']} ({p['x']:.2f}, {p['y']:.2f})" for p in picks)
+        )
         path = args.work / "site-planned.yaml"
         path.parent.mkdir(parents=True, exist_ok=True)
         save_site(planned, path)
@@ -179,25 +238,39 @@ def main() -> None:
 
 
 def report(rows: list[dict]) -> None:
-    print("\nsite            poses  plan s  map pred  predicted  measured   gap  wrong  median truth/noisy/pred (cm)")
+    print(
+        "\nsite            poses  plan s  map pred  predicted  measured   gap  wrong  "
+        "median truth/noisy/pred (cm)"
+    )
     for r in rows:
-        print(f"{r['site']:<15} {r['poses']:>5} {r['plan_cpu_s']:>7.1f} {r['map_predicted']:>9.1%} "
-              f"{r['predicted']:>10.1%} {r['measured']:>9.1%} {100 * r['gap']:>+5.1f} {r['wrong']:>6.1%}  "
-              f"{100 * r['median_truth_m']:.1f} / {100 * r['median_noisy_m']:.1f} / {100 * r['predicted_median_m']:.1f}")
+        print(
+            f"{r['site']:<15} {r['poses']:>5} {r['plan_cpu_s']:>7.1f} {r['map_predicted']:>9.1%} "
+            f"{r['predicted']:>10.1%} {r['measured']:>9.1%} {100 * r['gap']:>+5.1f} {r['wrong']:>6.1%}  "
+            f"{100 * r['median_truth_m']:.1f} / {100 * r['median_noisy_m']:.1f} / "
+            f"{100 * r['predicted_median_m']:.1f}"
+        )
     print("\nGoals")
     for r in rows:
         if r["site"] in ("ward", "clinic"):
             met = abs(r["gap"]) <= GOAL_GAP
-            print(f"  [{'PASS' if met else 'FAIL'}] {r['site']}: predicted within 5 points of measured: "
-                  f"{100 * r['gap']:+.1f}")
+            print(
+                f"  [{'PASS' if met else 'FAIL'}] {r['site']}: predicted within 5 points of measured: "
+                f"{100 * r['gap']:+.1f}"
+            )
         if r["site"] == "clinic":
             met = r["plan_cpu_s"] <= GOAL_SECONDS
             print(f"  [{'PASS' if met else 'FAIL'}] clinic plan within 60 s CPU: {r['plan_cpu_s']:.1f} s")
         if r["site"] == "planned clinic":
-            print(f"  [{'PASS' if r['measured'] >= GOAL_PLANNED else 'FAIL'}] planned clinic localized >= 50 %: "
-                  f"{r['measured']:.1%}")
-            print(f"  [{'PASS' if r['wrong'] <= GOAL_WRONG else 'FAIL'}] planned clinic confidently wrong <= 1 %: "
-                  f"{r['wrong']:.1%}")
+            print(
+                f"  [{'PASS' if r['measured'] >= GOAL_PLANNED else 'FAIL'}] planned clinic localized "
+                ">= 50 %: "
+                f"{r['measured']:.1%}"
+            )
+            print(
+                f"  [{'PASS' if r['wrong'] <= GOAL_WRONG else 'FAIL'}] planned clinic confidently "
+                "wrong <= 1 %: "
+                f"{r['wrong']:.1%}"
+            )
 
 
 if __name__ == "__main__":

@@ -41,14 +41,17 @@ def unique_site() -> Site:
     return Site("unique", FLOOR, (_sign("a", 2.0), _sign("b", 3.5), _sign("c", 8.0), _sign("d", 9.5)))
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"grid": 0}, r"grid must be a positive number\. Got 0 instead"),
-    ({"headings": 0}, r"headings must be an integer from 1 to 360\. Got 0 instead"),
-    ({"headings": 2.5}, r"headings must be an integer"),
-    ({"sigma_h_rel": -0.1}, r"sigma_h_rel must be a number >= 0\. Got -0\.1 instead"),
-    ({"ambiguity_ratio": 0.5}, r"ambiguity_ratio must be >= 1\. Got 0\.5 instead"),
-    ({"max_bound": float("nan")}, r"max_bound must be a positive number"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"grid": 0}, r"grid must be a positive number\. Got 0 instead"),
+        ({"headings": 0}, r"headings must be an integer from 1 to 360\. Got 0 instead"),
+        ({"headings": 2.5}, r"headings must be an integer"),
+        ({"sigma_h_rel": -0.1}, r"sigma_h_rel must be a number >= 0\. Got -0\.1 instead"),
+        ({"ambiguity_ratio": 0.5}, r"ambiguity_ratio must be >= 1\. Got 0\.5 instead"),
+        ({"max_bound": float("nan")}, r"max_bound must be a positive number"),
+    ],
+)
 def test_settings_refuse_bad_values(kwargs, message):
     with pytest.raises(ConfigError, match=message):
         PlanSettings(**kwargs)
@@ -86,7 +89,9 @@ def test_the_prediction_agrees_with_the_associator_on_projected_boxes():
     """The associator on each pose's own projected boxes gives the status the plan predicts."""
     rng = np.random.default_rng(11)
     site = twin_site()
-    X = np.column_stack([rng.uniform(0.5, 11.5, 40), rng.uniform(0.5, 4.0, 40), rng.normal(math.pi / 2, 0.4, 40)])
+    X = np.column_stack(
+        [rng.uniform(0.5, 11.5, 40), rng.uniform(0.5, 4.0, 40), rng.normal(math.pi / 2, 0.4, 40)]
+    )
     pred = predict_poses(site, CAMERA, X, PlanSettings(min_box_px=8.0, border_margin=2.0))
     assoc = Associator(site, CAMERA, ranging=RangingSettings(sigma_h_rel=0.03, sigma_u_rel=0.02))
     agree = 0
@@ -134,18 +139,22 @@ def test_adding_landmarks_raises_the_predicted_share():
 
 
 def test_an_instance_of_an_existing_class_gets_a_new_id():
-    planned, picks = add_landmarks(twin_site(), CAMERA, 1, (Item("extra", 0.4, 0.4, 0.04, 1.2, "a"),),
-                                   PlanSettings(grid=0.5, headings=8))
+    _, picks = add_landmarks(
+        twin_site(), CAMERA, 1, (Item("extra", 0.4, 0.4, 0.04, 1.2, "a"),), PlanSettings(grid=0.5, headings=8)
+    )
     assert picks and picks[0]["class"] == "a" and picks[0]["id"] == "a-planned-1"
 
 
-@pytest.mark.parametrize(("text", "field"), [
-    ("[]", "items"),
-    ("- {name: p, width: 0.5, height: 0.5, depth: 0.01}", "items[0].z"),
-    ("- {name: p, width: -1, height: 0.5, depth: 0.01, z: 1}", "items[0].width"),
-    ("- {name: 'a b', width: 1, height: 0.5, depth: 0.01, z: 1}", "items[0].name"),
-    ("- {name: p, width: 1, height: 0.5, depth: 0.01, z: 1, colour: red}", "items[0].colour"),
-])
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[]", "items"),
+        ("- {name: p, width: 0.5, height: 0.5, depth: 0.01}", "items[0].z"),
+        ("- {name: p, width: -1, height: 0.5, depth: 0.01, z: 1}", "items[0].width"),
+        ("- {name: 'a b', width: 1, height: 0.5, depth: 0.01, z: 1}", "items[0].name"),
+        ("- {name: p, width: 1, height: 0.5, depth: 0.01, z: 1, colour: red}", "items[0].colour"),
+    ],
+)
 def test_a_bad_catalogue_names_the_field(tmp_path, text, field):
     path = tmp_path / "cat.yaml"
     path.write_text(text)
@@ -162,11 +171,35 @@ def test_the_command_writes_maps_csv_html_and_the_planned_site(tmp_path, capsys)
 
     save_site(twin_site(), site)
     out = tmp_path / "plan"
-    assert main(["plan-site", str(site), "robot-cam", "--out", str(out), "--grid", "0.5", "--headings", "4",
-                 "--add", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "plan-site",
+                str(site),
+                "robot-cam",
+                "--out",
+                str(out),
+                "--grid",
+                "0.5",
+                "--headings",
+                "4",
+                "--add",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     names = {p.name for p in out.iterdir()}
-    assert {"index.html", "plan.png", "plan.csv", "plan-planned.png", "plan-planned.csv", "totals.json",
-            "site-planned.yaml"} <= names
+    assert {
+        "index.html",
+        "plan.png",
+        "plan.csv",
+        "plan-planned.png",
+        "plan-planned.csv",
+        "totals.json",
+        "site-planned.yaml",
+    } <= names
     totals = json.loads((out / "totals.json").read_text())
     assert totals["planned site"]["localized"] >= totals["site"]["localized"]
     assert len(load_site(out / "site-planned.yaml").landmarks) == 5

@@ -24,32 +24,42 @@ def plan(site, out, *extra) -> list:
     return ["plan-site", site, "robot-cam", "--out", out, *QUICK, *extra]
 
 
-@pytest.mark.parametrize(("text", "needles"), [
-    ("- {name: p, width: 0.5, height: 0.5, depth: 0.01}", ("cat.yaml", "items[0].z")),
-    ("- {name: p, width: 1, height: 0.5, depth: 0.01, z: 1, class: nope}", ("cat.yaml", "items[0].class", "nope")),
-    ("- {name: p, width: 1, height: 0.5, depth: 0.01, z: 2.9}", ("cat.yaml", "items[0].z")),
-    ("{items: 3}", ("cat.yaml", "items")),
-    ("- [1, 2]", ("cat.yaml", "items[0]")),
-    ("a: [", ("cat.yaml",)),
-])
+@pytest.mark.parametrize(
+    ("text", "needles"),
+    [
+        ("- {name: p, width: 0.5, height: 0.5, depth: 0.01}", ("cat.yaml", "items[0].z")),
+        (
+            "- {name: p, width: 1, height: 0.5, depth: 0.01, z: 1, class: nope}",
+            ("cat.yaml", "items[0].class", "nope"),
+        ),
+        ("- {name: p, width: 1, height: 0.5, depth: 0.01, z: 2.9}", ("cat.yaml", "items[0].z")),
+        ("{items: 3}", ("cat.yaml", "items")),
+        ("- [1, 2]", ("cat.yaml", "items[0]")),
+        ("a: [", ("cat.yaml",)),
+    ],
+)
 def test_a_bad_catalogue_is_one_line_naming_file_and_field(tmp_path, site, guarded, text, needles):
     cat = tmp_path / "cat.yaml"
     cat.write_text(text)
     out = tmp_path / "out"
-    guarded(plan(site, out, "--add", "1", "--catalogue", cat), inputs=[site, cat],
-            outputs=[out]).expect_error(2, *needles)
+    guarded(
+        plan(site, out, "--add", "1", "--catalogue", cat), inputs=[site, cat], outputs=[out]
+    ).expect_error(2, *needles)
     assert not out.exists()
 
 
-@pytest.mark.parametrize(("extra", "needles"), [
-    (("--grid", "0"), ("grid", "0")),
-    (("--grid", "nan"), ("grid", "nan")),
-    (("--headings", "0"), ("headings", "0")),
-    (("--sigma-h-rel", "-1"), ("sigma_h_rel", "-1")),
-    (("--add", "-1"), ("add", "-1")),
-    (("--add", "1000"), ("add", "1000")),
-    (("--grid", "0.001"), ("grid", "0.001")),
-])
+@pytest.mark.parametrize(
+    ("extra", "needles"),
+    [
+        (("--grid", "0"), ("grid", "0")),
+        (("--grid", "nan"), ("grid", "nan")),
+        (("--headings", "0"), ("headings", "0")),
+        (("--sigma-h-rel", "-1"), ("sigma_h_rel", "-1")),
+        (("--add", "-1"), ("add", "-1")),
+        (("--add", "1000"), ("add", "1000")),
+        (("--grid", "0.001"), ("grid", "0.001")),
+    ],
+)
 def test_bad_settings_are_one_line(tmp_path, site, guarded, extra, needles):
     out = tmp_path / "out"
     guarded(plan(site, out, *extra), inputs=[site], outputs=[out]).expect_error(2, *needles)
@@ -70,8 +80,10 @@ def test_a_missing_site_is_one_line_naming_it(tmp_path, guarded):
 
 def test_a_broken_site_names_its_field(tmp_path, guarded):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("name: x\nunits: m\nfloor: {width: 4, depth: 3}\nlandmarks:\n  - {class: a, x: 1, y: 1, z: 0, "
-                   "width: -1, depth: 0.2, height: 0.5}\n")
+    bad.write_text(
+        "name: x\nunits: m\nfloor: {width: 4, depth: 3}\nlandmarks:\n  - {class: a, x: 1, y: 1, z: 0, "
+        "width: -1, depth: 0.2, height: 0.5}\n"
+    )
     out = tmp_path / "out"
     guarded(plan(bad, out), inputs=[bad], outputs=[out]).expect_error(2, "bad.yaml", "width")
 

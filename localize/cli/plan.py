@@ -13,8 +13,18 @@ from pathlib import Path
 
 from workbench.core.cli_help import defaults_help
 
-FLAGS = ("grid", "headings", "margin", "sigma_h", "sigma_u", "sigma_h_rel", "sigma_u_rel", "min_box_px",
-         "border_margin", "max_bound")
+FLAGS = (
+    "grid",
+    "headings",
+    "margin",
+    "sigma_h",
+    "sigma_u",
+    "sigma_h_rel",
+    "sigma_u_rel",
+    "min_box_px",
+    "border_margin",
+    "max_bound",
+)
 
 
 def _defaults() -> dict:
@@ -27,30 +37,42 @@ def _defaults() -> dict:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "plan-site", help="map where one frame localizes, why not, and where new landmarks would help",
+        "plan-site",
+        help="map where one frame localizes, why not, and where new landmarks would help",
         description="Predict, per free floor cell and heading, the landmarks in view, the single-frame "
-                    "Cramer-Rao bound and the look-alike poses, from the site map, the camera and the "
-                    "box-noise model; with --add, place new landmarks from a catalogue.",
-        formatter_class=defaults_help(_defaults))
+        "Cramer-Rao bound and the look-alike poses, from the site map, the camera and the "
+        "box-noise model; with --add, place new landmarks from a catalogue.",
+        formatter_class=defaults_help(_defaults),
+    )
     p.add_argument("site", help="site file or preset name (clinic, ward, lab-room)")
     p.add_argument("camera", help="camera file or preset name (robot-cam, phone-cam)")
     p.add_argument("--out", required=True, type=Path, help="folder to write (maps, CSV, HTML, JSON)")
     p.add_argument("--grid", type=float, help="floor cell size, metres ({default})")
     p.add_argument("--headings", type=int, help="headings per cell ({default})")
-    p.add_argument("--margin", type=float, help="cells nearer than this to walls are not planned, m ({default})")
+    p.add_argument(
+        "--margin", type=float, help="cells nearer than this to walls are not planned, m ({default})"
+    )
     p.add_argument("--sigma-h", type=float, help="box height noise, px ({default})")
     p.add_argument("--sigma-u", type=float, help="box centre noise, px ({default})")
-    p.add_argument("--sigma-h-rel", type=float, help="box height noise proportional to the height ({default})")
+    p.add_argument(
+        "--sigma-h-rel", type=float, help="box height noise proportional to the height ({default})"
+    )
     p.add_argument("--sigma-u-rel", type=float, help="box centre noise proportional to the width ({default})")
     p.add_argument("--min-box-px", type=float, help="smallest box side seen, px ({default})")
     p.add_argument("--border-margin", type=float, help="px from the border that count as cut ({default})")
     p.add_argument("--max-bound", type=float, help="a larger CRLB (m) counts as not localized ({default})")
-    p.add_argument("--negative-information", action="store_true",
-                   help="rule out look-alikes from which an unmatched landmark would be seen whole")
+    p.add_argument(
+        "--negative-information",
+        action="store_true",
+        help="rule out look-alikes from which an unmatched landmark would be seen whole",
+    )
     p.add_argument("--add", type=int, default=0, metavar="N", help="place N new landmarks (0)")
-    p.add_argument("--catalogue", type=Path,
-                   help="YAML list of {name, width, height, depth, z[, class]} (metres) to place from; "
-                        "default: a framed picture, a room sign and a poster, each a new class")
+    p.add_argument(
+        "--catalogue",
+        type=Path,
+        help="YAML list of {name, width, height, depth, z[, class]} (metres) to place from; "
+        "default: a framed picture, a room sign and a poster, each a new class",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an earlier plan-site output at --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_plan_site)
@@ -73,7 +95,6 @@ def _plan_site(args: argparse.Namespace) -> int:
     from workbench.core.output_folders import check_output_folder, output_folder
     from workbench.core.site import load_site
 
-    from ..planning import outputs
     from ..planning.grid import plan_site
     from ..planning.placement import BUILT_IN, MAX_ADD, add_landmarks, check_items, load_catalogue
 
@@ -123,14 +144,23 @@ def _write(build: Path, plans: dict, picks: list, placed: list, planned_site, co
 def _summary(plans: dict, picks: list, out: Path, seconds: float) -> None:
     for name, plan in plans.items():
         t = plan.totals
-        print(f"{name}: {t['poses']:,} poses; predicted single-frame localized {t['localized']:.1%}, "
-              f"ambiguous {t['ambiguous']:.1%}, failed {t['failed']:.1%}; median CRLB "
-              f"{t['median_bound_m'] * 100:.1f} cm")
+        print(
+            f"{name}: {t['poses']:,} poses; predicted single-frame localized {t['localized']:.1%}, "
+            f"ambiguous {t['ambiguous']:.1%}, failed {t['failed']:.1%}; median CRLB "
+            f"{t['median_bound_m'] * 100:.1f} cm"
+        )
         for st in plan.stretches[:3]:
-            print(f"  ambiguous stretch: {st['room'] or 'floor'} x {st['x0']:.2f}..{st['x1']:.2f}, "
-                  f"y {st['y0']:.2f}..{st['y1']:.2f} ({st['area_m2']:.2f} m2)")
+            print(
+                f"  ambiguous stretch: {st['room'] or 'floor'} x {st['x0']:.2f}..{st['x1']:.2f}, "
+                f"y {st['y0']:.2f}..{st['y1']:.2f} ({st['area_m2']:.2f} m2)"
+            )
     for p in picks:
-        print(f"  placed {p['id']} at ({p['x']:.2f}, {p['y']:.2f}), z {p['z']:.2f}, facing {p['yaw_deg']:.0f} deg")
-    print(f"wrote {out}/index.html, plan.png, plan.csv, totals.json"
-          + (", plan-planned.png, plan-planned.csv, site-planned.yaml" if picks else "")
-          + f" in {seconds:.1f} s")
+        print(
+            f"  placed {p['id']} at ({p['x']:.2f}, {p['y']:.2f}), z {p['z']:.2f}, "
+            f"facing {p['yaw_deg']:.0f} deg"
+        )
+    print(
+        f"wrote {out}/index.html, plan.png, plan.csv, totals.json"
+        + (", plan-planned.png, plan-planned.csv, site-planned.yaml" if picks else "")
+        + f" in {seconds:.1f} s"
+    )

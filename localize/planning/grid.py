@@ -63,8 +63,11 @@ def plan_poses(site: Site, settings: PlanSettings) -> tuple[SightGrid, np.ndarra
     """The sight grid, the planned cells (flat indices) and the headings."""
     grid = SightGrid.for_site(site, settings.grid)
     nx, ny = grid.shape
-    gx, gy = np.meshgrid(grid.origin[0] + (np.arange(nx) + 0.5) * grid.cell,
-                         grid.origin[1] + (np.arange(ny) + 0.5) * grid.cell, indexing="ij")
+    gx, gy = np.meshgrid(
+        grid.origin[0] + (np.arange(nx) + 0.5) * grid.cell,
+        grid.origin[1] + (np.arange(ny) + 0.5) * grid.cell,
+        indexing="ij",
+    )
     centres = np.column_stack([gx.ravel(), gy.ravel()])
     planned = grid.free.copy()
     if planned.any():
@@ -75,21 +78,26 @@ def plan_poses(site: Site, settings: PlanSettings) -> tuple[SightGrid, np.ndarra
 
         raise ConfigError(
             f"grid and headings give {len(cells) * settings.headings:,} poses on this site, at most "
-            f"{MAX_POSES:,}: use a coarser grid or fewer headings", field="grid", value=settings.grid,
-            show_field=False)
+            f"{MAX_POSES:,}: use a coarser grid or fewer headings",
+            field="grid",
+            value=settings.grid,
+            show_field=False,
+        )
     theta = 2 * math.pi * np.arange(settings.headings) / settings.headings
     return grid, cells, theta
 
 
-def plan_site(site: Site, camera: Camera, settings: PlanSettings | None = None, *,
-              progress: bool = False) -> SitePlan:
+def plan_site(
+    site: Site, camera: Camera, settings: PlanSettings | None = None, *, progress: bool = False
+) -> SitePlan:
     """Predict every planned pose and sum it up per cell (see the module docstring)."""
     s = PlanSettings() if settings is None else settings
     grid, cells, theta = plan_poses(site, s)
     nx, ny = grid.shape
     H = len(theta)
-    centres = np.column_stack([grid.origin[0] + (cells // ny + 0.5) * grid.cell,
-                               grid.origin[1] + (cells % ny + 0.5) * grid.cell])
+    centres = np.column_stack(
+        [grid.origin[0] + (cells // ny + 0.5) * grid.cell, grid.origin[1] + (cells % ny + 0.5) * grid.cell]
+    )
     X = np.column_stack([np.repeat(centres, H, axis=0), np.tile(theta, len(cells))])
     vm = ViewModel(site, camera, s)
     pred = _predict_chunked(site, camera, X, s, vm, np.repeat(grid.sees[cells], H, axis=0), progress)
@@ -106,16 +114,24 @@ def _predict_chunked(site, camera, X, s, vm, sees, progress) -> Prediction:
 
         chunks = tqdm(chunks, desc="plan", unit="chunk", leave=False)
     for a in chunks:
-        parts.append(predict_poses(site, camera, X[a:a + step], s, model=vm, sees=sees[a:a + step]))
+        parts.append(predict_poses(site, camera, X[a : a + step], s, model=vm, sees=sees[a : a + step]))
     if not parts:
         return predict_poses(site, camera, X, s, model=vm, sees=sees)
     cat = np.concatenate
-    return Prediction(cat([p.X for p in parts]), cat([p.n_boxes for p in parts]), cat([p.bound for p in parts]),
-                      cat([p.covariance for p in parts]), cat([p.lookalikes for p in parts]),
-                      cat([p.status for p in parts]), cat([p.lookalike_at for p in parts]))
+    return Prediction(
+        cat([p.X for p in parts]),
+        cat([p.n_boxes for p in parts]),
+        cat([p.bound for p in parts]),
+        cat([p.covariance for p in parts]),
+        cat([p.lookalikes for p in parts]),
+        cat([p.status for p in parts]),
+        cat([p.lookalike_at for p in parts]),
+    )
 
 
-def summarise(site: Site, s: PlanSettings, origin, shape, cells: np.ndarray, H: int, pred: Prediction) -> SitePlan:
+def summarise(
+    site: Site, s: PlanSettings, origin, shape, cells: np.ndarray, H: int, pred: Prediction
+) -> SitePlan:
     """Per-cell maps, totals and stretches from the per-pose prediction (poses cell-major)."""
     nx, ny = shape
     n = len(cells)
@@ -136,10 +152,20 @@ def summarise(site: Site, s: PlanSettings, origin, shape, cells: np.ndarray, H: 
             med = np.nanmedian(b, axis=1) if n else np.zeros(0)
     planned = np.zeros(nx * ny, dtype=bool)
     planned[cells] = True
-    plan = SitePlan(site, s, tuple(origin), (nx, ny), planned.reshape(nx, ny), cellmap(loc.mean(1)),
-                    cellmap(amb.mean(1)), cellmap(med), cellmap(pred.lookalikes.reshape(n, H).max(1)),
-                    cellmap(pred.n_boxes.reshape(n, H).mean(1)), cellmap((pred.n_boxes >= 2).reshape(n, H).mean(1)),
-                    pred)
+    plan = SitePlan(
+        site,
+        s,
+        tuple(origin),
+        (nx, ny),
+        planned.reshape(nx, ny),
+        cellmap(loc.mean(1)),
+        cellmap(amb.mean(1)),
+        cellmap(med),
+        cellmap(pred.lookalikes.reshape(n, H).max(1)),
+        cellmap(pred.n_boxes.reshape(n, H).mean(1)),
+        cellmap((pred.n_boxes >= 2).reshape(n, H).mean(1)),
+        pred,
+    )
     plan.totals = totals(pred)
     plan.stretches = stretches(plan)
     return plan
@@ -149,7 +175,7 @@ def totals(pred: Prediction) -> dict:
     """The predicted shares over all poses and the predicted median error of the localized ones."""
     P = max(len(pred.status), 1)
     return {
-        "poses": int(len(pred.status)),
+        "poses": len(pred.status),
         "localized": float(pred.localized.sum() / P),
         "ambiguous": float(pred.ambiguous.sum() / P),
         "failed": float((pred.status == "failed").sum() / P),
@@ -176,8 +202,8 @@ def _nanmedian(v: np.ndarray) -> float:
 
 
 def stretches(plan: SitePlan) -> list[dict]:
-    """Connected cells where :data:`STRETCH_SHARE` of the headings with two boxes are ambiguous, largest first:
-    their extent, area, room and where their look-alikes lie."""
+    """Connected cells where :data:`STRETCH_SHARE` of the headings with two boxes are ambiguous, largest
+    first: their extent, area, room and mean ambiguous share."""
     with np.errstate(all="ignore"):
         amb = np.nan_to_num(plan.ambiguous / plan.fixable) >= STRETCH_SHARE
     labels, k = ndimage.label(amb)
@@ -191,10 +217,16 @@ def stretches(plan: SitePlan) -> list[dict]:
         pts = centres[ix, iy]
         mid = pts.mean(0)
         rooms = plan.site.room_of(mid[None]) if plan.site.rooms else [None]
-        out.append({
-            "cells": int(len(ix)), "area_m2": float(len(ix) * c * c),
-            "x0": float(pts[:, 0].min() - c / 2), "y0": float(pts[:, 1].min() - c / 2),
-            "x1": float(pts[:, 0].max() + c / 2), "y1": float(pts[:, 1].max() + c / 2),
-            "room": rooms[0] or "", "ambiguous": float(np.nanmean(plan.ambiguous[ix, iy])),
-        })
+        out.append(
+            {
+                "cells": len(ix),
+                "area_m2": float(len(ix) * c * c),
+                "x0": float(pts[:, 0].min() - c / 2),
+                "y0": float(pts[:, 1].min() - c / 2),
+                "x1": float(pts[:, 0].max() + c / 2),
+                "y1": float(pts[:, 1].max() + c / 2),
+                "room": rooms[0] or "",
+                "ambiguous": float(np.nanmean(plan.ambiguous[ix, iy])),
+            }
+        )
     return sorted(out, key=lambda r: -r["cells"])

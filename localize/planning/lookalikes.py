@@ -109,7 +109,7 @@ def candidates(vm: ViewModel, obs: Observed) -> tuple[np.ndarray, np.ndarray]:
         ka, kb = divmod(int(key), len(Dm))
         ca, cb = vm.cls == vm.cls[ka], vm.cls == vm.cls[kb]
         A, B = np.nonzero(ca[:, None] & cb[None, :] & (np.abs(Dm - dab[k[0]]) <= tol[k].max()))
-        other = (A != B) & ~((A == ka) & (B == kb))
+        other = (A != B) & ~((ka == A) & (kb == B))
         A, B = A[other], B[other]
         if not len(A):
             continue
@@ -212,8 +212,13 @@ def refine(vm: ViewModel, obs: Observed, src: np.ndarray, Q: np.ndarray) -> np.n
     Q = Q.copy()
     for _ in range(GN_STEPS):
         r = _residuals(vm, obs, src, Q, inst)
-        Jc = np.stack([(_residuals(vm, obs, src, Q + np.eye(3)[k] * FD_STEP[k], inst) - r) / FD_STEP[k]
-                       for k in range(3)], -1)  # (N, 2J, 3)
+        Jc = np.stack(
+            [
+                (_residuals(vm, obs, src, Q + np.eye(3)[k] * FD_STEP[k], inst) - r) / FD_STEP[k]
+                for k in range(3)
+            ],
+            -1,
+        )  # (N, 2J, 3)
         Jc, r = np.nan_to_num(Jc, posinf=0.0, neginf=0.0), np.nan_to_num(r, posinf=0.0, neginf=0.0)
         A = np.einsum("nik,nil->nkl", Jc, Jc)
         A += (1e-3 * np.trace(A, axis1=1, axis2=2)[:, None, None] + 1e-9) * np.eye(3)  # damped

@@ -22,8 +22,16 @@ from workbench.core.plotting import subplots
 
 from .grid import SitePlan
 
-CELL_COLUMNS = ("x", "y", "localized_share", "ambiguous_share", "two_boxes_share", "median_bound_m",
-                "lookalikes", "mean_boxes")
+CELL_COLUMNS = (
+    "x",
+    "y",
+    "localized_share",
+    "ambiguous_share",
+    "two_boxes_share",
+    "median_bound_m",
+    "lookalikes",
+    "mean_boxes",
+)
 PANELS = (
     ("localized", "localized share of headings", "viridis", (0.0, 1.0)),
     ("ambiguous", "ambiguous share of headings", "magma", (0.0, 1.0)),
@@ -39,13 +47,18 @@ def cell_rows(plan: SitePlan) -> list[dict]:
     rows = []
     for ix, iy in zip(*np.nonzero(plan.planned)):
         b = plan.bound[ix, iy]
-        rows.append({
-            "x": f"{xy[ix, iy, 0] / sc:.6g}", "y": f"{xy[ix, iy, 1] / sc:.6g}",
-            "localized_share": f"{plan.localized[ix, iy]:.4f}", "ambiguous_share": f"{plan.ambiguous[ix, iy]:.4f}",
-            "two_boxes_share": f"{plan.fixable[ix, iy]:.4f}",
-            "median_bound_m": "" if not math.isfinite(b) else f"{b:.4f}",
-            "lookalikes": str(int(plan.lookalikes[ix, iy])), "mean_boxes": f"{plan.boxes[ix, iy]:.3f}",
-        })
+        rows.append(
+            {
+                "x": f"{xy[ix, iy, 0] / sc:.6g}",
+                "y": f"{xy[ix, iy, 1] / sc:.6g}",
+                "localized_share": f"{plan.localized[ix, iy]:.4f}",
+                "ambiguous_share": f"{plan.ambiguous[ix, iy]:.4f}",
+                "two_boxes_share": f"{plan.fixable[ix, iy]:.4f}",
+                "median_bound_m": "" if not math.isfinite(b) else f"{b:.4f}",
+                "lookalikes": str(int(plan.lookalikes[ix, iy])),
+                "mean_boxes": f"{plan.boxes[ix, iy]:.3f}",
+            }
+        )
     return rows
 
 
@@ -77,11 +90,18 @@ def map_png(plan: SitePlan, title: str, placed: Sequence[str] = ()) -> bytes:
     aspect = (y1 - y0) / max(x1 - x0, 1e-9)
     fig, axes = subplots(2, 2, figsize=(13, 2.2 + 10 * aspect), dpi=90)
     c = plan.settings.grid
-    extent = (plan.origin[0], plan.origin[0] + plan.shape[0] * c, plan.origin[1], plan.origin[1] + plan.shape[1] * c)
+    extent = (
+        plan.origin[0],
+        plan.origin[0] + plan.shape[0] * c,
+        plan.origin[1],
+        plan.origin[1] + plan.shape[1] * c,
+    )
     for ax, (key, label, cmap, (lo, hi)) in zip(np.ravel(axes), PANELS):
         data = np.where(plan.planned, getattr(plan, key), np.nan)
         top = hi if hi is not None else max(float(np.nanmax(data)) if np.isfinite(data).any() else 1.0, 1e-6)
-        im = ax.imshow(data.T, origin="lower", extent=extent, cmap=cmap, vmin=lo, vmax=top, interpolation="nearest")
+        im = ax.imshow(
+            data.T, origin="lower", extent=extent, cmap=cmap, vmin=lo, vmax=top, interpolation="nearest"
+        )
         _draw_site(ax, plan.site, placed)
         ax.set_title(label, fontsize=10)
         ax.set_aspect("equal")
@@ -89,8 +109,11 @@ def map_png(plan: SitePlan, title: str, placed: Sequence[str] = ()) -> bytes:
         ax.set_ylim(y0, y1)
         fig.colorbar(im, ax=ax, shrink=0.8)
     t = plan.totals
-    fig.suptitle(f"{title}: predicted single-frame localized share {t['localized']:.1%}, ambiguous "
-                 f"{t['ambiguous']:.1%} ({t['poses']:,} poses)", fontsize=11)
+    fig.suptitle(
+        f"{title}: predicted single-frame localized share {t['localized']:.1%}, ambiguous "
+        f"{t['ambiguous']:.1%} ({t['poses']:,} poses)",
+        fontsize=11,
+    )
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
@@ -98,8 +121,10 @@ def map_png(plan: SitePlan, title: str, placed: Sequence[str] = ()) -> bytes:
 
 def _table(rows: Sequence[dict], columns: Sequence[str]) -> str:
     head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(r.get(c, '')))}</td>" for c in columns) + "</tr>"
-                   for r in rows)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(_fmt(r.get(c, '')))}</td>" for c in columns) + "</tr>"
+        for r in rows
+    )
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
@@ -113,34 +138,53 @@ def totals_rows(plans: dict[str, SitePlan]) -> list[dict]:
     out = []
     for name, p in plans.items():
         t = p.totals
-        out.append({"site": name, "poses": t["poses"], "localized": f"{t['localized']:.1%}",
-                    "ambiguous": f"{t['ambiguous']:.1%}", "failed": f"{t['failed']:.1%}",
-                    "median CRLB (m)": t["median_bound_m"], "predicted median error (m)": t["median_error_m"]})
+        out.append(
+            {
+                "site": name,
+                "poses": t["poses"],
+                "localized": f"{t['localized']:.1%}",
+                "ambiguous": f"{t['ambiguous']:.1%}",
+                "failed": f"{t['failed']:.1%}",
+                "median CRLB (m)": t["median_bound_m"],
+                "predicted median error (m)": t["median_error_m"],
+            }
+        )
     return out
 
 
-def write_html(path: Path, plans: dict[str, SitePlan], pngs: dict[str, bytes], picks: Sequence[dict],
-               command: str) -> None:
+def write_html(
+    path: Path, plans: dict[str, SitePlan], pngs: dict[str, bytes], picks: Sequence[dict], command: str
+) -> None:
     """One self-contained page: totals, the maps, the ambiguous stretches and the placed landmarks."""
-    parts = [f"<h1>Site plan: {html.escape(next(iter(plans.values())).site.name)}</h1>",
-             f"<p><code>{html.escape(command)}</code></p>",
-             "<p>Predicted from the site map, the camera and the box-noise model alone: per floor cell and "
-             "heading, which landmarks are seen, the Cramer-Rao bound of one frame's position, and whether "
-             "another pose of the map shows the same classes at the same boxes (ambiguous).</p>",
-             "<h2>Totals</h2>", _table(totals_rows(plans), list(totals_rows(plans)[0]))]
+    parts = [
+        f"<h1>Site plan: {html.escape(next(iter(plans.values())).site.name)}</h1>",
+        f"<p><code>{html.escape(command)}</code></p>",
+        "<p>Predicted from the site map, the camera and the box-noise model alone: per floor cell and "
+        "heading, which landmarks are seen, the Cramer-Rao bound of one frame's position, and whether "
+        "another pose of the map shows the same classes at the same boxes (ambiguous).</p>",
+        "<h2>Totals</h2>",
+        _table(totals_rows(plans), list(totals_rows(plans)[0])),
+    ]
     for name, png in pngs.items():
-        parts.append(f"<h2>{html.escape(name)}</h2><img alt='{html.escape(name)} maps' "
-                     f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+        parts.append(
+            f"<h2>{html.escape(name)}</h2><img alt='{html.escape(name)} maps' "
+            f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>"
+        )
         st = plans[name].stretches[:10]
         if st:
             parts.append("<h3>Ambiguous stretches (largest first)</h3>")
             parts.append(_table(st, ["room", "cells", "area_m2", "x0", "y0", "x1", "y1", "ambiguous"]))
     if picks:
         parts += ["<h2>Planned landmarks</h2>", _table(picks, list(picks[0]))]
-    style = ("body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse}"
-             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}img{max-width:100%}")
-    atomic_write_text(path, f"<!doctype html><html><head><meta charset='utf-8'><title>Site plan</title>"
-                            f"<style>{style}</style></head><body>{''.join(parts)}</body></html>\n")
+    style = (
+        "body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}img{max-width:100%}"
+    )
+    atomic_write_text(
+        path,
+        f"<!doctype html><html><head><meta charset='utf-8'><title>Site plan</title>"
+        f"<style>{style}</style></head><body>{''.join(parts)}</body></html>\n",
+    )
 
 
 def write_totals(path: Path, plans: dict[str, SitePlan], picks: Sequence[dict]) -> None:

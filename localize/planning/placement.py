@@ -1,4 +1,4 @@
-"""``--add N``: place N new wall-mounted landmarks from a catalogue where they help single-frame localization most.
+"""``--add N``: place N new wall-mounted landmarks from a catalogue where they help one frame localize most.
 
 Candidates lie every :data:`SPACING` metres along both faces of every wall's solid pieces and along the
 floor's edges (the outer walls), each catalogue item at its mounting height, facing away from the wall.
@@ -73,8 +73,12 @@ def load_catalogue(path: str | Path) -> tuple[Item, ...]:
     if isinstance(data, Mapping) and "items" in data:
         data = data["items"]
     if not isinstance(data, list) or not data or len(data) > MAX_ITEMS:
-        raise InputError(f"a catalogue must be a list of 1 to {MAX_ITEMS} items", file=str(path),
-                         field="items", value=type(data).__name__ if not isinstance(data, list) else len(data))
+        raise InputError(
+            f"a catalogue must be a list of 1 to {MAX_ITEMS} items",
+            file=str(path),
+            field="items",
+            value=type(data).__name__ if not isinstance(data, list) else len(data),
+        )
     return tuple(_item(entry, k, str(path)) for k, entry in enumerate(data))
 
 
@@ -84,12 +88,17 @@ def _item(entry: object, k: int, file: str) -> Item:
         raise InputError("a catalogue item must be a mapping", file=file, field=where, value=entry)
     unknown = set(entry) - {"name", "width", "height", "depth", "z", "class"}
     if unknown:
-        raise InputError("unknown catalogue key", file=file, field=f"{where}.{sorted(unknown)[0]}",
-                         value=sorted(unknown)[0])
+        raise InputError(
+            "unknown catalogue key",
+            file=file,
+            field=f"{where}.{sorted(unknown)[0]}",
+            value=sorted(unknown)[0],
+        )
     name = entry.get("name")
     if not isinstance(name, str) or not name.strip() or not name.replace("_", "").replace("-", "").isalnum():
-        raise InputError("name must be a word (letters, digits, _ or -)", file=file, field=f"{where}.name",
-                         value=name)
+        raise InputError(
+            "name must be a word (letters, digits, _ or -)", file=file, field=f"{where}.name", value=name
+        )
     nums = {}
     for key, least in (("width", 0.0), ("height", 0.0), ("depth", 0.0), ("z", -1.0)):
         v = entry.get(key)
@@ -108,11 +117,19 @@ def check_items(items: Sequence[Item], site: Site, camera: Camera, file: str | N
     """An item's class must be the site's when it names one, and it must hang below the walls' top."""
     for k, it in enumerate(items):
         if it.class_name and it.class_name not in site.classes:
-            raise InputError(f"class is not one of the site's classes ({', '.join(site.classes)})", file=file,
-                             field=f"items[{k}].class", value=it.class_name)
+            raise InputError(
+                f"class is not one of the site's classes ({', '.join(site.classes)})",
+                file=file,
+                field=f"items[{k}].class",
+                value=it.class_name,
+            )
         if it.z + it.height > site.wall_height:
-            raise InputError(f"the item's top (z + height) must lie below the site's wall height "
-                             f"({site.wall_height:g} m)", file=file, field=f"items[{k}].z", value=it.z)
+            raise InputError(
+                f"the item's top (z + height) must lie below the site's wall height ({site.wall_height:g} m)",
+                file=file,
+                field=f"items[{k}].z",
+                value=it.z,
+            )
 
 
 def candidates(site: Site, items: Sequence[Item]) -> list[Landmark]:
@@ -138,8 +155,18 @@ def candidates(site: Site, items: Sequence[Item]) -> list[Landmark]:
 
 def _landmark(it: Item, p: np.ndarray, yaw: float) -> Landmark:
     cls = it.class_name or it.name
-    return Landmark(cls, float(p[0]), float(p[1]), it.z, it.width, it.depth, it.height, yaw, "wall",
-                    id=f"{cls}@{p[0]:.2f},{p[1]:.2f}")
+    return Landmark(
+        cls,
+        float(p[0]),
+        float(p[1]),
+        it.z,
+        it.width,
+        it.depth,
+        it.height,
+        yaw,
+        "wall",
+        id=f"{cls}@{p[0]:.2f},{p[1]:.2f}",
+    )
 
 
 def _faces(site: Site) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
@@ -178,18 +205,20 @@ def _grown(lm: Landmark) -> np.ndarray:
 def scoring_poses(site: Site, settings: PlanSettings) -> tuple[np.ndarray, np.ndarray]:
     """Every second planned cell in x and y, every second heading: ``X (P, 3)`` and the line of sight."""
     grid, cells, theta = plan_poses(site, settings)
-    nx, ny = grid.shape
+    ny = grid.shape[1]
     ix, iy = cells // ny, cells % ny
     cells = cells[(ix % 2 == 0) & (iy % 2 == 0)]
     theta = theta[::2] if len(theta) > 1 else theta
-    centres = np.column_stack([grid.origin[0] + (cells // ny + 0.5) * grid.cell,
-                               grid.origin[1] + (cells % ny + 0.5) * grid.cell])
+    centres = np.column_stack(
+        [grid.origin[0] + (cells // ny + 0.5) * grid.cell, grid.origin[1] + (cells % ny + 0.5) * grid.cell]
+    )
     X = np.column_stack([np.repeat(centres, len(theta), axis=0), np.tile(theta, len(cells))])
     return X, np.repeat(grid.sees[cells], len(theta), axis=0)
 
 
-def add_landmarks(site: Site, camera: Camera, n: int, items: Sequence[Item] = BUILT_IN,
-                  settings: PlanSettings | None = None) -> tuple[Site, list[dict]]:
+def add_landmarks(
+    site: Site, camera: Camera, n: int, items: Sequence[Item] = BUILT_IN, settings: PlanSettings | None = None
+) -> tuple[Site, list[dict]]:
     """The site with ``n`` landmarks added greedily (see the module docstring), and per pick its item,
     place and the scoring poses' localized share after it."""
     s = PlanSettings() if settings is None else settings
@@ -220,9 +249,20 @@ def add_landmarks(site: Site, camera: Camera, n: int, items: Sequence[Item] = BU
         sees_new = site.line_of_sight(X[reach, :2], site.positions()) if reach.any() else None
         again = predict_poses(site, camera, X[reach], s, sees=sees_new)
         loc[reach], nbox[reach] = again.localized, again.n_boxes
-        picks.append({"id": lm.id, "class": lm.class_name, "x": lm.x, "y": lm.y, "z": lm.z,
-                      "yaw_deg": math.degrees(lm.yaw) % 360, "width": lm.width, "height": lm.height,
-                      "gain_poses": int(gain[c]), "scoring_localized": float(loc.mean())})
+        picks.append(
+            {
+                "id": lm.id,
+                "class": lm.class_name,
+                "x": lm.x,
+                "y": lm.y,
+                "z": lm.z,
+                "yaw_deg": math.degrees(lm.yaw) % 360,
+                "width": lm.width,
+                "height": lm.height,
+                "gain_poses": int(gain[c]),
+                "scoring_localized": float(loc.mean()),
+            }
+        )
     return site, picks
 
 

@@ -52,8 +52,13 @@ class Prediction:
 
 
 def predict_poses(
-    site: Site, camera: Camera, X: np.ndarray, settings: PlanSettings | None = None, *,
-    model: ViewModel | None = None, sees: np.ndarray | None = None,
+    site: Site,
+    camera: Camera,
+    X: np.ndarray,
+    settings: PlanSettings | None = None,
+    *,
+    model: ViewModel | None = None,
+    sees: np.ndarray | None = None,
 ) -> Prediction:
     """The predicted outcome of one frame from each pose ``X (P, 3)`` (see the module docstring);
     ``sees (P, L)``: the line of sight when known."""
@@ -98,8 +103,9 @@ def bounds(vm: ViewModel, obs: Observed) -> tuple[np.ndarray, np.ndarray]:
         m = obs.valid[k]
         L = vm.positions[obs.ids[k, m]]
         d = np.hypot(*(L - obs.X[k, :2]).T)
-        model = ObservationModel(fH=obs.h[k, m] * d, sigma_h=obs.sigma_h[k, m], fx=vm.camera.fx,
-                                 sigma_u=obs.sigma_u[k, m])
+        model = ObservationModel(
+            fH=obs.h[k, m] * d, sigma_h=obs.sigma_h[k, m], fx=vm.camera.fx, sigma_u=obs.sigma_u[k, m]
+        )
         C = crlb(fisher_information(obs.X[k, :2], L, model, heading=float(obs.X[k, 2])))[:2, :2]
         if np.isfinite(C).all():
             out[k], cov[k] = float(np.sqrt(max(np.trace(C), 0.0))), C

@@ -78,13 +78,26 @@ class PlanSettings:
         for name in ("margin", "sigma_h_rel", "sigma_u_rel", "min_box_px", "border_margin"):
             v = getattr(self, name)
             require(_finite(v) and v >= 0, name, "be a number >= 0", v)
-        require(_finite(self.ambiguity_ratio) and self.ambiguity_ratio >= 1, "ambiguity_ratio", "be >= 1",
-                self.ambiguity_ratio)
-        require(isinstance(self.headings, int) and not isinstance(self.headings, bool)
-                and 1 <= self.headings <= MAX_HEADINGS, "headings",
-                f"be an integer from 1 to {MAX_HEADINGS}", self.headings)
-        require(isinstance(self.negative_information, bool), "negative_information", "be true or false",
-                self.negative_information)
+        require(
+            _finite(self.ambiguity_ratio) and self.ambiguity_ratio >= 1,
+            "ambiguity_ratio",
+            "be >= 1",
+            self.ambiguity_ratio,
+        )
+        require(
+            isinstance(self.headings, int)
+            and not isinstance(self.headings, bool)
+            and 1 <= self.headings <= MAX_HEADINGS,
+            "headings",
+            f"be an integer from 1 to {MAX_HEADINGS}",
+            self.headings,
+        )
+        require(
+            isinstance(self.negative_information, bool),
+            "negative_information",
+            "be true or false",
+            self.negative_information,
+        )
 
     @property
     def clutter(self) -> float:

@@ -110,8 +110,10 @@ class ViewModel:
             k1, k2, p1, p2, k3 = cam.distortion
             r2 = x * x + y * y
             radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
-            x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                    y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+            x, y = (
+                x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
+            )
         u, v = cam.fx * x + cam.cx + 0.5, cam.fy * y + cam.cy + 0.5
         return np.stack([u.min(-1), v.min(-1), u.max(-1), v.max(-1)], axis=-1), ok
 
