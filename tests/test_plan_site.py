@@ -123,9 +123,13 @@ def test_candidates_never_hang_in_a_door_or_inside_a_landmark():
                 t = (pts - a) @ d
                 off = np.abs((pts - a) @ np.array([-d[1], d[0]]))
                 assert not ((off < w.thickness / 2 + 0.1) & (t > o.start) & (t < o.end)).any(), lm.id
-    for lm in cands:
+    above = 0
+    for lm in cands:  # inside another: footprints and heights overlapping (a picture may hang over a bed)
         for other in CLINIC.landmarks:
-            assert not other.contains(lm.footprint(), margin=0.05).any(), (lm.id, other.id)
+            if other.contains(lm.footprint(), margin=0.05).any():
+                assert lm.z >= other.z + other.height or other.z >= lm.z + lm.height, (lm.id, other.id)
+                above += 1
+    assert above  # the wall over the beds is used
 
 
 def test_adding_landmarks_raises_the_predicted_share():

@@ -102,3 +102,21 @@ def test_a_rerun_needs_overwrite_and_replaces_only_its_own_output(tmp_path, site
     assert r.code == 0, r.err
     guarded(plan(site, out), inputs=[site], outputs=[out]).expect_error(2, "out")
     assert guarded(plan(site, out, "--overwrite"), inputs=[site], outputs=[out]).code == 0
+
+
+@pytest.mark.parametrize(
+    ("text", "needles"),
+    [
+        ("x,y\n1,1\n", ("poses.csv", "heading_deg")),
+        ("x,y,heading_deg\n1,nan,0\n", ("poses.csv", "row 2: y", "nan")),
+        ("x,y,heading_deg\n99999,1,0\n", ("poses.csv", "row 2: x, y", "99999")),
+        ("x,y,heading_deg\n", ("poses.csv", "rows")),
+    ],
+)
+def test_bad_scoring_poses_are_one_line(tmp_path, site, guarded, text, needles):
+    poses = tmp_path / "poses.csv"
+    poses.write_text(text)
+    out = tmp_path / "out"
+    guarded(
+        plan(site, out, "--add", "1", "--poses", poses), inputs=[site, poses], outputs=[out]
+    ).expect_error(2, *needles)

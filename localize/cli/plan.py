@@ -73,6 +73,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="YAML list of {name, width, height, depth, z[, class]} (metres) to place from; "
         "default: a framed picture, a room sign and a poster, each a new class",
     )
+    p.add_argument(
+        "--poses",
+        type=Path,
+        help="with --add: CSV of x, y, heading_deg (site units) to place for, the poses the robot "
+        "will take (default: the plan's grid)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an earlier plan-site output at --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(func=_plan_site)
@@ -96,24 +102,26 @@ def _plan_site(args: argparse.Namespace) -> int:
     from workbench.core.site import load_site
 
     from ..planning.grid import plan_site
-    from ..planning.placement import BUILT_IN, MAX_ADD, add_landmarks, check_items, load_catalogue
+    from ..planning.placement import BUILT_IN, MAX_ADD, add_landmarks, check_items, load_catalogue, read_poses
 
     settings = _settings(args)
     if not 0 <= args.add <= MAX_ADD:
         raise ConfigError(f"--add must be an integer from 0 to {MAX_ADD}", field="add", value=args.add)
-    if args.catalogue is not None and not args.add:
-        raise ConfigError("--catalogue goes with --add N", field="catalogue", show_value=False)
+    for flag in ("catalogue", "poses"):
+        if getattr(args, flag) is not None and not args.add:
+            raise ConfigError(f"--{flag} goes with --add N", field=flag, show_value=False)
     site, camera = load_site(args.site), load_camera(args.camera)
     check_mount_height(camera, site)
     items = BUILT_IN if args.catalogue is None else load_catalogue(args.catalogue)
     check_items(items, site, camera, None if args.catalogue is None else str(args.catalogue))
+    poses = None if args.poses is None else read_poses(args.poses, site)
     check_output_folder(args.out, overwrite=args.overwrite, command="plan-site")
     t0 = time.perf_counter()
     plans = {"site": plan_site(site, camera, settings, progress=not args.quiet)}
     picks: list[dict] = []
     planned_site = None
     if args.add:
-        planned_site, picks = add_landmarks(site, camera, args.add, items, settings)
+        planned_site, picks = add_landmarks(site, camera, args.add, items, settings, poses)
         plans["planned site"] = plan_site(planned_site, camera, settings, progress=not args.quiet)
     placed = [p["id"] for p in picks]
     with output_folder(args.out, overwrite=args.overwrite, command="plan-site") as build:

@@ -3,13 +3,14 @@
 Candidates lie every :data:`SPACING` metres along both faces of every wall's solid pieces and along the
 floor's edges (the outer walls), each catalogue item at its mounting height, facing away from the wall.
 A candidate is refused where it would hang in a door opening (it must fit whole on a solid piece), inside
-another landmark (footprints, grown by :data:`CLEARANCE`), inside a wall (at a corner) or with no free
-floor in front of it.
+another landmark (footprints and heights overlapping, grown by :data:`CLEARANCE`), inside a wall (at a
+corner) or with no free floor in front of it.
 
 The choice is greedy. A new landmark of a class of its own tells the associator which instance it is, so
 it localizes every pose that sees it and one other box (a look-alike would have to map it onto itself):
-each candidate's gain is the number of not-yet-localized scoring poses (the plan's cells, every second one
-in x and y, and half the headings) that see it usable and see another box already. The best is added,
+each candidate's gain is the number of not-yet-localized scoring poses that see it usable and see another
+box already. The scoring poses are the plan's cells (every second one in x and y, half the headings) or,
+better, the poses the robot will take (``--poses``: a route, or where it will look). The best is added,
 the scoring poses it reaches are predicted again exactly (:func:`predict_poses`, which also judges an
 instance of an existing class), and the next is chosen, at least :data:`APART` metres from those placed.
 """
@@ -43,6 +44,7 @@ STANDOFF = 0.005  # metres between a wall's face and a landmark's back
 MAX_ADD = 50
 MAX_ITEMS = 50
 MAX_CANDIDATES = 20_000
+MAX_POSES_FILE = 200_000
 
 
 @dataclass(frozen=True)
@@ -191,7 +193,10 @@ def _fits(lm: Landmark, site: Site, free: FreeFloor) -> bool:
     ahead = lm.position + normal * np.array([[0.3], [0.6]])
     if not free(ahead).all() or not site.on_floor(fp).all() or (site.in_wall(fp) >= 0).any():
         return False
-    others = [o for o in site.landmarks]
+    # inside another landmark: footprints and heights both overlap (a picture may hang above a bed)
+    others = [
+        o for o in site.landmarks if o.z < lm.z + lm.height + CLEARANCE and lm.z < o.z + o.height + CLEARANCE
+    ]
     if not others:
         return True
     grown = np.array([_grown(o) for o in others])
@@ -217,13 +222,23 @@ def scoring_poses(site: Site, settings: PlanSettings) -> tuple[np.ndarray, np.nd
 
 
 def add_landmarks(
-    site: Site, camera: Camera, n: int, items: Sequence[Item] = BUILT_IN, settings: PlanSettings | None = None
+    site: Site,
+    camera: Camera,
+    n: int,
+    items: Sequence[Item] = BUILT_IN,
+    settings: PlanSettings | None = None,
+    poses: np.ndarray | None = None,
 ) -> tuple[Site, list[dict]]:
     """The site with ``n`` landmarks added greedily (see the module docstring), and per pick its item,
-    place and the scoring poses' localized share after it."""
+    place and the scoring poses' localized share after it. ``poses (P, 3)``: score on these instead of
+    the plan's grid (where the robot will be and look: a route, a render's poses)."""
     s = PlanSettings() if settings is None else settings
     cands = candidates(site, items)
-    X, sees = scoring_poses(site, s)
+    if poses is None:
+        X, sees = scoring_poses(site, s)
+    else:
+        X = np.asarray(poses, dtype=float).reshape(-1, 3)
+        sees = site.line_of_sight(X[:, :2], site.positions()) if len(X) else None
     if not cands or not len(X) or n < 1:
         return site, []
     cv = ViewModel(site, camera, s, landmarks=cands).views(X)
@@ -264,6 +279,41 @@ def add_landmarks(
             }
         )
     return site, picks
+
+
+def read_poses(path: str | Path, site: Site) -> np.ndarray:
+    """``(P, 3)`` poses in metres and radians from a CSV with ``x, y, heading_deg`` (site units; the
+    poses.csv of ``lwb synth`` or of a logged route), each on the site's floor."""
+    from ..io import read_poses_csv
+
+    rows = read_poses_csv(path, required=("x", "y", "heading_deg"))
+    if not rows or len(rows) > MAX_POSES_FILE:
+        raise InputError(
+            f"must hold 1 to {MAX_POSES_FILE:,} poses", file=str(path), field="rows", value=len(rows)
+        )
+    out = np.empty((len(rows), 3))
+    for i, row in enumerate(rows):
+        for k, key in enumerate(("x", "y", "heading_deg")):
+            text = row.get(key, "")
+            try:
+                v = float(text)
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v):
+                raise InputError(
+                    "must be a finite number", file=str(path), field=f"row {i + 2}: {key}", value=text
+                )
+            out[i, k] = v * site.scale if k < 2 else math.radians(v)
+    off = np.flatnonzero(~site.on_floor(out[:, :2]))
+    if len(off):
+        i = int(off[0])
+        raise InputError(
+            "lies off the site's floor",
+            file=str(path),
+            field=f"row {i + 2}: x, y",
+            value=f"{rows[i]['x']}, {rows[i]['y']}",
+        )
+    return out
 
 
 def _named(lm: Landmark, counts: dict[str, int], site: Site) -> Landmark:
