@@ -16,9 +16,11 @@ Per site (the ward, the clinic and the clinic with ``--add`` planned landmarks):
    CRLB) beside the measured median error of the same truth boxes with the model's noise added (the same
    associator, in process; exact truth boxes are far better than the model says a detector's are).
 
-Goals on the planned clinic (``--add 6``): the measured localized share at least 50 %, confidently wrong at
-most 1 %. Prints the CPU's model name and the load average; never asserts. The plan is tuned on uniform
-poses of other seeds (see benchmarks/RESULTS.md): the rendered seeds here are held out.
+Goals on the planned clinic (``--add 6``, placed for 2000 views drawn as ``lwb synth`` draws them, seed
+999, none of them rendered; ``--scoring grid``: for the plan's grid instead): the measured localized share
+at least 50 %, confidently wrong at most 1 %. Prints the CPU's model name and the load average; never
+asserts. The predictor's one tuned constant (``max_bound``) was set on uniform poses of other seeds and on
+seed-100/101 renders of 150 poses (see benchmarks/RESULTS.md); rerun with other ``--seed`` values to check.
 """
 
 from __future__ import annotations
@@ -199,14 +201,30 @@ def check_site(name: str, site_spec: str, args, settings, seed: int) -> dict:
     return row
 
 
+def synth_views(site, camera, n: int, seed: int) -> np.ndarray:
+    """``n`` poses drawn as ``lwb synth``'s random mode draws them (facing landmarks), without rendering."""
+    from workbench.datasets.synth.poses import random_pose
+    from workbench.datasets.synth.scene import build_scene
+
+    scene = build_scene(site, camera)
+    rng = np.random.default_rng(seed)
+    return np.array([[p.x, p.y, p.theta] for p in (random_pose(scene, rng) for _ in range(n))])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=600, help="rendered poses per site")
-    ap.add_argument("--seed", type=int, default=100, help="render seed (site k: seed + k)")
+    ap.add_argument("--seed", type=int, default=1000, help="render seed (site k: seed + k)")
     ap.add_argument("--add", type=int, default=6, help="landmarks planned into the clinic")
     ap.add_argument("--grid", type=float, default=0.25)
     ap.add_argument("--headings", type=int, default=16)
-    ap.add_argument("--sites", nargs="+", default=["ward", "clinic"])
+    ap.add_argument("--sites", nargs="*", default=["ward", "clinic"])
+    ap.add_argument(
+        "--scoring",
+        choices=("views", "grid"),
+        default="views",
+        help="place for 2000 views drawn as lwb synth draws them (seed 999), or the plan's grid",
+    )
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_plan_site")
     ap.add_argument("--smoke", action="store_true", help="20 poses, a 0.5 m grid and 8 headings")
     args = ap.parse_args()
@@ -220,11 +238,11 @@ def main() -> None:
     print(machine_line())
     settings = PlanSettings(grid=args.grid, headings=args.headings)
     rows = [check_site(s, s, args, settings, args.seed + k) for k, s in enumerate(args.sites)]
-    if args.add and "clinic" in args.sites:
+    if args.add:
         t0 = time.process_time()
-        planned, picks = add_landmarks(
-            load_site("clinic"), load_camera("robot-cam"), args.add, settings=settings
-        )
+        clinic, camera = load_site("clinic"), load_camera("robot-cam")
+        views = synth_views(clinic, camera, 2000, 999) if args.scoring == "views" else None
+        planned, picks = add_landmarks(clinic, camera, args.add, settings=settings, poses=views)
         print(
             f"placed {len(picks)} landmarks in {time.process_time() - t0:.1f} s CPU: "
             + ", ".join(f"{p['id']} ({p['x']:.2f}, {p['y']:.2f})" for p in picks)

@@ -200,6 +200,7 @@ def test_the_command_writes_maps_csv_html_and_the_planned_site(tmp_path, capsys)
         "plan.png",
         "plan.csv",
         "plan-planned.png",
+        "before-after.png",
         "plan-planned.csv",
         "totals.json",
         "site-planned.yaml",

@@ -143,6 +143,9 @@ def _write(build: Path, plans: dict, picks: list, placed: list, planned_site, co
         outputs.write_csv(plan, build / f"{stem}.csv")
         pngs[name] = outputs.map_png(plan, name, placed if name != "site" else ())
         atomic_write_bytes(build / f"{stem}.png", pngs[name])
+    if "planned site" in plans:
+        pngs["before and after"] = outputs.before_after_png(plans["site"], plans["planned site"], placed)
+        atomic_write_bytes(build / "before-after.png", pngs["before and after"])
     outputs.write_totals(build / "totals.json", plans, picks)
     outputs.write_html(build / "index.html", plans, pngs, picks, command)
     if planned_site is not None:
@@ -169,6 +172,6 @@ def _summary(plans: dict, picks: list, out: Path, seconds: float) -> None:
         )
     print(
         f"wrote {out}/index.html, plan.png, plan.csv, totals.json"
-        + (", plan-planned.png, plan-planned.csv, site-planned.yaml" if picks else "")
+        + (", plan-planned.png, plan-planned.csv, before-after.png, site-planned.yaml" if picks else "")
         + f" in {seconds:.1f} s"
     )

@@ -170,7 +170,7 @@ def write_html(
             f"<h2>{html.escape(name)}</h2><img alt='{html.escape(name)} maps' "
             f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>"
         )
-        st = plans[name].stretches[:10]
+        st = plans[name].stretches[:10] if name in plans else []
         if st:
             parts.append("<h3>Ambiguous stretches (largest first)</h3>")
             parts.append(_table(st, ["room", "cells", "area_m2", "x0", "y0", "x1", "y1", "ambiguous"]))
@@ -194,3 +194,35 @@ def write_totals(path: Path, plans: dict[str, SitePlan], picks: Sequence[dict]) 
     out["settings"] = to_dict(next(iter(plans.values())).settings)
     out["placed"] = list(picks)
     atomic_write_json(path, json_safe(out))
+
+
+def before_after_png(before: SitePlan, after: SitePlan, placed: Sequence[str]) -> bytes:
+    """The localized share per cell before and after the placed landmarks (red stars), one above the other."""
+    x0, y0, x1, y1 = before.site.bounds
+    aspect = (y1 - y0) / max(x1 - x0, 1e-9)
+    fig, axes = subplots(2, 1, figsize=(8, 1.6 + 10 * aspect), dpi=90)
+    c = before.settings.grid
+    for ax, plan, name in zip(axes, (before, after), ("before", "after")):
+        extent = (
+            plan.origin[0],
+            plan.origin[0] + plan.shape[0] * c,
+            plan.origin[1],
+            plan.origin[1] + plan.shape[1] * c,
+        )
+        data = np.where(plan.planned, plan.localized, np.nan)
+        im = ax.imshow(
+            data.T, origin="lower", extent=extent, cmap="viridis", vmin=0, vmax=1, interpolation="nearest"
+        )
+        _draw_site(ax, plan.site, placed if name == "after" else ())
+        ax.set_title(
+            f"{name}: localized share of headings per cell (total {plan.totals['localized']:.1%})",
+            fontsize=10,
+        )
+        ax.set_aspect("equal")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()

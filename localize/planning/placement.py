@@ -10,9 +10,10 @@ The choice is greedy. A new landmark of a class of its own tells the associator 
 it localizes every pose that sees it and one other box (a look-alike would have to map it onto itself):
 each candidate's gain is the number of not-yet-localized scoring poses that see it usable and see another
 box already. The scoring poses are the plan's cells (every second one in x and y, half the headings) or,
-better, the poses the robot will take (``--poses``: a route, or where it will look). The best is added,
-the scoring poses it reaches are predicted again exactly (:func:`predict_poses`, which also judges an
-instance of an existing class), and the next is chosen, at least :data:`APART` metres from those placed.
+better, the poses the robot will take (``--poses``: a route, or where it will look). For the
+:data:`TOP_EXACT` candidates of the largest gains, the scoring poses they reach are predicted again exactly
+(:func:`predict_poses`, which also judges an instance of an existing class); the best of those is added,
+and the next is chosen, at least :data:`APART` metres from those placed.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ MAX_ADD = 50
 MAX_ITEMS = 50
 MAX_CANDIDATES = 20_000
 MAX_POSES_FILE = 200_000
+TOP_EXACT = 3  # candidates of the best approximate gains whose gain is predicted exactly, each pick
 
 
 @dataclass(frozen=True)
@@ -243,27 +245,34 @@ def add_landmarks(
         return site, []
     cv = ViewModel(site, camera, s, landmarks=cands).views(X)
     V = cv.usable  # (P, C)
-    pred = predict_poses(site, camera, X, s, sees=sees)
-    loc, nbox = pred.localized.copy(), pred.n_boxes.copy()
+    vm = ViewModel(site, camera, s)
+    pred = predict_poses(site, camera, X, s, sees=sees, model=vm)
+    loc = pred.localized.copy()
+    # boxes a new landmark can pair with: a large floor-standing look-alike alone seeds no pose
+    nbox = firm_boxes(vm, X, sees)
     placed: list[Landmark] = []
     picks: list[dict] = []
     counts: dict[str, int] = {}
     alive = np.ones(len(cands), dtype=bool)
     pos = np.array([c.position for c in cands])
     for _ in range(n):
-        gain = (V & (~loc & (nbox >= 1))[:, None]).sum(0).astype(float)
-        gain[~alive] = -1
-        c = int(gain.argmax())
-        if gain[c] <= 0:
+        approx = (V & (~loc & (nbox >= 1))[:, None]).sum(0).astype(float)
+        approx[~alive] = -1
+        top = [int(c) for c in np.argsort(-approx, kind="stable")[:TOP_EXACT] if approx[c] > 0]
+        trials = [
+            (_trial(site, camera, s, X, V[:, c], loc, _named(cands[c], dict(counts), site)), c) for c in top
+        ]
+        if not trials:
+            break
+        (gain, new_site, reach, again, sees_new), c = max(trials, key=lambda t: t[0][0])
+        if gain <= 0:
             break
         lm = _named(cands[c], counts, site)
+        site = new_site
         placed.append(lm)
         alive &= np.hypot(*(pos - pos[c]).T) >= APART
-        site = replace(site, landmarks=(*site.landmarks, lm))
-        reach = V[:, c] | loc
-        sees_new = site.line_of_sight(X[reach, :2], site.positions()) if reach.any() else None
-        again = predict_poses(site, camera, X[reach], s, sees=sees_new)
-        loc[reach], nbox[reach] = again.localized, again.n_boxes
+        loc[reach] = again.localized
+        nbox[reach] = firm_boxes(ViewModel(site, camera, s), X[reach], sees_new)
         picks.append(
             {
                 "id": lm.id,
@@ -274,11 +283,36 @@ def add_landmarks(
                 "yaw_deg": math.degrees(lm.yaw) % 360,
                 "width": lm.width,
                 "height": lm.height,
-                "gain_poses": int(gain[c]),
+                "gain_poses": int(gain),
                 "scoring_localized": float(loc.mean()),
             }
         )
     return site, picks
+
+
+def _trial(
+    site: Site,
+    camera: Camera,
+    s: PlanSettings,
+    X: np.ndarray,
+    seen: np.ndarray,
+    loc: np.ndarray,
+    lm: Landmark,
+) -> tuple:
+    """``lm`` added: the scoring poses localized more (exactly), the site, the poses re-predicted, their
+    prediction and line of sight."""
+    site = replace(site, landmarks=(*site.landmarks, lm))
+    reach = seen | loc
+    sees = site.line_of_sight(X[reach, :2], site.positions()) if reach.any() else None
+    again = predict_poses(site, camera, X[reach], s, sees=sees)
+    return int(again.localized.sum() - loc[reach].sum()), site, reach, again, sees
+
+
+def firm_boxes(vm: ViewModel, X: np.ndarray, sees: np.ndarray | None) -> np.ndarray:
+    """Usable boxes per pose, a large floor-standing look-alike counted only beside another box."""
+    usable = vm.views(X, sees=sees).usable
+    firm = (usable & ~vm.loose).sum(1)
+    return np.where(firm >= 1, usable.sum(1), 0)
 
 
 def read_poses(path: str | Path, site: Site) -> np.ndarray:

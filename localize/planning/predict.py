@@ -3,7 +3,8 @@
 For every pose of a batch (:func:`predict_poses`):
 
 1. *Boxes.* The usable boxes (:mod:`.views`); fewer than two cannot fix a pose (status ``failed``, as the
-   associator's), nor can two whose bound exceeds ``max_bound``.
+   associator's), nor can two whose bound exceeds ``max_bound``, nor two of which one is a large
+   floor-standing landmark of a repeated class (:func:`loose_pair`).
 2. *Bound.* The single-frame Cramer-Rao bound of the position from those boxes' heights and centres
    (:func:`~workbench.localize.solvers.uncertainty.fisher_information` with ``f H = h d`` and the box noise
    model; the heading is estimated jointly), ``sqrt(tr)`` of its position block.
@@ -76,9 +77,20 @@ def predict_poses(
         obs = observed(vm, v, idx)
         bound[idx], cov[idx] = bounds(vm, obs)
         count[idx], at[idx] = find_lookalikes(vm, obs)
-        weak = ~(bound[idx] <= s.max_bound)
+        weak = ~(bound[idx] <= s.max_bound) | loose_pair(vm, v.usable[idx])
         status[idx] = np.where(weak, "failed", np.where(count[idx] > 0, "ambiguous", "ok"))
     return Prediction(X, n, bound, cov, count, status.astype(str), at)
+
+
+def loose_pair(vm: ViewModel, usable: np.ndarray) -> np.ndarray:
+    """``(K,)``: two boxes, one of them a large floor-standing landmark of a repeated class.
+
+    The associator seeds its poses from pairs of boxes ranged to their nearest face; a bed's nearest face
+    lies up to its half diagonal from its centre, and with a second box alone that seed was too loose to
+    refine (benchmarks/RESULTS.md: about half such frames of the planned clinic failed on their own
+    projected boxes). Predicted failed, and placement does not count on them.
+    """
+    return (usable.sum(1) == 2) & (usable & vm.loose).any(1)
 
 
 def observed(vm: ViewModel, v: Views, idx: np.ndarray) -> Observed:

@@ -25,6 +25,7 @@ from workbench.core.site import Site
 from ..ranging.pinhole import front_normal
 from .settings import PlanSettings
 
+LOOSE_HALF_DIAGONAL = 0.5  # metres: a floor-standing landmark this large ranges loosely (a bed)
 NEAREST = 0.3  # metres: nearer than this a landmark fills the view (the tracking's rule)
 CHUNK = 400_000  # pose-landmark pairs projected at once (8 corners each: ~100 MB of float64 work)
 
@@ -66,6 +67,10 @@ class ViewModel:
         self.normal = np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2)
         self.class_index = {c: k for k, c in enumerate(dict.fromkeys(lm.class_name for lm in lms))}
         self.cls = np.array([self.class_index[lm.class_name] for lm in lms], dtype=np.int64)
+        repeated = np.bincount(self.cls, minlength=len(self.class_index))[self.cls] > 1
+        half = np.array([math.hypot(lm.width, lm.depth) / 2 for lm in lms], dtype=float)
+        # a box too loose to seed the associator's minimal pairs (see predict.loose_pair)
+        self.loose = repeated & ~self.flat & (half >= LOOSE_HALF_DIAGONAL)
 
     def sigmas(self, h: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One-sigma noise of box heights and centres (px): :func:`~..ranging.types.box_noise`'s model."""
