@@ -175,7 +175,7 @@ def check_site(name: str, site_spec: str, args, settings, seed: int) -> dict:
     m = measured(truth_csv, poses_csv, site)
     X = np.array([[t.x, t.y, t.theta] for t in m["truth"].values()])
     pred = predict_poses(site, camera, X, settings)
-    share = float(pred.localized.mean())
+    share = float(pred.p_localized.mean())
     noisy_share, noisy_med = noisy_median(out / "render" / "voc", m["truth"], site, camera, seed)
     row = {
         "site": name,

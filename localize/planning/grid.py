@@ -2,7 +2,7 @@
 
 Cells are the tracking's :class:`~workbench.localize.tracking.measurement.SightGrid` at the plan's grid
 size (their line of sight computed once); a cell is planned when its centre is free floor ``margin``
-metres from walls and floor-standing landmarks. Per cell: the share of headings localized (status ``ok``),
+metres from walls and floor-standing landmarks. Per cell: the share of headings localized (the mean chance),
 the share ambiguous, the median bound over the localized headings and the most look-alike poses of any
 heading. The totals: the predicted single-frame localized share over all planned poses, the predicted
 median position error (drawn from each localized pose's Cramer-Rao covariance) and the ambiguous
@@ -126,6 +126,7 @@ def _predict_chunked(site, camera, X, s, vm, sees, progress) -> Prediction:
         cat([p.lookalikes for p in parts]),
         cat([p.status for p in parts]),
         cat([p.lookalike_at for p in parts]),
+        cat([p.p_localized for p in parts]),
     )
 
 
@@ -141,9 +142,9 @@ def summarise(
         out[cells] = values
         return out.reshape(nx, ny)
 
-    loc = pred.localized.reshape(n, H)
+    loc = pred.p_localized.reshape(n, H)
     amb = pred.ambiguous.reshape(n, H)
-    b = np.where(loc, pred.bound.reshape(n, H), np.nan)
+    b = np.where(loc > 0, pred.bound.reshape(n, H), np.nan)
     with np.errstate(all="ignore"):
         import warnings
 
@@ -176,7 +177,7 @@ def totals(pred: Prediction) -> dict:
     P = max(len(pred.status), 1)
     return {
         "poses": len(pred.status),
-        "localized": float(pred.localized.sum() / P),
+        "localized": float(pred.p_localized.sum() / P),
         "ambiguous": float(pred.ambiguous.sum() / P),
         "failed": float((pred.status == "failed").sum() / P),
         "median_bound_m": _nanmedian(pred.bound[pred.localized]),

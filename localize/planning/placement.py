@@ -243,11 +243,10 @@ def add_landmarks(
         sees = site.line_of_sight(X[:, :2], site.positions()) if len(X) else None
     if not cands or not len(X) or n < 1:
         return site, []
-    cv = ViewModel(site, camera, s, landmarks=cands).views(X)
-    V = cv.usable  # (P, C)
     vm = ViewModel(site, camera, s)
+    V = candidate_views(vm, ViewModel(site, camera, s, landmarks=cands), X, sees)  # (P, C)
     pred = predict_poses(site, camera, X, s, sees=sees, model=vm)
-    loc = pred.localized.copy()
+    loc = pred.p_localized.copy()
     # boxes a new landmark can pair with: a large floor-standing look-alike alone seeds no pose
     nbox = firm_boxes(vm, X, sees)
     placed: list[Landmark] = []
@@ -256,7 +255,7 @@ def add_landmarks(
     alive = np.ones(len(cands), dtype=bool)
     pos = np.array([c.position for c in cands])
     for _ in range(n):
-        approx = (V & (~loc & (nbox >= 1))[:, None]).sum(0).astype(float)
+        approx = ((1.0 - loc) * (nbox >= 1)) @ V
         approx[~alive] = -1
         top = [int(c) for c in np.argsort(-approx, kind="stable")[:TOP_EXACT] if approx[c] > 0]
         trials = [
@@ -271,7 +270,7 @@ def add_landmarks(
         site = new_site
         placed.append(lm)
         alive &= np.hypot(*(pos - pos[c]).T) >= APART
-        loc[reach] = again.localized
+        loc[reach] = again.p_localized
         nbox[reach] = firm_boxes(ViewModel(site, camera, s), X[reach], sees_new)
         picks.append(
             {
@@ -283,7 +282,7 @@ def add_landmarks(
                 "yaw_deg": math.degrees(lm.yaw) % 360,
                 "width": lm.width,
                 "height": lm.height,
-                "gain_poses": int(gain),
+                "gain_poses": round(float(gain), 1),
                 "scoring_localized": float(loc.mean()),
             }
         )
@@ -302,10 +301,25 @@ def _trial(
     """``lm`` added: the scoring poses localized more (exactly), the site, the poses re-predicted, their
     prediction and line of sight."""
     site = replace(site, landmarks=(*site.landmarks, lm))
-    reach = seen | loc
+    reach = seen | (loc > 0)
     sees = site.line_of_sight(X[reach, :2], site.positions()) if reach.any() else None
     again = predict_poses(site, camera, X[reach], s, sees=sees)
-    return int(again.localized.sum() - loc[reach].sum()), site, reach, again, sees
+    return float(again.p_localized.sum() - loc[reach].sum()), site, reach, again, sees
+
+
+def candidate_views(vm: ViewModel, cm: ViewModel, X: np.ndarray, sees: np.ndarray | None) -> np.ndarray:
+    """``(P, C)``: each candidate usable from each pose, not cut, not mostly behind the site's landmarks."""
+    from .views import HIDDEN_SHARE, covered
+
+    site = vm.views(X, sees=sees, occlusion=False)
+    out = np.zeros((len(X), len(cm.positions)), dtype=bool)
+    step = 256
+    for a in range(0, len(cm.positions), step):
+        c = cm.views(X, ids=np.arange(a, min(a + step, len(cm.positions))), occlusion=False)
+        out[:, a : a + step] = c.usable & (
+            covered(c.boxes, c.d2, site.boxes, site.seen, site.d2) <= HIDDEN_SHARE
+        )
+    return out
 
 
 def firm_boxes(vm: ViewModel, X: np.ndarray, sees: np.ndarray | None) -> np.ndarray:

@@ -3,8 +3,8 @@
 For every pose of a batch (:func:`predict_poses`):
 
 1. *Boxes.* The usable boxes (:mod:`.views`); fewer than two cannot fix a pose (status ``failed``, as the
-   associator's), nor can two whose bound exceeds ``max_bound``, nor two of which one is a large
-   floor-standing landmark of a repeated class (:func:`loose_pair`).
+   associator's), nor can two whose bound exceeds ``max_bound``, and two of which one is a large
+   floor-standing landmark localize half the time (:func:`loose_pair`).
 2. *Bound.* The single-frame Cramer-Rao bound of the position from those boxes' heights and centres
    (:func:`~workbench.localize.solvers.uncertainty.fisher_information` with ``f H = h d`` and the box noise
    model; the heading is estimated jointly), ``sqrt(tr)`` of its position block.
@@ -28,12 +28,15 @@ from .settings import PlanSettings
 from .views import ViewModel, Views
 
 STATUSES = ("ok", "ambiguous", "failed")
+LOOSE_PAIR_SUCCESS = 0.5  # of "ok" frames of two boxes, one a bed or the like (see loose_pair)
 
 
 @dataclass
 class Prediction:
     """Per pose ``(P,)``: boxes usable, the bound (m, NaN where failed), its 2x2 covariance, the number of
-    look-alike poses (distinct within ``ambiguity_distance``) and the predicted status."""
+    look-alike poses (distinct within ``ambiguity_distance``), the predicted status and the chance it is
+    localized (1 for ``ok``, :data:`LOOSE_PAIR_SUCCESS` for an ``ok`` that rests on a loose pair, else 0):
+    the shares the plan reports are its means."""
 
     X: np.ndarray
     n_boxes: np.ndarray
@@ -42,6 +45,7 @@ class Prediction:
     lookalikes: np.ndarray
     status: np.ndarray
     lookalike_at: np.ndarray  # (P, 2): the best look-alike's position, NaN where none
+    p_localized: np.ndarray  # (P,): the chance that the associator localizes it (0 unless "ok")
 
     @property
     def localized(self) -> np.ndarray:
@@ -77,18 +81,20 @@ def predict_poses(
         obs = observed(vm, v, idx)
         bound[idx], cov[idx] = bounds(vm, obs)
         count[idx], at[idx] = find_lookalikes(vm, obs)
-        weak = ~(bound[idx] <= s.max_bound) | loose_pair(vm, v.usable[idx])
+        weak = ~(bound[idx] <= s.max_bound)
         status[idx] = np.where(weak, "failed", np.where(count[idx] > 0, "ambiguous", "ok"))
-    return Prediction(X, n, bound, cov, count, status.astype(str), at)
+    p = (status == "ok").astype(float)
+    p[idx] *= np.where(loose_pair(vm, v.usable[idx]), LOOSE_PAIR_SUCCESS, 1.0)
+    return Prediction(X, n, bound, cov, count, status.astype(str), at, p)
 
 
 def loose_pair(vm: ViewModel, usable: np.ndarray) -> np.ndarray:
-    """``(K,)``: two boxes, one of them a large floor-standing landmark of a repeated class.
+    """``(K,)``: two boxes, one of them a large floor-standing landmark.
 
     The associator seeds its poses from pairs of boxes ranged to their nearest face; a bed's nearest face
     lies up to its half diagonal from its centre, and with a second box alone that seed was too loose to
-    refine (benchmarks/RESULTS.md: about half such frames of the planned clinic failed on their own
-    projected boxes). Predicted failed, and placement does not count on them.
+    refine: about half such frames failed, in the ward and the planned clinic, rendered and on their own
+    projected boxes (benchmarks/RESULTS.md). Their chance is :data:`LOOSE_PAIR_SUCCESS`.
     """
     return (usable.sum(1) == 2) & (usable & vm.loose).any(1)
 

@@ -26,6 +26,7 @@ from ..ranging.pinhole import front_normal
 from .settings import PlanSettings
 
 LOOSE_HALF_DIAGONAL = 0.5  # metres: a floor-standing landmark this large ranges loosely (a bed)
+HIDDEN_SHARE = 0.3  # of a box under nearer landmarks' boxes (boxes for silhouettes: an upper bound)
 NEAREST = 0.3  # metres: nearer than this a landmark fills the view (the tracking's rule)
 CHUNK = 400_000  # pose-landmark pairs projected at once (8 corners each: ~100 MB of float64 work)
 
@@ -40,6 +41,7 @@ class Views:
     boxes: np.ndarray
     usable: np.ndarray
     seen: np.ndarray  # projects in front of the camera, in the line of sight, from the front (maybe cut)
+    d2: np.ndarray  # squared floor distances (m^2)
 
     @property
     def h(self) -> np.ndarray:
@@ -67,10 +69,9 @@ class ViewModel:
         self.normal = np.array([front_normal(lm) for lm in lms], dtype=float).reshape(-1, 2)
         self.class_index = {c: k for k, c in enumerate(dict.fromkeys(lm.class_name for lm in lms))}
         self.cls = np.array([self.class_index[lm.class_name] for lm in lms], dtype=np.int64)
-        repeated = np.bincount(self.cls, minlength=len(self.class_index))[self.cls] > 1
         half = np.array([math.hypot(lm.width, lm.depth) / 2 for lm in lms], dtype=float)
         # a box too loose to seed the associator's minimal pairs (see predict.loose_pair)
-        self.loose = repeated & ~self.flat & (half >= LOOSE_HALF_DIAGONAL)
+        self.loose = ~self.flat & (half >= LOOSE_HALF_DIAGONAL)
 
     def sigmas(self, h: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One-sigma noise of box heights and centres (px): :func:`~..ranging.types.box_noise`'s model."""
@@ -122,9 +123,17 @@ class ViewModel:
         u, v = cam.fx * x + cam.cx + 0.5, cam.fy * y + cam.cy + 0.5
         return np.stack([u.min(-1), v.min(-1), u.max(-1), v.max(-1)], axis=-1), ok
 
-    def views(self, X: np.ndarray, ids: np.ndarray | None = None, sees: np.ndarray | None = None) -> Views:
+    def views(
+        self,
+        X: np.ndarray,
+        ids: np.ndarray | None = None,
+        sees: np.ndarray | None = None,
+        occlusion: bool = True,
+    ) -> Views:
         """Every landmark of ``ids`` (all by default) from each pose of ``X``; ``sees (P, M)``: the line of
-        sight when known (a grid's), else computed."""
+        sight when known (a grid's), else computed; ``occlusion``: a box more than :data:`HIDDEN_SHARE`
+        under the boxes of nearer ones is not usable (the annotator's or detector's box is its visible
+        part, not the landmark's)."""
         X = np.asarray(X, dtype=float).reshape(-1, 3)
         ids = np.arange(len(self.positions)) if ids is None else np.asarray(ids, dtype=np.int64)
         if sees is None:
@@ -135,7 +144,10 @@ class ViewModel:
         near = (rel**2).sum(-1) > NEAREST**2
         seen = sees & front & facing & near
         usable = seen & self.whole(boxes)
-        return Views(X, ids, boxes, usable, seen)
+        d2 = (rel**2).sum(-1)
+        if occlusion:  # under the boxes of nearer landmarks of the same set
+            usable &= covered(boxes, d2, boxes, seen, d2) <= HIDDEN_SHARE
+        return Views(X, ids, boxes, usable, seen, d2)
 
     def whole(self, boxes: np.ndarray) -> np.ndarray:
         """Boxes inside the image by ``border_margin`` and at least ``min_box_px`` on each side."""
@@ -144,3 +156,23 @@ class ViewModel:
         b = boxes
         inside = (b[..., 0] > m) & (b[..., 1] > m) & (b[..., 2] < W - m) & (b[..., 3] < H - m)
         return inside & (b[..., 2] - b[..., 0] >= s) & (b[..., 3] - b[..., 1] >= s)
+
+
+def covered(
+    boxes: np.ndarray, d2: np.ndarray, others: np.ndarray, seen: np.ndarray, od2: np.ndarray
+) -> np.ndarray:
+    """``(P, A)``: the share of each box ``(P, A, 4)`` (at squared distances ``d2``) under the boxes of the
+    nearer seen ``others (P, B, 4)``, summed (overlaps between those counted twice: an upper bound)."""
+    out = np.zeros(boxes.shape[:2])
+    step = max(1, CHUNK // max(boxes.shape[1] * others.shape[1], 1))
+    for a in range(0, len(boxes), step):
+        b, o = (
+            boxes[a : a + step, :, None, :],
+            np.where(seen[a : a + step, None, :, None], others[a : a + step, None], 0.0),
+        )
+        w = np.clip(np.minimum(b[..., 2], o[..., 2]) - np.maximum(b[..., 0], o[..., 0]), 0.0, None)
+        h = np.clip(np.minimum(b[..., 3], o[..., 3]) - np.maximum(b[..., 1], o[..., 1]), 0.0, None)
+        nearer = od2[a : a + step, None, :] < d2[a : a + step, :, None] - 1e-9
+        area = np.maximum((b[..., 0, 2] - b[..., 0, 0]) * (b[..., 0, 3] - b[..., 0, 1]), 1e-9)
+        out[a : a + step] = np.where(nearer, w * h, 0.0).sum(-1) / area
+    return out
