@@ -46,7 +46,7 @@ MAX_ADD = 50
 MAX_ITEMS = 50
 MAX_CANDIDATES = 20_000
 MAX_POSES_FILE = 200_000
-TOP_EXACT = 3  # candidates of the best approximate gains whose gain is predicted exactly, each pick
+TOP_EXACT = 6  # candidates of the best approximate gains whose gain is predicted exactly, each pick
 
 
 @dataclass(frozen=True)
