@@ -209,3 +209,10 @@ def test_the_command_writes_maps_csv_html_and_the_planned_site(tmp_path, capsys)
     assert totals["planned site"]["localized"] >= totals["site"]["localized"]
     assert len(load_site(out / "site-planned.yaml").landmarks) == 5
     assert "data:image/png;base64," in (out / "index.html").read_text()
+
+
+def test_negative_information_rules_out_a_twin_that_would_see_more():
+    site = Site("twins+", FLOOR, (*twin_site().landmarks, _sign("c", 8.75)))
+    X = np.array([[2.75, 2.0, math.pi / 2]])
+    assert predict_poses(site, CAMERA, X).status[0] == "ambiguous"
+    assert predict_poses(site, CAMERA, X, PlanSettings(negative_information=True)).status[0] == "ok"
