@@ -370,3 +370,19 @@ def test_spread_keeps_what_the_pose_by_pose_scan_kept(radius, n, scan):
         if len(kept) == n:
             break
     np.testing.assert_array_equal(spread(P, order, radius, n, scan), kept)
+
+
+def test_a_cut_box_of_a_class_whose_instances_are_all_taken_is_left_unassigned():
+    """A second, border-cut box of a class whose one instance already holds a box: nothing to name it
+    (sight lines to no instance at all broke the broadcasting in the line-of-sight test)."""
+    site = load_site("ward")
+    cam = Camera("robot-cam", 640, 480, 525.0, 525.0, 319.5, 239.5, mount_height=1.2)
+    for heading in np.linspace(0, 2 * math.pi, 24, endpoint=False):
+        seen = whole_boxes(site, cam, Pose(4.0, 3.0, float(heading)))
+        if len(seen) >= 3:
+            break
+    dets = [DetectedBox(lm.class_name, box) for lm, box in seen]
+    dets.append(DetectedBox(seen[0][0].class_name, Box(0.0, 150.0, 40.0, 260.0)))  # cut by the left border
+    est = Associator(site, cam).fit(dets)
+    assert est.status_ == "ok", est.message_
+    assert len(est.assignment_) == len(dets) and est.assignment_[-1] is None

@@ -517,6 +517,8 @@ class Associator:
         for cls in dict.fromkeys(dets[j].class_name for j in cut):
             mine = [j for j in cut if dets[j].class_name == cls]
             lms = [lm for lm in self.site.instances(cls) if lm.id not in taken]
+            if not lms:  # every instance of the class already holds a box: nothing left to name
+                continue
             seen = self.site.line_of_sight(self.position_[None], np.array([lm.position for lm in lms]))[0]
             proj = [project_box(lm, self.camera, pose) if ok else None for lm, ok in zip(lms, seen)]
             keep = [k for k, b in enumerate(proj) if b is not None]
