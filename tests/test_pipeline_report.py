@@ -216,3 +216,23 @@ def test_report_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
     shown = help_defaults("report", capsys, monkeypatch)
     assert {flag.replace("-", "_"): text for flag, text in shown.items()} == {
         k: str(defaults[k]) for k in _REPORT_FLAGS}
+
+
+def test_the_report_detects_at_its_own_score_threshold(monkeypatch):
+    """The report's --conf is the threshold of its metrics and of the boxes its solvers take, not the
+    model's thresholds fitted at a high precision (those leave out boxes the solvers use)."""
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from workbench.app import pipeline
+
+    seen = {}
+
+    def fake_load(model, conf=None):
+        seen["conf"] = conf
+        return SimpleNamespace(classes=("sign",))
+
+    monkeypatch.setattr(pipeline, "load_detector", fake_load)
+    monkeypatch.setattr(pipeline, "predict_dataset", lambda det, ds, progress: [])
+    assert pipeline.detect(Path("m.onnx"), None, progress=False, conf=0.25) == ([], ("sign",))
+    assert seen["conf"] == 0.25

@@ -245,7 +245,9 @@ def run_demo(s: DemoSettings) -> ReportResult:
     onnx_path, export_report = _export(best, out / "model.onnx")
     st.next("detect on the evaluation images with the ONNX model (onnxruntime, no torch); fit its box noise")
 
-    detector = load_detector(onnx_path)  # one session for the evaluation poses and the noise fit
+    # one session for the evaluation poses, the noise fit and the walk; at the report's score threshold
+    # (CONF), not the model's thresholds fitted at precision 0.95, which drop boxes the solvers use
+    detector = load_detector(onnx_path, conf=CONF)
     _, detections, classes = _detect_eval(detector, evalset.dataset_paths["voc"], out / "detections")
     noise = fit_detector_noise(detector, data_yaml)
     camera_file: Path | str = s.camera

@@ -155,7 +155,9 @@ def _dataset_and_detections(
         probe = _model_classes(s.model)
         site.check_classes(probe, what="model")
         ds = _attach_images(load_dataset(s.annotations, classes=list(probe)), s.images)
-        detections, model_classes = detect(s.model, ds, progress=s.progress)
+        # the report's one score threshold, for its metrics and for the boxes the solvers take: a model's
+        # thresholds fitted at a high precision drop boxes the solvers would have used
+        detections, model_classes = detect(s.model, ds, progress=s.progress, conf=s.conf)
     else:
         if model_classes is None:
             model_classes = _model_classes(s.model)
@@ -247,10 +249,13 @@ def _attach_images(ds: Dataset, images: Path | None) -> Dataset:
     return ds.with_images(fixed).__class__(images, tuple(fixed), ds.classes, ds.format, ds.info)
 
 
-def detect(model: Path, dataset: Dataset, *, progress: bool) -> tuple[list[Detections], tuple[str, ...]]:
-    """Run the model on every image (ONNX through onnxruntime, no torch; a checkpoint through torch)."""
+def detect(
+    model: Path, dataset: Dataset, *, progress: bool, conf: float | None = None
+) -> tuple[list[Detections], tuple[str, ...]]:
+    """Run the model on every image (ONNX through onnxruntime, no torch; a checkpoint through torch),
+    keeping boxes from ``conf`` up (None: the thresholds the model records)."""
 
-    detector = load_detector(model)
+    detector = load_detector(model, conf=conf)
     return predict_dataset(detector, dataset, progress=progress), tuple(detector.classes)
 
 
