@@ -146,22 +146,83 @@ def _mip(face: Face, z_ref: float, f: float) -> np.ndarray:
     return face.pyramid[level]
 
 
-def _draw(frame: _Frame, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray) -> None:
+def _footprint(
+    face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray, shape: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray, int, int, int, int] | None:
+    """The face clipped at the near plane (camera frame), its image polygon and pixel rectangle
+    ``(pc, uv, x0, y0, x1, y1)``; None when back-facing or out of view."""
     if face.cull and float(face.normal @ (C - face.origin)) <= 1e-9:
-        return  # back-facing
+        return None  # back-facing
     pc = (face.polygon - C) @ R.T
     if (pc[:, 2] < NEAR).all():
-        return
+        return None
     pc = clip_near(pc)
     if len(pc) < 3:
-        return
+        return None
     uv = pc @ K.T
     uv = uv[:, :2] / uv[:, 2:3]
-    H, W = frame.ids.shape
+    H, W = shape[:2]
     x0, y0 = max(math.floor(uv[:, 0].min()), 0), max(math.floor(uv[:, 1].min()), 0)
     x1, y1 = min(math.ceil(uv[:, 0].max()) + 1, W), min(math.ceil(uv[:, 1].max()) + 1, H)
     if x1 <= x0 or y1 <= y0:
+        return None
+    return pc, uv, x0, y0, x1, y1
+
+
+def _polygon_mask(face: Face, uv: np.ndarray, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+    """The pixels of the face's polygon in its rectangle, ``(h, w) uint8``."""
+    if face.exact:
+        return convex_mask(uv, x0, y0, w, h)
+    mask = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(mask, [np.round((uv - (x0, y0)) * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
+    return mask
+
+
+def _inverse_depth(
+    face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray, x0: int, y0: int, x1: int, y1: int
+) -> np.ndarray | None:
+    """Inverse depth of the face's plane n.X = d (camera frame) at each pixel centre of the rectangle
+    (affine in u, v); None when the plane passes through the camera centre (seen edge-on)."""
+    n = R @ face.normal
+    d = float(n @ (R @ (face.origin - C)))
+    if abs(d) < 1e-12:
+        return None
+    ax, by = n[0] / (K[0, 0] * d), n[1] / (K[1, 1] * d)
+    c0 = (n[2] - n[0] * K[0, 2] / K[0, 0] - n[1] * K[1, 2] / K[1, 1]) / d
+    u = np.arange(x0, x1, dtype=np.float32)
+    v = np.arange(y0, y1, dtype=np.float32)
+    return (np.float32(ax) * u)[None, :] + (np.float32(by) * v + np.float32(c0))[:, None]
+
+
+def _nearer(mask: np.ndarray, invz: np.ndarray, zb: np.ndarray) -> np.ndarray:
+    """``mask`` where the face is nearer than the depth buffer view ``zb``, which takes its depth there."""
+    mask = cv2.bitwise_and(mask, cv2.compare(invz, zb, cv2.CMP_GT))
+    # cv2.copyTo writes through the ROI views in place (and is far faster than np.copyto with where=)
+    cv2.copyTo(invz, mask, zb)
+    return mask
+
+
+def draw_ids(
+    ids: np.ndarray, invz: np.ndarray, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray
+) -> None:
+    """Write ``face.obj_id`` into ``ids`` where the face is nearer than ``invz`` holds: what the
+    renderer's drawing does without the texture (the same pixels win), for labels from a map."""
+    fp = _footprint(face, R, C, K, ids.shape)
+    if fp is None:
         return
+    _, uv, x0, y0, x1, y1 = fp
+    z = _inverse_depth(face, R, C, K, x0, y0, x1, y1)
+    if z is None:
+        return
+    mask = _nearer(_polygon_mask(face, uv, x0, y0, x1 - x0, y1 - y0), z, invz[y0:y1, x0:x1])
+    cv2.copyTo(np.full((y1 - y0, x1 - x0), face.obj_id, np.uint16), mask, ids[y0:y1, x0:x1])
+
+
+def _draw(frame: _Frame, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray) -> None:
+    fp = _footprint(face, R, C, K, frame.ids.shape)
+    if fp is None:
+        return
+    pc, uv, x0, y0, x1, y1 = fp
     w, h = x1 - x0, y1 - y0
     z = pc[:, 2]
     tex = _mip(face, math.sqrt(max(z.min(), NEAR) * z.max()), K[1, 1])
@@ -172,28 +233,14 @@ def _draw(frame: _Frame, face: Face, R: np.ndarray, C: np.ndarray, K: np.ndarray
     warped = cv2.warpPerspective(tex, Hm, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if face.lut is not None:  # the face's light (a lookup table is the cheapest per-channel multiply)
         warped = cv2.LUT(warped, face.lut)
-    if face.exact:
-        mask = convex_mask(uv, x0, y0, w, h)
-    else:
-        mask = np.zeros((h, w), np.uint8)
-        cv2.fillPoly(mask, [np.round((uv - (x0, y0)) * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
+    mask = _polygon_mask(face, uv, x0, y0, w, h)
     if warped.shape[2] == 4:
         mask = cv2.bitwise_and(mask, (warped[..., 3] >= 128).view(np.uint8))
         warped = cv2.cvtColor(warped, cv2.COLOR_RGBA2RGB)
-    # inverse depth of the plane n.X = d (camera frame) at each pixel centre: affine in u, v
-    n = R @ face.normal
-    d = float(n @ (R @ (face.origin - C)))
-    if abs(d) < 1e-12:
-        return  # the plane passes through the camera centre: seen edge-on
-    ax, by = n[0] / (K[0, 0] * d), n[1] / (K[1, 1] * d)
-    c0 = (n[2] - n[0] * K[0, 2] / K[0, 0] - n[1] * K[1, 2] / K[1, 1]) / d
-    u = np.arange(x0, x1, dtype=np.float32)
-    v = np.arange(y0, y1, dtype=np.float32)
-    invz = (np.float32(ax) * u)[None, :] + (np.float32(by) * v + np.float32(c0))[:, None]
-    zb = frame.invz[y0:y1, x0:x1]
-    mask = cv2.bitwise_and(mask, cv2.compare(invz, zb, cv2.CMP_GT))
-    # cv2.copyTo writes through the ROI views in place (and is far faster than np.copyto with where=)
-    cv2.copyTo(invz, mask, zb)
+    invz = _inverse_depth(face, R, C, K, x0, y0, x1, y1)
+    if invz is None:
+        return
+    mask = _nearer(mask, invz, frame.invz[y0:y1, x0:x1])
     cv2.copyTo(np.full((h, w), face.obj_id, np.uint16), mask, frame.ids[y0:y1, x0:x1])
     cv2.copyTo(warped, mask, frame.color[y0:y1, x0:x1])
 

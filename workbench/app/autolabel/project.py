@@ -26,14 +26,14 @@ from workbench.core.camera import Camera, Pose
 from workbench.core.site import Site
 from workbench.datasets.synth import texels
 from workbench.datasets.synth.building import interior_wall_faces
-from workbench.datasets.synth.faces import Face, box_faces
-from workbench.datasets.synth.geometry import NEAR, clip_near, convex_mask, make_lens
+from workbench.datasets.synth.faces import box_faces
+from workbench.datasets.synth.geometry import make_lens
 from workbench.datasets.synth.lighting import place_lights
 from workbench.datasets.synth.look import get_look
 from workbench.datasets.synth.profiles import get_profile
 
 # the renderer's truth of one view from its ID buffer: reused, so that the labels follow its rules
-from workbench.datasets.synth.raster import LandmarkTruth, landmark_truths
+from workbench.datasets.synth.raster import LandmarkTruth, draw_ids, landmark_truths
 from workbench.datasets.synth.scene import Scene, check_floor_size
 
 from .settings import AutolabelSettings
@@ -108,43 +108,3 @@ class MapProjector:
         d = fx * sigma * self.site.scale / max(t.range_face_2d, 0.3) + fx * math.radians(heading_sigma)
         w = min(t.box.width, t.box.height)
         return float(w / (w + d)) if w > 0 else 0.0
-
-
-def draw_ids(ids: np.ndarray, invz: np.ndarray, face: Face, R: np.ndarray, C: np.ndarray,
-             K: np.ndarray) -> None:
-    """Write ``face.obj_id`` where the face is nearer than what is drawn: the renderer's ``_draw``
-    without its texture (the same clipping, mask and inverse depth, so the same pixels win)."""
-    if face.cull and float(face.normal @ (C - face.origin)) <= 1e-9:
-        return  # back-facing
-    pc = (face.polygon - C) @ R.T
-    if (pc[:, 2] < NEAR).all():
-        return
-    pc = clip_near(pc)
-    if len(pc) < 3:
-        return
-    uv = pc @ K.T
-    uv = uv[:, :2] / uv[:, 2:3]
-    H, W = ids.shape
-    x0, y0 = max(math.floor(uv[:, 0].min()), 0), max(math.floor(uv[:, 1].min()), 0)
-    x1, y1 = min(math.ceil(uv[:, 0].max()) + 1, W), min(math.ceil(uv[:, 1].max()) + 1, H)
-    if x1 <= x0 or y1 <= y0:
-        return
-    w, h = x1 - x0, y1 - y0
-    if face.exact:
-        mask = convex_mask(uv, x0, y0, w, h)
-    else:
-        mask = np.zeros((h, w), np.uint8)
-        cv2.fillPoly(mask, [np.round((uv - (x0, y0)) * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
-    n = R @ face.normal
-    d = float(n @ (R @ (face.origin - C)))
-    if abs(d) < 1e-12:
-        return  # the plane passes through the camera centre: seen edge-on
-    ax, by = n[0] / (K[0, 0] * d), n[1] / (K[1, 1] * d)
-    c0 = (n[2] - n[0] * K[0, 2] / K[0, 0] - n[1] * K[1, 2] / K[1, 1]) / d
-    u = np.arange(x0, x1, dtype=np.float32)
-    v = np.arange(y0, y1, dtype=np.float32)
-    z = (np.float32(ax) * u)[None, :] + (np.float32(by) * v + np.float32(c0))[:, None]
-    zb = invz[y0:y1, x0:x1]
-    mask = cv2.bitwise_and(mask, cv2.compare(z, zb, cv2.CMP_GT))
-    cv2.copyTo(z, mask, zb)
-    cv2.copyTo(np.full((h, w), face.obj_id, np.uint16), mask, ids[y0:y1, x0:x1])
