@@ -18,6 +18,8 @@ pytestmark = pytest.mark.skipif(
     not hasattr(Site, "instances"), reason="needs the repeated-landmark site schema (issue 16, item 1)"
 )
 
+from cut_frames import clipped_hull, frames_with_cuts  # noqa: E402
+
 from workbench.localize.association.associator import AssociationSettings, Associator  # noqa: E402
 from workbench.localize.association.hypotheses import project_rows  # noqa: E402
 from workbench.localize.ranging.boxes import observations_from_boxes  # noqa: E402
@@ -386,3 +388,58 @@ def test_a_cut_box_of_a_class_whose_instances_are_all_taken_is_left_unassigned()
     est = Associator(site, cam).fit(dets)
     assert est.status_ == "ok", est.message_
     assert len(est.assignment_) == len(dets) and est.assignment_[-1] is None
+
+
+def test_cut_heights_are_the_clipped_hulls():
+    """A cut row's predicted height is the vertical extent of its projection's part inside the border,
+    as clipping the projected hull by the border line gives it."""
+    from workbench.localize.association.hypotheses import corner_pixels, cut_heights
+
+    site, rng, checked = building(), np.random.default_rng(11), 0
+    lms = site.landmarks
+    planes = np.ascontiguousarray(np.array([lm.corners() for lm in lms], float).transpose(2, 1, 0))
+    for _ in range(400):
+        x = np.array([rng.uniform(0.5, 11.5), rng.uniform(0.5, 7.5), rng.uniform(-math.pi, math.pi)])
+        P, TH = np.tile(x[:2], (len(lms), 1)), np.full(len(lms), x[2])
+        u, v, behind = corner_pixels(CAMERA, planes, P, TH)
+        for border, side in ((0.0, -1), (640.0, 1)):
+            crosses = ~behind & (u.min(0) < border) & (u.max(0) > border)
+            for i in np.flatnonzero(crosses):
+                rows = type("R", (), {})()
+                rows.side, rows.border, rows.corners = np.array([side]), np.array([border]), planes[:, :, [i]]
+                got = cut_heights(rows, np.array([0]), np.array([np.nan]), P[[i]], TH[[i]], CAMERA)[0]
+                hull = clipped_hull(u[:, i], v[:, i], border, keep_right=side < 0)
+                assert got == pytest.approx(np.ptp(hull[:, 1]), abs=1e-6)
+                checked += 1
+    assert checked > 50
+
+
+def test_a_box_cut_at_a_side_enters_the_fit_by_its_edge_in_view():
+    """One whole box and one sign cut by the image border: two boxes, so the pose is fixed, and the cut
+    box is named (left out, the frame would fail)."""
+    site = building()
+    found = None
+    for x in np.arange(1.0, 11.0, 1.0):
+        for y in np.arange(2.5, 7.5, 1.0):
+            for th in np.linspace(-math.pi, math.pi, 24, endpoint=False):
+                pose = Pose(float(x), float(y), float(th))
+                if not site.is_free(np.array([[x, y]]), 0.3)[0]:
+                    continue
+                whole, cut = frames_with_cuts(site, CAMERA, pose)
+                if len(whole) == 1 and len(cut) == 1 and cut[0][0].mount == "wall":
+                    found = pose, whole + cut
+                    break
+            if found:
+                break
+        if found:
+            break
+    assert found is not None
+    pose, seen = found
+    dets = [DetectedBox(lm.class_name, box) for lm, box in seen]
+    est = Associator(site, CAMERA).fit(dets, image_size=(640, 480))
+    assert est.status_ in ("ok", "ambiguous"), est.message_
+    assert est.assignment_ == [lm.id for lm, _ in seen]
+    assert float(np.hypot(est.position_[0] - pose.x, est.position_[1] - pose.y)) < 0.05
+    assert np.all(np.isfinite(est.covariance_))
+    before = Associator(site, CAMERA).fit(dets[:1], image_size=(640, 480))
+    assert before.status_ == "failed"  # the whole box alone fixes nothing

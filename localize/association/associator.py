@@ -59,6 +59,7 @@ from ..ranging.projective import project_box
 from ..ranging.types import RangedBox, RangingSettings
 from ..solvers.base import wrap_angle
 from ..solvers.pixel import PixelModel, robust
+from .cut import side_cut
 from .hypotheses import (
     SEARCH_SLACK,
     Rows,
@@ -289,9 +290,11 @@ class Associator:
     def _fit(self, dets: list[DetectedBox], image_size: tuple[int, int] | None) -> None:
         ranged = range_boxes(dets, self.camera, self._template, self._settings("none"), image_size=image_size)
         self.ranged_ = ranged
+        width = (image_size or self.camera.image_size)[0]
         rows = build_rows(
-            ranged, self.site, self.camera, self._instances, self._settings("none"),
-            self._corners, self._sight,
+            [side_cut(r, self.camera, self._template, self._settings("none"), image_size) for r in ranged],
+            self.site, self.camera, self._instances, self._settings("none"),
+            self._corners, self._sight, width,
         )
         if len(rows.starts) < 2:
             raise _Failed(
@@ -321,12 +324,12 @@ class Associator:
 
     def _search(self, rows: Rows) -> list[_Hypothesis]:
         """Minimal pairs -> pruned poses -> the best few distinct ones, walls included."""
-        _, P, TH = pair_hypotheses(rows, self.camera, self.gate_sigma)
+        S, P, TH = pair_hypotheses(rows, self.camera, self.gate_sigma)
         prior = prior_cost(self.prior, P, TH, self.gate_sigma)
         keep = np.isfinite(prior)
         if len(P):  # on the floor, off the walls, outside floor-standing landmarks
             keep &= self._free(P)
-        P, TH, prior = P[keep], TH[keep], prior[keep]
+        S, P, TH, prior = S[keep], P[keep], TH[keep], prior[keep]
         self.n_hypotheses_ = len(P)
         if not len(P):
             return []
@@ -334,7 +337,7 @@ class Associator:
         total = detection_costs(self._costs(rows, P, TH, False, True), rows.starts, clutter).sum(1) + prior
         order = np.argsort(total, kind="stable")
         picked = spread(P, order, SEARCH_SPREAD * self.ambiguity_distance, 4 * self.max_hypotheses)
-        P, TH, prior = P[picked], TH[picked], prior[picked]
+        S, P, TH, prior = S[picked], P[picked], TH[picked], prior[picked]
         cost_rows = self._costs(rows, P, TH, True, True)
         total = detection_costs(cost_rows, rows.starts, clutter).sum(1) + prior
         order = np.argsort(total, kind="stable")
@@ -342,11 +345,22 @@ class Associator:
         order = order[total[order] <= total[order[0]] + 2 * clutter]
         picked = spread(P, order, self.ambiguity_distance, self.max_hypotheses)
         return [
-            _Hypothesis(
-                np.array([P[k, 0], P[k, 1], TH[k]]), assign_one(cost_rows[k], rows, clutter), float(total[k])
-            )
+            _Hypothesis(np.array([P[k, 0], P[k, 1], TH[k]]), self._seed_rows(rows, cost_rows[k], S[k]),
+                        float(total[k]))
             for k in picked
         ]
+
+    def _seed_rows(self, rows: Rows, cost: np.ndarray, pair: np.ndarray) -> np.ndarray:
+        """A hypothesis' first assignment: its cheapest rows, or, where fewer than two of them pass the
+        gates, the two rows of the minimal pair that made it. A pair with a loose range (a bed seen from
+        its side spans its top too) gives a pose the gates refuse before a refinement could fix it."""
+        chosen = assign_one(cost, rows, self._clutter())
+        if (chosen >= 0).sum() >= 2:
+            return chosen
+        chosen = np.full(len(rows.starts), -1)
+        group = np.searchsorted(rows.starts, pair, side="right") - 1
+        chosen[group] = pair
+        return chosen
 
     def _clutter(self) -> float:
         return 2 * self.gate_sigma**2
@@ -504,11 +518,15 @@ class Associator:
             self.flags_.append(f"final fit dropped {lost} assigned detection(s) as outliers")
 
     def _assign_cut(self, dets: list[DetectedBox]) -> None:
-        """Name the instances of the boxes the fit could not range (cut by the image border), from the
-        fitted pose: each is matched one-to-one, by IoU at least :data:`CUT_MATCH_IOU`, to the box an
-        unassigned instance of its class in the line of sight projects to, cut to the image as the box
-        is. The pose keeps its fit: a cut box's height says nothing of its range."""
-        cut = [r.index for r in self.ranged_ if not r.ok and (r.gate or "").startswith("truncated")]
+        """Name the instances of the boxes the fit could not use (cut by the image border above or below,
+        or at both sides), from the fitted pose: each is matched one-to-one, by IoU at least
+        :data:`CUT_MATCH_IOU`, to the box an unassigned instance of its class in the line of sight
+        projects to, cut to the image as the box is. The pose keeps its fit: such a box's height says
+        nothing of its range."""
+        cut = [
+            r.index for r in self.ranged_
+            if not r.ok and (r.gate or "").startswith("truncated") and self.assignment_[r.index] is None
+        ]
         if not cut:
             return
         pose = Pose(*self.pose_)

@@ -74,6 +74,12 @@ class Rows:
     ``sigma_D`` (m), the bearing ``b`` and ``sigma_b`` (radians) and the angular half size ``half`` (m,
     the footprint's half diagonal), which only the minimal pairs and the cheap gates use. ``starts`` is
     the first row of each usable detection, ``dets`` those detections.
+
+    A box cut by the left or right image border enters through its edges in view (:func:`columns`):
+    ``side`` is -1 where it is cut at the left (its right edge is the landmark's), +1 at the right, 0 for
+    a whole box; ``edge`` is the column of the edge in view and ``border`` that of the border it is cut
+    at (the ranging's ``border_margin`` inside). Its ``D`` and ``b`` are those of the landmark's centre
+    as its expected width places it, with that width's uncertainty.
     """
 
     det: np.ndarray
@@ -95,6 +101,9 @@ class Rows:
     half: np.ndarray
     starts: np.ndarray
     dets: np.ndarray
+    side: np.ndarray
+    edge: np.ndarray
+    border: np.ndarray
 
     def __len__(self) -> int:
         return len(self.det)
@@ -108,14 +117,15 @@ def build_rows(
     settings: RangingSettings,
     corners: np.ndarray | None = None,
     sight: np.ndarray | None = None,
+    image_width: int | None = None,
 ) -> Rows:
     """Rows from boxes ranged to their nearest face (``offset="none"``); ``instances`` maps a class to
     its landmarks' indices in ``site.landmarks``; ``corners`` their :meth:`Landmark.corners` ``(N, 8, 3)``
-    and ``sight`` their :func:`sight_points` ``(N, SIGHT_POINTS, 2)``, if already known. Gated boxes and
-    unknown classes give no rows."""
+    and ``sight`` their :func:`sight_points` ``(N, SIGHT_POINTS, 2)``, if already known; ``image_width``
+    the frame's (the camera's by default). Gated boxes and unknown classes give no rows."""
     keep = [r for r in ranged if r.ok and len(instances.get(r.class_name, ())) > 0]
     counts = np.array([len(instances[r.class_name]) for r in keep], dtype=int)
-    per_det = np.zeros((len(keep), 9))
+    per_det = np.zeros((len(keep), 12))
     for n, r in enumerate(keep):
         lm = site.landmarks[instances[r.class_name][0]]  # the class's size: every instance has it
         mid, half = offset_spread(lm)
@@ -124,8 +134,9 @@ def build_rows(
         sigma_D = math.sqrt(r.sigma_range**2 + half**2 + (r.range * bias / 2) ** 2)
         sigma_h, sigma_u = box_noise(r.box, settings)
         box = r.box
+        side, edge, border = cut_side(r, image_width or camera.width, settings.border_margin)
         per_det[n] = (box.height, box.center[0], sigma_h, sigma_u, D, sigma_D, r.bearing, r.sigma_bearing,
-                      box.width)
+                      box.width, side, edge, border)
     rep = np.repeat(per_det, counts, axis=0)
     inst = np.concatenate([instances[r.class_name] for r in keep]).astype(int) if keep else np.zeros(0, int)
     lms = [site.landmarks[i] for i in inst]
@@ -156,7 +167,40 @@ def build_rows(
         half=np.array([math.hypot(lm.width, lm.depth) / 2 for lm in lms], dtype=float),
         starts=starts,
         dets=np.array([r.index for r in keep], dtype=int),
+        side=rep[:, 9].astype(int),
+        edge=rep[:, 10],
+        border=rep[:, 11],
     )
+
+
+def cut_side(r: RangedBox, width: int, margin: float) -> tuple[int, float, float]:
+    """``(side, edge, border)`` of :class:`Rows` for one ranged box: ``(0, nan, nan)`` unless it is cut at
+    exactly one of the left and right borders (and neither above nor below)."""
+    if set(r.cut) == {"left"}:
+        return -1, r.box.x2, margin
+    if set(r.cut) == {"right"}:
+        return 1, r.box.x1, width - margin
+    return 0, math.nan, math.nan
+
+
+def columns(
+    rows: Rows, ri: np.ndarray, u_hat: np.ndarray, w_hat: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The measured and the predicted column of rows ``ri`` whose instances project ``u_hat`` wide
+    ``w_hat``, and how far (px, >= 0) a cut row's projection stops short of the border it is cut at.
+
+    A whole box is compared by its centre (:func:`visible_centre`); a box cut at a side by its edge in
+    view, the one the projection's far side gives (``u_hat - side w_hat / 2``), and its projection must
+    reach past the border (else the box would not be cut): the shortfall is a residual of its own."""
+    side = rows.side[ri]
+    cut = side != 0
+    measured = np.where(cut, rows.edge[ri], rows.u[ri])
+    predicted = np.where(
+        cut, u_hat - side * w_hat / 2, visible_centre(rows.u[ri], rows.w[ri], u_hat, w_hat)
+    )
+    reach = u_hat + side * w_hat / 2  # the projection's edge on the cut side
+    short = np.where(cut, np.maximum(-side * (reach - rows.border[ri]), 0.0), 0.0)
+    return measured, predicted, short
 
 
 def project_rows(
@@ -190,6 +234,17 @@ def _project_chunk(
     camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
 ) -> tuple[np.ndarray, ...]:
     """One chunk of :func:`project_planes`."""
+    u, v, behind = corner_pixels(camera, planes, P, TH)
+    h = v.max(0) - v.min(0)
+    lo, hi = u.min(0), u.max(0)
+    return tuple(np.where(behind, np.nan, a) for a in (h, (hi + lo) / 2, hi - lo))
+
+
+def corner_pixels(
+    camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels ``u, v (8, K)`` of corners given coordinate-major ``(3, 8, K)``, each landmark from its
+    own pose, and whether any corner is behind the camera ``(K,)``."""
     ct, st = np.cos(TH), np.sin(TH)
     cp, sp = math.cos(camera.pitch), math.sin(camera.pitch)
     # rows of world_to_camera: right (st, -ct, 0), down = forward x right (sp ct, sp st, -cp), forward
@@ -207,11 +262,38 @@ def _project_chunk(
             x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
             y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
         )
-    u = camera.fx * x + camera.cx + 0.5
-    v = camera.fy * y + camera.cy + 0.5
-    h = v.max(0) - v.min(0)
-    lo, hi = u.min(0), u.max(0)
-    return tuple(np.where(behind, np.nan, a) for a in (h, (hi + lo) / 2, hi - lo))
+    return camera.fx * x + camera.cx + 0.5, camera.fy * y + camera.cy + 0.5, behind
+
+
+#: The corner pairs whose segments a vertical line can cross inside a landmark's projected hull
+_PAIRS = np.array([(a, b) for a in range(8) for b in range(a + 1, 8)]).T
+
+
+def cut_heights(
+    rows: Rows, ri: np.ndarray, h: np.ndarray, P: np.ndarray, TH: np.ndarray, camera: Camera
+) -> np.ndarray:
+    """``h`` with each cut row's height replaced by that of its projection's part inside the border it is
+    cut at: the vertical extent of the corners' hull beyond the border line, from the corners on the inner
+    side and the crossings of the segments between every two corners (the hull's edges among them). A
+    face seen at an angle is tallest at its near edge, which the cut may have taken."""
+    cut = np.flatnonzero(rows.side[ri] != 0)
+    if not len(cut):
+        return h
+    r = ri[cut]
+    u, v, behind = corner_pixels(camera, rows.corners[:, :, r], P[cut], TH[cut])
+    side, border = rows.side[r], rows.border[r]
+    inner = -side * (u - border) >= 0  # (8, K): on the image's side of the border line
+    ua, ub, va, vb = u[_PAIRS[0]], u[_PAIRS[1]], v[_PAIRS[0]], v[_PAIRS[1]]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (border - ua) / (ub - ua)
+    cross = (t >= 0) & (t <= 1)
+    vc = va + np.where(cross, t, 0.0) * (vb - va)
+    top = np.minimum(np.where(inner, v, np.inf).min(0), np.where(cross, vc, np.inf).min(0))
+    bottom = np.maximum(np.where(inner, v, -np.inf).max(0), np.where(cross, vc, -np.inf).max(0))
+    out = h.copy()
+    with np.errstate(invalid="ignore"):
+        out[cut] = np.where(behind | ~np.isfinite(bottom - top), np.nan, bottom - top)
+    return out
 
 
 def visible_centre(u: np.ndarray, w: np.ndarray, u_hat: np.ndarray, w_hat: np.ndarray) -> np.ndarray:
@@ -248,7 +330,9 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
         if n == REALIGN_ROUNDS or not len(S):
             break
         P2, TH2 = np.repeat(P, 2, 0), np.repeat(TH, 2)
-        h, u, _ = project_planes(camera, rows.corners[:, :, flat], P2, TH2)
+        h, u, w = project_planes(camera, rows.corners[:, :, flat], P2, TH2)
+        h = cut_heights(rows, flat, h, P2, TH2, camera)
+        measured, predicted, _ = columns(rows, flat, u, w)
         delta = L[flat] - P2
         d = np.hypot(*delta.T)
         centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH2)
@@ -256,7 +340,7 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
             ranges = (d * h / rows.h[flat]).reshape(-1, 2)  # h ~ 1 / d near the pose
             # the box centre is not the centre's projection (a bed seen at an angle): move the bearing
             # by the measured box centre's offset from the predicted one, u = cx - fx tan b
-            bearings = (centre + (u - rows.u[flat]) * np.cos(centre) ** 2 / camera.fx).reshape(-1, 2)
+            bearings = (centre + (predicted - measured) * np.cos(centre) ** 2 / camera.fx).reshape(-1, 2)
     good = np.isfinite(P).all(1) & np.isfinite(TH)
     return S[good], P[good], TH[good]
 
@@ -300,8 +384,9 @@ def row_costs(
     site: Site | None = None,
     slack: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
-    """``(H, R)``: each row's chi-square ``r_h^2 + r_u^2`` where both residuals are within ``gate`` (and,
-    with ``site``, the instance is in the line of sight), else inf.
+    """``(H, R)``: each row's chi-square ``r_h^2 + r_u^2`` (a cut row's: its edge's and its shortfall's,
+    :func:`columns`) where every residual is within ``gate`` (and, with ``site``, the instance is in the
+    line of sight), else inf.
 
     ``slack = (relative height, radians)`` widens the noise, ``hypot(sigma_h, slack[0] h)`` and
     ``hypot(sigma_u, slack[1] fx)``, for poses that are only as good as a minimal pair (:data:`SEARCH_SLACK`).
@@ -315,13 +400,14 @@ def row_costs(
     if not len(hi):
         return cost
     h, u, w = project_planes(camera, rows.corners[:, :, ri], P[hi], TH[hi])
-    u = visible_centre(rows.u[ri], rows.w[ri], u, w)
+    h = cut_heights(rows, ri, h, P[hi], TH[hi], camera)
+    measured, predicted, short = columns(rows, ri, u, w)
     sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
     su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
-    rh, ru = (rows.h[ri] - h) / sh, (rows.u[ri] - u) / su
+    rh, ru, rs = (rows.h[ri] - h) / sh, (measured - predicted) / su, short / su
     with np.errstate(invalid="ignore"):
-        ok = (np.abs(rh) <= gate) & (np.abs(ru) <= gate)
-    cost[hi[ok], ri[ok]] = rh[ok] ** 2 + ru[ok] ** 2
+        ok = (np.abs(rh) <= gate) & (np.abs(ru) <= gate) & (rs <= gate)
+    cost[hi[ok], ri[ok]] = rh[ok] ** 2 + ru[ok] ** 2 + rs[ok] ** 2
     return cost
 
 
@@ -389,14 +475,15 @@ def linearised_rows(
     once); rows that do not project are left out: ``"rows"`` are the kept ones, ``"kept"`` the mask over
     ``sel``."""
     ph, pu, pw = project_planes(camera, rows.corners[:, :, sel], P, TH)
+    ph = cut_heights(rows, sel, ph, P, TH, camera)
     kept = np.isfinite(ph)
     sel, P, TH, ph, pw = sel[kept], P[kept], TH[kept], ph[kept], pw[kept]
-    pu = visible_centre(rows.u[sel], rows.w[sel], pu[kept], pw)
+    measured, predicted, _ = columns(rows, sel, pu[kept], pw)
     n, fx = len(sel), camera.fx
     delta = rows.L[sel] - P
     d = np.hypot(delta[:, 0], delta[:, 1])
     centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH)
-    b = np.arctan(np.tan(centre) - (rows.u[sel] - pu) / fx)  # u = cx - fx tan b
+    b = np.arctan(np.tan(centre) - (measured - predicted) / fx)  # u = cx - fx tan b
     nan = np.full(n, np.nan)
     return {
         "names": np.array([site.landmarks[i].id for i in rows.inst[sel]], dtype=object),
