@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from cut_frames import frames_with_cuts
 
 from workbench.core.camera import Pose, load_camera
 from workbench.core.detection import DetectedBox
@@ -66,7 +67,28 @@ def test_usable_boxes_are_the_whole_boxes_in_view():
     for k, x in enumerate(X):
         want = {lm.id for lm, b in whole_boxes(CLINIC, CAMERA, Pose(*x)) if min(b.width, b.height) >= 8.0}
         got = {CLINIC.landmarks[i].id for i in np.flatnonzero(v.usable[k])}
-        assert got == want
+        cut = got - want  # besides the whole boxes: only boxes cut at one of the left and right borders
+        for i in [CLINIC.landmarks.index(lm) for lm in CLINIC.landmarks if lm.id in cut]:
+            b = v.boxes[k, i]
+            assert (b[0] <= 2.0) != (b[2] >= 638.0) and b[1] > 2.0 and b[3] < 478.0
+        assert want <= got
+
+
+@pytest.mark.parametrize(
+    ("box", "usable"),
+    [
+        ((100, 100, 200, 200), True),
+        ((-50, 100, 60, 200), True),  # cut at the left: its right edge and height are in view
+        ((600, 100, 700, 200), True),  # cut at the right
+        ((-50, 100, 700, 200), False),  # cut at both sides
+        ((100, -10, 200, 200), False),  # cut at the top: its height is not the landmark's
+        ((100, 300, 200, 490), False),  # cut at the bottom
+        ((-50, 100, 3, 200), False),  # what is in view is narrower than min_box_px
+    ],
+)
+def test_a_box_cut_at_one_side_is_usable(box, usable):
+    vm = ViewModel(CLINIC, CAMERA, PlanSettings(min_box_px=8.0, border_margin=2.0))
+    assert bool(vm.whole(np.array([box], dtype=float))[0]) is usable
 
 
 def test_twin_pairs_are_ambiguous_and_unique_ones_localize():
@@ -86,7 +108,9 @@ def test_a_pose_facing_away_fails():
 
 
 def test_the_prediction_agrees_with_the_associator_on_projected_boxes():
-    """The associator on each pose's own projected boxes gives the status the plan predicts."""
+    """The associator on each pose's own projected boxes (cut ones too) localizes where the plan says it
+    will (``ok``), and not where it says it will not (ambiguous and failed are both not localized: a pair
+    along one line is too loose for the plan, and the associator may find its twin)."""
     rng = np.random.default_rng(11)
     site = twin_site()
     X = np.column_stack(
@@ -96,8 +120,9 @@ def test_the_prediction_agrees_with_the_associator_on_projected_boxes():
     assoc = Associator(site, CAMERA, ranging=RangingSettings(sigma_h_rel=0.03, sigma_u_rel=0.02))
     agree = 0
     for k, x in enumerate(X):
-        dets = [DetectedBox(lm.class_name, b) for lm, b in whole_boxes(site, CAMERA, Pose(*x))]
-        agree += assoc.fit(dets, image_size=CAMERA.image_size).status_ == pred.status[k]
+        whole, cut = frames_with_cuts(site, CAMERA, Pose(*x))
+        dets = [DetectedBox(lm.class_name, b) for lm, b in whole + cut]
+        agree += (assoc.fit(dets, image_size=CAMERA.image_size).status_ == "ok") == (pred.status[k] == "ok")
     assert agree >= 0.9 * len(X)
 
 

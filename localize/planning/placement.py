@@ -308,7 +308,8 @@ def _trial(
 
 
 def candidate_views(vm: ViewModel, cm: ViewModel, X: np.ndarray, sees: np.ndarray | None) -> np.ndarray:
-    """``(P, C)``: each candidate usable from each pose, not cut, not mostly behind the site's landmarks."""
+    """``(P, C)``: each candidate usable from each pose (as the associator takes its box), not mostly behind
+    the site's landmarks."""
     from .views import HIDDEN_SHARE, covered
 
     site = vm.views(X, sees=sees, occlusion=False)

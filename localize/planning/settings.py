@@ -40,7 +40,8 @@ class PlanSettings:
         A landmark whose box is shorter or narrower than this (px) is not seen (what the detector or the
         annotator misses; ``lwb synth`` annotates boxes of 4 px and more, a trained detector needs ~16).
     border_margin : float, default=1.0
-        A box within this many pixels of the image border is cut: the associator does not range it.
+        A box within this many pixels of the image border is cut: the associator fits one cut at the left
+        or the right by its edge in view, and does not use one cut above or below.
     gate_sigma : float, default=3.0
         The associator's residual gate ``t``; a box no instance explains within it costs ``2 t^2``.
     ambiguity_ratio : float, default=100.0

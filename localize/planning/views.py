@@ -6,8 +6,10 @@ the camera's intrinsics and distortion (:meth:`Camera.project`'s model), and the
 is *usable*, as the associator ranges it, when the landmark lies in the line of sight past the walls
 (from the position to the landmark's centre, :meth:`Site.line_of_sight`, through the tracking's
 :class:`~workbench.localize.tracking.measurement.SightGrid` on the plan's grid), a wall-mounted one is seen
-from the front, every corner is in front of the camera, the box lies whole inside the image (a cut box is
-not ranged) and neither side is shorter than ``min_box_px``.
+from the front, every corner is in front of the camera, the box lies inside the image above and below
+and is cut by at most one of its left and right borders (the associator fits a box cut at a side by its
+edge in view; one cut above or below, or at both sides, it does not use; nor, as a rule, one of a bed or
+the like cut at all), and neither side of the part in view is shorter than ``min_box_px``.
 
 Symbols: ``X (P, 3)`` poses ``(x, y, theta)``; ``L`` landmarks; boxes ``(P, L, 4)`` as ``u1, v1, u2, v2``.
 """
@@ -143,19 +145,30 @@ class ViewModel:
         facing = ~self.flat[ids] | ((rel * self.normal[ids]).sum(-1) > 0)
         near = (rel**2).sum(-1) > NEAREST**2
         seen = sees & front & facing & near
-        usable = seen & self.whole(boxes)
+        # a cut box of a bed or the like: the associator's fit of it settles off the pose or not at all
+        usable = seen & self.whole(boxes) & ~(self.loose[ids] & self.cut(boxes))
         d2 = (rel**2).sum(-1)
         if occlusion:  # under the boxes of nearer landmarks of the same set
             usable &= covered(boxes, d2, boxes, seen, d2) <= HIDDEN_SHARE
         return Views(X, ids, boxes, usable, seen, d2)
 
     def whole(self, boxes: np.ndarray) -> np.ndarray:
-        """Boxes inside the image by ``border_margin`` and at least ``min_box_px`` on each side."""
+        """Boxes the associator uses: inside the image by ``border_margin`` above and below, at most one
+        side cut by the left or the right border (the associator fits such a box by its height and its
+        edge in view), and at least ``min_box_px`` on each side of the part in view."""
         W, H = self.camera.image_size
         m, s = self.settings.border_margin, self.settings.min_box_px
         b = boxes
-        inside = (b[..., 0] > m) & (b[..., 1] > m) & (b[..., 2] < W - m) & (b[..., 3] < H - m)
-        return inside & (b[..., 2] - b[..., 0] >= s) & (b[..., 3] - b[..., 1] >= s)
+        left, right = b[..., 0] <= m, b[..., 2] >= W - m
+        rows = (b[..., 1] > m) & (b[..., 3] < H - m) & ~(left & right)
+        visible = np.minimum(b[..., 2], W - m) - np.maximum(b[..., 0], m)
+        return rows & (visible >= s) & (b[..., 3] - b[..., 1] >= s)
+
+
+    def cut(self, boxes: np.ndarray) -> np.ndarray:
+        """Boxes that reach the left or the right border (within ``border_margin``)."""
+        W, m = self.camera.image_size[0], self.settings.border_margin
+        return (boxes[..., 0] <= m) | (boxes[..., 2] >= W - m)
 
 
 def covered(
