@@ -4,6 +4,8 @@
     .venv/bin/python benchmarks/track_path.py                 # seeds 7, 8, 9: truth boxes and the detector
     .venv/bin/python benchmarks/track_path.py --truth-only    # truth boxes alone (no detector needed)
     .venv/bin/python benchmarks/track_path.py --frames 300 --kidnaps 1 --seeds 3 --truth-only  # a smoke run
+    .venv/bin/python benchmarks/track_path.py --truth-only --site runs/bench_plan_site/site-planned.yaml
+        # the clinic with the landmarks `lwb plan-site --add` placed (benchmarks/plan_site.py writes it)
 
 Runs what a user runs, through the ``lwb`` commands, per walk seed:
 
@@ -55,8 +57,11 @@ def lwb(*args: str) -> float:
     return time.perf_counter() - t0
 
 
+SITE = "clinic"  # the site walked: --site sets it
+
+
 def metrics(estimate: Path, truth: Path, out: Path) -> dict:
-    lwb("evaluate-poses", str(estimate), str(truth), "--site", "clinic", "--out", str(out))
+    lwb("evaluate-poses", str(estimate), str(truth), "--site", SITE, "--out", str(out))
     data = json.loads((out / "trajectory_metrics.json").read_text(encoding="utf-8"))
     return {**data["metrics"], "recoveries": data.get("recoveries", [])}
 
@@ -64,7 +69,7 @@ def metrics(estimate: Path, truth: Path, out: Path) -> dict:
 def single_frame(work: Path, model: Path, images: Path, truth: Path) -> str:
     """The single-frame associator's figures on the same frames, as evaluate-poses prints them."""
     poses = work / "single.csv"
-    seconds = lwb("localize", "--associate", "--model", str(model), str(images), "--site", "clinic",
+    seconds = lwb("localize", "--associate", "--model", str(model), str(images), "--site", SITE,
                   "--camera", "robot-cam", "--out", str(poses), "--overwrite")
     done = subprocess.run([LWB, "evaluate-poses", str(poses), str(truth), "--out", str(work / "single_eval")],
                           capture_output=True, text=True, check=True)
@@ -99,7 +104,11 @@ def main() -> None:
     ap.add_argument("--truth-only", action="store_true", help="track the truth boxes alone (no detector)")
     ap.add_argument("--model", type=Path, default=REPO / "runs" / "bench_association" / "model.onnx")
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_track")
+    ap.add_argument("--site", default="clinic",
+                    help="the site walked: a built-in name or a site YAML (plan-site's site-planned.yaml)")
     args = ap.parse_args()
+    global SITE
+    SITE = args.site
     if not args.truth_only and not args.model.is_file():
         raise SystemExit(f"no model at {args.model}: run benchmarks/association.py first, give --model, "
                          "or --truth-only")
@@ -112,7 +121,7 @@ def main() -> None:
 def walk_run(args: argparse.Namespace, seed: int, work: Path) -> None:
     """One walk: rendered, tracked from its truth boxes, then (unless ``--truth-only``) from the detector."""
     walk = work / "walk"
-    seconds = lwb("synth", "clinic", "robot-cam", str(walk), "--mode", "path", "--images", str(args.frames),
+    seconds = lwb("synth", SITE, "robot-cam", str(walk), "--mode", "path", "--images", str(args.frames),
                   "--kidnap", str(args.kidnaps), "--seed", str(seed), "--formats", "none", "--overwrite",
                   "--no-progress")
     print(f"\nseed {seed}: rendered a {args.frames}-frame walk with {args.kidnaps} kidnaps in "
@@ -121,7 +130,7 @@ def walk_run(args: argparse.Namespace, seed: int, work: Path) -> None:
     odometry = ["--odometry", str(walk / "odometry.csv")]
     out = work / "truth_boxes"
     boxes = str(walk / "groundtruth.jsonl")
-    seconds = lwb("track", "clinic", "robot-cam", str(images), "--detections", boxes,
+    seconds = lwb("track", SITE, "robot-cam", str(images), "--detections", boxes,
                   "--timestamps", str(truth), "--out", str(out), "--overwrite", "--quiet", *odometry)
     m = metrics(out / "trajectory.csv", truth, work / "truth_boxes_eval")
     show(f"truth boxes, seed {seed}", m, seconds)
@@ -129,7 +138,7 @@ def walk_run(args: argparse.Namespace, seed: int, work: Path) -> None:
         return
     for label, extra in (("with odometry", odometry), ("without odometry", [])):
         out = work / label.replace(" ", "_")
-        seconds = lwb("track", "clinic", "robot-cam", str(images), "--model", str(args.model), "--timestamps",
+        seconds = lwb("track", SITE, "robot-cam", str(images), "--model", str(args.model), "--timestamps",
                       str(truth), "--out", str(out), "--overwrite", "--quiet", *extra)
         m = metrics(out / "trajectory.csv", truth, work / f"{out.name}_eval")
         show(f"{label}, seed {seed}", m, seconds)
