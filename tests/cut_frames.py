@@ -1,4 +1,8 @@
-"""Truth frames with boxes cut by the image border: what the association and the planning tests feed."""
+"""Truth frames with boxes cut by the image border: what the association and the planning tests feed.
+
+The part of a landmark in view is computed independently of the code under test: the convex hull of its
+projected corners (scipy) clipped to the image by Sutherland-Hodgman.
+"""
 
 from __future__ import annotations
 
@@ -7,52 +11,67 @@ import numpy as np
 from workbench.core.boxes import Box
 from workbench.core.camera import Camera, Pose
 from workbench.core.site import Site
-from workbench.localize.association.hypotheses import corner_pixels
+from workbench.localize.association.projection import corner_pixels
 from workbench.localize.ranging.pinhole import front_normal
-from workbench.localize.ranging.projective import project_box, whole_boxes
+from workbench.localize.ranging.projective import whole_boxes
 
 
-def clipped_hull(u: np.ndarray, v: np.ndarray, border: float, keep_right: bool) -> np.ndarray:
-    """The convex hull of pixels ``(u, v)`` cut by the vertical line ``u = border`` (Sutherland-Hodgman),
-    keeping the side right of it (``keep_right``) or left: ``(N, 2)`` vertices."""
-    from scipy.spatial import ConvexHull
-
-    pts = np.column_stack([u, v])
-    poly = pts[ConvexHull(pts).vertices]
-    inside = (poly[:, 0] >= border) if keep_right else (poly[:, 0] <= border)
+def clip(poly: np.ndarray, axis: int, bound: float, keep_above: bool) -> np.ndarray:
+    """Polygon ``(N, 2)`` cut by the line ``coordinate[axis] = bound``, keeping the side above it
+    (``keep_above``) or below (Sutherland-Hodgman)."""
+    inside = (poly[:, axis] >= bound) if keep_above else (poly[:, axis] <= bound)
     out = []
     for k in range(len(poly)):
         a, b, ia, ib = poly[k - 1], poly[k], inside[k - 1], inside[k]
         if ia != ib:
-            t = (border - a[0]) / (b[0] - a[0])
+            t = (bound - a[axis]) / (b[axis] - a[axis])
             out.append(a + t * (b - a))
         if ib:
             out.append(b)
     return np.array(out).reshape(-1, 2)
 
 
-def frames_with_cuts(site: Site, camera: Camera, pose: Pose) -> tuple[list, list]:
-    """The frame's whole boxes and the boxes cut at the left or right border only (their visible part:
-    the projected hull clipped to the image), each with its landmark."""
+def part_in_view(u: np.ndarray, v: np.ndarray, width: float, height: float) -> np.ndarray:
+    """The hull of pixels ``(u, v)`` clipped to ``[0, width] x [0, height]``: ``(N, 2)`` vertices."""
+    from scipy.spatial import ConvexHull
+
+    pts = np.column_stack([u, v])
+    poly = pts[ConvexHull(pts).vertices]
+    for axis, bound, above in ((0, 0.0, True), (0, width, False), (1, 0.0, True), (1, height, False)):
+        if len(poly):
+            poly = clip(poly, axis, bound, above)
+    return poly
+
+
+def frames_with_cuts(
+    site: Site, camera: Camera, pose: Pose, *, sides_only: bool = False
+) -> tuple[list, list]:
+    """The frame's whole boxes and its cut ones, each with its landmark: a cut box is the box of the
+    landmark's part in view, cut at one or two borders (not at both sides, nor above and below; with
+    ``sides_only``, at the left or the right alone)."""
     width, height = camera.image_size
     whole = whole_boxes(site, camera, pose)
     cut = []
     p = np.array([pose.x, pose.y])
     seen = site.line_of_sight(p[None], site.positions())[0]
     for lm, visible in zip(site.landmarks, seen):
-        box = project_box(lm, camera, pose)
-        if not visible or box is None or any(lm is w for w, _ in whole):
+        if not visible or any(lm is w for w, _ in whole):
             continue
         if lm.mount == "wall" and front_normal(lm) @ (p - lm.position) <= 0:  # seen from behind
             continue
         planes = np.ascontiguousarray(np.asarray(lm.corners(), float)[None].transpose(2, 1, 0))
         u, v, behind = corner_pixels(camera, planes, p[None], np.array([pose.theta]))
-        left, right = u[:, 0].min() < 0, u[:, 0].max() > width  # project_box clips to the image
-        if behind[0] or box.y1 < 2 or box.y2 > height - 2 or left == right:
+        if behind[0]:
             continue
-        hull = clipped_hull(u[:, 0], v[:, 0], 0.0 if left else float(width), keep_right=left)
+        u, v = u[:, 0], v[:, 0]
+        left, right, top, bottom = u.min() < 0, u.max() > width, v.min() < 0, v.max() > height
+        if (left and right) or (top and bottom) or not (left or right or top or bottom):
+            continue
+        if sides_only and (top or bottom):
+            continue
+        hull = part_in_view(u, v, width, height)
         if len(hull) < 3 or np.ptp(hull[:, 0]) < 20 or np.ptp(hull[:, 1]) < 8:
             continue
         lo, hi = hull.min(0), hull.max(0)
-        cut.append((lm, Box(max(lo[0], 0.0), lo[1], min(hi[0], float(width)), hi[1])))
+        cut.append((lm, Box(lo[0], lo[1], hi[0], hi[1])))
     return whole, cut

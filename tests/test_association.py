@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(
     not hasattr(Site, "instances"), reason="needs the repeated-landmark site schema (issue 16, item 1)"
 )
 
-from cut_frames import clipped_hull, frames_with_cuts  # noqa: E402
+from cut_frames import frames_with_cuts, part_in_view  # noqa: E402
 
 from workbench.localize.association.associator import AssociationSettings, Associator  # noqa: E402
 from workbench.localize.association.hypotheses import project_rows  # noqa: E402
@@ -390,27 +390,25 @@ def test_a_cut_box_of_a_class_whose_instances_are_all_taken_is_left_unassigned()
     assert len(est.assignment_) == len(dets) and est.assignment_[-1] is None
 
 
-def test_cut_heights_are_the_clipped_hulls():
-    """A cut row's predicted height is the vertical extent of its projection's part inside the border,
-    as clipping the projected hull by the border line gives it."""
-    from workbench.localize.association.hypotheses import corner_pixels, cut_heights
+def test_visible_boxes_are_the_clipped_hulls():
+    """The box of a landmark's part in view is that of its projected hull clipped to the image."""
+    from workbench.localize.association.projection import corner_pixels, visible_boxes
 
     site, rng, checked = building(), np.random.default_rng(11), 0
     lms = site.landmarks
     planes = np.ascontiguousarray(np.array([lm.corners() for lm in lms], float).transpose(2, 1, 0))
-    for _ in range(400):
+    for _ in range(300):
         x = np.array([rng.uniform(0.5, 11.5), rng.uniform(0.5, 7.5), rng.uniform(-math.pi, math.pi)])
         P, TH = np.tile(x[:2], (len(lms), 1)), np.full(len(lms), x[2])
         u, v, behind = corner_pixels(CAMERA, planes, P, TH)
-        for border, side in ((0.0, -1), (640.0, 1)):
-            crosses = ~behind & (u.min(0) < border) & (u.max(0) > border)
-            for i in np.flatnonzero(crosses):
-                rows = type("R", (), {})()
-                rows.side, rows.border, rows.corners = np.array([side]), np.array([border]), planes[:, :, [i]]
-                got = cut_heights(rows, np.array([0]), np.array([np.nan]), P[[i]], TH[[i]], CAMERA)[0]
-                hull = clipped_hull(u[:, i], v[:, i], border, keep_right=side < 0)
-                assert got == pytest.approx(np.ptp(hull[:, 1]), abs=1e-6)
-                checked += 1
+        got = visible_boxes(CAMERA, planes, P, TH, (640, 480))
+        for i in np.flatnonzero(~behind):
+            hull = part_in_view(u[:, i], v[:, i], 640.0, 480.0)
+            if len(hull) < 3:
+                assert np.isnan(got[i]).all() or np.ptp(got[i, [0, 2]]) * np.ptp(got[i, [1, 3]]) < 1e-6
+                continue
+            np.testing.assert_allclose(got[i], [*hull.min(0), *hull.max(0)], atol=1e-6)
+            checked += int((u[:, i].min() < 0) | (u[:, i].max() > 640) | (v[:, i].max() > 480))
     assert checked > 50
 
 
@@ -425,7 +423,7 @@ def test_a_box_cut_at_a_side_enters_the_fit_by_its_edge_in_view():
                 pose = Pose(float(x), float(y), float(th))
                 if not site.is_free(np.array([[x, y]]), 0.3)[0]:
                     continue
-                whole, cut = frames_with_cuts(site, CAMERA, pose)
+                whole, cut = frames_with_cuts(site, CAMERA, pose, sides_only=True)
                 if len(whole) == 1 and len(cut) == 1 and cut[0][0].mount == "wall":
                     found = pose, whole + cut
                     break
@@ -437,9 +435,85 @@ def test_a_box_cut_at_a_side_enters_the_fit_by_its_edge_in_view():
     pose, seen = found
     dets = [DetectedBox(lm.class_name, box) for lm, box in seen]
     est = Associator(site, CAMERA).fit(dets, image_size=(640, 480))
+    # the test building's two wards are twins: the pose is found, and its twin makes it ambiguous
     assert est.status_ in ("ok", "ambiguous"), est.message_
-    assert est.assignment_ == [lm.id for lm, _ in seen]
-    assert float(np.hypot(est.position_[0] - pose.x, est.position_[1] - pose.y)) < 0.05
     assert np.all(np.isfinite(est.covariance_))
+    near = [(xy, ids) for (*xy, _), ids, _ in est.alternatives_ if math.dist(xy, (pose.x, pose.y)) < 0.05]
+    assert near and near[0][1] == [lm.id for lm, _ in seen]
     before = Associator(site, CAMERA).fit(dets[:1], image_size=(640, 480))
     assert before.status_ == "failed"  # the whole box alone fixes nothing
+
+
+def _cut_detections(site: Site, pose: Pose) -> tuple[list[DetectedBox], list[str]]:
+    whole, cut = frames_with_cuts(site, CAMERA, pose)
+    return [DetectedBox(lm.class_name, b) for lm, b in whole + cut], [lm.id for lm, _ in whole + cut]
+
+
+def test_a_whole_box_and_a_cut_bed_seed_a_pose_on_the_ring():
+    """A whole box puts the camera on a ring around its instance; the cut bed's part in view picks the
+    heading (its own range, from its top edge, is metres off near the camera)."""
+    from workbench.localize.association.cut import cut_row
+    from workbench.localize.association.hypotheses import build_rows, ring_hypotheses
+
+    site, pose = building(), Pose(1.25, 4.0, 1.9635)  # the extinguisher whole, a bed cut right and below
+    dets, ids = _cut_detections(site, pose)
+    assert ids == ["extinguisher-a", "bed-a1"]
+    est = Associator(site, CAMERA)
+    est.fit(dets, image_size=(640, 480))
+    settings = est._settings("none")
+    ranged = [cut_row(r, CAMERA, est._template, settings, (640, 480)) for r in est.ranged_]
+    assert ranged[1].ok and set(ranged[1].cut) == {"right", "bottom"}
+    rows = build_rows(ranged, site, CAMERA, est._instances, settings, est._corners, est._sight, (640, 480))
+    S, P, TH = ring_hypotheses(rows, CAMERA, 3.0, est._free)
+    true = [k for k, (a, c) in enumerate(S) if site.landmarks[rows.inst[a]].id == "extinguisher-a"
+            and site.landmarks[rows.inst[c]].id == "bed-a1"]
+    # a seed: the loose gates leave the ring flat over a few degrees, and the refinement finishes it
+    assert any(math.dist(P[k], (pose.x, pose.y)) < 0.5 and abs(TH[k] - pose.theta) < 0.15 for k in true)
+
+
+def test_a_pose_on_a_cut_box_in_a_twin_room_is_ambiguous_not_wrong():
+    """Wards a and b are twins, and this frame shows no clock: the answer must name both (the search
+    again from the fitted ranges finds the twin the cut box's loose seed missed)."""
+    site, pose = building(), Pose(1.25, 4.0, 1.9635)
+    dets, _ = _cut_detections(site, pose)
+    est = Associator(site, CAMERA).fit(dets, image_size=(640, 480))
+    assert est.status_ == "ambiguous", est.message_
+    poses = [alt[0][:2] for alt in est.alternatives_]
+    assert any(math.dist(p, (pose.x, pose.y)) < 0.05 for p in poses)
+    assert any(math.dist(p, (pose.x + 6.0, pose.y)) < 0.05 for p in poses)
+
+
+def test_the_fit_on_the_projection_converges_from_a_minimal_pairs_pose():
+    from workbench.localize.association.cut import cut_row
+    from workbench.localize.association.exact import refine_exact, residuals
+    from workbench.localize.association.hypotheses import build_rows
+
+    site, pose = building(), Pose(1.25, 3.0, 1.96)  # extinguisher and clock cut above, a bed cut below
+    dets, ids = _cut_detections(site, pose)
+    est = Associator(site, CAMERA)
+    est.fit(dets, image_size=(640, 480))
+    settings = est._settings("none")
+    ranged = [cut_row(r, CAMERA, est._template, settings, (640, 480)) for r in est.ranged_]
+    rows = build_rows(ranged, site, CAMERA, est._instances, settings, est._corners, est._sight, (640, 480))
+    sel = np.array([int(np.flatnonzero((rows.det == j) & (rows.inst == site.landmarks.index(
+        next(lm for lm in site.landmarks if lm.id == i))))[0]) for j, i in enumerate(ids)])
+    assert rows.cut[sel].any()
+    x0 = np.array([pose.x + 0.426, pose.y - 0.028, pose.theta + 0.1])  # a search pose, 0.43 m off
+    x, J = refine_exact(rows, sel, x0, CAMERA, prior=None, loss="soft_l1", f_scale=3.0)
+    assert math.dist(x[:2], (pose.x, pose.y)) < 0.01 and abs(x[2] - pose.theta) < 1e-3
+    assert np.abs(residuals(rows, sel, x[None], CAMERA, None)).max() < 0.1
+    assert np.all(np.isfinite(np.linalg.inv(J.T @ J)))
+
+
+def test_a_landmark_beside_the_camera_is_in_view_through_the_near_plane():
+    """A bed with corners behind the camera still shows its part in front: cut at the near plane, it
+    reaches the image border."""
+    from workbench.localize.association.projection import corner_pixels, visible_boxes
+
+    bed = next(lm for lm in building().landmarks if lm.id == "bed-a1")
+    planes = np.ascontiguousarray(np.asarray(bed.corners(), float)[None].transpose(2, 1, 0))
+    P, TH = np.array([[bed.x + 0.2, bed.y - 0.9]]), np.array([math.pi / 2 + 0.6])
+    _, _, behind = corner_pixels(CAMERA, planes, P, TH)
+    box = visible_boxes(CAMERA, planes, P, TH, (640, 480))[0]
+    assert behind[0] and np.all(np.isfinite(box))
+    assert box[0] <= 1e-9 or box[2] >= 640 - 1e-9 or box[3] >= 480 - 1e-9

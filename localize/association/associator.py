@@ -59,7 +59,8 @@ from ..ranging.projective import project_box
 from ..ranging.types import RangedBox, RangingSettings
 from ..solvers.base import wrap_angle
 from ..solvers.pixel import PixelModel, robust
-from .cut import side_cut
+from .cut import cut_row
+from .exact import refine_exact
 from .hypotheses import (
     SEARCH_SLACK,
     Rows,
@@ -69,6 +70,7 @@ from .hypotheses import (
     linearised,
     pair_hypotheses,
     prior_cost,
+    ring_hypotheses,
     row_costs,
     row_observation,
     sight_points,
@@ -83,6 +85,7 @@ SEARCH_SPREAD = 0.5  # of ambiguity_distance: how far apart the poses sent to th
 MAX_ROUNDS = 4  # assign / refine rounds per hypothesis (two usually settle it)
 SETTLED = 1e-3  # metres and radians: a refit that moves less has converged (the last one polishes)
 CUT_MATCH_IOU = 0.5  # a cut box and an instance's projection cut to the image: the least IoU to name it
+RESEARCH_RANGE, RESEARCH_BEARING = 0.05, 0.01  # relative, radians: the ranges and bearings a fit gives
 POLISH_STEPS = 30  # Gauss-Newton steps at most for the best pose (five or six usually converge)
 
 
@@ -290,11 +293,11 @@ class Associator:
     def _fit(self, dets: list[DetectedBox], image_size: tuple[int, int] | None) -> None:
         ranged = range_boxes(dets, self.camera, self._template, self._settings("none"), image_size=image_size)
         self.ranged_ = ranged
-        width = (image_size or self.camera.image_size)[0]
+        size = tuple(image_size or self.camera.image_size)
         rows = build_rows(
-            [side_cut(r, self.camera, self._template, self._settings("none"), image_size) for r in ranged],
+            [cut_row(r, self.camera, self._template, self._settings("none"), size) for r in ranged],
             self.site, self.camera, self._instances, self._settings("none"),
-            self._corners, self._sight, width,
+            self._corners, self._sight, size,
         )
         if len(rows.starts) < 2:
             raise _Failed(
@@ -304,13 +307,16 @@ class Associator:
         ranked = self._rank(self._refine_all(rows, self._search(rows)))
         if not ranked:
             raise _Failed(f"no pose hypothesis survives the gates ({self.n_hypotheses_} tried)")
+        if rows.cut[ranked[0].chosen[ranked[0].chosen >= 0]].any():
+            ranked = self._look_again(rows, ranked)
         best = ranked[0]
+        self._best_cost = best.cost
         self.alternatives_ = [
             (self._pose(h.x), self._ids(rows, h.chosen, len(dets)), -(h.cost - best.cost) / 2) for h in ranked
         ]
         self._final(dets, rows, best, image_size)
         self._assign_cut(dets)
-        self._set_status()
+        self._set_status(whole=bool((~rows.cut[best.chosen[best.chosen >= 0]].any(1)).any()))
 
     # --- search --------------------------------------------------------------------------------
 
@@ -325,6 +331,9 @@ class Associator:
     def _search(self, rows: Rows) -> list[_Hypothesis]:
         """Minimal pairs -> pruned poses -> the best few distinct ones, walls included."""
         S, P, TH = pair_hypotheses(rows, self.camera, self.gate_sigma)
+        if rows.cut.any():
+            S2, P2, TH2 = ring_hypotheses(rows, self.camera, self.gate_sigma, self._free)
+            S, P, TH = np.concatenate([S, S2]), np.concatenate([P, P2]), np.concatenate([TH, TH2])
         prior = prior_cost(self.prior, P, TH, self.gate_sigma)
         keep = np.isfinite(prior)
         if len(P):  # on the floor, off the walls, outside floor-standing landmarks
@@ -349,6 +358,27 @@ class Associator:
                         float(total[k]))
             for k in picked
         ]
+
+    def _look_again(self, rows: Rows, ranked: list[_Hypothesis]) -> list[_Hypothesis]:
+        """The search again, its boxes' ranges and bearings read from the best pose's fit, for an answer
+        that rests on a cut box: such a box's own range and bearing are loose, and its minimal pairs
+        can miss poses (a twin room's) that the fitted ones find. Both searches' hypotheses, ranked."""
+        best, n, unsettled = ranked[0], self.n_hypotheses_, self._unsettled
+        sharp = {k: np.array(getattr(rows, k), dtype=float) for k in ("D", "sigma_D", "b", "sigma_b")}
+        group = np.searchsorted(rows.starts, np.arange(len(rows)), side="right") - 1
+        for u, r in enumerate(best.chosen):
+            if r < 0:
+                continue
+            delta = rows.L[r] - best.x[:2]
+            d = float(np.hypot(*delta))
+            mine = group == u
+            sharp["D"][mine], sharp["sigma_D"][mine] = d, RESEARCH_RANGE * d
+            sharp["b"][mine] = wrap_angle(math.atan2(delta[1], delta[0]) - best.x[2])
+            sharp["sigma_b"][mine] = RESEARCH_BEARING
+        more = self._refine_all(rows, self._search(replace(rows, **sharp)))
+        self.n_hypotheses_ += n
+        self._unsettled = unsettled + self._unsettled
+        return self._rank(ranked + more)
 
     def _seed_rows(self, rows: Rows, cost: np.ndarray, pair: np.ndarray) -> np.ndarray:
         """A hypothesis' first assignment: its cheapest rows, or, where fewer than two of them pass the
@@ -380,19 +410,14 @@ class Associator:
             idx = np.flatnonzero(live & todo)
             if not len(idx):
                 break
-            sels = [chosen[k][chosen[k] >= 0] for k in idx]
-            a, owner, ok = linearised_batch(rows, sels, X[idx], self.camera, self.site)
-            live[idx[~ok]] = False  # fewer than two rows project: the pose fell apart
-            owner = np.cumsum(ok)[owner] - 1  # renumbered over the ok hypotheses
-            idx = idx[ok]
+            idx, FX, FJ = self._fit_round(rows, idx, [chosen[k][chosen[k] >= 0] for k in idx], X, live)
             if not len(idx):
                 break
-            fit = gauss_newton_batch(a, owner, X[idx], prior=self.prior, loss=self.loss, f_scale=self.f_scale)
-            costs = self._costs(rows, fit.X[:, :2], fit.X[:, 2], True)
+            costs = self._costs(rows, FX[:, :2], FX[:, 2], True)
             for n, k in enumerate(idx):
                 new = assign_one(costs[n], rows, clutter)
-                todo[k] = not (np.array_equal(new, chosen[k]) and np.abs(fit.X[n] - X[k]).max() < SETTLED)
-                X[k], chosen[k], cost_rows[k], Js[k] = fit.X[n], new, costs[n], fit.J[n]
+                todo[k] = not (np.array_equal(new, chosen[k]) and np.abs(FX[n] - X[k]).max() < SETTLED)
+                X[k], chosen[k], cost_rows[k], Js[k] = FX[n], new, costs[n], FJ[n]
         live &= np.array([(c >= 0).sum() >= 2 for c in chosen], dtype=bool)
         if live.any():
             live[live] = self._free(X[live, :2])
@@ -403,7 +428,44 @@ class Associator:
             cost = float(cost_rows[k][c[c >= 0]].sum()) + clutter * int((c < 0).sum()) + float(prior[k])
             x = np.array([X[k, 0], X[k, 1], float(wrap_angle(X[k, 2]))])
             out.append(_Hypothesis(x, c, cost, Js[k]))
+        # a search pose with a cut box whose fit fell apart stays a rival at its search cost: the fit on
+        # the projection can stall on a kink, and the look-alike it left would go unseen
+        self._unsettled = [
+            h for k, h in enumerate(hyps) if not live[k] and rows.cut[h.chosen[h.chosen >= 0]].any()
+        ]
         return out
+
+    def _fit_round(
+        self, rows: Rows, idx: np.ndarray, sels: list[np.ndarray], X: np.ndarray, live: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """One refinement of hypotheses ``idx`` on their rows ``sels``: ``(idx kept, poses, Jacobians)``.
+        Those with a cut box are fitted on the projection (:func:`~.exact.refine_exact`), the others in one
+        batch (:func:`~.refine.gauss_newton_batch`); one whose rows project fewer than two boxes fell apart
+        (``live`` is cleared)."""
+        exact = np.array([bool(rows.cut[s].any()) for s in sels], dtype=bool)
+        plain = idx[~exact]
+        kept, FX, FJ = [], [], []
+        if len(plain):
+            a, owner, ok = linearised_batch(rows, [s for s, e in zip(sels, exact) if not e], X[plain],
+                                            self.camera, self.site)
+            live[plain[~ok]] = False
+            if ok.any():
+                owner = np.cumsum(ok)[owner] - 1  # renumbered over the ok hypotheses
+                fit = gauss_newton_batch(a, owner, X[plain[ok]], prior=self.prior, loss=self.loss,
+                                         f_scale=self.f_scale)
+                kept += list(plain[ok])
+                FX += list(fit.X)
+                FJ += fit.J
+        for k, s in zip(idx[exact], [s for s, e in zip(sels, exact) if e]):
+            if len(s) < 2:
+                live[k] = False
+                continue
+            x, J = refine_exact(rows, s, X[k], self.camera, prior=self.prior, loss=self.loss,
+                                f_scale=self.f_scale, gate=self.gate_sigma)
+            kept.append(k)
+            FX.append(x)
+            FJ.append(J)
+        return np.array(kept, dtype=int), np.array(FX, dtype=float).reshape(-1, 3), FJ
 
     def _rank(self, hyps: list[_Hypothesis]) -> list[_Hypothesis]:
         """Best first; a hypothesis within ``ambiguity_distance`` of a better one is that one."""
@@ -475,7 +537,8 @@ class Associator:
         chosen = {int(rows.dets[u]): int(rows.inst[r]) for u, r in enumerate(best.chosen) if r >= 0}
         x, J = best.x, best.J
         a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site)
-        if a is not None and not self._plain:  # the search's pose, polished on its final linearisation
+        exact = bool(rows.cut[best.chosen[best.chosen >= 0]].any())  # already fitted on the projection
+        if a is not None and not self._plain and not exact:  # polished on the final linearisation
             x, J = self._polish(a, x)
             a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site) or a
         obs = (
@@ -565,11 +628,22 @@ class Associator:
             x, Jt = self._least_squares(observations_to_arrays([o for _, o in pairs]), x)
         return x, Jt, pairs
 
-    def _set_status(self) -> None:
+    def _set_status(self, whole: bool = True) -> None:
+        """``ok`` unless a rival explains the boxes nearly as well, or the pose rests on boxes cut by the
+        border alone (``whole`` False): their loose seeds may miss the true pose's look-alikes, so the
+        search cannot vouch that none is left."""
         threshold = -math.log(self.ambiguity_ratio)
         close = [alt for alt in self.alternatives_[1:] if alt[2] > threshold]
         n = sum(a is not None for a in self.assignment_)
-        if close:
+        if not close:
+            close = self._unsettled_rivals(threshold)
+        if not whole and not close:
+            self.status_ = "ambiguous"
+            self.message_ = (
+                "Associator: ambiguous: the pose rests on boxes cut by the image border alone, whose "
+                "look-alike poses the search cannot rule out"
+            )
+        elif close:
             (x, y, _), _, llr = close[0]
             self.status_ = "ambiguous"
             self.message_ = (
@@ -579,6 +653,17 @@ class Associator:
             )
         else:
             self.message_ = f"Associator: ok: {n} of {len(self.assignment_)} detections assigned"
+
+    def _unsettled_rivals(self, threshold: float) -> list[tuple[tuple[float, float, float], list, float]]:
+        """Search poses whose fit fell apart, farther than ``ambiguity_distance`` from the answer and
+        within the likelihood ratio of it at their search cost, as alternatives (the likeliest first)."""
+        best = self._best_cost
+        out = []
+        for h in sorted(getattr(self, "_unsettled", []), key=lambda h: h.cost):
+            llr = -(h.cost - best) / 2
+            if llr > threshold and math.dist(h.x[:2], self.position_) >= self.ambiguity_distance:
+                out.append((self._pose(h.x), [], llr))
+        return out
 
     # --- helpers -------------------------------------------------------------------------------
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -29,14 +30,19 @@ from ..observations import Observation
 from ..ranging.pinhole import front_normal
 from ..ranging.types import RangedBox, RangingSettings, box_noise
 from ..solvers.base import wrap_angle
+from .cut import SIDES, compare
+from .projection import project_planes
 
 MAX_BIAS = 0.7  # the largest relative pinhole range bias counted
 NEAR = 1.0  # metres: the nearest range the bias bound believes (nearer, a landmark fills the image)
 REALIGN_ROUNDS = 2  # range / pose rounds of a minimal pair (the projected heights settle in two)
+RING_STEPS = 180  # headings tried around a whole box's instance (2 degrees apart)
+RING_REACH = 15.0  # metres: the farthest a cut box's instance is taken to be from the camera
+RING_MINIMA = 3  # headings kept per pair of rows around the ring
+RING_SLACK = 0.2  # radians: beyond its bearing's gate, how far the ring looks for a cut box's instance
 #: The noise a minimal pair's pose adds, ``(relative height, radians)``: a few centimetres at a few metres
 SEARCH_SLACK = (0.05, 0.02)
 SIGHT_POINTS = 5  # a landmark's centre and its footprint's corners, for the line of sight
-CHUNK = 512  # landmarks projected at once (see project_planes)
 
 
 def offset_spread(lm: Landmark) -> tuple[float, float]:
@@ -75,11 +81,10 @@ class Rows:
     the footprint's half diagonal), which only the minimal pairs and the cheap gates use. ``starts`` is
     the first row of each usable detection, ``dets`` those detections.
 
-    A box cut by the left or right image border enters through its edges in view (:func:`columns`):
-    ``side`` is -1 where it is cut at the left (its right edge is the landmark's), +1 at the right, 0 for
-    a whole box; ``edge`` is the column of the edge in view and ``border`` that of the border it is cut
-    at (the ranging's ``border_margin`` inside). Its ``D`` and ``b`` are those of the landmark's centre
-    as its expected width places it, with that width's uncertainty.
+    A box cut by the image border (:mod:`.cut`) enters by its part in view: ``cut (R, 4)`` flags the
+    borders it is cut at (left, top, right, bottom), ``box (R, 4)`` is the measured box (xyxy, px),
+    ``image_size`` and ``margin`` the frame's size and the ranging's ``border_margin``. Its ``D`` and ``b``
+    are loose: a cut box seeds and gates, and :func:`~.cut.compare` scores it.
     """
 
     det: np.ndarray
@@ -101,9 +106,10 @@ class Rows:
     half: np.ndarray
     starts: np.ndarray
     dets: np.ndarray
-    side: np.ndarray
-    edge: np.ndarray
-    border: np.ndarray
+    cut: np.ndarray
+    box: np.ndarray
+    image_size: tuple[int, int]
+    margin: float
 
     def __len__(self) -> int:
         return len(self.det)
@@ -117,15 +123,15 @@ def build_rows(
     settings: RangingSettings,
     corners: np.ndarray | None = None,
     sight: np.ndarray | None = None,
-    image_width: int | None = None,
+    image_size: tuple[int, int] | None = None,
 ) -> Rows:
     """Rows from boxes ranged to their nearest face (``offset="none"``); ``instances`` maps a class to
     its landmarks' indices in ``site.landmarks``; ``corners`` their :meth:`Landmark.corners` ``(N, 8, 3)``
-    and ``sight`` their :func:`sight_points` ``(N, SIGHT_POINTS, 2)``, if already known; ``image_width``
+    and ``sight`` their :func:`sight_points` ``(N, SIGHT_POINTS, 2)``, if already known; ``image_size``
     the frame's (the camera's by default). Gated boxes and unknown classes give no rows."""
     keep = [r for r in ranged if r.ok and len(instances.get(r.class_name, ())) > 0]
     counts = np.array([len(instances[r.class_name]) for r in keep], dtype=int)
-    per_det = np.zeros((len(keep), 12))
+    per_det = np.zeros((len(keep), 9))
     for n, r in enumerate(keep):
         lm = site.landmarks[instances[r.class_name][0]]  # the class's size: every instance has it
         mid, half = offset_spread(lm)
@@ -134,9 +140,8 @@ def build_rows(
         sigma_D = math.sqrt(r.sigma_range**2 + half**2 + (r.range * bias / 2) ** 2)
         sigma_h, sigma_u = box_noise(r.box, settings)
         box = r.box
-        side, edge, border = cut_side(r, image_width or camera.width, settings.border_margin)
         per_det[n] = (box.height, box.center[0], sigma_h, sigma_u, D, sigma_D, r.bearing, r.sigma_bearing,
-                      box.width, side, edge, border)
+                      box.width)
     rep = np.repeat(per_det, counts, axis=0)
     inst = np.concatenate([instances[r.class_name] for r in keep]).astype(int) if keep else np.zeros(0, int)
     lms = [site.landmarks[i] for i in inst]
@@ -167,40 +172,12 @@ def build_rows(
         half=np.array([math.hypot(lm.width, lm.depth) / 2 for lm in lms], dtype=float),
         starts=starts,
         dets=np.array([r.index for r in keep], dtype=int),
-        side=rep[:, 9].astype(int),
-        edge=rep[:, 10],
-        border=rep[:, 11],
+        cut=np.repeat(np.array([[side in r.cut for side in SIDES] for r in keep], bool).reshape(-1, 4),
+                      counts, axis=0),
+        box=np.repeat(np.array([r.box.to_array() for r in keep], float).reshape(-1, 4), counts, axis=0),
+        image_size=image_size or camera.image_size,
+        margin=settings.border_margin,
     )
-
-
-def cut_side(r: RangedBox, width: int, margin: float) -> tuple[int, float, float]:
-    """``(side, edge, border)`` of :class:`Rows` for one ranged box: ``(0, nan, nan)`` unless it is cut at
-    exactly one of the left and right borders (and neither above nor below)."""
-    if set(r.cut) == {"left"}:
-        return -1, r.box.x2, margin
-    if set(r.cut) == {"right"}:
-        return 1, r.box.x1, width - margin
-    return 0, math.nan, math.nan
-
-
-def columns(
-    rows: Rows, ri: np.ndarray, u_hat: np.ndarray, w_hat: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The measured and the predicted column of rows ``ri`` whose instances project ``u_hat`` wide
-    ``w_hat``, and how far (px, >= 0) a cut row's projection stops short of the border it is cut at.
-
-    A whole box is compared by its centre (:func:`visible_centre`); a box cut at a side by its edge in
-    view, the one the projection's far side gives (``u_hat - side w_hat / 2``), and its projection must
-    reach past the border (else the box would not be cut): the shortfall is a residual of its own."""
-    side = rows.side[ri]
-    cut = side != 0
-    measured = np.where(cut, rows.edge[ri], rows.u[ri])
-    predicted = np.where(
-        cut, u_hat - side * w_hat / 2, visible_centre(rows.u[ri], rows.w[ri], u_hat, w_hat)
-    )
-    reach = u_hat + side * w_hat / 2  # the projection's edge on the cut side
-    short = np.where(cut, np.maximum(-side * (reach - rows.border[ri]), 0.0), 0.0)
-    return measured, predicted, short
 
 
 def project_rows(
@@ -211,100 +188,6 @@ def project_rows(
     behind the camera. :meth:`Camera.world_to_camera` and :meth:`Camera.project` (distortion included),
     batched."""
     return project_planes(camera, np.ascontiguousarray(np.asarray(corners).transpose(2, 1, 0)), P, TH)
-
-
-def project_planes(
-    camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
-) -> tuple[np.ndarray, ...]:
-    """:func:`project_rows` of corners given coordinate-major, ``(3, 8, K)`` (:attr:`Rows.corners`): the
-    search's hot loop, written out on contiguous ``(8, K)`` arrays, where numpy's reductions over a short
-    last axis and ``x**3`` would cost more than the rest (the tests hold it to ``project_box``), and in
-    chunks of :data:`CHUNK` landmarks, whose temporaries stay in the cache and on the heap (a few
-    thousand at once made the allocator hand pages back and fault them in again, twice the time)."""
-    if len(TH) <= CHUNK:
-        return _project_chunk(camera, planes, P, TH)
-    parts = [
-        _project_chunk(camera, planes[:, :, k : k + CHUNK], P[k : k + CHUNK], TH[k : k + CHUNK])
-        for k in range(0, len(TH), CHUNK)
-    ]
-    return tuple(np.concatenate([p[k] for p in parts]) for k in range(3))
-
-
-def _project_chunk(
-    camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
-) -> tuple[np.ndarray, ...]:
-    """One chunk of :func:`project_planes`."""
-    u, v, behind = corner_pixels(camera, planes, P, TH)
-    h = v.max(0) - v.min(0)
-    lo, hi = u.min(0), u.max(0)
-    return tuple(np.where(behind, np.nan, a) for a in (h, (hi + lo) / 2, hi - lo))
-
-
-def corner_pixels(
-    camera: Camera, planes: np.ndarray, P: np.ndarray, TH: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pixels ``u, v (8, K)`` of corners given coordinate-major ``(3, 8, K)``, each landmark from its
-    own pose, and whether any corner is behind the camera ``(K,)``."""
-    ct, st = np.cos(TH), np.sin(TH)
-    cp, sp = math.cos(camera.pitch), math.sin(camera.pitch)
-    # rows of world_to_camera: right (st, -ct, 0), down = forward x right (sp ct, sp st, -cp), forward
-    dx, dy, dz = planes[0] - P[:, 0], planes[1] - P[:, 1], planes[2] - camera.mount_height
-    along = ct * dx + st * dy
-    z = cp * along + sp * dz
-    behind = (z <= 1e-6).any(0)
-    depth = np.where(z > 1e-6, z, 1.0)
-    x, y = (st * dx - ct * dy) / depth, (sp * along - cp * dz) / depth
-    if camera.has_distortion:  # Camera.project's model, term for term
-        k1, k2, p1, p2, k3 = camera.distortion
-        r2 = x * x + y * y
-        radial = 1 + k1 * r2 + k2 * (r2 * r2) + k3 * (r2 * r2 * r2)
-        x, y = (
-            x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
-        )
-    return camera.fx * x + camera.cx + 0.5, camera.fy * y + camera.cy + 0.5, behind
-
-
-#: The corner pairs whose segments a vertical line can cross inside a landmark's projected hull
-_PAIRS = np.array([(a, b) for a in range(8) for b in range(a + 1, 8)]).T
-
-
-def cut_heights(
-    rows: Rows, ri: np.ndarray, h: np.ndarray, P: np.ndarray, TH: np.ndarray, camera: Camera
-) -> np.ndarray:
-    """``h`` with each cut row's height replaced by that of its projection's part inside the border it is
-    cut at: the vertical extent of the corners' hull beyond the border line, from the corners on the inner
-    side and the crossings of the segments between every two corners (the hull's edges among them). A
-    face seen at an angle is tallest at its near edge, which the cut may have taken."""
-    cut = np.flatnonzero(rows.side[ri] != 0)
-    if not len(cut):
-        return h
-    r = ri[cut]
-    u, v, behind = corner_pixels(camera, rows.corners[:, :, r], P[cut], TH[cut])
-    side, border = rows.side[r], rows.border[r]
-    inner = -side * (u - border) >= 0  # (8, K): on the image's side of the border line
-    ua, ub, va, vb = u[_PAIRS[0]], u[_PAIRS[1]], v[_PAIRS[0]], v[_PAIRS[1]]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = (border - ua) / (ub - ua)
-    cross = (t >= 0) & (t <= 1)
-    vc = va + np.where(cross, t, 0.0) * (vb - va)
-    top = np.minimum(np.where(inner, v, np.inf).min(0), np.where(cross, vc, np.inf).min(0))
-    bottom = np.maximum(np.where(inner, v, -np.inf).max(0), np.where(cross, vc, -np.inf).max(0))
-    out = h.copy()
-    with np.errstate(invalid="ignore"):
-        out[cut] = np.where(behind | ~np.isfinite(bottom - top), np.nan, bottom - top)
-    return out
-
-
-def visible_centre(u: np.ndarray, w: np.ndarray, u_hat: np.ndarray, w_hat: np.ndarray) -> np.ndarray:
-    """The centre column a box of width ``w`` should have where the instance projects to ``u_hat`` wide
-    ``w_hat``: the projection's own centre, or, for a box narrower than the projection (the rest hidden
-    by a person, another landmark, a door jamb), the nearest centre that keeps the box inside it. A
-    hidden part moves the box's centre by up to half of it; read as the bearing's error it pulled the
-    pose and pushed the other boxes out of their gates. A box as wide as its projection gets the
-    projection's centre, as before."""
-    room = np.maximum(w_hat - w, 0.0) / 2
-    return np.clip(u, u_hat - room, u_hat + room)
 
 
 def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -330,9 +213,7 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
         if n == REALIGN_ROUNDS or not len(S):
             break
         P2, TH2 = np.repeat(P, 2, 0), np.repeat(TH, 2)
-        h, u, w = project_planes(camera, rows.corners[:, :, flat], P2, TH2)
-        h = cut_heights(rows, flat, h, P2, TH2, camera)
-        measured, predicted, _ = columns(rows, flat, u, w)
+        h, measured, predicted, _ = compare(rows, flat, P2, TH2, camera)
         delta = L[flat] - P2
         d = np.hypot(*delta.T)
         centre = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - TH2)
@@ -343,6 +224,62 @@ def pair_hypotheses(rows: Rows, camera: Camera, gate: float) -> tuple[np.ndarray
             bearings = (centre + (predicted - measured) * np.cos(centre) ** 2 / camera.fx).reshape(-1, 2)
     good = np.isfinite(P).all(1) & np.isfinite(TH)
     return S[good], P[good], TH[good]
+
+
+def ring_hypotheses(
+    rows: Rows, camera: Camera, gate: float, free: Any = None, steps: int = RING_STEPS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses from pairs of a whole box and a cut one: ``(S (H, 2), P (H, 2), TH (H,))`` as
+    :func:`pair_hypotheses` gives them.
+
+    A cut box's own range and bearing are loose (:mod:`.cut`), and a minimal pair built on them lands
+    metres off. The whole box alone puts the camera on a ring around its instance, one pose per heading
+    (its range and bearing); ``steps`` headings are tried and the one whose projection of the cut box's
+    instance explains it best (:func:`~.cut.compare`, within ``gate``) is kept, per pair of rows;
+    ``free``, a floor test (:class:`~.refine.FreeFloor`), keeps the ring's poses off walls and beds."""
+    cut = rows.cut.any(1)
+    ra, rc = np.nonzero(~cut[:, None] & cut[None, :] & (rows.det[:, None] != rows.det[None, :])
+                        & (rows.inst[:, None] != rows.inst[None, :]))
+    # the whole box's range says how far its instance may be from the cut one's: within the ranges
+    # at which the cut box could be seen at all (its own range is too loose to say more)
+    dl = np.hypot(*(rows.L[ra] - rows.L[rc]).T)
+    ok = dl <= rows.D[ra] + gate * rows.sigma_D[ra] + RING_REACH
+    ra, rc = ra[ok], rc[ok]
+    if not len(ra):
+        return np.zeros((0, 2), int), np.zeros((0, 2)), np.zeros(0)
+    th = np.linspace(-math.pi, math.pi, steps, endpoint=False)
+    A, C, T = np.repeat(ra, steps), np.repeat(rc, steps), np.tile(th, len(ra))
+    ang = T + rows.b[A]
+    P = rows.L[A] - rows.D[A, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    # only where the cut box's instance lies about where its loose bearing says: a cheap gate first
+    delta = rows.L[C] - P
+    d = np.maximum(np.hypot(delta[:, 0], delta[:, 1]), 0.3)
+    off = np.abs(wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - T - rows.b[C]))
+    near = off <= gate * rows.sigma_b[C] + np.arctan(rows.half[C] / d) + RING_SLACK
+    if free is not None and near.any():
+        near[near] = free(P[near])
+    near = np.flatnonzero(near)
+    cost = np.full(len(T), np.inf)
+    if len(near):
+        c = C[near]
+        h, u, u_hat, short = compare(rows, c, P[near], T[near], camera)
+        # as loose as a minimal pair's pose: the whole box's range is its pinhole one
+        sh = np.hypot(rows.sigma_h[c], SEARCH_SLACK[0] * rows.h[c])
+        su = np.hypot(rows.sigma_u[c], SEARCH_SLACK[1] * camera.fx)
+        with np.errstate(invalid="ignore"):
+            chi = ((rows.h[c] - h) / sh) ** 2 + ((u - u_hat) / su) ** 2 + (short / su) ** 2
+        cost[near] = np.where(np.isfinite(chi), chi, np.inf)
+    cost = cost.reshape(len(ra), steps)
+    # every local minimum along the ring within the gates (a cut bed's part in view fits more than one
+    # heading), the best RING_MINIMA of each pair
+    low = (cost <= np.roll(cost, 1, 1)) & (cost < np.roll(cost, -1, 1)) & (cost <= 2 * gate**2)
+    rank = np.argsort(np.where(low, cost, np.inf), axis=1, kind="stable")[:, :RING_MINIMA]
+    pair = np.repeat(np.arange(len(ra)), rank.shape[1])
+    k = rank.ravel()
+    good = low[pair, k]
+    pair, k = pair[good], k[good]
+    pick = pair * steps + k
+    return np.column_stack([ra[pair], rc[pair]]), P[pick], T[pick]
 
 
 def _align(ranges: np.ndarray, bearings: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -385,7 +322,7 @@ def row_costs(
     slack: tuple[float, float] = (0.0, 0.0),
 ) -> np.ndarray:
     """``(H, R)``: each row's chi-square ``r_h^2 + r_u^2`` (a cut row's: its edge's and its shortfall's,
-    :func:`columns`) where every residual is within ``gate`` (and, with ``site``, the instance is in the
+    :func:`~.cut.compare`) where every residual is within ``gate`` (and, with ``site``, the instance is in the
     line of sight), else inf.
 
     ``slack = (relative height, radians)`` widens the noise, ``hypot(sigma_h, slack[0] h)`` and
@@ -399,9 +336,7 @@ def row_costs(
         hi, ri = hi[keep], ri[keep]
     if not len(hi):
         return cost
-    h, u, w = project_planes(camera, rows.corners[:, :, ri], P[hi], TH[hi])
-    h = cut_heights(rows, ri, h, P[hi], TH[hi], camera)
-    measured, predicted, short = columns(rows, ri, u, w)
+    h, measured, predicted, short = compare(rows, ri, P[hi], TH[hi], camera)
     sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
     su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
     rh, ru, rs = (rows.h[ri] - h) / sh, (measured - predicted) / su, short / su
@@ -474,11 +409,10 @@ def linearised_rows(
     """:func:`linearised` with each row ``sel[n]`` at its own pose ``P[n], TH[n]`` (many hypotheses at
     once); rows that do not project are left out: ``"rows"`` are the kept ones, ``"kept"`` the mask over
     ``sel``."""
-    ph, pu, pw = project_planes(camera, rows.corners[:, :, sel], P, TH)
-    ph = cut_heights(rows, sel, ph, P, TH, camera)
-    kept = np.isfinite(ph)
-    sel, P, TH, ph, pw = sel[kept], P[kept], TH[kept], ph[kept], pw[kept]
-    measured, predicted, _ = columns(rows, sel, pu[kept], pw)
+    ph, measured, predicted, _ = compare(rows, sel, P, TH, camera)
+    kept = np.isfinite(ph) & np.isfinite(predicted)
+    sel, P, TH, ph = sel[kept], P[kept], TH[kept], ph[kept]
+    measured, predicted = measured[kept], predicted[kept]
     n, fx = len(sel), camera.fx
     delta = rows.L[sel] - P
     d = np.hypot(delta[:, 0], delta[:, 1])
