@@ -67,10 +67,11 @@ def test_usable_boxes_are_the_whole_boxes_in_view():
     for k, x in enumerate(X):
         want = {lm.id for lm, b in whole_boxes(CLINIC, CAMERA, Pose(*x)) if min(b.width, b.height) >= 8.0}
         got = {CLINIC.landmarks[i].id for i in np.flatnonzero(v.usable[k])}
-        cut = got - want  # besides the whole boxes: only boxes cut at one of the left and right borders
+        cut = got - want  # besides the whole boxes: boxes cut at one or two borders, not opposite ones
         for i in [CLINIC.landmarks.index(lm) for lm in CLINIC.landmarks if lm.id in cut]:
             b = v.boxes[k, i]
-            assert (b[0] <= 2.0) != (b[2] >= 638.0) and b[1] > 2.0 and b[3] < 478.0
+            left, right, top, bottom = b[0] <= 2.0, b[2] >= 638.0, b[1] <= 2.0, b[3] >= 478.0
+            assert (left or right or top or bottom) and not (left and right) and not (top and bottom)
         assert want <= got
 
 
@@ -80,13 +81,16 @@ def test_usable_boxes_are_the_whole_boxes_in_view():
         ((100, 100, 200, 200), True),
         ((-50, 100, 60, 200), True),  # cut at the left: its right edge and height are in view
         ((600, 100, 700, 200), True),  # cut at the right
+        ((100, -10, 200, 200), True),  # cut at the top: its bottom edge and its sides are in view
+        ((-50, 300, 200, 490), True),  # cut at the left and the bottom
         ((-50, 100, 700, 200), False),  # cut at both sides
-        ((100, -10, 200, 200), False),  # cut at the top: its height is not the landmark's
-        ((100, 300, 200, 490), False),  # cut at the bottom
+        ((100, -10, 200, 490), False),  # cut above and below
         ((-50, 100, 3, 200), False),  # what is in view is narrower than min_box_px
+        ((-50, 100, 20, 200), False),  # ... than CUT_MIN_PX: a sliver is neither labelled nor detected
+        ((30, 100, 50, 200), True),  # a whole box needs min_box_px only
     ],
 )
-def test_a_box_cut_at_one_side_is_usable(box, usable):
+def test_a_box_cut_at_one_or_two_borders_is_usable(box, usable):
     vm = ViewModel(CLINIC, CAMERA, PlanSettings(min_box_px=8.0, border_margin=2.0))
     assert bool(vm.whole(np.array([box], dtype=float))[0]) is usable
 

@@ -7,9 +7,9 @@ is *usable*, as the associator ranges it, when the landmark lies in the line of 
 (from the position to the landmark's centre, :meth:`Site.line_of_sight`, through the tracking's
 :class:`~workbench.localize.tracking.measurement.SightGrid` on the plan's grid), a wall-mounted one is seen
 from the front, every corner is in front of the camera, the box lies inside the image above and below
-and is cut by at most one of its left and right borders (the associator fits a box cut at a side by its
-edge in view; one cut above or below, or at both sides, it does not use; nor, as a rule, one of a bed or
-the like cut at all), and neither side of the part in view is shorter than ``min_box_px``.
+and is cut by the image border at neither or at one or two borders, but not at both sides nor above and
+below (the associator fits a cut box by its part in view), and neither side of the part in view is
+shorter than ``min_box_px``.
 
 Symbols: ``X (P, 3)`` poses ``(x, y, theta)``; ``L`` landmarks; boxes ``(P, L, 4)`` as ``u1, v1, u2, v2``.
 """
@@ -30,6 +30,9 @@ from .settings import PlanSettings
 LOOSE_HALF_DIAGONAL = 0.5  # metres: a floor-standing landmark this large ranges loosely (a bed)
 HIDDEN_SHARE = 0.3  # of a box under nearer landmarks' boxes (boxes for silhouettes: an upper bound)
 NEAREST = 0.3  # metres: nearer than this a landmark fills the view (the tracking's rule)
+#: px: a cut box's part in view narrower or shorter than this is not labelled (``lwb synth`` labels a
+#: truncated landmark from 24 px, KITTI-style) nor reliably detected
+CUT_MIN_PX = 24.0
 CHUNK = 400_000  # pose-landmark pairs projected at once (8 corners each: ~100 MB of float64 work)
 
 
@@ -145,30 +148,26 @@ class ViewModel:
         facing = ~self.flat[ids] | ((rel * self.normal[ids]).sum(-1) > 0)
         near = (rel**2).sum(-1) > NEAREST**2
         seen = sees & front & facing & near
-        # a cut box of a bed or the like: the associator's fit of it settles off the pose or not at all
-        usable = seen & self.whole(boxes) & ~(self.loose[ids] & self.cut(boxes))
+        usable = seen & self.whole(boxes)
         d2 = (rel**2).sum(-1)
         if occlusion:  # under the boxes of nearer landmarks of the same set
             usable &= covered(boxes, d2, boxes, seen, d2) <= HIDDEN_SHARE
         return Views(X, ids, boxes, usable, seen, d2)
 
     def whole(self, boxes: np.ndarray) -> np.ndarray:
-        """Boxes the associator uses: inside the image by ``border_margin`` above and below, at most one
-        side cut by the left or the right border (the associator fits such a box by its height and its
-        edge in view), and at least ``min_box_px`` on each side of the part in view."""
+        """Boxes the associator uses: cut by the image border (within ``border_margin``) at neither or
+        at one or two borders, but not at both sides nor above and below (it fits a cut box by its part
+        in view), and at least ``min_box_px`` on each side of the part in view (a cut one,
+        :data:`CUT_MIN_PX`)."""
         W, H = self.camera.image_size
         m, s = self.settings.border_margin, self.settings.min_box_px
         b = boxes
-        left, right = b[..., 0] <= m, b[..., 2] >= W - m
-        rows = (b[..., 1] > m) & (b[..., 3] < H - m) & ~(left & right)
-        visible = np.minimum(b[..., 2], W - m) - np.maximum(b[..., 0], m)
-        return rows & (visible >= s) & (b[..., 3] - b[..., 1] >= s)
-
-
-    def cut(self, boxes: np.ndarray) -> np.ndarray:
-        """Boxes that reach the left or the right border (within ``border_margin``)."""
-        W, m = self.camera.image_size[0], self.settings.border_margin
-        return (boxes[..., 0] <= m) | (boxes[..., 2] >= W - m)
+        left, right, top, bottom = b[..., 0] <= m, b[..., 2] >= W - m, b[..., 1] <= m, b[..., 3] >= H - m
+        fits = ~(left & right) & ~(top & bottom)
+        wide = np.minimum(b[..., 2], W) - np.maximum(b[..., 0], 0.0)
+        tall = np.minimum(b[..., 3], H) - np.maximum(b[..., 1], 0.0)
+        least = np.where(left | right | top | bottom, max(s, CUT_MIN_PX), s)
+        return fits & (wide >= least) & (tall >= least)
 
 
 def covered(
