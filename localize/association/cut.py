@@ -27,6 +27,7 @@ from ..ranging.types import RangedBox, RangingSettings, box_noise
 from .projection import project_planes, visible_boxes, visible_centre
 
 SIDES = ("left", "top", "right", "bottom")
+CUT_RANGE = 0.15  # relative: the range noise a box cut at a side is given (its centre is out of view)
 
 
 def fittable(cut: tuple[str, ...]) -> bool:
@@ -71,7 +72,9 @@ def _seed(box, cut, lm, camera: Camera, settings: RangingSettings) -> tuple[floa
     if not {"top", "bottom"} & set(cut):  # the height is the landmark's
         f = camera.focal_for(lm.class_name, "y") if settings.use_calibration else camera.fy
         depth = f * lm.height / box.height
-        d, sigma_d = depth, depth * sigma_h / box.height
+        # loose: the gates take the range to the centre, which lies beyond the part in view
+        d = depth
+        sigma_d = math.hypot(depth * sigma_h / box.height, CUT_RANGE * depth)
     else:  # the edge in view is the top (cut below) or the bottom (cut above), at a known height
         below = "bottom" in cut
         v, z = (box.y1, lm.z + lm.height) if below else (box.y2, lm.z)
