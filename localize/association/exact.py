@@ -5,8 +5,8 @@ linearised at the pose. The part of a landmark in view past the image border cha
 as the whole box does not (the border slides along a bed), and from a minimal pair's pose that model
 led such fits astray. Here the residuals are those the gates score (:func:`~.cut.compare`: heights,
 columns and the shortfalls at the borders, the instances' corners projected from the pose), minimised
-by ``scipy.optimize.least_squares`` with the same robust loss and finite-difference Jacobians; a few
-boxes and three unknowns, so it costs a few milliseconds a hypothesis.
+by ``scipy.optimize.least_squares`` with the same robust loss and finite-difference Jacobians (a few
+boxes and three unknowns; only hypotheses with a cut box take this path).
 """
 
 from __future__ import annotations
