@@ -304,19 +304,20 @@ class Associator:
                 f"{len(rows.starts)} usable detection(s) of {len(dets)}: two boxes with a range "
                 "and a bearing are needed to fix a pose"
             )
-        ranked = self._rank(self._refine_all(rows, self._search(rows)))
+        refined, unsettled = self._refine_all(rows, self._search(rows))
+        ranked = self._rank(refined)
         if not ranked:
             raise _Failed(f"no pose hypothesis survives the gates ({self.n_hypotheses_} tried)")
-        if rows.cut[ranked[0].chosen[ranked[0].chosen >= 0]].any():
-            ranked = self._look_again(rows, ranked)
+        if rows.uses_cut(ranked[0].chosen):
+            ranked, unsettled = self._look_again(rows, ranked, unsettled)
         best = ranked[0]
-        self._best_cost = best.cost
         self.alternatives_ = [
             (self._pose(h.x), self._ids(rows, h.chosen, len(dets)), -(h.cost - best.cost) / 2) for h in ranked
         ]
         self._final(dets, rows, best, image_size)
         self._assign_cut(dets)
-        self._set_status(whole=bool((~rows.cut[best.chosen[best.chosen >= 0]].any(1)).any()))
+        whole = bool((~rows.cut[best.chosen[best.chosen >= 0]].any(1)).any())
+        self._set_status(whole, self._unsettled_rivals(unsettled, best.cost))
 
     # --- search --------------------------------------------------------------------------------
 
@@ -359,13 +360,16 @@ class Associator:
             for k in picked
         ]
 
-    def _look_again(self, rows: Rows, ranked: list[_Hypothesis]) -> list[_Hypothesis]:
+    def _look_again(
+        self, rows: Rows, ranked: list[_Hypothesis], unsettled: list[_Hypothesis]
+    ) -> tuple[list[_Hypothesis], list[_Hypothesis]]:
         """The search again, its boxes' ranges and bearings read from the best pose's fit, for an answer
         that rests on a cut box: such a box's own range and bearing are loose, and its minimal pairs
-        can miss poses (a twin room's) that the fitted ones find. Both searches' hypotheses, ranked."""
-        best, n, unsettled = ranked[0], self.n_hypotheses_, self._unsettled
+        can miss poses (a twin room's) that the fitted ones find. Both searches' hypotheses, ranked, and
+        both searches' unsettled ones (:meth:`_refine_all`)."""
+        best, n = ranked[0], self.n_hypotheses_
         sharp = {k: np.array(getattr(rows, k), dtype=float) for k in ("D", "sigma_D", "b", "sigma_b")}
-        group = np.searchsorted(rows.starts, np.arange(len(rows)), side="right") - 1
+        group = rows.detection_of(np.arange(len(rows)))
         for u, r in enumerate(best.chosen):
             if r < 0:
                 continue
@@ -375,10 +379,9 @@ class Associator:
             sharp["D"][mine], sharp["sigma_D"][mine] = d, RESEARCH_RANGE * d
             sharp["b"][mine] = wrap_angle(math.atan2(delta[1], delta[0]) - best.x[2])
             sharp["sigma_b"][mine] = RESEARCH_BEARING
-        more = self._refine_all(rows, self._search(replace(rows, **sharp)))
+        more, still = self._refine_all(rows, self._search(replace(rows, **sharp)))
         self.n_hypotheses_ += n
-        self._unsettled = unsettled + self._unsettled
-        return self._rank(ranked + more)
+        return self._rank(ranked + more), unsettled + still
 
     def _seed_rows(self, rows: Rows, cost: np.ndarray, pair: np.ndarray) -> np.ndarray:
         """A hypothesis' first assignment: its cheapest rows, or, where fewer than two of them pass the
@@ -388,8 +391,7 @@ class Associator:
         if (chosen >= 0).sum() >= 2:
             return chosen
         chosen = np.full(len(rows.starts), -1)
-        group = np.searchsorted(rows.starts, pair, side="right") - 1
-        chosen[group] = pair
+        chosen[rows.detection_of(pair)] = pair
         return chosen
 
     def _clutter(self) -> float:
@@ -397,9 +399,12 @@ class Associator:
 
     # --- refinement ----------------------------------------------------------------------------
 
-    def _refine_all(self, rows: Rows, hyps: list[_Hypothesis]) -> list[_Hypothesis]:
-        """Least squares on each hypothesis' assigned rows, reassigned until stable, every hypothesis in one
-        batch (:func:`~.refine.gauss_newton_batch`); those whose pose falls apart are dropped."""
+    def _refine_all(
+        self, rows: Rows, hyps: list[_Hypothesis]
+    ) -> tuple[list[_Hypothesis], list[_Hypothesis]]:
+        """Least squares on each hypothesis' assigned rows, reassigned until stable (:meth:`_fit_round`):
+        ``(refined, unsettled)``; those whose pose falls apart are dropped, and the ones with a cut box
+        among them are the unsettled (their search poses)."""
         clutter, H = self._clutter(), len(hyps)
         X = np.array([h.x for h in hyps], dtype=float).reshape(-1, 3)
         chosen = [h.chosen for h in hyps]
@@ -430,10 +435,7 @@ class Associator:
             out.append(_Hypothesis(x, c, cost, Js[k]))
         # a search pose with a cut box whose fit fell apart stays a rival at its search cost: the fit on
         # the projection can stall on a kink, and the look-alike it left would go unseen
-        self._unsettled = [
-            h for k, h in enumerate(hyps) if not live[k] and rows.cut[h.chosen[h.chosen >= 0]].any()
-        ]
-        return out
+        return out, [h for k, h in enumerate(hyps) if not live[k] and rows.uses_cut(h.chosen)]
 
     def _fit_round(
         self, rows: Rows, idx: np.ndarray, sels: list[np.ndarray], X: np.ndarray, live: np.ndarray
@@ -442,7 +444,7 @@ class Associator:
         Those with a cut box are fitted on the projection (:func:`~.exact.refine_exact`), the others in one
         batch (:func:`~.refine.gauss_newton_batch`); one whose rows project fewer than two boxes fell apart
         (``live`` is cleared)."""
-        exact = np.array([bool(rows.cut[s].any()) for s in sels], dtype=bool)
+        exact = np.array([rows.uses_cut(s) for s in sels], dtype=bool)
         plain = idx[~exact]
         kept, FX, FJ = [], [], []
         if len(plain):
@@ -537,8 +539,8 @@ class Associator:
         chosen = {int(rows.dets[u]): int(rows.inst[r]) for u, r in enumerate(best.chosen) if r >= 0}
         x, J = best.x, best.J
         a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site)
-        exact = bool(rows.cut[best.chosen[best.chosen >= 0]].any())  # already fitted on the projection
-        if a is not None and not self._plain and not exact:  # polished on the final linearisation
+        # polished on the final linearisation, unless already fitted on the projection (a cut box)
+        if a is not None and not self._plain and not rows.uses_cut(best.chosen):
             x, J = self._polish(a, x)
             a = linearised(rows, best.chosen[best.chosen >= 0], x, self.camera, self.site) or a
         obs = (
@@ -628,15 +630,15 @@ class Associator:
             x, Jt = self._least_squares(observations_to_arrays([o for _, o in pairs]), x)
         return x, Jt, pairs
 
-    def _set_status(self, whole: bool = True) -> None:
-        """``ok`` unless a rival explains the boxes nearly as well, or the pose rests on boxes cut by the
-        border alone (``whole`` False): their loose seeds may miss the true pose's look-alikes, so the
-        search cannot vouch that none is left."""
+    def _set_status(self, whole: bool, rivals: list) -> None:
+        """``ok`` unless a rival explains the boxes nearly as well (an alternative, else one of
+        ``rivals``), or the pose rests on boxes cut by the border alone (``whole`` False): their loose
+        seeds may miss the true pose's look-alikes, so the search cannot vouch that none is left."""
         threshold = -math.log(self.ambiguity_ratio)
         close = [alt for alt in self.alternatives_[1:] if alt[2] > threshold]
         n = sum(a is not None for a in self.assignment_)
         if not close:
-            close = self._unsettled_rivals(threshold)
+            close = [alt for alt in rivals if alt[2] > threshold]
         if not whole and not close:
             self.status_ = "ambiguous"
             self.message_ = (
@@ -654,16 +656,16 @@ class Associator:
         else:
             self.message_ = f"Associator: ok: {n} of {len(self.assignment_)} detections assigned"
 
-    def _unsettled_rivals(self, threshold: float) -> list[tuple[tuple[float, float, float], list, float]]:
-        """Search poses whose fit fell apart, farther than ``ambiguity_distance`` from the answer and
-        within the likelihood ratio of it at their search cost, as alternatives (the likeliest first)."""
-        best = self._best_cost
-        out = []
-        for h in sorted(getattr(self, "_unsettled", []), key=lambda h: h.cost):
-            llr = -(h.cost - best) / 2
-            if llr > threshold and math.dist(h.x[:2], self.position_) >= self.ambiguity_distance:
-                out.append((self._pose(h.x), [], llr))
-        return out
+    def _unsettled_rivals(
+        self, unsettled: list[_Hypothesis], best: float
+    ) -> list[tuple[tuple[float, float, float], list, float]]:
+        """Search poses whose fit fell apart (``unsettled``) farther than ``ambiguity_distance`` from the
+        answer, as alternatives at their search cost against the answer's ``best`` (likeliest first)."""
+        return [
+            (self._pose(h.x), [], -(h.cost - best) / 2)
+            for h in sorted(unsettled, key=lambda h: h.cost)
+            if math.dist(h.x[:2], self.position_) >= self.ambiguity_distance
+        ]
 
     # --- helpers -------------------------------------------------------------------------------
 

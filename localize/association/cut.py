@@ -30,8 +30,9 @@ SIDES = ("left", "top", "right", "bottom")
 CUT_RANGE = 0.15  # relative: the range noise a box cut at a side is given (its centre is out of view)
 
 
-def fittable(cut: tuple[str, ...]) -> bool:
-    """A cut the search can fit: some border, and not both sides nor both top and bottom."""
+def searchable(cut: tuple[str, ...]) -> bool:
+    """A cut the search can fit: some border, and not both sides nor both top and bottom (the ranging's
+    own :func:`~..ranging.gates.fittable` is the projective model's rule)."""
     c = set(cut)
     return bool(c) and not {"left", "right"} <= c and not {"top", "bottom"} <= c
 
@@ -40,15 +41,15 @@ def cut_row(
     r: RangedBox, camera: Camera, site: Site, settings: RangingSettings,
     image_size: tuple[int, int] | None = None,
 ) -> RangedBox:
-    """``r`` itself, or, where it was gated only for touching the image border in a way :func:`fittable`
-    takes, ``r`` with a loose range and bearing (``cut`` names the borders); ``site`` holds one landmark
-    per class, named after it (the associator's template site)."""
+    """``r`` itself, or, where it was gated only for touching the image border in a way
+    :func:`searchable` takes, ``r`` with a loose range and bearing (``cut`` names the borders);
+    ``site`` holds one landmark per class, named after it (the associator's template site)."""
     if r.ok or not (r.gate or "").startswith("truncated") or r.class_name not in site.classes:
         return r
     width, height = image_size or camera.image_size
     cut, _ = border_cuts(r.box, width, height, settings.border_margin)
     box = r.box
-    if not fittable(cut) or min(box.width, box.height) < settings.min_box_px:
+    if not searchable(cut) or min(box.width, box.height) < settings.min_box_px:
         return r
     lm = site.instances(r.class_name)[0]
     _, sigma_u = box_noise(box, settings)

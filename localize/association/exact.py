@@ -3,10 +3,10 @@
 The batched refinement (:mod:`.refine`) fits the pixel model ``h = k / d``, ``u = cx - fx tan b``,
 linearised at the pose. The part of a landmark in view past the image border changes with the heading
 as the whole box does not (the border slides along a bed), and from a minimal pair's pose that model
-led such fits astray. Here the residuals are those the gates score (:func:`~.cut.compare`: heights,
-columns and the shortfalls at the borders, the instances' corners projected from the pose), minimised
-by ``scipy.optimize.least_squares`` with the same robust loss and finite-difference Jacobians (a few
-boxes and three unknowns; only hypotheses with a cut box take this path).
+led such fits astray. Here the residuals are those the gates score (:func:`~.hypotheses.whitened`:
+heights, columns and the shortfalls at the borders, the instances' corners projected from the pose),
+minimised by ``scipy.optimize.least_squares`` with the same robust loss and finite-difference
+Jacobians (a few boxes and three unknowns; only hypotheses with a cut box take this path).
 """
 
 from __future__ import annotations
@@ -18,8 +18,7 @@ from scipy.optimize import least_squares
 
 from workbench.core.camera import Camera
 
-from .cut import compare
-from .hypotheses import Rows, with_prior
+from .hypotheses import Rows, whitened, with_prior
 
 UNSEEN = 1e3  # the residual of a row whose instance shows nothing in view from the pose
 STEP = (1e-4, 1e-4, 1e-5)  # finite-difference steps (metres, metres, radians)
@@ -35,10 +34,8 @@ def residuals(
     then the prior's; all poses in one projection (a finite-difference Jacobian's too)."""
     X = np.atleast_2d(np.asarray(X, dtype=float))
     n = len(sel)
-    ri = np.tile(sel, len(X))
-    h, u, u_hat, short = compare(rows, ri, np.repeat(X[:, :2], n, axis=0), np.repeat(X[:, 2], n), camera)
-    sh, su = rows.sigma_h[ri], rows.sigma_u[ri]
-    parts = ((rows.h[ri] - h) / sh, (u - u_hat) / su, short / su)
+    P, TH = np.repeat(X[:, :2], n, axis=0), np.repeat(X[:, 2], n)
+    parts = whitened(rows, np.tile(sel, len(X)), P, TH, camera)
     r = np.concatenate([p.reshape(-1, n) for p in parts], axis=1)
     r = np.nan_to_num(r, nan=UNSEEN, posinf=UNSEEN, neginf=-UNSEEN)
     return np.array([with_prior(prior, rk, np.zeros((len(rk), 3)), x)[0] for rk, x in zip(r, X)])

@@ -114,6 +114,14 @@ class Rows:
     def __len__(self) -> int:
         return len(self.det)
 
+    def detection_of(self, r: np.ndarray) -> np.ndarray:
+        """The usable detection (index into ``starts``) of each row ``r``."""
+        return np.searchsorted(self.starts, r, side="right") - 1
+
+    def uses_cut(self, chosen: np.ndarray) -> bool:
+        """Whether an assignment (a row per usable detection, -1 for clutter) holds a cut box."""
+        return bool(self.cut[chosen[chosen >= 0]].any())
+
 
 def build_rows(
     ranged: Sequence[RangedBox],
@@ -261,13 +269,10 @@ def ring_hypotheses(
     near = np.flatnonzero(near)
     cost = np.full(len(T), np.inf)
     if len(near):
-        c = C[near]
-        h, u, u_hat, short = compare(rows, c, P[near], T[near], camera)
         # as loose as a minimal pair's pose: the whole box's range is its pinhole one
-        sh = np.hypot(rows.sigma_h[c], SEARCH_SLACK[0] * rows.h[c])
-        su = np.hypot(rows.sigma_u[c], SEARCH_SLACK[1] * camera.fx)
+        rh, ru, rs = whitened(rows, C[near], P[near], T[near], camera, SEARCH_SLACK)
         with np.errstate(invalid="ignore"):
-            chi = ((rows.h[c] - h) / sh) ** 2 + ((u - u_hat) / su) ** 2 + (short / su) ** 2
+            chi = rh**2 + ru**2 + rs**2
         cost[near] = np.where(np.isfinite(chi), chi, np.inf)
     cost = cost.reshape(len(ra), steps)
     # every local minimum along the ring within the gates (a cut bed's part in view fits more than one
@@ -312,6 +317,18 @@ def candidates(rows: Rows, P: np.ndarray, TH: np.ndarray, gate: float) -> tuple[
     return hi[ok], ri[ok]
 
 
+def whitened(
+    rows: Rows, ri: np.ndarray, P: np.ndarray, TH: np.ndarray, camera: Camera,
+    slack: tuple[float, float] = (0.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``ri`` against their instances from poses ``P, TH`` (:func:`~.cut.compare`), in sigmas:
+    ``(r_h, r_u, r_short)``; ``slack`` widens the noise as :func:`row_costs` says."""
+    h, measured, predicted, short = compare(rows, ri, P, TH, camera)
+    sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
+    su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
+    return (rows.h[ri] - h) / sh, (measured - predicted) / su, short / su
+
+
 def row_costs(
     rows: Rows,
     camera: Camera,
@@ -336,10 +353,7 @@ def row_costs(
         hi, ri = hi[keep], ri[keep]
     if not len(hi):
         return cost
-    h, measured, predicted, short = compare(rows, ri, P[hi], TH[hi], camera)
-    sh = np.hypot(rows.sigma_h[ri], slack[0] * rows.h[ri])
-    su = np.hypot(rows.sigma_u[ri], slack[1] * camera.fx)
-    rh, ru, rs = (rows.h[ri] - h) / sh, (measured - predicted) / su, short / su
+    rh, ru, rs = whitened(rows, ri, P[hi], TH[hi], camera, slack)
     with np.errstate(invalid="ignore"):
         ok = (np.abs(rh) <= gate) & (np.abs(ru) <= gate) & (rs <= gate)
     cost[hi[ok], ri[ok]] = rh[ok] ** 2 + ru[ok] ** 2 + rs[ok] ** 2
@@ -379,7 +393,7 @@ def detection_costs(cost: np.ndarray, starts: np.ndarray, clutter: float) -> np.
 def assign_one(cost: np.ndarray, rows: Rows, clutter: float) -> np.ndarray:
     """One hypothesis's rows ``(U,)`` (-1: clutter), one-to-one: greedily, cheapest row first."""
     chosen = np.full(len(rows.starts), -1)
-    group = np.searchsorted(rows.starts, np.arange(len(rows)), side="right") - 1
+    group = rows.detection_of(np.arange(len(rows)))
     taken: set[int] = set()
     for r in np.argsort(cost, kind="stable"):
         if not cost[r] < clutter:
