@@ -85,7 +85,11 @@ __all__ = [
     "range_from_size", "range_sigma", "to_observation",
 ]
 
-MAX_VIEW_PASSES = 8  # provisional-pose refinements of the projective model (usually 2 to 4 suffice)
+MAX_VIEW_PASSES = 8  # provisional-pose refinements of the projective model (usually 2 or 3 suffice)
+# The viewpoint's stop: the iteration converges about a hundredfold a pass, so the view kept is this close
+# to its fixed point; 1 cm turns a landmark's viewing direction by 5 mrad at 2 m, which moves its centre
+# offset by under 3 mm for a 1 m footprint, a tenth of a 2 % range's sigma.
+VIEW_TOL = 0.01
 
 
 # --- one box: its size -> the range to its face ------------------------------------------------
@@ -225,10 +229,11 @@ def _fitted_cut(r: RangedBox) -> tuple[str, ...]:
 def _projective_fits(
     batch: ProjectiveBatch, ok: list[RangedBox], lms: list[Landmark],
     dirs: list[tuple[np.ndarray | None, str]], settings: RangingSettings,
-    warm: dict[int, tuple[float, float]],
+    warm: dict[int, tuple[float, float]], verify: bool,
 ) -> dict[int, tuple[float, float, float]]:
-    """``{i: (rho, b, slope)}`` for the boxes the projective model fits, all solved together. Newton's
-    method starts from ``warm`` (the last pass's fits), else a whole box's pinhole range."""
+    """``{i: (rho, b, slope)}`` for the boxes the projective model fits, all solved together, in ``todo``
+    order (``batch``'s rows). Newton's method starts from ``warm`` (the last pass's fits), else a whole
+    box's pinhole range; ``verify``: as :meth:`ProjectiveBatch.fit`'s."""
     todo = [i for i, (u, _) in enumerate(dirs) if u is not None and hidden_cut_gate(ok[i]) is None]
     if settings.offset != "projective" or not todo:
         return {}
@@ -237,7 +242,7 @@ def _projective_fits(
     start = np.array([warm.get(ok[i].index, g) for i, g in zip(todo, guess)]).T
     batch.fit([lms[i] for i in todo], [ok[i].box for i in todo], [ok[i].bearing for i in todo],
               np.array([dirs[i][0] for i in todo]), [_fitted_cut(ok[i]) for i in todo],
-              start=(start[0], start[1]))
+              start=(start[0], start[1]), verify=verify)
     return {i: (float(batch.range_[k]), float(batch.bearing_[k]), float(batch.slope_[k]))
             for k, i in enumerate(todo)}
 
@@ -279,30 +284,38 @@ def _add_offsets(
         seen, ranges = whole, ranges[whole]
     bearings = np.array([ok[i].bearing for i in seen])
     # The projective model refines its own viewpoint: better ranges (and centre bearings) give a better
-    # provisional pose, which gives better viewing directions; iterate until it moves less than a millimetre.
-    # Each pass's fits start Newton's method from the last pass's (the view moves little); the boxes
-    # themselves are made in the last pass only.
+    # provisional pose, which gives better viewing directions; iterate until it moves less than VIEW_TOL,
+    # then keep the fits of the last view. Each pass's fits start Newton's method from the last pass's
+    # (the view moves little); only the fits kept are checked to be the scalar fit's, and the boxes are
+    # made from them.
     passes = MAX_VIEW_PASSES if settings.offset == "projective" and pose_hint is None else 1
     previous: np.ndarray | None = None
     warm: dict[int, tuple[float, float]] = {}
     batch = ProjectiveBatch(camera, dimension=settings.dimension, max_range=limit)
-    changes: list[dict[str, Any]] = []
+    fits: dict[int, tuple[float, float, float]] = {}
+    dirs: list[tuple[np.ndarray | None, str]] = []
     for k in range(passes):
         view, source = (_viewpoint([ok[i].class_name for i in seen], bearings, site, ranges, pose_hint)
                         if settings.offset != "none" else (None, ""))
-        last = (k == passes - 1 or view is None
-                or (previous is not None and np.hypot(*(view - previous)) < 1e-3))
+        if previous is not None and view is not None and np.hypot(*(view - previous)) < VIEW_TOL:
+            break
         dirs = [_toward_camera(lm, view, source) for lm in lms]
-        fits = _projective_fits(batch, ok, lms, dirs, settings, warm)
+        fits = _projective_fits(batch, ok, lms, dirs, settings, warm, verify=False)
+        if view is None or k == passes - 1:
+            break
         warm = {ok[i].index: f[:2] for i, f in fits.items() if math.isfinite(f[0])}
         changes = [_centre_range(r, lm, camera, settings.offset, u, where, settings, fits.get(i))
                    for i, (r, lm, (u, where)) in enumerate(zip(ok, lms, dirs))]
-        if last:
-            break
         seen = [i for i, c in enumerate(changes) if "gate" not in c]
         ranges = np.array([changes[i]["range"] for i in seen])
         bearings = np.array([changes[i].get("bearing", ok[i].bearing) for i in seen])
         previous = view
+    if fits:
+        batch.check()
+        fits = {i: (float(batch.range_[k]), float(batch.bearing_[k]), float(batch.slope_[k]))
+                for k, i in enumerate(fits)}
+    changes = [_centre_range(r, lm, camera, settings.offset, u, where, settings, fits.get(i))
+               for i, (r, lm, (u, where)) in enumerate(zip(ok, lms, dirs))]
     done = {r.index: replace(r, **c) for r, c in zip(ok, changes)}
     return [done.get(r.index, r) for r in ranged]
 

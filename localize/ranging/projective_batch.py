@@ -11,6 +11,7 @@ scalar fit's answer. Symbols as in :class:`ProjectiveFit`.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -25,8 +26,23 @@ from .projective import ProjectiveFit, ProjectiveSettings, fitted_edge
 GRID = 48  # range grid of the scan, as ProjectiveFit._far_bracket's
 CHECK = 12  # the coarser grid on which a size's solution is checked to be the only crossing
 NEWTON_STEPS = 12
+# Newton's method stops after a step below NEWTON_TOL of the range: convergence is quadratic, so the point
+# it reached is off by about the step's square. The check takes one more step, below FINAL_TOL (the fit
+# then agrees with the scalar fit's to far below its 1e-6).
+NEWTON_TOL = 1e-3
+FINAL_TOL = 1e-5
 _PAIRS = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)])
 _STEPS: dict[int, np.ndarray] = {}
+
+
+@functools.lru_cache(maxsize=4096)
+def _geometry(lm: Landmark, mount_height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A landmark's eight corners about the camera's height above its centre ``(8, 3)``, and its footprint
+    about its centre ``(4, 2)``: what every frame that fits it needs (read-only)."""
+    corners, feet = lm.corners() - np.array([lm.x, lm.y, mount_height]), lm.footprint() - lm.position
+    corners.setflags(write=False)
+    feet.setflags(write=False)
+    return corners, feet
 
 
 def _clipped(uv: np.ndarray, axis: int, lo: float, hi: float) -> np.ndarray:
@@ -99,10 +115,8 @@ class ProjectiveBatch:
     # --- setup -------------------------------------------------------------------------------
 
     def _prepare(self, landmarks, boxes, bearings, toward_camera, cuts) -> None:
-        cam = self.camera
-        if not hasattr(self, "geometry_"):  # what does not change between the passes of one frame
-            self.geometry_: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-            self.R_ = cam.world_to_camera(Pose(0.0, 0.0, 0.0))[0]
+        if not hasattr(self, "boxes_key_"):  # what does not change between the passes of one frame
+            self.R_ = self.camera.world_to_camera(Pose(0.0, 0.0, 0.0))[0]  # at heading 0, for _bearing
             self.boxes_key_: tuple = ()
         u = np.asarray(toward_camera, dtype=float).reshape(-1, 2)
         self.u_ = u / np.hypot(u[:, 0], u[:, 1])[:, None]
@@ -118,15 +132,12 @@ class ProjectiveBatch:
 
     def _prepare_boxes(self, landmarks, boxes, bearings, cuts) -> None:
         cam = self.camera
-        for lm in landmarks:
-            if lm.id not in self.geometry_:
-                at = np.array([lm.x, lm.y, cam.mount_height])
-                self.geometry_[lm.id] = (lm.corners() - at, lm.footprint() - lm.position)
+        geometry = [_geometry(lm, cam.mount_height) for lm in landmarks]
         self.axis_ = 1 if self.dimension == "height" else 0
         self.clip_ = (0.0, float(cam.width)) if self.axis_ == 1 else (0.0, float(cam.height))
-        corners = np.stack([self.geometry_[lm.id][0] for lm in landmarks])
+        corners = np.stack([g[0] for g in geometry])
         self.q_, self.z_ = corners[..., 0] + 1j * corners[..., 1], corners[..., 2]
-        self.feet_ = np.stack([self.geometry_[lm.id][1] for lm in landmarks])
+        self.feet_ = np.stack([g[1] for g in geometry])
         xyxy = np.array([[b.x1, b.y1, b.x2, b.y2] for b in boxes], dtype=float).reshape(-1, 4)
         self.measured_ = xyxy[:, 3] - xyxy[:, 1] if self.axis_ == 1 else xyxy[:, 2] - xyxy[:, 0]
         edges = [fitted_edge(c, self.dimension) for c in cuts]
@@ -266,41 +277,53 @@ class ProjectiveBatch:
 
     # --- Newton's method on (rho, b) -------------------------------------------------------------
 
-    def _newton(self, idx, rho, b, extra=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Solve ``m(rho, b) = 0`` and ``bearing miss = 0`` for each box: ``(rho, b, converged, J_rho)``
-        with ``J_rho = dm / drho``. ``extra`` ``(idx, rho, b)`` rows ride along the first projection;
-        their misses are ``self.extra_``."""
+    @staticmethod
+    def _jacobian_rows(i, r, bb) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The triples whose misses give Newton's step at ``(r, bb)``: the point, a range step, a
+        bearing step; and the range steps ``hr``."""
+        hr = 1e-6 * r
+        return np.tile(i, 3), np.concatenate([r, r + hr, r]), np.concatenate([bb, bb, bb + 1e-6]), hr
+
+    @staticmethod
+    def _step(m, bm, n: int, r, hr) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Newton's step ``(dr, db, J_rho)`` from the misses of :meth:`_jacobian_rows`' ``3 n`` triples."""
+        F0, F1 = m[:n], bm[:n]
+        j00, j01 = (m[n:2 * n] - F0) / hr, (m[2 * n:3 * n] - F0) / 1e-6
+        j10, j11 = (bm[n:2 * n] - F1) / hr, (bm[2 * n:3 * n] - F1) / 1e-6
+        det = j00 * j11 - j01 * j10
+        with np.errstate(all="ignore"):
+            dr = np.clip(-(j11 * F0 - j01 * F1) / det, -0.5 * r, r)
+            db = np.clip(-(j00 * F1 - j10 * F0) / det, -0.2, 0.2)
+        return dr, db, j00
+
+    def _newton(self, idx, rho, b, extra=None) -> tuple[np.ndarray, ...]:
+        """Solve ``m(rho, b) = 0`` and ``bearing miss = 0`` for each box: ``(rho, b, converged, J_rho,
+        fitted)`` with ``J_rho = dm / drho`` and ``fitted`` the size or edge at the last point projected.
+        Converged: the last step was below :data:`NEWTON_TOL` of the range (the point it reached is
+        accurate to about the step's square; :meth:`_verify` takes one more). ``extra`` ``(idx, rho, b)``
+        rows ride along the first projection; their misses are ``self.extra_``."""
         lo = self.lo_[idx]
         done, failed = np.zeros(len(idx), bool), np.zeros(len(idx), bool)
-        dm = np.full(len(idx), np.nan)
+        dm, at = np.full(len(idx), np.nan), np.full(len(idx), np.nan)
         for step in range(NEWTON_STEPS):
             act = np.flatnonzero(~done & ~failed)
             if act.size == 0:
                 break
-            r, bb, i, n = rho[act], b[act], idx[act], len(act)
-            hr, hb = 1e-6 * r, 1e-6
-            rows = [np.tile(i, 3), np.concatenate([r, r + hr, r]), np.concatenate([bb, bb, bb + hb])]
+            r, bb, n = rho[act], b[act], len(act)
+            *rows, hr = self._jacobian_rows(idx[act], r, bb)
             if step == 0 and extra is not None:
                 rows = [np.concatenate([x, e]) for x, e in zip(rows, extra)]
-            _, m, bm = self._evaluate(*rows, bearing_rows=3 * n)
+            fitted, m, bm = self._evaluate(*rows, bearing_rows=3 * n)
             if step == 0 and extra is not None:
                 self.extra_ = m[3 * n:]
-            F0, F1 = m[:n], bm[:n]
-            j00, j01 = (m[n:2 * n] - F0) / hr, (m[2 * n:3 * n] - F0) / hb
-            j10, j11 = (bm[n:2 * n] - F1) / hr, (bm[2 * n:] - F1) / hb
-            det = j00 * j11 - j01 * j10
-            with np.errstate(all="ignore"):
-                dr = np.clip(-(j11 * F0 - j01 * F1) / det, -0.5 * r, r)
-                db = np.clip(-(j00 * F1 - j10 * F0) / det, -0.2, 0.2)
+            dr, db, j00 = self._step(m, bm, n, r, hr)
             new_r = r + dr
             bad = ~(np.isfinite(new_r) & np.isfinite(db) & (new_r >= lo[act]) & (new_r <= self.max_range))
             failed[act[bad]] = True
             ok = act[~bad]
-            rho[ok], b[ok], dm[ok] = new_r[~bad], bb[~bad] + db[~bad], j00[~bad]
-            # quadratic convergence: after a step this small the error is far below the scalar fit's (the
-            # check in _verify measures it)
-            done[ok] = (np.abs(dr[~bad]) <= 1e-5 * new_r[~bad]) & (np.abs(db[~bad]) <= 1e-6)
-        return rho, b, done & ~failed, dm
+            rho[ok], b[ok], dm[ok], at[ok] = new_r[~bad], bb[~bad] + db[~bad], j00[~bad], fitted[:n][~bad]
+            done[ok] = (np.abs(dr[~bad]) <= NEWTON_TOL * new_r[~bad]) & (np.abs(db[~bad]) <= NEWTON_TOL / 10)
+        return rho, b, done & ~failed, dm, at
 
     # --- the fit ---------------------------------------------------------------------------------
 
@@ -313,14 +336,20 @@ class ProjectiveBatch:
         cuts: Sequence[Sequence[str]],
         *,
         start: tuple[np.ndarray, np.ndarray] | None = None,
+        verify: bool = True,
     ) -> ProjectiveBatch:
         """Fit every box. ``bearings`` are the boxes' (their centres'); ``start`` ``(rho, b)`` guesses
         Newton's first point (NaN: none; the scan at the box's bearing gives one). Landmarks are known
-        by their ids between calls (one frame's viewpoint passes)."""
+        by their ids between calls (one frame's viewpoint passes).
+
+        ``verify=False`` leaves Newton's roots unchecked (an intermediate viewpoint pass, whose fits only
+        move the viewpoint): a box that did not converge is still solved from its scan or by
+        :class:`ProjectiveFit`. :meth:`check` checks them later, when the pass turns out to be the last."""
         n = len(landmarks)
         self.range_, self.bearing_, self.slope_ = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
         self.scalar_ = np.zeros(n, bool)
         if n == 0:
+            self.state_ = None
             return self
         self._prepare(landmarks, boxes, bearings, toward_camera, cuts)
         idx = np.arange(n)
@@ -344,13 +373,27 @@ class ProjectiveBatch:
         if cold.any():
             read(self._evaluate(*check)[1])
             rho[whole] = np.where(cold[whole], self._cell_middle(gw, cell0[whole]), rho[whole])
-            rho, b, conv, dm = self._newton(idx, rho, b)
+            rho, b, conv, dm, at = self._newton(idx, rho, b)
         else:  # the checks ride along Newton's first projection
-            rho, b, conv, dm = self._newton(idx, rho, b, extra=check)
+            rho, b, conv, dm, at = self._newton(idx, rho, b, extra=check)
             read(self.extra_)
         solvable = found & ((cell0 > 0) | ~((self.edge_ >= 0) | cold))
-        good = np.zeros(n, bool)
-        good[self._verify(np.flatnonzero(solvable & conv), rho, b, dm)] = True
+        self.state_ = (tuple(landmarks), tuple(boxes), np.asarray(toward_camera), tuple(cuts), b0, cold,
+                       found, solvable, rho, b, conv, dm, at)
+        return self._finish(verify)
+
+    def check(self) -> ProjectiveBatch:
+        """Check the last :meth:`fit`'s roots to be the scalar fit's, as ``fit(verify=True)`` does."""
+        return self if self.state_ is None else self._finish(True)
+
+    def _finish(self, verify: bool) -> ProjectiveBatch:
+        """Take the converged roots (checked, with ``verify``), solve the rest again from their scans,
+        and what still fails with :class:`ProjectiveFit`."""
+        landmarks, boxes, toward_camera, cuts, b0, cold, found, solvable, *solved = self.state_
+        rho, b, conv, dm, at = (x.copy() for x in solved)
+        self.slope_[:] = np.nan
+        self.scalar_[:] = False
+        good = self._accept(np.flatnonzero(solvable & conv), rho, b, dm, at, verify)
         # a warm start the view moved too far from gets a second go from the scan's crossing, so that
         # the answer does not depend on where Newton's method started
         again = np.flatnonzero(solvable & ~cold & ~good)
@@ -358,9 +401,10 @@ class ProjectiveBatch:
             t, g = self._scan(again, b0[again], GRID)
             cell, _ = self._crossing(again, g, self._evaluate(*t)[1].reshape(-1, GRID))
             again, g = again[cell > 0], g[cell > 0]
-            r2, b2, c2, d2 = self._newton(again, self._cell_middle(g, cell[cell > 0]), b0[again].copy())
-            rho[again], b[again], dm[again] = r2, b2, d2
-            good[self._verify(again[c2], rho, b, dm)] = True
+            r2, b2, c2, d2, a2 = self._newton(again, self._cell_middle(g, cell[cell > 0]), b0[again].copy())
+            rho[again], b[again], dm[again], at[again] = r2, b2, d2, a2
+            good |= self._accept(again[c2], rho, b, dm, at, verify)
+        self.range_[:], self.bearing_[:] = np.nan, np.nan
         self.range_[good], self.bearing_[good] = rho[good], b[good]
         # boxes ProjectiveFit finds no bracket for stay NaN; the others it solves alone
         settings = ProjectiveSettings(dimension=self.dimension, max_range=self.max_range, clip=self.clip_)
@@ -371,10 +415,23 @@ class ProjectiveBatch:
             self.scalar_[i] = True
         return self
 
+    def _accept(self, sol: np.ndarray, rho, b, dm, at, verify: bool) -> np.ndarray:
+        """``(N,)`` True for the solved boxes taken: checked by :meth:`_verify`, or unchecked, their slopes
+        from Newton's last derivative (a size's miss is ``1/s - 1/h``, so ``ds/drho = -s^2 dm/drho``)."""
+        good = np.zeros(len(rho), bool)
+        if verify:
+            good[self._verify(sol, rho, b, dm)] = True
+            return good
+        size = self.edge_[sol] < 0
+        self.slope_[sol] = np.where(size, -dm[sol] * at[sol] ** 2, dm[sol])
+        good[sol] = True
+        return good
+
     def _verify(self, sol: np.ndarray, rho, b, dm) -> np.ndarray:
-        """The solved boxes whose solution stands: the misses vanish there, and the scan at its bearing
-        brackets it where ProjectiveFit would (an edge: the far crossing on its grid; a size: the only
-        crossing on a coarser one). Sets their slopes."""
+        """The solved boxes whose solution stands, after one more Newton step, which must be below
+        :data:`FINAL_TOL` of the range (the misses vanish there), and where the scan at its bearing
+        brackets it as ProjectiveFit would (an edge: the far crossing on its grid; a size: the only
+        crossing on a coarser one). Moves ``rho``, ``b`` by that step and sets the slopes."""
         if sol.size == 0:
             return sol
         r, bb, n = rho[sol], b[sol], len(sol)
@@ -382,18 +439,23 @@ class ProjectiveBatch:
         lo_s, hi_s = np.maximum(r - step, self.lo_[sol]), r + step
         edge = self.edge_[sol] >= 0
         (te, ge), (ts, gs) = self._scan(sol[edge], bb[edge], GRID), self._scan(sol[~edge], bb[~edge], CHECK)
+        *jac, hr = self._jacobian_rows(sol, r, bb)
         fitted, miss, bm = self._evaluate(
-            np.concatenate([sol, sol, sol, te[0], ts[0]]), np.concatenate([r, lo_s, hi_s, te[1], ts[1]]),
-            np.concatenate([bb, bb, bb, te[2], ts[2]]), bearing_rows=n)
-        k = 3 * n + edge.sum() * GRID
+            np.concatenate([jac[0], sol, sol, te[0], ts[0]]),
+            np.concatenate([jac[1], lo_s, hi_s, te[1], ts[1]]),
+            np.concatenate([jac[2], bb, bb, te[2], ts[2]]), bearing_rows=3 * n)
+        k = 5 * n + edge.sum() * GRID
         cell = np.full(n, -1)
-        cell[edge] = self._crossing(sol[edge], ge, miss[3 * n:k].reshape(-1, GRID))[0]
+        cell[edge] = self._crossing(sol[edge], ge, miss[5 * n:k].reshape(-1, GRID))[0]
         cell[~edge] = self._crossing(sol[~edge], gs, miss[k:].reshape(-1, CHECK))[0]
         g = np.full((n, GRID), np.nan)
         g[edge], g[~edge, :CHECK] = ge, gs
         rows, c = np.arange(n), np.maximum(cell, 1)
-        with np.errstate(all="ignore"):
-            fits = (np.abs(miss[:n] / dm[sol]) <= 1e-8 * r) & (np.abs(bm) <= 1e-9)
+        dr, db, _ = self._step(miss, bm, n, r, hr)
+        with np.errstate(invalid="ignore"):
+            fits = (np.abs(dr) <= FINAL_TOL * r) & (np.abs(db) <= FINAL_TOL / 10)
         inside = (cell > 0) & (g[rows, c] <= r) & (r <= g[rows, c - 1]) & fits
-        self.slope_[sol] = (fitted[2 * n:3 * n] - fitted[n:2 * n]) / (hi_s - lo_s)
+        rho[sol[inside]] += dr[inside]
+        b[sol[inside]] += db[inside]
+        self.slope_[sol] = (fitted[4 * n:5 * n] - fitted[3 * n:4 * n]) / (hi_s - lo_s)
         return sol[inside]
