@@ -73,6 +73,29 @@ def test_decoding_puts_edges_where_the_bins_say():
     assert np.allclose(boxes[0, i], [12 - 8, 12 - 0, 12 + 24, 12 + 16])
 
 
+@pytest.mark.parametrize("drop", [0.0, 300.0, 720.0, 800.0, 5000.0])
+def test_decoding_is_each_edges_own_softmax_whatever_its_neighbours(drop):
+    """One shift per anchor would underflow an edge whose logits lie far below its neighbours': such an
+    edge is decoded with its own shift, as every edge's softmax alone decodes it."""
+    size, reg_max = 64, 16
+    rng = np.random.default_rng(0)
+    raw = rng.normal(0.0, 3.0, (1, sum((size // s) ** 2 for s in (8, 16, 32)), 4 * reg_max + 1))
+    raw[0, 5, reg_max:2 * reg_max] -= drop  # the top edge of anchor 5
+    logits = raw[..., : 4 * reg_max].reshape(1, -1, 4, reg_max)
+    p = np.exp(logits - logits.max(-1, keepdims=True))
+    want = (p / p.sum(-1, keepdims=True)) @ np.arange(reg_max)
+    points, strides = make_anchors(size)
+    boxes, _ = decode_raw(raw, size, reg_max)
+    got = np.concatenate([points - boxes[0, :, :2], boxes[0, :, 2:] - points], axis=1) / strides[:, None]
+    np.testing.assert_allclose(got, want[0], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", [(64, 65), (1, 84, 64), (1, 84, 3, 65)])
+def test_decoding_refuses_a_raw_output_of_another_shape(shape):
+    with pytest.raises(ValueError, match=r"raw output must be \(B, N, 4 \* reg_max \+ C\) with reg_max 16"):
+        decode_raw(np.zeros(shape), 64, 16)
+
+
 # --- letterbox -------------------------------------------------------------------------------
 
 

@@ -39,6 +39,7 @@ while scores and selection stay as they are (benchmarks/RESULTS.md has the figur
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,24 +107,61 @@ def make_anchors(size: int, strides: tuple[int, ...] = STRIDES) -> tuple[NDArray
     return np.concatenate(points).astype(np.float64), np.concatenate(stride_col)
 
 
-def _softmax(x: NDArray, axis: int = -1) -> NDArray:
-    e = np.exp(x - x.max(axis=axis, keepdims=True))
-    return e / e.sum(axis=axis, keepdims=True)
+_TINY = 1e-280  # a total below this is recomputed with the edge's own shift
+
+
+@functools.lru_cache(maxsize=16)
+def _anchors(size: int, strides: tuple[int, ...]) -> tuple[NDArray, NDArray]:
+    """:func:`make_anchors`, computed once per layout (read-only)."""
+    points, stride_col = make_anchors(size, strides)
+    points.setflags(write=False)
+    stride_col.setflags(write=False)
+    return points, stride_col
+
+
+@functools.lru_cache(maxsize=8)
+def _moments(reg_max: int) -> NDArray:
+    """``(reg_max, 2)``: a bin distribution's weights times this give its total and its bin index's sum."""
+    w = np.column_stack([np.ones(reg_max), np.arange(reg_max, dtype=np.float64)])
+    w.setflags(write=False)
+    return w
+
+
+def _expected_bins(logits: NDArray, reg_max: int) -> NDArray:
+    """``(B, N, 4)``: each edge's expected bin under the softmax of its ``reg_max`` logits.
+
+    One shift per anchor (the largest of its four edges' logits) leaves every edge's softmax as it is
+    and costs a quarter of one shift per edge; an edge whose logits all lie some 640 below that shift
+    would lose precision to subnormal numbers (or underflow to nothing at 745) and takes its own.
+    """
+    b, n, _ = logits.shape
+    x = (logits - logits.max(axis=-1, keepdims=True)).reshape(b, n, 4, reg_max)
+    np.exp(x, out=x)
+    m = x @ _moments(reg_max)  # (B, N, 4, 2): total weight, weighted bin index
+    under = ~(m[..., 0] > _TINY)  # also catches NaN
+    if under.any():
+        own = logits.reshape(b, n, 4, reg_max)[under]
+        e = np.exp(own - own.max(axis=-1, keepdims=True))
+        m[under] = e @ _moments(reg_max)
+    return m[..., 1] / m[..., 0]
 
 
 def decode_raw(
     raw: NDArray, size: int, reg_max: int, strides: tuple[int, ...] = STRIDES
 ) -> tuple[NDArray, NDArray]:
     """Raw output ``(B, N, 4 * reg_max + C)`` -> boxes ``(B, N, 4)`` letterbox xyxy, scores ``(B, N, C)``."""
-    raw = np.asarray(raw, dtype=np.float64)
-    b, n, _ = raw.shape
-    points, stride_col = make_anchors(size, strides)
+    raw = np.asarray(raw)
+    if raw.ndim != 3 or raw.shape[2] <= 4 * reg_max:
+        raise ValueError(f"raw output must be (B, N, 4 * reg_max + C) with reg_max {reg_max}. "
+                         f"Got shape {raw.shape} instead.")
+    n = raw.shape[1]
+    points, stride_col = _anchors(size, tuple(strides))
     if n != len(points):
         raise ValueError(f"raw output must have {len(points)} rows for size {size}. Got {n} instead.")
-    dist = _softmax(raw[..., : 4 * reg_max].reshape(b, n, 4, reg_max)) @ np.arange(reg_max, dtype=np.float64)
-    dist = dist * stride_col[None, :, None]  # (B, N, 4) ltrb in pixels
+    dist = _expected_bins(raw[..., : 4 * reg_max].astype(np.float64), reg_max)
+    dist *= stride_col[None, :, None]  # (B, N, 4) ltrb in pixels
     boxes = np.concatenate([points[None] - dist[..., :2], points[None] + dist[..., 2:]], axis=-1)
-    scores = 1.0 / (1.0 + np.exp(-raw[..., 4 * reg_max :]))
+    scores = 1.0 / (1.0 + np.exp(-raw[..., 4 * reg_max :].astype(np.float64)))
     return boxes, scores
 
 
