@@ -148,6 +148,23 @@ def test_split_entries_list_files_lists_and_foreign_path(tmp_path):
     assert [(im.stem, im.split) for im in ds] == [("a", "train"), ("b", "train"), ("e", "val")]
 
 
+def test_a_relative_yaml_path_reads_absolute_entries_elsewhere(tmp_path, monkeypatch):
+    """A data.yaml listing absolute folders outside its own (two sets side by side), read through a
+    path relative to the working folder."""
+    ultralytics_tree(tmp_path / "a")
+    ultralytics_tree(tmp_path / "b")
+    mix = tmp_path / "mix"
+    mix.mkdir()
+    cfg = {"names": {0: "sign", 1: "door"}, "val": str(tmp_path / "a/images/val"),
+           "train": [str(tmp_path / "a/images/train"), str(tmp_path / "b/images/train")]}
+    (mix / "data.yaml").write_text(yaml.safe_dump(cfg))
+    monkeypatch.chdir(tmp_path)
+    ds = load_dataset("mix/data.yaml")
+    assert sorted((im.split, im.stem) for im in ds) == sorted(
+        [("train", s) for s in "abcd" for _ in (0, 1)] + [("val", "e")])
+    assert ds.image_path(ds.images[0]).is_file()
+
+
 def test_pose_rows_use_the_box(tmp_path):
     ultralytics_tree(tmp_path, kpt_shape=[2, 3])
     label(tmp_path / "labels/train/a.txt", "0 0.5 0.5 0.2 0.4 0.1 0.1 2 0.2 0.2 2\n")

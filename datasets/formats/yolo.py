@@ -338,10 +338,12 @@ def _yaml_sources(
         cfg["val"] = cfg.pop("validation")
     root = _dataset_root(cfg, yaml_path)
     per_split = {s: _split_images(cfg[s], root, yaml_path, s, rep) for s in SPLIT_KEYS if cfg.get(s)}
-    folders = [tried[-1] for s in per_split for _, tried in split_targets(cfg[s], root) if tried[-1].is_dir()]
-    outside = [f for f in folders if f != root and root not in f.parents]
+    folders = [tried[-1].absolute() for s in per_split for _, tried in split_targets(cfg[s], root)
+               if tried[-1].is_dir()]
+    here = root.absolute()  # a relative YAML path beside absolute entries: compare them as absolute
+    outside = [f for f in folders if f != here and here not in f.parents]
     if outside:  # `train: ../other/images` that exists: image paths stay relative, without `..`
-        root = Path(os.path.commonpath([root, *outside]))
+        root = Path(os.path.commonpath([here, *outside]))
     lists = [sorted(v) for v in per_split.values()]
     if len(lists) > 1 and all(v == lists[0] for v in lists):
         # `train: images, val: images` is an unsplit set; `train: images/train, val: images/train` (ours,
