@@ -70,10 +70,14 @@ def export(best: Path, out: Path) -> Path:
 
 
 def first_detector(args: argparse.Namespace, extra: dict[str, Any]) -> tuple[Path, Path | None]:
-    """The first detector's checkpoint, and the training look's data.yaml (None with --weights)."""
+    """The first detector's checkpoint, and the training look's data.yaml (with ``--weights``, rendered
+    for ``--with-synth`` only, else None)."""
+    def render() -> Path:
+        return render_look(args.work / f"ward_{args.look}", args.look, args.images, args.val_images, args.seed)
+
     if args.weights:
-        return args.weights, None
-    data = render_look(args.work / f"ward_{args.look}", args.look, args.images, args.val_images, args.seed)
+        return args.weights, render() if args.with_synth else None
+    data = render()
     run = train_run(data, args.work / f"run_{args.look}", args.minutes, extra)
     print_run(f"first detector, trained on {args.look!r}", run, args.minutes)
     return Path(run["best"]), data
