@@ -685,6 +685,13 @@ def test_detector_commands_refuse_unsafe_images(guarded, case, base, image, comm
     r.expect_error(2, name, needle)
 
 
+def _model_file(tmp: Path, base: dict, model: str) -> Path:
+    """The base checkpoint (``"ckpt"``) or its ONNX export (``"onnx"``) written into ``tmp``."""
+    path = tmp / ("m.pt" if model == "ckpt" else "m.onnx")
+    path.write_bytes(base["ckpt_bytes"] if model == "ckpt" else base["onnx_bytes"])
+    return path
+
+
 # --- lwb val --fit-thresholds: its flags ---------------------------------------------------------
 
 FIT_CASES = {
@@ -700,11 +707,45 @@ FIT_CASES = {
 @pytest.mark.parametrize("name", sorted(FIT_CASES))
 def test_val_fit_thresholds_flags_get_one_line(guarded, case, base, name, model):
     tmp, data = case
-    path = tmp / ("m.pt" if model == "ckpt" else "m.onnx")
-    path.write_bytes(base["ckpt_bytes"] if model == "ckpt" else base["onnx_bytes"])
+    path = _model_file(tmp, base, model)
     argv, outputs = _command("val", path, data, tmp)
     r = guarded([*argv, *FIT_CASES[name][0]], inputs=[path, data], outputs=outputs)
     r.expect_error(2, *FIT_CASES[name][1])
+
+
+# --- lwb val / predict --tiles: its flags ----------------------------------------------------------
+
+TILE_CASES = {
+    "too_small": (["--tiles", "16"], ["--tiles must be an integer of at least 32 pixels. Got 16 instead."]),
+    "negative": (["--tiles", "-320"], ["--tiles must be an integer of at least 32 pixels. Got -320"]),
+    "overlap_one": (["--tiles", "320", "--tile-overlap", "1"], ["--tile-overlap must be in [0, 1). Got 1.0"]),
+    "overlap_nan": (["--tiles", "320", "--tile-overlap", "nan"],
+                    ["--tile-overlap must be in [0, 1). Got nan"]),
+    "overlap_alone": (["--tile-overlap", "0.3"], ["--tile-overlap goes with --tiles"]),
+}
+
+
+@pytest.mark.parametrize("command", ["val", "predict"])
+@pytest.mark.parametrize("name", sorted(TILE_CASES))
+def test_tiles_flags_get_one_line(guarded, case, base, name, command):
+    tmp, data = case
+    path = _model_file(tmp, base, "onnx")
+    argv, outputs = _command(command, path, data, tmp)
+    r = guarded([*argv, *TILE_CASES[name][0]], inputs=[path, data], outputs=outputs)
+    r.expect_error(2, *TILE_CASES[name][1])
+
+
+@pytest.mark.parametrize("model", ["ckpt", "onnx"])
+def test_val_tiles_records_the_windows(guarded, case, base, model):
+    """Tiled inference runs through lwb val on either detector and says so in its report."""
+    tmp, data = case
+    path = _model_file(tmp, base, model)
+    argv, outputs = _command("val", path, data, tmp)
+    r = guarded([*argv, "--tiles", "64", "--tile-overlap", "0.5"], inputs=[path, data], outputs=outputs)
+    assert r.code == 0, r.err
+    assert "tiled: 64 px windows, overlap 0.5, and the whole image" in r.out
+    metrics = json.loads((tmp / "out" / "metrics.json").read_text())
+    assert metrics["tiles"] == {"size": 64, "overlap": 0.5}
 
 
 @pytest.mark.parametrize("model", ["ckpt", "onnx"])
@@ -713,8 +754,7 @@ def test_val_fit_thresholds_writes_a_copy_and_leaves_the_model(guarded, case, ba
     from workbench.core.detection.thresholds import ClassThresholds
 
     tmp, data = case
-    path = tmp / ("m.pt" if model == "ckpt" else "m.onnx")
-    path.write_bytes(base["ckpt_bytes"] if model == "ckpt" else base["onnx_bytes"])
+    path = _model_file(tmp, base, model)
     argv, outputs = _command("val", path, data, tmp)
     fit = ["--fit-thresholds", "--target-precision", "0.5"]
     r = guarded([*argv, *fit], inputs=[path, data], outputs=outputs)

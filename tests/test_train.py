@@ -544,8 +544,10 @@ def test_train_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
 @pytest.mark.parametrize("command", ["val", "predict"])
 def test_val_and_predict_help_show_the_detection_defaults(command, capsys, monkeypatch):
     from workbench.core.detection.decode import CONF, IOU
+    from workbench.core.detection.tiles import TileSettings
 
-    assert help_defaults(command, capsys, monkeypatch) == {"iou": str(IOU)}
+    assert help_defaults(command, capsys, monkeypatch) == {"iou": str(IOU),
+                                                           "tile-overlap": str(TileSettings.overlap)}
     from workbench.app.cli import main
 
     monkeypatch.setenv("COLUMNS", "1000")

@@ -46,9 +46,11 @@ def _train_defaults() -> dict[str, Any]:
 
 def _decode_defaults() -> dict[str, Any]:
     from workbench.core.detection.decode import CONF, IOU
+    from workbench.core.detection.tiles import TileSettings
 
-    # what load_detector uses when --conf / --iou are left out
-    return {"conf": f"the model's fitted per-class thresholds, else {CONF}", "iou": IOU}
+    # what load_detector uses when --conf / --iou / --tile-overlap are left out
+    return {"conf": f"the model's fitted per-class thresholds, else {CONF}", "iou": IOU,
+            "tile_overlap": TileSettings.overlap}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -176,6 +178,12 @@ def _add_decode_flags(p: argparse.ArgumentParser) -> None:
     _add_merge_flag(p)
     p.add_argument("--imgsz", type=int, help="input side (default: the model's)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    p.add_argument("--tiles", type=int, metavar="SIZE",
+                   help="tiled inference: also detect in overlapping SIZE x SIZE windows of each image and "
+                        "merge (small, distant landmarks at the model's own resolution; each window is one "
+                        "more run) (default: the whole image only)")
+    p.add_argument("--tile-overlap", type=float, dest="tile_overlap",
+                   help="least share of a window's side its neighbours share (default {default})")
 
 
 def _add_merge_flag(p: argparse.ArgumentParser) -> None:
@@ -217,8 +225,9 @@ def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
     """
     from workbench.export.loader import load_detector as choose_detector
 
+    tiles = tile_settings(args)  # before loading the model: a bad flag costs nothing
     given = {k: getattr(args, k) for k in ("conf", "iou") if getattr(args, k) is not None}
-    return choose_detector(
+    detector = choose_detector(
         path,
         **given,  # the others: the loader's defaults, which the help shows
         decode=args.decode,
@@ -226,6 +235,30 @@ def load_detector(path: str | Path, args: argparse.Namespace) -> Any:
         imgsz=args.imgsz or None,
         device=args.device,
     )
+    if tiles is None:
+        return detector
+    from workbench.core.detection.tiles import TiledDetector
+
+    return TiledDetector(detector, tiles)
+
+
+def tile_settings(args: argparse.Namespace) -> Any:
+    """``--tiles`` and ``--tile-overlap`` as :class:`~workbench.core.detection.tiles.TileSettings`;
+    None without ``--tiles``."""
+    from workbench.core.detection.tiles import TileSettings
+
+    if args.tiles is None:
+        if args.tile_overlap is not None:
+            raise ConfigError("--tile-overlap goes with --tiles", field="--tile-overlap",
+                              value=args.tile_overlap, show_value=False, show_field=False)
+        return None
+    overlap = TileSettings.overlap if args.tile_overlap is None else args.tile_overlap
+    try:
+        return TileSettings(size=args.tiles, overlap=overlap)
+    except ValueError as e:  # "size must be ...": name the flag instead
+        flag, value = ("--tiles", args.tiles) if str(e).startswith("size") else ("--tile-overlap", overlap)
+        raise ConfigError(f"{flag} {str(e).split(' ', 1)[1]}", field=flag, value=value,
+                          show_field=False) from None
 
 
 def dataset_for_model(data: str, classes: tuple[str, ...], split: str | None) -> Any:
@@ -283,6 +316,8 @@ def _val(args: argparse.Namespace) -> int:
     metrics = evaluate_detections(ds, detections, conf=conf)
     metrics["model"], metrics["data"] = str(args.model), str(args.data)
     metrics["decode"], metrics["thresholds"] = detector.decode, conf_source
+    tiles = tile_settings(args)
+    metrics["tiles"] = None if tiles is None else {"size": tiles.size, "overlap": tiles.overlap}
     if not isinstance(conf, float):  # per class: by name in the report
         metrics["conf"] = dict(zip(detector.classes, map(float, conf)))
     metrics["breakdown"] = detection_breakdown(
@@ -293,7 +328,9 @@ def _val(args: argparse.Namespace) -> int:
         if fitted is not None:
             paths["model"] = _store_fitted(args.model, fitted, build)
     print(format_table(metrics))
-    print(f"decode {detector.decode}; thresholds: {conf_source}")
+    tiled = ("" if tiles is None
+             else f"; tiled: {tiles.size} px windows, overlap {tiles.overlap:g}, and the whole image")
+    print(f"decode {detector.decode}; thresholds: {conf_source}{tiled}")
     print(format_breakdown(metrics["breakdown"]))
     print(f"report: {', '.join(str(published_path(p)) for p in paths.values())}")
     return 0
