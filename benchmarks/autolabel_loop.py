@@ -72,8 +72,10 @@ def export(best: Path, out: Path) -> Path:
 def first_detector(args: argparse.Namespace, extra: dict[str, Any]) -> tuple[Path, Path | None]:
     """The first detector's checkpoint, and the training look's data.yaml (with ``--weights``, rendered
     for ``--with-synth`` only, else None)."""
+
     def render() -> Path:
-        return render_look(args.work / f"ward_{args.look}", args.look, args.images, args.val_images, args.seed)
+        return render_look(args.work / f"ward_{args.look}", args.look, args.images, args.val_images,
+                           args.seed)
 
     if args.weights:
         return args.weights, render() if args.with_synth else None
