@@ -179,6 +179,26 @@ def test_model_without_source_is_refused(tmp_path, guarded):
     guarded(track("--model", model, "--out", out), inputs=[model], outputs=[out]).expect_error(2, "SOURCE")
 
 
+@pytest.mark.parametrize("conf, needles", [
+    ("0", ("--conf must be a score in (0, 1]", "Got 0.0 instead")),
+    ("1.5", ("--conf must be a score in (0, 1]", "Got 1.5 instead")),
+    ("nan", ("--conf must be a score in (0, 1]", "nan")),
+    ("-inf", ("--conf must be a score in (0, 1]", "-inf")),
+])
+def test_a_hostile_conf_is_one_line(tmp_path, guarded, conf, needles):
+    model, folder, out = tmp_path / "m.onnx", tmp_path / "frames", tmp_path / "out"
+    model.write_bytes(b"x")
+    folder.mkdir()
+    guarded(track(folder, "--model", model, f"--conf={conf}", "--out", out), inputs=[model, folder],
+            outputs=[out]).expect_error(2, *needles)
+
+
+def test_conf_without_a_model_is_refused(tmp_path, detections, guarded):
+    out = tmp_path / "out"
+    guarded(track("--detections", detections, "--conf", "0.3", "--out", out), inputs=[detections],
+            outputs=[out]).expect_error(2, "--conf goes with --model")
+
+
 def test_an_image_of_another_size_in_the_folder_names_it(tmp_path, detections, guarded):
     import cv2
 

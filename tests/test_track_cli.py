@@ -337,7 +337,7 @@ def test_track_with_a_model_detects_every_image_of_a_folder(tmp_path, monkeypatc
             Detector.seen += 1
             return Detections.from_boxes([])
 
-    monkeypatch.setattr(track_cli, "_detector", lambda model, site: Detector())
+    monkeypatch.setattr(track_cli, "_detector", lambda model, site, conf: Detector())
     monkeypatch.setattr(track, "make_localizer", lambda *a, **k: StandIn())
     (tmp_path / "m.onnx").write_bytes(b"")
     argv = ["track", "clinic", "robot-cam", folder, "--model", tmp_path / "m.onnx", "--fps", "4",
@@ -346,6 +346,40 @@ def test_track_with_a_model_detects_every_image_of_a_folder(tmp_path, monkeypatc
     assert Detector.seen == 4
     names = [r["image"] for r in read_trajectory(tmp_path / "out")]
     assert names == ["000.png", "001.png", "002.png", "003.png"]
+
+
+def test_track_conf_replaces_the_models_thresholds_and_its_clutter(tmp_path, monkeypatch):
+    """--conf reaches the detector, and the filter's clutter, measured at the model's own thresholds,
+    stays the default."""
+    import cv2
+
+    import workbench.app.cli.track as track_cli
+    import workbench.localize.tracking.tracker as track
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "000.png"), np.zeros((480, 640, 3), np.uint8))
+    given = []
+
+    class Detector:
+        classes = SITE.classes
+
+        def predict(self, rgb):
+            return Detections.from_boxes([])
+
+    def detector(model, site, conf):
+        given.append(conf)
+        return Detector()
+
+    seen = {}
+    monkeypatch.setattr(track_cli, "_detector", detector)
+    monkeypatch.setattr(track, "make_localizer", lambda site, camera, settings: seen.update(settings)
+                        or StandIn())
+    (tmp_path / "m.onnx").write_bytes(b"")
+    argv = ["track", "clinic", "robot-cam", folder, "--model", tmp_path / "m.onnx", "--conf", "0.4",
+            "--out", tmp_path / "out", "--quiet"]
+    assert main([str(a) for a in argv]) == 0
+    assert given == [0.4] and "clutter" not in seen
 
 
 def test_the_synth_path_odometry_is_read_as_written(tmp_path):

@@ -38,6 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     det.add_argument("--detections", type=Path,
                      help="detections per frame: JSON lines ({frame, time, image, detections: [...]}) or an "
                      "lwb predict JSON; with a SOURCE folder a line belongs to the image it names")
+    p.add_argument("--conf", type=float,
+                   help="with --model: one score threshold for every class instead of the model's fitted "
+                   "per-class thresholds (the filter's clutter then stays its default, unless --param "
+                   "clutter=...)")
     p.add_argument("--odometry", type=Path,
                    help="odometry CSV: dx, dy, dtheta_deg per row, or poses x, y, heading_deg; by frame or "
                    "time (lwb synth --mode path writes odometry.csv)")
@@ -80,6 +84,11 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.max_frames is not None and not 1 <= args.max_frames < MAX_FRAME:
         raise InputError(f"must be an integer in [1, {MAX_FRAME:,})", field="--max-frames",
                          value=args.max_frames)
+    if args.conf is not None and args.model is None:
+        raise InputError("--conf goes with --model (a detections file holds its own scores)", field="--conf",
+                         value=args.conf, show_value=False, show_field=False)
+    if args.conf is not None and not 0 < args.conf <= 1:  # NaN fails this too
+        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf, show_field=False)
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         raise InputError(f"--seed must be an integer in [0, {MAX_SEED:,}]", field="--seed", value=args.seed,
                          show_field=False)
@@ -135,7 +144,7 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, not
             indices = range(len(source))
             check_odometry_meets(odometry, indices, [source.time(i) for i in indices])
     if args.model is not None:
-        detector = _detector(args.model, site)
+        detector = _detector(args.model, site, args.conf)
         if getattr(detector, "conf_source", None):
             notes.append(f"detector: decode {detector.decode}; thresholds: {detector.conf_source}")
         return frames_from_model(source, detector), source.known_length(), source.fps
@@ -152,13 +161,15 @@ def _frames(args: argparse.Namespace, site: Any, camera: Any, odometry: Any, not
     return frames_from_lines(lines, stamps), len(lines), fps
 
 
-def _detector(model: Path, site: Any) -> Any:
+def _detector(model: Path, site: Any, conf: float | None) -> Any:
     try:
         from workbench.export import OnnxDetector
     except ImportError:
         raise WorkbenchError("--model needs workbench.export.OnnxDetector (onnxruntime); use --detections") \
             from None
-    detector = OnnxDetector(model)
+    from workbench.core.detection.decode import DecodeSettings
+
+    detector = OnnxDetector(model, decoding=DecodeSettings(conf=conf))  # None: the model's thresholds
     site.check_classes(detector.classes, what="model")
     return detector
 
@@ -241,6 +252,9 @@ def _model_clutter(args: argparse.Namespace, settings: dict[str, Any]) -> list[s
     """With --model and no clutter given: the filter's clutter term from the model's measured false boxes."""
     if args.model is None or "clutter" in settings or not Path(args.model).is_file():
         return []  # a missing model: the detector's reader says so, as without thresholds
+    if args.conf is not None:  # the false boxes were measured at the model's own thresholds
+        return ["particle filter: default clutter (--conf replaces the thresholds its false boxes were "
+                "measured at)"]
     from workbench.export.metadata import model_clutter
 
     try:
