@@ -179,16 +179,29 @@ def test_select_detections_takes_per_class_thresholds():
 
 def test_clutter_from_model():
     rec = _record()
-    rec = ClassThresholds(0.95, 4, rec.per_class, fp_per_image=0.25, miss_rate=0.0, tp_per_image=2.0)
-    c, why = clutter_from_model(rec)  # 1 false box against 8 true ones, each count plus one half
-    assert c == pytest.approx(1.5 / 8.5) and "clutter 0.1765" in why
-    assert clutter_from_model(rec.to_dict())[0] == pytest.approx(1.5 / 8.5)
-    assert clutter_from_model(type("M", (), {"thresholds": rec.to_dict()})())[0] == pytest.approx(1.5 / 8.5)
+    rec = ClassThresholds(0.95, 50, rec.per_class, fp_per_image=0.1, miss_rate=0.0, tp_per_image=2.0)
+    c, why = clutter_from_model(rec)  # 5 false boxes against 100 true ones, each count plus one half
+    assert c == pytest.approx(5.5 / 100.5) and "clutter 0.05473" in why
+    assert clutter_from_model(rec.to_dict())[0] == pytest.approx(5.5 / 100.5)
+    assert clutter_from_model(type("M", (), {"thresholds": rec.to_dict()})())[0] == pytest.approx(5.5 / 100.5)
     assert clutter_from_model(type("M", (), {"thresholds": None})()) == (
         None, "the model records no measured false-box rate")
     clean = ClassThresholds(0.95, 1000, rec.per_class, 0.0, 0.0, 20.0)  # none in 20,000 true boxes
     assert clutter_from_model(clean)[0] == CLUTTER_RANGE[0]
-    assert clutter_from_model(ClassThresholds(0.95, 1, rec.per_class, 5.0, 1.0, 0.0))[0] == CLUTTER_RANGE[1]
+    assert clutter_from_model(ClassThresholds(0.95, 50, rec.per_class, 10.0, 1.0, 2.0))[0] == CLUTTER_RANGE[1]
+
+
+@pytest.mark.parametrize(("images", "tp_per_image", "rate"), [(13, 2.154, False), (49, 2.0, False),
+                                                               (50, 2.0, True), (200, 2.35, True)])
+def test_a_split_of_few_true_boxes_measures_no_clutter(images, tp_per_image, rate):
+    """Three false boxes against 28 true ones (a fine-tuning's 13 validation frames) are not a rate:
+    the filter keeps its default."""
+    rec = ClassThresholds(0.95, images, _record().per_class, 3 / images, 0.0, tp_per_image)
+    c, why = clutter_from_model(rec)
+    assert (c is not None) == rate
+    if not rate:
+        assert why == (f"the model's false boxes were measured against {images * tp_per_image:.0f} true ones "
+                       f"on {images} validation images, fewer than the 100 a rate needs")
 
 
 # --- where the record travels: best.pt, lwb val, lwb export, the detectors, lwb track --------------
@@ -251,7 +264,7 @@ def test_track_takes_the_clutter_from_the_model_unless_given(tmp_path, monkeypat
 
     (tmp_path / "m.onnx").write_bytes(b"x")
     monkeypatch.setattr(metadata, "model_clutter", lambda path: (0.05, "clutter 0.05 from the model"))
-    args = argparse.Namespace(model=tmp_path / "m.onnx")
+    args = argparse.Namespace(model=tmp_path / "m.onnx", conf=None)
     settings: dict = {}
     assert _model_clutter(args, settings) == ["particle filter: clutter 0.05 from the model"]
     assert settings == {"clutter": 0.05}
@@ -260,6 +273,10 @@ def test_track_takes_the_clutter_from_the_model_unless_given(tmp_path, monkeypat
     monkeypatch.setattr(metadata, "model_clutter", lambda path: (None, "the model records none"))
     settings = {}
     assert _model_clutter(args, settings) == ["particle filter: default clutter (the model records none)"]
+    assert settings == {}
+    monkeypatch.setattr(metadata, "model_clutter", lambda path: (0.05, "clutter 0.05 from the model"))
+    assert _model_clutter(argparse.Namespace(model=tmp_path / "m.onnx", conf=0.3), settings) == [
+        "particle filter: default clutter (--conf replaces the thresholds its false boxes were measured at)"]
     assert settings == {}
 
 

@@ -88,7 +88,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError("--conf goes with --model (a detections file holds its own scores)", field="--conf",
                          value=args.conf, show_value=False, show_field=False)
     if args.conf is not None and not 0 < args.conf <= 1:  # NaN fails this too
-        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf, show_field=False)
+        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf,
+                         show_field=False)
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         raise InputError(f"--seed must be an integer in [0, {MAX_SEED:,}]", field="--seed", value=args.seed,
                          show_field=False)

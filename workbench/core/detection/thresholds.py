@@ -40,6 +40,11 @@ MIN_CONF = 0.05
 # The clutter term's bounds: below 1e-4 one false box outweighs every true one a frame holds; above
 # 0.5 an unexplained box costs little more than a poorly explained one.
 CLUTTER_RANGE = (1e-4, 0.5)
+# True boxes the validation split must hold for its false boxes to be a rate: at precision 0.95 a
+# hundred true boxes come with about five false ones, a count known to some 45 %; on fewer (a fine-
+# tuning's dozen frames: three false boxes against 28 true ones made the filter's clutter 0.12 and kept
+# it from ever fixing) the filter keeps its default clutter.
+MIN_CLUTTER_BOXES = 100
 _PER_CLASS_KEYS = ("conf", "instances", "precision", "recall", "fp_per_image", "miss_rate", "fitted")
 
 
@@ -262,7 +267,7 @@ def clutter_from_model(metadata: Any) -> tuple[float | None, str]:
     the detector made on the validation split at its thresholds (precision 0.99 gives about 0.01,
     the filter's default), each count plus one half (Jeffreys' prior: no false box on a small split
     is not a rate of zero), bounded to :data:`CLUTTER_RANGE`. Returns ``(None, why)`` for a model
-    that records no thresholds.
+    that records no thresholds, or whose split held fewer than :data:`MIN_CLUTTER_BOXES` true boxes.
     """
     rec = metadata
     if not isinstance(rec, ClassThresholds | Mapping):
@@ -273,6 +278,9 @@ def clutter_from_model(metadata: Any) -> tuple[float | None, str]:
         rec = ClassThresholds.from_dict(rec)
     lo, hi = CLUTTER_RANGE
     fp, tp = rec.fp_per_image * rec.images, rec.tp_per_image * rec.images
+    if tp < MIN_CLUTTER_BOXES - 1e-6:
+        return None, (f"the model's false boxes were measured against {tp:.0f} true ones on {rec.images} "
+                      f"validation images, fewer than the {MIN_CLUTTER_BOXES} a rate needs")
     c = float(min(max((fp + 0.5) / (tp + 0.5), lo), hi))
     return c, (
         f"clutter {c:.4g} from the model's measured false boxes ({rec.fp_per_image:.3f} per image against "
