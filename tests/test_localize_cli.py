@@ -175,6 +175,16 @@ def test_cli_error_exit_code_and_message(tmp_path, capsys):
     assert not (tmp_path / "p.csv").exists()
 
 
+def test_conf_goes_with_a_model_only(tmp_path, capsys):
+    site = _tiny_site()
+    _files(tmp_path, site, WIDE, n=1)
+    code = main(["localize", "--detections", str(tmp_path / "d.json"), "--site", str(tmp_path / "site.yaml"),
+                 "--camera", str(tmp_path / "cam.yaml"), "--conf", "0.3", "--out", str(tmp_path / "p.csv")])
+    assert code == 2
+    assert "--conf goes with --model" in capsys.readouterr().err
+    assert not (tmp_path / "p.csv").exists()
+
+
 def test_detections_with_a_class_not_in_the_site(tmp_path):
     site = _tiny_site()
     path = tmp_path / "d.json"
@@ -251,9 +261,13 @@ def test_localize_from_a_model_uses_the_onnx_detector(tmp_path, monkeypatch):
         cv2.imwrite(str(tmp_path / "imgs" / e["path"]), np.full((480, 640, 3), len(by_name), np.uint8))
         by_name[len(by_name)] = e
 
+    confs = []
+
     class FakeDetector:
-        def __init__(self, path):
+        def __init__(self, path, decoding=None):
             self.classes = site.classes
+            confs.append(decoding.conf)
+            self.decode, self.conf_source = "nms", f"conf {decoding.conf}"
 
         def predict(self, image):
             assert image.shape == (480, 640, 3)
@@ -273,6 +287,10 @@ def test_localize_from_a_model_uses_the_onnx_detector(tmp_path, monkeypatch):
     ok = [r for r in rows if r["status"] == "ok"]
     assert ok and all(math.hypot(float(r["x"]) - poses[r["image"]].x, float(r["y"]) - poses[r["image"]].y)
                       < 0.01 for r in ok)
+    assert main(["localize", "--model", str(tmp_path / "m.onnx"), str(tmp_path / "imgs"), "--conf", "0.4",
+                 "--site", str(tmp_path / "site.yaml"), "--camera", str(tmp_path / "cam.yaml"),
+                 "--out", str(tmp_path / "p2.csv"), "--border-margin", "0.5", "--quiet"]) == 0
+    assert confs == [None, 0.4]  # the model's own thresholds, then --conf's
 
 
 def test_trilaterate_keeps_images_whose_every_range_is_gated(tmp_path):

@@ -735,6 +735,22 @@ def test_tiles_flags_get_one_line(guarded, case, base, name, command):
     r.expect_error(2, *TILE_CASES[name][1])
 
 
+LOCALIZE_CONF_CASES = {
+    "zero": ("--conf=0", ["--conf must be a score in (0, 1]. Got 0.0 instead."]),
+    "above_one": ("--conf=2", ["--conf must be a score in (0, 1]. Got 2.0 instead."]),
+    "nan": ("--conf=nan", ["--conf must be a score in (0, 1]", "nan"]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(LOCALIZE_CONF_CASES))
+def test_localize_conf_gets_one_line(guarded, case, base, name):
+    tmp, data = case
+    path = _model_file(tmp, base, "onnx")
+    argv, outputs = _command("localize", path, data, tmp)
+    flag, needles = LOCALIZE_CONF_CASES[name]
+    guarded([*argv, flag], inputs=[path, data], outputs=outputs).expect_error(2, *needles)
+
+
 @pytest.mark.parametrize("model", ["ckpt", "onnx"])
 def test_val_tiles_records_the_windows(guarded, case, base, model):
     """Tiled inference runs through lwb val on either detector and says so in its report."""

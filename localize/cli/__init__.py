@@ -67,6 +67,9 @@ def _add_localize(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--detections", type=Path, help="detections JSON as `lwb predict` writes it")
     src.add_argument("--annotations", type=Path, help="a dataset's ground-truth boxes (the oracle case)")
     p.add_argument("images", nargs="*", type=Path, help="images for --model")
+    p.add_argument("--conf", type=float,
+                   help="with --model: one score threshold for every class instead of the model's fitted "
+                   "per-class thresholds")
     p.add_argument("--camera", required=True, help="camera file or preset name (robot-cam, phone-cam)")
     _add_site_solver(p)
     p.add_argument("--ranges-out", type=Path, help="also write every box's range (and why gated) as CSV")
@@ -242,7 +245,8 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
     plot_error_cdf(ev, out / "pose_error_cdf.png")
 
 
-def _frames_from_model(model: Path, images: list[Path], site: Any, quiet: bool = False) -> list[Any]:
+def _frames_from_model(model: Path, images: list[Path], site: Any, quiet: bool = False,
+                       conf: float | None = None) -> list[Any]:
     from ..io import ImageDetections
 
     if not images:
@@ -255,9 +259,11 @@ def _frames_from_model(model: Path, images: list[Path], site: Any, quiet: bool =
                              ) from None
     import cv2
 
+    from workbench.core.detection.decode import DecodeSettings
     from workbench.core.images import read_bgr
 
-    detector = OnnxDetector(model)  # the decoding and per-class thresholds the model records
+    # the decoding and per-class thresholds the model records, unless --conf gives one threshold
+    detector = OnnxDetector(model, decoding=DecodeSettings(conf=conf))
     site.check_classes(detector.classes, what="model")
     if not quiet:
         print(f"detector: decode {detector.decode}; thresholds: {detector.conf_source}")
@@ -314,12 +320,18 @@ def _localize(args: argparse.Namespace) -> int:
         solvers = make_solvers(solver_names(args.solver or "ransac"), dict(args.param))
     if args.images and args.model is None:
         raise InputError("IMAGES go with --model only", field="images", show_value=False)
+    if args.conf is not None and args.model is None:
+        raise InputError("--conf goes with --model (detections and annotations hold their own boxes)",
+                         field="--conf", value=args.conf, show_value=False, show_field=False)
+    if args.conf is not None and not 0 < args.conf <= 1:  # NaN fails this too
+        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf,
+                         show_field=False)
     if args.detections is not None:
         frames = read_detections_json(args.detections, None if args.skip_unknown_classes else site)
     elif args.annotations is not None:
         frames = frames_from_dataset(args.annotations, site)
     else:
-        frames = _frames_from_model(args.model, args.images, site, args.quiet)
+        frames = _frames_from_model(args.model, args.images, site, args.quiet, args.conf)
     progress = not args.quiet and sys.stderr.isatty()
     if args.associate:
         from .associate import run_associate
