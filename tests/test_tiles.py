@@ -104,6 +104,15 @@ def test_a_small_landmark_is_found_once_and_a_cut_one_is_left_to_the_window_that
     assert found.class_names is not None and sorted(found.class_names) == ["bed", "sign", "sign"]
 
 
+def test_a_path_is_one_image_as_for_the_wrapped_detector(tmp_path):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "f.png"), _frame()[..., ::-1])
+    tiled = TiledDetector(PixelDetector(TRUTH, IDS, min_px=16), TileSettings(size=320))
+    for image in (tmp_path / "f.png", str(tmp_path / "f.png")):
+        assert len(tiled.predict(image)) == 3
+
+
 def test_unique_landmarks_keep_the_best_box_of_each_class():
     det = PixelDetector(TRUTH, IDS, min_px=16, decode="unique")
     found = TiledDetector(det, TileSettings(size=320)).predict([_frame()])[0]

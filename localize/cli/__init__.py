@@ -245,6 +245,18 @@ def _write_pose_evaluation(ev: Any, out: Path) -> None:
     plot_error_cdf(ev, out / "pose_error_cdf.png")
 
 
+def check_model_conf(args: argparse.Namespace) -> None:
+    """``--conf`` (``lwb localize``, ``lwb track``): a score in (0, 1], and only with ``--model``."""
+    if args.conf is None:
+        return
+    if args.model is None:
+        raise InputError("--conf goes with --model (detections and annotations hold their own scores)",
+                         field="--conf", value=args.conf, show_value=False, show_field=False)
+    if not 0 < args.conf <= 1:  # NaN fails this too
+        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf,
+                         show_field=False)
+
+
 def _frames_from_model(model: Path, images: list[Path], site: Any, quiet: bool = False,
                        conf: float | None = None) -> list[Any]:
     from ..io import ImageDetections
@@ -320,12 +332,7 @@ def _localize(args: argparse.Namespace) -> int:
         solvers = make_solvers(solver_names(args.solver or "ransac"), dict(args.param))
     if args.images and args.model is None:
         raise InputError("IMAGES go with --model only", field="images", show_value=False)
-    if args.conf is not None and args.model is None:
-        raise InputError("--conf goes with --model (detections and annotations hold their own boxes)",
-                         field="--conf", value=args.conf, show_value=False, show_field=False)
-    if args.conf is not None and not 0 < args.conf <= 1:  # NaN fails this too
-        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf,
-                         show_field=False)
+    check_model_conf(args)
     if args.detections is not None:
         frames = read_detections_json(args.detections, None if args.skip_unknown_classes else site)
     elif args.annotations is not None:

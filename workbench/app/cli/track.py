@@ -13,6 +13,7 @@ from typing import Any
 
 from workbench.core.errors import InputError, WorkbenchError
 from workbench.localize.cli import _param as parse
+from workbench.localize.cli import check_model_conf
 
 
 def _param(text: str) -> tuple[str, Any]:
@@ -84,12 +85,7 @@ def _check_args(args: argparse.Namespace) -> None:
     if args.max_frames is not None and not 1 <= args.max_frames < MAX_FRAME:
         raise InputError(f"must be an integer in [1, {MAX_FRAME:,})", field="--max-frames",
                          value=args.max_frames)
-    if args.conf is not None and args.model is None:
-        raise InputError("--conf goes with --model (a detections file holds its own scores)", field="--conf",
-                         value=args.conf, show_value=False, show_field=False)
-    if args.conf is not None and not 0 < args.conf <= 1:  # NaN fails this too
-        raise InputError("--conf must be a score in (0, 1]", field="--conf", value=args.conf,
-                         show_field=False)
+    check_model_conf(args)
     if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         raise InputError(f"--seed must be an integer in [0, {MAX_SEED:,}]", field="--seed", value=args.seed,
                          show_field=False)

@@ -41,9 +41,9 @@ MIN_CONF = 0.05
 # 0.5 an unexplained box costs little more than a poorly explained one.
 CLUTTER_RANGE = (1e-4, 0.5)
 # True boxes the validation split must hold for its false boxes to be a rate: at precision 0.95 a
-# hundred true boxes come with about five false ones, a count known to some 45 %; on fewer (a fine-
-# tuning's dozen frames: three false boxes against 28 true ones made the filter's clutter 0.12 and kept
-# it from ever fixing) the filter keeps its default clutter.
+# hundred true boxes come with about five false ones, a count known to some 45 %; on fewer (a
+# fine-tuning's dozen validation frames) a few false boxes would set a clutter under which the filter
+# trusts no box, so it keeps its default clutter.
 MIN_CLUTTER_BOXES = 100
 _PER_CLASS_KEYS = ("conf", "instances", "precision", "recall", "fp_per_image", "miss_rate", "fitted")
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -120,7 +121,7 @@ class TiledDetector:
     def predict(self, images: Any) -> Detections | list[Detections]:
         """As the wrapped detector's ``predict``: one :class:`Detections` for one image (an RGB array or
         a path), a list for a list of them."""
-        single = isinstance(images, str) or (isinstance(images, np.ndarray) and images.ndim in (2, 3))
+        single = isinstance(images, str | Path) or (isinstance(images, np.ndarray) and images.ndim in (2, 3))
         batch = [images] if single else list(images)
         if any(not isinstance(im, np.ndarray) for im in batch):
             from workbench.core.detection.letterbox import read_rgb  # OpenCV: only for paths
