@@ -21,6 +21,7 @@ from workbench.localize.tracking.sampling import (
     kld_bound,
     kld_count,
     low_variance,
+    sample_gaussian,
     sample_odometry,
 )
 from workbench.localize.tracking.settings import MCLSettings
@@ -357,3 +358,79 @@ def test_two_boxes_of_unique_classes_make_a_fix_three_of_look_alikes(clinic, cam
         DetectedBox(c, Box(10, 10, 60, 90), 1.0, None) for c in (many, clinic.classes[0])
     ))
     assert loc._fix_boxes(frame) == 3
+
+
+# --- what keeps a fix: occlusion, the heavy tail, the seeding gate, the sticky mode ------------------
+
+
+def _shifted(frame, side: int, pixels: float):
+    """``frame`` with one side of its first box moved by ``pixels`` (positive: to the right / down)."""
+    moved = frame.boxes.copy()
+    moved[0, side] += pixels
+    return replace(frame, boxes=moved)
+
+
+@pytest.mark.parametrize("side", [0, 1, 2, 3])
+def test_a_side_hidden_by_an_occluder_is_still_explained(clinic, camera, side):
+    """A box a passer-by cuts to 40 % on one side is explained at the true pose; the same shift outwards
+    (a box larger than the landmark) is not; within the noise, in and out cost the same (no bias)."""
+    model = BoxLikelihood(clinic, camera)
+    at = Pose(28.1, 11.4, -3.1)  # one landmark, 145 x 100 px, whole in view
+    pose = np.array([[at.x, at.y, at.theta]])
+    frame = model.frame(boxes(clinic, camera, at))
+    assert len(frame) == 1 and not frame.cut.any()
+    ids = [i for i, lm in enumerate(clinic.landmarks) if lm.class_name == clinic.classes[frame.cls[0]]]
+    projected = np.array([instance_boxes(model, pose[0], [i])[0][0] for i in ids])
+    k = ids[int(np.argmin(np.abs(projected - frame.boxes[0]).sum(1)))]
+    frame = replace(frame, boxes=instance_boxes(model, pose[0], [k])[0])  # the model's own box: no residual
+    inside = 1 if side < 2 else -1  # the direction that shrinks the box
+    size = frame.boxes[0, 2 + side % 2] - frame.boxes[0, side % 2]
+    assert model.explained(pose, _shifted(frame, side, 0.6 * size * inside))[0] == 1
+    assert model.explained(pose, _shifted(frame, side, -0.6 * size * inside))[0] == 0
+    small = frame.sigma[0, side]  # one sigma: the occlusion discount does not apply
+    ll_in = model.log_likelihood(pose, _shifted(frame, side, small * inside))
+    ll_out = model.log_likelihood(pose, _shifted(frame, side, -small * inside))
+    assert ll_in[0] == pytest.approx(ll_out[0], abs=1e-4)
+
+
+def test_the_likelihood_falls_with_the_heading_error_beyond_the_noise(clinic, camera):
+    """The heavy-tailed cost keeps pulling a particle back from 2 to 5 degrees off in heading (a Gaussian
+    cost had reached the clutter floor there: no particle was preferred to another)."""
+    model = BoxLikelihood(clinic, camera)
+    frame = model.frame(boxes(clinic, camera, Pose(8.0, 7.0, 0.0)))
+    X = np.array([[8.0, 7.0, math.radians(d)] for d in (0, 1, 2, 3, 4, 5)])
+    ll = model.log_likelihood(X, frame)
+    assert np.all(np.diff(ll) < 0)
+
+
+def test_a_lost_cloud_that_explains_the_frame_is_not_reseeded(clinic, camera):
+    """Lost, but the cloud still explains the boxes: seeds from them would only add look-alike poses."""
+    pose = Pose(8.0, 7.0, 0.0)
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=0))
+    frame = loc.model_.frame(boxes(clinic, camera, pose))
+    loc.particles_ = sample_gaussian(np.array([pose.x, pose.y, pose.theta]), 0.02, 0.002, 500,
+                                     np.random.default_rng(0))
+    loc._start(500)
+    loc.status_ = "lost"
+    assert loc._cloud_explains(frame)
+    loc.particles_[:, 0] += 3.0  # the same cloud 3 m off explains nothing: seeds are wanted
+    assert not loc._cloud_explains(frame)
+    loc.status_ = "initializing"  # no fix to keep: always seeded
+    loc.particles_[:, 0] -= 3.0
+    assert not loc._cloud_explains(frame)
+
+
+@pytest.mark.parametrize(("near_weight", "stays"), [(0.4, True), (0.2, False)])
+def test_the_estimate_stays_with_its_cluster_unless_another_outweighs_it(clinic, camera, near_weight, stays):
+    """Two clusters 6 m apart: the estimate stays at the one it was at while that holds at least half the
+    other's weight (a corridor's twin clusters traded places frame by frame), else moves."""
+    rng = np.random.default_rng(1)
+    here = np.column_stack([rng.normal(8, 0.05, 300), rng.normal(7, 0.05, 300), rng.normal(0, 0.02, 300)])
+    there = here + np.array([6.0, 0.0, 0.0])
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=0))
+    loc.particles_ = np.vstack([here, there])
+    loc.weights_ = np.concatenate([np.full(300, near_weight), np.full(300, 1 - near_weight)]) / 300
+    loc.position_, loc.heading_ = np.array([8.0, 7.0]), 0.0
+    mode = loc._mode()
+    assert mode.pose[0] == pytest.approx(8.0 if stays else 14.0, abs=0.05)
+    assert mode.weight == pytest.approx(near_weight if stays else 1 - near_weight)

@@ -15,9 +15,11 @@ Symbols
                        undistorted once per frame instead of distorting every projected corner)
 ``sigma_j``            per coordinate: ``box_sigma_px + box_sigma_rel * (box width or height)``
 ``d2_nji``             ``|(z_j - z^_ni) / sigma_j|^2``; on a side where the box touches the image border
-                       only a projection that stops short of it counts (one-sided)
+                       only a projection that stops short of it counts (one-sided); one side per axis
+                       that stops short of the projection may be hidden by an occluder (:data:`OCCLUDED`)
+``rho(d2)``            the heavy-tailed cost ``t log(1 + d2 / t)``, ``t`` = :data:`TAIL`
 ``c``                  ``clutter``: the likelihood of an unexplained box relative to a perfect match
-``log L_n``            ``sum_j max(-min_i d2_nji / 2, log c) + m_n log(miss)``; ``m_n`` the instances
+``log L_n``            ``sum_j max(-min_i rho(d2_nji) / 2, log c) + m_n log(miss)``; ``m_n`` the instances
                        expected whole in view from ``x_n`` (inside the borders with a margin, line of
                        sight clear, nearer than ``max_range``, and tall and wide enough to be detected: a
                        flat sign foreshortened by the angle it is seen at) that explain no box; a frame
@@ -53,6 +55,18 @@ MAX_GRID_CELLS = 1_000_000
 MAX_SIGHT_FLAGS = 50_000_000
 MAX_BLOCK = 2_000_000
 FAR_BOX = 1.0  # image sizes: a box side farther than this outside the image is no detection of it
+# A person or another landmark in front hides part of a landmark: its box stops short of the projection on
+# one side of an axis. That side's residual counts OCCLUDED[0] times (its sigma 1 / OCCLUDED[0] wider), plus
+# OCCLUDED[1] (in d2), when that costs less than the full residual: a box cut to 70 % by a passer-by is
+# explained at the true pose (it was unexplained there, on 1.6-2.4 % of the truth boxes of clinic walks),
+# while a box shorter by the noise alone still costs in full, so the range from the box stays unbiased.
+OCCLUDED = (0.3, 4.0)
+# The box residual's cost is Student-t like, TAIL * log(1 + d2 / TAIL), not d2: about d2 near the match,
+# slower beyond, so the clutter floor c2 is reached at about 6 sigma instead of 3. A Gaussian cost with
+# that floor is flat from 2 degrees off in heading on: the cloud got no pull back from there, spread to
+# 10-25 degrees while two boxes were in view, and was declared lost (the clinic's truth-box walks in
+# benchmarks/RESULTS.md).
+TAIL = 4.0
 
 
 @dataclass(frozen=True)
@@ -418,7 +432,7 @@ class BoxLikelihood:
         self, X: np.ndarray, ct: np.ndarray, st: np.ndarray, frame: FrameMeasurement, pn: np.ndarray,
         pi: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``min(min_i d2_nji, c2)`` ``(J, N)`` (``c2 = -2 log c``), and which pairs explain some box.
+        """``min(min_i rho(d2_nji), c2)`` ``(J, N)`` (``c2 = -2 log c``), and which pairs explain some box.
 
         Per detected class: its detections ``(Jc,)`` against its pairs ``(Kc,)`` in dense blocks of whole
         particle runs (at most about :data:`MAX_BLOCK` elements each), the minimum over each particle's
@@ -451,17 +465,22 @@ class BoxLikelihood:
 
     @staticmethod
     def _block(box: np.ndarray, ks: np.ndarray, js: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
-        """``d2 (Jc, Kc)`` float32 of detections ``js`` against the projected boxes of pairs ``ks``."""
+        """``rho(d2) (Jc, Kc)`` float32 of detections ``js`` against the projected boxes of pairs ``ks``."""
         boxes, inv_sigma = frame.boxes[js].astype(np.float32), (1.0 / frame.sigma[js]).astype(np.float32)
         part = np.take(box, ks, axis=1)  # (4, Kc), C-ordered
         d2 = np.zeros((len(js), len(ks)), dtype=np.float32)
+        inward: list[np.ndarray] = []
         for q in range(4):  # u1, v1, u2, v2: a (Jc, Kc) block each
             r = (part[q] - boxes[:, q][:, None]) * inv_sigma[:, q][:, None]
             cut = frame.cut[js, q]
             if cut.any():  # cut at the border: only a projection that stops inside the image misses
                 r = np.where(cut[:, None], np.maximum(r if q < 2 else -r, 0.0), r)
             d2 += r * r
-        return d2
+            inward.append(np.minimum(r, 0.0) if q < 2 else np.maximum(r, 0.0))  # the box stops short
+        for a, b in ((0, 2), (1, 3)):  # one side per axis may be hidden by an occluder (see OCCLUDED)
+            hidden = np.maximum(inward[a] * inward[a], inward[b] * inward[b])
+            d2 -= np.maximum((1.0 - OCCLUDED[0] ** 2) * hidden - OCCLUDED[1], 0.0)
+        return (TAIL * np.log1p(d2 / TAIL)).astype(np.float32)  # heavy-tailed: see TAIL
 
     def project(
         self,

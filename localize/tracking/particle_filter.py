@@ -49,9 +49,11 @@ from ..association.associator import Associator
 from .measurement import BoxLikelihood, FrameMeasurement, LikelihoodSettings
 from .resetting import single_box_candidates
 from .sampling import (
+    Mode,
     dominant_mode,
     kld_count,
     low_variance,
+    mode_at,
     move_body,
     sample_free,
     sample_gaussian,
@@ -68,6 +70,8 @@ MOTION_MARGIN = 0.2  # metres an odometry step may exceed max_speed * dt by (a j
 # with odometry the gap is predicted across once, its diffusion that of MAX_GAP.
 MAX_GAP = 10.0
 EVIDENCE_PARTICLES = 64  # the heaviest particles whose evidence decides whether a fix is kept
+EXPLAINED_SHARE = 0.25  # of the weight on poses that explain a frame: a lost cloud needs no seeds
+MODE_HYSTERESIS = 2.0  # another cluster must outweigh the one at the previous estimate this many times
 _DEFAULTS = MCLSettings()  # frozen: one shared default (ruff's B008 sees a call in a default otherwise)
 
 
@@ -242,7 +246,7 @@ class MonteCarloLocalizer:
         self.rejected_boxes_ += frame.rejected
         self.dropped_boxes_ += frame.rejected + frame.capped
         self._since_association += 1
-        if len(frame) and self._wants_seeds():
+        if len(frame) and self._wants_seeds() and not self._cloud_explains(frame):
             self._seed(detections, frame)
         # odometry constrains the particles between frames, and frames are not independent evidence; with
         # constant velocity only, the measurement must hold the cloud on its own
@@ -333,6 +337,28 @@ class MonteCarloLocalizer:
             return False
         return self.status_ != "tracking" or self._inject_probability() > 0.1
 
+    def _cloud_explains(self, frame: FrameMeasurement) -> bool:
+        """True when a lost fix's cloud, moved by the motion model, still explains the frame: particles
+        holding :data:`EXPLAINED_SHARE` of the weight explain all its boxes (all but one in four of
+        four or more). Seeds from the boxes would then only add the look-alike poses that explain them
+        as well (the corridor's other doors), and the estimate jumped onto one of them while the cloud,
+        wider after a stretch without landmarks, was right."""
+        if self.status_ != "lost":
+            return False
+        n = len(frame)
+        explains = self.model_.explained(self.particles_, frame) >= n - n // 4
+        return float(self.weights_ @ explains) >= EXPLAINED_SHARE
+
+    def _heaviest(self) -> tuple[np.ndarray, np.ndarray]:
+        """The :data:`EVIDENCE_PARTICLES` heaviest particles (evenly spaced ones when the weights are
+        equal) and their normalized weights."""
+        n = len(self.particles_)
+        if np.ptp(self.weights_) == 0:
+            pick = np.unique(np.linspace(0, n - 1, min(n, EVIDENCE_PARTICLES)).astype(np.int64))
+        else:
+            pick = np.argsort(-self.weights_, kind="stable")[:EVIDENCE_PARTICLES]
+        return pick, self.weights_[pick] / self.weights_[pick].sum()
+
     def _seed(self, detections: Detections, frame: FrameMeasurement) -> None:
         """Replace the lightest particles by samples around the association search's hypotheses (two
         boxes or more) and, while searching, the poses single boxes allow (:mod:`.resetting`), half and
@@ -417,7 +443,7 @@ class MonteCarloLocalizer:
     def _estimate(self, t: float, frame: FrameMeasurement, measured: bool = True, power: float = 1.0,
                   dt: float = 0.0) -> None:
         s, n_boxes = self.settings, len(frame)
-        mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
+        mode = self._mode()
         confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
         if confident and self.status_ != "tracking":
             # a fix needs boxes that the mode explains, not only a cloud that collapsed on a few boxes, and
@@ -455,6 +481,21 @@ class MonteCarloLocalizer:
             n_boxes,
         )
 
+    def _mode(self) -> Mode:
+        """The dominant mode, unless the cluster around the previous estimate holds at least
+        1 / :data:`MODE_HYSTERESIS` of its weight: a cloud spread over a corridor of look-alikes has
+        clusters of nearly equal weight, and the heaviest one changed from frame to frame, jumping the
+        estimate metres back and forth."""
+        s = self.settings
+        mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
+        if not np.isfinite(self.position_).all():
+            return mode
+        previous = np.array([*self.position_, self.heading_])
+        if math.dist(mode.pose[:2], previous[:2]) <= s.mode_radius:
+            return mode
+        here = mode_at(self.particles_, self.weights_, previous, s.mode_radius)
+        return here if here.weight * MODE_HYSTERESIS >= mode.weight else mode
+
     def _fix_boxes(self, frame: FrameMeasurement) -> int:
         """The boxes a fix must explain: ``min_fix_boxes``, or at most two when every box of the frame is
         of a class with one instance on the site. Three guard against twin rooms of look-alikes; two boxes
@@ -471,13 +512,8 @@ class MonteCarloLocalizer:
         the explained ones. The heaviest particles, not the mode's pose alone: a degree off in heading,
         that explains no far box. (Taken before the update, over the diffused prior, it declared good
         fixes lost.)"""
-        n = len(self.particles_)
-        if np.ptp(self.weights_) == 0:
-            pick = np.unique(np.linspace(0, n - 1, min(n, EVIDENCE_PARTICLES)).astype(np.int64))
-        else:
-            pick = np.argsort(-self.weights_, kind="stable")[:EVIDENCE_PARTICLES]
+        pick, w = self._heaviest()
         explained, _, missed = self.model_.evidence(self.particles_[pick], frame)
-        w = self.weights_[pick] / self.weights_[pick].sum()
         return float(w @ (missed + len(frame) - 2 * explained))
 
     def _boxes_agree(self, pose: np.ndarray, frame: FrameMeasurement, measured: bool = True) -> bool:

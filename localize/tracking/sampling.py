@@ -153,13 +153,23 @@ def dominant_mode(X: np.ndarray, w: np.ndarray, cell: float, radius: float) -> M
     iy = np.floor((X[:, 1] - y0) / cell).astype(np.int64)
     bx, by = _heaviest_block(ix, iy, w)
     near = (np.abs(ix + 1 - bx) <= 1) & (np.abs(iy + 1 - by) <= 1)
-    centre = _mean(X[near], w[near])
-    member = near
+    return mode_at(X, w, _mean(X[near], w[near]), radius, near)
+
+
+def mode_at(X: np.ndarray, w: np.ndarray, centre: np.ndarray, radius: float,
+            fallback: np.ndarray | None = None) -> Mode:
+    """The cluster around ``centre (3,)``: the particles within ``radius`` of it (and within 60 degrees of
+    their circular mean heading), twice; its weighted mean and covariance. With no particle there, the
+    ``fallback`` members (a boolean mask; None: the nearest particle)."""
+    if fallback is None:
+        fallback = np.zeros(len(X), dtype=bool)
+        fallback[int(np.argmin((X[:, 0] - centre[0]) ** 2 + (X[:, 1] - centre[1]) ** 2))] = True
+    member = fallback
     for _ in range(2):
         dist2 = (X[:, 0] - centre[0]) ** 2 + (X[:, 1] - centre[1]) ** 2
         member = (dist2 <= radius**2) & (np.abs(wrap(X[:, 2] - centre[2])) <= math.radians(60))
         if not member.any():
-            member = near
+            member = fallback
         centre = _mean(X[member], w[member])
     wm = w[member]
     total = float(wm.sum())

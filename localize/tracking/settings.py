@@ -33,9 +33,13 @@ class MCLSettings:
         The box coordinates' noise in pixels (plus ``box_sigma_rel`` of the box's size).
     clutter : float, default=0.01
         The likelihood of a box no instance explains (a false box), relative to a perfect match.
-    motion_noise : tuple of float, default=(0.1, 0.05, 0.1, 0.05)
+    motion_noise : tuple of float, default=(0.02, 0.01, 0.02, 0.01)
         ``alpha1 .. alpha4`` of Probabilistic Robotics' odometry model (rotation from rotation, rotation
-        from translation, translation from translation, translation from rotation).
+        from translation, translation from translation, translation from rotation): variances per squared
+        unit, so 0.01 is a standard deviation of 0.1 rad per metre, five times the drift ``lwb synth``
+        writes. At (0.1, 0.05, 0.1, 0.05) each 8 cm step turned the particles by 1.5 degrees of noise,
+        more than the boxes' likelihood pulls back, and the cloud spread in heading until it was declared
+        lost; odometry noisier than this needs larger values (``--param motion_noise=...``).
     alpha_slow, alpha_fast : float, default=0.001, 0.1
         Augmented MCL's averaging rates of the per-box likelihood; random injection when the fast
         average falls below the slow one.
@@ -132,7 +136,7 @@ class MCLSettings:
     kld_bin: tuple[float, float] = (0.25, math.radians(10))
     box_sigma_px: float = 4.0
     clutter: float = 0.01
-    motion_noise: tuple[float, float, float, float] = (0.1, 0.05, 0.1, 0.05)
+    motion_noise: tuple[float, float, float, float] = (0.02, 0.01, 0.02, 0.01)
     alpha_slow: float = 0.001
     alpha_fast: float = 0.1
     lost_spread: float = 1.0
