@@ -434,3 +434,22 @@ def test_the_estimate_stays_with_its_cluster_unless_another_outweighs_it(clinic,
     mode = loc._mode()
     assert mode.pose[0] == pytest.approx(8.0 if stays else 14.0, abs=0.05)
     assert mode.weight == pytest.approx(near_weight if stays else 1 - near_weight)
+
+
+@pytest.mark.parametrize(("hold", "fixes_at"), [(1.0, 1.0), (0.0, None)])
+def test_a_steady_mode_over_one_box_a_frame_fixes_after_fix_hold(clinic, camera, hold, fixes_at):
+    """No frame shows the two or three boxes a single-frame fix needs; a mode that stays heavy and tight
+    and explains the one box of every frame fixes after ``fix_hold`` seconds (never with 0); a box it
+    cannot explain starts the wait again."""
+    at = Pose(28.1, 11.4, -3.1)  # the sofa alone in view
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=0, fix_hold=hold))
+    frame = loc.model_.frame(boxes(clinic, camera, at))
+    loc.particles_ = sample_gaussian(np.array([at.x, at.y, at.theta]), 0.02, 0.002, 500,
+                                     np.random.default_rng(0))
+    loc._start(500)
+    mode = loc._mode()
+    assert len(frame) == 1 and mode.weight == 1.0
+    found = [t / 10 for t in range(15) if loc._fix_found(t / 10, mode, frame, True)]
+    assert (found[0] if found else None) == pytest.approx(fixes_at, abs=1e-9) if fixes_at else not found
+    far = loc.model_.frame(boxes(clinic, camera, Pose(20.9, 4.6, -2.0)))  # a box the mode cannot explain
+    assert not loc._fix_found(2.0, mode, far, True) and loc._steady is None

@@ -215,6 +215,7 @@ class MonteCarloLocalizer:
         self._fixed = False
         self._unexplained = 0  # frames in a row whose boxes the estimate explains fewer than half of
         self._against = 0.0  # the evidence against the estimate (see MCLSettings.lost_evidence)
+        self._steady: tuple[float, int] | None = None  # since when a search's mode is fix-like, its boxes
 
     # --- one step ------------------------------------------------------------------------------
 
@@ -445,15 +446,12 @@ class MonteCarloLocalizer:
         s, n_boxes = self.settings, len(frame)
         mode = self._mode()
         confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
-        if confident and self.status_ != "tracking":
-            # a fix needs boxes that the mode explains, not only a cloud that collapsed on a few boxes, and
-            # a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling alone
-            confident = mode.weight >= s.fix_weight and mode.spread <= s.fix_spread and (
-                int(self.model_.explained(mode.pose[None], frame)[0]) >= self._fix_boxes(frame)
-            )
+        if self.status_ != "tracking":
+            confident = confident and self._fix_found(t, mode, frame, measured)
         if confident and self.status_ == "tracking":
             confident = self._boxes_agree(mode.pose, frame, measured)
         self._fixed |= confident
+        self._steady = None if confident else self._steady
         self._unexplained = self._unexplained if confident else 0
         self._against = self._against if confident else 0.0
         self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
@@ -496,12 +494,34 @@ class MonteCarloLocalizer:
         here = mode_at(self.particles_, self.weights_, previous, s.mode_radius)
         return here if here.weight * MODE_HYSTERESIS >= mode.weight else mode
 
-    def _fix_boxes(self, frame: FrameMeasurement) -> int:
+    def _fix_found(self, t: float, mode: Mode, frame: FrameMeasurement, measured: bool) -> bool:
+        """Whether a search ends in a fix. The mode must hold ``fix_weight`` of the weight within
+        ``fix_spread`` (a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling
+        alone), and explain boxes, not only be a cloud that collapsed on a few of them: the frame's
+        ``min_fix_boxes`` (see :meth:`_fix_boxes`), or as many over the last ``fix_hold`` seconds in which
+        the mode stayed so and explained every box it was shown. Along a corridor most frames show one
+        or two boxes, and a kidnapped camera found again waited 10-18 s for a frame of three."""
+        s = self.settings
+        if not (mode.weight >= s.fix_weight and mode.spread <= s.fix_spread):
+            self._steady = None
+            return False
+        explained = int(self.model_.explained(mode.pose[None], frame)[0]) if len(frame) else 0
+        if explained >= self._fix_boxes(frame):
+            return True
+        # single frames only, or a box the mode cannot explain: the wait starts again
+        if s.fix_hold <= 0 or (measured and explained < len(frame)):
+            self._steady = None
+            return False
+        since, boxes = self._steady if self._steady is not None else (t, 0)
+        self._steady = (since, boxes + explained)
+        return t - since >= s.fix_hold and boxes + explained >= self._fix_boxes(frame, held=True)
+
+    def _fix_boxes(self, frame: FrameMeasurement, held: bool = False) -> int:
         """The boxes a fix must explain: ``min_fix_boxes``, or at most two when every box of the frame is
-        of a class with one instance on the site. Three guard against twin rooms of look-alikes; two boxes
-        that name their landmarks leave no twin (on a site of unique classes most frames show one or two
-        landmarks, and three kept the filter searching)."""
-        if len(frame) and bool((self._instances_per_class[frame.cls] == 1).all()):
+        of a class with one instance on the site (not over a ``fix_hold``: ``held``). Three guard against
+        twin rooms of look-alikes; two boxes that name their landmarks leave no twin (on a site of unique
+        classes most frames show one or two landmarks, and three kept the filter searching)."""
+        if not held and len(frame) and bool((self._instances_per_class[frame.cls] == 1).all()):
             return min(2, self.settings.min_fix_boxes)
         return self.settings.min_fix_boxes
 

@@ -119,6 +119,10 @@ class MCLSettings:
         Metres: a fix (from initializing or lost) also needs the mode's spread at most this and
         ``lost_spread`` (which keeps it). A cloud half a metre wide over two boxes of a unique landmark
         pair is localized, but not to the ten centimetres a fix claims.
+    fix_hold : float, default=1.0
+        Seconds: a fix also comes from a mode that held ``fix_weight`` within ``fix_spread`` this long and
+        explained every box of those frames, ``min_fix_boxes`` in all, when no single frame showed as many
+        (0: single frames only).
     lost_evidence : float, default=3.0
         A fix is dropped (status ``lost``) once the evidence against the estimate reaches this: per frame,
         at the estimate's pose, the instances expected whole in view that explain no box plus the boxes
@@ -166,6 +170,7 @@ class MCLSettings:
     miss_range: float = 30.0
     lost_evidence: float = 3.0
     fix_spread: float = 0.3
+    fix_hold: float = 1.0
 
     def __post_init__(self) -> None:
         self.check()
@@ -239,6 +244,7 @@ _NUMBERS = (
     ("miss_range", 0.0, 1000.0, True, False),
     ("lost_evidence", 0.0, 1000.0, True, False),
     ("fix_spread", 0.0, 10.0, True, False),
+    ("fix_hold", 0.0, 600.0, False, False),
 )
 _TAU = 2 * math.pi
 # the tuple settings: (what, low, high, low open) of each part
