@@ -118,6 +118,25 @@ def main() -> None:
     print(machine_line())
 
 
+def visibility(walk: Path) -> str:
+    """When the walk first shows a landmark, and three, from the start and after each kidnap (truth boxes):
+    no filter fixes before the evidence exists."""
+    poses = [ln.split(",") for ln in (walk / "poses.csv").read_text(encoding="utf-8").splitlines()]
+    head, rows = poses[0], poses[1:]
+    t = [float(r[head.index("time")]) for r in rows]
+    kidnapped = [r[head.index("kidnapped")] == "1" for r in rows]
+    seen = [sum(1 for lm in json.loads(ln)["landmarks"] if lm.get("box"))
+            for ln in (walk / "groundtruth.jsonl").read_text(encoding="utf-8").splitlines()]
+    starts = [0] + [i for i, k in enumerate(kidnapped) if k]
+
+    def first(i0: int, n: int) -> str:
+        hit = next((i for i in range(i0, len(seen)) if seen[i] >= n), None)
+        return "never" if hit is None else f"{t[hit] - t[i0]:.1f} s"
+
+    return "; ".join(f"{'from the start' if i == 0 else f'after the kidnap at {t[i]:.1f} s'}: a box at "
+                     f"{first(i, 1)}, three at {first(i, 3)}" for i in starts)
+
+
 def walk_run(args: argparse.Namespace, seed: int, work: Path) -> None:
     """One walk: rendered, tracked from its truth boxes, then (unless ``--truth-only``) from the detector."""
     walk = work / "walk"
@@ -126,6 +145,7 @@ def walk_run(args: argparse.Namespace, seed: int, work: Path) -> None:
                   "--no-progress")
     print(f"\nseed {seed}: rendered a {args.frames}-frame walk with {args.kidnaps} kidnaps in "
           f"{seconds:.0f} s")
+    print(f"landmarks in view (truth), {visibility(walk)}")
     images, truth = walk / "images", walk / "poses.csv"
     odometry = ["--odometry", str(walk / "odometry.csv")]
     out = work / "truth_boxes"
