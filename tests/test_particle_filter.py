@@ -334,16 +334,13 @@ def test_time_must_not_go_back(clinic, camera):
 
 
 def test_the_covariance_takes_back_the_tempering(clinic, camera):
-    """The tempered likelihood widens the cloud; the reported covariance is the mode's times the power,
-    plus the step's diffusion."""
+    """The tempered likelihood widens the cloud; the reported covariance is the mode's times the power."""
     loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=4, likelihood_power=0.3))
     loc.reset(Pose(7.5, 7.0, 0.0), (0.3, math.radians(5)))
     state = loc.step(0.0, None, None)
     state = loc.step(0.1, None, Pose(0.05, 0.0, 0.0))  # no frame: uniform weights, no resampling
     mode = dominant_mode(loc.particles_, loc.weights_, 0.5, loc.settings.mode_radius)
-    d = loc.settings.diffusion
-    process = np.diag([d[0] ** 2, d[0] ** 2, d[1] ** 2]) * 0.1
-    assert np.allclose(state.covariance, 0.3 * mode.covariance + process)
+    assert np.allclose(state.covariance, 0.3 * mode.covariance)
     assert np.allclose(loc.covariance_, state.covariance)
 
 

@@ -268,7 +268,7 @@ class MonteCarloLocalizer:
         loglik = loglik * self._tempering(loglik)
         self._logw = self._logw + loglik
         self._normalize()
-        self._estimate(t, frame, detections is not None, power, min(dt, MAX_GAP))
+        self._estimate(t, frame, detections is not None, power)
         dropped = frame.rejected + frame.capped
         self.state_ = replace(self.state_, dropped_boxes=dropped, motion_skipped=skipped, restarted=restarted)
         if 1.0 / float(np.sum(self.weights_**2)) < self.settings.resample_ess * len(self.particles_):
@@ -441,8 +441,7 @@ class MonteCarloLocalizer:
         self.weights_ = w / total
         self._logw = np.log(np.maximum(self.weights_, 1e-300))
 
-    def _estimate(self, t: float, frame: FrameMeasurement, measured: bool = True, power: float = 1.0,
-                  dt: float = 0.0) -> None:
+    def _estimate(self, t: float, frame: FrameMeasurement, measured: bool = True, power: float = 1.0) -> None:
         s, n_boxes = self.settings, len(frame)
         mode = self._mode()
         confident = mode.weight >= s.min_mode_weight and mode.spread <= s.lost_spread
@@ -457,11 +456,10 @@ class MonteCarloLocalizer:
         self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
         self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
         # the tempered likelihood (``power``) widens the cloud by ``1 / power`` in variance over frames the
-        # measurement dominates: the reported covariance takes that back; and adds the step's diffusion,
-        # the process noise the weighted cloud under-represents, so that it matches the error (NEES in the
-        # chi-square band on the truth-box walks: benchmarks/RESULTS.md)
-        process = np.diag([s.diffusion[0] ** 2, s.diffusion[0] ** 2, s.diffusion[1] ** 2]) * dt
-        self.covariance_ = mode.covariance * power + process
+        # measurement dominates: the reported covariance takes that back. (Adding the step's diffusion as
+        # well left it wider than the error: NEES below the chi-square band on 12-16 % of the tracking
+        # frames of the truth-box walks, against 8-13 % without; benchmarks/RESULTS.md.)
+        self.covariance_ = mode.covariance * power
         if confident:
             self._history.append((t, mode.pose.copy()))
             while self._history and t - self._history[0][0] > s.velocity_window:

@@ -39,7 +39,8 @@ class MCLSettings:
         unit, so 0.01 is a standard deviation of 0.1 rad per metre, five times the drift ``lwb synth``
         writes. At (0.1, 0.05, 0.1, 0.05) each 8 cm step turned the particles by 1.5 degrees of noise,
         more than the boxes' likelihood pulls back, and the cloud spread in heading until it was declared
-        lost; odometry noisier than this needs larger values (``--param motion_noise=...``).
+        lost; odometry noisier than this needs larger values (``lwb track --param
+        'motion_noise=[0.1, 0.05, 0.1, 0.05]'``).
     alpha_slow, alpha_fast : float, default=0.001, 0.1
         Augmented MCL's averaging rates of the per-box likelihood; random injection when the fast
         average falls below the slow one.
