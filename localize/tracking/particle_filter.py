@@ -15,12 +15,15 @@
 3. *Measurement.* The pixel-space box likelihood with per-particle association over look-alike instances
    (:class:`~.measurement.BoxLikelihood`); particles off the free floor are down-weighted. Frames
    without detections carry the motion model.
-4. *Estimate.* The dominant mode (:func:`~.sampling.dominant_mode`): its weighted mean and
-   covariance. Status ``initializing`` until the first fix, then ``tracking`` or ``lost``. A fix needs
-   the mode to hold ``fix_weight`` of the weight with a spread of at most ``lost_spread``, and its pose to
-   explain ``min_fix_boxes`` of the frame's boxes (a cloud can collapse on the few particles that happen
-   to explain one or two boxes); a fix is kept while the mode holds ``min_mode_weight``. While searching,
-   each measurement is tempered so that the effective sample size stays at ``anneal_ess`` of the count.
+4. *Estimate.* The dominant mode (:func:`~.sampling.dominant_mode`), or the cluster at the previous
+   estimate while it holds half the dominant one's weight: its weighted mean and covariance. Status
+   ``initializing`` until the first fix, then ``tracking`` or ``lost``. A fix needs the mode to hold
+   ``fix_weight`` of the weight with a spread of at most ``fix_spread``, and its pose to explain
+   ``min_fix_boxes`` of the frame's boxes, or as many over ``fix_hold`` seconds of such a mode (a cloud
+   can collapse on the few particles that happen to explain one or two boxes); a fix is kept while the
+   mode holds ``min_mode_weight`` and the boxes agree with it. While searching, each measurement is
+   tempered so that the effective sample size stays at ``anneal_ess`` of the count; a lost cloud that
+   still explains the frame is not seeded.
 5. *Resampling*, only when the effective sample size ``1 / sum w^2`` falls below ``resample_ess`` of the
    particle count: low variance, the count by KLD-sampling (or fixed), and augmented MCL's random
    injection over the free floor with probability ``max(0, 1 - w_fast / w_slow)``, so a kidnapped robot
