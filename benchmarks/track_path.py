@@ -28,6 +28,7 @@ Prints the CPU's model name and the load average beside the figures; never asser
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import subprocess
@@ -121,10 +122,10 @@ def main() -> None:
 def visibility(walk: Path) -> str:
     """When the walk first shows a landmark, and three, from the start and after each kidnap (truth boxes):
     no filter fixes before the evidence exists."""
-    poses = [ln.split(",") for ln in (walk / "poses.csv").read_text(encoding="utf-8").splitlines()]
-    head, rows = poses[0], poses[1:]
-    t = [float(r[head.index("time")]) for r in rows]
-    kidnapped = [r[head.index("kidnapped")] == "1" for r in rows]
+    with (walk / "poses.csv").open(encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    t = [float(r["time"]) for r in rows]
+    kidnapped = [r["kidnapped"] == "1" for r in rows]
     seen = [sum(1 for lm in json.loads(ln)["landmarks"] if lm.get("box"))
             for ln in (walk / "groundtruth.jsonl").read_text(encoding="utf-8").splitlines()]
     starts = [0] + [i for i, k in enumerate(kidnapped) if k]

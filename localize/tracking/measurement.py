@@ -58,14 +58,13 @@ FAR_BOX = 1.0  # image sizes: a box side farther than this outside the image is 
 # A person or another landmark in front hides part of a landmark: its box stops short of the projection on
 # one side of an axis. That side's residual counts OCCLUDED[0] times (its sigma 1 / OCCLUDED[0] wider), plus
 # OCCLUDED[1] (in d2), when that costs less than the full residual: a box cut to 70 % by a passer-by is
-# explained at the true pose (it was unexplained there, on 1.6-2.4 % of the truth boxes of clinic walks),
-# while a box shorter by the noise alone still costs in full, so the range from the box stays unbiased.
+# explained at the true pose, while a box shorter by the noise alone still costs in full, so the range
+# from the box stays unbiased.
 OCCLUDED = (0.3, 4.0)
 # The box residual's cost is Student-t like, TAIL * log(1 + d2 / TAIL), not d2: about d2 near the match,
-# slower beyond, so the clutter floor c2 is reached at about 6 sigma instead of 3. A Gaussian cost with
-# that floor is flat from 2 degrees off in heading on: the cloud got no pull back from there, spread to
-# 10-25 degrees while two boxes were in view, and was declared lost (the clinic's truth-box walks in
-# benchmarks/RESULTS.md).
+# slower beyond, so the clutter floor c2 is reached at about 6 sigma instead of 3. With a Gaussian cost
+# the floor is reached a degree or two off in heading, past which the cloud gets no pull back: it
+# spreads in heading while one or two boxes are in view (benchmarks/RESULTS.md, Tracking).
 TAIL = 4.0
 
 
@@ -406,6 +405,11 @@ class BoxLikelihood:
             missed = expect.sum(1) - np.bincount(pn[hit], minlength=N)
             loglik += math.log(self.miss) * missed
         return loglik, boxes, missed
+
+    def scores(self, X: np.ndarray, frame: FrameMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`log_likelihood` and :meth:`explained` of the same poses in one pass (a frame with boxes)."""
+        out = [self._terms(X[p], frame, self.miss < 1.0)[:2] for p in self._chunks(len(X))]
+        return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
     def explained(self, X: np.ndarray, frame: FrameMeasurement) -> np.ndarray:
         """``(N,)``: how many of the frame's boxes each pose ``X (N, 3)`` explains better than clutter."""

@@ -250,17 +250,16 @@ class MonteCarloLocalizer:
         self.rejected_boxes_ += frame.rejected
         self.dropped_boxes_ += frame.rejected + frame.capped
         self._since_association += 1
-        if len(frame) and self._wants_seeds() and not self._cloud_explains(frame):
-            self._seed(detections, frame)
+        raw = self._seed_unless_explained(detections, frame) if len(frame) and self._wants_seeds() else None
         # odometry constrains the particles between frames, and frames are not independent evidence; with
         # constant velocity only, the measurement must hold the cloud on its own
         power = s.likelihood_power if odometry is not None else s.likelihood_power_no_odometry
         # no frame (None) is no measurement; a frame without boxes is one: nothing where landmarks were
         # expected (the miss term)
-        loglik = power * (
-            self.model_.log_likelihood(self.particles_, frame) if detections is not None
-            else np.zeros(len(self.particles_))
-        )
+        if raw is None:
+            raw = (self.model_.log_likelihood(self.particles_, frame) if detections is not None
+                   else np.zeros(len(self.particles_)))
+        loglik = power * raw
         if not np.isfinite(loglik).all():  # no particle's value can be trusted: no information
             self.uninformative_frames_ += 1
             loglik = np.zeros(len(self.particles_))
@@ -341,17 +340,29 @@ class MonteCarloLocalizer:
             return False
         return self.status_ != "tracking" or self._inject_probability() > 0.1
 
-    def _cloud_explains(self, frame: FrameMeasurement) -> bool:
+    def _seed_unless_explained(self, detections: Detections, frame: FrameMeasurement) -> np.ndarray | None:
+        """:meth:`_seed`, unless the cloud is a lost fix's that still explains the frame; then the cloud's
+        log-likelihood of the frame, computed for that check (the particles stay as they are)."""
+        if self.status_ == "lost":
+            loglik, explained = self.model_.scores(self.particles_, frame)
+            if self._cloud_explains(frame, explained):
+                return loglik
+        self._seed(detections, frame)
+        return None
+
+    def _cloud_explains(self, frame: FrameMeasurement, explained: np.ndarray | None = None) -> bool:
         """True when a lost fix's cloud, moved by the motion model, still explains the frame: particles
         holding :data:`EXPLAINED_SHARE` of the weight explain all its boxes (all but one in four of
-        four or more). Seeds from the boxes would then only add the look-alike poses that explain them
-        as well (the corridor's other doors), and the estimate jumped onto one of them while the cloud,
-        wider after a stretch without landmarks, was right."""
+        four or more; ``explained``: each particle's count, when known). Seeds from the boxes would then
+        only add the look-alike poses that explain them as well (the corridor's other doors), and the
+        estimate could jump onto one of them while the cloud, wider after a stretch without landmarks, is
+        right."""
         if self.status_ != "lost":
             return False
         n = len(frame)
-        explains = self.model_.explained(self.particles_, frame) >= n - n // 4
-        return float(self.weights_ @ explains) >= EXPLAINED_SHARE
+        if explained is None:
+            explained = self.model_.explained(self.particles_, frame)
+        return float(self.weights_ @ (explained >= n - n // 4)) >= EXPLAINED_SHARE
 
     def _heaviest(self) -> tuple[np.ndarray, np.ndarray]:
         """The :data:`EVIDENCE_PARTICLES` heaviest particles (evenly spaced ones when the weights are
@@ -459,9 +470,8 @@ class MonteCarloLocalizer:
         self.status_ = "tracking" if confident else ("lost" if self._fixed else "initializing")
         self.position_, self.heading_ = mode.pose[:2].copy(), float(mode.pose[2])
         # the tempered likelihood (``power``) widens the cloud by ``1 / power`` in variance over frames the
-        # measurement dominates: the reported covariance takes that back. (Adding the step's diffusion as
-        # well left it wider than the error: NEES below the chi-square band on 12-16 % of the tracking
-        # frames of the truth-box walks, against 8-13 % without; benchmarks/RESULTS.md.)
+        # measurement dominates: the reported covariance takes that back. The step's diffusion is not added:
+        # the cloud already carries it, and the sum was wider than the error (benchmarks/RESULTS.md, NEES)
         self.covariance_ = mode.covariance * power
         if confident:
             self._history.append((t, mode.pose.copy()))
@@ -483,8 +493,8 @@ class MonteCarloLocalizer:
     def _mode(self) -> Mode:
         """The dominant mode, unless the cluster around the previous estimate holds at least
         1 / :data:`MODE_HYSTERESIS` of its weight: a cloud spread over a corridor of look-alikes has
-        clusters of nearly equal weight, and the heaviest one changed from frame to frame, jumping the
-        estimate metres back and forth."""
+        clusters of nearly equal weight, and taking the heaviest one each frame would jump the estimate
+        metres back and forth."""
         s = self.settings
         mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
         if not np.isfinite(self.position_).all():
@@ -500,8 +510,8 @@ class MonteCarloLocalizer:
         ``fix_spread`` (a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling
         alone), and explain boxes, not only be a cloud that collapsed on a few of them: the frame's
         ``min_fix_boxes`` (see :meth:`_fix_boxes`), or as many over the last ``fix_hold`` seconds in which
-        the mode stayed so and explained every box it was shown. Along a corridor most frames show one
-        or two boxes, and a kidnapped camera found again waited 10-18 s for a frame of three."""
+        the mode stayed so and explained every box it was shown: along a corridor most frames show one
+        or two boxes, and a camera found again would otherwise wait for a frame of three."""
         s = self.settings
         if not (mode.weight >= s.fix_weight and mode.spread <= s.fix_spread):
             self._steady = None
@@ -515,14 +525,14 @@ class MonteCarloLocalizer:
             return False
         since, boxes = self._steady if self._steady is not None else (t, 0)
         self._steady = (since, boxes + explained)
-        return t - since >= s.fix_hold and boxes + explained >= self._fix_boxes(frame, held=True)
+        return t - since >= s.fix_hold and boxes + explained >= s.min_fix_boxes
 
-    def _fix_boxes(self, frame: FrameMeasurement, held: bool = False) -> int:
+    def _fix_boxes(self, frame: FrameMeasurement) -> int:
         """The boxes a fix must explain: ``min_fix_boxes``, or at most two when every box of the frame is
-        of a class with one instance on the site (not over a ``fix_hold``: ``held``). Three guard against
-        twin rooms of look-alikes; two boxes that name their landmarks leave no twin (on a site of unique
-        classes most frames show one or two landmarks, and three kept the filter searching)."""
-        if not held and len(frame) and bool((self._instances_per_class[frame.cls] == 1).all()):
+        of a class with one instance on the site. Three guard against twin rooms of look-alikes; two boxes
+        that name their landmarks leave no twin (on a site of unique classes most frames show one or two
+        landmarks, and three kept the filter searching)."""
+        if len(frame) and bool((self._instances_per_class[frame.cls] == 1).all()):
             return min(2, self.settings.min_fix_boxes)
         return self.settings.min_fix_boxes
 
