@@ -292,6 +292,32 @@ def test_ciou_and_dfl_reach_their_optimum():
     assert torch.allclose(expected, target.clamp(max=14.99), atol=0.02)
 
 
+def test_an_ignored_box_is_neither_learned_nor_background():
+    from workbench.training.loss import DetectionLoss
+    from workbench.training.model import make_anchors_torch
+
+    anchors, _ = make_anchors_torch(64)
+    torch.manual_seed(0)
+    raw = torch.randn(1, len(anchors), 4 * 16 + 2, requires_grad=True)
+    real, ignored = [4.0, 4.0, 28.0, 28.0], [36.0, 36.0, 60.0, 60.0]
+    both = {"boxes": torch.tensor([[real, ignored]]), "labels": torch.tensor([[0, 1]]),
+            "mask": torch.tensor([[True, True]]), "ignore": torch.tensor([[False, True]])}
+    alone = {"boxes": torch.tensor([[real]]), "labels": torch.tensor([[0]]), "mask": torch.tensor([[True]])}
+    criterion = DetectionLoss(2, 16)
+    loss, parts = criterion(raw, both, 64)
+    _, parts_alone = criterion(raw, alone, 64)
+    assert parts["box"] == parts_alone["box"] and parts["dfl"] == parts_alone["dfl"]  # never assigned
+    assert parts["cls"] < parts_alone["cls"]  # its class is not background inside it
+    loss.backward()
+    grad = raw.grad[0, :, 4 * 16:]  # (N, 2) class-logit gradients
+    inside = ((anchors > 36) & (anchors < 60)).all(-1)
+    outside = ~inside & ~((anchors > 4) & (anchors < 28)).all(-1)
+    assert (grad[inside, 1] == 0).all() and (grad[outside, 1] != 0).all()
+    assert (grad[inside, 0] != 0).all()  # the other classes stay background there
+    _, parts_label = criterion(raw, {**both, "ignore": torch.tensor([[False, False]])}, 64)
+    assert parts_label["box"] != parts["box"]  # unflagged, the same box is learned
+
+
 @pytest.mark.slow
 def test_loss_falls_when_overfitting_one_batch():
     from workbench.training.loss import DetectionLoss

@@ -11,6 +11,7 @@ import itertools
 import json
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -333,6 +334,29 @@ def test_split_without_val_is_a_seeded_holdout(rects):
         split_train_val(one, train="train", val="val", fraction=0.2, seed=0)
 
 
+@pytest.mark.parametrize("augment", ["none", "light", "heavy"])
+def test_difficult_boxes_travel_as_ignore_flags_through_augmentation(rects, augment):
+    from workbench.datasets.augmentation.augmenter import Augmenter
+    from workbench.training.data import DetectionDataset, collate
+
+    ds = rects[0]
+    flagged = ds.classes[0]  # every box of one class marked difficult: the flag must follow its box
+    images = [im.with_objects(replace(o, difficult=o.class_name == flagged) for o in im.objects)
+              for im in ds.images]
+    ds = ds.with_images(images)
+    aug = None if augment == "none" else Augmenter(augment, classes=ds.classes)
+    data = DetectionDataset(ds, 64, augmenter=aug, seed=3)
+    for epoch in range(3):
+        data.set_epoch(epoch)
+        for i in range(len(data)):
+            _, boxes, labels, ignore = data[i]
+            assert len(boxes) == len(labels) == len(ignore)
+            assert torch.equal(ignore, labels == ds.class_id(flagged))
+    _, targets = collate([data[0], data[1]])
+    assert targets["ignore"].shape == targets["mask"].shape
+    assert not (targets["ignore"] & ~targets["mask"]).any()
+
+
 def test_loader_sample_is_letterboxed_and_deterministic(rects):
     from workbench.datasets.augmentation.augmenter import Augmenter
     from workbench.training.data import DetectionDataset, collate
@@ -340,7 +364,7 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
     ds = rects[0]
     aug = Augmenter("light", classes=ds.classes)
     data = DetectionDataset(ds, 64, augmenter=aug, seed=5)
-    img, boxes, _ = data[0]
+    img, boxes, _, _ = data[0]
     assert img.shape == (3, 64, 64) and img.dtype == torch.uint8
     again = data[0]
     assert torch.equal(img, again[0]) and torch.equal(boxes, again[1])
@@ -351,7 +375,7 @@ def test_loader_sample_is_letterboxed_and_deterministic(rects):
     assert targets["mask"].sum() == len(data[0][2]) + len(data[1][2])
     # without augmentation the boxes are exactly the letterboxed annotation
     plain = DetectionDataset(ds, 64)
-    _, b, _ = plain[0]
+    _, b, _, _ = plain[0]
     im = ds.images[0]
     s = 64 / 96
     expected = np.array([o.box.to_array() for o in im.objects]) * s + [0, 8, 0, 8]

@@ -8,7 +8,10 @@ Per sample: read the image (RGB), resize it to fit the square (the letterbox sca
 with the shared :class:`~workbench.datasets.augmentation.augmenter.Augmenter`, seeded by
 ``(run seed, epoch, sample index)`` so a resumed run draws exactly what an uninterrupted one would,
 then pad it to the square.
-Targets come padded to the largest box count of the batch, with a mask.
+Targets come padded to the largest box count of the batch, with a mask. A box marked ``difficult``
+(VOC's flag, COCO's ``iscrowd``; ``lwb autolabel`` marks so a projection no detection supports)
+travels with an ``ignore`` flag: the loss neither learns it nor punishes a detection of it, as
+mmdetection treats its ``gt_bboxes_ignore`` and as the evaluation already ignores such boxes.
 """
 
 from __future__ import annotations
@@ -43,22 +46,27 @@ def sample_seed(seed: int, epoch: int, index: int) -> int:
     return derive_seed(seed, epoch, index)
 
 
-def image_targets(dataset: Dataset, image: ImageAnnotation) -> tuple[np.ndarray, np.ndarray, int]:
-    """Boxes ``(N, 4)`` clipped to the image and class ids ``(N,)``; also how many boxes had no area left."""
+def image_targets(
+    dataset: Dataset, image: ImageAnnotation
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Boxes ``(N, 4)`` clipped to the image, class ids ``(N,)`` and ignore flags ``(N,)`` (the
+    ``difficult`` ones); also how many boxes had no area left."""
     boxes = np.array([o.box.to_array() for o in image.objects], dtype=np.float64).reshape(-1, 4)
     labels = np.array([dataset.class_id(o.class_name) for o in image.objects], dtype=np.int64)
+    ignore = np.array([o.difficult for o in image.objects], dtype=bool)
     boxes = np.clip(boxes, 0.0, [image.width, image.height, image.width, image.height])
     keep = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
-    return boxes[keep], labels[keep], int((~keep).sum())
+    return boxes[keep], labels[keep], ignore[keep], int((~keep).sum())
 
 
 class DetectionDataset(TorchDataset):
-    """Letterboxed, augmented samples: ``(image uint8 (3, S, S), boxes float32 (n, 4), labels (n,))``."""
+    """Letterboxed, augmented samples: ``(image uint8 (3, S, S), boxes float32 (n, 4), labels (n,),
+    ignore bool (n,))``."""
 
     def __init__(self, dataset: Dataset, size: int, *, augmenter: Any = None, seed: int = 0) -> None:
         self.dataset, self.size, self.augmenter, self.seed = dataset, size, augmenter, seed
         self.epoch = 0
-        dropped = sum(image_targets(dataset, im)[2] for im in dataset.images)
+        dropped = sum(image_targets(dataset, im)[3] for im in dataset.images)
         if dropped:
             warnings.warn(
                 f"{dropped} box(es) with no area inside their image are left out of training "
@@ -72,7 +80,7 @@ class DetectionDataset(TorchDataset):
     def __len__(self) -> int:
         return len(self.dataset.images)
 
-    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         im = self.dataset.images[index]
         image = read_rgb(str(self.dataset.image_path(im)), source=im.source or im.path)
         if (image.shape[1], image.shape[0]) != (im.width, im.height):
@@ -82,12 +90,13 @@ class DetectionDataset(TorchDataset):
                 field="size",
                 value=[im.width, im.height],
             )
-        boxes, labels, _ = image_targets(self.dataset, im)
+        boxes, labels, ignore, _ = image_targets(self.dataset, im)
         image, info = resize_to_fit(image, self.size)
         boxes = boxes * [info.scale_x, info.scale_y, info.scale_x, info.scale_y]
         if self.augmenter is not None:
             seed = sample_seed(self.seed, self.epoch, index)
-            image, boxes, labels = self.augmenter.apply(image, boxes, labels, seed=seed)
+            image, boxes, kept = self.augmenter.apply_kept(image, boxes, labels, seed=seed)
+            labels, ignore = labels[kept], ignore[kept]
             if max(image.shape[:2]) > self.size:  # a pipeline that changed the size: fit it again
                 image, info2 = resize_to_fit(image, self.size)
                 boxes = boxes * [info2.scale_x, info2.scale_y, info2.scale_x, info2.scale_y]
@@ -97,6 +106,7 @@ class DetectionDataset(TorchDataset):
             torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))),
             torch.from_numpy(boxes.astype(np.float32)),
             torch.from_numpy(np.asarray(labels, dtype=np.int64).reshape(-1)),
+            torch.from_numpy(np.asarray(ignore, dtype=bool).reshape(-1)),
         )
 
 
@@ -148,16 +158,20 @@ def leave_out_undecodable(
     return kept[0], kept[1]
 
 
-def collate(batch: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]) -> tuple[torch.Tensor, dict]:
-    """Stack images ``(B, 3, S, S)`` uint8; pad targets to ``(B, M, 4)``, ``(B, M)``, mask ``(B, M)``."""
+def collate(batch: list[tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, dict]:
+    """Stack images ``(B, 3, S, S)`` uint8; pad targets to ``(B, M, 4)``, ``(B, M)``, mask ``(B, M)``
+    and ignore ``(B, M)`` (samples without ignore flags ignore nothing)."""
     images = torch.stack([b[0] for b in batch])
     m = max((len(b[2]) for b in batch), default=0)
     boxes = torch.zeros(len(batch), m, 4)
     labels = torch.zeros(len(batch), m, dtype=torch.long)
     mask = torch.zeros(len(batch), m, dtype=torch.bool)
-    for i, (_, bx, lb) in enumerate(batch):
+    ignore = torch.zeros(len(batch), m, dtype=torch.bool)
+    for i, (_, bx, lb, *rest) in enumerate(batch):
         boxes[i, : len(lb)], labels[i, : len(lb)], mask[i, : len(lb)] = bx, lb, True
-    return images, {"boxes": boxes, "labels": labels, "mask": mask}
+        if rest:
+            ignore[i, : len(lb)] = rest[0]
+    return images, {"boxes": boxes, "labels": labels, "mask": mask, "ignore": ignore}
 
 
 def make_augmenter(name: str, classes: tuple[str, ...], no_flip_classes: tuple[str, ...]) -> Any:

@@ -12,6 +12,10 @@ image holds).
   which is what a box-height-to-range pipeline needs.
 * ``L_cls`` is binary cross-entropy against the assigner's IoU-aware soft targets, so a high score
   means a well-placed box (and the best-scoring box is the one worth keeping).
+
+A box flagged ``ignore`` (a ``difficult`` label: one its annotator could not vouch for) is neither
+learned nor background: it is never assigned, and at anchor points inside it that no other box
+claims, its class's score has no loss (mmdetection's ``gt_bboxes_ignore``).
 """
 
 from __future__ import annotations
@@ -86,12 +90,20 @@ class DetectionLoss:
         ltrb = dfl_expectation(box_logits, self.reg_max)  # (B, N, 4) in strides
         pd_boxes = torch.cat([anchors - ltrb[..., :2] * stride, anchors + ltrb[..., 2:] * stride], -1)
 
+        ignore = targets.get("ignore")
+        ignore = targets["mask"] & ignore if ignore is not None else None
+        learn = targets["mask"] & ~ignore if ignore is not None else targets["mask"]
         with torch.no_grad():
             t_boxes, t_scores, fg = self.assigner(
-                cls_logits.sigmoid(), pd_boxes, anchors, targets["labels"], targets["boxes"], targets["mask"]
+                cls_logits.sigmoid(), pd_boxes, anchors, targets["labels"], targets["boxes"], learn
             )
         norm = t_scores.sum().clamp(min=1.0)
-        loss_cls = F.binary_cross_entropy_with_logits(cls_logits, t_scores, reduction="sum") / norm
+        weight_cls = None
+        if ignore is not None and ignore.any():
+            weight_cls = self._ignore_weight(anchors, targets, ignore, fg)
+        loss_cls = F.binary_cross_entropy_with_logits(
+            cls_logits, t_scores, weight=weight_cls, reduction="sum"
+        ) / norm
 
         if fg.any():
             weight = t_scores.sum(-1)[fg]  # (K,)
@@ -111,3 +123,16 @@ class DetectionLoss:
             "dfl": float(loss_dfl.detach()),
         }
         return total, parts
+
+    def _ignore_weight(
+        self, anchors: torch.Tensor, targets: dict[str, torch.Tensor], ignore: torch.Tensor, fg: torch.Tensor
+    ) -> torch.Tensor:
+        """``(B, N, C)`` class-loss weights: 0 for an ignored box's class at the anchor points inside
+        it that are not positives of another box, 1 elsewhere."""
+        boxes = targets["boxes"]  # (B, M, 4)
+        a = anchors[None, None]  # (1, 1, N, 2)
+        inside = torch.cat([a - boxes[:, :, None, :2], boxes[:, :, None, 2:] - a], -1).amin(-1) > EPS
+        inside = inside & ignore[..., None]  # (B, M, N)
+        onehot = F.one_hot(targets["labels"].long().clamp(min=0), self.nc).float()  # (B, M, C)
+        hidden = torch.einsum("bmn,bmc->bnc", inside.float(), onehot) > 0  # (B, N, C)
+        return (~(hidden & ~fg[..., None])).float()

@@ -233,13 +233,22 @@ class Augmenter:
         the area they had before it.
         """
         ids = np.asarray(class_ids, dtype=np.int64).reshape(-1)
+        out, new_boxes, kept = self.apply_kept(image, boxes, ids, seed=seed)
+        return out, new_boxes, ids[kept]
+
+    def apply_kept(
+        self, image: np.ndarray, boxes: Any, class_ids: Any, *, seed: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`apply` returning the surviving boxes' indices into ``boxes`` instead of their ids,
+        for callers that carry more per box (the training set's ignore flags)."""
+        ids = np.asarray(class_ids, dtype=np.int64).reshape(-1)
         n = 0 if np.asarray(boxes).size == 0 else len(np.asarray(boxes))
         if len(ids) != n:
             raise InputError(f"class_ids must have one id per box ({n} boxes)", field="class_ids",
                              value=len(ids))
         no_flip = any(int(c) in self._no_flip_ids for c in ids)
         out, new_boxes, kept, _ = self.run(image, boxes, seed=seed, no_flip=no_flip)
-        return out, new_boxes, ids[kept]
+        return out, new_boxes, kept
 
     def apply_annotation(
         self, image: np.ndarray, image_annotation: ImageAnnotation, *, seed: int
