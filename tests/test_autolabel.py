@@ -75,9 +75,11 @@ def walk(tmp_path_factory) -> dict[str, Path]:
     ("min_visible", 1.5, r"min_visible must lie in \[0, 1\]"),
     ("iou", 0.0, r"iou must lie in \(0, 1\]"),
     ("unsupported", "keep", "unsupported must be one of"),
-    ("edges", "mean", "edges must be one of"),
+    ("edges", "median", "edges must be one of"),
     ("val_fraction", 1.0, "val_fraction must"),
     ("min_gap", 0, "min_gap must be an integer"),
+    ("appearance_quantile", 0.9, r"appearance_quantile must lie in \[0, 0.5\]"),
+    ("appearance_quantile", math.nan, "appearance_quantile must"),
 ])
 def test_settings_refuse_values_out_of_range(field, value, match_):
     with pytest.raises(ConfigError, match=match_):
@@ -146,7 +148,7 @@ def test_match_pairs_only_the_same_class_above_the_iou():
 def test_an_unsupported_projection_is_flagged_or_dropped(policy, n_labels, flagged):
     projections = [_proj("sign", (0, 0, 10, 10)), _proj("bed", (20, 0, 30, 10), "b")]
     dets = Detections([[1, 0, 11, 10]], [0.6], [0], ("sign",))
-    got = label_frame(projections, dets, AutolabelSettings(unsupported=policy))
+    got = label_frame(projections, dets, AutolabelSettings(unsupported=policy, edges="detector"))
     assert (len(got.labels), got.unsupported, got.unexplained) == (n_labels, 1, 0)
     assert sum(lb.supported is False for lb in got.labels) == flagged
     supported = got.labels[0]
@@ -157,10 +159,74 @@ def test_an_unsupported_projection_is_flagged_or_dropped(policy, n_labels, flagg
         assert obj.difficult and obj.attributes["supported"] is False
 
 
-def test_edges_projection_keeps_the_projected_box():
-    dets = Detections([[1, 0, 11, 10]], [0.6], [0], ("sign",))
-    got = label_frame([_proj("sign", (0, 0, 10, 10))], dets, AutolabelSettings(edges="projection"))
-    assert got.labels[0].box.to_array().tolist() == [0, 0, 10, 10] and got.labels[0].supported
+@pytest.mark.parametrize("edges, box", [("projection", [0, 0, 10, 10]), ("detector", [2, 0, 12, 11]),
+                                        ("mean", [1, 0, 11, 10.5])])
+def test_edges_take_the_projection_the_detection_or_their_mean(edges, box):
+    dets = Detections([[2, 0, 12, 11]], [0.6], [0], ("sign",))
+    got = label_frame([_proj("sign", (0, 0, 10, 10))], dets, AutolabelSettings(edges=edges))
+    lb = got.labels[0]
+    assert lb.box.to_array().tolist() == box and lb.supported and lb.supported_by == "detector"
+    assert lb.box_source == edges and lb.projected.to_array().tolist() == [0, 0, 10, 10]
+
+
+# ---- a second look by appearance ------------------------------------------------------------------
+
+
+def _walk_of_crops(n_frames, rng):
+    """Frame results: instance "a" supported in ``n_frames`` frames (one texture, a little noise), then
+    flagged once where it shows (the texture) and once where something hides it (another texture)."""
+    from workbench.app.autolabel.appearance import crop_vector
+    from workbench.app.autolabel.run import FrameResult
+    from workbench.core.boxes import Box
+
+    texture, other = rng.uniform(0, 255, (24, 24)), rng.uniform(0, 255, (24, 24))
+    dets = Detections([[0, 0, 24, 24]], [0.9], [0], ("sign",))
+    results = []
+    for k in range(n_frames + 2):
+        flag = k >= n_frames
+        pixels = (other if k == n_frames + 1 else texture) + rng.normal(0, 8 if not flag else 4, (24, 24))
+        grey = np.clip(pixels, 0, 255).astype(np.uint8)
+        got = label_frame([_proj("sign", (0, 0, 24, 24))], Detections(class_names=()) if flag else dets,
+                          AutolabelSettings())
+        r = FrameResult(k, k / 10, f"f{k}", None, None, got.labels, got.unsupported)
+        r.crops = [crop_vector(grey, Box(0, 0, 24, 24))]
+        results.append(r)
+    return results
+
+
+def test_a_flagged_box_that_looks_like_its_instance_is_kept_and_one_hidden_stays_flagged():
+    from workbench.app.autolabel.appearance import rescue
+
+    results = _walk_of_crops(30, np.random.default_rng(0))
+    done = rescue(results, 0.05)
+    assert done["references"] == 30 and done["threshold"] is not None and done["rescued"] == 1
+    seen, hidden = results[-2].labels[0], results[-1].labels[0]
+    assert seen.supported and seen.supported_by == "appearance" and seen.appearance >= done["threshold"]
+    assert not seen.to_object().difficult and seen.to_object().attributes["supported_by"] == "appearance"
+    assert seen.confidence == pytest.approx(0.8) and results[-2].unsupported == 0
+    assert hidden.supported is False and hidden.to_object().difficult and results[-1].unsupported == 1
+
+
+@pytest.mark.parametrize("n_frames, quantile", [(10, 0.05), (30, 0.0)])
+def test_too_few_references_or_quantile_zero_rescue_nothing(n_frames, quantile):
+    from workbench.app.autolabel.appearance import rescue
+
+    results = _walk_of_crops(n_frames, np.random.default_rng(1))
+    done = rescue(results, quantile)
+    assert done["threshold"] is None and done["rescued"] == 0
+    assert [r.labels[0].supported for r in results[-2:]] == [False, False]
+
+
+def test_a_crop_too_small_or_flat_is_not_compared():
+    from workbench.app.autolabel.appearance import SIZE, crop_vector
+    from workbench.core.boxes import Box
+
+    grey = np.random.default_rng(2).integers(0, 255, (40, 40)).astype(np.uint8)
+    v = crop_vector(grey, Box(2.4, 3.0, 30.6, 20.0))
+    assert v.shape == (SIZE * SIZE,) and np.linalg.norm(v) == pytest.approx(1.0, abs=1e-5)
+    assert abs(float(v.mean())) < 1e-6
+    assert crop_vector(grey, Box(38, 0, 45, 20)) is None  # 2 px inside the image
+    assert crop_vector(np.full((40, 40), 7, np.uint8), Box(0, 0, 20, 20)) is None
 
 
 # ---- end to end against the renderer's truth -------------------------------------------------------
@@ -213,7 +279,8 @@ def test_truth_boxes_as_detections_support_every_projection(walk, tmp_path):
                "--detections", walk["truth"], "--min-visible", 0.3, "--min-size", 4, "--quiet") == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["boxes"] > 0 and summary["flagged_boxes"] == 0
-    assert summary["boxes_by_source"] == {"detector": summary["boxes"]}
+    assert summary["boxes_by_source"] == {"mean": summary["boxes"]}
+    assert summary["supported_by"] == {"detector": summary["boxes"]}
     assert summary["inputs"]["labelled_frames_without_detections"] == 0
 
 
@@ -248,7 +315,7 @@ def test_a_fake_detector_supports_and_flags(walk, tmp_path):
                                MapProjector(site, cam, s), Fake(), s, build, None)
     labels = [lb for r in results for lb in r.labels]
     assert labels and all(lb.supported == (lb.class_name != blind) for lb in labels)
-    assert all(lb.box_source == "detector" for lb in labels if lb.supported)
+    assert all(lb.box_source == "mean" and lb.supported_by == "detector" for lb in labels if lb.supported)
     assert (build / "images").is_dir()
 
 

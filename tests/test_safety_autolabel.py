@@ -104,6 +104,8 @@ def test_a_missing_trajectory_is_named(walk, tmp_path, guarded):
     ("--val-fraction", "1", "--val-fraction"),
     ("--fps", "0", "--fps"),
     ("--conf", "7", "--conf"),
+    ("--appearance-quantile", "0.7", "--appearance-quantile"),
+    ("--appearance-quantile", "nan", "--appearance-quantile"),
     ("--max-frames", "0", "--max-frames"),
 ])
 def test_settings_out_of_range_name_their_flag(walk, tmp_path, guarded, flag, value, needle):

@@ -3,8 +3,10 @@
 With a detector, each projection is paired with at most one detection of its class (the pairing of
 largest total IoU, :func:`scipy.optimize.linear_sum_assignment`); a pair of IoU at least
 ``settings.iou`` supports the projection, and the label takes the detection's box (a detector's
-edges follow the pixels; a projection's follow the pose, off by its error). A projection without
-support is flagged (see :class:`~.settings.AutolabelSettings`), never silently kept. Detections
+edges follow the pixels; a projection's follow the pose, off by its error; by default the mean of the
+two, whose errors are independent). A projection without
+support is flagged (see :class:`~.settings.AutolabelSettings`), never silently kept; once the walk is
+done, :mod:`.appearance` keeps the flagged ones that look like their instance as labels. Detections
 that no projection explains are counted: a landmark the map does not hold, or a false alarm.
 
 Confidence per box: without a detector, the projection's rank under the pose's sigmas ``p``
@@ -41,7 +43,9 @@ class Label:
     detection_score: float | None
     visible_fraction: float
     truncated: bool
-    box_source: str = "projection"  # "detector" where the label took the detection's box
+    box_source: str = "projection"  # whose box: "projection", "detector" or "mean" (of the two)
+    supported_by: str = ""  # "detector", or "appearance" (:mod:`.appearance`) where supported
+    appearance: float | None = None  # the NCC that supported it by appearance
 
     def to_object(self) -> ObjectAnnotation:
         attrs = {
@@ -53,6 +57,8 @@ class Label:
         }
         if self.supported is not None:
             attrs["supported"] = self.supported
+        if self.supported_by:
+            attrs["supported_by"] = self.supported_by
         return ObjectAnnotation(self.class_name, self.box, difficult=self.supported is False,
                                 truncated=self.truncated, attributes=attrs)
 
@@ -65,7 +71,8 @@ class Label:
             "detection_iou": None if self.detection_iou is None else round(self.detection_iou, 4),
             "detection_score": None if self.detection_score is None else round(self.detection_score, 4),
             "visible_fraction": round(self.visible_fraction, 4), "truncated": self.truncated,
-            "box_source": self.box_source,
+            "box_source": self.box_source, "supported_by": self.supported_by or None,
+            "appearance": None if self.appearance is None else round(self.appearance, 4),
         }
 
 
@@ -103,8 +110,9 @@ def label_frame(projections: list[Projection], detections: Detections | None,
             score = float(detections.scores[j])
             conf = 1 - (1 - p.pose_rank) * (1 - score)
             found = Box(*(float(v) for v in detections.boxes[j]))
-            box = found if settings.edges == "detector" else None
-            labels.append(_label(p, conf, True, p.truth.box.iou(found), score, box))
+            box = {"detector": found, "projection": None,
+                   "mean": Box(*((found.to_array() + p.truth.box.to_array()) / 2))}[settings.edges]
+            labels.append(_label(p, conf, True, p.truth.box.iou(found), score, box, settings.edges))
             continue
         unsupported += 1
         if settings.unsupported == "flag":
@@ -113,8 +121,7 @@ def label_frame(projections: list[Projection], detections: Detections | None,
 
 
 def _label(p: Projection, confidence: float, supported: bool | None, iou: float | None, score: float | None,
-           box: Box | None = None) -> Label:
+           box: Box | None = None, source: str = "projection") -> Label:
     t = p.truth
     return Label(t.class_name, t.id, box or t.box, t.box, float(confidence), supported, iou, score,
-                 float(t.visible_fraction), bool(t.truncated),
-                 "detector" if box is not None else "projection")
+                 float(t.visible_fraction), bool(t.truncated), source, "detector" if supported else "")

@@ -14,6 +14,7 @@ from typing import Any
 
 from workbench.core.io_utils import atomic_copy, atomic_write_bytes
 
+from .appearance import crop_vector
 from .label import FrameLabels, Label, label_frame
 from .poses import GAP, FramePose, WalkPoses
 from .project import MapProjector
@@ -37,6 +38,7 @@ class FrameResult:
     unexplained: int = 0
     image: str | None = None  # the file written under images/, kept frames only
     size: tuple[int, int] = (0, 0)
+    crops: list = field(default_factory=list)  # per label its compared crop (:mod:`.appearance`), or None
 
 
 def autolabel_frames(frames: Iterable[Any], poses: WalkPoses, projector: MapProjector, detector: Any,
@@ -62,6 +64,9 @@ def autolabel_frames(frames: Iterable[Any], poses: WalkPoses, projector: MapProj
             last_kept = f.index
             res.image = _write_image(f, build, files, used, cv2)
             res.size = (f.image.shape[1], f.image.shape[0])
+            if detector is not None and settings.unsupported == "flag" and settings.appearance_quantile > 0:
+                grey = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY) if f.image.ndim == 3 else f.image
+                res.crops = [crop_vector(grey, lb.box) for lb in res.labels]
         results.append(res)
         if on_frame is not None:
             on_frame()

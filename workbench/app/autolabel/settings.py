@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from workbench.core.config import require, require_choice
 
 UNSUPPORTED = ("flag", "drop", "drop-frame")  # what becomes of a projection the detector does not see
-EDGES = ("detector", "projection")  # whose box a supported label takes
+EDGES = ("mean", "detector", "projection")  # whose box a supported label takes
 
 
 @dataclass(frozen=True)
@@ -34,9 +34,16 @@ class AutolabelSettings:
         A projection no detection supports (with a model): ``flag`` keeps it marked difficult (VOC
         ``difficult``, COCO ``iscrowd``: left out of evaluation) with its confidence halved,
         ``drop`` leaves the box out, ``drop-frame`` the whole frame.
-    edges : str, default="detector"
-        Whose box a supported label takes: the detection's (its edges follow the pixels) or the
-        projection's (they follow the pose).
+    appearance_quantile : float, default=0.05
+        With ``flag``, a flagged projection whose crop looks like its instance's supported crops
+        elsewhere in the walk is kept as a label (:mod:`.appearance`): at least as alike as all but
+        this share of the supported crops are to each other, in [0, 0.5]; 0 turns the check off.
+    edges : str, default="mean"
+        Whose box a supported label takes: the mean of the detection's and the projection's, the
+        detection's (its edges follow the pixels) or the projection's (they follow the pose). The two
+        err independently, so their mean errs less than either: on two tracked ward walks in a look
+        the detector never saw, IoU >= 0.75 with the truth for 96 % of the mean boxes against 91-93 %
+        of either, the box-height error 1.2 % against the detector's 2.1 (the projection's 0.7-0.9).
     val_fraction : float, default=0.1
         Share of the kept frames (the last ones, so that no val frame neighbours a train frame
         except at the cut) in the val split, in [0, 1).
@@ -51,7 +58,8 @@ class AutolabelSettings:
     min_size: float = 8.0
     iou: float = 0.5
     unsupported: str = "flag"
-    edges: str = "detector"
+    appearance_quantile: float = 0.05
+    edges: str = "mean"
     val_fraction: float = 0.1
     min_gap: int = 1
 
@@ -65,6 +73,8 @@ class AutolabelSettings:
         require(_finite(self.min_size) and self.min_size >= 0, "min_size", "be >= 0", self.min_size)
         require(_finite(self.iou) and 0 < self.iou <= 1, "iou", "lie in (0, 1]", self.iou)
         require_choice(self.unsupported, "unsupported", UNSUPPORTED)
+        require(_finite(self.appearance_quantile) and 0 <= self.appearance_quantile <= 0.5,
+                "appearance_quantile", "lie in [0, 0.5]", self.appearance_quantile)
         require_choice(self.edges, "edges", EDGES)
         require(_finite(self.val_fraction) and 0 <= self.val_fraction < 1, "val_fraction", "lie in [0, 1)",
                 self.val_fraction)

@@ -48,8 +48,9 @@ def dataset(build: Path, results: list[FrameResult], site: Site, settings: Autol
 
 
 def write_outputs(build: Path, results: list[FrameResult], site: Site, settings: AutolabelSettings,
-                  inputs: dict[str, Any]) -> dict[str, Any]:
-    """Everything in the module docstring; returns the summary."""
+                  inputs: dict[str, Any], appearance: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Everything in the module docstring; returns the summary (with ``appearance``: what
+    :func:`.appearance.rescue` did)."""
     ds = dataset(build, results, site, settings)
     for f in FORMATS:
         save_dataset(ds, build / f, format=f, image_mode="hardlink")
@@ -57,6 +58,8 @@ def write_outputs(build: Path, results: list[FrameResult], site: Site, settings:
                                                       for r in results if r.reason is None))
     write_csv(build / "frames.csv", [_row(r) for r in results], FRAME_COLUMNS)
     summary = summarize(results, settings, inputs)
+    if appearance is not None:
+        summary["appearance"] = appearance
     atomic_write_json(build / "summary.json", summary)
     if len(ds):
         render_preview(ds, build / "preview.png", n=min(PREVIEW_N, len(ds)), cols=4)
@@ -74,6 +77,7 @@ def summarize(results: list[FrameResult], settings: AutolabelSettings,
         "left_out_by_reason": dict(Counter(r.reason for r in results if r.reason is not None).most_common()),
         "boxes": len(boxes),
         "boxes_by_source": dict(Counter(lb.box_source for lb in boxes)),
+        "supported_by": dict(Counter(lb.supported_by for lb in boxes if lb.supported_by)),
         "flagged_boxes": sum(lb.supported is False for lb in boxes),
         "unsupported_projections": sum(r.unsupported for r in kept),
         "unexplained_detections": sum(r.unexplained for r in kept),
@@ -115,11 +119,19 @@ def summary_lines(summary: dict[str, Any], out: Path) -> list[str]:
              f"{summary['empty_frames']} frames with no landmark in view) into {out}"]
     for reason, n in summary["left_out_by_reason"].items():
         lines.append(f"  left out {n}: {reason}")
-    if summary["boxes_by_source"].get("detector"):
-        lines.append(f"  {summary['boxes_by_source']['detector']} boxes take the detector's edges; "
+    supported = summary["supported_by"].get("detector", 0)
+    if supported:
+        lines.append(f"  {supported} boxes supported by a detection ({summary['settings']['edges']} edges); "
                      f"{summary['unsupported_projections']} projections had no detection "
                      f"({summary['flagged_boxes']} kept flagged difficult), "
                      f"{summary['unexplained_detections']} detections no projection explains")
+    app = summary.get("appearance")
+    if app is not None and app["threshold"] is None:
+        lines.append(f"  no appearance check: {app['references']} supported crops with a reference in the "
+                     "walk (at least 20 needed)")
+    elif app is not None:
+        lines.append(f"  {app['rescued']} projections without a detection kept as labels: they look like "
+                     f"their instance's supported crops (NCC >= {app['threshold']:.3f})")
     lines.append(f"  wrote {', '.join(FORMATS)}, labels.jsonl, frames.csv, summary.json"
                  + (", preview.png" if summary["kept"] else ""))
     return lines

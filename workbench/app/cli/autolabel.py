@@ -64,7 +64,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--unsupported", choices=("flag", "drop", "drop-frame"),
                    help="a projection no detection supports: keep it flagged difficult, drop the box, or "
                    "drop the frame (default {default})")
-    p.add_argument("--edges", choices=("detector", "projection"),
+    p.add_argument("--appearance-quantile", type=float,
+                   help="with flag: keep a flagged projection as a label when its crop looks like its "
+                   "instance's supported crops elsewhere in the walk, as alike as all but this share of "
+                   "them are to each other; 0: off (default {default})")
+    p.add_argument("--edges", choices=("mean", "detector", "projection"),
                    help="whose box a supported label takes (default {default})")
     p.add_argument("--val-fraction", type=float, help="share of kept frames (the last) in val (default "
                    "{default})")
@@ -80,8 +84,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_autolabel)
 
 
-SETTING_ARGS = ("max_sigma", "max_heading_sigma", "min_visible", "min_size", "iou", "unsupported", "edges",
-                "val_fraction", "min_gap")
+SETTING_ARGS = ("max_sigma", "max_heading_sigma", "min_visible", "min_size", "iou", "unsupported",
+                "appearance_quantile", "edges", "val_fraction", "min_gap")
 
 
 def _settings(args: argparse.Namespace):
@@ -174,7 +178,12 @@ def _autolabel(args: argparse.Namespace) -> int:
         _check_met(results, args)
         if args.detections is not None:
             inputs["labelled_frames_without_detections"] = detector.missing
-        summary = write_outputs(build, results, site, settings, inputs)
+        appearance = None
+        if detector is not None and settings.unsupported == "flag" and settings.appearance_quantile > 0:
+            from workbench.app.autolabel.appearance import rescue
+
+            appearance = rescue(results, settings.appearance_quantile)
+        summary = write_outputs(build, results, site, settings, inputs, appearance)
     if not args.quiet:
         print("\n".join(summary_lines(summary, args.out)))
         _notes(detector, poses)
