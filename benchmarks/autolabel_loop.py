@@ -17,8 +17,9 @@ The held-out look stands in for the user's real building. Through the ``lwb`` co
    own instance, and the share of kept boxes on the wrong instance or on nothing (all kept boxes,
    and those the detector supported).
 4. Fine-tuning for ``--finetune-minutes`` (5) from the first detector: on the autolabels, and on the
-   TRUE boxes of the same kept frames (the upper bound); with ``--with-synth`` the training look's
-   render lies beside either (a data.yaml listing both). All three detectors (none, autolabels,
+   TRUE boxes of the same kept frames (the upper bound), read as COCO so that the flagged boxes
+   (``iscrowd``) are ignored by the loss; with ``--with-synth`` the training look's render is merged
+   in (``lwb convert --merge``). All three detectors (none, autolabels,
    truth) are scored on the held-out evaluation poses: the share of the mAP50-95 gap the autolabels
    close.
 5. ``lwb track`` the walk again with the detector fine-tuned on the autolabels; both passes'
@@ -107,36 +108,35 @@ def track(walk: Path, model: Path | None, out: Path) -> tuple[float, dict[str, A
 
 
 def truth_set(walk: Path, auto: Path, out: Path) -> Path:
-    """A data.yaml of the walk's TRUE boxes on the frames autolabel kept, split as autolabel split them."""
+    """The walk's TRUE boxes on the frames autolabel kept, split as autolabel split them (COCO)."""
+    from dataclasses import replace
+
     from workbench.app.autolabel.evaluate import read_jsonl
+    from workbench.datasets.io import load_dataset, save_dataset
 
-    split = {}
-    for sp in ("train", "val"):
-        for p in (auto / "yolo" / "images" / sp).glob("*"):
-            split[p.name] = sp
-    images = {p.name: p for p in (walk / "yolo" / "images").rglob("*") if p.is_file()}
-    kept = [r["source_name"] for r in read_jsonl(auto / "labels.jsonl")]
-    out.mkdir(parents=True, exist_ok=True)
-    for sp in ("train", "val"):
-        names = [n for n in kept if split.get(n) == sp]
-        (out / f"{sp}.txt").write_text("".join(f"{images[n].resolve()}\n" for n in names), encoding="utf-8")
-    names = (walk / "yolo" / "data.yaml").read_text(encoding="utf-8").split("names:", 1)[1]
-    (out / "data.yaml").write_text(f"train: train.txt\nval: val.txt\nnames:{names}", encoding="utf-8")
-    return out / "data.yaml"
+    split = {p.name: sp for sp in ("train", "val") for p in (auto / "coco" / "images" / sp).glob("*")}
+    kept = {r["source_name"] for r in read_jsonl(auto / "labels.jsonl")}
+    ds = load_dataset(walk / "yolo" / "data.yaml")
+    images = [replace(im, split=split[Path(im.path).name]) for im in ds.images
+              if Path(im.path).name in kept and Path(im.path).name in split]
+    save_dataset(ds.with_images(images), out, format="coco", image_mode="hardlink", if_exists="replace")
+    return out
 
 
-def beside(data: Path, synth: Path | None, out: Path) -> Path:
-    """``data``'s train images with the training look's beside them (``--with-synth``), its val for val."""
+def fine_tuning_set(data: Path, synth: Path | None, out: Path) -> tuple[Path, Path]:
+    """The fine-tuning data and its validation set, both COCO (``lwb convert``, images hard-linked).
+
+    COCO keeps the autolabels' flagged boxes as ``iscrowd``, which training ignores (YOLO cannot hold
+    the flag). With ``--with-synth`` the training look's render is merged in (``--merge``); training
+    reads the merged train split and validates on ``data``'s val split alone.
+    """
+    val = data / "annotations" / "instances_val.json"
     if synth is None:
-        return data
-    import yaml
-
-    d, s = yaml.safe_load(data.read_text()), yaml.safe_load(synth.read_text())
-    train = [str((data.parent / d["train"]).resolve()), str((synth.parent / s["train"]).resolve())]
-    out.mkdir(parents=True, exist_ok=True)
-    doc = {"train": train, "val": str((data.parent / d["val"]).resolve()), "names": d["names"]}
-    (out / "data.yaml").write_text(yaml.safe_dump(doc), encoding="utf-8")
-    return out / "data.yaml"
+        return data, val
+    mixed = out / "mixed"
+    lwb("convert", data, mixed, "--to", "coco", "--merge", synth, "--link", "hardlink", "--overwrite",
+        "--quiet")
+    return mixed, val
 
 
 def autolabel_section(walk: Path, auto: Path) -> int:
@@ -146,7 +146,8 @@ def autolabel_section(walk: Path, auto: Path) -> int:
     summary = json.loads((auto / "summary.json").read_text(encoding="utf-8"))
     print(f"autolabel: kept {summary['kept']} of {summary['frames']} frames, {summary['boxes']} boxes "
           f"({summary['flagged_boxes']} flagged); left out: {summary['left_out_by_reason']}")
-    for label, only in (("all kept boxes", False), ("detector-supported boxes", True)):
+    for label, only in (("every box written, flagged ones included", False),
+                        ("the labels training learns (flagged boxes are ignored)", True)):
         c = compare(auto / "labels.jsonl", walk / "groundtruth.jsonl", only_supported=only)
         ok = c["median_iou"] >= 0.85 and c["wrong_or_nothing"] <= 0.02
         print(f"  {label}: {c['boxes']} boxes, median IoU {c['median_iou']:.3f}, wrong instance "
@@ -159,16 +160,16 @@ def autolabel_section(walk: Path, auto: Path) -> int:
 def finetune_section(args, best: Path, auto: Path, walk: Path, synth: Path | None, held: Render,
                      extra: dict[str, Any]) -> Path:
     """Fine-tune on the autolabels and on the truth; score the three; the autolabel run's best.pt."""
-    sets = {"autolabels": beside(auto / "yolo" / "data.yaml", synth, args.work / "mix_auto"),
-            "true boxes": beside(truth_set(walk, auto, args.work / "truth_set"), synth,
-                                 args.work / "mix_truth")}
+    sets = {"autolabels": fine_tuning_set(auto / "coco", synth, args.work / "mix_auto"),
+            "true boxes": fine_tuning_set(truth_set(walk, auto, args.work / "truth_coco"), synth,
+                                          args.work / "mix_truth")}
     runs = {}
-    for label, data in sets.items():
+    for label, (data, val) in sets.items():
         runs[label] = train_run(data, args.work / f"ft_{label.replace(' ', '_')}", args.finetune_minutes,
-                                {**extra, "weights": str(best)})
+                                {**extra, "weights": str(best), "val_data": str(val)})
         print_run(f"fine-tuned on the {label}", runs[label], args.finetune_minutes)
     scores = {"no fine-tuning": score(best, held),
-              **{label: score(Path(run["best"]), held) for label, run in runs.items()}}
+              **{label: score(kept_checkpoint(run, label), held) for label, run in runs.items()}}
     for label, s in scores.items():
         print(f"  {label:16s} held-out mAP50 {s['map50']:.3f} mAP50-95 {s['map50_95']:.3f} "
               f"|dh|% median {s.get('height_err_pct_median', math.nan):.2f}")
@@ -176,7 +177,16 @@ def finetune_section(args, best: Path, auto: Path, walk: Path, synth: Path | Non
     closed = (auto_m - base) / (truth_m - base) if truth_m > base else math.nan
     print(f"  gap closed by the autolabels: {closed:.0%} of {truth_m - base:+.3f} mAP50-95; goal >= 70 %: "
           f"{'met' if closed >= 0.7 else 'MISSED'}")
-    return Path(runs["autolabels"]["best"])
+    return kept_checkpoint(runs["autolabels"], "autolabels")
+
+
+def kept_checkpoint(run: dict[str, Any], label: str) -> Path:
+    """The run's best.pt; its last.pt when no epoch was scored (a validation split whose every box is
+    flagged, and so ignored, has nothing to score), said so."""
+    if Path(run["best"]).is_file():
+        return Path(run["best"])
+    print(f"  fine-tuned on the {label}: no best.pt (no validation box to score), last.pt used")
+    return Path(run["last"])
 
 
 def parse_args() -> argparse.Namespace:
