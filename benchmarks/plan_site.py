@@ -225,6 +225,8 @@ def main() -> None:
         default="views",
         help="place for 2000 views drawn as lwb synth draws them (seed 999), or the plan's grid",
     )
+    ap.add_argument("--no-refine", action="store_true",
+                    help="greedy placement alone, without the pass that moves each placed landmark once")
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_plan_site")
     ap.add_argument("--smoke", action="store_true", help="20 poses, a 0.5 m grid and 8 headings")
     args = ap.parse_args()
@@ -242,7 +244,8 @@ def main() -> None:
         t0 = time.process_time()
         clinic, camera = load_site("clinic"), load_camera("robot-cam")
         views = synth_views(clinic, camera, 2000, 999) if args.scoring == "views" else None
-        planned, picks = add_landmarks(clinic, camera, args.add, settings=settings, poses=views)
+        planned, picks = add_landmarks(clinic, camera, args.add, settings=settings, poses=views,
+                                       refine=not args.no_refine)
         print(
             f"placed {len(picks)} landmarks in {time.process_time() - t0:.1f} s CPU: "
             + ", ".join(f"{p['id']} ({p['x']:.2f}, {p['y']:.2f})" for p in picks)

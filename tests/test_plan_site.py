@@ -171,6 +171,60 @@ def test_adding_landmarks_raises_the_predicted_share():
     assert after["localized"] > before["localized"]
 
 
+def test_the_swap_pass_never_loses_and_names_the_placed_in_order():
+    from workbench.localize.planning.placement import APART, scoring_poses
+    from workbench.localize.planning.predict import predict_poses
+
+    site, s = twin_site(), PlanSettings(grid=0.5, headings=8)
+    X, _ = scoring_poses(site, s)
+    shares = {}
+    for refine in (False, True):
+        planned, picks = add_landmarks(site, CAMERA, 3, settings=s, refine=refine)
+        shares[refine] = predict_poses(planned, CAMERA, X, s, sees=None).p_localized.mean()
+        names = sorted(p["class"] for p in picks)
+        bases = {n.rsplit("_", 1)[0] for n in names}
+        assert names == sorted(f"{b}_{k}" for b in bases for k in range(1, 1 + sum(
+            n.rsplit("_", 1)[0] == b for n in names)))
+        xy = np.array([[p["x"], p["y"]] for p in picks])
+        assert (np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))[np.triu_indices(len(xy), 1)]
+                >= APART - 1e-9).all()
+        assert {p["id"] for p in picks} <= {lm.id for lm in planned.landmarks}
+    assert shares[True] >= shares[False] - 1e-9
+
+
+def test_a_swap_moves_a_poorly_placed_landmark_where_it_gains_more():
+    from workbench.localize.planning.placement import (
+        _Greedy,
+        _trial,
+        candidate_views,
+        candidates,
+        firm_boxes,
+        scoring_poses,
+    )
+    from workbench.localize.planning.predict import predict_poses
+    from workbench.localize.planning.views import ViewModel
+
+    site, s = twin_site(), PlanSettings(grid=0.5, headings=8)
+    X, sees = scoring_poses(site, s)
+    cands = candidates(site, BUILT_IN)
+    vm = ViewModel(site, CAMERA, s)
+    g = _Greedy(site, CAMERA, s, X, cands, candidate_views(vm, ViewModel(site, CAMERA, s, landmarks=cands),
+                                                          X, sees))
+    g.loc = predict_poses(site, CAMERA, X, s, sees=sees, model=vm).p_localized.copy()
+    g.nbox = firm_boxes(vm, X, sees)
+    approx = ((1.0 - g.loc) * (g.nbox >= 1)) @ g.V
+    worst = int(np.flatnonzero(approx > 0)[np.argmin(approx[approx > 0])])  # reaches the fewest poses
+    trial = _trial(site, CAMERA, s, X, g.V[:, worst], g.loc, cands[worst])
+    g.placed.append((g._commit(trial, worst), worst))
+    g.picks.append({"id": g.placed[0][0].id})
+    before = g.loc.sum()
+    g.swap(0)
+    assert g.placed[0][1] != worst and "moved_from" in g.picks[0]
+    assert g.loc.sum() > before
+    again = predict_poses(g.site, CAMERA, X, s).p_localized.sum()
+    assert again == pytest.approx(g.loc.sum(), rel=1e-6)  # the state is the site's prediction
+
+
 def test_an_instance_of_an_existing_class_gets_a_new_id():
     _, picks = add_landmarks(
         twin_site(), CAMERA, 1, (Item("extra", 0.4, 0.4, 0.04, 1.2, "a"),), PlanSettings(grid=0.5, headings=8)

@@ -121,7 +121,8 @@ def _plan_site(args: argparse.Namespace) -> int:
     picks: list[dict] = []
     planned_site = None
     if args.add:
-        planned_site, picks = add_landmarks(site, camera, args.add, items, settings, poses)
+        planned_site, picks = add_landmarks(site, camera, args.add, items, settings, poses,
+                                            progress=not args.quiet)
         plans["planned site"] = plan_site(planned_site, camera, settings, progress=not args.quiet)
     placed = [p["id"] for p in picks]
     with output_folder(args.out, overwrite=args.overwrite, command="plan-site") as build:

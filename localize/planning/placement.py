@@ -13,7 +13,10 @@ box already. The scoring poses are the plan's cells (every second one in x and y
 better, the poses the robot will take (``--poses``: a route, or where it will look). For the
 :data:`TOP_EXACT` candidates of the largest gains, the scoring poses they reach are predicted again exactly
 (:func:`predict_poses`, which also judges an instance of an existing class); the best of those is added,
-and the next is chosen, at least :data:`APART` metres from those placed.
+and the next is chosen, at least :data:`APART` metres from those placed. Greedy cannot see that two new
+landmarks localize a pose together that neither reaches alone, so a second pass then takes each placed
+landmark out in turn and puts the best candidate in its place when that gains more, with the others
+placed, than the one taken out (a one-swap refinement, as k-medoids' swap step).
 """
 
 from __future__ import annotations
@@ -230,10 +233,14 @@ def add_landmarks(
     items: Sequence[Item] = BUILT_IN,
     settings: PlanSettings | None = None,
     poses: np.ndarray | None = None,
+    *,
+    refine: bool = True,
+    progress: bool = False,
 ) -> tuple[Site, list[dict]]:
-    """The site with ``n`` landmarks added greedily (see the module docstring), and per pick its item,
-    place and the scoring poses' localized share after it. ``poses (P, 3)``: score on these instead of
-    the plan's grid (where the robot will be and look: a route, a render's poses)."""
+    """The site with ``n`` landmarks added greedily, then (``refine``) each placed one moved once where the
+    others now make it worth most (see the module docstring), and per landmark its item, place and gain.
+    ``poses (P, 3)``: score on these instead of the plan's grid (where the robot will be and look: a
+    route, a render's poses). ``progress`` shows a tqdm bar over the picks and the moves."""
     s = PlanSettings() if settings is None else settings
     cands = candidates(site, items)
     if poses is None:
@@ -244,49 +251,123 @@ def add_landmarks(
     if not cands or not len(X) or n < 1:
         return site, []
     vm = ViewModel(site, camera, s)
-    V = candidate_views(vm, ViewModel(site, camera, s, landmarks=cands), X, sees)  # (P, C)
-    pred = predict_poses(site, camera, X, s, sees=sees, model=vm)
-    loc = pred.p_localized.copy()
+    g = _Greedy(site, camera, s, X, cands, candidate_views(vm, ViewModel(site, camera, s, landmarks=cands),
+                                                           X, sees))
+    g.loc = predict_poses(site, camera, X, s, sees=sees, model=vm).p_localized.copy()
     # boxes a new landmark can pair with: a large floor-standing look-alike alone seeds no pose
-    nbox = firm_boxes(vm, X, sees)
-    placed: list[Landmark] = []
-    picks: list[dict] = []
-    counts: dict[str, int] = {}
-    alive = np.ones(len(cands), dtype=bool)
-    pos = np.array([c.position for c in cands])
-    for _ in range(n):
-        approx = ((1.0 - loc) * (nbox >= 1)) @ V
+    g.nbox = firm_boxes(vm, X, sees)
+    from tqdm import tqdm
+
+    with tqdm(total=2 * n if refine else n, desc="place", unit="step", disable=not progress) as bar:
+        for _ in range(n):
+            if not g.place():
+                break
+            bar.update()
+        bar.total = len(g.placed) * (2 if refine else 1)
+        for j in range(len(g.placed) if refine else 0):
+            g.swap(j)
+            bar.update()
+    return g.renumbered(site)
+
+
+class _Greedy:
+    """The placement's state: the site so far, each scoring pose's localized probability (``loc``) and
+    firm box count (``nbox``), and the placed landmarks with the candidates they came from."""
+
+    def __init__(self, site: Site, camera: Camera, s: PlanSettings, X: np.ndarray, cands: list[Landmark],
+                 V: np.ndarray) -> None:
+        self.site, self.camera, self.s, self.X, self.cands, self.V = site, camera, s, X, cands, V
+        self.pos = np.array([c.position for c in cands])
+        self.loc = np.zeros(len(X))
+        self.nbox = np.zeros(len(X), dtype=int)
+        self.placed: list[tuple[Landmark, int]] = []
+        self.picks: list[dict] = []
+        self.counts: dict[str, int] = {}
+
+    def _alive(self, skip: int | None = None) -> np.ndarray:
+        alive = np.ones(len(self.cands), dtype=bool)
+        for k, (_, c) in enumerate(self.placed):
+            if k != skip:
+                alive &= np.hypot(*(self.pos - self.pos[c]).T) >= APART
+        return alive
+
+    def _best(self, alive: np.ndarray) -> tuple | None:
+        """The best trial among the :data:`TOP_EXACT` candidates of the largest approximate gains."""
+        approx = ((1.0 - self.loc) * (self.nbox >= 1)) @ self.V
         approx[~alive] = -1
         top = [int(c) for c in np.argsort(-approx, kind="stable")[:TOP_EXACT] if approx[c] > 0]
         trials = [
-            (_trial(site, camera, s, X, V[:, c], loc, _named(cands[c], dict(counts), site)), c) for c in top
+            (_trial(self.site, self.camera, self.s, self.X, self.V[:, c], self.loc,
+                    _named(self.cands[c], dict(self.counts), self.site)), c)
+            for c in top
         ]
-        if not trials:
-            break
-        (gain, new_site, reach, again, sees_new), c = max(trials, key=lambda t: t[0][0])
-        if gain <= 0:
-            break
-        lm = _named(cands[c], counts, site)
-        site = new_site
-        placed.append(lm)
-        alive &= np.hypot(*(pos - pos[c]).T) >= APART
-        loc[reach] = again.p_localized
-        nbox[reach] = firm_boxes(ViewModel(site, camera, s), X[reach], sees_new)
-        picks.append(
-            {
-                "id": lm.id,
-                "class": lm.class_name,
-                "x": lm.x,
-                "y": lm.y,
-                "z": lm.z,
-                "yaw_deg": math.degrees(lm.yaw) % 360,
-                "width": lm.width,
-                "height": lm.height,
-                "gain_poses": round(float(gain), 1),
-                "scoring_localized": float(loc.mean()),
-            }
-        )
-    return site, picks
+        return max(trials, key=lambda t: t[0][0]) if trials else None
+
+    def _commit(self, trial: tuple, c: int) -> Landmark:
+        _, new_site, reach, again, sees_new = trial
+        lm = _named(self.cands[c], self.counts, self.site)
+        self.site = new_site
+        self.loc[reach] = again.p_localized
+        self.nbox[reach] = firm_boxes(ViewModel(self.site, self.camera, self.s), self.X[reach], sees_new)
+        return lm
+
+    def place(self) -> bool:
+        """Add the best candidate; False when none gains."""
+        best = self._best(self._alive())
+        if best is None or best[0][0] <= 0:
+            return False
+        trial, c = best
+        lm = self._commit(trial, c)
+        self.placed.append((lm, c))
+        self.picks.append(_pick(lm, trial[0], float(self.loc.mean())))
+        return True
+
+    def swap(self, j: int) -> None:
+        """Take placed landmark ``j`` out and put the best candidate in its place, when that gains more
+        than ``j`` did with the others placed (greedy placed it before them)."""
+        lm, c_old = self.placed[j]
+        without = replace(self.site, landmarks=tuple(o for o in self.site.landmarks if o.id != lm.id))
+        reach = self.V[:, c_old] | (self.loc > 0)  # an instance of an existing class may make look-alikes
+        sees = without.line_of_sight(self.X[reach, :2], without.positions()) if reach.any() else None
+        before = (self.site, self.loc.copy(), self.nbox.copy())
+        again = predict_poses(without, self.camera, self.X[reach], self.s, sees=sees)
+        worth = float(self.loc[reach].sum() - again.p_localized.sum())
+        self.site = without
+        self.loc[reach] = again.p_localized
+        self.nbox[reach] = firm_boxes(ViewModel(without, self.camera, self.s), self.X[reach], sees)
+        best = self._best(self._alive(skip=j))
+        if best is None or best[0][0] <= worth + 1e-6:
+            self.site, self.loc, self.nbox = before  # it stays where it was
+            return
+        trial, c = best
+        new = self._commit(trial, c)
+        self.placed[j] = (new, c)
+        moved = f"{lm.x:.2f}, {lm.y:.2f}"
+        self.picks[j] = {**_pick(new, trial[0], float(self.loc.mean())), "moved_from": moved}
+
+    def renumbered(self, original: Site) -> tuple[Site, list[dict]]:
+        """The site and picks with the placed landmarks named ``name_1``, ``name_2``... in placing
+        order again (a moved one took a new number)."""
+        counts: dict[str, int] = {}
+        names = {lm.id: _named(self.cands[c], counts, original) for lm, c in self.placed}
+        site = replace(self.site, landmarks=tuple(names.get(o.id, o) for o in self.site.landmarks))
+        picks = [{**p, "id": names[p["id"]].id, "class": names[p["id"]].class_name} for p in self.picks]
+        return site, picks
+
+
+def _pick(lm: Landmark, gain: float, localized: float) -> dict:
+    return {
+        "id": lm.id,
+        "class": lm.class_name,
+        "x": lm.x,
+        "y": lm.y,
+        "z": lm.z,
+        "yaw_deg": math.degrees(lm.yaw) % 360,
+        "width": lm.width,
+        "height": lm.height,
+        "gain_poses": round(float(gain), 1),
+        "scoring_localized": localized,
+    }
 
 
 def _trial(
