@@ -16,6 +16,9 @@ Per site (the ward, the clinic and the clinic with ``--add`` planned landmarks):
    CRLB) beside the measured median error of the same truth boxes with the model's noise added (the same
    associator, in process; exact truth boxes are far better than the model says a detector's are).
 
+``--track`` then runs ``benchmarks/track_path.py --truth-only`` on the planned clinic (three 2000-frame
+walks with two kidnaps: first fix and recovery).
+
 Goals on the planned clinic (``--add 6``, placed for 2000 views drawn as ``lwb synth`` draws them, seed
 999, none of them rendered; ``--scoring grid``: for the plan's grid instead): the measured localized share
 at least 50 %, confidently wrong at most 1 %. Prints the CPU's model name and the load average; never
@@ -44,9 +47,9 @@ GOAL_WRONG = 0.01
 GOAL_SECONDS = 60.0
 
 
-def run(cmd: list[str]) -> None:
+def run(cmd: list[str], *, show: bool = False) -> None:
     print("$", " ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=None if show else subprocess.DEVNULL)
 
 
 def plan(site, camera, settings):
@@ -225,6 +228,9 @@ def main() -> None:
         default="views",
         help="place for 2000 views drawn as lwb synth draws them (seed 999), or the plan's grid",
     )
+    ap.add_argument("--track", action="store_true",
+                    help="then track truth-box walks through the planned clinic (benchmarks/track_path.py "
+                    "--truth-only: first fix, recovery after each kidnap)")
     ap.add_argument("--no-refine", action="store_true",
                     help="greedy placement alone, without the pass that moves each placed landmark once")
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_plan_site")
@@ -255,6 +261,10 @@ def main() -> None:
         save_site(planned, path)
         rows.append(check_site("planned clinic", str(path), args, settings, args.seed + len(args.sites)))
     report(rows)
+    if args.add and args.track:
+        frames = ["--frames", "200", "--kidnaps", "1", "--seeds", "7"] if args.smoke else []
+        run([sys.executable, str(Path(__file__).with_name("track_path.py")), "--truth-only", "--site",
+             str(args.work / "site-planned.yaml"), "--work", str(args.work / "track"), *frames], show=True)
     print(machine_line())
 
 
