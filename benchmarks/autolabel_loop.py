@@ -17,11 +17,11 @@ The held-out look stands in for the user's real building. Through the ``lwb`` co
    own instance, and the share of kept boxes on the wrong instance or on nothing (all kept boxes,
    and those the detector supported).
 4. Fine-tuning for ``--finetune-minutes`` (5) from the first detector: on the autolabels, and on the
-   TRUE boxes of the same kept frames (the upper bound), read as COCO so that the flagged boxes
-   (``iscrowd``) are ignored by the loss; with ``--with-synth`` the training look's render is merged
-   in (``lwb convert --merge``). All three detectors (none, autolabels,
-   truth) are scored on the held-out evaluation poses: the share of the mAP50-95 gap the autolabels
-   close.
+   TRUE boxes of the same kept frames (the upper bound); the autolabels from ``yolo/`` (flagged boxes
+   learned as ordinary ones) or, ``--flagged ignore``, from ``coco/`` (their ``iscrowd`` ignored by
+   the loss); with ``--with-synth`` the training look's render is merged in (``lwb convert
+   --merge``). All three detectors (none, autolabels, truth) are scored on the held-out evaluation
+   poses: the share of the mAP50-95 gap the autolabels close.
 5. ``lwb track`` the walk again with the detector fine-tuned on the autolabels; both passes'
    trajectory figures against the truth.
 
@@ -126,10 +126,14 @@ def truth_set(walk: Path, auto: Path, out: Path) -> Path:
 def fine_tuning_set(data: Path, synth: Path | None, out: Path) -> tuple[Path, Path]:
     """The fine-tuning data and its validation set, both COCO (``lwb convert``, images hard-linked).
 
-    COCO keeps the autolabels' flagged boxes as ``iscrowd``, which training ignores (YOLO cannot hold
-    the flag). With ``--with-synth`` the training look's render is merged in (``--merge``); training
-    reads the merged train split and validates on ``data``'s val split alone.
+    A YOLO data.yaml (``--flagged learn``) is converted first: YOLO cannot hold the flag, so its
+    flagged boxes are ordinary ones; a COCO folder keeps them as ``iscrowd``, which training ignores.
+    With ``--with-synth`` the training look's render is merged in (``--merge``); training reads the
+    merged train split and validates on ``data``'s val split alone.
     """
+    if data.suffix == ".yaml":
+        lwb("convert", data, out / "own", "--to", "coco", "--link", "hardlink", "--overwrite", "--quiet")
+        data = out / "own"
     val = data / "annotations" / "instances_val.json"
     if synth is None:
         return data, val
@@ -139,15 +143,16 @@ def fine_tuning_set(data: Path, synth: Path | None, out: Path) -> tuple[Path, Pa
     return mixed, val
 
 
-def autolabel_section(walk: Path, auto: Path) -> int:
+def autolabel_section(walk: Path, auto: Path, flagged: str = "ignore") -> int:
     """Print the autolabels' figures against the truth; the number of frames kept."""
     from workbench.app.autolabel.evaluate import compare
 
     summary = json.loads((auto / "summary.json").read_text(encoding="utf-8"))
     print(f"autolabel: kept {summary['kept']} of {summary['frames']} frames, {summary['boxes']} boxes "
           f"({summary['flagged_boxes']} flagged); left out: {summary['left_out_by_reason']}")
-    for label, only in (("every box written, flagged ones included", False),
-                        ("the labels training learns (flagged boxes are ignored)", True)):
+    learn = flagged == "learn"
+    for label, only in (("every box written" + (" (what training learns)" if learn else ""), False),
+                        ("the unflagged labels" + ("" if learn else " (what training learns)"), True)):
         c = compare(auto / "labels.jsonl", walk / "groundtruth.jsonl", only_supported=only)
         ok = c["median_iou"] >= 0.85 and c["wrong_or_nothing"] <= 0.02
         print(f"  {label}: {c['boxes']} boxes, median IoU {c['median_iou']:.3f}, wrong instance "
@@ -160,7 +165,8 @@ def autolabel_section(walk: Path, auto: Path) -> int:
 def finetune_section(args, best: Path, auto: Path, walk: Path, synth: Path | None, held: Render,
                      extra: dict[str, Any]) -> Path:
     """Fine-tune on the autolabels and on the truth; score the three; the autolabel run's best.pt."""
-    sets = {"autolabels": fine_tuning_set(auto / "coco", synth, args.work / "mix_auto"),
+    labels = auto / "coco" if args.flagged == "ignore" else auto / "yolo" / "data.yaml"
+    sets = {"autolabels": fine_tuning_set(labels, synth, args.work / "mix_auto"),
             "true boxes": fine_tuning_set(truth_set(walk, auto, args.work / "truth_coco"), synth,
                                           args.work / "mix_truth")}
     runs = {}
@@ -202,6 +208,9 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument("--eval-images", type=int, default=200, help="held-out-look poses scored on")
     ap.add_argument("--finetune-minutes", type=float, default=5.0)
     ap.add_argument("--with-synth", action="store_true", help="fine-tune with the training look beside")
+    ap.add_argument("--flagged", choices=("learn", "ignore"), default="learn",
+                    help="fine-tune on the YOLO labels, which carry flagged boxes as ordinary ones (the "
+                    "README's loop), or on the COCO ones, whose flagged boxes training ignores")
     ap.add_argument("--autolabel", nargs=argparse.REMAINDER, default=[],
                     help="further lwb autolabel flags (last on the line), e.g. --unsupported drop")
     ap.add_argument("--seed", type=int, default=0)
@@ -238,7 +247,7 @@ def main() -> None:
     print(f"track {t_track:.0f} s + autolabel {t_auto:.0f} s = {total:.0f} s for {args.frames} frames "
           f"({1000 * total / args.frames:.0f} ms/frame); goal <= 180 s for 2000 frames: "
           f"{'met' if total * 2000 / args.frames <= 180 else 'MISSED'}")
-    if not autolabel_section(walk, auto):
+    if not autolabel_section(walk, auto, args.flagged):
         raise SystemExit("autolabel kept no frame: nothing to fine-tune on (frames.csv in "
                          f"{auto} gives each frame's reason)")
     tuned = finetune_section(args, best, auto, walk, synth if args.with_synth else None, held, extra)
