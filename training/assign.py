@@ -29,6 +29,12 @@ def box_iou_pairwise(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return inter / (area_a + area_b - inter + EPS)
 
 
+def points_inside(anchors: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """``(B, M, N)``: anchor points ``(N, 2)`` strictly inside each xyxy box ``(B, M, 4)``."""
+    a = anchors[None, None]  # (1, 1, N, 2)
+    return torch.cat([a - boxes[:, :, None, :2], boxes[:, :, None, 2:] - a], -1).amin(-1) > EPS
+
+
 class TaskAlignedAssigner:
     """Task-aligned assignment; call it under ``torch.no_grad()`` with detached predictions."""
 
@@ -86,8 +92,7 @@ class TaskAlignedAssigner:
     @staticmethod
     def _candidates(anchors: torch.Tensor, gt_boxes: torch.Tensor) -> torch.Tensor:
         """``(B, M, N)``: anchor points strictly inside each box, plus each box's nearest anchor."""
-        a = anchors[None, None]  # (1, 1, N, 2)
-        inside = torch.cat([a - gt_boxes[:, :, None, :2], gt_boxes[:, :, None, 2:] - a], -1).amin(-1) > EPS
+        inside = points_inside(anchors, gt_boxes)
         centres = (gt_boxes[..., :2] + gt_boxes[..., 2:]) / 2  # (B, M, 2)
-        nearest = (a - centres[:, :, None]).pow(2).sum(-1).argmin(-1)  # (B, M)
+        nearest = (anchors[None, None] - centres[:, :, None]).pow(2).sum(-1).argmin(-1)  # (B, M)
         return inside.scatter(-1, nearest[..., None], True)

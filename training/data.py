@@ -160,17 +160,15 @@ def leave_out_undecodable(
 
 def collate(batch: list[tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, dict]:
     """Stack images ``(B, 3, S, S)`` uint8; pad targets to ``(B, M, 4)``, ``(B, M)``, mask ``(B, M)``
-    and ignore ``(B, M)`` (samples without ignore flags ignore nothing)."""
+    and ignore ``(B, M)``."""
     images = torch.stack([b[0] for b in batch])
     m = max((len(b[2]) for b in batch), default=0)
     boxes = torch.zeros(len(batch), m, 4)
     labels = torch.zeros(len(batch), m, dtype=torch.long)
     mask = torch.zeros(len(batch), m, dtype=torch.bool)
     ignore = torch.zeros(len(batch), m, dtype=torch.bool)
-    for i, (_, bx, lb, *rest) in enumerate(batch):
-        boxes[i, : len(lb)], labels[i, : len(lb)], mask[i, : len(lb)] = bx, lb, True
-        if rest:
-            ignore[i, : len(lb)] = rest[0]
+    for i, (_, bx, lb, ig) in enumerate(batch):
+        boxes[i, : len(lb)], labels[i, : len(lb)], mask[i, : len(lb)], ignore[i, : len(lb)] = bx, lb, True, ig
     return images, {"boxes": boxes, "labels": labels, "mask": mask, "ignore": ignore}
 
 

@@ -27,7 +27,7 @@ import torch.nn.functional as F
 
 from workbench.core.detection.decode import STRIDES
 
-from .assign import EPS, TaskAlignedAssigner
+from .assign import EPS, TaskAlignedAssigner, points_inside
 from .model import dfl_expectation, make_anchors_torch
 
 
@@ -129,10 +129,7 @@ class DetectionLoss:
     ) -> torch.Tensor:
         """``(B, N, C)`` class-loss weights: 0 for an ignored box's class at the anchor points inside
         it that are not positives of another box, 1 elsewhere."""
-        boxes = targets["boxes"]  # (B, M, 4)
-        a = anchors[None, None]  # (1, 1, N, 2)
-        inside = torch.cat([a - boxes[:, :, None, :2], boxes[:, :, None, 2:] - a], -1).amin(-1) > EPS
-        inside = inside & ignore[..., None]  # (B, M, N)
+        inside = points_inside(anchors, targets["boxes"]) & ignore[..., None]  # (B, M, N)
         onehot = F.one_hot(targets["labels"].long().clamp(min=0), self.nc).float()  # (B, M, C)
         hidden = torch.einsum("bmn,bmc->bnc", inside.float(), onehot) > 0  # (B, N, C)
         return (~(hidden & ~fg[..., None])).float()

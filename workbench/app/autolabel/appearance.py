@@ -21,10 +21,18 @@ from typing import Any
 
 import numpy as np
 
+from .label import FLAGGED_SHARE
+from .settings import AutolabelSettings
+
 SIZE = 24  # pixels a side of a compared crop
 GAP = 5  # frames: a reference crop must lie further away in the walk than this
 MIN_REFERENCES = 20  # supported crops with a reference, below which no threshold is set
 MIN_SIDE = 4  # pixels: a crop narrower or shorter than this is not compared
+
+
+def applies(detector: Any, settings: AutolabelSettings) -> bool:
+    """Whether the check runs: flagged labels exist only with a detector and ``unsupported="flag"``."""
+    return detector is not None and settings.unsupported == "flag" and settings.appearance_quantile > 0
 
 
 def crop_vector(grey: np.ndarray, box: Any) -> np.ndarray | None:
@@ -71,7 +79,7 @@ def rescue(results: list, quantile: float) -> dict[str, Any]:
             alike = _best_match(v, r.index, refs.get(lb.instance, []), 0)
             if np.isfinite(alike) and alike >= threshold:
                 r.labels[k] = replace(lb, supported=True, supported_by="appearance",
-                                      confidence=2 * lb.confidence, appearance=alike)
+                                      confidence=lb.confidence / FLAGGED_SHARE, appearance=alike)
                 r.unsupported -= 1
                 out["rescued"] += 1
     return out

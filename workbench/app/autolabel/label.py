@@ -28,6 +28,8 @@ from workbench.core.detection import Detections
 from .project import Projection
 from .settings import AutolabelSettings
 
+FLAGGED_SHARE = 0.5  # a flagged label's confidence: this share of its projection's
+
 
 @dataclass(frozen=True)
 class Label:
@@ -116,7 +118,7 @@ def label_frame(projections: list[Projection], detections: Detections | None,
             continue
         unsupported += 1
         if settings.unsupported == "flag":
-            labels.append(_label(p, p.pose_rank / 2, False, None, None))
+            labels.append(_label(p, p.pose_rank * FLAGGED_SHARE, False, None, None))
     return FrameLabels(labels, unsupported, len(detections) - len(pairs))
 
 

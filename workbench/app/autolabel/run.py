@@ -14,7 +14,7 @@ from typing import Any
 
 from workbench.core.io_utils import atomic_copy, atomic_write_bytes
 
-from .appearance import crop_vector
+from .appearance import applies, crop_vector
 from .label import FrameLabels, Label, label_frame
 from .poses import GAP, FramePose, WalkPoses
 from .project import MapProjector
@@ -64,7 +64,7 @@ def autolabel_frames(frames: Iterable[Any], poses: WalkPoses, projector: MapProj
             last_kept = f.index
             res.image = _write_image(f, build, files, used, cv2)
             res.size = (f.image.shape[1], f.image.shape[0])
-            if detector is not None and settings.unsupported == "flag" and settings.appearance_quantile > 0:
+            if applies(detector, settings):
                 grey = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY) if f.image.ndim == 3 else f.image
                 res.crops = [crop_vector(grey, lb.box) for lb in res.labels]
         results.append(res)

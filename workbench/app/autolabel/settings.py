@@ -41,9 +41,8 @@ class AutolabelSettings:
     edges : str, default="mean"
         Whose box a supported label takes: the mean of the detection's and the projection's, the
         detection's (its edges follow the pixels) or the projection's (they follow the pose). The two
-        err independently, so their mean errs less than either: on two tracked ward walks in a look
-        the detector never saw, IoU >= 0.75 with the truth for 96 % of the mean boxes against 91-93 %
-        of either, the box-height error 1.2 % against the detector's 2.1 (the projection's 0.7-0.9).
+        err independently, so their mean errs less than either (benchmarks/RESULTS.md, Labels from
+        the map, has the figures).
     val_fraction : float, default=0.1
         Share of the kept frames (the last ones, so that no val frame neighbours a train frame
         except at the cut) in the val split, in [0, 1).

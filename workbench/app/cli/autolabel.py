@@ -178,11 +178,9 @@ def _autolabel(args: argparse.Namespace) -> int:
         _check_met(results, args)
         if args.detections is not None:
             inputs["labelled_frames_without_detections"] = detector.missing
-        appearance = None
-        if detector is not None and settings.unsupported == "flag" and settings.appearance_quantile > 0:
-            from workbench.app.autolabel.appearance import rescue
+        from workbench.app.autolabel.appearance import applies, rescue
 
-            appearance = rescue(results, settings.appearance_quantile)
+        appearance = rescue(results, settings.appearance_quantile) if applies(detector, settings) else None
         summary = write_outputs(build, results, site, settings, inputs, appearance)
     if not args.quiet:
         print("\n".join(summary_lines(summary, args.out)))
