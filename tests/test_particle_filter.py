@@ -450,3 +450,24 @@ def test_a_steady_mode_over_one_box_a_frame_fixes_after_fix_hold(clinic, camera,
     assert (found[0] if found else None) == pytest.approx(fixes_at, abs=1e-9) if fixes_at else not found
     far = loc.model_.frame(boxes(clinic, camera, Pose(20.9, 4.6, -2.0)))  # a box the mode cannot explain
     assert not loc._fix_found(2.0, mode, far, True) and loc._steady is None
+
+
+@pytest.mark.parametrize(
+    ("rival", "twin_share", "clear"),
+    [(10.0, 0.0, True), (10.0, 0.3, False), (10.0, 0.04, True), (0.0, 0.0, False)],
+)
+def test_a_mode_is_clear_when_no_rival_cluster_holds_a_tenth_of_it(clinic, camera, rival, twin_share, clear):
+    """Half the weight at one place, the rest spread thinly over the floor (random injection's dust) is a
+    clear majority with ``fix_rival``; with a twin cluster 6 m away holding 0.3 it is not, nor without
+    the rule (0) below ``fix_weight``."""
+    rng = np.random.default_rng(2)
+    here = np.column_stack([rng.normal(8, 0.05, 500), rng.normal(7, 0.05, 500), rng.normal(0, 0.02, 500)])
+    twin = here[:100] + np.array([6.0, 0.0, 0.0])
+    loc = MonteCarloLocalizer(clinic, camera, MCLSettings(seed=0, fix_rival=rival))
+    dust = loc.particles_[np.hypot(loc.particles_[:, 0] - 8, loc.particles_[:, 1] - 7) > 3][:1500]
+    loc.particles_ = np.vstack([here, twin, dust])
+    loc.weights_ = np.concatenate([np.full(500, 0.5 / 500), np.full(100, twin_share / 100),
+                                   np.full(len(dust), (0.5 - twin_share) / len(dust))])
+    mode = loc._mode()
+    assert mode.weight == pytest.approx(0.5, abs=0.01)
+    assert loc._clear(mode) is clear

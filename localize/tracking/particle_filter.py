@@ -18,7 +18,8 @@
 4. *Estimate.* The dominant mode (:func:`~.sampling.dominant_mode`), or the cluster at the previous
    estimate while it holds half the dominant one's weight: its weighted mean and covariance. Status
    ``initializing`` until the first fix, then ``tracking`` or ``lost``. A fix needs the mode to hold
-   ``fix_weight`` of the weight with a spread of at most ``fix_spread``, and its pose to explain
+   ``fix_weight`` of the weight (or ``min_mode_weight`` and ``fix_rival`` times any other cluster's) with
+   a spread of at most ``fix_spread``, and its pose to explain
    ``min_fix_boxes`` of the frame's boxes, or as many over ``fix_hold`` seconds of such a mode (a cloud
    can collapse on the few particles that happen to explain one or two boxes); a fix is kept while the
    mode holds ``min_mode_weight`` and the boxes agree with it. While searching, each measurement is
@@ -506,14 +507,14 @@ class MonteCarloLocalizer:
         return here if here.weight * MODE_HYSTERESIS >= mode.weight else mode
 
     def _fix_found(self, t: float, mode: Mode, frame: FrameMeasurement, measured: bool) -> bool:
-        """Whether a search ends in a fix. The mode must hold ``fix_weight`` of the weight within
-        ``fix_spread`` (a clear majority: two look-alike places drift from 50/50 to 60/40 by resampling
-        alone), and explain boxes, not only be a cloud that collapsed on a few of them: the frame's
+        """Whether a search ends in a fix. The mode must be a clear majority (:meth:`_clear`: two
+        look-alike places drift from 50/50 to 60/40 by resampling alone) within ``fix_spread``, and
+        explain boxes, not only be a cloud that collapsed on a few of them: the frame's
         ``min_fix_boxes`` (see :meth:`_fix_boxes`), or as many over the last ``fix_hold`` seconds in which
         the mode stayed so and explained every box it was shown: along a corridor most frames show one
         or two boxes, and a camera found again would otherwise wait for a frame of three."""
         s = self.settings
-        if not (mode.weight >= s.fix_weight and mode.spread <= s.fix_spread):
+        if not (self._clear(mode) and mode.spread <= s.fix_spread):
             self._steady = None
             return False
         explained = int(self.model_.explained(mode.pose[None], frame)[0]) if len(frame) else 0
@@ -526,6 +527,21 @@ class MonteCarloLocalizer:
         since, boxes = self._steady if self._steady is not None else (t, 0)
         self._steady = (since, boxes + explained)
         return t - since >= s.fix_hold and boxes + explained >= s.min_fix_boxes
+
+    def _clear(self, mode: Mode) -> bool:
+        """Whether ``mode`` is a clear majority: ``fix_weight`` of the weight, or ``min_mode_weight``
+        with no other cluster (the heaviest beyond ``mode_radius``) above ``1 / fix_rival`` of it."""
+        s = self.settings
+        if mode.weight >= s.fix_weight:
+            return True
+        if s.fix_rival <= 0 or mode.weight < s.min_mode_weight:
+            return False
+        X, w = self.particles_, self.weights_
+        out = (X[:, 0] - mode.pose[0]) ** 2 + (X[:, 1] - mode.pose[1]) ** 2 > s.mode_radius**2
+        if not out.any():
+            return True
+        rival = dominant_mode(X[out], w[out], 0.5, s.mode_radius)
+        return rival.weight * float(w[out].sum()) * s.fix_rival <= mode.weight
 
     def _fix_boxes(self, frame: FrameMeasurement) -> int:
         """The boxes a fix must explain: ``min_fix_boxes``, or at most two when every box of the frame is

@@ -121,9 +121,15 @@ class MCLSettings:
         ``lost_spread`` (which keeps it). A cloud half a metre wide over two boxes of a unique landmark
         pair is localized, but not to the ten centimetres a fix claims.
     fix_hold : float, default=1.0
-        Seconds: a fix also comes from a mode that held ``fix_weight`` within ``fix_spread`` this long and
-        explained every box of those frames, ``min_fix_boxes`` in all, when no single frame showed as many
-        (0: single frames only).
+        Seconds: a fix also comes from a mode that stayed a clear majority (``fix_weight``, ``fix_rival``)
+        within ``fix_spread`` this long and explained every box of those frames, ``min_fix_boxes`` in
+        all, when no single frame showed as many (0: single frames only).
+    fix_rival : float, default=10.0
+        A fix also comes from a mode holding only ``min_mode_weight`` when no other cluster holds more
+        than ``1 / fix_rival`` of its weight: while searching, random injection and the seeds spread part
+        of the weight thinly over the floor, which is no rival place, and a mode right to centimetres
+        waited seconds at 0.4-0.9 of the weight for the ``fix_weight`` it would never reach (0: the
+        ``fix_weight`` rule alone).
     lost_evidence : float, default=3.0
         A fix is dropped (status ``lost``) once the evidence against the estimate reaches this: per frame,
         at the estimate's pose, the instances expected whole in view that explain no box plus the boxes
@@ -172,6 +178,7 @@ class MCLSettings:
     lost_evidence: float = 3.0
     fix_spread: float = 0.3
     fix_hold: float = 1.0
+    fix_rival: float = 10.0
 
     def __post_init__(self) -> None:
         self.check()
@@ -246,6 +253,7 @@ _NUMBERS = (
     ("lost_evidence", 0.0, 1000.0, True, False),
     ("fix_spread", 0.0, 10.0, True, False),
     ("fix_hold", 0.0, 600.0, False, False),
+    ("fix_rival", 0.0, 1e6, False, False),
 )
 _TAU = 2 * math.pi
 # the tuple settings: (what, low, high, low open) of each part
