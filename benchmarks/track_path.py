@@ -19,7 +19,8 @@ Runs what a user runs, through the ``lwb`` commands, per walk seed:
 4. ``lwb evaluate-poses`` on each, against the walk's truth.
 
 Goals: with truth boxes, ATE RMSE at most 10 cm after the first fix, the first fix within 2 s, recovery
-within 3 s of each kidnap, ``tracking`` but over 1 m off at most 2 % of the frames, NEES inside the
+within 3 s of each kidnap and ``lost`` (or right) within 1 s of it, ``tracking`` but over 1 m off at
+most 2 % of the frames, NEES inside the
 chi-square 95 % band on at least 90 % of the tracking frames; with the detector and odometry, RMSE at
 most 25 cm, recovery within 5 s, tracking but off at most 3 %; without odometry, RMSE at most 20 cm.
 Prints the CPU's model name and the load average beside the figures; never asserts.
@@ -41,7 +42,8 @@ from train_synthetic import REPO, machine_line
 LWB = str(Path(sys.executable).with_name("lwb"))
 GOALS = {  # per run: (metric of trajectory_metrics.json, bound, at least?)
     "truth boxes": (("ate_rmse_after_fix_m", 0.10, False), ("first_fix_s", 2.0, False),
-                    ("recovery_max_s", 3.0, False), ("wrong_confident_share", 0.02, False),
+                    ("recovery_max_s", 3.0, False), ("noticed_max_s", 1.0, False),
+                    ("wrong_confident_share", 0.02, False),
                     ("nees_in_band_share", 0.90, True)),
     "with odometry": (("ate_rmse_after_fix_m", 0.25, False), ("recovery_max_s", 5.0, False),
                       ("wrong_confident_share", 0.03, False)),
@@ -80,15 +82,16 @@ def single_frame(work: Path, model: Path, images: Path, truth: Path) -> str:
 def show(label: str, m: dict, seconds: float) -> None:
     keys = [k for k in ("ate_rmse_m", "ate_median_m", "ate_max_m", "ate_rmse_after_fix_m",
                         "ate_median_after_fix_m", "ate_max_after_fix_m", "heading_rmse_deg", "rpe_per_m",
-                        "first_fix_s", "recovery_max_s", "tracking_share", "lost_share",
+                        "first_fix_s", "recovery_max_s", "noticed_max_s", "tracking_share", "lost_share",
                         "wrong_confident_share", "nees_in_band_share") if k in m]
     print(f"{label} ({seconds:.0f} s for the whole lwb track run):")
     for k in keys:
         print(f"  {k:28s} {m[k]:.4g}" if isinstance(m[k], float) else f"  {k:28s} {m[k]}")
     for rec in m.get("recoveries", []) or []:
-        took = rec.get("recovery_s")
+        took, noticed = rec.get("recovery_s"), rec.get("noticed_s")
         print(f"  kidnap at {rec.get('kidnap_s')} s: "
-              + ("never recovered" if took is None else f"recovered in {took:.2f} s"))
+              + ("never recovered" if took is None else f"recovered in {took:.2f} s")
+              + ("" if noticed is None else f", tracking > 1 m off for {noticed:.2f} s"))
     for key, bound, at_least in GOALS.get(label.split(", seed")[0], ()):
         v = m.get(key, math.nan)
         real = isinstance(v, (int, float)) and not isinstance(v, bool)

@@ -272,6 +272,31 @@ def test_recovery_time_after_each_kidnap():
     assert kid.metrics["n_kidnaps"] == 1
 
 
+def test_a_kidnap_is_noticed_when_the_estimate_stops_claiming_a_wrong_pose():
+    """From the kidnap to the first pose that is not ``tracking`` more than 1 m off: 0.3 s tracking 3 m
+    off then lost; 0 s when the filter is lost at once; NaN, and so the longest, when it never is."""
+    truth = straight(60, kidnaps=(1.0, 3.0, 5.0))
+    x = truth.x.copy()
+    status = ["tracking"] * 60
+    x[10:20] += 3.0
+    status[13:20] = ["lost"] * 7  # noticed 0.3 s after the first kidnap
+    x[30:40] += 3.0
+    status[30:40] = ["lost"] * 10  # at once after the second
+    x[50:] += 3.0  # the third: tracking 3 m off to the end
+    ev = evaluate_trajectory(traj(truth.t, x, truth.y, status=tuple(status), kidnaps=truth.kidnaps), truth)
+    noticed = [r["noticed_s"] for r in ev.recoveries]
+    assert noticed[:2] == pytest.approx([0.3, 0.0]) and math.isnan(noticed[2])
+    assert math.isnan(ev.metrics["noticed_max_s"])
+    two = evaluate_trajectory(traj(truth.t, x, truth.y, status=tuple(status)), truth, kidnaps=[1.0, 3.0])
+    assert two.metrics["noticed_max_s"] == pytest.approx(0.3)
+    from workbench.localize.cli.trajectory import summary_lines
+
+    text = "\n".join(summary_lines(ev))
+    assert "kidnap 1 at 1.00 s: recovered after 1.00 s, noticed after 0.30 s" in text
+    assert "kidnap 3 at 5.00 s: not recovered, never noticed" in text
+    assert "\n".join(summary_lines(two)).count("longest wait to notice a kidnap        0.3 s") == 1
+
+
 @pytest.mark.parametrize(
     ("good", "hold", "expected"),
     [

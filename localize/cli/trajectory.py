@@ -77,6 +77,7 @@ SHOWN = (
     ("first_fix_s", "time to first fix", "s"),
     ("converged_s", "time to a fix within the threshold", "s"),
     ("recovery_max_s", "longest recovery after a kidnap", "s"),
+    ("noticed_max_s", "longest wait to notice a kidnap", "s"),
     ("tracking_share", "share tracking", ""),
     ("lost_share", "share lost", ""),
     ("wrong_confident_share", "share tracking but > 1 m off", ""),
@@ -125,6 +126,7 @@ def summary_lines(ev: Any) -> list[str]:
         lines.append(
             f"  kidnap {k} at {r['kidnap_s']:.2f} s: "
             + (f"recovered after {rec:.2f} s" if math.isfinite(rec) else "not recovered")
+            + (f", noticed after {r['noticed_s']:.2f} s" if math.isfinite(r["noticed_s"]) else ", never noticed")
         )
     return lines
 

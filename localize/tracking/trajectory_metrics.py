@@ -17,7 +17,10 @@ reports, in metres, seconds and degrees:
   divided by ``segment``; ``rpe_heading_deg_per_m`` likewise for the heading;
 - ``first_fix_s``: the first ``tracking`` status after the truth's start; ``converged_s``: the first
   time from which the error stays within ``threshold`` with status ``tracking`` for ``hold`` seconds;
-- per kidnap, the recovery time: from the kidnap to the first such time after it (NaN: never);
+- per kidnap, the recovery time: from the kidnap to the first such time after it (NaN: never), and the
+  time it was noticed (``noticed_s``): from the kidnap to the first pose that is not ``tracking`` farther
+  than ``wrong_distance`` from the truth (the filter says it is lost, or it is right; NaN: never);
+  ``noticed_max_s`` the longest;
 - shares of poses ``tracking`` and ``lost``, and ``wrong_confident_share``: tracking but farther than
   ``wrong_distance`` from the truth;
 - ``nees_in_band_share``: over the ``tracking`` poses with a position and a covariance (``n_nees``), the
@@ -83,6 +86,7 @@ METRIC_KEYS = (
     "converged_s",
     "n_kidnaps",
     "recovery_max_s",
+    "noticed_max_s",
     "tracking_share",
     "lost_share",
     "wrong_confident_share",
@@ -119,7 +123,8 @@ ERROR_COLUMNS = (
 @dataclass(frozen=True)
 class TrajectoryEvaluation:
     """``metrics`` (:data:`METRIC_KEYS`), ``errors`` (one dict per matched pose, :data:`ERROR_COLUMNS`),
-    ``recoveries`` (per kidnap: ``kidnap_s``, ``recovered_s``, ``recovery_s``), the unmatched estimates."""
+    ``recoveries`` (per kidnap: ``kidnap_s``, ``recovered_s``, ``recovery_s``, ``noticed_s``), the unmatched
+    estimates."""
 
     metrics: dict[str, Any]
     errors: list[dict[str, Any]]
@@ -141,6 +146,11 @@ def _stats(v: np.ndarray, prefix: str, suffix: str) -> dict[str, float]:
         f"{prefix}_median{suffix}": float(np.median(v)),
         f"{prefix}_max{suffix}": float(v.max()),
     }
+
+
+def _longest(times: list[float]) -> float:
+    """The longest of the per-kidnap ``times``; NaN when there are none or one never happened."""
+    return math.nan if not times or any(not math.isfinite(v) for v in times) else max(times)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -245,15 +255,18 @@ def evaluate_trajectory(
     t0 = float(truth.t[0]) if len(truth) else math.nan
     fix = np.flatnonzero(tracking)
     t_fix = float(t[fix[0]]) if len(fix) else math.inf
+    wrong = claims & (~positioned | (err > wrong_distance))
     recoveries, window = [], np.zeros(len(t), bool)
     for k, tk in enumerate(kid):
         stop = float(kid[k + 1]) if k + 1 < len(kid) else math.inf
         back = settled_from(t, good, hold, tk, stop)
+        noticed = np.flatnonzero((t >= tk) & (t < stop) & ~wrong)
         recoveries.append(
             {
                 "kidnap_s": float(tk),
                 "recovered_s": back,
                 "recovery_s": back - float(tk) if math.isfinite(back) else math.nan,
+                "noticed_s": float(t[noticed[0]]) - float(tk) if len(noticed) else math.nan,
             }
         )
         window |= (t >= tk) & (t < (back if math.isfinite(back) else stop))
@@ -278,11 +291,11 @@ def evaluate_trajectory(
     )
     metrics["n_kidnaps"] = len(kid)
     rec = [r["recovery_s"] for r in recoveries]
-    metrics["recovery_max_s"] = math.nan if not rec or any(not math.isfinite(r) for r in rec) else max(rec)
+    metrics["recovery_max_s"] = _longest(rec)
+    metrics["noticed_max_s"] = _longest([r["noticed_s"] for r in recoveries])
     n = max(len(t), 1)
     metrics["tracking_share"] = float(tracking.sum()) / n if len(t) else math.nan
     metrics["lost_share"] = float((status == "lost").sum()) / n if len(t) else math.nan
-    wrong = claims & (~positioned | (err > wrong_distance))
     metrics["wrong_confident_share"] = float(wrong.sum()) / n if len(t) else math.nan
     cov = estimate.covariance[ei] if estimate.covariance is not None else None
     metrics |= nees_share(e[:, :2] - g[:, :2], cov, tracking)
