@@ -122,11 +122,11 @@ def summary_lines(ev: Any) -> list[str]:
             f"{m['nees_above_band_share']:.1%} (too small)"
         )
     for k, r in enumerate(ev.recoveries, start=1):
-        rec = r["recovery_s"]
+        rec, noticed = r["recovery_s"], r["noticed_s"]
         lines.append(
             f"  kidnap {k} at {r['kidnap_s']:.2f} s: "
             + (f"recovered after {rec:.2f} s" if math.isfinite(rec) else "not recovered")
-            + (f", noticed after {r['noticed_s']:.2f} s" if math.isfinite(r["noticed_s"]) else ", never noticed")
+            + (f", noticed after {noticed:.2f} s" if math.isfinite(noticed) else ", never noticed")
         )
     return lines
 
