@@ -10,10 +10,9 @@
 - each ``--model`` with tiled inference at each ``--tiles`` side (default 320 and 384): the frame's
   overlapping windows and the whole frame, merged (``lwb val --tiles``);
 - with ``--train-imgsz S``: a model trained at input ``S`` on ``--data`` with ``--config``'s settings
-  (its ``time_limit``: the demo model's budget), exported to ONNX (``lwb train``, ``lwb export``).
-
-A stride-4 head is not among them: the model's heads are strides 8, 16 and 32, and a fourth head of
-80 x 80 cells at 320 is a change of architecture (training/model.py), not a setting.
+  (its ``time_limit``: the demo model's budget), exported to ONNX (``lwb train``, ``lwb export``);
+- with ``--train-stride4``: the same at ``--config``'s input with a fourth output map at stride 4
+  (``lwb train --strides 4,8,16,32``: 80 x 80 more anchor points at 320).
 
 Every candidate is scored as ``lwb val`` scores (``--conf`` for the tables, the whole score range for
 mAP) on each ``--eval`` set: mAP50-95, recall and median |height error| by range (0-3, 3-6, 6-10, over
@@ -51,13 +50,13 @@ def run(argv: list[str]) -> None:
     subprocess.run(argv, check=True, stdout=subprocess.DEVNULL)
 
 
-def train_candidate(args: argparse.Namespace) -> Path:
-    """``--train-imgsz``'s model: trained with ``--config`` at that input, exported beside its run."""
-    run_dir = args.work / f"train{args.train_imgsz}"
+def train_candidate(args: argparse.Namespace, name: str, flags: list[str]) -> Path:
+    """A model trained with ``--config`` and ``flags`` in ``work/name``, exported beside its run."""
+    run_dir = args.work / name
     onnx = run_dir / "model.onnx"
     if not onnx.is_file():
-        run([LWB, "train", str(args.data), "--config", str(args.config), "--imgsz", str(args.train_imgsz),
-             "--out", str(run_dir), "--exist-ok"])
+        run([LWB, "train", str(args.data), "--config", str(args.config), *flags, "--out", str(run_dir),
+             "--exist-ok"])
         run([LWB, "export", str(run_dir / "best.pt"), "--out", str(onnx), "--overwrite"])
     return onnx
 
@@ -120,16 +119,22 @@ def main() -> None:
                     help="a rendered evaluation set's VOC folder, groundtruth.jsonl beside it (repeatable)")
     ap.add_argument("--tiles", default="320,384", help="tile sides for tiled inference ('' for none)")
     ap.add_argument("--train-imgsz", type=int, help="also train a model at this input size")
-    ap.add_argument("--data", type=Path, help="the training data of --train-imgsz")
-    ap.add_argument("--config", type=Path, help="the training settings of --train-imgsz (its budget)")
+    ap.add_argument("--train-stride4", action="store_true",
+                    help="also train a model with a stride-4 output map (--strides 4,8,16,32)")
+    ap.add_argument("--data", type=Path, help="the training data of --train-imgsz / --train-stride4")
+    ap.add_argument("--config", type=Path, help="their training settings (the budget)")
     ap.add_argument("--conf", type=float, default=0.25, help="score threshold of the tables")
     ap.add_argument("--time-frames", type=int, default=40)
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench_small")
     args = ap.parse_args()
-    if args.train_imgsz and not (args.data and args.config):
-        ap.error("--train-imgsz needs --data and --config")
+    if (args.train_imgsz or args.train_stride4) and not (args.data and args.config):
+        ap.error("--train-imgsz and --train-stride4 need --data and --config")
     print(machine_line())
-    models = list(args.model) + ([train_candidate(args)] if args.train_imgsz else [])
+    models = list(args.model)
+    if args.train_imgsz:
+        models.append(train_candidate(args, f"train{args.train_imgsz}", ["--imgsz", str(args.train_imgsz)]))
+    if args.train_stride4:
+        models.append(train_candidate(args, "train_stride4", ["--strides", "4,8,16,32"]))
     sides = [int(t) for t in args.tiles.split(",") if t]
     candidates = [(m, None) for m in models] + [(m, t) for m in args.model for t in sides]
     timing = {(m, t): ms_per_frame(m, args.eval[0], t, args.time_frames) for m, t in candidates}

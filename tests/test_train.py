@@ -561,8 +561,9 @@ def test_train_help_shows_the_defaults_of_the_settings(capsys, monkeypatch):
     valued = {k for k in _TRAIN_FLAGS if not isinstance(defaults[k], bool) and defaults[k] is not None}
     assert {flag.replace("-", "_") for flag in shown} == valued and len(valued) >= 14
     for flag, text in shown.items():
-        assert text == str(defaults[flag.replace("-", "_")]), flag
-    assert shown["batch"] == str(TrainSettings().batch)
+        value = defaults[flag.replace("-", "_")]
+        assert text == (",".join(map(str, value)) if isinstance(value, tuple) else str(value)), flag
+    assert shown["batch"] == str(TrainSettings().batch) and shown["strides"] == "8,16,32"
 
 
 @pytest.mark.parametrize("command", ["val", "predict"])

@@ -36,7 +36,7 @@ from workbench.core.detection.thresholds import ClassThresholds, check_record
 from workbench.core.errors import ConfigError, InputError
 from workbench.core.io_utils import atomic_open, enospc_names
 
-from .model import Detector, DetectorConfig, build_model
+from .model import HEAD_STRIDES, Detector, DetectorConfig, build_model
 from .settings import MAX_IMGSZ, recorded_settings
 
 FORMAT = "landmark-workbench-detector"
@@ -203,8 +203,11 @@ def _check_model_config(raw: Any, path: Path) -> DetectorConfig:
         if key not in names:
             raise _bad(path, f"model_config.{key}",
                        f"is not a DetectorConfig field (fields: {', '.join(names)})", value)
-        limit, default = _CONFIG_LIMITS[key], getattr(defaults, key)
-        if isinstance(default, tuple):
+        limit, default = _CONFIG_LIMITS.get(key, 0), getattr(defaults, key)
+        if key == "strides":
+            ok = isinstance(value, list | tuple) and tuple(value) in HEAD_STRIDES
+            need = f"must be one of {', '.join(str(list(h)) for h in HEAD_STRIDES)}"
+        elif isinstance(default, tuple):
             ok = isinstance(value, list | tuple) and len(value) == len(default) and all(
                 _is_int(v) and 1 <= v <= limit for v in value)
             need = f"must be a list of {len(default)} integers from 1 to {limit}"

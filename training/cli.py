@@ -16,6 +16,7 @@ from workbench.core.errors import ConfigError, InputError
 # CLI flag -> TrainSettings field, for the flags that map one to one.
 _TRAIN_FLAGS = (
     "imgsz",
+    "strides",
     "epochs",
     "batch",
     "device",
@@ -41,7 +42,9 @@ _TRAIN_FLAGS = (
 def _train_defaults() -> dict[str, Any]:
     from .settings import TrainSettings
 
-    return field_defaults(TrainSettings)
+    # a tuple shown as its flag takes it: --strides 8,16,32
+    return {k: ",".join(map(str, v)) if isinstance(v, tuple) else v
+            for k, v in field_defaults(TrainSettings).items()}
 
 
 def _decode_defaults() -> dict[str, Any]:
@@ -78,6 +81,9 @@ def _register_train(sub: argparse._SubParsersAction) -> None:
         "its own settings are used, only --device, --workers and --threads may change",
     )
     p.add_argument("--imgsz", type=int, help="square input side, a multiple of 32 (default {default})")
+    p.add_argument("--strides", type=_strides,
+                   help="output maps' strides, 8,16,32 or 4,8,16,32: a stride-4 map for landmarks a few "
+                        "pixels tall (default {default})")
     p.add_argument("--epochs", type=int, help="number of epochs (default {default})")
     p.add_argument("--batch", type=int, help="images per step, over all processes (default {default})")
     p.add_argument("--device", help="auto, cpu, cuda or cuda:N (default {default})")
@@ -195,6 +201,15 @@ def _add_merge_flag(p: argparse.ArgumentParser) -> None:
         help="keep each selected box as its anchor predicted it (default: the score-weighted mean of "
         "the boxes it overlaps, steadier edges)",
     )
+
+
+def _strides(text: str) -> tuple[int, ...]:
+    """``--strides``: comma-separated integers (the settings say which sets a model may have)."""
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"strides must be integers separated by commas. Got {text!r} "
+                                         "instead.") from None
 
 
 def _train(args: argparse.Namespace) -> int:

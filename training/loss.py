@@ -73,8 +73,9 @@ class DetectionLoss:
         cls_gain: float = 0.5,
         dfl_gain: float = 1.5,
         assigner: TaskAlignedAssigner | None = None,
+        strides: tuple[int, ...] = STRIDES,
     ) -> None:
-        self.nc, self.reg_max = num_classes, reg_max
+        self.nc, self.reg_max, self.strides = num_classes, reg_max, tuple(strides)
         self.gains = (box_gain, cls_gain, dfl_gain)
         self.assigner = assigner or TaskAlignedAssigner()
 
@@ -85,7 +86,7 @@ class DetectionLoss:
         ``mask`` ``(B, M)``. Returns the loss to back-propagate and its terms as floats."""
         raw = raw.float()  # the loss runs in float32 also under autocast
         b, n, _ = raw.shape
-        anchors, stride = make_anchors_torch(size, STRIDES, raw.device)  # (N, 2), (N, 1)
+        anchors, stride = make_anchors_torch(size, self.strides, raw.device)  # (N, 2), (N, 1)
         box_logits, cls_logits = raw[..., : 4 * self.reg_max], raw[..., 4 * self.reg_max :]
         ltrb = dfl_expectation(box_logits, self.reg_max)  # (B, N, 4) in strides
         pd_boxes = torch.cat([anchors - ltrb[..., :2] * stride, anchors + ltrb[..., 2:] * stride], -1)

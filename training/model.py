@@ -4,7 +4,9 @@ Read top to bottom: the config, the blocks, the backbone, the neck, the head, th
 
 Design, for boxes precise to the pixel (a 2 % error in box height is a 2 % error in range):
 
-* Three output maps at strides 8, 16 and 32: stride 8 keeps small and distant landmarks.
+* Three output maps at strides 8, 16 and 32: stride 8 keeps small and distant landmarks; a fourth at
+  stride 4 (``strides=(4, 8, 16, 32)``, the FPN's top-down path carried one level further) is an option
+  for landmarks a few pixels tall, at about four times the anchor points.
 * Anchor-free: every cell of every map is an anchor *point*; it predicts its distances to the four
   box edges, each as a distribution over ``reg_max`` bins (distribution focal loss, DFL). The
   expected value of the distribution gives sub-pixel edges, and each edge is learned on its own,
@@ -30,6 +32,8 @@ from workbench.core.detection.decode import REG_MAX, STRIDES
 # Config
 # --------------------------------------------------------------------------------------------
 
+HEAD_STRIDES = (STRIDES, (4, *STRIDES))  # the output maps a model may have: 8-32, or 4-32
+
 
 @dataclass(frozen=True)
 class DetectorConfig:
@@ -37,7 +41,8 @@ class DetectorConfig:
 
     ``widths`` are the channels of the stem (stride 4) and of the stages at strides 4, 8, 16 and
     32; ``depths`` the number of 3x3 convolutions of the stage at stride 4 and the number of
-    residual bottlenecks in the stages at strides 8, 16 and 32.
+    residual bottlenecks in the stages at strides 8, 16 and 32; ``strides`` the output maps, one of
+    :data:`HEAD_STRIDES`.
     """
 
     num_classes: int = 10
@@ -46,6 +51,7 @@ class DetectorConfig:
     neck_depth: int = 1
     head_width: int = 48
     reg_max: int = REG_MAX
+    strides: tuple[int, ...] = STRIDES
 
     def __post_init__(self) -> None:
         if self.num_classes < 1:
@@ -56,10 +62,9 @@ class DetectorConfig:
             )
         if self.reg_max < 2:
             raise ValueError(f"reg_max must be at least 2. Got {self.reg_max} instead.")
-
-    @property
-    def strides(self) -> tuple[int, ...]:
-        return STRIDES
+        if tuple(self.strides) not in HEAD_STRIDES:
+            raise ValueError(f"strides must be one of {', '.join(map(str, HEAD_STRIDES))}. "
+                             f"Got {self.strides} instead.")
 
     @property
     def num_outputs(self) -> int:
@@ -179,7 +184,7 @@ class SPPF(nn.Module):
 
 
 class Backbone(nn.Module):
-    """Image -> feature maps at strides 8, 16 and 32."""
+    """Image -> feature maps at strides 4, 8, 16 and 32."""
 
     def __init__(self, cfg: DetectorConfig) -> None:
         super().__init__()
@@ -192,21 +197,23 @@ class Backbone(nn.Module):
         self.stage16 = nn.Sequential(ConvBNAct(w[2], w[3], 3, 2), CSPBlock(w[3], w[3], d[2]))
         self.stage32 = nn.Sequential(ConvBNAct(w[3], w[4], 3, 2), CSPBlock(w[4], w[4], d[3]), SPPF(w[4]))
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        x = self.stage4(self.stem(x))  # (B, w0, S/4, S/4) -> (B, w1, S/4, S/4)
-        p3 = self.stage8(x)  # (B, w2, S/8, S/8)
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        p2 = self.stage4(self.stem(x))  # (B, w0, S/4, S/4) -> (B, w1, S/4, S/4)
+        p3 = self.stage8(p2)  # (B, w2, S/8, S/8)
         p4 = self.stage16(p3)  # (B, w3, S/16, S/16)
         p5 = self.stage32(p4)  # (B, w4, S/32, S/32)
-        return p3, p4, p5
+        return p2, p3, p4, p5
 
 
 class Neck(nn.Module):
-    """Path aggregation (FPN top-down, then bottom-up): every output map sees coarse and fine features."""
+    """Path aggregation (FPN top-down, then bottom-up): every output map sees coarse and fine features.
+    With a stride-4 map the top-down path goes one level further (``td2``), as YOLOv8-p2's does."""
 
     def __init__(self, cfg: DetectorConfig) -> None:
         super().__init__()
-        _, _, c3, c4, c5 = cfg.widths
+        _, c2, c3, c4, c5 = cfg.widths
         n = cfg.neck_depth
+        self.td2 = CSPBlock(c3 + c2, c2, n) if 4 in cfg.strides else None
         self.td4 = CSPBlock(c5 + c4, c4, n)
         self.td3 = CSPBlock(c4 + c3, c3, n)
         self.down3 = ConvBNAct(c3, c3, 3, 2)
@@ -214,14 +221,18 @@ class Neck(nn.Module):
         self.down4 = ConvBNAct(c4, c4, 3, 2)
         self.bu5 = CSPBlock(c4 + c5, c5, n)
 
-    def forward(self, p3: torch.Tensor, p4: torch.Tensor, p5: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def forward(self, p2: torch.Tensor, p3: torch.Tensor, p4: torch.Tensor, p5: torch.Tensor
+                ) -> tuple[torch.Tensor, ...]:
         t4 = self.td4(
             torch.cat([F.interpolate(p5, scale_factor=2.0, mode="nearest"), p4], 1)
         )  # (B, c4, S/16)
         n3 = self.td3(torch.cat([F.interpolate(t4, scale_factor=2.0, mode="nearest"), p3], 1))  # (B, c3, S/8)
         n4 = self.bu4(torch.cat([self.down3(n3), t4], 1))  # (B, c4, S/16)
         n5 = self.bu5(torch.cat([self.down4(n4), p5], 1))  # (B, c5, S/32)
-        return n3, n4, n5
+        if self.td2 is None:
+            return n3, n4, n5
+        n2 = self.td2(torch.cat([F.interpolate(n3, scale_factor=2.0, mode="nearest"), p2], 1))  # (B, c2, S/4)
+        return n2, n3, n4, n5
 
 
 class Head(nn.Module):
@@ -235,7 +246,8 @@ class Head(nn.Module):
         super().__init__()
         self.reg_max, self.nc = cfg.reg_max, cfg.num_classes
         hw = cfg.head_width
-        chans = cfg.widths[2:]
+        chans = cfg.widths[1:] if 4 in cfg.strides else cfg.widths[2:]  # the maps' channels
+        self.strides = tuple(cfg.strides)
         self.box = nn.ModuleList(
             nn.Sequential(DWConv(c, hw), DWConv(hw, hw), nn.Conv2d(hw, 4 * cfg.reg_max, 1)) for c in chans
         )
@@ -247,7 +259,7 @@ class Head(nn.Module):
     def _init_biases(self) -> None:
         # Start with a low class prior (about 5 objects per 640x640 image, as YOLOv8 does) so the
         # first steps are not swamped by the background, and with flat edge distributions.
-        for branch, s in zip(self.cls, STRIDES):
+        for branch, s in zip(self.cls, self.strides):
             nn.init.constant_(branch[-1].bias, math.log(5 / self.nc / (640 / s) ** 2))
         for branch in self.box:
             nn.init.constant_(branch[-1].bias, 1.0)
@@ -278,12 +290,11 @@ class Detector(nn.Module):
         self.head = Head(cfg)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        p3, p4, p5 = self.backbone(x)  # strides 8, 16, 32
-        return self.head(self.neck(p3, p4, p5))  # (B, N, 4 * reg_max + C)
+        return self.head(self.neck(*self.backbone(x)))  # (B, N, 4 * reg_max + C)
 
     def decode(self, raw: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Raw output -> boxes ``(B, N, 4)`` in letterbox pixels and class scores ``(B, N, C)``."""
-        return decode_raw_torch(raw, size, self.cfg.reg_max)
+        return decode_raw_torch(raw, size, self.cfg.reg_max, self.cfg.strides)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -294,11 +305,14 @@ def build_model(cfg: DetectorConfig) -> Detector:
     return Detector(cfg)
 
 
-def config_for(size: str, num_classes: int, reg_max: int = REG_MAX) -> DetectorConfig:
+def config_for(
+    size: str, num_classes: int, reg_max: int = REG_MAX, strides: tuple[int, ...] = STRIDES
+) -> DetectorConfig:
     """The :class:`DetectorConfig` of a named size (``"n"``, ``"s"``, ``"m"``)."""
     if size not in MODEL_SIZES:
         raise ValueError(f"model must be one of {', '.join(map(repr, MODEL_SIZES))}. Got {size!r} instead.")
-    return DetectorConfig(num_classes=num_classes, reg_max=reg_max, **MODEL_SIZES[size])
+    sizes = MODEL_SIZES[size]
+    return DetectorConfig(num_classes=num_classes, reg_max=reg_max, strides=tuple(strides), **sizes)
 
 
 # --------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from workbench.core.config import from_mapping, require, require_choice
-from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX
+from workbench.core.detection.decode import CONF, IOU, MAX_DET, REG_MAX, STRIDES
 from workbench.core.detection.thresholds import TARGET_PRECISION
 
 MAX_IMGSZ = 8192  # a larger side is a typo or a crafted file (one 8192 x 8192 batch is 0.8 GB of input)
@@ -55,6 +55,9 @@ class TrainSettings:
         Bins of each box-edge distribution (DFL): an edge lies at most ``reg_max - 1`` strides from its
         anchor. The default is the one shared constant of :mod:`workbench.core.detection.decode` (16,
         as in YOLOv8); a checkpoint records its own and export and the runtimes read it from there.
+    strides : tuple of int, default=(8, 16, 32)
+        The output maps' strides; ``(4, 8, 16, 32)`` adds a stride-4 map for landmarks a few pixels
+        tall, at about four times the anchor points (benchmarks/small_landmarks.py measures it).
     epochs : int, default=60
         Number of epochs; with ``time_limit`` the most the clock may fit (``lwb demo`` sets 200).
     batch : int, default=8
@@ -176,6 +179,7 @@ class TrainSettings:
     weights: str | None = None
     imgsz: int = 320
     reg_max: int = REG_MAX
+    strides: tuple[int, ...] = STRIDES
     # schedule
     epochs: int = 60
     # 8 rather than 16: in a time budget on a CPU, twice the updates at a little less speed per image.
@@ -229,7 +233,7 @@ class TrainSettings:
         require(self.imgsz >= 32 and self.imgsz % 32 == 0, "imgsz", "be a multiple of 32", self.imgsz)
         require(self.imgsz <= MAX_IMGSZ, "imgsz", f"be at most {MAX_IMGSZ}", self.imgsz)
         # imported here, not at the top: `lwb train --help` reads this class's fields without torch
-        from .model import MODEL_SIZES
+        from .model import HEAD_STRIDES, MODEL_SIZES
 
         require_choice(self.model, "model", MODEL_SIZES)
         require(self.epochs >= 1, "epochs", "be at least 1", self.epochs)
@@ -244,6 +248,8 @@ class TrainSettings:
         require(self.ema_tau > 0, "ema_tau", "be positive", self.ema_tau)
         require(self.grad_clip >= 0, "grad_clip", "be non-negative (0 = off)", self.grad_clip)
         require(self.reg_max >= 2, "reg_max", "be at least 2", self.reg_max)
+        require(tuple(self.strides) in HEAD_STRIDES, "strides",
+                f"be one of {', '.join(','.join(map(str, h)) for h in HEAD_STRIDES)}", self.strides)
         require(self.topk >= 1, "topk", "be at least 1", self.topk)
         require(0 < self.val_fraction < 1, "val_fraction", "be in (0, 1)", self.val_fraction)
         require(0 <= self.final_fraction < 1, "final_fraction", "be in [0, 1)", self.final_fraction)

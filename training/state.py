@@ -68,6 +68,7 @@ class TrainState:
             cls_gain=s.cls_gain,
             dfl_gain=s.dfl_gain,
             assigner=TaskAlignedAssigner(topk=s.topk),
+            strides=cfg.strides,
         )
         optimizer = build_optimizer(model, s)
         scheduler = build_scheduler(optimizer, s, iters_per_epoch, total_epochs)

@@ -163,7 +163,7 @@ def build(
     cfg = (
         DetectorConfig.from_dict(ckpt["model_config"])
         if ckpt
-        else config_for(s.model, len(classes), s.reg_max)
+        else config_for(s.model, len(classes), s.reg_max, s.strides)
     )
     model = build_model(cfg)
     if s.weights and ckpt is None:
