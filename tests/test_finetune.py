@@ -61,6 +61,11 @@ def test_a_checkpoint_of_another_size_is_refused(pretrained):
     message = r"best\.pt: model_config\.widths: the checkpoint's model differs from this run's .*--model size"
     with pytest.raises(InputError, match=message):
         load_pretrained(model, path, RECT_CLASSES)
+    four = build_model(config_for("n", 3, strides=(4, 8, 16, 32)))
+    message = (r"best\.pt: model_config\.strides: the checkpoint's model differs from this run's "
+               r"\(\[4, 8, 16, 32\]\): ")
+    with pytest.raises(InputError, match=message + r"pass the --strides it was trained with"):
+        load_pretrained(four, path, RECT_CLASSES)
 
 
 @pytest.mark.slow

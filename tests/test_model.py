@@ -51,6 +51,37 @@ def test_config_round_trip_and_errors():
         config_for("xl", 3)
 
 
+@pytest.mark.parametrize("strides", [(8, 16, 32), (4, 8, 16, 32)])
+def test_a_stride_4_map_adds_its_anchor_points_and_decodes_as_numpy_does(strides):
+    """With ``strides=(4, 8, 16, 32)`` the raw output holds the stride-4 map's rows first, and the
+    model's own decoding matches the numpy one given the same strides."""
+    torch.manual_seed(0)
+    model = build_model(config_for("n", num_classes=3, strides=strides)).eval()
+    with torch.no_grad():
+        raw = model(torch.rand(1, 3, 64, 64))
+    assert raw.shape == (1, sum((64 // s) ** 2 for s in strides), 4 * 16 + 3)
+    boxes, scores = model.decode(raw, 64)
+    nb, ns = decode_raw(raw.numpy(), 64, 16, strides)
+    assert np.allclose(boxes.numpy(), nb, atol=1e-4) and np.allclose(scores.numpy(), ns, atol=1e-6)
+    points, stride = make_anchors(64, strides)
+    assert stride[0] == strides[0] and tuple(points[0]) == (strides[0] / 2, strides[0] / 2)
+
+
+def test_strides_other_than_the_two_sets_are_refused():
+    from workbench.core.errors import ConfigError
+    from workbench.training.settings import TrainSettings
+
+    with pytest.raises(ValueError, match=r"strides must be one of \(8, 16, 32\), \(4, 8, 16, 32\)\. Got "
+                                         r"\(2, 4\) instead\."):
+        DetectorConfig(strides=(2, 4))
+    with pytest.raises(ConfigError, match=r"strides must be one of 8,16,32, 4,8,16,32\. Got"):
+        TrainSettings(strides=(16, 32))
+    four = config_for("n", 2, strides=(4, 8, 16, 32))
+    assert DetectorConfig.from_dict(four.to_dict()).strides == (4, 8, 16, 32)
+    old = {k: v for k, v in config_for("n", 2).to_dict().items() if k != "strides"}  # an older checkpoint's
+    assert DetectorConfig.from_dict(old).strides == (8, 16, 32)
+
+
 def test_numpy_and_torch_decoding_agree():
     torch.manual_seed(0)
     size, reg_max, nc = 64, 16, 3

@@ -141,6 +141,11 @@ CHECKPOINT_CASES = {
         lambda s: _edit(s, model_config={**s["model_config"], "widths": [16, 16, 32, 48, 10**7]}),
         ["model_config.widths", str(10**7)],
     ),
+    "model_config_strides": (
+        lambda s: _edit(s, model_config={**s["model_config"], "strides": [2, 10**9]}),
+        ["model_config.strides", str(10**9)],
+    ),
+    "settings_strides": (lambda s: _edit(s, **{"settings.strides": [1e300]}), ["settings", "strides"]),
     "classes_not_strings": (lambda s: _edit(s, classes=[1, 2, 3]), ["classes[0]", "1"]),
     "classes_a_string": (lambda s: _edit(s, classes="red"), ["classes", "'red'"]),
     "classes_repeated": (lambda s: _edit(s, classes=["red", "red", "blue"]), ["classes", "'red'"]),
@@ -288,6 +293,8 @@ def test_pickle_refusal_keeps_torchs_warning_whole(tmp_path, kind):
                                   r"str. Got 'hello' instead."),
         ("model_config_widths", r"x.pt: model_config.widths: must be a list of 5 integers from 1 to 4096. "
                                 r"Got \[16, 16, 32, 48, 10000000\] instead."),
+        ("model_config_strides", r"x.pt: model_config.strides: must be one of \[8, 16, 32\], "
+                                 r"\[4, 8, 16, 32\]. Got \[2, 1000000000\] instead."),
         ("classes_not_strings", r"x.pt: classes\[0\]: must be a non-empty string. Got 1 instead."),
         ("classes_a_string", r"x.pt: classes: must be a list of class names, not a str. Got 'red' instead."),
         ("classes_repeated", r"x.pt: classes: names 'red' more than once. Got 'red' instead."),

@@ -8,9 +8,10 @@ runtime and localization; this package holds the torch side and imports its cons
 Public API (for ``workbench.export`` and the pipeline)
 ------------------------------------------------------
 Model (:mod:`.model`, torch)
-    ``DetectorConfig(num_classes, widths, depths, neck_depth, head_width, reg_max=16)`` (frozen;
-    ``.to_dict()`` / ``DetectorConfig.from_dict(d)``, ``.strides == (8, 16, 32)``,
-    ``.num_outputs == 4 * reg_max + num_classes``); ``config_for(size, num_classes)`` with size
+    ``DetectorConfig(num_classes, widths, depths, neck_depth, head_width, reg_max=16,
+    strides=(8, 16, 32))`` (frozen; ``.to_dict()`` / ``DetectorConfig.from_dict(d)``, ``.strides`` one
+    of ``HEAD_STRIDES``: ``(8, 16, 32)`` or ``(4, 8, 16, 32)``, ``.num_outputs == 4 * reg_max +
+    num_classes``); ``config_for(size, num_classes, reg_max, strides)`` with size
     ``"n" | "s" | "m"``; ``build_model(cfg) -> Detector``. ``Detector.forward(x)``: ``x`` float
     ``(B, 3, S, S)`` RGB in ``[0, 1]``, ``S`` a multiple of 32, letterboxed; returns the raw output
     ``(B, N, 4 * reg_max + C)`` in train and eval mode alike. ``Detector.decode(raw, S)`` and

@@ -68,8 +68,9 @@ def _check_same_shape(old: DetectorConfig, new: DetectorConfig, path: Path) -> N
             continue
         a, b = getattr(old, f.name), getattr(new, f.name)
         if a != b:
+            flag = "--strides" if f.name == "strides" else "--model size"
             raise InputError(
-                f"the checkpoint's model differs from this run's ({_value(b)}): pass the --model size it "
+                f"the checkpoint's model differs from this run's ({_value(b)}): pass the {flag} it "
                 "was trained with", file=path, field=f"model_config.{f.name}", value=_value(a))
 
 
