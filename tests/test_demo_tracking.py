@@ -115,7 +115,7 @@ def test_the_figures_are_after_the_first_fix_with_the_recovery_and_the_speed():
     assert f["ate_max_after_fix_m"] == pytest.approx(0.05)
     assert f["ate_rmse_m"] > 1.0  # the search and the lost second count over every frame
     assert f["first_fix_s"] == pytest.approx(0.5)
-    assert f["recovery_max_s"] == pytest.approx(1.0)
+    assert f["recovery_max_s"] == pytest.approx(1.0) and f["noticed_max_s"] == pytest.approx(0.0)
     assert f["tracking_share"] == pytest.approx(0.85)
     assert f["n_kidnaps"] == 1 and f["frames_per_second"] == pytest.approx(50.0)
     json.dumps(f, allow_nan=True)
@@ -131,6 +131,7 @@ def test_the_figures_are_after_the_first_fix_with_the_recovery_and_the_speed():
                 "ATE max after the first fix": ("5.0 cm", "50.0 cm"),
                 "first fix": ("0.50 s", "2.00 s"),
                 "recovery after the kidnap": ("1.00 s", "3.00 s"),
+                "kidnap noticed after (tracking > 1 m off until then)": ("0.00 s", "1.00 s"),
                 "share of frames tracking": ("85.0 %", ""),
                 "frames per second (detection + filter)": ("50.0", "30"),
             },

@@ -65,7 +65,7 @@ class TrackingSummary:
         """The figures of the table, console and demo_summary.json (metres, seconds, shares 0..1)."""
         m = self.metrics
         keys = ("ate_rmse_after_fix_m", "ate_median_after_fix_m", "ate_max_after_fix_m", "ate_rmse_m",
-                "first_fix_s", "recovery_max_s", "tracking_share", "n_kidnaps")
+                "first_fix_s", "recovery_max_s", "noticed_max_s", "tracking_share", "n_kidnaps")
         return {
             "frames": self.n_frames,
             "path_seconds": self.n_frames / self.fps if self.fps > 0 else math.nan,

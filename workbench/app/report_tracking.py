@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 
 # The tracking goals with odometry (on a 2000-frame path through the building preset: a reference for the
 # demo's shorter path, not its pass mark)
-GOALS = {"ate_rmse_after_fix_m": 0.10, "ate_max_after_fix_m": 0.50, "first_fix_s": 2.0, "recovery_max_s": 3.0}
+GOALS = {"ate_rmse_after_fix_m": 0.10, "ate_max_after_fix_m": 0.50, "first_fix_s": 2.0, "recovery_max_s": 3.0,
+         "noticed_max_s": 1.0}
 
 
 def _length(v: float, site: Site | None) -> str:
@@ -46,11 +47,12 @@ def _kidnaps(f: Mapping[str, float]) -> str:
     return "no kidnap" if n == 0 else f"{n} kidnap" + ("s" if n > 1 else "")
 
 
-def _recovery(summary: TrackingSummary) -> str:
+def _recovery(summary: TrackingSummary, key: str = "recovery_max_s") -> str:
+    """The longest recovery (or, ``key`` ``noticed_max_s``, the longest wait to say lost) over the kidnaps."""
     n = int(summary.metrics.get("n_kidnaps", 0) or 0)
     if n == 0:
         return "no kidnap"
-    return _seconds(summary.figures()["recovery_max_s"])
+    return _seconds(summary.figures()[key])
 
 
 def tracking_table(summary: TrackingSummary, site: Site | None = None) -> pd.DataFrame:
@@ -66,6 +68,8 @@ def tracking_table(summary: TrackingSummary, site: Site | None = None) -> pd.Dat
          ""),
         ("first fix", _seconds(f["first_fix_s"]), _seconds(GOALS["first_fix_s"])),
         ("recovery after the kidnap", _recovery(summary), _seconds(GOALS["recovery_max_s"])),
+        ("kidnap noticed after (tracking > 1 m off until then)", _recovery(summary, "noticed_max_s"),
+         _seconds(GOALS["noticed_max_s"])),
         ("share of frames tracking",
          f"{f['tracking_share'] * 100:.1f} %" if math.isfinite(f["tracking_share"]) else "n/a", ""),
         ("frames per second (detection + filter)",
@@ -83,8 +87,8 @@ def tracking_lines(summary: TrackingSummary, site: Site | None = None) -> list[s
         f"  after the first fix: ATE RMSE {_length(f['ate_rmse_after_fix_m'], site)}, median "
         f"{_length(f['ate_median_after_fix_m'], site)}, max {_length(f['ate_max_after_fix_m'], site)}; "
         f"first fix {_seconds(f['first_fix_s'])}, "
-        f"recovery after the kidnap {_recovery(summary)}, tracking {f['tracking_share'] * 100:.1f} % of "
-        "the frames",
+        f"recovery after the kidnap {_recovery(summary)} (noticed after "
+        f"{_recovery(summary, 'noticed_max_s')}), tracking {f['tracking_share'] * 100:.1f} % of the frames",
     ]
 
 
