@@ -790,3 +790,43 @@ def test_val_fit_thresholds_writes_a_copy_and_leaves_the_model(guarded, case, ba
     fitted = ClassThresholds.from_dict(record)
     assert set(fitted.per_class) == set(RECT_CLASSES) and fitted.target_precision == 0.5
     assert "fitted now" in r.out and "thresholds:" in r.out
+
+
+@pytest.mark.parametrize(
+    ("value", "needles"),
+    [
+        ("abc", ["argument --strides: strides must be integers separated by commas. Got 'abc' instead."]),
+        ("", ["argument --strides: strides must be integers separated by commas. Got '' instead."]),
+        ("1e300", ["argument --strides:", "Got '1e300' instead."]),
+    ],
+)
+def test_train_refuses_strides_that_are_no_integers_in_one_line(tmp_path, capsys, value, needles):
+    """``lwb train --strides`` that argparse cannot read: its one usage error, exit 2, nothing written."""
+    from workbench.app.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["train", str(tmp_path / "data"), "--out", str(tmp_path / "run"), f"--strides={value}"])
+    errors = [line for line in capsys.readouterr().err.splitlines() if ": error: " in line]
+    assert exc.value.code == 2 and len(errors) == 1 and all(n in errors[0] for n in needles), errors
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("value", "needles"),
+    [
+        ("4,8,16,32,64", ["strides must be one of 8,16,32, 4,8,16,32", "(4, 8, 16, 32, 64)"]),
+        ("-8,16,32", ["strides must be one of", "(-8, 16, 32)"]),
+        ("16,32", ["strides must be one of", "(16, 32)"]),
+        ("9" * 400, ["strides must be one of"]),
+    ],
+)
+def test_train_refuses_other_strides_in_one_line(guarded, tmp_path, value, needles):
+    """``lwb train --strides`` takes one of the two sets of output maps; anything else is one line,
+    before a run folder is made."""
+    from workbench.datasets.io import save_dataset
+
+    data = save_dataset(_jpeg_dataset(tmp_path / "src", 2), tmp_path / "data", format="voc")
+    out = tmp_path / "run"
+    r = guarded(["train", data, "--out", out, *TINY_RUN, f"--strides={value}"], inputs=[data], outputs=[out])
+    r.expect_error(2, *needles)
+    assert not out.exists()
