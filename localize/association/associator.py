@@ -45,21 +45,19 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares, linear_sum_assignment
+from scipy.optimize import least_squares
 
-from workbench.core.boxes import box_iou
 from workbench.core.camera import Camera, Pose
-from workbench.core.config import require, require_choice
+from workbench.core.config import require
 from workbench.core.detection import DetectedBox
 from workbench.core.site import Site
 
 from ..observations import Observation, observations_to_arrays
 from ..ranging.boxes import range_boxes, to_observation
-from ..ranging.projective import project_box
 from ..ranging.types import RangedBox, RangingSettings
 from ..solvers.base import wrap_angle
 from ..solvers.pixel import PixelModel, robust
-from .cut import cut_row
+from .cut import cut_row, name_cut_boxes
 from .exact import refine_exact
 from .hypotheses import (
     SEARCH_SLACK,
@@ -78,13 +76,12 @@ from .hypotheses import (
     with_prior,
 )
 from .refine import FreeFloor, gauss_newton_batch, linearised_batch
+from .settings import AssociationSettings
 
 STATUSES = ("ok", "ambiguous", "failed")
-LOSSES = ("linear", "soft_l1", "huber", "cauchy")  # robust()'s, as the pixel solvers take them
 SEARCH_SPREAD = 0.5  # of ambiguity_distance: how far apart the poses sent to the line-of-sight test are
 MAX_ROUNDS = 4  # assign / refine rounds per hypothesis (two usually settle it)
 SETTLED = 1e-3  # metres and radians: a refit that moves less has converged (the last one polishes)
-CUT_MATCH_IOU = 0.5  # a cut box and an instance's projection cut to the image: the least IoU to name it
 RESEARCH_RANGE, RESEARCH_BEARING = 0.05, 0.01  # relative, radians: the ranges and bearings a fit gives
 POLISH_STEPS = 30  # Gauss-Newton steps at most for the best pose (five or six usually converge)
 
@@ -99,47 +96,6 @@ class _Hypothesis:
     chosen: np.ndarray  # (U,) row per usable detection, -1 for clutter
     cost: float
     J: np.ndarray | None = None  # the final fit's loss-weighted Jacobian
-
-
-@dataclass(frozen=True)
-class AssociationSettings:
-    """How an :class:`Associator` gates, keeps and compares its hypotheses (symbols as there).
-
-    Parameters
-    ----------
-    gate_sigma : float, default=3.0
-        ``t``: the residual gate in sigmas, also for the minimal pairs' distance test and the prior.
-    ambiguity_ratio : float, default=100.0
-        The status is ``"ambiguous"`` when a distinct hypothesis' likelihood is within this factor of the
-        best's (``Lambda_k > -log(ambiguity_ratio)``).
-    ambiguity_distance : float, default=1.0
-        Hypotheses whose positions lie closer than this (metres) are one; only farther ones can make a
-        frame ambiguous.
-    max_hypotheses : int, default=4
-        How many distinct hypotheses are refined and reported.
-    loss, f_scale : str, float, default="soft_l1", 3.0
-        The robust loss of the refinement, as :class:`~workbench.localize.solvers.pixel.RangeBearing`'s.
-    """
-
-    gate_sigma: float = 3.0
-    ambiguity_ratio: float = 100.0
-    ambiguity_distance: float = 1.0
-    max_hypotheses: int = 4
-    loss: str = "soft_l1"
-    f_scale: float = 3.0
-
-    def __post_init__(self) -> None:
-        require(self.gate_sigma > 0, "gate_sigma", "be positive", self.gate_sigma)
-        require(self.ambiguity_ratio >= 1, "ambiguity_ratio", "be >= 1", self.ambiguity_ratio)
-        require(self.ambiguity_distance > 0, "ambiguity_distance", "be positive", self.ambiguity_distance)
-        require_choice(self.loss, "loss", LOSSES)
-        require(self.f_scale > 0, "f_scale", "be positive", self.f_scale)
-        require(
-            isinstance(self.max_hypotheses, int) and self.max_hypotheses >= 1,
-            "max_hypotheses",
-            "be an integer >= 1",
-            self.max_hypotheses,
-        )
 
 
 class Associator:
@@ -584,38 +540,20 @@ class Associator:
 
     def _assign_cut(self, dets: list[DetectedBox]) -> None:
         """Name the instances of the boxes the fit could not use (cut by the image border above or below,
-        or at both sides), from the fitted pose: each is matched one-to-one, by IoU at least
-        :data:`CUT_MATCH_IOU`, to the box an unassigned instance of its class in the line of sight
-        projects to, cut to the image as the box is. The pose keeps its fit: such a box's height says
-        nothing of its range."""
+        or at both sides), from the fitted pose (:func:`~.cut.name_cut_boxes`). The pose keeps its fit:
+        such a box's height says nothing of its range."""
         cut = [
             r.index for r in self.ranged_
             if not r.ok and (r.gate or "").startswith("truncated") and self.assignment_[r.index] is None
         ]
         if not cut:
             return
-        pose = Pose(*self.pose_)
-        taken = set(self.assignment_)
-        n = 0
-        for cls in dict.fromkeys(dets[j].class_name for j in cut):
-            mine = [j for j in cut if dets[j].class_name == cls]
-            lms = [lm for lm in self.site.instances(cls) if lm.id not in taken]
-            if not lms:  # every instance of the class already holds a box: nothing left to name
-                continue
-            seen = self.site.line_of_sight(self.position_[None], np.array([lm.position for lm in lms]))[0]
-            proj = [project_box(lm, self.camera, pose) if ok else None for lm, ok in zip(lms, seen)]
-            keep = [k for k, b in enumerate(proj) if b is not None]
-            if not keep:
-                continue
-            iou = box_iou(
-                np.array([dets[j].box.to_array() for j in mine]), np.array([proj[k].to_array() for k in keep])
-            )
-            for r, c in zip(*linear_sum_assignment(-iou)):
-                if iou[r, c] >= CUT_MATCH_IOU:
-                    self.assignment_[mine[r]] = lms[keep[c]].id
-                    n += 1
-        if n:
-            self.flags_.append(f"{n} cut box(es) assigned from the fitted pose (not used in its fit)")
+        named = name_cut_boxes(self.site, self.camera, Pose(*self.pose_), dets, cut, set(self.assignment_))
+        for j, lm_id in named.items():
+            self.assignment_[j] = lm_id
+        if named:
+            self.flags_.append(f"{len(named)} cut box(es) assigned from the fitted pose (not used in its "
+                               "fit)")
             self.alternatives_[0] = (self.alternatives_[0][0], list(self.assignment_), 0.0)
 
     def _refit(

@@ -18,15 +18,20 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
+from workbench.core.boxes import box_iou
 from workbench.core.camera import Camera, Pose
+from workbench.core.detection import DetectedBox
 from workbench.core.site import Site
 
 from ..ranging.gates import border_cuts
+from ..ranging.projective import project_box
 from ..ranging.types import RangedBox, RangingSettings, box_noise
 from .projection import project_planes, visible_boxes, visible_centre
 
 SIDES = ("left", "top", "right", "bottom")
+CUT_MATCH_IOU = 0.5  # a cut box and an instance's projection cut to the image: the least IoU to name it
 CUT_RANGE = 0.15  # relative: the range noise a box cut at a side is given (its centre is out of view)
 
 
@@ -125,3 +130,28 @@ def compare(
     with np.errstate(invalid="ignore"):
         short[cut] = np.sqrt((np.where(flags, np.maximum(gaps, 0.0), 0.0) ** 2).sum(1))
     return h, u, u_hat, short
+
+
+def name_cut_boxes(
+    site: Site, camera: Camera, pose: Pose, dets: list[DetectedBox], cut: list[int], taken: set
+) -> dict[int, str]:
+    """The instances of the boxes ``dets[j]``, ``j`` in ``cut``, seen from a fitted ``pose``: each box is
+    matched one-to-one, by IoU at least :data:`CUT_MATCH_IOU`, to the box an instance of its class not in
+    ``taken`` (ids already named) and in the line of sight projects to, cut to the image as the box is."""
+    named: dict[int, str] = {}
+    for cls in dict.fromkeys(dets[j].class_name for j in cut):
+        mine = [j for j in cut if dets[j].class_name == cls]
+        lms = [lm for lm in site.instances(cls) if lm.id not in taken]
+        if not lms:  # every instance of the class already holds a box: nothing left to name
+            continue
+        seen = site.line_of_sight(np.array([[pose.x, pose.y]]), np.array([lm.position for lm in lms]))[0]
+        proj = [project_box(lm, camera, pose) if ok else None for lm, ok in zip(lms, seen)]
+        keep = [k for k, b in enumerate(proj) if b is not None]
+        if not keep:
+            continue
+        boxes = np.array([dets[j].box.to_array() for j in mine])
+        iou = box_iou(boxes, np.array([proj[k].to_array() for k in keep]))
+        for r, c in zip(*linear_sum_assignment(-iou)):
+            if iou[r, c] >= CUT_MATCH_IOU:
+                named[mine[r]] = lms[keep[c]].id
+    return named

@@ -2,7 +2,7 @@
 
 The box-noise model is the one ``lwb report`` and the ranging settings take (a fixed part in pixels
 combined as ``hypot`` with a part proportional to the box's height or width); the ambiguity test is the
-associator's (:class:`~workbench.localize.association.associator.AssociationSettings`): another pose is
+associator's (:class:`~workbench.localize.association.settings.AssociationSettings`): another pose is
 a look-alike when it explains every box within ``gate_sigma`` sigmas and its cost lies within
 ``2 log(ambiguity_ratio)`` of the true pose's.
 """

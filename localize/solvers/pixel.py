@@ -45,7 +45,7 @@ from .base import (
 from .linear import circle_candidates
 from .uncertainty import DEFAULT_MAX_CONDITION
 
-_LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+LOSSES = ("linear", "soft_l1", "huber", "cauchy")
 _BACKENDS = ("minpack", "least_squares")
 
 
@@ -216,8 +216,8 @@ _Model = PixelModel  # the name the solvers in this package import
 
 
 def _check_loss(loss: str, f_scale: float, backend: str) -> None:
-    if loss not in _LOSSES:
-        raise ValueError(f"loss must be one of {_LOSSES}.{suggest(loss, _LOSSES)} Got {loss!r} instead.")
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {LOSSES}.{suggest(loss, LOSSES)} Got {loss!r} instead.")
     if not f_scale > 0:
         raise ValueError(f"f_scale must be positive. Got {f_scale!r} instead.")
     if backend not in _BACKENDS:
