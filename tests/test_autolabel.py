@@ -80,6 +80,8 @@ def walk(tmp_path_factory) -> dict[str, Path]:
     ("min_gap", 0, "min_gap must be an integer"),
     ("appearance_quantile", 0.9, r"appearance_quantile must lie in \[0, 0.5\]"),
     ("appearance_quantile", math.nan, "appearance_quantile must"),
+    ("shift_gate", -1.0, r"shift_gate must lie in \[0, 100\]"),
+    ("shift_gate", math.inf, "shift_gate must"),
 ])
 def test_settings_refuse_values_out_of_range(field, value, match_):
     with pytest.raises(ConfigError, match=match_):
@@ -131,10 +133,10 @@ class _Truth:
         self.visible_fraction, self.truncated = 1.0, False
 
 
-def _proj(cls, box, id_="a"):
+def _proj(cls, box, id_="a", shift_px=math.nan):
     from workbench.app.autolabel.project import Projection
 
-    return Projection(_Truth(cls, box, id_), 0.8)
+    return Projection(_Truth(cls, box, id_), 0.8, shift_px)
 
 
 def test_match_pairs_only_the_same_class_above_the_iou():
@@ -167,6 +169,47 @@ def test_edges_take_the_projection_the_detection_or_their_mean(edges, box):
     lb = got.labels[0]
     assert lb.box.to_array().tolist() == box and lb.supported and lb.supported_by == "detector"
     assert lb.box_source == edges and lb.projected.to_array().tolist() == [0, 0, 10, 10]
+
+
+@pytest.mark.parametrize(
+    "det_box, cls, shift_px, gate, supported",
+    [
+        ([30, 0, 40, 10], "sign", 12.0, 3.0, True),  # 30 px off, 2.5 of the pose's pixel sigmas
+        ([30, 0, 40, 10], "sign", 8.0, 3.0, False),  # 3.75 sigmas: beyond the gate
+        ([30, 0, 40, 10], "sign", 12.0, 0.0, False),  # the gate off
+        ([30, 0, 40, 10], "sign", math.nan, 3.0, False),  # no covariance: no gate
+        ([30, 0, 40, 10], "bed", 12.0, 3.0, False),  # another class
+        ([30, -3, 40, 13], "sign", 12.0, 3.0, False),  # 1.6 times the height
+    ],
+)
+def test_a_projection_the_pose_moved_is_paired_within_its_pixel_sigmas(det_box, cls, shift_px, gate,
+                                                                       supported):
+    """A small landmark's projection off by the heading's error overlaps its detection by nothing; within
+    ``shift_gate`` of the pose's pixel sigmas, same class and about the same height, the detection
+    supports it and the label takes the detection's box (not a mean with a box known to be off)."""
+    dets = Detections([det_box], [0.7], [0], (cls,))
+    projection = _proj("sign", (0, 0, 10, 10), shift_px=shift_px)
+    got = label_frame([projection], dets, AutolabelSettings(shift_gate=gate))
+    lb = got.labels[0]
+    assert bool(lb.supported) is supported and got.unsupported == (0 if supported else 1)
+    assert got.unexplained == (0 if supported else 1)
+    if supported:
+        assert lb.box.to_array().tolist() == det_box and lb.box_source == "detector"
+        assert lb.supported_by == "detector" and lb.projected.to_array().tolist() == [0, 0, 10, 10]
+
+
+def test_paired_within_the_sigmas_one_to_one_nearest_first_after_the_iou_pairs():
+    """Two shifted projections of one class and one free detection: the nearer takes it; a detection an
+    IoU pair already holds is not offered again."""
+    from workbench.app.autolabel.label import gated_match
+
+    projections = [_proj("sign", (0, 0, 10, 10), "a", 20.0), _proj("sign", (100, 0, 110, 10), "b", 20.0),
+                   _proj("sign", (200, 0, 210, 10), "c", 20.0)]
+    dets = Detections([[125, 0, 135, 10], [201, 0, 211, 10]], [0.9, 0.9], [0, 0], ("sign", "sign"))
+    assert gated_match(projections, dets, dets.class_names, [0, 1], [0], 3.0) == {1: 0}
+    got = label_frame(projections, dets, AutolabelSettings())
+    assert [lb.supported for lb in got.labels] == [False, True, True]
+    assert got.labels[2].box_source == "mean" and got.labels[1].box_source == "detector"
 
 
 # ---- a second look by appearance ------------------------------------------------------------------

@@ -106,6 +106,9 @@ def test_a_missing_trajectory_is_named(walk, tmp_path, guarded):
     ("--conf", "7", "--conf"),
     ("--appearance-quantile", "0.7", "--appearance-quantile"),
     ("--appearance-quantile", "nan", "--appearance-quantile"),
+    ("--shift-gate", "-1", "--shift-gate"),
+    ("--shift-gate", "inf", "--shift-gate"),
+    ("--shift-gate", "1000", "--shift-gate"),
     ("--max-frames", "0", "--max-frames"),
 ])
 def test_settings_out_of_range_name_their_flag(walk, tmp_path, guarded, flag, value, needle):

@@ -4,7 +4,9 @@ With a detector, each projection is paired with at most one detection of its cla
 largest total IoU, :func:`scipy.optimize.linear_sum_assignment`); a pair of IoU at least
 ``settings.iou`` supports the projection, and the label takes the detection's box (a detector's
 edges follow the pixels; a projection's follow the pose, off by its error; by default the mean of the
-two, whose errors are independent). A projection without
+two, whose errors are independent). A projection the pose's error moved off its landmark (a small
+one, a degree or two of heading) is then paired within the pose's pixel sigmas (:func:`gated_match`,
+``settings.shift_gate``) and takes the detection's box. A projection without
 support is flagged (see :class:`~.settings.AutolabelSettings`), never silently kept; once the walk is
 done, :mod:`.appearance` keeps the flagged ones that look like their instance as labels. Detections
 that no projection explains are counted: a landmark the map does not hold, or a false alarm.
@@ -16,6 +18,7 @@ Confidence per box: without a detector, the projection's rank under the pose's s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +32,7 @@ from .project import Projection
 from .settings import AutolabelSettings
 
 FLAGGED_SHARE = 0.5  # a flagged label's confidence: this share of its projection's
+SIZE_RATIO = 1.25  # a detection paired within the pose's sigmas: its height within this factor
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,33 @@ def match(projections: list[Projection], detections: Detections, names: tuple[st
     return {int(r): int(c) for r, c in zip(rows, cols) if iou[r, c] >= min_iou}
 
 
+def gated_match(projections: list[Projection], detections: Detections, names: tuple[str, ...],
+                free_p: list[int], free_d: list[int], gate: float) -> dict[int, int]:
+    """``{projection index: detection index}`` among ``free_p`` and ``free_d``: same class, the centres
+    within ``gate`` of the projection's pixel sigmas ``shift_px`` apart on each axis, heights within a
+    quarter of each other; one-to-one by the least total normalized distance."""
+    if gate <= 0 or not free_p or not free_d or not names:
+        return {}
+    boxes = detections.boxes[free_d]
+    centres, heights = (boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 3] - boxes[:, 1]
+    cost = np.full((len(free_p), len(free_d)), np.inf)
+    for a, i in enumerate(free_p):
+        p = projections[i]
+        if not (math.isfinite(p.shift_px) and p.shift_px > 0):
+            continue
+        b = p.truth.box.to_array()
+        dist = np.abs(centres - (b[:2] + b[2:]) / 2) / p.shift_px  # (D, 2) in sigmas
+        ratio = heights / max(b[3] - b[1], 1e-9)
+        same = np.array([names[j] == p.truth.class_name for j in free_d])
+        ok = same & (dist.max(1) <= gate) & (ratio >= 1 / SIZE_RATIO) & (ratio <= SIZE_RATIO)
+        cost[a] = np.where(ok, np.hypot(dist[:, 0], dist[:, 1]), np.inf)
+    finite = np.isfinite(cost)
+    if not finite.any():
+        return {}
+    rows, cols = linear_sum_assignment(np.where(finite, cost, 1e9))
+    return {free_p[r]: free_d[c] for r, c in zip(rows, cols) if finite[r, c]}
+
+
 def label_frame(projections: list[Projection], detections: Detections | None,
                 settings: AutolabelSettings) -> FrameLabels:
     """The labels of one frame (see the module docstring)."""
@@ -105,21 +136,26 @@ def label_frame(projections: list[Projection], detections: Detections | None,
         return FrameLabels([_label(p, p.pose_rank, None, None, None) for p in projections], 0, 0)
     names = detections.class_names or ()
     pairs = match(projections, detections, names, settings.iou)
+    used = set(pairs.values())
+    free_p = [i for i in range(len(projections)) if i not in pairs]
+    free_d = [j for j in range(len(detections)) if j not in used]
+    shifted = gated_match(projections, detections, names, free_p, free_d, settings.shift_gate)
     labels, unsupported = [], 0
     for i, p in enumerate(projections):
-        if i in pairs:
-            j = pairs[i]
+        if i in pairs or i in shifted:
+            j = pairs.get(i, shifted.get(i))
             score = float(detections.scores[j])
             conf = 1 - (1 - p.pose_rank) * (1 - score)
             found = Box(*(float(v) for v in detections.boxes[j]))
+            edges = settings.edges if i in pairs else "detector"  # a shifted projection lends no edge
             box = {"detector": found, "projection": None,
-                   "mean": Box(*((found.to_array() + p.truth.box.to_array()) / 2))}[settings.edges]
-            labels.append(_label(p, conf, True, p.truth.box.iou(found), score, box, settings.edges))
+                   "mean": Box(*((found.to_array() + p.truth.box.to_array()) / 2))}[edges]
+            labels.append(_label(p, conf, True, p.truth.box.iou(found), score, box, edges))
             continue
         unsupported += 1
         if settings.unsupported == "flag":
             labels.append(_label(p, p.pose_rank * FLAGGED_SHARE, False, None, None))
-    return FrameLabels(labels, unsupported, len(detections) - len(pairs))
+    return FrameLabels(labels, unsupported, len(detections) - len(pairs) - len(shifted))
 
 
 def _label(p: Projection, confidence: float, supported: bool | None, iou: float | None, score: float | None,

@@ -47,6 +47,7 @@ class Projection:
 
     truth: LandmarkTruth  # the renderer's truth: ``box`` (visible pixels), ``id``, ``visible_fraction``
     pose_rank: float  # in (0, 1]: how well the box survives the pose's sigmas (1: no covariance)
+    shift_px: float = math.nan  # pixels the pose's sigmas move the box by (NaN: no covariance)
 
 
 def map_scene(site: Site, camera: Camera, settings: AutolabelSettings) -> Scene:
@@ -92,19 +93,30 @@ class MapProjector:
         sigmas (site units and degrees; NaN: 1)."""
         ids, R, C = self.ids(pose)
         truths, _ = landmark_truths(self.scene, ids, pose, self.camera, R, C)
-        return [Projection(t, self._pose_rank(t, sigma, heading_sigma)) for t in truths if t.annotated]
+        out = []
+        for t in truths:
+            if t.annotated:
+                d = self._shift(t, sigma, heading_sigma)
+                out.append(Projection(t, self._pose_rank(t, d), d))
+        return out
 
-    def _pose_rank(self, t: LandmarkTruth, sigma: float, heading_sigma: float) -> float:
-        """A rank of how well the box survives the pose's sigmas: ``w / (w + d)``.
-
-        A position error ``s`` moves a landmark at range ``r`` by about ``fx * s / r`` pixels, a heading
-        error ``a`` by ``fx * a``; ``d`` is their sum and ``w`` the box's short side. (A box shifted by
-        ``d`` keeps an IoU of ``(w - d) / (w + d)``; the softer form stays above 0 where a filter's
-        sigmas are wide but its pose is good, so that it still orders the boxes.)
-        """
-        if not (math.isfinite(sigma) and math.isfinite(heading_sigma)) or t.box is None:
-            return 1.0
+    def _shift(self, t: LandmarkTruth, sigma: float, heading_sigma: float) -> float:
+        """``d``: the pixels the pose's sigmas move the box by. A position error ``s`` moves a landmark
+        at range ``r`` by about ``fx * s / r`` pixels, a heading error ``a`` by ``fx * a``; ``d`` is their
+        sum (NaN without sigmas)."""
+        if not (math.isfinite(sigma) and math.isfinite(heading_sigma)):
+            return math.nan
         fx = self.camera.fx
-        d = fx * sigma * self.site.scale / max(t.range_face_2d, 0.3) + fx * math.radians(heading_sigma)
+        return fx * sigma * self.site.scale / max(t.range_face_2d, 0.3) + fx * math.radians(heading_sigma)
+
+    @staticmethod
+    def _pose_rank(t: LandmarkTruth, d: float) -> float:
+        """A rank of how well the box survives the pose's sigmas: ``w / (w + d)``, ``w`` the box's short
+        side and ``d`` :meth:`_shift`'s. (A box shifted by ``d`` keeps an IoU of ``(w - d) / (w + d)``; the
+        softer form stays above 0 where a filter's sigmas are wide but its pose is good, so that it still
+        orders the boxes.)
+        """
+        if not math.isfinite(d) or t.box is None:
+            return 1.0
         w = min(t.box.width, t.box.height)
         return float(w / (w + d)) if w > 0 else 0.0

@@ -30,6 +30,13 @@ class AutolabelSettings:
     iou : float, default=0.5
         A detection of the same class that overlaps a projection this much supports it (and lends
         it its edges), in (0, 1].
+    shift_gate : float, default=3.0
+        A projection no detection overlaps by ``iou`` is still supported by a detection of its class
+        whose centre lies within this many of the pose's pixel sigmas of the projection's (the pixels
+        its position and heading sigmas move the box by) and whose height is within a quarter of the
+        projection's; the label then takes the detection's box (the projection is off by the pose's
+        error). Assigned one-to-one, nearest first; 0 turns it off. Without the trajectory's
+        covariance there is no gate.
     unsupported : str, default="flag"
         A projection no detection supports (with a model): ``flag`` keeps it marked difficult (VOC
         ``difficult``, COCO ``iscrowd``: left out of evaluation) with its confidence halved,
@@ -56,6 +63,7 @@ class AutolabelSettings:
     min_visible: float = 0.5
     min_size: float = 8.0
     iou: float = 0.5
+    shift_gate: float = 3.0
     unsupported: str = "flag"
     appearance_quantile: float = 0.05
     edges: str = "mean"
@@ -71,6 +79,8 @@ class AutolabelSettings:
                 self.min_visible)
         require(_finite(self.min_size) and self.min_size >= 0, "min_size", "be >= 0", self.min_size)
         require(_finite(self.iou) and 0 < self.iou <= 1, "iou", "lie in (0, 1]", self.iou)
+        require(_finite(self.shift_gate) and 0 <= self.shift_gate <= 100, "shift_gate", "lie in [0, 100]",
+                self.shift_gate)
         require_choice(self.unsupported, "unsupported", UNSUPPORTED)
         require(_finite(self.appearance_quantile) and 0 <= self.appearance_quantile <= 0.5,
                 "appearance_quantile", "lie in [0, 0.5]", self.appearance_quantile)

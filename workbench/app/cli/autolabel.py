@@ -61,6 +61,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--min-size", type=float, help="smallest box side labelled, pixels (default {default})")
     p.add_argument("--iou", type=float, help="IoU at which a detection supports a projection (default "
                    "{default})")
+    p.add_argument("--shift-gate", type=float,
+                   help="a projection no detection overlaps by --iou: supported by a detection of its class "
+                   "within this many of the pose's pixel sigmas, its height within a quarter; 0: off "
+                   "(default {default})")
     p.add_argument("--unsupported", choices=("flag", "drop", "drop-frame"),
                    help="a projection no detection supports: keep it flagged difficult, drop the box, or "
                    "drop the frame (default {default})")
@@ -84,8 +88,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_autolabel)
 
 
-SETTING_ARGS = ("max_sigma", "max_heading_sigma", "min_visible", "min_size", "iou", "unsupported",
-                "appearance_quantile", "edges", "val_fraction", "min_gap")
+SETTING_ARGS = ("max_sigma", "max_heading_sigma", "min_visible", "min_size", "iou", "shift_gate",
+                "unsupported", "appearance_quantile", "edges", "val_fraction", "min_gap")
 
 
 def _settings(args: argparse.Namespace):
