@@ -143,7 +143,7 @@ def fine_tuning_set(data: Path, synth: Path | None, out: Path) -> tuple[Path, Pa
     return mixed, val
 
 
-def autolabel_section(walk: Path, auto: Path, flagged: str = "ignore") -> int:
+def autolabel_section(walk: Path, auto: Path, flagged: str) -> int:
     """Print the autolabels' figures against the truth; the number of frames kept."""
     from workbench.app.autolabel.evaluate import compare
 

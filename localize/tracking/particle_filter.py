@@ -53,6 +53,7 @@ from ..association.associator import Associator
 from .measurement import BoxLikelihood, FrameMeasurement, LikelihoodSettings
 from .resetting import single_box_candidates
 from .sampling import (
+    MODE_CELL,
     Mode,
     dominant_mode,
     kld_count,
@@ -473,7 +474,7 @@ class MonteCarloLocalizer(StatusRules):
         clusters of nearly equal weight, and taking the heaviest one each frame would jump the estimate
         metres back and forth."""
         s = self.settings
-        mode = dominant_mode(self.particles_, self.weights_, 0.5, s.mode_radius)
+        mode = dominant_mode(self.particles_, self.weights_, MODE_CELL, s.mode_radius)
         if not np.isfinite(self.position_).all():
             return mode
         previous = np.array([*self.position_, self.heading_])

@@ -15,6 +15,7 @@ from .measurement import SightGrid
 
 MAX_STEP = 1e6  # metres: the longest relative motion sample_odometry takes (its squares stay finite)
 MAX_BINS_PER_AXIS = 1_000_000  # dominant_mode coarsens its cell beyond this many cells along an axis
+MODE_CELL = 0.5  # metres: the histogram cell the filter's dominant mode is searched on
 
 
 def wrap(a: np.ndarray) -> np.ndarray:

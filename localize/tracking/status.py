@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .measurement import BoxLikelihood, FrameMeasurement
-from .sampling import Mode, dominant_mode
+from .sampling import MODE_CELL, Mode, dominant_mode
 from .settings import MCLSettings
 
 EVIDENCE_PARTICLES = 64  # the heaviest particles whose evidence decides whether a fix is kept
@@ -91,7 +91,7 @@ class StatusRules:
         out = (X[:, 0] - mode.pose[0]) ** 2 + (X[:, 1] - mode.pose[1]) ** 2 > s.mode_radius**2
         if not out.any():
             return True
-        rival = dominant_mode(X[out], w[out], 0.5, s.mode_radius)
+        rival = dominant_mode(X[out], w[out], MODE_CELL, s.mode_radius)
         return rival.weight * float(w[out].sum()) * s.fix_rival <= mode.weight
 
     def _fix_boxes(self, frame: FrameMeasurement) -> int:

@@ -111,6 +111,7 @@ def gated_match(projections: list[Projection], detections: Detections, names: tu
         return {}
     boxes = detections.boxes[free_d]
     centres, heights = (boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 3] - boxes[:, 1]
+    classes = np.asarray(names, dtype=object)[free_d]
     cost = np.full((len(free_p), len(free_d)), np.inf)
     for a, i in enumerate(free_p):
         p = projections[i]
@@ -119,8 +120,8 @@ def gated_match(projections: list[Projection], detections: Detections, names: tu
         b = p.truth.box.to_array()
         dist = np.abs(centres - (b[:2] + b[2:]) / 2) / p.shift_px  # (D, 2) in sigmas
         ratio = heights / max(b[3] - b[1], 1e-9)
-        same = np.array([names[j] == p.truth.class_name for j in free_d])
-        ok = same & (dist.max(1) <= gate) & (ratio >= 1 / SIZE_RATIO) & (ratio <= SIZE_RATIO)
+        sized = (ratio >= 1 / SIZE_RATIO) & (ratio <= SIZE_RATIO)
+        ok = (classes == p.truth.class_name) & (dist.max(1) <= gate) & sized
         cost[a] = np.where(ok, np.hypot(dist[:, 0], dist[:, 1]), np.inf)
     finite = np.isfinite(cost)
     if not finite.any():
